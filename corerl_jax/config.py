@@ -1,0 +1,229 @@
+"""Sweep configuration: YAML -> frozen dataclasses, validated before anything runs.
+
+Every section is a frozen dataclass; unknown keys, wrong types and out-of-range values
+raise :class:`ConfigError` naming the field (``ddpg.batch_size``) and what was expected.
+Nothing here is mutated after loading: CLI overrides build a new config with
+``dataclasses.replace``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A config value is missing, unknown or out of range; the message names the field."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    name: str = "cartpole"
+    # Overrides of the TRUE system's physical constants (e.g. {masspole: 0.2}).
+    params: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class PriorConfig:
+    kind: str = "hinf"  # hinf | lqr
+    # Extra keyword arguments of corerl_jax.priors.cartpole_prior (e.g. model error).
+    options: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    seeds: int = 6  # runs per variant; run i of every variant shares its random keys
+    seed: int = 0  # base seed of the whole sweep
+    lams: tuple = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0)  # fixed-lambda variants
+    adaptive: bool = True  # also run the adaptive-lambda variant
+    episodes: int = 1500
+    chunk_episodes: int = 25  # episodes per compiled call (progress/checkpoint granularity)
+    eval_every: int = 10  # deterministic evaluation every k episodes (0: never)
+    host_devices: int = 0  # CPU only: split the grid over this many devices (0: one per core)
+
+
+@dataclasses.dataclass(frozen=True)
+class DDPGConfig:
+    # Static sizes (part of the compiled program).
+    hidden: tuple = (400, 300)
+    buffer_size: int = 1_000_000
+    batch_size: int = 64
+    train_on: str = "u_rl"  # u_rl (reference: the prior is part of the env) | executed
+    # Traced hyperparameters (may vary inside one compiled sweep).
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-3
+    gamma: float = 0.99
+    tau: float = 0.001
+    noise_sigma: float = 0.3  # OU noise, in action units (newtons for the cartpole)
+    noise_theta: float = 0.15
+    noise_dt: float = 0.01
+    lam_max: float = 15.0  # adaptive lambda: lam_max * (1 - exp(-c |td|))
+    lam_c: float = 0.3
+    lam_warmup: float = 10.0  # constant lambda at episode starts and during the warm-up
+    warmup_episodes: int = 50
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    algo: str = "ddpg"
+    env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
+    prior: PriorConfig = dataclasses.field(default_factory=PriorConfig)
+    sweep: SweepConfig = dataclasses.field(default_factory=SweepConfig)
+    ddpg: DDPGConfig = dataclasses.field(default_factory=DDPGConfig)
+
+
+ALGOS = ("ddpg",)
+PRIOR_KINDS = ("hinf", "lqr")
+TRAIN_ON = ("u_rl", "executed")
+
+
+def _coerce(value: Any, annotation: Any, field: str) -> Any:
+    """Convert a YAML value to the field's type, or raise naming the field."""
+    if annotation in (int, "int"):
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{field}: expected an integer, got {value!r}")
+        return value
+    if annotation in (float, "float"):
+        if isinstance(value, bool):
+            raise ConfigError(f"{field}: expected a number, got {value!r}")
+        try:
+            v = float(value)  # YAML reads "1e-4" as a string
+        except (TypeError, ValueError):
+            raise ConfigError(f"{field}: expected a number, got {value!r}") from None
+        if not math.isfinite(v):
+            raise ConfigError(f"{field}: expected a finite number, got {value!r}")
+        return v
+    if annotation in (bool, "bool"):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{field}: expected true or false, got {value!r}")
+        return value
+    if annotation in (str, "str"):
+        if not isinstance(value, str):
+            raise ConfigError(f"{field}: expected a string, got {value!r}")
+        return value
+    if annotation in (tuple, "tuple"):
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{field}: expected a list, got {value!r}")
+        return tuple(value)
+    if annotation in (dict, "dict"):
+        if value is None:
+            return {}
+        if not isinstance(value, dict):
+            raise ConfigError(f"{field}: expected a mapping, got {value!r}")
+        return dict(value)
+    raise TypeError(f"unsupported annotation {annotation!r} for {field}")
+
+
+def _build(cls: type, data: Any, prefix: str) -> Any:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix or 'config'}: expected a mapping, got {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        where = prefix or "top level"
+        raise ConfigError(
+            f"unknown key(s) {unknown} in {where}; expected some of {sorted(fields)}"
+        )
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for name, value in data.items():
+        field = f"{prefix}.{name}" if prefix else name
+        hint = hints[name]
+        if dataclasses.is_dataclass(hint):
+            kwargs[name] = _build(hint, value, field)
+        else:
+            kwargs[name] = _coerce(value, hint, field)
+    return cls(**kwargs)
+
+
+def _positive(value: float, field: str, *, allow_zero: bool = False) -> None:
+    if value < 0 or (value == 0 and not allow_zero):
+        op = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(f"{field}: expected a value {op}, got {value}")
+
+
+def validate(cfg: Config) -> Config:
+    """Check ranges and choices of a built config; returns it unchanged."""
+    if cfg.algo not in ALGOS:
+        raise ConfigError(f"algo: expected one of {list(ALGOS)}, got {cfg.algo!r}")
+    if cfg.prior.kind not in PRIOR_KINDS:
+        raise ConfigError(
+            f"prior.kind: expected one of {list(PRIOR_KINDS)}, got {cfg.prior.kind!r}"
+        )
+    s = cfg.sweep
+    for name in ("seeds", "episodes", "chunk_episodes"):
+        _positive(getattr(s, name), f"sweep.{name}")
+    for name in ("eval_every", "host_devices", "seed"):
+        _positive(getattr(s, name), f"sweep.{name}", allow_zero=True)
+    lams = []
+    for i, lam in enumerate(s.lams):
+        v = _coerce(lam, float, f"sweep.lams[{i}]")
+        _positive(v, f"sweep.lams[{i}]", allow_zero=True)
+        lams.append(v)
+    if len(set(lams)) != len(lams):
+        raise ConfigError(f"sweep.lams: values must be distinct, got {lams}")
+    if not lams and not s.adaptive:
+        raise ConfigError("sweep: no variant to run (sweep.lams is empty and sweep.adaptive false)")
+    d = cfg.ddpg
+    if len(d.hidden) != 2 or any(not isinstance(h, int) or h <= 0 for h in d.hidden):
+        raise ConfigError(f"ddpg.hidden: expected two positive integers, got {list(d.hidden)}")
+    for name in ("buffer_size", "batch_size", "actor_lr", "critic_lr", "tau", "noise_dt"):
+        _positive(getattr(d, name), f"ddpg.{name}")
+    for name in ("noise_sigma", "noise_theta", "lam_max", "lam_c", "lam_warmup", "warmup_episodes"):
+        _positive(getattr(d, name), f"ddpg.{name}", allow_zero=True)
+    if not 0 <= d.gamma <= 1:
+        raise ConfigError(f"ddpg.gamma: expected a value in [0, 1], got {d.gamma}")
+    if not 0 < d.tau <= 1:
+        raise ConfigError(f"ddpg.tau: expected a value in (0, 1], got {d.tau}")
+    if d.batch_size > d.buffer_size:
+        raise ConfigError(
+            f"ddpg.batch_size ({d.batch_size}) must not exceed ddpg.buffer_size ({d.buffer_size})"
+        )
+    if d.train_on not in TRAIN_ON:
+        raise ConfigError(f"ddpg.train_on: expected one of {list(TRAIN_ON)}, got {d.train_on!r}")
+    return dataclasses.replace(cfg, sweep=dataclasses.replace(s, lams=tuple(lams)))
+
+
+def from_dict(data: dict) -> Config:
+    """Build and validate a config from a (YAML-loaded) mapping."""
+    return validate(_build(Config, data, ""))
+
+
+def load(path: str | Path) -> Config:
+    """Read a YAML config file; errors name the file and the field."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML: {e}") from None
+    try:
+        return from_dict(data or {})
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+
+
+def to_dict(cfg: Config) -> dict:
+    """Plain, JSON-ready mapping of a config (tuples as lists)."""
+
+    def convert(x: Any) -> Any:
+        if dataclasses.is_dataclass(x):
+            return {f.name: convert(getattr(x, f.name)) for f in dataclasses.fields(x)}
+        if isinstance(x, tuple | list):
+            return [convert(v) for v in x]
+        if isinstance(x, dict):
+            return {k: convert(v) for k, v in x.items()}
+        return x
+
+    return convert(cfg)
+

@@ -1,0 +1,53 @@
+"""Split a CPU into one XLA device per core, before jax is imported.
+
+Measured on 2-core machines: one XLA:CPU program uses about one core however many
+runs are vmapped, so the sweep shards its grid over ``n`` host devices, each running
+its share on its own thread. This module imports nothing from jax on purpose.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+FLAG = "--xla_force_host_platform_device_count"
+
+
+def requested_host_devices(argv: list[str]) -> int | None:
+    """``--host-devices N`` from argv (None: not given or not an integer)."""
+    for i, arg in enumerate(argv):
+        if arg == "--host-devices" and i + 1 < len(argv):
+            value = argv[i + 1]
+        elif arg.startswith("--host-devices="):
+            value = arg.split("=", 1)[1]
+        else:
+            continue
+        try:
+            return int(value)
+        except ValueError:
+            return None  # argparse reports it
+    return None
+
+
+def cores() -> int:
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def configure_host_devices(argv: list[str]) -> bool:
+    """Set XLA_FLAGS for ``--host-devices N`` (default: one per core); True if set.
+
+    Does nothing when jax is already imported (too late) or XLA_FLAGS already names
+    a host device count (the user's choice wins). Affects only the CPU platform.
+    """
+    if "jax" in sys.modules:
+        return False
+    flags = os.environ.get("XLA_FLAGS", "")
+    if FLAG.lstrip("-") in flags:
+        return False
+    n = requested_host_devices(argv)
+    if n is None or n <= 0:
+        n = cores()
+    os.environ["XLA_FLAGS"] = f"{flags} {FLAG}={n}".strip()
+    return True

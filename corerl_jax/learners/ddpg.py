@@ -1,0 +1,337 @@
+"""CORE-RL with DDPG (Lillicrap et al. 2015), as pure functions of (state, hparams).
+
+One run is ``init(key, hp)`` then ``run_chunk`` over episodes. Everything that may vary
+within a sweep (lambda, adaptive or not, lam_max, C, learning rates, noise, gamma, tau)
+is a leaf of :class:`HParams`, a traced argument, so fixed-lambda variants, lambda = 0
+(plain DDPG) and the adaptive variant all run in ONE compiled program under ``vmap``.
+Sizes (widths, buffer capacity, batch, episode length) are static, in :class:`Static`.
+
+Per step (the reference implementation's choices, ``../reference-notes.md``):
+
+* ``u_rl = mu(s) + OU noise`` (noise in action units, state reset each episode);
+* ``lam_t`` is fixed, or adaptive: ``lam_max (1 - exp(-C |delta_{t-1}|))`` with the TD
+  error of the previous step from the TARGET networks,
+  ``delta = r_{t-1} + gamma Q'(s_t, mu'(s_t)) - Q'(s_{t-1}, mu'(s_{t-1}))``, and a
+  constant ``lam_warmup`` at the first step of each episode and in warm-up episodes;
+* the executed action is ``clip(mix(u_rl, u_prior(s), lam_t))``; the buffer stores
+  ``u_rl``, ``u_prior`` and the executed action; the critic trains on ``u_rl`` (the
+  prior is part of the environment) unless ``train_on == "executed"``;
+* one gradient step per env step once the buffer holds a batch; soft target updates.
+
+A time-limit end is a truncation: the critic target bootstraps through it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from corerl_jax import replay
+from corerl_jax.mixing import adaptive_lambda, mix
+from corerl_jax.networks import Actor, Critic
+from corerl_jax.noise import ou_step
+from envs_jax.base import PureEnv
+
+Prior = Callable[[jax.Array], jax.Array]
+
+
+@struct.dataclass
+class HParams:
+    """Per-run hyperparameters; every leaf a float scalar (``[G]`` across a sweep)."""
+
+    lam: jax.Array  # fixed weight (unused when adaptive)
+    adaptive: jax.Array  # 1.0: adaptive lambda, 0.0: fixed
+    lam_max: jax.Array
+    lam_c: jax.Array
+    lam_warmup: jax.Array
+    warmup_episodes: jax.Array
+    actor_lr: jax.Array
+    critic_lr: jax.Array
+    gamma: jax.Array
+    tau: jax.Array
+    noise_sigma: jax.Array
+    noise_theta: jax.Array
+    noise_dt: jax.Array
+
+
+HPARAM_NAMES = tuple(f.name for f in dataclasses.fields(HParams))
+
+
+def make_hparams(**values: float) -> HParams:
+    """``HParams`` from Python numbers (float32 leaves); all fields are required."""
+    missing = sorted(set(HPARAM_NAMES) - set(values))
+    unknown = sorted(set(values) - set(HPARAM_NAMES))
+    if missing or unknown:
+        raise ValueError(f"HParams: missing {missing}, unknown {unknown}")
+    return HParams(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+
+
+@dataclasses.dataclass(frozen=True)
+class Static:
+    """Compile-time sizes of a DDPG run."""
+
+    hidden: tuple[int, int] = (400, 300)
+    buffer_size: int = 1_000_000
+    batch_size: int = 64
+    train_on: str = "u_rl"
+    eval_every: int = 10  # 0: never
+
+
+@struct.dataclass
+class DDPGState:
+    actor: dict
+    critic: dict
+    target_actor: dict
+    target_critic: dict
+    actor_opt: optax.OptState
+    critic_opt: optax.OptState
+    buffer: replay.ReplayBuffer
+    key: jax.Array
+    env_steps: jax.Array  # int32, environment steps taken in training
+
+
+def _where_tree(pred, new, old):
+    return jax.tree.map(lambda n, o: jnp.where(pred, n, o), new, old)
+
+
+class DDPG:
+    """DDPG for one env with static sizes; its methods are pure and vmappable."""
+
+    def __init__(self, env: PureEnv, static: Static):
+        if static.train_on not in ("u_rl", "executed"):
+            raise ValueError(f"train_on: expected 'u_rl' or 'executed', got {static.train_on!r}")
+        self.env = env
+        self.static = static
+        self.actor = Actor(hidden=tuple(static.hidden), action_size=env.action_size)
+        self.critic = Critic(hidden=tuple(static.hidden))
+        self.low = jnp.asarray(env.action_low, jnp.float32)
+        self.high = jnp.asarray(env.action_high, jnp.float32)
+        self.metric_names = (
+            "episode_return",
+            "prior_return",
+            "improvement",
+            "lam_mean",
+            "eval_return",
+            "critic_loss",
+            "q_mean",
+            "mean_abs_u_diff",
+            "saturation_frac",
+            *(f"max_{m}" for m in self._deviation_names()),
+        )
+
+    # --- set-up --------------------------------------------------------------------
+    def _deviation_names(self) -> tuple[str, ...]:
+        return tuple(self.env.deviation_metrics(jnp.zeros(self.env.observation_size)))
+
+    def example_transition(self) -> replay.Transition:
+        obs = jnp.zeros(self.env.observation_size, jnp.float32)
+        act = jnp.zeros(self.env.action_size, jnp.float32)
+        zero = jnp.zeros((), jnp.float32)
+        return replay.Transition(obs, act, act, act, zero, obs, zero)
+
+    def init(self, key: jax.Array, hp: HParams) -> DDPGState:
+        """Fresh networks, optimiser states and an empty buffer for one run."""
+        k_actor, k_critic, k_run = jax.random.split(key, 3)
+        obs = jnp.zeros(self.env.observation_size, jnp.float32)
+        act = jnp.zeros(self.env.action_size, jnp.float32)
+        actor = self.actor.init(k_actor, obs, self.low, self.high)
+        critic = self.critic.init(k_critic, obs, act)
+        return DDPGState(
+            actor=actor,
+            critic=critic,
+            target_actor=actor,
+            target_critic=critic,
+            actor_opt=optax.adam(hp.actor_lr).init(actor),
+            critic_opt=optax.adam(hp.critic_lr).init(critic),
+            buffer=replay.init(self.example_transition(), self.static.buffer_size),
+            key=k_run,
+            env_steps=jnp.zeros((), jnp.int32),
+        )
+
+    # --- pieces ----------------------------------------------------------------------
+    def policy(self, actor_params, obs):
+        """Deterministic actor ``mu(s)`` in the action bounds; ``[O] -> [A]``."""
+        return self.actor.apply(actor_params, obs, self.low, self.high)
+
+    def target_value(self, ts: DDPGState, obs):
+        """``Q'(s, mu'(s))`` with the target networks; ``[..., O] -> [...]``."""
+        return self.critic.apply(ts.target_critic, obs, self.policy(ts.target_actor, obs))
+
+    def mixing_weight(self, ts, hp, obs, prev_obs, prev_reward, t, episode):
+        """lambda for step ``t`` of ``episode``: fixed, or adaptive from the last TD error."""
+        v = self.target_value(ts, jnp.stack([prev_obs, obs]))
+        td = prev_reward + hp.gamma * v[1] - v[0]
+        warm = (t == 0) | (episode < hp.warmup_episodes)
+        lam_adaptive = jnp.where(warm, hp.lam_warmup, adaptive_lambda(td, hp.lam_max, hp.lam_c))
+        return jnp.where(hp.adaptive > 0.5, lam_adaptive, hp.lam)
+
+    def critic_loss(self, critic_params, ts: DDPGState, batch: replay.Transition, hp: HParams):
+        a_next = self.policy(ts.target_actor, batch.next_obs)
+        q_next = self.critic.apply(ts.target_critic, batch.next_obs, a_next)
+        y = batch.reward + hp.gamma * (1.0 - batch.terminated) * q_next
+        a_train = batch.u_rl if self.static.train_on == "u_rl" else batch.action
+        q = self.critic.apply(critic_params, batch.obs, a_train)
+        return jnp.mean((q - jax.lax.stop_gradient(y)) ** 2), q
+
+    def actor_loss(self, actor_params, critic_params, batch: replay.Transition):
+        action = self.policy(actor_params, batch.obs)
+        return -jnp.mean(self.critic.apply(critic_params, batch.obs, action))
+
+    def learn(self, ts: DDPGState, hp: HParams, key, do_update):
+        """One DDPG gradient step on a sampled batch, applied only where ``do_update``."""
+        batch = replay.sample(ts.buffer, key, self.static.batch_size)
+        (c_loss, q), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
+            ts.critic, ts, batch, hp
+        )
+        c_tx, a_tx = optax.adam(hp.critic_lr), optax.adam(hp.actor_lr)
+        c_upd, critic_opt = c_tx.update(c_grad, ts.critic_opt, ts.critic)
+        critic = optax.apply_updates(ts.critic, c_upd)
+        a_grad = jax.grad(self.actor_loss)(ts.actor, critic, batch)
+        a_upd, actor_opt = a_tx.update(a_grad, ts.actor_opt, ts.actor)
+        actor = optax.apply_updates(ts.actor, a_upd)
+        soft = lambda new, old: optax.incremental_update(new, old, hp.tau)  # noqa: E731
+        new = (actor, critic, soft(actor, ts.target_actor), soft(critic, ts.target_critic),
+               actor_opt, critic_opt)
+        old = (ts.actor, ts.critic, ts.target_actor, ts.target_critic, ts.actor_opt, ts.critic_opt)
+        actor, critic, t_actor, t_critic, actor_opt, critic_opt = _where_tree(do_update, new, old)
+        ts = ts.replace(actor=actor, critic=critic, target_actor=t_actor, target_critic=t_critic,
+                        actor_opt=actor_opt, critic_opt=critic_opt)
+        return ts, c_loss, jnp.mean(q)
+
+    # --- episodes --------------------------------------------------------------------
+    def _rollout(self, ts, hp, prior, x0, keys, episode, learn: bool):
+        """One episode of the mixed policy from ``x0``; learns when ``learn`` (static)."""
+        env = self.env
+        es0 = env.reset_to(x0)
+        devs0 = env.deviation_metrics(x0)
+        zero = jnp.zeros((), jnp.float32)
+        acc0 = {"ret": zero, "lam": zero, "closs": zero, "q": zero, "udiff": zero, "sat": zero,
+                "n": zero, "n_upd": zero, "dev": devs0}
+        ou0 = jnp.zeros(env.action_size, jnp.float32)
+        carry0 = (ts, es0, ou0, x0.astype(jnp.float32), zero, jnp.array(True), acc0)
+
+        def step(carry, inputs):
+            ts, es, ou, prev_obs, prev_r, alive, acc = carry
+            t, key = inputs
+            k_noise, k_sample = jax.random.split(key)
+            obs = es.obs
+            u_prior = prior(obs)
+            mu = self.policy(ts.actor, obs)
+            if learn:
+                ou = ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta, hp.noise_dt)
+            u_rl = mu + ou if learn else mu
+            lam = self.mixing_weight(ts, hp, obs, prev_obs, prev_r, t, episode)
+            action = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
+            es_next = env.step(es, action)
+            closs = q = zero
+            do = zero
+            if learn:
+                terminated = es_next.done * (1.0 - es_next.info["truncation"])
+                tr = replay.Transition(obs, u_rl, u_prior, action, es_next.reward, es_next.obs,
+                                       terminated)
+                ts = ts.replace(buffer=replay.add(ts.buffer, tr, alive),
+                                env_steps=ts.env_steps + alive.astype(jnp.int32))
+                can = alive & (ts.buffer.size >= self.static.batch_size)
+                ts, closs, q = self.learn(ts, hp, k_sample, can)
+                do = can.astype(jnp.float32)
+            m = alive.astype(jnp.float32)
+            raw = mix(u_rl, u_prior, lam)
+            devs = env.deviation_metrics(es_next.pipeline_state)
+            acc = {
+                "ret": acc["ret"] + m * es_next.reward,
+                "lam": acc["lam"] + m * lam,
+                "closs": acc["closs"] + do * closs,
+                "q": acc["q"] + do * q,
+                "udiff": acc["udiff"] + m * jnp.mean(jnp.abs(u_rl - u_prior)),
+                "sat": acc["sat"] + m * jnp.mean((raw < self.low) | (raw > self.high)),
+                "n": acc["n"] + m,
+                "n_upd": acc["n_upd"] + do,
+                "dev": jax.tree.map(lambda a, d: jnp.where(alive, jnp.maximum(a, d), a),
+                                    acc["dev"], devs),
+            }
+            alive = alive & (es_next.done == 0)
+            return (ts, es_next, ou, obs, es_next.reward, alive, acc), None
+
+        steps = jnp.arange(env.episode_steps)
+        (ts, *_, acc), _ = jax.lax.scan(step, carry0, (steps, keys))
+        return ts, acc
+
+    def prior_return(self, prior, x0):
+        """Return of the prior alone over one episode from ``x0`` (the paper's baseline)."""
+        env = self.env
+
+        def step(carry, _):
+            es, ret, alive = carry
+            es_next = env.step(es, jnp.clip(prior(es.obs), self.low, self.high))
+            ret = ret + jnp.where(alive, es_next.reward, 0.0)
+            return (es_next, ret, alive & (es_next.done == 0)), None
+
+        init = (env.reset_to(x0), jnp.zeros((), jnp.float32), jnp.array(True))
+        (_, ret, _), _ = jax.lax.scan(step, init, None, length=env.episode_steps)
+        return ret
+
+    def run_episode(self, ts: DDPGState, hp: HParams, prior: Prior, episode):
+        """Train for one episode; returns the new state and that episode's metrics."""
+        key, k_reset, k_steps = jax.random.split(ts.key, 3)
+        ts = ts.replace(key=key)
+        x0 = self.env.sample_initial_state(k_reset)
+        keys = jax.random.split(k_steps, self.env.episode_steps)
+        ts, acc = self._rollout(ts, hp, prior, x0, keys, episode, learn=True)
+        prior_ret = self.prior_return(prior, x0)
+        every = self.static.eval_every
+        if every > 0:
+            # `episode` is the same for every run of a sweep (unbatched), so this stays a
+            # real branch under vmap instead of becoming a select.
+            eval_ret = jax.lax.cond(
+                (episode + 1) % every == 0,
+                lambda: self._rollout(ts, hp, prior, x0, keys, episode, learn=False)[1]["ret"],
+                lambda: jnp.full((), jnp.nan, jnp.float32),
+            )
+        else:
+            eval_ret = jnp.full((), jnp.nan, jnp.float32)
+        n = jnp.maximum(acc["n"], 1.0)
+        n_upd = jnp.maximum(acc["n_upd"], 1.0)
+        no_upd = acc["n_upd"] == 0
+        metrics = {
+            "episode_return": acc["ret"],
+            "prior_return": prior_ret,
+            "improvement": acc["ret"] - prior_ret,
+            "lam_mean": acc["lam"] / n,
+            "eval_return": eval_ret,
+            "critic_loss": jnp.where(no_upd, jnp.nan, acc["closs"] / n_upd),
+            "q_mean": jnp.where(no_upd, jnp.nan, acc["q"] / n_upd),
+            "mean_abs_u_diff": acc["udiff"] / n,
+            "saturation_frac": acc["sat"] / n,
+            **{f"max_{k}": v for k, v in acc["dev"].items()},
+        }
+        return ts, metrics
+
+    def run_chunk(self, ts: DDPGState, hp: HParams, prior: Prior, episodes, n_episodes):
+        """Train over the episode indices ``episodes [C]``, skipping those >= n_episodes.
+
+        ``episodes`` and ``n_episodes`` are shared by all runs (not vmapped), so the
+        skip is a real branch; skipped episodes report NaN metrics.
+        """
+
+        def body(ts, episode):
+            def skip(ts):
+                return ts, {k: jnp.full((), jnp.nan, jnp.float32) for k in self.metric_names}
+
+            return jax.lax.cond(
+                episode < n_episodes,
+                lambda ts: self.run_episode(ts, hp, prior, episode),
+                skip,
+                ts,
+            )
+
+        return jax.lax.scan(body, ts, episodes)
+
+    def train(self, key, hp: HParams, prior: Prior, n_episodes: int):
+        """A whole run in one call (tests, small experiments): ``(state, metrics [E])``."""
+        ts = self.init(key, hp)
+        return self.run_chunk(ts, hp, prior, jnp.arange(n_episodes), n_episodes)

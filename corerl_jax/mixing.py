@@ -1,0 +1,61 @@
+"""The CORE-RL mixing rule and the paper's adaptive, TD-error-driven weight.
+
+``u = u_rl / (1 + lam) + lam / (1 + lam) * u_prior`` (paper eq. 3): the prior acts as a
+functional regulariser of weight ``lam`` on the RL policy. Both functions are pure and
+elementwise, so they vmap over ``lam`` (a traced value, never a Python constant).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+
+def check_lambda(lam: float, field: str = "lam") -> float:
+    """Host-side validation of a configured weight: finite and >= 0, else ``ValueError``."""
+    try:
+        value = float(lam)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field} must be a number >= 0, got {lam!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"{field} must be finite and >= 0, got {value}")
+    return value
+
+
+def mix_weights(lam: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(1/(1+lam), lam/(1+lam))``, the weights of the RL action and of the prior."""
+    w_rl = 1.0 / (1.0 + lam)
+    return w_rl, 1.0 - w_rl
+
+
+def mix(u_rl: jax.Array, u_prior: jax.Array, lam: jax.Array) -> jax.Array:
+    """Mixed action ``u_rl/(1+lam) + lam/(1+lam)*u_prior``.
+
+    Args:
+      u_rl: RL action, shape ``[A]`` (or any shape broadcasting with ``u_prior``).
+      u_prior: prior action, same shape as ``u_rl``.
+      lam: regularisation weight >= 0, a scalar (``inf`` gives ``u_prior``).
+
+    Returns:
+      The mixed action, shape of ``u_rl``. It is not clipped: the env saturates it.
+    """
+    u_rl = jnp.asarray(u_rl)
+    u_prior = jnp.asarray(u_prior)
+    if u_rl.shape != u_prior.shape:
+        raise ValueError(f"mix: u_rl shape {u_rl.shape} != u_prior shape {u_prior.shape}")
+    lam = jnp.asarray(lam)
+    if lam.ndim != 0:
+        raise ValueError(f"mix: lam must be a scalar (vmap to mix over many), got {lam.shape}")
+    w_rl, w_prior = mix_weights(lam)
+    # lam = inf: w_rl = 0, w_prior = 1 exactly; guard 0 * inf-free arithmetic above.
+    return w_rl * u_rl + w_prior * u_prior
+
+
+def adaptive_lambda(td_error: jax.Array, lam_max: jax.Array, c: jax.Array) -> jax.Array:
+    """Paper eq. 9: ``lam_max * (1 - exp(-c * |td_error|))``, in ``[0, lam_max)``.
+
+    A large TD error means the critic predicts poorly here, so lean on the prior.
+    """
+    return lam_max * (1.0 - jnp.exp(-c * jnp.abs(td_error)))

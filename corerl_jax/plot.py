@@ -1,0 +1,455 @@
+"""The paper's Fig. 3 from a sweep's ``results.csv``.
+
+* :func:`plot_improvement` (Fig. 3a): reward improvement over the control prior per
+  episode, one line per variant (mean over seeds of the smoothed improvement, a ±1 std
+  band across seeds), and, when one badly-performing variant (typically λ = 0, plain
+  DDPG) squashes the others, a second zoomed-in panel without bands, as in the paper.
+* :func:`plot_lambda_tradeoff` (Fig. 3b): final improvement (± std across seeds) and the
+  std of the improvement over all episodes of all runs, against the fixed λ, with the
+  adaptive variant as dashed horizontal lines.
+
+``python -m corerl_jax.plot DIR`` redraws ``DIR/improvement.png`` and
+``DIR/lambda_tradeoff.png`` from ``DIR/results.csv``. Figures are drawn on matplotlib's
+Agg canvas directly (no pyplot, no display, no global backend switch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+from corerl_jax.results import (
+    RESULTS_FILENAME,
+    columns_as_arrays,
+    final_window,
+    format_number,
+    read_csv,
+    summarize,
+    variant_order,
+)
+
+__all__ = [
+    "auto_smooth_window",
+    "main",
+    "moving_average",
+    "plot_dir",
+    "plot_improvement",
+    "plot_lambda_tradeoff",
+    "variant_label",
+]
+
+DPI = 120
+IMPROVEMENT_PNG = "improvement.png"
+TRADEOFF_PNG = "lambda_tradeoff.png"
+# Fixed-λ colours (tab10 without its red, which is kept for the adaptive variant).
+_FIXED_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2",
+                 "#7f7f7f", "#bcbd22", "#17becf"]
+_ADAPTIVE_COLORS = ["#d62728", "#000000", "#b8860b"]
+_FINAL_FRACTION = 0.1
+
+
+def _fmt_num(x: float) -> str:
+    return f"{x:g}"
+
+
+def variant_label(info: Mapping[str, Any]) -> str:
+    """Legend label: ``λ = 4`` for a fixed variant, ``adaptive (λ_max = 15)`` otherwise."""
+    if info["lam_mode"] == "fixed":
+        return rf"$\lambda = {_fmt_num(float(info['lam']))}$"
+    lam_max = float(info.get("lam_max", math.nan))
+    if math.isnan(lam_max):
+        return "adaptive"
+    return rf"adaptive ($\lambda_{{\max}} = {_fmt_num(lam_max)}$)"
+
+
+def _styles(order: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    styles: dict[str, dict[str, Any]] = {}
+    n_fixed = n_adaptive = 0
+    for info in order:
+        if info["lam_mode"] == "fixed":
+            color = _FIXED_COLORS[n_fixed % len(_FIXED_COLORS)]
+            n_fixed += 1
+            styles[info["variant"]] = {"color": color, "linestyle": "-"}
+        else:
+            color = _ADAPTIVE_COLORS[n_adaptive % len(_ADAPTIVE_COLORS)]
+            n_adaptive += 1
+            styles[info["variant"]] = {"color": color, "linestyle": "--"}
+    return styles
+
+
+def auto_smooth_window(n_episodes: int) -> int:
+    """Default moving-average window: ``max(1, n_episodes // 30)``."""
+    return max(1, int(n_episodes) // 30)
+
+
+def moving_average(x: np.ndarray, window: int) -> np.ndarray:
+    """Centred moving average along the last axis, same length as ``x``.
+
+    The window shrinks at the ends (no padding bias); NaN entries are ignored, and a
+    point whose whole window is NaN stays NaN.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    window = int(window)
+    if window <= 1 or x.shape[-1] == 0:
+        return x.copy()
+    ok = ~np.isnan(x)
+    pad = [(0, 0)] * (x.ndim - 1) + [(1, 0)]
+    csum = np.pad(np.cumsum(np.where(ok, x, 0.0), axis=-1), pad)
+    ccnt = np.pad(np.cumsum(ok, axis=-1), pad)
+    n = x.shape[-1]
+    i = np.arange(n)
+    lo = np.clip(i - window // 2, 0, n)
+    hi = np.clip(i + (window - 1) // 2 + 1, 0, n)
+    total = csum[..., hi] - csum[..., lo]
+    count = ccnt[..., hi] - ccnt[..., lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+def _seed_episode_matrix(c: Mapping[str, np.ndarray], mask: np.ndarray,
+                         col: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(episodes, M)`` with ``M[seed_index, episode_index]`` (NaN where missing)."""
+    seeds = np.unique(c["seed"][mask])
+    episodes = np.unique(c["episode"][mask])
+    m = np.full((len(seeds), len(episodes)), np.nan)
+    m[np.searchsorted(seeds, c["seed"][mask]),
+      np.searchsorted(episodes, c["episode"][mask])] = c[col][mask]
+    return episodes, m
+
+
+def _nanmean_rows(m: np.ndarray) -> np.ndarray:
+    ok = ~np.isnan(m)
+    cnt = ok.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(cnt > 0, np.where(ok, m, 0.0).sum(axis=0) / np.maximum(cnt, 1),
+                        np.nan)
+
+
+def _nanstd_rows(m: np.ndarray) -> np.ndarray:
+    mean = _nanmean_rows(m)
+    return np.sqrt(_nanmean_rows((m - mean) ** 2))
+
+
+def _title(c: Mapping[str, np.ndarray], what: str) -> str:
+    algos = "/".join(dict.fromkeys(str(a).upper() for a in c["algo"])) or "?"
+    envs = "/".join(dict.fromkeys(str(e) for e in c["env"])) or "?"
+    return f"{algos} on {envs}: {what}"
+
+
+def _finite(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64).ravel()
+    return x[np.isfinite(x)]
+
+
+def _bulk(values: Mapping[str, float]) -> list[str]:
+    """Keys whose value lies within 4 robust scales of the median value (the scale is the
+    IQR of the values, at least a quarter of the median's magnitude); all keys if that
+    leaves none."""
+    f = np.array(list(values.values()), dtype=np.float64)
+    med = float(np.median(f))
+    q25, q75 = np.percentile(f, [25, 75])
+    scale = max(float(q75 - q25), 0.25 * abs(med))
+    keep = [k for k, x in values.items() if abs(x - med) <= 4 * scale] if scale > 0 else []
+    return keep or list(values)
+
+
+def _zoom_limits(curves: dict[str, np.ndarray]) -> tuple[float, float] | None:
+    """y-limits that show the variants whose final mean is in the bulk, and 0.
+
+    A variant is kept when its final mean (last 10% of its mean curve) lies within
+    4 robust scales of the median final mean, the scale being the IQR of the final means
+    (at least a quarter of the median's magnitude). Limits are the 5th..100th percentile
+    of the kept curves, widened to include 0, padded by 8%. ``None`` if nothing is finite.
+    """
+    finals = {}
+    for v, y in curves.items():
+        y = np.asarray(y)
+        tail = _finite(y[len(y) - final_window(len(y), _FINAL_FRACTION):]) if len(y) else y
+        if tail.size:
+            finals[v] = float(np.mean(tail))
+    if not finals:
+        return None
+    keep = _bulk(finals)
+    lo_vals, hi_vals = [], []
+    for v in keep:
+        y = _finite(curves[v])
+        lo_vals.append(np.percentile(y, 5))
+        hi_vals.append(np.max(y))
+    lo, hi = min(min(lo_vals), 0.0), max(max(hi_vals), 0.0)
+    span = hi - lo
+    if span <= 0:
+        span = max(abs(hi), 1.0)
+    return lo - 0.08 * span, hi + 0.08 * span
+
+
+def plot_improvement(cols: Mapping[str, Sequence], path: str | Path,
+                     smooth: int | None = None) -> Path:
+    """Fig. 3a: improvement over the prior vs episode, one line per variant.
+
+    Each seed's improvement is smoothed with a centred moving average of ``smooth``
+    episodes (default :func:`auto_smooth_window`); the line is the mean over seeds and the
+    band ±1 std across seeds (no band with one seed). Adaptive variants are dashed; the
+    black dashed line at 0 is the prior. When the full y-range is more than 2.5x the range
+    of the well-behaved variants (see :func:`_zoom_limits`), a right panel repeats the
+    means, zoomed in and without bands. Writes a PNG to ``path`` and returns it.
+    """
+    c = columns_as_arrays(cols)
+    if len(c["variant"]) == 0:
+        raise ValueError("plot_improvement: no rows to plot")
+    order = variant_order(c)
+    styles = _styles(order)
+    n_episodes = len(np.unique(c["episode"]))
+    window = auto_smooth_window(n_episodes) if smooth is None else max(1, int(smooth))
+
+    series = []
+    for info in order:
+        mask = c["variant"] == info["variant"]
+        episodes, m = _seed_episode_matrix(c, mask, "improvement")
+        sm = moving_average(m, window)
+        mean = _nanmean_rows(sm)
+        std = _nanstd_rows(sm) if m.shape[0] > 1 else None
+        series.append((info, episodes, mean, std, m.shape[0]))
+
+    curves = {info["variant"]: mean for info, _, mean, _, _ in series}
+    zoom = _zoom_limits(curves)
+    full_vals = np.concatenate([_finite(mean) for _, _, mean, _, _ in series]
+                               + [_finite(mean - std) for _, _, mean, std, _ in series
+                                  if std is not None]
+                               + [_finite(mean + std) for _, _, mean, std, _ in series
+                                  if std is not None] + [np.zeros(1)])
+    full_span = float(np.ptp(full_vals)) if full_vals.size else 0.0
+    two_panels = zoom is not None and full_span > 2.5 * (zoom[1] - zoom[0])
+
+    fig = Figure(figsize=(12.0, 4.6) if two_panels else (7.6, 4.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2 if two_panels else 1, squeeze=False)[0]
+    for k, ax in enumerate(axes):
+        banded = k == 0
+        for info, episodes, mean, std, _ in series:
+            st = styles[info["variant"]]
+            ax.plot(episodes, mean, color=st["color"], linestyle=st["linestyle"],
+                    linewidth=1.8 if info["lam_mode"] == "adaptive" else 1.5,
+                    label=variant_label(info) if k == 0 else None, zorder=3)
+            if banded and std is not None:
+                ax.fill_between(episodes, mean - std, mean + std, color=st["color"],
+                                alpha=0.15, linewidth=0, zorder=2)
+        ax.axhline(0.0, color="black", linestyle=(0, (4, 3)), linewidth=1.0,
+                   label="prior" if k == 0 else None, zorder=4)
+        ax.set_xlabel("episode")
+        ax.grid(True, alpha=0.3, linewidth=0.6)
+        ax.margins(x=0.01)
+    axes[0].set_ylabel("reward improvement over prior")
+    if two_panels:
+        axes[0].set_title("all variants (±1 std across seeds)", fontsize=10)
+        axes[1].set_ylim(*zoom)
+        axes[1].set_title("zoomed in (means only)", fontsize=10)
+    else:
+        n_seeds = max(s[4] for s in series)
+        axes[0].set_title("mean ± 1 std across seeds" if n_seeds > 1 else "one seed",
+                          fontsize=10)
+    smooth_note = f", moving average over {window} episodes" if window > 1 else ""
+    fig.suptitle(_title(c, "improvement over the control prior") + smooth_note, fontsize=12)
+    fig.legend(loc="outside right center", frameon=False, fontsize=10)
+    path = Path(path)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _categorical_axis(ax, fixed: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    x = np.arange(len(fixed), dtype=float)
+    ax.set_xticks(x, [_fmt_num(float(r["lam"])) for r in fixed])
+    ax.set_xlim(-0.5, max(len(fixed), 1) - 0.5)
+    ax.set_xlabel(r"regularization weight $\lambda$")
+    return x
+
+
+def _perf_limits(fixed: Sequence[Mapping[str, Any]],
+                 adaptive: Sequence[Mapping[str, Any]]) -> tuple[float, float] | None:
+    """y-limits of the performance panel if a few points (typically λ = 0) would squash
+    the others (their extent > 3x that of the bulk, see :func:`_bulk`), else ``None``."""
+    rows = [(r, True) for r in fixed] + [(r, False) for r in adaptive]
+    means = {i: float(r["final_mean_improvement"]) for i, (r, _) in enumerate(rows)}
+    means = {i: m for i, m in means.items() if math.isfinite(m)}
+    if len(means) < 3:
+        return None
+
+    def extent(keys) -> tuple[float, float]:
+        lo = hi = 0.0
+        for i in keys:
+            r, is_fixed = rows[i]
+            e = float(r["final_std_across_seeds"]) if is_fixed else 0.0
+            e = e if math.isfinite(e) else 0.0
+            lo, hi = min(lo, means[i] - e), max(hi, means[i] + e)
+        return lo, hi
+
+    lo, hi = extent(_bulk(means))
+    full_lo, full_hi = extent(means)
+    span = max(hi - lo, 1e-12)
+    if full_hi - full_lo <= 3 * span:
+        return None
+    # Extra room on a clipped side for the off-scale markers and their labels.
+    return (lo - (0.3 if full_lo < lo else 0.08) * span,
+            hi + (0.3 if full_hi > hi else 0.08) * span)
+
+
+def _mark_off_scale(ax, xi: float, value: float, std: float, ylim: tuple[float, float],
+                    color: str) -> None:
+    lo, hi = ylim
+    below = value < lo
+    y_edge = lo + 0.035 * (hi - lo) if below else hi - 0.035 * (hi - lo)
+    ax.plot([xi], [y_edge], marker="v" if below else "^", color=color, markersize=9,
+            linestyle="none", zorder=5)
+    text = format_number(value) + (f" ± {format_number(std)}" if math.isfinite(std) else "")
+    left_half = xi <= sum(ax.get_xlim()) / 2
+    ax.annotate(f"{text}\n(off scale)", (xi, y_edge), xytext=(-5 if left_half else 5,
+                                                                 9 if below else -9),
+                textcoords="offset points", fontsize=8, color="0.2",
+                ha="left" if left_half else "right",
+                va="bottom" if below else "top",
+                bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.8},
+                zorder=2.5)  # under the error bars (zorder 3)
+
+
+def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
+                         final_fraction: float = _FINAL_FRACTION) -> Path:
+    """Fig. 3b: performance and variance against λ.
+
+    Left: final mean improvement over the prior (mean over seeds of each seed's mean over
+    the last ``final_fraction`` of episodes), error bars = std across seeds. Right: std of
+    the improvement over all episodes of all seeds (log scale when it spans > 30x). The
+    fixed λ are categorical positions labelled with their values (λ = 0 included); each
+    adaptive variant is a dashed horizontal line on both panels. Returns ``path``.
+    """
+    c = columns_as_arrays(cols)
+    if len(c["variant"]) == 0:
+        raise ValueError("plot_lambda_tradeoff: no rows to plot")
+    summary = summarize(c, final_fraction=final_fraction)
+    fixed = [r for r in summary if r["lam_mode"] == "fixed"]
+    adaptive = [r for r in summary if r["lam_mode"] != "fixed"]
+    styles = _styles(summary)
+
+    fig = Figure(figsize=(11.0, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_perf, ax_var = fig.subplots(1, 2)
+    for ax in (ax_perf, ax_var):
+        x = _categorical_axis(ax, fixed)
+        ax.grid(True, axis="y", alpha=0.3, linewidth=0.6)
+    line_color = "#1f77b4"
+    ylim = _perf_limits(fixed, adaptive)
+    if fixed:
+        perf = np.array([r["final_mean_improvement"] for r in fixed], dtype=float)
+        err = np.array([r["final_std_across_seeds"] for r in fixed], dtype=float)
+        off = np.zeros(len(fixed), dtype=bool)
+        if ylim is not None:
+            off = (perf < ylim[0]) | (perf > ylim[1])
+        ax_perf.errorbar(x, np.where(off, np.nan, perf), yerr=np.where(off, np.nan, err),
+                         color=line_color, marker="o", markersize=6, capsize=4,
+                         linewidth=1.5, label=r"fixed $\lambda$ (± std across seeds)",
+                         zorder=3)
+        for i in np.flatnonzero(off):
+            _mark_off_scale(ax_perf, x[i], perf[i], err[i], ylim, line_color)
+        ax_var.plot(x, [r["all_episode_std"] for r in fixed], color=line_color, marker="s",
+                    markersize=6, linewidth=1.5, label=r"fixed $\lambda$", zorder=3)
+    else:
+        for ax in (ax_perf, ax_var):
+            ax.set_xticks([])
+            ax.text(0.5, 0.5, r"no fixed-$\lambda$ variants", transform=ax.transAxes,
+                    ha="center", va="center", fontsize=10, color="0.5")
+    for r in adaptive:
+        st = styles[r["variant"]]
+        m = float(r["final_mean_improvement"])
+        if ylim is not None and not ylim[0] <= m <= ylim[1]:
+            # Keep it in the legend, mark its value at the right edge.
+            ax_perf.plot([], [], color=st["color"], linestyle="--", label=variant_label(r))
+            _mark_off_scale(ax_perf, ax_perf.get_xlim()[1] - 0.25, m, math.nan, ylim,
+                            st["color"])
+        else:
+            ax_perf.axhline(m, color=st["color"], linestyle="--", linewidth=1.6,
+                            label=variant_label(r), zorder=2)
+        ax_var.axhline(r["all_episode_std"], color=st["color"], linestyle="--",
+                       linewidth=1.6, label=variant_label(r), zorder=2)
+    ax_perf.axhline(0.0, color="black", linestyle=(0, (4, 3)), linewidth=1.0,
+                    label="prior", zorder=1)
+    if ylim is None:  # axhline does not pad the view: fit everything drawn, with margins
+        vals = [0.0]
+        for r in summary:
+            m = float(r["final_mean_improvement"])
+            e = float(r["final_std_across_seeds"]) if r["lam_mode"] == "fixed" else 0.0
+            e = e if math.isfinite(e) else 0.0
+            vals += [m - e, m + e]
+        vals = _finite(np.array(vals))
+        lo, hi = float(vals.min()), float(vals.max())
+        pad = 0.08 * (hi - lo) if hi > lo else max(1.0, abs(hi))
+        ylim = (lo - pad, hi + pad)
+    ax_perf.set_ylim(*ylim)
+
+    stds = _finite(np.array([r["all_episode_std"] for r in summary]))
+    if stds.size and stds.min() > 0 and stds.max() / stds.min() > 30:
+        ax_var.set_yscale("log")
+        ax_var.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax_var.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax_var.yaxis.set_minor_formatter(NullFormatter())
+    elif stds.size:
+        ax_var.set_ylim(0, 1.1 * float(stds.max()) if stds.max() > 0 else 1.0)
+    n_final = final_window(max((r["n_episodes"] for r in summary), default=1),
+                           final_fraction)
+    ax_perf.set_ylabel("final reward improvement over prior")
+    ax_perf.set_title(f"performance (mean of the last {n_final} episodes)", fontsize=10)
+    ax_var.set_ylabel("std of improvement")
+    ax_var.set_title("variance (all episodes, all seeds)", fontsize=10)
+    ax_perf.legend(fontsize=9, frameon=False, loc="best")
+    ax_var.legend(fontsize=9, frameon=False, loc="best")
+    fig.suptitle(_title(c, r"performance–variance trade-off in $\lambda$"), fontsize=12)
+    path = Path(path)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def plot_dir(results_dir: str | Path, smooth: int | None = None) -> list[Path]:
+    """Read ``results_dir/results.csv``; write ``improvement.png`` and
+    ``lambda_tradeoff.png`` next to it and return their paths.
+
+    Raises ``FileNotFoundError`` if ``results.csv`` is missing.
+    """
+    results_dir = Path(results_dir)
+    csv_path = results_dir / RESULTS_FILENAME
+    if not csv_path.is_file():
+        raise FileNotFoundError(f"no {RESULTS_FILENAME} in {results_dir} (looked for "
+                                f"{csv_path}); run the sweep first")
+    cols = read_csv(csv_path)
+    return [plot_improvement(cols, results_dir / IMPROVEMENT_PNG, smooth=smooth),
+            plot_lambda_tradeoff(cols, results_dir / TRADEOFF_PNG)]
+
+
+def main(argv: Sequence[str] | None = None) -> list[Path]:
+    parser = argparse.ArgumentParser(
+        prog="python -m corerl_jax.plot",
+        description="Redraw the CORE-RL Fig. 3 plots from a sweep directory: reads "
+                    f"DIR/{RESULTS_FILENAME} and writes DIR/{IMPROVEMENT_PNG} (improvement "
+                    f"over the prior per episode) and DIR/{TRADEOFF_PNG} (performance and "
+                    "variance against lambda).")
+    parser.add_argument("results_dir", type=Path, help=f"sweep directory holding "
+                        f"{RESULTS_FILENAME}")
+    parser.add_argument("--smooth", type=int, default=None, metavar="N",
+                        help="moving-average window in episodes (default: "
+                             "max(1, n_episodes // 30))")
+    args = parser.parse_args(argv)
+    try:
+        paths = plot_dir(args.results_dir, smooth=args.smooth)
+    except (FileNotFoundError, ValueError) as e:
+        parser.exit(2, f"error: {e}\n")
+    for p in paths:
+        print(p)
+    return paths
+
+
+if __name__ == "__main__":
+    main()

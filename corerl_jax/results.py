@@ -1,0 +1,453 @@
+"""The sweep's ``results.csv``: schema, an exact atomic writer, a reader and a summary.
+
+One row per ``(variant, seed, episode)``. The first columns are fixed
+(:data:`REQUIRED_COLUMNS`, in that order); any number of extra *numeric* columns follow
+(``max_abs_theta``, ``critic_loss``, ... depending on the env and learner).
+
+* ``algo, env, variant, lam_mode`` are strings (``lam_mode`` is ``"fixed"`` or
+  ``"adaptive"``); ``seed, episode`` are integers (seed index and 0-based episode);
+  everything else is a float.
+* ``lam`` is the fixed weight and is empty on adaptive rows; ``lam_max`` is the adaptive
+  cap and is empty on fixed rows; ``eval_return`` is empty on episodes without an
+  evaluation. An empty cell is written for NaN and read back as NaN.
+* Floats are written with ``repr`` (shortest round-trip form), so ``read_csv`` gives back
+  bit-identical float64 values.
+
+:func:`summarize` reduces the table to one record per variant, the numbers behind the
+paper's Fig. 3 (final improvement over the prior with its spread across seeds, and the
+std of the improvement over all episodes of all runs).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REQUIRED_COLUMNS: tuple[str, ...] = (
+    "algo",
+    "env",
+    "variant",
+    "lam_mode",
+    "lam",
+    "lam_max",
+    "seed",
+    "episode",
+    "episode_return",
+    "prior_return",
+    "improvement",
+    "lam_mean",
+    "eval_return",
+)
+STRING_COLUMNS: tuple[str, ...] = ("algo", "env", "variant", "lam_mode")
+INT_COLUMNS: tuple[str, ...] = ("seed", "episode")
+LAM_MODES: tuple[str, ...] = ("fixed", "adaptive")
+RESULTS_FILENAME = "results.csv"
+
+__all__ = [
+    "INT_COLUMNS",
+    "LAM_MODES",
+    "REQUIRED_COLUMNS",
+    "RESULTS_FILENAME",
+    "STRING_COLUMNS",
+    "columns_as_arrays",
+    "final_window",
+    "format_number",
+    "read_csv",
+    "summarize",
+    "summary_markdown",
+    "variant_order",
+    "write_csv",
+]
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _as_column(name: str, values: Any) -> Sequence:
+    if isinstance(values, (str, bytes)):
+        raise ValueError(f"column {name!r} must be a sequence of values, not a single string")
+    if isinstance(values, np.ndarray):
+        if values.ndim != 1:
+            raise ValueError(f"column {name!r} must be 1-D, got shape {values.shape}")
+        return values
+    if not hasattr(values, "__len__"):
+        values = list(values)
+    return values
+
+
+def _to_float(value: Any) -> float:
+    if value is None:
+        return math.nan
+    if isinstance(value, str):
+        # "" is the CSV spelling of NaN; anything else must parse as a number.
+        return math.nan if value.strip() == "" else float(value)
+    return float(value)
+
+
+def _fmt_float(value: Any) -> str:
+    x = _to_float(value)
+    return "" if math.isnan(x) else repr(x)
+
+
+def _fmt_int(name: str, row: int, value: Any) -> str:
+    try:
+        i = int(value)
+        ok = i == value or (isinstance(value, str) and str(i) == value.strip())
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"column {name!r}, row {row}: expected an integer, got {value!r}")
+    return str(i)
+
+
+def _check_lam_columns(columns: Mapping[str, Sequence]) -> None:
+    modes, lam, lam_max = columns["lam_mode"], columns["lam"], columns["lam_max"]
+    for i, mode in enumerate(modes):
+        mode = str(mode)
+        if mode not in LAM_MODES:
+            raise ValueError(f"column 'lam_mode', row {i}: expected one of {LAM_MODES}, "
+                             f"got {mode!r}")
+        x, xm = _to_float(lam[i]), _to_float(lam_max[i])
+        if mode == "fixed" and not (x >= 0 and math.isfinite(x) and math.isnan(xm)):
+            raise ValueError(f"row {i}: a fixed row needs a finite lam >= 0 and an empty "
+                             f"lam_max, got lam={lam[i]!r}, lam_max={lam_max[i]!r}")
+        if mode == "adaptive" and not (math.isnan(x) and xm >= 0 and math.isfinite(xm)):
+            raise ValueError(f"row {i}: an adaptive row needs an empty lam and a finite "
+                             f"lam_max >= 0, got lam={lam[i]!r}, lam_max={lam_max[i]!r}")
+
+
+def write_csv(path: str | os.PathLike, columns: Mapping[str, Sequence]) -> Path:
+    """Write ``columns`` (name -> equal-length sequence) to ``path`` atomically.
+
+    The required columns come first, in :data:`REQUIRED_COLUMNS` order, then the extra
+    columns in the order given. Extra columns must be numeric. Floats are written with
+    ``repr`` (exact round trip), NaN/``None`` as an empty cell, strings as they are.
+
+    The file is written to a temporary file in the same directory, fsynced and moved over
+    ``path`` with ``os.replace``: a reader never sees a partial file, and if anything
+    fails midway the previous ``path`` (if any) is left untouched and the temporary file
+    is removed.
+
+    Raises:
+      ValueError: unequal column lengths (naming the first offending column), missing
+        required columns (naming them), a ``lam_mode`` other than ``fixed``/``adaptive``,
+        a fixed row with an empty ``lam`` or a set ``lam_max`` (and vice versa for
+        adaptive rows), or a non-integer ``seed``/``episode``.
+
+    Returns:
+      ``path`` as a :class:`~pathlib.Path`.
+    """
+    path = Path(path)
+    cols = {str(k): _as_column(str(k), v) for k, v in columns.items()}
+    missing = [c for c in REQUIRED_COLUMNS if c not in cols]
+    if missing:
+        raise ValueError(f"write_csv({path}): missing required column(s) {missing}")
+    names = list(REQUIRED_COLUMNS) + [c for c in cols if c not in REQUIRED_COLUMNS]
+    n_rows = len(cols[names[0]])
+    for name in names:
+        if len(cols[name]) != n_rows:
+            raise ValueError(f"write_csv({path}): column {name!r} has {len(cols[name])} "
+                             f"values, but column {names[0]!r} has {n_rows}")
+    _check_lam_columns(cols)
+
+    def cell(name: str, row: int) -> str:
+        value = cols[name][row]
+        if name in STRING_COLUMNS:
+            return str(value)
+        if name in INT_COLUMNS:
+            return _fmt_int(name, row, value)
+        try:
+            return _fmt_float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"column {name!r}, row {row}: expected a number, "
+                             f"got {value!r}") from None
+
+    directory = path.parent if str(path.parent) else Path(".")
+    directory.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as f:
+            writer = csv.writer(f, lineterminator="\n")
+            writer.writerow(names)
+            for row in range(n_rows):
+                writer.writerow([cell(name, row) for name in names])
+            f.flush()
+            os.fsync(f.fileno())
+        # mkstemp creates the file 0600; give it the mode an ordinary open() would.
+        try:
+            mode = path.stat().st_mode & 0o777
+        except FileNotFoundError:
+            mode = 0o644
+        os.chmod(tmp_name, mode)
+        os.replace(tmp_name, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp_name)
+        raise
+    # Make the rename itself durable (best effort: not every platform can open a dir).
+    with contextlib.suppress(OSError):
+        dir_fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+    return path
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def read_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a results file written by :func:`write_csv`.
+
+    ``path`` may be the CSV itself or a directory holding ``results.csv``. Returns the
+    columns in file order: ``algo, env, variant, lam_mode`` as ``str`` arrays, ``seed,
+    episode`` as ``int64``, every other column as ``float64`` (empty cell -> NaN).
+
+    Raises:
+      FileNotFoundError: no such file.
+      ValueError: a required column is missing (naming the file and the column), or a
+        malformed row (naming the file and the line number).
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / RESULTS_FILENAME
+    if not path.is_file():
+        raise FileNotFoundError(f"results file not found: {path}")
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None:
+            raise ValueError(f"{path}: empty file (no header line)")
+        header = [h.strip() for h in header]
+        dupes = sorted({h for h in header if header.count(h) > 1})
+        if dupes:
+            raise ValueError(f"{path}: duplicate column(s) {dupes} in the header")
+        missing = [c for c in REQUIRED_COLUMNS if c not in header]
+        if missing:
+            raise ValueError(f"{path}: missing required column(s) {missing}")
+        raw: list[list[Any]] = [[] for _ in header]
+        for row in reader:
+            if not row:  # blank line
+                continue
+            line = reader.line_num
+            if len(row) != len(header):
+                raise ValueError(f"{path}, line {line}: expected {len(header)} fields, "
+                                 f"got {len(row)}")
+            for j, (name, text) in enumerate(zip(header, row, strict=True)):
+                try:
+                    if name in STRING_COLUMNS:
+                        value: Any = text
+                    elif name in INT_COLUMNS:
+                        value = int(text)
+                    else:
+                        value = math.nan if text.strip() == "" else float(text)
+                except ValueError:
+                    raise ValueError(f"{path}, line {line}: column {name!r}: cannot parse "
+                                     f"{text!r}") from None
+                raw[j].append(value)
+    out: dict[str, np.ndarray] = {}
+    for name, values in zip(header, raw, strict=True):
+        if name in STRING_COLUMNS:
+            out[name] = np.array(values, dtype=str)
+        elif name in INT_COLUMNS:
+            out[name] = np.array(values, dtype=np.int64)
+        else:
+            out[name] = np.array(values, dtype=np.float64)
+    return out
+
+
+# --------------------------------------------------------------------------- summary
+
+
+def final_window(n_episodes: int, final_fraction: float) -> int:
+    """Number of trailing episodes in "the last ``final_fraction``": ``ceil(f * n)``, at
+    least 1 (a tolerance keeps e.g. ``0.1 * 30`` at 3, not 4)."""
+    if not 0 < final_fraction <= 1:
+        raise ValueError(f"final_fraction must be in (0, 1], got {final_fraction}")
+    if n_episodes <= 0:
+        return 0
+    return int(min(n_episodes, max(1, math.ceil(final_fraction * n_episodes - 1e-9))))
+
+
+def columns_as_arrays(cols: Mapping[str, Sequence]) -> dict[str, np.ndarray]:
+    """``cols`` as numpy arrays typed like :func:`read_csv`'s (str / int64 / float64,
+    ``None`` or ``""`` -> NaN); ``ValueError`` if a required column is missing."""
+    missing = [c for c in REQUIRED_COLUMNS if c not in cols]
+    if missing:
+        raise ValueError(f"missing required column(s) {missing}")
+    out: dict[str, np.ndarray] = {}
+    for name, values in cols.items():
+        if name in STRING_COLUMNS:
+            out[name] = np.asarray(values).astype(str)
+        elif name in INT_COLUMNS:
+            out[name] = np.asarray(values).astype(np.int64)
+        else:
+            try:
+                out[name] = np.asarray(values, dtype=np.float64)
+            except (TypeError, ValueError):  # e.g. "" or None cells from a list
+                out[name] = np.array([_to_float(v) for v in values], dtype=np.float64)
+    n = {len(v) for v in out.values()}
+    if len(n) > 1:
+        raise ValueError(f"columns have unequal lengths {sorted(n)}")
+    return out
+
+
+def variant_order(cols: Mapping[str, Sequence]) -> list[dict[str, Any]]:
+    """The variants of ``cols`` as ``{"variant", "lam_mode", "lam", "lam_max"}`` dicts:
+    fixed ones by increasing ``lam``, then adaptive ones by ``lam_max`` (ties by label).
+
+    Raises ``ValueError`` if one label has rows with different modes or weights.
+    """
+    c = columns_as_arrays(cols)
+    found: dict[str, tuple[str, float, float]] = {}
+    for v, mode, lam, lam_max in zip(c["variant"], c["lam_mode"], c["lam"], c["lam_max"],
+                                     strict=True):
+        key = (str(mode), float(lam), float(lam_max))
+        prev = found.setdefault(str(v), key)
+        same = prev[0] == key[0] and all(
+            (a == b) or (math.isnan(a) and math.isnan(b))
+            for a, b in zip(prev[1:], key[1:], strict=True))
+        if not same:
+            raise ValueError(f"variant {v!r} has inconsistent rows: (lam_mode, lam, lam_max) "
+                             f"{prev} and {key}")
+
+    def sort_key(item: tuple[str, tuple[str, float, float]]) -> tuple:
+        label, (mode, lam, lam_max) = item
+        if mode == "fixed":
+            return (0, lam, label)
+        return (1, lam_max if not math.isnan(lam_max) else math.inf, label)
+
+    return [{"variant": label, "lam_mode": mode, "lam": lam, "lam_max": lam_max}
+            for label, (mode, lam, lam_max) in sorted(found.items(), key=sort_key)]
+
+
+def _nan_stat(fn, x: np.ndarray) -> float:
+    x = x[~np.isnan(x)]
+    return float(fn(x)) if x.size else math.nan
+
+
+def summarize(cols: Mapping[str, Sequence], final_fraction: float = 0.1) -> list[dict]:
+    """One record per variant (fixed by increasing λ, then adaptive).
+
+    For each seed the episodes are sorted by ``episode`` and the last
+    :func:`final_window` ``(n, final_fraction)`` of them form its final window. Keys:
+
+    * ``variant, lam_mode, lam, lam_max`` (``lam``/``lam_max`` NaN where not applicable),
+      ``n_seeds``, ``n_episodes`` (distinct episode indices), ``n_rows``;
+    * ``final_mean_improvement``: mean over seeds of each seed's mean improvement over its
+      final window; ``final_std_across_seeds``: std (ddof=0) of those per-seed means;
+    * ``all_episode_std``: std (ddof=0) of the improvement over all episodes of all seeds
+      (the paper's "variance is measured for all episodes across all runs");
+      ``mean_improvement_all``: mean over all episodes and seeds;
+    * ``final_mean_return``, ``final_mean_prior_return``: as ``final_mean_improvement``
+      for ``episode_return`` and ``prior_return``;
+    * ``lam_mean``: mean of the ``lam_mean`` column over all rows;
+    * for every column ``max_*``: ``mean_max_*`` and ``max_max_*``, its mean and max over
+      all rows (NaN cells ignored);
+    * ``final_mean_eval_return``: nanmean of ``eval_return`` over the final windows of all
+      seeds (NaN if no evaluation falls in them).
+
+    Raises ``ValueError`` on missing columns, a duplicated ``(variant, seed, episode)`` or
+    a bad ``final_fraction``.
+    """
+    c = columns_as_arrays(cols)
+    final_window(1, final_fraction)  # validates the fraction
+    max_cols = [name for name in c if name.startswith("max_")]
+    summary: list[dict] = []
+    for info in variant_order(c):
+        in_variant = c["variant"] == info["variant"]
+        seeds = np.unique(c["seed"][in_variant])
+        per_seed: dict[str, list[float]] = {k: [] for k in
+                                            ("improvement", "episode_return", "prior_return")}
+        final_eval: list[np.ndarray] = []
+        for seed in seeds:
+            idx = np.flatnonzero(in_variant & (c["seed"] == seed))
+            idx = idx[np.argsort(c["episode"][idx], kind="stable")]
+            eps = c["episode"][idx]
+            if np.any(eps[1:] == eps[:-1]):
+                dup = int(eps[1:][eps[1:] == eps[:-1]][0])
+                raise ValueError(f"variant {info['variant']!r}, seed {int(seed)}: episode "
+                                 f"{dup} appears more than once")
+            last = idx[len(idx) - final_window(len(idx), final_fraction):]
+            for k, v in per_seed.items():
+                v.append(float(np.mean(c[k][last])))
+            final_eval.append(c["eval_return"][last])
+        imp = c["improvement"][in_variant]
+        rec: dict[str, Any] = dict(info)
+        rec.update(
+            n_seeds=len(seeds),
+            n_episodes=len(np.unique(c["episode"][in_variant])),
+            n_rows=int(np.count_nonzero(in_variant)),
+            final_mean_improvement=float(np.mean(per_seed["improvement"])),
+            final_std_across_seeds=float(np.std(per_seed["improvement"])),
+            all_episode_std=float(np.std(imp)),
+            mean_improvement_all=float(np.mean(imp)),
+            final_mean_return=float(np.mean(per_seed["episode_return"])),
+            final_mean_prior_return=float(np.mean(per_seed["prior_return"])),
+            lam_mean=float(np.mean(c["lam_mean"][in_variant])),
+        )
+        for name in max_cols:
+            rec[f"mean_{name}"] = _nan_stat(np.mean, c[name][in_variant])
+            rec[f"max_{name}"] = _nan_stat(np.max, c[name][in_variant])
+        rec["final_mean_eval_return"] = _nan_stat(np.mean, np.concatenate(final_eval))
+        summary.append(rec)
+    return summary
+
+
+def format_number(x: Any) -> str:
+    """Compact display form of a number for tables and annotations (NaN -> "–")."""
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    if math.isnan(x):
+        return "–"
+    if math.isinf(x):
+        return "∞" if x > 0 else "−∞"
+    a = abs(x)
+    if a == 0:
+        return "0"
+    if a >= 1e5 or (0 < a < 1e-3):
+        return f"{x:.2e}"
+    if a >= 100:
+        return f"{x:.1f}"
+    if a >= 1:
+        return f"{x:.2f}"
+    return f"{x:.3f}"
+
+
+def summary_markdown(summary: Sequence[Mapping[str, Any]]) -> str:
+    """A markdown table of :func:`summarize`'s main numbers, one row per variant."""
+    has_theta = any("mean_max_abs_theta" in r for r in summary)
+    has_eval = any(not math.isnan(float(r.get("final_mean_eval_return", math.nan)))
+                   for r in summary)
+    head = ["variant", "seeds", "episodes", "final improvement (mean ± std over seeds)",
+            "all-episode std", "mean improvement (all)"]
+    if has_eval:
+        head.append("final eval return")
+    if has_theta:
+        head.append(r"mean max \|θ\|")  # pipes escaped inside a table cell
+    head.append("mean λ")
+    lines = ["| " + " | ".join(head) + " |",
+             "|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|"]
+    fmt = format_number
+    for r in summary:
+        row = [str(r["variant"]).replace("|", r"\|"), str(r["n_seeds"]), str(r["n_episodes"]),
+               f"{fmt(r['final_mean_improvement'])} ± {fmt(r['final_std_across_seeds'])}",
+               fmt(r["all_episode_std"]), fmt(r["mean_improvement_all"])]
+        if has_eval:
+            row.append(format_number(r.get("final_mean_eval_return", math.nan)))
+        if has_theta:
+            row.append(format_number(r.get("mean_max_abs_theta", math.nan)))
+        row.append(format_number(r["lam_mean"]))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"

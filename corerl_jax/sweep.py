@@ -1,0 +1,400 @@
+"""Run a whole seeds x lambda study as ONE compiled program: ``python -m corerl_jax.sweep``.
+
+    python -m corerl_jax.sweep configs/cartpole_ddpg_cpu.yaml --out runs/cartpole
+
+The grid (fixed-lambda variants, the adaptive variant, seeds) is flattened to one axis,
+vmapped, and split over all local devices with ``jax.sharding``; on a CPU the host is
+split into one XLA device per core (one XLA:CPU program uses about one core however
+wide the vmap). Training runs in chunks of episodes; between chunks the host shows
+progress. Outputs in ``--out``: ``results.csv``, ``config.json``, ``meta.json``,
+``improvement.png`` and ``lambda_tradeoff.png``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from corerl_jax.hostdevices import configure_host_devices
+
+if __name__ == "__main__":
+    configure_host_devices(sys.argv[1:])
+
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import platform
+import subprocess
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+import envs_jax
+from corerl_jax import config as config_lib
+from corerl_jax import grid as grid_lib
+from corerl_jax import replay
+from corerl_jax.config import Config, ConfigError
+from corerl_jax.learners.ddpg import DDPG, Static
+
+
+# --- building blocks ------------------------------------------------------------------
+def make_env(cfg: Config) -> envs_jax.PureEnv:
+    try:
+        return envs_jax.make(cfg.env.name, **cfg.env.params)
+    except ValueError as e:
+        raise ConfigError(f"env: {e}") from None
+
+
+def make_prior(cfg: Config, env: envs_jax.PureEnv):
+    """The control prior of ``cfg.prior`` for the env, synthesised from its crude model."""
+    from corerl_jax import priors
+
+    if env.name == "cartpole":
+        try:
+            return priors.cartpole_prior(kind=cfg.prior.kind, **cfg.prior.options)
+        except TypeError as e:
+            raise ConfigError(f"prior.options: {e}") from None
+    raise ConfigError(f"prior: no prior is defined for env {env.name!r}")
+
+
+def make_agent(cfg: Config, env: envs_jax.PureEnv) -> DDPG:
+    d = cfg.ddpg
+    static = Static(
+        hidden=tuple(d.hidden),
+        buffer_size=d.buffer_size,
+        batch_size=d.batch_size,
+        train_on=d.train_on,
+        eval_every=cfg.sweep.eval_every,
+    )
+    return DDPG(env, static)
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """What will run, computed before anything is compiled."""
+
+    variants: list
+    n_runs: int  # variants x seeds
+    n_devices: int
+    n_padded: int  # runs after padding to a multiple of n_devices
+    state_bytes_per_run: int
+    buffer_bytes_per_run: int
+    available_bytes: int | None
+
+    @property
+    def estimate_bytes(self) -> int:
+        # The chunk donates its input state; allow 25% for temporaries and outputs.
+        return int(1.25 * self.n_padded * self.state_bytes_per_run)
+
+
+def available_memory_bytes(device) -> int | None:
+    """Free memory of the device (host RAM for CPU devices), None if unknown."""
+    if device.platform == "cpu":
+        try:
+            with open("/proc/meminfo") as f:
+                for line in f:
+                    if line.startswith("MemAvailable:"):
+                        return int(line.split()[1]) * 1024
+        except OSError:
+            return None
+        return None
+    try:
+        stats = device.memory_stats() or {}
+        return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))
+    except (KeyError, TypeError, AttributeError):
+        return None
+
+
+def make_plan(cfg: Config, agent: DDPG) -> Plan:
+    vs = grid_lib.variants(cfg)
+    n_runs = len(vs) * cfg.sweep.seeds
+    n_devices = min(len(jax.devices()), n_runs)
+    n_padded = math.ceil(n_runs / n_devices) * n_devices
+    hp1 = jax.tree.map(lambda x: x[0], grid_lib.hparams(cfg, vs[:1]))
+    key = jax.ShapeDtypeStruct((2,), np.uint32)  # abstract: nothing runs or compiles
+    shapes = jax.eval_shape(agent.init, key, hp1)
+    state_bytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes))
+    buffer_bytes = replay.nbytes(agent.example_transition(), agent.static.buffer_size)
+    return Plan(vs, n_runs, n_devices, n_padded, state_bytes, buffer_bytes,
+                available_memory_bytes(jax.devices()[0]))
+
+
+def _gb(n: float) -> str:
+    return f"{n / 1e9:.2f} GB"
+
+
+def describe(plan: Plan, cfg: Config) -> str:
+    dev = jax.devices()[0]
+    avail = "unknown" if plan.available_bytes is None else _gb(plan.available_bytes)
+    return (
+        f"grid: {len(plan.variants)} variants x {cfg.sweep.seeds} seeds = {plan.n_runs} runs"
+        f" ({', '.join(v.label for v in plan.variants)}), {cfg.sweep.episodes} episodes each,"
+        f" on {plan.n_devices} {dev.platform} device(s)"
+        + (f" (padded to {plan.n_padded})" if plan.n_padded != plan.n_runs else "")
+        + f"\nmemory estimate: {_gb(plan.estimate_bytes)} (replay buffers"
+        f" {_gb(plan.n_padded * plan.buffer_bytes_per_run)}); available {avail}"
+    )
+
+
+def check_memory(plan: Plan) -> None:
+    if plan.available_bytes is not None and plan.estimate_bytes > 0.9 * plan.available_bytes:
+        raise MemoryError(
+            f"the sweep needs about {_gb(plan.estimate_bytes)} but only"
+            f" {_gb(plan.available_bytes)} is available: lower ddpg.buffer_size"
+            f" (now {_gb(plan.buffer_bytes_per_run)} per run) or run fewer seeds/variants"
+        )
+
+
+# --- the compiled program ----------------------------------------------------------------
+@dataclasses.dataclass
+class Compiled:
+    init: object  # jitted vmapped init
+    chunk: object  # jitted vmapped run_chunk
+    sharding: NamedSharding
+    replicated: NamedSharding
+
+
+def compile_sweep(agent: DDPG, n_devices: int) -> Compiled:
+    """Jitted ``vmap(init)`` and ``vmap(run_chunk)`` with the grid axis over devices."""
+    # A plain (auto-sharded) mesh: the runs are independent, XLA needs no collectives.
+    mesh = Mesh(np.asarray(jax.devices()[:n_devices]), ("grid",))
+    sharding = NamedSharding(mesh, P("grid"))
+    replicated = NamedSharding(mesh, P())
+    def init_run(base_seed, seed_index, hp):
+        return agent.init(grid_lib.run_key(base_seed, seed_index), hp)
+
+    init = jax.jit(jax.vmap(init_run, in_axes=(None, 0, 0)), out_shardings=sharding)
+    chunk = jax.jit(
+        jax.vmap(agent.run_chunk, in_axes=(0, 0, None, None, None)),
+        donate_argnums=0,
+        out_shardings=(sharding, sharding),
+    )
+    return Compiled(init, chunk, sharding, replicated)
+
+
+@dataclasses.dataclass
+class SweepOutput:
+    cfg: Config
+    variants: list
+    metrics: dict  # name -> np.ndarray [V, S, E]
+    compile_seconds: float
+    run_seconds: float
+    env_steps: int
+    n_devices: int
+
+
+def _progress_postfix(metrics: dict, variants: list, seeds: int) -> str:
+    """Per-variant mean +- std across seeds of the chunk's mean improvement."""
+    imp = metrics["improvement"]  # [G, C]
+    parts = []
+    for v_idx, v in enumerate(variants):
+        per_seed = np.nanmean(imp[v_idx * seeds : (v_idx + 1) * seeds], axis=1)
+        name = "ad" if v.lam_mode == "adaptive" else f"λ{v.lam:g}"
+        parts.append(f"{name} {np.mean(per_seed):+.0f}±{np.std(per_seed):.0f}")
+    return " | ".join(parts)
+
+
+def run(cfg: Config, *, progress: bool = True, log=print) -> SweepOutput:
+    """Run the sweep of ``cfg``; returns per-episode metrics shaped ``[V, S, E]``."""
+    from tqdm import tqdm
+
+    env = make_env(cfg)
+    prior = make_prior(cfg, env)
+    agent = make_agent(cfg, env)
+    plan = make_plan(cfg, agent)
+    log(describe(plan, cfg))
+    check_memory(plan)
+
+    vs = plan.variants
+    # Everything is built on the host and transferred: only init and the chunk compile.
+    hp = grid_lib.pad(grid_lib.hparams(cfg, vs), plan.n_padded)
+    seed_idx = grid_lib.pad(grid_lib.seed_indices(cfg, len(vs)), plan.n_padded)
+    prog = compile_sweep(agent, plan.n_devices)
+    hp = jax.device_put(hp, prog.sharding)
+    seed_idx = jax.device_put(seed_idx, prog.sharding)
+    prior = jax.device_put(prior, prog.replicated)
+
+    n_ep, chunk = cfg.sweep.episodes, min(cfg.sweep.chunk_episodes, cfg.sweep.episodes)
+    n_chunks = math.ceil(n_ep / chunk)
+    t0 = time.perf_counter()
+    state = prog.init(np.uint32(cfg.sweep.seed), seed_idx, hp)
+    episodes0 = np.arange(chunk, dtype=np.int32)
+    compiled = prog.chunk.lower(state, hp, prior, episodes0, np.int32(n_ep)).compile()
+    compile_seconds = time.perf_counter() - t0
+    log(f"compiled in {compile_seconds:.1f} s; running {n_chunks} chunk(s) of {chunk} episodes")
+
+    pieces = []
+    t1 = time.perf_counter()
+    bar = tqdm(total=n_ep, unit="ep", disable=not progress, dynamic_ncols=True, mininterval=1.0)
+    for c in range(n_chunks):
+        episodes = np.arange(c * chunk, (c + 1) * chunk, dtype=np.int32)
+        state, metrics = compiled(state, hp, prior, episodes, np.int32(n_ep))
+        host = jax.device_get(metrics)  # [G_pad, C] per metric; blocks until the chunk ends
+        pieces.append(host)
+        bar.update(min(chunk, n_ep - c * chunk))
+        bar.set_postfix_str(_progress_postfix(host, vs, cfg.sweep.seeds), refresh=False)
+    bar.close()
+    run_seconds = time.perf_counter() - t1
+
+    seeds = cfg.sweep.seeds
+    stacked = {
+        k: np.concatenate([p[k] for p in pieces], axis=1)[: plan.n_runs, :n_ep].reshape(
+            len(vs), seeds, n_ep
+        )
+        for k in pieces[0]
+    }
+    env_steps = plan.n_runs * n_ep * env.episode_steps
+    return SweepOutput(cfg, vs, stacked, compile_seconds, run_seconds, env_steps, plan.n_devices)
+
+
+# --- outputs -------------------------------------------------------------------------------
+def result_columns(out: SweepOutput) -> dict[str, list | np.ndarray]:
+    """The rows of results.csv, one per (variant, seed, episode), as columns."""
+    V, S, E = out.metrics["improvement"].shape
+    n = V * S * E
+    v_idx = np.repeat(np.arange(V), S * E)
+    cols: dict[str, list | np.ndarray] = {
+        "algo": [out.cfg.algo] * n,
+        "env": [out.cfg.env.name] * n,
+        "variant": [out.variants[i].label for i in v_idx],
+        "lam_mode": [out.variants[i].lam_mode for i in v_idx],
+        "lam": np.array([out.variants[i].lam for i in v_idx], np.float64),
+        "lam_max": np.array([out.variants[i].lam_max for i in v_idx], np.float64),
+        "seed": np.tile(np.repeat(np.arange(S), E), V),
+        "episode": np.tile(np.arange(E), V * S),
+    }
+    for name, values in out.metrics.items():
+        cols[name] = values.reshape(n).astype(np.float64)
+    return cols
+
+
+def _git_commit() -> str | None:
+    try:
+        here = Path(__file__).resolve().parent
+        res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
+                             text=True, timeout=5, check=False)
+        return res.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
+    import importlib.metadata as md
+
+    versions = {}
+    for pkg in ("jax", "jaxlib", "flax", "optax", "chex", "brax", "numpy", "control", "corerl-jax"):
+        try:
+            versions[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            versions[pkg] = None
+    dev = jax.devices()[0]
+    return {
+        "versions": {"python": platform.python_version(), **versions},
+        "device": {"platform": dev.platform, "kind": dev.device_kind,
+                   "count": len(jax.devices()), "used": out.n_devices},
+        "host": {"machine": platform.machine(), "processor": platform.processor(),
+                 "cores": os.cpu_count()},
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "git_commit": _git_commit(),
+        "argv": argv,
+        "compile_seconds": out.compile_seconds,
+        "run_seconds": out.run_seconds,
+        "env_steps": out.env_steps,
+        "env_steps_per_second": out.env_steps / max(out.run_seconds, 1e-9),
+    }
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None,
+                  figures: bool = True) -> list[Path]:
+    from corerl_jax import results
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results.write_csv(out_dir / "results.csv", result_columns(out))
+    _atomic_write_text(out_dir / "config.json", json.dumps(config_lib.to_dict(out.cfg), indent=2))
+    _atomic_write_text(out_dir / "meta.json", json.dumps(meta(out, argv), indent=2))
+    paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json"]
+    if figures:
+        from corerl_jax import plot
+
+        paths += plot.plot_dir(out_dir)
+    return paths
+
+
+# --- CLI -------------------------------------------------------------------------------------
+def _parse_lams(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--lams: expected comma-separated numbers like 0,1,2,4, got {text!r}"
+        ) from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m corerl_jax.sweep",
+        description="Run a seeds x lambda CORE-RL sweep as one compiled program.",
+    )
+    p.add_argument("config", help="YAML config (see configs/)")
+    p.add_argument("--seeds", type=int, help="seeds per variant (sweep.seeds)")
+    p.add_argument("--lams", type=_parse_lams, help="fixed lambdas, e.g. 0,1,2,4,8 (sweep.lams)")
+    ad = p.add_mutually_exclusive_group()
+    ad.add_argument("--adaptive", dest="adaptive", action="store_true", default=None,
+                    help="also run the adaptive-lambda variant")
+    ad.add_argument("--no-adaptive", dest="adaptive", action="store_false",
+                    help="do not run the adaptive-lambda variant")
+    p.add_argument("--episodes", type=int, help="episodes per run (sweep.episodes)")
+    p.add_argument("--seed", type=int, help="base random seed (sweep.seed)")
+    p.add_argument("--chunk-episodes", type=int, help="episodes per compiled call")
+    p.add_argument("--host-devices", type=int,
+                   help="CPU: split into this many XLA devices (default: one per core)")
+    p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output directory")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def apply_overrides(cfg: Config, args: argparse.Namespace) -> Config:
+    s = cfg.sweep
+    changes = {
+        "seeds": args.seeds, "lams": args.lams, "adaptive": args.adaptive,
+        "episodes": args.episodes, "seed": args.seed, "chunk_episodes": args.chunk_episodes,
+        "host_devices": args.host_devices,
+    }
+    s = dataclasses.replace(s, **{k: v for k, v in changes.items() if v is not None})
+    return config_lib.validate(dataclasses.replace(cfg, sweep=s))
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = apply_overrides(config_lib.load(args.config), args)
+        if args.out.exists() and not args.out.is_dir():
+            raise ConfigError(f"--out: {args.out} exists and is not a directory")
+        out = run(cfg, progress=not args.no_progress)
+    except (ConfigError, MemoryError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    paths = write_outputs(out, args.out, argv, figures=not args.no_figures)
+    print(f"{out.env_steps / out.run_seconds:,.0f} env steps/s over {out.run_seconds:.1f} s"
+          f" (compile {out.compile_seconds:.1f} s); wrote:")
+    for path in paths:
+        print(f"  {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,39 @@
+"""Pure-JAX environments of the CORE-RL experiments, behind brax's ``Env`` interface.
+
+``envs_jax.make("cartpole", masspole=0.2)`` builds an env; the same classes are
+registered with brax (``brax.envs.get_environment("corerl_cartpole")``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+
+from envs_jax import cartpole
+from envs_jax.base import PureEnv
+
+_REGISTRY: dict[str, type[PureEnv]] = {"cartpole": cartpole.CartPoleEnv}
+
+
+def names() -> list[str]:
+    """Names accepted by :func:`make`."""
+    return sorted(_REGISTRY)
+
+
+def make(name: str, **param_overrides: float) -> PureEnv:
+    """Build the environment ``name`` with some physical parameters overridden."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown env {name!r}; expected one of {names()}")
+    return _REGISTRY[name](**param_overrides)
+
+
+def _register_with_brax() -> None:
+    with contextlib.redirect_stdout(io.StringIO()):  # mujoco prints about optional 'warp'
+        from brax import envs as brax_envs
+    for name, cls in _REGISTRY.items():
+        brax_envs.register_environment(f"corerl_{name}", cls)
+
+
+_register_with_brax()
+
+__all__ = ["PureEnv", "cartpole", "make", "names"]

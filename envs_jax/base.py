@@ -1,0 +1,118 @@
+"""A brax ``Env`` assembled from an environment module's pure functions.
+
+brax's interface (``reset(rng) -> State``, ``step(state, action) -> State``) is what the
+learners and brax's own trainers call. The physics lives in module-level pure functions
+(``dynamics(params, x, u)``, ``reward``, ...) and the constants in a ``Params`` pytree, so
+an env object is a thin, cheap view: ``type(env)(params=p)`` inside a vmapped function
+gives an env per parameter set.
+
+``State.pipeline_state`` is the physical state vector; ``State.info`` holds ``steps``
+(int32, steps taken in the episode) and ``truncation`` (1.0 when the time limit ended
+the episode). ``done = max(terminated, truncation)``, brax's convention, so brax's
+``termination = done * (1 - truncation)`` is 0 for a pure time-limit end.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+
+import jax
+import jax.numpy as jnp
+
+with contextlib.redirect_stdout(io.StringIO()):  # mujoco prints about optional 'warp'
+    from brax.envs.base import Env, State
+
+
+class PureEnv(Env):
+    """Base class: subclasses set the class attributes and implement the hooks."""
+
+    name: str = ""
+    obs_size: int = 0
+    act_size: int = 0
+    episode_steps: int = 0
+
+    def __init__(self, params):
+        self.params = params
+
+    # --- hooks -------------------------------------------------------------------
+    def sample_initial_state(self, key: jax.Array) -> jax.Array:
+        raise NotImplementedError
+
+    def next_state(self, x: jax.Array, u: jax.Array) -> jax.Array:
+        raise NotImplementedError
+
+    def reward(self, x: jax.Array, u: jax.Array, x_next: jax.Array) -> jax.Array:
+        raise NotImplementedError
+
+    def observe(self, x: jax.Array) -> jax.Array:
+        return x
+
+    def terminated(self, x_next: jax.Array) -> jax.Array:
+        return jnp.zeros((), jnp.float32)
+
+    def deviation_metrics(self, x: jax.Array) -> dict[str, jax.Array]:
+        return {}
+
+    @property
+    def action_low(self) -> jax.Array:
+        raise NotImplementedError
+
+    @property
+    def action_high(self) -> jax.Array:
+        raise NotImplementedError
+
+    # --- brax Env interface ------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return self.obs_size
+
+    @property
+    def action_size(self) -> int:
+        return self.act_size
+
+    @property
+    def backend(self) -> str:
+        return "jax"
+
+    def reset(self, rng: jax.Array) -> State:
+        """A fresh episode from the initial-state distribution."""
+        return self.reset_to(self.sample_initial_state(rng))
+
+    def reset_to(self, x0: jax.Array) -> State:
+        """A fresh episode from a given physical state ``x0`` (shape ``[obs_size]``)."""
+        x0 = jnp.asarray(x0, jnp.float32)
+        if x0.shape != (self.obs_size,):
+            raise ValueError(
+                f"{self.name}: initial state must have shape ({self.obs_size},), got {x0.shape}"
+            )
+        zero = jnp.zeros((), jnp.float32)
+        return State(
+            pipeline_state=x0,
+            obs=self.observe(x0),
+            reward=zero,
+            done=zero,
+            metrics={},
+            info={"steps": jnp.zeros((), jnp.int32), "truncation": zero},
+        )
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """Advance one step; the action is saturated to the bounds by the dynamics."""
+        action = jnp.asarray(action)
+        if action.shape != (self.act_size,):
+            raise ValueError(
+                f"{self.name}: action must have shape ({self.act_size},), got {action.shape}"
+            )
+        x = state.pipeline_state
+        x_next = self.next_state(x, action)
+        steps = state.info["steps"] + 1
+        truncation = (steps >= self.episode_steps).astype(jnp.float32)
+        terminated = self.terminated(x_next)
+        return state.replace(
+            pipeline_state=x_next,
+            obs=self.observe(x_next),
+            reward=self.reward(x, action, x_next).astype(jnp.float32),
+            done=jnp.maximum(terminated, truncation),
+            # keep any keys wrappers added (brax's wrappers rely on it)
+            info={**state.info, "steps": steps, "truncation": truncation * (1.0 - terminated)},
+        )

@@ -1,0 +1,18 @@
+# A few seconds on one core: for tests only.
+algo: ddpg
+env:
+  name: cartpole
+prior:
+  kind: hinf
+sweep:
+  seeds: 2
+  lams: [0, 4]
+  adaptive: true
+  episodes: 4
+  chunk_episodes: 2
+  eval_every: 2
+ddpg:
+  hidden: [16, 16]
+  buffer_size: 1000
+  batch_size: 16
+  warmup_episodes: 2

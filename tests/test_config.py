@@ -1,0 +1,72 @@
+import dataclasses
+
+import pytest
+
+from corerl_jax import config as config_lib
+from corerl_jax.config import ConfigError
+
+
+def _base():
+    return {"sweep": {"seeds": 2, "lams": [0, 4], "episodes": 3}, "ddpg": {"hidden": [8, 8]}}
+
+
+def test_shipped_configs_load_and_paper_settings_hold():
+    paper = config_lib.load("configs/cartpole_ddpg.yaml")
+    assert paper.ddpg.hidden == (400, 300) and paper.sweep.episodes == 1500
+    assert paper.sweep.seeds == 6 and paper.sweep.lams == (0, 1, 2, 4, 8, 16)
+    assert paper.sweep.adaptive and paper.ddpg.lam_max == 15 and paper.ddpg.lam_c == 0.3
+    assert paper.ddpg.actor_lr == 1e-4 and paper.ddpg.critic_lr == 1e-3 and paper.ddpg.tau == 1e-3
+    cpu = config_lib.load("configs/cartpole_ddpg_cpu.yaml")
+    assert cpu.sweep.seeds >= 6 and set(cpu.sweep.lams) >= {0, 1, 2, 4, 8, 16}
+    config_lib.load("tests/configs/tiny.yaml")
+
+
+@pytest.mark.parametrize(
+    ("patch", "message"),
+    [
+        ({"sweep": {"seedz": 3}}, r"unknown key\(s\) \['seedz'\] in sweep"),
+        ({"learner": {}}, r"unknown key\(s\) \['learner'\] in top level"),
+        ({"sweep": {"lams": [0, -1]}}, r"sweep.lams\[1\]: expected a value >= 0"),
+        ({"sweep": {"lams": [0, float("nan")]}}, r"sweep.lams\[1\]: expected a finite number"),
+        ({"sweep": {"lams": [1, 1]}}, r"sweep.lams: values must be distinct"),
+        ({"sweep": {"episodes": 0}}, r"sweep.episodes: expected a value > 0"),
+        ({"sweep": {"seeds": 2.5}}, r"sweep.seeds: expected an integer"),
+        ({"sweep": {"adaptive": "yes"}}, r"sweep.adaptive: expected true or false"),
+        ({"ddpg": {"gamma": 1.5}}, r"ddpg.gamma: expected a value in \[0, 1\]"),
+        ({"ddpg": {"hidden": [8]}}, r"ddpg.hidden: expected two positive integers"),
+        ({"ddpg": {"actor_lr": "fast"}}, r"ddpg.actor_lr: expected a number"),
+        ({"ddpg": {"batch_size": 64, "buffer_size": 10}}, r"ddpg.batch_size \(64\) must not"),
+        ({"ddpg": {"train_on": "mixed"}}, r"ddpg.train_on: expected one of"),
+        ({"prior": {"kind": "mpc"}}, r"prior.kind: expected one of \['hinf', 'lqr'\]"),
+        ({"algo": "sac"}, r"algo: expected one of \['ddpg'\]"),
+        ({"sweep": {"lams": [], "adaptive": False}}, r"no variant to run"),
+    ],
+)
+def test_bad_values_name_the_field(patch, message):
+    data = _base()
+    for section, values in patch.items():
+        if isinstance(values, dict):
+            data.setdefault(section, {}).update(values)
+        else:
+            data[section] = values
+    with pytest.raises(ConfigError, match=message):
+        config_lib.from_dict(data)
+
+
+def test_yaml_scientific_notation_and_roundtrip(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("ddpg:\n  actor_lr: 1e-4\n  hidden: [8, 8]\n")
+    cfg = config_lib.load(p)
+    assert cfg.ddpg.actor_lr == 1e-4
+    assert config_lib.from_dict(config_lib.to_dict(cfg)) == cfg
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.ddpg.actor_lr = 1.0  # frozen: nothing mutates a loaded config
+
+
+def test_missing_file_and_bad_yaml(tmp_path):
+    with pytest.raises(ConfigError, match="config file not found"):
+        config_lib.load(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("sweep: [1, 2\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        config_lib.load(bad)
