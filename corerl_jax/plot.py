@@ -167,7 +167,9 @@ def _zoom_limits(curves: dict[str, np.ndarray]) -> tuple[float, float] | None:
     A variant is kept when its final mean (last 10% of its mean curve) lies within
     4 robust scales of the median final mean, the scale being the IQR of the final means
     (at least a quarter of the median's magnitude). Limits are the 5th..100th percentile
-    of the kept curves, widened to include 0, padded by 8%. ``None`` if nothing is finite.
+    of the second half of the kept curves (the early transient of a slowly learning
+    variant would otherwise set the scale), widened to include 0, padded by 8%.
+    ``None`` if nothing is finite.
     """
     finals = {}
     for v, y in curves.items():
@@ -180,9 +182,14 @@ def _zoom_limits(curves: dict[str, np.ndarray]) -> tuple[float, float] | None:
     keep = _bulk(finals)
     lo_vals, hi_vals = [], []
     for v in keep:
-        y = _finite(curves[v])
+        y = np.asarray(curves[v])
+        y = _finite(y[len(y) // 2:]) if len(y) > 1 else _finite(y)
+        if not y.size:
+            continue
         lo_vals.append(np.percentile(y, 5))
         hi_vals.append(np.max(y))
+    if not lo_vals:
+        return None
     lo, hi = min(min(lo_vals), 0.0), max(max(hi_vals), 0.0)
     span = hi - lo
     if span <= 0:
