@@ -6,6 +6,8 @@
 Runs the sweep (at least 6 seeds, lambda in {0, 1, 2, 4, 8, 16} plus adaptive), writes the
 full results to ``--out`` and ``cartpole_ddpg.md`` plus its two figures to ``--report``.
 Every statement in the report's answers is computed from the results, not written in.
+Text below the ``DISCUSSION_MARKER`` line of an existing report (the hand-written
+comparison with the paper) is kept when the report is regenerated.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from corerl_jax import results
 from corerl_jax import sweep as sweep_lib
 
 PAPER_LAMS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0)
+DISCUSSION_MARKER = "<!-- hand-written discussion below: kept when this report is regenerated -->"
 
 
 def _fmt(x: float) -> str:
@@ -165,7 +168,10 @@ def main(argv: list[str] | None = None) -> int:
     cols = results.read_csv(args.out / "results.csv")
     command = "python benchmarks/reproduce_cartpole_ddpg.py " + " ".join(argv or sys.argv[1:])
     text = report(cfg, out, cols, args.report, command.strip())
-    (args.report / "cartpole_ddpg.md").write_text(text)
+    path = args.report / "cartpole_ddpg.md"
+    old = path.read_text() if path.exists() else ""
+    discussion = old.split(DISCUSSION_MARKER, 1)[1] if DISCUSSION_MARKER in old else "\n"
+    path.write_text(text + "\n" + DISCUSSION_MARKER + discussion)
     print(f"wrote {args.report / 'cartpole_ddpg.md'}")
     return 0
 

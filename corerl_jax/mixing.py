@@ -2,26 +2,15 @@
 
 ``u = u_rl / (1 + lam) + lam / (1 + lam) * u_prior`` (paper eq. 3): the prior acts as a
 functional regulariser of weight ``lam`` on the RL policy. Both functions are pure and
-elementwise, so they vmap over ``lam`` (a traced value, never a Python constant).
+elementwise, so they vmap over ``lam`` (a traced value, never a Python constant). A
+configured lambda is validated (finite, >= 0) by :mod:`corerl_jax.config` before any
+program is built; traced values cannot be checked here.
 """
 
 from __future__ import annotations
 
-import math
-
 import jax
 import jax.numpy as jnp
-
-
-def check_lambda(lam: float, field: str = "lam") -> float:
-    """Host-side validation of a configured weight: finite and >= 0, else ``ValueError``."""
-    try:
-        value = float(lam)
-    except (TypeError, ValueError):
-        raise ValueError(f"{field} must be a number >= 0, got {lam!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise ValueError(f"{field} must be finite and >= 0, got {value}")
-    return value
 
 
 def mix_weights(lam: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -48,8 +37,7 @@ def mix(u_rl: jax.Array, u_prior: jax.Array, lam: jax.Array) -> jax.Array:
     lam = jnp.asarray(lam)
     if lam.ndim != 0:
         raise ValueError(f"mix: lam must be a scalar (vmap to mix over many), got {lam.shape}")
-    w_rl, w_prior = mix_weights(lam)
-    # lam = inf: w_rl = 0, w_prior = 1 exactly; guard 0 * inf-free arithmetic above.
+    w_rl, w_prior = mix_weights(lam)  # lam = inf gives exactly (0, 1)
     return w_rl * u_rl + w_prior * u_prior
 
 

@@ -3,7 +3,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from corerl_jax.mixing import adaptive_lambda, check_lambda, mix, mix_weights
+from corerl_jax import config as config_lib
+from corerl_jax.config import ConfigError
+from corerl_jax.mixing import adaptive_lambda, mix, mix_weights
 
 
 def test_lambda_zero_gives_rl_and_huge_lambda_gives_prior():
@@ -46,10 +48,10 @@ def test_adaptive_lambda_formula_and_range():
 
 
 def test_bad_lambda_and_shapes_are_clear_errors():
-    for bad in [-1.0, float("nan"), float("inf"), "x"]:
-        with pytest.raises(ValueError, match="lams\\[2\\]"):
-            check_lambda(bad, "lams[2]")
-    assert check_lambda(4, "lam") == 4.0
+    for bad, why in [(-1.0, "expected a value >= 0"), (float("nan"), "expected a finite"),
+                     (float("inf"), "expected a finite"), ("x", "expected a number")]:
+        with pytest.raises(ConfigError, match=r"sweep.lams\[2\]: " + why):
+            config_lib.from_dict({"sweep": {"lams": [0, 1, bad]}})
     with pytest.raises(ValueError, match="u_prior shape"):
         mix(jnp.zeros(2), jnp.zeros(1), 1.0)
     with pytest.raises(ValueError, match="lam must be a scalar"):
