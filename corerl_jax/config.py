@@ -45,6 +45,8 @@ class SweepConfig:
     chunk_episodes: int = 25  # episodes per compiled call (progress/checkpoint granularity)
     eval_every: int = 10  # deterministic evaluation every k episodes (0: never)
     host_devices: int = 0  # CPU only: split the grid over this many devices (0: one per core)
+    checkpoint_every: int = 1  # save a checkpoint every k chunks (0: never); see --resume
+    keep_checkpoints: int = 2  # how many of the newest checkpoints to keep
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,8 +164,9 @@ def validate(cfg: Config) -> Config:
     s = cfg.sweep
     for name in ("seeds", "episodes", "chunk_episodes"):
         _positive(getattr(s, name), f"sweep.{name}")
-    for name in ("eval_every", "host_devices", "seed"):
+    for name in ("eval_every", "host_devices", "seed", "checkpoint_every"):
         _positive(getattr(s, name), f"sweep.{name}", allow_zero=True)
+    _positive(s.keep_checkpoints, "sweep.keep_checkpoints")
     lams = []
     for i, lam in enumerate(s.lams):
         v = _coerce(lam, float, f"sweep.lams[{i}]")

@@ -29,6 +29,7 @@ from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 from corerl_jax.results import (
     RESULTS_FILENAME,
     columns_as_arrays,
+    exclude_diverged,
     final_window,
     format_number,
     read_csv,
@@ -208,7 +209,7 @@ def plot_improvement(cols: Mapping[str, Sequence], path: str | Path,
     of the well-behaved variants (see :func:`_zoom_limits`), a right panel repeats the
     means, zoomed in and without bands. Writes a PNG to ``path`` and returns it.
     """
-    c = columns_as_arrays(cols)
+    c = exclude_diverged(columns_as_arrays(cols))
     if len(c["variant"]) == 0:
         raise ValueError("plot_improvement: no rows to plot")
     order = variant_order(c)
@@ -335,7 +336,7 @@ def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
     fixed λ are categorical positions labelled with their values (λ = 0 included); each
     adaptive variant is a dashed horizontal line on both panels. Returns ``path``.
     """
-    c = columns_as_arrays(cols)
+    c = exclude_diverged(columns_as_arrays(cols))
     if len(c["variant"]) == 0:
         raise ValueError("plot_lambda_tradeoff: no rows to plot")
     summary = summarize(c, final_fraction=final_fraction)

@@ -58,6 +58,7 @@ __all__ = [
     "RESULTS_FILENAME",
     "STRING_COLUMNS",
     "columns_as_arrays",
+    "exclude_diverged",
     "final_window",
     "format_number",
     "read_csv",
@@ -301,13 +302,27 @@ def columns_as_arrays(cols: Mapping[str, Sequence]) -> dict[str, np.ndarray]:
     return out
 
 
+def exclude_diverged(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Drop every row of each (variant, seed) run that has ``diverged == 1`` anywhere.
+
+    A diverged run's numbers (NaN, or huge before they became NaN) would spoil means,
+    stds and figures of its variant; the sweep reports it by name instead.
+    """
+    if "diverged" not in c or not np.any(c["diverged"] > 0):
+        return c
+    bad = {(v, s) for v, s, d in zip(c["variant"], c["seed"], c["diverged"], strict=True)
+           if d > 0}
+    keep = np.array([(v, s) not in bad for v, s in zip(c["variant"], c["seed"], strict=True)])
+    return {k: v[keep] for k, v in c.items()}
+
+
 def variant_order(cols: Mapping[str, Sequence]) -> list[dict[str, Any]]:
     """The variants of ``cols`` as ``{"variant", "lam_mode", "lam", "lam_max"}`` dicts:
     fixed ones by increasing ``lam``, then adaptive ones by ``lam_max`` (ties by label).
 
     Raises ``ValueError`` if one label has rows with different modes or weights.
     """
-    c = columns_as_arrays(cols)
+    c = exclude_diverged(columns_as_arrays(cols))
     found: dict[str, tuple[str, float, float]] = {}
     for v, mode, lam, lam_max in zip(c["variant"], c["lam_mode"], c["lam"], c["lam_max"],
                                      strict=True):
@@ -359,7 +374,7 @@ def summarize(cols: Mapping[str, Sequence], final_fraction: float = 0.1) -> list
     Raises ``ValueError`` on missing columns, a duplicated ``(variant, seed, episode)`` or
     a bad ``final_fraction``.
     """
-    c = columns_as_arrays(cols)
+    c = exclude_diverged(columns_as_arrays(cols))
     final_window(1, final_fraction)  # validates the fraction
     max_cols = [name for name in c if name.startswith("max_")]
     summary: list[dict] = []

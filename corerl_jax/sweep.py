@@ -26,8 +26,10 @@ import json
 import math
 import os
 import platform
+import signal
 import subprocess
 import time
+import warnings
 from pathlib import Path
 
 import jax
@@ -191,18 +193,41 @@ class SweepOutput:
 
 def _progress_postfix(metrics: dict, variants: list, seeds: int) -> str:
     """Per-variant mean +- std across seeds of the chunk's mean improvement."""
-    imp = metrics["improvement"]  # [G, C]
+    imp = np.where(metrics["diverged"] > 0, np.nan, metrics["improvement"])  # [G, C]
     parts = []
     for v_idx, v in enumerate(variants):
-        per_seed = np.nanmean(imp[v_idx * seeds : (v_idx + 1) * seeds], axis=1)
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN: every seed diverged
+            per_seed = np.nanmean(imp[v_idx * seeds : (v_idx + 1) * seeds], axis=1)
+            per_seed = per_seed[np.isfinite(per_seed)]
         name = "ad" if v.lam_mode == "adaptive" else f"λ{v.lam:g}"
-        parts.append(f"{name} {np.mean(per_seed):+.0f}±{np.std(per_seed):.0f}")
+        parts.append(f"{name} {np.mean(per_seed):+.0f}±{np.std(per_seed):.0f}" if per_seed.size
+                     else f"{name} diverged")
     return " | ".join(parts)
 
 
-def run(cfg: Config, *, progress: bool = True, log=print) -> SweepOutput:
-    """Run the sweep of ``cfg``; returns per-episode metrics shaped ``[V, S, E]``."""
+class SweepInterruptedError(RuntimeError):
+    """The sweep stopped at a chunk boundary after SIGINT; a checkpoint was saved."""
+
+
+def checkpoint_record(cfg: Config, plan: Plan) -> dict:
+    """What must match for a checkpoint to be resumed (the device split fixes shapes)."""
+    c = config_lib.to_dict(cfg)
+    c["sweep"].pop("host_devices")  # compared through n_devices below
+    return {"config": c, "n_devices": plan.n_devices, "n_padded": plan.n_padded}
+
+
+def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None = None,
+        resume: bool = False, stop_requested=lambda: False) -> SweepOutput:
+    """Run the sweep of ``cfg``; returns per-episode metrics shaped ``[V, S, E]``.
+
+    With ``out_dir`` a checkpoint is saved there every ``sweep.checkpoint_every`` chunks
+    (and when ``stop_requested()`` turns true, after which :class:`SweepInterruptedError` is
+    raised); ``resume`` continues from the newest checkpoint, with identical results.
+    """
     from tqdm import tqdm
+
+    from corerl_jax import checkpoint
 
     env = make_env(cfg)
     prior = make_prior(cfg, env)
@@ -210,6 +235,9 @@ def run(cfg: Config, *, progress: bool = True, log=print) -> SweepOutput:
     plan = make_plan(cfg, agent)
     log(describe(plan, cfg))
     check_memory(plan)
+    record = checkpoint_record(cfg, plan)
+    if resume:  # refuse a mismatched checkpoint before compiling anything
+        checkpoint.check_resumable(out_dir, record)
 
     vs = plan.variants
     # Everything is built on the host and transferred: only init and the chunk compile.
@@ -227,29 +255,50 @@ def run(cfg: Config, *, progress: bool = True, log=print) -> SweepOutput:
     episodes0 = np.arange(chunk, dtype=np.int32)
     compiled = prog.chunk.lower(state, hp, prior, episodes0, np.int32(n_ep)).compile()
     compile_seconds = time.perf_counter() - t0
-    log(f"compiled in {compile_seconds:.1f} s; running {n_chunks} chunk(s) of {chunk} episodes")
+    # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
+    gathered = {k: np.full((plan.n_padded, n_chunks * chunk), np.nan, np.float32)
+                for k in agent.metric_names}
+    start = 0
+    if resume:
+        start, state, gathered = checkpoint.restore(out_dir, state, gathered, record)
+        log(f"resumed from the checkpoint after chunk {start} of {n_chunks}")
+    log(f"compiled in {compile_seconds:.1f} s; running {n_chunks - start} chunk(s) of"
+        f" {chunk} episodes")
 
-    pieces = []
+    every = cfg.sweep.checkpoint_every if out_dir is not None else 0
     t1 = time.perf_counter()
-    bar = tqdm(total=n_ep, unit="ep", disable=not progress, dynamic_ncols=True, mininterval=1.0)
-    for c in range(n_chunks):
+    bar = tqdm(total=n_ep, initial=min(start * chunk, n_ep), unit="ep", disable=not progress,
+               dynamic_ncols=True, mininterval=1.0)
+    for c in range(start, n_chunks):
         episodes = np.arange(c * chunk, (c + 1) * chunk, dtype=np.int32)
         state, metrics = compiled(state, hp, prior, episodes, np.int32(n_ep))
         host = jax.device_get(metrics)  # [G_pad, C] per metric; blocks until the chunk ends
-        pieces.append(host)
+        for k, v in host.items():
+            gathered[k][:, c * chunk : (c + 1) * chunk] = v
         bar.update(min(chunk, n_ep - c * chunk))
         bar.set_postfix_str(_progress_postfix(host, vs, cfg.sweep.seeds), refresh=False)
+        stop = stop_requested()
+        if every and ((c + 1) % every == 0 or c + 1 == n_chunks or stop):
+            checkpoint.save(out_dir, c + 1, state, gathered, record, cfg.sweep.keep_checkpoints)
+        if stop and c + 1 < n_chunks:
+            bar.close()
+            raise SweepInterruptedError(f"interrupted after chunk {c + 1} of {n_chunks}"
+                              + ("; checkpoint saved" if every else "; no checkpoint (none"
+                                 " requested)"))
     bar.close()
     run_seconds = time.perf_counter() - t1
 
     seeds = cfg.sweep.seeds
-    stacked = {
-        k: np.concatenate([p[k] for p in pieces], axis=1)[: plan.n_runs, :n_ep].reshape(
-            len(vs), seeds, n_ep
-        )
-        for k in pieces[0]
-    }
-    env_steps = plan.n_runs * n_ep * env.episode_steps
+    # in the learner's order (a restored checkpoint's dict comes back sorted)
+    stacked = {k: gathered[k][: plan.n_runs, :n_ep].reshape(len(vs), seeds, n_ep)
+               for k in agent.metric_names}
+    # once diverged, a run stays flagged
+    stacked["diverged"] = np.maximum.accumulate(np.nan_to_num(stacked["diverged"]), axis=-1)
+    for v_idx, s_idx in zip(*np.nonzero(stacked["diverged"][..., -1]), strict=True):
+        first = int(np.argmax(stacked["diverged"][v_idx, s_idx] > 0))
+        log(f"warning: run {vs[v_idx].label} seed {s_idx} diverged (non-finite networks or"
+            f" return) at episode {first}; it is excluded from summaries and figures")
+    env_steps = plan.n_runs * (n_ep - min(start * chunk, n_ep)) * env.episode_steps
     return SweepOutput(cfg, vs, stacked, compile_seconds, run_seconds, env_steps, plan.n_devices)
 
 
@@ -361,6 +410,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host-devices", type=int,
                    help="CPU: split into this many XLA devices (default: one per core)")
     p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output directory")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="continue the sweep in --out from its newest checkpoint")
+    again.add_argument("--overwrite", action="store_true",
+                       help="replace the results and checkpoints already in --out")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -377,17 +431,65 @@ def apply_overrides(cfg: Config, args: argparse.Namespace) -> Config:
     return config_lib.validate(dataclasses.replace(cfg, sweep=s))
 
 
+OUTPUT_FILES = ("results.csv", "config.json", "meta.json", "improvement.png",
+                "lambda_tradeoff.png")
+
+
+def check_out_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
+    """Refuse an unusable output directory before anything long starts."""
+    from corerl_jax import checkpoint
+
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {out} exists and is not a directory")
+    existing = [f for f in (*OUTPUT_FILES, checkpoint.DIRNAME) if (out / f).exists()]
+    if existing and not (resume or overwrite):
+        raise ConfigError(
+            f"--out: {out} already holds {', '.join(existing)}; pass --resume to continue"
+            " that sweep or --overwrite to replace it (results are never overwritten silently)"
+        )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-probe"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise ConfigError(f"--out: {out} is not writable ({e.strerror or e})") from None
+
+
 def main(argv: list[str] | None = None) -> int:
+    from corerl_jax import checkpoint
+
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
+    stop = {"requested": False}
+
+    def on_sigint(signum, frame):
+        if stop["requested"]:  # a second Ctrl-C: stop now
+            raise KeyboardInterrupt
+        stop["requested"] = True
+        print("\ninterrupt: stopping after the current chunk (Ctrl-C again to abort now)",
+              file=sys.stderr)
+
     try:
         cfg = apply_overrides(config_lib.load(args.config), args)
-        if args.out.exists() and not args.out.is_dir():
-            raise ConfigError(f"--out: {args.out} exists and is not a directory")
-        out = run(cfg, progress=not args.no_progress)
-    except (ConfigError, MemoryError) as e:
+        check_out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
+        if args.overwrite:
+            import shutil
+
+            shutil.rmtree(args.out / checkpoint.DIRNAME, ignore_errors=True)
+        previous = signal.signal(signal.SIGINT, on_sigint)
+        try:
+            out = run(cfg, progress=not args.no_progress, out_dir=args.out, resume=args.resume,
+                      stop_requested=lambda: stop["requested"])
+        finally:
+            signal.signal(signal.SIGINT, previous)
+    except (ConfigError, MemoryError, checkpoint.ResumeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except SweepInterruptedError as e:
+        print(f"{e}. Resume with:\n  python -m corerl_jax.sweep {args.config} --out {args.out}"
+              " --resume  (plus the same flags as this run)", file=sys.stderr)
+        return 130
     paths = write_outputs(out, args.out, argv, figures=not args.no_figures)
     print(f"{out.env_steps / out.run_seconds:,.0f} env steps/s over {out.run_seconds:.1f} s"
           f" (compile {out.compile_seconds:.1f} s); wrote:")

@@ -1,27 +1,46 @@
 """The sweep: one compiled program per grid, sharding, outputs, and errors before work."""
 
+import atexit
 import dataclasses
 import json
 import os
+import random
+import shutil
+import signal
 import subprocess
 import sys
+import tempfile
+import time
 from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
+from corerl_jax import checkpoint as sweep_checkpoint
 from corerl_jax import config as config_lib
+from corerl_jax import grid as grid_lib
 from corerl_jax import results
 from corerl_jax import sweep as sweep_lib
 
 TINY = "tests/configs/tiny.yaml"
 ROOT = Path(__file__).resolve().parents[1]
+# The CLI subprocesses compile the same programs again and again: share a persistent XLA
+# cache between them (keyed by the program, so it cannot change any result).
+_XLA_CACHE = tempfile.mkdtemp(prefix="corerl-jax-test-xla-cache-")
+atexit.register(shutil.rmtree, _XLA_CACHE, ignore_errors=True)
+
+
+def _env(extra=None):
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(JAX_COMPILATION_CACHE_DIR=_XLA_CACHE, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+               JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+    env.update(extra or {})
+    return env
 
 
 def _cli(*args, env_extra=None, cwd=ROOT):
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    env.update(env_extra or {})
+    env = _env(env_extra)
     return subprocess.run([sys.executable, "-m", "corerl_jax.sweep", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=600, check=False)
 
@@ -58,15 +77,20 @@ def _count_compiles(cfg):
     return len(count), len(traced), out
 
 
-def test_one_compilation_whatever_the_grid_size():
-    cfg_small, cfg_large = _grid(2, [0]), _grid(4, [0, 1])  # 2 x 2 and 3 variants x 4 seeds
+@pytest.fixture(scope="module")
+def small_grid():
+    """The 2 x 2 grid (lam=0, adaptive; 2 seeds, 2 episodes), its compiles counted."""
     # warm-up: the prior synthesis (host-side, op by op) compiles once per process
     cfg = _grid(1, [])
     env = sweep_lib.make_env(cfg)
     sweep_lib.make_plan(cfg, sweep_lib.make_agent(cfg, env))
     sweep_lib.make_prior(cfg, env)
-    n_small, chunk_small, out_small = _count_compiles(cfg_small)
-    n_large, chunk_large, out_large = _count_compiles(cfg_large)
+    return _count_compiles(_grid(2, [0]))
+
+
+def test_one_compilation_whatever_the_grid_size(small_grid):
+    n_small, chunk_small, out_small = small_grid
+    n_large, chunk_large, out_large = _count_compiles(_grid(4, [0, 1]))  # 3 variants x 4 seeds
     # init and the chunk program compile once per grid (the chunk is reused by both
     # chunks), and nothing else compiles: lambda is a traced value, not a constant
     assert chunk_small == chunk_large == 1
@@ -78,9 +102,16 @@ def test_one_compilation_whatever_the_grid_size():
                                out_large.metrics["prior_return"][0, :2], rtol=1e-6)
 
 
-def test_cli_outputs_and_sharding_over_two_host_devices(tmp_path):
-    one, two = tmp_path / "one", tmp_path / "two"
-    r1 = _cli(TINY, "--out", str(one), "--no-progress", "--host-devices", "1")
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted tiny sweep on one device: (output dir, completed process)."""
+    out = tmp_path_factory.mktemp("reference") / "out"
+    return out, _cli(TINY, "--out", str(out), "--no-progress", "--host-devices", "1")
+
+
+def test_cli_outputs_and_sharding_over_two_host_devices(reference, tmp_path):
+    one, r1 = reference
+    two = tmp_path / "two"
     # default: one device per core (forced to 2 here, whatever this machine has)
     r2 = _cli(TINY, "--out", str(two), "--no-progress", "--no-figures",
               env_extra={"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
@@ -99,8 +130,8 @@ def test_cli_outputs_and_sharding_over_two_host_devices(tmp_path):
     adaptive = cols["lam_mode"] == "adaptive"
     assert np.all(np.isnan(cols["lam"][adaptive])) and np.all(cols["lam_max"][adaptive] == 15)
     np.testing.assert_allclose(cols["lam_mean"][cols["variant"] == "lam=4"], 4.0, rtol=1e-6)
-    # eval every 2 episodes: episodes 1, 3 have a value, 0, 2 are empty
-    ev = cols["eval_return"].reshape(3, 2, 4)
+    # eval every 2 episodes: episodes 1, 3, 5 have a value, 0, 2, 4 are empty
+    ev = cols["eval_return"].reshape(3, 2, 6)
     assert np.all(np.isnan(ev[:, :, 0::2])) and np.all(np.isfinite(ev[:, :, 1::2]))
     assert np.all(cols["max_abs_theta"] >= 0)
     meta = json.loads((one / "meta.json").read_text())
@@ -148,10 +179,110 @@ def test_memory_estimate_refuses_before_compiling(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "lower ddpg.buffer_size" in captured.err and "compiled" not in captured.out
     assert "memory estimate" in captured.out
-    assert not (tmp_path / "o").exists()
+    assert not any((tmp_path / "o").iterdir())  # nothing written
 
 
 @pytest.mark.parametrize("flag", ["--seeds", "--episodes", "--chunk-episodes"])
 def test_cli_integer_flags_validate(flag, tmp_path, capsys):
     assert sweep_lib.main([TINY, flag, "0", "--out", str(tmp_path)]) == 2
     assert "expected a value > 0" in capsys.readouterr().err
+
+
+def _wait_for_checkpoint(out, step, proc, timeout=300):
+    deadline = time.monotonic() + timeout
+    while not (out / "checkpoints" / str(step)).is_dir():
+        if proc.poll() is not None:
+            pytest.fail(f"the sweep ended (rc {proc.returncode}) before checkpoint {step}")
+        if time.monotonic() > deadline:
+            pytest.fail(f"no checkpoint {step} after {timeout} s")
+        time.sleep(0.01)
+
+
+def _popen(*args, log: Path):
+    """A sweep in the background, its output to ``log`` (a pipe nobody reads could block)."""
+    with log.open("w") as f:
+        return subprocess.Popen([sys.executable, "-m", "corerl_jax.sweep", *args], cwd=ROOT,
+                                env=_env(), stdout=f, stderr=subprocess.STDOUT, text=True)
+
+
+def test_sigkill_at_a_random_moment_then_sigint_then_resume_is_identical(reference, tmp_path):
+    ref_dir, ref = reference
+    assert ref.returncode == 0, ref.stderr
+    out = tmp_path / "out"
+    args = (TINY, "--out", str(out), "--no-progress", "--host-devices", "1")
+    rng = random.Random()  # a random moment: results must not depend on it
+    # 1. SIGKILL at a random moment after the first checkpoint
+    proc = _popen(*args, log=tmp_path / "kill.log")
+    _wait_for_checkpoint(out, 1, proc)
+    time.sleep(rng.uniform(0.0, 0.3))
+    proc.kill()
+    proc.wait(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the sweep finished before the kill")  # a very fast machine
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out / "results.csv").exists()
+    # 2. resume, and interrupt it with SIGINT: it checkpoints and says how to resume
+    step = sweep_checkpoint.latest_step(out)
+    proc = _popen(*args, "--resume", log=tmp_path / "sigint.log")
+    _wait_for_checkpoint(out, step + 1, proc)
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=300)
+    err = (tmp_path / "sigint.log").read_text()
+    if proc.returncode == 0:
+        pytest.skip("the sweep finished before the interrupt")
+    assert proc.returncode == 130, err
+    assert "interrupted after chunk" in err and "--resume" in err
+    # 3. resume to the end: byte-identical results to the uninterrupted run
+    res = _cli(*args, "--resume")
+    assert res.returncode == 0, res.stderr
+    assert "resumed from the checkpoint after chunk" in res.stdout
+    assert (out / "results.csv").read_bytes() == (ref_dir / "results.csv").read_bytes()
+    kept = [p.name for p in (out / "checkpoints").iterdir() if p.name.isdigit()]
+    assert len(kept) <= 2  # sweep.keep_checkpoints
+    # a different config is refused, naming the field, before anything compiles
+    res = _cli(*args, "--resume", "--seeds", "3")
+    assert res.returncode == 2 and "sweep.seeds = 2" in res.stderr and "compiled" not in res.stdout
+
+
+def test_existing_results_need_resume_or_overwrite_and_out_must_be_writable(reference, capsys,
+                                                                             tmp_path):
+    ref_dir, _ = reference
+    before = (ref_dir / "results.csv").read_bytes()
+    assert sweep_lib.main([TINY, "--out", str(ref_dir), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "already holds results.csv" in err and "--overwrite" in err
+    assert (ref_dir / "results.csv").read_bytes() == before
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert sweep_lib.main([TINY, "--out", str(blocker / "sub"), "--no-progress"]) == 2
+    assert "is not writable" in capsys.readouterr().err
+    assert sweep_lib.main([TINY, "--out", str(tmp_path / "fresh"), "--resume"]) == 2
+    assert "no complete checkpoint" in capsys.readouterr().err
+
+
+def test_a_diverging_run_is_flagged_and_isolated(small_grid, monkeypatch):
+    cfg = _grid(2, [0])  # lam=0, adaptive x 2 seeds, 2 episodes
+    normal = small_grid[2]
+    original = grid_lib.hparams
+
+    def absurd_lr_for_one_run(cfg, vs):
+        hp = original(cfg, vs)
+        lr = hp.critic_lr.copy()
+        if lr.shape[0] == 4:  # the grid (not the one-run shape probe of make_plan)
+            lr[2] = 1e30  # variant adaptive, seed 0
+        return hp.replace(critic_lr=lr)
+
+    monkeypatch.setattr(grid_lib, "hparams", absurd_lr_for_one_run)
+    logs = []
+    broken = sweep_lib.run(cfg, progress=False, log=logs.append)
+    d = broken.metrics["diverged"]
+    assert d[1, 0, -1] == 1 and d.sum() == d[1, 0].sum()  # only that run is flagged
+    assert any("run adaptive seed 0 diverged" in line for line in logs)
+    for name in ("episode_return", "prior_return", "lam_mean"):
+        a, b = normal.metrics[name], broken.metrics[name]
+        mask = np.ones(a.shape, bool)
+        mask[1, 0] = False
+        np.testing.assert_array_equal(a[mask], b[mask], err_msg=name)  # the others: unaffected
+    summary = {r["variant"]: r for r in results.summarize(sweep_lib.result_columns(broken))}
+    assert summary["adaptive"]["n_seeds"] == 1 and summary["lam=0"]["n_seeds"] == 2
+    assert np.isfinite(summary["adaptive"]["final_mean_improvement"])

@@ -121,6 +121,7 @@ class DDPG:
             "q_mean",
             "mean_abs_u_diff",
             "saturation_frac",
+            "diverged",
             *(f"max_{m}" for m in self._deviation_names()),
         )
 
@@ -297,6 +298,9 @@ class DDPG:
         n = jnp.maximum(acc["n"], 1.0)
         n_upd = jnp.maximum(acc["n_upd"], 1.0)
         no_upd = acc["n_upd"] == 0
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
+                                    jax.tree.leaves((ts.actor, ts.critic))]))
+        diverged = ~(finite & jnp.isfinite(acc["ret"]))
         metrics = {
             "episode_return": acc["ret"],
             "prior_return": prior_ret,
@@ -307,6 +311,9 @@ class DDPG:
             "q_mean": jnp.where(no_upd, jnp.nan, acc["q"] / n_upd),
             "mean_abs_u_diff": acc["udiff"] / n,
             "saturation_frac": acc["sat"] / n,
+            # 1.0 once the networks or the return are non-finite (the run is then excluded
+            # from summaries and figures; vmapped runs share nothing, the others go on)
+            "diverged": diverged.astype(jnp.float32),
             **{f"max_{k}": v for k, v in acc["dev"].items()},
         }
         return ts, metrics

@@ -8,8 +8,8 @@ sweep:
   seeds: 2
   lams: [0, 4]
   adaptive: true
-  episodes: 4
-  chunk_episodes: 2
+  episodes: 6
+  chunk_episodes: 1
   eval_every: 2
 ddpg:
   hidden: [16, 16]
