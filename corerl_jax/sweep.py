@@ -189,6 +189,7 @@ class SweepOutput:
     run_seconds: float
     env_steps: int
     n_devices: int
+    probe_states: np.ndarray  # [P, O], where metrics["probe_u_mix"] [V, S, E, P, A] is taken
 
 
 def _progress_postfix(metrics: dict, variants: list, seeds: int) -> str:
@@ -256,8 +257,8 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     compiled = prog.chunk.lower(state, hp, prior, episodes0, np.int32(n_ep)).compile()
     compile_seconds = time.perf_counter() - t0
     # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
-    gathered = {k: np.full((plan.n_padded, n_chunks * chunk), np.nan, np.float32)
-                for k in agent.metric_names}
+    gathered = {k: np.full((plan.n_padded, n_chunks * chunk, *agent.metric_shape(k)), np.nan,
+                           np.float32) for k in agent.metric_names}
     start = 0
     if resume:
         start, state, gathered = checkpoint.restore(out_dir, state, gathered, record)
@@ -290,7 +291,8 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
 
     seeds = cfg.sweep.seeds
     # in the learner's order (a restored checkpoint's dict comes back sorted)
-    stacked = {k: gathered[k][: plan.n_runs, :n_ep].reshape(len(vs), seeds, n_ep)
+    stacked = {k: gathered[k][: plan.n_runs, :n_ep].reshape(len(vs), seeds, n_ep,
+                                                          *agent.metric_shape(k))
                for k in agent.metric_names}
     # once diverged, a run stays flagged
     stacked["diverged"] = np.maximum.accumulate(np.nan_to_num(stacked["diverged"]), axis=-1)
@@ -299,7 +301,8 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         log(f"warning: run {vs[v_idx].label} seed {s_idx} diverged (non-finite networks or"
             f" return) at episode {first}; it is excluded from summaries and figures")
     env_steps = plan.n_runs * (n_ep - min(start * chunk, n_ep)) * env.episode_steps
-    return SweepOutput(cfg, vs, stacked, compile_seconds, run_seconds, env_steps, plan.n_devices)
+    return SweepOutput(cfg, vs, stacked, compile_seconds, run_seconds, env_steps, plan.n_devices,
+                       np.asarray(agent.probe_states))
 
 
 # --- outputs -------------------------------------------------------------------------------
@@ -319,7 +322,8 @@ def result_columns(out: SweepOutput) -> dict[str, list | np.ndarray]:
         "episode": np.tile(np.arange(E), V * S),
     }
     for name, values in out.metrics.items():
-        cols[name] = values.reshape(n).astype(np.float64)
+        if values.ndim == 3:  # per-episode scalars; arrays (probe actions) go to probes.npz
+            cols[name] = values.reshape(n).astype(np.float64)
     return cols
 
 
@@ -351,6 +355,7 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
                  "cores": os.cpu_count()},
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "git_commit": _git_commit(),
+        "config": config_lib.to_dict(out.cfg),
         "argv": argv,
         "compile_seconds": out.compile_seconds,
         "run_seconds": out.run_seconds,
@@ -373,7 +378,14 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     results.write_csv(out_dir / "results.csv", result_columns(out))
     _atomic_write_text(out_dir / "config.json", json.dumps(config_lib.to_dict(out.cfg), indent=2))
     _atomic_write_text(out_dir / "meta.json", json.dumps(meta(out, argv), indent=2))
-    paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json"]
+    probes = out_dir / "probes.npz"
+    tmp = out_dir / ".probes.tmp.npz"
+    np.savez_compressed(tmp, probe_u_mix=out.metrics["probe_u_mix"],
+                        probe_states=out.probe_states,
+                        variants=np.array([v.label for v in out.variants]),
+                        lam=np.array([v.lam for v in out.variants]))
+    os.replace(tmp, probes)
+    paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json", probes]
     if figures:
         from corerl_jax import plot
 
@@ -431,7 +443,7 @@ def apply_overrides(cfg: Config, args: argparse.Namespace) -> Config:
     return config_lib.validate(dataclasses.replace(cfg, sweep=s))
 
 
-OUTPUT_FILES = ("results.csv", "config.json", "meta.json", "improvement.png",
+OUTPUT_FILES = ("results.csv", "config.json", "meta.json", "probes.npz", "improvement.png",
                 "lambda_tradeoff.png")
 
 

@@ -33,6 +33,8 @@ def test_shipped_configs_load_and_paper_settings_hold():
         ({"sweep": {"seeds": 2.5}}, r"sweep.seeds: expected an integer"),
         ({"sweep": {"adaptive": "yes"}}, r"sweep.adaptive: expected true or false"),
         ({"ddpg": {"gamma": 1.5}}, r"ddpg.gamma: expected a value in \[0, 1\]"),
+        ({"ddpg": {"lam_max": -1}}, r"ddpg.lam_max: expected a value >= 0, got -1.0"),
+        ({"sweep": {"keep_checkpoints": 0}}, r"sweep.keep_checkpoints: expected a value > 0"),
         ({"ddpg": {"hidden": [8]}}, r"ddpg.hidden: expected two positive integers"),
         ({"ddpg": {"actor_lr": "fast"}}, r"ddpg.actor_lr: expected a number"),
         ({"ddpg": {"batch_size": 64, "buffer_size": 10}}, r"ddpg.batch_size \(64\) must not"),

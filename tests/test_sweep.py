@@ -167,6 +167,10 @@ def test_bad_config_fails_fast_and_keeps_existing_outputs(tmp_path, capsys):
     assert (tmp_path / "results.csv").read_text() == "precious\n"
     assert sweep_lib.main([TINY, "--lams", "0,-2", "--out", str(tmp_path)]) == 2
     assert "sweep.lams[1]" in capsys.readouterr().err
+    env_typo = tmp_path / "env.yaml"
+    env_typo.write_text(Path(TINY).read_text().replace("name: cartpole", "name: cartpol"))
+    assert sweep_lib.main([str(env_typo), "--out", str(tmp_path / "e")]) == 2
+    assert "env: unknown env 'cartpol'; expected one of ['cartpole']" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         sweep_lib.main([TINY, "--lams", "0,x"])
     assert "--lams: expected comma-separated numbers" in capsys.readouterr().err

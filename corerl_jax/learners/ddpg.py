@@ -80,6 +80,7 @@ class Static:
     batch_size: int = 64
     train_on: str = "u_rl"
     eval_every: int = 10  # 0: never
+    n_probe_states: int = 16  # fixed states where the mixed policy is recorded (Theorem 1)
 
 
 @struct.dataclass
@@ -123,7 +124,18 @@ class DDPG:
             "saturation_frac",
             "diverged",
             *(f"max_{m}" for m in self._deviation_names()),
+            "probe_u_mix",
         )
+        # Fixed probe states, the same for every run: the spread across seeds of the
+        # mixed action there is what Theorem 1 scales by (1/(1+lam))^2.
+        keys = jax.random.split(jax.random.PRNGKey(2019), static.n_probe_states)
+        self.probe_states = jax.vmap(env.sample_initial_state)(keys)
+
+    def metric_shape(self, name: str) -> tuple[int, ...]:
+        """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""
+        if name == "probe_u_mix":
+            return (self.static.n_probe_states, self.env.action_size)
+        return ()
 
     # --- set-up --------------------------------------------------------------------
     def _deviation_names(self) -> tuple[str, ...]:
@@ -301,6 +313,14 @@ class DDPG:
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
                                     jax.tree.leaves((ts.actor, ts.critic))]))
         diverged = ~(finite & jnp.isfinite(acc["ret"]))
+        lam_probe = jnp.where(hp.adaptive > 0.5, acc["lam"] / n, hp.lam)
+        probes = self.probe_states
+        u_probe = jnp.clip(
+            jax.vmap(mix, in_axes=(0, 0, None))(
+                self.policy(ts.actor, probes), jax.vmap(prior)(probes), lam_probe
+            ),
+            self.low[None], self.high[None],
+        )
         metrics = {
             "episode_return": acc["ret"],
             "prior_return": prior_ret,
@@ -315,6 +335,9 @@ class DDPG:
             # from summaries and figures; vmapped runs share nothing, the others go on)
             "diverged": diverged.astype(jnp.float32),
             **{f"max_{k}": v for k, v in acc["dev"].items()},
+            # deterministic mixed action at the probe states after this episode, [P, A]
+            # (adaptive: at the episode's mean lambda)
+            "probe_u_mix": u_probe.astype(jnp.float32),
         }
         return ts, metrics
 
@@ -327,7 +350,8 @@ class DDPG:
 
         def body(ts, episode):
             def skip(ts):
-                return ts, {k: jnp.full((), jnp.nan, jnp.float32) for k in self.metric_names}
+                return ts, {k: jnp.full(self.metric_shape(k), jnp.nan, jnp.float32)
+                            for k in self.metric_names}
 
             return jax.lax.cond(
                 episode < n_episodes,
