@@ -421,10 +421,14 @@ def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
     return path
 
 
-def plot_dir(results_dir: str | Path, smooth: int | None = None) -> list[Path]:
+def plot_dir(results_dir: str | Path, smooth: int | None = None,
+             stability: bool = False) -> list[Path]:
     """Read ``results_dir/results.csv``; write ``improvement.png`` and
     ``lambda_tradeoff.png`` next to it and return their paths.
 
+    Also ``variance_scaling.png`` (Theorem 1) when ``probes.npz`` is there with a
+    lambda = 0 variant, and with ``stability`` on a cartpole sweep ``stability.png``
+    (paper Fig. 4; the Theorem 2 analysis takes about ten seconds).
     Raises ``FileNotFoundError`` if ``results.csv`` is missing.
     """
     results_dir = Path(results_dir)
@@ -433,8 +437,24 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None) -> list[Path]:
         raise FileNotFoundError(f"no {RESULTS_FILENAME} in {results_dir} (looked for "
                                 f"{csv_path}); run the sweep first")
     cols = read_csv(csv_path)
-    return [plot_improvement(cols, results_dir / IMPROVEMENT_PNG, smooth=smooth),
-            plot_lambda_tradeoff(cols, results_dir / TRADEOFF_PNG)]
+    paths = [plot_improvement(cols, results_dir / IMPROVEMENT_PNG, smooth=smooth),
+             plot_lambda_tradeoff(cols, results_dir / TRADEOFF_PNG)]
+    if (results_dir / "probes.npz").is_file():
+        from corerl_jax import variance
+
+        probes = variance.load_probes(results_dir)
+        if np.any(probes["lam"] == 0):
+            table = variance.scaling_table(probes)
+            paths.append(variance.plot_variance_scaling(table,
+                                                        results_dir / "variance_scaling.png"))
+    fixed = cols["lam_mode"] == "fixed"
+    if stability and set(cols["env"]) == {"cartpole"} and np.any(fixed):
+        from corerl_jax import stability as stability_lib
+
+        lams = sorted({float(x) for x in cols["lam"][fixed]})
+        res = stability_lib.cartpole_stability(lams)
+        paths.append(stability_lib.plot_stability(cols, res, results_dir / "stability.png"))
+    return paths
 
 
 def main(argv: Sequence[str] | None = None) -> list[Path]:
@@ -443,15 +463,19 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
         description="Redraw the CORE-RL Fig. 3 plots from a sweep directory: reads "
                     f"DIR/{RESULTS_FILENAME} and writes DIR/{IMPROVEMENT_PNG} (improvement "
                     f"over the prior per episode) and DIR/{TRADEOFF_PNG} (performance and "
-                    "variance against lambda).")
+                    "variance against lambda), plus variance_scaling.png (Theorem 1) when "
+                    "probes.npz is there and stability.png (Theorem 2, paper Fig. 4) for a "
+                    "cartpole sweep.")
     parser.add_argument("results_dir", type=Path, help=f"sweep directory holding "
                         f"{RESULTS_FILENAME}")
     parser.add_argument("--smooth", type=int, default=None, metavar="N",
                         help="moving-average window in episodes (default: "
                              "max(1, n_episodes // 30))")
+    parser.add_argument("--no-stability", action="store_true",
+                        help="skip stability.png (paper Fig. 4, cartpole only)")
     args = parser.parse_args(argv)
     try:
-        paths = plot_dir(args.results_dir, smooth=args.smooth)
+        paths = plot_dir(args.results_dir, smooth=args.smooth, stability=not args.no_stability)
     except (FileNotFoundError, ValueError) as e:
         parser.exit(2, f"error: {e}\n")
     for p in paths:

@@ -354,7 +354,9 @@ def test_cli(tmp_path):
                           capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
     assert proc.returncode == 0, proc.stderr
     printed = proc.stdout.split()
-    assert printed == [str(tmp_path / "improvement.png"), str(tmp_path / "lambda_tradeoff.png")]
+    # a cartpole sweep also gets the Theorem 2 figure (paper Fig. 4)
+    assert printed == [str(tmp_path / "improvement.png"), str(tmp_path / "lambda_tradeoff.png"),
+                       str(tmp_path / "stability.png")]
     for p in printed:
         _assert_png(Path(p))
     missing = subprocess.run([sys.executable, "-m", "corerl_jax.plot", str(tmp_path / "x")],
