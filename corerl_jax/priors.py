@@ -128,7 +128,8 @@ def make_linear_prior(K, u_max) -> LinearPrior:
 # =====================================================================================
 # Shape checks
 # =====================================================================================
-def _matrix(name: str, M, rows: int | None = None, cols: int | None = None) -> np.ndarray:
+def as_matrix(name: str, M, rows: int | None = None, cols: int | None = None) -> np.ndarray:
+    """``M`` as a finite float64 2-D array of the given shape, else ``ValueError`` naming it."""
     M = np.asarray(M, dtype=np.float64)
     if M.ndim != 2:
         raise ValueError(f"{name} must be a 2-D matrix, got shape {M.shape}")
@@ -168,14 +169,14 @@ def lqr_gain(A, B, Q, R) -> np.ndarray:
     Returns:
       ``K [m, n]`` float64, ``K = -(R + B'PB)^{-1} B'PA`` with ``P`` from the DARE.
     """
-    A = _matrix("A", A)
+    A = as_matrix("A", A)
     n = A.shape[0]
     if A.shape != (n, n):
         raise ValueError(f"A must be square, got shape {A.shape}")
-    B = _matrix("B", B, rows=n)
+    B = as_matrix("B", B, rows=n)
     m = B.shape[1]
-    Q = _matrix("Q", Q, rows=n, cols=n)
-    R = _matrix("R", R, rows=m, cols=m)
+    Q = as_matrix("Q", Q, rows=n, cols=n)
+    R = as_matrix("R", R, rows=m, cols=m)
     if not np.allclose(Q, Q.T) or np.linalg.eigvalsh((Q + Q.T) / 2).min() < -1e-12:
         raise ValueError("Q must be symmetric positive semidefinite")
     if not np.allclose(R, R.T) or np.linalg.eigvalsh((R + R.T) / 2).min() <= 0:
@@ -229,15 +230,22 @@ class HinfResult:
     riccati_residual: float
 
 
-def _check_hinf_plant(A, B1, B2, C1, D12):
-    A = _matrix("A", A)
+def plant_matrices(A, B1, B2, C1, D12):
+    """(A, B1, B2, C1, D12) as float64 matrices of consistent shapes, else ``ValueError``."""
+    A = as_matrix("A", A)
     n = A.shape[0]
     if A.shape != (n, n):
         raise ValueError(f"A must be square, got shape {A.shape}")
-    B1 = _matrix("B1", B1, rows=n)
-    B2 = _matrix("B2", B2, rows=n)
-    C1 = _matrix("C1", C1, cols=n)
-    D12 = _matrix("D12", D12, rows=C1.shape[0], cols=B2.shape[1])
+    B1 = as_matrix("B1", B1, rows=n)
+    B2 = as_matrix("B2", B2, rows=n)
+    C1 = as_matrix("C1", C1, cols=n)
+    D12 = as_matrix("D12", D12, rows=C1.shape[0], cols=B2.shape[1])
+    return A, B1, B2, C1, D12
+
+
+def check_hinf_plant(A, B1, B2, C1, D12):
+    """Validated float64 (A, B1, B2, C1, D12) of a full-information H-infinity plant."""
+    A, B1, B2, C1, D12 = plant_matrices(A, B1, B2, C1, D12)
     if not np.any(B1):
         raise ValueError("B1 must be nonzero (no disturbance: use lqr_gain)")
     cross = D12.T @ C1
@@ -330,7 +338,7 @@ def solve_hinf_riccati(A, B1, B2, C1, D12, gamma: float) -> HinfRiccati:
     Returns:
       :class:`HinfRiccati`; never raises for an inadmissible ``gamma``.
     """
-    A, B1, B2, C1, D12 = _check_hinf_plant(A, B1, B2, C1, D12)
+    A, B1, B2, C1, D12 = check_hinf_plant(A, B1, B2, C1, D12)
     gamma = _number("gamma", gamma, lambda v: v > 0, "> 0")
     return _solve_game_riccati(A, B1, B2, C1, D12, gamma)
 
@@ -363,7 +371,7 @@ def hinf_state_feedback(
     Returns:
       :class:`HinfResult` (``K`` with the ``u = +K x`` convention).
     """
-    A, B1, B2, C1, D12 = _check_hinf_plant(A, B1, B2, C1, D12)
+    A, B1, B2, C1, D12 = check_hinf_plant(A, B1, B2, C1, D12)
     gamma_tol = _number("gamma_tol", gamma_tol, lambda v: 0 < v <= 0.1, "in (0, 0.1]")
     gamma_margin = _number("gamma_margin", gamma_margin, lambda v: v >= 0, ">= 0")
     gamma_max = _number("gamma_max", gamma_max, lambda v: v > 0, "> 0")
@@ -525,7 +533,7 @@ def cartpole_hinf_design(
                 f"disturbance must be one of {DISTURBANCES} or a [4, m1] array, got {disturbance!r}"
             )
     else:
-        B1 = _matrix("disturbance", disturbance, rows=cartpole.OBS_SIZE)
+        B1 = as_matrix("disturbance", disturbance, rows=cartpole.OBS_SIZE)
     n, m = B2.shape
     C1 = np.vstack([np.diag(np.sqrt(q)), np.zeros((m, n))])
     D12 = np.vstack([np.zeros((n, m)), np.sqrt(r) * np.eye(m)])

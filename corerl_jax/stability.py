@@ -66,6 +66,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from corerl_jax.priors import as_matrix, plant_matrices
 from envs_jax import cartpole
 
 __all__ = [
@@ -158,15 +159,6 @@ class StabilityConstants:
     u_max: float
 
 
-def _as_matrix(name: str, M, rows: int | None = None, cols: int | None = None) -> np.ndarray:
-    M = np.asarray(M, dtype=np.float64)
-    if M.ndim != 2 or not np.all(np.isfinite(M)):
-        raise ValueError(f"{name} must be a finite 2-D matrix, got shape {M.shape}")
-    if (rows is not None and M.shape[0] != rows) or (cols is not None and M.shape[1] != cols):
-        raise ValueError(f"{name} has shape {M.shape}, expected ({rows}, {cols})")
-    return M
-
-
 def _nonneg(name: str, v, allow_inf: bool = False) -> float:
     try:
         v = float(v)
@@ -210,16 +202,10 @@ def stability_constants(A, B1, B2, C1, D12, K, P, gamma, *, C_D, C_pi, C_D_P=Non
         ``||P A_cl|| C_D``; a smaller valid value may be passed).
       C_pi: bound on ``||u_rl - u_prior||``. u_max: action bound (``inf`` = unclipped).
     """
-    A = _as_matrix("A", A)
+    A, B1, B2, C1, D12 = plant_matrices(A, B1, B2, C1, D12)
     n = A.shape[0]
-    if A.shape != (n, n):
-        raise ValueError(f"A must be square, got {A.shape}")
-    B1 = _as_matrix("B1", B1, rows=n)
-    B2 = _as_matrix("B2", B2, rows=n)
-    C1 = _as_matrix("C1", C1, cols=n)
-    D12 = _as_matrix("D12", D12, rows=C1.shape[0], cols=B2.shape[1])
-    K = _as_matrix("K", K, rows=B2.shape[1], cols=n)
-    P = _as_matrix("P", P, rows=n, cols=n)
+    K = as_matrix("K", K, rows=B2.shape[1], cols=n)
+    P = as_matrix("P", P, rows=n, cols=n)
     if not np.allclose(P, P.T, rtol=1e-10, atol=1e-12 * np.abs(P).max()):
         raise ValueError("P must be symmetric")
     P = (P + P.T) / 2
@@ -420,7 +406,7 @@ def estimate_sup_norm(fn: Callable[[jax.Array], jax.Array], lo, hi,
         if weights is None:
             weights = {"C_D": np.eye(out_dim)}
         names = tuple(weights)
-        Ws = [_as_matrix(f"weight {k}", weights[k], cols=out_dim) for k in names]
+        Ws = [as_matrix(f"weight {k}", weights[k], cols=out_dim) for k in names]
         rows = max(W.shape[0] for W in Ws)  # zero rows do not change a norm
         Ws = np.stack([np.vstack([W, np.zeros((rows - W.shape[0], out_dim))]) for W in Ws])
         vals = np.asarray(jax.jit(jax.vmap(fn))(jnp.asarray(z_samples)))  # [N, k]
