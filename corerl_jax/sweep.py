@@ -499,8 +499,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except SweepInterruptedError as e:
-        print(f"{e}. Resume with:\n  python -m corerl_jax.sweep {args.config} --out {args.out}"
-              " --resume  (plus the same flags as this run)", file=sys.stderr)
+        if checkpoint.latest_step(args.out) is None:
+            print(f"{e}.", file=sys.stderr)
+        else:
+            print(f"{e}. Resume with:\n  python -m corerl_jax.sweep {args.config} --out"
+                  f" {args.out} --resume  (plus the same flags as this run)", file=sys.stderr)
         return 130
     paths = write_outputs(out, args.out, argv, figures=not args.no_figures)
     print(f"{out.env_steps / out.run_seconds:,.0f} env steps/s over {out.run_seconds:.1f} s"
