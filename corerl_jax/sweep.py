@@ -364,10 +364,12 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
     }
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
+def _atomic_write(path: Path, write) -> Path:
+    """``write(tmp)`` to a hidden temporary name beside ``path``, then rename it over."""
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")  # keeps .npz for numpy
+    write(tmp)
     os.replace(tmp, path)
+    return path
 
 
 def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None,
@@ -376,15 +378,14 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
 
     out_dir.mkdir(parents=True, exist_ok=True)
     results.write_csv(out_dir / "results.csv", result_columns(out))
-    _atomic_write_text(out_dir / "config.json", json.dumps(config_lib.to_dict(out.cfg), indent=2))
-    _atomic_write_text(out_dir / "meta.json", json.dumps(meta(out, argv), indent=2))
-    probes = out_dir / "probes.npz"
-    tmp = out_dir / ".probes.tmp.npz"
-    np.savez_compressed(tmp, probe_u_mix=out.metrics["probe_u_mix"],
-                        probe_states=out.probe_states,
-                        variants=np.array([v.label for v in out.variants]),
-                        lam=np.array([v.lam for v in out.variants]))
-    os.replace(tmp, probes)
+    config_text = json.dumps(config_lib.to_dict(out.cfg), indent=2)
+    meta_text = json.dumps(meta(out, argv), indent=2)
+    _atomic_write(out_dir / "config.json", lambda tmp: tmp.write_text(config_text))
+    _atomic_write(out_dir / "meta.json", lambda tmp: tmp.write_text(meta_text))
+    probes = _atomic_write(out_dir / "probes.npz", lambda tmp: np.savez_compressed(
+        tmp, probe_u_mix=out.metrics["probe_u_mix"], probe_states=out.probe_states,
+        variants=np.array([v.label for v in out.variants]),
+        lam=np.array([v.lam for v in out.variants])))
     paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json", probes]
     if figures:
         from corerl_jax import plot
