@@ -60,14 +60,12 @@ def save(out_dir: Path, chunks_done: int, state: Any, metrics: dict[str, np.ndar
         mngr.wait_until_finished()
 
 
-def restore(out_dir: Path, like_state: Any, like_metrics: dict[str, np.ndarray],
-            record: dict) -> tuple[int, Any, dict[str, np.ndarray]]:
-    """Restore the newest checkpoint into arrays shaped and sharded like ``like_*``.
+def restore(out_dir: Path, step: int, like_state: Any,
+            like_metrics: dict[str, np.ndarray]) -> tuple[Any, dict[str, np.ndarray]]:
+    """Restore checkpoint ``step`` into arrays shaped and sharded like ``like_*``.
 
-    Refuses (:class:`ResumeError`) when the checkpoint's config or device split differs
-    from ``record``'s, naming the first differing field.
+    ``step`` comes from :func:`check_resumable`, which refuses a mismatched checkpoint.
     """
-    step = check_resumable(out_dir, record)
     with _manager(out_dir, keep=1) as mngr:
         abstract_state = jax.tree.map(ocp.utils.to_shape_dtype_struct, like_state)
         abstract_metrics = jax.tree.map(ocp.utils.to_shape_dtype_struct, like_metrics)
@@ -79,7 +77,7 @@ def restore(out_dir: Path, like_state: Any, like_metrics: dict[str, np.ndarray],
             ),
         )
     metrics = {k: np.asarray(v) for k, v in restored["episode_metrics"].items()}
-    return step, restored["state"], metrics
+    return restored["state"], metrics
 
 
 def check_resumable(out_dir: Path | None, record: dict) -> int:

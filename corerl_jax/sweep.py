@@ -238,7 +238,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     check_memory(plan)
     record = checkpoint_record(cfg, plan)
     if resume:  # refuse a mismatched checkpoint before compiling anything
-        checkpoint.check_resumable(out_dir, record)
+        resume_step = checkpoint.check_resumable(out_dir, record)
 
     vs = plan.variants
     # Everything is built on the host and transferred: only init and the chunk compile.
@@ -261,7 +261,8 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
                            np.float32) for k in agent.metric_names}
     start = 0
     if resume:
-        start, state, gathered = checkpoint.restore(out_dir, state, gathered, record)
+        state, gathered = checkpoint.restore(out_dir, resume_step, state, gathered)
+        start = resume_step
         log(f"resumed from the checkpoint after chunk {start} of {n_chunks}")
     log(f"compiled in {compile_seconds:.1f} s; running {n_chunks - start} chunk(s) of"
         f" {chunk} episodes")
