@@ -57,6 +57,7 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "RESULTS_FILENAME",
     "STRING_COLUMNS",
+    "atomic_write",
     "columns_as_arrays",
     "exclude_diverged",
     "final_window",
@@ -171,15 +172,30 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Sequence]) -> Path:
             raise ValueError(f"column {name!r}, row {row}: expected a number, "
                              f"got {value!r}") from None
 
+    def write(f) -> None:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(names)
+        for row in range(n_rows):
+            writer.writerow([cell(name, row) for name in names])
+
+    return atomic_write(path, write)
+
+
+def atomic_write(path: str | os.PathLike, write, *, binary: bool = False) -> Path:
+    """Call ``write(f)`` on a temporary file beside ``path``, fsync it, rename it over.
+
+    A reader never sees a partial file; if ``write`` fails, the previous ``path`` (if
+    any) is untouched and the temporary file is removed. ``binary`` opens it as bytes.
+    """
+    path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
     directory.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     try:
-        with os.fdopen(fd, "w", newline="", encoding="utf-8") as f:
-            writer = csv.writer(f, lineterminator="\n")
-            writer.writerow(names)
-            for row in range(n_rows):
-                writer.writerow([cell(name, row) for name in names])
+        mode_flags = {"mode": "wb"} if binary else {"mode": "w", "newline": "",
+                                                    "encoding": "utf-8"}
+        with os.fdopen(fd, **mode_flags) as f:
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         # mkstemp creates the file 0600; give it the mode an ordinary open() would.

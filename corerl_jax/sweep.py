@@ -208,7 +208,7 @@ def _progress_postfix(metrics: dict, variants: list, seeds: int) -> str:
 
 
 class SweepInterruptedError(RuntimeError):
-    """The sweep stopped at a chunk boundary after SIGINT; a checkpoint was saved."""
+    """The sweep stopped at a chunk boundary after SIGINT (checkpointed if enabled)."""
 
 
 def checkpoint_record(cfg: Config, plan: Plan) -> dict:
@@ -365,14 +365,6 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
     }
 
 
-def _atomic_write(path: Path, write) -> Path:
-    """``write(tmp)`` to a hidden temporary name beside ``path``, then rename it over."""
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")  # keeps .npz for numpy
-    write(tmp)
-    os.replace(tmp, path)
-    return path
-
-
 def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None,
                   figures: bool = True) -> list[Path]:
     from corerl_jax import results
@@ -381,12 +373,12 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     results.write_csv(out_dir / "results.csv", result_columns(out))
     config_text = json.dumps(config_lib.to_dict(out.cfg), indent=2)
     meta_text = json.dumps(meta(out, argv), indent=2)
-    _atomic_write(out_dir / "config.json", lambda tmp: tmp.write_text(config_text))
-    _atomic_write(out_dir / "meta.json", lambda tmp: tmp.write_text(meta_text))
-    probes = _atomic_write(out_dir / "probes.npz", lambda tmp: np.savez_compressed(
-        tmp, probe_u_mix=out.metrics["probe_u_mix"], probe_states=out.probe_states,
+    results.atomic_write(out_dir / "config.json", lambda f: f.write(config_text))
+    results.atomic_write(out_dir / "meta.json", lambda f: f.write(meta_text))
+    probes = results.atomic_write(out_dir / "probes.npz", lambda f: np.savez_compressed(
+        f, probe_u_mix=out.metrics["probe_u_mix"], probe_states=out.probe_states,
         variants=np.array([v.label for v in out.variants]),
-        lam=np.array([v.lam for v in out.variants])))
+        lam=np.array([v.lam for v in out.variants])), binary=True)
     paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json", probes]
     if figures:
         from corerl_jax import plot
