@@ -6,7 +6,9 @@ learners and brax's own trainers call. The physics lives in module-level pure fu
 an env object is a thin, cheap view: ``type(env)(params=p)`` inside a vmapped function
 gives an env per parameter set.
 
-``State.pipeline_state`` is the physical state vector; ``State.info`` holds ``steps``
+``State.pipeline_state`` is the physical state vector (``[state_size]``; the observation
+``[obs_size]`` is ``observe(x)``, equal to ``x`` unless a subclass says otherwise);
+``State.info`` holds ``steps``
 (int32, steps taken in the episode) and ``truncation`` (1.0 when the time limit ended
 the episode). ``done = max(terminated, truncation)``, brax's convention, so brax's
 ``termination = done * (1 - truncation)`` is 0 for a pure time-limit end.
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -31,6 +34,11 @@ class PureEnv(Env):
     obs_size: int = 0
     act_size: int = 0
     episode_steps: int = 0
+    state_size: int = 0  # 0: the physical state is the observation (obs_size)
+    # Per-step statistics the learners reduce over an episode, name -> "sum" | "min" |
+    # "max"; ``step_stats`` returns one scalar per name. Reported for the mixed policy
+    # as ``<name>`` and for the prior alone (same start) as ``prior_<name>``.
+    step_stat_reductions: ClassVar[dict[str, str]] = {}
 
     def __init__(self, params):
         self.params = params
@@ -52,6 +60,11 @@ class PureEnv(Env):
         return jnp.zeros((), jnp.float32)
 
     def deviation_metrics(self, x: jax.Array) -> dict[str, jax.Array]:
+        """Per-step deviations from the equilibrium; learners report episode maxima."""
+        return {}
+
+    def step_stats(self, x: jax.Array, u: jax.Array, x_next: jax.Array) -> dict[str, jax.Array]:
+        """Scalars per step, keyed as ``step_stat_reductions`` (e.g. collisions, fuel)."""
         return {}
 
     @property
@@ -61,6 +74,11 @@ class PureEnv(Env):
     @property
     def action_high(self) -> jax.Array:
         raise NotImplementedError
+
+    @property
+    def physical_state_size(self) -> int:
+        """Length of ``pipeline_state`` (the observation's length unless set apart)."""
+        return self.state_size or self.obs_size
 
     # --- brax Env interface ------------------------------------------------------
     @property
@@ -80,12 +98,11 @@ class PureEnv(Env):
         return self.reset_to(self.sample_initial_state(rng))
 
     def reset_to(self, x0: jax.Array) -> State:
-        """A fresh episode from a given physical state ``x0`` (shape ``[obs_size]``)."""
+        """A fresh episode from a given physical state ``x0`` (``[physical_state_size]``)."""
         x0 = jnp.asarray(x0, jnp.float32)
-        if x0.shape != (self.obs_size,):
-            raise ValueError(
-                f"{self.name}: initial state must have shape ({self.obs_size},), got {x0.shape}"
-            )
+        n = self.physical_state_size
+        if x0.shape != (n,):
+            raise ValueError(f"{self.name}: initial state must have shape ({n},), got {x0.shape}")
         zero = jnp.zeros((), jnp.float32)
         return State(
             pipeline_state=x0,

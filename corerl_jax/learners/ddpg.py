@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from corerl_jax import replay
+from corerl_jax import episode_stats, replay
 from corerl_jax.mixing import adaptive_lambda, mix
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
@@ -96,6 +96,27 @@ class DDPGState:
     env_steps: jax.Array  # int32, environment steps taken in training
 
 
+def prior_rollout(env: PureEnv, prior: Prior, x0, low, high):
+    """The prior alone for one episode from ``x0``: ``(return, episode stats)``.
+
+    Shared by every learner: the paper's baseline is this return from the SAME start.
+    """
+
+    def step(carry, _):
+        es, ret, stats, alive = carry
+        action = jnp.clip(prior(es.obs), low, high)
+        es_next = env.step(es, action)
+        ret = ret + jnp.where(alive, es_next.reward, 0.0)
+        stats = episode_stats.update(
+            env, stats, env.step_stats(es.pipeline_state, action, es_next.pipeline_state), alive)
+        return (es_next, ret, stats, alive & (es_next.done == 0)), None
+
+    init = (env.reset_to(x0), jnp.zeros((), jnp.float32), episode_stats.init(env),
+            jnp.array(True))
+    (_, ret, stats, _), _ = jax.lax.scan(step, init, None, length=env.episode_steps)
+    return ret, stats
+
+
 def _where_tree(pred, new, old):
     return jax.tree.map(lambda n, o: jnp.where(pred, n, o), new, old)
 
@@ -124,12 +145,15 @@ class DDPG:
             "saturation_frac",
             "diverged",
             *(f"max_{m}" for m in self._deviation_names()),
+            *episode_stats.names(env),
+            *(f"prior_{m}" for m in episode_stats.names(env)),
             "probe_u_mix",
         )
         # Fixed probe states, the same for every run: the spread across seeds of the
         # mixed action there is what Theorem 1 scales by (1/(1+lam))^2.
         keys = jax.random.split(jax.random.PRNGKey(2019), static.n_probe_states)
         self.probe_states = jax.vmap(env.sample_initial_state)(keys)
+        self.probe_obs = jax.vmap(env.observe)(self.probe_states)
 
     def metric_shape(self, name: str) -> tuple[int, ...]:
         """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""
@@ -139,7 +163,7 @@ class DDPG:
 
     # --- set-up --------------------------------------------------------------------
     def _deviation_names(self) -> tuple[str, ...]:
-        return tuple(self.env.deviation_metrics(jnp.zeros(self.env.observation_size)))
+        return tuple(self.env.deviation_metrics(jnp.zeros(self.env.physical_state_size)))
 
     def example_transition(self) -> replay.Transition:
         obs = jnp.zeros(self.env.observation_size, jnp.float32)
@@ -224,9 +248,9 @@ class DDPG:
         devs0 = env.deviation_metrics(x0)
         zero = jnp.zeros((), jnp.float32)
         acc0 = {"ret": zero, "lam": zero, "closs": zero, "q": zero, "udiff": zero, "sat": zero,
-                "n": zero, "n_upd": zero, "dev": devs0}
+                "n": zero, "n_upd": zero, "dev": devs0, "stats": episode_stats.init(env)}
         ou0 = jnp.zeros(env.action_size, jnp.float32)
-        carry0 = (ts, es0, ou0, x0.astype(jnp.float32), zero, jnp.array(True), acc0)
+        carry0 = (ts, es0, ou0, es0.obs, zero, jnp.array(True), acc0)
 
         def step(carry, inputs):
             ts, es, ou, prev_obs, prev_r, alive, acc = carry
@@ -266,6 +290,9 @@ class DDPG:
                 "n_upd": acc["n_upd"] + do,
                 "dev": jax.tree.map(lambda a, d: jnp.where(alive, jnp.maximum(a, d), a),
                                     acc["dev"], devs),
+                "stats": episode_stats.update(
+                    env, acc["stats"],
+                    env.step_stats(es.pipeline_state, action, es_next.pipeline_state), alive),
             }
             alive = alive & (es_next.done == 0)
             return (ts, es_next, ou, obs, es_next.reward, alive, acc), None
@@ -275,18 +302,12 @@ class DDPG:
         return ts, acc
 
     def prior_return(self, prior, x0):
-        """Return of the prior alone over one episode from ``x0`` (the paper's baseline)."""
-        env = self.env
+        """Return of the prior alone over one episode from ``x0`` (the paper's baseline).
 
-        def step(carry, _):
-            es, ret, alive = carry
-            es_next = env.step(es, jnp.clip(prior(es.obs), self.low, self.high))
-            ret = ret + jnp.where(alive, es_next.reward, 0.0)
-            return (es_next, ret, alive & (es_next.done == 0)), None
-
-        init = (env.reset_to(x0), jnp.zeros((), jnp.float32), jnp.array(True))
-        (_, ret, _), _ = jax.lax.scan(step, init, None, length=env.episode_steps)
-        return ret
+        Returns ``(return, episode stats)``; the stats are the env's ``step_stats``
+        reduced over the episode, reported as ``prior_<name>``.
+        """
+        return prior_rollout(self.env, prior, x0, self.low, self.high)
 
     def run_episode(self, ts: DDPGState, hp: HParams, prior: Prior, episode):
         """Train for one episode; returns the new state and that episode's metrics."""
@@ -295,7 +316,7 @@ class DDPG:
         x0 = self.env.sample_initial_state(k_reset)
         keys = jax.random.split(k_steps, self.env.episode_steps)
         ts, acc = self._rollout(ts, hp, prior, x0, keys, episode, learn=True)
-        prior_ret = self.prior_return(prior, x0)
+        prior_ret, prior_stats = self.prior_return(prior, x0)
         every = self.static.eval_every
         if every > 0:
             # `episode` is the same for every run of a sweep (unbatched), so this stays a
@@ -314,7 +335,7 @@ class DDPG:
                                     jax.tree.leaves((ts.actor, ts.critic))]))
         diverged = ~(finite & jnp.isfinite(acc["ret"]))
         lam_probe = jnp.where(hp.adaptive > 0.5, acc["lam"] / n, hp.lam)
-        probes = self.probe_states
+        probes = self.probe_obs
         u_probe = jnp.clip(
             jax.vmap(mix, in_axes=(0, 0, None))(
                 self.policy(ts.actor, probes), jax.vmap(prior)(probes), lam_probe
@@ -335,6 +356,8 @@ class DDPG:
             # from summaries and figures; vmapped runs share nothing, the others go on)
             "diverged": diverged.astype(jnp.float32),
             **{f"max_{k}": v for k, v in acc["dev"].items()},
+            **episode_stats.finalize(acc["stats"]),
+            **{f"prior_{k}": v for k, v in episode_stats.finalize(prior_stats).items()},
             # deterministic mixed action at the probe states after this episode, [P, A]
             # (adaptive: at the episode's mean lambda)
             "probe_u_mix": u_probe.astype(jnp.float32),
