@@ -71,15 +71,79 @@ class DDPGConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """PPO (reference settings of the cartpole PPO script as defaults)."""
+
+    # Static sizes (part of the compiled program).
+    hidden: tuple = (64, 64)  # policy mean network
+    value_hidden: tuple = (64, 64)
+    activation: str = "tanh"  # tanh | relu
+    n_envs: int = 40  # episodes per update: 40 x 100 steps = the reference's 4000-step batch
+    minibatch_size: int = 32
+    epochs: int = 10
+    normalize_obs: bool = False  # the networks see running-normalised states; the prior never
+    reward_scaling: bool = True  # rewards / running std, clipped to +-10
+    clip_value: bool = True
+    # Traced hyperparameters.
+    lr: float = 1e-3
+    gamma: float = 0.98
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.1
+    vf_coef: float = 1.0
+    ent_coef: float = 0.0
+    init_log_std: float = 0.0  # initial log std of the policy, in action units
+    max_grad_norm: float = 0.0  # 0: no gradient clipping
+    lam_max: float = 10.0
+    lam_c: float = 0.2
+    lam_warmup: float = 10.0
+    warmup_episodes: int = 50
+
+
+@dataclasses.dataclass(frozen=True)
+class TRPOConfig:
+    """TRPO (reference settings of the cartpole TRPO script as defaults)."""
+
+    hidden: tuple = (32, 32)
+    value_hidden: tuple = (64, 64)
+    activation: str = "relu"
+    n_envs: int = 40
+    minibatch_size: int = 64  # value-function minibatches
+    epochs: int = 5  # value-function passes per iteration
+    normalize_obs: bool = False
+    reward_scaling: bool = False
+    cg_iters: int = 10
+    backtrack_iters: int = 18
+    gamma: float = 0.995
+    gae_lambda: float = 0.98
+    max_kl: float = 0.006
+    cg_damping: float = 0.1
+    backtrack_coef: float = 0.5
+    vf_lr: float = 1e-3
+    init_log_std: float = 0.0
+    lam_max: float = 8.0
+    lam_c: float = 0.2
+    lam_warmup: float = 10.0
+    warmup_episodes: int = 100
+
+
+@dataclasses.dataclass(frozen=True)
 class Config:
     algo: str = "ddpg"
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     prior: PriorConfig = dataclasses.field(default_factory=PriorConfig)
     sweep: SweepConfig = dataclasses.field(default_factory=SweepConfig)
     ddpg: DDPGConfig = dataclasses.field(default_factory=DDPGConfig)
+    ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+    trpo: TRPOConfig = dataclasses.field(default_factory=TRPOConfig)
+
+    @property
+    def learner(self):
+        """The section of the configured learner (``cfg.ddpg``, ``cfg.ppo`` or ``cfg.trpo``)."""
+        return getattr(self, self.algo)
 
 
-ALGOS = ("ddpg",)
+ALGOS = ("ddpg", "ppo", "trpo")
+ON_POLICY = ("ppo", "trpo")
 PRIOR_KINDS = ("hinf", "lqr")
 TRAIN_ON = ("u_rl", "executed")
 
@@ -193,7 +257,43 @@ def validate(cfg: Config) -> Config:
         )
     if d.train_on not in TRAIN_ON:
         raise ConfigError(f"ddpg.train_on: expected one of {list(TRAIN_ON)}, got {d.train_on!r}")
+    for algo in ON_POLICY:
+        _validate_on_policy(getattr(cfg, algo), algo, s, active=cfg.algo == algo)
     return dataclasses.replace(cfg, sweep=dataclasses.replace(s, lams=tuple(lams)))
+
+
+def _validate_on_policy(c, algo: str, s: SweepConfig, *, active: bool) -> None:
+    for name in ("hidden", "value_hidden"):
+        h = getattr(c, name)
+        if len(h) != 2 or any(not isinstance(x, int) or x <= 0 for x in h):
+            raise ConfigError(f"{algo}.{name}: expected two positive integers, got {list(h)}")
+    if c.activation not in ("tanh", "relu"):
+        raise ConfigError(f"{algo}.activation: expected 'tanh' or 'relu', got {c.activation!r}")
+    for name in ("n_envs", "minibatch_size", "epochs"):
+        _positive(getattr(c, name), f"{algo}.{name}")
+    for name in ("gamma", "gae_lambda"):
+        if not 0 <= getattr(c, name) <= 1:
+            raise ConfigError(f"{algo}.{name}: expected a value in [0, 1], got {getattr(c, name)}")
+    for name in ("lam_max", "lam_c", "lam_warmup", "warmup_episodes"):
+        _positive(getattr(c, name), f"{algo}.{name}", allow_zero=True)
+    if algo == "ppo":
+        for name in ("lr", "clip_eps"):
+            _positive(getattr(c, name), f"ppo.{name}")
+        for name in ("vf_coef", "ent_coef", "max_grad_norm"):
+            _positive(getattr(c, name), f"ppo.{name}", allow_zero=True)
+    else:
+        for name in ("max_kl", "vf_lr", "cg_iters", "backtrack_iters"):
+            _positive(getattr(c, name), f"trpo.{name}")
+        _positive(c.cg_damping, "trpo.cg_damping", allow_zero=True)
+        if not 0 < c.backtrack_coef < 1:
+            raise ConfigError(f"trpo.backtrack_coef: expected a value in (0, 1), got"
+                              f" {c.backtrack_coef}")
+    if active:  # an iteration is n_envs whole episodes
+        for name in ("episodes", "chunk_episodes"):
+            if getattr(s, name) % c.n_envs:
+                raise ConfigError(
+                    f"sweep.{name}: expected a multiple of {algo}.n_envs ({c.n_envs}): each"
+                    f" {algo} iteration trains on n_envs whole episodes; got {getattr(s, name)}")
 
 
 def from_dict(data: dict) -> Config:

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from corerl_jax.config import Config
-from corerl_jax.learners.ddpg import HPARAM_NAMES, HParams
+from corerl_jax.learners import hparams_class
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,16 +34,19 @@ def variants(cfg: Config) -> list[Variant]:
     """Fixed-lambda variants in config order, then the adaptive one if enabled."""
     out = [Variant(f"lam={_fmt(lam)}", "fixed", lam, float("nan")) for lam in cfg.sweep.lams]
     if cfg.sweep.adaptive:
-        out.append(Variant("adaptive", "adaptive", float("nan"), cfg.ddpg.lam_max))
+        out.append(Variant("adaptive", "adaptive", float("nan"), cfg.learner.lam_max))
     return out
 
 
-def hparams(cfg: Config, vs: list[Variant]) -> HParams:
-    """Stacked ``HParams`` with NumPy leaves ``[V * S]`` (variant-major).
+def hparams(cfg: Config, vs: list[Variant]):
+    """The learner's stacked ``HParams`` with NumPy leaves ``[V * S]`` (variant-major).
 
-    Built on the host (no jax op), so nothing but the sweep's programs compiles.
+    Built on the host (no jax op), so nothing but the sweep's programs compiles. Values
+    come from the learner's config section (``cfg.ddpg``, ``cfg.ppo``, ``cfg.trpo``).
     """
-    d = cfg.ddpg
+    HParams = hparams_class(cfg.algo)
+    HPARAM_NAMES = tuple(f.name for f in dataclasses.fields(HParams))
+    d = cfg.learner
     seeds = cfg.sweep.seeds
     shared = {name: getattr(d, name) for name in HPARAM_NAMES if hasattr(d, name)}
     columns: dict[str, list[float]] = {name: [] for name in HPARAM_NAMES}

@@ -48,3 +48,45 @@ class Critic(nn.Module):
         h = jnp.concatenate([h, action], axis=-1)
         h = nn.relu(nn.Dense(self.hidden[1])(h))
         return nn.Dense(1, kernel_init=_small_uniform())(h)[..., 0]
+
+
+_ACTIVATIONS = {"tanh": jnp.tanh, "relu": nn.relu}
+
+
+class GaussianPolicy(nn.Module):
+    """Mean of the on-policy learners' Gaussian policy; ``obs [..., O] -> mean [..., A]``.
+
+    Tanh output scaled to ``[low, high]`` (the reference PPO's ``tanh * a_bound``), so
+    an initial policy acts inside the bounds. The state-independent log std is a
+    separate parameter (kept outside this module so that its initial value can be a
+    traced hyperparameter).
+    """
+
+    hidden: Sequence[int]
+    action_size: int
+    activation: str = "tanh"
+
+    @nn.compact
+    def __call__(self, obs, low, high):
+        act = _ACTIVATIONS[self.activation]
+        h = obs
+        for width in self.hidden:
+            h = act(nn.Dense(width)(h))
+        t = jnp.tanh(nn.Dense(self.action_size, kernel_init=nn.initializers.orthogonal(0.01))(h))
+        low, high = jnp.broadcast_to(low, t.shape), jnp.broadcast_to(high, t.shape)
+        return low + 0.5 * (t + 1.0) * (high - low)
+
+
+class ValueNet(nn.Module):
+    """State value ``V(s)``; ``obs [..., O] -> [...]``."""
+
+    hidden: Sequence[int]
+    activation: str = "tanh"
+
+    @nn.compact
+    def __call__(self, obs):
+        act = _ACTIVATIONS[self.activation]
+        h = obs
+        for width in self.hidden:
+            h = act(nn.Dense(width)(h))
+        return nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0))(h)[..., 0]

@@ -40,9 +40,7 @@ from jax.sharding import PartitionSpec as P
 import envs_jax
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
-from corerl_jax import replay
 from corerl_jax.config import Config, ConfigError
-from corerl_jax.learners.ddpg import DDPG, Static
 
 
 # --- building blocks ------------------------------------------------------------------
@@ -65,16 +63,25 @@ def make_prior(cfg: Config, env: envs_jax.PureEnv):
     raise ConfigError(f"prior: no prior is defined for env {env.name!r}")
 
 
-def make_agent(cfg: Config, env: envs_jax.PureEnv) -> DDPG:
-    d = cfg.ddpg
-    static = Static(
-        hidden=tuple(d.hidden),
-        buffer_size=d.buffer_size,
-        batch_size=d.batch_size,
-        train_on=d.train_on,
-        eval_every=cfg.sweep.eval_every,
-    )
-    return DDPG(env, static)
+def make_agent(cfg: Config, env: envs_jax.PureEnv):
+    """The learner of ``cfg.algo`` with the static sizes of its config section."""
+    if cfg.algo == "ddpg":
+        from corerl_jax.learners.ddpg import DDPG, Static
+
+        d = cfg.ddpg
+        return DDPG(env, Static(hidden=tuple(d.hidden), buffer_size=d.buffer_size,
+                                batch_size=d.batch_size, train_on=d.train_on,
+                                eval_every=cfg.sweep.eval_every))
+    from corerl_jax.learners import ppo, trpo
+
+    module = ppo if cfg.algo == "ppo" else trpo
+    Static, Learner = module.Static, (module.PPO if cfg.algo == "ppo" else module.TRPO)
+    c = cfg.learner
+    sizes = {f.name: getattr(c, f.name) for f in dataclasses.fields(Static)
+             if hasattr(c, f.name)}
+    for name in ("hidden", "value_hidden"):
+        sizes[name] = tuple(sizes[name])
+    return Learner(env, Static(**sizes, eval_every=cfg.sweep.eval_every))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,7 +120,7 @@ def available_memory_bytes(device) -> int | None:
         return None
 
 
-def make_plan(cfg: Config, agent: DDPG) -> Plan:
+def make_plan(cfg: Config, agent) -> Plan:
     vs = grid_lib.variants(cfg)
     n_runs = len(vs) * cfg.sweep.seeds
     n_devices = min(len(jax.devices()), n_runs)
@@ -122,7 +129,7 @@ def make_plan(cfg: Config, agent: DDPG) -> Plan:
     key = jax.ShapeDtypeStruct((2,), np.uint32)  # abstract: nothing runs or compiles
     shapes = jax.eval_shape(agent.init, key, hp1)
     state_bytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes))
-    buffer_bytes = replay.nbytes(agent.example_transition(), agent.static.buffer_size)
+    buffer_bytes = agent.buffer_bytes()
     return Plan(vs, n_runs, n_devices, n_padded, state_bytes, buffer_bytes,
                 available_memory_bytes(jax.devices()[0]))
 
@@ -139,7 +146,7 @@ def describe(plan: Plan, cfg: Config) -> str:
         f" ({', '.join(v.label for v in plan.variants)}), {cfg.sweep.episodes} episodes each,"
         f" on {plan.n_devices} {dev.platform} device(s)"
         + (f" (padded to {plan.n_padded})" if plan.n_padded != plan.n_runs else "")
-        + f"\nmemory estimate: {_gb(plan.estimate_bytes)} (replay buffers"
+        + f"\nmemory estimate: {_gb(plan.estimate_bytes)} (replay/rollout buffers"
         f" {_gb(plan.n_padded * plan.buffer_bytes_per_run)}); available {avail}"
     )
 
@@ -148,8 +155,9 @@ def check_memory(plan: Plan) -> None:
     if plan.available_bytes is not None and plan.estimate_bytes > 0.9 * plan.available_bytes:
         raise MemoryError(
             f"the sweep needs about {_gb(plan.estimate_bytes)} but only"
-            f" {_gb(plan.available_bytes)} is available: lower ddpg.buffer_size"
-            f" (now {_gb(plan.buffer_bytes_per_run)} per run) or run fewer seeds/variants"
+            f" {_gb(plan.available_bytes)} is available: lower ddpg.buffer_size (or"
+            f" n_envs of an on-policy learner; now {_gb(plan.buffer_bytes_per_run)} of buffers"
+            " per run) or run fewer seeds/variants"
         )
 
 
@@ -162,7 +170,7 @@ class Compiled:
     replicated: NamedSharding
 
 
-def compile_sweep(agent: DDPG, n_devices: int) -> Compiled:
+def compile_sweep(agent, n_devices: int) -> Compiled:
     """Jitted ``vmap(init)`` and ``vmap(run_chunk)`` with the grid axis over devices."""
     # A plain (auto-sharded) mesh: the runs are independent, XLA needs no collectives.
     mesh = Mesh(np.asarray(jax.devices()[:n_devices]), ("grid",))

@@ -22,6 +22,7 @@ from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax import results
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.learners.ddpg import DDPG
 
 TINY = "tests/configs/tiny.yaml"
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,7 +53,7 @@ def _grid(seeds, lams):
     return config_lib.validate(dataclasses.replace(cfg, sweep=s))
 
 
-def _count_compiles(cfg):
+def _count_compiles(cfg, learner=DDPG):
     """(all backend compiles, compiles of the chunk program, output) of one sweep."""
     count = []
 
@@ -61,18 +62,18 @@ def _count_compiles(cfg):
             count.append(duration)
 
     traced = []
-    original = sweep_lib.DDPG.run_chunk
+    original = learner.run_chunk
 
     def counting_run_chunk(self, *args):
         traced.append(1)
         return original(self, *args)
 
     jax.monitoring.register_event_duration_secs_listener(listener)
-    sweep_lib.DDPG.run_chunk = counting_run_chunk
+    learner.run_chunk = counting_run_chunk
     try:
         out = sweep_lib.run(cfg, progress=False, log=lambda *_: None)
     finally:
-        sweep_lib.DDPG.run_chunk = original
+        learner.run_chunk = original
         jax.monitoring.unregister_event_duration_listener(listener)
     return len(count), len(traced), out
 

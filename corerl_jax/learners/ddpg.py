@@ -165,6 +165,10 @@ class DDPG:
     def _deviation_names(self) -> tuple[str, ...]:
         return tuple(self.env.deviation_metrics(jnp.zeros(self.env.physical_state_size)))
 
+    def buffer_bytes(self) -> int:
+        """Bytes of one run's replay buffer."""
+        return replay.nbytes(self.example_transition(), self.static.buffer_size)
+
     def example_transition(self) -> replay.Transition:
         obs = jnp.zeros(self.env.observation_size, jnp.float32)
         act = jnp.zeros(self.env.action_size, jnp.float32)

@@ -1,0 +1,465 @@
+"""What PPO and TRPO share: Gaussian policy, batched episodic rollouts, GAE, normalisers.
+
+One *iteration* of an on-policy learner runs ``n_envs`` environments in parallel for one
+whole episode each (``env.episode_steps`` steps; steps after an env's termination are
+padding, masked out), then updates the policy and value function on that batch. So
+iteration ``i`` produces episodes ``i * n_envs ... (i + 1) * n_envs - 1`` of the run, in
+env order: results rows map to training as ``episode = iteration * n_envs + env``. With
+the cartpole's 100-step episodes and ``n_envs = 40`` this is the reference PPO's
+4000-step batch.
+
+Per step, for each env (the reference implementation's choices, ``reference-notes.md``):
+
+* ``u_rl ~ N(mu(s), sigma^2)`` with a state-independent log sigma; the log-probability is
+  always taken of this RAW sample, never of the mixed or clipped executed action (a
+  regression test pins this down);
+* ``lam_t`` fixed, or adaptive ``lam_max (1 - exp(-C |delta|))`` with the value
+  function's TD error of the previous step ``delta = r_{t-1} + gamma V(s_t) - V(s_{t-1})``
+  in reward units (V is trained on scaled rewards; it is multiplied back by the reward
+  scale), and ``lam_warmup`` at the first step of each episode and during warm-up;
+* executed action ``clip(mix(u_rl, u_prior(s), lam_t))``; the prior sees the raw
+  observation (the networks may see a normalised one).
+
+Rewards are divided by a running standard deviation and clipped to +-10 (optional);
+advantages are GAE, normalised per batch. A time-limit end bootstraps through ``V``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from corerl_jax import episode_stats
+from corerl_jax.learners.ddpg import prior_rollout
+from corerl_jax.mixing import adaptive_lambda, mix
+from corerl_jax.networks import GaussianPolicy, ValueNet
+from envs_jax.base import PureEnv
+
+Prior = Callable[[jax.Array], jax.Array]
+LOG_2PI = math.log(2.0 * math.pi)
+REWARD_CLIP = 10.0
+
+
+def _lead(x: jax.Array, ndim: int) -> jax.Array:
+    """``x`` with leading unit axes up to ``ndim`` (explicit broadcasting)."""
+    return x.reshape((1,) * (ndim - x.ndim) + x.shape)
+
+
+# --- running moments (observation and reward normalisation) -------------------------------
+@struct.dataclass
+class RunningMoments:
+    """Mean and variance of everything seen so far (Chan et al.'s parallel update)."""
+
+    count: jax.Array  # float32 []
+    mean: jax.Array  # [...]
+    var: jax.Array  # [...]
+
+
+def moments_init(shape: tuple[int, ...]) -> RunningMoments:
+    return RunningMoments(jnp.zeros((), jnp.float32), jnp.zeros(shape, jnp.float32),
+                          jnp.ones(shape, jnp.float32))
+
+
+def moments_update(m: RunningMoments, x: jax.Array, weight: jax.Array) -> RunningMoments:
+    """Fold a batch ``x [B, ...]`` with 0/1 weights ``[B]`` into the moments."""
+    w = weight.reshape(weight.shape + (1,) * (x.ndim - 1)).astype(jnp.float32)
+    n = jnp.sum(weight.astype(jnp.float32))
+    safe_n = jnp.maximum(n, 1.0)
+    b_mean = jnp.sum(w * x, axis=0) / safe_n
+    b_var = jnp.sum(w * (x - _lead(b_mean, x.ndim)) ** 2, axis=0) / safe_n
+    total = m.count + n
+    delta = b_mean - m.mean
+    mean = m.mean + delta * n / jnp.maximum(total, 1.0)
+    # the initial var of 1 carries no weight: m.count = 0 makes it vanish
+    var = (m.var * m.count + b_var * n + delta**2 * m.count * n / jnp.maximum(total, 1.0)) / (
+        jnp.maximum(total, 1.0))
+    keep = n == 0
+    return RunningMoments(total, jnp.where(keep, m.mean, mean), jnp.where(keep, m.var, var))
+
+
+def moments_std(m: RunningMoments, eps: float = 1e-8) -> jax.Array:
+    """Standard deviation, 1 before anything was seen."""
+    return jnp.where(m.count > 0, jnp.sqrt(m.var + eps), 1.0)
+
+
+# --- Gaussian policy math ----------------------------------------------------------------
+def gaussian_log_prob(x: jax.Array, mean: jax.Array, log_std: jax.Array) -> jax.Array:
+    """Log density of a diagonal Gaussian; ``x, mean [..., A], log_std [A] -> [...]``."""
+    log_std = _lead(log_std, x.ndim)
+    z = (x - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z**2 - log_std - 0.5 * LOG_2PI, axis=-1)
+
+
+def gaussian_kl(mean0, log_std0, mean1, log_std1) -> jax.Array:
+    """``KL(N0 || N1)`` of diagonal Gaussians, summed over the action axis; ``[...]``."""
+    log_std0, log_std1 = _lead(log_std0, mean0.ndim), _lead(log_std1, mean0.ndim)
+    var0, var1 = jnp.exp(2 * log_std0), jnp.exp(2 * log_std1)
+    return jnp.sum(log_std1 - log_std0 + (var0 + (mean0 - mean1) ** 2) / (2 * var1) - 0.5,
+                   axis=-1)
+
+
+def gaussian_entropy(log_std: jax.Array) -> jax.Array:
+    """Entropy of a diagonal Gaussian with log std ``[A]``; ``[]``."""
+    return jnp.sum(log_std + 0.5 * (LOG_2PI + 1.0))
+
+
+# --- GAE ---------------------------------------------------------------------------------
+def gae(rewards, values, next_values, terminated, episode_end, gamma, lam):
+    """Generalised advantage estimates (Schulman et al. 2016) along the time axis 0.
+
+    Args:
+      rewards, values, next_values, terminated, episode_end: ``[T, ...]``;
+        ``next_values[t] = V(s_{t+1})`` of the state the step reached (before any reset),
+        ``terminated`` (1: a true end, no bootstrap), ``episode_end`` (1: the trajectory
+        stops here, by termination or truncation, so the advantage does not propagate).
+      gamma, lam: discount and GAE lambda (scalars, may be traced).
+
+    Returns:
+      ``(advantages, returns)``, each ``[T, ...]``; ``returns = advantages + values``.
+    """
+    deltas = rewards + gamma * (1.0 - terminated) * next_values - values
+
+    def back(carry, inp):
+        delta, end = inp
+        adv = delta + gamma * lam * (1.0 - end) * carry
+        return adv, adv
+
+    _, adv = jax.lax.scan(back, jnp.zeros_like(deltas[0]), (deltas, episode_end), reverse=True)
+    return adv, adv + values
+
+
+# --- the learner skeleton ------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class OnPolicyStatic:
+    """Compile-time sizes shared by PPO and TRPO."""
+
+    hidden: tuple[int, int] = (64, 64)
+    value_hidden: tuple[int, int] = (64, 64)
+    activation: str = "tanh"
+    n_envs: int = 40  # episodes per update (x episode_steps = steps per batch)
+    minibatch_size: int = 32
+    epochs: int = 10  # PPO: passes over the batch; TRPO: value-function passes
+    normalize_obs: bool = False
+    reward_scaling: bool = True
+    eval_every: int = 10  # deterministic evaluation of episodes with (e + 1) % k == 0
+    n_probe_states: int = 16
+
+
+@struct.dataclass
+class OnPolicyState:
+    policy: dict  # mean network parameters
+    log_std: jax.Array  # [A]
+    value: dict
+    opt: object  # optax state (PPO: policy+value; TRPO: value only)
+    obs_moments: RunningMoments
+    reward_moments: RunningMoments
+    key: jax.Array
+    env_steps: jax.Array  # int32
+
+
+@struct.dataclass
+class Batch:
+    """One iteration's rollout, ``[T, N, ...]`` (time, env)."""
+
+    obs: jax.Array  # raw observations [T, N, O]
+    u_rl: jax.Array  # raw policy samples [T, N, A]
+    log_prob: jax.Array  # of u_rl under the behaviour policy [T, N]
+    mean: jax.Array  # behaviour policy mean [T, N, A]
+    value: jax.Array  # V(s_t), scaled-reward units [T, N]
+    reward: jax.Array  # raw rewards [T, N]
+    terminated: jax.Array  # [T, N]
+    done: jax.Array  # terminated or truncated [T, N]
+    valid: jax.Array  # 1 while the episode is running (0: padding after its end) [T, N]
+    final_obs: jax.Array  # observation after the last step [N, O]
+
+
+class OnPolicyLearner:
+    """Rollouts, GAE, metrics and the chunk loop; subclasses implement ``update``."""
+
+    algo = ""
+    update_metric_names: tuple[str, ...] = ()
+
+    def __init__(self, env: PureEnv, static):
+        if static.activation not in ("tanh", "relu"):
+            raise ValueError(f"activation: expected 'tanh' or 'relu', got {static.activation!r}")
+        self.env = env
+        self.static = static
+        self.policy_net = GaussianPolicy(hidden=tuple(static.hidden),
+                                         action_size=env.action_size,
+                                         activation=static.activation)
+        self.value_net = ValueNet(hidden=tuple(static.value_hidden), activation=static.activation)
+        self.low = jnp.asarray(env.action_low, jnp.float32)
+        self.high = jnp.asarray(env.action_high, jnp.float32)
+        self.metric_names = (
+            "episode_return", "prior_return", "improvement", "lam_mean", "eval_return",
+            "value_loss", "value_mean", "policy_std", *self.update_metric_names,
+            "mean_abs_u_diff", "saturation_frac", "diverged",
+            *(f"max_{m}" for m in env.deviation_metrics(jnp.zeros(env.physical_state_size))),
+            *episode_stats.names(env),
+            *(f"prior_{m}" for m in episode_stats.names(env)),
+            "probe_u_mix",
+        )
+        keys = jax.random.split(jax.random.PRNGKey(2019), static.n_probe_states)
+        self.probe_states = jax.vmap(env.sample_initial_state)(keys)
+        self.probe_obs = jax.vmap(env.observe)(self.probe_states)
+
+    # --- sizes -------------------------------------------------------------------------
+    @property
+    def batch_steps(self) -> int:
+        return self.static.n_envs * self.env.episode_steps
+
+    @property
+    def n_minibatches(self) -> int:
+        return max(self.batch_steps // self.static.minibatch_size, 1)
+
+    def metric_shape(self, name: str) -> tuple[int, ...]:
+        if name == "probe_u_mix":
+            return (self.static.n_probe_states, self.env.action_size)
+        return ()
+
+    def buffer_bytes(self) -> int:
+        """Bytes of one iteration's rollout (the learner's largest per-run array)."""
+        o, a = self.env.observation_size, self.env.action_size
+        return self.batch_steps * 4 * (o + 2 * a + 6)
+
+    # --- set-up ------------------------------------------------------------------------
+    def init_networks(self, key, hp):
+        k_pi, k_v = jax.random.split(key)
+        obs = jnp.zeros(self.env.observation_size, jnp.float32)
+        policy = self.policy_net.init(k_pi, obs, self.low, self.high)
+        value = self.value_net.init(k_v, obs)
+        log_std = jnp.full((self.env.action_size,), hp.init_log_std, jnp.float32)
+        return policy, log_std, value
+
+    def init(self, key, hp) -> OnPolicyState:
+        k_net, k_run = jax.random.split(key)
+        policy, log_std, value = self.init_networks(k_net, hp)
+        return OnPolicyState(
+            policy=policy, log_std=log_std, value=value,
+            opt=self.init_optimizer(policy, log_std, value, hp),
+            obs_moments=moments_init((self.env.observation_size,)),
+            reward_moments=moments_init(()),
+            key=k_run, env_steps=jnp.zeros((), jnp.int32),
+        )
+
+    def init_optimizer(self, policy, log_std, value, hp):
+        raise NotImplementedError
+
+    def update(self, ts: OnPolicyState, hp, batch: Batch, adv, returns, key):
+        """Subclasses: new state and update metrics (scalars) from one batch."""
+        raise NotImplementedError
+
+    # --- pieces ------------------------------------------------------------------------
+    def net_obs(self, ts: OnPolicyState, obs):
+        """What the networks see: the raw observation, or normalised and clipped to +-10."""
+        if not self.static.normalize_obs:
+            return obs
+        m = ts.obs_moments
+        mean, std = _lead(m.mean, obs.ndim), _lead(moments_std(m), obs.ndim)
+        return jnp.clip((obs - mean) / std, -10.0, 10.0)
+
+    def policy_mean(self, policy_params, ts, obs):
+        return self.policy_net.apply(policy_params, self.net_obs(ts, obs), self.low, self.high)
+
+    def value(self, value_params, ts, obs):
+        return self.value_net.apply(value_params, self.net_obs(ts, obs))
+
+    def mixing_weight(self, hp, delta, t, episode):
+        warm = (t == 0) | (episode < hp.warmup_episodes)
+        lam_adaptive = jnp.where(warm, hp.lam_warmup, adaptive_lambda(delta, hp.lam_max, hp.lam_c))
+        return jnp.where(hp.adaptive > 0.5, lam_adaptive, hp.lam)
+
+    # --- rollout -----------------------------------------------------------------------
+    def rollout(self, ts: OnPolicyState, hp, prior, x0s, keys, episodes, stochastic: bool):
+        """One episode in each of the ``N`` envs from ``x0s [N, S]``; ``keys [T, N]``.
+
+        Returns the :class:`Batch` and per-env accumulators (return, lambda, ...).
+        """
+        env = self.env
+        reward_std = moments_std(ts.reward_moments)
+        es0 = jax.vmap(env.reset_to)(x0s)
+        zero = jnp.zeros(x0s.shape[:1], jnp.float32)
+        acc0 = {"ret": zero, "lam": zero, "udiff": zero, "sat": zero, "n": zero,
+                "dev": jax.vmap(env.deviation_metrics)(x0s),
+                "stats": jax.vmap(lambda _: episode_stats.init(env))(zero)}
+        v0 = self.value(ts.value, ts, es0.obs)
+        carry0 = (es0, v0, zero, jnp.ones(x0s.shape[:1], bool), acc0)
+
+        def env_step(es, prev_v, prev_r, alive, acc, key, t, episode):
+            obs = es.obs
+            u_prior = prior(obs)
+            mean = self.policy_mean(ts.policy, ts, obs)
+            noise = jax.random.normal(key, mean.shape)
+            u_rl = mean + jnp.exp(ts.log_std) * noise if stochastic else mean
+            log_prob = gaussian_log_prob(u_rl, mean, ts.log_std)
+            v = self.value(ts.value, ts, obs)
+            delta = prev_r + hp.gamma * reward_std * v - reward_std * prev_v
+            lam = self.mixing_weight(hp, delta, t, episode)
+            raw = mix(u_rl, u_prior, lam)
+            action = jnp.clip(raw, self.low, self.high)
+            es_next = env.step(es, action)
+            m = alive.astype(jnp.float32)
+            stats = env.step_stats(es.pipeline_state, action, es_next.pipeline_state)
+            acc = {
+                "ret": acc["ret"] + m * es_next.reward,
+                "lam": acc["lam"] + m * lam,
+                "udiff": acc["udiff"] + m * jnp.mean(jnp.abs(u_rl - u_prior)),
+                "sat": acc["sat"] + m * jnp.mean((raw < self.low) | (raw > self.high)),
+                "n": acc["n"] + m,
+                "dev": jax.tree.map(lambda a, d: jnp.where(alive, jnp.maximum(a, d), a),
+                                    acc["dev"], env.deviation_metrics(es_next.pipeline_state)),
+                "stats": episode_stats.update(env, acc["stats"], stats, alive),
+            }
+            terminated = es_next.done * (1.0 - es_next.info["truncation"])
+            out = (obs, u_rl, log_prob, mean, v, es_next.reward, terminated, es_next.done, m)
+            return (es_next, v, es_next.reward, alive & (es_next.done == 0), acc), out
+
+        def step(carry, inp):
+            es, prev_v, prev_r, alive, acc = carry
+            t, key_t = inp
+            return jax.vmap(env_step, in_axes=(0, 0, 0, 0, 0, 0, None, 0))(
+                es, prev_v, prev_r, alive, acc, key_t, t, episodes)
+
+        steps = jnp.arange(env.episode_steps)
+        (es_last, *_, acc), out = jax.lax.scan(step, carry0, (steps, keys))
+        batch = Batch(*out, final_obs=es_last.obs)
+        return batch, acc
+
+    def advantages(self, ts: OnPolicyState, hp, batch: Batch):
+        """Scaled rewards -> GAE advantages and value targets ``[T, N]``; new reward moments."""
+        reward_moments = ts.reward_moments
+        if self.static.reward_scaling:
+            reward_moments = moments_update(reward_moments, batch.reward.reshape(-1),
+                                            batch.valid.reshape(-1))
+            reward = jnp.clip(batch.reward / moments_std(reward_moments), -REWARD_CLIP,
+                              REWARD_CLIP)
+        else:
+            reward = batch.reward
+        final_v = self.value(ts.value, ts, batch.final_obs)
+        next_values = jnp.concatenate([batch.value[1:], final_v[None]], axis=0)
+        end = jnp.maximum(batch.done, 1.0 - batch.valid)
+        adv, returns = gae(reward, batch.value, next_values, batch.terminated, end, hp.gamma,
+                           hp.gae_lambda)
+        return adv * batch.valid, returns, reward_moments
+
+    @staticmethod
+    def normalize_advantages(adv, weight):
+        n = jnp.maximum(jnp.sum(weight), 1.0)
+        mean = jnp.sum(adv * weight) / n
+        std = jnp.sqrt(jnp.sum(weight * (adv - mean) ** 2) / n)
+        return (adv - mean) / jnp.maximum(std, 1e-6) * weight
+
+    @staticmethod
+    def flat_samples(batch: Batch, adv, returns) -> dict:
+        """The update's samples ``[T * N, ...]`` (obs, u_rl, log_prob, mean, value, ...)."""
+        flat = lambda x: x.reshape((-1, *x.shape[2:]))  # noqa: E731
+        return {"obs": flat(batch.obs), "u_rl": flat(batch.u_rl),
+                "log_prob": flat(batch.log_prob), "mean": flat(batch.mean),
+                "value": flat(batch.value), "weight": flat(batch.valid),
+                "adv": flat(adv), "returns": flat(returns)}
+
+    def minibatch_epochs(self, key, n_samples: int, epochs: int, body, carry):
+        """Scan ``body(carry, idx [M])`` over shuffled minibatches for ``epochs`` passes."""
+        m = self.static.minibatch_size
+        n_mb = max(n_samples // m, 1)
+        m = min(m, n_samples)
+
+        def epoch(carry, k):
+            perm = jax.random.permutation(k, n_samples)[: n_mb * m].reshape(n_mb, m)
+            return jax.lax.scan(body, carry, perm)
+
+        carry, out = jax.lax.scan(epoch, carry, jax.random.split(key, epochs))
+        return carry, jax.tree.map(lambda x: x[-1].mean(), out)  # last epoch's mean
+
+    # --- one iteration -----------------------------------------------------------------
+    def run_iteration(self, ts: OnPolicyState, hp, prior, episodes):
+        """Roll out ``N = n_envs`` episodes (indices ``episodes [N]``), then update."""
+        env, T, N = self.env, self.env.episode_steps, self.static.n_envs
+        key, k_reset, k_roll, k_upd = jax.random.split(ts.key, 4)
+        ts = ts.replace(key=key)
+        x0s = jax.vmap(env.sample_initial_state)(jax.random.split(k_reset, N))
+        keys = jax.random.split(k_roll, T * N).reshape(T, N, -1)
+        batch, acc = self.rollout(ts, hp, prior, x0s, keys, episodes, stochastic=True)
+        prior_ret, prior_stats = jax.vmap(
+            lambda x0: prior_rollout(env, prior, x0, self.low, self.high))(x0s)
+
+        every = self.static.eval_every
+        eval_mask = ((episodes + 1) % every == 0) if every > 0 else jnp.zeros(N, bool)
+        eval_ret = jax.lax.cond(  # `episodes` is unbatched: a real branch under vmap
+            jnp.any(eval_mask),
+            lambda: self.rollout(ts, hp, prior, x0s, keys, episodes, stochastic=False)[1]["ret"],
+            lambda: jnp.full((N,), jnp.nan, jnp.float32),
+        )
+        eval_ret = jnp.where(eval_mask, eval_ret, jnp.nan)
+
+        adv, returns, reward_moments = self.advantages(ts, hp, batch)
+        ts = ts.replace(reward_moments=reward_moments)
+        ts, upd = self.update(ts, hp, batch, adv, returns, k_upd)
+        if self.static.normalize_obs:  # after the update: rollout and update saw the same
+            ts = ts.replace(obs_moments=moments_update(
+                ts.obs_moments, batch.obs.reshape(-1, batch.obs.shape[-1]),
+                batch.valid.reshape(-1)))
+        ts = ts.replace(env_steps=ts.env_steps + jnp.sum(batch.valid).astype(jnp.int32))
+
+        n = jnp.maximum(acc["n"], 1.0)
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
+                                    jax.tree.leaves((ts.policy, ts.log_std, ts.value))]))
+        diverged = ~(finite & jnp.isfinite(acc["ret"]))
+        lam_mean = acc["lam"] / n
+        lam_probe = jnp.where(hp.adaptive > 0.5, jnp.mean(lam_mean), hp.lam)
+        probes = self.probe_obs
+        u_probe = jnp.clip(
+            jax.vmap(mix, in_axes=(0, 0, None))(self.policy_mean(ts.policy, ts, probes),
+                                                jax.vmap(prior)(probes), lam_probe),
+            self.low[None], self.high[None]).astype(jnp.float32)
+        per_iter = {k: jnp.full((N,), v, jnp.float32) for k, v in upd.items()}
+        metrics = {
+            "episode_return": acc["ret"],
+            "prior_return": prior_ret,
+            "improvement": acc["ret"] - prior_ret,
+            "lam_mean": lam_mean,
+            "eval_return": eval_ret,
+            **per_iter,
+            "policy_std": jnp.full((N,), jnp.mean(jnp.exp(ts.log_std)), jnp.float32),
+            "mean_abs_u_diff": acc["udiff"] / n,
+            "saturation_frac": acc["sat"] / n,
+            "diverged": diverged.astype(jnp.float32),
+            **{f"max_{k}": v for k, v in acc["dev"].items()},
+            **episode_stats.finalize(acc["stats"]),
+            **{f"prior_{k}": v for k, v in episode_stats.finalize(prior_stats).items()},
+            "probe_u_mix": jnp.broadcast_to(u_probe, (N, *u_probe.shape)),
+        }
+        return ts, {k: metrics[k] for k in self.metric_names}
+
+    def run_chunk(self, ts: OnPolicyState, hp, prior, episodes, n_episodes):
+        """Train over episode indices ``episodes [C]`` (``C`` a multiple of ``n_envs``).
+
+        Runs ``C / n_envs`` iterations; an iteration whose first episode is
+        ``>= n_episodes`` is skipped (NaN metrics). Metrics come back ``[C]`` per name.
+        """
+        N = self.static.n_envs
+        if episodes.shape[0] % N:
+            raise ValueError(f"{self.algo}: a chunk of {episodes.shape[0]} episodes is not a"
+                             f" multiple of n_envs = {N}")
+        iters = episodes.reshape(-1, N)
+
+        def body(ts, eps):
+            def skip(ts):
+                return ts, {k: jnp.full((N, *self.metric_shape(k)), jnp.nan, jnp.float32)
+                            for k in self.metric_names}
+
+            return jax.lax.cond(eps[0] < n_episodes,
+                                lambda ts: self.run_iteration(ts, hp, prior, eps), skip, ts)
+
+        ts, metrics = jax.lax.scan(body, ts, iters)
+        return ts, jax.tree.map(lambda x: x.reshape((-1, *x.shape[2:])), metrics)
+
+    def train(self, key, hp, prior: Prior, n_episodes: int):
+        """A whole run in one call: ``(state, metrics [n_episodes])``."""
+        ts = self.init(key, hp)
+        return self.run_chunk(ts, hp, prior, jnp.arange(n_episodes), n_episodes)

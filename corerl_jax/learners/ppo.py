@@ -1,0 +1,136 @@
+"""CORE-RL with PPO (Schulman et al. 2017): clipped surrogate on the raw policy sample.
+
+The rollout, GAE, normalisers and metrics are :mod:`corerl_jax.learners.onpolicy`'s;
+this module adds the loss and the minibatch epochs. One Adam optimiser trains the
+policy mean, its log std and the value function jointly on
+``-surrogate + vf_coef * value_loss - ent_coef * entropy`` (the reference PPO's loss; its
+value loss is clipped around the behaviour values, an option here).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from corerl_jax.learners.onpolicy import (
+    OnPolicyLearner,
+    OnPolicyStatic,
+    gaussian_entropy,
+    gaussian_log_prob,
+)
+
+
+@struct.dataclass
+class HParams:
+    """Per-run PPO hyperparameters; every leaf a float scalar (``[G]`` across a sweep)."""
+
+    lam: jax.Array
+    adaptive: jax.Array
+    lam_max: jax.Array
+    lam_c: jax.Array
+    lam_warmup: jax.Array
+    warmup_episodes: jax.Array
+    lr: jax.Array
+    gamma: jax.Array
+    gae_lambda: jax.Array
+    clip_eps: jax.Array
+    vf_coef: jax.Array
+    ent_coef: jax.Array
+    init_log_std: jax.Array
+    max_grad_norm: jax.Array  # 0: no clipping
+
+
+HPARAM_NAMES = tuple(f.name for f in dataclasses.fields(HParams))
+
+
+def make_hparams(**values: float) -> HParams:
+    """``HParams`` from Python numbers (float32 leaves); all fields are required."""
+    missing = sorted(set(HPARAM_NAMES) - set(values))
+    unknown = sorted(set(values) - set(HPARAM_NAMES))
+    if missing or unknown:
+        raise ValueError(f"PPO HParams: missing {missing}, unknown {unknown}")
+    return HParams(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+
+
+@dataclasses.dataclass(frozen=True)
+class Static(OnPolicyStatic):
+    clip_value: bool = True
+
+
+def ppo_loss(log_prob_new, log_prob_old, adv, value_new, value_old, returns, weight, log_std,
+             clip_eps, vf_coef, ent_coef, clip_value: bool):
+    """PPO's loss on a minibatch ``[M]`` and its parts.
+
+    ``ratio = exp(log_prob_new - log_prob_old)``, both log-probabilities of the RAW
+    sampled ``u_rl``; ``-min(ratio A, clip(ratio, 1 +- eps) A)`` plus the (clipped) value
+    loss ``0.5 (V - R)^2`` minus the entropy bonus, weighted means over ``weight``.
+    """
+    n = jnp.maximum(jnp.sum(weight), 1.0)
+    wmean = lambda x: jnp.sum(x * weight) / n  # noqa: E731
+    ratio = jnp.exp(log_prob_new - log_prob_old)
+    surrogate = jnp.minimum(ratio * adv, jnp.clip(ratio, 1.0 - clip_eps, 1.0 + clip_eps) * adv)
+    policy_loss = -wmean(surrogate)
+    v_loss = (value_new - returns) ** 2
+    if clip_value:
+        v_clipped = value_old + jnp.clip(value_new - value_old, -clip_eps, clip_eps)
+        v_loss = jnp.maximum(v_loss, (v_clipped - returns) ** 2)
+    value_loss = 0.5 * wmean(v_loss)
+    entropy = gaussian_entropy(log_std)
+    total = policy_loss + vf_coef * value_loss - ent_coef * entropy
+    parts = {"policy_loss": policy_loss, "value_loss": value_loss,
+             "approx_kl": wmean((ratio - 1.0) - jnp.log(ratio)),
+             "clip_frac": wmean((jnp.abs(ratio - 1.0) > clip_eps).astype(jnp.float32))}
+    return total, parts
+
+
+class PPO(OnPolicyLearner):
+    """PPO for one env with static sizes; pure, vmappable methods (see ``onpolicy``)."""
+
+    algo = "ppo"
+    update_metric_names = ("policy_loss", "approx_kl", "clip_frac")
+
+    @staticmethod
+    def optimizer(hp: HParams):
+        clip = optax.clip_by_global_norm(jnp.where(hp.max_grad_norm > 0, hp.max_grad_norm,
+                                                   jnp.inf))
+        return optax.chain(clip, optax.adam(hp.lr))
+
+    def init_optimizer(self, policy, log_std, value, hp):
+        return self.optimizer(hp).init((policy, log_std, value))
+
+    def minibatch_loss(self, params, ts, hp, mb):
+        policy, log_std, value = params
+        mean = self.policy_mean(policy, ts, mb["obs"])
+        log_prob = gaussian_log_prob(mb["u_rl"], mean, log_std)
+        v = self.value(value, ts, mb["obs"])
+        return ppo_loss(log_prob, mb["log_prob"], mb["adv"], v, mb["value"], mb["returns"],
+                        mb["weight"], log_std, hp.clip_eps, hp.vf_coef, hp.ent_coef,
+                        self.static.clip_value)
+
+    def update(self, ts, hp, batch, adv, returns, key):
+        data = self.flat_samples(batch, adv, returns)
+        data["adv"] = self.normalize_advantages(data["adv"], data["weight"])
+        tx = self.optimizer(hp)
+
+        def body(carry, idx):
+            params, opt = carry
+            mb = jax.tree.map(lambda x: x[idx], data)
+            (_, parts), grads = jax.value_and_grad(self.minibatch_loss, has_aux=True)(
+                params, ts, hp, mb)
+            upd, opt = tx.update(grads, opt, params)
+            return (optax.apply_updates(params, upd), opt), parts
+
+        carry0 = ((ts.policy, ts.log_std, ts.value), ts.opt)
+        ((policy, log_std, value), opt), parts = self.minibatch_epochs(
+            key, data["obs"].shape[0], self.static.epochs, body, carry0)
+        ts = ts.replace(policy=policy, log_std=log_std, value=value, opt=opt)
+        metrics = {"value_loss": parts["value_loss"],
+                   "value_mean": jnp.sum(data["value"] * data["weight"])
+                   / jnp.maximum(jnp.sum(data["weight"]), 1.0),
+                   "policy_loss": parts["policy_loss"], "approx_kl": parts["approx_kl"],
+                   "clip_frac": parts["clip_frac"]}
+        return ts, metrics

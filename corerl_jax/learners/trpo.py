@@ -1,0 +1,177 @@
+"""CORE-RL with TRPO (Schulman et al. 2015): a natural-gradient step under a KL bound.
+
+Shares PPO's rollout, GAE, normalisers and metrics (:mod:`corerl_jax.learners.onpolicy`).
+The policy step: ``g = grad L(theta_old)`` of the surrogate ``L = mean(ratio * A)``;
+``x ~ F^-1 g`` by conjugate gradient on Fisher-vector products (Hessian-vector products of
+the mean KL at ``theta_old``, plus damping); the full step ``sqrt(2 max_kl / x'Fx) x``; a
+backtracking line search over ``backtrack_coef^k`` keeps the first step whose surrogate
+improves and whose mean KL is within ``max_kl`` (none: the policy is left unchanged).
+The value function is then fitted to the GAE returns by Adam minibatch epochs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+from jax.flatten_util import ravel_pytree
+
+from corerl_jax.learners.onpolicy import (
+    OnPolicyLearner,
+    OnPolicyStatic,
+    gaussian_kl,
+    gaussian_log_prob,
+)
+
+
+@struct.dataclass
+class HParams:
+    """Per-run TRPO hyperparameters; every leaf a float scalar (``[G]`` across a sweep)."""
+
+    lam: jax.Array
+    adaptive: jax.Array
+    lam_max: jax.Array
+    lam_c: jax.Array
+    lam_warmup: jax.Array
+    warmup_episodes: jax.Array
+    gamma: jax.Array
+    gae_lambda: jax.Array
+    max_kl: jax.Array
+    cg_damping: jax.Array
+    backtrack_coef: jax.Array
+    vf_lr: jax.Array
+    init_log_std: jax.Array
+
+
+HPARAM_NAMES = tuple(f.name for f in dataclasses.fields(HParams))
+
+
+def make_hparams(**values: float) -> HParams:
+    """``HParams`` from Python numbers (float32 leaves); all fields are required."""
+    missing = sorted(set(HPARAM_NAMES) - set(values))
+    unknown = sorted(set(values) - set(HPARAM_NAMES))
+    if missing or unknown:
+        raise ValueError(f"TRPO HParams: missing {missing}, unknown {unknown}")
+    return HParams(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+
+
+@dataclasses.dataclass(frozen=True)
+class Static(OnPolicyStatic):
+    minibatch_size: int = 64  # value-function minibatches
+    epochs: int = 5  # value-function passes per iteration
+    cg_iters: int = 10
+    backtrack_iters: int = 10
+
+
+def conjugate_gradient(matvec, b, iters: int):
+    """Approximately solve ``A x = b`` for SPD ``A`` given as ``matvec``; ``iters`` steps.
+
+    Plain CG from ``x = 0`` (Hestenes-Stiefel), a fixed number of iterations so it
+    compiles to a loop; a zero residual stops the updates (no division by zero).
+    """
+
+    def body(_, c):
+        x, r, p, rr = c
+        ap = matvec(p)
+        pap = jnp.vdot(p, ap)
+        alpha = jnp.where(pap > 0, rr / jnp.where(pap > 0, pap, 1.0), 0.0)
+        x = x + alpha * p
+        r = r - alpha * ap
+        rr_new = jnp.vdot(r, r)
+        beta = jnp.where(rr > 0, rr_new / jnp.where(rr > 0, rr, 1.0), 0.0)
+        return x, r, r + beta * p, rr_new
+
+    x0 = jnp.zeros_like(b)
+    x, *_ = jax.lax.fori_loop(0, iters, body, (x0, b, b, jnp.vdot(b, b)))
+    return x
+
+
+def line_search(surrogate, kl, theta_old, full_step, max_kl, coef, iters: int):
+    """First of ``theta_old + coef^k full_step`` (k < iters) that improves and keeps KL.
+
+    ``surrogate(theta)`` is maximised; ``kl(theta)`` must stay ``<= max_kl``. All
+    candidates are evaluated at once (vmap); returns ``(theta, accepted fraction or 0)``.
+    """
+    fracs = coef ** jnp.arange(iters, dtype=jnp.float32)
+    cands = theta_old[None] + fracs[:, None] * full_step[None]
+    base = surrogate(theta_old)
+    improve = jax.vmap(surrogate)(cands) - base
+    kls = jax.vmap(kl)(cands)
+    ok = (improve > 0) & (kls <= max_kl) & jnp.isfinite(improve)
+    first = jnp.argmax(ok)
+    found = jnp.any(ok)
+    return jnp.where(found, cands[first], theta_old), jnp.where(found, fracs[first], 0.0)
+
+
+class TRPO(OnPolicyLearner):
+    """TRPO for one env with static sizes; pure, vmappable methods (see ``onpolicy``)."""
+
+    algo = "trpo"
+    update_metric_names = ("surrogate_gain", "approx_kl", "step_frac")
+
+    def init_optimizer(self, policy, log_std, value, hp):
+        return optax.adam(hp.vf_lr).init(value)
+
+    def policy_step(self, ts, hp, data):
+        """The natural-gradient step of the policy mean and log std on the whole batch."""
+        theta0, unravel = ravel_pytree((ts.policy, ts.log_std))
+        w = data["weight"]
+        n = jnp.maximum(jnp.sum(w), 1.0)
+        old_mean, old_log_std = data["mean"], ts.log_std
+
+        def dist(theta):
+            policy, log_std = unravel(theta)
+            return self.policy_mean(policy, ts, data["obs"]), log_std
+
+        def surrogate(theta):
+            mean, log_std = dist(theta)
+            ratio = jnp.exp(gaussian_log_prob(data["u_rl"], mean, log_std) - data["log_prob"])
+            return jnp.sum(ratio * data["adv"] * w) / n
+
+        def kl(theta):
+            mean, log_std = dist(theta)
+            return jnp.sum(gaussian_kl(old_mean, old_log_std, mean, log_std) * w) / n
+
+        g = jax.grad(surrogate)(theta0)
+        kl_grad = jax.grad(kl)
+
+        def fvp(v):
+            return jax.jvp(kl_grad, (theta0,), (v,))[1] + hp.cg_damping * v
+
+        x = conjugate_gradient(fvp, g, self.static.cg_iters)
+        xfx = jnp.maximum(jnp.vdot(x, fvp(x)), 1e-12)
+        full_step = jnp.sqrt(2.0 * hp.max_kl / xfx) * x
+        theta, frac = line_search(surrogate, kl, theta0, full_step, hp.max_kl,
+                                  hp.backtrack_coef, self.static.backtrack_iters)
+        policy, log_std = unravel(theta)
+        return policy, log_std, {"surrogate_gain": surrogate(theta) - surrogate(theta0),
+                                 "approx_kl": kl(theta), "step_frac": frac}
+
+    def update(self, ts, hp, batch, adv, returns, key):
+        data = self.flat_samples(batch, adv, returns)
+        data["adv"] = self.normalize_advantages(data["adv"], data["weight"])
+        policy, log_std, info = self.policy_step(ts, hp, data)
+        tx = optax.adam(hp.vf_lr)
+
+        def value_loss(value, mb):
+            v = self.value(value, ts, mb["obs"])
+            n = jnp.maximum(jnp.sum(mb["weight"]), 1.0)
+            return 0.5 * jnp.sum(mb["weight"] * (v - mb["returns"]) ** 2) / n
+
+        def body(carry, idx):
+            value, opt = carry
+            mb = jax.tree.map(lambda x: x[idx], data)
+            loss, grads = jax.value_and_grad(value_loss)(value, mb)
+            upd, opt = tx.update(grads, opt, value)
+            return (optax.apply_updates(value, upd), opt), {"value_loss": loss}
+
+        (value, opt), parts = self.minibatch_epochs(key, data["obs"].shape[0],
+                                                    self.static.epochs, body, (ts.value, ts.opt))
+        ts = ts.replace(policy=policy, log_std=log_std, value=value, opt=opt)
+        metrics = {"value_loss": parts["value_loss"],
+                   "value_mean": jnp.sum(data["value"] * data["weight"])
+                   / jnp.maximum(jnp.sum(data["weight"]), 1.0), **info}
+        return ts, metrics

@@ -1,0 +1,20 @@
+# A few seconds on one core: for tests only.
+algo: ppo
+env:
+  name: cartpole
+prior:
+  kind: hinf
+sweep:
+  seeds: 2
+  lams: [0, 4]
+  adaptive: true
+  episodes: 8
+  chunk_episodes: 4
+  eval_every: 4
+ppo:
+  hidden: [16, 16]
+  value_hidden: [16, 16]
+  n_envs: 4
+  minibatch_size: 100
+  epochs: 2
+  warmup_episodes: 4
