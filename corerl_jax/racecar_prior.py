@@ -1,0 +1,95 @@
+"""The PID-like control prior of the TORCS experiment (CORE-RL appendix E).
+
+Per action, ``Kp (target - o_{t-1}) + Ki sum_{j=t-5}^{t-1} (target - o_j)
++ Kd (o_{t-2} - o_{t-1})`` of one sensor ``o``, clipped to the action's range:
+
+- steer (sensor trackPos, target 0): Kp 0.97, Ki 0.05, Kd 49.98, clipped to [-1, 1];
+- accel (sensor rpm/1e4, target 0.46): Kp 3.97, Ki 0.01, Kd 48.79, clipped to [0, 1];
+- brake: 0.
+
+These are the reference implementation's gains (``torcs/ddpg/add_ddpg.py``), whose
+window holds the 5 observations BEFORE the current one (padded with the first one at
+the start), which is what the racecar env's observation carries in its last 10 entries
+(:data:`envs_jax.racecar.OBS_TP_HIST`, :data:`envs_jax.racecar.OBS_RPM_HIST`). So the
+prior is a function of the observation alone, as the learners call it (``prior(obs)``),
+with the original's gains and its one-step lag, instead of a history-free retuned PD.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from envs_jax import racecar
+
+KINDS = ("pid",)
+DEFAULT_OPTIONS = {
+    "steer_kp": 0.97, "steer_ki": 0.05, "steer_kd": 49.98, "steer_target": 0.0,
+    "accel_kp": 3.97, "accel_ki": 0.01, "accel_kd": 48.79, "accel_target": 0.46,
+}
+
+
+@struct.dataclass
+class PIDPrior:
+    """Two windowed PID laws on the observation's history entries (float32 scalars).
+
+    Attributes:
+      steer_gains, accel_gains: ``[3]`` = (Kp, Ki, Kd) of each law.
+      steer_target, accel_target: set points (trackPos; rpm/1e4).
+    """
+
+    steer_gains: jax.Array
+    accel_gains: jax.Array
+    steer_target: jax.Array
+    accel_target: jax.Array
+
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return pid_action(self, obs)
+
+
+def _pid(gains, target, window):
+    """Windowed PID on ``window [5]`` (newest first): P on the newest, I over all, D."""
+    err = target - window
+    return gains[0] * err[0] + gains[1] * jnp.sum(err) + gains[2] * (window[1] - window[0])
+
+
+def pid_action(prior: PIDPrior, obs: jax.Array) -> jax.Array:
+    """``obs [39] -> [steer, accel, brake]`` (``[3]``); vmap for batches."""
+    obs = jnp.asarray(obs)
+    if obs.shape != (racecar.OBS_SIZE,):
+        raise ValueError(f"PIDPrior: obs must have shape ({racecar.OBS_SIZE},) (vmap over a"
+                         f" batch), got {obs.shape}")
+    steer = _pid(prior.steer_gains, prior.steer_target, obs[racecar.OBS_TP_HIST])
+    accel = _pid(prior.accel_gains, prior.accel_target, obs[racecar.OBS_RPM_HIST])
+    return jnp.stack([jnp.clip(steer, -1.0, 1.0), jnp.clip(accel, 0.0, 1.0),
+                      jnp.zeros_like(steer)]).astype(jnp.float32)
+
+
+def make_racecar_prior(kind: str = "pid", **options: float) -> PIDPrior:
+    """The racecar prior ``kind`` (only "pid"), gains overridable by name (see DEFAULT_OPTIONS)."""
+    if kind not in KINDS:
+        raise ValueError(f"racecar prior: unknown kind {kind!r}; expected one of {list(KINDS)}")
+    unknown = sorted(set(options) - set(DEFAULT_OPTIONS))
+    if unknown:
+        raise ValueError(f"racecar prior: unknown option(s) {unknown}; expected some of"
+                         f" {sorted(DEFAULT_OPTIONS)}")
+    vals = dict(DEFAULT_OPTIONS)
+    for name, value in options.items():
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"racecar prior: option {name!r} must be a number, got {value!r}"
+                             ) from None
+        if not math.isfinite(v):
+            raise ValueError(f"racecar prior: option {name!r} must be finite, got {v}")
+        vals[name] = v
+    f32 = lambda *v: jnp.asarray(v if len(v) > 1 else v[0], jnp.float32)  # noqa: E731
+    return PIDPrior(
+        steer_gains=f32(vals["steer_kp"], vals["steer_ki"], vals["steer_kd"]),
+        accel_gains=f32(vals["accel_kp"], vals["accel_ki"], vals["accel_kd"]),
+        steer_target=f32(vals["steer_target"]),
+        accel_target=f32(vals["accel_target"]),
+    )

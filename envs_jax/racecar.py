@@ -1,0 +1,529 @@
+"""A TORCS-like racecar (CORE-RL section 6.3, appendix E) as pure JAX functions.
+
+**Vehicle**: a dynamic single-track ("bicycle") model, rear-wheel drive, in the track's
+curvilinear frame (arc length ``s``, lateral offset ``n``, heading error ``xi``):
+
+    v_x' = (F_xf cos d - F_yf sin d + F_xr - F_drag - F_roll) / m + v_y r
+    v_y' = (F_xf sin d + F_yf cos d + F_yr) / m - v_x r
+    r'   = (a (F_xf sin d + F_yf cos d) - b F_yr) / I_z
+    s'   = (v_x cos xi - v_y sin xi) / (1 - n kappa(s))
+    n'   = v_x sin xi + v_y cos xi
+    xi'  = r - kappa(s) s'
+
+with steering angle ``d = steer * steer_lock``. Tyres: lateral force
+``F_y = -F_max tanh(C alpha / F_max)`` (linear, ``-C alpha``, for small slip angles
+``alpha``; saturating at ``F_max``), where the friction circle leaves
+``F_max = sqrt((mu F_z)^2 - F_x^2)`` to cornering after the longitudinal force ``F_x``
+(itself clipped to ``mu F_z``); static axle loads. Drive: engine torque (flat
+``torque_max`` up to the power limit ``power_max / omega``, nothing above the red line)
+times accelerator through an automatic gearbox that picks the gear from speedX
+(upshifts at 50/80/110/140/170 km/h, as the original's client does); brakes share
+``brake_front`` of ``brake_force`` on the front axle; aerodynamic drag
+``0.5 rho CdA v_x^2``; rolling resistance ``c_rr m g``. No reverse gear: ``v_x >= 0``.
+Integrated with semi-implicit Euler in ``substeps`` sub-steps of the 50 Hz control step
+(``dt = 0.02``): at 5 ms the fastest (low-speed lateral) mode is well inside the
+stability region.
+
+Why not more: wheel rotation is quasi-static (slip ratio ``F_x / (c_slip F_z)``), since
+wheel-spin dynamics are two orders faster than the chassis' and would need a much
+smaller step; it only shapes the ``wheelSpinVel`` signals (``rpm`` follows the road
+speed, see :func:`dynamics`). Below
+``v_min_slip`` the slip angles use ``v_min_slip`` as denominator and lateral forces fade
+out with speed, the usual fix for the bicycle model's singularity at rest.
+
+**Observation** ``[39]``: the original's 29 values with its scalings,
+``speedX/300, angle/pi, trackPos, speedY/300, speedZ/300 (0), rpm/1e4,
+wheelSpinVel[4]/100 (FR, FL, RR, RL), track[19]/200`` (speeds in km/h; range finders at
+:data:`RANGE_FINDER_DEG`, negative to the left as in TORCS, 200 m range, all ``-1``
+when off the track), then the PID prior's window: ``trackPos`` and ``rpm/1e4`` of the
+previous 5 steps (newest first, padded with the first observation). The original's
+prior reads that window from its own history; here it is in the observation so that a
+prior is a function of the observation alone (:mod:`corerl_jax.racecar_prior`).
+TORCS conventions: ``angle = track heading - car yaw`` (so ``-xi``), ``trackPos =
+n / (width/2)`` (+1 at the left edge), steer > 0 turns left.
+
+**Reward and termination** (the original's ``gym_torcs``): reward
+``V cos(angle) - V |sin(angle)| - V |trackPos|`` with ``V`` = speedX in km/h. After the
+first ``judge_start_steps`` steps (the original tests ``100 < time_step`` before
+counting the step): off the track (``|trackPos| > 1``) ends the episode with reward
+-200; a negative reward ends it; at any step ``cos(angle) < 0`` (facing backwards)
+ends it. (The original's -1 on damage has no counterpart: nothing here is damaged.)
+A terminated state is frozen, so the physics stays finite on masked steps.
+
+**Episode statistics** (``step_stat_reductions``): ``lap_time`` (s, interpolated to
+the crossing of the start line; NaN if no lap was completed), ``progress_m`` (arc
+length driven), ``off_track_steps`` and ``top_speed_kmh``.
+
+**Episode length**: ``max_seconds`` (default 150 s, the paper's lap time-out, 7500
+steps). Each step of a DDPG episode costs a gradient step, so CPU configs shorten it;
+below the prior's lap time (about 80 s here) no lap is completed and ``lap_time`` is
+NaN, the reward (speed along the track) still measures progress.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from envs_jax import track as track_lib
+from envs_jax.base import PureEnv
+
+RANGE_FINDER_DEG = (-45.0, -19.0, -12.0, -7.0, -4.0, -2.5, -1.7, -1.0, -0.5, 0.0,
+                    0.5, 1.0, 1.7, 2.5, 4.0, 7.0, 12.0, 19.0, 45.0)
+N_RANGE = len(RANGE_FINDER_DEG)
+RANGE_M = 200.0
+WINDOW = 5  # the PID prior's window (steps)
+N_ORIGINAL_OBS = 29
+OBS_SIZE = N_ORIGINAL_OBS + 2 * WINDOW
+ACTION_SIZE = 3  # steer [-1, 1], accel [0, 1], brake [0, 1]
+DT = 0.02  # s, 50 Hz control
+KMH = 3.6  # (km/h) / (m/s)
+
+# Observation layout (indices into the [39] observation).
+OBS_SPEED_X, OBS_ANGLE, OBS_TRACK_POS, OBS_SPEED_Y, OBS_SPEED_Z, OBS_RPM = range(6)
+OBS_WHEELS = slice(6, 10)
+OBS_TRACK = slice(10, 29)
+OBS_TP_HIST = slice(29, 29 + WINDOW)  # trackPos at t-1 ... t-5
+OBS_RPM_HIST = slice(29 + WINDOW, 29 + 2 * WINDOW)  # rpm/1e4 at t-1 ... t-5
+
+# Physical state layout (pipeline_state, float32 [STATE_SIZE]).
+S, N, XI, VX, VY, R, STEP = range(7)
+TP_HIST = slice(7, 7 + WINDOW)
+RPM_HIST = slice(12, 12 + WINDOW)  # rpm / 1e4
+RPM = 17
+WHEELS = slice(18, 22)  # rad/s: FR, FL, RR, RL
+FROZEN = 22  # 1.0 once the episode terminated (the state then stays put)
+STATE_SIZE = 23
+
+
+@struct.dataclass
+class Params:
+    """Constants of the car, the track width, the rules and the initial states."""
+
+    # chassis
+    mass: float = 1150.0  # kg
+    yaw_inertia: float = 2000.0  # kg m^2
+    cg_to_front: float = 1.4  # m (a)
+    cg_to_rear: float = 1.2  # m (b): 54% of the weight on the driven rear axle
+    half_track: float = 0.8  # m, for the left/right wheel speeds
+    wheel_radius: float = 0.33  # m
+    # tyres
+    mu: float = 1.2  # friction coefficient
+    cornering_front: float = 90000.0  # N/rad, front axle
+    # N/rad, rear axle. Understeer (a/C_r < b/C_f), K = 2.8e-3 rad/(m/s^2) = 1.6 deg/g:
+    # with the original prior's gains and one-step lag the steering loop needs it; at
+    # 150000 (K = 1.7e-3) the prior weaves and leaves the track in the first corner.
+    cornering_rear: float = 200000.0
+    slip_stiffness: float = 15.0  # longitudinal force per unit slip ratio, / F_z
+    v_min_slip: float = 3.0  # m/s, see the module docstring
+    # steering, engine, gearbox, brakes, resistances
+    steer_lock: float = 0.366519  # rad at steer = 1 (TORCS' SCR car)
+    torque_max: float = 450.0  # N m
+    power_max: float = 250000.0  # W
+    idle_rpm: float = 1000.0
+    redline_rpm: float = 8500.0
+    # engine rpm per km/h of speedX in gears 1..6 (wheel and final drive included)
+    rpm_per_kmh: tuple = (80.0, 52.0, 44.0, 36.0, 30.0, 25.0)
+    shift_kmh: tuple = (50.0, 80.0, 110.0, 140.0, 170.0)  # upshift speeds
+    brake_force: float = 14000.0  # N at brake = 1 (before the friction limit)
+    brake_front: float = 0.6  # front share of the brake force
+    drag_area: float = 0.7  # m^2, Cd * A
+    air_density: float = 1.2  # kg/m^3
+    rolling_coef: float = 0.015
+    gravity: float = 9.81
+    # integration
+    substeps: int = 4
+    # track and rules
+    track_width: float = track_lib.SPEEDWAY_WIDTH  # m
+    judge_start_steps: int = 100
+    off_track_reward: float = -200.0
+    # initial state: s = 0, n ~ U(+-init_offset), xi ~ U(+-init_heading),
+    # speed ~ U(0, init_speed_kmh)
+    init_offset: float = 1.0  # m
+    init_heading: float = 0.05  # rad
+    init_speed_kmh: float = 0.0
+
+
+PARAM_NAMES = tuple(f.name for f in dataclasses.fields(Params))
+_INT_PARAMS = ("substeps", "judge_start_steps")
+_SIGNED_PARAMS = ("off_track_reward",)
+_NONNEG_PARAMS = ("init_offset", "init_heading", "init_speed_kmh", "rolling_coef",
+                  "drag_area", "judge_start_steps")
+
+
+def _check_tuple(name: str, value, n: int, increasing: bool) -> tuple:
+    try:
+        v = tuple(float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"racecar: parameter {name!r} must be a list of {n} numbers,"
+                         f" got {value!r}") from None
+    ok = len(v) == n and all(math.isfinite(x) and x > 0 for x in v)
+    pairs = list(itertools.pairwise(v))
+    ok = ok and all((b > a) if increasing else (b < a) for a, b in pairs)
+    if not ok:
+        order = "increasing" if increasing else "decreasing"
+        raise ValueError(f"racecar: parameter {name!r} must be {n} positive {order} numbers,"
+                         f" got {value!r}")
+    return v
+
+
+def make_params(**overrides) -> Params:
+    """``Params`` with some fields replaced; unknown names and bad values are errors."""
+    unknown = sorted(set(overrides) - set(PARAM_NAMES))
+    if unknown:
+        raise ValueError(
+            f"racecar: unknown parameter(s) {unknown}; expected some of {list(PARAM_NAMES)}"
+        )
+    out = {}
+    for name, value in overrides.items():
+        if name == "rpm_per_kmh":
+            out[name] = _check_tuple(name, value, 6, increasing=False)
+            continue
+        if name == "shift_kmh":
+            out[name] = _check_tuple(name, value, 5, increasing=True)
+            continue
+        if name in _INT_PARAMS:
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0 or (
+                    name == "substeps" and value < 1):
+                raise ValueError(f"racecar: parameter {name!r} must be an integer"
+                                 f" {'>= 1' if name == 'substeps' else '>= 0'}, got {value!r}")
+            out[name] = value
+            continue
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"racecar: parameter {name!r} must be a number, got {value!r}"
+                             ) from None
+        if not math.isfinite(v):
+            raise ValueError(f"racecar: parameter {name!r} must be finite, got {v}")
+        if name not in _SIGNED_PARAMS and (v < 0 or (v == 0 and name not in _NONNEG_PARAMS)):
+            what = ">= 0" if name in _NONNEG_PARAMS else "> 0"
+            raise ValueError(f"racecar: parameter {name!r} must be {what}, got {v}")
+        if name == "brake_front" and v > 1:
+            raise ValueError(f"racecar: parameter 'brake_front' must be in [0, 1], got {v}")
+        out[name] = v
+    return Params(**out)
+
+
+# --- powertrain ------------------------------------------------------------------------
+def gear_index(p: Params, vx: jax.Array) -> jax.Array:
+    """Gear 0..5 (first..sixth) of the automatic gearbox at ``vx`` m/s (int32 scalar)."""
+    shifts = jnp.asarray(p.shift_kmh, jnp.float32)
+    return jnp.sum(vx * KMH > shifts).astype(jnp.int32)
+
+
+def engine_rpm(p: Params, wheel_speed: jax.Array, gear: jax.Array) -> jax.Array:
+    """Engine rpm for a driven-wheel surface speed (m/s) in ``gear``; at least idle."""
+    k = jnp.asarray(p.rpm_per_kmh, jnp.float32)[gear]
+    return jnp.clip(wheel_speed * KMH * k, p.idle_rpm, p.redline_rpm)
+
+
+def drive_force(p: Params, vx: jax.Array, accel: jax.Array) -> jax.Array:
+    """Force demanded at the rear wheels (N) for accelerator ``accel`` in [0, 1].
+
+    Engine torque is ``min(torque_max, power_max / omega_engine)`` below the red line
+    and 0 at it; the total ratio engine/wheel is ``rpm_per_kmh * 3.6 * 2 pi / 60 * r_w``,
+    so force = torque * ratio / r_w and the wheel radius cancels.
+    """
+    g = gear_index(p, vx)
+    rpm = engine_rpm(p, vx, g)
+    omega = rpm * 2.0 * jnp.pi / 60.0
+    torque = jnp.minimum(p.torque_max, p.power_max / omega)
+    torque = jnp.where(rpm >= p.redline_rpm, 0.0, torque)
+    k = jnp.asarray(p.rpm_per_kmh, jnp.float32)[g]
+    return accel * torque * k * KMH * 2.0 * jnp.pi / 60.0
+
+
+# --- tyres and body --------------------------------------------------------------------
+def axle_loads(p: Params) -> tuple[jax.Array, jax.Array]:
+    """Static normal loads (N) on the front and rear axles."""
+    wheelbase = p.cg_to_front + p.cg_to_rear
+    weight = p.mass * p.gravity
+    return weight * p.cg_to_rear / wheelbase, weight * p.cg_to_front / wheelbase
+
+
+def lateral_force(c_alpha, alpha, f_max):
+    """Saturating tyre: ``-f_max tanh(c_alpha alpha / f_max)`` (``-c_alpha alpha`` if small)."""
+    f_safe = jnp.maximum(f_max, 1e-3)
+    return -f_safe * jnp.tanh(c_alpha * alpha / f_safe)
+
+
+def tyre_forces(p: Params, vx, vy, r, delta, accel, brake):
+    """Axle forces in the wheel frames and the slip ratios.
+
+    Returns ``(fx_front, fy_front, fx_rear, fy_rear, slip_front, slip_rear)`` (N, N, N,
+    N, -, -); each ``fx`` is clipped to ``mu F_z`` and each ``fy`` to what the friction
+    circle leaves.
+    """
+    fz_f, fz_r = axle_loads(p)
+    rolling = jnp.tanh(vx / 0.3)  # brakes and rolling resistance vanish at rest
+    fb = brake * p.brake_force * rolling
+    fx_f_dem = -p.brake_front * fb
+    fx_r_dem = drive_force(p, vx, accel) - (1.0 - p.brake_front) * fb
+    lim_f, lim_r = p.mu * fz_f, p.mu * fz_r
+    fx_f = jnp.clip(fx_f_dem, -0.99 * lim_f, 0.99 * lim_f)
+    fx_r = jnp.clip(fx_r_dem, -0.99 * lim_r, 0.99 * lim_r)
+    fy_max_f = jnp.sqrt(lim_f**2 - fx_f**2)
+    fy_max_r = jnp.sqrt(lim_r**2 - fx_r**2)
+    v_slip = jnp.maximum(vx, p.v_min_slip)
+    alpha_f = jnp.arctan2(vy + p.cg_to_front * r, v_slip) - delta
+    alpha_r = jnp.arctan2(vy - p.cg_to_rear * r, v_slip)
+    fade = jnp.clip(jnp.hypot(vx, vy) / p.v_min_slip, 0.0, 1.0)
+    fy_f = fade * lateral_force(p.cornering_front, alpha_f, fy_max_f)
+    fy_r = fade * lateral_force(p.cornering_rear, alpha_r, fy_max_r)
+    slip_f = jnp.clip(fx_f_dem / (p.slip_stiffness * fz_f), -1.0, 1.0)
+    slip_r = jnp.clip(fx_r_dem / (p.slip_stiffness * fz_r), -1.0, 1.0)
+    return fx_f, fy_f, fx_r, fy_r, slip_f, slip_r
+
+
+def body_accelerations(p: Params, vx, vy, r, delta, fx_f, fy_f, fx_r, fy_r):
+    """``(v_x', v_y', r')`` of the single-track model for given axle forces."""
+    cos_d, sin_d = jnp.cos(delta), jnp.sin(delta)
+    fx = fx_f * cos_d - fy_f * sin_d + fx_r
+    fy = fx_f * sin_d + fy_f * cos_d
+    drag = 0.5 * p.air_density * p.drag_area * vx * jnp.abs(vx)
+    roll = p.rolling_coef * p.mass * p.gravity * jnp.tanh(vx / 0.3)
+    dvx = (fx - drag - roll) / p.mass + vy * r
+    dvy = (fy + fy_r) / p.mass - vx * r
+    dr = (p.cg_to_front * fy - p.cg_to_rear * fy_r) / p.yaw_inertia
+    return dvx, dvy, dr
+
+
+def understeer_gradient(p: Params) -> float:
+    """``K = m/L (b/C_f - a/C_r)`` (rad per m/s^2): steady state ``d = L/R + K a_y``."""
+    wheelbase = p.cg_to_front + p.cg_to_rear
+    return p.mass / wheelbase * (p.cg_to_rear / p.cornering_front
+                                 - p.cg_to_front / p.cornering_rear)
+
+
+def wheel_spins(p: Params, vx, r, slip_f, slip_r) -> jax.Array:
+    """Wheel angular speeds (rad/s), ``[4]`` in TORCS' order FR, FL, RR, RL."""
+    side = jnp.array([1.0, -1.0, 1.0, -1.0])  # right wheels are at -y: speed vx + r t
+    ground = vx + side * p.half_track * r
+    slip = jnp.array([1.0, 1.0, 0.0, 0.0]) * slip_f + jnp.array([0.0, 0.0, 1.0, 1.0]) * slip_r
+    # slip ratio of the surface speed, at least 1 m/s of slip speed scale (spin at rest)
+    return jnp.maximum(ground + slip * jnp.maximum(vx, 1.0), 0.0) / p.wheel_radius
+
+
+# --- one control step ------------------------------------------------------------------
+def _substep(p: Params, trk: track_lib.Track, q, controls, h):
+    """Semi-implicit Euler sub-step of ``q = (s, n, xi, vx, vy, r)`` (a tuple of scalars)."""
+    s, n, xi, vx, vy, r = q
+    delta, accel, brake = controls
+    fx_f, fy_f, fx_r, fy_r, slip_f, slip_r = tyre_forces(p, vx, vy, r, delta, accel, brake)
+    dvx, dvy, dr = body_accelerations(p, vx, vy, r, delta, fx_f, fy_f, fx_r, fy_r)
+    vx = jnp.maximum(vx + h * dvx, 0.0)  # no reverse gear
+    vy = vy + h * dvy
+    r = r + h * dr
+    kappa = track_lib.curvature(trk, s)
+    # 1 - n kappa > 0 on the track (width/2 < radius); the clip only guards far run-offs
+    ds = (vx * jnp.cos(xi) - vy * jnp.sin(xi)) / jnp.maximum(1.0 - n * kappa, 0.1)
+    s = s + h * ds
+    n = n + h * (vx * jnp.sin(xi) + vy * jnp.cos(xi))
+    xi = xi + h * (r - kappa * ds)
+    xi = jnp.mod(xi + jnp.pi, 2 * jnp.pi) - jnp.pi
+    return (s, n, xi, vx, vy, r), (slip_f, slip_r)
+
+
+def track_pos(p: Params, x: jax.Array) -> jax.Array:
+    """TORCS' trackPos: lateral offset over half the width (+1 at the left edge)."""
+    return x[N] / (0.5 * p.track_width)
+
+
+def speed_x_kmh(x: jax.Array) -> jax.Array:
+    return x[VX] * KMH
+
+
+def progress_reward(p: Params, x: jax.Array) -> jax.Array:
+    """``V cos(angle) - V |sin(angle)| - V |trackPos|`` (V = speedX in km/h) at ``x``."""
+    v = speed_x_kmh(x)
+    return v * jnp.cos(x[XI]) - v * jnp.abs(jnp.sin(x[XI])) - v * jnp.abs(track_pos(p, x))
+
+
+def _judging(p: Params, x: jax.Array) -> jax.Array:
+    # x[STEP] counts the steps taken including the last one; the original judges once
+    # time_step (steps taken BEFORE the current one) exceeds judge_start_steps.
+    return x[STEP] - 1.0 > p.judge_start_steps
+
+
+def off_track_end(p: Params, x: jax.Array) -> jax.Array:
+    """Bool: the off-track rule ends the episode at ``x`` (reward -200)."""
+    return _judging(p, x) & (jnp.abs(track_pos(p, x)) > 1.0)
+
+
+def termination(p: Params, x: jax.Array) -> jax.Array:
+    """Bool: some rule of the original ends the episode at state ``x``."""
+    backwards = jnp.cos(x[XI]) < 0.0
+    no_progress = _judging(p, x) & (progress_reward(p, x) < 0.0)
+    return off_track_end(p, x) | no_progress | backwards
+
+
+def dynamics(p: Params, trk: track_lib.Track, x: jax.Array, u: jax.Array) -> jax.Array:
+    """One 50 Hz step: ``x [23], u [3] -> x_next [23]``; a terminated ``x`` stays put.
+
+    The action is clipped to steer [-1, 1], accel [0, 1], brake [0, 1]. Besides the
+    motion, the step shifts the prior's window (trackPos and rpm of ``x`` become the
+    newest entries), counts the step and flags a termination.
+    """
+    u = jnp.asarray(u, jnp.float32)
+    controls = (jnp.clip(u[0], -1.0, 1.0) * p.steer_lock, jnp.clip(u[1], 0.0, 1.0),
+                jnp.clip(u[2], 0.0, 1.0))
+    h = DT / p.substeps
+
+    def body(_, carry):
+        q, _slips = carry
+        return _substep(p, trk, q, controls, h)
+
+    q0 = (x[S], x[N], x[XI], x[VX], x[VY], x[R])
+    zero = jnp.zeros((), jnp.float32)
+    q, (slip_f, slip_r) = jax.lax.fori_loop(0, p.substeps, body, (q0, (zero, zero)))
+    s, n, xi, vx, vy, r = q
+    spins = wheel_spins(p, vx, r, slip_f, slip_r)
+    # rpm follows the road speed through the gearbox, without the wheels' slip: the
+    # quasi-static slip would tie rpm instantly to the accelerator, and the prior's
+    # derivative gain on rpm (48.79) would then chatter (the wheels' inertia filters
+    # that coupling in TORCS)
+    rpm = engine_rpm(p, vx, gear_index(p, vx))
+    tp_hist = jnp.concatenate([track_pos(p, x)[None], x[TP_HIST][:-1]])
+    rpm_hist = jnp.concatenate([(x[RPM] / 1e4)[None], x[RPM_HIST][:-1]])
+    head = jnp.stack([s, n, xi, vx, vy, r, x[STEP] + 1.0])
+    x_next = jnp.concatenate([head, tp_hist, rpm_hist, rpm[None], spins, zero[None]])
+    x_next = x_next.at[FROZEN].set(termination(p, x_next).astype(jnp.float32))
+    return jnp.where(x[FROZEN] > 0.5, x, x_next)
+
+
+# --- observation, reward, statistics ---------------------------------------------------
+def range_finders(p: Params, trk: track_lib.Track, x: jax.Array) -> jax.Array:
+    """The 19 range finders (m), ``[19]``; all -1 when the car is off the track."""
+    pos, yaw = track_lib.pose(trk, x[S], x[N], x[XI])
+    # TORCS' sensor angles grow clockwise (to the right); ours counter-clockwise
+    rel = -jnp.deg2rad(jnp.asarray(RANGE_FINDER_DEG, jnp.float32))
+    dist = track_lib.cast_rays(trk, pos, yaw + rel, RANGE_M)
+    return jnp.where(jnp.abs(track_pos(p, x)) > 1.0, -1.0, dist)
+
+
+def observe(p: Params, trk: track_lib.Track, x: jax.Array) -> jax.Array:
+    """The ``[39]`` observation of state ``x`` (layout in the module docstring)."""
+    angle = -x[XI]  # TORCS: track heading minus car yaw
+    head = jnp.stack([
+        speed_x_kmh(x) / 300.0,
+        angle / jnp.pi,
+        track_pos(p, x),
+        x[VY] * KMH / 300.0,
+        jnp.zeros((), jnp.float32),  # speedZ: the track is flat
+        x[RPM] / 1e4,
+    ])
+    return jnp.concatenate([
+        head, x[WHEELS] / 100.0, range_finders(p, trk, x) / RANGE_M, x[TP_HIST], x[RPM_HIST],
+    ]).astype(jnp.float32)
+
+
+def reward(p: Params, x: jax.Array, x_next: jax.Array) -> jax.Array:
+    """The original's reward at ``x_next``: -200 off the track once judged, else progress.
+
+    A step from an already terminated (frozen) state earns 0.
+    """
+    r = jnp.where(off_track_end(p, x_next), p.off_track_reward, progress_reward(p, x_next))
+    return jnp.where(x[FROZEN] > 0.5, 0.0, r)
+
+
+def step_stats(p: Params, trk: track_lib.Track, x, x_next) -> dict[str, jax.Array]:
+    """Per-step statistics (see ``RacecarEnv.step_stat_reductions``)."""
+    lap = trk.total_length
+    s0, s1 = x[S], x_next[S]
+    crossed = (s0 < lap) & (s1 >= lap) & (x[FROZEN] < 0.5)
+    frac = (lap - s0) / jnp.maximum(s1 - s0, 1e-6)
+    lap_time = jnp.where(crossed, (x[STEP] + frac) * DT, jnp.inf)
+    return {
+        "lap_time": lap_time,
+        "progress_m": s1,
+        "off_track_steps": (jnp.abs(track_pos(p, x_next)) > 1.0).astype(jnp.float32),
+        "top_speed_kmh": speed_x_kmh(x_next),
+    }
+
+
+def initial_state(p: Params, s=0.0, n=0.0, xi=0.0, speed_kmh=0.0) -> jax.Array:
+    """A state at rest or rolling straight at ``speed_kmh``; the window holds its values."""
+    vx = jnp.asarray(speed_kmh, jnp.float32) / KMH
+    rpm = engine_rpm(p, vx, gear_index(p, vx))
+    head = jnp.stack([jnp.asarray(v, jnp.float32) for v in (s, n, xi)] + [
+        vx, jnp.zeros(()), jnp.zeros(()), jnp.zeros(())])
+    tp = jnp.asarray(n, jnp.float32) / (0.5 * p.track_width)
+    spins = jnp.full((4,), 1.0) * vx / p.wheel_radius
+    return jnp.concatenate([
+        head, jnp.full((WINDOW,), 1.0) * tp, jnp.full((WINDOW,), 1.0) * rpm / 1e4, rpm[None],
+        spins, jnp.zeros((1,)),
+    ]).astype(jnp.float32)
+
+
+def sample_initial_state(p: Params, key: jax.Array) -> jax.Array:
+    """On the start line (``s = 0``) with small random offset, heading and speed."""
+    k1, k2, k3 = jax.random.split(key, 3)
+    n = jax.random.uniform(k1, (), minval=-p.init_offset, maxval=p.init_offset)
+    xi = jax.random.uniform(k2, (), minval=-p.init_heading, maxval=p.init_heading)
+    v = jax.random.uniform(k3, (), minval=0.0, maxval=p.init_speed_kmh)
+    return initial_state(p, 0.0, n, xi, v)
+
+
+class RacecarEnv(PureEnv):
+    """brax ``Env`` of the TORCS-like racecar.
+
+    ``RacecarEnv(max_seconds=150.0, **param_overrides)``; ``max_seconds`` sets
+    ``episode_steps = round(max_seconds / 0.02)``.
+    """
+
+    name = "racecar"
+    obs_size = OBS_SIZE
+    act_size = ACTION_SIZE
+    state_size = STATE_SIZE
+    episode_steps = round(150.0 / DT)
+    step_stat_reductions: ClassVar[dict[str, str]] = {
+        "lap_time": "min", "progress_m": "max", "off_track_steps": "sum", "top_speed_kmh": "max",
+    }
+
+    def __init__(self, params: Params | None = None, max_seconds: float = 150.0, **overrides):
+        if params is not None and overrides:
+            raise ValueError("racecar: pass either params or keyword overrides, not both")
+        try:
+            seconds = float(max_seconds)
+        except (TypeError, ValueError):
+            raise ValueError(f"racecar: max_seconds must be a number, got {max_seconds!r}"
+                             ) from None
+        if not math.isfinite(seconds) or seconds < DT:
+            raise ValueError(f"racecar: max_seconds must be finite and >= {DT}, got {seconds}")
+        super().__init__(params if params is not None else make_params(**overrides))
+        self.max_seconds = seconds
+        self.episode_steps = round(seconds / DT)
+        self.track = track_lib.speedway(float(self.params.track_width))
+
+    def sample_initial_state(self, key):
+        return sample_initial_state(self.params, key)
+
+    def next_state(self, x, u):
+        return dynamics(self.params, self.track, x, u)
+
+    def observe(self, x):
+        return observe(self.params, self.track, x)
+
+    def reward(self, x, u, x_next):
+        return reward(self.params, x, x_next)
+
+    def terminated(self, x_next):
+        return x_next[FROZEN]
+
+    def step_stats(self, x, u, x_next):
+        return step_stats(self.params, self.track, x, x_next)
+
+    @property
+    def action_low(self):
+        return jnp.array([-1.0, 0.0, 0.0], jnp.float32)
+
+    @property
+    def action_high(self):
+        return jnp.array([1.0, 1.0, 1.0], jnp.float32)
