@@ -1,0 +1,246 @@
+"""Our PPO against brax's own PPO on our cartpole, at the same environment-step budget.
+
+    python benchmarks/ppo_vs_brax.py [--steps 200000] [--seeds 4] [--lams 0,4]
+
+brax's trainer (``brax.training.agents.ppo.train``) runs our ``CartPoleEnv`` through the
+brax ``Env`` interface; for lambda > 0 a small brax wrapper applies the prior:
+``u = clip(mix(10 a, u_prior(s), lambda))`` with brax's action ``a`` in [-1, 1] (its
+tanh-squashed Gaussian) scaled to the +-10 N force range (at lambda = 0 the same wrapper
+only scales). Settings are matched where both expose them: 10 parallel environments,
+1000 steps per update (brax: 10 x 10-step unrolls per env), minibatches of 100 samples,
+10 epochs, lr 1e-3, gamma 0.98, GAE 0.95, clip 0.1, value coefficient 0.5, no entropy
+bonus. Left to each its own: the policy's distribution
+(ours: Gaussian with state-independent log std around a tanh mean; brax: tanh-squashed
+Gaussian with a learned state-dependent scale) and reward scaling (ours: running std;
+brax: a constant factor, 0.05 here) and the time limit (ours bootstraps through V at
+the last step; brax masks that step out of its GAE, bootstrapping the earlier ones).
+
+Both are scored the same way: the mean return of the DETERMINISTIC policy (mixed with
+the prior at the same lambda) over 128 random initial states, minus the prior's mean
+return over 4096 random initial states. Writes ``benchmarks/reports/ppo_vs_brax.md`` and
+``benchmarks/results/ppo_vs_brax.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs_jax
+from corerl_jax.learners import ppo as ours
+from corerl_jax.learners.ddpg import prior_rollout
+from corerl_jax.mixing import mix
+from corerl_jax.priors import cartpole_prior
+
+with contextlib.redirect_stdout(io.StringIO()):  # mujoco prints about optional 'warp'
+    from brax.envs.base import Wrapper
+    from brax.training.agents.ppo import train as brax_ppo
+
+ROOT = Path(__file__).resolve().parents[1]
+N_ENVS, EPISODE = 10, 100
+STEPS_PER_UPDATE = N_ENVS * EPISODE
+N_EVAL = 128
+
+
+class PriorMixing(Wrapper):
+    """brax wrapper: action ``a`` in [-1, 1] -> ``clip(mix(u_max a, u_prior(obs), lam))``."""
+
+    def __init__(self, env, prior, lam: float):
+        super().__init__(env)
+        self.prior, self.lam = prior, lam
+        self.u_max = env.action_high
+
+    def step(self, state, action):
+        u = mix(self.u_max * action, self.prior(state.obs), self.lam)
+        return self.env.step(state, jnp.clip(u, -self.u_max, self.u_max))
+
+
+def prior_baseline(env, prior, n: int = 4096) -> float:
+    x0s = jax.vmap(env.sample_initial_state)(jax.random.split(jax.random.PRNGKey(123), n))
+    ret, _ = jax.jit(jax.vmap(lambda x0: prior_rollout(env, prior, x0, env.action_low,
+                                                       env.action_high)))(x0s)
+    return float(jnp.mean(ret))
+
+
+def run_brax(env, prior, lam: float, steps: int, seed: int, n_evals: int):
+    """brax PPO on the wrapped env; returns (eval curve [(steps, return)], train seconds)."""
+    wrapped = PriorMixing(env, prior, lam)
+    curve = []
+    t0 = time.perf_counter()
+    brax_ppo.train(
+        environment=wrapped, num_timesteps=steps, episode_length=EPISODE, num_envs=N_ENVS,
+        learning_rate=1e-3, entropy_cost=0.0, discounting=0.98, unroll_length=10,
+        batch_size=10, num_minibatches=10, num_updates_per_batch=10, gae_lambda=0.95,
+        clipping_epsilon=0.1, vf_loss_coefficient=0.5, reward_scaling=0.05,
+        normalize_observations=False, num_evals=n_evals,
+        num_eval_envs=N_EVAL, deterministic_eval=True, seed=seed,
+        progress_fn=lambda step, m: curve.append((int(step), float(m["eval/episode_reward"]))),
+    )
+    return curve, time.perf_counter() - t0
+
+
+def run_ours(env, prior, lams: list[float], steps: int, seeds: int, n_evals: int):
+    """Our PPO, every (lambda, seed) in one vmapped program; eval curves [L, S, n_evals]."""
+    agent = ours.PPO(env, ours.Static(n_envs=N_ENVS, minibatch_size=100, epochs=10,
+                                      eval_every=0))
+    base = {"adaptive": 0.0, "lam_max": 10.0, "lam_c": 0.2, "lam_warmup": 10.0,
+            "warmup_episodes": 0.0, "lr": 1e-3, "gamma": 0.98, "gae_lambda": 0.95,
+            "clip_eps": 0.1, "vf_coef": 0.5, "ent_coef": 0.0, "init_log_std": 0.0,
+            "max_grad_norm": 0.0}
+    grid = [(lam, s) for lam in lams for s in range(seeds)]
+    hp = jax.tree.map(lambda *x: jnp.stack(x),
+                      *[ours.make_hparams(lam=lam, **base) for lam, _ in grid])
+    keys = jnp.stack([jax.random.PRNGKey(1000 + s) for _, s in grid])
+    n_iters = steps // STEPS_PER_UPDATE
+    per_eval = max(n_iters // (n_evals - 1), 1)
+    x_eval = jax.vmap(env.sample_initial_state)(jax.random.split(jax.random.PRNGKey(7), N_EVAL))
+
+    big = ours.PPO(env, ours.Static(n_envs=N_EVAL, eval_every=0))  # same networks, 128 envs
+
+    def evaluate(ts, h):
+        keys_t = jnp.zeros((EPISODE, N_EVAL, 2), jnp.uint32)
+        _, acc = big.rollout(ts, h, prior, x_eval, keys_t, jnp.full((N_EVAL,), 10**6),
+                             stochastic=False)
+        return jnp.mean(acc["ret"])
+
+    def one_run(key, h):
+        ts = agent.init(key, h)
+
+        def block(ts, b):
+            eps = b * per_eval * N_ENVS + jnp.arange(per_eval * N_ENVS)
+            ts, _ = agent.run_chunk(ts, h, prior, eps, 10**9)
+            return ts, evaluate(ts, h)
+
+        first = evaluate(ts, h)
+        ts, curve = jax.lax.scan(block, ts, jnp.arange(n_evals - 1))
+        return jnp.concatenate([first[None], curve])
+
+    f = jax.jit(jax.vmap(one_run))
+    t0 = time.perf_counter()
+    compiled = f.lower(keys, hp).compile()
+    t_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    curves = np.asarray(jax.block_until_ready(compiled(keys, hp)))
+    t_run = time.perf_counter() - t0
+    x = np.arange(n_evals) * per_eval * STEPS_PER_UPDATE
+    return x, curves.reshape(len(lams), seeds, n_evals), t_compile, t_run
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--steps", type=int, default=200_000, help="env steps per run")
+    p.add_argument("--seeds", type=int, default=4)
+    p.add_argument("--lams", default="0,4")
+    p.add_argument("--evals", type=int, default=11)
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks")
+    args = p.parse_args(argv)
+    lams = [float(x) for x in args.lams.split(",")]
+    env, prior = envs_jax.make("cartpole"), cartpole_prior("hinf")
+    baseline = prior_baseline(env, prior)
+    print(f"prior alone: mean return {baseline:.1f} over 4096 random starts", flush=True)
+
+    x_ours, c_ours, tc, tr = run_ours(env, prior, lams, args.steps, args.seeds, args.evals)
+    print(f"ours: compile {tc:.1f} s, run {tr:.1f} s for {len(lams) * args.seeds} runs",
+          flush=True)
+    brax_curves, brax_seconds = {}, {}
+    for lam in lams:
+        for s in range(args.seeds):
+            curve, secs = run_brax(env, prior, lam, args.steps, s, args.evals)
+            brax_curves[(lam, s)] = curve
+            brax_seconds[(lam, s)] = secs
+            print(f"brax lam={lam:g} seed {s}: final {curve[-1][1] - baseline:+.1f}"
+                  f" ({secs:.0f} s incl. compile)", flush=True)
+
+    rows, record = [], {"prior_mean_return": baseline, "steps": args.steps,
+                        "seeds": args.seeds, "lams": lams, "ours": {}, "brax": {}}
+    for i, lam in enumerate(lams):
+        o_final = c_ours[i, :, -1] - baseline
+        b_final = np.array([brax_curves[(lam, s)][-1][1] for s in range(args.seeds)]) - baseline
+        rows.append((lam, o_final, b_final))
+        record["ours"][f"{lam:g}"] = {"x": x_ours.tolist(),
+                                     "curves": (c_ours[i] - baseline).tolist()}
+        record["brax"][f"{lam:g}"] = {
+            "curves": [[(st, r - baseline) for st, r in brax_curves[(lam, s)]]
+                       for s in range(args.seeds)]}
+    record["seconds"] = {"ours_compile": tc, "ours_run": tr,
+                         "brax_total": float(sum(brax_seconds.values()))}
+    write_report(args.out, record, rows, x_ours, c_ours - baseline, brax_curves, baseline,
+                 lams, args)
+    return 0
+
+
+def _fmt(v: np.ndarray) -> str:
+    return f"{np.mean(v):+.1f} ± {np.std(v):.1f}"
+
+
+def write_report(out: Path, record, rows, x_ours, c_ours, brax_curves, baseline, lams, args):
+    import platform
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (out / "results").mkdir(parents=True, exist_ok=True)
+    (out / "reports").mkdir(parents=True, exist_ok=True)
+    (out / "results" / "ppo_vs_brax.json").write_text(json.dumps(record, indent=1))
+    fig, axes = plt.subplots(1, len(lams), figsize=(5 * len(lams), 3.6), squeeze=False)
+    for i, lam in enumerate(lams):
+        ax = axes[0, i]
+        m, s = c_ours[i].mean(0), c_ours[i].std(0)
+        ax.plot(x_ours, m, label="corerl-jax PPO")
+        ax.fill_between(x_ours, m - s, m + s, alpha=0.2)
+        b = np.array([[r - baseline for _, r in brax_curves[(lam, k)]]
+                      for k in range(args.seeds)])
+        bx = np.array([st for st, _ in brax_curves[(lam, 0)]])
+        ax.plot(bx, b.mean(0), label="brax PPO")
+        ax.fill_between(bx, b.mean(0) - b.std(0), b.mean(0) + b.std(0), alpha=0.2)
+        ax.axhline(0, color="k", ls="--", lw=0.8)
+        ax.set_title(f"λ = {lam:g}")
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("eval return − prior return")
+        ax.set_ylim(max(min(m.min(), b.mean(0).min()) * 1.1, -3000), None)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "reports" / "ppo_vs_brax.png", dpi=110)
+    lines = [
+        "# Our PPO against brax's PPO on the CORE-RL cartpole",
+        "",
+        f"Generated by `python benchmarks/ppo_vs_brax.py --steps {args.steps} --seeds"
+        f" {args.seeds} --lams {args.lams}` on {platform.processor() or platform.machine()},"
+        f" {jax.devices()[0].platform}, jax {jax.__version__}.",
+        "",
+        "Score: deterministic policy (mixed with the H∞ prior at the same λ) over 128 random"
+        " initial states, minus the prior's own mean return"
+        f" ({baseline:.1f} over 4096 random starts); mean ± std across seeds. Settings and"
+        " what differs: see the script's docstring.",
+        "",
+        "| λ | corerl-jax PPO, final | brax PPO, final |",
+        "|---|---|---|",
+    ]
+    for lam, o, b in rows:
+        lines.append(f"| {lam:g} | {_fmt(o)} | {_fmt(b)} |")
+    secs = record["seconds"]
+    lines += ["", f"Wall time: ours {secs['ours_run']:.0f} s for all runs in one program"
+              f" (+ {secs['ours_compile']:.0f} s compile); brax {secs['brax_total']:.0f} s for"
+              " its runs one after another (compile included).", "",
+              "![learning curves](ppo_vs_brax.png)", ""]
+    path = out / "reports" / "ppo_vs_brax.md"
+    marker = "<!-- discussion: kept when the script rewrites this file -->"
+    keep = ""
+    if path.exists() and marker in path.read_text():
+        keep = path.read_text().split(marker, 1)[1]
+    path.write_text("\n".join(lines) + "\n" + marker + keep)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
