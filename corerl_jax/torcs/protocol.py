@@ -1,0 +1,163 @@
+"""The SCR ("Simulated Car Racing") text protocol and the racecar's NumPy twins.
+
+Messages are ASCII over UDP. The client identifies itself with
+``SCR(init -45 -19 ... 45)`` (its id, then the 19 range-finder angles in degrees) and
+the server answers ``***identified***``. Each game tick the server sends the sensors as
+``(name v1 v2 ...)`` groups, e.g. ``(angle 0.01)(curLapTime 1.2)(track 7.5 ...)``, and
+the client answers ``(accel 1)(brake 0)(gear 1)(steer 0)(clutch 0)(focus 0)(meta 0)``;
+``meta 1`` asks the server to restart the race. The server may instead send
+``***shutdown***`` (the race is over) or ``***restart***`` (it restarted the race; the
+client identifies again).
+
+The observation, reward and termination here are those of :mod:`envs_jax.racecar`
+(same layout and scalings), in NumPy, so that a policy trained on the JAX racecar can
+be evaluated on TORCS unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from envs_jax import racecar
+
+IDENTIFIED = "***identified***"
+SHUTDOWN = "***shutdown***"
+RESTART = "***restart***"
+DEFAULT_ID = "SCR"
+ACTION_KEYS = ("accel", "brake", "gear", "steer", "clutch", "focus", "meta")
+SHIFT_KMH = racecar.Params().shift_kmh  # the racecar's automatic gearbox
+_GROUP = re.compile(r"\(([^()\s]+)((?:\s+[^()\s]+)*)\s*\)")
+
+
+def init_message(angles: Sequence[float] = racecar.RANGE_FINDER_DEG, sid: str = DEFAULT_ID) -> str:
+    """``SCR(init -45 -19 ... 45)``: the identification string with 19 sensor angles."""
+    if len(angles) != racecar.N_RANGE:
+        raise ValueError(f"init_message: expected {racecar.N_RANGE} angles, got {len(angles)}")
+    if not sid or any(c.isspace() or c in "()" for c in sid):
+        raise ValueError(f"init_message: bad client id {sid!r}")
+    return f"{sid}(init {' '.join(f'{float(a):g}' for a in angles)})"
+
+
+def parse_sensors(message: str) -> dict[str, float | list[float]]:
+    """``"(angle 0.1)(track 1 2 3)"`` -> ``{"angle": 0.1, "track": [1.0, 2.0, 3.0]}``.
+
+    One value gives a float, several a list. Raises ``ValueError`` for a message with
+    no group or a value that is not a number.
+    """
+    out: dict[str, float | list[float]] = {}
+    for name, rest in _GROUP.findall(message):
+        try:
+            vals = [float(v) for v in rest.split()]
+        except ValueError:
+            raise ValueError(f"SCR sensor {name!r}: not numbers: {rest.strip()!r}") from None
+        out[name] = vals[0] if len(vals) == 1 else vals
+    if not out:
+        raise ValueError(f"not an SCR sensor message: {message[:80]!r}")
+    return out
+
+
+def format_action(action: Mapping[str, float]) -> str:
+    """``{"accel": 1, ...}`` -> ``(accel 1)(brake 0)(gear 1)(steer 0)(clutch 0)(focus 0)(meta 0)``.
+
+    Missing keys default to 0 (gear to 1); unknown keys are an error.
+    """
+    unknown = sorted(set(action) - set(ACTION_KEYS))
+    if unknown:
+        raise ValueError(f"SCR action: unknown key(s) {unknown}; expected {list(ACTION_KEYS)}")
+    parts = []
+    for key in ACTION_KEYS:
+        v = action.get(key, 1 if key == "gear" else 0)
+        v = int(v) if key in ("gear", "meta") else float(v)
+        parts.append(f"({key} {v:g})" if isinstance(v, float) else f"({key} {v})")
+    return "".join(parts)
+
+
+def gear_for_speed(speed_kmh: float, shifts: Sequence[float] = SHIFT_KMH) -> int:
+    """Gear 1..6 of the automatic gearbox (upshift at 50/80/110/140/170 km/h)."""
+    return 1 + sum(speed_kmh > s for s in shifts)
+
+
+def torcs_action(u: Sequence[float], speed_kmh: float, restart: bool = False) -> dict:
+    """An action ``[steer, accel, brake]`` as an SCR action dict (clipped, gear by speed)."""
+    u = np.asarray(u, np.float64)
+    if u.shape != (racecar.ACTION_SIZE,) or not np.all(np.isfinite(u)):
+        raise ValueError(f"action must be 3 finite numbers [steer, accel, brake], got {u}")
+    return {"accel": float(np.clip(u[1], 0, 1)), "brake": float(np.clip(u[2], 0, 1)),
+            "gear": gear_for_speed(speed_kmh), "steer": float(np.clip(u[0], -1, 1)),
+            "clutch": 0.0, "focus": 0, "meta": int(restart)}
+
+
+def _vector(sensors: Mapping, name: str, n: int) -> np.ndarray:
+    if name not in sensors:
+        raise ValueError(f"SCR sensors: {name!r} missing")
+    v = np.atleast_1d(np.asarray(sensors[name], np.float64))
+    if v.shape != (n,):
+        raise ValueError(f"SCR sensors: {name!r} must have {n} values, got {v.size}")
+    return v
+
+
+def original_observation(sensors: Mapping) -> np.ndarray:
+    """The original's 29 scaled values (``[29]`` float32) from parsed SCR sensors."""
+    s = {k: float(_vector(sensors, k, 1)[0])
+         for k in ("speedX", "angle", "trackPos", "speedY", "speedZ", "rpm")}
+    head = [s["speedX"] / 300.0, s["angle"] / math.pi, s["trackPos"], s["speedY"] / 300.0,
+            s["speedZ"] / 300.0, s["rpm"] / 1e4]
+    return np.concatenate([
+        head, _vector(sensors, "wheelSpinVel", 4) / 100.0,
+        _vector(sensors, "track", racecar.N_RANGE) / racecar.RANGE_M,
+    ]).astype(np.float32)
+
+
+class Window:
+    """The PID prior's window: trackPos and rpm/1e4 of the previous 5 steps, newest first.
+
+    Reset with the first observation (the window is padded with it, as in the JAX
+    env); :meth:`push` after each step with the observation the policy just acted on.
+    """
+
+    def __init__(self):
+        self.tp = np.zeros(racecar.WINDOW, np.float32)
+        self.rpm = np.zeros(racecar.WINDOW, np.float32)
+
+    def reset(self, obs29: np.ndarray) -> None:
+        self.tp[:] = obs29[racecar.OBS_TRACK_POS]
+        self.rpm[:] = obs29[racecar.OBS_RPM]
+
+    def push(self, obs29: np.ndarray) -> None:
+        self.tp = np.concatenate([[obs29[racecar.OBS_TRACK_POS]], self.tp[:-1]]).astype(np.float32)
+        self.rpm = np.concatenate([[obs29[racecar.OBS_RPM]], self.rpm[:-1]]).astype(np.float32)
+
+    def observation(self, obs29: np.ndarray) -> np.ndarray:
+        """The racecar's ``[39]`` observation: the 29 values then the window."""
+        return np.concatenate([obs29, self.tp, self.rpm]).astype(np.float32)
+
+
+def progress_reward(sensors: Mapping) -> float:
+    """``V cos(angle) - V |sin(angle)| - V |trackPos|`` with V = speedX (km/h)."""
+    v, a, tp = float(sensors["speedX"]), float(sensors["angle"]), float(sensors["trackPos"])
+    return v * math.cos(a) - abs(v * math.sin(a)) - v * abs(tp)
+
+
+def reward_and_termination(sensors: Mapping, prev_damage: float, steps_before: int,
+                           judge_start_steps: int = 100) -> tuple[float, bool, str]:
+    """The original's reward and end rules: ``(reward, terminated, reason)``.
+
+    ``steps_before`` counts the steps before this one (the original's ``time_step``).
+    Damage growth gives -1 (TORCS only); judged after ``judge_start_steps``: off the
+    track -200 and end, negative progress end; facing backwards ends at any step.
+    """
+    r = progress_reward(sensors)
+    if float(sensors.get("damage", 0.0)) - prev_damage > 0:
+        r = -1.0
+    judged = steps_before > judge_start_steps
+    if judged and abs(float(sensors["trackPos"])) > 1.0:
+        return -200.0, True, "off_track"
+    if judged and progress_reward(sensors) < 0:
+        return r, True, "no_progress"
+    if math.cos(float(sensors["angle"])) < 0:
+        return r, True, "backwards"
+    return r, False, ""

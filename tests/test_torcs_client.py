@@ -1,0 +1,319 @@
+"""The SCR client, launcher and TorcsEnv against a stub UDP server on 127.0.0.1."""
+
+import math
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from corerl_jax.racecar_prior import make_racecar_prior
+from corerl_jax.torcs import ScrClient, ServerEvent, ServerLauncher, TorcsEnv, evaluate, protocol
+from envs_jax import racecar as rc
+
+INIT = "SCR(init -45 -19 -12 -7 -4 -2.5 -1.7 -1 -0.5 0 0.5 1 1.7 2.5 4 7 12 19 45)"
+
+
+def sensor_message(speed=50.0, tp=0.1, angle=0.02, rpm=4000.0, damage=0.0, last_lap=0.0):
+    track = " ".join(f"{7.5 + i:g}" for i in range(19))
+    return (f"(angle {angle})(curLapTime 1.5)(damage {damage})(distFromStart 10)"
+            f"(distRaced 10)(fuel 90)(gear 2)(lastLapTime {last_lap})"
+            f"(opponents {' '.join(['200'] * 36)})(racePos 1)(rpm {rpm})(speedX {speed})"
+            f"(speedY 0.3)(speedZ -0.1)(track {track})(trackPos {tp})"
+            f"(wheelSpinVel 40 41 42 43)(z 0.34)(focus -1 -1 -1 -1 -1)")
+
+
+class StubServer:
+    """A fake SCR server in a thread: identifies, answers actions with sensors.
+
+    ``mode``: "normal"; "silent" (answers nothing); ``ignore_inits`` drops that many init
+    strings first; ``shutdown_after`` sends ***shutdown*** after that many actions;
+    ``off_track_after`` reports trackPos 1.5 from that action on.
+    """
+
+    def __init__(self, ignore_inits=0, shutdown_after=None, off_track_after=None):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.mode = "normal"
+        self.ignore_inits = ignore_inits
+        self.shutdown_after = shutdown_after
+        self.off_track_after = off_track_after
+        self.inits, self.actions = [], []
+        self.speed = 0.0
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _reply(self, text, addr):
+        self.sock.sendto(text.encode(), addr)
+
+    def _serve(self):
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (TimeoutError, OSError):
+                continue
+            msg = data.decode()
+            if self.mode == "silent":
+                continue
+            if msg.startswith("SCR(init"):
+                self.inits.append(msg)
+                if len(self.inits) <= self.ignore_inits:
+                    continue
+                self._reply("***identified***", addr)
+                self.speed = 0.0
+                self._reply(sensor_message(speed=self.speed), addr)
+                continue
+            action = protocol.parse_sensors(msg)  # same (name value) grammar
+            self.actions.append(action)
+            if action["meta"] == 1:
+                self._reply("***restart***", addr)
+                continue
+            n = len(self.actions)
+            if self.shutdown_after is not None and n > self.shutdown_after:
+                self._reply("***shutdown***", addr)
+                continue
+            self.speed += 2.0 * action["accel"] - 3.0 * action["brake"]
+            off = self.off_track_after is not None and n >= self.off_track_after
+            self._reply(sensor_message(speed=self.speed, tp=1.5 if off else 0.1,
+                                       last_lap=12.5 if n >= 5 else 0.0), addr)
+
+    def close(self):
+        self._stop.set()
+        self.thread.join(timeout=2)
+        self.sock.close()
+
+
+@pytest.fixture
+def server():
+    s = StubServer()
+    yield s
+    s.close()
+
+
+def client_for(server, **kw):
+    kw.setdefault("timeout_s", 0.2)
+    kw.setdefault("retries", 3)
+    return ScrClient(host="127.0.0.1", port=server.port, **kw)
+
+
+# --- protocol --------------------------------------------------------------------------
+def test_init_message_and_action_format_are_the_scr_strings():
+    assert protocol.init_message() == INIT
+    assert protocol.format_action({"accel": 1, "steer": -0.25}) == (
+        "(accel 1)(brake 0)(gear 1)(steer -0.25)(clutch 0)(focus 0)(meta 0)")
+    a = protocol.torcs_action([2.0, 0.5, -1.0], speed_kmh=95.0, restart=True)
+    assert a == {"accel": 0.5, "brake": 0.0, "gear": 3, "steer": 1.0, "clutch": 0.0,
+                 "focus": 0, "meta": 1}
+    assert [protocol.gear_for_speed(v) for v in (0, 50, 51, 111, 200)] == [1, 1, 2, 4, 6]
+    with pytest.raises(ValueError, match="unknown key"):
+        protocol.format_action({"throttle": 1})
+    with pytest.raises(ValueError, match="19 angles"):
+        protocol.init_message([0.0, 1.0])
+
+
+def test_sensor_parsing_and_the_observation_scalings():
+    s = protocol.parse_sensors(sensor_message(speed=60.0, tp=-0.3, angle=0.5, rpm=5000))
+    assert s["speedX"] == 60.0 and s["angle"] == 0.5 and len(s["track"]) == 19
+    assert s["wheelSpinVel"] == [40.0, 41.0, 42.0, 43.0] and len(s["opponents"]) == 36
+    obs = protocol.original_observation(s)
+    want_head = [60 / 300, 0.5 / math.pi, -0.3, 0.3 / 300, -0.1 / 300, 0.5]
+    np.testing.assert_allclose(obs[:6], want_head, rtol=1e-6)
+    np.testing.assert_allclose(obs[rc.OBS_WHEELS], [0.40, 0.41, 0.42, 0.43], rtol=1e-6)
+    np.testing.assert_allclose(obs[rc.OBS_TRACK], (7.5 + np.arange(19)) / 200, rtol=1e-6)
+    with pytest.raises(ValueError, match="not an SCR"):
+        protocol.parse_sensors("hello")
+    with pytest.raises(ValueError, match="not numbers"):
+        protocol.parse_sensors("(speedX fast)")
+    del s["track"]
+    with pytest.raises(ValueError, match="'track' missing"):
+        protocol.original_observation(s)
+
+
+def test_reward_and_termination_rules_match_the_jax_env():
+    s = protocol.parse_sensors(sensor_message(speed=72.0, tp=0.2, angle=0.1))
+    p = rc.Params()
+    x = np.asarray(rc.initial_state(p, 0.0, 1.5, -0.1, 72.0))  # angle = -xi
+    want = float(rc.progress_reward(p, x))
+    assert protocol.progress_reward(s) == pytest.approx(want, rel=1e-5)
+    assert protocol.reward_and_termination(s, 0.0, 50) == (pytest.approx(want), False, "")
+    off = protocol.parse_sensors(sensor_message(tp=1.5))
+    assert protocol.reward_and_termination(off, 0.0, 100)[1] is False  # not judged yet
+    assert protocol.reward_and_termination(off, 0.0, 101) == (-200.0, True, "off_track")
+    back = protocol.parse_sensors(sensor_message(angle=2.0))
+    assert protocol.reward_and_termination(back, 0.0, 3)[1:] == (True, "backwards")
+    hit = protocol.parse_sensors(sensor_message(damage=10.0))
+    assert protocol.reward_and_termination(hit, 5.0, 3)[0] == -1.0
+
+
+# --- client ----------------------------------------------------------------------------
+def test_identification_and_message_round_trip(server):
+    with client_for(server) as c:
+        c.identify()
+        assert server.inits == [INIT]
+        first = c.receive()
+        assert isinstance(first, dict) and first["speedX"] == 0.0
+        c.send_action({"accel": 1.0, "gear": 1})
+        second = c.receive()
+        assert second["speedX"] == 2.0
+        assert server.actions[0] == {"accel": 1.0, "brake": 0.0, "gear": 1.0, "steer": 0.0,
+                                     "clutch": 0.0, "focus": 0.0, "meta": 0.0}
+
+
+def test_identification_retries_until_the_server_answers():
+    s = StubServer(ignore_inits=2)
+    try:
+        with client_for(s, retries=4) as c:
+            c.identify()
+        assert len(s.inits) == 3
+    finally:
+        s.close()
+
+
+def test_a_silent_server_gives_a_clear_timeout_after_retries(server):
+    server.mode = "silent"
+    c = client_for(server, timeout_s=0.1, retries=3)
+    t0 = time.monotonic()
+    with pytest.raises(TimeoutError, match=rf"127.0.0.1:{server.port}.*3 tries of 0.1 s"):
+        c.identify()
+    assert 0.25 < time.monotonic() - t0 < 2.0
+    c.identified = True  # as if the server died after identifying us
+    with pytest.raises(TimeoutError, match=r"3 x 0\.1 s"):
+        c.receive()
+    c.close()
+
+
+def test_shutdown_is_reported_as_an_event_and_ends_the_episode():
+    s = StubServer(shutdown_after=3)
+    try:
+        env = TorcsEnv(client_for(s), max_steps=50)
+        env.reset()
+        results = [env.step([0.0, 1.0, 0.0]) for _ in range(4)]
+        assert [r[2] for r in results] == [False, False, False, True]
+        assert results[-1][4]["event"] == "shutdown"
+        env.close()
+    finally:
+        s.close()
+
+
+def test_reset_restarts_with_meta_and_identifies_again(server):
+    env = TorcsEnv(client_for(server), max_steps=5)
+    obs, _ = env.reset()
+    assert obs.shape == (rc.OBS_SIZE,)
+    for _ in range(2):
+        env.step([0.0, 1.0, 0.0])
+    env.reset()
+    assert server.actions[-1]["meta"] == 1.0 and len(server.inits) == 2
+    c = env.client
+    c.send_action({"meta": 1})
+    assert c.receive() is ServerEvent.RESTART and not c.identified
+    env.close()
+
+
+def test_torcs_env_window_time_limit_and_lap_time(server):
+    env = TorcsEnv(client_for(server), max_steps=6)
+    obs0, _ = env.reset()
+    np.testing.assert_allclose(obs0[rc.OBS_TP_HIST], 0.1, rtol=1e-6)  # padded
+    obs1, r, term, trunc, info = env.step([0.0, 1.0, 0.0])
+    assert obs1[rc.OBS_SPEED_X] == pytest.approx(2.0 / 300) and not (term or trunc)
+    assert obs1[rc.OBS_RPM_HIST][0] == pytest.approx(obs0[rc.OBS_RPM])
+    assert r == pytest.approx(protocol.progress_reward(info["sensors"]))
+    assert math.isnan(info["lap_time"])
+    out = evaluate(env, lambda o: np.array([0.0, 1.0, 0.0]), episodes=2)
+    assert [o["steps"] for o in out] == [6, 6]
+    assert all(o["reason"] == "" and o["lap_time"] == 12.5 for o in out)
+    env.close()
+
+
+def test_off_track_after_the_grace_period_ends_with_minus_200():
+    s = StubServer(off_track_after=50)
+    try:
+        env = TorcsEnv(client_for(s), max_steps=500)
+        env.reset()
+        rewards, done, info = [], False, {}
+        while not done:
+            _, r, done, _, info = env.step([0.0, 0.2, 0.0])
+            rewards.append(r)
+        assert len(rewards) == 102 and rewards[-1] == -200.0 and info["reason"] == "off_track"
+        env.close()
+    finally:
+        s.close()
+
+
+def test_a_dead_server_is_relaunched_by_the_hook(server):
+    calls = []
+
+    def relaunch():
+        calls.append(1)
+        server.mode = "normal"
+
+    env = TorcsEnv(client_for(server, timeout_s=0.1, retries=2), relaunch=relaunch)
+    env.reset()
+    server.mode = "silent"
+    *_, terminated, truncated, info = env.step([0.0, 1.0, 0.0])
+    assert (terminated, truncated, info["relaunched"], len(calls)) == (False, True, True, 1)
+    obs, _ = env.reset()  # identifies with the relaunched server
+    assert obs.shape == (rc.OBS_SIZE,) and len(server.inits) == 2
+    # without a hook the timeout propagates
+    server.mode = "silent"
+    bare = TorcsEnv(client_for(server, timeout_s=0.1, retries=2))
+    with pytest.raises(TimeoutError):
+        bare.reset()
+    env.close()
+    bare.close()
+
+
+def test_the_pid_prior_drives_the_stub_through_the_host_env(server):
+    prior = make_racecar_prior()
+    env = TorcsEnv(client_for(server), max_steps=10)
+    out = evaluate(env, lambda o: np.asarray(prior(o)), episodes=1)
+    assert out[0]["steps"] == 10
+    # the stub reports a constant trackPos 0.1 and rpm 4000: P and I terms only
+    first = server.actions[0]
+    assert first["accel"] == pytest.approx(3.97 * 0.06 + 0.01 * 5 * 0.06, abs=1e-4)
+    assert first["steer"] == pytest.approx(-0.97 * 0.1 - 0.05 * 5 * 0.1, abs=1e-4)
+    assert first["brake"] == 0.0 and first["gear"] == 1.0
+    env.close()
+
+
+def test_launcher_stops_only_its_own_child():
+    bystander = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        launcher = ServerLauncher([sys.executable, "-c", "import time; time.sleep(30)"],
+                                  startup_wait_s=0.0, stop_timeout_s=2.0)
+        launcher.start()
+        first = launcher.process.pid
+        assert launcher.running
+        launcher.restart()
+        assert launcher.running and launcher.process.pid != first
+        launcher.stop()
+        assert not launcher.running
+        assert bystander.poll() is None  # untouched
+    finally:
+        bystander.terminate()
+        bystander.wait(timeout=5)
+    with pytest.raises(ValueError, match="empty"):
+        ServerLauncher("")
+
+
+def test_host_loop_trains_ddpg_against_the_stub(server):
+    from corerl_jax.learners import ddpg
+    from corerl_jax.torcs import train_ddpg
+
+    agent = ddpg.DDPG(rc.RacecarEnv(max_seconds=1.0),
+                      ddpg.Static(hidden=(8, 8), buffer_size=64, batch_size=4, eval_every=0))
+    hp = ddpg.make_hparams(**{**dict.fromkeys(ddpg.HPARAM_NAMES, 0.0), "lam": 4.0,
+                              "actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3,
+                              "noise_sigma": 0.1, "noise_theta": 0.15, "noise_dt": 0.01})
+    env = TorcsEnv(client_for(server), max_steps=12)
+    ts, hist = train_ddpg(env, agent, hp, make_racecar_prior(), jax.random.PRNGKey(0), 2)
+    assert [h["steps"] for h in hist] == [12, 12]
+    assert int(ts.env_steps) == 24 and int(ts.buffer.size) == 24
+    assert all(h["lam_mean"] == pytest.approx(4.0) for h in hist)
+    env.close()
