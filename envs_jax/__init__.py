@@ -2,8 +2,6 @@
 
 ``envs_jax.make("cartpole", masspole=0.2)`` builds an env; the same classes are
 registered with brax (``brax.envs.get_environment("corerl_cartpole")``).
-``envs_jax.make("car_following", data="generated", follower="replay", random_push=True)``
-builds the car-following task (options and physical overrides as keyword arguments).
 """
 
 from __future__ import annotations
@@ -11,11 +9,10 @@ from __future__ import annotations
 import contextlib
 import io
 
-from envs_jax import car_following, cartpole, racecar
+from envs_jax import cartpole, racecar
 from envs_jax.base import PureEnv
 
 _REGISTRY: dict[str, type[PureEnv]] = {
-    "car_following": car_following.CarFollowingEnv,
     "cartpole": cartpole.CartPoleEnv,
     "racecar": racecar.RacecarEnv,
 }
