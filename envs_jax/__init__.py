@@ -39,4 +39,4 @@ def _register_with_brax() -> None:
 
 _register_with_brax()
 
-__all__ = ["PureEnv", "car_following", "cartpole", "make", "names", "racecar"]
+__all__ = ["PureEnv", "cartpole", "make", "names", "racecar"]
