@@ -2,6 +2,8 @@
 
 ``envs_jax.make("cartpole", masspole=0.2)`` builds an env; the same classes are
 registered with brax (``brax.envs.get_environment("corerl_cartpole")``).
+``envs_jax.make("car_following", data="generated", follower="replay", random_push=True)``
+builds the car-following task (options and physical overrides as keyword arguments).
 """
 
 from __future__ import annotations
@@ -9,10 +11,11 @@ from __future__ import annotations
 import contextlib
 import io
 
-from envs_jax import cartpole, racecar
+from envs_jax import car_following, cartpole, racecar
 from envs_jax.base import PureEnv
 
 _REGISTRY: dict[str, type[PureEnv]] = {
+    "car_following": car_following.CarFollowingEnv,
     "cartpole": cartpole.CartPoleEnv,
     "racecar": racecar.RacecarEnv,
 }
@@ -39,4 +42,4 @@ def _register_with_brax() -> None:
 
 _register_with_brax()
 
-__all__ = ["PureEnv", "cartpole", "make", "names", "racecar"]
+__all__ = ["PureEnv", "car_following", "cartpole", "make", "names", "racecar"]
