@@ -1,0 +1,44 @@
+# CPU default of the car-following study: the paper's grid (6 seeds, lambda in
+# {0, 1, 2, 5, 10, 15} + adaptive) and DDPG settings (50-40 networks are already small),
+# shrunk to finish in a few minutes on 2 cores:
+# - 400 episodes instead of 2600 (measured on a loaded 2-core machine: 42 vmapped runs
+#   at ~6.9 k env-steps/s summed in one process, so ~4 min for 400 episodes plus ~30 s
+#   of compilation; the sweep's one-device-per-core split makes it quicker);
+# - a 100k-transition buffer (400 episodes x 99 steps = 39.6k transitions: never wraps,
+#   so this is equivalent to the paper's 1e6 here).
+# The adaptive-lambda warm-up follows the original as closely as the config allows: see
+# configs/car_following_ddpg.yaml.
+algo: ddpg
+env:
+  name: car_following
+  params:
+    data: generated
+    follower: replay
+    random_push: true
+prior:
+  kind: bang_bang
+  options: {}
+sweep:
+  seeds: 6
+  seed: 0
+  lams: [0, 1, 2, 5, 10, 15]
+  adaptive: true
+  episodes: 400
+  chunk_episodes: 20
+  eval_every: 10
+ddpg:
+  hidden: [50, 40]
+  buffer_size: 100000
+  batch_size: 64
+  train_on: u_rl
+  actor_lr: 1.0e-4
+  critic_lr: 1.0e-3
+  gamma: 0.99
+  tau: 0.001
+  noise_sigma: 0.3
+  noise_theta: 0.15
+  noise_dt: 0.01
+  lam_max: 7.0
+  lam_c: 0.2
+  lam_warmup: 6.0
+  warmup_episodes: 51
