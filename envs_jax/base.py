@@ -8,9 +8,13 @@ gives an env per parameter set.
 
 ``State.pipeline_state`` is the physical state vector (``[state_size]``; the observation
 ``[obs_size]`` is ``observe(x)``, equal to ``x`` unless a subclass says otherwise);
-``State.info`` holds ``steps``
+``State.info`` holds ``episode_step``
 (int32, steps taken in the episode) and ``truncation`` (1.0 when the time limit ended
-the episode). ``done = max(terminated, truncation)``, brax's convention, so brax's
+the episode). The counter is deliberately NOT brax's ``steps`` key: brax's
+``EpisodeWrapper`` adds to ``info["steps"]`` itself, and sharing it would count every
+step twice (episodes cut at half their length under brax's trainers). It restarts at 0
+on the step that ends an episode, so that brax's ``AutoResetWrapper`` (which resets only
+the state, the observation and ``steps``) starts the next episode from a zero count. ``done = max(terminated, truncation)``, brax's convention, so brax's
 ``termination = done * (1 - truncation)`` is 0 for a pure time-limit end.
 """
 
@@ -110,7 +114,7 @@ class PureEnv(Env):
             reward=zero,
             done=zero,
             metrics={},
-            info={"steps": jnp.zeros((), jnp.int32), "truncation": zero},
+            info={"episode_step": jnp.zeros((), jnp.int32), "truncation": zero},
         )
 
     def step(self, state: State, action: jax.Array) -> State:
@@ -122,14 +126,16 @@ class PureEnv(Env):
             )
         x = state.pipeline_state
         x_next = self.next_state(x, action)
-        steps = state.info["steps"] + 1
+        steps = state.info["episode_step"] + 1
         truncation = (steps >= self.episode_steps).astype(jnp.float32)
         terminated = self.terminated(x_next)
+        done = jnp.maximum(terminated, truncation)
         return state.replace(
             pipeline_state=x_next,
             obs=self.observe(x_next),
             reward=self.reward(x, action, x_next).astype(jnp.float32),
-            done=jnp.maximum(terminated, truncation),
+            done=done,
             # keep any keys wrappers added (brax's wrappers rely on it)
-            info={**state.info, "steps": steps, "truncation": truncation * (1.0 - terminated)},
+            info={**state.info, "episode_step": jnp.where(done > 0, 0, steps),
+                  "truncation": truncation * (1.0 - terminated)},
         )

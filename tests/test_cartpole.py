@@ -72,7 +72,7 @@ def test_episode_is_100_steps_with_truncation_not_termination():
             assert float(s.info["truncation"]) == 0.0
     assert dones[:-1] == [0.0] * (cartpole.EPISODE_STEPS - 1)
     assert dones[-1] == 1.0 and float(s.info["truncation"]) == 1.0
-    assert int(s.info["steps"]) == cartpole.EPISODE_STEPS
+    assert int(s.info["episode_step"]) == 0  # restarts on the step that ends the episode
     assert abs(float(s.obs[2])) > 0.21  # beyond gym's 12 degree termination angle
 
 
@@ -156,3 +156,12 @@ def test_brax_registration_and_training_wrappers():
     s = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), 3))
     s = jax.jit(wrapped.step)(s, jnp.zeros((3, 1)))
     assert s.obs.shape == (3, 4) and s.reward.shape == (3,)
+    # an episode under brax's EpisodeWrapper lasts exactly 100 steps (a shared step
+    # counter once made both wrappers count each step: episodes ended after 50)
+    step = jax.jit(wrapped.step)
+    dones = []
+    for _ in range(250):
+        s = step(s, jnp.zeros((3, 1)))
+        dones.append(float(s.done[0]))
+    # the first step above was step 1 of 100; autoreset episodes last 100 steps too
+    assert [i for i, d in enumerate(dones) if d] == [98, 198]
