@@ -14,7 +14,8 @@ the episode). The counter is deliberately NOT brax's ``steps`` key: brax's
 ``EpisodeWrapper`` adds to ``info["steps"]`` itself, and sharing it would count every
 step twice (episodes cut at half their length under brax's trainers). It restarts at 0
 on the step that ends an episode, so that brax's ``AutoResetWrapper`` (which resets only
-the state, the observation and ``steps``) starts the next episode from a zero count. ``done = max(terminated, truncation)``, brax's convention, so brax's
+the state, the observation and ``steps``) starts the next episode from a zero count.
+``done = max(terminated, truncation)``, brax's convention, so brax's
 ``termination = done * (1 - truncation)`` is 0 for a pure time-limit end.
 """
 
