@@ -30,7 +30,7 @@ class EnvConfig:
 
 @dataclasses.dataclass(frozen=True)
 class PriorConfig:
-    kind: str = "hinf"  # hinf | lqr
+    kind: str = "hinf"  # cartpole: hinf | lqr; car_following: bang_bang | pd; racecar: pid
     # Extra keyword arguments of corerl_jax.priors.cartpole_prior (e.g. model error).
     options: dict = dataclasses.field(default_factory=dict)
 
@@ -144,7 +144,9 @@ class Config:
 
 ALGOS = ("ddpg", "ppo", "trpo")
 ON_POLICY = ("ppo", "trpo")
-PRIOR_KINDS = ("hinf", "lqr")
+# The control priors each env offers (the first is the paper's).
+PRIOR_KINDS = {"cartpole": ("hinf", "lqr"), "car_following": ("bang_bang", "pd"),
+               "racecar": ("pid",)}
 TRAIN_ON = ("u_rl", "executed")
 
 
@@ -221,10 +223,10 @@ def validate(cfg: Config) -> Config:
     """Check ranges and choices of a built config; returns it unchanged."""
     if cfg.algo not in ALGOS:
         raise ConfigError(f"algo: expected one of {list(ALGOS)}, got {cfg.algo!r}")
-    if cfg.prior.kind not in PRIOR_KINDS:
-        raise ConfigError(
-            f"prior.kind: expected one of {list(PRIOR_KINDS)}, got {cfg.prior.kind!r}"
-        )
+    kinds = PRIOR_KINDS.get(cfg.env.name)
+    if kinds is not None and cfg.prior.kind not in kinds:
+        raise ConfigError(f"prior.kind: expected one of {list(kinds)} for env"
+                          f" {cfg.env.name!r}, got {cfg.prior.kind!r}")
     s = cfg.sweep
     for name in ("seeds", "episodes", "chunk_episodes"):
         _positive(getattr(s, name), f"sweep.{name}")

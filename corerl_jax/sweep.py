@@ -60,6 +60,20 @@ def make_prior(cfg: Config, env: envs_jax.PureEnv):
             return priors.cartpole_prior(kind=cfg.prior.kind, **cfg.prior.options)
         except TypeError as e:
             raise ConfigError(f"prior.options: {e}") from None
+    if env.name == "car_following":
+        from corerl_jax.car_priors import make_car_prior
+
+        try:
+            return make_car_prior(cfg.prior.kind, **cfg.prior.options)
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"prior: {e}") from None
+    if env.name == "racecar":
+        from corerl_jax.racecar_prior import make_racecar_prior
+
+        try:
+            return make_racecar_prior(kind=cfg.prior.kind, **cfg.prior.options)
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"prior: {e}") from None
     raise ConfigError(f"prior: no prior is defined for env {env.name!r}")
 
 

@@ -39,8 +39,9 @@ def test_shipped_configs_load_and_paper_settings_hold():
         ({"ddpg": {"actor_lr": "fast"}}, r"ddpg.actor_lr: expected a number"),
         ({"ddpg": {"batch_size": 64, "buffer_size": 10}}, r"ddpg.batch_size \(64\) must not"),
         ({"ddpg": {"train_on": "mixed"}}, r"ddpg.train_on: expected one of"),
-        ({"prior": {"kind": "mpc"}}, r"prior.kind: expected one of \['hinf', 'lqr'\]"),
-        ({"algo": "sac"}, r"algo: expected one of \['ddpg'\]"),
+        ({"prior": {"kind": "mpc"}},
+         r"prior.kind: expected one of \['hinf', 'lqr'\] for env 'cartpole'"),
+        ({"algo": "sac"}, r"algo: expected one of \['ddpg', 'ppo', 'trpo'\]"),
         ({"sweep": {"lams": [], "adaptive": False}}, r"no variant to run"),
     ],
 )
