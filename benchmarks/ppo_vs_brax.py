@@ -9,7 +9,7 @@ tanh-squashed Gaussian) scaled to the +-10 N force range (at lambda = 0 the same
 only scales). Settings are matched where both expose them: 10 parallel environments,
 1000 steps per update (brax: 10 x 10-step unrolls per env), minibatches of 100 samples,
 10 epochs, lr 1e-3, gamma 0.98, GAE 0.95, clip 0.1, value coefficient 0.5, no entropy
-bonus. Left to each its own: the policy's distribution
+bonus, no value clipping (brax's default). Left to each its own: the policy's distribution
 (ours: Gaussian with state-independent log std around a tanh mean; brax: tanh-squashed
 Gaussian with a learned state-dependent scale) and reward scaling (ours: running std;
 brax: a constant factor, 0.05 here) and the time limit (ours bootstraps through V at
@@ -90,7 +90,7 @@ def run_brax(env, prior, lam: float, steps: int, seed: int, n_evals: int):
 def run_ours(env, prior, lams: list[float], steps: int, seeds: int, n_evals: int):
     """Our PPO, every (lambda, seed) in one vmapped program; eval curves [L, S, n_evals]."""
     agent = ours.PPO(env, ours.Static(n_envs=N_ENVS, minibatch_size=100, epochs=10,
-                                      eval_every=0))
+                                      clip_value=False, eval_every=0))
     base = {"adaptive": 0.0, "lam_max": 10.0, "lam_c": 0.2, "lam_warmup": 10.0,
             "warmup_episodes": 0.0, "lr": 1e-3, "gamma": 0.98, "gae_lambda": 0.95,
             "clip_eps": 0.1, "vf_coef": 0.5, "ent_coef": 0.0, "init_log_std": 0.0,
