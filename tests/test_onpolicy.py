@@ -214,3 +214,24 @@ def test_episodes_must_be_whole_iterations():
     with pytest.raises(config_lib.ConfigError, match=r"trpo\.backtrack_coef"):
         config_lib.from_dict(data)
     assert dataclasses.replace(cfg).algo == "ppo"
+
+
+def test_adaptive_lambda_is_warmup_then_td_rule_in_reward_units(cartpole):
+    env, prior = cartpole
+    agent = ppo.PPO(env, ppo.Static(hidden=(8, 8), value_hidden=(8, 8), n_envs=2))
+    warm = ppo.make_hparams(**{**PPO_HP, "adaptive": 1.0, "warmup_episodes": 5.0})
+    _, (_, acc) = _rollout(agent, warm, prior)
+    np.testing.assert_allclose(acc["lam"] / acc["n"], 10.0, rtol=1e-6)  # episodes 0, 1 < 5
+    live = ppo.make_hparams(**{**PPO_HP, "adaptive": 1.0, "lam_max": 7.0})
+    _, (batch, acc) = _rollout(agent, live, prior)
+    lam_mean = np.asarray(acc["lam"] / acc["n"])
+    # step 0 uses the warm-up constant (10); the other 99 steps lie in [0, lam_max)
+    assert np.all(lam_mean <= (10.0 + 99 * 7.0) / 100) and np.all(lam_mean > 0)
+    # the rule at step 1 by hand: delta = r_0 + gamma V(s_1) - V(s_0) (reward scale 1 here)
+    delta = batch.reward[0] + 0.98 * batch.value[1] - batch.value[0]
+    lam1 = 7.0 * (1.0 - np.exp(-0.2 * np.abs(delta)))
+    # executed action at step 1 from u_rl, the prior and lam1 reproduces the next state
+    u_exec = np.clip((batch.u_rl[1] + lam1[:, None] * jax.vmap(prior)(batch.obs[1]))
+                     / (1.0 + lam1[:, None]), -10.0, 10.0)
+    x_next = jax.vmap(env.next_state)(batch.obs[1], jnp.asarray(u_exec))
+    np.testing.assert_allclose(x_next, batch.obs[2], rtol=1e-4, atol=1e-5)
