@@ -13,6 +13,7 @@ env:
   name: racecar
   params:
     max_seconds: 150.0
+    track: speedway
 prior:
   kind: pid
   options: {}

@@ -1,27 +1,31 @@
 # CPU default for the racecar: the paper's TORCS grid and DDPG settings (see
-# racecar_ddpg.yaml), shrunk to finish in about 5-10 minutes on 2 cores:
-# - 20 s episodes (1000 steps) instead of 150 s: the prior covers about 460 m of the
-#   2050 m lap in 20 s, so NO lap is completed and lap_time / prior_lap_time are NaN;
-#   the reward (speed along the track) and progress_m compare the policies instead. A
-#   lap needs max_seconds >= 80 (the prior's lap is about 77 s), 4x the cost per episode;
-# - 64-64 networks instead of 300-600; 2 seeds; 60 episodes (60k steps per run, the
-#   buffer never wraps) and a 10-episode warm-up of the adaptive lambda instead of 50.
-# Measured: 4 vmapped runs of 64-64 DDPG on this env do about 1.5k learner steps/s
-# (plus as many prior steps) in one process on a shared 2-core machine.
+# racecar_ddpg.yaml), shrunk to finish in minutes on 2 cores:
+# - the short track (654 m, envs_jax/track.py SHORT_HALF) instead of the 2050 m speedway,
+#   and 30 s episodes (1500 steps) instead of 150 s: the prior laps the short track in
+#   27.5 s, so its lap and any lap at most 9% slower are timed (lap_time,
+#   prior_lap_time); on the speedway a timed lap needs >= 80 s episodes, 2.7x the cost;
+# - 64-64 networks instead of 300-600; 3 seeds instead of 5; 50 episodes (75k steps per
+#   run, the buffer never wraps) and a 10-episode warm-up of the adaptive lambda
+#   instead of 50.
+# Measured (benchmarks/reports/racecar.md): 15 runs in one process, compile 118 s, run
+# 665 s (1.7k learner steps/s for all runs together, 13.3 s per episode of all runs),
+# 340 s of CPU time, on a 2-core machine shared with other jobs (load about 10); on an
+# idle 2-core machine an estimated 3-6 minutes (from the CPU time; not measured).
 algo: ddpg
 env:
   name: racecar
   params:
-    max_seconds: 20.0
+    max_seconds: 30.0
+    track: short
 prior:
   kind: pid
   options: {}
 sweep:
-  seeds: 2
+  seeds: 3
   seed: 0
   lams: [0, 5, 11, 20]
   adaptive: true
-  episodes: 60
+  episodes: 50
   chunk_episodes: 10
   eval_every: 10
 ddpg:

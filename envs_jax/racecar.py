@@ -54,10 +54,16 @@ A terminated state is frozen, so the physics stays finite on masked steps.
 the crossing of the start line; NaN if no lap was completed), ``progress_m`` (arc
 length driven), ``off_track_steps`` and ``top_speed_kmh``.
 
+**Track** (``track``): ``"speedway"`` (default, about 2050 m, a CG-Speedway-like lap
+the prior drives in about 77 s) or ``"short"`` (about 654 m of a straight and two left
+curves of radius 110 and 90 m, repeated; the prior laps it in about 27.5 s), both 15 m
+wide (:mod:`envs_jax.track`).
+
 **Episode length**: ``max_seconds`` (default 150 s, the paper's lap time-out, 7500
-steps). Each step of a DDPG episode costs a gradient step, so CPU configs shorten it;
-below the prior's lap time (about 80 s here) no lap is completed and ``lap_time`` is
-NaN, the reward (speed along the track) still measures progress.
+steps). Each step of a DDPG episode costs a gradient step, so CPU configs shorten it
+and use the short track with an episode just longer than the prior's lap (below the
+prior's lap time no lap is completed and ``lap_time`` is NaN; the reward, speed along
+the track, still measures progress).
 """
 
 from __future__ import annotations
@@ -474,8 +480,11 @@ def sample_initial_state(p: Params, key: jax.Array) -> jax.Array:
 class RacecarEnv(PureEnv):
     """brax ``Env`` of the TORCS-like racecar.
 
-    ``RacecarEnv(max_seconds=150.0, **param_overrides)``; ``max_seconds`` sets
-    ``episode_steps = round(max_seconds / 0.02)``.
+    ``RacecarEnv(max_seconds=150.0, track="speedway", **param_overrides)``;
+    ``max_seconds`` sets ``episode_steps = round(max_seconds / 0.02)``; ``track`` is
+    ``"speedway"`` (about 2050 m, the paper's CG Speedway stand-in) or ``"short"`` (about
+    654 m, for CPU budgets: the prior laps it in about 27.5 s), see
+    :data:`envs_jax.track.TRACK_NAMES`.
     """
 
     name = "racecar"
@@ -487,7 +496,8 @@ class RacecarEnv(PureEnv):
         "lap_time": "min", "progress_m": "max", "off_track_steps": "sum", "top_speed_kmh": "max",
     }
 
-    def __init__(self, params: Params | None = None, max_seconds: float = 150.0, **overrides):
+    def __init__(self, params: Params | None = None, max_seconds: float = 150.0,
+                 track: str = "speedway", **overrides):
         if params is not None and overrides:
             raise ValueError("racecar: pass either params or keyword overrides, not both")
         try:
@@ -497,10 +507,14 @@ class RacecarEnv(PureEnv):
                              ) from None
         if not math.isfinite(seconds) or seconds < DT:
             raise ValueError(f"racecar: max_seconds must be finite and >= {DT}, got {seconds}")
+        if track not in track_lib.TRACK_NAMES:
+            raise ValueError(f"racecar: unknown track {track!r}; expected one of"
+                             f" {list(track_lib.TRACK_NAMES)}")
         super().__init__(params if params is not None else make_params(**overrides))
         self.max_seconds = seconds
+        self.track_name = track
         self.episode_steps = round(seconds / DT)
-        self.track = track_lib.speedway(float(self.params.track_width))
+        self.track = track_lib.by_name(track, float(self.params.track_width))
 
     def sample_initial_state(self, key):
         return sample_initial_state(self.params, key)

@@ -37,6 +37,18 @@ SPEEDWAY_HALF: tuple[tuple, ...] = (
     ("arc", 120.0, 135.0),
 )
 SPEEDWAY_WIDTH = 15.0  # m, CG Speedway number 1 is 15 m wide
+# A short circuit for CPU budgets (about 654 m, 15 m wide): a 20 m straight, a sweeping
+# 70-degree left arc of radius 110 m and a 110-degree left arc of radius 90 m, repeated.
+# The reference PID prior laps it in about 27.5 s from rest (the speedway takes 77 s),
+# so episodes of about 30 s time a lap. Its radii are the tightest the prior survives
+# with a margin: it holds about 100 km/h without braking, and on an oval of radius 80 m
+# it weaves off the track in the second curve; at 85-90 m it laps.
+SHORT_HALF: tuple[tuple, ...] = (
+    ("straight", 20.0),
+    ("arc", 110.0, 70.0),
+    ("arc", 90.0, 110.0),
+)
+TRACK_NAMES = ("speedway", "short")
 _EPS = 1e-6
 
 
@@ -182,6 +194,20 @@ def build(spec: Sequence[tuple], width: float, *, check_closed: bool = True) -> 
 def speedway(width: float = SPEEDWAY_WIDTH) -> Track:
     """The default CG-Speedway-like track (about 2 km, see :data:`SPEEDWAY_HALF`)."""
     return build(SPEEDWAY_HALF + SPEEDWAY_HALF, width)
+
+
+def short(width: float = SPEEDWAY_WIDTH) -> Track:
+    """The short circuit for CPU budgets (about 654 m, see :data:`SHORT_HALF`)."""
+    return build(SHORT_HALF + SHORT_HALF, width)
+
+
+def by_name(name: str, width: float = SPEEDWAY_WIDTH) -> Track:
+    """The named track: ``"speedway"`` (:func:`speedway`) or ``"short"`` (:func:`short`)."""
+    if name == "speedway":
+        return speedway(width)
+    if name == "short":
+        return short(width)
+    raise ValueError(f"unknown track {name!r}; expected one of {list(TRACK_NAMES)}")
 
 
 # --- queries (JAX, float32, jit/vmap friendly) ---------------------------------------

@@ -39,9 +39,8 @@ def state(p=None, **kw):
 
 
 # --- track -----------------------------------------------------------------------------
-def test_track_is_closed_continuous_and_about_2km(speedway):
+def _assert_closed_and_continuous(speedway):
     L = float(speedway.total_length)
-    assert 1950.0 < L < 2150.0
     end_p, end_psi = tr.centerline(speedway, jnp.float32(L - 1e-3))
     start_p, start_psi = tr.centerline(speedway, jnp.float32(0.0))
     np.testing.assert_allclose(end_p, start_p, atol=2e-2)
@@ -55,6 +54,24 @@ def test_track_is_closed_continuous_and_about_2km(speedway):
     # the lap turns left by 2 pi in all
     k, length = np.asarray(speedway.kappa), np.asarray(speedway.length)
     assert float(np.sum(k * length)) == pytest.approx(2 * math.pi, abs=1e-5)
+
+
+def test_track_is_closed_continuous_and_about_2km(speedway):
+    assert 1950.0 < float(speedway.total_length) < 2150.0
+    _assert_closed_and_continuous(speedway)
+
+
+def test_short_track_is_closed_continuous_and_500_to_700m():
+    short = tr.short()
+    assert 500.0 < float(short.total_length) < 700.0
+    _assert_closed_and_continuous(short)
+    # every curve fits the width and is at most as tight as 90 m (the prior's margin)
+    k = np.asarray(short.kappa)
+    assert np.all(np.abs(k) <= 1 / 90.0 + 1e-9) and np.all(k >= 0)  # left turns only
+    assert float(tr.by_name("short").total_length) == float(short.total_length)
+    assert float(tr.by_name("speedway").total_length) > 2000.0
+    with pytest.raises(ValueError, match="unknown track"):
+        tr.by_name("monza")
 
 
 def test_track_build_rejects_bad_specs():
@@ -285,6 +302,11 @@ def test_make_and_options_are_validated():
                        ({"substeps": 0}, "'substeps'"), ({"mu": "x"}, "'mu'")]:
         with pytest.raises(ValueError, match=match):
             envs_jax.make("racecar", **bad)
+    with pytest.raises(ValueError, match="unknown track"):
+        envs_jax.make("racecar", track="monza")
+    short = envs_jax.make("racecar", track="short", max_seconds=30)
+    assert short.track_name == "short" and env.track_name == "speedway"
+    assert float(short.track.total_length) < 700.0 < float(env.track.total_length)
     x = env.sample_initial_state(jax.random.PRNGKey(3))
     assert x.shape == (rc.STATE_SIZE,) and float(x[rc.S]) == 0.0
     assert abs(float(x[rc.N])) <= env.params.init_offset
@@ -327,3 +349,20 @@ def test_prior_completes_a_lap_on_the_track(env):
     assert 95.0 < float(stats["top_speed_kmh"]) < 110.0
     assert float(stats["progress_m"]) > float(env.track.total_length)
     assert float(ret) > 0
+
+
+def test_prior_laps_the_short_track_in_about_27_s():
+    # the CPU config's setting: 30 s episodes on the short track time the prior's lap
+    env = envs_jax.make("racecar", track="short", max_seconds=30.0)
+    prior = make_racecar_prior()
+    x0 = jax.vmap(env.sample_initial_state)(jax.random.split(jax.random.PRNGKey(1), 4))
+    x0 = x0.at[:, rc.N].set(jnp.array([-1.0, -0.3, 0.4, 1.0]))
+    rollout = jax.jit(jax.vmap(lambda x: prior_rollout(env, prior, x, env.action_low,
+                                                       env.action_high)))
+    ret, stats = rollout(x0)
+    stats = episode_stats.finalize(stats)
+    laps = np.asarray(stats["lap_time"])
+    assert np.all((laps > 25.0) & (laps < 29.5)), laps  # the lap is timed, inside 30 s
+    np.testing.assert_array_equal(stats["off_track_steps"], 0.0)
+    assert np.all(np.asarray(stats["progress_m"]) > float(env.track.total_length))
+    assert np.all(np.asarray(ret) > 0)
