@@ -87,13 +87,14 @@ def run_brax(env, prior, lam: float, steps: int, seed: int, n_evals: int):
     return curve, time.perf_counter() - t0
 
 
-def run_ours(env, prior, lams: list[float], steps: int, seeds: int, n_evals: int):
+def run_ours(env, prior, lams: list[float], steps: int, seeds: int, n_evals: int,
+             init_log_std: float = 0.0):
     """Our PPO, every (lambda, seed) in one vmapped program; eval curves [L, S, n_evals]."""
     agent = ours.PPO(env, ours.Static(n_envs=N_ENVS, minibatch_size=100, epochs=10,
                                       clip_value=False, eval_every=0))
     base = {"adaptive": 0.0, "lam_max": 10.0, "lam_c": 0.2, "lam_warmup": 10.0,
             "warmup_episodes": 0.0, "lr": 1e-3, "gamma": 0.98, "gae_lambda": 0.95,
-            "clip_eps": 0.1, "vf_coef": 0.5, "ent_coef": 0.0, "init_log_std": 0.0,
+            "clip_eps": 0.1, "vf_coef": 0.5, "ent_coef": 0.0, "init_log_std": init_log_std,
             "max_grad_norm": 0.0}
     grid = [(lam, s) for lam in lams for s in range(seeds)]
     hp = jax.tree.map(lambda *x: jnp.stack(x),
@@ -140,6 +141,9 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=4)
     p.add_argument("--lams", default="0,4")
     p.add_argument("--evals", type=int, default=11)
+    p.add_argument("--ours-init-log-std", default="0,1.67",
+                   help="initial log std(s) of our policy, in newtons (0: the reference's"
+                        " 1 N; 1.67: 5.3 N, the force spread of brax's initial policy)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks")
     args = p.parse_args(argv)
     lams = [float(x) for x in args.lams.split(",")]
@@ -147,33 +151,30 @@ def main(argv=None) -> int:
     baseline = prior_baseline(env, prior)
     print(f"prior alone: mean return {baseline:.1f} over 4096 random starts", flush=True)
 
-    x_ours, c_ours, tc, tr = run_ours(env, prior, lams, args.steps, args.seeds, args.evals)
-    print(f"ours: compile {tc:.1f} s, run {tr:.1f} s for {len(lams) * args.seeds} runs",
-          flush=True)
-    brax_curves, brax_seconds = {}, {}
+    record = {"prior_mean_return": baseline, "steps": args.steps, "seeds": args.seeds,
+              "lams": lams, "ours": {}, "brax": {}, "seconds": {}}
+    ours = {}  # label -> (x, curves [L, S, n] relative to the prior)
+    for log_std in (float(v) for v in args.ours_init_log_std.split(",")):
+        label = f"corerl-jax PPO, σ0 = {np.exp(log_std):.1f} N"
+        x, c, tc, tr = run_ours(env, prior, lams, args.steps, args.seeds, args.evals, log_std)
+        ours[label] = (x, c - baseline)
+        record["ours"][label] = {f"{lam:g}": (c[i] - baseline).tolist()
+                                 for i, lam in enumerate(lams)} | {"x": x.tolist()}
+        record["seconds"][label] = {"compile": tc, "run": tr}
+        print(f"{label}: compile {tc:.1f} s, run {tr:.1f} s for {len(lams) * args.seeds} runs;"
+              " final " + ", ".join(f"λ={lam:g} {np.mean(c[i, :, -1] - baseline):+.1f}"
+                                    for i, lam in enumerate(lams)), flush=True)
+    brax_curves, brax_seconds = {}, []
     for lam in lams:
         for s in range(args.seeds):
             curve, secs = run_brax(env, prior, lam, args.steps, s, args.evals)
-            brax_curves[(lam, s)] = curve
-            brax_seconds[(lam, s)] = secs
+            brax_curves[(lam, s)] = [(st, r - baseline) for st, r in curve]
+            brax_seconds.append(secs)
             print(f"brax lam={lam:g} seed {s}: final {curve[-1][1] - baseline:+.1f}"
                   f" ({secs:.0f} s incl. compile)", flush=True)
-
-    rows, record = [], {"prior_mean_return": baseline, "steps": args.steps,
-                        "seeds": args.seeds, "lams": lams, "ours": {}, "brax": {}}
-    for i, lam in enumerate(lams):
-        o_final = c_ours[i, :, -1] - baseline
-        b_final = np.array([brax_curves[(lam, s)][-1][1] for s in range(args.seeds)]) - baseline
-        rows.append((lam, o_final, b_final))
-        record["ours"][f"{lam:g}"] = {"x": x_ours.tolist(),
-                                     "curves": (c_ours[i] - baseline).tolist()}
-        record["brax"][f"{lam:g}"] = {
-            "curves": [[(st, r - baseline) for st, r in brax_curves[(lam, s)]]
-                       for s in range(args.seeds)]}
-    record["seconds"] = {"ours_compile": tc, "ours_run": tr,
-                         "brax_total": float(sum(brax_seconds.values()))}
-    write_report(args.out, record, rows, x_ours, c_ours - baseline, brax_curves, baseline,
-                 lams, args)
+        record["brax"][f"{lam:g}"] = [brax_curves[(lam, s)] for s in range(args.seeds)]
+    record["seconds"]["brax_total"] = float(sum(brax_seconds))
+    write_report(args.out, record, ours, brax_curves, baseline, lams, args)
     return 0
 
 
@@ -181,7 +182,7 @@ def _fmt(v: np.ndarray) -> str:
     return f"{np.mean(v):+.1f} ± {np.std(v):.1f}"
 
 
-def write_report(out: Path, record, rows, x_ours, c_ours, brax_curves, baseline, lams, args):
+def write_report(out: Path, record, ours, brax_curves, baseline, lams, args):
     import platform
 
     import matplotlib
@@ -193,49 +194,60 @@ def write_report(out: Path, record, rows, x_ours, c_ours, brax_curves, baseline,
     (out / "reports").mkdir(parents=True, exist_ok=True)
     (out / "results" / "ppo_vs_brax.json").write_text(json.dumps(record, indent=1))
     fig, axes = plt.subplots(1, len(lams), figsize=(5 * len(lams), 3.6), squeeze=False)
+    finals = {}
     for i, lam in enumerate(lams):
         ax = axes[0, i]
-        m, s = c_ours[i].mean(0), c_ours[i].std(0)
-        ax.plot(x_ours, m, label="corerl-jax PPO")
-        ax.fill_between(x_ours, m - s, m + s, alpha=0.2)
-        b = np.array([[r - baseline for _, r in brax_curves[(lam, k)]]
-                      for k in range(args.seeds)])
+        lows = []
+        for label, (x, c) in ours.items():
+            m, sd = c[i].mean(0), c[i].std(0)
+            ax.plot(x, m, label=label)
+            ax.fill_between(x, m - sd, m + sd, alpha=0.2)
+            finals[(label, lam)] = c[i, :, -1]
+            lows.append(m.min())
+        b = np.array([[r for _, r in brax_curves[(lam, k)]] for k in range(args.seeds)])
         bx = np.array([st for st, _ in brax_curves[(lam, 0)]])
-        ax.plot(bx, b.mean(0), label="brax PPO")
-        ax.fill_between(bx, b.mean(0) - b.std(0), b.mean(0) + b.std(0), alpha=0.2)
+        ax.plot(bx, b.mean(0), label="brax PPO", color="k")
+        ax.fill_between(bx, b.mean(0) - b.std(0), b.mean(0) + b.std(0), alpha=0.15, color="k")
+        finals[("brax PPO", lam)] = b[:, -1]
+        lows.append(b.mean(0).min())
         ax.axhline(0, color="k", ls="--", lw=0.8)
         ax.set_title(f"λ = {lam:g}")
         ax.set_xlabel("environment steps")
         ax.set_ylabel("eval return − prior return")
-        ax.set_ylim(max(min(m.min(), b.mean(0).min()) * 1.1, -3000), None)
-        ax.legend()
+        ax.set_ylim(max(min(lows) * 1.1, -3000), None)
+        ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "reports" / "ppo_vs_brax.png", dpi=110)
+    fig.savefig(out / "reports" / "ppo_vs_brax.png", dpi=100)
+    labels = [*ours, "brax PPO"]
     lines = [
         "# Our PPO against brax's PPO on the CORE-RL cartpole",
         "",
         f"Generated by `python benchmarks/ppo_vs_brax.py --steps {args.steps} --seeds"
-        f" {args.seeds} --lams {args.lams}` on {platform.processor() or platform.machine()},"
-        f" {jax.devices()[0].platform}, jax {jax.__version__}.",
+        f" {args.seeds} --lams {args.lams} --ours-init-log-std {args.ours_init_log_std}` on"
+        f" {platform.processor() or platform.machine()}, {jax.devices()[0].platform},"
+        f" jax {jax.__version__}.",
         "",
         "Score: deterministic policy (mixed with the H∞ prior at the same λ) over 128 random"
         " initial states, minus the prior's own mean return"
-        f" ({baseline:.1f} over 4096 random starts); mean ± std across seeds. Settings and"
-        " what differs: see the script's docstring.",
+        f" ({baseline:.1f} over 4096 random starts), after {args.steps:,} environment steps;"
+        " mean ± std across seeds. Settings and what differs: see the script's docstring.",
         "",
-        "| λ | corerl-jax PPO, final | brax PPO, final |",
-        "|---|---|---|",
+        "| λ | " + " | ".join(labels) + " |",
+        "|---|" + "---|" * len(labels),
     ]
-    for lam, o, b in rows:
-        lines.append(f"| {lam:g} | {_fmt(o)} | {_fmt(b)} |")
+    for lam in lams:
+        lines.append(f"| {lam:g} | " + " | ".join(_fmt(finals[(lb, lam)]) for lb in labels)
+                     + " |")
     secs = record["seconds"]
-    lines += ["", f"Wall time: ours {secs['ours_run']:.0f} s for all runs in one program"
-              f" (+ {secs['ours_compile']:.0f} s compile); brax {secs['brax_total']:.0f} s for"
-              " its runs one after another (compile included).", "",
-              "![learning curves](ppo_vs_brax.png)", ""]
+    ours_secs = "; ".join(f"{lb}: {secs[lb]['run']:.0f} s (+ {secs[lb]['compile']:.0f} s"
+                          " compile)" for lb in ours)
+    lines += ["", f"Wall time, all runs of a setting in one program: {ours_secs}. brax:"
+              f" {secs['brax_total']:.0f} s for its runs one after another (compile included)."
+              " Timings come from a shared 2-core machine; see benchmarks/ for controlled"
+              " speed measurements.", "", "![learning curves](ppo_vs_brax.png)", ""]
     path = out / "reports" / "ppo_vs_brax.md"
     marker = "<!-- discussion: kept when the script rewrites this file -->"
-    keep = ""
+    keep = "\n"
     if path.exists() and marker in path.read_text():
         keep = path.read_text().split(marker, 1)[1]
     path.write_text("\n".join(lines) + "\n" + marker + keep)
