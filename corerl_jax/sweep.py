@@ -8,6 +8,11 @@ split into one XLA device per core (one XLA:CPU program uses about one core howe
 wide the vmap). Training runs in chunks of episodes; between chunks the host shows
 progress. Outputs in ``--out``: ``results.csv``, ``config.json``, ``meta.json``,
 ``improvement.png`` and ``lambda_tradeoff.png``.
+
+With ``--distributed`` several processes (on one or many machines) run the same grid
+through JAX's multi-process runtime (``jax.distributed.initialize``): the mesh spans the
+devices of every process, each process computes and writes its own rows
+(``--out/shards/``), and process 0 merges them into the outputs above (docs/scale.md).
 """
 
 from __future__ import annotations
@@ -110,10 +115,19 @@ class Plan:
     buffer_bytes_per_run: int
     available_bytes: int | None
 
+    n_local_devices: int = 0  # devices of this process in the mesh (0: all of them)
+
+    @property
+    def n_local_runs(self) -> int:
+        """Runs held by this process (all of them unless ``--distributed``)."""
+        local = self.n_local_devices or self.n_devices
+        return self.n_padded * local // self.n_devices
+
     @property
     def estimate_bytes(self) -> int:
-        # The chunk donates its input state; allow 25% for temporaries and outputs.
-        return int(1.25 * self.n_padded * self.state_bytes_per_run)
+        # Memory of this process. The chunk donates its input state; allow 25% for
+        # temporaries and outputs.
+        return int(1.25 * self.n_local_runs * self.state_bytes_per_run)
 
 
 def available_memory_bytes(device) -> int | None:
@@ -137,7 +151,9 @@ def available_memory_bytes(device) -> int | None:
 def make_plan(cfg: Config, agent) -> Plan:
     vs = grid_lib.variants(cfg)
     n_runs = len(vs) * cfg.sweep.seeds
-    n_devices = min(len(jax.devices()), n_runs)
+    # several processes: every device takes part (padded runs fill the spare ones)
+    n_devices = len(jax.devices()) if jax.process_count() > 1 else min(len(jax.devices()),
+                                                                        n_runs)
     n_padded = math.ceil(n_runs / n_devices) * n_devices
     hp1 = jax.tree.map(lambda x: x[0], grid_lib.hparams(cfg, vs[:1]))
     key = jax.ShapeDtypeStruct((2,), np.uint32)  # abstract: nothing runs or compiles
@@ -145,7 +161,7 @@ def make_plan(cfg: Config, agent) -> Plan:
     state_bytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes))
     buffer_bytes = agent.buffer_bytes()
     return Plan(vs, n_runs, n_devices, n_padded, state_bytes, buffer_bytes,
-                available_memory_bytes(jax.devices()[0]))
+                available_memory_bytes(jax.local_devices()[0]), jax.local_device_count())
 
 
 def _gb(n: float) -> str:
@@ -159,9 +175,10 @@ def describe(plan: Plan, cfg: Config) -> str:
         f"grid: {len(plan.variants)} variants x {cfg.sweep.seeds} seeds = {plan.n_runs} runs"
         f" ({', '.join(v.label for v in plan.variants)}), {cfg.sweep.episodes} episodes each,"
         f" on {plan.n_devices} {dev.platform} device(s)"
+        + (f" of {jax.process_count()} processes" if jax.process_count() > 1 else "")
         + (f" (padded to {plan.n_padded})" if plan.n_padded != plan.n_runs else "")
         + f"\nmemory estimate: {_gb(plan.estimate_bytes)} (replay/rollout buffers"
-        f" {_gb(plan.n_padded * plan.buffer_bytes_per_run)}); available {avail}"
+        f" {_gb(plan.n_local_runs * plan.buffer_bytes_per_run)}); available {avail}"
     )
 
 
@@ -193,13 +210,49 @@ def compile_sweep(agent, n_devices: int) -> Compiled:
     def init_run(base_seed, seed_index, hp):
         return agent.init(grid_lib.run_key(base_seed, seed_index), hp)
 
-    init = jax.jit(jax.vmap(init_run, in_axes=(None, 0, 0)), out_shardings=sharding)
+    init = jax.jit(jax.vmap(init_run, in_axes=(None, 0, 0)), in_shardings=(replicated, sharding,
+                   sharding), out_shardings=sharding)
     chunk = jax.jit(
         jax.vmap(agent.run_chunk, in_axes=(0, 0, None, None, None)),
         donate_argnums=0,
         out_shardings=(sharding, sharding),
     )
     return Compiled(init, chunk, sharding, replicated)
+
+
+def to_devices(tree, sharding: NamedSharding):
+    """Host (NumPy) leaves as global arrays; each process places only its own part.
+
+    The same on one process as ``jax.device_put``; with several processes every one
+    holds the whole host value (it is built from the config) and contributes its shards.
+    """
+    def put(x):
+        x = np.asarray(x)
+        return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+    return jax.tree.map(put, tree)
+
+
+def copy_local_rows(metrics: dict, gathered: dict, columns: slice) -> None:
+    """Copy the grid rows this process holds of a chunk's ``metrics`` into ``gathered``."""
+    for name, value in metrics.items():
+        for shard in value.addressable_shards:
+            gathered[name][shard.index[0], columns] = np.asarray(shard.data)
+
+
+def local_rows(sharding: NamedSharding, n_padded: int) -> np.ndarray:
+    """Indices of the grid rows held by this process's devices (sorted)."""
+    index = sharding.addressable_devices_indices_map((n_padded,))
+    return np.unique(np.concatenate([np.arange(n_padded)[i] for i in index.values()]))
+
+
+def merge_shards(out_dir: Path, gathered: dict, n_processes: int) -> None:
+    """Process 0: fill ``gathered`` from every process's ``shards/process-<i>.npz``."""
+    for i in range(n_processes):
+        with np.load(out_dir / SHARD_DIR / f"process-{i}.npz") as shard:
+            rows = shard["rows"]
+            for name in gathered:
+                gathered[name][rows] = shard[name]
 
 
 @dataclasses.dataclass
@@ -229,6 +282,9 @@ def _progress_postfix(metrics: dict, variants: list, seeds: int) -> str:
     return " | ".join(parts)
 
 
+SHARD_DIR = "shards"  # per-process results of a --distributed sweep
+
+
 class SweepInterruptedError(RuntimeError):
     """The sweep stopped at a chunk boundary after SIGINT (checkpointed if enabled)."""
 
@@ -241,17 +297,25 @@ def checkpoint_record(cfg: Config, plan: Plan) -> dict:
 
 
 def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None = None,
-        resume: bool = False, stop_requested=lambda: False) -> SweepOutput:
+        resume: bool = False, stop_requested=lambda: False) -> SweepOutput | None:
     """Run the sweep of ``cfg``; returns per-episode metrics shaped ``[V, S, E]``.
 
     With ``out_dir`` a checkpoint is saved there every ``sweep.checkpoint_every`` chunks
     (and when ``stop_requested()`` turns true, after which :class:`SweepInterruptedError` is
     raised); ``resume`` continues from the newest checkpoint, with identical results.
+
+    Under ``jax.distributed`` (several processes) each process writes its rows to
+    ``out_dir/shards/process-<i>.npz``; process 0 merges them and returns the output,
+    the others return None. No checkpoints are taken there and resume is refused.
     """
     from tqdm import tqdm
 
     from corerl_jax import checkpoint
 
+    n_processes = jax.process_count()
+    if n_processes > 1 and (resume or out_dir is None):
+        raise ConfigError("--distributed: needs --out (a directory every process can write)"
+                          " and does not support --resume (no checkpoints are taken)")
     env = make_env(cfg)
     prior = make_prior(cfg, env)
     agent = make_agent(cfg, env)
@@ -267,16 +331,18 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     hp = grid_lib.pad(grid_lib.hparams(cfg, vs), plan.n_padded)
     seed_idx = grid_lib.pad(grid_lib.seed_indices(cfg, len(vs)), plan.n_padded)
     prog = compile_sweep(agent, plan.n_devices)
-    hp = jax.device_put(hp, prog.sharding)
-    seed_idx = jax.device_put(seed_idx, prog.sharding)
-    prior = jax.device_put(prior, prog.replicated)
+    hp = to_devices(hp, prog.sharding)
+    seed_idx = to_devices(seed_idx, prog.sharding)
+    prior = to_devices(prior, prog.replicated)
+    shared = lambda x: to_devices(x, prog.replicated)  # noqa: E731  (same on every device)
 
     n_ep, chunk = cfg.sweep.episodes, min(cfg.sweep.chunk_episodes, cfg.sweep.episodes)
     n_chunks = math.ceil(n_ep / chunk)
     t0 = time.perf_counter()
-    state = prog.init(np.uint32(cfg.sweep.seed), seed_idx, hp)
-    episodes0 = np.arange(chunk, dtype=np.int32)
-    compiled = prog.chunk.lower(state, hp, prior, episodes0, np.int32(n_ep)).compile()
+    state = prog.init(shared(np.uint32(cfg.sweep.seed)), seed_idx, hp)
+    n_ep_arg = shared(np.int32(n_ep))
+    episodes0 = shared(np.arange(chunk, dtype=np.int32))
+    compiled = prog.chunk.lower(state, hp, prior, episodes0, n_ep_arg).compile()
     compile_seconds = time.perf_counter() - t0
     # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
     gathered = {k: np.full((plan.n_padded, n_chunks * chunk, *agent.metric_shape(k)), np.nan,
@@ -289,18 +355,23 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     log(f"compiled in {compile_seconds:.1f} s; running {n_chunks - start} chunk(s) of"
         f" {chunk} episodes")
 
-    every = cfg.sweep.checkpoint_every if out_dir is not None else 0
+    every = cfg.sweep.checkpoint_every if out_dir is not None and n_processes == 1 else 0
+    if n_processes > 1:
+        log(f"process {jax.process_index()} of {n_processes}: {plan.n_local_runs} runs on"
+            f" {jax.local_device_count()} local device(s); no checkpoints")
     t1 = time.perf_counter()
-    bar = tqdm(total=n_ep, initial=min(start * chunk, n_ep), unit="ep", disable=not progress,
-               dynamic_ncols=True, mininterval=1.0)
+    bar = tqdm(total=n_ep, initial=min(start * chunk, n_ep), unit="ep",
+               disable=not progress or jax.process_index() > 0, dynamic_ncols=True,
+               mininterval=1.0)
     for c in range(start, n_chunks):
-        episodes = np.arange(c * chunk, (c + 1) * chunk, dtype=np.int32)
-        state, metrics = compiled(state, hp, prior, episodes, np.int32(n_ep))
-        host = jax.device_get(metrics)  # [G_pad, C] per metric; blocks until the chunk ends
-        for k, v in host.items():
-            gathered[k][:, c * chunk : (c + 1) * chunk] = v
+        episodes = shared(np.arange(c * chunk, (c + 1) * chunk, dtype=np.int32))
+        state, metrics = compiled(state, hp, prior, episodes, n_ep_arg)
+        cols = slice(c * chunk, (c + 1) * chunk)
+        copy_local_rows(metrics, gathered, cols)  # [G_pad, C] per metric; waits for the chunk
         bar.update(min(chunk, n_ep - c * chunk))
-        bar.set_postfix_str(_progress_postfix(host, vs, cfg.sweep.seeds), refresh=False)
+        if n_processes == 1:  # (process 0 sees only its own rows until the end)
+            host = {k: v[:, cols] for k, v in gathered.items()}
+            bar.set_postfix_str(_progress_postfix(host, vs, cfg.sweep.seeds), refresh=False)
         stop = stop_requested()
         if every and ((c + 1) % every == 0 or c + 1 == n_chunks or stop):
             checkpoint.save(out_dir, c + 1, state, gathered, record, cfg.sweep.keep_checkpoints)
@@ -311,6 +382,20 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
                                  " requested)"))
     bar.close()
     run_seconds = time.perf_counter() - t1
+    if n_processes > 1:
+        from jax.experimental import multihost_utils
+
+        rows = local_rows(prog.sharding, plan.n_padded)
+        shard_path = out_dir / SHARD_DIR / f"process-{jax.process_index()}.npz"
+        shard_path.parent.mkdir(parents=True, exist_ok=True)
+        from corerl_jax import results
+
+        results.atomic_write(shard_path, lambda f: np.savez(
+            f, rows=rows, **{k: v[rows] for k, v in gathered.items()}), binary=True)
+        multihost_utils.sync_global_devices("corerl_jax.sweep: shards written")
+        if jax.process_index() > 0:
+            return None
+        merge_shards(out_dir, gathered, n_processes)
 
     seeds = cfg.sweep.seeds
     # in the learner's order (a restored checkpoint's dict comes back sorted)
@@ -373,7 +458,8 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
     return {
         "versions": {"python": platform.python_version(), **versions},
         "device": {"platform": dev.platform, "kind": dev.device_kind,
-                   "count": len(jax.devices()), "used": out.n_devices},
+                   "count": len(jax.devices()), "used": out.n_devices,
+                   "processes": jax.process_count()},
         "host": {"machine": platform.machine(), "processor": platform.processor(),
                  "cores": os.cpu_count()},
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
@@ -445,7 +531,32 @@ def build_parser() -> argparse.ArgumentParser:
                        help="replace the results and checkpoints already in --out")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    dist = p.add_argument_group(
+        "several processes (docs/scale.md)",
+        "With --distributed, jax.distributed.initialize() takes each value from its flag,"
+        " else as JAX documents: JAX_COORDINATOR_ADDRESS, or a detected cluster (SLURM,"
+        " Open MPI, Kubernetes, Cloud TPU). --out must be shared by all processes.")
+    dist.add_argument("--distributed", action="store_true",
+                      help="run the grid over the devices of several processes")
+    dist.add_argument("--coordinator", metavar="HOST:PORT",
+                      help="address of process 0's coordinator service")
+    dist.add_argument("--num-processes", type=int, help="number of processes")
+    dist.add_argument("--process-id", type=int, help="this process's index, 0..N-1")
     return p
+
+
+def start_distributed(args: argparse.Namespace) -> None:
+    """``jax.distributed.initialize`` from the flags (None: JAX's own detection)."""
+    if not args.distributed:
+        if args.coordinator or args.num_processes is not None or args.process_id is not None:
+            raise ConfigError("--coordinator, --num-processes and --process-id need"
+                              " --distributed")
+        return
+    if args.resume:
+        raise ConfigError("--resume: not supported with --distributed (no checkpoints are"
+                          " taken in a multi-process sweep)")
+    jax.distributed.initialize(coordinator_address=args.coordinator,
+                               num_processes=args.num_processes, process_id=args.process_id)
 
 
 def apply_overrides(cfg: Config, args: argparse.Namespace) -> Config:
@@ -469,7 +580,7 @@ def check_out_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
 
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out: {out} exists and is not a directory")
-    existing = [f for f in (*OUTPUT_FILES, checkpoint.DIRNAME) if (out / f).exists()]
+    existing = [f for f in (*OUTPUT_FILES, checkpoint.DIRNAME, SHARD_DIR) if (out / f).exists()]
     if existing and not (resume or overwrite):
         raise ConfigError(
             f"--out: {out} already holds {', '.join(existing)}; pass --resume to continue"
@@ -477,7 +588,7 @@ def check_out_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
         )
     try:
         out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-probe"
+        probe = out / f".write-probe-{os.getpid()}"  # processes may share --out
         probe.write_text("")
         probe.unlink()
     except OSError as e:
@@ -499,13 +610,17 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
 
     try:
+        start_distributed(args)
         cfg = apply_overrides(config_lib.load(args.config), args)
         check_out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
-        if args.overwrite:
+        if args.overwrite and jax.process_index() == 0:
             import shutil
 
-            shutil.rmtree(args.out / checkpoint.DIRNAME, ignore_errors=True)
-        previous = signal.signal(signal.SIGINT, on_sigint)
+            for name in (checkpoint.DIRNAME, SHARD_DIR):
+                shutil.rmtree(args.out / name, ignore_errors=True)
+        # several processes must stop together: there Ctrl-C (or the launcher) ends all
+        previous = signal.signal(signal.SIGINT, on_sigint if not args.distributed
+                                 else signal.default_int_handler)
         try:
             out = run(cfg, progress=not args.no_progress, out_dir=args.out, resume=args.resume,
                       stop_requested=lambda: stop["requested"])
@@ -521,6 +636,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{e}. Resume with:\n  python -m corerl_jax.sweep {args.config} --out"
                   f" {args.out} --resume  (plus the same flags as this run)", file=sys.stderr)
         return 130
+    if out is None:  # --distributed, not process 0: its rows are in the shards
+        print(f"process {jax.process_index()}: wrote {args.out / SHARD_DIR}")
+        return 0
     paths = write_outputs(out, args.out, argv, figures=not args.no_figures)
     print(f"{out.env_steps / out.run_seconds:,.0f} env steps/s over {out.run_seconds:.1f} s"
           f" (compile {out.compile_seconds:.1f} s); wrote:")
