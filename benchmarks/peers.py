@@ -1,0 +1,186 @@
+"""Peer implementations on OUR cartpole, for ``sweep_throughput.py`` (2c, 2d).
+
+* Stable-Baselines3 DDPG (PyTorch, CPU, one thread): the cartpole as a gymnasium env
+  (NumPy port of ``envs_jax.cartpole``), the H-infinity prior mixed in a wrapper with a
+  fixed lambda; 64-64 ReLU networks, batch 64, buffer 1e5, one gradient step per env
+  step, OU noise (SB3's critic takes the action at its first layer, ours at the second).
+* rejax TD3 and PPO: the cartpole as a gymnax env (``envs_jax.cartpole.dynamics`` with
+  the prior mixed in ``step_env``), wrapped to return ``done = terminated | truncated``
+  (rejax 0.1.3 expects gymnax's old 5-tuple), vmapped over seeds; evaluation replaced by
+  a no-op so that training alone is timed. TD3: 64-64 (its fixed size), ReLU, batch 64,
+  one critic step per env step (actor every 2nd: TD3's delay). PPO: 10 envs x 96 steps
+  per update, 30 minibatches of 32, 10 epochs (ours: 10 x 100, 31 of 32, 10).
+
+Each raises :class:`benchlib.Skipped` when its package is missing.
+"""
+
+from __future__ import annotations
+
+import time
+
+import benchlib
+import numpy as np
+
+LAM = 4.0  # a fixed mixing weight (the throughput does not depend on it)
+
+
+def sb3_ddpg(steps: int) -> dict:
+    gym = benchlib.need("gymnasium")
+    sb3 = benchlib.need("stable_baselines3", "stable-baselines3")
+    torch = benchlib.need("torch")
+    from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
+
+    K, u_max = benchlib.prior_gain()
+
+    class CartPole(gym.Env):
+        """Our cartpole (NumPy port), 100-step episodes ended by truncation."""
+
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
+        action_space = gym.spaces.Box(-10.0, 10.0, (1,), np.float32)
+
+        def __init__(self):
+            self.env = benchlib.NumpyCartPole()
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            if seed is not None:
+                self.env.rng = np.random.default_rng(seed)
+            return self.env.reset(), {}
+
+        def step(self, action):
+            x, r, trunc = self.env.step(float(np.asarray(action).reshape(-1)[0]))
+            return x, r, False, trunc, {}
+
+    class MixWithPrior(gym.Wrapper):
+        """Executes ``clip((u_rl + lam u_prior(s)) / (1 + lam))``; the agent sees u_rl."""
+
+        def reset(self, **kw):
+            obs, info = self.env.reset(**kw)
+            self.obs = obs
+            return obs, info
+
+        def step(self, action):
+            u_prior = np.clip(K @ self.obs, -u_max, u_max)
+            u = np.clip((np.asarray(action) + LAM * u_prior) / (1 + LAM), -10, 10)
+            obs, r, term, trunc, info = self.env.step(u.astype(np.float32))
+            self.obs = obs
+            return obs, r, term, trunc, info
+
+    # One torch thread: measured on the 2-core machine, 2 threads (torch's default) ran
+    # these tiny networks 20x slower (2.6 vs 57 steps/s) with other work running.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    noise = OrnsteinUhlenbeckActionNoise(np.zeros(1), 0.3 * np.ones(1), theta=0.15, dt=1e-2)
+    model = sb3.DDPG("MlpPolicy", MixWithPrior(CartPole()), learning_rate=1e-3,
+                     buffer_size=100_000, learning_starts=64, batch_size=64, tau=1e-3,
+                     gamma=0.99, train_freq=1, gradient_steps=1, action_noise=noise,
+                     policy_kwargs={"net_arch": [64, 64]}, device="cpu", seed=0, verbose=0)
+    model.learn(200)  # warm-up: set-up, buffer fill, first updates
+    t0 = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    dt = time.perf_counter() - t0
+    torch.set_num_threads(threads)
+    return {"steps_per_second": steps / dt, "steps": steps, "torch_threads": 1,
+            "note": "one run; torch CPU, 1 thread"}
+
+
+def gymnax_cartpole():
+    """Our cartpole (prior mixed in) as a gymnax env with rejax's 5-tuple ``step``."""
+    benchlib.need("gymnax")
+    import jax
+    import jax.numpy as jnp
+    from flax import struct
+    from gymnax.environments import environment, spaces
+
+    from envs_jax import cartpole
+
+    K, u_max = benchlib.prior_gain()
+    K = jnp.asarray(K, jnp.float32)
+
+    @struct.dataclass
+    class EnvState(environment.EnvState):
+        x: jax.Array
+
+    @struct.dataclass
+    class EnvParams(environment.EnvParams):
+        max_steps_in_episode: int = cartpole.EPISODE_STEPS
+        lam: float = LAM
+
+    class CartPole(environment.Environment):
+        @property
+        def default_params(self):
+            return EnvParams()
+
+        def step_env(self, key, state, action, params):
+            u_prior = jnp.clip(K @ state.x, -u_max, u_max)
+            u = jnp.clip((jnp.reshape(action, (1,)) + params.lam * u_prior) / (1 + params.lam),
+                         -10.0, 10.0)
+            x = cartpole.dynamics(cartpole.Params(), state.x, u)
+            state = EnvState(time=state.time + 1, x=x)
+            done = jnp.array(False)
+            return x, state, cartpole.reward(x), done, {}
+
+        def reset_env(self, key, params):
+            x = cartpole.sample_initial_state(key)
+            return x, EnvState(time=0, x=x)
+
+        def step(self, key, state, action, params=None):
+            obs, state, r, term, trunc, info = super().step(key, state, action, params)
+            return obs, state, r, jnp.logical_or(term, trunc), info
+
+        def action_space(self, params=None):
+            return spaces.Box(-10.0, 10.0, (1,), jnp.float32)
+
+        def observation_space(self, params=None):
+            return spaces.Box(-jnp.inf, jnp.inf, (4,), jnp.float32)
+
+    return CartPole()
+
+
+def _rejax_time(algo, n_seeds: int, steps_per_seed: int) -> dict:
+    import jax
+
+    keys = jax.random.split(jax.random.PRNGKey(0), n_seeds)
+    train = jax.jit(jax.vmap(algo.train))
+    t0 = time.perf_counter()
+    compiled = train.lower(keys).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(keys))  # warm
+    times = benchlib.timed(lambda: jax.block_until_ready(compiled(keys)), 2)
+    return {"seeds": n_seeds, "steps_per_seed": steps_per_seed, "compile_seconds": compile_s,
+            "steps_per_second": n_seeds * steps_per_seed / benchlib.median(times)}
+
+
+def _no_eval(algo, ts, rng):
+    import jax.numpy as jnp
+
+    return jnp.zeros(())
+
+
+def rejax_td3(n_seeds: int, steps: int) -> dict:
+    rejax = benchlib.need("rejax")
+    env = gymnax_cartpole()
+    algo = rejax.TD3.create(env=env, env_params=env.default_params, total_timesteps=steps,
+                            eval_freq=steps, skip_initial_evaluation=True, num_envs=1,
+                            buffer_size=10_000, fill_buffer=64, batch_size=64, learning_rate=1e-3,
+                            gamma=0.99, polyak=0.999, actor_kwargs={"activation": "relu"},
+                            critic_kwargs={"activation": "relu"})
+    algo = algo.replace(eval_callback=_no_eval)
+    return {**_rejax_time(algo, n_seeds, steps),
+            "note": "TD3 (2 critics, actor every 2nd step), 64-64, buffer 1e4"}
+
+
+def rejax_ppo(n_seeds: int, updates: int) -> dict:
+    rejax = benchlib.need("rejax")
+    env = gymnax_cartpole()
+    per_update = 10 * 96
+    steps = updates * per_update
+    algo = rejax.PPO.create(env=env, env_params=env.default_params, total_timesteps=steps,
+                            eval_freq=steps, skip_initial_evaluation=True, num_envs=10,
+                            num_steps=96, num_minibatches=30, num_epochs=10, learning_rate=1e-3,
+                            gamma=0.98, gae_lambda=0.95, clip_eps=0.2,
+                            agent_kwargs={"activation": "tanh", "hidden_layer_sizes": (64, 64)})
+    algo = algo.replace(eval_callback=_no_eval)
+    return {**_rejax_time(algo, n_seeds, steps),
+            "note": "PPO 10 envs x 96 steps, 30 minibatches of 32, 10 epochs, 64-64 tanh"}

@@ -1,0 +1,98 @@
+"""All benchmarks in one process: ``DIR/bench.json`` and ``DIR/bench.md``.
+
+    python benchmarks/run.py [--quick | --smoke] [--out benchmarks/results]
+
+Runs (1) env throughput, (2) sweep throughput vs peers, (3) FLOP utilisation, (4) memory
+(see each module's docstring), writes each section's ``<name>.json`` / ``<name>.md`` and
+the summary ``bench.json`` (machine info, the ``speedup_*``, ``env_speedup_*`` and
+``flop_utilization`` keys, every section) and ``bench.md`` (tables). Ratios are ours
+over theirs, measured side by side in this run; absolute numbers depend on the load of
+the machine (its load average is recorded). Full: about 20 minutes on 2 cores; --quick:
+under 15; --smoke: a minute (what CI runs: it checks the code, not the speed).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from corerl_jax.hostdevices import configure_host_devices
+
+configure_host_devices([])  # one XLA device per core, before jax is imported
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import benchlib  # noqa: E402
+import env_throughput  # noqa: E402
+import flops  # noqa: E402
+import memory  # noqa: E402
+import sweep_throughput  # noqa: E402
+
+KEYS = (
+    ("speedup_vs_sequential", "sweep", "DDPG grid vs the same learner one run at a time"),
+    ("speedup_vs_python_loop", "sweep", "DDPG grid vs a per-step Python loop (original's style)"),
+    ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run"),
+    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, same number of seeds vmapped"),
+    ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, same number of seeds vmapped"),
+    ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time"),
+    ("env_speedup_vs_gymnax_b1024", "env", "cartpole steps/s vs gymnax CartPole-v1, batch 1024"),
+    ("env_speedup_vs_numpy", "env", "cartpole steps/s (batch 1024) vs a NumPy loop"),
+    ("flop_utilization", "flops", "DDPG 64-64 update FLOP/s over the matmul peak"),
+    ("flop_utilization_paper", "flops", "DDPG 400-300 update FLOP/s over the matmul peak"),
+)
+TITLES = {"env": ("env_throughput", "Environment throughput"),
+          "sweep": ("sweep_throughput", "Sweep throughput"),
+          "flops": ("flops", "How close to the matmul peak"),
+          "memory": ("memory", "Memory per run")}
+
+
+def summary_table(bench: dict) -> str:
+    rows = []
+    for key, section, what in KEYS:
+        v = bench["sections"].get(section, {}).get(key)
+        shown = (f"{100 * v:.2f} %" if v is not None and key.startswith("flop")
+                 else (f"{v:,.1f}x" if v is not None else "–"))
+        rows.append([f"`{key}`", what, shown])
+    return benchlib.md_table(["key", "what (ours / theirs)", "value"], rows)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    benchlib.add_mode_flags(p)
+    p.add_argument("--out", type=Path, default=benchlib.RESULTS)
+    args = p.parse_args(argv)
+    machine = benchlib.machine_info()
+    bench: dict = {"machine": machine, "mode": args.mode, "seconds": {}, "sections": {}}
+    t_all = time.perf_counter()
+    steps = [("env", lambda: env_throughput.run(args.mode)),
+             ("sweep", lambda: sweep_throughput.run(args.mode)),
+             ("flops", lambda: flops.run(args.mode, bench["sections"].get("sweep"))),
+             ("memory", lambda: memory.run(args.mode))]
+    for name, fn in steps:
+        t0 = time.perf_counter()
+        print(f"== {name}", flush=True)
+        bench["sections"][name] = fn()
+        bench["seconds"][name] = time.perf_counter() - t0
+        file, title = TITLES[name]
+        benchlib.write(args.out, file, {"machine": machine, "mode": args.mode,
+                                        **bench["sections"][name]}, title)
+    bench["seconds"]["total"] = time.perf_counter() - t_all
+    for key, section, _ in KEYS:
+        bench[key] = bench["sections"][section].get(key)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "bench.json").write_text(json.dumps(bench, indent=2, default=float) + "\n")
+    flag = "" if args.mode == "full" else f" --{args.mode}"
+    parts = [f"# Benchmarks (`python benchmarks/run.py{flag}`)",
+             f"Machine: {benchlib.machine_line(machine)}. Total"
+             f" {bench['seconds']['total'] / 60:.1f} min.", "## Summary", summary_table(bench)]
+    for name, (_, title) in TITLES.items():
+        parts += [f"## {title}", bench["sections"][name]["table"]]
+    (args.out / "bench.md").write_text("\n\n".join(parts) + "\n")
+    print("\n\n".join(parts))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

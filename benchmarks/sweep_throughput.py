@@ -1,0 +1,322 @@
+"""(2) Sweep throughput (env steps/s including learning) vs grid size, and vs peers.
+
+    python benchmarks/sweep_throughput.py [--quick | --smoke] [--out benchmarks/results]
+
+Ours: the sweep's own program (``corerl_jax.sweep.compile_sweep``: jit of vmap over the
+grid, sharded over the host devices, one per core) for DDPG and PPO on the CPU configs,
+at 1, 4, 16, 36 and 64 runs; compile time apart; one chunk after a warm-up chunk,
+median of repeats. Against, in the same process:
+
+(a) ``sequential``: the same learner one run at a time (``jit(run_chunk)``, a loop over
+    runs, compiled once);
+(b) ``python_loop``: a per-step Python loop in the style of the original TF1 code (host
+    dispatch every step: jitted actor and update, NumPy env and replay buffer);
+(c) Stable-Baselines3 DDPG (PyTorch CPU) on our cartpole as a gymnasium env, the prior
+    mixed in a wrapper; (d) rejax TD3 and PPO on our cartpole as a gymnax env, vmapped
+    over seeds (``benchmarks/peers.py``).
+
+The ``speedup_vs_*`` keys are ours (36-run grid) over theirs, measured in this run.
+``--smoke`` runs the tiny test config (16-16 networks) at 1 and 4 runs, DDPG only, and
+no third-party peer: it checks that the code runs, its numbers mean nothing.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from corerl_jax.hostdevices import configure_host_devices
+
+configure_host_devices([])  # one XLA device per core, as the sweep does (before jax)
+
+import dataclasses  # noqa: E402
+import math  # noqa: E402
+import time  # noqa: E402
+
+import benchlib  # noqa: E402
+import numpy as np  # noqa: E402
+
+CONFIGS = {"ddpg": "configs/cartpole_ddpg_cpu.yaml", "ppo": "configs/cartpole_ppo_cpu.yaml",
+           "smoke": "tests/configs/tiny.yaml"}
+GRID_SIZES = (1, 4, 16, 36, 64)
+REFERENCE_GRID = 36  # the size the speedup_* keys are taken at (smoke: 4)
+
+
+def reference_grid(mode: str) -> int:
+    return 4 if mode == "smoke" else REFERENCE_GRID
+
+
+def load_config(algo: str, **ddpg_changes):
+    """The CPU config of ``algo`` (``"smoke"``: the tiny DDPG test config)."""
+    from corerl_jax import config as config_lib
+
+    cfg = config_lib.load(benchlib.ROOT / CONFIGS[algo])
+    if ddpg_changes:
+        cfg = dataclasses.replace(cfg, ddpg=dataclasses.replace(cfg.ddpg, **ddpg_changes))
+    return cfg
+
+
+def grid_inputs(cfg, n_runs: int):
+    """HParams and seed indices of the first ``n_runs`` of a grid (all variants mixed)."""
+    from corerl_jax import config as config_lib
+    from corerl_jax import grid as grid_lib
+
+    vs = grid_lib.variants(cfg)
+    seeds = math.ceil(n_runs / len(vs))
+    cfg = config_lib.validate(dataclasses.replace(cfg, sweep=dataclasses.replace(
+        cfg.sweep, seeds=seeds)))
+    hp = grid_lib.hparams(cfg, vs)
+    idx = grid_lib.seed_indices(cfg, len(vs))
+    # interleave variants so that any prefix mixes them: run g -> (g % V, g // V)
+    order = np.array([(g % len(vs)) * seeds + g // len(vs) for g in range(len(vs) * seeds)])
+    pick = lambda x: np.asarray(x)[order[:n_runs]]  # noqa: E731
+    import jax
+
+    return jax.tree.map(pick, hp), pick(idx)
+
+
+def chunk_episodes(agent, algo: str, mode: str) -> int:
+    if algo == "ppo":
+        return agent.static.n_envs * (2 if mode == "full" else 1)
+    return {"smoke": 1, "quick": 2, "full": 5}[mode]
+
+
+def ours(cfg, n_runs: int, mode: str, repeats: int) -> dict:
+    """The sweep program on ``n_runs`` runs: compile seconds, env steps/s (median)."""
+    import jax
+
+    from corerl_jax import grid as grid_lib
+    from corerl_jax import sweep as sweep_lib
+
+    env = sweep_lib.make_env(cfg)
+    agent = sweep_lib.make_agent(cfg, env)
+    prior = sweep_lib.make_prior(cfg, env)
+    n_dev = min(len(jax.devices()), n_runs)
+    n_pad = math.ceil(n_runs / n_dev) * n_dev
+    hp, idx = grid_inputs(cfg, n_runs)
+    hp, idx = grid_lib.pad(hp, n_pad), grid_lib.pad(idx, n_pad)
+    prog = sweep_lib.compile_sweep(agent, n_dev)
+    hp, idx = sweep_lib.to_devices(hp, prog.sharding), sweep_lib.to_devices(idx, prog.sharding)
+    prior = sweep_lib.to_devices(prior, prog.replicated)
+    C = chunk_episodes(agent, cfg.algo, mode)
+    n_ep = np.int32(10_000)
+    t0 = time.perf_counter()
+    state = prog.init(np.uint32(0), idx, hp)
+    chunk = prog.chunk.lower(state, hp, prior, np.arange(C, dtype=np.int32), n_ep).compile()
+    compile_s = time.perf_counter() - t0
+    times = []
+    for r in range(repeats + 1):  # the first chunk fills the buffer: a warm-up, not timed
+        eps = np.arange(r * C, (r + 1) * C, dtype=np.int32)
+        t0 = time.perf_counter()
+        state, m = chunk(state, hp, prior, eps, n_ep)
+        jax.block_until_ready(m)
+        times.append(time.perf_counter() - t0)
+    steps = n_runs * C * env.episode_steps  # padded runs are not counted
+    return {"runs": n_runs, "devices": n_dev, "chunk_episodes": C, "compile_seconds": compile_s,
+            "steps_per_second": steps / benchlib.median(times[1:])}
+
+
+def sequential(cfg, n_runs: int, mode: str) -> dict:
+    """(a) The same learner, one run at a time: a loop over runs, each a jitted call."""
+    import jax
+
+    from corerl_jax import grid as grid_lib
+    from corerl_jax import sweep as sweep_lib
+
+    env = sweep_lib.make_env(cfg)
+    agent = sweep_lib.make_agent(cfg, env)
+    prior = sweep_lib.make_prior(cfg, env)
+    hp, idx = grid_inputs(cfg, n_runs)
+    C = chunk_episodes(agent, cfg.algo, mode)
+    n_ep = np.int32(10_000)
+    init = jax.jit(lambda i, h: agent.init(grid_lib.run_key(0, i), h))
+    chunk = jax.jit(agent.run_chunk)
+    one = lambda x: x[0]  # noqa: E731
+    t0 = time.perf_counter()
+    s = init(idx[0], jax.tree.map(one, hp))
+    jax.block_until_ready(chunk(s, jax.tree.map(one, hp), prior, np.arange(C, dtype=np.int32),
+                                n_ep))
+    compile_s = time.perf_counter() - t0  # (compile and one chunk)
+    timed = 0.0
+    for g in range(n_runs):  # per run: init, a warm-up chunk (buffer fill), a timed chunk
+        h = jax.tree.map(lambda x, g=g: x[g], hp)
+        s = init(idx[g], h)
+        s, m = chunk(s, h, prior, np.arange(C, dtype=np.int32), n_ep)
+        jax.block_until_ready(m)
+        t0 = time.perf_counter()
+        s, m = chunk(s, h, prior, np.arange(C, 2 * C, dtype=np.int32), n_ep)
+        jax.block_until_ready(m)
+        timed += time.perf_counter() - t0
+    steps = n_runs * C * env.episode_steps
+    return {"runs": n_runs, "chunk_episodes": C, "compile_seconds": compile_s,
+            "steps_per_second": steps / timed,
+            "note": "one run at a time on one device; the second chunk of each run timed"}
+
+
+def python_loop(hidden, steps: int) -> dict:
+    """(b) DDPG stepped from Python, as the original: host dispatch every env step."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    from corerl_jax.networks import Actor, Critic
+
+    K, u_max = benchlib.prior_gain()
+    env = benchlib.NumpyCartPole(seed=0)
+    actor, critic = Actor(hidden=tuple(hidden), action_size=1), Critic(hidden=tuple(hidden))
+    low, high = jnp.array([-10.0]), jnp.array([10.0])
+    ka, kc = jax.random.split(jax.random.PRNGKey(0))
+    pa = actor.init(ka, jnp.zeros(4), low, high)
+    pc = critic.init(kc, jnp.zeros(4), jnp.zeros(1))
+    tx_a, tx_c = optax.adam(1e-4), optax.adam(1e-3)
+    state = (pa, pc, pa, pc, tx_a.init(pa), tx_c.init(pc))
+    gamma, tau, lam = 0.99, 1e-3, 4.0
+
+    @jax.jit
+    def act(pa, obs):
+        return actor.apply(pa, obs, low, high)
+
+    @jax.jit
+    def update(state, obs, u, r, nobs):
+        pa, pc, ta, tc, oa, oc = state
+        y = r + gamma * critic.apply(tc, nobs, actor.apply(ta, nobs, low, high))
+
+        def c_loss(pc):
+            return jnp.mean((critic.apply(pc, obs, u) - y) ** 2)
+
+        g = jax.grad(c_loss)(pc)
+        upd, oc = tx_c.update(g, oc, pc)
+        pc = optax.apply_updates(pc, upd)
+        g = jax.grad(lambda pa: -jnp.mean(critic.apply(pc, obs, actor.apply(pa, obs, low,
+                                                                            high))))(pa)
+        upd, oa = tx_a.update(g, oa, pa)
+        pa = optax.apply_updates(pa, upd)
+        soft = lambda n, o: optax.incremental_update(n, o, tau)  # noqa: E731
+        return pa, pc, soft(pa, ta), soft(pc, tc), oa, oc
+
+    cap, B = 100_000, 64
+    buf = {"obs": np.zeros((cap, 4), np.float32), "u": np.zeros((cap, 1), np.float32),
+           "r": np.zeros(cap, np.float32), "nobs": np.zeros((cap, 4), np.float32)}
+    rng = np.random.default_rng(0)
+    n = 0
+    ou = np.zeros(1)
+
+    def step_once(x):
+        nonlocal n, state, ou
+        u_rl = np.asarray(act(state[0], x)) + ou
+        ou = ou + 0.15 * (0 - ou) * 0.01 + 0.3 * np.sqrt(0.01) * rng.standard_normal(1)
+        u_prior = np.clip(K @ x, -u_max, u_max)
+        u = np.clip((u_rl + lam * u_prior) / (1 + lam), -10, 10)
+        nx, r, trunc = env.step(float(u[0]))
+        i = n % cap
+        buf["obs"][i], buf["u"][i], buf["r"][i], buf["nobs"][i] = x, u_rl, r, nx
+        n += 1
+        if n >= B:
+            j = rng.integers(0, min(n, cap), B)
+            state = update(state, buf["obs"][j], buf["u"][j], buf["r"][j], buf["nobs"][j])
+        return env.reset() if trunc else nx
+
+    x = env.reset()
+    for _ in range(2 * B):  # compile and fill a batch
+        x = step_once(x)
+    jax.block_until_ready(state)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        x = step_once(x)
+    jax.block_until_ready(state)
+    return {"steps_per_second": steps / (time.perf_counter() - t0), "steps": steps,
+            "note": "one run; jitted actor and update, NumPy env and buffer"}
+
+
+def _peer(fn, *args) -> dict:
+    try:
+        return fn(*args)
+    except benchlib.Skipped as e:
+        print(f"skipped: {e}", flush=True)
+        return {"skipped": str(e)}
+    except Exception as e:  # a peer that fails is reported, not dropped
+        print(f"failed: {type(e).__name__}: {e}", flush=True)
+        return {"skipped": f"failed: {type(e).__name__}: {e}"}
+
+
+def run(mode: str) -> dict:
+    import peers
+
+    repeats = {"smoke": 1, "quick": 2, "full": 3}[mode]
+    ref = reference_grid(mode)
+    algos = {"ddpg": "smoke"} if mode == "smoke" else {"ddpg": "ddpg", "ppo": "ppo"}
+    sizes = {"smoke": (1, 4), "quick": (1, 4, 16, 36), "full": GRID_SIZES}[mode]
+    res: dict = {"reference_runs": ref, "ours": {}, "peers": {}}
+    for algo, config in algos.items():
+        cfg = load_config(config)
+        res["ours"][algo] = []
+        for n in sizes:
+            r = ours(cfg, n, mode, repeats)
+            res["ours"][algo].append(r)
+            print(f"ours {algo} {n} runs: {r['steps_per_second']:,.0f} steps/s"
+                  f" (compile {r['compile_seconds']:.1f} s)", flush=True)
+    n_seq = {"smoke": 2, "quick": 4, "full": 8}[mode]
+    steps = {"smoke": 50, "quick": 300, "full": 1500}[mode]
+    peer = res["peers"]
+    peer["sequential_ddpg"] = sequential(load_config(algos["ddpg"]), n_seq, mode)
+    hidden = (16, 16) if mode == "smoke" else (64, 64)
+    peer["python_loop_ddpg"] = python_loop(hidden, steps)
+    if mode == "smoke":
+        for k in ("sequential_ppo", "sb3_ddpg", "rejax_td3", "rejax_ppo"):
+            peer[k] = {"skipped": "not run in smoke mode"}
+    else:
+        peer["sequential_ppo"] = sequential(load_config("ppo"), n_seq, mode)
+        peer["sb3_ddpg"] = _peer(peers.sb3_ddpg, steps)
+        peer["rejax_td3"] = _peer(peers.rejax_td3, ref, 1000 if mode == "quick" else 3000)
+        peer["rejax_ppo"] = _peer(peers.rejax_ppo, ref, 2 if mode == "quick" else 4)
+    for k, v in peer.items():
+        print(k, {a: b for a, b in v.items() if a != "note"}, flush=True)
+
+    def at(algo):
+        rs = [r["steps_per_second"] for r in res["ours"].get(algo, []) if r["runs"] == ref]
+        return rs[0] if rs else None
+
+    def theirs(name):
+        return peer[name].get("steps_per_second")
+
+    res["speedup_vs_sequential"] = benchlib.ratio(at("ddpg"), theirs("sequential_ddpg"))
+    res["speedup_vs_sequential_ppo"] = benchlib.ratio(at("ppo"), theirs("sequential_ppo"))
+    res["speedup_vs_python_loop"] = benchlib.ratio(at("ddpg"), theirs("python_loop_ddpg"))
+    res["speedup_vs_sb3"] = benchlib.ratio(at("ddpg"), theirs("sb3_ddpg"))
+    res["speedup_vs_rejax_td3"] = benchlib.ratio(at("ddpg"), theirs("rejax_td3"))
+    res["speedup_vs_rejax_ppo"] = benchlib.ratio(at("ppo"), theirs("rejax_ppo"))
+    res["table"] = table(res)
+    return res
+
+
+def table(res: dict) -> str:
+    rows = []
+    for algo, rs in res["ours"].items():
+        base = rs[0]["steps_per_second"]
+        for r in rs:
+            rows.append([algo.upper(), str(r["runs"]), r["steps_per_second"],
+                         benchlib.ratio(r["steps_per_second"], base),
+                         f"{r['compile_seconds']:.1f}"])
+    t1 = benchlib.md_table(["learner", "runs", "ours env steps/s (all runs)", "vs 1 run",
+                            "compile s"], rows)
+    names = {"sequential_ddpg": ("(a) one run at a time, jitted", "ddpg", "speedup_vs_sequential"),
+             "sequential_ppo": ("(a) one run at a time, jitted", "ppo",
+                                "speedup_vs_sequential_ppo"),
+             "python_loop_ddpg": ("(b) per-step Python loop (original's style)", "ddpg",
+                                  "speedup_vs_python_loop"),
+             "sb3_ddpg": ("(c) Stable-Baselines3 DDPG, torch CPU", "ddpg", "speedup_vs_sb3"),
+             "rejax_td3": ("(d) rejax TD3, vmapped over 36 seeds", "ddpg", "speedup_vs_rejax_td3"),
+             "rejax_ppo": ("(d) rejax PPO, vmapped over 36 seeds", "ppo", "speedup_vs_rejax_ppo")}
+    rows = []
+    for k, (label, algo, key) in names.items():
+        p = res["peers"].get(k, {})
+        ref = [r["steps_per_second"] for r in res["ours"].get(algo, [])
+               if r["runs"] == res["reference_runs"]]
+        rows.append([label, algo.upper(), p.get("steps_per_second", p.get("skipped", "–")),
+                     ref[0] if ref else None, res.get(key)])
+    t2 = benchlib.md_table(["peer", "learner", "their env steps/s",
+                            f"ours ({res['reference_runs']} runs)", "ours / theirs"], rows)
+    return t1 + "\n\n" + t2
+
+
+if __name__ == "__main__":
+    sys.exit(benchlib.main_for("sweep_throughput", "Sweep throughput", run))

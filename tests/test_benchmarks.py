@@ -1,0 +1,89 @@
+"""The benchmarks' own pieces (fast), and ``benchmarks/run.py --smoke`` (marked ``bench``).
+
+The smoke run compiles a few tiny programs (under a minute on a quiet 2-core machine)
+and checks that every section runs and writes ``bench.json`` / ``bench.md`` with the
+issue's keys; its numbers mean nothing. Peers that are not installed are reported as
+skipped, never dropped. Run it with ``python -m pytest -q -m bench tests/test_benchmarks.py``.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import benchlib  # noqa: E402
+import flops  # noqa: E402
+import memory  # noqa: E402
+
+import envs_jax  # noqa: E402
+
+
+def test_numpy_cartpole_is_our_cartpole():
+    env = envs_jax.make("cartpole")
+    npc = benchlib.NumpyCartPole(seed=3)
+    x = npc.reset()
+    es = env.reset_to(jnp.asarray(x))
+    for t in range(100):
+        u = 12.0 * np.sin(0.3 * t)  # beyond the +-10 N bound at times: both clip
+        x, r, trunc = npc.step(u)
+        es = env.step(es, jnp.array([u], jnp.float32))
+        np.testing.assert_allclose(x, np.asarray(es.pipeline_state), rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(r, float(es.reward), rtol=1e-4, atol=1e-4)
+        assert trunc == bool(es.done)
+
+
+def test_update_flops_counted_by_hand():
+    # 2-2 networks, batch 1: actor 4->2->2->1, critic 4->2, 3->2, 2->1
+    f = flops.update_flops((2, 2), batch=1)
+    fa = 2 * (4 * 2 + 2 * 2 + 2 * 1)  # 28
+    fc = 2 * (4 * 2 + 3 * 2 + 2 * 1)  # 32
+    fc_in = 2 * (3 * 2 + 2 * 1)  # 16: input gradients of the critic's 2nd and 3rd layers
+    fa_in = 2 * (2 * 2 + 2 * 1)  # 12
+    assert f["parts"] == {"target_forward": fa + fc,
+                          "critic_forward_backward": fc + fc + fc_in,
+                          "actor_forward_backward": fa + fc + fc_in + fa + fa_in}
+    assert f["matmul_flops"] == 60 + 80 + 116
+    assert f["params"] == (8 + 2 + 4 + 2 + 2 + 1) + (8 + 2 + 6 + 2 + 2 + 1)
+
+
+def test_memory_per_run_adds_up():
+    r = memory.per_run("configs/cartpole_ddpg_cpu.yaml")
+    # 100k transitions of obs 4, u_rl 1, u_prior 1, action 1, reward 1, next_obs 4, term 1
+    assert r["buffer_bytes"] == 100_000 * 13 * 4 + 2 * 4  # + int32 ptr and size
+    assert r["total_bytes"] >= r["buffer_bytes"] + r["param_bytes"] + r["optimizer_bytes"]
+    assert r["largest_grid_24GiB"] == 24 * 2**30 // r["estimate_bytes_per_run"]
+    assert jax.devices()  # shapes only: nothing had to compile
+
+
+def test_a_missing_peer_is_skipped_with_the_reason():
+    with pytest.raises(benchlib.Skipped, match=r"pip install -e '\.\[bench\]'"):
+        benchlib.need("no_such_package_here")
+
+
+@pytest.mark.bench
+def test_run_smoke_writes_bench_files(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    r = subprocess.run([sys.executable, "benchmarks/run.py", "--smoke", "--out", str(tmp_path)],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
+                       check=False)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    bench = json.loads((tmp_path / "bench.json").read_text())
+    for key in ("speedup_vs_sequential", "speedup_vs_python_loop", "speedup_vs_sb3",
+                "speedup_vs_rejax_td3", "speedup_vs_rejax_ppo", "env_speedup_vs_gymnax_b1024",
+                "env_speedup_vs_numpy", "flop_utilization"):
+        assert key in bench
+    assert bench["speedup_vs_python_loop"] > 0 and bench["flop_utilization"] > 0
+    assert bench["machine"]["cores"] >= 1 and bench["machine"]["versions"]["jax"]
+    text = (tmp_path / "bench.md").read_text()
+    assert "## Summary" in text and "Memory per run" in text
+    for name in ("env_throughput", "sweep_throughput", "flops", "memory"):
+        assert (tmp_path / f"{name}.json").exists() and (tmp_path / f"{name}.md").exists()
