@@ -43,6 +43,8 @@ def table(out: Path, elapsed: float, episodes: int, complete: bool) -> str:
     meta_path = out / "meta.json"
     if complete and meta_path.exists():
         meta = json.loads(meta_path.read_text())
+        sw = meta["config"]["sweep"]
+        runs, episodes = sw["seeds"] * (len(sw["lams"]) + bool(sw["adaptive"])), sw["episodes"]
         dev = meta["device"]
         lines += [f"| device | {dev['kind']} x {dev['used']} |",
                   f"| runs x episodes | {runs} x {episodes} |",
