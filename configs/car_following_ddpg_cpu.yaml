@@ -6,6 +6,10 @@
 #   of compilation; the sweep's one-device-per-core split makes it quicker);
 # - a 100k-transition buffer (400 episodes x 99 steps = 39.6k transitions: never wraps,
 #   so this is equivalent to the paper's 1e6 here).
+# Re-measured for benchmarks/reports/car_following.md (nothing changed): with other jobs
+# on the 2 cores (load average 7-11) the sweep ran at ~2.7 k env-steps/s, 621 s plus 52 s
+# of compilation; 400 episodes show the paper's shape (an intermediate lambda best, the
+# spread falling for lambda >= 2, collisions only at small lambda).
 # The adaptive-lambda warm-up follows the original as closely as the config allows: see
 # configs/car_following_ddpg.yaml.
 algo: ddpg
