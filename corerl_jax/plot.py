@@ -47,7 +47,7 @@ __all__ = [
     "variant_label",
 ]
 
-DPI = 120
+DPI = 100
 IMPROVEMENT_PNG = "improvement.png"
 TRADEOFF_PNG = "lambda_tradeoff.png"
 # Fixed-λ colours (tab10 without its red, which is kept for the adaptive variant).
@@ -263,7 +263,8 @@ def plot_improvement(cols: Mapping[str, Sequence], path: str | Path,
         n_seeds = max(s[4] for s in series)
         axes[0].set_title("mean ± 1 std across seeds" if n_seeds > 1 else "one seed",
                           fontsize=10)
-    smooth_note = f", moving average over {window} episodes" if window > 1 else ""
+    # on its own line: one-panel figures are too narrow for title and note together
+    smooth_note = f"\n(moving average over {window} episodes)" if window > 1 else ""
     fig.suptitle(_title(c, "improvement over the control prior") + smooth_note, fontsize=12)
     fig.legend(loc="outside right center", frameon=False, fontsize=10)
     path = Path(path)
