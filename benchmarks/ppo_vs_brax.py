@@ -145,7 +145,11 @@ def main(argv=None) -> int:
                    help="initial log std(s) of our policy, in newtons (0: the reference's"
                         " 1 N; 1.67: 5.3 N, the force spread of brax's initial policy)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks")
+    p.add_argument("--from-json", type=Path, help="redraw the report from a saved"
+                   " results/ppo_vs_brax.json instead of training")
     args = p.parse_args(argv)
+    if args.from_json:
+        return redraw(args)
     lams = [float(x) for x in args.lams.split(",")]
     env, prior = envs_jax.make("cartpole"), cartpole_prior("hinf")
     baseline = prior_baseline(env, prior)
@@ -174,6 +178,21 @@ def main(argv=None) -> int:
                   f" ({secs:.0f} s incl. compile)", flush=True)
         record["brax"][f"{lam:g}"] = [brax_curves[(lam, s)] for s in range(args.seeds)]
     record["seconds"]["brax_total"] = float(sum(brax_seconds))
+    write_report(args.out, record, ours, brax_curves, baseline, lams, args)
+    return 0
+
+
+def redraw(args) -> int:
+    """The report again from a saved JSON record (same numbers, no training)."""
+    record = json.loads(args.from_json.read_text())
+    lams, baseline = record["lams"], record["prior_mean_return"]
+    args.steps, args.seeds = record["steps"], record["seeds"]
+    args.lams = ",".join(f"{lam:g}" for lam in lams)
+    ours = {}
+    for label, d in record["ours"].items():
+        ours[label] = (np.asarray(d["x"]), np.stack([np.asarray(d[f"{lam:g}"]) for lam in lams]))
+    brax_curves = {(lam, s): [tuple(p) for p in record["brax"][f"{lam:g}"][s]]
+                   for lam in lams for s in range(args.seeds)}
     write_report(args.out, record, ours, brax_curves, baseline, lams, args)
     return 0
 
@@ -213,6 +232,7 @@ def write_report(out: Path, record, ours, brax_curves, baseline, lams, args):
         ax.axhline(0, color="k", ls="--", lw=0.8)
         ax.set_title(f"λ = {lam:g}")
         ax.set_xlabel("environment steps")
+        ax.xaxis.set_major_formatter(lambda v, _: f"{v / 1000:g}k")
         ax.set_ylabel("eval return − prior return")
         ax.set_ylim(max(min(lows) * 1.1, -3000), None)
         ax.legend(fontsize=8)
