@@ -171,7 +171,8 @@ def test_bad_config_fails_fast_and_keeps_existing_outputs(tmp_path, capsys):
     env_typo = tmp_path / "env.yaml"
     env_typo.write_text(Path(TINY).read_text().replace("name: cartpole", "name: cartpol"))
     assert sweep_lib.main([str(env_typo), "--out", str(tmp_path / "e")]) == 2
-    assert "env: unknown env 'cartpol'; expected one of ['cartpole']" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "env: unknown env 'cartpol'; expected one of ['car_following', 'cartpole'," in err
     with pytest.raises(SystemExit):
         sweep_lib.main([TINY, "--lams", "0,x"])
     assert "--lams: expected comma-separated numbers" in capsys.readouterr().err
