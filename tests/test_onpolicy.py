@@ -235,3 +235,24 @@ def test_adaptive_lambda_is_warmup_then_td_rule_in_reward_units(cartpole):
                      / (1.0 + lam1[:, None]), -10.0, 10.0)
     x_next = jax.vmap(env.next_state)(batch.obs[1], jnp.asarray(u_exec))
     np.testing.assert_allclose(x_next, batch.obs[2], rtol=1e-4, atol=1e-5)
+
+
+def test_ppo_sweep_interrupted_then_resumed_equals_uninterrupted(tmp_path):
+    from corerl_jax import checkpoint
+
+    cfg = config_lib.load("tests/configs/tiny_ppo.yaml")
+    whole = sweep_lib.run(cfg, progress=False, log=lambda *_: None)
+    calls = []
+
+    def stop_after_first_chunk():
+        calls.append(1)
+        return len(calls) == 1
+
+    with pytest.raises(sweep_lib.SweepInterruptedError):
+        sweep_lib.run(cfg, progress=False, log=lambda *_: None, out_dir=tmp_path,
+                      stop_requested=stop_after_first_chunk)
+    assert checkpoint.latest_step(tmp_path) == 1
+    resumed = sweep_lib.run(cfg, progress=False, log=lambda *_: None, out_dir=tmp_path,
+                            resume=True)
+    for name in ("episode_return", "value_loss", "policy_std", "eval_return"):
+        np.testing.assert_array_equal(resumed.metrics[name], whole.metrics[name], err_msg=name)
