@@ -50,18 +50,41 @@ class PureEnv(Env):
 
     # --- hooks -------------------------------------------------------------------
     def sample_initial_state(self, key: jax.Array) -> jax.Array:
+        """Hook: a random initial physical state, ``key -> x0 [physical_state_size]``.
+
+        Called by :meth:`reset` and by the learners at every episode start and for their probe
+        states (vmapped over keys): must be pure and jittable, float32.
+        """
         raise NotImplementedError
 
     def next_state(self, x: jax.Array, u: jax.Array) -> jax.Array:
+        """Hook: the dynamics, ``x [physical_state_size], u [act_size] -> x_next``.
+
+        Called by :meth:`step` once per step (0.02 s for the cartpole and the racecar, 0.1 s
+        for car following); should saturate ``u`` to the bounds itself (the learners also clip
+        the executed action). Pure, no key: any noise must be a function of ``x``.
+        """
         raise NotImplementedError
 
     def reward(self, x: jax.Array, u: jax.Array, x_next: jax.Array) -> jax.Array:
+        """Hook: the reward of the transition ``x -> x_next`` under ``u`` (float scalar ``[]``).
+
+        Called by :meth:`step` after :meth:`next_state`.
+        """
         raise NotImplementedError
 
     def observe(self, x: jax.Array) -> jax.Array:
+        """Hook: what the agent sees, ``x [physical_state_size] -> obs [obs_size]``.
+
+        Default: the state itself. Called by :meth:`reset_to` and :meth:`step`.
+        """
         return x
 
     def terminated(self, x_next: jax.Array) -> jax.Array:
+        """Hook: 1.0 if ``x_next`` is terminal (no bootstrap through it), else 0.0; ``[]``.
+
+        Called by :meth:`step`. Default: never (only the time limit ends an episode).
+        """
         return jnp.zeros((), jnp.float32)
 
     def deviation_metrics(self, x: jax.Array) -> dict[str, jax.Array]:
@@ -74,10 +97,12 @@ class PureEnv(Env):
 
     @property
     def action_low(self) -> jax.Array:
+        """Lower action bounds ``[act_size]``: the learners clip the executed action to them."""
         raise NotImplementedError
 
     @property
     def action_high(self) -> jax.Array:
+        """Upper action bounds ``[act_size]`` (see :attr:`action_low`)."""
         raise NotImplementedError
 
     @property
@@ -88,14 +113,17 @@ class PureEnv(Env):
     # --- brax Env interface ------------------------------------------------------
     @property
     def observation_size(self) -> int:
+        """brax: the observation's length, ``obs_size``."""
         return self.obs_size
 
     @property
     def action_size(self) -> int:
+        """brax: the action's length, ``act_size``."""
         return self.act_size
 
     @property
     def backend(self) -> str:
+        """brax: the physics backend's name; ``"jax"`` (pure JAX functions, no pipeline)."""
         return "jax"
 
     def reset(self, rng: jax.Array) -> State:

@@ -93,6 +93,7 @@ class DataReport:
         return f"{self.source}: kept {self.kept} of {self.windows} windows ({why})"
 
     def as_dict(self) -> dict:
+        """The report as a plain dict (``dataclasses.asdict``), e.g. for JSON."""
         return dataclasses.asdict(self)
 
 
@@ -179,22 +180,27 @@ class GeneratorSettings:
 
     @property
     def steps(self) -> int:
+        """Simulated steps per platoon (``(burn_in_s + duration_s) / dt``)."""
         return round((self.burn_in_s + self.duration_s) / self.dt)
 
     @property
     def burn_in_steps(self) -> int:
+        """Steps simulated first and thrown away (``burn_in_s / dt``)."""
         return round(self.burn_in_s / self.dt)
 
     @property
     def max_delay_steps(self) -> int:
+        """Longest reaction delay in steps (``delay_max_s / dt``), the history kept."""
         return round(self.delay_max_s / self.dt)
 
     @property
     def windows_per_platoon(self) -> int:
+        """100-row episodes cut from each platoon's recorded ``duration_s``."""
         return round(self.duration_s / self.dt) // EPISODE_ROWS
 
     @property
     def n_episodes(self) -> int:
+        """Episodes generated: platoons x windows x 5-car chains (``n_cars - 4``)."""
         return self.n_platoons * self.windows_per_platoon * (self.n_cars - N_CARS + 1)
 
 

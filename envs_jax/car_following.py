@@ -303,30 +303,39 @@ class CarFollowingEnv(PureEnv):
 
     @property
     def n_data_episodes(self) -> int:
+        """Number ``N`` of recorded episodes, ``params.episodes [N, 100, 15]``."""
         return int(self.params.episodes.shape[0])
 
     def sample_initial_state(self, key):
+        """:func:`sample_initial_state`: ``key -> x0 [9]``."""
         return sample_initial_state(self.params, key)
 
     def next_state(self, x, u):
+        """:func:`dynamics`: ``x [9], u [1] -> x_next [9]``."""
         return dynamics(self.params, x, u)
 
     def reward(self, x, u, x_next):
+        """:func:`reward` of ``x_next [9]`` (scalar); ``x`` and ``u`` are unused."""
         return reward(self.params, x_next)
 
     def observe(self, x):
+        """:func:`observe`: ``x [9] -> obs [6]``."""
         return observe(self.params, x)
 
     def deviation_metrics(self, x):
+        """:func:`deviation_metrics` of ``x [9]`` (scalars)."""
         return deviation_metrics(self.params, x)
 
     def step_stats(self, x, u, x_next):
+        """:func:`step_stats` of ``x_next [9]`` (scalars; ``x``, ``u`` unused)."""
         return step_stats(self.params, x_next)
 
     @property
     def action_low(self):
+        """Car 4's lowest acceleration ``[1]``, ``params.accel_min`` (m/s^2)."""
         return jnp.full((ACTION_SIZE,), self.params.accel_min, jnp.float32)
 
     @property
     def action_high(self):
+        """Car 4's highest acceleration ``[1]``, ``params.accel_max`` (m/s^2)."""
         return jnp.full((ACTION_SIZE,), self.params.accel_max, jnp.float32)

@@ -139,21 +139,27 @@ class CartPoleEnv(PureEnv):
         super().__init__(params if params is not None else make_params(**overrides))
 
     def sample_initial_state(self, key):
+        """:func:`sample_initial_state`: ``key -> x0 [4]``."""
         return sample_initial_state(key)
 
     def next_state(self, x, u):
+        """:func:`dynamics`: ``x [4], u [1] -> x_next [4]``."""
         return dynamics(self.params, x, u)
 
     def reward(self, x, u, x_next):
+        """:func:`reward` of ``x_next [4]`` (scalar); ``x`` and ``u`` are unused."""
         return reward(x_next)
 
     def deviation_metrics(self, x):
+        """:func:`deviation_metrics` of ``x [4]`` (scalars)."""
         return deviation_metrics(x)
 
     @property
     def action_low(self):
+        """Lowest force ``[1]``, ``-params.force_mag`` (N)."""
         return -jnp.full((ACTION_SIZE,), self.params.force_mag)
 
     @property
     def action_high(self):
+        """Highest force ``[1]``, ``params.force_mag`` (N)."""
         return jnp.full((ACTION_SIZE,), self.params.force_mag)

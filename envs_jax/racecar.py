@@ -343,6 +343,7 @@ def track_pos(p: Params, x: jax.Array) -> jax.Array:
 
 
 def speed_x_kmh(x: jax.Array) -> jax.Array:
+    """TORCS' speedX: the longitudinal speed ``v_x`` of state ``x [23]`` in km/h (scalar)."""
     return x[VX] * KMH
 
 
@@ -517,27 +518,35 @@ class RacecarEnv(PureEnv):
         self.track = track_lib.by_name(track, float(self.params.track_width))
 
     def sample_initial_state(self, key):
+        """:func:`sample_initial_state`: ``key -> x0 [23]``."""
         return sample_initial_state(self.params, key)
 
     def next_state(self, x, u):
+        """:func:`dynamics` on ``self.track``: ``x [23], u [3] -> x_next [23]``."""
         return dynamics(self.params, self.track, x, u)
 
     def observe(self, x):
+        """:func:`observe` on ``self.track``: ``x [23] -> obs [39]``."""
         return observe(self.params, self.track, x)
 
     def reward(self, x, u, x_next):
+        """:func:`reward`: ``x [23], x_next [23] -> []`` (``u`` unused)."""
         return reward(self.params, x, x_next)
 
     def terminated(self, x_next):
+        """The ``FROZEN`` flag of ``x_next [23]`` (1.0: a rule of :func:`termination` hit)."""
         return x_next[FROZEN]
 
     def step_stats(self, x, u, x_next):
+        """:func:`step_stats` of ``x -> x_next`` (``[23]`` each; scalars, ``u`` unused)."""
         return step_stats(self.params, self.track, x, x_next)
 
     @property
     def action_low(self):
+        """Lowest ``[steer, accel, brake]``, ``[-1, 0, 0]`` (``[3]``)."""
         return jnp.array([-1.0, 0.0, 0.0], jnp.float32)
 
     @property
     def action_high(self):
+        """Highest ``[steer, accel, brake]``, ``[1, 1, 1]`` (``[3]``)."""
         return jnp.array([1.0, 1.0, 1.0], jnp.float32)

@@ -89,6 +89,7 @@ class Track:
 
     @property
     def n_segments(self) -> int:
+        """Number ``S`` of centreline segments (a static int)."""
         return self.s0.shape[0]
 
 
