@@ -29,12 +29,19 @@ class Transition:
 
 @struct.dataclass
 class ReplayBuffer:
+    """A fixed-capacity ring buffer of :class:`Transition` rows, as a pytree.
+
+    ``data`` leaves are ``[capacity, ...]`` (``[G, capacity, ...]`` across a sweep); ``ptr``
+    and ``size`` are int32 ``[]``.
+    """
+
     data: Transition  # leaves [capacity, ...]
     ptr: jax.Array  # int32 [], next slot to write
     size: jax.Array  # int32 [], number of filled slots (<= capacity)
 
     @property
     def capacity(self) -> int:
+        """Number of slots, the leading axis of ``data`` (a static int)."""
         return self.data.reward.shape[0]
 
 

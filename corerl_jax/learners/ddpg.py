@@ -85,6 +85,12 @@ class Static:
 
 @struct.dataclass
 class DDPGState:
+    """One DDPG run's training state (a pytree; ``[G, ...]`` leaves across a sweep).
+
+    Actor, critic and their target copies, their Adam states, the replay buffer, the run's
+    PRNG key and ``env_steps`` (int32 ``[]``, live training steps taken).
+    """
+
     actor: dict
     critic: dict
     target_actor: dict
@@ -170,6 +176,10 @@ class DDPG:
         return replay.nbytes(self.example_transition(), self.static.buffer_size)
 
     def example_transition(self) -> replay.Transition:
+        """A zero :class:`~corerl_jax.replay.Transition` of one step that shapes the buffer.
+
+        ``obs``/``next_obs [O]``, ``u_rl``/``u_prior``/``action [A]``, ``reward``/``terminated []``.
+        """
         obs = jnp.zeros(self.env.observation_size, jnp.float32)
         act = jnp.zeros(self.env.action_size, jnp.float32)
         zero = jnp.zeros((), jnp.float32)
@@ -212,6 +222,12 @@ class DDPG:
         return jnp.where(hp.adaptive > 0.5, lam_adaptive, hp.lam)
 
     def critic_loss(self, critic_params, ts: DDPGState, batch: replay.Transition, hp: HParams):
+        """Mean squared TD error of the critic on a batch ``[B]``: ``(loss [], Q [B])``.
+
+        Target ``y = r + gamma (1 - terminated) Q'(s', mu'(s'))`` from the target networks (no
+        gradient through it); ``Q`` is taken at ``u_rl``, or at the executed action when
+        ``train_on == "executed"``.
+        """
         a_next = self.policy(ts.target_actor, batch.next_obs)
         q_next = self.critic.apply(ts.target_critic, batch.next_obs, a_next)
         y = batch.reward + hp.gamma * (1.0 - batch.terminated) * q_next
@@ -220,6 +236,7 @@ class DDPG:
         return jnp.mean((q - jax.lax.stop_gradient(y)) ** 2), q
 
     def actor_loss(self, actor_params, critic_params, batch: replay.Transition):
+        """The actor's loss ``-mean Q(s, mu(s))`` on a batch ``[B]`` (scalar)."""
         action = self.policy(actor_params, batch.obs)
         return -jnp.mean(self.critic.apply(critic_params, batch.obs, action))
 

@@ -61,6 +61,7 @@ class RunningMoments:
 
 
 def moments_init(shape: tuple[int, ...]) -> RunningMoments:
+    """Empty :class:`RunningMoments` for values of ``shape`` (count 0, mean 0, var 1)."""
     return RunningMoments(jnp.zeros((), jnp.float32), jnp.zeros(shape, jnp.float32),
                           jnp.ones(shape, jnp.float32))
 
@@ -152,6 +153,13 @@ class OnPolicyStatic:
 
 @struct.dataclass
 class OnPolicyState:
+    """One PPO/TRPO run's training state (a pytree; ``[G, ...]`` leaves across a sweep).
+
+    Policy mean parameters and ``log_std [A]``, value parameters, the optimiser state, the
+    running moments of observations (``[O]``) and rewards (``[]``), the run's PRNG key and
+    ``env_steps`` (int32 ``[]``, live steps trained on).
+    """
+
     policy: dict  # mean network parameters
     log_std: jax.Array  # [A]
     value: dict
@@ -211,13 +219,16 @@ class OnPolicyLearner:
     # --- sizes -------------------------------------------------------------------------
     @property
     def batch_steps(self) -> int:
+        """Steps in one iteration's batch, ``T * N = episode_steps * n_envs`` (padding included)."""
         return self.static.n_envs * self.env.episode_steps
 
     @property
     def n_minibatches(self) -> int:
+        """Minibatches per epoch, ``batch_steps // minibatch_size`` (at least 1)."""
         return max(self.batch_steps // self.static.minibatch_size, 1)
 
     def metric_shape(self, name: str) -> tuple[int, ...]:
+        """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""
         if name == "probe_u_mix":
             return (self.static.n_probe_states, self.env.action_size)
         return ()
@@ -229,6 +240,7 @@ class OnPolicyLearner:
 
     # --- set-up ------------------------------------------------------------------------
     def init_networks(self, key, hp):
+        """Fresh ``(policy, log_std [A], value)``; ``log_std`` starts at ``hp.init_log_std``."""
         k_pi, k_v = jax.random.split(key)
         obs = jnp.zeros(self.env.observation_size, jnp.float32)
         policy = self.policy_net.init(k_pi, obs, self.low, self.high)
@@ -237,6 +249,7 @@ class OnPolicyLearner:
         return policy, log_std, value
 
     def init(self, key, hp) -> OnPolicyState:
+        """Fresh networks, optimiser state and empty normalisers for one run from ``key``."""
         k_net, k_run = jax.random.split(key)
         policy, log_std, value = self.init_networks(k_net, hp)
         return OnPolicyState(
@@ -248,6 +261,7 @@ class OnPolicyLearner:
         )
 
     def init_optimizer(self, policy, log_std, value, hp):
+        """Subclasses: the optimiser state (PPO: policy, log std and value; TRPO: value only)."""
         raise NotImplementedError
 
     def update(self, ts: OnPolicyState, hp, batch: Batch, adv, returns, key):
@@ -264,12 +278,19 @@ class OnPolicyLearner:
         return jnp.clip((obs - mean) / std, -10.0, 10.0)
 
     def policy_mean(self, policy_params, ts, obs):
+        """Policy mean ``mu(s)`` in the action bounds; ``obs [..., O] -> [..., A]``."""
         return self.policy_net.apply(policy_params, self.net_obs(ts, obs), self.low, self.high)
 
     def value(self, value_params, ts, obs):
+        """``V(s)`` in the units of the (scaled) rewards it is fitted to; ``[..., O] -> [...]``."""
         return self.value_net.apply(value_params, self.net_obs(ts, obs))
 
     def mixing_weight(self, hp, delta, t, episode):
+        """``lam_t`` of one step (scalar): fixed ``hp.lam``, or adaptive from TD error ``delta``.
+
+        Adaptive: ``lam_max (1 - exp(-C |delta|))`` (``delta`` in reward units), but
+        ``hp.lam_warmup`` at ``t == 0`` and while ``episode < warmup_episodes``.
+        """
         warm = (t == 0) | (episode < hp.warmup_episodes)
         lam_adaptive = jnp.where(warm, hp.lam_warmup, adaptive_lambda(delta, hp.lam_max, hp.lam_c))
         return jnp.where(hp.adaptive > 0.5, lam_adaptive, hp.lam)
@@ -349,6 +370,10 @@ class OnPolicyLearner:
 
     @staticmethod
     def normalize_advantages(adv, weight):
+        """Advantages standardised by their ``weight``-weighted mean and std; ``[K], [K] -> [K]``.
+
+        Padding (weight 0) stays 0.
+        """
         n = jnp.maximum(jnp.sum(weight), 1.0)
         mean = jnp.sum(adv * weight) / n
         std = jnp.sqrt(jnp.sum(weight * (adv - mean) ** 2) / n)

@@ -58,6 +58,11 @@ def make_hparams(**values: float) -> HParams:
 
 @dataclasses.dataclass(frozen=True)
 class Static(OnPolicyStatic):
+    """Compile-time sizes of a PPO run: :class:`OnPolicyStatic` plus ``clip_value``.
+
+    ``clip_value``: clip the value loss around the behaviour values by ``clip_eps``.
+    """
+
     clip_value: bool = True
 
 
@@ -95,14 +100,23 @@ class PPO(OnPolicyLearner):
 
     @staticmethod
     def optimizer(hp: HParams):
+        """Adam at ``hp.lr`` after global-norm clipping at ``hp.max_grad_norm`` (0: none).
+
+        One optimiser for ``(policy, log_std, value)``, built from the traced ``hp`` where used.
+        """
         clip = optax.clip_by_global_norm(jnp.where(hp.max_grad_norm > 0, hp.max_grad_norm,
                                                    jnp.inf))
         return optax.chain(clip, optax.adam(hp.lr))
 
     def init_optimizer(self, policy, log_std, value, hp):
+        """The joint optimiser's state for ``(policy, log_std, value)``."""
         return self.optimizer(hp).init((policy, log_std, value))
 
     def minibatch_loss(self, params, ts, hp, mb):
+        """:func:`ppo_loss` ``(total [], parts)`` on a minibatch ``mb`` of ``[M, ...]`` samples.
+
+        ``params = (policy, log_std, value)``; ``mb`` holds rows of :meth:`flat_samples`.
+        """
         policy, log_std, value = params
         mean = self.policy_mean(policy, ts, mb["obs"])
         log_prob = gaussian_log_prob(mb["u_rl"], mean, log_std)
@@ -112,6 +126,10 @@ class PPO(OnPolicyLearner):
                         self.static.clip_value)
 
     def update(self, ts, hp, batch, adv, returns, key):
+        """``epochs`` passes of Adam minibatch steps over the batch's ``T * N`` samples.
+
+        Returns the new state and scalar metrics (the last epoch's means, and ``value_mean``).
+        """
         data = self.flat_samples(batch, adv, returns)
         data["adv"] = self.normalize_advantages(data["adv"], data["weight"])
         tx = self.optimizer(hp)

@@ -60,6 +60,11 @@ def make_hparams(**values: float) -> HParams:
 
 @dataclasses.dataclass(frozen=True)
 class Static(OnPolicyStatic):
+    """Compile-time sizes of a TRPO run: :class:`OnPolicyStatic` plus CG and line-search steps.
+
+    ``minibatch_size`` and ``epochs`` are those of the value-function fit.
+    """
+
     minibatch_size: int = 64  # value-function minibatches
     epochs: int = 5  # value-function passes per iteration
     cg_iters: int = 10
@@ -113,6 +118,7 @@ class TRPO(OnPolicyLearner):
     update_metric_names = ("surrogate_gain", "approx_kl", "step_frac")
 
     def init_optimizer(self, policy, log_std, value, hp):
+        """Adam state of the value function only (the policy moves by :meth:`policy_step`)."""
         return optax.adam(hp.vf_lr).init(value)
 
     def policy_step(self, ts, hp, data):
@@ -151,6 +157,10 @@ class TRPO(OnPolicyLearner):
                                  "approx_kl": kl(theta), "step_frac": frac}
 
     def update(self, ts, hp, batch, adv, returns, key):
+        """A natural-gradient policy step, then ``epochs`` Adam passes fitting ``V`` to the returns.
+
+        Both on the batch's ``T * N`` samples; returns the new state and scalar metrics.
+        """
         data = self.flat_samples(batch, adv, returns)
         data["adv"] = self.normalize_advantages(data["adv"], data["weight"])
         policy, log_std, info = self.policy_step(ts, hp, data)
