@@ -23,6 +23,14 @@ class ConfigError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
+    """The ``env:`` YAML section: which env to build and its keyword arguments.
+
+    ``envs_jax.make(name, **params)`` receives ``params``: overrides of the TRUE system's
+    physical constants and the env's options (car_following: ``data``, ``follower``,
+    ``random_push``, ``data_seed``; racecar: ``max_seconds``, ``track``); see the env
+    modules, docs/car_following.md and docs/torcs.md.
+    """
+
     name: str = "cartpole"
     # Overrides of the TRUE system's physical constants (e.g. {masspole: 0.2}).
     params: dict = dataclasses.field(default_factory=dict)
@@ -30,13 +38,26 @@ class EnvConfig:
 
 @dataclasses.dataclass(frozen=True)
 class PriorConfig:
+    """The ``prior:`` YAML section: the control prior's kind and its options.
+
+    ``kind`` is one of :data:`PRIOR_KINDS` for the env; ``options`` are keyword arguments of
+    the env's prior factory (``priors.cartpole_prior``, ``car_priors.make_car_prior``,
+    ``racecar_prior.make_racecar_prior``; see ``sweep.make_prior`` and docs/priors.md).
+    """
+
     kind: str = "hinf"  # cartpole: hinf | lqr; car_following: bang_bang | pd; racecar: pid
-    # Extra keyword arguments of corerl_jax.priors.cartpole_prior (e.g. model error).
+    # Extra keyword arguments of the env's prior factory (e.g. the cartpole's model_error).
     options: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
 class SweepConfig:
+    """The ``sweep:`` YAML section: the grid (seeds x lambdas, adaptive) and how it runs.
+
+    Fields are explained by the comments below and README.md's "The sweep"; the CLI flags
+    (``--seeds``, ``--lams``, ...) replace them (``sweep.apply_overrides``).
+    """
+
     seeds: int = 6  # runs per variant; run i of every variant shares its random keys
     seed: int = 0  # base seed of the whole sweep
     lams: tuple = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0)  # fixed-lambda variants
@@ -51,6 +72,13 @@ class SweepConfig:
 
 @dataclasses.dataclass(frozen=True)
 class DDPGConfig:
+    """The ``ddpg:`` YAML section: settings of :mod:`corerl_jax.learners.ddpg`.
+
+    Static sizes become ``ddpg.Static`` (part of the compiled program); the traced fields
+    become ``ddpg.HParams`` leaves (``[G]`` across a sweep). Fields: the comments below and
+    docs/learners.md.
+    """
+
     # Static sizes (part of the compiled program).
     hidden: tuple = (400, 300)
     buffer_size: int = 1_000_000
@@ -128,6 +156,13 @@ class TRPOConfig:
 
 @dataclasses.dataclass(frozen=True)
 class Config:
+    """The whole YAML file: ``algo`` (ddpg | ppo | trpo) and one dataclass per section.
+
+    Built and validated by :func:`load` / :func:`from_dict`; a run uses the ``algo``'s own
+    learner section (:attr:`learner`). Each section's class says where its fields are
+    explained.
+    """
+
     algo: str = "ddpg"
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     prior: PriorConfig = dataclasses.field(default_factory=PriorConfig)

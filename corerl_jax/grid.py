@@ -20,6 +20,11 @@ from corerl_jax.learners import hparams_class
 
 @dataclasses.dataclass(frozen=True)
 class Variant:
+    """One variant of the grid (a fixed lambda, or adaptive); each runs ``S`` seeds.
+
+    ``label`` names it in results.csv and the figures (``"lam=4"``, ``"adaptive"``).
+    """
+
     label: str  # "lam=4" or "adaptive"
     lam_mode: str  # fixed | adaptive
     lam: float  # fixed weight (NaN for adaptive)

@@ -30,6 +30,7 @@ def requested_host_devices(argv: list[str]) -> int | None:
 
 
 def cores() -> int:
+    """CPU cores this process may run on (its affinity mask), else ``os.cpu_count()``."""
     if hasattr(os, "sched_getaffinity"):
         return len(os.sched_getaffinity(0))
     return os.cpu_count() or 1

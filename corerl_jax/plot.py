@@ -459,6 +459,7 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None,
 
 
 def main(argv: Sequence[str] | None = None) -> list[Path]:
+    """CLI ``python -m corerl_jax.plot DIR``: redraw a sweep's figures; returns the paths."""
     parser = argparse.ArgumentParser(
         prog="python -m corerl_jax.plot",
         description="Redraw the CORE-RL Fig. 3 plots from a sweep directory: reads "

@@ -50,6 +50,7 @@ from corerl_jax.config import Config, ConfigError
 
 # --- building blocks ------------------------------------------------------------------
 def make_env(cfg: Config) -> envs_jax.PureEnv:
+    """The env of ``cfg.env`` (``envs_jax.make``); a bad name or parameter is a ConfigError."""
     try:
         return envs_jax.make(cfg.env.name, **cfg.env.params)
     except ValueError as e:
@@ -125,6 +126,7 @@ class Plan:
 
     @property
     def estimate_bytes(self) -> int:
+        """Bytes this process needs: 1.25 x its runs' training states (``state_bytes_per_run``)."""
         # Memory of this process. The chunk donates its input state; allow 25% for
         # temporaries and outputs.
         return int(1.25 * self.n_local_runs * self.state_bytes_per_run)
@@ -149,6 +151,11 @@ def available_memory_bytes(device) -> int | None:
 
 
 def make_plan(cfg: Config, agent) -> Plan:
+    """The :class:`Plan` of ``cfg``, sized before anything is compiled or run.
+
+    Runs padded to a multiple of the devices used, per-run state bytes from
+    ``jax.eval_shape(agent.init)``, buffer bytes and the free memory of a local device.
+    """
     vs = grid_lib.variants(cfg)
     n_runs = len(vs) * cfg.sweep.seeds
     # several processes: every device takes part (padded runs fill the spare ones)
@@ -169,6 +176,7 @@ def _gb(n: float) -> str:
 
 
 def describe(plan: Plan, cfg: Config) -> str:
+    """Two log lines before compiling: the grid (variants x seeds, devices) and the memory."""
     dev = jax.devices()[0]
     avail = "unknown" if plan.available_bytes is None else _gb(plan.available_bytes)
     return (
@@ -183,6 +191,10 @@ def describe(plan: Plan, cfg: Config) -> str:
 
 
 def check_memory(plan: Plan) -> None:
+    """Raise ``MemoryError`` (saying what to lower) above 90% of the available memory.
+
+    Passes when the available memory is unknown.
+    """
     if plan.available_bytes is not None and plan.estimate_bytes > 0.9 * plan.available_bytes:
         raise MemoryError(
             f"the sweep needs about {_gb(plan.estimate_bytes)} but only"
@@ -195,6 +207,13 @@ def check_memory(plan: Plan) -> None:
 # --- the compiled program ----------------------------------------------------------------
 @dataclasses.dataclass
 class Compiled:
+    """The sweep's two jitted programs, with the grid axis ``G`` split over devices.
+
+    ``init(base_seed [], seed_idx [G], hp [G]) -> state [G, ...]`` and
+    ``chunk(state, hp, prior, episodes [C], n_episodes []) -> (state, metrics [G, C, ...])``
+    (the state is donated); ``sharding`` splits ``G``, ``replicated`` copies to every device.
+    """
+
     init: object  # jitted vmapped init
     chunk: object  # jitted vmapped run_chunk
     sharding: NamedSharding
@@ -257,6 +276,12 @@ def merge_shards(out_dir: Path, gathered: dict, n_processes: int) -> None:
 
 @dataclasses.dataclass
 class SweepOutput:
+    """What :func:`run` returns: the per-episode metrics of the whole grid and its costs.
+
+    ``metrics`` are ``[V, S, E]`` (``probe_u_mix [V, S, E, P, A]``); ``env_steps`` counts
+    ``episode_steps`` per episode run.
+    """
+
     cfg: Config
     variants: list
     metrics: dict  # name -> np.ndarray [V, S, E]
@@ -264,7 +289,7 @@ class SweepOutput:
     run_seconds: float
     env_steps: int
     n_devices: int
-    probe_states: np.ndarray  # [P, O], where metrics["probe_u_mix"] [V, S, E, P, A] is taken
+    probe_states: np.ndarray  # [P, physical_state_size]; probe_u_mix is taken at their obs
 
 
 def _progress_postfix(metrics: dict, variants: list, seeds: int) -> str:
@@ -446,6 +471,7 @@ def _git_commit() -> str | None:
 
 
 def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
+    """``meta.json``: versions, device, host, XLA flags, git commit, config, argv, timings."""
     import importlib.metadata as md
 
     versions = {}
@@ -475,6 +501,10 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
 
 def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None,
                   figures: bool = True) -> list[Path]:
+    """Write results.csv, config.json, meta.json, probes.npz and the figures to ``out_dir``.
+
+    Returns the paths written.
+    """
     from corerl_jax import results
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -506,6 +536,7 @@ def _parse_lams(text: str) -> tuple[float, ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The sweep's argument parser; its flags replace fields of the config's ``sweep:``."""
     p = argparse.ArgumentParser(
         prog="python -m corerl_jax.sweep",
         description="Run a seeds x lambda CORE-RL sweep as one compiled program.",
@@ -560,6 +591,7 @@ def start_distributed(args: argparse.Namespace) -> None:
 
 
 def apply_overrides(cfg: Config, args: argparse.Namespace) -> Config:
+    """``cfg`` with the ``sweep:`` fields given on the command line replaced, re-validated."""
     s = cfg.sweep
     changes = {
         "seeds": args.seeds, "lams": args.lams, "adaptive": args.adaptive,
@@ -596,6 +628,10 @@ def check_out_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (``python -m corerl_jax.sweep``, ``corerl-sweep``); returns the exit status.
+
+    0: done; 2: bad config, memory or checkpoint; 130: interrupted at a chunk boundary.
+    """
     from corerl_jax import checkpoint
 
     argv = sys.argv[1:] if argv is None else argv

@@ -19,6 +19,11 @@ from matplotlib.figure import Figure
 
 
 def load_probes(results_dir: str | Path) -> dict[str, np.ndarray]:
+    """``probes.npz`` of a sweep directory as a dict of NumPy arrays.
+
+    Keys: ``probe_u_mix [V, S, E, P, A]``, ``probe_states [P, physical_state_size]``,
+    ``variants [V]`` (labels) and ``lam [V]`` (NaN for adaptive).
+    """
     path = Path(results_dir) / "probes.npz"
     if not path.is_file():
         raise FileNotFoundError(f"{path} not found (written by python -m corerl_jax.sweep)")

@@ -125,6 +125,7 @@ class TorcsEnv:
         return self.window.observation(self._obs29), reward, terminated, truncated, info
 
     def close(self) -> None:
+        """Close the client's socket (the server keeps running)."""
         self.client.close()
 
 

@@ -41,6 +41,7 @@ class ServerLauncher:
 
     @property
     def running(self) -> bool:
+        """True while the process this launcher started is alive."""
         return self.process is not None and self.process.poll() is None
 
     def start(self) -> None:
@@ -64,6 +65,7 @@ class ServerLauncher:
             proc.wait(timeout=self.stop_timeout_s)
 
     def restart(self) -> None:
+        """Stop our server (if it runs) and start a fresh one; also the relaunch hook."""
         self.stop()
         self.start()
 

@@ -124,10 +124,12 @@ class Window:
         self.rpm = np.zeros(racecar.WINDOW, np.float32)
 
     def reset(self, obs29: np.ndarray) -> None:
+        """Fill the window with ``obs29 [29]``'s trackPos and rpm/1e4 (episode start)."""
         self.tp[:] = obs29[racecar.OBS_TRACK_POS]
         self.rpm[:] = obs29[racecar.OBS_RPM]
 
     def push(self, obs29: np.ndarray) -> None:
+        """Shift in ``obs29 [29]``'s trackPos and rpm/1e4 as the newest entries."""
         self.tp = np.concatenate([[obs29[racecar.OBS_TRACK_POS]], self.tp[:-1]]).astype(np.float32)
         self.rpm = np.concatenate([[obs29[racecar.OBS_RPM]], self.rpm[:-1]]).astype(np.float32)
 
