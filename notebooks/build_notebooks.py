@@ -1,0 +1,849 @@
+"""Write the tutorial notebooks of ``notebooks/`` (outputs cleared) from this one script.
+
+    python notebooks/build_notebooks.py          # rewrites notebooks/0*.ipynb
+
+Every notebook starts with the same cells: what it shows, an install cell that works in
+Colab (``pip install -e`` of a cloned checkout) and does nothing locally, ``FAST = True``
+(a few minutes on a 2-core CPU; ``False``: the paper's settings, for a GPU runtime), and
+one XLA device per CPU core. Edit the cells here, not in the ``.ipynb`` files, and run
+this script again; ``tests/test_notebooks.py`` executes them in fast mode.
+"""
+
+from __future__ import annotations
+
+import sys
+import textwrap
+from pathlib import Path
+
+import nbformat
+from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
+
+HERE = Path(__file__).resolve().parent
+
+
+def md(text: str):
+    return new_markdown_cell(textwrap.dedent(text).strip())
+
+
+def code(text: str):
+    return new_code_cell(textwrap.dedent(text).strip())
+
+
+# --------------------------------------------------------------------------- shared cells
+SETUP_NOTE = """
+## Set-up
+
+**In Colab** (or any fresh runtime): the package is installed from a checkout of this
+repository. Put one in the runtime's working directory first, e.g. in a new cell
+
+    !git clone <URL of your copy of the corerl-jax repository> corerl-jax
+
+(or upload a zip of the repository and `!unzip` it), then run the cell below. It finds
+the checkout (the working directory, a folder above it, or a folder just below it) and
+runs `pip install -e` on it; on a GPU runtime it installs the CUDA build of jax
+(`pip install -e ".[cuda]"`). For a GPU pick *Runtime → Change runtime type* first.
+
+**Locally**, after the README's `pip install -e ".[dev]"`, the cell does nothing except
+find the repository (the configs are read from its `configs/` folder).
+"""
+
+INSTALL = '''
+# Install corerl-jax from a checkout when it is not importable (Colab); locally a no-op.
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+
+def find_repo_root():
+    """The corerl-jax checkout: the working directory, a folder above it, or one below."""
+    here = Path.cwd().resolve()
+    below = sorted(p for p in here.iterdir() if p.is_dir() and not p.name.startswith("."))
+    for d in [here, *here.parents, *below]:
+        if (d / "pyproject.toml").is_file() and (d / "corerl_jax").is_dir():
+            return d
+    return None
+
+
+ROOT = find_repo_root()
+IN_COLAB = "google.colab" in sys.modules
+if importlib.util.find_spec("corerl_jax") is None:
+    if ROOT is None:
+        raise RuntimeError("corerl_jax is not installed and no checkout of the repository"
+                           " was found here: clone it first (see the note above)")
+    extra = "[cuda]" if shutil.which("nvidia-smi") else ""
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "-e", f"{ROOT}{extra}"],
+                   check=True)
+    sys.path.insert(0, str(ROOT))  # this kernel started before the install
+if ROOT is None:
+    raise RuntimeError("the notebooks read configs/ from a checkout of the repository;"
+                       " none was found above or below the working directory")
+print(f"repository: {ROOT.name}/ (Colab: {IN_COLAB})")
+'''
+
+FAST = """
+FAST = True  # True: tiny grids, a few minutes on a 2-core CPU. False: paper scale (GPU).
+"""
+
+FAST_NOTE = """
+`FAST = True` shrinks every run (fewer seeds, λ values and episodes, as each cell says)
+so that the whole notebook runs top to bottom on a 2-core CPU in a few minutes; the
+curves are then short and noisy, and the markdown says what to expect at paper scale.
+`FAST = False` uses the paper-settings configs of `configs/` unchanged: hours on a CPU,
+minutes to an hour on one GPU.
+"""
+
+
+def devices(name: str) -> str:
+    return f'''
+# One XLA device per CPU core (must run before jax is imported; no effect on a GPU),
+# then the imports. Outputs go to runs/notebooks/{name}/ in the repository
+# (or to $CORERL_NOTEBOOK_OUT/{name}/ when that is set, as the tests do).
+from corerl_jax.hostdevices import configure_host_devices
+
+configure_host_devices([])
+
+import dataclasses
+import time
+
+import jax
+import matplotlib.pyplot as plt
+import numpy as np
+from IPython.display import Image, Markdown, display
+
+from corerl_jax import config, results, sweep
+
+OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "{name}"
+OUT.mkdir(parents=True, exist_ok=True)
+%matplotlib inline
+print(jax.devices())
+'''
+
+
+def header(title: str, intro: str, name: str) -> list:
+    return [md(f"# {title}\n\n" + textwrap.dedent(intro).strip()), md(SETUP_NOTE), code(INSTALL),
+            code(FAST), md(FAST_NOTE), code(devices(name))]
+
+
+RUN_SWEEP = '''
+def run_sweep(cfg, out_dir):
+    """Run a sweep (one compiled program), write results.csv and the figures to out_dir."""
+    cfg = config.validate(cfg)
+    t0 = time.perf_counter()
+    out = sweep.run(cfg, progress=True)
+    sweep.write_outputs(out, out_dir)
+    print(f"compiled in {out.compile_seconds:.0f} s, ran in {out.run_seconds:.0f} s"
+          f" ({out.env_steps / out.run_seconds:,.0f} env steps/s); total"
+          f" {time.perf_counter() - t0:.0f} s -> {out_dir.name}/")
+    return results.read_csv(out_dir)
+
+
+def seed_episode(cols, mask, column):
+    """(episodes [E], values [S, E]) of one column for the rows in mask (NaN if missing)."""
+    seeds, eps = np.unique(cols["seed"][mask]), np.unique(cols["episode"][mask])
+    m = np.full((len(seeds), len(eps)), np.nan)
+    m[np.searchsorted(seeds, cols["seed"][mask]),
+      np.searchsorted(eps, cols["episode"][mask])] = cols[column][mask]
+    return eps, m
+
+
+def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, without λ = 0"):
+    """The improvement curves (mean over seeds, smoothed as in improvement.png) of every
+    variant but those in skip: plain DDPG's thousands below the prior squash the rest."""
+    from corerl_jax import plot
+
+    cols = results.exclude_diverged(cols)
+    window = plot.auto_smooth_window(len(np.unique(cols["episode"])))
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    for info in results.variant_order(cols):
+        if info["variant"] not in skip:
+            eps, m = seed_episode(cols, cols["variant"] == info["variant"], "improvement")
+            ax.plot(eps, np.nanmean(plot.moving_average(m, window), axis=0),
+                    ls="--" if info["lam_mode"] == "adaptive" else "-",
+                    label=plot.variant_label(info))
+    ax.axhline(0, color="k", ls=(0, (4, 3)), lw=1, label="prior")
+    ax.set_xlabel("episode"); ax.set_ylabel("improvement over prior"); ax.grid(alpha=0.3)
+    ax.set_title(title, fontsize=10); ax.legend(fontsize=8, loc="lower right")
+    plt.show()
+'''
+
+
+# --------------------------------------------------------------------------- 01 quickstart
+def quickstart():
+    name = "01_quickstart"
+    cells = header("01 · Quickstart: CORE-RL on the cartpole", """
+        CORE-RL (Cheng, Verma, Orosz, Chaudhuri, Yue, Burdick, *Control Regularization for
+        Reduced Variance Reinforcement Learning*, ICML 2019) mixes the action of a
+        reinforcement learner with that of a **control prior** designed from a crude model
+        of the system:
+
+        $$u = \\frac{1}{1+\\lambda}\\,u_{rl} + \\frac{\\lambda}{1+\\lambda}\\,u_{prior}(s).$$
+
+        The larger λ, the closer the executed policy stays to the prior: less variance
+        across training runs (Theorem 1), stability guarantees (Theorem 2), but a bias
+        towards the prior's (sub-optimal) behaviour. In this notebook: the cartpole, its
+        H∞ prior, one short sweep over λ, and the figure the paper's Fig. 3a shows.
+        """, name)
+    cells += [
+        md("""
+        ## The cartpole
+
+        The paper's continuous cartpole (`envs_jax/cartpole.py`): state
+        s = [x, ẋ, θ, θ̇] (m, m/s, rad, rad/s), action the force on the cart in N, clipped
+        to ±10 N, Euler steps of τ = 0.02 s, 100 steps (2 s) per episode, reward
+        −100|θ| − 2x² per step, initial θ ~ U(−0.5, 0.5) rad. The pole starts upright-ish
+        and the task is to keep it up and the cart near 0: every return is ≤ 0.
+        """),
+        code("""
+        import envs_jax
+        from envs_jax import cartpole
+
+        env = envs_jax.make("cartpole")
+        state = env.reset(jax.random.PRNGKey(0))
+        print("observation", state.obs, "| action bounds", env.action_low, env.action_high)
+        state = env.step(state, jax.numpy.array([1.0]))  # push the cart with 1 N for 20 ms
+        print("after one step", state.obs, "reward", float(state.reward))
+        """),
+        md("""
+        ## The control prior
+
+        The prior is an H∞ state-feedback law `u = clip(K s, ±10 N)` synthesised from a
+        **crude** linear model whose masses and pole length are 60 % too large
+        (`corerl_jax/priors.py`, docs/priors.md). Below: the prior alone on the *true*
+        cartpole from a few initial angles. It brings the pole back upright, slowly
+        (the cart drifts for a while); that sluggishness is what the learner can improve.
+        """),
+        code("""
+        from corerl_jax import priors
+
+        prior = priors.cartpole_prior("hinf")  # LinearPrior(K [1, 4], u_max [1])
+        print("K =", np.round(np.asarray(prior.K), 2), "(u = +K s)")
+
+        true = cartpole.Params()
+        thetas0 = [-0.5, -0.25, 0.1, 0.3, 0.5]
+        steps = 250  # 5 s: longer than an episode, to see it settle
+        fig, (ax_th, ax_x) = plt.subplots(1, 2, figsize=(11, 3.8))
+        for th0 in thetas0:
+            x0 = np.array([0.0, 0.0, th0, 0.0], np.float32)
+            xs, _ = priors.prior_rollout(prior, true, x0, steps=steps)
+            t = true.tau * np.arange(1, steps + 1)
+            ax_th.plot(t, xs[:, 2], label=f"θ0 = {th0:+.2f}")
+            ax_x.plot(t, xs[:, 0])
+        for ax, what in ((ax_th, "θ (rad)"), (ax_x, "x (m)")):
+            ax.axvline(cartpole.EPISODE_STEPS * true.tau, color="k", ls=":", lw=1)
+            ax.set_xlabel("time (s)"); ax.set_ylabel(what); ax.grid(alpha=0.3)
+        ax_th.legend(fontsize=8); ax_th.set_title("H∞ prior alone: pole angle")
+        ax_x.set_title("cart position (dotted: end of a 100-step episode)")
+        plt.show()
+
+        x0s = jax.vmap(cartpole.sample_initial_state)(jax.random.split(jax.random.PRNGKey(1), 500))
+        returns = priors.evaluate_prior(prior, true, x0s)
+        print(f"prior alone, 500 random initial states: return {float(returns.mean()):.0f}"
+              f" ± {float(returns.std()):.0f} per 100-step episode")
+        """),
+        md("""
+        ## One sweep: seeds × λ as one compiled program
+
+        `sweep.run(cfg)` trains every (λ, seed) pair of the config at once: the grid is
+        flattened, `vmap`ped, `jit`ted and sharded over the devices. Run *i* of every λ
+        shares its random keys (same initial networks, states and noise), so the
+        comparison between λ values is paired. The config is loaded from YAML and
+        shrunk with `dataclasses.replace` (the YAML files stay as they are).
+
+        In fast mode: DDPG with 64-64 networks, 2 seeds × λ ∈ {0, 4, 16} + adaptive λ,
+        150 episodes (the CPU config `configs/cartpole_ddpg_cpu.yaml` has 6 seeds,
+        6 λ values and 400 episodes). `FAST = False` runs `configs/cartpole_ddpg.yaml`,
+        the paper's study: 400-300 networks, 6 seeds × λ ∈ {0, 1, 2, 4, 8, 16} +
+        adaptive, 1500 episodes.
+        """),
+        code(RUN_SWEEP),
+        code("""
+        if FAST:
+            cfg = config.load(ROOT / "configs" / "cartpole_ddpg_cpu.yaml")
+            cfg = dataclasses.replace(
+                cfg, sweep=dataclasses.replace(cfg.sweep, seeds=2, lams=(0.0, 4.0, 16.0),
+                                               episodes=150, chunk_episodes=25))
+        else:
+            cfg = config.load(ROOT / "configs" / "cartpole_ddpg.yaml")
+        cols = run_sweep(cfg, OUT)
+        """),
+        md("""
+        ## The improvement figure (paper Fig. 3a)
+
+        Reward improvement over the prior per training episode: the mixed policy's return
+        minus the prior's return from the same initial state, so 0 (black dashed) is
+        "as good as the prior". Lines are means over seeds, bands ±1 std across seeds.
+        λ = 0 is plain DDPG: the pole falls, it starts tens of thousands below the prior
+        and, in the paper, stays far behind every regularised variant; large λ stays
+        close to 0 with a narrow band; intermediate λ and adaptive λ end above the prior.
+        In fast mode (150 episodes, 2 seeds) λ = 0 squashes the other curves onto the
+        zero line, so the second plot repeats the means without it: expect λ = 4 a few
+        tens above the prior by the end, λ = 16 at about 0 and adaptive λ slightly below,
+        still rising. benchmarks/reports/cartpole_ddpg.md has the 400-episode CPU study
+        (λ = 2 and 4 best, every λ ≥ 2 and adaptive above the prior).
+        """),
+        code("""
+        display(Image(filename=str(OUT / "improvement.png")))
+        plot_means(cols)
+        display(Markdown(results.summary_markdown(results.summarize(cols))))
+        """),
+        md("""
+        The same sweep from a shell, with outputs (results.csv, probes.npz, figures) in
+        `--out`:
+
+            python -m corerl_jax.sweep configs/cartpole_ddpg_cpu.yaml --seeds 2 \\
+                --lams 0,4,16 --episodes 150 --out runs/quick
+
+        Next: `02_lambda_tradeoff.ipynb` (bias–variance across λ, DDPG vs PPO vs TRPO),
+        `03_stability.ipynb` (Theorems 1 and 2), `04_car_following.ipynb` (real and
+        generated traffic data).
+        """),
+    ]
+    return name, cells
+
+
+# --------------------------------------------------------------------------- 02 trade-off
+def tradeoff():
+    name = "02_lambda_tradeoff"
+    cells = header("02 · The λ trade-off: bias against variance", """
+        The paper's central claim (section 4, Fig. 3b): regularising with a prior
+        **reduces the variance** of learning (Theorem 1: the policy's variance scales by
+        (1/(1+λ))²) at the price of a **bias** towards the prior. So performance is best
+        at an intermediate λ, and the adaptive rule λ_t = λ_max (1 − exp(−C |δ_{t−1}|)),
+        which leans on the prior when the critic's TD error δ is large, should be among the
+        best. This notebook measures the trade-off with DDPG, looks at what the adaptive
+        rule does, and repeats the study with PPO and TRPO.
+        """, name)
+    cells += [
+        code(RUN_SWEEP),
+        md("""
+        ## DDPG across λ
+
+        Fast mode: 3 seeds × λ ∈ {0, 2, 8} + adaptive, 150 episodes, the CPU config's
+        64-64 networks. `FAST = False`: the paper's `configs/cartpole_ddpg.yaml`.
+        """),
+        code("""
+        if FAST:
+            ddpg_cfg = config.load(ROOT / "configs" / "cartpole_ddpg_cpu.yaml")
+            ddpg_cfg = dataclasses.replace(
+                ddpg_cfg, sweep=dataclasses.replace(ddpg_cfg.sweep, seeds=3, lams=(0.0, 2.0, 8.0),
+                                                    episodes=150, chunk_episodes=25))
+        else:
+            ddpg_cfg = config.load(ROOT / "configs" / "cartpole_ddpg.yaml")
+        ddpg = run_sweep(ddpg_cfg, OUT / "ddpg")
+        """),
+        md("""
+        **Fig. 3b.** Left: the final improvement over the prior (mean of each seed's last
+        10 % of episodes; error bars: std across seeds). Right: the std of the improvement
+        over *all* episodes of *all* seeds, the paper's measure of variance. What the
+        paper reports: the variance falls monotonically with λ; performance peaks at an
+        intermediate λ (≈ 4 on the cartpole); adaptive λ is among the best. The CPU study
+        (benchmarks/reports/cartpole_ddpg.md) reproduces the first two (best λ between 2
+        and 4) and finds adaptive mid-pack. With fast mode's 150 episodes λ = 0 has not
+        learned to hold the pole at all, so expect its variance to be orders of magnitude
+        above the others (the right panel switches to a log scale).
+        """),
+        code("""
+        display(Image(filename=str(OUT / "ddpg" / "lambda_tradeoff.png")))
+        display(Image(filename=str(OUT / "ddpg" / "improvement.png")))
+        plot_means(ddpg)
+        display(Markdown(results.summary_markdown(results.summarize(ddpg))))
+        """),
+        md("""
+        ## What the adaptive λ does
+
+        The `lam_mean` column is the mean λ over an episode's steps. During the warm-up
+        (`warmup_episodes`, 50 for DDPG) λ is the constant `lam_warmup` = 10; afterwards it
+        follows the TD error: near λ_max = 15 when the critic is badly wrong, lower as
+        the critic's errors shrink. On the cartpole the per-step rewards are −10 to −50
+        and the TD errors stay sizeable: after the warm-up the episode means jump between
+        a few and λ_max from one episode to the next and average about 9, so adaptive λ
+        behaves much like a fixed λ ≈ 9 (the CPU report discusses this). The paper's
+        runs were longer (1500 episodes, 400-300 networks), leaving the critic time to
+        become accurate.
+        """),
+        code("""
+        eps, lam_seeds = seed_episode(ddpg, ddpg["lam_mode"] == "adaptive", "lam_mean")
+        fig, ax = plt.subplots(figsize=(7, 3.6))
+        ax.plot(eps, lam_seeds.T, color="tab:red", alpha=0.35, lw=1)
+        ax.plot(eps, lam_seeds.mean(0), color="tab:red", lw=2, label="adaptive λ, mean over seeds")
+        ax.axhline(ddpg_cfg.ddpg.lam_max, color="k", ls="--", lw=1, label="λ_max")
+        ax.axvline(ddpg_cfg.ddpg.warmup_episodes, color="k", ls=":", lw=1, label="end of warm-up")
+        ax.set_xlabel("episode"); ax.set_ylabel("mean λ over the episode"); ax.grid(alpha=0.3)
+        ax.set_title("DDPG: the adaptive weight during training"); ax.legend(fontsize=8)
+        plt.show()
+        """),
+        md("""
+        ## DDPG vs PPO vs TRPO
+
+        CORE-RL is learner-agnostic: the paper also regularised PPO and TRPO. The same
+        sweep machinery runs them (`algo: ppo | trpo`, docs/learners.md). On-policy
+        learners need many more episodes than DDPG (one update per batch of `n_envs`
+        episodes), so each gets its own budget. Fast mode: 2 seeds, the same λ values,
+        600 episodes (60 updates of 10 episodes) from `configs/cartpole_{ppo,trpo}_cpu.yaml`
+        (which run 3000). Expect PPO and TRPO to be far from converged: their λ = 0 stays
+        thousands below the prior, while the regularised variants stay within tens of the
+        prior's return from the first episode on, because the mixed policy inherits the
+        prior's behaviour. `FAST = False`: `configs/cartpole_{ppo,trpo}.yaml`, the reference
+        scripts' settings (20 000 and 40 000 episodes).
+        """),
+        code("""
+        onpolicy = {}
+        for algo in ("ppo", "trpo"):
+            if FAST:
+                c = config.load(ROOT / "configs" / f"cartpole_{algo}_cpu.yaml")
+                c = dataclasses.replace(
+                    c, sweep=dataclasses.replace(c.sweep, seeds=2, lams=(0.0, 2.0, 8.0),
+                                                 episodes=600, chunk_episodes=200))
+            else:
+                c = config.load(ROOT / "configs" / f"cartpole_{algo}.yaml")
+            onpolicy[algo] = run_sweep(c, OUT / algo)
+        """),
+        md("""
+        Final improvement (symlog scale) and all-episode std per variant for the three
+        learners (adaptive at the right). For every learner the variance falls by orders
+        of magnitude as λ grows — that part of the argument does not depend on the
+        learner — while which λ performs best depends on how far each learner got in its
+        budget: in fast mode, DDPG's λ = 2 is the only variant clearly above the prior.
+        """),
+        code("""
+        studies = {"DDPG": ddpg, "PPO": onpolicy["ppo"], "TRPO": onpolicy["trpo"]}
+        fig, (ax_p, ax_v) = plt.subplots(1, 2, figsize=(12, 4))
+        for k, (label, cols) in enumerate(studies.items()):
+            s = results.summarize(cols)
+            names = [r["variant"] for r in s]
+            x = np.arange(len(s)) + (k - 1) * 0.12
+            ax_p.errorbar(x, [r["final_mean_improvement"] for r in s],
+                          yerr=[r["final_std_across_seeds"] for r in s], marker="o", capsize=3,
+                          ls="none", label=f"{label} ({s[0]['n_episodes']} episodes)")
+            ax_v.plot(x, [r["all_episode_std"] for r in s], marker="s", ls="none", label=label)
+        for ax in (ax_p, ax_v):
+            ax.set_xticks(np.arange(len(names)), names); ax.grid(alpha=0.3)
+            ax.set_xlabel("variant")
+        ax_p.axhline(0, color="k", ls="--", lw=1)
+        ax_p.set_yscale("symlog", linthresh=100)
+        ax_p.set_ylabel("final improvement over prior (symlog)")
+        ax_v.set_yscale("log"); ax_v.set_ylabel("std of improvement, all episodes")
+        ax_p.legend(fontsize=8); ax_v.legend(fontsize=8)
+        fig.suptitle("CORE-RL with three learners on the cartpole")
+        plt.show()
+        for label, cols in studies.items():
+            table = results.summary_markdown(results.summarize(cols))
+            display(Markdown(f"**{label}**\\n\\n{table}"))
+        """),
+        md("""
+        Each study's own figures are in `runs/notebooks/02_lambda_tradeoff/<learner>/`
+        (`improvement.png`, `lambda_tradeoff.png`); e.g. PPO's:
+        """),
+        code("""
+        display(Image(filename=str(OUT / "ppo" / "improvement.png")))
+        """),
+    ]
+    return name, cells
+
+
+# --------------------------------------------------------------------------- 03 stability
+def stability_nb():
+    name = "03_stability"
+    cells = header("03 · Stability: Theorem 2's set and Theorem 1's variance scaling", """
+        Two theoretical results of the paper, checked against training runs:
+
+        * **Theorem 2** (section 5): with an H∞ prior, the mixed policy keeps the state
+          inside a set S_st(λ) that shrinks as λ grows — a stability guarantee *during*
+          learning. The paper's Fig. 4 compares that set with the largest deviation
+          max |θ| reached while learning.
+        * **Theorem 1** (section 4): across training runs, the variance of the mixed
+          policy is (1/(1+λ))² times the variance of the RL policy.
+
+        `corerl_jax/stability.py` computes the set (the paper's continuous-time formula and
+        a discrete-time counterpart derived in docs/stability.md); `corerl_jax/variance.py`
+        measures the variance of the mixed action across seeds at fixed probe states.
+        """, name)
+    cells += [
+        code(RUN_SWEEP),
+        md("""
+        ## A sweep over fixed λ
+
+        Both checks compare fixed λ values, and Theorem 1's ratio needs λ = 0. Fast mode:
+        DDPG, 3 seeds × λ ∈ {0, 1, 4, 16}, no adaptive variant, 150 episodes.
+        `FAST = False`: the paper's grid (`configs/cartpole_ddpg.yaml` without adaptive).
+        """),
+        code("""
+        if FAST:
+            cfg = config.load(ROOT / "configs" / "cartpole_ddpg_cpu.yaml")
+            cfg = dataclasses.replace(cfg, sweep=dataclasses.replace(
+                cfg.sweep, seeds=3, lams=(0.0, 1.0, 4.0, 16.0), adaptive=False,
+                episodes=150, chunk_episodes=25))
+        else:
+            cfg = config.load(ROOT / "configs" / "cartpole_ddpg.yaml")
+            cfg = dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, adaptive=False))
+        cols = run_sweep(cfg, OUT)
+        lams = sorted({float(v) for v in cols["lam"][cols["lam_mode"] == "fixed"]})
+        """),
+        md("""
+        ## Theorem 2: the stability region
+
+        `cartpole_stability(lams)` builds the H∞ design, estimates the model-error bound
+        C_D = sup ‖d(s, a)‖ over the state box of the set C (dense sampling plus gradient
+        ascent in JAX), takes C_π = 20 N (the largest possible ‖u_rl − u_prior‖) and
+        evaluates the radii and the forward-invariant set {sᵀPs ≤ c(λ)} for each λ
+        (about 10–30 s). The radius decreases with λ — the theorem's claim (c) — but
+        weakly: as λ → ∞ the C_π term vanishes and the model-error term remains.
+        """),
+        code("""
+        from corerl_jax import stability
+
+        res = stability.cartpole_stability(lams)
+        c = res.constants
+        print(f"C_D = {c.C_D:.4f}, C_pi = {c.C_pi:g} N, sigma_m = {c.sigma_m:.3f},"
+              f" ||P|| = {c.P_norm:,.0f}, rho_P = {c.rho_P:.6f}")
+        rows = ["| λ | r(λ) discrete | r_c(λ) paper formula | θ bound (rad) | x bound (m) |",
+                "|---|---:|---:|---:|---:|"]
+        for i, lam in enumerate(res.lams):
+            rows.append(f"| {lam:g} | {res.radius[i]:,.0f} | {res.radius_continuous[i]:,.0f} |"
+                        f" {res.theta_bound[i]:,.0f} | {res.x_bound[i]:,.0f} |")
+        display(Markdown("\\n".join(rows)))
+
+        fig, ax = plt.subplots(figsize=(6.5, 3.6))
+        grid = np.linspace(0, max(lams), 100)
+        dense = stability.stability_region(c, grid)
+        ax.plot(grid, dense.radius, label="discrete r(λ) (tight)")
+        ax.plot(grid, dense.radius_simple, label="discrete r(λ) (simple bound)")
+        ax.plot(grid, dense.radius_continuous, label="paper's continuous formula r_c(λ)")
+        ax.set_yscale("log"); ax.set_xlabel("λ"); ax.set_ylabel("radius of the ball (‖s‖)")
+        ax.grid(alpha=0.3, which="both"); ax.legend(fontsize=8)
+        ax.set_title("Theorem 2: the region shrinks with λ")
+        plt.show()
+        """),
+        md("""
+        ## The set against the maximum deviation during learning (paper Fig. 4)
+
+        Every episode records `max_abs_theta` and `max_abs_x`, the largest |θ| and |x| of
+        that episode. The table compares their maxima over all training episodes of all
+        seeds with the invariant set's coordinate bounds; the figure is Fig. 4 (left: the
+        set projected on (θ, x) and each run's maxima, log-log; right: the maxima against
+        λ with the bounds). Read it with docs/stability.md's caveat: for this design the
+        bounds are thousands of radians, far outside the box where the model-error bound
+        holds, so "inside" is trivially true — the guarantee is **vacuous** here. The
+        measured maxima still shrink with λ as in the paper: with λ ≥ 4 the pole never
+        leans further than its initial angle (|θ0| ≤ 0.5 rad), with small λ it falls over
+        in early episodes.
+        """),
+        code("""
+        summary = stability.stability_summary(cols, res)
+        rows = ["| λ | max \\\\|θ\\\\| | θ bound | max \\\\|x\\\\| | x bound | inside |"
+                " inside the box of C |", "|---|---:|---:|---:|---:|:---:|:---:|"]
+        for r in summary:
+            rows.append(f"| {r['lam']:g} | {r['max_abs_theta']:.3g} | {r['theta_bound']:,.0f} |"
+                        f" {r['max_abs_x']:.3g} | {r['x_bound']:,.0f} | {r['inside']} |"
+                        f" {r['inside_box']} |")
+        display(Markdown("\\n".join(rows)))
+        path = stability.plot_stability(cols, res, OUT / "stability.png")
+        display(Image(filename=str(path)))
+        """),
+        md("""
+        The deviation over training, per λ: the largest |θ| of each episode (maximum over
+        seeds). The grey line is |θ| = 0.5 rad, the initial-angle range and the θ limit of
+        the set C. Plain DDPG lets the pole swing over (|θ| of several rad) in almost
+        every episode, λ = 1 in some early ones; for λ = 4 and λ = 16 the curves coincide
+        (paired seeds start from the same states): the largest |θ| of the episode is its
+        initial angle.
+        """),
+        code("""
+        fig, ax = plt.subplots(figsize=(7, 3.8))
+        for lam in lams:
+            m = (cols["lam_mode"] == "fixed") & (cols["lam"] == lam)
+            eps, th = seed_episode(cols, m, "max_abs_theta")
+            ax.plot(eps, np.nanmax(th, axis=0), label=f"λ = {lam:g}", lw=1.2)
+        ax.axhline(0.5, color="0.5", ls="--", lw=1)
+        ax.set_yscale("log"); ax.set_xlabel("episode"); ax.set_ylabel("max |θ| (rad), worst seed")
+        ax.grid(alpha=0.3, which="both"); ax.legend(fontsize=8)
+        ax.set_title("Maximum deviation during learning")
+        plt.show()
+        """),
+        md("""
+        ## Theorem 1: the variance of the mixed policy across seeds
+
+        After every episode the sweep records the deterministic mixed action at 16 fixed
+        probe states (`probes.npz`, `probe_u_mix [V, S, E, P, A]`). Across seeds the
+        prior's share is identical, so if the RL policies of every λ spread alike, the
+        variance of the mixed action is Var(u_rl)/(1+λ)², i.e. the ratio to λ = 0 is
+        (1+λ)^−2 (dashed). The measured ratios fall with λ by orders of magnitude, as
+        predicted, but not exactly along the line: the prediction assumes that the RL
+        policies of every λ spread equally across seeds, and policies trained under
+        different λ do not (nor are the clipped actions linear in u_rl). With 3 seeds
+        (fast mode) each variance is a rough estimate.
+        """),
+        code("""
+        from corerl_jax import variance
+
+        table = variance.scaling_table(variance.load_probes(OUT))
+        points = " | ".join(f"after ep. {e + 1}" for e in table["episodes"])
+        rows = [f"| λ | predicted | {points} |", "|---|---:|" + "---:|" * len(table["episodes"])]
+        for lam, pred, ratio in zip(table["lams"], table["predicted"], table["ratio"]):
+            rows.append(f"| {lam:g} | {pred:.3g} | " + " | ".join(f"{v:.3g}" for v in ratio) + " |")
+        display(Markdown("\\n".join(rows)))
+        display(Image(filename=str(OUT / "variance_scaling.png")))
+        """),
+        md("""
+        From a shell: `python -m corerl_jax.stability --lams 0,1,2,4,8,16` prints the
+        table of radii and bounds; `python -m corerl_jax.plot DIR` redraws every figure
+        of a sweep directory, `stability.png` and `variance_scaling.png` included.
+        """),
+    ]
+    return name, cells
+
+
+# --------------------------------------------------------------------------- 04 car following
+def car_following_nb():
+    name = "04_car_following"
+    cells = header("04 · Car following: real and generated traffic, collisions and headways", """
+        The paper's second experiment (section 6.2, appendix E): five cars in one lane;
+        cars 1–3 and 5 replay recorded human driving, the learner drives car 4 and should
+        save fuel without coming close to car 3 (in front) or car 5 (behind). The prior is
+        a bang-bang controller that balances the two gaps: safe but wasteful. The paper's
+        data are not public; this project has a human-platoon **generator** and a loader
+        for the real **OpenACC** recordings (JRC, ZalaZone track). See
+        docs/car_following.md.
+        """, name)
+    cells += [
+        md("""
+        ## The data: generated and real
+
+        The real data are read from `../shared/data/openacc-zalazone-human` next to the
+        repository when that folder exists. Otherwise a small synthetic file in the same
+        OpenACC CSV layout is written by `car_data.write_openacc_fixture` (made by the
+        generator, with a time gap, an empty cell and a negative spacing built in), so
+        the notebook runs anywhere; its "real" statistics are then those of the generator.
+        Each source becomes episodes `[N, 100, 15]`: 10 s at 10 Hz, x, v, a of the 5 cars.
+        """),
+        code("""
+        from envs_jax import car_data
+
+        REAL_DIR = ROOT.parent / "shared" / "data" / "openacc-zalazone-human"
+        if REAL_DIR.is_dir():
+            real_source, REAL_LABEL = f"openacc:{REAL_DIR}", "OpenACC (ZalaZone)"
+        else:
+            fixture = car_data.write_openacc_fixture(OUT / "openacc_fixture.csv")
+            real_source, REAL_LABEL = f"openacc:{fixture}", "synthetic OpenACC fixture"
+        t0 = time.perf_counter()
+        gen, gen_report = car_data.load_episodes("generated")
+        real, real_report = car_data.load_episodes(real_source)
+        print(f"loaded in {time.perf_counter() - t0:.0f} s")
+        print("generated:", gen.shape, "|", gen_report.summary())
+        print(f"{REAL_LABEL}:", real.shape, "|", real_report.summary().split(": ", 1)[-1])
+        """),
+        md("""
+        **Statistics.** Speeds, accelerations and headways (bumper-to-bumper gaps to the car
+        in front) over all samples of all cars. The generator was built to look like human
+        platoon driving (optimal velocity model with reaction delay behind a stochastic
+        leader); the ZalaZone runs are a few test-track sessions, so they cover a narrower
+        range of speeds.
+        """),
+        code("""
+        SPEED = list(car_data.SPEED_COLUMNS)
+        ACCEL = list(car_data.ACCEL_COLUMNS)
+        POS = list(car_data.POSITION_COLUMNS)
+
+        def quantities(eps):
+            x = eps[:, :, POS]
+            return {"speed (m/s)": eps[:, :, SPEED].ravel(),
+                    "acceleration (m/s²)": eps[:, :, ACCEL].ravel(),
+                    "headway (m)": (x[:, :, :-1] - x[:, :, 1:]).ravel()}
+
+        data = {"generated": quantities(gen), REAL_LABEL: quantities(real)}
+        rows = ["| quantity | data | mean | std | 1 % | 50 % | 99 % |",
+                "|---|---|---:|---:|---:|---:|---:|"]
+        for q in data["generated"]:
+            for label, d in data.items():
+                p1, p50, p99 = np.percentile(d[q], [1, 50, 99])
+                rows.append(f"| {q} | {label} | {d[q].mean():.2f} | {d[q].std():.2f} |"
+                            f" {p1:.2f} | {p50:.2f} | {p99:.2f} |")
+        display(Markdown("\\n".join(rows)))
+
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
+        for ax, q in zip(axes, data["generated"]):
+            lo, hi = np.percentile(np.concatenate([d[q] for d in data.values()]), [0.2, 99.8])
+            for label, d in data.items():
+                ax.hist(d[q], bins=60, range=(lo, hi), density=True, alpha=0.5, label=label)
+            ax.set_xlabel(q); ax.grid(alpha=0.3)
+        axes[0].set_ylabel("density"); axes[0].legend(fontsize=8)
+        plt.show()
+
+        fig, axes = plt.subplots(1, 2, figsize=(12, 3.4), sharey=True)
+        for ax, (label, eps) in zip(axes, (("generated", gen), (REAL_LABEL, real))):
+            ep = eps[len(eps) // 3]
+            t = car_data.SAMPLE_DT * np.arange(car_data.EPISODE_ROWS)
+            for car in range(1, car_data.N_CARS + 1):
+                ax.plot(t, ep[:, car_data.column(car, "v")], label=f"car {car}")
+            ax.set_title(f"one episode, {label}"); ax.set_xlabel("time (s)"); ax.grid(alpha=0.3)
+        axes[0].set_ylabel("speed (m/s)"); axes[0].legend(fontsize=8, ncol=5)
+        plt.show()
+        """),
+        md("""
+        ## The priors
+
+        Both act on g = Kp·Δs + Kd·Δv, with Δs the difference of car 4's two gaps and Δv
+        that of the relative speeds: g > 0 means car 4 is nearer car 5 than car 3.
+        `bang_bang` (the paper's) accelerates at +2.5 m/s² when g > 0 and brakes at
+        −5 m/s² when g < 0; `pd` is a saturated linear law on the same signal. Below, each
+        prior alone on episodes drawn from each data set (`car_priors.evaluate_prior`,
+        with the paper's random push when a gap is ≤ 6 m). The bang-bang prior keeps the
+        gaps balanced but burns fuel jumping between its two levels: that is the waste the
+        paper's learner removes. (docs/car_following.md has the 1000-episode table.)
+        """),
+        code("""
+        from corerl_jax import car_priors
+        from envs_jax import car_following
+
+        envs = {label: car_following.CarFollowingEnv(params=car_following.make_params(eps))
+                for label, eps in (("generated", gen), (REAL_LABEL, real))}
+        keys = jax.random.split(jax.random.PRNGKey(0), 200 if FAST else 1000)
+        rows = ["| prior | data | return | collisions / episode | episodes with a collision |"
+                " fuel | min front / back headway (m) |", "|---|---|---:|---:|---:|---:|---:|"]
+        for kind in ("bang_bang", "pd"):
+            prior = car_priors.make_car_prior(kind)
+            for label, env in envs.items():
+                m = car_priors.evaluate_prior(env, prior, keys)
+                m = {k: np.asarray(v) for k, v in m.items()}
+                rows.append(
+                    f"| {kind} | {label} | {m['return'].mean():.0f} ± {m['return'].std():.0f} |"
+                    f" {m['collisions'].mean():.3f} | {100 * np.mean(m['collisions'] > 0):.1f} % |"
+                    f" {m['fuel'].mean():.0f} | {m['min_front_headway'].mean():.1f} /"
+                    f" {m['min_back_headway'].mean():.1f} |")
+        display(Markdown("\\n".join(rows)))
+        """),
+        md("""
+        ## A short DDPG sweep
+
+        Fast mode: `configs/car_following_ddpg_cpu.yaml` (generated data, bang-bang
+        prior, 50-40 networks) shrunk to 2 seeds × λ ∈ {0, 5} + adaptive λ, 100 episodes.
+        `FAST = False`: the paper's `configs/car_following_ddpg.yaml` (6 seeds ×
+        λ ∈ {0, 1, 2, 5, 10, 15} + adaptive, 2600 episodes). To train on the real
+        recordings instead, set `SWEEP_DATA = real_source`.
+        """),
+        code(RUN_SWEEP),
+        code("""
+        SWEEP_DATA = "generated"  # or real_source: the OpenACC recordings
+        if FAST:
+            cfg = config.load(ROOT / "configs" / "car_following_ddpg_cpu.yaml")
+            cfg = dataclasses.replace(cfg, sweep=dataclasses.replace(
+                cfg.sweep, seeds=2, lams=(0.0, 5.0), episodes=100, chunk_episodes=25))
+        else:
+            cfg = config.load(ROOT / "configs" / "car_following_ddpg.yaml")
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(
+            cfg.env, params={**cfg.env.params, "data": SWEEP_DATA}))
+        cols = run_sweep(cfg, OUT / "sweep")
+        display(Image(filename=str(OUT / "sweep" / "improvement.png")))
+        plot_means(cols)
+        display(Markdown(results.summary_markdown(results.summarize(cols))))
+        """),
+        md("""
+        **What to look for.** The paper (section 6.2): the regularised learners save fuel
+        relative to the bang-bang prior without collisions, plain DDPG (λ = 0) does far
+        worse, and λ ≈ 5 or adaptive λ is best. In fast mode (100 episodes) λ = 0 stays
+        thousands below the prior, while λ = 5 is above it from the first episodes: mixing
+        the bang-bang with an untrained actor's small actions already scales the prior's
+        jumps by λ/(1+λ) = 5/6 and saves fuel, and DDPG adds to that within a few dozen
+        episodes. Adaptive λ dips right after its warm-up (episode 51, when λ leaves 6 for
+        the TD-error rule) and recovers. benchmarks/reports/car_following.md has the
+        400-episode CPU study on both data sources.
+
+        ## Collisions and headways
+
+        Per-episode statistics of the mixed policy, with the prior alone on the same
+        episode (same recorded traffic, same pushes) as the `prior_` columns:
+        `collisions` counts steps × headways below 2 m, `min_front_headway` and
+        `min_back_headway` are the smallest gaps in the episode, `fuel` the reward's fuel
+        term.
+        """),
+        code("""
+        variants = [r["variant"] for r in results.summarize(cols)]
+        rows = ["| variant | collisions / episode (prior) | episodes with a collision |"
+                " fuel (prior) | mean min front / back headway (m) (prior) |",
+                "|---|---:|---:|---:|---:|"]
+        for v in variants:
+            m = cols["variant"] == v
+            mean = {k: cols[k][m].mean() for k in cols if "collisions" in k or "fuel" in k
+                    or "headway" in k}
+            rows.append(
+                f"| {v} | {mean['collisions']:.2f} ({mean['prior_collisions']:.2f}) |"
+                f" {100 * np.mean(cols['collisions'][m] > 0):.1f} % |"
+                f" {mean['fuel']:.0f} ({mean['prior_fuel']:.0f}) |"
+                f" {mean['min_front_headway']:.1f} / {mean['min_back_headway']:.1f}"
+                f" ({mean['prior_min_front_headway']:.1f} /"
+                f" {mean['prior_min_back_headway']:.1f}) |")
+        display(Markdown("\\n".join(rows)))
+
+        fig, axes = plt.subplots(1, 3, figsize=(15, 4), layout="constrained")
+        window = max(1, len(np.unique(cols["episode"])) // 10)
+        for v in variants:
+            m = cols["variant"] == v
+            eps, coll = seed_episode(cols, m, "collisions")
+            per_ep = np.nanmean(coll, axis=0)
+            smooth = np.convolve(per_ep, np.ones(window) / window, mode="valid")
+            axes[0].plot(eps[window - 1:], smooth, label=v)
+        axes[0].set_xlabel("episode")
+        axes[0].set_ylabel(f"collisions / episode ({window}-episode mean)")
+        axes[0].set_title("collisions during training"); axes[0].legend(fontsize=8)
+        for ax, side in zip(axes[1:], ("front", "back")):
+            data = [cols[f"min_{side}_headway"][cols["variant"] == v] for v in variants]
+            data.append(cols[f"prior_min_{side}_headway"][cols["variant"] == variants[0]])
+            ax.boxplot(data, showfliers=False)
+            ax.set_xticks(np.arange(1, len(data) + 1), [*variants, "prior"])
+            ax.axhline(2.0, color="tab:red", ls="--", lw=1, label="collision (2 m)")
+            ax.axhline(10.0, color="tab:orange", ls=":", lw=1, label="near penalty (10 m)")
+            ax.set_ylabel(f"min {side} headway per episode (m)")
+            ax.set_title(f"smallest gap to the car {'in front' if side == 'front' else 'behind'}")
+        axes[2].legend(fontsize=8, loc="lower right")
+        for ax in axes:
+            ax.grid(alpha=0.3)
+        plt.show()
+        """),
+        md("""
+        The prior keeps both gaps well away from the 2 m collision line. Plain DDPG
+        (λ = 0) collides in every episode; its *negative* back gaps mean that the recorded
+        car 5, which replays its recording and does not react (`follower: replay`, as in
+        the paper), has driven through car 4 after car 4 braked. The regularised variants
+        inherit the prior's gap keeping, with a few collisions while they learn (adaptive
+        λ mostly just after its warm-up): the safety half of the paper's argument. The
+        `follower: reactive` env option makes car 5 a driver model that reacts to car 4
+        (docs/car_following.md).
+        """),
+    ]
+    return name, cells
+
+
+BUILDERS = (quickstart, tradeoff, stability_nb, car_following_nb)
+
+
+def build(name: str, cells: list):
+    nb = new_notebook(cells=cells)
+    nb.metadata["kernelspec"] = {"display_name": "Python 3", "language": "python",
+                                 "name": "python3"}
+    nb.metadata["language_info"] = {"name": "python"}
+    nb.metadata["colab"] = {"provenance": []}
+    for i, cell in enumerate(nb.cells):  # outputs cleared, no execution counts, stable ids
+        cell["id"] = f"{name.split('_')[0]}-{i:02d}"
+        if cell.cell_type == "code":
+            cell.outputs, cell.execution_count = [], None
+    nbformat.validate(nb)
+    return nb
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    out_dir = Path(argv[0]) if argv else HERE
+    for builder in BUILDERS:
+        name, cells = builder()
+        nb = build(name, cells)
+        path = out_dir / f"{name}.ipynb"
+        nbformat.write(nb, path)
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
