@@ -32,7 +32,9 @@ class EnvConfig:
     """
 
     name: str = "cartpole"
-    # Overrides of the TRUE system's physical constants (e.g. {masspole: 0.2}).
+    # Keyword arguments of envs_jax.make: the TRUE system's physical constants
+    # ({masspole: 0.2}) and the env's options (car_following: data, follower,
+    # random_push; racecar: track, max_seconds).
     params: dict = dataclasses.field(default_factory=dict)
 
 

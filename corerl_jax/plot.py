@@ -152,11 +152,14 @@ def _finite(x: np.ndarray) -> np.ndarray:
 
 def _bulk(values: Mapping[str, float]) -> list[str]:
     """Keys whose value lies within 4 robust scales of the median value (the scale is the
-    IQR of the values, at least a quarter of the median's magnitude); all keys if that
-    leaves none."""
+    inner IQR of the values, at least a quarter of the median's magnitude); all keys if
+    that leaves none."""
     f = np.array(list(values.values()), dtype=np.float64)
     med = float(np.median(f))
-    q25, q75 = np.percentile(f, [25, 75])
+    # inner quartiles (no interpolation towards an outlier): with 4 variants, one far
+    # outlier would otherwise inflate the interpolated IQR and keep itself in the bulk
+    q25 = np.percentile(f, 25, method="higher")
+    q75 = np.percentile(f, 75, method="lower")
     scale = max(float(q75 - q25), 0.25 * abs(med))
     keep = [k for k, x in values.items() if abs(x - med) <= 4 * scale] if scale > 0 else []
     return keep or list(values)

@@ -64,7 +64,7 @@ def make_prior(cfg: Config, env: envs_jax.PureEnv):
     if env.name == "cartpole":
         try:
             return priors.cartpole_prior(kind=cfg.prior.kind, **cfg.prior.options)
-        except TypeError as e:
+        except (TypeError, ValueError) as e:
             raise ConfigError(f"prior.options: {e}") from None
     if env.name == "car_following":
         from corerl_jax.car_priors import make_car_prior
@@ -117,6 +117,9 @@ class Plan:
     available_bytes: int | None
 
     n_local_devices: int = 0  # devices of this process in the mesh (0: all of them)
+    # per-run arrays that live only inside the chunk (an on-policy rollout batch); the
+    # replay buffer of DDPG is part of the state and counted in state_bytes_per_run
+    transient_bytes_per_run: int = 0
 
     @property
     def n_local_runs(self) -> int:
@@ -126,10 +129,11 @@ class Plan:
 
     @property
     def estimate_bytes(self) -> int:
-        """Bytes this process needs: 1.25 x its runs' training states (``state_bytes_per_run``)."""
+        """Bytes this process needs: 1.25 x its runs' training states plus transient arrays."""
         # Memory of this process. The chunk donates its input state; allow 25% for
         # temporaries and outputs.
-        return int(1.25 * self.n_local_runs * self.state_bytes_per_run)
+        per_run = self.state_bytes_per_run + self.transient_bytes_per_run
+        return int(1.25 * self.n_local_runs * per_run)
 
 
 def available_memory_bytes(device) -> int | None:
@@ -167,8 +171,10 @@ def make_plan(cfg: Config, agent) -> Plan:
     shapes = jax.eval_shape(agent.init, key, hp1)
     state_bytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes))
     buffer_bytes = agent.buffer_bytes()
+    transient = 0 if agent.buffer_in_state else buffer_bytes
     return Plan(vs, n_runs, n_devices, n_padded, state_bytes, buffer_bytes,
-                available_memory_bytes(jax.local_devices()[0]), jax.local_device_count())
+                available_memory_bytes(jax.local_devices()[0]), jax.local_device_count(),
+                transient_bytes_per_run=transient)
 
 
 def _gb(n: float) -> str:
@@ -341,6 +347,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     if n_processes > 1 and (resume or out_dir is None):
         raise ConfigError("--distributed: needs --out (a directory every process can write)"
                           " and does not support --resume (no checkpoints are taken)")
+    cfg = config_lib.validate(cfg)  # a config built with dataclasses.replace is checked too
     env = make_env(cfg)
     prior = make_prior(cfg, env)
     agent = make_agent(cfg, env)

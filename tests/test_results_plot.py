@@ -362,3 +362,11 @@ def test_cli(tmp_path):
     missing = subprocess.run([sys.executable, "-m", "corerl_jax.plot", str(tmp_path / "x")],
                              capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
     assert missing.returncode != 0 and "results.csv" in missing.stderr
+
+
+def test_bulk_leaves_out_one_far_outlier_among_four_variants():
+    from corerl_jax.plot import _bulk
+
+    # the interpolated IQR of these four is ~6500 and kept lam=0 "in the bulk"
+    finals = {"lam=0": -26138.0, "lam=4": -11.4, "lam=16": -0.6, "adaptive": 22.6}
+    assert _bulk(finals) == ["lam=4", "lam=16", "adaptive"]

@@ -130,6 +130,8 @@ def _where_tree(pred, new, old):
 class DDPG:
     """DDPG for one env with static sizes; its methods are pure and vmappable."""
 
+    buffer_in_state = True  # the replay buffer is part of DDPGState
+
     def __init__(self, env: PureEnv, static: Static):
         if static.train_on not in ("u_rl", "executed"):
             raise ValueError(f"train_on: expected 'u_rl' or 'executed', got {static.train_on!r}")

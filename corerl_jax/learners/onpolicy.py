@@ -191,6 +191,7 @@ class OnPolicyLearner:
 
     algo = ""
     update_metric_names: tuple[str, ...] = ()
+    buffer_in_state = False  # the rollout batch lives inside the chunk only
 
     def __init__(self, env: PureEnv, static):
         if static.activation not in ("tanh", "relu"):

@@ -68,7 +68,7 @@ class Static(OnPolicyStatic):
     minibatch_size: int = 64  # value-function minibatches
     epochs: int = 5  # value-function passes per iteration
     cg_iters: int = 10
-    backtrack_iters: int = 10
+    backtrack_iters: int = 18  # the reference TRPO's num_backtracking
 
 
 def conjugate_gradient(matvec, b, iters: int):
