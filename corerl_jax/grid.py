@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from corerl_jax.config import Config
-from corerl_jax.learners import hparams_class
+from corerl_jax.learners import hparam_names, hparams_class
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,7 +50,7 @@ def hparams(cfg: Config, vs: list[Variant]):
     come from the learner's config section (``cfg.ddpg``, ``cfg.ppo``, ``cfg.trpo``).
     """
     HParams = hparams_class(cfg.algo)
-    HPARAM_NAMES = tuple(f.name for f in dataclasses.fields(HParams))
+    HPARAM_NAMES = hparam_names(HParams)
     d = cfg.learner
     seeds = cfg.sweep.seeds
     shared = {name: getattr(d, name) for name in HPARAM_NAMES if hasattr(d, name)}

@@ -7,6 +7,29 @@ Every learner has the same interface, which the sweep relies on: ``init(key, hp)
 
 from __future__ import annotations
 
+import dataclasses
+
+
+def hparam_names(cls) -> tuple[str, ...]:
+    """Field names of a learner's ``HParams`` dataclass, in declaration order."""
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
+def build_hparams(cls, **values: float):
+    """``cls`` (a learner's ``HParams``) from Python numbers as float32 scalar leaves.
+
+    Every field is required: a missing or unknown name raises ``ValueError`` naming it.
+    """
+    import jax.numpy as jnp
+
+    names = hparam_names(cls)
+    missing = sorted(set(names) - set(values))
+    unknown = sorted(set(values) - set(names))
+    if missing or unknown:
+        raise ValueError(f"{cls.__module__}.{cls.__name__}: missing {missing},"
+                         f" unknown {unknown}")
+    return cls(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+
 
 def hparams_class(algo: str):
     """The traced-hyperparameter dataclass of ``algo`` (``ddpg``, ``ppo`` or ``trpo``)."""

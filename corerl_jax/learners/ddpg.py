@@ -32,6 +32,7 @@ import optax
 from flax import struct
 
 from corerl_jax import episode_stats, replay
+from corerl_jax.learners import build_hparams, hparam_names
 from corerl_jax.mixing import adaptive_lambda, mix
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
@@ -59,16 +60,12 @@ class HParams:
     noise_dt: jax.Array
 
 
-HPARAM_NAMES = tuple(f.name for f in dataclasses.fields(HParams))
+HPARAM_NAMES = hparam_names(HParams)
 
 
 def make_hparams(**values: float) -> HParams:
     """``HParams`` from Python numbers (float32 leaves); all fields are required."""
-    missing = sorted(set(HPARAM_NAMES) - set(values))
-    unknown = sorted(set(values) - set(HPARAM_NAMES))
-    if missing or unknown:
-        raise ValueError(f"HParams: missing {missing}, unknown {unknown}")
-    return HParams(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+    return build_hparams(HParams, **values)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -19,6 +19,7 @@ import optax
 from flax import struct
 from jax.flatten_util import ravel_pytree
 
+from corerl_jax.learners import build_hparams, hparam_names
 from corerl_jax.learners.onpolicy import (
     OnPolicyLearner,
     OnPolicyStatic,
@@ -46,16 +47,12 @@ class HParams:
     init_log_std: jax.Array
 
 
-HPARAM_NAMES = tuple(f.name for f in dataclasses.fields(HParams))
+HPARAM_NAMES = hparam_names(HParams)
 
 
 def make_hparams(**values: float) -> HParams:
     """``HParams`` from Python numbers (float32 leaves); all fields are required."""
-    missing = sorted(set(HPARAM_NAMES) - set(values))
-    unknown = sorted(set(values) - set(HPARAM_NAMES))
-    if missing or unknown:
-        raise ValueError(f"TRPO HParams: missing {missing}, unknown {unknown}")
-    return HParams(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+    return build_hparams(HParams, **values)
 
 
 @dataclasses.dataclass(frozen=True)
