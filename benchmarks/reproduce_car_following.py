@@ -38,7 +38,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from reproduce_cartpole_ddpg import DISCUSSION_MARKER, answers
+from reproduce_cartpole_ddpg import answers, write_report
 
 from corerl_jax import config as config_lib
 from corerl_jax import plot, results
@@ -466,9 +466,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += section(cfg, meta, cols, tag, data_text, [*figures, safety])
     lines += [f"_{m}_\n" for m in skipped]
     path = args.report / REPORT_NAME
-    old = path.read_text() if path.exists() else ""
-    discussion = old.split(DISCUSSION_MARKER, 1)[1] if DISCUSSION_MARKER in old else "\n"
-    path.write_text("\n".join(lines) + "\n" + DISCUSSION_MARKER + discussion)
+    write_report(path, "\n".join(lines))
     print(f"wrote {path}")
     return 0
 

@@ -36,6 +36,13 @@ PAPER_LAMS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0)
 DISCUSSION_MARKER = "<!-- hand-written discussion below: kept when this report is regenerated -->"
 
 
+def write_report(path: Path, text: str) -> None:
+    """Write a generated report, keeping the hand-written text below ``DISCUSSION_MARKER``."""
+    old = path.read_text() if path.exists() else ""
+    discussion = old.split(DISCUSSION_MARKER, 1)[1] if DISCUSSION_MARKER in old else "\n"
+    path.write_text(text + "\n" + DISCUSSION_MARKER + discussion)
+
+
 def _fmt(x: float) -> str:
     return results.format_number(x)
 
@@ -168,10 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     cols = results.read_csv(args.out / "results.csv")
     command = "python benchmarks/reproduce_cartpole_ddpg.py " + " ".join(argv or sys.argv[1:])
     text = report(cfg, out, cols, args.report, command.strip())
-    path = args.report / "cartpole_ddpg.md"
-    old = path.read_text() if path.exists() else ""
-    discussion = old.split(DISCUSSION_MARKER, 1)[1] if DISCUSSION_MARKER in old else "\n"
-    path.write_text(text + "\n" + DISCUSSION_MARKER + discussion)
+    write_report(args.report / "cartpole_ddpg.md", text)
     print(f"wrote {args.report / 'cartpole_ddpg.md'}")
     return 0
 

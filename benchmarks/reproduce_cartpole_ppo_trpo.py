@@ -24,7 +24,7 @@ import dataclasses
 import shutil
 from pathlib import Path
 
-from reproduce_cartpole_ddpg import DISCUSSION_MARKER, PAPER_LAMS, answers
+from reproduce_cartpole_ddpg import PAPER_LAMS, answers, write_report
 
 from corerl_jax import config as config_lib
 from corerl_jax import results
@@ -113,9 +113,7 @@ def main(argv: list[str] | None = None) -> int:
             shutil.copyfile(out_dir / name, args.report / f"cartpole_{algo}_{name}")
         lines += section(cfg, out, results.read_csv(out_dir / "results.csv"), algo)
     path = args.report / "cartpole_ppo_trpo.md"
-    old = path.read_text() if path.exists() else ""
-    discussion = old.split(DISCUSSION_MARKER, 1)[1] if DISCUSSION_MARKER in old else "\n"
-    path.write_text("\n".join(lines) + "\n" + DISCUSSION_MARKER + discussion)
+    write_report(path, "\n".join(lines))
     print(f"wrote {path}")
     return 0
 

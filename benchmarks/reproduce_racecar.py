@@ -35,11 +35,11 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+from reproduce_cartpole_ddpg import write_report
 
 from corerl_jax import config as config_lib
 from corerl_jax import results
 
-DISCUSSION_MARKER = "<!-- hand-written discussion below: kept when this report is regenerated -->"
 FINAL_FRACTION = 0.2  # the final window: the last 20% of each run's episodes
 PREFIX = "racecar_"
 LAP_PNG = "lap_time.png"
@@ -376,9 +376,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "python benchmarks/reproduce_racecar.py " + " ".join(argv or sys.argv[1:])
     text = report(cfg, meta, cols, command.strip(), figures)
     path = args.report / "racecar.md"
-    old = path.read_text() if path.exists() else ""
-    discussion = old.split(DISCUSSION_MARKER, 1)[1] if DISCUSSION_MARKER in old else "\n"
-    path.write_text(text + "\n" + DISCUSSION_MARKER + discussion)
+    write_report(path, text)
     print(f"wrote {path}")
     return 0
 
