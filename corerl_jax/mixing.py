@@ -11,6 +11,23 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class MixingHParams:
+    """The λ schedule every learner's ``HParams`` starts with (float scalars, ``[G]`` in a sweep).
+
+    Fixed ``lam``, or (``adaptive`` = 1) ``lam_max (1 - exp(-lam_c |td|))`` with
+    ``lam_warmup`` at each episode's first step and for the first ``warmup_episodes``.
+    """
+
+    lam: jax.Array  # fixed weight (unused when adaptive)
+    adaptive: jax.Array  # 1.0: adaptive lambda, 0.0: fixed
+    lam_max: jax.Array
+    lam_c: jax.Array
+    lam_warmup: jax.Array
+    warmup_episodes: jax.Array
 
 
 def mix_weights(lam: jax.Array) -> tuple[jax.Array, jax.Array]:

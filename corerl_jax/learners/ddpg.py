@@ -33,7 +33,7 @@ from flax import struct
 
 from corerl_jax import episode_stats, replay
 from corerl_jax.learners import build_hparams, hparam_names
-from corerl_jax.mixing import adaptive_lambda, mix
+from corerl_jax.mixing import MixingHParams, adaptive_lambda, mix
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
 from envs_jax.base import PureEnv
@@ -42,15 +42,9 @@ Prior = Callable[[jax.Array], jax.Array]
 
 
 @struct.dataclass
-class HParams:
+class HParams(MixingHParams):
     """Per-run hyperparameters; every leaf a float scalar (``[G]`` across a sweep)."""
 
-    lam: jax.Array  # fixed weight (unused when adaptive)
-    adaptive: jax.Array  # 1.0: adaptive lambda, 0.0: fixed
-    lam_max: jax.Array
-    lam_c: jax.Array
-    lam_warmup: jax.Array
-    warmup_episodes: jax.Array
     actor_lr: jax.Array
     critic_lr: jax.Array
     gamma: jax.Array

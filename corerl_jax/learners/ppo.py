@@ -23,18 +23,13 @@ from corerl_jax.learners.onpolicy import (
     gaussian_entropy,
     gaussian_log_prob,
 )
+from corerl_jax.mixing import MixingHParams
 
 
 @struct.dataclass
-class HParams:
+class HParams(MixingHParams):
     """Per-run PPO hyperparameters; every leaf a float scalar (``[G]`` across a sweep)."""
 
-    lam: jax.Array
-    adaptive: jax.Array
-    lam_max: jax.Array
-    lam_c: jax.Array
-    lam_warmup: jax.Array
-    warmup_episodes: jax.Array
     lr: jax.Array
     gamma: jax.Array
     gae_lambda: jax.Array
