@@ -38,7 +38,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from reproduce_cartpole_ddpg import answers, write_report
+from reproduce_cartpole_ddpg import answers, paper_grid, write_report
 
 from corerl_jax import config as config_lib
 from corerl_jax import plot, results
@@ -385,11 +385,9 @@ def build_config(base, tag: str, data: str, seeds: int | None, episodes: int | N
     prior = base.prior
     if tag == "generated_pd":
         prior = dataclasses.replace(prior, kind="pd", options={})
-    lams = tuple(sorted(set(base.sweep.lams) | set(PAPER_LAMS)))
-    sweep = dataclasses.replace(base.sweep, seeds=seeds or max(base.sweep.seeds, 6), lams=lams,
-                                adaptive=True, episodes=episodes or base.sweep.episodes)
+    cfg = paper_grid(base, PAPER_LAMS, seeds, episodes)
     return config_lib.validate(dataclasses.replace(
-        base, env=dataclasses.replace(base.env, params=params), prior=prior, sweep=sweep))
+        cfg, env=dataclasses.replace(cfg.env, params=params), prior=prior))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -36,6 +36,15 @@ PAPER_LAMS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0)
 DISCUSSION_MARKER = "<!-- hand-written discussion below: kept when this report is regenerated -->"
 
 
+def paper_grid(cfg, lams=PAPER_LAMS, seeds=None, episodes=None):
+    """``cfg`` widened to the paper's grid: its lambdas plus ``lams``, adaptive on, at least 6
+    seeds (or ``seeds``), ``episodes`` if given; validated."""
+    sweep = dataclasses.replace(cfg.sweep, seeds=seeds or max(cfg.sweep.seeds, 6),
+                                lams=tuple(sorted(set(cfg.sweep.lams) | set(lams))),
+                                adaptive=True, episodes=episodes or cfg.sweep.episodes)
+    return config_lib.validate(dataclasses.replace(cfg, sweep=sweep))
+
+
 def write_report(path: Path, text: str) -> None:
     """Write a generated report, keeping the hand-written text below ``DISCUSSION_MARKER``."""
     old = path.read_text() if path.exists() else ""
@@ -160,12 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--host-devices", type=int, default=None)
     args = p.parse_args(argv)
 
-    cfg = config_lib.load(args.config)
-    seeds = args.seeds or max(cfg.sweep.seeds, 6)
-    lams = tuple(sorted(set(cfg.sweep.lams) | set(PAPER_LAMS)))
-    sweep = dataclasses.replace(cfg.sweep, seeds=seeds, lams=lams, adaptive=True,
-                                episodes=args.episodes or cfg.sweep.episodes)
-    cfg = config_lib.validate(dataclasses.replace(cfg, sweep=sweep))
+    cfg = paper_grid(config_lib.load(args.config), seeds=args.seeds, episodes=args.episodes)
 
     out = sweep_lib.run(cfg)
     sweep_lib.write_outputs(out, args.out, argv)

@@ -20,11 +20,10 @@ if __name__ == "__main__":
     configure_host_devices(sys.argv[1:])
 
 import argparse
-import dataclasses
 import shutil
 from pathlib import Path
 
-from reproduce_cartpole_ddpg import PAPER_LAMS, answers, write_report
+from reproduce_cartpole_ddpg import answers, paper_grid, write_report
 
 from corerl_jax import config as config_lib
 from corerl_jax import results
@@ -100,12 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     ]
     args.report.mkdir(parents=True, exist_ok=True)
     for algo in args.algos.split(","):
-        cfg = config_lib.load(f"configs/cartpole_{algo}_cpu.yaml")
-        seeds = args.seeds or max(cfg.sweep.seeds, 6)
-        lams = tuple(sorted(set(cfg.sweep.lams) | set(PAPER_LAMS)))
-        sweep = dataclasses.replace(cfg.sweep, seeds=seeds, lams=lams, adaptive=True,
-                                    episodes=args.episodes or cfg.sweep.episodes)
-        cfg = config_lib.validate(dataclasses.replace(cfg, sweep=sweep))
+        cfg = paper_grid(config_lib.load(f"configs/cartpole_{algo}_cpu.yaml"),
+                         seeds=args.seeds, episodes=args.episodes)
         out = sweep_lib.run(cfg)
         out_dir = args.out / algo
         sweep_lib.write_outputs(out, out_dir, argv)
