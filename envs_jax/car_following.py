@@ -120,8 +120,9 @@ def make_params(episodes, *, follower: str = "replay", random_push: bool = True,
     settable = [n for n in PARAM_NAMES if n not in _OPTION_FIELDS]
     unknown = sorted(set(overrides) - set(settable))
     if unknown:
+        options = ["data", "data_seed", "driving", "follower", "random_push", *settable]
         raise ValueError(f"car_following: unknown parameter(s) {unknown}; expected some of"
-                         f" {['data', 'data_seed', 'follower', 'random_push', *settable]}")
+                         f" {options}")
     values = {}
     for name, value in overrides.items():
         try:
@@ -270,7 +271,8 @@ class CarFollowingEnv(PureEnv):
     """brax ``Env`` of the car-following task.
 
     ``CarFollowingEnv(data="generated", follower="replay", random_push=True, data_seed=0,
-    **param_overrides)`` loads the episodes (see :func:`envs_jax.car_data.load_episodes`)
+    driving="both", **param_overrides)`` loads the episodes (see
+    :func:`envs_jax.car_data.load_episodes`; ``driving`` picks human, ACC or both OpenACC files)
     and keeps what the source reported as ``data_report``; ``CarFollowingEnv(params=p)``
     wraps given params (``data_report`` is then ``None``).
     """
@@ -284,7 +286,7 @@ class CarFollowingEnv(PureEnv):
 
     def __init__(self, params: Params | None = None, *, data: str = "generated",
                  follower: str = "replay", random_push: bool = True, data_seed: int = 0,
-                 **overrides: float):
+                 driving: str = "both", **overrides: float):
         self.data_report = None
         if params is None:
             if isinstance(data_seed, bool) or not isinstance(data_seed, int) or data_seed < 0:
@@ -294,7 +296,8 @@ class CarFollowingEnv(PureEnv):
                 raise ValueError(f"car_following: follower: expected one of"
                                  f" {list(FOLLOWERS)}, got {follower!r}")
             try:
-                episodes, self.data_report = car_data.load_episodes(data, seed=data_seed)
+                episodes, self.data_report = car_data.load_episodes(
+                    data, seed=data_seed, driving=driving)
             except ValueError as e:
                 raise ValueError(f"car_following: {e}") from None
             params = make_params(episodes, follower=follower, random_push=random_push,

@@ -11,7 +11,8 @@ import scipy.io
 import envs_jax
 from envs_jax import car_data as cd
 
-SHARED_OPENACC = Path(__file__).resolve().parents[2] / "shared" / "data" / "openacc-zalazone-human"
+SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+SHARED_OPENACC = SHARED_DATA / "openacc-zalazone-human"
 SMALL = cd.GeneratorSettings(n_platoons=2, duration_s=100.0)  # 2 x 10 windows x 4 chains
 
 
@@ -106,31 +107,107 @@ def test_generated_source_by_string_and_default_size():
 
 
 # --- OpenACC ---------------------------------------------------------------------------
+def _csv_columns(path):
+    """The table of an OpenACC CSV as ``{column: [n]}`` (empty cells NaN), read plainly."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header, table = rows[5], rows[6:]
+    return {h: np.array([float(r[i]) if r[i] else np.nan for r in table])
+            for i, h in enumerate(header)}
+
+
 def test_openacc_fixture_rejects_gap_missing_and_negative_spacing(tmp_path):
     path = cd.write_openacc_fixture(tmp_path / "fixture.csv")
     eps, report = cd.load_openacc(path)
     assert report.chains == ("fixture.csv: vehicles 2-6", "fixture.csv: vehicles 3-7")
     assert report.windows == 12
     assert report.dropped == {"time_gap": 2, "missing_values": 1, "negative_spacing": 1,
-                              "outlier": 0}
+                              "outlier": 0, "kinematics": 0}
     assert report.kept == 8 == len(eps)
     assert report.kept + sum(report.dropped.values()) == report.windows
     assert "kept 8 of 12 windows" in report.summary()
-    # A kept window is the CSV: speeds as recorded, headways equal to the IVS columns.
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    header, table = rows[5], rows[6:]
-    speed3 = np.array([float(r[header.index("Speed3")]) for r in table[100:200]])
-    ivs4 = np.array([float(r[header.index("IVS4")]) for r in table[100:200]])
-    # kept episodes in order: chain 2-6 windows 1, 3, 4, 5, then chain 3-7 ...
-    first_kept_chain26 = eps[0]  # window 1 of vehicles 2-6 (window 0 had the NaN)
-    # chain cars 1..5 are vehicles 2..6: car 2 is vehicle 3, car 3 is vehicle 4
-    np.testing.assert_allclose(first_kept_chain26[:, cd.column(2, "v")], speed3, rtol=1e-6)
-    x = first_kept_chain26[:, list(cd.POSITION_COLUMNS)]
-    np.testing.assert_allclose(x[:, 1] - x[:, 2], ivs4, atol=1e-3)
+    assert report.episode_acc == (False,) * 8 and report.gap_series_from_positions == 0
+    # kept episodes in order: chain 2-6 windows 1, 3, 4, 5 (window 0 had the NaN) ...
+    assert report.episode_labels[0] == "fixture.csv: vehicles 2-6, t 110.0 s"
+    # Checked against the file's own POSITIONS, not against its IVS columns: chain cars
+    # 1..5 are vehicles 2..6, so the headway of chain cars 2 and 3 is the E/N distance of
+    # vehicles 3 and 4 minus vehicle 3's length.
+    col = _csv_columns(path)
+    rows = slice(100, 200)
+    dist34 = np.hypot(col["E3"] - col["E4"], col["N3"] - col["N4"])[rows]
+    x = eps[0][:, list(cd.POSITION_COLUMNS)]
+    np.testing.assert_allclose(x[:, 1] - x[:, 2], dist34 - cd.fixture.vehicle_length(3),
+                               atol=1e-3)
+    np.testing.assert_allclose(eps[0][:, cd.column(2, "v")], col["Speed3"][rows], rtol=1e-6)
     # the env reads the same through the data string, and keeps the report
     env = envs_jax.make("car_following", data=f"openacc:{tmp_path}")
     assert env.n_data_episodes == 8 and env.data_report.dropped == report.dropped
+
+
+def test_openacc_mis_paired_gaps_fail_the_kinematic_check(tmp_path):
+    """Read IVS_i as the gap in FRONT of vehicle i (the old, wrong reading): the windows in
+    which the cars' speeds differ fail the physics check (a window of steady cruising
+    cannot tell the pairings apart), while the right reading keeps every window."""
+    path = cd.write_openacc_fixture(tmp_path / "fixture.csv", defects=False)
+    table = cd.read_openacc_csv(path)
+    _, _, right, _ = cd.openacc.openacc_windows(table)
+    assert right.kept == right.windows == 14
+    table.spacing = {i - 1: g for i, g in table.spacing.items()}  # the wrong reading
+    _, _, wrong, _ = cd.openacc.openacc_windows(table)
+    assert wrong.windows == 14 and wrong.dropped["kinematics"] >= 10
+
+
+def test_openacc_layout_variants_leader_columns_missing_vehicle_gap_from_positions(tmp_path):
+    """The ACC campaigns' layouts: the leader has columns (``Speed1``, ``IVS1``), a
+    vehicle has no columns, one has speed and E/N but no IVS (its gap from positions)."""
+    path = cd.write_openacc_fixture(tmp_path / "acc.csv", first_vehicle=1, n_vehicles=8,
+                                    no_columns=(3,), no_ivs=(5,), acc=True,
+                                    distance_setting="L", defects=False)
+    eps, report = cd.load_openacc(path)
+    (fr,) = report.file_reports
+    assert fr.acc and fr.distance_setting == "L"
+    assert fr.chains == ("vehicles 4-8",)  # 1-2 stop at the missing vehicle 3
+    assert fr.gaps_from_positions == ("vehicles 5-6",)
+    assert "vehicle 3: no speed column" in fr.unusable
+    assert report.kept == 7 == len(eps) and report.dropped["kinematics"] == 0
+    assert report.gap_series_from_positions == 7  # one of the four gaps, every episode
+    assert report.episode_acc == (True,) * 7 and report.episode_distance_setting[0] == "L"
+    # the position-derived gap is the true gap up to the calibrated offset's error
+    # (lengths differ by up to 0.8 m between vehicles; the offset is their median)
+    col = _csv_columns(path)
+    true56 = np.hypot(col["E5"] - col["E6"], col["N5"] - col["N6"]) - cd.fixture.vehicle_length(5)
+    x = eps[0][:, list(cd.POSITION_COLUMNS)]  # chain 4-8: vehicles 5, 6 are cars 2, 3
+    np.testing.assert_allclose(x[:, 1] - x[:, 2], true56[:100], atol=0.5)
+    assert report.kinematics["corr"] > 0.99 and report.kinematics["rms"] < 0.1
+    # selection by the ACC flag
+    human = cd.write_openacc_fixture(tmp_path / "human.csv")
+    assert cd.load_openacc(tmp_path, driving="acc")[1].kept == 7
+    _, both = cd.load_openacc(tmp_path, driving="both")
+    assert both.kept == 15 and sum(both.episode_acc) == 7
+    _, only_human = cd.load_openacc(tmp_path, driving="human")
+    assert only_human.kept == 8 and only_human.file_reports[0].excluded.startswith("ACC on")
+    with pytest.raises(ValueError, match=r"acc\.csv: ACC on, driving: human"):
+        cd.load_openacc(path, driving="human")
+    with pytest.raises(ValueError, match=r"driving: expected one of \['human', 'acc', 'both'\]"):
+        cd.load_openacc(human, driving="ACC")
+    env = envs_jax.make("car_following", data=f"openacc:{tmp_path}", driving="acc")
+    assert env.n_data_episodes == 7
+
+
+def test_generated_episodes_pass_the_kinematic_check(small_generated):
+    noisy, clean = small_generated
+    for eps in (noisy, clean):
+        assert cd.window_kinematics_ok(eps).all()
+    stats = cd.kinematic_stats(noisy)
+    assert stats["corr"] > 0.95 and stats["rms"] < 0.4
+    # the check is not vacuous: gaps paired with the wrong cars fail it (all but windows of
+    # steady cruising, which cannot tell pairings apart), and the pooled numbers show it
+    shifted = clean.copy()
+    xs = list(cd.POSITION_COLUMNS)
+    gaps = shifted[..., xs[:-1]] - shifted[..., xs[1:]]
+    shifted[..., xs[1:]] = shifted[..., xs[:1]] - np.cumsum(np.roll(gaps, 1, axis=-1), -1)
+    assert cd.window_kinematics_ok(shifted).mean() < 0.25
+    assert cd.kinematic_stats(shifted)["corr"] < 0.5
 
 
 def test_openacc_resamples_a_20hz_file(tmp_path):
@@ -157,18 +234,26 @@ def test_window_verdicts_cover_every_reason():
     v = np.full((100, 5), 10.0)
     ivs = np.full((100, 4), 20.0)
     no_jump = np.zeros(99, bool)
-    assert cd._window_verdict(v, ivs, no_jump) == ""
-    assert cd._window_verdict(v, ivs, no_jump | (np.arange(99) == 7)) == "time_gap"
+    verdict = cd.openacc.window_verdict
+    assert verdict(v, ivs, no_jump) == ""
+    assert verdict(v, ivs, no_jump | (np.arange(99) == 7)) == "time_gap"
     bad = ivs.copy()
     bad[3, 1] = np.nan
-    assert cd._window_verdict(v, bad, no_jump) == "missing_values"
+    assert verdict(v, bad, no_jump) == "missing_values"
     bad[3, 1] = -0.2
-    assert cd._window_verdict(v, bad, no_jump) == "negative_spacing"
-    bad[3, 1] = 25.0  # a 5 m jump the equal speeds do not explain (GNSS glitch)
-    assert cd._window_verdict(v, bad, no_jump) == "outlier"
+    assert verdict(v, bad, no_jump) == "negative_spacing"
     fast = v.copy()
     fast[50:, 2] = 80.0
-    assert cd._window_verdict(fast, ivs, no_jump) == "outlier"
+    assert verdict(fast, ivs, no_jump) == "outlier"
+    # the kinematic check: a 5 m jump the equal speeds do not explain (GNSS glitch), or a
+    # gap that drifts at 1 m/s while its two cars drive at the same speed
+    ok = cd.openacc.window_to_episode(v, ivs)[None]
+    assert cd.window_kinematics_ok(ok)[0]
+    bad = ivs.copy()
+    bad[3, 1] = 25.0
+    assert not cd.window_kinematics_ok(cd.openacc.window_to_episode(v, bad)[None])[0]
+    drift = ivs + 0.1 * np.arange(100)[:, None] * (np.arange(4) == 2)
+    assert not cd.window_kinematics_ok(cd.openacc.window_to_episode(v, drift)[None])[0]
 
 
 def _write(path, lines):
@@ -189,12 +274,25 @@ def test_openacc_malformed_files_name_file_and_column(tmp_path):
         cd.load_openacc(no_time)
     no_chain = _write(tmp_path / "n.csv", [*head, "Time,Speed2,Speed3,IVS3",
                                            *[f"{0.1 * i:.1f},1.0,1.0,5.0" for i in range(150)]])
-    with pytest.raises(ValueError, match="no episode survives: no 5-car chain"):
+    with pytest.raises(ValueError, match=r"no episode survives: n\.csv: no 5-car chain"):
         cd.load_openacc(no_chain)
     with pytest.raises(ValueError, match="no such file or folder"):
         cd.load_openacc(tmp_path / "absent")
     with pytest.raises(ValueError, match="no episode survives"):  # via the env, named
         envs_jax.make("car_following", data=f"openacc:{no_chain}")
+    bad_acc = _write(tmp_path / "a.csv", [*head[:3], "ACC,on", head[4], "Time,Speed2", "0,1"])
+    with pytest.raises(ValueError, match=r"a\.csv: line 4: ACC: expected 0 .* got 'on'"):
+        cd.load_openacc(bad_acc)
+    twice = _write(tmp_path / "d.csv", [*head, "Time,Speed2,Speed2", "0,1,1"])
+    with pytest.raises(ValueError, match=r"d\.csv: line 6: column 'Speed2' appears twice"):
+        cd.load_openacc(twice)
+    # a folder holding an OpenACC file and another CSV: the other file is named
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    cd.write_openacc_fixture(folder / "good.csv")
+    _write(folder / "other.csv", ["time,speed", "0,1"])
+    with pytest.raises(ValueError, match=r"other\.csv: line 1: expected the header key 'Date'"):
+        cd.load_openacc(folder)
 
 
 @pytest.mark.skipif(not SHARED_OPENACC.is_dir(), reason="shared OpenACC data not present")
@@ -205,6 +303,33 @@ def test_openacc_shared_zalazone_data():
     assert report.dropped["missing_values"] > 0  # the files' known 100-200-row gaps
     x, v, _ = _split(eps)
     assert (x[..., :-1] - x[..., 1:]).min() > 0.0 and v.min() >= 0.0
+    # chain 2-6 of the handling runs is complete under the right reading (IVS2..IVS5)
+    assert "handling_part22.csv: vehicles 2-6" in report.chains
+
+
+@pytest.mark.skipif(not SHARED_DATA.is_dir(), reason="shared OpenACC data not present")
+def test_openacc_shared_files_obey_physics_and_the_wrong_pairing_does_not():
+    """Physics, not a document: over every shared file (human and ACC), d(gap)/dt moves
+    with the speed difference of the SAME two cars. The raw columns say so before any
+    window is kept (IVS_i with Speed_i - Speed_{i+1}), and not with the car in front."""
+    right, wrong = [], []
+    for path in sorted(SHARED_DATA.glob("*/*.csv")):
+        t = cd.read_openacc_csv(path)
+        for i, ivs in t.spacing.items():
+            rate = np.diff(ivs) / 0.1
+            for pair, into in (((i, i + 1), right), ((i - 1, i), wrong)):
+                if all(k in t.speed for k in pair):
+                    dv = t.speed[pair[0]] - t.speed[pair[1]]
+                    into.append(np.column_stack([rate, 0.5 * (dv[1:] + dv[:-1])]))
+    for pooled, ok in ((np.concatenate(right), True), (np.concatenate(wrong), False)):
+        pooled = pooled[np.all(np.isfinite(pooled), axis=1)]
+        corr = np.corrcoef(pooled.T)[0, 1]
+        assert (corr > 0.7) == ok, corr
+    eps, report = cd.load_openacc(SHARED_DATA / "openacc-zalazone-acc")
+    assert len(report.files) == 2 and all(report.episode_acc) and len(eps) > 0
+    for folder in ("openacc-zalazone-human", "openacc-zalazone-acc"):
+        stats = cd.load_openacc(SHARED_DATA / folder)[1].kinematics
+        assert stats["corr"] >= 0.8 and stats["rms"] <= 0.6, (folder, stats)
 
 
 # --- .mat ------------------------------------------------------------------------------
@@ -236,3 +361,5 @@ def test_data_string_errors():
     for bad in ("generate", "openacc", "mat:", "csv:x.csv", 3):
         with pytest.raises(ValueError, match=r"data: expected one of \['generated', "):
             cd.load_episodes(bad)
+    with pytest.raises(ValueError, match=r"driving: 'human' selects OpenACC files"):
+        cd.load_episodes("generated", driving="human")
