@@ -43,6 +43,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 import envs_jax
+from corerl_jax import compile_cache as compile_cache_lib
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax.config import Config, ConfigError
@@ -50,37 +51,24 @@ from corerl_jax.config import Config, ConfigError
 
 # --- building blocks ------------------------------------------------------------------
 def make_env(cfg: Config) -> envs_jax.PureEnv:
-    """The env of ``cfg.env`` (``envs_jax.make``); a bad name or parameter is a ConfigError."""
-    try:
-        return envs_jax.make(cfg.env.name, **cfg.env.params)
-    except ValueError as e:
-        raise ConfigError(f"env: {e}") from None
+    """The env of ``cfg.env`` (a registered name or ``module:Class``), checked.
+
+    A bad name, path, class or parameter is a ConfigError (``corerl_jax.extend``).
+    """
+    from corerl_jax import extend
+
+    return extend.make_env(cfg.env.name, cfg.env.params)
 
 
 def make_prior(cfg: Config, env: envs_jax.PureEnv):
-    """The control prior of ``cfg.prior`` for the env, synthesised from its crude model."""
-    from corerl_jax import priors
+    """The control prior of ``cfg.prior``: the factory the env's registry entry names.
 
-    if env.name == "cartpole":
-        try:
-            return priors.cartpole_prior(kind=cfg.prior.kind, **cfg.prior.options)
-        except (TypeError, ValueError) as e:
-            raise ConfigError(f"prior.options: {e}") from None
-    if env.name == "car_following":
-        from corerl_jax.car_priors import make_car_prior
+    ``prior.kind`` is one of ``envs_jax.prior_kinds(env name)`` or ``module:factory``;
+    errors are ConfigErrors before compiling (``corerl_jax.extend.make_prior``).
+    """
+    from corerl_jax import extend
 
-        try:
-            return make_car_prior(cfg.prior.kind, **cfg.prior.options)
-        except (TypeError, ValueError) as e:
-            raise ConfigError(f"prior: {e}") from None
-    if env.name == "racecar":
-        from corerl_jax.racecar_prior import make_racecar_prior
-
-        try:
-            return make_racecar_prior(kind=cfg.prior.kind, **cfg.prior.options)
-        except (TypeError, ValueError) as e:
-            raise ConfigError(f"prior: {e}") from None
-    raise ConfigError(f"prior: no prior is defined for env {env.name!r}")
+    return extend.make_prior(cfg.env.name, env, cfg.prior.kind, cfg.prior.options)
 
 
 def make_agent(cfg: Config, env: envs_jax.PureEnv):
@@ -328,8 +316,13 @@ def checkpoint_record(cfg: Config, plan: Plan) -> dict:
 
 
 def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None = None,
-        resume: bool = False, stop_requested=lambda: False) -> SweepOutput | None:
+        resume: bool = False, stop_requested=lambda: False,
+        compile_cache: bool = True) -> SweepOutput | None:
     """Run the sweep of ``cfg``; returns per-episode metrics shaped ``[V, S, E]``.
+
+    With ``compile_cache`` (default) XLA's persistent compilation cache is on
+    (:mod:`corerl_jax.compile_cache`): a second run of the same config loads its programs
+    instead of compiling them, with identical results.
 
     With ``out_dir`` a checkpoint is saved there every ``sweep.checkpoint_every`` chunks
     (and when ``stop_requested()`` turns true, after which :class:`SweepInterruptedError` is
@@ -348,6 +341,8 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         raise ConfigError("--distributed: needs --out (a directory every process can write)"
                           " and does not support --resume (no checkpoints are taken)")
     cfg = config_lib.validate(cfg)  # a config built with dataclasses.replace is checked too
+    if compile_cache:
+        compile_cache_lib.enable()
     env = make_env(cfg)
     prior = make_prior(cfg, env)
     agent = make_agent(cfg, env)
@@ -500,6 +495,8 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
         "config": config_lib.to_dict(out.cfg),
         "argv": argv,
         "compile_seconds": out.compile_seconds,
+        # whether XLA's persistent cache was on (a warm cache loads instead of compiling)
+        "compile_cache": bool(jax.config.jax_compilation_cache_dir),
         "run_seconds": out.run_seconds,
         "env_steps": out.env_steps,
         "env_steps_per_second": out.env_steps / max(out.run_seconds, 1e-9),
@@ -569,6 +566,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="replace the results and checkpoints already in --out")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help="do not use the persistent XLA compilation cache (also:"
+                   f" {compile_cache_lib.ENV_OFF}=1; folder: {compile_cache_lib.ENV_DIR},"
+                   " default ~/.cache/corerl_jax/xla)")
     dist = p.add_argument_group(
         "several processes (docs/scale.md)",
         "With --distributed, jax.distributed.initialize() takes each value from its flag,"
@@ -666,7 +667,8 @@ def main(argv: list[str] | None = None) -> int:
                                  else signal.default_int_handler)
         try:
             out = run(cfg, progress=not args.no_progress, out_dir=args.out, resume=args.resume,
-                      stop_requested=lambda: stop["requested"])
+                      stop_requested=lambda: stop["requested"],
+                      compile_cache=not args.no_compile_cache)
         finally:
             signal.signal(signal.SIGINT, previous)
     except (ConfigError, MemoryError, checkpoint.ResumeError) as e:

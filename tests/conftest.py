@@ -1,4 +1,22 @@
+import atexit
+import os
+import shutil
+import tempfile
+
 import jax
 
 # Catch silent broadcasting bugs (rlax's convention).
 jax.config.update("jax_numpy_rank_promotion", "raise")
+
+# One persistent XLA cache for the whole test session, in-process and in the CLI
+# subprocesses (they inherit the variable): tests that build the same tiny programs load
+# them instead of compiling again. It is keyed by the program, so it cannot change a
+# result, and it never touches the user's own cache folder.
+if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+    _cache = tempfile.mkdtemp(prefix="corerl-jax-test-xla-cache-")
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
+    jax.config.update("jax_compilation_cache_dir", _cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

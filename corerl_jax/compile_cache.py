@@ -1,0 +1,61 @@
+"""A persistent XLA compilation cache, on by default, so a second run skips compiling.
+
+It is XLA's own cache (``jax_compilation_cache_dir``): entries are keyed by the compiled
+program's HLO, the compile options, the jax/jaxlib versions and the device, so a cached
+program is the same program and cannot change a result. Only the sweep's entry points
+turn it on (``python -m corerl_jax.sweep``, :func:`corerl_jax.sweep.run`), never an
+import, and a cache directory the user already configured for jax is left alone.
+
+Where: ``$CORERL_JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/corerl_jax/xla``, else
+``~/.cache/corerl_jax/xla``. Off: ``--no-compile-cache`` on the CLI, or
+``CORERL_JAX_NO_COMPILE_CACHE=1`` in the environment.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import jax
+
+ENV_DIR = "CORERL_JAX_CACHE_DIR"
+ENV_OFF = "CORERL_JAX_NO_COMPILE_CACHE"
+_TRUE = ("1", "true", "yes", "on")
+
+
+def default_cache_dir() -> Path:
+    """The cache folder: ``$CORERL_JAX_CACHE_DIR`` or the user's cache folder."""
+    if os.environ.get(ENV_DIR):
+        return Path(os.environ[ENV_DIR]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base).expanduser() / "corerl_jax" / "xla"
+
+
+def disabled_by_env() -> bool:
+    """Whether ``CORERL_JAX_NO_COMPILE_CACHE`` asks for no cache."""
+    return os.environ.get(ENV_OFF, "").strip().lower() in _TRUE
+
+
+def enable(path: str | Path | None = None) -> Path | None:
+    """Turn the persistent cache on (idempotent); returns its folder, or None when off.
+
+    None when disabled by the environment, or when the folder cannot be created (a
+    read-only home must not stop a sweep: it then compiles as without a cache). A folder
+    already set in jax's config (``JAX_COMPILATION_CACHE_DIR``, the user's choice) wins.
+    Every program is cached, however quick its compile: the sweep's programs are few
+    and the ones that matter take seconds.
+    """
+    if disabled_by_env():
+        return None
+    current = jax.config.jax_compilation_cache_dir
+    if current:
+        return Path(current)
+    folder = Path(path) if path is not None else default_cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return folder

@@ -1,0 +1,67 @@
+"""The persistent compilation cache: where it lives, how it is turned off, and that a
+second run of the same sweep loads its programs (same results, far less compiling)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from corerl_jax import compile_cache
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_cache_folder_follows_xdg_and_the_override(monkeypatch, tmp_path):
+    monkeypatch.delenv(compile_cache.ENV_DIR, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert compile_cache.default_cache_dir() == tmp_path / "xdg" / "corerl_jax" / "xla"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert compile_cache.default_cache_dir() == tmp_path / "home" / ".cache" / "corerl_jax" / "xla"
+    monkeypatch.setenv(compile_cache.ENV_DIR, str(tmp_path / "mine"))
+    assert compile_cache.default_cache_dir() == tmp_path / "mine"
+    for off in ("1", "true", "YES"):
+        monkeypatch.setenv(compile_cache.ENV_OFF, off)
+        assert compile_cache.disabled_by_env() and compile_cache.enable() is None
+    monkeypatch.setenv(compile_cache.ENV_OFF, "0")
+    assert not compile_cache.disabled_by_env()
+
+
+def _sweep(out, cache, *flags):
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR", compile_cache.ENV_OFF)}
+    env[compile_cache.ENV_DIR] = str(cache)
+    res = subprocess.run([sys.executable, "-m", "corerl_jax.sweep", "tests/configs/tiny.yaml",
+                          "--out", str(out), "--no-progress", "--no-figures", *flags],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=600,
+                         check=False)
+    assert res.returncode == 0, res.stderr
+    return json.loads((out / "meta.json").read_text()), (out / "results.csv").read_text()
+
+
+def test_second_run_loads_the_cached_program_with_identical_results(tmp_path):
+    cache = tmp_path / "cache"
+    cold, rows_cold = _sweep(tmp_path / "a", cache)
+    entries = sorted(p.name for p in cache.iterdir())
+    assert cold["compile_cache"] and entries
+    _, rows_warm = _sweep(tmp_path / "b", cache)
+    assert rows_warm == rows_cold
+    # every program of the second run was found in the cache: nothing new was written
+    assert sorted(p.name for p in cache.iterdir()) == entries
+
+
+def test_no_compile_cache_flag_reaches_run(monkeypatch):
+    from corerl_jax import sweep
+
+    assert sweep.build_parser().parse_args(["x.yaml", "--no-compile-cache"]).no_compile_cache
+    seen = {}
+
+    def fake_run(cfg, **kw):
+        seen.update(kw)
+        raise sweep.ConfigError("stop here")
+
+    monkeypatch.setattr(sweep, "run", fake_run)
+    assert sweep.main(["tests/configs/tiny.yaml", "--no-compile-cache", "--out",
+                       str(ROOT / "runs" / "never-written")]) == 2
+    assert seen["compile_cache"] is False
