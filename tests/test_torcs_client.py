@@ -1,6 +1,9 @@
 """The SCR client, launcher and TorcsEnv against a stub UDP server on 127.0.0.1."""
 
+import contextlib
 import math
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -18,71 +21,139 @@ from envs_jax import racecar as rc
 INIT = "SCR(init -45 -19 -12 -7 -4 -2.5 -1.7 -1 -0.5 0 0.5 1 1.7 2.5 4 7 12 19 45)"
 
 
-def sensor_message(speed=50.0, tp=0.1, angle=0.02, rpm=4000.0, damage=0.0, last_lap=0.0):
+def sensor_message(speed=50.0, tp=0.1, angle=0.02, rpm=4000.0, damage=0.0, last_lap=0.0,
+                   cur_lap=1.5, dist=10.0):
     track = " ".join(f"{7.5 + i:g}" for i in range(19))
-    return (f"(angle {angle})(curLapTime 1.5)(damage {damage})(distFromStart 10)"
-            f"(distRaced 10)(fuel 90)(gear 2)(lastLapTime {last_lap})"
+    return (f"(angle {angle})(curLapTime {cur_lap:.4f})(damage {damage})(distFromStart {dist})"
+            f"(distRaced {dist})(fuel 90)(gear 2)(lastLapTime {last_lap})"
             f"(opponents {' '.join(['200'] * 36)})(racePos 1)(rpm {rpm})(speedX {speed})"
             f"(speedY 0.3)(speedZ -0.1)(track {track})(trackPos {tp})"
             f"(wheelSpinVel 40 41 42 43)(z 0.34)(focus -1 -1 -1 -1 -1)")
 
 
 class StubServer:
-    """A fake SCR server in a thread: identifies, answers actions with sensors.
+    """A fake SCR server in a thread, with the real server's timing.
 
-    ``mode``: "normal"; "silent" (answers nothing); ``ignore_inits`` drops that many init
-    strings first; ``shutdown_after`` sends ***shutdown*** after that many actions;
+    After identification it runs ticks: send the sensors, wait up to ``timeout_s`` for
+    one action (None: forever, i.e. lock-step), otherwise reuse the last action and
+    run the next tick anyway, so that unread sensor messages queue up on the client's
+    socket as with TORCS' 10 ms default. ``distRaced`` carries the tick number.
+
+    ``hold_ticks``: the start hold (``curLapTime`` counts up from ``-0.02 hold_ticks``,
+    the car stands still and reads speedX ``rest_speed``). ``lap_ticks``: the lap clock
+    restarts every that many ticks after the start (``lastLapTime`` = that lap), the
+    first lap lasting ``grid_ticks`` more (it starts on the grid behind the line).
+    ``console``: ``meta 1`` crashes the server (it falls silent for good, ``crashes``
+    counts it) as TORCS does in console mode; :meth:`revive` is the relaunch.
+    ``mode`` "silent" answers nothing; ``ignore_inits`` drops that many init strings;
+    ``shutdown_after`` sends ***shutdown*** after that many actions;
     ``off_track_after`` reports trackPos 1.5 from that action on.
     """
 
-    def __init__(self, ignore_inits=0, shutdown_after=None, off_track_after=None):
+    def __init__(self, ignore_inits=0, shutdown_after=None, off_track_after=None,
+                 timeout_s=None, hold_ticks=0, rest_speed=0.0, lap_ticks=None, grid_ticks=0,
+                 console=False):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.05)
         self.port = self.sock.getsockname()[1]
         self.mode = "normal"
         self.ignore_inits = ignore_inits
         self.shutdown_after = shutdown_after
         self.off_track_after = off_track_after
-        self.inits, self.actions = [], []
+        self.timeout_s, self.hold_ticks, self.rest_speed = timeout_s, hold_ticks, rest_speed
+        self.lap_ticks, self.grid_ticks, self.console = lap_ticks, grid_ticks, console
+        self.inits, self.actions, self.crashes, self.timeouts = [], [], 0, 0
+        self.addr = None
+        self.tick = 0
         self.speed = 0.0
+        self.last_action = {"accel": 0.0, "brake": 0.0}
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
 
+    def revive(self):
+        """A relaunched server: a fresh race that waits for a client."""
+        self.addr, self.mode = None, "normal"
+
     def _reply(self, text, addr):
         self.sock.sendto(text.encode(), addr)
 
-    def _serve(self):
+    def _wait(self, timeout):
+        """One datagram (text, addr) or None after ``timeout`` s (None: until stopped)."""
+        end = None if timeout is None else time.monotonic() + timeout
         while not self._stop.is_set():
+            left = 0.05 if end is None else end - time.monotonic()
+            if left <= 0:
+                return None
+            self.sock.settimeout(min(left, 0.05))
             try:
                 data, addr = self.sock.recvfrom(65536)
             except (TimeoutError, OSError):
                 continue
-            msg = data.decode()
-            if self.mode == "silent":
-                continue
-            if msg.startswith("SCR(init"):
-                self.inits.append(msg)
-                if len(self.inits) <= self.ignore_inits:
+            return data.decode(), addr
+        return None
+
+    def _sensors(self):
+        t = self.tick - self.hold_ticks  # ticks since the start signal
+        n = len(self.actions)
+        cur, last = 0.02 * t, 0.0
+        first = None if self.lap_ticks is None else self.lap_ticks + self.grid_ticks
+        if first is not None and t >= first:  # the first lap also covers the grid
+            k = (t - first) // self.lap_ticks
+            cur = 0.02 * (t - first - k * self.lap_ticks)
+            last = 0.02 * (first if k == 0 else self.lap_ticks)
+        off = self.off_track_after is not None and n >= self.off_track_after
+        return sensor_message(speed=self.speed, tp=1.5 if off else 0.1, cur_lap=cur,
+                              last_lap=last, dist=float(self.tick))
+
+    def _identify(self, msg, addr):
+        self.inits.append(msg)
+        if len(self.inits) <= self.ignore_inits:
+            return
+        self._reply("***identified***", addr)
+        self.addr, self.tick = addr, 0
+        self.speed = self.rest_speed if self.hold_ticks else 0.0
+        self.last_action = {"accel": 0.0, "brake": 0.0}
+
+    def _serve(self):
+        while not self._stop.is_set():
+            if self.addr is None or self.mode != "normal":  # waiting for a client
+                got = self._wait(None)
+                if got is None or self.mode != "normal":
                     continue
-                self._reply("***identified***", addr)
-                self.speed = 0.0
-                self._reply(sensor_message(speed=self.speed), addr)
+                msg, addr = got
+                if msg.startswith("SCR(init"):
+                    self._identify(msg, addr)
                 continue
-            action = protocol.parse_sensors(msg)  # same (name value) grammar
-            self.actions.append(action)
-            if action["meta"] == 1:
-                self._reply("***restart***", addr)
+            self._reply(self._sensors(), self.addr)  # one tick
+            got = self._wait(self.timeout_s)
+            if self.mode != "normal":
                 continue
-            n = len(self.actions)
-            if self.shutdown_after is not None and n > self.shutdown_after:
-                self._reply("***shutdown***", addr)
+            if got is None:
+                self.timeouts += 1
+            elif got[0].startswith("SCR(init"):
+                self._identify(*got)
                 continue
-            self.speed += 2.0 * action["accel"] - 3.0 * action["brake"]
-            off = self.off_track_after is not None and n >= self.off_track_after
-            self._reply(sensor_message(speed=self.speed, tp=1.5 if off else 0.1,
-                                       last_lap=12.5 if n >= 5 else 0.0), addr)
+            else:
+                action = protocol.parse_sensors(got[0])  # same (name value) grammar
+                self.actions.append(action)
+                self.last_action = action
+                if action["meta"] == 1:
+                    if self.console:
+                        self.crashes += 1
+                        self.mode = "dead"
+                    else:
+                        self._reply("***restart***", self.addr)
+                        self.addr = None
+                    continue
+                if self.shutdown_after is not None and len(self.actions) > self.shutdown_after:
+                    self._reply("***shutdown***", self.addr)
+                    self.addr = None
+                    continue
+            a = self.last_action
+            if self.tick >= self.hold_ticks:
+                self.speed += 2.0 * a["accel"] - 3.0 * a["brake"]
+            self.tick += 1
 
     def close(self):
         self._stop.set()
@@ -203,7 +274,7 @@ def test_shutdown_is_reported_as_an_event_and_ends_the_episode():
 
 
 def test_reset_restarts_with_meta_and_identifies_again(server):
-    env = TorcsEnv(client_for(server), max_steps=5)
+    env = TorcsEnv(client_for(server), max_steps=5)  # no relaunch hook: meta 1
     obs, _ = env.reset()
     assert obs.shape == (rc.OBS_SIZE,)
     for _ in range(2):
@@ -216,19 +287,37 @@ def test_reset_restarts_with_meta_and_identifies_again(server):
     env.close()
 
 
-def test_torcs_env_window_time_limit_and_lap_time(server):
-    env = TorcsEnv(client_for(server), max_steps=6)
-    obs0, _ = env.reset()
-    np.testing.assert_allclose(obs0[rc.OBS_TP_HIST], 0.1, rtol=1e-6)  # padded
-    obs1, r, term, trunc, info = env.step([0.0, 1.0, 0.0])
-    assert obs1[rc.OBS_SPEED_X] == pytest.approx(2.0 / 300) and not (term or trunc)
-    assert obs1[rc.OBS_RPM_HIST][0] == pytest.approx(obs0[rc.OBS_RPM])
-    assert r == pytest.approx(protocol.progress_reward(info["sensors"]))
-    assert math.isnan(info["lap_time"])
-    out = evaluate(env, lambda o: np.array([0.0, 1.0, 0.0]), episodes=2)
-    assert [o["steps"] for o in out] == [6, 6]
-    assert all(o["reason"] == "" and o["lap_time"] == 12.5 for o in out)
-    env.close()
+def test_torcs_env_window_time_limit_and_lap_time():
+    s = StubServer(lap_ticks=3, grid_ticks=2)
+    try:
+        env = TorcsEnv(client_for(s), max_steps=12)
+        obs0, _ = env.reset()
+        np.testing.assert_allclose(obs0[rc.OBS_TP_HIST], 0.1, rtol=1e-6)  # padded
+        obs1, r, term, trunc, info = env.step([0.0, 1.0, 0.0])
+        assert obs1[rc.OBS_SPEED_X] == pytest.approx(2.0 / 300) and not (term or trunc)
+        assert obs1[rc.OBS_RPM_HIST][0] == pytest.approx(obs0[rc.OBS_RPM])
+        assert r == pytest.approx(protocol.progress_reward(info["sensors"]))
+        assert math.isnan(info["lap_time"]) and info["laps"] == []
+        out = evaluate(env, lambda o: np.array([0.0, 1.0, 0.0]), episodes=2)
+        assert [o["steps"] for o in out] == [12, 12]
+        assert all(o["reason"] == "time_limit" for o in out)
+        # laps end at ticks 5, 8, 11: the first from the grid (0.1 s), then 0.06 s laps
+        for o in out:
+            np.testing.assert_allclose(o["laps"], [0.1, 0.06, 0.06], rtol=1e-4)
+            assert o["lap_time"] == pytest.approx(0.1) and o["best_lap"] == pytest.approx(0.06)
+        env.close()
+    finally:
+        s.close()
+
+
+def test_episodes_are_timed_by_the_server_clock():
+    s = StubServer()
+    try:  # 0.02 s per stub tick: 0.2 s of race time is 10 steps
+        env = TorcsEnv(client_for(s), max_seconds=0.2, max_steps=50)
+        assert evaluate(env, lambda o: np.array([0.0, 1.0, 0.0]))[0]["steps"] == 10
+        env.close()
+    finally:
+        s.close()
 
 
 def test_off_track_after_the_grace_period_ends_with_minus_200():
@@ -251,7 +340,7 @@ def test_a_dead_server_is_relaunched_by_the_hook(server):
 
     def relaunch():
         calls.append(1)
-        server.mode = "normal"
+        server.revive()
 
     env = TorcsEnv(client_for(server, timeout_s=0.1, retries=2), relaunch=relaunch)
     env.reset()
@@ -286,7 +375,7 @@ def test_launcher_stops_only_its_own_child():
     bystander = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
     try:
         launcher = ServerLauncher([sys.executable, "-c", "import time; time.sleep(30)"],
-                                  startup_wait_s=0.0, stop_timeout_s=2.0)
+                                  startup_wait_s=0.0, stop_timeout_s=2.0, lockstep_us=None)
         launcher.start()
         first = launcher.process.pid
         assert launcher.running
@@ -300,6 +389,11 @@ def test_launcher_stops_only_its_own_child():
         bystander.wait(timeout=5)
     with pytest.raises(ValueError, match="empty"):
         ServerLauncher("")
+    # lock-step by default: TORCS' -t (microseconds), unless the command sets it
+    assert ServerLauncher("torcs -r a.xml").args == ["torcs", "-r", "a.xml", "-t", "1000000"]
+    assert ServerLauncher("torcs -t 5000 -r a.xml").args[-2:] == ["-r", "a.xml"]
+    with pytest.raises(ValueError, match="lockstep_us"):
+        ServerLauncher("torcs", lockstep_us=0)
 
 
 def test_host_loop_trains_ddpg_against_the_stub(server):
@@ -317,3 +411,146 @@ def test_host_loop_trains_ddpg_against_the_stub(server):
     assert int(ts.env_steps) == 24 and int(ts.buffer.size) == 24
     assert all(h["lam_mean"] == pytest.approx(4.0) for h in hist)
     env.close()
+
+
+# --- the real server's behaviours (issue 19) ---------------------------------------------
+def test_after_a_stall_the_client_acts_on_the_newest_message():
+    # TORCS' default: 10 ms for an answer, then it runs the tick anyway and queues
+    # another sensor message; a client reading the oldest stays behind for good
+    s = StubServer(timeout_s=0.01)
+    try:
+        env = TorcsEnv(client_for(s), max_steps=1000)
+        env.reset()
+        time.sleep(0.4)  # e.g. the first call of a jitted policy
+        for _ in range(30):
+            *_, info = env.step([0.0, 0.0, 0.0])
+        lag = s.tick - info["sensors"]["distRaced"]  # the stub's tick counter
+        assert lag <= 5, f"acting {lag} ticks late"
+        assert info["stale"] >= 20  # the messages queued during the stall were skipped
+        env.close()
+    finally:
+        s.close()
+
+
+def test_reset_with_a_relaunch_hook_relaunches_instead_of_meta_1():
+    s = StubServer(console=True)  # torcs -r: meta 1 crashes the server
+    calls = []
+
+    def relaunch():
+        calls.append(1)
+        s.revive()
+
+    try:
+        env = TorcsEnv(client_for(s, timeout_s=0.2, retries=2), max_steps=3,
+                       relaunch=relaunch)
+        out = evaluate(env, lambda o: np.array([0.0, 1.0, 0.0]), episodes=3)
+        assert [o["steps"] for o in out] == [3, 3, 3]
+        assert s.crashes == 0 and not any(a["meta"] == 1 for a in s.actions)
+        assert len(calls) == 2 and len(s.inits) == 3  # one relaunch per later episode
+        env.close()
+    finally:
+        s.close()
+
+
+_UDP_CHILD = """
+import os, socket, sys, time
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", int(sys.argv[1])))
+open(sys.argv[2], "w").write(str(os.getpid()))
+time.sleep(60)
+"""
+
+
+def _port_free(port):
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        probe.close()
+
+
+def _running(pid):
+    """Alive and not a zombie (an orphan's zombie lingers where init does not reap)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_launcher_stops_the_server_behind_a_wrapper_without_exec(tmp_path):
+    # Debian's `torcs` is a shell script that runs the binary without exec: killing the
+    # shell alone leaves the server holding its UDP port
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    child, pidfile = tmp_path / "server.py", tmp_path / "server.pid"
+    child.write_text(_UDP_CHILD)
+    wrapper = tmp_path / "torcs"
+    wrapper.write_text(f'#!/bin/sh\n"{sys.executable}" "{child}" {port} "{pidfile}"\n'
+                       'echo "server exited"\n')
+    wrapper.chmod(0o755)
+    launcher = ServerLauncher([str(wrapper)], startup_wait_s=0.0, stop_timeout_s=2.0,
+                              lockstep_us=None)
+    server_pid = None
+    try:
+        launcher.start()
+        for _ in range(200):
+            if pidfile.exists() and pidfile.read_text():
+                break
+            time.sleep(0.02)
+        server_pid = int(pidfile.read_text())
+        assert server_pid != launcher.process.pid and not _port_free(port)
+        launcher.stop()
+        assert _port_free(port), "the server behind the wrapper still holds its port"
+        assert not _running(server_pid)
+    finally:
+        if server_pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(server_pid, signal.SIGKILL)  # only the one this test started
+
+
+def test_the_start_hold_passes_in_reset_and_a_car_at_rest_is_not_going_backwards():
+    # the server holds the car for about 48 ticks (curLapTime from -0.96 s); a car at
+    # rest reads speedX -0.0067 km/h
+    s = StubServer(hold_ticks=48, rest_speed=-0.0067)
+    try:
+        env = TorcsEnv(client_for(s), max_steps=130)
+        _, info = env.reset()
+        assert info["hold_steps"] == 48
+        assert info["sensors"]["curLapTime"] >= 0.0 and len(s.actions) == 48
+        assert all(a["accel"] == 0.0 for a in s.actions)  # a neutral action meanwhile
+        out = evaluate(env, lambda o: np.zeros(3), episodes=1)  # standing still
+        assert out[0]["steps"] == 130 and out[0]["reason"] == "time_limit"
+        env.close()
+    finally:
+        s.close()
+    at_rest = protocol.parse_sensors(sensor_message(speed=-0.0067))
+    assert protocol.reward_and_termination(at_rest, 0.0, 101)[1:] == (False, "")
+    rolling_back = protocol.parse_sensors(sensor_message(speed=-2.0))
+    assert protocol.reward_and_termination(rolling_back, 0.0, 101)[1:] == (True, "no_progress")
+
+
+def test_the_learn_step_donates_the_state():
+    # not donating copies the replay buffer on every step (8.7 against 2.9 ms per step
+    # with 100k transitions), more than the server's 10 ms with the rest of a step
+    from corerl_jax import replay
+    from corerl_jax.learners import ddpg
+    from corerl_jax.torcs.env import make_learn_step
+
+    agent = ddpg.DDPG(rc.RacecarEnv(max_seconds=1.0),
+                      ddpg.Static(hidden=(8, 8), buffer_size=64, batch_size=4, eval_every=0))
+    hp = ddpg.make_hparams(**{**dict.fromkeys(ddpg.HPARAM_NAMES, 0.0), "lam": 1.0,
+                              "actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3})
+    ts = jax.tree.map(lambda x: jax.numpy.array(x, copy=True),
+                      agent.init(jax.random.PRNGKey(0), hp))
+    z = np.zeros(rc.OBS_SIZE, np.float32)
+    u = np.zeros(rc.ACTION_SIZE, np.float32)
+    tr = replay.Transition(z, u, u, u, np.float32(1.0), z, np.float32(0.0))
+    old = ts.buffer.data.obs
+    ts, _ = make_learn_step(agent, hp)(ts, tr)
+    assert old.is_deleted() and int(ts.buffer.size) == 1

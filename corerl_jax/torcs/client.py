@@ -5,6 +5,13 @@ for the second, ...). A client sends its init string until the server answers
 ``***identified***``; from then on every game tick brings one sensor message, which
 the client answers with one action. Every wait has a timeout and a number of retries;
 when they are used up the client raises :class:`TimeoutError` saying where it waited.
+
+The server waits only a short time for each answer (10 ms unless TORCS was started with
+``-t <microseconds>``); after that it reuses the previous action, runs the next tick
+and queues one more sensor message. A client that read those queued messages one by
+one would act on stale sensors for the rest of the episode (a 0.6 s stall leaves it
+about 30 ticks behind for good), so :meth:`ScrClient.receive` drains the socket and
+returns the NEWEST message, counting the skipped ones in :attr:`ScrClient.stale`.
 """
 
 from __future__ import annotations
@@ -17,6 +24,10 @@ from corerl_jax.torcs import protocol
 from envs_jax import racecar
 
 _BUFSIZE = 65536
+
+
+def _text(data: bytes) -> str:
+    return data.decode("ascii", errors="replace").strip().rstrip("\x00")
 
 
 class ServerEvent(enum.Enum):
@@ -53,6 +64,7 @@ class ScrClient:
         self.retries = retries
         self.sock: socket.socket | None = None
         self.identified = False
+        self.stale = 0  # sensor messages skipped because a newer one was queued
 
     # --- socket --------------------------------------------------------------------
     def _socket(self) -> socket.socket:
@@ -84,7 +96,22 @@ class ScrClient:
             data, _ = self._socket().recvfrom(_BUFSIZE)
         except (TimeoutError, ConnectionRefusedError):
             return None
-        return data.decode("ascii", errors="replace").strip().rstrip("\x00")
+        return _text(data)
+
+    def _drain(self) -> list[str]:
+        """Every datagram already queued on the socket, oldest first (no waiting)."""
+        sock, out = self._socket(), []
+        sock.setblocking(False)
+        try:
+            while True:
+                try:
+                    data, _ = sock.recvfrom(_BUFSIZE)
+                except (BlockingIOError, ConnectionRefusedError):
+                    break
+                out.append(_text(data))
+        finally:
+            sock.settimeout(self.timeout_s)
+        return out
 
     # --- protocol ------------------------------------------------------------------
     def identify(self) -> None:
@@ -101,25 +128,34 @@ class ScrClient:
             " with the scr_server robot on this port? see docs/torcs.md)")
 
     def receive(self) -> dict | ServerEvent:
-        """The next sensor message (parsed) or a :class:`ServerEvent`.
+        """The newest sensor message (parsed) or a :class:`ServerEvent`.
 
-        Retries ``retries`` waits of ``timeout_s``, then raises :class:`TimeoutError`.
+        Waits for a datagram (``retries`` waits of ``timeout_s``, then
+        :class:`TimeoutError`), then drains what else is queued: a shutdown or restart
+        among them wins, otherwise the newest sensor message is returned and the older
+        ones are counted in :attr:`stale` (the server ran ticks without us).
         """
         if not self.identified:
             raise RuntimeError("ScrClient.receive: identify() first")
         for _ in range(self.retries):
-            msg = self._recv()
-            if msg is None:
+            first = self._recv()
+            if first is None:
                 continue
-            if protocol.SHUTDOWN in msg:
-                self.identified = False
-                return ServerEvent.SHUTDOWN
-            if protocol.RESTART in msg:
-                self.identified = False
-                return ServerEvent.RESTART
-            if protocol.IDENTIFIED in msg:  # a late duplicate answer to the init string
-                continue
-            return protocol.parse_sensors(msg)
+            newest = None
+            for msg in [first, *self._drain()]:
+                if protocol.SHUTDOWN in msg:
+                    self.identified = False
+                    return ServerEvent.SHUTDOWN
+                if protocol.RESTART in msg:
+                    self.identified = False
+                    return ServerEvent.RESTART
+                if protocol.IDENTIFIED in msg:  # a late duplicate answer to the init string
+                    continue
+                if newest is not None:
+                    self.stale += 1
+                newest = msg
+            if newest is not None:
+                return protocol.parse_sensors(newest)
         raise TimeoutError(
             f"no message from the SCR server at {self.address[0]}:{self.address[1]} for"
             f" {self.retries} x {self.timeout_s:g} s (the server died or the race is paused)")

@@ -38,33 +38,44 @@ class TorcsEnv:
 
     Args:
       client: the connection (default ``ScrClient()``: localhost:3001).
-      max_steps: steps after which an episode is truncated (150 s at 50 Hz).
+      max_seconds: race time (the server's clock, from the start signal) after which an
+        episode is truncated; 150 s, the paper's time-out. The server's control ticks
+        alternate 20 and 22 ms, so this is about 7100 steps, not 7500.
+      max_steps: if given, also truncate after that many steps.
       judge_start_steps: the original's grace period of the off-track/progress rules.
       relaunch: called (no arguments) when the server stops answering; None: raise.
+        With a relaunch hook, :meth:`reset` also starts each later episode by
+        relaunching instead of sending ``meta 1`` (which crashes a console-mode server).
       relaunch_tries: relaunches ``reset`` tries before giving up.
+      skip_start_hold: let the server's start hold (the ticks before the start signal,
+        ``curLapTime < 0``, about 1 s) pass with a neutral action inside :meth:`reset`,
+        so that step 0 is the start, as in the JAX racecar.
     """
 
-    def __init__(self, client: ScrClient | None = None, max_steps: int = 7500,
-                 judge_start_steps: int = 100, relaunch: Callable[[], None] | None = None,
-                 relaunch_tries: int = 2):
-        if not (isinstance(max_steps, int) and max_steps >= 1):
+    def __init__(self, client: ScrClient | None = None, max_seconds: float = 150.0,
+                 max_steps: int | None = None, judge_start_steps: int = 100,
+                 relaunch: Callable[[], None] | None = None, relaunch_tries: int = 2,
+                 skip_start_hold: bool = True):
+        if max_steps is not None and not (isinstance(max_steps, int) and max_steps >= 1):
             raise ValueError(f"TorcsEnv: max_steps must be an integer >= 1, got {max_steps!r}")
+        if not (isinstance(max_seconds, int | float) and max_seconds > 0):
+            raise ValueError(f"TorcsEnv: max_seconds must be a number > 0, got {max_seconds!r}")
         self.client = client if client is not None else ScrClient()
+        self.max_seconds = float(max_seconds)
         self.max_steps = max_steps
         self.judge_start_steps = judge_start_steps
         self.relaunch = relaunch
         self.relaunch_tries = relaunch_tries
+        self.skip_start_hold = skip_start_hold
         self.window = protocol.Window()
         self.steps = 0
+        self.hold_steps = 0
         self._obs29 = None
         self._sensors: dict = {}
         self._damage = 0.0
-        self.lap_time = math.nan
+        self.laps = protocol.LapClock()
 
-    def _start_episode(self) -> dict:
-        if self.client.identified:
-            self.client.request_restart()  # meta 1, as the original's reset
-        self.client.identify()
+    def _first_sensors(self) -> dict:
         while True:
             msg = self.client.receive()
             if isinstance(msg, dict):
@@ -73,8 +84,26 @@ class TorcsEnv:
                 raise ConnectionError("SCR server shut down at the start of an episode")
             self.client.identify()  # restarted meanwhile
 
+    def _start_episode(self) -> dict:
+        if self.client.identified:
+            if self.relaunch is not None:
+                # a fresh server instead of meta 1: in console mode (torcs -r) the server
+                # crashes on meta 1, and a restarted race leaks memory anyway
+                self.client.close()
+                self.relaunch()
+            else:
+                self.client.request_restart()  # meta 1, as the original's reset
+        self.client.identify()
+        sensors = self._first_sensors()
+        self.hold_steps = 0
+        while self.skip_start_hold and protocol.in_start_hold(sensors):
+            self.client.send_action(protocol.torcs_action(protocol.NEUTRAL_ACTION, 0.0))
+            sensors = self._first_sensors()
+            self.hold_steps += 1
+        return sensors
+
     def reset(self):
-        """Start an episode: ``(obs [39], info)``."""
+        """Start an episode: ``(obs [39], info)``; ``info["hold_steps"]``: start-hold ticks."""
         for attempt in range(self.relaunch_tries + 1):
             try:
                 sensors = self._start_episode()
@@ -85,15 +114,28 @@ class TorcsEnv:
                 self.client.close()
                 self.relaunch()
         self.steps = 0
-        self.lap_time = math.nan
+        self.laps = protocol.LapClock()
+        self.laps.update(sensors)
         self._sensors = sensors
         self._damage = float(sensors.get("damage", 0.0))
         self._obs29 = protocol.original_observation(sensors)
         self.window.reset(self._obs29)
-        return self.window.observation(self._obs29), {"sensors": sensors}
+        return self.window.observation(self._obs29), {"sensors": sensors,
+                                                      "hold_steps": self.hold_steps}
+
+    def _lap_info(self) -> dict:
+        return {"lap_time": self.laps.first, "laps": list(self.laps.laps),
+                "best_lap": self.laps.best, "race_time": self.laps.race_time,
+                "stale": self.client.stale}
 
     def step(self, u):
-        """Apply ``u = [steer, accel, brake]`` for one tick."""
+        """Apply ``u = [steer, accel, brake]`` for one tick.
+
+        ``info``: ``reason`` (which rule ended the episode, or ""), ``lap_time`` (TORCS'
+        first lap, which starts on the grid behind the line), ``laps`` (every completed
+        lap, s), ``best_lap``, ``race_time`` (s since the start signal), ``stale`` (sensor
+        messages skipped so far: the server ran ticks without an answer).
+        """
         if self._obs29 is None:
             raise RuntimeError("TorcsEnv.step: reset() first")
         speed = float(self._sensors.get("speedX", 0.0))
@@ -106,22 +148,22 @@ class TorcsEnv:
             self.client.close()
             self.relaunch()
             obs = self.window.observation(self._obs29)
-            return obs, 0.0, False, True, {"relaunched": True, "lap_time": self.lap_time}
+            return obs, 0.0, False, True, {"relaunched": True, **self._lap_info()}
         if isinstance(msg, ServerEvent):
             obs = self.window.observation(self._obs29)
             done = msg is ServerEvent.SHUTDOWN
-            return obs, 0.0, done, not done, {"event": msg.value, "lap_time": self.lap_time}
+            return obs, 0.0, done, not done, {"event": msg.value, **self._lap_info()}
         self.window.push(self._obs29)  # the observation just acted on joins the window
         reward, terminated, reason = protocol.reward_and_termination(
             msg, self._damage, self.steps, self.judge_start_steps)
         self.steps += 1
         self._sensors, self._damage = msg, float(msg.get("damage", self._damage))
-        last_lap = float(msg.get("lastLapTime", 0.0))
-        if math.isnan(self.lap_time) and last_lap > 0:
-            self.lap_time = last_lap
+        self.laps.update(msg)
         self._obs29 = protocol.original_observation(msg)
-        truncated = self.steps >= self.max_steps and not terminated
-        info = {"reason": reason, "lap_time": self.lap_time, "sensors": msg}
+        out_of_time = self.laps.race_time >= self.max_seconds or (
+            self.max_steps is not None and self.steps >= self.max_steps)
+        truncated = out_of_time and not terminated
+        info = {"reason": reason, "sensors": msg, **self._lap_info()}
         return self.window.observation(self._obs29), reward, terminated, truncated, info
 
     def close(self) -> None:
@@ -130,9 +172,15 @@ class TorcsEnv:
 
 
 def evaluate(env: TorcsEnv, policy: Callable, episodes: int = 1) -> list[dict]:
-    """Run ``policy(obs) -> action`` for ``episodes``; per episode: return, steps, lap time."""
+    """Run ``policy(obs) -> action`` for ``episodes``.
+
+    Per episode: ``return``, ``steps``, ``reason``, ``lap_time`` (the first lap, from
+    the grid), ``laps`` (every completed lap), ``best_lap`` and ``stale`` (sensor
+    messages the client skipped in that episode; 0 in lock-step).
+    """
     out = []
     for _ in range(episodes):
+        stale0 = env.client.stale
         obs, _ = env.reset()
         ret, steps, info = 0.0, 0, {}
         while True:
@@ -140,9 +188,15 @@ def evaluate(env: TorcsEnv, policy: Callable, episodes: int = 1) -> list[dict]:
             ret, steps = ret + r, steps + 1
             if terminated or truncated:
                 break
-        out.append({"return": ret, "steps": steps, "lap_time": info.get("lap_time", math.nan),
-                    "reason": info.get("reason", info.get("event", "time_limit"))})
+        out.append({"return": ret, "steps": steps, **_episode_laps(info),
+                    "stale": env.client.stale - stale0,
+                    "reason": info.get("reason") or info.get("event", "time_limit")})
     return out
+
+
+def _episode_laps(info: dict) -> dict:
+    return {"lap_time": info.get("lap_time", math.nan), "laps": info.get("laps", []),
+            "best_lap": info.get("best_lap", math.nan)}
 
 
 def mixed_policy(agent, actor_params, prior, lam: float) -> Callable:
@@ -156,17 +210,32 @@ def mixed_policy(agent, actor_params, prior, lam: float) -> Callable:
     return lambda obs: np.asarray(act(jnp.asarray(obs, jnp.float32)))
 
 
-def train_ddpg(env: TorcsEnv, agent, hp, prior, key, episodes: int):
-    """Train ``agent`` (a :class:`corerl_jax.learners.ddpg.DDPG` built on the JAX racecar,
-    which has the same sizes) against the server, one jitted call per step.
+def make_learn_step(agent, hp) -> Callable:
+    """The jitted ``(ts, transition) -> (ts, critic_loss)`` of :func:`train_ddpg`.
 
-    Same algorithm as the JAX learner: OU noise, lambda fixed or adaptive
-    (``agent.mixing_weight``), the buffer stores u_rl and u_prior, one gradient step per
-    environment step. Returns ``(state, [per-episode dicts])``.
+    It adds the transition to the buffer and takes one gradient step. The state is
+    DONATED (``donate_argnums=0``): without that XLA copies the whole replay buffer on
+    every call (8.7 ms per step with a 100k buffer against 2.9 ms donated), and a host
+    step must fit in the server's 10 ms. The ``ts`` passed in is invalid afterwards.
     """
-    ts = agent.init(key, hp)
 
-    @jax.jit
+    def learn(ts, tr):
+        key, k_sample = jax.random.split(ts.key)
+        ts = ts.replace(key=key, buffer=replay.add(ts.buffer, tr), env_steps=ts.env_steps + 1)
+        ts, closs, _ = agent.learn(ts, hp, k_sample, ts.buffer.size >= agent.static.batch_size)
+        return ts, closs
+
+    return jax.jit(learn, donate_argnums=0)
+
+
+def make_act_step(agent, hp, prior) -> Callable:
+    """The jitted ``(ts, obs, prev_obs, prev_r, ou, t, episode) -> (key, action, u_rl,
+    u_prior, ou, lam)`` of :func:`train_ddpg`.
+
+    It returns the new PRNG key, not a new state: a state among the outputs would be a
+    copy of the replay buffer (the state is read here, not donated).
+    """
+
     def act(ts, obs, prev_obs, prev_r, ou, t, episode):
         key, k_noise = jax.random.split(ts.key)
         ou = ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta, hp.noise_dt)
@@ -174,24 +243,37 @@ def train_ddpg(env: TorcsEnv, agent, hp, prior, key, episodes: int):
         u_prior = prior(obs)
         lam = agent.mixing_weight(ts, hp, obs, prev_obs, prev_r, t, episode)
         action = jnp.clip(mix(u_rl, u_prior, lam), agent.low, agent.high)
-        return ts.replace(key=key), action, u_rl, u_prior, ou, lam
+        return key, action, u_rl, u_prior, ou, lam
 
-    @jax.jit
-    def learn(ts, tr):
-        key, k_sample = jax.random.split(ts.key)
-        ts = ts.replace(key=key, buffer=replay.add(ts.buffer, tr), env_steps=ts.env_steps + 1)
-        ts, closs, _ = agent.learn(ts, hp, k_sample, ts.buffer.size >= agent.static.batch_size)
-        return ts, closs
+    return jax.jit(act)
 
+
+def train_ddpg(env: TorcsEnv, agent, hp, prior, key, episodes: int):
+    """Train ``agent`` (a :class:`corerl_jax.learners.ddpg.DDPG` built on the JAX racecar,
+    which has the same sizes) against the server, two jitted calls per step.
+
+    Same algorithm as the JAX learner: OU noise, lambda fixed or adaptive
+    (``agent.mixing_weight``), the buffer stores u_rl and u_prior, one gradient step per
+    environment step. Both jitted functions are compiled on the first step (seconds);
+    run the server in lock-step (``-t``, see docs/torcs.md) or the first episode starts
+    with the car running on its last action. Returns ``(state, [per-episode dicts])``.
+    """
+    # own buffers for every leaf: the initial state shares some (target nets = nets),
+    # and a donated argument may not hold the same buffer twice
+    ts = jax.tree.map(lambda x: jnp.array(x, copy=True), agent.init(key, hp))
+    act = make_act_step(agent, hp, prior)
+    learn = make_learn_step(agent, hp)
     history = []
     for episode in range(episodes):
+        stale0 = env.client.stale
         obs, _ = env.reset()
         obs = jnp.asarray(obs)
         prev_obs, prev_r = obs, jnp.float32(0.0)
         ou = jnp.zeros(agent.env.action_size, jnp.float32)
         ret, lam_sum, t, info = 0.0, 0.0, 0, {}
         while True:
-            ts, action, u_rl, u_prior, ou, lam = act(ts, obs, prev_obs, prev_r, ou, t, episode)
+            k, action, u_rl, u_prior, ou, lam = act(ts, obs, prev_obs, prev_r, ou, t, episode)
+            ts = ts.replace(key=k)
             nxt, r, terminated, truncated, info = env.step(np.asarray(action))
             nxt = jnp.asarray(nxt)
             tr = replay.Transition(obs, u_rl, u_prior, action, jnp.float32(r), nxt,
@@ -202,5 +284,7 @@ def train_ddpg(env: TorcsEnv, agent, hp, prior, key, episodes: int):
             if terminated or truncated:
                 break
         history.append({"episode": episode, "return": ret, "steps": t,
-                        "lam_mean": lam_sum / t, "lap_time": info.get("lap_time", math.nan)})
+                        "lam_mean": lam_sum / t, **_episode_laps(info),
+                        "stale": env.client.stale - stale0,
+                        "reason": info.get("reason") or info.get("event", "time_limit")})
     return ts, history

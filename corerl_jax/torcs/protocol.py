@@ -30,6 +30,13 @@ RESTART = "***restart***"
 DEFAULT_ID = "SCR"
 ACTION_KEYS = ("accel", "brake", "gear", "steer", "clutch", "focus", "meta")
 SHIFT_KMH = racecar.Params().shift_kmh  # the racecar's automatic gearbox
+# The server calls the robot every 0.02 s of simulated time on a 0.002 s clock, which in
+# floating point gives ticks of 10 and 11 sim steps in turn: 20 and 22 ms, 48 Hz.
+CONTROL_PERIOD_S = 0.021
+# A car standing still reads a small negative speedX (-0.0067 km/h on CG Speedway 1);
+# below this speed it is at rest, not moving backwards (the no-progress rule).
+REST_KMH = 0.1
+NEUTRAL_ACTION = (0.0, 0.0, 0.0)  # steer, accel, brake during the start hold
 _GROUP = re.compile(r"\(([^()\s]+)((?:\s+[^()\s]+)*)\s*\)")
 
 
@@ -138,6 +145,49 @@ class Window:
         return np.concatenate([obs29, self.tp, self.rpm]).astype(np.float32)
 
 
+def in_start_hold(sensors: Mapping) -> bool:
+    """True before the start signal: the server holds the car while ``curLapTime < 0``
+    (it counts up from about -0.96 s, about 48 ticks)."""
+    return float(sensors.get("curLapTime", 0.0)) < 0.0
+
+
+class LapClock:
+    """Completed laps and race time from the sensors' ``curLapTime``/``lastLapTime``.
+
+    TORCS restarts ``curLapTime`` at each crossing of the line and then reports the
+    lap just completed as ``lastLapTime``. Its first lap starts on the grid, behind the
+    line (about 100 m on CG Speedway 1), from a standing start, so the best lap (a
+    flying lap) is the one to compare with another simulator's lap.
+    """
+
+    def __init__(self):
+        self.laps: list[float] = []
+        self._cur = None
+
+    def update(self, sensors: Mapping) -> None:
+        """Take the next sensor message into account."""
+        cur = float(sensors.get("curLapTime", 0.0))
+        if self._cur is not None and cur < self._cur - 1e-3:  # the clock restarted
+            last = float(sensors.get("lastLapTime", 0.0))
+            self.laps.append(last if last > 0 else self._cur)
+        self._cur = cur
+
+    @property
+    def first(self) -> float:
+        """The first completed lap (s; it includes the run from the grid), NaN if none."""
+        return self.laps[0] if self.laps else math.nan
+
+    @property
+    def best(self) -> float:
+        """The fastest completed lap (s), NaN if none."""
+        return min(self.laps) if self.laps else math.nan
+
+    @property
+    def race_time(self) -> float:
+        """Seconds since the start signal (0 during the start hold)."""
+        return sum(self.laps) + max(self._cur or 0.0, 0.0)
+
+
 def progress_reward(sensors: Mapping) -> float:
     """``V cos(angle) - V |sin(angle)| - V |trackPos|`` with V = speedX (km/h)."""
     v, a, tp = float(sensors["speedX"]), float(sensors["angle"]), float(sensors["trackPos"])
@@ -150,7 +200,9 @@ def reward_and_termination(sensors: Mapping, prev_damage: float, steps_before: i
 
     ``steps_before`` counts the steps before this one (the original's ``time_step``).
     Damage growth gives -1 (TORCS only); judged after ``judge_start_steps``: off the
-    track -200 and end, negative progress end; facing backwards ends at any step.
+    track -200 and end, negative progress end; facing backwards ends at any step. A
+    car at rest (``|speedX| < REST_KMH``; TORCS reports about -0.007 km/h) makes no
+    negative progress, as in the JAX racecar, whose speed is never negative.
     """
     r = progress_reward(sensors)
     if float(sensors.get("damage", 0.0)) - prev_damage > 0:
@@ -158,7 +210,8 @@ def reward_and_termination(sensors: Mapping, prev_damage: float, steps_before: i
     judged = steps_before > judge_start_steps
     if judged and abs(float(sensors["trackPos"])) > 1.0:
         return -200.0, True, "off_track"
-    if judged and progress_reward(sensors) < 0:
+    at_rest = abs(float(sensors["speedX"])) < REST_KMH
+    if judged and not at_rest and progress_reward(sensors) < 0:
         return r, True, "no_progress"
     if math.cos(float(sensors["angle"])) < 0:
         return r, True, "backwards"
