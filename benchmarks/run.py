@@ -2,8 +2,9 @@
 
     python benchmarks/run.py [--quick | --smoke] [--out benchmarks/results]
 
-Runs (1) env throughput, (2) sweep throughput vs peers, (3) FLOP utilisation, (4) memory
-(see each module's docstring), writes each section's ``<name>.json`` / ``<name>.md`` and
+Runs (1) env throughput, (2) sweep throughput vs peers, (3) FLOP utilisation, (4) memory,
+(5) compile seconds per config, cold and warm (see each module's docstring), writes each
+section's ``<name>.json`` / ``<name>.md`` and
 the summary ``bench.json`` (machine info, the ``speedup_*``, ``env_speedup_*`` and
 ``flop_utilization`` keys, every section) and ``bench.md`` (tables). Ratios are ours
 over theirs, measured side by side in this run; absolute numbers depend on the load of
@@ -25,6 +26,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import benchlib  # noqa: E402
+import compile_times  # noqa: E402
 import env_throughput  # noqa: E402
 import flops  # noqa: E402
 import memory  # noqa: E402
@@ -41,11 +43,13 @@ KEYS = (
     ("env_speedup_vs_numpy", "env", "cartpole steps/s (batch 1024) vs a NumPy loop"),
     ("flop_utilization", "flops", "DDPG 64-64 update FLOP/s over the matmul peak"),
     ("flop_utilization_paper", "flops", "DDPG 400-300 update FLOP/s over the matmul peak"),
+    ("min_warm_speedup", "compile", "compile seconds, cold over warm (cache), worst config"),
 )
 TITLES = {"env": ("env_throughput", "Environment throughput"),
           "sweep": ("sweep_throughput", "Sweep throughput"),
           "flops": ("flops", "How close to the matmul peak"),
-          "memory": ("memory", "Memory per run")}
+          "memory": ("memory", "Memory per run"),
+          "compile": ("compile_times", "Compile seconds per CPU config, cold and warm")}
 
 
 def summary_table(bench: dict) -> str:
@@ -69,7 +73,8 @@ def main(argv=None) -> int:
     steps = [("env", lambda: env_throughput.run(args.mode)),
              ("sweep", lambda: sweep_throughput.run(args.mode)),
              ("flops", lambda: flops.run(args.mode, bench["sections"].get("sweep"))),
-             ("memory", lambda: memory.run(args.mode))]
+             ("memory", lambda: memory.run(args.mode)),
+             ("compile", lambda: compile_times.run(args.mode))]
     for name, fn in steps:
         t0 = time.perf_counter()
         print(f"== {name}", flush=True)

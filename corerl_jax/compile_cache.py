@@ -6,14 +6,23 @@ program is the same program and cannot change a result. Only the sweep's entry p
 turn it on (``python -m corerl_jax.sweep``, :func:`corerl_jax.sweep.run`), never an
 import, and a cache directory the user already configured for jax is left alone.
 
-Where: ``$CORERL_JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/corerl_jax/xla``, else
-``~/.cache/corerl_jax/xla``. Off: ``--no-compile-cache`` on the CLI, or
-``CORERL_JAX_NO_COMPILE_CACHE=1`` in the environment.
+Where: ``$CORERL_JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/corerl_jax/xla/<host>``, else
+``~/.cache/corerl_jax/xla/<host>``, where ``<host>`` names the processor (architecture
+and a hash of its model and instruction-set flags). XLA:CPU programs are compiled for the
+host's instruction set and XLA's key does not name it, so a home folder shared by
+machines with different CPUs must not share compiled programs. Off:
+``--no-compile-cache`` on the CLI, or ``CORERL_JAX_NO_COMPILE_CACHE=1``.
+
+When XLA:CPU loads a cached program it may log "Target machine feature
++prefer-no-gather is not supported on the host machine": those two features are tuning
+hints, not instructions, and the program was compiled on this very processor type.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+import platform
 from pathlib import Path
 
 import jax
@@ -23,12 +32,24 @@ ENV_OFF = "CORERL_JAX_NO_COMPILE_CACHE"
 _TRUE = ("1", "true", "yes", "on")
 
 
+def host_tag() -> str:
+    """``<arch>-<hash>`` of this processor's model and instruction-set flags."""
+    ident = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            lines = [ln for ln in f if ln.startswith(("model name", "flags", "Features"))]
+        ident = "".join(sorted(set(lines)))
+    except OSError:
+        pass
+    return f"{platform.machine()}-{hashlib.sha1(ident.encode()).hexdigest()[:12]}"
+
+
 def default_cache_dir() -> Path:
-    """The cache folder: ``$CORERL_JAX_CACHE_DIR`` or the user's cache folder."""
+    """The cache folder: ``$CORERL_JAX_CACHE_DIR`` or the user's cache folder, per host."""
     if os.environ.get(ENV_DIR):
         return Path(os.environ[ENV_DIR]).expanduser()
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base).expanduser() / "corerl_jax" / "xla"
+    return Path(base).expanduser() / "corerl_jax" / "xla" / host_tag()
 
 
 def disabled_by_env() -> bool:

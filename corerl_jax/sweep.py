@@ -390,18 +390,35 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     bar = tqdm(total=n_ep, initial=min(start * chunk, n_ep), unit="ep",
                disable=not progress or jax.process_index() > 0, dynamic_ncols=True,
                mininterval=1.0)
-    for c in range(start, n_chunks):
+    def dispatch(c, state):  # asynchronous: returns at once, the device works on chunk c
         episodes = shared(np.arange(c * chunk, (c + 1) * chunk, dtype=np.int32))
-        state, metrics = compiled(state, hp, prior, episodes, n_ep_arg)
+        return compiled(state, hp, prior, episodes, n_ep_arg)
+
+    def checkpoint_due(c):
+        return every and ((c + 1) % every == 0 or c + 1 == n_chunks)
+
+    stop = False
+    in_flight = dispatch(start, state) if start < n_chunks else None
+    for c in range(start, n_chunks):
+        state, metrics = in_flight
+        stop = stop or stop_requested()
+        save_now = every and (checkpoint_due(c) or stop)
+        # A checkpoint's state is copied to the host first (waiting for chunk c), so that
+        # chunk c + 1 may reuse its device buffers while the checkpoint is written.
+        saved_state = jax.device_get(state) if save_now else None
+        # Keep the device busy: queue chunk c + 1 before reading chunk c's metrics back,
+        # updating the progress bar and writing the checkpoint. The computation is the
+        # same either way, so the results are identical.
+        in_flight = dispatch(c + 1, state) if c + 1 < n_chunks and not stop else None
         cols = slice(c * chunk, (c + 1) * chunk)
-        copy_local_rows(metrics, gathered, cols)  # [G_pad, C] per metric; waits for the chunk
+        copy_local_rows(metrics, gathered, cols)  # [G_pad, C] per metric; waits for chunk c
         bar.update(min(chunk, n_ep - c * chunk))
         if n_processes == 1:  # (process 0 sees only its own rows until the end)
             host = {k: v[:, cols] for k, v in gathered.items()}
             bar.set_postfix_str(_progress_postfix(host, vs, cfg.sweep.seeds), refresh=False)
-        stop = stop_requested()
-        if every and ((c + 1) % every == 0 or c + 1 == n_chunks or stop):
-            checkpoint.save(out_dir, c + 1, state, gathered, record, cfg.sweep.keep_checkpoints)
+        if save_now:
+            checkpoint.save(out_dir, c + 1, saved_state, gathered, record,
+                            cfg.sweep.keep_checkpoints)
         if stop and c + 1 < n_chunks:
             bar.close()
             raise SweepInterruptedError(f"interrupted after chunk {c + 1} of {n_chunks}"

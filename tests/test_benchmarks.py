@@ -85,5 +85,6 @@ def test_run_smoke_writes_bench_files(tmp_path):
     assert bench["machine"]["cores"] >= 1 and bench["machine"]["versions"]["jax"]
     text = (tmp_path / "bench.md").read_text()
     assert "## Summary" in text and "Memory per run" in text
-    for name in ("env_throughput", "sweep_throughput", "flops", "memory"):
+    assert bench["min_warm_speedup"] > 0
+    for name in ("env_throughput", "sweep_throughput", "flops", "memory", "compile_times"):
         assert (tmp_path / f"{name}.json").exists() and (tmp_path / f"{name}.md").exists()

@@ -15,10 +15,13 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_cache_folder_follows_xdg_and_the_override(monkeypatch, tmp_path):
     monkeypatch.delenv(compile_cache.ENV_DIR, raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert compile_cache.default_cache_dir() == tmp_path / "xdg" / "corerl_jax" / "xla"
+    host = compile_cache.host_tag()  # programs compiled for one CPU stay with that CPU
+    assert host == compile_cache.host_tag() and len(host.split("-")[-1]) == 12
+    assert compile_cache.default_cache_dir() == tmp_path / "xdg" / "corerl_jax" / "xla" / host
     monkeypatch.delenv("XDG_CACHE_HOME")
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
-    assert compile_cache.default_cache_dir() == tmp_path / "home" / ".cache" / "corerl_jax" / "xla"
+    home = tmp_path / "home" / ".cache" / "corerl_jax" / "xla" / host
+    assert compile_cache.default_cache_dir() == home
     monkeypatch.setenv(compile_cache.ENV_DIR, str(tmp_path / "mine"))
     assert compile_cache.default_cache_dir() == tmp_path / "mine"
     for off in ("1", "true", "YES"):

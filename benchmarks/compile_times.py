@@ -1,0 +1,79 @@
+"""Compile seconds of the chunk program per CPU config, cold and warm (persistent cache).
+
+    python benchmarks/compile_times.py [--quick | --smoke] [--out benchmarks/results]
+
+For each CPU config, the sweep runs twice in fresh processes with one chunk of episodes
+(``--episodes <chunk_episodes>``, the config's whole grid): first with an empty
+compilation cache (cold: what every run paid before the cache), then with the cache the
+first run filled (warm: what a second run of the same config pays). ``compile_seconds``
+is the sweep's own figure from ``meta.json`` (lowering + XLA compile + the init program).
+The machine's load average is recorded with each pair: compile time is one core's work,
+and a busy machine stretches it. ``--smoke`` runs the tiny test config only.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import benchlib
+
+CONFIGS = ("cartpole_ddpg_cpu", "car_following_ddpg_cpu", "racecar_ddpg_cpu",
+           "cartpole_ppo_cpu", "cartpole_trpo_cpu")
+
+
+def _one_run(config: Path, out: Path, cache: Path, episodes: int | None) -> dict:
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("JAX_COMPILATION_CACHE_DIR", "CORERL_JAX_NO_COMPILE_CACHE")}
+    env["CORERL_JAX_CACHE_DIR"] = str(cache)
+    cmd = [sys.executable, "-m", "corerl_jax.sweep", str(config), "--out", str(out),
+           "--no-progress", "--no-figures"]
+    if episodes is not None:
+        cmd += ["--episodes", str(episodes)]
+    res = subprocess.run(cmd, cwd=benchlib.ROOT, env=env, capture_output=True, text=True,
+                         timeout=1800, check=False)
+    if res.returncode != 0:
+        raise RuntimeError(f"{config.name}: the sweep failed:\n{res.stderr[-2000:]}")
+    return json.loads((out / "meta.json").read_text())
+
+
+def measure(config: Path, one_chunk: bool = True) -> dict:
+    """``{cold_s, warm_s, ratio, load_1min}`` of one config (two fresh processes)."""
+    import yaml
+
+    chunk = yaml.safe_load(config.read_text())["sweep"]["chunk_episodes"] if one_chunk else None
+    load = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory(prefix="corerl-compile-bench-") as tmp:
+        tmp = Path(tmp)
+        cold = _one_run(config, tmp / "cold", tmp / "cache", chunk)["compile_seconds"]
+        warm = _one_run(config, tmp / "warm", tmp / "cache", chunk)["compile_seconds"]
+    return {"cold_s": cold, "warm_s": warm, "ratio": cold / max(warm, 1e-9),
+            "load_1min": load}
+
+
+def run(mode: str) -> dict:
+    """Cold and warm compile seconds per config; ``smoke``: the tiny test config only."""
+    if mode == "smoke":
+        configs = {"tiny (tests)": benchlib.ROOT / "tests" / "configs" / "tiny.yaml"}
+    else:
+        configs = {name: benchlib.ROOT / "configs" / f"{name}.yaml" for name in CONFIGS}
+    rows, per = [], {}
+    for name, path in configs.items():
+        print(f"  compile: {name}", flush=True)
+        m = measure(path)
+        per[name] = m
+        rows.append([f"`{name}`", f"{m['cold_s']:.1f}", f"{m['warm_s']:.2f}",
+                     f"{m['ratio']:.1f}x", f"{m['load_1min']:.1f}"])
+    table = benchlib.md_table(
+        ["config", "cold compile (s)", "warm, cached (s)", "cold / warm", "load (1 min)"], rows)
+    return {"configs": per, "table": table,
+            "min_warm_speedup": min(m["ratio"] for m in per.values())}
+
+
+if __name__ == "__main__":
+    sys.exit(benchlib.main_for("compile_times",
+                               "Compile seconds per CPU config, cold and warm", run))
