@@ -614,10 +614,13 @@ def car_following_nb():
 
         The real data are read from `../shared/data/openacc-zalazone-human` next to the
         repository when that folder exists. Otherwise a small synthetic file in the same
-        OpenACC CSV layout is written by `car_data.write_openacc_fixture` (made by the
-        generator, with a time gap, an empty cell and a negative spacing built in), so
-        the notebook runs anywhere; its "real" statistics are then those of the generator.
-        Each source becomes episodes `[N, 100, 15]`: 10 s at 10 Hz, x, v, a of the 5 cars.
+        OpenACC CSV layout is written by `car_data.write_openacc_fixture` (vehicles placed
+        on a road by the generator, E/N and gaps written from those positions, with a time
+        gap, an empty cell and a negative spacing built in), so the notebook runs anywhere;
+        its "real" statistics are then those of the generator. Each source becomes episodes
+        `[N, 100, 15]`: 10 s at 10 Hz, x, v, a of the 5 cars. In the OpenACC files `IVS_i`
+        is the gap between vehicle i and vehicle i + 1 behind it; every kept window passes
+        a physics check (below).
         """),
         code("""
         from envs_jax import car_data
@@ -634,6 +637,29 @@ def car_following_nb():
         print(f"loaded in {time.perf_counter() - t0:.0f} s")
         print("generated:", gen.shape, "|", gen_report.summary())
         print(f"{REAL_LABEL}:", real.shape, "|", real_report.summary().split(": ", 1)[-1])
+        """),
+        md("""
+        **The physics check.** A gap changes at the speed difference of its own two cars:
+        d(gap)/dt = v_front − v_back. Every source must obey it; the loader drops each
+        window that does not (rms of the residual above 0.4 m/s) and counts it
+        (`kinematics` below). A gap paired with the wrong cars would fail it: that is how
+        the first reading of the OpenACC columns (gap to the car in FRONT) was found wrong.
+        """),
+        code("""
+        fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True)
+        for ax, (label, eps, rep) in zip(axes, (("generated", gen, gen_report),
+                                                (REAL_LABEL, real, real_report))):
+            rate, dv = car_data.checks.gap_rates(eps)
+            pick = np.random.default_rng(0).choice(rate.size, min(rate.size, 20000), False)
+            ax.plot(dv.ravel()[pick], rate.ravel()[pick], ".", ms=1, alpha=0.3)
+            lim = np.percentile(np.abs(dv), 99.5)
+            ax.plot([-lim, lim], [-lim, lim], "k--", lw=0.8)
+            k = rep.kinematics
+            ax.set_title(f"{label}: corr {k['corr']:.3f}, rms {k['rms']:.2f} m/s")
+            ax.set_xlabel("v_front − v_back (m/s)"); ax.grid(alpha=0.3)
+        axes[0].set_ylabel("d gap / dt (m/s)")
+        plt.show()
+        print("dropped (real):", real_report.dropped)
         """),
         md("""
         **Statistics.** Speeds, accelerations and headways (bumper-to-bumper gaps to the car
