@@ -317,8 +317,12 @@ def checkpoint_record(cfg: Config, plan: Plan) -> dict:
 
 def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None = None,
         resume: bool = False, stop_requested=lambda: False,
-        compile_cache: bool = True) -> SweepOutput | None:
+        compile_cache: bool = True, overwrite: bool = False) -> SweepOutput | None:
     """Run the sweep of ``cfg``; returns per-episode metrics shaped ``[V, S, E]``.
+
+    With ``overwrite`` the checkpoints already in ``out_dir`` are removed, but only once
+    the env (its data), the prior and the plan have been built: a bad config or data file
+    loses nothing already written.
 
     With ``compile_cache`` (default) XLA's persistent compilation cache is on
     (:mod:`corerl_jax.compile_cache`): a second run of the same config loads its programs
@@ -352,6 +356,11 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     record = checkpoint_record(cfg, plan)
     if resume:  # refuse a mismatched checkpoint before compiling anything
         resume_step = checkpoint.check_resumable(out_dir, record)
+    if overwrite and out_dir is not None and jax.process_index() == 0:
+        import shutil
+
+        for name in (checkpoint.DIRNAME, SHARD_DIR):
+            shutil.rmtree(out_dir / name, ignore_errors=True)
 
     vs = plan.variants
     # Everything is built on the host and transferred: only init and the chunk compile.
@@ -674,18 +683,13 @@ def main(argv: list[str] | None = None) -> int:
         start_distributed(args)
         cfg = apply_overrides(config_lib.load(args.config), args)
         check_out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
-        if args.overwrite and jax.process_index() == 0:
-            import shutil
-
-            for name in (checkpoint.DIRNAME, SHARD_DIR):
-                shutil.rmtree(args.out / name, ignore_errors=True)
         # several processes must stop together: there Ctrl-C (or the launcher) ends all
         previous = signal.signal(signal.SIGINT, on_sigint if not args.distributed
                                  else signal.default_int_handler)
         try:
             out = run(cfg, progress=not args.no_progress, out_dir=args.out, resume=args.resume,
                       stop_requested=lambda: stop["requested"],
-                      compile_cache=not args.no_compile_cache)
+                      compile_cache=not args.no_compile_cache, overwrite=args.overwrite)
         finally:
             signal.signal(signal.SIGINT, previous)
     except (ConfigError, MemoryError, checkpoint.ResumeError) as e:

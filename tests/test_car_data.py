@@ -363,3 +363,32 @@ def test_data_string_errors():
             cd.load_episodes(bad)
     with pytest.raises(ValueError, match=r"driving: 'human' selects OpenACC files"):
         cd.load_episodes("generated", driving="human")
+
+
+def test_bad_data_in_a_sweep_fails_before_compiling_and_loses_nothing(tmp_path, capsys):
+    """A sweep on an unreadable data folder, even with --overwrite, stops with one line
+    naming the file, and leaves the results and checkpoints already in --out alone."""
+    import yaml
+
+    from corerl_jax import sweep
+
+    bad = tmp_path / "data"
+    bad.mkdir()
+    _write(bad / "run1.csv", ["Date,1", "Vehicle_order,A", "Number_of_vehicles,6", "ACC,2",
+                              "Distance_setting,", "Time,Speed2", "0,1"])
+    cfg = {"algo": "ddpg", "env": {"name": "car_following",
+                                   "params": {"data": f"openacc:{bad}"}},
+           "prior": {"kind": "bang_bang", "options": {}},
+           "sweep": {"seeds": 1, "lams": [0], "adaptive": False, "episodes": 2,
+                     "chunk_episodes": 2}}
+    config = tmp_path / "cf.yaml"
+    config.write_text(yaml.safe_dump(cfg))
+    out = tmp_path / "out"
+    (out / "checkpoints" / "3").mkdir(parents=True)
+    (out / "results.csv").write_text("earlier results\n")
+    code = sweep.main([str(config), "--out", str(out), "--overwrite", "--no-progress"])
+    err = capsys.readouterr()
+    assert code == 2 and "compiled" not in err.out
+    assert "run1.csv: line 4: ACC: expected 0 (human driving) or 1" in err.err
+    assert (out / "checkpoints" / "3").is_dir()
+    assert (out / "results.csv").read_text() == "earlier results\n"
