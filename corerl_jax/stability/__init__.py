@@ -1,0 +1,83 @@
+"""Stability of the CORE-RL mixed policy on the cartpole: the paper's Theorem 2 and a robust
+certificate that holds for the true plant.
+
+* :mod:`~corerl_jax.stability.paper`: Theorem 2 as the paper states it (continuous-time
+  formula) and its discrete-time counterpart, kept for comparison (vacuous for this prior);
+* :mod:`~corerl_jax.stability.model_error`: the model-error bound C_D those need;
+* :mod:`~corerl_jax.stability.robust`: an LMI invariant set for the polytope of plants
+  between the crude model and the true cartpole, with saturation and a bounded learner;
+* :mod:`~corerl_jax.stability.adversary`: a JAX adversary on the nonlinear simulator;
+* :mod:`~corerl_jax.stability.figures`: Fig. 4 and sweep summaries;
+* :mod:`~corerl_jax.stability.cli`: ``python -m corerl_jax.stability``.
+
+See ``docs/stability.md``. The names below are the package's public API (the former
+``corerl_jax/stability.py`` module's names, unchanged, plus the robust ones).
+"""
+
+from corerl_jax.stability.cli import main
+from corerl_jax.stability.common import DEFAULT_BOX, DEFAULT_LAMS, STATE_NAMES
+from corerl_jax.stability.figures import (
+    plot_certified_sets,
+    plot_stability,
+    stability_summary,
+    visited_states,
+)
+from corerl_jax.stability.model_error import (
+    ModelErrorEstimate,
+    cartpole_model_error,
+    estimate_sup_norm,
+    model_error_fn,
+    prior_trajectory_model_error,
+)
+from corerl_jax.stability.paper import (
+    StabilityConstants,
+    StabilityResult,
+    c_pi_from_action_bounds,
+    cartpole_design,
+    cartpole_stability,
+    continuous_level,
+    continuous_radius,
+    coordinate_bounds,
+    deviation_bound,
+    discrete_radius,
+    hinf_q_tilde,
+    invariant_level,
+    lyapunov_difference,
+    stability_constants,
+    stability_region,
+)
+from corerl_jax.stability.robust import RobustCertificate, RobustResult, cartpole_robust
+
+__all__ = [
+    "DEFAULT_BOX",
+    "DEFAULT_LAMS",
+    "STATE_NAMES",
+    "ModelErrorEstimate",
+    "RobustCertificate",
+    "RobustResult",
+    "StabilityConstants",
+    "StabilityResult",
+    "c_pi_from_action_bounds",
+    "cartpole_design",
+    "cartpole_model_error",
+    "cartpole_robust",
+    "cartpole_stability",
+    "continuous_level",
+    "continuous_radius",
+    "coordinate_bounds",
+    "deviation_bound",
+    "discrete_radius",
+    "estimate_sup_norm",
+    "hinf_q_tilde",
+    "invariant_level",
+    "lyapunov_difference",
+    "main",
+    "model_error_fn",
+    "plot_certified_sets",
+    "plot_stability",
+    "prior_trajectory_model_error",
+    "stability_constants",
+    "stability_region",
+    "stability_summary",
+    "visited_states",
+]

@@ -1,0 +1,171 @@
+"""``python -m corerl_jax.stability``: the paper's Theorem-2 region or the robust certificate."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Sequence
+
+from corerl_jax.stability.common import DEFAULT_LAMS, DEFAULT_SAMPLES, DEFAULT_SEED, DEFAULT_STARTS
+from corerl_jax.stability.paper import StabilityResult, cartpole_stability
+
+METHODS = ("paper", "robust")
+
+
+def _parse_lams(text: str) -> list[float]:
+    parts = [p.strip() for p in str(text).split(",")]
+    if not parts or any(p == "" for p in parts):
+        raise ValueError(f"expected a comma-separated list of numbers, got {text!r}")
+    out = []
+    for p in parts:
+        try:
+            v = float(p)
+        except ValueError:
+            raise ValueError(f"{p!r} is not a number") from None
+        if not math.isfinite(v) or v < 0:
+            raise ValueError(f"every lambda must be finite and >= 0, got {p!r}")
+        out.append(v)
+    return out
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m corerl_jax.stability",
+        description="Stability of the CORE-RL mixed policy for the cartpole H-infinity prior: "
+                    "the paper's Theorem-2 region S_st (--method paper, with a discrete-time "
+                    "counterpart) or a robust LMI invariant set for the plants between the "
+                    "crude model and the true cartpole, attacked by an adversary "
+                    "(--method robust).")
+    ap.add_argument("--method", default="paper", help="'paper' (default) or 'robust'")
+    ap.add_argument("--plants", default="segment", help="robust: 'segment' (true to crude "
+                    "model, default) or 'true' (the true cartpole only)")
+    ap.add_argument("--no-adversary", action="store_true",
+                    help="robust: skip the adversary (theta_adversarial is null)")
+    ap.add_argument("--env", default="cartpole", help="only 'cartpole'")
+    ap.add_argument("--prior", default="hinf", help="only 'hinf' (needs P and gamma)")
+    ap.add_argument("--lams", default=",".join(f"{v:g}" for v in DEFAULT_LAMS),
+                    help="comma-separated lambdas >= 0 (default %(default)s)")
+    ap.add_argument("--c-pi", default=None, help="bound on |u_rl - u_prior| (default: "
+                    "2 * force_mag = 20 from the action bounds)")
+    ap.add_argument("--samples", type=int, default=DEFAULT_SAMPLES,
+                    help="random points for C_D (default %(default)s)")
+    ap.add_argument("--starts", type=int, default=DEFAULT_STARTS,
+                    help="gradient-ascent starts for C_D (default %(default)s)")
+    ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help="default %(default)s")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    return ap
+
+
+def _print_table(res: StabilityResult) -> None:
+    c, me = res.constants, res.model_error
+    print(f"cartpole, H-infinity prior: gamma = {c.gamma:.6g}, C_pi = {c.C_pi:g}, "
+          f"u_max = {c.u_max:g}, box |s| <= {res.box}")
+    if me is not None:
+        for name in me.names:
+            k = me.names.index(name)
+            print(f"  {name:8s} = {me.bound[k]:.6g}  (sampled {me.sampled[k]:.6g}, "
+                  f"ascent {me.ascent[k]:.6g})")
+    if res.trajectory_d is not None:
+        t = res.trajectory_d
+        print(f"  |d| along prior episodes: max {t['max']:.4g}, median {t['median']:.4g} "
+              f"(C_D / max = {c.C_D / t['max']:.3g}, C_D / median = {c.C_D / t['median']:.3g})")
+    print(f"  sigma_m = {c.sigma_m:.6g}, ||P|| = {c.P_norm:.6g}, ||P B2|| = {c.PB2_norm:.6g}, "
+          f"||P A_cl|| = {c.PAcl_norm:.6g}, ||A_cl' P B2|| = {c.AclTPB2_norm:.6g}")
+    print(f"  ||B2|| = {c.B2_norm:.6g}, ||P^1/2 B2|| = {c.P_sqrt_B2_norm:.6g}, "
+          f"rho_P = {c.rho_P:.8g}, q_min = {c.q_min:.6g}")
+    head = ("lam", "r_discrete", "r_simple", "r_paper", "|theta|<=", "|x|<=",
+            "|theta|<= (paper)", "|x|<= (paper)")
+    print("  ".join(f"{h:>17s}" for h in head))
+    for i in range(res.lams.size):
+        row = (res.lams.flat[i], res.radius.flat[i], res.radius_simple.flat[i],
+               res.radius_continuous.flat[i], res.theta_bound.flat[i], res.x_bound.flat[i],
+               res.theta_bound_continuous.flat[i], res.x_bound_continuous.flat[i])
+        print("  ".join(f"{v:17.6g}" for v in row))
+
+
+def _print_robust(res) -> None:
+    print(f"cartpole, H-infinity prior, robust certificate: plants {res.plants!r} "
+          f"(model error 0..{res.model_error:g}), u_max = {res.u_max:g} N, "
+          f"{res.seconds:.1f} s for the LMIs")
+    head = ("lam", "certified", "|theta|<=", "|x|<=", "adv |theta|", "adv V/c", "reach |theta|",
+            "region", "rate")
+    print("  ".join(f"{h:>13s}" for h in head))
+    for i, c in enumerate(res.certificates):
+        a = None if res.adversary is None else res.adversary[i]
+
+        def f(v):
+            return "-" if v is None else f"{v:.4g}"
+
+        row = (f"{c.lam:g}", "yes" if c.certified else "no", f(c.theta_bound), f(c.x_bound),
+               f(a and a["theta_max"]), f(a and a["level_ratio_max"]),
+               f(a and a["theta_reachable"]), "-" if c.region is None else
+               f"{c.region[0]:g}/{c.region[1]:g}", f(c.rate))
+        print("  ".join(f"{v:>13s}" for v in row))
+        if not c.certified:
+            print(f"{'':>15s}not certified: {c.reason}")
+
+
+def run_robust(lams, plants: str = "segment", adversary: bool = True):
+    """The robust certificates at ``lams`` and, per certified lam, the adversary's report
+    (``stability.adversary.attack`` on the true cartpole and the crude model)."""
+    import dataclasses
+
+    from corerl_jax.stability import adversary as adv_lib
+    from corerl_jax.stability.robust import cartpole_robust
+
+    res = cartpole_robust(lams, plants=plants)
+    if not adversary:
+        return res
+    reports = tuple(adv_lib.attack(c.P, c.level, res.K, res.u_max, c.lam) if c.certified
+                    else None for c in res.certificates)
+    return dataclasses.replace(res, adversary=reports)
+
+
+def main(argv: Sequence[str] | None = None):
+    """``python -m corerl_jax.stability``; bad arguments exit with status 2. Returns the
+    ``StabilityResult`` (``--method paper``) or ``RobustResult`` (``--method robust``)."""
+    ap = _build_parser()
+    args = ap.parse_args(argv)
+    if args.method not in METHODS:
+        ap.error(f"--method {args.method!r}: expected one of {list(METHODS)}")
+    if args.plants not in ("segment", "true"):
+        ap.error(f"--plants {args.plants!r}: expected 'segment' or 'true'")
+    if args.env != "cartpole":
+        ap.error(f"--env {args.env!r}: only 'cartpole' is supported")
+    if args.prior != "hinf":
+        ap.error(f"--prior {args.prior!r}: only 'hinf' is supported (the stability region "
+                 "needs the H-infinity design's Riccati solution P and level gamma; the LQR "
+                 "prior has neither)")
+    try:
+        lams = _parse_lams(args.lams)
+    except ValueError as e:
+        ap.error(f"--lams: {e}")
+    c_pi = None
+    if args.c_pi is not None:
+        try:
+            c_pi = float(args.c_pi)
+        except ValueError:
+            ap.error(f"--c-pi: {args.c_pi!r} is not a number")
+        if not math.isfinite(c_pi) or c_pi < 0:
+            ap.error(f"--c-pi must be finite and >= 0, got {args.c_pi!r}")
+    for name, v in (("--samples", args.samples), ("--starts", args.starts)):
+        if v < 1:
+            ap.error(f"{name} must be >= 1, got {v}")
+    if args.method == "robust":
+        if c_pi is not None:
+            ap.error("--c-pi: only for --method paper (the robust method bounds the learner by"
+                     " the action bounds)")
+        res = run_robust(lams, args.plants, adversary=not args.no_adversary)
+        if args.json:
+            print(json.dumps(res.to_json(), allow_nan=False))
+        else:
+            _print_robust(res)
+        return res
+    res = cartpole_stability(lams, c_pi, n_samples=args.samples, n_starts=args.starts,
+                             seed=args.seed)
+    if args.json:
+        print(json.dumps(res.to_json(), allow_nan=False))
+    else:
+        _print_table(res)
+    return res

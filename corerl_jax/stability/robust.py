@@ -1,0 +1,400 @@
+"""A robust invariant set of the mixed policy for the UNKNOWN cartpole (an LMI certificate).
+
+The paper's Theorem 2 (``stability.paper``) treats the model error as a non-vanishing
+disturbance and ignores the prior's saturation; for the project's prior it is vacuous. This
+module certifies instead, per ``lam``:
+
+    for every plant of the family between the true cartpole and the crude model, and every
+    learner action sequence ``u_rl`` within the action bounds, a state in
+    ``E = {s : s' P s <= 1}`` stays in ``E`` under the mixed, clipped action.
+
+Ingredients (derivation in ``docs/stability.md``):
+
+* **Exact quasi-LPV form.** One Euler step of the cartpole is ``s+ = s + tau (F(rho) s +
+  b(rho) a)`` with six coefficients ``rho = c(params, theta, nu)``, ``nu = theta_dot sin theta``
+  (no remainder: ``sin theta = sinc(theta) theta`` and ``theta_dot^2 sin theta = nu
+  theta_dot``). On the region ``|theta| <= theta_max``, ``|theta_dot| <= omega_max`` the
+  coefficients of every plant lie in a polytope, sampled on a grid of plants and angles
+  (the sector bound of sin/cos, with the plant family).
+* **Mixed action.** With ``u_prior = sat(K s)`` and ``|u_rl| <= u_max`` the mix
+  ``(u_rl + lam u_prior)/(1+lam)`` is a convex combination of two admissible forces, so the
+  outer clip is inactive and ``a = kappa (K s - psi(K s)) + w``, ``kappa = lam/(1+lam)``,
+  ``w = u_rl/(1+lam)``, ``|w| <= u_max/(1+lam)``, ``psi`` the dead zone ``Ks - sat(Ks)``.
+  (Equivalently ``a = u_prior + v`` with the learner's share ``v = (u_rl - u_prior)/(1+lam)``.)
+* **Saturation** by the generalized sector condition: where ``|(K - G) s| <= u_max``,
+  ``psi (psi - G s) <= 0``; ``G`` is a decision variable.
+* **Invariance** by the S-procedure: ``V(s+) <= (1 - alpha) V(s) + mu w^2`` and
+  ``mu u_max^2/(1+lam)^2 <= alpha`` give ``V(s+) <= 1`` on ``E``. In ``W = P^-1``
+  coordinates with ``Z = G W``, ``S = 1/T`` this is linear; it is written in delta form
+  (``A = I + tau F``, the O(1) parts cancelled by hand) because ``tau = 0.02`` makes the plain
+  discrete LMI numerically ill-posed. ``alpha = tau * rate`` is line-searched.
+
+The solution is re-checked in NumPy, independently of the solver, on a 2x denser grid of
+plants and angles than the one the LMI used (``verify``); a certificate whose check fails is
+reported as not certified.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from corerl_jax.stability.common import STATE_NAMES, THETA_INDEX, X_INDEX, _lams
+from envs_jax import cartpole
+
+__all__ = [
+    "DEFAULT_RATES",
+    "DEFAULT_REGIONS",
+    "RobustCertificate",
+    "RobustResult",
+    "cartpole_robust",
+    "certify",
+    "discrete_matrices",
+    "lpv_coefficients",
+    "plant_family",
+    "plant_params",
+    "solve_lmi",
+    "verify",
+]
+
+# Candidate regions (|theta| <= ., |theta_dot| <= .) of the quasi-LPV polytope; the best
+# feasible one is kept per lambda.
+DEFAULT_REGIONS = ((0.1, 1.0), (0.2, 1.5))
+# Decay rates (1/s) of V tried (alpha = tau * rate per step); the slowest closed-loop mode
+# allows at most about 2 (1 - 0.9956) / tau = 0.44.
+DEFAULT_RATES = (0.1, 0.153, 0.207, 0.26, 0.313, 0.367, 0.42)
+GRID = (7, 5)  # plants x angles of the LMI's vertex grid (verification: 2x denser, +1)
+STATE_SCALE = np.array([1.0, 1.0, 0.05, 0.3])  # conditioning of the SDP (x, x_dot, th, th_dot)
+VERIFY_TOL = 1e-7  # relative eigenvalue tolerance of the NumPy re-check
+_X_WEIGHT = 1e-3  # objective: theta extent^2 + _X_WEIGHT * x extent^2
+
+
+# =====================================================================================
+# The plant family in quasi-LPV form
+# =====================================================================================
+def plant_params(t, model_error: float, true_params: cartpole.Params | None = None):
+    """Plant ``t`` in [0, 1] of the family: masses and half-length ``(1 + t model_error)``
+    times the true ones (``t = 0`` the true cartpole, ``t = 1`` the prior's crude model).
+    Returns ``(masscart, masspole, length)`` as float64 arrays of ``t``'s shape."""
+    p = cartpole.Params() if true_params is None else true_params
+    s = 1.0 + np.asarray(t, np.float64) * float(model_error)
+    return float(p.masscart) * s, float(p.masspole) * s, float(p.length) * s
+
+
+def lpv_coefficients(theta, omega, masscart, masspole, length,
+                     gravity: float = 9.8) -> np.ndarray:
+    """The six coefficients ``[c_x_th, c_x_om, c_x_F, c_th_th, c_th_om, c_th_F]`` with
+    ``x_acc = c_x_th theta + c_x_om theta_dot + c_x_F F`` and the same for ``theta_acc``,
+    EXACT for ``envs_jax.cartpole.continuous_dynamics`` at ``(theta, omega = theta_dot)``
+    (broadcast; shape ``[..., 6]``)."""
+    th, om = np.asarray(theta, np.float64), np.asarray(omega, np.float64)
+    mc, mp, ln = (np.asarray(v, np.float64) for v in (masscart, masspole, length))
+    M, ml = mc + mp, mp * ln
+    c, nu, sinc = np.cos(th), om * np.sin(th), np.sinc(th / np.pi)
+    D = ln * (4.0 / 3.0 - mp * c**2 / M)
+    c_tt, c_to, c_tF = gravity * sinc / D, -c * ml * nu / (M * D), -c / (M * D)
+    c_xt = -(ml * c / M) * c_tt
+    c_xo = ml * nu / M - (ml * c / M) * c_to
+    c_xF = 1.0 / M - (ml * c / M) * c_tF
+    return np.stack(np.broadcast_arrays(c_xt, c_xo, c_xF, c_tt, c_to, c_tF), axis=-1)
+
+
+def continuous_matrices(coef) -> tuple[np.ndarray, np.ndarray]:
+    """``F [4, 4]``, ``b [4]`` of ``ds/dt = F s + b F_force`` for one coefficient vector."""
+    F = np.zeros((4, 4))
+    F[0, 1] = F[2, 3] = 1.0
+    F[1, 2], F[1, 3], F[3, 2], F[3, 3] = coef[0], coef[1], coef[3], coef[4]
+    return F, np.array([0.0, coef[2], 0.0, coef[5]])
+
+
+def discrete_matrices(coef, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """Euler step ``s+ = A s + B a``: ``A = I + tau F``, ``B = tau b`` (``[4, 4]``, ``[4]``)."""
+    F, b = continuous_matrices(coef)
+    return np.eye(4) + tau * F, tau * b
+
+
+def plant_family(region: Sequence[float], model_error: float, grid: Sequence[int] = GRID,
+                 plants: str = "segment") -> np.ndarray:
+    """Coefficient vectors ``[N, 6]`` on a grid of plants x angles x the two signs of
+    ``nu = theta_dot sin theta`` at ``|theta_dot| = omega_max`` (the coefficients are affine
+    in ``nu`` and even in ``theta``). ``plants``: "segment" (true to crude) or "true"."""
+    th_max, om_max = (float(v) for v in region)
+    n_t, n_th = (int(v) for v in grid)
+    ts = np.linspace(0.0, 1.0, n_t) if plants == "segment" else np.zeros(1)
+    if plants not in ("segment", "true"):
+        raise ValueError(f"plants must be 'segment' or 'true', got {plants!r}")
+    T, TH, SG = np.meshgrid(ts, np.linspace(0.0, th_max, n_th), [-1.0, 1.0], indexing="ij")
+    mc, mp, ln = plant_params(T, model_error)
+    return lpv_coefficients(TH, SG * om_max, mc, mp, ln).reshape(-1, 6)
+
+
+def _prune(V: np.ndarray) -> np.ndarray:
+    """The points of ``V`` that are not convex combinations of the others (LP per point)."""
+    from scipy.optimize import linprog
+
+    V = np.unique(np.round(V, 14), axis=0)
+    keep = []
+    for i in range(len(V)):
+        others = np.delete(V, i, axis=0)
+        r = linprog(np.zeros(len(others)), A_eq=np.vstack([others.T, np.ones(len(others))]),
+                    b_eq=np.r_[V[i], 1.0], bounds=[(0, None)] * len(others), method="highs")
+        if r.status != 0:
+            keep.append(i)
+    return V[keep]
+
+
+# =====================================================================================
+# The LMI
+# =====================================================================================
+@functools.lru_cache(maxsize=16)
+def _problem(vertices_key: bytes, n_vert: int, K_key: bytes, u_max: float, tau: float,
+             region: tuple[float, float]):
+    """The parametrized SDP for one vertex set (cvxpy, DPP: solved for many lam and rates)."""
+    import cvxpy as cp
+
+    V = np.frombuffer(vertices_key).reshape(n_vert, 6)
+    K = np.frombuffer(K_key)
+    Tm, Ti = np.diag(STATE_SCALE), np.diag(1.0 / STATE_SCALE)
+    Ks = K @ Tm
+    W = cp.Variable((4, 4), symmetric=True)
+    S = cp.Variable(nonneg=True)
+    Z = cp.Variable((1, 4))
+    mu = cp.Variable(nonneg=True)
+    rate = cp.Parameter(nonneg=True)
+    kappa = cp.Parameter(nonneg=True)
+    w2 = cp.Parameter(nonneg=True)  # (u_max / (1 + lam))^2
+    z41, z11 = np.zeros((4, 1)), np.zeros((1, 1))
+    G0 = cp.bmat([[-rate * W, -Z.T, z41], [-Z, cp.reshape(2 * S, (1, 1), order="C"), z11],
+                  [z41.T, z11, cp.reshape(mu, (1, 1), order="C")]])
+    cons = []
+    for v in V:
+        F, b = continuous_matrices(v)
+        F, b = Ti @ F @ Tm, Ti @ b
+        N = cp.hstack([F @ W + kappa * (np.outer(b, Ks) @ W), -kappa * (tau * b)[:, None] @
+                       cp.reshape(S, (1, 1), order="C"), b[:, None]])
+        EN = cp.vstack([N, np.zeros((2, 6))])
+        cons.append(cp.bmat([[G0 - (EN + EN.T), N.T], [N, W / tau]]) >> 0)
+    cons.append(mu * w2 <= rate)
+    KWZ = Ks[None, :] @ W - tau * Z
+    cons.append(cp.bmat([[W, KWZ.T], [KWZ, np.array([[u_max**2]])]]) >> 0)
+    cons += [W[THETA_INDEX, THETA_INDEX] * STATE_SCALE[2] ** 2 <= region[0] ** 2,
+             W[3, 3] * STATE_SCALE[3] ** 2 <= region[1] ** 2]
+    obj = (W[THETA_INDEX, THETA_INDEX] * STATE_SCALE[2] ** 2
+           + _X_WEIGHT * W[X_INDEX, X_INDEX] * STATE_SCALE[0] ** 2)
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    return prob, (W, S, Z, mu), (rate, kappa, w2)
+
+
+def solve_lmi(vertices: np.ndarray, K, u_max: float, tau: float, lam: float,
+              region: Sequence[float], rate: float, solver: str = "CLARABEL"
+              ) -> dict[str, Any] | None:
+    """Solve the certificate's SDP at one ``lam`` and decay ``rate`` (1/s).
+
+    Returns ``{"W", "P", "G", "T", "mu", "alpha"}`` in the env's state coordinates (``E =
+    {s' P s <= 1}``, ``P = W^-1``; sector gain ``G``, its multiplier ``T = 1/S``) or ``None``
+    when the solver does not report "optimal" (infeasible, or numerically so).
+    """
+    import cvxpy as cp
+
+    V = np.ascontiguousarray(vertices, np.float64)
+    K = np.ascontiguousarray(np.ravel(K), np.float64)
+    prob, (W, S, Z, mu), (p_rate, p_kappa, p_w2) = _problem(
+        V.tobytes(), V.shape[0], K.tobytes(), float(u_max), float(tau),
+        (float(region[0]), float(region[1])))
+    p_rate.value, p_kappa.value = float(rate), lam / (1.0 + lam)
+    p_w2.value = (u_max / (1.0 + lam)) ** 2
+    try:
+        prob.solve(solver=solver)
+    except cp.error.SolverError:
+        return None
+    if prob.status != "optimal" or W.value is None:
+        return None
+    Tm = np.diag(STATE_SCALE)
+    Wv = Tm @ W.value @ Tm
+    Wv = (Wv + Wv.T) / 2
+    if np.linalg.eigvalsh(Wv).min() <= 0 or S.value is None or S.value <= 0:
+        return None
+    P = np.linalg.inv(Wv)
+    Zv = tau * (Z.value @ Tm)
+    return {"W": Wv, "P": (P + P.T) / 2, "G": (Zv @ P).ravel(), "T": 1.0 / (tau * S.value),
+            "mu": tau * float(mu.value), "alpha": tau * float(rate)}
+
+
+def verify(sol: dict[str, Any], coefs: np.ndarray, K, u_max: float, tau: float, lam: float,
+           region: Sequence[float]) -> dict[str, float]:
+    """Re-check a solution in NumPy, independently of the SDP's form and solver.
+
+    For every coefficient vector: the largest eigenvalue of ``M'PM - Q`` with ``M = [A_cl,
+    -kappa B, B]`` and ``Q = [[(1-alpha) P, -T G', 0], [-T G, 2T, 0], [0, 0, mu]]``, scaled
+    by ``diag(P, T, mu)^-1/2`` (must be <= 0); ``mu w_max^2 - alpha`` (<= 0); and the
+    sector and region margins (>= 0). Returns them as ``lmi, s_procedure, sector, region``.
+    """
+    P, G, T, mu, alpha = sol["P"], sol["G"], sol["T"], sol["mu"], sol["alpha"]
+    K = np.ravel(np.asarray(K, np.float64))
+    kappa = lam / (1.0 + lam)
+    Q = np.zeros((6, 6))
+    Q[:4, :4] = (1 - alpha) * P
+    Q[4, :4] = Q[:4, 4] = -T * G
+    Q[4, 4], Q[5, 5] = 2 * T, mu
+    d = 1.0 / np.sqrt(np.r_[np.diag(P), T, max(mu, 1e-300)])
+    worst = -math.inf
+    for c in coefs:
+        A, B = discrete_matrices(c, tau)
+        M = np.hstack([A + kappa * np.outer(B, K), -kappa * B[:, None], B[:, None]])
+        R = (M.T @ P @ M - Q) * np.outer(d, d)
+        worst = max(worst, float(np.linalg.eigvalsh((R + R.T) / 2).max()))
+    W = np.linalg.inv(P)
+    KG = K - G
+    return {"lmi": worst, "s_procedure": mu * (u_max / (1 + lam)) ** 2 - alpha,
+            "sector": u_max**2 - float(KG @ W @ KG),
+            "region": min(region[0] ** 2 - W[THETA_INDEX, THETA_INDEX],
+                          region[1] ** 2 - W[3, 3])}
+
+
+# =====================================================================================
+# Certificates per lambda
+# =====================================================================================
+@dataclasses.dataclass(frozen=True, eq=False)
+class RobustCertificate:
+    """The certificate at one ``lam``. ``certified`` False: ``reason`` says why and the set
+    fields are None. ``P`` [4, 4] with ``level`` (``E = {s' P s <= level}``), per-coordinate
+    bounds ``bounds`` (``sqrt(level (P^-1)_ii)``, env state order), the region and rate used,
+    the sector gain ``G`` and the NumPy re-check ``check`` (``verify``)."""
+
+    lam: float
+    certified: bool
+    reason: str
+    P: np.ndarray | None = None
+    level: float | None = None
+    bounds: np.ndarray | None = None
+    region: tuple[float, float] | None = None
+    rate: float | None = None
+    G: np.ndarray | None = None
+    check: dict[str, float] | None = None
+
+    @property
+    def theta_bound(self) -> float | None:
+        """Largest |theta| (rad) in the set, or None."""
+        return None if self.bounds is None else float(self.bounds[THETA_INDEX])
+
+    @property
+    def x_bound(self) -> float | None:
+        """Largest |x| (m) in the set, or None."""
+        return None if self.bounds is None else float(self.bounds[X_INDEX])
+
+
+def certify(lam: float, K, *, u_max: float, tau: float, model_error: float,
+            plants: str = "segment", regions: Sequence[Sequence[float]] = DEFAULT_REGIONS,
+            rates: Sequence[float] = DEFAULT_RATES, solver: str = "CLARABEL"
+            ) -> RobustCertificate:
+    """The smallest-|theta| certified set at ``lam`` over ``regions`` x ``rates`` whose NumPy
+    re-check passes, else a not-certified :class:`RobustCertificate` with the reason."""
+    lam = float(_lams([lam])[0])
+    K = np.ravel(np.asarray(K, np.float64))
+    kappa = lam / (1.0 + lam)
+    best, reason = None, "the LMI is infeasible for every region and decay rate tried"
+    for region in regions:
+        region = (float(region[0]), float(region[1]))
+        fam = plant_family(region, model_error, plants=plants)
+        # Necessary: the unsaturated closed loop is Schur stable for every sampled plant.
+        rho = max(np.abs(np.linalg.eigvals(A + kappa * np.outer(B, K))).max()
+                  for A, B in (discrete_matrices(c, tau) for c in fam))
+        if rho >= 1.0:
+            reason = (f"the closed loop A + B lam/(1+lam) K is unstable for a plant of the "
+                      f"family (spectral radius {rho:.6f}): the learner has full authority"
+                      if lam == 0 else f"closed loop unstable (spectral radius {rho:.6f})")
+            continue
+        V = _prune(fam)
+        dense = plant_family(region, model_error, grid=tuple(2 * g + 1 for g in GRID),
+                             plants=plants)
+        for rate in rates:
+            sol = solve_lmi(V, K, u_max, tau, lam, region, rate, solver)
+            if sol is None:
+                continue
+            chk = verify(sol, dense, K, u_max, tau, lam, region)
+            ok = (chk["lmi"] <= VERIFY_TOL and chk["s_procedure"] <= VERIFY_TOL * sol["alpha"]
+                  and chk["sector"] >= -VERIFY_TOL * u_max**2 and chk["region"] >= -1e-9)
+            if not ok:
+                reason = f"a solution failed the NumPy re-check ({chk})"
+                continue
+            bounds = np.sqrt(np.diag(sol["W"]))
+            if best is None or bounds[THETA_INDEX] < best.bounds[THETA_INDEX]:
+                best = RobustCertificate(lam=lam, certified=True, reason="", P=sol["P"],
+                                         level=1.0, bounds=bounds, region=region,
+                                         rate=float(rate), G=sol["G"], check=chk)
+    return best if best is not None else RobustCertificate(lam=lam, certified=False,
+                                                           reason=reason)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RobustResult:
+    """:func:`cartpole_robust`'s result: one :class:`RobustCertificate` per ``lam`` (in
+    order), the prior's ``K``, ``u_max``, ``tau``, the plant family and the solve time."""
+
+    lams: np.ndarray
+    certificates: tuple[RobustCertificate, ...]
+    K: np.ndarray
+    u_max: float
+    tau: float
+    model_error: float
+    plants: str
+    seconds: float
+    adversary: tuple[dict[str, Any] | None, ...] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The CLI's JSON object: per lam, in order, ``certified, theta_bound, x_bound, sets,
+        theta_adversarial`` (and more)."""
+        per = []
+        for i, c in enumerate(self.certificates):
+            adv = None if self.adversary is None else self.adversary[i]
+            per.append({
+                "lam": c.lam, "certified": c.certified,
+                "theta_bound": c.theta_bound, "x_bound": c.x_bound,
+                "sets": None if not c.certified else {"P": c.P.tolist(), "level": c.level},
+                "theta_adversarial": None if adv is None else adv["theta_max"],
+                "x_adversarial": None if adv is None else adv["x_max"],
+                "level_ratio_adversarial": None if adv is None else adv["level_ratio_max"],
+                "theta_reachable": None if adv is None else adv["theta_reachable"],
+                "x_reachable": None if adv is None else adv["x_reachable"],
+                "bounds": None if c.bounds is None else dict(zip(STATE_NAMES,
+                                                               c.bounds.tolist(), strict=True)),
+                "region": None if c.region is None else list(c.region),
+                "rate": c.rate, "G": None if c.G is None else c.G.tolist(),
+                "check": c.check, "reason": c.reason or None,
+            })
+        return {"method": "robust", "env": "cartpole", "lams": [float(v) for v in self.lams],
+                "K": self.K.tolist(), "u_max": self.u_max, "tau": self.tau,
+                "model_error": self.model_error, "plants": self.plants,
+                "seconds": self.seconds, "per_lam": per,
+                "certified": [c.certified for c in self.certificates],
+                "theta_bound": [c.theta_bound for c in self.certificates],
+                "x_bound": [c.x_bound for c in self.certificates],
+                "sets": [p["sets"] for p in per],
+                "theta_adversarial": [p["theta_adversarial"] for p in per]}
+
+
+def cartpole_robust(lams=(0.0, 1.0, 2.0, 4.0, 8.0, 16.0), *, model_error: float | None = None,
+                    plants: str = "segment", regions=DEFAULT_REGIONS, rates=DEFAULT_RATES,
+                    solver: str = "CLARABEL") -> RobustResult:
+    """Certificates for the cartpole H-infinity prior at every ``lam`` (no adversary; see
+    ``stability.adversary.attack``). ``model_error``: the crude model's (default the
+    prior's, ``priors.DEFAULT_MODEL_ERROR``)."""
+    from corerl_jax.stability.paper import cartpole_design
+
+    lam = _lams(lams)
+    design = cartpole_design(model_error)
+    me = float(design.params.masscart / cartpole.Params().masscart - 1.0)
+    p = cartpole.Params()
+    t0 = time.perf_counter()
+    certs = tuple(certify(float(v), design.K, u_max=float(p.force_mag), tau=float(p.tau),
+                          model_error=me, plants=plants, regions=regions, rates=rates,
+                          solver=solver) for v in lam.ravel())
+    return RobustResult(lams=lam.ravel(), certificates=certs, K=np.ravel(design.K).copy(),
+                        u_max=float(p.force_mag), tau=float(p.tau), model_error=me,
+                        plants=plants, seconds=time.perf_counter() - t0)
