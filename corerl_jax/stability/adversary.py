@@ -19,6 +19,7 @@ lam))``. From the origin the same ascent gives the reachable ``|theta|`` and ``|
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -69,9 +70,9 @@ def boundary_states(P, level: float, n: int, seed: int = 0) -> np.ndarray:
     return np.vstack([np.asarray(ext), rand])[:n]
 
 
-def _attack_jax(params_list, K, u_max, lam, P, level, s0s, horizon, iters, seed):
-    K, P = jnp.asarray(K), jnp.asarray(P)
-    stack = jax.tree.map(lambda *v: jnp.asarray(v, jnp.float64), *params_list)
+@functools.partial(jax.jit, static_argnames=("horizon", "iters"))
+def _attack_jax(stack, K, u_max, lam, P, level, s0s, z0, z_origin, *, horizon, iters):
+    """All searches, vmapped over the stacked plants ``stack`` (one compile per shape)."""
 
     def measures(p, s0, z):
         traj = rollout(p, K, u_max, lam, s0, u_max * jnp.tanh(z))
@@ -90,39 +91,31 @@ def _attack_jax(params_list, K, u_max, lam, P, level, s0s, horizon, iters, seed)
             gz = g(z)
             return z + eta * gz / (jnp.max(jnp.abs(gz)) + 1e-300), None
 
-        etas = jnp.geomspace(1.0, 0.01, iters)
-        z, _ = jax.lax.scan(body, z0, etas)
-        traj, v = measures(p, s0, z)
-        return traj, v
+        z, _ = jax.lax.scan(body, z0, jnp.geomspace(1.0, 0.01, iters))
+        return measures(p, s0, z)
 
     def greedy(p, s0):
         def step(s, _):
-            cands = jnp.array([-u_max, u_max])
-            nxt = jax.vmap(lambda u: mixed_step(p, K, u_max, lam, s, u))(cands)
-            vv = jnp.einsum("ci,ij,cj->c", nxt, P, nxt)
-            s1 = nxt[jnp.argmax(vv)]
+            nxt = jax.vmap(lambda u: mixed_step(p, K, u_max, lam, s, u))(
+                jnp.stack([-u_max, u_max]))
+            s1 = nxt[jnp.argmax(jnp.einsum("ci,ij,cj->c", nxt, P, nxt))]
             return s1, s1
 
         _, traj = jax.lax.scan(step, s0, None, length=horizon)
         traj = jnp.concatenate([s0[None], traj])
         return traj, jnp.einsum("ti,ij,tj->t", traj, P, traj) / level
 
-    key = jax.random.key(seed)
-    z0 = jax.random.normal(key, (s0s.shape[0], horizon), jnp.float64)
-
     def per_plant(p):
-        out = {}
-        for which in (0, 1):
-            traj, v = jax.vmap(lambda s0, z: ascend(p, s0, z, which))(s0s, z0)
-            out[f"ascent{which}"] = (traj, v)
+        out = {f"ascent{w}": jax.vmap(lambda s0, z, w=w: ascend(p, s0, z, w))(s0s, z0)
+               for w in (0, 1)}
         out["greedy"] = jax.vmap(lambda s0: greedy(p, s0))(s0s)
-        origin = jnp.zeros((2, 4))
-        zz = jax.random.normal(jax.random.key(seed + 1), (2, horizon * 2), jnp.float64)
+        origin = jnp.zeros((z_origin.shape[0], 4), s0s.dtype)
         out["reach"] = jnp.concatenate(
-            [jax.vmap(lambda s0, z, w=w: ascend(p, s0, z, w))(origin, zz)[0] for w in (1, 2)])
+            [jax.vmap(lambda s0, z, w=w: ascend(p, s0, z, w))(origin, z_origin)[0]
+             for w in (1, 2)])
         return out
 
-    return jax.jit(jax.vmap(per_plant))(stack)
+    return jax.vmap(per_plant)(stack)
 
 
 def attack(P, level: float, K, u_max: float, lam: float,
@@ -142,10 +135,15 @@ def attack(P, level: float, K, u_max: float, lam: float,
     if plants is None:
         plants = (cartpole.Params(), priors.cartpole_crude_params())
     s0s = boundary_states(P, level, n_starts, seed)
+    rng = np.random.default_rng(seed)
+    z0 = rng.normal(size=(len(s0s), int(horizon)))
+    z_origin = rng.normal(size=(2, 2 * int(horizon)))  # longer: the set fills up slowly
     with jax.enable_x64(True):
-        out = _attack_jax(tuple(plants), np.ravel(np.asarray(K, np.float64)), float(u_max),
-                          float(lam), np.asarray(P, np.float64), float(level),
-                          jnp.asarray(s0s), int(horizon), int(iters), int(seed))
+        stack = jax.tree.map(lambda *v: jnp.asarray(v, jnp.float64), *plants)
+        f64 = lambda x: jnp.asarray(x, jnp.float64)  # noqa: E731
+        out = _attack_jax(stack, f64(np.ravel(np.asarray(K, np.float64))), f64(u_max),
+                          f64(lam), f64(P), f64(level), f64(s0s), f64(z0), f64(z_origin),
+                          horizon=int(horizon), iters=int(iters))
         out = jax.tree.map(np.asarray, out)
     ratios = {k: float(out[k][1].max()) for k in ("ascent0", "ascent1", "greedy")}
     trajs = np.concatenate([out[k][0].reshape(-1, 4) for k in ("ascent0", "ascent1", "greedy")])

@@ -40,6 +40,7 @@ import dataclasses
 import functools
 import math
 import time
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -210,7 +211,9 @@ def solve_lmi(vertices: np.ndarray, K, u_max: float, tau: float, lam: float,
     p_rate.value, p_kappa.value = float(rate), lam / (1.0 + lam)
     p_w2.value = (u_max / (1.0 + lam)) ** 2
     try:
-        prob.solve(solver=solver)
+        with warnings.catch_warnings():  # "inaccurate" solutions are rejected below anyway
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=solver)
     except cp.error.SolverError:
         return None
     if prob.status != "optimal" or W.value is None:

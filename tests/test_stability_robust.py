@@ -1,0 +1,165 @@
+"""The robust certificate (corerl_jax.stability.robust) and its adversary (stability.adversary)."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from corerl_jax import priors
+from corerl_jax import stability as st
+from corerl_jax.stability import adversary as adv
+from corerl_jax.stability import robust as rb
+from envs_jax import cartpole
+
+REGION = (0.1, 1.0)
+U_MAX, TAU = 10.0, 0.02
+
+
+@pytest.fixture(scope="module")
+def K():  # noqa: N802 (the gain's symbol)
+    return np.ravel(st.cartpole_design().K)
+
+
+@pytest.fixture(scope="module")
+def cert16(K):
+    """The certificate at lam = 16 with one region and one rate (one SDP solve)."""
+    return rb.certify(16.0, K, u_max=U_MAX, tau=TAU, model_error=0.6, regions=(REGION,),
+                      rates=(0.207,))
+
+
+def test_lpv_coefficients_are_exact_for_the_simulator():
+    """F(rho) s + b(rho) a equals envs_jax.cartpole.continuous_dynamics: no remainder."""
+    rng = np.random.default_rng(0)
+    s = rng.uniform(-1, 1, size=(500, 4)) * np.array([3.0, 2.0, 0.6, 3.0])
+    a = rng.uniform(-10, 10, size=500)
+    t = rng.uniform(0, 1, size=500)
+    mc, mp, ln = rb.plant_params(t, 0.6)
+    coef = rb.lpv_coefficients(s[:, 2], s[:, 3], mc, mp, ln)
+    with jax.enable_x64(True):
+        for i in range(0, 500, 25):
+            p = cartpole.make_params(masscart=mc[i], masspole=mp[i], length=ln[i])
+            p = jax.tree.map(lambda v: jnp.asarray(v, jnp.float64), p)
+            ref = np.asarray(cartpole.continuous_dynamics(p, jnp.asarray(s[i]), a[i]))
+            F, b = rb.continuous_matrices(coef[i])
+            np.testing.assert_allclose(F @ s[i] + b * a[i], ref, rtol=1e-12, atol=1e-12)
+
+
+def test_family_endpoints_are_the_true_and_the_crude_model():
+    crude = priors.cartpole_crude_params()
+    mc, mp, ln = rb.plant_params(np.array([0.0, 1.0]), priors.DEFAULT_MODEL_ERROR)
+    assert (mc[0], mp[0], ln[0]) == (1.0, 0.1, 0.5)
+    np.testing.assert_allclose([mc[1], mp[1], ln[1]],
+                               [crude.masscart, crude.masspole, crude.length], rtol=1e-12)
+    fam = rb.plant_family(REGION, 0.6, grid=(3, 2))
+    assert fam.shape == (3 * 2 * 2, 6)
+    with pytest.raises(ValueError, match="plants"):
+        rb.plant_family(REGION, 0.6, plants="box")
+
+
+def test_lmi_feasible_certificate_holds_on_the_nonlinear_plant(cert16, K):
+    c = cert16
+    assert c.certified and c.reason == ""
+    assert 0 < c.theta_bound < 0.5 and c.region == REGION
+    assert c.check["lmi"] <= rb.VERIFY_TOL and c.check["sector"] >= 0
+    np.testing.assert_allclose(c.bounds, np.sqrt(np.diag(np.linalg.inv(c.P))), rtol=1e-9)
+    # Monte Carlo of the claim itself: states in E (boundary and inside), random plants of
+    # the family, random learner actions within the bounds, the saturated prior, the mix
+    # and the clip, one exact Euler step of the simulator -> still in E.
+    rng = np.random.default_rng(1)
+    s = adv.boundary_states(c.P, c.level, 400, seed=3)
+    s = np.vstack([s, s[:200] * rng.uniform(0, 1, (200, 1))])
+    t = rng.uniform(0, 1, len(s))
+    u_rl = rng.choice([-U_MAX, U_MAX], len(s)) * rng.uniform(0.5, 1, len(s))
+    mc, mp, ln = rb.plant_params(t, 0.6)
+    with jax.enable_x64(True):
+        def step(s_i, u, mc_i, mp_i, ln_i):
+            p = cartpole.Params(masscart=mc_i, masspole=mp_i, length=ln_i)
+            return adv.mixed_step(p, jnp.asarray(K), U_MAX, 16.0, s_i, u)
+
+        nxt = np.asarray(jax.vmap(step)(jnp.asarray(s), jnp.asarray(u_rl), jnp.asarray(mc),
+                                        jnp.asarray(mp), jnp.asarray(ln)))
+    V = np.einsum("ni,ij,nj->n", nxt, c.P, nxt)
+    assert V.max() <= c.level * (1 + 1e-9)
+    # ... and the prior does saturate somewhere in the set (the sector condition is used).
+    assert np.abs(s @ K).max() > U_MAX
+
+
+def test_lmi_infeasible_cases(K):
+    c0 = rb.certify(0.0, K, u_max=U_MAX, tau=TAU, model_error=0.6, regions=(REGION,))
+    assert not c0.certified and "unstable" in c0.reason
+    assert c0.theta_bound is None and c0.P is None
+    c4 = rb.certify(4.0, K, u_max=U_MAX, tau=TAU, model_error=0.6, regions=(REGION,),
+                    rates=(0.207, 0.313))
+    assert not c4.certified and "infeasible" in c4.reason
+
+
+def test_verify_rejects_a_tampered_solution(K):
+    V = rb._prune(rb.plant_family(REGION, 0.6))
+    sol = rb.solve_lmi(V, K, U_MAX, TAU, 16.0, REGION, 0.207)
+    assert sol is not None
+    dense = rb.plant_family(REGION, 0.6, grid=(15, 11))
+    ok = rb.verify(sol, dense, K, U_MAX, TAU, 16.0, REGION)
+    assert ok["lmi"] <= rb.VERIFY_TOL
+    # The same set with more learner authority (lam = 4) is not invariant: the check sees it.
+    assert rb.verify(sol, dense, K, U_MAX, TAU, 4.0, REGION)["lmi"] > 1e-3
+
+
+def test_adversary_cannot_break_the_certificate(cert16, K):
+    c = cert16
+    rep = adv.attack(c.P, c.level, K, U_MAX, 16.0, n_starts=12, horizon=60, iters=25)
+    assert rep["level_ratio_max"] <= 1 + 1e-9
+    assert rep["theta_max"] <= c.theta_bound * (1 + 1e-9)
+    assert 0 < rep["theta_reachable"] <= c.theta_bound
+    assert rep["n_plants"] == 2
+
+
+def test_adversary_breaks_a_wrong_certificate(cert16, K):
+    """Used with more learner authority than it was made for, or shrunk, the set is left:
+    both searches find it (so a wrong certificate would be caught)."""
+    c = cert16
+    rep = adv.attack(c.P, c.level, K, U_MAX, 1.0, n_starts=12, horizon=60, iters=25)
+    assert rep["ratios"]["ascent0"] > 1.05 and rep["ratios"]["greedy"] > 1.05
+    small = adv.attack(c.P, 0.05 * c.level, K, U_MAX, 16.0, n_starts=12, horizon=60,
+                       iters=25)
+    assert small["level_ratio_max"] > 1.05
+
+
+def test_boundary_states_are_on_the_boundary(cert16):
+    s = adv.boundary_states(cert16.P, 2.0, 20, seed=0)
+    np.testing.assert_allclose(np.einsum("ni,ij,nj->n", s, cert16.P, s), 2.0, rtol=1e-9)
+    # the first two are the +- theta-extreme... (coordinate order x, x_dot, theta, theta_dot)
+    assert np.abs(s[4, 2]) == pytest.approx(np.sqrt(2.0) * cert16.theta_bound, rel=1e-9)
+
+
+def test_cli_robust_json(capsys):
+    res = st.main(["--env", "cartpole", "--method", "robust", "--lams", "0,16",
+                   "--no-adversary", "--json"])
+    lines = capsys.readouterr().out.strip().splitlines()
+    out = json.loads(lines[-1])
+    assert out["lams"] == [0.0, 16.0] and out["certified"] == [False, True]
+    assert out["theta_bound"][0] is None and 0 < out["theta_bound"][1] < 0.5
+    assert out["sets"][0] is None
+    P = np.asarray(out["sets"][1]["P"])
+    assert P.shape == (4, 4) and out["sets"][1]["level"] == 1.0
+    assert np.sqrt(np.linalg.inv(P)[2, 2]) == pytest.approx(out["theta_bound"][1], rel=1e-9)
+    assert out["theta_adversarial"] == [None, None]
+    for p in out["per_lam"]:
+        for k in ("certified", "theta_bound", "x_bound", "sets", "theta_adversarial"):
+            assert k in p
+    assert res.certificates[1].certified
+
+
+@pytest.mark.parametrize("argv, what", [
+    (["--method", "lmi"], "--method"),
+    (["--method", "robust", "--plants", "box"], "--plants"),
+    (["--method", "robust", "--c-pi", "3"], "--c-pi"),
+])
+def test_cli_robust_errors(argv, what, capsys):
+    with pytest.raises(SystemExit) as e:
+        st.main(argv)
+    assert e.value.code == 2
+    assert what in capsys.readouterr().err
