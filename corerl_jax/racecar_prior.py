@@ -93,3 +93,42 @@ def make_racecar_prior(kind: str = "pid", **options: float) -> PIDPrior:
         steer_target=f32(vals["steer_target"]),
         accel_target=f32(vals["accel_target"]),
     )
+
+
+def prior_laps(env: racecar.RacecarEnv, prior: PIDPrior | None = None, laps: int = 2,
+               seconds: float = 300.0, offset_m: float = 0.0) -> dict:
+    """Drive ``prior`` (default: the PID prior) from rest on ``env``'s start
+    (``params.start_s``, ``offset_m`` left of the centreline) for up to ``seconds``.
+
+    Returns ``{"laps": [s, ...], "top_speed_kmh", "mean_speed_kmh", "terminated",
+    "steps"}``: ``laps`` are the times between crossings of the line (the first from
+    the start, which is behind the line on TORCS' grid), at most ``laps`` of them; the
+    speeds are over those laps. The calibration against TORCS compares lap 2 (a flying
+    lap) with the real server's.
+    """
+    import numpy as np
+
+    prior = make_racecar_prior() if prior is None else prior
+    p, trk = env.params, env.track
+    n_steps = round(seconds / p.dt)
+    x0 = racecar.initial_state(p, p.start_s, offset_m, 0.0, 0.0)
+
+    def body(x, _):
+        x_next = racecar.dynamics(p, trk, x, prior(racecar.observe(p, trk, x)))
+        return x_next, (x_next[racecar.S], x_next[racecar.VX], x_next[racecar.FROZEN])
+
+    _, (s, vx, frozen) = jax.jit(lambda x: jax.lax.scan(body, x, None, n_steps))(x0)
+    s, kmh = np.asarray(s, np.float64), np.asarray(vx, np.float64) * racecar.KMH
+    length = float(trk.total_length)
+    ends = []
+    for k in range(1, laps + 1):  # crossing k: s reaches k lap lengths (start_s <= 0)
+        i = int(np.argmax(s >= k * length))
+        if s[i] < k * length:
+            break
+        frac = (k * length - s[i - 1]) / max(s[i] - s[i - 1], 1e-9)
+        ends.append((i + frac) * p.dt)
+    last = round(ends[-1] / p.dt) if ends else n_steps
+    return {"laps": [float(t) for t in np.diff([0.0, *ends])],
+            "top_speed_kmh": float(kmh[:last].max()),
+            "mean_speed_kmh": float(kmh[:last].mean()),
+            "terminated": bool(np.asarray(frozen)[:last].max() > 0.5), "steps": last}

@@ -16,20 +16,36 @@ with steering angle ``d = steer * steer_lock``. Tyres: lateral force
 ``F_max = sqrt((mu F_z)^2 - F_x^2)`` to cornering after the longitudinal force ``F_x``
 (itself clipped to ``mu F_z``); static axle loads. Drive: engine torque (flat
 ``torque_max`` up to the power limit ``power_max / omega``, nothing above the red line)
-times accelerator through an automatic gearbox that picks the gear from speedX
+(or a torque curve) times accelerator through an automatic gearbox that picks the gear from speedX
 (upshifts at 50/80/110/140/170 km/h, as the original's client does); brakes share
 ``brake_front`` of ``brake_force`` on the front axle; aerodynamic drag
 ``0.5 rho CdA v_x^2``; rolling resistance ``c_rr m g``. No reverse gear: ``v_x >= 0``.
-Integrated with semi-implicit Euler in ``substeps`` sub-steps of the 50 Hz control step
-(``dt = 0.02``): at 5 ms the fastest (low-speed lateral) mode is well inside the
-stability region.
+Integrated with semi-implicit Euler in ``substeps`` sub-steps of the control step
+(``dt``: 0.02 s, 50 Hz; the SCR car 0.021 s): at 5 ms the fastest (low-speed lateral)
+mode is well inside the stability region.
 
 Why not more: wheel rotation is quasi-static (slip ratio ``F_x / (c_slip F_z)``), since
 wheel-spin dynamics are two orders faster than the chassis' and would need a much
-smaller step; it only shapes the ``wheelSpinVel`` signals (``rpm`` follows the road
-speed, see :func:`dynamics`). Below
+smaller step; it shapes the ``wheelSpinVel`` signals and, by ``rpm_slip``, the rpm
+signal (see :func:`dynamics`). Below
 ``v_min_slip`` the slip angles use ``v_min_slip`` as denominator and lateral forces fade
 out with speed, the usual fix for the bicycle model's singularity at rest.
+
+**Cars** (``car``, :data:`CARS`): ``"generic"`` is the defaults above (flat torque,
+8500 rpm, ratios 80/52/44 rpm per km/h, 50 Hz, rpm from the road speed), on which the
+CPU configs and the reproduction report were built. ``"scr"`` (:data:`SCR_CAR`) is
+TORCS' SCR car, car1-trb1, calibrated against a real TORCS 1.3.7 SCR server on CG
+Speedway 1: its gear ratios, final drive and wheel radius (109/69/51 rpm per km/h in
+gears 1-3), red line 9152 rpm, torque curve (100 N m at rest: it launches), TORCS'
+engine brake, the SCR server's rpm signal (10 x rad/s, 4.7% above rpm) and its 21 ms
+mean control period, the practice grid 100 m behind the line, tyre mu 1.6, and 0.6 of
+the driven wheels' slip in the rpm signal. That last number is fitted: it makes the
+PID prior's throttle pulse as in TORCS, and sets the lap (0.55: 91.1 s, 0.6: 90.0 s,
+0.65: 87.9 s; from 0.7 the pulsing runs away and the car crashes; 0.4 or less and the
+prior holds 2nd or 1st gear). With it the prior laps the JAX ``g-track-1`` in 97.6 s
+from the grid and 90.0 s flying (TORCS: 96.3 and 90.8 s, 90.0 s in another run) at a
+mean 81 km/h (TORCS 82); but it holds a near constant 82-84 km/h where TORCS' car
+ranges over 66-106 km/h (docs/torcs.md).
 
 **Observation** ``[39]``: the original's 29 values with its scalings,
 ``speedX/300, angle/pi, trackPos, speedY/300, speedZ/300 (0), rpm/1e4,
@@ -57,7 +73,8 @@ length driven), ``off_track_steps`` and ``top_speed_kmh``.
 **Track** (``track``): ``"speedway"`` (default, about 2050 m, a CG-Speedway-like lap
 the prior drives in about 77 s) or ``"short"`` (about 654 m of a straight and two left
 curves of radius 110 and 90 m, repeated; the prior laps it in about 27.5 s), both 15 m
-wide (:mod:`envs_jax.track`).
+wide, or ``"g-track-1"``, CG Speedway 1 read from TORCS' own track file when TORCS' data
+is installed (2057.6 m, 15 m; flat: no elevation or banking) (:mod:`envs_jax.track`).
 
 **Episode length**: ``max_seconds`` (default 150 s, the paper's lap time-out, 7500
 steps). Each step of a DDPG episode costs a gradient step, so CPU configs shorten it
@@ -136,6 +153,21 @@ class Params:
     redline_rpm: float = 8500.0
     # engine rpm per km/h of speedX in gears 1..6 (wheel and final drive included)
     rpm_per_kmh: tuple = (80.0, 52.0, 44.0, 36.0, 30.0, 25.0)
+    # a torque curve instead of min(torque_max, power_max / omega): N m at rpm points,
+    # linearly interpolated (both empty: the flat curve); times drivetrain_efficiency
+    torque_curve_rpm: tuple = ()
+    torque_curve_nm: tuple = ()
+    drivetrain_efficiency: float = 1.0
+    # how much of the driven wheels' slip the engine's rpm sees: 0, rpm follows the road
+    # speed; 1, it follows the rear wheels' spin (as in TORCS, where the rpm signal then
+    # jumps with the throttle, see :func:`dynamics`)
+    rpm_slip: float = 0.0
+    spin_lag: float = 1.0  # see :func:`dynamics`
+    engine_brake: float = 0.0  # TORCS' "brake coefficient" (0.33 by default there)
+    engine_max_rpm: float = 10000.0  # TORCS' "revs maxi", where the engine brake is full
+    # the rpm signal (observation, prior) per engine rpm: TORCS' SCR server reports
+    # 10 x the engine's rad/s, i.e. rpm x 10 x 2 pi / 60 = 1.047 rpm
+    rpm_signal_scale: float = 1.0
     shift_kmh: tuple = (50.0, 80.0, 110.0, 140.0, 170.0)  # upshift speeds
     brake_force: float = 14000.0  # N at brake = 1 (before the friction limit)
     brake_front: float = 0.6  # front share of the brake force
@@ -143,7 +175,9 @@ class Params:
     air_density: float = 1.2  # kg/m^3
     rolling_coef: float = 0.015
     gravity: float = 9.81
-    # integration
+    # integration: the control period (TORCS' SCR server: 20 and 22 ms in turn) and the
+    # sub-steps of semi-implicit Euler within it
+    dt: float = DT
     substeps: int = 4
     # track and rules
     track_width: float = track_lib.SPEEDWAY_WIDTH  # m
@@ -154,13 +188,49 @@ class Params:
     init_offset: float = 1.0  # m
     init_heading: float = 0.05  # rad
     init_speed_kmh: float = 0.0
+    # where the car starts: arc length from the line (TORCS' practice grid: 100 m behind
+    # it, -100); the first lap ends at the first crossing of the line after one lap
+    start_s: float = 0.0
 
 
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(Params))
+
+
+def _scr_rpm_per_kmh(ratios, final_drive, wheel_radius):
+    """Engine rpm per km/h: gear ratio x final drive x wheel rpm per km/h."""
+    wheel_rpm = 60.0 / (2.0 * math.pi * wheel_radius) / KMH
+    return tuple(round(g * final_drive * wheel_rpm, 2) for g in ratios)
+
+
+# TORCS' SCR car (car1-trb1): gears 3.0/1.9/1.4/1.1/0.9/0.77 and a 4.5 final drive,
+# wheels of 18-inch rims with 330 mm x 30% tyres (0.3276 m), red line 9152 rpm, idle
+# 900 rpm, its torque curve, gearbox x differential efficiency 0.957 x 0.9625, drag
+# Cx 0.35 x 1.92 m^2; the SCR server's 48 Hz ticks; the practice grid 100 m behind the
+# line. The rpm signal sees the rear wheels' slip, as TORCS' does.
+SCR_CAR = {
+    "rpm_per_kmh": _scr_rpm_per_kmh((3.0, 1.9, 1.4, 1.1, 0.9, 0.77), 4.5, 0.3276),
+    "wheel_radius": 0.3276,
+    "redline_rpm": 9152.0,
+    "idle_rpm": 900.0,
+    "torque_curve_rpm": (0.0, 1000.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0, 7000.0,
+                         8000.0, 9000.0, 10000.0),
+    "torque_curve_nm": (100.0, 160.0, 190.0, 280.0, 350.0, 405.0, 443.0, 465.0, 483.0,
+                        415.0, 360.0),
+    "drivetrain_efficiency": 0.957 * 0.9625,
+    "drag_area": 0.35 * 1.92,
+    "dt": 0.021,
+    "rpm_slip": 0.6,
+    "engine_brake": 0.33,
+    "engine_max_rpm": 10000.0,
+    "rpm_signal_scale": 10.0 * 2.0 * math.pi / 60.0,
+    "mu": 1.6,
+    "start_s": -100.0,
+}
+CARS = {"generic": {}, "scr": SCR_CAR}
 _INT_PARAMS = ("substeps", "judge_start_steps")
-_SIGNED_PARAMS = ("off_track_reward",)
+_SIGNED_PARAMS = ("off_track_reward", "start_s")
 _NONNEG_PARAMS = ("init_offset", "init_heading", "init_speed_kmh", "rolling_coef",
-                  "drag_area", "judge_start_steps")
+                  "drag_area", "judge_start_steps", "rpm_slip")
 
 
 def _check_tuple(name: str, value, n: int, increasing: bool) -> tuple:
@@ -194,6 +264,9 @@ def make_params(**overrides) -> Params:
         if name == "shift_kmh":
             out[name] = _check_tuple(name, value, 5, increasing=True)
             continue
+        if name in ("torque_curve_rpm", "torque_curve_nm"):
+            out[name] = _check_curve(name, value)
+            continue
         if name in _INT_PARAMS:
             if isinstance(value, bool) or not isinstance(value, int) or value < 0 or (
                     name == "substeps" and value < 1):
@@ -211,10 +284,31 @@ def make_params(**overrides) -> Params:
         if name not in _SIGNED_PARAMS and (v < 0 or (v == 0 and name not in _NONNEG_PARAMS)):
             what = ">= 0" if name in _NONNEG_PARAMS else "> 0"
             raise ValueError(f"racecar: parameter {name!r} must be {what}, got {v}")
+        if name in ("brake_front", "drivetrain_efficiency") and v > 1:
+            raise ValueError(f"racecar: parameter {name!r} must be in [0, 1], got {v}")
         if name == "brake_front" and v > 1:
             raise ValueError(f"racecar: parameter 'brake_front' must be in [0, 1], got {v}")
         out[name] = v
+    n_rpm = len(out.get("torque_curve_rpm", ()))
+    if n_rpm != len(out.get("torque_curve_nm", ())) or n_rpm == 1:
+        raise ValueError("racecar: 'torque_curve_rpm' and 'torque_curve_nm' must be given"
+                         f" together with as many numbers (>= 2), got {n_rpm} and"
+                         f" {len(out.get('torque_curve_nm', ()))}")
+    if n_rpm and any(b <= a for a, b in itertools.pairwise(out["torque_curve_rpm"])):
+        raise ValueError("racecar: 'torque_curve_rpm' must be increasing, got"
+                         f" {out['torque_curve_rpm']}")
     return Params(**out)
+
+
+def _check_curve(name: str, value) -> tuple:
+    try:
+        v = tuple(float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"racecar: parameter {name!r} must be a list of numbers, got"
+                         f" {value!r}") from None
+    if not all(math.isfinite(x) and x >= 0 for x in v):
+        raise ValueError(f"racecar: parameter {name!r} must be numbers >= 0, got {value!r}")
+    return v
 
 
 # --- powertrain ------------------------------------------------------------------------
@@ -239,11 +333,28 @@ def drive_force(p: Params, vx: jax.Array, accel: jax.Array) -> jax.Array:
     """
     g = gear_index(p, vx)
     rpm = engine_rpm(p, vx, g)
-    omega = rpm * 2.0 * jnp.pi / 60.0
-    torque = jnp.minimum(p.torque_max, p.power_max / omega)
-    torque = jnp.where(rpm >= p.redline_rpm, 0.0, torque)
+    torque = engine_torque(p, rpm)
+    # TORCS' engine brake: torque * (accel (1 + K) - K), K growing from 0 at idle to
+    # engine_brake at engine_max_rpm (0 by default: no engine brake)
+    k_brake = p.engine_brake * jnp.clip((rpm - p.idle_rpm) / (p.engine_max_rpm - p.idle_rpm),
+                                        0.0, 1.0)
     k = jnp.asarray(p.rpm_per_kmh, jnp.float32)[g]
-    return accel * torque * k * KMH * 2.0 * jnp.pi / 60.0
+    throttle = accel * (1.0 + k_brake) - k_brake
+    return throttle * torque * p.drivetrain_efficiency * k * KMH * 2.0 * jnp.pi / 60.0
+
+
+def engine_torque(p: Params, rpm: jax.Array) -> jax.Array:
+    """Full-throttle engine torque (N m) at ``rpm``; 0 at and above the red line.
+
+    The torque curve when one is given (linear between its points), else the flat
+    ``min(torque_max, power_max / omega)``.
+    """
+    if p.torque_curve_rpm:
+        torque = jnp.interp(rpm, jnp.asarray(p.torque_curve_rpm, jnp.float32),
+                            jnp.asarray(p.torque_curve_nm, jnp.float32))
+    else:
+        torque = jnp.minimum(p.torque_max, p.power_max / (rpm * 2.0 * jnp.pi / 60.0))
+    return jnp.where(rpm >= p.redline_rpm, 0.0, torque)
 
 
 # --- tyres and body --------------------------------------------------------------------
@@ -381,7 +492,7 @@ def dynamics(p: Params, trk: track_lib.Track, x: jax.Array, u: jax.Array) -> jax
     u = jnp.asarray(u, jnp.float32)
     controls = (jnp.clip(u[0], -1.0, 1.0) * p.steer_lock, jnp.clip(u[1], 0.0, 1.0),
                 jnp.clip(u[2], 0.0, 1.0))
-    h = DT / p.substeps
+    h = p.dt / p.substeps
 
     def body(_, carry):
         q, _slips = carry
@@ -392,11 +503,15 @@ def dynamics(p: Params, trk: track_lib.Track, x: jax.Array, u: jax.Array) -> jax
     q, (slip_f, slip_r) = jax.lax.fori_loop(0, p.substeps, body, (q0, (zero, zero)))
     s, n, xi, vx, vy, r = q
     spins = wheel_spins(p, vx, r, slip_f, slip_r)
-    # rpm follows the road speed through the gearbox, without the wheels' slip: the
-    # quasi-static slip would tie rpm instantly to the accelerator, and the prior's
-    # derivative gain on rpm (48.79) would then chatter (the wheels' inertia filters
-    # that coupling in TORCS)
-    rpm = engine_rpm(p, vx, gear_index(p, vx))
+    # the driven wheels spin up towards their slip speed with a lag (their inertia):
+    # spin_lag of the way per step (1: at once, the quasi-static slip)
+    spins = spins.at[2:].set(x[WHEELS][2:] + p.spin_lag * (spins[2:] - x[WHEELS][2:]))
+    # the rpm signal: the road speed through the gearbox plus rpm_slip of the driven
+    # wheels' slip. Without it (rpm_slip 0) the prior's rpm loop is smooth; with it the
+    # throttle moves rpm at once and the prior's derivative gain on rpm (48.79) makes
+    # the throttle pulse, as it does in TORCS
+    rear = 0.5 * (spins[2] + spins[3]) * p.wheel_radius
+    rpm = p.rpm_signal_scale * engine_rpm(p, vx + p.rpm_slip * (rear - vx), gear_index(p, vx))
     tp_hist = jnp.concatenate([track_pos(p, x)[None], x[TP_HIST][:-1]])
     rpm_hist = jnp.concatenate([(x[RPM] / 1e4)[None], x[RPM_HIST][:-1]])
     head = jnp.stack([s, n, xi, vx, vy, r, x[STEP] + 1.0])
@@ -446,7 +561,7 @@ def step_stats(p: Params, trk: track_lib.Track, x, x_next) -> dict[str, jax.Arra
     s0, s1 = x[S], x_next[S]
     crossed = (s0 < lap) & (s1 >= lap) & (x[FROZEN] < 0.5)
     frac = (lap - s0) / jnp.maximum(s1 - s0, 1e-6)
-    lap_time = jnp.where(crossed, (x[STEP] + frac) * DT, jnp.inf)
+    lap_time = jnp.where(crossed, (x[STEP] + frac) * p.dt, jnp.inf)
     return {
         "lap_time": lap_time,
         "progress_m": s1,
@@ -458,7 +573,7 @@ def step_stats(p: Params, trk: track_lib.Track, x, x_next) -> dict[str, jax.Arra
 def initial_state(p: Params, s=0.0, n=0.0, xi=0.0, speed_kmh=0.0) -> jax.Array:
     """A state at rest or rolling straight at ``speed_kmh``; the window holds its values."""
     vx = jnp.asarray(speed_kmh, jnp.float32) / KMH
-    rpm = engine_rpm(p, vx, gear_index(p, vx))
+    rpm = p.rpm_signal_scale * engine_rpm(p, vx, gear_index(p, vx))
     head = jnp.stack([jnp.asarray(v, jnp.float32) for v in (s, n, xi)] + [
         vx, jnp.zeros(()), jnp.zeros(()), jnp.zeros(())])
     tp = jnp.asarray(n, jnp.float32) / (0.5 * p.track_width)
@@ -475,17 +590,21 @@ def sample_initial_state(p: Params, key: jax.Array) -> jax.Array:
     n = jax.random.uniform(k1, (), minval=-p.init_offset, maxval=p.init_offset)
     xi = jax.random.uniform(k2, (), minval=-p.init_heading, maxval=p.init_heading)
     v = jax.random.uniform(k3, (), minval=0.0, maxval=p.init_speed_kmh)
-    return initial_state(p, 0.0, n, xi, v)
+    return initial_state(p, p.start_s, n, xi, v)
 
 
 class RacecarEnv(PureEnv):
     """brax ``Env`` of the TORCS-like racecar.
 
-    ``RacecarEnv(max_seconds=150.0, track="speedway", **param_overrides)``;
-    ``max_seconds`` sets ``episode_steps = round(max_seconds / 0.02)``; ``track`` is
-    ``"speedway"`` (about 2050 m, the paper's CG Speedway stand-in) or ``"short"`` (about
-    654 m, for CPU budgets: the prior laps it in about 27.5 s), see
-    :data:`envs_jax.track.TRACK_NAMES`.
+    ``RacecarEnv(max_seconds=150.0, track="speedway", car=None, **param_overrides)``;
+    ``max_seconds`` sets ``episode_steps = round(max_seconds / params.dt)``; ``track`` is
+    ``"speedway"`` (about 2050 m, the paper's CG Speedway stand-in), ``"short"`` (about
+    654 m, for CPU budgets: the prior laps it in about 27.5 s) or ``"g-track-1"`` (the
+    real CG Speedway 1, read from the installed TORCS data), see
+    :data:`envs_jax.track.TRACK_NAMES`. ``car`` picks a set of parameter overrides from
+    :data:`CARS`: ``"generic"`` (the defaults) or ``"scr"`` (TORCS' SCR car,
+    :data:`SCR_CAR`); None: ``"scr"`` on a TORCS track, else ``"generic"``. Keyword
+    overrides apply on top of the car's.
     """
 
     name = "racecar"
@@ -498,9 +617,15 @@ class RacecarEnv(PureEnv):
     }
 
     def __init__(self, params: Params | None = None, max_seconds: float = 150.0,
-                 track: str = "speedway", **overrides):
+                 track: str = "speedway", car: str | None = None, **overrides):
         if params is not None and overrides:
             raise ValueError("racecar: pass either params or keyword overrides, not both")
+        if car is None:  # TORCS' own tracks come with TORCS' car
+            car = "scr" if track in track_lib.TORCS_TRACKS else "generic"
+        if car not in CARS:
+            raise ValueError(f"racecar: unknown car {car!r}; expected one of {list(CARS)}")
+        if params is None:
+            overrides = {**CARS[car], **overrides}
         try:
             seconds = float(max_seconds)
         except (TypeError, ValueError):
@@ -514,7 +639,7 @@ class RacecarEnv(PureEnv):
         super().__init__(params if params is not None else make_params(**overrides))
         self.max_seconds = seconds
         self.track_name = track
-        self.episode_steps = round(seconds / DT)
+        self.episode_steps = round(seconds / self.params.dt)
         self.track = track_lib.by_name(track, float(self.params.track_width))
 
     def sample_initial_state(self, key):

@@ -18,6 +18,9 @@ lateral offset ``n > 0`` is to the left of the centreline (TORCS' ``trackPos > 0
 from __future__ import annotations
 
 import math
+import os
+import re
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 
 import jax
@@ -48,7 +51,11 @@ SHORT_HALF: tuple[tuple, ...] = (
     ("arc", 110.0, 70.0),
     ("arc", 90.0, 110.0),
 )
-TRACK_NAMES = ("speedway", "short")
+# TORCS tracks read from the user's TORCS data (never shipped here): name -> path in it
+TORCS_TRACKS = {"g-track-1": "tracks/road/g-track-1/g-track-1.xml"}
+# where TORCS data is looked for: $TORCS_DATA_DIR first, then Debian's torcs-data
+TORCS_DATA_DIRS = ("/usr/share/games/torcs", "/usr/local/share/games/torcs")
+TRACK_NAMES = ("speedway", "short", *TORCS_TRACKS)
 _EPS = 1e-6
 
 
@@ -202,12 +209,112 @@ def short(width: float = SPEEDWAY_WIDTH) -> Track:
     return build(SHORT_HALF + SHORT_HALF, width)
 
 
-def by_name(name: str, width: float = SPEEDWAY_WIDTH) -> Track:
-    """The named track: ``"speedway"`` (:func:`speedway`) or ``"short"`` (:func:`short`)."""
+def _torcs_number(section, name: str, path: str, seg: str) -> float:
+    for att in section.findall("attnum"):
+        if att.get("name") == name:
+            try:
+                return float(att.get("val"))
+            except (TypeError, ValueError):
+                break
+    raise ValueError(f"TORCS track {path}: segment {seg!r}: attnum {name!r} missing or not"
+                     " a number")
+
+
+def parse_torcs_xml(text: str, path: str = "<string>") -> tuple[tuple[tuple, ...], float]:
+    """``(segments, width)`` of a TORCS track file's main track.
+
+    Reads the ``Main Track`` section's ``width`` and its ``Track Segments`` in order:
+    ``str`` (``lg``, m) becomes ``("straight", lg)``, ``lft``/``rgt`` (``radius``,
+    ``arc`` in degrees; a spiral's ``end radius`` is replaced by the mean radius, which
+    keeps its length) become ``("arc", radius, +-arc)``. Elevation, banking, surfaces
+    and the track's side strips are not modelled. The lap starts at the first segment's
+    start, where TORCS' ``distFromStart`` is 0.
+    """
+    # TORCS files declare external entities (&default-surfaces;) in a DOCTYPE: drop both
+    text = re.sub(r"<!DOCTYPE[^\[>]*(\[.*?\])?\s*>", "", text, flags=re.S)
+    text = re.sub(r"&(?!(amp|lt|gt|quot|apos|#\d+|#x[0-9a-fA-F]+);)[A-Za-z_][\w.-]*;", "", text)
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as e:
+        raise ValueError(f"TORCS track {path}: not XML ({e})") from None
+    main = next((x for x in root.iter("section") if x.get("name") == "Main Track"), None)
+    if main is None:
+        raise ValueError(f"TORCS track {path}: no 'Main Track' section")
+    width = _torcs_number(main, "width", path, "Main Track")
+    segs = next((x for x in main.findall("section") if x.get("name") == "Track Segments"),
+                None)
+    if segs is None or not segs.findall("section"):
+        raise ValueError(f"TORCS track {path}: no 'Track Segments' in 'Main Track'")
+    spec = []
+    for seg in segs.findall("section"):
+        name = seg.get("name")
+        kind = next((a.get("val") for a in seg.findall("attstr") if a.get("name") == "type"),
+                    None)
+        if kind == "str":
+            spec.append(("straight", _torcs_number(seg, "lg", path, name)))
+        elif kind in ("lft", "rgt"):
+            radius = _torcs_number(seg, "radius", path, name)
+            has_end = any(a.get("name") == "end radius" for a in seg.findall("attnum"))
+            if has_end:
+                radius = 0.5 * (radius + _torcs_number(seg, "end radius", path, name))
+            arc = _torcs_number(seg, "arc", path, name)
+            spec.append(("arc", radius, arc if kind == "lft" else -arc))
+        else:
+            raise ValueError(f"TORCS track {path}: segment {name!r}: type must be str, lft or"
+                             f" rgt, got {kind!r}")
+    return tuple(spec), width
+
+
+def from_torcs_xml(path: str, width: float | None = None) -> Track:
+    """A :class:`Track` from a TORCS track XML file (see :func:`parse_torcs_xml`).
+
+    The lap must close within 0.5 m and 1e-4 rad (TORCS' own files are written to
+    close); the small remaining gap is left in place. ``width`` overrides the file's.
+    """
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            text = f.read()
+    except OSError as e:
+        raise ValueError(f"TORCS track: cannot read {path!r} ({e.strerror})") from None
+    spec, file_width = parse_torcs_xml(text, path)
+    trk = build(spec, float(width if width is not None else file_width), check_closed=False)
+    length, kappa = _segments_from_spec(spec)
+    p, psi = np.zeros(2), 0.0
+    for ln, k in zip(length, kappa, strict=True):
+        p, psi = _advance(p, psi, ln, k)
+    if np.linalg.norm(p) > 0.5 or abs(abs(psi) - 2 * math.pi) > 1e-4:
+        raise ValueError(f"TORCS track {path}: the segments do not close (end {p}, heading"
+                         f" {psi:.6f} rad)")
+    return trk
+
+
+def torcs_track_path(name: str) -> str:
+    """The installed TORCS file of track ``name`` (e.g. ``"g-track-1"``), or ValueError.
+
+    Looks in ``$TORCS_DATA_DIR``, then :data:`TORCS_DATA_DIRS` (Debian's ``torcs-data``
+    package installs ``/usr/share/games/torcs``).
+    """
+    rel = TORCS_TRACKS[name]
+    env = os.environ.get("TORCS_DATA_DIR")
+    dirs = ((env,) if env else ()) + TORCS_DATA_DIRS
+    for d in dirs:
+        candidate = os.path.join(d, rel)
+        if os.path.isfile(candidate):
+            return candidate
+    raise ValueError(f"track {name!r} is read from TORCS' data ({rel}), not found in"
+                     f" {list(dirs)}: install torcs-data or set TORCS_DATA_DIR")
+
+
+def by_name(name: str, width: float | None = None) -> Track:
+    """The named track: ``"speedway"`` (:func:`speedway`), ``"short"`` (:func:`short`) or
+    a TORCS track of :data:`TORCS_TRACKS` read from the installed TORCS data (its own
+    width unless ``width`` is given)."""
     if name == "speedway":
-        return speedway(width)
+        return speedway(SPEEDWAY_WIDTH if width is None else width)
     if name == "short":
-        return short(width)
+        return short(SPEEDWAY_WIDTH if width is None else width)
+    if name in TORCS_TRACKS:
+        return from_torcs_xml(torcs_track_path(name), width)
     raise ValueError(f"unknown track {name!r}; expected one of {list(TRACK_NAMES)}")
 
 

@@ -1,0 +1,65 @@
+"""Against a real TORCS with the SCR server: the docs' example (PID prior, 2 laps) and a
+3-episode DDPG run. Skipped unless ``CORERL_TORCS_COMMAND`` names the server command,
+e.g. ``CORERL_TORCS_COMMAND="torcs -r /path/practice_cg1.xml -nofuel -nodamage"`` (a
+practice race on CG Speedway 1 with one ``scr_server`` driver, see docs/torcs.md).
+``CORERL_TORCS_EPISODE_S`` sets the training episodes' race time (default 30 s).
+Nothing here starts a server unless asked to; the launcher stops only what it started.
+"""
+
+import json
+import math
+import os
+
+import jax
+import numpy as np
+import pytest
+
+from corerl_jax.racecar_prior import make_racecar_prior
+from corerl_jax.torcs import ScrClient, ServerLauncher, TorcsEnv, evaluate, train_ddpg
+from envs_jax import racecar as rc
+
+COMMAND = os.environ.get("CORERL_TORCS_COMMAND", "")
+pytestmark = pytest.mark.skipif(not COMMAND, reason="set CORERL_TORCS_COMMAND to a real"
+                                " SCR TORCS command to run these")
+
+
+@pytest.fixture
+def torcs_env():
+    launcher = ServerLauncher(COMMAND, startup_wait_s=3.0)  # lock-step: adds -t 1000000
+    launcher.start()
+    env = TorcsEnv(ScrClient(timeout_s=2.0, retries=10), max_seconds=200.0, relaunch=launcher)
+    yield env
+    env.close()
+    launcher.stop()
+
+
+def test_the_pid_prior_drives_two_clean_laps(torcs_env):
+    prior = make_racecar_prior("pid")
+    obs, info = torcs_env.reset()
+    assert info["hold_steps"] > 0  # the start hold passed inside reset
+    while True:
+        obs, _, terminated, truncated, info = torcs_env.step(np.asarray(prior(obs)))
+        assert not terminated, f"ended by the rule {info.get('reason')!r}"
+        if len(info["laps"]) >= 2 or truncated:
+            break
+    print(json.dumps({k: info[k] for k in ("laps", "best_lap", "stale", "race_time")}))
+    assert len(info["laps"]) == 2 and info["stale"] == 0  # lock-step: no tick missed
+    assert 80.0 < info["best_lap"] < 100.0  # the prior's flying lap on CG Speedway 1: ~90 s
+
+
+def test_three_ddpg_episodes_against_the_server(torcs_env):
+    from corerl_jax.learners import ddpg
+
+    torcs_env.max_seconds = float(os.environ.get("CORERL_TORCS_EPISODE_S", "30"))
+    agent = ddpg.DDPG(rc.RacecarEnv(), ddpg.Static(hidden=(300, 600), buffer_size=100_000,
+                                                   batch_size=32, eval_every=0))
+    hp = ddpg.make_hparams(lam=11.0, adaptive=0.0, lam_max=40.0, lam_c=0.8, lam_warmup=10.0,
+                           warmup_episodes=0.0, actor_lr=1e-4, critic_lr=1e-3, gamma=0.99,
+                           tau=1e-3, noise_sigma=0.3, noise_theta=0.6, noise_dt=1.0)
+    ts, hist = train_ddpg(torcs_env, agent, hp, make_racecar_prior("pid"),
+                          jax.random.PRNGKey(0), 3)
+    print(json.dumps(hist))
+    assert len(hist) == 3 and int(ts.env_steps) == sum(h["steps"] for h in hist)
+    assert all(h["steps"] > 100 and math.isfinite(h["return"]) for h in hist)
+    out = evaluate(torcs_env, lambda o: np.asarray(make_racecar_prior("pid")(o)))
+    assert out[0]["steps"] > 100  # the server still answers after training
