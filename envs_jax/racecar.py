@@ -44,8 +44,8 @@ PID prior's throttle pulse as in TORCS, and sets the lap (0.55: 91.1 s, 0.6: 90.
 0.65: 87.9 s; from 0.7 the pulsing runs away and the car crashes; 0.4 or less and the
 prior holds 2nd or 1st gear). With it the prior laps the JAX ``g-track-1`` in 97.6 s
 from the grid and 90.0 s flying (TORCS: 96.3 and 90.8 s, 90.0 s in another run) at a
-mean 81 km/h (TORCS 82); but it holds a near constant 82-84 km/h where TORCS' car
-ranges over 66-106 km/h (docs/torcs.md).
+mean 81 km/h (TORCS 81); but it holds a near constant 82-84 km/h where TORCS' car
+ranges over 61-107 km/h (docs/torcs.md).
 
 **Observation** ``[39]``: the original's 29 values with its scalings,
 ``speedX/300, angle/pi, trackPos, speedY/300, speedZ/300 (0), rpm/1e4,
