@@ -42,12 +42,15 @@ class EnvConfig:
 class PriorConfig:
     """The ``prior:`` YAML section: the control prior's kind and its options.
 
-    ``kind`` is one of :data:`PRIOR_KINDS` for the env; ``options`` are keyword arguments of
-    the env's prior factory (``priors.cartpole_prior``, ``car_priors.make_car_prior``,
-    ``racecar_prior.make_racecar_prior``; see ``sweep.make_prior`` and docs/priors.md).
+    ``kind`` is one the env's registry entry accepts (``envs_jax.prior_kinds``) or an import
+    path ``module:factory`` of a factory ``(env, options) -> prior``; ``options`` is the
+    factory's ``options`` mapping (``corerl_jax.prior_factories``, ``corerl_jax.sim_prior``;
+    docs/priors.md, docs/extending.md).
     """
 
-    kind: str = "hinf"  # cartpole: hinf | lqr; car_following: bang_bang | pd; racecar: pid
+    # cartpole: hinf | lqr; car_following: bang_bang | pd; racecar: pid; any env:
+    # lqr_from_sim | hinf_from_sim (corerl_jax.sim_prior) or a factory "module:function"
+    kind: str = "hinf"
     # Extra keyword arguments of the env's prior factory (e.g. the cartpole's model_error).
     options: dict = dataclasses.field(default_factory=dict)
 
@@ -181,9 +184,6 @@ class Config:
 
 ALGOS = ("ddpg", "ppo", "trpo")
 ON_POLICY = ("ppo", "trpo")
-# The control priors each env offers (the first is the paper's).
-PRIOR_KINDS = {"cartpole": ("hinf", "lqr"), "car_following": ("bang_bang", "pd"),
-               "racecar": ("pid",)}
 TRAIN_ON = ("u_rl", "executed")
 
 
@@ -250,6 +250,22 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
     return cls(**kwargs)
 
 
+def _check_prior_kind(env_name: str, kind: str) -> None:
+    """The env's registry entry names the prior kinds it accepts (``envs_jax.prior_kinds``).
+
+    Names only: an unknown env or an import path (``module:Class``, ``module:factory``) is
+    checked when it is built (``corerl_jax.extend``), before compiling.
+    """
+    import envs_jax
+
+    if envs_jax.is_import_path(env_name) or env_name not in envs_jax.names():
+        return
+    try:
+        envs_jax.check_prior_kind(env_name, kind)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
 def _positive(value: float, field: str, *, allow_zero: bool = False) -> None:
     if value < 0 or (value == 0 and not allow_zero):
         op = ">= 0" if allow_zero else "> 0"
@@ -260,10 +276,7 @@ def validate(cfg: Config) -> Config:
     """Check ranges and choices of a built config; returns it unchanged."""
     if cfg.algo not in ALGOS:
         raise ConfigError(f"algo: expected one of {list(ALGOS)}, got {cfg.algo!r}")
-    kinds = PRIOR_KINDS.get(cfg.env.name)
-    if kinds is not None and cfg.prior.kind not in kinds:
-        raise ConfigError(f"prior.kind: expected one of {list(kinds)} for env"
-                          f" {cfg.env.name!r}, got {cfg.prior.kind!r}")
+    _check_prior_kind(cfg.env.name, cfg.prior.kind)
     s = cfg.sweep
     for name in ("seeds", "episodes", "chunk_episodes"):
         _positive(getattr(s, name), f"sweep.{name}")

@@ -1,0 +1,113 @@
+"""A config's env and prior, built through the registry and checked before anything compiles.
+
+``env.name`` is a registered name or an import path ``mypkg.mod:MyEnv``; ``prior.kind`` is
+a kind the env's registry entry accepts or an import path ``mypkg.mod:make_prior`` of a
+factory ``(env, options) -> prior``. Everything that can be wrong with a user's own env or
+prior (a bad path, a class that is not a ``PureEnv``, a prior that is not a pytree
+callable, wrong shapes) is a one-line :class:`ConfigError` here, from abstract evaluation
+(``jax.eval_shape``): nothing runs or compiles. ``corerl_jax.sweep`` calls these.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs_jax
+from corerl_jax.config import ConfigError
+
+
+def make_env(name: str, params: dict) -> envs_jax.PureEnv:
+    """``envs_jax.make(name, **params)``, checked: its sizes and ``reset``'s output shapes.
+
+    Bad names, paths, classes and parameters are ``ConfigError`` ("env: ...").
+    """
+    try:
+        env = envs_jax.make(name, **params)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"env: {e}") from None
+    check_env(env, name)
+    return env
+
+
+def check_env(env: envs_jax.PureEnv, name: str) -> None:
+    """``ConfigError`` unless ``env`` declares positive sizes that ``reset`` agrees with."""
+    for attr in ("obs_size", "act_size", "episode_steps"):
+        v = getattr(env, attr)
+        if not isinstance(v, int | np.integer) or v <= 0:
+            raise ConfigError(f"env {name!r}: {attr} must be a positive integer, got {v!r}")
+    try:
+        state = jax.eval_shape(env.reset, jax.ShapeDtypeStruct((2,), jnp.uint32))
+        low, high = jnp.shape(env.action_low), jnp.shape(env.action_high)
+    except Exception as e:  # a user's hook: any error is reported as a config error
+        raise ConfigError(f"env {name!r}: reset() or the action bounds fail: "
+                          f"{type(e).__name__}: {_first_line(e)}") from None
+    want = {"obs": (env.obs_size,), "pipeline_state": (env.physical_state_size,)}
+    for field, shape in want.items():
+        got = getattr(state, field).shape
+        if got != shape:
+            raise ConfigError(f"env {name!r}: reset() gives {field} of shape {got}, expected"
+                              f" {shape} (obs_size / state_size)")
+    for what, got in (("action_low", low), ("action_high", high)):
+        if got != (env.act_size,):
+            raise ConfigError(f"env {name!r}: {what} has shape {got}, expected"
+                              f" ({env.act_size},)")
+
+
+def make_prior(name: str, env: envs_jax.PureEnv, kind: str, options: dict):
+    """The prior ``kind`` for env ``name`` from its factory ``(env, options)``, checked.
+
+    Bad kinds, paths and options are ``ConfigError``; so is a result that is not a pytree
+    of arrays with ``__call__(obs [obs_size]) -> [act_size]`` (:func:`check_prior`).
+    """
+    try:
+        factory = envs_jax.prior_factory(name, kind)
+    except ValueError as e:
+        raise ConfigError(str(e) if str(e).startswith("prior") else f"prior.kind: {e}"
+                          ) from None
+    try:
+        prior = factory(env, dict(options))
+    except (TypeError, ValueError) as e:
+        msg = str(e)
+        raise ConfigError(msg if msg.startswith("prior") else f"prior.options: {msg}"
+                          ) from None
+    check_prior(prior, env, kind)
+    return prior
+
+
+def check_prior(prior, env: envs_jax.PureEnv, kind: str) -> None:
+    """``ConfigError`` unless ``prior`` is a callable pytree of array leaves mapping an
+    observation ``[obs_size]`` to an action ``[act_size]``.
+
+    The prior is an argument of the compiled sweep (data, vmapped and sharded), so a
+    plain function or a closure over Python objects is refused: write a
+    ``flax.struct.dataclass`` with array fields and a ``__call__``.
+    """
+    where = f"prior.kind {kind!r}"
+    if not callable(prior):
+        raise ConfigError(f"{where}: the factory returned {type(prior).__name__}, not a"
+                          " callable prior (a pytree with __call__(obs) -> action)")
+    leaves = jax.tree.leaves(prior)
+    bad = [x for x in leaves if not isinstance(x, jax.Array | np.ndarray | np.generic
+                                               | float | int)]
+    if bad or not leaves:
+        raise ConfigError(f"{where}: the prior must be a pytree of arrays (e.g. a"
+                          " flax.struct.dataclass with array fields and __call__); got"
+                          f" {type(prior).__name__} with leaves"
+                          f" {[type(x).__name__ for x in (bad or leaves)][:3]}")
+    obs = jax.ShapeDtypeStruct((env.obs_size,), jnp.float32)
+    try:
+        out = jax.eval_shape(lambda p, o: p(o), prior, obs)
+    except Exception as e:  # a user's prior: any error is reported as a config error
+        raise ConfigError(f"{where}: calling the prior on an observation [{env.obs_size}]"
+                          f" fails: {type(e).__name__}: {_first_line(e)}") from None
+    if not hasattr(out, "shape") or out.shape != (env.act_size,):
+        raise ConfigError(f"{where}: the prior maps an observation [{env.obs_size}] to"
+                          f" {getattr(out, 'shape', type(out).__name__)}, expected an action"
+                          f" of shape ({env.act_size},)")
+
+
+def _first_line(e: Exception) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else ""

@@ -1,0 +1,447 @@
+"""LQR / H-infinity priors synthesized from any registered env's own simulator.
+
+The paper's recipe (section 6.1) for a system nobody here wrote, in one call,
+:func:`synthesize`:
+
+1. a CRUDE model: the env with its physical parameters perturbed (masses and lengths by
+   ``1 + model_error``, as ``priors.cartpole_crude_params``; :func:`crude_env`);
+2. an equilibrium ``(x*, u*)`` of the crude model, given, or found by a short Gauss-Newton
+   root-find of ``f(x, u*) = x`` from the mean initial state (:func:`find_equilibrium`);
+3. its linearization ``A = df/dx``, ``B = df/du`` at ``(x*, u*)`` by ``jax.jacfwd`` of the
+   env's step (:func:`linearize`);
+4. the gain from the project's own synthesis (``priors.lqr_gain``,
+   ``priors.hinf_state_feedback``), in the state coordinates, then mapped to the
+   observation through the pseudo-inverse of ``d observe/dx`` at ``x*``: the prior is
+   ``u = clip(u* + K_obs (obs - obs*), low, high)`` (:class:`AffinePrior`);
+5. a check on the TRUE simulator (:func:`check_stabilizes`): from initial states of the
+   task's own distribution, the prior alone never terminates and converges to ``x*``, and
+   the true linearized closed loop is Schur stable.
+
+Config kinds ``prior.kind: lqr_from_sim`` / ``hinf_from_sim`` (any env), options
+:data:`OPTIONS`; a prior that does not stabilize the true system is a config error unless
+``require_stable: false``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import functools
+import math
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from corerl_jax import priors
+
+DEFAULT_MODEL_ERROR = priors.DEFAULT_MODEL_ERROR  # the cartpole's: masses, lengths x 1.6
+ROOT_ITERS = 20
+ROOT_TOL = 1e-5  # ||f(x*, u*) - x*|| at an equilibrium (float32 simulators)
+CHECK_STATES = 64  # initial states of the task's distribution in the check
+CONVERGENCE_RATIO = 0.5  # |x_H - x*| <= 0.5 |x_E - x*| (or below CONVERGED_NORM)
+CONVERGED_NORM = 1e-3
+# Option names of lqr_from_sim / hinf_from_sim (prior.options in a config).
+OPTIONS = ("model_error", "mass_error", "length_error", "state_weight", "control_weight",
+           "equilibrium", "gamma_margin", "check_states", "horizon", "require_stable",
+           "seed")
+
+
+# =====================================================================================
+# The prior pytree
+# =====================================================================================
+@struct.dataclass
+class AffinePrior:
+    """``u = clip(u0 + K (obs - obs0), low, high)``: a linear law about an equilibrium.
+
+    Attributes (float32): ``K [A, O]``, ``obs0 [O]`` (the equilibrium's observation),
+    ``u0 [A]`` (its action), ``low``/``high [A]`` (the env's action bounds).
+    """
+
+    K: jax.Array
+    obs0: jax.Array
+    u0: jax.Array
+    low: jax.Array
+    high: jax.Array
+
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return jnp.clip(self.u0 + self.K @ (obs - self.obs0), self.low, self.high)
+
+
+# =====================================================================================
+# Crude model, equilibrium, linearization
+# =====================================================================================
+def _scaled_fields(params, mass: float, length: float):
+    """Dataclass ``params`` with fields named ``*mass*`` x mass and ``*length*`` x length."""
+    if not dataclasses.is_dataclass(params):
+        raise ValueError("sim prior: the env's params are not a dataclass with mass/length"
+                         " fields; give the env a crude_params(mass_error, length_error) method"
+                         " or use model_error: 0")
+    changes = {}
+    for f in dataclasses.fields(params):
+        scale = mass if "mass" in f.name else length if "length" in f.name else None
+        if scale is not None:
+            changes[f.name] = getattr(params, f.name) * scale
+    if not changes and (mass != 1.0 or length != 1.0):
+        raise ValueError(f"sim prior: {type(params).__name__} has no field named *mass* or"
+                         " *length* to perturb; give the env a crude_params(mass_error,"
+                         " length_error) method or use model_error: 0")
+    return dataclasses.replace(params, **changes)
+
+
+def crude_env(env, mass_error: float, length_error: float):
+    """The env simulating a crude model: masses x ``1 + mass_error``, lengths x
+    ``1 + length_error``.
+
+    Uses the env's ``crude_params(mass_error, length_error)`` method if it has one, else
+    brax systems are scaled by ``brax_adapter.scale_physics`` and dataclass params by field
+    name (``masscart``, ``masspole``, ``length``: exactly ``priors.cartpole_crude_params``).
+    The returned env is a shallow copy with ``params`` replaced (:func:`with_params`).
+    """
+    for name, v in (("mass_error", mass_error), ("length_error", length_error)):
+        if not (isinstance(v, int | float) and math.isfinite(v) and v > -1):
+            raise ValueError(f"prior.options.{name}: expected a number > -1, got {v!r}")
+    if hasattr(env, "crude_params"):
+        params = env.crude_params(mass_error, length_error)
+    else:
+        from envs_jax import brax_adapter
+
+        if isinstance(env, brax_adapter.BraxEnv):
+            params = brax_adapter.scale_physics(env.params, mass_error, length_error)
+        else:
+            params = _scaled_fields(env.params, 1.0 + mass_error, 1.0 + length_error)
+    crude = with_params(env, params)
+    crude._sim_prior_template = _template(env)  # share the compiled programs with env
+    return crude
+
+
+def with_params(env, params):
+    """``env`` simulating ``params`` instead: a shallow copy with the attribute replaced.
+
+    Hooks read ``self.params`` (the ``PureEnv`` convention), so the copy is the same task
+    on another physical system; inside a traced function ``params`` may be tracers, which
+    lets one compiled program serve the crude and the true model.
+    """
+    out = copy.copy(env)
+    out.params = params
+    return out
+
+
+def _template(env):
+    """The object that keys the compiled programs: the TRUE env a crude copy came from."""
+    return getattr(env, "_sim_prior_template", env)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3))
+def _initial_states(env, params, key, n):
+    return jax.vmap(with_params(env, params).sample_initial_state)(jax.random.split(key, n))
+
+
+def equilibrium_guess(env, n: int = 64, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Mean of ``n`` initial states of the task and the middle of the action range."""
+    x0s = _initial_states(_template(env), env.params, jax.random.PRNGKey(seed), n)
+    u = 0.5 * (np.asarray(env.action_low) + np.asarray(env.action_high))
+    return np.asarray(x0s.mean(axis=0), np.float64), np.asarray(u, np.float64)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _linear_model(env, params, x, u):
+    """``(f(x, u) - x, df/dx, df/du, d observe/dx, observe(x))``: ONE compiled program.
+
+    One ``jacfwd`` over ``z = [x, u]`` serves the root-find and the linearization
+    (compiling the Jacobian of a brax step is what takes time here).
+    """
+    e = with_params(env, params)
+    n = x.shape[0]
+    f = lambda z: e.next_state(z[:n], z[n:])  # noqa: E731
+    z = jnp.concatenate([x, u])
+    J = jax.jacfwd(f)(z)
+    return f(z) - x, J[:, :n], J[:, n:], jax.jacfwd(e.observe)(x), e.observe(x)
+
+
+def find_equilibrium(env, x_guess, u, iters: int = ROOT_ITERS, tol: float = ROOT_TOL
+                     ) -> tuple[np.ndarray, float]:
+    """A state ``x*`` with ``f(x*, u) = x*`` near ``x_guess`` (Gauss-Newton, min-norm steps).
+
+    The min-norm least-squares step leaves directions the dynamics do not pin (a cart's
+    position) where the guess has them. Returns ``(x* [n], residual)``; ``ValueError`` if
+    the residual stays above ``tol``.
+    """
+    u = jnp.asarray(u, jnp.float32)
+    x = np.asarray(x_guess, np.float64)
+    for i in range(iters + 1):
+        r, A, _, _, _ = (np.asarray(a, np.float64) for a in _linear_model(
+            _template(env), env.params, jnp.asarray(x, jnp.float32), u))
+        J = A - np.eye(x.shape[0])
+        if np.linalg.norm(r) <= tol or i == iters:
+            break
+        x = x - np.linalg.lstsq(J, r, rcond=1e-6)[0]
+    res = float(np.linalg.norm(r))
+    if not res <= tol:
+        raise ValueError(f"prior.options.equilibrium: no equilibrium found near {x_guess} "
+                         f"(residual {res:.2e} > {tol:.0e} after {iters} Gauss-Newton steps);"
+                         " give equilibrium: {state: [...], action: [...]}")
+    return x, res
+
+
+def linearize(env, x_eq, u_eq) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``jax.jacfwd`` of the env's step and observation at ``(x*, u*)``, as float64 NumPy.
+
+    Returns ``A [n, n]``, ``B [n, m]`` (``x_next - x* ~ A (x - x*) + B (u - u*)``),
+    ``C [o, n]`` (``obs - obs* ~ C (x - x*)``) and ``obs* [o]``.
+    """
+    out = _linear_model(_template(env), env.params, jnp.asarray(x_eq, jnp.float32),
+                        jnp.asarray(u_eq, jnp.float32))
+    return tuple(np.asarray(a, np.float64) for a in out[1:])
+
+
+# =====================================================================================
+# Synthesis and the check on the true simulator
+# =====================================================================================
+@dataclasses.dataclass(frozen=True)
+class StabilizationReport:
+    """Outcome of :func:`check_stabilizes` on the true simulator (Python scalars).
+
+    ``ok``: all of: the true linearized closed loop ``A + B K`` is Schur stable, every
+    rollout stays finite, none terminates, and every one is still converging after the
+    episode (``|x_H - x*| <= CONVERGENCE_RATIO * |x_E - x*|`` with ``E = episode_steps``,
+    or ``|x_H - x*| <= CONVERGED_NORM``), as ``priors.check_stabilizes`` asks of the
+    cartpole: no saturated limit cycle.
+    """
+
+    ok: bool
+    closed_loop_radius: float  # of A_true + B_true K (the crude model's: in the design)
+    n_states: int
+    n_terminated: int
+    n_converged: int
+    max_initial_deviation: float  # max_i |x_0,i - x*|
+    max_final_deviation: float  # max_i |x_H,i - x*|
+    horizon: int
+    mean_return: float  # the prior's mean return over one episode (episode_steps)
+
+    def summary(self) -> str:
+        """One line: stabilizes or not, and the numbers behind it."""
+        verdict = "stabilizes" if self.ok else "does NOT stabilize"
+        return (f"{verdict} the true simulator: {self.n_converged}/{self.n_states} initial"
+                f" states converge, {self.n_terminated} terminate, |x_H - x*| <="
+                f" {self.max_final_deviation:.2e} after {self.horizon} steps (from <="
+                f" {self.max_initial_deviation:.2e}); true closed-loop radius"
+                f" {self.closed_loop_radius:.4f}; prior return {self.mean_return:.1f}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SimPriorDesign:
+    """What :func:`synthesize` built (NumPy float64 unless said otherwise).
+
+    ``A, B``: the crude model's linearization at ``x_eq, u_eq``; ``A_true, B_true``: the
+    true simulator's; ``C, obs_eq``: the observation's; ``K [m, n]`` (``u - u* = K (x - x*)``)
+    and ``prior`` (an :class:`AffinePrior`, float32); for ``hinf`` also ``B1, C1, D12, P,
+    gamma`` (inputs of ``corerl_jax.stability``); ``report`` on the true simulator.
+    """
+
+    kind: str
+    x_eq: np.ndarray
+    u_eq: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    A_true: np.ndarray
+    B_true: np.ndarray
+    C: np.ndarray
+    obs_eq: np.ndarray
+    K: np.ndarray
+    prior: AffinePrior
+    report: StabilizationReport
+    crude_radius: float  # of A + B K
+    open_loop_radius: float  # of A_true (> 1: the task is open-loop unstable)
+    B1: np.ndarray | None = None
+    C1: np.ndarray | None = None
+    D12: np.ndarray | None = None
+    P: np.ndarray | None = None
+    gamma: float | None = None
+
+
+@functools.partial(jax.jit, static_argnums=(0, 4))
+def _rollouts(env, params, prior, x0s, horizon):
+    env = with_params(env, params)
+    low, high = jnp.asarray(env.action_low), jnp.asarray(env.action_high)
+
+    def one(x0):
+        def step(carry, t):
+            es, dead, ret = carry
+            es_next = env.step(es, jnp.clip(prior(es.obs), low, high))
+            terminated = es_next.done * (1.0 - es_next.info["truncation"])
+            ret = ret + jnp.where((dead == 0) & (t < env.episode_steps), es_next.reward, 0.0)
+            dead = jnp.maximum(dead, terminated)
+            # keep running past the time limit: only the state matters after it
+            es_next = es_next.replace(info={**es_next.info, "episode_step": jnp.int32(0)})
+            return (es_next, dead, ret), es_next.pipeline_state
+
+        init = (env.reset_to(x0), jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32))
+        (_, dead, ret), xs = jax.lax.scan(step, init, jnp.arange(horizon))
+        return xs[env.episode_steps - 1], xs[-1], dead, ret
+
+    return jax.vmap(one)(x0s)
+
+
+def check_stabilizes(env, design_prior, x_eq, K, *, n_states: int = CHECK_STATES,
+                     horizon: int | None = None, seed: int = 0) -> StabilizationReport:
+    """Run the prior alone on the TRUE env from ``n_states`` of its initial states.
+
+    ``horizon`` defaults to five episodes (at least 500 steps; the cartpole check's). See
+    :class:`StabilizationReport` for what "stabilizes" means.
+    """
+    horizon = max(5 * env.episode_steps, 500) if horizon is None else int(horizon)
+    x_eq = np.asarray(x_eq, np.float64)
+    A_t, B_t, _, _ = linearize(env, x_eq, design_prior.u0)
+    radius = _radius(A_t + B_t @ K)
+    x0s = _initial_states(_template(env), env.params, jax.random.PRNGKey(seed), n_states)
+    if horizon < env.episode_steps:
+        raise ValueError(f"prior.options.horizon: expected >= the episode ({env.episode_steps}"
+                         f" steps), got {horizon}")
+    x_end, xs, dead, ret = (np.asarray(a, np.float64) for a in _rollouts(
+        _template(env), env.params, design_prior, x0s, horizon))
+    d0 = np.linalg.norm(np.asarray(x0s, np.float64) - x_eq, axis=-1)
+    d_end = np.linalg.norm(x_end - x_eq, axis=-1)
+    dH = np.linalg.norm(xs - x_eq, axis=-1)
+    finite = np.isfinite(xs).all(axis=-1) & np.isfinite(x_end).all(axis=-1)
+    # still converging after the episode (no saturated limit cycle), as the cartpole's check
+    converging = (dH <= CONVERGENCE_RATIO * d_end) | (dH <= CONVERGED_NORM)
+    converged = finite & (dead == 0) & converging
+    return StabilizationReport(
+        ok=bool(radius < 1.0 and converged.all()), closed_loop_radius=radius,
+        n_states=n_states, n_terminated=int((dead > 0).sum()), n_converged=int(converged.sum()),
+        max_initial_deviation=float(d0.max()),
+        max_final_deviation=float(np.nanmax(np.where(finite, dH, np.inf))), horizon=horizon,
+        mean_return=float(ret.mean()))
+
+
+def _radius(M) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def _weights(state_weight, control_weight, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    q = np.ones(n) if state_weight is None else np.asarray(state_weight, np.float64)
+    if q.ndim == 0:
+        q = np.full(n, float(q))
+    if q.shape != (n,) or not np.all(np.isfinite(q)) or np.any(q < 0):
+        raise ValueError(f"prior.options.state_weight: expected {n} numbers >= 0 (one per"
+                         f" state) or one number, got {state_weight!r}")
+    r = float(control_weight)
+    if not math.isfinite(r) or r <= 0:
+        raise ValueError(f"prior.options.control_weight: expected a number > 0, got"
+                         f" {control_weight!r}")
+    return np.diag(q), r * np.eye(m)
+
+
+def synthesize(env, kind: str = "lqr", *, model_error: float = DEFAULT_MODEL_ERROR,
+               mass_error: float | None = None, length_error: float | None = None,
+               state_weight=None, control_weight: float = 1.0, equilibrium: dict | None = None,
+               gamma_margin: float = priors.DEFAULT_GAMMA_MARGIN,
+               check_states: int = CHECK_STATES, horizon: int | None = None,
+               seed: int = 0) -> SimPriorDesign:
+    """An LQR (``kind="lqr"``) or H-infinity (``"hinf"``) prior of ``env`` from its simulator.
+
+    Args:
+      env: the TRUE system (a ``PureEnv``); the design sees only its crude model.
+      model_error, mass_error, length_error: the crude model (:func:`crude_env`); the
+        last two default to ``model_error``.
+      state_weight: ``Q = diag(q)`` on the state deviation (``[n]`` or a number; default
+        ones); control_weight: ``R = r I``.
+      equilibrium: ``{"state": [n], "action": [m]}`` (either may be left out: the state is
+        then found by :func:`find_equilibrium` from the mean initial state, the action is
+        the middle of the action range).
+      gamma_margin: H-infinity design level above the smallest (``priors``); the
+        disturbance enters like the input (``B1 = B``), as the cartpole's ``"input"``.
+      check_states, horizon, seed: the check on the true simulator (:func:`check_stabilizes`).
+    """
+    if kind not in ("lqr", "hinf"):
+        raise ValueError(f"sim prior: kind must be 'lqr' or 'hinf', got {kind!r}")
+    me = float(model_error)
+    crude = crude_env(env, me if mass_error is None else float(mass_error),
+                      me if length_error is None else float(length_error))
+    eq = dict(equilibrium or {})
+    unknown = sorted(set(eq) - {"state", "action"})
+    if unknown:
+        raise ValueError(f"prior.options.equilibrium: unknown key(s) {unknown}; expected"
+                         " state and/or action")
+    x_guess, u_eq = equilibrium_guess(crude, seed=seed)
+    if "action" in eq:
+        u_eq = _vector(eq["action"], env.act_size, "prior.options.equilibrium.action")
+    if "state" in eq:
+        x_eq = _vector(eq["state"], env.physical_state_size, "prior.options.equilibrium.state")
+    else:
+        x_eq, _ = find_equilibrium(crude, x_guess, u_eq)
+    A, B, C, obs_eq = linearize(crude, x_eq, u_eq)
+    n, m = B.shape
+    Q, R = _weights(state_weight, control_weight, n, m)
+    extra = {}
+    if kind == "lqr":
+        K = priors.lqr_gain(A, B, Q, R)
+    else:
+        C1 = np.vstack([np.sqrt(Q), np.zeros((m, n))])
+        D12 = np.vstack([np.zeros((n, m)), np.sqrt(R)])
+        res = priors.hinf_state_feedback(A, B, B, C1, D12, gamma_margin=gamma_margin)
+        K = res.K
+        extra = {"B1": B.copy(), "C1": C1, "D12": D12, "P": res.P, "gamma": res.gamma}
+    if np.linalg.matrix_rank(C, tol=1e-6) < n:
+        raise ValueError(f"sim prior: the observation does not determine the state near the"
+                         f" equilibrium (d obs/dx [{C.shape[0]}, {n}] has rank"
+                         f" {np.linalg.matrix_rank(C, tol=1e-6)} < {n})")
+    K_obs = K @ np.linalg.pinv(C)
+    prior = AffinePrior(K=jnp.asarray(K_obs, jnp.float32), obs0=jnp.asarray(obs_eq, jnp.float32),
+                        u0=jnp.asarray(u_eq, jnp.float32),
+                        low=jnp.asarray(env.action_low, jnp.float32),
+                        high=jnp.asarray(env.action_high, jnp.float32))
+    A_t, B_t, _, _ = linearize(env, x_eq, u_eq)
+    report = check_stabilizes(env, prior, x_eq, K, n_states=check_states, horizon=horizon,
+                              seed=seed)
+    return SimPriorDesign(kind=kind, x_eq=np.asarray(x_eq), u_eq=np.asarray(u_eq), A=A, B=B,
+                          A_true=A_t, B_true=B_t, C=C, obs_eq=obs_eq, K=K, prior=prior,
+                          report=report, crude_radius=_radius(A + B @ K),
+                          open_loop_radius=_radius(A_t), **extra)
+
+
+def _vector(value, size: int, field: str) -> np.ndarray:
+    try:
+        v = np.asarray(value, np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field}: expected {size} numbers, got {value!r}") from None
+    if v.shape != (size,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{field}: expected {size} finite numbers, got {value!r}")
+    return v
+
+
+# =====================================================================================
+# Config factories: prior.kind lqr_from_sim | hinf_from_sim
+# =====================================================================================
+def _from_options(env, kind: str, options: dict) -> AffinePrior:
+    options = dict(options)
+    unknown = sorted(set(options) - set(OPTIONS))
+    if unknown:
+        raise ValueError(f"prior.options: unknown option(s) {unknown} for {kind}_from_sim;"
+                         f" expected some of {list(OPTIONS)}")
+    require = options.pop("require_stable", True)
+    if not isinstance(require, bool):
+        raise ValueError(f"prior.options.require_stable: expected true or false, got"
+                         f" {require!r}")
+    d = synthesize(env, kind, **options)
+    line = (f"prior: {kind}_from_sim on {env.name} (open-loop radius"
+            f" {d.open_loop_radius:.3f}, crude-model closed loop {d.crude_radius:.3f})"
+            f" {d.report.summary()}")
+    if require and not d.report.ok:
+        raise ValueError(f"{line}; change prior.options (model_error, state_weight,"
+                         " control_weight) or set require_stable: false")
+    print(line, file=sys.stderr)
+    return d.prior
+
+
+def lqr_from_sim(env, options: dict) -> AffinePrior:
+    """Factory of ``prior.kind: lqr_from_sim``: :func:`synthesize` with ``kind="lqr"``."""
+    return _from_options(env, "lqr", options)
+
+
+def hinf_from_sim(env, options: dict) -> AffinePrior:
+    """Factory of ``prior.kind: hinf_from_sim``: :func:`synthesize` with ``kind="hinf"``."""
+    return _from_options(env, "hinf", options)

@@ -1,0 +1,203 @@
+"""Bring your own system: an env and a prior from outside the package, by config alone.
+
+``tests/byo_system.py`` plays the user's module; nothing in the package names it.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs_jax
+from corerl_jax import config as config_lib
+from corerl_jax import extend, priors, sim_prior
+from corerl_jax import sweep as sweep_lib
+from corerl_jax.config import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = "tests.byo_system:TorquePendulum"
+PRIOR = "tests.byo_system:make_prior"
+TINY = """\
+algo: ddpg
+env:
+  name: {env}
+  params: {{mass: 1.2}}
+prior:
+  kind: {prior}
+  options: {{kp: 20.0, kd: 5.0}}
+sweep:
+  seeds: 2
+  lams: [0, 4]
+  adaptive: true
+  episodes: 4
+  chunk_episodes: 2
+  eval_every: 2
+ddpg:
+  hidden: [8, 8]
+  buffer_size: 500
+  batch_size: 8
+  warmup_episodes: 1
+"""
+
+
+@pytest.fixture(autouse=True)
+def _repo_on_path(monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT))  # as `python -m corerl_jax.sweep` from the repo
+
+
+def test_a_sweep_runs_on_an_env_and_prior_named_by_import_path(tmp_path, capsys):
+    cfg = tmp_path / "byo.yaml"
+    cfg.write_text(TINY.format(env=ENV, prior=PRIOR))
+    out = tmp_path / "out"
+    assert sweep_lib.main([str(cfg), "--out", str(out), "--no-progress", "--no-figures"]) == 0
+    import csv
+
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 * 2 * 4  # (lam 0, lam 4, adaptive) x 2 seeds x 4 episodes
+    assert {r["env"] for r in rows} == {ENV}
+    for column in ("episode_return", "prior_return", "improvement", "max_abs_theta"):
+        assert all(math.isfinite(float(r[column])) for r in rows), column
+    # the user's PD prior ran on the user's env with mass 1.2 (env.params): its returns
+    # lie within those of the same prior on that env from 256 initial states
+    from corerl_jax.learners.ddpg import prior_rollout
+    from tests import byo_system
+
+    env = byo_system.TorquePendulum(mass=1.2)
+    prior = byo_system.make_prior(env, {"kp": 20.0, "kd": 5.0})
+    x0s = jax.vmap(env.sample_initial_state)(jax.random.split(jax.random.PRNGKey(1), 256))
+    want = np.asarray(jax.jit(jax.vmap(lambda x0: prior_rollout(
+        env, prior, x0, env.action_low, env.action_high)[0]))(x0s))
+    got = np.array([float(r["prior_return"]) for r in rows])
+    margin = 0.1 * (want.max() - want.min())
+    assert want.min() - margin <= got.min() and got.max() <= want.max() + margin
+
+
+def test_register_from_outside_makes_a_name_configs_can_use():
+    from tests import byo_system
+
+    envs_jax.register("byo_pendulum_test", byo_system.TorquePendulum,
+                      priors={"pd": byo_system.make_prior}, overwrite=True)
+    env = envs_jax.make("byo_pendulum_test", length=0.5)
+    assert float(env.params.length) == 0.5
+    assert envs_jax.prior_kinds("byo_pendulum_test")[:1] == ["pd"]
+    assert "lqr_from_sim" in envs_jax.prior_kinds("byo_pendulum_test")
+    prior = extend.make_prior("byo_pendulum_test", env, "pd", {"kp": 1.0})
+    np.testing.assert_allclose(prior(jnp.array([0.1, 0.2])), [-0.1 - 5.0 * 0.2], rtol=1e-6)
+    cfg = config_lib.from_dict({"env": {"name": "byo_pendulum_test"}, "prior": {"kind": "pd"}})
+    assert cfg.prior.kind == "pd"
+    with pytest.raises(ConfigError, match=r"prior.kind: expected one of \['pd'\] for env"):
+        config_lib.from_dict({"env": {"name": "byo_pendulum_test"}, "prior": {"kind": "pid"}})
+    with pytest.raises(ValueError, match="already registered"):
+        envs_jax.register("byo_pendulum_test", byo_system.TorquePendulum)
+    with pytest.raises(ValueError, match="not a PureEnv subclass"):
+        envs_jax.register("byo_bad", byo_system.NotAnEnv)
+    with pytest.raises(ValueError, match="without ':'"):
+        envs_jax.register("a:b", byo_system.TorquePendulum)
+
+
+@pytest.mark.parametrize(("env", "kind", "message"), [
+    ("tests.no_such_module:Env", PRIOR, "env: env 'tests.no_such_module:Env': cannot import"),
+    ("tests.byo_system:Missing", PRIOR, "has no attribute 'Missing'"),
+    ("tests.byo_system:NotAnEnv", PRIOR, "is not a PureEnv subclass"),
+    ("tests.byo_system", PRIOR, "unknown env 'tests.byo_system'"),
+    (ENV, "tests.byo_system:closure_prior", "the prior must be a pytree of arrays"),
+    (ENV, "tests.byo_system:wrong_shape_prior", "expected an action of shape (1,)"),
+    (ENV, "tests.byo_system:NOT_CALLABLE", "not callable"),
+    (ENV, "tests.byo_system:nope", "has no attribute 'nope'"),
+    (ENV, "mpc", "prior.kind: expected one of [] for env"),
+])
+def test_bad_paths_and_objects_are_one_line_config_errors(tmp_path, capsys, env, kind, message):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(TINY.format(env=env, prior=kind))
+    assert sweep_lib.main([str(cfg), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err
+    assert err.count("\n") == 0, err  # one line, no traceback
+    assert not (tmp_path / "o" / "results.csv").exists()
+
+
+def test_bad_env_params_and_prior_options_name_the_field(tmp_path):
+    cfg = config_lib.from_dict({"env": {"name": ENV, "params": {"mass": 1.0}},
+                                "prior": {"kind": PRIOR, "options": {"kq": 1.0}}})
+    env = sweep_lib.make_env(cfg)
+    with pytest.raises(ConfigError, match=r"prior.options: unknown option\(s\) \['kq'\]"):
+        sweep_lib.make_prior(cfg, env)
+    with pytest.raises(ConfigError, match=r"env: .*unexpected keyword argument 'volume'"):
+        extend.make_env(ENV, {"volume": 2.0})
+
+
+def test_sim_prior_on_the_cartpole_equals_the_hand_derived_priors():
+    # the generic path (crude model by field names, equilibrium by root-find, jacfwd of
+    # the env's step) against priors.cartpole_prior (its own crude model and linearize)
+    env = envs_jax.make("cartpole")
+    for kind in ("lqr", "hinf"):
+        d = sim_prior.synthesize(env, kind, model_error=0.6, check_states=16)
+        want = np.asarray(priors.cartpole_prior(kind, 0.6).K, np.float64)
+        np.testing.assert_allclose(d.K, want, rtol=2e-3)
+        np.testing.assert_allclose(d.x_eq, 0.0, atol=1e-4)
+        assert d.report.ok, d.report.summary()
+        obs = jnp.array([0.01, -0.02, 0.1, 0.05])
+        np.testing.assert_allclose(d.prior(obs), np.clip(want @ np.asarray(obs), -10, 10),
+                                   rtol=2e-3)
+
+
+def test_sim_prior_of_the_user_env_matches_the_linearization_by_hand():
+    from tests import byo_system
+
+    env = byo_system.TorquePendulum()
+    d = sim_prior.synthesize(env, "lqr", model_error=0.5, check_states=16)
+    # crude model: mass and length x 1.5; A, B of the Euler step at theta = 0 by hand
+    m, ln, g, b, dt = 1.5, 1.5, 9.8, 0.1, 0.05
+    A = np.array([[1.0, dt], [dt * g / ln, 1.0 - dt * b]])
+    B = np.array([[0.0], [dt / (m * ln**2)]])
+    np.testing.assert_allclose(d.A, A, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(d.B, B, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(d.K, priors.lqr_gain(A, B, np.eye(2), np.eye(1)), rtol=1e-4)
+    assert d.open_loop_radius > 1.0 and d.report.ok, d.report.summary()
+    assert d.report.n_converged == d.report.n_states == 16
+
+
+def test_a_prior_that_does_not_stabilize_is_refused_with_the_numbers():
+    from tests import byo_system
+
+    # a crude model 10x too heavy and long: the gain is far too weak for the true pendulum
+    env = byo_system.TorquePendulum()
+    with pytest.raises(ValueError, match="does NOT stabilize the true simulator"):
+        sim_prior.lqr_from_sim(env, {"model_error": -0.9, "control_weight": 1e4,
+                                     "check_states": 8})
+    # ... and accepted when asked for
+    prior = sim_prior.lqr_from_sim(env, {"model_error": -0.9, "control_weight": 1e4,
+                                         "check_states": 8, "require_stable": False})
+    assert prior(jnp.zeros(2)).shape == (1,)
+    with pytest.raises(ValueError, match=r"unknown option\(s\) \['gain'\]"):
+        sim_prior.lqr_from_sim(env, {"gain": 1.0})
+
+
+def test_the_equilibrium_root_find_and_a_given_equilibrium():
+    from tests import byo_system
+
+    env = byo_system.TorquePendulum()
+    # a constant torque moves the equilibrium: sin(theta*) = -u / (m g l)
+    x, res = sim_prior.find_equilibrium(env, np.array([0.2, 0.0]), np.array([1.0]))
+    np.testing.assert_allclose(x, [math.asin(-1.0 / 9.8), 0.0], atol=1e-5)
+    assert res <= sim_prior.ROOT_TOL
+    d = sim_prior.synthesize(env, "lqr", model_error=0.0, check_states=8,
+                             equilibrium={"state": [0.0, 0.0], "action": [0.0]})
+    np.testing.assert_allclose(d.x_eq, 0.0)
+    with pytest.raises(ValueError, match=r"equilibrium\.state: expected 2 finite numbers"):
+        sim_prior.synthesize(env, "lqr", equilibrium={"state": [0.0]})
+
+
+def test_the_registry_entry_is_where_built_in_priors_are_found():
+    for name in ("cartpole", "car_following", "racecar"):
+        kinds = envs_jax.prior_kinds(name)
+        assert kinds[-2:] == list(envs_jax.GENERIC_PRIORS)
+        for kind in kinds:
+            assert callable(envs_jax.prior_factory(name, kind))
+    assert jax.tree.leaves(extend.make_prior("cartpole", envs_jax.make("cartpole"), "lqr", {}))
