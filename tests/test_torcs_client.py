@@ -554,3 +554,46 @@ def test_the_learn_step_donates_the_state():
     old = ts.buffer.data.obs
     ts, _ = make_learn_step(agent, hp)(ts, tr)
     assert old.is_deleted() and int(ts.buffer.size) == 1
+
+
+def test_evaluate_calls_the_policy_once_before_the_race():
+    # a policy's first call can take seconds (JAX compiling); against the 10 ms server
+    # that first call would leave the car on its last action for that long
+    s = StubServer(timeout_s=0.01)
+    calls = []
+
+    def slow_first(obs):
+        calls.append(1)
+        if len(calls) == 1:
+            time.sleep(0.3)
+        return np.array([0.0, 0.5, 0.0])
+
+    try:
+        env = TorcsEnv(client_for(s), max_steps=20)
+        out = evaluate(env, slow_first)
+        assert out[0]["steps"] == 20 and out[0]["stale"] < 10
+        assert len(calls) == 21
+        env.close()
+    finally:
+        s.close()
+
+
+def test_train_ddpg_compiles_its_steps_before_the_first_episode():
+    from corerl_jax.learners import ddpg
+    from corerl_jax.torcs import train_ddpg
+
+    s = StubServer(timeout_s=0.01)
+    try:
+        agent = ddpg.DDPG(rc.RacecarEnv(max_seconds=1.0),
+                          ddpg.Static(hidden=(8, 8), buffer_size=64, batch_size=4, eval_every=0))
+        hp = ddpg.make_hparams(**{**dict.fromkeys(ddpg.HPARAM_NAMES, 0.0), "lam": 4.0,
+                                  "actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99,
+                                  "tau": 1e-3, "noise_sigma": 0.1, "noise_theta": 0.15,
+                                  "noise_dt": 0.01})
+        env = TorcsEnv(client_for(s), max_steps=30)
+        _, hist = train_ddpg(env, agent, hp, make_racecar_prior(), jax.random.PRNGKey(0), 1)
+        # compiling inside the episode costs seconds: hundreds of 10 ms ticks
+        assert hist[0]["steps"] == 30 and hist[0]["stale"] < 30, hist[0]
+        env.close()
+    finally:
+        s.close()

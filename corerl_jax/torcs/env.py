@@ -31,6 +31,7 @@ from corerl_jax.mixing import mix
 from corerl_jax.noise import ou_step
 from corerl_jax.torcs import protocol
 from corerl_jax.torcs.client import ScrClient, ServerEvent
+from envs_jax import racecar
 
 
 class TorcsEnv:
@@ -171,13 +172,19 @@ class TorcsEnv:
         self.client.close()
 
 
-def evaluate(env: TorcsEnv, policy: Callable, episodes: int = 1) -> list[dict]:
+def evaluate(env: TorcsEnv, policy: Callable, episodes: int = 1,
+             warmup: bool = True) -> list[dict]:
     """Run ``policy(obs) -> action`` for ``episodes``.
 
     Per episode: ``return``, ``steps``, ``reason``, ``lap_time`` (the first lap, from
     the grid), ``laps`` (every completed lap), ``best_lap`` and ``stale`` (sensor
-    messages the client skipped in that episode; 0 in lock-step).
+    messages the client skipped in that episode; 0 in lock-step). ``warmup`` calls the
+    policy once on a zero observation before the server is contacted, so that its first
+    call (JAX compiling or dispatching for the first time: up to seconds) does not stall
+    the race; leave it off for a policy that keeps state between calls.
     """
+    if warmup:
+        np.asarray(policy(np.zeros(racecar.OBS_SIZE, np.float32)))
     out = []
     for _ in range(episodes):
         stale0 = env.client.stale
@@ -248,21 +255,34 @@ def make_act_step(agent, hp, prior) -> Callable:
     return jax.jit(act)
 
 
+def _compile_steps(ts, act, learn, agent) -> None:
+    """Run both jitted steps once on zeros (``learn`` on a throwaway copy of the state),
+    so that they are compiled before the server is contacted: compiling takes seconds,
+    during which a server not in lock-step drives the car on its last action."""
+    obs = jnp.zeros(agent.env.obs_size, jnp.float32)
+    ou = jnp.zeros(agent.env.action_size, jnp.float32)
+    _, action, u_rl, u_prior, _, _ = act(ts, obs, obs, jnp.float32(0.0), ou, 0, 0)
+    tr = replay.Transition(obs, u_rl, u_prior, action, jnp.float32(0.0), obs, jnp.float32(0.0))
+    jax.block_until_ready(learn(jax.tree.map(lambda x: jnp.array(x, copy=True), ts), tr))
+
+
 def train_ddpg(env: TorcsEnv, agent, hp, prior, key, episodes: int):
     """Train ``agent`` (a :class:`corerl_jax.learners.ddpg.DDPG` built on the JAX racecar,
     which has the same sizes) against the server, two jitted calls per step.
 
     Same algorithm as the JAX learner: OU noise, lambda fixed or adaptive
     (``agent.mixing_weight``), the buffer stores u_rl and u_prior, one gradient step per
-    environment step. Both jitted functions are compiled on the first step (seconds);
-    run the server in lock-step (``-t``, see docs/torcs.md) or the first episode starts
-    with the car running on its last action. Returns ``(state, [per-episode dicts])``.
+    environment step. Both jitted functions are compiled before the first episode. A
+    step still takes milliseconds to tens of milliseconds on a CPU, more than the
+    server's default 10 ms: run the server in lock-step (``-t``, see docs/torcs.md).
+    Returns ``(state, [per-episode dicts])``.
     """
     # own buffers for every leaf: the initial state shares some (target nets = nets),
     # and a donated argument may not hold the same buffer twice
     ts = jax.tree.map(lambda x: jnp.array(x, copy=True), agent.init(key, hp))
     act = make_act_step(agent, hp, prior)
     learn = make_learn_step(agent, hp)
+    _compile_steps(ts, act, learn, agent)
     history = []
     for episode in range(episodes):
         stale0 = env.client.stale
