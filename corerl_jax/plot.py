@@ -432,7 +432,7 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None,
 
     Also ``variance_scaling.png`` (Theorem 1) when ``probes.npz`` is there with a
     lambda = 0 variant, and with ``stability`` on a cartpole sweep ``stability.png``
-    (paper Fig. 4; the Theorem 2 analysis takes about ten seconds).
+    (paper Fig. 4 redrawn: the robust certificate and its adversary, about a minute).
     Raises ``FileNotFoundError`` if ``results.csv`` is missing.
     """
     results_dir = Path(results_dir)
@@ -455,9 +455,8 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None,
     if stability and set(cols["env"]) == {"cartpole"} and np.any(fixed):
         from corerl_jax import stability as stability_lib
 
-        lams = sorted({float(x) for x in cols["lam"][fixed]})
-        res = stability_lib.cartpole_stability(lams)
-        paths.append(stability_lib.plot_stability(cols, res, results_dir / "stability.png"))
+        # Fig. 4: the robust certified sets with the late episodes' states (docs/stability.md)
+        paths.append(stability_lib.plot_sweep(cols, results_dir))
     return paths
 
 

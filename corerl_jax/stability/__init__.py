@@ -19,6 +19,7 @@ from corerl_jax.stability.common import DEFAULT_BOX, DEFAULT_LAMS, STATE_NAMES
 from corerl_jax.stability.figures import (
     plot_certified_sets,
     plot_stability,
+    plot_sweep,
     stability_summary,
     visited_states,
 )
@@ -75,6 +76,7 @@ __all__ = [
     "model_error_fn",
     "plot_certified_sets",
     "plot_stability",
+    "plot_sweep",
     "prior_trajectory_model_error",
     "stability_constants",
     "stability_region",

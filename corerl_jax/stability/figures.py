@@ -343,3 +343,22 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
     return path
+
+
+def plot_sweep(cols: Mapping[str, Any], results_dir, path=None, adversary: bool = True,
+               last_episodes: int = 50) -> Path:
+    """Fig. 4 for a cartpole sweep directory (``python -m corerl_jax.plot DIR``): the robust
+    certificates at the sweep's fixed lambdas (with the adversary's report when
+    ``adversary``) and the states of the last ``last_episodes`` episodes
+    (:func:`visited_states`), drawn by :func:`plot_certified_sets` to ``path`` (default
+    ``DIR/stability.png``). Raises ``ValueError`` without a fixed-lambda variant."""
+    from corerl_jax.stability.cli import run_robust
+
+    groups = _run_maxima(cols)
+    if not groups:
+        raise ValueError("plot_sweep: no fixed-lambda variant in the results")
+    robust = run_robust([g["lam"] for g in groups], adversary=adversary)
+    results_dir = Path(results_dir)
+    visited = visited_states(results_dir, last_episodes)
+    return plot_certified_sets(robust, path or results_dir / "stability.png", visited,
+                               adversary=robust.adversary)

@@ -387,10 +387,18 @@ def cartpole_robust(lams=(0.0, 1.0, 2.0, 4.0, 8.0, 16.0), *, model_error: float 
                     solver: str = "CLARABEL") -> RobustResult:
     """Certificates for the cartpole H-infinity prior at every ``lam`` (no adversary; see
     ``stability.adversary.attack``). ``model_error``: the crude model's (default the
-    prior's, ``priors.DEFAULT_MODEL_ERROR``)."""
+    prior's, ``priors.DEFAULT_MODEL_ERROR``). Cached per process."""
+    lam = _lams(lams)
+    return _cartpole_robust(tuple(float(v) for v in lam.ravel()), model_error, plants,
+                            tuple(tuple(float(x) for x in r) for r in regions),
+                            tuple(float(r) for r in rates), solver)
+
+
+@functools.lru_cache(maxsize=8)
+def _cartpole_robust(lam: tuple[float, ...], model_error, plants, regions, rates, solver):
     from corerl_jax.stability.paper import cartpole_design
 
-    lam = _lams(lams)
+    lam = np.asarray(lam, np.float64)
     design = cartpole_design(model_error)
     me = float(design.params.masscart / cartpole.Params().masscart - 1.0)
     p = cartpole.Params()
