@@ -40,9 +40,10 @@ def _g(x) -> str:
     return "–" if x is None else _f(x)
 
 
-def robust_section(robust, visited: dict, seconds: float, load: str) -> list[str]:
+def robust_section(robust, replay: dict, seconds: float, load: str) -> list[str]:
     """The robust certificate's table and statements (all computed from the numbers)."""
-    rows, ratios = [], []
+    visited = {lam: d["obs"] for lam, d in replay.items()}
+    rows, ratios, data = [], [], []
     for c, a in zip(robust.certificates, robust.adversary or [None] * len(robust.lams),
                     strict=True):
         pts = visited.get(c.lam)
@@ -51,6 +52,8 @@ def robust_section(robust, visited: dict, seconds: float, load: str) -> list[str
         if c.certified and pts is not None and len(pts):
             v = np.einsum("ni,ij,nj->n", pts, c.P, pts)
             inside = float(np.mean(v <= c.level))
+        if c.certified and c.lam in replay:
+            data.append((c.lam, stability.certificate_on_data(c, replay[c.lam], robust.u_max)))
         ratio = None
         if c.certified and a is not None and a["theta_reachable"] > 0:
             ratio = c.theta_bound / a["theta_reachable"]
@@ -92,6 +95,13 @@ def robust_section(robust, visited: dict, seconds: float, load: str) -> list[str
         + ", ".join(f"{r:.1f}× (λ = {lam:g})" for lam, r in ratios)
         + " the largest |θ| the adversary reaches from the origin"
         " (from the boundary it reaches the bound itself: the start is the set's θ extreme).",
+        "- On learning's own transitions (the late episodes in the replay buffers: the"
+        " actor's action plus exploration noise): "
+        + ("; ".join(f"λ = {lam:g}: {d['inside']} of {d['n']} start inside the set,"
+                     f" {d['left']} of those leave it"
+                     + (f" ({d['left_with_u_rl_out_of_bounds']} with |u_rl| > u_max)"
+                        if d["left"] else "") for lam, d in data) or "no replay data")
+        + ".",
         f"- The LMIs took {seconds:.1f} s (load average {load}, other jobs running).",
         "",
     ]
@@ -211,10 +221,11 @@ def main(argv: list[str] | None = None) -> int:
     from corerl_jax.stability.cli import run_robust
 
     robust = run_robust(lams)
-    visited = stability.visited_states(run_dir)
-    stability.plot_certified_sets(robust, args.report / "stability.png", visited,
+    replay = stability.replay_rows(run_dir, fields=("obs", "next_obs", "u_rl"))
+    stability.plot_certified_sets(robust, args.report / "stability.png",
+                                  {lam: d["obs"] for lam, d in replay.items()},
                                   adversary=robust.adversary)
-    robust_lines = robust_section(robust, visited, seconds, load)
+    robust_lines = robust_section(robust, replay, seconds, load)
     table = variance.scaling_table(variance.load_probes(run_dir))
     variance.plot_variance_scaling(table, args.report / "variance_scaling.png")
     summary = stability.stability_summary(cols, res)

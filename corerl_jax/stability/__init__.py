@@ -17,9 +17,11 @@ See ``docs/stability.md``. The names below are the package's public API (the for
 from corerl_jax.stability.cli import main
 from corerl_jax.stability.common import DEFAULT_BOX, DEFAULT_LAMS, STATE_NAMES
 from corerl_jax.stability.figures import (
+    certificate_on_data,
     plot_certified_sets,
     plot_stability,
     plot_sweep,
+    replay_rows,
     stability_summary,
     visited_states,
 )
@@ -63,6 +65,7 @@ __all__ = [
     "cartpole_model_error",
     "cartpole_robust",
     "cartpole_stability",
+    "certificate_on_data",
     "continuous_level",
     "continuous_radius",
     "coordinate_bounds",
@@ -78,6 +81,7 @@ __all__ = [
     "plot_stability",
     "plot_sweep",
     "prior_trajectory_model_error",
+    "replay_rows",
     "stability_constants",
     "stability_region",
     "stability_summary",

@@ -203,15 +203,16 @@ def plot_stability(cols: Mapping[str, Any], constants_or_result, path) -> Path:
 # =====================================================================================
 # The robust certificate's sets with the states a sweep visited (Fig. 4, redrawn)
 # =====================================================================================
-def visited_states(results_dir, last_episodes: int = 50,
-                   episode_steps: int | None = None) -> dict[float, np.ndarray]:
-    """States visited in the last ``last_episodes`` episodes of every fixed-lambda run of a
-    DDPG sweep, ``{lam: [N, 4]}``, read from the replay buffers of the sweep's newest
-    checkpoint (``DIR/checkpoints``; the buffer's observations are the cartpole states).
+def replay_rows(results_dir, last_episodes: int = 50, fields: Sequence[str] = ("obs",),
+                episode_steps: int | None = None) -> dict[float, dict[str, np.ndarray]]:
+    """The last ``last_episodes`` episodes' transitions of every fixed-lambda run of a DDPG
+    sweep, ``{lam: {field: [N, ...]}}`` (fields of ``replay.Transition``: ``obs`` is the
+    cartpole state, ``next_obs``, ``u_rl``, ...), read from the replay buffers in the sweep's
+    newest checkpoint (``DIR/checkpoints``).
 
-    Returns ``{}`` when there is no checkpoint or its state has no replay buffer (PPO/TRPO).
-    Run rows are variant-major (``grid.seed_indices``); variants and lambdas come from
-    ``DIR/probes.npz``.
+    Returns ``{}`` when there is no checkpoint, no ``probes.npz`` or no replay buffer
+    (PPO/TRPO). Run rows are variant-major (``grid.seed_indices``); the variants' lambdas
+    come from ``DIR/probes.npz``; adaptive variants are left out.
     """
     from corerl_jax import checkpoint
     from envs_jax import cartpole
@@ -229,25 +230,48 @@ def visited_states(results_dir, last_episodes: int = 50,
     buf = state.get("buffer") if isinstance(state, Mapping) else None
     if not isinstance(buf, Mapping) or "data" not in buf:
         return {}
-    obs = np.asarray(buf["data"]["obs"], np.float64)  # [G, capacity, 4]
+    data = {f: np.asarray(buf["data"][f], np.float64) for f in fields}  # [G, capacity, ...]
     ptr = np.asarray(buf["ptr"]).astype(np.int64).ravel()
     size = np.asarray(buf["size"]).astype(np.int64).ravel()
     with np.load(probes) as z:
         lams = np.asarray(z["lam"], np.float64)
-    n_var = lams.size
-    n_runs = (obs.shape[0] // n_var) * n_var
-    seeds = n_runs // n_var
+    n_runs = ptr.size - ptr.size % lams.size
+    seeds = n_runs // lams.size
     steps = (episode_steps or cartpole.EPISODE_STEPS) * int(last_episodes)
-    out: dict[float, list[np.ndarray]] = {}
-    cap = obs.shape[1]
+    out: dict[float, dict[str, list[np.ndarray]]] = {}
     for g in range(n_runs):
         lam = float(lams[g // seeds])
         if not math.isfinite(lam):
             continue  # adaptive variants: lambda varies
         k = int(min(steps, size[g]))
-        idx = (ptr[g] - 1 - np.arange(k)) % cap
-        out.setdefault(lam, []).append(obs[g, idx])
-    return {lam: np.concatenate(v) for lam, v in sorted(out.items())}
+        for f, arr in data.items():
+            idx = (ptr[g] - 1 - np.arange(k)) % arr.shape[1]
+            out.setdefault(lam, {}).setdefault(f, []).append(arr[g, idx])
+    return {lam: {f: np.concatenate(v) for f, v in d.items()} for lam, d in sorted(out.items())}
+
+
+def visited_states(results_dir, last_episodes: int = 50,
+                   episode_steps: int | None = None) -> dict[float, np.ndarray]:
+    """States ``{lam: [N, 4]}`` visited in the last ``last_episodes`` episodes of every
+    fixed-lambda run of a DDPG sweep (:func:`replay_rows`' ``obs``); ``{}`` if unavailable."""
+    rows = replay_rows(results_dir, last_episodes, ("obs",), episode_steps)
+    return {lam: d["obs"] for lam, d in rows.items()}
+
+
+def certificate_on_data(cert, rows: Mapping[str, np.ndarray], u_max: float) -> dict[str, Any]:
+    """The certificate against real learning transitions (``replay_rows`` with ``obs``,
+    ``next_obs``, ``u_rl``): how many start inside ``E``, how many of those leave it, and how
+    many of the leavers had a learner action outside ``+-u_max`` (exploration noise, which
+    the certificate does not cover)."""
+    s, s1 = rows["obs"], rows["next_obs"]
+    u = np.abs(np.reshape(rows["u_rl"], (len(s), -1))).max(axis=1)
+    v0 = np.einsum("ni,ij,nj->n", s, cert.P, s)
+    v1 = np.einsum("ni,ij,nj->n", s1, cert.P, s1)
+    inside = v0 <= cert.level
+    left = inside & (v1 > cert.level * (1 + 1e-9))
+    return {"n": len(s), "inside": int(inside.sum()), "left": int(left.sum()),
+            "left_with_u_rl_out_of_bounds": int((left & (u > u_max)).sum()),
+            "inside_u_rl_out_of_bounds": int((inside & (u > u_max)).sum())}
 
 
 def _ellipse_2d(P, level: float, idx: Sequence[int], n: int = 200) -> np.ndarray:
