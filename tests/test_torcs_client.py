@@ -461,6 +461,14 @@ time.sleep(60)
 """
 
 
+def _free_port():
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    return port
+
+
 def _port_free(port):
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -484,10 +492,7 @@ def _running(pid):
 def test_launcher_stops_the_server_behind_a_wrapper_without_exec(tmp_path):
     # Debian's `torcs` is a shell script that runs the binary without exec: killing the
     # shell alone leaves the server holding its UDP port
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+    port = _free_port()
     child, pidfile = tmp_path / "server.py", tmp_path / "server.pid"
     child.write_text(_UDP_CHILD)
     wrapper = tmp_path / "torcs"
@@ -597,3 +602,30 @@ def test_train_ddpg_compiles_its_steps_before_the_first_episode():
         env.close()
     finally:
         s.close()
+
+
+def test_a_script_that_dies_does_not_leave_its_server_running(tmp_path):
+    port = _free_port()
+    child, pidfile = tmp_path / "server.py", tmp_path / "server.pid"
+    child.write_text(_UDP_CHILD)
+    script = tmp_path / "crash.py"
+    script.write_text(
+        "import sys, time\n"
+        "from corerl_jax.torcs import ServerLauncher\n"
+        f"la = ServerLauncher([sys.executable, {str(child)!r}, '{port}', {str(pidfile)!r}],"
+        " startup_wait_s=0.0, lockstep_us=None)\n"
+        "la.start()\n"
+        f"while not open({str(pidfile)!r}, 'a+').tell():\n"
+        "    time.sleep(0.02)\n"
+        "raise RuntimeError('the training script failed')\n")
+    err = tmp_path / "stderr.txt"
+    with open(err, "w") as f:  # a file, not a pipe: a surviving server would hold a pipe
+        subprocess.run([sys.executable, str(script)], stdout=subprocess.DEVNULL, stderr=f,
+                       timeout=60)
+    assert "the training script failed" in err.read_text()
+    server_pid = int(pidfile.read_text())
+    try:
+        assert not _running(server_pid) and _port_free(port)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(server_pid, signal.SIGKILL)  # only the one this test started

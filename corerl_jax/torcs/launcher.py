@@ -12,6 +12,7 @@ UDP port, and the next launch fails with "cannot bind socket".
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import shlex
@@ -83,6 +84,7 @@ class ServerLauncher:
         self.stop_timeout_s = float(stop_timeout_s)
         self.cwd, self.env = cwd, env
         self.process: subprocess.Popen | None = None
+        self._atexit = False
 
     @property
     def running(self) -> bool:
@@ -90,12 +92,21 @@ class ServerLauncher:
         return self.process is not None and self.process.poll() is None
 
     def start(self) -> None:
-        """Start the server unless the one we started still runs."""
+        """Start the server unless the one we started still runs.
+
+        The server is also stopped when the Python process exits (``atexit``; not when
+        it is killed by a signal).
+        """
         if self.running:
             return
         # start_new_session: setsid() in the child, whose pid is then its group's id
         self.process = subprocess.Popen(self.args, cwd=self.cwd, env=self.env,
                                         stdin=subprocess.DEVNULL, start_new_session=True)
+        if not self._atexit:
+            # a script that dies of an exception would otherwise leave the server running
+            # (in its own session, nothing else stops it), holding its UDP port
+            atexit.register(self.stop)
+            self._atexit = True
         time.sleep(self.startup_wait_s)
 
     def stop(self) -> None:
