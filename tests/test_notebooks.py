@@ -20,7 +20,7 @@ TIMEOUT_S = 1800  # per cell; a fast-mode notebook takes minutes in all
 
 
 def test_notebooks_found():
-    assert [p.name[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04"], NOTEBOOKS
+    assert {"01", "02", "03", "04", "06"} <= {p.name[:2] for p in NOTEBOOKS}, NOTEBOOKS
 
 
 @pytest.mark.notebooks
