@@ -900,8 +900,163 @@ def car_following_nb():
     ]
     return name, cells
 
+# --------------------------------------------------------------------------- 06 your own system
+def your_own_system_nb():
+    name = "06_your_own_system"
+    cells = header("06 · Your own system: an env and a prior from your code", """
+        CORE-RL on a system nobody here wrote, without touching the package: an env
+        written in this notebook, registered with `envs_jax.register`, a prior
+        **synthesized from its simulator** (`prior.kind: lqr_from_sim`: a crude model with
+        wrong masses and lengths, `jax.jacfwd` of the env's step at the upright
+        equilibrium, the project's LQR synthesis, a check on the *true* simulator), and a
+        sweep over λ by config alone. docs/extending.md is the full guide (a module of your
+        own named by import path, `module:Class` / `module:factory`, works the same way).
+        """, name)
+    cells += [
+        md("""
+        ## The env: a torque-driven inverted pendulum
 
-BUILDERS = (quickstart, tradeoff, stability_nb, car_following_nb)
+        `θ'' = (g/l) sin θ − b θ' + u/(m l²)`, explicit Euler with 0.05 s steps, torque
+        clipped to ±5 N·m, reward −(θ² + 0.1 θ'²) per step, terminal when |θ| > 1 rad,
+        40-step episodes from θ ~ U(−0.3, 0.3). A `PureEnv` reads its physics from
+        `self.params` (a pytree), so a crude model is the same class with other params.
+        """),
+        code("""
+        import jax.numpy as jnp
+        from flax import struct
+
+        import envs_jax
+        from envs_jax.base import PureEnv
+
+
+        @struct.dataclass
+        class Params:
+            mass: float = 1.0     # kg   } what the crude model gets wrong (fields named
+            length: float = 1.0   # m    }  *mass* / *length* are scaled by model_error)
+            gravity: float = 9.8
+            damping: float = 0.1
+            max_torque: float = 5.0
+            dt: float = 0.05
+
+
+        class TorquePendulum(PureEnv):
+            name, obs_size, act_size, episode_steps = "nb_pendulum", 2, 1, 40
+
+            def __init__(self, params=None, **overrides):
+                super().__init__(params if params is not None else Params(**overrides))
+
+            def sample_initial_state(self, key):
+                return jax.random.uniform(key, (2,), minval=jnp.array([-0.3, -0.1]),
+                                          maxval=jnp.array([0.3, 0.1]))
+
+            def next_state(self, x, u):
+                p = self.params
+                torque = jnp.clip(u[0], -p.max_torque, p.max_torque)
+                acc = (p.gravity / p.length * jnp.sin(x[0]) - p.damping * x[1]
+                       + torque / (p.mass * p.length**2))
+                return x + p.dt * jnp.stack([x[1], acc])
+
+            def reward(self, x, u, x_next):
+                return -(x_next[0] ** 2 + 0.1 * x_next[1] ** 2)
+
+            def terminated(self, x_next):
+                return (jnp.abs(x_next[0]) > 1.0).astype(jnp.float32)
+
+            def deviation_metrics(self, x):
+                return {"abs_theta": jnp.abs(x[0])}
+
+            action_low = property(lambda self: -jnp.full((1,), self.params.max_torque))
+            action_high = property(lambda self: jnp.full((1,), self.params.max_torque))
+
+
+        envs_jax.register("nb_pendulum", TorquePendulum, overwrite=True)
+        print("prior kinds it accepts:", envs_jax.prior_kinds("nb_pendulum"))
+        """),
+        md("""
+        ## A prior synthesized from the simulator
+
+        `sim_prior.synthesize` builds the crude model (mass and length 50 % too large),
+        finds the equilibrium by a short root-find, linearizes the step with `jax.jacfwd`,
+        synthesizes LQR (`Q = I`, `R = 1`) and checks the prior alone on the TRUE pendulum
+        from 64 initial states of the task's distribution. The upright pendulum is
+        open-loop unstable (spectral radius > 1); the prior makes it stable.
+        """),
+        code("""
+        from corerl_jax import sim_prior
+
+        env = envs_jax.make("nb_pendulum")
+        design = sim_prior.synthesize(env, "lqr", model_error=0.5)
+        print("equilibrium x* =", np.round(design.x_eq, 6), " u* =", design.u_eq)
+        print("crude A =", np.round(design.A, 4).tolist(), " B =", np.round(design.B, 4).tolist())
+        print("K =", np.round(design.K, 3), " open-loop radius", round(design.open_loop_radius, 4))
+        print(design.report.summary())
+
+        x0s = jax.vmap(env.sample_initial_state)(jax.random.split(jax.random.PRNGKey(2), 8))
+        fig, ax = plt.subplots(figsize=(7, 3.4))
+        for x0 in x0s:
+            es, thetas = env.reset_to(x0), []
+            for _ in range(env.episode_steps):
+                es = env.step(es, design.prior(es.obs))
+                thetas.append(float(es.obs[0]))
+            ax.plot(env.params.dt * np.arange(1, env.episode_steps + 1), thetas)
+        ax.set_xlabel("time (s)"); ax.set_ylabel("θ (rad)"); ax.grid(alpha=0.3)
+        ax.set_title("the synthesized LQR prior alone on the true pendulum")
+        plt.show()
+        """),
+        md("""
+        ## A sweep by config alone
+
+        The config names the registered env and `prior.kind: lqr_from_sim`; the sweep
+        builds and checks the prior itself (a prior that does not stabilize the true system
+        is a config error, before anything compiles). Fast mode: 2 seeds × λ ∈ {0, 2, 8} +
+        adaptive, 60 episodes, 32-32 networks; `FAST = False`: 6 seeds × the paper's λ
+        values + adaptive, 300 episodes, 64-64 networks.
+        """),
+        code("""
+        cfg = config.from_dict({
+            "algo": "ddpg",
+            "env": {"name": "nb_pendulum"},
+            "prior": {"kind": "lqr_from_sim", "options": {"model_error": 0.5}},
+            "sweep": {"seeds": 2 if FAST else 6, "lams": [0, 2, 8] if FAST else [0, 1, 2, 4, 8, 16],
+                      "adaptive": True, "episodes": 60 if FAST else 300,
+                      "chunk_episodes": 20, "eval_every": 10},
+            "ddpg": {"hidden": [32, 32] if FAST else [64, 64], "buffer_size": 20000,
+                     "batch_size": 64, "noise_sigma": 0.15, "warmup_episodes": 10},
+        })
+        cols = run_sweep(cfg, OUT / "sweep")
+        display(Image(filename=str(OUT / "sweep" / "improvement.png")))
+        last = cols["episode"] >= cols["episode"].max() - 9
+        for info in results.variant_order(cols):
+            m = last & (cols["variant"] == info["variant"])
+            imp = cols["improvement"][m]
+            print(f"{info['variant']:>9}: improvement over the prior, last 10 episodes"
+                  f" {np.nanmean(imp):+.3f} ± {np.nanstd(imp):.3f}")
+        """),
+        md("""
+        ## brax tasks, and your own module
+
+        brax's `inverted_pendulum` and `inverted_double_pendulum` are registered through
+        `envs_jax/brax_adapter.py` (brax's reward and termination kept; the time limit a
+        truncation): `configs/inverted_pendulum_ddpg_cpu.yaml` runs the paper's study on
+        them with `lqr_from_sim` priors (benchmarks/reports/brax_tasks.md). Compiling a brax
+        step takes a minute or two on a small CPU, so the cell below runs only with
+        `FAST = False`.
+
+        An env and a prior factory in a module of your own need no `register` call at all:
+        `env.name: mypkg.mymodule:MyEnv`, `prior.kind: mypkg.mymodule:make_prior`.
+        """),
+        code("""
+        if not FAST:
+            brax_env = envs_jax.make("inverted_pendulum", episode_steps=200)
+            d = sim_prior.synthesize(brax_env, "lqr", model_error=0.3)
+            print("brax inverted_pendulum: open-loop radius", round(d.open_loop_radius, 3))
+            print(d.report.summary())
+        """),
+    ]
+    return name, cells
+
+
+BUILDERS = (quickstart, tradeoff, stability_nb, car_following_nb, your_own_system_nb)
 
 
 def build(name: str, cells: list):
