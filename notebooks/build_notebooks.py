@@ -1012,6 +1012,7 @@ def your_own_system_nb():
         adaptive, 60 episodes, 32-32 networks; `FAST = False`: 6 seeds × the paper's λ
         values + adaptive, 300 episodes, 64-64 networks.
         """),
+        code(RUN_SWEEP),
         code("""
         cfg = config.from_dict({
             "algo": "ddpg",
