@@ -53,9 +53,10 @@ def test_three_ddpg_episodes_against_the_server(torcs_env):
     torcs_env.max_seconds = float(os.environ.get("CORERL_TORCS_EPISODE_S", "30"))
     agent = ddpg.DDPG(rc.RacecarEnv(), ddpg.Static(hidden=(300, 600), buffer_size=100_000,
                                                    batch_size=32, eval_every=0))
-    hp = ddpg.make_hparams(lam=11.0, adaptive=0.0, lam_max=40.0, lam_c=0.8, lam_warmup=10.0,
-                           warmup_episodes=0.0, actor_lr=1e-4, critic_lr=1e-3, gamma=0.99,
-                           tau=1e-3, noise_sigma=0.3, noise_theta=0.6, noise_dt=1.0)
+    hp = ddpg.make_hparams(**{**dict.fromkeys(ddpg.HPARAM_NAMES, 0.0), "lam": 11.0,
+                              "lam_max": 40.0, "lam_c": 0.8, "lam_warmup": 10.0,
+                              "actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3,
+                              "noise_sigma": 0.3, "noise_theta": 0.6, "noise_dt": 1.0})
     ts, hist = train_ddpg(torcs_env, agent, hp, make_racecar_prior("pid"),
                           jax.random.PRNGKey(0), 3)
     print(json.dumps(hist))
