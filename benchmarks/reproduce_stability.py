@@ -31,6 +31,8 @@ from corerl_jax import config as config_lib
 from corerl_jax import results, stability, variance
 from corerl_jax import sweep as sweep_lib
 
+EXTRA_LAMS = (10.0, 12.0)  # certified by the robust method but not in the paper's grid
+
 
 def _f(x: float) -> str:
     return results.format_number(x)
@@ -87,6 +89,8 @@ def robust_section(robust, replay: dict, seconds: float, load: str) -> list[str]
         " (reasons: "
         + "; ".join(sorted({c.reason for c in robust.certificates if not c.certified}))
         + ").",
+        f"- λ ∈ {{{', '.join(f'{v:g}' for v in EXTRA_LAMS)}}} are not in the sweep (no"
+        " visited states); they show how the certified bound shrinks with λ.",
         f"- The adversary (gradient ascent and greedy bang-bang, {n_starts} boundary starts,"
         " true and crude plant) "
         + (f"**broke the certificate at λ = {broken}**." if broken else
@@ -102,7 +106,10 @@ def robust_section(robust, replay: dict, seconds: float, load: str) -> list[str]
                      + (f" ({d['left_with_u_rl_out_of_bounds']} with |u_rl| > u_max)"
                         if d["left"] else "") for lam, d in data) or "no replay data")
         + ".",
-        f"- The LMIs took {seconds:.1f} s (load average {load}, other jobs running).",
+        "- The issue's targets, and where this falls short: docs/stability.md, 'The targets of"
+        " issue 16'.",
+        f"- The LMIs took {seconds:.1f} s (load average {load}, other jobs running), for the"
+        f" {len(robust.lams)} λ above.",
         "",
     ]
     return lines
@@ -211,8 +218,10 @@ def main(argv: list[str] | None = None) -> int:
     res = stability.cartpole_stability(lams)
     args.report.mkdir(parents=True, exist_ok=True)
     stability.plot_stability(cols, res, args.report / "stability_paper.png")
+    # The sweep's lambdas plus two between 8 and 16, to show how the certified set shrinks.
+    robust_lams = sorted(set(lams) | set(EXTRA_LAMS))
     t0 = time.perf_counter()
-    robust = stability.cartpole_robust(lams)
+    robust = stability.cartpole_robust(robust_lams)
     seconds = time.perf_counter() - t0
     load = "n/a"
     if os.path.exists("/proc/loadavg"):
@@ -220,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
             load = " ".join(f.read().split()[:3])
     from corerl_jax.stability.cli import run_robust
 
-    robust = run_robust(lams)
+    robust = run_robust(robust_lams)
     replay = stability.replay_rows(run_dir, fields=("obs", "next_obs", "u_rl"))
     stability.plot_certified_sets(robust, args.report / "stability.png",
                                   {lam: d["obs"] for lam, d in replay.items()},

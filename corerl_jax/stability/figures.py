@@ -289,7 +289,8 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
 
     Left and middle: the projections of each certified set ``{s' P s <= level}`` on the
     (theta, theta_dot) and (x, x_dot) planes, with ``visited[lam]`` (states of the sweep's
-    late episodes, :func:`visited_states`) on top in the same colour. Right: per lambda the
+    late episodes, :func:`visited_states`) on top in the same colour (certified lambdas
+    only; the others are listed in the title). Right: per lambda the
     certified |theta| bound, the adversary's largest |theta| from the origin and from the
     set's boundary, the visited states' max |theta| and (if given) the paper's Theorem-2
     bound; lambdas without a certificate are marked "not certified".
@@ -307,15 +308,13 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
         color = _COLORS[i % len(_COLORS)]
         pts = visited.get(c.lam)
         for ax, idx in ((ax_th, [THETA_INDEX, 3]), (ax_x, [X_INDEX, 1])):
+            if not c.certified:  # no set: its states are summarized in the right panel
+                continue
             if pts is not None and len(pts):
                 sub = pts[:: max(1, len(pts) // 4000)]
                 ax.plot(sub[:, idx[0]], sub[:, idx[1]], ".", color=color, ms=1.5, alpha=0.35)
-            if c.certified:
-                y = _ellipse_2d(c.P, c.level, idx)
-                ax.plot(y[0], y[1], color=color, lw=1.8, label=rf"$\lambda = {c.lam:g}$")
-            elif pts is not None and len(pts):
-                ax.plot([], [], ".", color=color, label=rf"$\lambda = {c.lam:g}$: visited, "
-                        "not certified")
+            y = _ellipse_2d(c.P, c.level, idx)
+            ax.plot(y[0], y[1], color=color, lw=1.8, label=rf"$\lambda = {c.lam:g}$")
     ax_th.set_xlabel(r"$\theta$ (rad)")
     ax_th.set_ylabel(r"$\dot\theta$ (rad/s)")
     ax_x.set_xlabel(r"$x$ (m)")
@@ -331,7 +330,10 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
         ax.axhline(0, color="0.8", lw=0.5)
         ax.axvline(0, color="0.8", lw=0.5)
         ax.legend(fontsize=7, loc="upper right")
+    none = [f"{c.lam:g}" for c in certs if not c.certified]
     note = "" if visited else " (no visited states: no DDPG checkpoint)"
+    if none:
+        note += f"\nnot certified: $\\lambda$ = {', '.join(none)}"
     ax_th.set_title(r"certified sets on $(\theta, \dot\theta)$; dots: late-episode states"
                     + note, fontsize=9)
     ax_x.set_title(r"certified sets on $(x, \dot x)$", fontsize=9)
@@ -353,7 +355,7 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
                   color="0.4", label="paper's Theorem 2 bound")
     for i, c in enumerate(certs):
         if not c.certified:
-            ax_b.annotate("not\ncertified", (xi[i], 0.5), xycoords=("data", "axes fraction"),
+            ax_b.annotate("not\ncertified", (xi[i], 0.04), xycoords=("data", "axes fraction"),
                           ha="center", fontsize=8, color="red")
     ax_b.axhline(0.5, color="0.6", lw=0.8, ls="--", label=r"initial $|\theta_0| \leq 0.5$")
     ax_b.set_yscale("log")

@@ -68,8 +68,9 @@ __all__ = [
 # feasible one is kept per lambda.
 DEFAULT_REGIONS = ((0.1, 1.0), (0.2, 1.5))
 # Decay rates (1/s) of V tried (alpha = tau * rate per step); the slowest closed-loop mode
-# allows at most about 2 (1 - 0.9956) / tau = 0.44.
-DEFAULT_RATES = (0.1, 0.153, 0.207, 0.26, 0.313, 0.367, 0.42)
+# allows at most about 2 (1 - 0.9956) / tau = 0.44; 0.1 and 0.42 never gave the best bound
+# in the cases tried (docs/stability.md), so they are left out.
+DEFAULT_RATES = (0.153, 0.207, 0.26, 0.313, 0.367)
 GRID = (7, 5)  # plants x angles of the LMI's vertex grid (verification: 2x denser, +1)
 STATE_SCALE = np.array([1.0, 1.0, 0.05, 0.3])  # conditioning of the SDP (x, x_dot, th, th_dot)
 VERIFY_TOL = 1e-7  # relative eigenvalue tolerance of the NumPy re-check
