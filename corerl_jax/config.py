@@ -89,6 +89,12 @@ class DDPGConfig:
     buffer_size: int = 1_000_000
     batch_size: int = 64
     train_on: str = "u_rl"  # u_rl (reference: the prior is part of the env) | executed
+    # How the loop runs (docs/learners.md, "Options of the DDPG loop"): the defaults are
+    # this project's choices, the original's are in configs/*_reference_cpu.yaml.
+    time_limit: str = "bootstrap"  # bootstrap | terminal (the original: y = r at the limit)
+    noise_reset: str = "episode"  # episode | never (the original's OU runs on across episodes)
+    train_start: str = "batch"  # batch (buffer >= batch) | more_than_batch (the original)
+    lam_schedule: str = "per_step"  # per_step | episode_mean (the original car/TORCS scripts)
     # Traced hyperparameters (may vary inside one compiled sweep).
     actor_lr: float = 1e-4
     critic_lr: float = 1e-3
@@ -101,6 +107,8 @@ class DDPGConfig:
     lam_c: float = 0.3
     lam_warmup: float = 10.0  # constant lambda at episode starts and during the warm-up
     warmup_episodes: int = 50
+    lam_floor: float = 0.0  # adaptive lambda >= lam_floor while episode < lam_floor_episodes
+    lam_floor_episodes: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,6 +138,9 @@ class PPOConfig:
     lam_c: float = 0.2
     lam_warmup: float = 10.0
     warmup_episodes: int = 50
+    lam_floor: float = 0.0
+    lam_floor_episodes: int = 0
+    lam_schedule: str = "per_step"  # per_step only (episode_mean: DDPG)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,6 +168,9 @@ class TRPOConfig:
     lam_c: float = 0.2
     lam_warmup: float = 10.0
     warmup_episodes: int = 100
+    lam_floor: float = 0.0
+    lam_floor_episodes: int = 0
+    lam_schedule: str = "per_step"  # per_step only (episode_mean: DDPG)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -185,6 +199,10 @@ class Config:
 ALGOS = ("ddpg", "ppo", "trpo")
 ON_POLICY = ("ppo", "trpo")
 TRAIN_ON = ("u_rl", "executed")
+TIME_LIMITS = ("bootstrap", "terminal")
+NOISE_RESETS = ("episode", "never")
+TRAIN_STARTS = ("batch", "more_than_batch")
+LAM_SCHEDULES = ("per_step", "episode_mean")
 
 
 def _coerce(value: Any, annotation: Any, field: str) -> Any:
@@ -297,8 +315,14 @@ def validate(cfg: Config) -> Config:
         raise ConfigError(f"ddpg.hidden: expected two positive integers, got {list(d.hidden)}")
     for name in ("buffer_size", "batch_size", "actor_lr", "critic_lr", "tau", "noise_dt"):
         _positive(getattr(d, name), f"ddpg.{name}")
-    for name in ("noise_sigma", "noise_theta", "lam_max", "lam_c", "lam_warmup", "warmup_episodes"):
+    for name in ("noise_sigma", "noise_theta", "lam_max", "lam_c", "lam_warmup", "warmup_episodes",
+                 "lam_floor", "lam_floor_episodes"):
         _positive(getattr(d, name), f"ddpg.{name}", allow_zero=True)
+    for name, choices in (("time_limit", TIME_LIMITS), ("noise_reset", NOISE_RESETS),
+                          ("train_start", TRAIN_STARTS), ("lam_schedule", LAM_SCHEDULES)):
+        if getattr(d, name) not in choices:
+            raise ConfigError(f"ddpg.{name}: expected one of {list(choices)},"
+                              f" got {getattr(d, name)!r}")
     if not 0 <= d.gamma <= 1:
         raise ConfigError(f"ddpg.gamma: expected a value in [0, 1], got {d.gamma}")
     if not 0 < d.tau <= 1:
@@ -326,8 +350,12 @@ def _validate_on_policy(c, algo: str, s: SweepConfig, *, active: bool) -> None:
     for name in ("gamma", "gae_lambda"):
         if not 0 <= getattr(c, name) <= 1:
             raise ConfigError(f"{algo}.{name}: expected a value in [0, 1], got {getattr(c, name)}")
-    for name in ("lam_max", "lam_c", "lam_warmup", "warmup_episodes"):
+    for name in ("lam_max", "lam_c", "lam_warmup", "warmup_episodes", "lam_floor",
+                 "lam_floor_episodes"):
         _positive(getattr(c, name), f"{algo}.{name}", allow_zero=True)
+    if c.lam_schedule != "per_step":
+        raise ConfigError(f"{algo}.lam_schedule: expected 'per_step' ('episode_mean' is"
+                          f" implemented for ddpg only), got {c.lam_schedule!r}")
     if algo == "ppo":
         for name in ("lr", "clip_eps"):
             _positive(getattr(c, name), f"ppo.{name}")

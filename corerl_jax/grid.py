@@ -16,6 +16,7 @@ import numpy as np
 
 from corerl_jax.config import Config
 from corerl_jax.learners import hparam_names, hparams_class
+from corerl_jax.mixing import BOOL_FIELDS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,11 +58,13 @@ def hparams(cfg: Config, vs: list[Variant]):
     columns: dict[str, list[float]] = {name: [] for name in HPARAM_NAMES}
     for v in vs:
         row = dict(shared)
-        row["adaptive"] = 1.0 if v.lam_mode == "adaptive" else 0.0
+        row["adaptive"] = v.lam_mode == "adaptive"
         row["lam"] = 0.0 if v.lam_mode == "adaptive" else v.lam
         for name in HPARAM_NAMES:
-            columns[name].extend([float(row[name])] * seeds)
-    return HParams(**{k: np.asarray(v, np.float32) for k, v in columns.items()})
+            columns[name].extend([row[name] if name in BOOL_FIELDS else float(row[name])]
+                                 * seeds)
+    return HParams(**{k: np.asarray(v, bool if k in BOOL_FIELDS else np.float32)
+                      for k, v in columns.items()})
 
 
 def seed_indices(cfg: Config, n_variants: int) -> np.ndarray:

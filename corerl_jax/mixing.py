@@ -13,21 +13,30 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+LAM_SCHEDULES = ("per_step", "episode_mean")
+BOOL_FIELDS = ("adaptive",)  # HParams leaves that are flags (bool), not floats
+# Fields that may be left out when building HParams by hand: off unless asked for.
+OPTIONAL_FIELDS = {"lam_floor": 0.0, "lam_floor_episodes": 0.0}
+
 
 @struct.dataclass
 class MixingHParams:
-    """The λ schedule every learner's ``HParams`` starts with (float scalars, ``[G]`` in a sweep).
+    """The λ schedule every learner's ``HParams`` starts with (scalars, ``[G]`` in a sweep).
 
-    Fixed ``lam``, or (``adaptive`` = 1) ``lam_max (1 - exp(-lam_c |td|))`` with
-    ``lam_warmup`` at each episode's first step and for the first ``warmup_episodes``.
+    Fixed ``lam``, or (``adaptive``, a bool) the rule ``lam_max (1 - exp(-lam_c |td|))``
+    scheduled by :func:`step_lambda` / :func:`next_episode_lambda`: ``lam_warmup`` for the
+    first ``warmup_episodes``, and never below ``lam_floor`` before episode
+    ``lam_floor_episodes``.
     """
 
     lam: jax.Array  # fixed weight (unused when adaptive)
-    adaptive: jax.Array  # 1.0: adaptive lambda, 0.0: fixed
+    adaptive: jax.Array  # bool: adaptive lambda, else fixed
     lam_max: jax.Array
     lam_c: jax.Array
     lam_warmup: jax.Array
     warmup_episodes: jax.Array
+    lam_floor: jax.Array  # adaptive lambda is at least this ...
+    lam_floor_episodes: jax.Array  # ... while episode < lam_floor_episodes (0: never)
 
 
 def mix_weights(lam: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -64,3 +73,43 @@ def adaptive_lambda(td_error: jax.Array, lam_max: jax.Array, c: jax.Array) -> ja
     A large TD error means the critic predicts poorly here, so lean on the prior.
     """
     return lam_max * (1.0 - jnp.exp(-c * jnp.abs(td_error)))
+
+
+def _floored(hp: MixingHParams, lam: jax.Array, episode) -> jax.Array:
+    return jnp.where(episode < hp.lam_floor_episodes, jnp.maximum(lam, hp.lam_floor), lam)
+
+
+def step_lambda(hp: MixingHParams, td_prev: jax.Array, t, episode, lam_episode,
+                schedule: str = "per_step") -> tuple[jax.Array, jax.Array]:
+    """The λ one step mixes with, and the rule's value there: ``(lam_t, rule_t)``.
+
+    THE schedule of every learner (``schedule`` is static, a config choice):
+
+    - ``per_step`` (the paper, and the original cartpole script): the rule on the previous
+      step's TD error ``td_prev``, but ``lam_warmup`` at each episode's first step
+      (``t == 0``, no previous step) and while ``episode < warmup_episodes``;
+    - ``episode_mean`` (the original car-following and TORCS scripts): the whole episode
+      mixes with ``lam_episode``, the mean of the rule over the previous episode
+      (:func:`next_episode_lambda`).
+
+    Both floor the rule at ``lam_floor`` before episode ``lam_floor_episodes`` (the
+    warm-up constant is used as it is). Fixed
+    variants mix with ``hp.lam``. ``rule_t`` (the rule's value, whatever is mixed with) is
+    what an episode-mean schedule averages.
+    """
+    rule = adaptive_lambda(td_prev, hp.lam_max, hp.lam_c)
+    if schedule == "per_step":
+        warm = (t == 0) | (episode < hp.warmup_episodes)
+        lam_adaptive = jnp.where(warm, hp.lam_warmup, _floored(hp, rule, episode))
+    elif schedule == "episode_mean":
+        lam_adaptive = lam_episode
+    else:
+        raise ValueError(f"lam_schedule: expected one of {list(LAM_SCHEDULES)}, got {schedule!r}")
+    return jnp.where(hp.adaptive, lam_adaptive, hp.lam), rule
+
+
+def next_episode_lambda(hp: MixingHParams, rule_mean: jax.Array, episode) -> jax.Array:
+    """``episode_mean`` schedule: the λ of ``episode`` from the rule's mean over the one
+    before (``lam_warmup`` while ``episode < warmup_episodes``), the rule floored as above."""
+    return jnp.where(episode < hp.warmup_episodes, hp.lam_warmup,
+                     _floored(hp, rule_mean, episode))

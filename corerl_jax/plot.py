@@ -50,6 +50,7 @@ __all__ = [
 DPI = 100
 IMPROVEMENT_PNG = "improvement.png"
 TRADEOFF_PNG = "lambda_tradeoff.png"
+LAMBDA_PNG = "lambda.png"
 # Fixed-λ colours (tab10 without its red, which is kept for the adaptive variant).
 _FIXED_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2",
                  "#7f7f7f", "#bcbd22", "#17becf"]
@@ -425,10 +426,58 @@ def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
     return path
 
 
+def plot_lambda(cols: Mapping[str, Sequence], path: str | Path,
+                smooth: int | None = None) -> Path:
+    """What adaptive λ did: the mean λ mixed with per episode, one line per variant (mean
+    over seeds, ±1 std band); and, when ``td_abs_mean`` is in the results, the mean |δ|
+    the adaptive rule saw, per adaptive variant. Writes a PNG to ``path`` and returns it.
+    """
+    c = exclude_diverged(columns_as_arrays(cols))
+    if len(c["variant"]) == 0:
+        raise ValueError("plot_lambda: no rows to plot")
+    order = variant_order(c)
+    styles = _styles(order)
+    window = (auto_smooth_window(len(np.unique(c["episode"]))) if smooth is None
+              else max(1, int(smooth)))
+    adaptive = [i for i in order if i["lam_mode"] == "adaptive"]
+    has_td = "td_abs_mean" in c and bool(adaptive)
+    fig = Figure(figsize=(12.0, 4.4) if has_td else (7.6, 4.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2 if has_td else 1, squeeze=False)[0]
+    panels = [(axes[0], order, "lam_mean", "mean λ of the episode")]
+    if has_td:
+        panels.append((axes[1], adaptive, "td_abs_mean", "mean |TD error| (adaptive)"))
+    for ax, infos, col, label in panels:
+        for info in infos:
+            episodes, m = _seed_episode_matrix(c, c["variant"] == info["variant"], col)
+            sm = moving_average(m, window)
+            mean = _nanmean_rows(sm)
+            st = styles[info["variant"]]
+            ax.plot(episodes, mean, color=st["color"], linestyle=st["linestyle"],
+                    linewidth=1.6, label=variant_label(info) if ax is axes[0] else None)
+            if m.shape[0] > 1:
+                std = _nanstd_rows(sm)
+                ax.fill_between(episodes, mean - std, mean + std, color=st["color"],
+                                alpha=0.15, linewidth=0)
+        ax.set_xlabel("episode")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3, linewidth=0.6)
+    for info in adaptive:  # the cap the rule saturates at
+        if np.isfinite(info.get("lam_max", np.nan)):
+            axes[0].axhline(info["lam_max"], color=styles[info["variant"]]["color"],
+                            linestyle=":", linewidth=1.0)
+    smooth_note = f"\n(moving average over {window} episodes)" if window > 1 else ""
+    fig.suptitle(_title(c, "the mixing weight λ per episode") + smooth_note, fontsize=12)
+    fig.legend(loc="outside right center", frameon=False, fontsize=10)
+    path = Path(path)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
 def plot_dir(results_dir: str | Path, smooth: int | None = None,
              stability: bool = False) -> list[Path]:
-    """Read ``results_dir/results.csv``; write ``improvement.png`` and
-    ``lambda_tradeoff.png`` next to it and return their paths.
+    """Read ``results_dir/results.csv``; write ``improvement.png``, ``lambda_tradeoff.png``
+    and ``lambda.png`` (:func:`plot_lambda`) next to it and return their paths.
 
     Also ``variance_scaling.png`` (Theorem 1) when ``probes.npz`` is there with a
     lambda = 0 variant, and with ``stability`` on a cartpole sweep ``stability.png``
@@ -442,7 +491,8 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None,
                                 f"{csv_path}); run the sweep first")
     cols = read_csv(csv_path)
     paths = [plot_improvement(cols, results_dir / IMPROVEMENT_PNG, smooth=smooth),
-             plot_lambda_tradeoff(cols, results_dir / TRADEOFF_PNG)]
+             plot_lambda_tradeoff(cols, results_dir / TRADEOFF_PNG),
+             plot_lambda(cols, results_dir / LAMBDA_PNG, smooth=smooth)]
     if (results_dir / "probes.npz").is_file():
         from corerl_jax import variance
 

@@ -25,6 +25,7 @@ class Transition:
     reward: jax.Array  # []
     next_obs: jax.Array  # [O]
     terminated: jax.Array  # [], 1.0 when the episode ended in a terminal state
+    lam: jax.Array = 0.0  # [], the lambda the action was mixed with
 
 
 @struct.dataclass

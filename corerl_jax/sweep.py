@@ -79,6 +79,8 @@ def make_agent(cfg: Config, env: envs_jax.PureEnv):
         d = cfg.ddpg
         return DDPG(env, Static(hidden=tuple(d.hidden), buffer_size=d.buffer_size,
                                 batch_size=d.batch_size, train_on=d.train_on,
+                                time_limit=d.time_limit, noise_reset=d.noise_reset,
+                                train_start=d.train_start, lam_schedule=d.lam_schedule,
                                 eval_every=cfg.sweep.eval_every))
     from corerl_jax.learners import ppo, trpo
 

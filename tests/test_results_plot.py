@@ -315,10 +315,10 @@ def _assert_png(path: Path):
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_plot_dir_writes_both_pngs(tmp_path):
+def test_plot_dir_writes_the_three_pngs(tmp_path):
     write_csv(tmp_path / "results.csv", _columns())
     paths = plot.plot_dir(tmp_path)
-    assert [p.name for p in paths] == ["improvement.png", "lambda_tradeoff.png"]
+    assert [p.name for p in paths] == ["improvement.png", "lambda_tradeoff.png", "lambda.png"]
     for p in paths:
         _assert_png(p)
 
@@ -356,7 +356,7 @@ def test_cli(tmp_path):
     printed = proc.stdout.split()
     # a cartpole sweep also gets the Theorem 2 figure (paper Fig. 4)
     assert printed == [str(tmp_path / "improvement.png"), str(tmp_path / "lambda_tradeoff.png"),
-                       str(tmp_path / "stability.png")]
+                       str(tmp_path / "lambda.png"), str(tmp_path / "stability.png")]
     for p in printed:
         _assert_png(Path(p))
     missing = subprocess.run([sys.executable, "-m", "corerl_jax.plot", str(tmp_path / "x")],

@@ -16,11 +16,17 @@ def hparam_names(cls) -> tuple[str, ...]:
 
 
 def build_hparams(cls, **values: float):
-    """``cls`` (a learner's ``HParams``) from Python numbers as float32 scalar leaves.
+    """``cls`` (a learner's ``HParams``) from Python numbers as scalar leaves (float32, or
+    bool for the flags of ``mixing.BOOL_FIELDS``).
 
-    Every field is required: a missing or unknown name raises ``ValueError`` naming it.
+    Every field is required except the floors of ``mixing.OPTIONAL_FIELDS`` (off when
+    left out): a missing or unknown name raises ``ValueError`` naming it.
     """
     import jax.numpy as jnp
+
+    from corerl_jax.mixing import BOOL_FIELDS, OPTIONAL_FIELDS
+
+    values = {**{k: v for k, v in OPTIONAL_FIELDS.items() if k in hparam_names(cls)}, **values}
 
     names = hparam_names(cls)
     missing = sorted(set(names) - set(values))
@@ -28,7 +34,8 @@ def build_hparams(cls, **values: float):
     if missing or unknown:
         raise ValueError(f"{cls.__module__}.{cls.__name__}: missing {missing},"
                          f" unknown {unknown}")
-    return cls(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+    return cls(**{k: jnp.asarray(v, bool if k in BOOL_FIELDS else jnp.float32)
+                  for k, v in values.items()})
 
 
 def hparams_class(algo: str):

@@ -8,17 +8,22 @@ Sizes (widths, buffer capacity, batch, episode length) are static, in :class:`St
 
 Per step (the reference implementation's choices, ``../reference-notes.md``):
 
-* ``u_rl = mu(s) + OU noise`` (noise in action units, state reset each episode);
-* ``lam_t`` is fixed, or adaptive: ``lam_max (1 - exp(-C |delta_{t-1}|))`` with the TD
+* ``u_rl = mu(s) + OU noise`` (noise in action units; its state is reset each episode,
+  or with ``noise_reset: never`` carried on across episodes as in the original);
+* ``lam_t`` is fixed, or adaptive (:func:`corerl_jax.mixing.step_lambda`, the one
+  schedule every learner uses): ``lam_max (1 - exp(-C |delta_{t-1}|))`` with the TD
   error of the previous step from the TARGET networks,
-  ``delta = r_{t-1} + gamma Q'(s_t, mu'(s_t)) - Q'(s_{t-1}, mu'(s_{t-1}))``, and a
-  constant ``lam_warmup`` at the first step of each episode and in warm-up episodes;
+  ``delta = r_{t-1} + gamma Q'(s_t, mu'(s_t)) - Q'(s_{t-1}, mu'(s_{t-1}))``, per step or
+  (``lam_schedule: episode_mean``) as the previous episode's mean;
 * the executed action is ``clip(mix(u_rl, u_prior(s), lam_t))``; the buffer stores
-  ``u_rl``, ``u_prior`` and the executed action; the critic trains on ``u_rl`` (the
-  prior is part of the environment) unless ``train_on == "executed"``;
-* one gradient step per env step once the buffer holds a batch; soft target updates.
+  ``u_rl``, ``u_prior``, the executed action and ``lam_t``; the critic trains on ``u_rl``
+  (the prior is part of the environment) unless ``train_on == "executed"``, where the
+  critic, its target and the actor all see the executed (mixed, clipped) action;
+* one gradient step per env step once the buffer holds a batch (or, ``train_start:
+  more_than_batch``, more than a batch); soft target updates.
 
-A time-limit end is a truncation: the critic target bootstraps through it.
+A time-limit end is a truncation: the critic target bootstraps through it, unless
+``time_limit: terminal`` (the original, which stores the last step as terminal).
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ from flax import struct
 
 from corerl_jax import episode_stats, replay
 from corerl_jax.learners import build_hparams, hparam_names
-from corerl_jax.mixing import MixingHParams, adaptive_lambda, mix
+from corerl_jax.mixing import MixingHParams, mix, next_episode_lambda, step_lambda
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
 from envs_jax.base import PureEnv
@@ -69,7 +74,11 @@ class Static:
     hidden: tuple[int, int] = (400, 300)
     buffer_size: int = 1_000_000
     batch_size: int = 64
-    train_on: str = "u_rl"
+    train_on: str = "u_rl"  # u_rl | executed
+    time_limit: str = "bootstrap"  # bootstrap | terminal
+    noise_reset: str = "episode"  # episode | never
+    train_start: str = "batch"  # batch | more_than_batch
+    lam_schedule: str = "per_step"  # per_step | episode_mean
     eval_every: int = 10  # 0: never
     n_probe_states: int = 16  # fixed states where the mixed policy is recorded (Theorem 1)
 
@@ -91,6 +100,8 @@ class DDPGState:
     buffer: replay.ReplayBuffer
     key: jax.Array
     env_steps: jax.Array  # int32, environment steps taken in training
+    ou: jax.Array  # [A], the OU noise state (carried across episodes with noise_reset never)
+    lam_episode: jax.Array  # [], this episode's lambda under lam_schedule episode_mean
 
 
 def prior_rollout(env: PureEnv, prior: Prior, x0, low, high):
@@ -124,8 +135,14 @@ class DDPG:
     buffer_in_state = True  # the replay buffer is part of DDPGState
 
     def __init__(self, env: PureEnv, static: Static):
-        if static.train_on not in ("u_rl", "executed"):
-            raise ValueError(f"train_on: expected 'u_rl' or 'executed', got {static.train_on!r}")
+        for name, choices in (("train_on", ("u_rl", "executed")),
+                              ("time_limit", ("bootstrap", "terminal")),
+                              ("noise_reset", ("episode", "never")),
+                              ("train_start", ("batch", "more_than_batch")),
+                              ("lam_schedule", ("per_step", "episode_mean"))):
+            if getattr(static, name) not in choices:
+                raise ValueError(f"{name}: expected one of {list(choices)},"
+                                 f" got {getattr(static, name)!r}")
         self.env = env
         self.static = static
         self.actor = Actor(hidden=tuple(static.hidden), action_size=env.action_size)
@@ -137,6 +154,8 @@ class DDPG:
             "prior_return",
             "improvement",
             "lam_mean",
+            "td_abs_mean",
+            "lam_sat_frac",
             "eval_return",
             "critic_loss",
             "q_mean",
@@ -176,7 +195,7 @@ class DDPG:
         obs = jnp.zeros(self.env.observation_size, jnp.float32)
         act = jnp.zeros(self.env.action_size, jnp.float32)
         zero = jnp.zeros((), jnp.float32)
-        return replay.Transition(obs, act, act, act, zero, obs, zero)
+        return replay.Transition(obs, act, act, act, zero, obs, zero, zero)
 
     def init(self, key: jax.Array, hp: HParams) -> DDPGState:
         """Fresh networks, optimiser states and an empty buffer for one run."""
@@ -195,6 +214,8 @@ class DDPG:
             buffer=replay.init(self.example_transition(), self.static.buffer_size),
             key=k_run,
             env_steps=jnp.zeros((), jnp.int32),
+            ou=jnp.zeros(self.env.action_size, jnp.float32),
+            lam_episode=next_episode_lambda(hp, jnp.zeros((), jnp.float32), 0),
         )
 
     # --- pieces ----------------------------------------------------------------------
@@ -206,22 +227,39 @@ class DDPG:
         """``Q'(s, mu'(s))`` with the target networks; ``[..., O] -> [...]``."""
         return self.critic.apply(ts.target_critic, obs, self.policy(ts.target_actor, obs))
 
-    def mixing_weight(self, ts, hp, obs, prev_obs, prev_reward, t, episode):
-        """lambda for step ``t`` of ``episode``: fixed, or adaptive from the last TD error."""
+    def td_error(self, ts, hp, obs, prev_obs, prev_reward):
+        """The previous step's TD error from the TARGET networks (the original's choice):
+        ``r_{t-1} + gamma Q'(s_t, mu'(s_t)) - Q'(s_{t-1}, mu'(s_{t-1}))``, scalar."""
         v = self.target_value(ts, jnp.stack([prev_obs, obs]))
-        td = prev_reward + hp.gamma * v[1] - v[0]
-        warm = (t == 0) | (episode < hp.warmup_episodes)
-        lam_adaptive = jnp.where(warm, hp.lam_warmup, adaptive_lambda(td, hp.lam_max, hp.lam_c))
-        return jnp.where(hp.adaptive > 0.5, lam_adaptive, hp.lam)
+        return prev_reward + hp.gamma * v[1] - v[0]
 
-    def critic_loss(self, critic_params, ts: DDPGState, batch: replay.Transition, hp: HParams):
+    def mixing_weight(self, ts, hp, obs, prev_obs, prev_r, t, episode):
+        """``lam_t`` of one step from the previous transition (``mixing.step_lambda``, the
+        static ``lam_schedule``): for host-side loops such as the TORCS trainer."""
+        td = self.td_error(ts, hp, obs, prev_obs, prev_r)
+        return step_lambda(hp, td, t, episode, ts.lam_episode, self.static.lam_schedule)[0]
+
+    def executed_action(self, u_rl, u_prior, lam):
+        """``clip(mix(u_rl, u_prior, lam))`` over a batch: ``[B, A], [B, A], [B] -> [B, A]``."""
+        return jax.vmap(lambda u, p, l: jnp.clip(mix(u, p, l), self.low, self.high))(
+            u_rl, u_prior, lam)
+
+    def critic_loss(self, critic_params, ts: DDPGState, batch: replay.Transition, hp: HParams,
+                    prior: Prior | None = None):
         """Mean squared TD error of the critic on a batch ``[B]``: ``(loss [], Q [B])``.
 
-        Target ``y = r + gamma (1 - terminated) Q'(s', mu'(s'))`` from the target networks (no
-        gradient through it); ``Q`` is taken at ``u_rl``, or at the executed action when
-        ``train_on == "executed"``.
+        Target ``y = r + gamma (1 - terminated) Q'(s', a')`` from the target networks (no
+        gradient through it). ``train_on == "u_rl"``: Q is taken at ``u_rl`` and
+        ``a' = mu'(s')``. ``"executed"``: Q is taken at the executed action and ``a'`` is
+        the action that would be executed at ``s'``, ``clip(mix(mu'(s'), prior(s'), lam))``
+        with the transition's stored ``lam``, so the critic is trained on the same kind of
+        action it is evaluated at (``prior`` is then required).
         """
+        if self.static.train_on == "executed" and prior is None:
+            raise ValueError("critic_loss: train_on 'executed' needs the prior")
         a_next = self.policy(ts.target_actor, batch.next_obs)
+        if self.static.train_on == "executed":
+            a_next = self.executed_action(a_next, jax.vmap(prior)(batch.next_obs), batch.lam)
         q_next = self.critic.apply(ts.target_critic, batch.next_obs, a_next)
         y = batch.reward + hp.gamma * (1.0 - batch.terminated) * q_next
         a_train = batch.u_rl if self.static.train_on == "u_rl" else batch.action
@@ -229,15 +267,19 @@ class DDPG:
         return jnp.mean((q - jax.lax.stop_gradient(y)) ** 2), q
 
     def actor_loss(self, actor_params, critic_params, batch: replay.Transition):
-        """The actor's loss ``-mean Q(s, mu(s))`` on a batch ``[B]`` (scalar)."""
+        """The actor's loss ``-mean Q(s, a(s))`` on a batch ``[B]`` (scalar): ``a = mu(s)``,
+        or with ``train_on == "executed"`` the executed ``clip(mix(mu(s), u_prior, lam))``
+        (stored prior action and lambda; the gradient flows through ``mu``)."""
         action = self.policy(actor_params, batch.obs)
+        if self.static.train_on == "executed":
+            action = self.executed_action(action, batch.u_prior, batch.lam)
         return -jnp.mean(self.critic.apply(critic_params, batch.obs, action))
 
-    def learn(self, ts: DDPGState, hp: HParams, key, do_update):
+    def learn(self, ts: DDPGState, hp: HParams, key, do_update, prior: Prior | None = None):
         """One DDPG gradient step on a sampled batch, applied only where ``do_update``."""
         batch = replay.sample(ts.buffer, key, self.static.batch_size)
         (c_loss, q), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
-            ts.critic, ts, batch, hp
+            ts.critic, ts, batch, hp, prior
         )
         c_tx, a_tx = optax.adam(hp.critic_lr), optax.adam(hp.actor_lr)
         c_upd, critic_opt = c_tx.update(c_grad, ts.critic_opt, ts.critic)
@@ -257,14 +299,17 @@ class DDPG:
     # --- episodes --------------------------------------------------------------------
     def _rollout(self, ts, hp, prior, x0, keys, episode, learn: bool):
         """One episode of the mixed policy from ``x0``; learns when ``learn`` (static)."""
-        env = self.env
+        env, st = self.env, self.static
         es0 = env.reset_to(x0)
         devs0 = env.deviation_metrics(x0)
         zero = jnp.zeros((), jnp.float32)
         acc0 = {"ret": zero, "lam": zero, "closs": zero, "q": zero, "udiff": zero, "sat": zero,
-                "n": zero, "n_upd": zero, "dev": devs0, "stats": episode_stats.init(env)}
-        ou0 = jnp.zeros(env.action_size, jnp.float32)
+                "n": zero, "n_upd": zero, "rule": zero, "td_abs": zero, "n_td": zero,
+                "lam_sat": zero, "dev": devs0, "stats": episode_stats.init(env)}
+        # the original creates its OU process once and never resets it
+        ou0 = ts.ou if (learn and st.noise_reset == "never") else jnp.zeros_like(ts.ou)
         carry0 = (ts, es0, ou0, es0.obs, zero, jnp.array(True), acc0)
+        min_size = st.batch_size + (1 if st.train_start == "more_than_batch" else 0)
 
         def step(carry, inputs):
             ts, es, ou, prev_obs, prev_r, alive, acc = carry
@@ -276,21 +321,26 @@ class DDPG:
             if learn:
                 ou = ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta, hp.noise_dt)
             u_rl = mu + ou if learn else mu
-            lam = self.mixing_weight(ts, hp, obs, prev_obs, prev_r, t, episode)
+            td = self.td_error(ts, hp, obs, prev_obs, prev_r)
+            lam, rule = step_lambda(hp, td, t, episode, ts.lam_episode, st.lam_schedule)
             action = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
             es_next = env.step(es, action)
             closs = q = zero
             do = zero
             if learn:
-                terminated = es_next.done * (1.0 - es_next.info["truncation"])
+                if st.time_limit == "terminal":  # the original: y = r at the time limit too
+                    terminated = es_next.done
+                else:
+                    terminated = es_next.done * (1.0 - es_next.info["truncation"])
                 tr = replay.Transition(obs, u_rl, u_prior, action, es_next.reward, es_next.obs,
-                                       terminated)
+                                       terminated, lam)
                 ts = ts.replace(buffer=replay.add(ts.buffer, tr, alive),
                                 env_steps=ts.env_steps + alive.astype(jnp.int32))
-                can = alive & (ts.buffer.size >= self.static.batch_size)
-                ts, closs, q = self.learn(ts, hp, k_sample, can)
+                can = alive & (ts.buffer.size >= min_size)
+                ts, closs, q = self.learn(ts, hp, k_sample, can, prior)
                 do = can.astype(jnp.float32)
             m = alive.astype(jnp.float32)
+            m_td = m * (t > 0)  # the first step has no previous transition
             raw = mix(u_rl, u_prior, lam)
             devs = env.deviation_metrics(es_next.pipeline_state)
             acc = {
@@ -302,6 +352,10 @@ class DDPG:
                 "sat": acc["sat"] + m * jnp.mean((raw < self.low) | (raw > self.high)),
                 "n": acc["n"] + m,
                 "n_upd": acc["n_upd"] + do,
+                "rule": acc["rule"] + m_td * rule,
+                "td_abs": acc["td_abs"] + m_td * jnp.abs(td),
+                "n_td": acc["n_td"] + m_td,
+                "lam_sat": acc["lam_sat"] + m * (lam >= 0.9 * hp.lam_max),
                 "dev": jax.tree.map(lambda a, d: jnp.where(alive, jnp.maximum(a, d), a),
                                     acc["dev"], devs),
                 "stats": episode_stats.update(
@@ -312,7 +366,11 @@ class DDPG:
             return (ts, es_next, ou, obs, es_next.reward, alive, acc), None
 
         steps = jnp.arange(env.episode_steps)
-        (ts, *_, acc), _ = jax.lax.scan(step, carry0, (steps, keys))
+        (ts, _, ou, *_, acc), _ = jax.lax.scan(step, carry0, (steps, keys))
+        if learn:
+            rule_mean = acc["rule"] / jnp.maximum(acc["n_td"], 1.0)
+            ts = ts.replace(ou=ou if st.noise_reset == "never" else ts.ou,
+                            lam_episode=next_episode_lambda(hp, rule_mean, episode + 1))
         return ts, acc
 
     def prior_return(self, prior, x0):
@@ -348,7 +406,7 @@ class DDPG:
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
                                     jax.tree.leaves((ts.actor, ts.critic))]))
         diverged = ~(finite & jnp.isfinite(acc["ret"]))
-        lam_probe = jnp.where(hp.adaptive > 0.5, acc["lam"] / n, hp.lam)
+        lam_probe = jnp.where(hp.adaptive, acc["lam"] / n, hp.lam)
         probes = self.probe_obs
         u_probe = jnp.clip(
             jax.vmap(mix, in_axes=(0, 0, None))(
@@ -361,6 +419,10 @@ class DDPG:
             "prior_return": prior_ret,
             "improvement": acc["ret"] - prior_ret,
             "lam_mean": acc["lam"] / n,
+            # what adaptive lambda sees: the mean |TD error| (steps 1..T-1) and the share
+            # of steps mixed at >= 0.9 lam_max (saturated)
+            "td_abs_mean": acc["td_abs"] / jnp.maximum(acc["n_td"], 1.0),
+            "lam_sat_frac": acc["lam_sat"] / n,
             "eval_return": eval_ret,
             "critic_loss": jnp.where(no_upd, jnp.nan, acc["closs"] / n_upd),
             "q_mean": jnp.where(no_upd, jnp.nan, acc["q"] / n_upd),

@@ -13,7 +13,8 @@ Per step, for each env (the reference implementation's choices, ``reference-note
 * ``u_rl ~ N(mu(s), sigma^2)`` with a state-independent log sigma; the log-probability is
   always taken of this RAW sample, never of the mixed or clipped executed action (a
   regression test pins this down);
-* ``lam_t`` fixed, or adaptive ``lam_max (1 - exp(-C |delta|))`` with the value
+* ``lam_t`` fixed, or adaptive (:func:`corerl_jax.mixing.step_lambda`, per step)
+  ``lam_max (1 - exp(-C |delta|))`` with the value
   function's TD error of the previous step ``delta = r_{t-1} + gamma V(s_t) - V(s_{t-1})``
   in reward units (V is trained on scaled rewards; it is multiplied back by the reward
   scale), and ``lam_warmup`` at the first step of each episode and during warm-up;
@@ -36,7 +37,7 @@ from flax import struct
 
 from corerl_jax import episode_stats
 from corerl_jax.learners.ddpg import prior_rollout
-from corerl_jax.mixing import adaptive_lambda, mix
+from corerl_jax.mixing import mix, step_lambda
 from corerl_jax.networks import GaussianPolicy, ValueNet
 from envs_jax.base import PureEnv
 
@@ -205,7 +206,8 @@ class OnPolicyLearner:
         self.low = jnp.asarray(env.action_low, jnp.float32)
         self.high = jnp.asarray(env.action_high, jnp.float32)
         self.metric_names = (
-            "episode_return", "prior_return", "improvement", "lam_mean", "eval_return",
+            "episode_return", "prior_return", "improvement", "lam_mean", "td_abs_mean",
+            "lam_sat_frac", "eval_return",
             "value_loss", "value_mean", "policy_std", *self.update_metric_names,
             "mean_abs_u_diff", "saturation_frac", "diverged",
             *(f"max_{m}" for m in env.deviation_metrics(jnp.zeros(env.physical_state_size))),
@@ -286,16 +288,6 @@ class OnPolicyLearner:
         """``V(s)`` in the units of the (scaled) rewards it is fitted to; ``[..., O] -> [...]``."""
         return self.value_net.apply(value_params, self.net_obs(ts, obs))
 
-    def mixing_weight(self, hp, delta, t, episode):
-        """``lam_t`` of one step (scalar): fixed ``hp.lam``, or adaptive from TD error ``delta``.
-
-        Adaptive: ``lam_max (1 - exp(-C |delta|))`` (``delta`` in reward units), but
-        ``hp.lam_warmup`` at ``t == 0`` and while ``episode < warmup_episodes``.
-        """
-        warm = (t == 0) | (episode < hp.warmup_episodes)
-        lam_adaptive = jnp.where(warm, hp.lam_warmup, adaptive_lambda(delta, hp.lam_max, hp.lam_c))
-        return jnp.where(hp.adaptive > 0.5, lam_adaptive, hp.lam)
-
     # --- rollout -----------------------------------------------------------------------
     def rollout(self, ts: OnPolicyState, hp, prior, x0s, keys, episodes, stochastic: bool):
         """One episode in each of the ``N`` envs from ``x0s [N, S]``; ``keys [T, N]``.
@@ -307,6 +299,7 @@ class OnPolicyLearner:
         es0 = jax.vmap(env.reset_to)(x0s)
         zero = jnp.zeros(x0s.shape[:1], jnp.float32)
         acc0 = {"ret": zero, "lam": zero, "udiff": zero, "sat": zero, "n": zero,
+                "td_abs": zero, "n_td": zero, "lam_sat": zero,
                 "dev": jax.vmap(env.deviation_metrics)(x0s),
                 "stats": jax.vmap(lambda _: episode_stats.init(env))(zero)}
         v0 = self.value(ts.value, ts, es0.obs)
@@ -321,7 +314,7 @@ class OnPolicyLearner:
             log_prob = gaussian_log_prob(u_rl, mean, ts.log_std)
             v = self.value(ts.value, ts, obs)
             delta = prev_r + hp.gamma * reward_std * v - reward_std * prev_v
-            lam = self.mixing_weight(hp, delta, t, episode)
+            lam, _ = step_lambda(hp, delta, t, episode, hp.lam_warmup)  # per_step schedule
             raw = mix(u_rl, u_prior, lam)
             action = jnp.clip(raw, self.low, self.high)
             es_next = env.step(es, action)
@@ -333,6 +326,9 @@ class OnPolicyLearner:
                 "udiff": acc["udiff"] + m * jnp.mean(jnp.abs(u_rl - u_prior)),
                 "sat": acc["sat"] + m * jnp.mean((raw < self.low) | (raw > self.high)),
                 "n": acc["n"] + m,
+                "td_abs": acc["td_abs"] + m * (t > 0) * jnp.abs(delta),
+                "n_td": acc["n_td"] + m * (t > 0),
+                "lam_sat": acc["lam_sat"] + m * (lam >= 0.9 * hp.lam_max),
                 "dev": jax.tree.map(lambda a, d: jnp.where(alive, jnp.maximum(a, d), a),
                                     acc["dev"], env.deviation_metrics(es_next.pipeline_state)),
                 "stats": episode_stats.update(env, acc["stats"], stats, alive),
@@ -437,7 +433,7 @@ class OnPolicyLearner:
                                     jax.tree.leaves((ts.policy, ts.log_std, ts.value))]))
         diverged = ~(finite & jnp.isfinite(acc["ret"]))
         lam_mean = acc["lam"] / n
-        lam_probe = jnp.where(hp.adaptive > 0.5, jnp.mean(lam_mean), hp.lam)
+        lam_probe = jnp.where(hp.adaptive, jnp.mean(lam_mean), hp.lam)
         probes = self.probe_obs
         u_probe = jnp.clip(
             jax.vmap(mix, in_axes=(0, 0, None))(self.policy_mean(ts.policy, ts, probes),
@@ -449,6 +445,8 @@ class OnPolicyLearner:
             "prior_return": prior_ret,
             "improvement": acc["ret"] - prior_ret,
             "lam_mean": lam_mean,
+            "td_abs_mean": acc["td_abs"] / jnp.maximum(acc["n_td"], 1.0),
+            "lam_sat_frac": acc["lam_sat"] / n,
             "eval_return": eval_ret,
             **per_iter,
             "policy_std": jnp.full((N,), jnp.mean(jnp.exp(ts.log_std)), jnp.float32),

@@ -1,0 +1,34 @@
+# This project's default DDPG loop on the cartpole at the paper's budget, the counterpart of
+# configs/cartpole_ddpg_reference_cpu.yaml (the original's loop): identical except for the
+# loop options, which are left at their defaults (docs/learners.md): the time limit
+# bootstraps, the OU noise restarts at 0 each episode, updates start once the buffer holds
+# a batch, and the adaptive rule switches on after 50 warm-up episodes.
+algo: ddpg
+env:
+  name: cartpole
+prior:
+  kind: hinf
+sweep:
+  seeds: 6
+  seed: 0
+  lams: [0, 1, 2, 4, 8, 16]
+  adaptive: true
+  episodes: 1500
+  chunk_episodes: 50
+  eval_every: 10
+ddpg:
+  hidden: [64, 64]
+  buffer_size: 150000
+  batch_size: 64
+  train_on: u_rl
+  actor_lr: 1.0e-4
+  critic_lr: 1.0e-3
+  gamma: 0.99
+  tau: 0.001
+  noise_sigma: 0.3
+  noise_theta: 0.15
+  noise_dt: 0.01
+  lam_max: 15.0
+  lam_c: 0.3
+  lam_warmup: 10.0
+  warmup_episodes: 50

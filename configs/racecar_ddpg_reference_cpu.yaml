@@ -1,0 +1,47 @@
+# The ORIGINAL's DDPG loop on the racecar (its TORCS adaptive script), with the CPU budget of
+# configs/racecar_ddpg_cpu.yaml (everything else the same): every option in which the
+# original differs from this project's defaults (docs/learners.md):
+# - lam_schedule: episode_mean: each episode mixes with the MEAN lambda of the previous one;
+#   the original starts at 10, uses the rule after episode 50 and floors it at 6 until
+#   episode 100. Scaled like the CPU config's warm-up (10 episodes instead of 50): lambda 10
+#   for episodes 0..9, then the rule's mean, floored at 6 until episode 20;
+# - time_limit: terminal, noise_reset: never, train_start: more_than_batch.
+algo: ddpg
+env:
+  name: racecar
+  params:
+    max_seconds: 30.0
+    track: short
+prior:
+  kind: pid
+  options: {}
+sweep:
+  seeds: 3
+  seed: 0
+  lams: [0, 5, 11, 20]
+  adaptive: true
+  episodes: 50
+  chunk_episodes: 10
+  eval_every: 10
+ddpg:
+  hidden: [64, 64]
+  buffer_size: 100000
+  batch_size: 32
+  train_on: u_rl
+  time_limit: terminal
+  noise_reset: never
+  train_start: more_than_batch
+  lam_schedule: episode_mean
+  actor_lr: 1.0e-4
+  critic_lr: 1.0e-3
+  gamma: 0.99
+  tau: 0.001
+  noise_sigma: 0.3
+  noise_theta: 0.6
+  noise_dt: 1.0
+  lam_max: 40.0
+  lam_c: 0.8
+  lam_warmup: 10.0
+  warmup_episodes: 10
+  lam_floor: 6.0
+  lam_floor_episodes: 20
