@@ -58,6 +58,7 @@ __all__ = [
     "RESULTS_FILENAME",
     "STRING_COLUMNS",
     "atomic_write",
+    "axis_columns",
     "columns_as_arrays",
     "exclude_diverged",
     "final_window",
@@ -318,17 +319,32 @@ def columns_as_arrays(cols: Mapping[str, Sequence]) -> dict[str, np.ndarray]:
     return out
 
 
+def axis_columns(cols: Mapping[str, Any]) -> list[str]:
+    """The grid-axis columns of a results table, in file order.
+
+    An axis column is named exactly as its ``sweep.axes`` key, ``section.field``
+    (``ddpg.actor_lr``, ``prior.model_error``); no other column has a dot in its name.
+    """
+    return [name for name in cols if "." in name]
+
+
+def _run_ids(c: Mapping[str, np.ndarray]) -> list[tuple]:
+    """The run of every row: (axis values..., variant, seed)."""
+    keys = [c[a] for a in axis_columns(c)] + [c["variant"], c["seed"]]
+    return list(zip(*keys, strict=True))
+
+
 def exclude_diverged(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Drop every row of each (variant, seed) run that has ``diverged == 1`` anywhere.
+    """Drop every row of each run (axis values, variant, seed) with ``diverged == 1`` anywhere.
 
     A diverged run's numbers (NaN, or huge before they became NaN) would spoil means,
     stds and figures of its variant; the sweep reports it by name instead.
     """
     if "diverged" not in c or not np.any(c["diverged"] > 0):
         return c
-    bad = {(v, s) for v, s, d in zip(c["variant"], c["seed"], c["diverged"], strict=True)
-           if d > 0}
-    keep = np.array([(v, s) not in bad for v, s in zip(c["variant"], c["seed"], strict=True)])
+    ids = _run_ids(c)
+    bad = {r for r, d in zip(ids, c["diverged"], strict=True) if d > 0}
+    keep = np.array([r not in bad for r in ids])
     return {k: v[keep] for k, v in c.items()}
 
 

@@ -1,0 +1,331 @@
+"""Statistics a reviewer accepts: bootstrap confidence intervals over seeds, per grid cell.
+
+A sweep has few seeds (6 in the paper), so a mean ± std says little. For every grid cell
+(axis values × variant) :func:`cell_summary` gives, each with a 95 % percentile-bootstrap
+interval over seeds (Agarwal et al., NeurIPS 2021, "Deep RL at the edge of the
+statistical precipice", the estimators of the ``rliable`` package):
+
+* the final performance (each seed's mean improvement over its final window) as a mean
+  and as an interquartile mean (IQM: the mean of the middle 50 % of seeds, robust to one
+  lucky or unlucky seed);
+* the all-episode spread: the std of the improvement over all episodes of all seeds (the
+  paper's variance measure); resampling seeds resamples whole runs;
+* the probability of improvement ``P(X > Y)`` (ties count ½) of the cell's final return
+  over the λ = 0 variant of the same axis values, and over the prior's own return.
+
+The bootstrap is *stratified*: each stratum (here one cell's runs; the estimators accept
+several, as rliable's do for several tasks) is resampled with replacement within itself.
+Runs of the same seed index share their random keys across variants and axis values, so a
+comparison between two cells resamples the seed indices jointly (the pairs stay pairs).
+Everything is NumPy with a fixed generator seed: the same table gives the same intervals.
+
+Why not ``rliable`` itself: it installs ``arch``, ``statsmodels``, ``pandas``, ``seaborn``
+and five more packages for about 60 lines of estimators; these are written out here and
+checked against SciPy and exact enumeration in tests/test_stats.py.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from corerl_jax.results import (
+    axis_columns,
+    columns_as_arrays,
+    exclude_diverged,
+    final_window,
+    format_number,
+    variant_order,
+)
+
+N_BOOT = 2000  # bootstrap resamples: the interval's Monte Carlo error is ~1 % of its width
+CONFIDENCE = 0.95
+SEED = 0  # generator seed of every bootstrap: deterministic intervals
+SUMMARY_FILENAME = "summary.csv"
+
+
+# --------------------------------------------------------------------------- estimators
+
+
+def iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Interquartile mean along ``axis``: mean after cutting ``floor(n/4)`` values at each end.
+
+    The same as ``scipy.stats.trim_mean(x, 0.25)`` (rliable's IQM), vectorized so that it
+    runs on all bootstrap resamples at once.
+    """
+    x = np.sort(np.moveaxis(np.asarray(x, np.float64), axis, -1), axis=-1)
+    n = x.shape[-1]
+    cut = int(0.25 * n)
+    return np.mean(x[..., cut:n - cut], axis=-1)
+
+
+def mean(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Plain mean along ``axis`` (named so that it sits beside :func:`iqm`)."""
+    return np.mean(np.asarray(x, np.float64), axis=axis)
+
+
+def pooled_std(moments: np.ndarray, axis: int = -2) -> np.ndarray:
+    """Std (ddof=0) over all episodes of several runs, from per-run ``[count, mean, mean²]``.
+
+    ``moments[..., i, :]`` holds run ``i``'s episode count, mean and mean of squares;
+    pooling them gives exactly ``np.std`` of the concatenated episodes, so resampling runs
+    costs nothing per episode.
+    """
+    m = np.moveaxis(np.asarray(moments, np.float64), axis, -2)
+    n, mu, sq = m[..., 0], m[..., 1], m[..., 2]
+    total = np.sum(n, axis=-1)
+    mu_all = np.sum(n * mu, axis=-1) / total
+    var = np.sum(n * sq, axis=-1) / total - mu_all**2
+    return np.sqrt(np.maximum(var, 0.0))
+
+
+def run_moments(x: np.ndarray) -> np.ndarray:
+    """``[count, mean, mean of squares]`` of one run's episodes (input of :func:`pooled_std`)."""
+    x = np.asarray(x, np.float64)
+    return np.array([x.size, np.mean(x), np.mean(x * x)])
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``P(X > Y) + ½ P(X = Y)`` over all pairs of ``x[..., i]`` and ``y[..., j]``.
+
+    The Mann–Whitney U statistic divided by ``n·m`` (rliable's probability of
+    improvement for one task); vectorized over leading (resample) axes.
+    """
+    x = np.asarray(x, np.float64)[..., :, None]
+    y = np.asarray(y, np.float64)[..., None, :]
+    return np.mean((x > y) + 0.5 * (x == y), axis=(-2, -1))
+
+
+def paired_poi(pairs: np.ndarray) -> np.ndarray:
+    """:func:`probability_of_improvement` of ``pairs[..., :, 0]`` over ``pairs[..., :, 1]``."""
+    pairs = np.asarray(pairs, np.float64)
+    return probability_of_improvement(pairs[..., 0], pairs[..., 1])
+
+
+# --------------------------------------------------------------------------- bootstrap
+
+
+def stratified_bootstrap(strata: Sequence[np.ndarray], statistic: Callable,
+                         n_boot: int = N_BOOT, seed: int = SEED) -> np.ndarray:
+    """``statistic`` on ``n_boot`` resamples, each stratum resampled within itself.
+
+    ``strata[k]`` is ``[n_k, ...]`` (one row per run). Row indices are drawn with
+    replacement per stratum from ``np.random.default_rng(seed)``; ``statistic`` receives
+    the list of resampled strata, each ``[n_boot, n_k, ...]``, and returns ``[n_boot]``.
+    """
+    rng = np.random.default_rng(seed)
+    resampled = []
+    for s in strata:
+        s = np.asarray(s, np.float64)
+        idx = rng.integers(0, s.shape[0], size=(n_boot, s.shape[0]))
+        resampled.append(s[idx])
+    return np.asarray(statistic(resampled), np.float64)
+
+
+def interval(strata: Sequence[np.ndarray], statistic: Callable, *, n_boot: int = N_BOOT,
+             confidence: float = CONFIDENCE, seed: int = SEED) -> tuple[float, float, float]:
+    """``(point, low, high)``: ``statistic`` on the data and its percentile bootstrap interval.
+
+    ``statistic`` maps a list of strata with a leading resample axis to one value per
+    resample (as in :func:`stratified_bootstrap`); the point estimate is it on the data
+    itself (a resample axis of length 1). NaN throughout when a stratum is empty.
+    """
+    strata = [np.asarray(s, np.float64) for s in strata]
+    if not strata or any(s.shape[0] == 0 for s in strata):
+        return math.nan, math.nan, math.nan
+    point = float(np.asarray(statistic([s[None] for s in strata]))[0])
+    boots = stratified_bootstrap(strata, statistic, n_boot, seed)
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(boots, [tail, 100 - tail])
+    return point, float(low), float(high)
+
+
+# --------------------------------------------------------------------------- per cell
+
+
+def _runs(c: Mapping[str, np.ndarray], mask: np.ndarray, final_fraction: float) -> dict:
+    """Per-seed arrays of one cell: final means and all-episode moments, by seed index."""
+    out: dict[str, dict[int, Any]] = {"final_imp": {}, "final_ret": {}, "final_prior": {},
+                                      "moments": {}}
+    for seed in np.unique(c["seed"][mask]):
+        idx = np.flatnonzero(mask & (c["seed"] == seed))
+        idx = idx[np.argsort(c["episode"][idx], kind="stable")]
+        last = idx[len(idx) - final_window(len(idx), final_fraction):]
+        s = int(seed)
+        out["final_imp"][s] = float(np.mean(c["improvement"][last]))
+        out["final_ret"][s] = float(np.mean(c["episode_return"][last]))
+        out["final_prior"][s] = float(np.mean(c["prior_return"][last]))
+        out["moments"][s] = run_moments(c["improvement"][idx])
+    return out
+
+
+def _paired(a: dict[int, float], b: dict[int, float]) -> np.ndarray:
+    """``[n, 2]`` rows ``(a[s], b[s])`` for the seed indices both have (sorted)."""
+    common = sorted(set(a) & set(b))
+    return np.array([[a[s], b[s]] for s in common], np.float64).reshape(-1, 2)
+
+
+def cells(c: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
+    """The grid cells of a results table: one dict per (axis values, variant), in order.
+
+    Axis points in order of first appearance (the sweep writes them in grid order), and
+    within each the variants as :func:`corerl_jax.results.variant_order` sorts them.
+    Keys: every axis column (``ddpg.actor_lr``, ...), ``variant``, ``lam_mode``, ``lam``,
+    ``lam_max``.
+    """
+    axes = axis_columns(c)
+    n = len(c["variant"])
+    points: list[tuple] = []
+    for i in range(n):
+        p = tuple(float(c[a][i]) for a in axes)
+        if p not in points:
+            points.append(p)
+    out = []
+    for p in points:
+        mask = _point_mask(c, axes, p)
+        for info in variant_order({k: v[mask] for k, v in c.items()}):
+            out.append({**dict(zip(axes, p, strict=True)), **info})
+    return out
+
+
+def _point_mask(c: Mapping[str, np.ndarray], axes: Sequence[str], point: Sequence[float]):
+    mask = np.ones(len(c["variant"]), bool)
+    for a, v in zip(axes, point, strict=True):
+        mask &= c[a] == v
+    return mask
+
+
+def cell_summary(cols: Mapping[str, Sequence], final_fraction: float = 0.1, *,
+                 n_boot: int = N_BOOT, seed: int = SEED) -> list[dict[str, Any]]:
+    """One record per grid cell with the bootstrap intervals listed in the module docstring.
+
+    Keys: the cell's axis values and variant fields (:func:`cells`), ``n_seeds``, then
+    ``final_mean``, ``final_iqm``, ``all_episode_std``, ``poi_vs_lam0`` and
+    ``poi_vs_prior``, each with ``_low`` and ``_high`` (the 95 % interval). ``poi_vs_lam0``
+    is NaN where the axis point has no λ = 0 variant. Diverged runs are left out
+    (:func:`corerl_jax.results.exclude_diverged`).
+    """
+    c = exclude_diverged(columns_as_arrays(cols))
+    final_window(1, final_fraction)  # validates the fraction
+    axes = axis_columns(c)
+    out = []
+    runs_at: dict[tuple, dict] = {}
+    for cell in cells(c):
+        point = tuple(cell[a] for a in axes)
+        mask = _point_mask(c, axes, point) & (c["variant"] == cell["variant"])
+        runs = _runs(c, mask, final_fraction)
+        runs_at[(*point, cell["variant"])] = runs
+        out.append((cell, point, runs))
+    records = []
+    for cell, point, runs in out:
+        lam0 = next((runs_at[(*point, o["variant"])] for o, p, _ in out
+                     if p == point and o["lam_mode"] == "fixed" and o["lam"] == 0), None)
+        imp = np.array(list(runs["final_imp"].values()))
+        moments = np.array(list(runs["moments"].values())).reshape(-1, 3)
+        rec = dict(cell, n_seeds=len(imp))
+        kw = {"n_boot": n_boot, "seed": seed}
+        estimates = {
+            "final_mean": interval([imp], lambda s: mean(s[0]), **kw),
+            "final_iqm": interval([imp], lambda s: iqm(s[0]), **kw),
+            "all_episode_std": interval([moments], lambda s: pooled_std(s[0]), **kw),
+            "poi_vs_lam0": (interval([_paired(runs["final_ret"], lam0["final_ret"])],
+                                     lambda s: paired_poi(s[0]), **kw)
+                            if lam0 is not None else (math.nan,) * 3),
+            "poi_vs_prior": interval([_paired(runs["final_ret"], runs["final_prior"])],
+                                     lambda s: paired_poi(s[0]), **kw),
+        }
+        for name, (point_est, low, high) in estimates.items():
+            rec[name], rec[f"{name}_low"], rec[f"{name}_high"] = point_est, low, high
+        records.append(rec)
+    return records
+
+
+STAT_NAMES = ("final_mean", "final_iqm", "all_episode_std", "poi_vs_lam0", "poi_vs_prior")
+
+
+def summary_columns(records: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Column order of ``summary.csv``: cell keys, ``n_seeds``, then each statistic's triple."""
+    if not records:
+        return []
+    head = [k for k in records[0] if k not in ("n_seeds",) and not k.startswith(STAT_NAMES)]
+    return head + ["n_seeds"] + [f"{s}{t}" for s in STAT_NAMES for t in ("", "_low", "_high")]
+
+
+def recommend(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per axis point, the fixed λ with the best lower 95 % bound of the final improvement.
+
+    Returns one dict per axis point: its axis values, ``variant``, ``lam``, the bound
+    ``final_mean_low`` and the adaptive variant's bound ``adaptive_low`` (NaN without one)
+    to compare with. Records with a NaN bound are skipped (no entry if none is left).
+    """
+    best: dict[tuple, Mapping[str, Any]] = {}
+    for r in records:
+        if r["lam_mode"] != "fixed" or not np.isfinite(r["final_mean_low"]):
+            continue
+        point = tuple((k, r[k]) for k in r if "." in k)
+        if point not in best or r["final_mean_low"] > best[point]["final_mean_low"]:
+            best[point] = r
+    adaptive = {tuple((k, r[k]) for k in r if "." in k): r["final_mean_low"] for r in records
+                if r["lam_mode"] == "adaptive"}
+    return [{**dict(p), "variant": r["variant"], "lam": r["lam"],
+             "final_mean_low": r["final_mean_low"], "adaptive_low": adaptive.get(p, math.nan)}
+            for p, r in best.items()]
+
+
+def _ci(r: Mapping[str, Any], name: str) -> str:
+    f = format_number
+    return f"{f(r[name])} [{f(r[name + '_low'])}, {f(r[name + '_high'])}]"
+
+
+def format_table(records: Sequence[Mapping[str, Any]]) -> str:
+    """A compact plain-text table of :func:`cell_summary`, then the λ recommendation(s)."""
+    if not records:
+        return "no runs to summarize (every run diverged?)\n"
+    axes = [k for k in records[0] if "." in k]
+    head = [*axes, "variant", "seeds", "final mean [95% CI]", "final IQM [95% CI]",
+            "all-episode std [95% CI]", "P(>λ=0)", "P(>prior)"]
+    rows = []
+    for r in records:
+        rows.append([*(format_number(r[a]) for a in axes), str(r["variant"]), str(r["n_seeds"]),
+                     _ci(r, "final_mean"), _ci(r, "final_iqm"), _ci(r, "all_episode_std"),
+                     format_number(r["poi_vs_lam0"]), format_number(r["poi_vs_prior"])])
+    widths = [max(len(h), *(len(row[j]) for row in rows)) for j, h in enumerate(head)]
+    line = lambda cells_: "  ".join(x.ljust(w) for x, w in zip(cells_, widths, strict=True))  # noqa: E731
+    lines = [line(head), *(line(row) for row in rows)]
+    for rec in recommend(records):
+        where = ", ".join(f"{a}={format_number(rec[a])}" for a in axes)
+        lines.append(f"recommended λ{' at ' + where if where else ''}: {format_number(rec['lam'])}"
+                     f" (best lower 95% bound of the final improvement,"
+                     f" {format_number(rec['final_mean_low'])}"
+                     + (f"; adaptive: {format_number(rec['adaptive_low'])}"
+                        if np.isfinite(rec["adaptive_low"]) else "") + ")")
+    return "\n".join(lines) + "\n"
+
+
+def write_summary(path, records: Sequence[Mapping[str, Any]]):
+    """Write ``summary.csv`` (one row per cell, :func:`summary_columns`) atomically.
+
+    Floats in their shortest round-trip form, NaN as an empty cell, as in results.csv.
+    """
+    import csv
+
+    from corerl_jax.results import atomic_write
+
+    names = summary_columns(records)
+
+    def cell(value: Any) -> str:
+        if isinstance(value, str):
+            return value
+        x = float(value)
+        return "" if math.isnan(x) else repr(int(x) if isinstance(value, int) else x)
+
+    def write(f) -> None:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(names)
+        for r in records:
+            w.writerow([cell(r[n]) for n in names])
+
+    return atomic_write(path, write)
