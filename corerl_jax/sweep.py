@@ -6,8 +6,9 @@ The grid (fixed-lambda variants, the adaptive variant, seeds) is flattened to on
 vmapped, and split over all local devices with ``jax.sharding``; on a CPU the host is
 split into one XLA device per core (one XLA:CPU program uses about one core however
 wide the vmap). Training runs in chunks of episodes; between chunks the host shows
-progress. Outputs in ``--out``: ``results.csv``, ``config.json``, ``meta.json``,
-``improvement.png`` and ``lambda_tradeoff.png``.
+progress. Outputs in ``--out``: ``results.csv``, ``summary.csv`` (bootstrap intervals per
+cell, also printed as a table with a lambda recommendation), ``config.json``,
+``meta.json``, ``improvement.png`` and ``lambda_tradeoff.png``.
 
 With ``--distributed`` several processes (on one or many machines) run the same grid
 through JAX's multi-process runtime (``jax.distributed.initialize``): the mesh spans the
@@ -533,7 +534,9 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
 
 def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None,
                   figures: bool = True) -> list[Path]:
-    """Write results.csv, config.json, meta.json, probes.npz and the figures to ``out_dir``.
+    """Write results.csv, summary.csv, config.json, meta.json, probes.npz and the figures.
+
+    ``summary.csv`` holds the bootstrap intervals per grid cell (:mod:`corerl_jax.stats`).
 
     Returns the paths written.
     """
@@ -550,6 +553,10 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
         variants=np.array([v.label for v in out.variants]),
         lam=np.array([v.lam for v in out.variants])), binary=True)
     paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json", probes]
+    from corerl_jax import stats
+
+    paths.append(stats.write_summary(out_dir / stats.SUMMARY_FILENAME,
+                                     stats.cell_summary(result_columns(out))))
     if figures:
         from corerl_jax import plot
 
@@ -638,8 +645,8 @@ def apply_overrides(cfg: Config, args: argparse.Namespace) -> Config:
     return config_lib.validate(dataclasses.replace(cfg, sweep=s))
 
 
-OUTPUT_FILES = ("results.csv", "config.json", "meta.json", "probes.npz", "improvement.png",
-                "lambda_tradeoff.png")
+OUTPUT_FILES = ("results.csv", "summary.csv", "config.json", "meta.json", "probes.npz",
+                "improvement.png", "lambda_tradeoff.png")
 
 
 def check_out_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
@@ -708,6 +715,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"process {jax.process_index()}: wrote {args.out / SHARD_DIR}")
         return 0
     paths = write_outputs(out, args.out, argv, figures=not args.no_figures)
+    from corerl_jax import stats
+
+    print(stats.format_table(stats.cell_summary(result_columns(out))), end="")  # = summary.csv
     print(f"{out.env_steps / out.run_seconds:,.0f} env steps/s over {out.run_seconds:.1f} s"
           f" (compile {out.compile_seconds:.1f} s); wrote:")
     for path in paths:
