@@ -1,0 +1,66 @@
+"""Tables and answers of benchmarks/reports/brax_tasks.md from the two brax sweeps.
+
+    python -m corerl_jax.sweep configs/inverted_pendulum_ddpg_cpu.yaml --out runs/brax_inverted_pendulum
+    python -m corerl_jax.sweep configs/inverted_double_pendulum_ddpg_cpu.yaml \
+        --out runs/brax_inverted_double_pendulum
+    python benchmarks/brax_tasks.py runs/brax_inverted_pendulum runs/brax_inverted_double_pendulum
+
+prints, per run directory, the summary table (``results.summarize``), the answers to the
+paper's questions (``reproduce_cartpole_ddpg.answers``) and the timings of ``meta.json``,
+and copies its two figures to ``benchmarks/reports/brax_tasks_<env>_*.png``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from reproduce_cartpole_ddpg import answers  # noqa: E402
+
+from corerl_jax import results  # noqa: E402
+
+
+def section(run_dir: Path) -> str:
+    """Markdown of one sweep: table, answers, prior-relative numbers, timings."""
+    cols = results.read_csv(run_dir / "results.csv")
+    meta = json.loads((run_dir / "meta.json").read_text())
+    env = str(cols["env"][0])
+    summary = results.summarize(cols)
+    lines = [f"### {env}", "", results.summary_markdown(summary), ""]
+    lines += [f"- {a}" for a in answers(summary)]
+    prior = np.unique(np.round(cols["prior_return"], 3))
+    lines.append(f"- Prior alone: return {prior.min():g} to {prior.max():g} per episode"
+                 f" (mean {np.mean(cols['prior_return']):.2f}).")
+    ret = {r["variant"]: r["final_mean_return"] for r in summary}
+    lines.append("- Final mean return (last 10% of episodes): "
+                 + ", ".join(f"{k} {v:.1f}" for k, v in ret.items()) + ".")
+    lines.append(f"- Time: compile {meta['compile_seconds']:.0f} s, run"
+                 f" {meta['run_seconds']:.0f} s, {meta['env_steps_per_second']:,.0f} env"
+                 f" steps/s for all {len(summary) * summary[0]['n_seeds']} runs together.")
+    out = HERE / "reports"
+    for fig in ("improvement", "lambda_tradeoff"):
+        src = run_dir / f"{fig}.png"
+        if src.exists():
+            shutil.copy(src, out / f"brax_tasks_{env}_{fig}.png")
+            lines.append(f"\n![{env} {fig}](brax_tasks_{env}_{fig}.png)")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the sections of the given run directories."""
+    argv = sys.argv[1:] if argv is None else argv
+    for d in argv:
+        print(section(Path(d)))
+        print()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
