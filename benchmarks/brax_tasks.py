@@ -1,6 +1,7 @@
-"""Tables and answers of benchmarks/reports/brax_tasks.md from the two brax sweeps.
+r"""Tables of benchmarks/reports/brax_tasks.md from the two brax sweeps.
 
-    python -m corerl_jax.sweep configs/inverted_pendulum_ddpg_cpu.yaml --out runs/brax_inverted_pendulum
+    python -m corerl_jax.sweep configs/inverted_pendulum_ddpg_cpu.yaml \
+        --out runs/brax_inverted_pendulum
     python -m corerl_jax.sweep configs/inverted_double_pendulum_ddpg_cpu.yaml \
         --out runs/brax_inverted_double_pendulum
     python benchmarks/brax_tasks.py runs/brax_inverted_pendulum runs/brax_inverted_double_pendulum
