@@ -36,7 +36,7 @@ import numpy as np
 
 import envs_jax
 from corerl_jax.learners import ppo as ours
-from corerl_jax.learners.ddpg import prior_rollout
+from corerl_jax.learners.rollout import prior_rollout
 from corerl_jax.mixing import mix
 from corerl_jax.priors import cartpole_prior
 

@@ -116,7 +116,7 @@ def zero_action_baseline(cfg, lams, n_episodes: int = 500) -> dict[float, float]
     import jax
     import jax.numpy as jnp
 
-    from corerl_jax.learners.ddpg import prior_rollout
+    from corerl_jax.learners.rollout import prior_rollout
 
     env = sweep_lib.make_env(cfg)
     prior = sweep_lib.make_prior(cfg, env)

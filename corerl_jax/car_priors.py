@@ -131,7 +131,7 @@ def evaluate_prior(env, prior, keys: jax.Array) -> dict[str, jax.Array]:
     fuel), computed with the same rollout the learners use for their baseline.
     """
     from corerl_jax import episode_stats
-    from corerl_jax.learners.ddpg import prior_rollout  # the learners' baseline rollout
+    from corerl_jax.learners.rollout import prior_rollout  # the learners' baseline rollout
 
     low = jnp.asarray(env.action_low, jnp.float32)
     high = jnp.asarray(env.action_high, jnp.float32)

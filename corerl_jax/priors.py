@@ -596,7 +596,7 @@ def cartpole_prior(
 # Evaluation on a (true) cartpole
 # =====================================================================================
 @functools.partial(jax.jit, static_argnames="steps")
-def prior_rollout(
+def cartpole_trajectory(
     prior: LinearPrior, params: cartpole.Params, x0: jax.Array, steps: int = cartpole.EPISODE_STEPS
 ) -> tuple[jax.Array, jax.Array]:
     """Run the prior alone on the cartpole ``params`` (force clipped to ``force_mag``).
@@ -625,7 +625,7 @@ def evaluate_prior(
     steps: int = cartpole.EPISODE_STEPS,
 ) -> jax.Array:
     """Episode returns of the prior alone from each initial state: ``x0s [N, 4] -> [N]``."""
-    return jax.vmap(lambda x0: prior_rollout(prior, params, x0, steps)[1].sum())(x0s)
+    return jax.vmap(lambda x0: cartpole_trajectory(prior, params, x0, steps)[1].sum())(x0s)
 
 
 def stabilization_initial_states(n_theta: int = 21, perturb: float = 0.01) -> np.ndarray:
@@ -653,7 +653,7 @@ class StabilizationReport:
 
 @functools.partial(jax.jit, static_argnames="horizon")
 def _stabilization_stats(prior, params, x0s, horizon):
-    xs = jax.vmap(lambda x0: prior_rollout(prior, params, x0, horizon)[0])(x0s)
+    xs = jax.vmap(lambda x0: cartpole_trajectory(prior, params, x0, horizon)[0])(x0s)
     e = cartpole.EPISODE_STEPS - 1  # index of s_100
     n_end = jnp.linalg.norm(xs[:, e], axis=-1)
     n_last = jnp.linalg.norm(xs[:, -1], axis=-1)

@@ -227,7 +227,7 @@ def quickstart():
         fig, (ax_th, ax_x) = plt.subplots(1, 2, figsize=(11, 3.8))
         for th0 in thetas0:
             x0 = np.array([0.0, 0.0, th0, 0.0], np.float32)
-            xs, _ = priors.prior_rollout(prior, true, x0, steps=steps)
+            xs, _ = priors.cartpole_trajectory(prior, true, x0, steps=steps)
             t = true.tau * np.arange(1, steps + 1)
             ax_th.plot(t, xs[:, 2], label=f"θ0 = {th0:+.2f}")
             ax_x.plot(t, xs[:, 0])

@@ -65,7 +65,7 @@ def test_a_sweep_runs_on_an_env_and_prior_named_by_import_path(tmp_path, capsys)
         assert all(math.isfinite(float(r[column])) for r in rows), column
     # the user's PD prior ran on the user's env with mass 1.2 (env.params): its returns
     # lie within those of the same prior on that env from 256 initial states
-    from corerl_jax.learners.ddpg import prior_rollout
+    from corerl_jax.learners.rollout import prior_rollout
     from tests import byo_system
 
     env = byo_system.TorquePendulum(mass=1.2)
@@ -78,9 +78,11 @@ def test_a_sweep_runs_on_an_env_and_prior_named_by_import_path(tmp_path, capsys)
     assert want.min() - margin <= got.min() and got.max() <= want.max() + margin
 
 
-def test_register_from_outside_makes_a_name_configs_can_use():
+def test_register_from_outside_makes_a_name_configs_can_use(monkeypatch):
     from tests import byo_system
 
+    # the registry is per process: restore it afterwards (other tests list its names)
+    monkeypatch.setattr(envs_jax, "_REGISTRY", dict(envs_jax._REGISTRY))
     envs_jax.register("byo_pendulum_test", byo_system.TorquePendulum,
                       priors={"pd": byo_system.make_prior}, overwrite=True)
     env = envs_jax.make("byo_pendulum_test", length=0.5)

@@ -7,45 +7,19 @@ Every learner has the same interface, which the sweep relies on: ``init(key, hp)
 
 from __future__ import annotations
 
-import dataclasses
+from corerl_jax.learners import ddpg, ppo, trpo
+from corerl_jax.learners.hparams import build_hparams, hparam_names
 
+__all__ = ["HPARAMS", "build_hparams", "hparam_names", "hparams_class"]
 
-def hparam_names(cls) -> tuple[str, ...]:
-    """Field names of a learner's ``HParams`` dataclass, in declaration order."""
-    return tuple(f.name for f in dataclasses.fields(cls))
-
-
-def build_hparams(cls, **values: float):
-    """``cls`` (a learner's ``HParams``) from Python numbers as scalar leaves (float32, or
-    bool for the flags of ``mixing.BOOL_FIELDS``).
-
-    Every field is required except the floors of ``mixing.OPTIONAL_FIELDS`` (off when
-    left out): a missing or unknown name raises ``ValueError`` naming it.
-    """
-    import jax.numpy as jnp
-
-    from corerl_jax.mixing import BOOL_FIELDS, OPTIONAL_FIELDS
-
-    values = {**{k: v for k, v in OPTIONAL_FIELDS.items() if k in hparam_names(cls)}, **values}
-
-    names = hparam_names(cls)
-    missing = sorted(set(names) - set(values))
-    unknown = sorted(set(values) - set(names))
-    if missing or unknown:
-        raise ValueError(f"{cls.__module__}.{cls.__name__}: missing {missing},"
-                         f" unknown {unknown}")
-    return cls(**{k: jnp.asarray(v, bool if k in BOOL_FIELDS else jnp.float32)
-                  for k, v in values.items()})
+# The traced-hyperparameter dataclass of each algo.
+HPARAMS = {"ddpg": ddpg.HParams, "ppo": ppo.HParams, "trpo": trpo.HParams}
 
 
 def hparams_class(algo: str):
     """The traced-hyperparameter dataclass of ``algo`` (``ddpg``, ``ppo`` or ``trpo``)."""
-    if algo == "ddpg":
-        from corerl_jax.learners.ddpg import HParams
-    elif algo == "ppo":
-        from corerl_jax.learners.ppo import HParams
-    elif algo == "trpo":
-        from corerl_jax.learners.trpo import HParams
-    else:
-        raise ValueError(f"unknown algo {algo!r}; expected ddpg, ppo or trpo")
-    return HParams
+    if algo not in HPARAMS:
+        raise ValueError(f"unknown algo {algo!r}; expected one of {sorted(HPARAMS)}")
+    return HPARAMS[algo]
+
+

@@ -36,8 +36,10 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from corerl_jax import episode_stats, replay
-from corerl_jax.learners import build_hparams, hparam_names
+from corerl_jax import replay
+from corerl_jax.learners import episode as episode_lib
+from corerl_jax.learners.hparams import build_hparams, hparam_names
+from corerl_jax.learners.rollout import prior_rollout
 from corerl_jax.mixing import MixingHParams, mix, next_episode_lambda, step_lambda
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
@@ -104,27 +106,6 @@ class DDPGState:
     lam_episode: jax.Array  # [], this episode's lambda under lam_schedule episode_mean
 
 
-def prior_rollout(env: PureEnv, prior: Prior, x0, low, high):
-    """The prior alone for one episode from ``x0``: ``(return, episode stats)``.
-
-    Shared by every learner: the paper's baseline is this return from the SAME start.
-    """
-
-    def step(carry, _):
-        es, ret, stats, alive = carry
-        action = jnp.clip(prior(es.obs), low, high)
-        es_next = env.step(es, action)
-        ret = ret + jnp.where(alive, es_next.reward, 0.0)
-        stats = episode_stats.update(
-            env, stats, env.step_stats(es.pipeline_state, action, es_next.pipeline_state), alive)
-        return (es_next, ret, stats, alive & (es_next.done == 0)), None
-
-    init = (env.reset_to(x0), jnp.zeros((), jnp.float32), episode_stats.init(env),
-            jnp.array(True))
-    (_, ret, stats, _), _ = jax.lax.scan(step, init, None, length=env.episode_steps)
-    return ret, stats
-
-
 def _where_tree(pred, new, old):
     return jax.tree.map(lambda n, o: jnp.where(pred, n, o), new, old)
 
@@ -149,24 +130,8 @@ class DDPG:
         self.critic = Critic(hidden=tuple(static.hidden))
         self.low = jnp.asarray(env.action_low, jnp.float32)
         self.high = jnp.asarray(env.action_high, jnp.float32)
-        self.metric_names = (
-            "episode_return",
-            "prior_return",
-            "improvement",
-            "lam_mean",
-            "td_abs_mean",
-            "lam_sat_frac",
-            "eval_return",
-            "critic_loss",
-            "q_mean",
-            "mean_abs_u_diff",
-            "saturation_frac",
-            "diverged",
-            *(f"max_{m}" for m in self._deviation_names()),
-            *episode_stats.names(env),
-            *(f"prior_{m}" for m in episode_stats.names(env)),
-            "probe_u_mix",
-        )
+        self.metric_names = (*episode_lib.HEAD_METRICS, "critic_loss", "q_mean",
+                             *episode_lib.tail_metric_names(env))
         # Fixed probe states, the same for every run: the spread across seeds of the
         # mixed action there is what Theorem 1 scales by (1/(1+lam))^2.
         keys = jax.random.split(jax.random.PRNGKey(2019), static.n_probe_states)
@@ -180,9 +145,6 @@ class DDPG:
         return ()
 
     # --- set-up --------------------------------------------------------------------
-    def _deviation_names(self) -> tuple[str, ...]:
-        return tuple(self.env.deviation_metrics(jnp.zeros(self.env.physical_state_size)))
-
     def buffer_bytes(self) -> int:
         """Bytes of one run's replay buffer."""
         return replay.nbytes(self.example_transition(), self.static.buffer_size)
@@ -301,11 +263,9 @@ class DDPG:
         """One episode of the mixed policy from ``x0``; learns when ``learn`` (static)."""
         env, st = self.env, self.static
         es0 = env.reset_to(x0)
-        devs0 = env.deviation_metrics(x0)
         zero = jnp.zeros((), jnp.float32)
-        acc0 = {"ret": zero, "lam": zero, "closs": zero, "q": zero, "udiff": zero, "sat": zero,
-                "n": zero, "n_upd": zero, "rule": zero, "td_abs": zero, "n_td": zero,
-                "lam_sat": zero, "dev": devs0, "stats": episode_stats.init(env)}
+        acc0 = {"ep": episode_lib.init(env, x0), "closs": zero, "q": zero, "n_upd": zero,
+                "rule": zero}
         # the original creates its OU process once and never resets it
         ou0 = ts.ou if (learn and st.noise_reset == "never") else jnp.zeros_like(ts.ou)
         carry0 = (ts, es0, ou0, es0.obs, zero, jnp.array(True), acc0)
@@ -339,28 +299,16 @@ class DDPG:
                 can = alive & (ts.buffer.size >= min_size)
                 ts, closs, q = self.learn(ts, hp, k_sample, can, prior)
                 do = can.astype(jnp.float32)
-            m = alive.astype(jnp.float32)
-            m_td = m * (t > 0)  # the first step has no previous transition
-            raw = mix(u_rl, u_prior, lam)
-            devs = env.deviation_metrics(es_next.pipeline_state)
             acc = {
-                "ret": acc["ret"] + m * es_next.reward,
-                "lam": acc["lam"] + m * lam,
+                "ep": episode_lib.update(
+                    acc["ep"], env, alive=alive, t=t, reward=es_next.reward, lam=lam, td=td,
+                    lam_max=hp.lam_max, u_rl=u_rl, u_prior=u_prior, low=self.low,
+                    high=self.high, state=es.pipeline_state, action=action,
+                    next_state=es_next.pipeline_state),
                 "closs": acc["closs"] + do * closs,
                 "q": acc["q"] + do * q,
-                "udiff": acc["udiff"] + m * jnp.mean(jnp.abs(u_rl - u_prior)),
-                "sat": acc["sat"] + m * jnp.mean((raw < self.low) | (raw > self.high)),
-                "n": acc["n"] + m,
                 "n_upd": acc["n_upd"] + do,
-                "rule": acc["rule"] + m_td * rule,
-                "td_abs": acc["td_abs"] + m_td * jnp.abs(td),
-                "n_td": acc["n_td"] + m_td,
-                "lam_sat": acc["lam_sat"] + m * (lam >= 0.9 * hp.lam_max),
-                "dev": jax.tree.map(lambda a, d: jnp.where(alive, jnp.maximum(a, d), a),
-                                    acc["dev"], devs),
-                "stats": episode_stats.update(
-                    env, acc["stats"],
-                    env.step_stats(es.pipeline_state, action, es_next.pipeline_state), alive),
+                "rule": acc["rule"] + alive * (t > 0) * rule,
             }
             alive = alive & (es_next.done == 0)
             return (ts, es_next, ou, obs, es_next.reward, alive, acc), None
@@ -368,7 +316,7 @@ class DDPG:
         steps = jnp.arange(env.episode_steps)
         (ts, _, ou, *_, acc), _ = jax.lax.scan(step, carry0, (steps, keys))
         if learn:
-            rule_mean = acc["rule"] / jnp.maximum(acc["n_td"], 1.0)
+            rule_mean = acc["rule"] / jnp.maximum(acc["ep"]["n_td"], 1.0)
             ts = ts.replace(ou=ou if st.noise_reset == "never" else ts.ou,
                             lam_episode=next_episode_lambda(hp, rule_mean, episode + 1))
         return ts, acc
@@ -395,48 +343,27 @@ class DDPG:
             # real branch under vmap instead of becoming a select.
             eval_ret = jax.lax.cond(
                 (episode + 1) % every == 0,
-                lambda: self._rollout(ts, hp, prior, x0, keys, episode, learn=False)[1]["ret"],
+                lambda: self._rollout(ts, hp, prior, x0, keys, episode,
+                                      learn=False)[1]["ep"]["ret"],
                 lambda: jnp.full((), jnp.nan, jnp.float32),
             )
         else:
             eval_ret = jnp.full((), jnp.nan, jnp.float32)
-        n = jnp.maximum(acc["n"], 1.0)
         n_upd = jnp.maximum(acc["n_upd"], 1.0)
         no_upd = acc["n_upd"] == 0
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
-                                    jax.tree.leaves((ts.actor, ts.critic))]))
-        diverged = ~(finite & jnp.isfinite(acc["ret"]))
-        lam_probe = jnp.where(hp.adaptive, acc["lam"] / n, hp.lam)
-        probes = self.probe_obs
-        u_probe = jnp.clip(
-            jax.vmap(mix, in_axes=(0, 0, None))(
-                self.policy(ts.actor, probes), jax.vmap(prior)(probes), lam_probe
-            ),
-            self.low[None], self.high[None],
-        )
+        ep = acc["ep"]
+        lam_probe = jnp.where(hp.adaptive, ep["lam"] / jnp.maximum(ep["n"], 1.0), hp.lam)
         metrics = {
-            "episode_return": acc["ret"],
-            "prior_return": prior_ret,
-            "improvement": acc["ret"] - prior_ret,
-            "lam_mean": acc["lam"] / n,
-            # what adaptive lambda sees: the mean |TD error| (steps 1..T-1) and the share
-            # of steps mixed at >= 0.9 lam_max (saturated)
-            "td_abs_mean": acc["td_abs"] / jnp.maximum(acc["n_td"], 1.0),
-            "lam_sat_frac": acc["lam_sat"] / n,
-            "eval_return": eval_ret,
+            **episode_lib.finalize(
+                ep, prior_return=prior_ret, prior_stats=prior_stats, eval_return=eval_ret,
+                is_diverged=episode_lib.diverged((ts.actor, ts.critic), ep["ret"]),
+                # deterministic mixed action at the probe states after this episode, [P, A]
+                # (adaptive: at the episode's mean lambda)
+                probe_u_mix=episode_lib.probe_actions(self.policy(ts.actor, self.probe_obs), prior,
+                                                  self.probe_obs, lam_probe, self.low,
+                                                  self.high)),
             "critic_loss": jnp.where(no_upd, jnp.nan, acc["closs"] / n_upd),
             "q_mean": jnp.where(no_upd, jnp.nan, acc["q"] / n_upd),
-            "mean_abs_u_diff": acc["udiff"] / n,
-            "saturation_frac": acc["sat"] / n,
-            # 1.0 once the networks or the return are non-finite (the run is then excluded
-            # from summaries and figures; vmapped runs share nothing, the others go on)
-            "diverged": diverged.astype(jnp.float32),
-            **{f"max_{k}": v for k, v in acc["dev"].items()},
-            **episode_stats.finalize(acc["stats"]),
-            **{f"prior_{k}": v for k, v in episode_stats.finalize(prior_stats).items()},
-            # deterministic mixed action at the probe states after this episode, [P, A]
-            # (adaptive: at the episode's mean lambda)
-            "probe_u_mix": u_probe.astype(jnp.float32),
         }
         return ts, metrics
 

@@ -35,8 +35,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from corerl_jax import episode_stats
-from corerl_jax.learners.ddpg import prior_rollout
+from corerl_jax.learners import episode as episode_lib
+from corerl_jax.learners.rollout import prior_rollout
 from corerl_jax.mixing import mix, step_lambda
 from corerl_jax.networks import GaussianPolicy, ValueNet
 from envs_jax.base import PureEnv
@@ -205,16 +205,9 @@ class OnPolicyLearner:
         self.value_net = ValueNet(hidden=tuple(static.value_hidden), activation=static.activation)
         self.low = jnp.asarray(env.action_low, jnp.float32)
         self.high = jnp.asarray(env.action_high, jnp.float32)
-        self.metric_names = (
-            "episode_return", "prior_return", "improvement", "lam_mean", "td_abs_mean",
-            "lam_sat_frac", "eval_return",
-            "value_loss", "value_mean", "policy_std", *self.update_metric_names,
-            "mean_abs_u_diff", "saturation_frac", "diverged",
-            *(f"max_{m}" for m in env.deviation_metrics(jnp.zeros(env.physical_state_size))),
-            *episode_stats.names(env),
-            *(f"prior_{m}" for m in episode_stats.names(env)),
-            "probe_u_mix",
-        )
+        self.metric_names = (*episode_lib.HEAD_METRICS, "value_loss", "value_mean",
+                             "policy_std", *self.update_metric_names,
+                             *episode_lib.tail_metric_names(env))
         keys = jax.random.split(jax.random.PRNGKey(2019), static.n_probe_states)
         self.probe_states = jax.vmap(env.sample_initial_state)(keys)
         self.probe_obs = jax.vmap(env.observe)(self.probe_states)
@@ -298,10 +291,7 @@ class OnPolicyLearner:
         reward_std = moments_std(ts.reward_moments)
         es0 = jax.vmap(env.reset_to)(x0s)
         zero = jnp.zeros(x0s.shape[:1], jnp.float32)
-        acc0 = {"ret": zero, "lam": zero, "udiff": zero, "sat": zero, "n": zero,
-                "td_abs": zero, "n_td": zero, "lam_sat": zero,
-                "dev": jax.vmap(env.deviation_metrics)(x0s),
-                "stats": jax.vmap(lambda _: episode_stats.init(env))(zero)}
+        acc0 = jax.vmap(lambda x0: episode_lib.init(env, x0))(x0s)
         v0 = self.value(ts.value, ts, es0.obs)
         carry0 = (es0, v0, zero, jnp.ones(x0s.shape[:1], bool), acc0)
 
@@ -315,24 +305,13 @@ class OnPolicyLearner:
             v = self.value(ts.value, ts, obs)
             delta = prev_r + hp.gamma * reward_std * v - reward_std * prev_v
             lam, _ = step_lambda(hp, delta, t, episode, hp.lam_warmup)  # per_step schedule
-            raw = mix(u_rl, u_prior, lam)
-            action = jnp.clip(raw, self.low, self.high)
+            action = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
             es_next = env.step(es, action)
             m = alive.astype(jnp.float32)
-            stats = env.step_stats(es.pipeline_state, action, es_next.pipeline_state)
-            acc = {
-                "ret": acc["ret"] + m * es_next.reward,
-                "lam": acc["lam"] + m * lam,
-                "udiff": acc["udiff"] + m * jnp.mean(jnp.abs(u_rl - u_prior)),
-                "sat": acc["sat"] + m * jnp.mean((raw < self.low) | (raw > self.high)),
-                "n": acc["n"] + m,
-                "td_abs": acc["td_abs"] + m * (t > 0) * jnp.abs(delta),
-                "n_td": acc["n_td"] + m * (t > 0),
-                "lam_sat": acc["lam_sat"] + m * (lam >= 0.9 * hp.lam_max),
-                "dev": jax.tree.map(lambda a, d: jnp.where(alive, jnp.maximum(a, d), a),
-                                    acc["dev"], env.deviation_metrics(es_next.pipeline_state)),
-                "stats": episode_stats.update(env, acc["stats"], stats, alive),
-            }
+            acc = episode_lib.update(
+                acc, env, alive=alive, t=t, reward=es_next.reward, lam=lam, td=delta,
+                lam_max=hp.lam_max, u_rl=u_rl, u_prior=u_prior, low=self.low, high=self.high,
+                state=es.pipeline_state, action=action, next_state=es_next.pipeline_state)
             terminated = es_next.done * (1.0 - es_next.info["truncation"])
             out = (obs, u_rl, log_prob, mean, v, es_next.reward, terminated, es_next.done, m)
             return (es_next, v, es_next.reward, alive & (es_next.done == 0), acc), out
@@ -428,35 +407,20 @@ class OnPolicyLearner:
                 batch.valid.reshape(-1)))
         ts = ts.replace(env_steps=ts.env_steps + jnp.sum(batch.valid).astype(jnp.int32))
 
-        n = jnp.maximum(acc["n"], 1.0)
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
-                                    jax.tree.leaves((ts.policy, ts.log_std, ts.value))]))
-        diverged = ~(finite & jnp.isfinite(acc["ret"]))
-        lam_mean = acc["lam"] / n
+        lam_mean = acc["lam"] / jnp.maximum(acc["n"], 1.0)  # [N]
         lam_probe = jnp.where(hp.adaptive, jnp.mean(lam_mean), hp.lam)
-        probes = self.probe_obs
-        u_probe = jnp.clip(
-            jax.vmap(mix, in_axes=(0, 0, None))(self.policy_mean(ts.policy, ts, probes),
-                                                jax.vmap(prior)(probes), lam_probe),
-            self.low[None], self.high[None]).astype(jnp.float32)
-        per_iter = {k: jnp.full((N,), v, jnp.float32) for k, v in upd.items()}
+        u_probe = episode_lib.probe_actions(self.policy_mean(ts.policy, ts, self.probe_obs),
+                                            prior, self.probe_obs, lam_probe, self.low,
+                                            self.high)
+        params = (ts.policy, ts.log_std, ts.value)
+        shared = jax.vmap(lambda a, pr, ps, ev: episode_lib.finalize(
+            a, prior_return=pr, prior_stats=ps, eval_return=ev,
+            is_diverged=episode_lib.diverged(params, a["ret"]),
+            probe_u_mix=u_probe))(acc, prior_ret, prior_stats, eval_ret)  # [N] each
         metrics = {
-            "episode_return": acc["ret"],
-            "prior_return": prior_ret,
-            "improvement": acc["ret"] - prior_ret,
-            "lam_mean": lam_mean,
-            "td_abs_mean": acc["td_abs"] / jnp.maximum(acc["n_td"], 1.0),
-            "lam_sat_frac": acc["lam_sat"] / n,
-            "eval_return": eval_ret,
-            **per_iter,
+            **shared,
+            **{k: jnp.full((N,), v, jnp.float32) for k, v in upd.items()},
             "policy_std": jnp.full((N,), jnp.mean(jnp.exp(ts.log_std)), jnp.float32),
-            "mean_abs_u_diff": acc["udiff"] / n,
-            "saturation_frac": acc["sat"] / n,
-            "diverged": diverged.astype(jnp.float32),
-            **{f"max_{k}": v for k, v in acc["dev"].items()},
-            **episode_stats.finalize(acc["stats"]),
-            **{f"prior_{k}": v for k, v in episode_stats.finalize(prior_stats).items()},
-            "probe_u_mix": jnp.broadcast_to(u_probe, (N, *u_probe.shape)),
         }
         return ts, {k: metrics[k] for k in self.metric_names}
 

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from corerl_jax.learners import build_hparams, hparam_names
+from corerl_jax.learners.hparams import build_hparams, hparam_names
 from corerl_jax.learners.onpolicy import (
     OnPolicyLearner,
     OnPolicyStatic,

@@ -19,7 +19,7 @@ import optax
 from flax import struct
 from jax.flatten_util import ravel_pytree
 
-from corerl_jax.learners import build_hparams, hparam_names
+from corerl_jax.learners.hparams import build_hparams, hparam_names
 from corerl_jax.learners.onpolicy import (
     OnPolicyLearner,
     OnPolicyStatic,

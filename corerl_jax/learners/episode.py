@@ -1,0 +1,112 @@
+"""What every learner records about an episode: one accumulator, one set of metric names.
+
+DDPG and the on-policy learners step episodes differently (one run at a time against
+``n_envs`` in parallel), but what they report per episode is the same: the return and the
+prior's from the same start, the λ mixed with and what the adaptive rule saw, how far the
+RL action is from the prior's, saturation, the env's deviation maxima and step statistics,
+the divergence flag and the mixed action at the probe states. Each step calls
+:func:`update` on scalars (vmap it for parallel envs); :func:`finalize` turns the sums into
+the metrics the sweep writes to ``results.csv``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from corerl_jax import episode_stats
+from corerl_jax.mixing import mix
+
+# Per-episode metrics every learner reports first, in this order ...
+HEAD_METRICS = ("episode_return", "prior_return", "improvement", "lam_mean", "td_abs_mean",
+                "lam_sat_frac", "eval_return")
+# ... and last (see :func:`tail_metric_names` for the env-dependent ones).
+LAM_SATURATED = 0.9  # a step counts in lam_sat_frac when lam >= 0.9 lam_max
+
+
+def deviation_names(env) -> tuple[str, ...]:
+    """The env's deviation metrics (``abs_theta``, ...), whose episode maxima are reported."""
+    return tuple(env.deviation_metrics(jnp.zeros(env.physical_state_size)))
+
+
+def tail_metric_names(env) -> tuple[str, ...]:
+    """The metrics every learner reports after its own: RL-vs-prior action gap, saturation,
+    divergence, deviation maxima, step statistics (the learner's and the prior's), probes."""
+    return ("mean_abs_u_diff", "saturation_frac", "diverged",
+            *(f"max_{m}" for m in deviation_names(env)), *episode_stats.names(env),
+            *(f"prior_{m}" for m in episode_stats.names(env)), "probe_u_mix")
+
+
+def init(env, x0) -> dict:
+    """The accumulator of one episode starting from the physical state ``x0``."""
+    zero = jnp.zeros((), jnp.float32)
+    return {"ret": zero, "lam": zero, "udiff": zero, "sat": zero, "n": zero, "td_abs": zero,
+            "n_td": zero, "lam_sat": zero, "dev": env.deviation_metrics(x0),
+            "stats": episode_stats.init(env)}
+
+
+def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, u_rl, u_prior, low, high,
+           state, action, next_state) -> dict:
+    """``acc`` after one step (every argument a single run's, unbatched).
+
+    ``alive`` masks steps after the episode ended; ``td`` is the TD error the adaptive rule
+    saw at step ``t`` (meaningless at ``t == 0``, which has no previous step, and skipped).
+    """
+    m = alive.astype(jnp.float32)
+    m_td = m * (t > 0)
+    raw = mix(u_rl, u_prior, lam)
+    return {
+        "ret": acc["ret"] + m * reward,
+        "lam": acc["lam"] + m * lam,
+        "udiff": acc["udiff"] + m * jnp.mean(jnp.abs(u_rl - u_prior)),
+        "sat": acc["sat"] + m * jnp.mean((raw < low) | (raw > high)),
+        "n": acc["n"] + m,
+        "td_abs": acc["td_abs"] + m_td * jnp.abs(td),
+        "n_td": acc["n_td"] + m_td,
+        "lam_sat": acc["lam_sat"] + m * (lam >= LAM_SATURATED * lam_max),
+        "dev": jax.tree.map(lambda a, d: jnp.where(alive, jnp.maximum(a, d), a), acc["dev"],
+                            env.deviation_metrics(next_state)),
+        "stats": episode_stats.update(env, acc["stats"], env.step_stats(state, action,
+                                                                        next_state), alive),
+    }
+
+
+def diverged(params, episode_return) -> jax.Array:
+    """True once any network parameter or the return is non-finite (bool ``[]``)."""
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(params)]))
+    return ~(finite & jnp.all(jnp.isfinite(episode_return)))
+
+
+def probe_actions(u_rl, prior, probe_obs, lam, low, high) -> jax.Array:
+    """The deterministic mixed action at the probe states, ``[P, A]`` (Theorem 1's spread).
+
+    ``u_rl [P, A]`` is the policy's deterministic action there; ``lam`` a scalar.
+    """
+    u = jax.vmap(mix, in_axes=(0, 0, None))(u_rl, jax.vmap(prior)(probe_obs), lam)
+    return jnp.clip(u, low[None], high[None]).astype(jnp.float32)
+
+
+def finalize(acc: dict, *, prior_return, prior_stats, eval_return, is_diverged,
+             probe_u_mix) -> dict:
+    """The shared per-episode metrics from ``acc`` and the episode's other results."""
+    n = jnp.maximum(acc["n"], 1.0)
+    return {
+        "episode_return": acc["ret"],
+        "prior_return": prior_return,
+        "improvement": acc["ret"] - prior_return,
+        "lam_mean": acc["lam"] / n,
+        # what adaptive lambda saw: mean |TD error| (steps 1..T-1), share of steps mixed at
+        # >= 0.9 lam_max (saturated)
+        "td_abs_mean": acc["td_abs"] / jnp.maximum(acc["n_td"], 1.0),
+        "lam_sat_frac": acc["lam_sat"] / n,
+        "eval_return": eval_return,
+        "mean_abs_u_diff": acc["udiff"] / n,
+        "saturation_frac": acc["sat"] / n,
+        # 1.0 once the networks or the return are non-finite (the run is then excluded from
+        # summaries and figures; vmapped runs share nothing, the others go on)
+        "diverged": is_diverged.astype(jnp.float32),
+        **{f"max_{k}": v for k, v in acc["dev"].items()},
+        **episode_stats.finalize(acc["stats"]),
+        **{f"prior_{k}": v for k, v in episode_stats.finalize(prior_stats).items()},
+        "probe_u_mix": probe_u_mix,
+    }

@@ -1,0 +1,34 @@
+"""Learner-neutral rollouts: the control prior alone, the paper's baseline of every learner."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+
+from corerl_jax import episode_stats
+from envs_jax.base import PureEnv
+
+Prior = Callable[[jax.Array], jax.Array]
+
+
+def prior_rollout(env: PureEnv, prior: Prior, x0, low, high):
+    """The prior alone for one episode from ``x0``: ``(return, episode stats)``.
+
+    Shared by every learner: the paper's baseline is this return from the SAME start.
+    """
+
+    def step(carry, _):
+        es, ret, stats, alive = carry
+        action = jnp.clip(prior(es.obs), low, high)
+        es_next = env.step(es, action)
+        ret = ret + jnp.where(alive, es_next.reward, 0.0)
+        stats = episode_stats.update(
+            env, stats, env.step_stats(es.pipeline_state, action, es_next.pipeline_state), alive)
+        return (es_next, ret, stats, alive & (es_next.done == 0)), None
+
+    init = (env.reset_to(x0), jnp.zeros((), jnp.float32), episode_stats.init(env),
+            jnp.array(True))
+    (_, ret, stats, _), _ = jax.lax.scan(step, init, None, length=env.episode_steps)
+    return ret, stats
