@@ -73,6 +73,10 @@ class SweepConfig:
     host_devices: int = 0  # CPU only: split the grid over this many devices (0: one per core)
     checkpoint_every: int = 1  # save a checkpoint every k chunks (0: never); see --resume
     keep_checkpoints: int = 2  # how many of the newest checkpoints to keep
+    # More grid axes, {KEY: [values]}: KEY is ALGO.FIELD, a traced hyperparameter of the
+    # learner (ddpg.actor_lr, ppo.clip_eps); the grid is axes x variants x seeds, one
+    # program (corerl_jax.grid; CLI: --grid KEY=v1,v2)
+    axes: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -335,7 +339,61 @@ def validate(cfg: Config) -> Config:
         raise ConfigError(f"ddpg.train_on: expected one of {list(TRAIN_ON)}, got {d.train_on!r}")
     for algo in ON_POLICY:
         _validate_on_policy(getattr(cfg, algo), algo, s, active=cfg.algo == algo)
-    return dataclasses.replace(cfg, sweep=dataclasses.replace(s, lams=tuple(lams)))
+    axes = _validate_axes(cfg) if s.axes else {}
+    return dataclasses.replace(cfg, sweep=dataclasses.replace(s, lams=tuple(lams), axes=axes))
+
+
+AXIS_EXCLUDED = ("lam", "adaptive")  # set by the variants (sweep.lams, sweep.adaptive)
+
+
+def axis_fields(algo: str) -> tuple[str, ...]:
+    """The fields of ``algo``'s config section a ``sweep.axes`` key may name.
+
+    The learner's traced ``HParams`` leaves that the config sets (``lam`` and
+    ``adaptive`` come from the variants): changing them needs no new compilation.
+    """
+    from corerl_jax.learners import hparam_names, hparams_class
+
+    section = {f.name for f in dataclasses.fields(typing.get_type_hints(Config)[algo])}
+    return tuple(n for n in hparam_names(hparams_class(algo))
+                 if n in section and n not in AXIS_EXCLUDED)
+
+
+def _validate_axes(cfg: Config) -> dict[str, tuple]:
+    """``sweep.axes`` checked and normalised: ``{KEY: (value, ...)}`` in the given order.
+
+    Each KEY must be ``ALGO.FIELD`` with FIELD in :func:`axis_fields`, each value list
+    non-empty and distinct, and the config with each value in place must validate: a bad
+    value fails here, naming the key and the value, before anything is built.
+    """
+    if not isinstance(cfg.sweep.axes, dict):
+        raise ConfigError(f"sweep.axes: expected a mapping KEY: [values], got {cfg.sweep.axes!r}")
+    allowed = axis_fields(cfg.algo)
+    out: dict[str, tuple] = {}
+    hints = typing.get_type_hints(type(cfg.learner))
+    for key, values in cfg.sweep.axes.items():
+        section, _, name = str(key).partition(".")
+        if section != cfg.algo or name not in allowed:
+            raise ConfigError(f"sweep.axes: unknown key {key!r}; expected {cfg.algo}.FIELD with"
+                              f" FIELD a traced hyperparameter of {cfg.algo}: {list(allowed)}")
+        field = f"sweep.axes.{key}"
+        if not isinstance(values, list | tuple) or not values:
+            raise ConfigError(f"{field}: expected a non-empty list of values, got {values!r}")
+        # a CLI value is text: read it as YAML does ("5" -> 5; "1e-3" stays text, a float)
+        values = [yaml.safe_load(v) if isinstance(v, str) else v for v in values]
+        coerced = tuple(_coerce(v, hints[name], f"{field}[{i}]") for i, v in enumerate(values))
+        if len(set(coerced)) != len(coerced):
+            raise ConfigError(f"{field}: values must be distinct, got {list(coerced)}")
+        for v in coerced:
+            learner = dataclasses.replace(cfg.learner, **{name: v})
+            trial = dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, axes={}),
+                                        **{cfg.algo: learner})
+            try:
+                validate(trial)
+            except ConfigError as e:
+                raise ConfigError(f"{field}: value {v!r} is not valid: {e}") from None
+        out[str(key)] = coerced
+    return out
 
 
 def _validate_on_policy(c, algo: str, s: SweepConfig, *, active: bool) -> None:

@@ -1,14 +1,17 @@
-"""The sweep grid: variants (fixed lambdas, adaptive) x seeds, flattened to one axis.
+"""The sweep grid: axis points x variants (fixed lambdas, adaptive) x seeds, one flat axis.
 
-Run ``g = v * S + s`` is variant ``v`` with seed index ``s``. Runs with the same seed
-index share their random key across variants (common random numbers): same initial
+An axis point is one combination of the ``sweep.axes`` values (their product, the last
+key varying fastest; one empty point without axes). Run ``g = (k * V + v) * S + s`` is
+point ``k``, variant ``v``, seed index ``s``. Runs with the same seed index share their
+random key across variants and axis points (common random numbers): same initial
 networks, same initial states per episode, same noise draws, so differences between
-lambdas are paired, not confounded with seed luck.
+lambdas or hyperparameter values are paired, not confounded with seed luck.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import jax
 import jax.numpy as jnp
@@ -44,11 +47,33 @@ def variants(cfg: Config) -> list[Variant]:
     return out
 
 
-def hparams(cfg: Config, vs: list[Variant]):
-    """The learner's stacked ``HParams`` with NumPy leaves ``[V * S]`` (variant-major).
+def axis_points(cfg: Config) -> list[dict[str, float]]:
+    """The grid's axis points: every combination of ``sweep.axes`` values, ``{KEY: value}``.
+
+    In key order with the last key varying fastest; ``[{}]`` (one point) without axes.
+    """
+    axes = cfg.sweep.axes
+    return [dict(zip(axes, combo, strict=True)) for combo in itertools.product(*axes.values())]
+
+
+def n_cells(cfg: Config, vs: list[Variant]) -> int:
+    """Grid cells (axis points x variants); runs are ``n_cells * seeds``."""
+    return len(axis_points(cfg)) * len(vs)
+
+
+def point_label(point: dict[str, float]) -> str:
+    """``ddpg.actor_lr=0.0001, ddpg.tau=0.01`` (empty without axes)."""
+    return ", ".join(f"{k}={_fmt(v)}" for k, v in point.items())
+
+
+def hparams(cfg: Config, vs: list[Variant], points: list[dict[str, float]] | None = None):
+    """The learner's stacked ``HParams`` with NumPy leaves ``[K * V * S]`` (point-major).
 
     Built on the host (no jax op), so nothing but the sweep's programs compiles. Values
-    come from the learner's config section (``cfg.ddpg``, ``cfg.ppo``, ``cfg.trpo``).
+    come from the learner's config section (``cfg.ddpg``, ``cfg.ppo``, ``cfg.trpo``), an
+    axis point's values (``{"ddpg.actor_lr": 1e-3}``) replacing theirs; ``points``
+    defaults to :func:`axis_points`. The adaptive variant's cap is ``lam_max`` of its
+    point.
     """
     HParams = hparams_class(cfg.algo)
     HPARAM_NAMES = hparam_names(HParams)
@@ -56,20 +81,22 @@ def hparams(cfg: Config, vs: list[Variant]):
     seeds = cfg.sweep.seeds
     shared = {name: getattr(d, name) for name in HPARAM_NAMES if hasattr(d, name)}
     columns: dict[str, list[float]] = {name: [] for name in HPARAM_NAMES}
-    for v in vs:
-        row = dict(shared)
-        row["adaptive"] = v.lam_mode == "adaptive"
-        row["lam"] = 0.0 if v.lam_mode == "adaptive" else v.lam
-        for name in HPARAM_NAMES:
-            columns[name].extend([row[name] if name in BOOL_FIELDS else float(row[name])]
-                                 * seeds)
+    for point in axis_points(cfg) if points is None else points:
+        at_point = {**shared, **{k.partition(".")[2]: x for k, x in point.items()}}
+        for v in vs:
+            row = dict(at_point)
+            row["adaptive"] = v.lam_mode == "adaptive"
+            row["lam"] = 0.0 if v.lam_mode == "adaptive" else v.lam
+            for name in HPARAM_NAMES:
+                columns[name].extend([row[name] if name in BOOL_FIELDS else float(row[name])]
+                                     * seeds)
     return HParams(**{k: np.asarray(v, bool if k in BOOL_FIELDS else np.float32)
                       for k, v in columns.items()})
 
 
-def seed_indices(cfg: Config, n_variants: int) -> np.ndarray:
-    """Seed index of every run, ``[V * S]`` int32: ``[0..S-1]`` repeated per variant."""
-    return np.tile(np.arange(cfg.sweep.seeds, dtype=np.int32), n_variants)
+def seed_indices(cfg: Config, n_cells: int) -> np.ndarray:
+    """Seed index of every run, ``[C * S]`` int32: ``[0..S-1]`` repeated per grid cell."""
+    return np.tile(np.arange(cfg.sweep.seeds, dtype=np.int32), n_cells)
 
 
 def run_key(base_seed, seed_index) -> jax.Array:
@@ -77,9 +104,9 @@ def run_key(base_seed, seed_index) -> jax.Array:
     return jax.random.fold_in(jax.random.PRNGKey(base_seed), seed_index)
 
 
-def keys(cfg: Config, n_variants: int) -> jax.Array:
-    """Run keys ``[V * S]`` (for direct use; the sweep derives them inside its program)."""
-    idx = jnp.asarray(seed_indices(cfg, n_variants))
+def keys(cfg: Config, n_cells: int) -> jax.Array:
+    """Run keys ``[C * S]`` (for direct use; the sweep derives them inside its program)."""
+    idx = jnp.asarray(seed_indices(cfg, n_cells))
     return jax.vmap(run_key, in_axes=(None, 0))(cfg.sweep.seed, idx)
 
 

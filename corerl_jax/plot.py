@@ -28,6 +28,7 @@ from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 from corerl_jax.results import (
     RESULTS_FILENAME,
+    axis_columns,
     columns_as_arrays,
     exclude_diverged,
     final_window,
@@ -337,7 +338,8 @@ def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
 
     Left: final mean improvement over the prior (mean over seeds of each seed's mean over
     the last ``final_fraction`` of episodes), error bars = std across seeds. Right: std of
-    the improvement over all episodes of all seeds (log scale when it spans > 30x). The
+    the improvement over all episodes of all seeds (log scale when it spans > 30x). Both
+    with a shaded 95 % bootstrap interval over seeds (:mod:`corerl_jax.stats`). The
     fixed λ are categorical positions labelled with their values (λ = 0 included); each
     adaptive variant is a dashed horizontal line on both panels. Returns ``path``.
     """
@@ -367,6 +369,14 @@ def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
                          color=line_color, marker="o", markersize=6, capsize=4,
                          linewidth=1.5, label=r"fixed $\lambda$ (± std across seeds)",
                          zorder=3)
+        from corerl_jax import stats
+
+        ci = {r["variant"]: r for r in stats.cell_summary(c, final_fraction)}
+        for ax, name in ((ax_perf, "final_mean"), (ax_var, "all_episode_std")):
+            ax.fill_between(x, [ci[r["variant"]][f"{name}_low"] for r in fixed],
+                            [ci[r["variant"]][f"{name}_high"] for r in fixed],
+                            color=line_color, alpha=0.15, linewidth=0, zorder=1,
+                            label="95% bootstrap CI over seeds")
         for i in np.flatnonzero(off):
             _mark_off_scale(ax_perf, x[i], perf[i], err[i], ylim, line_color)
         ax_var.plot(x, [r["all_episode_std"] for r in fixed], color=line_color, marker="s",
@@ -490,6 +500,15 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None,
         raise FileNotFoundError(f"no {RESULTS_FILENAME} in {results_dir} (looked for "
                                 f"{csv_path}); run the sweep first")
     cols = read_csv(csv_path)
+    if axis_columns(cols):  # sweep.axes: the axis figures, and Fig. 3 per axis point
+        from corerl_jax import plot_axes
+
+        def draw(rows, suffix):
+            return [plot_improvement(rows, results_dir / f"improvement_{suffix}.png",
+                                     smooth=smooth),
+                    plot_lambda_tradeoff(rows, results_dir / f"lambda_tradeoff_{suffix}.png")]
+
+        return plot_axes.plot_axes_dir(cols, results_dir, draw)
     paths = [plot_improvement(cols, results_dir / IMPROVEMENT_PNG, smooth=smooth),
              plot_lambda_tradeoff(cols, results_dir / TRADEOFF_PNG),
              plot_lambda(cols, results_dir / LAMBDA_PNG, smooth=smooth)]

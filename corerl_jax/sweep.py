@@ -100,7 +100,7 @@ class Plan:
     """What will run, computed before anything is compiled."""
 
     variants: list
-    n_runs: int  # variants x seeds
+    n_runs: int  # axis points x variants x seeds
     n_devices: int
     n_padded: int  # runs after padding to a multiple of n_devices
     state_bytes_per_run: int
@@ -111,6 +111,7 @@ class Plan:
     # per-run arrays that live only inside the chunk (an on-policy rollout batch); the
     # replay buffer of DDPG is part of the state and counted in state_bytes_per_run
     transient_bytes_per_run: int = 0
+    points: list = dataclasses.field(default_factory=lambda: [{}])  # grid.axis_points
 
     @property
     def n_local_runs(self) -> int:
@@ -152,7 +153,7 @@ def make_plan(cfg: Config, agent) -> Plan:
     ``jax.eval_shape(agent.init)``, buffer bytes and the free memory of a local device.
     """
     vs = grid_lib.variants(cfg)
-    n_runs = len(vs) * cfg.sweep.seeds
+    n_runs = grid_lib.n_cells(cfg, vs) * cfg.sweep.seeds
     # several processes: every device takes part (padded runs fill the spare ones)
     n_devices = len(jax.devices()) if jax.process_count() > 1 else min(len(jax.devices()),
                                                                         n_runs)
@@ -165,7 +166,7 @@ def make_plan(cfg: Config, agent) -> Plan:
     transient = 0 if agent.buffer_in_state else buffer_bytes
     return Plan(vs, n_runs, n_devices, n_padded, state_bytes, buffer_bytes,
                 available_memory_bytes(jax.local_devices()[0]), jax.local_device_count(),
-                transient_bytes_per_run=transient)
+                transient_bytes_per_run=transient, points=grid_lib.axis_points(cfg))
 
 
 def _gb(n: float) -> str:
@@ -176,8 +177,11 @@ def describe(plan: Plan, cfg: Config) -> str:
     """Two log lines before compiling: the grid (variants x seeds, devices) and the memory."""
     dev = jax.devices()[0]
     avail = "unknown" if plan.available_bytes is None else _gb(plan.available_bytes)
+    axes = "".join(f"{len(v)} {k} ({', '.join(f'{x:g}' for x in v)}) x "
+                   for k, v in cfg.sweep.axes.items())
     return (
-        f"grid: {len(plan.variants)} variants x {cfg.sweep.seeds} seeds = {plan.n_runs} runs"
+        f"grid: {axes}{len(plan.variants)} variants x {cfg.sweep.seeds} seeds ="
+        f" {plan.n_runs} runs"
         f" ({', '.join(v.label for v in plan.variants)}), {cfg.sweep.episodes} episodes each,"
         f" on {plan.n_devices} {dev.platform} device(s)"
         + (f" of {jax.process_count()} processes" if jax.process_count() > 1 else "")
@@ -275,8 +279,9 @@ def merge_shards(out_dir: Path, gathered: dict, n_processes: int) -> None:
 class SweepOutput:
     """What :func:`run` returns: the per-episode metrics of the whole grid and its costs.
 
-    ``metrics`` are ``[V, S, E]`` (``probe_u_mix [V, S, E, P, A]``); ``env_steps`` counts
-    ``episode_steps`` per episode run.
+    ``metrics`` are ``[K * V, S, E]`` (``probe_u_mix [K * V, S, E, P, A]``), cell ``k * V + v``
+    being variant ``v`` at axis point ``points[k]``; ``[V, S, E]`` without axes (``K = 1``).
+    ``env_steps`` counts ``episode_steps`` per episode run.
     """
 
     cfg: Config
@@ -287,21 +292,31 @@ class SweepOutput:
     env_steps: int
     n_devices: int
     probe_states: np.ndarray  # [P, physical_state_size]; probe_u_mix is taken at their obs
+    points: list = dataclasses.field(default_factory=lambda: [{}])  # axis points (grid.py)
 
 
-def _progress_postfix(metrics: dict, variants: list, seeds: int) -> str:
-    """Per-variant mean +- std across seeds of the chunk's mean improvement."""
+def _progress_postfix(metrics: dict, variants: list, seeds: int,
+                      points: list | None = None) -> str:
+    """Per-variant mean +- std across seeds of the chunk's mean improvement.
+
+    With axes, grouped per axis point (``actor_lr=0.001: λ0 ... | ad ...; ...``).
+    """
     imp = np.where(metrics["diverged"] > 0, np.nan, metrics["improvement"])  # [G, C]
-    parts = []
-    for v_idx, v in enumerate(variants):
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN: every seed diverged
-            per_seed = np.nanmean(imp[v_idx * seeds : (v_idx + 1) * seeds], axis=1)
-            per_seed = per_seed[np.isfinite(per_seed)]
-        name = "ad" if v.lam_mode == "adaptive" else f"λ{v.lam:g}"
-        parts.append(f"{name} {np.mean(per_seed):+.0f}±{np.std(per_seed):.0f}" if per_seed.size
-                     else f"{name} diverged")
-    return " | ".join(parts)
+    groups = []
+    for k, point in enumerate(points or [{}]):
+        parts = []
+        for v_idx, v in enumerate(variants):
+            cell = k * len(variants) + v_idx
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN: every seed diverged
+                per_seed = np.nanmean(imp[cell * seeds : (cell + 1) * seeds], axis=1)
+                per_seed = per_seed[np.isfinite(per_seed)]
+            name = "ad" if v.lam_mode == "adaptive" else f"λ{v.lam:g}"
+            parts.append(f"{name} {np.mean(per_seed):+.0f}±{np.std(per_seed):.0f}"
+                         if per_seed.size else f"{name} diverged")
+        head = ", ".join(f"{key.partition('.')[2]}={x:g}" for key, x in point.items())
+        groups.append((f"{head}: " if head else "") + " | ".join(parts))
+    return "; ".join(groups)
 
 
 SHARD_DIR = "shards"  # per-process results of a --distributed sweep
@@ -368,7 +383,8 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     vs = plan.variants
     # Everything is built on the host and transferred: only init and the chunk compile.
     hp = grid_lib.pad(grid_lib.hparams(cfg, vs), plan.n_padded)
-    seed_idx = grid_lib.pad(grid_lib.seed_indices(cfg, len(vs)), plan.n_padded)
+    seed_idx = grid_lib.pad(grid_lib.seed_indices(cfg, len(plan.points) * len(vs)),
+                            plan.n_padded)
     prog = compile_sweep(agent, plan.n_devices)
     hp = to_devices(hp, prog.sharding)
     seed_idx = to_devices(seed_idx, prog.sharding)
@@ -427,7 +443,8 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         bar.update(min(chunk, n_ep - c * chunk))
         if n_processes == 1:  # (process 0 sees only its own rows until the end)
             host = {k: v[:, cols] for k, v in gathered.items()}
-            bar.set_postfix_str(_progress_postfix(host, vs, cfg.sweep.seeds), refresh=False)
+            bar.set_postfix_str(_progress_postfix(host, vs, cfg.sweep.seeds, plan.points),
+                                refresh=False)
         if save_now:
             checkpoint.save(out_dir, c + 1, saved_state, gathered, record,
                             cfg.sweep.keep_checkpoints)
@@ -455,36 +472,50 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
 
     seeds = cfg.sweep.seeds
     # in the learner's order (a restored checkpoint's dict comes back sorted)
-    stacked = {k: gathered[k][: plan.n_runs, :n_ep].reshape(len(vs), seeds, n_ep,
+    n_cells = len(plan.points) * len(vs)
+    stacked = {k: gathered[k][: plan.n_runs, :n_ep].reshape(n_cells, seeds, n_ep,
                                                           *agent.metric_shape(k))
                for k in agent.metric_names}
     # once diverged, a run stays flagged
     stacked["diverged"] = np.maximum.accumulate(np.nan_to_num(stacked["diverged"]), axis=-1)
-    for v_idx, s_idx in zip(*np.nonzero(stacked["diverged"][..., -1]), strict=True):
-        first = int(np.argmax(stacked["diverged"][v_idx, s_idx] > 0))
-        log(f"warning: run {vs[v_idx].label} seed {s_idx} diverged (non-finite networks or"
+    for c_idx, s_idx in zip(*np.nonzero(stacked["diverged"][..., -1]), strict=True):
+        first = int(np.argmax(stacked["diverged"][c_idx, s_idx] > 0))
+        where = grid_lib.point_label(plan.points[c_idx // len(vs)])
+        log(f"warning: run {vs[c_idx % len(vs)].label}{' at ' + where if where else ''} seed"
+            f" {s_idx} diverged (non-finite networks or"
             f" return) at episode {first}; it is excluded from summaries and figures")
     env_steps = plan.n_runs * (n_ep - min(start * chunk, n_ep)) * env.episode_steps
     return SweepOutput(cfg, vs, stacked, compile_seconds, run_seconds, env_steps, plan.n_devices,
-                       np.asarray(agent.probe_states))
+                       np.asarray(agent.probe_states), plan.points)
 
 
 # --- outputs -------------------------------------------------------------------------------
 def result_columns(out: SweepOutput) -> dict[str, list | np.ndarray]:
-    """The rows of results.csv, one per (variant, seed, episode), as columns."""
-    V, S, E = out.metrics["improvement"].shape
-    n = V * S * E
-    v_idx = np.repeat(np.arange(V), S * E)
+    """The rows of results.csv, one per (axis point, variant, seed, episode), as columns.
+
+    One column per axis, named as its key (``ddpg.actor_lr``), after the required ones;
+    an adaptive row's ``lam_max`` is its point's (a ``*.lam_max`` axis) or the config's.
+    """
+    C, S, E = out.metrics["improvement"].shape
+    n, V = C * S * E, len(out.variants)
+    c_idx = np.repeat(np.arange(C), S * E)
+    vs = [out.variants[i % V] for i in c_idx]
+    points = [out.points[i // V] for i in c_idx]
+    lam_max_key = f"{out.cfg.algo}.lam_max"
     cols: dict[str, list | np.ndarray] = {
         "algo": [out.cfg.algo] * n,
         "env": [out.cfg.env.name] * n,
-        "variant": [out.variants[i].label for i in v_idx],
-        "lam_mode": [out.variants[i].lam_mode for i in v_idx],
-        "lam": np.array([out.variants[i].lam for i in v_idx], np.float64),
-        "lam_max": np.array([out.variants[i].lam_max for i in v_idx], np.float64),
-        "seed": np.tile(np.repeat(np.arange(S), E), V),
-        "episode": np.tile(np.arange(E), V * S),
+        "variant": [v.label for v in vs],
+        "lam_mode": [v.lam_mode for v in vs],
+        "lam": np.array([v.lam for v in vs], np.float64),
+        "lam_max": np.array([p.get(lam_max_key, v.lam_max) if v.lam_mode == "adaptive"
+                             else v.lam_max for v, p in zip(vs, points, strict=True)],
+                            np.float64),
+        "seed": np.tile(np.repeat(np.arange(S), E), C),
+        "episode": np.tile(np.arange(E), C * S),
     }
+    for key in out.points[0]:
+        cols[key] = np.array([p[key] for p in points], np.float64)
     for name, values in out.metrics.items():
         if values.ndim == 3:  # per-episode scalars; arrays (probe actions) go to probes.npz
             cols[name] = values.reshape(n).astype(np.float64)
@@ -550,8 +581,10 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     results.atomic_write(out_dir / "meta.json", lambda f: f.write(meta_text))
     probes = results.atomic_write(out_dir / "probes.npz", lambda f: np.savez_compressed(
         f, probe_u_mix=out.metrics["probe_u_mix"], probe_states=out.probe_states,
-        variants=np.array([v.label for v in out.variants]),
-        lam=np.array([v.lam for v in out.variants])), binary=True)
+        variants=np.array([v.label for _ in out.points for v in out.variants]),
+        lam=np.array([v.lam for _ in out.points for v in out.variants]),
+        **{k: np.array([p[k] for p in out.points for _ in out.variants])
+           for k in out.points[0]}), binary=True)
     paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json", probes]
     from corerl_jax import stats
 
@@ -574,6 +607,14 @@ def _parse_lams(text: str) -> tuple[float, ...]:
         ) from None
 
 
+def _parse_axis(text: str) -> tuple[str, list[str]]:
+    key, sep, values = text.partition("=")
+    if not sep or not key.strip() or not values.strip():
+        raise argparse.ArgumentTypeError(f"--grid: expected KEY=v1,v2,... like"
+                                         f" ddpg.actor_lr=1e-4,1e-3, got {text!r}")
+    return key.strip(), [x.strip() for x in values.split(",") if x.strip()]
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The sweep's argument parser; its flags replace fields of the config's ``sweep:``."""
     p = argparse.ArgumentParser(
@@ -588,6 +629,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also run the adaptive-lambda variant")
     ad.add_argument("--no-adaptive", dest="adaptive", action="store_false",
                     help="do not run the adaptive-lambda variant")
+    p.add_argument("--grid", action="append", type=_parse_axis, metavar="KEY=V1,V2",
+                   help="one more grid axis (repeatable): KEY a traced hyperparameter of the"
+                   " learner, e.g. ddpg.actor_lr=1e-4,1e-3 (replaces sweep.axes[KEY])")
     p.add_argument("--episodes", type=int, help="episodes per run (sweep.episodes)")
     p.add_argument("--seed", type=int, help="base random seed (sweep.seed)")
     p.add_argument("--chunk-episodes", type=int, help="episodes per compiled call")
@@ -641,6 +685,8 @@ def apply_overrides(cfg: Config, args: argparse.Namespace) -> Config:
         "episodes": args.episodes, "seed": args.seed, "chunk_episodes": args.chunk_episodes,
         "host_devices": args.host_devices,
     }
+    if getattr(args, "grid", None):  # values are checked (and typed) by config.validate
+        changes["axes"] = {**s.axes, **dict(args.grid)}
     s = dataclasses.replace(s, **{k: v for k, v in changes.items() if v is not None})
     return config_lib.validate(dataclasses.replace(cfg, sweep=s))
 

@@ -1,0 +1,100 @@
+"""Figures of a sweep with grid axes (``sweep.axes``): the final improvement against each axis.
+
+``axis_<KEY>.png``: one line per variant (and per value of the other axes), the final mean
+improvement over the prior against the axis value with its 95 % bootstrap band over seeds
+(:mod:`corerl_jax.stats`), and the all-episode spread with its band beside it. The
+per-point Fig. 3 figures are drawn from the rows of one axis point each
+(:func:`split_by_point`), named with the point (``improvement_ddpg.actor_lr=0.001.png``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from corerl_jax import stats
+from corerl_jax.results import axis_columns, columns_as_arrays
+
+DPI = 100
+
+
+def split_by_point(cols: Mapping[str, Sequence]) -> list[tuple[str, dict[str, np.ndarray]]]:
+    """``[(suffix, rows of one axis point)]`` in order of appearance; suffix ``KEY=v,...``."""
+    c = columns_as_arrays(cols)
+    axes = axis_columns(c)
+    points = list(dict.fromkeys(zip(*(c[a] for a in axes), strict=True)))
+    out = []
+    for p in points:
+        mask = np.ones(len(c["variant"]), bool)
+        for a, v in zip(axes, p, strict=True):
+            mask &= c[a] == v
+        suffix = ",".join(f"{a}={float(v):g}" for a, v in zip(axes, p, strict=True))
+        out.append((suffix, {k: v[mask] for k, v in c.items()}))
+    return out
+
+
+def _series(records: Sequence[Mapping], key: str) -> dict[str, list[Mapping]]:
+    """Records grouped by (variant, other axes' values), each sorted by ``key``."""
+    groups: dict[str, list[Mapping]] = {}
+    for r in records:
+        others = ", ".join(f"{k}={r[k]:g}" for k in r if "." in k and k != key)
+        groups.setdefault(str(r["variant"]) + (f" ({others})" if others else ""), []).append(r)
+    return {k: sorted(v, key=lambda r: r[key]) for k, v in groups.items()}
+
+
+def plot_axis(cols: Mapping[str, Sequence], key: str, path: str | Path,
+              records: Sequence[Mapping] | None = None) -> Path:
+    """``axis_<key>.png``: final improvement and all-episode std against ``key``, with bands.
+
+    ``records`` are :func:`corerl_jax.stats.cell_summary`'s (computed if not given). The
+    x axis is logarithmic when every value is positive and they span more than 10x.
+    """
+    recs = stats.cell_summary(cols) if records is None else records
+    fig = Figure(figsize=(11.0, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_perf, ax_var = fig.subplots(1, 2)
+    xs = np.array([r[key] for r in recs], float)
+    log = bool(xs.size and np.all(xs > 0) and xs.max() / xs.min() > 10)
+    for label, series in _series(recs, key).items():
+        x = np.array([r[key] for r in series], float)
+        for ax, name in ((ax_perf, "final_mean"), (ax_var, "all_episode_std")):
+            y = np.array([r[name] for r in series], float)
+            lo = np.array([r[f"{name}_low"] for r in series], float)
+            hi = np.array([r[f"{name}_high"] for r in series], float)
+            (line,) = ax.plot(x, y, marker="o", linewidth=1.5, label=label)
+            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.18, linewidth=0)
+    ax_perf.axhline(0.0, color="black", linestyle=(0, (4, 3)), linewidth=1.0, label="prior")
+    for ax in (ax_perf, ax_var):
+        ax.set_xlabel(key)
+        ax.grid(True, alpha=0.3, linewidth=0.6)
+        if log:
+            ax.set_xscale("log")
+        ax.legend(fontsize=8, frameon=False, loc="best")
+    ax_perf.set_ylabel("final reward improvement over prior")
+    ax_perf.set_title("final improvement (mean, 95% bootstrap CI over seeds)", fontsize=10)
+    ax_var.set_ylabel("std of improvement")
+    ax_var.set_title("spread over all episodes (95% bootstrap CI)", fontsize=10)
+    algo = str(columns_as_arrays(cols)["algo"][0]).upper() if recs else "?"
+    fig.suptitle(f"{algo}: the grid axis {key}", fontsize=12)
+    path = Path(path)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def plot_axes_dir(cols: Mapping[str, Sequence], out_dir: str | Path, draw_point) -> list[Path]:
+    """Every axis figure of a sweep with axes, plus ``draw_point(rows, suffix)`` per point.
+
+    ``draw_point`` draws the usual figures of one point's rows and returns their paths
+    (:func:`corerl_jax.plot.plot_dir` passes its Fig. 3 drawing).
+    """
+    out_dir = Path(out_dir)
+    recs = stats.cell_summary(cols)
+    paths = [plot_axis(cols, key, out_dir / f"axis_{key}.png", recs)
+             for key in axis_columns(cols)]
+    for suffix, rows in split_by_point(cols):
+        paths += draw_point(rows, suffix)
+    return paths

@@ -1,0 +1,151 @@
+"""Grid axes (sweep.axes / --grid): validation before compiling, the host-side grid, and
+one sweep with an axis in ONE compiled program with paired keys."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from corerl_jax import config as config_lib
+from corerl_jax import grid as grid_lib
+from corerl_jax import stats
+from corerl_jax import sweep as sweep_lib
+from corerl_jax.config import ConfigError
+from corerl_jax.learners.ddpg import DDPG
+
+TINY = "tests/configs/tiny.yaml"
+
+
+def _cfg(axes, **sweep):
+    cfg = config_lib.load(TINY)
+    s = dataclasses.replace(cfg.sweep, axes=axes, **sweep)
+    return config_lib.validate(dataclasses.replace(cfg, sweep=s))
+
+
+@pytest.mark.parametrize(("axes", "message"), [
+    ({"ddpg.hidden": [8]}, "sweep.axes: unknown key 'ddpg.hidden'"),
+    ({"ppo.clip_eps": [0.2]}, "unknown key 'ppo.clip_eps'; expected ddpg.FIELD"),
+    ({"ddpg.lam": [1.0]}, "unknown key 'ddpg.lam'"),
+    ({"actor_lr": [1.0]}, "unknown key 'actor_lr'"),
+    ({"ddpg.tau": [0.1, 2]}, "sweep.axes.ddpg.tau: value 2.0 is not valid: ddpg.tau:"),
+    ({"ddpg.actor_lr": []}, "sweep.axes.ddpg.actor_lr: expected a non-empty list"),
+    ({"ddpg.actor_lr": [1e-3, 1e-3]}, "values must be distinct"),
+    ({"ddpg.actor_lr": ["fast"]}, "sweep.axes.ddpg.actor_lr[0]: expected a number"),
+    ({"ddpg.warmup_episodes": [1.5]}, "sweep.axes.ddpg.warmup_episodes[0]: expected an int"),
+])
+def test_bad_key_or_value_is_a_one_line_config_error(axes, message):
+    with pytest.raises(ConfigError) as e:
+        _cfg(axes)
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_cli_grid_flag_is_parsed_typed_and_repeatable():
+    p = sweep_lib.build_parser()
+    args = p.parse_args([TINY, "--grid", "ddpg.actor_lr=1e-4,1e-3", "--grid",
+                         "ddpg.warmup_episodes=1,3"])
+    cfg = sweep_lib.apply_overrides(config_lib.load(TINY), args)
+    assert cfg.sweep.axes == {"ddpg.actor_lr": (1e-4, 1e-3), "ddpg.warmup_episodes": (1, 3)}
+    assert config_lib.to_dict(cfg)["sweep"]["axes"]["ddpg.actor_lr"] == [1e-4, 1e-3]
+    with pytest.raises(SystemExit):
+        p.parse_args([TINY, "--grid", "ddpg.actor_lr"])
+    with pytest.raises(ConfigError, match=r"ddpg\.gamma: value 3\.0"):
+        sweep_lib.apply_overrides(config_lib.load(TINY),
+                                  p.parse_args([TINY, "--grid", "ddpg.gamma=0.9,3"]))
+    assert isinstance(sweep_lib._parse_axis("a.b=1"), tuple)
+    with pytest.raises(argparse.ArgumentTypeError):
+        sweep_lib._parse_axis("=1")
+
+
+def test_hparams_are_point_major_with_each_value_in_place():
+    cfg = _cfg({"ddpg.actor_lr": [1e-4, 1e-3], "ddpg.lam_max": [5.0, 9.0]}, seeds=3)
+    vs = grid_lib.variants(cfg)  # lam=0, lam=4, adaptive
+    points = grid_lib.axis_points(cfg)
+    assert points == [{"ddpg.actor_lr": a, "ddpg.lam_max": m}
+                      for a in (1e-4, 1e-3) for m in (5.0, 9.0)]
+    hp = grid_lib.hparams(cfg, vs)
+    n = len(points) * len(vs) * 3
+    assert hp.actor_lr.shape == (n,)
+    g = np.arange(n)
+    k, v = g // (len(vs) * 3), (g // 3) % len(vs)
+    np.testing.assert_allclose(hp.actor_lr, np.float32([points[i]["ddpg.actor_lr"] for i in k]))
+    np.testing.assert_allclose(hp.lam_max, [points[i]["ddpg.lam_max"] for i in k])
+    np.testing.assert_array_equal(hp.adaptive, v == 2)
+    np.testing.assert_allclose(hp.lam, np.where(v == 1, 4.0, 0.0))
+    np.testing.assert_allclose(hp.critic_lr, cfg.ddpg.critic_lr)  # not an axis: unchanged
+    # paired keys: the seed index only, whatever the point and variant
+    np.testing.assert_array_equal(grid_lib.seed_indices(cfg, len(points) * len(vs)), g % 3)
+
+
+@pytest.fixture(scope="module")
+def axis_sweep():
+    """A 2-point (ddpg.lam_max) x (lam=0, adaptive) x 2 seeds x 3 episodes sweep, its
+    compiles counted."""
+    cfg = _cfg({"ddpg.lam_max": [3.0, 12.0]}, seeds=2, lams=(0.0,), episodes=3,
+               chunk_episodes=1)  # tiny.yaml: 2 warm-up episodes at lam_warmup, then adaptive
+    env = sweep_lib.make_env(cfg)
+    # warm-up, as in test_sweep: the prior's host-side synthesis and the plan's shapes
+    # compile op by op once per process
+    sweep_lib.make_plan(cfg, sweep_lib.make_agent(cfg, env))
+    sweep_lib.make_prior(cfg, env)
+    count, traced = [], []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            count.append(duration)
+
+    original = DDPG.run_chunk
+
+    def counting(self, *args):
+        traced.append(1)
+        return original(self, *args)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    DDPG.run_chunk = counting
+    try:
+        out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
+    finally:
+        DDPG.run_chunk = original
+        jax.monitoring.unregister_event_duration_listener(listener)
+    return len(count), len(traced), out
+
+
+def test_an_axis_runs_in_one_program_with_paired_keys(axis_sweep, tmp_path):
+    n_compiles, n_traced, out = axis_sweep
+    assert n_traced == 1 and n_compiles == 2  # init + chunk, as without axes
+    assert out.metrics["improvement"].shape == (2 * 2, 2, 3)  # [K*V, S, E]
+    cols = sweep_lib.result_columns(out)
+    assert len(cols["seed"]) == 2 * 2 * 2 * 3
+    np.testing.assert_array_equal(cols["ddpg.lam_max"], np.repeat([3.0, 12.0], 12))
+    ad = np.asarray(cols["lam_mode"]) == "adaptive"
+    np.testing.assert_array_equal(cols["lam_max"][ad], cols["ddpg.lam_max"][ad])
+    assert np.all(np.isnan(cols["lam_max"][~ad]))
+    # lam=0 never reads lam_max: its runs are the same at both points (same keys)
+    m = out.metrics
+    np.testing.assert_allclose(m["episode_return"][0], m["episode_return"][2], rtol=1e-6)
+    # the prior from the same initial states in every cell of a seed
+    for c in range(1, 4):
+        np.testing.assert_allclose(m["prior_return"][c], m["prior_return"][0], rtol=1e-6)
+    # the adaptive cap is a traced value: it changes the adaptive runs after the warm-up
+    np.testing.assert_allclose(m["lam_mean"][1, :, :2], m["lam_mean"][3, :, :2])
+    assert np.all(m["lam_mean"][1, :, 2] <= 3.0 + 1e-5)
+    assert not np.allclose(m["lam_mean"][1, :, 2], m["lam_mean"][3, :, 2])
+    recs = stats.cell_summary(cols)
+    assert [(r["ddpg.lam_max"], r["variant"]) for r in recs] == [
+        (3.0, "lam=0"), (3.0, "adaptive"), (12.0, "lam=0"), (12.0, "adaptive")]
+    paths = sweep_lib.write_outputs(out, tmp_path, figures=False)
+    assert tmp_path / "summary.csv" in paths
+    assert "ddpg.lam_max" in (tmp_path / "summary.csv").read_text().splitlines()[0]
+    from corerl_jax import plot
+
+    figures = {p.name for p in plot.plot_dir(tmp_path)}
+    assert figures == {"axis_ddpg.lam_max.png", "improvement_ddpg.lam_max=3.png",
+                       "improvement_ddpg.lam_max=12.png", "lambda_tradeoff_ddpg.lam_max=3.png",
+                       "lambda_tradeoff_ddpg.lam_max=12.png"}
+    assert (tmp_path / "axis_ddpg.lam_max.png").stat().st_size > 10_000
+    record = sweep_lib.checkpoint_record(out.cfg, sweep_lib.make_plan(
+        out.cfg, sweep_lib.make_agent(out.cfg, sweep_lib.make_env(out.cfg))))
+    assert record["config"]["sweep"]["axes"] == {"ddpg.lam_max": [3.0, 12.0]}
