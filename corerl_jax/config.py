@@ -74,8 +74,8 @@ class SweepConfig:
     checkpoint_every: int = 1  # save a checkpoint every k chunks (0: never); see --resume
     keep_checkpoints: int = 2  # how many of the newest checkpoints to keep
     # More grid axes, {KEY: [values]}: KEY is ALGO.FIELD, a traced hyperparameter of the
-    # learner (ddpg.actor_lr, ppo.clip_eps); the grid is axes x variants x seeds, one
-    # program (corerl_jax.grid; CLI: --grid KEY=v1,v2)
+    # learner (ddpg.actor_lr, ppo.clip_eps), or prior.OPTION (prior.model_error); the grid
+    # is axes x variants x seeds, one program (corerl_jax.grid; CLI: --grid KEY=v1,v2)
     axes: dict = dataclasses.field(default_factory=dict)
 
 
@@ -364,7 +364,9 @@ def _validate_axes(cfg: Config) -> dict[str, tuple]:
 
     Each KEY must be ``ALGO.FIELD`` with FIELD in :func:`axis_fields`, each value list
     non-empty and distinct, and the config with each value in place must validate: a bad
-    value fails here, naming the key and the value, before anything is built.
+    value fails here, naming the key and the value, before anything is built. A
+    ``prior.OPTION`` key takes numbers; its priors are built (and a value that cannot be
+    built is refused) by ``sweep.make_priors``, still before compiling.
     """
     if not isinstance(cfg.sweep.axes, dict):
         raise ConfigError(f"sweep.axes: expected a mapping KEY: [values], got {cfg.sweep.axes!r}")
@@ -373,17 +375,24 @@ def _validate_axes(cfg: Config) -> dict[str, tuple]:
     hints = typing.get_type_hints(type(cfg.learner))
     for key, values in cfg.sweep.axes.items():
         section, _, name = str(key).partition(".")
-        if section != cfg.algo or name not in allowed:
+        is_prior = section == "prior" and name.isidentifier()
+        if not is_prior and (section != cfg.algo or name not in allowed):
             raise ConfigError(f"sweep.axes: unknown key {key!r}; expected {cfg.algo}.FIELD with"
-                              f" FIELD a traced hyperparameter of {cfg.algo}: {list(allowed)}")
+                              f" FIELD a traced hyperparameter of {cfg.algo}: {list(allowed)},"
+                              " or prior.OPTION (a numeric option of the prior, e.g."
+                              " prior.model_error)")
         field = f"sweep.axes.{key}"
         if not isinstance(values, list | tuple) or not values:
             raise ConfigError(f"{field}: expected a non-empty list of values, got {values!r}")
         # a CLI value is text: read it as YAML does ("5" -> 5; "1e-3" stays text, a float)
         values = [yaml.safe_load(v) if isinstance(v, str) else v for v in values]
-        coerced = tuple(_coerce(v, hints[name], f"{field}[{i}]") for i, v in enumerate(values))
+        hint = float if is_prior else hints[name]
+        coerced = tuple(_coerce(v, hint, f"{field}[{i}]") for i, v in enumerate(values))
         if len(set(coerced)) != len(coerced):
             raise ConfigError(f"{field}: values must be distinct, got {list(coerced)}")
+        if is_prior:  # built per value (and checked) by sweep.make_priors, before compiling
+            out[str(key)] = coerced
+            continue
         for v in coerced:
             learner = dataclasses.replace(cfg.learner, **{name: v})
             trial = dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, axes={}),

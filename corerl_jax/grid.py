@@ -71,7 +71,7 @@ def hparams(cfg: Config, vs: list[Variant], points: list[dict[str, float]] | Non
 
     Built on the host (no jax op), so nothing but the sweep's programs compiles. Values
     come from the learner's config section (``cfg.ddpg``, ``cfg.ppo``, ``cfg.trpo``), an
-    axis point's values (``{"ddpg.actor_lr": 1e-3}``) replacing theirs; ``points``
+    axis point's learner values (``{"ddpg.actor_lr": 1e-3}``) replacing theirs; ``points``
     defaults to :func:`axis_points`. The adaptive variant's cap is ``lam_max`` of its
     point.
     """
@@ -82,7 +82,8 @@ def hparams(cfg: Config, vs: list[Variant], points: list[dict[str, float]] | Non
     shared = {name: getattr(d, name) for name in HPARAM_NAMES if hasattr(d, name)}
     columns: dict[str, list[float]] = {name: [] for name in HPARAM_NAMES}
     for point in axis_points(cfg) if points is None else points:
-        at_point = {**shared, **{k.partition(".")[2]: x for k, x in point.items()}}
+        at_point = {**shared, **{k.partition(".")[2]: x for k, x in point.items()
+                                 if k.startswith(f"{cfg.algo}.")}}  # not prior.* keys
         for v in vs:
             row = dict(at_point)
             row["adaptive"] = v.lam_mode == "adaptive"
@@ -120,3 +121,14 @@ def pad(tree, n_total: int):
         return np.concatenate([x, np.repeat(x[-1:], n_total - x.shape[0], axis=0)], axis=0)
 
     return jax.tree.map(pad_leaf, tree)
+
+
+def prior_keys(cfg: Config) -> list[str]:
+    """The ``prior.*`` axes of ``cfg`` (their priors are data, one per axis point)."""
+    return [k for k in cfg.sweep.axes if k.startswith("prior.")]
+
+
+def per_run(trees: list, cells_per_point: int, seeds: int):
+    """One tree per axis point -> one stacked tree ``[K * V * S, ...]`` in run order."""
+    runs = [t for t in trees for _ in range(cells_per_point * seeds)]
+    return jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *runs)

@@ -72,6 +72,39 @@ def make_prior(cfg: Config, env: envs_jax.PureEnv):
     return extend.make_prior(cfg.env.name, env, cfg.prior.kind, cfg.prior.options)
 
 
+def make_priors(cfg: Config, env: envs_jax.PureEnv, points: list) -> list | None:
+    """One prior per axis point when ``sweep.axes`` has ``prior.*`` keys, else None.
+
+    Each is ``make_prior`` with the point's values in ``prior.options`` (one synthesis per
+    distinct value set). A value that cannot be built, or priors whose pytrees differ in
+    structure or shapes, is a ConfigError naming the key and value, before compiling.
+    """
+    keys = grid_lib.prior_keys(cfg)
+    if not keys:
+        return None
+    from corerl_jax import extend
+
+    built: dict[tuple, object] = {}
+    out = []
+    for point in points:
+        values = tuple((k, point[k]) for k in keys)
+        if values not in built:
+            options = {**cfg.prior.options, **{k.partition(".")[2]: v for k, v in values}}
+            try:
+                built[values] = extend.make_prior(cfg.env.name, env, cfg.prior.kind, options)
+            except ConfigError as e:
+                where = ", ".join(f"{k}={v:g}" for k, v in values)
+                raise ConfigError(f"sweep.axes: the prior at {where} cannot be built: {e}"
+                                  ) from None
+        out.append(built[values])
+    shapes = [jax.tree.map(np.shape, p) for p in out]
+    for p, shape in zip(points, shapes, strict=True):
+        if shape != shapes[0]:
+            raise ConfigError(f"sweep.axes: the prior at {grid_lib.point_label(p)} has another"
+                              f" structure than at {grid_lib.point_label(points[0])}")
+    return out
+
+
 def make_agent(cfg: Config, env: envs_jax.PureEnv):
     """The learner of ``cfg.algo`` with the static sizes of its config section."""
     if cfg.algo == "ddpg":
@@ -221,8 +254,12 @@ class Compiled:
     replicated: NamedSharding
 
 
-def compile_sweep(agent, n_devices: int) -> Compiled:
-    """Jitted ``vmap(init)`` and ``vmap(run_chunk)`` with the grid axis over devices."""
+def compile_sweep(agent, n_devices: int, prior_per_run: bool = False) -> Compiled:
+    """Jitted ``vmap(init)`` and ``vmap(run_chunk)`` with the grid axis over devices.
+
+    With ``prior_per_run`` (a ``prior.*`` axis) the prior is a stacked ``[G, ...]`` pytree,
+    vmapped and split like the hyperparameters; otherwise one prior shared by all runs.
+    """
     # A plain (auto-sharded) mesh: the runs are independent, XLA needs no collectives.
     mesh = Mesh(np.asarray(jax.devices()[:n_devices]), ("grid",))
     sharding = NamedSharding(mesh, P("grid"))
@@ -233,7 +270,7 @@ def compile_sweep(agent, n_devices: int) -> Compiled:
     init = jax.jit(jax.vmap(init_run, in_axes=(None, 0, 0)), in_shardings=(replicated, sharding,
                    sharding), out_shardings=sharding)
     chunk = jax.jit(
-        jax.vmap(agent.run_chunk, in_axes=(0, 0, None, None, None)),
+        jax.vmap(agent.run_chunk, in_axes=(0, 0, 0 if prior_per_run else None, None, None)),
         donate_argnums=0,
         out_shardings=(sharding, sharding),
     )
@@ -367,6 +404,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         compile_cache_lib.enable()
     env = make_env(cfg)
     prior = make_prior(cfg, env)
+    priors = make_priors(cfg, env, grid_lib.axis_points(cfg))  # a prior.* axis: one per point
     agent = make_agent(cfg, env)
     plan = make_plan(cfg, agent)
     log(describe(plan, cfg))
@@ -381,14 +419,16 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
             shutil.rmtree(out_dir / name, ignore_errors=True)
 
     vs = plan.variants
+    if priors is not None:
+        prior = grid_lib.pad(grid_lib.per_run(priors, len(vs), cfg.sweep.seeds), plan.n_padded)
     # Everything is built on the host and transferred: only init and the chunk compile.
     hp = grid_lib.pad(grid_lib.hparams(cfg, vs), plan.n_padded)
     seed_idx = grid_lib.pad(grid_lib.seed_indices(cfg, len(plan.points) * len(vs)),
                             plan.n_padded)
-    prog = compile_sweep(agent, plan.n_devices)
+    prog = compile_sweep(agent, plan.n_devices, prior_per_run=priors is not None)
     hp = to_devices(hp, prog.sharding)
     seed_idx = to_devices(seed_idx, prog.sharding)
-    prior = to_devices(prior, prog.replicated)
+    prior = to_devices(prior, prog.replicated if priors is None else prog.sharding)
     shared = lambda x: to_devices(x, prog.replicated)  # noqa: E731  (same on every device)
 
     n_ep, chunk = cfg.sweep.episodes, min(cfg.sweep.chunk_episodes, cfg.sweep.episodes)

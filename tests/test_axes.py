@@ -149,3 +149,49 @@ def test_an_axis_runs_in_one_program_with_paired_keys(axis_sweep, tmp_path):
     record = sweep_lib.checkpoint_record(out.cfg, sweep_lib.make_plan(
         out.cfg, sweep_lib.make_agent(out.cfg, sweep_lib.make_env(out.cfg))))
     assert record["config"]["sweep"]["axes"] == {"ddpg.lam_max": [3.0, 12.0]}
+
+
+def test_a_prior_value_that_cannot_be_built_is_refused_naming_it():
+    cfg = _cfg({"prior.model_error": [-1.5]})
+    env = sweep_lib.make_env(cfg)
+    with pytest.raises(ConfigError, match=r"prior at prior\.model_error=-1\.5 cannot be built"):
+        sweep_lib.make_priors(cfg, env, grid_lib.axis_points(cfg))
+    with pytest.raises(ConfigError, match=r"sweep\.axes\.prior\.model_error\[0\]: expected a"):
+        _cfg({"prior.model_error": ["bad"]})
+    with pytest.raises(ConfigError, match=r"or prior\.OPTION"):
+        _cfg({"prior.": [1.0]})
+
+
+def test_a_prior_axis_is_data_of_one_program_and_matches_a_sweep_without_it():
+    kw = {"seeds": 2, "lams": (0.0, 4.0), "adaptive": False, "episodes": 2,
+          "chunk_episodes": 1}
+    cfg = _cfg({"prior.model_error": [0.0, 0.6]}, **kw)
+    env = sweep_lib.make_env(cfg)
+    sweep_lib.make_plan(cfg, sweep_lib.make_agent(cfg, env))  # warm-up, as above
+    sweep_lib.make_priors(cfg, env, grid_lib.axis_points(cfg))
+    count = []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            count.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert len(count) == 2  # init + chunk: the priors are data, not programs
+    m = out.metrics  # cells: (0, lam=0), (0, lam=4), (0.6, lam=0), (0.6, lam=4)
+    np.testing.assert_allclose(m["episode_return"][0], m["episode_return"][2], rtol=1e-6)
+    assert not np.allclose(m["prior_return"][0], m["prior_return"][2])
+    assert not np.allclose(m["episode_return"][1], m["episode_return"][3])
+    cols = sweep_lib.result_columns(out)
+    np.testing.assert_array_equal(np.unique(cols["prior.model_error"]), [0.0, 0.6])
+    # the point model_error=0.6 is the sweep whose config has that prior (same keys)
+    base = config_lib.load(TINY)
+    single = config_lib.validate(dataclasses.replace(
+        base, prior=dataclasses.replace(base.prior, options={"model_error": 0.6}),
+        sweep=dataclasses.replace(base.sweep, **kw)))
+    ref = sweep_lib.run(single, progress=False, log=lambda *_: None, compile_cache=False)
+    for name in ("episode_return", "prior_return", "lam_mean"):
+        np.testing.assert_allclose(m[name][2:], ref.metrics[name], rtol=1e-5, err_msg=name)
