@@ -57,8 +57,9 @@ def test_update_flops_counted_by_hand():
 
 def test_memory_per_run_adds_up():
     r = memory.per_run("configs/cartpole_ddpg_cpu.yaml")
-    # 100k transitions of obs 4, u_rl 1, u_prior 1, action 1, reward 1, next_obs 4, term 1
-    assert r["buffer_bytes"] == 100_000 * 13 * 4 + 2 * 4  # + int32 ptr and size
+    # 100k transitions of obs 4, u_rl 1, u_prior 1, action 1, reward 1, next_obs 4, term 1,
+    # lam 1 (the lambda each action was mixed with)
+    assert r["buffer_bytes"] == 100_000 * 14 * 4 + 2 * 4  # + int32 ptr and size
     assert r["total_bytes"] >= r["buffer_bytes"] + r["param_bytes"] + r["optimizer_bytes"]
     assert r["largest_grid_24GiB"] == 24 * 2**30 // r["estimate_bytes_per_run"]
     assert jax.devices()  # shapes only: nothing had to compile
