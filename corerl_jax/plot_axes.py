@@ -5,6 +5,9 @@ improvement over the prior against the axis value with its 95 % bootstrap band o
 (:mod:`corerl_jax.stats`), and the all-episode spread with its band beside it. The
 per-point Fig. 3 figures are drawn from the rows of one axis point each
 (:func:`split_by_point`), named with the point (``improvement_ddpg.actor_lr=0.001.png``).
+With one axis, ``heatmap_<KEY>.png`` shows the final improvement and the spread over
+(fixed λ × KEY) and the recommended λ against KEY (the prior-quality figures of issue 17
+when KEY is ``prior.model_error``).
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from corerl_jax import stats
-from corerl_jax.results import axis_columns, columns_as_arrays
+from corerl_jax.results import axis_columns, columns_as_arrays, format_number
 
 DPI = 100
 
@@ -85,6 +88,47 @@ def plot_axis(cols: Mapping[str, Sequence], key: str, path: str | Path,
     return path
 
 
+def plot_heatmaps(records: Sequence[Mapping], key: str, path: str | Path) -> Path:
+    """``heatmap_<key>.png``: final improvement and spread over (fixed λ × ``key``), and the
+    recommended λ (best lower 95 % bound, :func:`corerl_jax.stats.recommend`) against ``key``.
+
+    For a sweep with one axis; each heatmap cell is annotated with its value.
+    """
+    fixed = [r for r in records if r["lam_mode"] == "fixed"]
+    lams = sorted({float(r["lam"]) for r in fixed})
+    values = sorted({float(r[key]) for r in fixed})
+    fig = Figure(figsize=(15.0, 4.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 3)
+    for ax, name, title in ((axes[0], "final_mean", "final improvement (mean)"),
+                            (axes[1], "all_episode_std", "std of improvement, all episodes")):
+        grid = np.full((len(lams), len(values)), np.nan)
+        for r in fixed:
+            grid[lams.index(float(r["lam"])), values.index(float(r[key]))] = r[name]
+        image = ax.imshow(grid, aspect="auto", origin="lower", cmap="viridis")
+        fig.colorbar(image, ax=ax, shrink=0.85)
+        for (i, j), v in np.ndenumerate(grid):  # dark text on the light end of viridis
+            light = np.isfinite(v) and image.norm(v) > 0.6
+            ax.text(j, i, format_number(v), ha="center", va="center", fontsize=8,
+                    color="k" if light else "w")
+        ax.set_xticks(range(len(values)), [f"{v:g}" for v in values])
+        ax.set_yticks(range(len(lams)), [f"{v:g}" for v in lams])
+        ax.set_xlabel(key)
+        ax.set_ylabel(r"fixed $\lambda$")
+        ax.set_title(title, fontsize=10)
+    best = sorted(stats.recommend(records), key=lambda r: r[key])
+    axes[2].plot([r[key] for r in best], [r["lam"] for r in best], marker="o")
+    axes[2].set_xlabel(key)
+    axes[2].set_ylabel(r"recommended $\lambda$")
+    axes[2].set_title(r"best $\lambda$ (highest lower 95% bound, final improvement)",
+                      fontsize=9)
+    axes[2].grid(True, alpha=0.3, linewidth=0.6)
+    fig.suptitle(f"the fixed-λ grid against {key}", fontsize=12)
+    path = Path(path)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
 def plot_axes_dir(cols: Mapping[str, Sequence], out_dir: str | Path, draw_point) -> list[Path]:
     """Every axis figure of a sweep with axes, plus ``draw_point(rows, suffix)`` per point.
 
@@ -93,8 +137,10 @@ def plot_axes_dir(cols: Mapping[str, Sequence], out_dir: str | Path, draw_point)
     """
     out_dir = Path(out_dir)
     recs = stats.cell_summary(cols)
-    paths = [plot_axis(cols, key, out_dir / f"axis_{key}.png", recs)
-             for key in axis_columns(cols)]
+    keys = axis_columns(cols)
+    paths = [plot_axis(cols, key, out_dir / f"axis_{key}.png", recs) for key in keys]
+    if len(keys) == 1 and any(r["lam_mode"] == "fixed" for r in recs):
+        paths.append(plot_heatmaps(recs, keys[0], out_dir / f"heatmap_{keys[0]}.png"))
     for suffix, rows in split_by_point(cols):
         paths += draw_point(rows, suffix)
     return paths

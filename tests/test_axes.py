@@ -142,7 +142,8 @@ def test_an_axis_runs_in_one_program_with_paired_keys(axis_sweep, tmp_path):
     from corerl_jax import plot
 
     figures = {p.name for p in plot.plot_dir(tmp_path)}
-    assert figures == {"axis_ddpg.lam_max.png", "improvement_ddpg.lam_max=3.png",
+    assert figures == {"axis_ddpg.lam_max.png", "heatmap_ddpg.lam_max.png",
+                       "improvement_ddpg.lam_max=3.png",
                        "improvement_ddpg.lam_max=12.png", "lambda_tradeoff_ddpg.lam_max=3.png",
                        "lambda_tradeoff_ddpg.lam_max=12.png"}
     assert (tmp_path / "axis_ddpg.lam_max.png").stat().st_size > 10_000
