@@ -305,6 +305,22 @@ def format_table(records: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def markdown_table(records: Sequence[Mapping[str, Any]]) -> str:
+    """:func:`format_table`'s numbers as a markdown table, for the reproduction reports."""
+    axes = [k for k in records[0] if "." in k] if records else []
+    head = [*axes, "variant", "seeds", "final improvement, mean [95% CI]", "IQM [95% CI]",
+            "all-episode std [95% CI]", "P(> λ=0)", "P(> prior)"]
+    lines = ["| " + " | ".join(head) + " |",
+             "|" + "|".join([":---"] * (len(axes) + 1) + ["---:"] * (len(head) - len(axes) - 1))
+             + "|"]
+    for r in records:
+        row = [*(format_number(r[a]) for a in axes), str(r["variant"]), str(r["n_seeds"]),
+               _ci(r, "final_mean"), _ci(r, "final_iqm"), _ci(r, "all_episode_std"),
+               _ci(r, "poi_vs_lam0"), _ci(r, "poi_vs_prior")]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def write_summary(path, records: Sequence[Mapping[str, Any]]):
     """Write ``summary.csv`` (one row per cell, :func:`summary_columns`) atomically.
 

@@ -153,3 +153,11 @@ def test_summary_csv_round_trip(tmp_path):
         assert float(row["final_iqm_low"]) == rec["final_iqm_low"]
         assert int(row["n_seeds"]) == 3
         assert (row["lam"] == "") == (rec["lam_mode"] == "adaptive")
+
+
+def test_markdown_table_has_one_row_per_cell_with_intervals():
+    recs = stats.cell_summary(_table({"ddpg.tau": [0.01, 0.1]}, seeds=3, episodes=5))
+    lines = stats.markdown_table(recs).splitlines()
+    assert len(lines) == 2 + 6 and lines[0].startswith("| ddpg.tau | variant |")
+    assert all(line.count("|") == lines[0].count("|") for line in lines)
+    assert results.format_number(recs[1]["final_mean_low"]) in lines[3]
