@@ -196,3 +196,21 @@ def test_a_prior_axis_is_data_of_one_program_and_matches_a_sweep_without_it():
     ref = sweep_lib.run(single, progress=False, log=lambda *_: None, compile_cache=False)
     for name in ("episode_return", "prior_return", "lam_mean"):
         np.testing.assert_allclose(m[name][2:], ref.metrics[name], rtol=1e-5, err_msg=name)
+
+
+def test_resume_with_axes_is_identical_and_other_axes_are_refused(axis_sweep, tmp_path):
+    from corerl_jax import checkpoint
+
+    _, _, ref = axis_sweep
+    with pytest.raises(sweep_lib.SweepInterruptedError):
+        sweep_lib.run(ref.cfg, progress=False, log=lambda *_: None, out_dir=tmp_path,
+                      stop_requested=lambda: True, compile_cache=False)
+    other = _cfg({"ddpg.lam_max": [3.0, 13.0]}, seeds=2, lams=(0.0,), episodes=3,
+                 chunk_episodes=1)
+    with pytest.raises(checkpoint.ResumeError):
+        sweep_lib.run(other, progress=False, log=lambda *_: None, out_dir=tmp_path,
+                      resume=True, compile_cache=False)
+    out = sweep_lib.run(ref.cfg, progress=False, log=lambda *_: None, out_dir=tmp_path,
+                        resume=True, compile_cache=False)
+    for name in ("episode_return", "prior_return", "lam_mean"):
+        np.testing.assert_array_equal(out.metrics[name], ref.metrics[name], err_msg=name)
