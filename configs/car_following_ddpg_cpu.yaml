@@ -2,13 +2,13 @@
 # {0, 1, 2, 5, 10, 15} + adaptive) and DDPG settings (50-40 networks are already small),
 # shrunk to finish in a few minutes on 2 cores:
 # - 400 episodes instead of 2600 (measured on a loaded 2-core machine: 42 vmapped runs
-#   at ~6.9 k env-steps/s summed in one process, so ~4 min for 400 episodes plus ~30 s
-#   of compilation; the sweep's one-device-per-core split makes it quicker);
+#   at ~6.9 k env-steps/s summed in one process, so ~4 min for 400 episodes); compile
+#   15.6 s cold and 4.7 s with the compilation cache warm on an idle 2-core machine
+#   (benchmarks/results/compile_times.md);
 # - a 100k-transition buffer (400 episodes x 99 steps = 39.6k transitions: never wraps,
 #   so this is equivalent to the paper's 1e6 here).
-# Re-measured for benchmarks/reports/car_following.md (nothing changed): with other jobs
-# on the 2 cores (load average 7-11) the sweep ran at ~2.7 k env-steps/s, 621 s plus 52 s
-# of compilation; 400 episodes show the paper's shape (an intermediate lambda best, the
+# For benchmarks/reports/car_following.md, with other jobs on the 2 cores (load average
+# 6-10), the sweeps ran 14-23 min; 400 episodes show the paper's shape (an intermediate lambda best, the
 # spread falling for lambda >= 2, collisions only at small lambda).
 # The adaptive-lambda warm-up follows the original as closely as the config allows: see
 # configs/car_following_ddpg.yaml.
