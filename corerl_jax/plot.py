@@ -203,6 +203,17 @@ def _zoom_limits(curves: dict[str, np.ndarray]) -> tuple[float, float] | None:
     return lo - 0.08 * span, hi + 0.08 * span
 
 
+def _save_per_episode_figure(fig, c, what: str, window: int, path) -> Path:
+    """Title (with the smoothing note), legend on the right, PNG at ``path``."""
+    # on its own line: one-panel figures are too narrow for title and note together
+    smooth_note = f"\n(moving average over {window} episodes)" if window > 1 else ""
+    fig.suptitle(_title(c, what) + smooth_note, fontsize=12)
+    fig.legend(loc="outside right center", frameon=False, fontsize=10)
+    path = Path(path)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
 def plot_improvement(cols: Mapping[str, Sequence], path: str | Path,
                      smooth: int | None = None) -> Path:
     """Fig. 3a: improvement over the prior vs episode, one line per variant.
@@ -268,13 +279,7 @@ def plot_improvement(cols: Mapping[str, Sequence], path: str | Path,
         n_seeds = max(s[4] for s in series)
         axes[0].set_title("mean ± 1 std across seeds" if n_seeds > 1 else "one seed",
                           fontsize=10)
-    # on its own line: one-panel figures are too narrow for title and note together
-    smooth_note = f"\n(moving average over {window} episodes)" if window > 1 else ""
-    fig.suptitle(_title(c, "improvement over the control prior") + smooth_note, fontsize=12)
-    fig.legend(loc="outside right center", frameon=False, fontsize=10)
-    path = Path(path)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return _save_per_episode_figure(fig, c, "improvement over the control prior", window, path)
 
 
 def _categorical_axis(ax, fixed: Sequence[Mapping[str, Any]]) -> np.ndarray:
@@ -476,12 +481,7 @@ def plot_lambda(cols: Mapping[str, Sequence], path: str | Path,
         if np.isfinite(info.get("lam_max", np.nan)):
             axes[0].axhline(info["lam_max"], color=styles[info["variant"]]["color"],
                             linestyle=":", linewidth=1.0)
-    smooth_note = f"\n(moving average over {window} episodes)" if window > 1 else ""
-    fig.suptitle(_title(c, "the mixing weight λ per episode") + smooth_note, fontsize=12)
-    fig.legend(loc="outside right center", frameon=False, fontsize=10)
-    path = Path(path)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return _save_per_episode_figure(fig, c, "the mixing weight λ per episode", window, path)
 
 
 def plot_dir(results_dir: str | Path, smooth: int | None = None,
