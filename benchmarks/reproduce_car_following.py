@@ -383,12 +383,14 @@ def section(cfg, meta: dict, cols: dict, tag: str, data_text: str,
 
 
 def same_sweep(out_dir: Path, cfg) -> bool:
-    """Whether ``out_dir`` holds the finished results of exactly the sweep ``cfg``."""
+    """Whether ``out_dir`` holds the finished results of the sweep ``cfg``: its
+    ``config.json``, read back as a config (JSON is YAML; fields added to the config since
+    get their defaults), is ``cfg``."""
     files = [out_dir / n for n in ("results.csv", "config.json", "meta.json")]
     if not all(f.is_file() for f in files):
         return False
-    wanted = json.loads(json.dumps(config_lib.to_dict(cfg)))
-    return json.loads(files[1].read_text()) == wanted
+    saved = config_lib.load(files[1])
+    return config_lib.to_dict(saved) == config_lib.to_dict(cfg)
 
 
 def build_config(base, tag: str, data: str, seeds: int | None, episodes: int | None):

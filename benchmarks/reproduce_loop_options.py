@@ -32,6 +32,7 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+from reproduce_car_following import same_sweep
 from reproduce_cartpole_ddpg import write_report
 
 from corerl_jax import config as config_lib
@@ -46,17 +47,6 @@ ABLATIONS = {  # one of the original's options on top of the default loop
     "boundaries": {"train_start": "more_than_batch", "warmup_episodes": 51},
 }
 FINAL = 0.1  # the last 10% of episodes
-
-
-def same_sweep(out_dir: Path, cfg) -> bool:
-    """Whether ``out_dir`` holds the finished results of the sweep ``cfg``: its
-    ``config.json``, read back as a config (fields added since get their defaults), is
-    ``cfg``."""
-    files = [out_dir / n for n in ("results.csv", "config.json", "meta.json")]
-    if not all(f.is_file() for f in files):
-        return False
-    saved = config_lib.load(out_dir / "config.json")  # JSON is YAML
-    return config_lib.to_dict(saved) == config_lib.to_dict(cfg)
 
 
 def run_or_reuse(cfg, out_dir: Path, reuse: bool) -> dict:
