@@ -203,7 +203,7 @@ class NumpyCartPole:
 
 def prior_gain() -> tuple[np.ndarray, float]:
     """The default (H-infinity) cartpole prior as NumPy ``(K [1, 4], u_max)``."""
-    from corerl_jax import priors
+    from corerl_jax.priors.cartpole import cartpole_prior
 
-    p = priors.cartpole_prior("hinf")
+    p = cartpole_prior("hinf")
     return np.asarray(p.K, np.float64), float(np.asarray(p.u_max).reshape(-1)[0])

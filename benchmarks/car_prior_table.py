@@ -20,7 +20,7 @@ import jax
 import numpy as np
 
 import envs_jax
-from corerl_jax import car_priors
+from corerl_jax.priors import car_following as car_priors
 from envs_jax import car_data as cd
 
 

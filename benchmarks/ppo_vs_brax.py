@@ -38,7 +38,7 @@ import envs_jax
 from corerl_jax.learners import ppo as ours
 from corerl_jax.learners.rollout import prior_rollout
 from corerl_jax.mixing import mix
-from corerl_jax.priors import cartpole_prior
+from corerl_jax.priors.cartpole import cartpole_prior
 
 with contextlib.redirect_stdout(io.StringIO()):  # mujoco prints about optional 'warp'
     from brax.envs.base import Wrapper

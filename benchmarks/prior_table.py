@@ -2,7 +2,7 @@
 
     python benchmarks/prior_table.py            # about 3 minutes on 2 CPU cores
 
-Per prior (defaults of ``corerl_jax.priors``): gain, gamma, episode return of the prior
+Per prior (defaults of ``corerl_jax.priors.cartpole``): gain, gamma, episode return of the prior
 alone on the TRUE cartpole over 1000 initial states of the standard distribution
 (``jax.random.split(jax.random.key(0), 1000)``), the ``check_stabilizes`` numbers, and
 the interval of model error over which the prior still stabilizes the true cartpole from
@@ -17,7 +17,8 @@ import argparse
 import jax
 import numpy as np
 
-from corerl_jax import priors as pr
+from corerl_jax.priors import cartpole as pr
+from corerl_jax.priors import linear as lin
 from envs_jax import cartpole as cp
 
 
@@ -46,7 +47,7 @@ def _interval(grid: np.ndarray, ok: np.ndarray, default: float) -> str:
     return f"[{left}, {right}]{extra}"
 
 
-def _returns(prior: pr.LinearPrior, x0s) -> str:
+def _returns(prior: lin.LinearPrior, x0s) -> str:
     r = np.asarray(pr.evaluate_prior(prior, cp.Params(), x0s))
     return f"{r.mean():.0f} ± {r.std():.0f}"
 
@@ -108,8 +109,8 @@ def main() -> None:
     }
     py = cp.make_params(gravity=10.0, masspole=0.2, masscart=2.0, length=0.05)
     A, B = pr.cartpole_linear_model(py)
-    rows["LQR, authors' Python model (g 10, m 0.2/2.2, l 0.05)"] = pr.make_linear_prior(
-        pr.lqr_gain(A, B, np.eye(4), np.eye(1)), 10.0
+    rows["LQR, authors' Python model (g 10, m 0.2/2.2, l 0.05)"] = lin.make_linear_prior(
+        lin.lqr_gain(A, B, np.eye(4), np.eye(1)), 10.0
     )
     print(
         "\n| design (reference) | K (u = +K s) | stabilizes | rho true | max abs theta_100 "

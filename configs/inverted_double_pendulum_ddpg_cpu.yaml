@@ -1,5 +1,5 @@
 # brax's inverted_double_pendulum (generalized pipeline) through envs_jax.brax_adapter, with a
-# prior synthesized from the simulator itself (corerl_jax.sim_prior): LQR on the jacfwd
+# prior synthesized from the simulator itself (corerl_jax.priors.from_sim): LQR on the jacfwd
 # linearization of a crude model (masses and lengths 60% too large, the cartpole's error;
 # H-infinity at 60% does not stabilize the true system, benchmarks/reports/brax_tasks.md),
 # checked on the true simulator from brax's initial distribution before anything compiles.

@@ -44,12 +44,12 @@ class PriorConfig:
 
     ``kind`` is one the env's registry entry accepts (``envs_jax.prior_kinds``) or an import
     path ``module:factory`` of a factory ``(env, options) -> prior``; ``options`` is the
-    factory's ``options`` mapping (``corerl_jax.prior_factories``, ``corerl_jax.sim_prior``;
+    factory's ``options`` mapping (``corerl_jax.priors``, ``corerl_jax.priors.from_sim``;
     docs/priors.md, docs/extending.md).
     """
 
     # cartpole: hinf | lqr; car_following: bang_bang | pd; racecar: pid; any env:
-    # lqr_from_sim | hinf_from_sim (corerl_jax.sim_prior) or a factory "module:function"
+    # lqr_from_sim | hinf_from_sim (corerl_jax.priors.from_sim) or a factory "module:function"
     kind: str = "hinf"
     # Extra keyword arguments of the env's prior factory (e.g. the cartpole's model_error).
     options: dict = dataclasses.field(default_factory=dict)

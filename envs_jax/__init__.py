@@ -42,13 +42,13 @@ class Entry:
     priors: Mapping[str, str | Callable]
 
 
-# Priors synthesized from any env's own simulator (corerl_jax.sim_prior), accepted by all.
+# Priors synthesized from any env's own simulator (corerl_jax.priors.from_sim), accepted by all.
 GENERIC_PRIORS: dict[str, str] = {
-    "lqr_from_sim": "corerl_jax.sim_prior:lqr_from_sim",
-    "hinf_from_sim": "corerl_jax.sim_prior:hinf_from_sim",
+    "lqr_from_sim": "corerl_jax.priors.from_sim:lqr_from_sim",
+    "hinf_from_sim": "corerl_jax.priors.from_sim:hinf_from_sim",
 }
 
-_FACTORIES = "corerl_jax.prior_factories"
+_FACTORIES = "corerl_jax.priors"
 _REGISTRY: dict[str, Entry] = {
     "car_following": Entry(car_following.CarFollowingEnv, {
         "bang_bang": f"{_FACTORIES}:car_bang_bang", "pd": f"{_FACTORIES}:car_pd"}),

@@ -54,7 +54,7 @@ wheelSpinVel[4]/100 (FR, FL, RR, RL), track[19]/200`` (speeds in km/h; range fin
 when off the track), then the PID prior's window: ``trackPos`` and ``rpm/1e4`` of the
 previous 5 steps (newest first, padded with the first observation). The original's
 prior reads that window from its own history; here it is in the observation so that a
-prior is a function of the observation alone (:mod:`corerl_jax.racecar_prior`).
+prior is a function of the observation alone (:mod:`corerl_jax.priors.racecar`).
 TORCS conventions: ``angle = track heading - car yaw`` (so ``-xi``), ``trackPos =
 n / (width/2)`` (+1 at the left edge), steer > 0 turns left.
 

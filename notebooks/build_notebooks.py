@@ -211,14 +211,14 @@ def quickstart():
 
         The prior is an H∞ state-feedback law `u = clip(K s, ±10 N)` synthesised from a
         **crude** linear model whose masses and pole length are 60 % too large
-        (`corerl_jax/priors.py`, docs/priors.md). Below: the prior alone on the *true*
+        (`corerl_jax/priors/cartpole.py`, docs/priors.md). Below: the prior alone on the *true*
         cartpole from a few initial angles. It brings the pole back upright, slowly
         (the cart drifts for a while); that sluggishness is what the learner can improve.
         """),
         code("""
-        from corerl_jax import priors
+        from corerl_jax.priors import cartpole as cartpole_priors
 
-        prior = priors.cartpole_prior("hinf")  # LinearPrior(K [1, 4], u_max [1])
+        prior = cartpole_priors.cartpole_prior("hinf")  # LinearPrior(K [1, 4], u_max [1])
         print("K =", np.round(np.asarray(prior.K), 2), "(u = +K s)")
 
         true = cartpole.Params()
@@ -227,7 +227,7 @@ def quickstart():
         fig, (ax_th, ax_x) = plt.subplots(1, 2, figsize=(11, 3.8))
         for th0 in thetas0:
             x0 = np.array([0.0, 0.0, th0, 0.0], np.float32)
-            xs, _ = priors.cartpole_trajectory(prior, true, x0, steps=steps)
+            xs, _ = cartpole_priors.cartpole_trajectory(prior, true, x0, steps=steps)
             t = true.tau * np.arange(1, steps + 1)
             ax_th.plot(t, xs[:, 2], label=f"θ0 = {th0:+.2f}")
             ax_x.plot(t, xs[:, 0])
@@ -239,7 +239,7 @@ def quickstart():
         plt.show()
 
         x0s = jax.vmap(cartpole.sample_initial_state)(jax.random.split(jax.random.PRNGKey(1), 500))
-        returns = priors.evaluate_prior(prior, true, x0s)
+        returns = cartpole_priors.evaluate_prior(prior, true, x0s)
         print(f"prior alone, 500 random initial states: return {float(returns.mean()):.0f}"
               f" ± {float(returns.std()):.0f} per 100-step episode")
         """),
@@ -774,13 +774,13 @@ def car_following_nb():
         that of the relative speeds: g > 0 means car 4 is nearer car 5 than car 3.
         `bang_bang` (the paper's) accelerates at +2.5 m/s² when g > 0 and brakes at
         −5 m/s² when g < 0; `pd` is a saturated linear law on the same signal. Below, each
-        prior alone on episodes drawn from each data set (`car_priors.evaluate_prior`,
+        prior alone on episodes drawn from each data set (`priors.car_following.evaluate_prior`,
         with the paper's random push when a gap is ≤ 6 m). The bang-bang prior keeps the
         gaps balanced but burns fuel jumping between its two levels: that is the waste the
         paper's learner removes. (docs/car_following.md has the 1000-episode table.)
         """),
         code("""
-        from corerl_jax import car_priors
+        from corerl_jax.priors import car_following as car_priors
         from envs_jax import car_following
 
         envs = {label: car_following.CarFollowingEnv(params=car_following.make_params(eps))
@@ -975,17 +975,17 @@ def your_own_system_nb():
         md("""
         ## A prior synthesized from the simulator
 
-        `sim_prior.synthesize` builds the crude model (mass and length 50 % too large),
+        `priors.from_sim.synthesize` builds the crude model (mass and length 50 % too large),
         finds the equilibrium by a short root-find, linearizes the step with `jax.jacfwd`,
         synthesizes LQR (`Q = I`, `R = 1`) and checks the prior alone on the TRUE pendulum
         from 64 initial states of the task's distribution. The upright pendulum is
         open-loop unstable (spectral radius > 1); the prior makes it stable.
         """),
         code("""
-        from corerl_jax import sim_prior
+        from corerl_jax.priors import from_sim
 
         env = envs_jax.make("nb_pendulum")
-        design = sim_prior.synthesize(env, "lqr", model_error=0.5)
+        design = from_sim.synthesize(env, "lqr", model_error=0.5)
         print("equilibrium x* =", np.round(design.x_eq, 6), " u* =", design.u_eq)
         print("crude A =", np.round(design.A, 4).tolist(), " B =", np.round(design.B, 4).tolist())
         print("K =", np.round(design.K, 3), " open-loop radius", round(design.open_loop_radius, 4))
@@ -1049,7 +1049,7 @@ def your_own_system_nb():
         code("""
         if not FAST:
             brax_env = envs_jax.make("inverted_pendulum", episode_steps=200)
-            d = sim_prior.synthesize(brax_env, "lqr", model_error=0.3)
+            d = from_sim.synthesize(brax_env, "lqr", model_error=0.3)
             print("brax inverted_pendulum: open-loop radius", round(d.open_loop_radius, 3))
             print(d.report.summary())
         """),

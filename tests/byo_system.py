@@ -22,7 +22,7 @@ from envs_jax.base import PureEnv
 @struct.dataclass
 class Params:
     """Physical constants (the true system); ``mass``/``length`` are what a crude model gets
-    wrong (``corerl_jax.sim_prior.crude_env`` scales fields by these names)."""
+    wrong (``corerl_jax.priors.from_sim.crude_env`` scales fields by these names)."""
 
     mass: float = 1.0  # kg
     length: float = 1.0  # m

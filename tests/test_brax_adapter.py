@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 import envs_jax
-from corerl_jax import sim_prior
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.priors import from_sim
 from envs_jax import brax_adapter
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -83,7 +83,7 @@ def test_a_step_is_braxs_step_and_termination_is_not_truncation():
                                                     ("inverted_double_pendulum", 0.6)])
 def test_sim_prior_stabilizes_and_the_closed_loop_matches_braxs_own_rollout(name, model_error):
     env = envs_jax.make(name, episode_steps=200)
-    d = sim_prior.synthesize(env, "lqr", model_error=model_error)
+    d = from_sim.synthesize(env, "lqr", model_error=model_error)
     assert d.open_loop_radius > 1.15  # upright is unstable (1.20 and 1.19)
     assert d.report.ok, d.report.summary()
     assert d.report.n_terminated == 0 and d.report.closed_loop_radius < 0.99
@@ -106,7 +106,7 @@ def test_sim_prior_stabilizes_and_the_closed_loop_matches_braxs_own_rollout(name
 def test_hinf_at_60_percent_error_is_refused_on_the_double_pendulum():
     env = envs_jax.make("inverted_double_pendulum", episode_steps=200)
     with pytest.raises(ValueError, match="does NOT stabilize the true simulator"):
-        sim_prior.hinf_from_sim(env, {"model_error": 0.6, "check_states": 16})
+        from_sim.hinf_from_sim(env, {"model_error": 0.6, "check_states": 16})
 
 
 @pytest.mark.slow

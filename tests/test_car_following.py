@@ -10,8 +10,8 @@ import pytest
 import scipy.io
 
 import envs_jax
-from corerl_jax import car_priors
 from corerl_jax.learners.ddpg import DDPG, Static, make_hparams
+from corerl_jax.priors import car_following as car_priors
 from envs_jax import car_data as cd
 from envs_jax import car_following as cf
 

@@ -11,7 +11,7 @@ from corerl_jax import config as config_lib
 from corerl_jax import replay
 from corerl_jax.learners.ddpg import DDPG, Static, make_hparams
 from corerl_jax.mixing import adaptive_lambda, next_episode_lambda, step_lambda
-from corerl_jax.priors import cartpole_prior
+from corerl_jax.priors.cartpole import cartpole_prior
 
 HP = {"lam": 4.0, "adaptive": 1.0, "lam_max": 15.0, "lam_c": 0.3, "lam_warmup": 10.0,
       "warmup_episodes": 1.0, "actor_lr": 1e-3, "critic_lr": 1e-3, "gamma": 0.99, "tau": 0.01,

@@ -15,9 +15,12 @@ import pytest
 
 import envs_jax
 from corerl_jax import config as config_lib
-from corerl_jax import extend, priors, sim_prior
+from corerl_jax import extend
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.config import ConfigError
+from corerl_jax.priors import cartpole as cartpole_priors
+from corerl_jax.priors import from_sim
+from corerl_jax.priors.linear import lqr_gain
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "tests.byo_system:TorquePendulum"
@@ -136,11 +139,11 @@ def test_bad_env_params_and_prior_options_name_the_field(tmp_path):
 
 def test_sim_prior_on_the_cartpole_equals_the_hand_derived_priors():
     # the generic path (crude model by field names, equilibrium by root-find, jacfwd of
-    # the env's step) against priors.cartpole_prior (its own crude model and linearize)
+    # the env's step) against cartpole_priors.cartpole_prior (its own crude model and linearize)
     env = envs_jax.make("cartpole")
     for kind in ("lqr", "hinf"):
-        d = sim_prior.synthesize(env, kind, model_error=0.6, check_states=16)
-        want = np.asarray(priors.cartpole_prior(kind, 0.6).K, np.float64)
+        d = from_sim.synthesize(env, kind, model_error=0.6, check_states=16)
+        want = np.asarray(cartpole_priors.cartpole_prior(kind, 0.6).K, np.float64)
         np.testing.assert_allclose(d.K, want, rtol=2e-3)
         np.testing.assert_allclose(d.x_eq, 0.0, atol=1e-4)
         assert d.report.ok, d.report.summary()
@@ -153,14 +156,14 @@ def test_sim_prior_of_the_user_env_matches_the_linearization_by_hand():
     from tests import byo_system
 
     env = byo_system.TorquePendulum()
-    d = sim_prior.synthesize(env, "lqr", model_error=0.5, check_states=16)
+    d = from_sim.synthesize(env, "lqr", model_error=0.5, check_states=16)
     # crude model: mass and length x 1.5; A, B of the Euler step at theta = 0 by hand
     m, ln, g, b, dt = 1.5, 1.5, 9.8, 0.1, 0.05
     A = np.array([[1.0, dt], [dt * g / ln, 1.0 - dt * b]])
     B = np.array([[0.0], [dt / (m * ln**2)]])
     np.testing.assert_allclose(d.A, A, rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(d.B, B, rtol=1e-5, atol=1e-7)
-    np.testing.assert_allclose(d.K, priors.lqr_gain(A, B, np.eye(2), np.eye(1)), rtol=1e-4)
+    np.testing.assert_allclose(d.K, lqr_gain(A, B, np.eye(2), np.eye(1)), rtol=1e-4)
     assert d.open_loop_radius > 1.0 and d.report.ok, d.report.summary()
     assert d.report.n_converged == d.report.n_states == 16
 
@@ -171,14 +174,14 @@ def test_a_prior_that_does_not_stabilize_is_refused_with_the_numbers():
     # a crude model 10x too heavy and long: the gain is far too weak for the true pendulum
     env = byo_system.TorquePendulum()
     with pytest.raises(ValueError, match="does NOT stabilize the true simulator"):
-        sim_prior.lqr_from_sim(env, {"model_error": -0.9, "control_weight": 1e4,
+        from_sim.lqr_from_sim(env, {"model_error": -0.9, "control_weight": 1e4,
                                      "check_states": 8})
     # ... and accepted when asked for
-    prior = sim_prior.lqr_from_sim(env, {"model_error": -0.9, "control_weight": 1e4,
+    prior = from_sim.lqr_from_sim(env, {"model_error": -0.9, "control_weight": 1e4,
                                          "check_states": 8, "require_stable": False})
     assert prior(jnp.zeros(2)).shape == (1,)
     with pytest.raises(ValueError, match=r"unknown option\(s\) \['gain'\]"):
-        sim_prior.lqr_from_sim(env, {"gain": 1.0})
+        from_sim.lqr_from_sim(env, {"gain": 1.0})
 
 
 def test_the_equilibrium_root_find_and_a_given_equilibrium():
@@ -186,14 +189,14 @@ def test_the_equilibrium_root_find_and_a_given_equilibrium():
 
     env = byo_system.TorquePendulum()
     # a constant torque moves the equilibrium: sin(theta*) = -u / (m g l)
-    x, res = sim_prior.find_equilibrium(env, np.array([0.2, 0.0]), np.array([1.0]))
+    x, res = from_sim.find_equilibrium(env, np.array([0.2, 0.0]), np.array([1.0]))
     np.testing.assert_allclose(x, [math.asin(-1.0 / 9.8), 0.0], atol=1e-5)
-    assert res <= sim_prior.ROOT_TOL
-    d = sim_prior.synthesize(env, "lqr", model_error=0.0, check_states=8,
+    assert res <= from_sim.ROOT_TOL
+    d = from_sim.synthesize(env, "lqr", model_error=0.0, check_states=8,
                              equilibrium={"state": [0.0, 0.0], "action": [0.0]})
     np.testing.assert_allclose(d.x_eq, 0.0)
     with pytest.raises(ValueError, match=r"equilibrium\.state: expected 2 finite numbers"):
-        sim_prior.synthesize(env, "lqr", equilibrium={"state": [0.0]})
+        from_sim.synthesize(env, "lqr", equilibrium={"state": [0.0]})
 
 
 def test_the_registry_entry_is_where_built_in_priors_are_found():

@@ -13,7 +13,8 @@ from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.learners import onpolicy, ppo, trpo
-from corerl_jax.priors import LinearPrior, cartpole_prior
+from corerl_jax.priors.cartpole import cartpole_prior
+from corerl_jax.priors.linear import LinearPrior
 
 COMMON = {"lam": 4.0, "adaptive": 0.0, "lam_max": 10.0, "lam_c": 0.2, "lam_warmup": 10.0,
           "warmup_episodes": 0.0}

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from corerl_jax import priors as pr
+from corerl_jax.priors import cartpole as pr
+from corerl_jax.priors import linear as lin
 from envs_jax import cartpole as cp
 
 
@@ -21,7 +22,7 @@ def design():
 @pytest.fixture(scope="module")
 def default_priors(design):
     return {
-        "hinf": pr.make_linear_prior(design.K, design.params.force_mag),
+        "hinf": lin.make_linear_prior(design.K, design.params.force_mag),
         "lqr": pr.cartpole_prior("lqr"),
     }
 
@@ -49,14 +50,14 @@ def test_default_priors_stabilize_true_cartpole(default_priors, kind):
     # nothing (the pole falls) is far worse.
     x0 = jax.vmap(cp.sample_initial_state)(jax.random.split(jax.random.key(0), 256))
     ret = float(pr.evaluate_prior(prior, cp.Params(), x0).mean())
-    zero = pr.make_linear_prior(np.zeros((1, 4)), 10.0)
+    zero = lin.make_linear_prior(np.zeros((1, 4)), 10.0)
     assert ret > -1200.0
     assert ret > 5 * float(pr.evaluate_prior(zero, cp.Params(), x0).mean())
 
 
 def test_stability_check_rejects_bad_priors(default_priors):
     # Flipped sign convention: the pole falls.
-    flipped = pr.make_linear_prior(-default_priors["lqr"].K, 10.0)
+    flipped = lin.make_linear_prior(-default_priors["lqr"].K, 10.0)
     assert not pr.check_stabilizes(flipped).ok
     # LQR on the authors' halved MATLAB model is unstable on the true cartpole (the
     # reference notes' measurement), while H-infinity on the same model is not.
@@ -88,7 +89,7 @@ def test_hinf_closed_loop_norm_is_between_gamma_min_and_gamma(design):
 
 def test_hinf_at_gamma_min_attains_gamma_min(design):
     d = design
-    res = pr.hinf_state_feedback(d.A, d.B1, d.B2, d.C1, d.D12, gamma_margin=0.0)
+    res = lin.hinf_state_feedback(d.A, d.B1, d.B2, d.C1, d.D12, gamma_margin=0.0)
     assert res.gamma == res.gamma_min == pytest.approx(d.gamma_min)
     assert (res.gamma_min - res.gamma_lower) <= 1e-4 * res.gamma_min
     norm = _hinf_norm_sweep(d.A + d.B2 @ res.K, d.B1, d.C1 + d.D12 @ res.K)
@@ -115,19 +116,19 @@ def test_hinf_admissibility_is_monotone_in_gamma_and_tends_to_lqr(design):
     d = design
     plant = (d.A, d.B1, d.B2, d.C1, d.D12)
     for f in [1.0005, 1.01, 1.1, 2.0, 10.0, 100.0]:
-        sol = pr.solve_hinf_riccati(*plant, f * d.gamma_min)
+        sol = lin.solve_hinf_riccati(*plant, f * d.gamma_min)
         assert sol.admissible, (f, sol.reason)
     for f in [0.98, 0.9, 0.5, 0.1]:
-        assert not pr.solve_hinf_riccati(*plant, f * d.gamma_min).admissible, f
+        assert not lin.solve_hinf_riccati(*plant, f * d.gamma_min).admissible, f
     # gamma -> inf: the game Riccati equation becomes the LQR one.
     Q, R = d.C1.T @ d.C1, d.D12.T @ d.D12
     P_lqr = scipy.linalg.solve_discrete_are(d.A, d.B2, Q, R)
-    big = pr.solve_hinf_riccati(*plant, 1e4 * d.gamma_min)
+    big = lin.solve_hinf_riccati(*plant, 1e4 * d.gamma_min)
     np.testing.assert_allclose(big.P, P_lqr, rtol=1e-5, atol=1e-5 * np.abs(P_lqr).max())
-    np.testing.assert_allclose(big.K, pr.lqr_gain(d.A, d.B2, Q, R), rtol=1e-5)
+    np.testing.assert_allclose(big.K, lin.lqr_gain(d.A, d.B2, Q, R), rtol=1e-5)
     # ... and P decreases towards it as gamma grows.
     sizes = [
-        np.linalg.eigvalsh(pr.solve_hinf_riccati(*plant, f * d.gamma_min).P).max()
+        np.linalg.eigvalsh(lin.solve_hinf_riccati(*plant, f * d.gamma_min).P).max()
         for f in [1.01, 1.1, 2.0, 10.0]
     ]
     assert all(a > b for a, b in itertools.pairwise(sizes))
@@ -141,7 +142,7 @@ def test_hinf_admissibility_is_monotone_in_gamma_and_tends_to_lqr(design):
 def test_hinf_gamma_min_matches_closed_form_scalar_optimum(a, b1, b2, c, dd):
     # Scalar plant, static gain k: ||T_wz||_inf = |b1| sqrt(c^2 + d^2 k^2) / (1 - |a + b2 k|)
     # (the peak of 1/|z - p| on the unit circle); gamma_min is its minimum over k.
-    res = pr.hinf_state_feedback(
+    res = lin.hinf_state_feedback(
         [[a]], [[b1]], [[b2]], [[c], [0.0]], [[0.0], [dd]], gamma_tol=1e-7, gamma_margin=0.0
     )
     lo, hi = sorted([(-1 - a) / b2, (1 - a) / b2])
@@ -160,7 +161,7 @@ def test_lqr_gain_matches_scipy_dare(design):
     for A, B, Q, R in cases:
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)
         K_ref = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-        K = pr.lqr_gain(A, B, Q, R)
+        K = lin.lqr_gain(A, B, Q, R)
         np.testing.assert_allclose(K, K_ref, rtol=1e-7, atol=1e-10)
         assert np.max(np.abs(np.linalg.eigvals(A + B @ K))) < 1.0  # u = +K x
 
@@ -196,7 +197,7 @@ def test_prior_jit_vmap_and_clip(default_priors):
     obs = jax.random.uniform(jax.random.key(1), (64, 4), minval=-0.2, maxval=0.2)
     u = jax.jit(jax.vmap(prior))(obs)
     assert u.shape == (64, 1)
-    loop = jnp.stack([pr.prior_action(prior, o) for o in obs])
+    loop = jnp.stack([lin.prior_action(prior, o) for o in obs])
     np.testing.assert_allclose(u, loop, rtol=1e-6)
     np.testing.assert_allclose(
         u, np.clip(np.asarray(obs) @ np.asarray(prior.K).T, -10, 10), rtol=1e-5, atol=1e-5
@@ -211,7 +212,7 @@ def test_vmap_over_stacked_priors_equals_loop(default_priors):
     stacked = jax.tree.map(lambda *a: jnp.stack(a), *ps)
     assert stacked.K.shape == (2, 1, 4)
     obs = jnp.array([0.01, -0.02, 0.03, 0.04])
-    u = jax.vmap(pr.prior_action, in_axes=(0, None))(stacked, obs)
+    u = jax.vmap(lin.prior_action, in_axes=(0, None))(stacked, obs)
     np.testing.assert_allclose(u, jnp.stack([p(obs) for p in ps]), rtol=1e-6)
     x0s = jnp.asarray(pr.stabilization_initial_states(n_theta=5, perturb=0.0)[::9])
     rets = jax.vmap(pr.evaluate_prior, in_axes=(0, None, None))(stacked, cp.Params(), x0s)
@@ -237,7 +238,7 @@ def test_bad_inputs_raise_value_errors_naming_the_field(design):
     plant = {"A": d.A, "B1": d.B1, "B2": d.B2, "C1": d.C1, "D12": d.D12}
 
     def hinf(**kw):
-        return pr.hinf_state_feedback(**{**plant, **kw})
+        return lin.hinf_state_feedback(**{**plant, **kw})
 
     with pytest.raises(ValueError, match="A must be square"):
         hinf(A=np.ones((4, 3)))
@@ -254,9 +255,9 @@ def test_bad_inputs_raise_value_errors_naming_the_field(design):
     with pytest.raises(ValueError, match="gamma_margin"):
         hinf(gamma_margin=-0.1)
     with pytest.raises(ValueError, match="no admissible"):  # (A, B2) not stabilizable
-        pr.hinf_state_feedback([[2.0]], [[1.0]], [[0.0]], [[1.0], [0.0]], [[0.0], [1.0]])
+        lin.hinf_state_feedback([[2.0]], [[1.0]], [[0.0]], [[1.0], [0.0]], [[0.0], [1.0]])
     with pytest.raises(ValueError, match="B must have shape"):
-        pr.lqr_gain(d.A, np.ones((3, 1)), np.eye(4), np.eye(1))
+        lin.lqr_gain(d.A, np.ones((3, 1)), np.eye(4), np.eye(1))
     with pytest.raises(ValueError, match="kind"):
         pr.cartpole_prior("pid")
     for bad in [float("nan"), float("inf"), -1.0, "x"]:
@@ -273,8 +274,8 @@ def test_bad_inputs_raise_value_errors_naming_the_field(design):
     with pytest.raises(ValueError, match="disturbance"):
         pr.cartpole_prior("hinf", disturbance="wind")
     with pytest.raises(ValueError, match="u_max"):
-        pr.make_linear_prior(np.ones((1, 4)), [10.0, 10.0])
+        lin.make_linear_prior(np.ones((1, 4)), [10.0, 10.0])
     with pytest.raises(ValueError, match="K must be a 2-D"):
-        pr.make_linear_prior(np.ones(4), 10.0)
+        lin.make_linear_prior(np.ones(4), 10.0)
     with pytest.raises(ValueError, match="obs must have shape"):
-        pr.prior_action(pr.make_linear_prior(np.ones((1, 4)), 10.0), jnp.ones(3))
+        lin.prior_action(lin.make_linear_prior(np.ones((1, 4)), 10.0), jnp.ones(3))

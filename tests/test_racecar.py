@@ -10,7 +10,7 @@ import pytest
 import envs_jax
 from corerl_jax import episode_stats
 from corerl_jax.learners.rollout import prior_rollout
-from corerl_jax.racecar_prior import PIDPrior, make_racecar_prior, pid_action
+from corerl_jax.priors.racecar import PIDPrior, make_racecar_prior, pid_action
 from envs_jax import racecar as rc
 from envs_jax import track as tr
 

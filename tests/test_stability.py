@@ -10,9 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from corerl_jax import priors
 from corerl_jax import stability as st
 from corerl_jax.mixing import mix
+from corerl_jax.priors.linear import hinf_state_feedback
 from corerl_jax.results import REQUIRED_COLUMNS, read_csv, write_csv
 
 LAMS = np.array([0.0, 1.0, 2.0, 4.0, 8.0, 16.0])
@@ -38,7 +38,7 @@ def small():
     B2 = np.array([[0.005], [0.1]])
     C1 = np.vstack([np.eye(2), np.zeros((1, 2))])
     D12 = np.array([[0.0], [0.0], [1.0]])
-    res = priors.hinf_state_feedback(A, B2, B2, C1, D12)
+    res = hinf_state_feedback(A, B2, B2, C1, D12)
     return A, B2, B2, C1, D12, res.K, res.P, res.gamma
 
 

@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from corerl_jax import priors
 from corerl_jax import stability as st
+from corerl_jax.priors import cartpole as cartpole_priors
 from corerl_jax.stability import adversary as adv
 from corerl_jax.stability import robust as rb
 from envs_jax import cartpole
@@ -49,8 +49,8 @@ def test_lpv_coefficients_are_exact_for_the_simulator():
 
 
 def test_family_endpoints_are_the_true_and_the_crude_model():
-    crude = priors.cartpole_crude_params()
-    mc, mp, ln = rb.plant_params(np.array([0.0, 1.0]), priors.DEFAULT_MODEL_ERROR)
+    crude = cartpole_priors.cartpole_crude_params()
+    mc, mp, ln = rb.plant_params(np.array([0.0, 1.0]), cartpole_priors.DEFAULT_MODEL_ERROR)
     assert (mc[0], mp[0], ln[0]) == (1.0, 0.1, 0.5)
     np.testing.assert_allclose([mc[1], mp[1], ln[1]],
                                [crude.masscart, crude.masspole, crude.length], rtol=1e-12)

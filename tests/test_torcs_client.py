@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from corerl_jax.racecar_prior import make_racecar_prior
+from corerl_jax.priors.racecar import make_racecar_prior
 from corerl_jax.torcs import ScrClient, ServerEvent, ServerLauncher, TorcsEnv, evaluate, protocol
 from envs_jax import racecar as rc
 

@@ -162,7 +162,7 @@ def test_the_scr_car_launches_from_rest_at_full_throttle():
 
 
 def test_the_prior_laps_the_generic_speedway_as_documented():
-    from corerl_jax.racecar_prior import prior_laps
+    from corerl_jax.priors.racecar import prior_laps
 
     out = prior_laps(rc.RacecarEnv(track="speedway"), laps=1, seconds=80.0)
     assert out["laps"] == [pytest.approx(77.4, abs=0.05)] and not out["terminated"]
@@ -173,7 +173,7 @@ def test_the_prior_laps_the_generic_speedway_as_documented():
 @pytest.mark.skipif(G_TRACK_1 is None, reason="TORCS' data (torcs-data) is not installed")
 def test_the_pid_prior_on_the_jax_cg_speedway_1_is_within_5_percent_of_torcs():
     # the real TORCS 1.3.7 SCR server: 96.3 s from the grid, then 90.0-90.8 s flying
-    from corerl_jax.racecar_prior import prior_laps
+    from corerl_jax.priors.racecar import prior_laps
 
     env = rc.RacecarEnv(track="g-track-1")  # TORCS' track, so TORCS' car
     assert env.params.redline_rpm == 9152.0

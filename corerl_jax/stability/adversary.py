@@ -130,10 +130,10 @@ def attack(P, level: float, K, u_max: float, lam: float,
     ``|x|`` reached from the boundary, including the start), ``theta_reachable``,
     ``x_reachable`` (from the origin), per-search ratios and the worst start state.
     """
-    from corerl_jax import priors
+    from corerl_jax.priors import cartpole as cartpole_priors
 
     if plants is None:
-        plants = (cartpole.Params(), priors.cartpole_crude_params())
+        plants = (cartpole.Params(), cartpole_priors.cartpole_crude_params())
     s0s = boundary_states(P, level, n_starts, seed)
     rng = np.random.default_rng(seed)
     z0 = rng.normal(size=(len(s0s), int(horizon)))

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from corerl_jax.priors import as_matrix
+from corerl_jax.priors.linear import as_matrix
 from corerl_jax.stability.common import (
     _ASCENT_ETA,
     DEFAULT_ASCENT_STEPS,
@@ -161,7 +161,7 @@ def cartpole_model_error(design, *, box: Sequence[float] = DEFAULT_BOX, u_max: f
     ``||A_cl' P d||`` over ``|s_i| <= box_i``, ``|a| <= u_max``, with ``d = f_true(s, a) -
     (A s + B2 a)``, ``f_true`` one Euler step of the TRUE cartpole, ``A, B2`` the crude model.
 
-    ``design``: a ``priors.CartpoleHinfDesign``. The box ignores the prior's saturation
+    ``design``: a ``priors.cartpole.CartpoleHinfDesign``. The box ignores the prior's saturation
     (a superset of C, so the bounds are conservative there).
     """
     lo, hi = _box_bounds(box, u_max)

@@ -4,9 +4,9 @@ Pure numerics: NumPy float64 on the host, JAX (float64) for the model-error sear
 Everything that depends on the regularization weight is vectorized over an array of
 ``lam`` values. See ``docs/stability.md`` for the derivation and the measured numbers.
 
-The plant is the H-infinity prior's DISCRETE-time crude model (``priors.cartpole_hinf_design``,
-sign convention ``u = +K s``, closed loop ``A_cl = A + B2 K``, ``P`` the discrete game-Riccati
-solution). The executed action of CORE-RL is
+The plant is the H-infinity prior's DISCRETE-time crude model
+(``priors.cartpole.cartpole_hinf_design``, sign convention ``u = +K s``, closed loop
+``A_cl = A + B2 K``, ``P`` the discrete game-Riccati solution). The executed action of CORE-RL is
 
     a = clip(u_prior + u_e / (1 + lam)),   u_e = u_rl - u_prior,   u_prior = clip(K s),
 
@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from corerl_jax.priors import as_matrix, plant_matrices
+from corerl_jax.priors.linear import as_matrix, plant_matrices
 from corerl_jax.stability.common import (
     DEFAULT_ASCENT_STEPS,
     DEFAULT_BOX,
@@ -370,17 +370,18 @@ def stability_region(c: StabilityConstants, lams, *, model_error: ModelErrorEsti
 
 
 def cartpole_design(model_error: float | None = None):
-    """``priors.cartpole_hinf_design(model_error)`` (default model error), cached per process."""
-    from corerl_jax import priors  # heavy (control, scipy); only needed here
+    """``priors.cartpole.cartpole_hinf_design(model_error)`` (default model error), cached
+    per process."""
+    from corerl_jax.priors.cartpole import DEFAULT_MODEL_ERROR  # heavy (control, scipy)
 
-    return _design(priors.DEFAULT_MODEL_ERROR if model_error is None else float(model_error))
+    return _design(DEFAULT_MODEL_ERROR if model_error is None else float(model_error))
 
 
 @functools.lru_cache(maxsize=4)
 def _design(model_error: float):
-    from corerl_jax import priors
+    from corerl_jax.priors import cartpole as cartpole_priors
 
-    return priors.cartpole_hinf_design(model_error)
+    return cartpole_priors.cartpole_hinf_design(model_error)
 
 
 @functools.lru_cache(maxsize=8)
@@ -401,11 +402,11 @@ def cartpole_stability(lams=DEFAULT_LAMS, c_pi: float | None = None, *,
                        ) -> StabilityResult:
     """The full analysis for the cartpole H-infinity prior (design, C_D, radii), cached per
     process. ``c_pi`` defaults to :func:`c_pi_from_action_bounds` (20 N); ``model_error`` to
-    the prior's default (``priors.DEFAULT_MODEL_ERROR``)."""
+    the prior's default (``priors.cartpole.DEFAULT_MODEL_ERROR``)."""
     if model_error is None:
-        from corerl_jax import priors
+        from corerl_jax.priors import cartpole as cartpole_priors
 
-        model_error = priors.DEFAULT_MODEL_ERROR
+        model_error = cartpole_priors.DEFAULT_MODEL_ERROR
     box = tuple(float(v) for v in box)
     _box_bounds(box, 1.0)
     design, me, traj = _analysis(float(model_error), box, int(n_samples), int(n_starts),

@@ -388,7 +388,7 @@ def cartpole_robust(lams=(0.0, 1.0, 2.0, 4.0, 8.0, 16.0), *, model_error: float 
                     solver: str = "CLARABEL") -> RobustResult:
     """Certificates for the cartpole H-infinity prior at every ``lam`` (no adversary; see
     ``stability.adversary.attack``). ``model_error``: the crude model's (default the
-    prior's, ``priors.DEFAULT_MODEL_ERROR``). Cached per process."""
+    prior's, ``priors.cartpole.DEFAULT_MODEL_ERROR``). Cached per process."""
     lam = _lams(lams)
     return _cartpole_robust(tuple(float(v) for v in lam.ravel()), model_error, plants,
                             tuple(tuple(float(x) for x in r) for r in regions),

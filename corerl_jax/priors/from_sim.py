@@ -4,13 +4,13 @@ The paper's recipe (section 6.1) for a system nobody here wrote, in one call,
 :func:`synthesize`:
 
 1. a CRUDE model: the env with its physical parameters perturbed (masses and lengths by
-   ``1 + model_error``, as ``priors.cartpole_crude_params``; :func:`crude_env`);
+   ``1 + model_error``, as ``cartpole.cartpole_crude_params``; :func:`crude_env`);
 2. an equilibrium ``(x*, u*)`` of the crude model, given, or found by a short Gauss-Newton
    root-find of ``f(x, u*) = x`` from the mean initial state (:func:`find_equilibrium`);
 3. its linearization ``A = df/dx``, ``B = df/du`` at ``(x*, u*)`` by ``jax.jacfwd`` of the
    env's step (:func:`linearize`);
-4. the gain from the project's own synthesis (``priors.lqr_gain``,
-   ``priors.hinf_state_feedback``), in the state coordinates, then mapped to the
+4. the gain from the project's own synthesis (``linear.lqr_gain``,
+   ``linear.hinf_state_feedback``), in the state coordinates, then mapped to the
    observation through the pseudo-inverse of ``d observe/dx`` at ``x*``: the prior is
    ``u = clip(u* + K_obs (obs - obs*), low, high)`` (:class:`AffinePrior`);
 5. a check on the TRUE simulator (:func:`check_stabilizes`): from initial states of the
@@ -35,9 +35,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from corerl_jax import priors
+from corerl_jax.priors import cartpole, linear
 
-DEFAULT_MODEL_ERROR = priors.DEFAULT_MODEL_ERROR  # the cartpole's: masses, lengths x 1.6
+DEFAULT_MODEL_ERROR = cartpole.DEFAULT_MODEL_ERROR  # the cartpole's: masses, lengths x 1.6
 ROOT_ITERS = 20
 ROOT_TOL = 1e-5  # ||f(x*, u*) - x*|| at an equilibrium (float32 simulators)
 CHECK_STATES = 64  # initial states of the task's distribution in the check
@@ -97,7 +97,7 @@ def crude_env(env, mass_error: float, length_error: float):
 
     Uses the env's ``crude_params(mass_error, length_error)`` method if it has one, else
     brax systems are scaled by ``brax_adapter.scale_physics`` and dataclass params by field
-    name (``masscart``, ``masspole``, ``length``: exactly ``priors.cartpole_crude_params``).
+    name (``masscart``, ``masspole``, ``length``: exactly ``cartpole.cartpole_crude_params``).
     The returned env is a shallow copy with ``params`` replaced (:func:`with_params`).
     """
     for name, v in (("mass_error", mass_error), ("length_error", length_error)):
@@ -207,7 +207,7 @@ class StabilizationReport:
     ``ok``: all of: the true linearized closed loop ``A + B K`` is Schur stable, every
     rollout stays finite, none terminates, and every one is still converging after the
     episode (``|x_H - x*| <= CONVERGENCE_RATIO * |x_E - x*|`` with ``E = episode_steps``,
-    or ``|x_H - x*| <= CONVERGED_NORM``), as ``priors.check_stabilizes`` asks of the
+    or ``|x_H - x*| <= CONVERGED_NORM``), as ``cartpole.check_stabilizes`` asks of the
     cartpole: no saturated limit cycle.
     """
 
@@ -295,7 +295,7 @@ def check_stabilizes(env, design_prior, x_eq, K, *, n_states: int = CHECK_STATES
     horizon = max(5 * env.episode_steps, 500) if horizon is None else int(horizon)
     x_eq = np.asarray(x_eq, np.float64)
     A_t, B_t, _, _ = linearize(env, x_eq, design_prior.u0)
-    radius = _radius(A_t + B_t @ K)
+    radius = linear.spectral_radius(A_t + B_t @ K)
     x0s = _initial_states(_template(env), env.params, jax.random.PRNGKey(seed), n_states)
     if horizon < env.episode_steps:
         raise ValueError(f"prior.options.horizon: expected >= the episode ({env.episode_steps}"
@@ -317,10 +317,6 @@ def check_stabilizes(env, design_prior, x_eq, K, *, n_states: int = CHECK_STATES
         mean_return=float(ret.mean()))
 
 
-def _radius(M) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(M))))
-
-
 def _weights(state_weight, control_weight, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     q = np.ones(n) if state_weight is None else np.asarray(state_weight, np.float64)
     if q.ndim == 0:
@@ -338,7 +334,7 @@ def _weights(state_weight, control_weight, n: int, m: int) -> tuple[np.ndarray, 
 def synthesize(env, kind: str = "lqr", *, model_error: float = DEFAULT_MODEL_ERROR,
                mass_error: float | None = None, length_error: float | None = None,
                state_weight=None, control_weight: float = 1.0, equilibrium: dict | None = None,
-               gamma_margin: float = priors.DEFAULT_GAMMA_MARGIN,
+               gamma_margin: float = linear.DEFAULT_GAMMA_MARGIN,
                check_states: int = CHECK_STATES, horizon: int | None = None,
                seed: int = 0) -> SimPriorDesign:
     """An LQR (``kind="lqr"``) or H-infinity (``"hinf"``) prior of ``env`` from its simulator.
@@ -352,7 +348,7 @@ def synthesize(env, kind: str = "lqr", *, model_error: float = DEFAULT_MODEL_ERR
       equilibrium: ``{"state": [n], "action": [m]}`` (either may be left out: the state is
         then found by :func:`find_equilibrium` from the mean initial state, the action is
         the middle of the action range).
-      gamma_margin: H-infinity design level above the smallest (``priors``); the
+      gamma_margin: H-infinity design level above the smallest (``linear``); the
         disturbance enters like the input (``B1 = B``), as the cartpole's ``"input"``.
       check_states, horizon, seed: the check on the true simulator (:func:`check_stabilizes`).
     """
@@ -378,11 +374,11 @@ def synthesize(env, kind: str = "lqr", *, model_error: float = DEFAULT_MODEL_ERR
     Q, R = _weights(state_weight, control_weight, n, m)
     extra = {}
     if kind == "lqr":
-        K = priors.lqr_gain(A, B, Q, R)
+        K = linear.lqr_gain(A, B, Q, R)
     else:
         C1 = np.vstack([np.sqrt(Q), np.zeros((m, n))])
         D12 = np.vstack([np.zeros((n, m)), np.sqrt(R)])
-        res = priors.hinf_state_feedback(A, B, B, C1, D12, gamma_margin=gamma_margin)
+        res = linear.hinf_state_feedback(A, B, B, C1, D12, gamma_margin=gamma_margin)
         K = res.K
         extra = {"B1": B.copy(), "C1": C1, "D12": D12, "P": res.P, "gamma": res.gamma}
     if np.linalg.matrix_rank(C, tol=1e-6) < n:
@@ -399,8 +395,8 @@ def synthesize(env, kind: str = "lqr", *, model_error: float = DEFAULT_MODEL_ERR
                               seed=seed)
     return SimPriorDesign(kind=kind, x_eq=np.asarray(x_eq), u_eq=np.asarray(u_eq), A=A, B=B,
                           A_true=A_t, B_true=B_t, C=C, obs_eq=obs_eq, K=K, prior=prior,
-                          report=report, crude_radius=_radius(A + B @ K),
-                          open_loop_radius=_radius(A_t), **extra)
+                          report=report, crude_radius=linear.spectral_radius(A + B @ K),
+                          open_loop_radius=linear.spectral_radius(A_t), **extra)
 
 
 def _vector(value, size: int, field: str) -> np.ndarray:
