@@ -20,7 +20,7 @@ TIMEOUT_S = 1800  # per cell; a fast-mode notebook takes minutes in all
 
 
 def test_notebooks_found():
-    assert {"01", "02", "03", "04", "06"} <= {p.name[:2] for p in NOTEBOOKS}, NOTEBOOKS
+    assert {"01", "02", "03", "04", "05", "06"} <= {p.name[:2] for p in NOTEBOOKS}, NOTEBOOKS
 
 
 @pytest.mark.notebooks
