@@ -78,7 +78,7 @@ def make_prior(name: str, env: envs_jax.PureEnv, kind: str, options: dict):
 
 def check_prior(prior, env: envs_jax.PureEnv, kind: str) -> None:
     """``ConfigError`` unless ``prior`` is a callable pytree of array leaves mapping an
-    observation ``[obs_size]`` to an action ``[act_size]``.
+    observation ``[obs_size]`` to an action ``[act_size]`` (``corerl_jax.priors.Prior``).
 
     The prior is an argument of the compiled sweep (data, vmapped and sharded), so a
     plain function or a closure over Python objects is refused: write a

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import jax
@@ -206,3 +207,19 @@ def test_the_registry_entry_is_where_built_in_priors_are_found():
         for kind in kinds:
             assert callable(envs_jax.prior_factory(name, kind))
     assert jax.tree.leaves(extend.make_prior("cartpole", envs_jax.make("cartpole"), "lqr", {}))
+
+
+def test_the_built_in_factories_build_priors_of_the_priors_package():
+    from corerl_jax import priors
+
+    for name, own in (("cartpole", ["hinf", "lqr"]), ("car_following", ["bang_bang", "pd"]),
+                      ("racecar", ["pid"])):
+        assert envs_jax.prior_kinds(name)[:len(own)] == own
+        for kind in own:
+            prior = envs_jax.prior_factory(name, kind)(None, {})  # these ignore the env
+            assert isinstance(prior, priors.Prior)
+            assert type(prior).__module__.startswith("corerl_jax.priors.")
+        with pytest.raises(ValueError, match=re.escape(f"expected one of {own} for env")):
+            envs_jax.check_prior_kind(name, "mpc")
+    with pytest.raises(AttributeError, match=re.escape("corerl_jax.priors.cartpole")):
+        priors.cartpole_prior  # noqa: B018  (the flat module's name: says where it went)
