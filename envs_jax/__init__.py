@@ -8,7 +8,9 @@ builds the car-following task (options and physical overrides as keyword argumen
 Your own system needs no edit here: ``envs_jax.register("my_env", MyEnv, priors={...})``
 from your code, or name the class by import path, ``envs_jax.make("mypkg.mod:MyEnv")``
 (in a config: ``env.name: mypkg.mod:MyEnv``). brax's own tasks are wrapped by
-:mod:`envs_jax.brax_adapter` (``inverted_pendulum``, ``inverted_double_pendulum``).
+:mod:`envs_jax.brax_adapter` (``inverted_pendulum``, ``inverted_double_pendulum``), MuJoCo
+Playground's dm_control-suite tasks by :mod:`envs_jax.playground_adapter`
+(``playground_cartpole_balance``, ...; the optional extra ``.[playground]``).
 
 Each registry entry names the priors its env accepts, ``kind -> "module:factory"`` (a
 factory is ``(env, options) -> prior pytree``, resolved only when used); every env also
@@ -25,7 +27,7 @@ import importlib
 import io
 from collections.abc import Callable, Mapping
 
-from envs_jax import brax_adapter, car_following, cartpole, racecar
+from envs_jax import brax_adapter, car_following, cartpole, playground_adapter, racecar
 from envs_jax.base import PureEnv
 
 
@@ -56,6 +58,8 @@ _REGISTRY: dict[str, Entry] = {
         "hinf": f"{_FACTORIES}:cartpole_hinf", "lqr": f"{_FACTORIES}:cartpole_lqr"}),
     "inverted_double_pendulum": Entry(brax_adapter.InvertedDoublePendulum, {}),
     "inverted_pendulum": Entry(brax_adapter.InvertedPendulum, {}),
+    # built without MuJoCo Playground installed: a one-line error naming the extra
+    **{name: Entry(cls, {}) for name, cls in playground_adapter.CLASSES.items()},
     "racecar": Entry(racecar.RacecarEnv, {"pid": f"{_FACTORIES}:racecar_pid"}),
 }
 
@@ -198,4 +202,4 @@ _register_with_brax(_REGISTRY)
 
 __all__ = ["GENERIC_PRIORS", "Entry", "PureEnv", "brax_adapter", "car_following", "cartpole",
            "check_prior_kind", "entry", "is_import_path", "load_object", "make", "names",
-           "prior_factory", "prior_kinds", "racecar", "register"]
+           "playground_adapter", "prior_factory", "prior_kinds", "racecar", "register"]
