@@ -6,6 +6,9 @@ program is the same program and cannot change a result. Only the sweep's entry p
 turn it on (``python -m corerl_jax.sweep``, :func:`corerl_jax.sweep.run`), never an
 import, and a cache directory the user already configured for jax is left alone.
 
+The traced programs themselves are kept beside XLA's entries, in ``programs/``
+(:mod:`corerl_jax.program_cache`), so that a second run also skips Python tracing.
+
 Where: ``$CORERL_JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/corerl_jax/xla/<host>``, else
 ``~/.cache/corerl_jax/xla/<host>``, where ``<host>`` names the processor (architecture
 and a hash of its model and instruction-set flags). XLA:CPU programs are compiled for the
@@ -80,3 +83,8 @@ def enable(path: str | Path | None = None) -> Path | None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return folder
+
+
+def programs_dir(folder: Path | None) -> Path | None:
+    """Where :mod:`corerl_jax.program_cache` keeps traced programs: beside XLA's entries."""
+    return None if folder is None else Path(folder) / "programs"

@@ -45,6 +45,7 @@ from jax.sharding import PartitionSpec as P
 
 import envs_jax
 from corerl_jax import compile_cache as compile_cache_lib
+from corerl_jax import program_cache
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax.config import Config, ConfigError
@@ -330,6 +331,7 @@ class SweepOutput:
     n_devices: int
     probe_states: np.ndarray  # [P, physical_state_size]; probe_u_mix is taken at their obs
     points: list = dataclasses.field(default_factory=lambda: [{}])  # axis points (grid.py)
+    programs: str = "traced"  # "loaded": both programs came from the program cache
 
 
 def _progress_postfix(metrics: dict, variants: list, seeds: int,
@@ -380,8 +382,9 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     loses nothing already written.
 
     With ``compile_cache`` (default) XLA's persistent compilation cache is on
-    (:mod:`corerl_jax.compile_cache`): a second run of the same config loads its programs
-    instead of compiling them, with identical results.
+    (:mod:`corerl_jax.compile_cache`), and so is the program cache beside it
+    (:mod:`corerl_jax.program_cache`): a second run of the same config loads its traced
+    and compiled programs instead of tracing and compiling them, with identical results.
 
     With ``out_dir`` a checkpoint is saved there every ``sweep.checkpoint_every`` chunks
     (and when ``stop_requested()`` turns true, after which :class:`SweepInterruptedError` is
@@ -400,8 +403,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         raise ConfigError("--distributed: needs --out (a directory every process can write)"
                           " and does not support --resume (no checkpoints are taken)")
     cfg = config_lib.validate(cfg)  # a config built with dataclasses.replace is checked too
-    if compile_cache:
-        compile_cache_lib.enable()
+    cache_dir = compile_cache_lib.enable() if compile_cache else None
     env = make_env(cfg)
     prior = make_prior(cfg, env)
     priors = make_priors(cfg, env, grid_lib.axis_points(cfg))  # a prior.* axis: one per point
@@ -434,10 +436,18 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     n_ep, chunk = cfg.sweep.episodes, min(cfg.sweep.chunk_episodes, cfg.sweep.episodes)
     n_chunks = math.ceil(n_ep / chunk)
     t0 = time.perf_counter()
-    state = prog.init(shared(np.uint32(cfg.sweep.seed)), seed_idx, hp)
+    # Through the program cache: a second run of this config skips tracing as well.
+    programs = compile_cache_lib.programs_dir(cache_dir)
+    context = (cfg, agent)  # all that tracing reads besides the arguments
+    init_args = (shared(np.uint32(cfg.sweep.seed)), seed_idx, hp)
+    init = program_cache.compile_program(prog.init, init_args, name="init", context=context,
+                                         folder=programs, out_sharding=prog.sharding, log=log)
+    state = init(*init_args)
     n_ep_arg = shared(np.int32(n_ep))
     episodes0 = shared(np.arange(chunk, dtype=np.int32))
-    compiled = prog.chunk.lower(state, hp, prior, episodes0, n_ep_arg).compile()
+    compiled = program_cache.compile_program(
+        prog.chunk, (state, hp, prior, episodes0, n_ep_arg), name="chunk", context=context,
+        folder=programs, out_sharding=prog.sharding, donate_first=True, log=log)
     compile_seconds = time.perf_counter() - t0
     # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
     gathered = {k: np.full((plan.n_padded, n_chunks * chunk, *agent.metric_shape(k)), np.nan,
@@ -526,7 +536,8 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
             f" return) at episode {first}; it is excluded from summaries and figures")
     env_steps = plan.n_runs * (n_ep - min(start * chunk, n_ep)) * env.episode_steps
     return SweepOutput(cfg, vs, stacked, compile_seconds, run_seconds, env_steps, plan.n_devices,
-                       np.asarray(agent.probe_states), plan.points)
+                       np.asarray(agent.probe_states), plan.points,
+                       "loaded" if init.loaded and compiled.loaded else "traced")
 
 
 # --- outputs -------------------------------------------------------------------------------
@@ -597,6 +608,8 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
         "compile_seconds": out.compile_seconds,
         # whether XLA's persistent cache was on (a warm cache loads instead of compiling)
         "compile_cache": bool(jax.config.jax_compilation_cache_dir),
+        # "loaded": the traced programs came from the program cache (no tracing)
+        "programs": out.programs,
         "run_seconds": out.run_seconds,
         "env_steps": out.env_steps,
         "env_steps_per_second": out.env_steps / max(out.run_seconds, 1e-9),

@@ -47,11 +47,18 @@ def test_second_run_loads_the_cached_program_with_identical_results(tmp_path):
     cache = tmp_path / "cache"
     cold, rows_cold = _sweep(tmp_path / "a", cache)
     entries = sorted(p.name for p in cache.iterdir())
-    assert cold["compile_cache"] and entries
-    _, rows_warm = _sweep(tmp_path / "b", cache)
+    programs = sorted(p.name for p in (cache / "programs").iterdir())
+    assert cold["compile_cache"] and entries and len(programs) == 2  # init and chunk
+    warm, rows_warm = _sweep(tmp_path / "b", cache)
     assert rows_warm == rows_cold
-    # every program of the second run was found in the cache: nothing new was written
+    # every program of the second run was found in the cache: nothing new was written,
+    # and the traced programs were loaded too (no Python tracing)
     assert sorted(p.name for p in cache.iterdir()) == entries
+    assert sorted(p.name for p in (cache / "programs").iterdir()) == programs
+    assert (cold["programs"], warm["programs"]) == ("traced", "loaded")
+    # and the cached path computes what the plain one does, to the byte
+    _, rows_plain = _sweep(tmp_path / "c", tmp_path / "unused", "--no-compile-cache")
+    assert rows_plain == rows_cold
 
 
 def test_no_compile_cache_flag_reaches_run(monkeypatch):

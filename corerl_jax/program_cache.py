@@ -1,0 +1,281 @@
+"""Traced programs kept on disk, so that a second run skips Python tracing and lowering.
+
+XLA's persistent cache (:mod:`corerl_jax.compile_cache`) skips the backend compile, but a
+warm start would still trace the learner in Python and lower it to StableHLO, which is
+most of what is left (1-3 s of a 2-6 s warm start on 2 cores). Here the lowered program
+is kept as a serialized :class:`jax.export.Exported`. A run calls the program through
+its Exported whether it was just traced or loaded, so both runs hand XLA the same module
+and its cache serves the second.
+
+A loaded program must be the one tracing would produce, so the key holds everything that
+tracing reads: the source of ``corerl_jax`` and ``envs_jax``; the versions of jax and of
+every library traced through (flax, optax, brax, MuJoCo, ...); jax's configuration; the
+whole experiment config; the structure, shapes, dtypes and shardings of the inputs; the
+devices; and a fingerprint of the learner object, with every array it holds (the
+car-following env's recorded episodes, the racecar's track, probe states) hashed by
+content. Code from outside these packages (an env or prior given by import path, or
+registered from the user's module) is not in the key, so such programs are never cached:
+they are traced as usual. Any object the fingerprint cannot read disables the cache for
+that program rather than risk a stale hit. Several processes (``--distributed``) trace
+as usual too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import importlib
+import importlib.metadata
+import inspect
+import json
+import os
+import pickle
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import numpy as np
+
+FORMAT = 1  # bump when the layout of a cache file changes
+PACKAGES = ("corerl_jax", "envs_jax")
+TRACED_LIBRARIES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy", "brax", "mujoco",
+                    "mujoco-mjx", "playground")
+_SOURCE_DIGEST: str | None = None
+
+
+class UncacheableError(Exception):
+    """The program's inputs hold something the key cannot describe: trace it as usual."""
+
+
+def source_digest() -> str:
+    """sha256 of every ``.py`` file of this project's packages (computed once)."""
+    global _SOURCE_DIGEST
+    if _SOURCE_DIGEST is None:
+        h = hashlib.sha256()
+        for pkg in PACKAGES:
+            root = Path(sys.modules[pkg].__file__).parent if pkg in sys.modules else None
+            if root is None:
+                root = Path(importlib.import_module(pkg).__file__).parent
+            for path in sorted(root.rglob("*.py")):
+                h.update(str(path.relative_to(root.parent)).encode())
+                h.update(path.read_bytes())
+        _SOURCE_DIGEST = h.hexdigest()
+    return _SOURCE_DIGEST
+
+
+def library_versions() -> dict[str, str]:
+    """The installed version of each library a traced program may run through."""
+    out = {"python": sys.version}
+    for name in TRACED_LIBRARIES:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+def jax_settings() -> str:
+    """jax's configuration values (x64, matmul precision, PRNG, ...), as a stable text."""
+    return repr(sorted((k, repr(v)) for k, v in jax.config.values.items()))
+
+
+def _ours(cls: type) -> bool:
+    return cls.__module__.split(".")[0] in PACKAGES
+
+
+def _covered(obj) -> bool:
+    """Whether the code of ``obj`` (a class or function) is in the key: ours or versioned."""
+    module = (getattr(obj, "__module__", None) or "").split(".")[0]
+    return module in PACKAGES or module.replace("_", "-") in TRACED_LIBRARIES or module in (
+        "builtins", "jaxlib", "numpy", "math", "functools", "operator")
+
+
+def fingerprint(obj, h=None, _seen: set | None = None, _depth: int = 0):
+    """Hash an object graph by content: arrays by their bytes, plain values by repr.
+
+    Walks dicts, sequences, dataclasses, pytrees and this project's own objects (their
+    ``__dict__``); classes and functions count by name where their code is in the key.
+    Raises :class:`UncacheableError` on anything else (code from outside this project, or an
+    object of another library that is not a pytree): no key is better than a wrong one.
+    """
+    h = hashlib.sha256() if h is None else h
+    seen = set() if _seen is None else _seen
+    if _depth > 50:
+        raise UncacheableError("the learner's object graph is too deep to fingerprint")
+    upd = h.update
+    if obj is None or isinstance(obj, bool | int | float | complex | str | bytes | np.dtype):
+        upd(f"{type(obj).__name__}:{obj!r};".encode())
+        return h
+    if isinstance(obj, np.ndarray | np.generic | jax.Array):
+        a = np.asarray(obj)
+        upd(f"array:{a.dtype}:{a.shape};".encode())
+        upd(np.ascontiguousarray(a).tobytes())
+        return h
+    if id(obj) in seen:
+        upd(b"<seen>;")
+        return h
+    seen.add(id(obj))
+
+    def rec(x):
+        fingerprint(x, h, seen, _depth + 1)
+
+    cls = type(obj)
+    upd(f"{cls.__module__}.{cls.__qualname__}:".encode())
+    if isinstance(obj, dict):
+        upd(f"{len(obj)};".encode())
+        for k, v in obj.items():
+            rec(k)
+            rec(v)
+    elif isinstance(obj, list | tuple | set | frozenset):
+        items = sorted(obj, key=repr) if isinstance(obj, set | frozenset) else obj
+        upd(f"{len(items)};".encode())
+        for v in items:
+            rec(v)
+    elif isinstance(obj, functools.partial):
+        rec((obj.func, obj.args, obj.keywords))
+    elif hasattr(obj, "__wrapped__") and callable(obj):  # jax.jit, functools.wraps
+        rec(obj.__wrapped__)
+    elif isinstance(obj, type) or inspect.isroutine(obj):
+        if not _covered(obj):
+            raise UncacheableError(f"{getattr(obj, '__qualname__', obj)!r} is code from outside"
+                              f" {'/'.join(PACKAGES)}")
+        upd(f"code:{obj.__module__}.{getattr(obj, '__qualname__', repr(obj))};".encode())
+        if inspect.ismethod(obj):
+            rec(obj.__self__)
+    elif not _covered(cls):
+        raise UncacheableError(f"a {cls.__module__}.{cls.__qualname__} is code from outside"
+                          f" {'/'.join(PACKAGES)}")
+    elif dataclasses.is_dataclass(obj):  # flax modules and structs included
+        for f in dataclasses.fields(obj):
+            if f.name not in ("parent", "name") or not _is_module(obj):
+                upd(f"{f.name}=".encode())
+                rec(getattr(obj, f.name, None))
+    elif _ours(cls):
+        rec(vars(obj))
+    else:
+        leaves, treedef = jax.tree.flatten(obj)
+        if not leaves or (len(leaves) == 1 and leaves[0] is obj):
+            raise UncacheableError(f"cannot fingerprint a {cls.__module__}.{cls.__qualname__}")
+        upd(str(treedef).encode())
+        for leaf in leaves:
+            rec(leaf)
+    return h
+
+
+def _is_module(obj) -> bool:
+    """A flax ``nn.Module`` (its ``parent`` and ``name`` are bookkeeping, not content)."""
+    try:
+        import flax.linen as nn
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(obj, nn.Module)
+
+
+def program_key(name: str, args, *, context) -> str:
+    """The cache key of program ``name`` called on ``args``, built in the learner ``context``.
+
+    Raises :class:`UncacheableError` where the context holds code from outside this project.
+    """
+    leaves, treedef = jax.tree.flatten(args)
+    avals = [(tuple(x.shape), str(x.dtype), str(getattr(x, "sharding", None)))
+             for x in leaves]
+    h = hashlib.sha256()
+    h.update(json.dumps({"format": FORMAT, "name": name, "source": source_digest(),
+                         "libraries": library_versions(), "jax": jax_settings(),
+                         "treedef": str(treedef), "avals": avals,
+                         "devices": [str(d) for d in jax.devices()],
+                         "platform": jax.default_backend()}, sort_keys=True).encode())
+    fingerprint(context, h)
+    return h.hexdigest()
+
+
+@dataclasses.dataclass
+class Program:
+    """A compiled program, called on pytrees; ``loaded``: tracing was skipped."""
+
+    call: Callable
+    loaded: bool
+    key: str | None = None
+
+    def __call__(self, *args):
+        return self.call(*args)
+
+
+def _flat(fn, in_tree, box):
+    """``fn`` on flat leaves, recording its output structure (export stores no classes)."""
+    def flat(*leaves):
+        out_leaves, box["out_tree"] = jax.tree.flatten(fn(*jax.tree.unflatten(in_tree, leaves)))
+        return out_leaves
+    return flat
+
+
+def compile_program(fn: Callable, args: tuple, *, name: str, context, folder: Path | None,
+                    out_sharding, donate_first: bool = False,
+                    log: Callable = lambda *_: None) -> Program:
+    """``fn`` (jitted) compiled for ``args``, through the program cache in ``folder``.
+
+    ``context`` is every object the tracing reads besides ``args`` (the learner, the
+    config), fingerprinted into the key. ``donate_first`` donates the leaves of ``args[0]``
+    as the jitted ``fn`` does. Without ``folder``, with several processes, or with an
+    :class:`UncacheableError` context, it is plain ``fn.lower(*args).compile()``.
+    """
+    key = None
+    if folder is not None and jax.process_count() == 1:
+        try:
+            key = program_key(name, args, context=context)
+        except UncacheableError as e:
+            log(f"program cache: the {name} program is traced as usual ({e})")
+    if key is None:
+        return Program(fn.lower(*args).compile(), loaded=False)
+    leaves, in_tree = jax.tree.flatten(args)
+    donate = tuple(range(len(jax.tree.leaves(args[0])))) if donate_first else ()
+    path = Path(folder) / f"{name}-{key[:48]}.bin"
+    found = _load(path)
+    if found is None:
+        box: dict = {}
+        flat = jax.jit(_flat(fn, in_tree, box), donate_argnums=donate,
+                       out_shardings=out_sharding)
+        exported = jax.export.export(flat)(*leaves)
+        out_tree = box["out_tree"]
+        _store(path, exported, out_tree)
+    else:
+        exported, out_tree = found
+    # Through the Exported in both cases, so that XLA's cache sees the same module.
+    compiled = jax.jit(exported.call, donate_argnums=donate,
+                       out_shardings=out_sharding).lower(*leaves).compile()
+
+    def call(*a):
+        return jax.tree.unflatten(out_tree, compiled(*jax.tree.leaves(a)))
+
+    return Program(call, loaded=found is not None, key=key)
+
+
+def _load(path: Path):
+    """``(Exported, out_tree)`` from ``path``, or None when absent or unreadable."""
+    try:
+        blob = path.read_bytes()
+        payload = pickle.loads(blob)
+        if payload.get("format") != FORMAT:
+            return None
+        return jax.export.deserialize(bytearray(payload["exported"])), payload["out_tree"]
+    except FileNotFoundError:
+        return None
+    except Exception:  # a corrupt or foreign file: trace again, and overwrite it
+        return None
+
+
+def _store(path: Path, exported, out_tree) -> None:
+    """Write atomically (a crash leaves no half file); a read-only folder is no error."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        blob = pickle.dumps({"format": FORMAT, "exported": bytes(exported.serialize()),
+                             "out_tree": out_tree})
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            f.write(blob)
+        os.replace(tmp, path)
+    except OSError:
+        pass
