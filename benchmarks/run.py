@@ -37,6 +37,8 @@ KEYS = (
     ("speedup_vs_python_loop", "sweep", "DDPG grid vs a per-step Python loop (original's style)"),
     ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run"),
     ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, same number of seeds vmapped"),
+    ("fraction_of_limit", "sweep", "DDPG grid env steps/s over its bare vmapped update"),
+    ("bare_update_limit_steps_per_s", "sweep", "the bare vmapped DDPG update, agent-updates/s"),
     ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, same number of seeds vmapped"),
     ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time"),
     ("env_speedup_vs_gymnax_b1024", "env", "cartpole steps/s vs gymnax CartPole-v1, batch 1024"),
@@ -56,8 +58,14 @@ def summary_table(bench: dict) -> str:
     rows = []
     for key, section, what in KEYS:
         v = bench["sections"].get(section, {}).get(key)
-        shown = (f"{100 * v:.2f} %" if v is not None and key.startswith("flop")
-                 else (f"{v:,.1f}x" if v is not None else "–"))
+        if v is None:
+            shown = "–"
+        elif key.startswith(("flop", "fraction")):
+            shown = f"{100 * v:.1f} %"
+        elif key.endswith("_per_s"):
+            shown = f"{v:,.0f}"
+        else:
+            shown = f"{v:,.1f}x"
         rows.append([f"`{key}`", what, shown])
     return benchlib.md_table(["key", "what (ours / theirs)", "value"], rows)
 

@@ -16,6 +16,8 @@ median of repeats. Against, in the same process:
     over seeds (``benchmarks/peers.py``).
 
 The ``speedup_vs_*`` keys are ours (36-run grid) over theirs, measured in this run.
+``bare_update_limit_steps_per_s`` is the ceiling of the DDPG grid (:func:`bare_update`,
+the vmapped update alone) and ``fraction_of_limit`` the grid's env steps/s over it.
 ``--smoke`` runs the tiny test config (16-16 networks) at 1 and 4 runs, DDPG only, and
 no third-party peer: it checks that the code runs, its numbers mean nothing.
 """
@@ -113,6 +115,56 @@ def ours(cfg, n_runs: int, mode: str, repeats: int) -> dict:
     steps = n_runs * C * env.episode_steps  # padded runs are not counted
     return {"runs": n_runs, "devices": n_dev, "chunk_episodes": C, "compile_seconds": compile_s,
             "steps_per_second": steps / benchlib.median(times[1:])}
+
+
+def bare_update(cfg, n_runs: int, mode: str, repeats: int) -> dict:
+    """The ceiling of a DDPG grid: the vmapped update alone, sharded like the sweep.
+
+    One DDPG gradient step per agent (critic and actor step, soft targets) on a batch
+    sampled from a FULL buffer of the config's size, ``n_runs`` agents, no env, no prior,
+    no mixing: what every env step of a training episode costs at least, since DDPG makes
+    one update per step. ``steps_per_second`` counts agent updates; a grid that reached
+    it would spend nothing on the env, acting, the prior or bookkeeping.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from corerl_jax import grid as grid_lib
+    from corerl_jax import sweep as sweep_lib
+
+    env = sweep_lib.make_env(cfg)
+    agent = sweep_lib.make_agent(cfg, env)
+    n_dev = min(len(jax.devices()), n_runs)
+    n_pad = math.ceil(n_runs / n_dev) * n_dev
+    hp, idx = grid_inputs(cfg, n_runs)
+    hp, idx = grid_lib.pad(hp, n_pad), grid_lib.pad(idx, n_pad)
+    prog = sweep_lib.compile_sweep(agent, n_dev)
+    hp, idx = sweep_lib.to_devices(hp, prog.sharding), sweep_lib.to_devices(idx, prog.sharding)
+    state = prog.init(np.uint32(0), idx, hp)
+    full = jnp.full_like(state.buffer.size, agent.static.buffer_size)
+    state = state.replace(buffer=state.buffer.replace(size=full))
+    K = {"smoke": 20, "quick": 200, "full": 500}[mode]  # updates per call
+
+    def updates(ts, hp):
+        def one(ts, key):
+            ts, c_loss, _ = agent.learn(ts, hp, key, jnp.array(True))
+            return ts, c_loss
+        keys = jax.random.split(ts.key, K)
+        return jax.lax.scan(one, ts, keys)
+
+    fn = jax.jit(jax.vmap(updates), donate_argnums=0, out_shardings=prog.sharding)
+    t0 = time.perf_counter()
+    compiled = fn.lower(state, hp).compile()
+    compile_s = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats + 1):  # the first call is a warm-up
+        t0 = time.perf_counter()
+        state, loss = compiled(state, hp)
+        jax.block_until_ready(loss)
+        times.append(time.perf_counter() - t0)
+    return {"runs": n_runs, "devices": n_dev, "updates_per_call": K,
+            "compile_seconds": compile_s,
+            "steps_per_second": n_runs * K / benchlib.median(times[1:])}
 
 
 def sequential(cfg, n_runs: int, mode: str) -> dict:
@@ -246,6 +298,11 @@ def run(mode: str) -> dict:
     algos = {"ddpg": "smoke"} if mode == "smoke" else {"ddpg": "ddpg", "ppo": "ppo"}
     sizes = {"smoke": (1, 4), "quick": (1, 4, 16, 36), "full": GRID_SIZES}[mode]
     res: dict = {"reference_runs": ref, "ours": {}, "peers": {}}
+
+    def at(algo):
+        rs = [r["steps_per_second"] for r in res["ours"].get(algo, []) if r["runs"] == ref]
+        return rs[0] if rs else None
+
     for algo, config in algos.items():
         cfg = load_config(config)
         res["ours"][algo] = []
@@ -254,6 +311,12 @@ def run(mode: str) -> dict:
             res["ours"][algo].append(r)
             print(f"ours {algo} {n} runs: {r['steps_per_second']:,.0f} steps/s"
                   f" (compile {r['compile_seconds']:.1f} s)", flush=True)
+    # the DDPG grid against its own ceiling, measured in the same run
+    res["bare_update"] = bare_update(load_config(algos["ddpg"]), ref, mode, repeats)
+    res["bare_update_limit_steps_per_s"] = res["bare_update"]["steps_per_second"]
+    res["fraction_of_limit"] = benchlib.ratio(at("ddpg"), res["bare_update_limit_steps_per_s"])
+    print(f"bare DDPG update, {ref} agents: {res['bare_update_limit_steps_per_s']:,.0f}"
+          f" updates/s; the grid runs at {res['fraction_of_limit']:.2f} of it", flush=True)
     n_seq = {"smoke": 2, "quick": 4, "full": 8}[mode]
     steps = {"smoke": 50, "quick": 300, "full": 1500}[mode]
     peer = res["peers"]
@@ -270,10 +333,6 @@ def run(mode: str) -> dict:
         peer["rejax_ppo"] = _peer(peers.rejax_ppo, ref, 2 if mode == "quick" else 4)
     for k, v in peer.items():
         print(k, {a: b for a, b in v.items() if a != "note"}, flush=True)
-
-    def at(algo):
-        rs = [r["steps_per_second"] for r in res["ours"].get(algo, []) if r["runs"] == ref]
-        return rs[0] if rs else None
 
     def theirs(name):
         return peer[name].get("steps_per_second")
@@ -315,7 +374,13 @@ def table(res: dict) -> str:
                      ref[0] if ref else None, res.get(key)])
     t2 = benchlib.md_table(["peer", "learner", "their env steps/s",
                             f"ours ({res['reference_runs']} runs)", "ours / theirs"], rows)
-    return t1 + "\n\n" + t2
+    bare = res.get("bare_update")
+    t3 = "" if not bare else (
+        f"\n\nCeiling: the bare vmapped DDPG update ({bare['runs']} agents, batch from a full"
+        f" buffer, no env) runs at {bare['steps_per_second']:,.0f} agent-updates/s"
+        f" (`bare_update_limit_steps_per_s`); the DDPG grid reaches"
+        f" {res['fraction_of_limit']:.2f} of it (`fraction_of_limit`).")
+    return t1 + "\n\n" + t2 + t3
 
 
 if __name__ == "__main__":

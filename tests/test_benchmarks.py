@@ -87,5 +87,7 @@ def test_run_smoke_writes_bench_files(tmp_path):
     text = (tmp_path / "bench.md").read_text()
     assert "## Summary" in text and "Memory per run" in text
     assert bench["min_warm_speedup"] > 0
+    # the grid against its own ceiling, both measured in the run
+    assert bench["bare_update_limit_steps_per_s"] > 0 and bench["fraction_of_limit"] > 0
     for name in ("env_throughput", "sweep_throughput", "flops", "memory", "compile_times"):
         assert (tmp_path / f"{name}.json").exists() and (tmp_path / f"{name}.md").exists()
