@@ -3,7 +3,8 @@
     python benchmarks/run.py [--quick | --smoke] [--out benchmarks/results]
 
 Runs (1) env throughput, (2) sweep throughput vs peers, (3) FLOP utilisation, (4) memory,
-(5) compile seconds per config, cold and warm (see each module's docstring), writes each
+(5) compile seconds per config, cold and warm, (6) where a DDPG step's time goes (see each
+module's docstring), writes each
 section's ``<name>.json`` / ``<name>.md`` and
 the summary ``bench.json`` (machine info, the ``speedup_*``, ``env_speedup_*`` and
 ``flop_utilization`` keys, every section) and ``bench.md`` (tables). Ratios are ours
@@ -30,6 +31,7 @@ import compile_times  # noqa: E402
 import env_throughput  # noqa: E402
 import flops  # noqa: E402
 import memory  # noqa: E402
+import step_profile  # noqa: E402
 import sweep_throughput  # noqa: E402
 
 KEYS = (
@@ -51,7 +53,8 @@ TITLES = {"env": ("env_throughput", "Environment throughput"),
           "sweep": ("sweep_throughput", "Sweep throughput"),
           "flops": ("flops", "How close to the matmul peak"),
           "memory": ("memory", "Memory per run"),
-          "compile": ("compile_times", "Compile seconds per CPU config, cold and warm")}
+          "compile": ("compile_times", "Compile seconds per CPU config, cold and warm"),
+          "profile": ("step_profile", "Where a DDPG step's time goes")}
 
 
 def summary_table(bench: dict) -> str:
@@ -82,7 +85,8 @@ def main(argv=None) -> int:
              ("sweep", lambda: sweep_throughput.run(args.mode)),
              ("flops", lambda: flops.run(args.mode, bench["sections"].get("sweep"))),
              ("memory", lambda: memory.run(args.mode)),
-             ("compile", lambda: compile_times.run(args.mode))]
+             ("compile", lambda: compile_times.run(args.mode)),
+             ("profile", lambda: step_profile.run(args.mode))]
     for name, fn in steps:
         t0 = time.perf_counter()
         print(f"== {name}", flush=True)

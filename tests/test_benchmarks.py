@@ -89,5 +89,6 @@ def test_run_smoke_writes_bench_files(tmp_path):
     assert bench["min_warm_speedup"] > 0
     # the grid against its own ceiling, both measured in the run
     assert bench["bare_update_limit_steps_per_s"] > 0 and bench["fraction_of_limit"] > 0
-    for name in ("env_throughput", "sweep_throughput", "flops", "memory", "compile_times"):
+    for name in ("env_throughput", "sweep_throughput", "flops", "memory", "compile_times",
+                 "step_profile"):
         assert (tmp_path / f"{name}.json").exists() and (tmp_path / f"{name}.md").exists()
