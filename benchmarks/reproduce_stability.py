@@ -56,19 +56,25 @@ def robust_section(robust, replay: dict, seconds: float, load: str) -> list[str]
             inside = float(np.mean(v <= c.level))
         if c.certified and c.lam in replay:
             data.append((c.lam, stability.certificate_on_data(c, replay[c.lam], robust.u_max)))
-        ratio = None
+        ratio = ratio_sw = None
         if c.certified and a is not None and a["theta_reachable"] > 0:
             ratio = c.theta_bound / a["theta_reachable"]
-            ratios.append((c.lam, ratio))
+            ratio_sw = c.theta_bound / a["theta_reachable_switching"]
+            ratios.append((c.lam, ratio, ratio_sw))
         rows.append(
             f"| {c.lam:g} | {'yes' if c.certified else '**no**'} | {_g(c.theta_bound)} |"
             f" {_g(c.x_bound)} | {_g(a and a['level_ratio_max'])} | {_g(a and a['theta_max'])}"
-            f" | {_g(a and a['theta_reachable'])} | {_g(ratio)} | {_g(vis_th)} |"
+            f" | {_g(a and a['theta_reachable'])} | {_g(a and a['theta_reachable_switching'])}"
+            f" | {_g(ratio)} | {_g(ratio_sw)} | {_g(vis_th)} |"
             f" {'–' if inside is None else f'{100 * inside:.0f}%'} |")
     cert = [c for c in robust.certificates if c.certified]
-    n_starts = max([a["n_starts"] for a in robust.adversary or [] if a] or [0])
+    n_starts = max([a.get("n_starts", 0) for a in robust.adversary or [] if a] or [0])
     broken = [c.lam for c, a in zip(robust.certificates, robust.adversary or [], strict=False)
-              if a is not None and a["level_ratio_max"] > 1 + 1e-9]
+              if a is not None and a["level_ratio_max"] is not None
+              and a["level_ratio_max"] > 1 + 1e-9]
+    lower = [(c.lam, a["theta_reachable_switching"], a["theta_reachable"])
+             for c, a in zip(robust.certificates, robust.adversary or [], strict=False)
+             if a is not None and not c.certified]
     lines = [
         "## The robust certificate (`--method robust`)",
         "",
@@ -79,9 +85,10 @@ def robust_section(robust, replay: dict, seconds: float, load: str) -> list[str]
         "![stability](stability.png)",
         "",
         r"| λ | certified | \|θ\| bound (rad) | \|x\| bound (m) | adversary max V/c |"
-        r" adversary max \|θ\| from the boundary | adversary max \|θ\| from the origin |"
-        r" bound / from-origin | max \|θ\| visited (late ep.) | visited states inside |",
-        "|---:|:---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        r" adversary max \|θ\| from the boundary | from the origin, one plant |"
+        r" from the origin, plant switching | bound / one plant | bound / switching |"
+        r" max \|θ\| visited (late ep.) | visited states inside |",
+        "|---:|:---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         *rows,
         "",
         f"- Certified for λ ∈ {{{', '.join(f'{c.lam:g}' for c in cert)}}}; not certified"
@@ -92,13 +99,25 @@ def robust_section(robust, replay: dict, seconds: float, load: str) -> list[str]
         f"- λ ∈ {{{', '.join(f'{v:g}' for v in EXTRA_LAMS)}}} are not in the sweep (no"
         " visited states); they show how the certified bound shrinks with λ.",
         f"- The adversary (gradient ascent and greedy bang-bang, {n_starts} boundary starts,"
-        " true and crude plant) "
+        " the true, middle and crude plant, and a greedy search that also switches the plant"
+        " every step) "
         + (f"**broke the certificate at λ = {broken}**." if broken else
            "never drove a state out of a certified set (max V/c ≤ 1)."),
-        "- Tightness: the certified |θ| bound is "
-        + ", ".join(f"{r:.1f}× (λ = {lam:g})" for lam, r in ratios)
-        + " the largest |θ| the adversary reaches from the origin"
-        " (from the boundary it reaches the bound itself: the start is the set's θ extreme).",
+        "- Tightness, from the origin (from the boundary the adversary reaches the bound"
+        " itself: the start is the set's θ extreme). The certified |θ| bound is "
+        + ", ".join(f"{r:.1f}× (λ = {lam:g})" for lam, r, _ in ratios)
+        + " the largest |θ| reached with ONE plant of the family (five plants tried, from the"
+        " peak-to-peak optimal bang-bang sequence of each), and "
+        + ", ".join(f"{r:.1f}× (λ = {lam:g})" for lam, _, r in ratios)
+        + " the largest |θ| reached when the plant may change every step. The certificate"
+        " claims invariance for every plant one step at a time, so every state the switching"
+        " adversary reaches from the origin lies in ANY set that certifies the claim: the"
+        " second ratio is the slack against the best possible certificate of this statement,"
+        " the first against the physical worst case.",
+        "- Without a certificate the reach still bounds any certified set from below: "
+        + "; ".join(f"λ = {lam:g}: |θ| ≥ {_f(sw)} (one plant {_f(one)})"
+                    for lam, sw, one in lower)
+        + ".",
         "- On learning's own transitions (the late episodes in the replay buffers: the"
         " actor's action plus exploration noise): "
         + ("; ".join(f"λ = {lam:g}: {d['inside']} of {d['n']} start inside the set,"

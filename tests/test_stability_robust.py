@@ -110,21 +110,64 @@ def test_verify_rejects_a_tampered_solution(K):
 
 def test_adversary_cannot_break_the_certificate(cert16, K):
     c = cert16
-    rep = adv.attack(c.P, c.level, K, U_MAX, 16.0, n_starts=12, horizon=60, iters=25)
+    rep = adv.attack(c.P, c.level, K, U_MAX, 16.0, n_starts=12, horizon=60, iters=25,
+                     reach_horizon=100)
     assert rep["level_ratio_max"] <= 1 + 1e-9
+    assert set(rep["ratios"]) == {"ascent0", "ascent1", "greedy", "greedy_switch"}
     assert rep["theta_max"] <= c.theta_bound * (1 + 1e-9)
     assert 0 < rep["theta_reachable"] <= c.theta_bound
-    assert rep["n_plants"] == 2
+    assert rep["n_plants"] == 3
+
+
+def test_l1_sequence_is_the_linear_peak(K):
+    """On the linearisation the bang-bang sequence reaches sum |impulse response| (the l1
+    peak), more than random sequences within the bounds."""
+    p = cartpole.Params()
+    A, B = (np.asarray(v, np.float64) for v in cartpole.linearize(p))
+    B = np.ravel(B)
+    Acl = A + 16.0 / 17.0 * np.outer(B, K)
+    T = 300
+    seq = adv.l1_sequence(p, K, 16.0, T)
+    assert set(np.unique(seq)) <= {-1.0, 1.0}
+
+    def theta_end(u):
+        s = np.zeros(4)
+        for uk in u:
+            s = Acl @ s + B * uk
+        return s[2]
+
+    g, v = [], B.copy()
+    for _ in range(T):
+        g.append(v[2])
+        v = Acl @ v
+    assert theta_end(seq) == pytest.approx(np.abs(g).sum(), rel=1e-9)
+    rng = np.random.default_rng(0)
+    assert all(abs(theta_end(rng.uniform(-1, 1, T))) < theta_end(seq) for _ in range(5))
+
+
+def test_reach_from_the_origin_stays_in_the_certified_set(cert16, K):
+    """Per plant and with the plant switching every step, the adversary's reach from the
+    origin is inside the certified bound (switching included: the claim is per step), and
+    the switching reach is at least the one-plant reach."""
+    rep = adv.reach(K, U_MAX, 16.0, 0.6, ts=(0.0, 1.0), horizon=200, iters=15)
+    assert 0 < rep["theta_reachable"] <= rep["theta_reachable_switching"]
+    assert rep["theta_reachable_switching"] <= cert16.theta_bound
+    assert set(rep["per_plant"]) == {"0", "1"} and rep["worst_plant"] in (0.0, 1.0)
+    # more learner authority (lam = 4) reaches further
+    rep4 = adv.reach(K, U_MAX, 4.0, 0.6, ts=(0.0, 1.0), horizon=200, iters=15)
+    assert rep4["theta_reachable"] > 2 * rep["theta_reachable"]
 
 
 def test_adversary_breaks_a_wrong_certificate(cert16, K):
     """Used with more learner authority than it was made for, or shrunk, the set is left:
     both searches find it (so a wrong certificate would be caught)."""
     c = cert16
-    rep = adv.attack(c.P, c.level, K, U_MAX, 1.0, n_starts=12, horizon=60, iters=25)
+    rep = adv.attack(c.P, c.level, K, U_MAX, 1.0, n_starts=12, horizon=60, iters=25,
+                     reach_horizon=50)
     assert rep["ratios"]["ascent0"] > 1.05 and rep["ratios"]["greedy"] > 1.05
+    assert rep["ratios"]["greedy_switch"] > 1.05
     small = adv.attack(c.P, 0.05 * c.level, K, U_MAX, 16.0, n_starts=12, horizon=60,
-                       iters=25)
+                       iters=25, reach_horizon=50)
     assert small["level_ratio_max"] > 1.05
 
 

@@ -10,11 +10,26 @@ action. Two independent searches try to break that claim, and measure how tight 
   start states ON the set's boundary (the coordinate extremes and random points) and over
   the plants given (the true cartpole and the prior's crude model by default);
 * **greedy bang-bang**: at every step the action in ``{-u_max, +u_max}`` that maximizes
-  ``V`` of the next state (no gradients, a different search).
+  ``V`` of the next state (no gradients, a different search), per plant and with the plant
+  switching among the ones given at every step (``greedy_switch``: the certificate claims
+  one-step invariance for every plant, so switching may not break it either).
 
 The executed action is the one CORE-RL executes: ``clip((u_rl + lam clip(K s)) / (1 +
-lam))``. From the origin the same ascent gives the reachable ``|theta|`` and ``|x|``
-(``theta_reachable``), the measure of how much of the set the learner can actually use.
+lam))``.
+
+From the origin, :func:`reach` measures how much of the set a learner can actually use
+(the certificate's tightness), with ``DEFAULT_REACH_HORIZON`` steps (the slow cart mode
+needs hundreds of steps to build up):
+
+* **one plant of the family at a time** (``DEFAULT_REACH_PLANTS`` points of the segment
+  from the true cartpole to the crude model): gradient ascent on ``theta_T^2`` started from
+  the peak-to-peak optimal bang-bang sequence of that plant's linearisation
+  (``u_rl = u_max sign(impulse response)``, :func:`l1_sequence`) and from random ones;
+* **the plant switching within the family at every step**: the same ascent over the
+  actions AND a plant ``t_k in [0, 1]`` per step. The certificate claims invariance for
+  every plant, one step at a time, so a state any such sequence reaches from the origin
+  is in every set that certifies the claim and contains the origin: the switching reach
+  is a lower bound on the smallest possible certified set, not only on the set found.
 """
 
 from __future__ import annotations
@@ -31,11 +46,14 @@ import numpy as np
 from corerl_jax.stability.common import THETA_INDEX, X_INDEX
 from envs_jax import cartpole
 
-__all__ = ["attack", "boundary_states", "mixed_step", "rollout"]
+__all__ = ["attack", "boundary_states", "family_params", "l1_sequence", "mixed_step", "reach",
+           "rollout"]
 
-DEFAULT_HORIZON = 150  # steps (3 s) per attack
+DEFAULT_HORIZON = 150  # steps (3 s) per attack from the boundary
 DEFAULT_ITERS = 60
 DEFAULT_STARTS = 24
+DEFAULT_REACH_HORIZON = 1000  # steps (20 s) from the origin: 4.4 time constants of 0.9956
+DEFAULT_REACH_PLANTS = (0.0, 0.25, 0.5, 0.75, 1.0)  # points t of the family's segment
 
 
 def mixed_step(params: cartpole.Params, K, u_max, lam, s, u_rl):
@@ -71,7 +89,7 @@ def boundary_states(P, level: float, n: int, seed: int = 0) -> np.ndarray:
 
 
 @functools.partial(jax.jit, static_argnames=("horizon", "iters"))
-def _attack_jax(stack, K, u_max, lam, P, level, s0s, z0, z_origin, *, horizon, iters):
+def _attack_jax(stack, K, u_max, lam, P, level, s0s, z0, *, horizon, iters):
     """All searches, vmapped over the stacked plants ``stack`` (one compile per shape)."""
 
     def measures(p, s0, z):
@@ -105,55 +123,172 @@ def _attack_jax(stack, K, u_max, lam, P, level, s0s, z0, z_origin, *, horizon, i
         traj = jnp.concatenate([s0[None], traj])
         return traj, jnp.einsum("ti,ij,tj->t", traj, P, traj) / level
 
+    def greedy_switch(s0):
+        """Greedy over the plants AND the two extreme actions at every step."""
+        def step(s, _):
+            nxt = jax.vmap(lambda p: jax.vmap(lambda u: mixed_step(p, K, u_max, lam, s, u))(
+                jnp.stack([-u_max, u_max])))(stack).reshape(-1, 4)
+            s1 = nxt[jnp.argmax(jnp.einsum("ci,ij,cj->c", nxt, P, nxt))]
+            return s1, s1
+
+        _, traj = jax.lax.scan(step, s0, None, length=horizon)
+        traj = jnp.concatenate([s0[None], traj])
+        return traj, jnp.einsum("ti,ij,tj->t", traj, P, traj) / level
+
     def per_plant(p):
         out = {f"ascent{w}": jax.vmap(lambda s0, z, w=w: ascend(p, s0, z, w))(s0s, z0)
                for w in (0, 1)}
         out["greedy"] = jax.vmap(lambda s0: greedy(p, s0))(s0s)
-        origin = jnp.zeros((z_origin.shape[0], 4), s0s.dtype)
-        out["reach"] = jnp.concatenate(
-            [jax.vmap(lambda s0, z, w=w: ascend(p, s0, z, w))(origin, z_origin)[0]
-             for w in (1, 2)])
         return out
 
-    return jax.vmap(per_plant)(stack)
+    out = jax.vmap(per_plant)(stack)
+    out["greedy_switch"] = jax.tree.map(lambda a: a[None],
+                                        jax.vmap(greedy_switch)(s0s))
+    return out
+
+
+def family_params(ts, model_error: float) -> list[cartpole.Params]:
+    """``cartpole.Params`` of the family's plants ``t`` (``stability.robust.plant_params``)."""
+    from corerl_jax.stability.robust import plant_params
+
+    mc, mp, ln = plant_params(np.asarray(ts, np.float64), model_error)
+    return [cartpole.Params(masscart=float(a), masspole=float(b), length=float(c))
+            for a, b, c in zip(np.ravel(mc), np.ravel(mp), np.ravel(ln), strict=True)]
+
+
+def l1_sequence(params: cartpole.Params, K, lam: float, horizon: int, index: int = THETA_INDEX
+                ) -> np.ndarray:
+    """The learner sequence ``+-1`` (times ``u_max``) that maximizes state ``index`` at step
+    ``horizon`` on the plant's linearisation under the unsaturated mix: the sign of the
+    reversed impulse response of ``A + lam/(1+lam) B K`` (the peak-to-peak optimum)."""
+    A, B = (np.asarray(v, np.float64) for v in cartpole.linearize(params))
+    B = np.ravel(B)
+    Acl = A + lam / (1.0 + lam) * np.outer(B, np.ravel(K))
+    g, v = np.empty(horizon), B.copy()
+    for k in range(horizon):
+        g[k], v = v[index], Acl @ v
+    return np.sign(g[::-1] + 1e-300)
+
+
+@functools.partial(jax.jit, static_argnames=("iters",))
+def _reach_jax(stack, K, u_max, lam, z_fixed, z_sw, y_sw, base, me, *, iters):
+    """Ascent on max_t theta_t^2 from the origin: per plant (``stack``, vmapped; starts
+    ``z_fixed [plants, n, T]``) and with the plant switching per step (``t_k =
+    sigmoid(y_k)`` on the segment through ``base`` with ``model_error`` ``me``)."""
+
+    def ascend(obj, x0):
+        g = jax.grad(obj)
+
+        def body(x, eta):
+            gx = g(x)
+            scale = jnp.max(jnp.abs(jax.tree.leaves(gx)[0])) + 1e-300
+            return jax.tree.map(lambda a, b: a + eta * b / scale, x, gx), None
+
+        return jax.lax.scan(body, x0, jnp.geomspace(1.0, 0.01, iters))[0]
+
+    def traj_fixed(p, z):
+        return rollout(p, K, u_max, lam, jnp.zeros(4, z.dtype), u_max * jnp.tanh(z))
+
+    def per_plant(p, zs):
+        obj = lambda z: jnp.max(traj_fixed(p, z)[:, THETA_INDEX] ** 2)  # noqa: E731
+        return jax.vmap(lambda z: traj_fixed(p, ascend(obj, z)))(zs)
+
+    def traj_switch(zy):
+        z, y = zy
+        scale = 1.0 + jax.nn.sigmoid(y) * me
+
+        def step(s, inp):
+            u, sc = inp
+            p = base.replace(masscart=base.masscart * sc, masspole=base.masspole * sc,
+                             length=base.length * sc)
+            nxt = mixed_step(p, K, u_max, lam, s, u)
+            return nxt, nxt
+
+        _, tr = jax.lax.scan(step, jnp.zeros(4, z.dtype), (u_max * jnp.tanh(z), scale))
+        return jnp.concatenate([jnp.zeros((1, 4), z.dtype), tr])
+
+    obj_sw = lambda zy: jnp.max(traj_switch(zy)[:, THETA_INDEX] ** 2)  # noqa: E731
+    fixed = jax.vmap(per_plant)(stack, z_fixed)
+    switched = jax.vmap(lambda z, y: traj_switch(ascend(obj_sw, (z, y))))(z_sw, y_sw)
+    return fixed, switched
+
+
+def reach(K, u_max: float, lam: float, model_error: float, *,
+          ts: Sequence[float] = DEFAULT_REACH_PLANTS, horizon: int = DEFAULT_REACH_HORIZON,
+          iters: int = DEFAULT_ITERS, n_random: int = 2, seed: int = 0) -> dict[str, Any]:
+    """The largest ``|theta|`` and ``|x|`` an adversarial learner reaches from the origin
+    on the nonlinear cartpole (float64, jitted once per shape): ``theta_reachable`` over the
+    plants ``ts`` of the family (one plant per trajectory, the physical case; per plant in
+    ``per_plant``) and ``theta_reachable_switching`` with the plant switching per step."""
+    plants = family_params(ts, model_error)
+    rng = np.random.default_rng(seed)
+    zs = []
+    for p in plants:
+        l1 = np.stack([sg * l1_sequence(p, K, lam, horizon) for sg in (1.0, -1.0)])
+        zs.append(np.vstack([3.0 * l1, rng.normal(size=(n_random, horizon))]))
+    z_fixed = np.stack(zs)  # [plants, 2 + n_random, T]
+    z_sw = np.vstack([z_fixed[0, :2], z_fixed[-1, :2], rng.normal(size=(n_random, horizon))])
+    y_sw = rng.normal(size=z_sw.shape)  # the ends' l1 starts begin near t = 0 and t = 1
+    y_sw[:2] -= 4.0
+    y_sw[2:4] += 4.0
+    with jax.enable_x64(True):
+        f64 = lambda x: jnp.asarray(x, jnp.float64)  # noqa: E731
+        stack = jax.tree.map(lambda *v: jnp.asarray(v, jnp.float64), *plants)
+        base = jax.tree.map(f64, cartpole.Params())
+        fixed, switched = _reach_jax(stack, f64(np.ravel(np.asarray(K, np.float64))),
+                                     f64(u_max), f64(lam), f64(z_fixed), f64(z_sw), f64(y_sw),
+                                     base, f64(model_error), iters=int(iters))
+        fixed, switched = np.asarray(fixed), np.asarray(switched)
+    per = np.abs(fixed[..., THETA_INDEX]).max(axis=(1, 2))
+    th, x = float(per.max()), float(np.abs(fixed[..., X_INDEX]).max())
+    # A fixed plant is one switching sequence, so the switching reach includes it.
+    return {"theta_reachable": th, "x_reachable": x,
+            "theta_reachable_switching": max(th, float(np.abs(switched[..., THETA_INDEX]).max())),
+            "x_reachable_switching": max(x, float(np.abs(switched[..., X_INDEX]).max())),
+            "per_plant": {f"{t:g}": float(v) for t, v in zip(ts, per, strict=True)},
+            "worst_plant": float(ts[int(np.argmax(per))]), "reach_horizon": int(horizon)}
 
 
 def attack(P, level: float, K, u_max: float, lam: float,
            plants: Sequence[cartpole.Params] | None = None, *, n_starts: int = DEFAULT_STARTS,
-           horizon: int = DEFAULT_HORIZON, iters: int = DEFAULT_ITERS, seed: int = 0
+           horizon: int = DEFAULT_HORIZON, iters: int = DEFAULT_ITERS, seed: int = 0,
+           model_error: float | None = None, reach_horizon: int = DEFAULT_REACH_HORIZON
            ) -> dict[str, Any]:
     """Try to drive a state of ``{s' P s <= level}`` out of it (float64, jitted once).
 
-    ``plants``: ``cartpole.Params`` to attack on (default: the true cartpole and the prior's
-    crude model). Returns ``level_ratio_max`` (max ``V(s_t)/level`` over all searches; > 1
-    means the certificate is broken), ``theta_max``, ``x_max`` (largest ``|theta|``,
-    ``|x|`` reached from the boundary, including the start), ``theta_reachable``,
-    ``x_reachable`` (from the origin), per-search ratios and the worst start state.
+    ``plants``: ``cartpole.Params`` to attack on (default: the true cartpole, the family's
+    midpoint and the prior's crude model). Returns ``level_ratio_max`` (max
+    ``V(s_t)/level`` over all searches; > 1 means the certificate is broken),
+    ``theta_max``, ``x_max`` (largest ``|theta|``, ``|x|`` reached from the boundary,
+    including the start), per-search ratios, the worst start state and :func:`reach`'s
+    report from the origin (``model_error`` of the family: default the prior's).
     """
     from corerl_jax.priors import cartpole as cartpole_priors
 
+    if model_error is None:
+        model_error = cartpole_priors.DEFAULT_MODEL_ERROR
     if plants is None:
-        plants = (cartpole.Params(), cartpole_priors.cartpole_crude_params())
+        plants = family_params((0.0, 0.5, 1.0), model_error)
     s0s = boundary_states(P, level, n_starts, seed)
     rng = np.random.default_rng(seed)
     z0 = rng.normal(size=(len(s0s), int(horizon)))
-    z_origin = rng.normal(size=(2, 2 * int(horizon)))  # longer: the set fills up slowly
     with jax.enable_x64(True):
         stack = jax.tree.map(lambda *v: jnp.asarray(v, jnp.float64), *plants)
         f64 = lambda x: jnp.asarray(x, jnp.float64)  # noqa: E731
         out = _attack_jax(stack, f64(np.ravel(np.asarray(K, np.float64))), f64(u_max),
-                          f64(lam), f64(P), f64(level), f64(s0s), f64(z0), f64(z_origin),
+                          f64(lam), f64(P), f64(level), f64(s0s), f64(z0),
                           horizon=int(horizon), iters=int(iters))
         out = jax.tree.map(np.asarray, out)
-    ratios = {k: float(out[k][1].max()) for k in ("ascent0", "ascent1", "greedy")}
-    trajs = np.concatenate([out[k][0].reshape(-1, 4) for k in ("ascent0", "ascent1", "greedy")])
+    searches = ("ascent0", "ascent1", "greedy", "greedy_switch")
+    ratios = {k: float(out[k][1].max()) for k in searches}
+    trajs = np.concatenate([out[k][0].reshape(-1, 4) for k in searches])
     v_all = out["ascent0"][1]  # [plants, starts, T + 1]
     worst = np.unravel_index(np.argmax(v_all), v_all.shape)
-    reach = out["reach"].reshape(-1, 4)
-    return {"level_ratio_max": max(ratios.values()), "ratios": ratios,
-            "theta_max": float(np.abs(trajs[:, THETA_INDEX]).max()),
-            "x_max": float(np.abs(trajs[:, X_INDEX]).max()),
-            "theta_reachable": float(np.abs(reach[:, THETA_INDEX]).max()),
-            "x_reachable": float(np.abs(reach[:, X_INDEX]).max()),
-            "worst_start": s0s[worst[1]].tolist(), "n_starts": int(n_starts),
-            "horizon": int(horizon), "iters": int(iters), "n_plants": len(plants)}
+    rep = {"level_ratio_max": max(ratios.values()), "ratios": ratios,
+           "theta_max": float(np.abs(trajs[:, THETA_INDEX]).max()),
+           "x_max": float(np.abs(trajs[:, X_INDEX]).max()),
+           "worst_start": s0s[worst[1]].tolist(), "n_starts": int(n_starts),
+           "horizon": int(horizon), "iters": int(iters), "n_plants": len(plants)}
+    rep.update(reach(K, u_max, lam, float(model_error), horizon=int(reach_horizon),
+                     iters=int(iters), seed=seed))
+    return rep

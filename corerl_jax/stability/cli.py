@@ -89,7 +89,7 @@ def _print_robust(res) -> None:
           f"(model error 0..{res.model_error:g}), u_max = {res.u_max:g} N, "
           f"{res.seconds:.1f} s for the LMIs")
     head = ("lam", "certified", "|theta|<=", "|x|<=", "adv |theta|", "adv V/c", "reach |theta|",
-            "region", "rate")
+            "reach switch", "region", "rate")
     print("  ".join(f"{h:>13s}" for h in head))
     for i, c in enumerate(res.certificates):
         a = None if res.adversary is None else res.adversary[i]
@@ -99,7 +99,8 @@ def _print_robust(res) -> None:
 
         row = (f"{c.lam:g}", "yes" if c.certified else "no", f(c.theta_bound), f(c.x_bound),
                f(a and a["theta_max"]), f(a and a["level_ratio_max"]),
-               f(a and a["theta_reachable"]), "-" if c.region is None else
+               f(a and a["theta_reachable"]), f(a and a["theta_reachable_switching"]),
+               "-" if c.region is None else
                f"{c.region[0]:g}/{c.region[1]:g}", f(c.rate))
         print("  ".join(f"{v:>13s}" for v in row))
         if not c.certified:
@@ -108,7 +109,9 @@ def _print_robust(res) -> None:
 
 def run_robust(lams, plants: str = "segment", adversary: bool = True):
     """The robust certificates at ``lams`` and, per certified lam, the adversary's report
-    (``stability.adversary.attack`` on the true cartpole and the crude model)."""
+    (``stability.adversary.attack``: from the boundary on three plants of the family, and
+    from the origin per plant and with the plant switching). A lam > 0 without a
+    certificate gets the reach from the origin only (a lower bound on any certified set)."""
     import dataclasses
 
     from corerl_jax.stability import adversary as adv_lib
@@ -117,8 +120,17 @@ def run_robust(lams, plants: str = "segment", adversary: bool = True):
     res = cartpole_robust(lams, plants=plants)
     if not adversary:
         return res
-    reports = tuple(adv_lib.attack(c.P, c.level, res.K, res.u_max, c.lam) if c.certified
-                    else None for c in res.certificates)
+    reports = []
+    for c in res.certificates:
+        if c.certified:
+            reports.append(adv_lib.attack(c.P, c.level, res.K, res.u_max, c.lam,
+                                          model_error=res.model_error))
+        elif c.lam > 0:  # no set to attack, but the reach bounds any set from below
+            rep = adv_lib.reach(res.K, res.u_max, c.lam, res.model_error)
+            reports.append({"level_ratio_max": None, "theta_max": None, "x_max": None, **rep})
+        else:  # lam = 0: the learner alone; the open loop is unstable
+            reports.append(None)
+    reports = tuple(reports)
     return dataclasses.replace(res, adversary=reports)
 
 

@@ -343,8 +343,10 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
     ax_b.plot(xi, tb, "o-", color="#1f77b4", lw=2, label=r"certified $|\theta|$ bound")
     if adversary is not None:
         for key, mk, name in (("theta_max", "v", "adversary from the boundary"),
-                              ("theta_reachable", "^", "adversary from the origin")):
-            ys = [np.nan if a is None else a[key] for a in adversary]
+                              ("theta_reachable", "^", "adversary from the origin"),
+                              ("theta_reachable_switching", "s",
+                               "from the origin, plant switching")):
+            ys = [np.nan if a is None or a.get(key) is None else a[key] for a in adversary]
             ax_b.plot(xi, ys, mk + "--", color="#d62728", label=name)
     vis = [float(np.abs(visited[c.lam][:, THETA_INDEX]).max()) if c.lam in visited
            and len(visited[c.lam]) else np.nan for c in certs]

@@ -336,6 +336,13 @@ def certify(lam: float, K, *, u_max: float, tau: float, model_error: float,
                                                            reason=reason)
 
 
+def _ratio(bound: float | None, adv: dict[str, Any] | None, key: str) -> float | None:
+    """``bound / adv[key]`` (the certificate's slack over an adversary's reach), or None."""
+    if bound is None or adv is None or not adv[key] > 0:
+        return None
+    return float(bound / adv[key])
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class RobustResult:
     """:func:`cartpole_robust`'s result: one :class:`RobustCertificate` per ``lam`` (in
@@ -366,6 +373,13 @@ class RobustResult:
                 "level_ratio_adversarial": None if adv is None else adv["level_ratio_max"],
                 "theta_reachable": None if adv is None else adv["theta_reachable"],
                 "x_reachable": None if adv is None else adv["x_reachable"],
+                "theta_reachable_switching":
+                    None if adv is None else adv["theta_reachable_switching"],
+                "x_reachable_switching": None if adv is None else adv["x_reachable_switching"],
+                "worst_plant": None if adv is None else adv["worst_plant"],
+                "bound_over_reachable": _ratio(c.theta_bound, adv, "theta_reachable"),
+                "bound_over_reachable_switching":
+                    _ratio(c.theta_bound, adv, "theta_reachable_switching"),
                 "bounds": None if c.bounds is None else dict(zip(STATE_NAMES,
                                                                c.bounds.tolist(), strict=True)),
                 "region": None if c.region is None else list(c.region),
