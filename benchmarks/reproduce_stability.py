@@ -21,6 +21,7 @@ if __name__ == "__main__":
 
 # The host-device split above must precede the jax import below.
 import argparse
+import math
 import os
 import time
 from pathlib import Path
@@ -114,8 +115,12 @@ def robust_section(robust, replay: dict, seconds: float, load: str) -> list[str]
         " adversary reaches from the origin lies in ANY set that certifies the claim: the"
         " second ratio is the slack against the best possible certificate of this statement,"
         " the first against the physical worst case.",
-        "- Without a certificate the reach still bounds any certified set from below: "
-        + "; ".join(f"λ = {lam:g}: |θ| ≥ {_f(sw)} (one plant {_f(one)})"
+        "- Without a certificate the reach still bounds any certified set that contains the"
+        " origin from below: "
+        + "; ".join((f"λ = {lam:g}: the adversary topples the pole from the origin with a"
+                     f" fixed plant (|θ| reaches {_f(one)} rad), so no bounded set certifies it"
+                     if one > math.pi / 2 else
+                     f"λ = {lam:g}: |θ| ≥ {_f(sw)} (one plant {_f(one)})")
                     for lam, sw, one in lower)
         + ".",
         "- On learning's own transitions (the late episodes in the replay buffers: the"

@@ -500,11 +500,17 @@ def stability_nb():
         the executed action clip((u_rl + λ clip(Ks))/(1+λ)) and the true sin/cos dynamics
         (an exact quasi-LPV form; saturation by a generalized sector condition; the
         learner by the S-procedure). The solution is re-checked in NumPy on a denser grid.
-        The adversary then searches learner action sequences by gradient ascent (and a
-        greedy bang-bang rule) on the nonlinear simulator, from states on the set's boundary
-        and from the origin. At λ = 0 the learner has full authority: not certified. The
-        method finds certificates only from λ ≈ 10 (docs/stability.md says why); about a
-        minute.
+        The adversary then searches learner action sequences by gradient ascent (and
+        greedy bang-bang rules, one of which also switches the plant every step) on the
+        nonlinear simulator, from states on the set's boundary: it must not get out. From
+        the origin it measures how tight the set is, over 1000 steps: once with one plant
+        of the family at a time (the physical worst case), and once with the plant
+        switching every step. The claim holds for every plant one step at a time, so any
+        set that certifies it must contain what the switching adversary reaches: that
+        reach bounds every possible certificate from below, and it is computed for λ
+        without a certificate too. At λ = 0 the learner has full authority: not certified.
+        The method finds certificates only from λ ≈ 10 (docs/stability.md says why, and
+        what was tried); about a minute.
         """),
         code("""
         from corerl_jax import stability
@@ -512,12 +518,14 @@ def stability_nb():
 
         robust = run_robust(lams)
         rows = ["| λ | certified | θ bound (rad) | x bound (m) | adversary max V/c |"
-                " adversary max \\\\|θ\\\\| from the origin |", "|---|:---:|---:|---:|---:|---:|"]
+                " \\\\|θ\\\\| from the origin, one plant | same, plant switching |",
+                "|---|:---:|---:|---:|---:|---:|---:|"]
         for c, a in zip(robust.certificates, robust.adversary):
             f = lambda v: "–" if v is None else f"{v:.4g}"  # noqa: E731
             rows.append(f"| {c.lam:g} | {'yes' if c.certified else 'no'} | {f(c.theta_bound)} |"
                         f" {f(c.x_bound)} | {f(a and a['level_ratio_max'])} |"
-                        f" {f(a and a['theta_reachable'])} |")
+                        f" {f(a and a['theta_reachable'])} |"
+                        f" {f(a and a['theta_reachable_switching'])} |")
         display(Markdown("\\n".join(rows)))
         for c in robust.certificates:
             if not c.certified:

@@ -53,7 +53,12 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--starts", type=int, default=DEFAULT_STARTS,
                     help="gradient-ascent starts for C_D (default %(default)s)")
     ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help="default %(default)s")
-    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--json", action="store_true", help="print one JSON object (robust: per "
+                    "lambda, in the order of --lams, certified, theta_bound, x_bound, sets "
+                    "({P, level}: {s : s'Ps <= level}, state order x, x_dot, theta, "
+                    "theta_dot), theta_adversarial (from the set's boundary); per_lam adds "
+                    "the adversary's reach from the origin with one plant and with the plant "
+                    "switching, and the bound's ratio to each)")
     return ap
 
 

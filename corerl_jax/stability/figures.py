@@ -343,7 +343,7 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
     ax_b.plot(xi, tb, "o-", color="#1f77b4", lw=2, label=r"certified $|\theta|$ bound")
     if adversary is not None:
         for key, mk, name in (("theta_max", "v", "adversary from the boundary"),
-                              ("theta_reachable", "^", "adversary from the origin"),
+                              ("theta_reachable", "^", "from the origin, one plant"),
                               ("theta_reachable_switching", "s",
                                "from the origin, plant switching")):
             ys = [np.nan if a is None or a.get(key) is None else a[key] for a in adversary]

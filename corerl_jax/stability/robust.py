@@ -377,6 +377,7 @@ class RobustResult:
                     None if adv is None else adv["theta_reachable_switching"],
                 "x_reachable_switching": None if adv is None else adv["x_reachable_switching"],
                 "worst_plant": None if adv is None else adv["worst_plant"],
+                "theta_reachable_per_plant": None if adv is None else adv["per_plant"],
                 "bound_over_reachable": _ratio(c.theta_bound, adv, "theta_reachable"),
                 "bound_over_reachable_switching":
                     _ratio(c.theta_bound, adv, "theta_reachable_switching"),
