@@ -59,7 +59,7 @@ _REGISTRY: dict[str, Entry] = {
     "inverted_double_pendulum": Entry(brax_adapter.InvertedDoublePendulum, {}),
     "inverted_pendulum": Entry(brax_adapter.InvertedPendulum, {}),
     # built without MuJoCo Playground installed: a one-line error naming the extra
-    **{name: Entry(cls, {}) for name, cls in playground_adapter.CLASSES.items()},
+    **{name: Entry(cls, dict(cls.priors)) for name, cls in playground_adapter.CLASSES.items()},
     "racecar": Entry(racecar.RacecarEnv, {"pid": f"{_FACTORIES}:racecar_pid"}),
 }
 

@@ -54,6 +54,12 @@ TASKS: dict[str, str] = {
 _HINGE, _SLIDE = 3, 2  # mujoco.mjtJoint values
 
 
+def _mjx_code():
+    """Context for tracing MJX / Playground code: it relies on implicit rank promotion
+    (``jax_numpy_rank_promotion="raise"``, as the test suite sets it, would refuse it)."""
+    return jax.numpy_rank_promotion("allow")
+
+
 def available() -> bool:
     """Whether MuJoCo Playground (``mujoco_playground``) can be imported."""
     try:
@@ -87,8 +93,18 @@ def load_playground_env(task: str, overrides: tuple = (), what: str = ""):
 
 @functools.cache
 def _templates(task: str, overrides: tuple):
-    """Playground's State at a reset (concrete: its ``Data`` is the step's template)."""
-    return jax.jit(load_playground_env(task, overrides).reset)(jax.random.PRNGKey(0))
+    """A Playground State of zeros: its ``Data`` (sized as ``reset`` sizes it) is the
+    step's template; obs, metrics and info shapes come from an abstract ``reset``."""
+    from mujoco import mjx
+
+    env = load_playground_env(task, overrides)
+    cfg = env._config
+    data = mjx.make_data(env.mj_model, impl="jax", naconmax=cfg.get("naconmax"),
+                         njmax=cfg.get("njmax"))
+    with _mjx_code():
+        shapes = jax.eval_shape(env.reset, jax.ShapeDtypeStruct((2,), jnp.uint32))
+    zeros = jax.tree.map(lambda a: np.zeros(a.shape, a.dtype), shapes.replace(data=None))
+    return zeros.replace(data=data)
 
 
 class PlaygroundEnv(PureEnv):
@@ -101,6 +117,8 @@ class PlaygroundEnv(PureEnv):
     """
 
     task_name: ClassVar[str] = ""
+    # Prior kinds of the registry entry besides lqr_from_sim / hinf_from_sim.
+    priors: ClassVar[dict[str, str]] = {}
 
     def __init__(self, params=None, *, task: str | None = None, episode_steps: int | None = None,
                  config_overrides: dict | None = None):
@@ -172,16 +190,13 @@ class PlaygroundEnv(PureEnv):
 
     def _state(self, x: jax.Array, data_template=None):
         """Playground's State at ``x`` (zero reward, done, metrics and info)."""
-        t = _templates(self.task, self._overrides)
-        zeros = lambda tree: jax.tree.map(jnp.zeros_like, tree)  # noqa: E731
-        return t.replace(data=self.data(x, data_template), obs=zeros(t.obs),
-                         reward=zeros(t.reward), done=zeros(t.done), metrics=zeros(t.metrics),
-                         info=zeros(t.info))
+        return _templates(self.task, self._overrides).replace(data=self.data(x, data_template))
 
     def _step(self, params, x, u, data_template=None):
         env = copy.copy(self.playground_env)
         env._mjx_model = params
-        ns = env.step(self._state(x, data_template), jnp.asarray(u, jnp.float32))
+        with _mjx_code():
+            ns = env.step(self._state(x, data_template), jnp.asarray(u, jnp.float32))
         x_next = jnp.concatenate([ns.data.qpos, ns.data.qvel]).astype(jnp.float32)
         return x_next, jnp.asarray(ns.reward, jnp.float32), jnp.asarray(ns.done, jnp.float32)
 
@@ -212,7 +227,8 @@ class PlaygroundEnv(PureEnv):
     # --- PureEnv hooks ------------------------------------------------------------------
     def sample_initial_state(self, key):
         """Playground's ``reset(key)``'s ``[qpos, qvel]``: its initial distribution."""
-        d = self.playground_env.reset(key).data
+        with _mjx_code():
+            d = self.playground_env.reset(key).data
         return jnp.concatenate([d.qpos, d.qvel]).astype(jnp.float32)
 
     def next_state(self, x, u):
@@ -227,10 +243,10 @@ class PlaygroundEnv(PureEnv):
         """Playground's observation of the state ``x`` (``_get_obs`` after ``mjx.forward``)."""
         from mujoco import mjx
 
-        env = self.playground_env
-        d = mjx.forward(self.params, self.data(x))
         info = _templates(self.task, self._overrides).info
-        return jnp.asarray(env._get_obs(d, info), jnp.float32)
+        with _mjx_code():
+            d = mjx.forward(self.params, self.data(x))
+            return jnp.asarray(self.playground_env._get_obs(d, info), jnp.float32)
 
     def terminated(self, x_next):
         """Playground's done: a NaN in the state (its only termination); ``[]``."""
@@ -307,6 +323,8 @@ class PendulumSwingup(PlaygroundEnv):
     """
 
     task_name = "PendulumSwingup"
+    priors: ClassVar[dict[str, str]] = {
+        "pendulum_energy_lqr": "corerl_jax.priors.swingup:pendulum_energy_lqr"}
 
 
 CLASSES: dict[str, type[PlaygroundEnv]] = {
