@@ -28,8 +28,9 @@ from reproduce_cartpole_ddpg import answers  # noqa: E402
 from corerl_jax import results  # noqa: E402
 
 
-def section(run_dir: Path) -> str:
-    """Markdown of one sweep: table, answers, prior-relative numbers, timings."""
+def section(run_dir: Path, prefix: str = "brax_tasks") -> str:
+    """Markdown of one sweep: table, answers, prior-relative numbers, timings; its figures
+    are copied to ``benchmarks/reports/<prefix>_<env>_*.png``."""
     cols = results.read_csv(run_dir / "results.csv")
     meta = json.loads((run_dir / "meta.json").read_text())
     env = str(cols["env"][0])
@@ -49,8 +50,8 @@ def section(run_dir: Path) -> str:
     for fig in ("improvement", "lambda_tradeoff"):
         src = run_dir / f"{fig}.png"
         if src.exists():
-            shutil.copy(src, out / f"brax_tasks_{env}_{fig}.png")
-            lines.append(f"\n![{env} {fig}](brax_tasks_{env}_{fig}.png)")
+            shutil.copy(src, out / f"{prefix}_{env}_{fig}.png")
+            lines.append(f"\n![{env} {fig}]({prefix}_{env}_{fig}.png)")
     return "\n".join(lines)
 
 

@@ -1,0 +1,107 @@
+r"""Tables of benchmarks/reports/playground_tasks.md (MuJoCo Playground's dm_control tasks).
+
+Needs the optional extra (``pip install -e ".[playground]"``).
+
+    python benchmarks/playground_tasks.py priors
+    python -m corerl_jax.sweep configs/playground_cartpole_balance_ddpg_cpu.yaml \
+        --out runs/playground_cartpole_balance
+    python benchmarks/playground_tasks.py sweep runs/playground_cartpole_balance
+
+``priors`` synthesizes LQR (and H-infinity) priors with ``priors.from_sim.synthesize`` on
+each task, at the upright equilibrium, from crude models with several model errors, and
+prints whether each stabilizes the TRUE simulator from the task's own initial
+distribution; then the same for the pendulum's energy swing-up + LQR prior
+(``priors.swingup``). ``sweep`` prints a sweep's section as ``benchmarks/brax_tasks.py`` does and
+copies its figures to ``benchmarks/reports/playground_tasks_<env>_*.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from brax_tasks import section  # noqa: E402
+
+import envs_jax  # noqa: E402
+from corerl_jax.priors import from_sim, swingup  # noqa: E402
+
+EPISODE_STEPS = 200  # as the CPU config: 2 s (cartpole, acrobot) or 4 s (pendulum)
+# (task, kind, model errors): the balance task at the paper's error and below; the
+# swing-up tasks on the exact model too, to show that no linear prior swings up.
+DESIGNS = [
+    ("playground_cartpole_balance", "lqr", (0.0, 0.3, 0.6, 1.0)),
+    ("playground_cartpole_balance", "hinf", (0.3, 0.6)),
+    ("playground_cartpole_swingup", "lqr", (0.0, 0.6)),
+    ("playground_pendulum_swingup", "lqr", (0.0, 0.6)),
+    ("playground_acrobot_swingup", "lqr", (0.0, 0.6)),
+]
+
+
+def prior_table(check_states: int = 64) -> str:
+    """Markdown: one row per (task, kind, model error), the check on the true simulator."""
+    rows = ["| task | prior | model error | open-loop radius | crude closed loop |"
+            " true closed loop | converge / terminate (of 64, 5 episodes) | prior return /"
+            f" {EPISODE_STEPS} steps | seconds |",
+            "|:---|:---|---:|---:|---:|---:|:---|---:|---:|"]
+    for name, kind, errors in DESIGNS:
+        env = envs_jax.make(name, episode_steps=EPISODE_STEPS)
+        upright = {"state": np.zeros(env.physical_state_size)}
+        eq = None if name.endswith("balance") else upright
+        for me in errors:
+            t = time.perf_counter()
+            try:
+                d = from_sim.synthesize(env, kind, model_error=me, equilibrium=eq,
+                                        check_states=check_states)
+            except ValueError as e:  # e.g. no admissible H-infinity level
+                rows.append(f"| {name} | {kind} | {me} | | | | synthesis fails: {e} | | |")
+                continue
+            r = d.report
+            rows.append(
+                f"| {name} | {kind} | {me} | {d.open_loop_radius:.4f} | {d.crude_radius:.4f}"
+                f" | {r.closed_loop_radius:.4f} | {r.n_converged} / {r.n_terminated}"
+                f" ({'stabilizes' if r.ok else 'does not'}) | {r.mean_return:.1f}"
+                f" | {time.perf_counter() - t:.0f} |")
+            print(rows[-1], file=sys.stderr, flush=True)
+    return "\n".join(rows)
+
+
+def swingup_table(check_states: int = 64) -> str:
+    """Markdown: the pendulum's energy swing-up + LQR prior per model error."""
+    rows = ["| model error | upright and at rest after 5 episodes (of 64) | prior return /"
+            f" {EPISODE_STEPS} steps | seconds |", "|---:|:---|---:|---:|"]
+    env = envs_jax.make("playground_pendulum_swingup", episode_steps=EPISODE_STEPS)
+    for me in (0.0, 0.1, 0.2, 0.3, 0.6):
+        t = time.perf_counter()
+        _, r = swingup.design(env, model_error=me, check_states=check_states)
+        rows.append(f"| {me} | {r.n_upright} ({'swings up' if r.ok else 'does not'}) |"
+                    f" {r.mean_return:.1f} | {time.perf_counter() - t:.0f} |")
+        print(rows[-1], file=sys.stderr, flush=True)
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``priors`` or ``sweep RUN_DIR...``: print the report's markdown."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("what", choices=["priors", "sweep"])
+    ap.add_argument("run_dirs", nargs="*", type=Path)
+    args = ap.parse_args(argv)
+    if args.what == "priors":
+        print(prior_table())
+        print()
+        print(swingup_table())
+    else:
+        for d in args.run_dirs:
+            print(section(d, prefix="playground_tasks"))
+            print()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
