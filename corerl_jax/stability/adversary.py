@@ -54,6 +54,10 @@ DEFAULT_ITERS = 60
 DEFAULT_STARTS = 24
 DEFAULT_REACH_HORIZON = 1000  # steps (20 s) from the origin: 4.4 time constants of 0.9956
 DEFAULT_REACH_PLANTS = (0.0, 0.25, 0.5, 0.75, 1.0)  # points t of the family's segment
+# The switching search: 60 steps left it short (0.039 against 0.046 rad at lam = 10), 150
+# with 8 random starts is where 300 steps no longer gain.
+DEFAULT_SWITCH_ITERS = 150
+DEFAULT_SWITCH_STARTS = 8
 
 
 def mixed_step(params: cartpole.Params, K, u_max, lam, s, u_rl):
@@ -170,13 +174,13 @@ def l1_sequence(params: cartpole.Params, K, lam: float, horizon: int, index: int
     return np.sign(g[::-1] + 1e-300)
 
 
-@functools.partial(jax.jit, static_argnames=("iters",))
-def _reach_jax(stack, K, u_max, lam, z_fixed, z_sw, y_sw, base, me, *, iters):
+@functools.partial(jax.jit, static_argnames=("iters", "iters_switch"))
+def _reach_jax(stack, K, u_max, lam, z_fixed, z_sw, y_sw, base, me, *, iters, iters_switch):
     """Ascent on max_t theta_t^2 from the origin: per plant (``stack``, vmapped; starts
     ``z_fixed [plants, n, T]``) and with the plant switching per step (``t_k =
     sigmoid(y_k)`` on the segment through ``base`` with ``model_error`` ``me``)."""
 
-    def ascend(obj, x0):
+    def ascend(obj, x0, n):
         g = jax.grad(obj)
 
         def body(x, eta):
@@ -184,14 +188,14 @@ def _reach_jax(stack, K, u_max, lam, z_fixed, z_sw, y_sw, base, me, *, iters):
             scale = jnp.max(jnp.abs(jax.tree.leaves(gx)[0])) + 1e-300
             return jax.tree.map(lambda a, b: a + eta * b / scale, x, gx), None
 
-        return jax.lax.scan(body, x0, jnp.geomspace(1.0, 0.01, iters))[0]
+        return jax.lax.scan(body, x0, jnp.geomspace(1.0, 0.01, n))[0]
 
     def traj_fixed(p, z):
         return rollout(p, K, u_max, lam, jnp.zeros(4, z.dtype), u_max * jnp.tanh(z))
 
     def per_plant(p, zs):
         obj = lambda z: jnp.max(traj_fixed(p, z)[:, THETA_INDEX] ** 2)  # noqa: E731
-        return jax.vmap(lambda z: traj_fixed(p, ascend(obj, z)))(zs)
+        return jax.vmap(lambda z: traj_fixed(p, ascend(obj, z, iters)))(zs)
 
     def traj_switch(zy):
         z, y = zy
@@ -209,17 +213,23 @@ def _reach_jax(stack, K, u_max, lam, z_fixed, z_sw, y_sw, base, me, *, iters):
 
     obj_sw = lambda zy: jnp.max(traj_switch(zy)[:, THETA_INDEX] ** 2)  # noqa: E731
     fixed = jax.vmap(per_plant)(stack, z_fixed)
-    switched = jax.vmap(lambda z, y: traj_switch(ascend(obj_sw, (z, y))))(z_sw, y_sw)
+    switched = jax.vmap(lambda z, y: traj_switch(ascend(obj_sw, (z, y), iters_switch)))(
+        z_sw, y_sw)
     return fixed, switched
 
 
 def reach(K, u_max: float, lam: float, model_error: float, *,
           ts: Sequence[float] = DEFAULT_REACH_PLANTS, horizon: int = DEFAULT_REACH_HORIZON,
-          iters: int = DEFAULT_ITERS, n_random: int = 2, seed: int = 0) -> dict[str, Any]:
+          iters: int = DEFAULT_ITERS, iters_switch: int = DEFAULT_SWITCH_ITERS,
+          n_random: int = 2, n_switch: int = DEFAULT_SWITCH_STARTS, seed: int = 0
+          ) -> dict[str, Any]:
     """The largest ``|theta|`` and ``|x|`` an adversarial learner reaches from the origin
     on the nonlinear cartpole (float64, jitted once per shape): ``theta_reachable`` over the
     plants ``ts`` of the family (one plant per trajectory, the physical case; per plant in
-    ``per_plant``) and ``theta_reachable_switching`` with the plant switching per step."""
+    ``per_plant``; ``iters`` ascent steps from each plant's l1 sequence and ``n_random``
+    random ones) and ``theta_reachable_switching`` with the plant switching per step
+    (``iters_switch`` steps from the two ends' l1 sequences and ``n_switch`` random ones:
+    this search starts far from its optimum and needs more steps)."""
     plants = family_params(ts, model_error)
     rng = np.random.default_rng(seed)
     zs = []
@@ -227,7 +237,7 @@ def reach(K, u_max: float, lam: float, model_error: float, *,
         l1 = np.stack([sg * l1_sequence(p, K, lam, horizon) for sg in (1.0, -1.0)])
         zs.append(np.vstack([3.0 * l1, rng.normal(size=(n_random, horizon))]))
     z_fixed = np.stack(zs)  # [plants, 2 + n_random, T]
-    z_sw = np.vstack([z_fixed[0, :2], z_fixed[-1, :2], rng.normal(size=(n_random, horizon))])
+    z_sw = np.vstack([z_fixed[0, :2], z_fixed[-1, :2], rng.normal(size=(n_switch, horizon))])
     y_sw = rng.normal(size=z_sw.shape)  # the ends' l1 starts begin near t = 0 and t = 1
     y_sw[:2] -= 4.0
     y_sw[2:4] += 4.0
@@ -237,7 +247,8 @@ def reach(K, u_max: float, lam: float, model_error: float, *,
         base = jax.tree.map(f64, cartpole.Params())
         fixed, switched = _reach_jax(stack, f64(np.ravel(np.asarray(K, np.float64))),
                                      f64(u_max), f64(lam), f64(z_fixed), f64(z_sw), f64(y_sw),
-                                     base, f64(model_error), iters=int(iters))
+                                     base, f64(model_error), iters=int(iters),
+                                     iters_switch=int(iters_switch))
         fixed, switched = np.asarray(fixed), np.asarray(switched)
     per = np.abs(fixed[..., THETA_INDEX]).max(axis=(1, 2))
     th, x = float(per.max()), float(np.abs(fixed[..., X_INDEX]).max())
