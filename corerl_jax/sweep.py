@@ -24,6 +24,13 @@ from corerl_jax.hostdevices import configure_host_devices
 
 if __name__ == "__main__":
     configure_host_devices(sys.argv[1:])
+    # XLA's C++ log (before jax loads it): loading cached programs logs two harmless lines
+    # per program ("Assume version compatibility", "+prefer-no-gather ... SIGILL"), some
+    # 300 lines on a warm start. Errors still reach Python as exceptions; to see the log,
+    # set TF_CPP_MIN_LOG_LEVEL=0.
+    import os
+
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 
 import argparse
