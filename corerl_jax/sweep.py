@@ -52,9 +52,9 @@ from jax.sharding import PartitionSpec as P
 
 import envs_jax
 from corerl_jax import compile_cache as compile_cache_lib
-from corerl_jax import program_cache
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
+from corerl_jax import program_cache
 from corerl_jax.config import Config, ConfigError
 
 
