@@ -105,10 +105,18 @@ def plot_heatmaps(records: Sequence[Mapping], key: str, path: str | Path) -> Pat
         grid = np.full((len(lams), len(values)), np.nan)
         for r in fixed:
             grid[lams.index(float(r["lam"])), values.index(float(r[key]))] = r[name]
-        image = ax.imshow(grid, aspect="auto", origin="lower", cmap="viridis")
-        fig.colorbar(image, ax=ax, shrink=0.85)
+        # The colour scale spans the λ > 0 rows: λ = 0 (learning alone) is often orders of
+        # magnitude worse and would paint every other cell one colour. Its cells are
+        # clipped to the end of the scale, and their text still gives the true value.
+        scale = grid[[i for i, lam in enumerate(lams) if lam > 0]] if len(lams) > 1 else grid
+        finite = scale[np.isfinite(scale)]
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (None, None)
+        image = ax.imshow(grid, aspect="auto", origin="lower", cmap="viridis", vmin=lo,
+                          vmax=hi)
+        fig.colorbar(image, ax=ax, shrink=0.85,
+                     label="colour scale: λ > 0 (λ = 0 clipped)" if len(lams) > 1 else None)
         for (i, j), v in np.ndenumerate(grid):  # dark text on the light end of viridis
-            light = np.isfinite(v) and image.norm(v) > 0.6
+            light = np.isfinite(v) and np.clip(image.norm(v), 0, 1) > 0.6
             ax.text(j, i, format_number(v), ha="center", va="center", fontsize=8,
                     color="k" if light else "w")
         ax.set_xticks(range(len(values)), [f"{v:g}" for v in values])
