@@ -116,19 +116,40 @@ def answers(records, alone, lam_ad) -> list[str]:
                   + ("still beats it there." if min(unstable) in still else
                      "does not reliably beat it there.")))
     lams = [lam for _, lam in best_lams]
-    trend = ("falls" if lams[-1] < lams[0] else "rises" if lams[-1] > lams[0] else "stays")
+    steps = np.diff(lams)
+    if np.all(steps <= 0) and steps.size and lams[-1] < lams[0]:
+        trend = f"falls monotonically ({fmt(lams[0])} → {fmt(lams[-1])})"
+    elif np.all(steps >= 0) and steps.size and lams[-1] > lams[0]:
+        trend = f"rises monotonically ({fmt(lams[0])} → {fmt(lams[-1])})"
+    else:
+        trend = (f"shows no monotone trend (it moves between {fmt(min(lams))} and"
+                 f" {fmt(max(lams))}; the first and last are {fmt(lams[0])} and"
+                 f" {fmt(lams[-1])})")
+    absolute = [(e, b.get("prior_return_mean", np.nan) + b["final_mean"]) for e, _, b in helps]
     out.append("")
     out.append("**2. Does the best λ fall as the prior gets worse?** The recommended λ (best"
                " lower 95 % bound) by model error: "
                + ", ".join(f"{fmt(e)} → {fmt(lam)}" for e, lam in best_lams)
-               + f". From the best prior to the worst it {trend}"
-               f" ({fmt(lams[0])} → {fmt(lams[-1])}).")
+               + f". It {trend}. The improvement is over each model error's own prior; in"
+               " absolute terms the best mixed policy's final return (prior's return +"
+               " improvement) is " + ", ".join(f"{fmt(e)} → {fmt(v)}" for e, v in absolute)
+               + ": a worse prior still leaves a worse mixed policy.")
     out.append("")
+    worst, best_e = max(lam_ad), min(lam_ad)
+    behind = [e for e, _, b in helps
+              if (ad := next((r for r in by[e] if r["variant"] == "adaptive"), None))
+              and ad["final_mean_high"] < b["final_mean_low"]]
     out.append("**3. What does adaptive λ do when the prior is bad?** Its late mean λ by model"
                " error: " + ", ".join(f"{fmt(e)} → {fmt(lam_ad[e])}" for e in sorted(lam_ad))
                + " (λ_max = " + fmt(records[0].get("lam_max") or float("nan")) + " in the"
-               " config); its final improvement is in the table above next to the best"
-               " fixed λ's.")
+               f" config): from the best prior to the worst it goes {fmt(lam_ad[best_e])} →"
+               f" {fmt(lam_ad[worst])}, "
+               + ("so it leans MORE on a worse prior"
+                  " (the rule raises λ with the TD error |δ|, and a worse prior makes the mixed"
+                  " policy's TD errors larger)"
+                  if lam_ad[worst] > lam_ad[best_e] else "so it leans less on a worse prior")
+               + ". Its final improvement is below the best fixed λ's (95 % intervals apart)"
+               " at model errors " + (", ".join(fmt(e) for e in behind) or "none") + ".")
     return out
 
 
