@@ -3,7 +3,10 @@
 XLA's persistent cache (:mod:`corerl_jax.compile_cache`) skips the backend compile, but a
 warm start would still trace the learner in Python and lower it to StableHLO, which is
 most of what is left (1-3 s of a 2-6 s warm start on 2 cores). Here the lowered program
-is kept as a serialized :class:`jax.export.Exported`. A run calls the program through
+is kept as a serialized :class:`jax.export.Exported`. The sweep keeps its chunk program
+so (the one that takes seconds to trace); its init program is traced as usual, because
+a loaded init program of the on-policy learners crashed XLA:CPU (jax 0.9.2), and
+tests/test_compile_cache.py runs every learner warm to catch such a crash. A run calls the program through
 its Exported whether it was just traced or loaded, so both runs hand XLA the same module
 and its cache serves the second.
 
@@ -237,15 +240,15 @@ def compile_program(fn: Callable, args: tuple, *, name: str, context, folder: Pa
     if found is None:
         box: dict = {}
         flat = jax.jit(_flat(fn, in_tree, box), donate_argnums=donate,
-                       out_shardings=out_sharding)
+                       out_shardings=out_sharding, keep_unused=True)
         exported = jax.export.export(flat)(*leaves)
         out_tree = box["out_tree"]
         _store(path, exported, out_tree)
     else:
         exported, out_tree = found
     # Through the Exported in both cases, so that XLA's cache sees the same module.
-    compiled = jax.jit(exported.call, donate_argnums=donate,
-                       out_shardings=out_sharding).lower(*leaves).compile()
+    compiled = jax.jit(exported.call, donate_argnums=donate, out_shardings=out_sharding,
+                       keep_unused=True).lower(*leaves).compile()
 
     def call(*a):
         return jax.tree.unflatten(out_tree, compiled(*jax.tree.leaves(a)))

@@ -338,7 +338,7 @@ class SweepOutput:
     n_devices: int
     probe_states: np.ndarray  # [P, physical_state_size]; probe_u_mix is taken at their obs
     points: list = dataclasses.field(default_factory=lambda: [{}])  # axis points (grid.py)
-    programs: str = "traced"  # "loaded": both programs came from the program cache
+    programs: str = "traced"  # "loaded": the chunk program came from the program cache
 
 
 def _progress_postfix(metrics: dict, variants: list, seeds: int,
@@ -443,18 +443,16 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     n_ep, chunk = cfg.sweep.episodes, min(cfg.sweep.chunk_episodes, cfg.sweep.episodes)
     n_chunks = math.ceil(n_ep / chunk)
     t0 = time.perf_counter()
-    # Through the program cache: a second run of this config skips tracing as well.
-    programs = compile_cache_lib.programs_dir(cache_dir)
-    context = (cfg, agent)  # all that tracing reads besides the arguments
-    init_args = (shared(np.uint32(cfg.sweep.seed)), seed_idx, hp)
-    init = program_cache.compile_program(prog.init, init_args, name="init", context=context,
-                                         folder=programs, out_sharding=prog.sharding, log=log)
-    state = init(*init_args)
+    # The init program is traced as usual (a fraction of a second): loaded from the program
+    # cache, the on-policy learners' init crashed XLA:CPU (jax 0.9.2), their chunk did not.
+    state = prog.init(shared(np.uint32(cfg.sweep.seed)), seed_idx, hp)
     n_ep_arg = shared(np.int32(n_ep))
     episodes0 = shared(np.arange(chunk, dtype=np.int32))
+    # The chunk through the program cache: a second run of this config skips its tracing.
     compiled = program_cache.compile_program(
-        prog.chunk, (state, hp, prior, episodes0, n_ep_arg), name="chunk", context=context,
-        folder=programs, out_sharding=prog.sharding, donate_first=True, log=log)
+        prog.chunk, (state, hp, prior, episodes0, n_ep_arg), name="chunk",
+        context=(cfg, agent), folder=compile_cache_lib.programs_dir(cache_dir),
+        out_sharding=prog.sharding, donate_first=True, log=log)
     compile_seconds = time.perf_counter() - t0
     # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
     gathered = {k: np.full((plan.n_padded, n_chunks * chunk, *agent.metric_shape(k)), np.nan,
@@ -544,7 +542,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     env_steps = plan.n_runs * (n_ep - min(start * chunk, n_ep)) * env.episode_steps
     return SweepOutput(cfg, vs, stacked, compile_seconds, run_seconds, env_steps, plan.n_devices,
                        np.asarray(agent.probe_states), plan.points,
-                       "loaded" if init.loaded and compiled.loaded else "traced")
+                       "loaded" if compiled.loaded else "traced")
 
 
 # --- outputs -------------------------------------------------------------------------------
@@ -615,7 +613,7 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
         "compile_seconds": out.compile_seconds,
         # whether XLA's persistent cache was on (a warm cache loads instead of compiling)
         "compile_cache": bool(jax.config.jax_compilation_cache_dir),
-        # "loaded": the traced programs came from the program cache (no tracing)
+        # "loaded": the chunk program came from the program cache (no tracing)
         "programs": out.programs,
         "run_seconds": out.run_seconds,
         "env_steps": out.env_steps,

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from corerl_jax import compile_cache
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,11 +33,11 @@ def test_cache_folder_follows_xdg_and_the_override(monkeypatch, tmp_path):
     assert not compile_cache.disabled_by_env()
 
 
-def _sweep(out, cache, *flags):
+def _sweep(out, cache, *flags, config="tests/configs/tiny.yaml"):
     env = {k: v for k, v in os.environ.items()
            if k not in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR", compile_cache.ENV_OFF)}
     env[compile_cache.ENV_DIR] = str(cache)
-    res = subprocess.run([sys.executable, "-m", "corerl_jax.sweep", "tests/configs/tiny.yaml",
+    res = subprocess.run([sys.executable, "-m", "corerl_jax.sweep", config,
                           "--out", str(out), "--no-progress", "--no-figures", *flags],
                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=600,
                          check=False)
@@ -48,7 +50,7 @@ def test_second_run_loads_the_cached_program_with_identical_results(tmp_path):
     cold, rows_cold = _sweep(tmp_path / "a", cache)
     entries = sorted(p.name for p in cache.iterdir())
     programs = sorted(p.name for p in (cache / "programs").iterdir())
-    assert cold["compile_cache"] and entries and len(programs) == 2  # init and chunk
+    assert cold["compile_cache"] and entries and len(programs) == 1  # the chunk program
     warm, rows_warm = _sweep(tmp_path / "b", cache)
     assert rows_warm == rows_cold
     # every program of the second run was found in the cache: nothing new was written,
@@ -59,6 +61,17 @@ def test_second_run_loads_the_cached_program_with_identical_results(tmp_path):
     # and the cached path computes what the plain one does, to the byte
     _, rows_plain = _sweep(tmp_path / "c", tmp_path / "unused", "--no-compile-cache")
     assert rows_plain == rows_cold
+
+
+@pytest.mark.parametrize("learner", ["ppo", "trpo"])
+def test_on_policy_learners_load_their_cached_program(tmp_path, learner):
+    # a loaded init program of these learners crashed XLA:CPU (a segfault): this catches
+    # a crash of whatever is loaded, as a non-zero exit of the second run
+    config = f"tests/configs/tiny_{learner}.yaml"
+    cold, rows_cold = _sweep(tmp_path / "a", tmp_path / "cache", config=config)
+    warm, rows_warm = _sweep(tmp_path / "b", tmp_path / "cache", config=config)
+    assert rows_warm == rows_cold and (cold["programs"], warm["programs"]) == ("traced",
+                                                                             "loaded")
 
 
 def test_no_compile_cache_flag_reaches_run(monkeypatch):
