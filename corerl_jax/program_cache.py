@@ -6,9 +6,9 @@ most of what is left (1-3 s of a 2-6 s warm start on 2 cores). Here the lowered 
 is kept as a serialized :class:`jax.export.Exported`. The sweep keeps its chunk program
 so (the one that takes seconds to trace); its init program is traced as usual, because
 a loaded init program of the on-policy learners crashed XLA:CPU (jax 0.9.2), and
-tests/test_compile_cache.py runs every learner warm to catch such a crash. A run calls the program through
-its Exported whether it was just traced or loaded, so both runs hand XLA the same module
-and its cache serves the second.
+tests/test_compile_cache.py runs every learner warm to catch such a crash. A run calls
+the program through its Exported whether it was just traced or loaded, so both runs hand
+XLA the same module and its cache serves the second.
 
 A loaded program must be the one tracing would produce, so the key holds everything that
 tracing reads: the source of ``corerl_jax`` and ``envs_jax``; the versions of jax and of
