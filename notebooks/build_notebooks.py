@@ -1042,9 +1042,10 @@ def prior_quality_nb():
         all-episode spread; right, the recommended λ against the model error. Read it
         column by column: every column has its own prior, so a column says which λ helps
         *that* prior most. λ = 0 (plain DDPG) never uses the prior, so its returns are the
-        same in every column and its row shows how far the learner alone gets; the colour
-        scale is dominated by it when it has not learned to balance yet (fast mode and the
-        200-episode study both).
+        same in every column and its row shows how far the learner alone gets. It is often
+        orders of magnitude worse than the rest, so the colour scale spans the λ > 0 rows
+        only: the λ = 0 cells are clipped to the end of the scale and keep their true value
+        as text.
         The spread falls with λ in every column (Theorem 1: the variance scales with
         (1/(1+λ))²).
 
