@@ -78,7 +78,10 @@ def parts(agent, prior):
         return replay.sample(ts.buffer, key, agent.static.batch_size).reward
 
     def update(ts, hp, key, obs):  # includes its own sample
-        return agent.learn(ts, hp, key, jnp.array(True))[1]
+        new = agent.learn(ts, hp, key, jnp.array(True))[0]
+        # every updated network and optimiser state, so that none of it is dead code
+        return (new.actor, new.critic, new.target_actor, new.target_critic, new.actor_opt,
+                new.critic_opt)
 
     return {"env step": env_step, "prior": prior_action, "actor forward": actor,
             "TD error + lambda + mix": td_and_mixing, "buffer add": buffer_add,
@@ -115,9 +118,10 @@ def run(mode: str) -> dict:
         def scanned(ts, hp, obs, f=f):
             def body(carry, key):
                 out = f(ts, hp, key, obs + carry)
-                # feed a scalar of the output back, so no step can be hoisted out of the loop
-                return carry + 1e-9 * jnp.sum(jnp.asarray(jax.tree.leaves(out)[0],
-                                                          jnp.float32)), None
+                # feed a scalar of EVERY output back: nothing is dead code, and no step can
+                # be hoisted out of the loop
+                total = sum(jnp.sum(jnp.asarray(x, jnp.float32)) for x in jax.tree.leaves(out))
+                return carry + 1e-9 * total, None
             return jax.lax.scan(body, jnp.float32(0.0), jax.random.split(ts.key, K))[0]
 
         fn = jax.jit(jax.vmap(scanned), out_shardings=prog.sharding)
