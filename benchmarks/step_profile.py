@@ -20,11 +20,9 @@ from corerl_jax.hostdevices import configure_host_devices
 
 configure_host_devices([])  # one XLA device per core, as the sweep does (before jax)
 
-import math  # noqa: E402
 import time  # noqa: E402
 
 import benchlib  # noqa: E402
-import numpy as np  # noqa: E402
 import sweep_throughput  # noqa: E402
 
 
@@ -92,26 +90,17 @@ def run(mode: str) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from corerl_jax import grid as grid_lib
     from corerl_jax import sweep as sweep_lib
 
     cfg = sweep_throughput.load_config("smoke" if mode == "smoke" else "ddpg")
     n_runs = 4 if mode == "smoke" else sweep_throughput.REFERENCE_GRID
     K = {"smoke": 10, "quick": 200, "full": 500}[mode]
     repeats = {"smoke": 1, "quick": 3, "full": 5}[mode]
-    env = sweep_lib.make_env(cfg)
-    agent = sweep_lib.make_agent(cfg, env)
-    prior = sweep_lib.make_prior(cfg, env)
-    n_dev = min(len(jax.devices()), n_runs)
-    n_pad = math.ceil(n_runs / n_dev) * n_dev
-    hp, idx = sweep_throughput.grid_inputs(cfg, n_runs)
-    hp, idx = grid_lib.pad(hp, n_pad), grid_lib.pad(idx, n_pad)
-    prog = sweep_lib.compile_sweep(agent, n_dev)
-    hp, idx = sweep_lib.to_devices(hp, prog.sharding), sweep_lib.to_devices(idx, prog.sharding)
-    state = prog.init(np.uint32(0), idx, hp)
-    full = jnp.full_like(state.buffer.size, agent.static.buffer_size)
-    state = state.replace(buffer=state.buffer.replace(size=full))
-    obs0 = jnp.zeros((n_pad, env.observation_size), jnp.float32) + 0.01
+    g = sweep_throughput.grid(cfg, n_runs)
+    env, agent, prog, hp = g.env, g.agent, g.prog, g.hp
+    prior = sweep_lib.make_prior(cfg, env)  # on the host: the parts close over it
+    state = g.init_state(full_buffer=True)
+    obs0 = jnp.zeros((g.n_pad, env.observation_size), jnp.float32) + 0.01
 
     rows, res = [], {"runs": n_runs, "steps_per_call": K, "parts": {}}
     for name, f in parts(agent, prior).items():

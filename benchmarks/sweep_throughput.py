@@ -82,8 +82,33 @@ def chunk_episodes(agent, algo: str, mode: str) -> int:
     return {"smoke": 1, "quick": 2, "full": 5}[mode]
 
 
-def ours(cfg, n_runs: int, mode: str, repeats: int) -> dict:
-    """The sweep program on ``n_runs`` runs: compile seconds, env steps/s (median)."""
+@dataclasses.dataclass
+class Grid:
+    """The sweep's program and inputs for the first ``n_runs`` runs of a config's grid."""
+
+    env: object
+    agent: object
+    prior: object  # on the devices, replicated
+    prog: object  # sweep.compile_sweep's Compiled
+    hp: object  # on the devices, split over the grid axis
+    idx: object
+    n_dev: int
+    n_pad: int
+
+    def init_state(self, full_buffer: bool = False):
+        """Fresh states of every run; ``full_buffer``: a DDPG buffer marked full (its
+        zeros are sampled like any data: what a late-training update costs)."""
+        import jax.numpy as jnp
+
+        state = self.prog.init(np.uint32(0), self.idx, self.hp)
+        if full_buffer:
+            full = jnp.full_like(state.buffer.size, self.agent.static.buffer_size)
+            state = state.replace(buffer=state.buffer.replace(size=full))
+        return state
+
+
+def grid(cfg, n_runs: int) -> Grid:
+    """:class:`Grid` of ``cfg``: ``n_runs`` runs padded to the devices, as the sweep does."""
     import jax
 
     from corerl_jax import grid as grid_lib
@@ -91,18 +116,26 @@ def ours(cfg, n_runs: int, mode: str, repeats: int) -> dict:
 
     env = sweep_lib.make_env(cfg)
     agent = sweep_lib.make_agent(cfg, env)
-    prior = sweep_lib.make_prior(cfg, env)
     n_dev = min(len(jax.devices()), n_runs)
     n_pad = math.ceil(n_runs / n_dev) * n_dev
     hp, idx = grid_inputs(cfg, n_runs)
     hp, idx = grid_lib.pad(hp, n_pad), grid_lib.pad(idx, n_pad)
     prog = sweep_lib.compile_sweep(agent, n_dev)
-    hp, idx = sweep_lib.to_devices(hp, prog.sharding), sweep_lib.to_devices(idx, prog.sharding)
-    prior = sweep_lib.to_devices(prior, prog.replicated)
+    return Grid(env, agent, sweep_lib.to_devices(sweep_lib.make_prior(cfg, env), prog.replicated),
+                prog, sweep_lib.to_devices(hp, prog.sharding),
+                sweep_lib.to_devices(idx, prog.sharding), n_dev, n_pad)
+
+
+def ours(cfg, n_runs: int, mode: str, repeats: int) -> dict:
+    """The sweep program on ``n_runs`` runs: compile seconds, env steps/s (median)."""
+    import jax
+
+    g = grid(cfg, n_runs)
+    env, agent, prior, prog, hp, n_dev = g.env, g.agent, g.prior, g.prog, g.hp, g.n_dev
     C = chunk_episodes(agent, cfg.algo, mode)
     n_ep = np.int32(10_000)
     t0 = time.perf_counter()
-    state = prog.init(np.uint32(0), idx, hp)
+    state = g.init_state()
     chunk = prog.chunk.lower(state, hp, prior, np.arange(C, dtype=np.int32), n_ep).compile()
     compile_s = time.perf_counter() - t0
     times = []
@@ -129,20 +162,9 @@ def bare_update(cfg, n_runs: int, mode: str, repeats: int) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from corerl_jax import grid as grid_lib
-    from corerl_jax import sweep as sweep_lib
-
-    env = sweep_lib.make_env(cfg)
-    agent = sweep_lib.make_agent(cfg, env)
-    n_dev = min(len(jax.devices()), n_runs)
-    n_pad = math.ceil(n_runs / n_dev) * n_dev
-    hp, idx = grid_inputs(cfg, n_runs)
-    hp, idx = grid_lib.pad(hp, n_pad), grid_lib.pad(idx, n_pad)
-    prog = sweep_lib.compile_sweep(agent, n_dev)
-    hp, idx = sweep_lib.to_devices(hp, prog.sharding), sweep_lib.to_devices(idx, prog.sharding)
-    state = prog.init(np.uint32(0), idx, hp)
-    full = jnp.full_like(state.buffer.size, agent.static.buffer_size)
-    state = state.replace(buffer=state.buffer.replace(size=full))
+    g = grid(cfg, n_runs)
+    agent, prog, hp, n_dev = g.agent, g.prog, g.hp, g.n_dev
+    state = g.init_state(full_buffer=True)
     K = {"smoke": 20, "quick": 200, "full": 500}[mode]  # updates per call
 
     def updates(ts, hp):
