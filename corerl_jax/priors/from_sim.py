@@ -412,16 +412,23 @@ def _vector(value, size: int, field: str) -> np.ndarray:
 # =====================================================================================
 # Config factories: prior.kind lqr_from_sim | hinf_from_sim
 # =====================================================================================
-def _from_options(env, kind: str, options: dict) -> AffinePrior:
+def checked_options(options: dict, allowed, kind: str) -> tuple[dict, bool]:
+    """``(options without require_stable, require_stable)``; an unknown option or a
+    non-bool ``require_stable`` is a one-line error naming ``kind``."""
     options = dict(options)
-    unknown = sorted(set(options) - set(OPTIONS))
+    unknown = sorted(set(options) - set(allowed))
     if unknown:
-        raise ValueError(f"prior.options: unknown option(s) {unknown} for {kind}_from_sim;"
-                         f" expected some of {list(OPTIONS)}")
+        raise ValueError(f"prior.options: unknown option(s) {unknown} for {kind};"
+                         f" expected some of {list(allowed)}")
     require = options.pop("require_stable", True)
     if not isinstance(require, bool):
         raise ValueError(f"prior.options.require_stable: expected true or false, got"
                          f" {require!r}")
+    return options, require
+
+
+def _from_options(env, kind: str, options: dict) -> AffinePrior:
+    options, require = checked_options(options, OPTIONS, f"{kind}_from_sim")
     d = synthesize(env, kind, **options)
     line = (f"prior: {kind}_from_sim on {env.name} (open-loop radius"
             f" {d.open_loop_radius:.3f}, crude-model closed loop {d.crude_radius:.3f})"

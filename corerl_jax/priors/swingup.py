@@ -158,15 +158,7 @@ def check(env, prior, *, n_states: int = from_sim.CHECK_STATES, horizon: int | N
 
 def pendulum_energy_lqr(env, options: dict) -> EnergyLQRPrior:
     """Factory of ``prior.kind: pendulum_energy_lqr`` (options :data:`OPTIONS`)."""
-    options = dict(options)
-    unknown = sorted(set(options) - set(OPTIONS))
-    if unknown:
-        raise ValueError(f"prior.options: unknown option(s) {unknown} for pendulum_energy_lqr;"
-                         f" expected some of {list(OPTIONS)}")
-    require = options.pop("require_stable", True)
-    if not isinstance(require, bool):
-        raise ValueError(f"prior.options.require_stable: expected true or false, got"
-                         f" {require!r}")
+    options, require = from_sim.checked_options(options, OPTIONS, "pendulum_energy_lqr")
     prior, report = design(env, **options)
     line = f"prior: pendulum_energy_lqr on {env.name} {report.summary()}"
     if require and not report.ok:
