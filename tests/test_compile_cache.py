@@ -1,5 +1,8 @@
 """The persistent compilation cache: where it lives, how it is turned off, and that a
-second run of the same sweep loads its programs (same results, far less compiling)."""
+second run of the same sweep loads its programs (same results, far less compiling).
+
+The cold-then-warm runs are whole CLI processes (about 1.5 minutes on 2 cores), so they
+carry the ``cli`` marker: ``python -m pytest -q -m cli tests/test_compile_cache.py``."""
 
 import json
 import os
@@ -45,6 +48,7 @@ def _sweep(out, cache, *flags, config="tests/configs/tiny.yaml"):
     return json.loads((out / "meta.json").read_text()), (out / "results.csv").read_text()
 
 
+@pytest.mark.cli
 def test_second_run_loads_the_cached_program_with_identical_results(tmp_path):
     cache = tmp_path / "cache"
     cold, rows_cold = _sweep(tmp_path / "a", cache)
@@ -63,6 +67,7 @@ def test_second_run_loads_the_cached_program_with_identical_results(tmp_path):
     assert rows_plain == rows_cold
 
 
+@pytest.mark.cli
 @pytest.mark.parametrize("learner", ["ppo", "trpo"])
 def test_on_policy_learners_load_their_cached_program(tmp_path, learner):
     # a loaded init program of these learners crashed XLA:CPU (a segfault): this catches

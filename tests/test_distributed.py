@@ -4,7 +4,8 @@ Two sweep processes (coordinator on 127.0.0.1, one CPU device each) run the tiny
 through ``jax.distributed``; process 0 merges the shards. The same grid in ONE process
 split over two host devices runs the same per-device program on the same rows, so the
 merged ``results.csv`` must be byte-identical. About 1-2 minutes on 2 cores (three
-compiles), hence marked ``slow``: ``python -m pytest -q -m slow tests/test_distributed.py``.
+compiles), hence marked ``slow`` and ``cli``: ``python -m pytest -q -m cli
+tests/test_distributed.py``.
 """
 
 import os
@@ -39,6 +40,7 @@ def _sweep(*args) -> list[str]:
 
 
 @pytest.mark.slow
+@pytest.mark.cli
 def test_two_processes_merge_to_the_single_process_results(tmp_path):
     port = _free_port()
     dist = tmp_path / "dist"

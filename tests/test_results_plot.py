@@ -347,21 +347,38 @@ def test_plot_dir_missing_csv(tmp_path):
         plot.plot_dir(tmp_path)
 
 
+def _plot_cli(*args):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    return subprocess.run([sys.executable, "-m", "corerl_jax.plot", *args], capture_output=True,
+                          text=True, cwd=REPO, env=env, timeout=120)
+
+
 def test_cli(tmp_path):
     write_csv(tmp_path / "results.csv", _columns())
-    env = dict(os.environ, MPLBACKEND="Agg")
-    proc = subprocess.run([sys.executable, "-m", "corerl_jax.plot", str(tmp_path)],
-                          capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
+    proc = _plot_cli(str(tmp_path), "--no-stability")
     assert proc.returncode == 0, proc.stderr
     printed = proc.stdout.split()
-    # a cartpole sweep also gets the Theorem 2 figure (paper Fig. 4)
+    assert printed == [str(tmp_path / "improvement.png"), str(tmp_path / "lambda_tradeoff.png"),
+                       str(tmp_path / "lambda.png")]
+    for p in printed:
+        _assert_png(Path(p))
+    assert not (tmp_path / "stability.png").exists()
+    missing = _plot_cli(str(tmp_path / "x"))
+    assert missing.returncode != 0 and "results.csv" in missing.stderr
+
+
+@pytest.mark.cli
+def test_cli_draws_the_stability_figure_of_a_cartpole_sweep(tmp_path):
+    # a cartpole sweep also gets the Theorem 2 figure (paper Fig. 4): robust certificates
+    # and the adversary at each fixed lambda, some 20 s on 2 cores
+    write_csv(tmp_path / "results.csv", _columns())
+    proc = _plot_cli(str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    printed = proc.stdout.split()
     assert printed == [str(tmp_path / "improvement.png"), str(tmp_path / "lambda_tradeoff.png"),
                        str(tmp_path / "lambda.png"), str(tmp_path / "stability.png")]
     for p in printed:
         _assert_png(Path(p))
-    missing = subprocess.run([sys.executable, "-m", "corerl_jax.plot", str(tmp_path / "x")],
-                             capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
-    assert missing.returncode != 0 and "results.csv" in missing.stderr
 
 
 def test_bulk_leaves_out_one_far_outlier_among_four_variants():

@@ -1,15 +1,15 @@
-"""The sweep: one compiled program per grid, sharding, outputs, and errors before work."""
+"""The sweep: one compiled program per grid, sharding, outputs, and errors before work.
 
-import atexit
+The runs of the command line in subprocesses (outputs and two devices; kill, interrupt and
+resume) carry the ``cli`` marker: ``python -m pytest -q -m cli tests/test_sweep.py``."""
+
 import dataclasses
 import json
 import os
 import random
-import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -26,16 +26,12 @@ from corerl_jax.learners.ddpg import DDPG
 
 TINY = "tests/configs/tiny.yaml"
 ROOT = Path(__file__).resolve().parents[1]
-# The CLI subprocesses compile the same programs again and again: share a persistent XLA
-# cache between them (keyed by the program, so it cannot change any result).
-_XLA_CACHE = tempfile.mkdtemp(prefix="corerl-jax-test-xla-cache-")
-atexit.register(shutil.rmtree, _XLA_CACHE, ignore_errors=True)
 
 
 def _env(extra=None):
+    # the CLI subprocesses inherit the session's persistent XLA cache (tests/conftest.py),
+    # shared by every worker and keyed by the program, so it cannot change any result
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    env.update(JAX_COMPILATION_CACHE_DIR=_XLA_CACHE, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
-               JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
     env.update(extra or {})
     return env
 
@@ -110,6 +106,7 @@ def reference(tmp_path_factory):
     return out, _cli(TINY, "--out", str(out), "--no-progress", "--host-devices", "1")
 
 
+@pytest.mark.cli
 def test_cli_outputs_and_sharding_over_two_host_devices(reference, tmp_path):
     one, r1 = reference
     two = tmp_path / "two"
@@ -211,7 +208,9 @@ def _popen(*args, log: Path):
                                 env=_env(), stdout=f, stderr=subprocess.STDOUT, text=True)
 
 
-def test_sigkill_at_a_random_moment_then_sigint_then_resume_is_identical(reference, tmp_path):
+@pytest.mark.cli
+def test_sigkill_at_a_random_moment_then_sigint_then_resume_is_identical(reference, tmp_path,
+                                                                         capsys):
     ref_dir, ref = reference
     assert ref.returncode == 0, ref.stderr
     out = tmp_path / "out"
@@ -245,14 +244,18 @@ def test_sigkill_at_a_random_moment_then_sigint_then_resume_is_identical(referen
     assert (out / "results.csv").read_bytes() == (ref_dir / "results.csv").read_bytes()
     kept = [p.name for p in (out / "checkpoints").iterdir() if p.name.isdigit()]
     assert len(kept) <= 2  # sweep.keep_checkpoints
-    # a different config is refused, naming the field, before anything compiles
-    res = _cli(*args, "--resume", "--seeds", "3")
-    assert res.returncode == 2 and "sweep.seeds = 2" in res.stderr and "compiled" not in res.stdout
+    # a different config is refused, naming the field, before anything compiles (in this
+    # process: the refusal reads the checkpoint, not the devices)
+    capsys.readouterr()
+    assert sweep_lib.main([*args, "--resume", "--seeds", "3"]) == 2
+    captured = capsys.readouterr()
+    assert "sweep.seeds = 2" in captured.err and "compiled" not in captured.out
 
 
-def test_existing_results_need_resume_or_overwrite_and_out_must_be_writable(reference, capsys,
-                                                                             tmp_path):
-    ref_dir, _ = reference
+def test_existing_results_need_resume_or_overwrite_and_out_must_be_writable(capsys, tmp_path):
+    ref_dir = tmp_path / "done"
+    ref_dir.mkdir()
+    (ref_dir / "results.csv").write_text("results of an earlier sweep\n")
     before = (ref_dir / "results.csv").read_bytes()
     assert sweep_lib.main([TINY, "--out", str(ref_dir), "--no-progress"]) == 2
     err = capsys.readouterr().err
