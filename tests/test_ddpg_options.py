@@ -47,10 +47,25 @@ def _rule_from_transitions(agent, ts, h, data):
     return np.asarray(adaptive_lambda(td, h.lam_max, h.lam_c)).reshape(-1, T)  # [E, T]
 
 
-def test_per_step_lambda_is_the_rule_on_the_previous_target_td_error(env_prior):
+@pytest.fixture(scope="module")
+def default_run(env_prior):
+    """The frozen DDPG with the default loop options, N_EP episodes: (agent, its _run).
+    One compiled program for the per-step rule and the defaults of time_limit and
+    noise_reset (the floor only changes lambda)."""
     env, prior = env_prior
     agent = _frozen(env)
-    h, ts, m, data = _run(agent, prior, lam_floor=12.0, lam_floor_episodes=2.0)
+    return agent, _run(agent, prior, lam_floor=12.0, lam_floor_episodes=2.0)
+
+
+def _noise(agent, ts, data):
+    """The exploration noise of every stored step, [E, T]: u_rl - mu(obs), the actor being
+    frozen."""
+    return (data.u_rl - np.asarray(agent.policy(ts.actor, jnp.asarray(data.obs))))[:, 0].reshape(
+        -1, T)
+
+
+def test_per_step_lambda_is_the_rule_on_the_previous_target_td_error(default_run):
+    agent, (h, ts, m, data) = default_run
     lam = data.lam.reshape(N_EP, T)
     rule = _rule_from_transitions(agent, ts, h, data)  # rule[e, t] is for step t + 1
     np.testing.assert_allclose(lam[0], 10.0)  # warm-up episode: lam_warmup throughout
@@ -87,30 +102,30 @@ def test_episode_mean_lambda_is_the_previous_episodes_mean_rule(env_prior):
     assert float(step_lambda(fixed, jnp.float32(3.0), 4, 9, 6.0, "episode_mean")[0]) == 4.0
 
 
-def test_time_limit_terminal_stores_the_last_step_as_terminal(env_prior):
+def test_time_limit_terminal_stores_the_last_step_as_terminal(env_prior, default_run):
     env, prior = env_prior
+    runs = {"bootstrap": default_run[1][3], "terminal": _run(_frozen(env, time_limit="terminal"),
+                                                             prior)[3]}
     for option, expected in (("bootstrap", 0.0), ("terminal", 1.0)):
-        _, _, _, data = _run(_frozen(env, time_limit=option), prior, n_ep=1)
-        assert data.terminated[-1] == expected and not data.terminated[:-1].any(), option
+        terminated = runs[option].terminated.reshape(N_EP, T)  # every episode runs T steps
+        assert np.all(terminated[:, -1] == expected), option
+        assert not terminated[:, :-1].any(), option
 
 
-def test_noise_never_reset_carries_the_ou_state_into_the_next_episode(env_prior):
+def test_noise_never_reset_carries_the_ou_state_into_the_next_episode(env_prior, default_run):
     env, prior = env_prior
-    for option in ("episode", "never"):
-        agent = _frozen(env, noise_reset=option)
-        h = make_hparams(**{**HP, "adaptive": 0.0, "lam": 0.0})
-        ts = agent.init(jax.random.PRNGKey(1), h)
-        ts, _ = jax.jit(agent.run_episode)(ts, h, prior, 0)
-        ou_end = np.asarray(ts.ou)
-        ts, _ = jax.jit(agent.run_episode)(ts, h, prior, 1)
-        first = jax.tree.map(lambda x: np.asarray(x[T]), ts.buffer.data)  # episode 1, t = 0
-        noise0 = first.u_rl - np.asarray(agent.policy(ts.actor, first.obs))
-        one_step = 4 * 0.3 * np.sqrt(0.01)  # 4 sigma of one OU increment from 0
-        if option == "episode":
-            assert np.all(ou_end == 0.0) and np.all(np.abs(noise0) < one_step)
+    never = _frozen(env, noise_reset="never")
+    runs = {"episode": default_run[1], "never": _run(never, prior, adaptive=0.0, lam=0.0)}
+    one_step = 4 * 0.3 * np.sqrt(0.01)  # 4 sigma of one OU increment from 0
+    for option, (_, ts, _, data) in runs.items():
+        noise = _noise(default_run[0] if option == "episode" else never, ts, data)
+        ou_end, first = noise[:-1, -1], noise[1:, 0]  # each episode's last, the next's first
+        if option == "episode":  # the OU state restarts from 0 and is never stored
+            assert np.all(np.asarray(ts.ou) == 0.0) and np.all(np.abs(first) < one_step)
         else:
+            np.testing.assert_allclose(np.asarray(ts.ou), noise[-1:, -1], rtol=1e-5)  # stored
             assert np.all(np.abs(ou_end) > 0.0)
-            np.testing.assert_allclose(noise0, ou_end * (1 - 0.15 * 0.01), atol=one_step)
+            np.testing.assert_allclose(first, ou_end * (1 - 0.15 * 0.01), atol=one_step)
 
 
 def test_train_start_more_than_batch_waits_one_more_transition(env_prior):
