@@ -3,7 +3,17 @@ import os
 import shutil
 import tempfile
 
-import jax
+# The tests' programs are tiny and run for well under a second, but each takes seconds to
+# compile: LLVM's optimization level 0 compiles XLA:CPU programs in about half the time
+# (the HLO passes are the same; values may differ in the last bits, and every comparison
+# in the tests is between programs compiled alike). Given before jax starts its backend;
+# a level named in XLA_FLAGS is kept. The CLI tests' subprocesses drop XLA_FLAGS: they
+# compile at the default level, as a user's run does.
+_flags = os.environ.get("XLA_FLAGS", "")
+if "--xla_backend_optimization_level" not in _flags:
+    os.environ["XLA_FLAGS"] = f"{_flags} --xla_backend_optimization_level=0".strip()
+
+import jax  # noqa: E402
 
 # Catch silent broadcasting bugs (rlax's convention).
 jax.config.update("jax_numpy_rank_promotion", "raise")

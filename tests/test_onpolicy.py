@@ -167,22 +167,37 @@ def test_trpo_step_respects_the_kl_bound_and_improves_the_surrogate(cartpole):
         assert float(info["surrogate_gain"]) > 0
 
 
+@pytest.fixture(scope="module")
+def tiny_sweep():
+    """``tiny_sweep(algo)``: tests/configs/tiny_{algo}.yaml swept once per module, as
+    (its config, env, prior, the backend compiles of the sweep, the sweep's output)."""
+    done = {}
+
+    def get(algo):
+        if algo not in done:
+            cfg = config_lib.load(f"tests/configs/tiny_{algo}.yaml")
+            count = []
+
+            def listener(event, duration, **kwargs):
+                if event == "/jax/core/compile/backend_compile_duration":
+                    count.append(duration)
+
+            env = sweep_lib.make_env(cfg)
+            prior = sweep_lib.make_prior(cfg, env)  # host-side synthesis compiles op by op
+            jax.monitoring.register_event_duration_secs_listener(listener)
+            try:
+                out = sweep_lib.run(cfg, progress=False, log=lambda *_: None)
+            finally:
+                jax.monitoring.unregister_event_duration_listener(listener)
+            done[algo] = cfg, env, prior, count, out
+        return done[algo]
+
+    return get
+
+
 @pytest.mark.parametrize("algo", ["ppo", "trpo"])
-def test_sweep_compiles_once_and_a_grid_element_equals_a_single_run(algo):
-    cfg = config_lib.load(f"tests/configs/tiny_{algo}.yaml")
-    count = []
-
-    def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/backend_compile_duration":
-            count.append(duration)
-
-    env = sweep_lib.make_env(cfg)
-    prior = sweep_lib.make_prior(cfg, env)  # host-side synthesis compiles op by op: before
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
-        out = sweep_lib.run(cfg, progress=False, log=lambda *_: None)
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
+def test_sweep_compiles_once_and_a_grid_element_equals_a_single_run(algo, tiny_sweep):
+    cfg, env, prior, count, out = tiny_sweep(algo)
     assert len(count) == 2, count  # init and the chunk program, reused by both chunks
     V, S, E = len(out.variants), cfg.sweep.seeds, cfg.sweep.episodes
     assert out.metrics["improvement"].shape == (V, S, E)
@@ -238,11 +253,10 @@ def test_adaptive_lambda_is_warmup_then_td_rule_in_reward_units(cartpole):
     np.testing.assert_allclose(x_next, batch.obs[2], rtol=1e-4, atol=1e-5)
 
 
-def test_ppo_sweep_interrupted_then_resumed_equals_uninterrupted(tmp_path):
+def test_ppo_sweep_interrupted_then_resumed_equals_uninterrupted(tmp_path, tiny_sweep):
     from corerl_jax import checkpoint
 
-    cfg = config_lib.load("tests/configs/tiny_ppo.yaml")
-    whole = sweep_lib.run(cfg, progress=False, log=lambda *_: None)
+    cfg, *_, whole = tiny_sweep("ppo")
     calls = []
 
     def stop_after_first_chunk():

@@ -2,7 +2,8 @@
 
 Playground is an optional extra (``pip install -e ".[playground]"``): without it every test
 here is skipped but the first, which checks the error a user gets. Compiling an MJX step
-takes tens of seconds on a small CPU: the swing-up prior checks are marked slow.
+takes tens of seconds on a small CPU: the prior checks (the LQR that stabilizes the
+balance, the swing-ups) are marked slow.
 """
 
 from __future__ import annotations
@@ -126,6 +127,7 @@ def test_scale_physics_scales_masses_inertias_and_lengths():
 
 
 @needs_playground
+@pytest.mark.slow
 def test_lqr_from_sim_stabilizes_the_cartpole_balance_from_its_initial_distribution():
     from corerl_jax.priors import from_sim
 
@@ -161,6 +163,7 @@ def test_a_linear_prior_at_the_top_does_not_swing_up(name):
 
 
 @needs_playground
+@pytest.mark.slow
 def test_pendulum_energy_lqr_swings_up_from_the_initial_distribution():
     from corerl_jax.priors import swingup
 
