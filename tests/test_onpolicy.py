@@ -182,8 +182,11 @@ def tiny_sweep():
                 if event == "/jax/core/compile/backend_compile_duration":
                     count.append(duration)
 
+            # warm-up: the plan's shape probe and the prior synthesis (host-side) compile
+            # op by op, once per process
             env = sweep_lib.make_env(cfg)
-            prior = sweep_lib.make_prior(cfg, env)  # host-side synthesis compiles op by op
+            sweep_lib.make_plan(cfg, sweep_lib.make_agent(cfg, env))
+            prior = sweep_lib.make_prior(cfg, env)
             jax.monitoring.register_event_duration_secs_listener(listener)
             try:
                 out = sweep_lib.run(cfg, progress=False, log=lambda *_: None)
