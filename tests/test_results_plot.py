@@ -369,9 +369,10 @@ def test_cli(tmp_path):
 
 @pytest.mark.cli
 def test_cli_draws_the_stability_figure_of_a_cartpole_sweep(tmp_path):
-    # a cartpole sweep also gets the Theorem 2 figure (paper Fig. 4): robust certificates
-    # and the adversary at each fixed lambda, some 20 s on 2 cores
-    write_csv(tmp_path / "results.csv", _columns())
+    # a cartpole sweep also gets the Theorem 2 figure (paper Fig. 4): the robust
+    # certificate and the adversary at each fixed lambda (tests/test_stability_robust.py
+    # checks those), so one fixed lambda here (lam=2, and the adaptive variant)
+    write_csv(tmp_path / "results.csv", _columns(variants=[0, 3]))
     proc = _plot_cli(str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     printed = proc.stdout.split()
