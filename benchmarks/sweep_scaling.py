@@ -69,12 +69,14 @@ def capacity_runs(capacities: list[int], n_runs: int, episodes: int) -> list[dic
         state = prog.init(np.uint32(0), seeds, hp)
         eps = np.arange(episodes, dtype=np.int32)
         t0 = time.perf_counter()
-        chunk = prog.chunk.lower(state, hp, prior, eps, np.int32(10 * episodes)).compile()
+        data = prog.env_data  # the env's data fields (none for the cartpole)
+        chunk = prog.chunk.lower(state, hp, prior, eps, np.int32(10 * episodes), data).compile()
         compile_s = time.perf_counter() - t0
-        state, m = chunk(state, hp, prior, eps, np.int32(10 * episodes))  # warm, fills buffers
+        # warm-up, fills the buffers
+        state, m = chunk(state, hp, prior, eps, np.int32(10 * episodes), data)
         jax.block_until_ready(m)
         t0 = time.perf_counter()
-        state, m = chunk(state, hp, prior, eps + episodes, np.int32(10 * episodes))
+        state, m = chunk(state, hp, prior, eps + episodes, np.int32(10 * episodes), data)
         jax.block_until_ready(m)
         run_s = time.perf_counter() - t0
         steps = n_runs * episodes * env.episode_steps

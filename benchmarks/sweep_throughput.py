@@ -130,19 +130,22 @@ def ours(cfg, n_runs: int, mode: str, repeats: int) -> dict:
     """The sweep program on ``n_runs`` runs: compile seconds, env steps/s (median)."""
     import jax
 
+    from corerl_jax import sweep as sweep_lib
+
     g = grid(cfg, n_runs)
     env, agent, prior, prog, hp, n_dev = g.env, g.agent, g.prior, g.prog, g.hp, g.n_dev
     C = chunk_episodes(agent, cfg.algo, mode)
     n_ep = np.int32(10_000)
     t0 = time.perf_counter()
     state = g.init_state()
-    chunk = prog.chunk.lower(state, hp, prior, np.arange(C, dtype=np.int32), n_ep).compile()
+    data = sweep_lib.to_devices(prog.env_data, prog.replicated)
+    chunk = prog.chunk.lower(state, hp, prior, np.arange(C, dtype=np.int32), n_ep, data).compile()
     compile_s = time.perf_counter() - t0
     times = []
     for r in range(repeats + 1):  # the first chunk fills the buffer: a warm-up, not timed
         eps = np.arange(r * C, (r + 1) * C, dtype=np.int32)
         t0 = time.perf_counter()
-        state, m = chunk(state, hp, prior, eps, n_ep)
+        state, m = chunk(state, hp, prior, eps, n_ep, data)
         jax.block_until_ready(m)
         times.append(time.perf_counter() - t0)
     steps = n_runs * C * env.episode_steps  # padded runs are not counted

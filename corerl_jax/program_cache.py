@@ -1,25 +1,28 @@
-"""Traced programs kept on disk, so that a second run skips Python tracing and lowering.
+"""Compiled programs kept on disk, so that a second run skips tracing and compiling.
 
 XLA's persistent cache (:mod:`corerl_jax.compile_cache`) skips the backend compile, but a
 warm start would still trace the learner in Python and lower it to StableHLO, which is
-most of what is left (1-3 s of a 2-6 s warm start on 2 cores). Here the lowered program
-is kept as a serialized :class:`jax.export.Exported`. The sweep keeps its chunk program
-so (the one that takes seconds to trace); its init program is traced as usual, because
-a loaded init program of the on-policy learners crashed XLA:CPU (jax 0.9.2), and
-tests/test_compile_cache.py runs every learner warm to catch such a crash. A run calls
-the program through its Exported whether it was just traced or loaded, so both runs hand
-XLA the same module and its cache serves the second.
+most of what is left (1-3 s of a 2-6 s warm start on 2 cores). Here the sweep's chunk
+program, the one that takes seconds to trace and compile, is kept as a serialized XLA
+executable (``jax.experimental.serialize_executable``), under a key of everything that
+went into it. A miss compiles exactly as without the cache (``fn.lower(*args).compile()``)
+and stores the result; a hit loads that executable, so the second run runs the same
+machine code as the first and its results are identical. The sweep's init program is
+traced as usual (a fraction of a second), because a loaded init program of the
+on-policy learners crashed XLA:CPU (jax 0.9.2); tests/test_compile_cache.py runs every
+learner warm to catch such a crash.
 
-A loaded program must be the one tracing would produce, so the key holds everything that
-tracing reads: the source of ``corerl_jax`` and ``envs_jax``; the versions of jax and of
-every library traced through (flax, optax, brax, MuJoCo, ...); jax's configuration; the
-whole experiment config; the structure, shapes, dtypes and shardings of the inputs; the
-devices; and a fingerprint of the learner object, with every array it holds (the
-car-following env's recorded episodes, the racecar's track, probe states) hashed by
+A loaded program must be the one compiling would produce, so the key holds everything
+that tracing and compiling read: the source of ``corerl_jax`` and ``envs_jax``; the
+versions of jax, jaxlib and of every library traced through (flax, optax, brax, MuJoCo,
+...); jax's configuration and ``XLA_FLAGS``; the processor (model and instruction-set
+flags); the whole experiment config; the structure, shapes, dtypes and shardings of the
+inputs; the devices; and a fingerprint of the learner object, with every array it holds
+(the car-following env's recorded episodes, the racecar's track, probe states) hashed by
 content. Code from outside these packages (an env or prior given by import path, or
 registered from the user's module) is not in the key, so such programs are never cached:
-they are traced as usual. Any object the fingerprint cannot read disables the cache for
-that program rather than risk a stale hit. Several processes (``--distributed``) trace
+they are compiled as usual. Any object the fingerprint cannot read disables the cache for
+that program rather than risk a stale hit. Several processes (``--distributed``) compile
 as usual too.
 """
 
@@ -42,7 +45,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-FORMAT = 1  # bump when the layout of a cache file changes
+FORMAT = 2  # bump when the layout of a cache file changes (2: compiled executables)
 PACKAGES = ("corerl_jax", "envs_jax")
 TRACED_LIBRARIES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy", "brax", "mujoco",
                     "mujoco-mjx", "playground")
@@ -182,6 +185,8 @@ def program_key(name: str, args, *, context) -> str:
 
     Raises :class:`UncacheableError` where the context holds code from outside this project.
     """
+    from corerl_jax import compile_cache
+
     leaves, treedef = jax.tree.flatten(args)
     avals = [(tuple(x.shape), str(x.dtype), str(getattr(x, "sharding", None)))
              for x in leaves]
@@ -190,14 +195,18 @@ def program_key(name: str, args, *, context) -> str:
                          "libraries": library_versions(), "jax": jax_settings(),
                          "treedef": str(treedef), "avals": avals,
                          "devices": [str(d) for d in jax.devices()],
-                         "platform": jax.default_backend()}, sort_keys=True).encode())
+                         "platform": jax.default_backend(),
+                         # the entry is machine code: for this processor, with these flags
+                         "host": compile_cache.host_tag(),
+                         "xla_flags": os.environ.get("XLA_FLAGS", "")},
+                        sort_keys=True).encode())
     fingerprint(context, h)
     return h.hexdigest()
 
 
 @dataclasses.dataclass
 class Program:
-    """A compiled program, called on pytrees; ``loaded``: tracing was skipped."""
+    """A compiled program, called on pytrees; ``loaded``: tracing and compiling were skipped."""
 
     call: Callable
     loaded: bool
@@ -207,23 +216,15 @@ class Program:
         return self.call(*args)
 
 
-def _flat(fn, in_tree, box):
-    """``fn`` on flat leaves, recording its output structure (export stores no classes)."""
-    def flat(*leaves):
-        out_leaves, box["out_tree"] = jax.tree.flatten(fn(*jax.tree.unflatten(in_tree, leaves)))
-        return out_leaves
-    return flat
-
-
 def compile_program(fn: Callable, args: tuple, *, name: str, context, folder: Path | None,
-                    out_sharding, donate_first: bool = False,
-                    log: Callable = lambda *_: None) -> Program:
+                    devices, log: Callable = lambda *_: None) -> Program:
     """``fn`` (jitted) compiled for ``args``, through the program cache in ``folder``.
 
     ``context`` is every object the tracing reads besides ``args`` (the learner, the
-    config), fingerprinted into the key. ``donate_first`` donates the leaves of ``args[0]``
-    as the jitted ``fn`` does. Without ``folder``, with several processes, or with an
-    :class:`UncacheableError` context, it is plain ``fn.lower(*args).compile()``.
+    config), fingerprinted into the key; ``devices`` are the program's devices in mesh
+    order (a loaded executable is bound to them). Without ``folder``, with several
+    processes, or with an :class:`UncacheableError` context, it is plain
+    ``fn.lower(*args).compile()``; a miss compiles the same way and stores the result.
     """
     key = None
     if folder is not None and jax.process_count() == 1:
@@ -233,49 +234,45 @@ def compile_program(fn: Callable, args: tuple, *, name: str, context, folder: Pa
             log(f"program cache: the {name} program is traced as usual ({e})")
     if key is None:
         return Program(fn.lower(*args).compile(), loaded=False)
-    leaves, in_tree = jax.tree.flatten(args)
-    donate = tuple(range(len(jax.tree.leaves(args[0])))) if donate_first else ()
     path = Path(folder) / f"{name}-{key[:48]}.bin"
-    found = _load(path)
-    if found is None:
-        box: dict = {}
-        flat = jax.jit(_flat(fn, in_tree, box), donate_argnums=donate,
-                       out_shardings=out_sharding, keep_unused=True)
-        exported = jax.export.export(flat)(*leaves)
-        out_tree = box["out_tree"]
-        _store(path, exported, out_tree)
-    else:
-        exported, out_tree = found
-    # Through the Exported in both cases, so that XLA's cache sees the same module.
-    compiled = jax.jit(exported.call, donate_argnums=donate, out_shardings=out_sharding,
-                       keep_unused=True).lower(*leaves).compile()
-
-    def call(*a):
-        return jax.tree.unflatten(out_tree, compiled(*jax.tree.leaves(a)))
-
-    return Program(call, loaded=found is not None, key=key)
+    found = _load(path, devices)
+    if found is not None:
+        return Program(found, loaded=True, key=key)
+    compiled = fn.lower(*args).compile()
+    _store(path, compiled)
+    return Program(compiled, loaded=False, key=key)
 
 
-def _load(path: Path):
-    """``(Exported, out_tree)`` from ``path``, or None when absent or unreadable."""
+def _load(path: Path, devices):
+    """The executable stored at ``path``, loaded on ``devices``; None when absent or unreadable."""
+    from jax.experimental import serialize_executable
+
     try:
-        blob = path.read_bytes()
-        payload = pickle.loads(blob)
+        payload = pickle.loads(path.read_bytes())
         if payload.get("format") != FORMAT:
             return None
-        return jax.export.deserialize(bytearray(payload["exported"])), payload["out_tree"]
+        return serialize_executable.deserialize_and_load(
+            payload["executable"], payload["in_tree"], payload["out_tree"],
+            execution_devices=list(devices))
     except FileNotFoundError:
         return None
-    except Exception:  # a corrupt or foreign file: trace again, and overwrite it
+    except Exception:  # a corrupt or foreign file: compile again, and overwrite it
         return None
 
 
-def _store(path: Path, exported, out_tree) -> None:
-    """Write atomically (a crash leaves no half file); a read-only folder is no error."""
+def _store(path: Path, compiled) -> None:
+    """Write atomically (a crash leaves no half file); an unwritable folder or an
+    executable XLA cannot serialize is no error: the next run compiles again."""
+    from jax.experimental import serialize_executable
+
+    try:
+        executable, in_tree, out_tree = serialize_executable.serialize(compiled)
+        blob = pickle.dumps({"format": FORMAT, "executable": executable, "in_tree": in_tree,
+                             "out_tree": out_tree})
+    except Exception:
+        return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        blob = pickle.dumps({"format": FORMAT, "exported": bytes(exported.serialize()),
-                             "out_tree": out_tree})
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
             f.write(blob)

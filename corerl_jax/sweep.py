@@ -34,6 +34,8 @@ if __name__ == "__main__":
 
 
 import argparse
+import concurrent.futures
+import copy
 import dataclasses
 import json
 import math
@@ -252,14 +254,26 @@ class Compiled:
     """The sweep's two jitted programs, with the grid axis ``G`` split over devices.
 
     ``init(base_seed [], seed_idx [G], hp [G]) -> state [G, ...]`` and
-    ``chunk(state, hp, prior, episodes [C], n_episodes []) -> (state, metrics [G, C, ...])``
-    (the state is donated); ``sharding`` splits ``G``, ``replicated`` copies to every device.
+    ``chunk(state, hp, prior, episodes [C], n_episodes [], env_data) -> (state, metrics
+    [G, C, ...])`` (the state is donated); ``env_data`` is the env's data fields
+    (``PureEnv.data()``, host arrays to pass replicated, usually empty). ``sharding``
+    splits ``G``, ``replicated`` copies to every device.
     """
 
     init: object  # jitted vmapped init
     chunk: object  # jitted vmapped run_chunk
     sharding: NamedSharding
     replicated: NamedSharding
+    env_data: dict
+
+
+def with_env_data(agent, data: dict):
+    """``agent`` on a copy of its env whose data fields are ``data`` (a program's inputs)."""
+    if not data:
+        return agent
+    out = copy.copy(agent)
+    out.env = agent.env.with_data(data)
+    return out
 
 
 def compile_sweep(agent, n_devices: int, prior_per_run: bool = False) -> Compiled:
@@ -275,14 +289,17 @@ def compile_sweep(agent, n_devices: int, prior_per_run: bool = False) -> Compile
     def init_run(base_seed, seed_index, hp):
         return agent.init(grid_lib.run_key(base_seed, seed_index), hp)
 
+    def run_chunk(ts, hp, prior, episodes, n_episodes, env_data):
+        return with_env_data(agent, env_data).run_chunk(ts, hp, prior, episodes, n_episodes)
+
     init = jax.jit(jax.vmap(init_run, in_axes=(None, 0, 0)), in_shardings=(replicated, sharding,
                    sharding), out_shardings=sharding)
     chunk = jax.jit(
-        jax.vmap(agent.run_chunk, in_axes=(0, 0, 0 if prior_per_run else None, None, None)),
+        jax.vmap(run_chunk, in_axes=(0, 0, 0 if prior_per_run else None, None, None, None)),
         donate_argnums=0,
         out_shardings=(sharding, sharding),
     )
-    return Compiled(init, chunk, sharding, replicated)
+    return Compiled(init, chunk, sharding, replicated, agent.env.data())
 
 
 def to_devices(tree, sharding: NamedSharding):
@@ -439,20 +456,30 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     seed_idx = to_devices(seed_idx, prog.sharding)
     prior = to_devices(prior, prog.replicated if priors is None else prog.sharding)
     shared = lambda x: to_devices(x, prog.replicated)  # noqa: E731  (same on every device)
+    env_data = shared(prog.env_data)
 
     n_ep, chunk = cfg.sweep.episodes, min(cfg.sweep.chunk_episodes, cfg.sweep.episodes)
     n_chunks = math.ceil(n_ep / chunk)
     t0 = time.perf_counter()
-    # The init program is traced as usual (a fraction of a second): loaded from the program
-    # cache, the on-policy learners' init crashed XLA:CPU (jax 0.9.2), their chunk did not.
-    state = prog.init(shared(np.uint32(cfg.sweep.seed)), seed_idx, hp)
-    n_ep_arg = shared(np.int32(n_ep))
-    episodes0 = shared(np.arange(chunk, dtype=np.int32))
-    # The chunk through the program cache: a second run of this config skips its tracing.
-    compiled = program_cache.compile_program(
-        prog.chunk, (state, hp, prior, episodes0, n_ep_arg), name="chunk",
-        context=(cfg, agent), folder=compile_cache_lib.programs_dir(cache_dir),
-        out_sharding=prog.sharding, donate_first=True, log=log)
+    # The init program is compiled as usual (loaded from the program cache, the on-policy
+    # learners' init crashed XLA:CPU, jax 0.9.2; their chunk did not), and on a second
+    # thread: XLA compiles it on the other core while the chunk is traced and compiled
+    # against its output's shapes.
+    init_args = (shared(np.uint32(cfg.sweep.seed)), seed_idx, hp)
+    init_traced = prog.init.trace(*init_args)
+    state_spec = jax.tree.map(lambda o: jax.ShapeDtypeStruct(o.shape, o.dtype,
+                                                             sharding=o.sharding),
+                              init_traced.out_info)
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        state_future = pool.submit(lambda: init_traced.lower().compile()(*init_args))
+        n_ep_arg = shared(np.int32(n_ep))
+        episodes0 = shared(np.arange(chunk, dtype=np.int32))
+        # The chunk through the program cache: a second run of this config loads it.
+        compiled = program_cache.compile_program(
+            prog.chunk, (state_spec, hp, prior, episodes0, n_ep_arg, env_data), name="chunk",
+            context=(cfg, agent), folder=compile_cache_lib.programs_dir(cache_dir),
+            devices=prog.sharding.mesh.devices.flat, log=log)
+        state = state_future.result()
     compile_seconds = time.perf_counter() - t0
     # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
     gathered = {k: np.full((plan.n_padded, n_chunks * chunk, *agent.metric_shape(k)), np.nan,
@@ -475,7 +502,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
                mininterval=1.0)
     def dispatch(c, state):  # asynchronous: returns at once, the device works on chunk c
         episodes = shared(np.arange(c * chunk, (c + 1) * chunk, dtype=np.int32))
-        return compiled(state, hp, prior, episodes, n_ep_arg)
+        return compiled(state, hp, prior, episodes, n_ep_arg, env_data)
 
     def checkpoint_due(c):
         return every and ((c + 1) % every == 0 or c + 1 == n_chunks)

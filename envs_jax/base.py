@@ -22,6 +22,8 @@ the state, the observation and ``steps``) starts the next episode from a zero co
 from __future__ import annotations
 
 import contextlib
+import copy
+import dataclasses
 import io
 from typing import ClassVar
 
@@ -44,9 +46,31 @@ class PureEnv(Env):
     # "max"; ``step_stats`` returns one scalar per name. Reported for the mixed policy
     # as ``<name>`` and for the prior alone (same start) as ``prior_<name>``.
     step_stat_reductions: ClassVar[dict[str, str]] = {}
+    # Fields of ``params`` that hold data (recorded episodes, a lookup table) rather than
+    # constants. The sweep passes them to its compiled programs as inputs instead of
+    # baking them in as literals: megabytes of literal slow XLA's compile and bloat its
+    # cached programs, while a gather from an input gives the same values.
+    data_fields: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, params):
         self.params = params
+
+    def data(self) -> dict[str, jax.Array]:
+        """The :attr:`data_fields` of ``params`` by name (empty for most envs)."""
+        return {name: getattr(self.params, name) for name in self.data_fields}
+
+    def with_data(self, data: dict[str, jax.Array]) -> PureEnv:
+        """A shallow copy of this env whose data fields are ``data`` (e.g. tracers).
+
+        What a program does with it is what it does with this env, the data read as
+        inputs rather than constants.
+        """
+        if set(data) != set(self.data_fields):
+            raise ValueError(f"{self.name}: with_data expects the fields"
+                             f" {list(self.data_fields)}, got {sorted(data)}")
+        env = copy.copy(self)
+        env.params = dataclasses.replace(self.params, **data)
+        return env
 
     # --- hooks -------------------------------------------------------------------
     def sample_initial_state(self, key: jax.Array) -> jax.Array:

@@ -283,6 +283,7 @@ class CarFollowingEnv(PureEnv):
     episode_steps = EPISODE_STEPS
     state_size = STATE_SIZE
     step_stat_reductions = STEP_STAT_REDUCTIONS
+    data_fields = ("episodes",)  # [N, 100, 15]: an input of the sweep's programs
 
     def __init__(self, params: Params | None = None, *, data: str = "generated",
                  follower: str = "replay", random_push: bool = True, data_seed: int = 0,

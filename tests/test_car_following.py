@@ -384,3 +384,31 @@ def test_tiny_ddpg_trains_on_car_following(small_env):
                  "max_abs_gap_imbalance", "critic_loss"):
         assert m[name].shape == (2,) and np.all(np.isfinite(np.asarray(m[name]))), name
     assert np.all(np.asarray(m["collisions"]) >= 0)
+
+
+def test_the_sweep_reads_the_episodes_as_an_input_with_the_same_results(small_env):
+    """The recorded episodes are an input of the sweep's chunk program, not a literal baked
+    into it (megabytes of literal slow XLA's compile), and it computes the same."""
+    from corerl_jax import sweep
+
+    agent = DDPG(small_env, Static(hidden=(8, 8), buffer_size=500, batch_size=16, eval_every=0,
+                                   n_probe_states=2))
+    hp = make_hparams(lam=5.0, adaptive=0.0, lam_max=7.0, lam_c=0.2, lam_warmup=6.0,
+                      warmup_episodes=1.0, actor_lr=1e-4, critic_lr=1e-3, gamma=0.99,
+                      tau=0.001, noise_sigma=0.3, noise_theta=0.15, noise_dt=0.01)
+    hp = jax.tree.map(lambda x: jnp.asarray(x)[None], hp)
+    prior = car_priors.make_car_prior("bang_bang")
+    prog = sweep.compile_sweep(agent, 1)
+    assert set(prog.env_data) == {"episodes"}
+    state = prog.init(np.uint32(0), np.zeros(1, np.int32), hp)
+    args = (hp, prior, np.arange(2, dtype=np.int32), np.int32(2))
+    baked = jax.jit(jax.vmap(agent.run_chunk, in_axes=(0, 0, None, None, None)))
+    text = prog.chunk.lower(state, *args, prog.env_data).as_text()
+    # the baked program carries them as a hex literal, two characters a byte
+    assert len(baked.lower(state, *args).as_text()) - len(text) > small_env.params.episodes.nbytes
+    _, want = baked(state, *args)
+    _, got = prog.chunk(state, *args, prog.env_data)
+    for name in ("episode_return", "prior_return", "collisions", "critic_loss"):
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+    with pytest.raises(ValueError, match="episodes"):
+        small_env.with_data({})

@@ -2,6 +2,7 @@
 cannot describe, and a loaded program must compute what the traced one does."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -56,9 +57,9 @@ def test_key_changes_with_shapes_and_name():
 
 
 def test_a_loaded_program_computes_what_the_traced_one_does(tmp_path):
-    sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    devices = [jax.devices()[0]]
 
-    @jax.jit
+    @functools.partial(jax.jit, donate_argnums=0)  # a loaded executable keeps the donation
     def step(state, x):
         return {"w": state["w"] * 0.5 + jnp.sin(x)}, {"loss": jnp.sum(state["w"] ** 2)}
 
@@ -67,8 +68,7 @@ def test_a_loaded_program_computes_what_the_traced_one_does(tmp_path):
 
     def build():
         return program_cache.compile_program(step, args(), name="step", context={"v": 1},
-                                             folder=tmp_path, out_sharding=sharding,
-                                             donate_first=True)
+                                             folder=tmp_path, devices=devices)
 
     first, second = build(), build()
     assert (first.loaded, second.loaded) == (False, True)
@@ -77,7 +77,7 @@ def test_a_loaded_program_computes_what_the_traced_one_does(tmp_path):
         got = prog(*args())
         assert jax.tree.structure(got) == jax.tree.structure(expect)
         jax.tree.map(np.testing.assert_array_equal, got, expect)
-    # a corrupt file is traced again (and rewritten), never an error
+    # a corrupt file is compiled again (and rewritten), never an error
     for path in tmp_path.iterdir():
         path.write_bytes(b"not a program")
     again = build()
@@ -86,6 +86,6 @@ def test_a_loaded_program_computes_what_the_traced_one_does(tmp_path):
     assert build().loaded
     # no folder: plain compile
     plain = program_cache.compile_program(step, args(), name="step", context={}, folder=None,
-                                          out_sharding=sharding)
+                                          devices=devices)
     assert not plain.loaded
     jax.tree.map(np.testing.assert_array_equal, plain(*args()), expect)
