@@ -34,7 +34,6 @@ if __name__ == "__main__":
 
 
 import argparse
-import concurrent.futures
 import copy
 import dataclasses
 import json
@@ -461,25 +460,18 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     n_ep, chunk = cfg.sweep.episodes, min(cfg.sweep.chunk_episodes, cfg.sweep.episodes)
     n_chunks = math.ceil(n_ep / chunk)
     t0 = time.perf_counter()
-    # The init program is compiled as usual (loaded from the program cache, the on-policy
-    # learners' init crashed XLA:CPU, jax 0.9.2; their chunk did not), and on a second
-    # thread: XLA compiles it on the other core while the chunk is traced and compiled
-    # against its output's shapes.
-    init_args = (shared(np.uint32(cfg.sweep.seed)), seed_idx, hp)
-    init_traced = prog.init.trace(*init_args)
-    state_spec = jax.tree.map(lambda o: jax.ShapeDtypeStruct(o.shape, o.dtype,
-                                                             sharding=o.sharding),
-                              init_traced.out_info)
-    with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        state_future = pool.submit(lambda: init_traced.lower().compile()(*init_args))
-        n_ep_arg = shared(np.int32(n_ep))
-        episodes0 = shared(np.arange(chunk, dtype=np.int32))
-        # The chunk through the program cache: a second run of this config loads it.
-        compiled = program_cache.compile_program(
-            prog.chunk, (state_spec, hp, prior, episodes0, n_ep_arg, env_data), name="chunk",
-            context=(cfg, agent), folder=compile_cache_lib.programs_dir(cache_dir),
-            devices=prog.sharding.mesh.devices.flat, log=log)
-        state = state_future.result()
+    # The init program is compiled as usual (a second or two): loaded from the program
+    # cache, the on-policy learners' init crashed XLA:CPU (jax 0.9.2), their chunk did not.
+    # (Compiling it on a second thread while the chunk compiles gains nothing on 2 cores:
+    # XLA's compile of the chunk already keeps about 1.6 of them busy.)
+    state = prog.init(shared(np.uint32(cfg.sweep.seed)), seed_idx, hp)
+    n_ep_arg = shared(np.int32(n_ep))
+    episodes0 = shared(np.arange(chunk, dtype=np.int32))
+    # The chunk through the program cache: a second run of this config loads it.
+    compiled = program_cache.compile_program(
+        prog.chunk, (state, hp, prior, episodes0, n_ep_arg, env_data), name="chunk",
+        context=(cfg, agent), folder=compile_cache_lib.programs_dir(cache_dir),
+        devices=prog.sharding.mesh.devices.flat, log=log)
     compile_seconds = time.perf_counter() - t0
     # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
     gathered = {k: np.full((plan.n_padded, n_chunks * chunk, *agent.metric_shape(k)), np.nan,
