@@ -67,7 +67,8 @@ def _count_compiles(cfg, learner=DDPG):
     jax.monitoring.register_event_duration_secs_listener(listener)
     learner.run_chunk = counting_run_chunk
     try:
-        out = sweep_lib.run(cfg, progress=False, log=lambda *_: None)
+        # (no program cache: a program another test stored would be loaded, not traced)
+        out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
     finally:
         learner.run_chunk = original
         jax.monitoring.unregister_event_duration_listener(listener)
