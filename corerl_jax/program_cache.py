@@ -8,7 +8,7 @@ executable (``jax.experimental.serialize_executable``), under a key of everythin
 went into it. A miss compiles exactly as without the cache (``fn.lower(*args).compile()``)
 and stores the result; a hit loads that executable, so the second run runs the same
 machine code as the first and its results are identical. The sweep's init program is
-traced as usual (a fraction of a second), because a loaded init program of the
+compiled as usual (a second or two), because a loaded init program of the
 on-policy learners crashed XLA:CPU (jax 0.9.2); tests/test_compile_cache.py runs every
 learner warm to catch such a crash.
 
@@ -231,7 +231,7 @@ def compile_program(fn: Callable, args: tuple, *, name: str, context, folder: Pa
         try:
             key = program_key(name, args, context=context)
         except UncacheableError as e:
-            log(f"program cache: the {name} program is traced as usual ({e})")
+            log(f"program cache: the {name} program is compiled as usual, not cached ({e})")
     if key is None:
         return Program(fn.lower(*args).compile(), loaded=False)
     path = Path(folder) / f"{name}-{key[:48]}.bin"
