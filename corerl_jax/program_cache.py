@@ -45,6 +45,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from corerl_jax import compile_cache
+
 FORMAT = 2  # bump when the layout of a cache file changes (2: compiled executables)
 PACKAGES = ("corerl_jax", "envs_jax")
 TRACED_LIBRARIES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy", "brax", "mujoco",
@@ -185,8 +187,6 @@ def program_key(name: str, args, *, context) -> str:
 
     Raises :class:`UncacheableError` where the context holds code from outside this project.
     """
-    from corerl_jax import compile_cache
-
     leaves, treedef = jax.tree.flatten(args)
     avals = [(tuple(x.shape), str(x.dtype), str(getattr(x, "sharding", None)))
              for x in leaves]
