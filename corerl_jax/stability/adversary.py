@@ -46,8 +46,8 @@ import numpy as np
 from corerl_jax.stability.common import THETA_INDEX, X_INDEX
 from envs_jax import cartpole
 
-__all__ = ["attack", "boundary_states", "family_params", "l1_sequence", "mixed_step", "reach",
-           "rollout"]
+__all__ = ["attack", "attack_cells", "boundary_states", "family_params", "l1_sequence",
+           "mixed_step", "reach", "rollout"]
 
 DEFAULT_HORIZON = 150  # steps (3 s) per attack from the boundary
 DEFAULT_ITERS = 60
@@ -92,14 +92,22 @@ def boundary_states(P, level: float, n: int, seed: int = 0) -> np.ndarray:
     return np.vstack([np.asarray(ext), rand])[:n]
 
 
-@functools.partial(jax.jit, static_argnames=("horizon", "iters"))
-def _attack_jax(stack, K, u_max, lam, P, level, s0s, z0, *, horizon, iters):
+def _measure(kind: str, M, s):
+    """The set's measure of states ``s [..., 4]``: ``s' M s`` ("ellipsoid", ``M = P /
+    level``) or ``max_d |d's| / h(d)`` over the rows of ``M = D / h`` ("support": a lower
+    bound on the gauge, exact at the directions; > 1 proves that ``s`` is outside)."""
+    if kind == "ellipsoid":
+        return jnp.einsum("...i,ij,...j->...", s, M, s)
+    return jnp.max(jnp.abs(s @ M.T), axis=-1)
+
+
+@functools.partial(jax.jit, static_argnames=("horizon", "iters", "kind"))
+def _attack_jax(stack, K, u_max, lam, M, s0s, z0, *, horizon, iters, kind="ellipsoid"):
     """All searches, vmapped over the stacked plants ``stack`` (one compile per shape)."""
 
     def measures(p, s0, z):
         traj = rollout(p, K, u_max, lam, s0, u_max * jnp.tanh(z))
-        v = jnp.einsum("ti,ij,tj->t", traj, P, traj) / level
-        return traj, v
+        return traj, _measure(kind, M, traj)
 
     def ascend(p, s0, z0, which):
         def obj(z):
@@ -120,24 +128,24 @@ def _attack_jax(stack, K, u_max, lam, P, level, s0s, z0, *, horizon, iters):
         def step(s, _):
             nxt = jax.vmap(lambda u: mixed_step(p, K, u_max, lam, s, u))(
                 jnp.stack([-u_max, u_max]))
-            s1 = nxt[jnp.argmax(jnp.einsum("ci,ij,cj->c", nxt, P, nxt))]
+            s1 = nxt[jnp.argmax(_measure(kind, M, nxt))]
             return s1, s1
 
         _, traj = jax.lax.scan(step, s0, None, length=horizon)
         traj = jnp.concatenate([s0[None], traj])
-        return traj, jnp.einsum("ti,ij,tj->t", traj, P, traj) / level
+        return traj, _measure(kind, M, traj)
 
     def greedy_switch(s0):
         """Greedy over the plants AND the two extreme actions at every step."""
         def step(s, _):
             nxt = jax.vmap(lambda p: jax.vmap(lambda u: mixed_step(p, K, u_max, lam, s, u))(
                 jnp.stack([-u_max, u_max])))(stack).reshape(-1, 4)
-            s1 = nxt[jnp.argmax(jnp.einsum("ci,ij,cj->c", nxt, P, nxt))]
+            s1 = nxt[jnp.argmax(_measure(kind, M, nxt))]
             return s1, s1
 
         _, traj = jax.lax.scan(step, s0, None, length=horizon)
         traj = jnp.concatenate([s0[None], traj])
-        return traj, jnp.einsum("ti,ij,tj->t", traj, P, traj) / level
+        return traj, _measure(kind, M, traj)
 
     def per_plant(p):
         out = {f"ascent{w}": jax.vmap(lambda s0, z, w=w: ascend(p, s0, z, w))(s0s, z0)
@@ -287,8 +295,8 @@ def attack(P, level: float, K, u_max: float, lam: float,
         stack = jax.tree.map(lambda *v: jnp.asarray(v, jnp.float64), *plants)
         f64 = lambda x: jnp.asarray(x, jnp.float64)  # noqa: E731
         out = _attack_jax(stack, f64(np.ravel(np.asarray(K, np.float64))), f64(u_max),
-                          f64(lam), f64(P), f64(level), f64(s0s), f64(z0),
-                          horizon=int(horizon), iters=int(iters))
+                          f64(lam), f64(np.asarray(P, np.float64) / level), f64(s0s),
+                          f64(z0), horizon=int(horizon), iters=int(iters))
         out = jax.tree.map(np.asarray, out)
     searches = ("ascent0", "ascent1", "greedy", "greedy_switch")
     ratios = {k: float(out[k][1].max()) for k in searches}
@@ -300,6 +308,84 @@ def attack(P, level: float, K, u_max: float, lam: float,
            "x_max": float(np.abs(trajs[:, X_INDEX]).max()),
            "worst_start": s0s[worst[1]].tolist(), "n_starts": int(n_starts),
            "horizon": int(horizon), "iters": int(iters), "n_plants": len(plants)}
+    rep.update(reach(K, u_max, lam, float(model_error), horizon=int(reach_horizon),
+                     iters=int(iters), seed=seed))
+    return rep
+
+
+def _cell_directions(cell, K, n_random: int, seed: int) -> np.ndarray:
+    """Directions whose support values the cell attack measures: the axes, ``K`` and
+    random ones (the support ratio over them is a lower bound on the gauge)."""
+    d = np.vstack([np.eye(4), np.ravel(np.asarray(K, np.float64))[None],
+                   np.random.default_rng(seed).normal(size=(n_random, 4))])
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def attack_cells(cert, K, u_max: float, lam: float, model_error: float, *,
+                 cells: Sequence[int] | None = None, n_starts: int = DEFAULT_STARTS,
+                 horizon: int = DEFAULT_HORIZON, iters: int = DEFAULT_ITERS,
+                 n_directions: int = 48, n_exact: int = 8, seed: int = 0,
+                 reach_horizon: int = DEFAULT_REACH_HORIZON) -> dict[str, Any]:
+    """Try to drive a state out of the sets of a ``stability.zonotope`` certificate.
+
+    Per attacked cell (default: the true plant's, the crude model's and the one with the
+    largest |theta| bound): starts ON the set's boundary (the support points of the axes
+    and random directions), the cell's two end plants and its middle, and the searches of
+    :func:`attack` on the support ratio ``max_d d's_t / h(d)``. That ratio is a lower bound
+    on the set's gauge, so a value above 1 is a proven exit; the ``n_exact`` states with
+    the largest ratio per cell after the first step also get their exact gauge
+    (``CellSet.gauge_bounds``): ``gauge_max`` (an upper bound) <= 1 proves those states
+    inside, ``gauge_lower_max`` > 1 would prove the certificate broken. ``theta_max``
+    includes the starts. Adds :func:`reach` from the origin."""
+    if cells is None:
+        worst = int(np.argmax([c.bounds[THETA_INDEX] for c in cert.cells]))
+        cells = sorted({0, len(cert.cells) - 1, worst})
+    rng = np.random.default_rng(seed)
+    Kf = np.ravel(np.asarray(K, np.float64))
+    per_cell, ratio_max, gauge_max, worst_start = [], 0.0, 0.0, None
+    gauge_lower, theta_max, x_max = 0.0, 0.0, 0.0
+    for j in cells:
+        cs = cert.cells[j]
+        D = _cell_directions(cs, Kf, n_directions, seed + j)
+        M = D / cs.support(D)[:, None]
+        d0 = np.vstack([np.eye(4), -np.eye(4), Kf[None], -Kf[None],
+                        rng.normal(size=(max(n_starts - 10, 0), 4))])[:n_starts]
+        s0s = cs.boundary_point(d0)
+        z0 = rng.normal(size=(len(s0s), int(horizon)))
+        plants = family_params((cs.plants[0], cs.nominal, cs.plants[1]), model_error)
+        with jax.enable_x64(True):
+            stack = jax.tree.map(lambda *v: jnp.asarray(v, jnp.float64), *plants)
+            f64 = lambda x: jnp.asarray(x, jnp.float64)  # noqa: E731
+            out = _attack_jax(stack, f64(Kf), f64(u_max), f64(lam), f64(M), f64(s0s),
+                              f64(z0), horizon=int(horizon), iters=int(iters),
+                              kind="support")
+            out = jax.tree.map(np.asarray, out)
+        # After the first step (the starts are on the boundary by construction).
+        tr = np.concatenate([out[k][0][..., 1:, :].reshape(-1, 4) for k in out])
+        rt = np.concatenate([out[k][1][..., 1:].reshape(-1) for k in out])
+        top = np.argsort(rt)[::-1][:n_exact]
+        gauges = [cs.gauge_bounds(tr[i]) for i in top]
+        g_hi = max(hi for _, hi in gauges)
+        g_lo = max(lo for lo, _ in gauges)
+        gauge_lower = max(gauge_lower, g_lo)
+        per_cell.append({"cell": int(j), "plants": list(cs.plants),
+                         "support_ratio_max": float(rt.max()), "gauge_max": float(g_hi),
+                         "gauge_lower_max": float(g_lo),
+                         "theta_max": float(max(np.abs(tr[:, THETA_INDEX]).max(),
+                                                np.abs(s0s[:, THETA_INDEX]).max())),
+                         "theta_bound": float(cs.bounds[THETA_INDEX])})
+        theta_max = max(theta_max, per_cell[-1]["theta_max"])
+        x_max = max(x_max, float(np.abs(tr[:, X_INDEX]).max()),
+                    float(np.abs(s0s[:, X_INDEX]).max()))
+        if g_hi >= gauge_max:
+            worst_start = tr[top[0]].tolist()
+        ratio_max, gauge_max = max(ratio_max, float(rt.max())), max(gauge_max, g_hi)
+    rep = {"gauge_max": gauge_max, "gauge_lower_max": gauge_lower,
+           "support_ratio_max": ratio_max,
+           "level_ratio_max": gauge_max,  # the measure the ellipsoid attack reports
+           "theta_max": theta_max, "x_max": x_max, "cells": per_cell,
+           "worst_state": worst_start, "n_starts": int(n_starts), "horizon": int(horizon),
+           "iters": int(iters), "n_plants": 3}
     rep.update(reach(K, u_max, lam, float(model_error), horizon=int(reach_horizon),
                      iters=int(iters), seed=seed))
     return rep

@@ -1,0 +1,301 @@
+"""Peak-to-peak invariant sets of the mixed policy, one per cell of the plant family.
+
+The ellipsoid of ``stability.robust`` needs ONE quadratic for the whole family and every
+plant switching at every step; at lam <= 8 none exists. A physical plant does not switch:
+it is one unknown member of the family. This module certifies, per ``lam``:
+
+    the family ``t in [0, 1]`` (``t = 0`` the true cartpole, ``t = 1`` the prior's crude
+    model) is cut into ``n_cells`` intervals; for every cell j there is a convex set
+    ``S_j`` such that for every plant of the cell (also switching within it) and every
+    learner action sequence within the action bounds, a state in ``S_j`` stays in ``S_j``
+    under the mixed, clipped action on the NONLINEAR cartpole.
+
+Whatever the true plant, its cell's set is invariant, so from a state in every ``S_j`` (the
+origin, for one) ``|theta|`` never exceeds ``max_j theta(S_j)``: that is ``theta_bound``.
+
+Construction of one cell (derivation in ``docs/stability.md``):
+
+* **Nominal loop.** ``A0 = A_m + kappa B_m K`` at the cell's middle plant ``m``, linearised
+  at the upright state, ``kappa = lam/(1+lam)``.
+* **Everything else is a bounded disturbance** entering through the velocity rows (Euler:
+  ``x+ = x + tau x_dot`` and ``theta+ = theta + tau theta_dot`` are exact):
+  the learner ``w = u_rl/(1+lam)``, ``|w| <= u_max/(1+lam)``; the prior's dead zone
+  ``kappa (Ks - sat(Ks))``, ``<= kappa max(0, Ybar - u_max)``; the plant error of the force,
+  ``(B(t) - B_m) F = eta B_m F + zeta B_perp F``; and the rest of the exact quasi-LPV
+  coefficients (``robust.lpv_coefficients``: sin/cos, ``theta_dot^2 sin theta``, the plant
+  error of the angle terms), bounded on the box ``|theta| <= thbar``, ``|theta_dot| <=
+  ombar`` by sampling (re-checked on a 3x denser grid with margins).
+* **The set** is Rakovic et al.'s (2005) outer approximation of the minimal robust invariant
+  set, ``S = (1 - alpha)^-1 (W + A0 W + ... + A0^(s-1) W)``, a zonotope, which is invariant
+  when ``A0^s W`` lies in ``alpha W``; ``W`` is the disturbance zonotope (generators ``B_m``,
+  ``B_perp``, ``e_xdot``, ``e_thetadot`` with the amplitudes above, and two negligible ones
+  along ``x`` and ``theta`` that make it full-dimensional).
+* **Fixed point.** The amplitudes depend on the set (``thbar``, ``ombar`` and ``Ybar =
+  max |Ks|`` are its exact support values) and the set is linear in them; iterate from the
+  learner alone, inflate the limit slightly and check that the amplitudes it needs are
+  below the ones it was built with. No saturation is assumed: the dead zone is one of the
+  disturbances.
+
+The peak-to-peak (l1) bound of a linear loop is exact for its worst input sequence, which is
+why these sets are within 1.3x of what an adversary reaches on a fixed plant (the
+ellipsoid's are 5x).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from corerl_jax.stability.common import STATE_NAMES, THETA_INDEX, X_INDEX
+from corerl_jax.stability.robust import discrete_matrices, lpv_coefficients, plant_params
+
+__all__ = ["DEFAULT_CELLS", "CellSet", "ZonotopeCertificate", "cell_set", "certify_cells"]
+
+DEFAULT_CELLS = 32  # 16 cells: |theta| bounds 1.2x larger; 64: 10 % smaller, twice the time
+ALPHA = 1e-3  # Rakovic's alpha: the set is (1 - alpha)^-1 times the s-step reach
+DELTA = 1e-7  # the two full-dimensional generators (m, rad): no physical meaning
+MAX_STEPS = 40_000  # A0^s must shrink W into alpha W within this many steps
+_INFLATE = np.array([1.001, 1.02, 1.05, 1.02])  # margin of the checked amplitudes
+_SAMPLES = (25, 9)  # angle/rate points per half-axis, plants per cell (check: 3x)
+
+
+def _coefficients(th: float, om: float, ta: float, tb: float, model_error: float,
+                  dens: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact coefficients ``[N, 6]`` on a grid of the cell's plants x ``|theta| <= th`` x
+    ``|theta_dot| <= om``, with the grid's theta and theta_dot values."""
+    n, nt = _SAMPLES[0] * dens, _SAMPLES[1] * dens
+    T, TH, OM = np.meshgrid(np.linspace(ta, tb, nt), np.linspace(-th, th, 2 * n - 1),
+                            np.linspace(-om, om, 2 * n - 1), indexing="ij")
+    c = lpv_coefficients(TH, OM, *plant_params(T, model_error))
+    return c.reshape(-1, 6), TH.ravel(), OM.ravel()
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CellSet:
+    """The invariant set of one cell: ``S = (1 - alpha)^-1 sum_{i<steps} A^i W`` with
+    ``W = {W_gens z : |z|_inf <= 1}``. ``plants``: the cell ``[t_a, t_b]``; ``bounds``:
+    the largest |x|, |x_dot|, |theta|, |theta_dot| in S (env state order); ``k_bound``: the
+    largest |K s| (N); ``margins``: needed / used amplitude per disturbance (< 1)."""
+
+    plants: tuple[float, float]
+    nominal: float
+    A: np.ndarray
+    W_gens: np.ndarray
+    steps: int
+    alpha: float
+    bounds: np.ndarray
+    k_bound: float
+    margins: np.ndarray
+
+    @functools.cached_property
+    def generators(self) -> np.ndarray:
+        """All generators ``[steps * 6, 4]`` of S (scaled by ``(1 - alpha)^-1``)."""
+        gens = np.empty((self.steps, 4, self.W_gens.shape[1]))
+        M = np.eye(4)
+        for i in range(self.steps):
+            gens[i] = M @ self.W_gens
+            M = self.A @ M
+        return np.transpose(gens, (0, 2, 1)).reshape(-1, 4) / (1.0 - self.alpha)
+
+    def support(self, d) -> np.ndarray:
+        """``max_{s in S} d's`` for directions ``d`` ``[..., 4]`` (S is symmetric)."""
+        return np.abs(np.asarray(d, np.float64) @ self.generators.T).sum(-1)
+
+    def boundary_point(self, d) -> np.ndarray:
+        """The points of S that maximize ``d's`` (on the boundary), ``[..., 4]``."""
+        return np.sign(np.asarray(d, np.float64) @ self.generators.T) @ self.generators
+
+    def gauge_bounds(self, s, tol: float = 1e-6, max_iter: int = 200
+                     ) -> tuple[float, float]:
+        """Bounds ``(lo, hi)`` on the smallest ``r`` with ``s`` in ``r S``, exact to ``tol``
+        (``hi <= 1``: ``s`` is in S; ``lo > 1``: it is not).
+
+        Kelley's cutting planes on the dual ``max d's s.t. h(d) <= 1`` in four variables:
+        the LP over known vertices of S gives ``hi`` (``s`` in ``hi conv(vertices)``), each
+        LP solution ``d`` gives ``lo = d's / h(d)`` and a new vertex (its support point)."""
+        from scipy.optimize import linprog
+
+        s = np.asarray(s, np.float64)
+        if not np.any(s):
+            return 0.0, 0.0
+        rng = np.random.default_rng(0)
+        d0 = np.vstack([np.eye(4), -np.eye(4), rng.normal(size=(56, 4)), s[None]])
+        verts = list(self.boundary_point(d0))
+        lo = float(np.max(d0 @ s / self.support(d0)))
+        hi = float("inf")
+        for _ in range(max_iter):
+            r = linprog(-s, A_ub=np.asarray(verts), b_ub=np.ones(len(verts)),
+                        bounds=[(None, None)] * 4, method="highs")
+            if r.status != 0:
+                break
+            d = r.x
+            hi = min(hi, float(-r.fun))
+            lo = max(lo, float(d @ s / self.support(d)))
+            if hi - lo <= tol * hi:
+                break
+            verts.append(self.boundary_point(d))
+        return lo, hi
+
+    def gauge(self, s, tol: float = 1e-6) -> float:
+        """The smallest ``r`` with ``s`` in ``r S`` (``<= 1``: in S), to ``tol``."""
+        return self.gauge_bounds(s, tol)[1]
+
+    def polygon(self, idx: Sequence[int]) -> np.ndarray:
+        """Boundary ``[2, m]`` of the projection of S on coordinates ``idx`` (closed)."""
+        g = self.generators[:, list(idx)]
+        g = g[np.linalg.norm(g, axis=1) > 0]
+        g = np.where((g[:, 1] < 0) | ((g[:, 1] == 0) & (g[:, 0] < 0)), -1.0, 1.0)[:, None] * g
+        g = g[np.argsort(np.arctan2(g[:, 1], g[:, 0]))]
+        start = -g.sum(0)
+        pts = np.vstack([start, start + np.cumsum(2 * g, axis=0)])
+        pts = np.vstack([pts, pts[-1] - np.cumsum(2 * g, axis=0)])
+        step = max(1, len(pts) // 2000)
+        return np.vstack([pts[::step], pts[:1]]).T
+
+    def to_json(self) -> dict[str, Any]:
+        return {"plants": list(self.plants), "nominal_plant": self.nominal,
+                "A": self.A.tolist(), "W": self.W_gens.tolist(), "steps": self.steps,
+                "alpha": self.alpha,
+                "bounds": dict(zip(STATE_NAMES, self.bounds.tolist(), strict=True)),
+                "k_bound": self.k_bound, "margins": self.margins.tolist()}
+
+
+def cell_set(lam: float, K, ta: float, tb: float, *, u_max: float, tau: float,
+             model_error: float, iters: int = 400) -> tuple[CellSet | None, str]:
+    """The invariant set of the cell ``[ta, tb]`` at ``lam``, or ``(None, reason)``."""
+    K = np.ravel(np.asarray(K, np.float64))
+    kappa, w_max = lam / (1.0 + lam), u_max / (1.0 + lam)
+    tm = 0.5 * (ta + tb)
+    c0 = lpv_coefficients(0.0, 0.0, *(float(v) for v in plant_params(tm, model_error)))
+    A, B = discrete_matrices(c0, tau)
+    A0 = A + kappa * np.outer(B, K)
+    rho = float(np.abs(np.linalg.eigvals(A0)).max())
+    if rho >= 1.0:
+        return None, f"the nominal closed loop is unstable (spectral radius {rho:.6f})"
+    E = np.eye(4)
+    b_perp = np.array([0.0, -B[3], 0.0, B[1]])
+    b_perp *= tau / np.linalg.norm(b_perp)
+    unit = np.stack([B, b_perp, tau * E[1], tau * E[3], DELTA * E[0], DELTA * E[2]], 1)
+    proj = np.array([[B[1], b_perp[1]], [B[3], b_perp[3]]]) / tau
+    # Powers until A0^s maps W into alpha W (checked with the final amplitudes below).
+    powers, M, steps = [], np.eye(4), 0
+    while steps < MAX_STEPS:
+        powers.append(M)
+        M = A0 @ M
+        steps += 1
+        if steps % 500 == 0 and np.abs(M).max() < ALPHA * DELTA * 1e-3:
+            break
+    gens = np.einsum("sji,ik->skj", np.stack(powers), unit)  # [s, 6, 4]
+    dirs = np.stack([E[0], E[1], E[2], E[3], K])
+    H = np.abs(np.einsum("skj,dj->skd", gens, dirs)).sum(0) / (1.0 - ALPHA)  # [6, 5]
+
+    def needed(a, dens):
+        b = a @ H
+        th, om, Y = b[2], b[3], b[4]
+        c, TH, OM = _coefficients(th, om, ta, tb, model_error, dens)
+        dc = c - c0
+        eta, zeta = np.abs(np.linalg.solve(proj, np.stack([dc[:, 2], dc[:, 5]]))).max(1)
+        F = kappa * min(u_max, Y) + w_max  # largest force magnitude
+        return b, np.array([w_max + kappa * max(0.0, Y - u_max) + eta * F, zeta * F,
+                            np.abs(dc[:, 0] * TH + dc[:, 1] * OM).max(),
+                            np.abs(dc[:, 3] * TH + dc[:, 4] * OM).max(), 1.0, 1.0])
+
+    a = np.array([w_max, 0.0, 0.0, 0.0, 1.0, 1.0])
+    for _ in range(iters):
+        b, new = needed(a, 1)
+        if not (np.isfinite(b).all() and b[2] < 1.0 and b[3] < 20.0):
+            return None, (f"the disturbance bounds diverge (|theta| > {min(b[2], 1.0):.2g} "
+                          "rad): the learner's share is too large for the prior")
+        if np.allclose(new, a, rtol=1e-7):
+            break
+        a = new
+    else:
+        return None, f"the disturbance bounds did not converge in {iters} iterations"
+    a = a * np.r_[_INFLATE, 1.0, 1.0]
+    b, need = needed(a, 3)
+    margins = need[:4] / a[:4]
+    if (margins > 1.0).any():
+        return None, f"the fixed point failed its dense re-check (needed/used {margins})"
+    g = unit * a[None, :]
+    gamma = np.linalg.solve(g[:, 2:6], M @ g)  # A0^s W in the span of W's last 4
+    if np.abs(gamma).sum(1).max() > ALPHA:
+        return None, f"A0^s W is not inside alpha W after {steps} steps"
+    return CellSet(plants=(float(ta), float(tb)), nominal=float(tm), A=A0, W_gens=g,
+                   steps=steps, alpha=ALPHA, bounds=b[:4].copy(), k_bound=float(b[4]),
+                   margins=margins), ""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ZonotopeCertificate:
+    """The per-cell certificate at one ``lam`` (same fields as ``RobustCertificate`` where
+    they mean the same: ``certified``, ``reason``, ``bounds``, ``theta_bound``,
+    ``x_bound``). ``bounds``: the largest coordinates over all cells' sets."""
+
+    lam: float
+    certified: bool
+    reason: str
+    cells: tuple[CellSet, ...] = ()
+    seconds: float = 0.0
+    kind: str = "zonotope_cells"
+
+    @property
+    def bounds(self) -> np.ndarray | None:
+        return None if not self.cells else np.max([c.bounds for c in self.cells], axis=0)
+
+    @property
+    def theta_bound(self) -> float | None:
+        return None if not self.certified else float(self.bounds[THETA_INDEX])
+
+    @property
+    def x_bound(self) -> float | None:
+        return None if not self.certified else float(self.bounds[X_INDEX])
+
+    def cell_of(self, t: float) -> CellSet:
+        """The set of the cell holding plant ``t``."""
+        for c in self.cells:
+            if c.plants[0] <= t <= c.plants[1]:
+                return c
+        raise ValueError(f"plant t = {t} is outside the family [0, 1]")
+
+    def sets_json(self) -> dict[str, Any] | None:
+        return None if not self.certified else {
+            "kind": self.kind, "cells": [c.to_json() for c in self.cells],
+            "meaning": "for plant t in cells[j].plants: S_j = (1 - alpha)^-1 * sum_{i < steps}"
+                       " A^i W, W = {W z : |z|_inf <= 1} (W: 4 x 6 generators), invariant"}
+
+
+def certify_cells(lam: float, K, *, u_max: float, tau: float, model_error: float,
+                  n_cells: int = DEFAULT_CELLS, plants: str = "segment"
+                  ) -> ZonotopeCertificate:
+    """The per-cell certificate at ``lam``; not certified (with the first reason) if any
+    cell has no set. ``plants``: "segment" (true to crude, ``n_cells`` cells) or "true"
+    (the true plant only, one degenerate cell)."""
+    if plants not in ("segment", "true"):
+        raise ValueError(f"plants must be 'segment' or 'true', got {plants!r}")
+    if n_cells < 1:
+        raise ValueError(f"n_cells must be >= 1, got {n_cells}")
+    t0 = time.perf_counter()
+    edges = np.zeros(2) if plants == "true" else np.linspace(0.0, 1.0, int(n_cells) + 1)
+    cells = []
+    for ta, tb in itertools.pairwise(edges):
+        cs, why = cell_set(float(lam), K, float(ta), float(tb), u_max=u_max, tau=tau,
+                           model_error=model_error)
+        if cs is None:
+            return ZonotopeCertificate(lam=float(lam), certified=False,
+                                       reason=f"plants [{ta:.3g}, {tb:.3g}]: {why}",
+                                       seconds=time.perf_counter() - t0)
+        cells.append(cs)
+    return ZonotopeCertificate(lam=float(lam), certified=True, reason="", cells=tuple(cells),
+                               seconds=time.perf_counter() - t0)
+
+
+def summary(certs: Sequence[ZonotopeCertificate]) -> list[dict[str, Any]]:
+    """Per lam: certified, theta_bound, x_bound, seconds (for tables)."""
+    return [{"lam": c.lam, "certified": c.certified, "theta_bound": c.theta_bound,
+             "x_bound": c.x_bound, "seconds": c.seconds} for c in certs]
