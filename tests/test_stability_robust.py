@@ -186,14 +186,26 @@ def test_cli_robust_json(capsys):
     assert out["lams"] == [0.0, 16.0] and out["certified"] == [False, True]
     assert out["theta_bound"][0] is None and 0 < out["theta_bound"][1] < 0.5
     assert out["sets"][0] is None
-    P = np.asarray(out["sets"][1]["P"])
-    assert P.shape == (4, 4) and out["sets"][1]["level"] == 1.0
-    assert np.sqrt(np.linalg.inv(P)[2, 2]) == pytest.approx(out["theta_bound"][1], rel=1e-9)
+    # The headline set at lam = 16 is the per-cell one (tighter than the ellipsoid).
+    sets = out["sets"][1]
+    assert sets["kind"] == "zonotope_cells" and len(sets["cells"]) == 32
+    cell = sets["cells"][0]
+    assert np.asarray(cell["A"]).shape == (4, 4) and np.asarray(cell["W"]).shape == (4, 6)
+    assert cell["plants"][0] == 0.0 and sets["cells"][-1]["plants"][1] == 1.0
+    assert max(c["bounds"]["theta"] for c in sets["cells"]) == pytest.approx(
+        out["theta_bound"][1], rel=1e-12)
+    # The common ellipsoid stays in the output with its {P, level}.
+    common = out["per_lam"][1]["common_set"]
+    P = np.asarray(common["sets"]["P"])
+    assert P.shape == (4, 4) and common["sets"]["level"] == 1.0
+    assert np.sqrt(np.linalg.inv(P)[2, 2]) == pytest.approx(common["theta_bound"], rel=1e-9)
+    assert out["theta_bound"][1] < common["theta_bound"]
+    assert out["per_lam"][0]["common_set"]["sets"] is None
     assert out["theta_adversarial"] == [None, None]
     for p in out["per_lam"]:
         for k in ("certified", "theta_bound", "x_bound", "sets", "theta_adversarial"):
             assert k in p
-    assert res.certificates[1].certified
+    assert res.certificates[1].certified and res.primary(1) is res.cells[1]
 
 
 @pytest.mark.parametrize("argv, what", [

@@ -90,33 +90,38 @@ def _print_table(res: StabilityResult) -> None:
 
 
 def _print_robust(res) -> None:
-    print(f"cartpole, H-infinity prior, robust certificate: plants {res.plants!r} "
-          f"(model error 0..{res.model_error:g}), u_max = {res.u_max:g} N, "
-          f"{res.seconds:.1f} s for the LMIs")
-    head = ("lam", "certified", "|theta|<=", "|x|<=", "adv |theta|", "adv V/c", "reach |theta|",
-            "reach switch", "region", "rate")
+    print(f"cartpole, H-infinity prior, robust certificates: plants {res.plants!r} "
+          f"(model error 0..{res.model_error:g}), u_max = {res.u_max:g} N; "
+          f"{res.cells_seconds:.1f} s for the per-cell sets, {res.seconds:.1f} s for the LMIs")
+    head = ("lam", "certified", "kind", "|theta|<=", "|x|<=", "adv |theta|", "adv gauge",
+            "reach |theta|", "reach switch", "ellipsoid", "ell. |th|<=")
     print("  ".join(f"{h:>13s}" for h in head))
-    for i, c in enumerate(res.certificates):
+
+    def f(v):
+        return "-" if v is None else f"{v:.4g}"
+
+    for i, e in enumerate(res.certificates):
+        c = res.primary(i)
         a = None if res.adversary is None else res.adversary[i]
-
-        def f(v):
-            return "-" if v is None else f"{v:.4g}"
-
-        row = (f"{c.lam:g}", "yes" if c.certified else "no", f(c.theta_bound), f(c.x_bound),
-               f(a and a["theta_max"]), f(a and a["level_ratio_max"]),
+        kind = ("-" if not c.certified else
+                f"{len(c.cells)} cells" if c is not e else "ellipsoid")
+        row = (f"{e.lam:g}", "yes" if c.certified else "no", kind, f(c.theta_bound),
+               f(c.x_bound), f(a and a["theta_max"]), f(a and a["level_ratio_max"]),
                f(a and a["theta_reachable"]), f(a and a["theta_reachable_switching"]),
-               "-" if c.region is None else
-               f"{c.region[0]:g}/{c.region[1]:g}", f(c.rate))
+               "yes" if e.certified else "no", f(e.theta_bound))
         print("  ".join(f"{v:>13s}" for v in row))
         if not c.certified:
-            print(f"{'':>15s}not certified: {c.reason}")
+            cell = res.cells[i] if res.cells is not None else None
+            why = "; ".join(r for r in ((cell.reason if cell else ""), e.reason) if r)
+            print(f"{'':>15s}not certified: {why}")
 
 
 def run_robust(lams, plants: str = "segment", adversary: bool = True):
-    """The robust certificates at ``lams`` and, per certified lam, the adversary's report
-    (``stability.adversary.attack``: from the boundary on three plants of the family, and
-    from the origin per plant and with the plant switching). A lam > 0 without a
-    certificate gets the reach from the origin only (a lower bound on any certified set)."""
+    """The robust certificates at ``lams`` and the adversaries' reports: per lam with a
+    per-cell certificate ``adversary.attack_cells``, else with a common ellipsoid
+    ``adversary.attack`` (both with the reach from the origin); where both exist the
+    ellipsoid is attacked too (``ellipsoid_adversary``). A lam > 0 without a certificate
+    gets the reach from the origin only (a lower bound on any certified set)."""
     import dataclasses
 
     from corerl_jax.stability import adversary as adv_lib
@@ -125,18 +130,30 @@ def run_robust(lams, plants: str = "segment", adversary: bool = True):
     res = cartpole_robust(lams, plants=plants)
     if not adversary:
         return res
-    reports = []
-    for c in res.certificates:
-        if c.certified:
-            reports.append(adv_lib.attack(c.P, c.level, res.K, res.u_max, c.lam,
-                                          model_error=res.model_error))
-        elif c.lam > 0:  # no set to attack, but the reach bounds any set from below
-            rep = adv_lib.reach(res.K, res.u_max, c.lam, res.model_error)
-            reports.append({"level_ratio_max": None, "theta_max": None, "x_max": None, **rep})
+    reports, ell_reports = [], []
+    for i, e in enumerate(res.certificates):
+        c = res.primary(i)
+        ell = None
+        if c.certified and c is not e:
+            rep = adv_lib.attack_cells(c, res.K, res.u_max, c.lam, res.model_error)
+            if e.certified:
+                ell = adv_lib.attack(e.P, e.level, res.K, res.u_max, e.lam,
+                                     model_error=res.model_error, with_reach=False)
+                ell.update({k: rep[k] for k in rep if k.startswith(("theta_reach", "x_reach"))
+                            or k in ("per_plant", "worst_plant", "reach_horizon")})
+        elif c.certified:
+            rep = adv_lib.attack(c.P, c.level, res.K, res.u_max, c.lam,
+                                 model_error=res.model_error)
+            ell = rep
+        elif e.lam > 0:  # no set to attack, but the reach bounds any set from below
+            rep = {"level_ratio_max": None, "theta_max": None, "x_max": None,
+                   **adv_lib.reach(res.K, res.u_max, e.lam, res.model_error)}
         else:  # lam = 0: the learner alone; the open loop is unstable
-            reports.append(None)
-    reports = tuple(reports)
-    return dataclasses.replace(res, adversary=reports)
+            rep = None
+        reports.append(rep)
+        ell_reports.append(ell)
+    return dataclasses.replace(res, adversary=tuple(reports),
+                               ellipsoid_adversary=tuple(ell_reports))
 
 
 def main(argv: Sequence[str] | None = None):

@@ -343,10 +343,33 @@ def _ratio(bound: float | None, adv: dict[str, Any] | None, key: str) -> float |
     return float(bound / adv[key])
 
 
+def _ellipsoid_json(c: RobustCertificate, adv: dict[str, Any] | None) -> dict[str, Any]:
+    """The common ellipsoid's fields (one set for every plant, also switching)."""
+    return {
+        "certified": c.certified, "theta_bound": c.theta_bound, "x_bound": c.x_bound,
+        "sets": None if not c.certified else {"P": c.P.tolist(), "level": c.level},
+        "theta_adversarial": None if adv is None else adv["theta_max"],
+        "x_adversarial": None if adv is None else adv["x_max"],
+        "level_ratio_adversarial": None if adv is None else adv["level_ratio_max"],
+        "bound_over_reachable": _ratio(c.theta_bound, adv, "theta_reachable"),
+        "bound_over_reachable_switching":
+            _ratio(c.theta_bound, adv, "theta_reachable_switching"),
+        "bounds": None if c.bounds is None else dict(zip(STATE_NAMES, c.bounds.tolist(),
+                                                       strict=True)),
+        "region": None if c.region is None else list(c.region),
+        "rate": c.rate, "G": None if c.G is None else c.G.tolist(),
+        "check": c.check, "reason": c.reason or None,
+    }
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class RobustResult:
-    """:func:`cartpole_robust`'s result: one :class:`RobustCertificate` per ``lam`` (in
-    order), the prior's ``K``, ``u_max``, ``tau``, the plant family and the solve time."""
+    """:func:`cartpole_robust`'s result per ``lam`` (in order): the common ellipsoids
+    ``certificates`` (:class:`RobustCertificate`) and the per-cell sets ``cells``
+    (``stability.zonotope.ZonotopeCertificate``, None if not computed), the prior's ``K``,
+    ``u_max``, ``tau``, the plant family, the solve times and the adversaries' reports
+    (``adversary`` for the primary certificate, ``ellipsoid_adversary`` for the ellipsoid
+    where both exist). :meth:`primary` is the certificate the headline numbers use."""
 
     lams: np.ndarray
     certificates: tuple[RobustCertificate, ...]
@@ -357,20 +380,42 @@ class RobustResult:
     plants: str
     seconds: float
     adversary: tuple[dict[str, Any] | None, ...] | None = None
+    cells: tuple[Any, ...] | None = None
+    cells_seconds: float = 0.0
+    ellipsoid_adversary: tuple[dict[str, Any] | None, ...] | None = None
+
+    def primary(self, i: int):
+        """The per-cell certificate where it exists (the tighter one at every lam tried),
+        else the common ellipsoid (certified or not)."""
+        if self.cells is not None and self.cells[i].certified:
+            return self.cells[i]
+        return self.certificates[i]
+
+    @property
+    def primaries(self) -> tuple[Any, ...]:
+        return tuple(self.primary(i) for i in range(len(self.certificates)))
 
     def to_json(self) -> dict[str, Any]:
         """The CLI's JSON object: per lam, in order, ``certified, theta_bound, x_bound, sets,
-        theta_adversarial`` (and more)."""
+        theta_adversarial`` of the primary certificate, the common ellipsoid's under
+        ``common_set``, and the adversary's reach from the origin."""
         per = []
-        for i, c in enumerate(self.certificates):
+        for i, e in enumerate(self.certificates):
+            c = self.primary(i)
             adv = None if self.adversary is None else self.adversary[i]
+            e_adv = adv if c is e else (None if self.ellipsoid_adversary is None
+                                        else self.ellipsoid_adversary[i])
+            cell = self.cells[i] if self.cells is not None else None
+            is_cells = c is not e
             per.append({
-                "lam": c.lam, "certified": c.certified,
+                "lam": e.lam, "certified": c.certified,
+                "kind": (c.kind if is_cells else "ellipsoid") if c.certified else None,
                 "theta_bound": c.theta_bound, "x_bound": c.x_bound,
-                "sets": None if not c.certified else {"P": c.P.tolist(), "level": c.level},
+                "sets": (c.sets_json() if is_cells else
+                         None if not c.certified else {"P": c.P.tolist(), "level": c.level}),
                 "theta_adversarial": None if adv is None else adv["theta_max"],
                 "x_adversarial": None if adv is None else adv["x_max"],
-                "level_ratio_adversarial": None if adv is None else adv["level_ratio_max"],
+                "gauge_adversarial": None if adv is None else adv["level_ratio_max"],
                 "theta_reachable": None if adv is None else adv["theta_reachable"],
                 "x_reachable": None if adv is None else adv["x_reachable"],
                 "theta_reachable_switching":
@@ -381,37 +426,45 @@ class RobustResult:
                 "bound_over_reachable": _ratio(c.theta_bound, adv, "theta_reachable"),
                 "bound_over_reachable_switching":
                     _ratio(c.theta_bound, adv, "theta_reachable_switching"),
-                "bounds": None if c.bounds is None else dict(zip(STATE_NAMES,
-                                                               c.bounds.tolist(), strict=True)),
-                "region": None if c.region is None else list(c.region),
-                "rate": c.rate, "G": None if c.G is None else c.G.tolist(),
-                "check": c.check, "reason": c.reason or None,
+                "bounds": None if c.bounds is None or not c.certified else
+                dict(zip(STATE_NAMES, c.bounds.tolist(), strict=True)),
+                "cells_reason": None if cell is None else (cell.reason or None),
+                "common_set": _ellipsoid_json(e, e_adv if e.certified else None),
+                "reason": None if c.certified else
+                "; ".join(r for r in (cell.reason if cell is not None else "", e.reason) if r),
             })
         return {"method": "robust", "env": "cartpole", "lams": [float(v) for v in self.lams],
                 "K": self.K.tolist(), "u_max": self.u_max, "tau": self.tau,
                 "model_error": self.model_error, "plants": self.plants,
-                "seconds": self.seconds, "per_lam": per,
-                "certified": [c.certified for c in self.certificates],
-                "theta_bound": [c.theta_bound for c in self.certificates],
-                "x_bound": [c.x_bound for c in self.certificates],
+                "seconds": self.seconds, "cells_seconds": self.cells_seconds,
+                "per_lam": per,
+                "certified": [p["certified"] for p in per],
+                "theta_bound": [p["theta_bound"] for p in per],
+                "x_bound": [p["x_bound"] for p in per],
                 "sets": [p["sets"] for p in per],
                 "theta_adversarial": [p["theta_adversarial"] for p in per]}
 
 
 def cartpole_robust(lams=(0.0, 1.0, 2.0, 4.0, 8.0, 16.0), *, model_error: float | None = None,
                     plants: str = "segment", regions=DEFAULT_REGIONS, rates=DEFAULT_RATES,
-                    solver: str = "CLARABEL") -> RobustResult:
+                    solver: str = "CLARABEL", cells: bool = True,
+                    n_cells: int | None = None) -> RobustResult:
     """Certificates for the cartpole H-infinity prior at every ``lam`` (no adversary; see
-    ``stability.adversary.attack``). ``model_error``: the crude model's (default the
-    prior's, ``priors.cartpole.DEFAULT_MODEL_ERROR``). Cached per process."""
+    ``stability.adversary``): the common ellipsoid and, with ``cells``, the per-cell sets
+    of ``stability.zonotope`` (``n_cells``: default ``zonotope.DEFAULT_CELLS``).
+    ``model_error``: the crude model's (default the prior's,
+    ``priors.cartpole.DEFAULT_MODEL_ERROR``). Cached per process."""
     lam = _lams(lams)
     return _cartpole_robust(tuple(float(v) for v in lam.ravel()), model_error, plants,
                             tuple(tuple(float(x) for x in r) for r in regions),
-                            tuple(float(r) for r in rates), solver)
+                            tuple(float(r) for r in rates), solver, bool(cells),
+                            None if n_cells is None else int(n_cells))
 
 
 @functools.lru_cache(maxsize=8)
-def _cartpole_robust(lam: tuple[float, ...], model_error, plants, regions, rates, solver):
+def _cartpole_robust(lam: tuple[float, ...], model_error, plants, regions, rates, solver,
+                     cells=True, n_cells=None):
+    from corerl_jax.stability import zonotope
     from corerl_jax.stability.paper import cartpole_design
 
     lam = np.asarray(lam, np.float64)
@@ -422,6 +475,14 @@ def _cartpole_robust(lam: tuple[float, ...], model_error, plants, regions, rates
     certs = tuple(certify(float(v), design.K, u_max=float(p.force_mag), tau=float(p.tau),
                           model_error=me, plants=plants, regions=regions, rates=rates,
                           solver=solver) for v in lam.ravel())
+    seconds = time.perf_counter() - t0
+    zs, t1 = None, time.perf_counter()
+    if cells:
+        zs = tuple(zonotope.certify_cells(
+            float(v), design.K, u_max=float(p.force_mag), tau=float(p.tau), model_error=me,
+            n_cells=zonotope.DEFAULT_CELLS if n_cells is None else n_cells, plants=plants)
+            for v in lam.ravel())
     return RobustResult(lams=lam.ravel(), certificates=certs, K=np.ravel(design.K).copy(),
                         u_max=float(p.force_mag), tau=float(p.tau), model_error=me,
-                        plants=plants, seconds=time.perf_counter() - t0)
+                        plants=plants, seconds=seconds, cells=zs,
+                        cells_seconds=time.perf_counter() - t1)
