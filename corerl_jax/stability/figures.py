@@ -258,17 +258,35 @@ def visited_states(results_dir, last_episodes: int = 50,
     return {lam: d["obs"] for lam, d in rows.items()}
 
 
+def _inside(cert, states, strict: bool = False) -> np.ndarray:
+    """Membership of ``states [N, 4]`` in a certificate's set: the ellipsoid, or for a
+    per-cell certificate the set of the TRUE plant's cell (the plant a sweep trains on).
+    ``strict``: with the 1e-9 tolerance of a state that left."""
+    if hasattr(cert, "cells"):
+        return cert.cell_of(0.0).contains_many(states)
+    v = np.einsum("ni,ij,nj->n", states, cert.P, states)
+    return v <= cert.level * (1 + 1e-9) if strict else v <= cert.level
+
+
+def outline(cert, idx: Sequence[int]) -> np.ndarray:
+    """Boundary ``[2, n]`` of a certificate's set projected on coordinates ``idx``: the
+    ellipse, or the true plant's cell's zonotope (a polygon)."""
+    if hasattr(cert, "cells"):
+        return cert.cell_of(0.0).polygon(idx)
+    return _ellipse_2d(cert.P, cert.level, idx)
+
+
 def certificate_on_data(cert, rows: Mapping[str, np.ndarray], u_max: float) -> dict[str, Any]:
     """The certificate against real learning transitions (``replay_rows`` with ``obs``,
     ``next_obs``, ``u_rl``): how many start inside ``E``, how many of those leave it, and how
     many of the leavers had a learner action outside ``+-u_max`` (exploration noise, which
-    the certificate does not cover)."""
+    the certificate does not cover). A per-cell certificate is checked with the true plant's
+    cell."""
     s, s1 = rows["obs"], rows["next_obs"]
     u = np.abs(np.reshape(rows["u_rl"], (len(s), -1))).max(axis=1)
-    v0 = np.einsum("ni,ij,nj->n", s, cert.P, s)
-    v1 = np.einsum("ni,ij,nj->n", s1, cert.P, s1)
-    inside = v0 <= cert.level
-    left = inside & (v1 > cert.level * (1 + 1e-9))
+    inside = _inside(cert, s)
+    left = inside.copy()
+    left[inside] = ~_inside(cert, s1[inside], strict=True)
     return {"n": len(s), "inside": int(inside.sum()), "left": int(left.sum()),
             "left_with_u_rl_out_of_bounds": int((left & (u > u_max)).sum()),
             "inside_u_rl_out_of_bounds": int((inside & (u > u_max)).sum())}
@@ -287,20 +305,22 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
                         paper_theta_bound: Mapping[float, float] | None = None) -> Path:
     """Fig. 4 redrawn: the certified sets per lambda and what learning did, as a PNG.
 
-    Left and middle: the projections of each certified set ``{s' P s <= level}`` on the
+    Left and middle: the projections of each certified set (:func:`outline`: the true
+    plant's cell for a per-cell certificate, else the ellipsoid ``{s' P s <= level}``) on the
     (theta, theta_dot) and (x, x_dot) planes, with ``visited[lam]`` (states of the sweep's
     late episodes, :func:`visited_states`) on top in the same colour (certified lambdas
     only; the others are listed in the title). Right: per lambda the
     certified |theta| bound, the adversary's largest |theta| from the origin and from the
     set's boundary, the visited states' max |theta| and (if given) the paper's Theorem-2
     bound; lambdas without a certificate are marked "not certified".
-    ``robust``: a ``stability.robust.RobustResult``.
+    ``robust``: a ``stability.robust.RobustResult`` (its :meth:`primaries`; the common
+    ellipsoids' bounds are drawn too where they exist).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     visited = dict(visited or {})
-    certs = robust.certificates
+    certs = robust.primaries if hasattr(robust, "primaries") else robust.certificates
     fig = Figure(figsize=(15.5, 4.8), layout="constrained")
     FigureCanvasAgg(fig)
     ax_th, ax_x, ax_b = fig.subplots(1, 3)
@@ -313,7 +333,7 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
             if pts is not None and len(pts):
                 sub = pts[:: max(1, len(pts) // 4000)]
                 ax.plot(sub[:, idx[0]], sub[:, idx[1]], ".", color=color, ms=1.5, alpha=0.35)
-            y = _ellipse_2d(c.P, c.level, idx)
+            y = outline(c, idx)
             ax.plot(y[0], y[1], color=color, lw=1.8, label=rf"$\lambda = {c.lam:g}$")
     ax_th.set_xlabel(r"$\theta$ (rad)")
     ax_th.set_ylabel(r"$\dot\theta$ (rad/s)")
@@ -321,8 +341,7 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
     ax_x.set_ylabel(r"$\dot x$ (m/s)")
     # Frame the certified sets; visited states far outside are clipped, and said so.
     for ax, idx in ((ax_th, [THETA_INDEX, 3]), (ax_x, [X_INDEX, 1])):
-        ext = [np.sqrt(np.diag(np.linalg.inv(c.P)))[idx] * math.sqrt(c.level)
-               for c in certs if c.certified]
+        ext = [np.asarray(c.bounds)[idx] for c in certs if c.certified]
         if ext:
             lim = 1.6 * np.max(ext, axis=0)
             ax.set_xlim(-lim[0], lim[0])
@@ -341,6 +360,10 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
     xi = np.arange(len(certs), dtype=float)
     tb = [c.theta_bound if c.certified else np.nan for c in certs]
     ax_b.plot(xi, tb, "o-", color="#1f77b4", lw=2, label=r"certified $|\theta|$ bound")
+    common = [] if certs is robust.certificates else robust.certificates
+    if any(c.certified for c in common):
+        ax_b.plot(xi, [c.theta_bound if c.certified else np.nan for c in common], "o:",
+                  color="#9467bd", label="one ellipsoid for all plants (also switching)")
     if adversary is not None:
         for key, mk, name in (("theta_max", "v", "adversary from the boundary"),
                               ("theta_reachable", "^", "from the origin, one plant"),

@@ -142,6 +142,27 @@ class CellSet:
             verts.append(self.boundary_point(d))
         return lo, hi
 
+    def contains_many(self, states, n_vertices: int = 1500, seed: int = 0) -> np.ndarray:
+        """Exact membership of many states ``[N, 4]`` (bool ``[N]``): inside the hull of
+        ``n_vertices`` support points is inside, beyond a support value at one of that
+        hull's facet normals is outside, and the few states in between get
+        :meth:`gauge_bounds`."""
+        from scipy.spatial import ConvexHull
+
+        X = np.atleast_2d(np.asarray(states, np.float64))
+        scale = self.bounds  # qhull wants the set's axes of similar size
+        d = np.random.default_rng(seed).normal(size=(n_vertices, 4)) / scale
+        hull = ConvexHull(self.boundary_point(np.vstack([d, np.eye(4), -np.eye(4)])) / scale)
+        normals = hull.equations[:, :4] / scale  # in the state's own units
+        offsets = -hull.equations[:, 4]
+        proj = X @ normals.T
+        inner = (proj <= offsets * (1 - 1e-9)).all(axis=1)
+        outer = (proj > self.support(normals) * (1 + 1e-9)).any(axis=1)
+        out = inner.copy()
+        for i in np.flatnonzero(~inner & ~outer):
+            out[i] = self.gauge_bounds(X[i])[1] <= 1.0
+        return out
+
     def gauge(self, s, tol: float = 1e-6) -> float:
         """The smallest ``r`` with ``s`` in ``r S`` (``<= 1``: in S), to ``tol``."""
         return self.gauge_bounds(s, tol)[1]
