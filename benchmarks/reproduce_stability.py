@@ -44,99 +44,107 @@ def _g(x) -> str:
 
 
 def robust_section(robust, replay: dict, seconds: float, load: str) -> list[str]:
-    """The robust certificate's table and statements (all computed from the numbers)."""
+    """The robust certificates' table and statements (all computed from the numbers)."""
+    from corerl_jax.stability.figures import _inside
+
     visited = {lam: d["obs"] for lam, d in replay.items()}
+    prim = robust.primaries
+    advs = robust.adversary or [None] * len(robust.lams)
     rows, ratios, data = [], [], []
-    for c, a in zip(robust.certificates, robust.adversary or [None] * len(robust.lams),
-                    strict=True):
+    for c, e, a in zip(prim, robust.certificates, advs, strict=True):
         pts = visited.get(c.lam)
         vis_th = None if pts is None or not len(pts) else float(np.abs(pts[:, 2]).max())
         inside = None
         if c.certified and pts is not None and len(pts):
-            v = np.einsum("ni,ij,nj->n", pts, c.P, pts)
-            inside = float(np.mean(v <= c.level))
+            inside = float(np.mean(_inside(c, pts)))
         if c.certified and c.lam in replay:
             data.append((c.lam, stability.certificate_on_data(c, replay[c.lam], robust.u_max)))
-        ratio = ratio_sw = None
+        ratio = None
         if c.certified and a is not None and a["theta_reachable"] > 0:
             ratio = c.theta_bound / a["theta_reachable"]
-            ratio_sw = c.theta_bound / a["theta_reachable_switching"]
-            ratios.append((c.lam, ratio, ratio_sw))
+            ratios.append((c.lam, ratio))
+        kind = "–" if not c.certified else (f"{len(c.cells)} cells" if c is not e
+                                             else "ellipsoid")
         rows.append(
-            f"| {c.lam:g} | {'yes' if c.certified else '**no**'} | {_g(c.theta_bound)} |"
-            f" {_g(c.x_bound)} | {_g(a and a['level_ratio_max'])} | {_g(a and a['theta_max'])}"
-            f" | {_g(a and a['theta_reachable'])} | {_g(a and a['theta_reachable_switching'])}"
-            f" | {_g(ratio)} | {_g(ratio_sw)} | {_g(vis_th)} |"
-            f" {'–' if inside is None else f'{100 * inside:.0f}%'} |")
-    cert = [c for c in robust.certificates if c.certified]
-    n_starts = max([a.get("n_starts", 0) for a in robust.adversary or [] if a] or [0])
-    broken = [c.lam for c, a in zip(robust.certificates, robust.adversary or [], strict=False)
+            f"| {c.lam:g} | {'yes' if c.certified else '**no**'} | {kind} |"
+            f" {_g(c.theta_bound)} | {_g(c.x_bound)} | {_g(a and a['level_ratio_max'])} |"
+            f" {_g(a and a['theta_max'])} | {_g(a and a['theta_reachable'])} | {_g(ratio)} |"
+            f" {_g(e.theta_bound)} | {_g(a and a['theta_reachable_switching'])} |"
+            f" {_g(vis_th)} | {'–' if inside is None else f'{100 * inside:.0f}%'} |")
+    cert = [c for c in prim if c.certified]
+    n_starts = max([a.get("n_starts", 0) for a in advs if a] or [0])
+    broken = [c.lam for c, a in zip(prim, advs, strict=True)
               if a is not None and a["level_ratio_max"] is not None
               and a["level_ratio_max"] > 1 + 1e-9]
-    lower = [(c.lam, a["theta_reachable_switching"], a["theta_reachable"])
-             for c, a in zip(robust.certificates, robust.adversary or [], strict=False)
+    lower = [(c.lam, a["theta_reachable"]) for c, a in zip(prim, advs, strict=True)
              if a is not None and not c.certified]
-    lines = [
-        "## The robust certificate (`--method robust`)",
+    reasons = sorted({r for c, e, z in zip(prim, robust.certificates, robust.cells or prim,
+                                           strict=True) if not c.certified
+                      for r in ((z.reason if z is not e else ""), e.reason) if r})
+    ell = [e for e in robust.certificates if e.certified]
+    return [
+        "## The robust certificates (`--method robust`)",
         "",
-        "For every plant between the true cartpole and the prior's crude model, every learner"
-        " action sequence within ±u_max and the saturating prior, a state of"
-        " {sᵀPs ≤ 1} stays in it (docs/stability.md: derivation and assumptions).",
+        "**Per-cell sets (the headline).** The plant family between the true cartpole and"
+        " the prior's crude model is cut into cells; for each cell a convex set (a"
+        " peak-to-peak invariant zonotope) such that for every plant of the cell, every"
+        " learner action sequence within ±u_max and the saturating prior, a state of the set"
+        " stays in it on the NONLINEAR cartpole. Whatever the unknown plant, its cell's set"
+        " is invariant, so from the origin |θ| never exceeds the largest cell bound (the"
+        " bound below). **One ellipsoid for all plants** (the column 'ellipsoid'): a"
+        " stronger claim (one set, the plant may even switch every step), found only for"
+        " large λ. docs/stability.md: derivations and assumptions.",
         "",
         "![stability](stability.png)",
         "",
-        r"| λ | certified | \|θ\| bound (rad) | \|x\| bound (m) | adversary max V/c |"
+        r"| λ | certified | set | \|θ\| bound (rad) | \|x\| bound (m) | adversary max gauge |"
         r" adversary max \|θ\| from the boundary | from the origin, one plant |"
-        r" from the origin, plant switching | bound / one plant | bound / switching |"
+        r" bound / one plant | ellipsoid \|θ\| bound | from the origin, plant switching |"
         r" max \|θ\| visited (late ep.) | visited states inside |",
-        "|---:|:---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---:|:---:|:---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         *rows,
         "",
         f"- Certified for λ ∈ {{{', '.join(f'{c.lam:g}' for c in cert)}}}; not certified"
-        f" for λ ∈ {{{', '.join(f'{c.lam:g}' for c in robust.certificates if not c.certified)}}}"
-        " (reasons: "
-        + "; ".join(sorted({c.reason for c in robust.certificates if not c.certified}))
-        + ").",
+        f" for λ ∈ {{{', '.join(f'{c.lam:g}' for c in prim if not c.certified)}}}"
+        " (reasons: " + "; ".join(reasons) + ")."
+        + (f" The common ellipsoid exists for λ ∈ {{{', '.join(f'{e.lam:g}' for e in ell)}}}."
+           if ell else " No common ellipsoid exists at these λ."),
         f"- λ ∈ {{{', '.join(f'{v:g}' for v in EXTRA_LAMS)}}} are not in the sweep (no"
         " visited states); they show how the certified bound shrinks with λ.",
-        f"- The adversary (gradient ascent and greedy bang-bang, {n_starts} boundary starts,"
-        " the true, middle and crude plant, and a greedy search that also switches the plant"
-        " every step) "
-        + (f"**broke the certificate at λ = {broken}**." if broken else
-           "never drove a state out of a certified set (max V/c ≤ 1)."),
-        "- Tightness, from the origin (from the boundary the adversary reaches the bound"
-        " itself: the start is the set's θ extreme). The certified |θ| bound is "
-        + ", ".join(f"{r:.1f}× (λ = {lam:g})" for lam, r, _ in ratios)
-        + " the largest |θ| reached with ONE plant of the family (five plants tried, from the"
-        " peak-to-peak optimal bang-bang sequence of each), and "
-        + ", ".join(f"{r:.1f}× (λ = {lam:g})" for lam, _, r in ratios)
-        + " the largest |θ| reached when the plant may change every step. The certificate"
-        " claims invariance for every plant one step at a time, so every state the switching"
-        " adversary reaches from the origin lies in ANY set that certifies the claim: the"
-        " second ratio is the slack against the best possible certificate of this statement,"
-        " the first against the physical worst case.",
+        f"- The adversary ({n_starts} starts on each attacked set's boundary; gradient"
+        " ascent and greedy bang-bang on the set's support ratio, and a greedy search that"
+        " switches among the cell's plants every step; the largest ratios re-checked with the"
+        " exact gauge) "
+        + (f"**broke a certificate at λ = {broken}**." if broken else
+           "never drove a state out of a certified set (max gauge ≤ 1)."),
+        "- Tightness: the certified |θ| bound is "
+        + ", ".join(f"{r:.2f}× (λ = {lam:g})" for lam, r in ratios)
+        + " the largest |θ| an adversarial learner reaches from the origin with ONE plant of"
+        " the family (five plants tried, from the peak-to-peak optimal bang-bang sequence"
+        " of each). That reach lies in its cell's set, so it bounds the best possible"
+        " per-cell certificate from below. The plant-switching reach bounds only the common"
+        " ellipsoid (a claim for switching plants); it exceeds the per-cell bounds, which do"
+        " not claim switching across cells.",
         "- Without a certificate the reach still bounds any certified set that contains the"
         " origin from below: "
-        + "; ".join((f"λ = {lam:g}: the adversary topples the pole from the origin with a"
-                     f" fixed plant (|θ| reaches {_f(one)} rad), so no bounded set certifies it"
-                     if one > math.pi / 2 else
-                     f"λ = {lam:g}: |θ| ≥ {_f(sw)} (one plant {_f(one)})")
-                    for lam, sw, one in lower)
+        + ("; ".join((f"λ = {lam:g}: the adversary topples the pole from the origin with a"
+                      f" fixed plant (|θ| reaches {_f(one)} rad), so no bounded set certifies"
+                      " it" if one > math.pi / 2 else f"λ = {lam:g}: |θ| ≥ {_f(one)}")
+                     for lam, one in lower) or "none")
         + ".",
         "- On learning's own transitions (the late episodes in the replay buffers: the"
-        " actor's action plus exploration noise): "
+        " actor's action plus exploration noise; the true plant's cell): "
         + ("; ".join(f"λ = {lam:g}: {d['inside']} of {d['n']} start inside the set,"
                      f" {d['left']} of those leave it"
                      + (f" ({d['left_with_u_rl_out_of_bounds']} with |u_rl| > u_max)"
                         if d["left"] else "") for lam, d in data) or "no replay data")
         + ".",
-        "- The issue's targets, and where this falls short: docs/stability.md, 'The targets of"
-        " issue 16'.",
-        f"- The LMIs took {seconds:.1f} s (load average {load}, other jobs running), for the"
-        f" {len(robust.lams)} λ above.",
+        "- The issue's targets: docs/stability.md, 'The targets of issue 16'.",
+        f"- The certificates took {seconds:.1f} s (per-cell sets"
+        f" {robust.cells_seconds:.1f} s, LMIs {robust.seconds:.1f} s; load average {load})"
+        f" for the {len(robust.lams)} λ above.",
         "",
     ]
-    return lines
 
 
 def report(cols: dict, res, summary: list[dict], table: dict, command: str,

@@ -455,7 +455,7 @@ def stability_nb():
           learning. The paper's Fig. 4 compares that set with the largest deviation
           max |θ| reached while learning. For this project's prior the paper's bound is
           vacuous (thousands of radians), so the notebook starts with a **robust
-          certificate** that is not: an LMI invariant set for every plant between the crude
+          certificate** that is not: invariant sets for every plant between the crude
           model and the true cartpole, every learner action within the bounds, with the
           prior's saturation, attacked by an adversary on the nonlinear simulator.
         * **Theorem 1** (section 4): across training runs, the variance of the mixed
@@ -494,40 +494,46 @@ def stability_nb():
         md("""
         ## A robust certificate
 
-        For each λ, `cartpole_robust` looks for one matrix P such that every state of
-        E = {sᵀPs ≤ 1} stays in E, for every plant whose masses and pole length lie between
-        the true ones and the crude model's (×1.6), for every learner action in ±10 N, under
-        the executed action clip((u_rl + λ clip(Ks))/(1+λ)) and the true sin/cos dynamics
-        (an exact quasi-LPV form; saturation by a generalized sector condition; the
-        learner by the S-procedure). The solution is re-checked in NumPy on a denser grid.
-        The adversary then searches learner action sequences by gradient ascent (and
-        greedy bang-bang rules, one of which also switches the plant every step) on the
-        nonlinear simulator, from states on the set's boundary: it must not get out. From
-        the origin it measures how tight the set is, over 1000 steps: once with one plant
-        of the family at a time (the physical worst case), and once with the plant
-        switching every step. The claim holds for every plant one step at a time, so any
-        set that certifies it must contain what the switching adversary reaches: that
-        reach bounds every possible certificate from below, and it is computed for λ
-        without a certificate too. At λ = 0 the learner has full authority: not certified.
-        The method finds certificates only from λ ≈ 10 (docs/stability.md says why, and
-        what was tried); about a minute.
+        The plant is unknown: somewhere between the true cartpole and the crude model the
+        prior was designed on (masses and pole length ×1 to ×1.6). `cartpole_robust` cuts
+        that family into 32 cells and finds, for each cell, a convex set (a zonotope) that
+        no learner action sequence within ±10 N can leave, for any plant of the cell, under
+        the executed action clip((u_rl + λ clip(Ks))/(1+λ)) and the true sin/cos dynamics.
+        Everything but the nominal closed loop of the cell (the learner's share, the
+        prior's dead zone, the plant error, the nonlinearity) is a bounded disturbance, and
+        the set is the peak-to-peak reach of that loop, sized by a verified fixed point.
+        Whatever the real plant, its cell's set is invariant, so from the origin |θ| never
+        exceeds the largest cell bound. It also looks for ONE ellipsoid for the whole
+        family (a stronger claim that even survives a plant that switches every step); that
+        exists only for large λ.
+
+        The adversary then searches learner action sequences by gradient ascent and greedy
+        bang-bang rules on the nonlinear simulator, from states on each set's boundary,
+        and checks the states it reaches with the set's exact gauge: it must not get out.
+        From the origin it measures how tight the bound is, over 1000 steps with one plant
+        of the family at a time (the physical worst case: what it reaches lies in the
+        plant's cell set). At λ = 0 the learner has full authority, and at λ = 1 it can
+        cancel the saturated prior: not certified. About a minute.
         """),
         code("""
         from corerl_jax import stability
         from corerl_jax.stability.cli import run_robust
 
         robust = run_robust(lams)
-        rows = ["| λ | certified | θ bound (rad) | x bound (m) | adversary max V/c |"
-                " \\\\|θ\\\\| from the origin, one plant | same, plant switching |",
-                "|---|:---:|---:|---:|---:|---:|---:|"]
-        for c, a in zip(robust.certificates, robust.adversary):
-            f = lambda v: "–" if v is None else f"{v:.4g}"  # noqa: E731
+        rows = ["| λ | certified | θ bound (rad) | x bound (m) | adversary max gauge |"
+                " \\\\|θ\\\\| from the origin, one plant | bound / reach |"
+                " one ellipsoid: θ bound |",
+                "|---|:---:|---:|---:|---:|---:|---:|---:|"]
+        f = lambda v: "–" if v is None else f"{v:.4g}"  # noqa: E731
+        for c, e, a in zip(robust.primaries, robust.certificates, robust.adversary):
+            ratio = (c.theta_bound / a["theta_reachable"]
+                     if c.certified and a and a["theta_reachable"] else None)
             rows.append(f"| {c.lam:g} | {'yes' if c.certified else 'no'} | {f(c.theta_bound)} |"
                         f" {f(c.x_bound)} | {f(a and a['level_ratio_max'])} |"
-                        f" {f(a and a['theta_reachable'])} |"
-                        f" {f(a and a['theta_reachable_switching'])} |")
+                        f" {f(a and a['theta_reachable'])} | {f(ratio)} |"
+                        f" {f(e.theta_bound)} |")
         display(Markdown("\\n".join(rows)))
-        for c in robust.certificates:
+        for c in robust.primaries:
             if not c.certified:
                 print(f"λ = {c.lam:g}: not certified: {c.reason}")
         """),
@@ -545,7 +551,7 @@ def stability_nb():
                                              {lam: d["obs"] for lam, d in replay.items()},
                                              adversary=robust.adversary)
         display(Image(filename=str(path)))
-        for c in robust.certificates:
+        for c in robust.primaries:
             if c.certified and c.lam in replay:
                 print(f"λ = {c.lam:g}:", stability.certificate_on_data(c, replay[c.lam], 10.0))
         """),

@@ -4,8 +4,10 @@ certificate that holds for the true plant.
 * :mod:`~corerl_jax.stability.paper`: Theorem 2 as the paper states it (continuous-time
   formula) and its discrete-time counterpart, kept for comparison (vacuous for this prior);
 * :mod:`~corerl_jax.stability.model_error`: the model-error bound C_D those need;
-* :mod:`~corerl_jax.stability.robust`: an LMI invariant set for the polytope of plants
-  between the crude model and the true cartpole, with saturation and a bounded learner;
+* :mod:`~corerl_jax.stability.zonotope`: per-cell peak-to-peak invariant sets for the
+  plants between the crude model and the true cartpole (the headline certificate);
+* :mod:`~corerl_jax.stability.robust`: ``cartpole_robust`` (both certificates) and one LMI
+  invariant ellipsoid for the whole family, with saturation and a bounded learner;
 * :mod:`~corerl_jax.stability.adversary`: a JAX adversary on the nonlinear simulator;
 * :mod:`~corerl_jax.stability.figures`: Fig. 4 and sweep summaries;
 * :mod:`~corerl_jax.stability.cli`: ``python -m corerl_jax.stability``.
@@ -50,22 +52,26 @@ from corerl_jax.stability.paper import (
     stability_region,
 )
 from corerl_jax.stability.robust import RobustCertificate, RobustResult, cartpole_robust
+from corerl_jax.stability.zonotope import CellSet, ZonotopeCertificate, certify_cells
 
 __all__ = [
     "DEFAULT_BOX",
     "DEFAULT_LAMS",
     "STATE_NAMES",
+    "CellSet",
     "ModelErrorEstimate",
     "RobustCertificate",
     "RobustResult",
     "StabilityConstants",
     "StabilityResult",
+    "ZonotopeCertificate",
     "c_pi_from_action_bounds",
     "cartpole_design",
     "cartpole_model_error",
     "cartpole_robust",
     "cartpole_stability",
     "certificate_on_data",
+    "certify_cells",
     "continuous_level",
     "continuous_radius",
     "coordinate_bounds",

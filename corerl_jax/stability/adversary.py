@@ -271,8 +271,8 @@ def reach(K, u_max: float, lam: float, model_error: float, *,
 def attack(P, level: float, K, u_max: float, lam: float,
            plants: Sequence[cartpole.Params] | None = None, *, n_starts: int = DEFAULT_STARTS,
            horizon: int = DEFAULT_HORIZON, iters: int = DEFAULT_ITERS, seed: int = 0,
-           model_error: float | None = None, reach_horizon: int = DEFAULT_REACH_HORIZON
-           ) -> dict[str, Any]:
+           model_error: float | None = None, reach_horizon: int = DEFAULT_REACH_HORIZON,
+           with_reach: bool = True) -> dict[str, Any]:
     """Try to drive a state of ``{s' P s <= level}`` out of it (float64, jitted once).
 
     ``plants``: ``cartpole.Params`` to attack on (default: the true cartpole, the family's
@@ -280,7 +280,8 @@ def attack(P, level: float, K, u_max: float, lam: float,
     ``V(s_t)/level`` over all searches; > 1 means the certificate is broken),
     ``theta_max``, ``x_max`` (largest ``|theta|``, ``|x|`` reached from the boundary,
     including the start), per-search ratios, the worst start state and :func:`reach`'s
-    report from the origin (``model_error`` of the family: default the prior's).
+    report from the origin (``model_error`` of the family: default the prior's; skipped
+    without ``with_reach``).
     """
     from corerl_jax.priors import cartpole as cartpole_priors
 
@@ -308,8 +309,9 @@ def attack(P, level: float, K, u_max: float, lam: float,
            "x_max": float(np.abs(trajs[:, X_INDEX]).max()),
            "worst_start": s0s[worst[1]].tolist(), "n_starts": int(n_starts),
            "horizon": int(horizon), "iters": int(iters), "n_plants": len(plants)}
-    rep.update(reach(K, u_max, lam, float(model_error), horizon=int(reach_horizon),
-                     iters=int(iters), seed=seed))
+    if with_reach:
+        rep.update(reach(K, u_max, lam, float(model_error), horizon=int(reach_horizon),
+                         iters=int(iters), seed=seed))
     return rep
 
 
