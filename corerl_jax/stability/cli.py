@@ -104,7 +104,8 @@ def _print_robust(res) -> None:
         c = res.primary(i)
         a = None if res.adversary is None else res.adversary[i]
         kind = ("-" if not c.certified else
-                f"{len(c.cells)} cells" if c is not e else "ellipsoid")
+                f"{len(c.cells)} cell{'s' * (len(c.cells) != 1)}" if c is not e
+                else "ellipsoid")
         row = (f"{e.lam:g}", "yes" if c.certified else "no", kind, f(c.theta_bound),
                f(c.x_bound), f(a and a["theta_max"]), f(a and a["level_ratio_max"]),
                f(a and a["theta_reachable"]), f(a and a["theta_reachable_switching"]),
