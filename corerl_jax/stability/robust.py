@@ -393,6 +393,7 @@ class RobustResult:
 
     @property
     def primaries(self) -> tuple[Any, ...]:
+        """:meth:`primary` for every lam, in order."""
         return tuple(self.primary(i) for i in range(len(self.certificates)))
 
     def to_json(self) -> dict[str, Any]:

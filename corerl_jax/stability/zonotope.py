@@ -180,6 +180,8 @@ class CellSet:
         return np.vstack([pts[::step], pts[:1]]).T
 
     def to_json(self) -> dict[str, Any]:
+        """The cell's set as JSON: ``plants``, ``A``, ``W``, ``steps``, ``alpha`` (enough to
+        rebuild S) and its ``bounds``, ``k_bound``, ``margins``."""
         return {"plants": list(self.plants), "nominal_plant": self.nominal,
                 "A": self.A.tolist(), "W": self.W_gens.tolist(), "steps": self.steps,
                 "alpha": self.alpha,
@@ -267,14 +269,17 @@ class ZonotopeCertificate:
 
     @property
     def bounds(self) -> np.ndarray | None:
+        """Largest |x|, |x_dot|, |theta|, |theta_dot| over all cells' sets ``[4]``, or None."""
         return None if not self.cells else np.max([c.bounds for c in self.cells], axis=0)
 
     @property
     def theta_bound(self) -> float | None:
+        """Largest |theta| (rad) over all cells' sets, or None."""
         return None if not self.certified else float(self.bounds[THETA_INDEX])
 
     @property
     def x_bound(self) -> float | None:
+        """Largest |x| (m) over all cells' sets, or None."""
         return None if not self.certified else float(self.bounds[X_INDEX])
 
     def cell_of(self, t: float) -> CellSet:
@@ -285,6 +290,7 @@ class ZonotopeCertificate:
         raise ValueError(f"plant t = {t} is outside the family [0, 1]")
 
     def sets_json(self) -> dict[str, Any] | None:
+        """The CLI's ``sets`` entry: every cell's :meth:`CellSet.to_json`, or None."""
         return None if not self.certified else {
             "kind": self.kind, "cells": [c.to_json() for c in self.cells],
             "meaning": "for plant t in cells[j].plants: S_j = (1 - alpha)^-1 * sum_{i < steps}"
