@@ -143,12 +143,9 @@ class ScrClient:
                 continue
             newest = None
             for msg in [first, *self._drain()]:
-                if protocol.SHUTDOWN in msg:
-                    self.identified = False
-                    return ServerEvent.SHUTDOWN
-                if protocol.RESTART in msg:
-                    self.identified = False
-                    return ServerEvent.RESTART
+                event = self._server_event(msg)
+                if event is not None:
+                    return event
                 if protocol.IDENTIFIED in msg:  # a late duplicate answer to the init string
                     continue
                 if newest is not None:
@@ -175,10 +172,17 @@ class ScrClient:
             msg = self._recv()
             if msg is None:
                 return None
-            if protocol.RESTART in msg:
+            event = self._server_event(msg)
+            if event is not None:
+                return event
+        return None
+
+    def _server_event(self, msg: str) -> ServerEvent | None:
+        """The shutdown or restart ``msg`` announces (then the client must identify again),
+        or None for any other message."""
+        for marker, event in ((protocol.SHUTDOWN, ServerEvent.SHUTDOWN),
+                              (protocol.RESTART, ServerEvent.RESTART)):
+            if marker in msg:
                 self.identified = False
-                return ServerEvent.RESTART
-            if protocol.SHUTDOWN in msg:
-                self.identified = False
-                return ServerEvent.SHUTDOWN
+                return event
         return None
