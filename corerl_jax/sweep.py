@@ -34,6 +34,7 @@ if __name__ == "__main__":
 
 
 import argparse
+import concurrent.futures
 import copy
 import dataclasses
 import json
@@ -301,6 +302,30 @@ def compile_sweep(agent, n_devices: int, prior_per_run: bool = False) -> Compile
     return Compiled(init, chunk, sharding, replicated, agent.env.data())
 
 
+def compile_programs(prog: Compiled, init_args: tuple, chunk_args, *, context, folder,
+                     log=print):
+    """The initial state (init compiled and run) and the chunk program (program cache).
+
+    ``chunk_args(state)`` is the chunk's arguments for a state. The init program is compiled
+    as usual (a second or two): loaded from the program cache, the on-policy learners' init
+    crashed XLA:CPU (jax 0.9.2), their chunk did not. It compiles and runs on a second thread
+    while this one traces and lowers the chunk against the state's shapes and shardings
+    (Python, one core), so the two overlap; the programs are the ones a sequential start
+    builds, so results are identical. (Compiling init while the chunk compiles gains
+    nothing on 2 cores: XLA's compile of the chunk already keeps about 1.6 of them busy.)
+    """
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        init_lowered = prog.init.lower(*init_args)
+        init_done = pool.submit(lambda: init_lowered.compile()(*init_args))
+        try:
+            compiled = program_cache.compile_program(
+                prog.chunk, chunk_args(init_lowered.out_info), name="chunk", context=context,
+                folder=folder, devices=prog.sharding.mesh.devices.flat, log=log)
+        finally:
+            state = init_done.result()
+    return state, compiled
+
+
 def to_devices(tree, sharding: NamedSharding):
     """Host (NumPy) leaves as global arrays; each process places only its own part.
 
@@ -460,18 +485,12 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     n_ep, chunk = cfg.sweep.episodes, min(cfg.sweep.chunk_episodes, cfg.sweep.episodes)
     n_chunks = math.ceil(n_ep / chunk)
     t0 = time.perf_counter()
-    # The init program is compiled as usual (a second or two): loaded from the program
-    # cache, the on-policy learners' init crashed XLA:CPU (jax 0.9.2), their chunk did not.
-    # (Compiling it on a second thread while the chunk compiles gains nothing on 2 cores:
-    # XLA's compile of the chunk already keeps about 1.6 of them busy.)
-    state = prog.init(shared(np.uint32(cfg.sweep.seed)), seed_idx, hp)
     n_ep_arg = shared(np.int32(n_ep))
     episodes0 = shared(np.arange(chunk, dtype=np.int32))
-    # The chunk through the program cache: a second run of this config loads it.
-    compiled = program_cache.compile_program(
-        prog.chunk, (state, hp, prior, episodes0, n_ep_arg, env_data), name="chunk",
-        context=(cfg, agent), folder=compile_cache_lib.programs_dir(cache_dir),
-        devices=prog.sharding.mesh.devices.flat, log=log)
+    state, compiled = compile_programs(
+        prog, (shared(np.uint32(cfg.sweep.seed)), seed_idx, hp),
+        lambda state: (state, hp, prior, episodes0, n_ep_arg, env_data),
+        context=(cfg, agent), folder=compile_cache_lib.programs_dir(cache_dir), log=log)
     compile_seconds = time.perf_counter() - t0
     # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
     gathered = {k: np.full((plan.n_padded, n_chunks * chunk, *agent.metric_shape(k)), np.nan,
