@@ -55,8 +55,8 @@ from jax.sharding import PartitionSpec as P
 import envs_jax
 from corerl_jax import compile_cache as compile_cache_lib
 from corerl_jax import config as config_lib
+from corerl_jax import cpu_lowering, program_cache
 from corerl_jax import grid as grid_lib
-from corerl_jax import program_cache
 from corerl_jax.config import Config, ConfigError
 
 
@@ -313,8 +313,9 @@ def compile_programs(prog: Compiled, init_args: tuple, chunk_args, *, context, f
     (Python, one core), so the two overlap; the programs are the ones a sequential start
     builds, so results are identical. (Compiling init while the chunk compiles gains
     nothing on 2 cores: XLA's compile of the chunk already keeps about 1.6 of them busy.)
+    Both are lowered with :func:`corerl_jax.cpu_lowering.unrolled_threefry`.
     """
-    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+    with cpu_lowering.unrolled_threefry(), concurrent.futures.ThreadPoolExecutor(1) as pool:
         init_lowered = prog.init.lower(*init_args)
         init_done = pool.submit(lambda: init_lowered.compile()(*init_args))
         try:
