@@ -39,7 +39,7 @@ from flax import struct
 from corerl_jax import replay
 from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners.hparams import build_hparams, hparam_names
-from corerl_jax.learners.rollout import prior_rollout
+from corerl_jax.learners.rollout import batched_like, prior_rollout
 from corerl_jax.mixing import MixingHParams, mix, next_episode_lambda, step_lambda
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
@@ -268,7 +268,7 @@ class DDPG:
                 "rule": zero}
         # the original creates its OU process once and never resets it
         ou0 = ts.ou if (learn and st.noise_reset == "never") else jnp.zeros_like(ts.ou)
-        carry0 = (ts, es0, ou0, es0.obs, zero, jnp.array(True), acc0)
+        carry0 = batched_like((ts, es0, ou0, es0.obs, zero, jnp.array(True), acc0), x0)
         min_size = st.batch_size + (1 if st.train_start == "more_than_batch" else 0)
 
         def step(carry, inputs):

@@ -13,6 +13,20 @@ from envs_jax.base import PureEnv
 Prior = Callable[[jax.Array], jax.Array]
 
 
+def batched_like(carry, ref):
+    """``carry`` with every value unchanged, each made to depend on ``ref`` (a value that
+    differs between runs, such as the start state ``x0 [S]``): for tracing time only.
+
+    Under the sweep's ``vmap``, a scan whose initial carry holds constants (zero sums,
+    ``alive = True``) that its step makes per-run is batched once per such discovery, each
+    time re-tracing the whole step (three passes for DDPG's training episode, a quarter
+    of a second each on the racecar). With every leaf batched from the start, one pass
+    settles it. ``where(p, x, x)`` is ``x`` exactly (NaN included), and XLA folds it away.
+    """
+    same = jnp.all(ref == ref)
+    return jax.tree.map(lambda x: jnp.where(same, x, x), carry)
+
+
 def prior_rollout(env: PureEnv, prior: Prior, x0, low, high):
     """The prior alone for one episode from ``x0``: ``(return, episode stats)``.
 
@@ -28,7 +42,7 @@ def prior_rollout(env: PureEnv, prior: Prior, x0, low, high):
             env, stats, env.step_stats(es.pipeline_state, action, es_next.pipeline_state), alive)
         return (es_next, ret, stats, alive & (es_next.done == 0)), None
 
-    init = (env.reset_to(x0), jnp.zeros((), jnp.float32), episode_stats.init(env),
-            jnp.array(True))
+    init = batched_like((env.reset_to(x0), jnp.zeros((), jnp.float32), episode_stats.init(env),
+                         jnp.array(True)), x0)
     (_, ret, stats, _), _ = jax.lax.scan(step, init, None, length=env.episode_steps)
     return ret, stats
