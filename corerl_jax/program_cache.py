@@ -28,6 +28,7 @@ as usual too.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -238,9 +239,27 @@ def compile_program(fn: Callable, args: tuple, *, name: str, context, folder: Pa
     found = _load(path, devices)
     if found is not None:
         return Program(found, loaded=True, key=key)
-    compiled = fn.lower(*args).compile()
+    with _no_xla_cache_write():  # this cache keeps it; XLA's would store it a second time
+        compiled = fn.lower(*args).compile()
     _store(path, compiled)
     return Program(compiled, loaded=False, key=key)
+
+
+@contextlib.contextmanager
+def _no_xla_cache_write():
+    """In this thread, XLA's persistent cache stores no program (its minimum compile time
+    is set out of reach; other threads, e.g. the init compile, are not affected). Writing
+    the chunk's executable there cost about 0.5 s of a cold racecar start and the disk
+    space of a second copy. Without jax's (private) thread-local setting, it does nothing."""
+    try:
+        from jax._src import config as jax_config
+
+        state = jax_config.persistent_cache_min_compile_time_secs
+        ctx = state(float("inf"))
+    except (ImportError, AttributeError, TypeError):
+        ctx = contextlib.nullcontext()
+    with ctx:
+        yield
 
 
 def _load(path: Path, devices):

@@ -3,6 +3,7 @@ cannot describe, and a loaded program must compute what the traced one does."""
 
 import dataclasses
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
@@ -89,3 +90,32 @@ def test_a_loaded_program_computes_what_the_traced_one_does(tmp_path):
                                           devices=devices)
     assert not plain.loaded
     jax.tree.map(np.testing.assert_array_equal, plain(*args()), expect)
+
+
+def test_a_cached_program_is_not_stored_a_second_time_by_xla(tmp_path):
+    """The program cache keeps the executable; XLA's persistent cache (on in the tests, every
+    program stored) must not get a copy of it, while a plain compile still lands there."""
+    xla_dir = jax.config.jax_compilation_cache_dir
+    if not xla_dir:
+        pytest.skip("no XLA persistent cache in this session")
+    devices = [jax.devices()[0]]
+
+    @jax.jit
+    def program_cache_only_probe(x):
+        return jnp.cos(x) * 3.0 + 0.25
+
+    @jax.jit
+    def plain_compile_probe(x):
+        return jnp.cos(x) * 3.0 - 0.25
+
+    def stored(name):
+        return [p for p in os.listdir(xla_dir) if p.startswith(f"jit_{name}-")]
+
+    x = jnp.arange(5.0)
+    prog = program_cache.compile_program(program_cache_only_probe, (x,), name="probe",
+                                         context={"v": 2}, folder=tmp_path, devices=devices)
+    assert not prog.loaded and len(list(tmp_path.iterdir())) == 1
+    assert stored("program_cache_only_probe") == []
+    plain_compile_probe.lower(x).compile()
+    assert len(stored("plain_compile_probe")) == 1
+    np.testing.assert_array_equal(prog(x), program_cache_only_probe(x))
