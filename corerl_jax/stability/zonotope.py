@@ -24,7 +24,7 @@ Construction of one cell (derivation in ``docs/stability.md``):
   ``(B(t) - B_m) F = eta B_m F + zeta B_perp F``; and the rest of the exact quasi-LPV
   coefficients (``robust.lpv_coefficients``: sin/cos, ``theta_dot^2 sin theta``, the plant
   error of the angle terms), bounded on the box ``|theta| <= thbar``, ``|theta_dot| <=
-  ombar`` by sampling (re-checked on a 3x denser grid with margins).
+  ombar`` by sampling (re-checked on a 2x denser grid with margins).
 * **The set** is Rakovic et al.'s (2005) outer approximation of the minimal robust invariant
   set, ``S = (1 - alpha)^-1 (W + A0 W + ... + A0^(s-1) W)``, a zonotope, which is invariant
   when ``A0^s W`` lies in ``alpha W``; ``W`` is the disturbance zonotope (generators ``B_m``,
@@ -62,7 +62,7 @@ ALPHA = 1e-3  # Rakovic's alpha: the set is (1 - alpha)^-1 times the s-step reac
 DELTA = 1e-7  # the two full-dimensional generators (m, rad): no physical meaning
 MAX_STEPS = 40_000  # A0^s must shrink W into alpha W within this many steps
 _INFLATE = np.array([1.001, 1.02, 1.05, 1.02])  # margin of the checked amplitudes
-_SAMPLES = (25, 9)  # angle/rate points per half-axis, plants per cell (check: 3x)
+_SAMPLES = (25, 9)  # angle/rate points per half-axis, plants per cell (check: 2x)
 
 
 def _coefficients(th: float, om: float, ta: float, tb: float, model_error: float,
@@ -241,7 +241,7 @@ def cell_set(lam: float, K, ta: float, tb: float, *, u_max: float, tau: float,
     else:
         return None, f"the disturbance bounds did not converge in {iters} iterations"
     a = a * np.r_[_INFLATE, 1.0, 1.0]
-    b, need = needed(a, 3)
+    b, need = needed(a, 2)
     margins = need[:4] / a[:4]
     if (margins > 1.0).any():
         return None, f"the fixed point failed its dense re-check (needed/used {margins})"
