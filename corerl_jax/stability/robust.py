@@ -343,14 +343,19 @@ def _ratio(bound: float | None, adv: dict[str, Any] | None, key: str) -> float |
     return float(bound / adv[key])
 
 
+def _field(adv: dict[str, Any] | None, key: str):
+    """``adv[key]``, or None without an adversary's report."""
+    return None if adv is None else adv[key]
+
+
 def _ellipsoid_json(c: RobustCertificate, adv: dict[str, Any] | None) -> dict[str, Any]:
     """The common ellipsoid's fields (one set for every plant, also switching)."""
     return {
         "certified": c.certified, "theta_bound": c.theta_bound, "x_bound": c.x_bound,
         "sets": None if not c.certified else {"P": c.P.tolist(), "level": c.level},
-        "theta_adversarial": None if adv is None else adv["theta_max"],
-        "x_adversarial": None if adv is None else adv["x_max"],
-        "level_ratio_adversarial": None if adv is None else adv["level_ratio_max"],
+        "theta_adversarial": _field(adv, "theta_max"),
+        "x_adversarial": _field(adv, "x_max"),
+        "level_ratio_adversarial": _field(adv, "level_ratio_max"),
         "bound_over_reachable": _ratio(c.theta_bound, adv, "theta_reachable"),
         "bound_over_reachable_switching":
             _ratio(c.theta_bound, adv, "theta_reachable_switching"),
@@ -414,16 +419,16 @@ class RobustResult:
                 "theta_bound": c.theta_bound, "x_bound": c.x_bound,
                 "sets": (c.sets_json() if is_cells else
                          None if not c.certified else {"P": c.P.tolist(), "level": c.level}),
-                "theta_adversarial": None if adv is None else adv["theta_max"],
-                "x_adversarial": None if adv is None else adv["x_max"],
-                "gauge_adversarial": None if adv is None else adv["level_ratio_max"],
-                "theta_reachable": None if adv is None else adv["theta_reachable"],
-                "x_reachable": None if adv is None else adv["x_reachable"],
+                "theta_adversarial": _field(adv, "theta_max"),
+                "x_adversarial": _field(adv, "x_max"),
+                "gauge_adversarial": _field(adv, "level_ratio_max"),
+                "theta_reachable": _field(adv, "theta_reachable"),
+                "x_reachable": _field(adv, "x_reachable"),
                 "theta_reachable_switching":
-                    None if adv is None else adv["theta_reachable_switching"],
-                "x_reachable_switching": None if adv is None else adv["x_reachable_switching"],
-                "worst_plant": None if adv is None else adv["worst_plant"],
-                "theta_reachable_per_plant": None if adv is None else adv["per_plant"],
+                    _field(adv, "theta_reachable_switching"),
+                "x_reachable_switching": _field(adv, "x_reachable_switching"),
+                "worst_plant": _field(adv, "worst_plant"),
+                "theta_reachable_per_plant": _field(adv, "per_plant"),
                 "bound_over_reachable": _ratio(c.theta_bound, adv, "theta_reachable"),
                 "bound_over_reachable_switching":
                     _ratio(c.theta_bound, adv, "theta_reachable_switching"),
