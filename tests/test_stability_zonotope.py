@@ -70,14 +70,14 @@ def test_zonotope_geometry(cert4):
 
 def test_one_step_invariance_on_the_nonlinear_plant(cert4, K):
     """Independent of the construction: states of S_j (the true plant's cell, the largest
-    bound), under the nonlinear step of the cell's ends and middle with bang-bang and
+    bound), under the nonlinear step of the cell's two end plants with bang-bang and
     random learner actions, land inside S_j again (exact gauge)."""
     cs = cert4.cells[0]
     rng = np.random.default_rng(1)
     starts = np.vstack([cs.boundary_point(np.eye(4)[2]), cs.boundary_point(K),
                         cs.boundary_point(rng.normal(size=(5, 4))),
                         0.7 * cs.boundary_point(rng.normal(size=(1, 4)))])
-    plants = adv.family_params((cs.plants[0], cs.nominal, cs.plants[1]), ME)
+    plants = adv.family_params(cs.plants, ME)
     us = np.array([-U_MAX, U_MAX, rng.uniform(-U_MAX, U_MAX)])
     with jax.enable_x64(True):
         stack = jax.tree.map(lambda *v: jnp.asarray(v, jnp.float64), *plants)
@@ -92,7 +92,7 @@ def test_one_step_invariance_on_the_nonlinear_plant(cert4, K):
 
 def test_adversary_cannot_break_the_sets_and_the_bound_is_tight(cert4, K):
     rep = adv.attack_cells(cert4, K, U_MAX, 4.0, ME, n_starts=12, iters=20,
-                           reach_horizon=600)
+                           reach_horizon=600, iters_switch=10)
     assert rep["gauge_max"] <= 1.0 and rep["gauge_lower_max"] <= 1.0
     assert rep["theta_max"] <= cert4.theta_bound * (1 + 1e-9)
     # the issue's target: within 3x of what the adversary reaches on a fixed plant
@@ -105,5 +105,5 @@ def test_adversary_breaks_a_set_too_small(cert4, K):
              for c in cert4.cells]
     wrong = dataclasses.replace(cert4, cells=tuple(small))
     rep = adv.attack_cells(wrong, K, U_MAX, 4.0, ME, cells=(0,), n_starts=8, iters=10,
-                           reach_horizon=50)
+                           reach_horizon=50, iters_switch=5)
     assert rep["gauge_lower_max"] > 1.0

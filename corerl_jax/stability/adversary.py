@@ -327,7 +327,8 @@ def attack_cells(cert, K, u_max: float, lam: float, model_error: float, *,
                  cells: Sequence[int] | None = None, n_starts: int = DEFAULT_STARTS,
                  horizon: int = DEFAULT_HORIZON, iters: int = DEFAULT_ITERS,
                  n_directions: int = 48, n_exact: int = 8, seed: int = 0,
-                 reach_horizon: int = DEFAULT_REACH_HORIZON) -> dict[str, Any]:
+                 reach_horizon: int = DEFAULT_REACH_HORIZON,
+                 iters_switch: int = DEFAULT_SWITCH_ITERS) -> dict[str, Any]:
     """Try to drive a state out of the sets of a ``stability.zonotope`` certificate.
 
     Per attacked cell (default: the true plant's, the crude model's and the one with the
@@ -389,5 +390,5 @@ def attack_cells(cert, K, u_max: float, lam: float, model_error: float, *,
            "worst_state": worst_start, "n_starts": int(n_starts), "horizon": int(horizon),
            "iters": int(iters), "n_plants": 3}
     rep.update(reach(K, u_max, lam, float(model_error), horizon=int(reach_horizon),
-                     iters=int(iters), seed=seed))
+                     iters=int(iters), iters_switch=int(iters_switch), seed=seed))
     return rep
