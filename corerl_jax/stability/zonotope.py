@@ -76,6 +76,17 @@ def _coefficients(th: float, om: float, ta: float, tb: float, model_error: float
     return c.reshape(-1, 6), TH.ravel(), OM.ravel()
 
 
+def _orbit(A: np.ndarray, G: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """``A^i G`` for ``i < steps`` as ``[steps, k, 4]`` (the columns of ``G [4, k]`` as
+    rows), and ``A^steps``."""
+    out = np.empty((steps, G.shape[1], 4))
+    M = np.eye(4)
+    for i in range(steps):
+        out[i] = (M @ G).T
+        M = A @ M
+    return out, M
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class CellSet:
     """The invariant set of one cell: ``S = (1 - alpha)^-1 sum_{i<steps} A^i W`` with
@@ -96,12 +107,8 @@ class CellSet:
     @functools.cached_property
     def generators(self) -> np.ndarray:
         """All generators ``[steps * 6, 4]`` of S (scaled by ``(1 - alpha)^-1``)."""
-        gens = np.empty((self.steps, 4, self.W_gens.shape[1]))
-        M = np.eye(4)
-        for i in range(self.steps):
-            gens[i] = M @ self.W_gens
-            M = self.A @ M
-        return np.transpose(gens, (0, 2, 1)).reshape(-1, 4) / (1.0 - self.alpha)
+        gens, _ = _orbit(self.A, self.W_gens, self.steps)
+        return gens.reshape(-1, 4) / (1.0 - self.alpha)
 
     def support(self, d) -> np.ndarray:
         """``max_{s in S} d's`` for directions ``d`` ``[..., 4]`` (S is symmetric)."""
@@ -206,15 +213,14 @@ def cell_set(lam: float, K, ta: float, tb: float, *, u_max: float, tau: float,
     b_perp *= tau / np.linalg.norm(b_perp)
     unit = np.stack([B, b_perp, tau * E[1], tau * E[3], DELTA * E[0], DELTA * E[2]], 1)
     proj = np.array([[B[1], b_perp[1]], [B[3], b_perp[3]]]) / tau
-    # Powers until A0^s maps W into alpha W (checked with the final amplitudes below).
-    powers, M, steps = [], np.eye(4), 0
+    # Steps until A0^s maps W into alpha W (checked with the final amplitudes below).
+    M, steps = np.eye(4), 0
     while steps < MAX_STEPS:
-        powers.append(M)
         M = A0 @ M
         steps += 1
         if steps % 500 == 0 and np.abs(M).max() < ALPHA * DELTA * 1e-3:
             break
-    gens = np.einsum("sji,ik->skj", np.stack(powers), unit)  # [s, 6, 4]
+    gens, M = _orbit(A0, unit, steps)  # [s, 6, 4] and A0^s
     dirs = np.stack([E[0], E[1], E[2], E[3], K])
     H = np.abs(np.einsum("skj,dj->skd", gens, dirs)).sum(0) / (1.0 - ALPHA)  # [6, 5]
 
