@@ -45,7 +45,7 @@ def _g(x) -> str:
 
 def robust_section(robust, replay: dict, seconds: float, load: str) -> list[str]:
     """The robust certificates' table and statements (all computed from the numbers)."""
-    from corerl_jax.stability.figures import _inside
+    from corerl_jax.stability.figures import in_certified_set
 
     visited = {lam: d["obs"] for lam, d in replay.items()}
     prim = robust.primaries
@@ -56,7 +56,7 @@ def robust_section(robust, replay: dict, seconds: float, load: str) -> list[str]
         vis_th = None if pts is None or not len(pts) else float(np.abs(pts[:, 2]).max())
         inside = None
         if c.certified and pts is not None and len(pts):
-            inside = float(np.mean(_inside(c, pts)))
+            inside = float(np.mean(in_certified_set(c, pts)))
         if c.certified and c.lam in replay:
             data.append((c.lam, stability.certificate_on_data(c, replay[c.lam], robust.u_max)))
         ratio = None

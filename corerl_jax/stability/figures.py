@@ -258,7 +258,7 @@ def visited_states(results_dir, last_episodes: int = 50,
     return {lam: d["obs"] for lam, d in rows.items()}
 
 
-def _inside(cert, states, strict: bool = False) -> np.ndarray:
+def in_certified_set(cert, states, strict: bool = False) -> np.ndarray:
     """Membership of ``states [N, 4]`` in a certificate's set: the ellipsoid, or for a
     per-cell certificate the set of the TRUE plant's cell (the plant a sweep trains on).
     ``strict``: with the 1e-9 tolerance of a state that left."""
@@ -284,9 +284,9 @@ def certificate_on_data(cert, rows: Mapping[str, np.ndarray], u_max: float) -> d
     cell."""
     s, s1 = rows["obs"], rows["next_obs"]
     u = np.abs(np.reshape(rows["u_rl"], (len(s), -1))).max(axis=1)
-    inside = _inside(cert, s)
+    inside = in_certified_set(cert, s)
     left = inside.copy()
-    left[inside] = ~_inside(cert, s1[inside], strict=True)
+    left[inside] = ~in_certified_set(cert, s1[inside], strict=True)
     return {"n": len(s), "inside": int(inside.sum()), "left": int(left.sum()),
             "left_with_u_rl_out_of_bounds": int((left & (u > u_max)).sum()),
             "inside_u_rl_out_of_bounds": int((inside & (u > u_max)).sum())}
