@@ -39,7 +39,7 @@ from flax import struct
 from corerl_jax import replay
 from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners.hparams import build_hparams, hparam_names
-from corerl_jax.learners.rollout import batched_like, prior_rollout, scan_prefix
+from corerl_jax.learners.rollout import batched_like, prior_rollout
 from corerl_jax.mixing import MixingHParams, mix, next_episode_lambda, step_lambda
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
@@ -368,15 +368,25 @@ class DDPG:
         return ts, metrics
 
     def run_chunk(self, ts: DDPGState, hp: HParams, prior: Prior, episodes, n_episodes):
-        """Train over the episode indices ``episodes [C]`` (increasing), skipping those
-        ``>= n_episodes``; skipped episodes report NaN metrics.
+        """Train over the episode indices ``episodes [C]``, skipping those >= n_episodes.
 
         ``episodes`` and ``n_episodes`` are shared by all runs (not vmapped), so the
-        skip ends a real loop (:func:`~corerl_jax.learners.rollout.scan_prefix`).
+        skip is a real branch; skipped episodes report NaN metrics.
         """
-        return scan_prefix(lambda ts, episode: self.run_episode(ts, hp, prior, episode), ts,
-                           episodes, jnp.sum(episodes < n_episodes),
-                           {k: self.metric_shape(k) for k in self.metric_names})
+
+        def body(ts, episode):
+            def skip(ts):
+                return ts, {k: jnp.full(self.metric_shape(k), jnp.nan, jnp.float32)
+                            for k in self.metric_names}
+
+            return jax.lax.cond(
+                episode < n_episodes,
+                lambda ts: self.run_episode(ts, hp, prior, episode),
+                skip,
+                ts,
+            )
+
+        return jax.lax.scan(body, ts, episodes)
 
     def train(self, key, hp: HParams, prior: Prior, n_episodes: int):
         """A whole run in one call (tests, small experiments): ``(state, metrics [E])``."""

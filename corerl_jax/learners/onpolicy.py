@@ -36,7 +36,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from corerl_jax.learners import episode as episode_lib
-from corerl_jax.learners.rollout import prior_rollout, scan_prefix
+from corerl_jax.learners.rollout import prior_rollout
 from corerl_jax.mixing import mix, step_lambda
 from corerl_jax.networks import GaussianPolicy, ValueNet
 from envs_jax.base import PureEnv
@@ -427,18 +427,24 @@ class OnPolicyLearner:
     def run_chunk(self, ts: OnPolicyState, hp, prior, episodes, n_episodes):
         """Train over episode indices ``episodes [C]`` (``C`` a multiple of ``n_envs``).
 
-        Runs ``C / n_envs`` iterations (``episodes`` increasing); an iteration whose first
-        episode is ``>= n_episodes`` is skipped (NaN metrics, :func:`scan_prefix`).
-        Metrics come back ``[C]`` per name.
+        Runs ``C / n_envs`` iterations; an iteration whose first episode is
+        ``>= n_episodes`` is skipped (NaN metrics). Metrics come back ``[C]`` per name.
         """
         N = self.static.n_envs
         if episodes.shape[0] % N:
             raise ValueError(f"{self.algo}: a chunk of {episodes.shape[0]} episodes is not a"
                              f" multiple of n_envs = {N}")
         iters = episodes.reshape(-1, N)
-        ts, metrics = scan_prefix(lambda ts, eps: self.run_iteration(ts, hp, prior, eps), ts,
-                                  iters, jnp.sum(iters[:, 0] < n_episodes),
-                                  {k: (N, *self.metric_shape(k)) for k in self.metric_names})
+
+        def body(ts, eps):
+            def skip(ts):
+                return ts, {k: jnp.full((N, *self.metric_shape(k)), jnp.nan, jnp.float32)
+                            for k in self.metric_names}
+
+            return jax.lax.cond(eps[0] < n_episodes,
+                                lambda ts: self.run_iteration(ts, hp, prior, eps), skip, ts)
+
+        ts, metrics = jax.lax.scan(body, ts, iters)
         return ts, jax.tree.map(lambda x: x.reshape((-1, *x.shape[2:])), metrics)
 
     def train(self, key, hp, prior: Prior, n_episodes: int):

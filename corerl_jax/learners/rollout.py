@@ -27,34 +27,6 @@ def batched_like(carry, ref):
     return jax.tree.map(lambda x: jnp.where(same, x, x), carry)
 
 
-def scan_prefix(f, carry, xs, n, row_shapes: dict):
-    """``lax.scan(f, carry, xs)`` over the first ``n`` rows of ``xs`` only; NaN rows after.
-
-    ``n`` is a traced count shared by every run of a sweep (not vmapped), so the loop stays
-    one loop under vmap. ``f(carry, x) -> (carry, {name: row})``; ``row_shapes`` gives
-    each row's shape (float32). The same as a scan whose step is
-    ``cond(i < n, f, skip)``, but that cond is batched twice by vmap (once to learn which
-    outputs are per-run, once to batch them), re-tracing the whole episode: about 0.25 s
-    of the racecar's cold start. The while loop's carry is per-run from the start
-    (:func:`batched_like`), so its body is traced once.
-    """
-    length = jax.tree.leaves(xs)[0].shape[0]
-    ys0 = {k: jnp.full((length, *shape), jnp.nan, jnp.float32) for k, shape in row_shapes.items()}
-    ys0 = batched_like(ys0, jax.tree.leaves(carry)[0])
-
-    def body(loop):
-        i, carry, ys = loop
-        carry, y = f(carry, jax.tree.map(lambda x: x[i], xs))
-        ys = {k: jax.lax.dynamic_update_index_in_dim(ys[k], y[k].astype(jnp.float32), i, 0)
-              for k in ys}
-        return i + 1, carry, ys
-
-    end = jnp.minimum(jnp.asarray(n, jnp.int32), length)
-    _, carry, ys = jax.lax.while_loop(lambda loop: loop[0] < end, body,
-                                      (jnp.zeros((), jnp.int32), carry, ys0))
-    return carry, ys
-
-
 def prior_rollout(env: PureEnv, prior: Prior, x0, low, high):
     """The prior alone for one episode from ``x0``: ``(return, episode stats)``.
 
