@@ -87,6 +87,19 @@ def _orbit(A: np.ndarray, G: np.ndarray, steps: int) -> tuple[np.ndarray, np.nda
     return out, M
 
 
+def _by_rows(d, f, tail: tuple[int, ...], rows: int = 64) -> np.ndarray:
+    """``f`` of the directions ``d [..., 4]`` taken ``rows`` at a time: ``f`` makes a
+    ``[rows, n_generators]`` temporary (tens of thousands of generators), which for
+    thousands of directions at once is gigabytes and three times slower."""
+    d = np.asarray(d, np.float64)
+    D = d.reshape(-1, 4)
+    out = np.empty((len(D), *tail))
+    for i in range(0, len(D), rows):
+        out[i:i + rows] = f(D[i:i + rows])
+    out = out.reshape(d.shape[:-1] + tail)
+    return out[()] if out.ndim == 0 else out  # one direction: a scalar, as before
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class CellSet:
     """The invariant set of one cell: ``S = (1 - alpha)^-1 sum_{i<steps} A^i W`` with
@@ -112,11 +125,11 @@ class CellSet:
 
     def support(self, d) -> np.ndarray:
         """``max_{s in S} d's`` for directions ``d`` ``[..., 4]`` (S is symmetric)."""
-        return np.abs(np.asarray(d, np.float64) @ self.generators.T).sum(-1)
+        return _by_rows(d, lambda D: np.abs(D @ self.generators.T).sum(-1), ())
 
     def boundary_point(self, d) -> np.ndarray:
         """The points of S that maximize ``d's`` (on the boundary), ``[..., 4]``."""
-        return np.sign(np.asarray(d, np.float64) @ self.generators.T) @ self.generators
+        return _by_rows(d, lambda D: np.sign(D @ self.generators.T) @ self.generators, (4,))
 
     def gauge_bounds(self, s, tol: float = 1e-6, max_iter: int = 200
                      ) -> tuple[float, float]:
