@@ -8,13 +8,18 @@ compilation cache (cold: what every run paid before the cache), then with the ca
 first run filled (warm: what a second run of the same config pays). ``compile_seconds``
 is the sweep's own figure from ``meta.json`` (lowering + XLA compile + the init program).
 The machine's load average is recorded with each pair: compile time is one core's work,
-and a busy machine stretches it. ``--smoke`` runs the tiny test config only.
+and a busy machine stretches it. The full mode measures every config three times, taking
+the configs in turn (one pass over all of them, then the next), and reports the median
+and the range: on a shared 2-core machine one run's speed drifts by 20-40 %, so a single
+pair says little about a 10 % change. ``--quick`` measures once; ``--smoke`` runs the tiny
+test config only.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -55,23 +60,41 @@ def measure(config: Path, one_chunk: bool = True) -> dict:
             "load_1min": load}
 
 
+REPEATS = {"full": 3, "quick": 1, "smoke": 1}
+
+
 def run(mode: str) -> dict:
-    """Cold and warm compile seconds per config; ``smoke``: the tiny test config only."""
+    """Cold and warm compile seconds per config (median of ``REPEATS[mode]`` pairs);
+    ``smoke``: the tiny test config only."""
     if mode == "smoke":
         configs = {"tiny (tests)": benchlib.ROOT / "tests" / "configs" / "tiny.yaml"}
     else:
         configs = {name: benchlib.ROOT / "configs" / f"{name}.yaml" for name in CONFIGS}
+    runs = {name: [] for name in configs}
+    for r in range(REPEATS[mode]):
+        for name, path in configs.items():
+            print(f"  compile: {name} ({r + 1} of {REPEATS[mode]})", flush=True)
+            runs[name].append(measure(path))
     rows, per = [], {}
-    for name, path in configs.items():
-        print(f"  compile: {name}", flush=True)
-        m = measure(path)
+    for name, ms in runs.items():
+        cold, warm = [m["cold_s"] for m in ms], [m["warm_s"] for m in ms]
+        loads = [m["load_1min"] for m in ms]
+        m = {"cold_s": statistics.median(cold), "warm_s": statistics.median(warm),
+             "cold_runs": cold, "warm_runs": warm, "load_1min": max(loads)}
+        m["ratio"] = m["cold_s"] / max(m["warm_s"], 1e-9)
         per[name] = m
-        rows.append([f"`{name}`", f"{m['cold_s']:.1f}", f"{m['warm_s']:.2f}",
-                     f"{m['ratio']:.1f}x", f"{m['load_1min']:.1f}"])
+        rows.append([f"`{name}`", f"{m['cold_s']:.1f}", _span(cold, 1), f"{m['warm_s']:.2f}",
+                     f"{m['ratio']:.1f}x", _span(loads, 1)])
     table = benchlib.md_table(
-        ["config", "cold compile (s)", "warm, cached (s)", "cold / warm", "load (1 min)"], rows)
-    return {"configs": per, "table": table,
+        ["config", "cold compile, median (s)", "cold, range", "warm, cached (s)",
+         "cold / warm", "load (1 min)"], rows)
+    return {"configs": per, "table": table, "repeats": REPEATS[mode],
             "min_warm_speedup": min(m["ratio"] for m in per.values())}
+
+
+def _span(values, digits: int) -> str:
+    lo, hi = min(values), max(values)
+    return f"{lo:.{digits}f}" if lo == hi else f"{lo:.{digits}f}-{hi:.{digits}f}"
 
 
 if __name__ == "__main__":
