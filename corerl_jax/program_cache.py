@@ -28,7 +28,6 @@ as usual too.
 
 from __future__ import annotations
 
-import concurrent.futures
 import contextlib
 import dataclasses
 import functools
@@ -54,10 +53,6 @@ PACKAGES = ("corerl_jax", "envs_jax")
 TRACED_LIBRARIES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy", "brax", "mujoco",
                     "mujoco-mjx", "playground")
 _SOURCE_DIGEST: str | None = None
-# Cache files are written on this thread while the program runs (serializing and writing
-# the racecar's chunk took 0.2 s of its cold start); the interpreter waits for it at exit.
-_WRITER = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="program-cache")
-_PENDING: list[concurrent.futures.Future] = []
 
 
 class UncacheableError(Exception):
@@ -241,20 +236,13 @@ def compile_program(fn: Callable, args: tuple, *, name: str, context, folder: Pa
     if key is None:
         return Program(fn.lower(*args).compile(), loaded=False)
     path = Path(folder) / f"{name}-{key[:48]}.bin"
-    wait_for_writes()  # a program this process is still writing is loaded, not compiled
     found = _load(path, devices)
     if found is not None:
         return Program(found, loaded=True, key=key)
     with _no_xla_cache_write():  # this cache keeps it; XLA's would store it a second time
         compiled = fn.lower(*args).compile()
-    _PENDING.append(_WRITER.submit(_store, path, compiled))
+    _store(path, compiled)
     return Program(compiled, loaded=False, key=key)
-
-
-def wait_for_writes() -> None:
-    """Return once every cache file this process has started writing is written."""
-    while _PENDING:
-        _PENDING.pop().result()
 
 
 @contextlib.contextmanager

@@ -114,7 +114,6 @@ def test_a_cached_program_is_not_stored_a_second_time_by_xla(tmp_path):
     x = jnp.arange(5.0)
     prog = program_cache.compile_program(program_cache_only_probe, (x,), name="probe",
                                          context={"v": 2}, folder=tmp_path, devices=devices)
-    program_cache.wait_for_writes()
     assert not prog.loaded and len(list(tmp_path.iterdir())) == 1
     assert stored("program_cache_only_probe") == []
     plain_compile_probe.lower(x).compile()
