@@ -16,6 +16,7 @@ from corerl_jax import stats
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.config import ConfigError
 from corerl_jax.learners.ddpg import DDPG
+from tests.caches import compiled_afresh
 
 TINY = "tests/configs/tiny.yaml"
 
@@ -106,7 +107,8 @@ def axis_sweep():
     jax.monitoring.register_event_duration_secs_listener(listener)
     DDPG.run_chunk = counting
     try:
-        out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
+        with compiled_afresh():
+            out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
     finally:
         DDPG.run_chunk = original
         jax.monitoring.unregister_event_duration_listener(listener)
@@ -178,7 +180,8 @@ def test_a_prior_axis_is_data_of_one_program_and_matches_a_sweep_without_it():
 
     jax.monitoring.register_event_duration_secs_listener(listener)
     try:
-        out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
+        with compiled_afresh():
+            out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
     finally:
         jax.monitoring.unregister_event_duration_listener(listener)
     assert len(count) == 2  # init + chunk: the priors are data, not programs

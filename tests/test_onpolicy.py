@@ -15,6 +15,7 @@ from corerl_jax import sweep as sweep_lib
 from corerl_jax.learners import onpolicy, ppo, trpo
 from corerl_jax.priors.cartpole import cartpole_prior
 from corerl_jax.priors.linear import LinearPrior
+from tests.caches import compiled_afresh
 
 COMMON = {"lam": 4.0, "adaptive": 0.0, "lam_max": 10.0, "lam_c": 0.2, "lam_warmup": 10.0,
           "warmup_episodes": 0.0}
@@ -189,7 +190,9 @@ def tiny_sweep():
             prior = sweep_lib.make_prior(cfg, env)
             jax.monitoring.register_event_duration_secs_listener(listener)
             try:
-                out = sweep_lib.run(cfg, progress=False, log=lambda *_: None)
+                with compiled_afresh():  # no cached program from another test or worker
+                    out = sweep_lib.run(cfg, progress=False, log=lambda *_: None,
+                                        compile_cache=False)
             finally:
                 jax.monitoring.unregister_event_duration_listener(listener)
             done[algo] = cfg, env, prior, count, out

@@ -23,6 +23,7 @@ from corerl_jax import grid as grid_lib
 from corerl_jax import results
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.learners.ddpg import DDPG
+from tests.caches import compiled_afresh
 
 TINY = "tests/configs/tiny.yaml"
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,7 +69,8 @@ def _count_compiles(cfg, learner=DDPG):
     learner.run_chunk = counting_run_chunk
     try:
         # (no program cache: a program another test stored would be loaded, not traced)
-        out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
+        with compiled_afresh():
+            out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
     finally:
         learner.run_chunk = original
         jax.monitoring.unregister_event_duration_listener(listener)
