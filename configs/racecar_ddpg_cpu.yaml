@@ -10,7 +10,7 @@
 # Measured (benchmarks/reports/racecar.md): 15 runs in one process, compile 118 s, run
 # 665 s (1.7k learner steps/s for all runs together, 13.3 s per episode of all runs),
 # 340 s of CPU time, on a 2-core machine shared with other jobs (load about 10); on an
-# idle 2-core machine: compile 9.3-13.0 s cold (four runs, median 10.3), 1.0 s warm
+# idle 2-core machine: compile 9.1-10.0 s cold (three runs, median 9.2), 0.9 s warm
 # (2026-12-18, benchmarks/results/compile_times.md),
 # and 146 s of running (7.7 k env steps/s, runs/racecar_loop in
 # benchmarks/reports/ddpg_loop_options.md).
