@@ -6,13 +6,22 @@ import jax
 
 
 @contextlib.contextmanager
-def compiled_afresh():
-    """Within it, XLA's persistent cache is off: a test that counts backend compiles sees
-    its own, not a program another test or worker of the session stored first. (Run the
-    sweep with ``compile_cache=False`` too, so that the program cache is off as well.)"""
+def counted_compiles():
+    """A list with one entry (its seconds) per XLA backend compile in the block, with XLA's
+    persistent cache off meanwhile: a test that counts compiles sees its own, not a program
+    another test or worker of the session stored first. (Run the sweep with
+    ``compile_cache=False`` too, so that the program cache is off as well.)"""
+    count = []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            count.append(duration)
+
     before = jax.config.jax_enable_compilation_cache
     jax.config.update("jax_enable_compilation_cache", False)
+    jax.monitoring.register_event_duration_secs_listener(listener)
     try:
-        yield
+        yield count
     finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
         jax.config.update("jax_enable_compilation_cache", before)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-import jax
 import numpy as np
 import pytest
 
@@ -16,7 +15,7 @@ from corerl_jax import stats
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.config import ConfigError
 from corerl_jax.learners.ddpg import DDPG
-from tests.caches import compiled_afresh
+from tests.caches import counted_compiles
 
 TINY = "tests/configs/tiny.yaml"
 
@@ -92,26 +91,19 @@ def axis_sweep():
     # compile op by op once per process
     sweep_lib.make_plan(cfg, sweep_lib.make_agent(cfg, env))
     sweep_lib.make_prior(cfg, env)
-    count, traced = [], []
-
-    def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/backend_compile_duration":
-            count.append(duration)
-
+    traced = []
     original = DDPG.run_chunk
 
     def counting(self, *args):
         traced.append(1)
         return original(self, *args)
 
-    jax.monitoring.register_event_duration_secs_listener(listener)
     DDPG.run_chunk = counting
     try:
-        with compiled_afresh():
+        with counted_compiles() as count:
             out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
     finally:
         DDPG.run_chunk = original
-        jax.monitoring.unregister_event_duration_listener(listener)
     return len(count), len(traced), out
 
 
@@ -172,18 +164,8 @@ def test_a_prior_axis_is_data_of_one_program_and_matches_a_sweep_without_it():
     env = sweep_lib.make_env(cfg)
     sweep_lib.make_plan(cfg, sweep_lib.make_agent(cfg, env))  # warm-up, as above
     sweep_lib.make_priors(cfg, env, grid_lib.axis_points(cfg))
-    count = []
-
-    def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/backend_compile_duration":
-            count.append(duration)
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
-        with compiled_afresh():
-            out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
+    with counted_compiles() as count:
+        out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
     assert len(count) == 2  # init + chunk: the priors are data, not programs
     m = out.metrics  # cells: (0, lam=0), (0, lam=4), (0.6, lam=0), (0.6, lam=4)
     np.testing.assert_allclose(m["episode_return"][0], m["episode_return"][2], rtol=1e-6)

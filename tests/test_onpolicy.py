@@ -15,7 +15,7 @@ from corerl_jax import sweep as sweep_lib
 from corerl_jax.learners import onpolicy, ppo, trpo
 from corerl_jax.priors.cartpole import cartpole_prior
 from corerl_jax.priors.linear import LinearPrior
-from tests.caches import compiled_afresh
+from tests.caches import counted_compiles
 
 COMMON = {"lam": 4.0, "adaptive": 0.0, "lam_max": 10.0, "lam_c": 0.2, "lam_warmup": 10.0,
           "warmup_episodes": 0.0}
@@ -177,24 +177,14 @@ def tiny_sweep():
     def get(algo):
         if algo not in done:
             cfg = config_lib.load(f"tests/configs/tiny_{algo}.yaml")
-            count = []
-
-            def listener(event, duration, **kwargs):
-                if event == "/jax/core/compile/backend_compile_duration":
-                    count.append(duration)
-
             # warm-up: the plan's shape probe and the prior synthesis (host-side) compile
             # op by op, once per process
             env = sweep_lib.make_env(cfg)
             sweep_lib.make_plan(cfg, sweep_lib.make_agent(cfg, env))
             prior = sweep_lib.make_prior(cfg, env)
-            jax.monitoring.register_event_duration_secs_listener(listener)
-            try:
-                with compiled_afresh():  # no cached program from another test or worker
-                    out = sweep_lib.run(cfg, progress=False, log=lambda *_: None,
-                                        compile_cache=False)
-            finally:
-                jax.monitoring.unregister_event_duration_listener(listener)
+            with counted_compiles() as count:  # no program another test or worker stored
+                out = sweep_lib.run(cfg, progress=False, log=lambda *_: None,
+                                    compile_cache=False)
             done[algo] = cfg, env, prior, count, out
         return done[algo]
 

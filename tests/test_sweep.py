@@ -23,7 +23,7 @@ from corerl_jax import grid as grid_lib
 from corerl_jax import results
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.learners.ddpg import DDPG
-from tests.caches import compiled_afresh
+from tests.caches import counted_compiles
 
 TINY = "tests/configs/tiny.yaml"
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,12 +52,6 @@ def _grid(seeds, lams):
 
 def _count_compiles(cfg, learner=DDPG):
     """(all backend compiles, compiles of the chunk program, output) of one sweep."""
-    count = []
-
-    def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/backend_compile_duration":
-            count.append(duration)
-
     traced = []
     original = learner.run_chunk
 
@@ -65,15 +59,13 @@ def _count_compiles(cfg, learner=DDPG):
         traced.append(1)
         return original(self, *args)
 
-    jax.monitoring.register_event_duration_secs_listener(listener)
     learner.run_chunk = counting_run_chunk
     try:
         # (no program cache: a program another test stored would be loaded, not traced)
-        with compiled_afresh():
+        with counted_compiles() as count:
             out = sweep_lib.run(cfg, progress=False, log=lambda *_: None, compile_cache=False)
     finally:
         learner.run_chunk = original
-        jax.monitoring.unregister_event_duration_listener(listener)
     return len(count), len(traced), out
 
 
