@@ -324,8 +324,8 @@ def segment_index(track: Track, s: jax.Array) -> jax.Array:
 
     ``compare_all``: one comparison per segment, a single fused reduction. The default
     binary search is a loop of ~log2(n) steps, and the racecar calls this several times per
-    step: its loops were about 70 of the chunk program's 650 kernels (compile time), for
-    the same index."""
+    step: its loops were 46 of the chunk program's 648 fusions (compile time), for the
+    same index."""
     s_lap = jnp.mod(s, track.total_length)
     i = jnp.searchsorted(track.s0, s_lap, side="right", method="compare_all") - 1
     return jnp.clip(i, 0, track.n_segments - 1)

@@ -90,7 +90,7 @@ def _orbit(A: np.ndarray, G: np.ndarray, steps: int) -> tuple[np.ndarray, np.nda
 def _by_rows(d, f, tail: tuple[int, ...], rows: int = 64) -> np.ndarray:
     """``f`` of the directions ``d [..., 4]`` taken ``rows`` at a time: ``f`` makes a
     ``[rows, n_generators]`` temporary (tens of thousands of generators), which for
-    thousands of directions at once is gigabytes and three times slower."""
+    thousands of directions at once is gigabytes and about twice as slow."""
     d = np.asarray(d, np.float64)
     D = d.reshape(-1, 4)
     out = np.empty((len(D), *tail))
