@@ -39,17 +39,25 @@ def _selects_long_tests(markexpr: str) -> bool:
         return True
 
 
+# XLA:CPU settings of the default selection (see pytest_configure)
+FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false")
+
+
 def pytest_configure(config):
     """The default selection's programs are tiny and run for well under a second, but
-    each takes seconds to compile: LLVM's optimization level 0 compiles XLA:CPU programs
-    in about half the time (the HLO passes are the same; values may differ in the last
-    bits, and every comparison in these tests is between programs compiled alike). It
-    also runs them slower (2-3x), so sessions that select long tests keep the default
-    level. Set before jax starts its backend (workers inherit it); a level named in
-    XLA_FLAGS is kept. The CLI tests' subprocesses drop XLA_FLAGS: they compile at the
-    default level, as a user's run does."""
+    each takes seconds to compile, and compiling is most of the suite's time. Two XLA:CPU
+    settings halve it: LLVM's optimization level 0, and XLA's older LLVM-IR emitters for
+    fused loops instead of its MLIR fusion emitters, whose pipeline costs about 10 ms per
+    kernel at any level (a tiny DDPG chunk: 3.6-4.2 s of compile CPU at level 0 alone,
+    1.3-2.3 s with both). The HLO passes are the same; values may differ in the last bits,
+    and every comparison in these tests is between programs compiled alike. The programs
+    also run slower (2-3x), so sessions that select long tests keep XLA's defaults. Set
+    before jax starts its backend (workers inherit it); settings already in XLA_FLAGS are
+    kept. The CLI tests' subprocesses drop XLA_FLAGS: they compile with the defaults, as
+    a user's run does."""
     flags = os.environ.get("XLA_FLAGS", "")
     if "--xla_backend_optimization_level" in flags or _selects_long_tests(
             config.option.markexpr or ""):
         return
-    os.environ["XLA_FLAGS"] = f"{flags} --xla_backend_optimization_level=0".strip()
+    extra = [f for f in FAST_COMPILE_FLAGS if f.split("=")[0] not in flags]
+    os.environ["XLA_FLAGS"] = " ".join([flags, *extra]).strip()

@@ -58,7 +58,8 @@ def test_a_step_is_braxs_step_and_termination_is_not_truncation():
     env = envs_jax.make("inverted_pendulum", episode_steps=5)
     native = brax_adapter.load_brax_env("inverted_pendulum")
     key = jax.random.PRNGKey(3)
-    s, b = env.reset(key), native.reset(key)
+    # resets jitted: brax's, run op by op, compile some 200 tiny programs (8 s)
+    s, b = jax.jit(env.reset)(key), jax.jit(native.reset)(key)
     np.testing.assert_array_equal(s.obs, b.obs)
     u = jnp.array([0.7])
     step = jax.jit(env.step)
@@ -67,7 +68,7 @@ def test_a_step_is_braxs_step_and_termination_is_not_truncation():
     assert float(s1.reward) == float(b1.reward) == 1.0
     assert float(s1.done) == 0.0
     # past brax's |angle| > 0.2: terminated (done 1, no truncation), as brax's done says
-    fallen = env.reset_to(jnp.array([0.0, 0.21, 0.0, 0.5]))
+    fallen = jax.jit(env.reset_to)(jnp.array([0.0, 0.21, 0.0, 0.5]))
     f1 = step(fallen, jnp.zeros(1))
     assert float(f1.done) == 1.0 and float(f1.info["truncation"]) == 0.0
     assert float(env.terminated(f1.pipeline_state)) == 1.0
