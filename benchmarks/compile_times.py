@@ -6,7 +6,9 @@ For each CPU config, the sweep runs twice in fresh processes with one chunk of e
 (``--episodes <chunk_episodes>``, the config's whole grid): first with an empty
 compilation cache (cold: what every run paid before the cache), then with the cache the
 first run filled (warm: what a second run of the same config pays). ``compile_seconds``
-is the sweep's own figure from ``meta.json`` (lowering + XLA compile + the init program).
+is the sweep's own figure from ``meta.json`` (lowering + XLA compile + the init program);
+``setup_seconds`` is what comes before it (env, prior synthesis, the learner's probe
+states, plan), reported beside it because a user waits for both.
 The machine's load average is recorded with each pair: compile time is one core's work,
 and a busy machine stretches it. The full mode measures every config three times, taking
 the configs in turn (one pass over all of them, then the next), and reports the median
@@ -47,16 +49,19 @@ def _one_run(config: Path, out: Path, cache: Path, episodes: int | None) -> dict
 
 
 def measure(config: Path, one_chunk: bool = True) -> dict:
-    """``{cold_s, warm_s, ratio, load_1min}`` of one config (two fresh processes)."""
+    """``{cold_s, warm_s, ratio, setup_cold_s, setup_warm_s, load_1min}`` of one config
+    (two fresh processes)."""
     import yaml
 
     chunk = yaml.safe_load(config.read_text())["sweep"]["chunk_episodes"] if one_chunk else None
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="corerl-compile-bench-") as tmp:
         tmp = Path(tmp)
-        cold = _one_run(config, tmp / "cold", tmp / "cache", chunk)["compile_seconds"]
-        warm = _one_run(config, tmp / "warm", tmp / "cache", chunk)["compile_seconds"]
-    return {"cold_s": cold, "warm_s": warm, "ratio": cold / max(warm, 1e-9),
+        cold = _one_run(config, tmp / "cold", tmp / "cache", chunk)
+        warm = _one_run(config, tmp / "warm", tmp / "cache", chunk)
+    return {"cold_s": cold["compile_seconds"], "warm_s": warm["compile_seconds"],
+            "ratio": cold["compile_seconds"] / max(warm["compile_seconds"], 1e-9),
+            "setup_cold_s": cold["setup_seconds"], "setup_warm_s": warm["setup_seconds"],
             "load_1min": load}
 
 
@@ -80,14 +85,17 @@ def run(mode: str) -> dict:
         cold, warm = [m["cold_s"] for m in ms], [m["warm_s"] for m in ms]
         loads = [m["load_1min"] for m in ms]
         m = {"cold_s": statistics.median(cold), "warm_s": statistics.median(warm),
-             "cold_runs": cold, "warm_runs": warm, "load_1min": max(loads)}
+             "cold_runs": cold, "warm_runs": warm, "load_1min": max(loads),
+             "setup_cold_s": statistics.median(x["setup_cold_s"] for x in ms),
+             "setup_warm_s": statistics.median(x["setup_warm_s"] for x in ms)}
         m["ratio"] = m["cold_s"] / max(m["warm_s"], 1e-9)
         per[name] = m
         rows.append([f"`{name}`", f"{m['cold_s']:.1f}", _span(cold, 1), f"{m['warm_s']:.2f}",
-                     f"{m['ratio']:.1f}x", _span(loads, 1)])
+                     f"{m['ratio']:.1f}x", f"{m['setup_cold_s']:.1f} / {m['setup_warm_s']:.1f}",
+                     _span(loads, 1)])
     table = benchlib.md_table(
         ["config", "cold compile, median (s)", "cold, range", "warm, cached (s)",
-         "cold / warm", "load (1 min)"], rows)
+         "cold / warm", "set-up before it, cold / warm (s)", "load (1 min)"], rows)
     return {"configs": per, "table": table, "repeats": REPEATS[mode],
             "min_warm_speedup": min(m["ratio"] for m in per.values())}
 

@@ -381,6 +381,8 @@ class SweepOutput:
     probe_states: np.ndarray  # [P, physical_state_size]; probe_u_mix is taken at their obs
     points: list = dataclasses.field(default_factory=lambda: [{}])  # axis points (grid.py)
     programs: str = "traced"  # "loaded": the chunk program came from the program cache
+    # before compiling: env, prior synthesis, learner (its probe states), plan, transfers
+    setup_seconds: float = 0.0
 
 
 def _progress_postfix(metrics: dict, variants: list, seeds: int,
@@ -451,6 +453,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     if n_processes > 1 and (resume or out_dir is None):
         raise ConfigError("--distributed: needs --out (a directory every process can write)"
                           " and does not support --resume (no checkpoints are taken)")
+    t_setup = time.perf_counter()
     cfg = config_lib.validate(cfg)  # a config built with dataclasses.replace is checked too
     cache_dir = compile_cache_lib.enable() if compile_cache else None
     env = make_env(cfg)
@@ -486,6 +489,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     n_ep, chunk = cfg.sweep.episodes, min(cfg.sweep.chunk_episodes, cfg.sweep.episodes)
     n_chunks = math.ceil(n_ep / chunk)
     t0 = time.perf_counter()
+    setup_seconds = t0 - t_setup
     n_ep_arg = shared(np.int32(n_ep))
     episodes0 = shared(np.arange(chunk, dtype=np.int32))
     state, compiled = compile_programs(
@@ -581,7 +585,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     env_steps = plan.n_runs * (n_ep - min(start * chunk, n_ep)) * env.episode_steps
     return SweepOutput(cfg, vs, stacked, compile_seconds, run_seconds, env_steps, plan.n_devices,
                        np.asarray(agent.probe_states), plan.points,
-                       "loaded" if compiled.loaded else "traced")
+                       "loaded" if compiled.loaded else "traced", setup_seconds)
 
 
 # --- outputs -------------------------------------------------------------------------------
@@ -649,6 +653,9 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
         "git_commit": _git_commit(),
         "config": config_lib.to_dict(out.cfg),
         "argv": argv,
+        # what a user waits for before the first chunk runs: the set-up (env, prior
+        # synthesis, learner, plan), then tracing and compiling the programs
+        "setup_seconds": out.setup_seconds,
         "compile_seconds": out.compile_seconds,
         # whether XLA's persistent cache was on (a warm cache loads instead of compiling)
         "compile_cache": bool(jax.config.jax_compilation_cache_dir),

@@ -111,12 +111,15 @@ def deviation_metrics(x: jax.Array) -> dict[str, jax.Array]:
     return {"abs_theta": jnp.abs(x[2]), "abs_x": jnp.abs(x[0]), "state_norm": jnp.linalg.norm(x)}
 
 
+@jax.jit
 def linearize(params: Params) -> tuple[jax.Array, jax.Array]:
     """Discrete-time linear model ``x_next ~ A x + B u`` at the upright equilibrium.
 
     Computed with ``jax.jacfwd`` of :func:`dynamics` at ``x = 0, u = 0`` (the clip is
     inactive there), so it is the single source of (A, B) for the priors and the
-    stability analysis. Returns ``A [4, 4]`` and ``B [4, 1]``.
+    stability analysis. Returns ``A [4, 4]`` and ``B [4, 1]``. Jitted: run op by op, the
+    Jacobians compiled some 70 tiny programs, 3.3 s of every sweep's set-up (the same A
+    and B, bit for bit, for the true and the crude parameters).
     """
     x0 = jnp.zeros(OBS_SIZE)
     u0 = jnp.zeros(ACTION_SIZE)

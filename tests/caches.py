@@ -4,17 +4,23 @@ import contextlib
 
 import jax
 
+# Set-up programs a sweep compiles once before its own (the learner's probe states); not
+# counted, so that a count is the sweep's programs and anything compiled besides them.
+SETUP_PROGRAMS = ("jit(draw_probe_points)",)
+
 
 @contextlib.contextmanager
 def counted_compiles():
-    """A list with one entry (its seconds) per XLA backend compile in the block, with XLA's
-    persistent cache off meanwhile: a test that counts compiles sees its own, not a program
-    another test or worker of the session stored first. (Run the sweep with
-    ``compile_cache=False`` too, so that the program cache is off as well.)"""
+    """A list with one entry (its seconds) per XLA backend compile in the block, set-up
+    programs (:data:`SETUP_PROGRAMS`) aside, with XLA's persistent cache off meanwhile: a
+    test that counts compiles sees its own, not a program another test or worker of the
+    session stored first. (Run the sweep with ``compile_cache=False`` too, so that the
+    program cache is off as well.)"""
     count = []
 
     def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/backend_compile_duration":
+        if (event == "/jax/core/compile/backend_compile_duration"
+                and kwargs.get("fun_name") not in SETUP_PROGRAMS):
             count.append(duration)
 
     before = jax.config.jax_enable_compilation_cache

@@ -130,6 +130,7 @@ def test_cli_outputs_and_sharding_over_two_host_devices(reference, tmp_path):
     meta = json.loads((one / "meta.json").read_text())
     for key in ("versions", "device", "compile_seconds", "run_seconds", "env_steps_per_second"):
         assert key in meta
+    assert 0 < meta["setup_seconds"] < 60  # env, prior, learner, plan: before any compile
     assert meta["versions"]["jax"] == jax.__version__
     assert json.loads((one / "config.json").read_text())["sweep"]["seeds"] == 2
     for fig in ("improvement.png", "lambda_tradeoff.png"):

@@ -132,11 +132,7 @@ class DDPG:
         self.high = jnp.asarray(env.action_high, jnp.float32)
         self.metric_names = (*episode_lib.HEAD_METRICS, "critic_loss", "q_mean",
                              *episode_lib.tail_metric_names(env))
-        # Fixed probe states, the same for every run: the spread across seeds of the
-        # mixed action there is what Theorem 1 scales by (1/(1+lam))^2.
-        keys = jax.random.split(jax.random.PRNGKey(2019), static.n_probe_states)
-        self.probe_states = jax.vmap(env.sample_initial_state)(keys)
-        self.probe_obs = jax.vmap(env.observe)(self.probe_states)
+        self.probe_states, self.probe_obs = episode_lib.probe_points(env, static.n_probe_states)
 
     def metric_shape(self, name: str) -> tuple[int, ...]:
         """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""

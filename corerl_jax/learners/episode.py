@@ -77,6 +77,25 @@ def diverged(params, episode_return) -> jax.Array:
     return ~(finite & jnp.all(jnp.isfinite(episode_return)))
 
 
+PROBE_SEED = 2019  # the probe states are the same for every run, learner and sweep
+
+
+def probe_points(env, n: int) -> tuple[jax.Array, jax.Array]:
+    """The fixed probe states ``[n, state]`` and their observations ``[n, obs]``: the
+    spread across seeds of the mixed action there is what Theorem 1 scales by
+    (1/(1+lam))^2.
+
+    Drawn by one jitted program: run op by op under vmap, the racecar's initial states and
+    range finders compiled some 140 tiny programs at every start (7.8 s cold, 2.8 s with
+    the caches warm), outside the sweep's compile seconds.
+    """
+    def draw_probe_points(key):
+        states = jax.vmap(env.sample_initial_state)(jax.random.split(key, n))
+        return states, jax.vmap(env.observe)(states)
+
+    return jax.jit(draw_probe_points)(jax.random.PRNGKey(PROBE_SEED))
+
+
 def probe_actions(u_rl, prior, probe_obs, lam, low, high) -> jax.Array:
     """The deterministic mixed action at the probe states, ``[P, A]`` (Theorem 1's spread).
 

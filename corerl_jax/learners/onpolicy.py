@@ -208,9 +208,7 @@ class OnPolicyLearner:
         self.metric_names = (*episode_lib.HEAD_METRICS, "value_loss", "value_mean",
                              "policy_std", *self.update_metric_names,
                              *episode_lib.tail_metric_names(env))
-        keys = jax.random.split(jax.random.PRNGKey(2019), static.n_probe_states)
-        self.probe_states = jax.vmap(env.sample_initial_state)(keys)
-        self.probe_obs = jax.vmap(env.observe)(self.probe_states)
+        self.probe_states, self.probe_obs = episode_lib.probe_points(env, static.n_probe_states)
 
     # --- sizes -------------------------------------------------------------------------
     @property

@@ -38,7 +38,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import control
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -160,6 +159,9 @@ def lqr_gain(A, B, Q, R) -> np.ndarray:
         raise ValueError("Q must be symmetric positive semidefinite")
     if not np.allclose(R, R.T) or np.linalg.eigvalsh((R + R.T) / 2).min() <= 0:
         raise ValueError("R must be symmetric positive definite")
+    import control  # here: importing python-control (scipy.signal) takes 2 s, and only LQR
+    # needs it
+
     K, _, _ = control.dlqr(A, B, Q, R)
     return -np.asarray(K, dtype=np.float64)
 
