@@ -152,3 +152,18 @@ def test_lambda_4_improves_on_the_prior():
     _, m = train(keys, hp, prior, 300)
     final = np.asarray(m["improvement"])[:, -50:].mean()
     assert final > 0, f"lambda=4 did not improve on the prior: {final}"
+
+
+def test_probe_points_are_the_seeded_initial_states_drawn_once_per_env_content():
+    from corerl_jax.learners import episode as episode_lib
+
+    env = envs_jax.make("cartpole", masspole=0.11)  # an env no other test draws probes of
+    states, obs = episode_lib.probe_points(env, 5)
+    keys = jax.random.split(jax.random.PRNGKey(episode_lib.PROBE_SEED), 5)
+    np.testing.assert_array_equal(states, jax.vmap(env.sample_initial_state)(keys))
+    np.testing.assert_array_equal(obs, jax.vmap(env.observe)(states))
+    # an equal env, another learner: the same arrays, neither traced nor compiled again
+    again = DDPG(envs_jax.make("cartpole", masspole=0.11), Static(n_probe_states=5))
+    assert again.probe_states is states and again.probe_obs is obs
+    other = episode_lib.probe_points(envs_jax.make("cartpole", masspole=0.12), 5)[0]
+    assert other is not states  # another env's content: drawn again

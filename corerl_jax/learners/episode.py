@@ -78,6 +78,7 @@ def diverged(params, episode_return) -> jax.Array:
 
 
 PROBE_SEED = 2019  # the probe states are the same for every run, learner and sweep
+_PROBES: dict[tuple[str, int], tuple[jax.Array, jax.Array]] = {}  # by env content
 
 
 def probe_points(env, n: int) -> tuple[jax.Array, jax.Array]:
@@ -87,13 +88,27 @@ def probe_points(env, n: int) -> tuple[jax.Array, jax.Array]:
 
     Drawn by one jitted program: run op by op under vmap, the racecar's initial states and
     range finders compiled some 140 tiny programs at every start (7.8 s cold, 2.8 s with
-    the caches warm), outside the sweep's compile seconds.
+    the caches warm), outside the sweep's compile seconds. Kept per env content for the
+    process (:func:`corerl_jax.program_cache.fingerprint`), so that another learner on an
+    equal env neither traces nor compiles it again (an env it cannot fingerprint: drawn
+    each time).
     """
-    def draw_probe_points(key):
-        states = jax.vmap(env.sample_initial_state)(jax.random.split(key, n))
-        return states, jax.vmap(env.observe)(states)
+    from corerl_jax import program_cache
 
-    return jax.jit(draw_probe_points)(jax.random.PRNGKey(PROBE_SEED))
+    try:
+        key = (program_cache.fingerprint(env).hexdigest(), n)
+    except program_cache.UncacheableError:
+        key = None
+    if key not in _PROBES:
+        def draw_probe_points(rng):
+            states = jax.vmap(env.sample_initial_state)(jax.random.split(rng, n))
+            return states, jax.vmap(env.observe)(states)
+
+        points = jax.jit(draw_probe_points)(jax.random.PRNGKey(PROBE_SEED))
+        if key is None:
+            return points
+        _PROBES[key] = points
+    return _PROBES[key]
 
 
 def probe_actions(u_rl, prior, probe_obs, lam, low, high) -> jax.Array:

@@ -159,8 +159,9 @@ def lqr_gain(A, B, Q, R) -> np.ndarray:
         raise ValueError("Q must be symmetric positive semidefinite")
     if not np.allclose(R, R.T) or np.linalg.eigvalsh((R + R.T) / 2).min() <= 0:
         raise ValueError("R must be symmetric positive definite")
-    import control  # here: importing python-control (scipy.signal) takes 2 s, and only LQR
-    # needs it
+    # imported here: python-control (with scipy.signal) takes 2 s to import, and only the
+    # LQR design needs it
+    import control
 
     K, _, _ = control.dlqr(A, B, Q, R)
     return -np.asarray(K, dtype=np.float64)
