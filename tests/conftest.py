@@ -52,9 +52,11 @@ def pytest_configure(config):
     1.3-2.3 s with both). The HLO passes are the same; values may differ in the last bits,
     and every comparison in these tests is between programs compiled alike. The programs
     also run slower (2-3x), so sessions that select long tests keep XLA's defaults. Set
-    before jax starts its backend (workers inherit it); settings already in XLA_FLAGS are
-    kept. The CLI tests' subprocesses drop XLA_FLAGS: they compile with the defaults, as
-    a user's run does."""
+    before jax starts its backend (workers inherit it); an emitter choice already in
+    XLA_FLAGS is kept, and a level named there turns both settings off (e.g.
+    ``XLA_FLAGS=--xla_backend_optimization_level=0`` measures level 0 alone). The CLI
+    tests' subprocesses drop XLA_FLAGS: they compile with the defaults, as a user's run
+    does."""
     flags = os.environ.get("XLA_FLAGS", "")
     if "--xla_backend_optimization_level" in flags or _selects_long_tests(
             config.option.markexpr or ""):
