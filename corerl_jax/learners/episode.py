@@ -100,11 +100,12 @@ def probe_points(env, n: int) -> tuple[jax.Array, jax.Array]:
     except program_cache.UncacheableError:
         key = None
     if key not in _PROBES:
-        def draw_probe_points(rng):
-            states = jax.vmap(env.sample_initial_state)(jax.random.split(rng, n))
-            return states, jax.vmap(env.observe)(states)
+        def draw_probe_points(rng, data):  # the env's data as inputs, not constants
+            e = env.with_data(data) if data else env
+            states = jax.vmap(e.sample_initial_state)(jax.random.split(rng, n))
+            return states, jax.vmap(e.observe)(states)
 
-        points = jax.jit(draw_probe_points)(jax.random.PRNGKey(PROBE_SEED))
+        points = jax.jit(draw_probe_points)(jax.random.PRNGKey(PROBE_SEED), env.data())
         if key is None:
             return points
         _PROBES[key] = points
