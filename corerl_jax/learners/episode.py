@@ -14,7 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from corerl_jax import episode_stats
+from corerl_jax import episode_stats, program_cache
 from corerl_jax.mixing import mix
 
 # Per-episode metrics every learner reports first, in this order ...
@@ -87,14 +87,12 @@ def probe_points(env, n: int) -> tuple[jax.Array, jax.Array]:
     (1/(1+lam))^2.
 
     Drawn by one jitted program: run op by op under vmap, the racecar's initial states and
-    range finders compiled some 140 tiny programs at every start (7.8 s cold, 2.8 s with
-    the caches warm), outside the sweep's compile seconds. Kept per env content for the
-    process (:func:`corerl_jax.program_cache.fingerprint`), so that another learner on an
-    equal env neither traces nor compiles it again (an env it cannot fingerprint: drawn
-    each time).
+    range finders compiled some 140 tiny programs at every start (the learner's set-up took
+    9.9 s cold and 2.8 s with the caches warm), outside the sweep's compile seconds. Kept
+    per env content for the process (:func:`corerl_jax.program_cache.fingerprint`), so
+    that another learner on an equal env neither traces nor compiles it again (an env it
+    cannot fingerprint: drawn each time).
     """
-    from corerl_jax import program_cache
-
     try:
         key = (program_cache.fingerprint(env).hexdigest(), n)
     except program_cache.UncacheableError:
