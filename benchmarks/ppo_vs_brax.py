@@ -36,7 +36,7 @@ import numpy as np
 
 import envs_jax
 from corerl_jax.learners import ppo as ours
-from corerl_jax.learners.rollout import prior_rollout
+from corerl_jax.learners.rollout import EVAL, prior_rollout
 from corerl_jax.mixing import mix
 from corerl_jax.priors.cartpole import cartpole_prior
 
@@ -109,7 +109,7 @@ def run_ours(env, prior, lams: list[float], steps: int, seeds: int, n_evals: int
     def evaluate(ts, h):
         keys_t = jnp.zeros((EPISODE, N_EVAL, 2), jnp.uint32)
         _, acc = big.rollout(ts, h, prior, x_eval, keys_t, jnp.full((N_EVAL,), 10**6),
-                             stochastic=False)
+                             kind=EVAL)
         return jnp.mean(acc["ret"])
 
     def one_run(key, h):

@@ -167,3 +167,50 @@ def test_probe_points_are_the_seeded_initial_states_drawn_once_per_env_content()
     assert again.probe_states is states and again.probe_obs is obs
     other = episode_lib.probe_points(envs_jax.make("cartpole", masspole=0.12), 5)[0]
     assert other is not states  # another env's content: drawn again
+
+
+def _count_env_steps(monkeypatch, env) -> list:
+    """Patch ``type(env).step`` to record each call made while tracing."""
+    calls, step = [], type(env).step
+
+    def counted(self, *args, **kwargs):
+        calls.append(1)
+        return step(self, *args, **kwargs)
+
+    monkeypatch.setattr(type(env), "step", counted)
+    return calls
+
+
+def test_an_episode_traces_the_env_step_once_for_training_the_prior_and_evaluation(
+        setup, monkeypatch):
+    """TRAIN, PRIOR and EVAL run through one rollout body: the env step (about 70 XLA
+    kernels on the racecar) is traced and compiled once per episode program, not three
+    times. The PRIOR kind is the standalone prior rollout bit for bit, and neither it nor
+    EVAL changes the learner's state."""
+    from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, prior_rollout
+
+    env, agent, prior = setup
+    hp = make_hparams(**HP)
+    ts = agent.init(jax.random.PRNGKey(4), hp)
+    calls = _count_env_steps(monkeypatch, env)
+    jax.make_jaxpr(agent.run_episode)(ts, hp, prior, jnp.int32(1))  # an evaluated episode
+    assert len(calls) == 1
+    monkeypatch.undo()
+
+    x0 = env.sample_initial_state(jax.random.PRNGKey(5))
+    keys = jax.random.split(jax.random.PRNGKey(6), env.episode_steps)
+    rollout = jax.jit(agent._rollout)
+    trained, _ = rollout(ts, hp, prior, x0, keys, jnp.int32(0), jnp.int32(TRAIN))
+    assert int(trained.buffer.size) == env.episode_steps  # TRAIN stores and learns
+    for kind in (PRIOR, EVAL):
+        after, acc = rollout(trained, hp, prior, x0, keys, jnp.int32(1), jnp.int32(kind))
+        for a, b in zip(jax.tree.leaves(after), jax.tree.leaves(trained), strict=True):
+            np.testing.assert_array_equal(a, b, err_msg=f"kind {kind} changed the state")
+        if kind == PRIOR:
+            ret, stats = jax.jit(lambda x: prior_rollout(env, prior, x, agent.low,
+                                                         agent.high))(x0)
+            np.testing.assert_array_equal(acc["ep"]["ret"], ret)
+            for name in stats:
+                np.testing.assert_array_equal(acc["ep"]["stats"][name], stats[name])
+        else:  # the deterministic mixed policy: not the prior's return
+            assert float(acc["ep"]["ret"]) != float(ret)

@@ -122,7 +122,7 @@ def _rollout(agent, hp, prior, key=0):
     x0s = jax.vmap(env.sample_initial_state)(jax.random.split(jax.random.PRNGKey(9), N))
     keys = jax.random.split(jax.random.PRNGKey(10), T * N).reshape(T, N, -1)
     f = jax.jit(lambda ts, hp, prior: agent.rollout(ts, hp, prior, x0s, keys,
-                                                    jnp.arange(N), stochastic=True))
+                                                    jnp.arange(N)))
     return ts, f(ts, hp, prior)
 
 
@@ -267,3 +267,34 @@ def test_ppo_sweep_interrupted_then_resumed_equals_uninterrupted(tmp_path, tiny_
                             resume=True)
     for name in ("episode_return", "value_loss", "policy_std", "eval_return"):
         np.testing.assert_array_equal(resumed.metrics[name], whole.metrics[name], err_msg=name)
+
+
+def test_an_iteration_traces_the_env_step_once_and_its_prior_kind_is_the_prior_alone(
+        cartpole, monkeypatch):
+    """The policy sample, the prior alone and the evaluation share one traced rollout
+    (one env step in the program, not three); the PRIOR kind is the standalone prior
+    rollout of each env, bit for bit."""
+    from corerl_jax.learners.rollout import PRIOR, prior_rollout
+
+    env, prior = cartpole
+    agent = ppo.PPO(env, ppo.Static(hidden=(8, 8), value_hidden=(8, 8), n_envs=2,
+                                    eval_every=1))
+    hp = ppo.make_hparams(**PPO_HP)
+    ts = agent.init(jax.random.PRNGKey(0), hp)
+    calls, step = [], type(env).step
+    monkeypatch.setattr(type(env), "step",
+                        lambda self, *a, **k: (calls.append(1), step(self, *a, **k))[1])
+    jax.make_jaxpr(agent.run_iteration)(ts, hp, prior, jnp.arange(2))
+    assert len(calls) == 1
+    monkeypatch.undo()
+
+    N, T = agent.static.n_envs, env.episode_steps
+    x0s = jax.vmap(env.sample_initial_state)(jax.random.split(jax.random.PRNGKey(9), N))
+    keys = jax.random.split(jax.random.PRNGKey(10), T * N).reshape(T, N, -1)
+    _, acc = jax.jit(lambda ts: agent.rollout(ts, hp, prior, x0s, keys, jnp.arange(N),
+                                              jnp.int32(PRIOR)))(ts)
+    ret, stats = jax.jit(jax.vmap(lambda x: prior_rollout(env, prior, x, agent.low,
+                                                          agent.high)))(x0s)
+    np.testing.assert_array_equal(acc["ret"], ret)
+    for name in stats:
+        np.testing.assert_array_equal(acc["stats"][name], stats[name])

@@ -39,7 +39,15 @@ from flax import struct
 from corerl_jax import replay
 from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners.hparams import build_hparams, hparam_names
-from corerl_jax.learners.rollout import batched_like, prior_rollout
+from corerl_jax.learners.rollout import (
+    KINDS,
+    PRIOR,
+    TRAIN,
+    batched_like,
+    kinds_to_run,
+    prior_rollout,
+    run_kinds,
+)
 from corerl_jax.mixing import MixingHParams, mix, next_episode_lambda, step_lambda
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
@@ -236,6 +244,10 @@ class DDPG:
     def learn(self, ts: DDPGState, hp: HParams, key, do_update, prior: Prior | None = None):
         """One DDPG gradient step on a sampled batch, applied only where ``do_update``."""
         batch = replay.sample(ts.buffer, key, self.static.batch_size)
+        return self.learn_on(ts, hp, batch, do_update, prior)
+
+    def learn_on(self, ts: DDPGState, hp: HParams, batch, do_update, prior: Prior | None = None):
+        """:meth:`learn` on a given ``batch``."""
         (c_loss, q), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
             ts.critic, ts, batch, hp, prior
         )
@@ -255,15 +267,26 @@ class DDPG:
         return ts, c_loss, jnp.mean(q)
 
     # --- episodes --------------------------------------------------------------------
-    def _rollout(self, ts, hp, prior, x0, keys, episode, learn: bool):
-        """One episode of the mixed policy from ``x0``; learns when ``learn`` (static)."""
+    def _rollout(self, ts, hp, prior, x0, keys, episode, kind):
+        """One episode from ``x0`` of the given ``kind`` (``TRAIN``, ``PRIOR`` or ``EVAL`` of
+        :mod:`corerl_jax.learners.rollout`, an unbatched int32): ``(state, accumulators)``.
+
+        TRAIN acts with ``mu(s)`` plus OU noise, mixed with the prior, stores each
+        transition and learns; EVAL acts with the deterministic mixed action and learns
+        nothing; PRIOR acts with the prior alone (the paper's baseline, from the same
+        start). One step body serves all three, so the env step, the networks and the
+        statistics are traced and compiled once, not once per kind (the racecar's step is
+        about 70 XLA kernels); ``kind`` is shared by every run of a sweep, so the learning
+        step stays a real branch under vmap, not a select. In EVAL and PRIOR the state
+        comes back unchanged.
+        """
         env, st = self.env, self.static
+        learn, prior_only = kind == TRAIN, kind == PRIOR
         es0 = env.reset_to(x0)
         zero = jnp.zeros((), jnp.float32)
-        acc0 = {"ep": episode_lib.init(env, x0), "closs": zero, "q": zero, "n_upd": zero,
-                "rule": zero}
+        acc0 = self._acc_init(x0)
         # the original creates its OU process once and never resets it
-        ou0 = ts.ou if (learn and st.noise_reset == "never") else jnp.zeros_like(ts.ou)
+        ou0 = jnp.where(learn, ts.ou, 0.0) if st.noise_reset == "never" else jnp.zeros_like(ts.ou)
         carry0 = batched_like((ts, es0, ou0, es0.obs, zero, jnp.array(True), acc0), x0)
         min_size = st.batch_size + (1 if st.train_start == "more_than_batch" else 0)
 
@@ -273,28 +296,29 @@ class DDPG:
             k_noise, k_sample = jax.random.split(key)
             obs = es.obs
             u_prior = prior(obs)
-            mu = self.policy(ts.actor, obs)
-            if learn:
-                ou = ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta, hp.noise_dt)
-            u_rl = mu + ou if learn else mu
-            td = self.td_error(ts, hp, obs, prev_obs, prev_r)
+            mu, td = jax.lax.cond(  # the prior alone needs neither network
+                prior_only, lambda: (jnp.zeros_like(u_prior), zero),
+                lambda: (self.policy(ts.actor, obs), self.td_error(ts, hp, obs, prev_obs,
+                                                                    prev_r)))
+            ou = jnp.where(learn, ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta,
+                                          hp.noise_dt), ou)
+            u_rl = jnp.where(learn, mu + ou, mu)
             lam, rule = step_lambda(hp, td, t, episode, ts.lam_episode, st.lam_schedule)
-            action = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
+            action = jnp.where(prior_only, jnp.clip(u_prior, self.low, self.high),
+                               jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
             es_next = env.step(es, action)
-            closs = q = zero
-            do = zero
-            if learn:
-                if st.time_limit == "terminal":  # the original: y = r at the time limit too
-                    terminated = es_next.done
-                else:
-                    terminated = es_next.done * (1.0 - es_next.info["truncation"])
-                tr = replay.Transition(obs, u_rl, u_prior, action, es_next.reward, es_next.obs,
-                                       terminated, lam)
-                ts = ts.replace(buffer=replay.add(ts.buffer, tr, alive),
-                                env_steps=ts.env_steps + alive.astype(jnp.int32))
-                can = alive & (ts.buffer.size >= min_size)
-                ts, closs, q = self.learn(ts, hp, k_sample, can, prior)
-                do = can.astype(jnp.float32)
+            if st.time_limit == "terminal":  # the original: y = r at the time limit too
+                terminated = es_next.done
+            else:
+                terminated = es_next.done * (1.0 - es_next.info["truncation"])
+            tr = replay.Transition(obs, u_rl, u_prior, action, es_next.reward, es_next.obs,
+                                   terminated, lam)
+            stored = alive & learn
+            ts = ts.replace(buffer=replay.add(ts.buffer, tr, stored),
+                            env_steps=ts.env_steps + stored.astype(jnp.int32))
+            can = stored & (ts.buffer.size >= min_size)
+            ts, closs, q = self._learn_if(learn, ts, hp, k_sample, can, prior)
+            do = can.astype(jnp.float32)
             acc = {
                 "ep": episode_lib.update(
                     acc["ep"], env, alive=alive, t=t, reward=es_next.reward, lam=lam, td=td,
@@ -311,40 +335,67 @@ class DDPG:
 
         steps = jnp.arange(env.episode_steps)
         (ts, _, ou, *_, acc), _ = jax.lax.scan(step, carry0, (steps, keys))
-        if learn:
-            rule_mean = acc["rule"] / jnp.maximum(acc["ep"]["n_td"], 1.0)
-            ts = ts.replace(ou=ou if st.noise_reset == "never" else ts.ou,
-                            lam_episode=next_episode_lambda(hp, rule_mean, episode + 1))
+        rule_mean = acc["rule"] / jnp.maximum(acc["ep"]["n_td"], 1.0)
+        ts = ts.replace(ou=jnp.where(learn, ou, ts.ou) if st.noise_reset == "never" else ts.ou,
+                        lam_episode=jnp.where(learn, next_episode_lambda(hp, rule_mean,
+                                                                         episode + 1),
+                                              ts.lam_episode))
         return ts, acc
+
+    def _acc_init(self, x0):
+        """The accumulators of one episode from ``x0`` (all float32 scalars)."""
+        zero = jnp.zeros((), jnp.float32)
+        return {"ep": episode_lib.init(self.env, x0), "closs": zero, "q": zero,
+                "n_upd": zero, "rule": zero}
+
+    def _learn_if(self, learn, ts: DDPGState, hp, key, do_update, prior):
+        """:meth:`learn` where ``learn`` (unbatched), else nothing: ``(state, loss, Q)``.
+
+        Only the networks and their optimiser states go through the branch; the replay
+        buffer is read, never passed back out, so XLA keeps it in place."""
+        names = ("actor", "critic", "target_actor", "target_critic", "actor_opt", "critic_opt")
+        nets = {n: getattr(ts, n) for n in names}
+        zero = jnp.zeros((), jnp.float32)
+
+        batch = replay.sample(ts.buffer, key, self.static.batch_size)
+
+        def update(_):
+            new, closs, q = self.learn_on(ts, hp, batch, do_update, prior)
+            return {n: getattr(new, n) for n in names}, closs, q
+
+        nets, closs, q = jax.lax.cond(learn, update, lambda _: (nets, zero, zero), None)
+        return ts.replace(**nets), closs, q
 
     def prior_return(self, prior, x0):
         """Return of the prior alone over one episode from ``x0`` (the paper's baseline).
 
         Returns ``(return, episode stats)``; the stats are the env's ``step_stats``
-        reduced over the episode, reported as ``prior_<name>``.
+        reduced over the episode, reported as ``prior_<name>``. (The sweep's episodes run
+        it as the PRIOR kind of :meth:`_rollout`; this is the standalone rollout.)
         """
         return prior_rollout(self.env, prior, x0, self.low, self.high)
 
     def run_episode(self, ts: DDPGState, hp: HParams, prior: Prior, episode):
-        """Train for one episode; returns the new state and that episode's metrics."""
+        """Train for one episode; returns the new state and that episode's metrics.
+
+        The episode's kinds run in turn through one rollout (:meth:`_rollout`): TRAIN,
+        then PRIOR from the same start, then EVAL of the trained policy when
+        ``(episode + 1) % eval_every == 0``. ``episode`` is the same for every run of a
+        sweep (unbatched), so the number of kinds is a plain loop bound under vmap.
+        """
         key, k_reset, k_steps = jax.random.split(ts.key, 3)
         ts = ts.replace(key=key)
         x0 = self.env.sample_initial_state(k_reset)
         keys = jax.random.split(k_steps, self.env.episode_steps)
-        ts, acc = self._rollout(ts, hp, prior, x0, keys, episode, learn=True)
-        prior_ret, prior_stats = self.prior_return(prior, x0)
         every = self.static.eval_every
-        if every > 0:
-            # `episode` is the same for every run of a sweep (unbatched), so this stays a
-            # real branch under vmap instead of becoming a select.
-            eval_ret = jax.lax.cond(
-                (episode + 1) % every == 0,
-                lambda: self._rollout(ts, hp, prior, x0, keys, episode,
-                                      learn=False)[1]["ep"]["ret"],
-                lambda: jnp.full((), jnp.nan, jnp.float32),
-            )
-        else:
-            eval_ret = jnp.full((), jnp.nan, jnp.float32)
+        n_kinds = kinds_to_run((episode + 1) % every == 0 if every > 0 else None)
+        unset = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), self._acc_init(x0))
+        slots = batched_like([unset] * len(KINDS), x0)  # one batching pass of the loop
+        ts, (acc, acc_prior, acc_eval) = run_kinds(
+            lambda kind, ts: self._rollout(ts, hp, prior, x0, keys, episode, kind), ts, slots,
+            n_kinds)
+        prior_ret, prior_stats = acc_prior["ep"]["ret"], acc_prior["ep"]["stats"]
+        eval_ret = acc_eval["ep"]["ret"]  # NaN unless evaluated this episode
         n_upd = jnp.maximum(acc["n_upd"], 1.0)
         no_upd = acc["n_upd"] == 0
         ep = acc["ep"]

@@ -56,7 +56,7 @@ def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, u_rl, u_prior,
     m_td = m * (t > 0)
     raw = mix(u_rl, u_prior, lam)
     return {
-        "ret": acc["ret"] + m * reward,
+        "ret": acc["ret"] + jnp.where(alive, reward, 0.0),  # a dead step adds nothing, NaN too
         "lam": acc["lam"] + m * lam,
         "udiff": acc["udiff"] + m * jnp.mean(jnp.abs(u_rl - u_prior)),
         "sat": acc["sat"] + m * jnp.mean((raw < low) | (raw > high)),

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from corerl_jax.learners import episode as episode_lib
-from corerl_jax.learners.rollout import prior_rollout
+from corerl_jax.learners.rollout import KINDS, PRIOR, TRAIN, batched_like, kinds_to_run, run_kinds
 from corerl_jax.mixing import mix, step_lambda
 from corerl_jax.networks import GaussianPolicy, ValueNet
 from envs_jax.base import PureEnv
@@ -280,10 +280,13 @@ class OnPolicyLearner:
         return self.value_net.apply(value_params, self.net_obs(ts, obs))
 
     # --- rollout -----------------------------------------------------------------------
-    def rollout(self, ts: OnPolicyState, hp, prior, x0s, keys, episodes, stochastic: bool):
+    def rollout(self, ts: OnPolicyState, hp, prior, x0s, keys, episodes, kind=TRAIN):
         """One episode in each of the ``N`` envs from ``x0s [N, S]``; ``keys [T, N]``.
 
-        Returns the :class:`Batch` and per-env accumulators (return, lambda, ...).
+        ``kind`` (:data:`~corerl_jax.learners.rollout.TRAIN`, ``PRIOR`` or ``EVAL``; an
+        unbatched int, possibly traced) picks the actor: the policy sample mixed with the
+        prior, the prior alone, or the policy mean mixed with the prior. Returns the
+        :class:`Batch` and per-env accumulators (return, lambda, ...).
         """
         env = self.env
         reward_std = moments_std(ts.reward_moments)
@@ -298,12 +301,13 @@ class OnPolicyLearner:
             u_prior = prior(obs)
             mean = self.policy_mean(ts.policy, ts, obs)
             noise = jax.random.normal(key, mean.shape)
-            u_rl = mean + jnp.exp(ts.log_std) * noise if stochastic else mean
+            u_rl = jnp.where(kind == TRAIN, mean + jnp.exp(ts.log_std) * noise, mean)
             log_prob = gaussian_log_prob(u_rl, mean, ts.log_std)
             v = self.value(ts.value, ts, obs)
             delta = prev_r + hp.gamma * reward_std * v - reward_std * prev_v
             lam, _ = step_lambda(hp, delta, t, episode, hp.lam_warmup)  # per_step schedule
-            action = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
+            action = jnp.where(kind == PRIOR, jnp.clip(u_prior, self.low, self.high),
+                               jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
             es_next = env.step(es, action)
             m = alive.astype(jnp.float32)
             acc = episode_lib.update(
@@ -324,6 +328,19 @@ class OnPolicyLearner:
         (es_last, *_, acc), out = jax.lax.scan(step, carry0, (steps, keys))
         batch = Batch(*out, final_obs=es_last.obs)
         return batch, acc
+
+    def _empty_rollout(self, x0s):
+        """What :meth:`rollout` returns, shaped for ``x0s [N, S]`` and NaN-filled: the
+        slot of a kind that does not run."""
+        env, T, N = self.env, self.env.episode_steps, x0s.shape[0]
+        O, A = env.observation_size, env.action_size
+        nan = lambda *shape: jnp.full(shape, jnp.nan, jnp.float32)  # noqa: E731
+        batch = Batch(obs=nan(T, N, O), u_rl=nan(T, N, A), log_prob=nan(T, N),
+                      mean=nan(T, N, A), value=nan(T, N), reward=nan(T, N),
+                      terminated=nan(T, N), done=nan(T, N), valid=nan(T, N),
+                      final_obs=nan(N, O))
+        acc = jax.vmap(lambda x0: episode_lib.init(env, x0))(x0s)
+        return batch, jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), acc)
 
     def advantages(self, ts: OnPolicyState, hp, batch: Batch):
         """Scaled rewards -> GAE advantages and value targets ``[T, N]``; new reward moments."""
@@ -383,18 +400,18 @@ class OnPolicyLearner:
         ts = ts.replace(key=key)
         x0s = jax.vmap(env.sample_initial_state)(jax.random.split(k_reset, N))
         keys = jax.random.split(k_roll, T * N).reshape(T, N, -1)
-        batch, acc = self.rollout(ts, hp, prior, x0s, keys, episodes, stochastic=True)
-        prior_ret, prior_stats = jax.vmap(
-            lambda x0: prior_rollout(env, prior, x0, self.low, self.high))(x0s)
-
+        # TRAIN, PRIOR and (when due) EVAL through one traced rollout; `episodes` is
+        # unbatched, so the number of kinds is a plain loop bound under vmap
         every = self.static.eval_every
         eval_mask = ((episodes + 1) % every == 0) if every > 0 else jnp.zeros(N, bool)
-        eval_ret = jax.lax.cond(  # `episodes` is unbatched: a real branch under vmap
-            jnp.any(eval_mask),
-            lambda: self.rollout(ts, hp, prior, x0s, keys, episodes, stochastic=False)[1]["ret"],
-            lambda: jnp.full((N,), jnp.nan, jnp.float32),
-        )
-        eval_ret = jnp.where(eval_mask, eval_ret, jnp.nan)
+        n_kinds = kinds_to_run(jnp.any(eval_mask) if every > 0 else None)
+        slots = batched_like([self._empty_rollout(x0s)] * len(KINDS), x0s)
+        _, (train, (_, acc_prior), (_, acc_eval)) = run_kinds(
+            lambda kind, _: (None, self.rollout(ts, hp, prior, x0s, keys, episodes, kind)),
+            None, slots, n_kinds)
+        batch, acc = train
+        prior_ret, prior_stats = acc_prior["ret"], acc_prior["stats"]
+        eval_ret = jnp.where(eval_mask, acc_eval["ret"], jnp.nan)
 
         adv, returns, reward_moments = self.advantages(ts, hp, batch)
         ts = ts.replace(reward_moments=reward_moments)

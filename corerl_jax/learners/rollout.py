@@ -12,6 +12,38 @@ from envs_jax.base import PureEnv
 
 Prior = Callable[[jax.Array], jax.Array]
 
+# The kinds of episode a learner's one rollout body serves, in the order an episode (or
+# iteration) runs them: learning, the prior alone from the same start (the paper's
+# baseline), and the deterministic evaluation when one is due. A learner traces its env
+# step, networks and statistics once for all three (the racecar's step alone is about 70
+# XLA kernels); the kind is shared by every run of a sweep, so branches on it stay real
+# branches under vmap.
+TRAIN, PRIOR, EVAL = 0, 1, 2
+KINDS = ("train", "prior", "eval")
+
+
+def kinds_to_run(eval_due) -> jax.Array | int:
+    """How many kinds run this episode: TRAIN and PRIOR, and EVAL when ``eval_due``
+    (an unbatched bool, or None when the learner never evaluates)."""
+    return 2 if eval_due is None else jnp.where(eval_due, 3, 2)
+
+
+def run_kinds(rollout, carry, slots, n_kinds):
+    """``carry, out = rollout(kind, carry)`` for kind = TRAIN, PRIOR[, EVAL] in ONE loop.
+
+    ``slots`` holds one ``out`` per kind (NaN or zeros where a kind does not run); returns
+    the final ``carry`` and the slots, each filled by its kind. ``n_kinds`` comes from
+    :func:`kinds_to_run`: a loop bound shared by every run, so a skipped evaluation costs
+    nothing.
+    """
+    def body(kind, state):
+        carry, slots = state
+        carry, out = rollout(kind, carry)
+        return carry, [jax.tree.map(lambda new, old, k=k: jnp.where(kind == k, new, old),
+                                    out, slot) for k, slot in enumerate(slots)]
+
+    return jax.lax.fori_loop(0, n_kinds, body, (carry, list(slots)))
+
 
 def batched_like(carry, ref):
     """``carry`` with every value unchanged, each made to depend on ``ref`` (a value that
