@@ -90,9 +90,15 @@ def test_conjugate_gradient_solves_an_spd_system():
     m = rng.normal(size=(6, 6))
     a = m @ m.T + 6 * np.eye(6)
     b = rng.normal(size=6)
-    x = trpo.conjugate_gradient(lambda v: jnp.asarray(a, jnp.float32) @ v,
-                                jnp.asarray(b, jnp.float32), iters=12)
+    matvec = lambda v: jnp.asarray(a, jnp.float32) @ v  # noqa: E731
+    x = trpo.conjugate_gradient(matvec, jnp.asarray(b, jnp.float32), iters=12)
     np.testing.assert_allclose(x, np.linalg.solve(a, b), rtol=1e-3, atol=1e-5)
+    # the curvature x^T A x from the loop's extra pass, at the same x
+    x2, xax = trpo.conjugate_gradient(matvec, jnp.asarray(b, jnp.float32), iters=12,
+                                      curvature=True)
+    np.testing.assert_array_equal(x2, x)
+    np.testing.assert_allclose(xax, np.asarray(x, np.float64) @ a @ np.asarray(x, np.float64),
+                               rtol=1e-5)
 
 
 def test_line_search_backtracks_until_the_surrogate_improves_within_the_kl_bound():
@@ -100,14 +106,15 @@ def test_line_search_backtracks_until_the_surrogate_improves_within_the_kl_bound
     kl = lambda th: th[0] ** 2  # noqa: E731
     th0, step = jnp.zeros(1), jnp.array([4.0])
     # steps 4 (worse) and 2 (no gain) are refused; 1 is the first that improves
-    th, frac = trpo.line_search(surrogate, kl, th0, step, 10.0, 0.5, 5)
-    np.testing.assert_allclose([th[0], frac], [1.0, 0.25])
+    th, frac, gain, kl_new = trpo.line_search(surrogate, kl, th0, step, 10.0, 0.5, 5)
+    np.testing.assert_allclose([th[0], frac, gain, kl_new], [1.0, 0.25, 1.0, 1.0])
     # with max_kl .5 the step to 1 (KL 1) is refused too: .5 is taken
-    th, frac = trpo.line_search(surrogate, kl, th0, step, 0.5, 0.5, 5)
-    np.testing.assert_allclose([th[0], frac], [0.5, 0.125])
+    th, frac, gain, kl_new = trpo.line_search(surrogate, kl, th0, step, 0.5, 0.5, 5)
+    np.testing.assert_allclose([th[0], frac, gain, kl_new], [0.5, 0.125, 0.75, 0.25])
     # nothing improves: the parameters stay
-    th, frac = trpo.line_search(lambda t: -(t[0] ** 2), kl, th0, step, 10.0, 0.5, 5)
-    np.testing.assert_allclose([th[0], frac], [0.0, 0.0])
+    th, frac, gain, kl_new = trpo.line_search(lambda t: -(t[0] ** 2), kl, th0, step, 10.0,
+                                              0.5, 5)
+    np.testing.assert_allclose([th[0], frac, gain, kl_new], [0.0, 0.0, 0.0, 0.0])
 
 
 # --- on a real rollout ---------------------------------------------------------------------

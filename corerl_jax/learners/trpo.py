@@ -63,34 +63,43 @@ class Static(OnPolicyStatic):
     backtrack_iters: int = 18  # the reference TRPO's num_backtracking
 
 
-def conjugate_gradient(matvec, b, iters: int):
+def conjugate_gradient(matvec, b, iters: int, curvature: bool = False):
     """Approximately solve ``A x = b`` for SPD ``A`` given as ``matvec``; ``iters`` steps.
 
     Plain CG from ``x = 0`` (Hestenes-Stiefel), a fixed number of iterations so it
-    compiles to a loop; a zero residual stops the updates (no division by zero).
+    compiles to a loop; a zero residual stops the updates (no division by zero). With
+    ``curvature`` it returns ``(x, x^T A x)``: the product ``A x`` is taken by one more
+    pass of the same loop, so ``matvec`` (TRPO's Fisher-vector product, a double
+    backward pass over the batch) is traced and compiled once, not twice.
     """
 
-    def body(_, c):
-        x, r, p, rr = c
-        ap = matvec(p)
+    def body(i, c):
+        x, r, p, rr, xax = c
+        last = i == iters  # the extra pass (curvature only): A x, no CG update
+        ap = matvec(jnp.where(last, x, p))
         pap = jnp.vdot(p, ap)
         alpha = jnp.where(pap > 0, rr / jnp.where(pap > 0, pap, 1.0), 0.0)
-        x = x + alpha * p
-        r = r - alpha * ap
-        rr_new = jnp.vdot(r, r)
+        x_new = x + alpha * p
+        r_new = r - alpha * ap
+        rr_new = jnp.vdot(r_new, r_new)
         beta = jnp.where(rr > 0, rr_new / jnp.where(rr > 0, rr, 1.0), 0.0)
-        return x, r, r + beta * p, rr_new
+        keep = lambda old, new: jnp.where(last, old, new)  # noqa: E731
+        return (keep(x, x_new), keep(r, r_new), keep(p, r_new + beta * p), keep(rr, rr_new),
+                jnp.where(last, jnp.vdot(x, ap), xax))
 
     x0 = jnp.zeros_like(b)
-    x, *_ = jax.lax.fori_loop(0, iters, body, (x0, b, b, jnp.vdot(b, b)))
-    return x
+    start = (x0, b, b, jnp.vdot(b, b), jnp.zeros((), b.dtype))
+    x, *_, xax = jax.lax.fori_loop(0, iters + int(curvature), body, start)
+    return (x, xax) if curvature else x
 
 
 def line_search(surrogate, kl, theta_old, full_step, max_kl, coef, iters: int):
     """First of ``theta_old + coef^k full_step`` (k < iters) that improves and keeps KL.
 
     ``surrogate(theta)`` is maximised; ``kl(theta)`` must stay ``<= max_kl``. All
-    candidates are evaluated at once (vmap); returns ``(theta, accepted fraction or 0)``.
+    candidates are evaluated at once (vmap). Returns ``(theta, accepted fraction, gain,
+    kl)``: the step taken, and the surrogate's gain and the KL there, both 0 when no
+    candidate is accepted (the parameters stay).
     """
     fracs = coef ** jnp.arange(iters, dtype=jnp.float32)
     cands = theta_old[None] + fracs[:, None] * full_step[None]
@@ -100,7 +109,8 @@ def line_search(surrogate, kl, theta_old, full_step, max_kl, coef, iters: int):
     ok = (improve > 0) & (kls <= max_kl) & jnp.isfinite(improve)
     first = jnp.argmax(ok)
     found = jnp.any(ok)
-    return jnp.where(found, cands[first], theta_old), jnp.where(found, fracs[first], 0.0)
+    return (jnp.where(found, cands[first], theta_old), jnp.where(found, fracs[first], 0.0),
+            jnp.where(found, improve[first], 0.0), jnp.where(found, kls[first], 0.0))
 
 
 class TRPO(OnPolicyLearner):
@@ -139,14 +149,12 @@ class TRPO(OnPolicyLearner):
         def fvp(v):
             return jax.jvp(kl_grad, (theta0,), (v,))[1] + hp.cg_damping * v
 
-        x = conjugate_gradient(fvp, g, self.static.cg_iters)
-        xfx = jnp.maximum(jnp.vdot(x, fvp(x)), 1e-12)
-        full_step = jnp.sqrt(2.0 * hp.max_kl / xfx) * x
-        theta, frac = line_search(surrogate, kl, theta0, full_step, hp.max_kl,
-                                  hp.backtrack_coef, self.static.backtrack_iters)
+        x, xfx = conjugate_gradient(fvp, g, self.static.cg_iters, curvature=True)
+        full_step = jnp.sqrt(2.0 * hp.max_kl / jnp.maximum(xfx, 1e-12)) * x
+        theta, frac, gain, kl_new = line_search(surrogate, kl, theta0, full_step, hp.max_kl,
+                                                hp.backtrack_coef, self.static.backtrack_iters)
         policy, log_std = unravel(theta)
-        return policy, log_std, {"surrogate_gain": surrogate(theta) - surrogate(theta0),
-                                 "approx_kl": kl(theta), "step_frac": frac}
+        return policy, log_std, {"surrogate_gain": gain, "approx_kl": kl_new, "step_frac": frac}
 
     def update(self, ts, hp, batch, adv, returns, key):
         """A natural-gradient policy step, then ``epochs`` Adam passes fitting ``V`` to the returns.
