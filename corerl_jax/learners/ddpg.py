@@ -39,15 +39,7 @@ from flax import struct
 from corerl_jax import replay
 from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners.hparams import build_hparams, hparam_names
-from corerl_jax.learners.rollout import (
-    KINDS,
-    PRIOR,
-    TRAIN,
-    batched_like,
-    kinds_to_run,
-    prior_rollout,
-    run_kinds,
-)
+from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, prior_rollout, run_kinds
 from corerl_jax.mixing import MixingHParams, mix, next_episode_lambda, step_lambda
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
@@ -388,12 +380,13 @@ class DDPG:
         x0 = self.env.sample_initial_state(k_reset)
         keys = jax.random.split(k_steps, self.env.episode_steps)
         every = self.static.eval_every
-        n_kinds = kinds_to_run((episode + 1) % every == 0 if every > 0 else None)
+        due = (episode + 1) % every == 0 if every > 0 else False
         unset = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), self._acc_init(x0))
-        slots = batched_like([unset] * len(KINDS), x0)  # one batching pass of the loop
-        ts, (acc, acc_prior, acc_eval) = run_kinds(
-            lambda kind, ts: self._rollout(ts, hp, prior, x0, keys, episode, kind), ts, slots,
-            n_kinds)
+        ts, accs = run_kinds(
+            lambda kind, ts: self._rollout(ts, hp, prior, x0, keys, episode, kind),
+            ts, batched_like(unset, x0), (TRAIN, PRIOR, EVAL),
+            last=jnp.where(due, 3, 2))
+        acc, acc_prior, acc_eval = accs[TRAIN], accs[PRIOR], accs[EVAL]
         prior_ret, prior_stats = acc_prior["ep"]["ret"], acc_prior["ep"]["stats"]
         eval_ret = acc_eval["ep"]["ret"]  # NaN unless evaluated this episode
         n_upd = jnp.maximum(acc["n_upd"], 1.0)

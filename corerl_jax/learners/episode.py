@@ -72,8 +72,12 @@ def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, u_rl, u_prior,
 
 
 def diverged(params, episode_return) -> jax.Array:
-    """True once any network parameter or the return is non-finite (bool ``[]``)."""
-    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(params)]))
+    """True once any network parameter or the return is non-finite (bool ``[]``).
+
+    One check over all parameters joined, not one per leaf: per leaf it compiled to some
+    15 kernels of every episode program."""
+    flat = jnp.concatenate([jnp.ravel(x).astype(jnp.float32) for x in jax.tree.leaves(params)])
+    finite = jnp.all(jnp.isfinite(flat))
     return ~(finite & jnp.all(jnp.isfinite(episode_return)))
 
 

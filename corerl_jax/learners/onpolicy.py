@@ -36,7 +36,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from corerl_jax.learners import episode as episode_lib
-from corerl_jax.learners.rollout import KINDS, PRIOR, TRAIN, batched_like, kinds_to_run, run_kinds
+from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, run_kinds
 from corerl_jax.mixing import mix, step_lambda
 from corerl_jax.networks import GaussianPolicy, ValueNet
 from envs_jax.base import PureEnv
@@ -400,18 +400,18 @@ class OnPolicyLearner:
         ts = ts.replace(key=key)
         x0s = jax.vmap(env.sample_initial_state)(jax.random.split(k_reset, N))
         keys = jax.random.split(k_roll, T * N).reshape(T, N, -1)
-        # TRAIN, PRIOR and (when due) EVAL through one traced rollout; `episodes` is
-        # unbatched, so the number of kinds is a plain loop bound under vmap
+        # EVAL (when due), PRIOR and TRAIN through one traced rollout; `episodes` is
+        # unbatched, so where the loop starts is a plain bound under vmap. TRAIN runs
+        # last: its batch is the one the loop hands on.
         every = self.static.eval_every
         eval_mask = ((episodes + 1) % every == 0) if every > 0 else jnp.zeros(N, bool)
-        n_kinds = kinds_to_run(jnp.any(eval_mask) if every > 0 else None)
-        slots = batched_like([self._empty_rollout(x0s)] * len(KINDS), x0s)
-        _, (train, (_, acc_prior), (_, acc_eval)) = run_kinds(
-            lambda kind, _: (None, self.rollout(ts, hp, prior, x0s, keys, episodes, kind)),
-            None, slots, n_kinds)
-        batch, acc = train
+        empty_batch, unset = batched_like(self._empty_rollout(x0s), x0s)
+        batch, accs = run_kinds(
+            lambda kind, _: self.rollout(ts, hp, prior, x0s, keys, episodes, kind),
+            empty_batch, unset, (EVAL, PRIOR, TRAIN), first=jnp.where(jnp.any(eval_mask), 0, 1))
+        acc, acc_prior = accs[TRAIN], accs[PRIOR]
         prior_ret, prior_stats = acc_prior["ret"], acc_prior["stats"]
-        eval_ret = jnp.where(eval_mask, acc_eval["ret"], jnp.nan)
+        eval_ret = jnp.where(eval_mask, accs[EVAL]["ret"], jnp.nan)
 
         adv, returns, reward_moments = self.advantages(ts, hp, batch)
         ts = ts.replace(reward_moments=reward_moments)

@@ -6,43 +6,44 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
 
 from corerl_jax import episode_stats
 from envs_jax.base import PureEnv
 
 Prior = Callable[[jax.Array], jax.Array]
 
-# The kinds of episode a learner's one rollout body serves, in the order an episode (or
-# iteration) runs them: learning, the prior alone from the same start (the paper's
-# baseline), and the deterministic evaluation when one is due. A learner traces its env
-# step, networks and statistics once for all three (the racecar's step alone is about 70
-# XLA kernels); the kind is shared by every run of a sweep, so branches on it stay real
-# branches under vmap.
+# The kinds of episode a learner's one rollout body serves: learning, the prior alone
+# from the same start (the paper's baseline), and the deterministic evaluation when one
+# is due. A learner traces its env step, networks and statistics once for all three (the
+# racecar's step alone is about 70 XLA kernels); the kind is shared by every run of a
+# sweep, so branches on it stay real branches under vmap.
 TRAIN, PRIOR, EVAL = 0, 1, 2
-KINDS = ("train", "prior", "eval")
 
 
-def kinds_to_run(eval_due) -> jax.Array | int:
-    """How many kinds run this episode: TRAIN and PRIOR, and EVAL when ``eval_due``
-    (an unbatched bool, or None when the learner never evaluates)."""
-    return 2 if eval_due is None else jnp.where(eval_due, 3, 2)
+def run_kinds(rollout, carry, unset, order: tuple[int, ...], first=0, last=None):
+    """``carry, acc = rollout(kind, carry)`` for the kinds ``order[first:last]``, in ONE loop.
 
-
-def run_kinds(rollout, carry, slots, n_kinds):
-    """``carry, out = rollout(kind, carry)`` for kind = TRAIN, PRIOR[, EVAL] in ONE loop.
-
-    ``slots`` holds one ``out`` per kind (NaN or zeros where a kind does not run); returns
-    the final ``carry`` and the slots, each filled by its kind. ``n_kinds`` comes from
-    :func:`kinds_to_run`: a loop bound shared by every run, so a skipped evaluation costs
-    nothing.
+    ``first`` and ``last`` may be traced (unbatched) ints: a kind not due this time
+    (evaluation) sits at one end of ``order`` and is left out of the loop's range, so it
+    costs nothing. The carry goes from one kind to the next (DDPG: the learner's state;
+    on-policy: the batch, whose last writer is TRAIN). Returns the final carry and
+    ``{kind: acc}`` for every kind in ``order``, ``unset`` (a pytree like ``acc``, NaN)
+    for a kind that did not run. Each kind's accumulators are recorded as one flat row
+    (``ravel_pytree``), one in-place write, not a select per leaf and kind.
     """
-    def body(kind, state):
-        carry, slots = state
-        carry, out = rollout(kind, carry)
-        return carry, [jax.tree.map(lambda new, old, k=k: jnp.where(kind == k, new, old),
-                                    out, slot) for k, slot in enumerate(slots)]
+    flat_unset, unravel = ravel_pytree(unset)
+    kinds = jnp.asarray(order, jnp.int32)
 
-    return jax.lax.fori_loop(0, n_kinds, body, (carry, list(slots)))
+    def body(i, state):
+        carry, rows = state
+        carry, acc = rollout(kinds[i], carry)
+        return carry, rows.at[i].set(ravel_pytree(acc)[0])
+
+    rows0 = jnp.tile(flat_unset, (len(order), 1))
+    carry, rows = jax.lax.fori_loop(first, len(order) if last is None else last, body,
+                                    (carry, rows0))
+    return carry, {kind: unravel(rows[i]) for i, kind in enumerate(order)}
 
 
 def batched_like(carry, ref):
