@@ -183,10 +183,10 @@ def _count_env_steps(monkeypatch, env) -> list:
 
 def test_an_episode_traces_the_env_step_once_for_training_the_prior_and_evaluation(
         setup, monkeypatch):
-    """TRAIN, PRIOR and EVAL run through one rollout body: the env step (about 70 XLA
-    kernels on the racecar) is traced and compiled once per episode program, not three
-    times. The PRIOR kind is the standalone prior rollout bit for bit, and neither it nor
-    EVAL changes the learner's state."""
+    """PRIOR and EVAL run through one rollout body, TRAIN through its own: the env step
+    (about 70 XLA kernels on the racecar) is traced twice per episode program, not three
+    times. The PRIOR kind is the standalone prior rollout (to float32 rounding: the shared
+    body is fused differently), and neither it nor EVAL changes the learner's state."""
     from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, prior_rollout
 
     env, agent, prior = setup
@@ -194,13 +194,14 @@ def test_an_episode_traces_the_env_step_once_for_training_the_prior_and_evaluati
     ts = agent.init(jax.random.PRNGKey(4), hp)
     calls = _count_env_steps(monkeypatch, env)
     jax.make_jaxpr(agent.run_episode)(ts, hp, prior, jnp.int32(1))  # an evaluated episode
-    assert len(calls) == 1
+    assert len(calls) == 2
     monkeypatch.undo()
 
     x0 = env.sample_initial_state(jax.random.PRNGKey(5))
     keys = jax.random.split(jax.random.PRNGKey(6), env.episode_steps)
-    rollout = jax.jit(agent._rollout)
-    trained, _ = rollout(ts, hp, prior, x0, keys, jnp.int32(0), jnp.int32(TRAIN))
+    trained, _ = jax.jit(agent._rollout, static_argnums=6)(ts, hp, prior, x0, keys,
+                                                           jnp.int32(0), TRAIN)
+    rollout = jax.jit(agent._rollout)  # the kind traced, as in the episode's loop
     assert int(trained.buffer.size) == env.episode_steps  # TRAIN stores and learns
     for kind in (PRIOR, EVAL):
         after, acc = rollout(trained, hp, prior, x0, keys, jnp.int32(1), jnp.int32(kind))
@@ -209,8 +210,8 @@ def test_an_episode_traces_the_env_step_once_for_training_the_prior_and_evaluati
         if kind == PRIOR:
             ret, stats = jax.jit(lambda x: prior_rollout(env, prior, x, agent.low,
                                                          agent.high))(x0)
-            np.testing.assert_array_equal(acc["ep"]["ret"], ret)
+            np.testing.assert_allclose(acc["ep"]["ret"], ret, rtol=1e-6)
             for name in stats:
-                np.testing.assert_array_equal(acc["ep"]["stats"][name], stats[name])
+                np.testing.assert_allclose(acc["ep"]["stats"][name], stats[name], rtol=1e-6)
         else:  # the deterministic mixed policy: not the prior's return
             assert float(acc["ep"]["ret"]) != float(ret)

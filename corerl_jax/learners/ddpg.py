@@ -236,10 +236,6 @@ class DDPG:
     def learn(self, ts: DDPGState, hp: HParams, key, do_update, prior: Prior | None = None):
         """One DDPG gradient step on a sampled batch, applied only where ``do_update``."""
         batch = replay.sample(ts.buffer, key, self.static.batch_size)
-        return self.learn_on(ts, hp, batch, do_update, prior)
-
-    def learn_on(self, ts: DDPGState, hp: HParams, batch, do_update, prior: Prior | None = None):
-        """:meth:`learn` on a given ``batch``."""
         (c_loss, q), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
             ts.critic, ts, batch, hp, prior
         )
@@ -260,25 +256,24 @@ class DDPG:
 
     # --- episodes --------------------------------------------------------------------
     def _rollout(self, ts, hp, prior, x0, keys, episode, kind):
-        """One episode from ``x0`` of the given ``kind`` (``TRAIN``, ``PRIOR`` or ``EVAL`` of
-        :mod:`corerl_jax.learners.rollout`, an unbatched int32): ``(state, accumulators)``.
+        """One episode from ``x0``: ``(state, accumulators)``.
 
-        TRAIN acts with ``mu(s)`` plus OU noise, mixed with the prior, stores each
-        transition and learns; EVAL acts with the deterministic mixed action and learns
-        nothing; PRIOR acts with the prior alone (the paper's baseline, from the same
-        start). One step body serves all three, so the env step, the networks and the
-        statistics are traced and compiled once, not once per kind (the racecar's step is
-        about 70 XLA kernels); ``kind`` is shared by every run of a sweep, so the learning
-        step stays a real branch under vmap, not a select. In EVAL and PRIOR the state
-        comes back unchanged.
+        ``kind`` is :data:`~corerl_jax.learners.rollout.TRAIN` (a Python int: the learning
+        episode, with ``mu(s)`` plus OU noise mixed with the prior, each transition stored
+        and learned from), or a traced, unbatched ``PRIOR`` or ``EVAL``: the prior alone
+        (the paper's baseline, from the same start) or the deterministic mixed action,
+        learning nothing. The two non-learning kinds share one traced body (one env step
+        in the program for both; the racecar's step is about 70 XLA kernels), and the
+        state comes back unchanged from them. Training keeps a body of its own: with
+        learning behind a branch on the kind, the cartpole grid ran 1.3× slower.
         """
         env, st = self.env, self.static
-        learn, prior_only = kind == TRAIN, kind == PRIOR
+        learn = isinstance(kind, int) and kind == TRAIN  # static
         es0 = env.reset_to(x0)
         zero = jnp.zeros((), jnp.float32)
         acc0 = self._acc_init(x0)
         # the original creates its OU process once and never resets it
-        ou0 = jnp.where(learn, ts.ou, 0.0) if st.noise_reset == "never" else jnp.zeros_like(ts.ou)
+        ou0 = ts.ou if (learn and st.noise_reset == "never") else jnp.zeros_like(ts.ou)
         carry0 = batched_like((ts, es0, ou0, es0.obs, zero, jnp.array(True), acc0), x0)
         min_size = st.batch_size + (1 if st.train_start == "more_than_batch" else 0)
 
@@ -288,29 +283,30 @@ class DDPG:
             k_noise, k_sample = jax.random.split(key)
             obs = es.obs
             u_prior = prior(obs)
-            mu, td = jax.lax.cond(  # the prior alone needs neither network
-                prior_only, lambda: (jnp.zeros_like(u_prior), zero),
-                lambda: (self.policy(ts.actor, obs), self.td_error(ts, hp, obs, prev_obs,
-                                                                    prev_r)))
-            ou = jnp.where(learn, ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta,
-                                          hp.noise_dt), ou)
-            u_rl = jnp.where(learn, mu + ou, mu)
+            mu = self.policy(ts.actor, obs)
+            if learn:
+                ou = ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta, hp.noise_dt)
+            u_rl = mu + ou if learn else mu
+            td = self.td_error(ts, hp, obs, prev_obs, prev_r)
             lam, rule = step_lambda(hp, td, t, episode, ts.lam_episode, st.lam_schedule)
-            action = jnp.where(prior_only, jnp.clip(u_prior, self.low, self.high),
-                               jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
+            action = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
+            if not learn:
+                action = jnp.where(kind == PRIOR, jnp.clip(u_prior, self.low, self.high), action)
             es_next = env.step(es, action)
-            if st.time_limit == "terminal":  # the original: y = r at the time limit too
-                terminated = es_next.done
-            else:
-                terminated = es_next.done * (1.0 - es_next.info["truncation"])
-            tr = replay.Transition(obs, u_rl, u_prior, action, es_next.reward, es_next.obs,
-                                   terminated, lam)
-            stored = alive & learn
-            ts = ts.replace(buffer=replay.add(ts.buffer, tr, stored),
-                            env_steps=ts.env_steps + stored.astype(jnp.int32))
-            can = stored & (ts.buffer.size >= min_size)
-            ts, closs, q = self._learn_if(learn, ts, hp, k_sample, can, prior)
-            do = can.astype(jnp.float32)
+            closs = q = zero
+            do = zero
+            if learn:
+                if st.time_limit == "terminal":  # the original: y = r at the time limit too
+                    terminated = es_next.done
+                else:
+                    terminated = es_next.done * (1.0 - es_next.info["truncation"])
+                tr = replay.Transition(obs, u_rl, u_prior, action, es_next.reward, es_next.obs,
+                                       terminated, lam)
+                ts = ts.replace(buffer=replay.add(ts.buffer, tr, alive),
+                                env_steps=ts.env_steps + alive.astype(jnp.int32))
+                can = alive & (ts.buffer.size >= min_size)
+                ts, closs, q = self.learn(ts, hp, k_sample, can, prior)
+                do = can.astype(jnp.float32)
             acc = {
                 "ep": episode_lib.update(
                     acc["ep"], env, alive=alive, t=t, reward=es_next.reward, lam=lam, td=td,
@@ -327,11 +323,10 @@ class DDPG:
 
         steps = jnp.arange(env.episode_steps)
         (ts, _, ou, *_, acc), _ = jax.lax.scan(step, carry0, (steps, keys))
-        rule_mean = acc["rule"] / jnp.maximum(acc["ep"]["n_td"], 1.0)
-        ts = ts.replace(ou=jnp.where(learn, ou, ts.ou) if st.noise_reset == "never" else ts.ou,
-                        lam_episode=jnp.where(learn, next_episode_lambda(hp, rule_mean,
-                                                                         episode + 1),
-                                              ts.lam_episode))
+        if learn:
+            rule_mean = acc["rule"] / jnp.maximum(acc["ep"]["n_td"], 1.0)
+            ts = ts.replace(ou=ou if st.noise_reset == "never" else ts.ou,
+                            lam_episode=next_episode_lambda(hp, rule_mean, episode + 1))
         return ts, acc
 
     def _acc_init(self, x0):
@@ -339,24 +334,6 @@ class DDPG:
         zero = jnp.zeros((), jnp.float32)
         return {"ep": episode_lib.init(self.env, x0), "closs": zero, "q": zero,
                 "n_upd": zero, "rule": zero}
-
-    def _learn_if(self, learn, ts: DDPGState, hp, key, do_update, prior):
-        """:meth:`learn` where ``learn`` (unbatched), else nothing: ``(state, loss, Q)``.
-
-        Only the networks and their optimiser states go through the branch; the replay
-        buffer is read, never passed back out, so XLA keeps it in place."""
-        names = ("actor", "critic", "target_actor", "target_critic", "actor_opt", "critic_opt")
-        nets = {n: getattr(ts, n) for n in names}
-        zero = jnp.zeros((), jnp.float32)
-
-        batch = replay.sample(ts.buffer, key, self.static.batch_size)
-
-        def update(_):
-            new, closs, q = self.learn_on(ts, hp, batch, do_update, prior)
-            return {n: getattr(new, n) for n in names}, closs, q
-
-        nets, closs, q = jax.lax.cond(learn, update, lambda _: (nets, zero, zero), None)
-        return ts.replace(**nets), closs, q
 
     def prior_return(self, prior, x0):
         """Return of the prior alone over one episode from ``x0`` (the paper's baseline).
@@ -370,23 +347,23 @@ class DDPG:
     def run_episode(self, ts: DDPGState, hp: HParams, prior: Prior, episode):
         """Train for one episode; returns the new state and that episode's metrics.
 
-        The episode's kinds run in turn through one rollout (:meth:`_rollout`): TRAIN,
-        then PRIOR from the same start, then EVAL of the trained policy when
-        ``(episode + 1) % eval_every == 0``. ``episode`` is the same for every run of a
-        sweep (unbatched), so the number of kinds is a plain loop bound under vmap.
+        TRAIN, then through one shared rollout (:meth:`_rollout`) PRIOR from the same
+        start and EVAL of the trained policy when ``(episode + 1) % eval_every == 0``.
+        ``episode`` is the same for every run of a sweep (unbatched), so the number of
+        kinds is a plain loop bound under vmap.
         """
         key, k_reset, k_steps = jax.random.split(ts.key, 3)
         ts = ts.replace(key=key)
         x0 = self.env.sample_initial_state(k_reset)
         keys = jax.random.split(k_steps, self.env.episode_steps)
+        ts, acc = self._rollout(ts, hp, prior, x0, keys, episode, TRAIN)
         every = self.static.eval_every
         due = (episode + 1) % every == 0 if every > 0 else False
         unset = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), self._acc_init(x0))
-        ts, accs = run_kinds(
-            lambda kind, ts: self._rollout(ts, hp, prior, x0, keys, episode, kind),
-            ts, batched_like(unset, x0), (TRAIN, PRIOR, EVAL),
-            last=jnp.where(due, 3, 2))
-        acc, acc_prior, acc_eval = accs[TRAIN], accs[PRIOR], accs[EVAL]
+        _, accs = run_kinds(
+            lambda kind, _: (None, self._rollout(ts, hp, prior, x0, keys, episode, kind)[1]),
+            None, batched_like(unset, x0), (PRIOR, EVAL), last=jnp.where(due, 2, 1))
+        acc_prior, acc_eval = accs[PRIOR], accs[EVAL]
         prior_ret, prior_stats = acc_prior["ep"]["ret"], acc_prior["ep"]["stats"]
         eval_ret = acc_eval["ep"]["ret"]  # NaN unless evaluated this episode
         n_upd = jnp.maximum(acc["n_upd"], 1.0)
