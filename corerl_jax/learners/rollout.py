@@ -13,11 +13,12 @@ from envs_jax.base import PureEnv
 
 Prior = Callable[[jax.Array], jax.Array]
 
-# The kinds of episode a learner's one rollout body serves: learning, the prior alone
-# from the same start (the paper's baseline), and the deterministic evaluation when one
-# is due. A learner traces its env step, networks and statistics once for all three (the
-# racecar's step alone is about 70 XLA kernels); the kind is shared by every run of a
-# sweep, so branches on it stay real branches under vmap.
+# The kinds of episode a learner runs: learning, the prior alone from the same start (the
+# paper's baseline), and the deterministic evaluation when one is due. Kinds that share
+# a rollout body trace its env step, networks and statistics once (the racecar's step
+# alone is about 70 XLA kernels): all three for the on-policy learners, PRIOR and EVAL for
+# DDPG, whose learning step behind a branch in every step cost 1.3x in run time. The kind
+# is shared by every run of a sweep, so branches on it stay real branches under vmap.
 TRAIN, PRIOR, EVAL = 0, 1, 2
 
 
