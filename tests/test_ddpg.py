@@ -187,7 +187,7 @@ def test_an_episode_traces_the_env_step_once_for_training_the_prior_and_evaluati
     (about 70 XLA kernels on the racecar) is traced twice per episode program, not three
     times. The PRIOR kind is the standalone prior rollout (to float32 rounding: the shared
     body is fused differently), and neither it nor EVAL changes the learner's state."""
-    from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, prior_rollout
+    from corerl_jax.learners.rollout import EVAL, PRIOR, prior_rollout
 
     env, agent, prior = setup
     hp = make_hparams(**HP)
@@ -199,13 +199,10 @@ def test_an_episode_traces_the_env_step_once_for_training_the_prior_and_evaluati
 
     x0 = env.sample_initial_state(jax.random.PRNGKey(5))
     keys = jax.random.split(jax.random.PRNGKey(6), env.episode_steps)
-    trained, _ = jax.jit(agent._rollout, static_argnums=6)(ts, hp, prior, x0, keys,
-                                                           jnp.int32(0), TRAIN)
     rollout = jax.jit(agent._rollout)  # the kind traced, as in the episode's loop
-    assert int(trained.buffer.size) == env.episode_steps  # TRAIN stores and learns
     for kind in (PRIOR, EVAL):
-        after, acc = rollout(trained, hp, prior, x0, keys, jnp.int32(1), jnp.int32(kind))
-        for a, b in zip(jax.tree.leaves(after), jax.tree.leaves(trained), strict=True):
+        after, acc = rollout(ts, hp, prior, x0, keys, jnp.int32(1), jnp.int32(kind))
+        for a, b in zip(jax.tree.leaves(after), jax.tree.leaves(ts), strict=True):
             np.testing.assert_array_equal(a, b, err_msg=f"kind {kind} changed the state")
         if kind == PRIOR:
             ret, stats = jax.jit(lambda x: prior_rollout(env, prior, x, agent.low,

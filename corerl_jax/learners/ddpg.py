@@ -39,7 +39,7 @@ from flax import struct
 from corerl_jax import replay
 from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners.hparams import build_hparams, hparam_names
-from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, prior_rollout, run_kinds
+from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, run_kinds
 from corerl_jax.mixing import MixingHParams, mix, next_episode_lambda, step_lambda
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
@@ -334,15 +334,6 @@ class DDPG:
         zero = jnp.zeros((), jnp.float32)
         return {"ep": episode_lib.init(self.env, x0), "closs": zero, "q": zero,
                 "n_upd": zero, "rule": zero}
-
-    def prior_return(self, prior, x0):
-        """Return of the prior alone over one episode from ``x0`` (the paper's baseline).
-
-        Returns ``(return, episode stats)``; the stats are the env's ``step_stats``
-        reduced over the episode, reported as ``prior_<name>``. (The sweep's episodes run
-        it as the PRIOR kind of :meth:`_rollout`; this is the standalone rollout.)
-        """
-        return prior_rollout(self.env, prior, x0, self.low, self.high)
 
     def run_episode(self, ts: DDPGState, hp: HParams, prior: Prior, episode):
         """Train for one episode; returns the new state and that episode's metrics.
