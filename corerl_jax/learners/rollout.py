@@ -27,10 +27,10 @@ def run_kinds(rollout, carry, unset, order: tuple[int, ...], first=0, last=None)
 
     ``first`` and ``last`` may be traced (unbatched) ints: a kind not due this time
     (evaluation) sits at one end of ``order`` and is left out of the loop's range, so it
-    costs nothing. The carry goes from one kind to the next (DDPG: the learner's state;
-    on-policy: the batch, whose last writer is TRAIN). Returns the final carry and
-    ``{kind: acc}`` for every kind in ``order``, ``unset`` (a pytree like ``acc``, NaN)
-    for a kind that did not run. Each kind's accumulators are recorded as one flat row
+    costs nothing. The carry goes from one kind to the next (on-policy: the batch, whose
+    last writer is TRAIN; DDPG's prior and evaluation episodes carry nothing). Returns the
+    final carry and ``{kind: acc}`` for every kind in ``order``, ``unset`` (a pytree like
+    ``acc``, NaN) for a kind that did not run. Each kind's accumulators are recorded as one flat row
     (``ravel_pytree``), one in-place write, not a select per leaf and kind.
     """
     flat_unset, unravel = ravel_pytree(unset)
