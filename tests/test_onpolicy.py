@@ -276,11 +276,11 @@ def test_ppo_sweep_interrupted_then_resumed_equals_uninterrupted(tmp_path, tiny_
         np.testing.assert_array_equal(resumed.metrics[name], whole.metrics[name], err_msg=name)
 
 
-def test_an_iteration_traces_the_env_step_once_and_its_prior_kind_is_the_prior_alone(
+def test_an_iteration_traces_the_env_step_twice_and_its_prior_kind_is_the_prior_alone(
         cartpole, monkeypatch):
-    """The policy sample, the prior alone and the evaluation share one traced rollout
-    (one env step in the program, not three); the PRIOR kind is the standalone prior
-    rollout of each env, bit for bit."""
+    """Training has its own rollout; the prior alone and the evaluation share one traced
+    rollout (two env steps in the program, not three); the PRIOR kind is the standalone
+    prior rollout of each env, bit for bit."""
     from corerl_jax.learners.rollout import PRIOR, prior_rollout
 
     env, prior = cartpole
@@ -292,7 +292,7 @@ def test_an_iteration_traces_the_env_step_once_and_its_prior_kind_is_the_prior_a
     monkeypatch.setattr(type(env), "step",
                         lambda self, *a, **k: (calls.append(1), step(self, *a, **k))[1])
     jax.make_jaxpr(agent.run_iteration)(ts, hp, prior, jnp.arange(2))
-    assert len(calls) == 1
+    assert len(calls) == 2
     monkeypatch.undo()
 
     N, T = agent.static.n_envs, env.episode_steps

@@ -46,6 +46,14 @@ LOG_2PI = math.log(2.0 * math.pi)
 REWARD_CLIP = 10.0
 
 
+def _by_kind(kind, which: int, if_which, otherwise):
+    """``if_which`` where the episode kind is ``which``: chosen in Python for a static
+    (Python int) kind, a select for a traced one."""
+    if isinstance(kind, int):
+        return if_which if kind == which else otherwise
+    return jnp.where(kind == which, if_which, otherwise)
+
+
 def _lead(x: jax.Array, ndim: int) -> jax.Array:
     """``x`` with leading unit axes up to ``ndim`` (explicit broadcasting)."""
     return x.reshape((1,) * (ndim - x.ndim) + x.shape)
@@ -284,9 +292,10 @@ class OnPolicyLearner:
         """One episode in each of the ``N`` envs from ``x0s [N, S]``; ``keys [T, N]``.
 
         ``kind`` (:data:`~corerl_jax.learners.rollout.TRAIN`, ``PRIOR`` or ``EVAL``; an
-        unbatched int, possibly traced) picks the actor: the policy sample mixed with the
-        prior, the prior alone, or the policy mean mixed with the prior. Returns the
-        :class:`Batch` and per-env accumulators (return, lambda, ...).
+        unbatched int) picks the actor: the policy sample mixed with the prior, the prior
+        alone, or the policy mean mixed with the prior. A Python int is a static choice
+        (training); a traced one selects per step (the shared prior/evaluation body).
+        Returns the :class:`Batch` and per-env accumulators (return, lambda, ...).
         """
         env = self.env
         reward_std = moments_std(ts.reward_moments)
@@ -301,13 +310,13 @@ class OnPolicyLearner:
             u_prior = prior(obs)
             mean = self.policy_mean(ts.policy, ts, obs)
             noise = jax.random.normal(key, mean.shape)
-            u_rl = jnp.where(kind == TRAIN, mean + jnp.exp(ts.log_std) * noise, mean)
+            u_rl = _by_kind(kind, TRAIN, mean + jnp.exp(ts.log_std) * noise, mean)
             log_prob = gaussian_log_prob(u_rl, mean, ts.log_std)
             v = self.value(ts.value, ts, obs)
             delta = prev_r + hp.gamma * reward_std * v - reward_std * prev_v
             lam, _ = step_lambda(hp, delta, t, episode, hp.lam_warmup)  # per_step schedule
-            action = jnp.where(kind == PRIOR, jnp.clip(u_prior, self.low, self.high),
-                               jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
+            action = _by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high),
+                              jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
             es_next = env.step(es, action)
             m = alive.astype(jnp.float32)
             acc = episode_lib.update(
@@ -329,18 +338,11 @@ class OnPolicyLearner:
         batch = Batch(*out, final_obs=es_last.obs)
         return batch, acc
 
-    def _empty_rollout(self, x0s):
-        """What :meth:`rollout` returns, shaped for ``x0s [N, S]`` and NaN-filled: the
-        slot of a kind that does not run."""
-        env, T, N = self.env, self.env.episode_steps, x0s.shape[0]
-        O, A = env.observation_size, env.action_size
-        nan = lambda *shape: jnp.full(shape, jnp.nan, jnp.float32)  # noqa: E731
-        batch = Batch(obs=nan(T, N, O), u_rl=nan(T, N, A), log_prob=nan(T, N),
-                      mean=nan(T, N, A), value=nan(T, N), reward=nan(T, N),
-                      terminated=nan(T, N), done=nan(T, N), valid=nan(T, N),
-                      final_obs=nan(N, O))
-        acc = jax.vmap(lambda x0: episode_lib.init(env, x0))(x0s)
-        return batch, jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), acc)
+    def _unset_acc(self, x0s):
+        """Per-env accumulators like :meth:`rollout`'s for ``x0s [N, S]``, NaN-filled: the
+        slot of a kind that does not run (evaluation when none is due)."""
+        acc = jax.vmap(lambda x0: episode_lib.init(self.env, x0))(x0s)
+        return jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), acc)
 
     def advantages(self, ts: OnPolicyState, hp, batch: Batch):
         """Scaled rewards -> GAE advantages and value targets ``[T, N]``; new reward moments."""
@@ -400,16 +402,18 @@ class OnPolicyLearner:
         ts = ts.replace(key=key)
         x0s = jax.vmap(env.sample_initial_state)(jax.random.split(k_reset, N))
         keys = jax.random.split(k_roll, T * N).reshape(T, N, -1)
-        # EVAL (when due), PRIOR and TRAIN through one traced rollout; `episodes` is
-        # unbatched, so where the loop starts is a plain bound under vmap. TRAIN runs
-        # last: its batch is the one the loop hands on.
+        # TRAIN in its own body (static kind), then PRIOR and EVAL (when due) through one
+        # shared traced rollout; `episodes` is unbatched, so where the loop ends is a
+        # plain bound under vmap. (TRAIN in the shared loop as well, its batch carried
+        # through it, ran PPO and TRPO about 4-6 % slower for 8 fewer TRPO kernels.)
         every = self.static.eval_every
         eval_mask = ((episodes + 1) % every == 0) if every > 0 else jnp.zeros(N, bool)
-        empty_batch, unset = batched_like(self._empty_rollout(x0s), x0s)
-        batch, accs = run_kinds(
-            lambda kind, _: self.rollout(ts, hp, prior, x0s, keys, episodes, kind),
-            empty_batch, unset, (EVAL, PRIOR, TRAIN), first=jnp.where(jnp.any(eval_mask), 0, 1))
-        acc, acc_prior = accs[TRAIN], accs[PRIOR]
+        batch, acc = self.rollout(ts, hp, prior, x0s, keys, episodes, TRAIN)
+        unset = batched_like(self._unset_acc(x0s), x0s)
+        _, accs = run_kinds(
+            lambda kind, _: (None, self.rollout(ts, hp, prior, x0s, keys, episodes, kind)[1]),
+            None, unset, (PRIOR, EVAL), last=jnp.where(jnp.any(eval_mask), 2, 1))
+        acc_prior = accs[PRIOR]
         prior_ret, prior_stats = acc_prior["ret"], acc_prior["stats"]
         eval_ret = jnp.where(eval_mask, accs[EVAL]["ret"], jnp.nan)
 

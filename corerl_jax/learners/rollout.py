@@ -14,11 +14,12 @@ from envs_jax.base import PureEnv
 Prior = Callable[[jax.Array], jax.Array]
 
 # The kinds of episode a learner runs: learning, the prior alone from the same start (the
-# paper's baseline), and the deterministic evaluation when one is due. Kinds that share
-# a rollout body trace its env step, networks and statistics once (the racecar's step
-# alone is about 70 XLA kernels): all three for the on-policy learners, PRIOR and EVAL for
-# DDPG, whose learning step behind a branch in every step cost 1.3x in run time. The kind
-# is shared by every run of a sweep, so branches on it stay real branches under vmap.
+# paper's baseline), and the deterministic evaluation when one is due. PRIOR and EVAL share
+# one rollout body, which traces its env step, networks and statistics once (the racecar's
+# step alone is about 70 XLA kernels). TRAIN keeps a body of its own in every learner:
+# DDPG's learning step behind a branch in every step cost 1.3x in run time, and the
+# on-policy batch carried through the shared loop 4-6 %. The kind is shared by every run
+# of a sweep, so branches on it stay real branches under vmap.
 TRAIN, PRIOR, EVAL = 0, 1, 2
 
 
@@ -27,8 +28,8 @@ def run_kinds(rollout, carry, unset, order: tuple[int, ...], first=0, last=None)
 
     ``first`` and ``last`` may be traced (unbatched) ints: a kind not due this time
     (evaluation) sits at one end of ``order`` and is left out of the loop's range, so it
-    costs nothing. The carry goes from one kind to the next (on-policy: the batch, whose
-    last writer is TRAIN; DDPG's prior and evaluation episodes carry nothing). Returns the
+    costs nothing. The carry goes from one kind to the next (the learners' prior and
+    evaluation episodes carry nothing, ``None``). Returns the
     final carry and ``{kind: acc}`` for every kind in ``order``, ``unset`` (a pytree like
     ``acc``, NaN) for a kind that did not run. Each kind's accumulators are recorded as one flat row
     (``ravel_pytree``), one in-place write, not a select per leaf and kind.
