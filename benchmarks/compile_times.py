@@ -15,6 +15,12 @@ the configs in turn (one pass over all of them, then the next), and reports the 
 and the range: on a shared 2-core machine one run's speed drifts by 20-40 %, so a single
 pair says little about a 10 % change. ``--quick`` measures once; ``--smoke`` runs the tiny
 test config only.
+
+Beside each pair, the machine's speed: the compile seconds of a fixed reference program
+(:func:`reference_seconds`, about 150 XLA kernels, independent of this project's code),
+and each config's cold seconds in units of it. The same machine has been seen to compile
+1.3-1.6x slower for half an hour at a time; the ratio tells a change of the code from a
+change of the machine between two tables.
 """
 
 from __future__ import annotations
@@ -48,13 +54,48 @@ def _one_run(config: Path, out: Path, cache: Path, episodes: int | None) -> dict
     return json.loads((out / "meta.json").read_text())
 
 
+def _reference_program(x, w):
+    """48 dense layers with element-wise work and a row reduction between them, in a
+    100-step scan: XLA:CPU compiles it to about 150 kernels."""
+    import jax
+    import jax.numpy as jnp
+
+    def step(c, i):
+        h = c
+        for k in range(48):
+            h = (jnp.tanh(h @ w[k % 4]) * (1.0 + 0.01 * k)
+                 + jnp.sin(h) * jnp.sum(h, axis=1, keepdims=True) * 1e-3)
+        return c + 0.01 * h, jnp.max(h)
+
+    return jax.lax.scan(step, x, jnp.arange(100.0))
+
+
+def reference_seconds(repeats: int = 3) -> float:
+    """Median XLA compile seconds of :func:`_reference_program` (about 1.5 s on an idle
+    2-core AMD EPYC in its fast phase): how fast this machine compiles right now. Each
+    repeat differs in an inert compile option, so no cache serves it."""
+    import time
+
+    import jax
+    import jax.numpy as jnp
+
+    lowered = jax.jit(_reference_program).lower(jnp.ones((8, 64)), jnp.ones((4, 64, 64)))
+    seconds = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        lowered.compile(compiler_options={"xla_cpu_collective_timeout_seconds": 3000 + r})
+        seconds.append(time.perf_counter() - t0)
+    return statistics.median(seconds)
+
+
 def measure(config: Path, one_chunk: bool = True) -> dict:
-    """``{cold_s, warm_s, ratio, setup_cold_s, setup_warm_s, load_1min}`` of one config
-    (two fresh processes)."""
+    """``{cold_s, warm_s, ratio, setup_cold_s, setup_warm_s, load_1min, reference_s}`` of
+    one config (two fresh processes; the reference program's compile seconds just before)."""
     import yaml
 
     chunk = yaml.safe_load(config.read_text())["sweep"]["chunk_episodes"] if one_chunk else None
     load = os.getloadavg()[0]
+    reference = reference_seconds()
     with tempfile.TemporaryDirectory(prefix="corerl-compile-bench-") as tmp:
         tmp = Path(tmp)
         cold = _one_run(config, tmp / "cold", tmp / "cache", chunk)
@@ -62,7 +103,7 @@ def measure(config: Path, one_chunk: bool = True) -> dict:
     return {"cold_s": cold["compile_seconds"], "warm_s": warm["compile_seconds"],
             "ratio": cold["compile_seconds"] / max(warm["compile_seconds"], 1e-9),
             "setup_cold_s": cold["setup_seconds"], "setup_warm_s": warm["setup_seconds"],
-            "load_1min": load}
+            "load_1min": load, "reference_s": reference}
 
 
 REPEATS = {"full": 3, "quick": 1, "smoke": 1}
@@ -87,15 +128,20 @@ def run(mode: str) -> dict:
         m = {"cold_s": statistics.median(cold), "warm_s": statistics.median(warm),
              "cold_runs": cold, "warm_runs": warm, "load_1min": max(loads),
              "setup_cold_s": statistics.median(x["setup_cold_s"] for x in ms),
-             "setup_warm_s": statistics.median(x["setup_warm_s"] for x in ms)}
+             "setup_warm_s": statistics.median(x["setup_warm_s"] for x in ms),
+             "reference_runs": [x["reference_s"] for x in ms],
+             "cold_over_reference": statistics.median(x["cold_s"] / x["reference_s"]
+                                                      for x in ms)}
         m["ratio"] = m["cold_s"] / max(m["warm_s"], 1e-9)
         per[name] = m
         rows.append([f"`{name}`", f"{m['cold_s']:.1f}", _span(cold, 1), f"{m['warm_s']:.2f}",
                      f"{m['ratio']:.1f}x", f"{m['setup_cold_s']:.1f} / {m['setup_warm_s']:.1f}",
+                     _span(m["reference_runs"], 2), f"{m['cold_over_reference']:.1f}",
                      _span(loads, 1)])
     table = benchlib.md_table(
         ["config", "cold compile, median (s)", "cold, range", "warm, cached (s)",
-         "cold / warm", "set-up before it, cold / warm (s)", "load (1 min)"], rows)
+         "cold / warm", "set-up before it, cold / warm (s)", "reference program (s)",
+         "cold / reference", "load (1 min)"], rows)
     return {"configs": per, "table": table, "repeats": REPEATS[mode],
             "min_warm_speedup": min(m["ratio"] for m in per.values())}
 

@@ -87,6 +87,9 @@ def test_run_smoke_writes_bench_files(tmp_path):
     text = (tmp_path / "bench.md").read_text()
     assert "## Summary" in text and "Memory per run" in text
     assert bench["min_warm_speedup"] > 0
+    # the machine's compile speed beside every config's cold seconds
+    compile_cfg = next(iter(bench["sections"]["compile"]["configs"].values()))
+    assert compile_cfg["reference_runs"][0] > 0 and compile_cfg["cold_over_reference"] > 0
     # the grid against its own ceiling, both measured in the run
     assert bench["bare_update_limit_steps_per_s"] > 0 and bench["fraction_of_limit"] > 0
     for name in ("env_throughput", "sweep_throughput", "flops", "memory", "compile_times",
