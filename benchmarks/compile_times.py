@@ -25,6 +25,7 @@ change of the machine between two tables.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import statistics
@@ -70,10 +71,13 @@ def _reference_program(x, w):
     return jax.lax.scan(step, x, jnp.arange(100.0))
 
 
+_REFERENCE_COMPILES = itertools.count()
+
+
 def reference_seconds(repeats: int = 3) -> float:
     """Median XLA compile seconds of :func:`_reference_program` (about 1.5 s on an idle
-    2-core AMD EPYC in its fast phase): how fast this machine compiles right now. Each
-    repeat differs in an inert compile option, so no cache serves it."""
+    2-core AMD EPYC): how fast this machine compiles right now. Every compile differs in
+    an inert compile option, so no cache serves it (jax keeps compiled programs in memory)."""
     import time
 
     import jax
@@ -81,9 +85,10 @@ def reference_seconds(repeats: int = 3) -> float:
 
     lowered = jax.jit(_reference_program).lower(jnp.ones((8, 64)), jnp.ones((4, 64, 64)))
     seconds = []
-    for r in range(repeats):
+    for _ in range(repeats):
+        inert = {"xla_cpu_collective_timeout_seconds": 3000 + next(_REFERENCE_COMPILES)}
         t0 = time.perf_counter()
-        lowered.compile(compiler_options={"xla_cpu_collective_timeout_seconds": 3000 + r})
+        lowered.compile(compiler_options=inert)
         seconds.append(time.perf_counter() - t0)
     return statistics.median(seconds)
 
