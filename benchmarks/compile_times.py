@@ -19,7 +19,7 @@ test config only.
 Beside each pair, the machine's speed: the compile seconds of a fixed reference program
 (:func:`reference_seconds`, about 150 XLA kernels, independent of this project's code),
 and each config's cold seconds in units of it. The same machine has been seen to compile
-1.3-1.6x slower for half an hour at a time; the ratio tells a change of the code from a
+1.3-2.7x slower for half an hour at a time; the ratio tells a change of the code from a
 change of the machine between two tables.
 """
 

@@ -39,7 +39,7 @@ from flax import struct
 from corerl_jax import replay
 from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners.hparams import build_hparams, hparam_names
-from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, run_kinds
+from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
 from corerl_jax.mixing import MixingHParams, mix, next_episode_lambda, step_lambda
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
@@ -289,9 +289,8 @@ class DDPG:
             u_rl = mu + ou if learn else mu
             td = self.td_error(ts, hp, obs, prev_obs, prev_r)
             lam, rule = step_lambda(hp, td, t, episode, ts.lam_episode, st.lam_schedule)
-            action = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
-            if not learn:
-                action = jnp.where(kind == PRIOR, jnp.clip(u_prior, self.low, self.high), action)
+            action = by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high),
+                             jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
             es_next = env.step(es, action)
             closs = q = zero
             do = zero
@@ -351,9 +350,8 @@ class DDPG:
         every = self.static.eval_every
         due = (episode + 1) % every == 0 if every > 0 else False
         unset = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), self._acc_init(x0))
-        _, accs = run_kinds(
-            lambda kind, _: (None, self._rollout(ts, hp, prior, x0, keys, episode, kind)[1]),
-            None, batched_like(unset, x0), (PRIOR, EVAL), last=jnp.where(due, 2, 1))
+        accs = run_kinds(lambda kind: self._rollout(ts, hp, prior, x0, keys, episode, kind)[1],
+                         batched_like(unset, x0), (PRIOR, EVAL), last=jnp.where(due, 2, 1))
         acc_prior, acc_eval = accs[PRIOR], accs[EVAL]
         prior_ret, prior_stats = acc_prior["ep"]["ret"], acc_prior["ep"]["stats"]
         eval_ret = acc_eval["ep"]["ret"]  # NaN unless evaluated this episode

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from corerl_jax.learners import episode as episode_lib
-from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, run_kinds
+from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
 from corerl_jax.mixing import mix, step_lambda
 from corerl_jax.networks import GaussianPolicy, ValueNet
 from envs_jax.base import PureEnv
@@ -44,14 +44,6 @@ from envs_jax.base import PureEnv
 Prior = Callable[[jax.Array], jax.Array]
 LOG_2PI = math.log(2.0 * math.pi)
 REWARD_CLIP = 10.0
-
-
-def _by_kind(kind, which: int, if_which, otherwise):
-    """``if_which`` where the episode kind is ``which``: chosen in Python for a static
-    (Python int) kind, a select for a traced one."""
-    if isinstance(kind, int):
-        return if_which if kind == which else otherwise
-    return jnp.where(kind == which, if_which, otherwise)
 
 
 def _lead(x: jax.Array, ndim: int) -> jax.Array:
@@ -310,12 +302,12 @@ class OnPolicyLearner:
             u_prior = prior(obs)
             mean = self.policy_mean(ts.policy, ts, obs)
             noise = jax.random.normal(key, mean.shape)
-            u_rl = _by_kind(kind, TRAIN, mean + jnp.exp(ts.log_std) * noise, mean)
+            u_rl = by_kind(kind, TRAIN, mean + jnp.exp(ts.log_std) * noise, mean)
             log_prob = gaussian_log_prob(u_rl, mean, ts.log_std)
             v = self.value(ts.value, ts, obs)
             delta = prev_r + hp.gamma * reward_std * v - reward_std * prev_v
             lam, _ = step_lambda(hp, delta, t, episode, hp.lam_warmup)  # per_step schedule
-            action = _by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high),
+            action = by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high),
                               jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
             es_next = env.step(es, action)
             m = alive.astype(jnp.float32)
@@ -405,14 +397,13 @@ class OnPolicyLearner:
         # TRAIN in its own body (static kind), then PRIOR and EVAL (when due) through one
         # shared traced rollout; `episodes` is unbatched, so where the loop ends is a
         # plain bound under vmap. (TRAIN in the shared loop as well, its batch carried
-        # through it, ran PPO and TRPO about 4-6 % slower for 8 fewer TRPO kernels.)
+        # through it, ran PPO about 4 % and TRPO 3-7 % slower, for 25 fewer kernels.)
         every = self.static.eval_every
         eval_mask = ((episodes + 1) % every == 0) if every > 0 else jnp.zeros(N, bool)
         batch, acc = self.rollout(ts, hp, prior, x0s, keys, episodes, TRAIN)
         unset = batched_like(self._unset_acc(x0s), x0s)
-        _, accs = run_kinds(
-            lambda kind, _: (None, self.rollout(ts, hp, prior, x0s, keys, episodes, kind)[1]),
-            None, unset, (PRIOR, EVAL), last=jnp.where(jnp.any(eval_mask), 2, 1))
+        accs = run_kinds(lambda kind: self.rollout(ts, hp, prior, x0s, keys, episodes, kind)[1],
+                         unset, (PRIOR, EVAL), last=jnp.where(jnp.any(eval_mask), 2, 1))
         acc_prior = accs[PRIOR]
         prior_ret, prior_stats = acc_prior["ret"], acc_prior["stats"]
         eval_ret = jnp.where(eval_mask, accs[EVAL]["ret"], jnp.nan)

@@ -18,34 +18,37 @@ Prior = Callable[[jax.Array], jax.Array]
 # one rollout body, which traces its env step, networks and statistics once (the racecar's
 # step alone is about 70 XLA kernels). TRAIN keeps a body of its own in every learner:
 # DDPG's learning step behind a branch in every step cost 1.3x in run time, and the
-# on-policy batch carried through the shared loop 4-6 %. The kind is shared by every run
+# on-policy batch carried through the shared loop 3-7 %. The kind is shared by every run
 # of a sweep, so branches on it stay real branches under vmap.
 TRAIN, PRIOR, EVAL = 0, 1, 2
 
 
-def run_kinds(rollout, carry, unset, order: tuple[int, ...], first=0, last=None):
-    """``carry, acc = rollout(kind, carry)`` for the kinds ``order[first:last]``, in ONE loop.
+def run_kinds(rollout, unset, order: tuple[int, ...], last=None):
+    """``acc = rollout(kind)`` for the kinds ``order[:last]``, in ONE loop.
 
-    ``first`` and ``last`` may be traced (unbatched) ints: a kind not due this time
-    (evaluation) sits at one end of ``order`` and is left out of the loop's range, so it
-    costs nothing. The carry goes from one kind to the next (the learners' prior and
-    evaluation episodes carry nothing, ``None``). Returns the
-    final carry and ``{kind: acc}`` for every kind in ``order``, ``unset`` (a pytree like
-    ``acc``, NaN) for a kind that did not run. Each kind's accumulators are recorded as one flat row
-    (``ravel_pytree``), one in-place write, not a select per leaf and kind.
+    ``last`` may be a traced (unbatched) int: a kind not due this time (evaluation) sits
+    at the end of ``order`` and is left out of the loop's range, so it costs nothing.
+    Returns ``{kind: acc}`` for every kind in ``order``, ``unset`` (a pytree like ``acc``,
+    NaN) for a kind that did not run. Each kind's accumulators are recorded as one flat
+    row (``ravel_pytree``), one in-place write, not a select per leaf and kind.
     """
     flat_unset, unravel = ravel_pytree(unset)
     kinds = jnp.asarray(order, jnp.int32)
 
-    def body(i, state):
-        carry, rows = state
-        carry, acc = rollout(kinds[i], carry)
-        return carry, rows.at[i].set(ravel_pytree(acc)[0])
+    def body(i, rows):
+        return rows.at[i].set(ravel_pytree(rollout(kinds[i]))[0])
 
     rows0 = jnp.tile(flat_unset, (len(order), 1))
-    carry, rows = jax.lax.fori_loop(first, len(order) if last is None else last, body,
-                                    (carry, rows0))
-    return carry, {kind: unravel(rows[i]) for i, kind in enumerate(order)}
+    rows = jax.lax.fori_loop(0, len(order) if last is None else last, body, rows0)
+    return {kind: unravel(rows[i]) for i, kind in enumerate(order)}
+
+
+def by_kind(kind, which: int, if_which, otherwise):
+    """``if_which`` where the episode kind is ``which``, else ``otherwise``: chosen in
+    Python for a static (Python int) kind, a select for a traced one."""
+    if isinstance(kind, int):
+        return if_which if kind == which else otherwise
+    return jnp.where(kind == which, if_which, otherwise)
 
 
 def batched_like(carry, ref):
