@@ -6,8 +6,10 @@ issue's keys; its numbers mean nothing. Peers that are not installed are reporte
 skipped, never dropped. Run it with ``python -m pytest -q -m bench tests/test_benchmarks.py``.
 """
 
+import importlib
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -63,6 +65,33 @@ def test_memory_per_run_adds_up():
     assert r["total_bytes"] >= r["buffer_bytes"] + r["param_bytes"] + r["optimizer_bytes"]
     assert r["largest_grid_24GiB"] == 24 * 2**30 // r["estimate_bytes_per_run"]
     assert jax.devices()  # shapes only: nothing had to compile
+
+
+def test_ab_chunk_loads_a_revision_under_its_own_package_names(tmp_path):
+    """``benchmarks/ab_chunk.py`` runs a git revision beside this checkout in one process:
+    the revision's packages are renamed, and so is every import between them, so that
+    neither version's code reaches into the other's."""
+    if subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                      check=False).returncode:
+        pytest.skip("not a git checkout")
+    import ab_chunk
+
+    ab_chunk.export_revision("HEAD", tmp_path)
+    sweep_src = (tmp_path / "corerl_jax_base" / "sweep.py").read_text()
+    assert "from corerl_jax_base" in sweep_src
+    assert not re.search(r"\b(corerl_jax|envs_jax)\b", sweep_src)
+    sys.path.insert(0, str(tmp_path))
+    try:
+        rollout = importlib.import_module("corerl_jax_base.learners.rollout")
+        assert Path(rollout.__file__).is_relative_to(tmp_path)
+        assert rollout.PureEnv.__module__ == "envs_jax_base.base"
+    finally:
+        sys.path.remove(str(tmp_path))
+        for name in [m for m in sys.modules
+                     if m.split(".")[0] in ("corerl_jax_base", "envs_jax_base")]:
+            del sys.modules[name]
+    with pytest.raises(SystemExit, match="--against no-such-revision"):
+        ab_chunk.export_revision("no-such-revision", tmp_path / "none")
 
 
 def test_a_missing_peer_is_skipped_with_the_reason():
