@@ -91,7 +91,8 @@ def build(package: str, config_path: Path, name: str) -> Side:
         lowering = contextlib.nullcontext
     cfg = config.validate(config.load(config_path))
     env = sweep.make_env(cfg)
-    if sweep.make_priors(cfg, env, grid.axis_points(cfg)) is not None:
+    make_priors = getattr(sweep, "make_priors", None)  # absent before prior.* axes
+    if make_priors is not None and make_priors(cfg, env, grid.axis_points(cfg)) is not None:
         raise SystemExit(f"{config_path}: a prior.* axis (one prior per run) is not supported"
                          " here; use a config without one")
     prior, agent = sweep.make_prior(cfg, env), sweep.make_agent(cfg, env)
