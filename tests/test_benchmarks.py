@@ -6,7 +6,6 @@ issue's keys; its numbers mean nothing. Peers that are not installed are reporte
 skipped, never dropped. Run it with ``python -m pytest -q -m bench tests/test_benchmarks.py``.
 """
 
-import importlib
 import json
 import os
 import re
@@ -80,16 +79,16 @@ def test_ab_chunk_loads_a_revision_under_its_own_package_names(tmp_path):
     sweep_src = (tmp_path / "corerl_jax_base" / "sweep.py").read_text()
     assert "from corerl_jax_base" in sweep_src
     assert not re.search(r"\b(corerl_jax|envs_jax)\b", sweep_src)
-    sys.path.insert(0, str(tmp_path))
-    try:
-        rollout = importlib.import_module("corerl_jax_base.learners.rollout")
-        assert Path(rollout.__file__).is_relative_to(tmp_path)
-        assert rollout.PureEnv.__module__ == "envs_jax_base.base"
-    finally:
-        sys.path.remove(str(tmp_path))
-        for name in [m for m in sys.modules
-                     if m.split(".")[0] in ("corerl_jax_base", "envs_jax_base")]:
-            del sys.modules[name]
+    # imported in a process of its own: importing envs_jax_base registers its envs with
+    # brax under the same names as ours, which would outlive the test
+    probe = ("import sys; sys.path.insert(0, sys.argv[1]);"
+             " import corerl_jax_base.learners.rollout as r;"
+             " print(r.__file__, r.PureEnv.__module__)")
+    res = subprocess.run([sys.executable, "-c", probe, str(tmp_path)], capture_output=True,
+                         text=True, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+    file, env_module = res.stdout.split()[-2:]
+    assert Path(file).is_relative_to(tmp_path) and env_module == "envs_jax_base.base"
     with pytest.raises(SystemExit, match="--against no-such-revision"):
         ab_chunk.export_revision("no-such-revision", tmp_path / "none")
 
