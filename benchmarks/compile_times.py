@@ -18,9 +18,9 @@ test config only.
 
 Beside each pair, the machine's speed: the compile seconds of a fixed reference program
 (:func:`reference_seconds`, about 150 XLA kernels, independent of this project's code),
-and each config's cold seconds in units of it. The same machine has been seen to compile
-1.3-2.7x slower for half an hour at a time; the ratio tells a change of the code from a
-change of the machine between two tables.
+and each config's cold seconds in units of it. The same machine's compile speed has been
+seen to change by up to 5x within an hour; the ratio roughly tells a change of the code
+from a change of the machine between two tables (it moved by up to 25 % between phases).
 """
 
 from __future__ import annotations
@@ -75,9 +75,10 @@ _REFERENCE_COMPILES = itertools.count()
 
 
 def reference_seconds(repeats: int = 3) -> float:
-    """Median XLA compile seconds of :func:`_reference_program` (about 1.5 s on an idle
-    2-core AMD EPYC): how fast this machine compiles right now. Every compile differs in
-    an inert compile option, so no cache serves it (jax keeps compiled programs in memory)."""
+    """Median XLA compile seconds of :func:`_reference_program` (0.76-4.2 s on one idle
+    2-core AMD EPYC within two hours): how fast this machine compiles right now. Every
+    compile differs in an inert compile option, so no cache serves it (jax keeps compiled
+    programs in memory)."""
     import time
 
     import jax
