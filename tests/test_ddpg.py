@@ -181,7 +181,7 @@ def _count_env_steps(monkeypatch, env) -> list:
     return calls
 
 
-def test_an_episode_traces_the_env_step_once_for_training_the_prior_and_evaluation(
+def test_an_episode_traces_the_env_step_twice_for_training_the_prior_and_evaluation(
         setup, monkeypatch):
     """PRIOR and EVAL run through one rollout body, TRAIN through its own: the env step
     (about 70 XLA kernels on the racecar) is traced twice per episode program, not three
