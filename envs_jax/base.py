@@ -34,6 +34,22 @@ with contextlib.redirect_stdout(io.StringIO()):  # mujoco prints about optional 
     from brax.envs.base import Env, State
 
 
+def computed_once(x: jax.Array) -> jax.Array:
+    """``x`` unchanged, but computed once in the program (bit for bit for finite normal
+    values; a subnormal flushes to zero, as in XLA:CPU's matrix products).
+
+    XLA:CPU copies cheap element-wise work into every fusion that reads its result, and
+    the random-bit hash behind ``jax.random`` is about 150 integer operations: the
+    racecar's three random start values were recomputed in eight kernels of every DDPG
+    chunk, 14 % of its instructions (compile time). ``lax.optimization_barrier`` does
+    not stop that on the CPU; a product with the identity matrix is neither fused nor
+    folded, so ``x`` is computed once and read from memory.
+    """
+    flat = jnp.ravel(x)
+    eye = jnp.eye(flat.size, dtype=flat.dtype)
+    return (flat[None, :] @ eye)[0].reshape(jnp.shape(x))
+
+
 class PureEnv(Env):
     """Base class: subclasses set the class attributes and implement the hooks."""
 

@@ -95,7 +95,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs_jax import track as track_lib
-from envs_jax.base import PureEnv
+from envs_jax.base import PureEnv, computed_once
 
 RANGE_FINDER_DEG = (-45.0, -19.0, -12.0, -7.0, -4.0, -2.5, -1.7, -1.0, -0.5, 0.0,
                     0.5, 1.0, 1.7, 2.5, 4.0, 7.0, 12.0, 19.0, 45.0)
@@ -590,6 +590,7 @@ def sample_initial_state(p: Params, key: jax.Array) -> jax.Array:
     n = jax.random.uniform(k1, (), minval=-p.init_offset, maxval=p.init_offset)
     xi = jax.random.uniform(k2, (), minval=-p.init_heading, maxval=p.init_heading)
     v = jax.random.uniform(k3, (), minval=0.0, maxval=p.init_speed_kmh)
+    n, xi, v = computed_once(jnp.stack([n, xi, v]))  # not re-drawn in every kernel
     return initial_state(p, p.start_s, n, xi, v)
 
 

@@ -77,6 +77,8 @@ class Track:
       b_c, b_r: arc pieces: centre ``[P, 2]`` and radius ``[P]``.
       b_u0, b_sweep: arc pieces: unit vector from the centre to the start ``[P, 2]`` and
         the signed angle swept ``[P]`` (radians, > 0 counter-clockwise).
+      segments: ``s0, kappa, psi0, p0`` side by side, ``[S, 5]``: a point's segment is
+        read in one gather.
     """
 
     s0: jax.Array
@@ -93,6 +95,7 @@ class Track:
     b_r: jax.Array
     b_u0: jax.Array
     b_sweep: jax.Array
+    segments: jax.Array
 
     @property
     def n_segments(self) -> int:
@@ -181,8 +184,9 @@ def build(spec: Sequence[tuple], width: float, *, check_closed: bool = True) -> 
                 u0.append((start - centre) / rad)
                 sweep.append(kappa[i] * length[i])
     f32 = lambda v: jnp.asarray(np.asarray(v), jnp.float32)  # noqa: E731
+    s0 = np.concatenate([[0.0], np.cumsum(length)[:-1]])
     return Track(
-        s0=f32(np.concatenate([[0.0], np.cumsum(length)[:-1]])),
+        s0=f32(s0),
         length=f32(length),
         kappa=f32(kappa),
         p0=f32(p0),
@@ -196,6 +200,7 @@ def build(spec: Sequence[tuple], width: float, *, check_closed: bool = True) -> 
         b_r=f32(r),
         b_u0=f32(u0),
         b_sweep=f32(sweep),
+        segments=f32(np.column_stack([s0, kappa, psi0, np.asarray(p0)])),
     )
 
 
@@ -339,8 +344,11 @@ def curvature(track: Track, s: jax.Array) -> jax.Array:
 def centerline(track: Track, s: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Centreline point ``[2]`` and heading (scalar, not wrapped) at arc length ``s``."""
     i = segment_index(track, s)
-    ds = jnp.mod(s, track.total_length) - track.s0[i]
-    k, psi0, p0 = track.kappa[i], track.psi0[i], track.p0[i]
+    # the segment's values in ONE gather: XLA recomputes the index inside every gather
+    # that reads it (four gathers were about 300 instructions of a racecar chunk)
+    row = track.segments[i]
+    s0, k, psi0, p0 = row[0], row[1], row[2], row[3:5]
+    ds = jnp.mod(s, track.total_length) - s0
     psi = psi0 + k * ds
     straight = jnp.abs(k) < 1e-9
     k_safe = jnp.where(straight, 1.0, k)

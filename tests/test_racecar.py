@@ -152,6 +152,29 @@ def drive(env, x0, action, steps):
     return np.stack([np.asarray(x) for x in xs])
 
 
+def test_computed_once_is_exact_and_the_start_state_is_the_plain_draw():
+    from envs_jax.base import computed_once
+
+    x = jnp.array([[1.5, -2.25e-7, 3.0e30], [0.1, 7.0, -1.2e-38]], jnp.float32)
+    np.testing.assert_array_equal(computed_once(x), x)  # bit for bit (normal values)
+    np.testing.assert_array_equal(jax.jit(jax.vmap(computed_once))(x), x)
+    assert computed_once(jnp.float32(0.3)).shape == ()
+    # the start state: the same as drawing the three values and building it directly
+    p = rc.make_params()
+    keys = jax.random.split(jax.random.PRNGKey(4), 32)
+
+    def plain(key):
+        k1, k2, k3 = jax.random.split(key, 3)
+        n = jax.random.uniform(k1, (), minval=-p.init_offset, maxval=p.init_offset)
+        xi = jax.random.uniform(k2, (), minval=-p.init_heading, maxval=p.init_heading)
+        v = jax.random.uniform(k3, (), minval=0.0, maxval=p.init_speed_kmh)
+        return rc.initial_state(p, p.start_s, n, xi, v)
+
+    got = jax.jit(jax.vmap(lambda k: rc.sample_initial_state(p, k)))(keys)
+    np.testing.assert_array_equal(got, jax.jit(jax.vmap(plain))(keys))
+    assert float(jnp.std(got[:, rc.N])) > 0  # a real draw, not a constant
+
+
 def test_straight_line_acceleration_is_traction_limited_then_climbs_the_gears(env):
     p = env.params
     xs = drive(env, state(p, s=0.0), [0.0, 1.0, 0.0], 300)  # 6 s full throttle
