@@ -44,7 +44,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs_jax import car_data
-from envs_jax.base import PureEnv
+from envs_jax.base import PureEnv, computed_once, normal_once
 from envs_jax.car_data import column
 
 OBS_SIZE = 6
@@ -200,7 +200,7 @@ def push(params: Params, x: jax.Array, front_headway, back_headway) -> jax.Array
     """
     key = jax.random.fold_in(jax.random.PRNGKey(x[S_SEED].astype(jnp.int32)),
                              x[S_STEP].astype(jnp.int32))
-    z = params.push_mean + params.push_std * jax.random.normal(key, (2,))
+    z = params.push_mean + params.push_std * normal_once(key, (2,))
     front = (front_headway <= params.push_headway).astype(jnp.float32)
     back = (back_headway <= params.push_headway).astype(jnp.float32)
     return params.random_push * (back * z[1] - front * z[0])
@@ -243,10 +243,11 @@ def sample_initial_state(params: Params, key: jax.Array) -> jax.Array:
     k_ep, k_seed = jax.random.split(key)
     ep = jax.random.randint(k_ep, (), 0, params.episodes.shape[0])
     seed = jax.random.randint(k_seed, (), 0, SEED_RANGE)
-    row = params.episodes[ep, 0]
+    ep_f, seed_f = computed_once(jnp.stack([ep, seed]).astype(jnp.float32))  # exact: < 2^24
+    row = params.episodes[ep_f.astype(jnp.int32), 0]
     zero = jnp.zeros((), jnp.float32)
-    return jnp.stack([ep.astype(jnp.float32), zero, row[_X4], row[_V4], row[_A4], row[_X5],
-                      row[_V5], row[_A5], seed.astype(jnp.float32)])
+    return jnp.stack([ep_f, zero, row[_X4], row[_V4], row[_A4], row[_X5], row[_V5], row[_A5],
+                      seed_f])
 
 
 def deviation_metrics(params: Params, x: jax.Array) -> dict[str, jax.Array]:

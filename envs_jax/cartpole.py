@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs_jax.base import PureEnv
+from envs_jax.base import PureEnv, computed_once
 
 OBS_SIZE = 4
 ACTION_SIZE = 1
@@ -103,7 +103,7 @@ def reward(x: jax.Array) -> jax.Array:
 def sample_initial_state(key: jax.Array) -> jax.Array:
     """``theta ~ U(-0.5, 0.5)``, the other three ``~ U(-0.01, 0.01)``; shape ``[4]``."""
     low = jnp.array([-0.01, -0.01, -0.5, -0.01])
-    return jax.random.uniform(key, (4,), minval=low, maxval=-low)
+    return computed_once(jax.random.uniform(key, (4,), minval=low, maxval=-low))
 
 
 def deviation_metrics(x: jax.Array) -> dict[str, jax.Array]:

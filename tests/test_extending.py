@@ -223,3 +223,19 @@ def test_the_built_in_factories_build_priors_of_the_priors_package():
             envs_jax.check_prior_kind(name, "mpc")
     with pytest.raises(AttributeError, match=re.escape("corerl_jax.priors.cartpole")):
         priors.cartpole_prior  # noqa: B018  (the flat module's name: says where it went)
+
+
+@pytest.mark.parametrize("shape", [(), (1,), (3,), (2, 3)])
+def test_computed_once_and_normal_once_change_no_bit(shape):
+    from envs_jax.base import computed_once, normal_once
+
+    x = jax.random.normal(jax.random.PRNGKey(1), shape) * jnp.float32(1e3)
+    np.testing.assert_array_equal(computed_once(x), x)
+    keys = jax.random.split(jax.random.PRNGKey(2), 16)
+    # under vmap (as in a sweep), jitted: the same bits as jax.random.normal
+    ours = jax.jit(jax.vmap(lambda k: normal_once(k, shape)))(keys)
+    theirs = jax.jit(jax.vmap(lambda k: jax.random.normal(k, shape)))(keys)
+    np.testing.assert_array_equal(ours, theirs)
+    np.testing.assert_array_equal(jax.jit(jax.vmap(computed_once))(ours), ours)
+    assert ours.shape == (16, *shape) and float(jnp.std(ours)) > 0.5
+

@@ -152,14 +152,7 @@ def drive(env, x0, action, steps):
     return np.stack([np.asarray(x) for x in xs])
 
 
-def test_computed_once_is_exact_and_the_start_state_is_the_plain_draw():
-    from envs_jax.base import computed_once
-
-    x = jnp.array([[1.5, -2.25e-7, 3.0e30], [0.1, 7.0, -1.2e-38]], jnp.float32)
-    np.testing.assert_array_equal(computed_once(x), x)  # bit for bit (normal values)
-    np.testing.assert_array_equal(jax.jit(jax.vmap(computed_once))(x), x)
-    assert computed_once(jnp.float32(0.3)).shape == ()
-    # the start state: the same as drawing the three values and building it directly
+def test_the_start_state_is_the_plain_draw_computed_once():
     p = rc.make_params()
     keys = jax.random.split(jax.random.PRNGKey(4), 32)
 

@@ -39,7 +39,7 @@ from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
 from corerl_jax.mixing import mix, step_lambda
 from corerl_jax.networks import GaussianPolicy, ValueNet
-from envs_jax.base import PureEnv
+from envs_jax.base import PureEnv, normal_once
 
 Prior = Callable[[jax.Array], jax.Array]
 LOG_2PI = math.log(2.0 * math.pi)
@@ -301,7 +301,7 @@ class OnPolicyLearner:
             obs = es.obs
             u_prior = prior(obs)
             mean = self.policy_mean(ts.policy, ts, obs)
-            noise = jax.random.normal(key, mean.shape)
+            noise = normal_once(key, mean.shape)
             u_rl = by_kind(kind, TRAIN, mean + jnp.exp(ts.log_std) * noise, mean)
             log_prob = gaussian_log_prob(u_rl, mean, ts.log_std)
             v = self.value(ts.value, ts, obs)
