@@ -4,9 +4,9 @@
 # - 400 episodes instead of 2600 (measured on a loaded 2-core machine: 42 vmapped runs
 #   at ~6.9 k env-steps/s summed in one process, so ~4 min for 400 episodes); compile
 #   7.4-10.4 s cold and 0.7-0.8 s with the compilation and program caches warm on an
-#   idle 2-core Intel Xeon (2026-12-18); on an AMD EPYC (2026-12-21, the code as it is
-#   now) 6.2 s cold (6.2-7.1) and 0.7 s warm in a fast phase of the machine, 13.1 s cold
-#   (10.9-14.6) and 1.3 s warm in a slow one (README, Performance);
+#   idle 2-core Intel Xeon (2026-12-18); on an AMD EPYC (2026-12-21) 6.2 s cold (5.9-6.3)
+#   and 0.6 s warm with the machine idle (the code before the random draws were computed
+#   once: 13.1 s cold, 10.9-14.6, in a slow phase of the machine; README, Performance);
 # - a 100k-transition buffer (400 episodes x 99 steps = 39.6k transitions: never wraps,
 #   so this is equivalent to the paper's 1e6 here).
 # For benchmarks/reports/car_following.md, with other jobs on the 2 cores (load average

@@ -11,9 +11,9 @@
 # 665 s (1.7k learner steps/s for all runs together, 13.3 s per episode of all runs),
 # 340 s of CPU time, on a 2-core machine shared with other jobs (load about 10); on an
 # idle 2-core machine: compile 9.1-10.0 s cold (three runs, median 9.2), 0.9 s warm
-# on an Intel Xeon (2026-12-18); on an AMD EPYC (2026-12-21, the code as it is now),
-# 8.8 s cold (7.6-10.6), 0.8 s warm in a fast phase of the machine and 16.1 s cold
-# (14.4-17.9), 1.5 s warm in a slow one (README, Performance),
+# on an Intel Xeon (2026-12-18); on an AMD EPYC (2026-12-21), 8.5 s cold (7.9-9.1),
+# 0.9 s warm with the machine idle (the code before the random draws were computed
+# once: 8.8 s, 7.6-10.6; and 16.1 s, 14.4-17.9, in a slow phase; README, Performance),
 # and 146 s of running (7.7 k env steps/s, runs/racecar_loop in
 # benchmarks/reports/ddpg_loop_options.md).
 algo: ddpg
