@@ -12,6 +12,15 @@ no cache serves it), then their chunk runs (after one warm-up chunk each, which 
 fills the replay buffers). It prints the medians, the median of the per-round ratios
 (this checkout over the revision), and whether the warm-up chunk's metrics are bit for
 bit the same. Both programs run on the sweep's devices (one per core, as the CLI).
+
+It also prints each compiled program's size (:func:`hlo_size`): its XLA kernels and
+instructions, which do not drift with the machine, and, with ``--where N``, the N
+named-scope groups of the checkout's program with the most instructions. Cold compile
+seconds roughly follow the instructions (the racecar chunk without its range finders:
+21 % fewer instructions, 18-20 % less compile), so a change that moves them is worth
+timing; one that does not seldom is. The groups show what XLA:CPU copied into several
+kernels (a random draw recomputed in each kernel that reads it showed as a group of
+``jit(_uniform)`` instructions several times the size of one draw).
 """
 
 from __future__ import annotations
@@ -112,6 +121,34 @@ def build(package: str, config_path: Path, name: str) -> Side:
     return Side(name, lowered, state, args)
 
 
+_NOT_COUNTED = re.compile(r" (parameter|constant|get-tuple-element|bitcast|tuple)\(")
+
+
+def hlo_size(hlo_text: str) -> dict:
+    """``{kernels, instructions}`` of a compiled program's HLO text: its fusions, and its
+    instructions other than parameters, constants, tuples and bitcasts (fused ones
+    included: those are what XLA emits code for)."""
+    lines = [line for line in hlo_text.splitlines() if " = " in line]
+    return {"kernels": sum(" fusion(" in line for line in lines),
+            "instructions": sum(not _NOT_COUNTED.search(line) for line in lines)}
+
+
+def instructions_by_scope(hlo_text: str, top: int = 12) -> list[tuple[str, int]]:
+    """The ``top`` groups of counted instructions by their op name (the jax named scope
+    inside the program, cut after its first ``jit(...)`` call or at 100 characters), most
+    first."""
+    groups: dict[str, int] = {}
+    for line in hlo_text.splitlines():
+        if " = " not in line or _NOT_COUNTED.search(line):
+            continue
+        m = re.search(r'op_name="([^"]+)"', line)
+        name = m.group(1) if m else "?"
+        name = re.sub(r"^jit\([^)]*\)/(vmap\(\)/)?", "", name)  # the program's own
+        name = re.sub(r"(jit\([^)]*\)).*", r"\1", name)[:100]
+        groups[name] = groups.get(name, 0) + 1
+    return sorted(groups.items(), key=lambda kv: -kv[1])[:top]
+
+
 def _timed(fn, wait=jax.block_until_ready):
     """``(result, wall seconds, CPU seconds of this process)`` of ``wait(fn())``."""
     r0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
@@ -140,6 +177,7 @@ def compare(sides: list[Side], repeats: int) -> dict:
                 side.compiled = compiled
             times["compile"][side.name].append((wall, cpu))
             print(f"  compile {side.name}: {wall:.2f} s", flush=True)
+    sizes = {side.name: hlo_size(side.compiled.as_text()) for side in sides}
     digests = {}
     for side in sides:  # warm-up chunk: fills the buffers; its metrics are compared
         side.state, metrics = side.compiled(side.state, *side.args)
@@ -149,7 +187,7 @@ def compare(sides: list[Side], repeats: int) -> dict:
             (side.state, _), wall, cpu = _timed(lambda s=side: s.compiled(s.state, *s.args))
             times["run"][side.name].append((wall, cpu))
             print(f"  chunk {side.name}: {wall:.2f} s wall, {cpu:.2f} s CPU", flush=True)
-    return {"times": times, "digests": digests}
+    return {"times": times, "digests": digests, "sizes": sizes}
 
 
 def report(result: dict, base: str, new: str) -> str:
@@ -161,6 +199,10 @@ def report(result: dict, base: str, new: str) -> str:
             lines.append(f"{phase:8s} {what:4s}: {base} median {statistics.median(b):.2f} s,"
                          f" {new} median {statistics.median(n):.2f} s;"
                          f" {new} / {base}, median of the rounds: {ratio:.3f}")
+    for name in (base, new):
+        size = result["sizes"][name]
+        lines.append(f"program  size: {name} {size['kernels']} kernels,"
+                     f" {size['instructions']} instructions")
     d = result["digests"]
     same = d[base] == d[new]
     lines.append(f"warm-up chunk metrics: {'bit for bit the same' if same else 'DIFFERENT'}"
@@ -173,6 +215,9 @@ def main(argv=None) -> int:
     p.add_argument("config", type=Path)
     p.add_argument("--against", required=True, help="a git revision (commit, branch, HEAD~N)")
     p.add_argument("--repeats", type=int, default=6, help="rounds of each phase (default 6)")
+    p.add_argument("--where", type=int, default=0, metavar="N",
+                   help="also print the N op-name groups of this checkout's program with"
+                        " the most instructions")
     args = p.parse_args(argv)
     if args.repeats < 1:
         p.error(f"--repeats: expected at least 1, got {args.repeats}")
@@ -187,6 +232,10 @@ def main(argv=None) -> int:
         print(f"{args.config.name}: {args.repeats} alternating rounds; load average"
               f" {os.getloadavg()[0]:.1f}", flush=True)
         print(report(compare(sides, args.repeats), base, new))
+        if args.where > 0:
+            print(f"{new}: instructions by op name (top {args.where})")
+            for name, n in instructions_by_scope(sides[1].compiled.as_text(), args.where):
+                print(f"  {n:6d}  {name}")
     return 0
 
 

@@ -93,6 +93,37 @@ def test_ab_chunk_loads_a_revision_under_its_own_package_names(tmp_path):
         ab_chunk.export_revision("no-such-revision", tmp_path / "none")
 
 
+def test_ab_chunk_counts_kernels_and_instructions_of_a_compiled_program():
+    import ab_chunk
+
+    text = """HloModule m
+%fused_computation (param_0: f32[3]) -> f32[3] {
+  %param_0 = f32[3]{0} parameter(0)
+  %constant.1 = f32[] constant(1)
+  %b = f32[3]{0} broadcast(%constant.1), metadata={op_name="jit(run_chunk)/vmap()/A/add"}
+  ROOT %add.1 = f32[3]{0} add(%param_0, %b), metadata={op_name="jit(run_chunk)/vmap()/A/add"}
+}
+ENTRY %main (p: f32[3]) -> f32[3] {
+  %p = f32[3]{0} parameter(0)
+  %s = f32[3]{0} sine(%p), metadata={op_name="jit(run_chunk)/vmap()/B/jit(_uniform)/sin"}
+  ROOT %f = f32[3]{0} fusion(%s), kind=kLoop, calls=%fused_computation
+}"""
+    # parameters and constants are not counted; fused instructions are
+    assert ab_chunk.hlo_size(text) == {"kernels": 1, "instructions": 4}
+    assert ab_chunk.instructions_by_scope(text) == [("A/add", 2), ("B/jit(_uniform)", 1),
+                                                   ("?", 1)]
+    # and a real compiled program parses: a named scope shows as its group
+
+    def f(x):
+        with jax.named_scope("SCOPE"):
+            return jax.numpy.sin(x) * 2.0 + 1.0
+
+    compiled = jax.jit(f).lower(jax.numpy.ones(8)).compile().as_text()
+    size = ab_chunk.hlo_size(compiled)
+    assert size["kernels"] >= 1 and size["instructions"] >= 3
+    assert any("SCOPE" in name for name, _ in ab_chunk.instructions_by_scope(compiled))
+
+
 def test_a_missing_peer_is_skipped_with_the_reason():
     with pytest.raises(benchlib.Skipped, match=r"pip install -e '\.\[bench\]'"):
         benchlib.need("no_such_package_here")
