@@ -64,11 +64,11 @@ class Track:
     """Segments and border pieces of a closed track (float32 arrays, ``S`` segments).
 
     Attributes:
-      s0: arc length where each segment starts, ``[S]`` (``s0[0] = 0``, increasing).
+      segments: per segment, side by side, ``[S, 5]``: the arc length where it starts
+        (``s0``, ``s0[0] = 0``, increasing), its signed curvature (``kappa``, 0 for
+        straights), its centreline start heading (``psi0``) and start point (``p0``,
+        two columns), each also a property; a point's segment is read in one gather.
       length: segment lengths, ``[S]``.
-      kappa: signed curvatures, ``[S]`` (0 for straights).
-      p0: centreline start points, ``[S, 2]``.
-      psi0: centreline start headings, ``[S]``.
       total_length: lap length (scalar).
       width: track width (scalar), the same everywhere.
       b_is_line: border pieces ``[P = 2 S]`` (left borders first, then right): 1 for a
@@ -77,15 +77,10 @@ class Track:
       b_c, b_r: arc pieces: centre ``[P, 2]`` and radius ``[P]``.
       b_u0, b_sweep: arc pieces: unit vector from the centre to the start ``[P, 2]`` and
         the signed angle swept ``[P]`` (radians, > 0 counter-clockwise).
-      segments: ``s0, kappa, psi0, p0`` side by side, ``[S, 5]``: a point's segment is
-        read in one gather.
     """
 
-    s0: jax.Array
+    segments: jax.Array
     length: jax.Array
-    kappa: jax.Array
-    p0: jax.Array
-    psi0: jax.Array
     total_length: jax.Array
     width: jax.Array
     b_is_line: jax.Array
@@ -95,7 +90,26 @@ class Track:
     b_r: jax.Array
     b_u0: jax.Array
     b_sweep: jax.Array
-    segments: jax.Array
+
+    @property
+    def s0(self) -> jax.Array:
+        """Arc length where each segment starts, ``[S]``."""
+        return self.segments[:, 0]
+
+    @property
+    def kappa(self) -> jax.Array:
+        """Signed curvature of each segment, ``[S]``."""
+        return self.segments[:, 1]
+
+    @property
+    def psi0(self) -> jax.Array:
+        """Centreline heading at each segment's start, ``[S]``."""
+        return self.segments[:, 2]
+
+    @property
+    def p0(self) -> jax.Array:
+        """Centreline point at each segment's start, ``[S, 2]``."""
+        return self.segments[:, 3:5]
 
     @property
     def n_segments(self) -> int:
@@ -186,11 +200,8 @@ def build(spec: Sequence[tuple], width: float, *, check_closed: bool = True) -> 
     f32 = lambda v: jnp.asarray(np.asarray(v), jnp.float32)  # noqa: E731
     s0 = np.concatenate([[0.0], np.cumsum(length)[:-1]])
     return Track(
-        s0=f32(s0),
+        segments=f32(np.column_stack([s0, kappa, psi0, np.asarray(p0)])),
         length=f32(length),
-        kappa=f32(kappa),
-        p0=f32(p0),
-        psi0=f32(psi0),
         total_length=f32(length.sum()),
         width=f32(width),
         b_is_line=f32(is_line),
@@ -200,7 +211,6 @@ def build(spec: Sequence[tuple], width: float, *, check_closed: bool = True) -> 
         b_r=f32(r),
         b_u0=f32(u0),
         b_sweep=f32(sweep),
-        segments=f32(np.column_stack([s0, kappa, psi0, np.asarray(p0)])),
     )
 
 
