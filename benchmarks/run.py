@@ -39,7 +39,8 @@ KEYS = (
     ("speedup_vs_python_loop", "sweep", "DDPG grid vs a per-step Python loop (original's style)"),
     ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run"),
     ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, same number of seeds vmapped"),
-    ("fraction_of_limit", "sweep", "DDPG grid env steps/s over its bare vmapped update"),
+    ("fraction_of_limit", "sweep", "DDPG grid env steps/s over its bare vmapped update, both"
+     " sampling from full buffers"),
     ("bare_update_limit_steps_per_s", "sweep", "the bare vmapped DDPG update, agent-updates/s"),
     ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, same number of seeds vmapped"),
     ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time"),

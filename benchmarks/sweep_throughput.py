@@ -126,8 +126,14 @@ def grid(cfg, n_runs: int) -> Grid:
                 sweep_lib.to_devices(idx, prog.sharding), n_dev, n_pad)
 
 
-def ours(cfg, n_runs: int, mode: str, repeats: int) -> dict:
-    """The sweep program on ``n_runs`` runs: compile seconds, env steps/s (median)."""
+def ours(cfg, n_runs: int, mode: str, repeats: int, full_buffer_too: bool = False) -> dict:
+    """The sweep program on ``n_runs`` runs: compile seconds, env steps/s (median).
+
+    The timed chunks follow a warm-up chunk from fresh states, so a DDPG buffer holds a
+    few episodes: early training. ``full_buffer_too`` also times the same program from
+    states whose buffers are marked full (``steps_per_second_full_buffer``), as late
+    training and as :func:`bare_update`, which is what the grid is compared with.
+    """
     import jax
 
     from corerl_jax import sweep as sweep_lib
@@ -149,8 +155,18 @@ def ours(cfg, n_runs: int, mode: str, repeats: int) -> dict:
         jax.block_until_ready(m)
         times.append(time.perf_counter() - t0)
     steps = n_runs * C * env.episode_steps  # padded runs are not counted
-    return {"runs": n_runs, "devices": n_dev, "chunk_episodes": C, "compile_seconds": compile_s,
-            "steps_per_second": steps / benchlib.median(times[1:])}
+    out = {"runs": n_runs, "devices": n_dev, "chunk_episodes": C, "compile_seconds": compile_s,
+           "steps_per_second": steps / benchlib.median(times[1:])}
+    if full_buffer_too:
+        state, times = g.init_state(full_buffer=True), []
+        for r in range(repeats + 1):  # the first is a warm-up again
+            eps = np.arange(r * C, (r + 1) * C, dtype=np.int32)
+            t0 = time.perf_counter()
+            state, m = chunk(state, hp, prior, eps, n_ep, data)
+            jax.block_until_ready(m)
+            times.append(time.perf_counter() - t0)
+        out["steps_per_second_full_buffer"] = steps / benchlib.median(times[1:])
+    return out
 
 
 def bare_update(cfg, n_runs: int, mode: str, repeats: int) -> dict:
@@ -332,14 +348,20 @@ def run(mode: str) -> dict:
         cfg = load_config(config)
         res["ours"][algo] = []
         for n in sizes:
-            r = ours(cfg, n, mode, repeats)
+            r = ours(cfg, n, mode, repeats, full_buffer_too=algo == "ddpg" and n == ref)
             res["ours"][algo].append(r)
             print(f"ours {algo} {n} runs: {r['steps_per_second']:,.0f} steps/s"
                   f" (compile {r['compile_seconds']:.1f} s)", flush=True)
     # the DDPG grid against its own ceiling, measured in the same run
     res["bare_update"] = bare_update(load_config(algos["ddpg"]), ref, mode, repeats)
     res["bare_update_limit_steps_per_s"] = res["bare_update"]["steps_per_second"]
-    res["fraction_of_limit"] = benchlib.ratio(at("ddpg"), res["bare_update_limit_steps_per_s"])
+    # both sample their batches from full buffers (a buffer of a few episodes is far
+    # cheaper to sample from: the early-training grid ran at 1.08 of the limit)
+    full = [r.get("steps_per_second_full_buffer") for r in res["ours"]["ddpg"]
+            if r["runs"] == ref]
+    res["grid_full_buffer_steps_per_s"] = full[0] if full else None
+    res["fraction_of_limit"] = benchlib.ratio(res["grid_full_buffer_steps_per_s"],
+                                              res["bare_update_limit_steps_per_s"])
     print(f"bare DDPG update, {ref} agents: {res['bare_update_limit_steps_per_s']:,.0f}"
           f" updates/s; the grid runs at {res['fraction_of_limit']:.2f} of it", flush=True)
     n_seq = {"smoke": 2, "quick": 4, "full": 8}[mode]
@@ -399,12 +421,14 @@ def table(res: dict) -> str:
                      ref[0] if ref else None, res.get(key)])
     t2 = benchlib.md_table(["peer", "learner", "their env steps/s",
                             f"ours ({res['reference_runs']} runs)", "ours / theirs"], rows)
-    bare = res.get("bare_update")
-    t3 = "" if not bare else (
+    bare, full = res.get("bare_update"), res.get("grid_full_buffer_steps_per_s")
+    t3 = "" if not (bare and full) else (
         f"\n\nCeiling: the bare vmapped DDPG update ({bare['runs']} agents, batch from a full"
         f" buffer, no env) runs at {bare['steps_per_second']:,.0f} agent-updates/s"
-        f" (`bare_update_limit_steps_per_s`); the DDPG grid reaches"
-        f" {res['fraction_of_limit']:.2f} of it (`fraction_of_limit`).")
+        f" (`bare_update_limit_steps_per_s`); the DDPG grid, its buffers marked full too,"
+        f" runs at {full:,.0f} env steps/s, {res['fraction_of_limit']:.2f} of it"
+        f" (`fraction_of_limit`; the table's grid, early in training, samples from a"
+        f" buffer of a few episodes).")
     return t1 + "\n\n" + t2 + t3
 
 
