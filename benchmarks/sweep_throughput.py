@@ -147,25 +147,22 @@ def ours(cfg, n_runs: int, mode: str, repeats: int, full_buffer_too: bool = Fals
     data = sweep_lib.to_devices(prog.env_data, prog.replicated)
     chunk = prog.chunk.lower(state, hp, prior, np.arange(C, dtype=np.int32), n_ep, data).compile()
     compile_s = time.perf_counter() - t0
-    times = []
-    for r in range(repeats + 1):  # the first chunk fills the buffer: a warm-up, not timed
-        eps = np.arange(r * C, (r + 1) * C, dtype=np.int32)
-        t0 = time.perf_counter()
-        state, m = chunk(state, hp, prior, eps, n_ep, data)
-        jax.block_until_ready(m)
-        times.append(time.perf_counter() - t0)
     steps = n_runs * C * env.episode_steps  # padded runs are not counted
-    out = {"runs": n_runs, "devices": n_dev, "chunk_episodes": C, "compile_seconds": compile_s,
-           "steps_per_second": steps / benchlib.median(times[1:])}
-    if full_buffer_too:
-        state, times = g.init_state(full_buffer=True), []
-        for r in range(repeats + 1):  # the first is a warm-up again
+
+    def steps_per_second(state):
+        times = []
+        for r in range(repeats + 1):  # the first chunk fills the buffer: a warm-up, not timed
             eps = np.arange(r * C, (r + 1) * C, dtype=np.int32)
             t0 = time.perf_counter()
             state, m = chunk(state, hp, prior, eps, n_ep, data)
             jax.block_until_ready(m)
             times.append(time.perf_counter() - t0)
-        out["steps_per_second_full_buffer"] = steps / benchlib.median(times[1:])
+        return steps / benchlib.median(times[1:])
+
+    out = {"runs": n_runs, "devices": n_dev, "chunk_episodes": C, "compile_seconds": compile_s,
+           "steps_per_second": steps_per_second(state)}
+    if full_buffer_too:
+        out["steps_per_second_full_buffer"] = steps_per_second(g.init_state(full_buffer=True))
     return out
 
 
