@@ -349,11 +349,12 @@ def run(mode: str) -> dict:
             res["ours"][algo].append(r)
             print(f"ours {algo} {n} runs: {r['steps_per_second']:,.0f} steps/s"
                   f" (compile {r['compile_seconds']:.1f} s)", flush=True)
-    # the DDPG grid against its own ceiling, measured in the same run
-    res["bare_update"] = bare_update(load_config(algos["ddpg"]), ref, mode, repeats)
+            if algo == "ddpg" and n == ref:
+                # the grid's own ceiling, timed right after it: timed minutes later (after
+                # PPO), this machine's drift once moved the ratio by 40 %
+                res["bare_update"] = bare_update(cfg, ref, mode, repeats)
     res["bare_update_limit_steps_per_s"] = res["bare_update"]["steps_per_second"]
-    # both sample their batches from full buffers (a buffer of a few episodes is far
-    # cheaper to sample from: the early-training grid ran at 1.08 of the limit)
+    # both sample their batches from full buffers, as late in training
     full = [r.get("steps_per_second_full_buffer") for r in res["ours"]["ddpg"]
             if r["runs"] == ref]
     res["grid_full_buffer_steps_per_s"] = full[0] if full else None
