@@ -308,7 +308,7 @@ class OnPolicyLearner:
             delta = prev_r + hp.gamma * reward_std * v - reward_std * prev_v
             lam, _ = step_lambda(hp, delta, t, episode, hp.lam_warmup)  # per_step schedule
             action = by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high),
-                              jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
+                             jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
             es_next = env.step(es, action)
             m = alive.astype(jnp.float32)
             acc = episode_lib.update(
