@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs_jax
+from corerl_jax.learners import hparams
 from corerl_jax.learners import ppo as ours
 from corerl_jax.learners.rollout import EVAL, prior_rollout
 from corerl_jax.mixing import mix
@@ -90,21 +91,21 @@ def run_brax(env, prior, lam: float, steps: int, seed: int, n_evals: int):
 def run_ours(env, prior, lams: list[float], steps: int, seeds: int, n_evals: int,
              init_log_std: float = 0.0):
     """Our PPO, every (lambda, seed) in one vmapped program; eval curves [L, S, n_evals]."""
-    agent = ours.PPO(env, ours.Static(n_envs=N_ENVS, minibatch_size=100, epochs=10,
-                                      clip_value=False, eval_every=0))
+    agent = ours.PPO(env, ours.PPOConfig.create(n_envs=N_ENVS, minibatch_size=100, epochs=10,
+                                                clip_value=False), eval_every=0)
     base = {"adaptive": 0.0, "lam_max": 10.0, "lam_c": 0.2, "lam_warmup": 10.0,
             "warmup_episodes": 0.0, "lr": 1e-3, "gamma": 0.98, "gae_lambda": 0.95,
             "clip_eps": 0.1, "vf_coef": 0.5, "ent_coef": 0.0, "init_log_std": init_log_std,
             "max_grad_norm": 0.0}
     grid = [(lam, s) for lam in lams for s in range(seeds)]
     hp = jax.tree.map(lambda *x: jnp.stack(x),
-                      *[ours.make_hparams(lam=lam, **base) for lam, _ in grid])
+                      *[hparams(agent.config, lam=lam, **base) for lam, _ in grid])
     keys = jnp.stack([jax.random.PRNGKey(1000 + s) for _, s in grid])
     n_iters = steps // STEPS_PER_UPDATE
     per_eval = max(n_iters // (n_evals - 1), 1)
     x_eval = jax.vmap(env.sample_initial_state)(jax.random.split(jax.random.PRNGKey(7), N_EVAL))
 
-    big = ours.PPO(env, ours.Static(n_envs=N_EVAL, eval_every=0))  # same networks, 128 envs
+    big = ours.PPO(env, ours.PPOConfig.create(n_envs=N_EVAL), eval_every=0)  # 128 envs
 
     def evaluate(ts, h):
         keys_t = jnp.zeros((EPISODE, N_EVAL, 2), jnp.uint32)

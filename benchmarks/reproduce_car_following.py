@@ -335,7 +335,7 @@ def section(cfg, meta: dict, cols: dict, tag: str, data_text: str,
     car = car_summary(cols)
     zero = zero_action_baseline(cfg, [r["lam"] for r in summary if r["lam_mode"] == "fixed"
                                       and r["lam"] > 0])
-    d, s = getattr(cfg, cfg.algo), cfg.sweep
+    d, s, m = getattr(cfg, cfg.algo), cfg.sweep, cfg.mixing
     n_runs = len(summary) * s.seeds
     if cfg.algo == "ddpg":
         learner = (f" lr {d.actor_lr:g}/{d.critic_lr:g}, γ {d.gamma:g}, τ {d.tau:g}, batch"
@@ -348,8 +348,8 @@ def section(cfg, meta: dict, cols: dict, tag: str, data_text: str,
         "",
         f"- Data: {data_text}",
         f"- Config: `{s.seeds}` seeds × λ ∈ {{{', '.join(f'{x:g}' for x in s.lams)}}}"
-        + (f" + adaptive (λ_max {d.lam_max:g}, C {d.lam_c:g}, λ = {d.lam_warmup:g} at episode"
-           f" starts and for the first {d.warmup_episodes} episodes)" if s.adaptive else "")
+        + (f" + adaptive (λ_max {m.lam_max:g}, C {m.lam_c:g}, λ = {m.lam_warmup:g} at episode"
+           f" starts and for the first {m.warmup_episodes} episodes)" if s.adaptive else "")
         + f", {s.episodes} episodes of 99 steps, networks {d.hidden[0]}-{d.hidden[1]},"
         + learner + f" prior `{cfg.prior.kind}`, follower"
         f" `{cfg.env.params.get('follower', 'replay')}`, random push"

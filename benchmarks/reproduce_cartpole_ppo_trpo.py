@@ -33,7 +33,7 @@ from corerl_jax import sweep as sweep_lib
 def section(cfg, out: sweep_lib.SweepOutput, cols: dict, algo: str) -> list[str]:
     summary = results.summarize(cols)
     meta = sweep_lib.meta(out)
-    c, s = cfg.learner, cfg.sweep
+    c, s, m = cfg.learner, cfg.sweep, cfg.mixing
     n_runs = out.metrics["improvement"].shape[0] * out.metrics["improvement"].shape[1]
     steps = c.n_envs * 100
     if algo == "ppo":
@@ -48,8 +48,8 @@ def section(cfg, out: sweep_lib.SweepOutput, cols: dict, algo: str) -> list[str]
         f"## {algo.upper()}",
         "",
         f"- Config: `{s.seeds}` seeds × λ ∈ {{{', '.join(f'{x:g}' for x in s.lams)}}}"
-        + (f" + adaptive (λ_max {c.lam_max:g}, C {c.lam_c:g}, λ = {c.lam_warmup:g} for the"
-           f" first {c.warmup_episodes} episodes)" if s.adaptive else "")
+        + (f" + adaptive (λ_max {m.lam_max:g}, C {m.lam_c:g}, λ = {m.lam_warmup:g} for the"
+           f" first {m.warmup_episodes} episodes)" if s.adaptive else "")
         + f", {s.episodes} episodes of 100 steps ({s.episodes // c.n_envs} updates of {steps}"
         f" steps = {c.n_envs} episodes each), policy {c.hidden[0]}-{c.hidden[1]}, value"
         f" {c.value_hidden[0]}-{c.value_hidden[1]} ({c.activation}), {algo_text}; prior"

@@ -38,6 +38,7 @@ from reproduce_cartpole_ddpg import write_report
 from corerl_jax import config as config_lib
 from corerl_jax import plot, results
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.mixing import MOVED_TO_MIXING
 
 CONFIGS = {"paper_budget": "configs/cartpole_ddpg_paper_budget_cpu.yaml",
            "reference": "configs/cartpole_ddpg_reference_cpu.yaml"}
@@ -136,8 +137,10 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_ablations:
         base = config_lib.load(CONFIGS["paper_budget"])
         for name, change in ABLATIONS.items():
+            mixing = {k: v for k, v in change.items() if k in MOVED_TO_MIXING}
+            own = {k: v for k, v in change.items() if k not in mixing}
             cfg = config_lib.validate(dataclasses.replace(
-                base, ddpg=dataclasses.replace(base.ddpg, **change),
+                base, ddpg=base.ddpg.replace(**own), mixing=base.mixing.replace(**mixing),
                 sweep=dataclasses.replace(base.sweep, lams=(), adaptive=True)))
             adaptive[f"default + {name}"] = per_variant(
                 run_or_reuse(cfg, args.out / f"ablation_{name}", args.reuse))["adaptive"]

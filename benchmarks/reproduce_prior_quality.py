@@ -176,7 +176,7 @@ def main(argv=None) -> int:
     prior_ret = _prior_returns(cols)
     for r in records:
         r["prior_return_mean"] = prior_ret.get(float(r[KEY]), float("nan"))
-        r["lam_max"] = cfg.ddpg.lam_max
+        r["lam_max"] = cfg.mixing.lam_max
     alone = prior_alone(cfg, errors)
     lam_ad = adaptive_lambda(cols, errors)
     args.report.mkdir(parents=True, exist_ok=True)

@@ -279,7 +279,7 @@ def plot_laps(cols: dict, path: Path) -> Path:
 def report(cfg, meta: dict, cols: dict, command: str, figures: list[str]) -> str:
     summary = results.summarize(cols, final_fraction=FINAL_FRACTION)
     laps = lap_summary(cols)
-    d, s, e = cfg.ddpg, cfg.sweep, cfg.env.params
+    d, s, e, m = cfg.ddpg, cfg.sweep, cfg.env.params, cfg.mixing
     n_runs = len({(v, sd) for v, sd in zip(cols["variant"], cols["seed"], strict=True)})
     steps = round(float(e.get("max_seconds", 150.0)) / 0.02)
     env_steps, run_s = meta["env_steps"], meta["run_seconds"]
@@ -291,8 +291,8 @@ def report(cfg, meta: dict, cols: dict, command: str, figures: list[str]) -> str
         f"- Config `{meta.get('config_path', '?')}`: track `{e.get('track', 'speedway')}`,"
         f" episodes of {float(e.get('max_seconds', 150.0)):g} s ({steps} steps),"
         f" {s.seeds} seeds × λ ∈ {{{', '.join(f'{x:g}' for x in s.lams)}}}"
-        + (f" + adaptive (λ_max {d.lam_max:g}, C {d.lam_c:g}, λ = {d.lam_warmup:g} for the"
-           f" first {d.warmup_episodes} episodes)" if s.adaptive else "")
+        + (f" + adaptive (λ_max {m.lam_max:g}, C {m.lam_c:g}, λ = {m.lam_warmup:g} for the"
+           f" first {m.warmup_episodes} episodes)" if s.adaptive else "")
         + f", {s.episodes} episodes per run, networks {d.hidden[0]}-{d.hidden[1]},"
         f" lr {d.actor_lr:g}/{d.critic_lr:g}, γ {d.gamma:g}, τ {d.tau:g}, batch {d.batch_size},"
         f" OU σ {d.noise_sigma:g} θ {d.noise_theta:g}, prior `{cfg.prior.kind}` (the"
@@ -325,7 +325,7 @@ def report(cfg, meta: dict, cols: dict, command: str, figures: list[str]) -> str
         results.summary_markdown(summary),
         "## Answers",
         "",
-        *[f"- {line}" for line in answers(laps, summary, cols, d.warmup_episodes)],
+        *[f"- {line}" for line in answers(laps, summary, cols, cfg.mixing.warmup_episodes)],
         "",
     ]
     return "\n".join(lines)

@@ -64,7 +64,8 @@ def parts(agent, prior):
 
     def td_and_mixing(ts, hp, key, obs):
         td = agent.td_error(ts, hp, obs, obs * 0.9, jnp.float32(1.0))
-        lam, _ = step_lambda(hp, td, 1, 0, ts.lam_episode, agent.static.lam_schedule)
+        lam, _ = step_lambda(hp.mixing, td, 1, 0, ts.lam_episode,
+                             agent.config.mixing.lam_schedule)
         return jnp.clip(mix(act + 0.1, act, lam), agent.low, agent.high)
 
     def buffer_add(ts, hp, key, obs):
@@ -73,7 +74,7 @@ def parts(agent, prior):
         return replay.add(ts.buffer, tr, jnp.array(True)).ptr
 
     def buffer_sample(ts, hp, key, obs):
-        return replay.sample(ts.buffer, key, agent.static.batch_size).reward
+        return replay.sample(ts.buffer, key, agent.config.batch_size).reward
 
     def update(ts, hp, key, obs):  # includes its own sample
         new = agent.learn(ts, hp, key, jnp.array(True))[0]

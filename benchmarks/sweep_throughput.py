@@ -78,7 +78,7 @@ def grid_inputs(cfg, n_runs: int):
 
 def chunk_episodes(agent, algo: str, mode: str) -> int:
     if algo == "ppo":
-        return agent.static.n_envs * (2 if mode == "full" else 1)
+        return agent.config.n_envs * (2 if mode == "full" else 1)
     return {"smoke": 1, "quick": 2, "full": 5}[mode]
 
 
@@ -102,7 +102,7 @@ class Grid:
 
         state = self.prog.init(np.uint32(0), self.idx, self.hp)
         if full_buffer:
-            full = jnp.full_like(state.buffer.size, self.agent.static.buffer_size)
+            full = jnp.full_like(state.buffer.size, self.agent.config.buffer_size)
             state = state.replace(buffer=state.buffer.replace(size=full))
         return state
 

@@ -34,6 +34,11 @@ sweep:
   episodes: 2600
   chunk_episodes: 50
   eval_every: 10
+mixing:
+  lam_max: 7.0
+  lam_c: 0.2
+  lam_warmup: 6.0
+  warmup_episodes: 51
 ddpg:
   hidden: [50, 40]
   buffer_size: 1000000
@@ -46,7 +51,3 @@ ddpg:
   noise_sigma: 0.3  # OU noise in m/s^2 (the original's defaults: sigma 0.3, theta 0.15, dt 0.01)
   noise_theta: 0.15
   noise_dt: 0.01
-  lam_max: 7.0
-  lam_c: 0.2
-  lam_warmup: 6.0
-  warmup_episodes: 51

@@ -32,6 +32,11 @@ sweep:
   episodes: 400
   chunk_episodes: 20
   eval_every: 10
+mixing:
+  lam_max: 7.0
+  lam_c: 0.2
+  lam_warmup: 6.0
+  warmup_episodes: 51
 ddpg:
   hidden: [50, 40]
   buffer_size: 100000
@@ -44,7 +49,3 @@ ddpg:
   noise_sigma: 0.3
   noise_theta: 0.15
   noise_dt: 0.01
-  lam_max: 7.0
-  lam_c: 0.2
-  lam_warmup: 6.0
-  warmup_episodes: 51

@@ -25,6 +25,14 @@ sweep:
   episodes: 400
   chunk_episodes: 20
   eval_every: 10
+mixing:
+  lam_schedule: episode_mean
+  lam_max: 7.0
+  lam_c: 0.2
+  lam_warmup: 6.0
+  warmup_episodes: 1
+  lam_floor: 1.0
+  lam_floor_episodes: 1000
 ddpg:
   hidden: [50, 40]
   buffer_size: 100000
@@ -33,7 +41,6 @@ ddpg:
   time_limit: terminal
   noise_reset: never
   train_start: more_than_batch
-  lam_schedule: episode_mean
   actor_lr: 1.0e-4
   critic_lr: 1.0e-3
   gamma: 0.99
@@ -41,9 +48,3 @@ ddpg:
   noise_sigma: 0.3
   noise_theta: 0.15
   noise_dt: 0.01
-  lam_max: 7.0
-  lam_c: 0.2
-  lam_warmup: 6.0
-  warmup_episodes: 1
-  lam_floor: 1.0
-  lam_floor_episodes: 1000

@@ -26,6 +26,11 @@ sweep:
   episodes: 1000
   chunk_episodes: 100
   eval_every: 10
+mixing:
+  lam_max: 7.0
+  lam_c: 0.2
+  lam_warmup: 6.0
+  warmup_episodes: 51
 ppo:
   hidden: [50, 40]
   value_hidden: [50, 40]
@@ -44,7 +49,3 @@ ppo:
   ent_coef: 0.0
   init_log_std: 0.0  # sigma 1 m/s^2
   max_grad_norm: 0.0
-  lam_max: 7.0
-  lam_c: 0.2
-  lam_warmup: 6.0
-  warmup_episodes: 51

@@ -28,6 +28,11 @@ sweep:
   episodes: 1000
   chunk_episodes: 100
   eval_every: 10
+mixing:
+  lam_max: 7.0
+  lam_c: 0.2
+  lam_warmup: 6.0
+  warmup_episodes: 51
 trpo:
   hidden: [50, 40]
   value_hidden: [50, 40]
@@ -46,7 +51,3 @@ trpo:
   backtrack_coef: 0.5
   vf_lr: 1.0e-3
   init_log_std: 0.0  # sigma 1 m/s^2
-  lam_max: 7.0
-  lam_c: 0.2
-  lam_warmup: 6.0
-  warmup_episodes: 51

@@ -15,6 +15,11 @@ sweep:
   episodes: 1500
   chunk_episodes: 25
   eval_every: 10
+mixing:
+  lam_max: 15.0
+  lam_c: 0.3
+  lam_warmup: 10.0
+  warmup_episodes: 50
 ddpg:
   hidden: [400, 300]
   buffer_size: 1000000
@@ -27,7 +32,3 @@ ddpg:
   noise_sigma: 0.3
   noise_theta: 0.15
   noise_dt: 0.01
-  lam_max: 15.0
-  lam_c: 0.3
-  lam_warmup: 10.0
-  warmup_episodes: 50

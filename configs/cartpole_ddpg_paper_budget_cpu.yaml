@@ -16,6 +16,11 @@ sweep:
   episodes: 1500
   chunk_episodes: 50
   eval_every: 10
+mixing:
+  lam_max: 15.0
+  lam_c: 0.3
+  lam_warmup: 10.0
+  warmup_episodes: 50
 ddpg:
   hidden: [64, 64]
   buffer_size: 150000
@@ -28,7 +33,3 @@ ddpg:
   noise_sigma: 0.3
   noise_theta: 0.15
   noise_dt: 0.01
-  lam_max: 15.0
-  lam_c: 0.3
-  lam_warmup: 10.0
-  warmup_episodes: 50

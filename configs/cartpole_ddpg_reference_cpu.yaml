@@ -24,6 +24,12 @@ sweep:
   episodes: 1500
   chunk_episodes: 50
   eval_every: 10
+mixing:
+  lam_schedule: per_step
+  lam_max: 15.0
+  lam_c: 0.3
+  lam_warmup: 10.0
+  warmup_episodes: 51
 ddpg:
   hidden: [64, 64]
   buffer_size: 150000
@@ -32,7 +38,6 @@ ddpg:
   time_limit: terminal
   noise_reset: never
   train_start: more_than_batch
-  lam_schedule: per_step
   actor_lr: 1.0e-4
   critic_lr: 1.0e-3
   gamma: 0.99
@@ -40,7 +45,3 @@ ddpg:
   noise_sigma: 0.3
   noise_theta: 0.15
   noise_dt: 0.01
-  lam_max: 15.0
-  lam_c: 0.3
-  lam_warmup: 10.0
-  warmup_episodes: 51

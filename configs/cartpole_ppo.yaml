@@ -18,6 +18,11 @@ sweep:
   episodes: 20000
   chunk_episodes: 400
   eval_every: 10
+mixing:
+  lam_max: 10.0
+  lam_c: 0.2
+  lam_warmup: 10.0
+  warmup_episodes: 50
 ppo:
   hidden: [64, 64]
   value_hidden: [400, 400]
@@ -36,7 +41,3 @@ ppo:
   ent_coef: 0.0
   init_log_std: 0.0
   max_grad_norm: 0.0
-  lam_max: 10.0
-  lam_c: 0.2
-  lam_warmup: 10.0
-  warmup_episodes: 50

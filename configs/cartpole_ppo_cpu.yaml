@@ -21,6 +21,11 @@ sweep:
   episodes: 3000
   chunk_episodes: 200
   eval_every: 10
+mixing:
+  lam_max: 10.0
+  lam_c: 0.2
+  lam_warmup: 10.0
+  warmup_episodes: 50
 ppo:
   hidden: [64, 64]
   value_hidden: [64, 64]
@@ -39,7 +44,3 @@ ppo:
   ent_coef: 0.0
   init_log_std: 0.0
   max_grad_norm: 0.0
-  lam_max: 10.0
-  lam_c: 0.2
-  lam_warmup: 10.0
-  warmup_episodes: 50

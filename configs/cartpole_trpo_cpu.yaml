@@ -19,6 +19,11 @@ sweep:
   episodes: 3000
   chunk_episodes: 200
   eval_every: 10
+mixing:
+  lam_max: 8.0
+  lam_c: 0.2
+  lam_warmup: 10.0
+  warmup_episodes: 100
 trpo:
   hidden: [32, 32]
   value_hidden: [64, 64]
@@ -37,7 +42,3 @@ trpo:
   backtrack_coef: 0.5
   vf_lr: 1.0e-3
   init_log_std: 0.0
-  lam_max: 8.0
-  lam_c: 0.2
-  lam_warmup: 10.0
-  warmup_episodes: 100

@@ -22,6 +22,11 @@ sweep:
   episodes: 150
   chunk_episodes: 10
   eval_every: 10
+mixing:
+  lam_max: 15.0
+  lam_c: 0.3
+  lam_warmup: 10.0
+  warmup_episodes: 20
 ddpg:
   hidden: [64, 64]
   buffer_size: 100000
@@ -34,7 +39,3 @@ ddpg:
   noise_sigma: 0.03
   noise_theta: 0.15
   noise_dt: 0.01
-  lam_max: 15.0
-  lam_c: 0.3
-  lam_warmup: 10.0
-  warmup_episodes: 20

@@ -25,6 +25,11 @@ sweep:
   episodes: 1000
   chunk_episodes: 10
   eval_every: 10
+mixing:
+  lam_max: 40.0
+  lam_c: 0.8
+  lam_warmup: 10.0
+  warmup_episodes: 50
 ddpg:
   hidden: [300, 600]
   buffer_size: 100000
@@ -37,7 +42,3 @@ ddpg:
   noise_sigma: 0.3
   noise_theta: 0.6
   noise_dt: 1.0
-  lam_max: 40.0
-  lam_c: 0.8
-  lam_warmup: 10.0
-  warmup_episodes: 50

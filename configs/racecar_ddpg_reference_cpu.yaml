@@ -23,6 +23,14 @@ sweep:
   episodes: 50
   chunk_episodes: 10
   eval_every: 10
+mixing:
+  lam_schedule: episode_mean
+  lam_max: 40.0
+  lam_c: 0.8
+  lam_warmup: 10.0
+  warmup_episodes: 10
+  lam_floor: 6.0
+  lam_floor_episodes: 20
 ddpg:
   hidden: [64, 64]
   buffer_size: 100000
@@ -31,7 +39,6 @@ ddpg:
   time_limit: terminal
   noise_reset: never
   train_start: more_than_batch
-  lam_schedule: episode_mean
   actor_lr: 1.0e-4
   critic_lr: 1.0e-3
   gamma: 0.99
@@ -39,9 +46,3 @@ ddpg:
   noise_sigma: 0.3
   noise_theta: 0.6
   noise_dt: 1.0
-  lam_max: 40.0
-  lam_c: 0.8
-  lam_warmup: 10.0
-  warmup_episodes: 10
-  lam_floor: 6.0
-  lam_floor_episodes: 20

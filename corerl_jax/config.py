@@ -1,7 +1,11 @@
-"""Sweep configuration: YAML -> frozen dataclasses, validated before anything runs.
+"""Sweep configuration: YAML -> frozen dataclasses and structs, validated before anything runs.
 
-Every section is a frozen dataclass; unknown keys, wrong types and out-of-range values
-raise :class:`ConfigError` naming the field (``ddpg.batch_size``) and what was expected.
+The ``env:``, ``prior:`` and ``sweep:`` sections are frozen dataclasses; the ``mixing:``
+section (how λ is chosen, shared by every learner) is :class:`corerl_jax.mixing.Mixing`;
+each learner's section is its struct (``DDPGConfig``, ``PPOConfig``, ``TRPOConfig`` in
+:mod:`corerl_jax.learners`), built and validated by its ``create``. Unknown keys, wrong
+types and out-of-range values raise :class:`ConfigError` naming the field
+(``ddpg.batch_size``) and what was expected; a key that moved names its new place.
 Nothing here is mutated after loading: CLI overrides build a new config with
 ``dataclasses.replace``.
 """
@@ -9,16 +13,23 @@ Nothing here is mutated after loading: CLI overrides build a new config with
 from __future__ import annotations
 
 import dataclasses
-import math
 import typing
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from corerl_jax import fields
+from corerl_jax.fields import ConfigError, coerce
+from corerl_jax.learners import CONFIGS, config_class
+from corerl_jax.learners.ddpg import DDPGConfig
+from corerl_jax.learners.ppo import PPOConfig
+from corerl_jax.learners.trpo import TRPOConfig
+from corerl_jax.mixing import MOVED_TO_MIXING, SET_BY_VARIANT, Mixing
 
-class ConfigError(ValueError):
-    """A config value is missing, unknown or out of range; the message names the field."""
+__all__ = ["ALGOS", "ON_POLICY", "Config", "ConfigError", "DDPGConfig", "EnvConfig",
+           "Mixing", "PPOConfig", "PriorConfig", "SweepConfig", "TRPOConfig", "axis_keys",
+           "from_dict", "load", "to_dict", "validate"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,203 +84,93 @@ class SweepConfig:
     host_devices: int = 0  # CPU only: split the grid over this many devices (0: one per core)
     checkpoint_every: int = 1  # save a checkpoint every k chunks (0: never); see --resume
     keep_checkpoints: int = 2  # how many of the newest checkpoints to keep
-    # More grid axes, {KEY: [values]}: KEY is ALGO.FIELD, a traced hyperparameter of the
-    # learner (ddpg.actor_lr, ppo.clip_eps), or prior.OPTION (prior.model_error); the grid
-    # is axes x variants x seeds, one program (corerl_jax.grid; CLI: --grid KEY=v1,v2)
+    # More grid axes, {KEY: [values]}: KEY is ALGO.FIELD or mixing.FIELD, a traced
+    # hyperparameter (ddpg.actor_lr, ppo.clip_eps, mixing.lam_max), or prior.OPTION
+    # (prior.model_error); the grid is axes x variants x seeds, one program
+    # (corerl_jax.grid; CLI: --grid KEY=v1,v2)
     axes: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
-class DDPGConfig:
-    """The ``ddpg:`` YAML section: settings of :mod:`corerl_jax.learners.ddpg`.
-
-    Static sizes become ``ddpg.Static`` (part of the compiled program); the traced fields
-    become ``ddpg.HParams`` leaves (``[G]`` across a sweep). Fields: the comments below and
-    docs/learners.md.
-    """
-
-    # Static sizes (part of the compiled program).
-    hidden: tuple = (400, 300)
-    buffer_size: int = 1_000_000
-    batch_size: int = 64
-    train_on: str = "u_rl"  # u_rl (reference: the prior is part of the env) | executed
-    # How the loop runs (docs/learners.md, "Options of the DDPG loop"): the defaults are
-    # this project's choices, the original's are in configs/*_reference_cpu.yaml.
-    time_limit: str = "bootstrap"  # bootstrap | terminal (the original: y = r at the limit)
-    noise_reset: str = "episode"  # episode | never (the original's OU runs on across episodes)
-    train_start: str = "batch"  # batch (buffer >= batch) | more_than_batch (the original)
-    lam_schedule: str = "per_step"  # per_step | episode_mean (the original car/TORCS scripts)
-    # Traced hyperparameters (may vary inside one compiled sweep).
-    actor_lr: float = 1e-4
-    critic_lr: float = 1e-3
-    gamma: float = 0.99
-    tau: float = 0.001
-    noise_sigma: float = 0.3  # OU noise, in action units (newtons for the cartpole)
-    noise_theta: float = 0.15
-    noise_dt: float = 0.01
-    lam_max: float = 15.0  # adaptive lambda: lam_max * (1 - exp(-c |td|))
-    lam_c: float = 0.3
-    lam_warmup: float = 10.0  # constant lambda at episode starts and during the warm-up
-    warmup_episodes: int = 50
-    lam_floor: float = 0.0  # adaptive lambda >= lam_floor while episode < lam_floor_episodes
-    lam_floor_episodes: int = 0
-
-
-@dataclasses.dataclass(frozen=True)
-class PPOConfig:
-    """PPO (reference settings of the cartpole PPO script as defaults)."""
-
-    # Static sizes (part of the compiled program).
-    hidden: tuple = (64, 64)  # policy mean network
-    value_hidden: tuple = (64, 64)
-    activation: str = "tanh"  # tanh | relu
-    n_envs: int = 40  # episodes per update: 40 x 100 steps = the reference's 4000-step batch
-    minibatch_size: int = 32
-    epochs: int = 10
-    normalize_obs: bool = False  # the networks see running-normalised states; the prior never
-    reward_scaling: bool = True  # rewards / running std, clipped to +-10
-    clip_value: bool = True
-    # Traced hyperparameters.
-    lr: float = 1e-3
-    gamma: float = 0.98
-    gae_lambda: float = 0.95
-    clip_eps: float = 0.1
-    vf_coef: float = 1.0
-    ent_coef: float = 0.0
-    init_log_std: float = 0.0  # initial log std of the policy, in action units
-    max_grad_norm: float = 0.0  # 0: no gradient clipping
-    lam_max: float = 10.0
-    lam_c: float = 0.2
-    lam_warmup: float = 10.0
-    warmup_episodes: int = 50
-    lam_floor: float = 0.0
-    lam_floor_episodes: int = 0
-    lam_schedule: str = "per_step"  # per_step only (episode_mean: DDPG)
-
-
-@dataclasses.dataclass(frozen=True)
-class TRPOConfig:
-    """TRPO (reference settings of the cartpole TRPO script as defaults)."""
-
-    hidden: tuple = (32, 32)
-    value_hidden: tuple = (64, 64)
-    activation: str = "relu"
-    n_envs: int = 40
-    minibatch_size: int = 64  # value-function minibatches
-    epochs: int = 5  # value-function passes per iteration
-    normalize_obs: bool = False
-    reward_scaling: bool = False
-    cg_iters: int = 10
-    backtrack_iters: int = 18
-    gamma: float = 0.995
-    gae_lambda: float = 0.98
-    max_kl: float = 0.006
-    cg_damping: float = 0.1
-    backtrack_coef: float = 0.5
-    vf_lr: float = 1e-3
-    init_log_std: float = 0.0
-    lam_max: float = 8.0
-    lam_c: float = 0.2
-    lam_warmup: float = 10.0
-    warmup_episodes: int = 100
-    lam_floor: float = 0.0
-    lam_floor_episodes: int = 0
-    lam_schedule: str = "per_step"  # per_step only (episode_mean: DDPG)
-
-
-@dataclasses.dataclass(frozen=True)
 class Config:
-    """The whole YAML file: ``algo`` (ddpg | ppo | trpo) and one dataclass per section.
+    """The whole YAML file: ``algo`` (ddpg | ppo | trpo) and one object per section.
 
     Built and validated by :func:`load` / :func:`from_dict`; a run uses the ``algo``'s own
-    learner section (:attr:`learner`). Each section's class says where its fields are
-    explained.
+    learner struct with the shared ``mixing`` section in it (:attr:`learner`). Each
+    section's class says where its fields are explained.
     """
 
     algo: str = "ddpg"
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     prior: PriorConfig = dataclasses.field(default_factory=PriorConfig)
     sweep: SweepConfig = dataclasses.field(default_factory=SweepConfig)
+    mixing: Mixing = dataclasses.field(default_factory=Mixing)
     ddpg: DDPGConfig = dataclasses.field(default_factory=DDPGConfig)
     ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
     trpo: TRPOConfig = dataclasses.field(default_factory=TRPOConfig)
 
     @property
     def learner(self):
-        """The section of the configured learner (``cfg.ddpg``, ``cfg.ppo`` or ``cfg.trpo``)."""
-        return getattr(self, self.algo)
+        """The configured learner's struct (``cfg.ddpg``, ...) holding ``cfg.mixing``."""
+        return getattr(self, self.algo).replace(mixing=self.mixing)
 
 
-ALGOS = ("ddpg", "ppo", "trpo")
+ALGOS = tuple(CONFIGS)
 ON_POLICY = ("ppo", "trpo")
-TRAIN_ON = ("u_rl", "executed")
-TIME_LIMITS = ("bootstrap", "terminal")
-NOISE_RESETS = ("episode", "never")
-TRAIN_STARTS = ("batch", "more_than_batch")
-LAM_SCHEDULES = ("per_step", "episode_mean")
+# the plain dataclass sections (set below Config's definition)
+SECTIONS: dict[str, type] = {"env": EnvConfig, "prior": PriorConfig, "sweep": SweepConfig}
 
 
-def _coerce(value: Any, annotation: Any, field: str) -> Any:
-    """Convert a YAML value to the field's type, or raise naming the field."""
-    if annotation in (int, "int"):
-        if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer():
-                return int(value)
-            raise ConfigError(f"{field}: expected an integer, got {value!r}")
-        return value
-    if annotation in (float, "float"):
-        if isinstance(value, bool):
-            raise ConfigError(f"{field}: expected a number, got {value!r}")
-        try:
-            v = float(value)  # YAML reads "1e-4" as a string
-        except (TypeError, ValueError):
-            raise ConfigError(f"{field}: expected a number, got {value!r}") from None
-        if not math.isfinite(v):
-            raise ConfigError(f"{field}: expected a finite number, got {value!r}")
-        return v
-    if annotation in (bool, "bool"):
-        if not isinstance(value, bool):
-            raise ConfigError(f"{field}: expected true or false, got {value!r}")
-        return value
-    if annotation in (str, "str"):
-        if not isinstance(value, str):
-            raise ConfigError(f"{field}: expected a string, got {value!r}")
-        return value
-    if annotation in (tuple, "tuple"):
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{field}: expected a list, got {value!r}")
-        return tuple(value)
-    if annotation in (dict, "dict"):
-        if value is None:
-            return {}
-        if not isinstance(value, dict):
-            raise ConfigError(f"{field}: expected a mapping, got {value!r}")
-        return dict(value)
-    raise TypeError(f"unsupported annotation {annotation!r} for {field}")
+def section_dict(section) -> dict:
+    """A learner struct's (or the mixing section's) own fields as a mapping, no ``mixing``."""
+    return {f.name: getattr(section, f.name) for f in dataclasses.fields(section)
+            if f.name != "mixing"}
 
 
-def _build(cls: type, data: Any, prefix: str) -> Any:
+def _mixing(data: Any) -> Mixing:
+    """The ``mixing:`` section of a sweep config (``lam``/``adaptive`` are the variants')."""
+    for name in SET_BY_VARIANT:
+        if isinstance(data, dict) and name in data:
+            raise ConfigError(f"mixing.{name}: set by the sweep's variants; write sweep.lams"
+                              " and sweep.adaptive instead")
+    if data is not None and not isinstance(data, dict):
+        raise ConfigError(f"mixing: expected a mapping, got {data!r}")
+    return Mixing.create(**(data or {}))
+
+
+def _learner(algo: str, data: Any, mixing: Mixing):
+    """The ``{algo}:`` section as the learner's struct, built by its ``create``."""
+    if data is not None and not isinstance(data, dict):
+        raise ConfigError(f"{algo}: expected a mapping, got {data!r}")
+    data = dict(data or {})
+    if "mixing" in data:
+        raise ConfigError(f"{algo}.mixing: the mixing section is shared by every learner;"
+                          " write it at the top level (mixing:)")
+    return config_class(algo).create(**data, mixing=mixing)
+
+
+def _build(data: Any) -> Config:
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{prefix or 'config'}: expected a mapping, got {data!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
+        raise ConfigError(f"config: expected a mapping, got {data!r}")
+    names = [f.name for f in dataclasses.fields(Config)]
+    unknown = sorted(set(map(str, data)) - set(names))
     if unknown:
-        where = prefix or "top level"
-        raise ConfigError(
-            f"unknown key(s) {unknown} in {where}; expected some of {sorted(fields)}"
-        )
-    hints = typing.get_type_hints(cls)
-    kwargs = {}
-    for name, value in data.items():
-        field = f"{prefix}.{name}" if prefix else name
-        hint = hints[name]
-        if dataclasses.is_dataclass(hint):
-            kwargs[name] = _build(hint, value, field)
-        else:
-            kwargs[name] = _coerce(value, hint, field)
-    return cls(**kwargs)
+        raise ConfigError(f"unknown key(s) {unknown} in top level; expected some of"
+                          f" {sorted(names)}")
+    kwargs: dict[str, Any] = {}
+    if "algo" in data:
+        kwargs["algo"] = coerce(data["algo"], str, "algo")
+    algo = kwargs.get("algo", "ddpg")
+    for name, cls in SECTIONS.items():
+        if name in data:
+            kwargs[name] = cls(**fields.build_kwargs(cls, data[name], name))
+    mixing = kwargs["mixing"] = _mixing(data.get("mixing"))
+    for name in ALGOS:  # every section is checked; the active one holds the mixing section
+        if name in data or name == algo:
+            kwargs[name] = _learner(name, data.get(name), mixing if name == algo else Mixing())
+    return Config(**kwargs)
 
 
 def _check_prior_kind(env_name: str, kind: str) -> None:
@@ -288,81 +189,86 @@ def _check_prior_kind(env_name: str, kind: str) -> None:
         raise ConfigError(str(e)) from None
 
 
-def _positive(value: float, field: str, *, allow_zero: bool = False) -> None:
-    if value < 0 or (value == 0 and not allow_zero):
-        op = ">= 0" if allow_zero else "> 0"
-        raise ConfigError(f"{field}: expected a value {op}, got {value}")
-
-
 def validate(cfg: Config) -> Config:
-    """Check ranges and choices of a built config; returns it unchanged."""
+    """Check ranges and choices of a built config; returns it, normalised.
+
+    A learner section is checked by its struct's ``create`` (the one place its choices
+    are validated), again here so that a config built with ``dataclasses.replace`` is
+    checked too; the active one is given the shared ``mixing`` section.
+    """
     if cfg.algo not in ALGOS:
         raise ConfigError(f"algo: expected one of {list(ALGOS)}, got {cfg.algo!r}")
     _check_prior_kind(cfg.env.name, cfg.prior.kind)
     s = cfg.sweep
     for name in ("seeds", "episodes", "chunk_episodes"):
-        _positive(getattr(s, name), f"sweep.{name}")
+        fields.positive(getattr(s, name), f"sweep.{name}")
     for name in ("eval_every", "host_devices", "seed", "checkpoint_every"):
-        _positive(getattr(s, name), f"sweep.{name}", allow_zero=True)
-    _positive(s.keep_checkpoints, "sweep.keep_checkpoints")
+        fields.positive(getattr(s, name), f"sweep.{name}", allow_zero=True)
+    fields.positive(s.keep_checkpoints, "sweep.keep_checkpoints")
     lams = []
     for i, lam in enumerate(s.lams):
-        v = _coerce(lam, float, f"sweep.lams[{i}]")
-        _positive(v, f"sweep.lams[{i}]", allow_zero=True)
+        v = coerce(lam, float, f"sweep.lams[{i}]")
+        fields.positive(v, f"sweep.lams[{i}]", allow_zero=True)
         lams.append(v)
     if len(set(lams)) != len(lams):
         raise ConfigError(f"sweep.lams: values must be distinct, got {lams}")
     if not lams and not s.adaptive:
         raise ConfigError("sweep: no variant to run (sweep.lams is empty and sweep.adaptive false)")
-    d = cfg.ddpg
-    if len(d.hidden) != 2 or any(not isinstance(h, int) or h <= 0 for h in d.hidden):
-        raise ConfigError(f"ddpg.hidden: expected two positive integers, got {list(d.hidden)}")
-    for name in ("buffer_size", "batch_size", "actor_lr", "critic_lr", "tau", "noise_dt"):
-        _positive(getattr(d, name), f"ddpg.{name}")
-    for name in ("noise_sigma", "noise_theta", "lam_max", "lam_c", "lam_warmup", "warmup_episodes",
-                 "lam_floor", "lam_floor_episodes"):
-        _positive(getattr(d, name), f"ddpg.{name}", allow_zero=True)
-    for name, choices in (("time_limit", TIME_LIMITS), ("noise_reset", NOISE_RESETS),
-                          ("train_start", TRAIN_STARTS), ("lam_schedule", LAM_SCHEDULES)):
-        if getattr(d, name) not in choices:
-            raise ConfigError(f"ddpg.{name}: expected one of {list(choices)},"
-                              f" got {getattr(d, name)!r}")
-    if not 0 <= d.gamma <= 1:
-        raise ConfigError(f"ddpg.gamma: expected a value in [0, 1], got {d.gamma}")
-    if not 0 < d.tau <= 1:
-        raise ConfigError(f"ddpg.tau: expected a value in (0, 1], got {d.tau}")
-    if d.batch_size > d.buffer_size:
-        raise ConfigError(
-            f"ddpg.batch_size ({d.batch_size}) must not exceed ddpg.buffer_size ({d.buffer_size})"
-        )
-    if d.train_on not in TRAIN_ON:
-        raise ConfigError(f"ddpg.train_on: expected one of {list(TRAIN_ON)}, got {d.train_on!r}")
-    for algo in ON_POLICY:
-        _validate_on_policy(getattr(cfg, algo), algo, s, active=cfg.algo == algo)
+    mixing = Mixing.create(**section_dict(cfg.mixing))
+    sections = {algo: _learner(algo, section_dict(getattr(cfg, algo)),
+                               mixing if algo == cfg.algo else getattr(cfg, algo).mixing)
+                for algo in ALGOS}
+    if cfg.algo in ON_POLICY:  # an iteration is n_envs whole episodes
+        n_envs = sections[cfg.algo].n_envs
+        for name in ("episodes", "chunk_episodes"):
+            if getattr(s, name) % n_envs:
+                raise ConfigError(
+                    f"sweep.{name}: expected a multiple of {cfg.algo}.n_envs ({n_envs}): each"
+                    f" {cfg.algo} iteration trains on n_envs whole episodes; got"
+                    f" {getattr(s, name)}")
+    cfg = dataclasses.replace(cfg, mixing=mixing, **sections)
     axes = _validate_axes(cfg) if s.axes else {}
     return dataclasses.replace(cfg, sweep=dataclasses.replace(s, lams=tuple(lams), axes=axes))
 
 
-AXIS_EXCLUDED = ("lam", "adaptive")  # set by the variants (sweep.lams, sweep.adaptive)
+def axis_keys(algo: str) -> tuple[str, ...]:
+    """The keys a ``sweep.axes`` entry may name for ``algo`` (besides ``prior.OPTION``).
 
-
-def axis_fields(algo: str) -> tuple[str, ...]:
-    """The fields of ``algo``'s config section a ``sweep.axes`` key may name.
-
-    The learner's traced ``HParams`` leaves that the config sets (``lam`` and
-    ``adaptive`` come from the variants): changing them needs no new compilation.
+    ``{algo}.FIELD`` for the traced fields of the learner's struct and ``mixing.FIELD``
+    for those of the mixing section (``lam`` and ``adaptive`` come from the variants):
+    changing them needs no new compilation.
     """
-    from corerl_jax.learners import hparam_names, hparams_class
+    own = [f"{algo}.{n}" for n in fields.traced_names(config_class(algo)) if n != "mixing"]
+    mix = [f"mixing.{n}" for n in Mixing.traced_names() if n not in SET_BY_VARIANT]
+    return (*own, *mix)
 
-    section = {f.name for f in dataclasses.fields(typing.get_type_hints(Config)[algo])}
-    return tuple(n for n in hparam_names(hparams_class(algo))
-                 if n in section and n not in AXIS_EXCLUDED)
+
+def _axis_target(cfg: Config, key: str) -> tuple[str, str]:
+    """``(section, field)`` of a ``sweep.axes`` key, or a one-line error naming the key."""
+    section, _, name = key.partition(".")
+    if section == "prior" and name.isidentifier():
+        return section, name
+    if section == cfg.algo and name in MOVED_TO_MIXING:
+        raise ConfigError(f"sweep.axes: {key} moved; write {MOVED_TO_MIXING[name]} instead")
+    if key not in axis_keys(cfg.algo):
+        raise ConfigError(f"sweep.axes: unknown key {key!r}; expected one of"
+                          f" {list(axis_keys(cfg.algo))} (the traced hyperparameters), or"
+                          " prior.OPTION (a numeric option of the prior, e.g."
+                          " prior.model_error)")
+    return section, name
+
+
+def _with_value(cfg: Config, section: str, name: str, value) -> Config:
+    """``cfg`` with one axis value in place (and no axes)."""
+    target = cfg.mixing if section == "mixing" else getattr(cfg, section)
+    return dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, axes={}),
+                               **{section: target.replace(**{name: value})})
 
 
 def _validate_axes(cfg: Config) -> dict[str, tuple]:
     """``sweep.axes`` checked and normalised: ``{KEY: (value, ...)}`` in the given order.
 
-    Each KEY must be ``ALGO.FIELD`` with FIELD in :func:`axis_fields`, each value list
+    Each KEY must be one of :func:`axis_keys` or ``prior.OPTION``, each value list
     non-empty and distinct, and the config with each value in place must validate: a bad
     value fails here, naming the key and the value, before anything is built. A
     ``prior.OPTION`` key takes numbers; its priors are built (and a value that cannot be
@@ -370,82 +276,32 @@ def _validate_axes(cfg: Config) -> dict[str, tuple]:
     """
     if not isinstance(cfg.sweep.axes, dict):
         raise ConfigError(f"sweep.axes: expected a mapping KEY: [values], got {cfg.sweep.axes!r}")
-    allowed = axis_fields(cfg.algo)
     out: dict[str, tuple] = {}
-    hints = typing.get_type_hints(type(cfg.learner))
     for key, values in cfg.sweep.axes.items():
-        section, _, name = str(key).partition(".")
-        is_prior = section == "prior" and name.isidentifier()
-        if not is_prior and (section != cfg.algo or name not in allowed):
-            raise ConfigError(f"sweep.axes: unknown key {key!r}; expected {cfg.algo}.FIELD with"
-                              f" FIELD a traced hyperparameter of {cfg.algo}: {list(allowed)},"
-                              " or prior.OPTION (a numeric option of the prior, e.g."
-                              " prior.model_error)")
+        section, name = _axis_target(cfg, str(key))
         field = f"sweep.axes.{key}"
         if not isinstance(values, list | tuple) or not values:
             raise ConfigError(f"{field}: expected a non-empty list of values, got {values!r}")
         # a CLI value is text: read it as YAML does ("5" -> 5; "1e-3" stays text, a float)
         values = [yaml.safe_load(v) if isinstance(v, str) else v for v in values]
-        hint = float if is_prior else hints[name]
-        coerced = tuple(_coerce(v, hint, f"{field}[{i}]") for i, v in enumerate(values))
+        cls = {"prior": None, "mixing": Mixing}.get(section) or config_class(cfg.algo)
+        hint = float if section == "prior" else typing.get_type_hints(cls)[name]
+        coerced = tuple(coerce(v, hint, f"{field}[{i}]") for i, v in enumerate(values))
         if len(set(coerced)) != len(coerced):
             raise ConfigError(f"{field}: values must be distinct, got {list(coerced)}")
-        if is_prior:  # built per value (and checked) by sweep.make_priors, before compiling
-            out[str(key)] = coerced
-            continue
-        for v in coerced:
-            learner = dataclasses.replace(cfg.learner, **{name: v})
-            trial = dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, axes={}),
-                                        **{cfg.algo: learner})
-            try:
-                validate(trial)
-            except ConfigError as e:
-                raise ConfigError(f"{field}: value {v!r} is not valid: {e}") from None
+        if section != "prior":  # a prior.* value is checked by sweep.make_priors
+            for v in coerced:
+                try:
+                    validate(_with_value(cfg, section, name, v))
+                except ConfigError as e:
+                    raise ConfigError(f"{field}: value {v!r} is not valid: {e}") from None
         out[str(key)] = coerced
     return out
 
 
-def _validate_on_policy(c, algo: str, s: SweepConfig, *, active: bool) -> None:
-    for name in ("hidden", "value_hidden"):
-        h = getattr(c, name)
-        if len(h) != 2 or any(not isinstance(x, int) or x <= 0 for x in h):
-            raise ConfigError(f"{algo}.{name}: expected two positive integers, got {list(h)}")
-    if c.activation not in ("tanh", "relu"):
-        raise ConfigError(f"{algo}.activation: expected 'tanh' or 'relu', got {c.activation!r}")
-    for name in ("n_envs", "minibatch_size", "epochs"):
-        _positive(getattr(c, name), f"{algo}.{name}")
-    for name in ("gamma", "gae_lambda"):
-        if not 0 <= getattr(c, name) <= 1:
-            raise ConfigError(f"{algo}.{name}: expected a value in [0, 1], got {getattr(c, name)}")
-    for name in ("lam_max", "lam_c", "lam_warmup", "warmup_episodes", "lam_floor",
-                 "lam_floor_episodes"):
-        _positive(getattr(c, name), f"{algo}.{name}", allow_zero=True)
-    if c.lam_schedule != "per_step":
-        raise ConfigError(f"{algo}.lam_schedule: expected 'per_step' ('episode_mean' is"
-                          f" implemented for ddpg only), got {c.lam_schedule!r}")
-    if algo == "ppo":
-        for name in ("lr", "clip_eps"):
-            _positive(getattr(c, name), f"ppo.{name}")
-        for name in ("vf_coef", "ent_coef", "max_grad_norm"):
-            _positive(getattr(c, name), f"ppo.{name}", allow_zero=True)
-    else:
-        for name in ("max_kl", "vf_lr", "cg_iters", "backtrack_iters"):
-            _positive(getattr(c, name), f"trpo.{name}")
-        _positive(c.cg_damping, "trpo.cg_damping", allow_zero=True)
-        if not 0 < c.backtrack_coef < 1:
-            raise ConfigError(f"trpo.backtrack_coef: expected a value in (0, 1), got"
-                              f" {c.backtrack_coef}")
-    if active:  # an iteration is n_envs whole episodes
-        for name in ("episodes", "chunk_episodes"):
-            if getattr(s, name) % c.n_envs:
-                raise ConfigError(
-                    f"sweep.{name}: expected a multiple of {algo}.n_envs ({c.n_envs}): each"
-                    f" {algo} iteration trains on n_envs whole episodes; got {getattr(s, name)}")
-
-
 def from_dict(data: dict) -> Config:
     """Build and validate a config from a (YAML-loaded) mapping."""
-    return validate(_build(Config, data, ""))
+    return validate(_build(data))
 
 
 def load(path: str | Path) -> Config:
@@ -464,11 +320,15 @@ def load(path: str | Path) -> Config:
 
 
 def to_dict(cfg: Config) -> dict:
-    """Plain, JSON-ready mapping of a config (tuples as lists)."""
+    """Plain, JSON-ready mapping of a config (tuples as lists), as its YAML file has it:
+    the mixing section once, without the variants' ``lam`` and ``adaptive``."""
 
     def convert(x: Any) -> Any:
+        if isinstance(x, Mixing):
+            return {k: convert(v) for k, v in section_dict(x).items() if k not in SET_BY_VARIANT}
         if dataclasses.is_dataclass(x):
-            return {f.name: convert(getattr(x, f.name)) for f in dataclasses.fields(x)}
+            return {f.name: convert(getattr(x, f.name)) for f in dataclasses.fields(x)
+                    if not (f.name == "mixing" and x is not cfg)}
         if isinstance(x, tuple | list):
             return [convert(v) for v in x]
         if isinstance(x, dict):

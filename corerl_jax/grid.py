@@ -18,8 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from corerl_jax.config import Config
-from corerl_jax.learners import hparam_names, hparams_class
-from corerl_jax.mixing import BOOL_FIELDS
+from corerl_jax.fields import traced_names
+from corerl_jax.mixing import Mixing
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,7 +43,7 @@ def variants(cfg: Config) -> list[Variant]:
     """Fixed-lambda variants in config order, then the adaptive one if enabled."""
     out = [Variant(f"lam={_fmt(lam)}", "fixed", lam, float("nan")) for lam in cfg.sweep.lams]
     if cfg.sweep.adaptive:
-        out.append(Variant("adaptive", "adaptive", float("nan"), cfg.learner.lam_max))
+        out.append(Variant("adaptive", "adaptive", float("nan"), cfg.mixing.lam_max))
     return out
 
 
@@ -66,33 +66,36 @@ def point_label(point: dict[str, float]) -> str:
     return ", ".join(f"{k}={_fmt(v)}" for k, v in point.items())
 
 
+def _column(values: list) -> np.ndarray:
+    """One traced field over the runs: bool for a flag, else float32."""
+    return np.asarray(values, bool if isinstance(values[0], bool) else np.float32)
+
+
 def hparams(cfg: Config, vs: list[Variant], points: list[dict[str, float]] | None = None):
-    """The learner's stacked ``HParams`` with NumPy leaves ``[K * V * S]`` (point-major).
+    """The learner's struct (``cfg.learner``) with NumPy leaves ``[K * V * S]`` (point-major).
 
     Built on the host (no jax op), so nothing but the sweep's programs compiles. Values
-    come from the learner's config section (``cfg.ddpg``, ``cfg.ppo``, ``cfg.trpo``), an
-    axis point's learner values (``{"ddpg.actor_lr": 1e-3}``) replacing theirs; ``points``
-    defaults to :func:`axis_points`. The adaptive variant's cap is ``lam_max`` of its
-    point.
+    come from the learner's section and the shared ``mixing`` section, an axis point's
+    values (``{"ddpg.actor_lr": 1e-3}``, ``{"mixing.lam_max": 9.0}``) replacing theirs;
+    each variant sets ``mixing.lam`` and ``mixing.adaptive``. ``points`` defaults to
+    :func:`axis_points`; static fields are the config's.
     """
-    HParams = hparams_class(cfg.algo)
-    HPARAM_NAMES = hparam_names(HParams)
-    d = cfg.learner
-    seeds = cfg.sweep.seeds
-    shared = {name: getattr(d, name) for name in HPARAM_NAMES if hasattr(d, name)}
-    columns: dict[str, list[float]] = {name: [] for name in HPARAM_NAMES}
+    base = cfg.learner
+    own = [n for n in traced_names(type(base)) if n != "mixing"]
+    mixed = list(Mixing.traced_names())
+    columns: dict[str, list] = {f"{cfg.algo}.{n}": [] for n in own}
+    columns.update({f"mixing.{n}": [] for n in mixed})
     for point in axis_points(cfg) if points is None else points:
-        at_point = {**shared, **{k.partition(".")[2]: x for k, x in point.items()
-                                 if k.startswith(f"{cfg.algo}.")}}  # not prior.* keys
+        row = {**{f"{cfg.algo}.{n}": getattr(base, n) for n in own},
+               **{f"mixing.{n}": getattr(base.mixing, n) for n in mixed}, **point}
         for v in vs:
-            row = dict(at_point)
-            row["adaptive"] = v.lam_mode == "adaptive"
-            row["lam"] = 0.0 if v.lam_mode == "adaptive" else v.lam
-            for name in HPARAM_NAMES:
-                columns[name].extend([row[name] if name in BOOL_FIELDS else float(row[name])]
-                                     * seeds)
-    return HParams(**{k: np.asarray(v, bool if k in BOOL_FIELDS else np.float32)
-                      for k, v in columns.items()})
+            row["mixing.adaptive"] = v.lam_mode == "adaptive"
+            row["mixing.lam"] = 0.0 if v.lam_mode == "adaptive" else v.lam
+            for key, column in columns.items():
+                column.extend([row[key]] * cfg.sweep.seeds)
+    stacked = {k: _column(v) for k, v in columns.items()}
+    mixing = base.mixing.replace(**{n: stacked[f"mixing.{n}"] for n in mixed})
+    return base.replace(mixing=mixing, **{n: stacked[f"{cfg.algo}.{n}"] for n in own})
 
 
 def seed_indices(cfg: Config, n_cells: int) -> np.ndarray:

@@ -2,9 +2,10 @@
 
 ``u = u_rl / (1 + lam) + lam / (1 + lam) * u_prior`` (paper eq. 3): the prior acts as a
 functional regulariser of weight ``lam`` on the RL policy. Both functions are pure and
-elementwise, so they vmap over ``lam`` (a traced value, never a Python constant). A
-configured lambda is validated (finite, >= 0) by :mod:`corerl_jax.config` before any
-program is built; traced values cannot be checked here.
+elementwise, so they vmap over ``lam`` (a traced value, never a Python constant). The
+``mixing:`` config section is :class:`Mixing`, validated by :meth:`Mixing.create` before
+any program is built (a sweep's lambdas by :mod:`corerl_jax.config`); traced values
+cannot be checked here.
 """
 
 from __future__ import annotations
@@ -13,30 +14,53 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from corerl_jax import fields
+
 LAM_SCHEDULES = ("per_step", "episode_mean")
-BOOL_FIELDS = ("adaptive",)  # HParams leaves that are flags (bool), not floats
-# Fields that may be left out when building HParams by hand: off unless asked for.
-OPTIONAL_FIELDS = {"lam_floor": 0.0, "lam_floor_episodes": 0.0}
+SET_BY_VARIANT = ("lam", "adaptive")  # a sweep sets these per variant (sweep.lams, .adaptive)
+# Keys a learner's section held before the shared mixing section: each now lives there.
+MOVED_TO_MIXING = {name: f"mixing.{name}" for name in (
+    "lam_max", "lam_c", "lam_warmup", "warmup_episodes", "lam_floor", "lam_floor_episodes",
+    "lam_schedule")}
 
 
 @struct.dataclass
-class MixingHParams:
-    """The λ schedule every learner's ``HParams`` starts with (scalars, ``[G]`` in a sweep).
+class Mixing:
+    """The ``mixing:`` config section, shared by every learner: how λ is chosen.
 
-    Fixed ``lam``, or (``adaptive``, a bool) the rule ``lam_max (1 - exp(-lam_c |td|))``
-    scheduled by :func:`step_lambda` / :func:`next_episode_lambda`: ``lam_warmup`` for the
-    first ``warmup_episodes``, and never below ``lam_floor`` before episode
-    ``lam_floor_episodes``.
+    Fixed ``lam``, or (``adaptive``) the rule ``lam_max (1 - exp(-lam_c |td|))`` scheduled
+    by :func:`step_lambda` / :func:`next_episode_lambda`: ``lam_warmup`` for the first
+    ``warmup_episodes``, and never below ``lam_floor`` before episode
+    ``lam_floor_episodes``. Every field but ``lam_schedule`` is a traced leaf (``[G]``
+    across a sweep, where ``lam`` and ``adaptive`` come from the variants); each
+    learner's struct holds one as its ``mixing`` field. Build it with :meth:`create`.
     """
 
-    lam: jax.Array  # fixed weight (unused when adaptive)
-    adaptive: jax.Array  # bool: adaptive lambda, else fixed
-    lam_max: jax.Array
-    lam_c: jax.Array
-    lam_warmup: jax.Array
-    warmup_episodes: jax.Array
-    lam_floor: jax.Array  # adaptive lambda is at least this ...
-    lam_floor_episodes: jax.Array  # ... while episode < lam_floor_episodes (0: never)
+    lam: float = 0.0  # fixed weight (unused when adaptive)
+    adaptive: bool = False  # adaptive lambda, else fixed
+    lam_max: float = 15.0  # adaptive lambda: lam_max * (1 - exp(-lam_c |td|))
+    lam_c: float = 0.3
+    lam_warmup: float = 10.0  # constant lambda at episode starts and during the warm-up
+    warmup_episodes: int = 50
+    lam_floor: float = 0.0  # adaptive lambda >= lam_floor while episode < lam_floor_episodes
+    lam_floor_episodes: int = 0
+    # per_step (the paper) | episode_mean (the original car/TORCS scripts; DDPG only)
+    lam_schedule: str = fields.static("per_step")
+
+    @classmethod
+    def create(cls, prefix: str = "mixing", **section) -> Mixing:
+        """The section checked and typed; errors name ``{prefix}.FIELD``."""
+        m = cls(**fields.build_kwargs(cls, section, prefix))
+        for name in cls.traced_names():
+            if name != "adaptive":
+                fields.positive(getattr(m, name), f"{prefix}.{name}", allow_zero=True)
+        fields.choice(m.lam_schedule, LAM_SCHEDULES, f"{prefix}.lam_schedule")
+        return m
+
+    @classmethod
+    def traced_names(cls) -> tuple[str, ...]:
+        """The traced fields (all but ``lam_schedule``)."""
+        return fields.traced_names(cls)
 
 
 def mix_weights(lam: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -75,15 +99,15 @@ def adaptive_lambda(td_error: jax.Array, lam_max: jax.Array, c: jax.Array) -> ja
     return lam_max * (1.0 - jnp.exp(-c * jnp.abs(td_error)))
 
 
-def _floored(hp: MixingHParams, lam: jax.Array, episode) -> jax.Array:
+def _floored(hp: Mixing, lam: jax.Array, episode) -> jax.Array:
     return jnp.where(episode < hp.lam_floor_episodes, jnp.maximum(lam, hp.lam_floor), lam)
 
 
-def step_lambda(hp: MixingHParams, td_prev: jax.Array, t, episode, lam_episode,
-                schedule: str = "per_step") -> tuple[jax.Array, jax.Array]:
+def step_lambda(hp: Mixing, td_prev: jax.Array, t, episode, lam_episode,
+                schedule: str | None = None) -> tuple[jax.Array, jax.Array]:
     """The λ one step mixes with, and the rule's value there: ``(lam_t, rule_t)``.
 
-    THE schedule of every learner (``schedule`` is static, a config choice):
+    THE schedule of every learner (``schedule``, default ``hp.lam_schedule``, is static):
 
     - ``per_step`` (the paper, and the original cartpole script): the rule on the previous
       step's TD error ``td_prev``, but ``lam_warmup`` at each episode's first step
@@ -97,6 +121,7 @@ def step_lambda(hp: MixingHParams, td_prev: jax.Array, t, episode, lam_episode,
     variants mix with ``hp.lam``. ``rule_t`` (the rule's value, whatever is mixed with) is
     what an episode-mean schedule averages.
     """
+    schedule = hp.lam_schedule if schedule is None else schedule
     rule = adaptive_lambda(td_prev, hp.lam_max, hp.lam_c)
     if schedule == "per_step":
         warm = (t == 0) | (episode < hp.warmup_episodes)
@@ -108,7 +133,7 @@ def step_lambda(hp: MixingHParams, td_prev: jax.Array, t, episode, lam_episode,
     return jnp.where(hp.adaptive, lam_adaptive, hp.lam), rule
 
 
-def next_episode_lambda(hp: MixingHParams, rule_mean: jax.Array, episode) -> jax.Array:
+def next_episode_lambda(hp: Mixing, rule_mean: jax.Array, episode) -> jax.Array:
     """``episode_mean`` schedule: the λ of ``episode`` from the rule's mean over the one
     before (``lam_warmup`` while ``episode < warmup_episodes``), the rule floored as above."""
     return jnp.where(episode < hp.warmup_episodes, hp.lam_warmup,

@@ -116,26 +116,10 @@ def make_priors(cfg: Config, env: envs_jax.PureEnv, points: list) -> list | None
 
 
 def make_agent(cfg: Config, env: envs_jax.PureEnv):
-    """The learner of ``cfg.algo`` with the static sizes of its config section."""
-    if cfg.algo == "ddpg":
-        from corerl_jax.learners.ddpg import DDPG, Static
+    """The learner of ``cfg.algo``, built on its struct (``cfg.learner``)."""
+    from corerl_jax.learners import LEARNERS
 
-        d = cfg.ddpg
-        return DDPG(env, Static(hidden=tuple(d.hidden), buffer_size=d.buffer_size,
-                                batch_size=d.batch_size, train_on=d.train_on,
-                                time_limit=d.time_limit, noise_reset=d.noise_reset,
-                                train_start=d.train_start, lam_schedule=d.lam_schedule,
-                                eval_every=cfg.sweep.eval_every))
-    from corerl_jax.learners import ppo, trpo
-
-    module = ppo if cfg.algo == "ppo" else trpo
-    Static, Learner = module.Static, (module.PPO if cfg.algo == "ppo" else module.TRPO)
-    c = cfg.learner
-    sizes = {f.name: getattr(c, f.name) for f in dataclasses.fields(Static)
-             if hasattr(c, f.name)}
-    for name in ("hidden", "value_hidden"):
-        sizes[name] = tuple(sizes[name])
-    return Learner(env, Static(**sizes, eval_every=cfg.sweep.eval_every))
+    return LEARNERS[cfg.algo](env, cfg.learner, eval_every=cfg.sweep.eval_every)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -593,14 +577,14 @@ def result_columns(out: SweepOutput) -> dict[str, list | np.ndarray]:
     """The rows of results.csv, one per (axis point, variant, seed, episode), as columns.
 
     One column per axis, named as its key (``ddpg.actor_lr``), after the required ones;
-    an adaptive row's ``lam_max`` is its point's (a ``*.lam_max`` axis) or the config's.
+    an adaptive row's ``lam_max`` is its point's (a ``mixing.lam_max`` axis) or the config's.
     """
     C, S, E = out.metrics["improvement"].shape
     n, V = C * S * E, len(out.variants)
     c_idx = np.repeat(np.arange(C), S * E)
     vs = [out.variants[i % V] for i in c_idx]
     points = [out.points[i // V] for i in c_idx]
-    lam_max_key = f"{out.cfg.algo}.lam_max"
+    lam_max_key = "mixing.lam_max"
     cols: dict[str, list | np.ndarray] = {
         "algo": [out.cfg.algo] * n,
         "env": [out.cfg.env.name] * n,

@@ -369,8 +369,8 @@ def tradeoff():
         fig, ax = plt.subplots(figsize=(7, 3.6))
         ax.plot(eps, lam_seeds.T, color="tab:red", alpha=0.35, lw=1)
         ax.plot(eps, lam_seeds.mean(0), color="tab:red", lw=2, label="adaptive λ, mean over seeds")
-        ax.axhline(ddpg_cfg.ddpg.lam_max, color="k", ls="--", lw=1, label="λ_max")
-        ax.axvline(ddpg_cfg.ddpg.warmup_episodes, color="k", ls=":", lw=1, label="end of warm-up")
+        ax.axhline(ddpg_cfg.mixing.lam_max, color="k", ls="--", lw=1, label="λ_max")
+        ax.axvline(ddpg_cfg.mixing.warmup_episodes, color="k", ls=":", lw=1, label="end of warm-up")
         ax.set_xlabel("episode"); ax.set_ylabel("mean λ over the episode"); ax.grid(alpha=0.3)
         ax.set_title("DDPG: the adaptive weight during training"); ax.legend(fontsize=8)
         plt.show()
@@ -1223,8 +1223,9 @@ def your_own_system_nb():
             "sweep": {"seeds": 2 if FAST else 6, "lams": [0, 2, 8] if FAST else [0, 1, 2, 4, 8, 16],
                       "adaptive": True, "episodes": 60 if FAST else 300,
                       "chunk_episodes": 20, "eval_every": 10},
+            "mixing": {"warmup_episodes": 10},
             "ddpg": {"hidden": [32, 32] if FAST else [64, 64], "buffer_size": 20000,
-                     "batch_size": 64, "noise_sigma": 0.15, "warmup_episodes": 10},
+                     "batch_size": 64, "noise_sigma": 0.15},
         })
         cols = run_sweep(cfg, OUT / "sweep")
         display(Image(filename=str(OUT / "sweep" / "improvement.png")))

@@ -28,14 +28,18 @@ def _cfg(axes, **sweep):
 
 @pytest.mark.parametrize(("axes", "message"), [
     ({"ddpg.hidden": [8]}, "sweep.axes: unknown key 'ddpg.hidden'"),
-    ({"ppo.clip_eps": [0.2]}, "unknown key 'ppo.clip_eps'; expected ddpg.FIELD"),
+    ({"ppo.clip_eps": [0.2]}, "unknown key 'ppo.clip_eps'; expected one of ['ddpg.actor_lr',"),
+    ({"mixing.lam": [1.0]}, "unknown key 'mixing.lam'"),
+    ({"mixing.lam_max": [1.0]}, "sweep.axes: mixing.lam_max moved; write mixing.lam_max instead"),
     ({"ddpg.lam": [1.0]}, "unknown key 'ddpg.lam'"),
     ({"actor_lr": [1.0]}, "unknown key 'actor_lr'"),
     ({"ddpg.tau": [0.1, 2]}, "sweep.axes.ddpg.tau: value 2.0 is not valid: ddpg.tau:"),
     ({"ddpg.actor_lr": []}, "sweep.axes.ddpg.actor_lr: expected a non-empty list"),
     ({"ddpg.actor_lr": [1e-3, 1e-3]}, "values must be distinct"),
     ({"ddpg.actor_lr": ["fast"]}, "sweep.axes.ddpg.actor_lr[0]: expected a number"),
-    ({"ddpg.warmup_episodes": [1.5]}, "sweep.axes.ddpg.warmup_episodes[0]: expected an int"),
+    ({"mixing.warmup_episodes": [1.5]},
+     "sweep.axes.mixing.warmup_episodes[0]: expected an int"),
+    ({"mixing.lam_c": [-1.0]}, "sweep.axes.mixing.lam_c: value -1.0 is not valid: mixing.lam_c:"),
 ])
 def test_bad_key_or_value_is_a_one_line_config_error(axes, message):
     with pytest.raises(ConfigError) as e:
@@ -46,9 +50,9 @@ def test_bad_key_or_value_is_a_one_line_config_error(axes, message):
 def test_cli_grid_flag_is_parsed_typed_and_repeatable():
     p = sweep_lib.build_parser()
     args = p.parse_args([TINY, "--grid", "ddpg.actor_lr=1e-4,1e-3", "--grid",
-                         "ddpg.warmup_episodes=1,3"])
+                         "mixing.warmup_episodes=1,3"])
     cfg = sweep_lib.apply_overrides(config_lib.load(TINY), args)
-    assert cfg.sweep.axes == {"ddpg.actor_lr": (1e-4, 1e-3), "ddpg.warmup_episodes": (1, 3)}
+    assert cfg.sweep.axes == {"ddpg.actor_lr": (1e-4, 1e-3), "mixing.warmup_episodes": (1, 3)}
     assert config_lib.to_dict(cfg)["sweep"]["axes"]["ddpg.actor_lr"] == [1e-4, 1e-3]
     with pytest.raises(SystemExit):
         p.parse_args([TINY, "--grid", "ddpg.actor_lr"])
@@ -61,10 +65,10 @@ def test_cli_grid_flag_is_parsed_typed_and_repeatable():
 
 
 def test_hparams_are_point_major_with_each_value_in_place():
-    cfg = _cfg({"ddpg.actor_lr": [1e-4, 1e-3], "ddpg.lam_max": [5.0, 9.0]}, seeds=3)
+    cfg = _cfg({"ddpg.actor_lr": [1e-4, 1e-3], "mixing.lam_max": [5.0, 9.0]}, seeds=3)
     vs = grid_lib.variants(cfg)  # lam=0, lam=4, adaptive
     points = grid_lib.axis_points(cfg)
-    assert points == [{"ddpg.actor_lr": a, "ddpg.lam_max": m}
+    assert points == [{"ddpg.actor_lr": a, "mixing.lam_max": m}
                       for a in (1e-4, 1e-3) for m in (5.0, 9.0)]
     hp = grid_lib.hparams(cfg, vs)
     n = len(points) * len(vs) * 3
@@ -72,9 +76,11 @@ def test_hparams_are_point_major_with_each_value_in_place():
     g = np.arange(n)
     k, v = g // (len(vs) * 3), (g // 3) % len(vs)
     np.testing.assert_allclose(hp.actor_lr, np.float32([points[i]["ddpg.actor_lr"] for i in k]))
-    np.testing.assert_allclose(hp.lam_max, [points[i]["ddpg.lam_max"] for i in k])
-    np.testing.assert_array_equal(hp.adaptive, v == 2)
-    np.testing.assert_allclose(hp.lam, np.where(v == 1, 4.0, 0.0))
+    np.testing.assert_allclose(hp.mixing.lam_max, [points[i]["mixing.lam_max"] for i in k])
+    np.testing.assert_array_equal(hp.mixing.adaptive, v == 2)
+    assert hp.mixing.adaptive.dtype == bool and hp.actor_lr.dtype == np.float32
+    assert hp.hidden == cfg.ddpg.hidden  # static fields: the config's, not stacked
+    np.testing.assert_allclose(hp.mixing.lam, np.where(v == 1, 4.0, 0.0))
     np.testing.assert_allclose(hp.critic_lr, cfg.ddpg.critic_lr)  # not an axis: unchanged
     # paired keys: the seed index only, whatever the point and variant
     np.testing.assert_array_equal(grid_lib.seed_indices(cfg, len(points) * len(vs)), g % 3)
@@ -82,9 +88,9 @@ def test_hparams_are_point_major_with_each_value_in_place():
 
 @pytest.fixture(scope="module")
 def axis_sweep():
-    """A 2-point (ddpg.lam_max) x (lam=0, adaptive) x 2 seeds x 3 episodes sweep, its
+    """A 2-point (mixing.lam_max) x (lam=0, adaptive) x 2 seeds x 3 episodes sweep, its
     compiles counted."""
-    cfg = _cfg({"ddpg.lam_max": [3.0, 12.0]}, seeds=2, lams=(0.0,), episodes=3,
+    cfg = _cfg({"mixing.lam_max": [3.0, 12.0]}, seeds=2, lams=(0.0,), episodes=3,
                chunk_episodes=1)  # tiny.yaml: 2 warm-up episodes at lam_warmup, then adaptive
     env = sweep_lib.make_env(cfg)
     # warm-up, as in test_sweep: the prior's host-side synthesis and the plan's shapes
@@ -113,9 +119,9 @@ def test_an_axis_runs_in_one_program_with_paired_keys(axis_sweep, tmp_path):
     assert out.metrics["improvement"].shape == (2 * 2, 2, 3)  # [K*V, S, E]
     cols = sweep_lib.result_columns(out)
     assert len(cols["seed"]) == 2 * 2 * 2 * 3
-    np.testing.assert_array_equal(cols["ddpg.lam_max"], np.repeat([3.0, 12.0], 12))
+    np.testing.assert_array_equal(cols["mixing.lam_max"], np.repeat([3.0, 12.0], 12))
     ad = np.asarray(cols["lam_mode"]) == "adaptive"
-    np.testing.assert_array_equal(cols["lam_max"][ad], cols["ddpg.lam_max"][ad])
+    np.testing.assert_array_equal(cols["lam_max"][ad], cols["mixing.lam_max"][ad])
     assert np.all(np.isnan(cols["lam_max"][~ad]))
     # lam=0 never reads lam_max: its runs are the same at both points (same keys)
     m = out.metrics
@@ -128,22 +134,22 @@ def test_an_axis_runs_in_one_program_with_paired_keys(axis_sweep, tmp_path):
     assert np.all(m["lam_mean"][1, :, 2] <= 3.0 + 1e-5)
     assert not np.allclose(m["lam_mean"][1, :, 2], m["lam_mean"][3, :, 2])
     recs = stats.cell_summary(cols)
-    assert [(r["ddpg.lam_max"], r["variant"]) for r in recs] == [
+    assert [(r["mixing.lam_max"], r["variant"]) for r in recs] == [
         (3.0, "lam=0"), (3.0, "adaptive"), (12.0, "lam=0"), (12.0, "adaptive")]
     paths = sweep_lib.write_outputs(out, tmp_path, figures=False)
     assert tmp_path / "summary.csv" in paths
-    assert "ddpg.lam_max" in (tmp_path / "summary.csv").read_text().splitlines()[0]
+    assert "mixing.lam_max" in (tmp_path / "summary.csv").read_text().splitlines()[0]
     from corerl_jax import plot
 
     figures = {p.name for p in plot.plot_dir(tmp_path)}
-    assert figures == {"axis_ddpg.lam_max.png", "heatmap_ddpg.lam_max.png",
-                       "improvement_ddpg.lam_max=3.png",
-                       "improvement_ddpg.lam_max=12.png", "lambda_tradeoff_ddpg.lam_max=3.png",
-                       "lambda_tradeoff_ddpg.lam_max=12.png"}
-    assert (tmp_path / "axis_ddpg.lam_max.png").stat().st_size > 10_000
+    assert figures == {"axis_mixing.lam_max.png", "heatmap_mixing.lam_max.png",
+                       "improvement_mixing.lam_max=3.png",
+                       "improvement_mixing.lam_max=12.png", "lambda_tradeoff_mixing.lam_max=3.png",
+                       "lambda_tradeoff_mixing.lam_max=12.png"}
+    assert (tmp_path / "axis_mixing.lam_max.png").stat().st_size > 10_000
     record = sweep_lib.checkpoint_record(out.cfg, sweep_lib.make_plan(
         out.cfg, sweep_lib.make_agent(out.cfg, sweep_lib.make_env(out.cfg))))
-    assert record["config"]["sweep"]["axes"] == {"ddpg.lam_max": [3.0, 12.0]}
+    assert record["config"]["sweep"]["axes"] == {"mixing.lam_max": [3.0, 12.0]}
 
 
 def test_a_prior_value_that_cannot_be_built_is_refused_naming_it():
@@ -190,7 +196,7 @@ def test_resume_with_axes_is_identical_and_other_axes_are_refused(axis_sweep, tm
     with pytest.raises(sweep_lib.SweepInterruptedError):
         sweep_lib.run(ref.cfg, progress=False, log=lambda *_: None, out_dir=tmp_path,
                       stop_requested=lambda: True, compile_cache=False)
-    other = _cfg({"ddpg.lam_max": [3.0, 13.0]}, seeds=2, lams=(0.0,), episodes=3,
+    other = _cfg({"mixing.lam_max": [3.0, 13.0]}, seeds=2, lams=(0.0,), episodes=3,
                  chunk_episodes=1)
     with pytest.raises(checkpoint.ResumeError):
         sweep_lib.run(other, progress=False, log=lambda *_: None, out_dir=tmp_path,

@@ -10,7 +10,8 @@ import pytest
 import scipy.io
 
 import envs_jax
-from corerl_jax.learners.ddpg import DDPG, Static, make_hparams
+from corerl_jax.learners import hparams
+from corerl_jax.learners.ddpg import DDPG, DDPGConfig
 from corerl_jax.priors import car_following as car_priors
 from envs_jax import car_data as cd
 from envs_jax import car_following as cf
@@ -372,11 +373,11 @@ def test_priors_on_generated_data(env):
 
 # --- learner -------------------------------------------------------------------------------------
 def test_tiny_ddpg_trains_on_car_following(small_env):
-    agent = DDPG(small_env, Static(hidden=(8, 8), buffer_size=1000, batch_size=16, eval_every=0,
-                             n_probe_states=4))
-    hp = make_hparams(lam=5.0, adaptive=0.0, lam_max=7.0, lam_c=0.2, lam_warmup=6.0,
-                      warmup_episodes=1.0, actor_lr=1e-4, critic_lr=1e-3, gamma=0.99,
-                      tau=0.001, noise_sigma=0.3, noise_theta=0.15, noise_dt=0.01)
+    agent = DDPG(small_env, DDPGConfig.create(hidden=(8, 8), buffer_size=1000, batch_size=16),
+                 eval_every=0, n_probe_states=4)
+    hp = hparams(agent.config, lam=5.0, adaptive=0.0, lam_max=7.0, lam_c=0.2, lam_warmup=6.0,
+                 warmup_episodes=1.0, actor_lr=1e-4, critic_lr=1e-3, gamma=0.99,
+                 tau=0.001, noise_sigma=0.3, noise_theta=0.15, noise_dt=0.01)
     prior = car_priors.make_car_prior("bang_bang")
     _, m = jax.jit(agent.train, static_argnums=3)(jax.random.PRNGKey(0), hp, prior, 2)
     for name in ("episode_return", "prior_return", "collisions", "prior_collisions", "fuel",
@@ -391,11 +392,11 @@ def test_the_sweep_reads_the_episodes_as_an_input_with_the_same_results(small_en
     into it (megabytes of literal slow XLA's compile), and the env computes the same."""
     from corerl_jax import sweep
 
-    agent = DDPG(small_env, Static(hidden=(8, 8), buffer_size=500, batch_size=16, eval_every=0,
-                                   n_probe_states=2))
-    hp = make_hparams(lam=5.0, adaptive=0.0, lam_max=7.0, lam_c=0.2, lam_warmup=6.0,
-                      warmup_episodes=1.0, actor_lr=1e-4, critic_lr=1e-3, gamma=0.99,
-                      tau=0.001, noise_sigma=0.3, noise_theta=0.15, noise_dt=0.01)
+    agent = DDPG(small_env, DDPGConfig.create(hidden=(8, 8), buffer_size=500, batch_size=16),
+                 eval_every=0, n_probe_states=2)
+    hp = hparams(agent.config, lam=5.0, adaptive=0.0, lam_max=7.0, lam_c=0.2, lam_warmup=6.0,
+                 warmup_episodes=1.0, actor_lr=1e-4, critic_lr=1e-3, gamma=0.99,
+                 tau=0.001, noise_sigma=0.3, noise_theta=0.15, noise_dt=0.01)
     hp = jax.tree.map(lambda x: jnp.asarray(x)[None], hp)
     prior = car_priors.make_car_prior("bang_bang")
     prog = sweep.compile_sweep(agent, 1)

@@ -14,7 +14,8 @@ def test_shipped_configs_load_and_paper_settings_hold():
     paper = config_lib.load("configs/cartpole_ddpg.yaml")
     assert paper.ddpg.hidden == (400, 300) and paper.sweep.episodes == 1500
     assert paper.sweep.seeds == 6 and paper.sweep.lams == (0, 1, 2, 4, 8, 16)
-    assert paper.sweep.adaptive and paper.ddpg.lam_max == 15 and paper.ddpg.lam_c == 0.3
+    assert paper.sweep.adaptive and paper.mixing.lam_max == 15 and paper.mixing.lam_c == 0.3
+    assert paper.learner.mixing == paper.mixing  # the learner's struct holds the section
     assert paper.ddpg.actor_lr == 1e-4 and paper.ddpg.critic_lr == 1e-3 and paper.ddpg.tau == 1e-3
     cpu = config_lib.load("configs/cartpole_ddpg_cpu.yaml")
     assert cpu.sweep.seeds >= 6 and set(cpu.sweep.lams) >= {0, 1, 2, 4, 8, 16}
@@ -33,7 +34,13 @@ def test_shipped_configs_load_and_paper_settings_hold():
         ({"sweep": {"seeds": 2.5}}, r"sweep.seeds: expected an integer"),
         ({"sweep": {"adaptive": "yes"}}, r"sweep.adaptive: expected true or false"),
         ({"ddpg": {"gamma": 1.5}}, r"ddpg.gamma: expected a value in \[0, 1\]"),
-        ({"ddpg": {"lam_max": -1}}, r"ddpg.lam_max: expected a value >= 0, got -1.0"),
+        ({"mixing": {"lam_max": -1}}, r"mixing.lam_max: expected a value >= 0, got -1.0"),
+        ({"mixing": {"lam_schedule": "mean"}}, r"mixing.lam_schedule: expected one of"),
+        ({"mixing": {"lam": 2}}, r"mixing.lam: set by the sweep's variants; write sweep.lams"),
+        ({"mixing": {"lam_cap": 2}}, r"unknown key\(s\) \['lam_cap'\] in mixing"),
+        ({"ddpg": {"mixing": {}}}, r"ddpg.mixing: the mixing section is shared"),
+        ({"ppo": {"n_envs": 0}}, r"ppo.n_envs: expected a value > 0"),
+        ({"trpo": {"backtrack_coef": 1.0}}, r"trpo.backtrack_coef: expected a value in \(0, 1\)"),
         ({"sweep": {"keep_checkpoints": 0}}, r"sweep.keep_checkpoints: expected a value > 0"),
         ({"ddpg": {"hidden": [8]}}, r"ddpg.hidden: expected two positive integers"),
         ({"ddpg": {"actor_lr": "fast"}}, r"ddpg.actor_lr: expected a number"),
@@ -54,6 +61,43 @@ def test_bad_values_name_the_field(patch, message):
             data[section] = values
     with pytest.raises(ConfigError, match=message):
         config_lib.from_dict(data)
+
+
+@pytest.mark.parametrize("name", ["lam_max", "lam_c", "lam_warmup", "warmup_episodes",
+                                  "lam_floor", "lam_floor_episodes", "lam_schedule"])
+@pytest.mark.parametrize("algo", ["ddpg", "ppo", "trpo"])
+def test_an_old_mixing_key_names_its_new_place(algo, name):
+    with pytest.raises(ConfigError) as e:
+        config_lib.from_dict({"algo": algo, algo: {name: 1}})
+    assert str(e.value) == f"{algo}.{name}: moved; write mixing.{name} instead"
+
+
+def test_the_active_learner_gets_the_mixing_section_and_is_checked_with_it():
+    cfg = config_lib.from_dict({"algo": "ppo", "sweep": {"episodes": 40, "chunk_episodes": 40},
+                                "mixing": {"lam_max": 7.0}})
+    assert cfg.learner.mixing.lam_max == 7.0 and cfg.ppo.mixing == cfg.mixing
+    assert cfg.ddpg.mixing == config_lib.Mixing()  # an inactive section keeps the defaults
+    # episode_mean is DDPG's only: the ppo struct refuses it, naming the mixing field
+    with pytest.raises(ConfigError, match=r"mixing.lam_schedule: expected 'per_step' with ppo"):
+        config_lib.from_dict({"algo": "ppo", "mixing": {"lam_schedule": "episode_mean"}})
+    config_lib.from_dict({"algo": "ddpg", "mixing": {"lam_schedule": "episode_mean"}})
+
+
+def test_a_struct_is_the_section_the_static_sizes_and_the_traced_leaves():
+    import jax
+
+    from corerl_jax.learners import CONFIGS
+
+    for algo, cls in CONFIGS.items():
+        c = cls.create()
+        leaves = jax.tree.leaves(c)
+        names = [f for f in config_lib.section_dict(c) if f in c.__dataclass_fields__]
+        assert cls.create(**config_lib.section_dict(c)) == c  # a section round-trips
+        # the leaves: the traced fields and the mixing section's (lam_schedule is static)
+        traced = [n for n in names if c.__dataclass_fields__[n].metadata.get(
+            "pytree_node", True)]
+        assert len(leaves) == len(traced) + len(config_lib.Mixing.traced_names()), algo
+        assert "hidden" not in traced and "lr" not in config_lib.Mixing.traced_names()
 
 
 def test_yaml_scientific_notation_and_roundtrip(tmp_path):

@@ -9,7 +9,8 @@ import envs_jax
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax import replay
-from corerl_jax.learners.ddpg import DDPG, Static, make_hparams
+from corerl_jax.learners import hparams
+from corerl_jax.learners.ddpg import DDPG, DDPGConfig
 from corerl_jax.priors.cartpole import cartpole_prior
 
 HP = {"lam": 4.0, "adaptive": 0.0, "lam_max": 15.0, "lam_c": 0.3, "lam_warmup": 10.0,
@@ -20,8 +21,14 @@ HP = {"lam": 4.0, "adaptive": 0.0, "lam_max": 15.0, "lam_c": 0.3, "lam_warmup": 
 @pytest.fixture(scope="module")
 def setup():
     env = envs_jax.make("cartpole")
-    agent = DDPG(env, Static(hidden=(16, 16), buffer_size=400, batch_size=16, eval_every=2))
+    # the struct of tests/configs/tiny.yaml: its grid and the single runs share one program
+    agent = DDPG(env, config_lib.load("tests/configs/tiny.yaml").learner, eval_every=2)
     return env, agent, cartpole_prior("hinf")
+
+
+def make_hparams(**values):
+    """One run's traced values on the tiny config's struct (static sizes as the agent's)."""
+    return hparams(config_lib.load("tests/configs/tiny.yaml").learner, **values)
 
 
 N_EP = 2  # every test trains this many episodes, so the jitted single run compiles once
@@ -143,9 +150,10 @@ def test_critic_target_bootstraps_through_truncation_not_termination(setup):
 def test_lambda_4_improves_on_the_prior():
     """A few hundred episodes on 2 seeds: the mixed policy beats the prior by the end."""
     env = envs_jax.make("cartpole")
-    agent = DDPG(env, Static(hidden=(64, 64), buffer_size=100_000, batch_size=64, eval_every=0))
+    agent = DDPG(env, DDPGConfig.create(hidden=(64, 64), buffer_size=100_000, batch_size=64),
+                 eval_every=0)
     prior = cartpole_prior("hinf")
-    hp = make_hparams(**{**HP, "actor_lr": 1e-4, "critic_lr": 1e-3, "tau": 1e-3})
+    hp = hparams(agent.config, **{**HP, "actor_lr": 1e-4, "critic_lr": 1e-3, "tau": 1e-3})
     hp = jax.tree.map(lambda x: jnp.stack([x, x]), hp)
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
     train = jax.jit(jax.vmap(agent.train, in_axes=(0, 0, None, None)), static_argnums=3)
@@ -163,7 +171,7 @@ def test_probe_points_are_the_seeded_initial_states_drawn_once_per_env_content()
     np.testing.assert_array_equal(states, jax.vmap(env.sample_initial_state)(keys))
     np.testing.assert_array_equal(obs, jax.vmap(env.observe)(states))
     # an equal env, another learner: the same arrays, neither traced nor compiled again
-    again = DDPG(envs_jax.make("cartpole", masspole=0.11), Static(n_probe_states=5))
+    again = DDPG(envs_jax.make("cartpole", masspole=0.11), DDPGConfig(), n_probe_states=5)
     assert again.probe_states is states and again.probe_obs is obs
     other = episode_lib.probe_points(envs_jax.make("cartpole", masspole=0.12), 5)[0]
     assert other is not states  # another env's content: drawn again

@@ -9,7 +9,8 @@ import pytest
 import envs_jax
 from corerl_jax import config as config_lib
 from corerl_jax import replay
-from corerl_jax.learners.ddpg import DDPG, Static, make_hparams
+from corerl_jax.learners import hparams
+from corerl_jax.learners.ddpg import DDPG, DDPGConfig
 from corerl_jax.mixing import adaptive_lambda, next_episode_lambda, step_lambda
 from corerl_jax.priors.cartpole import cartpole_prior
 
@@ -25,14 +26,20 @@ def env_prior():
     return envs_jax.make("cartpole"), cartpole_prior("hinf")
 
 
+def _agent(env, lam_schedule="per_step", **static):
+    """A small DDPG without evaluation; ``static`` its struct's static fields."""
+    config = DDPGConfig.create(**{"hidden": (8, 8), **static},
+                               mixing={"lam_schedule": lam_schedule})
+    return DDPG(env, config, eval_every=0)
+
+
 def _frozen(env, **static):
     """A DDPG whose batch exceeds everything it will store: networks never change."""
-    return DDPG(env, Static(hidden=(8, 8), buffer_size=512, batch_size=400, eval_every=0,
-                            **static))
+    return _agent(env, buffer_size=512, batch_size=400, **static)
 
 
 def _run(agent, prior, n_ep=N_EP, **hp):
-    h = make_hparams(**{**HP, **hp})
+    h = hparams(agent.config, **{**HP, **hp})
     ts, m = jax.jit(agent.train, static_argnums=3)(jax.random.PRNGKey(5), h, prior, n_ep)
     data = jax.tree.map(lambda x: np.asarray(x[: int(ts.buffer.size)]), ts.buffer.data)
     return h, ts, m, data
@@ -44,7 +51,8 @@ def _rule_from_transitions(agent, ts, h, data):
     v_prev = agent.target_value(ts, jnp.asarray(data.obs))
     v_next = agent.target_value(ts, jnp.asarray(data.next_obs))
     td = data.reward + float(h.gamma) * np.asarray(v_next) - np.asarray(v_prev)
-    return np.asarray(adaptive_lambda(td, h.lam_max, h.lam_c)).reshape(-1, T)  # [E, T]
+    m = h.mixing
+    return np.asarray(adaptive_lambda(td, m.lam_max, m.lam_c)).reshape(-1, T)  # [E, T]
 
 
 @pytest.fixture(scope="module")
@@ -93,12 +101,12 @@ def test_episode_mean_lambda_is_the_previous_episodes_mean_rule(env_prior):
     assert lam[2, 0] == pytest.approx(rule[1, :-1].mean(), rel=1e-5)  # the plain mean
     assert rule[1, :-1].mean() < 14.0
     # the functions themselves, on numbers
-    hp = make_hparams(**{**HP, "warmup_episodes": 3.0, "lam_floor": 2.0,
-                         "lam_floor_episodes": 5.0})
+    hp = hparams(DDPGConfig(), **{**HP, "warmup_episodes": 3.0, "lam_floor": 2.0,
+                                  "lam_floor_episodes": 5.0}).mixing
     assert float(next_episode_lambda(hp, jnp.float32(0.5), 2)) == 10.0
     assert float(next_episode_lambda(hp, jnp.float32(0.5), 4)) == 2.0
     assert float(next_episode_lambda(hp, jnp.float32(0.5), 5)) == 0.5
-    fixed = make_hparams(**{**HP, "adaptive": 0.0})
+    fixed = hparams(DDPGConfig(), **{**HP, "adaptive": 0.0}).mixing
     assert float(step_lambda(fixed, jnp.float32(3.0), 4, 9, 6.0, "episode_mean")[0]) == 4.0
 
 
@@ -132,9 +140,8 @@ def test_train_start_more_than_batch_waits_one_more_transition(env_prior):
     env, prior = env_prior
     counts = {}
     for option in ("batch", "more_than_batch"):
-        agent = DDPG(env, Static(hidden=(8, 8), buffer_size=200, batch_size=10, eval_every=0,
-                                 train_start=option))
-        h = make_hparams(**HP)
+        agent = _agent(env, buffer_size=200, batch_size=10, train_start=option)
+        h = hparams(agent.config, **HP)
         ts = agent.init(jax.random.PRNGKey(1), h)
         ts, _ = jax.jit(agent.run_episode)(ts, h, prior, 0)
         counts[option] = int(ts.critic_opt[0].count)  # Adam steps taken
@@ -145,9 +152,8 @@ def test_train_on_executed_critic_target_and_actor_see_the_executed_action(env_p
     """With a huge stored lambda the executed action is the prior's, whatever mu says:
     the target bootstraps at clip(prior(s')), and the actor's gradient vanishes."""
     env, prior = env_prior
-    agent = DDPG(env, Static(hidden=(8, 8), buffer_size=64, batch_size=8, eval_every=0,
-                             train_on="executed"))
-    h = make_hparams(**HP)
+    agent = _agent(env, buffer_size=64, batch_size=8, train_on="executed")
+    h = hparams(agent.config, **HP)
     ts = agent.init(jax.random.PRNGKey(2), h)
     k = jax.random.split(jax.random.PRNGKey(3), 4)
     obs = jax.random.normal(k[0], (8, 4)) * 0.1
@@ -166,7 +172,7 @@ def test_train_on_executed_critic_target_and_actor_see_the_executed_action(env_p
     assert max(float(jnp.abs(g).max()) for g in jax.tree.leaves(grad)) < 1e-4
     with pytest.raises(ValueError, match="needs the prior"):
         agent.critic_loss(ts.critic, ts, batch, h)
-    plain = DDPG(env, Static(hidden=(8, 8), buffer_size=64, batch_size=8, eval_every=0))
+    plain = _agent(env, buffer_size=64, batch_size=8)
     grad = jax.grad(plain.actor_loss)(ts.actor, ts.critic, batch)
     assert max(float(jnp.abs(g).max()) for g in jax.tree.leaves(grad)) > 1e-3
 
@@ -174,12 +180,21 @@ def test_train_on_executed_critic_target_and_actor_see_the_executed_action(env_p
 @pytest.mark.parametrize(("field", "value"), [("time_limit", "stop"), ("noise_reset", "always"),
                                               ("train_start", "now"), ("lam_schedule", "mean")])
 def test_loop_options_are_checked_choices(field, value):
+    """Each choice is checked in one place, the struct's create, also for a config built
+    by replacing a field (validate builds the section again)."""
     cfg = config_lib.load("tests/configs/tiny.yaml")
     import dataclasses
 
-    bad = dataclasses.replace(cfg, ddpg=dataclasses.replace(cfg.ddpg, **{field: value}))
-    with pytest.raises(config_lib.ConfigError, match=f"ddpg.{field}: expected one of"):
+    where = "mixing" if field == "lam_schedule" else "ddpg"
+    section = cfg.mixing if where == "mixing" else cfg.ddpg
+    bad = dataclasses.replace(cfg, **{where: section.replace(**{field: value})})
+    with pytest.raises(config_lib.ConfigError, match=f"{where}.{field}: expected one of"):
         config_lib.validate(bad)
-    ppo = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, lam_schedule="episode_mean"))
-    with pytest.raises(config_lib.ConfigError, match=r"ppo\.lam_schedule"):
+    with pytest.raises(config_lib.ConfigError, match=f"{where}.{field}: expected one of"):
+        (DDPGConfig.create(**{field: value}) if where == "ddpg"
+         else DDPGConfig.create(mixing={field: value}))
+    ppo = dataclasses.replace(cfg, algo="ppo", mixing=cfg.mixing.replace(
+        lam_schedule="episode_mean"))
+    with pytest.raises(config_lib.ConfigError, match=r"mixing\.lam_schedule: expected"
+                       r" 'per_step' with ppo"):
         config_lib.validate(ppo)

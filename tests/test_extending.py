@@ -41,11 +41,12 @@ sweep:
   episodes: 4
   chunk_episodes: 2
   eval_every: 2
+mixing:
+  warmup_episodes: 1
 ddpg:
   hidden: [8, 8]
   buffer_size: 500
   batch_size: 8
-  warmup_episodes: 1
 """
 
 

@@ -12,7 +12,7 @@ import envs_jax
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax import sweep as sweep_lib
-from corerl_jax.learners import onpolicy, ppo, trpo
+from corerl_jax.learners import hparams, onpolicy, ppo, trpo
 from corerl_jax.priors.cartpole import cartpole_prior
 from corerl_jax.priors.linear import LinearPrior
 from tests.caches import counted_compiles
@@ -125,7 +125,7 @@ def cartpole():
 
 def _rollout(agent, hp, prior, key=0):
     ts = agent.init(jax.random.PRNGKey(key), hp)
-    env, N, T = agent.env, agent.static.n_envs, agent.env.episode_steps
+    env, N, T = agent.env, agent.config.n_envs, agent.env.episode_steps
     x0s = jax.vmap(env.sample_initial_state)(jax.random.split(jax.random.PRNGKey(9), N))
     keys = jax.random.split(jax.random.PRNGKey(10), T * N).reshape(T, N, -1)
     f = jax.jit(lambda ts, hp, prior: agent.rollout(ts, hp, prior, x0s, keys,
@@ -135,8 +135,8 @@ def _rollout(agent, hp, prior, key=0):
 
 def test_ratio_is_taken_on_the_raw_policy_sample_not_the_executed_action(cartpole):
     env, prior = cartpole
-    agent = ppo.PPO(env, ppo.Static(hidden=(8, 8), value_hidden=(8, 8), n_envs=2))
-    hp = ppo.make_hparams(**PPO_HP)
+    agent = ppo.PPO(env, ppo.PPOConfig.create(hidden=(8, 8), value_hidden=(8, 8), n_envs=2))
+    hp = hparams(agent.config, **PPO_HP)
     # a prior that saturates the force at every step, and one that does nothing
     harsh = LinearPrior(K=jnp.full((1, 4), 500.0), u_max=jnp.full((1,), 1e3))
     ts, (batch, _) = _rollout(agent, hp, prior)
@@ -160,9 +160,9 @@ def test_ratio_is_taken_on_the_raw_policy_sample_not_the_executed_action(cartpol
 
 def test_trpo_step_respects_the_kl_bound_and_improves_the_surrogate(cartpole):
     env, prior = cartpole
-    agent = trpo.TRPO(env, trpo.Static(hidden=(8, 8), value_hidden=(8, 8), n_envs=2,
-                                       cg_iters=8, backtrack_iters=10))
-    hp = trpo.make_hparams(**TRPO_HP)
+    agent = trpo.TRPO(env, trpo.TRPOConfig.create(hidden=(8, 8), value_hidden=(8, 8), n_envs=2,
+                                                  cg_iters=8, backtrack_iters=10))
+    hp = hparams(agent.config, **TRPO_HP)
     ts, (batch, _) = _rollout(agent, hp, prior, key=1)
     adv, returns, _ = agent.advantages(ts, hp, batch)
     data = agent.flat_samples(batch, adv, returns)
@@ -237,11 +237,11 @@ def test_episodes_must_be_whole_iterations():
 
 def test_adaptive_lambda_is_warmup_then_td_rule_in_reward_units(cartpole):
     env, prior = cartpole
-    agent = ppo.PPO(env, ppo.Static(hidden=(8, 8), value_hidden=(8, 8), n_envs=2))
-    warm = ppo.make_hparams(**{**PPO_HP, "adaptive": 1.0, "warmup_episodes": 5.0})
+    agent = ppo.PPO(env, ppo.PPOConfig.create(hidden=(8, 8), value_hidden=(8, 8), n_envs=2))
+    warm = hparams(agent.config, **{**PPO_HP, "adaptive": 1.0, "warmup_episodes": 5.0})
     _, (_, acc) = _rollout(agent, warm, prior)
     np.testing.assert_allclose(acc["lam"] / acc["n"], 10.0, rtol=1e-6)  # episodes 0, 1 < 5
-    live = ppo.make_hparams(**{**PPO_HP, "adaptive": 1.0, "lam_max": 7.0})
+    live = hparams(agent.config, **{**PPO_HP, "adaptive": 1.0, "lam_max": 7.0})
     _, (batch, acc) = _rollout(agent, live, prior)
     lam_mean = np.asarray(acc["lam"] / acc["n"])
     # step 0 uses the warm-up constant (10); the other 99 steps lie in [0, lam_max)
@@ -284,9 +284,9 @@ def test_an_iteration_traces_the_env_step_twice_and_its_prior_kind_is_the_prior_
     from corerl_jax.learners.rollout import PRIOR, prior_rollout
 
     env, prior = cartpole
-    agent = ppo.PPO(env, ppo.Static(hidden=(8, 8), value_hidden=(8, 8), n_envs=2,
-                                    eval_every=1))
-    hp = ppo.make_hparams(**PPO_HP)
+    agent = ppo.PPO(env, ppo.PPOConfig.create(hidden=(8, 8), value_hidden=(8, 8), n_envs=2),
+                    eval_every=1)
+    hp = hparams(agent.config, **PPO_HP)
     ts = agent.init(jax.random.PRNGKey(0), hp)
     calls, step = [], type(env).step
     monkeypatch.setattr(type(env), "step",
@@ -295,7 +295,7 @@ def test_an_iteration_traces_the_env_step_twice_and_its_prior_kind_is_the_prior_
     assert len(calls) == 2
     monkeypatch.undo()
 
-    N, T = agent.static.n_envs, env.episode_steps
+    N, T = agent.config.n_envs, env.episode_steps
     x0s = jax.vmap(env.sample_initial_state)(jax.random.split(jax.random.PRNGKey(9), N))
     keys = jax.random.split(jax.random.PRNGKey(10), T * N).reshape(T, N, -1)
     _, acc = jax.jit(lambda ts: agent.rollout(ts, hp, prior, x0s, keys, jnp.arange(N),

@@ -21,6 +21,14 @@ from envs_jax import racecar as rc
 INIT = "SCR(init -45 -19 -12 -7 -4 -2.5 -1.7 -1 -0.5 0 0.5 1 1.7 2.5 4 7 12 19 45)"
 
 
+def _zero_hp(agent, **values):
+    """One run's traced values on ``agent``'s struct: ``values``, every other field 0."""
+    from corerl_jax.learners import hparam_names, hparams
+
+    return hparams(agent.config, **{**dict.fromkeys(hparam_names(type(agent.config)), 0.0),
+                                    **values})
+
+
 def sensor_message(speed=50.0, tp=0.1, angle=0.02, rpm=4000.0, damage=0.0, last_lap=0.0,
                    cur_lap=1.5, dist=10.0):
     track = " ".join(f"{7.5 + i:g}" for i in range(19))
@@ -401,8 +409,9 @@ def test_host_loop_trains_ddpg_against_the_stub(server):
     from corerl_jax.torcs import train_ddpg
 
     agent = ddpg.DDPG(rc.RacecarEnv(max_seconds=1.0),
-                      ddpg.Static(hidden=(8, 8), buffer_size=64, batch_size=4, eval_every=0))
-    hp = ddpg.make_hparams(**{**dict.fromkeys(ddpg.HPARAM_NAMES, 0.0), "lam": 4.0,
+                      ddpg.DDPGConfig.create(hidden=(8, 8), buffer_size=64, batch_size=4),
+                      eval_every=0)
+    hp = _zero_hp(agent, **{"lam": 4.0,
                               "actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3,
                               "noise_sigma": 0.1, "noise_theta": 0.15, "noise_dt": 0.01})
     env = TorcsEnv(client_for(server), max_steps=12)
@@ -548,8 +557,9 @@ def test_the_learn_step_donates_the_state():
     from corerl_jax.torcs.env import make_learn_step
 
     agent = ddpg.DDPG(rc.RacecarEnv(max_seconds=1.0),
-                      ddpg.Static(hidden=(8, 8), buffer_size=64, batch_size=4, eval_every=0))
-    hp = ddpg.make_hparams(**{**dict.fromkeys(ddpg.HPARAM_NAMES, 0.0), "lam": 1.0,
+                      ddpg.DDPGConfig.create(hidden=(8, 8), buffer_size=64, batch_size=4),
+                      eval_every=0)
+    hp = _zero_hp(agent, **{"lam": 1.0,
                               "actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3})
     ts = jax.tree.map(lambda x: jax.numpy.array(x, copy=True),
                       agent.init(jax.random.PRNGKey(0), hp))
@@ -590,8 +600,9 @@ def test_train_ddpg_compiles_its_steps_before_the_first_episode():
     s = StubServer(timeout_s=0.01)
     try:
         agent = ddpg.DDPG(rc.RacecarEnv(max_seconds=1.0),
-                          ddpg.Static(hidden=(8, 8), buffer_size=64, batch_size=4, eval_every=0))
-        hp = ddpg.make_hparams(**{**dict.fromkeys(ddpg.HPARAM_NAMES, 0.0), "lam": 4.0,
+                          ddpg.DDPGConfig.create(hidden=(8, 8), buffer_size=64, batch_size=4),
+                          eval_every=0)
+        hp = _zero_hp(agent, **{"lam": 4.0,
                                   "actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99,
                                   "tau": 1e-3, "noise_sigma": 0.1, "noise_theta": 0.15,
                                   "noise_dt": 0.01})

@@ -23,6 +23,14 @@ pytestmark = pytest.mark.skipif(not COMMAND, reason="set CORERL_TORCS_COMMAND to
                                 " SCR TORCS command to run these")
 
 
+def _zero_hp(agent, **values):
+    """One run's traced values on ``agent``'s struct: ``values``, every other field 0."""
+    from corerl_jax.learners import hparam_names, hparams
+
+    return hparams(agent.config, **{**dict.fromkeys(hparam_names(type(agent.config)), 0.0),
+                                    **values})
+
+
 @pytest.fixture
 def torcs_env():
     launcher = ServerLauncher(COMMAND, startup_wait_s=3.0)  # lock-step: adds -t 1000000
@@ -51,9 +59,9 @@ def test_three_ddpg_episodes_against_the_server(torcs_env):
     from corerl_jax.learners import ddpg
 
     torcs_env.max_seconds = float(os.environ.get("CORERL_TORCS_EPISODE_S", "30"))
-    agent = ddpg.DDPG(rc.RacecarEnv(), ddpg.Static(hidden=(300, 600), buffer_size=100_000,
-                                                   batch_size=32, eval_every=0))
-    hp = ddpg.make_hparams(**{**dict.fromkeys(ddpg.HPARAM_NAMES, 0.0), "lam": 11.0,
+    agent = ddpg.DDPG(rc.RacecarEnv(), ddpg.DDPGConfig.create(
+        hidden=(300, 600), buffer_size=100_000, batch_size=32), eval_every=0)
+    hp = _zero_hp(agent, **{"lam": 11.0,
                               "lam_max": 40.0, "lam_c": 0.8, "lam_warmup": 10.0,
                               "actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3,
                               "noise_sigma": 0.3, "noise_theta": 0.6, "noise_dt": 1.0})

@@ -1,25 +1,60 @@
 """The learners: DDPG (off-policy), PPO and TRPO (on-policy, sharing ``onpolicy``).
 
-Every learner has the same interface, which the sweep relies on: ``init(key, hp)``,
-``run_chunk(state, hp, prior, episodes, n_episodes)`` returning per-episode metrics,
-``metric_names``, ``metric_shape(name)``, ``probe_states``, ``buffer_bytes()``.
+Each learner module has one struct, ``DDPGConfig``/``PPOConfig``/``TRPOConfig``: its
+config section, its static sizes and its traced hyperparameters at once, built by
+``create(**section)``. Every learner has the same interface, which the sweep relies on:
+``Learner(env, config, eval_every=...)``, ``init(key, hp)``,
+``run_chunk(state, hp, prior, episodes, n_episodes)`` returning per-episode metrics
+(``hp`` the struct, its leaves ``[G]`` under the sweep's vmap), ``metric_names``,
+``metric_shape(name)``, ``probe_states``, ``buffer_bytes()``.
 """
 
 from __future__ import annotations
 
 from corerl_jax.learners import ddpg, ppo, trpo
-from corerl_jax.learners.hparams import build_hparams, hparam_names
 
-__all__ = ["HPARAMS", "build_hparams", "hparam_names", "hparams_class"]
+__all__ = ["CONFIGS", "LEARNERS", "config_class", "hparam_names", "hparams"]
 
-# The traced-hyperparameter dataclass of each algo.
-HPARAMS = {"ddpg": ddpg.HParams, "ppo": ppo.HParams, "trpo": trpo.HParams}
-
-
-def hparams_class(algo: str):
-    """The traced-hyperparameter dataclass of ``algo`` (``ddpg``, ``ppo`` or ``trpo``)."""
-    if algo not in HPARAMS:
-        raise ValueError(f"unknown algo {algo!r}; expected one of {sorted(HPARAMS)}")
-    return HPARAMS[algo]
+# The struct (config section + static sizes + traced hyperparameters) of each algo ...
+CONFIGS = {"ddpg": ddpg.DDPGConfig, "ppo": ppo.PPOConfig, "trpo": trpo.TRPOConfig}
+# ... and the learner that consumes it.
+LEARNERS = {"ddpg": ddpg.DDPG, "ppo": ppo.PPO, "trpo": trpo.TRPO}
 
 
+def config_class(algo: str):
+    """The struct of ``algo`` (``ddpg``, ``ppo`` or ``trpo``)."""
+    if algo not in CONFIGS:
+        raise ValueError(f"unknown algo {algo!r}; expected one of {sorted(CONFIGS)}")
+    return CONFIGS[algo]
+
+
+def hparam_names(cls) -> tuple[str, ...]:
+    """The traced fields of a learner struct named flat, as :func:`hparams` takes them: its
+    own (``actor_lr``, ...), then its mixing section's (``lam``, ``adaptive``, ...)."""
+    from corerl_jax.fields import traced_names
+    from corerl_jax.mixing import Mixing
+
+    return (*(n for n in traced_names(cls) if n != "mixing"), *Mixing.traced_names())
+
+
+def hparams(config, **values):
+    """A single run's ``hp``: the struct ``config`` with some traced values replaced.
+
+    ``values`` are named flat: the struct's own traced fields (``actor_lr``) or its mixing
+    section's (``lam``, ``adaptive``, ``lam_max``). Every traced leaf comes back a NumPy
+    scalar, float32 (bool for ``adaptive``), as a compiled sweep passes them; an unknown
+    name raises ``ValueError`` naming it.
+    """
+    from corerl_jax.fields import as_arrays
+    from corerl_jax.mixing import Mixing
+
+    mixed = set(Mixing.traced_names())
+    own = set(hparam_names(type(config))) - mixed
+    unknown = sorted(set(values) - own - mixed)
+    if unknown:
+        raise ValueError(f"{type(config).__name__}: unknown traced field(s) {unknown};"
+                         f" expected some of {sorted(own | mixed)}")
+    mixing = config.mixing.replace(**{k: bool(v) if k == "adaptive" else v
+                                      for k, v in values.items() if k in mixed})
+    return as_arrays(config.replace(mixing=mixing,
+                                    **{k: v for k, v in values.items() if k in own}))

@@ -1,10 +1,11 @@
 """CORE-RL with DDPG (Lillicrap et al. 2015), as pure functions of (state, hparams).
 
-One run is ``init(key, hp)`` then ``run_chunk`` over episodes. Everything that may vary
-within a sweep (lambda, adaptive or not, lam_max, C, learning rates, noise, gamma, tau)
-is a leaf of :class:`HParams`, a traced argument, so fixed-lambda variants, lambda = 0
-(plain DDPG) and the adaptive variant all run in ONE compiled program under ``vmap``.
-Sizes (widths, buffer capacity, batch, episode length) are static, in :class:`Static`.
+One run is ``init(key, hp)`` then ``run_chunk`` over episodes, ``hp`` a
+:class:`DDPGConfig`. Everything that may vary within a sweep (lambda, adaptive or not,
+lam_max, C, learning rates, noise, gamma, tau) is one of its leaves, a traced argument,
+so fixed-lambda variants, lambda = 0 (plain DDPG) and the adaptive variant all run in ONE
+compiled program under ``vmap``. Sizes (widths, buffer capacity, batch) are its static
+fields.
 
 Per step (the reference implementation's choices, ``../reference-notes.md``):
 
@@ -14,7 +15,7 @@ Per step (the reference implementation's choices, ``../reference-notes.md``):
   schedule every learner uses): ``lam_max (1 - exp(-C |delta_{t-1}|))`` with the TD
   error of the previous step from the TARGET networks,
   ``delta = r_{t-1} + gamma Q'(s_t, mu'(s_t)) - Q'(s_{t-1}, mu'(s_{t-1}))``, per step or
-  (``lam_schedule: episode_mean``) as the previous episode's mean;
+  (``mixing.lam_schedule: episode_mean``) as the previous episode's mean;
 * the executed action is ``clip(mix(u_rl, u_prior(s), lam_t))``; the buffer stores
   ``u_rl``, ``u_prior``, the executed action and ``lam_t``; the critic trains on ``u_rl``
   (the prior is part of the environment) unless ``train_on == "executed"``, where the
@@ -36,11 +37,10 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from corerl_jax import replay
+from corerl_jax import fields, replay
 from corerl_jax.learners import episode as episode_lib
-from corerl_jax.learners.hparams import build_hparams, hparam_names
 from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
-from corerl_jax.mixing import MixingHParams, mix, next_episode_lambda, step_lambda
+from corerl_jax.mixing import MOVED_TO_MIXING, Mixing, mix, next_episode_lambda, step_lambda
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
 from envs_jax.base import PureEnv
@@ -48,41 +48,66 @@ from envs_jax.base import PureEnv
 Prior = Callable[[jax.Array], jax.Array]
 
 
+TRAIN_ON = ("u_rl", "executed")
+TIME_LIMITS = ("bootstrap", "terminal")
+NOISE_RESETS = ("episode", "never")
+TRAIN_STARTS = ("batch", "more_than_batch")
+
+
 @struct.dataclass
-class HParams(MixingHParams):
-    """Per-run hyperparameters; every leaf a float scalar (``[G]`` across a sweep)."""
+class DDPGConfig:
+    """DDPG's settings: the ``ddpg:`` config section, its static sizes and its traced
+    hyperparameters in one struct (as rejax's algorithms).
 
-    actor_lr: jax.Array
-    critic_lr: jax.Array
-    gamma: jax.Array
-    tau: jax.Array
-    noise_sigma: jax.Array
-    noise_theta: jax.Array
-    noise_dt: jax.Array
+    Static fields (``pytree_node=False``) fix the compiled program; every other field is
+    a pytree leaf (a scalar, ``[G]`` across a sweep, vmappable), and so is the shared
+    :class:`~corerl_jax.mixing.Mixing` in ``mixing``. Build it with :meth:`create`;
+    docs/learners.md explains the fields.
+    """
 
+    # Static sizes and choices (part of the compiled program).
+    hidden: tuple = fields.static((400, 300))
+    buffer_size: int = fields.static(1_000_000)
+    batch_size: int = fields.static(64)
+    # u_rl (reference: the prior is part of the env) | executed
+    train_on: str = fields.static("u_rl")
+    # How the loop runs (docs/learners.md, "Options of the DDPG loop"): the defaults are
+    # this project's choices, the original's are in configs/*_reference_cpu.yaml.
+    time_limit: str = fields.static("bootstrap")  # bootstrap | terminal (original: y = r)
+    noise_reset: str = fields.static("episode")  # episode | never (the original's OU)
+    train_start: str = fields.static("batch")  # batch (buffer >= batch) | more_than_batch
+    # Traced hyperparameters (may vary inside one compiled sweep).
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-3
+    gamma: float = 0.99
+    tau: float = 0.001
+    noise_sigma: float = 0.3  # OU noise, in action units (newtons for the cartpole)
+    noise_theta: float = 0.15
+    noise_dt: float = 0.01
+    mixing: Mixing = dataclasses.field(default_factory=Mixing)
 
-HPARAM_NAMES = hparam_names(HParams)
-
-
-def make_hparams(**values: float) -> HParams:
-    """``HParams`` from Python numbers (float32 leaves); all fields are required."""
-    return build_hparams(HParams, **values)
-
-
-@dataclasses.dataclass(frozen=True)
-class Static:
-    """Compile-time sizes of a DDPG run."""
-
-    hidden: tuple[int, int] = (400, 300)
-    buffer_size: int = 1_000_000
-    batch_size: int = 64
-    train_on: str = "u_rl"  # u_rl | executed
-    time_limit: str = "bootstrap"  # bootstrap | terminal
-    noise_reset: str = "episode"  # episode | never
-    train_start: str = "batch"  # batch | more_than_batch
-    lam_schedule: str = "per_step"  # per_step | episode_mean
-    eval_every: int = 10  # 0: never
-    n_probe_states: int = 16  # fixed states where the mixed policy is recorded (Theorem 1)
+    @classmethod
+    def create(cls, prefix: str = "ddpg", **section) -> DDPGConfig:
+        """The section checked and typed (errors name ``{prefix}.FIELD``); ``mixing`` may
+        be a :class:`~corerl_jax.mixing.Mixing` or its mapping."""
+        mixing = section.pop("mixing", None)
+        c = cls(**fields.build_kwargs(cls, section, prefix, skip=("mixing",),
+                                      moved=MOVED_TO_MIXING),
+                mixing=mixing if isinstance(mixing, Mixing) else Mixing.create(**mixing or {}))
+        fields.layer_sizes(c.hidden, f"{prefix}.hidden")
+        for name in ("buffer_size", "batch_size", "actor_lr", "critic_lr", "tau", "noise_dt"):
+            fields.positive(getattr(c, name), f"{prefix}.{name}")
+        for name in ("noise_sigma", "noise_theta"):
+            fields.positive(getattr(c, name), f"{prefix}.{name}", allow_zero=True)
+        for name, choices in (("train_on", TRAIN_ON), ("time_limit", TIME_LIMITS),
+                              ("noise_reset", NOISE_RESETS), ("train_start", TRAIN_STARTS)):
+            fields.choice(getattr(c, name), choices, f"{prefix}.{name}")
+        fields.in_unit(c.gamma, f"{prefix}.gamma")
+        fields.in_unit(c.tau, f"{prefix}.tau", open_low=True)
+        if c.batch_size > c.buffer_size:
+            raise fields.ConfigError(f"{prefix}.batch_size ({c.batch_size}) must not exceed"
+                                     f" {prefix}.buffer_size ({c.buffer_size})")
+        return c
 
 
 @struct.dataclass
@@ -115,35 +140,33 @@ class DDPG:
 
     buffer_in_state = True  # the replay buffer is part of DDPGState
 
-    def __init__(self, env: PureEnv, static: Static):
-        for name, choices in (("train_on", ("u_rl", "executed")),
-                              ("time_limit", ("bootstrap", "terminal")),
-                              ("noise_reset", ("episode", "never")),
-                              ("train_start", ("batch", "more_than_batch")),
-                              ("lam_schedule", ("per_step", "episode_mean"))):
-            if getattr(static, name) not in choices:
-                raise ValueError(f"{name}: expected one of {list(choices)},"
-                                 f" got {getattr(static, name)!r}")
+    def __init__(self, env: PureEnv, config: DDPGConfig, *, eval_every: int = 10,
+                 n_probe_states: int = 16):
+        """``config`` (:meth:`DDPGConfig.create`) gives the static sizes; the methods take
+        the same struct as ``hp``, its traced leaves batched (``[G]``) under a sweep's vmap.
+        ``eval_every`` (0: never) and ``n_probe_states`` are how the sweep runs it."""
         self.env = env
-        self.static = static
-        self.actor = Actor(hidden=tuple(static.hidden), action_size=env.action_size)
-        self.critic = Critic(hidden=tuple(static.hidden))
+        self.config = config
+        self.eval_every = eval_every
+        self.n_probe_states = n_probe_states  # fixed states where the mixed policy is recorded
+        self.actor = Actor(hidden=tuple(config.hidden), action_size=env.action_size)
+        self.critic = Critic(hidden=tuple(config.hidden))
         self.low = jnp.asarray(env.action_low, jnp.float32)
         self.high = jnp.asarray(env.action_high, jnp.float32)
         self.metric_names = (*episode_lib.HEAD_METRICS, "critic_loss", "q_mean",
                              *episode_lib.tail_metric_names(env))
-        self.probe_states, self.probe_obs = episode_lib.probe_points(env, static.n_probe_states)
+        self.probe_states, self.probe_obs = episode_lib.probe_points(env, n_probe_states)
 
     def metric_shape(self, name: str) -> tuple[int, ...]:
         """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""
         if name == "probe_u_mix":
-            return (self.static.n_probe_states, self.env.action_size)
+            return (self.n_probe_states, self.env.action_size)
         return ()
 
     # --- set-up --------------------------------------------------------------------
     def buffer_bytes(self) -> int:
         """Bytes of one run's replay buffer."""
-        return replay.nbytes(self.example_transition(), self.static.buffer_size)
+        return replay.nbytes(self.example_transition(), self.config.buffer_size)
 
     def example_transition(self) -> replay.Transition:
         """A zero :class:`~corerl_jax.replay.Transition` of one step that shapes the buffer.
@@ -155,7 +178,7 @@ class DDPG:
         zero = jnp.zeros((), jnp.float32)
         return replay.Transition(obs, act, act, act, zero, obs, zero, zero)
 
-    def init(self, key: jax.Array, hp: HParams) -> DDPGState:
+    def init(self, key: jax.Array, hp: DDPGConfig) -> DDPGState:
         """Fresh networks, optimiser states and an empty buffer for one run."""
         k_actor, k_critic, k_run = jax.random.split(key, 3)
         obs = jnp.zeros(self.env.observation_size, jnp.float32)
@@ -169,11 +192,11 @@ class DDPG:
             target_critic=critic,
             actor_opt=optax.adam(hp.actor_lr).init(actor),
             critic_opt=optax.adam(hp.critic_lr).init(critic),
-            buffer=replay.init(self.example_transition(), self.static.buffer_size),
+            buffer=replay.init(self.example_transition(), self.config.buffer_size),
             key=k_run,
             env_steps=jnp.zeros((), jnp.int32),
             ou=jnp.zeros(self.env.action_size, jnp.float32),
-            lam_episode=next_episode_lambda(hp, jnp.zeros((), jnp.float32), 0),
+            lam_episode=next_episode_lambda(hp.mixing, jnp.zeros((), jnp.float32), 0),
         )
 
     # --- pieces ----------------------------------------------------------------------
@@ -193,16 +216,17 @@ class DDPG:
 
     def mixing_weight(self, ts, hp, obs, prev_obs, prev_r, t, episode):
         """``lam_t`` of one step from the previous transition (``mixing.step_lambda``, the
-        static ``lam_schedule``): for host-side loops such as the TORCS trainer."""
+        static ``mixing.lam_schedule``): for host-side loops such as the TORCS trainer."""
         td = self.td_error(ts, hp, obs, prev_obs, prev_r)
-        return step_lambda(hp, td, t, episode, ts.lam_episode, self.static.lam_schedule)[0]
+        return step_lambda(hp.mixing, td, t, episode, ts.lam_episode,
+                           self.config.mixing.lam_schedule)[0]
 
     def executed_action(self, u_rl, u_prior, lam):
         """``clip(mix(u_rl, u_prior, lam))`` over a batch: ``[B, A], [B, A], [B] -> [B, A]``."""
         return jax.vmap(lambda u, p, l: jnp.clip(mix(u, p, l), self.low, self.high))(
             u_rl, u_prior, lam)
 
-    def critic_loss(self, critic_params, ts: DDPGState, batch: replay.Transition, hp: HParams,
+    def critic_loss(self, critic_params, ts: DDPGState, batch: replay.Transition, hp: DDPGConfig,
                     prior: Prior | None = None):
         """Mean squared TD error of the critic on a batch ``[B]``: ``(loss [], Q [B])``.
 
@@ -213,14 +237,14 @@ class DDPG:
         with the transition's stored ``lam``, so the critic is trained on the same kind of
         action it is evaluated at (``prior`` is then required).
         """
-        if self.static.train_on == "executed" and prior is None:
+        if self.config.train_on == "executed" and prior is None:
             raise ValueError("critic_loss: train_on 'executed' needs the prior")
         a_next = self.policy(ts.target_actor, batch.next_obs)
-        if self.static.train_on == "executed":
+        if self.config.train_on == "executed":
             a_next = self.executed_action(a_next, jax.vmap(prior)(batch.next_obs), batch.lam)
         q_next = self.critic.apply(ts.target_critic, batch.next_obs, a_next)
         y = batch.reward + hp.gamma * (1.0 - batch.terminated) * q_next
-        a_train = batch.u_rl if self.static.train_on == "u_rl" else batch.action
+        a_train = batch.u_rl if self.config.train_on == "u_rl" else batch.action
         q = self.critic.apply(critic_params, batch.obs, a_train)
         return jnp.mean((q - jax.lax.stop_gradient(y)) ** 2), q
 
@@ -229,13 +253,13 @@ class DDPG:
         or with ``train_on == "executed"`` the executed ``clip(mix(mu(s), u_prior, lam))``
         (stored prior action and lambda; the gradient flows through ``mu``)."""
         action = self.policy(actor_params, batch.obs)
-        if self.static.train_on == "executed":
+        if self.config.train_on == "executed":
             action = self.executed_action(action, batch.u_prior, batch.lam)
         return -jnp.mean(self.critic.apply(critic_params, batch.obs, action))
 
-    def learn(self, ts: DDPGState, hp: HParams, key, do_update, prior: Prior | None = None):
+    def learn(self, ts: DDPGState, hp: DDPGConfig, key, do_update, prior: Prior | None = None):
         """One DDPG gradient step on a sampled batch, applied only where ``do_update``."""
-        batch = replay.sample(ts.buffer, key, self.static.batch_size)
+        batch = replay.sample(ts.buffer, key, self.config.batch_size)
         (c_loss, q), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
             ts.critic, ts, batch, hp, prior
         )
@@ -267,7 +291,7 @@ class DDPG:
         state comes back unchanged from them. Training keeps a body of its own: with
         learning behind a branch on the kind, the cartpole grid ran 1.3× slower.
         """
-        env, st = self.env, self.static
+        env, st = self.env, self.config
         learn = isinstance(kind, int) and kind == TRAIN  # static
         es0 = env.reset_to(x0)
         zero = jnp.zeros((), jnp.float32)
@@ -288,7 +312,8 @@ class DDPG:
                 ou = ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta, hp.noise_dt)
             u_rl = mu + ou if learn else mu
             td = self.td_error(ts, hp, obs, prev_obs, prev_r)
-            lam, rule = step_lambda(hp, td, t, episode, ts.lam_episode, st.lam_schedule)
+            lam, rule = step_lambda(hp.mixing, td, t, episode, ts.lam_episode,
+                                    st.mixing.lam_schedule)
             action = by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high),
                              jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
             es_next = env.step(es, action)
@@ -309,7 +334,7 @@ class DDPG:
             acc = {
                 "ep": episode_lib.update(
                     acc["ep"], env, alive=alive, t=t, reward=es_next.reward, lam=lam, td=td,
-                    lam_max=hp.lam_max, u_rl=u_rl, u_prior=u_prior, low=self.low,
+                    lam_max=hp.mixing.lam_max, u_rl=u_rl, u_prior=u_prior, low=self.low,
                     high=self.high, state=es.pipeline_state, action=action,
                     next_state=es_next.pipeline_state),
                 "closs": acc["closs"] + do * closs,
@@ -325,7 +350,7 @@ class DDPG:
         if learn:
             rule_mean = acc["rule"] / jnp.maximum(acc["ep"]["n_td"], 1.0)
             ts = ts.replace(ou=ou if st.noise_reset == "never" else ts.ou,
-                            lam_episode=next_episode_lambda(hp, rule_mean, episode + 1))
+                            lam_episode=next_episode_lambda(hp.mixing, rule_mean, episode + 1))
         return ts, acc
 
     def _acc_init(self, x0):
@@ -334,7 +359,7 @@ class DDPG:
         return {"ep": episode_lib.init(self.env, x0), "closs": zero, "q": zero,
                 "n_upd": zero, "rule": zero}
 
-    def run_episode(self, ts: DDPGState, hp: HParams, prior: Prior, episode):
+    def run_episode(self, ts: DDPGState, hp: DDPGConfig, prior: Prior, episode):
         """Train for one episode; returns the new state and that episode's metrics.
 
         TRAIN, then through one shared rollout (:meth:`_rollout`) PRIOR from the same
@@ -347,7 +372,7 @@ class DDPG:
         x0 = self.env.sample_initial_state(k_reset)
         keys = jax.random.split(k_steps, self.env.episode_steps)
         ts, acc = self._rollout(ts, hp, prior, x0, keys, episode, TRAIN)
-        every = self.static.eval_every
+        every = self.eval_every
         due = (episode + 1) % every == 0 if every > 0 else False
         unset = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), self._acc_init(x0))
         accs = run_kinds(lambda kind: self._rollout(ts, hp, prior, x0, keys, episode, kind)[1],
@@ -358,7 +383,8 @@ class DDPG:
         n_upd = jnp.maximum(acc["n_upd"], 1.0)
         no_upd = acc["n_upd"] == 0
         ep = acc["ep"]
-        lam_probe = jnp.where(hp.adaptive, ep["lam"] / jnp.maximum(ep["n"], 1.0), hp.lam)
+        mx = hp.mixing
+        lam_probe = jnp.where(mx.adaptive, ep["lam"] / jnp.maximum(ep["n"], 1.0), mx.lam)
         metrics = {
             **episode_lib.finalize(
                 ep, prior_return=prior_ret, prior_stats=prior_stats, eval_return=eval_ret,
@@ -373,7 +399,7 @@ class DDPG:
         }
         return ts, metrics
 
-    def run_chunk(self, ts: DDPGState, hp: HParams, prior: Prior, episodes, n_episodes):
+    def run_chunk(self, ts: DDPGState, hp: DDPGConfig, prior: Prior, episodes, n_episodes):
         """Train over the episode indices ``episodes [C]``, skipping those >= n_episodes.
 
         ``episodes`` and ``n_episodes`` are shared by all runs (not vmapped), so the
@@ -394,7 +420,7 @@ class DDPG:
 
         return jax.lax.scan(body, ts, episodes)
 
-    def train(self, key, hp: HParams, prior: Prior, n_episodes: int):
+    def train(self, key, hp: DDPGConfig, prior: Prior, n_episodes: int):
         """A whole run in one call (tests, small experiments): ``(state, metrics [E])``."""
         ts = self.init(key, hp)
         return self.run_chunk(ts, hp, prior, jnp.arange(n_episodes), n_episodes)

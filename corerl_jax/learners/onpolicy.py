@@ -27,7 +27,6 @@ advantages are GAE, normalised per batch. A time-limit end bootstraps through ``
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 
@@ -35,9 +34,10 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from corerl_jax import fields
 from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
-from corerl_jax.mixing import mix, step_lambda
+from corerl_jax.mixing import MOVED_TO_MIXING, Mixing, mix, step_lambda
 from corerl_jax.networks import GaussianPolicy, ValueNet
 from envs_jax.base import PureEnv, normal_once
 
@@ -136,20 +136,36 @@ def gae(rewards, values, next_values, terminated, episode_end, gamma, lam):
 
 
 # --- the learner skeleton ------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class OnPolicyStatic:
-    """Compile-time sizes shared by PPO and TRPO."""
+ACTIVATIONS = ("tanh", "relu")
 
-    hidden: tuple[int, int] = (64, 64)
-    value_hidden: tuple[int, int] = (64, 64)
-    activation: str = "tanh"
-    n_envs: int = 40  # episodes per update (x episode_steps = steps per batch)
-    minibatch_size: int = 32
-    epochs: int = 10  # PPO: passes over the batch; TRPO: value-function passes
-    normalize_obs: bool = False
-    reward_scaling: bool = True
-    eval_every: int = 10  # deterministic evaluation of episodes with (e + 1) % k == 0
-    n_probe_states: int = 16
+
+def validate(c, prefix: str) -> None:
+    """The checks PPO's and TRPO's structs share (``c`` a ``PPOConfig`` or ``TRPOConfig``).
+
+    Raises :class:`~corerl_jax.fields.ConfigError` naming ``{prefix}.FIELD``.
+    """
+    for name in ("hidden", "value_hidden"):
+        fields.layer_sizes(getattr(c, name), f"{prefix}.{name}")
+    fields.choice(c.activation, ACTIVATIONS, f"{prefix}.activation")
+    for name in ("n_envs", "minibatch_size", "epochs"):
+        fields.positive(getattr(c, name), f"{prefix}.{name}")
+    for name in ("gamma", "gae_lambda"):
+        fields.in_unit(getattr(c, name), f"{prefix}.{name}")
+    if c.mixing.lam_schedule != "per_step":
+        raise fields.ConfigError(f"mixing.lam_schedule: expected 'per_step' with {prefix}"
+                                 " ('episode_mean' is implemented for ddpg only), got"
+                                 f" {c.mixing.lam_schedule!r}")
+
+
+def create(cls, prefix: str, section: dict):
+    """``cls`` (``PPOConfig``/``TRPOConfig``) from a config section: typed, shared checks
+    done; ``section["mixing"]`` may be a :class:`~corerl_jax.mixing.Mixing` or a mapping."""
+    section = dict(section)
+    mixing = section.pop("mixing", None)
+    c = cls(**fields.build_kwargs(cls, section, prefix, skip=("mixing",), moved=MOVED_TO_MIXING),
+            mixing=mixing if isinstance(mixing, Mixing) else Mixing.create(**mixing or {}))
+    validate(c, prefix)
+    return c
 
 
 @struct.dataclass
@@ -194,37 +210,40 @@ class OnPolicyLearner:
     update_metric_names: tuple[str, ...] = ()
     buffer_in_state = False  # the rollout batch lives inside the chunk only
 
-    def __init__(self, env: PureEnv, static):
-        if static.activation not in ("tanh", "relu"):
-            raise ValueError(f"activation: expected 'tanh' or 'relu', got {static.activation!r}")
+    def __init__(self, env: PureEnv, config, *, eval_every: int = 10, n_probe_states: int = 16):
+        """``config`` (the learner's struct, from its ``create``) gives the static sizes; the
+        methods take the same struct as ``hp``, its traced leaves batched under a sweep's
+        vmap. ``eval_every`` (0: never) and ``n_probe_states`` are how the sweep runs it."""
         self.env = env
-        self.static = static
-        self.policy_net = GaussianPolicy(hidden=tuple(static.hidden),
+        self.config = config
+        self.eval_every = eval_every
+        self.n_probe_states = n_probe_states
+        self.policy_net = GaussianPolicy(hidden=tuple(config.hidden),
                                          action_size=env.action_size,
-                                         activation=static.activation)
-        self.value_net = ValueNet(hidden=tuple(static.value_hidden), activation=static.activation)
+                                         activation=config.activation)
+        self.value_net = ValueNet(hidden=tuple(config.value_hidden), activation=config.activation)
         self.low = jnp.asarray(env.action_low, jnp.float32)
         self.high = jnp.asarray(env.action_high, jnp.float32)
         self.metric_names = (*episode_lib.HEAD_METRICS, "value_loss", "value_mean",
                              "policy_std", *self.update_metric_names,
                              *episode_lib.tail_metric_names(env))
-        self.probe_states, self.probe_obs = episode_lib.probe_points(env, static.n_probe_states)
+        self.probe_states, self.probe_obs = episode_lib.probe_points(env, n_probe_states)
 
     # --- sizes -------------------------------------------------------------------------
     @property
     def batch_steps(self) -> int:
         """Steps in one iteration's batch, ``T * N = episode_steps * n_envs`` (padding included)."""
-        return self.static.n_envs * self.env.episode_steps
+        return self.config.n_envs * self.env.episode_steps
 
     @property
     def n_minibatches(self) -> int:
         """Minibatches per epoch, ``batch_steps // minibatch_size`` (at least 1)."""
-        return max(self.batch_steps // self.static.minibatch_size, 1)
+        return max(self.batch_steps // self.config.minibatch_size, 1)
 
     def metric_shape(self, name: str) -> tuple[int, ...]:
         """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""
         if name == "probe_u_mix":
-            return (self.static.n_probe_states, self.env.action_size)
+            return (self.n_probe_states, self.env.action_size)
         return ()
 
     def buffer_bytes(self) -> int:
@@ -265,7 +284,7 @@ class OnPolicyLearner:
     # --- pieces ------------------------------------------------------------------------
     def net_obs(self, ts: OnPolicyState, obs):
         """What the networks see: the raw observation, or normalised and clipped to +-10."""
-        if not self.static.normalize_obs:
+        if not self.config.normalize_obs:
             return obs
         m = ts.obs_moments
         mean, std = _lead(m.mean, obs.ndim), _lead(moments_std(m), obs.ndim)
@@ -306,14 +325,14 @@ class OnPolicyLearner:
             log_prob = gaussian_log_prob(u_rl, mean, ts.log_std)
             v = self.value(ts.value, ts, obs)
             delta = prev_r + hp.gamma * reward_std * v - reward_std * prev_v
-            lam, _ = step_lambda(hp, delta, t, episode, hp.lam_warmup)  # per_step schedule
+            lam, _ = step_lambda(hp.mixing, delta, t, episode, hp.mixing.lam_warmup, "per_step")
             action = by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high),
                              jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
             es_next = env.step(es, action)
             m = alive.astype(jnp.float32)
             acc = episode_lib.update(
                 acc, env, alive=alive, t=t, reward=es_next.reward, lam=lam, td=delta,
-                lam_max=hp.lam_max, u_rl=u_rl, u_prior=u_prior, low=self.low, high=self.high,
+                lam_max=hp.mixing.lam_max, u_rl=u_rl, u_prior=u_prior, low=self.low, high=self.high,
                 state=es.pipeline_state, action=action, next_state=es_next.pipeline_state)
             terminated = es_next.done * (1.0 - es_next.info["truncation"])
             out = (obs, u_rl, log_prob, mean, v, es_next.reward, terminated, es_next.done, m)
@@ -339,7 +358,7 @@ class OnPolicyLearner:
     def advantages(self, ts: OnPolicyState, hp, batch: Batch):
         """Scaled rewards -> GAE advantages and value targets ``[T, N]``; new reward moments."""
         reward_moments = ts.reward_moments
-        if self.static.reward_scaling:
+        if self.config.reward_scaling:
             reward_moments = moments_update(reward_moments, batch.reward.reshape(-1),
                                             batch.valid.reshape(-1))
             reward = jnp.clip(batch.reward / moments_std(reward_moments), -REWARD_CLIP,
@@ -375,7 +394,7 @@ class OnPolicyLearner:
 
     def minibatch_epochs(self, key, n_samples: int, epochs: int, body, carry):
         """Scan ``body(carry, idx [M])`` over shuffled minibatches for ``epochs`` passes."""
-        m = self.static.minibatch_size
+        m = self.config.minibatch_size
         n_mb = max(n_samples // m, 1)
         m = min(m, n_samples)
 
@@ -389,7 +408,7 @@ class OnPolicyLearner:
     # --- one iteration -----------------------------------------------------------------
     def run_iteration(self, ts: OnPolicyState, hp, prior, episodes):
         """Roll out ``N = n_envs`` episodes (indices ``episodes [N]``), then update."""
-        env, T, N = self.env, self.env.episode_steps, self.static.n_envs
+        env, T, N = self.env, self.env.episode_steps, self.config.n_envs
         key, k_reset, k_roll, k_upd = jax.random.split(ts.key, 4)
         ts = ts.replace(key=key)
         x0s = jax.vmap(env.sample_initial_state)(jax.random.split(k_reset, N))
@@ -398,7 +417,7 @@ class OnPolicyLearner:
         # shared traced rollout; `episodes` is unbatched, so where the loop ends is a
         # plain bound under vmap. (TRAIN in the shared loop as well, its batch carried
         # through it, ran PPO about 4 % and TRPO 3-7 % slower, for 25 fewer kernels.)
-        every = self.static.eval_every
+        every = self.eval_every
         eval_mask = ((episodes + 1) % every == 0) if every > 0 else jnp.zeros(N, bool)
         batch, acc = self.rollout(ts, hp, prior, x0s, keys, episodes, TRAIN)
         unset = batched_like(self._unset_acc(x0s), x0s)
@@ -411,14 +430,14 @@ class OnPolicyLearner:
         adv, returns, reward_moments = self.advantages(ts, hp, batch)
         ts = ts.replace(reward_moments=reward_moments)
         ts, upd = self.update(ts, hp, batch, adv, returns, k_upd)
-        if self.static.normalize_obs:  # after the update: rollout and update saw the same
+        if self.config.normalize_obs:  # after the update: rollout and update saw the same
             ts = ts.replace(obs_moments=moments_update(
                 ts.obs_moments, batch.obs.reshape(-1, batch.obs.shape[-1]),
                 batch.valid.reshape(-1)))
         ts = ts.replace(env_steps=ts.env_steps + jnp.sum(batch.valid).astype(jnp.int32))
 
         lam_mean = acc["lam"] / jnp.maximum(acc["n"], 1.0)  # [N]
-        lam_probe = jnp.where(hp.adaptive, jnp.mean(lam_mean), hp.lam)
+        lam_probe = jnp.where(hp.mixing.adaptive, jnp.mean(lam_mean), hp.mixing.lam)
         u_probe = episode_lib.probe_actions(self.policy_mean(ts.policy, ts, self.probe_obs),
                                             prior, self.probe_obs, lam_probe, self.low,
                                             self.high)
@@ -440,7 +459,7 @@ class OnPolicyLearner:
         Runs ``C / n_envs`` iterations; an iteration whose first episode is
         ``>= n_episodes`` is skipped (NaN metrics). Metrics come back ``[C]`` per name.
         """
-        N = self.static.n_envs
+        N = self.config.n_envs
         if episodes.shape[0] % N:
             raise ValueError(f"{self.algo}: a chunk of {episodes.shape[0]} episodes is not a"
                              f" multiple of n_envs = {N}")

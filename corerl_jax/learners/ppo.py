@@ -16,46 +16,55 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from corerl_jax.learners.hparams import build_hparams, hparam_names
-from corerl_jax.learners.onpolicy import (
-    OnPolicyLearner,
-    OnPolicyStatic,
-    gaussian_entropy,
-    gaussian_log_prob,
-)
-from corerl_jax.mixing import MixingHParams
+from corerl_jax import fields
+from corerl_jax.learners import onpolicy
+from corerl_jax.learners.onpolicy import OnPolicyLearner, gaussian_entropy, gaussian_log_prob
+from corerl_jax.mixing import Mixing
 
 
 @struct.dataclass
-class HParams(MixingHParams):
-    """Per-run PPO hyperparameters; every leaf a float scalar (``[G]`` across a sweep)."""
+class PPOConfig:
+    """PPO's settings: the ``ppo:`` config section, its static sizes and its traced
+    hyperparameters in one struct (defaults: the reference cartpole PPO script's).
 
-    lr: jax.Array
-    gamma: jax.Array
-    gae_lambda: jax.Array
-    clip_eps: jax.Array
-    vf_coef: jax.Array
-    ent_coef: jax.Array
-    init_log_std: jax.Array
-    max_grad_norm: jax.Array  # 0: no clipping
-
-
-HPARAM_NAMES = hparam_names(HParams)
-
-
-def make_hparams(**values: float) -> HParams:
-    """``HParams`` from Python numbers (float32 leaves); all fields are required."""
-    return build_hparams(HParams, **values)
-
-
-@dataclasses.dataclass(frozen=True)
-class Static(OnPolicyStatic):
-    """Compile-time sizes of a PPO run: :class:`OnPolicyStatic` plus ``clip_value``.
-
-    ``clip_value``: clip the value loss around the behaviour values by ``clip_eps``.
+    Static fields (``pytree_node=False``) fix the compiled program; every other field is
+    a pytree leaf (``[G]`` across a sweep), the shared ``mixing`` included. Build it with
+    :meth:`create`; docs/learners.md explains the fields.
     """
 
-    clip_value: bool = True
+    # Static sizes and choices (part of the compiled program).
+    hidden: tuple = fields.static((64, 64))  # policy mean network
+    value_hidden: tuple = fields.static((64, 64))
+    activation: str = fields.static("tanh")  # tanh | relu
+    # episodes per update: 40 x 100 steps = the reference's 4000-step batch
+    n_envs: int = fields.static(40)
+    minibatch_size: int = fields.static(32)
+    epochs: int = fields.static(10)  # passes over the batch
+    # the networks see running-normalised states; the prior never
+    normalize_obs: bool = fields.static(False)
+    reward_scaling: bool = fields.static(True)  # rewards / running std, clipped to +-10
+    # clip the value loss around the behaviour values by clip_eps
+    clip_value: bool = fields.static(True)
+    # Traced hyperparameters.
+    lr: float = 1e-3
+    gamma: float = 0.98
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.1
+    vf_coef: float = 1.0
+    ent_coef: float = 0.0
+    init_log_std: float = 0.0  # initial log std of the policy, in action units
+    max_grad_norm: float = 0.0  # 0: no gradient clipping
+    mixing: Mixing = dataclasses.field(default_factory=Mixing)
+
+    @classmethod
+    def create(cls, prefix: str = "ppo", **section) -> PPOConfig:
+        """The section checked and typed (errors name ``{prefix}.FIELD``)."""
+        c = onpolicy.create(cls, prefix, section)
+        for name in ("lr", "clip_eps"):
+            fields.positive(getattr(c, name), f"{prefix}.{name}")
+        for name in ("vf_coef", "ent_coef", "max_grad_norm"):
+            fields.positive(getattr(c, name), f"{prefix}.{name}", allow_zero=True)
+        return c
 
 
 def ppo_loss(log_prob_new, log_prob_old, adv, value_new, value_old, returns, weight, log_std,
@@ -91,7 +100,7 @@ class PPO(OnPolicyLearner):
     update_metric_names = ("policy_loss", "approx_kl", "clip_frac")
 
     @staticmethod
-    def optimizer(hp: HParams):
+    def optimizer(hp: PPOConfig):
         """Adam at ``hp.lr`` after global-norm clipping at ``hp.max_grad_norm`` (0: none).
 
         One optimiser for ``(policy, log_std, value)``, built from the traced ``hp`` where used.
@@ -115,7 +124,7 @@ class PPO(OnPolicyLearner):
         v = self.value(value, ts, mb["obs"])
         return ppo_loss(log_prob, mb["log_prob"], mb["adv"], v, mb["value"], mb["returns"],
                         mb["weight"], log_std, hp.clip_eps, hp.vf_coef, hp.ent_coef,
-                        self.static.clip_value)
+                        self.config.clip_value)
 
     def update(self, ts, hp, batch, adv, returns, key):
         """``epochs`` passes of Adam minibatch steps over the batch's ``T * N`` samples.
@@ -136,7 +145,7 @@ class PPO(OnPolicyLearner):
 
         carry0 = ((ts.policy, ts.log_std, ts.value), ts.opt)
         ((policy, log_std, value), opt), parts = self.minibatch_epochs(
-            key, data["obs"].shape[0], self.static.epochs, body, carry0)
+            key, data["obs"].shape[0], self.config.epochs, body, carry0)
         ts = ts.replace(policy=policy, log_std=log_std, value=value, opt=opt)
         metrics = {"value_loss": parts["value_loss"],
                    "value_mean": jnp.sum(data["value"] * data["weight"])

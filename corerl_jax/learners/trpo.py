@@ -19,48 +19,53 @@ import optax
 from flax import struct
 from jax.flatten_util import ravel_pytree
 
-from corerl_jax.learners.hparams import build_hparams, hparam_names
-from corerl_jax.learners.onpolicy import (
-    OnPolicyLearner,
-    OnPolicyStatic,
-    gaussian_kl,
-    gaussian_log_prob,
-)
-from corerl_jax.mixing import MixingHParams
+from corerl_jax import fields
+from corerl_jax.learners import onpolicy
+from corerl_jax.learners.onpolicy import OnPolicyLearner, gaussian_kl, gaussian_log_prob
+from corerl_jax.mixing import Mixing
 
 
 @struct.dataclass
-class HParams(MixingHParams):
-    """Per-run TRPO hyperparameters; every leaf a float scalar (``[G]`` across a sweep)."""
+class TRPOConfig:
+    """TRPO's settings: the ``trpo:`` config section, its static sizes and its traced
+    hyperparameters in one struct (defaults: the reference cartpole TRPO script's).
 
-    gamma: jax.Array
-    gae_lambda: jax.Array
-    max_kl: jax.Array
-    cg_damping: jax.Array
-    backtrack_coef: jax.Array
-    vf_lr: jax.Array
-    init_log_std: jax.Array
-
-
-HPARAM_NAMES = hparam_names(HParams)
-
-
-def make_hparams(**values: float) -> HParams:
-    """``HParams`` from Python numbers (float32 leaves); all fields are required."""
-    return build_hparams(HParams, **values)
-
-
-@dataclasses.dataclass(frozen=True)
-class Static(OnPolicyStatic):
-    """Compile-time sizes of a TRPO run: :class:`OnPolicyStatic` plus CG and line-search steps.
-
-    ``minibatch_size`` and ``epochs`` are those of the value-function fit.
+    Static fields (``pytree_node=False``) fix the compiled program; every other field is
+    a pytree leaf (``[G]`` across a sweep), the shared ``mixing`` included. Build it with
+    :meth:`create`; docs/learners.md explains the fields.
     """
 
-    minibatch_size: int = 64  # value-function minibatches
-    epochs: int = 5  # value-function passes per iteration
-    cg_iters: int = 10
-    backtrack_iters: int = 18  # the reference TRPO's num_backtracking
+    # Static sizes and choices (part of the compiled program).
+    hidden: tuple = fields.static((32, 32))
+    value_hidden: tuple = fields.static((64, 64))
+    activation: str = fields.static("relu")  # tanh | relu
+    n_envs: int = fields.static(40)
+    minibatch_size: int = fields.static(64)  # value-function minibatches
+    epochs: int = fields.static(5)  # value-function passes per iteration
+    normalize_obs: bool = fields.static(False)
+    reward_scaling: bool = fields.static(False)
+    cg_iters: int = fields.static(10)
+    backtrack_iters: int = fields.static(18)  # the reference TRPO's num_backtracking
+    # Traced hyperparameters.
+    gamma: float = 0.995
+    gae_lambda: float = 0.98
+    max_kl: float = 0.006
+    cg_damping: float = 0.1
+    backtrack_coef: float = 0.5
+    vf_lr: float = 1e-3
+    init_log_std: float = 0.0
+    mixing: Mixing = dataclasses.field(default_factory=Mixing)
+
+    @classmethod
+    def create(cls, prefix: str = "trpo", **section) -> TRPOConfig:
+        """The section checked and typed (errors name ``{prefix}.FIELD``)."""
+        c = onpolicy.create(cls, prefix, section)
+        for name in ("max_kl", "vf_lr", "cg_iters", "backtrack_iters"):
+            fields.positive(getattr(c, name), f"{prefix}.{name}")
+        fields.positive(c.cg_damping, f"{prefix}.cg_damping", allow_zero=True)
+        fields.in_unit(c.backtrack_coef, f"{prefix}.backtrack_coef", open_low=True,
+                       open_high=True)
+        return c
 
 
 def conjugate_gradient(matvec, b, iters: int, curvature: bool = False):
@@ -149,10 +154,10 @@ class TRPO(OnPolicyLearner):
         def fvp(v):
             return jax.jvp(kl_grad, (theta0,), (v,))[1] + hp.cg_damping * v
 
-        x, xfx = conjugate_gradient(fvp, g, self.static.cg_iters, curvature=True)
+        x, xfx = conjugate_gradient(fvp, g, self.config.cg_iters, curvature=True)
         full_step = jnp.sqrt(2.0 * hp.max_kl / jnp.maximum(xfx, 1e-12)) * x
         theta, frac, gain, kl_new = line_search(surrogate, kl, theta0, full_step, hp.max_kl,
-                                                hp.backtrack_coef, self.static.backtrack_iters)
+                                                hp.backtrack_coef, self.config.backtrack_iters)
         policy, log_std = unravel(theta)
         return policy, log_std, {"surrogate_gain": gain, "approx_kl": kl_new, "step_frac": frac}
 
@@ -179,7 +184,7 @@ class TRPO(OnPolicyLearner):
             return (optax.apply_updates(value, upd), opt), {"value_loss": loss}
 
         (value, opt), parts = self.minibatch_epochs(key, data["obs"].shape[0],
-                                                    self.static.epochs, body, (ts.value, ts.opt))
+                                                    self.config.epochs, body, (ts.value, ts.opt))
         ts = ts.replace(policy=policy, log_std=log_std, value=value, opt=opt)
         metrics = {"value_loss": parts["value_loss"],
                    "value_mean": jnp.sum(data["value"] * data["weight"])

@@ -229,7 +229,7 @@ def make_learn_step(agent, hp) -> Callable:
     def learn(ts, tr):
         key, k_sample = jax.random.split(ts.key)
         ts = ts.replace(key=key, buffer=replay.add(ts.buffer, tr), env_steps=ts.env_steps + 1)
-        ts, closs, _ = agent.learn(ts, hp, k_sample, ts.buffer.size >= agent.static.batch_size)
+        ts, closs, _ = agent.learn(ts, hp, k_sample, ts.buffer.size >= agent.config.batch_size)
         return ts, closs
 
     return jax.jit(learn, donate_argnums=0)

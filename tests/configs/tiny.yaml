@@ -11,8 +11,9 @@ sweep:
   episodes: 6
   chunk_episodes: 1
   eval_every: 2
+mixing:
+  warmup_episodes: 2
 ddpg:
   hidden: [16, 16]
   buffer_size: 1000
   batch_size: 16
-  warmup_episodes: 2

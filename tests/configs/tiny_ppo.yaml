@@ -11,10 +11,13 @@ sweep:
   episodes: 8
   chunk_episodes: 4
   eval_every: 4
+mixing:
+  warmup_episodes: 4
+  lam_max: 10.0
+  lam_c: 0.2
 ppo:
   hidden: [16, 16]
   value_hidden: [16, 16]
   n_envs: 4
   minibatch_size: 100
   epochs: 2
-  warmup_episodes: 4

@@ -11,6 +11,10 @@ sweep:
   episodes: 8
   chunk_episodes: 4
   eval_every: 4
+mixing:
+  warmup_episodes: 4
+  lam_max: 8.0
+  lam_c: 0.2
 trpo:
   hidden: [16, 16]
   value_hidden: [16, 16]
@@ -19,4 +23,3 @@ trpo:
   cg_iters: 4
   backtrack_iters: 4
   epochs: 2
-  warmup_episodes: 4
