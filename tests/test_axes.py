@@ -30,7 +30,7 @@ def _cfg(axes, **sweep):
     ({"ddpg.hidden": [8]}, "sweep.axes: unknown key 'ddpg.hidden'"),
     ({"ppo.clip_eps": [0.2]}, "unknown key 'ppo.clip_eps'; expected one of ['ddpg.actor_lr',"),
     ({"mixing.lam": [1.0]}, "unknown key 'mixing.lam'"),
-    ({"mixing.lam_max": [1.0]}, "sweep.axes: mixing.lam_max moved; write mixing.lam_max instead"),
+    ({"ddpg.lam_max": [1.0]}, "sweep.axes: ddpg.lam_max moved; write mixing.lam_max instead"),
     ({"ddpg.lam": [1.0]}, "unknown key 'ddpg.lam'"),
     ({"actor_lr": [1.0]}, "unknown key 'actor_lr'"),
     ({"ddpg.tau": [0.1, 2]}, "sweep.axes.ddpg.tau: value 2.0 is not valid: ddpg.tau:"),
@@ -59,6 +59,10 @@ def test_cli_grid_flag_is_parsed_typed_and_repeatable():
     with pytest.raises(ConfigError, match=r"ddpg\.gamma: value 3\.0"):
         sweep_lib.apply_overrides(config_lib.load(TINY),
                                   p.parse_args([TINY, "--grid", "ddpg.gamma=0.9,3"]))
+    with pytest.raises(ConfigError, match=r"^sweep.axes: ddpg.warmup_episodes moved; write"
+                                          r" mixing.warmup_episodes instead$"):
+        sweep_lib.apply_overrides(config_lib.load(TINY), p.parse_args(
+            [TINY, "--grid", "ddpg.warmup_episodes=1,3"]))
     assert isinstance(sweep_lib._parse_axis("a.b=1"), tuple)
     with pytest.raises(argparse.ArgumentTypeError):
         sweep_lib._parse_axis("=1")
