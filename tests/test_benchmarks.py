@@ -76,7 +76,7 @@ def test_ab_chunk_loads_a_revision_under_its_own_package_names(tmp_path):
     import ab_chunk
 
     ab_chunk.export_revision("HEAD", tmp_path)
-    sweep_src = (tmp_path / "corerl_jax_base" / "sweep.py").read_text()
+    sweep_src = (tmp_path / "corerl_jax_base" / "sweep" / "runner.py").read_text()
     assert "from corerl_jax_base" in sweep_src
     assert not re.search(r"\b(corerl_jax|envs_jax)\b", sweep_src)
     # imported in a process of its own: importing envs_jax_base registers its envs with

@@ -1,0 +1,217 @@
+"""The one launcher of a sweep: ``python -m corerl_jax.sweep`` and ``corerl-sweep``.
+
+Both entry points call :func:`main`, which sets the host devices (one XLA:CPU device per
+core, :mod:`corerl_jax.hostdevices`) and XLA's log level before anything imports jax, so
+both give the same devices, the same output and compatible checkpoints. This module
+imports no jax at import time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import signal
+import sys
+from pathlib import Path
+
+from corerl_jax.config import ConfigError
+from corerl_jax.hostdevices import configure_host_devices
+
+
+def prepare_process(argv: list[str]) -> None:
+    """Host devices and XLA's C++ log level, set before jax is imported (else no-op).
+
+    Loading cached programs logs two harmless lines per program ("Assume version
+    compatibility", "+prefer-no-gather ... SIGILL"), some 300 lines on a warm start; errors
+    still reach Python as exceptions. To see the log, set TF_CPP_MIN_LOG_LEVEL=0.
+    """
+    if "jax" in sys.modules:
+        return
+    configure_host_devices(argv)
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
+
+def _parse_lams(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--lams: expected comma-separated numbers like 0,1,2,4, got {text!r}"
+        ) from None
+
+
+def _parse_axis(text: str) -> tuple[str, list[str]]:
+    key, sep, values = text.partition("=")
+    if not sep or not key.strip() or not values.strip():
+        raise argparse.ArgumentTypeError(f"--grid: expected KEY=v1,v2,... like"
+                                         f" ddpg.actor_lr=1e-4,1e-3, got {text!r}")
+    return key.strip(), [x.strip() for x in values.split(",") if x.strip()]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The sweep's argument parser; its flags replace fields of the config's ``sweep:``."""
+    from corerl_jax import compile_cache as compile_cache_lib
+
+    p = argparse.ArgumentParser(
+        prog="python -m corerl_jax.sweep",
+        description="Run a seeds x lambda CORE-RL sweep as one compiled program.",
+    )
+    p.add_argument("config", help="YAML config (see configs/)")
+    p.add_argument("--seeds", type=int, help="seeds per variant (sweep.seeds)")
+    p.add_argument("--lams", type=_parse_lams, help="fixed lambdas, e.g. 0,1,2,4,8 (sweep.lams)")
+    ad = p.add_mutually_exclusive_group()
+    ad.add_argument("--adaptive", dest="adaptive", action="store_true", default=None,
+                    help="also run the adaptive-lambda variant")
+    ad.add_argument("--no-adaptive", dest="adaptive", action="store_false",
+                    help="do not run the adaptive-lambda variant")
+    p.add_argument("--grid", action="append", type=_parse_axis, metavar="KEY=V1,V2",
+                   help="one more grid axis (repeatable), replacing sweep.axes[KEY]: KEY a traced"
+                   " hyperparameter of the learner (e.g. ddpg.actor_lr=1e-4,1e-3) or an"
+                   " option of the prior (prior.KEY, e.g. prior.model_error=0,0.5,1: one"
+                   " prior synthesized per value)")
+    p.add_argument("--episodes", type=int, help="episodes per run (sweep.episodes)")
+    p.add_argument("--seed", type=int, help="base random seed (sweep.seed)")
+    p.add_argument("--chunk-episodes", type=int, help="episodes per compiled call")
+    p.add_argument("--host-devices", type=int,
+                   help="CPU: split into this many XLA devices (default: one per core)")
+    p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output directory")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="continue the sweep in --out from its newest checkpoint")
+    again.add_argument("--overwrite", action="store_true",
+                       help="replace the results and checkpoints already in --out")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help="do not use the persistent XLA compilation cache (also:"
+                   f" {compile_cache_lib.ENV_OFF}=1; folder: {compile_cache_lib.ENV_DIR},"
+                   " default ~/.cache/corerl_jax/xla)")
+    dist = p.add_argument_group(
+        "several processes (docs/scale.md)",
+        "With --distributed, jax.distributed.initialize() takes each value from its flag,"
+        " else as JAX documents: JAX_COORDINATOR_ADDRESS, or a detected cluster (SLURM,"
+        " Open MPI, Kubernetes, Cloud TPU). --out must be shared by all processes.")
+    dist.add_argument("--distributed", action="store_true",
+                      help="run the grid over the devices of several processes")
+    dist.add_argument("--coordinator", metavar="HOST:PORT",
+                      help="address of process 0's coordinator service")
+    dist.add_argument("--num-processes", type=int, help="number of processes")
+    dist.add_argument("--process-id", type=int, help="this process's index, 0..N-1")
+    return p
+
+
+def start_distributed(args: argparse.Namespace) -> None:
+    """``jax.distributed.initialize`` from the flags (None: JAX's own detection)."""
+    import jax
+
+    if not args.distributed:
+        if args.coordinator or args.num_processes is not None or args.process_id is not None:
+            raise ConfigError("--coordinator, --num-processes and --process-id need"
+                              " --distributed")
+        return
+    if args.resume:
+        raise ConfigError("--resume: not supported with --distributed (no checkpoints are"
+                          " taken in a multi-process sweep)")
+    jax.distributed.initialize(coordinator_address=args.coordinator,
+                               num_processes=args.num_processes, process_id=args.process_id)
+
+
+def apply_overrides(cfg, args: argparse.Namespace):
+    """``cfg`` with the ``sweep:`` fields given on the command line replaced, re-validated."""
+    from corerl_jax import config as config_lib
+
+    s = cfg.sweep
+    changes = {
+        "seeds": args.seeds, "lams": args.lams, "adaptive": args.adaptive,
+        "episodes": args.episodes, "seed": args.seed, "chunk_episodes": args.chunk_episodes,
+        "host_devices": args.host_devices,
+    }
+    if getattr(args, "grid", None):  # values are checked (and typed) by config.validate
+        changes["axes"] = {**s.axes, **dict(args.grid)}
+    s = dataclasses.replace(s, **{k: v for k, v in changes.items() if v is not None})
+    return config_lib.validate(dataclasses.replace(cfg, sweep=s))
+
+
+def check_out_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
+    """Refuse an unusable output directory before anything long starts."""
+    from corerl_jax import checkpoint
+    from corerl_jax.sweep.outputs import OUTPUT_FILES
+    from corerl_jax.sweep.runner import SHARD_DIR
+
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {out} exists and is not a directory")
+    existing = [f for f in (*OUTPUT_FILES, checkpoint.DIRNAME, SHARD_DIR) if (out / f).exists()]
+    if existing and not (resume or overwrite):
+        raise ConfigError(
+            f"--out: {out} already holds {', '.join(existing)}; pass --resume to continue"
+            " that sweep or --overwrite to replace it (results are never overwritten silently)"
+        )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-probe-{os.getpid()}"  # processes may share --out
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise ConfigError(f"--out: {out} is not writable ({e.strerror or e})") from None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (``python -m corerl_jax.sweep``, ``corerl-sweep``); returns the exit status.
+
+    0: done; 2: bad config, memory or checkpoint; 130: interrupted at a chunk boundary.
+    """
+    argv = sys.argv[1:] if argv is None else argv
+    prepare_process(argv)
+    args = build_parser().parse_args(argv)  # --help and usage errors exit here
+    import jax
+
+    from corerl_jax import checkpoint, stats, sweep
+    from corerl_jax import config as config_lib
+    from corerl_jax.sweep.outputs import result_columns, write_outputs
+    from corerl_jax.sweep.runner import SHARD_DIR, SweepInterruptedError
+
+    stop = {"requested": False}
+
+    def on_sigint(signum, frame):
+        if stop["requested"]:  # a second Ctrl-C: stop now
+            raise KeyboardInterrupt
+        stop["requested"] = True
+        print("\ninterrupt: stopping after the current chunk (Ctrl-C again to abort now)",
+              file=sys.stderr)
+
+    try:
+        start_distributed(args)
+        cfg = apply_overrides(config_lib.load(args.config), args)
+        check_out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
+        # several processes must stop together: there Ctrl-C (or the launcher) ends all
+        previous = signal.signal(signal.SIGINT, on_sigint if not args.distributed
+                                 else signal.default_int_handler)
+        try:
+            out = sweep.run(cfg, progress=not args.no_progress, out_dir=args.out,
+                            resume=args.resume, stop_requested=lambda: stop["requested"],
+                            compile_cache=not args.no_compile_cache,
+                            overwrite=args.overwrite)
+        finally:
+            signal.signal(signal.SIGINT, previous)
+    except (ConfigError, MemoryError, checkpoint.ResumeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except SweepInterruptedError as e:
+        if checkpoint.latest_step(args.out) is None:
+            print(f"{e}.", file=sys.stderr)
+        else:
+            print(f"{e}. Resume with:\n  python -m corerl_jax.sweep {args.config} --out"
+                  f" {args.out} --resume  (plus the same flags as this run)", file=sys.stderr)
+        return 130
+    if out is None:  # --distributed, not process 0: its rows are in the shards
+        print(f"process {jax.process_index()}: wrote {args.out / SHARD_DIR}")
+        return 0
+    paths = write_outputs(out, args.out, argv, figures=not args.no_figures)
+    print(stats.format_table(stats.cell_summary(result_columns(out))), end="")  # = summary.csv
+    print(f"{out.env_steps / out.run_seconds:,.0f} env steps/s over {out.run_seconds:.1f} s"
+          f" (compile {out.compile_seconds:.1f} s); wrote:")
+    for path in paths:
+        print(f"  {path}")
+    return 0
+

@@ -1,0 +1,89 @@
+"""The env, the control prior(s) and the learner of a config, each checked before compiling."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+
+import envs_jax
+from corerl_jax import grid as grid_lib
+from corerl_jax.config import Config, ConfigError
+
+
+def make_env(cfg: Config) -> envs_jax.PureEnv:
+    """The env of ``cfg.env`` (a registered name or ``module:Class``), checked.
+
+    A bad name, path, class or parameter is a ConfigError (``corerl_jax.extend``).
+    """
+    from corerl_jax import extend
+
+    return extend.make_env(cfg.env.name, cfg.env.params)
+
+
+def make_prior(cfg: Config, env: envs_jax.PureEnv):
+    """The control prior of ``cfg.prior``: the factory the env's registry entry names.
+
+    ``prior.kind`` is one of ``envs_jax.prior_kinds(env name)`` or ``module:factory``;
+    errors are ConfigErrors before compiling (``corerl_jax.extend.make_prior``).
+    """
+    from corerl_jax import extend
+
+    return extend.make_prior(cfg.env.name, env, cfg.prior.kind, cfg.prior.options)
+
+
+def make_priors(cfg: Config, env: envs_jax.PureEnv, points: list) -> list | None:
+    """One prior per axis point when ``sweep.axes`` has ``prior.*`` keys, else None.
+
+    Each is ``make_prior`` with the point's values in ``prior.options`` (one synthesis per
+    distinct value set). A value that cannot be built, or priors whose pytrees differ in
+    structure or shapes, is a ConfigError naming the key and value, before compiling.
+    """
+    keys = grid_lib.prior_keys(cfg)
+    if not keys:
+        return None
+    from corerl_jax import extend
+
+    built: dict[tuple, object] = {}
+    out = []
+    for point in points:
+        values = tuple((k, point[k]) for k in keys)
+        if values not in built:
+            options = {**cfg.prior.options, **{k.partition(".")[2]: v for k, v in values}}
+            try:
+                built[values] = extend.make_prior(cfg.env.name, env, cfg.prior.kind, options)
+            except ConfigError as e:
+                where = ", ".join(f"{k}={v:g}" for k, v in values)
+                raise ConfigError(f"sweep.axes: the prior at {where} cannot be built: {e}"
+                                  ) from None
+        out.append(built[values])
+    shapes = [jax.tree.map(np.shape, p) for p in out]
+    for p, shape in zip(points, shapes, strict=True):
+        if shape != shapes[0]:
+            raise ConfigError(f"sweep.axes: the prior at {grid_lib.point_label(p)} has another"
+                              f" structure than at {grid_lib.point_label(points[0])}")
+    return out
+
+
+def make_agent(cfg: Config, env: envs_jax.PureEnv):
+    """The learner of ``cfg.algo`` with the static sizes of its config section."""
+    if cfg.algo == "ddpg":
+        from corerl_jax.learners.ddpg import DDPG, Static
+
+        d = cfg.ddpg
+        return DDPG(env, Static(hidden=tuple(d.hidden), buffer_size=d.buffer_size,
+                                batch_size=d.batch_size, train_on=d.train_on,
+                                time_limit=d.time_limit, noise_reset=d.noise_reset,
+                                train_start=d.train_start, lam_schedule=d.lam_schedule,
+                                eval_every=cfg.sweep.eval_every))
+    from corerl_jax.learners import ppo, trpo
+
+    module = ppo if cfg.algo == "ppo" else trpo
+    Static, Learner = module.Static, (module.PPO if cfg.algo == "ppo" else module.TRPO)
+    c = cfg.learner
+    sizes = {f.name: getattr(c, f.name) for f in dataclasses.fields(Static)
+             if hasattr(c, f.name)}
+    for name in ("hidden", "value_hidden"):
+        sizes[name] = tuple(sizes[name])
+    return Learner(env, Static(**sizes, eval_every=cfg.sweep.eval_every))

@@ -1,0 +1,130 @@
+"""A sweep's files: results.csv, summary.csv, config.json, meta.json, probes.npz, figures."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from corerl_jax import config as config_lib
+from corerl_jax.sweep.runner import SweepOutput
+
+OUTPUT_FILES = ("results.csv", "summary.csv", "config.json", "meta.json", "probes.npz",
+                "improvement.png", "lambda_tradeoff.png", "lambda.png")
+
+
+def result_columns(out: SweepOutput) -> dict[str, list | np.ndarray]:
+    """The rows of results.csv, one per (axis point, variant, seed, episode), as columns.
+
+    One column per axis, named as its key (``ddpg.actor_lr``), after the required ones;
+    an adaptive row's ``lam_max`` is its point's (a ``*.lam_max`` axis) or the config's.
+    """
+    C, S, E = out.metrics["improvement"].shape
+    n, V = C * S * E, len(out.variants)
+    c_idx = np.repeat(np.arange(C), S * E)
+    vs = [out.variants[i % V] for i in c_idx]
+    points = [out.points[i // V] for i in c_idx]
+    lam_max_key = f"{out.cfg.algo}.lam_max"
+    cols: dict[str, list | np.ndarray] = {
+        "algo": [out.cfg.algo] * n,
+        "env": [out.cfg.env.name] * n,
+        "variant": [v.label for v in vs],
+        "lam_mode": [v.lam_mode for v in vs],
+        "lam": np.array([v.lam for v in vs], np.float64),
+        "lam_max": np.array([p.get(lam_max_key, v.lam_max) if v.lam_mode == "adaptive"
+                             else v.lam_max for v, p in zip(vs, points, strict=True)],
+                            np.float64),
+        "seed": np.tile(np.repeat(np.arange(S), E), C),
+        "episode": np.tile(np.arange(E), C * S),
+    }
+    for key in out.points[0]:
+        cols[key] = np.array([p[key] for p in points], np.float64)
+    for name, values in out.metrics.items():
+        if values.ndim == 3:  # per-episode scalars; arrays (probe actions) go to probes.npz
+            cols[name] = values.reshape(n).astype(np.float64)
+    return cols
+
+
+def _git_commit() -> str | None:
+    try:
+        here = Path(__file__).resolve().parent
+        res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
+                             text=True, timeout=5, check=False)
+        return res.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
+    """``meta.json``: versions, device, host, XLA flags, git commit, config, argv, timings."""
+    import importlib.metadata as md
+
+    versions = {}
+    for pkg in ("jax", "jaxlib", "flax", "optax", "chex", "brax", "numpy", "control", "corerl-jax"):
+        try:
+            versions[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            versions[pkg] = None
+    dev = jax.devices()[0]
+    return {
+        "versions": {"python": platform.python_version(), **versions},
+        "device": {"platform": dev.platform, "kind": dev.device_kind,
+                   "count": len(jax.devices()), "used": out.n_devices,
+                   "processes": jax.process_count()},
+        "host": {"machine": platform.machine(), "processor": platform.processor(),
+                 "cores": os.cpu_count()},
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "git_commit": _git_commit(),
+        "config": config_lib.to_dict(out.cfg),
+        "argv": argv,
+        # what a user waits for before the first chunk runs: the set-up (env, prior
+        # synthesis, learner, plan), then tracing and compiling the programs
+        "setup_seconds": out.setup_seconds,
+        "compile_seconds": out.compile_seconds,
+        # whether XLA's persistent cache was on (a warm cache loads instead of compiling)
+        "compile_cache": bool(jax.config.jax_compilation_cache_dir),
+        # "loaded": the chunk program came from the program cache (no tracing)
+        "programs": out.programs,
+        "run_seconds": out.run_seconds,
+        "env_steps": out.env_steps,
+        "env_steps_per_second": out.env_steps / max(out.run_seconds, 1e-9),
+    }
+
+
+def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None,
+                  figures: bool = True) -> list[Path]:
+    """Write results.csv, summary.csv, config.json, meta.json, probes.npz and the figures.
+
+    ``summary.csv`` holds the bootstrap intervals per grid cell (:mod:`corerl_jax.stats`).
+
+    Returns the paths written.
+    """
+    from corerl_jax import results
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results.write_csv(out_dir / "results.csv", result_columns(out))
+    config_text = json.dumps(config_lib.to_dict(out.cfg), indent=2)
+    meta_text = json.dumps(meta(out, argv), indent=2)
+    results.atomic_write(out_dir / "config.json", lambda f: f.write(config_text))
+    results.atomic_write(out_dir / "meta.json", lambda f: f.write(meta_text))
+    probes = results.atomic_write(out_dir / "probes.npz", lambda f: np.savez_compressed(
+        f, probe_u_mix=out.metrics["probe_u_mix"], probe_states=out.probe_states,
+        variants=np.array([v.label for _ in out.points for v in out.variants]),
+        lam=np.array([v.lam for _ in out.points for v in out.variants]),
+        **{k: np.array([p[k] for p in out.points for _ in out.variants])
+           for k in out.points[0]}), binary=True)
+    paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json", probes]
+    from corerl_jax import stats
+
+    paths.append(stats.write_summary(out_dir / stats.SUMMARY_FILENAME,
+                                     stats.cell_summary(result_columns(out))))
+    if figures:
+        from corerl_jax import plot
+
+        paths += plot.plot_dir(out_dir)
+    return paths

@@ -1,0 +1,106 @@
+"""The sweep's two jitted programs (init and chunk), sharded over the grid axis."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import copy
+import dataclasses
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from corerl_jax import cpu_lowering, program_cache
+from corerl_jax import grid as grid_lib
+
+
+@dataclasses.dataclass
+class Compiled:
+    """The sweep's two jitted programs, with the grid axis ``G`` split over devices.
+
+    ``init(base_seed [], seed_idx [G], hp [G]) -> state [G, ...]`` and
+    ``chunk(state, hp, prior, episodes [C], n_episodes [], env_data) -> (state, metrics
+    [G, C, ...])`` (the state is donated); ``env_data`` is the env's data fields
+    (``PureEnv.data()``, host arrays to pass replicated, usually empty). ``sharding``
+    splits ``G``, ``replicated`` copies to every device.
+    """
+
+    init: object  # jitted vmapped init
+    chunk: object  # jitted vmapped run_chunk
+    sharding: NamedSharding
+    replicated: NamedSharding
+    env_data: dict
+
+
+def with_env_data(agent, data: dict):
+    """``agent`` on a copy of its env whose data fields are ``data`` (a program's inputs)."""
+    if not data:
+        return agent
+    out = copy.copy(agent)
+    out.env = agent.env.with_data(data)
+    return out
+
+
+def compile_sweep(agent, n_devices: int, prior_per_run: bool = False) -> Compiled:
+    """Jitted ``vmap(init)`` and ``vmap(run_chunk)`` with the grid axis over devices.
+
+    With ``prior_per_run`` (a ``prior.*`` axis) the prior is a stacked ``[G, ...]`` pytree,
+    vmapped and split like the hyperparameters; otherwise one prior shared by all runs.
+    """
+    # A plain (auto-sharded) mesh: the runs are independent, XLA needs no collectives.
+    mesh = Mesh(np.asarray(jax.devices()[:n_devices]), ("grid",))
+    sharding = NamedSharding(mesh, P("grid"))
+    replicated = NamedSharding(mesh, P())
+    def init_run(base_seed, seed_index, hp):
+        return agent.init(grid_lib.run_key(base_seed, seed_index), hp)
+
+    def run_chunk(ts, hp, prior, episodes, n_episodes, env_data):
+        return with_env_data(agent, env_data).run_chunk(ts, hp, prior, episodes, n_episodes)
+
+    init = jax.jit(jax.vmap(init_run, in_axes=(None, 0, 0)), in_shardings=(replicated, sharding,
+                   sharding), out_shardings=sharding)
+    chunk = jax.jit(
+        jax.vmap(run_chunk, in_axes=(0, 0, 0 if prior_per_run else None, None, None, None)),
+        donate_argnums=0,
+        out_shardings=(sharding, sharding),
+    )
+    return Compiled(init, chunk, sharding, replicated, agent.env.data())
+
+
+def compile_programs(prog: Compiled, init_args: tuple, chunk_args, *, context, folder,
+                     log=print):
+    """The initial state (init compiled and run) and the chunk program (program cache).
+
+    ``chunk_args(state)`` is the chunk's arguments for a state. The init program is compiled
+    as usual (a second or two): loaded from the program cache, the on-policy learners' init
+    crashed XLA:CPU (jax 0.9.2), their chunk did not. It compiles and runs on a second thread
+    while this one traces and lowers the chunk against the state's shapes and shardings
+    (Python, one core), so the two overlap; the programs are the ones a sequential start
+    builds, so results are identical. (Compiling init while the chunk compiles gains
+    nothing on 2 cores: XLA's compile of the chunk already keeps about 1.6 of them busy.)
+    Both are lowered with :func:`corerl_jax.cpu_lowering.unrolled_threefry`.
+    """
+    with cpu_lowering.unrolled_threefry(), concurrent.futures.ThreadPoolExecutor(1) as pool:
+        init_lowered = prog.init.lower(*init_args)
+        init_done = pool.submit(lambda: init_lowered.compile()(*init_args))
+        try:
+            compiled = program_cache.compile_program(
+                prog.chunk, chunk_args(init_lowered.out_info), name="chunk", context=context,
+                folder=folder, devices=prog.sharding.mesh.devices.flat, log=log)
+        finally:
+            state = init_done.result()
+    return state, compiled
+
+
+def to_devices(tree, sharding: NamedSharding):
+    """Host (NumPy) leaves as global arrays; each process places only its own part.
+
+    The same on one process as ``jax.device_put``; with several processes every one
+    holds the whole host value (it is built from the config) and contributes its shards.
+    """
+    def put(x):
+        x = np.asarray(x)
+        return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+    return jax.tree.map(put, tree)

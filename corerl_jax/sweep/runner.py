@@ -1,0 +1,341 @@
+"""``run``: plan, compile, then the chunk loop with progress and checkpoints."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from pathlib import Path
+
+import jax
+import numpy as np
+from jax.sharding import NamedSharding
+
+from corerl_jax import compile_cache as compile_cache_lib
+from corerl_jax import config as config_lib
+from corerl_jax import grid as grid_lib
+from corerl_jax.config import Config, ConfigError
+from corerl_jax.sweep.build import make_agent, make_env, make_prior, make_priors
+from corerl_jax.sweep.plan import Plan, check_memory, describe, make_plan
+from corerl_jax.sweep.program import Compiled, compile_programs, compile_sweep, to_devices
+
+
+def copy_local_rows(metrics: dict, gathered: dict, columns: slice) -> None:
+    """Copy the grid rows this process holds of a chunk's ``metrics`` into ``gathered``."""
+    for name, value in metrics.items():
+        for shard in value.addressable_shards:
+            gathered[name][shard.index[0], columns] = np.asarray(shard.data)
+
+
+def local_rows(sharding: NamedSharding, n_padded: int) -> np.ndarray:
+    """Indices of the grid rows held by this process's devices (sorted)."""
+    index = sharding.addressable_devices_indices_map((n_padded,))
+    return np.unique(np.concatenate([np.arange(n_padded)[i] for i in index.values()]))
+
+
+def merge_shards(out_dir: Path, gathered: dict, n_processes: int) -> None:
+    """Process 0: fill ``gathered`` from every process's ``shards/process-<i>.npz``."""
+    for i in range(n_processes):
+        with np.load(out_dir / SHARD_DIR / f"process-{i}.npz") as shard:
+            rows = shard["rows"]
+            for name in gathered:
+                gathered[name][rows] = shard[name]
+
+
+@dataclasses.dataclass
+class SweepOutput:
+    """What :func:`run` returns: the per-episode metrics of the whole grid and its costs.
+
+    ``metrics`` are ``[K * V, S, E]`` (``probe_u_mix [K * V, S, E, P, A]``), cell ``k * V + v``
+    being variant ``v`` at axis point ``points[k]``; ``[V, S, E]`` without axes (``K = 1``).
+    ``env_steps`` counts ``episode_steps`` per episode run.
+    """
+
+    cfg: Config
+    variants: list
+    metrics: dict  # name -> np.ndarray [V, S, E]
+    compile_seconds: float
+    run_seconds: float
+    env_steps: int
+    n_devices: int
+    probe_states: np.ndarray  # [P, physical_state_size]; probe_u_mix is taken at their obs
+    points: list = dataclasses.field(default_factory=lambda: [{}])  # axis points (grid.py)
+    programs: str = "traced"  # "loaded": the chunk program came from the program cache
+    # before compiling: env, prior synthesis, learner (its probe states), plan, transfers
+    setup_seconds: float = 0.0
+
+
+def _progress_postfix(metrics: dict, variants: list, seeds: int,
+                      points: list | None = None) -> str:
+    """Per-variant mean +- std across seeds of the chunk's mean improvement.
+
+    With axes, grouped per axis point (``actor_lr=0.001: λ0 ... | ad ...; ...``).
+    """
+    imp = np.where(metrics["diverged"] > 0, np.nan, metrics["improvement"])  # [G, C]
+    groups = []
+    for k, point in enumerate(points or [{}]):
+        parts = []
+        for v_idx, v in enumerate(variants):
+            cell = k * len(variants) + v_idx
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN: every seed diverged
+                per_seed = np.nanmean(imp[cell * seeds : (cell + 1) * seeds], axis=1)
+                per_seed = per_seed[np.isfinite(per_seed)]
+            name = "ad" if v.lam_mode == "adaptive" else f"λ{v.lam:g}"
+            parts.append(f"{name} {np.mean(per_seed):+.0f}±{np.std(per_seed):.0f}"
+                         if per_seed.size else f"{name} diverged")
+        head = ", ".join(f"{key.partition('.')[2]}={x:g}" for key, x in point.items())
+        groups.append((f"{head}: " if head else "") + " | ".join(parts))
+    return "; ".join(groups)
+
+
+SHARD_DIR = "shards"  # per-process results of a --distributed sweep
+
+
+class SweepInterruptedError(RuntimeError):
+    """The sweep stopped at a chunk boundary after SIGINT (checkpointed if enabled)."""
+
+
+def checkpoint_record(cfg: Config, plan: Plan) -> dict:
+    """What must match for a checkpoint to be resumed (the device split fixes shapes)."""
+    c = config_lib.to_dict(cfg)
+    c["sweep"].pop("host_devices")  # compared through n_devices below
+    return {"config": c, "n_devices": plan.n_devices, "n_padded": plan.n_padded}
+
+
+@dataclasses.dataclass
+class Prepared:
+    """A sweep built on the host and placed on its devices, before anything compiles.
+
+    ``hp``, ``seed_idx`` and ``prior`` are device arrays split over the grid axis (one
+    prior shared by every run unless a ``prior.*`` axis stacks one per run); ``shared``
+    places a host value on every device.
+    """
+
+    cfg: Config
+    env: object
+    agent: object
+    plan: Plan
+    prog: Compiled
+    hp: object
+    seed_idx: object
+    prior: object
+    env_data: dict
+    record: dict  # what a checkpoint must match to be resumed
+    setup_seconds: float
+
+    def shared(self, x):
+        return to_devices(x, self.prog.replicated)
+
+    @property
+    def chunk(self) -> int:
+        """Episodes per compiled call."""
+        return min(self.cfg.sweep.chunk_episodes, self.cfg.sweep.episodes)
+
+    @property
+    def n_chunks(self) -> int:
+        return math.ceil(self.cfg.sweep.episodes / self.chunk)
+
+
+def prepare(cfg: Config, *, log=print) -> Prepared:
+    """Env, prior(s), learner and plan of ``cfg``, checked; the grid's values on devices.
+
+    Every bad config value, data file or memory need is an error here, before compiling.
+    """
+    t_setup = time.perf_counter()
+    cfg = config_lib.validate(cfg)  # a config built with dataclasses.replace is checked too
+    env = make_env(cfg)
+    prior = make_prior(cfg, env)
+    priors = make_priors(cfg, env, grid_lib.axis_points(cfg))  # a prior.* axis: one per point
+    agent = make_agent(cfg, env)
+    plan = make_plan(cfg, agent)
+    log(describe(plan, cfg))
+    check_memory(plan)
+    vs = plan.variants
+    if priors is not None:
+        prior = grid_lib.pad(grid_lib.per_run(priors, len(vs), cfg.sweep.seeds), plan.n_padded)
+    # Everything is built on the host and transferred: only init and the chunk compile.
+    hp = grid_lib.pad(grid_lib.hparams(cfg, vs), plan.n_padded)
+    seed_idx = grid_lib.pad(grid_lib.seed_indices(cfg, len(plan.points) * len(vs)),
+                            plan.n_padded)
+    prog = compile_sweep(agent, plan.n_devices, prior_per_run=priors is not None)
+    return Prepared(
+        cfg, env, agent, plan, prog, to_devices(hp, prog.sharding),
+        to_devices(seed_idx, prog.sharding),
+        to_devices(prior, prog.replicated if priors is None else prog.sharding),
+        to_devices(prog.env_data, prog.replicated), checkpoint_record(cfg, plan),
+        time.perf_counter() - t_setup)
+
+
+def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None = None,
+        resume: bool = False, stop_requested=lambda: False,
+        compile_cache: bool = True, overwrite: bool = False) -> SweepOutput | None:
+    """Run the sweep of ``cfg``; returns per-episode metrics shaped ``[V, S, E]``.
+
+    With ``overwrite`` the checkpoints already in ``out_dir`` are removed, but only once
+    the env (its data), the prior and the plan have been built: a bad config or data file
+    loses nothing already written.
+
+    With ``compile_cache`` (default) XLA's persistent compilation cache is on
+    (:mod:`corerl_jax.compile_cache`), and so is the program cache beside it
+    (:mod:`corerl_jax.program_cache`): a second run of the same config loads its traced
+    and compiled programs instead of tracing and compiling them, with identical results.
+
+    With ``out_dir`` a checkpoint is saved there every ``sweep.checkpoint_every`` chunks
+    (and when ``stop_requested()`` turns true, after which :class:`SweepInterruptedError` is
+    raised); ``resume`` continues from the newest checkpoint, with identical results.
+
+    Under ``jax.distributed`` (several processes) each process writes its rows to
+    ``out_dir/shards/process-<i>.npz``; process 0 merges them and returns the output,
+    the others return None. No checkpoints are taken there and resume is refused.
+    """
+    from corerl_jax import checkpoint
+
+    n_processes = jax.process_count()
+    if n_processes > 1 and (resume or out_dir is None):
+        raise ConfigError("--distributed: needs --out (a directory every process can write)"
+                          " and does not support --resume (no checkpoints are taken)")
+    cache_dir = compile_cache_lib.enable() if compile_cache else None
+    sw = prepare(cfg, log=log)
+    cfg, plan = sw.cfg, sw.plan
+    if resume:  # refuse a mismatched checkpoint before compiling anything
+        resume_step = checkpoint.check_resumable(out_dir, sw.record)
+    if overwrite and out_dir is not None and jax.process_index() == 0:
+        import shutil
+
+        for name in (checkpoint.DIRNAME, SHARD_DIR):
+            shutil.rmtree(out_dir / name, ignore_errors=True)
+
+    t0 = time.perf_counter()
+    episodes0 = sw.shared(np.arange(sw.chunk, dtype=np.int32))
+    n_ep_arg = sw.shared(np.int32(cfg.sweep.episodes))
+    state, compiled = compile_programs(
+        sw.prog, (sw.shared(np.uint32(cfg.sweep.seed)), sw.seed_idx, sw.hp),
+        lambda state: (state, sw.hp, sw.prior, episodes0, n_ep_arg, sw.env_data),
+        context=(cfg, sw.agent), folder=compile_cache_lib.programs_dir(cache_dir), log=log)
+    compile_seconds = time.perf_counter() - t0
+    # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
+    gathered = {k: np.full((plan.n_padded, sw.n_chunks * sw.chunk, *sw.agent.metric_shape(k)),
+                           np.nan, np.float32) for k in sw.agent.metric_names}
+    start = 0
+    if resume:
+        state, gathered = checkpoint.restore(out_dir, resume_step, state, gathered)
+        start = resume_step
+        log(f"resumed from the checkpoint after chunk {start} of {sw.n_chunks}")
+    log(f"compiled in {compile_seconds:.1f} s; running {sw.n_chunks - start} chunk(s) of"
+        f" {sw.chunk} episodes")
+    every = cfg.sweep.checkpoint_every if out_dir is not None and n_processes == 1 else 0
+    if n_processes > 1:
+        log(f"process {jax.process_index()} of {n_processes}: {plan.n_local_runs} runs on"
+            f" {jax.local_device_count()} local device(s); no checkpoints")
+
+    t1 = time.perf_counter()
+    run_chunks(sw, compiled, state, gathered, start, every=every, out_dir=out_dir,
+               progress=progress, stop_requested=stop_requested)
+    run_seconds = time.perf_counter() - t1
+    if n_processes > 1 and not gather_processes(sw, gathered, out_dir):
+        return None
+    n_ep = cfg.sweep.episodes
+    env_steps = plan.n_runs * (n_ep - min(start * sw.chunk, n_ep)) * sw.env.episode_steps
+    return SweepOutput(cfg, plan.variants, stack_metrics(sw, gathered, log), compile_seconds,
+                       run_seconds, env_steps, plan.n_devices, np.asarray(sw.agent.probe_states),
+                       plan.points, "loaded" if compiled.loaded else "traced",
+                       sw.setup_seconds)
+
+
+def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *, every: int,
+               out_dir: Path | None, progress: bool, stop_requested) -> None:
+    """Run chunks ``start..`` into ``gathered``, checkpointing every ``every`` chunks.
+
+    Raises :class:`SweepInterruptedError` at the chunk boundary after
+    ``stop_requested()`` turns true (checkpointed first when ``every``).
+    """
+    from tqdm import tqdm
+
+    from corerl_jax import checkpoint
+
+    cfg, plan, chunk, n_chunks = sw.cfg, sw.plan, sw.chunk, sw.n_chunks
+    n_ep, single = cfg.sweep.episodes, jax.process_count() == 1
+    n_ep_arg = sw.shared(np.int32(n_ep))
+    bar = tqdm(total=n_ep, initial=min(start * chunk, n_ep), unit="ep",
+               disable=not progress or jax.process_index() > 0, dynamic_ncols=True,
+               mininterval=1.0)
+
+    def dispatch(c, state):  # asynchronous: returns at once, the device works on chunk c
+        episodes = sw.shared(np.arange(c * chunk, (c + 1) * chunk, dtype=np.int32))
+        return compiled(state, sw.hp, sw.prior, episodes, n_ep_arg, sw.env_data)
+
+    def checkpoint_due(c):
+        return every and ((c + 1) % every == 0 or c + 1 == n_chunks)
+
+    stop = False
+    in_flight = dispatch(start, state) if start < n_chunks else None
+    for c in range(start, n_chunks):
+        state, metrics = in_flight
+        stop = stop or stop_requested()
+        save_now = every and (checkpoint_due(c) or stop)
+        # A checkpoint's state is copied to the host first (waiting for chunk c), so that
+        # chunk c + 1 may reuse its device buffers while the checkpoint is written.
+        saved_state = jax.device_get(state) if save_now else None
+        # Keep the device busy: queue chunk c + 1 before reading chunk c's metrics back,
+        # updating the progress bar and writing the checkpoint. The computation is the
+        # same either way, so the results are identical.
+        in_flight = dispatch(c + 1, state) if c + 1 < n_chunks and not stop else None
+        cols = slice(c * chunk, (c + 1) * chunk)
+        copy_local_rows(metrics, gathered, cols)  # [G_pad, C] per metric; waits for chunk c
+        bar.update(min(chunk, n_ep - c * chunk))
+        if single:  # (process 0 sees only its own rows until the end)
+            host = {k: v[:, cols] for k, v in gathered.items()}
+            bar.set_postfix_str(_progress_postfix(host, plan.variants, cfg.sweep.seeds,
+                                                  plan.points), refresh=False)
+        if save_now:
+            checkpoint.save(out_dir, c + 1, saved_state, gathered, sw.record,
+                            cfg.sweep.keep_checkpoints)
+        if stop and c + 1 < n_chunks:
+            bar.close()
+            raise SweepInterruptedError(f"interrupted after chunk {c + 1} of {n_chunks}"
+                              + ("; checkpoint saved" if every else "; no checkpoint (none"
+                                 " requested)"))
+    bar.close()
+
+
+def gather_processes(sw: Prepared, gathered: dict, out_dir: Path) -> bool:
+    """Several processes: write this one's rows, then process 0 merges every shard.
+
+    Returns whether this process goes on to the outputs (process 0 only).
+    """
+    from jax.experimental import multihost_utils
+
+    from corerl_jax import results
+
+    rows = local_rows(sw.prog.sharding, sw.plan.n_padded)
+    shard_path = out_dir / SHARD_DIR / f"process-{jax.process_index()}.npz"
+    shard_path.parent.mkdir(parents=True, exist_ok=True)
+    results.atomic_write(shard_path, lambda f: np.savez(
+        f, rows=rows, **{k: v[rows] for k, v in gathered.items()}), binary=True)
+    multihost_utils.sync_global_devices("corerl_jax.sweep: shards written")
+    if jax.process_index() > 0:
+        return False
+    merge_shards(out_dir, gathered, jax.process_count())
+    return True
+
+
+def stack_metrics(sw: Prepared, gathered: dict, log=print) -> dict:
+    """``gathered`` ``[G_pad, E]`` as ``[K * V, S, E]``, padding dropped; logs diverged runs."""
+    cfg, plan, agent = sw.cfg, sw.plan, sw.agent
+    seeds, n_ep, vs = cfg.sweep.seeds, cfg.sweep.episodes, plan.variants
+    # in the learner's order (a restored checkpoint's dict comes back sorted)
+    n_cells = len(plan.points) * len(vs)
+    stacked = {k: gathered[k][: plan.n_runs, :n_ep].reshape(n_cells, seeds, n_ep,
+                                                          *agent.metric_shape(k))
+               for k in agent.metric_names}
+    # once diverged, a run stays flagged
+    stacked["diverged"] = np.maximum.accumulate(np.nan_to_num(stacked["diverged"]), axis=-1)
+    for c_idx, s_idx in zip(*np.nonzero(stacked["diverged"][..., -1]), strict=True):
+        first = int(np.argmax(stacked["diverged"][c_idx, s_idx] > 0))
+        where = grid_lib.point_label(plan.points[c_idx // len(vs)])
+        log(f"warning: run {vs[c_idx % len(vs)].label}{' at ' + where if where else ''} seed"
+            f" {s_idx} diverged (non-finite networks or"
+            f" return) at episode {first}; it is excluded from summaries and figures")
+    return stacked
