@@ -1,0 +1,267 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 01 · Quickstart: CORE-RL on the cartpole
+#
+# CORE-RL (Cheng, Verma, Orosz, Chaudhuri, Yue, Burdick, *Control Regularization for
+# Reduced Variance Reinforcement Learning*, ICML 2019) mixes the action of a
+# reinforcement learner with that of a **control prior** designed from a crude model
+# of the system:
+#
+# $$u = \frac{1}{1+\lambda}\,u_{rl} + \frac{\lambda}{1+\lambda}\,u_{prior}(s).$$
+#
+# The larger λ, the closer the executed policy stays to the prior: less variance
+# across training runs (Theorem 1), stability guarantees (Theorem 2), but a bias
+# towards the prior's (sub-optimal) behaviour. In this notebook: the cartpole, its
+# H∞ prior, one short sweep over λ, and the figure the paper's Fig. 3a shows.
+
+# %% [markdown]
+# ## Set-up
+#
+# **In Colab** (or any fresh runtime): the package is installed from a checkout of this
+# repository. Put one in the runtime's working directory first, e.g. in a new cell
+#
+#     !git clone <URL of your copy of the corerl-jax repository> corerl-jax
+#
+# (or upload a zip of the repository and `!unzip` it), then run the cell below. It finds
+# the checkout (the working directory, a folder above it, or a folder just below it) and
+# runs `pip install -e` on it; on a GPU runtime it installs the CUDA build of jax
+# (`pip install -e ".[cuda]"`). For a GPU pick *Runtime → Change runtime type* first.
+#
+# **Locally**, after the README's `pip install -e ".[dev]"`, the cell does nothing except
+# find the repository (the configs are read from its `configs/` folder).
+
+# %%
+# Install corerl-jax from a checkout when it is not importable (Colab); locally a no-op.
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+
+def find_repo_root():
+    """The corerl-jax checkout: the working directory, a folder above it, or one below."""
+    here = Path.cwd().resolve()
+    below = sorted(p for p in here.iterdir() if p.is_dir() and not p.name.startswith("."))
+    for d in [here, *here.parents, *below]:
+        if (d / "pyproject.toml").is_file() and (d / "corerl_jax").is_dir():
+            return d
+    return None
+
+
+ROOT = find_repo_root()
+IN_COLAB = "google.colab" in sys.modules
+if importlib.util.find_spec("corerl_jax") is None:
+    if ROOT is None:
+        raise RuntimeError("corerl_jax is not installed and no checkout of the repository"
+                           " was found here: clone it first (see the note above)")
+    extra = "[cuda]" if shutil.which("nvidia-smi") else ""
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "-e", f"{ROOT}{extra}"],
+                   check=True)
+    sys.path.insert(0, str(ROOT))  # this kernel started before the install
+if ROOT is None:
+    raise RuntimeError("the notebooks read configs/ from a checkout of the repository;"
+                       " none was found above or below the working directory")
+print(f"repository: {ROOT.name}/ (Colab: {IN_COLAB})")
+
+# %%
+FAST = True  # True: tiny grids, a few minutes on a 2-core CPU. False: paper scale (GPU).
+
+# %% [markdown]
+# `FAST = True` shrinks every run (fewer seeds, λ values and episodes, as each cell says)
+# so that the whole notebook runs top to bottom on a 2-core CPU in a few minutes; the
+# curves are then short and noisy, and the markdown says what to expect at paper scale.
+# `FAST = False` uses the paper-settings configs of `configs/` unchanged: hours on a CPU,
+# minutes to an hour on one GPU.
+
+# %%
+# One XLA device per CPU core (must run before jax is imported; no effect on a GPU),
+# then the imports. Outputs go to runs/notebooks/01_quickstart/ in the repository
+# (or to $CORERL_NOTEBOOK_OUT/01_quickstart/ when that is set, as the tests do).
+from corerl_jax.hostdevices import configure_host_devices
+
+configure_host_devices([])
+
+import dataclasses
+import time
+
+import jax
+import matplotlib.pyplot as plt
+import numpy as np
+from IPython.display import Image, Markdown, display
+
+from corerl_jax import config, results, sweep
+
+OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "01_quickstart"
+OUT.mkdir(parents=True, exist_ok=True)
+# %matplotlib inline
+print(jax.devices())
+
+# %% [markdown]
+# ## The cartpole
+#
+# The paper's continuous cartpole (`envs_jax/cartpole.py`): state
+# s = [x, ẋ, θ, θ̇] (m, m/s, rad, rad/s), action the force on the cart in N, clipped
+# to ±10 N, Euler steps of τ = 0.02 s, 100 steps (2 s) per episode, reward
+# −100|θ| − 2x² per step, initial θ ~ U(−0.5, 0.5) rad. The pole starts upright-ish
+# and the task is to keep it up and the cart near 0: every return is ≤ 0.
+
+# %%
+import envs_jax
+from envs_jax import cartpole
+
+env = envs_jax.make("cartpole")
+state = env.reset(jax.random.PRNGKey(0))
+print("observation", state.obs, "| action bounds", env.action_low, env.action_high)
+state = env.step(state, jax.numpy.array([1.0]))  # push the cart with 1 N for 20 ms
+print("after one step", state.obs, "reward", float(state.reward))
+
+# %% [markdown]
+# ## The control prior
+#
+# The prior is an H∞ state-feedback law `u = clip(K s, ±10 N)` synthesised from a
+# **crude** linear model whose masses and pole length are 60 % too large
+# (`corerl_jax/priors/cartpole.py`, docs/priors.md). Below: the prior alone on the *true*
+# cartpole from a few initial angles. It brings the pole back upright, slowly
+# (the cart drifts for a while); that sluggishness is what the learner can improve.
+
+# %%
+from corerl_jax.priors import cartpole as cartpole_priors
+
+prior = cartpole_priors.cartpole_prior("hinf")  # LinearPrior(K [1, 4], u_max [1])
+print("K =", np.round(np.asarray(prior.K), 2), "(u = +K s)")
+
+true = cartpole.Params()
+thetas0 = [-0.5, -0.25, 0.1, 0.3, 0.5]
+steps = 250  # 5 s: longer than an episode, to see it settle
+fig, (ax_th, ax_x) = plt.subplots(1, 2, figsize=(11, 3.8))
+for th0 in thetas0:
+    x0 = np.array([0.0, 0.0, th0, 0.0], np.float32)
+    xs, _ = cartpole_priors.cartpole_trajectory(prior, true, x0, steps=steps)
+    t = true.tau * np.arange(1, steps + 1)
+    ax_th.plot(t, xs[:, 2], label=f"θ0 = {th0:+.2f}")
+    ax_x.plot(t, xs[:, 0])
+for ax, what in ((ax_th, "θ (rad)"), (ax_x, "x (m)")):
+    ax.axvline(cartpole.EPISODE_STEPS * true.tau, color="k", ls=":", lw=1)
+    ax.set_xlabel("time (s)"); ax.set_ylabel(what); ax.grid(alpha=0.3)
+ax_th.legend(fontsize=8); ax_th.set_title("H∞ prior alone: pole angle")
+ax_x.set_title("cart position (dotted: end of a 100-step episode)")
+plt.show()
+
+x0s = jax.vmap(cartpole.sample_initial_state)(jax.random.split(jax.random.PRNGKey(1), 500))
+returns = cartpole_priors.evaluate_prior(prior, true, x0s)
+print(f"prior alone, 500 random initial states: return {float(returns.mean()):.0f}"
+      f" ± {float(returns.std()):.0f} per 100-step episode")
+
+
+# %% [markdown]
+# ## One sweep: seeds × λ as one compiled program
+#
+# `sweep.run(cfg)` trains every (λ, seed) pair of the config at once: the grid is
+# flattened, `vmap`ped, `jit`ted and sharded over the devices. Run *i* of every λ
+# shares its random keys (same initial networks, states and noise), so the
+# comparison between λ values is paired. The config is loaded from YAML and
+# shrunk with `dataclasses.replace` (the YAML files stay as they are).
+#
+# In fast mode: DDPG with 64-64 networks, 2 seeds × λ ∈ {0, 4, 16} + adaptive λ,
+# 150 episodes (the CPU config `configs/cartpole_ddpg_cpu.yaml` has 6 seeds,
+# 6 λ values and 400 episodes). `FAST = False` runs `configs/cartpole_ddpg.yaml`,
+# the paper's study: 400-300 networks, 6 seeds × λ ∈ {0, 1, 2, 4, 8, 16} +
+# adaptive, 1500 episodes.
+
+# %%
+def run_sweep(cfg, out_dir):
+    """Run a sweep (one compiled program), write results.csv and the figures to out_dir."""
+    cfg = config.validate(cfg)
+    t0 = time.perf_counter()
+    out = sweep.run(cfg, progress=True)
+    sweep.write_outputs(out, out_dir)
+    print(f"compiled in {out.compile_seconds:.0f} s, ran in {out.run_seconds:.0f} s"
+          f" ({out.env_steps / out.run_seconds:,.0f} env steps/s); total"
+          f" {time.perf_counter() - t0:.0f} s -> {out_dir.name}/")
+    return results.read_csv(out_dir)
+
+
+def seed_episode(cols, mask, column):
+    """(episodes [E], values [S, E]) of one column for the rows in mask (NaN if missing)."""
+    seeds, eps = np.unique(cols["seed"][mask]), np.unique(cols["episode"][mask])
+    m = np.full((len(seeds), len(eps)), np.nan)
+    m[np.searchsorted(seeds, cols["seed"][mask]),
+      np.searchsorted(eps, cols["episode"][mask])] = cols[column][mask]
+    return eps, m
+
+
+def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, without λ = 0"):
+    """The improvement curves (mean over seeds, smoothed as in improvement.png) of every
+    variant but those in skip: plain DDPG's thousands below the prior squash the rest."""
+    from corerl_jax import plot
+
+    cols = results.exclude_diverged(cols)
+    window = plot.auto_smooth_window(len(np.unique(cols["episode"])))
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    for info in results.variant_order(cols):
+        if info["variant"] not in skip:
+            eps, m = seed_episode(cols, cols["variant"] == info["variant"], "improvement")
+            ax.plot(eps, np.nanmean(plot.moving_average(m, window), axis=0),
+                    ls="--" if info["lam_mode"] == "adaptive" else "-",
+                    label=plot.variant_label(info))
+    ax.axhline(0, color="k", ls=(0, (4, 3)), lw=1, label="prior")
+    ax.set_xlabel("episode"); ax.set_ylabel("improvement over prior"); ax.grid(alpha=0.3)
+    ax.set_title(title, fontsize=10); ax.legend(fontsize=8, loc="lower right")
+    plt.show()
+
+
+# %%
+if FAST:
+    cfg = config.load(ROOT / "configs" / "cartpole_ddpg_cpu.yaml")
+    cfg = dataclasses.replace(
+        cfg, sweep=dataclasses.replace(cfg.sweep, seeds=2, lams=(0.0, 4.0, 16.0),
+                                       episodes=150, chunk_episodes=25))
+else:
+    cfg = config.load(ROOT / "configs" / "cartpole_ddpg.yaml")
+cols = run_sweep(cfg, OUT)
+
+# %% [markdown]
+# ## The improvement figure (paper Fig. 3a)
+#
+# Reward improvement over the prior per training episode: the mixed policy's return
+# minus the prior's return from the same initial state, so 0 (black dashed) is
+# "as good as the prior". Lines are means over seeds, bands ±1 std across seeds.
+# λ = 0 is plain DDPG: the pole falls, it starts tens of thousands below the prior
+# and, in the paper, stays far behind every regularised variant; large λ stays
+# close to 0 with a narrow band; intermediate λ and adaptive λ end above the prior.
+# In fast mode (150 episodes, 2 seeds) λ = 0 squashes the other curves onto the
+# zero line, so the second plot repeats the means without it: expect λ = 4 a few
+# tens above the prior by the end, λ = 16 at about 0 and adaptive λ slightly below,
+# still rising. benchmarks/reports/cartpole_ddpg.md has the 400-episode CPU study
+# (λ = 2 and 4 best, every λ ≥ 2 and adaptive above the prior).
+
+# %%
+display(Image(filename=str(OUT / "improvement.png")))
+plot_means(cols)
+display(Markdown(results.summary_markdown(results.summarize(cols))))
+
+# %% [markdown]
+# The same sweep from a shell, with outputs (results.csv, probes.npz, figures) in
+# `--out`:
+#
+#     python -m corerl_jax.sweep configs/cartpole_ddpg_cpu.yaml --seeds 2 \
+#         --lams 0,4,16 --episodes 150 --out runs/quick
+#
+# Next: `02_lambda_tradeoff.ipynb` (bias–variance across λ, DDPG vs PPO vs TRPO),
+# `03_stability.ipynb` (Theorems 1 and 2), `04_car_following.ipynb` (real and
+# generated traffic data).
