@@ -1,0 +1,318 @@
+"""Render the README's results and performance tables from the reports, so they cannot drift.
+
+    python docs/make_tables.py           # rewrite the tables in README.md and docs/performance.md
+    python docs/make_tables.py --check   # exit 1, naming the file, when a table is out of date
+
+The results table reads each study's per-variant table in ``benchmarks/reports/*.md``
+(``STUDIES`` names the report, the section and the columns); the performance table reads
+``benchmarks/results/bench.json``: for each key of ``HEADLINE`` its median ``K``, its
+range ``K_spread`` ([min, max]) and the top-level ``command``, falling back to the older
+file's ``sections.<section>.K`` and ``mode`` where those are missing, and leaving out a
+key that is absent. Each table sits between ``<!-- NAME -->`` and ``<!-- /NAME -->``;
+everything outside the markers is left alone. Only the standard library is used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+REPORTS = ROOT / "benchmarks" / "reports"
+BENCH = ROOT / "benchmarks" / "results" / "bench.json"
+TARGETS = (ROOT / "README.md", ROOT / "docs" / "performance.md")
+FINAL = "final improvement (mean ± std over seeds)"
+STD = "all-episode std"
+
+
+@dataclass(frozen=True)
+class Study:
+    """One row: a report's per-variant table (the first one with ``final`` after ``after``)."""
+
+    label: str
+    report: str
+    after: str = ""               # a line of the report the table follows ("" = anywhere)
+    final: str = FINAL            # the column of the final improvement ("a ± s" or "a [l, h]")
+    std: str | None = STD         # the column of the all-episode std (None: not shown)
+    where: tuple[str, str] | None = None  # (column, value): keep only these rows
+    command: str | None = None    # default: the report's "Produced by `...`" command
+    unit: str = ""
+
+
+STUDIES = (
+    Study("cartpole, DDPG, 400 episodes", "cartpole_ddpg.md"),
+    Study("cartpole, DDPG, 1500 episodes (the paper's budget), default loop",
+          "ddpg_loop_options.md", final="paper_budget: final (± std over seeds)",
+          std="paper_budget: all-episode std"),
+    Study("cartpole, DDPG, 1500 episodes, the original's loop", "ddpg_loop_options.md",
+          final="reference: final (± std over seeds)", std="reference: all-episode std"),
+    *(Study(f"cartpole, DDPG, 400 episodes, prior's model error {float(err):g}{note}",
+            "prior_quality.md", after="## Every cell",
+            final="final improvement, mean [95% CI]", std="all-episode std [95% CI]",
+            where=("prior.model_error", err))
+      for err, note in (("0", ""), ("1.50", " (prior alone unstable)"),
+                        ("2.50", " (prior alone unstable)"))),
+    Study("cartpole, PPO, 3000 episodes", "cartpole_ppo_trpo.md", after="## PPO"),
+    Study("cartpole, TRPO, 3000 episodes", "cartpole_ppo_trpo.md", after="## TRPO"),
+    Study("car-following, DDPG, generated traffic", "car_following.md",
+          after="## Generated data (simulated human platoon)"),
+    Study("car-following, DDPG, real OpenACC traffic", "car_following.md",
+          after="## OpenACC ZalaZone data (real human drivers)"),
+    Study("car-following, PPO, generated traffic, 1000 episodes", "car_following_ppo.md",
+          after="## Generated data (simulated human platoon)"),
+    Study("car-following, PPO, real OpenACC traffic, 1000 episodes", "car_following_ppo.md",
+          after="## OpenACC ZalaZone data (real human drivers)"),
+    Study("car-following, TRPO, generated traffic, 1000 episodes", "car_following_trpo.md",
+          after="## Generated data (simulated human platoon)"),
+    Study("car-following, TRPO, real OpenACC traffic, 1000 episodes", "car_following_trpo.md",
+          after="## OpenACC ZalaZone data (real human drivers)"),
+    Study("racecar (short track), DDPG, 3 seeds, 50 episodes: lap time gained on the prior",
+          "racecar.md", after="## Lap times", final="final lap gain (s, mean ± std over seeds)",
+          std=None, command="python benchmarks/reproduce_racecar.py", unit=" s"),
+    Study("brax inverted_pendulum, DDPG, `lqr_from_sim` prior, 150 episodes", "brax_tasks.md",
+          after="### inverted_pendulum",
+          command="python -m corerl_jax.sweep configs/inverted_pendulum_ddpg_cpu.yaml"),
+    Study("brax inverted_double_pendulum, DDPG, `lqr_from_sim` prior, 100 episodes",
+          "brax_tasks.md", after="### inverted_double_pendulum",
+          command="python -m corerl_jax.sweep configs/inverted_double_pendulum_ddpg_cpu.yaml"),
+    Study("Playground cartpole balance (MJX), DDPG, `lqr_from_sim` prior, 200 episodes",
+          "playground_tasks.md", after="### playground_cartpole_balance",
+          command="python -m corerl_jax.sweep configs/playground_cartpole_balance_ddpg_cpu.yaml"),
+)
+
+# bench.json's headline ratios: (key, the section of the older file, what it compares)
+HEADLINE = (
+    ("speedup_vs_sequential", "sweep", "DDPG grid vs the same learner one run at a time"),
+    ("speedup_vs_python_loop", "sweep", "DDPG grid vs a per-step Python loop (the original's)"),
+    ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run"),
+    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, as many seeds vmapped"),
+    ("fraction_of_limit", "sweep", "DDPG grid vs its ceiling, the bare vmapped update"),
+    ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time"),
+    ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, as many seeds vmapped"),
+    ("env_speedup_vs_gymnax_b1024", "env", "cartpole env, batch 1024, vs gymnax CartPole-v1"),
+    ("env_speedup_vs_numpy", "env", "cartpole env, batch 1024, vs a NumPy single-env loop"),
+    ("flop_utilization", "flops", "DDPG update (64-64) FLOP/s over the matmul peak"),
+    ("flop_utilization_paper", "flops", "DDPG update (400-300) FLOP/s over the matmul peak"),
+    ("min_warm_speedup", "compile", "compile seconds, cold over warm caches, worst config"),
+)
+
+
+# ------------------------------------------------------------------------------ parsing
+def num(text: str) -> float | None:
+    """A report's number ("-1.10e+05", "4.11e-04", "0"); None for "–" or an empty cell."""
+    text = text.strip().replace("−", "-").replace(" ", "")
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def cell(text: str) -> tuple[float | None, str]:
+    """("a ± s" or "a [l, h]") -> (a, the spread as printed after a)."""
+    m = re.match(r"\s*([^\s±\[]+)\s*(±\s*\S+|\[[^\]]*\])?", text)
+    if not m:
+        return None, ""
+    spread = m.group(2) or ""
+    if spread.startswith("±"):
+        s = num(spread[1:])
+        spread = f"± {fmt(s, digits=2)}" if s is not None else ""
+    elif spread:
+        lo, hi = (num(v) for v in spread[1:-1].split(","))
+        spread = f"[{fmt(lo, digits=2)}, {fmt(hi, digits=2)}]"
+    return num(m.group(1)), spread
+
+
+def split_row(line: str) -> list[str]:
+    """The cells of a markdown table row (an escaped ``\\|`` stays inside its cell)."""
+    return [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]]
+
+
+def find_table(text: str, after: str, column: str) -> list[dict[str, str]]:
+    """The first markdown table after the line ``after`` whose header has ``column``."""
+    lines = text.splitlines()
+    start = 0
+    if after:
+        hits = [i for i, line in enumerate(lines) if line.strip() == after]
+        if not hits:
+            raise ValueError(f"no line {after!r}")
+        start = hits[0]
+    for i in range(start, len(lines) - 1):
+        if lines[i].startswith("|") and column in split_row(lines[i]):
+            header = split_row(lines[i])
+            rows = []
+            for line in lines[i + 2:]:
+                if not line.startswith("|"):
+                    break
+                rows.append(dict(zip(header, split_row(line), strict=False)))
+            return rows
+    raise ValueError(f"no table with the column {column!r} after {after!r}")
+
+
+def fixed_lam(variant: str) -> float | None:
+    """``lam=4`` / ``λ=4`` -> 4.0; None for ``adaptive``."""
+    m = re.fullmatch(r"(?:lam|λ)\s*=\s*(\S+)", variant.strip())
+    return num(m.group(1)) if m else None
+
+
+def report_command(text: str) -> str | None:
+    m = re.search(r"(?:Produced|Generated) by `([^`]+)`", text)
+    return m.group(1) if m else None
+
+
+# ---------------------------------------------------------------------------- rendering
+def fmt(x: float | None, sign: bool = False, digits: int = 3) -> str:
+    """Integers from 10 up (spaces between thousands), ``digits`` significant ones below."""
+    if x is None:
+        return "–"
+    if x == 0:
+        return "0"
+    text = f"{x:,.0f}".replace(",", " ") if abs(x) >= 10 else f"{x:.{digits}g}"
+    return f"+{text}" if sign and x > 0 else text
+
+
+def study_row(study: Study, reports: Path) -> list[str]:
+    """[study, best fixed λ, adaptive (rank), std λ=0 → largest, command and report]."""
+    text = (reports / study.report).read_text()
+    rows = find_table(text, study.after, study.final)
+    if study.where:
+        rows = [r for r in rows if r.get(study.where[0]) == study.where[1]]
+    if not rows:
+        raise ValueError(f"{study.report}: no rows for {study.label!r}")
+    final = {r["variant"]: cell(r[study.final]) for r in rows}
+    fixed = sorted((lam, v) for v in final if (lam := fixed_lam(v)) is not None)
+    scored = [v for v in final if final[v][0] is not None]
+    best = max((final[v][0] for _, v in fixed if final[v][0] is not None), default=None)
+    tied = [v for _, v in fixed if best is not None and final[v][0] == best]
+    best_text = ("λ = " + ", ".join(fmt(fixed_lam(v)) for v in tied) + ": "
+                 + " ".join(filter(None, (fmt(best, sign=True), final[tied[0]][1])))
+                 + study.unit) if tied else "–"
+    adaptive = "–"
+    if "adaptive" in final and final["adaptive"][0] is not None:
+        a, spread = final["adaptive"]
+        rank = 1 + sum(final[v][0] > a for v in scored)  # a variant without a score: below
+        adaptive = (" ".join(filter(None, (fmt(a, sign=True), spread))) + study.unit
+                    + f" ({rank} of {len(final)})")
+    std_text = "–"
+    if study.std:
+        stds = [cell(next(r for r in rows if r["variant"] == v)[study.std])[0] for _, v in fixed]
+        if stds and None not in stds:
+            steady = all(b < a for a, b in itertools.pairwise(stds))
+            std_text = f"{fmt(stds[0])} → {fmt(stds[-1])}" + (", monotone" if steady else "")
+    command = study.command or report_command(text)
+    if not command or command not in text:
+        raise ValueError(f"{study.report}: the command {command!r} is not in the report")
+    link = f"[{study.report}](benchmarks/reports/{study.report})"
+    return [study.label, best_text, adaptive, std_text, f"`{command}` ({link})"]
+
+
+def md_table(header: list[str], rows: list[list[str]], align: str) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(align) + "|"]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+
+
+def results_table(reports: Path = REPORTS) -> str:
+    rows = [study_row(s, reports) for s in STUDIES]
+    header = ["study", "best fixed λ: final", "adaptive λ: final (rank)",
+              "all-episode std, λ = 0 → largest λ", "command (report)"]
+    return md_table(header, rows, ["---", "---", "---", "---", "---"])
+
+
+def ratio_text(key: str, x: float) -> str:
+    return f"{100 * x:.1f} %" if key.startswith(("flop", "fraction")) else f"{x:,.1f}×"
+
+
+def bench_rows(bench: dict) -> list[list[str]]:
+    """One row per headline key found in ``bench``: what, median, range."""
+    rows = []
+    for key, section, what in HEADLINE:
+        value = bench.get(key, bench.get("sections", {}).get(section, {}).get(key))
+        if not isinstance(value, int | float):
+            continue
+        spread = bench.get(f"{key}_spread")
+        shown = (f"{ratio_text(key, spread[0])} – {ratio_text(key, spread[1])}"
+                 if isinstance(spread, list | tuple) and len(spread) == 2 else "–")
+        rows.append([what, ratio_text(key, value), shown, f"`{key}`"])
+    return rows
+
+
+def bench_command(bench: dict) -> str:
+    if bench.get("command"):
+        return bench["command"]
+    mode = bench.get("mode", "full")
+    return "python benchmarks/run.py" + ("" if mode == "full" else f" --{mode}")
+
+
+def bench_machine(bench: dict, when: bool) -> str:
+    """'2-core Intel Xeon, jax 0.9.2' (with ``when``: its date and load too)."""
+    m = bench.get("machine", {})
+    parts = [f"{m.get('cores', '?')}-core {m.get('cpu', 'CPU')}"]
+    if m.get("versions", {}).get("jax"):
+        parts.append(f"jax {m['versions']['jax']}")
+    if when and m.get("date"):
+        parts.append(str(m["date"]))
+    if when and m.get("load_average_1min") is not None:
+        parts.append(f"1-minute load {m['load_average_1min']:.1f} at the start")
+    return ", ".join(parts)
+
+
+def perf_table(bench: dict, when: bool = False) -> str:
+    rows = bench_rows(bench)
+    table = md_table(["comparison (ours / theirs)", "median", "range", "key"], rows,
+                     ["---", "---:", "---:", "---"])
+    return (f"Measured by `{bench_command(bench)}` on a {bench_machine(bench, when)}"
+            f" (`benchmarks/results/bench.json`; ratios measured side by side in one run).\n\n"
+            + table)
+
+
+# ------------------------------------------------------------------------------ writing
+def replace_block(text: str, name: str, body: str) -> str:
+    """``text`` with the lines between ``<!-- name -->`` and ``<!-- /name -->`` set to body."""
+    pattern = re.compile(rf"(<!-- {name}\b[^>]*-->\n)(.*?)(<!-- /{name} -->)", re.S)
+    if not pattern.search(text):
+        return text
+    return pattern.sub(lambda m: m.group(1) + body.rstrip("\n") + "\n" + m.group(3), text)
+
+
+def render(text: str, blocks: dict[str, str]) -> str:
+    for name, body in blocks.items():
+        text = replace_block(text, name, body)
+    return text
+
+
+def blocks_for(path: Path, bench: dict, reports: Path) -> dict[str, str]:
+    detailed = path.name != "README.md"  # docs/performance.md also names the date and load
+    return {"results-table": results_table(reports),
+            "performance-table": perf_table(bench, when=detailed)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--check", action="store_true",
+                   help="change nothing; exit 1 when a table differs from the reports")
+    args = p.parse_args(argv)
+    bench = json.loads(BENCH.read_text()) if BENCH.exists() else {}
+    stale = []
+    for path in TARGETS:
+        old = path.read_text()
+        new = render(old, blocks_for(path, bench, REPORTS))
+        if new == old:
+            continue
+        if args.check:
+            stale.append(path.relative_to(ROOT))
+        else:
+            path.write_text(new)
+            print(f"wrote {path.relative_to(ROOT)}")
+    if stale:
+        print("out of date with the reports: " + ", ".join(map(str, stale))
+              + " (run python docs/make_tables.py)", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

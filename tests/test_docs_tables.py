@@ -1,0 +1,83 @@
+"""The README's generated tables agree with the reports and bench.json (docs/make_tables.py)."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+spec = importlib.util.spec_from_file_location("make_tables", ROOT / "docs" / "make_tables.py")
+make_tables = importlib.util.module_from_spec(spec)
+sys.modules.setdefault("make_tables", make_tables)  # dataclasses look their module up
+spec.loader.exec_module(make_tables)
+
+
+def test_readme_and_performance_tables_are_up_to_date():
+    assert make_tables.main(["--check"]) == 0, "run: python docs/make_tables.py"
+
+
+def test_readme_has_both_tables_filled():
+    text = (ROOT / "README.md").read_text()
+    for name in ("results-table", "performance-table"):
+        body = re.search(rf"<!-- {name}\b[^>]*-->\n(.*?)<!-- /{name} -->", text, re.S)
+        assert body and body.group(1).count("\n|") >= 3, name
+    assert len(text.splitlines()) <= 250
+
+
+def test_a_drifted_number_is_caught():
+    readme = ROOT / "README.md"
+    text = readme.read_text()
+    drifted = text.replace("λ = 2: +84 ± 20", "λ = 2: +85 ± 20", 1)
+    assert drifted != text
+    bench = make_tables.json.loads(make_tables.BENCH.read_text())
+    blocks = make_tables.blocks_for(readme, bench, make_tables.REPORTS)
+    assert make_tables.render(drifted, blocks) == text  # regenerating restores it
+
+
+def test_cartpole_row_matches_the_reports_own_answers():
+    """The row is parsed from the per-variant table; the report states the same in words."""
+    report = (make_tables.REPORTS / "cartpole_ddpg.md").read_text()
+    best = re.search(r"λ = (\S+) has the best final mean improvement \(([-\d.]+)\)", report)
+    rank = re.search(r"rank (\d+) of (\d+) variants", report)
+    study = next(s for s in make_tables.STUDIES if s.report == "cartpole_ddpg.md")
+    _, best_text, adaptive, std, command = make_tables.study_row(study, make_tables.REPORTS)
+    assert best_text.startswith(f"λ = {best.group(1)}: +{round(float(best.group(2)))} ±")
+    assert adaptive.endswith(f"({rank.group(1)} of {rank.group(2)})")
+    assert std.endswith(", monotone")
+    assert "`python benchmarks/reproduce_cartpole_ddpg.py`" in command
+
+
+def test_every_study_has_a_command_found_in_its_report():
+    for study in make_tables.STUDIES:
+        row = make_tables.study_row(study, make_tables.REPORTS)
+        assert row[-1].startswith("`python "), row
+
+
+def test_bench_new_schema_spread_and_command():
+    bench = {"command": "python benchmarks/run.py --quick --repeat 3",
+             "speedup_vs_sb3": 50.0, "speedup_vs_sb3_spread": [45.0, 55.5],
+             "fraction_of_limit": 0.8, "machine": {"cores": 2, "cpu": "Test CPU"}}
+    rows = make_tables.bench_rows(bench)
+    assert [r[1:3] for r in rows] == [["50.0×", "45.0× – 55.5×"], ["80.0 %", "–"]]
+    text = make_tables.perf_table(bench)
+    assert "`python benchmarks/run.py --quick --repeat 3`" in text and "2-core Test CPU" in text
+
+
+def test_bench_old_schema_falls_back_and_missing_keys_are_left_out():
+    bench = {"mode": "quick", "sections": {"env": {"env_speedup_vs_numpy": 54.4}}}
+    rows = make_tables.bench_rows(bench)
+    assert [r[-1] for r in rows] == ["`env_speedup_vs_numpy`"]
+    assert make_tables.bench_command(bench) == "python benchmarks/run.py --quick"
+    assert make_tables.bench_rows({}) == []
+
+
+@pytest.mark.parametrize(("text", "want"), [("83.88 ± 19.82", (83.88, "± 20")),
+                                            ("-1.10e+05 ± 7938.2", (-1.1e5, "± 7 938")),
+                                            ("39.40 [26.80, 52.00]", (39.4, "[27, 52]")),
+                                            ("– ± – (0 seeds)", (None, ""))])
+def test_cell_parsing(text, want):
+    assert make_tables.cell(text) == want
