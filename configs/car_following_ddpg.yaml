@@ -1,21 +1,8 @@
-# The paper's car-following DDPG study (CORE-RL sec. 6.2, appendix E, reference notes):
-# the learner drives car 4 of a 5-car chain, the bang-bang prior (Kp 0.4, Kd 0.5),
-# 50-40 networks, 2600 episodes (of 99 steps: the transitions between 100 samples),
-# 6 seeds, lambda in {0, 1, 2, 5, 10, 15} plus adaptive (lam_max 7, C 0.2).
-# Meant for a GPU; on a 2-core CPU it takes hours.
-#
-# Adaptive lambda: the original (car/ddpg/add_ddpg_adaptive.py) uses lambda 6 at the
-# first step of every episode and throughout episodes 0-50, then the TD-error rule; it
-# also mixes with the PREVIOUS episode's mean lambda and floors it at 1 until episode
-# 1000. This config expresses the first part (lam_warmup 6, warmup_episodes 51); the
-# per-episode mean and the floor at 1 are not expressible here (per-step adaptive lambda).
-# The original's adaptive script also used critic lr 1e-4 and tau 0.002; one sweep shares
-# the fixed-lambda script's 1e-3 and 0.001 here.
-#
-# Data: the paper's experimental data are not public; "generated" is the project's
-# human-platoon simulation (docs/car_following.md). For real data use
-#   data: openacc:../shared/data/openacc-zalazone-human   (137 episodes)
-# or the paper's file layout: data: mat:PATH/car_data_formatted_arc.mat
+# The paper's car-following DDPG study (sec. 6.2, appendix E), sized for a GPU (hours on 2
+# cores): car 4 of a 5-car chain learns beside the bang-bang prior, 50-40 networks, 2600
+# episodes, 6 seeds x lambda in {0, 1, 2, 5, 10, 15} + adaptive (lam_max 7, C 0.2).
+# Traffic: the built-in generator; `data: openacc:PATH` or `mat:PATH` for recorded data.
+# Where it differs from the original: docs/configs.md.
 algo: ddpg
 env:
   name: car_following

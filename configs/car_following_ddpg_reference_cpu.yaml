@@ -1,12 +1,7 @@
-# The ORIGINAL's DDPG loop on car-following (its car adaptive script), with the CPU budget of
-# configs/car_following_ddpg_cpu.yaml (400 episodes instead of 2600; everything else the
-# same): every option in which the original differs from this project's defaults
-# (docs/learners.md, "Options of the DDPG loop"):
-# - lam_schedule: episode_mean: each episode mixes with the MEAN lambda of the previous
-#   one; it starts at 6 (lam_warmup 6 for episode 0) and is floored at 1 until episode 1000
-#   (so for the whole of this 400-episode budget);
-# - time_limit: terminal, noise_reset: never, train_start: more_than_batch (as the
-#   cartpole script).
+# The original's DDPG loop on car-following at the CPU budget of car_following_ddpg_cpu.yaml:
+# the per-episode mean lambda (from 6, floored at 1 until episode 1000), time limit as
+# terminal, OU noise never reset, updates once the buffer holds more than a batch
+# (docs/learners.md, "Options of the DDPG loop").
 algo: ddpg
 env:
   name: car_following

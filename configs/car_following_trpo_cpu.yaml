@@ -1,15 +1,7 @@
-# CPU config of CORE-RL TRPO on car-following (the paper ran DDPG only on this task; its
-# appendix G runs PPO/TRPO on the cartpole). The car-following task, data and prior of
-# configs/car_following_ddpg_cpu.yaml, the paper's lambda grid {0, 1, 2, 5, 10, 15} +
-# adaptive (lam_max 7, C 0.2, lambda 6 for the first 51 episodes, as the DDPG config),
-# and the TRPO settings of configs/cartpole_trpo_cpu.yaml, except:
-# - observation normalisation on: headways (~20 m) and speeds (~16 m/s) are far from the
-#   unit scale the cartpole's states have; the prior always sees the raw observation;
-# - reward scaling on: a step costs up to ~70 in fuel plus 100/headway, against -1..0 on
-#   the cartpole, and the value function is fitted by Adam at lr 1e-3;
-# - 50-40 networks (the paper's DDPG sizes for this task) for the policy and the value;
-# - 1000 episodes of 99 steps = 100 updates of 10 episodes.
-# Not tuned: checked only to run through the sweep (see the car-following report).
+# CORE-RL TRPO on car-following, CPU-sized: the task, data, prior and lambda grid of
+# car_following_ddpg_cpu.yaml with the TRPO settings of cartpole_trpo_cpu.yaml, except
+# observation normalisation and reward scaling on, 50-40 networks and 1000 episodes.
+# Not tuned (benchmarks/reports/car_following_trpo.md); the reasons: docs/configs.md.
 algo: trpo
 env:
   name: car_following

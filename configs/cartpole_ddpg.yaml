@@ -1,7 +1,6 @@
-# The paper's cartpole DDPG study (CORE-RL sec. 6.1, appendix E, reference notes):
-# 400-300 networks, 1500 episodes of 100 steps, 6 seeds, lambda in {0,1,2,4,8,16} plus
-# adaptive (lam_max 15, C 0.3, lambda 10 during the first 50 episodes). Meant for a GPU;
-# on a 2-core CPU it takes hours.
+# The paper's cartpole DDPG study (sec. 6.1, appendix E), sized for a GPU (hours on 2
+# cores): 400-300 networks, 1500 episodes of 100 steps, 6 seeds x lambda in
+# {0, 1, 2, 4, 8, 16} + adaptive (lam_max 15, C 0.3, lambda 10 for the first 50 episodes).
 algo: ddpg
 env:
   name: cartpole

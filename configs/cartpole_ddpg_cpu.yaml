@@ -1,11 +1,6 @@
-# CPU default: the paper's grid (6 seeds, lambda in {0,1,2,4,8,16} + adaptive) and DDPG
-# settings, shrunk to finish in a few minutes on 2 cores:
-# - 64-64 networks instead of 400-300 (about 30x fewer flops per gradient step; the
-#   reference notes' calibration shows the paper's shape with 64-64);
-# - 400 episodes instead of 1500 (with ~100 episodes only lambda >= 16 and adaptive beat
-#   the prior; by a few hundred, intermediate lambdas do);
-# - a 100k-transition buffer (400 episodes x 100 steps = 40k transitions: never wraps,
-#   so this is equivalent to the paper's 1e6 here, at a tenth of the memory).
+# CPU default and the README's main job (minutes on 2 cores): cartpole_ddpg.yaml with 64-64
+# networks instead of 400-300, 400 episodes instead of 1500 and a 100k buffer (never wraps
+# in 400 episodes), which still shows the paper's shape (docs/configs.md).
 algo: ddpg
 env:
   name: cartpole

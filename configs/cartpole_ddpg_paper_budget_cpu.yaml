@@ -1,8 +1,6 @@
-# This project's default DDPG loop on the cartpole at the paper's budget, the counterpart of
-# configs/cartpole_ddpg_reference_cpu.yaml (the original's loop): identical except for the
-# loop options, which are left at their defaults (docs/learners.md): the time limit
-# bootstraps, the OU noise restarts at 0 each episode, updates start once the buffer holds
-# a batch, and the adaptive rule switches on after 50 warm-up episodes.
+# This project's default DDPG loop on the cartpole at the paper's 1500 episodes, 64-64
+# networks: the counterpart of cartpole_ddpg_reference_cpu.yaml, identical but for the loop
+# options, left at their defaults (docs/learners.md). benchmarks/reports/ddpg_loop_options.md.
 algo: ddpg
 env:
   name: cartpole

@@ -1,16 +1,7 @@
-# The ORIGINAL's DDPG loop on the cartpole at the paper's budget, on a CPU: every option in
-# which the authors' cartpole script differs from this project's defaults (docs/learners.md,
-# "Options of the DDPG loop"), 1500 episodes (the paper's), 6 seeds x lambda in
-# {0, 1, 2, 4, 8, 16} + adaptive. Networks 64-64 instead of the paper's 400-300 (about 30x
-# fewer flops per gradient step; configs/cartpole_ddpg.yaml has the paper's sizes).
-# - time_limit: terminal: the 100th step is stored as terminal (target y = r there);
-# - noise_reset: never: the OU process is created once and wanders on across episodes;
-# - train_start: more_than_batch: updates start once the buffer holds MORE than a batch;
-# - warmup_episodes: 51: the adaptive rule switches on with `i > 50` (episodes 0..50 use
-#   lam_warmup), and at every episode's first step (j = 0);
-# - lam_schedule: per_step (the cartpole script's), delta from the target networks.
-# 42 runs x 150k steps; a 150k buffer so that it never wraps (the paper's 1e6 is the same
-# here).
+# The original's DDPG loop on the cartpole at the paper's 1500 episodes, 64-64 networks:
+# time limit as terminal, OU noise never reset, updates once the buffer holds more than a
+# batch, lam_warmup for episodes 0-50 and at each episode's first step (docs/learners.md,
+# "Options of the DDPG loop"). benchmarks/reports/ddpg_loop_options.md.
 algo: ddpg
 env:
   name: cartpole

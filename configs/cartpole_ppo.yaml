@@ -1,10 +1,6 @@
-# The paper's cartpole PPO (appendix G), with the reference PPO script's settings:
-# gamma 0.98, GAE 0.95, lr 1e-3, 4000-step batches (40 episodes of 100 steps), minibatch
-# 32, 10 epochs, clip 0.1 (also on the value), value coefficient 1, no entropy bonus,
-# rewards / running std clipped to +-10, state-independent log std starting at 0 (1 N);
-# policy 64-64 ReLU with a tanh mean scaled to +-10 N, value 400-400 ReLU; adaptive
-# lambda_max 10, C 0.2, lambda 10 for the first 50 episodes. The script's EP_MAX is
-# 20000 episodes (500 updates): a GPU-sized run; see cartpole_ppo_cpu.yaml for 2 cores.
+# The paper's cartpole PPO (appendix G) with the reference PPO script's settings, sized for
+# a GPU: 4000-step batches, clip 0.1 (also on the value), policy 64-64, value 400-400,
+# adaptive lam_max 10, C 0.2, 20000 episodes. cartpole_ppo_cpu.yaml is for 2 cores.
 algo: ppo
 env:
   name: cartpole

@@ -1,13 +1,6 @@
-# CPU default of the cartpole PPO study: the paper's grid (6 seeds, lambda in
-# {0,1,2,4,8,16} + adaptive) and the reference PPO's settings, changed where 2 cores
-# need it (each measured with 2 seeds x lambda in {1, 4}, 2000 episodes):
-# - 10 episodes (1000 steps) per update instead of 40: four times as many updates for
-#   the same episodes (at 2000 episodes, lambda = 1 reached +131 over the prior with 10,
-#   still -4564 with 40);
-# - clip 0.2 instead of 0.1 (+161 vs +131 at lambda = 1; lambda = 4 about the same);
-# - no value clipping: the reference clips the value by the same eps in scaled-return
-#   units, which lets V move only 0.1 per update towards returns of about -50;
-# - 64-64 tanh networks for the policy and the value, 3000 episodes (300 updates).
+# CPU default of the cartpole PPO study (minutes on 2 cores): cartpole_ppo.yaml with 10
+# episodes per update instead of 40, clip 0.2 without value clipping, 64-64 tanh networks
+# and 3000 episodes. Each change and what it gained: docs/configs.md.
 algo: ppo
 env:
   name: cartpole

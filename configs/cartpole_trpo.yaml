@@ -1,9 +1,6 @@
-# The paper's cartpole TRPO (appendix G), with the reference TRPO script's settings:
-# gamma 0.995, GAE 0.98, KL bound 0.006, 18 backtracking steps, policy 32-32 ReLU,
-# 4000-step batches (40 episodes), 4e6 steps in all (40000 episodes); adaptive
-# lambda_max 8, C 0.2, lambda 10 for the first 100 episodes. The reference fits its value
-# function under a trust region (vf_constraint 0.01); here it is fitted by Adam
-# minibatch epochs. A GPU-sized run; see cartpole_trpo_cpu.yaml for 2 cores.
+# The paper's cartpole TRPO (appendix G) with the reference TRPO script's settings, sized
+# for a GPU: KL bound 0.006, policy 32-32, 4000-step batches, 40000 episodes, adaptive
+# lam_max 8, C 0.2; the value is fitted by Adam (the reference: under a trust region).
 algo: trpo
 env:
   name: cartpole

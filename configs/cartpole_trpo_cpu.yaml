@@ -1,11 +1,6 @@
-# CPU default of the cartpole TRPO study: the paper's grid (6 seeds, lambda in
-# {0,1,2,4,8,16} + adaptive) and the reference TRPO's settings, changed where 2 cores
-# need it (each measured with 2 seeds x lambda in {1, 4}, 2000 episodes):
-# - 10 episodes (1000 steps) per update instead of 40: four times as many updates;
-# - KL bound 0.02 instead of 0.006, and gamma 0.98 / GAE 0.95 (the PPO script's) instead
-#   of 0.995 / 0.98: lambda = 1 reached +106 over the prior, against +16 with the
-#   reference values (both with 10 episodes per update);
-# - 3000 episodes (300 updates) instead of 40000.
+# CPU default of the cartpole TRPO study (minutes on 2 cores): cartpole_trpo.yaml with 10
+# episodes per update, KL bound 0.02, gamma 0.98 / GAE 0.95 and 3000 episodes.
+# Each change and what it gained: docs/configs.md.
 algo: trpo
 env:
   name: cartpole

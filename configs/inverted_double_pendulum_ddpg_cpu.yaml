@@ -1,12 +1,7 @@
-# brax's inverted_double_pendulum (generalized pipeline) through envs_jax.brax_adapter, with a
-# prior synthesized from the simulator itself (corerl_jax.priors.from_sim): LQR on the jacfwd
-# linearization of a crude model (masses and lengths 60% too large, the cartpole's error;
-# H-infinity at 60% does not stabilize the true system, benchmarks/reports/brax_tasks.md),
-# checked on the true simulator from brax's initial distribution before anything compiles.
-# CPU-sized like configs/cartpole_ddpg_cpu.yaml (the paper's grid, 64-64 networks) with:
-# - 200-step episodes instead of brax's 1000 (4 s of simulated time at dt = 0.02 s);
-# - 100 episodes (20k steps per run: about 10 minutes for the 42 runs on 2 cores);
-# - OU noise scaled to brax's [-1, 1] action (0.03, the cartpole's 0.3 N of 10 N).
+# brax's inverted_double_pendulum through envs_jax.brax_adapter with an LQR prior synthesized
+# from the simulator (crude model 60% too large), CPU-sized like cartpole_ddpg_cpu.yaml:
+# 200-step episodes, 100 episodes, OU noise 0.03 on brax's [-1, 1] action.
+# benchmarks/reports/brax_tasks.md; why these choices: docs/configs.md.
 algo: ddpg
 env:
   name: inverted_double_pendulum

@@ -1,12 +1,7 @@
-# brax's inverted_pendulum (generalized pipeline) through envs_jax.brax_adapter, with a
-# prior synthesized from the simulator itself (corerl_jax.priors.from_sim): LQR on the jacfwd
-# linearization of a crude model (masses and lengths 30% too large; at 60% the LQR gain
-# destabilizes the true discrete-time loop, benchmarks/reports/brax_tasks.md), checked on
-# the true simulator from brax's initial distribution before anything compiles.
-# CPU-sized like configs/cartpole_ddpg_cpu.yaml (the paper's grid, 64-64 networks) with:
-# - 200-step episodes instead of brax's 1000 (8 s of simulated time at dt = 0.04 s);
-# - 150 episodes (30k steps per run: about 10 minutes for the 42 runs on 2 cores);
-# - OU noise scaled to brax's [-1, 1] action (0.03, the cartpole's 0.3 N of 10 N).
+# brax's inverted_pendulum through envs_jax.brax_adapter with an LQR prior synthesized from
+# the simulator (crude model 30% too large), CPU-sized like cartpole_ddpg_cpu.yaml:
+# 200-step episodes, 150 episodes, OU noise 0.03 on brax's [-1, 1] action.
+# benchmarks/reports/brax_tasks.md; why these choices: docs/configs.md.
 algo: ddpg
 env:
   name: inverted_pendulum

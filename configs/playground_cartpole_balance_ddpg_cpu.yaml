@@ -1,12 +1,7 @@
-# MuJoCo Playground's dm_control-suite cartpole, balance task (MJX, envs_jax.playground_adapter;
-# needs the optional extra: pip install -e ".[playground]"), with a prior synthesized from the
-# simulator itself (corerl_jax.priors.from_sim): LQR on the jacfwd linearization of a crude
-# model (masses and lengths 60% too large, the paper's cartpole error), checked on the true
-# simulator from the task's initial distribution before anything compiles.
-# CPU-sized like configs/cartpole_ddpg_cpu.yaml (the paper's grid, 64-64 networks) with:
-# - 200-step episodes instead of dm_control's 1000 (2 s of simulated time at dt = 0.01 s);
-# - 200 episodes (40k steps per run: about 8 minutes for the 42 runs on 2 cores);
-# - OU noise scaled to the [-1, 1] action (0.03 = 0.3 N of the 10 N motor, the cartpole's).
+# MuJoCo Playground's cartpole balance task (MJX; pip install -e ".[playground]") with an LQR
+# prior synthesized from the simulator (crude model 60% too large), CPU-sized like
+# cartpole_ddpg_cpu.yaml: 200-step episodes, 200 episodes, OU noise 0.03.
+# benchmarks/reports/playground_tasks.md.
 algo: ddpg
 env:
   name: playground_cartpole_balance

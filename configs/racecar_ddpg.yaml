@@ -1,13 +1,7 @@
-# The paper's TORCS DDPG study (CORE-RL sec. 6.3, appendix E, reference notes) on the
-# pure-JAX TORCS-like racecar (envs_jax/racecar.py) with the reference PID prior:
-# 300-600 networks (the original's two hidden layers), batch 32, buffer 1e5, lr 1e-4 /
-# 1e-3, gamma 0.99, tau 1e-3, 5 seeds, 1000 episodes of at most 150 s (7500 steps; the
-# paper's lap time-out; the original's script ran 6000 steps), lambda in {0, 5, 11, 20}
-# (11 is the script's fixed value) plus adaptive (lam_max 40, C 0.8, lambda 10 during the
-# first 50 episodes). Differences: one OU process for all three actions, not annealed
-# (the original: per-action OU annealed to 0 over 1e5 steps); the original's floor of
-# lambda 6 before episode 100 is not modelled. Meant for a GPU: 1000 x 7500 learner
-# steps per run.
+# The paper's TORCS DDPG study (sec. 6.3, appendix E) on the JAX racecar's 2 km speedway
+# with the reference PID prior, sized for a GPU: 300-600 networks, 5 seeds x lambda in
+# {0, 5, 11, 20} + adaptive (lam_max 40, C 0.8), 1000 episodes of up to 150 s.
+# Where it differs from the original: docs/configs.md.
 algo: ddpg
 env:
   name: racecar

@@ -1,11 +1,7 @@
-# The ORIGINAL's DDPG loop on the racecar (its TORCS adaptive script), with the CPU budget of
-# configs/racecar_ddpg_cpu.yaml (everything else the same): every option in which the
-# original differs from this project's defaults (docs/learners.md):
-# - lam_schedule: episode_mean: each episode mixes with the MEAN lambda of the previous one;
-#   the original starts at 10, uses the rule after episode 50 and floors it at 6 until
-#   episode 100. Scaled like the CPU config's warm-up (10 episodes instead of 50): lambda 10
-#   for episodes 0..9, then the rule's mean, floored at 6 until episode 20;
-# - time_limit: terminal, noise_reset: never, train_start: more_than_batch.
+# The original's DDPG loop on the racecar at the CPU budget of racecar_ddpg_cpu.yaml: the
+# per-episode mean lambda (10 for episodes 0-9, floored at 6 until episode 20, scaled like
+# the CPU warm-up), time limit as terminal, OU noise never reset, updates once the buffer
+# holds more than a batch (docs/learners.md).
 algo: ddpg
 env:
   name: racecar

@@ -1,16 +1,7 @@
-# The paper's TORCS DDPG study on CG Speedway 1 itself (track g-track-1, read from
-# TORCS' data: needs the torcs-data package or TORCS_DATA_DIR) with TORCS' SCR car
-# (envs_jax.racecar.SCR_CAR, calibrated against a real SCR server, docs/torcs.md).
-# Otherwise as configs/racecar_ddpg.yaml (CORE-RL sec. 6.3, appendix E, reference notes),
-# with the reference PID prior:
-# 300-600 networks (the original's two hidden layers), batch 32, buffer 1e5, lr 1e-4 /
-# 1e-3, gamma 0.99, tau 1e-3, 5 seeds, 1000 episodes of at most 150 s (7143 steps of 21 ms; the
-# paper's lap time-out; the original's script ran 6000 steps), lambda in {0, 5, 11, 20}
-# (11 is the script's fixed value) plus adaptive (lam_max 40, C 0.8, lambda 10 during the
-# first 50 episodes). Differences: one OU process for all three actions, not annealed
-# (the original: per-action OU annealed to 0 over 1e5 steps); the original's floor of
-# lambda 6 before episode 100 is not modelled. Meant for a GPU: 1000 x 7143 learner
-# steps per run.
+# racecar_ddpg.yaml on CG Speedway 1 itself (track g-track-1, read from TORCS' data: needs
+# the torcs-data package or TORCS_DATA_DIR) with TORCS' SCR car (envs_jax.racecar.SCR_CAR,
+# calibrated against a real SCR server, docs/torcs.md); 7143 steps of 21 ms per 150 s.
+# Sized for a GPU.
 algo: ddpg
 env:
   name: racecar
