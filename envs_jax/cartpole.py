@@ -117,9 +117,9 @@ def linearize(params: Params) -> tuple[jax.Array, jax.Array]:
 
     Computed with ``jax.jacfwd`` of :func:`dynamics` at ``x = 0, u = 0`` (the clip is
     inactive there), so it is the single source of (A, B) for the priors and the
-    stability analysis. Returns ``A [4, 4]`` and ``B [4, 1]``. Jitted: run op by op, the
-    Jacobians compiled some 70 tiny programs, 3.3 s of every sweep's set-up (the same A
-    and B, bit for bit, for the true and the crude parameters).
+    stability analysis. Returns ``A [4, 4]`` and ``B [4, 1]``. Jitted, because run op by op
+    the Jacobians compile some 70 tiny programs at every set-up (the same A and B, bit for
+    bit, for the true and the crude parameters).
     """
     x0 = jnp.zeros(OBS_SIZE)
     u0 = jnp.zeros(ACTION_SIZE)

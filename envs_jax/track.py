@@ -339,8 +339,7 @@ def segment_index(track: Track, s: jax.Array) -> jax.Array:
 
     ``compare_all``: one comparison per segment, a single fused reduction. The default
     binary search is a loop of ~log2(n) steps, and the racecar calls this several times per
-    step: its loops were 46 of the chunk program's 648 fusions (compile time), for the
-    same index."""
+    step: its loops add many fusions (compile time) for the same index."""
     s_lap = jnp.mod(s, track.total_length)
     i = jnp.searchsorted(track.s0, s_lap, side="right", method="compare_all") - 1
     return jnp.clip(i, 0, track.n_segments - 1)
@@ -355,7 +354,7 @@ def centerline(track: Track, s: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Centreline point ``[2]`` and heading (scalar, not wrapped) at arc length ``s``."""
     i = segment_index(track, s)
     # the segment's values in ONE gather: XLA recomputes the index inside every gather
-    # that reads it (four gathers were about 300 instructions of a racecar chunk)
+    # that reads it, so one gather instead of four
     row = track.segments[i]
     s0, k, psi0, p0 = row[0], row[1], row[2], row[3:5]
     ds = jnp.mod(s, track.total_length) - s0

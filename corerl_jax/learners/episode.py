@@ -74,8 +74,8 @@ def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, u_rl, u_prior,
 def diverged(params, episode_return) -> jax.Array:
     """True once any network parameter or the return is non-finite (bool ``[]``).
 
-    One check over all parameters joined, not one per leaf: per leaf it compiled to some
-    15 kernels of every episode program."""
+    One check over all parameters joined, not one per leaf, which would add kernels to
+    every episode program."""
     flat = jnp.concatenate([jnp.ravel(x).astype(jnp.float32) for x in jax.tree.leaves(params)])
     finite = jnp.all(jnp.isfinite(flat))
     return ~(finite & jnp.all(jnp.isfinite(episode_return)))
@@ -91,8 +91,8 @@ def probe_points(env, n: int) -> tuple[jax.Array, jax.Array]:
     (1/(1+lam))^2.
 
     Drawn by one jitted program: run op by op under vmap, the racecar's initial states and
-    range finders compiled some 140 tiny programs at every start (the learner's set-up took
-    9.9 s cold and 2.8 s with the caches warm), outside the sweep's compile seconds. Kept
+    range finders compiled some 140 tiny programs at every start, outside the sweep's
+    compile seconds. Kept
     per env content for the process (:func:`corerl_jax.program_cache.fingerprint`), so
     that another learner on an equal env neither traces nor compiles it again (an env it
     cannot fingerprint: drawn each time).

@@ -15,11 +15,11 @@ Prior = Callable[[jax.Array], jax.Array]
 
 # The kinds of episode a learner runs: learning, the prior alone from the same start (the
 # paper's baseline), and the deterministic evaluation when one is due. PRIOR and EVAL share
-# one rollout body, which traces its env step, networks and statistics once (the racecar's
-# step alone is about 70 XLA kernels). TRAIN keeps a body of its own in every learner:
-# DDPG's learning step behind a branch in every step cost 1.3x in run time, and the
-# on-policy batch carried through the shared loop 3-7 %. The kind is shared by every run
-# of a sweep, so branches on it stay real branches under vmap.
+# one rollout body, which traces its env step, networks and statistics once, so they are
+# compiled once. TRAIN keeps a body of its own in every learner: a learning step behind a
+# branch in every step, or the on-policy batch carried through the shared loop, runs
+# slower (docs/performance.md). The kind is shared by every run of a sweep, so branches
+# on it stay real branches under vmap.
 TRAIN, PRIOR, EVAL = 0, 1, 2
 
 

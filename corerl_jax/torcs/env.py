@@ -222,8 +222,8 @@ def make_learn_step(agent, hp) -> Callable:
 
     It adds the transition to the buffer and takes one gradient step. The state is
     DONATED (``donate_argnums=0``): without that XLA copies the whole replay buffer on
-    every call (8.7 ms per step with a 100k buffer against 2.9 ms donated), and a host
-    step must fit in the server's 10 ms. The ``ts`` passed in is invalid afterwards.
+    every call, several times the cost of the step itself, and a host step must fit in
+    the server's 10 ms. The ``ts`` passed in is invalid afterwards.
     """
 
     def learn(ts, tr):

@@ -320,7 +320,7 @@ def numpy_rng(key: jax.Array) -> np.random.Generator:
 
     Drawing in NumPy and simulating in JAX keeps the generator deterministic in ``key``
     while the compiled program is only the dynamics: each ``jax.random`` call is a
-    threefry kernel, and those dominated the compile time (measured ~1 s each here).
+    threefry kernel, and those dominated the compile time.
     """
     return np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel().tolist())
 
