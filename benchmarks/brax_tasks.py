@@ -6,7 +6,7 @@ r"""Tables of benchmarks/reports/brax_tasks.md from the two brax sweeps.
         --out runs/brax_inverted_double_pendulum
     python benchmarks/brax_tasks.py runs/brax_inverted_pendulum runs/brax_inverted_double_pendulum
 
-prints, per run directory, the summary table (``results.summarize``), the answers to the
+prints, per run directory, the summary table (``stats.summarize``), the answers to the
 paper's questions (``reproduce_cartpole_ddpg.answers``) and the timings of ``meta.json``,
 and copies its two figures to ``benchmarks/reports/brax_tasks_<env>_*.png``.
 """
@@ -25,7 +25,7 @@ sys.path.insert(0, str(HERE))
 
 from reproduce_cartpole_ddpg import answers  # noqa: E402
 
-from corerl_jax import results  # noqa: E402
+from corerl_jax import results, stats  # noqa: E402
 
 
 def section(run_dir: Path, prefix: str = "brax_tasks") -> str:
@@ -34,8 +34,8 @@ def section(run_dir: Path, prefix: str = "brax_tasks") -> str:
     cols = results.read_csv(run_dir / "results.csv")
     meta = json.loads((run_dir / "meta.json").read_text())
     env = str(cols["env"][0])
-    summary = results.summarize(cols)
-    lines = [f"### {env}", "", results.summary_markdown(summary), ""]
+    summary = stats.summarize(cols)
+    lines = [f"### {env}", "", stats.summary_markdown(summary), ""]
     lines += [f"- {a}" for a in answers(summary)]
     prior = np.unique(np.round(cols["prior_return"], 3))
     lines.append(f"- Prior alone: return {prior.min():g} to {prior.max():g} per episode"

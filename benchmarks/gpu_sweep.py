@@ -36,7 +36,7 @@ def has_gpu() -> bool:
 
 
 def table(out: Path, elapsed: float, episodes: int, complete: bool) -> str:
-    from corerl_jax import checkpoint, results
+    from corerl_jax import checkpoint, results, stats
 
     runs = SEEDS * (len(LAMS.split(",")) + 1)
     lines = ["| quantity | value |", "|---|---:|"]
@@ -52,8 +52,8 @@ def table(out: Path, elapsed: float, episodes: int, complete: bool) -> str:
                   f"| run s | {meta['run_seconds']:.1f} |",
                   f"| env steps/s (all runs, incl. learning) | "
                   f"{meta['env_steps_per_second']:,.0f} |"]
-        summary = results.summarize(results.read_csv(out / "results.csv"))
-        text = "\n".join(lines) + "\n\n" + results.summary_markdown(summary)
+        summary = stats.summarize(results.read_csv(out / "results.csv"))
+        text = "\n".join(lines) + "\n\n" + stats.summary_markdown(summary)
     else:
         done = (checkpoint.latest_step(out) or 0) * CHUNK
         lines += [f"| runs | {runs} |", f"| episodes done (checkpointed) | {done} of {episodes} |",

@@ -43,7 +43,7 @@ import numpy as np
 from reproduce_cartpole_ddpg import answers, paper_grid, write_report
 
 from corerl_jax import config as config_lib
-from corerl_jax import plot, results
+from corerl_jax import plot, results, stats
 from corerl_jax import sweep as sweep_lib
 
 PAPER_LAMS = (0.0, 1.0, 2.0, 5.0, 10.0, 15.0)
@@ -331,7 +331,7 @@ def draw_safety_figure(car: list[dict], path: Path) -> Path:
 def section(cfg, meta: dict, cols: dict, tag: str, data_text: str,
             figures: list[str]) -> list[str]:
     """The report's part for one sweep; ``meta`` is the sweep's ``meta.json``."""
-    summary = results.summarize(cols)
+    summary = stats.summarize(cols)
     car = car_summary(cols)
     zero = zero_action_baseline(cfg, [r["lam"] for r in summary if r["lam_mode"] == "fixed"
                                       and r["lam"] > 0])
@@ -367,7 +367,7 @@ def section(cfg, meta: dict, cols: dict, tag: str, data_text: str,
         " seeds (the paper's variance). Improvement is of the training episode (OU noise"
         " included) over the prior alone from the same initial state with the same pushes.",
         "",
-        results.summary_markdown(summary),
+        stats.summary_markdown(summary),
         "### Collisions, headways, fuel",
         "",
         "Collisions: steps with a headway < 2 m (front and back counted apart), per episode."

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from corerl_jax import config as config_lib
-from corerl_jax import results
+from corerl_jax import results, stats
 from corerl_jax import sweep as sweep_lib
 
 PAPER_LAMS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0)
@@ -118,7 +118,7 @@ def answers(summary: list[dict]) -> list[str]:
 
 
 def report(cfg, out: sweep_lib.SweepOutput, cols: dict, fig_dir: Path, command: str) -> str:
-    summary = results.summarize(cols)
+    summary = stats.summarize(cols)
     meta = sweep_lib.meta(out)
     d, s = cfg.ddpg, cfg.sweep
     lines = [
@@ -149,7 +149,7 @@ def report(cfg, out: sweep_lib.SweepOutput, cols: dict, fig_dir: Path, command: 
         " mean; 'all-episode std' is the std of the improvement over all episodes of all"
         " seeds (the paper's variance).",
         "",
-        results.summary_markdown(summary),
+        stats.summary_markdown(summary),
         "",
         "## Answers",
         "",

@@ -26,12 +26,12 @@ from pathlib import Path
 from reproduce_cartpole_ddpg import answers, paper_grid, write_report
 
 from corerl_jax import config as config_lib
-from corerl_jax import results
+from corerl_jax import results, stats
 from corerl_jax import sweep as sweep_lib
 
 
 def section(cfg, out: sweep_lib.SweepOutput, cols: dict, algo: str) -> list[str]:
-    summary = results.summarize(cols)
+    summary = stats.summarize(cols)
     meta = sweep_lib.meta(out)
     c, s = cfg.learner, cfg.sweep
     n_runs = out.metrics["improvement"].shape[0] * out.metrics["improvement"].shape[1]
@@ -68,7 +68,7 @@ def section(cfg, out: sweep_lib.SweepOutput, cols: dict, algo: str) -> list[str]
         " seeds (the paper's variance). Improvement is of the stochastic training episode"
         " (exploration noise included) over the prior from the same initial state.",
         "",
-        results.summary_markdown(summary),
+        stats.summary_markdown(summary),
         "",
         "### Answers",
         "",

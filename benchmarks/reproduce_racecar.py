@@ -38,7 +38,7 @@ import numpy as np
 from reproduce_cartpole_ddpg import write_report
 
 from corerl_jax import config as config_lib
-from corerl_jax import results
+from corerl_jax import results, stats
 
 FINAL_FRACTION = 0.2  # the final window: the last 20% of each run's episodes
 PREFIX = "racecar_"
@@ -277,7 +277,7 @@ def plot_laps(cols: dict, path: Path) -> Path:
 
 
 def report(cfg, meta: dict, cols: dict, command: str, figures: list[str]) -> str:
-    summary = results.summarize(cols, final_fraction=FINAL_FRACTION)
+    summary = stats.summarize(cols, final_fraction=FINAL_FRACTION)
     laps = lap_summary(cols)
     d, s, e = cfg.ddpg, cfg.sweep, cfg.env.params
     n_runs = len({(v, sd) for v, sd in zip(cols["variant"], cols["seed"], strict=True)})
@@ -322,7 +322,7 @@ def report(cfg, meta: dict, cols: dict, command: str, figures: list[str]) -> str
         "Improvement = episode return − the prior's return from the same start. 'all-episode"
         " std' is over all episodes of all seeds (the paper's variance).",
         "",
-        results.summary_markdown(summary),
+        stats.summary_markdown(summary),
         "## Answers",
         "",
         *[f"- {line}" for line in answers(laps, summary, cols, d.warmup_episodes)],

@@ -34,7 +34,6 @@ from corerl_jax.results import (
     final_window,
     format_number,
     read_csv,
-    summarize,
     variant_order,
 )
 
@@ -351,7 +350,9 @@ def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
     c = exclude_diverged(columns_as_arrays(cols))
     if len(c["variant"]) == 0:
         raise ValueError("plot_lambda_tradeoff: no rows to plot")
-    summary = summarize(c, final_fraction=final_fraction)
+    from corerl_jax import stats
+
+    summary = stats.summarize(c, final_fraction=final_fraction)
     fixed = [r for r in summary if r["lam_mode"] == "fixed"]
     adaptive = [r for r in summary if r["lam_mode"] != "fixed"]
     styles = _styles(summary)

@@ -13,9 +13,7 @@ One row per ``(variant, seed, episode)``. The first columns are fixed
 * Floats are written with ``repr`` (shortest round-trip form), so ``read_csv`` gives back
   bit-identical float64 values.
 
-:func:`summarize` reduces the table to one record per variant, the numbers behind the
-paper's Fig. 3 (final improvement over the prior with its spread across seeds, and the
-std of the improvement over all episodes of all runs).
+Summaries of the table are in :mod:`corerl_jax.stats`.
 """
 
 from __future__ import annotations
@@ -64,8 +62,6 @@ __all__ = [
     "final_window",
     "format_number",
     "read_csv",
-    "summarize",
-    "summary_markdown",
     "variant_order",
     "write_csv",
 ]
@@ -377,79 +373,6 @@ def variant_order(cols: Mapping[str, Sequence]) -> list[dict[str, Any]]:
             for label, (mode, lam, lam_max) in sorted(found.items(), key=sort_key)]
 
 
-def _nan_stat(fn, x: np.ndarray) -> float:
-    x = x[~np.isnan(x)]
-    return float(fn(x)) if x.size else math.nan
-
-
-def summarize(cols: Mapping[str, Sequence], final_fraction: float = 0.1) -> list[dict]:
-    """One record per variant (fixed by increasing λ, then adaptive).
-
-    For each seed the episodes are sorted by ``episode`` and the last
-    :func:`final_window` ``(n, final_fraction)`` of them form its final window. Keys:
-
-    * ``variant, lam_mode, lam, lam_max`` (``lam``/``lam_max`` NaN where not applicable),
-      ``n_seeds``, ``n_episodes`` (distinct episode indices), ``n_rows``;
-    * ``final_mean_improvement``: mean over seeds of each seed's mean improvement over its
-      final window; ``final_std_across_seeds``: std (ddof=0) of those per-seed means;
-    * ``all_episode_std``: std (ddof=0) of the improvement over all episodes of all seeds
-      (the paper's "variance is measured for all episodes across all runs");
-      ``mean_improvement_all``: mean over all episodes and seeds;
-    * ``final_mean_return``, ``final_mean_prior_return``: as ``final_mean_improvement``
-      for ``episode_return`` and ``prior_return``;
-    * ``lam_mean``: mean of the ``lam_mean`` column over all rows;
-    * for every column ``max_*``: ``mean_max_*`` and ``max_max_*``, its mean and max over
-      all rows (NaN cells ignored);
-    * ``final_mean_eval_return``: nanmean of ``eval_return`` over the final windows of all
-      seeds (NaN if no evaluation falls in them).
-
-    Raises ``ValueError`` on missing columns, a duplicated ``(variant, seed, episode)`` or
-    a bad ``final_fraction``.
-    """
-    c = exclude_diverged(columns_as_arrays(cols))
-    final_window(1, final_fraction)  # validates the fraction
-    max_cols = [name for name in c if name.startswith("max_")]
-    summary: list[dict] = []
-    for info in variant_order(c):
-        in_variant = c["variant"] == info["variant"]
-        seeds = np.unique(c["seed"][in_variant])
-        per_seed: dict[str, list[float]] = {k: [] for k in
-                                            ("improvement", "episode_return", "prior_return")}
-        final_eval: list[np.ndarray] = []
-        for seed in seeds:
-            idx = np.flatnonzero(in_variant & (c["seed"] == seed))
-            idx = idx[np.argsort(c["episode"][idx], kind="stable")]
-            eps = c["episode"][idx]
-            if np.any(eps[1:] == eps[:-1]):
-                dup = int(eps[1:][eps[1:] == eps[:-1]][0])
-                raise ValueError(f"variant {info['variant']!r}, seed {int(seed)}: episode "
-                                 f"{dup} appears more than once")
-            last = idx[len(idx) - final_window(len(idx), final_fraction):]
-            for k, v in per_seed.items():
-                v.append(float(np.mean(c[k][last])))
-            final_eval.append(c["eval_return"][last])
-        imp = c["improvement"][in_variant]
-        rec: dict[str, Any] = dict(info)
-        rec.update(
-            n_seeds=len(seeds),
-            n_episodes=len(np.unique(c["episode"][in_variant])),
-            n_rows=int(np.count_nonzero(in_variant)),
-            final_mean_improvement=float(np.mean(per_seed["improvement"])),
-            final_std_across_seeds=float(np.std(per_seed["improvement"])),
-            all_episode_std=float(np.std(imp)),
-            mean_improvement_all=float(np.mean(imp)),
-            final_mean_return=float(np.mean(per_seed["episode_return"])),
-            final_mean_prior_return=float(np.mean(per_seed["prior_return"])),
-            lam_mean=float(np.mean(c["lam_mean"][in_variant])),
-        )
-        for name in max_cols:
-            rec[f"mean_{name}"] = _nan_stat(np.mean, c[name][in_variant])
-            rec[f"max_{name}"] = _nan_stat(np.max, c[name][in_variant])
-        rec["final_mean_eval_return"] = _nan_stat(np.mean, np.concatenate(final_eval))
-        summary.append(rec)
-    return summary
-
-
 def format_number(x: Any) -> str:
     """Compact display form of a number for tables and annotations (NaN -> "–")."""
     try:
@@ -470,31 +393,3 @@ def format_number(x: Any) -> str:
     if a >= 1:
         return f"{x:.2f}"
     return f"{x:.3f}"
-
-
-def summary_markdown(summary: Sequence[Mapping[str, Any]]) -> str:
-    """A markdown table of :func:`summarize`'s main numbers, one row per variant."""
-    has_theta = any("mean_max_abs_theta" in r for r in summary)
-    has_eval = any(not math.isnan(float(r.get("final_mean_eval_return", math.nan)))
-                   for r in summary)
-    head = ["variant", "seeds", "episodes", "final improvement (mean ± std over seeds)",
-            "all-episode std", "mean improvement (all)"]
-    if has_eval:
-        head.append("final eval return")
-    if has_theta:
-        head.append(r"mean max \|θ\|")  # pipes escaped inside a table cell
-    head.append("mean λ")
-    lines = ["| " + " | ".join(head) + " |",
-             "|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|"]
-    fmt = format_number
-    for r in summary:
-        row = [str(r["variant"]).replace("|", r"\|"), str(r["n_seeds"]), str(r["n_episodes"]),
-               f"{fmt(r['final_mean_improvement'])} ± {fmt(r['final_std_across_seeds'])}",
-               fmt(r["all_episode_std"]), fmt(r["mean_improvement_all"])]
-        if has_eval:
-            row.append(format_number(r.get("final_mean_eval_return", math.nan)))
-        if has_theta:
-            row.append(format_number(r.get("mean_max_abs_theta", math.nan)))
-        row.append(format_number(r["lam_mean"]))
-        lines.append("| " + " | ".join(row) + " |")
-    return "\n".join(lines) + "\n"

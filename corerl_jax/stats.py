@@ -143,21 +143,32 @@ def interval(strata: Sequence[np.ndarray], statistic: Callable, *, n_boot: int =
     return point, float(low), float(high)
 
 
-# --------------------------------------------------------------------------- per cell
+# --------------------------------------------------------------------------- per seed
 
 
-def _runs(c: Mapping[str, np.ndarray], mask: np.ndarray, final_fraction: float) -> dict:
-    """Per-seed arrays of one cell: final means and all-episode moments, by seed index."""
+def _runs(c: Mapping[str, np.ndarray], mask: np.ndarray, final_fraction: float,
+          where: str = "") -> dict:
+    """Per-seed values of the runs in ``mask``: final-window means and all-episode moments.
+
+    Each seed's episodes sorted by ``episode``; its final window is the last
+    :func:`corerl_jax.results.final_window` of them. Keyed by seed index. A repeated
+    episode is a ``ValueError`` (``where`` starts its message).
+    """
     out: dict[str, dict[int, Any]] = {"final_imp": {}, "final_ret": {}, "final_prior": {},
-                                      "moments": {}}
+                                      "final_eval": {}, "moments": {}}
     for seed in np.unique(c["seed"][mask]):
         idx = np.flatnonzero(mask & (c["seed"] == seed))
         idx = idx[np.argsort(c["episode"][idx], kind="stable")]
+        eps = c["episode"][idx]
+        if np.any(eps[1:] == eps[:-1]):
+            dup = int(eps[1:][eps[1:] == eps[:-1]][0])
+            raise ValueError(f"{where}seed {int(seed)}: episode {dup} appears more than once")
         last = idx[len(idx) - final_window(len(idx), final_fraction):]
         s = int(seed)
         out["final_imp"][s] = float(np.mean(c["improvement"][last]))
         out["final_ret"][s] = float(np.mean(c["episode_return"][last]))
         out["final_prior"][s] = float(np.mean(c["prior_return"][last]))
+        out["final_eval"][s] = c["eval_return"][last]
         out["moments"][s] = run_moments(c["improvement"][idx])
     return out
 
@@ -166,6 +177,72 @@ def _paired(a: dict[int, float], b: dict[int, float]) -> np.ndarray:
     """``[n, 2]`` rows ``(a[s], b[s])`` for the seed indices both have (sorted)."""
     common = sorted(set(a) & set(b))
     return np.array([[a[s], b[s]] for s in common], np.float64).reshape(-1, 2)
+
+
+# --------------------------------------------------------------------------- per variant
+
+
+def _nan_stat(fn, x: np.ndarray) -> float:
+    x = x[~np.isnan(x)]
+    return float(fn(x)) if x.size else math.nan
+
+
+def summarize(cols: Mapping[str, Sequence], final_fraction: float = 0.1) -> list[dict]:
+    """One record per variant (fixed by increasing λ, then adaptive).
+
+    For each seed the episodes are sorted by ``episode`` and the last
+    :func:`final_window` ``(n, final_fraction)`` of them form its final window. Keys:
+
+    * ``variant, lam_mode, lam, lam_max`` (``lam``/``lam_max`` NaN where not applicable),
+      ``n_seeds``, ``n_episodes`` (distinct episode indices), ``n_rows``;
+    * ``final_mean_improvement``: mean over seeds of each seed's mean improvement over its
+      final window; ``final_std_across_seeds``: std (ddof=0) of those per-seed means;
+    * ``all_episode_std``: std (ddof=0) of the improvement over all episodes of all seeds
+      (the paper's "variance is measured for all episodes across all runs");
+      ``mean_improvement_all``: mean over all episodes and seeds;
+    * ``final_mean_return``, ``final_mean_prior_return``: as ``final_mean_improvement``
+      for ``episode_return`` and ``prior_return``;
+    * ``lam_mean``: mean of the ``lam_mean`` column over all rows;
+    * for every column ``max_*``: ``mean_max_*`` and ``max_max_*``, its mean and max over
+      all rows (NaN cells ignored);
+    * ``final_mean_eval_return``: nanmean of ``eval_return`` over the final windows of all
+      seeds (NaN if no evaluation falls in them).
+
+    Raises ``ValueError`` on missing columns, a duplicated ``(variant, seed, episode)`` or
+    a bad ``final_fraction``. (:func:`cell_summary` is the same per-seed reduction per grid
+    cell, with bootstrap intervals.)
+    """
+    c = exclude_diverged(columns_as_arrays(cols))
+    final_window(1, final_fraction)  # validates the fraction
+    max_cols = [name for name in c if name.startswith("max_")]
+    summary: list[dict] = []
+    for info in variant_order(c):
+        in_variant = c["variant"] == info["variant"]
+        runs = _runs(c, in_variant, final_fraction, where=f"variant {info['variant']!r}, ")
+        imp = c["improvement"][in_variant]
+        rec: dict[str, Any] = dict(info)
+        rec.update(
+            n_seeds=len(runs["final_imp"]),
+            n_episodes=len(np.unique(c["episode"][in_variant])),
+            n_rows=int(np.count_nonzero(in_variant)),
+            final_mean_improvement=float(np.mean(list(runs["final_imp"].values()))),
+            final_std_across_seeds=float(np.std(list(runs["final_imp"].values()))),
+            all_episode_std=float(np.std(imp)),
+            mean_improvement_all=float(np.mean(imp)),
+            final_mean_return=float(np.mean(list(runs["final_ret"].values()))),
+            final_mean_prior_return=float(np.mean(list(runs["final_prior"].values()))),
+            lam_mean=float(np.mean(c["lam_mean"][in_variant])),
+        )
+        for name in max_cols:
+            rec[f"mean_{name}"] = _nan_stat(np.mean, c[name][in_variant])
+            rec[f"max_{name}"] = _nan_stat(np.max, c[name][in_variant])
+        rec["final_mean_eval_return"] = _nan_stat(
+            np.mean, np.concatenate(list(runs["final_eval"].values())))
+        summary.append(rec)
+    return summary
+
+
+# --------------------------------------------------------------------------- per cell
 
 
 def cells(c: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
@@ -345,3 +422,31 @@ def write_summary(path, records: Sequence[Mapping[str, Any]]):
             w.writerow([cell(r[n]) for n in names])
 
     return atomic_write(path, write)
+
+
+def summary_markdown(summary: Sequence[Mapping[str, Any]]) -> str:
+    """A markdown table of :func:`summarize`'s main numbers, one row per variant."""
+    has_theta = any("mean_max_abs_theta" in r for r in summary)
+    has_eval = any(not math.isnan(float(r.get("final_mean_eval_return", math.nan)))
+                   for r in summary)
+    head = ["variant", "seeds", "episodes", "final improvement (mean ± std over seeds)",
+            "all-episode std", "mean improvement (all)"]
+    if has_eval:
+        head.append("final eval return")
+    if has_theta:
+        head.append(r"mean max \|θ\|")  # pipes escaped inside a table cell
+    head.append("mean λ")
+    lines = ["| " + " | ".join(head) + " |",
+             "|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|"]
+    fmt = format_number
+    for r in summary:
+        row = [str(r["variant"]).replace("|", r"\|"), str(r["n_seeds"]), str(r["n_episodes"]),
+               f"{fmt(r['final_mean_improvement'])} ± {fmt(r['final_std_across_seeds'])}",
+               fmt(r["all_episode_std"]), fmt(r["mean_improvement_all"])]
+        if has_eval:
+            row.append(format_number(r.get("final_mean_eval_return", math.nan)))
+        if has_theta:
+            row.append(format_number(r.get("mean_max_abs_theta", math.nan)))
+        row.append(format_number(r["lam_mean"]))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"

@@ -104,7 +104,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Image, Markdown, display
 
-from corerl_jax import config, results, sweep
+from corerl_jax import config, results, stats, sweep
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "01_quickstart"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -253,7 +253,7 @@ cols = run_sweep(cfg, OUT)
 # %%
 display(Image(filename=str(OUT / "improvement.png")))
 plot_means(cols)
-display(Markdown(results.summary_markdown(results.summarize(cols))))
+display(Markdown(stats.summary_markdown(stats.summarize(cols))))
 
 # %% [markdown]
 # The same sweep from a shell, with outputs (results.csv, probes.npz, figures) in

@@ -100,7 +100,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Image, Markdown, display
 
-from corerl_jax import config, results, sweep
+from corerl_jax import config, results, stats, sweep
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "02_lambda_tradeoff"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -181,7 +181,7 @@ ddpg = run_sweep(ddpg_cfg, OUT / "ddpg")
 display(Image(filename=str(OUT / "ddpg" / "lambda_tradeoff.png")))
 display(Image(filename=str(OUT / "ddpg" / "improvement.png")))
 plot_means(ddpg)
-display(Markdown(results.summary_markdown(results.summarize(ddpg))))
+display(Markdown(stats.summary_markdown(stats.summarize(ddpg))))
 
 # %% [markdown]
 # ## What the adaptive λ does
@@ -244,7 +244,7 @@ for algo in ("ppo", "trpo"):
 studies = {"DDPG": ddpg, "PPO": onpolicy["ppo"], "TRPO": onpolicy["trpo"]}
 fig, (ax_p, ax_v) = plt.subplots(1, 2, figsize=(12, 4))
 for k, (label, cols) in enumerate(studies.items()):
-    s = results.summarize(cols)
+    s = stats.summarize(cols)
     names = [r["variant"] for r in s]
     x = np.arange(len(s)) + (k - 1) * 0.12
     ax_p.errorbar(x, [r["final_mean_improvement"] for r in s],
@@ -262,7 +262,7 @@ ax_p.legend(fontsize=8); ax_v.legend(fontsize=8)
 fig.suptitle("CORE-RL with three learners on the cartpole")
 plt.show()
 for label, cols in studies.items():
-    table = results.summary_markdown(results.summarize(cols))
+    table = stats.summary_markdown(stats.summarize(cols))
     display(Markdown(f"**{label}**\n\n{table}"))
 
 # %% [markdown]

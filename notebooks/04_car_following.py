@@ -100,7 +100,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Image, Markdown, display
 
-from corerl_jax import config, results, sweep
+from corerl_jax import config, results, stats, sweep
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "04_car_following"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -304,7 +304,7 @@ cfg = dataclasses.replace(cfg, env=dataclasses.replace(
 cols = run_sweep(cfg, OUT / "sweep")
 display(Image(filename=str(OUT / "sweep" / "improvement.png")))
 plot_means(cols)
-display(Markdown(results.summary_markdown(results.summarize(cols))))
+display(Markdown(stats.summary_markdown(stats.summarize(cols))))
 
 # %% [markdown]
 # **What to look for.** The paper (section 6.2): the regularised learners save fuel
@@ -326,7 +326,7 @@ display(Markdown(results.summary_markdown(results.summarize(cols))))
 # term.
 
 # %%
-variants = [r["variant"] for r in results.summarize(cols)]
+variants = [r["variant"] for r in stats.summarize(cols)]
 rows = ["| variant | collisions / episode (prior) | episodes with a collision |"
         " fuel (prior) | mean min front / back headway (m) (prior) |",
         "|---|---:|---:|---:|---:|"]

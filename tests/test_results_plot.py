@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from corerl_jax import plot, results
-from corerl_jax.results import REQUIRED_COLUMNS, read_csv, summarize, write_csv
+from corerl_jax.results import REQUIRED_COLUMNS, read_csv, write_csv
+from corerl_jax.stats import summarize, summary_markdown
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -276,7 +277,7 @@ def test_summarize_edge_cases():
 
 
 def test_summary_markdown():
-    md = results.summary_markdown(summarize(_columns()))
+    md = summary_markdown(summarize(_columns()))
     lines = md.strip().splitlines()
     assert len(lines) == 2 + len(VARIANTS)
     n_cells = lines[0].count(" | ")

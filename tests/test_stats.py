@@ -104,7 +104,7 @@ def _table(axes: dict[str, list[float]] | None = None, seeds: int = 6, episodes:
 def test_cell_summary_agrees_with_results_summarize():
     cols = _table()
     recs = stats.cell_summary(cols)
-    ref = results.summarize(cols)
+    ref = stats.summarize(cols)
     assert [r["variant"] for r in recs] == [r["variant"] for r in ref]
     for r, q in zip(recs, ref, strict=True):
         assert r["final_mean"] == pytest.approx(q["final_mean_improvement"], rel=1e-12)

@@ -20,7 +20,7 @@ import pytest
 from corerl_jax import checkpoint as sweep_checkpoint
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
-from corerl_jax import results
+from corerl_jax import results, stats
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.learners.ddpg import DDPG
 from tests.caches import counted_compiles
@@ -288,6 +288,6 @@ def test_a_diverging_run_is_flagged_and_isolated(small_grid, monkeypatch):
         mask = np.ones(a.shape, bool)
         mask[1, 0] = False
         np.testing.assert_array_equal(a[mask], b[mask], err_msg=name)  # the others: unaffected
-    summary = {r["variant"]: r for r in results.summarize(sweep_lib.result_columns(broken))}
+    summary = {r["variant"]: r for r in stats.summarize(sweep_lib.result_columns(broken))}
     assert summary["adaptive"]["n_seeds"] == 1 and summary["lam=0"]["n_seeds"] == 2
     assert np.isfinite(summary["adaptive"]["final_mean_improvement"])

@@ -126,6 +126,7 @@ class Prepared:
     setup_seconds: float
 
     def shared(self, x):
+        """``x`` (host values) copied to every device of the mesh."""
         return to_devices(x, self.prog.replicated)
 
     @property
@@ -135,6 +136,7 @@ class Prepared:
 
     @property
     def n_chunks(self) -> int:
+        """Compiled calls of the whole sweep (the last may run past ``episodes``)."""
         return math.ceil(self.cfg.sweep.episodes / self.chunk)
 
 
