@@ -1,5 +1,6 @@
 """corerl_jax.stats: the bootstrap estimators against SciPy, analytic results and the
-per-cell summary against results.summarize (independent code paths)."""
+per-cell summary against the per-variant one (they share the per-seed reduction; the
+all-episode std is pooled from moments in one and computed directly in the other)."""
 
 from __future__ import annotations
 
@@ -101,7 +102,7 @@ def _table(axes: dict[str, list[float]] | None = None, seeds: int = 6, episodes:
     return cols
 
 
-def test_cell_summary_agrees_with_results_summarize():
+def test_cell_summary_agrees_with_the_variant_summary():
     cols = _table()
     recs = stats.cell_summary(cols)
     ref = stats.summarize(cols)
