@@ -7,7 +7,8 @@ each learner's section is its struct (``DDPGConfig``, ``PPOConfig``, ``TRPOConfi
 types and out-of-range values raise :class:`ConfigError` naming the field
 (``ddpg.batch_size``) and what was expected; a key that moved names its new place.
 Nothing here is mutated after loading: CLI overrides build a new config with
-``dataclasses.replace``.
+``dataclasses.replace``. Importing this module imports no jax (the launcher reads configs
+before it sets the host devices): the structs are imported where they are used.
 """
 
 from __future__ import annotations
@@ -21,15 +22,15 @@ import yaml
 
 from corerl_jax import fields
 from corerl_jax.fields import ConfigError, coerce
-from corerl_jax.learners import CONFIGS, config_class
-from corerl_jax.learners.ddpg import DDPGConfig
-from corerl_jax.learners.ppo import PPOConfig
-from corerl_jax.learners.trpo import TRPOConfig
-from corerl_jax.mixing import MOVED_TO_MIXING, SET_BY_VARIANT, Mixing
 
-__all__ = ["ALGOS", "ON_POLICY", "Config", "ConfigError", "DDPGConfig", "EnvConfig",
-           "Mixing", "PPOConfig", "PriorConfig", "SweepConfig", "TRPOConfig", "axis_keys",
-           "from_dict", "load", "to_dict", "validate"]
+if typing.TYPE_CHECKING:  # imported on first use below: they import jax
+    from corerl_jax.learners.ddpg import DDPGConfig
+    from corerl_jax.learners.ppo import PPOConfig
+    from corerl_jax.learners.trpo import TRPOConfig
+    from corerl_jax.mixing import Mixing
+
+__all__ = ["ALGOS", "ON_POLICY", "Config", "ConfigError", "EnvConfig", "PriorConfig",
+           "SweepConfig", "axis_keys", "from_dict", "load", "to_dict", "validate"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,10 +105,10 @@ class Config:
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     prior: PriorConfig = dataclasses.field(default_factory=PriorConfig)
     sweep: SweepConfig = dataclasses.field(default_factory=SweepConfig)
-    mixing: Mixing = dataclasses.field(default_factory=Mixing)
-    ddpg: DDPGConfig = dataclasses.field(default_factory=DDPGConfig)
-    ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
-    trpo: TRPOConfig = dataclasses.field(default_factory=TRPOConfig)
+    mixing: Mixing = dataclasses.field(default_factory=lambda: _mixing_cls()())
+    ddpg: DDPGConfig = dataclasses.field(default_factory=lambda: config_class("ddpg")())
+    ppo: PPOConfig = dataclasses.field(default_factory=lambda: config_class("ppo")())
+    trpo: TRPOConfig = dataclasses.field(default_factory=lambda: config_class("trpo")())
 
     @property
     def learner(self):
@@ -115,8 +116,32 @@ class Config:
         return getattr(self, self.algo).replace(mixing=self.mixing)
 
 
-ALGOS = tuple(CONFIGS)
+ALGOS = ("ddpg", "ppo", "trpo")
 ON_POLICY = ("ppo", "trpo")
+_STRUCTS = {"DDPGConfig": "ddpg", "PPOConfig": "ppo", "TRPOConfig": "trpo"}
+
+
+def config_class(algo: str):
+    """The struct of ``algo``'s section (``corerl_jax.learners.config_class``, imported here
+    on first use: it imports jax)."""
+    from corerl_jax.learners import config_class as cls_of
+
+    return cls_of(algo)
+
+
+def _mixing_cls():
+    from corerl_jax.mixing import Mixing
+
+    return Mixing
+
+
+def __getattr__(name: str):
+    """``config.DDPGConfig``, ``config.Mixing``, ...: the structs, imported on first use."""
+    if name in _STRUCTS:
+        return config_class(_STRUCTS[name])
+    if name == "Mixing":
+        return _mixing_cls()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 # the plain dataclass sections (set below Config's definition)
 SECTIONS: dict[str, type] = {"env": EnvConfig, "prior": PriorConfig, "sweep": SweepConfig}
 
@@ -129,6 +154,8 @@ def section_dict(section) -> dict:
 
 def _mixing(data: Any) -> Mixing:
     """The ``mixing:`` section of a sweep config (``lam``/``adaptive`` are the variants')."""
+    from corerl_jax.mixing import SET_BY_VARIANT, Mixing
+
     for name in SET_BY_VARIANT:
         if isinstance(data, dict) and name in data:
             raise ConfigError(f"mixing.{name}: set by the sweep's variants; write sweep.lams"
@@ -150,6 +177,8 @@ def _learner(algo: str, data: Any, mixing: Mixing):
 
 
 def _build(data: Any) -> Config:
+    from corerl_jax.mixing import Mixing
+
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -196,6 +225,8 @@ def validate(cfg: Config) -> Config:
     are validated), again here so that a config built with ``dataclasses.replace`` is
     checked too; the active one is given the shared ``mixing`` section.
     """
+    from corerl_jax.mixing import Mixing
+
     if cfg.algo not in ALGOS:
         raise ConfigError(f"algo: expected one of {list(ALGOS)}, got {cfg.algo!r}")
     _check_prior_kind(cfg.env.name, cfg.prior.kind)
@@ -238,6 +269,8 @@ def axis_keys(algo: str) -> tuple[str, ...]:
     for those of the mixing section (``lam`` and ``adaptive`` come from the variants):
     changing them needs no new compilation.
     """
+    from corerl_jax.mixing import SET_BY_VARIANT, Mixing
+
     own = [f"{algo}.{n}" for n in fields.traced_names(config_class(algo)) if n != "mixing"]
     mix = [f"mixing.{n}" for n in Mixing.traced_names() if n not in SET_BY_VARIANT]
     return (*own, *mix)
@@ -245,6 +278,8 @@ def axis_keys(algo: str) -> tuple[str, ...]:
 
 def _axis_target(cfg: Config, key: str) -> tuple[str, str]:
     """``(section, field)`` of a ``sweep.axes`` key, or a one-line error naming the key."""
+    from corerl_jax.mixing import MOVED_TO_MIXING
+
     section, _, name = key.partition(".")
     if section == "prior" and name.isidentifier():
         return section, name
@@ -274,6 +309,8 @@ def _validate_axes(cfg: Config) -> dict[str, tuple]:
     ``prior.OPTION`` key takes numbers; its priors are built (and a value that cannot be
     built is refused) by ``sweep.make_priors``, still before compiling.
     """
+    from corerl_jax.mixing import Mixing
+
     if not isinstance(cfg.sweep.axes, dict):
         raise ConfigError(f"sweep.axes: expected a mapping KEY: [values], got {cfg.sweep.axes!r}")
     out: dict[str, tuple] = {}
@@ -322,6 +359,7 @@ def load(path: str | Path) -> Config:
 def to_dict(cfg: Config) -> dict:
     """Plain, JSON-ready mapping of a config (tuples as lists), as its YAML file has it:
     the mixing section once, without the variants' ``lam`` and ``adaptive``."""
+    from corerl_jax.mixing import SET_BY_VARIANT, Mixing
 
     def convert(x: Any) -> Any:
         if isinstance(x, Mixing):
