@@ -29,42 +29,12 @@ from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 with contextlib.redirect_stdout(io.StringIO()):  # mujoco prints about optional 'warp'
     from brax.envs.base import Env, State
 
-
-def computed_once(x: jax.Array) -> jax.Array:
-    """``x`` unchanged, but computed once in the program (bit for bit for finite normal
-    values; a subnormal flushes to zero, as in XLA:CPU's matrix products).
-
-    XLA:CPU copies cheap element-wise work into every fusion that reads its result, and
-    the random-bit hash behind ``jax.random`` is about 150 integer operations: the
-    racecar's three random start values were recomputed in eight kernels of every DDPG
-    chunk, 14 % of its instructions (compile time). ``lax.optimization_barrier`` does
-    not stop that on the CPU; a product with the identity matrix is neither fused nor
-    folded, so ``x`` is computed once and read from memory.
-    """
-    flat = jnp.ravel(x)
-    n = flat.size
-    # at least two columns: XLA rewrites a product over one element as a multiplication
-    padded = jnp.pad(flat, (0, max(0, 2 - n)))
-    eye = jnp.eye(padded.size, dtype=flat.dtype)
-    return (padded[None, :] @ eye)[0, :n].reshape(jnp.shape(x))
-
-
-def normal_once(key: jax.Array, shape: tuple[int, ...] = ()) -> jax.Array:
-    """``jax.random.normal(key, shape)`` (float32), bit for bit, its hash computed once.
-
-    jax draws a normal as ``sqrt(2) erf_inv(u)`` with ``u`` uniform in (-1, 1), and
-    XLA:CPU builds ``erf_inv`` from several kernels that each recompute ``u``'s hash,
-    and copies ``erf_inv`` itself into every kernel that reads the normal: the PPO
-    chunk's action noise was a third of its instructions.
-    """
-    lo = np.nextafter(np.float32(-1.0), np.float32(0.0), dtype=np.float32)
-    u = computed_once(jax.random.uniform(key, shape, jnp.float32, lo, np.float32(1.0)))
-    return computed_once(np.float32(np.sqrt(2)) * jax.lax.erf_inv(u))  # erf_inv once, too
+# the CPU-only compile-time workarounds, importable from here as the envs always did
+from envs_jax.xla_cpu import computed_once, normal_once  # noqa: F401
 
 
 class PureEnv(Env):
