@@ -14,49 +14,56 @@ learner warm to catch such a crash.
 
 A loaded program must be the one compiling would produce, so the key holds everything
 that tracing and compiling read: the source of ``corerl_jax`` and ``envs_jax``; the
-versions of jax, jaxlib and of every library traced through (flax, optax, brax, MuJoCo,
-...); jax's configuration and ``XLA_FLAGS``; the processor (model and instruction-set
-flags); the whole experiment config; the structure, shapes, dtypes and shardings of the
-inputs; the devices; and a fingerprint of the learner object, with every array it holds
-(the car-following env's recorded episodes, the racecar's track, probe states) hashed by
-content. Code from outside these packages (an env or prior given by import path, or
-registered from the user's module) is not in the key, so such programs are never cached:
-they are compiled as usual. Any object the fingerprint cannot read disables the cache for
-that program rather than risk a stale hit. Several processes (``--distributed``) compile
-as usual too.
+versions of Python, jax, jaxlib and of every library traced through (flax, optax, brax,
+MuJoCo, ...); jax's configuration and ``XLA_FLAGS``; the processor (model and
+instruction-set flags); the whole experiment config; the structure, shapes, dtypes and
+shardings of the inputs, with the code of every pytree type among them; the devices; and
+a fingerprint of the learner object, with every array it holds (the car-following env's
+recorded episodes, the racecar's track, probe states) hashed by content. The user's own
+code (an env or prior given by import path, a pytree class of theirs among the inputs)
+enters by its code as loaded (:mod:`corerl_jax.fingerprint`): edit a prior's
+``__call__`` and the key changes. Any object the fingerprint cannot read disables the
+cache for that program, with one log line, rather than risk a stale hit. Several
+processes (``--distributed``) compile as usual too.
+
+Loading an entry unpickles it and runs its machine code, so only entries this user's
+installation wrote are loaded: each file carries an HMAC-SHA256 of its key and content
+under a secret of 32 random bytes kept in ``$XDG_CONFIG_HOME/corerl_jax/program-cache.key``
+(else ``~/.config/...``), created with mode 0600 and outside the cache folder, which
+may be shared. A file without a valid tag (another user's, tampered, truncated) is
+never unpickled: it is compiled again and overwritten. A key file that others can read
+or that another user owns turns the cache off for the process, with one log line.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 import hashlib
+import hmac
 import importlib
 import importlib.metadata
-import inspect
 import json
 import os
 import pickle
+import secrets
 import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 import jax
-import numpy as np
 
 from corerl_jax import compile_cache
+from corerl_jax.fingerprint import PACKAGES, UncacheableError, fingerprint, fingerprint_types
 
-FORMAT = 2  # bump when the layout of a cache file changes (2: compiled executables)
-PACKAGES = ("corerl_jax", "envs_jax")
+__all__ = ["UncacheableError", "compile_program", "fingerprint", "program_key"]
+
+FORMAT = 3  # bump when the layout of a cache file changes (3: an HMAC before the pickle)
+MAGIC = b"corerl-program-3\n"
 TRACED_LIBRARIES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy", "brax", "mujoco",
                     "mujoco-mjx", "playground")
 _SOURCE_DIGEST: str | None = None
-
-
-class UncacheableError(Exception):
-    """The program's inputs hold something the key cannot describe: trace it as usual."""
 
 
 def source_digest() -> str:
@@ -91,104 +98,14 @@ def jax_settings() -> str:
     return repr(sorted((k, repr(v)) for k, v in jax.config.values.items()))
 
 
-def _ours(cls: type) -> bool:
-    return cls.__module__.split(".")[0] in PACKAGES
-
-
-def _covered(obj) -> bool:
-    """Whether the code of ``obj`` (a class or function) is in the key: ours or versioned."""
-    module = (getattr(obj, "__module__", None) or "").split(".")[0]
-    return module in PACKAGES or module.replace("_", "-") in TRACED_LIBRARIES or module in (
-        "builtins", "jaxlib", "numpy", "math", "functools", "operator")
-
-
-def fingerprint(obj, h=None, _seen: set | None = None, _depth: int = 0):
-    """Hash an object graph by content: arrays by their bytes, plain values by repr.
-
-    Walks dicts, sequences, dataclasses, pytrees and this project's own objects (their
-    ``__dict__``); classes and functions count by name where their code is in the key.
-    Raises :class:`UncacheableError` on anything else (code from outside this project, or an
-    object of another library that is not a pytree): no key is better than a wrong one.
-    """
-    h = hashlib.sha256() if h is None else h
-    seen = set() if _seen is None else _seen
-    if _depth > 50:
-        raise UncacheableError("the learner's object graph is too deep to fingerprint")
-    upd = h.update
-    if obj is None or isinstance(obj, bool | int | float | complex | str | bytes | np.dtype):
-        upd(f"{type(obj).__name__}:{obj!r};".encode())
-        return h
-    if isinstance(obj, np.ndarray | np.generic | jax.Array):
-        a = np.asarray(obj)
-        upd(f"array:{a.dtype}:{a.shape};".encode())
-        upd(np.ascontiguousarray(a).tobytes())
-        return h
-    if id(obj) in seen:
-        upd(b"<seen>;")
-        return h
-    seen.add(id(obj))
-
-    def rec(x):
-        fingerprint(x, h, seen, _depth + 1)
-
-    cls = type(obj)
-    upd(f"{cls.__module__}.{cls.__qualname__}:".encode())
-    if isinstance(obj, dict):
-        upd(f"{len(obj)};".encode())
-        for k, v in obj.items():
-            rec(k)
-            rec(v)
-    elif isinstance(obj, list | tuple | set | frozenset):
-        items = sorted(obj, key=repr) if isinstance(obj, set | frozenset) else obj
-        upd(f"{len(items)};".encode())
-        for v in items:
-            rec(v)
-    elif isinstance(obj, functools.partial):
-        rec((obj.func, obj.args, obj.keywords))
-    elif hasattr(obj, "__wrapped__") and callable(obj):  # jax.jit, functools.wraps
-        rec(obj.__wrapped__)
-    elif isinstance(obj, type) or inspect.isroutine(obj):
-        if not _covered(obj):
-            raise UncacheableError(f"{getattr(obj, '__qualname__', obj)!r} is code from outside"
-                              f" {'/'.join(PACKAGES)}")
-        upd(f"code:{obj.__module__}.{getattr(obj, '__qualname__', repr(obj))};".encode())
-        if inspect.ismethod(obj):
-            rec(obj.__self__)
-    elif not _covered(cls):
-        raise UncacheableError(f"a {cls.__module__}.{cls.__qualname__} is code from outside"
-                          f" {'/'.join(PACKAGES)}")
-    elif dataclasses.is_dataclass(obj):  # flax modules and structs included
-        for f in dataclasses.fields(obj):
-            if f.name not in ("parent", "name") or not _is_module(obj):
-                upd(f"{f.name}=".encode())
-                rec(getattr(obj, f.name, None))
-    elif _ours(cls):
-        rec(vars(obj))
-    else:
-        leaves, treedef = jax.tree.flatten(obj)
-        if not leaves or (len(leaves) == 1 and leaves[0] is obj):
-            raise UncacheableError(f"cannot fingerprint a {cls.__module__}.{cls.__qualname__}")
-        upd(str(treedef).encode())
-        for leaf in leaves:
-            rec(leaf)
-    return h
-
-
-def _is_module(obj) -> bool:
-    """A flax ``nn.Module`` (its ``parent`` and ``name`` are bookkeeping, not content)."""
-    try:
-        import flax.linen as nn
-    except ImportError:  # pragma: no cover
-        return False
-    return isinstance(obj, nn.Module)
-
-
 def program_key(name: str, args, *, context) -> str:
     """The cache key of program ``name`` called on ``args``, built in the learner ``context``.
 
-    Raises :class:`UncacheableError` where the context holds code from outside this project.
+    Raises :class:`UncacheableError` where the context or the inputs hold something the
+    fingerprint cannot read, or where this installation has no usable secret key.
     """
     leaves, treedef = jax.tree.flatten(args)
+    secret_key()  # no readable secret: nothing can be loaded, so nothing is cached
     avals = [(tuple(x.shape), str(x.dtype), str(getattr(x, "sharding", None)))
              for x in leaves]
     h = hashlib.sha256()
@@ -201,6 +118,7 @@ def program_key(name: str, args, *, context) -> str:
                          "host": compile_cache.host_tag(),
                          "xla_flags": os.environ.get("XLA_FLAGS", "")},
                         sort_keys=True).encode())
+    fingerprint_types(treedef, h)  # the code of the inputs' pytree types (a user's prior)
     fingerprint(context, h)
     return h.hexdigest()
 
@@ -236,12 +154,12 @@ def compile_program(fn: Callable, args: tuple, *, name: str, context, folder: Pa
     if key is None:
         return Program(fn.lower(*args).compile(), loaded=False)
     path = Path(folder) / f"{name}-{key[:48]}.bin"
-    found = _load(path, devices)
+    found = _load(path, key, devices)
     if found is not None:
         return Program(found, loaded=True, key=key)
     with _no_xla_cache_write():  # this cache keeps it; XLA's would store it a second time
         compiled = fn.lower(*args).compile()
-    _store(path, compiled)
+    _store(path, key, compiled)
     return Program(compiled, loaded=False, key=key)
 
 
@@ -262,24 +180,70 @@ def _no_xla_cache_write():
         yield
 
 
-def _load(path: Path, devices):
-    """The executable stored at ``path``, loaded on ``devices``; None when absent or unreadable."""
+def key_file() -> Path:
+    """Where the installation's secret key lives: the user's config folder, never the cache."""
+    base = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
+    return Path(base).expanduser() / "corerl_jax" / "program-cache.key"
+
+
+def secret_key() -> bytes:
+    """The 32-byte secret that tags this installation's entries, created on first use.
+
+    Raises :class:`UncacheableError` when it cannot be created or read, or when others
+    could read it (group/other permission bits, another owner): its tags would prove
+    nothing then.
+    """
+    path = key_file()
+    try:
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".key-")  # mode 0600
+            with os.fdopen(fd, "wb") as f:
+                f.write(secrets.token_bytes(32))
+            try:
+                os.link(tmp, path)  # atomic, and never replaces a key another process made
+            except FileExistsError:
+                pass
+            finally:
+                os.unlink(tmp)
+        st = path.stat()
+        if st.st_mode & 0o077 or (hasattr(os, "getuid") and st.st_uid != os.getuid()):
+            raise UncacheableError(f"the key file {path} is readable by others or not this"
+                                   " user's (expected mode 0600)")
+        secret = path.read_bytes()
+    except OSError as e:
+        raise UncacheableError(f"no usable key file {path} ({e.strerror or e})") from None
+    if len(secret) != 32:
+        raise UncacheableError(f"the key file {path} does not hold a 32-byte key")
+    return secret
+
+
+def _tag(key: str, blob: bytes) -> bytes:
+    return hmac.new(secret_key(), key.encode() + b"\0" + blob, hashlib.sha256).digest()
+
+
+def _load(path: Path, key: str, devices):
+    """The executable stored at ``path`` under ``key``, loaded on ``devices``; None when
+    absent, unreadable, or not tagged by this installation (then it is not unpickled)."""
     from jax.experimental import serialize_executable
 
     try:
-        payload = pickle.loads(path.read_bytes())
-        if payload.get("format") != FORMAT:
+        data = path.read_bytes()
+        head, tag, blob = data[:len(MAGIC)], data[len(MAGIC):len(MAGIC) + 32], data[
+            len(MAGIC) + 32:]
+        if head != MAGIC or not hmac.compare_digest(tag, _tag(key, blob)):
             return None
+        payload = pickle.loads(blob)  # written by this installation (checked above)
         return serialize_executable.deserialize_and_load(
             payload["executable"], payload["in_tree"], payload["out_tree"],
             execution_devices=list(devices))
-    except FileNotFoundError:
+    except (FileNotFoundError, UncacheableError):
         return None
-    except Exception:  # a corrupt or foreign file: compile again, and overwrite it
+    except Exception:  # a corrupt file: compile again, and overwrite it
         return None
 
 
-def _store(path: Path, compiled) -> None:
+def _store(path: Path, key: str, compiled) -> None:
     """Write atomically (a crash leaves no half file); an unwritable folder or an
     executable XLA cannot serialize is no error: the next run compiles again."""
     from jax.experimental import serialize_executable
@@ -288,13 +252,14 @@ def _store(path: Path, compiled) -> None:
         executable, in_tree, out_tree = serialize_executable.serialize(compiled)
         blob = pickle.dumps({"format": FORMAT, "executable": executable, "in_tree": in_tree,
                              "out_tree": out_tree})
+        data = MAGIC + _tag(key, blob) + blob
     except Exception:
         return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
-            f.write(blob)
+            f.write(data)
         os.replace(tmp, path)
     except OSError:
         pass

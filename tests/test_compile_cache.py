@@ -40,6 +40,7 @@ def _sweep(out, cache, *flags, config="tests/configs/tiny.yaml"):
     env = {k: v for k, v in os.environ.items()
            if k not in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR", compile_cache.ENV_OFF)}
     env[compile_cache.ENV_DIR] = str(cache)
+    env["XDG_CONFIG_HOME"] = str(Path(cache).parent / "config")  # the program cache's secret
     res = subprocess.run([sys.executable, "-m", "corerl_jax.sweep", config,
                           "--out", str(out), "--no-progress", "--no-figures", *flags],
                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=600,

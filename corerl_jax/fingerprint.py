@@ -1,0 +1,276 @@
+"""A content hash of an object graph, code included: what the program cache keys on.
+
+Arrays count by their bytes and plain values by repr; dicts, sequences, dataclasses,
+pytrees and objects with a ``__dict__`` by their content. Code counts by where it comes
+from:
+
+* ``corerl_jax`` and ``envs_jax``: by name (the program cache hashes their source files);
+* the standard library and installed libraries (site-packages): by name, their versions
+  being in the key (Python's, and each library's distribution version);
+* anything else, i.e. the user's own code (a module on ``sys.path``, an editable install,
+  ``__main__``, a notebook): by the code as loaded. A user module counts whole: the
+  bytecode and constants of every function and class it defines, its plain globals
+  (numbers, strings, arrays), and, the same way, every other user module it refers to.
+  Editing a prior's ``__call__`` thus changes the hash, and an edit to a file that was
+  not re-imported does not (the process still runs the old code).
+
+What it cannot read raises :class:`UncacheableError` (no key is better than a wrong one):
+a compiled extension outside site-packages, an object that is neither plain, a pytree nor
+has a ``__dict__``. Not seen: code reached only at run time by name
+(``importlib.import_module`` inside a function), and module globals it cannot hash
+(locks, loggers, handles), which count by their type only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import importlib.metadata
+import inspect
+import site
+import sys
+import sysconfig
+import types
+from pathlib import Path
+
+import jax
+import numpy as np
+
+PACKAGES = ("corerl_jax", "envs_jax")
+_PLAIN = (type(None), bool, int, float, complex, str, bytes, np.dtype, type(Ellipsis))
+_MAX_DEPTH = 50
+
+
+class UncacheableError(Exception):
+    """The program's inputs hold something the key cannot describe: trace it as usual."""
+
+
+def fingerprint(obj, h=None):
+    """``h`` (a new sha256 when None) updated with the content of ``obj``; returns ``h``."""
+    h = hashlib.sha256() if h is None else h
+    _Walker(h).value(obj)
+    return h
+
+
+def fingerprint_types(treedef, h) -> None:
+    """``h`` updated with every node type of a pytree structure (its code, as above) and
+    every node's auxiliary data (a flax struct's static fields, a dict's keys)."""
+    walker = _Walker(h)
+    stack = [treedef]
+    while stack:
+        node = stack.pop()
+        data = node.node_data()
+        if data is not None:
+            walker.code(data[0])
+            walker.value(data[1])
+        stack.extend(reversed(node.children()))
+
+
+@functools.cache
+def _library_roots() -> tuple[str, ...]:
+    roots = {sysconfig.get_paths()[k] for k in ("purelib", "platlib")}
+    roots.update(getattr(site, "getsitepackages", list)())
+    return tuple(str(Path(r).resolve()) for r in roots)
+
+
+@functools.cache
+def _distributions() -> dict[str, list[str]]:
+    return importlib.metadata.packages_distributions()
+
+
+def origin(module_name: str) -> str:
+    """Where a module's code comes from: ``ours``, ``stdlib``, ``lib:<dist>==<version>``,
+    or ``user`` (its code is hashed)."""
+    top = module_name.split(".")[0]
+    if top in PACKAGES:
+        return "ours"
+    if top in sys.stdlib_module_names or top in sys.builtin_module_names:
+        return "stdlib"
+    module = sys.modules.get(module_name) or sys.modules.get(top)
+    file = getattr(module, "__file__", None)
+    if file and str(Path(file).resolve()).startswith(_library_roots()):
+        dists = _distributions().get(top, [])
+        versions = [f"{d}=={importlib.metadata.version(d)}" for d in sorted(set(dists))]
+        return "lib:" + (",".join(versions) or top)
+    return "user"
+
+
+class _Walker:
+    """One hash, with the objects and user modules already visited (cycles, repeats)."""
+
+    def __init__(self, h):
+        self.h = h
+        self.seen: set[int] = set()
+        self.defined_ids: set[int] = set()
+        self.modules: set[str] = set()
+        self.depth = 0
+
+    def put(self, text: str) -> None:
+        self.h.update(text.encode())
+
+    def value(self, obj) -> None:
+        if isinstance(obj, _PLAIN):
+            self.put(f"{type(obj).__name__}:{obj!r};")
+            return
+        if isinstance(obj, np.ndarray | np.generic | jax.Array):
+            a = np.asarray(obj)
+            self.put(f"array:{a.dtype}:{a.shape};")
+            self.h.update(np.ascontiguousarray(a).tobytes())
+            return
+        if id(obj) in self.seen:
+            self.put("<seen>;")
+            return
+        if self.depth > _MAX_DEPTH:
+            raise UncacheableError("the object graph is too deep to fingerprint")
+        self.seen.add(id(obj))
+        self.depth += 1
+        try:
+            self._compound(obj)
+        finally:
+            self.depth -= 1
+
+    def _compound(self, obj) -> None:
+        cls = type(obj)
+        if isinstance(obj, type) or inspect.isroutine(obj):
+            self.code(obj)
+            return
+        if isinstance(obj, types.ModuleType):
+            self.put(f"module:{obj.__name__};")
+            self.module(obj.__name__)
+            return
+        self.code(cls)
+        if isinstance(obj, dict):
+            self.put(f"{len(obj)};")
+            for k, v in obj.items():
+                self.value(k)
+                self.value(v)
+        elif isinstance(obj, list | tuple | set | frozenset):
+            items = sorted(obj, key=repr) if isinstance(obj, set | frozenset) else obj
+            self.put(f"{len(items)};")
+            for v in items:
+                self.value(v)
+        elif isinstance(obj, functools.partial):
+            self.value((obj.func, obj.args, obj.keywords))
+        elif hasattr(obj, "__wrapped__") and callable(obj):  # jax.jit, functools.wraps
+            self.value(obj.__wrapped__)
+        elif isinstance(obj, property | staticmethod | classmethod):
+            self.value([getattr(obj, n, None) for n in ("fget", "fset", "fdel", "__func__")])
+        elif dataclasses.is_dataclass(obj):  # flax modules and structs included
+            for f in dataclasses.fields(obj):
+                if f.name not in ("parent", "name") or not _is_flax_module(obj):
+                    self.put(f"{f.name}=")
+                    self.value(getattr(obj, f.name, None))
+        elif hasattr(obj, "__dict__") and origin(cls.__module__) in ("ours", "user"):
+            self.value(vars(obj))
+        else:
+            leaves, treedef = jax.tree.flatten(obj)
+            if not leaves or (len(leaves) == 1 and leaves[0] is obj):
+                raise UncacheableError(f"cannot fingerprint a {cls.__module__}.{cls.__qualname__}")
+            fingerprint_types(treedef, self.h)
+            for leaf in leaves:
+                self.value(leaf)
+
+    def code(self, obj) -> None:
+        """A class or function: by name where it is versioned, else by its code."""
+        owner = getattr(obj, "__module__", None) or ""
+        name = getattr(obj, "__qualname__", None) or getattr(obj, "__name__", repr(obj))
+        self.put(f"code:{owner}.{name};")
+        if inspect.ismethod(obj):
+            self.value(obj.__self__)
+            obj = obj.__func__
+        where = origin(owner) if owner else "user"
+        if where != "user":
+            self.put(f"{where};")
+            if where == "ours" and isinstance(obj, types.FunctionType):
+                self._closure(obj)  # our closures hold data too
+            return
+        if owner and owner not in sys.modules:
+            raise UncacheableError(f"{owner}.{name}: its module is not imported")
+        if owner:
+            self.module(owner)
+        self.defined(obj)
+
+    def module(self, name: str) -> None:
+        """A user module whole: everything it defines, its plain globals, its user imports."""
+        if name in self.modules or origin(name) != "user":
+            return
+        self.modules.add(name)
+        module = sys.modules.get(name)
+        if module is None:
+            raise UncacheableError(f"module {name} is not imported")
+        self.put(f"module:{name}{{")
+        for attr, v in sorted(vars(module).items()):
+            if attr.startswith("__"):
+                continue
+            self.put(f"{attr}=")
+            if isinstance(v, types.ModuleType):
+                self.put(f"module:{v.__name__};")
+                self.module(v.__name__)
+            elif isinstance(v, type) or inspect.isroutine(v):
+                self.code(v)
+            else:
+                try:
+                    self.value(v)
+                except UncacheableError:
+                    self.put(f"opaque:{type(v).__module__}.{type(v).__qualname__};")
+        self.put("}")
+
+    def defined(self, obj) -> None:
+        """The code of a user function or class (methods, constants, bases)."""
+        if id(obj) in self.defined_ids:
+            self.put("<seen>;")
+            return
+        self.defined_ids.add(id(obj))
+        if isinstance(obj, types.FunctionType):
+            self.bytecode(obj.__code__)
+            self._function_data(obj)
+        elif isinstance(obj, type):
+            for base in obj.__mro__[1:]:
+                self.code(base)
+            for attr, v in sorted(vars(obj).items()):
+                if attr in ("__dict__", "__weakref__", "__doc__", "__module__", "__qualname__"):
+                    continue
+                self.put(f".{attr}=")
+                try:
+                    self.value(v)
+                except UncacheableError:  # jax/dataclass bookkeeping (field tables, ...)
+                    self.put(f"opaque:{type(v).__qualname__};")
+        elif getattr(obj, "__wrapped__", None) is not None:  # a decorated function
+            self.value(obj.__wrapped__)
+        elif hasattr(obj, "__dict__"):  # a callable object
+            self.value(vars(obj))
+        else:
+            raise UncacheableError(f"the code of {obj!r} cannot be read (not Python source)")
+
+    def _function_data(self, fn: types.FunctionType) -> None:
+        """What a function holds besides its code: defaults and closed-over values."""
+        self.value((fn.__defaults__, fn.__kwdefaults__))
+        self._closure(fn)
+
+    def _closure(self, fn: types.FunctionType) -> None:
+        for cell in fn.__closure__ or ():
+            try:
+                self.value(cell.cell_contents)
+            except ValueError:  # an empty cell
+                self.put("<empty>;")
+
+    def bytecode(self, code: types.CodeType) -> None:
+        self.put(f"bytecode:{code.co_argcount},{code.co_posonlyargcount},"
+                 f"{code.co_kwonlyargcount},{code.co_flags};")
+        self.h.update(code.co_code)
+        self.value((code.co_names, code.co_varnames, code.co_freevars, code.co_cellvars))
+        for c in code.co_consts:
+            if isinstance(c, types.CodeType):
+                self.bytecode(c)
+            else:
+                self.value(c)
+
+
+def _is_flax_module(obj) -> bool:
+    """A flax ``nn.Module`` (its ``parent`` and ``name`` are bookkeeping, not content)."""
+    try:
+        import flax.linen as nn
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(obj, nn.Module)
