@@ -2,7 +2,7 @@
 
 A checkpoint is taken after a chunk of episodes and holds everything a run needs to go
 on bit for bit: parameters, optimiser states, target networks, replay buffers, RNG keys
-(the exploration noise is reset at every episode start, so it needs no saving) and
+(and the exploration noise's state, which ``noise_reset: never`` carries across chunks) and
 counters — the learner's state pytree as it is — plus the per-episode metrics gathered
 so far and a small JSON record (chunks done, the resolved config, the device split).
 orbax writes each step to a temporary directory and renames it when complete, so a kill

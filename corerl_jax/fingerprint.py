@@ -107,9 +107,11 @@ class _Walker:
         self.depth = 0
 
     def put(self, text: str) -> None:
+        """Hash a marker (a type name, a field name): keeps neighbouring values apart."""
         self.h.update(text.encode())
 
     def value(self, obj) -> None:
+        """Any object, by content (see the module docstring)."""
         if isinstance(obj, _PLAIN):
             self.put(f"{type(obj).__name__}:{obj!r};")
             return
@@ -256,6 +258,7 @@ class _Walker:
                 self.put("<empty>;")
 
     def bytecode(self, code: types.CodeType) -> None:
+        """A code object: its instructions, names and constants (nested code included)."""
         self.put(f"bytecode:{code.co_argcount},{code.co_posonlyargcount},"
                  f"{code.co_kwonlyargcount},{code.co_flags};")
         self.h.update(code.co_code)

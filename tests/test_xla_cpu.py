@@ -112,3 +112,17 @@ def test_unrolled_threefry_warns_once_when_it_cannot_install(monkeypatch):
         warnings.simplefilter("error")
         with unrolled_threefry():  # once only; and the block still runs
             assert "stablehlo.while" in _lowered().as_text()
+
+
+def test_the_priors_product_is_stated_at_highest_precision_and_changes_no_cpu_bit():
+    """The certificate's claims assume ``u = K s`` in float32: a GPU must not run it at
+    TF32, and stating HIGHEST changes nothing on the CPU."""
+    from corerl_jax.priors.linear import LinearPrior
+
+    keys = jax.random.split(jax.random.PRNGKey(7), 3)
+    prior = LinearPrior(K=jax.random.normal(keys[0], (1, 4)) * 30.0, u_max=jnp.full(1, 1e4))
+    obs = jax.random.normal(keys[1], (64, 4))
+    cuda = _exported(jax.vmap(prior), "cuda", jax.ShapeDtypeStruct((64, 4), jnp.float32))
+    assert "dot_general" in cuda and "precision = [HIGHEST, HIGHEST]" in cuda
+    plain = jax.jit(jax.vmap(lambda o: jnp.clip(prior.K @ o, -prior.u_max, prior.u_max)))
+    np.testing.assert_array_equal(jax.jit(jax.vmap(prior))(obs), plain(obs))

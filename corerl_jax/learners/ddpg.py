@@ -309,7 +309,8 @@ class DDPG:
             acc = {
                 "ep": episode_lib.update(
                     acc["ep"], env, alive=alive, t=t, reward=es_next.reward, lam=lam, td=td,
-                    lam_max=hp.lam_max, u_rl=u_rl, u_prior=u_prior, low=self.low,
+                    lam_max=hp.lam_max, adaptive=hp.adaptive, u_rl=u_rl, u_prior=u_prior,
+                    low=self.low,
                     high=self.high, state=es.pipeline_state, action=action,
                     next_state=es_next.pipeline_state),
                 "closs": acc["closs"] + do * closs,

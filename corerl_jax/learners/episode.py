@@ -45,12 +45,13 @@ def init(env, x0) -> dict:
             "stats": episode_stats.init(env)}
 
 
-def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, u_rl, u_prior, low, high,
-           state, action, next_state) -> dict:
+def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, adaptive, u_rl, u_prior, low,
+           high, state, action, next_state) -> dict:
     """``acc`` after one step (every argument a single run's, unbatched).
 
     ``alive`` masks steps after the episode ended; ``td`` is the TD error the adaptive rule
-    saw at step ``t`` (meaningless at ``t == 0``, which has no previous step, and skipped).
+    saw at step ``t`` (meaningless at ``t == 0``, which has no previous step, and skipped);
+    ``adaptive`` (bool) whether ``lam`` comes from the adaptive rule.
     """
     m = alive.astype(jnp.float32)
     m_td = m * (t > 0)
@@ -63,7 +64,9 @@ def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, u_rl, u_prior,
         "n": acc["n"] + m,
         "td_abs": acc["td_abs"] + m_td * jnp.abs(td),
         "n_td": acc["n_td"] + m_td,
-        "lam_sat": acc["lam_sat"] + m * (lam >= LAM_SATURATED * lam_max),
+        # a fixed lambda does not saturate (it ignores lam_max): NaN, not a share
+        "lam_sat": jnp.where(adaptive, acc["lam_sat"] + m * (lam >= LAM_SATURATED * lam_max),
+                             jnp.nan),
         "dev": jax.tree.map(lambda a, d: jnp.where(alive, jnp.maximum(a, d), a), acc["dev"],
                             env.deviation_metrics(next_state)),
         "stats": episode_stats.update(env, acc["stats"], env.step_stats(state, action,
@@ -133,7 +136,7 @@ def finalize(acc: dict, *, prior_return, prior_stats, eval_return, is_diverged,
         "improvement": acc["ret"] - prior_return,
         "lam_mean": acc["lam"] / n,
         # what adaptive lambda saw: mean |TD error| (steps 1..T-1), share of steps mixed at
-        # >= 0.9 lam_max (saturated)
+        # >= 0.9 lam_max (saturated; NaN for a fixed lambda)
         "td_abs_mean": acc["td_abs"] / jnp.maximum(acc["n_td"], 1.0),
         "lam_sat_frac": acc["lam_sat"] / n,
         "eval_return": eval_return,

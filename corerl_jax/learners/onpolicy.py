@@ -313,7 +313,8 @@ class OnPolicyLearner:
             m = alive.astype(jnp.float32)
             acc = episode_lib.update(
                 acc, env, alive=alive, t=t, reward=es_next.reward, lam=lam, td=delta,
-                lam_max=hp.lam_max, u_rl=u_rl, u_prior=u_prior, low=self.low, high=self.high,
+                lam_max=hp.lam_max, adaptive=hp.adaptive, u_rl=u_rl, u_prior=u_prior,
+                low=self.low, high=self.high,
                 state=es.pipeline_state, action=action, next_state=es_next.pipeline_state)
             terminated = es_next.done * (1.0 - es_next.info["truncation"])
             out = (obs, u_rl, log_prob, mean, v, es_next.reward, terminated, es_next.done, m)

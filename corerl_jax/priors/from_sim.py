@@ -67,7 +67,8 @@ class AffinePrior:
     high: jax.Array
 
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return jnp.clip(self.u0 + self.K @ (obs - self.obs0), self.low, self.high)
+        du = jnp.matmul(self.K, obs - self.obs0, precision=jax.lax.Precision.HIGHEST)  # no TF32
+        return jnp.clip(self.u0 + du, self.low, self.high)
 
 
 # =====================================================================================

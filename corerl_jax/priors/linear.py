@@ -79,7 +79,10 @@ def prior_action(prior: LinearPrior, obs: jax.Array) -> jax.Array:
             f"prior_action: obs must have shape ({prior.K.shape[-1]},) (vmap over a batch), "
             f"got {obs.shape}"
         )
-    return jnp.clip(prior.K @ obs, -prior.u_max, prior.u_max)
+    # HIGHEST: the certificate's claims assume u = K s in float32; a GPU's default (TF32)
+    # would round K and s to a 10-bit mantissa (the CPU computes float32 either way)
+    u = jnp.matmul(prior.K, obs, precision=jax.lax.Precision.HIGHEST)
+    return jnp.clip(u, -prior.u_max, prior.u_max)
 
 
 def make_linear_prior(K, u_max) -> LinearPrior:

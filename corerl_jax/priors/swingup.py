@@ -68,7 +68,8 @@ class EnergyLQRPrior:
         cos, rate = obs[1], obs[2]
         energy = 0.5 * self.inertia * rate**2 + self.mgl * cos
         pump = self.energy_gain * (self.mgl - energy) * rate
-        lqr = self.u0 + self.K @ (obs - self.obs0)
+        lqr = self.u0 + jnp.matmul(self.K, obs - self.obs0,
+                                   precision=jax.lax.Precision.HIGHEST)  # no TF32
         u = jnp.where(cos > self.switch_cos, lqr, pump * jnp.ones_like(self.u0))
         return jnp.clip(u, self.low, self.high)
 
