@@ -204,10 +204,13 @@ def secret_key() -> bytes:
                 os.link(tmp, path)  # atomic, and never replaces a key another process made
             except FileExistsError:
                 pass
+            except OSError:  # no hard links on this file system: the last writer's key wins
+                os.replace(tmp, path)
             finally:
-                os.unlink(tmp)
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(tmp)
         st = path.stat()
-        if st.st_mode & 0o077 or (hasattr(os, "getuid") and st.st_uid != os.getuid()):
+        if os.name == "posix" and (st.st_mode & 0o077 or st.st_uid != os.getuid()):
             raise UncacheableError(f"the key file {path} is readable by others or not this"
                                    " user's (expected mode 0600)")
         secret = path.read_bytes()
