@@ -103,6 +103,7 @@ class _Walker:
         self.h = h
         self.seen: set[int] = set()
         self.defined_ids: set[int] = set()
+        self.keep: list = []  # what ``seen`` names stays alive: no id is reused in the walk
         self.modules: set[str] = set()
         self.depth = 0
 
@@ -126,6 +127,7 @@ class _Walker:
         if self.depth > _MAX_DEPTH:
             raise UncacheableError("the object graph is too deep to fingerprint")
         self.seen.add(id(obj))
+        self.keep.append(obj)
         self.depth += 1
         try:
             self._compound(obj)
@@ -224,6 +226,7 @@ class _Walker:
             self.put("<seen>;")
             return
         self.defined_ids.add(id(obj))
+        self.keep.append(obj)
         if isinstance(obj, types.FunctionType):
             self.bytecode(obj.__code__)
             self._function_data(obj)

@@ -3,6 +3,7 @@ cannot describe, and a loaded program must compute what the traced one does."""
 
 import dataclasses
 import functools
+import hashlib
 import importlib
 import os
 import pickle
@@ -252,3 +253,18 @@ def test_a_sweep_with_a_users_prior_replays_no_stale_program(tmp_path, monkeypat
     edited = run("-(self.k @ obs)")  # pushes the pole the wrong way
     assert edited[0] == "traced"
     assert not np.array_equal(edited[1], first[1])
+
+
+def test_a_structure_is_hashed_whole_however_its_parts_are_made():
+    """Node data is made afresh by each call (a dict's key list): a freed one's id, reused
+    by the next, must not pass for an object already hashed (it once did, at random)."""
+    from corerl_jax.fingerprint import fingerprint_types
+
+    def digest(tree):
+        h = hashlib.sha256()
+        fingerprint_types(jax.tree.structure(tree), h)
+        return h.hexdigest()
+
+    one, other = {"a": {"x": 1}, "b": {"y": 1}}, {"a": {"x": 1}, "b": {"z": 1}}
+    assert digest(one) == digest({"a": {"x": 2}, "b": {"y": 3}})  # leaves are not structure
+    assert digest(one) != digest(other)
