@@ -39,8 +39,8 @@ def test_exported_for_cuda_there_is_no_identity_product():
 
 def test_switched_off_the_programs_compute_the_same_bits(monkeypatch):
     keys = jax.random.split(jax.random.PRNGKey(3), 8)
-    starts = {name: envs_jax.make(name).sample_initial_state for name in
-              ("cartpole", "car_following")}  # (racecar: tests/test_racecar.py)
+    # (the racecar's and car following's draws: tests/test_racecar.py, _uses_both)
+    starts = {"cartpole": envs_jax.make("cartpole").sample_initial_state}
 
     def run():  # fresh functions: jax caches traces by function
         out = {n: jax.jit(jax.vmap(lambda k, f=f: f(k)))(keys) for n, f in starts.items()}
