@@ -6,7 +6,8 @@ from:
 
 * ``corerl_jax`` and ``envs_jax``: by name (the program cache hashes their source files);
 * the standard library and installed libraries (site-packages): by name, their versions
-  being in the key (Python's, and each library's distribution version);
+  being in the key (Python's, and each library's distribution version, else the hash of
+  the module's file);
 * anything else, i.e. the user's own code (a module on ``sys.path``, an editable install,
   ``__main__``, a notebook): by the code as loaded. A user module counts whole: the
   bytecode and constants of every function and class it defines, its plain globals
@@ -74,14 +75,21 @@ def _library_roots() -> tuple[str, ...]:
     return tuple(str(Path(r).resolve()) for r in roots)
 
 
-@functools.cache
-def _distributions() -> dict[str, list[str]]:
-    return importlib.metadata.packages_distributions()
+_ORIGINS: dict[str, str] = {}  # every answer but "user" (a user module may be imported later)
 
 
 def origin(module_name: str) -> str:
     """Where a module's code comes from: ``ours``, ``stdlib``, ``lib:<dist>==<version>``,
     or ``user`` (its code is hashed)."""
+    if module_name not in _ORIGINS:
+        where = _origin(module_name)
+        if where != "user":
+            _ORIGINS[module_name] = where
+        return where
+    return _ORIGINS[module_name]
+
+
+def _origin(module_name: str) -> str:
     top = module_name.split(".")[0]
     if top in PACKAGES:
         return "ours"
@@ -90,10 +98,27 @@ def origin(module_name: str) -> str:
     module = sys.modules.get(module_name) or sys.modules.get(top)
     file = getattr(module, "__file__", None)
     if file and str(Path(file).resolve()).startswith(_library_roots()):
-        dists = _distributions().get(top, [])
-        versions = [f"{d}=={importlib.metadata.version(d)}" for d in sorted(set(dists))]
-        return "lib:" + (",".join(versions) or top)
+        return "lib:" + (_library_version(top) or _file_digest(file))
     return "user"
+
+
+@functools.cache
+def _library_version(top: str) -> str | None:
+    """``<distribution>==<version>`` of an installed top-level module, when it is named as
+    it imports (most are); None otherwise."""
+    for name in (top, top.replace("_", "-")):
+        try:
+            return f"{name}=={importlib.metadata.version(name)}"
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return None
+
+
+@functools.cache
+def _file_digest(file: str) -> str:
+    """sha256 of an installed module's file (a library whose distribution is named apart,
+    e.g. PyYAML's ``yaml``: finding it would scan every installed distribution)."""
+    return hashlib.sha256(Path(file).read_bytes()).hexdigest()
 
 
 class _Walker:
