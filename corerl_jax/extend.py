@@ -10,6 +10,10 @@ callable, wrong shapes) is a one-line :class:`ConfigError` here, from abstract e
 
 from __future__ import annotations
 
+import inspect
+import os
+import traceback
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -37,6 +41,7 @@ def check_env(env: envs_jax.PureEnv, name: str) -> None:
         v = getattr(env, attr)
         if not isinstance(v, int | np.integer) or v <= 0:
             raise ConfigError(f"env {name!r}: {attr} must be a positive integer, got {v!r}")
+    check_hooks(env, name)  # first: a broken hook is named, not "reset() fails"
     try:
         state = jax.eval_shape(env.reset, jax.ShapeDtypeStruct((2,), jnp.uint32))
         low, high = jnp.shape(env.action_low), jnp.shape(env.action_high)
@@ -53,6 +58,114 @@ def check_env(env: envs_jax.PureEnv, name: str) -> None:
         if got != (env.act_size,):
             raise ConfigError(f"env {name!r}: {what} has shape {got}, expected"
                               f" ({env.act_size},)")
+
+
+def check_hooks(env: envs_jax.PureEnv, name: str) -> None:
+    """``ConfigError`` unless every hook traces on the declared shapes and returns them.
+
+    Each hook (``sample_initial_state``, ``next_state``, ``observe``, ``reward``,
+    ``terminated``, ``deviation_metrics``, ``step_stats``, then ``step`` as a whole) is
+    evaluated abstractly (``jax.eval_shape``: nothing runs or compiles). A wrong shape, or
+    an error while tracing (a Python ``if`` on a traced value, an index out of range), is
+    one line naming the hook, its file and line, and what was expected: otherwise it
+    would surface as a long traceback from deep inside the compiled learner. Only the
+    hooks written outside ``envs_jax`` are traced (the built-in envs' are tested; tracing
+    a brax pipeline's several times would add seconds to every start).
+    """
+    if not any(_users(env, hook) for hook in HOOKS):
+        return
+    n, a = env.physical_state_size, env.act_size
+    f32 = jnp.float32
+    x = jax.ShapeDtypeStruct((n,), f32)
+    u = jax.ShapeDtypeStruct((a,), f32)
+    key = jax.ShapeDtypeStruct((2,), jnp.uint32)
+    scalar = "a scalar, shape ()"
+    checks = (  # hook, abstract arguments, the shape it must return, what that is
+        ("sample_initial_state", (key,), (n,), f"the physical state, shape ({n},)"),
+        ("next_state", (x, u), (n,), f"the next physical state, shape ({n},)"),
+        ("observe", (x,), (env.obs_size,), f"the observation, shape ({env.obs_size},)"),
+        ("reward", (x, u, x), (), scalar),
+        ("terminated", (x,), (), f"{scalar} (0./1.)"),
+    )
+    for hook, args, shape, what in checks:
+        if not _users(env, hook):
+            continue
+        out = _trace_hook(env, name, hook, args, what)
+        got = getattr(out, "shape", None)
+        if got != shape or not (jnp.issubdtype(out.dtype, jnp.number)
+                                or out.dtype == jnp.bool_):
+            shown = f"shape {got}" if got is not None else type(out).__name__
+            raise ConfigError(f"{_where(env, name, hook)} returns {shown}"
+                              f"{'' if got is None else ' ' + str(out.dtype)}, expected"
+                              f" {what}")
+    stats = (("deviation_metrics", (x,)), ("step_stats", (x, u, x)))
+    for hook, args in stats:
+        if not _users(env, hook):
+            continue
+        out = _trace_hook(env, name, hook, args, "a dict of scalars")
+        bad = {k: getattr(v, "shape", type(v).__name__) for k, v in out.items()
+               if getattr(v, "shape", None) != ()} if isinstance(out, dict) else None
+        if bad is None or bad:
+            raise ConfigError(f"{_where(env, name, hook)} returns"
+                              f" {bad or type(out).__name__}, expected a dict of scalars"
+                              " (shape ()) by name")
+    missing = sorted(set(env.step_stat_reductions) - set(
+        jax.eval_shape(env.step_stats, x, u, x)))
+    if missing:
+        raise ConfigError(f"{_where(env, name, 'step_stats')} lacks {missing}, named in"
+                          " step_stat_reductions")
+    state = jax.eval_shape(env.reset, key)
+    _trace_hook(env, name, "step", (state, u), "a brax State")
+
+
+HOOKS = ("sample_initial_state", "next_state", "observe", "reward", "terminated",
+         "deviation_metrics", "step_stats", "step", "reset", "reset_to")
+
+
+def _users(env, hook: str) -> bool:
+    """Whether ``env``'s ``hook`` is defined outside the ``envs_jax`` package."""
+    fn = getattr(type(env), hook, None)
+    module = getattr(getattr(fn, "fget", fn), "__module__", None) or ""
+    return module != "envs_jax" and not module.startswith("envs_jax.")
+
+
+def _trace_hook(env, name: str, hook: str, args: tuple, what: str):
+    """``jax.eval_shape`` of ``env.<hook>(*args)``; an error is a one-line ConfigError."""
+    try:
+        return jax.eval_shape(getattr(env, hook), *args)
+    except ConfigError:
+        raise
+    except Exception as e:  # a user's hook: any error is reported as a config error
+        kind = type(e).__name__
+        hint = ""
+        if isinstance(e, jax.errors.TracerBoolConversionError | jax.errors.ConcretizationTypeError):
+            hint = (" (a Python if/while/bool on a traced value: use jnp.where or"
+                    " jax.lax.cond)")
+        raise ConfigError(f"{_where(env, name, hook, e)} cannot be traced on the declared"
+                          f" shapes (expected {what}): {kind}: {_first_line(e)}{hint}"
+                          ) from None
+
+
+def _where(env, name: str, hook: str, error: Exception | None = None) -> str:
+    """``env 'name': next_state (file:line)``: where the error arose in the hook's source
+    file, else where the hook is defined."""
+    fn = getattr(type(env), hook, None)
+    fn = getattr(fn, "fget", fn)
+    try:
+        path, line = inspect.getsourcefile(fn), inspect.getsourcelines(fn)[1]
+    except (TypeError, OSError):
+        return f"env {name!r}: {hook}"
+    if error is not None:  # the innermost frame in the hook's own file
+        for frame in traceback.extract_tb(error.__traceback__):
+            if os.path.exists(frame.filename) and os.path.samefile(frame.filename, path):
+                line = frame.lineno
+    return f"env {name!r}: {hook} ({_short(path)}:{line})"
+
+
+def _short(path: str) -> str:
+    """``path`` relative to the working directory when it lies below it."""
+    rel = os.path.relpath(path)
+    return path if rel.startswith("..") else rel
 
 
 def make_prior(name: str, env: envs_jax.PureEnv, kind: str, options: dict):

@@ -121,3 +121,26 @@ def wrong_shape_prior(env, options):
 
 
 NOT_CALLABLE = 3.0
+
+
+class ColumnStateEnv(TorquePendulum):
+    """``next_state`` returns a column ``[2, 1]`` instead of the state ``[2]``."""
+
+    def next_state(self, x, u):
+        return dynamics(self.params, x, u)[:, None]
+
+
+class PythonIfEnv(TorquePendulum):
+    """``terminated`` branches in Python on a traced value (not jittable)."""
+
+    def terminated(self, x_next):
+        if jnp.abs(x_next[0]) > 1.0:
+            return jnp.float32(1.0)
+        return jnp.float32(0.0)
+
+
+class VectorRewardEnv(TorquePendulum):
+    """``reward`` returns ``[2]``, not a scalar."""
+
+    def reward(self, x, u, x_next):
+        return -(x_next**2)

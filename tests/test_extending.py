@@ -117,6 +117,14 @@ def test_register_from_outside_makes_a_name_configs_can_use(monkeypatch):
     (ENV, "tests.byo_system:NOT_CALLABLE", "not callable"),
     (ENV, "tests.byo_system:nope", "has no attribute 'nope'"),
     (ENV, "mpc", "prior.kind: expected one of [] for env"),
+    # hooks that break only when traced: named with the user's file and line (issue 32.4)
+    ("tests.byo_system:ColumnStateEnv", PRIOR,
+     "next_state (tests/byo_system.py:129) returns shape (2, 1) float32, expected the next"
+     " physical state, shape (2,)"),
+    ("tests.byo_system:PythonIfEnv", PRIOR,
+     "terminated (tests/byo_system.py:137) cannot be traced on the declared shapes"),
+    ("tests.byo_system:VectorRewardEnv", PRIOR,
+     "reward (tests/byo_system.py:145) returns shape (2,) float32, expected a scalar"),
 ])
 def test_bad_paths_and_objects_are_one_line_config_errors(tmp_path, capsys, env, kind, message):
     cfg = tmp_path / "bad.yaml"
@@ -126,6 +134,35 @@ def test_bad_paths_and_objects_are_one_line_config_errors(tmp_path, capsys, env,
     assert message in err
     assert err.count("\n") == 0, err  # one line, no traceback
     assert not (tmp_path / "o" / "results.csv").exists()
+
+
+@pytest.mark.cli
+def test_a_hook_error_is_one_line_and_exit_2_from_the_command_line(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(TINY.format(env="tests.byo_system:PythonIfEnv", prior=PRIOR))
+    t = time.perf_counter()
+    res = subprocess.run([sys.executable, "-m", "corerl_jax.sweep", str(cfg), "--out",
+                          str(tmp_path / "o"), "--no-progress"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120, check=False)
+    assert res.returncode == 2, res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+    assert "terminated (tests/byo_system.py:137)" in lines[0]
+    assert "use jnp.where or jax.lax.cond" in lines[0]
+    assert time.perf_counter() - t < 60  # before anything compiles
+
+
+def test_hook_checks_skip_the_built_in_envs_and_pass_the_example():
+    from tests import byo_system
+
+    extend.check_hooks(byo_system.TorquePendulum(), ENV)  # the user's example passes
+    assert not any(extend._users(envs_jax.make("cartpole"), h) for h in extend.HOOKS)
+    assert extend._users(byo_system.PythonIfEnv(), "terminated")
+    assert not extend._users(byo_system.PythonIfEnv(), "reset")
 
 
 def test_bad_env_params_and_prior_options_name_the_field(tmp_path):
