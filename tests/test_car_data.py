@@ -261,6 +261,37 @@ def _write(path, lines):
     return path
 
 
+def test_openacc_truncated_last_row_and_nan_text_are_reported(tmp_path):
+    # a file cut mid-row (a partial copy): the cut row is left out and the report says so
+    path = cd.write_openacc_fixture(tmp_path / "cut.csv")
+    text = path.read_text()
+    last = text.rstrip("\n").rfind("\n")
+    path.write_text(text[: last + 1 + len(text[last + 1:]) // 3])  # a third of the last row
+    _, report = cd.load_openacc(path)
+    (file_report,) = report.file_reports
+    assert file_report.truncated.startswith("line 686: ")
+    assert "ends mid-row" in file_report.truncated
+    assert file_report.rows == 679  # 700 - 20 removed - the cut row
+    assert "TRUNCATED last row, line 686" in file_report.summary()
+    assert "1 file(s) with a truncated last row" in report.summary()
+    assert report.kept == 8  # 680 rows: no window reaches the cut row
+    # NaN written as text is a missing value, counted and reported
+    rows = cd.write_openacc_fixture(tmp_path / "whole.csv").read_text().splitlines()
+    cells = rows[6 + 150].split(",")
+    cells[1] = "NaN"  # Speed2 in window 1 of chain 2-6
+    rows[6 + 150] = ",".join(cells)
+    nan_path = tmp_path / "nan" / "nan.csv"
+    nan_path.parent.mkdir()
+    nan_path.write_text("\n".join(rows) + "\n")
+    _, report = cd.load_openacc(nan_path)
+    assert report.file_reports[0].nan_cells == 1 and not report.file_reports[0].truncated
+    assert report.dropped["missing_values"] == 2 and report.kept == 7
+    lines = report.lines()
+    assert lines[0].startswith("data: openacc:") and "1 NaN cells read as missing" in lines[1]
+    assert "nan.csv: 680 rows, kept 7 of 12 windows" in lines[1], lines
+    assert report.as_dict()["file_reports"][0]["nan_cells"] == 1
+
+
 def test_openacc_malformed_files_name_file_and_column(tmp_path):
     head = ["Date,1", "Vehicle_order,A", "Number_of_vehicles,6", "ACC,0", "Distance_setting,"]
     bad_key = _write(tmp_path / "k.csv", ["Datum,1", *head[1:], "Time,Speed2", "0.0,1.0"])

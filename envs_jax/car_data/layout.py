@@ -14,6 +14,7 @@ Vehicles are points: the headway ``x_{c-1} - x_c`` is the bumper-to-bumper gap b
 from __future__ import annotations
 
 import dataclasses
+import os
 
 EPISODE_ROWS = 100  # samples per episode (10 s at 10 Hz)
 N_CARS = 5
@@ -50,6 +51,9 @@ class FileReport:
       kept: episodes kept from this file.
       dropped: reason -> windows dropped for it (first reason in ``DROP_REASONS`` order).
       excluded: why the whole file was left out (``""`` when it was read).
+      rows: table rows read.
+      truncated: ``""``, or which last row was cut mid-row (and left out).
+      nan_cells: cells written as ``NaN`` text, read as missing values.
     """
 
     path: str
@@ -62,6 +66,27 @@ class FileReport:
     kept: int = 0
     dropped: dict = dataclasses.field(default_factory=dict)
     excluded: str = ""
+    rows: int = 0
+    truncated: str = ""
+    nan_cells: int = 0
+
+    def summary(self) -> str:
+        """One line: ``name: kept 8 of 12 windows (time_gap 2, ...); ...``."""
+        name = os.path.basename(self.path)
+        if self.excluded:
+            return f"{name}: left out ({self.excluded})"
+        why = ", ".join(f"{k} {v}" for k, v in self.dropped.items() if v) or "none dropped"
+        line = (f"{name}: {self.rows} rows, kept {self.kept} of {self.windows} windows"
+                f" ({why}); chains {', '.join(self.chains) or 'none'}")
+        if self.gaps_from_positions:
+            line += f"; gaps from E/N positions: {', '.join(self.gaps_from_positions)}"
+        if self.unusable:
+            line += f"; unusable: {'; '.join(self.unusable)}"
+        if self.nan_cells:
+            line += f"; {self.nan_cells} NaN cells read as missing"
+        if self.truncated:
+            line += f"; TRUNCATED last row, {self.truncated}"
+        return line
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,7 +130,14 @@ class DataReport:
         line = f"{self.source}: kept {self.kept} of {self.windows} windows ({why})"
         if self.gap_series_from_positions:
             line += f"; {self.gap_series_from_positions} gap series from E/N positions"
+        cut = [r for r in self.file_reports if r.truncated]
+        if cut:
+            line += f"; {len(cut)} file(s) with a truncated last row"
         return line
+
+    def lines(self) -> list[str]:
+        """The report for a terminal: :meth:`summary`, then one line per file."""
+        return [f"data: {self.summary()}", *(f"  {r.summary()}" for r in self.file_reports)]
 
     def as_dict(self) -> dict:
         """The report as a plain dict (``dataclasses.asdict``), e.g. for JSON."""

@@ -57,12 +57,15 @@ class OpenAccTable:
       time: ``[n]`` seconds.
       speed, east, north: vehicle -> ``[n]`` (m/s, m, m).
       spacing: ``IVS_i``: vehicle i -> ``[n]``, the gap between vehicle i and vehicle i + 1.
+      truncated: ``""``, or which last row was cut mid-row and left out.
+      nan_cells: cells written as ``NaN`` text (read as missing values).
     """
 
-    def __init__(self, path, acc, distance_setting, time, speed, east, north, spacing):
+    def __init__(self, path, acc, distance_setting, time, speed, east, north, spacing,
+                 truncated="", nan_cells=0):
         self.path, self.acc, self.distance_setting = path, acc, distance_setting
         self.time, self.speed, self.east, self.north = time, speed, east, north
-        self.spacing = spacing
+        self.spacing, self.truncated, self.nan_cells = spacing, truncated, nan_cells
 
     def series(self) -> dict:
         """Every column as ``{(quantity, vehicle): [n]}``, for resampling in one place."""
@@ -87,11 +90,22 @@ def _header_flags(path: Path, rows: list) -> tuple[bool, str]:
     return acc_cell == "1", setting
 
 
-def _parse_table(path: Path, header: list, rows: list) -> np.ndarray:
-    """The table's cells as floats ``[rows, columns]`` (empty cells NaN); errors name the
-    line and column."""
+def _parse_table(path: Path, header: list, rows: list) -> tuple[np.ndarray, str, int]:
+    """``(values [rows, columns], truncated, nan_cells)`` of the table (empty cells NaN).
+
+    A LAST row with fewer fields than the header was cut mid-row (a file copied or
+    written only in part): its last cell may be a cut number, so the row is left out and
+    ``truncated`` says so. ``nan_cells`` counts cells written as ``NaN`` text (read as
+    missing values, like empty cells). Other errors name the line and column.
+    """
     width = len(header)
+    truncated = ""
+    if rows and 0 < len(rows[-1]) < width:
+        truncated = (f"line {len(rows) + 6}: {len(rows[-1])} of {width} fields (the file"
+                     " ends mid-row); that row is left out")
+        rows = rows[:-1]
     values = np.full((len(rows), width), np.nan)
+    nan_cells = 0
     for r, row in enumerate(rows):
         if len(row) > width and any(c.strip() for c in row[width:]):
             raise ValueError(f"{path}: line {r + 7}: {len(row)} fields, header has {width}")
@@ -103,7 +117,8 @@ def _parse_table(path: Path, header: list, rows: list) -> np.ndarray:
                 except ValueError:
                     raise ValueError(f"{path}: line {r + 7}, column {header[c]!r}: not a"
                                      f" number: {cell!r}") from None
-    return values
+                nan_cells += bool(np.isnan(values[r, c]))
+    return values, truncated, nan_cells
 
 
 def read_openacc_csv(path: str | Path) -> OpenAccTable:
@@ -122,7 +137,7 @@ def read_openacc_csv(path: str | Path) -> OpenAccTable:
         header.pop()  # a trailing comma
     if not header or header[0] != "Time":
         raise ValueError(f"{path}: line 6: expected the table header starting with 'Time'")
-    values = _parse_table(path, header, rows[6:])
+    values, truncated, nan_cells = _parse_table(path, header, rows[6:])
     cols = {"Speed": {}, "E": {}, "N": {}, "IVS": {}}
     for c, name in enumerate(header[1:], start=1):
         m = _COLUMN.match(name)
@@ -134,7 +149,7 @@ def read_openacc_csv(path: str | Path) -> OpenAccTable:
     if not cols["Speed"]:
         raise ValueError(f"{path}: line 6: no Speed<i> column")
     return OpenAccTable(str(path), acc, setting, values[:, 0], cols["Speed"], cols["E"],
-                        cols["N"], cols["IVS"])
+                        cols["N"], cols["IVS"], truncated, nan_cells)
 
 
 def resample_10hz(table: OpenAccTable) -> tuple[np.ndarray, dict, np.ndarray]:
@@ -275,7 +290,8 @@ def openacc_windows(table: OpenAccTable, stride: int = EPISODE_ROWS):
             from_pos_series += n_from_pos
     report = FileReport(table.path, table.acc, table.distance_setting,
                         tuple(f"vehicles {c[0]}-{c[-1]}" for c in found), from_pos, unusable,
-                        examined, len(episodes), dropped)
+                        examined, len(episodes), dropped, rows=len(table.time),
+                        truncated=table.truncated, nan_cells=table.nan_cells)
     arr = np.stack(episodes) if episodes else np.zeros((0, EPISODE_ROWS, N_COLUMNS))
     return arr, labels, report, from_pos_series
 
