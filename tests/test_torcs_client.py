@@ -15,7 +15,15 @@ import numpy as np
 import pytest
 
 from corerl_jax.priors.racecar import make_racecar_prior
-from corerl_jax.torcs import ScrClient, ServerEvent, ServerLauncher, TorcsEnv, evaluate, protocol
+from corerl_jax.torcs import (
+    ScrClient,
+    ServerEvent,
+    ServerLauncher,
+    ServerStartError,
+    TorcsEnv,
+    evaluate,
+    protocol,
+)
 from envs_jax import racecar as rc
 
 INIT = "SCR(init -45 -19 -12 -7 -4 -2.5 -1.7 -1 -0.5 0 0.5 1 1.7 2.5 4 7 12 19 45)"
@@ -629,3 +637,54 @@ def test_a_script_that_dies_does_not_leave_its_server_running(tmp_path):
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.kill(server_pid, signal.SIGKILL)  # only the one this test started
+
+
+def test_a_server_that_dies_at_start_is_one_line_with_its_stderr():
+    # a bind failure (port taken by another server) exits at once: said at start, not as a
+    # later "did not identify" timeout
+    code = "import sys; print('Error: cannot bind socket', file=sys.stderr); sys.exit(3)"
+    launcher = ServerLauncher([sys.executable, "-c", code], startup_wait_s=5.0,
+                              lockstep_us=None)
+    t = time.monotonic()
+    with pytest.raises(ServerStartError) as info:
+        launcher.start()
+    assert time.monotonic() - t < 4.0  # it does not sit out the whole wait
+    msg = str(info.value)
+    assert "\n" not in msg and "exited with code 3 during its 5 s start-up wait" in msg
+    assert "its stderr ends: 'Error: cannot bind socket'" in msg
+    assert not launcher.running
+
+
+def test_a_server_that_runs_but_never_identifies_says_so_with_its_stderr():
+    port = _free_port()
+    code = ("import socket, sys, time; s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM);"
+            f" s.bind(('127.0.0.1', {port})); print('no race configured', file=sys.stderr,"
+            " flush=True); time.sleep(30)")
+    launcher = ServerLauncher([sys.executable, "-c", code], startup_wait_s=0.5,
+                              stop_timeout_s=2.0, lockstep_us=None)
+    try:
+        launcher.start()
+        env = TorcsEnv(ScrClient(host="127.0.0.1", port=port, timeout_s=0.1, retries=2),
+                       relaunch=launcher, relaunch_tries=0)
+        with pytest.raises(TimeoutError) as info:
+            env.reset()
+        msg = str(info.value)
+        assert "did not identify" in msg and "is running" in msg
+        assert "its stderr ends: 'no race configured'" in msg and "\n" not in msg
+        env.close()
+    finally:
+        launcher.stop()
+
+
+def test_serial_lock_holds_other_workers_out():
+    from tests.serial import serial
+
+    name = f"test-{os.getpid()}"
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); from tests.serial import serial;"
+            f" cm = serial({name!r}, timeout_s=0.3)\ntry:\n cm.__enter__()\nexcept"
+            " TimeoutError:\n sys.exit(7)")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with serial(name):  # another process (a worker) waits, then gives up
+        busy = subprocess.run([sys.executable, "-c", code, root], timeout=30, check=False)
+    free = subprocess.run([sys.executable, "-c", code, root], timeout=30, check=False)
+    assert busy.returncode == 7 and free.returncode == 0

@@ -4,6 +4,11 @@ e.g. ``CORERL_TORCS_COMMAND="torcs -r /path/practice_cg1.xml -nofuel -nodamage"`
 practice race on CG Speedway 1 with one ``scr_server`` driver, see docs/torcs.md).
 ``CORERL_TORCS_EPISODE_S`` sets the training episodes' race time (default 30 s).
 Nothing here starts a server unless asked to; the launcher stops only what it started.
+
+Each test starts its own server on the race's fixed UDP port (3001), so the tests hold one
+lock (:func:`tests.serial.serial`) and run one at a time, also under the suite's default
+``-n auto --dist worksteal`` (two servers on one port: the second dies with "cannot bind
+socket"). They are also one ``xdist_group`` for ``--dist loadgroup``.
 """
 
 import json
@@ -17,20 +22,24 @@ import pytest
 from corerl_jax.priors.racecar import make_racecar_prior
 from corerl_jax.torcs import ScrClient, ServerLauncher, TorcsEnv, evaluate, train_ddpg
 from envs_jax import racecar as rc
+from tests.serial import serial
 
 COMMAND = os.environ.get("CORERL_TORCS_COMMAND", "")
-pytestmark = pytest.mark.skipif(not COMMAND, reason="set CORERL_TORCS_COMMAND to a real"
-                                " SCR TORCS command to run these")
+pytestmark = [pytest.mark.skipif(not COMMAND, reason="set CORERL_TORCS_COMMAND to a real"
+                                 " SCR TORCS command to run these"),
+              pytest.mark.xdist_group("torcs_real")]
 
 
 @pytest.fixture
 def torcs_env():
-    launcher = ServerLauncher(COMMAND, startup_wait_s=3.0)  # lock-step: adds -t 1000000
-    launcher.start()
-    env = TorcsEnv(ScrClient(timeout_s=2.0, retries=10), max_seconds=200.0, relaunch=launcher)
-    yield env
-    env.close()
-    launcher.stop()
+    with serial("torcs-real-server"):  # one server on port 3001 at a time
+        launcher = ServerLauncher(COMMAND, startup_wait_s=3.0)  # lock-step: adds -t 1000000
+        launcher.start()  # ServerStartError (one line, its stderr) if it dies at once
+        env = TorcsEnv(ScrClient(timeout_s=2.0, retries=10), max_seconds=200.0,
+                       relaunch=launcher)
+        yield env
+        env.close()
+        launcher.stop()
 
 
 def test_the_pid_prior_drives_two_clean_laps(torcs_env):

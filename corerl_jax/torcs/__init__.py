@@ -15,7 +15,7 @@ See docs/torcs.md for what a user needs to run it.
 
 from corerl_jax.torcs.client import ScrClient, ServerEvent
 from corerl_jax.torcs.env import TorcsEnv, evaluate, mixed_policy, train_ddpg
-from corerl_jax.torcs.launcher import ServerLauncher
+from corerl_jax.torcs.launcher import ServerLauncher, ServerStartError
 
-__all__ = ["ScrClient", "ServerEvent", "ServerLauncher", "TorcsEnv", "evaluate",
-           "mixed_policy", "train_ddpg"]
+__all__ = ["ScrClient", "ServerEvent", "ServerLauncher", "ServerStartError", "TorcsEnv",
+           "evaluate", "mixed_policy", "train_ddpg"]

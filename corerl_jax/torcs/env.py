@@ -109,9 +109,14 @@ class TorcsEnv:
             try:
                 sensors = self._start_episode()
                 break
-            except TimeoutError:
-                if self.relaunch is None or attempt == self.relaunch_tries:
+            except TimeoutError as e:
+                if self.relaunch is None:
                     raise
+                if attempt == self.relaunch_tries:
+                    # what the launcher knows (running? its stderr) beside the timeout
+                    status = getattr(self.relaunch, "status", None)
+                    raise TimeoutError(f"{e}; {status()}" if callable(status) else str(e)
+                                       ) from None
                 self.client.close()
                 self.relaunch()
         self.steps = 0

@@ -8,6 +8,12 @@ it every few episodes with ``pkill torcs``, which kills every TORCS on the machi
 not just the child, because a wrapper script that runs TORCS without ``exec`` (Debian's
 ``torcs`` command is one) would otherwise die alone and leave the server holding its
 UDP port, and the next launch fails with "cannot bind socket".
+
+A server that exits within its start-up wait (a port already bound, no ``~/.torcs``, a
+wrong path) is :class:`ServerStartError` at once, one line with the exit code and the
+tail of the server's stderr, instead of a later "did not identify" timeout;
+:meth:`ServerLauncher.status` gives the same line for a server that runs but does not
+answer.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import os
 import shlex
 import signal
 import subprocess
+import tempfile
 import time
 from collections.abc import Sequence
 
@@ -45,6 +52,24 @@ def _group_alive(pgid: int) -> bool:
     return False
 
 
+class ServerStartError(RuntimeError):
+    """The server command exited during its start-up wait (the message says how)."""
+
+
+def _tail(f, n_bytes: int = 400) -> str:
+    """The last line(s) of the file ``f`` (at most ``n_bytes``) as one line of text."""
+    if f is None:
+        return ""
+    try:
+        f.flush()
+        size = f.seek(0, os.SEEK_END)
+        f.seek(max(0, size - n_bytes))
+        text = f.read().decode("utf-8", "replace")
+    except (OSError, ValueError):
+        return ""
+    return " | ".join(line.strip() for line in text.splitlines() if line.strip())
+
+
 def _signal_group(pgid: int, sig: int) -> None:
     with contextlib.suppress(ProcessLookupError):
         os.killpg(pgid, sig)
@@ -62,6 +87,9 @@ class ServerLauncher:
         already; the default, 1 s, is lock-step for any step a host loop takes. None:
         the command is run as given.
       cwd, env: passed to :class:`subprocess.Popen`.
+
+    The server's stderr goes to a temporary file, whose tail :meth:`status` and
+    :class:`ServerStartError` quote; its stdout is the caller's.
     """
 
     def __init__(self, command: str | Sequence[str], startup_wait_s: float = 3.0,
@@ -84,6 +112,7 @@ class ServerLauncher:
         self.stop_timeout_s = float(stop_timeout_s)
         self.cwd, self.env = cwd, env
         self.process: subprocess.Popen | None = None
+        self._stderr = None  # the running server's stderr (a temporary file)
         self._atexit = False
 
     @property
@@ -92,22 +121,55 @@ class ServerLauncher:
         return self.process is not None and self.process.poll() is None
 
     def start(self) -> None:
-        """Start the server unless the one we started still runs.
+        """Start the server unless the one we started still runs, and wait for it.
 
-        The server is also stopped when the Python process exits (``atexit``; not when
-        it is killed by a signal).
+        Raises :class:`ServerStartError` when the command (and every process it started)
+        has exited before ``startup_wait_s`` is over. The server is also stopped when the
+        Python process exits (``atexit``; not when it is killed by a signal).
         """
         if self.running:
             return
+        if self._stderr is not None:
+            self._stderr.close()
+        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115  (lives as long as the server)
         # start_new_session: setsid() in the child, whose pid is then its group's id
         self.process = subprocess.Popen(self.args, cwd=self.cwd, env=self.env,
-                                        stdin=subprocess.DEVNULL, start_new_session=True)
+                                        stdin=subprocess.DEVNULL, stderr=self._stderr,
+                                        start_new_session=True)
         if not self._atexit:
             # a script that dies of an exception would otherwise leave the server running
             # (in its own session, nothing else stops it), holding its UDP port
             atexit.register(self.stop)
             self._atexit = True
-        time.sleep(self.startup_wait_s)
+        deadline = time.monotonic() + self.startup_wait_s
+        while True:
+            if not self._alive():
+                line = self.status(f" during its {self.startup_wait_s:g} s start-up wait")
+                self.stop()
+                raise ServerStartError(line)
+            if time.monotonic() >= deadline:
+                return
+            time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
+
+    def _alive(self) -> bool:
+        """Whether the command, or a process it started in its group, still runs."""
+        proc = self.process
+        return proc is not None and (proc.poll() is None or _group_alive(proc.pid))
+
+    def status(self, when: str = "") -> str:
+        """One line: the command, whether it runs, and the tail of its stderr."""
+        proc = self.process
+        cmd = shlex.join(self.args)
+        if proc is None:
+            return f"TORCS server {cmd!r}: not started"
+        code = proc.poll()
+        if code is None or self._alive():
+            state = f"(pid {proc.pid}) is running"
+        else:
+            state = f"(pid {proc.pid}) exited with code {code}{when}"
+        tail = _tail(self._stderr)
+        return (f"TORCS server {cmd!r} {state}; its stderr ends: {tail!r}" if tail
+                else f"TORCS server {cmd!r} {state}; its stderr is empty")
 
     def stop(self) -> None:
         """Stop the process group this launcher started (and nothing else).
