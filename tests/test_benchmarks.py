@@ -154,3 +154,42 @@ def test_run_smoke_writes_bench_files(tmp_path):
     for name in ("env_throughput", "sweep_throughput", "flops", "memory", "compile_times",
                  "step_profile"):
         assert (tmp_path / f"{name}.json").exists() and (tmp_path / f"{name}.md").exists()
+
+
+@pytest.mark.bench
+def test_gpu_check_dry_run_writes_its_report(tmp_path):
+    # the GPU check's code path on the CPU (tiny configs): every section and verdict
+    env = {**os.environ, "CORERL_JAX_CACHE_DIR": str(tmp_path / "cache")}
+    env.pop("XLA_FLAGS", None)
+    r = subprocess.run([sys.executable, "benchmarks/gpu_check.py", "--dry-run", "--out",
+                        str(tmp_path)], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=900, check=False)
+    assert r.returncode == 0, r.stderr[-2000:]
+    text = (tmp_path / "gpu.md").read_text()
+    for heading in ("## 1. Agreement", "## 2. Throughput", "## 3. ETA", "## 4. Peak device"):
+        assert heading in text
+    assert "**Dry run**" in text and "Agree: **yes**" in text
+    got = json.loads((tmp_path / "gpu.json").read_text())
+    # CPU against CPU, same seeds: identical to the bit
+    assert all(v == 0.0 for v in got["compare"]["max_rel_diff"].values())
+    assert got["compare"]["starts_match_the_sweep"] and got["eta_seconds"] > 0
+    assert got["device"]["paper"]["estimate_bytes"] > 0
+
+
+def test_gpu_check_agreement_verdicts_can_fail():
+    import gpu_check
+
+    grid = {"variants": ["lam=0"], "episode_return": [[[1.0, 2.0], [3.0, 4.0], [2.0, 2.5]]],
+            "prior_return": [[[5.0, 6.0], [7.0, 8.0], [6.0, 6.5]]]}
+    starts = {"x0": [[0.1, 0.2]] * 3, "u_prior": [[1.0]] * 3, "prior_return": [5.0, 7.0, 6.0]}
+    cpu = {"grid": grid, "starts": starts}
+    same = gpu_check.compare(cpu, cpu)
+    assert all(same["agree"].values()) and same["returns_agree"]
+    assert same["starts_match_the_sweep"]
+    off = {"grid": {**grid, "episode_return": [[[101.0, 102.0], [103.0, 104.0], [102.0, 102.5]]]},
+           "starts": {**starts, "x0": [[0.1, 0.2 + 1e-3]] * 3}}
+    bad = gpu_check.compare(off, cpu)
+    assert not bad["agree"]["start_states"] and bad["agree"]["prior_actions"]
+    assert not bad["returns_agree"] and bad["returns"][0]["z"] > 3
+    assert gpu_check.max_rel([np.nan, 1.0], [np.nan, 1.0]) == 0.0
+    assert gpu_check.max_rel([np.nan], [1.0]) == float("inf")
