@@ -159,7 +159,9 @@ def check_out_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m corerl_jax.sweep``, ``corerl-sweep``); returns the exit status.
 
-    0: done; 2: bad config, memory or checkpoint; 130: interrupted at a chunk boundary.
+    0: done (diverged runs, if some, are named in warnings and left out of the summary);
+    2: bad config, memory or checkpoint; 3: done, but every run diverged (the files
+    are written, the figures are not); 130: interrupted at a chunk boundary.
     """
     argv = sys.argv[1:] if argv is None else argv
     prepare_process(argv)
@@ -213,5 +215,11 @@ def main(argv: list[str] | None = None) -> int:
           f" (compile {out.compile_seconds:.1f} s); wrote:")
     for path in paths:
         print(f"  {path}")
+    from corerl_jax.sweep import divergence
+
+    if divergence.all_diverged(out.metrics):
+        print("error: every run diverged (see the warnings above for what went non-finite"
+              " first); no figures drawn", file=sys.stderr)
+        return 3
     return 0
 

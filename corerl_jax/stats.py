@@ -283,9 +283,11 @@ def cell_summary(cols: Mapping[str, Sequence], final_fraction: float = 0.1, *,
     ``final_mean``, ``final_iqm``, ``all_episode_std``, ``poi_vs_lam0`` and
     ``poi_vs_prior``, each with ``_low`` and ``_high`` (the 95 % interval). ``poi_vs_lam0``
     is NaN where the axis point has no λ = 0 variant. Diverged runs are left out
-    (:func:`corerl_jax.results.exclude_diverged`).
+    (:func:`corerl_jax.results.exclude_diverged`); a cell whose every run diverged keeps
+    its row, with ``n_seeds`` 0 and NaN statistics.
     """
-    c = exclude_diverged(columns_as_arrays(cols))
+    every = columns_as_arrays(cols)
+    c = exclude_diverged(every)
     final_window(1, final_fraction)  # validates the fraction
     axes = axis_columns(c)
     out = []
@@ -317,7 +319,21 @@ def cell_summary(cols: Mapping[str, Sequence], final_fraction: float = 0.1, *,
         for name, (point_est, low, high) in estimates.items():
             rec[name], rec[f"{name}_low"], rec[f"{name}_high"] = point_est, low, high
         records.append(rec)
-    return records
+    # every cell, diverged runs included (cells() itself leaves them out)
+    flags = {"diverged": np.zeros(len(every["variant"]))} if "diverged" in every else {}
+    return _with_diverged_cells(records, cells({**every, **flags}))
+
+
+def _with_diverged_cells(records: list[dict], all_cells: list[dict]) -> list[dict]:
+    """``records`` plus a NaN row (``n_seeds`` 0) for every cell of ``all_cells`` that has
+    none (all its runs diverged), in ``all_cells``' order."""
+    if len(records) == len(all_cells):
+        return records
+    keys = [*(k for k in all_cells[0] if "." in k), "variant"]  # axis values, variant
+    have = {tuple(r[k] for k in keys): r for r in records}
+    empty = {f"{s}{t}": math.nan for s in STAT_NAMES for t in ("", "_low", "_high")}
+    return [have.get(tuple(cell[k] for k in keys), {**cell, "n_seeds": 0, **empty})
+            for cell in all_cells]
 
 
 STAT_NAMES = ("final_mean", "final_iqm", "all_episode_std", "poi_vs_lam0", "poi_vs_prior")

@@ -11,6 +11,7 @@ under different lambdas do not spread equally are why measured ratios can differ
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +43,9 @@ def variance_across_seeds(probe_u_mix: np.ndarray, episodes: list[int]) -> np.nd
       ``[V, len(episodes)]``.
     """
     x = probe_u_mix[:, :, episodes]  # [V, S, T, P, A]
-    return np.nanmean(np.nanvar(x, axis=1), axis=(2, 3))
+    with warnings.catch_warnings():  # NaN for a variant whose every run diverged (named)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(np.nanvar(x, axis=1), axis=(2, 3))
 
 
 def training_points(n_episodes: int, n_points: int = 4) -> list[int]:

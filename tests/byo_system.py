@@ -144,3 +144,21 @@ class VectorRewardEnv(TorquePendulum):
 
     def reward(self, x, u, x_next):
         return -(x_next**2)
+
+
+class NaNStepEnv(TorquePendulum):
+    """``next_state`` is NaN once ``theta`` leaves ``[-nan_above, nan_above]`` (default:
+    always, so every run diverges); finite shapes, so only the run can tell."""
+
+    nan_above = -1.0
+
+    def next_state(self, x, u):
+        x_next = dynamics(self.params, x, u)
+        return jnp.where(jnp.abs(x_next[0]) > self.nan_above, jnp.nan, x_next)
+
+
+class NaNBeyondHalfEnv(NaNStepEnv):
+    """NaN only beyond ``|theta| > 0.5``: the prior never gets there, a lambda = 0 learner
+    may."""
+
+    nan_above = 0.5

@@ -165,6 +165,72 @@ def test_hook_checks_skip_the_built_in_envs_and_pass_the_example():
     assert not extend._users(byo_system.PythonIfEnv(), "reset")
 
 
+@pytest.mark.cli
+def test_every_run_diverged_writes_the_files_names_the_env_and_exits_3(tmp_path):
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "nan.yaml"
+    cfg.write_text(TINY.format(env="tests.byo_system:NaNStepEnv", prior=PRIOR))
+    out = tmp_path / "o"
+    res = subprocess.run([sys.executable, "-m", "corerl_jax.sweep", str(cfg), "--out",
+                          str(out), "--no-progress"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300, check=False)
+    assert res.returncode == 3, res.stderr
+    assert "Traceback" not in res.stderr and "no rows to plot" not in res.stderr
+    warnings = [ln for ln in res.stdout.splitlines() if ln.startswith("warning:")]
+    assert warnings[0].startswith("warning: every run diverged")
+    assert "non-finite first: the env's step" in warnings[1]
+    assert "prior_return is NaN too" in warnings[1]
+    assert res.stderr.strip().splitlines()[-1].startswith("error: every run diverged")
+    import csv
+
+    with open(out / "summary.csv") as f:
+        summary = list(csv.DictReader(f))  # a row per cell, no run left in it
+    assert [r["variant"] for r in summary] == ["lam=0", "lam=4", "adaptive"]
+    assert all(r["n_seeds"] == "0" and r["final_mean"] == "" for r in summary)
+    assert (out / "results.csv").exists() and (out / "meta.json").exists()
+    assert not (out / "improvement.png").exists()
+
+
+def test_the_divergence_report_names_what_went_non_finite_first():
+    from corerl_jax.sweep import divergence
+    from tests import byo_system
+
+    ok = {"prior": True, "step_with_prior": True, "step_at_bounds": True}
+    # the env's check against the real hooks: NaN steps are seen, the example is finite
+    nan_env, env = byo_system.NaNStepEnv(), byo_system.TorquePendulum()
+    prior = byo_system.make_prior(env, {})
+    states = jnp.array([[0.1, 0.0], [-0.2, 0.05]])
+    assert divergence.probe_check(env, prior, states) == ok
+    assert divergence.probe_check(nan_env, prior, states) == {
+        "prior": True, "step_with_prior": False, "step_at_bounds": False}
+    bad_prior = byo_system.PDPrior(kp=jnp.float32(jnp.nan), kd=jnp.float32(1.0),
+                                   u_max=jnp.float32(5.0))
+    assert not divergence.probe_check(env, bad_prior, states)["prior"]
+    nan = float("nan")
+    assert divergence.cause(nan, nan, {**ok, "prior": False}).startswith("the prior:")
+    assert divergence.cause(nan, nan, {**ok, "step_at_bounds": False}).startswith(
+        "the env's step: ")
+    assert divergence.cause(nan, nan, ok).startswith("the env's step or the prior")
+    assert divergence.cause(-1.0, nan, ok).startswith("the learner's episode")
+    assert divergence.cause(-1.0, -2.0, ok).startswith("the networks")
+    # [C=2, S=2, E=3]: cell 1 seed 0 diverges at episode 1 with a finite prior return
+    d = np.zeros((2, 2, 3))
+    d[1, 0, 1:] = 1
+    m = {"diverged": d, "prior_return": np.full((2, 2, 3), -1.0),
+         "episode_return": np.where(d > 0, np.nan, -2.0)}
+    lines = divergence.report(m, ["lam=0", "adaptive"], ok)
+    assert lines == [
+        "warning: 1 of 4 runs diverged; diverged runs are left out of the summaries and"
+        " figures",
+        "warning: non-finite first: the learner's episode: the networks or the env's step"
+        " under their actions (prior_return stays finite): adaptive seed 0 (episode 1)"]
+    assert not divergence.all_diverged(m) and divergence.report({**m, "diverged": 0 * d},
+                                                                 ["a", "b"], ok) == []
+    assert divergence.all_diverged({"diverged": np.ones((2, 2, 3))})
+
+
 def test_bad_env_params_and_prior_options_name_the_field(tmp_path):
     cfg = config_lib.from_dict({"env": {"name": ENV, "params": {"mass": 1.0}},
                                 "prior": {"kind": PRIOR, "options": {"kq": 1.0}}})

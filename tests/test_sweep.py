@@ -282,7 +282,10 @@ def test_a_diverging_run_is_flagged_and_isolated(small_grid, monkeypatch):
     broken = sweep_lib.run(cfg, progress=False, log=logs.append)
     d = broken.metrics["diverged"]
     assert d[1, 0, -1] == 1 and d.sum() == d[1, 0].sum()  # only that run is flagged
-    assert any("run adaptive seed 0 diverged" in line for line in logs)
+    assert "warning: 1 of 4 runs diverged" in logs[-2]  # then what went non-finite first
+    assert logs[-1].startswith("warning: non-finite first: the ")
+    assert "adaptive seed 0 (episode " in logs[-1]
+    assert "NaN too" not in logs[-1]  # the prior's episode stayed finite: not the env
     for name in ("episode_return", "prior_return", "lam_mean"):
         a, b = normal.metrics[name], broken.metrics[name]
         mask = np.ones(a.shape, bool)

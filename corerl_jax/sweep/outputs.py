@@ -101,6 +101,8 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     """Write results.csv, summary.csv, config.json, meta.json, probes.npz and the figures.
 
     ``summary.csv`` holds the bootstrap intervals per grid cell (:mod:`corerl_jax.stats`).
+    Diverged runs are left out of it and of the figures; when every run diverged the
+    figures are skipped (the other files are written).
 
     Returns the paths written.
     """
@@ -123,7 +125,9 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
 
     paths.append(stats.write_summary(out_dir / stats.SUMMARY_FILENAME,
                                      stats.cell_summary(result_columns(out))))
-    if figures:
+    from corerl_jax.sweep import divergence
+
+    if figures and not divergence.all_diverged(out.metrics):  # else nothing to draw
         from corerl_jax import plot
 
         paths += plot.plot_dir(out_dir)

@@ -16,6 +16,7 @@ from corerl_jax import compile_cache as compile_cache_lib
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax.config import Config, ConfigError
+from corerl_jax.sweep import divergence
 from corerl_jax.sweep.build import make_agent, make_env, make_prior, make_priors
 from corerl_jax.sweep.plan import Plan, check_memory, describe, make_plan
 from corerl_jax.sweep.program import Compiled, compile_programs, compile_sweep, to_devices
@@ -334,10 +335,28 @@ def stack_metrics(sw: Prepared, gathered: dict, log=print) -> dict:
                for k in agent.metric_names}
     # once diverged, a run stays flagged
     stacked["diverged"] = np.maximum.accumulate(np.nan_to_num(stacked["diverged"]), axis=-1)
-    for c_idx, s_idx in zip(*np.nonzero(stacked["diverged"][..., -1]), strict=True):
-        first = int(np.argmax(stacked["diverged"][c_idx, s_idx] > 0))
-        where = grid_lib.point_label(plan.points[c_idx // len(vs)])
-        log(f"warning: run {vs[c_idx % len(vs)].label}{' at ' + where if where else ''} seed"
-            f" {s_idx} diverged (non-finite networks or"
-            f" return) at episode {first}; it is excluded from summaries and figures")
+    if np.any(stacked["diverged"][..., -1] > 0):
+        for line in divergence.report(stacked, _cell_labels(plan), _probe_check(sw)):
+            log(line)
     return stacked
+
+
+def _cell_labels(plan: Plan) -> list[str]:
+    """``lam=4`` or ``lam=4 at actor_lr=0.001`` per grid cell, in the metrics' order."""
+    out = []
+    for point in plan.points:
+        where = grid_lib.point_label(point)
+        out += [f"{v.label}{' at ' + where if where else ''}" for v in plan.variants]
+    return out
+
+
+def _probe_check(sw: Prepared) -> dict | None:
+    """:func:`divergence.probe_check` with the sweep's prior (the first run's when a
+    ``prior.*`` axis gives one per run); None if the check itself fails."""
+    prior = jax.device_get(sw.prior)
+    if grid_lib.prior_keys(sw.cfg):
+        prior = jax.tree.map(lambda x: x[0], prior)
+    try:
+        return divergence.probe_check(sw.env, prior, sw.agent.probe_states)
+    except Exception:  # a diagnosis only: the warning goes out without it
+        return None
