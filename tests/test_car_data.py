@@ -423,3 +423,38 @@ def test_bad_data_in_a_sweep_fails_before_compiling_and_loses_nothing(tmp_path, 
     assert "run1.csv: line 4: ACC: expected 0 (human driving) or 1" in err.err
     assert (out / "checkpoints" / "3").is_dir()
     assert (out / "results.csv").read_text() == "earlier results\n"
+
+
+def test_a_sweep_prints_the_data_report_first_and_keeps_it_in_meta(tmp_path):
+    """The report of a folder with a truncated file: logged before anything compiles
+    (``prepare`` compiles nothing) and stored in meta.json's ``data_report``."""
+    import json
+
+    from corerl_jax import config as config_lib
+    from corerl_jax import sweep
+    from corerl_jax.sweep import outputs, runner
+
+    data = tmp_path / "data"
+    data.mkdir()
+    path = cd.write_openacc_fixture(data / "cut.csv")
+    text = path.read_text()
+    path.write_text(text[: len(text) - 40])  # the last row cut mid-row
+    cfg = config_lib.from_dict({
+        "algo": "ddpg", "env": {"name": "car_following", "params": {"data": f"openacc:{data}"}},
+        "prior": {"kind": "bang_bang"},
+        "sweep": {"seeds": 1, "lams": [0], "adaptive": False, "episodes": 2,
+                  "chunk_episodes": 2},
+        "ddpg": {"hidden": [8, 8], "buffer_size": 500, "batch_size": 8}})
+    logs = []
+    sw = sweep.prepare(cfg, log=logs.append)
+    assert logs[0].startswith(f"data: openacc:{data}: kept 8 of 12 windows (time_gap 2,")
+    assert "1 file(s) with a truncated last row" in logs[0]
+    assert logs[1].startswith("  cut.csv: 679 rows, kept 8 of 12 windows")
+    assert "TRUNCATED last row, line 686" in logs[1]
+    assert logs[2].startswith("grid: ")  # the report comes first
+    out = runner.SweepOutput(cfg, sw.plan.variants, {}, 0.0, 1.0, 0, 1, np.zeros((1, 1)),
+                             data_report=runner.data_report(sw.env))
+    meta = json.loads(json.dumps(outputs.meta(out), default=outputs._plain))
+    (file_report,) = meta["data_report"]["file_reports"]
+    assert file_report["truncated"].startswith("line 686: ") and file_report["kept"] == 8
+    assert meta["data_report"]["dropped"]["time_gap"] == 2

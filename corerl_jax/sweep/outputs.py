@@ -60,6 +60,11 @@ def _git_commit() -> str | None:
         return None
 
 
+def _plain(x):
+    """JSON for what ``json`` does not know: NumPy scalars and arrays."""
+    return x.tolist() if hasattr(x, "tolist") else str(x)
+
+
 def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
     """``meta.json``: versions, device, host, XLA flags, git commit, config, argv, timings."""
     import importlib.metadata as md
@@ -93,6 +98,8 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
         "run_seconds": out.run_seconds,
         "env_steps": out.env_steps,
         "env_steps_per_second": out.env_steps / max(out.run_seconds, 1e-9),
+        # per data file: windows kept and dropped (with why), truncated rows, NaN cells
+        "data_report": out.data_report,
     }
 
 
@@ -111,7 +118,7 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     out_dir.mkdir(parents=True, exist_ok=True)
     results.write_csv(out_dir / "results.csv", result_columns(out))
     config_text = json.dumps(config_lib.to_dict(out.cfg), indent=2)
-    meta_text = json.dumps(meta(out, argv), indent=2)
+    meta_text = json.dumps(meta(out, argv), indent=2, default=_plain)
     results.atomic_write(out_dir / "config.json", lambda f: f.write(config_text))
     results.atomic_write(out_dir / "meta.json", lambda f: f.write(meta_text))
     probes = results.atomic_write(out_dir / "probes.npz", lambda f: np.savez_compressed(

@@ -65,6 +65,8 @@ class SweepOutput:
     programs: str = "traced"  # "loaded": the chunk program came from the program cache
     # before compiling: env, prior synthesis, learner (its probe states), plan, transfers
     setup_seconds: float = 0.0
+    # the env's data report (per file: windows kept and dropped, why), None without data
+    data_report: dict | None = None
 
 
 def _progress_postfix(metrics: dict, variants: list, seeds: int,
@@ -149,6 +151,10 @@ def prepare(cfg: Config, *, log=print) -> Prepared:
     t_setup = time.perf_counter()
     cfg = config_lib.validate(cfg)  # a config built with dataclasses.replace is checked too
     env = make_env(cfg)
+    report = getattr(env, "data_report", None)
+    if report is not None:  # what the data source kept and dropped, per file, and why
+        for line in report.lines():
+            log(line)
     prior = make_prior(cfg, env)
     priors = make_priors(cfg, env, grid_lib.axis_points(cfg))  # a prior.* axis: one per point
     agent = make_agent(cfg, env)
@@ -244,7 +250,14 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     return SweepOutput(cfg, plan.variants, stack_metrics(sw, gathered, log), compile_seconds,
                        run_seconds, env_steps, plan.n_devices, np.asarray(sw.agent.probe_states),
                        plan.points, "loaded" if compiled.loaded else "traced",
-                       sw.setup_seconds)
+                       sw.setup_seconds, data_report(sw.env))
+
+
+def data_report(env) -> dict | None:
+    """The env's data report as a plain dict (``env.data_report``, e.g. car following's
+    ``DataReport``), or None when the env reads no data."""
+    report = getattr(env, "data_report", None)
+    return None if report is None else report.as_dict()
 
 
 def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *, every: int,
