@@ -107,6 +107,7 @@ def _check_same(saved: dict, current: dict) -> None:
         if json.dumps(a.get(key)) != json.dumps(b.get(key)):
             raise ResumeError(
                 f"--resume: the checkpoint was made with {key} = {a.get(key)!r}, but this"
-                f" run has {key} = {b.get(key)!r}; rerun with the checkpoint's config"
-                " (config.json in the output directory) or start afresh with --overwrite"
+                f" run has {key} = {b.get(key)!r}; rerun with {key} = {a.get(key)!r} (the"
+                " checkpoint's whole config: checkpoints/<step>/record/ in the output"
+                " directory) or start afresh with --overwrite"
             )

@@ -9,6 +9,7 @@ imports no jax at import time.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import signal
@@ -75,7 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--chunk-episodes", type=int, help="episodes per compiled call")
     p.add_argument("--host-devices", type=int,
                    help="CPU: split into this many XLA devices (default: one per core)")
-    p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output directory")
+    p.add_argument("--out", type=Path, default=Path("runs/sweep"),
+                   help="output directory (default: runs/sweep)")
+    p.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
+                   help="import MODULE before reading the config (repeatable), e.g. one that"
+                   " calls envs_jax.register(...) so the config can name its env and priors")
     again = p.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true",
                        help="continue the sweep in --out from its newest checkpoint")
@@ -156,6 +161,29 @@ def check_out_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
         raise ConfigError(f"--out: {out} is not writable ({e.strerror or e})") from None
 
 
+def import_modules(names: list[str]) -> None:
+    """Import each ``--import`` module (its ``envs_jax.register`` calls run); a module that
+    fails to import is a one-line ConfigError."""
+    import importlib
+
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except Exception as e:  # the user's module: any error is reported in one line
+            text = str(e).strip().splitlines()
+            raise ConfigError(f"--import {name}: cannot import it ({type(e).__name__}:"
+                              f" {text[0] if text else ''})") from None
+
+
+def resume_command(argv: list[str]) -> str:
+    """The command line that resumes the sweep of ``argv``: the same flags, ``--resume``
+    instead of ``--overwrite``, quoted for a POSIX shell."""
+    import shlex
+
+    args = [a for a in argv if a not in ("--overwrite", "--resume")]
+    return shlex.join(["python", "-m", "corerl_jax.sweep", *args, "--resume"])
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m corerl_jax.sweep``, ``corerl-sweep``); returns the exit status.
 
@@ -182,8 +210,10 @@ def main(argv: list[str] | None = None) -> int:
         print("\ninterrupt: stopping after the current chunk (Ctrl-C again to abort now)",
               file=sys.stderr)
 
+    created = not args.out.exists()  # removed again if a bad input stops us, still empty
     try:
         start_distributed(args)
+        import_modules(args.imports)
         cfg = apply_overrides(config_lib.load(args.config), args)
         check_out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
         # several processes must stop together: there Ctrl-C (or the launcher) ends all
@@ -197,14 +227,16 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             signal.signal(signal.SIGINT, previous)
     except (ConfigError, MemoryError, checkpoint.ResumeError) as e:
+        if created:
+            with contextlib.suppress(OSError):  # only an empty folder this run made
+                args.out.rmdir()
         print(f"error: {e}", file=sys.stderr)
         return 2
     except SweepInterruptedError as e:
         if checkpoint.latest_step(args.out) is None:
             print(f"{e}.", file=sys.stderr)
         else:
-            print(f"{e}. Resume with:\n  python -m corerl_jax.sweep {args.config} --out"
-                  f" {args.out} --resume  (plus the same flags as this run)", file=sys.stderr)
+            print(f"{e}. Resume with:\n  {resume_command(argv)}", file=sys.stderr)
         return 130
     if out is None:  # --distributed, not process 0: its rows are in the shards
         print(f"process {jax.process_index()}: wrote {args.out / SHARD_DIR}")

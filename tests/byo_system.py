@@ -162,3 +162,10 @@ class NaNBeyondHalfEnv(NaNStepEnv):
     may."""
 
     nan_above = 0.5
+
+
+class NaNAwayEnv(NaNStepEnv):
+    """NaN beyond ``|theta| > 0.25``: finite at the equilibrium, not from every start of
+    its own initial distribution (``|theta| <= 0.3``)."""
+
+    nan_above = 0.25

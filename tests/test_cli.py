@@ -61,3 +61,51 @@ def test_console_script_and_module_give_the_same_devices_and_results(tmp_path):
     assert devices[0] == devices[1] and devices[0]["used"] == min(2, os.cpu_count())
     assert ((outs["module"] / "results.csv").read_bytes()
             == (outs["script"] / "results.csv").read_bytes())
+
+
+def test_resume_command_repeats_the_flags_of_the_run():
+    from corerl_jax.cli import resume_command
+
+    argv = ["my cfg.yaml", "--out", "runs/x", "--seeds", "3", "--overwrite", "--import", "m"]
+    assert resume_command(argv) == ("python -m corerl_jax.sweep 'my cfg.yaml' --out runs/x"
+                                    " --seeds 3 --import m --resume")
+    assert resume_command(["c.yaml", "--resume"]).endswith("c.yaml --resume")
+
+
+def test_import_flag_registers_a_name_and_bad_input_leaves_no_empty_out(tmp_path, capsys,
+                                                                        monkeypatch):
+    import envs_jax
+    from corerl_jax import cli
+
+    monkeypatch.setattr(envs_jax, "_REGISTRY", dict(envs_jax._REGISTRY))
+    monkeypatch.delitem(sys.modules, "tests.byo_register", raising=False)
+    monkeypatch.syspath_prepend(str(ROOT))
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("algo: ddpg\nenv: {name: byo_registered_pendulum}\nprior: {kind: pd}\n")
+    out = tmp_path / "out"
+    # without the import the name is unknown (and the --out it made is removed again)
+    assert cli.main([str(cfg), "--out", str(out), "--no-progress"]) == 2
+    assert "unknown env 'byo_registered_pendulum'" in capsys.readouterr().err
+    assert not out.exists()
+    assert cli.main([str(cfg), "--import", "tests.no_such_mod", "--out", str(out)]) == 2
+    assert capsys.readouterr().err.startswith("error: --import tests.no_such_mod: cannot import")
+    # with it the name resolves: a bad prior option is the next error
+    cfg.write_text("algo: ddpg\nenv: {name: byo_registered_pendulum}\n"
+                   "prior: {kind: pd, options: {kq: 1}}\n")
+    assert cli.main([str(cfg), "--import", "tests.byo_register", "--out", str(out),
+                     "--no-progress"]) == 2
+    assert "prior.options: unknown option(s) ['kq']" in capsys.readouterr().err
+    assert not out.exists()
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    assert cli.main([str(cfg), "--import", "tests.byo_register", "--out", str(kept),
+                     "--no-progress"]) == 2
+    assert kept.is_dir()  # a folder that was there before stays
+
+
+def test_help_shows_the_default_out(capsys):
+    from corerl_jax import cli
+
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(["--help"])
+    assert "(default: runs/sweep)" in " ".join(capsys.readouterr().out.split())

@@ -231,6 +231,20 @@ def test_the_divergence_report_names_what_went_non_finite_first():
     assert divergence.all_diverged({"diverged": np.ones((2, 2, 3))})
 
 
+def test_sim_priors_on_a_nan_env_blame_the_env_not_the_options():
+    from tests import byo_system
+
+    for env, message in ((byo_system.NaNStepEnv(), "gives a non-finite step (NaN or inf in"
+                          " next_state or its derivative) at the finite state"),
+                         (byo_system.NaNAwayEnv(), "the prior's episodes on the true"
+                          " simulator are non-finite")):
+        with pytest.raises(ConfigError) as info:
+            extend.make_prior(ENV, env, "lqr_from_sim", {"check_states": 16})
+        msg = str(info.value)
+        assert msg.startswith("prior") and message in msg, msg
+        assert "prior.options cannot help" in msg and "change prior.options" not in msg
+
+
 def test_bad_env_params_and_prior_options_name_the_field(tmp_path):
     cfg = config_lib.from_dict({"env": {"name": ENV, "params": {"mass": 1.0}},
                                 "prior": {"kind": PRIOR, "options": {"kq": 1.0}}})

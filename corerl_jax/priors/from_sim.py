@@ -174,6 +174,7 @@ def find_equilibrium(env, x_guess, u, iters: int = ROOT_ITERS, tol: float = ROOT
     for i in range(iters + 1):
         r, A, _, _, _ = (np.asarray(a, np.float64) for a in _linear_model(
             _template(env), env.params, jnp.asarray(x, jnp.float32), u))
+        _require_finite(env, r, A, x, u)
         J = A - np.eye(x.shape[0])
         if np.linalg.norm(r) <= tol or i == iters:
             break
@@ -184,6 +185,17 @@ def find_equilibrium(env, x_guess, u, iters: int = ROOT_ITERS, tol: float = ROOT
                          f"(residual {res:.2e} > {tol:.0e} after {iters} Gauss-Newton steps);"
                          " give equilibrium: {state: [...], action: [...]}")
     return x, res
+
+
+def _require_finite(env, r, A, x, u) -> None:
+    """``ValueError`` when the env's step (or its derivative) is NaN or inf at ``(x, u)``:
+    a fault of the env's ``next_state``, which no prior option can fix."""
+    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(A))):
+        raise ValueError(f"prior: the env {env.name!r} gives a non-finite step (NaN or inf in"
+                         f" next_state or its derivative) at the finite state"
+                         f" {np.round(np.asarray(x), 4).tolist()} and action"
+                         f" {np.round(np.asarray(u), 4).tolist()}: fix the env's next_state"
+                         " (prior.options cannot help)")
 
 
 def linearize(env, x_eq, u_eq) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -370,6 +382,7 @@ def synthesize(env, kind: str = "lqr", *, model_error: float = DEFAULT_MODEL_ERR
     else:
         x_eq, _ = find_equilibrium(crude, x_guess, u_eq)
     A, B, C, obs_eq = linearize(crude, x_eq, u_eq)
+    _require_finite(crude, np.concatenate([A.ravel(), B.ravel()]), C, x_eq, u_eq)
     n, m = B.shape
     Q, R = _weights(state_weight, control_weight, n, m)
     extra = {}
@@ -434,6 +447,10 @@ def _from_options(env, kind: str, options: dict) -> AffinePrior:
             f" {d.open_loop_radius:.3f}, crude-model closed loop {d.crude_radius:.3f})"
             f" {d.report.summary()}")
     if require and not d.report.ok:
+        if not np.isfinite(d.report.mean_return):  # the check's episodes went non-finite
+            raise ValueError(f"{line}; the prior's episodes on the true simulator are"
+                             " non-finite (NaN or inf): check the env's next_state and reward"
+                             " away from the equilibrium (prior.options cannot help)")
         raise ValueError(f"{line}; change prior.options (model_error, state_weight,"
                          " control_weight) or set require_stable: false")
     print(line, file=sys.stderr)
