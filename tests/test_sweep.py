@@ -178,7 +178,7 @@ def test_memory_estimate_refuses_before_compiling(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "lower ddpg.buffer_size" in captured.err and "compiled" not in captured.out
     assert "memory estimate" in captured.out
-    assert not any((tmp_path / "o").iterdir())  # nothing written
+    assert not (tmp_path / "o").exists()  # nothing written: the folder it made is gone
 
 
 @pytest.mark.parametrize("flag", ["--seeds", "--episodes", "--chunk-episodes"])
