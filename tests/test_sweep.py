@@ -233,6 +233,10 @@ def test_sigkill_at_a_random_moment_then_sigint_then_resume_is_identical(referen
         pytest.skip("the sweep finished before the interrupt")
     assert proc.returncode == 130, err
     assert "interrupted after chunk" in err and "--resume" in err
+    # the whole command, the run's own flags included
+    from corerl_jax.cli import resume_command
+
+    assert resume_command([*args, "--resume"]) in err
     # 3. resume to the end: byte-identical results to the uninterrupted run
     res = _cli(*args, "--resume")
     assert res.returncode == 0, res.stderr
