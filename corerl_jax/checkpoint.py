@@ -1,96 +1,341 @@
-"""Sweep checkpoints with orbax: the whole vmapped state plus the results so far.
+"""Sweep checkpoints: the learner state and the results so far, written in the background.
 
 A checkpoint is taken after a chunk of episodes and holds everything a run needs to go
 on bit for bit: parameters, optimiser states, target networks, replay buffers, RNG keys
 (the exploration noise is reset at every episode start, so it needs no saving) and
-counters — the learner's state pytree as it is — plus the per-episode metrics gathered
-so far and a small JSON record (chunks done, the resolved config, the device split).
-orbax writes each step to a temporary directory and renames it when complete, so a kill
-during a save leaves the previous checkpoint intact; the last ``keep`` are kept.
+counters (the learner's state pytree as it is), plus the per-episode metrics gathered so
+far and a JSON record (chunks done, the resolved config, the device split).
+
+Format: a folder ``checkpoints/<chunks done>/`` of one ``.npy`` file per array and
+``record.json``, which lists every file with its shape, dtype and SHA-256 digest and is
+written last. Why not orbax: each process of a ``--distributed`` sweep writes its own
+rows here without any cross-process step (``checkpoints/process-<i>/<step>/``), a replay
+buffer is saved up to its filled slots only (the rest are zeros by construction, so a
+late checkpoint is the size of the state and an early one is small), and every array is
+verified against its digest on resume.
+
+:class:`Checkpointer` copies the state to the host (the only part the run waits for) and
+writes it on a background thread while the next chunk runs: into a temporary folder,
+fsynced, then renamed, so a kill during a write leaves the previous checkpoints intact.
+The newest ``keep`` are kept.
 """
 
 from __future__ import annotations
 
 import contextlib
-import io
+import errno
+import hashlib
 import json
+import os
+import shutil
+import threading
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
 
-with contextlib.redirect_stdout(io.StringIO()):
-    import orbax.checkpoint as ocp
-
 DIRNAME = "checkpoints"
+FORMAT = 2
+RECORD = "record.json"
+TMP_SUFFIX = ".tmp"
 
 
 class ResumeError(ValueError):
     """A checkpoint cannot be resumed with this config (the message says why)."""
 
 
-def _manager(out_dir: Path, keep: int) -> ocp.CheckpointManager:
-    options = ocp.CheckpointManagerOptions(
-        max_to_keep=keep, enable_async_checkpointing=False, create=True
-    )
-    return ocp.CheckpointManager((out_dir / DIRNAME).resolve(), options=options)
+class DiskError(OSError):
+    """Writing to the output folder failed (no space, quota, read-only): one line."""
+
+
+def disk_error(e: OSError, path: Path, what: str) -> DiskError:
+    """``e`` as a :class:`DiskError` naming ``path`` and what was being written."""
+    reason = e.strerror or str(e)
+    hint = {errno.ENOSPC: "; free space (or lower sweep.keep_checkpoints) and --resume",
+            errno.EDQUOT: "; the quota is full: free space and --resume",
+            errno.EROFS: "; the file system is read-only"}.get(e.errno, "")
+    return DiskError(e.errno, f"disk: could not write {path} ({what}): {reason}{hint}")
+
+
+def root(out_dir: Path, process: int = 0, n_processes: int = 1) -> Path:
+    """The checkpoint folder of one process (``process-<i>/`` under several processes)."""
+    base = Path(out_dir) / DIRNAME
+    return base if n_processes == 1 else base / f"process-{process}"
+
+
+def steps(folder: Path) -> list[int]:
+    """Steps with a complete record in ``folder``, newest first."""
+    if not folder.is_dir():
+        return []
+    return sorted((int(p.name) for p in folder.iterdir()
+                   if p.name.isdigit() and (p / RECORD).is_file()), reverse=True)
 
 
 def latest_step(out_dir: Path) -> int | None:
-    """Number of chunks done at the newest complete checkpoint in ``out_dir`` (or None)."""
-    if not (out_dir / DIRNAME).is_dir():
-        return None
-    with _manager(out_dir, keep=1) as mngr:
-        return mngr.latest_step()
+    """Chunks done at the newest complete checkpoint of ``out_dir`` (process 0's), or None."""
+    folder = root(out_dir)
+    if (folder / "process-0").is_dir() and not steps(folder):
+        folder = folder / "process-0"
+    found = steps(folder)
+    return found[0] if found else None
+
+
+def clean_temporary(folder: Path) -> list[Path]:
+    """Remove unfinished writes in ``folder`` (``.<step>.tmp``, ``*.orbax-checkpoint-tmp*``).
+
+    Only the holder of the output folder's lock calls this: no write is in progress.
+    """
+    removed = []
+    for p in folder.iterdir() if folder.is_dir() else ():
+        if p.name.endswith(TMP_SUFFIX) or ".orbax-checkpoint-tmp" in p.name:
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
+# --- the state as named host arrays --------------------------------------------------------
+def _name(path) -> str:
+    parts = []
+    for k in path:
+        parts.append(str(getattr(k, "name", getattr(k, "key", getattr(k, "idx", k)))))
+    return "/".join(parts)
+
+
+def local_rows(x) -> np.ndarray:
+    """This process's rows of a grid-sharded array, in row order, as an owned host copy."""
+    if isinstance(x, np.ndarray) or getattr(x, "is_fully_addressable", True):
+        return np.array(x)  # a copy: the next chunk may reuse (donate) the device buffer
+    blocks = {}
+    for s in x.addressable_shards:
+        blocks.setdefault(s.index[0].start or 0, s.data)
+    return np.concatenate([np.asarray(blocks[k]) for k in sorted(blocks)])
+
+
+def _is_buffer(x) -> bool:
+    from corerl_jax import replay
+
+    return isinstance(x, replay.ReplayBuffer)
+
+
+def _filled(tree):
+    """``tree`` with each replay buffer cut to its filled slots (the rest are zeros)."""
+    def cut(x):
+        if not _is_buffer(x):
+            return x
+        n = int(np.max(x.size)) if np.size(x.size) else 0
+        return x.replace(data=jax.tree.map(lambda a: a[:, :n], x.data))
+
+    return jax.tree.map(cut, tree, is_leaf=_is_buffer)
+
+
+def named_arrays(host_state, metrics: dict) -> list[tuple[str, np.ndarray, tuple]]:
+    """``[(name, array, full shape)]`` of a host state (buffers cut) and the metrics."""
+    full = {_name(p): np.shape(x)
+            for p, x in jax.tree_util.tree_flatten_with_path(host_state)[0]}
+    cut = jax.tree_util.tree_flatten_with_path(_filled(host_state))[0]
+    items = [(f"state/{_name(p)}", np.asarray(x), full[_name(p)]) for p, x in cut]
+    items += [(f"metrics/{k}", np.asarray(v), np.shape(v)) for k, v in sorted(metrics.items())]
+    return items
+
+
+def digest(a: np.ndarray) -> str:
+    """SHA-256 of an array's bytes (C order)."""
+    return hashlib.sha256(np.ascontiguousarray(a).reshape(-1).view(np.uint8)).hexdigest()
+
+
+# --- writing -------------------------------------------------------------------------------
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _write_array(path: Path, a: np.ndarray) -> None:
+    with path.open("wb") as f:
+        np.save(f, a, allow_pickle=False)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def write_step(folder: Path, step: int, items: list, record: dict, keep: int) -> Path:
+    """Write one checkpoint atomically (temporary folder, fsync, rename); prune to ``keep``.
+
+    Raises :class:`DiskError` on an OSError, after removing its own temporary folder
+    (never an older checkpoint).
+    """
+    tmp = folder / f".{step}{TMP_SUFFIX}"
+    final = folder / str(step)
+    current = tmp
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        files = []
+        for i, (name, a, full_shape) in enumerate(items):
+            a = np.ascontiguousarray(a)
+            current = tmp / f"{i:04d}.npy"
+            _write_array(current, a)
+            files.append({"name": name, "file": current.name, "shape": list(a.shape),
+                          "full_shape": list(full_shape), "dtype": a.dtype.str,
+                          "sha256": digest(a)})
+        current = tmp / RECORD
+        text = json.dumps({"format": FORMAT, "chunks_done": step, "record": record,
+                           "files": files}, indent=1)
+        with current.open("w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        current = final
+        if final.exists():  # a corrupt step being redone: the new one replaces it
+            old = folder / f".{step}.old{TMP_SUFFIX}"
+            final.rename(old)
+            tmp.rename(final)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(final)
+        _fsync_dir(folder)
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise disk_error(e, current, f"checkpoint after chunk {step}") from None
+    for old_step in steps(folder)[keep:]:
+        shutil.rmtree(folder / str(old_step), ignore_errors=True)
+    return final
+
+
+class Checkpointer:
+    """Writes checkpoints of one process on a background thread, one at a time.
+
+    ``host_copy`` (blocking: waits for the chunk, copies this process's rows) then
+    ``submit`` (returns at once). A write error is raised as :class:`DiskError` by the next
+    ``submit``, ``check`` or ``wait``.
+    """
+
+    def __init__(self, out_dir: Path, keep: int, process: int = 0, n_processes: int = 1):
+        self.root = root(out_dir, process, n_processes)
+        self.keep = keep
+        self.process, self.n_processes = process, n_processes
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+
+    @staticmethod
+    def host_copy(state):
+        """This process's rows of every leaf of ``state``, copied to host memory."""
+        return jax.tree.map(local_rows, state)
+
+    def submit(self, step: int, host_state, metrics: dict, record: dict) -> None:
+        """Write ``host_state`` and a copy of ``metrics`` as step ``step`` in the background."""
+        self.wait()
+        items = named_arrays(host_state, {k: np.array(v) for k, v in metrics.items()})
+        rec = {**record, "process": self.process, "n_processes": self.n_processes}
+
+        def work():
+            try:
+                write_step(self.root, step, items, rec, self.keep)
+            except BaseException as e:  # re-raised on the run's thread
+                self._error = e
+
+        self._thread = threading.Thread(target=work, name=f"checkpoint-{step}", daemon=True)
+        self._thread.start()
+
+    def check(self) -> None:
+        """Raise the error of a finished write, if any (does not wait)."""
+        if self._thread is not None and not self._thread.is_alive():
+            self.wait()
+
+    def wait(self) -> None:
+        """Wait for the write in progress; raise its error, if any."""
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
 
 
 def save(out_dir: Path, chunks_done: int, state: Any, metrics: dict[str, np.ndarray],
          record: dict, keep: int) -> None:
-    """Save the state after ``chunks_done`` chunks (a complete, atomic orbax step)."""
-    with _manager(out_dir, keep) as mngr:
-        mngr.save(
-            chunks_done,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardSave(state),
-                episode_metrics=ocp.args.StandardSave(metrics),
-                record=ocp.args.JsonSave({**record, "chunks_done": chunks_done}),
-            ),
-        )
-        mngr.wait_until_finished()
+    """Save a host (or single-process) ``state`` after ``chunks_done`` chunks and wait."""
+    ckpt = Checkpointer(Path(out_dir), keep)
+    ckpt.submit(chunks_done, ckpt.host_copy(state), metrics, record)
+    ckpt.wait()
 
 
-def restore(out_dir: Path, step: int, like_state: Any,
-            like_metrics: dict[str, np.ndarray]) -> tuple[Any, dict[str, np.ndarray]]:
-    """Restore checkpoint ``step`` into arrays shaped and sharded like ``like_*``.
+# --- reading -------------------------------------------------------------------------------
+def read_record(folder: Path, step: int) -> dict:
+    """The ``record.json`` of one step (:class:`ResumeError` if unreadable)."""
+    try:
+        return json.loads((folder / str(step) / RECORD).read_text())
+    except (OSError, ValueError) as e:
+        raise ResumeError(f"checkpoint {folder / str(step)}: record.json unreadable ({e})")\
+            from None
 
-    ``step`` comes from :func:`check_resumable`, which refuses a mismatched checkpoint.
+
+def load_step(folder: Path, step: int) -> tuple[dict[str, np.ndarray], dict]:
+    """Every array of one step, each verified against its digest, padded to full shape.
+
+    Raises :class:`ResumeError` naming the first missing, truncated or altered file.
     """
-    with _manager(out_dir, keep=1) as mngr:
-        abstract_state = jax.tree.map(ocp.utils.to_shape_dtype_struct, like_state)
-        abstract_metrics = jax.tree.map(ocp.utils.to_shape_dtype_struct, like_metrics)
-        restored = mngr.restore(
-            step,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardRestore(abstract_state),
-                episode_metrics=ocp.args.StandardRestore(abstract_metrics),
-            ),
-        )
-    metrics = {k: np.asarray(v) for k, v in restored["episode_metrics"].items()}
-    return restored["state"], metrics
+    rec = read_record(folder, step)
+    if rec.get("format") != FORMAT:
+        raise ResumeError(f"checkpoint {folder / str(step)} has format {rec.get('format')!r},"
+                          f" this version reads format {FORMAT}")
+    arrays = {}
+    for f in rec["files"]:
+        path = folder / str(step) / f["file"]
+        try:
+            a = np.load(path, allow_pickle=False)
+        except (OSError, ValueError, EOFError) as e:
+            raise ResumeError(f"{path}: unreadable ({str(e).splitlines()[0][:120]})") from None
+        if list(a.shape) != f["shape"] or a.dtype.str != f["dtype"] or digest(a) != f["sha256"]:
+            raise ResumeError(f"{path}: its contents do not match the digest in record.json")
+        if list(a.shape) != f["full_shape"]:  # a replay buffer cut to its filled slots
+            pad = [(0, n - m) for n, m in zip(f["full_shape"], a.shape, strict=True)]
+            a = np.pad(a, pad)
+        arrays[f["name"]] = a
+    return arrays, rec
 
 
-def check_resumable(out_dir: Path | None, record: dict) -> int:
-    """The newest checkpoint's step if it matches ``record``, else :class:`ResumeError`."""
-    step = None if out_dir is None else latest_step(out_dir)
+def fill_tree(like, arrays: dict[str, np.ndarray], prefix: str = "state/"):
+    """``like``'s structure with the leaves from ``arrays`` (host arrays, local rows)."""
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(like)
+    out = []
+    for path, x in leaves:
+        name = prefix + _name(path)
+        if name not in arrays:
+            raise ResumeError(f"checkpoint: no array {name} (saved by another learner?)")
+        out.append(arrays[name])
+        if np.shape(out[-1])[1:] != np.shape(x)[1:]:
+            raise ResumeError(f"checkpoint: {name} has shape {np.shape(out[-1])}, this run"
+                              f" needs {np.shape(x)}")
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+def read_state(out_dir: Path, step: int | None = None) -> dict | None:
+    """The newest (or ``step``'s) saved state as nested dicts of host arrays, or None."""
+    step = latest_step(out_dir) if step is None else step
     if step is None:
-        raise ResumeError(f"--resume: no complete checkpoint in {out_dir}/{DIRNAME}")
-    with _manager(out_dir, keep=1) as mngr:
-        saved = mngr.restore(step, args=ocp.args.Composite(record=ocp.args.JsonRestore()))
-    _check_same(saved["record"], record)
-    return step
+        return None
+    folder = root(out_dir)
+    if not (folder / str(step)).is_dir():
+        folder = folder / "process-0"
+    arrays, _ = load_step(folder, step)
+    tree: dict = {}
+    for name, a in arrays.items():
+        if not name.startswith("state/"):
+            continue
+        node = tree
+        *parents, leaf = name[len("state/"):].split("/")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = a
+    return tree
 
 
+# --- what must match -----------------------------------------------------------------------
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
     if isinstance(d, dict):
         out = {}
@@ -100,13 +345,54 @@ def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix: d}
 
 
-def _check_same(saved: dict, current: dict) -> None:
-    a = _flatten({k: v for k, v in saved.items() if k != "chunks_done"})
-    b = _flatten(current)
+def check_same(saved: dict, current: dict, where: Path) -> None:
+    """:class:`ResumeError` naming the first field where ``saved`` and ``current`` differ."""
+    a, b = _flatten(saved), _flatten(current)
     for key in sorted(set(a) | set(b)):
         if json.dumps(a.get(key)) != json.dumps(b.get(key)):
             raise ResumeError(
                 f"--resume: the checkpoint was made with {key} = {a.get(key)!r}, but this"
-                f" run has {key} = {b.get(key)!r}; rerun with the checkpoint's config"
-                " (config.json in the output directory) or start afresh with --overwrite"
-            )
+                f" run has {key} = {b.get(key)!r}; rerun with the checkpoint's config (its"
+                f" record.json in {where}) or start afresh with --overwrite")
+
+
+def check_layout(out_dir: Path, n_processes: int) -> Path:
+    """This run's checkpoint folder; :class:`ResumeError` if another process count made it."""
+    base = Path(out_dir) / DIRNAME
+    made = len(list(base.glob("process-*"))) if base.is_dir() else 0
+    made = made or (1 if steps(base) else 0)
+    if made and made != n_processes:
+        raise ResumeError(f"--resume: the checkpoints in {base} were made by {made}"
+                          f" process(es), this run has {n_processes}; resume with the"
+                          " same --num-processes (or start afresh with --overwrite)")
+    return base
+
+
+def check_resumable(out_dir: Path | None, record: dict, process: int = 0,
+                    n_processes: int = 1) -> list[int]:
+    """Steps whose record matches ``record``, newest first, else :class:`ResumeError`.
+
+    The arrays are verified later (:func:`load_step`); a step whose record cannot be read
+    is skipped here.
+    """
+    if out_dir is None:
+        raise ResumeError("--resume: needs an output directory")
+    check_layout(out_dir, n_processes)
+    folder = root(out_dir, process, n_processes)
+    found = steps(folder)
+    if not found:
+        raise ResumeError(f"--resume: no complete checkpoint in {folder}")
+    readable = []
+    for step in found:
+        try:
+            rec = read_record(folder, step)
+        except ResumeError:
+            continue
+        saved = dict(rec.get("record", {}))
+        for key in ("process", "n_processes"):
+            saved.pop(key, None)
+        check_same(saved, record, folder / str(step))
+        readable.append(step)
+    if not readable:
+        raise ResumeError(f"--resume: no readable checkpoint in {folder}")
+    return readable

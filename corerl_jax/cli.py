@@ -73,6 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, help="episodes per run (sweep.episodes)")
     p.add_argument("--seed", type=int, help="base random seed (sweep.seed)")
     p.add_argument("--chunk-episodes", type=int, help="episodes per compiled call")
+    p.add_argument("--checkpoint-every", type=int, metavar="K",
+                   help="also checkpoint every K chunks (sweep.checkpoint_every; 0: by time only)")
+    p.add_argument("--checkpoint-minutes", type=float, metavar="M",
+                   help="checkpoint once M minutes have passed since the last one"
+                   " (sweep.checkpoint_minutes, default 10; 0: by count only)")
     p.add_argument("--host-devices", type=int,
                    help="CPU: split into this many XLA devices (default: one per core)")
     p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output directory")
@@ -110,9 +115,6 @@ def start_distributed(args: argparse.Namespace) -> None:
             raise ConfigError("--coordinator, --num-processes and --process-id need"
                               " --distributed")
         return
-    if args.resume:
-        raise ConfigError("--resume: not supported with --distributed (no checkpoints are"
-                          " taken in a multi-process sweep)")
     jax.distributed.initialize(coordinator_address=args.coordinator,
                                num_processes=args.num_processes, process_id=args.process_id)
 
@@ -126,6 +128,8 @@ def apply_overrides(cfg, args: argparse.Namespace):
         "seeds": args.seeds, "lams": args.lams, "adaptive": args.adaptive,
         "episodes": args.episodes, "seed": args.seed, "chunk_episodes": args.chunk_episodes,
         "host_devices": args.host_devices,
+        "checkpoint_every": getattr(args, "checkpoint_every", None),
+        "checkpoint_minutes": getattr(args, "checkpoint_minutes", None),
     }
     if getattr(args, "grid", None):  # values are checked (and typed) by config.validate
         changes["axes"] = {**s.axes, **dict(args.grid)}
@@ -133,20 +137,29 @@ def apply_overrides(cfg, args: argparse.Namespace):
     return config_lib.validate(dataclasses.replace(cfg, sweep=s))
 
 
-def check_out_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
-    """Refuse an unusable output directory before anything long starts."""
+def check_out_dir(out: Path, *, resume: bool, overwrite: bool, created: bool = False) -> None:
+    """Refuse an unusable output directory before anything long starts.
+
+    ``created``: the directory was made writable already (:func:`make_out_dir`).
+    """
     from corerl_jax import checkpoint
     from corerl_jax.sweep.outputs import OUTPUT_FILES
     from corerl_jax.sweep.runner import SHARD_DIR
 
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out: {out} exists and is not a directory")
+    if not created:
+        make_out_dir(out)
     existing = [f for f in (*OUTPUT_FILES, checkpoint.DIRNAME, SHARD_DIR) if (out / f).exists()]
     if existing and not (resume or overwrite):
         raise ConfigError(
             f"--out: {out} already holds {', '.join(existing)}; pass --resume to continue"
             " that sweep or --overwrite to replace it (results are never overwritten silently)"
         )
+
+
+def make_out_dir(out: Path) -> None:
+    """Create ``out`` and check that it is writable (``ConfigError`` naming why not)."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {out} exists and is not a directory")
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / f".write-probe-{os.getpid()}"  # processes may share --out
@@ -156,10 +169,49 @@ def check_out_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
         raise ConfigError(f"--out: {out} is not writable ({e.strerror or e})") from None
 
 
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGUSR1")  # a cluster's preemption: SIGTERM, SIGUSR1
+DISK_ERROR = 3  # exit status after a write failed (no space, quota, read-only)
+
+
+def stop_handlers(stop: dict):
+    """Install handlers that ask the sweep to stop after the current chunk; returns a restorer.
+
+    The first SIGINT, SIGTERM or SIGUSR1 sets ``stop["signal"]``; a second one aborts
+    at once (KeyboardInterrupt).
+    """
+    def on_signal(signum, frame):
+        if stop.get("signal"):  # a second signal: stop now
+            raise KeyboardInterrupt
+        stop["signal"] = signum
+        name = signal.Signals(signum).name
+        print(f"\n{name}: stopping after the current chunk, with a checkpoint"
+              f" ({name} again to abort now)", file=sys.stderr, flush=True)
+
+    names = [n for n in STOP_SIGNALS if hasattr(signal, n)]
+    previous = {n: signal.signal(getattr(signal, n), on_signal) for n in names}
+
+    def restore():
+        for n, handler in previous.items():
+            signal.signal(getattr(signal, n), handler)
+
+    return restore
+
+
+def resume_hint(args, argv: list[str]) -> str:
+    """The command that resumes this run: its own arguments plus --resume."""
+    import shlex
+
+    rest = [a for a in argv if a not in ("--overwrite", "--resume")]
+    return " ".join(["python -m corerl_jax.sweep", *map(shlex.quote, rest), "--resume"])
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m corerl_jax.sweep``, ``corerl-sweep``); returns the exit status.
 
-    0: done; 2: bad config, memory or checkpoint; 130: interrupted at a chunk boundary.
+    0: done; 2: bad config, memory, disk space, checkpoint or a busy --out; 3: a write
+    failed (no space, quota, read-only; nothing already written is removed); 128 + the
+    signal's number after a stop at a chunk boundary (130 SIGINT, 143 SIGTERM, 138
+    SIGUSR1), checkpointed: ``--resume`` continues it.
     """
     argv = sys.argv[1:] if argv is None else argv
     prepare_process(argv)
@@ -168,50 +220,50 @@ def main(argv: list[str] | None = None) -> int:
 
     from corerl_jax import checkpoint, stats, sweep
     from corerl_jax import config as config_lib
+    from corerl_jax.sweep import outdir
     from corerl_jax.sweep.outputs import result_columns, write_outputs
     from corerl_jax.sweep.runner import SHARD_DIR, SweepInterruptedError
 
-    stop = {"requested": False}
-
-    def on_sigint(signum, frame):
-        if stop["requested"]:  # a second Ctrl-C: stop now
-            raise KeyboardInterrupt
-        stop["requested"] = True
-        print("\ninterrupt: stopping after the current chunk (Ctrl-C again to abort now)",
-              file=sys.stderr)
-
+    stop: dict = {}
     try:
         start_distributed(args)
         cfg = apply_overrides(config_lib.load(args.config), args)
-        check_out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
-        # several processes must stop together: there Ctrl-C (or the launcher) ends all
-        previous = signal.signal(signal.SIGINT, on_sigint if not args.distributed
-                                 else signal.default_int_handler)
-        try:
-            out = sweep.run(cfg, progress=not args.no_progress, out_dir=args.out,
-                            resume=args.resume, stop_requested=lambda: stop["requested"],
-                            compile_cache=not args.no_compile_cache,
-                            overwrite=args.overwrite)
-        finally:
-            signal.signal(signal.SIGINT, previous)
+        make_out_dir(args.out)
+        with outdir.locked(args.out, jax.process_index(), "python -m corerl_jax.sweep "
+                           + " ".join(argv)):
+            check_out_dir(args.out, resume=args.resume, overwrite=args.overwrite,
+                          created=True)
+            restore_handlers = stop_handlers(stop)
+            try:
+                out = sweep.run(cfg, progress=not args.no_progress, out_dir=args.out,
+                                resume=args.resume, stop_requested=lambda: bool(stop),
+                                compile_cache=not args.no_compile_cache,
+                                overwrite=args.overwrite)
+            finally:
+                restore_handlers()
+            if out is None:  # --distributed, not process 0: its rows are in the shards
+                print(f"process {jax.process_index()}: wrote {args.out / SHARD_DIR}")
+                return 0
+            try:
+                paths = write_outputs(out, args.out, argv, figures=not args.no_figures)
+            except OSError as e:
+                raise checkpoint.disk_error(e, Path(e.filename or args.out),
+                                            "the sweep's outputs") from None
     except (ConfigError, MemoryError, checkpoint.ResumeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except checkpoint.DiskError as e:
+        print(f"error: {e.strerror}", file=sys.stderr)
+        return DISK_ERROR
     except SweepInterruptedError as e:
         if checkpoint.latest_step(args.out) is None:
             print(f"{e}.", file=sys.stderr)
         else:
-            print(f"{e}. Resume with:\n  python -m corerl_jax.sweep {args.config} --out"
-                  f" {args.out} --resume  (plus the same flags as this run)", file=sys.stderr)
-        return 130
-    if out is None:  # --distributed, not process 0: its rows are in the shards
-        print(f"process {jax.process_index()}: wrote {args.out / SHARD_DIR}")
-        return 0
-    paths = write_outputs(out, args.out, argv, figures=not args.no_figures)
+            print(f"{e}. Resume with:\n  {resume_hint(args, argv)}", file=sys.stderr)
+        return 128 + int(stop.get("signal", signal.SIGINT))
     print(stats.format_table(stats.cell_summary(result_columns(out))), end="")  # = summary.csv
     print(f"{out.env_steps / out.run_seconds:,.0f} env steps/s over {out.run_seconds:.1f} s"
           f" (compile {out.compile_seconds:.1f} s); wrote:")
     for path in paths:
         print(f"  {path}")
     return 0
-

@@ -71,7 +71,12 @@ class SweepConfig:
     chunk_episodes: int = 25  # episodes per compiled call (progress/checkpoint granularity)
     eval_every: int = 10  # deterministic evaluation every k episodes (0: never)
     host_devices: int = 0  # CPU only: split the grid over this many devices (0: one per core)
-    checkpoint_every: int = 1  # save a checkpoint every k chunks (0: never); see --resume
+    # A checkpoint (see --resume) is saved after a chunk once checkpoint_minutes have
+    # passed since the last one, or every checkpoint_every chunks (0: not by count), and
+    # always when the sweep is stopped (Ctrl-C, SIGTERM, SIGUSR1) and at its end; both 0:
+    # no checkpoints at all
+    checkpoint_every: int = 0
+    checkpoint_minutes: float = 10.0
     keep_checkpoints: int = 2  # how many of the newest checkpoints to keep
     # More grid axes, {KEY: [values]}: KEY is ALGO.FIELD, a traced hyperparameter of the
     # learner (ddpg.actor_lr, ppo.clip_eps), or prior.OPTION (prior.model_error); the grid
@@ -302,7 +307,7 @@ def validate(cfg: Config) -> Config:
     s = cfg.sweep
     for name in ("seeds", "episodes", "chunk_episodes"):
         _positive(getattr(s, name), f"sweep.{name}")
-    for name in ("eval_every", "host_devices", "seed", "checkpoint_every"):
+    for name in ("eval_every", "host_devices", "seed", "checkpoint_every", "checkpoint_minutes"):
         _positive(getattr(s, name), f"sweep.{name}", allow_zero=True)
     _positive(s.keep_checkpoints, "sweep.keep_checkpoints")
     lams = []

@@ -222,11 +222,7 @@ def replay_rows(results_dir, last_episodes: int = 50, fields: Sequence[str] = ("
     step = checkpoint.latest_step(results_dir)
     if step is None or not probes.is_file():
         return {}
-    import orbax.checkpoint as ocp
-
-    with checkpoint._manager(results_dir, keep=1) as mngr:
-        restored = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))
-    state = restored["state"]
+    state = checkpoint.read_state(results_dir, step)
     buf = state.get("buffer") if isinstance(state, Mapping) else None
     if not isinstance(buf, Mapping) or "data" not in buf:
         return {}

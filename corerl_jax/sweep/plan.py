@@ -120,3 +120,30 @@ def check_memory(plan: Plan) -> None:
             f" n_envs of an on-policy learner; now {_gb(plan.buffer_bytes_per_run)} of buffers"
             " per run) or run fewer seeds/variants"
         )
+
+
+def checkpoints_enabled(cfg: Config) -> bool:
+    """Whether ``cfg`` takes checkpoints (by time, by chunk count, or both)."""
+    return bool(cfg.sweep.checkpoint_every or cfg.sweep.checkpoint_minutes)
+
+
+def disk_estimate(plan: Plan, cfg: Config, metric_floats: int, process: int = 0,
+                  checkpoints: bool = True) -> tuple[int, str]:
+    """Bytes of disk this process needs in ``--out`` (an upper bound) and what they are.
+
+    A checkpoint holds this process's runs' states (replay buffers full) and metrics; up
+    to ``keep_checkpoints + 1`` exist while the newest is written. Process 0 also writes
+    the outputs (results.csv: about 16 bytes per value; figures; a margin of 16 MB);
+    several processes each write a shard of their rows. ``metric_floats``: float32
+    values per run and episode.
+    """
+    episodes = math.ceil(cfg.sweep.episodes / cfg.sweep.chunk_episodes) * cfg.sweep.chunk_episodes
+    metrics = plan.n_local_runs * episodes * metric_floats * 4
+    one = plan.n_local_runs * plan.state_bytes_per_run + metrics
+    n_ckpt = cfg.sweep.keep_checkpoints + 1 if checkpoints and checkpoints_enabled(cfg) else 0
+    shard = metrics if jax.process_count() > 1 else 0
+    outputs = (plan.n_runs * cfg.sweep.episodes * metric_floats * 16 + (16 << 20)
+               if process == 0 else 0)
+    what = (f"{n_ckpt} checkpoints of {_gb(one)}, outputs {_gb(outputs + shard)}" if n_ckpt
+            else f"outputs {_gb(outputs + shard)}")
+    return n_ckpt * one + outputs + shard, what

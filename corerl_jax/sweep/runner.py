@@ -16,8 +16,9 @@ from corerl_jax import compile_cache as compile_cache_lib
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax.config import Config, ConfigError
+from corerl_jax.sweep import saving
 from corerl_jax.sweep.build import make_agent, make_env, make_prior, make_priors
-from corerl_jax.sweep.plan import Plan, check_memory, describe, make_plan
+from corerl_jax.sweep.plan import Plan, check_memory, describe, disk_estimate, make_plan
 from corerl_jax.sweep.program import Compiled, compile_programs, compile_sweep, to_devices
 
 
@@ -94,13 +95,17 @@ SHARD_DIR = "shards"  # per-process results of a --distributed sweep
 
 
 class SweepInterruptedError(RuntimeError):
-    """The sweep stopped at a chunk boundary after SIGINT (checkpointed if enabled)."""
+    """The sweep stopped at a chunk boundary when asked (checkpointed if enabled)."""
 
 
 def checkpoint_record(cfg: Config, plan: Plan) -> dict:
-    """What must match for a checkpoint to be resumed (the device split fixes shapes)."""
+    """What must match for a checkpoint to be resumed (the device split fixes shapes).
+
+    When and how many checkpoints are kept may change between runs: they change no result.
+    """
     c = config_lib.to_dict(cfg)
-    c["sweep"].pop("host_devices")  # compared through n_devices below
+    for key in ("host_devices", "checkpoint_every", "checkpoint_minutes", "keep_checkpoints"):
+        c["sweep"].pop(key)  # host_devices: compared through n_devices below
     return {"config": c, "n_devices": plan.n_devices, "n_padded": plan.n_padded}
 
 
@@ -182,30 +187,26 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     (:mod:`corerl_jax.program_cache`): a second run of the same config loads its traced
     and compiled programs instead of tracing and compiling them, with identical results.
 
-    With ``out_dir`` a checkpoint is saved there every ``sweep.checkpoint_every`` chunks
-    (and when ``stop_requested()`` turns true, after which :class:`SweepInterruptedError` is
-    raised); ``resume`` continues from the newest checkpoint, with identical results.
+    With ``out_dir`` a checkpoint is saved there every ``sweep.checkpoint_minutes`` (or
+    ``sweep.checkpoint_every`` chunks), at the end, and when ``stop_requested()`` turns
+    true, after which :class:`SweepInterruptedError` is raised; ``resume`` continues from
+    the newest intact checkpoint (a corrupt newest one is reported and an older one is
+    used), with identical results. A disk error while writing one raises
+    :class:`corerl_jax.checkpoint.DiskError`.
 
     Under ``jax.distributed`` (several processes) each process writes its rows to
     ``out_dir/shards/process-<i>.npz``; process 0 merges them and returns the output,
-    the others return None. No checkpoints are taken there and resume is refused.
+    the others return None. Each process checkpoints its own rows
+    (``checkpoints/process-<i>/``), and all save the same steps (:mod:`.saving`).
     """
-    from corerl_jax import checkpoint
-
     n_processes = jax.process_count()
-    if n_processes > 1 and (resume or out_dir is None):
-        raise ConfigError("--distributed: needs --out (a directory every process can write)"
-                          " and does not support --resume (no checkpoints are taken)")
+    if n_processes > 1 and out_dir is None:
+        raise ConfigError("--distributed: needs --out (a directory every process can write)")
     cache_dir = compile_cache_lib.enable() if compile_cache else None
     sw = prepare(cfg, log=log)
     cfg, plan = sw.cfg, sw.plan
-    if resume:  # refuse a mismatched checkpoint before compiling anything
-        resume_step = checkpoint.check_resumable(out_dir, sw.record)
-    if overwrite and out_dir is not None and jax.process_index() == 0:
-        import shutil
-
-        for name in (checkpoint.DIRNAME, SHARD_DIR):
-            shutil.rmtree(out_dir / name, ignore_errors=True)
+    # refuse a mismatched checkpoint, or too little disk, before compiling anything
+    candidates = start_checkpoints(sw, out_dir, resume=resume, overwrite=overwrite, log=log)
 
     t0 = time.perf_counter()
     episodes0 = sw.shared(np.arange(sw.chunk, dtype=np.int32))
@@ -219,20 +220,20 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     gathered = {k: np.full((plan.n_padded, sw.n_chunks * sw.chunk, *sw.agent.metric_shape(k)),
                            np.nan, np.float32) for k in sw.agent.metric_names}
     start = 0
+    rows = local_rows(sw.prog.sharding, plan.n_padded)
     if resume:
-        state, gathered = checkpoint.restore(out_dir, resume_step, state, gathered)
-        start = resume_step
+        start, state = saving.restore(out_dir, candidates, state, gathered, rows, log=log)
         log(f"resumed from the checkpoint after chunk {start} of {sw.n_chunks}")
     log(f"compiled in {compile_seconds:.1f} s; running {sw.n_chunks - start} chunk(s) of"
         f" {sw.chunk} episodes")
-    every = cfg.sweep.checkpoint_every if out_dir is not None and n_processes == 1 else 0
     if n_processes > 1:
         log(f"process {jax.process_index()} of {n_processes}: {plan.n_local_runs} runs on"
-            f" {jax.local_device_count()} local device(s); no checkpoints")
+            f" {jax.local_device_count()} local device(s)")
 
     t1 = time.perf_counter()
-    run_chunks(sw, compiled, state, gathered, start, every=every, out_dir=out_dir,
-               progress=progress, stop_requested=stop_requested)
+    saver = saving.Saver(sw, out_dir, start, rows)
+    run_chunks(sw, compiled, state, gathered, start, saver=saver, progress=progress,
+               stop_requested=stop_requested)
     run_seconds = time.perf_counter() - t1
     if n_processes > 1 and not gather_processes(sw, gathered, out_dir):
         return None
@@ -244,16 +245,14 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
                        sw.setup_seconds)
 
 
-def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *, every: int,
-               out_dir: Path | None, progress: bool, stop_requested) -> None:
-    """Run chunks ``start..`` into ``gathered``, checkpointing every ``every`` chunks.
+def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
+               saver: saving.Saver, progress: bool, stop_requested) -> None:
+    """Run chunks ``start..`` into ``gathered``, checkpointing when ``saver`` says so.
 
     Raises :class:`SweepInterruptedError` at the chunk boundary after
-    ``stop_requested()`` turns true (checkpointed first when ``every``).
+    ``stop_requested()`` turns true (checkpointed first when checkpoints are on).
     """
     from tqdm import tqdm
-
-    from corerl_jax import checkpoint
 
     cfg, plan, chunk, n_chunks = sw.cfg, sw.plan, sw.chunk, sw.n_chunks
     n_ep, single = cfg.sweep.episodes, jax.process_count() == 1
@@ -266,38 +265,74 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *, eve
         episodes = sw.shared(np.arange(c * chunk, (c + 1) * chunk, dtype=np.int32))
         return compiled(state, sw.hp, sw.prior, episodes, n_ep_arg, sw.env_data)
 
-    def checkpoint_due(c):
-        return every and ((c + 1) % every == 0 or c + 1 == n_chunks)
-
     stop = False
     in_flight = dispatch(start, state) if start < n_chunks else None
-    for c in range(start, n_chunks):
-        state, metrics = in_flight
-        stop = stop or stop_requested()
-        save_now = every and (checkpoint_due(c) or stop)
-        # A checkpoint's state is copied to the host first (waiting for chunk c), so that
-        # chunk c + 1 may reuse its device buffers while the checkpoint is written.
-        saved_state = jax.device_get(state) if save_now else None
-        # Keep the device busy: queue chunk c + 1 before reading chunk c's metrics back,
-        # updating the progress bar and writing the checkpoint. The computation is the
-        # same either way, so the results are identical.
-        in_flight = dispatch(c + 1, state) if c + 1 < n_chunks and not stop else None
-        cols = slice(c * chunk, (c + 1) * chunk)
-        copy_local_rows(metrics, gathered, cols)  # [G_pad, C] per metric; waits for chunk c
-        bar.update(min(chunk, n_ep - c * chunk))
-        if single:  # (process 0 sees only its own rows until the end)
-            host = {k: v[:, cols] for k, v in gathered.items()}
-            bar.set_postfix_str(_progress_postfix(host, plan.variants, cfg.sweep.seeds,
-                                                  plan.points), refresh=False)
-        if save_now:
-            checkpoint.save(out_dir, c + 1, saved_state, gathered, sw.record,
-                            cfg.sweep.keep_checkpoints)
-        if stop and c + 1 < n_chunks:
-            bar.close()
-            raise SweepInterruptedError(f"interrupted after chunk {c + 1} of {n_chunks}"
-                              + ("; checkpoint saved" if every else "; no checkpoint (none"
-                                 " requested)"))
-    bar.close()
+    try:
+        for c in range(start, n_chunks):
+            state, metrics = in_flight
+            save_now, stop = saver.decide(c + 1, n_chunks, stop or stop_requested())
+            # A checkpoint's state is copied to the host first (waiting for chunk c), so
+            # that chunk c + 1 may reuse its device buffers while the checkpoint is written.
+            saved_state = saver.snapshot(state) if save_now else None
+            # Keep the device busy: queue chunk c + 1 before reading chunk c's metrics
+            # back, updating the progress bar and writing the checkpoint. The computation
+            # is the same either way, so the results are identical.
+            in_flight = dispatch(c + 1, state) if c + 1 < n_chunks and not stop else None
+            cols = slice(c * chunk, (c + 1) * chunk)
+            copy_local_rows(metrics, gathered, cols)  # [G_pad, C] per metric; waits for c
+            bar.update(min(chunk, n_ep - c * chunk))
+            if single:  # (process 0 sees only its own rows until the end)
+                host = {k: v[:, cols] for k, v in gathered.items()}
+                bar.set_postfix_str(_progress_postfix(host, plan.variants, cfg.sweep.seeds,
+                                                      plan.points), refresh=False)
+            if save_now:  # written in the background while chunk c + 1 runs
+                saver.submit(c + 1, saved_state, gathered)
+            if stop and c + 1 < n_chunks:
+                saver.finish()
+                raise SweepInterruptedError(
+                    f"interrupted after chunk {c + 1} of {n_chunks}"
+                    + ("; checkpoint saved" if saver.enabled else "; no checkpoint (none"
+                       " requested)"))
+        saver.finish()
+    finally:
+        bar.close()
+        saver.close()
+
+
+def start_checkpoints(sw: Prepared, out_dir: Path | None, *, resume: bool, overwrite: bool,
+                      log=print) -> list[int]:
+    """Before compiling: the steps to resume from (checked), old files removed, disk checked.
+
+    With ``resume``: the matching checkpoints, newest first (:class:`ResumeError` if none).
+    With ``overwrite``: the checkpoints and shards already in ``out_dir`` removed. Leftover
+    temporary folders of an interrupted write are removed. Then this process's disk need
+    (checkpoints included) is checked against the free space (``ConfigError``).
+    """
+    from corerl_jax import checkpoint
+    from corerl_jax.sweep import outdir
+
+    if out_dir is None:
+        if resume:
+            raise checkpoint.ResumeError("--resume: needs an output directory")
+        return []
+    process, n_processes = jax.process_index(), jax.process_count()
+    saving.check_same_config(sw.record)
+    candidates = (checkpoint.check_resumable(out_dir, sw.record, process, n_processes)
+                  if resume else [])
+    if overwrite and process == 0:
+        import shutil
+
+        for name in (checkpoint.DIRNAME, SHARD_DIR):
+            shutil.rmtree(out_dir / name, ignore_errors=True)
+    folder = checkpoint.root(out_dir, process, n_processes)
+    for path in checkpoint.clean_temporary(folder):
+        log(f"removed the unfinished checkpoint write {path}")
+    floats = sum(math.prod(sw.agent.metric_shape(k)) for k in sw.agent.metric_names)
+    need, what = disk_estimate(sw.plan, sw.cfg, floats, process)
+    if resume and folder.is_dir():  # the kept checkpoints are already on disk
+        need -= sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+    outdir.check_disk(out_dir, need, what)
+    return candidates
 
 
 def gather_processes(sw: Prepared, gathered: dict, out_dir: Path) -> bool:

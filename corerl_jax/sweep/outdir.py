@@ -1,0 +1,96 @@
+"""The output folder: one sweep at a time (a lock), and enough free disk for it.
+
+The lock is ``--out/.lock`` (``.lock-<i>`` for process ``i > 0`` of a ``--distributed``
+sweep), held with ``flock`` while the sweep runs and holding its pid and host. The
+operating system drops a ``flock`` when its process dies, however it dies, so a lock
+left by a killed sweep is stale by construction and the next sweep takes it over; the
+pid and host in the file only name the holder in the refusal.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import json
+import os
+import shutil
+import socket
+from pathlib import Path
+
+from corerl_jax.config import ConfigError
+
+
+class BusyError(ConfigError):
+    """Another sweep holds the output folder's lock."""
+
+
+def lock_path(out_dir: Path, process: int = 0) -> Path:
+    return Path(out_dir) / (".lock" if process == 0 else f".lock-{process}")
+
+
+def _holder(path: Path) -> str:
+    try:
+        info = json.loads(path.read_text() or "{}")
+    except (OSError, ValueError):
+        info = {}
+    if not info:
+        return "another process"
+    return f"pid {info.get('pid')} on {info.get('host')} ({info.get('command', 'a sweep')})"
+
+
+def _take(path: Path) -> int:
+    """An open descriptor of ``path`` holding its flock, or :class:`BusyError`."""
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            os.close(fd)
+            if e.errno not in (errno.EWOULDBLOCK, errno.EACCES, errno.EAGAIN):
+                raise
+            raise BusyError(f"--out: {path.parent} is in use by {_holder(path)}; wait for it"
+                            " to finish (or stop it) or choose another --out") from None
+        try:  # the holder before us may have removed the file we opened: lock the new one
+            if os.fstat(fd).st_ino == os.stat(path).st_ino:
+                return fd
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def locked(out_dir: Path, process: int = 0, command: str = "a sweep"):
+    """Hold the output folder's lock for the ``with`` block, or raise :class:`BusyError`.
+
+    The lock file is removed when the block ends (while still held, so that no other
+    sweep can hold a lock on the removed file).
+    """
+    path = lock_path(out_dir, process)
+    fd = _take(path)
+    try:
+        info = {"pid": os.getpid(), "host": socket.gethostname(), "command": command}
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, json.dumps(info).encode(), 0)
+        yield path
+    finally:
+        with contextlib.suppress(OSError):
+            path.unlink()
+        os.close(fd)  # releases the flock
+
+
+def free_bytes(out_dir: Path) -> int | None:
+    """Free bytes of the file system holding ``out_dir`` (None if unknown)."""
+    try:
+        return shutil.disk_usage(out_dir).free
+    except OSError:
+        return None
+
+
+def check_disk(out_dir: Path, need: int, what: str) -> None:
+    """:class:`ConfigError` when ``need`` bytes (``what`` explains them) exceed the free space."""
+    free = free_bytes(out_dir)
+    if free is not None and need > free:
+        raise ConfigError(f"--out: the sweep needs about {need / 1e9:.2f} GB of disk ({what})"
+                          f" but {out_dir} has {free / 1e9:.2f} GB free; free space, choose"
+                          " another --out or lower sweep.keep_checkpoints / ddpg.buffer_size")

@@ -1,0 +1,136 @@
+"""The run loop's checkpoints: when to save, saving in the background, resuming.
+
+Every process saves and restores its own rows of the grid (:mod:`corerl_jax.checkpoint`).
+Under several processes the decisions that must be the same everywhere (save after this
+chunk, stop after it, which checkpoint to resume) are taken together: each process's
+vote is gathered (``multihost_utils.process_allgather``) and any save or stop vote wins,
+so every process saves the same steps and stops at the same chunk.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from corerl_jax import checkpoint
+from corerl_jax.sweep.plan import checkpoints_enabled
+
+MAX_STEPS = 8  # newest steps compared across processes when resuming
+
+
+def agree(values) -> np.ndarray:
+    """Every process's ``values`` (int32), stacked ``[processes, n]``."""
+    x = np.asarray(values, np.int32).reshape(-1)
+    if jax.process_count() == 1:
+        return x[None]
+    from jax.experimental import multihost_utils
+
+    return np.asarray(multihost_utils.process_allgather(x)).reshape(jax.process_count(), -1)
+
+
+def check_same_config(record: dict) -> None:
+    """:class:`~corerl_jax.checkpoint.ResumeError` unless every process has ``record``."""
+    if jax.process_count() == 1:
+        return
+    h = hashlib.sha256(json.dumps(record, sort_keys=True).encode()).digest()
+    votes = agree(np.frombuffer(h[:8], np.int32))
+    if not (votes == votes[0]).all():
+        raise checkpoint.ResumeError("--distributed: the processes were given different"
+                                     " configs or flags; give every process the same ones")
+
+
+class Saver:
+    """When to checkpoint (``checkpoint_every`` chunks, ``checkpoint_minutes``, stop, end)
+    and the background writer of this process's rows."""
+
+    def __init__(self, sw, out_dir: Path | None, start: int, rows: np.ndarray,
+                 clock=time.monotonic):
+        s = sw.cfg.sweep
+        self.enabled = out_dir is not None and checkpoints_enabled(sw.cfg)
+        self.every, self.seconds = s.checkpoint_every, s.checkpoint_minutes * 60.0
+        self.record, self.rows, self.clock = sw.record, rows, clock
+        self.last_chunk, self.last_time = start, clock()
+        self.writer = (checkpoint.Checkpointer(out_dir, s.keep_checkpoints,
+                                               jax.process_index(), jax.process_count())
+                       if self.enabled else None)
+
+    def decide(self, done: int, n_chunks: int, stop: bool) -> tuple[bool, bool]:
+        """(save, stop) after ``done`` chunks: the same on every process."""
+        due = self.enabled and (
+            stop or done == n_chunks
+            or bool(self.every and done - self.last_chunk >= self.every)
+            or bool(self.seconds and self.clock() - self.last_time >= self.seconds))
+        if jax.process_count() > 1:
+            votes = agree([stop, due]).any(axis=0)
+            stop, due = bool(votes[0]), bool(votes[1]) and self.enabled
+        return due, stop
+
+    def snapshot(self, state):
+        """This process's rows of ``state`` on the host (waits for the chunk)."""
+        self.writer.check()  # a failed write stops the sweep at the next chunk
+        return checkpoint.Checkpointer.host_copy(state)
+
+    def submit(self, done: int, host_state, gathered: dict) -> None:
+        """Write the checkpoint after ``done`` chunks in the background."""
+        metrics = {k: v[self.rows] for k, v in gathered.items()}
+        self.writer.submit(done, host_state, metrics, self.record)
+        self.last_chunk, self.last_time = done, self.clock()
+
+    def finish(self) -> None:
+        """Wait for the write in progress (raises its :class:`DiskError`)."""
+        if self.writer is not None:
+            self.writer.wait()
+
+    def close(self) -> None:
+        """Wait for the write in progress, ignoring its error (another one is raised)."""
+        with contextlib.suppress(Exception):  # the error in flight is the one to report
+            self.finish()
+
+
+def _global(local: np.ndarray, like, rows: np.ndarray):
+    """A global array shaped and sharded like ``like`` from this process's ``rows``."""
+    def block(index):
+        wanted = np.arange(like.shape[0])[index[0]]
+        return np.asarray(local[np.searchsorted(rows, wanted)][(slice(None), *index[1:])],
+                          like.dtype)
+
+    return jax.make_array_from_callback(like.shape, like.sharding, block)
+
+
+def restore(out_dir: Path, candidates: list[int], state, gathered: dict, rows: np.ndarray,
+            log=print) -> tuple[int, object]:
+    """Restore the newest checkpoint intact on every process: ``(its step, the state)``.
+
+    ``state`` (the initial state) gives the shapes and shardings; ``gathered`` is filled
+    in place.
+    A corrupt or incomplete checkpoint is reported in one line and an older one is tried.
+    """
+    folder = checkpoint.root(out_dir, jax.process_index(), jax.process_count())
+    mine = np.full(MAX_STEPS, -1, np.int32)
+    mine[: min(MAX_STEPS, len(candidates))] = candidates[:MAX_STEPS]
+    common = set.intersection(*(set(r.tolist()) for r in agree(mine))) - {-1}
+    for step in sorted(common, reverse=True):  # the same order on every process
+        try:
+            arrays, _ = checkpoint.load_step(folder, step)
+            host = checkpoint.fill_tree(state, arrays)
+            metrics = {k: arrays[f"metrics/{k}"] for k in gathered}
+            ok = all(m.shape == gathered[k][rows].shape for k, m in metrics.items())
+            reason = "its metrics do not fit this sweep"
+        except (checkpoint.ResumeError, KeyError) as e:
+            ok, reason = False, str(e)
+        if not ok:
+            log(f"warning: the checkpoint after chunk {step} is corrupt or incomplete"
+                f" ({reason}); trying an older one")
+        if agree([ok]).all():
+            for k, m in metrics.items():
+                gathered[k][rows] = m
+            return step, jax.tree.map(lambda x, like: _global(x, like, rows), host, state)
+    raise checkpoint.ResumeError(f"--resume: no intact checkpoint in {folder} (each one is"
+                                 " corrupt, incomplete or missing on some process); start"
+                                 " afresh with --overwrite")

@@ -1,0 +1,227 @@
+"""Checkpoint files, integrity, disk errors, the output-folder lock and when to save.
+
+Fast (no sweep compiles): the format is checked on a small state holding a real
+``replay.ReplayBuffer``; the sweep-level cases (a corrupt newest checkpoint resumed
+identically, a full disk, a busy folder) are in tests/test_sweep.py.
+"""
+
+import errno
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from corerl_jax import checkpoint, replay
+from corerl_jax.config import ConfigError
+from corerl_jax.sweep import outdir
+
+G, CAP = 3, 50
+
+
+def _state(filled=(7, 12, 3)):
+    """A state of G runs: a weight and a replay buffer with ``filled`` slots per run."""
+    example = replay.Transition(obs=jnp.zeros(4), u_rl=jnp.zeros(1), u_prior=jnp.zeros(1),
+                                action=jnp.zeros(1), reward=jnp.zeros(()),
+                                next_obs=jnp.zeros(4), terminated=jnp.zeros(()),
+                                lam=jnp.zeros(()))
+    rng = np.random.default_rng(0)
+    bufs = []
+    for n in filled:
+        b = replay.init(example, CAP)
+        for _ in range(n):
+            tr = jax_tree_random(example, rng)
+            b = replay.add(b, tr)
+        bufs.append(b)
+    import jax
+
+    buffer = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *bufs)
+    return {"w": rng.standard_normal((G, 5)).astype(np.float32), "buffer": buffer}
+
+
+def jax_tree_random(example, rng):
+    import jax
+
+    return jax.tree.map(lambda x: jnp.asarray(rng.standard_normal(np.shape(x)), jnp.float32),
+                        example)
+
+
+def _metrics():
+    return {"episode_return": np.arange(G * 4, dtype=np.float32).reshape(G, 4)}
+
+
+def _assert_same(a, b):
+    import jax
+
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(la) == len(lb)
+    for x, y in zip(la, lb, strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_a_buffer_is_saved_up_to_its_filled_slots_and_restored_whole(tmp_path):
+    state = _state()
+    checkpoint.save(tmp_path, 1, state, _metrics(), {"a": 1}, keep=2)
+    folder = checkpoint.root(tmp_path)
+    rec = json.loads((folder / "1" / checkpoint.RECORD).read_text())
+    obs = next(f for f in rec["files"] if f["name"].endswith("buffer/data/obs"))
+    assert obs["shape"] == [G, 12, 4] and obs["full_shape"] == [G, CAP, 4]  # max filled: 12
+    arrays, _ = checkpoint.load_step(folder, 1)
+    restored = checkpoint.fill_tree(state, arrays)
+    _assert_same(restored, state)  # the unfilled slots are zeros, as saved
+    np.testing.assert_array_equal(arrays["metrics/episode_return"], _metrics()["episode_return"])
+    # bytes on disk: about the filled part (here 12 of 50 slots), not the capacity
+    size = sum(p.stat().st_size for p in (folder / "1").iterdir() if p.suffix == ".npy")
+    full = sum(np.asarray(x).nbytes for x in jax_leaves(state))
+    assert size < 0.5 * full
+    assert checkpoint.read_state(tmp_path)["buffer"]["data"]["obs"].shape == (G, CAP, 4)
+
+
+def jax_leaves(tree):
+    import jax
+
+    return jax.tree.leaves(tree)
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate", "delete", "record"])
+def test_a_damaged_checkpoint_is_refused_in_one_line_naming_the_file(tmp_path, damage):
+    checkpoint.save(tmp_path, 1, _state(), _metrics(), {}, keep=2)
+    folder = checkpoint.root(tmp_path)
+    largest = max((folder / "1").glob("*.npy"), key=lambda p: p.stat().st_size)
+    data = bytearray(largest.read_bytes())
+    if damage == "flip":
+        mid = len(data) // 2
+        data[mid : mid + 64] = bytes(b ^ 0xFF for b in data[mid : mid + 64])
+        largest.write_bytes(bytes(data))
+    elif damage == "truncate":
+        largest.write_bytes(bytes(data[: len(data) // 2]))
+    elif damage == "delete":
+        largest.unlink()
+    else:
+        (folder / "1" / checkpoint.RECORD).write_text('{"format": 2, "fil')
+    with pytest.raises(checkpoint.ResumeError) as e:
+        checkpoint.load_step(folder, 1)
+    assert "\n" not in str(e.value)
+    assert (largest.name if damage != "record" else "record.json") in str(e.value)
+
+
+def test_a_full_disk_names_the_path_keeps_older_checkpoints_and_leaves_no_temporary(
+        tmp_path, monkeypatch):
+    checkpoint.save(tmp_path, 1, _state(), _metrics(), {}, keep=2)
+    before = sorted(p.name for p in (checkpoint.root(tmp_path) / "1").iterdir())
+    calls = []
+
+    def full(path, a):
+        calls.append(path)
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        checkpoint.np.save(path, a)
+
+    monkeypatch.setattr(checkpoint, "_write_array", full)
+    with pytest.raises(checkpoint.DiskError) as e:
+        checkpoint.save(tmp_path, 2, _state(), _metrics(), {}, keep=2)
+    msg = e.value.strerror
+    assert "No space left on device" in msg and "checkpoint after chunk 2" in msg
+    assert str(calls[-1]) in msg and "\n" not in msg
+    folder = checkpoint.root(tmp_path)
+    assert sorted(p.name for p in folder.iterdir()) == ["1"]  # no temporary folder
+    assert sorted(p.name for p in (folder / "1").iterdir()) == before
+    checkpoint.load_step(folder, 1)  # intact
+
+
+def test_only_the_newest_are_kept_and_temporaries_are_cleaned(tmp_path):
+    for step in range(1, 5):
+        checkpoint.save(tmp_path, step, _state(), _metrics(), {}, keep=2)
+    folder = checkpoint.root(tmp_path)
+    assert checkpoint.steps(folder) == [4, 3]
+    (folder / ".5.tmp").mkdir()
+    (folder / "6.orbax-checkpoint-tmp-123").mkdir()
+    assert len(checkpoint.clean_temporary(folder)) == 2
+    assert sorted(p.name for p in folder.iterdir()) == ["3", "4"]
+
+
+def test_resume_refuses_another_process_count_in_one_line(tmp_path):
+    for i in range(2):
+        checkpoint.Checkpointer(tmp_path, 2, i, 2)
+        ck = checkpoint.Checkpointer(tmp_path, 2, i, 2)
+        ck.submit(1, _state(), _metrics(), {"x": 1})
+        ck.wait()
+    with pytest.raises(checkpoint.ResumeError, match=r"made by 2 process\(es\), this run has 1"):
+        checkpoint.check_resumable(tmp_path, {"x": 1})
+    assert checkpoint.check_resumable(tmp_path, {"x": 1}, 1, 2) == [1]
+    with pytest.raises(checkpoint.ResumeError, match=r"x = 1, but this run has x = 2"):
+        checkpoint.check_resumable(tmp_path, {"x": 2}, 0, 2)
+
+
+HOLD = """
+import sys, time
+from corerl_jax.sweep import outdir
+with outdir.locked(sys.argv[1], command="holder"):
+    print("held", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_a_busy_folder_is_refused_naming_the_holder_and_a_stale_lock_is_taken(tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(tmp_path)], env=env,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(outdir.BusyError) as e, outdir.locked(tmp_path):
+            pass
+        assert f"pid {holder.pid} on " in str(e.value) and "holder" in str(e.value)
+    finally:
+        holder.kill()  # SIGKILL: the lock file stays, its flock goes with the process
+        holder.wait()
+    # a stale lock (its process is gone) is detected and taken over
+    (tmp_path / ".lock").write_text(json.dumps({"pid": holder.pid, "host": "x"}))
+    with outdir.locked(tmp_path, command="second") as path:
+        assert json.loads(path.read_text())["pid"] == os.getpid()
+    assert not (tmp_path / ".lock").exists()
+
+
+def test_the_disk_check_refuses_more_than_the_free_space(tmp_path):
+    with pytest.raises(ConfigError, match=r"needs about .* GB of disk \(2 checkpoints"):
+        outdir.check_disk(tmp_path, 1 << 62, "2 checkpoints of 1 GB")
+    outdir.check_disk(tmp_path, 1, "a byte")
+
+
+class _Sw:
+    def __init__(self, every, minutes):
+        from corerl_jax import config as config_lib
+
+        cfg = config_lib.load("tests/configs/tiny.yaml")
+        import dataclasses
+
+        self.cfg = dataclasses.replace(cfg, sweep=dataclasses.replace(
+            cfg.sweep, checkpoint_every=every, checkpoint_minutes=minutes))
+        self.record = {}
+
+
+def test_a_checkpoint_is_due_by_time_by_count_at_a_stop_and_at_the_end(tmp_path):
+    from corerl_jax.sweep.saving import Saver
+
+    now = [0.0]
+    by_time = Saver(_Sw(0, 10.0), tmp_path, 0, np.arange(G), clock=lambda: now[0])
+    assert by_time.decide(1, 9, False) == (False, False)
+    now[0] = 601.0
+    assert by_time.decide(2, 9, False) == (True, False)
+    by_time.last_time = now[0]
+    assert by_time.decide(3, 9, True) == (True, True)  # a stop checkpoints
+    assert by_time.decide(9, 9, False) == (True, False)  # and so does the end
+    by_count = Saver(_Sw(3, 0.0), tmp_path, 0, np.arange(G), clock=time.monotonic)
+    due = []
+    for done in range(1, 7):
+        due.append(by_count.decide(done, 9, False)[0])
+        if due[-1]:
+            by_count.last_chunk = done  # as submit() does
+    assert due == [False, False, True] * 2
+    off = Saver(_Sw(0, 0.0), tmp_path, 0, np.arange(G))
+    assert off.decide(9, 9, True) == (False, True)
