@@ -205,12 +205,13 @@ def _popen(*args, log: Path):
 
 
 @pytest.mark.cli
-def test_sigkill_at_a_random_moment_then_sigint_then_resume_is_identical(reference, tmp_path,
-                                                                         capsys):
+def test_sigkill_at_a_random_moment_then_sigterm_then_resume_is_identical(reference, tmp_path,
+                                                                          capsys):
     ref_dir, ref = reference
     assert ref.returncode == 0, ref.stderr
     out = tmp_path / "out"
-    args = (TINY, "--out", str(out), "--no-progress", "--host-devices", "1")
+    args = (TINY, "--out", str(out), "--no-progress", "--host-devices", "1",
+            "--checkpoint-every", "1")
     rng = random.Random()  # a random moment: results must not depend on it
     # 1. SIGKILL at a random moment after the first checkpoint
     proc = _popen(*args, log=tmp_path / "kill.log")
@@ -222,17 +223,21 @@ def test_sigkill_at_a_random_moment_then_sigint_then_resume_is_identical(referen
         pytest.skip("the sweep finished before the kill")  # a very fast machine
     assert proc.returncode == -signal.SIGKILL
     assert not (out / "results.csv").exists()
-    # 2. resume, and interrupt it with SIGINT: it checkpoints and says how to resume
+    # 2. resume, and stop it with SIGTERM (a cluster's preemption): it finishes the chunk,
+    # checkpoints and says how to resume, leaving no temporary folder
     step = sweep_checkpoint.latest_step(out)
-    proc = _popen(*args, "--resume", log=tmp_path / "sigint.log")
+    proc = _popen(*args, "--resume", log=tmp_path / "sigterm.log")
     _wait_for_checkpoint(out, step + 1, proc)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGTERM)
     proc.wait(timeout=300)
-    err = (tmp_path / "sigint.log").read_text()
+    err = (tmp_path / "sigterm.log").read_text()
     if proc.returncode == 0:
-        pytest.skip("the sweep finished before the interrupt")
-    assert proc.returncode == 130, err
+        pytest.skip("the sweep finished before the signal")
+    assert proc.returncode == 128 + signal.SIGTERM, err
     assert "interrupted after chunk" in err and "--resume" in err
+    assert sweep_checkpoint.latest_step(out) > step + 1  # the stop's own checkpoint
+    assert [p.name for p in (out / "checkpoints").iterdir() if not p.name.isdigit()] == []
+    assert not (out / ".lock").exists()
     # 3. resume to the end: byte-identical results to the uninterrupted run
     res = _cli(*args, "--resume")
     assert res.returncode == 0, res.stderr
@@ -246,6 +251,87 @@ def test_sigkill_at_a_random_moment_then_sigint_then_resume_is_identical(referen
     assert sweep_lib.main([*args, "--resume", "--seeds", "3"]) == 2
     captured = capsys.readouterr()
     assert "sweep.seeds = 2" in captured.err and "compiled" not in captured.out
+
+
+def _tiny(episodes, **sweep_fields):
+    cfg = config_lib.load(TINY)
+    s = dataclasses.replace(cfg.sweep, episodes=episodes, chunk_episodes=1, **sweep_fields)
+    return config_lib.validate(dataclasses.replace(cfg, sweep=s))
+
+
+def _stop_after(n):
+    calls = []
+    return lambda: calls.append(1) or len(calls) >= n
+
+
+def test_a_corrupt_newest_checkpoint_falls_back_to_an_intact_one_identically(tmp_path):
+    import shutil
+
+    cfg = _tiny(4, checkpoint_every=1)
+    quiet = {"progress": False, "log": lambda *_: None}
+    whole = sweep_lib.run(cfg, **quiet)
+    with pytest.raises(sweep_lib.SweepInterruptedError):
+        sweep_lib.run(cfg, out_dir=tmp_path / "flip", stop_requested=_stop_after(3), **quiet)
+    shutil.copytree(tmp_path / "flip", tmp_path / "truncate")
+    for damage in ("flip", "truncate"):
+        newest = tmp_path / damage / "checkpoints" / "3"
+        largest = max(newest.glob("*.npy"), key=lambda p: p.stat().st_size)
+        data = bytearray(largest.read_bytes())
+        if damage == "flip":
+            mid = len(data) // 2
+            data[mid : mid + 64] = bytes(b ^ 0xFF for b in data[mid : mid + 64])
+        else:
+            data = data[: len(data) // 2]
+        largest.write_bytes(bytes(data))
+        logs = []
+        out = sweep_lib.run(cfg, out_dir=tmp_path / damage, resume=True, progress=False,
+                            log=logs.append)
+        warned = [line for line in logs if "corrupt or incomplete" in line]
+        assert len(warned) == 1 and "chunk 3" in warned[0] and largest.name in warned[0]
+        assert "resumed from the checkpoint after chunk 2 of 4" in logs
+        for name, value in whole.metrics.items():
+            np.testing.assert_array_equal(out.metrics[name], value, err_msg=name)
+
+
+def test_a_full_disk_at_a_checkpoint_is_one_line_exit_3_and_keeps_the_older_one(
+        tmp_path, capsys, monkeypatch):
+    import errno
+
+    writes = []
+    original = sweep_checkpoint._write_array
+
+    def fills_up(path, a):
+        writes.append(path)
+        if "/.2.tmp/" in str(path):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        original(path, a)
+
+    monkeypatch.setattr(sweep_checkpoint, "_write_array", fills_up)
+    out = tmp_path / "out"
+    code = sweep_lib.main([TINY, "--out", str(out), "--no-progress", "--no-figures",
+                           "--episodes", "4", "--checkpoint-every", "1"])
+    err = capsys.readouterr().err.strip()
+    assert code == 3, err
+    assert len(err.splitlines()) == 1 and "No space left on device" in err
+    assert "checkpoint after chunk 2" in err and str(out / "checkpoints" / ".2.tmp") in err
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["1"]
+    sweep_checkpoint.load_step(out / "checkpoints", 1)  # intact
+    assert not (out / "results.csv").exists()
+
+
+def test_a_busy_output_folder_is_refused_naming_the_running_sweep(tmp_path, capsys):
+    from corerl_jax.sweep import outdir
+
+    (tmp_path / "results.csv").write_text("the running sweep's\n")
+    with outdir.locked(tmp_path, command="the first sweep"):
+        for extra in ([], ["--resume"], ["--overwrite"]):
+            t0 = time.monotonic()
+            assert sweep_lib.main([TINY, "--out", str(tmp_path), "--no-progress", *extra]) == 2
+            err = capsys.readouterr().err.strip()
+            assert len(err.splitlines()) == 1 and time.monotonic() - t0 < 60
+            assert f"is in use by pid {os.getpid()} on " in err and "the first sweep" in err
+    assert (tmp_path / "results.csv").read_text() == "the running sweep's\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.csv"]
 
 
 def test_existing_results_need_resume_or_overwrite_and_out_must_be_writable(capsys, tmp_path):
