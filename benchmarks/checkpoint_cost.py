@@ -82,7 +82,7 @@ def filled_state(cfg, rng: np.random.Generator):
         if not isinstance(x, replay.ReplayBuffer):
             return x
         data = jax.tree.map(lambda a: rng.standard_normal(a.shape).astype(a.dtype), x.data)
-        full = np.full(x.size.shape, x.capacity, np.int32)
+        full = np.full(x.size.shape, x.data.reward.shape[1], np.int32)  # [G, capacity]
         return x.replace(data=data, ptr=np.zeros_like(full), size=full)
 
     state = jax.tree.map(fill, state, is_leaf=lambda x: isinstance(x, replay.ReplayBuffer))

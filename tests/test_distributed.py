@@ -3,15 +3,17 @@
 Two sweep processes (coordinator on 127.0.0.1, one CPU device each) run the tiny grid
 through ``jax.distributed``; process 0 merges the shards. The same grid in ONE process
 split over two host devices runs the same per-device program on the same rows, so the
-merged ``results.csv`` must be byte-identical. About 1-2 minutes on 2 cores (three
-compiles), hence marked ``slow`` and ``cli``: ``python -m pytest -q -m cli
-tests/test_distributed.py``.
+merged ``results.csv`` must be byte-identical, also after both processes are killed
+with SIGKILL after a checkpoint and resumed (each process saves its own rows). A few
+minutes on 2 cores (several compiles), hence marked ``slow`` and ``cli``: ``python -m
+pytest -q -m cli tests/test_distributed.py``.
 """
 
 import os
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -77,8 +79,56 @@ def test_two_processes_merge_to_the_single_process_results(tmp_path):
     assert len(cols["episode"]) == 3 * 2 * 6  # 3 variants x 2 seeds x 6 episodes
 
 
-def test_distributed_refuses_resume_and_stray_flags(tmp_path, capsys):
-    assert sweep_lib.main([TINY, "--out", str(tmp_path), "--distributed", "--resume"]) == 2
-    assert "not supported with --distributed" in capsys.readouterr().err
+def _start_pair(tmp_path, dist, port, *extra, tag=""):
+    procs = []
+    for i in range(2):
+        with (tmp_path / f"p{i}{tag}.log").open("w") as f:
+            procs.append(subprocess.Popen(
+                _sweep("--out", str(dist), "--host-devices", "1", "--distributed",
+                       "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2",
+                       "--process-id", str(i), "--checkpoint-every", "1", *extra),
+                cwd=ROOT, env=_env(), stdout=f, stderr=subprocess.STDOUT))
+    return procs
+
+
+@pytest.mark.slow
+@pytest.mark.cli
+def test_two_processes_killed_after_a_checkpoint_resume_to_the_single_process_results(
+        tmp_path, capsys):
+    dist = tmp_path / "dist"
+    procs = _start_pair(tmp_path, dist, _free_port())
+    try:
+        deadline = time.monotonic() + 600
+        folders = [dist / "checkpoints" / f"process-{i}" for i in range(2)]
+        while not all((f / "2" / "record.json").is_file() for f in folders):
+            assert time.monotonic() < deadline, "no checkpoint 2 on both processes"
+            assert all(p.poll() is None for p in procs), "a process ended before checkpoint 2"
+            time.sleep(0.05)
+    finally:
+        for p in procs:
+            p.kill()  # SIGKILL, as a node failure would
+            p.wait()
+    assert not (dist / "results.csv").exists()
+    # one process cannot resume what two made: one line, before compiling
+    assert sweep_lib.main([TINY, "--out", str(dist), "--resume", "--no-progress"]) == 2
+    assert "made by 2 process(es), this run has 1" in capsys.readouterr().err
+    procs = _start_pair(tmp_path, dist, _free_port(), "--resume", tag="-resumed")
+    try:
+        codes = [p.wait(timeout=600) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    logs = [(tmp_path / f"p{i}-resumed.log").read_text() for i in range(2)]
+    assert codes == [0, 0], "\n".join(logs)
+    assert all("resumed from the checkpoint after chunk" in log for log in logs)
+    single = tmp_path / "single"
+    r = subprocess.run(_sweep("--out", str(single), "--host-devices", "2"), cwd=ROOT,
+                       env=_env(), capture_output=True, text=True, timeout=600, check=False)
+    assert r.returncode == 0, r.stderr
+    assert (dist / "results.csv").read_bytes() == (single / "results.csv").read_bytes()
+
+
+def test_distributed_stray_flags_are_refused(tmp_path, capsys):
     assert sweep_lib.main([TINY, "--out", str(tmp_path), "--process-id", "1"]) == 2
     assert "need --distributed" in capsys.readouterr().err
