@@ -110,8 +110,9 @@ def test_a_damaged_checkpoint_is_refused_in_one_line_naming_the_file(tmp_path, d
     assert (largest.name if damage != "record" else "record.json") in str(e.value)
 
 
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EDQUOT, errno.EROFS])
 def test_a_full_disk_names_the_path_keeps_older_checkpoints_and_leaves_no_temporary(
-        tmp_path, monkeypatch):
+        tmp_path, monkeypatch, code):
     checkpoint.save(tmp_path, 1, _state(), _metrics(), {}, keep=2)
     before = sorted(p.name for p in (checkpoint.root(tmp_path) / "1").iterdir())
     calls = []
@@ -119,14 +120,14 @@ def test_a_full_disk_names_the_path_keeps_older_checkpoints_and_leaves_no_tempor
     def full(path, a):
         calls.append(path)
         if len(calls) == 3:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+            raise OSError(code, os.strerror(code), str(path))
         checkpoint.np.save(path, a)
 
     monkeypatch.setattr(checkpoint, "_write_array", full)
     with pytest.raises(checkpoint.DiskError) as e:
         checkpoint.save(tmp_path, 2, _state(), _metrics(), {}, keep=2)
     msg = e.value.strerror
-    assert "No space left on device" in msg and "checkpoint after chunk 2" in msg
+    assert os.strerror(code) in msg and "checkpoint after chunk 2" in msg
     assert str(calls[-1]) in msg and "\n" not in msg
     folder = checkpoint.root(tmp_path)
     assert sorted(p.name for p in folder.iterdir()) == ["1"]  # no temporary folder

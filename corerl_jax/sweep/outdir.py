@@ -48,7 +48,8 @@ def _take(path: Path) -> int:
         except OSError as e:
             os.close(fd)
             if e.errno not in (errno.EWOULDBLOCK, errno.EACCES, errno.EAGAIN):
-                raise
+                raise ConfigError(f"--out: cannot lock {path} ({e.strerror}); the file system"
+                                  " of --out must support flock") from None
             raise BusyError(f"--out: {path.parent} is in use by {_holder(path)}; wait for it"
                             " to finish (or stop it) or choose another --out") from None
         try:  # the holder before us may have removed the file we opened: lock the new one

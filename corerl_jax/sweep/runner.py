@@ -333,6 +333,9 @@ def start_checkpoints(sw: Prepared, out_dir: Path | None, *, resume: bool, overw
     need, what = disk_estimate(sw.plan, sw.cfg, floats, process)
     if resume and folder.is_dir():  # the kept checkpoints are already on disk
         need -= sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+    free = outdir.free_bytes(out_dir)
+    log(f"disk estimate: {max(need, 0) / 1e9:.2f} GB ({what}); free"
+        f" {'unknown' if free is None else f'{free / 1e9:.2f} GB'} in {out_dir}")
     outdir.check_disk(out_dir, need, what)
     return candidates
 
