@@ -381,7 +381,11 @@ def check_resumable(out_dir: Path | None, record: dict, process: int = 0,
     folder = root(out_dir, process, n_processes)
     found = steps(folder)
     if not found:
-        raise ResumeError(f"--resume: no complete checkpoint in {folder}")
+        old = folder.is_dir() and any((p / "_CHECKPOINT_METADATA").exists()
+                                      for p in folder.iterdir() if p.name.isdigit())
+        raise ResumeError(f"--resume: no complete checkpoint in {folder}" + (
+            " (its checkpoints were written by an older version, in orbax's format, which"
+            " this one does not read; start afresh with --overwrite)" if old else ""))
     readable = []
     for step in found:
         try:

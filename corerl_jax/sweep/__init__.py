@@ -22,6 +22,8 @@ The package reads top to bottom in the order a sweep runs:
 - :mod:`.plan`: what will run (grid, devices, padding) and its memory, before compiling;
 - :mod:`.program`: the two jitted programs (init and chunk) and the program cache;
 - :mod:`.runner`: :func:`run`, the chunk loop with progress and checkpoints;
+- :mod:`.saving`: when the loop checkpoints, and resuming (every process its own rows);
+- :mod:`.outdir`: the output folder's lock and the free-disk check;
 - :mod:`.outputs`: results.csv, summary.csv, meta.json, probes.npz and the figures.
 
 The command line is :mod:`corerl_jax.cli`. Importing this package imports no jax: the
@@ -40,11 +42,12 @@ _EXPORTS = {
                 "to_devices"),
     "runner": ("SweepOutput", "SweepInterruptedError", "SHARD_DIR", "Prepared", "prepare",
                "checkpoint_record", "copy_local_rows", "local_rows", "merge_shards", "run",
-               "run_chunks", "gather_processes", "stack_metrics"),
+               "run_chunks", "start_checkpoints", "gather_processes", "stack_metrics"),
     "outputs": ("OUTPUT_FILES", "result_columns", "meta", "write_outputs"),
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
-_CLI = ("main", "build_parser", "apply_overrides", "check_out_dir", "start_distributed",
+_CLI = ("main", "build_parser", "apply_overrides", "check_out_dir", "make_out_dir",
+        "stop_handlers", "start_distributed",
         "prepare_process", "ConfigError", "_parse_lams", "_parse_axis")
 
 __all__ = sorted([*_WHERE, *_CLI])

@@ -26,6 +26,7 @@ class BusyError(ConfigError):
 
 
 def lock_path(out_dir: Path, process: int = 0) -> Path:
+    """The lock file of one process of a sweep in ``out_dir``."""
     return Path(out_dir) / (".lock" if process == 0 else f".lock-{process}")
 
 
