@@ -197,7 +197,7 @@ def stop_handlers(stop: dict):
     return restore
 
 
-def resume_hint(args, argv: list[str]) -> str:
+def resume_hint(argv: list[str]) -> str:
     """The command that resumes this run: its own arguments plus --resume."""
     import shlex
 
@@ -259,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
         if checkpoint.latest_step(args.out) is None:
             print(f"{e}.", file=sys.stderr)
         else:
-            print(f"{e}. Resume with:\n  {resume_hint(args, argv)}", file=sys.stderr)
+            print(f"{e}. Resume with:\n  {resume_hint(argv)}", file=sys.stderr)
         return 128 + int(stop.get("signal", signal.SIGINT))
     print(stats.format_table(stats.cell_summary(result_columns(out))), end="")  # = summary.csv
     print(f"{out.env_steps / out.run_seconds:,.0f} env steps/s over {out.run_seconds:.1f} s"

@@ -226,3 +226,25 @@ def test_a_checkpoint_is_due_by_time_by_count_at_a_stop_and_at_the_end(tmp_path)
     assert due == [False, False, True] * 2
     off = Saver(_Sw(0, 0.0), tmp_path, 0, np.arange(G))
     assert off.decide(9, 9, True) == (False, True)
+
+
+@pytest.mark.parametrize("name", ["SIGINT", "SIGTERM", "SIGUSR1"])
+def test_a_stop_signal_asks_for_a_stop_after_the_chunk_and_the_hint_is_the_command(name,
+                                                                                   capsys):
+    import signal
+
+    from corerl_jax import cli
+
+    stop = {}
+    restore = cli.stop_handlers(stop)
+    try:
+        os.kill(os.getpid(), getattr(signal, name))
+        assert stop == {"signal": getattr(signal, name)}
+        assert f"{name}: stopping after the current chunk" in capsys.readouterr().err
+        with pytest.raises(KeyboardInterrupt):  # a second signal: abort now
+            os.kill(os.getpid(), getattr(signal, name))
+    finally:
+        restore()
+    argv = ["c.yaml", "--out", "runs/a b", "--overwrite", "--seeds", "3"]
+    assert cli.resume_hint(argv) == ("python -m corerl_jax.sweep c.yaml --out 'runs/a b'"
+                                           " --seeds 3 --resume")
