@@ -60,6 +60,11 @@ def _git_commit() -> str | None:
         return None
 
 
+def _plain(x):
+    """JSON for what ``json`` does not know: NumPy scalars and arrays."""
+    return x.tolist() if hasattr(x, "tolist") else str(x)
+
+
 def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
     """``meta.json``: versions, device, host, XLA flags, git commit, config, argv, timings."""
     import importlib.metadata as md
@@ -93,6 +98,8 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
         "run_seconds": out.run_seconds,
         "env_steps": out.env_steps,
         "env_steps_per_second": out.env_steps / max(out.run_seconds, 1e-9),
+        # per data file: windows kept and dropped (with why), truncated rows, NaN cells
+        "data_report": out.data_report,
     }
 
 
@@ -101,6 +108,8 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     """Write results.csv, summary.csv, config.json, meta.json, probes.npz and the figures.
 
     ``summary.csv`` holds the bootstrap intervals per grid cell (:mod:`corerl_jax.stats`).
+    Diverged runs are left out of it and of the figures; when every run diverged the
+    figures are skipped (the other files are written).
 
     Returns the paths written.
     """
@@ -109,7 +118,7 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     out_dir.mkdir(parents=True, exist_ok=True)
     results.write_csv(out_dir / "results.csv", result_columns(out))
     config_text = json.dumps(config_lib.to_dict(out.cfg), indent=2)
-    meta_text = json.dumps(meta(out, argv), indent=2)
+    meta_text = json.dumps(meta(out, argv), indent=2, default=_plain)
     results.atomic_write(out_dir / "config.json", lambda f: f.write(config_text))
     results.atomic_write(out_dir / "meta.json", lambda f: f.write(meta_text))
     probes = results.atomic_write(out_dir / "probes.npz", lambda f: np.savez_compressed(
@@ -123,7 +132,9 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
 
     paths.append(stats.write_summary(out_dir / stats.SUMMARY_FILENAME,
                                      stats.cell_summary(result_columns(out))))
-    if figures:
+    from corerl_jax.sweep import divergence
+
+    if figures and not divergence.all_diverged(out.metrics):  # else nothing to draw
         from corerl_jax import plot
 
         paths += plot.plot_dir(out_dir)
