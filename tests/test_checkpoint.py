@@ -246,5 +246,5 @@ def test_a_stop_signal_asks_for_a_stop_after_the_chunk_and_the_hint_is_the_comma
     finally:
         restore()
     argv = ["c.yaml", "--out", "runs/a b", "--overwrite", "--seeds", "3"]
-    assert cli.resume_hint(argv) == ("python -m corerl_jax.sweep c.yaml --out 'runs/a b'"
-                                           " --seeds 3 --resume")
+    assert cli.resume_command(argv) == ("python -m corerl_jax.sweep c.yaml --out 'runs/a b'"
+                                              " --seeds 3 --resume")
