@@ -17,7 +17,9 @@ import json
 import os
 import platform
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -106,6 +108,133 @@ def timed(fn: Callable[[], object], repeats: int) -> list[float]:
 
 def median(xs) -> float:
     return float(statistics.median(xs))
+
+
+# --- rounds: ours and a peer alternated, the median of per-round ratios ---------------------
+def rate(fn: Callable[[], object], work: float) -> Callable[[], float]:
+    """A side for :func:`alternate`: ``work`` units over the wall seconds of one ``fn()``
+    (which must block until done)."""
+    def side() -> float:
+        t0 = time.perf_counter()
+        fn()
+        return work / (time.perf_counter() - t0)
+    return side
+
+
+def alternate(sides: dict[str, Callable[[], float]], rounds: int,
+              warmup: int = 1) -> dict[str, list[float]]:
+    """Each side's rate (units/s, what the callable returns), once per round, the order
+    reversed every other round, after ``warmup`` untimed rounds.
+
+    On a shared machine whose speed drifts by 2x within an hour, two rates taken minutes
+    apart do not give a ratio; two taken seconds apart in the same round mostly do, and
+    the median over rounds drops the round that another job's burst hit.
+    """
+    out: dict[str, list[float]] = {name: [] for name in sides}
+    names = list(sides)
+    for r in range(warmup + rounds):
+        for name in names if r % 2 == 0 else names[::-1]:
+            v = sides[name]()
+            if r >= warmup:
+                out[name].append(float(v))
+    return out
+
+
+class Worker:
+    """A peer in a process of its own (torch next to XLA's threads would skew both), a side
+    for :func:`alternate`: each call asks it to time one measurement and returns the rate.
+
+    ``args`` start ``python`` on a script that sets the peer up (its warm-up included),
+    prints ``@@ready``, then answers every ``go`` line on stdin with ``@@<rate>`` and exits
+    on ``quit``; between requests it waits on stdin and takes no CPU.
+    """
+
+    def __init__(self, args: list[str]):
+        self.err = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 (closed in close())
+        self.proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, text=True,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=self.err)
+        self._answer()  # @@ready
+
+    def _answer(self) -> str:
+        for line in self.proc.stdout:
+            if line.startswith("@@"):
+                return line[2:].strip()
+        self.err.seek(0)
+        raise RuntimeError(f"peer process exited: {self.err.read()[-800:]}")
+
+    def __call__(self) -> float:
+        self.proc.stdin.write("go\n")
+        self.proc.stdin.flush()
+        return float(self._answer())
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.stdin.write("quit\n")
+            self.proc.stdin.flush()
+            self.proc.wait(timeout=60)
+        self.err.close()
+
+
+def serve(measure: Callable[[], float]) -> None:
+    """The worker side of :class:`Worker`: ``@@ready``, then one ``measure()`` per ``go``."""
+    print("@@ready", flush=True)
+    for line in sys.stdin:
+        if line.strip() != "go":
+            break
+        print(f"@@{measure()!r}", flush=True)
+
+
+def matmul_peak_side(n: int):
+    """``(side, info)``: float32 ``jnp.dot`` of two ``n x n`` matrices, the better of one
+    device alone and all devices at once, best of 3 calls each; the side returns FLOP/s
+    (a peak, so that a FLOP utilisation can be timed in the same rounds as the update)."""
+    import jax
+    import jax.numpy as jnp
+
+    devs = jax.devices()
+    xs = [jax.device_put(jnp.ones((n, n), jnp.float32), d) for d in devs]
+    f = jax.jit(lambda a: a @ a)
+    for x in xs:
+        jax.block_until_ready(f(x))
+    flops = 2 * n**3
+
+    def side() -> float:
+        one = min(timed(lambda: jax.block_until_ready(f(xs[0])), 3))
+        every = min(timed(lambda: jax.block_until_ready([f(x) for x in xs]), 3))
+        return max(flops / one, len(devs) * flops / every)
+
+    return side, {"n": n, "devices": len(devs)}
+
+
+def ratio_rounds(ours: list[float] | None, theirs: list[float] | None) -> list[float] | None:
+    """Per-round ratios ``ours[i] / theirs[i]`` (None when either side is missing)."""
+    if not ours or not theirs:
+        return None
+    return [a / b for a, b in zip(ours, theirs, strict=True)]
+
+
+def put_rounds(res: dict, key: str, values: list[float] | None) -> None:
+    """``res[key]`` = the median of ``values``, ``key_rounds`` = them and ``key_spread`` =
+    ``[min, max]`` (all None when there are none: a skipped peer)."""
+    res[key] = median(values) if values else None
+    res[f"{key}_rounds"] = list(values) if values else None
+    res[f"{key}_spread"] = [min(values), max(values)] if values else None
+
+
+def fmt_rounds(res: dict, key: str, digits: int = 2, percent: bool = False) -> str:
+    """``"median (min-max)"`` of :func:`put_rounds`' three keys, for a table cell."""
+    v, spread = res.get(key), res.get(f"{key}_spread")
+    if v is None:
+        return "–"
+    f = (lambda x: f"{100 * x:.1f}") if percent else (lambda x: fmt(x, digits))
+    unit = " %" if percent else ""
+    return f"{f(v)}{unit} ({f(spread[0])}–{f(spread[1])})"
+
+
+def rounds_stats(values: list[float]) -> dict:
+    """Median and ``[min, max]`` of a side's per-round rates."""
+    return {"median": median(values), "spread": [min(values), max(values)], "rounds": values}
 
 
 def ratio(a: float | None, b: float | None) -> float | None:

@@ -5,8 +5,9 @@
 Both JAX envs run ``lax.scan`` over T steps of a vmapped step with auto-reset (gymnax's
 ``step`` resets finished episodes itself; ours resets on ``done`` from a fresh random
 start, the same work), a cheap policy computed from the observation, on ONE device
-(one core). Steps/s = batch x T / wall time, median of repeats, compile time apart.
-The NumPy baseline is one environment stepped in a Python loop.
+(one core). Steps/s = batch x T / wall time, compile time apart. The NumPy baseline is
+one environment stepped in a Python loop. All sides are alternated in rounds
+(:func:`benchlib.alternate`) and each ratio is the median of its per-round ratios.
 """
 
 from __future__ import annotations
@@ -21,10 +22,22 @@ BATCHES = (1, 64, 1024, 16384)
 
 
 def _scan_steps(batch: int) -> int:
-    return 2000 if batch <= 64 else (500 if batch <= 1024 else 50)
+    """Steps per call: about 0.1 s on an idle core at every batch, long enough that a
+    loaded machine's time slices average out within a call."""
+    return {1: 40_000, 64: 8_000, 1024: 1_000}.get(batch, 80)
 
 
-def ours(batch: int, steps: int, repeats: int) -> dict:
+def _side(f, state, key, work: int):
+    """A side for :func:`benchlib.alternate`: the better of 2 calls of the compiled ``f``
+    (one preempted call would otherwise decide a round)."""
+    import jax
+
+    jax.block_until_ready(f(state, key))
+    return lambda: work / min(benchlib.timed(lambda: jax.block_until_ready(f(state, key)), 3))
+
+
+def ours(batch: int, steps: int):
+    """``(side, info)``: our cartpole, ``steps`` vmapped steps of ``batch`` envs."""
     import jax
     import jax.numpy as jnp
 
@@ -51,13 +64,12 @@ def ours(batch: int, steps: int, repeats: int) -> dict:
     t0 = time.perf_counter()
     f = jax.jit(run).lower(es0, jax.random.PRNGKey(1)).compile()
     compile_s = time.perf_counter() - t0
-    key = jax.random.PRNGKey(2)
-    times = benchlib.timed(lambda: jax.block_until_ready(f(es0, key)), repeats)
-    return {"steps_per_second": batch * steps / benchlib.median(times),
-            "compile_seconds": compile_s}
+    return _side(f, es0, jax.random.PRNGKey(2), batch * steps), {"compile_seconds": compile_s,
+                                                                  "compiled": f}
 
 
-def gymnax(batch: int, steps: int, repeats: int) -> dict:
+def gymnax(batch: int, steps: int):
+    """``(side, info)``: gymnax CartPole-v1, the same loop (its ``step`` auto-resets)."""
     gx = benchlib.need("gymnax")
     import jax
     import jax.numpy as jnp
@@ -79,13 +91,12 @@ def gymnax(batch: int, steps: int, repeats: int) -> dict:
     t0 = time.perf_counter()
     f = jax.jit(run).lower(s0, jax.random.PRNGKey(1)).compile()
     compile_s = time.perf_counter() - t0
-    key = jax.random.PRNGKey(2)
-    times = benchlib.timed(lambda: jax.block_until_ready(f(s0, key)), repeats)
-    return {"steps_per_second": batch * steps / benchlib.median(times),
-            "compile_seconds": compile_s}
+    return _side(f, s0, jax.random.PRNGKey(2), batch * steps), {"compile_seconds": compile_s,
+                                                                 "compiled": f}
 
 
-def numpy_loop(steps: int, repeats: int) -> dict:
+def numpy_loop(steps: int):
+    """``(side, info)``: one NumPy cartpole stepped in a Python loop."""
     env = benchlib.NumpyCartPole()
 
     def go():
@@ -95,39 +106,66 @@ def numpy_loop(steps: int, repeats: int) -> dict:
             if trunc:
                 x = env.reset()
 
-    return {"steps_per_second": steps / benchlib.median(benchlib.timed(go, repeats))}
+    return benchlib.rate(go, steps), {"steps": steps}
+
+
+ROUNDS = {"smoke": 3, "quick": 5, "full": 7}  # after one warm-up round
 
 
 def run(mode: str) -> dict:
-    repeats = {"smoke": 1, "quick": 3, "full": 5}[mode]
-    scale = {"smoke": 0.01, "quick": 0.2, "full": 1.0}[mode]
-    rows, res = [], {"batches": {}}
-    for b in (BATCHES[:3] if mode == "smoke" else BATCHES):
+    import ab_chunk
+
+    scale = {"smoke": 0.01, "quick": 0.5, "full": 1.0}[mode]
+    sides, res = {}, {"batches": {}, "rounds": ROUNDS[mode]}
+    batches = BATCHES[:3] if mode == "smoke" else BATCHES
+    for b in batches:
         steps = max(10, int(_scan_steps(b) * scale))
-        o = ours(b, steps, repeats)
+        sides[f"ours_{b}"], o = ours(b, steps)
         try:
-            g = gymnax(b, steps, repeats)
+            sides[f"gymnax_{b}"], g = gymnax(b, steps)
         except benchlib.Skipped as e:
             g = {"skipped": str(e)}
+        # program sizes, which do not drift: what each side's step loop compiles to
+        for info in (o, g):
+            if "compiled" in info:
+                info["program"] = ab_chunk.hlo_size(info.pop("compiled").as_text())
         res["batches"][str(b)] = {"ours": o, "gymnax": g, "scan_steps": steps}
-        gs = g.get("steps_per_second")
-        rows.append([str(b), o["steps_per_second"], gs, benchlib.ratio(o["steps_per_second"], gs),
-                     f"{o['compile_seconds']:.1f}"])
-        print(f"env batch {b}: ours {o['steps_per_second']:,.0f}/s, gymnax {gs}", flush=True)
-    npl = numpy_loop({"smoke": 200, "quick": 2000, "full": 20000}[mode], repeats)
-    res["numpy_single_env"] = npl
-    b1024 = res["batches"]["1024"]
-    ours1024 = b1024["ours"]["steps_per_second"]
-    res["env_speedup_vs_gymnax_b1024"] = benchlib.ratio(
-        ours1024, b1024["gymnax"].get("steps_per_second"))
-    res["env_speedup_vs_numpy"] = benchlib.ratio(ours1024, npl["steps_per_second"])
-    skipped = b1024["gymnax"].get("skipped")
+    sides["numpy"], res["numpy_single_env"] = numpy_loop(
+        {"smoke": 200, "quick": 2000, "full": 20000}[mode])
+    rounds = benchlib.alternate(sides, ROUNDS[mode])
+    res["rounds_rates"] = rounds
+    rows = []
+    for b in batches:
+        r = res["batches"][str(b)]
+        r["ours"]["steps_per_second"] = benchlib.median(rounds[f"ours_{b}"])
+        if f"gymnax_{b}" in rounds:
+            r["gymnax"]["steps_per_second"] = benchlib.median(rounds[f"gymnax_{b}"])
+        benchlib.put_rounds(r, "ours_over_gymnax", benchlib.ratio_rounds(
+            rounds[f"ours_{b}"], rounds.get(f"gymnax_{b}")))
+        gp, op = r["gymnax"].get("program", {}), r["ours"]["program"]
+        rows.append([str(b), r["ours"]["steps_per_second"], r["gymnax"].get("steps_per_second"),
+                     benchlib.fmt_rounds(r, "ours_over_gymnax"),
+                     f"{op['kernels']} / {gp.get('kernels', '–')}",
+                     f"{r['ours']['compile_seconds']:.1f}"])
+        print(f"env batch {b}: ours {r['ours']['steps_per_second']:,.0f}/s, gymnax"
+              f" {r['gymnax'].get('steps_per_second')}", flush=True)
+    res["numpy_single_env"]["steps_per_second"] = benchlib.median(rounds["numpy"])
+    for key, b in (("env_speedup_vs_gymnax_b1024", 1024), ("env_speedup_vs_gymnax_b1", 1)):
+        benchlib.put_rounds(res, key, benchlib.ratio_rounds(rounds[f"ours_{b}"],
+                                                            rounds.get(f"gymnax_{b}")))
+    benchlib.put_rounds(res, "env_speedup_vs_numpy",
+                        benchlib.ratio_rounds(rounds["ours_1024"], rounds["numpy"]))
+    skipped = res["batches"]["1024"]["gymnax"].get("skipped")
     res["table"] = (
-        benchlib.md_table(["batch", "ours steps/s", "gymnax CartPole-v1 steps/s", "ours / gymnax",
-                           "ours compile s"], rows)
-        + f"\n\nNumPy single env, Python loop: {npl['steps_per_second']:,.0f} steps/s; ours at"
-        f" batch 1024 / NumPy = {benchlib.fmt(res['env_speedup_vs_numpy'], 1)}x. One device"
-        " (one core), auto-reset in the loop, median of repeats."
+        benchlib.md_table(["batch", "ours steps/s", "gymnax CartPole-v1 steps/s",
+                           "ours / gymnax: median (min–max)", "kernels per program, ours /"
+                           " gymnax", "ours compile s"], rows)
+        + f"\n\nNumPy single env, Python loop:"
+        f" {res['numpy_single_env']['steps_per_second']:,.0f} steps/s; ours at batch 1024 /"
+        f" NumPy = {benchlib.fmt_rounds(res, 'env_speedup_vs_numpy', 1)}. One device (one"
+        f" core), auto-reset in the loop; every side alternated in {ROUNDS[mode]} rounds after"
+        " a warm-up round, each side's rate the better of 2 calls per round, the ratios the"
+        " median of the per-round ratios (min–max)."
         + (f"\n\ngymnax skipped: {skipped}" if skipped else ""))
     return res
 

@@ -11,7 +11,8 @@ the actor forward, the updated critic forward, the critic backward to its action
 and the actor backward (weights). Acting (one row per env step) and Adam are counted
 apart and are small. Achieved = FLOPs x measured updates/s of the sweep (one update
 per env step once the buffer holds a batch); peak = float32 ``jnp.dot`` of large
-square matrices, on one device and on all devices at once.
+square matrices, on one device and on all devices at once. The grid and the peak are
+alternated in rounds (:func:`benchlib.alternate`), so a drifting machine moves both.
 """
 
 from __future__ import annotations
@@ -51,62 +52,59 @@ def update_flops(hidden: tuple[int, int], batch: int = BATCH) -> dict:
             "adam_and_soft_update_flops_approx": 2 * n_params * 12, "acting_flops_per_step": acting}
 
 
-def matmul_peak(n: int, repeats: int) -> dict:
-    import jax
-    import jax.numpy as jnp
+def _rounds(cfg, n_runs: int, mode: str) -> dict:
+    """A grid's chunks (one episode each) and the matmul peak, alternated in rounds."""
+    import sweep_throughput as st
 
-    devs = jax.devices()
-    xs = [jax.device_put(jnp.ones((n, n), jnp.float32), d) for d in devs]
-    f = jax.jit(lambda a: a @ a)
-    for x in xs:
-        jax.block_until_ready(f(x))
-    one = benchlib.median(benchlib.timed(lambda: jax.block_until_ready(f(xs[0])), repeats))
-    all_ = benchlib.median(benchlib.timed(
-        lambda: jax.block_until_ready([f(x) for x in xs]), repeats))
-    flops = 2 * n**3
-    return {"n": n, "one_device_flops": flops / one, "all_devices_flops": len(devs) * flops / all_,
-            "devices": len(devs)}
+    sides, _ = st.grid_sides(cfg, n_runs, "smoke")
+    peak, _ = benchlib.matmul_peak_side(PEAK_N[mode])
+    return benchlib.alternate({"grid": sides["grid"], "matmul_peak": peak}, st.ROUNDS[mode])
+
+
+PEAK_N = {"smoke": 256, "quick": 1024, "full": 2048}
 
 
 def run(mode: str, sweep: dict | None = None) -> dict:
-    """``sweep``: a ``sweep_throughput`` result to take the CPU default's rate from."""
+    """``sweep``: a ``sweep_throughput`` result whose DDPG rounds (the CPU default's grid
+    and the matmul peak, alternated) give the CPU default's utilisation."""
     import sweep_throughput as st
 
-    peak = matmul_peak({"smoke": 256, "quick": 1024, "full": 2048}[mode],
-                       {"smoke": 2, "quick": 3, "full": 5}[mode])
-    best_peak = max(peak["one_device_flops"], peak["all_devices_flops"])
-    res: dict = {"peak": peak, "configs": {}}
+    res: dict = {"peak_n": PEAK_N[mode], "configs": {}}
     rows = []
     ref = st.reference_grid(mode)
     cases = [("cpu_default", (16, 16) if mode == "smoke" else (64, 64), ref)]  # smoke: tiny
     if mode != "smoke":
         cases.append(("paper", (400, 300), 8 if mode == "quick" else 16))
     for name, hidden, n_runs in cases:
-        reuse = [r for r in (sweep or {}).get("ours", {}).get("ddpg", []) if r["runs"] == n_runs]
-        if name == "cpu_default" and reuse:
-            m = reuse[0]  # the same program, measured by sweep_throughput in this run
+        reuse = (sweep or {}).get("rounds_rates", {}).get("ddpg", {})
+        if name == "cpu_default" and "matmul_peak" in reuse:
+            rounds = reuse  # the same program and peak, timed in sweep_throughput's rounds
         else:
             cfg = st.load_config("smoke" if mode == "smoke" else "ddpg", hidden=hidden)
-            m = st.ours(cfg, n_runs, "smoke", repeats=1 if mode == "smoke" else 2)
+            rounds = _rounds(cfg, n_runs, mode)
         f = update_flops(hidden)
         per_step = f["matmul_flops"] + f["acting_flops_per_step"]
-        achieved = per_step * m["steps_per_second"]
-        res["configs"][name] = {"hidden": hidden, "runs": n_runs, **f, "sweep": m,
-                                "achieved_flops": achieved,
-                                "utilization": achieved / best_peak}
-        rows.append([f"{hidden[0]}-{hidden[1]}", str(n_runs), f"{per_step / 1e6:.2f}",
-                     m["steps_per_second"], f"{achieved / 1e9:.2f}",
-                     f"{100 * achieved / best_peak:.2f} %"])
-        print(f"flops {name}: {achieved / 1e9:.2f} GFLOP/s of {best_peak / 1e9:.1f}", flush=True)
-    res["flop_utilization"] = res["configs"]["cpu_default"]["utilization"]
-    res["flop_utilization_paper"] = res["configs"].get("paper", {}).get("utilization")
+        util = [per_step * g / p for g, p in zip(rounds["grid"], rounds["matmul_peak"],
+                                                 strict=True)]
+        key = "flop_utilization" if name == "cpu_default" else "flop_utilization_paper"
+        benchlib.put_rounds(res, key, util)
+        rate, peak = benchlib.median(rounds["grid"]), benchlib.median(rounds["matmul_peak"])
+        res["configs"][name] = {"hidden": hidden, "runs": n_runs, **f,
+                                "steps_per_second": rate, "peak_flops": peak,
+                                "achieved_flops": per_step * rate, "rounds": rounds}
+        rows.append([f"{hidden[0]}-{hidden[1]}", str(n_runs), f"{per_step / 1e6:.2f}", rate,
+                     f"{per_step * rate / 1e9:.2f}", f"{peak / 1e9:.1f}",
+                     benchlib.fmt_rounds(res, key, percent=True)])
+        print(f"flops {name}: {per_step * rate / 1e9:.2f} GFLOP/s of {peak / 1e9:.1f}",
+              flush=True)
+    res.setdefault("flop_utilization_paper", None)
     res["table"] = (
         benchlib.md_table(["networks", "runs", "MFLOP per update (+acting)", "updates/s",
-                           "achieved GFLOP/s", "of peak"], rows)
-        + f"\n\nPeak: float32 matmul {peak['n']}x{peak['n']}:"
-        f" {peak['one_device_flops'] / 1e9:.1f} GFLOP/s on one device,"
-        f" {peak['all_devices_flops'] / 1e9:.1f} GFLOP/s on all {peak['devices']} at once"
-        " (the larger is the reference).")
+                           "achieved GFLOP/s", "peak GFLOP/s", "of peak: median (min–max)"],
+                          rows)
+        + f"\n\nPeak: float32 matmul {PEAK_N[mode]}x{PEAK_N[mode]}, the better of one device"
+        " and all devices at once, timed in the same rounds as the grid (alternated, median"
+        " of the per-round utilisations).")
     return res
 
 

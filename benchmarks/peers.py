@@ -1,15 +1,19 @@
-"""Peer implementations on OUR cartpole, for ``sweep_throughput.py`` (2c, 2d).
+"""Peer implementations on OUR cartpole, for ``sweep_throughput.py`` (2c, 2d), as sides
+for :func:`benchlib.alternate`: each is set up and warmed up once, then every call times
+one more measurement, so that ours and theirs alternate in rounds.
 
-* Stable-Baselines3 DDPG (PyTorch, CPU, one thread): the cartpole as a gymnasium env
+* Stable-Baselines3 DDPG (PyTorch, CPU, one thread), in a worker process of its own
+  (:func:`sb3_worker`, ``python benchmarks/peers.py sb3 STEPS``): the cartpole as a gymnasium env
   (NumPy port of ``envs_jax.cartpole``), the H-infinity prior mixed in a wrapper with a
   fixed lambda; 64-64 ReLU networks, batch 64, buffer 1e5, one gradient step per env
   step, OU noise (SB3's critic takes the action at its first layer, ours at the second).
 * rejax TD3 and PPO: the cartpole as a gymnax env (``envs_jax.cartpole.dynamics`` with
   the prior mixed in ``step_env``), wrapped to return ``done = terminated | truncated``
   (rejax 0.1.3 expects gymnax's old 5-tuple), vmapped over seeds; evaluation replaced by
-  a no-op so that training alone is timed. TD3: 64-64 (its fixed size), ReLU, batch 64,
-  one critic step per env step (actor every 2nd: TD3's delay). PPO: 10 envs x 96 steps
-  per update, 30 minibatches of 32, 10 epochs (ours: 10 x 100, 31 of 32, 10).
+  a no-op so that training alone is timed, each call continuing from the last call's
+  state. TD3 cut down to DDPG's update: one critic, policy delay 1, 64-64 (its fixed size),
+  ReLU, batch 64, one update per env step. PPO: 10 envs x 96 steps per update, 30
+  minibatches of 32, 10 epochs (ours: 10 x 100, 31 of 32, 10).
 
 Each raises :class:`benchlib.Skipped` when its package is missing.
 """
@@ -24,7 +28,8 @@ import numpy as np
 LAM = 4.0  # a fixed mixing weight (the throughput does not depend on it)
 
 
-def sb3_ddpg(steps: int) -> dict:
+def sb3_ddpg(steps: int):
+    """SB3 DDPG set up and warmed up: a callable timing ``steps`` more env steps (steps/s)."""
     gym = benchlib.need("gymnasium")
     sb3 = benchlib.need("stable_baselines3", "stable-baselines3")
     torch = benchlib.need("torch")
@@ -68,7 +73,6 @@ def sb3_ddpg(steps: int) -> dict:
 
     # One torch thread: measured on the 2-core machine, 2 threads (torch's default) ran
     # these tiny networks 20x slower (2.6 vs 57 steps/s) with other work running.
-    threads = torch.get_num_threads()
     torch.set_num_threads(1)
     torch.manual_seed(0)
     noise = OrnsteinUhlenbeckActionNoise(np.zeros(1), 0.3 * np.ones(1), theta=0.15, dt=1e-2)
@@ -77,12 +81,13 @@ def sb3_ddpg(steps: int) -> dict:
                      gamma=0.99, train_freq=1, gradient_steps=1, action_noise=noise,
                      policy_kwargs={"net_arch": [64, 64]}, device="cpu", seed=0, verbose=0)
     model.learn(200)  # warm-up: set-up, buffer fill, first updates
-    t0 = time.perf_counter()
-    model.learn(steps, reset_num_timesteps=False)
-    dt = time.perf_counter() - t0
-    torch.set_num_threads(threads)
-    return {"steps_per_second": steps / dt, "steps": steps, "torch_threads": 1,
-            "note": "one run; torch CPU, 1 thread"}
+
+    def measure() -> float:
+        t0 = time.perf_counter()
+        model.learn(steps, reset_num_timesteps=False)
+        return steps / (time.perf_counter() - t0)
+
+    return measure
 
 
 def gymnax_cartpole():
@@ -138,18 +143,24 @@ def gymnax_cartpole():
     return CartPole()
 
 
-def _rejax_time(algo, n_seeds: int, steps_per_seed: int) -> dict:
+def _rejax_side(algo, n_seeds: int, steps_per_seed: int):
+    """``(side, info)``: ``algo.train`` vmapped over seeds, continued from its own state each
+    call (as our chunks are), after an untimed call that fills its buffer or first rollout."""
     import jax
 
     keys = jax.random.split(jax.random.PRNGKey(0), n_seeds)
-    train = jax.jit(jax.vmap(algo.train))
+    state = jax.jit(jax.vmap(algo.init_state))(keys)
+    train = jax.jit(jax.vmap(lambda ts: algo.train(train_state=ts)[0]), donate_argnums=0)
     t0 = time.perf_counter()
-    compiled = train.lower(keys).compile()
+    compiled = train.lower(state).compile()
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(keys))  # warm
-    times = benchlib.timed(lambda: jax.block_until_ready(compiled(keys)), 2)
-    return {"seeds": n_seeds, "steps_per_seed": steps_per_seed, "compile_seconds": compile_s,
-            "steps_per_second": n_seeds * steps_per_seed / benchlib.median(times)}
+    box = [jax.block_until_ready(compiled(state))]
+
+    def step():
+        box[0] = jax.block_until_ready(compiled(box[0]))
+
+    return benchlib.rate(step, n_seeds * steps_per_seed), {
+        "seeds": n_seeds, "steps_per_seed": steps_per_seed, "compile_seconds": compile_s}
 
 
 def _no_eval(algo, ts, rng):
@@ -158,20 +169,26 @@ def _no_eval(algo, ts, rng):
     return jnp.zeros(())
 
 
-def rejax_td3(n_seeds: int, steps: int) -> dict:
+def rejax_td3(n_seeds: int, steps: int):
+    """``(side, info)``: rejax TD3 cut down to DDPG's update (one critic, the actor and the
+    targets every step), batch 64, 64-64 ReLU, ``steps`` env steps per seed per call."""
     rejax = benchlib.need("rejax")
     env = gymnax_cartpole()
     algo = rejax.TD3.create(env=env, env_params=env.default_params, total_timesteps=steps,
                             eval_freq=steps, skip_initial_evaluation=True, num_envs=1,
+                            num_critics=1, policy_delay=1,
                             buffer_size=10_000, fill_buffer=64, batch_size=64, learning_rate=1e-3,
                             gamma=0.99, polyak=0.999, actor_kwargs={"activation": "relu"},
                             critic_kwargs={"activation": "relu"})
     algo = algo.replace(eval_callback=_no_eval)
-    return {**_rejax_time(algo, n_seeds, steps),
-            "note": "TD3 (2 critics, actor every 2nd step), 64-64, buffer 1e4"}
+    side, info = _rejax_side(algo, n_seeds, steps)
+    return side, {**info, "note": "TD3 with 1 critic and policy delay 1 (DDPG's update; its"
+                  " target-policy noise kept); buffer 1e4 (ours 1e5): its batch sampling"
+                  " without replacement costs O(buffer)"}
 
 
-def rejax_ppo(n_seeds: int, updates: int) -> dict:
+def rejax_ppo(n_seeds: int, updates: int):
+    """``(side, info)``: rejax PPO, ``updates`` updates of 10 envs x 96 steps per call."""
     rejax = benchlib.need("rejax")
     env = gymnax_cartpole()
     per_update = 10 * 96
@@ -182,5 +199,27 @@ def rejax_ppo(n_seeds: int, updates: int) -> dict:
                             gamma=0.98, gae_lambda=0.95, clip_eps=0.2,
                             agent_kwargs={"activation": "tanh", "hidden_layer_sizes": (64, 64)})
     algo = algo.replace(eval_callback=_no_eval)
-    return {**_rejax_time(algo, n_seeds, steps),
-            "note": "PPO 10 envs x 96 steps, 30 minibatches of 32, 10 epochs, 64-64 tanh"}
+    side, info = _rejax_side(algo, n_seeds, steps)
+    return side, {**info, "note": "10 envs x 96 steps (ours 100) per update, 30 (ours 31)"
+                  " minibatches of 32, 10 epochs, 64-64 tanh: the same work per env step"
+                  " within 1 %"}
+
+
+def sb3_worker(steps: int) -> benchlib.Worker:
+    """SB3 DDPG in a process of its own (torch beside XLA's threads would skew both): a
+    :class:`benchlib.Worker` that times ``steps`` more env steps per call."""
+    import importlib.util
+
+    for module, package in (("stable_baselines3", "stable-baselines3"), ("torch", None),
+                            ("gymnasium", None)):
+        if importlib.util.find_spec(module) is None:
+            benchlib.need(module, package)  # raises Skipped with the reason
+    return benchlib.Worker([__file__, "sb3", str(steps)])
+
+
+if __name__ == "__main__":  # the worker side of sb3_worker
+    import sys
+
+    if len(sys.argv) != 3 or sys.argv[1] != "sb3":
+        raise SystemExit("usage: peers.py sb3 STEPS (started by sb3_worker)")
+    benchlib.serve(sb3_ddpg(int(sys.argv[2])))

@@ -94,6 +94,7 @@ class Grid:
     idx: object
     n_dev: int
     n_pad: int
+    n_runs: int  # of them real (the rest pads the grid to the devices)
 
     def init_state(self, full_buffer: bool = False):
         """Fresh states of every run; ``full_buffer``: a DDPG buffer marked full (its
@@ -123,64 +124,81 @@ def grid(cfg, n_runs: int) -> Grid:
     prog = sweep_lib.compile_sweep(agent, n_dev)
     return Grid(env, agent, sweep_lib.to_devices(sweep_lib.make_prior(cfg, env), prog.replicated),
                 prog, sweep_lib.to_devices(hp, prog.sharding),
-                sweep_lib.to_devices(idx, prog.sharding), n_dev, n_pad)
+                sweep_lib.to_devices(idx, prog.sharding), n_dev, n_pad, n_runs)
 
 
-def ours(cfg, n_runs: int, mode: str, repeats: int, full_buffer_too: bool = False) -> dict:
-    """The sweep program on ``n_runs`` runs: compile seconds, env steps/s (median).
+class Chunks:
+    """A side for :func:`benchlib.alternate`: the next chunk of a grid's compiled program,
+    continued from the last call's state; returns env steps/s (padded runs not counted)."""
 
-    The timed chunks follow a warm-up chunk from fresh states, so a DDPG buffer holds a
-    few episodes: early training. ``full_buffer_too`` also times the same program from
-    states whose buffers are marked full (``steps_per_second_full_buffer``), as late
-    training and as :func:`bare_update`, which is what the grid is compared with.
+    def __init__(self, g: Grid, chunk, C: int, state, data):
+        self.g, self.chunk, self.C, self.state, self.data = g, chunk, C, state, data
+        self.calls = 0
+        self.steps = g.n_runs * C * g.env.episode_steps
+
+    def __call__(self) -> float:
+        import jax
+
+        eps = np.arange(self.calls * self.C, (self.calls + 1) * self.C, dtype=np.int32)
+        t0 = time.perf_counter()
+        self.state, m = self.chunk(self.state, self.g.hp, self.g.prior, eps, np.int32(10_000),
+                                   self.data)
+        jax.block_until_ready(m)
+        self.calls += 1
+        return self.steps / (time.perf_counter() - t0)
+
+
+def grid_sides(cfg, n_runs: int, mode: str, full_buffer_too: bool = False):
+    """``({"grid": Chunks[, "grid_full": Chunks]}, info)``: the sweep program on ``n_runs``
+    runs, compiled once (``info["compile_seconds"]``), one warm-up chunk run on each state.
+
+    ``grid`` starts from fresh states, so after its warm-up chunk a DDPG buffer holds a
+    few episodes: early training. ``grid_full`` runs the same program from states whose
+    buffers are marked full, as late training and as :func:`bare_side`.
     """
-    import jax
-
     from corerl_jax import sweep as sweep_lib
 
     g = grid(cfg, n_runs)
-    env, agent, prior, prog, hp, n_dev = g.env, g.agent, g.prior, g.prog, g.hp, g.n_dev
-    C = chunk_episodes(agent, cfg.algo, mode)
-    n_ep = np.int32(10_000)
+    C = chunk_episodes(g.agent, cfg.algo, mode)
     t0 = time.perf_counter()
     state = g.init_state()
-    data = sweep_lib.to_devices(prog.env_data, prog.replicated)
-    chunk = prog.chunk.lower(state, hp, prior, np.arange(C, dtype=np.int32), n_ep, data).compile()
-    compile_s = time.perf_counter() - t0
-    steps = n_runs * C * env.episode_steps  # padded runs are not counted
-
-    def steps_per_second(state):
-        times = []
-        for r in range(repeats + 1):  # the first chunk fills the buffer: a warm-up, not timed
-            eps = np.arange(r * C, (r + 1) * C, dtype=np.int32)
-            t0 = time.perf_counter()
-            state, m = chunk(state, hp, prior, eps, n_ep, data)
-            jax.block_until_ready(m)
-            times.append(time.perf_counter() - t0)
-        return steps / benchlib.median(times[1:])
-
-    out = {"runs": n_runs, "devices": n_dev, "chunk_episodes": C, "compile_seconds": compile_s,
-           "steps_per_second": steps_per_second(state)}
+    data = sweep_lib.to_devices(g.prog.env_data, g.prog.replicated)
+    chunk = g.prog.chunk.lower(state, g.hp, g.prior, np.arange(C, dtype=np.int32),
+                               np.int32(10_000), data).compile()
+    info = {"runs": n_runs, "devices": g.n_dev, "chunk_episodes": C,
+            "compile_seconds": time.perf_counter() - t0}
+    sides = {"grid": Chunks(g, chunk, C, state, data)}
     if full_buffer_too:
-        out["steps_per_second_full_buffer"] = steps_per_second(g.init_state(full_buffer=True))
-    return out
+        sides["grid_full"] = Chunks(g, chunk, C, g.init_state(full_buffer=True), data)
+    for side in sides.values():
+        side()  # warm-up: fills the buffer of a fresh state
+    return sides, info
 
 
-def bare_update(cfg, n_runs: int, mode: str, repeats: int) -> dict:
-    """The ceiling of a DDPG grid: the vmapped update alone, sharded like the sweep.
+def ours(cfg, n_runs: int, mode: str, repeats: int) -> dict:
+    """The sweep program on ``n_runs`` runs on its own: compile seconds and env steps/s,
+    the median of ``repeats`` chunks after a warm-up chunk (for scaling rows and other
+    sections; ratios to peers come from rounds, see :func:`run`)."""
+    sides, info = grid_sides(cfg, n_runs, mode)
+    return {**info, "steps_per_second": benchlib.median([sides["grid"]()
+                                                         for _ in range(repeats)])}
+
+
+def bare_side(cfg, n_runs: int, mode: str):
+    """``(side, info)``: the ceiling of a DDPG grid, the vmapped update alone, sharded
+    like the sweep.
 
     One DDPG gradient step per agent (critic and actor step, soft targets) on a batch
     sampled from a FULL buffer of the config's size, ``n_runs`` agents, no env, no prior,
     no mixing: what every env step of a training episode costs at least, since DDPG makes
-    one update per step. ``steps_per_second`` counts agent updates; a grid that reached
-    it would spend nothing on the env, acting, the prior or bookkeeping.
+    one update per step. The side returns agent updates/s; a grid that reached it would
+    spend nothing on the env, acting, the prior or bookkeeping.
     """
     import jax
     import jax.numpy as jnp
 
     g = grid(cfg, n_runs)
-    agent, prog, hp, n_dev = g.agent, g.prog, g.hp, g.n_dev
-    state = g.init_state(full_buffer=True)
+    agent, prog, hp = g.agent, g.prog, g.hp
     K = {"smoke": 20, "quick": 200, "full": 500}[mode]  # updates per call
 
     def updates(ts, hp):
@@ -191,22 +209,24 @@ def bare_update(cfg, n_runs: int, mode: str, repeats: int) -> dict:
         return jax.lax.scan(one, ts, keys)
 
     fn = jax.jit(jax.vmap(updates), donate_argnums=0, out_shardings=prog.sharding)
+    box = [g.init_state(full_buffer=True)]
     t0 = time.perf_counter()
-    compiled = fn.lower(state, hp).compile()
+    compiled = fn.lower(box[0], hp).compile()
     compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats + 1):  # the first call is a warm-up
-        t0 = time.perf_counter()
-        state, loss = compiled(state, hp)
+
+    def call():
+        box[0], loss = compiled(box[0], hp)
         jax.block_until_ready(loss)
-        times.append(time.perf_counter() - t0)
-    return {"runs": n_runs, "devices": n_dev, "updates_per_call": K,
-            "compile_seconds": compile_s,
-            "steps_per_second": n_runs * K / benchlib.median(times[1:])}
+
+    call()  # warm-up
+    return benchlib.rate(call, n_runs * K), {"runs": n_runs, "devices": g.n_dev,
+                                             "updates_per_call": K, "compile_seconds": compile_s}
 
 
-def sequential(cfg, n_runs: int, mode: str) -> dict:
-    """(a) The same learner, one run at a time: a loop over runs, each a jitted call."""
+def sequential_side(cfg, n_runs: int, mode: str):
+    """``(side, info)``: (a) the same learner, one run at a time: each call runs the next
+    chunk of every run in a loop, each a call of ``jit(run_chunk)`` (compiled once) on one
+    device; returns env steps/s over the loop."""
     import jax
 
     from corerl_jax import grid as grid_lib
@@ -220,30 +240,30 @@ def sequential(cfg, n_runs: int, mode: str) -> dict:
     n_ep = np.int32(10_000)
     init = jax.jit(lambda i, h: agent.init(grid_lib.run_key(0, i), h))
     chunk = jax.jit(agent.run_chunk)
-    one = lambda x: x[0]  # noqa: E731
+    hps = [jax.tree.map(lambda x, g=g: x[g], hp) for g in range(n_runs)]
     t0 = time.perf_counter()
-    s = init(idx[0], jax.tree.map(one, hp))
-    jax.block_until_ready(chunk(s, jax.tree.map(one, hp), prior, np.arange(C, dtype=np.int32),
-                                n_ep))
+    states = [init(idx[g], hps[g]) for g in range(n_runs)]
+    jax.block_until_ready(chunk(states[0], hps[0], prior, np.arange(C, dtype=np.int32), n_ep))
     compile_s = time.perf_counter() - t0  # (compile and one chunk)
-    timed = 0.0
-    for g in range(n_runs):  # per run: init, a warm-up chunk (buffer fill), a timed chunk
-        h = jax.tree.map(lambda x, g=g: x[g], hp)
-        s = init(idx[g], h)
-        s, m = chunk(s, h, prior, np.arange(C, dtype=np.int32), n_ep)
-        jax.block_until_ready(m)
-        t0 = time.perf_counter()
-        s, m = chunk(s, h, prior, np.arange(C, 2 * C, dtype=np.int32), n_ep)
-        jax.block_until_ready(m)
-        timed += time.perf_counter() - t0
-    steps = n_runs * C * env.episode_steps
-    return {"runs": n_runs, "chunk_episodes": C, "compile_seconds": compile_s,
-            "steps_per_second": steps / timed,
-            "note": "one run at a time on one device; the second chunk of each run timed"}
+    calls = [0]
+
+    def call():
+        eps = np.arange(calls[0] * C, (calls[0] + 1) * C, dtype=np.int32)
+        for g in range(n_runs):
+            states[g], m = chunk(states[g], hps[g], prior, eps, n_ep)
+            jax.block_until_ready(m)
+        calls[0] += 1
+
+    call()  # warm-up: fills each run's buffer
+    return benchlib.rate(call, n_runs * C * env.episode_steps), {
+        "runs": n_runs, "chunk_episodes": C, "compile_seconds": compile_s,
+        "note": "one run at a time on one device, each run's next chunk per call"}
 
 
-def python_loop(hidden, steps: int) -> dict:
-    """(b) DDPG stepped from Python, as the original: host dispatch every env step."""
+def python_loop_side(hidden, steps: int):
+    """``(side, info)``: (b) DDPG stepped from Python, as the original: host dispatch every
+    env step (jitted actor and update, NumPy env and replay buffer); each call times
+    ``steps`` more steps of the same run."""
     import jax
     import jax.numpy as jnp
     import optax
@@ -289,6 +309,7 @@ def python_loop(hidden, steps: int) -> dict:
     rng = np.random.default_rng(0)
     n = 0
     ou = np.zeros(1)
+    x = env.reset()
 
     def step_once(x):
         nonlocal n, state, ou
@@ -305,91 +326,162 @@ def python_loop(hidden, steps: int) -> dict:
             state = update(state, buf["obs"][j], buf["u"][j], buf["r"][j], buf["nobs"][j])
         return env.reset() if trunc else nx
 
-    x = env.reset()
-    for _ in range(2 * B):  # compile and fill a batch
-        x = step_once(x)
-    jax.block_until_ready(state)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        x = step_once(x)
-    jax.block_until_ready(state)
-    return {"steps_per_second": steps / (time.perf_counter() - t0), "steps": steps,
-            "note": "one run; jitted actor and update, NumPy env and buffer"}
+    def call(k=steps):
+        nonlocal x
+        for _ in range(k):
+            x = step_once(x)
+        jax.block_until_ready(state)
+
+    call(2 * B)  # compile and fill a batch
+    return benchlib.rate(call, steps), {
+        "steps": steps, "note": "one run; jitted actor and update, NumPy env and buffer"}
 
 
-def _peer(fn, *args) -> dict:
+def _peer(fn, *args):
+    """``(side, info)`` of a peer, or ``(None, {"skipped": why})``: a peer that is missing
+    or fails is reported, not dropped."""
     try:
         return fn(*args)
     except benchlib.Skipped as e:
         print(f"skipped: {e}", flush=True)
-        return {"skipped": str(e)}
-    except Exception as e:  # a peer that fails is reported, not dropped
+        return None, {"skipped": str(e)}
+    except Exception as e:
         print(f"failed: {type(e).__name__}: {e}", flush=True)
-        return {"skipped": f"failed: {type(e).__name__}: {e}"}
+        return None, {"skipped": f"failed: {type(e).__name__}: {e}"}
+
+
+ROUNDS = {"smoke": 3, "quick": 5, "full": 7}  # timed rounds, after one warm-up round
+
+
+def measure_rounds(sides: dict, infos: dict, mode: str) -> dict:
+    """Alternate the sides that are set up; ``infos[name]`` gains each side's median rate,
+    ``[min, max]`` and per-round rates. Returns the rounds."""
+    live = {k: v for k, v in sides.items() if v is not None}
+    print(f"  {ROUNDS[mode]} rounds of {', '.join(live)}", flush=True)
+    rounds = benchlib.alternate(live, ROUNDS[mode])
+    for name, values in rounds.items():
+        st = benchlib.rounds_stats(values)
+        infos[name].update({"steps_per_second": st["median"], "spread": st["spread"],
+                            "rounds": values})
+    return rounds
+
+
+def _ddpg_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
+    """The DDPG grid at ``ref`` runs and its peers, all alternated in the same rounds."""
+    import peers
+
+    sides, infos = {}, {}
+    grids, info = grid_sides(cfg, ref, mode, full_buffer_too=True)
+    for name, side in grids.items():
+        sides[name], infos[name] = side, dict(info)
+    sides["bare_update"], infos["bare_update"] = bare_side(cfg, ref, mode)
+    sides["matmul_peak"], infos["matmul_peak"] = benchlib.matmul_peak_side(
+        {"smoke": 256, "quick": 1024, "full": 2048}[mode])
+    n_seq = {"smoke": 2, "quick": 4, "full": 8}[mode]
+    steps = {"smoke": 50, "quick": 300, "full": 1500}[mode]
+    sides["sequential_ddpg"], infos["sequential_ddpg"] = sequential_side(cfg, n_seq, mode)
+    hidden = (16, 16) if mode == "smoke" else (64, 64)
+    sides["python_loop_ddpg"], infos["python_loop_ddpg"] = python_loop_side(hidden, steps)
+    # rejax: the same runs, and per call the same env steps per run as one chunk of ours
+    per_run = grids["grid"].C * grids["grid"].g.env.episode_steps
+    if mode == "smoke":
+        infos["rejax_td3"] = infos["sb3_ddpg"] = {"skipped": "not run in smoke mode"}
+        sides["rejax_td3"] = sides["sb3_ddpg"] = None
+    else:
+        sides["rejax_td3"], infos["rejax_td3"] = _peer(peers.rejax_td3, ref, per_run)
+        sides["sb3_ddpg"], infos["sb3_ddpg"] = _peer(peers.sb3_worker, steps)
+        if sides["sb3_ddpg"] is not None:
+            infos["sb3_ddpg"] = {"steps": steps, "torch_threads": 1,
+                                 "note": "one run; torch CPU, 1 thread, its own process"}
+    try:
+        rounds = measure_rounds(sides, infos, mode)
+    finally:
+        if sides["sb3_ddpg"] is not None:
+            sides["sb3_ddpg"].close()
+    res["reference"]["ddpg"] = {k: infos[k] for k in grids}
+    res["bare_update"], res["matmul_peak"] = infos["bare_update"], infos["matmul_peak"]
+    for k in ("sequential_ddpg", "python_loop_ddpg", "rejax_td3", "sb3_ddpg"):
+        res["peers"][k] = infos[k]
+    return rounds
+
+
+def _ppo_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
+    """The PPO grid at ``ref`` runs, one run at a time and rejax PPO, in the same rounds."""
+    import peers
+
+    sides, infos = {}, {}
+    grids, info = grid_sides(cfg, ref, mode)
+    sides["grid"], infos["grid"] = grids["grid"], info
+    sides["sequential_ppo"], infos["sequential_ppo"] = sequential_side(
+        cfg, {"smoke": 2, "quick": 4, "full": 8}[mode], mode)
+    updates = grids["grid"].C // cfg.ppo.n_envs  # one update per n_envs episodes
+    sides["rejax_ppo"], infos["rejax_ppo"] = _peer(peers.rejax_ppo, ref, updates)
+    rounds = measure_rounds(sides, infos, mode)
+    res["reference"]["ppo"] = {"grid": infos["grid"]}
+    for k in ("sequential_ppo", "rejax_ppo"):
+        res["peers"][k] = infos[k]
+    return rounds
+
+
+# headline key -> (rounds of, ours, theirs)
+RATIOS = {"speedup_vs_sequential": ("ddpg", "grid", "sequential_ddpg"),
+          "speedup_vs_python_loop": ("ddpg", "grid", "python_loop_ddpg"),
+          "speedup_vs_sb3": ("ddpg", "grid", "sb3_ddpg"),
+          "speedup_vs_rejax_td3": ("ddpg", "grid", "rejax_td3"),
+          "fraction_of_limit": ("ddpg", "grid_full", "bare_update"),
+          "speedup_vs_rejax_ppo": ("ppo", "grid", "rejax_ppo"),
+          "speedup_vs_sequential_ppo": ("ppo", "grid", "sequential_ppo")}
 
 
 def run(mode: str) -> dict:
-    import peers
-
-    repeats = {"smoke": 1, "quick": 2, "full": 3}[mode]
     ref = reference_grid(mode)
     algos = {"ddpg": "smoke"} if mode == "smoke" else {"ddpg": "ddpg", "ppo": "ppo"}
     sizes = {"smoke": (1, 4), "quick": (1, 4, 16, 36), "full": GRID_SIZES}[mode]
-    res: dict = {"reference_runs": ref, "ours": {}, "peers": {}}
-
-    def at(algo):
-        rs = [r["steps_per_second"] for r in res["ours"].get(algo, []) if r["runs"] == ref]
-        return rs[0] if rs else None
-
+    res: dict = {"reference_runs": ref, "rounds": ROUNDS[mode], "ours": {}, "reference": {},
+                 "peers": {}}
+    rounds = {}
     for algo, config in algos.items():
         cfg = load_config(config)
         res["ours"][algo] = []
         for n in sizes:
-            r = ours(cfg, n, mode, repeats, full_buffer_too=algo == "ddpg" and n == ref)
+            if n == ref:  # the reference size is timed in rounds with its peers
+                rounds[algo] = (_ddpg_rounds if algo == "ddpg" else _ppo_rounds)(
+                    cfg, ref, mode, res)
+                r = dict(res["reference"][algo]["grid"])
+            else:
+                r = ours(cfg, n, mode, {"smoke": 1, "quick": 2, "full": 3}[mode])
             res["ours"][algo].append(r)
             print(f"ours {algo} {n} runs: {r['steps_per_second']:,.0f} steps/s"
                   f" (compile {r['compile_seconds']:.1f} s)", flush=True)
-            if algo == "ddpg" and n == ref:
-                # the grid's own ceiling, timed right after it: timed minutes later (after
-                # PPO), this machine's drift once moved the ratio by 40 %
-                res["bare_update"] = bare_update(cfg, ref, mode, repeats)
-    res["bare_update_limit_steps_per_s"] = res["bare_update"]["steps_per_second"]
-    # both sample their batches from full buffers, as late in training
-    full = [r.get("steps_per_second_full_buffer") for r in res["ours"]["ddpg"]
-            if r["runs"] == ref]
-    res["grid_full_buffer_steps_per_s"] = full[0] if full else None
-    res["fraction_of_limit"] = benchlib.ratio(res["grid_full_buffer_steps_per_s"],
-                                              res["bare_update_limit_steps_per_s"])
+    if mode == "smoke":
+        for k in ("sequential_ppo", "rejax_ppo"):
+            res["peers"][k] = {"skipped": "not run in smoke mode"}
+    res["rounds_rates"] = rounds
+    for key, (algo, a, b) in RATIOS.items():
+        rs = rounds.get(algo, {})
+        benchlib.put_rounds(res, key, benchlib.ratio_rounds(rs.get(a), rs.get(b)))
+    benchlib.put_rounds(res, "bare_update_limit_steps_per_s", rounds["ddpg"]["bare_update"])
+    res["grid_full_buffer_steps_per_s"] = res["reference"]["ddpg"]["grid_full"][
+        "steps_per_second"]
+    for k, v in res["peers"].items():
+        print(k, {a: b for a, b in v.items() if a not in ("note", "rounds")}, flush=True)
     print(f"bare DDPG update, {ref} agents: {res['bare_update_limit_steps_per_s']:,.0f}"
           f" updates/s; the grid runs at {res['fraction_of_limit']:.2f} of it", flush=True)
-    n_seq = {"smoke": 2, "quick": 4, "full": 8}[mode]
-    steps = {"smoke": 50, "quick": 300, "full": 1500}[mode]
-    peer = res["peers"]
-    peer["sequential_ddpg"] = sequential(load_config(algos["ddpg"]), n_seq, mode)
-    hidden = (16, 16) if mode == "smoke" else (64, 64)
-    peer["python_loop_ddpg"] = python_loop(hidden, steps)
-    if mode == "smoke":
-        for k in ("sequential_ppo", "sb3_ddpg", "rejax_td3", "rejax_ppo"):
-            peer[k] = {"skipped": "not run in smoke mode"}
-    else:
-        peer["sequential_ppo"] = sequential(load_config("ppo"), n_seq, mode)
-        peer["sb3_ddpg"] = _peer(peers.sb3_ddpg, steps)
-        peer["rejax_td3"] = _peer(peers.rejax_td3, ref, 1000 if mode == "quick" else 3000)
-        peer["rejax_ppo"] = _peer(peers.rejax_ppo, ref, 2 if mode == "quick" else 4)
-    for k, v in peer.items():
-        print(k, {a: b for a, b in v.items() if a != "note"}, flush=True)
-
-    def theirs(name):
-        return peer[name].get("steps_per_second")
-
-    res["speedup_vs_sequential"] = benchlib.ratio(at("ddpg"), theirs("sequential_ddpg"))
-    res["speedup_vs_sequential_ppo"] = benchlib.ratio(at("ppo"), theirs("sequential_ppo"))
-    res["speedup_vs_python_loop"] = benchlib.ratio(at("ddpg"), theirs("python_loop_ddpg"))
-    res["speedup_vs_sb3"] = benchlib.ratio(at("ddpg"), theirs("sb3_ddpg"))
-    res["speedup_vs_rejax_td3"] = benchlib.ratio(at("ddpg"), theirs("rejax_td3"))
-    res["speedup_vs_rejax_ppo"] = benchlib.ratio(at("ppo"), theirs("rejax_ppo"))
     res["table"] = table(res)
     return res
+
+
+PEER_ROWS = {  # peer -> (label, learner, ratio key)
+    "sequential_ddpg": ("(a) the same learner, one run at a time, jitted", "ddpg",
+                        "speedup_vs_sequential"),
+    "sequential_ppo": ("(a) the same learner, one run at a time, jitted", "ppo",
+                       "speedup_vs_sequential_ppo"),
+    "python_loop_ddpg": ("(b) per-step Python loop (original's style)", "ddpg",
+                         "speedup_vs_python_loop"),
+    "sb3_ddpg": ("(c) Stable-Baselines3 DDPG, torch CPU, one run", "ddpg", "speedup_vs_sb3"),
+    "rejax_td3": ("(d) rejax TD3 as DDPG, vmapped over the same runs", "ddpg",
+                  "speedup_vs_rejax_td3"),
+    "rejax_ppo": ("(d) rejax PPO, vmapped over the same runs", "ppo", "speedup_vs_rejax_ppo")}
 
 
 def table(res: dict) -> str:
@@ -402,32 +494,30 @@ def table(res: dict) -> str:
                          f"{r['compile_seconds']:.1f}"])
     t1 = benchlib.md_table(["learner", "runs", "ours env steps/s (all runs)", "vs 1 run",
                             "compile s"], rows)
-    names = {"sequential_ddpg": ("(a) one run at a time, jitted", "ddpg", "speedup_vs_sequential"),
-             "sequential_ppo": ("(a) one run at a time, jitted", "ppo",
-                                "speedup_vs_sequential_ppo"),
-             "python_loop_ddpg": ("(b) per-step Python loop (original's style)", "ddpg",
-                                  "speedup_vs_python_loop"),
-             "sb3_ddpg": ("(c) Stable-Baselines3 DDPG, torch CPU", "ddpg", "speedup_vs_sb3"),
-             "rejax_td3": ("(d) rejax TD3, vmapped over 36 seeds", "ddpg", "speedup_vs_rejax_td3"),
-             "rejax_ppo": ("(d) rejax PPO, vmapped over 36 seeds", "ppo", "speedup_vs_rejax_ppo")}
+    ref = res["reference_runs"]
     rows = []
-    for k, (label, algo, key) in names.items():
+    for k, (label, algo, key) in PEER_ROWS.items():
         p = res["peers"].get(k, {})
-        ref = [r["steps_per_second"] for r in res["ours"].get(algo, [])
-               if r["runs"] == res["reference_runs"]]
-        rows.append([label, algo.upper(), p.get("steps_per_second", p.get("skipped", "–")),
-                     ref[0] if ref else None, res.get(key)])
-    t2 = benchlib.md_table(["peer", "learner", "their env steps/s",
-                            f"ours ({res['reference_runs']} runs)", "ours / theirs"], rows)
+        ours_ = res["reference"].get(algo, {}).get("grid", {})
+        theirs = p.get("steps_per_second", p.get("skipped", "–"))
+        rows.append([label, algo.upper(), theirs, ours_.get("steps_per_second"),
+                     benchlib.fmt_rounds(res, key), p.get("note", "")])
+    t2 = benchlib.md_table(["peer", "learner", "their env steps/s", f"ours ({ref} runs)",
+                            "ours / theirs: median (min–max)", "differences"], rows)
     bare, full = res.get("bare_update"), res.get("grid_full_buffer_steps_per_s")
     t3 = "" if not (bare and full) else (
         f"\n\nCeiling: the bare vmapped DDPG update ({bare['runs']} agents, batch from a full"
         f" buffer, no env) runs at {bare['steps_per_second']:,.0f} agent-updates/s"
         f" (`bare_update_limit_steps_per_s`); the DDPG grid, its buffers marked full too,"
-        f" runs at {full:,.0f} env steps/s, {res['fraction_of_limit']:.2f} of it"
-        f" (`fraction_of_limit`; the table's grid, early in training, samples from a"
+        f" runs at {full:,.0f} env steps/s: {benchlib.fmt_rounds(res, 'fraction_of_limit')}"
+        f" of it (`fraction_of_limit`; the table's grid, early in training, samples from a"
         f" buffer of a few episodes).")
-    return t1 + "\n\n" + t2 + t3
+    note = (f"\n\nRatios: ours and each peer alternated in {res['rounds']} rounds after a"
+            " warm-up round (the order reversed every other round; JAX peers in this"
+            " process, SB3 in a worker process of its own), the median of the per-round"
+            " ratios with their min–max; the rates are medians over the rounds. The"
+            " scaling table's other sizes are timed on their own.")
+    return t1 + "\n\n" + t2 + t3 + note
 
 
 if __name__ == "__main__":
