@@ -148,8 +148,13 @@ def run(mode: str) -> dict:
         ["config", "cold compile, median (s)", "cold, range", "warm, cached (s)",
          "cold / warm", "set-up before it, cold / warm (s)", "reference program (s)",
          "cold / reference", "load (1 min)"], rows)
-    return {"configs": per, "table": table, "repeats": REPEATS[mode],
-            "min_warm_speedup": min(m["ratio"] for m in per.values())}
+    res = {"configs": per, "table": table, "repeats": REPEATS[mode]}
+    # per repeat, the worst config's cold / warm (cold and warm are timed back to back)
+    benchlib.put_rounds(res, "min_warm_speedup", [
+        min(ms[r]["cold_s"] / max(ms[r]["warm_s"], 1e-9) for ms in runs.values())
+        for r in range(REPEATS[mode])])
+    res["min_warm_speedup_of_medians"] = min(m["ratio"] for m in per.values())
+    return res
 
 
 def _span(values, digits: int) -> str:

@@ -6,10 +6,13 @@ Runs (1) env throughput, (2) sweep throughput vs peers, (3) FLOP utilisation, (4
 (5) compile seconds per config, cold and warm, (6) where a DDPG step's time goes (see each
 module's docstring), writes each
 section's ``<name>.json`` / ``<name>.md`` and
-the summary ``bench.json`` (machine info, the ``speedup_*``, ``env_speedup_*`` and
-``flop_utilization`` keys, every section) and ``bench.md`` (tables). Ratios are ours
-over theirs, measured side by side in this run; absolute numbers depend on the load of
-the machine (its load average is recorded). Full: about 20 minutes on 2 cores; --quick:
+the summary ``bench.json`` and ``bench.md`` (tables). ``bench.json`` holds ``command``
+and ``machine`` (strings), ``machine_info``, the load averages at the start and the end,
+every section, and for every headline key ``K`` (``speedup_*``, ``env_speedup_*``,
+``fraction_of_limit``, ``flop_utilization*``, ...): ``K`` (the median), ``K_rounds`` (the
+per-round values) and ``K_spread`` (``[min, max]``). Ratios are ours over theirs, the two
+alternated in rounds in this run (a shared machine's speed drifts by 2x within an hour);
+absolute numbers depend on the load. Full: about 20 minutes on 2 cores; --quick:
 under 15; --smoke: a minute (what CI runs: it checks the code, not the speed).
 """
 
@@ -23,6 +26,7 @@ configure_host_devices([])  # one XLA device per core, before jax is imported
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import os  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -45,6 +49,7 @@ KEYS = (
     ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, same number of seeds vmapped"),
     ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time"),
     ("env_speedup_vs_gymnax_b1024", "env", "cartpole steps/s vs gymnax CartPole-v1, batch 1024"),
+    ("env_speedup_vs_gymnax_b1", "env", "cartpole steps/s vs gymnax CartPole-v1, batch 1"),
     ("env_speedup_vs_numpy", "env", "cartpole steps/s (batch 1024) vs a NumPy loop"),
     ("flop_utilization", "flops", "DDPG 64-64 update FLOP/s over the matmul peak"),
     ("flop_utilization_paper", "flops", "DDPG 400-300 update FLOP/s over the matmul peak"),
@@ -58,20 +63,27 @@ TITLES = {"env": ("env_throughput", "Environment throughput"),
           "profile": ("step_profile", "Where a DDPG step's time goes")}
 
 
+def shown(bench: dict, key: str, v) -> str:
+    if v is None:
+        return "–"
+    if key.startswith(("flop", "fraction")):
+        return f"{100 * v:.1f} %"
+    if key.endswith("_per_s"):
+        return f"{v:,.0f}"
+    return f"{v:,.2f}x" if v < 10 else f"{v:,.1f}x"
+
+
 def summary_table(bench: dict) -> str:
     rows = []
-    for key, section, what in KEYS:
-        v = bench["sections"].get(section, {}).get(key)
-        if v is None:
-            shown = "–"
-        elif key.startswith(("flop", "fraction")):
-            shown = f"{100 * v:.1f} %"
-        elif key.endswith("_per_s"):
-            shown = f"{v:,.0f}"
-        else:
-            shown = f"{v:,.1f}x"
-        rows.append([f"`{key}`", what, shown])
-    return benchlib.md_table(["key", "what (ours / theirs)", "value"], rows)
+    for key, _, what in KEYS:
+        spread = bench.get(f"{key}_spread")
+        n = len(bench.get(f"{key}_rounds") or [])
+        rows.append([f"`{key}`", what, shown(bench, key, bench.get(key)),
+                     "–" if not spread else
+                     f"{shown(bench, key, spread[0])} – {shown(bench, key, spread[1])}",
+                     str(n)])
+    return benchlib.md_table(["key", "what (ours / theirs)", "median of the rounds",
+                              "min – max", "rounds"], rows)
 
 
 def main(argv=None) -> int:
@@ -80,7 +92,11 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=benchlib.RESULTS)
     args = p.parse_args(argv)
     machine = benchlib.machine_info()
-    bench: dict = {"machine": machine, "mode": args.mode, "seconds": {}, "sections": {}}
+    flag = "" if args.mode == "full" else f" --{args.mode}"
+    bench: dict = {"command": f"python benchmarks/run.py{flag}",
+                   "machine": benchlib.machine_line(machine), "machine_info": machine,
+                   "mode": args.mode, "load_average_start": list(os.getloadavg()),
+                   "seconds": {}, "sections": {}}
     t_all = time.perf_counter()
     steps = [("env", lambda: env_throughput.run(args.mode)),
              ("sweep", lambda: sweep_throughput.run(args.mode)),
@@ -97,14 +113,21 @@ def main(argv=None) -> int:
         benchlib.write(args.out, file, {"machine": machine, "mode": args.mode,
                                         **bench["sections"][name]}, title)
     bench["seconds"]["total"] = time.perf_counter() - t_all
-    for key, section, _ in KEYS:
-        bench[key] = bench["sections"][section].get(key)
+    bench["load_average_end"] = list(os.getloadavg())
+    for key, section, _ in KEYS:  # K, K_rounds and K_spread of every headline key
+        for k in (key, f"{key}_rounds", f"{key}_spread"):
+            bench[k] = bench["sections"][section].get(k)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench.json").write_text(json.dumps(bench, indent=2, default=float) + "\n")
-    flag = "" if args.mode == "full" else f" --{args.mode}"
-    parts = [f"# Benchmarks (`python benchmarks/run.py{flag}`)",
-             f"Machine: {benchlib.machine_line(machine)}. Total"
-             f" {bench['seconds']['total'] / 60:.1f} min.", "## Summary", summary_table(bench)]
+    load = " / ".join(f"{x:.1f}" for x in bench["load_average_start"])
+    load_end = " / ".join(f"{x:.1f}" for x in bench["load_average_end"])
+    parts = [f"# Benchmarks (`{bench['command']}`)",
+             f"Machine: {bench['machine']}. Load average (1 / 5 / 15 min) {load} at the start,"
+             f" {load_end} at the end. Total {bench['seconds']['total'] / 60:.1f} min.",
+             "## Summary",
+             "Each ratio: ours and the peer alternated in rounds after a warm-up round, the"
+             " median of the per-round ratios and their min – max (see each section).",
+             summary_table(bench)]
     for name, (_, title) in TITLES.items():
         parts += [f"## {title}", bench["sections"][name]["table"]]
     (args.out / "bench.md").write_text("\n\n".join(parts) + "\n")

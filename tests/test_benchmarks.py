@@ -142,7 +142,16 @@ def test_run_smoke_writes_bench_files(tmp_path):
                 "env_speedup_vs_numpy", "flop_utilization"):
         assert key in bench
     assert bench["speedup_vs_python_loop"] > 0 and bench["flop_utilization"] > 0
-    assert bench["machine"]["cores"] >= 1 and bench["machine"]["versions"]["jax"]
+    # the schema the README's table is made from: median, per-round values, [min, max]
+    for key in ("speedup_vs_sequential", "speedup_vs_python_loop", "fraction_of_limit",
+                "env_speedup_vs_gymnax_b1024", "env_speedup_vs_numpy", "flop_utilization"):
+        rounds, spread = bench[f"{key}_rounds"], bench[f"{key}_spread"]
+        assert len(rounds) >= 3 and spread == [min(rounds), max(rounds)]
+        assert bench[key] == pytest.approx(float(np.median(rounds)))
+    assert bench["speedup_vs_rejax_td3"] is None and bench["speedup_vs_rejax_td3_rounds"] is None
+    assert bench["command"] == "python benchmarks/run.py --smoke"
+    assert isinstance(bench["machine"], str) and "cores" in bench["machine"]
+    assert bench["machine_info"]["cores"] >= 1 and bench["machine_info"]["versions"]["jax"]
     text = (tmp_path / "bench.md").read_text()
     assert "## Summary" in text and "Memory per run" in text
     assert bench["min_warm_speedup"] > 0
