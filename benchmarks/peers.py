@@ -11,8 +11,9 @@ one more measurement, so that ours and theirs alternate in rounds.
   the prior mixed in ``step_env``), wrapped to return ``done = terminated | truncated``
   (rejax 0.1.3 expects gymnax's old 5-tuple), vmapped over seeds; evaluation replaced by
   a no-op so that training alone is timed, each call continuing from the last call's
-  state. TD3 cut down to DDPG's update: one critic, policy delay 1, 64-64 (its fixed size),
-  ReLU, batch 64, one update per env step. PPO: 10 envs x 96 steps per update, 30
+  state. TD3 with policy delay 1 (actor and targets every step, as DDPG; its two critics
+  stay: its loss needs both), 64-64 (its fixed size), ReLU, batch 64, one update per env
+  step. PPO: 10 envs x 96 steps per update, 30
   minibatches of 32, 10 epochs (ours: 10 x 100, 31 of 32, 10).
 
 Each raises :class:`benchlib.Skipped` when its package is missing.
@@ -170,21 +171,23 @@ def _no_eval(algo, ts, rng):
 
 
 def rejax_td3(n_seeds: int, steps: int):
-    """``(side, info)``: rejax TD3 cut down to DDPG's update (one critic, the actor and the
-    targets every step), batch 64, 64-64 ReLU, ``steps`` env steps per seed per call."""
+    """``(side, info)``: rejax TD3 as close to DDPG's update as it goes (the actor and the
+    targets every step; two critics, which its loss needs), batch 64, 64-64 ReLU,
+    ``steps`` env steps per seed per call."""
     rejax = benchlib.need("rejax")
     env = gymnax_cartpole()
     algo = rejax.TD3.create(env=env, env_params=env.default_params, total_timesteps=steps,
                             eval_freq=steps, skip_initial_evaluation=True, num_envs=1,
-                            num_critics=1, policy_delay=1,
+                            policy_delay=1,
                             buffer_size=10_000, fill_buffer=64, batch_size=64, learning_rate=1e-3,
                             gamma=0.99, polyak=0.999, actor_kwargs={"activation": "relu"},
                             critic_kwargs={"activation": "relu"})
     algo = algo.replace(eval_callback=_no_eval)
     side, info = _rejax_side(algo, n_seeds, steps)
-    return side, {**info, "note": "TD3 with 1 critic and policy delay 1 (DDPG's update; its"
-                  " target-policy noise kept); buffer 1e4 (ours 1e5): its batch sampling"
-                  " without replacement costs O(buffer)"}
+    return side, {**info, "note": "TD3 with policy delay 1 (the actor every step, as DDPG);"
+                  " its 2 critics and target-policy noise kept (its loss unpacks two);"
+                  " buffer 1e4 (ours 1e5): its batch sampling without replacement costs"
+                  " O(buffer)"}
 
 
 def rejax_ppo(n_seeds: int, updates: int):
