@@ -4,20 +4,26 @@
 
 Ours: the sweep's own program (``corerl_jax.sweep.compile_sweep``: jit of vmap over the
 grid, sharded over the host devices, one per core) for DDPG and PPO on the CPU configs,
-at 1, 4, 16, 36 and 64 runs; compile time apart; one chunk after a warm-up chunk,
-median of repeats. Against, in the same process:
+at 1, 4, 16, 36 and 64 runs; compile time apart; chunks after a warm-up chunk. At the
+reference size (36 runs) ours and every peer are alternated in rounds
+(:func:`benchlib.alternate`: one warm-up round, then ``ROUNDS[mode]`` rounds, the order
+reversed every other round), each ratio the median of its per-round ratios, with their
+min-max. Against, in the same process unless said:
 
 (a) ``sequential``: the same learner one run at a time (``jit(run_chunk)``, a loop over
-    runs, compiled once);
+    runs, compiled once; 4 runs in quick mode, their steps/s against the grid's);
 (b) ``python_loop``: a per-step Python loop in the style of the original TF1 code (host
     dispatch every step: jitted actor and update, NumPy env and replay buffer);
 (c) Stable-Baselines3 DDPG (PyTorch CPU) on our cartpole as a gymnasium env, the prior
-    mixed in a wrapper; (d) rejax TD3 and PPO on our cartpole as a gymnax env, vmapped
-    over seeds (``benchmarks/peers.py``).
+    mixed in a wrapper, in a worker process of its own; (d) rejax TD3 and PPO on our
+    cartpole as a gymnax env, vmapped over the same 36 runs, the same env steps per call
+    as one chunk of ours (``benchmarks/peers.py``).
 
-The ``speedup_vs_*`` keys are ours (36-run grid) over theirs, measured in this run.
-``bare_update_limit_steps_per_s`` is the ceiling of the DDPG grid (:func:`bare_update`,
-the vmapped update alone) and ``fraction_of_limit`` the grid's env steps/s over it.
+The ``speedup_vs_*`` keys are ours (36-run grid) over theirs, from the rounds.
+``bare_update_limit_steps_per_s`` is the ceiling of the DDPG grid (:func:`bare_side`,
+the vmapped update alone, from a full buffer) and ``fraction_of_limit`` the full-buffer
+grid's env steps/s over it, both timed in the same rounds. The DDPG rounds also time the
+matmul peak, for ``flops.py``'s utilisation.
 ``--smoke`` runs the tiny test config (16-16 networks) at 1 and 4 runs, DDPG only, and
 no third-party peer: it checks that the code runs, its numbers mean nothing.
 """
