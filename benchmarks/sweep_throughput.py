@@ -54,10 +54,18 @@ def reference_grid(mode: str) -> int:
 
 
 def load_config(algo: str, **ddpg_changes):
-    """The CPU config of ``algo`` (``"smoke"``: the tiny DDPG test config)."""
+    """The CPU config of ``algo`` (``"smoke"``: the tiny DDPG test config), evaluation off.
+
+    The peers are timed without evaluation (rejax's eval callback is a no-op), so ours is
+    too (``sweep.eval_every: 0``): with 10 envs per PPO update and ``eval_every: 10``,
+    every PPO iteration also ran an evaluation rollout, a third of its env steps, not
+    counted. What stays, and has no switch: the PRIOR rollout from the same starts that
+    gives each episode's prior return (one per DDPG episode, one per PPO iteration).
+    """
     from corerl_jax import config as config_lib
 
     cfg = config_lib.load(benchlib.ROOT / CONFIGS[algo])
+    cfg = dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, eval_every=0))
     if ddpg_changes:
         cfg = dataclasses.replace(cfg, ddpg=dataclasses.replace(cfg.ddpg, **ddpg_changes))
     return cfg
@@ -442,7 +450,8 @@ RATIOS = {"speedup_vs_sequential": ("ddpg", "grid", "sequential_ddpg"),
 def run(mode: str) -> dict:
     ref = reference_grid(mode)
     algos = {"ddpg": "smoke"} if mode == "smoke" else {"ddpg": "ddpg", "ppo": "ppo"}
-    sizes = {"smoke": (1, 4), "quick": (1, 4, 16, 36), "full": GRID_SIZES}[mode]
+    # quick: the two ends of the scaling table (each size is a compile of its own)
+    sizes = {"smoke": (1, 4), "quick": (1, 36), "full": GRID_SIZES}[mode]
     res: dict = {"reference_runs": ref, "rounds": ROUNDS[mode], "ours": {}, "reference": {},
                  "peers": {}}
     rounds = {}
