@@ -163,3 +163,22 @@ def test_run_smoke_writes_bench_files(tmp_path):
     for name in ("env_throughput", "sweep_throughput", "flops", "memory", "compile_times",
                  "step_profile"):
         assert (tmp_path / f"{name}.json").exists() and (tmp_path / f"{name}.md").exists()
+
+
+def test_loop_kernels_counts_each_loop_body_and_its_trips():
+    import loop_kernels
+
+    def f(x, w):
+        def body(c, _):
+            return jnp.tanh(c @ w) + 1.0, None
+        return jax.lax.scan(body, x, None, length=7)[0]
+
+    x, w = jnp.ones((3, 4)), jnp.ones((4, 4))
+    text = jax.jit(f).lower(x, w).compile().as_text()
+    ls = loop_kernels.loops(text)
+    assert [loop["trips"] for loop in ls] == [7]
+    # the product is a kernel, and so is the fused tanh and add
+    assert ls[0]["kernels"] >= 2
+    assert loop_kernels.kernels(text) >= ls[0]["kernels"]
+    names = loop_kernels.kernels_by_name(text, ls[0]["body"], 5)
+    assert sum(n for _, n in names) == ls[0]["kernels"]
