@@ -42,7 +42,8 @@ KEYS = (
     ("speedup_vs_sequential", "sweep", "DDPG grid vs the same learner one run at a time"),
     ("speedup_vs_python_loop", "sweep", "DDPG grid vs a per-step Python loop (original's style)"),
     ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run"),
-    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, same number of seeds vmapped"),
+    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3 (policy delay 1), the same runs"
+     " vmapped"),
     ("fraction_of_limit", "sweep", "DDPG grid env steps/s over its bare vmapped update, both"
      " sampling from full buffers"),
     ("bare_update_limit_steps_per_s", "sweep", "the bare vmapped DDPG update, agent-updates/s"),
@@ -86,6 +87,36 @@ def summary_table(bench: dict) -> str:
                               "min – max", "rounds"], rows)
 
 
+def write_summary(bench: dict, out: Path, elapsed: float) -> str:
+    """``out/bench.json`` and ``out/bench.md`` from the sections measured so far (written
+    after every section, so that a run cut short keeps what it measured: ``complete``
+    says whether every section ran); returns the markdown."""
+    bench["seconds"]["total"] = elapsed
+    bench["load_average_end"] = list(os.getloadavg())
+    bench["complete"] = all(name in bench["sections"] for name in TITLES)
+    for key, section, _ in KEYS:  # K, K_rounds and K_spread of every headline key
+        for k in (key, f"{key}_rounds", f"{key}_spread"):
+            bench[k] = bench["sections"].get(section, {}).get(k)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(json.dumps(bench, indent=2, default=float) + "\n")
+    load = " / ".join(f"{x:.1f}" for x in bench["load_average_start"])
+    load_end = " / ".join(f"{x:.1f}" for x in bench["load_average_end"])
+    parts = [f"# Benchmarks (`{bench['command']}`)",
+             f"Machine: {bench['machine']}. Load average (1 / 5 / 15 min) {load} at the start,"
+             f" {load_end} at the end. Total {elapsed / 60:.1f} min"
+             + ("." if bench["complete"] else "; INCOMPLETE: the sections below that say"
+                " 'not run' did not finish."),
+             "## Summary",
+             "Each ratio: ours and the peer alternated in rounds after a warm-up round, the"
+             " median of the per-round ratios and their min – max (see each section).",
+             summary_table(bench)]
+    for name, (_, title) in TITLES.items():
+        parts += [f"## {title}", bench["sections"].get(name, {}).get("table", "not run")]
+    text = "\n\n".join(parts) + "\n"
+    (out / "bench.md").write_text(text)
+    return text
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     benchlib.add_mode_flags(p)
@@ -112,26 +143,8 @@ def main(argv=None) -> int:
         file, title = TITLES[name]
         benchlib.write(args.out, file, {"machine": machine, "mode": args.mode,
                                         **bench["sections"][name]}, title)
-    bench["seconds"]["total"] = time.perf_counter() - t_all
-    bench["load_average_end"] = list(os.getloadavg())
-    for key, section, _ in KEYS:  # K, K_rounds and K_spread of every headline key
-        for k in (key, f"{key}_rounds", f"{key}_spread"):
-            bench[k] = bench["sections"][section].get(k)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "bench.json").write_text(json.dumps(bench, indent=2, default=float) + "\n")
-    load = " / ".join(f"{x:.1f}" for x in bench["load_average_start"])
-    load_end = " / ".join(f"{x:.1f}" for x in bench["load_average_end"])
-    parts = [f"# Benchmarks (`{bench['command']}`)",
-             f"Machine: {bench['machine']}. Load average (1 / 5 / 15 min) {load} at the start,"
-             f" {load_end} at the end. Total {bench['seconds']['total'] / 60:.1f} min.",
-             "## Summary",
-             "Each ratio: ours and the peer alternated in rounds after a warm-up round, the"
-             " median of the per-round ratios and their min – max (see each section).",
-             summary_table(bench)]
-    for name, (_, title) in TITLES.items():
-        parts += [f"## {title}", bench["sections"][name]["table"]]
-    (args.out / "bench.md").write_text("\n\n".join(parts) + "\n")
-    print("\n\n".join(parts))
+        text = write_summary(bench, args.out, time.perf_counter() - t_all)
+    print(text)
     return 0
 
 
