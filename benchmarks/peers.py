@@ -208,16 +208,17 @@ def rejax_ppo(n_seeds: int, updates: int):
                   " within 1 %"}
 
 
-def sb3_worker(steps: int) -> benchlib.Worker:
-    """SB3 DDPG in a process of its own (torch beside XLA's threads would skew both): a
-    :class:`benchlib.Worker` that times ``steps`` more env steps per call."""
+def sb3_worker(steps: int):
+    """``(side, info)``: SB3 DDPG in a process of its own (torch beside XLA's threads would
+    skew both), a :class:`benchlib.Worker` that times ``steps`` more env steps per call."""
     import importlib.util
 
     for module, package in (("stable_baselines3", "stable-baselines3"), ("torch", None),
                             ("gymnasium", None)):
         if importlib.util.find_spec(module) is None:
             benchlib.need(module, package)  # raises Skipped with the reason
-    return benchlib.Worker([__file__, "sb3", str(steps)])
+    return benchlib.Worker([__file__, "sb3", str(steps)]), {
+        "steps": steps, "torch_threads": 1, "note": "one run; torch CPU, 1 thread, its own process"}
 
 
 if __name__ == "__main__":  # the worker side of sb3_worker

@@ -404,9 +404,6 @@ def _ddpg_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
     else:
         sides["rejax_td3"], infos["rejax_td3"] = _peer(peers.rejax_td3, ref, per_run)
         sides["sb3_ddpg"], infos["sb3_ddpg"] = _peer(peers.sb3_worker, steps)
-        if sides["sb3_ddpg"] is not None:
-            infos["sb3_ddpg"] = {"steps": steps, "torch_threads": 1,
-                                 "note": "one run; torch CPU, 1 thread, its own process"}
     try:
         rounds = measure_rounds(sides, infos, mode)
     finally:
