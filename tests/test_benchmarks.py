@@ -1,7 +1,8 @@
 """The benchmarks' own pieces (fast), and ``benchmarks/run.py --smoke`` (marked ``bench``).
 
-The smoke run compiles a few tiny programs (under a minute on a quiet 2-core machine)
-and checks that every section runs and writes ``bench.json`` / ``bench.md`` with the
+The smoke run compiles a few tiny programs (a minute or two on a quiet 2-core machine;
+12 minutes with the machine's load average at 16, hence the generous timeout) and
+checks that every section runs and writes ``bench.json`` / ``bench.md`` with the
 issue's keys; its numbers mean nothing. Peers that are not installed are reported as
 skipped, never dropped. Run it with ``python -m pytest -q -m bench tests/test_benchmarks.py``.
 """
@@ -133,7 +134,7 @@ def test_a_missing_peer_is_skipped_with_the_reason():
 def test_run_smoke_writes_bench_files(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     r = subprocess.run([sys.executable, "benchmarks/run.py", "--smoke", "--out", str(tmp_path)],
-                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800,
                        check=False)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     bench = json.loads((tmp_path / "bench.json").read_text())
