@@ -1,7 +1,8 @@
 """The benchmarks' own pieces (fast), and ``benchmarks/run.py --smoke`` (marked ``bench``).
 
-The smoke run compiles a few tiny programs (under a minute on a quiet 2-core machine)
-and checks that every section runs and writes ``bench.json`` / ``bench.md`` with the
+The smoke run compiles a few tiny programs (a minute or two on a quiet 2-core machine;
+12 minutes with the machine's load average at 16, hence the generous timeout) and
+checks that every section runs and writes ``bench.json`` / ``bench.md`` with the
 issue's keys; its numbers mean nothing. Peers that are not installed are reported as
 skipped, never dropped. Run it with ``python -m pytest -q -m bench tests/test_benchmarks.py``.
 """
@@ -133,7 +134,7 @@ def test_a_missing_peer_is_skipped_with_the_reason():
 def test_run_smoke_writes_bench_files(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     r = subprocess.run([sys.executable, "benchmarks/run.py", "--smoke", "--out", str(tmp_path)],
-                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800,
                        check=False)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     bench = json.loads((tmp_path / "bench.json").read_text())
@@ -142,7 +143,16 @@ def test_run_smoke_writes_bench_files(tmp_path):
                 "env_speedup_vs_numpy", "flop_utilization"):
         assert key in bench
     assert bench["speedup_vs_python_loop"] > 0 and bench["flop_utilization"] > 0
-    assert bench["machine"]["cores"] >= 1 and bench["machine"]["versions"]["jax"]
+    # the schema the README's table is made from: median, per-round values, [min, max]
+    for key in ("speedup_vs_sequential", "speedup_vs_python_loop", "fraction_of_limit",
+                "env_speedup_vs_gymnax_b1024", "env_speedup_vs_numpy", "flop_utilization"):
+        rounds, spread = bench[f"{key}_rounds"], bench[f"{key}_spread"]
+        assert len(rounds) >= 3 and spread == [min(rounds), max(rounds)]
+        assert bench[key] == pytest.approx(float(np.median(rounds)))
+    assert bench["speedup_vs_rejax_td3"] is None and bench["speedup_vs_rejax_td3_rounds"] is None
+    assert bench["command"] == "python benchmarks/run.py --smoke"
+    assert isinstance(bench["machine"], str) and "cores" in bench["machine"]
+    assert bench["machine_info"]["cores"] >= 1 and bench["machine_info"]["versions"]["jax"]
     text = (tmp_path / "bench.md").read_text()
     assert "## Summary" in text and "Memory per run" in text
     assert bench["min_warm_speedup"] > 0
@@ -193,3 +203,22 @@ def test_gpu_check_agreement_verdicts_can_fail():
     assert not bad["returns_agree"] and bad["returns"][0]["z"] > 3
     assert gpu_check.max_rel([np.nan, 1.0], [np.nan, 1.0]) == 0.0
     assert gpu_check.max_rel([np.nan], [1.0]) == float("inf")
+
+
+def test_loop_kernels_counts_each_loop_body_and_its_trips():
+    import loop_kernels
+
+    def f(x, w):
+        def body(c, _):
+            return jnp.tanh(c @ w) + 1.0, None
+        return jax.lax.scan(body, x, None, length=7)[0]
+
+    x, w = jnp.ones((3, 4)), jnp.ones((4, 4))
+    text = jax.jit(f).lower(x, w).compile().as_text()
+    ls = loop_kernels.loops(text)
+    assert [loop["trips"] for loop in ls] == [7]
+    # the product is a kernel, and so is the fused tanh and add
+    assert ls[0]["kernels"] >= 2
+    assert loop_kernels.kernels(text) >= ls[0]["kernels"]
+    names = loop_kernels.kernels_by_name(text, ls[0]["body"], 5)
+    assert sum(n for _, n in names) == ls[0]["kernels"]
