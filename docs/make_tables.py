@@ -86,19 +86,31 @@ STUDIES = (
 )
 
 # bench.json's headline ratios: (key, the section of the older file, what it compares)
-HEADLINE = (
-    ("speedup_vs_sequential", "sweep", "DDPG grid vs the same learner one run at a time"),
-    ("speedup_vs_python_loop", "sweep", "DDPG grid vs a per-step Python loop (the original's)"),
-    ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run"),
-    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, as many seeds vmapped"),
-    ("fraction_of_limit", "sweep", "DDPG grid vs its ceiling, the bare vmapped update"),
-    ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time"),
-    ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, as many seeds vmapped"),
-    ("env_speedup_vs_gymnax_b1024", "env", "cartpole env, batch 1024, vs gymnax CartPole-v1"),
-    ("env_speedup_vs_numpy", "env", "cartpole env, batch 1024, vs a NumPy single-env loop"),
-    ("flop_utilization", "flops", "DDPG update (64-64) FLOP/s over the matmul peak"),
-    ("flop_utilization_paper", "flops", "DDPG update (400-300) FLOP/s over the matmul peak"),
-    ("min_warm_speedup", "compile", "compile seconds, cold over warm caches, worst config"),
+HEADLINE = (  # (key, section, what, what differs between the two sides)
+    ("speedup_vs_sequential", "sweep", "DDPG grid vs the same learner one run at a time",
+     "steps/s of 4 runs in a loop"),
+    ("speedup_vs_python_loop", "sweep", "DDPG grid vs a per-step Python loop (the original's)",
+     "one run"),
+    ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run",
+     "SB3's critic takes the action at layer 1"),
+    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, as many seeds vmapped",
+     "rejax keeps TD3's 2 critics and target noise; buffer 1e4 (ours 1e5)"),
+    ("fraction_of_limit", "sweep", "DDPG grid vs its ceiling, the bare vmapped update",
+     "full buffers on both sides"),
+    ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time",
+     ""),
+    ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, as many seeds vmapped",
+     "96 (ours 100) steps per env per update, 30 (31) minibatches"),
+    ("env_speedup_vs_gymnax_b1024", "env", "cartpole env, batch 1024, vs gymnax CartPole-v1",
+     "gymnax on one core"),
+    ("env_speedup_vs_gymnax_b1", "env", "cartpole env, batch 1, vs gymnax CartPole-v1", ""),
+    ("env_speedup_vs_numpy", "env", "cartpole env, batch 1024, vs a NumPy single-env loop",
+     ""),
+    ("flop_utilization", "flops", "DDPG update (64-64) FLOP/s over the matmul peak", ""),
+    ("flop_utilization_paper", "flops", "DDPG update (400-300) FLOP/s over the matmul peak",
+     ""),
+    ("min_warm_speedup", "compile", "compile seconds, cold over warm caches, worst config",
+     "one round per config in --quick"),
 )
 
 
@@ -229,14 +241,14 @@ def ratio_text(key: str, x: float) -> str:
 def bench_rows(bench: dict) -> list[list[str]]:
     """One row per headline key found in ``bench``: what, median, range."""
     rows = []
-    for key, section, what in HEADLINE:
+    for key, section, what, differs in HEADLINE:
         value = bench.get(key, bench.get("sections", {}).get(section, {}).get(key))
         if not isinstance(value, int | float):
             continue
         spread = bench.get(f"{key}_spread")
         shown = (f"{ratio_text(key, spread[0])} – {ratio_text(key, spread[1])}"
                  if isinstance(spread, list | tuple) and len(spread) == 2 else "–")
-        rows.append([what, ratio_text(key, value), shown, f"`{key}`"])
+        rows.append([what, ratio_text(key, value), shown, differs or "–", f"`{key}`"])
     return rows
 
 
@@ -249,7 +261,9 @@ def bench_command(bench: dict) -> str:
 
 def bench_machine(bench: dict, when: bool) -> str:
     """'2-core Intel Xeon, jax 0.9.2' (with ``when``: its date and load too)."""
-    m = bench.get("machine", {})
+    m = bench.get("machine_info") or bench.get("machine", {})
+    if isinstance(m, str):  # a description only
+        return m
     parts = [f"{m.get('cores', '?')}-core {m.get('cpu', 'CPU')}"]
     if m.get("versions", {}).get("jax"):
         parts.append(f"jax {m['versions']['jax']}")
@@ -262,11 +276,14 @@ def bench_machine(bench: dict, when: bool) -> str:
 
 def perf_table(bench: dict, when: bool = False) -> str:
     rows = bench_rows(bench)
-    table = md_table(["comparison (ours / theirs)", "median", "range", "key"], rows,
-                     ["---", "---:", "---:", "---"])
+    table = md_table(["comparison (ours / theirs)", "median", "min – max", "what differs",
+                      "key"], rows, ["---", "---:", "---:", "---", "---"])
+    rounds = bench.get("speedup_vs_rejax_td3_rounds")
+    how = (f"each ratio the median over {len(rounds)} rounds that alternate the two sides"
+           " after a warm-up round, with the rounds' range" if isinstance(rounds, list)
+           else "ratios measured side by side in one run")
     return (f"Measured by `{bench_command(bench)}` on a {bench_machine(bench, when)}"
-            f" (`benchmarks/results/bench.json`; ratios measured side by side in one run).\n\n"
-            + table)
+            f" (`benchmarks/results/bench.json`; {how}).\n\n" + table)
 
 
 # ------------------------------------------------------------------------------ writing
