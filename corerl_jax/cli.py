@@ -41,6 +41,10 @@ def _parse_lams(text: str) -> tuple[float, ...]:
         ) from None
 
 
+def _parse_log(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
 def _parse_axis(text: str) -> tuple[str, list[str]]:
     key, sep, values = text.partition("=")
     if not sep or not key.strip() or not values.strip():
@@ -70,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
                    " hyperparameter of the learner (e.g. ddpg.actor_lr=1e-4,1e-3) or an"
                    " option of the prior (prior.KEY, e.g. prior.model_error=0,0.5,1: one"
                    " prior synthesized per value)")
+    p.add_argument("--log", type=_parse_log, metavar="TRACKERS",
+                   help="also log to experiment trackers, comma-separated: tensorboard, mlflow,"
+                   " wandb (sweep.log; pip install .[trackers]); one run per variant and seed")
     p.add_argument("--episodes", type=int, help="episodes per run (sweep.episodes)")
     p.add_argument("--seed", type=int, help="base random seed (sweep.seed)")
     p.add_argument("--chunk-episodes", type=int, help="episodes per compiled call")
@@ -125,7 +132,7 @@ def apply_overrides(cfg, args: argparse.Namespace):
     changes = {
         "seeds": args.seeds, "lams": args.lams, "adaptive": args.adaptive,
         "episodes": args.episodes, "seed": args.seed, "chunk_episodes": args.chunk_episodes,
-        "host_devices": args.host_devices,
+        "host_devices": args.host_devices, "log": getattr(args, "log", None),
     }
     if getattr(args, "grid", None):  # values are checked (and typed) by config.validate
         changes["axes"] = {**s.axes, **dict(args.grid)}
@@ -168,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from corerl_jax import checkpoint, stats, sweep
     from corerl_jax import config as config_lib
-    from corerl_jax.sweep.outputs import result_columns, write_outputs
+    from corerl_jax.sweep.outputs import summary_records, write_outputs
     from corerl_jax.sweep.runner import SHARD_DIR, SweepInterruptedError
 
     stop = {"requested": False}
@@ -208,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"process {jax.process_index()}: wrote {args.out / SHARD_DIR}")
         return 0
     paths = write_outputs(out, args.out, argv, figures=not args.no_figures)
-    print(stats.format_table(stats.cell_summary(result_columns(out))), end="")  # = summary.csv
+    print(stats.format_table(summary_records(out)), end="")  # = summary.csv
     print(f"{out.env_steps / out.run_seconds:,.0f} env steps/s over {out.run_seconds:.1f} s"
           f" (compile {out.compile_seconds:.1f} s); wrote:")
     for path in paths:

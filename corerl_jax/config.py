@@ -77,6 +77,9 @@ class SweepConfig:
     # learner (ddpg.actor_lr, ppo.clip_eps), or prior.OPTION (prior.model_error); the grid
     # is axes x variants x seeds, one program (corerl_jax.grid; CLI: --grid KEY=v1,v2)
     axes: dict = dataclasses.field(default_factory=dict)
+    # Experiment trackers, one run per (axis point, variant, seed): any of TRACKERS
+    # (corerl_jax.sweep.trackers; pip install .[trackers]; CLI: --log tensorboard,mlflow)
+    log: tuple = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -207,6 +210,7 @@ TIME_LIMITS = ("bootstrap", "terminal")
 NOISE_RESETS = ("episode", "never")
 TRAIN_STARTS = ("batch", "more_than_batch")
 LAM_SCHEDULES = ("per_step", "episode_mean")
+TRACKERS = ("tensorboard", "mlflow", "wandb")
 
 
 def _coerce(value: Any, annotation: Any, field: str) -> Any:
@@ -312,6 +316,10 @@ def validate(cfg: Config) -> Config:
         lams.append(v)
     if len(set(lams)) != len(lams):
         raise ConfigError(f"sweep.lams: values must be distinct, got {lams}")
+    bad = [x for x in s.log if x not in TRACKERS]
+    if bad or len(set(s.log)) != len(s.log):
+        raise ConfigError(f"sweep.log: expected distinct names out of {list(TRACKERS)}, got"
+                          f" {list(s.log)}")
     if not lams and not s.adaptive:
         raise ConfigError("sweep: no variant to run (sweep.lams is empty and sweep.adaptive false)")
     d = cfg.ddpg

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import math
 import os
 import tempfile
@@ -130,6 +131,8 @@ def _check_lam_columns(columns: Mapping[str, Sequence]) -> None:
 def write_csv(path: str | os.PathLike, columns: Mapping[str, Sequence]) -> Path:
     """Write ``columns`` (name -> equal-length sequence) to ``path`` atomically.
 
+    The lines written are :func:`csv_lines`'s.
+
     The required columns come first, in :data:`REQUIRED_COLUMNS` order, then the extra
     columns in the order given. Extra columns must be numeric. Floats are written with
     ``repr`` (exact round trip), NaN/``None`` as an empty cell, strings as they are.
@@ -149,15 +152,25 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Sequence]) -> Path:
       ``path`` as a :class:`~pathlib.Path`.
     """
     path = Path(path)
+    lines = csv_lines(columns, where=f"write_csv({path})")
+    return atomic_write(path, lambda f: f.writelines(lines))
+
+
+def csv_lines(columns: Mapping[str, Sequence], where: str = "csv_lines") -> list[str]:
+    """The lines of :func:`write_csv`'s file, header first, each ending in ``\\n``.
+
+    Columns are checked as :func:`write_csv` documents (errors name ``where``). A live
+    sweep formats only its new rows and joins them with those it formatted before.
+    """
     cols = {str(k): _as_column(str(k), v) for k, v in columns.items()}
     missing = [c for c in REQUIRED_COLUMNS if c not in cols]
     if missing:
-        raise ValueError(f"write_csv({path}): missing required column(s) {missing}")
+        raise ValueError(f"{where}: missing required column(s) {missing}")
     names = list(REQUIRED_COLUMNS) + [c for c in cols if c not in REQUIRED_COLUMNS]
     n_rows = len(cols[names[0]])
     for name in names:
         if len(cols[name]) != n_rows:
-            raise ValueError(f"write_csv({path}): column {name!r} has {len(cols[name])} "
+            raise ValueError(f"{where}: column {name!r} has {len(cols[name])} "
                              f"values, but column {names[0]!r} has {n_rows}")
     _check_lam_columns(cols)
 
@@ -173,13 +186,12 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Sequence]) -> Path:
             raise ValueError(f"column {name!r}, row {row}: expected a number, "
                              f"got {value!r}") from None
 
-    def write(f) -> None:
-        writer = csv.writer(f, lineterminator="\n")
-        writer.writerow(names)
-        for row in range(n_rows):
-            writer.writerow([cell(name, row) for name in names])
-
-    return atomic_write(path, write)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(names)
+    for row in range(n_rows):
+        writer.writerow([cell(name, row) for name in names])
+    return [line + "\n" for line in buf.getvalue().split("\n")[:-1]]
 
 
 def atomic_write(path: str | os.PathLike, write, *, binary: bool = False) -> Path:

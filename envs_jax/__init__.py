@@ -1,7 +1,8 @@
 """Pure-JAX environments of the CORE-RL experiments, behind brax's ``Env`` interface.
 
 ``envs_jax.make("cartpole", masspole=0.2)`` builds an env; the same classes are
-registered with brax (``brax.envs.get_environment("corerl_cartpole")``).
+registered with brax (``brax.envs.get_environment("corerl_cartpole")``) by
+:func:`register_with_brax`.
 ``envs_jax.make("car_following", data="generated", follower="replay", random_push=True)``
 builds the car-following task (options and physical overrides as keyword arguments).
 
@@ -17,6 +18,10 @@ factory is ``(env, options) -> prior pytree``, resolved only when used); every e
 accepts the simulator-synthesized kinds :data:`GENERIC_PRIORS` and a factory given by
 import path (``prior.kind: mypkg.mod:make_prior``). ``corerl_jax.sweep.make_prior`` is the
 one place that turns an entry into a prior.
+
+Importing this package imports nothing else: an entry's module (and brax, MuJoCo or
+Playground behind an adapter) is imported when that env is first built or looked up, so
+a cartpole run never waits for brax and MuJoCo.
 """
 
 from __future__ import annotations
@@ -25,10 +30,12 @@ import contextlib
 import dataclasses
 import importlib
 import io
+import sys
 from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING
 
-from envs_jax import brax_adapter, car_following, cartpole, playground_adapter, racecar
-from envs_jax.base import PureEnv
+if TYPE_CHECKING:
+    from envs_jax.base import PureEnv
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,22 +58,27 @@ GENERIC_PRIORS: dict[str, str] = {
 }
 
 _FACTORIES = "corerl_jax.priors"
-_REGISTRY: dict[str, Entry] = {
-    "car_following": Entry(car_following.CarFollowingEnv, {
+# Built-in envs: the class by import path, imported when first used (entry()).
+_BUILTIN: dict[str, tuple[str, dict[str, str] | None]] = {
+    "car_following": ("envs_jax.car_following:CarFollowingEnv", {
         "bang_bang": f"{_FACTORIES}:car_bang_bang", "pd": f"{_FACTORIES}:car_pd"}),
-    "cartpole": Entry(cartpole.CartPoleEnv, {
+    "cartpole": ("envs_jax.cartpole:CartPoleEnv", {
         "hinf": f"{_FACTORIES}:cartpole_hinf", "lqr": f"{_FACTORIES}:cartpole_lqr"}),
-    "inverted_double_pendulum": Entry(brax_adapter.InvertedDoublePendulum, {}),
-    "inverted_pendulum": Entry(brax_adapter.InvertedPendulum, {}),
-    # built without MuJoCo Playground installed: a one-line error naming the extra
-    **{name: Entry(cls, dict(cls.priors)) for name, cls in playground_adapter.CLASSES.items()},
-    "racecar": Entry(racecar.RacecarEnv, {"pid": f"{_FACTORIES}:racecar_pid"}),
+    "inverted_double_pendulum": ("envs_jax.brax_adapter:InvertedDoublePendulum", {}),
+    "inverted_pendulum": ("envs_jax.brax_adapter:InvertedPendulum", {}),
+    # built without MuJoCo Playground installed: a one-line error naming the extra.
+    # None: the class's own ``priors``. (= playground_adapter.CLASSES, tested)
+    **{f"playground_{task}": (f"envs_jax.playground_adapter:{cls}", None) for task, cls in (
+        ("cartpole_balance", "CartpoleBalance"), ("cartpole_swingup", "CartpoleSwingup"),
+        ("acrobot_swingup", "AcrobotSwingup"), ("pendulum_swingup", "PendulumSwingup"))},
+    "racecar": ("envs_jax.racecar:RacecarEnv", {"pid": f"{_FACTORIES}:racecar_pid"}),
 }
+_REGISTRY: dict[str, Entry] = {}  # resolved built-ins and every register()ed env
 
 
 def names() -> list[str]:
     """Names accepted by :func:`make` (besides import paths ``module:Class``)."""
-    return sorted(_REGISTRY)
+    return sorted({*_BUILTIN, *_REGISTRY})
 
 
 def is_import_path(name: str) -> bool:
@@ -98,6 +110,8 @@ def load_object(path: str, what: str):
 
 
 def _check_env_class(cls, where: str) -> type[PureEnv]:
+    from envs_jax.base import PureEnv
+
     if not (isinstance(cls, type) and issubclass(cls, PureEnv)):
         raise ValueError(f"{where} is not a PureEnv subclass (envs_jax.base.PureEnv), got"
                          f" {cls!r}")
@@ -120,7 +134,7 @@ def register(name: str, cls: type[PureEnv], priors: Mapping[str, str | Callable]
     if not isinstance(name, str) or not name or is_import_path(name):
         raise ValueError(f"register: name must be a non-empty string without ':', got {name!r}")
     _check_env_class(cls, f"register({name!r}): cls")
-    if name in _REGISTRY and not overwrite:
+    if name in names() and not overwrite:
         raise ValueError(f"register: env {name!r} is already registered (pass overwrite=True)")
     priors = dict(getattr(cls, "priors", {}) if priors is None else priors)
     for kind, factory in priors.items():
@@ -131,7 +145,8 @@ def register(name: str, cls: type[PureEnv], priors: Mapping[str, str | Callable]
             raise ValueError(f"register({name!r}): prior {kind!r} must be a callable or an"
                              f" import path 'module:function', got {factory!r}")
     _REGISTRY[name] = Entry(cls, priors)
-    _register_with_brax({name: _REGISTRY[name]})
+    if "brax.envs" in sys.modules:  # registered with brax already: this one too
+        register_with_brax([name])
 
 
 def entry(name: str) -> Entry:
@@ -144,8 +159,12 @@ def entry(name: str) -> Entry:
         cls = _check_env_class(load_object(name, "env"), f"env {name!r}")
         return Entry(cls, dict(getattr(cls, "priors", {})))
     if name not in _REGISTRY:
-        raise ValueError(f"unknown env {name!r}; expected one of {names()} or an import path"
-                         " 'module:Class'")
+        if name not in _BUILTIN:
+            raise ValueError(f"unknown env {name!r}; expected one of {names()} or an import"
+                             " path 'module:Class'")
+        path, priors = _BUILTIN[name]
+        cls = load_object(path, f"env {name!r}")
+        _REGISTRY[name] = Entry(cls, dict(cls.priors if priors is None else priors))
     return _REGISTRY[name]
 
 
@@ -191,15 +210,35 @@ def make(name: str, **param_overrides) -> PureEnv:
     return entry(name).cls(**param_overrides)
 
 
-def _register_with_brax(entries: Mapping[str, Entry]) -> None:
+def register_with_brax(which: list[str] | None = None) -> None:
+    """Register envs ``which`` (default: all) with brax as ``corerl_<name>``.
+
+    Imports brax (and, for all, the brax and Playground adapters); after it every
+    :class:`PureEnv` is also an instance of brax's ``Env``.
+    """
+    from envs_jax.base import PureEnv
+
     with contextlib.redirect_stdout(io.StringIO()):  # mujoco prints about optional 'warp'
         from brax import envs as brax_envs
-    for name, e in entries.items():
-        brax_envs.register_environment(f"corerl_{name}", e.cls)
+        from brax.envs.base import Env as BraxEnv
+    BraxEnv.register(PureEnv)
+    for name in names() if which is None else which:
+        brax_envs.register_environment(f"corerl_{name}", entry(name).cls)
 
 
-_register_with_brax(_REGISTRY)
+_MODULES = ("base", "brax_adapter", "car_following", "cartpole", "playground_adapter", "racecar")
+
+
+def __getattr__(name: str):
+    """``envs_jax.cartpole`` etc. and ``PureEnv``, imported on first use."""
+    if name in _MODULES:
+        return importlib.import_module(f"{__name__}.{name}")
+    if name == "PureEnv":
+        return importlib.import_module(f"{__name__}.base").PureEnv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["GENERIC_PRIORS", "Entry", "PureEnv", "brax_adapter", "car_following", "cartpole",
            "check_prior_kind", "entry", "is_import_path", "load_object", "make", "names",
-           "playground_adapter", "prior_factory", "prior_kinds", "racecar", "register"]
+           "playground_adapter", "prior_factory", "prior_kinds", "racecar", "register",
+           "register_with_brax"]

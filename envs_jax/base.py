@@ -21,18 +21,48 @@ the state, the observation and ``steps``) starts the next episode from a zero co
 
 from __future__ import annotations
 
-import contextlib
+import abc
 import copy
 import dataclasses
-import io
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 
-with contextlib.redirect_stdout(io.StringIO()):  # mujoco prints about optional 'warp'
-    from brax.envs.base import Env, State
+
+@struct.dataclass
+class State:
+    """brax's ``envs.base.State``, field for field, without importing brax (and MuJoCo).
+
+    brax's wrappers and trainers read these fields by name, so they run our envs as theirs;
+    importing brax takes seconds that a cartpole sweep need not wait for.
+    """
+
+    pipeline_state: Any
+    obs: jax.Array
+    reward: jax.Array
+    done: jax.Array
+    metrics: dict = struct.field(default_factory=dict)
+    info: dict = struct.field(default_factory=dict)
+
+
+class Env(abc.ABC):
+    """brax's ``envs.base.Env`` interface (``envs_jax.register_with_brax`` makes every
+    :class:`PureEnv` one of brax's too, ``isinstance`` included)."""
+
+    @abc.abstractmethod
+    def reset(self, rng: jax.Array) -> State:
+        """A fresh episode."""
+
+    @abc.abstractmethod
+    def step(self, state: State, action: jax.Array) -> State:
+        """One step of the dynamics."""
+
+    @property
+    def unwrapped(self) -> Env:
+        return self
 
 
 def computed_once(x: jax.Array) -> jax.Array:

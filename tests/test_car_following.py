@@ -295,6 +295,7 @@ def test_options_and_errors_name_the_option(tmp_path):
     assert "car_following" in envs_jax.names()
     with contextlib.redirect_stdout(io.StringIO()):
         from brax import envs as brax_envs
+    envs_jax.register_with_brax()  # explicit: importing envs_jax imports no brax
     scipy.io.savemat(tmp_path / "three.mat", {"car_dat": constant_chain(n=3)})
     via_brax = brax_envs.get_environment("corerl_car_following",
                                          data=f"mat:{tmp_path / 'three.mat'}")

@@ -148,6 +148,7 @@ def test_bad_input_errors_name_the_field():
 def test_brax_registration_and_training_wrappers():
     with contextlib.redirect_stdout(io.StringIO()):
         from brax import envs as brax_envs
+    envs_jax.register_with_brax()  # explicit: importing envs_jax imports no brax
     env = brax_envs.get_environment("corerl_cartpole", masspole=0.2)
     assert isinstance(env, cartpole.CartPoleEnv) and env.params.masspole == 0.2
     assert env.observation_size == 4 and env.action_size == 1

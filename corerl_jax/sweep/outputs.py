@@ -15,14 +15,16 @@ from corerl_jax import config as config_lib
 from corerl_jax.sweep.runner import SweepOutput
 
 OUTPUT_FILES = ("results.csv", "summary.csv", "config.json", "meta.json", "probes.npz",
-                "improvement.png", "lambda_tradeoff.png", "lambda.png")
+                "improvement.png", "lambda_tradeoff.png", "lambda.png", "progress.json",
+                "trackers.json")
 
 
-def result_columns(out: SweepOutput) -> dict[str, list | np.ndarray]:
+def result_columns(out: SweepOutput, first_episode: int = 0) -> dict[str, list | np.ndarray]:
     """The rows of results.csv, one per (axis point, variant, seed, episode), as columns.
 
     One column per axis, named as its key (``ddpg.actor_lr``), after the required ones;
     an adaptive row's ``lam_max`` is its point's (a ``*.lam_max`` axis) or the config's.
+    ``out.metrics`` may hold episodes ``first_episode..`` only (a live sweep's new rows).
     """
     C, S, E = out.metrics["improvement"].shape
     n, V = C * S * E, len(out.variants)
@@ -40,7 +42,7 @@ def result_columns(out: SweepOutput) -> dict[str, list | np.ndarray]:
                              else v.lam_max for v, p in zip(vs, points, strict=True)],
                             np.float64),
         "seed": np.tile(np.repeat(np.arange(S), E), C),
-        "episode": np.tile(np.arange(E), C * S),
+        "episode": np.tile(np.arange(first_episode, first_episode + E), C * S),
     }
     for key in out.points[0]:
         cols[key] = np.array([p[key] for p in points], np.float64)
@@ -48,6 +50,15 @@ def result_columns(out: SweepOutput) -> dict[str, list | np.ndarray]:
         if values.ndim == 3:  # per-episode scalars; arrays (probe actions) go to probes.npz
             cols[name] = values.reshape(n).astype(np.float64)
     return cols
+
+
+def summary_records(out: SweepOutput) -> list[dict]:
+    """:func:`corerl_jax.stats.cell_summary` of ``out``, computed once (bootstraps)."""
+    if getattr(out, "_summary", None) is None:
+        from corerl_jax import stats
+
+        out._summary = stats.cell_summary(result_columns(out))
+    return out._summary
 
 
 def _git_commit() -> str | None:
@@ -111,7 +122,6 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     config_text = json.dumps(config_lib.to_dict(out.cfg), indent=2)
     meta_text = json.dumps(meta(out, argv), indent=2)
     results.atomic_write(out_dir / "config.json", lambda f: f.write(config_text))
-    results.atomic_write(out_dir / "meta.json", lambda f: f.write(meta_text))
     probes = results.atomic_write(out_dir / "probes.npz", lambda f: np.savez_compressed(
         f, probe_u_mix=out.metrics["probe_u_mix"], probe_states=out.probe_states,
         variants=np.array([v.label for _ in out.points for v in out.variants]),
@@ -121,10 +131,14 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json", probes]
     from corerl_jax import stats
 
-    paths.append(stats.write_summary(out_dir / stats.SUMMARY_FILENAME,
-                                     stats.cell_summary(result_columns(out))))
+    records = summary_records(out)
+    paths.append(stats.write_summary(out_dir / stats.SUMMARY_FILENAME, records))
+    if out.live is not None:
+        out.live.finish(records)  # the trackers' summary
     if figures:
         from corerl_jax import plot
 
         paths += plot.plot_dir(out_dir)
+    # last: a meta.json marks a finished sweep (corerl_jax.load; the live files before it)
+    results.atomic_write(out_dir / "meta.json", lambda f: f.write(meta_text))
     return paths

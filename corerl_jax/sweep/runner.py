@@ -64,6 +64,7 @@ class SweepOutput:
     programs: str = "traced"  # "loaded": the chunk program came from the program cache
     # before compiling: env, prior synthesis, learner (its probe states), plan, transfers
     setup_seconds: float = 0.0
+    live: object = None  # the live outputs (corerl_jax.sweep.live), finished by write_outputs
 
 
 def _progress_postfix(metrics: dict, variants: list, seeds: int,
@@ -101,6 +102,7 @@ def checkpoint_record(cfg: Config, plan: Plan) -> dict:
     """What must match for a checkpoint to be resumed (the device split fixes shapes)."""
     c = config_lib.to_dict(cfg)
     c["sweep"].pop("host_devices")  # compared through n_devices below
+    c["sweep"].pop("log", None)  # trackers change no result: a resume may add or drop one
     return {"config": c, "n_devices": plan.n_devices, "n_padded": plan.n_padded}
 
 
@@ -230,9 +232,15 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         log(f"process {jax.process_index()} of {n_processes}: {plan.n_local_runs} runs on"
             f" {jax.local_device_count()} local device(s); no checkpoints")
 
+    live = start_live(sw, out_dir, gathered, start, resume=resume)
     t1 = time.perf_counter()
-    run_chunks(sw, compiled, state, gathered, start, every=every, out_dir=out_dir,
-               progress=progress, stop_requested=stop_requested)
+    try:
+        run_chunks(sw, compiled, state, gathered, start, every=every, out_dir=out_dir,
+                   progress=progress, stop_requested=stop_requested, watch=live)
+    except BaseException:
+        if live is not None:
+            live.close()  # trackers flushed and closed; results.csv holds the rows so far
+        raise
     run_seconds = time.perf_counter() - t1
     if n_processes > 1 and not gather_processes(sw, gathered, out_dir):
         return None
@@ -241,12 +249,26 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     return SweepOutput(cfg, plan.variants, stack_metrics(sw, gathered, log), compile_seconds,
                        run_seconds, env_steps, plan.n_devices, np.asarray(sw.agent.probe_states),
                        plan.points, "loaded" if compiled.loaded else "traced",
-                       sw.setup_seconds)
+                       sw.setup_seconds, live)
+
+
+def start_live(sw: Prepared, out_dir: Path | None, gathered: dict, start: int, *,
+               resume: bool):
+    """The live outputs in ``out_dir`` (one process only: others see only their rows)."""
+    if out_dir is None or jax.process_count() > 1:
+        return None
+    from corerl_jax.sweep import live, trackers
+
+    return live.LiveOutputs(sw, out_dir, gathered, start, trackers.open_trackers(
+        sw.cfg, sw.plan, out_dir, resume=resume))
 
 
 def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *, every: int,
-               out_dir: Path | None, progress: bool, stop_requested) -> None:
+               out_dir: Path | None, progress: bool, stop_requested, watch=None) -> None:
     """Run chunks ``start..`` into ``gathered``, checkpointing every ``every`` chunks.
+
+    ``watch.chunk_done(c, gathered)`` (live outputs, :mod:`corerl_jax.sweep.live`) is
+    called once chunk ``c``'s rows are in ``gathered``.
 
     Raises :class:`SweepInterruptedError` at the chunk boundary after
     ``stop_requested()`` turns true (checkpointed first when ``every``).
@@ -284,6 +306,8 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *, eve
         in_flight = dispatch(c + 1, state) if c + 1 < n_chunks and not stop else None
         cols = slice(c * chunk, (c + 1) * chunk)
         copy_local_rows(metrics, gathered, cols)  # [G_pad, C] per metric; waits for chunk c
+        if watch is not None:
+            watch.chunk_done(c, gathered)
         bar.update(min(chunk, n_ep - c * chunk))
         if single:  # (process 0 sees only its own rows until the end)
             host = {k: v[:, cols] for k, v in gathered.items()}

@@ -1,0 +1,124 @@
+"""A running sweep's outputs, updated after every chunk: results.csv, progress.json, trackers.
+
+``results.csv`` holds the rows of every finished episode (the columns of
+:func:`corerl_jax.sweep.outputs.result_columns`), rewritten atomically, so a reader (``python
+-m corerl_jax.plot OUT``, :func:`corerl_jax.load`) never sees a partial file. The host cost
+stays small: each chunk formats only its new rows, appended to an in-memory table of lines
+per run, and the file is rewritten only when the last rewrite took at most
+``1 / REWRITE_BUDGET`` of the time since it (always after the last chunk). The final
+``results.csv`` (:func:`corerl_jax.sweep.outputs.write_outputs`) replaces it with the same
+rows; ``meta.json``, written last, marks a finished sweep.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import types
+from pathlib import Path
+
+import numpy as np
+
+from corerl_jax import results
+
+PROGRESS_FILE = "progress.json"
+REWRITE_BUDGET = 20  # rewrite results.csv at most once per 20 rewrite-durations (<= 5 %)
+
+
+def new_metrics(sw, gathered: dict, e0: int, e1: int) -> dict:
+    """Episodes ``e0..e1`` of ``gathered`` as ``[K * V, S, e1 - e0]``, as ``stack_metrics``."""
+    plan, seeds = sw.plan, sw.cfg.sweep.seeds
+    n_cells = len(plan.points) * len(plan.variants)
+    out = {k: v[: plan.n_runs, e0:e1].reshape(n_cells, seeds, e1 - e0, *v.shape[2:])
+           for k, v in gathered.items() if k in sw.agent.metric_names}
+    # once diverged, a run stays flagged (a prefix maximum: episodes before e0 count too)
+    div = np.maximum.accumulate(np.nan_to_num(gathered["diverged"][: plan.n_runs, :e1]), axis=1)
+    out["diverged"] = div[:, e0:e1].reshape(n_cells, seeds, e1 - e0)
+    return out
+
+
+class LiveOutputs:
+    """results.csv, progress.json and the trackers of a sweep in ``out_dir``, kept current.
+
+    ``start`` is the first chunk this process runs (after a resume, the episodes before it
+    come from the checkpoint and are written too).
+    """
+
+    def __init__(self, sw, out_dir: Path, gathered: dict, start: int, trackers=None):
+        self.sw, self.out_dir, self.trackers = sw, Path(out_dir), trackers
+        self.n_ep = sw.cfg.sweep.episodes
+        self.lines: list[list[str]] = [[] for _ in range(sw.plan.n_runs)]
+        self.header: str | None = None
+        self.done = 0  # episodes formatted
+        self.t0, self.start = time.perf_counter(), start
+        self.next_write, self.write_seconds = 0.0, 0.0
+        self._add(gathered, min(start * sw.chunk, self.n_ep), log=False)
+
+    def _add(self, gathered: dict, e1: int, log: bool = True) -> None:
+        """Format episodes ``self.done..e1`` and hand them to the trackers."""
+        e0 = self.done
+        if e1 <= e0:
+            return
+        metrics = new_metrics(self.sw, gathered, e0, e1)
+        if log and self.trackers is not None:
+            self.trackers.log_episodes(metrics, e0)
+        from corerl_jax.sweep.outputs import result_columns
+
+        view = types.SimpleNamespace(cfg=self.sw.cfg, variants=self.sw.plan.variants,
+                                     points=self.sw.plan.points, metrics=metrics)
+        lines = results.csv_lines(result_columns(view, first_episode=e0), where="results.csv")
+        self.header, n = lines[0], e1 - e0
+        for r, run_lines in enumerate(self.lines):
+            run_lines.extend(lines[1 + r * n: 1 + (r + 1) * n])
+        self.done = e1
+
+    def chunk_done(self, c: int, gathered: dict) -> None:
+        """After chunk ``c`` is in ``gathered``: new rows, progress.json, maybe results.csv."""
+        chunk = self.sw.chunk
+        self._add(gathered, min((c + 1) * chunk, self.n_ep))
+        last = c + 1 >= self.sw.n_chunks
+        now = time.perf_counter()
+        if last or now >= self.next_write:
+            self.write_results()
+            self.next_write = time.perf_counter() + REWRITE_BUDGET * self.write_seconds
+        self.write_progress(c + 1)
+
+    def write_results(self) -> Path:
+        """Rewrite results.csv with every formatted row (atomically); times the rewrite."""
+        t = time.perf_counter()
+        lines = [self.header or "", *(ln for run in self.lines for ln in run)]
+        path = results.atomic_write(self.out_dir / results.RESULTS_FILENAME,
+                                    lambda f: f.writelines(lines))
+        self.write_seconds = time.perf_counter() - t
+        return path
+
+    def write_progress(self, chunks_done: int) -> Path:
+        """progress.json: chunks and episodes done, env steps/s and the ETA of this run."""
+        sw = self.sw
+        elapsed = time.perf_counter() - self.t0
+        ran = min(chunks_done * sw.chunk, self.n_ep) - min(self.start * sw.chunk, self.n_ep)
+        steps = sw.plan.n_runs * ran * sw.env.episode_steps
+        rate = steps / elapsed if elapsed > 0 else 0.0
+        left = sw.plan.n_runs * (self.n_ep - self.done) * sw.env.episode_steps
+        record = {
+            "chunks_done": chunks_done, "chunks": sw.n_chunks,
+            "episodes_done": self.done, "episodes": self.n_ep,
+            "runs": sw.plan.n_runs, "elapsed_seconds": round(elapsed, 3),
+            "env_steps_per_second": round(rate, 1),
+            "eta_seconds": round(left / rate, 1) if rate > 0 else None,
+            "results_write_seconds": round(self.write_seconds, 4),
+        }
+        text = json.dumps(record, indent=1)
+        return results.atomic_write(self.out_dir / PROGRESS_FILE, lambda f: f.write(text))
+
+    def close(self) -> None:
+        """The sweep stopped early: results.csv with every row so far; trackers closed."""
+        if self.header is not None:
+            self.write_results()
+        if self.trackers is not None:
+            self.trackers.close()
+
+    def finish(self, records: list[dict]) -> None:
+        """The sweep's summary (:func:`corerl_jax.stats.cell_summary`) to the trackers."""
+        if self.trackers is not None:
+            self.trackers.finish(records)

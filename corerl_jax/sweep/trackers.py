@@ -1,0 +1,283 @@
+"""Experiment trackers: TensorBoard, MLflow and W&B behind one small writer interface.
+
+``sweep.log: [tensorboard, mlflow]`` (CLI ``--log tensorboard,mlflow``) gives one tracker
+run per (axis point, variant, seed). Its params are the variant (λ or adaptive), the
+seed, the axis values and the whole config (``config.<section>.<field>``; TensorBoard's
+hparams). After each chunk every per-episode metric of results.csv is logged with
+``step = episode``; at the end the sweep's summary (:func:`corerl_jax.stats.cell_summary`:
+final improvement with its 95 % interval, P(improvement), and the recommended λ of the
+run's axis point) as ``summary/<name>``. ``trackers.json`` in the output folder records
+how many episodes were logged and each backend's run ids, so a resumed sweep appends to
+the same runs from where they stopped: no point twice, none missing.
+
+Where: TensorBoard ``OUT/tensorboard/<run>/`` (tensorboardX's writer; ``tensorboard
+--logdir OUT/tensorboard``); MLflow the tracking URI ``$MLFLOW_TRACKING_URI``, else the
+sqlite database ``OUT/mlflow.db`` (experiment ``$MLFLOW_EXPERIMENT_NAME`` or
+``corerl_jax``); W&B offline unless ``$WANDB_MODE`` says otherwise, files in ``OUT/wandb/``
+(``wandb sync OUT/wandb/offline-run-*`` uploads them). Each backend is imported only when
+named; a missing one is a one-line error naming the extra ``.[trackers]``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+import time
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from corerl_jax import config as config_lib
+from corerl_jax import grid as grid_lib
+from corerl_jax.config import ConfigError
+
+STATE_FILE = "trackers.json"
+TB_DIR, MLFLOW_DB, WANDB_DIR = "tensorboard", "mlflow.db", "wandb"
+
+
+def _need(module: str, backend: str):
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise ConfigError(f"sweep.log: {backend} needs the package {module.split('.')[0]!r},"
+                          " not installed (pip install 'corerl-jax[trackers]')") from None
+
+
+class Writer(Protocol):
+    """One backend. ``open`` returns what resuming needs (JSON), given what it returned."""
+
+    def open(self, runs: list[dict], state: dict | None) -> dict: ...
+    def log(self, i: int, metrics: dict[str, np.ndarray], first_episode: int) -> None: ...
+    def summary(self, i: int, values: dict[str, float], step: int) -> None: ...
+    def close(self) -> None: ...
+
+
+class TensorBoard:
+    """One event folder per run (tensorboardX), scalars per episode, hparams."""
+
+    def __init__(self, out_dir: Path):
+        self.root = Path(out_dir) / TB_DIR
+        self.writers: list = []
+
+    def open(self, runs, state):
+        tbx = _need("tensorboardX", "tensorboard")
+        # NaN is a value here (an episode without evaluation), not a problem to warn of
+        logging.getLogger("tensorboardX.x2num").setLevel(logging.ERROR)
+        from tensorboardX.summary import hparams
+
+        self.writers = [tbx.SummaryWriter(str(self.root / r["name"]), flush_secs=3600)
+                        for r in runs]
+        if state is None:  # the hparams once per run; a resumed run has them
+            for w, r in zip(self.writers, runs, strict=True):
+                for s in hparams(r["params"], {f"summary/{k}": math.nan for k in r["summary"]}):
+                    w._get_file_writer().add_summary(s)
+        return {}
+
+    def log(self, i, metrics, first_episode):
+        w = self.writers[i]
+        for name, values in metrics.items():
+            for j, v in enumerate(values.tolist()):
+                w.add_scalar(name, v, first_episode + j)
+        w.flush()
+
+    def summary(self, i, values, step):
+        for name, v in values.items():
+            self.writers[i].add_scalar(f"summary/{name}", v, step)
+
+    def close(self):
+        for w in self.writers:
+            w.close()
+
+
+class MLflow:
+    """One MLflow run per sweep run, through ``MlflowClient`` (no global active run)."""
+
+    def __init__(self, out_dir: Path):
+        self.uri = (os.environ.get("MLFLOW_TRACKING_URI")
+                    or f"sqlite:///{(Path(out_dir) / MLFLOW_DB).resolve()}")
+        self.client, self.ids = None, []
+
+    def open(self, runs, state):
+        tracking = _need("mlflow.tracking", "mlflow")
+        from mlflow.entities import Param
+
+        self.client = tracking.MlflowClient(tracking_uri=self.uri)
+        if state is not None:
+            self.ids = state["run_ids"]
+            return state
+        name = os.environ.get("MLFLOW_EXPERIMENT_NAME", "corerl_jax")
+        exp = self.client.get_experiment_by_name(name)
+        exp_id = exp.experiment_id if exp else self.client.create_experiment(name)
+        for r in runs:
+            run = self.client.create_run(exp_id, run_name=r["name"])
+            params = [Param(k, str(v)[:6000]) for k, v in r["params"].items()]
+            for b in range(0, len(params), 100):  # MLflow takes at most 100 params a batch
+                self.client.log_batch(run.info.run_id, params=params[b:b + 100])
+            self.ids.append(run.info.run_id)
+        return {"run_ids": self.ids}
+
+    def _metrics(self, i, points):
+        from mlflow.entities import Metric
+
+        stamp = int(time.time() * 1000)
+        ms = [Metric(k, v, stamp, step) for k, v, step in points]
+        for b in range(0, len(ms), 1000):
+            self.client.log_batch(self.ids[i], metrics=ms[b:b + 1000])
+
+    def log(self, i, metrics, first_episode):
+        self._metrics(i, [(k, v, first_episode + j) for k, values in metrics.items()
+                          for j, v in enumerate(values.tolist())])
+
+    def summary(self, i, values, step):
+        self._metrics(i, [(f"summary/{k}", v, step) for k, v in values.items()])
+
+    def close(self):
+        for run_id in self.ids:
+            self.client.set_terminated(run_id)
+
+
+class WandB:
+    """One W&B run per sweep run, offline unless ``$WANDB_MODE`` says otherwise."""
+
+    def __init__(self, out_dir: Path):
+        self.dir, self.runs = Path(out_dir), []
+
+    def open(self, runs, state):
+        wandb = _need("wandb", "wandb")
+        group = (state or {}).get("group") or f"sweep-{os.urandom(4).hex()}"
+        self.dir.joinpath(WANDB_DIR).mkdir(parents=True, exist_ok=True)
+        for i, r in enumerate(runs):
+            self.runs.append(wandb.init(
+                project=os.environ.get("WANDB_PROJECT", "corerl_jax"), group=group,
+                name=r["name"], id=f"{group}-{i}", config=r["params"], dir=str(self.dir),
+                mode=os.environ.get("WANDB_MODE", "offline"), resume="allow",
+                reinit="create_new", settings=wandb.Settings(silent=True)))
+        return {"group": group}
+
+    def log(self, i, metrics, first_episode):
+        n = len(next(iter(metrics.values())))
+        for j in range(n):
+            self.runs[i].log({k: float(v[j]) for k, v in metrics.items()},
+                             step=first_episode + j)
+
+    def summary(self, i, values, step):
+        self.runs[i].summary.update({f"summary/{k}": v for k, v in values.items()})
+
+    def close(self):
+        for run in self.runs:
+            run.finish()
+
+
+BACKENDS = {"tensorboard": TensorBoard, "mlflow": MLflow, "wandb": WandB}
+assert tuple(BACKENDS) == config_lib.TRACKERS
+
+
+def _flat(d: dict, prefix: str) -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v if isinstance(v, int | float | str | bool) else str(v)
+    return out
+
+
+def run_specs(cfg, plan) -> list[dict]:
+    """One ``{name, params, cell, seed}`` per run, in the grid's order (cell-major)."""
+    config = _flat(config_lib.to_dict(cfg), "config.")
+    specs = []
+    for point in plan.points:
+        for v in plan.variants:
+            for s in range(cfg.sweep.seeds):
+                where = grid_lib.point_label(point)
+                params = {"variant": v.label, "lam_mode": v.lam_mode,
+                          "lam": "adaptive" if v.lam_mode == "adaptive" else v.lam,
+                          "lam_max": v.lam_max, "seed": s, **point, **config}
+                specs.append({"name": "_".join(x for x in (where, v.label, f"seed{s}") if x)
+                              .replace("/", "-").replace(" ", ""),
+                              "params": params, "point": point, "variant": v.label,
+                              "summary": SUMMARY_NAMES})
+    return specs
+
+
+SUMMARY_NAMES = [f"{s}{t}" for s in ("final_mean", "final_iqm", "poi_vs_lam0", "poi_vs_prior")
+                 for t in ("", "_low", "_high")] + ["recommended_lam"]
+
+
+class Trackers:
+    """Every backend of ``sweep.log``, fed the per-episode metrics after each chunk."""
+
+    def __init__(self, cfg, plan, out_dir: Path, *, resume: bool):
+        self.out_dir, self.seeds = Path(out_dir), cfg.sweep.seeds
+        self.n_ep = cfg.sweep.episodes
+        self.specs = run_specs(cfg, plan)
+        path = self.out_dir / STATE_FILE
+        saved = json.loads(path.read_text()) if resume and path.exists() else None
+        if saved is None:  # a fresh sweep: no points of an earlier one in our own files
+            for name in (STATE_FILE, TB_DIR, WANDB_DIR, MLFLOW_DB):
+                p = self.out_dir / name
+                shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+        self.logged = saved["logged"] if saved else 0
+        self.writers = {name: BACKENDS[name](self.out_dir) for name in cfg.sweep.log}
+        states = (saved or {}).get("backends", {})
+        self.states = {name: w.open(self.specs, states.get(name))
+                       for name, w in self.writers.items()}
+        self._save()
+
+    def _save(self) -> None:
+        from corerl_jax import results
+
+        text = json.dumps({"logged": self.logged, "backends": self.states})
+        results.atomic_write(self.out_dir / STATE_FILE, lambda f: f.write(text))
+
+    def log_episodes(self, metrics: dict[str, np.ndarray], first_episode: int) -> None:
+        """Log episodes ``first_episode..`` of ``metrics`` (``[K * V, S, n]``) not yet logged."""
+        skip = max(0, self.logged - first_episode)
+        scalars = {k: v for k, v in metrics.items() if v.ndim == 3}
+        n = next(iter(scalars.values())).shape[-1]
+        if skip >= n:
+            return
+        for i in range(len(self.specs)):
+            cell, s = divmod(i, self.seeds)
+            per_run = {k: v[cell, s, skip:].astype(np.float64) for k, v in scalars.items()}
+            for w in self.writers.values():
+                w.log(i, per_run, first_episode + skip)
+        self.logged = first_episode + n
+        self._save()
+
+    def finish(self, records: list[dict]) -> None:
+        """Log each run's cell summary and its point's recommended λ; close every run."""
+        from corerl_jax import stats
+
+        best = stats.recommend(records)
+        for i, spec in enumerate(self.specs):
+            point, label = spec["point"], spec["variant"]
+            rec = next((r for r in records if r["variant"] == label
+                        and all(r.get(k) == x for k, x in point.items())), {})
+            rec_lam = next((b["lam"] for b in best
+                            if all(b.get(k) == x for k, x in point.items())), math.nan)
+            values = {k: float(rec.get(k, math.nan)) for k in SUMMARY_NAMES[:-1]}
+            values["recommended_lam"] = float(rec_lam)
+            for w in self.writers.values():
+                w.summary(i, values, self.n_ep)
+        self.close()
+
+    def close(self) -> None:
+        for w in self.writers.values():
+            w.close()
+        self.writers = {}
+
+
+def open_trackers(cfg, plan, out_dir: Path | None, *, resume: bool) -> Trackers | None:
+    """The sweep's :class:`Trackers`, or None without ``sweep.log`` or an output folder."""
+    if not cfg.sweep.log:
+        return None
+    if out_dir is None:
+        raise ConfigError("sweep.log: the trackers need an output folder (--out)")
+    return Trackers(cfg, plan, out_dir, resume=resume)
