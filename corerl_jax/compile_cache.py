@@ -23,6 +23,7 @@ hints, not instructions, and the program was compiled on this very processor typ
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import platform
@@ -88,3 +89,31 @@ def enable(path: str | Path | None = None) -> Path | None:
 def programs_dir(folder: Path | None) -> Path | None:
     """Where :mod:`corerl_jax.program_cache` keeps traced programs: beside XLA's entries."""
     return None if folder is None else Path(folder) / "programs"
+
+
+_SETTINGS = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs",
+             "jax_persistent_cache_min_entry_size_bytes")
+
+
+@contextlib.contextmanager
+def scoped(enabled: bool = True, path: str | Path | None = None):
+    """:func:`enable` for the ``with`` block only; yields the folder (None when off).
+
+    jax's three cache settings are restored afterwards, and jax's cache object reset
+    whenever the folder changed, so a library call (:func:`corerl_jax.run`) leaves the
+    process's compile-cache settings as it found them.
+    """
+    from jax.experimental.compilation_cache import compilation_cache as jax_cache
+
+    before = {name: getattr(jax.config, name) for name in _SETTINGS}
+    folder = enable(path) if enabled else None
+    changed = str(folder) != str(before["jax_compilation_cache_dir"]) and folder is not None
+    if changed:
+        jax_cache.reset_cache()  # jax decides once whether (and where) it caches
+    try:
+        yield folder
+    finally:
+        for name, value in before.items():
+            jax.config.update(name, value)
+        if changed:
+            jax_cache.reset_cache()

@@ -62,6 +62,7 @@ class Env(abc.ABC):
 
     @property
     def unwrapped(self) -> Env:
+        """brax: the env under any wrappers, here itself."""
         return self
 
 

@@ -52,10 +52,17 @@ def _need(module: str, backend: str):
 class Writer(Protocol):
     """One backend. ``open`` returns what resuming needs (JSON), given what it returned."""
 
-    def open(self, runs: list[dict], state: dict | None) -> dict: ...
-    def log(self, i: int, metrics: dict[str, np.ndarray], first_episode: int) -> None: ...
-    def summary(self, i: int, values: dict[str, float], step: int) -> None: ...
-    def close(self) -> None: ...
+    def open(self, runs: list[dict], state: dict | None) -> dict:
+        """Start (or, given ``state``, reopen) one run per spec of :func:`run_specs`."""
+
+    def log(self, i: int, metrics: dict[str, np.ndarray], first_episode: int) -> None:
+        """Run ``i``'s metrics ``name -> [n]`` at steps ``first_episode..``."""
+
+    def summary(self, i: int, values: dict[str, float], step: int) -> None:
+        """Run ``i``'s summary ``summary/<name>`` at the last step."""
+
+    def close(self) -> None:
+        """Flush and end every run."""
 
 
 class TensorBoard:
@@ -66,6 +73,7 @@ class TensorBoard:
         self.writers: list = []
 
     def open(self, runs, state):
+        """:meth:`Writer.open`."""
         tbx = _need("tensorboardX", "tensorboard")
         # NaN is a value here (an episode without evaluation), not a problem to warn of
         logging.getLogger("tensorboardX.x2num").setLevel(logging.ERROR)
@@ -80,6 +88,7 @@ class TensorBoard:
         return {}
 
     def log(self, i, metrics, first_episode):
+        """:meth:`Writer.log`."""
         w = self.writers[i]
         for name, values in metrics.items():
             for j, v in enumerate(values.tolist()):
@@ -87,10 +96,12 @@ class TensorBoard:
         w.flush()
 
     def summary(self, i, values, step):
+        """:meth:`Writer.summary`."""
         for name, v in values.items():
             self.writers[i].add_scalar(f"summary/{name}", v, step)
 
     def close(self):
+        """:meth:`Writer.close`."""
         for w in self.writers:
             w.close()
 
@@ -104,6 +115,7 @@ class MLflow:
         self.client, self.ids = None, []
 
     def open(self, runs, state):
+        """:meth:`Writer.open`."""
         tracking = _need("mlflow.tracking", "mlflow")
         from mlflow.entities import Param
 
@@ -131,13 +143,16 @@ class MLflow:
             self.client.log_batch(self.ids[i], metrics=ms[b:b + 1000])
 
     def log(self, i, metrics, first_episode):
+        """:meth:`Writer.log`."""
         self._metrics(i, [(k, v, first_episode + j) for k, values in metrics.items()
                           for j, v in enumerate(values.tolist())])
 
     def summary(self, i, values, step):
+        """:meth:`Writer.summary`."""
         self._metrics(i, [(f"summary/{k}", v, step) for k, v in values.items()])
 
     def close(self):
+        """:meth:`Writer.close`."""
         for run_id in self.ids:
             self.client.set_terminated(run_id)
 
@@ -149,6 +164,7 @@ class WandB:
         self.dir, self.runs = Path(out_dir), []
 
     def open(self, runs, state):
+        """:meth:`Writer.open`."""
         wandb = _need("wandb", "wandb")
         group = (state or {}).get("group") or f"sweep-{os.urandom(4).hex()}"
         self.dir.joinpath(WANDB_DIR).mkdir(parents=True, exist_ok=True)
@@ -161,15 +177,18 @@ class WandB:
         return {"group": group}
 
     def log(self, i, metrics, first_episode):
+        """:meth:`Writer.log`."""
         n = len(next(iter(metrics.values())))
         for j in range(n):
             self.runs[i].log({k: float(v[j]) for k, v in metrics.items()},
                              step=first_episode + j)
 
     def summary(self, i, values, step):
+        """:meth:`Writer.summary`."""
         self.runs[i].summary.update({f"summary/{k}": v for k, v in values.items()})
 
     def close(self):
+        """:meth:`Writer.close`."""
         for run in self.runs:
             run.finish()
 
@@ -269,6 +288,7 @@ class Trackers:
         self.close()
 
     def close(self) -> None:
+        """End every backend's runs (a stopped sweep: its points so far are kept)."""
         for w in self.writers.values():
             w.close()
         self.writers = {}
