@@ -547,6 +547,11 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     parser.add_argument("--no-stability", action="store_true",
                         help="skip stability.png (paper Fig. 4, cartpole only)")
     args = parser.parse_args(argv)
+    from corerl_jax.sweep.live import running_note
+
+    note = running_note(args.results_dir)
+    if note:
+        print(note)
     try:
         paths = plot_dir(args.results_dir, smooth=args.smooth, stability=not args.no_stability)
     except (FileNotFoundError, ValueError) as e:

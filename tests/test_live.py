@@ -79,6 +79,11 @@ def test_results_csv_after_each_chunk_holds_the_finished_episodes_rows(tmp_path,
         progress = json.loads((tmp_path / "progress.json").read_text())
         assert (progress["chunks_done"], progress["episodes_done"]) == (c + 1, done)
         assert progress["episodes"] == 7 and progress["chunks"] == 4
+        if c == 0:  # the figures of a running sweep: its first two episodes
+            from corerl_jax import plot
+
+            assert live.running_note(tmp_path).startswith("sweep running: 2 of 7")
+            assert all(p.stat().st_size > 0 for p in plot.plot_dir(tmp_path, smooth=1))
     assert (tmp_path / "results.csv").read_text() == "".join(final)  # episode 7 cut off
     assert progress["eta_seconds"] == 0
 

@@ -37,6 +37,23 @@ def new_metrics(sw, gathered: dict, e0: int, e1: int) -> dict:
     return out
 
 
+def running_note(results_dir: str | Path) -> str | None:
+    """``"sweep running: ..."`` for a sweep without its meta.json yet (None when finished).
+
+    A running sweep rewrites results.csv after its chunks (:mod:`corerl_jax.sweep.live`):
+    its figures show the episodes finished so far.
+    """
+    results_dir = Path(results_dir)
+    if (results_dir / "meta.json").is_file() or not (results_dir / "progress.json").is_file():
+        return None
+    try:
+        p = json.loads((results_dir / "progress.json").read_text())
+        return (f"sweep running: {p['episodes_done']} of {p['episodes']} episodes in"
+                f" results.csv; the figures show those")
+    except (OSError, ValueError, KeyError):
+        return "sweep running: the figures show the episodes in results.csv so far"
+
+
 class LiveOutputs:
     """results.csv, progress.json and the trackers of a sweep in ``out_dir``, kept current.
 

@@ -79,8 +79,11 @@ class TensorBoard:
         logging.getLogger("tensorboardX.x2num").setLevel(logging.ERROR)
         from tensorboardX.summary import hparams
 
-        self.writers = [tbx.SummaryWriter(str(self.root / r["name"]), flush_secs=3600)
-                        for r in runs]
+        # one event file per session (a resume adds one): named to the nanosecond, as two
+        # sessions within a second would otherwise write the same file
+        suffix = f".{time.time_ns()}"
+        self.writers = [tbx.SummaryWriter(str(self.root / r["name"]), flush_secs=3600,
+                                          filename_suffix=suffix) for r in runs]
         if state is None:  # the hparams once per run; a resumed run has them
             for w, r in zip(self.writers, runs, strict=True):
                 for s in hparams(r["params"], {f"summary/{k}": math.nan for k in r["summary"]}):
