@@ -5,6 +5,7 @@ from __future__ import annotations
 import concurrent.futures
 import copy
 import dataclasses
+import time
 
 import jax
 import numpy as np
@@ -81,15 +82,22 @@ def compile_programs(prog: Compiled, init_args: tuple, chunk_args, *, context, f
     nothing on 2 cores: XLA's compile of the chunk already keeps about 1.6 of them busy.)
     Both are lowered with :func:`corerl_jax.cpu_lowering.unrolled_threefry`.
     """
+    t0 = time.perf_counter()
+    log("compile 1/2: tracing the init program; compiling and running it on a second thread")
     with cpu_lowering.unrolled_threefry(), concurrent.futures.ThreadPoolExecutor(1) as pool:
         init_lowered = prog.init.lower(*init_args)
         init_done = pool.submit(lambda: init_lowered.compile()(*init_args))
         try:
+            log("compile 2/2: the chunk program: "
+                + ("looking it up in the program cache, else tracing and compiling it (XLA)"
+                   if folder is not None else "tracing and compiling it (XLA)"))
             compiled = program_cache.compile_program(
                 prog.chunk, chunk_args(init_lowered.out_info), name="chunk", context=context,
                 folder=folder, devices=prog.sharding.mesh.devices.flat, log=log)
         finally:
             state = init_done.result()
+    how = "loaded from the program cache" if compiled.loaded else "traced and compiled"
+    log(f"compile: the chunk program {how}; both ready after {time.perf_counter() - t0:.1f} s")
     return state, compiled
 
 

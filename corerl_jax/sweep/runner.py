@@ -147,6 +147,7 @@ def prepare(cfg: Config, *, log=print) -> Prepared:
     """
     t_setup = time.perf_counter()
     cfg = config_lib.validate(cfg)  # a config built with dataclasses.replace is checked too
+    log(f"setup: the {cfg.env.name} env, its {cfg.prior.kind} prior, the {cfg.algo} learner")
     env = make_env(cfg)
     prior = make_prior(cfg, env)
     priors = make_priors(cfg, env, grid_lib.axis_points(cfg))  # a prior.* axis: one per point
