@@ -96,15 +96,13 @@ from corerl_jax.hostdevices import configure_host_devices
 
 configure_host_devices([])
 
-import dataclasses
-import time
-
 import jax
 import matplotlib.pyplot as plt
 import numpy as np
-from IPython.display import Image, Markdown, display
+from IPython.display import Image, display
 
-from corerl_jax import config, results, sweep
+import corerl_jax
+from corerl_jax import results
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "01_quickstart"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -171,11 +169,15 @@ print(f"prior alone, 500 random initial states: return {float(returns.mean()):.0
 # %% [markdown]
 # ## One sweep: seeds × λ as one compiled program
 #
-# `sweep.run(cfg)` trains every (λ, seed) pair of the config at once: the grid is
-# flattened, `vmap`ped, `jit`ted and sharded over the devices. Run *i* of every λ
-# shares its random keys (same initial networks, states and noise), so the
-# comparison between λ values is paired. The config is loaded from YAML and
-# shrunk with `dataclasses.replace` (the YAML files stay as they are).
+# `corerl_jax.run(config, **overrides)` trains every (λ, seed) pair of the config at
+# once: the grid is flattened, `vmap`ped, `jit`ted and sharded over the devices. Run *i*
+# of every λ shares its random keys (same initial networks, states and noise), so the
+# comparison between λ values is paired. The overrides take the command line's names
+# (`seeds`, `lams`, `episodes`, ...; the YAML files stay as they are), and the call
+# returns a `Results`: `res.results` and `res.summary` are results.csv and summary.csv
+# as pandas DataFrames, and the figures are in `res.out_dir`. While it runs,
+# results.csv already holds the finished chunks' rows (`corerl_jax.load(OUT)` reads
+# them from another notebook, `python -m corerl_jax.plot OUT` draws them).
 #
 # In fast mode: DDPG with 64-64 networks, 2 seeds × λ ∈ {0, 4, 16} + adaptive λ,
 # 150 episodes (the CPU config `configs/cartpole_ddpg_cpu.yaml` has 6 seeds,
@@ -184,16 +186,13 @@ print(f"prior alone, 500 random initial states: return {float(returns.mean()):.0
 # adaptive, 1500 episodes.
 
 # %%
-def run_sweep(cfg, out_dir):
-    """Run a sweep (one compiled program), write results.csv and the figures to out_dir."""
-    cfg = config.validate(cfg)
-    t0 = time.perf_counter()
-    out = sweep.run(cfg, progress=True)
-    sweep.write_outputs(out, out_dir)
-    print(f"compiled in {out.compile_seconds:.0f} s, ran in {out.run_seconds:.0f} s"
-          f" ({out.env_steps / out.run_seconds:,.0f} env steps/s); total"
-          f" {time.perf_counter() - t0:.0f} s -> {out_dir.name}/")
-    return results.read_csv(out_dir)
+def run_sweep(config_path, out_dir, **overrides):
+    """Run a sweep (one compiled program) with its outputs in out_dir; its Results."""
+    res = corerl_jax.run(config_path, out=out_dir, overwrite=True, **overrides)
+    m = res.meta
+    print(f"compiled in {m['compile_seconds']:.0f} s, ran in {m['run_seconds']:.0f} s"
+          f" ({m['env_steps_per_second']:,.0f} env steps/s) -> {out_dir.name}/")
+    return res
 
 
 def seed_episode(cols, mask, column):
@@ -227,13 +226,11 @@ def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, withou
 
 # %%
 if FAST:
-    cfg = config.load(ROOT / "configs" / "cartpole_ddpg_cpu.yaml")
-    cfg = dataclasses.replace(
-        cfg, sweep=dataclasses.replace(cfg.sweep, seeds=2, lams=(0.0, 4.0, 16.0),
-                                       episodes=150, chunk_episodes=25))
+    res = run_sweep(ROOT / "configs" / "cartpole_ddpg_cpu.yaml", OUT, seeds=2,
+                    lams=[0, 4, 16], episodes=150, chunk_episodes=25)
 else:
-    cfg = config.load(ROOT / "configs" / "cartpole_ddpg.yaml")
-cols = run_sweep(cfg, OUT)
+    res = run_sweep(ROOT / "configs" / "cartpole_ddpg.yaml", OUT)
+res.results.head()
 
 # %% [markdown]
 # ## The improvement figure (paper Fig. 3a)
@@ -251,9 +248,12 @@ cols = run_sweep(cfg, OUT)
 # (λ = 2 and 4 best, every λ ≥ 2 and adaptive above the prior).
 
 # %%
-display(Image(filename=str(OUT / "improvement.png")))
+display(Image(filename=str(res.out_dir / "improvement.png")))
+cols = results.read_csv(res.out_dir)  # the same rows as res.results, as NumPy columns
 plot_means(cols)
-display(Markdown(results.summary_markdown(results.summarize(cols))))
+# summary.csv: per variant, the final improvement's mean and IQM with 95 % intervals
+res.summary[["variant", "n_seeds", "final_mean", "final_mean_low", "final_mean_high",
+             "poi_vs_prior"]]
 
 # %% [markdown]
 # The same sweep from a shell, with outputs (results.csv, probes.npz, figures) in
