@@ -203,3 +203,21 @@ def test_mlflow_runs_read_back_from_a_sqlite_store(tmp_path, monkeypatch):
     np.testing.assert_allclose([v for _, v in history], stacked["improvement"][1, 1],
                                rtol=1e-6)
     assert r.data.metrics["summary/recommended_lam"] == 4.0
+
+
+@pytest.mark.slow
+def test_wandb_offline_writes_one_run_per_variant_and_seed(tmp_path, monkeypatch):
+    """W&B 0.32 has no Python reader of its offline run files (the .wandb log is read by
+    its Go core at ``wandb sync``): this checks the run folders and their ids only."""
+    pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    sw, full = fake_sweep(adaptive=False, log=("wandb",))
+    stacked = stack_metrics(sw, full, log=lambda *_: None)
+    t = trackers.Trackers(sw.cfg, sw.plan, tmp_path, resume=False)
+    t.log_episodes(stacked, 0)
+    t.finish(_summary_records(sw))
+    group = json.loads((tmp_path / "trackers.json").read_text())["backends"]["wandb"]["group"]
+    runs = sorted((tmp_path / "wandb").glob("offline-run-*"))
+    assert sorted(p.name.rpartition("-")[2] for p in runs) == ["0", "1", "2", "3"]
+    assert all(p.name.endswith(f"{group}-{p.name.rpartition('-')[2]}") for p in runs)
+    assert all(any(p.glob("*.wandb")) for p in runs)

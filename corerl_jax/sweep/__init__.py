@@ -23,6 +23,8 @@ The package reads top to bottom in the order a sweep runs:
 - :mod:`.program`: the two jitted programs (init and chunk) and the program cache;
 - :mod:`.runner`: :func:`run`, the chunk loop with progress and checkpoints;
 - :mod:`.outputs`: results.csv, summary.csv, meta.json, probes.npz and the figures.
+- :mod:`.live`: results.csv and progress.json kept current while it runs;
+- :mod:`.trackers`: TensorBoard, MLflow and W&B runs (``--log``), one per variant and seed.
 
 The command line is :mod:`corerl_jax.cli`. Importing this package imports no jax: the
 names below are loaded from their modules on first use, so that ``python -m
