@@ -116,7 +116,7 @@ def test_the_python_api_gives_the_csvs_as_dataframes_twice_in_one_process(tmp_pa
     res = corerl_jax.run(TINY, out=tmp_path / "a", episodes=4, lams=[0, 4], figures=False,
                          progress=False, log=lambda *_: None)
     assert jax.config.jax_compilation_cache_dir == before  # no process-wide change
-    expected = pd.read_csv(tmp_path / "a" / "results.csv", float_precision="round_trip",
+    expected = pd.read_csv(tmp_path / "a" / "results.csv",
                            keep_default_na=False, na_values=[""])
     pd.testing.assert_frame_equal(res.results, expected, check_dtype=False)
     assert res.finished and res.progress["episodes_done"] == 4

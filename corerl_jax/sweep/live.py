@@ -69,6 +69,8 @@ class LiveOutputs:
         self.done = 0  # episodes formatted
         self.t0, self.start = time.perf_counter(), start
         self.next_write, self.write_seconds = 0.0, 0.0
+        # running now: an earlier sweep's meta.json (--overwrite) would say "finished"
+        (self.out_dir / "meta.json").unlink(missing_ok=True)
         self._add(gathered, min(start * sw.chunk, self.n_ep), log=False)
 
     def _add(self, gathered: dict, e1: int, log: bool = True) -> None:
