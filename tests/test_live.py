@@ -173,6 +173,9 @@ def test_a_missing_tracker_library_is_a_one_line_error(monkeypatch, tmp_path):
     sw, _ = fake_sweep(log=("mlflow",))
     with pytest.raises(config_lib.ConfigError, match=r"mlflow.*pip install 'corerl-jax\[trackers"):
         trackers.Trackers(sw.cfg, sw.plan, tmp_path, resume=False)
+    monkeypatch.setattr("importlib.util.find_spec", lambda name: None)
+    with pytest.raises(config_lib.ConfigError, match=r"mlflow.*pip install 'corerl-jax\[trackers"):
+        trackers.check_installed(["tensorboard", "mlflow"])  # before compiling: no import
 
 
 def test_sweep_log_names_are_checked():

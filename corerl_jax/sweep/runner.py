@@ -149,6 +149,10 @@ def prepare(cfg: Config, *, log=print) -> Prepared:
     """
     t_setup = time.perf_counter()
     cfg = config_lib.validate(cfg)  # a config built with dataclasses.replace is checked too
+    if cfg.sweep.log:  # a missing tracker library: an error before anything is built
+        from corerl_jax.sweep.trackers import check_installed
+
+        check_installed(cfg.sweep.log)
     log(f"setup: the {cfg.env.name} env, its {cfg.prior.kind} prior, the {cfg.algo} learner")
     env = make_env(cfg)
     prior = make_prior(cfg, env)

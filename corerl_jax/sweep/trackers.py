@@ -297,6 +297,19 @@ class Trackers:
         self.writers = {}
 
 
+MODULES = {"tensorboard": "tensorboardX", "mlflow": "mlflow", "wandb": "wandb"}
+
+
+def check_installed(names) -> None:
+    """The one-line error of :func:`_need` for a named backend that is not installed,
+    found without importing it (``find_spec``), so that it comes before compiling."""
+    import importlib.util
+
+    for name in names:
+        if importlib.util.find_spec(MODULES[name]) is None:
+            _need(MODULES[name], name)
+
+
 def open_trackers(cfg, plan, out_dir: Path | None, *, resume: bool) -> Trackers | None:
     """The sweep's :class:`Trackers`, or None without ``sweep.log`` or an output folder."""
     if not cfg.sweep.log:
