@@ -143,12 +143,15 @@ def run(config, *, out: str | os.PathLike | None = None, resume: bool = False,
         cli.prepare_process([])
     from corerl_jax import compile_cache as compile_cache_lib
     from corerl_jax import sweep
+    from corerl_jax.sweep import outdir
     from corerl_jax.sweep.outputs import write_outputs
 
     cfg = cli.apply_overrides(_config(config), _namespace(overrides))
     out_dir = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="corerl_jax-"))
-    cli.check_out_dir(out_dir, resume=resume, overwrite=overwrite)
-    with compile_cache_lib.scoped(compile_cache):
+    cli.make_out_dir(out_dir)
+    # the CLI's lock: no second sweep (another call, another process) in the same folder
+    with outdir.locked(out_dir, 0, "corerl_jax.run"), compile_cache_lib.scoped(compile_cache):
+        cli.check_out_dir(out_dir, resume=resume, overwrite=overwrite, created=True)
         output = sweep.run(cfg, progress=progress, log=log, out_dir=out_dir, resume=resume,
                            compile_cache=compile_cache, overwrite=overwrite)
         write_outputs(output, out_dir, figures=figures)

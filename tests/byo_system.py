@@ -121,3 +121,51 @@ def wrong_shape_prior(env, options):
 
 
 NOT_CALLABLE = 3.0
+
+
+class ColumnStateEnv(TorquePendulum):
+    """``next_state`` returns a column ``[2, 1]`` instead of the state ``[2]``."""
+
+    def next_state(self, x, u):
+        return dynamics(self.params, x, u)[:, None]
+
+
+class PythonIfEnv(TorquePendulum):
+    """``terminated`` branches in Python on a traced value (not jittable)."""
+
+    def terminated(self, x_next):
+        if jnp.abs(x_next[0]) > 1.0:
+            return jnp.float32(1.0)
+        return jnp.float32(0.0)
+
+
+class VectorRewardEnv(TorquePendulum):
+    """``reward`` returns ``[2]``, not a scalar."""
+
+    def reward(self, x, u, x_next):
+        return -(x_next**2)
+
+
+class NaNStepEnv(TorquePendulum):
+    """``next_state`` is NaN once ``theta`` leaves ``[-nan_above, nan_above]`` (default:
+    always, so every run diverges); finite shapes, so only the run can tell."""
+
+    nan_above = -1.0
+
+    def next_state(self, x, u):
+        x_next = dynamics(self.params, x, u)
+        return jnp.where(jnp.abs(x_next[0]) > self.nan_above, jnp.nan, x_next)
+
+
+class NaNBeyondHalfEnv(NaNStepEnv):
+    """NaN only beyond ``|theta| > 0.5``: the prior never gets there, a lambda = 0 learner
+    may."""
+
+    nan_above = 0.5
+
+
+class NaNAwayEnv(NaNStepEnv):
+    """NaN beyond ``|theta| > 0.25``: finite at the equilibrium, not from every start of
+    its own initial distribution (``|theta| <= 0.3``)."""
+
+    nan_above = 0.25
