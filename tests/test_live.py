@@ -18,7 +18,6 @@ from corerl_jax import grid as grid_lib
 from corerl_jax import results
 from corerl_jax.sweep import live, trackers
 from corerl_jax.sweep.outputs import result_columns
-from corerl_jax.sweep.runner import stack_metrics
 
 TINY = "tests/configs/tiny.yaml"
 SCALARS = ("episode_return", "prior_return", "improvement", "lam_mean", "eval_return",
@@ -45,6 +44,16 @@ def fake_sweep(seeds=2, lams=(0.0, 4.0), adaptive=True, episodes=7, chunk=2, log
     full["diverged"][1, 3:] = 1  # run 1 diverges at episode 3
     full["eval_return"][:, 1::2] = np.nan
     return sw, full
+
+
+def stack_metrics(sw, full, log=None):
+    """The whole sweep's metrics ``[V, S, E]`` as ``runner.stack_metrics`` gives them:
+    padding and the last chunk's extra episodes cut, ``diverged`` carried forward."""
+    n, seeds, n_ep = sw.plan.n_runs, sw.cfg.sweep.seeds, sw.cfg.sweep.episodes
+    out = {k: v[:n, :n_ep].reshape(n // seeds, seeds, n_ep, *v.shape[2:])
+           for k, v in full.items()}
+    out["diverged"] = np.maximum.accumulate(out["diverged"], axis=-1)
+    return out
 
 
 def _empty(full):
