@@ -320,7 +320,9 @@ def test_a_full_disk_at_a_checkpoint_is_one_line_exit_3_and_keeps_the_older_one(
     assert "checkpoint after chunk 2" in err and str(out / "checkpoints" / ".2.tmp") in err
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["1"]
     sweep_checkpoint.load_step(out / "checkpoints", 1)  # intact
-    assert not (out / "results.csv").exists()
+    # not finished: no meta.json; the live results.csv holds the finished chunks only
+    assert not (out / "meta.json").exists()
+    assert results.read_csv(out)["episode"].max() < 4
 
 
 def test_a_busy_output_folder_is_refused_naming_the_running_sweep(tmp_path, capsys):
