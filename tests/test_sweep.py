@@ -222,7 +222,7 @@ def test_sigkill_at_a_random_moment_then_sigterm_then_resume_is_identical(refere
     if proc.returncode == 0:
         pytest.skip("the sweep finished before the kill")  # a very fast machine
     assert proc.returncode == -signal.SIGKILL
-    assert not (out / "results.csv").exists()
+    assert not (out / "meta.json").exists()  # unfinished (results.csv: the chunks so far)
     # 2. resume, and stop it with SIGTERM (a cluster's preemption): it finishes the chunk,
     # checkpoints and says how to resume, leaving no temporary folder
     step = sweep_checkpoint.latest_step(out)
