@@ -257,8 +257,9 @@ cfg = config.from_dict({
     "sweep": {"seeds": 2 if FAST else 6, "lams": [0, 2, 8] if FAST else [0, 1, 2, 4, 8, 16],
               "adaptive": True, "episodes": 60 if FAST else 300,
               "chunk_episodes": 20, "eval_every": 10},
+    "mixing": {"warmup_episodes": 10},
     "ddpg": {"hidden": [32, 32] if FAST else [64, 64], "buffer_size": 20000,
-             "batch_size": 64, "noise_sigma": 0.15, "warmup_episodes": 10},
+             "batch_size": 64, "noise_sigma": 0.15},
 })
 cols = run_sweep(cfg, OUT / "sweep")
 display(Image(filename=str(OUT / "sweep" / "improvement.png")))

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import numpy as np
 
@@ -67,23 +65,7 @@ def make_priors(cfg: Config, env: envs_jax.PureEnv, points: list) -> list | None
 
 
 def make_agent(cfg: Config, env: envs_jax.PureEnv):
-    """The learner of ``cfg.algo`` with the static sizes of its config section."""
-    if cfg.algo == "ddpg":
-        from corerl_jax.learners.ddpg import DDPG, Static
+    """The learner of ``cfg.algo``, built on its struct (``cfg.learner``)."""
+    from corerl_jax.learners import LEARNERS
 
-        d = cfg.ddpg
-        return DDPG(env, Static(hidden=tuple(d.hidden), buffer_size=d.buffer_size,
-                                batch_size=d.batch_size, train_on=d.train_on,
-                                time_limit=d.time_limit, noise_reset=d.noise_reset,
-                                train_start=d.train_start, lam_schedule=d.lam_schedule,
-                                eval_every=cfg.sweep.eval_every))
-    from corerl_jax.learners import ppo, trpo
-
-    module = ppo if cfg.algo == "ppo" else trpo
-    Static, Learner = module.Static, (module.PPO if cfg.algo == "ppo" else module.TRPO)
-    c = cfg.learner
-    sizes = {f.name: getattr(c, f.name) for f in dataclasses.fields(Static)
-             if hasattr(c, f.name)}
-    for name in ("hidden", "value_hidden"):
-        sizes[name] = tuple(sizes[name])
-    return Learner(env, Static(**sizes, eval_every=cfg.sweep.eval_every))
+    return LEARNERS[cfg.algo](env, cfg.learner, eval_every=cfg.sweep.eval_every)

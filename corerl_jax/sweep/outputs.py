@@ -23,7 +23,7 @@ def result_columns(out: SweepOutput, first_episode: int = 0) -> dict[str, list |
     """The rows of results.csv, one per (axis point, variant, seed, episode), as columns.
 
     One column per axis, named as its key (``ddpg.actor_lr``), after the required ones;
-    an adaptive row's ``lam_max`` is its point's (a ``*.lam_max`` axis) or the config's.
+    an adaptive row's ``lam_max`` is its point's (a ``mixing.lam_max`` axis) or the config's.
     ``out.metrics`` may hold episodes ``first_episode..`` only (a live sweep's new rows).
     """
     C, S, E = out.metrics["improvement"].shape
@@ -31,7 +31,7 @@ def result_columns(out: SweepOutput, first_episode: int = 0) -> dict[str, list |
     c_idx = np.repeat(np.arange(C), S * E)
     vs = [out.variants[i % V] for i in c_idx]
     points = [out.points[i // V] for i in c_idx]
-    lam_max_key = f"{out.cfg.algo}.lam_max"
+    lam_max_key = "mixing.lam_max"
     cols: dict[str, list | np.ndarray] = {
         "algo": [out.cfg.algo] * n,
         "env": [out.cfg.env.name] * n,
