@@ -95,6 +95,9 @@ class SweepConfig:
     # (prior.model_error); the grid is axes x variants x seeds, one program
     # (corerl_jax.grid; CLI: --grid KEY=v1,v2)
     axes: dict = dataclasses.field(default_factory=dict)
+    # Experiment trackers, one run per (axis point, variant, seed): any of TRACKERS
+    # (corerl_jax.sweep.trackers; pip install .[trackers]; CLI: --log tensorboard,mlflow)
+    log: tuple = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,6 +127,7 @@ class Config:
 ALGOS = ("ddpg", "ppo", "trpo")
 ON_POLICY = ("ppo", "trpo")
 _STRUCTS = {"DDPGConfig": "ddpg", "PPOConfig": "ppo", "TRPOConfig": "trpo"}
+TRACKERS = ("tensorboard", "mlflow", "wandb")
 
 
 def config_class(algo: str):
@@ -248,6 +252,10 @@ def validate(cfg: Config) -> Config:
         lams.append(v)
     if len(set(lams)) != len(lams):
         raise ConfigError(f"sweep.lams: values must be distinct, got {lams}")
+    bad = [x for x in s.log if x not in TRACKERS]
+    if bad or len(set(s.log)) != len(s.log):
+        raise ConfigError(f"sweep.log: expected distinct names out of {list(TRACKERS)}, got"
+                          f" {list(s.log)}")
     if not lams and not s.adaptive:
         raise ConfigError("sweep: no variant to run (sweep.lams is empty and sweep.adaptive false)")
     mixing = Mixing.create(**section_dict(cfg.mixing))

@@ -222,7 +222,7 @@ def test_sigkill_at_a_random_moment_then_sigterm_then_resume_is_identical(refere
     if proc.returncode == 0:
         pytest.skip("the sweep finished before the kill")  # a very fast machine
     assert proc.returncode == -signal.SIGKILL
-    assert not (out / "results.csv").exists()
+    assert not (out / "meta.json").exists()  # unfinished (results.csv: the chunks so far)
     # 2. resume, and stop it with SIGTERM (a cluster's preemption): it finishes the chunk,
     # checkpoints and says how to resume, leaving no temporary folder
     step = sweep_checkpoint.latest_step(out)
@@ -320,7 +320,9 @@ def test_a_full_disk_at_a_checkpoint_is_one_line_exit_3_and_keeps_the_older_one(
     assert "checkpoint after chunk 2" in err and str(out / "checkpoints" / ".2.tmp") in err
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["1"]
     sweep_checkpoint.load_step(out / "checkpoints", 1)  # intact
-    assert not (out / "results.csv").exists()
+    # not finished: no meta.json; the live results.csv holds the finished chunks only
+    assert not (out / "meta.json").exists()
+    assert results.read_csv(out)["episode"].max() < 4
 
 
 def test_a_busy_output_folder_is_refused_naming_the_running_sweep(tmp_path, capsys):

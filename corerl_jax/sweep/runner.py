@@ -67,6 +67,7 @@ class SweepOutput:
     setup_seconds: float = 0.0
     # the env's data report (per file: windows kept and dropped, why), None without data
     data_report: dict | None = None
+    live: object = None  # the live outputs (corerl_jax.sweep.live), finished by write_outputs
 
 
 def _progress_postfix(metrics: dict, variants: list, seeds: int,
@@ -108,6 +109,7 @@ def checkpoint_record(cfg: Config, plan: Plan) -> dict:
     c = config_lib.to_dict(cfg)
     for key in ("host_devices", "checkpoint_every", "checkpoint_minutes", "keep_checkpoints"):
         c["sweep"].pop(key)  # host_devices: compared through n_devices below
+    c["sweep"].pop("log", None)  # trackers change no result: a resume may add or drop one
     return {"config": c, "n_devices": plan.n_devices, "n_padded": plan.n_padded}
 
 
@@ -154,6 +156,11 @@ def prepare(cfg: Config, *, log=print) -> Prepared:
     """
     t_setup = time.perf_counter()
     cfg = config_lib.validate(cfg)  # a config built with dataclasses.replace is checked too
+    if cfg.sweep.log:  # a missing tracker library: an error before anything is built
+        from corerl_jax.sweep.trackers import check_installed
+
+        check_installed(cfg.sweep.log)
+    log(f"setup: the {cfg.env.name} env, its {cfg.prior.kind} prior, the {cfg.algo} learner")
     env = make_env(cfg)
     report = getattr(env, "data_report", None)
     if report is not None:  # what the data source kept and dropped, per file, and why
@@ -238,10 +245,16 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         log(f"process {jax.process_index()} of {n_processes}: {plan.n_local_runs} runs on"
             f" {jax.local_device_count()} local device(s)")
 
+    live = start_live(sw, out_dir, gathered, start, resume=resume)
     t1 = time.perf_counter()
     saver = saving.Saver(sw, out_dir, start, rows)
-    run_chunks(sw, compiled, state, gathered, start, saver=saver, progress=progress,
-               stop_requested=stop_requested)
+    try:
+        run_chunks(sw, compiled, state, gathered, start, saver=saver, progress=progress,
+                   stop_requested=stop_requested, watch=live)
+    except BaseException:
+        if live is not None:
+            live.close()  # trackers flushed and closed; results.csv holds the rows so far
+        raise
     run_seconds = time.perf_counter() - t1
     if n_processes > 1 and not gather_processes(sw, gathered, out_dir):
         return None
@@ -250,7 +263,18 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     return SweepOutput(cfg, plan.variants, stack_metrics(sw, gathered, log), compile_seconds,
                        run_seconds, env_steps, plan.n_devices, np.asarray(sw.agent.probe_states),
                        plan.points, "loaded" if compiled.loaded else "traced",
-                       sw.setup_seconds, data_report(sw.env))
+                       sw.setup_seconds, data_report(sw.env), live)
+
+
+def start_live(sw: Prepared, out_dir: Path | None, gathered: dict, start: int, *,
+               resume: bool):
+    """The live outputs in ``out_dir`` (one process only: others see only their rows)."""
+    if out_dir is None or jax.process_count() > 1:
+        return None
+    from corerl_jax.sweep import live, trackers
+
+    return live.LiveOutputs(sw, out_dir, gathered, start, trackers.open_trackers(
+        sw.cfg, sw.plan, out_dir, resume=resume))
 
 
 def data_report(env) -> dict | None:
@@ -261,8 +285,11 @@ def data_report(env) -> dict | None:
 
 
 def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
-               saver: saving.Saver, progress: bool, stop_requested) -> None:
+               saver: saving.Saver, progress: bool, stop_requested, watch=None) -> None:
     """Run chunks ``start..`` into ``gathered``, checkpointing when ``saver`` says so.
+
+    ``watch.chunk_done(c, gathered)`` (live outputs, :mod:`corerl_jax.sweep.live`) is
+    called once chunk ``c``'s rows are in ``gathered``.
 
     Raises :class:`SweepInterruptedError` at the chunk boundary after
     ``stop_requested()`` turns true (checkpointed first when checkpoints are on).
@@ -295,6 +322,8 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
             in_flight = dispatch(c + 1, state) if c + 1 < n_chunks and not stop else None
             cols = slice(c * chunk, (c + 1) * chunk)
             copy_local_rows(metrics, gathered, cols)  # [G_pad, C] per metric; waits for c
+            if watch is not None:
+                watch.chunk_done(c, gathered)
             bar.update(min(chunk, n_ep - c * chunk))
             if single:  # (process 0 sees only its own rows until the end)
                 host = {k: v[:, cols] for k, v in gathered.items()}
