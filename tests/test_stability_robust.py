@@ -64,7 +64,7 @@ def test_lmi_feasible_certificate_holds_on_the_nonlinear_plant(cert16, K):
     c = cert16
     assert c.certified and c.reason == ""
     assert 0 < c.theta_bound < 0.5 and c.region == REGION
-    assert c.check["lmi"] <= rb.VERIFY_TOL and c.check["sector"] >= 0
+    assert c.check["lmi"] <= 0 and c.check["sector"] >= 0 and rb.passes(c.check)
     np.testing.assert_allclose(c.bounds, np.sqrt(np.diag(np.linalg.inv(c.P))), rtol=1e-9)
     # Monte Carlo of the claim itself: states in E (boundary and inside), random plants of
     # the family, random learner actions within the bounds, the saturated prior, the mix
@@ -98,12 +98,12 @@ def test_lmi_infeasible_cases(K):
 
 
 def test_verify_rejects_a_tampered_solution(K):
-    V = rb._prune(rb.plant_family(REGION, 0.6))
+    V = rb.prune(rb.plant_family(REGION, 0.6))
     sol = rb.solve_lmi(V, K, U_MAX, TAU, 16.0, REGION, 0.207)
     assert sol is not None
     dense = rb.plant_family(REGION, 0.6, grid=(15, 11))
     ok = rb.verify(sol, dense, K, U_MAX, TAU, 16.0, REGION)
-    assert ok["lmi"] <= rb.VERIFY_TOL
+    assert ok["lmi"] <= 0
     # The same set with more learner authority (lam = 4) is not invariant: the check sees it.
     assert rb.verify(sol, dense, K, U_MAX, TAU, 4.0, REGION)["lmi"] > 1e-3
 
@@ -218,3 +218,27 @@ def test_cli_robust_errors(argv, what, capsys):
         st.main(argv)
     assert e.value.code == 2
     assert what in capsys.readouterr().err
+
+
+def test_recheck_has_no_tolerance():
+    """A largest eigenvalue of 1e-9 (or any margin 1e-12 on the wrong side) is no proof."""
+    ok = {"lmi": -1e-12, "s_procedure": -1e-12, "sector": 0.0, "region": 0.0}
+    assert rb.passes(ok)
+    for key, bad in (("lmi", 1e-9), ("s_procedure", 1e-12), ("sector", -1e-12),
+                     ("region", -1e-12)):
+        assert not rb.passes({**ok, key: bad}), key
+
+
+def test_no_import_circle_between_robust_and_zonotope():
+    """The plant model lives in stability.lpv; zonotope imports neither robust nor adversary."""
+    import ast
+    import inspect
+
+    from corerl_jax.stability import lpv, zonotope
+
+    for mod, banned in ((zonotope, {"corerl_jax.stability.robust"}),
+                        (lpv, {"corerl_jax.stability.robust", "corerl_jax.stability.zonotope"})):
+        tree = ast.parse(inspect.getsource(mod))
+        names = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+        names |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        assert not names & banned, (mod.__name__, names & banned)

@@ -160,8 +160,8 @@ def _attack_jax(stack, K, u_max, lam, M, s0s, z0, *, horizon, iters, kind="ellip
 
 
 def family_params(ts, model_error: float) -> list[cartpole.Params]:
-    """``cartpole.Params`` of the family's plants ``t`` (``stability.robust.plant_params``)."""
-    from corerl_jax.stability.robust import plant_params
+    """``cartpole.Params`` of the family's plants ``t`` (``stability.lpv.plant_params``)."""
+    from corerl_jax.stability.lpv import plant_params
 
     mc, mp, ln = plant_params(np.asarray(ts, np.float64), model_error)
     return [cartpole.Params(masscart=float(a), masspole=float(b), length=float(c))

@@ -46,7 +46,17 @@ from typing import Any
 
 import numpy as np
 
+from corerl_jax.stability import zonotope
 from corerl_jax.stability.common import STATE_NAMES, THETA_INDEX, X_INDEX, _lams
+from corerl_jax.stability.lpv import (
+    GRID,
+    continuous_matrices,
+    discrete_matrices,
+    lpv_coefficients,
+    plant_family,
+    plant_params,
+    prune,
+)
 from envs_jax import cartpole
 
 __all__ = [
@@ -58,6 +68,7 @@ __all__ = [
     "certify",
     "discrete_matrices",
     "lpv_coefficients",
+    "passes",
     "plant_family",
     "plant_params",
     "solve_lmi",
@@ -71,84 +82,8 @@ DEFAULT_REGIONS = ((0.1, 1.0), (0.2, 1.5))
 # allows at most about 2 (1 - 0.9956) / tau = 0.44; 0.1 and 0.42 never gave the best bound
 # in the cases tried (docs/stability.md), so they are left out.
 DEFAULT_RATES = (0.153, 0.207, 0.26, 0.313, 0.367)
-GRID = (7, 5)  # plants x angles of the LMI's vertex grid (verification: 2x denser, +1)
 STATE_SCALE = np.array([1.0, 1.0, 0.05, 0.3])  # conditioning of the SDP (x, x_dot, th, th_dot)
-VERIFY_TOL = 1e-7  # relative eigenvalue tolerance of the NumPy re-check
 _X_WEIGHT = 1e-3  # objective: theta extent^2 + _X_WEIGHT * x extent^2
-
-
-# =====================================================================================
-# The plant family in quasi-LPV form
-# =====================================================================================
-def plant_params(t, model_error: float, true_params: cartpole.Params | None = None):
-    """Plant ``t`` in [0, 1] of the family: masses and half-length ``(1 + t model_error)``
-    times the true ones (``t = 0`` the true cartpole, ``t = 1`` the prior's crude model).
-    Returns ``(masscart, masspole, length)`` as float64 arrays of ``t``'s shape."""
-    p = cartpole.Params() if true_params is None else true_params
-    s = 1.0 + np.asarray(t, np.float64) * float(model_error)
-    return float(p.masscart) * s, float(p.masspole) * s, float(p.length) * s
-
-
-def lpv_coefficients(theta, omega, masscart, masspole, length,
-                     gravity: float = 9.8) -> np.ndarray:
-    """The six coefficients ``[c_x_th, c_x_om, c_x_F, c_th_th, c_th_om, c_th_F]`` with
-    ``x_acc = c_x_th theta + c_x_om theta_dot + c_x_F F`` and the same for ``theta_acc``,
-    EXACT for ``envs_jax.cartpole.continuous_dynamics`` at ``(theta, omega = theta_dot)``
-    (broadcast; shape ``[..., 6]``)."""
-    th, om = np.asarray(theta, np.float64), np.asarray(omega, np.float64)
-    mc, mp, ln = (np.asarray(v, np.float64) for v in (masscart, masspole, length))
-    M, ml = mc + mp, mp * ln
-    c, nu, sinc = np.cos(th), om * np.sin(th), np.sinc(th / np.pi)
-    D = ln * (4.0 / 3.0 - mp * c**2 / M)
-    c_tt, c_to, c_tF = gravity * sinc / D, -c * ml * nu / (M * D), -c / (M * D)
-    c_xt = -(ml * c / M) * c_tt
-    c_xo = ml * nu / M - (ml * c / M) * c_to
-    c_xF = 1.0 / M - (ml * c / M) * c_tF
-    return np.stack(np.broadcast_arrays(c_xt, c_xo, c_xF, c_tt, c_to, c_tF), axis=-1)
-
-
-def continuous_matrices(coef) -> tuple[np.ndarray, np.ndarray]:
-    """``F [4, 4]``, ``b [4]`` of ``ds/dt = F s + b F_force`` for one coefficient vector."""
-    F = np.zeros((4, 4))
-    F[0, 1] = F[2, 3] = 1.0
-    F[1, 2], F[1, 3], F[3, 2], F[3, 3] = coef[0], coef[1], coef[3], coef[4]
-    return F, np.array([0.0, coef[2], 0.0, coef[5]])
-
-
-def discrete_matrices(coef, tau: float) -> tuple[np.ndarray, np.ndarray]:
-    """Euler step ``s+ = A s + B a``: ``A = I + tau F``, ``B = tau b`` (``[4, 4]``, ``[4]``)."""
-    F, b = continuous_matrices(coef)
-    return np.eye(4) + tau * F, tau * b
-
-
-def plant_family(region: Sequence[float], model_error: float, grid: Sequence[int] = GRID,
-                 plants: str = "segment") -> np.ndarray:
-    """Coefficient vectors ``[N, 6]`` on a grid of plants x angles x the two signs of
-    ``nu = theta_dot sin theta`` at ``|theta_dot| = omega_max`` (the coefficients are affine
-    in ``nu`` and even in ``theta``). ``plants``: "segment" (true to crude) or "true"."""
-    th_max, om_max = (float(v) for v in region)
-    n_t, n_th = (int(v) for v in grid)
-    ts = np.linspace(0.0, 1.0, n_t) if plants == "segment" else np.zeros(1)
-    if plants not in ("segment", "true"):
-        raise ValueError(f"plants must be 'segment' or 'true', got {plants!r}")
-    T, TH, SG = np.meshgrid(ts, np.linspace(0.0, th_max, n_th), [-1.0, 1.0], indexing="ij")
-    mc, mp, ln = plant_params(T, model_error)
-    return lpv_coefficients(TH, SG * om_max, mc, mp, ln).reshape(-1, 6)
-
-
-def _prune(V: np.ndarray) -> np.ndarray:
-    """The points of ``V`` that are not convex combinations of the others (LP per point)."""
-    from scipy.optimize import linprog
-
-    V = np.unique(np.round(V, 14), axis=0)
-    keep = []
-    for i in range(len(V)):
-        others = np.delete(V, i, axis=0)
-        r = linprog(np.zeros(len(others)), A_eq=np.vstack([others.T, np.ones(len(others))]),
-                    b_eq=np.r_[V[i], 1.0], bounds=[(0, None)] * len(others), method="highs")
-        if r.status != 0:
-            keep.append(i)
-    return V[keep]
 
 
 # =====================================================================================
@@ -261,6 +196,13 @@ def verify(sol: dict[str, Any], coefs: np.ndarray, K, u_max: float, tau: float, 
                           region[1] ** 2 - W[3, 3])}
 
 
+def passes(check: dict[str, float]) -> bool:
+    """Whether a :func:`verify` report proves the claim: every margin has its sign, with no
+    tolerance (a largest eigenvalue of 1e-9 is not a proof that it is <= 0)."""
+    return (check["lmi"] <= 0.0 and check["s_procedure"] <= 0.0 and check["sector"] >= 0.0
+            and check["region"] >= 0.0)
+
+
 # =====================================================================================
 # Certificates per lambda
 # =====================================================================================
@@ -314,7 +256,7 @@ def certify(lam: float, K, *, u_max: float, tau: float, model_error: float,
                       f"family (spectral radius {rho:.6f}): the learner has full authority"
                       if lam == 0 else f"closed loop unstable (spectral radius {rho:.6f})")
             continue
-        V = _prune(fam)
+        V = prune(fam)
         dense = plant_family(region, model_error, grid=tuple(2 * g + 1 for g in GRID),
                              plants=plants)
         for rate in rates:
@@ -322,8 +264,7 @@ def certify(lam: float, K, *, u_max: float, tau: float, model_error: float,
             if sol is None:
                 continue
             chk = verify(sol, dense, K, u_max, tau, lam, region)
-            ok = (chk["lmi"] <= VERIFY_TOL and chk["s_procedure"] <= VERIFY_TOL * sol["alpha"]
-                  and chk["sector"] >= -VERIFY_TOL * u_max**2 and chk["region"] >= -1e-9)
+            ok = passes(chk)
             if not ok:
                 reason = f"a solution failed the NumPy re-check ({chk})"
                 continue
@@ -470,7 +411,6 @@ def cartpole_robust(lams=(0.0, 1.0, 2.0, 4.0, 8.0, 16.0), *, model_error: float 
 @functools.lru_cache(maxsize=8)
 def _cartpole_robust(lam: tuple[float, ...], model_error, plants, regions, rates, solver,
                      cells=True, n_cells=None):
-    from corerl_jax.stability import zonotope
     from corerl_jax.stability.paper import cartpole_design
 
     lam = np.asarray(lam, np.float64)

@@ -22,7 +22,7 @@ Construction of one cell (derivation in ``docs/stability.md``):
   the learner ``w = u_rl/(1+lam)``, ``|w| <= u_max/(1+lam)``; the prior's dead zone
   ``kappa (Ks - sat(Ks))``, ``<= kappa max(0, Ybar - u_max)``; the plant error of the force,
   ``(B(t) - B_m) F = eta B_m F + zeta B_perp F``; and the rest of the exact quasi-LPV
-  coefficients (``robust.lpv_coefficients``: sin/cos, ``theta_dot^2 sin theta``, the plant
+  coefficients (``lpv.lpv_coefficients``: sin/cos, ``theta_dot^2 sin theta``, the plant
   error of the angle terms), bounded on the box ``|theta| <= thbar``, ``|theta_dot| <=
   ombar`` by sampling (re-checked on a 2x denser grid with margins).
 * **The set** is Rakovic et al.'s (2005) outer approximation of the minimal robust invariant
@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 
 from corerl_jax.stability.common import STATE_NAMES, THETA_INDEX, X_INDEX
-from corerl_jax.stability.robust import discrete_matrices, lpv_coefficients, plant_params
+from corerl_jax.stability.lpv import discrete_matrices, lpv_coefficients, plant_params
 
 __all__ = ["DEFAULT_CELLS", "CellSet", "ZonotopeCertificate", "cell_set", "certify_cells"]
 
