@@ -69,6 +69,13 @@ class AffinePrior:
     def __call__(self, obs: jax.Array) -> jax.Array:
         return jnp.clip(self.u0 + self.K @ (obs - self.obs0), self.low, self.high)
 
+    def linear_feedback(self):
+        """This law as ``priors.feedback.LinearFeedback`` (for the robust certificate)."""
+        from corerl_jax.priors.feedback import LinearFeedback
+
+        return LinearFeedback(*(np.asarray(v, np.float64) for v in
+                                (self.K, self.obs0, self.u0, self.low, self.high)))
+
 
 # =====================================================================================
 # Crude model, equilibrium, linearization

@@ -70,6 +70,15 @@ class LinearPrior:
     def __call__(self, obs: jax.Array) -> jax.Array:
         return prior_action(self, obs)
 
+    def linear_feedback(self):
+        """The law about the origin (``priors.feedback``, for the robust certificate)."""
+        from corerl_jax.priors.feedback import LinearFeedback
+
+        K = np.asarray(self.K, np.float64)
+        u = np.asarray(self.u_max, np.float64)
+        return LinearFeedback(K=K, obs0=np.zeros(K.shape[1]), u0=np.zeros(K.shape[0]),
+                              low=-u, high=u)
+
 
 def prior_action(prior: LinearPrior, obs: jax.Array) -> jax.Array:
     """The prior's action for one observation: ``obs [n] -> u [A]``; vmap for batches."""

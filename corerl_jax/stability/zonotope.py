@@ -77,10 +77,11 @@ def _coefficients(th: float, om: float, ta: float, tb: float, model_error: float
 
 
 def _orbit(A: np.ndarray, G: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """``A^i G`` for ``i < steps`` as ``[steps, k, 4]`` (the columns of ``G [4, k]`` as
+    """``A^i G`` for ``i < steps`` as ``[steps, k, n]`` (the columns of ``G [n, k]`` as
     rows), and ``A^steps``."""
-    out = np.empty((steps, G.shape[1], 4))
-    M = np.eye(4)
+    n = A.shape[0]
+    out = np.empty((steps, G.shape[1], n))
+    M = np.eye(n)
     for i in range(steps):
         out[i] = (M @ G).T
         M = A @ M
@@ -88,11 +89,11 @@ def _orbit(A: np.ndarray, G: np.ndarray, steps: int) -> tuple[np.ndarray, np.nda
 
 
 def _by_rows(d, f, tail: tuple[int, ...], rows: int = 64) -> np.ndarray:
-    """``f`` of the directions ``d [..., 4]`` taken ``rows`` at a time: ``f`` makes a
+    """``f`` of the directions ``d [..., n]`` taken ``rows`` at a time: ``f`` makes a
     ``[rows, n_generators]`` temporary (tens of thousands of generators), which for
     thousands of directions at once is gigabytes and about twice as slow."""
     d = np.asarray(d, np.float64)
-    D = d.reshape(-1, 4)
+    D = d.reshape(-1, d.shape[-1])
     out = np.empty((len(D), *tail))
     for i in range(0, len(D), rows):
         out[i:i + rows] = f(D[i:i + rows])
@@ -104,8 +105,9 @@ def _by_rows(d, f, tail: tuple[int, ...], rows: int = 64) -> np.ndarray:
 class CellSet:
     """The invariant set of one cell: ``S = (1 - alpha)^-1 sum_{i<steps} A^i W`` with
     ``W = {W_gens z : |z|_inf <= 1}``. ``plants``: the cell ``[t_a, t_b]``; ``bounds``:
-    the largest |x|, |x_dot|, |theta|, |theta_dot| in S (env state order); ``k_bound``: the
-    largest |K s| (N); ``margins``: needed / used amplitude per disturbance (< 1)."""
+    the largest |x|, |x_dot|, |theta|, |theta_dot| in S (env state order; any state size n
+    for ``stability.cells``, with its ``names``); ``k_bound``: the largest |K s| (N);
+    ``margins``: needed / used amplitude per disturbance (< 1)."""
 
     plants: tuple[float, float]
     nominal: float
@@ -116,27 +118,29 @@ class CellSet:
     bounds: np.ndarray
     k_bound: float
     margins: np.ndarray
+    names: tuple[str, ...] = STATE_NAMES
 
     @functools.cached_property
     def generators(self) -> np.ndarray:
-        """All generators ``[steps * 6, 4]`` of S (scaled by ``(1 - alpha)^-1``)."""
+        """All generators ``[steps * k, n]`` of S (scaled by ``(1 - alpha)^-1``)."""
         gens, _ = _orbit(self.A, self.W_gens, self.steps)
-        return gens.reshape(-1, 4) / (1.0 - self.alpha)
+        return gens.reshape(-1, self.A.shape[0]) / (1.0 - self.alpha)
 
     def support(self, d) -> np.ndarray:
-        """``max_{s in S} d's`` for directions ``d`` ``[..., 4]`` (S is symmetric)."""
+        """``max_{s in S} d's`` for directions ``d`` ``[..., n]`` (S is symmetric)."""
         return _by_rows(d, lambda D: np.abs(D @ self.generators.T).sum(-1), ())
 
     def boundary_point(self, d) -> np.ndarray:
-        """The points of S that maximize ``d's`` (on the boundary), ``[..., 4]``."""
-        return _by_rows(d, lambda D: np.sign(D @ self.generators.T) @ self.generators, (4,))
+        """The points of S that maximize ``d's`` (on the boundary), ``[..., n]``."""
+        return _by_rows(d, lambda D: np.sign(D @ self.generators.T) @ self.generators,
+                        (self.A.shape[0],))
 
     def gauge_bounds(self, s, tol: float = 1e-6, max_iter: int = 200
                      ) -> tuple[float, float]:
         """Bounds ``(lo, hi)`` on the smallest ``r`` with ``s`` in ``r S``, exact to ``tol``
         (``hi <= 1``: ``s`` is in S; ``lo > 1``: it is not).
 
-        Kelley's cutting planes on the dual ``max d's s.t. h(d) <= 1`` in four variables:
+        Kelley's cutting planes on the dual ``max d's s.t. h(d) <= 1`` in n variables:
         the LP over known vertices of S gives ``hi`` (``s`` in ``hi conv(vertices)``), each
         LP solution ``d`` gives ``lo = d's / h(d)`` and a new vertex (its support point)."""
         from scipy.optimize import linprog
@@ -145,13 +149,14 @@ class CellSet:
         if not np.any(s):
             return 0.0, 0.0
         rng = np.random.default_rng(0)
-        d0 = np.vstack([np.eye(4), -np.eye(4), rng.normal(size=(56, 4)), s[None]])
+        n = s.shape[-1]
+        d0 = np.vstack([np.eye(n), -np.eye(n), rng.normal(size=(64 - 2 * n, n)), s[None]])
         verts = list(self.boundary_point(d0))
         lo = float(np.max(d0 @ s / self.support(d0)))
         hi = float("inf")
         for _ in range(max_iter):
             r = linprog(-s, A_ub=np.asarray(verts), b_ub=np.ones(len(verts)),
-                        bounds=[(None, None)] * 4, method="highs")
+                        bounds=[(None, None)] * n, method="highs")
             if r.status != 0:
                 break
             d = r.x
@@ -163,7 +168,7 @@ class CellSet:
         return lo, hi
 
     def contains_many(self, states, n_vertices: int = 1500, seed: int = 0) -> np.ndarray:
-        """Exact membership of many states ``[N, 4]`` (bool ``[N]``): inside the hull of
+        """Exact membership of many states ``[N, n]`` (bool ``[N]``): inside the hull of
         ``n_vertices`` support points is inside, beyond a support value at one of that
         hull's facet normals is outside, and the few states in between get
         :meth:`gauge_bounds`."""
@@ -171,10 +176,11 @@ class CellSet:
 
         X = np.atleast_2d(np.asarray(states, np.float64))
         scale = self.bounds  # qhull wants the set's axes of similar size
-        d = np.random.default_rng(seed).normal(size=(n_vertices, 4)) / scale
-        hull = ConvexHull(self.boundary_point(np.vstack([d, np.eye(4), -np.eye(4)])) / scale)
-        normals = hull.equations[:, :4] / scale  # in the state's own units
-        offsets = -hull.equations[:, 4]
+        n = self.A.shape[0]
+        d = np.random.default_rng(seed).normal(size=(n_vertices, n)) / scale
+        hull = ConvexHull(self.boundary_point(np.vstack([d, np.eye(n), -np.eye(n)])) / scale)
+        normals = hull.equations[:, :n] / scale  # in the state's own units
+        offsets = -hull.equations[:, n]
         proj = X @ normals.T
         inner = (proj <= offsets * (1 - 1e-9)).all(axis=1)
         outer = (proj > self.support(normals) * (1 + 1e-9)).any(axis=1)
@@ -205,7 +211,7 @@ class CellSet:
         return {"plants": list(self.plants), "nominal_plant": self.nominal,
                 "A": self.A.tolist(), "W": self.W_gens.tolist(), "steps": self.steps,
                 "alpha": self.alpha,
-                "bounds": dict(zip(STATE_NAMES, self.bounds.tolist(), strict=True)),
+                "bounds": dict(zip(self.names, self.bounds.tolist(), strict=True)),
                 "k_bound": self.k_bound, "margins": self.margins.tolist()}
 
 

@@ -1,0 +1,199 @@
+"""Per-cell invariant sets for ANY env and linear prior (``stability.system``).
+
+The construction of ``stability.zonotope`` without the cartpole's closed-form LPV model:
+the plant family ``t in [0, 1]`` (true simulator to the prior's design model) is cut into
+``n_cells`` intervals, and each cell j gets a zonotope ``S_j`` such that for every plant of
+the cell, every learner action within the action bounds and the prior's saturation, a
+state in ``x* + S_j`` stays there under the mixed, clipped action on the simulator.
+
+Per cell, about the middle plant ``m`` linearized at ``(x*, u0)``:
+
+* nominal loop ``A0 = A_m + kappa B_m K``, ``kappa = lam / (1 + lam)``;
+* disturbance ``W`` = ``B_m`` times the learner's share ``w = (u_rl - u0)/(1 + lam)`` plus
+  ``kappa`` times the prior's dead zone and observation remainder, and a box with the
+  simulator's remainder per coordinate (``SimSystem.remainder_max``, sampled over the
+  set's bounding box, the actions the mix can take and the cell's plants);
+* ``S = (1 - alpha)^-1 sum_{i<s} A0^i W`` (Rakovic et al. 2005), invariant when
+  ``A0^s W`` lies in ``alpha W``, at the fixed point of the amplitudes (the set is linear
+  in them, the remainder grows with the set), inflated and re-checked on twice the samples
+  and plants with another seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+
+from corerl_jax.stability.system import SimSystem, unit_samples
+from corerl_jax.stability.zonotope import CellSet
+
+__all__ = ["DEFAULT_CELLS", "SystemCertificate", "certify_system"]
+
+DEFAULT_CELLS = 8
+PLANTS = (3, 5)  # plants per cell in the fixed point and in the re-check
+SAMPLES = (1024, 2048)  # random points of the box (after its vertices), same
+ALPHA = 1e-3
+DELTA = 1e-7  # floor of every box amplitude (full-dimensional W)
+MAX_STEPS = 40_000
+ITERS = 80
+RTOL = 1e-4
+GROWTH = 1e3  # the bounds diverge once they exceed the learner-only ones this many times
+INFLATE = (1.001, 1.05)  # the learner/prior amplitude, the remainder box
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SystemCertificate:
+    """The per-cell certificate of a :class:`SimSystem` at one ``lam``: ``cells``
+    (``zonotope.CellSet`` about ``x_eq``), ``state_bound`` (the largest ``|x_i - x*_i|``
+    over all cells, a list), ``reason`` when not certified, ``seconds``."""
+
+    lam: float
+    certified: bool
+    reason: str
+    cells: tuple[CellSet, ...] = ()
+    seconds: float = 0.0
+    kind: str = "zonotope_cells"
+
+    @property
+    def bounds(self) -> np.ndarray | None:
+        """Largest ``|x_i - x*_i|`` over all cells' sets ``[n]``, or None."""
+        return None if not self.cells else np.max([c.bounds for c in self.cells], axis=0)
+
+    @property
+    def state_bound(self) -> list[float] | None:
+        """:attr:`bounds` as a list (None if not certified)."""
+        return None if not self.certified else self.bounds.tolist()
+
+    def cell_of(self, t: float) -> CellSet:
+        """The set of the cell holding plant ``t``."""
+        for c in self.cells:
+            if c.plants[0] <= t <= c.plants[1]:
+                return c
+        raise ValueError(f"plant t = {t} is outside the family [0, 1]")
+
+    def sets_json(self) -> dict[str, Any] | None:
+        """Every cell's set as JSON (``CellSet.to_json``), or None."""
+        return None if not self.certified else {
+            "kind": self.kind, "cells": [c.to_json() for c in self.cells],
+            "meaning": "for plant t in cells[j].plants: x - x* in S_j = (1 - alpha)^-1 *"
+                       " sum_{i < steps} A^i W, W = {W z : |z|_inf <= 1}, invariant"}
+
+
+def _orbit_sums(A0, G, dirs):
+    """``steps`` until ``A0^s`` is negligible, ``H[k, d] = sum_i |dirs_d A0^i G_k| /
+    (1 - alpha)`` and ``A0^steps``."""
+    n = A0.shape[0]
+    M, H, steps = np.eye(n), np.zeros((G.shape[1], dirs.shape[0])), 0
+    while steps < MAX_STEPS:
+        H += np.abs(dirs @ M @ G).T
+        M = A0 @ M
+        steps += 1
+        if np.abs(M).max() < ALPHA * DELTA * 1e-3:
+            break
+    return steps, H / (1.0 - ALPHA), M
+
+
+def _action_range(sys_: SimSystem, kappa, w_max, Y, r):
+    """The deviations ``a - u0`` the mix can take: ``[C, m]`` low and high."""
+    lo, hi = sys_.feedback.low - sys_.u_eq, sys_.feedback.high - sys_.u_eq
+    u_lim = np.minimum(hi, -lo)
+    F = kappa * np.minimum(u_lim, Y + r) + w_max
+    return np.maximum(lo, -F), np.minimum(hi, F)
+
+
+def _needed(sys_, cells, a, kappa, w_max, dens, seed):
+    """Amplitudes ``[C, m + n]`` the cells' sets need when built with ``a``; bounds ``b``."""
+    n, m = sys_.n, sys_.m
+    b = np.einsum("ck,ckd->cd", a, cells["H"])
+    bx, Y = b[:, :n], b[:, n:]
+    ux = unit_samples(n, SAMPLES[dens], seed)
+    uu = np.random.default_rng(seed + 1).uniform(-1.0, 1.0, (len(ux), m))
+    uu[: 2 ** min(n, 12)] = np.sign(uu[: 2 ** min(n, 12)])  # the vertices' actions: extremes
+    dX = bx[:, None, :] * ux[None]
+    r = sys_.obs_remainder_max(dX)
+    lo, hi = _action_range(sys_, kappa, w_max, Y, r)
+    dU = lo[:, None] + (uu[None] + 1.0) / 2.0 * (hi - lo)[:, None]
+    e, finite = sys_.remainder_max(cells["params"][dens], cells["A"], cells["B"], dX, dU)
+    u_lim = np.minimum(sys_.feedback.high - sys_.u_eq, sys_.u_eq - sys_.feedback.low)
+    q = np.maximum(0.0, Y + r - u_lim) + r
+    need = np.hstack([w_max + kappa * q, np.maximum(e, DELTA)])
+    return b, need, finite
+
+
+def _prepare(sys_: SimSystem, lam: float, n_cells: int):
+    """Per cell: plants, nominal loop, unit generators and orbit sums; or a reason."""
+    kappa = lam / (1.0 + lam)
+    edges = np.linspace(0.0, 1.0, n_cells + 1) if sys_.segment else np.zeros(2)
+    ta, tb = edges[:-1], edges[1:]
+    A, B, _ = sys_.linearize(0.5 * (ta + tb))
+    cells = {"ta": ta, "tb": tb, "A": A, "B": B, "A0": [], "G": [], "H": [], "M": [],
+             "steps": []}
+    dirs = np.vstack([np.eye(sys_.n), sys_.K])
+    for j in range(len(ta)):
+        A0 = A[j] + kappa * B[j] @ sys_.K
+        rho = float(np.abs(np.linalg.eigvals(A0)).max())
+        if rho >= 1.0:
+            return None, (f"plants [{ta[j]:.3g}, {tb[j]:.3g}]: the nominal closed loop is"
+                          f" unstable (spectral radius {rho:.6f})")
+        G = np.hstack([B[j], np.eye(sys_.n)])
+        steps, H, M = _orbit_sums(A0, G, dirs)
+        for k, v in (("A0", A0), ("G", G), ("H", H), ("M", M), ("steps", steps)):
+            cells[k].append(v)
+    cells["H"] = np.stack(cells["H"])
+    cells["params"] = [sys_.params(ta[:, None] + (tb - ta)[:, None]
+                                   * np.linspace(0.0, 1.0, p)[None]) for p in PLANTS]
+    return cells, ""
+
+
+def certify_system(sys_: SimSystem, lam: float, *, n_cells: int = DEFAULT_CELLS,
+                   seed: int = 0) -> SystemCertificate:
+    """The per-cell certificate at ``lam`` (see the module), or not certified with why."""
+    t0 = time.perf_counter()
+    lam = float(lam)
+
+    def fail(why):
+        return SystemCertificate(lam=lam, certified=False, reason=why,
+                                 seconds=time.perf_counter() - t0)
+
+    cells, why = _prepare(sys_, lam, int(n_cells))
+    if cells is None:
+        return fail(why)
+    kappa = lam / (1.0 + lam)
+    lo, hi = sys_.feedback.low - sys_.u_eq, sys_.feedback.high - sys_.u_eq
+    w_max = np.maximum(hi, -lo) / (1.0 + lam)
+    C, n, m = len(cells["ta"]), sys_.n, sys_.m
+    a = np.hstack([np.tile(w_max, (C, 1)), np.full((C, n), DELTA)])
+    b0 = None
+    for _ in range(ITERS):
+        b, new, finite = _needed(sys_, cells, a, kappa, w_max, 0, seed)
+        b0 = b if b0 is None else b0
+        if not (finite.all() and np.isfinite(b).all()) or (b > GROWTH * b0 + 1e-12).any():
+            return fail("the disturbance bounds diverge: the learner's share is too large"
+                        " for the prior (or the simulator leaves its valid range)")
+        if np.allclose(new, a, rtol=RTOL, atol=0.0):
+            break
+        a = np.maximum(new, a)  # monotone: the bounds only grow to the fixed point
+    else:
+        return fail(f"the disturbance bounds did not converge in {ITERS} iterations")
+    a = a * np.r_[[INFLATE[0]] * m, [INFLATE[1]] * n]
+    b, need, finite = _needed(sys_, cells, a, kappa, w_max, 1, seed + 7)
+    margins = need / a
+    if not finite.all() or (margins > 1.0).any():
+        return fail(f"the fixed point failed its dense re-check (needed/used up to"
+                    f" {margins.max():.4g})")
+    out = []
+    for j in range(C):
+        g = cells["G"][j] * a[j][None, :]
+        gamma = np.linalg.solve(np.diag(a[j, m:]), cells["M"][j] @ g)
+        if np.abs(gamma).sum(1).max() > ALPHA:
+            return fail(f"A0^s W is not inside alpha W after {cells['steps'][j]} steps")
+        out.append(CellSet(plants=(float(cells["ta"][j]), float(cells["tb"][j])),
+                           nominal=float(0.5 * (cells["ta"][j] + cells["tb"][j])),
+                           A=cells["A0"][j], W_gens=g, steps=int(cells["steps"][j]),
+                           alpha=ALPHA, bounds=b[j, :n].copy(), k_bound=float(b[j, n:].max()),
+                           margins=margins[j], names=sys_.names))
+    return SystemCertificate(lam=lam, certified=True, reason="", cells=tuple(out),
+                             seconds=time.perf_counter() - t0)

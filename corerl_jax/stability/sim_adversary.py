@@ -1,0 +1,209 @@
+"""An adversarial learner for ANY env against a ``stability.cells`` certificate (JAX).
+
+The executed action is CORE-RL's, ``clip((u_rl + lam prior(obs)) / (1 + lam), low, high)``,
+with the prior pytree the sweep runs and the env's own ``next_state``; the learner has full
+authority, ``u_rl`` anywhere in ``[low, high]``. Two questions, two searches each:
+
+* **does it break the set?** (:func:`attack`) From states ON the boundary of the sets of
+  the true plant's cell, the design model's cell and the cell with the largest bound, on
+  each cell's two end plants and its middle: gradient ascent over whole action sequences
+  ``u_rl = mid + half tanh(z)`` and a greedy bang-bang learner (the action-box corner that
+  maximizes the next state's measure), both on the support ratio ``max_d d'dx / h(d)``, a
+  lower bound on the set's gauge (> 1: a proven exit). The states with the largest ratio
+  also get their exact gauge (``CellSet.gauge_bounds``).
+* **how much of the set can a learner use?** (:func:`reach`) From the equilibrium, on the
+  true simulator and the design model: bang-bang sequences that are peak-to-peak optimal
+  for the linearization (the sign of each coordinate's impulse response), refined by
+  gradient ascent on ``max_t max_i |dx_i| / bound_i``, and the greedy bang-bang learner.
+  The reach bounds from below every set that certifies the claim and holds ``x*``.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from corerl_jax.priors import from_sim
+from corerl_jax.stability.system import SimSystem
+
+__all__ = ["attack", "reach", "reach_horizon"]
+
+ATTACK_HORIZON = 100
+ATTACK_ITERS = 40
+ATTACK_STARTS = 16
+REACH_ITERS = 60
+REACH_RANDOM = 2
+N_EXACT = 6
+
+
+def _executed(env, prior, lam, x, u_rl, low, high):
+    u_prior = prior(env.observe(x))
+    return jnp.clip((u_rl + lam * u_prior) / (1.0 + lam), low, high)
+
+
+def _rollout(env, prior, lam, x0, u_seq, low, high):
+    def step(x, u):
+        nxt = env.next_state(x, _executed(env, prior, lam, x, u, low, high))
+        return nxt, nxt
+
+    _, xs = jax.lax.scan(step, x0, u_seq)
+    return jnp.concatenate([x0[None], xs])
+
+
+def _measure(M, x_eq, xs):
+    return jnp.max(jnp.abs((xs - x_eq) @ M.T), axis=-1)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 10))
+def _ascent(env, stack, prior, lam, M, x_eq, s0s, z0, low, high, iters):
+    """Gradient ascent on ``max_t measure``: trajectories ``[P, S, T + 1, n]``."""
+    mid, half = (low + high) / 2, (high - low) / 2
+
+    def per_plant(p):
+        e = from_sim.with_params(env, p)
+
+        def traj(s0, z):
+            return _rollout(e, prior, lam, s0, mid + half * jnp.tanh(z), low, high)
+
+        def one(s0, z):
+            g = jax.grad(lambda z: jnp.max(_measure(M, x_eq, traj(s0, z))))
+
+            def body(z, eta):
+                gz = g(z)
+                return z + eta * gz / (jnp.max(jnp.abs(gz)) + 1e-30), None
+
+            z, _ = jax.lax.scan(body, z, jnp.geomspace(1.0, 0.01, iters))
+            return traj(s0, z)
+
+        return jax.vmap(one)(s0s, z0)
+
+    return jax.vmap(per_plant)(stack)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 9))
+def _greedy(env, stack, prior, lam, M, x_eq, s0s, corners, low, horizon):
+    """The greedy bang-bang learner: trajectories ``[P, S, T + 1, n]``."""
+    high = jnp.max(corners, axis=0)
+
+    def per_plant(p):
+        e = from_sim.with_params(env, p)
+
+        def one(s0):
+            def step(x, _):
+                nxt = jax.vmap(lambda u: e.next_state(
+                    x, _executed(e, prior, lam, x, u, low, high)))(corners)
+                x1 = nxt[jnp.argmax(_measure(M, x_eq, nxt))]
+                return x1, x1
+
+            _, xs = jax.lax.scan(step, s0, None, length=horizon)
+            return jnp.concatenate([s0[None], xs])
+
+        return jax.vmap(one)(s0s)
+
+    return jax.vmap(per_plant)(stack)
+
+
+def _bounds(sys_: SimSystem):
+    fb = sys_.feedback
+    low, high = jnp.asarray(fb.low, jnp.float32), jnp.asarray(fb.high, jnp.float32)
+    corners = np.array(list(itertools.product(*zip(fb.low, fb.high, strict=True))))
+    return low, high, jnp.asarray(corners, jnp.float32)
+
+
+def _run(sys_, prior, lam, ts, M, s0s, z0, iters, horizon):
+    """Both searches on plants ``ts``: all trajectories ``[K, n]`` (float64)."""
+    low, high, corners = _bounds(sys_)
+    stack = sys_.params(ts)
+    f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+    env = from_sim._template(sys_.env)
+    asc = _ascent(env, stack, prior, f32(lam), f32(M), f32(sys_.x_eq), f32(s0s), f32(z0),
+                  low, high, int(iters))
+    gr = _greedy(env, stack, prior, f32(lam), f32(M), f32(sys_.x_eq), f32(s0s), corners,
+                 low, int(horizon))
+    return np.asarray(asc, np.float64), np.asarray(gr, np.float64)
+
+
+def reach_horizon(cert) -> int:
+    """Steps for the reach: five time constants of the slowest cell, within [100, 1000]."""
+    rho = max(float(np.abs(np.linalg.eigvals(c.A)).max()) for c in cert.cells)
+    return int(min(1000, max(100, math.ceil(5.0 / max(1.0 - rho, 1e-9)))))
+
+
+def _l1_starts(sys_, lam, ts, horizon):
+    """Per plant: the +- sign sequences of every coordinate's reversed impulse response of
+    the linearized loop (``[P, 2 n, T, m]``, as ``z = 3 sign``)."""
+    A, B, _ = sys_.linearize(ts)
+    kappa = lam / (1.0 + lam)
+    out = []
+    for Ai, Bi in zip(A, B, strict=True):
+        Acl, g, v = Ai + kappa * Bi @ sys_.K, np.empty((horizon, sys_.n, sys_.m)), Bi.copy()
+        for k in range(horizon):
+            g[k], v = v, Acl @ v
+        seq = np.sign(g[::-1] + 1e-300).transpose(1, 0, 2)  # [n, T, m]
+        out.append(3.0 * np.concatenate([seq, -seq]))
+    return np.stack(out)
+
+
+def reach(sys_: SimSystem, prior, lam: float, bounds=None, *, horizon: int = 300,
+          iters: int = REACH_ITERS, seed: int = 0) -> dict[str, Any]:
+    """The largest ``|x_i - x*_i|`` a learner reaches from ``x*`` (see the module), on the
+    true simulator (t = 0) and the design model (t = 1, when the family is a segment).
+    ``bounds``: the certified ones (the ascent's scale; default ones)."""
+    ts = np.array([0.0, 1.0]) if sys_.segment else np.zeros(1)
+    scale = np.ones(sys_.n) if bounds is None else np.maximum(np.asarray(bounds), 1e-12)
+    M = np.diag(1.0 / scale)
+    l1 = _l1_starts(sys_, lam, ts, horizon)  # [P, 2n, T, m]
+    rng = np.random.default_rng(seed)
+    runs = []
+    for i in range(len(ts)):  # each plant's own l1 starts (one compile: same shapes)
+        z0 = np.concatenate([l1[i], rng.normal(size=(REACH_RANDOM, horizon, sys_.m))])
+        s0s = np.tile(sys_.x_eq, (len(z0), 1))
+        asc, gr = _run(sys_, prior, lam, ts[i:i + 1], M, s0s, z0, iters, horizon)
+        runs.append(np.concatenate([asc[0].reshape(-1, sys_.n),
+                                    gr[0, :1].reshape(-1, sys_.n)]))
+    per = np.stack([np.abs(r - sys_.x_eq).max(axis=0) for r in runs])  # [P, n]
+    worst = per.max(axis=0)
+    return {"reach": worst.tolist(), "reach_per_plant": {f"{t:g}": p.tolist()
+                                                         for t, p in zip(ts, per, strict=True)},
+            "reach_horizon": int(horizon), "reach_fraction": float((worst / scale).max())}
+
+
+def attack(cert, sys_: SimSystem, prior, lam: float, *, horizon: int = ATTACK_HORIZON,
+           iters: int = ATTACK_ITERS, n_starts: int = ATTACK_STARTS, n_directions: int = 48,
+           seed: int = 0) -> dict[str, Any]:
+    """Try to drive a state of a certified cell's set out of it (see the module)."""
+    n, cs_all = sys_.n, cert.cells
+    worst = int(np.argmax([(c.bounds / cert.bounds).max() for c in cs_all]))
+    rng = np.random.default_rng(seed)
+    rep = {"support_ratio_max": 0.0, "gauge_max": 0.0, "gauge_lower_max": 0.0, "cells": []}
+    for j in sorted({0, len(cs_all) - 1, worst}):
+        cs = cs_all[j]
+        D = np.vstack([np.eye(n), sys_.K, rng.normal(size=(n_directions, n))])
+        D /= np.linalg.norm(D, axis=1, keepdims=True)
+        M = D / cs.support(D)[:, None]
+        d0 = np.vstack([np.eye(n), -np.eye(n), sys_.K, -sys_.K,
+                        rng.normal(size=(max(n_starts - 2 * n - 2 * sys_.m, 0), n))])
+        s0s = sys_.x_eq + cs.boundary_point(d0[:max(n_starts, 2 * n)])
+        z0 = rng.normal(size=(len(s0s), horizon, sys_.m))
+        ts = np.array([cs.plants[0], cs.nominal, cs.plants[1]])
+        asc, gr = _run(sys_, prior, lam, ts, M, s0s, z0, iters, horizon)
+        xs = np.concatenate([asc[..., 1:, :].reshape(-1, n), gr[..., 1:, :].reshape(-1, n)])
+        dx = xs - sys_.x_eq
+        ratio = np.abs(dx @ M.T).max(axis=1)
+        top = np.argsort(ratio)[::-1][:N_EXACT]
+        gauges = [cs.gauge_bounds(dx[i]) for i in top]
+        cell = {"cell": j, "plants": list(cs.plants), "support_ratio_max": float(ratio.max()),
+                "gauge_max": float(max(h for _, h in gauges)),
+                "gauge_lower_max": float(max(lo for lo, _ in gauges))}
+        rep["cells"].append(cell)
+        for k in ("support_ratio_max", "gauge_max", "gauge_lower_max"):
+            rep[k] = max(rep[k], cell[k])
+    rep["broken"] = bool(rep["gauge_lower_max"] > 1.0 or rep["support_ratio_max"] > 1.0)
+    rep.update(horizon=int(horizon), iters=int(iters), n_starts=int(n_starts))
+    return rep
