@@ -42,7 +42,13 @@ def _build_parser() -> argparse.ArgumentParser:
                     "model, default) or 'true' (the true cartpole only)")
     ap.add_argument("--no-adversary", action="store_true",
                     help="robust: skip the adversary (theta_adversarial is null)")
-    ap.add_argument("--env", default="cartpole", help="only 'cartpole'")
+    ap.add_argument("--config", default=None, help="robust: a sweep config (YAML); its env and"
+                    " prior (registered names or import paths) are certified instead of the"
+                    " cartpole's, for any linear state-feedback prior (corerl_jax/priors/"
+                    "feedback.py; docs/stability.md)")
+    ap.add_argument("--cells", type=int, default=None, help="--config: cells of the plant"
+                    " family (default 8)")
+    ap.add_argument("--env", default="cartpole", help="only 'cartpole' (else use --config)")
     ap.add_argument("--prior", default="hinf", help="only 'hinf' (needs P and gamma)")
     ap.add_argument("--lams", default=",".join(f"{v:g}" for v in DEFAULT_LAMS),
                     help="comma-separated lambdas >= 0 (default %(default)s)")
@@ -157,6 +163,42 @@ def run_robust(lams, plants: str = "segment", adversary: bool = True):
                                ellipsoid_adversary=tuple(ell_reports))
 
 
+def _main_config(ap, args):
+    """``--config``: the certificate of the config's env and prior; a refusal is one line
+    on stderr and exit status 2."""
+    import sys
+
+    from corerl_jax.stability import from_config
+
+    if args.method != "robust":
+        ap.error("--config: only with --method robust")
+    if args.env != "cartpole" or args.prior != "hinf" or args.c_pi is not None:
+        ap.error("--config: the env and prior come from the config (drop --env, --prior and"
+                 " --c-pi)")
+    if args.plants != "segment":
+        ap.error("--plants: only without --config (the config's family is always true"
+                 " simulator .. design model)")
+    if args.cells is not None and args.cells < 1:
+        ap.error(f"--cells must be >= 1, got {args.cells}")
+    try:
+        lams = _parse_lams(args.lams)
+    except ValueError as e:
+        ap.error(f"--lams: {e}")
+    try:
+        res = from_config.run_system(
+            args.config, lams, adversary=not args.no_adversary, seed=args.seed,
+            n_cells=args.cells or from_config.DEFAULT_CELLS)
+    except ValueError as e:  # ConfigError and the certificate's refusals: one line each
+        print(f"python -m corerl_jax.stability: error: {str(e).splitlines()[0]}",
+              file=sys.stderr)
+        raise SystemExit(2) from None
+    if args.json:
+        print(json.dumps(res, allow_nan=False))
+    else:
+        from_config.print_table(res)
+    return res
+
+
 def main(argv: Sequence[str] | None = None):
     """``python -m corerl_jax.stability``; bad arguments exit with status 2. Returns the
     ``StabilityResult`` (``--method paper``) or ``RobustResult`` (``--method robust``)."""
@@ -164,6 +206,10 @@ def main(argv: Sequence[str] | None = None):
     args = ap.parse_args(argv)
     if args.method not in METHODS:
         ap.error(f"--method {args.method!r}: expected one of {list(METHODS)}")
+    if args.config is not None:
+        return _main_config(ap, args)
+    if args.cells is not None:
+        ap.error("--cells: only with --config")
     if args.plants not in ("segment", "true"):
         ap.error(f"--plants {args.plants!r}: expected 'segment' or 'true'")
     if args.env != "cartpole":

@@ -379,6 +379,8 @@ class RobustResult:
                 "common_set": _ellipsoid_json(e, e_adv if e.certified else None),
                 "reason": None if c.certified else
                 "; ".join(r for r in (cell.reason if cell is not None else "", e.reason) if r),
+                "state_bound": None if c.bounds is None or not c.certified else
+                c.bounds.tolist(),
             })
         return {"method": "robust", "env": "cartpole", "lams": [float(v) for v in self.lams],
                 "K": self.K.tolist(), "u_max": self.u_max, "tau": self.tau,
