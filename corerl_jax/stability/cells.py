@@ -9,10 +9,11 @@ state in ``x* + S_j`` stays there under the mixed, clipped action on the simulat
 Per cell, about the middle plant ``m`` linearized at ``(x*, u0)``:
 
 * nominal loop ``A0 = A_m + kappa B_m K``, ``kappa = lam / (1 + lam)``;
-* disturbance ``W`` = ``B_m`` times the learner's share ``w = (u_rl - u0)/(1 + lam)`` plus
-  ``kappa`` times the prior's dead zone and observation remainder, and a box with the
-  simulator's remainder per coordinate (``SimSystem.remainder_max``, sampled over the
-  set's bounding box, the actions the mix can take and the cell's plants);
+* disturbance ``W`` = ``B_m`` times the learner's share ``w = (u_rl - u0)/(1 + lam)``,
+  ``kappa`` times the prior's dead zone and observation remainder and the simulator's
+  remainder along ``B_m``, plus a box with the rest of that remainder per coordinate
+  (``SimSystem.remainder_max``, sampled over the set's bounding box, the actions the mix
+  can take and the cell's plants);
 * ``S = (1 - alpha)^-1 sum_{i<s} A0^i W`` (Rakovic et al. 2005), invariant when
   ``A0^s W`` lies in ``alpha W``, at the fixed point of the amplitudes (the set is linear
   in them, the remainder grows with the set), inflated and re-checked on twice the samples
@@ -41,7 +42,7 @@ MAX_STEPS = 40_000
 ITERS = 80
 RTOL = 1e-4
 GROWTH = 1e3  # the bounds diverge once they exceed the learner-only ones this many times
-INFLATE = (1.001, 1.05)  # the learner/prior amplitude, the remainder box
+INFLATE = (1.001, 1.05)  # the learner's share, the sampled parts (prior, remainder)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -116,10 +117,10 @@ def _needed(sys_, cells, a, kappa, w_max, dens, seed):
     r = sys_.obs_remainder_max(dX)
     lo, hi = _action_range(sys_, kappa, w_max, Y, r)
     dU = lo[:, None] + (uu[None] + 1.0) / 2.0 * (hi - lo)[:, None]
-    e, finite = sys_.remainder_max(cells["params"][dens], cells["A"], cells["B"], dX, dU)
+    c, e, finite = sys_.remainder_max(cells["params"][dens], cells["A"], cells["B"], dX, dU)
     u_lim = np.minimum(sys_.feedback.high - sys_.u_eq, sys_.u_eq - sys_.feedback.low)
     q = np.maximum(0.0, Y + r - u_lim) + r
-    need = np.hstack([w_max + kappa * q, np.maximum(e, DELTA)])
+    need = np.hstack([w_max + kappa * q + c, np.maximum(e, DELTA)])
     return b, need, finite
 
 
@@ -173,17 +174,18 @@ def certify_system(sys_: SimSystem, lam: float, *, n_cells: int = DEFAULT_CELLS,
         if not (finite.all() and np.isfinite(b).all()) or (b > GROWTH * b0 + 1e-12).any():
             return fail("the disturbance bounds diverge: the learner's share is too large"
                         " for the prior (or the simulator leaves its valid range)")
-        if np.allclose(new, a, rtol=RTOL, atol=0.0):
+        if (new <= a * (1.0 + RTOL)).all():  # what the set needs, it has: a fixed point
             break
-        a = np.maximum(new, a)  # monotone: the bounds only grow to the fixed point
+        a = np.maximum(new, a)  # monotone: the bounds only grow (float32 noise would cycle)
     else:
         return fail(f"the disturbance bounds did not converge in {ITERS} iterations")
-    a = a * np.r_[[INFLATE[0]] * m, [INFLATE[1]] * n]
+    # margins: the learner's share is exact; what was sampled gets INFLATE[1]
+    a = np.hstack([w_max * INFLATE[0] + (a[:, :m] - w_max) * INFLATE[1], a[:, m:] * INFLATE[1]])
     b, need, finite = _needed(sys_, cells, a, kappa, w_max, 1, seed + 7)
     margins = need / a
     if not finite.all() or (margins > 1.0).any():
         return fail(f"the fixed point failed its dense re-check (needed/used up to"
-                    f" {margins.max():.4g})")
+                    f" {margins.max():.6f})")
     out = []
     for j in range(C):
         g = cells["G"][j] * a[j][None, :]

@@ -57,7 +57,7 @@ def _rollout(env, prior, lam, x0, u_seq, low, high):
 
 
 def _measure(M, x_eq, xs):
-    return jnp.max(jnp.abs((xs - x_eq) @ M.T), axis=-1)
+    return jnp.max(jnp.abs((xs - x_eq[None]) @ M.T), axis=-1)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 10))

@@ -96,13 +96,16 @@ class SimSystem:
         out = _jacobians(_template(self.env), self.params(ts), _f32(self.x_eq), _f32(self.u_eq))
         return tuple(np.asarray(v, np.float64) for v in out)
 
-    def remainder_max(self, params, A, B, dX, dU) -> tuple[np.ndarray, np.ndarray]:
-        """Per cell: the largest ``|remainder|`` per state coordinate ``[C, n]`` over the
-        plants ``params [C, P]`` and samples ``dX [C, S, n]``, ``dU [C, S, m]`` (about the
-        cell's ``A [C, n, n]``, ``B [C, n, m]``), and whether all were finite ``[C]``."""
-        e, fin = _remainder(_template(self.env), params, _f32(self.x_eq), _f32(self.u_eq),
-                            _f32(A), _f32(B), _f32(dX), _f32(dU))
-        return np.asarray(e, np.float64), np.asarray(fin)
+    def remainder_max(self, params, A, B, dX, dU) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per cell, the remainder about the cell's ``A [C, n, n]``, ``B [C, n, m]`` over
+        the plants ``params [C, P]`` and samples ``dX [C, S, n]``, ``dU [C, S, m]``, split
+        as ``r = B c + r_perp`` (``c = pinv(B) r``: the part that enters like the action,
+        e.g. a plant's error in ``B``): the largest ``|c|`` ``[C, m]``, the largest
+        ``|r_perp|`` per state coordinate ``[C, n]``, and whether all were finite ``[C]``."""
+        Bp = np.linalg.pinv(B)
+        c, e, fin = _remainder(_template(self.env), params, _f32(self.x_eq), _f32(self.u_eq),
+                               _f32(A), _f32(B), _f32(Bp), _f32(dX), _f32(dU))
+        return np.asarray(c, np.float64), np.asarray(e, np.float64), np.asarray(fin)
 
     def obs_remainder_max(self, dX) -> np.ndarray:
         """Per cell the largest ``|K_obs (observe(x* + dx) - obs0) - K dx|`` ``[C, m]``."""
@@ -133,18 +136,21 @@ def _jacobians(env, params, x, u):
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _remainder(env, params, x, u, A, B, dX, dU):
-    def cell(pc, A, B, dX, dU):
+def _remainder(env, params, x, u, A, B, Bp, dX, dU):
+    def cell(pc, A, B, Bp, dX, dU):
         def plant(p):
             e = from_sim.with_params(env, p)
             nxt = jax.vmap(lambda dx, du: e.next_state(x + dx, u + du))(dX, dU)
-            r = (nxt - x) - jnp.dot(dX, A.T, precision=_HI) - jnp.dot(dU, B.T, precision=_HI)
-            return jnp.max(jnp.abs(r), axis=0), jnp.all(jnp.isfinite(r))
+            r = (nxt - x[None]) - jnp.dot(dX, A.T, precision=_HI) - jnp.dot(dU, B.T, precision=_HI)
+            c = jnp.dot(r, Bp.T, precision=_HI)
+            perp = r - jnp.dot(c, B.T, precision=_HI)
+            return (jnp.max(jnp.abs(c), axis=0), jnp.max(jnp.abs(perp), axis=0),
+                    jnp.all(jnp.isfinite(r)))
 
-        e, fin = jax.vmap(plant)(pc)
-        return jnp.max(e, axis=0), jnp.all(fin)
+        c, e, fin = jax.vmap(plant)(pc)
+        return jnp.max(c, axis=0), jnp.max(e, axis=0), jnp.all(fin)
 
-    return jax.vmap(cell)(params, A, B, dX, dU)
+    return jax.vmap(cell)(params, A, B, Bp, dX, dU)
 
 
 @functools.partial(jax.jit, static_argnums=0)
