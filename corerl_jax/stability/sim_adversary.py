@@ -69,7 +69,7 @@ def _ascent(env, stack, prior, lam, M, x_eq, s0s, z0, low, high, iters):
         e = from_sim.with_params(env, p)
 
         def traj(s0, z):
-            return _rollout(e, prior, lam, s0, mid + half * jnp.tanh(z), low, high)
+            return _rollout(e, prior, lam, s0, mid[None] + half[None] * jnp.tanh(z), low, high)
 
         def one(s0, z):
             g = jax.grad(lambda z: jnp.max(_measure(M, x_eq, traj(s0, z))))
