@@ -202,6 +202,10 @@ def test_cli_robust_json(capsys):
     assert out["theta_bound"][1] < common["theta_bound"]
     assert out["per_lam"][0]["common_set"]["sets"] is None
     assert out["theta_adversarial"] == [None, None]
+    # state_bound: the four coordinates' extents (the issue's key for every system)
+    assert out["per_lam"][0]["state_bound"] is None
+    sb = out["per_lam"][1]["state_bound"]
+    assert sb[2] == out["theta_bound"][1] and sb[0] == out["x_bound"][1] and len(sb) == 4
     for p in out["per_lam"]:
         for k in ("certified", "theta_bound", "x_bound", "sets", "theta_adversarial"):
             assert k in p
