@@ -37,6 +37,15 @@ SYSTEMS = (  # name, config, what
 )
 
 
+NOTES = {
+    "cartpole": "The general method on the cartpole: about twice the |theta| bound of the"
+                " dedicated `--env cartpole` certificate (0.052 and 0.0135 rad at lambda = 4"
+                " and 16, exact quasi-LPV structure and 32 cells; its JSON is unchanged), and"
+                " |x| bounds beyond the task's 2.4 m termination: the set is invariant for"
+                " the simulator's dynamics, the episode would end first.",
+}
+
+
 def _load() -> str:
     try:
         return Path("/proc/loadavg").read_text().split()[0]
@@ -92,6 +101,8 @@ def report(runs: list[dict]) -> str:
         if "result" not in r:
             lines += ["", f"Not run: `{r['error']}`", ""]
             continue
+        if r["name"] in NOTES:
+            lines += ["", NOTES[r["name"]]]
         res = r["result"]
         names = res["state_names"]
         lines += ["", f"Equilibrium x* = {[round(v, 6) for v in res['equilibrium']['state']]},"
@@ -125,7 +136,7 @@ def main(argv=None) -> None:
     ap.add_argument("--report-only", action="store_true")
     args = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
-    runs = []
+    runs, missing = [], []
     for name, config, what in SYSTEMS:
         path = OUT / f"{name}.json"
         if not args.report_only and (args.only is None or name in args.only):
@@ -136,7 +147,13 @@ def main(argv=None) -> None:
             r = json.loads(path.read_text())
             r["what"] = what
             runs.append(r)
-    REPORT.write_text(report(runs))
+        else:
+            missing.append((name, config, what))
+    text = report(runs)
+    for name, _config, what in missing:
+        text += (f"\n## {name}: {what}\n\nNot measured: no stored run (`python"
+                 f" benchmarks/stability_systems.py --only {name}` measures it).\n")
+    REPORT.write_text(text)
     print(REPORT)
 
 
