@@ -213,3 +213,10 @@ def test_brax_inverted_pendulum_is_certified_for_some_lam():
 
 def test_jax_is_not_left_in_x64():
     assert not jax.config.jax_enable_x64
+
+
+def test_json_has_no_non_finite_floats():
+    """A diverged reach (a simulator blown up at a small lambda) is null, not NaN."""
+    out = from_config.finite({"reach": [float("nan"), 1.0], "r": float("inf"), "k": (2.0,)})
+    assert out == {"reach": [None, 1.0], "r": None, "k": [2.0]}
+    json.dumps(out, allow_nan=False)

@@ -55,6 +55,17 @@ def load_system(config) -> tuple[Any, Any, SimSystem]:
     return cfg, prior, sim_system(env, fb, mass_error=mass, length_error=length)
 
 
+def finite(obj):
+    """``obj`` with every non-finite float (a diverged reach) as None: strict JSON."""
+    if isinstance(obj, dict):
+        return {k: finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [finite(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
 def _lam_json(sys_, cert, rep, att, seconds) -> dict[str, Any]:
     sb = cert.state_bound
     reach = None if rep is None else rep["reach"]
@@ -89,7 +100,7 @@ def run_system(config, lams, *, adversary: bool = True, n_cells: int = DEFAULT_C
                                       seed=seed)
             if cert.certified:
                 att = sim_adversary.attack(cert, sys_, prior, float(lam), seed=seed)
-        per.append(_lam_json(sys_, cert, rep, att, time.perf_counter() - t1))
+        per.append(finite(_lam_json(sys_, cert, rep, att, time.perf_counter() - t1)))
     fb = sys_.feedback
     return {
         "method": "robust", "env": cfg.env.name, "prior": cfg.prior.kind,
