@@ -70,6 +70,13 @@ class AffinePrior:
         du = jnp.matmul(self.K, obs - self.obs0, precision=jax.lax.Precision.HIGHEST)  # no TF32
         return jnp.clip(self.u0 + du, self.low, self.high)
 
+    def linear_feedback(self):
+        """This law as ``priors.feedback.LinearFeedback`` (for the robust certificate)."""
+        from corerl_jax.priors.feedback import LinearFeedback
+
+        return LinearFeedback(*(np.asarray(v, np.float64) for v in
+                                (self.K, self.obs0, self.u0, self.low, self.high)))
+
 
 # =====================================================================================
 # Crude model, equilibrium, linearization
