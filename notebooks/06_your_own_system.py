@@ -289,3 +289,39 @@ if not FAST:
     d = from_sim.synthesize(brax_env, "lqr", model_error=0.3)
     print("brax inverted_pendulum: open-loop radius", round(d.open_loop_radius, 3))
     print(d.report.summary())
+
+# %% [markdown]
+# ## The certificate of your own system
+#
+# `python -m corerl_jax.stability --config CONFIG --method robust` (here in Python, with the
+# pendulum's `cfg` above) reads the prior as a linear law about its equilibrium and builds
+# the plant family from the true pendulum to the prior's crude model (mass and length
+# × 1.5). It linearizes each cell with `jax.jacfwd`, bounds the nonlinear remainder by
+# sampling (the method's assumption, docs/stability.md), and certifies a set per cell of
+# plants that holds for every learner within the action bounds. An adversarial learner
+# then tries to leave the set, and to reach as far as it can from the upright state.
+
+# %%
+from corerl_jax.stability import from_config
+
+res = from_config.run_system(cfg, [2.0, 4.0, 16.0])
+from_config.print_table(res)
+for p in res["per_lam"]:
+    if p["certified"]:
+        print(f"lam = {p['lam']:g}: bound / reach = {np.round(p['bound_over_reach'], 2)},"
+              f" adversary's largest gauge {p['adversary']['gauge_max']:.6f}"
+              " (> 1 would break it)")
+
+# %%
+from corerl_jax.stability.cells import certify_system
+
+_, prior, system = from_config.load_system(cfg)
+fig, ax = plt.subplots(figsize=(6, 4))
+for lam, color in ((4.0, "C0"), (16.0, "C1")):
+    cert = certify_system(system, lam)
+    for j, cs in enumerate(cert.cells):
+        ax.plot(*cs.polygon((0, 1)), color=color, lw=0.8,
+                label=f"λ = {lam:g}" if j == 0 else None)
+ax.set_xlabel("θ (rad)"); ax.set_ylabel("θ' (rad/s)"); ax.grid(alpha=0.3); ax.legend()
+ax.set_title("certified invariant sets, one per cell of plants (true .. crude model)")
+plt.show()
