@@ -43,7 +43,7 @@ import numpy as np
 from reproduce_cartpole_ddpg import answers, paper_grid, write_report
 
 from corerl_jax import config as config_lib
-from corerl_jax import plot, results, stats
+from corerl_jax import plot, plot_style, results, stats
 from corerl_jax import sweep as sweep_lib
 
 PAPER_LAMS = (0.0, 1.0, 2.0, 5.0, 10.0, 15.0)
@@ -281,13 +281,13 @@ def draw_report_figures(cols: dict, report_dir: Path, stem: str) -> list[str]:
     """The sweep's two figures redrawn at :data:`REPORT_DPI` as
     ``<stem>_{improvement,lambda_tradeoff}.png``; returns the file names."""
     names = [f"{stem}_{plot.IMPROVEMENT_PNG}", f"{stem}_{plot.TRADEOFF_PNG}"]
-    saved = plot.DPI
-    plot.DPI = REPORT_DPI
+    saved = plot_style.DPI  # every figure of corerl_jax.plot saves at plot_style.DPI
+    plot_style.DPI = REPORT_DPI
     try:
         plot.plot_improvement(cols, report_dir / names[0])
         plot.plot_lambda_tradeoff(cols, report_dir / names[1])
     finally:
-        plot.DPI = saved
+        plot_style.DPI = saved
     for name in names:
         shrink_png(report_dir / name)
     return names

@@ -447,6 +447,7 @@ def test_a_sweep_prints_the_data_report_first_and_keeps_it_in_meta(tmp_path):
         "ddpg": {"hidden": [8, 8], "buffer_size": 500, "batch_size": 8}})
     logs = []
     sw = sweep.prepare(cfg, log=logs.append)
+    assert logs.pop(0).startswith("setup: the car_following env")  # what is being built
     assert logs[0].startswith(f"data: openacc:{data}: kept 8 of 12 windows (time_gap 2,")
     assert "1 file(s) with a truncated last row" in logs[0]
     assert logs[1].startswith("  cut.csv: 679 rows, kept 8 of 12 windows")
