@@ -219,10 +219,11 @@ def report(cols: dict, res, summary: list[dict], table: dict, command: str,
     below = int(np.sum(ratio[1:] <= pred[1:] * 1.5))
     lines.append(
         f"- {below} of {ratio[1:].size} measured ratios (λ > 0, all training points) are at"
-        " or below 1.5× the prediction: the spread across seeds falls at least as fast as"
-        " (1/(1+λ))². Where it falls faster, the RL policies themselves agree more across"
-        " seeds under regularisation (Theorem 1 assumes the RL policy's own variance is the"
-        " same for every λ); where it is above, the RL policies of that λ spread more."
+        " or below 1.5× the prediction (1/(1+λ))²: the spread across seeds falls about as"
+        " fast as predicted or faster, not at every point. Where it falls faster, the RL"
+        " policies themselves agree more across seeds under regularisation (Theorem 1"
+        " assumes the RL policy's own variance is the same for every λ); where it is above,"
+        " the RL policies of that λ spread more."
     )
     return "\n".join(lines) + "\n"
 
