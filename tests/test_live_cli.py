@@ -126,7 +126,8 @@ def test_the_python_api_gives_the_csvs_as_dataframes_twice_in_one_process(tmp_pa
                             "sweep": {"seeds": 2, "lams": [0, 4], "episodes": 4,
                                       "chunk_episodes": 1, "eval_every": 2},
                             "ddpg": {"hidden": [16, 16], "buffer_size": 1000,
-                                     "batch_size": 16, "warmup_episodes": 2}},
+                                     "batch_size": 16},
+                            "mixing": {"warmup_episodes": 2}},
                            out=tmp_path / "b", figures=False, progress=False,
                            log=lambda *_: None)
     pd.testing.assert_frame_equal(again.results, res.results)  # the same sweep, same rows

@@ -4,6 +4,7 @@ sim_adversary, from_config}) and the linear-feedback protocol (corerl_jax.priors
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -160,7 +161,7 @@ def test_adversary_does_not_break_it_and_reaches_close_to_the_bound(pendulum, ce
     assert (ratio >= 1.0).all() and ratio.max() < 1.6  # tight: within 1.6x of the reach
 
 
-def test_cli_refuses_a_pd_prior_in_one_line(tmp_path):
+def test_cli_refuses_a_pd_prior_in_one_line(tmp_path, capsys):
     cfg = tmp_path / "pd.yaml"
     cfg.write_text(BYO_CONFIG.read_text().replace(
         "kind: lqr_from_sim\n  options: {model_error: 0.3}",
@@ -170,6 +171,7 @@ def test_cli_refuses_a_pd_prior_in_one_line(tmp_path):
     with pytest.raises(SystemExit) as e:
         cli.main(["--config", str(cfg), "--method", "robust", "--lams", "4", "--json"])
     assert e.value.code == 2
+    assert "linear state-feedback" in capsys.readouterr().err  # the refusal, not a config error
 
 
 @pytest.mark.cli
@@ -197,9 +199,12 @@ def test_cli_refusal_is_one_line(tmp_path):
     cfg.write_text(BYO_CONFIG.read_text().replace(
         "kind: lqr_from_sim\n  options: {model_error: 0.3}",
         "kind: tests.byo_system:make_prior"))
+    # XLA's C++ log off, as in a user's shell (this process's jax set it to 1, which the
+    # child would inherit, and the session's XLA cache makes it log its loads)
+    env = {**os.environ, "TF_CPP_MIN_LOG_LEVEL": "3"}
     p = subprocess.run([sys.executable, "-m", "corerl_jax.stability", "--config", str(cfg),
                         "--method", "robust", "--lams", "4"], cwd=ROOT, capture_output=True,
-                       text=True, timeout=600)
+                       text=True, timeout=600, env=env)
     lines = [ln for ln in p.stderr.splitlines() if "warp" not in ln]
     assert p.returncode == 2 and len(lines) == 1 and "linear state-feedback" in lines[0]
 

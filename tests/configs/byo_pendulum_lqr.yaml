@@ -17,4 +17,5 @@ ddpg:
   hidden: [16, 16]
   buffer_size: 1000
   batch_size: 16
+mixing:
   warmup_episodes: 2
