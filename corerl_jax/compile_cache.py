@@ -66,7 +66,8 @@ def enable(path: str | Path | None = None) -> Path | None:
 
     None when disabled by the environment, or when the folder cannot be created (a
     read-only home must not stop a sweep: it then compiles as without a cache). A folder
-    already set in jax's config (``JAX_COMPILATION_CACHE_DIR``, the user's choice) wins.
+    already set in jax's config (``JAX_COMPILATION_CACHE_DIR``, the user's choice) wins;
+    under ``jax.distributed`` the default folder has one sub-folder per process count.
     Every program is cached, however quick its compile: the sweep's programs are few
     and the ones that matter take seconds.
     """
@@ -76,6 +77,10 @@ def enable(path: str | Path | None = None) -> Path | None:
     if current:
         return Path(current)
     folder = Path(path) if path is not None else default_cache_dir()
+    if jax.process_count() > 1:
+        # jax's key does not name the process count, and a program compiled for several
+        # processes fails to run when loaded into one ("Function ... not found")
+        folder = folder / f"processes-{jax.process_count()}"
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:

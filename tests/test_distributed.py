@@ -32,8 +32,19 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _env() -> dict:
-    return {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_PLATFORMS")}
+def _env(processes: int) -> dict:
+    """The sweep's environment: the session's XLA cache, one sub-folder per process count.
+
+    jax's persistent cache does not key on the process count, and a program compiled for
+    two processes, loaded into one process with two host devices, fails to run
+    ("Function ... not found"): the two kinds never share a folder (compile_cache.enable
+    does the same for a user's default folder).
+    """
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_PLATFORMS")}
+    if env.get("JAX_COMPILATION_CACHE_DIR"):
+        env["JAX_COMPILATION_CACHE_DIR"] = str(
+            Path(env["JAX_COMPILATION_CACHE_DIR"]) / f"processes-{processes}")
+    return env
 
 
 def _sweep(*args) -> list[str]:
@@ -54,7 +65,7 @@ def test_two_processes_merge_to_the_single_process_results(tmp_path):
                 _sweep("--out", str(dist), "--host-devices", "1", "--distributed",
                        "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2",
                        "--process-id", str(i)),
-                cwd=ROOT, env=_env(), stdout=f, stderr=subprocess.STDOUT))
+                cwd=ROOT, env=_env(2), stdout=f, stderr=subprocess.STDOUT))
     try:
         codes = [p.wait(timeout=600) for p in procs]
     finally:
@@ -70,7 +81,7 @@ def test_two_processes_merge_to_the_single_process_results(tmp_path):
 
     single = tmp_path / "single"
     r = subprocess.run(_sweep("--out", str(single), "--host-devices", "2"), cwd=ROOT,
-                       env=_env(), capture_output=True, text=True, timeout=600, check=False)
+                       env=_env(1), capture_output=True, text=True, timeout=600, check=False)
     assert r.returncode == 0, r.stderr
     assert (dist / "results.csv").read_bytes() == (single / "results.csv").read_bytes()
     with np.load(dist / "probes.npz") as a, np.load(single / "probes.npz") as b:
@@ -87,7 +98,7 @@ def _start_pair(tmp_path, dist, port, *extra, tag=""):
                 _sweep("--out", str(dist), "--host-devices", "1", "--distributed",
                        "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2",
                        "--process-id", str(i), "--checkpoint-every", "1", *extra),
-                cwd=ROOT, env=_env(), stdout=f, stderr=subprocess.STDOUT))
+                cwd=ROOT, env=_env(2), stdout=f, stderr=subprocess.STDOUT))
     return procs
 
 
@@ -124,7 +135,7 @@ def test_two_processes_killed_after_a_checkpoint_resume_to_the_single_process_re
     assert all("resumed from the checkpoint after chunk" in log for log in logs)
     single = tmp_path / "single"
     r = subprocess.run(_sweep("--out", str(single), "--host-devices", "2"), cwd=ROOT,
-                       env=_env(), capture_output=True, text=True, timeout=600, check=False)
+                       env=_env(1), capture_output=True, text=True, timeout=600, check=False)
     assert r.returncode == 0, r.stderr
     assert (dist / "results.csv").read_bytes() == (single / "results.csv").read_bytes()
 
