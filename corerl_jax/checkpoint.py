@@ -22,7 +22,6 @@ The newest ``keep`` are kept.
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import hashlib
 import json
@@ -34,6 +33,8 @@ from typing import Any
 
 import jax
 import numpy as np
+
+from corerl_jax.results import fsync_dir
 
 DIRNAME = "checkpoints"
 FORMAT = 2
@@ -145,15 +146,6 @@ def digest(a: np.ndarray) -> str:
 
 
 # --- writing -------------------------------------------------------------------------------
-def _fsync_dir(path: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
 def _write_array(path: Path, a: np.ndarray) -> None:
     with path.open("wb") as f:
         np.save(f, a, allow_pickle=False)
@@ -197,7 +189,7 @@ def write_step(folder: Path, step: int, items: list, record: dict, keep: int) ->
             shutil.rmtree(old, ignore_errors=True)
         else:
             tmp.rename(final)
-        _fsync_dir(folder)
+        fsync_dir(folder)
     except OSError as e:
         shutil.rmtree(tmp, ignore_errors=True)
         raise disk_error(e, current, f"checkpoint after chunk {step}") from None

@@ -62,6 +62,7 @@ __all__ = [
     "exclude_diverged",
     "final_window",
     "format_number",
+    "fsync_dir",
     "read_csv",
     "variant_order",
     "write_csv",
@@ -218,14 +219,19 @@ def atomic_write(path: str | os.PathLike, write, *, binary: bool = False) -> Pat
         with contextlib.suppress(OSError):
             os.unlink(tmp_name)
         raise
-    # Make the rename itself durable (best effort: not every platform can open a dir).
-    with contextlib.suppress(OSError):
-        dir_fd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+    fsync_dir(directory)  # make the rename itself durable
     return path
+
+
+def fsync_dir(path: str | os.PathLike) -> None:
+    """fsync a directory, so that a rename into it survives a crash (best effort: not
+    every platform can open a directory)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 # --------------------------------------------------------------------------- reading
