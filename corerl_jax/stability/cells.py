@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Any
+from typing import ClassVar
 
 import numpy as np
 
 from corerl_jax.stability.system import SimSystem, unit_samples
-from corerl_jax.stability.zonotope import CellSet
+from corerl_jax.stability.zonotope import CellsCertificate, CellSet
 
 __all__ = ["DEFAULT_CELLS", "SystemCertificate", "certify_system"]
 
@@ -46,41 +46,19 @@ INFLATE = (1.001, 1.05)  # the learner's share, the sampled parts (prior, remain
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class SystemCertificate:
+class SystemCertificate(CellsCertificate):
     """The per-cell certificate of a :class:`SimSystem` at one ``lam``: ``cells``
     (``zonotope.CellSet`` about ``x_eq``), ``state_bound`` (the largest ``|x_i - x*_i|``
     over all cells, a list), ``reason`` when not certified, ``seconds``."""
 
-    lam: float
-    certified: bool
-    reason: str
-    cells: tuple[CellSet, ...] = ()
-    seconds: float = 0.0
-    kind: str = "zonotope_cells"
-
-    @property
-    def bounds(self) -> np.ndarray | None:
-        """Largest ``|x_i - x*_i|`` over all cells' sets ``[n]``, or None."""
-        return None if not self.cells else np.max([c.bounds for c in self.cells], axis=0)
+    MEANING: ClassVar[str] = (
+        "for plant t in cells[j].plants: x - x* in S_j = (1 - alpha)^-1 *"
+        " sum_{i < steps} A^i W, W = {W z : |z|_inf <= 1}, invariant")
 
     @property
     def state_bound(self) -> list[float] | None:
         """:attr:`bounds` as a list (None if not certified)."""
         return None if not self.certified else self.bounds.tolist()
-
-    def cell_of(self, t: float) -> CellSet:
-        """The set of the cell holding plant ``t``."""
-        for c in self.cells:
-            if c.plants[0] <= t <= c.plants[1]:
-                return c
-        raise ValueError(f"plant t = {t} is outside the family [0, 1]")
-
-    def sets_json(self) -> dict[str, Any] | None:
-        """Every cell's set as JSON (``CellSet.to_json``), or None."""
-        return None if not self.certified else {
-            "kind": self.kind, "cells": [c.to_json() for c in self.cells],
-            "meaning": "for plant t in cells[j].plants: x - x* in S_j = (1 - alpha)^-1 *"
-                       " sum_{i < steps} A^i W, W = {W z : |z|_inf <= 1}, invariant"}
 
 
 def _orbit_sums(A0, G, dirs):

@@ -48,7 +48,7 @@ import functools
 import itertools
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -280,10 +280,14 @@ def cell_set(lam: float, K, ta: float, tb: float, *, u_max: float, tau: float,
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class ZonotopeCertificate:
-    """The per-cell certificate at one ``lam`` (same fields as ``RobustCertificate`` where
-    they mean the same: ``certified``, ``reason``, ``bounds``, ``theta_bound``,
-    ``x_bound``). ``bounds``: the largest coordinates over all cells' sets."""
+class CellsCertificate:
+    """A per-cell certificate at one ``lam``: one invariant set per cell of plants.
+
+    ``bounds``: the largest coordinates over all cells' sets. Subclasses name what a set
+    means in the JSON (``MEANING``) and add their own bounds.
+    """
+
+    MEANING: ClassVar[str] = ""
 
     lam: float
     certified: bool
@@ -294,18 +298,8 @@ class ZonotopeCertificate:
 
     @property
     def bounds(self) -> np.ndarray | None:
-        """Largest |x|, |x_dot|, |theta|, |theta_dot| over all cells' sets ``[4]``, or None."""
+        """Largest coordinates over all cells' sets ``[n]``, or None."""
         return None if not self.cells else np.max([c.bounds for c in self.cells], axis=0)
-
-    @property
-    def theta_bound(self) -> float | None:
-        """Largest |theta| (rad) over all cells' sets, or None."""
-        return None if not self.certified else float(self.bounds[THETA_INDEX])
-
-    @property
-    def x_bound(self) -> float | None:
-        """Largest |x| (m) over all cells' sets, or None."""
-        return None if not self.certified else float(self.bounds[X_INDEX])
 
     def cell_of(self, t: float) -> CellSet:
         """The set of the cell holding plant ``t``."""
@@ -318,8 +312,28 @@ class ZonotopeCertificate:
         """The CLI's ``sets`` entry: every cell's :meth:`CellSet.to_json`, or None."""
         return None if not self.certified else {
             "kind": self.kind, "cells": [c.to_json() for c in self.cells],
-            "meaning": "for plant t in cells[j].plants: S_j = (1 - alpha)^-1 * sum_{i < steps}"
-                       " A^i W, W = {W z : |z|_inf <= 1} (W: 4 x 6 generators), invariant"}
+            "meaning": self.MEANING}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ZonotopeCertificate(CellsCertificate):
+    """The cartpole's per-cell certificate (same fields as ``RobustCertificate`` where
+    they mean the same: ``certified``, ``reason``, ``bounds``, ``theta_bound``,
+    ``x_bound``); ``bounds`` are |x|, |x_dot|, |theta|, |theta_dot| ``[4]``."""
+
+    MEANING: ClassVar[str] = (
+        "for plant t in cells[j].plants: S_j = (1 - alpha)^-1 * sum_{i < steps}"
+        " A^i W, W = {W z : |z|_inf <= 1} (W: 4 x 6 generators), invariant")
+
+    @property
+    def theta_bound(self) -> float | None:
+        """Largest |theta| (rad) over all cells' sets, or None."""
+        return None if not self.certified else float(self.bounds[THETA_INDEX])
+
+    @property
+    def x_bound(self) -> float | None:
+        """Largest |x| (m) over all cells' sets, or None."""
+        return None if not self.certified else float(self.bounds[X_INDEX])
 
 
 def certify_cells(lam: float, K, *, u_max: float, tau: float, model_error: float,
