@@ -7,6 +7,7 @@ issue's keys; its numbers mean nothing. Peers that are not installed are reporte
 skipped, never dropped. Run it with ``python -m pytest -q -m bench tests/test_benchmarks.py``.
 """
 
+import importlib.util
 import json
 import os
 import re
@@ -144,8 +145,14 @@ def test_run_smoke_writes_bench_files(tmp_path):
         assert key in bench
     assert bench["speedup_vs_python_loop"] > 0 and bench["flop_utilization"] > 0
     # the schema the README's table is made from: median, per-round values, [min, max]
-    for key in ("speedup_vs_sequential", "speedup_vs_python_loop", "fraction_of_limit",
-                "env_speedup_vs_gymnax_b1024", "env_speedup_vs_numpy", "flop_utilization"):
+    # gymnax is a peer of the [bench] extra: without it its ratio is absent, with the reason
+    has_gymnax = importlib.util.find_spec("gymnax") is not None
+    if not has_gymnax:
+        assert bench["env_speedup_vs_gymnax_b1024"] is None
+        assert "gymnax skipped" in bench["sections"]["env"]["table"]
+    keys = ("speedup_vs_sequential", "speedup_vs_python_loop", "fraction_of_limit",
+            "env_speedup_vs_numpy", "flop_utilization")
+    for key in keys + (("env_speedup_vs_gymnax_b1024",) if has_gymnax else ()):
         rounds, spread = bench[f"{key}_rounds"], bench[f"{key}_spread"]
         assert len(rounds) >= 3 and spread == [min(rounds), max(rounds)]
         assert bench[key] == pytest.approx(float(np.median(rounds)))
