@@ -112,7 +112,7 @@ def median(xs) -> float:
 
 # --- rounds: ours and a peer alternated, the median of per-round ratios ---------------------
 def rate(fn: Callable[[], object], work: float) -> Callable[[], float]:
-    """A side for :func:`alternate`: ``work`` units over the wall seconds of one ``fn()``
+    """A side for :func:`alternate_pairs`: ``work`` units over the wall seconds of one ``fn()``
     (which must block until done)."""
     def side() -> float:
         t0 = time.perf_counter()
@@ -121,28 +121,45 @@ def rate(fn: Callable[[], object], work: float) -> Callable[[], float]:
     return side
 
 
-def alternate(sides: dict[str, Callable[[], float]], rounds: int,
-              warmup: int = 1) -> dict[str, list[float]]:
-    """Each side's rate (units/s, what the callable returns), once per round, the order
-    reversed every other round, after ``warmup`` untimed rounds.
+def alternate_pairs(sides: dict[str, Callable[[], float]], pairs: list[tuple[str, ...]],
+                    rounds: int, warmup: int = 1
+                    ) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+    """``(rates, ratios)``: per round, each pair's two sides timed back to back (the pair
+    order and the order within each pair reversed every other round), after ``warmup``
+    untimed rounds. ``ratios["a/b"]`` holds the per-round ``rate_a / rate_b`` of the two
+    adjacent calls; ``rates[side]`` its per-round rate (the mean over the pairs it is in).
+    A one-side "pair" ``(a,)`` is timed in its turn and gives a rate only (a peer that is
+    not installed).
 
-    On a shared machine whose speed drifts by 2x within an hour, two rates taken minutes
-    apart do not give a ratio; two taken seconds apart in the same round mostly do, and
-    the median over rounds drops the round that another job's burst hit.
+    A round of eight sides lasts long enough for the machine's speed to move within it
+    (measured: every side 1.6x faster from the first round to the last); two calls a
+    second apart share the speed, so their ratio does not drift with it.
     """
-    out: dict[str, list[float]] = {name: [] for name in sides}
-    names = list(sides)
+    missing = {n for pair in pairs for n in pair} - set(sides)
+    if missing:
+        raise KeyError(f"alternate_pairs: no side named {sorted(missing)}")
+    if any(len(p) not in (1, 2) for p in pairs):
+        raise ValueError(f"alternate_pairs: pairs of one or two sides, got {pairs}")
+    ratios: dict[str, list[float]] = {"/".join(p): [] for p in pairs if len(p) == 2}
+    rates: dict[str, list[float]] = {n: [] for n in dict.fromkeys(n for p in pairs for n in p)}
     for r in range(warmup + rounds):
-        for name in names if r % 2 == 0 else names[::-1]:
-            v = sides[name]()
+        seen: dict[str, list[float]] = {n: [] for n in rates}
+        for pair in pairs if r % 2 == 0 else pairs[::-1]:
+            got = {n: float(sides[n]()) for n in (pair if r % 2 == 0 else pair[::-1])}
             if r >= warmup:
-                out[name].append(float(v))
-    return out
+                if len(pair) == 2:
+                    ratios["/".join(pair)].append(got[pair[0]] / got[pair[1]])
+                for n, v in got.items():
+                    seen[n].append(v)
+        if r >= warmup:
+            for n, vs in seen.items():
+                rates[n].append(float(sum(vs) / len(vs)))
+    return rates, ratios
 
 
 class Worker:
     """A peer in a process of its own (torch next to XLA's threads would skew both), a side
-    for :func:`alternate`: each call asks it to time one measurement and returns the rate.
+    for :func:`alternate_pairs`: each call asks it to time one measurement and returns the rate.
 
     ``args`` start ``python`` on a script that sets the peer up (its warm-up included),
     prints ``@@ready``, then answers every ``go`` line on stdin with ``@@<rate>`` and exits
@@ -205,13 +222,6 @@ def matmul_peak_side(n: int):
         return max(flops / one, len(devs) * flops / every)
 
     return side, {"n": n, "devices": len(devs)}
-
-
-def ratio_rounds(ours: list[float] | None, theirs: list[float] | None) -> list[float] | None:
-    """Per-round ratios ``ours[i] / theirs[i]`` (None when either side is missing)."""
-    if not ours or not theirs:
-        return None
-    return [a / b for a, b in zip(ours, theirs, strict=True)]
 
 
 def put_rounds(res: dict, key: str, values: list[float] | None) -> None:

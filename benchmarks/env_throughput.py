@@ -6,8 +6,8 @@ Both JAX envs run ``lax.scan`` over T steps of a vmapped step with auto-reset (g
 ``step`` resets finished episodes itself; ours resets on ``done`` from a fresh random
 start, the same work), a cheap policy computed from the observation, on ONE device
 (one core). Steps/s = batch x T / wall time, compile time apart. The NumPy baseline is
-one environment stepped in a Python loop. All sides are alternated in rounds
-(:func:`benchlib.alternate`) and each ratio is the median of its per-round ratios.
+one environment stepped in a Python loop. Ours and each peer are timed back to back in
+rounds (:func:`benchlib.alternate_pairs`) and each ratio is the median of its per-round ratios.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ def _scan_steps(batch: int) -> int:
 
 
 def _side(f, state, key, work: int):
-    """A side for :func:`benchlib.alternate`: the better of 2 calls of the compiled ``f``
+    """A side for :func:`benchlib.alternate_pairs`: the better of 3 calls of the compiled ``f``
     (one preempted call would otherwise decide a round)."""
     import jax
 
@@ -109,7 +109,7 @@ def numpy_loop(steps: int):
     return benchlib.rate(go, steps), {"steps": steps}
 
 
-ROUNDS = {"smoke": 3, "quick": 5, "full": 7}  # after one warm-up round
+ROUNDS = {"smoke": 3, "quick": 9, "full": 11}  # after one warm-up round
 
 
 def run(mode: str) -> dict:
@@ -132,16 +132,17 @@ def run(mode: str) -> dict:
         res["batches"][str(b)] = {"ours": o, "gymnax": g, "scan_steps": steps}
     sides["numpy"], res["numpy_single_env"] = numpy_loop(
         {"smoke": 200, "quick": 2000, "full": 20000}[mode])
-    rounds = benchlib.alternate(sides, ROUNDS[mode])
-    res["rounds_rates"] = rounds
+    pairs = [(f"ours_{b}", f"gymnax_{b}") if f"gymnax_{b}" in sides else (f"ours_{b}",)
+             for b in batches] + [("ours_1024", "numpy")]
+    rounds, ratios = benchlib.alternate_pairs(sides, pairs, ROUNDS[mode])
+    res["rounds_rates"], res["rounds_ratios"] = rounds, ratios
     rows = []
     for b in batches:
         r = res["batches"][str(b)]
         r["ours"]["steps_per_second"] = benchlib.median(rounds[f"ours_{b}"])
         if f"gymnax_{b}" in rounds:
             r["gymnax"]["steps_per_second"] = benchlib.median(rounds[f"gymnax_{b}"])
-        benchlib.put_rounds(r, "ours_over_gymnax", benchlib.ratio_rounds(
-            rounds[f"ours_{b}"], rounds.get(f"gymnax_{b}")))
+        benchlib.put_rounds(r, "ours_over_gymnax", ratios.get(f"ours_{b}/gymnax_{b}"))
         gp, op = r["gymnax"].get("program", {}), r["ours"]["program"]
         rows.append([str(b), r["ours"]["steps_per_second"], r["gymnax"].get("steps_per_second"),
                      benchlib.fmt_rounds(r, "ours_over_gymnax"),
@@ -151,10 +152,8 @@ def run(mode: str) -> dict:
               f" {r['gymnax'].get('steps_per_second')}", flush=True)
     res["numpy_single_env"]["steps_per_second"] = benchlib.median(rounds["numpy"])
     for key, b in (("env_speedup_vs_gymnax_b1024", 1024), ("env_speedup_vs_gymnax_b1", 1)):
-        benchlib.put_rounds(res, key, benchlib.ratio_rounds(rounds[f"ours_{b}"],
-                                                            rounds.get(f"gymnax_{b}")))
-    benchlib.put_rounds(res, "env_speedup_vs_numpy",
-                        benchlib.ratio_rounds(rounds["ours_1024"], rounds["numpy"]))
+        benchlib.put_rounds(res, key, ratios.get(f"ours_{b}/gymnax_{b}"))
+    benchlib.put_rounds(res, "env_speedup_vs_numpy", ratios["ours_1024/numpy"])
     skipped = res["batches"]["1024"]["gymnax"].get("skipped")
     res["table"] = (
         benchlib.md_table(["batch", "ours steps/s", "gymnax CartPole-v1 steps/s",
@@ -163,9 +162,9 @@ def run(mode: str) -> dict:
         + f"\n\nNumPy single env, Python loop:"
         f" {res['numpy_single_env']['steps_per_second']:,.0f} steps/s; ours at batch 1024 /"
         f" NumPy = {benchlib.fmt_rounds(res, 'env_speedup_vs_numpy', 1)}. One device (one"
-        f" core), auto-reset in the loop; every side alternated in {ROUNDS[mode]} rounds after"
-        " a warm-up round, each side's rate the better of 2 calls per round, the ratios the"
-        " median of the per-round ratios (min–max)."
+        f" core), auto-reset in the loop; ours and each peer timed back to back in"
+        f" {ROUNDS[mode]} rounds after a warm-up round, each side's rate the better of 3"
+        " calls, the ratios the median of the per-round ratios (min–max)."
         + (f"\n\ngymnax skipped: {skipped}" if skipped else ""))
     return res
 

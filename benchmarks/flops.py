@@ -12,7 +12,8 @@ and the actor backward (weights). Acting (one row per env step) and Adam are cou
 apart and are small. Achieved = FLOPs x measured updates/s of the sweep (one update
 per env step once the buffer holds a batch); peak = float32 ``jnp.dot`` of large
 square matrices, on one device and on all devices at once. The grid and the peak are
-alternated in rounds (:func:`benchlib.alternate`), so a drifting machine moves both.
+timed back to back in rounds (:func:`benchlib.alternate_pairs`), so a drifting
+machine moves both.
 """
 
 from __future__ import annotations
@@ -58,7 +59,9 @@ def _rounds(cfg, n_runs: int, mode: str) -> dict:
 
     sides, _ = st.grid_sides(cfg, n_runs, "smoke")
     peak, _ = benchlib.matmul_peak_side(PEAK_N[mode])
-    return benchlib.alternate({"grid": sides["grid"], "matmul_peak": peak}, st.ROUNDS[mode])
+    rates, ratios = benchlib.alternate_pairs({"grid": sides["grid"], "matmul_peak": peak},
+                                             [("grid", "matmul_peak")], st.ROUNDS[mode])
+    return {**rates, "grid/matmul_peak": ratios["grid/matmul_peak"]}
 
 
 PEAK_N = {"smoke": 256, "quick": 1024, "full": 2048}
@@ -76,16 +79,16 @@ def run(mode: str, sweep: dict | None = None) -> dict:
     if mode != "smoke":
         cases.append(("paper", (400, 300), 8 if mode == "quick" else 16))
     for name, hidden, n_runs in cases:
-        reuse = (sweep or {}).get("rounds_rates", {}).get("ddpg", {})
-        if name == "cpu_default" and "matmul_peak" in reuse:
+        reuse = {**(sweep or {}).get("rounds_rates", {}).get("ddpg", {}),
+                 **(sweep or {}).get("rounds_ratios", {}).get("ddpg", {})}
+        if name == "cpu_default" and "grid/matmul_peak" in reuse:
             rounds = reuse  # the same program and peak, timed in sweep_throughput's rounds
         else:
             cfg = st.load_config("smoke" if mode == "smoke" else "ddpg", hidden=hidden)
             rounds = _rounds(cfg, n_runs, mode)
         f = update_flops(hidden)
         per_step = f["matmul_flops"] + f["acting_flops_per_step"]
-        util = [per_step * g / p for g, p in zip(rounds["grid"], rounds["matmul_peak"],
-                                                 strict=True)]
+        util = [per_step * r for r in rounds["grid/matmul_peak"]]  # the adjacent calls
         key = "flop_utilization" if name == "cpu_default" else "flop_utilization_paper"
         benchlib.put_rounds(res, key, util)
         rate, peak = benchlib.median(rounds["grid"]), benchlib.median(rounds["matmul_peak"])
@@ -103,7 +106,7 @@ def run(mode: str, sweep: dict | None = None) -> dict:
                            "achieved GFLOP/s", "peak GFLOP/s", "of peak: median (min–max)"],
                           rows)
         + f"\n\nPeak: float32 matmul {PEAK_N[mode]}x{PEAK_N[mode]}, the better of one device"
-        " and all devices at once, timed in the same rounds as the grid (alternated, median"
+        " and all devices at once, timed right after or before the grid in each round (median"
         " of the per-round utilisations).")
     return res
 

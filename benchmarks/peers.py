@@ -1,5 +1,5 @@
 """Peer implementations on OUR cartpole, for ``sweep_throughput.py`` (2c, 2d), as sides
-for :func:`benchlib.alternate`: each is set up and warmed up once, then every call times
+for :func:`benchlib.alternate_pairs`: each is set up and warmed up once, then every call times
 one more measurement, so that ours and theirs alternate in rounds.
 
 * Stable-Baselines3 DDPG (PyTorch, CPU, one thread), in a worker process of its own

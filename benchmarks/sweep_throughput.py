@@ -5,10 +5,10 @@
 Ours: the sweep's own program (``corerl_jax.sweep.compile_sweep``: jit of vmap over the
 grid, sharded over the host devices, one per core) for DDPG and PPO on the CPU configs,
 at 1, 4, 16, 36 and 64 runs; compile time apart; chunks after a warm-up chunk. At the
-reference size (36 runs) ours and every peer are alternated in rounds
-(:func:`benchlib.alternate`: one warm-up round, then ``ROUNDS[mode]`` rounds, the order
-reversed every other round), each ratio the median of its per-round ratios, with their
-min-max. Against, in the same process unless said:
+reference size (36 runs) ours and each peer are timed back to back in rounds
+(:func:`benchlib.alternate_pairs`: one warm-up round, then ``ROUNDS[mode]`` rounds, the
+order reversed every other round), each ratio the median of its per-round ratios, with
+their min-max. Against, in the same process unless said:
 
 (a) ``sequential``: the same learner one run at a time (``jit(run_chunk)``, a loop over
     runs, compiled once; 4 runs in quick mode, their steps/s against the grid's);
@@ -22,8 +22,8 @@ min-max. Against, in the same process unless said:
 The ``speedup_vs_*`` keys are ours (36-run grid) over theirs, from the rounds.
 ``bare_update_limit_steps_per_s`` is the ceiling of the DDPG grid (:func:`bare_side`,
 the vmapped update alone, from a full buffer) and ``fraction_of_limit`` the full-buffer
-grid's env steps/s over it, both timed in the same rounds. The DDPG rounds also time the
-matmul peak, for ``flops.py``'s utilisation.
+grid's env steps/s over it, the two timed back to back. The DDPG rounds also pair the
+grid with the matmul peak, for ``flops.py``'s utilisation.
 ``--smoke`` runs the tiny test config (16-16 networks) at 1 and 4 runs, DDPG only, and
 no third-party peer: it checks that the code runs, its numbers mean nothing.
 """
@@ -142,7 +142,7 @@ def grid(cfg, n_runs: int) -> Grid:
 
 
 class Chunks:
-    """A side for :func:`benchlib.alternate`: the next chunk of a grid's compiled program,
+    """A side for :func:`benchlib.alternate_pairs`: the next chunk of a grid's compiled program,
     continued from the last call's state; returns env steps/s (padded runs not counted)."""
 
     def __init__(self, g: Grid, chunk, C: int, state, data):
@@ -364,24 +364,25 @@ def _peer(fn, *args):
         return None, {"skipped": f"failed: {type(e).__name__}: {e}"}
 
 
-ROUNDS = {"smoke": 3, "quick": 5, "full": 7}  # timed rounds, after one warm-up round
+ROUNDS = {"smoke": 3, "quick": 7, "full": 9}  # timed rounds, after one warm-up round
 
 
-def measure_rounds(sides: dict, infos: dict, mode: str) -> dict:
-    """Alternate the sides that are set up; ``infos[name]`` gains each side's median rate,
-    ``[min, max]`` and per-round rates. Returns the rounds."""
-    live = {k: v for k, v in sides.items() if v is not None}
-    print(f"  {ROUNDS[mode]} rounds of {', '.join(live)}", flush=True)
-    rounds = benchlib.alternate(live, ROUNDS[mode])
-    for name, values in rounds.items():
+def measure_rounds(sides: dict, pairs: list[tuple[str, str]], infos: dict, mode: str):
+    """Time the ``pairs`` (ours, theirs) whose sides are set up back to back in rounds
+    (:func:`benchlib.alternate_pairs`); ``infos[name]`` gains each side's median rate,
+    ``[min, max]`` and per-round rates. Returns ``(rates, ratios)``."""
+    live = [(a, b) for a, b in pairs if sides.get(a) is not None and sides.get(b) is not None]
+    print(f"  {ROUNDS[mode]} rounds of {', '.join(f'{a}/{b}' for a, b in live)}", flush=True)
+    rates, ratios = benchlib.alternate_pairs(sides, live, ROUNDS[mode])
+    for name, values in rates.items():
         st = benchlib.rounds_stats(values)
         infos[name].update({"steps_per_second": st["median"], "spread": st["spread"],
                             "rounds": values})
-    return rounds
+    return rates, ratios
 
 
 def _ddpg_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
-    """The DDPG grid at ``ref`` runs and its peers, all alternated in the same rounds."""
+    """The DDPG grid at ``ref`` runs and its peers, each pair back to back in the same rounds."""
     import peers
 
     sides, infos = {}, {}
@@ -404,8 +405,10 @@ def _ddpg_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
     else:
         sides["rejax_td3"], infos["rejax_td3"] = _peer(peers.rejax_td3, ref, per_run)
         sides["sb3_ddpg"], infos["sb3_ddpg"] = _peer(peers.sb3_worker, steps)
+    pairs = [("grid", "sequential_ddpg"), ("grid", "python_loop_ddpg"), ("grid", "sb3_ddpg"),
+             ("grid", "rejax_td3"), ("grid_full", "bare_update"), ("grid", "matmul_peak")]
     try:
-        rounds = measure_rounds(sides, infos, mode)
+        rounds = measure_rounds(sides, pairs, infos, mode)
     finally:
         if sides["sb3_ddpg"] is not None:
             sides["sb3_ddpg"].close()
@@ -427,7 +430,8 @@ def _ppo_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
         cfg, {"smoke": 2, "quick": 4, "full": 8}[mode], mode)
     updates = grids["grid"].C // cfg.ppo.n_envs  # one update per n_envs episodes
     sides["rejax_ppo"], infos["rejax_ppo"] = _peer(peers.rejax_ppo, ref, updates)
-    rounds = measure_rounds(sides, infos, mode)
+    rounds = measure_rounds(sides, [("grid", "sequential_ppo"), ("grid", "rejax_ppo")], infos,
+                            mode)
     res["reference"]["ppo"] = {"grid": infos["grid"]}
     for k in ("sequential_ppo", "rejax_ppo"):
         res["peers"][k] = infos[k]
@@ -468,11 +472,12 @@ def run(mode: str) -> dict:
     if mode == "smoke":
         for k in ("sequential_ppo", "rejax_ppo"):
             res["peers"][k] = {"skipped": "not run in smoke mode"}
-    res["rounds_rates"] = rounds
+    res["rounds_rates"] = {algo: rates for algo, (rates, _) in rounds.items()}
+    res["rounds_ratios"] = {algo: ratios for algo, (_, ratios) in rounds.items()}
     for key, (algo, a, b) in RATIOS.items():
-        rs = rounds.get(algo, {})
-        benchlib.put_rounds(res, key, benchlib.ratio_rounds(rs.get(a), rs.get(b)))
-    benchlib.put_rounds(res, "bare_update_limit_steps_per_s", rounds["ddpg"]["bare_update"])
+        benchlib.put_rounds(res, key, res["rounds_ratios"].get(algo, {}).get(f"{a}/{b}"))
+    benchlib.put_rounds(res, "bare_update_limit_steps_per_s",
+                        res["rounds_rates"]["ddpg"]["bare_update"])
     res["grid_full_buffer_steps_per_s"] = res["reference"]["ddpg"]["grid_full"][
         "steps_per_second"]
     for k, v in res["peers"].items():
@@ -524,7 +529,7 @@ def table(res: dict) -> str:
         f" runs at {full:,.0f} env steps/s: {benchlib.fmt_rounds(res, 'fraction_of_limit')}"
         f" of it (`fraction_of_limit`; the table's grid, early in training, samples from a"
         f" buffer of a few episodes).")
-    note = (f"\n\nRatios: ours and each peer alternated in {res['rounds']} rounds after a"
+    note = (f"\n\nRatios: ours and each peer timed back to back in {res['rounds']} rounds after a"
             " warm-up round (the order reversed every other round; JAX peers in this"
             " process, SB3 in a worker process of its own), the median of the per-round"
             " ratios with their min–max; the rates are medians over the rounds. The"

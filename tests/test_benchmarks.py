@@ -126,6 +126,34 @@ ENTRY %main (p: f32[3]) -> f32[3] {
     assert any("SCOPE" in name for name, _ in ab_chunk.instructions_by_scope(compiled))
 
 
+def test_paired_rounds_cancel_a_drifting_machine():
+    # the machine slows by 10 % at every call; ours is truly 2x the peer. Timed back to
+    # back (the order flipped every other round), the per-round ratios stay within the one
+    # call's drift of 2, where a whole round between the two would have compounded it
+    calls, speed = [], [1.0]
+
+    def side(name, rate):
+        def call():
+            calls.append(name)
+            speed[0] *= 0.9
+            return rate * speed[0]
+        return call
+
+    sides = {"ours": side("ours", 2.0), "peer": side("peer", 1.0), "other": side("other", 5.0),
+             "solo": side("solo", 3.0)}
+    rates, ratios = benchlib.alternate_pairs(
+        sides, [("ours", "peer"), ("ours", "other"), ("solo",)], rounds=4, warmup=1)
+    assert set(ratios) == {"ours/peer", "ours/other"} and set(rates) == set(sides)
+    assert len(ratios["ours/peer"]) == 4 and len(rates["solo"]) == 4
+    # the warm-up is round 0; odd rounds reversed (peer first: 2 x 0.9), even ones not
+    np.testing.assert_allclose(ratios["ours/peer"], [2 * 0.9, 2 / 0.9] * 2, rtol=1e-12)
+    np.testing.assert_allclose(ratios["ours/other"], [0.4 * 0.9, 0.4 / 0.9] * 2, rtol=1e-12)
+    assert calls[:5] == ["ours", "peer", "ours", "other", "solo"]  # the warm-up round
+    assert calls[5:10] == ["solo", "other", "ours", "peer", "ours"]  # reversed
+    with pytest.raises(KeyError, match="nope"):
+        benchlib.alternate_pairs(sides, [("ours", "nope")], rounds=1)
+
+
 def test_a_missing_peer_is_skipped_with_the_reason():
     with pytest.raises(benchlib.Skipped, match=r"pip install -e '\.\[bench\]'"):
         benchlib.need("no_such_package_here")
