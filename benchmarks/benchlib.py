@@ -110,6 +110,37 @@ def median(xs) -> float:
     return float(statistics.median(xs))
 
 
+HEADLINE_KEYS = (  # (key, section, what: ours / theirs), in bench.json and bench.md
+    ("speedup_vs_sequential", "sweep", "DDPG grid vs the same learner one run at a time"),
+    ("speedup_vs_python_loop", "sweep", "DDPG grid vs a per-step Python loop (original's style)"),
+    ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run"),
+    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3 (policy delay 1), the same runs"
+     " vmapped"),
+    ("fraction_of_limit", "sweep", "DDPG grid env steps/s over its bare vmapped update, both"
+     " sampling from full buffers"),
+    ("bare_update_limit_steps_per_s", "sweep", "the bare vmapped DDPG update, agent-updates/s"),
+    ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, same number of seeds vmapped"),
+    ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time"),
+    ("env_speedup_vs_gymnax_b1024", "env", "cartpole steps/s vs gymnax CartPole-v1, batch 1024"),
+    ("env_speedup_vs_gymnax_b1", "env", "cartpole steps/s vs gymnax CartPole-v1, batch 1"),
+    ("env_speedup_vs_numpy", "env", "cartpole steps/s (batch 1024) vs a NumPy loop"),
+    ("flop_utilization", "flops", "DDPG 64-64 update FLOP/s over the matmul peak"),
+    ("flop_utilization_paper", "flops", "DDPG 400-300 update FLOP/s over the matmul peak"),
+    ("min_warm_speedup", "compile", "compile seconds, cold over warm (cache), worst config"),
+)
+
+
+def shown(key: str, v) -> str:
+    """A headline value as the tables show it (a percentage, a rate or a ratio)."""
+    if v is None:
+        return "–"
+    if key.startswith(("flop", "fraction")):
+        return f"{100 * v:.1f} %"
+    if key.endswith("_per_s"):
+        return f"{v:,.0f}"
+    return f"{v:,.2f}x" if v < 10 else f"{v:,.1f}x"
+
+
 # --- rounds: ours and a peer alternated, the median of per-round ratios ---------------------
 def rate(fn: Callable[[], object], work: float) -> Callable[[], float]:
     """A side for :func:`alternate_pairs`: ``work`` units over the wall seconds of one ``fn()``
@@ -122,18 +153,21 @@ def rate(fn: Callable[[], object], work: float) -> Callable[[], float]:
 
 
 def alternate_pairs(sides: dict[str, Callable[[], float]], pairs: list[tuple[str, ...]],
-                    rounds: int, warmup: int = 1
+                    rounds: int, warmup: int = 1, best_of: int = 1
                     ) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
     """``(rates, ratios)``: per round, each pair's two sides timed back to back (the pair
     order and the order within each pair reversed every other round), after ``warmup``
-    untimed rounds. ``ratios["a/b"]`` holds the per-round ``rate_a / rate_b`` of the two
-    adjacent calls; ``rates[side]`` its per-round rate (the mean over the pairs it is in).
-    A one-side "pair" ``(a,)`` is timed in its turn and gives a rate only (a peer that is
-    not installed).
+    untimed rounds. With ``best_of = k`` the pair's sides take turns k times (a b a b) and
+    each side's rate is the best of its k calls. ``ratios["a/b"]`` holds the per-round
+    ``rate_a / rate_b``; ``rates[side]`` its per-round rate (the mean over the pairs it
+    is in). A one-side "pair" ``(a,)`` is timed in its turn and gives a rate only (a peer
+    that is not installed).
 
     A round of eight sides lasts long enough for the machine's speed to move within it
     (measured: every side 1.6x faster from the first round to the last); two calls a
-    second apart share the speed, so their ratio does not drift with it.
+    second apart share the speed, so their ratio does not drift with it. A single call
+    of a second is still often slowed by 20-30 % by something else on the machine (an
+    idle 2-core VM); the best of two drops most of those.
     """
     missing = {n for pair in pairs for n in pair} - set(sides)
     if missing:
@@ -145,7 +179,11 @@ def alternate_pairs(sides: dict[str, Callable[[], float]], pairs: list[tuple[str
     for r in range(warmup + rounds):
         seen: dict[str, list[float]] = {n: [] for n in rates}
         for pair in pairs if r % 2 == 0 else pairs[::-1]:
-            got = {n: float(sides[n]()) for n in (pair if r % 2 == 0 else pair[::-1])}
+            order = pair if r % 2 == 0 else pair[::-1]
+            got = dict.fromkeys(order, 0.0)
+            for _ in range(best_of):
+                for n in order:
+                    got[n] = max(got[n], float(sides[n]()))
             if r >= warmup:
                 if len(pair) == 2:
                     ratios["/".join(pair)].append(got[pair[0]] / got[pair[1]])

@@ -60,7 +60,8 @@ def _rounds(cfg, n_runs: int, mode: str) -> dict:
     sides, _ = st.grid_sides(cfg, n_runs, "smoke")
     peak, _ = benchlib.matmul_peak_side(PEAK_N[mode])
     rates, ratios = benchlib.alternate_pairs({"grid": sides["grid"], "matmul_peak": peak},
-                                             [("grid", "matmul_peak")], st.ROUNDS[mode])
+                                             [("grid", "matmul_peak")], st.ROUNDS[mode],
+                                             best_of=st.BEST_OF)
     return {**rates, "grid/matmul_peak": ratios["grid/matmul_peak"]}
 
 

@@ -38,24 +38,6 @@ import memory  # noqa: E402
 import step_profile  # noqa: E402
 import sweep_throughput  # noqa: E402
 
-KEYS = (
-    ("speedup_vs_sequential", "sweep", "DDPG grid vs the same learner one run at a time"),
-    ("speedup_vs_python_loop", "sweep", "DDPG grid vs a per-step Python loop (original's style)"),
-    ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run"),
-    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3 (policy delay 1), the same runs"
-     " vmapped"),
-    ("fraction_of_limit", "sweep", "DDPG grid env steps/s over its bare vmapped update, both"
-     " sampling from full buffers"),
-    ("bare_update_limit_steps_per_s", "sweep", "the bare vmapped DDPG update, agent-updates/s"),
-    ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, same number of seeds vmapped"),
-    ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time"),
-    ("env_speedup_vs_gymnax_b1024", "env", "cartpole steps/s vs gymnax CartPole-v1, batch 1024"),
-    ("env_speedup_vs_gymnax_b1", "env", "cartpole steps/s vs gymnax CartPole-v1, batch 1"),
-    ("env_speedup_vs_numpy", "env", "cartpole steps/s (batch 1024) vs a NumPy loop"),
-    ("flop_utilization", "flops", "DDPG 64-64 update FLOP/s over the matmul peak"),
-    ("flop_utilization_paper", "flops", "DDPG 400-300 update FLOP/s over the matmul peak"),
-    ("min_warm_speedup", "compile", "compile seconds, cold over warm (cache), worst config"),
-)
 TITLES = {"env": ("env_throughput", "Environment throughput"),
           "sweep": ("sweep_throughput", "Sweep throughput"),
           "flops": ("flops", "How close to the matmul peak"),
@@ -64,24 +46,15 @@ TITLES = {"env": ("env_throughput", "Environment throughput"),
           "profile": ("step_profile", "Where a DDPG step's time goes")}
 
 
-def shown(bench: dict, key: str, v) -> str:
-    if v is None:
-        return "–"
-    if key.startswith(("flop", "fraction")):
-        return f"{100 * v:.1f} %"
-    if key.endswith("_per_s"):
-        return f"{v:,.0f}"
-    return f"{v:,.2f}x" if v < 10 else f"{v:,.1f}x"
-
-
 def summary_table(bench: dict) -> str:
     rows = []
-    for key, _, what in KEYS:
+    for key, _, what in benchlib.HEADLINE_KEYS:
         spread = bench.get(f"{key}_spread")
         n = len(bench.get(f"{key}_rounds") or [])
-        rows.append([f"`{key}`", what, shown(bench, key, bench.get(key)),
+        rows.append([f"`{key}`", what, benchlib.shown(key, bench.get(key)),
                      "–" if not spread else
-                     f"{shown(bench, key, spread[0])} – {shown(bench, key, spread[1])}",
+                     f"{benchlib.shown(key, spread[0])} –"
+                     f" {benchlib.shown(key, spread[1])}",
                      str(n)])
     return benchlib.md_table(["key", "what (ours / theirs)", "median of the rounds",
                               "min – max", "rounds"], rows)
@@ -94,7 +67,7 @@ def write_summary(bench: dict, out: Path, elapsed: float) -> str:
     bench["seconds"]["total"] = elapsed
     bench["load_average_end"] = list(os.getloadavg())
     bench["complete"] = all(name in bench["sections"] for name in TITLES)
-    for key, section, _ in KEYS:  # K, K_rounds and K_spread of every headline key
+    for key, section, _ in benchlib.HEADLINE_KEYS:  # K, K_rounds and K_spread of each
         for k in (key, f"{key}_rounds", f"{key}_spread"):
             bench[k] = bench["sections"].get(section, {}).get(k)
     out.mkdir(parents=True, exist_ok=True)

@@ -7,8 +7,8 @@ grid, sharded over the host devices, one per core) for DDPG and PPO on the CPU c
 at 1, 4, 16, 36 and 64 runs; compile time apart; chunks after a warm-up chunk. At the
 reference size (36 runs) ours and each peer are timed back to back in rounds
 (:func:`benchlib.alternate_pairs`: one warm-up round, then ``ROUNDS[mode]`` rounds, the
-order reversed every other round), each ratio the median of its per-round ratios, with
-their min-max. Against, in the same process unless said:
+order reversed every other round, each side the best of ``BEST_OF`` turns), each ratio
+the median of its per-round ratios, with their min-max. Against, in the same process unless said:
 
 (a) ``sequential``: the same learner one run at a time (``jit(run_chunk)``, a loop over
     runs, compiled once; 4 runs in quick mode, their steps/s against the grid's);
@@ -364,7 +364,8 @@ def _peer(fn, *args):
         return None, {"skipped": f"failed: {type(e).__name__}: {e}"}
 
 
-ROUNDS = {"smoke": 3, "quick": 7, "full": 9}  # timed rounds, after one warm-up round
+ROUNDS = {"smoke": 3, "quick": 5, "full": 7}  # timed rounds, after one warm-up round
+BEST_OF = 2  # calls per side and pair in a round, the best one counted
 
 
 def measure_rounds(sides: dict, pairs: list[tuple[str, str]], infos: dict, mode: str):
@@ -373,7 +374,7 @@ def measure_rounds(sides: dict, pairs: list[tuple[str, str]], infos: dict, mode:
     ``[min, max]`` and per-round rates. Returns ``(rates, ratios)``."""
     live = [(a, b) for a, b in pairs if sides.get(a) is not None and sides.get(b) is not None]
     print(f"  {ROUNDS[mode]} rounds of {', '.join(f'{a}/{b}' for a, b in live)}", flush=True)
-    rates, ratios = benchlib.alternate_pairs(sides, live, ROUNDS[mode])
+    rates, ratios = benchlib.alternate_pairs(sides, live, ROUNDS[mode], best_of=BEST_OF)
     for name, values in rates.items():
         st = benchlib.rounds_stats(values)
         infos[name].update({"steps_per_second": st["median"], "spread": st["spread"],
@@ -529,11 +530,11 @@ def table(res: dict) -> str:
         f" runs at {full:,.0f} env steps/s: {benchlib.fmt_rounds(res, 'fraction_of_limit')}"
         f" of it (`fraction_of_limit`; the table's grid, early in training, samples from a"
         f" buffer of a few episodes).")
-    note = (f"\n\nRatios: ours and each peer timed back to back in {res['rounds']} rounds after a"
-            " warm-up round (the order reversed every other round; JAX peers in this"
-            " process, SB3 in a worker process of its own), the median of the per-round"
-            " ratios with their min–max; the rates are medians over the rounds. The"
-            " scaling table's other sizes are timed on their own.")
+    note = (f"\n\nRatios: ours and each peer timed back to back in {res['rounds']} rounds after"
+            f" a warm-up round, each side the best of {BEST_OF} turns (the order reversed every"
+            " other round; JAX peers in this process, SB3 in a worker process of its own), the"
+            " median of the per-round ratios with their min–max; the rates are medians over"
+            " the rounds. The scaling table's other sizes are timed on their own.")
     return t1 + "\n\n" + t2 + t3 + note
 
 

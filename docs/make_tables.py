@@ -239,7 +239,7 @@ def ratio_text(key: str, x: float) -> str:
 
 
 def bench_rows(bench: dict) -> list[list[str]]:
-    """One row per headline key found in ``bench``: what, median, range."""
+    """One row per headline key found in ``bench``: what, median, range, rounds."""
     rows = []
     for key, section, what, differs in HEADLINE:
         value = bench.get(key, bench.get("sections", {}).get(section, {}).get(key))
@@ -248,7 +248,10 @@ def bench_rows(bench: dict) -> list[list[str]]:
         spread = bench.get(f"{key}_spread")
         shown = (f"{ratio_text(key, spread[0])} – {ratio_text(key, spread[1])}"
                  if isinstance(spread, list | tuple) and len(spread) == 2 else "–")
-        rows.append([what, ratio_text(key, value), shown, differs or "–", f"`{key}`"])
+        rounds = bench.get(f"{key}_rounds")
+        rows.append([what, ratio_text(key, value), shown,
+                     str(len(rounds)) if isinstance(rounds, list) else "–", differs or "–",
+                     f"`{key}`"])
     return rows
 
 
@@ -276,11 +279,11 @@ def bench_machine(bench: dict, when: bool) -> str:
 
 def perf_table(bench: dict, when: bool = False) -> str:
     rows = bench_rows(bench)
-    table = md_table(["comparison (ours / theirs)", "median", "min – max", "what differs",
-                      "key"], rows, ["---", "---:", "---:", "---", "---"])
-    rounds = bench.get("speedup_vs_rejax_td3_rounds")
-    how = (f"each ratio the median over {len(rounds)} rounds that alternate the two sides"
-           " after a warm-up round, with the rounds' range" if isinstance(rounds, list)
+    table = md_table(["comparison (ours / theirs)", "median", "min – max", "rounds",
+                      "what differs", "key"], rows, ["---", "---:", "---:", "---:", "---", "---"])
+    how = ("each ratio the median of its rounds, with their range: in every round, after a"
+           " warm-up round, ours and the peer are timed back to back, the order flipped every"
+           " other round" if isinstance(bench.get("speedup_vs_rejax_td3_rounds"), list)
            else "ratios measured side by side in one run")
     return (f"Measured by `{bench_command(bench)}` on a {bench_machine(bench, when)}"
             f" (`benchmarks/results/bench.json`; {how}).\n\n" + table)

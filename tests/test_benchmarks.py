@@ -152,6 +152,38 @@ def test_paired_rounds_cancel_a_drifting_machine():
     assert calls[5:10] == ["solo", "other", "ours", "peer", "ours"]  # reversed
     with pytest.raises(KeyError, match="nope"):
         benchlib.alternate_pairs(sides, [("ours", "nope")], rounds=1)
+    # best of two turns a b a b: the first turn of each (before the slow-downs) counts
+    calls.clear()
+    speed[0] = 1.0
+    _, ratios = benchlib.alternate_pairs(sides, [("ours", "peer")], rounds=1, warmup=0,
+                                         best_of=2)
+    assert calls == ["ours", "peer", "ours", "peer"]
+    np.testing.assert_allclose(ratios["ours/peer"], [2 * 0.9 / 0.81], rtol=1e-12)
+
+
+def test_repeatability_judges_ratios_not_rates(tmp_path):
+    import repeatability
+
+    def bench(rejax, rate):
+        return {"command": "python benchmarks/run.py --quick", "machine": "m",
+                "load_average_start": [1.0], "load_average_end": [1.0],
+                "seconds": {"total": 60.0}, "speedup_vs_rejax_td3": rejax,
+                "speedup_vs_rejax_td3_rounds": [rejax] * 3,
+                "speedup_vs_rejax_td3_spread": [rejax, rejax],
+                "bare_update_limit_steps_per_s": rate, "env_speedup_vs_numpy": None}
+
+    rows, outside = repeatability.compare([bench(2.0, 1e4), bench(2.2, 2e4)], tol=0.15)
+    assert outside == [] and [r[0] for r in rows] == ["`speedup_vs_rejax_td3`",
+                                                      "`bare_update_limit_steps_per_s`"]
+    assert rows[0][-2:] == ["1.100", "yes"] and rows[1][-2:] == ["2.000", "–"]
+    _, outside = repeatability.compare([bench(2.0, 1e4), bench(2.4, 1e4)], tol=0.15)
+    assert outside == ["speedup_vs_rejax_td3"]
+    for i, b in enumerate([bench(2.0, 1e4), bench(2.4, 1e4)]):
+        (tmp_path / str(i)).mkdir()
+        (tmp_path / str(i) / "bench.json").write_text(json.dumps(b))
+    out = tmp_path / "r.md"
+    assert repeatability.main([str(tmp_path / "0"), str(tmp_path / "1"), "--out", str(out)]) == 1
+    assert "Outside the tolerance: `speedup_vs_rejax_td3`" in out.read_text()
 
 
 def test_a_missing_peer_is_skipped_with_the_reason():

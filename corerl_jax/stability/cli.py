@@ -59,6 +59,9 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--starts", type=int, default=DEFAULT_STARTS,
                     help="gradient-ascent starts for C_D (default %(default)s)")
     ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help="default %(default)s")
+    ap.add_argument("--no-compile-cache", action="store_true", help="compile everything"
+                    " afresh (XLA's persistent cache, as the sweep's; also"
+                    " CORERL_JAX_NO_COMPILE_CACHE=1)")
     ap.add_argument("--json", action="store_true", help="print one JSON object (robust: per "
                     "lambda, in the order of --lams, certified, theta_bound, x_bound, sets "
                     "({P, level}: {s : s'Ps <= level}, state order x, x_dot, theta, "
@@ -201,9 +204,19 @@ def _main_config(ap, args):
 
 def main(argv: Sequence[str] | None = None):
     """``python -m corerl_jax.stability``; bad arguments exit with status 2. Returns the
-    ``StabilityResult`` (``--method paper``) or ``RobustResult`` (``--method robust``)."""
+    ``StabilityResult`` (``--method paper``) or ``RobustResult`` (``--method robust``).
+
+    XLA's persistent compile cache is on for the call, as for a sweep (a simulator's
+    Jacobians and adversaries take most of a first run's minutes to compile)."""
+    from corerl_jax import compile_cache
+
     ap = _build_parser()
     args = ap.parse_args(argv)
+    with compile_cache.scoped(not args.no_compile_cache):
+        return _run(ap, args)
+
+
+def _run(ap, args):
     if args.method not in METHODS:
         ap.error(f"--method {args.method!r}: expected one of {list(METHODS)}")
     if args.config is not None:

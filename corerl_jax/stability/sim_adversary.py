@@ -62,36 +62,50 @@ def _measure(M, x_eq, xs):
 
 @functools.partial(jax.jit, static_argnums=(0, 10))
 def _ascent(env, stack, prior, lam, M, x_eq, s0s, z0, low, high, iters):
-    """Gradient ascent on ``max_t measure``: trajectories ``[P, S, T + 1, n]``."""
+    """Gradient ascent on ``max_t measure``, per plant ``p`` with its own measure ``M[p]``,
+    starts ``s0s[p]`` and sequences ``z0[p]``: the best iterate's trajectories
+    ``[P, S, T + 1, n]`` (one program: the forward pass of each gradient scores it)."""
     mid, half = (low + high) / 2, (high - low) / 2
 
-    def per_plant(p):
+    def per_plant(p, M, s0s, z0):
         e = from_sim.with_params(env, p)
 
         def traj(s0, z):
             return _rollout(e, prior, lam, s0, mid[None] + half[None] * jnp.tanh(z), low, high)
 
         def one(s0, z):
-            g = jax.grad(lambda z: jnp.max(_measure(M, x_eq, traj(s0, z))))
+            def score(z):
+                xs = traj(s0, z)
+                return jnp.max(_measure(M, x_eq, xs)), xs
 
-            def body(z, eta):
-                gz = g(z)
-                return z + eta * gz / (jnp.max(jnp.abs(gz)) + 1e-30), None
+            vg = jax.value_and_grad(score, has_aux=True)
 
-            z, _ = jax.lax.scan(body, z, jnp.geomspace(1.0, 0.01, iters))
-            return traj(s0, z)
+            def body(carry, eta):
+                z, best, best_xs = carry
+                (v, xs), gz = vg(z)
+                better = v > best  # the best iterate so far (its forward pass is the grad's)
+                best_xs = jnp.where(better, xs, best_xs)
+                return (z + eta * gz / (jnp.max(jnp.abs(gz)) + 1e-30),
+                        jnp.maximum(v, best), best_xs), None
+
+            # the last step size 0 scores the final iterate without moving it
+            etas = jnp.concatenate([jnp.geomspace(1.0, 0.01, iters), jnp.zeros(1)])
+            xs0 = jnp.zeros((z.shape[0] + 1, s0.shape[0]), s0.dtype)
+            (_, _, xs), _ = jax.lax.scan(body, (z, -jnp.inf, xs0), etas)
+            return xs
 
         return jax.vmap(one)(s0s, z0)
 
-    return jax.vmap(per_plant)(stack)
+    return jax.vmap(per_plant)(stack, M, s0s, z0)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 9))
 def _greedy(env, stack, prior, lam, M, x_eq, s0s, corners, low, horizon):
-    """The greedy bang-bang learner: trajectories ``[P, S, T + 1, n]``."""
+    """The greedy bang-bang learner, per plant with its own ``M[p]`` and starts
+    ``s0s[p]``: trajectories ``[P, S, T + 1, n]``."""
     high = jnp.max(corners, axis=0)
 
-    def per_plant(p):
+    def per_plant(p, M, s0s):
         e = from_sim.with_params(env, p)
 
         def one(s0):
@@ -106,7 +120,7 @@ def _greedy(env, stack, prior, lam, M, x_eq, s0s, corners, low, horizon):
 
         return jax.vmap(one)(s0s)
 
-    return jax.vmap(per_plant)(stack)
+    return jax.vmap(per_plant)(stack, M, s0s)
 
 
 def _bounds(sys_: SimSystem):
@@ -117,7 +131,10 @@ def _bounds(sys_: SimSystem):
 
 
 def _run(sys_, prior, lam, ts, M, s0s, z0, iters, horizon):
-    """Both searches on plants ``ts``: all trajectories ``[K, n]`` (float64)."""
+    """Both searches on plants ``ts [P]``, each with its measure ``M [P, D, n]``, starts
+    ``s0s [P, S, n]`` and sequences ``z0 [P, S, T, m]``, in ONE call of each program (a
+    step of a small system costs its kernels' launches, not its batch): the ascent's and
+    the greedy learner's trajectories ``[P, S, T + 1, n]`` (float64)."""
     low, high, corners = _bounds(sys_)
     stack = sys_.params(ts)
     f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
@@ -160,13 +177,12 @@ def reach(sys_: SimSystem, prior, lam: float, bounds=None, *, horizon: int = 300
     M = np.diag(1.0 / scale)
     l1 = _l1_starts(sys_, lam, ts, horizon)  # [P, 2n, T, m]
     rng = np.random.default_rng(seed)
-    runs = []
-    for i in range(len(ts)):  # each plant's own l1 starts (one compile: same shapes)
-        z0 = np.concatenate([l1[i], rng.normal(size=(REACH_RANDOM, horizon, sys_.m))])
-        s0s = np.tile(sys_.x_eq, (len(z0), 1))
-        asc, gr = _run(sys_, prior, lam, ts[i:i + 1], M, s0s, z0, iters, horizon)
-        runs.append(np.concatenate([asc[0].reshape(-1, sys_.n),
-                                    gr[0, :1].reshape(-1, sys_.n)]))
+    z0 = np.stack([np.concatenate([l1[i], rng.normal(size=(REACH_RANDOM, horizon, sys_.m))])
+                   for i in range(len(ts))])  # each plant's own l1 starts
+    s0s = np.tile(sys_.x_eq, (len(ts), z0.shape[1], 1))
+    asc, gr = _run(sys_, prior, lam, ts, np.tile(M, (len(ts), 1, 1)), s0s, z0, iters, horizon)
+    runs = [np.concatenate([asc[i].reshape(-1, sys_.n), gr[i, :1].reshape(-1, sys_.n)])
+            for i in range(len(ts))]
     per = np.stack([np.abs(r - sys_.x_eq).max(axis=0) for r in runs])  # [P, n]
     worst = per.max(axis=0)
     return {"reach": worst.tolist(), "reach_per_plant": {f"{t:g}": p.tolist()
@@ -182,6 +198,7 @@ def attack(cert, sys_: SimSystem, prior, lam: float, *, horizon: int = ATTACK_HO
     worst = int(np.argmax([(c.bounds / cert.bounds).max() for c in cs_all]))
     rng = np.random.default_rng(seed)
     rep = {"support_ratio_max": 0.0, "gauge_max": 0.0, "gauge_lower_max": 0.0, "cells": []}
+    cells = []  # per attacked cell: its index, measure, starts, sequences and 3 plants
     for j in sorted({0, len(cs_all) - 1, worst}):
         cs = cs_all[j]
         D = np.vstack([np.eye(n), sys_.K, rng.normal(size=(n_directions, n))])
@@ -191,9 +208,16 @@ def attack(cert, sys_: SimSystem, prior, lam: float, *, horizon: int = ATTACK_HO
                         rng.normal(size=(max(n_starts - 2 * n - 2 * sys_.m, 0), n))])
         s0s = sys_.x_eq + cs.boundary_point(d0[:max(n_starts, 2 * n)])
         z0 = rng.normal(size=(len(s0s), horizon, sys_.m))
-        ts = np.array([cs.plants[0], cs.nominal, cs.plants[1]])
-        asc, gr = _run(sys_, prior, lam, ts, M, s0s, z0, iters, horizon)
-        xs = np.concatenate([asc[..., 1:, :].reshape(-1, n), gr[..., 1:, :].reshape(-1, n)])
+        cells.append((j, M, s0s, z0, [cs.plants[0], cs.nominal, cs.plants[1]]))
+    per = len(cells[0][4])  # all the cells' plants in one call of each search
+    asc, gr = _run(sys_, prior, lam, np.concatenate([c[4] for c in cells]),
+                   np.repeat(np.stack([c[1] for c in cells]), per, axis=0),
+                   np.repeat(np.stack([c[2] for c in cells]), per, axis=0),
+                   np.repeat(np.stack([c[3] for c in cells]), per, axis=0), iters, horizon)
+    for k, (j, M, _, _, _) in enumerate(cells):
+        cs, part = cs_all[j], slice(k * per, (k + 1) * per)
+        xs = np.concatenate([asc[part, :, 1:, :].reshape(-1, n),
+                             gr[part, :, 1:, :].reshape(-1, n)])
         dx = xs - sys_.x_eq
         ratio = np.abs(dx @ M.T).max(axis=1)
         top = np.argsort(ratio)[::-1][:N_EXACT]
@@ -202,8 +226,8 @@ def attack(cert, sys_: SimSystem, prior, lam: float, *, horizon: int = ATTACK_HO
                 "gauge_max": float(max(h for _, h in gauges)),
                 "gauge_lower_max": float(max(lo for lo, _ in gauges))}
         rep["cells"].append(cell)
-        for k in ("support_ratio_max", "gauge_max", "gauge_lower_max"):
-            rep[k] = max(rep[k], cell[k])
+        for key in ("support_ratio_max", "gauge_max", "gauge_lower_max"):
+            rep[key] = max(rep[key], cell[key])
     rep["broken"] = bool(rep["gauge_lower_max"] > 1.0 or rep["support_ratio_max"] > 1.0)
     rep.update(horizon=int(horizon), iters=int(iters), n_starts=int(n_starts))
     return rep

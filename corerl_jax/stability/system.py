@@ -35,6 +35,7 @@ __all__ = ["EQUILIBRIUM_TOL", "MAX_STATE_SIZE", "NoEquilibriumError", "SimSystem
 
 EQUILIBRIUM_TOL = 1e-4  # |f(x*, u0) - x*| on the design model (float32 simulators)
 MAX_STATE_SIZE = 12  # physical states beyond this exceed the method's time budget
+LINEARIZE_BATCH = 8  # plants per compiled Jacobian (the default cells')
 _HI = jax.lax.Precision.HIGHEST  # the prior's K @ obs as the claim states it, in full f32
 
 
@@ -93,8 +94,13 @@ class SimSystem:
     def linearize(self, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``A [P, n, n]``, ``B [P, n, m]`` and the offset ``f_t(x*, u0) - x* [P, n]`` of
         plants ``ts [P]`` (float64 copies of the float32 Jacobians)."""
-        out = _jacobians(_template(self.env), self.params(ts), _f32(self.x_eq), _f32(self.u_eq))
-        return tuple(np.asarray(v, np.float64) for v in out)
+        ts = np.asarray(ts, np.float64).ravel()
+        # padded to a multiple of LINEARIZE_BATCH plants: one compiled Jacobian for the
+        # equilibrium check (1 plant), the reach (2) and the cells (8)
+        padded = np.concatenate([ts, np.full(-len(ts) % LINEARIZE_BATCH, ts[-1])])
+        out = _jacobians(_template(self.env), self.params(padded), _f32(self.x_eq),
+                         _f32(self.u_eq))
+        return tuple(np.asarray(v, np.float64)[: len(ts)] for v in out)
 
     def remainder_max(self, params, A, B, dX, dU) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per cell, the remainder about the cell's ``A [C, n, n]``, ``B [C, n, m]`` over
