@@ -2,12 +2,13 @@
 writes benchmarks/reports/stability_systems.md (and one JSON per system in
 benchmarks/results/stability_systems/).
 
-    python benchmarks/stability_systems.py [--only NAME ...] [--report-only]
+    python benchmarks/stability_systems.py [--only NAME ...] [--warm] [--report-only]
 
 Each system is one run of ``python -m corerl_jax.stability --config CONFIG --method robust
---lams 2,4,16 --json`` in its own process, timed (wall clock and CPU seconds of the
-process) with the machine's load average before and after, since the machine may be
-shared. ``--report-only`` rewrites the report from the stored JSON files.
+--lams 2,4,16 --json`` in its own process with an empty compile cache (a user's first
+run), timed (wall clock and CPU seconds of the process) with the machine's load average
+before and after, since the machine may be shared. ``--warm`` times a second run with
+the programs cached. ``--report-only`` rewrites the report from the stored JSON files.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import platform
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -53,14 +55,16 @@ def _load() -> str:
         return "?"
 
 
-def run_one(name: str, config: str) -> dict:
-    """One CLI run; its JSON plus the timing, the load and the exit line on a refusal."""
+def run_one(name: str, config: str, cache: str) -> dict:
+    """One CLI run with XLA's compile cache in ``cache`` (a fresh folder: a first run's
+    time); its JSON plus the timing, the load and the exit line on a refusal."""
     cmd = [sys.executable, "-m", "corerl_jax.stability", "--config", config, "--method",
            "robust", "--lams", LAMS, "--json"]
     load0, t0 = _load(), time.perf_counter()
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
     p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
-                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+                       env={**env, "PYTHONPATH": str(ROOT), "CORERL_JAX_CACHE_DIR": cache})
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     out = {"name": name, "config": config, "command": "python -m corerl_jax.stability "
            + " ".join(cmd[3:]), "returncode": p.returncode,
@@ -77,6 +81,20 @@ def run_one(name: str, config: str) -> dict:
 
 def _fmt(v) -> str:
     return "–" if v is None else f"{v:.3g}"
+
+
+def _parts(r: dict) -> str:
+    """Where a run's time went, and the warm rerun's time, as far as recorded."""
+    res, out = r.get("result") or {}, ""
+    if "seconds_adversary" in res:
+        cert = sum(p["seconds"] for p in res["per_lam"])
+        out += (f": the env and prior {res['seconds_build']:.0f} s, the certificates"
+                f" {cert:.0f} s, the adversary on every λ at once"
+                f" {res['seconds_adversary']:.0f} s")
+    if "warm_wall_s" in r:
+        out += (f"; run again with the compile cache filled: {r['warm_wall_s']:.0f} s wall"
+                " clock")
+    return out
 
 
 def report(runs: list[dict]) -> str:
@@ -97,7 +115,8 @@ def report(runs: list[dict]) -> str:
         lines += [f"## {r['name']}: {r['what']}", "", f"`{r['command']}`", "",
                   f"Time: {r['wall_s']:.0f} s wall clock, {r['cpu_s']:.0f} CPU seconds"
                   f" ({r['cpus']} cores, load average {r['load_before']} before,"
-                  f" {r['load_after']} after; the build of the env and prior included)."]
+                  f" {r['load_after']} after), compiling every program (an empty compile"
+                  " cache)" + _parts(r) + "."]
         if "result" not in r:
             lines += ["", f"Not run: `{r['error']}`", ""]
             continue
@@ -110,7 +129,7 @@ def report(runs: list[dict]) -> str:
                   f" the design model (masses x {1 + res['mass_error']:g}, lengths x"
                   f" {1 + res['length_error']:g}) in {res['n_cells']} cells.", "",
                   "| λ | certified | state_bound (" + ", ".join(names) + ") | reach |"
-                  " bound / reach | attack: support ratio, gauge | broken | s |",
+                  " bound / reach | attack: support ratio, gauge | broken | certificate s |",
                   "|---|---|---|---|---|---|---|---|"]
         for p in res["per_lam"]:
             sb = p["state_bound"]
@@ -134,13 +153,18 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="*", default=None, help="system names to (re)run")
     ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--warm", action="store_true", help="time a second run of each system"
+                    " with its programs in the compile cache")
     args = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     runs, missing = [], []
     for name, config, what in SYSTEMS:
         path = OUT / f"{name}.json"
         if not args.report_only and (args.only is None or name in args.only):
-            r = run_one(name, config)
+            with tempfile.TemporaryDirectory() as cache:
+                r = run_one(name, config, cache)
+                if args.warm and r["returncode"] == 0:  # again, every program cached
+                    r["warm_wall_s"] = run_one(name, config, cache)["wall_s"]
             path.write_text(json.dumps(r, indent=1) + "\n")
             print(f"{name}: rc {r['returncode']}, {r['wall_s']:.0f} s", flush=True)
         if path.exists():

@@ -161,6 +161,27 @@ def test_adversary_does_not_break_it_and_reaches_close_to_the_bound(pendulum, ce
     assert (ratio >= 1.0).all() and ratio.max() < 1.6  # tight: within 1.6x of the reach
 
 
+def test_all_lambdas_in_one_batch_give_each_ones_own_result(pendulum, certs):
+    # the CLI batches every lambda (and every attacked cell) into one call of each search;
+    # each lambda's reach and attack must be what it gets alone, not its neighbours'
+    _, prior, system = pendulum
+    c4, c16 = certs[4.0], certs[16.0]
+    both = sa.reach_many(system, prior, [4.0, 16.0], [c4.bounds, c16.bounds], horizon=60,
+                         iters=8)
+    for got, lam, c in zip(both, (4.0, 16.0), (c4, c16), strict=True):
+        alone = sa.reach(system, prior, lam, c.bounds, horizon=60, iters=8)
+        np.testing.assert_allclose(got["reach"], alone["reach"], rtol=1e-5)
+    assert both[0]["reach"][0] > 1.5 * both[1]["reach"][0]  # lambda matters: 4 reaches more
+    atts = sa.attack_many([c4, c16], system, prior, horizon=30, iters=6, n_starts=8)
+    for got, c in zip(atts, (c4, c16), strict=True):
+        alone = sa.attack(c, system, prior, c.lam, horizon=30, iters=6, n_starts=8)
+        assert [x["cell"] for x in got["cells"]] == [x["cell"] for x in alone["cells"]]
+        np.testing.assert_allclose(got["support_ratio_max"], alone["support_ratio_max"],
+                                   rtol=1e-5)
+    with pytest.raises(ValueError, match="not the certificate's"):
+        sa.attack(c4, system, prior, 16.0)
+
+
 def test_cli_refuses_a_pd_prior_in_one_line(tmp_path, capsys):
     cfg = tmp_path / "pd.yaml"
     cfg.write_text(BYO_CONFIG.read_text().replace(

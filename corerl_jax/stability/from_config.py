@@ -6,7 +6,8 @@ builds the env and prior exactly as the sweep does (``sweep.make_env`` /
 state-feedback law (``priors.feedback``), takes the plant family from the model error it
 was designed with (``prior.options``' ``model_error`` / ``mass_error`` / ``length_error``,
 with the factory's default, or the prior's own ``LinearFeedback.model_error``), and runs
-``stability.cells`` and ``stability.sim_adversary`` per lambda.
+``stability.cells`` per lambda, then ``stability.sim_adversary`` on all of them at once
+(one horizon: the longest any lambda needs).
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ from corerl_jax.stability import sim_adversary
 from corerl_jax.stability.cells import DEFAULT_CELLS, certify_system
 from corerl_jax.stability.system import SimSystem, sim_system
 
-__all__ = ["design_model_error", "load_system", "run_system"]
+__all__ = ["UNCERTIFIED_HORIZON", "design_model_error", "load_system", "run_system"]
+
+UNCERTIFIED_HORIZON = 300  # the reach's steps at a lambda without a certificate
 
 # The prior kinds whose options name the design model's error, and their defaults.
 _DEFAULT_ERROR = {"lqr_from_sim": "from_sim", "hinf_from_sim": "from_sim", "hinf": "cartpole",
@@ -89,18 +92,28 @@ def run_system(config, lams, *, adversary: bool = True, n_cells: int = DEFAULT_C
     t0 = time.perf_counter()
     cfg, prior, sys_ = load_system(config)
     t_build = time.perf_counter() - t0
-    per = []
-    for lam in lams:
-        t1 = time.perf_counter()
-        cert = certify_system(sys_, float(lam), n_cells=n_cells, seed=seed)
-        rep = att = None
-        if adversary and lam > 0:
-            horizon = sim_adversary.reach_horizon(cert) if cert.certified else 300
-            rep = sim_adversary.reach(sys_, prior, float(lam), cert.bounds, horizon=horizon,
-                                      seed=seed)
-            if cert.certified:
-                att = sim_adversary.attack(cert, sys_, prior, float(lam), seed=seed)
-        per.append(finite(_lam_json(sys_, cert, rep, att, time.perf_counter() - t1)))
+    certs = [certify_system(sys_, float(lam), n_cells=n_cells, seed=seed) for lam in lams]
+    t1 = time.perf_counter()
+    reps: list = [None] * len(certs)
+    atts: list = [None] * len(certs)
+    if adversary:  # every lambda in one batch: one compile and one call of each search
+        live = [k for k, c in enumerate(certs) if c.lam > 0]
+        if live:
+            horizon = max(sim_adversary.reach_horizon(certs[k]) if certs[k].certified
+                          else UNCERTIFIED_HORIZON for k in live)
+            for k, rep in zip(live, sim_adversary.reach_many(
+                    sys_, prior, [certs[k].lam for k in live],
+                    [certs[k].bounds for k in live], horizon=horizon, seed=seed),
+                    strict=True):
+                reps[k] = rep
+        certified = [k for k, c in enumerate(certs) if c.certified]
+        if certified:
+            for k, att in zip(certified, sim_adversary.attack_many(
+                    [certs[k] for k in certified], sys_, prior, seed=seed), strict=True):
+                atts[k] = att
+    t_adv = time.perf_counter() - t1
+    per = [finite(_lam_json(sys_, c, r, a, c.seconds))
+           for c, r, a in zip(certs, reps, atts, strict=True)]
     fb = sys_.feedback
     return {
         "method": "robust", "env": cfg.env.name, "prior": cfg.prior.kind,
@@ -111,6 +124,7 @@ def run_system(config, lams, *, adversary: bool = True, n_cells: int = DEFAULT_C
         "action_high": fb.high.tolist(), "mass_error": sys_.mass_error,
         "length_error": sys_.length_error, "n_cells": int(n_cells) if sys_.segment else 1,
         "lams": [float(v) for v in lams], "seconds_build": t_build,
+        "seconds_adversary": t_adv,
         "seconds": time.perf_counter() - t0, "per_lam": per,
         "certified": [p["certified"] for p in per],
         "state_bound": [p["state_bound"] for p in per],

@@ -32,7 +32,7 @@ import numpy as np
 from corerl_jax.priors import from_sim
 from corerl_jax.stability.system import SimSystem
 
-__all__ = ["attack", "reach", "reach_horizon"]
+__all__ = ["attack", "attack_many", "reach", "reach_horizon", "reach_many"]
 
 ATTACK_HORIZON = 100
 ATTACK_ITERS = 40
@@ -62,12 +62,12 @@ def _measure(M, x_eq, xs):
 
 @functools.partial(jax.jit, static_argnums=(0, 10))
 def _ascent(env, stack, prior, lam, M, x_eq, s0s, z0, low, high, iters):
-    """Gradient ascent on ``max_t measure``, per plant ``p`` with its own measure ``M[p]``,
-    starts ``s0s[p]`` and sequences ``z0[p]``: the best iterate's trajectories
+    """Gradient ascent on ``max_t measure``, per plant ``p`` with its own ``lam[p]``,
+    measure ``M[p]``, starts ``s0s[p]`` and sequences ``z0[p]``: the best iterate's trajectories
     ``[P, S, T + 1, n]`` (one program: the forward pass of each gradient scores it)."""
     mid, half = (low + high) / 2, (high - low) / 2
 
-    def per_plant(p, M, s0s, z0):
+    def per_plant(p, lam, M, s0s, z0):
         e = from_sim.with_params(env, p)
 
         def traj(s0, z):
@@ -96,16 +96,16 @@ def _ascent(env, stack, prior, lam, M, x_eq, s0s, z0, low, high, iters):
 
         return jax.vmap(one)(s0s, z0)
 
-    return jax.vmap(per_plant)(stack, M, s0s, z0)
+    return jax.vmap(per_plant)(stack, lam, M, s0s, z0)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 9))
 def _greedy(env, stack, prior, lam, M, x_eq, s0s, corners, low, horizon):
-    """The greedy bang-bang learner, per plant with its own ``M[p]`` and starts
+    """The greedy bang-bang learner, per plant with its own ``lam[p]``, ``M[p]`` and starts
     ``s0s[p]``: trajectories ``[P, S, T + 1, n]``."""
     high = jnp.max(corners, axis=0)
 
-    def per_plant(p, M, s0s):
+    def per_plant(p, lam, M, s0s):
         e = from_sim.with_params(env, p)
 
         def one(s0):
@@ -120,7 +120,7 @@ def _greedy(env, stack, prior, lam, M, x_eq, s0s, corners, low, horizon):
 
         return jax.vmap(one)(s0s)
 
-    return jax.vmap(per_plant)(stack, M, s0s)
+    return jax.vmap(per_plant)(stack, lam, M, s0s)
 
 
 def _bounds(sys_: SimSystem):
@@ -130,18 +130,18 @@ def _bounds(sys_: SimSystem):
     return low, high, jnp.asarray(corners, jnp.float32)
 
 
-def _run(sys_, prior, lam, ts, M, s0s, z0, iters, horizon):
-    """Both searches on plants ``ts [P]``, each with its measure ``M [P, D, n]``, starts
-    ``s0s [P, S, n]`` and sequences ``z0 [P, S, T, m]``, in ONE call of each program (a
-    step of a small system costs its kernels' launches, not its batch): the ascent's and
-    the greedy learner's trajectories ``[P, S, T + 1, n]`` (float64)."""
+def _run(sys_, prior, lams, ts, M, s0s, z0, iters, horizon):
+    """Both searches on plants ``ts [P]``, each with its ``lams [P]``, measure ``M [P, D, n]``,
+    starts ``s0s [P, S, n]`` and sequences ``z0 [P, S, T, m]``, in ONE call of each program
+    (a step of a small system costs its kernels' launches more than its batch): the
+    ascent's and the greedy learner's trajectories ``[P, S, T + 1, n]`` (float64)."""
     low, high, corners = _bounds(sys_)
     stack = sys_.params(ts)
     f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
     env = from_sim._template(sys_.env)
-    asc = _ascent(env, stack, prior, f32(lam), f32(M), f32(sys_.x_eq), f32(s0s), f32(z0),
+    asc = _ascent(env, stack, prior, f32(lams), f32(M), f32(sys_.x_eq), f32(s0s), f32(z0),
                   low, high, int(iters))
-    gr = _greedy(env, stack, prior, f32(lam), f32(M), f32(sys_.x_eq), f32(s0s), corners,
+    gr = _greedy(env, stack, prior, f32(lams), f32(M), f32(sys_.x_eq), f32(s0s), corners,
                  low, int(horizon))
     return np.asarray(asc, np.float64), np.asarray(gr, np.float64)
 
@@ -167,55 +167,76 @@ def _l1_starts(sys_, lam, ts, horizon):
     return np.stack(out)
 
 
+def reach_many(sys_: SimSystem, prior, lams, bounds=None, *, horizon: int = 300,
+               iters: int = REACH_ITERS, seed: int = 0) -> list[dict[str, Any]]:
+    """:func:`reach` at every ``lams[k]`` with ``bounds[k]`` (None: default scale), all in
+    one call of each search (one compile, one batch); the same result per lam as alone."""
+    ts = np.array([0.0, 1.0]) if sys_.segment else np.zeros(1)
+    bounds = [None] * len(lams) if bounds is None else list(bounds)
+    P, scales, z0s = len(ts), [], []
+    for lam, b in zip(lams, bounds, strict=True):
+        scales.append(np.ones(sys_.n) if b is None else np.maximum(np.asarray(b), 1e-12))
+        l1 = _l1_starts(sys_, float(lam), ts, horizon)  # [P, 2n, T, m]
+        rng = np.random.default_rng(seed)
+        z0s += [np.concatenate([l1[i], rng.normal(size=(REACH_RANDOM, horizon, sys_.m))])
+                for i in range(P)]  # each plant's own l1 starts
+    z0 = np.stack(z0s)
+    lam_p = np.repeat(np.asarray(lams, np.float64), P)
+    M = np.repeat(np.stack([np.diag(1.0 / sc) for sc in scales]), P, axis=0)
+    s0s = np.tile(sys_.x_eq, (len(z0), z0.shape[1], 1))
+    asc, gr = _run(sys_, prior, lam_p, np.tile(ts, len(lams)), M, s0s, z0, iters, horizon)
+    out = []
+    for k, scale in enumerate(scales):
+        runs = [np.concatenate([asc[k * P + i].reshape(-1, sys_.n),
+                                gr[k * P + i, :1].reshape(-1, sys_.n)]) for i in range(P)]
+        per = np.stack([np.abs(r - sys_.x_eq).max(axis=0) for r in runs])  # [P, n]
+        worst = per.max(axis=0)
+        out.append({"reach": worst.tolist(),
+                    "reach_per_plant": {f"{t:g}": p.tolist() for t, p in zip(ts, per,
+                                                                              strict=True)},
+                    "reach_horizon": int(horizon),
+                    "reach_fraction": float((worst / scale).max())})
+    return out
+
+
 def reach(sys_: SimSystem, prior, lam: float, bounds=None, *, horizon: int = 300,
           iters: int = REACH_ITERS, seed: int = 0) -> dict[str, Any]:
     """The largest ``|x_i - x*_i|`` a learner reaches from ``x*`` (see the module), on the
     true simulator (t = 0) and the design model (t = 1, when the family is a segment).
     ``bounds``: the certified ones (the ascent's scale; default ones)."""
-    ts = np.array([0.0, 1.0]) if sys_.segment else np.zeros(1)
-    scale = np.ones(sys_.n) if bounds is None else np.maximum(np.asarray(bounds), 1e-12)
-    M = np.diag(1.0 / scale)
-    l1 = _l1_starts(sys_, lam, ts, horizon)  # [P, 2n, T, m]
-    rng = np.random.default_rng(seed)
-    z0 = np.stack([np.concatenate([l1[i], rng.normal(size=(REACH_RANDOM, horizon, sys_.m))])
-                   for i in range(len(ts))])  # each plant's own l1 starts
-    s0s = np.tile(sys_.x_eq, (len(ts), z0.shape[1], 1))
-    asc, gr = _run(sys_, prior, lam, ts, np.tile(M, (len(ts), 1, 1)), s0s, z0, iters, horizon)
-    runs = [np.concatenate([asc[i].reshape(-1, sys_.n), gr[i, :1].reshape(-1, sys_.n)])
-            for i in range(len(ts))]
-    per = np.stack([np.abs(r - sys_.x_eq).max(axis=0) for r in runs])  # [P, n]
-    worst = per.max(axis=0)
-    return {"reach": worst.tolist(), "reach_per_plant": {f"{t:g}": p.tolist()
-                                                         for t, p in zip(ts, per, strict=True)},
-            "reach_horizon": int(horizon), "reach_fraction": float((worst / scale).max())}
+    return reach_many(sys_, prior, [lam], [bounds], horizon=horizon, iters=iters, seed=seed)[0]
 
 
-def attack(cert, sys_: SimSystem, prior, lam: float, *, horizon: int = ATTACK_HORIZON,
-           iters: int = ATTACK_ITERS, n_starts: int = ATTACK_STARTS, n_directions: int = 48,
-           seed: int = 0) -> dict[str, Any]:
-    """Try to drive a state of a certified cell's set out of it (see the module)."""
-    n, cs_all = sys_.n, cert.cells
-    worst = int(np.argmax([(c.bounds / cert.bounds).max() for c in cs_all]))
-    rng = np.random.default_rng(seed)
-    rep = {"support_ratio_max": 0.0, "gauge_max": 0.0, "gauge_lower_max": 0.0, "cells": []}
-    cells = []  # per attacked cell: its index, measure, starts, sequences and 3 plants
-    for j in sorted({0, len(cs_all) - 1, worst}):
-        cs = cs_all[j]
-        D = np.vstack([np.eye(n), sys_.K, rng.normal(size=(n_directions, n))])
-        D /= np.linalg.norm(D, axis=1, keepdims=True)
-        M = D / cs.support(D)[:, None]
-        d0 = np.vstack([np.eye(n), -np.eye(n), sys_.K, -sys_.K,
-                        rng.normal(size=(max(n_starts - 2 * n - 2 * sys_.m, 0), n))])
-        s0s = sys_.x_eq + cs.boundary_point(d0[:max(n_starts, 2 * n)])
-        z0 = rng.normal(size=(len(s0s), horizon, sys_.m))
-        cells.append((j, M, s0s, z0, [cs.plants[0], cs.nominal, cs.plants[1]]))
-    per = len(cells[0][4])  # all the cells' plants in one call of each search
-    asc, gr = _run(sys_, prior, lam, np.concatenate([c[4] for c in cells]),
-                   np.repeat(np.stack([c[1] for c in cells]), per, axis=0),
-                   np.repeat(np.stack([c[2] for c in cells]), per, axis=0),
-                   np.repeat(np.stack([c[3] for c in cells]), per, axis=0), iters, horizon)
-    for k, (j, M, _, _, _) in enumerate(cells):
-        cs, part = cs_all[j], slice(k * per, (k + 1) * per)
+def attack_many(certs, sys_: SimSystem, prior, *, horizon: int = ATTACK_HORIZON,
+                iters: int = ATTACK_ITERS, n_starts: int = ATTACK_STARTS,
+                n_directions: int = 48, seed: int = 0) -> list[dict[str, Any]]:
+    """:func:`attack` on every certificate of ``certs`` (each at its own ``lam``), all in
+    one call of each search; the same result per certificate as alone."""
+    n = sys_.n
+    cells = []  # per attacked cell: its certificate, index, measure, starts, sequences
+    for c, cert in enumerate(certs):
+        cs_all = cert.cells
+        worst = int(np.argmax([(cs.bounds / cert.bounds).max() for cs in cs_all]))
+        rng = np.random.default_rng(seed)
+        for j in sorted({0, len(cs_all) - 1, worst}):
+            cs = cs_all[j]
+            D = np.vstack([np.eye(n), sys_.K, rng.normal(size=(n_directions, n))])
+            D /= np.linalg.norm(D, axis=1, keepdims=True)
+            M = D / cs.support(D)[:, None]
+            d0 = np.vstack([np.eye(n), -np.eye(n), sys_.K, -sys_.K,
+                            rng.normal(size=(max(n_starts - 2 * n - 2 * sys_.m, 0), n))])
+            s0s = sys_.x_eq + cs.boundary_point(d0[:max(n_starts, 2 * n)])
+            z0 = rng.normal(size=(len(s0s), horizon, sys_.m))
+            cells.append((c, j, M, s0s, z0, [cs.plants[0], cs.nominal, cs.plants[1]]))
+    per = 3  # plants per cell: its two ends and its middle
+    rep = lambda a: np.repeat(np.stack(a), per, axis=0)  # noqa: E731
+    asc, gr = _run(sys_, prior, rep([float(certs[c[0]].lam) for c in cells]),
+                   np.concatenate([c[5] for c in cells]), rep([c[2] for c in cells]),
+                   rep([c[3] for c in cells]), rep([c[4] for c in cells]), iters, horizon)
+    reports = [{"support_ratio_max": 0.0, "gauge_max": 0.0, "gauge_lower_max": 0.0,
+                "cells": []} for _ in certs]
+    for k, (c, j, M, _, _, _) in enumerate(cells):
+        cs, part, r = certs[c].cells[j], slice(k * per, (k + 1) * per), reports[c]
         xs = np.concatenate([asc[part, :, 1:, :].reshape(-1, n),
                              gr[part, :, 1:, :].reshape(-1, n)])
         dx = xs - sys_.x_eq
@@ -225,9 +246,21 @@ def attack(cert, sys_: SimSystem, prior, lam: float, *, horizon: int = ATTACK_HO
         cell = {"cell": j, "plants": list(cs.plants), "support_ratio_max": float(ratio.max()),
                 "gauge_max": float(max(h for _, h in gauges)),
                 "gauge_lower_max": float(max(lo for lo, _ in gauges))}
-        rep["cells"].append(cell)
+        r["cells"].append(cell)
         for key in ("support_ratio_max", "gauge_max", "gauge_lower_max"):
-            rep[key] = max(rep[key], cell[key])
-    rep["broken"] = bool(rep["gauge_lower_max"] > 1.0 or rep["support_ratio_max"] > 1.0)
-    rep.update(horizon=int(horizon), iters=int(iters), n_starts=int(n_starts))
-    return rep
+            r[key] = max(r[key], cell[key])
+    for r in reports:
+        r["broken"] = bool(r["gauge_lower_max"] > 1.0 or r["support_ratio_max"] > 1.0)
+        r.update(horizon=int(horizon), iters=int(iters), n_starts=int(n_starts))
+    return reports
+
+
+def attack(cert, sys_: SimSystem, prior, lam: float, *, horizon: int = ATTACK_HORIZON,
+           iters: int = ATTACK_ITERS, n_starts: int = ATTACK_STARTS, n_directions: int = 48,
+           seed: int = 0) -> dict[str, Any]:
+    """Try to drive a state of a certified cell's set out of it (see the module);
+    ``lam``: the certificate's."""
+    if float(lam) != float(cert.lam):
+        raise ValueError(f"attack: lam {lam} is not the certificate's ({cert.lam})")
+    return attack_many([cert], sys_, prior, horizon=horizon, iters=iters, n_starts=n_starts,
+                       n_directions=n_directions, seed=seed)[0]
