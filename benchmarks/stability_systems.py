@@ -110,7 +110,13 @@ def report(runs: list[dict]) -> str:
              " boundary (largest support ratio and exact gauge reached, > 1 = broken).",
              "", "The remainder bounds are sampled (every box vertex and uniform points, the"
              " cells' end and middle plants; re-checked on twice as many): that the sampled"
-             " maximum is the maximum is the method's assumption (docs/stability.md).", ""]
+             " maximum is the maximum is the method's assumption (docs/stability.md).", "",
+             "The adversary takes 20 gradient steps in each search"
+             " (`sim_adversary.ATTACK_ITERS`, `REACH_ITERS`). More did not search better:"
+             " on the cartpole and the pendulum at λ = 4 and 16, the attack's support ratios"
+             " and gauges were the same to 6 digits at 10, 20 and 40 steps, and the reach was"
+             " the same (pendulum) or larger (cartpole: |x1| 0.676 at 30 steps, 0.713 at 15,"
+             " against 0.618 at 60) with fewer steps. Every λ is searched in one batch.", ""]
     for r in runs:
         lines += [f"## {r['name']}: {r['what']}", "", f"`{r['command']}`", "",
                   f"Time: {r['wall_s']:.0f} s wall clock, {r['cpu_s']:.0f} CPU seconds"

@@ -106,7 +106,7 @@ def run_system(config, lams, *, adversary: bool = True, n_cells: int = DEFAULT_C
                     [certs[k].bounds for k in live], horizon=horizon, seed=seed),
                     strict=True):
                 reps[k] = rep
-        certified = [k for k, c in enumerate(certs) if c.certified]
+        certified = [k for k in live if certs[k].certified]
         if certified:
             for k, att in zip(certified, sim_adversary.attack_many(
                     [certs[k] for k in certified], sys_, prior, seed=seed), strict=True):

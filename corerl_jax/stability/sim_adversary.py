@@ -35,9 +35,13 @@ from corerl_jax.stability.system import SimSystem
 __all__ = ["attack", "attack_many", "reach", "reach_horizon", "reach_many"]
 
 ATTACK_HORIZON = 100
-ATTACK_ITERS = 40
+# Gradient steps. More did not search better: on the cartpole and the extending.md
+# pendulum, the attack's support ratios were the same at 10, 20 and 40 steps and the
+# reach the same or larger at 15 and 30 than at 60 (benchmarks/reports/stability_systems.md);
+# each step is a gradient through the whole horizon, most of a simulator's minutes.
+ATTACK_ITERS = 20
 ATTACK_STARTS = 16
-REACH_ITERS = 60
+REACH_ITERS = 20
 REACH_RANDOM = 2
 N_EXACT = 6
 
