@@ -28,12 +28,12 @@ def _scan_steps(batch: int) -> int:
 
 
 def _side(f, state, key, work: int):
-    """A side for :func:`benchlib.alternate_pairs`: the better of 3 calls of the compiled ``f``
-    (one preempted call would otherwise decide a round)."""
+    """A side for :func:`benchlib.alternate_pairs`: one timed call of the compiled ``f``, after
+    one untimed call."""
     import jax
 
     jax.block_until_ready(f(state, key))
-    return lambda: work / min(benchlib.timed(lambda: jax.block_until_ready(f(state, key)), 3))
+    return benchlib.rate(lambda: jax.block_until_ready(f(state, key)), work)
 
 
 def ours(batch: int, steps: int):
@@ -110,6 +110,8 @@ def numpy_loop(steps: int):
 
 
 ROUNDS = {"smoke": 3, "quick": 9, "full": 11}  # after one warm-up round
+BEST_OF = 3  # each side the best of 3 calls, the pair's sides taking turns (a b a b a b):
+            # one preempted call would otherwise decide a round
 
 
 def run(mode: str) -> dict:
@@ -134,7 +136,7 @@ def run(mode: str) -> dict:
         {"smoke": 200, "quick": 2000, "full": 20000}[mode])
     pairs = [(f"ours_{b}", f"gymnax_{b}") if f"gymnax_{b}" in sides else (f"ours_{b}",)
              for b in batches] + [("ours_1024", "numpy")]
-    rounds, ratios = benchlib.alternate_pairs(sides, pairs, ROUNDS[mode])
+    rounds, ratios = benchlib.alternate_pairs(sides, pairs, ROUNDS[mode], best_of=BEST_OF)
     res["rounds_rates"], res["rounds_ratios"] = rounds, ratios
     rows = []
     for b in batches:

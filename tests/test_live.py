@@ -17,7 +17,7 @@ from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax import results
 from corerl_jax.sweep import live, trackers
-from corerl_jax.sweep.outputs import result_columns
+from corerl_jax.sweep.rows import result_columns
 
 TINY = "tests/configs/tiny.yaml"
 SCALARS = ("episode_return", "prior_return", "improvement", "lam_mean", "eval_return",

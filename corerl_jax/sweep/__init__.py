@@ -45,7 +45,8 @@ _EXPORTS = {
     "runner": ("SweepOutput", "SweepInterruptedError", "SHARD_DIR", "Prepared", "prepare",
                "checkpoint_record", "copy_local_rows", "local_rows", "merge_shards", "run",
                "run_chunks", "start_checkpoints", "gather_processes", "stack_metrics"),
-    "outputs": ("OUTPUT_FILES", "result_columns", "meta", "write_outputs"),
+    "outputs": ("OUTPUT_FILES", "meta", "write_outputs"),
+    "rows": ("result_columns",),
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 _CLI = ("main", "build_parser", "apply_overrides", "check_out_dir", "make_out_dir",

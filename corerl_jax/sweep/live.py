@@ -1,7 +1,7 @@
 """A running sweep's outputs, updated after every chunk: results.csv, progress.json, trackers.
 
 ``results.csv`` holds the rows of every finished episode (the columns of
-:func:`corerl_jax.sweep.outputs.result_columns`), rewritten atomically, so a reader (``python
+:func:`corerl_jax.sweep.rows.result_columns`), rewritten atomically, so a reader (``python
 -m corerl_jax.plot OUT``, :func:`corerl_jax.load`) never sees a partial file. The host cost
 stays small: each chunk formats only its new rows, appended to an in-memory table of lines
 per run, and the file is rewritten only when the last rewrite took at most
@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from corerl_jax import results
+from corerl_jax.sweep.rows import result_columns
 
 PROGRESS_FILE = "progress.json"
 REWRITE_BUDGET = 20  # rewrite results.csv at most once per 20 rewrite-durations (<= 5 %)
@@ -81,8 +82,6 @@ class LiveOutputs:
         metrics = new_metrics(self.sw, gathered, e0, e1)
         if log and self.trackers is not None:
             self.trackers.log_episodes(metrics, e0)
-        from corerl_jax.sweep.outputs import result_columns
-
         view = types.SimpleNamespace(cfg=self.sw.cfg, variants=self.sw.plan.variants,
                                      points=self.sw.plan.points, metrics=metrics)
         lines = results.csv_lines(result_columns(view, first_episode=e0), where="results.csv")

@@ -12,8 +12,9 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from corerl_jax import cpu_lowering, program_cache
 from corerl_jax import grid as grid_lib
+from corerl_jax import program_cache
+from envs_jax import xla_cpu
 
 
 @dataclasses.dataclass
@@ -80,11 +81,11 @@ def compile_programs(prog: Compiled, init_args: tuple, chunk_args, *, context, f
     (Python, one core), so the two overlap; the programs are the ones a sequential start
     builds, so results are identical. (Compiling init while the chunk compiles gains
     nothing on 2 cores: XLA's compile of the chunk already keeps about 1.6 of them busy.)
-    Both are lowered with :func:`corerl_jax.cpu_lowering.unrolled_threefry`.
+    Both are lowered with :func:`envs_jax.xla_cpu.unrolled_threefry`.
     """
     t0 = time.perf_counter()
     log("compile 1/2: tracing the init program; compiling and running it on a second thread")
-    with cpu_lowering.unrolled_threefry(), concurrent.futures.ThreadPoolExecutor(1) as pool:
+    with xla_cpu.unrolled_threefry(), concurrent.futures.ThreadPoolExecutor(1) as pool:
         init_lowered = prog.init.lower(*init_args)
         init_done = pool.submit(lambda: init_lowered.compile()(*init_args))
         try:
