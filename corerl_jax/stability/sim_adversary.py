@@ -134,19 +134,21 @@ def _bounds(sys_: SimSystem):
     return low, high, jnp.asarray(corners, jnp.float32)
 
 
-def _run(sys_, prior, lams, ts, M, s0s, z0, iters, horizon):
+def _run(sys_, prior, lams, ts, M, s0s, z0, iters, horizon, greedy_starts=None):
     """Both searches on plants ``ts [P]``, each with its ``lams [P]``, measure ``M [P, D, n]``,
     starts ``s0s [P, S, n]`` and sequences ``z0 [P, S, T, m]``, in ONE call of each program
     (a step of a small system costs its kernels' launches more than its batch): the
-    ascent's and the greedy learner's trajectories ``[P, S, T + 1, n]`` (float64)."""
+    ascent's and the greedy learner's trajectories ``[P, S, T + 1, n]`` (float64). The
+    greedy learner is deterministic: ``greedy_starts = k`` runs it from the first k starts
+    only (the reach's starts are all ``x*``)."""
     low, high, corners = _bounds(sys_)
     stack = sys_.params(ts)
     f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
     env = from_sim._template(sys_.env)
     asc = _ascent(env, stack, prior, f32(lams), f32(M), f32(sys_.x_eq), f32(s0s), f32(z0),
                   low, high, int(iters))
-    gr = _greedy(env, stack, prior, f32(lams), f32(M), f32(sys_.x_eq), f32(s0s), corners,
-                 low, int(horizon))
+    gr = _greedy(env, stack, prior, f32(lams), f32(M), f32(sys_.x_eq),
+                 f32(s0s[:, :greedy_starts]), corners, low, int(horizon))
     return np.asarray(asc, np.float64), np.asarray(gr, np.float64)
 
 
@@ -188,11 +190,12 @@ def reach_many(sys_: SimSystem, prior, lams, bounds=None, *, horizon: int = 300,
     lam_p = np.repeat(np.asarray(lams, np.float64), P)
     M = np.repeat(np.stack([np.diag(1.0 / sc) for sc in scales]), P, axis=0)
     s0s = np.tile(sys_.x_eq, (len(z0), z0.shape[1], 1))
-    asc, gr = _run(sys_, prior, lam_p, np.tile(ts, len(lams)), M, s0s, z0, iters, horizon)
+    asc, gr = _run(sys_, prior, lam_p, np.tile(ts, len(lams)), M, s0s, z0, iters, horizon,
+                   greedy_starts=1)
     out = []
     for k, scale in enumerate(scales):
         runs = [np.concatenate([asc[k * P + i].reshape(-1, sys_.n),
-                                gr[k * P + i, :1].reshape(-1, sys_.n)]) for i in range(P)]
+                                gr[k * P + i].reshape(-1, sys_.n)]) for i in range(P)]
         per = np.stack([np.abs(r - sys_.x_eq).max(axis=0) for r in runs])  # [P, n]
         worst = per.max(axis=0)
         out.append({"reach": worst.tolist(),
