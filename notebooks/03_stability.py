@@ -102,14 +102,14 @@ from corerl_jax.hostdevices import configure_host_devices
 configure_host_devices([])
 
 import dataclasses
-import time
 
 import jax
 import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Image, Markdown, display
 
-from corerl_jax import config, results, sweep
+import corerl_jax
+from corerl_jax import config, results
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "03_stability"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -118,18 +118,6 @@ print(jax.devices())
 
 
 # %%
-def run_sweep(cfg, out_dir):
-    """Run a sweep (one compiled program), write results.csv and the figures to out_dir."""
-    cfg = config.validate(cfg)
-    t0 = time.perf_counter()
-    out = sweep.run(cfg, progress=True)
-    sweep.write_outputs(out, out_dir)
-    print(f"compiled in {out.compile_seconds:.0f} s, ran in {out.run_seconds:.0f} s"
-          f" ({out.env_steps / out.run_seconds:,.0f} env steps/s); total"
-          f" {time.perf_counter() - t0:.0f} s -> {out_dir.name}/")
-    return results.read_csv(out_dir)
-
-
 def seed_episode(cols, mask, column):
     """(episodes [E], values [S, E]) of one column for the rows in mask (NaN if missing)."""
     seeds, eps = np.unique(cols["seed"][mask]), np.unique(cols["episode"][mask])
@@ -176,10 +164,8 @@ else:
     cfg = config.load(ROOT / "configs" / "cartpole_ddpg.yaml")
     cfg = dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, adaptive=False))
 # run with out_dir: the checkpoints keep the replay buffers (the visited states)
-t0 = time.perf_counter()
-out = sweep.run(config.validate(cfg), progress=True, out_dir=OUT, overwrite=True)
-sweep.write_outputs(out, OUT)
-print(f"ran in {time.perf_counter() - t0:.0f} s -> {OUT.name}/")
+res = corerl_jax.run(cfg, out=OUT, overwrite=True)
+print(f"ran in {res.meta['run_seconds']:.0f} s -> {OUT.name}/")
 cols = results.read_csv(OUT)
 lams = sorted({float(v) for v in cols["lam"][cols["lam_mode"] == "fixed"]})
 

@@ -100,7 +100,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Image, Markdown, display
 
-from corerl_jax import config, results, stats, sweep
+import corerl_jax
+from corerl_jax import config, results, stats
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "04_car_following"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -251,14 +252,11 @@ display(Markdown("\n".join(rows)))
 
 # %%
 def run_sweep(cfg, out_dir):
-    """Run a sweep (one compiled program), write results.csv and the figures to out_dir."""
-    cfg = config.validate(cfg)
-    t0 = time.perf_counter()
-    out = sweep.run(cfg, progress=True)
-    sweep.write_outputs(out, out_dir)
-    print(f"compiled in {out.compile_seconds:.0f} s, ran in {out.run_seconds:.0f} s"
-          f" ({out.env_steps / out.run_seconds:,.0f} env steps/s); total"
-          f" {time.perf_counter() - t0:.0f} s -> {out_dir.name}/")
+    """Run a sweep (one compiled program) into out_dir: results.csv, summary.csv, figures."""
+    res = corerl_jax.run(cfg, out=out_dir, overwrite=True)
+    m = res.meta
+    print(f"compiled in {m['compile_seconds']:.0f} s, ran in {m['run_seconds']:.0f} s"
+          f" ({m['env_steps_per_second']:,.0f} env steps/s) -> {out_dir.name}/")
     return results.read_csv(out_dir)
 
 

@@ -297,7 +297,7 @@ def test_a_corrupt_newest_checkpoint_falls_back_to_an_intact_one_identically(tmp
             np.testing.assert_array_equal(out.metrics[name], value, err_msg=name)
 
 
-def test_a_full_disk_at_a_checkpoint_is_one_line_exit_3_and_keeps_the_older_one(
+def test_a_full_disk_at_a_checkpoint_is_one_line_exit_4_and_keeps_the_older_one(
         tmp_path, capsys, monkeypatch):
     import errno
 
