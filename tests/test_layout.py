@@ -112,3 +112,10 @@ def test_no_measurement_diary_in_readme_configs_or_library():
              *(p for p, _ in _modules().values())]
     dated = [str(p.relative_to(ROOT)) for p in files if "UTC" in p.read_text()]
     assert dated == []
+
+
+def test_envs_jax_imports_nothing_of_corerl_jax():
+    graph = import_graph()
+    upward = {m: sorted(d for d in deps if d.startswith("corerl_jax"))
+              for m, deps in graph.items() if m.startswith("envs_jax")}
+    assert {m: d for m, d in upward.items() if d} == {}
