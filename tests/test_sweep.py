@@ -205,13 +205,15 @@ def _popen(*args, log: Path):
 
 
 @pytest.mark.cli
-def test_sigkill_at_a_random_moment_then_sigterm_then_resume_is_identical(reference, tmp_path,
-                                                                          capsys):
-    ref_dir, ref = reference
+def test_sigkill_at_a_random_moment_then_sigterm_then_resume_is_identical(tmp_path, capsys):
+    # 40 one-episode chunks: long enough that neither stop can come after the end (with the
+    # tiny config's 6 the sweep sometimes finished first and the test skipped its checks)
+    longer = ("--no-progress", "--host-devices", "1", "--episodes", "40")
+    ref_dir = tmp_path / "reference"
+    ref = _cli(TINY, "--out", str(ref_dir), "--no-figures", *longer)
     assert ref.returncode == 0, ref.stderr
     out = tmp_path / "out"
-    args = (TINY, "--out", str(out), "--no-progress", "--host-devices", "1",
-            "--checkpoint-every", "1")
+    args = (TINY, "--out", str(out), *longer, "--checkpoint-every", "1")
     rng = random.Random()  # a random moment: results must not depend on it
     # 1. SIGKILL at a random moment after the first checkpoint
     proc = _popen(*args, log=tmp_path / "kill.log")
@@ -219,9 +221,7 @@ def test_sigkill_at_a_random_moment_then_sigterm_then_resume_is_identical(refere
     time.sleep(rng.uniform(0.0, 0.3))
     proc.kill()
     proc.wait(timeout=60)
-    if proc.returncode == 0:
-        pytest.skip("the sweep finished before the kill")  # a very fast machine
-    assert proc.returncode == -signal.SIGKILL
+    assert proc.returncode == -signal.SIGKILL, "the sweep finished before the kill"
     assert not (out / "meta.json").exists()  # unfinished (results.csv: the chunks so far)
     # 2. resume, and stop it with SIGTERM (a cluster's preemption): it finishes the chunk,
     # checkpoints and says how to resume, leaving no temporary folder
@@ -231,8 +231,6 @@ def test_sigkill_at_a_random_moment_then_sigterm_then_resume_is_identical(refere
     proc.send_signal(signal.SIGTERM)
     proc.wait(timeout=300)
     err = (tmp_path / "sigterm.log").read_text()
-    if proc.returncode == 0:
-        pytest.skip("the sweep finished before the signal")
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert "interrupted after chunk" in err and "--resume" in err
     # the whole command, the run's own flags included
