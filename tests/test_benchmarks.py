@@ -289,3 +289,16 @@ def test_loop_kernels_counts_each_loop_body_and_its_trips():
     assert loop_kernels.kernels(text) >= ls[0]["kernels"]
     names = loop_kernels.kernels_by_name(text, ls[0]["body"], 5)
     assert sum(n for _, n in names) == ls[0]["kernels"]
+
+
+def test_the_readme_table_shows_every_headline_ratio_the_suite_writes():
+    # docs/make_tables.py keeps its own wording of the keys benchlib.HEADLINE_KEYS writes to
+    # bench.json; a key missing there would silently drop its row from the README
+    spec = importlib.util.spec_from_file_location("make_tables", ROOT / "docs" / "make_tables.py")
+    make_tables = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("make_tables", make_tables)
+    spec.loader.exec_module(make_tables)
+    written = {key: section for key, section, _ in benchlib.HEADLINE_KEYS
+               if not key.endswith("_per_s")}  # absolute rates are not the table's
+    shown = {key: section for key, section, *_ in make_tables.HEADLINE}
+    assert shown == written
