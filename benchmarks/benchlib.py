@@ -111,19 +111,24 @@ def median(xs) -> float:
 
 
 HEADLINE_KEYS = (  # (key, section, what: ours / theirs), in bench.json and bench.md
-    ("speedup_vs_sequential", "sweep", "DDPG grid vs the same learner one run at a time"),
-    ("speedup_vs_python_loop", "sweep", "DDPG grid vs a per-step Python loop (original's style)"),
-    ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run"),
+    ("speedup_vs_sequential", "sweep", "DDPG grid vs the same learner one run at a time per"
+     " core"),
+    ("speedup_vs_python_loop", "sweep", "DDPG grid vs a per-step Python loop (original's style),"
+     " one per core"),
+    ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run per"
+     " core"),
     ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3 (policy delay 1), the same runs"
      " vmapped"),
     ("fraction_of_limit", "sweep", "DDPG grid env steps/s over its bare vmapped update, both"
      " sampling from full buffers"),
     ("bare_update_limit_steps_per_s", "sweep", "the bare vmapped DDPG update, agent-updates/s"),
     ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, same number of seeds vmapped"),
-    ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time"),
+    ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time per"
+     " core"),
     ("env_speedup_vs_gymnax_b1024", "env", "cartpole steps/s vs gymnax CartPole-v1, batch 1024"),
     ("env_speedup_vs_gymnax_b1", "env", "cartpole steps/s vs gymnax CartPole-v1, batch 1"),
-    ("env_speedup_vs_numpy", "env", "cartpole steps/s (batch 1024) vs a NumPy loop"),
+    ("env_speedup_vs_numpy", "env", "cartpole steps/s (batch 1024 per core) vs a NumPy loop per"
+     " core"),
     ("flop_utilization", "flops", "DDPG 64-64 update FLOP/s over the matmul peak"),
     ("flop_utilization_paper", "flops", "DDPG 400-300 update FLOP/s over the matmul peak"),
     ("min_warm_speedup", "compile", "compile seconds, cold over warm (cache), worst config"),
@@ -153,15 +158,17 @@ def rate(fn: Callable[[], object], work: float) -> Callable[[], float]:
 
 
 def alternate_pairs(sides: dict[str, Callable[[], float]], pairs: list[tuple[str, ...]],
-                    rounds: int, warmup: int = 1, best_of: int = 1
+                    rounds: int, warmup: int = 1, best_of: int = 1,
+                    best_of_pair: dict[str, int] | None = None
                     ) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
     """``(rates, ratios)``: per round, each pair's two sides timed back to back (the pair
     order and the order within each pair reversed every other round), after ``warmup``
     untimed rounds. With ``best_of = k`` the pair's sides take turns k times (a b a b) and
-    each side's rate is the best of its k calls. ``ratios["a/b"]`` holds the per-round
-    ``rate_a / rate_b``; ``rates[side]`` its per-round rate (the mean over the pairs it
-    is in). A one-side "pair" ``(a,)`` is timed in its turn and gives a rate only (a peer
-    that is not installed).
+    each side's rate is the best of its k calls (``best_of_pair["a/b"]`` sets a pair's own
+    k: a cheap pair can take more turns than the round's costly ones). ``ratios["a/b"]``
+    holds the per-round ``rate_a / rate_b``; ``rates[side]`` its per-round rate (the mean
+    over the pairs it is in). A one-side "pair" ``(a,)`` is timed in its turn and gives a
+    rate only (a peer that is not installed).
 
     A round of eight sides lasts long enough for the machine's speed to move within it
     (measured: every side 1.6x faster from the first round to the last); two calls a
@@ -181,7 +188,7 @@ def alternate_pairs(sides: dict[str, Callable[[], float]], pairs: list[tuple[str
         for pair in pairs if r % 2 == 0 else pairs[::-1]:
             order = pair if r % 2 == 0 else pair[::-1]
             got = dict.fromkeys(order, 0.0)
-            for _ in range(best_of):
+            for _ in range((best_of_pair or {}).get("/".join(pair), best_of)):
                 for n in order:
                     got[n] = max(got[n], float(sides[n]()))
             if r >= warmup:
@@ -201,14 +208,16 @@ class Worker:
 
     ``args`` start ``python`` on a script that sets the peer up (its warm-up included),
     prints ``@@ready``, then answers every ``go`` line on stdin with ``@@<rate>`` and exits
-    on ``quit``; between requests it waits on stdin and takes no CPU.
+    on ``quit``; between requests it waits on stdin and takes no CPU. With ``cpu`` the
+    process (every thread it starts) runs on that core only.
     """
 
-    def __init__(self, args: list[str]):
+    def __init__(self, args: list[str], cpu: int | None = None):
         self.err = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 (closed in close())
+        pin = None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
         self.proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, text=True,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=self.err)
+                                     stderr=self.err, preexec_fn=pin)
         self._answer()  # @@ready
 
     def _answer(self) -> str:
@@ -218,9 +227,12 @@ class Worker:
         self.err.seek(0)
         raise RuntimeError(f"peer process exited: {self.err.read()[-800:]}")
 
-    def __call__(self) -> float:
+    def go(self) -> None:
         self.proc.stdin.write("go\n")
         self.proc.stdin.flush()
+
+    def __call__(self) -> float:
+        self.go()
         return float(self._answer())
 
     def close(self) -> None:
@@ -229,6 +241,46 @@ class Worker:
             self.proc.stdin.flush()
             self.proc.wait(timeout=60)
         self.err.close()
+
+
+def cores() -> list[int]:
+    """The cores this process may run on."""
+    return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [None]
+
+
+class WorkerGroup:
+    """A one-run peer on every core at once: one :class:`Worker` per core (each pinned to
+    its core), all asked at once; a call returns their summed ``work`` over the wall
+    seconds until the last has answered.
+
+    What a user with this machine does with a tool that runs one run per process: start
+    one per core. Timed so, the peer has the cores our grid has, and a core that the
+    machine slows for a while slows both sides of the ratio (measured: a one-core peer
+    against our all-core grid moved by 25 % between runs of the same code).
+    """
+
+    def __init__(self, args: list[str], work: float, copies: int | None = None):
+        cpus = cores()[:copies] if copies else cores()
+        self.work = work
+        self.workers: list[Worker] = []
+        try:
+            for cpu in cpus:
+                self.workers.append(Worker(args, cpu))
+        except BaseException:
+            self.close()
+            raise
+
+    def __call__(self) -> float:
+        t0 = time.perf_counter()
+        for w in self.workers:
+            w.go()
+        for w in self.workers:
+            w._answer()
+        return len(self.workers) * self.work / (time.perf_counter() - t0)
+
+    def close(self) -> None:
+        for w in self.workers:
+            w.close()
 
 
 def serve(measure: Callable[[], float]) -> None:

@@ -6,17 +6,24 @@ Both JAX envs run ``lax.scan`` over T steps of a vmapped step with auto-reset (g
 ``step`` resets finished episodes itself; ours resets on ``done`` from a fresh random
 start, the same work), a cheap policy computed from the observation, on ONE device
 (one core). Steps/s = batch x T / wall time, compile time apart. The NumPy baseline is
-one environment stepped in a Python loop. Ours and each peer are timed back to back in
-rounds (:func:`benchlib.alternate_pairs`) and each ratio is the median of its per-round ratios.
+one environment stepped in a Python loop, one process per core at once, against ours at
+batch 1024 on every core at once (:func:`on_every_core`): both sides have the machine.
+Ours and each peer are timed back to back in rounds (:func:`benchlib.alternate_pairs`)
+and each ratio is the median of its per-round ratios.
 """
 
 from __future__ import annotations
 
 import sys
-import time
 
-import benchlib
-import numpy as np
+from corerl_jax.hostdevices import configure_host_devices
+
+configure_host_devices([])  # one XLA device per core (before jax), for the NumPy pair
+
+import time  # noqa: E402
+
+import benchlib  # noqa: E402
+import numpy as np  # noqa: E402
 
 BATCHES = (1, 64, 1024, 16384)
 
@@ -36,8 +43,27 @@ def _side(f, state, key, work: int):
     return benchlib.rate(lambda: jax.block_until_ready(f(state, key)), work)
 
 
-def ours(batch: int, steps: int):
-    """``(side, info)``: our cartpole, ``steps`` vmapped steps of ``batch`` envs."""
+def on_every_core(run, state, key, work: int):
+    """``(side, info)``: ``jit(run)`` on every host device (one per core) at once, each on
+    its own copy of ``state``: the batch per core times the cores, for the peers that run a
+    process per core (:func:`peers.numpy_group`)."""
+    import jax
+
+    devices = jax.devices()
+    states = [jax.device_put(state, d) for d in devices]
+    keys = [jax.device_put(key, d) for d in devices]
+    f = jax.jit(run)
+
+    def go():
+        jax.block_until_ready([f(s, k) for s, k in zip(states, keys, strict=True)])
+
+    go()  # compiles for each device
+    return benchlib.rate(go, len(devices) * work), {"devices": len(devices)}
+
+
+def ours_program(batch: int, steps: int):
+    """``(run, state)``: our cartpole's loop of ``steps`` vmapped steps of ``batch`` envs
+    with auto-reset, and its first state."""
     import jax
     import jax.numpy as jnp
 
@@ -60,7 +86,14 @@ def ours(batch: int, steps: int):
         es, _ = jax.lax.scan(body, es, jax.random.split(key, steps))
         return es
 
-    es0 = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), batch))
+    return run, jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), batch))
+
+
+def ours(batch: int, steps: int):
+    """``(side, info)``: our cartpole, ``steps`` vmapped steps of ``batch`` envs."""
+    import jax
+
+    run, es0 = ours_program(batch, steps)
     t0 = time.perf_counter()
     f = jax.jit(run).lower(es0, jax.random.PRNGKey(1)).compile()
     compile_s = time.perf_counter() - t0
@@ -112,10 +145,12 @@ def numpy_loop(steps: int):
 ROUNDS = {"smoke": 3, "quick": 9, "full": 11}  # after one warm-up round
 BEST_OF = 3  # each side the best of 3 calls, the pair's sides taking turns (a b a b a b):
             # one preempted call would otherwise decide a round
+NUMPY_BEST_OF = 5  # the NumPy pair's calls take 20-80 ms: more turns for the same seconds
 
 
 def run(mode: str) -> dict:
     import ab_chunk
+    import jax
 
     scale = {"smoke": 0.01, "quick": 0.5, "full": 1.0}[mode]
     sides, res = {}, {"batches": {}, "rounds": ROUNDS[mode]}
@@ -132,11 +167,21 @@ def run(mode: str) -> dict:
             if "compiled" in info:
                 info["program"] = ab_chunk.hlo_size(info.pop("compiled").as_text())
         res["batches"][str(b)] = {"ours": o, "gymnax": g, "scan_steps": steps}
-    sides["numpy"], res["numpy_single_env"] = numpy_loop(
-        {"smoke": 200, "quick": 2000, "full": 20000}[mode])
+    import peers
+
+    np_steps = {"smoke": 200, "quick": 4000, "full": 20000}[mode]
+    jax_steps = max(10, int(_scan_steps(1024) * scale))
+    sides["numpy"], res["numpy_single_env"] = peers.numpy_group(np_steps)
+    sides["ours_1024_every_core"], res["ours_every_core"] = on_every_core(
+        *ours_program(1024, jax_steps), jax.random.PRNGKey(2), 1024 * jax_steps)
     pairs = [(f"ours_{b}", f"gymnax_{b}") if f"gymnax_{b}" in sides else (f"ours_{b}",)
-             for b in batches] + [("ours_1024", "numpy")]
-    rounds, ratios = benchlib.alternate_pairs(sides, pairs, ROUNDS[mode], best_of=BEST_OF)
+             for b in batches] + [("ours_1024_every_core", "numpy")]
+    try:
+        rounds, ratios = benchlib.alternate_pairs(
+            sides, pairs, ROUNDS[mode], best_of=BEST_OF,
+            best_of_pair={"ours_1024_every_core/numpy": NUMPY_BEST_OF})
+    finally:
+        sides["numpy"].close()
     res["rounds_rates"], res["rounds_ratios"] = rounds, ratios
     rows = []
     for b in batches:
@@ -153,20 +198,25 @@ def run(mode: str) -> dict:
         print(f"env batch {b}: ours {r['ours']['steps_per_second']:,.0f}/s, gymnax"
               f" {r['gymnax'].get('steps_per_second')}", flush=True)
     res["numpy_single_env"]["steps_per_second"] = benchlib.median(rounds["numpy"])
+    res["ours_every_core"]["steps_per_second"] = benchlib.median(rounds["ours_1024_every_core"])
     for key, b in (("env_speedup_vs_gymnax_b1024", 1024), ("env_speedup_vs_gymnax_b1", 1)):
         benchlib.put_rounds(res, key, ratios.get(f"ours_{b}/gymnax_{b}"))
-    benchlib.put_rounds(res, "env_speedup_vs_numpy", ratios["ours_1024/numpy"])
+    benchlib.put_rounds(res, "env_speedup_vs_numpy", ratios["ours_1024_every_core/numpy"])
     skipped = res["batches"]["1024"]["gymnax"].get("skipped")
     res["table"] = (
         benchlib.md_table(["batch", "ours steps/s", "gymnax CartPole-v1 steps/s",
                            "ours / gymnax: median (min–max)", "kernels per program, ours /"
                            " gymnax", "ours compile s"], rows)
-        + f"\n\nNumPy single env, Python loop:"
-        f" {res['numpy_single_env']['steps_per_second']:,.0f} steps/s; ours at batch 1024 /"
-        f" NumPy = {benchlib.fmt_rounds(res, 'env_speedup_vs_numpy', 1)}. One device (one"
-        f" core), auto-reset in the loop; ours and each peer timed back to back in"
-        f" {ROUNDS[mode]} rounds after a warm-up round, each side's rate the better of 3"
-        " calls, the ratios the median of the per-round ratios (min–max)."
+        + f"\n\nOne device (one core), auto-reset in the loop; ours and each peer timed back to"
+        f" back in {ROUNDS[mode]} rounds after a warm-up round, each side's rate the best of"
+        f" {BEST_OF} calls, the ratios the median of the per-round ratios (min–max)."
+        f"\n\nNumPy single env, Python loop, one process per core"
+        f" ({res['numpy_single_env']['copies']} at once):"
+        f" {res['numpy_single_env']['steps_per_second']:,.0f} steps/s in all; ours at batch"
+        f" 1024 on every core at once ({res['ours_every_core']['devices']} devices):"
+        f" {res['ours_every_core']['steps_per_second']:,.0f} steps/s; ours / NumPy ="
+        f" {benchlib.fmt_rounds(res, 'env_speedup_vs_numpy', 1)} (each side the best of"
+        f" {NUMPY_BEST_OF} calls)."
         + (f"\n\ngymnax skipped: {skipped}" if skipped else ""))
     return res
 

@@ -1,9 +1,14 @@
-"""Peer implementations on OUR cartpole, for ``sweep_throughput.py`` (2c, 2d), as sides
-for :func:`benchlib.alternate_pairs`: each is set up and warmed up once, then every call times
-one more measurement, so that ours and theirs alternate in rounds.
+"""Peer implementations on OUR cartpole, for ``sweep_throughput.py`` (2b-2d) and
+``env_throughput.py``, as sides for :func:`benchlib.alternate_pairs`: each is set up and
+warmed up once, then every call times one more measurement, so that ours and theirs
+alternate in rounds. A peer that runs one run per process runs as a
+:class:`benchlib.WorkerGroup`, one process per core (``python benchmarks/peers.py NAME
+ARGS``), so that it has the cores our grid has.
 
-* Stable-Baselines3 DDPG (PyTorch, CPU, one thread), in a worker process of its own
-  (:func:`sb3_worker`, ``python benchmarks/peers.py sb3 STEPS``): the cartpole as a gymnasium env
+* The per-step Python-loop DDPG (:func:`python_loop_ddpg`), in the original's style.
+* One NumPy cartpole in a Python loop (``env_throughput.numpy_loop``).
+* Stable-Baselines3 DDPG (PyTorch, CPU, one thread), one worker process per core
+  (:func:`sb3_group`, ``python benchmarks/peers.py sb3 STEPS``): the cartpole as a gymnasium env
   (NumPy port of ``envs_jax.cartpole``), the H-infinity prior mixed in a wrapper with a
   fixed lambda; 64-64 ReLU networks, batch 64, buffer 1e5, one gradient step per env
   step, OU noise (SB3's critic takes the action at its first layer, ours at the second).
@@ -208,22 +213,133 @@ def rejax_ppo(n_seeds: int, updates: int):
                   " within 1 %"}
 
 
-def sb3_worker(steps: int):
-    """``(side, info)``: SB3 DDPG in a process of its own (torch beside XLA's threads would
-    skew both), a :class:`benchlib.Worker` that times ``steps`` more env steps per call."""
+def python_loop_ddpg(hidden, steps: int):
+    """DDPG stepped from Python, as the original: host dispatch every env step (jitted
+    actor and update, NumPy env and replay buffer), set up and warmed up: a callable
+    timing ``steps`` more steps of the same run (steps/s)."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    from corerl_jax.networks import Actor, Critic
+
+    K, u_max = benchlib.prior_gain()
+    env = benchlib.NumpyCartPole(seed=0)
+    actor, critic = Actor(hidden=tuple(hidden), action_size=1), Critic(hidden=tuple(hidden))
+    low, high = jnp.array([-10.0]), jnp.array([10.0])
+    ka, kc = jax.random.split(jax.random.PRNGKey(0))
+    pa = actor.init(ka, jnp.zeros(4), low, high)
+    pc = critic.init(kc, jnp.zeros(4), jnp.zeros(1))
+    tx_a, tx_c = optax.adam(1e-4), optax.adam(1e-3)
+    state = (pa, pc, pa, pc, tx_a.init(pa), tx_c.init(pc))
+    gamma, tau, lam = 0.99, 1e-3, 4.0
+
+    @jax.jit
+    def act(pa, obs):
+        return actor.apply(pa, obs, low, high)
+
+    @jax.jit
+    def update(state, obs, u, r, nobs):
+        pa, pc, ta, tc, oa, oc = state
+        y = r + gamma * critic.apply(tc, nobs, actor.apply(ta, nobs, low, high))
+
+        def c_loss(pc):
+            return jnp.mean((critic.apply(pc, obs, u) - y) ** 2)
+
+        g = jax.grad(c_loss)(pc)
+        upd, oc = tx_c.update(g, oc, pc)
+        pc = optax.apply_updates(pc, upd)
+        g = jax.grad(lambda pa: -jnp.mean(critic.apply(pc, obs, actor.apply(pa, obs, low,
+                                                                            high))))(pa)
+        upd, oa = tx_a.update(g, oa, pa)
+        pa = optax.apply_updates(pa, upd)
+        soft = lambda n, o: optax.incremental_update(n, o, tau)  # noqa: E731
+        return pa, pc, soft(pa, ta), soft(pc, tc), oa, oc
+
+    cap, B = 100_000, 64
+    buf = {"obs": np.zeros((cap, 4), np.float32), "u": np.zeros((cap, 1), np.float32),
+           "r": np.zeros(cap, np.float32), "nobs": np.zeros((cap, 4), np.float32)}
+    rng = np.random.default_rng(0)
+    n = 0
+    ou = np.zeros(1)
+    x = env.reset()
+
+    def step_once(x):
+        nonlocal n, state, ou
+        u_rl = np.asarray(act(state[0], x)) + ou
+        ou = ou + 0.15 * (0 - ou) * 0.01 + 0.3 * np.sqrt(0.01) * rng.standard_normal(1)
+        u_prior = np.clip(K @ x, -u_max, u_max)
+        u = np.clip((u_rl + lam * u_prior) / (1 + lam), -10, 10)
+        nx, r, trunc = env.step(float(u[0]))
+        i = n % cap
+        buf["obs"][i], buf["u"][i], buf["r"][i], buf["nobs"][i] = x, u_rl, r, nx
+        n += 1
+        if n >= B:
+            j = rng.integers(0, min(n, cap), B)
+            state = update(state, buf["obs"][j], buf["u"][j], buf["r"][j], buf["nobs"][j])
+        return env.reset() if trunc else nx
+
+    def call(k=steps):
+        nonlocal x
+        for _ in range(k):
+            x = step_once(x)
+        jax.block_until_ready(state)
+
+    call(2 * B)  # compile and fill a batch
+    return benchlib.rate(call, steps)
+
+
+
+
+def _group(args: list[str], work: float, modules: tuple = ()) -> benchlib.WorkerGroup:
+    """A :class:`benchlib.WorkerGroup` of ``peers.py ARGS`` workers, one per core; raises
+    :class:`benchlib.Skipped` first when one of ``modules`` (module, package) is missing."""
     import importlib.util
 
-    for module, package in (("stable_baselines3", "stable-baselines3"), ("torch", None),
-                            ("gymnasium", None)):
+    for module, package in modules:
         if importlib.util.find_spec(module) is None:
             benchlib.need(module, package)  # raises Skipped with the reason
-    return benchlib.Worker([__file__, "sb3", str(steps)]), {
-        "steps": steps, "torch_threads": 1, "note": "one run; torch CPU, 1 thread, its own process"}
+    return benchlib.WorkerGroup([__file__, *map(str, args)], work)
 
 
-if __name__ == "__main__":  # the worker side of sb3_worker
+def sb3_group(steps: int):
+    """``(side, info)``: SB3 DDPG, one process per core (torch beside XLA's threads would
+    skew both), each timing ``steps`` more env steps of its own run per call."""
+    side = _group(["sb3", steps], steps, (("stable_baselines3", "stable-baselines3"),
+                                          ("torch", None), ("gymnasium", None)))
+    return side, {"steps": steps, "copies": len(side.workers), "torch_threads": 1,
+                  "note": f"one run per core ({len(side.workers)} at once), torch CPU, 1"
+                          " thread, a process each"}
+
+
+def python_loop_group(hidden, steps: int):
+    """``(side, info)``: :func:`python_loop_ddpg`, one process per core, each timing
+    ``steps`` more steps of its own run per call."""
+    side = _group(["python_loop", ",".join(map(str, hidden)), steps], steps)
+    return side, {"steps": steps, "copies": len(side.workers),
+                  "note": f"one run per core ({len(side.workers)} at once), a process each;"
+                          " jitted actor and update, NumPy env and buffer"}
+
+
+def numpy_group(steps: int):
+    """``(side, info)``: one NumPy cartpole stepped in a Python loop, one process per
+    core, each timing ``steps`` steps per call."""
+    side = _group(["numpy", steps], steps)
+    return side, {"steps": steps, "copies": len(side.workers)}
+
+
+WORKERS = {  # peers.py NAME ARGS...: the worker side of the groups above
+    "sb3": lambda steps: sb3_ddpg(int(steps)),
+    "python_loop": lambda hidden, steps: python_loop_ddpg(
+        tuple(int(h) for h in hidden.split(",")), int(steps)),
+    "numpy": lambda steps: __import__("env_throughput").numpy_loop(int(steps))[0],
+}
+
+
+if __name__ == "__main__":
     import sys
 
-    if len(sys.argv) != 3 or sys.argv[1] != "sb3":
-        raise SystemExit("usage: peers.py sb3 STEPS (started by sb3_worker)")
-    benchlib.serve(sb3_ddpg(int(sys.argv[2])))
+    if len(sys.argv) < 2 or sys.argv[1] not in WORKERS:
+        raise SystemExit(f"usage: peers.py {{{'|'.join(WORKERS)}}} ARGS... (started by a"
+                         " WorkerGroup)")
+    benchlib.serve(WORKERS[sys.argv[1]](*sys.argv[2:]))

@@ -7,17 +7,21 @@ grid, sharded over the host devices, one per core) for DDPG and PPO on the CPU c
 at 1, 4, 16, 36 and 64 runs; compile time apart; chunks after a warm-up chunk. At the
 reference size (36 runs) ours and each peer are timed back to back in rounds
 (:func:`benchlib.alternate_pairs`: one warm-up round, then ``ROUNDS[mode]`` rounds, the
-order reversed every other round, each side the best of ``BEST_OF`` turns), each ratio
-the median of its per-round ratios, with their min-max. Against, in the same process unless said:
+order reversed every other round, each side the best of ``BEST_OF`` turns, or of
+``BEST_OF_PAIR``'s), each ratio the median of its per-round ratios, with their min-max.
+Every peer has the cores our grid has: a peer that runs one run per process runs one per
+core at once. Against, in the same process unless said:
 
-(a) ``sequential``: the same learner one run at a time (``jit(run_chunk)``, a loop over
-    runs, compiled once; 4 runs in quick mode, their steps/s against the grid's);
+(a) ``sequential``: the same learner one run at a time on each core (``jit(run_chunk)``,
+    compiled once, a call per run, the runs dealt out over the host devices; 4 runs in
+    quick mode, their steps/s against the grid's);
 (b) ``python_loop``: a per-step Python loop in the style of the original TF1 code (host
-    dispatch every step: jitted actor and update, NumPy env and replay buffer);
-(c) Stable-Baselines3 DDPG (PyTorch CPU) on our cartpole as a gymnasium env, the prior
-    mixed in a wrapper, in a worker process of its own; (d) rejax TD3 and PPO on our
+    dispatch every step: jitted actor and update, NumPy env and replay buffer), one
+    process per core (``benchmarks/peers.py``);
+(c) Stable-Baselines3 DDPG (PyTorch CPU, one thread) on our cartpole as a gymnasium env,
+    the prior mixed in a wrapper, one process per core; (d) rejax TD3 and PPO on our
     cartpole as a gymnax env, vmapped over the same 36 runs, the same env steps per call
-    as one chunk of ours (``benchmarks/peers.py``).
+    as one chunk of ours.
 
 The ``speedup_vs_*`` keys are ours (36-run grid) over theirs, from the rounds.
 ``bare_update_limit_steps_per_s`` is the ceiling of the DDPG grid (:func:`bare_side`,
@@ -122,8 +126,9 @@ class Grid:
         return state
 
 
-def grid(cfg, n_runs: int) -> Grid:
-    """:class:`Grid` of ``cfg``: ``n_runs`` runs padded to the devices, as the sweep does."""
+def grid(cfg, n_runs: int, n_devices: int | None = None) -> Grid:
+    """:class:`Grid` of ``cfg``: ``n_runs`` runs padded to the devices, as the sweep does
+    (on the first ``n_devices`` host devices; default all, one per core)."""
     import jax
 
     from corerl_jax import grid as grid_lib
@@ -131,7 +136,7 @@ def grid(cfg, n_runs: int) -> Grid:
 
     env = sweep_lib.make_env(cfg)
     agent = sweep_lib.make_agent(cfg, env)
-    n_dev = min(len(jax.devices()), n_runs)
+    n_dev = min(n_devices or len(jax.devices()), n_runs)
     n_pad = math.ceil(n_runs / n_dev) * n_dev
     hp, idx = grid_inputs(cfg, n_runs)
     hp, idx = grid_lib.pad(hp, n_pad), grid_lib.pad(idx, n_pad)
@@ -162,7 +167,8 @@ class Chunks:
         return self.steps / (time.perf_counter() - t0)
 
 
-def grid_sides(cfg, n_runs: int, mode: str, full_buffer_too: bool = False):
+def grid_sides(cfg, n_runs: int, mode: str, full_buffer_too: bool = False,
+               n_devices: int | None = None):
     """``({"grid": Chunks[, "grid_full": Chunks]}, info)``: the sweep program on ``n_runs``
     runs, compiled once (``info["compile_seconds"]``), one warm-up chunk run on each state.
 
@@ -172,7 +178,7 @@ def grid_sides(cfg, n_runs: int, mode: str, full_buffer_too: bool = False):
     """
     from corerl_jax import sweep as sweep_lib
 
-    g = grid(cfg, n_runs)
+    g = grid(cfg, n_runs, n_devices)
     C = chunk_episodes(g.agent, cfg.algo, mode)
     t0 = time.perf_counter()
     state = g.init_state()
@@ -238,9 +244,11 @@ def bare_side(cfg, n_runs: int, mode: str):
 
 
 def sequential_side(cfg, n_runs: int, mode: str):
-    """``(side, info)``: (a) the same learner, one run at a time: each call runs the next
-    chunk of every run in a loop, each a call of ``jit(run_chunk)`` (compiled once) on one
-    device; returns env steps/s over the loop."""
+    """``(side, info)``: (a) the same learner, one run at a time on each core: each call
+    runs the next chunk of every run, a call of ``jit(run_chunk)`` (compiled once) per run,
+    the runs dealt out over the host devices (one per core) and dispatched without waiting,
+    so that every core runs one run at a time (as the grid has every core); returns env
+    steps/s over all runs."""
     import jax
 
     from corerl_jax import grid as grid_lib
@@ -252,103 +260,32 @@ def sequential_side(cfg, n_runs: int, mode: str):
     hp, idx = grid_inputs(cfg, n_runs)
     C = chunk_episodes(agent, cfg.algo, mode)
     n_ep = np.int32(10_000)
+    devices = jax.devices()[:n_runs]
+    on = [devices[g % len(devices)] for g in range(n_runs)]  # run g's device
     init = jax.jit(lambda i, h: agent.init(grid_lib.run_key(0, i), h))
     chunk = jax.jit(agent.run_chunk)
-    hps = [jax.tree.map(lambda x, g=g: x[g], hp) for g in range(n_runs)]
+    hps = [jax.device_put(jax.tree.map(lambda x, g=g: x[g], hp), on[g]) for g in range(n_runs)]
+    priors = {d: jax.device_put(prior, d) for d in devices}
     t0 = time.perf_counter()
-    states = [init(idx[g], hps[g]) for g in range(n_runs)]
-    jax.block_until_ready(chunk(states[0], hps[0], prior, np.arange(C, dtype=np.int32), n_ep))
+    states = [init(jax.device_put(idx[g], on[g]), hps[g]) for g in range(n_runs)]
+    jax.block_until_ready(chunk(states[0], hps[0], priors[on[0]],
+                                np.arange(C, dtype=np.int32), n_ep))
     compile_s = time.perf_counter() - t0  # (compile and one chunk)
     calls = [0]
 
     def call():
         eps = np.arange(calls[0] * C, (calls[0] + 1) * C, dtype=np.int32)
         for g in range(n_runs):
-            states[g], m = chunk(states[g], hps[g], prior, eps, n_ep)
-            jax.block_until_ready(m)
+            states[g], _ = chunk(states[g], hps[g], priors[on[g]], eps, n_ep)
+        jax.block_until_ready(states)
         calls[0] += 1
 
-    call()  # warm-up: fills each run's buffer
+    call()  # warm-up: fills each run's buffer (and compiles for the other devices)
     return benchlib.rate(call, n_runs * C * env.episode_steps), {
-        "runs": n_runs, "chunk_episodes": C, "compile_seconds": compile_s,
-        "note": "one run at a time on one device, each run's next chunk per call"}
-
-
-def python_loop_side(hidden, steps: int):
-    """``(side, info)``: (b) DDPG stepped from Python, as the original: host dispatch every
-    env step (jitted actor and update, NumPy env and replay buffer); each call times
-    ``steps`` more steps of the same run."""
-    import jax
-    import jax.numpy as jnp
-    import optax
-
-    from corerl_jax.networks import Actor, Critic
-
-    K, u_max = benchlib.prior_gain()
-    env = benchlib.NumpyCartPole(seed=0)
-    actor, critic = Actor(hidden=tuple(hidden), action_size=1), Critic(hidden=tuple(hidden))
-    low, high = jnp.array([-10.0]), jnp.array([10.0])
-    ka, kc = jax.random.split(jax.random.PRNGKey(0))
-    pa = actor.init(ka, jnp.zeros(4), low, high)
-    pc = critic.init(kc, jnp.zeros(4), jnp.zeros(1))
-    tx_a, tx_c = optax.adam(1e-4), optax.adam(1e-3)
-    state = (pa, pc, pa, pc, tx_a.init(pa), tx_c.init(pc))
-    gamma, tau, lam = 0.99, 1e-3, 4.0
-
-    @jax.jit
-    def act(pa, obs):
-        return actor.apply(pa, obs, low, high)
-
-    @jax.jit
-    def update(state, obs, u, r, nobs):
-        pa, pc, ta, tc, oa, oc = state
-        y = r + gamma * critic.apply(tc, nobs, actor.apply(ta, nobs, low, high))
-
-        def c_loss(pc):
-            return jnp.mean((critic.apply(pc, obs, u) - y) ** 2)
-
-        g = jax.grad(c_loss)(pc)
-        upd, oc = tx_c.update(g, oc, pc)
-        pc = optax.apply_updates(pc, upd)
-        g = jax.grad(lambda pa: -jnp.mean(critic.apply(pc, obs, actor.apply(pa, obs, low,
-                                                                            high))))(pa)
-        upd, oa = tx_a.update(g, oa, pa)
-        pa = optax.apply_updates(pa, upd)
-        soft = lambda n, o: optax.incremental_update(n, o, tau)  # noqa: E731
-        return pa, pc, soft(pa, ta), soft(pc, tc), oa, oc
-
-    cap, B = 100_000, 64
-    buf = {"obs": np.zeros((cap, 4), np.float32), "u": np.zeros((cap, 1), np.float32),
-           "r": np.zeros(cap, np.float32), "nobs": np.zeros((cap, 4), np.float32)}
-    rng = np.random.default_rng(0)
-    n = 0
-    ou = np.zeros(1)
-    x = env.reset()
-
-    def step_once(x):
-        nonlocal n, state, ou
-        u_rl = np.asarray(act(state[0], x)) + ou
-        ou = ou + 0.15 * (0 - ou) * 0.01 + 0.3 * np.sqrt(0.01) * rng.standard_normal(1)
-        u_prior = np.clip(K @ x, -u_max, u_max)
-        u = np.clip((u_rl + lam * u_prior) / (1 + lam), -10, 10)
-        nx, r, trunc = env.step(float(u[0]))
-        i = n % cap
-        buf["obs"][i], buf["u"][i], buf["r"][i], buf["nobs"][i] = x, u_rl, r, nx
-        n += 1
-        if n >= B:
-            j = rng.integers(0, min(n, cap), B)
-            state = update(state, buf["obs"][j], buf["u"][j], buf["r"][j], buf["nobs"][j])
-        return env.reset() if trunc else nx
-
-    def call(k=steps):
-        nonlocal x
-        for _ in range(k):
-            x = step_once(x)
-        jax.block_until_ready(state)
-
-    call(2 * B)  # compile and fill a batch
-    return benchlib.rate(call, steps), {
-        "steps": steps, "note": "one run; jitted actor and update, NumPy env and buffer"}
+        "runs": n_runs, "devices": len(devices), "chunk_episodes": C,
+        "compile_seconds": compile_s,
+        "note": f"one run at a time per core ({len(devices)} at once), each run's next chunk"
+                " per call"}
 
 
 def _peer(fn, *args):
@@ -364,8 +301,12 @@ def _peer(fn, *args):
         return None, {"skipped": f"failed: {type(e).__name__}: {e}"}
 
 
-ROUNDS = {"smoke": 3, "quick": 5, "full": 7}  # timed rounds, after one warm-up round
+ROUNDS = {"smoke": 3, "quick": 7, "full": 9}  # timed rounds, after one warm-up round
 BEST_OF = 2  # calls per side and pair in a round, the best one counted
+# The grid against one run at a time takes more turns: the grid's 36 buffers make it the
+# side the machine's memory traffic slows (by up to 30 % for seconds at a time), and one
+# run at a time per core keeps its runs in cache and hardly moves.
+BEST_OF_PAIR = {"grid/sequential_ddpg": 4, "grid/sequential_ppo": 4}
 
 
 def measure_rounds(sides: dict, pairs: list[tuple[str, str]], infos: dict, mode: str):
@@ -374,7 +315,8 @@ def measure_rounds(sides: dict, pairs: list[tuple[str, str]], infos: dict, mode:
     ``[min, max]`` and per-round rates. Returns ``(rates, ratios)``."""
     live = [(a, b) for a, b in pairs if sides.get(a) is not None and sides.get(b) is not None]
     print(f"  {ROUNDS[mode]} rounds of {', '.join(f'{a}/{b}' for a, b in live)}", flush=True)
-    rates, ratios = benchlib.alternate_pairs(sides, live, ROUNDS[mode], best_of=BEST_OF)
+    rates, ratios = benchlib.alternate_pairs(sides, live, ROUNDS[mode], best_of=BEST_OF,
+                                             best_of_pair=BEST_OF_PAIR)
     for name, values in rates.items():
         st = benchlib.rounds_stats(values)
         infos[name].update({"steps_per_second": st["median"], "spread": st["spread"],
@@ -397,7 +339,8 @@ def _ddpg_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
     steps = {"smoke": 50, "quick": 300, "full": 1500}[mode]
     sides["sequential_ddpg"], infos["sequential_ddpg"] = sequential_side(cfg, n_seq, mode)
     hidden = (16, 16) if mode == "smoke" else (64, 64)
-    sides["python_loop_ddpg"], infos["python_loop_ddpg"] = python_loop_side(hidden, steps)
+    sides["python_loop_ddpg"], infos["python_loop_ddpg"] = _peer(peers.python_loop_group,
+                                                                 hidden, steps)
     # rejax: the same runs, and per call the same env steps per run as one chunk of ours
     per_run = grids["grid"].C * grids["grid"].g.env.episode_steps
     if mode == "smoke":
@@ -405,14 +348,15 @@ def _ddpg_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
         sides["rejax_td3"] = sides["sb3_ddpg"] = None
     else:
         sides["rejax_td3"], infos["rejax_td3"] = _peer(peers.rejax_td3, ref, per_run)
-        sides["sb3_ddpg"], infos["sb3_ddpg"] = _peer(peers.sb3_worker, steps)
+        sides["sb3_ddpg"], infos["sb3_ddpg"] = _peer(peers.sb3_group, steps)
     pairs = [("grid", "sequential_ddpg"), ("grid", "python_loop_ddpg"), ("grid", "sb3_ddpg"),
              ("grid", "rejax_td3"), ("grid_full", "bare_update"), ("grid", "matmul_peak")]
     try:
         rounds = measure_rounds(sides, pairs, infos, mode)
     finally:
-        if sides["sb3_ddpg"] is not None:
-            sides["sb3_ddpg"].close()
+        for name in ("sb3_ddpg", "python_loop_ddpg"):
+            if sides[name] is not None:
+                sides[name].close()
     res["reference"]["ddpg"] = {k: infos[k] for k in grids}
     res["bare_update"], res["matmul_peak"] = infos["bare_update"], infos["matmul_peak"]
     for k in ("sequential_ddpg", "python_loop_ddpg", "rejax_td3", "sb3_ddpg"):
@@ -531,10 +475,12 @@ def table(res: dict) -> str:
         f" of it (`fraction_of_limit`; the table's grid, early in training, samples from a"
         f" buffer of a few episodes).")
     note = (f"\n\nRatios: ours and each peer timed back to back in {res['rounds']} rounds after"
-            f" a warm-up round, each side the best of {BEST_OF} turns (the order reversed every"
-            " other round; JAX peers in this process, SB3 in a worker process of its own), the"
-            " median of the per-round ratios with their min–max; the rates are medians over"
-            " the rounds. The scaling table's other sizes are timed on their own.")
+            f" a warm-up round, each side the best of {BEST_OF} turns"
+            f" ({max(BEST_OF_PAIR.values())} against one run at a time; the order reversed"
+            " every other round; JAX peers in this process, the Python loop and SB3 in one"
+            " process per core, all at once), the median of the per-round ratios with their"
+            " min–max; the rates are medians over the rounds and count every core's runs. The"
+            " scaling table's other sizes are timed on their own.")
     return t1 + "\n\n" + t2 + t3 + note
 
 

@@ -159,6 +159,46 @@ def test_paired_rounds_cancel_a_drifting_machine():
                                          best_of=2)
     assert calls == ["ours", "peer", "ours", "peer"]
     np.testing.assert_allclose(ratios["ours/peer"], [2 * 0.9 / 0.81], rtol=1e-12)
+    # a pair's own number of turns; the other pairs keep best_of
+    calls.clear()
+    benchlib.alternate_pairs(sides, [("ours", "peer"), ("ours", "other")], rounds=1, warmup=0,
+                             best_of=1, best_of_pair={"ours/peer": 3})
+    assert calls == ["ours", "peer"] * 3 + ["ours", "other"]
+
+
+# A worker for benchlib.Worker: answers each "go" after `sleep` seconds with the core it
+# may run on (its affinity, when pinned to one core) or -1.
+_WORKER = """
+import os, sys, time
+print("@@ready", flush=True)
+for line in sys.stdin:
+    if line.strip() != "go":
+        break
+    time.sleep(float(sys.argv[1]))
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else ()
+    print(f"@@{next(iter(cpus)) if len(cpus) == 1 else -1}", flush=True)
+"""
+
+
+def test_a_worker_group_runs_one_pinned_process_per_core_all_at_once():
+    cores = benchlib.cores()
+    if len(cores) < 2 or not hasattr(os, "sched_setaffinity"):
+        pytest.skip("needs two cores and CPU affinity")
+    # each pinned worker answers with the one core it may run on
+    for cpu in cores[:2]:
+        w = benchlib.Worker(["-c", _WORKER, "0"], cpu=cpu)
+        try:
+            assert w() == cpu
+        finally:
+            w.close()
+    # all asked at once: the group's wall time is one worker's sleep, not their sum
+    group = benchlib.WorkerGroup(["-c", _WORKER, "0.5"], work=1.0)
+    try:
+        assert len(group.workers) == len(cores)
+        rate = group()
+    finally:
+        group.close()
+    assert rate > 0.75 * len(cores) / 0.5, rate  # one after the other: 1 / 0.5
 
 
 def test_repeatability_judges_ratios_not_rates(tmp_path):
