@@ -214,10 +214,14 @@ class Worker:
 
     def __init__(self, args: list[str], cpu: int | None = None):
         self.err = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 (closed in close())
-        pin = None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
         self.proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, text=True,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=self.err, preexec_fn=pin)
+                                     stderr=self.err)
+        if cpu is not None:
+            # Pinned from here, not in a preexec_fn (a fork of this multithreaded process
+            # that runs Python can deadlock): the child is still starting its interpreter,
+            # and every thread it starts later inherits the mask.
+            os.sched_setaffinity(self.proc.pid, {cpu})
         self._answer()  # @@ready
 
     def _answer(self) -> str:

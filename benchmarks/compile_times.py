@@ -2,12 +2,13 @@
 
     python benchmarks/compile_times.py [--quick | --smoke] [--out benchmarks/results]
 
-For each CPU config, the sweep runs twice in fresh processes with one chunk of episodes
+For each CPU config, the sweep runs in fresh processes with one chunk of episodes
 (``--episodes <chunk_episodes>``, the config's whole grid): first with an empty
 compilation cache (cold: what every run paid before the cache), then with the cache the
-first run filled (warm: what a second run of the same config pays). ``compile_seconds``
-is the sweep's own figure from ``meta.json`` (lowering + XLA compile + the init program);
-``setup_seconds`` is what comes before it (env, prior synthesis, the learner's probe
+first run filled (warm: what a second run of the same config pays; the faster of
+``WARM_RUNS`` warm runs). ``compile_seconds`` is the sweep's own figure from
+``meta.json`` (lowering + XLA compile + the init program); ``setup_seconds`` is what
+comes before it (env, prior synthesis, the learner's probe
 states, plan), reported beside it because a user waits for both.
 The machine's load average is recorded with each pair: compile time is one core's work,
 and a busy machine stretches it. The full mode measures every config three times, taking
@@ -94,9 +95,10 @@ def reference_seconds(repeats: int = 3) -> float:
     return statistics.median(seconds)
 
 
-def measure(config: Path, one_chunk: bool = True) -> dict:
+def measure(config: Path, one_chunk: bool = True, warm_runs: int = 1) -> dict:
     """``{cold_s, warm_s, ratio, setup_cold_s, setup_warm_s, load_1min, reference_s}`` of
-    one config (two fresh processes; the reference program's compile seconds just before)."""
+    one config (fresh processes: a cold one, then ``warm_runs`` warm ones, the fastest
+    counted; the reference program's compile seconds just before)."""
     import yaml
 
     chunk = yaml.safe_load(config.read_text())["sweep"]["chunk_episodes"] if one_chunk else None
@@ -105,14 +107,20 @@ def measure(config: Path, one_chunk: bool = True) -> dict:
     with tempfile.TemporaryDirectory(prefix="corerl-compile-bench-") as tmp:
         tmp = Path(tmp)
         cold = _one_run(config, tmp / "cold", tmp / "cache", chunk)
-        warm = _one_run(config, tmp / "warm", tmp / "cache", chunk)
+        warms = [_one_run(config, tmp / f"warm{i}", tmp / "cache", chunk)
+                 for i in range(warm_runs)]
+    warm = min(warms, key=lambda m: m["compile_seconds"])
     return {"cold_s": cold["compile_seconds"], "warm_s": warm["compile_seconds"],
+            "warm_each_s": [m["compile_seconds"] for m in warms],
             "ratio": cold["compile_seconds"] / max(warm["compile_seconds"], 1e-9),
             "setup_cold_s": cold["setup_seconds"], "setup_warm_s": warm["setup_seconds"],
             "load_1min": load, "reference_s": reference}
 
 
 REPEATS = {"full": 3, "quick": 1, "smoke": 1}
+# Warm starts per cold one, the fastest counted: a warm start is about a second, and one
+# slowed call moved the worst config's cold / warm by 20 % between two quick runs.
+WARM_RUNS = {"full": 2, "quick": 2, "smoke": 1}
 
 
 def run(mode: str) -> dict:
@@ -126,7 +134,7 @@ def run(mode: str) -> dict:
     for r in range(REPEATS[mode]):
         for name, path in configs.items():
             print(f"  compile: {name} ({r + 1} of {REPEATS[mode]})", flush=True)
-            runs[name].append(measure(path))
+            runs[name].append(measure(path, warm_runs=WARM_RUNS[mode]))
     rows, per = [], {}
     for name, ms in runs.items():
         cold, warm = [m["cold_s"] for m in ms], [m["warm_s"] for m in ms]

@@ -59,9 +59,12 @@ def _rounds(cfg, n_runs: int, mode: str) -> dict:
 
     sides, _ = st.grid_sides(cfg, n_runs, "smoke")
     peak, _ = benchlib.matmul_peak_side(PEAK_N[mode])
+    # three turns each: the 400-300 grid's parameters, targets and Adam moments (31 MB at 8
+    # runs) exceed the cache, so the machine's memory traffic slows it for seconds at a time
+    # (by up to 20 % between rounds) while the peak's matmul stays in cache and hardly moves
     rates, ratios = benchlib.alternate_pairs({"grid": sides["grid"], "matmul_peak": peak},
                                              [("grid", "matmul_peak")], st.ROUNDS[mode],
-                                             best_of=st.BEST_OF)
+                                             best_of=3)
     return {**rates, "grid/matmul_peak": ratios["grid/matmul_peak"]}
 
 
