@@ -283,8 +283,9 @@ def perf_table(bench: dict, when: bool = False) -> str:
                       "what differs", "key"], rows, ["---", "---:", "---:", "---:", "---", "---"])
     paired = isinstance(bench.get("speedup_vs_rejax_td3_rounds"), list)
     how = ("each ratio the median of its rounds, with their range: in every round, after a"
-           " warm-up round, ours and the peer are timed back to back, each the best of two or"
-           " three calls, the order flipped every other round" if paired
+           " warm-up round, ours and the peer are timed back to back, each the best of two to"
+           " five calls, the order flipped every other round; a peer that runs one run per"
+           " process runs one per core at once" if paired
            else "ratios measured side by side in one run")
     return (f"Measured by `{bench_command(bench)}` on a {bench_machine(bench, when)}"
             f" (`benchmarks/results/bench.json`; {how}).\n\n" + table)
