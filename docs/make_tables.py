@@ -102,8 +102,9 @@ HEADLINE = (  # (key, section, what, what differs between the two sides)
     ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, as many seeds vmapped",
      "96 (ours 100) steps per env per update, 30 (31) minibatches"),
     ("env_speedup_vs_gymnax_b1024", "env", "cartpole env, batch 1024, vs gymnax CartPole-v1",
-     "both on one device (one core)"),
-    ("env_speedup_vs_gymnax_b1", "env", "cartpole env, batch 1, vs gymnax CartPole-v1", ""),
+     "both on one device"),
+    ("env_speedup_vs_gymnax_b1", "env", "cartpole env, batch 1, vs gymnax CartPole-v1",
+     "XLA:CPU's concurrency scheduler costs ours more (docs/performance.md)"),
     ("env_speedup_vs_numpy", "env", "cartpole env, batch 1024 per core, vs a NumPy single-env"
      " loop per core", "both on every core at once"),
     ("flop_utilization", "flops", "DDPG update (64-64) FLOP/s over the matmul peak", ""),
