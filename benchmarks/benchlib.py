@@ -259,16 +259,15 @@ class WorkerGroup:
 
     What a user with this machine does with a tool that runs one run per process: start
     one per core. Timed so, the peer has the cores our grid has, and a core that the
-    machine slows for a while slows both sides of the ratio (measured: a one-core peer
-    against our all-core grid moved by 25 % between runs of the same code).
+    machine slows for a while slows both sides of the ratio (measured: one-core peers
+    against our all-core grid moved by 21-34 % between three runs of the same code).
     """
 
-    def __init__(self, args: list[str], work: float, copies: int | None = None):
-        cpus = cores()[:copies] if copies else cores()
+    def __init__(self, args: list[str], work: float):
         self.work = work
         self.workers: list[Worker] = []
         try:
-            for cpu in cpus:
+            for cpu in cores():
                 self.workers.append(Worker(args, cpu))
         except BaseException:
             self.close()

@@ -111,7 +111,6 @@ def measure(config: Path, one_chunk: bool = True, warm_runs: int = 1) -> dict:
                  for i in range(warm_runs)]
     warm = min(warms, key=lambda m: m["compile_seconds"])
     return {"cold_s": cold["compile_seconds"], "warm_s": warm["compile_seconds"],
-            "warm_each_s": [m["compile_seconds"] for m in warms],
             "ratio": cold["compile_seconds"] / max(warm["compile_seconds"], 1e-9),
             "setup_cold_s": cold["setup_seconds"], "setup_warm_s": warm["setup_seconds"],
             "load_1min": load, "reference_s": reference}

@@ -289,8 +289,6 @@ def python_loop_ddpg(hidden, steps: int):
     return benchlib.rate(call, steps)
 
 
-
-
 def _group(args: list[str], work: float, modules: tuple = ()) -> benchlib.WorkerGroup:
     """A :class:`benchlib.WorkerGroup` of ``peers.py ARGS`` workers, one per core; raises
     :class:`benchlib.Skipped` first when one of ``modules`` (module, package) is missing."""

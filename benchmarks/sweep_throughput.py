@@ -126,9 +126,8 @@ class Grid:
         return state
 
 
-def grid(cfg, n_runs: int, n_devices: int | None = None) -> Grid:
-    """:class:`Grid` of ``cfg``: ``n_runs`` runs padded to the devices, as the sweep does
-    (on the first ``n_devices`` host devices; default all, one per core)."""
+def grid(cfg, n_runs: int) -> Grid:
+    """:class:`Grid` of ``cfg``: ``n_runs`` runs padded to the devices, as the sweep does."""
     import jax
 
     from corerl_jax import grid as grid_lib
@@ -136,7 +135,7 @@ def grid(cfg, n_runs: int, n_devices: int | None = None) -> Grid:
 
     env = sweep_lib.make_env(cfg)
     agent = sweep_lib.make_agent(cfg, env)
-    n_dev = min(n_devices or len(jax.devices()), n_runs)
+    n_dev = min(len(jax.devices()), n_runs)
     n_pad = math.ceil(n_runs / n_dev) * n_dev
     hp, idx = grid_inputs(cfg, n_runs)
     hp, idx = grid_lib.pad(hp, n_pad), grid_lib.pad(idx, n_pad)
@@ -167,8 +166,7 @@ class Chunks:
         return self.steps / (time.perf_counter() - t0)
 
 
-def grid_sides(cfg, n_runs: int, mode: str, full_buffer_too: bool = False,
-               n_devices: int | None = None):
+def grid_sides(cfg, n_runs: int, mode: str, full_buffer_too: bool = False):
     """``({"grid": Chunks[, "grid_full": Chunks]}, info)``: the sweep program on ``n_runs``
     runs, compiled once (``info["compile_seconds"]``), one warm-up chunk run on each state.
 
@@ -178,7 +176,7 @@ def grid_sides(cfg, n_runs: int, mode: str, full_buffer_too: bool = False,
     """
     from corerl_jax import sweep as sweep_lib
 
-    g = grid(cfg, n_runs, n_devices)
+    g = grid(cfg, n_runs)
     C = chunk_episodes(g.agent, cfg.algo, mode)
     t0 = time.perf_counter()
     state = g.init_state()
