@@ -5,9 +5,10 @@
 Both JAX envs run ``lax.scan`` over T steps of a vmapped step with auto-reset (gymnax's
 ``step`` resets finished episodes itself; ours resets on ``done`` from a fresh random
 start, the same work), a cheap policy computed from the observation, on ONE device
-(one core). Steps/s = batch x T / wall time, compile time apart. The NumPy baseline is
-one environment stepped in a Python loop, one process per core at once, against ours at
-batch 1024 on every core at once (:func:`on_every_core`): both sides have the machine.
+(which XLA:CPU may still spread over both cores' threads). Steps/s = batch x T / wall
+time, compile time apart. The NumPy baseline is one environment stepped in a Python
+loop, one process per core at once, against ours at batch 1024 on every core at once
+(:func:`on_every_core`): both sides have the machine.
 Ours and each peer are timed back to back in rounds (:func:`benchlib.alternate_pairs`)
 and each ratio is the median of its per-round ratios.
 """
@@ -170,7 +171,7 @@ def run(mode: str) -> dict:
     import peers
 
     np_steps = {"smoke": 200, "quick": 4000, "full": 20000}[mode]
-    jax_steps = max(10, int(_scan_steps(1024) * scale))
+    jax_steps = res["batches"]["1024"]["scan_steps"]  # the batch-1024 pair's steps per call
     sides["numpy"], res["numpy_single_env"] = peers.numpy_group(np_steps)
     sides["ours_1024_every_core"], res["ours_every_core"] = on_every_core(
         *ours_program(1024, jax_steps), jax.random.PRNGKey(2), 1024 * jax_steps)
@@ -207,7 +208,7 @@ def run(mode: str) -> dict:
         benchlib.md_table(["batch", "ours steps/s", "gymnax CartPole-v1 steps/s",
                            "ours / gymnax: median (min–max)", "kernels per program, ours /"
                            " gymnax", "ours compile s"], rows)
-        + f"\n\nOne device (one core), auto-reset in the loop; ours and each peer timed back to"
+        + f"\n\nOne device, auto-reset in the loop; ours and each peer timed back to"
         f" back in {ROUNDS[mode]} rounds after a warm-up round, each side's rate the best of"
         f" {BEST_OF} calls, the ratios the median of the per-round ratios (min–max)."
         f"\n\nNumPy single env, Python loop, one process per core"
