@@ -2,26 +2,28 @@
 
     python benchmarks/compile_times.py [--quick | --smoke] [--out benchmarks/results]
 
-For each CPU config, the sweep runs in fresh processes with one chunk of episodes
-(``--episodes <chunk_episodes>``, the config's whole grid): first with an empty
-compilation cache (cold: what every run paid before the cache), then with the cache the
-first run filled (warm: what a second run of the same config pays; the faster of
-``WARM_RUNS`` warm runs). ``compile_seconds`` is the sweep's own figure from
-``meta.json`` (lowering + XLA compile + the init program); ``setup_seconds`` is what
-comes before it (env, prior synthesis, the learner's probe
-states, plan), reported beside it because a user waits for both.
-The machine's load average is recorded with each pair: compile time is one core's work,
-and a busy machine stretches it. The full mode measures every config three times, taking
-the configs in turn (one pass over all of them, then the next), and reports the median
-and the range: on a shared 2-core machine one run's speed drifts by 20-40 %, so a single
-pair says little about a 10 % change. ``--quick`` measures once; ``--smoke`` runs the tiny
-test config only.
+For each CPU config, fresh processes set the sweep up and compile it, and run nothing
+(:func:`corerl_jax.sweep.runner.compile_only`, the code and the seconds of a sweep's own
+``setup_seconds`` and ``compile_seconds``): first with an empty compilation cache (cold:
+what every run paid before the cache), then with the cache the first one filled (warm:
+what a second run of the same config pays; the faster of ``WARM_RUNS`` warm starts).
+``compile_seconds`` is lowering + XLA compile + the init program; ``setup_seconds`` is
+what comes before it (env, prior synthesis, the learner's probe states, plan), reported
+beside it because a user waits for both.
+
+Every config is measured ``REPEATS`` times (2 in ``--quick``), the configs taken in turn
+(one round over all of them, then the next), so that each config's rounds are minutes
+apart. A round's cold / warm is one cold start over the warm starts right after it; each
+config reports the median of its rounds and their range, and ``min_warm_speedup`` is the
+median over the rounds of the worst config's cold / warm. ``--smoke`` runs the tiny test
+config once.
 
 Beside each pair, the machine's speed: the compile seconds of a fixed reference program
 (:func:`reference_seconds`, about 150 XLA kernels, independent of this project's code),
 and each config's cold seconds in units of it. The same machine's compile speed has been
-seen to change by up to 5x within an hour; the ratio roughly tells a change of the code
-from a change of the machine between two tables (it moved by up to 25 % between phases).
+seen to change by up to 5x within an hour, while a warm start (mostly Python) moves
+less: cold / warm follows the compile speed, and cold / reference tells a change of the
+code from a change of the machine between two tables.
 """
 
 from __future__ import annotations
@@ -41,19 +43,30 @@ CONFIGS = ("cartpole_ddpg_cpu", "car_following_ddpg_cpu", "racecar_ddpg_cpu",
            "cartpole_ppo_cpu", "cartpole_trpo_cpu")
 
 
-def _one_run(config: Path, out: Path, cache: Path, episodes: int | None) -> dict:
+# One fresh process: host devices as the sweep sets them, then set up and compile.
+_COMPILE_ONLY = """
+import dataclasses, json, sys
+from corerl_jax.cli import prepare_process
+prepare_process([])
+from corerl_jax import config
+from corerl_jax.sweep.runner import compile_only
+cost = compile_only(config.load(sys.argv[1]), log=lambda *_: None)
+print(json.dumps(dataclasses.asdict(cost)))
+"""
+
+
+def _one_run(config: Path, cache: Path) -> dict:
+    """``{setup_seconds, compile_seconds, programs}`` of ``config`` set up and compiled in a
+    fresh process with the persistent caches in ``cache``."""
     env = {k: v for k, v in os.environ.items()
            if k not in ("JAX_COMPILATION_CACHE_DIR", "CORERL_JAX_NO_COMPILE_CACHE")}
     env["CORERL_JAX_CACHE_DIR"] = str(cache)
-    cmd = [sys.executable, "-m", "corerl_jax.sweep", str(config), "--out", str(out),
-           "--no-progress", "--no-figures"]
-    if episodes is not None:
-        cmd += ["--episodes", str(episodes)]
-    res = subprocess.run(cmd, cwd=benchlib.ROOT, env=env, capture_output=True, text=True,
+    res = subprocess.run([sys.executable, "-c", _COMPILE_ONLY, str(config)],
+                         cwd=benchlib.ROOT, env=env, capture_output=True, text=True,
                          timeout=1800, check=False)
     if res.returncode != 0:
-        raise RuntimeError(f"{config.name}: the sweep failed:\n{res.stderr[-2000:]}")
-    return json.loads((out / "meta.json").read_text())
+        raise RuntimeError(f"{config.name}: set-up and compile failed:\n{res.stderr[-2000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def _reference_program(x, w):
@@ -95,20 +108,18 @@ def reference_seconds(repeats: int = 3) -> float:
     return statistics.median(seconds)
 
 
-def measure(config: Path, one_chunk: bool = True, warm_runs: int = 1) -> dict:
+def measure(config: Path, warm_runs: int = 1) -> dict:
     """``{cold_s, warm_s, ratio, setup_cold_s, setup_warm_s, load_1min, reference_s}`` of
     one config (fresh processes: a cold one, then ``warm_runs`` warm ones, the fastest
     counted; the reference program's compile seconds just before)."""
-    import yaml
-
-    chunk = yaml.safe_load(config.read_text())["sweep"]["chunk_episodes"] if one_chunk else None
     load = os.getloadavg()[0]
-    reference = reference_seconds()
+    reference = reference_seconds(repeats=1)  # every round takes one: REPEATS per config
     with tempfile.TemporaryDirectory(prefix="corerl-compile-bench-") as tmp:
-        tmp = Path(tmp)
-        cold = _one_run(config, tmp / "cold", tmp / "cache", chunk)
-        warms = [_one_run(config, tmp / f"warm{i}", tmp / "cache", chunk)
-                 for i in range(warm_runs)]
+        cold = _one_run(config, Path(tmp))
+        warms = [_one_run(config, Path(tmp)) for _ in range(warm_runs)]
+    if cold["programs"] != "traced" or any(w["programs"] != "loaded" for w in warms):
+        raise RuntimeError(f"{config.name}: expected a traced cold start and loaded warm ones,"
+                           f" got {cold['programs']} and {[w['programs'] for w in warms]}")
     warm = min(warms, key=lambda m: m["compile_seconds"])
     return {"cold_s": cold["compile_seconds"], "warm_s": warm["compile_seconds"],
             "ratio": cold["compile_seconds"] / max(warm["compile_seconds"], 1e-9),
@@ -116,14 +127,14 @@ def measure(config: Path, one_chunk: bool = True, warm_runs: int = 1) -> dict:
             "load_1min": load, "reference_s": reference}
 
 
-REPEATS = {"full": 3, "quick": 1, "smoke": 1}
+REPEATS = {"full": 3, "quick": 2, "smoke": 1}
 # Warm starts per cold one, the fastest counted: a warm start is about a second, and one
 # slowed call moved the worst config's cold / warm by 20 % between two quick runs.
 WARM_RUNS = {"full": 2, "quick": 2, "smoke": 1}
 
 
 def run(mode: str) -> dict:
-    """Cold and warm compile seconds per config (median of ``REPEATS[mode]`` pairs);
+    """Cold and warm compile seconds per config (median of ``REPEATS[mode]`` rounds);
     ``smoke``: the tiny test config only."""
     if mode == "smoke":
         configs = {"tiny (tests)": benchlib.ROOT / "tests" / "configs" / "tiny.yaml"}
@@ -145,21 +156,21 @@ def run(mode: str) -> dict:
              "reference_runs": [x["reference_s"] for x in ms],
              "cold_over_reference": statistics.median(x["cold_s"] / x["reference_s"]
                                                       for x in ms)}
-        m["ratio"] = m["cold_s"] / max(m["warm_s"], 1e-9)
+        m["ratio"] = statistics.median(x["ratio"] for x in ms)
         per[name] = m
         rows.append([f"`{name}`", f"{m['cold_s']:.1f}", _span(cold, 1), f"{m['warm_s']:.2f}",
-                     f"{m['ratio']:.1f}x", f"{m['setup_cold_s']:.1f} / {m['setup_warm_s']:.1f}",
+                     f"{m['ratio']:.1f}x ({_span([x['ratio'] for x in ms], 1)})",
+                     f"{m['setup_cold_s']:.1f} / {m['setup_warm_s']:.1f}",
                      _span(m["reference_runs"], 2), f"{m['cold_over_reference']:.1f}",
                      _span(loads, 1)])
     table = benchlib.md_table(
         ["config", "cold compile, median (s)", "cold, range", "warm, cached (s)",
-         "cold / warm", "set-up before it, cold / warm (s)", "reference program (s)",
-         "cold / reference", "load (1 min)"], rows)
+         "cold / warm, median (range)", "set-up before it, cold / warm (s)",
+         "reference program (s)", "cold / reference", "load (1 min)"], rows)
     res = {"configs": per, "table": table, "repeats": REPEATS[mode]}
-    # per repeat, the worst config's cold / warm (cold and warm are timed back to back)
+    # per round, the worst config's cold / warm (cold and warm are timed back to back)
     benchlib.put_rounds(res, "min_warm_speedup", [
-        min(ms[r]["cold_s"] / max(ms[r]["warm_s"], 1e-9) for ms in runs.values())
-        for r in range(REPEATS[mode])])
+        min(ms[r]["ratio"] for ms in runs.values()) for r in range(REPEATS[mode])])
     res["min_warm_speedup_of_medians"] = min(m["ratio"] for m in per.values())
     return res
 

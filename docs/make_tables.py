@@ -111,7 +111,7 @@ HEADLINE = (  # (key, section, what, what differs between the two sides)
     ("flop_utilization_paper", "flops", "DDPG update (400-300) FLOP/s over the matmul peak",
      ""),
     ("min_warm_speedup", "compile", "compile seconds, cold over warm caches, worst config",
-     "one round per config in --quick"),
+     "two rounds per config in --quick; set-up and compile only"),
 )
 
 

@@ -80,6 +80,28 @@ def test_on_policy_learners_load_their_cached_program(tmp_path, learner):
                                                                              "loaded")
 
 
+@pytest.mark.cli
+def test_compile_only_fills_the_cache_the_next_sweep_loads(tmp_path):
+    # what benchmarks/compile_times.py times: the set-up and compile of run(), nothing run
+    cache = tmp_path / "cache"
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR", compile_cache.ENV_OFF)}
+    env[compile_cache.ENV_DIR] = str(cache)
+    env["XDG_CONFIG_HOME"] = str(tmp_path / "config")
+    code = ("import dataclasses, json; from corerl_jax import config, sweep;"
+            " sweep.prepare_process([]);"  # the host devices of the CLI (one per core)
+            " print(json.dumps(dataclasses.asdict(sweep.compile_only("
+            "config.load('tests/configs/tiny.yaml'), log=lambda *_: None))))")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=600, check=False)
+    assert res.returncode == 0, res.stderr
+    cost = json.loads(res.stdout.strip().splitlines()[-1])
+    assert cost["programs"] == "traced" and cost["compile_seconds"] > 0
+    assert cost["setup_seconds"] > 0 and len(list((cache / "programs").iterdir())) == 1
+    warm, _ = _sweep(tmp_path / "b", cache)
+    assert warm["programs"] == "loaded"
+
+
 def test_no_compile_cache_flag_reaches_run(monkeypatch):
     from corerl_jax import sweep
 

@@ -43,6 +43,7 @@ _EXPORTS = {
     "program": ("Compiled", "with_env_data", "compile_sweep", "compile_programs",
                 "to_devices"),
     "runner": ("SweepOutput", "SweepInterruptedError", "SHARD_DIR", "Prepared", "prepare",
+               "compile_prepared", "CompileCost", "compile_only",
                "checkpoint_record", "copy_local_rows", "local_rows", "merge_shards", "run",
                "run_chunks", "start_checkpoints", "gather_processes", "stack_metrics"),
     "outputs": ("OUTPUT_FILES", "meta", "write_outputs"),

@@ -188,6 +188,45 @@ def prepare(cfg: Config, *, log=print) -> Prepared:
         time.perf_counter() - t_setup)
 
 
+def compile_prepared(sw: Prepared, cache_dir: Path | None, *, log=print):
+    """``(state, compiled, seconds)``: the init program run and the chunk program compiled
+    (loaded from the program cache in ``cache_dir`` when it holds it)."""
+    t0 = time.perf_counter()
+    episodes0 = sw.shared(np.arange(sw.chunk, dtype=np.int32))
+    n_ep_arg = sw.shared(np.int32(sw.cfg.sweep.episodes))
+    state, compiled = compile_programs(
+        sw.prog, (sw.shared(np.uint32(sw.cfg.sweep.seed)), sw.seed_idx, sw.hp),
+        lambda state: (state, sw.hp, sw.prior, episodes0, n_ep_arg, sw.env_data),
+        context=(sw.cfg, sw.agent), folder=compile_cache_lib.programs_dir(cache_dir),
+        log=log)
+    return state, compiled, time.perf_counter() - t0
+
+
+@dataclasses.dataclass
+class CompileCost:
+    """What :func:`compile_only` measured: the seconds :func:`run` reports as
+    ``setup_seconds`` and ``compile_seconds``, and whether the chunk program was
+    ``"loaded"`` from the program cache or ``"traced"``."""
+
+    setup_seconds: float
+    compile_seconds: float
+    programs: str
+
+
+def compile_only(cfg: Config, *, compile_cache: bool = True, log=print) -> CompileCost:
+    """Set up and compile the sweep of ``cfg`` as :func:`run` does, and run nothing.
+
+    With ``compile_cache`` this fills the persistent caches, so that the next
+    :func:`run` of the same config starts warm (on the same devices: call
+    :func:`corerl_jax.cli.prepare_process` first, as the CLI does); it is also how
+    ``benchmarks/compile_times.py`` times a cold and a warm start without training.
+    """
+    cache_dir = compile_cache_lib.enable() if compile_cache else None
+    sw = prepare(cfg, log=log)
+    _, compiled, seconds = compile_prepared(sw, cache_dir, log=log)
+    return CompileCost(sw.setup_seconds, seconds, "loaded" if compiled.loaded else "traced")
+
+
 def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None = None,
         resume: bool = False, stop_requested=lambda: False,
         compile_cache: bool = True, overwrite: bool = False) -> SweepOutput | None:
@@ -223,14 +262,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     # refuse a mismatched checkpoint, or too little disk, before compiling anything
     candidates = start_checkpoints(sw, out_dir, resume=resume, overwrite=overwrite, log=log)
 
-    t0 = time.perf_counter()
-    episodes0 = sw.shared(np.arange(sw.chunk, dtype=np.int32))
-    n_ep_arg = sw.shared(np.int32(cfg.sweep.episodes))
-    state, compiled = compile_programs(
-        sw.prog, (sw.shared(np.uint32(cfg.sweep.seed)), sw.seed_idx, sw.hp),
-        lambda state: (state, sw.hp, sw.prior, episodes0, n_ep_arg, sw.env_data),
-        context=(cfg, sw.agent), folder=compile_cache_lib.programs_dir(cache_dir), log=log)
-    compile_seconds = time.perf_counter() - t0
+    state, compiled, compile_seconds = compile_prepared(sw, cache_dir, log=log)
     # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
     gathered = {k: np.full((plan.n_padded, sw.n_chunks * sw.chunk, *sw.agent.metric_shape(k)),
                            np.nan, np.float32) for k in sw.agent.metric_names}
