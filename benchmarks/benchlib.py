@@ -131,7 +131,8 @@ HEADLINE_KEYS = (  # (key, section, what: ours / theirs), in bench.json and benc
      " core"),
     ("flop_utilization", "flops", "DDPG 64-64 update FLOP/s over the matmul peak"),
     ("flop_utilization_paper", "flops", "DDPG 400-300 update FLOP/s over the matmul peak"),
-    ("min_warm_speedup", "compile", "compile seconds, cold over warm (cache), worst config"),
+    ("warm_speedup", "compile", "compile seconds of the five CPU configs, cold over warm"
+     " (caches filled)"),
 )
 
 

@@ -14,9 +14,12 @@ beside it because a user waits for both.
 Every config is measured ``REPEATS`` times (2 in ``--quick``), the configs taken in turn
 (one round over all of them, then the next), so that each config's rounds are minutes
 apart. A round's cold / warm is one cold start over the warm starts right after it; each
-config reports the median of its rounds and their range, and ``min_warm_speedup`` is the
-median over the rounds of the worst config's cold / warm. ``--smoke`` runs the tiny test
-config once.
+config reports the median of its rounds and their range. ``warm_speedup``, the headline, is
+per round all the configs' cold seconds over their warm seconds (what compiling every
+config costs cold, over what it costs warm), the median over the rounds: one config's
+cold compile moves by up to 30 % between two rounds minutes apart, so the worst config's
+ratio (``worst_config_warm_speedup``, also reported), a minimum of five such values,
+moves far more than their sum. ``--smoke`` runs the tiny test config once.
 
 Beside each pair, the machine's speed: the compile seconds of a fixed reference program
 (:func:`reference_seconds`, about 150 XLA kernels, independent of this project's code),
@@ -168,10 +171,13 @@ def run(mode: str) -> dict:
          "cold / warm, median (range)", "set-up before it, cold / warm (s)",
          "reference program (s)", "cold / reference", "load (1 min)"], rows)
     res = {"configs": per, "table": table, "repeats": REPEATS[mode]}
-    # per round, the worst config's cold / warm (cold and warm are timed back to back)
-    benchlib.put_rounds(res, "min_warm_speedup", [
-        min(ms[r]["ratio"] for ms in runs.values()) for r in range(REPEATS[mode])])
-    res["min_warm_speedup_of_medians"] = min(m["ratio"] for m in per.values())
+    # per round, every config's cold seconds over their warm seconds (each config's cold
+    # and warm starts are timed back to back)
+    benchlib.put_rounds(res, "warm_speedup", [
+        sum(ms[r]["cold_s"] for ms in runs.values())
+        / max(sum(ms[r]["warm_s"] for ms in runs.values()), 1e-9)
+        for r in range(REPEATS[mode])])
+    res["worst_config_warm_speedup"] = min(m["ratio"] for m in per.values())
     return res
 
 

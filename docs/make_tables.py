@@ -110,8 +110,9 @@ HEADLINE = (  # (key, section, what, what differs between the two sides)
     ("flop_utilization", "flops", "DDPG update (64-64) FLOP/s over the matmul peak", ""),
     ("flop_utilization_paper", "flops", "DDPG update (400-300) FLOP/s over the matmul peak",
      ""),
-    ("min_warm_speedup", "compile", "compile seconds, cold over warm caches, worst config",
-     "two rounds per config in --quick; set-up and compile only"),
+    ("warm_speedup", "compile", "compile seconds of the five CPU configs, cold over warm"
+     " caches", "two rounds in --quick, set-up and compile only; the worst config in"
+     " docs/performance.md"),
 )
 
 

@@ -262,7 +262,7 @@ def test_run_smoke_writes_bench_files(tmp_path):
     assert bench["machine_info"]["cores"] >= 1 and bench["machine_info"]["versions"]["jax"]
     text = (tmp_path / "bench.md").read_text()
     assert "## Summary" in text and "Memory per run" in text
-    assert bench["min_warm_speedup"] > 0
+    assert bench["warm_speedup"] > 0
     # the machine's compile speed beside every config's cold seconds
     compile_cfg = next(iter(bench["sections"]["compile"]["configs"].values()))
     assert compile_cfg["reference_runs"][0] > 0 and compile_cfg["cold_over_reference"] > 0
