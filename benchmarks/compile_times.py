@@ -131,8 +131,8 @@ def measure(config: Path, warm_runs: int = 1) -> dict:
 
 
 REPEATS = {"full": 3, "quick": 2, "smoke": 1}
-# Warm starts per cold one, the fastest counted: a warm start is about a second, and one
-# slowed call moved the worst config's cold / warm by 20 % between two quick runs.
+# Warm starts per cold one, the fastest counted: a warm start is about a second, and the
+# one right after a cold start runs about 25 % slower than a later one (docs/performance.md).
 WARM_RUNS = {"full": 2, "quick": 2, "smoke": 1}
 
 
