@@ -36,14 +36,19 @@ def test_cache_folder_follows_xdg_and_the_override(monkeypatch, tmp_path):
     assert not compile_cache.disabled_by_env()
 
 
-def _sweep(out, cache, *flags, config="tests/configs/tiny.yaml"):
+def _env(cache):
+    """This process's environment with the caches in ``cache`` and no XLA flags."""
     env = {k: v for k, v in os.environ.items()
            if k not in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR", compile_cache.ENV_OFF)}
     env[compile_cache.ENV_DIR] = str(cache)
     env["XDG_CONFIG_HOME"] = str(Path(cache).parent / "config")  # the program cache's secret
+    return env
+
+
+def _sweep(out, cache, *flags, config="tests/configs/tiny.yaml"):
     res = subprocess.run([sys.executable, "-m", "corerl_jax.sweep", config,
                           "--out", str(out), "--no-progress", "--no-figures", *flags],
-                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=600,
+                         cwd=ROOT, env=_env(cache), capture_output=True, text=True, timeout=600,
                          check=False)
     assert res.returncode == 0, res.stderr
     return json.loads((out / "meta.json").read_text()), (out / "results.csv").read_text()
@@ -84,15 +89,11 @@ def test_on_policy_learners_load_their_cached_program(tmp_path, learner):
 def test_compile_only_fills_the_cache_the_next_sweep_loads(tmp_path):
     # what benchmarks/compile_times.py times: the set-up and compile of run(), nothing run
     cache = tmp_path / "cache"
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR", compile_cache.ENV_OFF)}
-    env[compile_cache.ENV_DIR] = str(cache)
-    env["XDG_CONFIG_HOME"] = str(tmp_path / "config")
     code = ("import dataclasses, json; from corerl_jax import config, sweep;"
             " sweep.prepare_process([]);"  # the host devices of the CLI (one per core)
             " print(json.dumps(dataclasses.asdict(sweep.compile_only("
             "config.load('tests/configs/tiny.yaml'), log=lambda *_: None))))")
-    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=_env(cache),
                          capture_output=True, text=True, timeout=600, check=False)
     assert res.returncode == 0, res.stderr
     cost = json.loads(res.stdout.strip().splitlines()[-1])
