@@ -53,8 +53,9 @@ def update_flops(hidden: tuple[int, int], batch: int = BATCH) -> dict:
             "adam_and_soft_update_flops_approx": 2 * n_params * 12, "acting_flops_per_step": acting}
 
 
-def _rounds(cfg, n_runs: int, mode: str) -> dict:
-    """A grid's chunks (one episode each) and the matmul peak, alternated in rounds."""
+def _rounds(cfg, n_runs: int, mode: str) -> tuple[dict, dict]:
+    """``(rates, ratios)`` of a grid's chunks (one episode each) and the matmul peak,
+    alternated in rounds (:func:`benchlib.alternate_pairs`)."""
     import sweep_throughput as st
 
     sides, _ = st.grid_sides(cfg, n_runs, "smoke")
@@ -62,10 +63,8 @@ def _rounds(cfg, n_runs: int, mode: str) -> dict:
     # three turns each: the 400-300 grid's parameters, targets and Adam moments (31 MB at 8
     # runs) exceed the cache, so the machine's memory traffic slows it for seconds at a time
     # (by up to 20 % between rounds) while the peak's matmul stays in cache and hardly moves
-    rates, ratios = benchlib.alternate_pairs({"grid": sides["grid"], "matmul_peak": peak},
-                                             [("grid", "matmul_peak")], st.ROUNDS[mode],
-                                             best_of=3)
-    return {**rates, "grid/matmul_peak": ratios["grid/matmul_peak"]}
+    return benchlib.alternate_pairs({"grid": sides["grid"], "matmul_peak": peak},
+                                    [("grid", "matmul_peak")], st.ROUNDS[mode], best_of=3)
 
 
 PEAK_N = {"smoke": 256, "quick": 1024, "full": 2048}
@@ -83,22 +82,23 @@ def run(mode: str, sweep: dict | None = None) -> dict:
     if mode != "smoke":
         cases.append(("paper", (400, 300), 8 if mode == "quick" else 16))
     for name, hidden, n_runs in cases:
-        reuse = {**(sweep or {}).get("rounds_rates", {}).get("ddpg", {}),
-                 **(sweep or {}).get("rounds_ratios", {}).get("ddpg", {})}
-        if name == "cpu_default" and "grid/matmul_peak" in reuse:
-            rounds = reuse  # the same program and peak, timed in sweep_throughput's rounds
-        else:
+        rates = (sweep or {}).get("rounds_rates", {}).get("ddpg", {})
+        ratios = (sweep or {}).get("rounds_ratios", {}).get("ddpg", {})
+        if not (name == "cpu_default" and "grid/matmul_peak" in ratios):
+            # (else: the same program and peak, timed in sweep_throughput's rounds)
             cfg = st.load_config("smoke" if mode == "smoke" else "ddpg", hidden=hidden)
-            rounds = _rounds(cfg, n_runs, mode)
+            rates, ratios = _rounds(cfg, n_runs, mode)
         f = update_flops(hidden)
         per_step = f["matmul_flops"] + f["acting_flops_per_step"]
-        util = [per_step * r for r in rounds["grid/matmul_peak"]]  # the adjacent calls
+        util = [per_step * r for r in ratios["grid/matmul_peak"]]  # the adjacent calls
         key = "flop_utilization" if name == "cpu_default" else "flop_utilization_paper"
         benchlib.put_rounds(res, key, util)
-        rate, peak = benchlib.median(rounds["grid"]), benchlib.median(rounds["matmul_peak"])
+        rate, peak = benchlib.median(rates["grid"]), benchlib.median(rates["matmul_peak"])
         res["configs"][name] = {"hidden": hidden, "runs": n_runs, **f,
                                 "steps_per_second": rate, "peak_flops": peak,
-                                "achieved_flops": per_step * rate, "rounds": rounds}
+                                "achieved_flops": per_step * rate,
+                                "rounds_rates": {k: rates[k] for k in ("grid", "matmul_peak")},
+                                "rounds_ratios": {"grid/matmul_peak": ratios["grid/matmul_peak"]}}
         rows.append([f"{hidden[0]}-{hidden[1]}", str(n_runs), f"{per_step / 1e6:.2f}", rate,
                      f"{per_step * rate / 1e9:.2f}", f"{peak / 1e9:.1f}",
                      benchlib.fmt_rounds(res, key, percent=True)])

@@ -16,10 +16,10 @@ ARGS``), so that it has the cores our grid has.
   the prior mixed in ``step_env``), wrapped to return ``done = terminated | truncated``
   (rejax 0.1.3 expects gymnax's old 5-tuple), vmapped over seeds; evaluation replaced by
   a no-op so that training alone is timed, each call continuing from the last call's
-  state. TD3 with policy delay 1 (actor and targets every step, as DDPG; its two critics
-  stay: its loss needs both), 64-64 (its fixed size), ReLU, batch 64, one update per env
-  step. PPO: 10 envs x 96 steps per update, 30
-  minibatches of 32, 10 epochs (ours: 10 x 100, 31 of 32, 10).
+  state, the seeds split over the host devices as our runs are. TD3 with policy delay 1
+  (actor and targets every step, as DDPG; its two critics stay: its loss needs both),
+  64-64 (its fixed size), ReLU, batch 64, one update per env step. PPO: 10 envs x 96
+  steps per update, 30 minibatches of 32, 10 epochs (ours: 10 x 100, 31 of 32, 10).
 
 Each raises :class:`benchlib.Skipped` when its package is missing.
 """
@@ -151,12 +151,23 @@ def gymnax_cartpole():
 
 def _rejax_side(algo, n_seeds: int, steps_per_seed: int):
     """``(side, info)``: ``algo.train`` vmapped over seeds, continued from its own state each
-    call (as our chunks are), after an untimed call that fills its buffer or first rollout."""
-    import jax
+    call (as our chunks are), after an untimed call that fills its buffer or first rollout.
 
+    The seeds are split over the host devices as our grid's runs are (one device per
+    core). Left on the default device, rejax had one core's device and the second core
+    only through XLA's intra-op threads: its PPO ran at 53-93 k env steps/s, jumping
+    between the two within a run, against 93-124 k split over both devices.
+    """
+    import jax
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    n_dev = max(d for d in range(1, len(jax.devices()) + 1) if n_seeds % d == 0)
+    split = NamedSharding(Mesh(np.asarray(jax.devices()[:n_dev]), ("seed",)),
+                          PartitionSpec("seed"))
     keys = jax.random.split(jax.random.PRNGKey(0), n_seeds)
-    state = jax.jit(jax.vmap(algo.init_state))(keys)
-    train = jax.jit(jax.vmap(lambda ts: algo.train(train_state=ts)[0]), donate_argnums=0)
+    state = jax.jit(jax.vmap(algo.init_state), out_shardings=split)(keys)
+    train = jax.jit(jax.vmap(lambda ts: algo.train(train_state=ts)[0]), donate_argnums=0,
+                    out_shardings=split)
     t0 = time.perf_counter()
     compiled = train.lower(state).compile()
     compile_s = time.perf_counter() - t0
@@ -166,7 +177,8 @@ def _rejax_side(algo, n_seeds: int, steps_per_seed: int):
         box[0] = jax.block_until_ready(compiled(box[0]))
 
     return benchlib.rate(step, n_seeds * steps_per_seed), {
-        "seeds": n_seeds, "steps_per_seed": steps_per_seed, "compile_seconds": compile_s}
+        "seeds": n_seeds, "devices": n_dev, "steps_per_seed": steps_per_seed,
+        "compile_seconds": compile_s}
 
 
 def _no_eval(algo, ts, rng):

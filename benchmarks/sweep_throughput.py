@@ -20,8 +20,8 @@ core at once. Against, in the same process unless said:
     process per core (``benchmarks/peers.py``);
 (c) Stable-Baselines3 DDPG (PyTorch CPU, one thread) on our cartpole as a gymnasium env,
     the prior mixed in a wrapper, one process per core; (d) rejax TD3 and PPO on our
-    cartpole as a gymnax env, vmapped over the same 36 runs, the same env steps per call
-    as one chunk of ours.
+    cartpole as a gymnax env, vmapped over the same 36 runs and split over the same
+    devices, the same env steps per call as one chunk of ours.
 
 The ``speedup_vs_*`` keys are ours (36-run grid) over theirs, from the rounds.
 ``bare_update_limit_steps_per_s`` is the ceiling of the DDPG grid (:func:`bare_side`,
@@ -439,9 +439,10 @@ PEER_ROWS = {  # peer -> (label, learner, ratio key)
     "python_loop_ddpg": ("(b) per-step Python loop (original's style)", "ddpg",
                          "speedup_vs_python_loop"),
     "sb3_ddpg": ("(c) Stable-Baselines3 DDPG, torch CPU, one run", "ddpg", "speedup_vs_sb3"),
-    "rejax_td3": ("(d) rejax TD3 as DDPG, vmapped over the same runs", "ddpg",
+    "rejax_td3": ("(d) rejax TD3 as DDPG, vmapped over the same runs and devices", "ddpg",
                   "speedup_vs_rejax_td3"),
-    "rejax_ppo": ("(d) rejax PPO, vmapped over the same runs", "ppo", "speedup_vs_rejax_ppo")}
+    "rejax_ppo": ("(d) rejax PPO, vmapped over the same runs and devices", "ppo",
+                  "speedup_vs_rejax_ppo")}
 
 
 def table(res: dict) -> str:

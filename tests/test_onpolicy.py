@@ -158,6 +158,49 @@ def test_ratio_is_taken_on_the_raw_policy_sample_not_the_executed_action(cartpol
     np.testing.assert_allclose(parts["policy_loss"], -1.0, rtol=1e-6)
 
 
+def test_ppo_gradient_clipping_is_compiled_in_where_any_run_of_the_grid_clips(cartpole):
+    env, prior = cartpole
+    small = {"hidden": (8, 8), "value_hidden": (8, 8), "n_envs": 2, "minibatch_size": 50,
+             "epochs": 1}
+    cfg = config_lib.load("tests/configs/tiny_ppo.yaml")
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, **small))
+    assert not sweep_lib.make_agent(config_lib.validate(cfg), env).clips_gradients
+    # an axis with one clipping value builds the learner with clipping, whatever the base
+    axis = dataclasses.replace(cfg, sweep=dataclasses.replace(
+        cfg.sweep, axes={"ppo.max_grad_norm": [0.0, 1e-3]}))
+    agent = sweep_lib.make_agent(config_lib.validate(axis), env)
+    assert agent.clips_gradients and agent.config.max_grad_norm == pytest.approx(1e-3)
+
+    def updated(agent, max_grad_norm):
+        hp = hparams(agent.config, **{**PPO_HP, "max_grad_norm": max_grad_norm})
+        ts, (batch, _) = _rollout(agent, hp, prior, key=2)
+        adv, returns, _ = agent.advantages(ts, hp, batch)
+        ts, _ = jax.jit(agent.update)(ts, hp, batch, adv, returns, jax.random.PRNGKey(3))
+        return ts.policy
+
+    plain = ppo.PPO(env, ppo.PPOConfig.create(**small))
+    unclipped = updated(plain, 0.0)
+    # a run at 0 in the clipping program takes the same step as in the program without it
+    same = jax.tree.map(np.allclose, updated(agent, 0.0), unclipped)
+    assert all(jax.tree.leaves(same))
+    # at 1e-3 the clip acts. Adam ignores a constant scale of the gradients, but the
+    # clip's scale (1e-3 over each step's norm) changes from step to step, so the four
+    # minibatch steps end elsewhere; compiled out, they would end where unclipped ones do
+    clipped = updated(agent, 1e-3)
+    gap = max(float(jnp.max(jnp.abs(a - b)))
+              for a, b in zip(jax.tree.leaves(clipped), jax.tree.leaves(unclipped), strict=True))
+    assert gap > 1e-4
+    # a learner without clipping refuses hparams that ask for it, and if given them
+    # anyway (its hp built elsewhere), its step is NaN, not silently unclipped
+    with pytest.raises(ValueError, match="max_grad_norm"):
+        hparams(plain.config, max_grad_norm=0.5)
+    hp_bad = hparams(plain.config, **PPO_HP).replace(max_grad_norm=np.float32(0.5))
+    ts, (batch, _) = _rollout(plain, hp_bad, prior, key=2)
+    adv, returns, _ = plain.advantages(ts, hp_bad, batch)
+    ts, _ = jax.jit(plain.update)(ts, hp_bad, batch, adv, returns, jax.random.PRNGKey(3))
+    assert all(bool(jnp.all(jnp.isnan(x))) for x in jax.tree.leaves(ts.policy))
+
+
 def test_trpo_step_respects_the_kl_bound_and_improves_the_surrogate(cartpole):
     env, prior = cartpole
     agent = trpo.TRPO(env, trpo.TRPOConfig.create(hidden=(8, 8), value_hidden=(8, 8), n_envs=2,

@@ -54,6 +54,12 @@ def hparams(config, **values):
     if unknown:
         raise ValueError(f"{type(config).__name__}: unknown traced field(s) {unknown};"
                          f" expected some of {sorted(own | mixed)}")
+    for name in getattr(type(config), "ZERO_COMPILES_OUT", ()):
+        if getattr(config, name) == 0 and values.get(name, 0) != 0:
+            raise ValueError(f"{type(config).__name__}.{name}: a learner built on this config"
+                             f" (its {name} 0) has what {name} switches on compiled out, so"
+                             f" {name}={values[name]} cannot take effect; build the learner"
+                             f" and these hparams on a config with {name}={values[name]}")
     mixing = config.mixing.replace(**{k: bool(v) if k == "adaptive" else v
                                       for k, v in values.items() if k in mixed})
     return as_arrays(config.replace(mixing=mixing,

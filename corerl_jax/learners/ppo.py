@@ -10,6 +10,7 @@ value loss is clipped around the behaviour values, an option here).
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -55,6 +56,9 @@ class PPOConfig:
     init_log_std: float = 0.0  # initial log std of the policy, in action units
     max_grad_norm: float = 0.0  # 0: no gradient clipping
     mixing: Mixing = dataclasses.field(default_factory=Mixing)
+    # traced fields whose feature the learner compiles out where the struct it is built
+    # on holds 0 (see PPO.__init__)
+    ZERO_COMPILES_OUT: ClassVar[tuple[str, ...]] = ("max_grad_norm",)
 
     @classmethod
     def create(cls, prefix: str = "ppo", **section) -> PPOConfig:
@@ -99,12 +103,26 @@ class PPO(OnPolicyLearner):
     algo = "ppo"
     update_metric_names = ("policy_loss", "approx_kl", "clip_frac")
 
-    @staticmethod
-    def optimizer(hp: PPOConfig):
+    def __init__(self, env, config: PPOConfig, **kw):
+        """As :class:`OnPolicyLearner`; gradient clipping is compiled in only where
+        ``config.max_grad_norm > 0``: at 0 it clips nothing but still costs a global norm
+        per minibatch step, about 7 % of a CPU PPO grid's time. The sweep builds the
+        learner on the grid's largest ``max_grad_norm`` (``sweep.make_agent``)."""
+        super().__init__(env, config, **kw)
+        self.clips_gradients = config.max_grad_norm > 0
+
+    def optimizer(self, hp: PPOConfig):
         """Adam at ``hp.lr`` after global-norm clipping at ``hp.max_grad_norm`` (0: none).
 
-        One optimiser for ``(policy, log_std, value)``, built from the traced ``hp`` where used.
+        One optimiser for ``(policy, log_std, value)``, built from the traced ``hp`` where
+        used. Without clipping compiled in, its place holds ``optax.identity()``, whose
+        state is the same empty one, so the optimiser state has one structure either way,
+        and a run whose ``hp`` asks for clipping all the same gets a NaN step size: its
+        parameters turn NaN and the run is reported diverged, never silently unclipped.
         """
+        if not self.clips_gradients:
+            lr = jnp.where(hp.max_grad_norm > 0, jnp.nan, hp.lr)
+            return optax.chain(optax.identity(), optax.adam(lr))
         clip = optax.clip_by_global_norm(jnp.where(hp.max_grad_norm > 0, hp.max_grad_norm,
                                                    jnp.inf))
         return optax.chain(clip, optax.adam(hp.lr))

@@ -65,7 +65,16 @@ def make_priors(cfg: Config, env: envs_jax.PureEnv, points: list) -> list | None
 
 
 def make_agent(cfg: Config, env: envs_jax.PureEnv):
-    """The learner of ``cfg.algo``, built on its struct (``cfg.learner``)."""
+    """The learner of ``cfg.algo``, built on its struct (``cfg.learner``).
+
+    A field the learner compiles out at 0 (the struct's ``ZERO_COMPILES_OUT``: PPO's
+    ``max_grad_norm``) holds its largest value over the grid's axis, so that it stays
+    compiled in when any run uses it.
+    """
     from corerl_jax.learners import LEARNERS
 
-    return LEARNERS[cfg.algo](env, cfg.learner, eval_every=cfg.sweep.eval_every)
+    learner = cfg.learner
+    for name in getattr(type(learner), "ZERO_COMPILES_OUT", ()):
+        values = cfg.sweep.axes.get(f"{cfg.algo}.{name}", (getattr(learner, name),))
+        learner = learner.replace(**{name: max(values)})
+    return LEARNERS[cfg.algo](env, learner, eval_every=cfg.sweep.eval_every)
