@@ -93,18 +93,20 @@ HEADLINE = (  # (key, section, what, what differs between the two sides)
      " one per core", "one process per core"),
     ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run per"
      " core", "one process per core; SB3's critic takes the action at layer 1"),
-    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, as many seeds vmapped",
+    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, as many seeds vmapped on the"
+     " same devices",
      "rejax keeps TD3's 2 critics and target noise; buffer 1e4 (ours 1e5)"),
     ("fraction_of_limit", "sweep", "DDPG grid vs its ceiling, the bare vmapped update",
      "full buffers on both sides"),
     ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time per"
      " core", "4 runs, one per core at once"),
-    ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, as many seeds vmapped",
+    ("speedup_vs_rejax_ppo", "sweep", "PPO grid vs rejax PPO, as many seeds vmapped on the"
+     " same devices",
      "96 (ours 100) steps per env per update, 30 (31) minibatches"),
     ("env_speedup_vs_gymnax_b1024", "env", "cartpole env, batch 1024, vs gymnax CartPole-v1",
      "both on one device"),
     ("env_speedup_vs_gymnax_b1", "env", "cartpole env, batch 1, vs gymnax CartPole-v1",
-     "XLA:CPU's concurrency scheduler costs ours more (docs/performance.md)"),
+     "ours at one of two speeds under XLA:CPU's concurrency scheduler (docs/performance.md)"),
     ("env_speedup_vs_numpy", "env", "cartpole env, batch 1024 per core, vs a NumPy single-env"
      " loop per core", "both on every core at once"),
     ("flop_utilization", "flops", "DDPG update (64-64) FLOP/s over the matmul peak", ""),
