@@ -171,8 +171,10 @@ def test_ppo_gradient_clipping_is_compiled_in_where_any_run_of_the_grid_clips(ca
     agent = sweep_lib.make_agent(config_lib.validate(axis), env)
     assert agent.clips_gradients and agent.config.max_grad_norm == pytest.approx(1e-3)
 
-    def updated(agent, max_grad_norm):
-        hp = hparams(agent.config, **{**PPO_HP, "max_grad_norm": max_grad_norm})
+    def updated(agent, max_grad_norm, hp=None):
+        """The policy after one update of a rollout, ``hp`` built for ``max_grad_norm``."""
+        if hp is None:
+            hp = hparams(agent.config, **{**PPO_HP, "max_grad_norm": max_grad_norm})
         ts, (batch, _) = _rollout(agent, hp, prior, key=2)
         adv, returns, _ = agent.advantages(ts, hp, batch)
         ts, _ = jax.jit(agent.update)(ts, hp, batch, adv, returns, jax.random.PRNGKey(3))
@@ -195,10 +197,8 @@ def test_ppo_gradient_clipping_is_compiled_in_where_any_run_of_the_grid_clips(ca
     with pytest.raises(ValueError, match="max_grad_norm"):
         hparams(plain.config, max_grad_norm=0.5)
     hp_bad = hparams(plain.config, **PPO_HP).replace(max_grad_norm=np.float32(0.5))
-    ts, (batch, _) = _rollout(plain, hp_bad, prior, key=2)
-    adv, returns, _ = plain.advantages(ts, hp_bad, batch)
-    ts, _ = jax.jit(plain.update)(ts, hp_bad, batch, adv, returns, jax.random.PRNGKey(3))
-    assert all(bool(jnp.all(jnp.isnan(x))) for x in jax.tree.leaves(ts.policy))
+    policy = updated(plain, None, hp=hp_bad)
+    assert all(bool(jnp.all(jnp.isnan(x))) for x in jax.tree.leaves(policy))
 
 
 def test_trpo_step_respects_the_kl_bound_and_improves_the_surrogate(cartpole):
