@@ -120,12 +120,13 @@ class PPO(OnPolicyLearner):
         and a run whose ``hp`` asks for clipping all the same gets a NaN step size: its
         parameters turn NaN and the run is reported diverged, never silently unclipped.
         """
-        if not self.clips_gradients:
-            lr = jnp.where(hp.max_grad_norm > 0, jnp.nan, hp.lr)
-            return optax.chain(optax.identity(), optax.adam(lr))
-        clip = optax.clip_by_global_norm(jnp.where(hp.max_grad_norm > 0, hp.max_grad_norm,
-                                                   jnp.inf))
-        return optax.chain(clip, optax.adam(hp.lr))
+        if self.clips_gradients:
+            clip = optax.clip_by_global_norm(jnp.where(hp.max_grad_norm > 0, hp.max_grad_norm,
+                                                       jnp.inf))
+            lr = hp.lr
+        else:
+            clip, lr = optax.identity(), jnp.where(hp.max_grad_norm > 0, jnp.nan, hp.lr)
+        return optax.chain(clip, optax.adam(lr))
 
     def init_optimizer(self, policy, log_std, value, hp):
         """The joint optimiser's state for ``(policy, log_std, value)``."""
