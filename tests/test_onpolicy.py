@@ -171,24 +171,25 @@ def test_ppo_gradient_clipping_is_compiled_in_where_any_run_of_the_grid_clips(ca
     agent = sweep_lib.make_agent(config_lib.validate(axis), env)
     assert agent.clips_gradients and agent.config.max_grad_norm == pytest.approx(1e-3)
 
-    def updated(agent, max_grad_norm, hp=None):
-        """The policy after one update of a rollout, ``hp`` built for ``max_grad_norm``."""
-        if hp is None:
-            hp = hparams(agent.config, **{**PPO_HP, "max_grad_norm": max_grad_norm})
+    def hp_at(agent, max_grad_norm):
+        return hparams(agent.config, **{**PPO_HP, "max_grad_norm": max_grad_norm})
+
+    def updated(agent, hp):
+        """The policy after one update of a rollout."""
         ts, (batch, _) = _rollout(agent, hp, prior, key=2)
         adv, returns, _ = agent.advantages(ts, hp, batch)
         ts, _ = jax.jit(agent.update)(ts, hp, batch, adv, returns, jax.random.PRNGKey(3))
         return ts.policy
 
     plain = ppo.PPO(env, ppo.PPOConfig.create(**small))
-    unclipped = updated(plain, 0.0)
+    unclipped = updated(plain, hp_at(plain, 0.0))
     # a run at 0 in the clipping program takes the same step as in the program without it
-    same = jax.tree.map(np.allclose, updated(agent, 0.0), unclipped)
+    same = jax.tree.map(np.allclose, updated(agent, hp_at(agent, 0.0)), unclipped)
     assert all(jax.tree.leaves(same))
     # at 1e-3 the clip acts. Adam ignores a constant scale of the gradients, but the
     # clip's scale (1e-3 over each step's norm) changes from step to step, so the four
     # minibatch steps end elsewhere; compiled out, they would end where unclipped ones do
-    clipped = updated(agent, 1e-3)
+    clipped = updated(agent, hp_at(agent, 1e-3))
     gap = max(float(jnp.max(jnp.abs(a - b)))
               for a, b in zip(jax.tree.leaves(clipped), jax.tree.leaves(unclipped), strict=True))
     assert gap > 1e-4
@@ -196,8 +197,7 @@ def test_ppo_gradient_clipping_is_compiled_in_where_any_run_of_the_grid_clips(ca
     # anyway (its hp built elsewhere), its step is NaN, not silently unclipped
     with pytest.raises(ValueError, match="max_grad_norm"):
         hparams(plain.config, max_grad_norm=0.5)
-    hp_bad = hparams(plain.config, **PPO_HP).replace(max_grad_norm=np.float32(0.5))
-    policy = updated(plain, None, hp=hp_bad)
+    policy = updated(plain, hp_at(plain, 0.0).replace(max_grad_norm=np.float32(0.5)))
     assert all(bool(jnp.all(jnp.isnan(x))) for x in jax.tree.leaves(policy))
 
 
