@@ -5,9 +5,14 @@ pytrees and objects with a ``__dict__`` by their content. Code counts by where i
 from:
 
 * ``corerl_jax`` and ``envs_jax``: by name (the program cache hashes their source files);
-* the standard library and installed libraries (site-packages): by name, their versions
-  being in the key (Python's, and each library's distribution version, else the hash of
-  the module's file);
+* the standard library and the libraries every program is traced through
+  (:data:`VERSIONED`: jax, flax, optax, numpy, ...): by name, their versions being in the
+  key (Python's, and each library's distribution version);
+* any other installed package (site-packages, not editable): by the content of its
+  source files (every ``.py`` file of its top-level package), its version only naming
+  it, so that a package edited and reinstalled at the same version gets a new key. Files
+  that change on disk while the process has them loaded make the key unreadable (the
+  process may run the old code: it must not store it under the new code's key);
 * anything else, i.e. the user's own code (a module on ``sys.path``, an editable install,
   ``__main__``, a notebook): by the code as loaded. A user module counts whole: the
   bytecode and constants of every function and class it defines, its plain globals
@@ -39,6 +44,10 @@ import jax
 import numpy as np
 
 PACKAGES = ("corerl_jax", "envs_jax")
+# top-level modules keyed by name==version: big, never edited in place, their versions in
+# every program key (corerl_jax.program_cache.TRACED_LIBRARIES)
+VERSIONED = frozenset({"jax", "jaxlib", "flax", "optax", "chex", "numpy", "brax", "mujoco",
+                       "mujoco_playground"})
 _PLAIN = (type(None), bool, int, float, complex, str, bytes, np.dtype, type(Ellipsis))
 _MAX_DEPTH = 50
 
@@ -75,31 +84,36 @@ def _library_roots() -> tuple[str, ...]:
     return tuple(str(Path(r).resolve()) for r in roots)
 
 
-_ORIGINS: dict[str, str] = {}  # every answer but "user" (a user module may be imported later)
+_ORIGINS: dict[str, str] = {}  # the answers that cannot change in a process
 
 
 def origin(module_name: str) -> str:
-    """Where a module's code comes from: ``ours``, ``stdlib``, ``lib:<dist>==<version>``,
-    or ``user`` (its code is hashed)."""
-    if module_name not in _ORIGINS:
-        where = _origin(module_name)
-        if where != "user":
-            _ORIGINS[module_name] = where
-        return where
-    return _ORIGINS[module_name]
+    """Where a module's code comes from: ``ours``, ``stdlib``, ``lib:<dist>==<version>``
+    (:data:`VERSIONED`), ``pkg:<dist>==<version>:<digest of its files>`` (another
+    installed package), or ``user`` (its code is hashed as loaded)."""
+    if module_name in _ORIGINS:
+        return _ORIGINS[module_name]
+    where, fixed = _origin(module_name)
+    if fixed:
+        _ORIGINS[module_name] = where
+    return where
 
 
-def _origin(module_name: str) -> str:
+def _origin(module_name: str) -> tuple[str, bool]:
+    """The origin, and whether it holds for the rest of the process."""
     top = module_name.split(".")[0]
     if top in PACKAGES:
-        return "ours"
+        return "ours", True
     if top in sys.stdlib_module_names or top in sys.builtin_module_names:
-        return "stdlib"
+        return "stdlib", True
     module = sys.modules.get(module_name) or sys.modules.get(top)
     file = getattr(module, "__file__", None)
     if file and str(Path(file).resolve()).startswith(_library_roots()):
-        return "lib:" + (_library_version(top) or _file_digest(file))
-    return "user"
+        version = _library_version(top)
+        if top in VERSIONED and version:
+            return "lib:" + version, True
+        return f"pkg:{version or top}:{installed_digest(top, file)}", False
+    return "user", False
 
 
 @functools.cache
@@ -114,23 +128,105 @@ def _library_version(top: str) -> str | None:
     return None
 
 
+def source_files(top: str, file: str) -> tuple[Path, list[Path]]:
+    """``(base, files)``: the source of an installed top-level module, every ``.py`` file
+    of its package (a namespace package's folders too), or its one file (a plain module,
+    a compiled extension); ``base`` is the folder the names are relative to."""
+    module = sys.modules.get(top)
+    folders = [Path(d) for d in getattr(module, "__path__", None) or ()]
+    if not folders:
+        one = Path(getattr(module, "__file__", None) or file)
+        return one.parent, [one]
+    return folders[0].parent, sorted(p for d in folders for p in d.rglob("*.py"))
+
+
+def tree_digest(files: list[Path], base: Path) -> str:
+    """sha256 of files' names (relative to ``base``) and bytes."""
+    h = hashlib.sha256()
+    for path in files:
+        h.update(str(path.relative_to(base)).encode() + b"\0")
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+_INSTALLED: dict[str, tuple[tuple, str]] = {}  # top -> (files' stat signature, digest)
+
+
+def installed_digest(top: str, file: str) -> str:
+    """The content digest of an installed package, read once per process.
+
+    Raises :class:`UncacheableError` when its files changed on disk since: the process
+    may still run the code it imported first, which must not be keyed by the new files.
+    """
+    base, files = source_files(top, file)
+    try:
+        signature = tuple((str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in files)
+        known = _INSTALLED.get(top)
+        if known is None:
+            known = _INSTALLED[top] = (signature, tree_digest(files, base))
+    except (OSError, ValueError) as e:
+        raise UncacheableError(f"the source of the installed package {top} cannot be read"
+                               f" ({e})") from None
+    if known[0] != signature:
+        raise UncacheableError(f"the installed package {top} changed on disk since this"
+                               " process first read it; restart to cache its programs again")
+    return known[1]
+
+
+def _by_content(where: str) -> bool:
+    """Whether an object of a class from there counts by its attributes (not versioned)."""
+    return where in ("ours", "user") or where.startswith("pkg:")
+
+
 @functools.cache
-def _file_digest(file: str) -> str:
-    """sha256 of an installed module's file (a library whose distribution is named apart,
-    e.g. PyYAML's ``yaml``: finding it would scan every installed distribution)."""
-    return hashlib.sha256(Path(file).read_bytes()).hexdigest()
+def package_digest(pkg: str) -> str:
+    """sha256 of every ``.py`` file of one of this project's packages (once per process)."""
+    module = sys.modules.get(pkg) or importlib.import_module(pkg)
+    root = Path(module.__file__).parent
+    return tree_digest(sorted(root.rglob("*.py")), root.parent)
+
+
+def code_digests(obj) -> dict[str, str]:
+    """``{module: sha256}``: the code of every module of the user's own that ``obj``
+    reaches, each hashed alone (as loaded; the other modules it refers to by name), of
+    every other installed package whose code it reaches (its files), and of this
+    project's packages. What a checkpoint records: a resume must run the same code.
+
+    Raises :class:`UncacheableError` where the walk cannot read an object.
+    """
+    walker = _Walker(hashlib.sha256())
+    walker.value(obj)
+    out = {pkg: package_digest(pkg) for pkg in PACKAGES}
+    for name in walker.code_owners:
+        where = walker.origins.get(name, "")
+        if where.startswith("pkg:"):
+            out[name.split(".")[0]] = where.rpartition(":")[2]
+    for name in walker.modules:
+        alone = _Walker(hashlib.sha256(), only=name)
+        alone.module(name)
+        out[name] = alone.h.hexdigest()
+    return dict(sorted(out.items()))
 
 
 class _Walker:
     """One hash, with the objects and user modules already visited (cycles, repeats)."""
 
-    def __init__(self, h):
+    def __init__(self, h, only: str | None = None):
         self.h = h
+        self.only = only  # hash this user module alone: the others by name
+        self.code_owners: set[str] = set()  # the modules whose code was named
         self.seen: set[int] = set()
         self.defined_ids: set[int] = set()
         self.keep: list = []  # what ``seen`` names stays alive: no id is reused in the walk
         self.modules: set[str] = set()
+        self.origins: dict[str, str] = {}  # per walk: an installed package is read once
         self.depth = 0
+
+    def origin(self, module_name: str) -> str:
+        """:func:`origin`, once per module and walk."""
+        if module_name not in self.origins:
+            self.origins[module_name] = origin(module_name)
+        return self.origins[module_name]
 
     def put(self, text: str) -> None:
         """Hash a marker (a type name, a field name): keeps neighbouring values apart."""
@@ -190,7 +286,7 @@ class _Walker:
                 if f.name not in ("parent", "name") or not _is_flax_module(obj):
                     self.put(f"{f.name}=")
                     self.value(getattr(obj, f.name, None))
-        elif hasattr(obj, "__dict__") and origin(cls.__module__) in ("ours", "user"):
+        elif hasattr(obj, "__dict__") and _by_content(self.origin(cls.__module__)):
             self.value(vars(obj))
         else:
             leaves, treedef = jax.tree.flatten(obj)
@@ -208,7 +304,11 @@ class _Walker:
         if inspect.ismethod(obj):
             self.value(obj.__self__)
             obj = obj.__func__
-        where = origin(owner) if owner else "user"
+        self.code_owners.add(owner)
+        where = self.origin(owner) if owner else "user"
+        if self.only is not None and where == "user" and owner != self.only:
+            self.put(f"in:{owner};")  # hashed on its own
+            return
         if where != "user":
             self.put(f"{where};")
             if where == "ours" and isinstance(obj, types.FunctionType):
@@ -222,7 +322,9 @@ class _Walker:
 
     def module(self, name: str) -> None:
         """A user module whole: everything it defines, its plain globals, its user imports."""
-        if name in self.modules or origin(name) != "user":
+        if name in self.modules or self.origin(name) != "user":
+            return
+        if self.only is not None and name != self.only:
             return
         self.modules.add(name)
         module = sys.modules.get(name)

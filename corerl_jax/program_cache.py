@@ -41,7 +41,6 @@ import contextlib
 import dataclasses
 import hashlib
 import hmac
-import importlib
 import importlib.metadata
 import json
 import os
@@ -55,7 +54,14 @@ from pathlib import Path
 import jax
 
 from corerl_jax import compile_cache
-from corerl_jax.fingerprint import PACKAGES, UncacheableError, fingerprint, fingerprint_types
+from corerl_jax.fingerprint import (
+    PACKAGES,
+    UncacheableError,
+    fingerprint,
+    fingerprint_types,
+    package_digest,
+)
+from envs_jax import xla_cpu
 
 __all__ = ["UncacheableError", "compile_program", "fingerprint", "program_key"]
 
@@ -63,23 +69,19 @@ FORMAT = 3  # bump when the layout of a cache file changes (3: an HMAC before th
 MAGIC = b"corerl-program-3\n"
 TRACED_LIBRARIES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy", "brax", "mujoco",
                     "mujoco-mjx", "playground")
-_SOURCE_DIGEST: str | None = None
 
 
 def source_digest() -> str:
     """sha256 of every ``.py`` file of this project's packages (computed once)."""
-    global _SOURCE_DIGEST
-    if _SOURCE_DIGEST is None:
-        h = hashlib.sha256()
-        for pkg in PACKAGES:
-            root = Path(sys.modules[pkg].__file__).parent if pkg in sys.modules else None
-            if root is None:
-                root = Path(importlib.import_module(pkg).__file__).parent
-            for path in sorted(root.rglob("*.py")):
-                h.update(str(path.relative_to(root.parent)).encode())
-                h.update(path.read_bytes())
-        _SOURCE_DIGEST = h.hexdigest()
-    return _SOURCE_DIGEST
+    return hashlib.sha256("".join(package_digest(p) for p in PACKAGES).encode()).hexdigest()
+
+
+def device_models() -> list[dict]:
+    """Each device's platform, model (``device_kind``: "cpu", "NVIDIA H100 80GB HBM3")
+    and compute capability where the backend has one: what the machine code is for."""
+    return [{"device": str(d), "platform": d.platform, "kind": d.device_kind,
+             "compute_capability": str(getattr(d, "compute_capability", ""))}
+            for d in jax.devices()]
 
 
 def library_versions() -> dict[str, str]:
@@ -112,7 +114,9 @@ def program_key(name: str, args, *, context) -> str:
     h.update(json.dumps({"format": FORMAT, "name": name, "source": source_digest(),
                          "libraries": library_versions(), "jax": jax_settings(),
                          "treedef": str(treedef), "avals": avals,
-                         "devices": [str(d) for d in jax.devices()],
+                         "devices": device_models(),
+                         # the CPU workarounds are decided when the program is traced
+                         "cpu_workarounds": xla_cpu.enabled(),
                          "platform": jax.default_backend(),
                          # the entry is machine code: for this processor, with these flags
                          "host": compile_cache.host_tag(),

@@ -102,6 +102,45 @@ def compile_programs(prog: Compiled, init_args: tuple, chunk_args, *, context, f
     return state, compiled
 
 
+# sweep fields that are data of the chunk program (its arguments) or no part of it
+SWEEP_DATA = ("lams", "seed", "episodes", "checkpoint_every", "checkpoint_minutes",
+              "keep_checkpoints", "log")
+
+
+def traced_abstract(struct):
+    """A learner struct (or its ``mixing`` section) with each traced value replaced by its
+    kind: those values are the program's ``hp`` argument, not its constants. A field the
+    learner compiles out at 0 (``ZERO_COMPILES_OUT``) keeps whether it is 0."""
+    from corerl_jax.fields import traced_names
+
+    zero_matters = getattr(type(struct), "ZERO_COMPILES_OUT", ())
+    values = {}
+    for name in traced_names(type(struct)):
+        v = getattr(struct, name)
+        if dataclasses.is_dataclass(v):
+            values[name] = traced_abstract(v)
+        else:
+            values[name] = f"traced {type(v).__name__}" + (
+                f", zero={v == 0}" if name in zero_matters else "")
+    return struct.replace(**values)
+
+
+def program_context(cfg, agent):
+    """What the chunk program's key holds besides its inputs' shapes: the learner (its
+    static fields; its traced values are the ``hp`` argument), the env and prior
+    sections, and the sweep fields that shape the program. The λ values, every traced
+    hyperparameter, the base seed, the episode count (an argument), the checkpoint
+    settings and the trackers are data: changing them loads the same program
+    (tests/test_program_key.py traces both and compares the programs)."""
+    sweep = {f.name: getattr(cfg.sweep, f.name) for f in dataclasses.fields(cfg.sweep)
+             if f.name not in SWEEP_DATA}
+    sweep["axes"] = {k: len(v) for k, v in cfg.sweep.axes.items()}
+    learner = copy.copy(agent)
+    learner.config = traced_abstract(agent.config)
+    return {"algo": cfg.algo, "env": cfg.env, "prior": cfg.prior, "sweep": sweep,
+            "learner": traced_abstract(cfg.learner), "agent": learner}
+
+
 def to_devices(tree, sharding: NamedSharding):
     """Host (NumPy) leaves as global arrays; each process places only its own part.
 

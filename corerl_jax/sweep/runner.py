@@ -191,13 +191,16 @@ def prepare(cfg: Config, *, log=print) -> Prepared:
 def compile_prepared(sw: Prepared, cache_dir: Path | None, *, log=print):
     """``(state, compiled, seconds)``: the init program run and the chunk program compiled
     (loaded from the program cache in ``cache_dir`` when it holds it)."""
+    from corerl_jax.sweep.program import program_context
+
     t0 = time.perf_counter()
     episodes0 = sw.shared(np.arange(sw.chunk, dtype=np.int32))
     n_ep_arg = sw.shared(np.int32(sw.cfg.sweep.episodes))
     state, compiled = compile_programs(
         sw.prog, (sw.shared(np.uint32(sw.cfg.sweep.seed)), sw.seed_idx, sw.hp),
         lambda state: (state, sw.hp, sw.prior, episodes0, n_ep_arg, sw.env_data),
-        context=(sw.cfg, sw.agent), folder=compile_cache_lib.programs_dir(cache_dir),
+        context=program_context(sw.cfg, sw.agent),
+        folder=compile_cache_lib.programs_dir(cache_dir),
         log=log)
     return state, compiled, time.perf_counter() - t0
 
