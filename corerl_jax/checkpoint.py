@@ -349,6 +349,45 @@ def check_same(saved: dict, current: dict, where: Path) -> None:
                 " --overwrite")
 
 
+def code_record(cfg, *built) -> dict[str, str]:
+    """``{module: sha256}``: the code of what a sweep ``built`` (its env, learner and
+    prior(s)) and of the modules its config names by import path, as
+    :func:`corerl_jax.fingerprint.code_digests` reads it: every module of the user's own
+    code they reach, each installed package besides the traced libraries, and
+    ``corerl_jax`` and ``envs_jax`` themselves. A resume compares it: a parameter default
+    edited in the env's module, or the learner's update changed by an upgrade of
+    corerl_jax, would make the results after the stop those of another system or
+    another algorithm. What the walk cannot read is recorded as such (then the code is
+    not compared; the config still is)."""
+    import sys
+
+    import envs_jax
+    from corerl_jax import fingerprint
+
+    named = [sys.modules.get(path.partition(":")[0]) for path in (cfg.env.name, cfg.prior.kind)
+             if envs_jax.is_import_path(path)]
+    try:
+        return fingerprint.code_digests((*built, [m for m in named if m is not None]))
+    except fingerprint.UncacheableError as e:
+        return {"(unreadable)": str(e)}
+
+
+def check_same_code(saved: dict | None, current: dict | None, where: Path) -> None:
+    """:class:`ResumeError` naming every module whose code differs from the checkpoint's."""
+    if current is None:  # a record without code (a caller that built nothing)
+        return
+    if saved is None:
+        raise ResumeError(f"--resume: the checkpoint {where} records no code fingerprint (an"
+                          " older corerl_jax made it), so its code cannot be checked; start"
+                          " again with --overwrite or a new --out")
+    changed = sorted(k for k in set(saved) | set(current) if saved.get(k) != current.get(k))
+    if changed:
+        raise ResumeError(f"--resume: the code of {', '.join(changed)} changed since the"
+                          f" checkpoint {where} was made, and the results would mix two"
+                          " systems; restore that code, or start again with --overwrite or"
+                          " a new --out")
+
+
 def check_layout(out_dir: Path, n_processes: int) -> Path:
     """This run's checkpoint folder; :class:`ResumeError` if another process count made it."""
     base = Path(out_dir) / DIRNAME
@@ -388,7 +427,9 @@ def check_resumable(out_dir: Path | None, record: dict, process: int = 0,
         saved = dict(rec.get("record", {}))
         for key in ("process", "n_processes"):
             saved.pop(key, None)
-        check_same(saved, record, folder / str(step))
+        saved_code = saved.pop("code", None)
+        check_same(saved, {k: v for k, v in record.items() if k != "code"}, folder / str(step))
+        check_same_code(saved_code, record.get("code"), folder / str(step))
         readable.append(step)
     if not readable:
         raise ResumeError(f"--resume: no readable checkpoint in {folder}")

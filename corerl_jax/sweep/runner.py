@@ -101,16 +101,23 @@ class SweepInterruptedError(RuntimeError):
     """The sweep stopped at a chunk boundary when asked (checkpointed if enabled)."""
 
 
-def checkpoint_record(cfg: Config, plan: Plan) -> dict:
+def checkpoint_record(cfg: Config, plan: Plan, built: tuple | None = None) -> dict:
     """What must match for a checkpoint to be resumed (the device split fixes shapes).
 
     When and how many checkpoints are kept may change between runs: they change no result.
+    ``built`` (the env, the learner, the prior(s)) adds the code they run
+    (:func:`corerl_jax.checkpoint.code_record`): a resume with other code is refused.
     """
     c = config_lib.to_dict(cfg)
     for key in ("host_devices", "checkpoint_every", "checkpoint_minutes", "keep_checkpoints"):
         c["sweep"].pop(key)  # host_devices: compared through n_devices below
     c["sweep"].pop("log", None)  # trackers change no result: a resume may add or drop one
-    return {"config": c, "n_devices": plan.n_devices, "n_padded": plan.n_padded}
+    record = {"config": c, "n_devices": plan.n_devices, "n_padded": plan.n_padded}
+    if built is not None:
+        from corerl_jax import checkpoint
+
+        record["code"] = checkpoint.code_record(cfg, *built)
+    return record
 
 
 @dataclasses.dataclass
@@ -184,7 +191,8 @@ def prepare(cfg: Config, *, log=print) -> Prepared:
         cfg, env, agent, plan, prog, to_devices(hp, prog.sharding),
         to_devices(seed_idx, prog.sharding),
         to_devices(prior, prog.replicated if priors is None else prog.sharding),
-        to_devices(prog.env_data, prog.replicated), checkpoint_record(cfg, plan),
+        to_devices(prog.env_data, prog.replicated),
+        checkpoint_record(cfg, plan, (env, agent, prior, priors)),
         time.perf_counter() - t_setup)
 
 
