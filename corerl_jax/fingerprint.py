@@ -20,6 +20,9 @@ from:
   Editing a prior's ``__call__`` thus changes the hash, and an edit to a file that was
   not re-imported does not (the process still runs the old code).
 
+:func:`code_digests` gives the same walk's code one digest per module: what a checkpoint
+records, so that a resume runs the code the checkpoint was made with.
+
 What it cannot read raises :class:`UncacheableError` (no key is better than a wrong one):
 a compiled extension outside site-packages, an object that is neither plain, a pytree nor
 has a ``__dict__``. Not seen: code reached only at run time by name

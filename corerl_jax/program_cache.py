@@ -15,11 +15,14 @@ learner warm to catch such a crash.
 A loaded program must be the one compiling would produce, so the key holds everything
 that tracing and compiling read: the source of ``corerl_jax`` and ``envs_jax``; the
 versions of Python, jax, jaxlib and of every library traced through (flax, optax, brax,
-MuJoCo, ...); jax's configuration and ``XLA_FLAGS``; the processor (model and
-instruction-set flags); the whole experiment config; the structure, shapes, dtypes and
-shardings of the inputs, with the code of every pytree type among them; the devices; and
-a fingerprint of the learner object, with every array it holds (the car-following env's
-recorded episodes, the racecar's track, probe states) hashed by content. The user's own
+MuJoCo, ...); jax's configuration, ``XLA_FLAGS`` and ``CORERL_JAX_NO_CPU_WORKAROUNDS``;
+the processor (model and instruction-set flags); the structure, shapes, dtypes and
+shardings of the inputs, with the code of every pytree type among them; the devices and
+their models (``device_kind``, a GPU's compute capability); and a fingerprint of the
+caller's ``context`` (the sweep's: the learner object with every array it holds, the
+car-following env's recorded episodes, the racecar's track, probe states, hashed by
+content; its traced values, which are the program's arguments, left out:
+:func:`corerl_jax.sweep.program.program_context`). The user's own
 code (an env or prior given by import path, a pytree class of theirs among the inputs)
 enters by its code as loaded (:mod:`corerl_jax.fingerprint`): edit a prior's
 ``__call__`` and the key changes. Any object the fingerprint cannot read disables the
