@@ -162,9 +162,9 @@ def test_tensorboard_one_run_per_variant_and_seed_each_episode_once_across_a_res
     _, div = _tb_scalars(tmp_path / "tensorboard" / "lam=0_seed1", "diverged")
     assert [v for _, v in div] == [0, 0, 0, 1, 1, 1, 1]  # once diverged, flagged
     _, rec = _tb_scalars(tmp_path / "tensorboard" / "lam=4_seed0", "summary/final_mean_low")
-    assert rec == [(7, 9.0)]
+    assert rec == [(6, 9.0)]  # at the last episode's step
     _, best = _tb_scalars(tmp_path / "tensorboard" / "lam=0_seed0", "summary/recommended_lam")
-    assert best == [(7, 4.0)]  # lam=4 has the better lower bound
+    assert best == [(6, 4.0)]  # lam=4 has the better lower bound
     assert acc.PluginTagToContent("hparams")  # the run's params, as TensorBoard's hparams
 
 

@@ -55,15 +55,76 @@ def running_note(results_dir: str | Path) -> str | None:
         return "sweep running: the figures show the episodes in results.csv so far"
 
 
+class Relay:
+    """Under ``--distributed``: each chunk's rows of every process, gathered to process 0.
+
+    One ``process_allgather`` per chunk (every process calls it at the same chunk
+    boundary); process 0 copies the other processes' rows into its ``gathered``, so that
+    its live outputs and trackers have every run. Nothing a process computes changes,
+    and each process still checkpoints and writes only its own rows.
+    """
+
+    def __init__(self, rows: np.ndarray):
+        import jax
+        from jax.experimental import multihost_utils
+
+        self.allgather = multihost_utils.process_allgather
+        self.rows, self.is_zero = np.asarray(rows), jax.process_index() == 0
+        self.n = int(np.max(self.allgather(np.int32(len(rows)))))  # pad to the same shape
+        self.all_rows = self.allgather(self._pad(self.rows, -1))  # [P, n]
+
+    def _pad(self, x: np.ndarray, fill) -> np.ndarray:
+        out = np.full((self.n, *x.shape[1:]), fill, x.dtype)
+        out[: len(x)] = x
+        return out
+
+    def fill(self, gathered: dict, e0: int, e1: int) -> None:
+        """Episodes ``e0..e1`` of every process's rows into process 0's ``gathered``."""
+        if e1 <= e0:
+            return
+        got = self.allgather({k: self._pad(v[self.rows, e0:e1], np.nan)
+                              for k, v in gathered.items()})
+        if not self.is_zero:
+            return
+        for p, rows in enumerate(np.asarray(self.all_rows)):
+            keep = rows >= 0
+            for k, v in got.items():
+                gathered[k][rows[keep], e0:e1] = np.asarray(v[p])[keep]
+
+    def chunk_done(self, c: int, gathered: dict, chunk: int) -> None:
+        """Chunk ``c``'s rows to process 0."""
+        self.fill(gathered, c * chunk, (c + 1) * chunk)
+
+
+class Follower:
+    """A process other than 0 under ``--distributed``: it only relays its rows."""
+
+    def __init__(self, sw, relay: Relay):
+        self.sw, self.relay = sw, relay
+
+    def chunk_done(self, c: int, gathered: dict) -> None:
+        """:meth:`LiveOutputs.chunk_done`, for process 0's outputs."""
+        self.relay.chunk_done(c, gathered, self.sw.chunk)
+
+    def close(self, status: str = "KILLED", wait: bool = True) -> None:
+        """Nothing to close: process 0 writes the outputs."""
+
+    def finish(self, records: list[dict]) -> None:
+        """Nothing to finish: process 0 writes the outputs."""
+
+
 class LiveOutputs:
     """results.csv, progress.json and the trackers of a sweep in ``out_dir``, kept current.
 
     ``start`` is the first chunk this process runs (after a resume, the episodes before it
-    come from the checkpoint and are written too).
+    come from the checkpoint and are written too, and a tracker added on this resume gets
+    them first). Under ``--distributed`` (process 0), ``relay`` brings each chunk's rows
+    of the other processes.
     """
 
-    def __init__(self, sw, out_dir: Path, gathered: dict, start: int, trackers=None):
-        self.sw, self.out_dir, self.trackers = sw, Path(out_dir), trackers
+    def __init__(self, sw, out_dir: Path, gathered: dict, start: int, trackers=None,
+                 relay: Relay | None = None):
+        self.sw, self.out_dir, self.trackers, self.relay = sw, Path(out_dir), trackers, relay
         self.n_ep = sw.cfg.sweep.episodes
         self.lines: list[list[str]] = [[] for _ in range(sw.plan.n_runs)]
         self.header: str | None = None
@@ -72,15 +133,16 @@ class LiveOutputs:
         self.next_write, self.write_seconds = 0.0, 0.0
         # running now: an earlier sweep's meta.json (--overwrite) would say "finished"
         (self.out_dir / "meta.json").unlink(missing_ok=True)
-        self._add(gathered, min(start * sw.chunk, self.n_ep), log=False)
+        self._add(gathered, min(start * sw.chunk, self.n_ep))
 
-    def _add(self, gathered: dict, e1: int, log: bool = True) -> None:
-        """Format episodes ``self.done..e1`` and hand them to the trackers."""
+    def _add(self, gathered: dict, e1: int) -> None:
+        """Format episodes ``self.done..e1`` and hand them to the trackers (each backend
+        takes the episodes it has not had: after a resume, maybe none of these)."""
         e0 = self.done
         if e1 <= e0:
             return
         metrics = new_metrics(self.sw, gathered, e0, e1)
-        if log and self.trackers is not None:
+        if self.trackers is not None:
             self.trackers.log_episodes(metrics, e0)
         view = types.SimpleNamespace(cfg=self.sw.cfg, variants=self.sw.plan.variants,
                                      points=self.sw.plan.points, metrics=metrics)
@@ -93,6 +155,8 @@ class LiveOutputs:
     def chunk_done(self, c: int, gathered: dict) -> None:
         """After chunk ``c`` is in ``gathered``: new rows, progress.json, maybe results.csv."""
         chunk = self.sw.chunk
+        if self.relay is not None:
+            self.relay.chunk_done(c, gathered, chunk)
         self._add(gathered, min((c + 1) * chunk, self.n_ep))
         last = c + 1 >= self.sw.n_chunks
         now = time.perf_counter()
@@ -129,12 +193,16 @@ class LiveOutputs:
         text = json.dumps(record, indent=1)
         return results.atomic_write(self.out_dir / PROGRESS_FILE, lambda f: f.write(text))
 
-    def close(self) -> None:
-        """The sweep stopped early: results.csv with every row so far; trackers closed."""
-        if self.header is not None:
-            self.write_results()
-        if self.trackers is not None:
-            self.trackers.close()
+    def close(self, status: str = "KILLED", wait: bool = True) -> None:
+        """The sweep stopped early: results.csv with every row so far; the trackers' runs
+        ended as ``status`` (``KILLED``, ``FAILED``; without ``wait``, no wait for a
+        network tracker's queue: an abort)."""
+        try:
+            if self.header is not None:
+                self.write_results()
+        finally:
+            if self.trackers is not None:
+                self.trackers.close(status, wait=wait)
 
     def finish(self, records: list[dict]) -> None:
         """The sweep's summary (:func:`corerl_jax.stats.cell_summary`) to the trackers."""

@@ -261,6 +261,9 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     cfg, plan = sw.cfg, sw.plan
     # refuse a mismatched checkpoint, or too little disk, before compiling anything
     candidates = start_checkpoints(sw, out_dir, resume=resume, overwrite=overwrite, log=log)
+    from corerl_jax.sweep import tracker_checks
+
+    tracker_checks.check_trackers(cfg, out_dir)  # a dead server: one line, not after compiling
 
     state, compiled, compile_seconds = compile_prepared(sw, cache_dir, log=log)
     # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
@@ -277,15 +280,16 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         log(f"process {jax.process_index()} of {n_processes}: {plan.n_local_runs} runs on"
             f" {jax.local_device_count()} local device(s)")
 
-    live = start_live(sw, out_dir, gathered, start, resume=resume)
+    live = start_live(sw, out_dir, gathered, start, resume=resume, log=log)
     t1 = time.perf_counter()
     saver = saving.Saver(sw, out_dir, start, rows)
     try:
         run_chunks(sw, compiled, state, gathered, start, saver=saver, progress=progress,
                    stop_requested=stop_requested, watch=live)
-    except BaseException:
-        if live is not None:
-            live.close()  # trackers flushed and closed; results.csv holds the rows so far
+    except BaseException as e:
+        if live is not None:  # trackers flushed and closed; results.csv holds the rows so far
+            live.close("KILLED" if isinstance(e, SweepInterruptedError | KeyboardInterrupt)
+                       else "FAILED", wait=not isinstance(e, KeyboardInterrupt))
         raise
     run_seconds = time.perf_counter() - t1
     if n_processes > 1 and not gather_processes(sw, gathered, out_dir):
@@ -299,14 +303,24 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
 
 
 def start_live(sw: Prepared, out_dir: Path | None, gathered: dict, start: int, *,
-               resume: bool):
-    """The live outputs in ``out_dir`` (one process only: others see only their rows)."""
-    if out_dir is None or jax.process_count() > 1:
+               resume: bool, log=print):
+    """The live outputs in ``out_dir``, written by process 0.
+
+    Under ``--distributed`` every process relays its rows of each chunk to process 0
+    (:class:`~corerl_jax.sweep.live.Relay`), the episodes restored by a resume first.
+    """
+    if out_dir is None:
         return None
     from corerl_jax.sweep import live, trackers
 
+    relay = None
+    if jax.process_count() > 1:
+        relay = live.Relay(local_rows(sw.prog.sharding, sw.plan.n_padded))
+        relay.fill(gathered, 0, min(start * sw.chunk, sw.cfg.sweep.episodes))
+        if jax.process_index() > 0:
+            return live.Follower(sw, relay)
     return live.LiveOutputs(sw, out_dir, gathered, start, trackers.open_trackers(
-        sw.cfg, sw.plan, out_dir, resume=resume))
+        sw.cfg, sw.plan, out_dir, resume=resume, log=log), relay=relay)
 
 
 def data_report(env) -> dict | None:

@@ -6,9 +6,15 @@ seed, the axis values and the whole config (``config.<section>.<field>``; Tensor
 hparams). After each chunk every per-episode metric of results.csv is logged with
 ``step = episode``; at the end the sweep's summary (:func:`corerl_jax.stats.cell_summary`:
 final improvement with its 95 % interval, P(improvement), and the recommended λ of the
-run's axis point) as ``summary/<name>``. ``trackers.json`` in the output folder records
-how many episodes were logged and each backend's run ids, so a resumed sweep appends to
-the same runs from where they stopped: no point twice, none missing.
+run's axis point) as ``summary/<name>`` at the last episode's step. ``trackers.json`` in
+the output folder records, per backend, how many episodes were handed over and its run
+ids, so a resumed sweep appends to the same runs from where they stopped: no point twice,
+none missing. A backend added on a resume gets the episodes before the checkpoint first.
+
+MLflow and W&B are called on a worker thread (:mod:`corerl_jax.sweep.delivery`): a server
+that stops answering costs points, never the sweep. Before anything compiles,
+:func:`preflight` refuses (``ConfigError``, one line) an MLflow server that does not answer,
+an MLflow file store (MLflow 3 refuses it) and a TensorBoard folder that cannot be written.
 
 Where: TensorBoard ``OUT/tensorboard/<run>/`` (tensorboardX's writer; ``tensorboard
 --logdir OUT/tensorboard``); MLflow the tracking URI ``$MLFLOW_TRACKING_URI``, else the
@@ -34,6 +40,7 @@ import numpy as np
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax.config import ConfigError
+from corerl_jax.sweep import delivery
 
 STATE_FILE = "trackers.json"
 TB_DIR, MLFLOW_DB, WANDB_DIR = "tensorboard", "mlflow.db", "wandb"
@@ -61,8 +68,8 @@ class Writer(Protocol):
     def summary(self, i: int, values: dict[str, float], step: int) -> None:
         """Run ``i``'s summary ``summary/<name>`` at the last step."""
 
-    def close(self) -> None:
-        """Flush and end every run."""
+    def close(self, status: str) -> None:
+        """Flush and end every run: ``FINISHED``, ``KILLED`` (stopped) or ``FAILED``."""
 
 
 class TensorBoard:
@@ -103,7 +110,7 @@ class TensorBoard:
         for name, v in values.items():
             self.writers[i].add_scalar(f"summary/{name}", v, step)
 
-    def close(self):
+    def close(self, status):
         """:meth:`Writer.close`."""
         for w in self.writers:
             w.close()
@@ -113,8 +120,7 @@ class MLflow:
     """One MLflow run per sweep run, through ``MlflowClient`` (no global active run)."""
 
     def __init__(self, out_dir: Path):
-        self.uri = (os.environ.get("MLFLOW_TRACKING_URI")
-                    or f"sqlite:///{(Path(out_dir) / MLFLOW_DB).resolve()}")
+        self.uri = mlflow_uri(out_dir)
         self.client, self.ids = None, []
 
     def open(self, runs, state):
@@ -123,8 +129,10 @@ class MLflow:
         from mlflow.entities import Param
 
         self.client = tracking.MlflowClient(tracking_uri=self.uri)
-        if state is not None:
+        if state is not None:  # resumed: running again
             self.ids = state["run_ids"]
+            for run_id in self.ids:
+                self.client.update_run(run_id, status="RUNNING")
             return state
         name = os.environ.get("MLFLOW_EXPERIMENT_NAME", "corerl_jax")
         exp = self.client.get_experiment_by_name(name)
@@ -154,10 +162,16 @@ class MLflow:
         """:meth:`Writer.summary`."""
         self._metrics(i, [(f"summary/{k}", v, step) for k, v in values.items()])
 
-    def close(self):
+    def close(self, status):
         """:meth:`Writer.close`."""
         for run_id in self.ids:
-            self.client.set_terminated(run_id)
+            self.client.set_terminated(run_id, status=status)
+
+
+def mlflow_uri(out_dir: Path) -> str:
+    """``$MLFLOW_TRACKING_URI``, else the sqlite store ``OUT/mlflow.db``."""
+    return (os.environ.get("MLFLOW_TRACKING_URI")
+            or f"sqlite:///{(Path(out_dir) / MLFLOW_DB).resolve()}")
 
 
 class WandB:
@@ -190,10 +204,10 @@ class WandB:
         """:meth:`Writer.summary`."""
         self.runs[i].summary.update({f"summary/{k}": v for k, v in values.items()})
 
-    def close(self):
+    def close(self, status):
         """:meth:`Writer.close`."""
         for run in self.runs:
-            run.finish()
+            run.finish(exit_code=0 if status == "FINISHED" else 1)
 
 
 BACKENDS = {"tensorboard": TensorBoard, "mlflow": MLflow, "wandb": WandB}
@@ -233,10 +247,14 @@ SUMMARY_NAMES = [f"{s}{t}" for s in ("final_mean", "final_iqm", "poi_vs_lam0", "
 
 
 class Trackers:
-    """Every backend of ``sweep.log``, fed the per-episode metrics after each chunk."""
+    """Every backend of ``sweep.log``, fed the per-episode metrics after each chunk.
 
-    def __init__(self, cfg, plan, out_dir: Path, *, resume: bool):
-        self.out_dir, self.seeds = Path(out_dir), cfg.sweep.seeds
+    Each backend is a :class:`~corerl_jax.sweep.delivery.Channel`: TensorBoard's calls
+    are made at once, MLflow's and W&B's on their own worker thread.
+    """
+
+    def __init__(self, cfg, plan, out_dir: Path, *, resume: bool, log=print):
+        self.out_dir, self.seeds, self.log = Path(out_dir), cfg.sweep.seeds, log
         self.n_ep = cfg.sweep.episodes
         self.specs = run_specs(cfg, plan)
         path = self.out_dir / STATE_FILE
@@ -245,32 +263,48 @@ class Trackers:
             for name in (STATE_FILE, TB_DIR, WANDB_DIR, MLFLOW_DB):
                 p = self.out_dir / name
                 shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
-        self.logged = saved["logged"] if saved else 0
+        states, logged = saved_progress(saved)
+        # a backend dropped on this resume keeps its record, for a later resume that adds it
+        self.kept = {n: (states[n], logged[n]) for n in states if n not in cfg.sweep.log}
+        self.channels: dict[str, delivery.Channel] = {}
         self.writers = {name: BACKENDS[name](self.out_dir) for name in cfg.sweep.log}
-        states = (saved or {}).get("backends", {})
-        self.states = {name: w.open(self.specs, states.get(name))
-                       for name, w in self.writers.items()}
+        if any(n != "tensorboard" for n in cfg.sweep.log):
+            quick_http_failures()
+        for name in cfg.sweep.log:
+            _need(MODULES[name], name)  # a missing library: an error here, not a warning
+            ch = delivery.Channel(name, background=name != "tensorboard",
+                                  logged=logged.get(name, 0) if name in states else 0, log=log)
+            ch.open(self.writers[name].open, self.specs, states.get(name))
+            self.channels[name] = ch
         self._save()
 
     def _save(self) -> None:
         from corerl_jax import results
 
-        text = json.dumps({"logged": self.logged, "backends": self.states})
+        states = {n: s for n, (s, _) in self.kept.items()}
+        logged = {n: k for n, (_, k) in self.kept.items()}
+        for name, ch in self.channels.items():
+            if ch.state is not None:  # not opened (yet): a resume opens it anew
+                states[name], logged[name] = ch.state, ch.logged
+        text = json.dumps({"logged": logged, "backends": states})
         results.atomic_write(self.out_dir / STATE_FILE, lambda f: f.write(text))
 
     def log_episodes(self, metrics: dict[str, np.ndarray], first_episode: int) -> None:
-        """Log episodes ``first_episode..`` of ``metrics`` (``[K * V, S, n]``) not yet logged."""
-        skip = max(0, self.logged - first_episode)
+        """Log episodes ``first_episode..`` of ``metrics`` (``[K * V, S, n]``) that each
+        backend has not had yet."""
         scalars = {k: v for k, v in metrics.items() if v.ndim == 3}
         n = next(iter(scalars.values())).shape[-1]
-        if skip >= n:
-            return
-        for i in range(len(self.specs)):
-            cell, s = divmod(i, self.seeds)
-            per_run = {k: v[cell, s, skip:].astype(np.float64) for k, v in scalars.items()}
-            for w in self.writers.values():
-                w.log(i, per_run, first_episode + skip)
-        self.logged = first_episode + n
+        for name, ch in self.channels.items():
+            skip = max(0, ch.submitted - first_episode)
+            if skip >= n:
+                continue
+            writer = self.writers[name]
+            for i in range(len(self.specs)):
+                cell, s = divmod(i, self.seeds)
+                per_run = {k: v[cell, s, skip:].astype(np.float64) for k, v in scalars.items()}
+                ch.call(writer.log, i, per_run, first_episode + skip,
+                        points=len(per_run) * (n - skip))
+            ch.mark(first_episode + n)
         self._save()
 
     def finish(self, records: list[dict]) -> None:
@@ -278,7 +312,8 @@ class Trackers:
         from corerl_jax import stats
 
         best = stats.recommend(records)
-        for i, spec in enumerate(self.specs):
+        summaries = []
+        for spec in self.specs:
             point, label = spec["point"], spec["variant"]
             rec = next((r for r in records if r["variant"] == label
                         and all(r.get(k) == x for k, x in point.items())), {})
@@ -286,15 +321,50 @@ class Trackers:
                             if all(b.get(k) == x for k, x in point.items())), math.nan)
             values = {k: float(rec.get(k, math.nan)) for k in SUMMARY_NAMES[:-1]}
             values["recommended_lam"] = float(rec_lam)
-            for w in self.writers.values():
-                w.summary(i, values, self.n_ep)
-        self.close()
+            summaries.append(values)
+        for name, ch in self.channels.items():
+            ch.call(_summaries, self.writers[name], summaries, self.n_ep - 1,
+                    points=len(summaries) * len(SUMMARY_NAMES), always=True)
+        self.close("FINISHED")
 
-    def close(self) -> None:
-        """End every backend's runs (a stopped sweep: its points so far are kept)."""
-        for w in self.writers.values():
-            w.close()
-        self.writers = {}
+    def close(self, status: str = "KILLED", wait: bool = True) -> None:
+        """End every backend's runs as ``status`` (``KILLED``: stopped, its points so far
+        are kept; ``FAILED``); says how many points a backend did not get. Without
+        ``wait`` (an abort) a network backend's queue is left as it is."""
+        for name, ch in self.channels.items():
+            ch.call(self.writers[name].close, status, always=True)
+        for ch in self.channels.values():
+            line = ch.report(ch.close(wait))
+            if line:
+                self.log(line)
+        self._save()
+        self.channels = {}
+
+
+def _summaries(writer, summaries: list[dict], step: int) -> None:
+    for i, values in enumerate(summaries):
+        writer.summary(i, values, step)
+
+
+def saved_progress(saved: dict | None) -> tuple[dict, dict]:
+    """``(states, logged)`` per backend of a trackers.json (older files: one ``logged``)."""
+    if not saved:
+        return {}, {}
+    states, logged = saved.get("backends", {}), saved.get("logged", 0)
+    if not isinstance(logged, dict):
+        logged = dict.fromkeys(states, int(logged))
+    return states, {n: int(logged.get(n, 0)) for n in states}
+
+
+HTTP_DEFAULTS = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "2", "MLFLOW_HTTP_REQUEST_TIMEOUT": "10",
+                 "MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR": "1"}
+
+
+def quick_http_failures() -> None:
+    """MLflow's HTTP retries bounded (about 30 s a call at most, not its minutes), unless
+    set in the environment: a lost server costs its points sooner, never the sweep."""
+    for k, v in HTTP_DEFAULTS.items():
+        os.environ.setdefault(k, v)
 
 
 MODULES = {"tensorboard": "tensorboardX", "mlflow": "mlflow", "wandb": "wandb"}
@@ -310,10 +380,11 @@ def check_installed(names) -> None:
             _need(MODULES[name], name)
 
 
-def open_trackers(cfg, plan, out_dir: Path | None, *, resume: bool) -> Trackers | None:
+def open_trackers(cfg, plan, out_dir: Path | None, *, resume: bool,
+                  log=print) -> Trackers | None:
     """The sweep's :class:`Trackers`, or None without ``sweep.log`` or an output folder."""
     if not cfg.sweep.log:
         return None
     if out_dir is None:
         raise ConfigError("sweep.log: the trackers need an output folder (--out)")
-    return Trackers(cfg, plan, out_dir, resume=resume)
+    return Trackers(cfg, plan, out_dir, resume=resume, log=log)

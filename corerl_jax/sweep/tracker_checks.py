@@ -1,0 +1,112 @@
+"""Before anything compiles: can each tracker of ``sweep.log`` take the sweep's points?
+
+A tracker that cannot is a one-line ``ConfigError`` (exit 2) here, instead of a failure
+after the compile: an MLflow server that does not answer within ``PROBE_SECONDS``, an
+MLflow file store (MLflow 3 refuses one unless ``MLFLOW_ALLOW_FILE_STORE`` is set), an
+MLflow sqlite file or a TensorBoard folder that cannot be written. W&B is not probed
+(offline by default; online, its own service retries and times out in the background).
+"""
+
+from __future__ import annotations
+
+import http.client
+import os
+import urllib.error
+import urllib.request
+from pathlib import Path
+from urllib.parse import urlparse
+
+from corerl_jax.config import ConfigError
+from corerl_jax.sweep import trackers
+
+PROBE_SECONDS = 10.0
+
+
+def check_trackers(cfg, out_dir: Path | None) -> None:
+    """:func:`preflight` on process 0; under ``--distributed`` every process gets its
+    verdict (one small broadcast), so that none goes on to compile alone."""
+    if not cfg.sweep.log:
+        return
+    import jax
+
+    error = None
+    if jax.process_index() == 0:
+        try:
+            preflight(cfg, out_dir)
+        except ConfigError as e:
+            error = e
+    if jax.process_count() > 1:
+        import numpy as np
+        from jax.experimental import multihost_utils
+
+        bad = multihost_utils.broadcast_one_to_all(np.int32(error is not None))
+        if bad and error is None:
+            raise ConfigError("sweep.log: process 0 cannot use its trackers (its own error"
+                              " line says why)")
+    if error is not None:
+        raise error
+
+
+def preflight(cfg, out_dir: Path | None) -> None:
+    """``ConfigError`` naming the first tracker of ``cfg.sweep.log`` that cannot work."""
+    if out_dir is None:
+        raise ConfigError("sweep.log: the trackers need an output folder (--out)")
+    out_dir = Path(out_dir)
+    if "tensorboard" in cfg.sweep.log:
+        check_writable(out_dir / trackers.TB_DIR, "tensorboard")
+    if "mlflow" in cfg.sweep.log:
+        check_mlflow(trackers.mlflow_uri(out_dir))
+
+
+def check_writable(folder: Path, backend: str) -> None:
+    """``folder`` (made if missing) takes a file, and so does each folder already in it."""
+    probe = folder / f".write-probe-{os.getpid()}"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise ConfigError(f"sweep.log: {backend} cannot write to {folder}"
+                          f" ({e.strerror or e})") from None
+    for sub in folder.iterdir():
+        if sub.is_dir() and not os.access(sub, os.W_OK | os.X_OK):
+            raise ConfigError(f"sweep.log: {backend} cannot write to {sub} (permission"
+                              " denied)")
+
+
+def check_mlflow(uri: str) -> None:
+    """The tracking URI's store answers (a server) or can be written (a local file)."""
+    scheme = urlparse(uri).scheme.lower()
+    where = f"MLflow's tracking URI {uri}"
+    if scheme in ("", "file") or len(scheme) == 1:  # a path (a drive letter on Windows)
+        allowed = os.environ.get("MLFLOW_ALLOW_FILE_STORE", "").lower() in ("1", "true")
+        if not allowed:
+            raise ConfigError(
+                f"sweep.log: mlflow: {where} is a file store, which MLflow 3 refuses; use"
+                " sqlite:///PATH/mlflow.db (or unset MLFLOW_TRACKING_URI for OUT/mlflow.db)"
+                " or set MLFLOW_ALLOW_FILE_STORE=true")
+    elif scheme == "sqlite":
+        path = Path(uri[len("sqlite:///"):])
+        if path.exists() and not os.access(path, os.W_OK):
+            raise ConfigError(f"sweep.log: mlflow cannot write to {path} (permission denied)")
+        check_writable(path.parent, "mlflow")
+    elif scheme in ("http", "https"):
+        probe_server(uri.rstrip("/") + "/health", where)
+
+
+def probe_server(url: str, where: str, timeout: float | None = None) -> None:
+    """Any HTTP answer from ``url`` within ``timeout`` s will do (even an error status:
+    the server is there); no answer is a ``ConfigError``."""
+    timeout = PROBE_SECONDS if timeout is None else timeout
+    try:
+        with urllib.request.urlopen(url, timeout=timeout):
+            pass
+    except urllib.error.HTTPError:
+        return  # it answered
+    except (urllib.error.URLError, OSError, http.client.HTTPException) as e:
+        reason = getattr(e, "reason", e)
+        text = ("no answer within" f" {timeout:g} s" if isinstance(reason, TimeoutError)
+                or "timed out" in str(reason) else f"{reason}")
+        raise ConfigError(f"sweep.log: mlflow: {where} does not answer ({text}); start the"
+                          " server, point MLFLOW_TRACKING_URI at one that runs, or drop"
+                          " mlflow from --log") from None
