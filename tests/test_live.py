@@ -134,14 +134,16 @@ def _summary_records(sw):
             for i, v in enumerate(sw.plan.variants)]
 
 
-def _log_in_two_sessions(sw, full, tmp_path):
+def _log_in_two_sessions(sw, full, tmp_path, between=lambda: None):
     """Chunks 0-2 (episodes 0..5), a stop, then a resume from the checkpoint after
-    chunk 1 (episodes 0..3): episodes 4 and 5 are logged again by the second session."""
+    chunk 1 (episodes 0..3): episodes 4 and 5 are logged again by the second session.
+    ``between()`` runs after the stop."""
     stacked = stack_metrics(sw, full, log=lambda *_: None)
     first = trackers.Trackers(sw.cfg, sw.plan, tmp_path, resume=False)
     for e0 in (0, 2, 4):
         first.log_episodes({k: v[..., e0:e0 + 2] for k, v in stacked.items()}, e0)
     first.close()
+    between()
     second = trackers.Trackers(sw.cfg, sw.plan, tmp_path, resume=True)
     for e0 in (4, 6):
         second.log_episodes({k: v[..., e0:e0 + 2] for k, v in stacked.items()}, e0)
@@ -201,7 +203,12 @@ def test_mlflow_runs_read_back_from_a_sqlite_store(tmp_path, monkeypatch):
 
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     sw, full = fake_sweep(adaptive=False, log=("mlflow",))
-    stacked = _log_in_two_sessions(sw, full, tmp_path)
+    def stopped():  # a stopped sweep's runs are not FINISHED
+        client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
+        exp = client.get_experiment_by_name("corerl_jax")
+        assert {r.info.status for r in client.search_runs([exp.experiment_id])} == {"KILLED"}
+
+    stacked = _log_in_two_sessions(sw, full, tmp_path, stopped)
     client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
     exp = client.get_experiment_by_name("corerl_jax")
     runs = {r.info.run_name: r for r in client.search_runs([exp.experiment_id])}
@@ -215,6 +222,8 @@ def test_mlflow_runs_read_back_from_a_sqlite_store(tmp_path, monkeypatch):
     np.testing.assert_allclose([v for _, v in history], stacked["improvement"][1, 1],
                                rtol=1e-6)
     assert r.data.metrics["summary/recommended_lam"] == 4.0
+    summary = client.get_metric_history(r.info.run_id, "summary/final_mean")
+    assert [m.step for m in summary] == [6]  # the last episode's step
 
 
 @pytest.mark.slow
