@@ -119,7 +119,7 @@ def test_two_processes_killed_after_a_checkpoint_resume_to_the_single_process_re
         for p in procs:
             p.kill()  # SIGKILL, as a node failure would
             p.wait()
-    assert not (dist / "results.csv").exists()
+    assert not (dist / "meta.json").exists()  # results.csv: the live rows, unfinished
     # one process cannot resume what two made: one line, before compiling
     assert sweep_lib.main([TINY, "--out", str(dist), "--resume", "--no-progress"]) == 2
     assert "made by 2 process(es), this run has 1" in capsys.readouterr().err
@@ -143,3 +143,49 @@ def test_two_processes_killed_after_a_checkpoint_resume_to_the_single_process_re
 def test_distributed_stray_flags_are_refused(tmp_path, capsys):
     assert sweep_lib.main([TINY, "--out", str(tmp_path), "--process-id", "1"]) == 2
     assert "need --distributed" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.cli
+def test_two_processes_give_process_0_trackers_and_live_files_for_every_run(tmp_path):
+    """--log with --distributed: process 0 logs every run (its own rows and those relayed
+    by process 1 after each chunk), and keeps progress.json and results.csv current."""
+    pytest.importorskip("tensorboard")
+    pytest.importorskip("mlflow")
+    from mlflow.tracking import MlflowClient
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    dist = tmp_path / "dist"
+    procs = _start_pair(tmp_path, dist, _free_port(), "--log", "tensorboard,mlflow")
+    try:
+        codes = [p.wait(timeout=600) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    logs = [(tmp_path / f"p{i}.log").read_text() for i in range(2)]
+    assert codes == [0, 0], "\n".join(logs)
+    final = results.read_csv(dist / "results.csv")
+    names = sorted(p.name for p in (dist / "tensorboard").iterdir())
+    assert names == sorted(f"{v}_seed{s}" for v in ("lam=0", "lam=4", "adaptive")
+                           for s in (0, 1))
+    for name in names:  # process 1's rows too, with the values of the merged results.csv
+        variant, seed = name.rsplit("_seed", 1)
+        acc = EventAccumulator(str(dist / "tensorboard" / name), size_guidance={"scalars": 0})
+        acc.Reload()
+        rows = (final["variant"] == variant) & (final["seed"] == int(seed))
+        points = acc.Scalars("episode_return")
+        assert [p.step for p in points] == list(range(6)), name
+        np.testing.assert_allclose([p.value for p in points], final["episode_return"][rows],
+                                   rtol=1e-6)
+    client = MlflowClient(tracking_uri=f"sqlite:///{dist / 'mlflow.db'}")
+    runs = client.search_runs([client.get_experiment_by_name("corerl_jax").experiment_id])
+    assert sorted(r.info.run_name for r in runs) == names
+    assert {r.info.status for r in runs} == {"FINISHED"}
+    for r in runs:
+        steps = [m.step for m in client.get_metric_history(r.info.run_id, "improvement")]
+        assert sorted(steps) == list(range(6)), r.info.run_name
+    import json
+
+    progress = json.loads((dist / "progress.json").read_text())
+    assert (progress["episodes_done"], progress["runs"]) == (6, 6)
