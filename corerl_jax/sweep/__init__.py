@@ -26,7 +26,9 @@ The package reads top to bottom in the order a sweep runs:
 - :mod:`.outdir`: the output folder's lock and the free-disk check;
 - :mod:`.outputs`: results.csv, summary.csv, meta.json, probes.npz and the figures.
 - :mod:`.live`: results.csv and progress.json kept current while it runs;
-- :mod:`.trackers`: TensorBoard, MLflow and W&B runs (``--log``), one per variant and seed.
+- :mod:`.trackers`: TensorBoard, MLflow and W&B runs (``--log``), one per variant and seed;
+  :mod:`.tracker_checks` checks them before compiling, :mod:`.delivery` makes a network
+  tracker's calls on a worker thread.
 
 The command line is :mod:`corerl_jax.cli`. Importing this package imports no jax: the
 names below are loaded from their modules on first use, so that ``python -m
