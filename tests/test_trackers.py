@@ -61,6 +61,12 @@ def test_a_dead_mlflow_server_is_one_line_and_exit_2_before_compiling(tmp_path, 
     assert line.startswith("error: sweep.log: mlflow:") and uri in line
     assert "does not answer" in line and "refused" in line.lower()
     assert not (tmp_path / "o").exists()  # the empty folder it made is gone again
+    kept = tmp_path / "old" / "checkpoints" / "3" / "record.json"
+    kept.parent.mkdir(parents=True)
+    kept.write_text("{}")
+    _main_fails_before_compiling(["--out", str(tmp_path / "old"), "--log", "mlflow",
+                                  "--overwrite"], capsys)
+    assert kept.is_file()  # --overwrite removed nothing: the trackers were refused first
 
 
 def test_a_hanging_mlflow_server_is_refused_within_the_probe_time(monkeypatch):

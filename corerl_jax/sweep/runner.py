@@ -259,11 +259,12 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     cache_dir = compile_cache_lib.enable() if compile_cache else None
     sw = prepare(cfg, log=log)
     cfg, plan = sw.cfg, sw.plan
-    # refuse a mismatched checkpoint, or too little disk, before compiling anything
-    candidates = start_checkpoints(sw, out_dir, resume=resume, overwrite=overwrite, log=log)
     from corerl_jax.sweep import tracker_checks
 
-    tracker_checks.check_trackers(cfg, out_dir)  # a dead server: one line, not after compiling
+    # a tracker that cannot work, a mismatched checkpoint, too little disk: refused before
+    # compiling anything (the trackers first, as --overwrite then removes checkpoints)
+    tracker_checks.check_trackers(cfg, out_dir)
+    candidates = start_checkpoints(sw, out_dir, resume=resume, overwrite=overwrite, log=log)
 
     state, compiled, compile_seconds = compile_prepared(sw, cache_dir, log=log)
     # Host copy of every per-episode metric, [G_pad, n_chunks * chunk], NaN until run.
