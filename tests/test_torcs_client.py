@@ -430,6 +430,60 @@ def test_host_loop_trains_ddpg_against_the_stub(server):
     env.close()
 
 
+def _train_on_stub(server, episodes, ddpg_options=None, mixing=None, **values):
+    """``train_ddpg`` against ``server`` for ``episodes`` of 12 steps: (agent, state, history)."""
+    from corerl_jax.learners import ddpg
+    from corerl_jax.torcs import train_ddpg
+
+    config = ddpg.DDPGConfig.create(hidden=(8, 8), buffer_size=64, batch_size=4,
+                                    mixing=mixing, **(ddpg_options or {}))
+    agent = ddpg.DDPG(rc.RacecarEnv(max_seconds=1.0), config, eval_every=0)
+    hp = _zero_hp(agent, **{"actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3,
+                            "noise_sigma": 0.1, "noise_theta": 0.15, "noise_dt": 0.01,
+                            **values})
+    env = TorcsEnv(client_for(server), max_steps=12)
+    try:
+        ts, hist = train_ddpg(env, agent, hp, make_racecar_prior(), jax.random.PRNGKey(0),
+                              episodes)
+    finally:
+        env.close()
+    return agent, ts, hist
+
+
+def test_the_host_loop_stores_the_executed_action_and_its_lambda_for_train_on_executed(
+        server):
+    # the host loop once built its own transitions: no lambda stored, and train_on
+    # executed could not learn at all; now it is the learner's own step
+    agent, ts, hist = _train_on_stub(server, 1, {"train_on": "executed"}, lam=4.0)
+    n = int(ts.buffer.size)
+    assert n == 12 and hist[0]["steps"] == 12
+    data = jax.tree.map(lambda x: np.asarray(x[:n]), ts.buffer.data)
+    np.testing.assert_array_equal(data.lam, np.full(n, 4.0, np.float32))
+    mixed = np.clip(data.u_rl / 5.0 + 4.0 / 5.0 * data.u_prior, np.asarray(agent.low),
+                    np.asarray(agent.high))
+    np.testing.assert_allclose(data.action, mixed, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(data.action, data.u_rl)  # the mixed action, not the learner's
+    # ... and it is what the server was sent (its steer, accel and brake)
+    sent = np.array([[a["steer"], a["accel"], a["brake"]] for a in server.actions[-n:]])
+    np.testing.assert_allclose(data.action, sent, rtol=1e-5, atol=1e-6)
+    # it learned (the executed critic's target needs the prior): the nets left their targets
+    leaves = zip(jax.tree.leaves(ts.critic), jax.tree.leaves(ts.target_critic), strict=True)
+    assert any(not np.array_equal(a, b) for a, b in leaves)
+
+
+def test_the_host_loop_updates_the_per_episode_lambda_of_the_adaptive_variant(server):
+    # lam_schedule episode_mean: each episode mixes with the rule's mean over the one
+    # before (after the warm-up episode, which mixes with lam_warmup)
+    mixing = {"lam_schedule": "episode_mean", "warmup_episodes": 1}
+    _, ts, hist = _train_on_stub(server, 3, mixing=mixing, adaptive=1.0, lam_max=15.0,
+                                 lam_c=0.3, lam_warmup=10.0, warmup_episodes=1.0)
+    lams = [h["lam_mean"] for h in hist]
+    assert lams[0] == pytest.approx(10.0)
+    assert all(0.0 < lam < 15.0 and lam != pytest.approx(10.0) for lam in lams[1:]), lams
+    assert lams[1] != pytest.approx(lams[2])  # a new mean each episode
+    assert 0.0 < float(ts.lam_episode) < 15.0 and float(ts.lam_episode) != lams[2]
+
+
 # --- the real server's behaviours (issue 19) ---------------------------------------------
 def test_after_a_stall_the_client_acts_on_the_newest_message():
     # TORCS' default: 10 ms for an answer, then it runs the tick anyway and queues
@@ -560,22 +614,22 @@ def test_the_start_hold_passes_in_reset_and_a_car_at_rest_is_not_going_backwards
 def test_the_learn_step_donates_the_state():
     # not donating copies the replay buffer on every step (8.7 against 2.9 ms per step
     # with 100k transitions), more than the server's 10 ms with the rest of a step
-    from corerl_jax import replay
     from corerl_jax.learners import ddpg
-    from corerl_jax.torcs.env import make_learn_step
+    from corerl_jax.torcs.env import make_act_step, make_learn_step
 
     agent = ddpg.DDPG(rc.RacecarEnv(max_seconds=1.0),
                       ddpg.DDPGConfig.create(hidden=(8, 8), buffer_size=64, batch_size=4),
                       eval_every=0)
     hp = _zero_hp(agent, **{"lam": 1.0,
                               "actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3})
+    prior = make_racecar_prior()
     ts = jax.tree.map(lambda x: jax.numpy.array(x, copy=True),
                       agent.init(jax.random.PRNGKey(0), hp))
     z = np.zeros(rc.OBS_SIZE, np.float32)
-    u = np.zeros(rc.ACTION_SIZE, np.float32)
-    tr = replay.Transition(z, u, u, u, np.float32(1.0), z, np.float32(0.0))
+    zero = np.float32(0.0)
+    _, step = make_act_step(agent, hp, prior)(ts, z, z, zero, agent.episode_noise(ts), 0, 0)
     old = ts.buffer.data.obs
-    ts, _ = make_learn_step(agent, hp)(ts, tr)
+    ts, _ = make_learn_step(agent, hp, prior)(ts, z, step, np.float32(1.0), z, zero, zero)
     assert old.is_deleted() and int(ts.buffer.size) == 1
 
 

@@ -131,6 +131,21 @@ class DDPGState:
     lam_episode: jax.Array  # [], this episode's lambda under lam_schedule episode_mean
 
 
+@struct.dataclass
+class StepActions:
+    """What one step computes before the env moves (:meth:`DDPG.act`): the prior's and
+    the learner's actions, the OU state, the previous step's TD error, the λ mixed with
+    and the adaptive rule's value, and the executed ``clip(mix(u_rl, u_prior, lam))``."""
+
+    u_prior: jax.Array
+    u_rl: jax.Array
+    ou: jax.Array
+    td: jax.Array
+    lam: jax.Array
+    rule: jax.Array
+    mixed: jax.Array
+
+
 def _where_tree(pred, new, old):
     return jax.tree.map(lambda n, o: jnp.where(pred, n, o), new, old)
 
@@ -214,13 +229,6 @@ class DDPG:
         v = self.target_value(ts, jnp.stack([prev_obs, obs]))
         return prev_reward + hp.gamma * v[1] - v[0]
 
-    def mixing_weight(self, ts, hp, obs, prev_obs, prev_r, t, episode):
-        """``lam_t`` of one step from the previous transition (``mixing.step_lambda``, the
-        static ``mixing.lam_schedule``): for host-side loops such as the TORCS trainer."""
-        td = self.td_error(ts, hp, obs, prev_obs, prev_r)
-        return step_lambda(hp.mixing, td, t, episode, ts.lam_episode,
-                           self.config.mixing.lam_schedule)[0]
-
     def executed_action(self, u_rl, u_prior, lam):
         """``clip(mix(u_rl, u_prior, lam))`` over a batch: ``[B, A], [B, A], [B] -> [B, A]``."""
         return jax.vmap(lambda u, p, l: jnp.clip(mix(u, p, l), self.low, self.high))(
@@ -278,6 +286,51 @@ class DDPG:
                         actor_opt=actor_opt, critic_opt=critic_opt)
         return ts, c_loss, jnp.mean(q)
 
+    # --- one training step: the scan below and host loops (corerl_jax.torcs) share it --
+    def episode_noise(self, ts: DDPGState):
+        """The OU state a training episode starts from: zero, or with ``noise_reset:
+        never`` the one carried on (the original creates its OU process once)."""
+        return ts.ou if self.config.noise_reset == "never" else jnp.zeros_like(ts.ou)
+
+    def act(self, ts, hp, prior, obs, prev_obs, prev_r, ou, t, episode, k_noise,
+            explore: bool = True) -> StepActions:
+        """One step's actions before the env moves (``explore``, static: OU noise added)."""
+        u_prior = prior(obs)
+        mu = self.policy(ts.actor, obs)
+        if explore:
+            ou = ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta, hp.noise_dt)
+        u_rl = mu + ou if explore else mu
+        td = self.td_error(ts, hp, obs, prev_obs, prev_r)
+        lam, rule = step_lambda(hp.mixing, td, t, episode, ts.lam_episode,
+                                self.config.mixing.lam_schedule)
+        mixed = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
+        return StepActions(u_prior, u_rl, ou, td, lam, rule, mixed)
+
+    def transition(self, obs, a: StepActions, action, reward, next_obs, done, truncation):
+        """The stored transition (with its ``lam``) of a step that executed ``action``;
+        ``done``/``truncation`` 0./1.: a time-limit end bootstraps unless
+        ``time_limit: terminal`` (the original: ``y = r`` there too)."""
+        terminated = done if self.config.time_limit == "terminal" else done * (1.0 - truncation)
+        return replay.Transition(obs, a.u_rl, a.u_prior, action, reward, next_obs, terminated,
+                                 a.lam)
+
+    def store_and_learn(self, ts, hp, prior, tr: replay.Transition, alive, key):
+        """Add ``tr`` (where ``alive``) and take one gradient step once the buffer holds
+        enough (``train_start``): ``(state, critic_loss, q_mean, updated)``."""
+        st = self.config
+        min_size = st.batch_size + (1 if st.train_start == "more_than_batch" else 0)
+        ts = ts.replace(buffer=replay.add(ts.buffer, tr, alive),
+                        env_steps=ts.env_steps + jnp.asarray(alive).astype(jnp.int32))
+        can = alive & (ts.buffer.size >= min_size)
+        ts, closs, q = self.learn(ts, hp, key, can, prior)
+        return ts, closs, q, can
+
+    def end_episode(self, ts, hp, ou, rule_mean, episode):
+        """After training ``episode``: the OU state kept (``noise_reset: never``) and the
+        next episode's λ (``lam_schedule: episode_mean``) from the rule's mean over it."""
+        return ts.replace(ou=ou if self.config.noise_reset == "never" else ts.ou,
+                          lam_episode=next_episode_lambda(hp.mixing, rule_mean, episode + 1))
+
     # --- episodes --------------------------------------------------------------------
     def _rollout(self, ts, hp, prior, x0, keys, episode, kind):
         """One episode from ``x0``: ``(state, accumulators)``.
@@ -291,45 +344,30 @@ class DDPG:
         state comes back unchanged from them. Training keeps a body of its own: with
         learning behind a branch on the kind, the cartpole grid ran 1.3× slower.
         """
-        env, st = self.env, self.config
+        env = self.env
         learn = isinstance(kind, int) and kind == TRAIN  # static
         es0 = env.reset_to(x0)
         zero = jnp.zeros((), jnp.float32)
         acc0 = self._acc_init(x0)
-        # the original creates its OU process once and never resets it
-        ou0 = ts.ou if (learn and st.noise_reset == "never") else jnp.zeros_like(ts.ou)
+        ou0 = self.episode_noise(ts) if learn else jnp.zeros_like(ts.ou)
         carry0 = batched_like((ts, es0, ou0, es0.obs, zero, jnp.array(True), acc0), x0)
-        min_size = st.batch_size + (1 if st.train_start == "more_than_batch" else 0)
 
         def step(carry, inputs):
             ts, es, ou, prev_obs, prev_r, alive, acc = carry
             t, key = inputs
             k_noise, k_sample = jax.random.split(key)
             obs = es.obs
-            u_prior = prior(obs)
-            mu = self.policy(ts.actor, obs)
-            if learn:
-                ou = ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta, hp.noise_dt)
-            u_rl = mu + ou if learn else mu
-            td = self.td_error(ts, hp, obs, prev_obs, prev_r)
-            lam, rule = step_lambda(hp.mixing, td, t, episode, ts.lam_episode,
-                                    st.mixing.lam_schedule)
-            action = by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high),
-                             jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
+            a = self.act(ts, hp, prior, obs, prev_obs, prev_r, ou, t, episode, k_noise,
+                         explore=learn)
+            u_prior, u_rl, ou, td, lam, rule = a.u_prior, a.u_rl, a.ou, a.td, a.lam, a.rule
+            action = by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high), a.mixed)
             es_next = env.step(es, action)
             closs = q = zero
             do = zero
             if learn:
-                if st.time_limit == "terminal":  # the original: y = r at the time limit too
-                    terminated = es_next.done
-                else:
-                    terminated = es_next.done * (1.0 - es_next.info["truncation"])
-                tr = replay.Transition(obs, u_rl, u_prior, action, es_next.reward, es_next.obs,
-                                       terminated, lam)
-                ts = ts.replace(buffer=replay.add(ts.buffer, tr, alive),
-                                env_steps=ts.env_steps + alive.astype(jnp.int32))
-                can = alive & (ts.buffer.size >= min_size)
-                ts, closs, q = self.learn(ts, hp, k_sample, can, prior)
+                tr = self.transition(obs, a, action, es_next.reward, es_next.obs, es_next.done,
+                                     es_next.info["truncation"])
+                ts, closs, q, can = self.store_and_learn(ts, hp, prior, tr, alive, k_sample)
                 do = can.astype(jnp.float32)
             acc = {
                 "ep": episode_lib.update(
@@ -350,8 +388,7 @@ class DDPG:
         (ts, _, ou, *_, acc), _ = jax.lax.scan(step, carry0, (steps, keys))
         if learn:
             rule_mean = acc["rule"] / jnp.maximum(acc["ep"]["n_td"], 1.0)
-            ts = ts.replace(ou=ou if st.noise_reset == "never" else ts.ou,
-                            lam_episode=next_episode_lambda(hp.mixing, rule_mean, episode + 1))
+            ts = self.end_episode(ts, hp, ou, rule_mean, episode)
         return ts, acc
 
     def _acc_init(self, x0):

@@ -13,8 +13,8 @@ relaunches and retries, and ``step`` relaunches and ends the episode as truncate
 
 :func:`evaluate` runs a policy (any callable ``obs -> action``, e.g.
 :func:`mixed_policy`) for some episodes; :func:`train_ddpg` trains the project's DDPG
-step by step against the server (the JAX learner's own loop is a ``lax.scan`` and
-cannot wait for a UDP server).
+step by step against the server: the JAX learner's loop is a ``lax.scan`` and cannot wait
+for a UDP server, so the host loop calls the same per-step functions the scan does.
 """
 
 from __future__ import annotations
@@ -26,9 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from corerl_jax import replay
 from corerl_jax.mixing import mix
-from corerl_jax.noise import ou_step
 from corerl_jax.torcs import protocol
 from corerl_jax.torcs.client import ScrClient, ServerEvent
 from envs_jax import racecar
@@ -222,27 +220,32 @@ def mixed_policy(agent, actor_params, prior, lam: float) -> Callable:
     return lambda obs: np.asarray(act(jnp.asarray(obs, jnp.float32)))
 
 
-def make_learn_step(agent, hp) -> Callable:
-    """The jitted ``(ts, transition) -> (ts, critic_loss)`` of :func:`train_ddpg`.
+def make_learn_step(agent, hp, prior) -> Callable:
+    """The jitted ``(ts, obs, step, reward, next_obs, done, truncation) -> (ts,
+    critic_loss)`` of :func:`train_ddpg`: the learner's own
+    :meth:`~corerl_jax.learners.ddpg.DDPG.transition` and
+    :meth:`~corerl_jax.learners.ddpg.DDPG.store_and_learn`, so the stored transition holds
+    the executed action and its λ (``train_on: executed`` learns from them).
 
-    It adds the transition to the buffer and takes one gradient step. The state is
-    DONATED (``donate_argnums=0``): without that XLA copies the whole replay buffer on
-    every call, several times the cost of the step itself, and a host step must fit in
-    the server's 10 ms. The ``ts`` passed in is invalid afterwards.
+    The state is DONATED (``donate_argnums=0``): without that XLA copies the whole replay
+    buffer on every call, several times the cost of the step itself, and a host step must
+    fit in the server's 10 ms. The ``ts`` passed in is invalid afterwards.
     """
 
-    def learn(ts, tr):
+    def learn(ts, obs, step, reward, next_obs, done, truncation):
         key, k_sample = jax.random.split(ts.key)
-        ts = ts.replace(key=key, buffer=replay.add(ts.buffer, tr), env_steps=ts.env_steps + 1)
-        ts, closs, _ = agent.learn(ts, hp, k_sample, ts.buffer.size >= agent.config.batch_size)
+        tr = agent.transition(obs, step, step.mixed, reward, next_obs, done, truncation)
+        ts, closs, _, _ = agent.store_and_learn(ts.replace(key=key), hp, prior, tr,
+                                                jnp.array(True), k_sample)
         return ts, closs
 
     return jax.jit(learn, donate_argnums=0)
 
 
 def make_act_step(agent, hp, prior) -> Callable:
-    """The jitted ``(ts, obs, prev_obs, prev_r, ou, t, episode) -> (key, action, u_rl,
-    u_prior, ou, lam)`` of :func:`train_ddpg`.
+    """The jitted ``(ts, obs, prev_obs, prev_r, ou, t, episode) -> (key, step)`` of
+    :func:`train_ddpg`: the learner's own :meth:`~corerl_jax.learners.ddpg.DDPG.act`
+    (``step.mixed`` is the action to execute, ``step.lam`` its λ).
 
     It returns the new PRNG key, not a new state: a state among the outputs would be a
     copy of the replay buffer (the state is read here, not donated).
@@ -250,12 +253,7 @@ def make_act_step(agent, hp, prior) -> Callable:
 
     def act(ts, obs, prev_obs, prev_r, ou, t, episode):
         key, k_noise = jax.random.split(ts.key)
-        ou = ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta, hp.noise_dt)
-        u_rl = agent.policy(ts.actor, obs) + ou
-        u_prior = prior(obs)
-        lam = agent.mixing_weight(ts, hp, obs, prev_obs, prev_r, t, episode)
-        action = jnp.clip(mix(u_rl, u_prior, lam), agent.low, agent.high)
-        return key, action, u_rl, u_prior, ou, lam
+        return key, agent.act(ts, hp, prior, obs, prev_obs, prev_r, ou, t, episode, k_noise)
 
     return jax.jit(act)
 
@@ -265,28 +263,31 @@ def _compile_steps(ts, act, learn, agent) -> None:
     so that they are compiled before the server is contacted: compiling takes seconds,
     during which a server not in lock-step drives the car on its last action."""
     obs = jnp.zeros(agent.env.obs_size, jnp.float32)
-    ou = jnp.zeros(agent.env.action_size, jnp.float32)
-    _, action, u_rl, u_prior, _, _ = act(ts, obs, obs, jnp.float32(0.0), ou, 0, 0)
-    tr = replay.Transition(obs, u_rl, u_prior, action, jnp.float32(0.0), obs, jnp.float32(0.0))
-    jax.block_until_ready(learn(jax.tree.map(lambda x: jnp.array(x, copy=True), ts), tr))
+    zero = jnp.float32(0.0)
+    _, step = act(ts, obs, obs, zero, agent.episode_noise(ts), 0, 0)
+    copy = jax.tree.map(lambda x: jnp.array(x, copy=True), ts)
+    jax.block_until_ready(learn(copy, obs, step, zero, obs, zero, zero))
 
 
 def train_ddpg(env: TorcsEnv, agent, hp, prior, key, episodes: int):
     """Train ``agent`` (a :class:`corerl_jax.learners.ddpg.DDPG` built on the JAX racecar,
     which has the same sizes) against the server, two jitted calls per step.
 
-    Same algorithm as the JAX learner: OU noise, lambda fixed or adaptive
-    (``agent.mixing_weight``), the buffer stores u_rl and u_prior, one gradient step per
-    environment step. Both jitted functions are compiled before the first episode. A
-    step still takes milliseconds to tens of milliseconds on a CPU, more than the
-    server's default 10 ms: run the server in lock-step (``-t``, see docs/torcs.md).
-    Returns ``(state, [per-episode dicts])``.
+    Each step is the JAX learner's own (:meth:`~corerl_jax.learners.ddpg.DDPG.act`,
+    ``transition``, ``store_and_learn``; ``end_episode`` after each episode), so every
+    option of the ``ddpg:`` and ``mixing:`` sections means the same here: OU noise, λ
+    fixed or adaptive (per step, or ``lam_schedule: episode_mean``), ``train_on``,
+    ``time_limit``, ``noise_reset``, ``train_start``. Both jitted functions are compiled
+    before the first episode. A step still takes milliseconds to tens of milliseconds on
+    a CPU, more than the server's default 10 ms: run the server in lock-step (``-t``, see
+    docs/torcs.md). Returns ``(state, [per-episode dicts])``; ``lam_mean`` is the mean λ
+    an episode mixed with.
     """
     # own buffers for every leaf: the initial state shares some (target nets = nets),
     # and a donated argument may not hold the same buffer twice
     ts = jax.tree.map(lambda x: jnp.array(x, copy=True), agent.init(key, hp))
     act = make_act_step(agent, hp, prior)
-    learn = make_learn_step(agent, hp)
+    learn = make_learn_step(agent, hp, prior)
     _compile_steps(ts, act, learn, agent)
     history = []
     for episode in range(episodes):
@@ -294,20 +295,22 @@ def train_ddpg(env: TorcsEnv, agent, hp, prior, key, episodes: int):
         obs, _ = env.reset()
         obs = jnp.asarray(obs)
         prev_obs, prev_r = obs, jnp.float32(0.0)
-        ou = jnp.zeros(agent.env.action_size, jnp.float32)
-        ret, lam_sum, t, info = 0.0, 0.0, 0, {}
+        ou = agent.episode_noise(ts)
+        ret, lam_sum, rule_sum, t, info = 0.0, 0.0, 0.0, 0, {}
         while True:
-            k, action, u_rl, u_prior, ou, lam = act(ts, obs, prev_obs, prev_r, ou, t, episode)
-            ts = ts.replace(key=k)
-            nxt, r, terminated, truncated, info = env.step(np.asarray(action))
+            k, step = act(ts, obs, prev_obs, prev_r, ou, t, episode)
+            ts, ou = ts.replace(key=k), step.ou
+            nxt, r, terminated, truncated, info = env.step(np.asarray(step.mixed))
             nxt = jnp.asarray(nxt)
-            tr = replay.Transition(obs, u_rl, u_prior, action, jnp.float32(r), nxt,
-                                   jnp.float32(terminated))
-            ts, _ = learn(ts, tr)
-            ret, lam_sum, t = ret + r, lam_sum + float(lam), t + 1
+            ts, _ = learn(ts, obs, step, jnp.float32(r), nxt,
+                          jnp.float32(terminated or truncated), jnp.float32(truncated))
+            # the rule's mean over the steps with a previous one (t > 0), as the scan's
+            rule_sum += float(step.rule) if t > 0 else 0.0
+            ret, lam_sum, t = ret + r, lam_sum + float(step.lam), t + 1
             prev_obs, prev_r, obs = obs, jnp.float32(r), nxt
             if terminated or truncated:
                 break
+        ts = agent.end_episode(ts, hp, ou, jnp.float32(rule_sum / max(t - 1, 1)), episode)
         history.append({"episode": episode, "return": ret, "steps": t,
                         "lam_mean": lam_sum / t, **_episode_laps(info),
                         "stale": env.client.stale - stale0,
