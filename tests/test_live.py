@@ -120,6 +120,26 @@ def test_a_resumed_sweep_starts_from_the_checkpoint_rows_and_rewrites_are_budget
     assert (tmp_path / "results.csv").stat().st_mtime_ns >= written
 
 
+def test_progress_json_counts_only_the_episodes_results_csv_holds(tmp_path, monkeypatch):
+    # the rewrite of results.csv is rate-limited: progress.json (and the figures' "N of M
+    # episodes in results.csv") must not count a chunk whose rows are not written yet
+    sw, full = fake_sweep()
+    monkeypatch.setattr(live, "REWRITE_BUDGET", 1e9)  # any write "took" too long: wait
+    gathered = _empty(full)
+    out = live.LiveOutputs(sw, tmp_path, gathered, start=0)
+    for c in range(2):
+        cols = slice(c * sw.chunk, (c + 1) * sw.chunk)
+        for k in gathered:
+            gathered[k][:, cols] = full[k][:, cols]
+        out.write_seconds = 1.0
+        out.chunk_done(c, gathered)  # chunk 0 is written, chunk 1 is held back
+        rows = len((tmp_path / "results.csv").read_text().splitlines()) - 1
+        progress = json.loads((tmp_path / "progress.json").read_text())
+        assert progress["chunks_done"] == c + 1
+        assert progress["episodes_done"] * sw.plan.n_runs == rows == 2 * sw.plan.n_runs, c
+    assert live.running_note(tmp_path).startswith("sweep running: 2 of 7")
+
+
 def _tb_scalars(path, tag):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

@@ -68,6 +68,7 @@ class LiveOutputs:
         self.lines: list[list[str]] = [[] for _ in range(sw.plan.n_runs)]
         self.header: str | None = None
         self.done = 0  # episodes formatted
+        self.written = 0  # episodes in results.csv (its rewrite is rate-limited)
         self.t0, self.start = time.perf_counter(), start
         self.next_write, self.write_seconds = 0.0, 0.0
         # running now: an earlier sweep's meta.json (--overwrite) would say "finished"
@@ -108,10 +109,11 @@ class LiveOutputs:
         path = results.atomic_write(self.out_dir / results.RESULTS_FILENAME,
                                     lambda f: f.writelines(lines))
         self.write_seconds = time.perf_counter() - t
+        self.written = self.done
         return path
 
     def write_progress(self, chunks_done: int) -> Path:
-        """progress.json: chunks and episodes done, env steps/s and the ETA of this run."""
+        """progress.json: chunks run, episodes in results.csv, env steps/s and the ETA."""
         sw = self.sw
         elapsed = time.perf_counter() - self.t0
         ran = min(chunks_done * sw.chunk, self.n_ep) - min(self.start * sw.chunk, self.n_ep)
@@ -120,7 +122,7 @@ class LiveOutputs:
         left = sw.plan.n_runs * (self.n_ep - self.done) * sw.env.episode_steps
         record = {
             "chunks_done": chunks_done, "chunks": sw.n_chunks,
-            "episodes_done": self.done, "episodes": self.n_ep,
+            "episodes_done": self.written, "episodes": self.n_ep,
             "runs": sw.plan.n_runs, "elapsed_seconds": round(elapsed, 3),
             "env_steps_per_second": round(rate, 1),
             "eta_seconds": round(left / rate, 1) if rate > 0 else None,
