@@ -10,16 +10,31 @@ does, happens once, and only if jax was not imported yet.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import inspect
 import json
 import os
+import re
 import sys
-import tempfile
+import warnings
 from pathlib import Path
 from typing import Any
 
-# the CLI's names (python -m corerl_jax.sweep --help), as keyword arguments
-OVERRIDES = ("seeds", "lams", "adaptive", "episodes", "seed", "chunk_episodes", "grid", "log")
+from corerl_jax import cli
+
+# the CLI's override flags (python -m corerl_jax.sweep --help), as keyword arguments
+OVERRIDES = tuple(cli.OVERRIDES)
+# How run() spells what the CLI's messages call a flag: switches as ``name=True``, value
+# flags as ``name=`` (``name`` before a colon); see :func:`respell`.
+SPELLING = {
+    **{"--" + name.replace("_", "-"): name for name in OVERRIDES},
+    "--adaptive": "adaptive=True", "--no-adaptive": "adaptive=False", "--out": "out",
+    "--resume": "resume=True", "--overwrite": "overwrite=True",
+    "--no-figures": "figures=False", "--no-progress": "progress=False",
+    "--no-compile-cache": "compile_cache=False",
+}
+RUNS_DIR = Path("runs")  # run()'s default output folders: runs/<config name>/
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,6 +115,29 @@ def _config(config):
     raise TypeError(f"config: expected a path, a dict or a Config, got {type(config).__name__}")
 
 
+def respell(text: str, spelling: dict[str, str] = SPELLING) -> str:
+    """``text`` (an error message that names CLI flags) with each flag as ``spelling``
+    has it: ``--resume`` -> ``resume=True``, ``--out`` -> ``out=`` (``out`` before ':')."""
+
+    def word(m: re.Match) -> str:
+        name = spelling.get(m.group(0))
+        if name is None:
+            return m.group(0)
+        return name if "=" in name or text.startswith(":", m.end()) else name + "="
+
+    return re.sub(r"(?<![\w-])--[a-z][a-z-]*[a-z](?![\w-])", word, text)
+
+
+def _respelled(e: BaseException) -> None:
+    """Respell ``e``'s message for the API, in place (same type, same attributes)."""
+    if isinstance(e, OSError):
+        if isinstance(e.strerror, str) and len(e.args) == 2:
+            e.strerror = respell(e.strerror)
+            e.args = (e.args[0], e.strerror)
+    else:
+        e.args = tuple(respell(a) if isinstance(a, str) else a for a in e.args)
+
+
 def _namespace(overrides: dict[str, Any]) -> argparse.Namespace:
     """``overrides`` as the CLI's parsed flags (``cli.apply_overrides`` reads them)."""
     from corerl_jax.config import ConfigError
@@ -109,50 +147,147 @@ def _namespace(overrides: dict[str, Any]) -> argparse.Namespace:
         raise ConfigError(f"run: unknown override(s) {unknown}; expected some of"
                           f" {list(OVERRIDES)}")
     args = dict.fromkeys(OVERRIDES)
-    args["host_devices"] = None
     args.update(overrides)
-    if isinstance(args["log"], str):
-        args["log"] = tuple(x.strip() for x in args["log"].split(",") if x.strip())
-    if args["lams"] is not None:
-        args["lams"] = tuple(args["lams"])
+    if isinstance(args["log"], str):  # "tensorboard,mlflow", as --log
+        args["log"] = cli._parse_log(args["log"])
+    for name in ("lams", "log"):
+        if args[name] is not None and not isinstance(args[name], str):
+            args[name] = tuple(args[name])
     if isinstance(args["grid"], dict):  # {key: values}, as sweep.axes
         args["grid"] = [(k, list(v)) for k, v in args["grid"].items()]
     return argparse.Namespace(**args)
 
 
+def _print_fn(print_fn, overrides: dict) -> Any:
+    """The message callback; a callable ``log=`` (its old name) still works, with a
+    DeprecationWarning: ``log=`` is the trackers' override, as ``--log``."""
+    log = overrides.get("log")
+    if callable(log):
+        warnings.warn("run(log=<callable>) is deprecated: pass print_fn= for the messages;"
+                      " log= names the trackers, as --log ('tensorboard,mlflow' or a list)",
+                      DeprecationWarning, stacklevel=3)
+        del overrides["log"]
+        return log
+    return print_fn
+
+
+def default_out(config, cfg) -> Path:
+    """run()'s output folder without ``out=``: ``runs/<name>`` under the current folder,
+    ``<name>`` the YAML file's stem, else ``<env>_<algo>``; the same folder every call."""
+    if isinstance(config, str | os.PathLike):
+        name = Path(config).stem
+    else:
+        name = f"{cfg.env.name.rpartition(':')[2].rpartition('.')[2]}_{cfg.algo}"
+    return RUNS_DIR / (re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "sweep")
+
+
+def _host_devices(n) -> None:
+    """One XLA:CPU device per core (or ``n``), as the CLI, if jax is not imported yet."""
+    if "jax" not in sys.modules:
+        cli.prepare_process(["--host-devices", str(n)] if isinstance(n, int) else [])
+
+
+def _check_host_devices(n: int | None) -> None:
+    """A ``host_devices`` this process can no longer have is a ConfigError naming it."""
+    from corerl_jax.config import ConfigError
+
+    if not n:
+        return
+    import jax
+
+    if jax.default_backend() == "cpu" and jax.local_device_count() != n:
+        raise ConfigError(f"host_devices={n}: this process already has"
+                          f" {jax.local_device_count()} CPU device(s), set once, before jax"
+                          " is first imported: pass host_devices to the first run() of the"
+                          " process, or set XLA_FLAGS=--xla_force_host_platform_device_"
+                          f"count={n} before importing jax")
+
+
+def _missing_parents(path: Path) -> list[Path]:
+    """``path`` and those of its parents that do not exist yet, deepest first."""
+    out = []
+    while not path.exists() and path != path.parent:
+        out.append(path)
+        path = path.parent
+    return out
+
+
 def run(config, *, out: str | os.PathLike | None = None, resume: bool = False,
         overwrite: bool = False, figures: bool = True, progress: bool = True,
-        compile_cache: bool = True, log=print, **overrides) -> Results:
+        compile_cache: bool = True, print_fn=print, **overrides) -> Results:
     """Run a sweep and write its outputs, as ``python -m corerl_jax.sweep`` does.
 
     Args:
       config: a YAML path, a dict (the YAML's mapping) or a :class:`~corerl_jax.config.Config`.
-      out: the output folder (default: a new temporary folder, kept).
+      out: the output folder; default ``runs/<name>`` under the current folder (``<name>``:
+        the YAML file's stem, else ``<env>_<algo>``), the same folder on every call, so
+        a second call there needs ``resume`` or ``overwrite``, as the CLI.
       resume, overwrite, figures, progress, compile_cache: as the CLI's flags.
-      overrides: the CLI's names: ``seeds``, ``lams`` (a sequence), ``adaptive``,
-        ``episodes``, ``seed``, ``chunk_episodes``, ``grid`` (``{key: values}``) and ``log``
-        (``"tensorboard,mlflow"`` or a sequence).
+      print_fn: called with each message line (default ``print``).
+      overrides: every override flag of the CLI (``cli.OVERRIDES``): ``seeds``, ``lams`` (a
+        sequence), ``adaptive``, ``grid`` (``{key: values}``), ``log`` (trackers,
+        ``"tensorboard,mlflow"`` or a sequence), ``episodes``, ``seed``, ``chunk_episodes``,
+        ``checkpoint_every``, ``checkpoint_minutes`` and ``host_devices`` (CPU: set once
+        per process, before jax is first imported).
 
     Raises:
       ConfigError: a bad config or override, or an output folder that holds a sweep
-        (pass ``resume`` or ``overwrite``), before anything compiles.
+        (pass ``resume=True`` or ``overwrite=True``), before anything compiles; errors
+        name the keyword (``resume=True``), not the CLI's flag. A folder this call
+        created is removed again if a bad input leaves it empty.
     """
-    from corerl_jax import cli
+    print_fn = _print_fn(print_fn, overrides)
+    try:
+        return _run(config, out, resume=resume, overwrite=overwrite, figures=figures,
+                    progress=progress, compile_cache=compile_cache, print_fn=print_fn,
+                    overrides=overrides)
+    except Exception as e:
+        from corerl_jax import checkpoint
+        from corerl_jax.config import ConfigError
 
-    if "jax" not in sys.modules:  # as the CLI: one XLA:CPU device per core
-        cli.prepare_process([])
+        if isinstance(e, ConfigError | checkpoint.ResumeError | checkpoint.DiskError):
+            _respelled(e)  # in place: the same exception, type and traceback
+        raise
+
+
+def _run(config, out, *, resume, overwrite, figures, progress, compile_cache, print_fn,
+         overrides) -> Results:
     from corerl_jax import compile_cache as compile_cache_lib
+
+    _host_devices(overrides.get("host_devices"))  # before anything imports jax
+    cfg = cli.apply_overrides(_config(config), _namespace(overrides))
+    _check_host_devices(cfg.sweep.host_devices)
     from corerl_jax import sweep
     from corerl_jax.sweep import outdir
     from corerl_jax.sweep.outputs import write_outputs
 
-    cfg = cli.apply_overrides(_config(config), _namespace(overrides))
-    out_dir = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="corerl_jax-"))
-    cli.make_out_dir(out_dir)
-    # the CLI's lock: no second sweep (another call, another process) in the same folder
-    with outdir.locked(out_dir, 0, "corerl_jax.run"), compile_cache_lib.scoped(compile_cache):
-        cli.check_out_dir(out_dir, resume=resume, overwrite=overwrite, created=True)
-        output = sweep.run(cfg, progress=progress, log=log, out_dir=out_dir, resume=resume,
-                           compile_cache=compile_cache, overwrite=overwrite)
-        write_outputs(output, out_dir, figures=figures)
+    out_dir = Path(out) if out is not None else default_out(config, cfg)
+    made = _missing_parents(out_dir.absolute())
+    try:
+        cli.make_out_dir(out_dir)
+        # the CLI's lock: no second sweep (another call, another process) in the folder
+        with (outdir.locked(out_dir, 0, "corerl_jax.run"),
+              compile_cache_lib.scoped(compile_cache)):
+            cli.check_out_dir(out_dir, resume=resume, overwrite=overwrite, created=True)
+            output = sweep.run(cfg, progress=progress, log=print_fn, out_dir=out_dir,
+                               resume=resume, compile_cache=compile_cache,
+                               overwrite=overwrite)
+            write_outputs(output, out_dir, figures=figures)
+    except BaseException:
+        for path in made:  # only the empty folders this call made
+            with contextlib.suppress(OSError):
+                path.rmdir()
+        raise
     return Results(out_dir)
+
+
+def _signature():
+    """run()'s signature with every override as a keyword, for help() and IDEs."""
+    sig = inspect.signature(run)
+    params = [p for p in sig.parameters.values() if p.kind is not p.VAR_KEYWORD]
+    params += [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None)
+               for name in OVERRIDES]
+    return sig.replace(parameters=params)
+
+
+run.__signature__ = _signature()

@@ -131,21 +131,31 @@ def start_distributed(args: argparse.Namespace) -> None:
                                num_processes=args.num_processes, process_id=args.process_id)
 
 
+# The flags that replace a field of the config's ``sweep:`` section: argparse dest -> field.
+# ``corerl_jax.run()`` takes the same names as keyword arguments (corerl_jax/api.py reads
+# this table), so the CLI and the API cannot drift; tests/test_api.py checks the parser.
+OVERRIDES = {
+    "seeds": "seeds", "lams": "lams", "adaptive": "adaptive", "grid": "axes", "log": "log",
+    "episodes": "episodes", "seed": "seed", "chunk_episodes": "chunk_episodes",
+    "checkpoint_every": "checkpoint_every", "checkpoint_minutes": "checkpoint_minutes",
+    "host_devices": "host_devices",
+}
+
+
 def apply_overrides(cfg, args: argparse.Namespace):
     """``cfg`` with the ``sweep:`` fields given on the command line replaced, re-validated."""
     from corerl_jax import config as config_lib
 
     s = cfg.sweep
-    changes = {
-        "seeds": args.seeds, "lams": args.lams, "adaptive": args.adaptive,
-        "episodes": args.episodes, "seed": args.seed, "chunk_episodes": args.chunk_episodes,
-        "host_devices": args.host_devices, "log": getattr(args, "log", None),
-        "checkpoint_every": getattr(args, "checkpoint_every", None),
-        "checkpoint_minutes": getattr(args, "checkpoint_minutes", None),
-    }
-    if getattr(args, "grid", None):  # values are checked (and typed) by config.validate
-        changes["axes"] = {**s.axes, **dict(args.grid)}
-    s = dataclasses.replace(s, **{k: v for k, v in changes.items() if v is not None})
+    changes = {}
+    for dest, field in OVERRIDES.items():
+        value = getattr(args, dest, None)
+        if value is None:
+            continue
+        if dest == "grid":  # more axes; values are checked (and typed) by config.validate
+            value = {**s.axes, **dict(value)}
+        changes[field] = value
+    s = dataclasses.replace(s, **changes)
     return config_lib.validate(dataclasses.replace(cfg, sweep=s))
 
 

@@ -114,7 +114,7 @@ def test_the_python_api_gives_the_csvs_as_dataframes_twice_in_one_process(tmp_pa
 
     before = jax.config.jax_compilation_cache_dir
     res = corerl_jax.run(TINY, out=tmp_path / "a", episodes=4, lams=[0, 4], figures=False,
-                         progress=False, log=lambda *_: None)
+                         progress=False, print_fn=lambda *_: None)
     assert jax.config.jax_compilation_cache_dir == before  # no process-wide change
     expected = pd.read_csv(tmp_path / "a" / "results.csv",
                            keep_default_na=False, na_values=[""])
@@ -129,7 +129,7 @@ def test_the_python_api_gives_the_csvs_as_dataframes_twice_in_one_process(tmp_pa
                                      "batch_size": 16},
                             "mixing": {"warmup_episodes": 2}},
                            out=tmp_path / "b", figures=False, progress=False,
-                           log=lambda *_: None)
+                           print_fn=lambda *_: None)
     pd.testing.assert_frame_equal(again.results, res.results)  # the same sweep, same rows
     loaded = corerl_jax.load(tmp_path / "a")
     pd.testing.assert_frame_equal(loaded.summary, res.summary)
