@@ -1,12 +1,18 @@
 """docs/sweep.md and the README say what the code does: every flag, every exit code, how
-often results.csv is rewritten."""
+often results.csv is rewritten, and the README's own-system config runs as it stands, in
+CPU-sized minutes (the whole run carries the ``cli`` marker)."""
 
 from __future__ import annotations
 
+import csv
 import re
 from pathlib import Path
 
+import pytest
+import yaml
+
 from corerl_jax import cli
+from corerl_jax import config as config_lib
 from corerl_jax.sweep import live
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,3 +50,39 @@ def test_the_readme_states_the_rate_limit_of_the_results_csv_rewrite():
     assert f"the next waits until {live.REWRITE_BUDGET} t have passed" in text
     assert "`progress.json` after every chunk (chunks done, the episodes `results.csv` holds" \
         in text
+
+
+def _readme_own_system_yaml() -> str:
+    """The README's own-system config, its ``mypkg.pendulum`` being tests/byo_system.py."""
+    section = README.split("## Bring your own system", 1)[1].split("\n## ", 1)[0]
+    text = re.search(r"```yaml\n(.*?)```", section, re.S).group(1)
+    assert text.count("mypkg.pendulum:") == 2
+    return text.replace("mypkg.pendulum:", "tests.byo_system:")
+
+
+@pytest.fixture
+def _repo_on_path(monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT))  # as `python -m corerl_jax.sweep` from the repo
+
+
+def test_the_readmes_own_system_config_is_cpu_sized(_repo_on_path):
+    cfg = config_lib.from_dict(yaml.safe_load(_readme_own_system_yaml()))
+    s, learner = cfg.sweep, cfg.learner
+    runs = (len(s.lams) + s.adaptive) * s.seeds
+    steps = runs * s.episodes * 40  # TorquePendulum.episode_steps
+    # the paper's sizes (400-300 networks, 1e6 buffer, 1500 episodes) took hours on 2 cores
+    assert max(learner.hidden) <= 64 and learner.buffer_size <= 100_000
+    assert steps <= 500_000, steps  # well under a minute of steps at ~10k steps/s
+
+
+@pytest.mark.cli
+def test_the_readmes_own_system_config_runs_as_it_stands(tmp_path, _repo_on_path):
+    from corerl_jax import sweep as sweep_lib
+
+    path = tmp_path / "my_config.yaml"
+    path.write_text(_readme_own_system_yaml())
+    out = tmp_path / "mine"
+    assert sweep_lib.main([str(path), "--out", str(out), "--no-progress", "--no-figures"]) == 0
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 16 * 200  # the README's count: 16 runs of 200 episodes
