@@ -42,14 +42,14 @@ def test_the_exit_code_table_lists_every_exit_code_of_main():
         assert code in doc, code  # the docstring of the code that returns them
 
 
-def test_the_readme_states_the_rate_limit_of_the_results_csv_rewrite():
-    text = " ".join(README.split())
-    assert "rewritten after every chunk" not in text
-    share = 100 / live.REWRITE_BUDGET
-    assert f"at most {share:g} % of the time" in text
-    assert f"the next waits until {live.REWRITE_BUDGET} t have passed" in text
-    assert "`progress.json` after every chunk (chunks done, the episodes `results.csv` holds" \
-        in text
+def test_the_docs_state_the_rate_limit_of_the_results_csv_rewrite():
+    share = f"at most {100 / live.REWRITE_BUDGET:g} % of the time"
+    readme, sweep_md = " ".join(README.split()), " ".join(SWEEP_MD.split())
+    assert "rewritten after every chunk" not in readme
+    assert share in readme and "episodes in `results.csv`" in readme
+    assert share in sweep_md
+    assert f"the next waits until {live.REWRITE_BUDGET} t have passed" in sweep_md
+    assert "the episodes `results.csv` holds (`episodes_done`)" in sweep_md
 
 
 def _readme_own_system_yaml() -> str:
