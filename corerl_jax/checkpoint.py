@@ -17,7 +17,10 @@ verified against its digest on resume.
 :class:`Checkpointer` copies the state to the host (the only part the run waits for) and
 writes it on a background thread while the next chunk runs: into a temporary folder,
 fsynced, then renamed, so a kill during a write leaves the previous checkpoints intact.
-The newest ``keep`` are kept.
+The newest ``keep`` are kept. Under several processes a process may finish a step before
+another does, so pruning right after its own write could leave no step that every process
+holds; there :func:`prune` removes only steps older than one every process has written
+(:mod:`corerl_jax.sweep.saving` learns it in the vote after each chunk).
 """
 
 from __future__ import annotations
@@ -153,8 +156,19 @@ def _write_array(path: Path, a: np.ndarray) -> None:
         os.fsync(f.fileno())
 
 
-def write_step(folder: Path, step: int, items: list, record: dict, keep: int) -> Path:
-    """Write one checkpoint atomically (temporary folder, fsync, rename); prune to ``keep``.
+def prune(folder: Path, keep: int, below: int | None = None) -> list[int]:
+    """Remove the steps of ``folder`` beyond its newest ``keep``; with ``below``, only those
+    older than step ``below`` (a step every process holds). Returns the steps removed."""
+    old = [s for s in steps(folder)[keep:] if below is None or s < below]
+    for step in old:
+        shutil.rmtree(folder / str(step), ignore_errors=True)
+    return old
+
+
+def write_step(folder: Path, step: int, items: list, record: dict,
+               keep: int | None) -> Path:
+    """Write one checkpoint atomically (temporary folder, fsync, rename); prune to ``keep``
+    (None: no pruning, the caller prunes).
 
     Raises :class:`DiskError` on an OSError, after removing its own temporary folder
     (never an older checkpoint).
@@ -193,8 +207,8 @@ def write_step(folder: Path, step: int, items: list, record: dict, keep: int) ->
     except OSError as e:
         shutil.rmtree(tmp, ignore_errors=True)
         raise disk_error(e, current, f"checkpoint after chunk {step}") from None
-    for old_step in steps(folder)[keep:]:
-        shutil.rmtree(folder / str(old_step), ignore_errors=True)
+    if keep is not None:
+        prune(folder, keep)
     return final
 
 
@@ -203,13 +217,17 @@ class Checkpointer:
 
     ``host_copy`` (blocking: waits for the chunk, copies this process's rows) then
     ``submit`` (returns at once). A write error is raised as :class:`DiskError` by the next
-    ``submit``, ``check`` or ``wait``.
+    ``submit``, ``check`` or ``wait``. ``written`` is the newest step this writer finished
+    (``start``, the resumed step, before any). One process prunes after each write;
+    several leave it to :meth:`prune` with a step all of them hold.
     """
 
-    def __init__(self, out_dir: Path, keep: int, process: int = 0, n_processes: int = 1):
+    def __init__(self, out_dir: Path, keep: int, process: int = 0, n_processes: int = 1,
+                 start: int = 0):
         self.root = root(out_dir, process, n_processes)
         self.keep = keep
         self.process, self.n_processes = process, n_processes
+        self.written = start
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
 
@@ -226,12 +244,19 @@ class Checkpointer:
 
         def work():
             try:
-                write_step(self.root, step, items, rec, self.keep)
+                write_step(self.root, step, items, rec,
+                           self.keep if self.n_processes == 1 else None)
+                self.written = step
             except BaseException as e:  # re-raised on the run's thread
                 self._error = e
 
         self._thread = threading.Thread(target=work, name=f"checkpoint-{step}", daemon=True)
         self._thread.start()
+
+    def prune(self, common: int) -> list[int]:
+        """Remove this process's steps beyond ``keep`` older than ``common``, a step every
+        process has written (a write in progress is of a newer step: it is left alone)."""
+        return prune(self.root, self.keep, below=common)
 
     def check(self) -> None:
         """Raise the error of a finished write, if any (does not wait)."""
@@ -361,12 +386,18 @@ def check_layout(out_dir: Path, n_processes: int) -> Path:
     return base
 
 
+def damaged_warning(step: int, reason: str) -> str:
+    """The one line that reports a damaged checkpoint (its record or its arrays)."""
+    return (f"warning: the checkpoint after chunk {step} is corrupt or incomplete ({reason});"
+            " trying an older one")
+
+
 def check_resumable(out_dir: Path | None, record: dict, process: int = 0,
-                    n_processes: int = 1) -> list[int]:
+                    n_processes: int = 1, log=print) -> list[int]:
     """Steps whose record matches ``record``, newest first, else :class:`ResumeError`.
 
     The arrays are verified later (:func:`load_step`); a step whose record cannot be read
-    is skipped here.
+    is skipped here, with the warning line of :func:`damaged_warning`.
     """
     if out_dir is None:
         raise ResumeError("--resume: needs an output directory")
@@ -383,7 +414,8 @@ def check_resumable(out_dir: Path | None, record: dict, process: int = 0,
     for step in found:
         try:
             rec = read_record(folder, step)
-        except ResumeError:
+        except ResumeError as e:
+            log(damaged_warning(step, str(e)))
             continue
         saved = dict(rec.get("record", {}))
         for key in ("process", "n_processes"):

@@ -154,13 +154,11 @@ def check_out_dir(out: Path, *, resume: bool, overwrite: bool, created: bool = F
 
     ``created``: the directory was made writable already (:func:`make_out_dir`).
     """
-    from corerl_jax import checkpoint
-    from corerl_jax.sweep.outputs import OUTPUT_FILES
-    from corerl_jax.sweep.runner import SHARD_DIR
+    from corerl_jax.sweep import outdir
 
     if not created:
         make_out_dir(out)
-    existing = [f for f in (*OUTPUT_FILES, checkpoint.DIRNAME, SHARD_DIR) if (out / f).exists()]
+    existing = [p.name for p in outdir.study_entries(out)]
     if existing and not (resume or overwrite):
         raise ConfigError(
             f"--out: {out} already holds {', '.join(existing)}; pass --resume to continue"
@@ -238,9 +236,12 @@ def main(argv: list[str] | None = None) -> int:
     0: done (diverged runs, if some, are named in warnings and left out of the summary);
     2: bad config, memory, disk space, checkpoint or a busy --out (one line, before
     anything compiles); 3: done, but every run diverged (the files are written, the
-    figures are not); 4: a write failed (no space, quota, read-only; nothing already
-    written is removed); 128 + the signal's number after a stop at a chunk boundary (130
-    SIGINT, 143 SIGTERM, 138 SIGUSR1), checkpointed: ``--resume`` continues it.
+    figures are not); 4: a write failed (no space, quota, read-only; one line naming the
+    path; nothing already written is removed, and the sweep stopped at a chunk boundary
+    with a checkpoint: ``--resume`` continues it); 128 + the signal's number after a stop
+    at a chunk boundary (130 SIGINT, 143 SIGTERM, 138 SIGUSR1; under several processes the
+    signal of the process that asked for the stop), checkpointed: ``--resume`` continues
+    it.
     """
     argv = sys.argv[1:] if argv is None else argv
     prepare_process(argv)
@@ -251,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     from corerl_jax import config as config_lib
     from corerl_jax.sweep import outdir
     from corerl_jax.sweep.outputs import summary_records, write_outputs
-    from corerl_jax.sweep.runner import SHARD_DIR, SweepInterruptedError
+    from corerl_jax.sweep.runner import SHARD_DIR, SweepInterruptedError, as_disk_error
 
     stop: dict = {}
     created = not args.out.exists()  # removed again if a bad input stops us, still empty
@@ -267,7 +268,8 @@ def main(argv: list[str] | None = None) -> int:
             restore_handlers = stop_handlers(stop)
             try:
                 out = sweep.run(cfg, progress=not args.no_progress, out_dir=args.out,
-                                resume=args.resume, stop_requested=lambda: bool(stop),
+                                resume=args.resume,
+                                stop_requested=lambda: stop.get("signal", 0),
                                 compile_cache=not args.no_compile_cache,
                                 overwrite=args.overwrite)
             finally:
@@ -277,9 +279,8 @@ def main(argv: list[str] | None = None) -> int:
                 return 0
             try:
                 paths = write_outputs(out, args.out, argv, figures=not args.no_figures)
-            except OSError as e:
-                raise checkpoint.disk_error(e, Path(e.filename or args.out),
-                                            "the sweep's outputs") from None
+            except OSError as e:  # the final checkpoint is written: --resume redoes these
+                raise as_disk_error(e, "the sweep's outputs", args.out) from None
     except (ConfigError, MemoryError, checkpoint.ResumeError) as e:
         if created:
             with contextlib.suppress(OSError):  # only an empty folder this run made
@@ -289,12 +290,13 @@ def main(argv: list[str] | None = None) -> int:
     except checkpoint.DiskError as e:
         print(f"error: {e.strerror}", file=sys.stderr)
         return DISK_ERROR
-    except SweepInterruptedError as e:
-        if checkpoint.latest_step(args.out) is None:
-            print(f"{e}.", file=sys.stderr)
-        else:
+    except SweepInterruptedError as e:  # every process says how to resume (its own flags)
+        if e.saved:
             print(f"{e}. Resume with:\n  {resume_command(argv)}", file=sys.stderr)
-        return 128 + int(stop.get("signal", signal.SIGINT))
+        else:
+            print(f"{e}.", file=sys.stderr)
+        # this process's signal, else the one another process got (its vote stopped us)
+        return 128 + int(stop.get("signal") or e.signal or signal.SIGINT)
     print(stats.format_table(summary_records(out)), end="")  # = summary.csv
     print(f"{out.env_steps / out.run_seconds:,.0f} env steps/s over {out.run_seconds:.1f} s"
           f" (compile {out.compile_seconds:.1f} s); wrote:")

@@ -23,7 +23,8 @@ The package reads top to bottom in the order a sweep runs:
 - :mod:`.program`: the two jitted programs (init and chunk) and the program cache;
 - :mod:`.runner`: :func:`run`, the chunk loop with progress and checkpoints;
 - :mod:`.saving`: when the loop checkpoints, and resuming (every process its own rows);
-- :mod:`.outdir`: the output folder's lock and the free-disk check;
+- :mod:`.stops`: how a sweep ends early (a stop signal, a write error), checkpointed;
+- :mod:`.outdir`: what a study owns in its folder, the folder's lock, the free-disk check;
 - :mod:`.outputs`: results.csv, summary.csv, meta.json, probes.npz and the figures.
 - :mod:`.live`: results.csv and progress.json kept current while it runs;
 - :mod:`.trackers`: TensorBoard, MLflow and W&B runs (``--log``), one per variant and seed.

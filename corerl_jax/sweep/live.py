@@ -8,10 +8,15 @@ per run, and the file is rewritten only when the last rewrite took at most
 ``1 / REWRITE_BUDGET`` of the time since it (always after the last chunk). The final
 ``results.csv`` (:func:`corerl_jax.sweep.outputs.write_outputs`) replaces it with the same
 rows; ``meta.json``, written last, marks a finished sweep.
+
+A write that fails (a full disk, a read-only file) raises
+:class:`corerl_jax.checkpoint.DiskError` naming the file: the run loop then stops at the
+next chunk boundary with a checkpoint (:func:`corerl_jax.sweep.runner.run_chunks`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 import types
@@ -24,6 +29,21 @@ from corerl_jax.sweep.rows import result_columns
 
 PROGRESS_FILE = "progress.json"
 REWRITE_BUDGET = 20  # rewrite results.csv at most once per 20 rewrite-durations (<= 5 %)
+
+
+@contextlib.contextmanager
+def writing(path: Path, what: str):
+    """An OSError in the block as a one-line DiskError naming ``path``, or the file the
+    error names when it is another one than ``path``'s temporary file."""
+    try:
+        yield
+    except OSError as e:
+        from corerl_jax import checkpoint
+
+        if isinstance(e, checkpoint.DiskError):
+            raise
+        named = e.filename and not Path(e.filename).name.startswith(f".{Path(path).name}.")
+        raise checkpoint.disk_error(e, Path(e.filename if named else path), what) from None
 
 
 def new_metrics(sw, gathered: dict, e0: int, e1: int) -> dict:
@@ -71,7 +91,8 @@ class LiveOutputs:
         self.t0, self.start = time.perf_counter(), start
         self.next_write, self.write_seconds = 0.0, 0.0
         # running now: an earlier sweep's meta.json (--overwrite) would say "finished"
-        (self.out_dir / "meta.json").unlink(missing_ok=True)
+        with writing(self.out_dir / "meta.json", "removing the earlier one"):
+            (self.out_dir / "meta.json").unlink(missing_ok=True)
         self._add(gathered, min(start * sw.chunk, self.n_ep), log=False)
 
     def _add(self, gathered: dict, e1: int, log: bool = True) -> None:
@@ -81,7 +102,8 @@ class LiveOutputs:
             return
         metrics = new_metrics(self.sw, gathered, e0, e1)
         if log and self.trackers is not None:
-            self.trackers.log_episodes(metrics, e0)
+            with writing(self.out_dir / "trackers.json", "the trackers"):
+                self.trackers.log_episodes(metrics, e0)
         view = types.SimpleNamespace(cfg=self.sw.cfg, variants=self.sw.plan.variants,
                                      points=self.sw.plan.points, metrics=metrics)
         lines = results.csv_lines(result_columns(view, first_episode=e0), where="results.csv")
@@ -105,8 +127,9 @@ class LiveOutputs:
         """Rewrite results.csv with every formatted row (atomically); times the rewrite."""
         t = time.perf_counter()
         lines = [self.header or "", *(ln for run in self.lines for ln in run)]
-        path = results.atomic_write(self.out_dir / results.RESULTS_FILENAME,
-                                    lambda f: f.writelines(lines))
+        path = self.out_dir / results.RESULTS_FILENAME
+        with writing(path, "the live results"):
+            results.atomic_write(path, lambda f: f.writelines(lines))
         self.write_seconds = time.perf_counter() - t
         return path
 
@@ -127,16 +150,19 @@ class LiveOutputs:
             "results_write_seconds": round(self.write_seconds, 4),
         }
         text = json.dumps(record, indent=1)
-        return results.atomic_write(self.out_dir / PROGRESS_FILE, lambda f: f.write(text))
+        with writing(self.out_dir / PROGRESS_FILE, "the progress"):
+            return results.atomic_write(self.out_dir / PROGRESS_FILE, lambda f: f.write(text))
 
     def close(self) -> None:
         """The sweep stopped early: results.csv with every row so far; trackers closed."""
         if self.header is not None:
             self.write_results()
         if self.trackers is not None:
-            self.trackers.close()
+            with writing(self.out_dir / "trackers.json", "the trackers"):
+                self.trackers.close()
 
     def finish(self, records: list[dict]) -> None:
         """The sweep's summary (:func:`corerl_jax.stats.cell_summary`) to the trackers."""
         if self.trackers is not None:
-            self.trackers.finish(records)
+            with writing(self.out_dir / "trackers.json", "the trackers"):
+                self.trackers.finish(records)

@@ -1,4 +1,9 @@
-"""The output folder: one sweep at a time (a lock), and enough free disk for it.
+"""The output folder: what a study owns in it, one sweep at a time (a lock), free disk.
+
+:data:`STUDY_FILES` is the one list of what a sweep writes into its folder: a folder
+holding any of it is refused without ``--resume`` or ``--overwrite``, and ``--overwrite``
+removes all of it (:func:`clear_study`) before the new sweep writes anything, so that no
+file of the old study is left beside the new one's, however the new one ends.
 
 The lock is ``--out/.lock`` (``.lock-<i>`` for process ``i > 0`` of a ``--distributed``
 sweep), held with ``flock`` while the sweep runs and holding its pid and host. The
@@ -19,6 +24,43 @@ import socket
 from pathlib import Path
 
 from corerl_jax.config import ConfigError
+
+# Markers of a finished study first (meta.json, summary.csv), so that a clean start cut
+# short leaves no folder that reads as the old study finished. The names are those of
+# outputs.py, live.py, trackers.py, checkpoint.py, runner.py and plot.py
+# (tests/test_checkpoint.py checks that they match).
+STUDY_FILES = ("meta.json", "summary.csv", "results.csv", "config.json", "probes.npz",
+               "progress.json", "trackers.json", "mlflow.db", "tensorboard", "wandb",
+               "checkpoints", "shards")
+STUDY_PATTERNS = ("mlflow.db-*",  # SQLite's journal beside mlflow.db
+                  # the figures (plot.plot_dir, plot_axes)
+                  "improvement*.png", "lambda_tradeoff*.png", "lambda.png",
+                  "variance_scaling.png", "stability.png", "axis_*.png", "heatmap_*.png",
+                  # an atomic write cut short (results.atomic_write's temporary file)
+                  *(f".{name}.*.tmp" for name in STUDY_FILES))
+
+
+def study_entries(out_dir: Path) -> list[Path]:
+    """The files and folders of a study in ``out_dir`` (:data:`STUDY_FILES`), in order."""
+    out_dir = Path(out_dir)
+    found = [out_dir / name for name in STUDY_FILES if (out_dir / name).exists()]
+    for pattern in STUDY_PATTERNS:
+        found += sorted(p for p in out_dir.glob(pattern) if p not in found)
+    return found
+
+
+def clear_study(out_dir: Path) -> list[Path]:
+    """Remove every file and folder of the study in ``out_dir``; returns what was removed.
+
+    Only the holder of the folder's lock calls this; the lock file itself stays.
+    """
+    removed = study_entries(out_dir)
+    for path in removed:
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        else:
+            path.unlink(missing_ok=True)
+    return removed
 
 
 class BusyError(ConfigError):

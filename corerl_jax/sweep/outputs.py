@@ -12,12 +12,11 @@ import jax
 import numpy as np
 
 from corerl_jax import config as config_lib
+from corerl_jax.sweep import outdir
 from corerl_jax.sweep.rows import result_columns
 from corerl_jax.sweep.runner import SweepOutput
 
-OUTPUT_FILES = ("results.csv", "summary.csv", "config.json", "meta.json", "probes.npz",
-                "improvement.png", "lambda_tradeoff.png", "lambda.png", "progress.json",
-                "trackers.json")
+OUTPUT_FILES = outdir.STUDY_FILES  # what a study owns in its folder: one list
 
 
 def summary_records(out: SweepOutput) -> list[dict]:

@@ -20,6 +20,8 @@ from corerl_jax.sweep import divergence, saving
 from corerl_jax.sweep.build import make_agent, make_env, make_prior, make_priors
 from corerl_jax.sweep.plan import Plan, check_memory, describe, disk_estimate, make_plan
 from corerl_jax.sweep.program import Compiled, compile_programs, compile_sweep, to_devices
+from corerl_jax.sweep.stops import SweepInterruptedError as SweepInterruptedError  # re-export
+from corerl_jax.sweep.stops import as_disk_error, close_live, stopped
 
 
 def copy_local_rows(metrics: dict, gathered: dict, columns: slice) -> None:
@@ -95,10 +97,6 @@ def _progress_postfix(metrics: dict, variants: list, seeds: int,
 
 
 SHARD_DIR = "shards"  # per-process results of a --distributed sweep
-
-
-class SweepInterruptedError(RuntimeError):
-    """The sweep stopped at a chunk boundary when asked (checkpointed if enabled)."""
 
 
 def checkpoint_record(cfg: Config, plan: Plan) -> dict:
@@ -232,9 +230,10 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         compile_cache: bool = True, overwrite: bool = False) -> SweepOutput | None:
     """Run the sweep of ``cfg``; returns per-episode metrics shaped ``[V, S, E]``.
 
-    With ``overwrite`` the checkpoints already in ``out_dir`` are removed, but only once
-    the env (its data), the prior and the plan have been built: a bad config or data file
-    loses nothing already written.
+    With ``overwrite`` every file of the study already in ``out_dir`` is removed
+    (:data:`corerl_jax.sweep.outdir.STUDY_FILES`: its results, summary, figures, trackers'
+    files, checkpoints), but only once the env (its data), the prior and the plan have been
+    built: a bad config or data file loses nothing already written.
 
     With ``compile_cache`` (default) XLA's persistent compilation cache is on
     (:mod:`corerl_jax.compile_cache`), and so is the program cache beside it
@@ -245,8 +244,11 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     ``sweep.checkpoint_every`` chunks), at the end, and when ``stop_requested()`` turns
     true, after which :class:`SweepInterruptedError` is raised; ``resume`` continues from
     the newest intact checkpoint (a corrupt newest one is reported and an older one is
-    used), with identical results. A disk error while writing one raises
-    :class:`corerl_jax.checkpoint.DiskError`.
+    used), with identical results. A disk error while writing one, or while writing the
+    live outputs (results.csv, progress.json, the trackers' files), raises
+    :class:`corerl_jax.checkpoint.DiskError` in one line naming the path; after an
+    output's error the sweep stops at the next chunk boundary with a checkpoint first, so
+    ``resume`` loses nothing.
 
     Under ``jax.distributed`` (several processes) each process writes its rows to
     ``out_dir/shards/process-<i>.npz``; process 0 merges them and returns the output,
@@ -277,15 +279,18 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         log(f"process {jax.process_index()} of {n_processes}: {plan.n_local_runs} runs on"
             f" {jax.local_device_count()} local device(s)")
 
-    live = start_live(sw, out_dir, gathered, start, resume=resume)
+    try:
+        live = start_live(sw, out_dir, gathered, start, resume=resume)
+    except OSError as e:  # nothing ran yet: nothing to checkpoint
+        raise as_disk_error(e) from None
     t1 = time.perf_counter()
     saver = saving.Saver(sw, out_dir, start, rows)
     try:
         run_chunks(sw, compiled, state, gathered, start, saver=saver, progress=progress,
                    stop_requested=stop_requested, watch=live)
-    except BaseException:
+    except BaseException as e:
         if live is not None:
-            live.close()  # trackers flushed and closed; results.csv holds the rows so far
+            close_live(live, e)
         raise
     run_seconds = time.perf_counter() - t1
     if n_processes > 1 and not gather_processes(sw, gathered, out_dir):
@@ -323,8 +328,11 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
     ``watch.chunk_done(c, gathered)`` (live outputs, :mod:`corerl_jax.sweep.live`) is
     called once chunk ``c``'s rows are in ``gathered``.
 
-    Raises :class:`SweepInterruptedError` at the chunk boundary after
-    ``stop_requested()`` turns true (checkpointed first when checkpoints are on).
+    ``stop_requested()`` is read once chunk ``c`` is done and before chunk ``c + 1`` is
+    queued: a stop asked while chunk ``c`` runs ends the sweep after it (checkpointed
+    first when checkpoints are on), raising :class:`SweepInterruptedError`. An OSError
+    of ``watch`` (a full disk, a read-only file) stops the sweep the same way, after the
+    chunk already queued, and is raised as :class:`~corerl_jax.checkpoint.DiskError`.
     """
     from tqdm import tqdm
 
@@ -339,23 +347,32 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
         episodes = sw.shared(np.arange(c * chunk, (c + 1) * chunk, dtype=np.int32))
         return compiled(state, sw.hp, sw.prior, episodes, n_ep_arg, sw.env_data)
 
-    stop = False
+    stop, failure, done = 0, None, start
     in_flight = dispatch(start, state) if start < n_chunks else None
     try:
         for c in range(start, n_chunks):
             state, metrics = in_flight
-            save_now, stop = saver.decide(c + 1, n_chunks, stop or stop_requested())
-            # A checkpoint's state is copied to the host first (waiting for chunk c), so
-            # that chunk c + 1 may reuse its device buffers while the checkpoint is written.
+            # Wait for chunk c before reading the stop flag: a signal that came while it
+            # ran stops the sweep after it. The device idles only while chunk c + 1 is
+            # queued; the host's work on chunk c below still overlaps chunk c + 1.
+            jax.block_until_ready((state, metrics))
+            asked = saving.WRITE_FAILED if failure is not None else stop_requested()
+            save_now, stop = saver.decide(c + 1, n_chunks, stop or int(asked or 0))
+            done = c + 1
+            # A checkpoint's state is copied to the host first, so that chunk c + 1 may
+            # reuse its device buffers while the checkpoint is written.
             saved_state = saver.snapshot(state) if save_now else None
             # Keep the device busy: queue chunk c + 1 before reading chunk c's metrics
             # back, updating the progress bar and writing the checkpoint. The computation
             # is the same either way, so the results are identical.
             in_flight = dispatch(c + 1, state) if c + 1 < n_chunks and not stop else None
             cols = slice(c * chunk, (c + 1) * chunk)
-            copy_local_rows(metrics, gathered, cols)  # [G_pad, C] per metric; waits for c
-            if watch is not None:
-                watch.chunk_done(c, gathered)
+            copy_local_rows(metrics, gathered, cols)  # [G_pad, C] per metric
+            if watch is not None and failure is None:
+                try:
+                    watch.chunk_done(c, gathered)
+                except OSError as e:  # stop after the chunk in flight, checkpointed
+                    failure = as_disk_error(e)
             bar.update(min(chunk, n_ep - c * chunk))
             if single:  # (process 0 sees only its own rows until the end)
                 host = {k: v[:, cols] for k, v in gathered.items()}
@@ -363,13 +380,9 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
                                                       plan.points), refresh=False)
             if save_now:  # written in the background while chunk c + 1 runs
                 saver.submit(c + 1, saved_state, gathered)
-            if stop and c + 1 < n_chunks:
-                saver.finish()
-                raise SweepInterruptedError(
-                    f"interrupted after chunk {c + 1} of {n_chunks}"
-                    + ("; checkpoint saved" if saver.enabled else "; no checkpoint (none"
-                       " requested)"))
-        saver.finish()
+            if in_flight is None:
+                break
+        stopped(saver, stop, failure, done, n_chunks)
     finally:
         bar.close()
         saver.close()
@@ -380,7 +393,8 @@ def start_checkpoints(sw: Prepared, out_dir: Path | None, *, resume: bool, overw
     """Before compiling: the steps to resume from (checked), old files removed, disk checked.
 
     With ``resume``: the matching checkpoints, newest first (:class:`ResumeError` if none).
-    With ``overwrite``: the checkpoints and shards already in ``out_dir`` removed. Leftover
+    With ``overwrite``: every file of the study already in ``out_dir`` removed
+    (:func:`.outdir.clear_study`), after the config was built and checked. Leftover
     temporary folders of an interrupted write are removed. Then this process's disk need
     (checkpoints included) is checked against the free space (``ConfigError``).
     """
@@ -393,13 +407,18 @@ def start_checkpoints(sw: Prepared, out_dir: Path | None, *, resume: bool, overw
         return []
     process, n_processes = jax.process_index(), jax.process_count()
     saving.check_same_config(sw.record)
-    candidates = (checkpoint.check_resumable(out_dir, sw.record, process, n_processes)
-                  if resume else [])
-    if overwrite and process == 0:
-        import shutil
-
-        for name in (checkpoint.DIRNAME, SHARD_DIR):
-            shutil.rmtree(out_dir / name, ignore_errors=True)
+    candidates = (checkpoint.check_resumable(out_dir, sw.record, process, n_processes,
+                                             log=log) if resume else [])
+    if overwrite:
+        if process == 0:
+            try:
+                removed = outdir.clear_study(out_dir)
+            except OSError as e:
+                raise as_disk_error(e) from None
+            if removed:
+                names = ", ".join(p.name for p in removed)
+                log(f"--overwrite: removed the earlier study's {names}")
+        saving.agree([0])  # the other processes write nothing before the folder is clear
     folder = checkpoint.root(out_dir, process, n_processes)
     for path in checkpoint.clean_temporary(folder):
         log(f"removed the unfinished checkpoint write {path}")

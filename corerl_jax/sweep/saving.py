@@ -4,7 +4,11 @@ Every process saves and restores its own rows of the grid (:mod:`corerl_jax.chec
 Under several processes the decisions that must be the same everywhere (save after this
 chunk, stop after it, which checkpoint to resume) are taken together: each process's
 vote is gathered (``multihost_utils.process_allgather``) and any save or stop vote wins,
-so every process saves the same steps and stops at the same chunk.
+so every process saves the same steps and stops at the same chunk. A stop vote is the
+signal's number (or :data:`WRITE_FAILED`), so that a process that got no signal stops as
+the one that did. The same vote carries the newest step each process has written: a
+process prunes only steps older than the oldest of those, so that every process always
+holds a step in common to resume from.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from corerl_jax import checkpoint
 from corerl_jax.sweep.plan import checkpoints_enabled
 
 MAX_STEPS = 8  # newest steps compared across processes when resuming
+WRITE_FAILED = 1 << 16  # a stop vote: an output could not be written (beyond any signal)
 
 
 def agree(values) -> np.ndarray:
@@ -57,19 +62,39 @@ class Saver:
         self.record, self.rows, self.clock = sw.record, rows, clock
         self.last_chunk, self.last_time = start, clock()
         self.writer = (checkpoint.Checkpointer(out_dir, s.keep_checkpoints,
-                                               jax.process_index(), jax.process_count())
+                                               jax.process_index(), jax.process_count(),
+                                               start=start)
                        if self.enabled else None)
 
-    def decide(self, done: int, n_chunks: int, stop: bool) -> tuple[bool, bool]:
-        """(save, stop) after ``done`` chunks: the same on every process."""
+    def decide(self, done: int, n_chunks: int, stop: int) -> tuple[bool, int]:
+        """(save, stop) after ``done`` chunks: the same on every process.
+
+        ``stop``: 0 to go on, else a signal's number (True: a stop without one) or
+        :data:`WRITE_FAILED`; the stop returned is the largest vote of every process.
+        """
+        stop = int(stop)
         due = self.enabled and (
-            stop or done == n_chunks
+            bool(stop) or done == n_chunks
             or bool(self.every and done - self.last_chunk >= self.every)
             or bool(self.seconds and self.clock() - self.last_time >= self.seconds))
         if jax.process_count() > 1:
-            votes = agree([stop, due]).any(axis=0)
-            stop, due = bool(votes[0]), bool(votes[1]) and self.enabled
+            votes = agree([stop, due, self.written()])
+            stop, due = int(votes[:, 0].max()), bool(votes[:, 1].any()) and self.enabled
+            if self.enabled:
+                self.writer.prune(int(votes[:, 2].min()))
         return due, stop
+
+    def written(self) -> int:
+        """The newest step this process's writer has finished (its start before any)."""
+        return self.writer.written if self.writer is not None else -1
+
+    def settle(self) -> None:
+        """After the last write: under several processes, prune to ``keep`` what every
+        process has written (one more vote; one process pruned after each write)."""
+        if jax.process_count() > 1:
+            common = int(agree([self.written()])[:, 0].min())
+            if self.enabled:
+                self.writer.prune(common)
 
     def snapshot(self, state):
         """This process's rows of ``state`` on the host (waits for the chunk)."""
@@ -125,8 +150,7 @@ def restore(out_dir: Path, candidates: list[int], state, gathered: dict, rows: n
         except (checkpoint.ResumeError, KeyError) as e:
             ok, reason = False, str(e)
         if not ok:
-            log(f"warning: the checkpoint after chunk {step} is corrupt or incomplete"
-                f" ({reason}); trying an older one")
+            log(checkpoint.damaged_warning(step, reason))
         if agree([ok]).all():
             for k, m in metrics.items():
                 gathered[k][rows] = m
