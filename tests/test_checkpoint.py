@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -248,3 +249,156 @@ def test_a_stop_signal_asks_for_a_stop_after_the_chunk_and_the_hint_is_the_comma
     argv = ["c.yaml", "--out", "runs/a b", "--overwrite", "--seeds", "3"]
     assert cli.resume_command(argv) == ("python -m corerl_jax.sweep c.yaml --out 'runs/a b'"
                                               " --seeds 3 --resume")
+
+
+def test_a_truncated_record_of_the_newest_checkpoint_is_skipped_with_the_warning_line(
+        tmp_path):
+    for step in (1, 2):
+        checkpoint.save(tmp_path, step, _state(), _metrics(), {"x": 1}, keep=2)
+    record = checkpoint.root(tmp_path) / "2" / checkpoint.RECORD
+    record.write_text(record.read_text()[:40])  # a write cut short
+    logs = []
+    assert checkpoint.check_resumable(tmp_path, {"x": 1}, log=logs.append) == [1]
+    assert len(logs) == 1 and "\n" not in logs[0]
+    assert logs[0].startswith("warning: the checkpoint after chunk 2 is corrupt or incomplete")
+    assert "record.json unreadable" in logs[0] and logs[0].endswith("trying an older one")
+
+
+def _complete(folder):
+    return set(checkpoint.steps(folder))
+
+
+def test_distributed_pruning_keeps_a_step_every_process_holds(tmp_path, monkeypatch):
+    """keep = 1; process 0 writes steps 1..3 while process 1 has finished only step 1 (its
+    write of step 2 is slow): a process that pruned to ``keep`` after its own write would
+    hold only step 3, process 1 only step 1, and no step would be left to resume from."""
+    from corerl_jax.sweep import saving
+
+    writers = [checkpoint.Checkpointer(tmp_path, 1, i, 2) for i in range(2)]
+    for step in (1, 2, 3):
+        writers[0].submit(step, _state(), _metrics(), {})
+        writers[0].wait()
+    writers[1].submit(1, _state(), _metrics(), {})
+    writers[1].wait()
+    folders = [w.root for w in writers]
+    assert (writers[0].written, writers[1].written) == (3, 1)
+    assert _complete(folders[0]) == {1, 2, 3}  # no pruning after a write of several
+    # the vote after the next chunk carries each process's newest written step: process 0
+    # prunes only steps older than the oldest of them
+    monkeypatch.setattr(saving.jax, "process_count", lambda: 2)
+    monkeypatch.setattr(saving, "agree", lambda values: np.stack(
+        [np.asarray(values, np.int32), np.array([0, 0, writers[1].written], np.int32)]))
+    saver = saving.Saver(_Sw(0, 10.0), tmp_path, 0, np.arange(G))  # none due by time
+    saver.writer = writers[0]
+    assert saver.decide(4, 9, 0) == (False, 0)
+    assert _complete(folders[0]) == {1, 2, 3}  # step 1 is the only common one: kept
+    writers[1].submit(2, _state(), _metrics(), {})
+    writers[1].wait()
+    saver.decide(5, 9, 0)
+    assert _complete(folders[0]) == {2, 3}
+    writers[1].prune(min(w.written for w in writers))  # process 1's own vote
+    assert _complete(folders[1]) == {2}
+    assert _complete(folders[0]) & _complete(folders[1]) == {2}
+
+
+def test_a_stop_voted_by_another_process_carries_its_signal(tmp_path, monkeypatch):
+    import signal
+
+    from corerl_jax.sweep import saving
+
+    other = [0, 0, 0]
+    monkeypatch.setattr(saving.jax, "process_count", lambda: 2)
+    monkeypatch.setattr(saving, "agree", lambda values: np.stack(
+        [np.asarray(values, np.int32), np.asarray(other, np.int32)]))
+    saver = saving.Saver(_Sw(0, 0.0), tmp_path, 0, np.arange(G))  # no checkpoints
+    assert saver.decide(1, 9, 0) == (False, 0)
+    other[0] = signal.SIGTERM  # the other process got SIGTERM
+    assert saver.decide(2, 9, 0) == (False, signal.SIGTERM)
+    other[0] = saving.WRITE_FAILED  # the other process could not write an output
+    assert saver.decide(3, 9, signal.SIGINT) == (False, saving.WRITE_FAILED)
+
+
+class _Out:
+    """A chunk's output on the device: the host waits for it on first use (``events``)."""
+
+    def __init__(self, data, c, events, on_wait):
+        self.data, self.c, self.events, self.on_wait = data, c, events, on_wait
+
+    def block_until_ready(self):
+        self.on_wait(self.c)
+        return self
+
+    @property
+    def addressable_shards(self):
+        self.on_wait(self.c)
+        self.events.append(("read", self.c))
+        return [types.SimpleNamespace(index=(slice(None),), data=self.data)]
+
+
+def _fake_loop(tmp_path, n_chunks, signal_during=None):
+    """The real chunk loop (runner.run_chunks) on a stand-in program: chunk ``c`` adds
+    ``c`` to the state; a SIGTERM "arrives" while the host waits for ``signal_during``."""
+    import dataclasses
+    import signal
+
+    from corerl_jax import config as config_lib
+    from corerl_jax import grid as grid_lib
+    from corerl_jax.sweep import runner, saving
+
+    cfg = config_lib.load("tests/configs/tiny.yaml")
+    cfg = config_lib.validate(dataclasses.replace(cfg, sweep=dataclasses.replace(
+        cfg.sweep, episodes=n_chunks, chunk_episodes=1, checkpoint_every=0)))
+    vs = grid_lib.variants(cfg)
+    g = len(vs) * cfg.sweep.seeds
+    plan = types.SimpleNamespace(variants=vs, points=[{}], n_padded=g)
+    sw = types.SimpleNamespace(cfg=cfg, plan=plan, chunk=1, n_chunks=n_chunks, hp=None,
+                               prior=None, env_data=None, record={}, shared=lambda x: x)
+    events, stop, waited = [], {}, set()
+
+    def on_wait(c):
+        if c not in waited:
+            waited.add(c)
+            events.append(("done", c))
+            if c == signal_during:
+                stop["signal"] = signal.SIGTERM
+
+    def compiled(state, hp, prior, episodes, n_ep, env_data):
+        c = int(episodes[0])
+        events.append(("dispatch", c))
+        metrics = {k: _Out(np.full((g, 1), float(c), np.float32), c, events, on_wait)
+                   for k in ("improvement", "diverged")}
+        return {"w": state["w"] + c}, metrics
+
+    gathered = {k: np.full((g, n_chunks), np.nan, np.float32) for k in ("improvement",
+                                                                        "diverged")}
+    saver = saving.Saver(sw, tmp_path, 0, np.arange(g))
+    run = lambda: runner.run_chunks(  # noqa: E731
+        sw, compiled, {"w": np.zeros(g)}, gathered, 0, saver=saver, progress=False,
+        stop_requested=lambda: stop.get("signal", 0))
+    return run, events, gathered
+
+
+def test_a_stop_during_chunk_c_ends_the_sweep_after_chunk_c_with_its_checkpoint(tmp_path):
+    import signal
+
+    from corerl_jax.sweep import runner
+
+    run, events, gathered = _fake_loop(tmp_path, 6, signal_during=2)
+    with pytest.raises(runner.SweepInterruptedError, match="after chunk 3 of 6") as e:
+        run()
+    assert (e.value.signal, e.value.saved) == (signal.SIGTERM, True)
+    assert [c for kind, c in events if kind == "dispatch"] == [0, 1, 2]  # 3 never queued
+    assert checkpoint.latest_step(tmp_path) == 3
+    arrays, _ = checkpoint.load_step(checkpoint.root(tmp_path), 3)
+    np.testing.assert_array_equal(arrays["state/w"], np.full(len(arrays["state/w"]), 3.0))
+    np.testing.assert_array_equal(gathered["improvement"][0, :3], [0, 1, 2])
+
+
+def test_without_a_stop_the_next_chunk_is_queued_before_the_host_reads_the_last(tmp_path):
+    run, events, gathered = _fake_loop(tmp_path, 4)
+    run()
+    for c in range(3):  # the host's work on chunk c overlaps chunk c + 1 on the device
+        assert events.index(("done", c)) < events.index(("dispatch", c + 1))
+        assert events.index(("dispatch", c + 1)) < events.index(("read", c))
+    np.testing.assert_array_equal(gathered["improvement"][0], [0, 1, 2, 3])
+    assert checkpoint.latest_step(tmp_path) == 4  # the end's checkpoint
