@@ -1,5 +1,6 @@
 """The one launcher: ``corerl-sweep`` and ``python -m corerl_jax.sweep`` are the same run."""
 
+import errno
 import json
 import os
 import shutil
@@ -109,3 +110,101 @@ def test_help_shows_the_default_out(capsys):
     with pytest.raises(SystemExit):
         cli.build_parser().parse_args(["--help"])
     assert "(default: runs/sweep)" in " ".join(capsys.readouterr().out.split())
+
+
+QUIET = ("--no-progress", "--no-figures")
+
+
+@pytest.fixture(scope="module")
+def tiny_reference(tmp_path_factory):
+    """results.csv of the tiny sweep run through, uninterrupted (in this process)."""
+    from corerl_jax import cli
+
+    out = tmp_path_factory.mktemp("reference")
+    assert cli.main([TINY, "--out", str(out), *QUIET]) == 0
+    return (out / "results.csv").read_bytes()
+
+
+def _full_disk(monkeypatch, name: str, after: int) -> dict:
+    """Writes of ``name`` fail (ENOSPC, naming no file, as a write(2) does) from the
+    ``after``-th on, while ``state["full"]``."""
+    from corerl_jax import results
+
+    original, state = results.atomic_write, {"calls": 0, "full": True}
+
+    def atomic_write(path, write, **kw):
+        if Path(path).name == name:
+            state["calls"] += 1
+            if state["full"] and state["calls"] >= after:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return original(path, write, **kw)
+
+    monkeypatch.setattr(results, "atomic_write", atomic_write)
+    return state
+
+
+@pytest.mark.parametrize(("name", "after", "saved", "extra"), [
+    ("results.csv", 1, 2, ()),  # the first rewrite, after chunk 1 (then rate-limited)
+    ("progress.json", 2, 3, ()),  # written after every chunk: the second, after chunk 2
+    ("trackers.json", 2, 2, ("--log", "tensorboard")),  # written at the start, then per chunk
+])
+def test_a_write_error_of_a_live_output_is_exit_4_in_one_line_and_resume_loses_nothing(
+        tmp_path, capsys, monkeypatch, tiny_reference, name, after, saved, extra):
+    from corerl_jax import checkpoint, cli
+
+    if extra:
+        pytest.importorskip("tensorboardX")
+    out = tmp_path / "out"
+    disk = _full_disk(monkeypatch, name, after)
+    capsys.readouterr()
+    assert cli.main([TINY, "--out", str(out), *QUIET, *extra]) == cli.DISK_ERROR
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err  # no traceback
+    assert str(out / name) in err and "No space left on device" in err
+    # the stop after the chunk already queued, with a checkpoint (the defaults: by time)
+    assert f"the checkpoint after chunk {saved} is saved" in err
+    assert checkpoint.latest_step(out) == saved and not (out / "meta.json").exists()
+    disk["full"] = False  # space freed
+    assert cli.main([TINY, "--out", str(out), *QUIET, *extra, "--resume"]) == 0
+    assert (out / "results.csv").read_bytes() == tiny_reference
+
+
+def test_an_interrupted_overwrite_leaves_no_file_of_the_old_study(tmp_path, capsys,
+                                                                 monkeypatch):
+    import signal
+
+    import corerl_jax
+    from corerl_jax import cli, results
+    from corerl_jax.sweep import live, outdir
+
+    pytest.importorskip("tensorboardX")
+    out = tmp_path / "out"
+    assert cli.main([TINY, "--out", str(out), "--no-progress", "--episodes", "2",
+                     "--log", "tensorboard"]) == 0  # with its figures and a tracker
+    before = sorted(p.name for p in out.iterdir())
+    assert {"summary.csv", "improvement.png", "tensorboard", "trackers.json"} <= set(before)
+    shutil.copytree(out, tmp_path / "old")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(Path(TINY).read_text() + "\nextra_key: 1\n")
+    assert cli.main([str(bad), "--out", str(out), "--overwrite", "--no-progress"]) == 2
+    assert sorted(p.name for p in out.iterdir()) == before  # a bad config loses nothing
+    # --overwrite without --log, stopped by SIGTERM as its second chunk runs
+    chunk_done = live.LiveOutputs.chunk_done
+
+    def terminated(self, c, gathered):
+        chunk_done(self, c, gathered)
+        if c == 0:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(live.LiveOutputs, "chunk_done", terminated)
+    capsys.readouterr()
+    assert cli.main([TINY, "--out", str(out), *QUIET, "--overwrite", "--episodes", "4"]) == (
+        128 + signal.SIGTERM)
+    assert "interrupted after chunk 2 of 4" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoints", "progress.json",
+                                                     "results.csv"]
+    assert corerl_jax.load(out).summary is None  # not the old study's
+    assert set(results.read_csv(out)["episode"]) == {0, 1}
+    # the one list of what a study owns names everything the old study wrote
+    assert [p.name for p in outdir.study_entries(tmp_path / "old")] != []
+    assert sorted(p.name for p in outdir.study_entries(tmp_path / "old")) == before
