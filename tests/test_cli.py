@@ -208,3 +208,24 @@ def test_an_interrupted_overwrite_leaves_no_file_of_the_old_study(tmp_path, caps
     # the one list of what a study owns names everything the old study wrote
     assert [p.name for p in outdir.study_entries(tmp_path / "old")] != []
     assert sorted(p.name for p in outdir.study_entries(tmp_path / "old")) == before
+
+
+@pytest.mark.parametrize("saved", [True, False])
+def test_a_stop_voted_by_another_process_exits_with_its_signal_and_the_hint(
+        tmp_path, capsys, monkeypatch, saved):
+    import signal
+
+    from corerl_jax import cli
+    from corerl_jax import sweep as sweep_lib
+
+    def stopped_by_the_other_process(cfg, **kw):  # this process got no signal itself
+        raise sweep_lib.SweepInterruptedError("interrupted after chunk 2 of 6",
+                                              signal=signal.SIGTERM, saved=saved)
+
+    monkeypatch.setattr(sweep_lib, "run", stopped_by_the_other_process)
+    argv = [TINY, "--out", str(tmp_path / "o"), "--no-progress", "--seeds", "3"]
+    assert cli.main(argv) == 128 + signal.SIGTERM
+    err = capsys.readouterr().err
+    assert ("Resume with:" in err) == saved
+    if saved:
+        assert cli.resume_command(argv) in err

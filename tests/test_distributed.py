@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from corerl_jax import results
+from corerl_jax import checkpoint, results
 from corerl_jax import sweep as sweep_lib
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -143,3 +143,43 @@ def test_two_processes_killed_after_a_checkpoint_resume_to_the_single_process_re
 def test_distributed_stray_flags_are_refused(tmp_path, capsys):
     assert sweep_lib.main([TINY, "--out", str(tmp_path), "--process-id", "1"]) == 2
     assert "need --distributed" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.cli
+def test_sigterm_to_one_process_stops_both_with_its_code_and_both_say_how_to_resume(
+        tmp_path):
+    import signal
+
+    dist = tmp_path / "dist"
+    procs = _start_pair(tmp_path, dist, _free_port(), "--episodes", "40")
+    try:
+        deadline = time.monotonic() + 600
+        folders = [dist / "checkpoints" / f"process-{i}" for i in range(2)]
+        while not all((f / "1" / "record.json").is_file() for f in folders):
+            assert time.monotonic() < deadline, "no checkpoint 1 on both processes"
+            assert all(p.poll() is None for p in procs), "a process ended before checkpoint 1"
+            time.sleep(0.05)
+        procs[1].send_signal(signal.SIGTERM)  # process 0 gets no signal
+        codes = [p.wait(timeout=300) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    logs = [(tmp_path / f"p{i}.log").read_text() for i in range(2)]
+    assert codes == [128 + signal.SIGTERM] * 2, "\n".join(logs)
+    for i, log in enumerate(logs):
+        assert "Resume with:" in log and f"--process-id {i}" in log.split("Resume with:")[1]
+    steps = [set(checkpoint.steps(f)) for f in folders]
+    assert steps[0] & steps[1] and max(steps[0]) == max(steps[1]) < 40  # the same stop
+    procs = _start_pair(tmp_path, dist, _free_port(), "--episodes", "40", "--resume",
+                        tag="-resumed")
+    try:
+        codes = [p.wait(timeout=600) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    assert codes == [0, 0], "\n".join((tmp_path / f"p{i}-resumed.log").read_text()
+                                      for i in range(2))
+    assert len(results.read_csv(dist / "results.csv")["episode"]) == 3 * 2 * 40
