@@ -155,11 +155,13 @@ class LiveOutputs:
 
     def close(self) -> None:
         """The sweep stopped early: results.csv with every row so far; trackers closed."""
-        if self.header is not None:
-            self.write_results()
-        if self.trackers is not None:
-            with writing(self.out_dir / "trackers.json", "the trackers"):
-                self.trackers.close()
+        try:
+            if self.header is not None:
+                self.write_results()
+        finally:  # the trackers are closed even when results.csv cannot be written
+            if self.trackers is not None:
+                with writing(self.out_dir / "trackers.json", "the trackers"):
+                    self.trackers.close()
 
     def finish(self, records: list[dict]) -> None:
         """The sweep's summary (:func:`corerl_jax.stats.cell_summary`) to the trackers."""

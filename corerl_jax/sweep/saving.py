@@ -88,13 +88,16 @@ class Saver:
         """The newest step this process's writer has finished (its start before any)."""
         return self.writer.written if self.writer is not None else -1
 
-    def settle(self) -> None:
-        """After the last write: under several processes, prune to ``keep`` what every
-        process has written (one more vote; one process pruned after each write)."""
-        if jax.process_count() > 1:
-            common = int(agree([self.written()])[:, 0].min())
-            if self.enabled:
-                self.writer.prune(common)
+    def settle(self, written: bool = True) -> bool:
+        """After the last write: whether every process's write went well (``written``:
+        this one's). Under several processes one more vote, after which each prunes to
+        ``keep`` what all have written (one process pruned after each write)."""
+        if jax.process_count() == 1:
+            return written
+        votes = agree([self.written(), written])
+        if self.enabled:
+            self.writer.prune(int(votes[:, 0].min()))
+        return bool(votes[:, 1].all())
 
     def snapshot(self, state):
         """This process's rows of ``state`` on the host (waits for the chunk)."""

@@ -37,22 +37,33 @@ def as_disk_error(e: OSError, what: str = "an output", where: Path | None = None
 
 
 def stopped(saver: saving.Saver, stop: int, failure, done: int, n_chunks: int) -> None:
-    """After the chunk loop: wait for the last checkpoint, then raise why it stopped early
-    (a write error of this process or another one, or a stop signal), if it did."""
+    """After the chunk loop: wait for the last checkpoint, then raise why the sweep stopped
+    early, if it did: a write error (of an output, then of a checkpoint; this process's
+    before another's), else a stop signal. Every process takes part in the last vote
+    (:meth:`.saving.Saver.settle`), so that none waits for one that failed."""
     try:
         saver.finish()
+        own = None
+    except checkpoint.DiskError as e:
+        own = e
+    all_written = saver.settle(own is None)
+    if own is not None:
+        saved = f"the checkpoint could not be written either ({own.strerror})"
+    elif not all_written:
+        saved = "another process could not write its checkpoint"
+    else:
         saved = (f"the checkpoint after chunk {done} is saved (--resume continues from it)"
                  if saver.enabled else "no checkpoint (none requested)")
-    except checkpoint.DiskError as e:
-        if failure is None and stop != saving.WRITE_FAILED:
-            raise
-        saved = f"the checkpoint could not be written either ({e.strerror})"
-    saver.settle()
     if failure is not None:
         raise checkpoint.DiskError(failure.errno, f"{failure.strerror}; {saved}")
+    if own is not None:
+        raise own
     if stop == saving.WRITE_FAILED:
         raise checkpoint.DiskError(None, "disk: another process of the sweep could not"
                                    f" write an output (its line says which); {saved}")
+    if not all_written:
+        raise checkpoint.DiskError(None, f"disk: {saved} after chunk {done} (its line says"
+                                   " why)")
     if stop and done < n_chunks:
         raise SweepInterruptedError(
             f"interrupted after chunk {done} of {n_chunks}"
