@@ -444,9 +444,12 @@ def gather_processes(sw: Prepared, gathered: dict, out_dir: Path) -> bool:
 
     rows = local_rows(sw.prog.sharding, sw.plan.n_padded)
     shard_path = out_dir / SHARD_DIR / f"process-{jax.process_index()}.npz"
-    shard_path.parent.mkdir(parents=True, exist_ok=True)
-    results.atomic_write(shard_path, lambda f: np.savez(
-        f, rows=rows, **{k: v[rows] for k, v in gathered.items()}), binary=True)
+    try:  # the final checkpoint is written: --resume redoes this
+        shard_path.parent.mkdir(parents=True, exist_ok=True)
+        results.atomic_write(shard_path, lambda f: np.savez(
+            f, rows=rows, **{k: v[rows] for k, v in gathered.items()}), binary=True)
+    except OSError as e:
+        raise as_disk_error(e, "this process's rows", shard_path) from None
     multihost_utils.sync_global_devices("corerl_jax.sweep: shards written")
     if jax.process_index() > 0:
         return False
