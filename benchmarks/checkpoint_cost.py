@@ -1,6 +1,7 @@
 """What a late checkpoint of the paper's cartpole DDPG study costs: bytes and waiting.
 
-    python benchmarks/checkpoint_cost.py --json [--runs N] [--dir DIR]
+    python benchmarks/checkpoint_cost.py --json [--runs N] [--dir DIR] [--out DIR]
+    python benchmarks/checkpoint_cost.py --config tests/configs/tiny.yaml --runs 1  # seconds
 
 The state of ``configs/cartpole_ddpg.yaml`` (400-300 networks, Adam states, target
 networks, a 1e6-transition replay buffer per run) for N runs (default: scaled to this
@@ -17,6 +18,9 @@ checkpoints through the sweep's own checkpoint code and prints, as JSON:
   training episode (warm-up off, so every step trains) and scaled by 25;
 - ``fraction_of_run_time``: waiting over run time at the config's default interval
   (``checkpoint_every`` chunks, or ``checkpoint_minutes`` where the sweep has it).
+
+``--config`` measures another config's state the same way; ``--out DIR`` also writes the
+measurements to ``DIR/checkpoint_cost.json``.
 """
 
 from __future__ import annotations
@@ -49,9 +53,10 @@ from corerl_jax import config as config_lib  # noqa: E402
 CONFIG = ROOT / "configs" / "cartpole_ddpg.yaml"
 
 
-def paper_config(runs: int, **sweep_fields):
-    """The paper config with ``runs`` runs (one fixed-lambda variant x ``runs`` seeds)."""
-    cfg = config_lib.load(CONFIG)
+def paper_config(runs: int, path: Path = CONFIG, **sweep_fields):
+    """The paper config (or ``path``) with ``runs`` runs (one fixed-lambda variant x
+    ``runs`` seeds)."""
+    cfg = config_lib.load(path)
     s = dataclasses.replace(cfg.sweep, seeds=runs, lams=(0.0,), adaptive=False, **sweep_fields)
     return config_lib.validate(dataclasses.replace(cfg, sweep=s))
 
@@ -119,10 +124,12 @@ def measure_saves(out: Path, state, metrics, record, repeats: int = 3) -> dict:
             "wait_seconds": float(np.median(wait))}
 
 
-def chunk_seconds(runs: int) -> float:
+def chunk_seconds(runs: int, path: Path = CONFIG) -> float:
     """Seconds of one 25-episode chunk of ``runs`` paper-config runs (one episode x 25)."""
-    cfg = paper_config(runs, episodes=2, chunk_episodes=1)
-    cfg = dataclasses.replace(cfg, ddpg=dataclasses.replace(cfg.ddpg, warmup_episodes=0))
+    cfg = paper_config(runs, path, episodes=2, chunk_episodes=1)
+    # the warm-up is the shared mixing section's (every learner's), not the learner's own
+    cfg = config_lib.validate(dataclasses.replace(
+        cfg, mixing=cfg.mixing.replace(warmup_episodes=0)))
     out = sweep.run(cfg, progress=False, log=lambda *_: None)
     return out.run_seconds / 2 * 25
 
@@ -144,13 +151,16 @@ def main(argv=None) -> int:
     p.add_argument("--runs", type=int, help="runs (default: scaled to the free memory)")
     p.add_argument("--dir", type=Path, help="where to write the checkpoints (default: a"
                    " temporary folder, removed)")
+    p.add_argument("--config", type=Path, default=CONFIG,
+                   help="the config whose state is measured (default: the paper's)")
+    p.add_argument("--out", type=Path, help="also write checkpoint_cost.json here")
     args = p.parse_args(argv)
     rng = np.random.default_rng(0)
-    cfg1 = paper_config(1)
+    cfg1 = paper_config(1, args.config)
     agent1 = sweep.make_agent(cfg1, sweep.make_env(cfg1))
     per_run = sweep.make_plan(cfg1, agent1).state_bytes_per_run
     runs = args.runs or default_runs(per_run)
-    cfg = paper_config(runs)
+    cfg = paper_config(runs, args.config)
     state, metrics, _ = filled_state(cfg, rng)
     needed = sum(x.nbytes for x in jax.tree.leaves(state)) + sum(
         m.nbytes for m in metrics.values())
@@ -161,10 +171,11 @@ def main(argv=None) -> int:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     del state
-    chunk = chunk_seconds(runs)
+    chunk = chunk_seconds(runs, args.config)
     frac, interval = fraction(cfg, save, chunk)
     result = {
-        "runs": runs, "buffer_size": cfg.ddpg.buffer_size, "hidden": list(cfg.ddpg.hidden),
+        "config": str(args.config), "runs": runs, "buffer_size": cfg.ddpg.buffer_size,
+        "hidden": list(cfg.ddpg.hidden),
         "bytes_needed": int(needed), **save, "bytes_ratio": save["bytes_per_checkpoint"] / needed,
         "chunk_seconds": chunk, "checkpoint_interval_seconds": interval,
         "fraction_of_run_time": frac,
@@ -173,6 +184,9 @@ def main(argv=None) -> int:
     }
     print(json.dumps(result, indent=2) if args.json else
           "\n".join(f"{k}: {v}" for k, v in result.items()))
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "checkpoint_cost.json").write_text(json.dumps(result, indent=2) + "\n")
     return 0
 
 
