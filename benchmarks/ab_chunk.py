@@ -218,12 +218,14 @@ def main(argv=None) -> int:
     p.add_argument("--where", type=int, default=0, metavar="N",
                    help="also print the N op-name groups of this checkout's program with"
                         " the most instructions")
+    p.add_argument("--out", type=Path, help="also write what is printed to OUT/ab_chunk.md")
     args = p.parse_args(argv)
     if args.repeats < 1:
         p.error(f"--repeats: expected at least 1, got {args.repeats}")
     if not args.config.is_file():
         p.error(f"config: no file {args.config}")
-    with tempfile.TemporaryDirectory(prefix="corerl-ab-") as tmp:
+    with (tempfile.TemporaryDirectory(prefix="corerl-ab-") as tmp,
+          benchlib.tee(args.out, "ab_chunk.md")):
         export_revision(args.against, Path(tmp))
         sys.path.insert(0, tmp)
         base, new = f"{args.against}", "checkout"

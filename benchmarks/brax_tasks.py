@@ -8,11 +8,13 @@ r"""Tables of benchmarks/reports/brax_tasks.md from the two brax sweeps.
 
 prints, per run directory, the summary table (``stats.summarize``), the answers to the
 paper's questions (``reproduce_cartpole_ddpg.answers``) and the timings of ``meta.json``,
-and copies its two figures to ``benchmarks/reports/brax_tasks_<env>_*.png``.
+and copies its two figures to ``benchmarks/reports/brax_tasks_<env>_*.png``. With
+``--out DIR`` the figures go to DIR instead, beside ``DIR/brax_tasks.md`` (what is printed).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
 import sys
@@ -23,14 +25,15 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+import benchlib  # noqa: E402
 from reproduce_cartpole_ddpg import answers  # noqa: E402
 
 from corerl_jax import results, stats  # noqa: E402
 
 
-def section(run_dir: Path, prefix: str = "brax_tasks") -> str:
+def section(run_dir: Path, prefix: str = "brax_tasks", out: Path = HERE / "reports") -> str:
     """Markdown of one sweep: table, answers, prior-relative numbers, timings; its figures
-    are copied to ``benchmarks/reports/<prefix>_<env>_*.png``."""
+    are copied to ``out/<prefix>_<env>_*.png`` (default: ``benchmarks/reports``)."""
     cols = results.read_csv(run_dir / "results.csv")
     meta = json.loads((run_dir / "meta.json").read_text())
     env = str(cols["env"][0])
@@ -46,7 +49,7 @@ def section(run_dir: Path, prefix: str = "brax_tasks") -> str:
     lines.append(f"- Time: compile {meta['compile_seconds']:.0f} s, run"
                  f" {meta['run_seconds']:.0f} s, {meta['env_steps_per_second']:,.0f} env"
                  f" steps/s for all {len(summary) * summary[0]['n_seeds']} runs together.")
-    out = HERE / "reports"
+    out.mkdir(parents=True, exist_ok=True)
     for fig in ("improvement", "lambda_tradeoff"):
         src = run_dir / f"{fig}.png"
         if src.exists():
@@ -57,10 +60,14 @@ def section(run_dir: Path, prefix: str = "brax_tasks") -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Print the sections of the given run directories."""
-    argv = sys.argv[1:] if argv is None else argv
-    for d in argv:
-        print(section(Path(d)))
-        print()
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run_dirs", nargs="+", type=Path)
+    p.add_argument("--out", type=Path, help="the figures and brax_tasks.md go here")
+    args = p.parse_args(argv)
+    with benchlib.tee(args.out, "brax_tasks.md"):
+        for d in args.run_dirs:
+            print(section(d, out=args.out or HERE / "reports"))
+            print()
     return 0
 
 

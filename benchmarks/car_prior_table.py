@@ -2,6 +2,7 @@
 
     python benchmarks/car_prior_table.py                 # about a minute on 2 CPU cores
     python benchmarks/car_prior_table.py --openacc ../shared/data/openacc-zalazone-human
+    python benchmarks/car_prior_table.py --episodes 4 --out DIR  # seconds: DIR/car_prior_table.md
 
 Per prior ("bang_bang", "pd" with its defaults), data source and follower mode: the
 return of the prior alone over ``--episodes`` episodes drawn with
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import benchlib
 import jax
 import numpy as np
 
@@ -57,12 +59,19 @@ def prior_rows(data: str, label: str, n_episodes: int) -> list[str]:
     return rows
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--openacc", type=Path, default=None,
                     help="folder or file of OpenACC CSVs (rows for the real data)")
-    args = ap.parse_args()
+    ap.add_argument("--out", type=Path, help="also write what is printed to"
+                    " OUT/car_prior_table.md")
+    args = ap.parse_args(argv)
+    with benchlib.tee(args.out, "car_prior_table.md"):
+        tables(args)
+
+
+def tables(args) -> None:
     episodes, _ = cd.load_episodes("generated")
     print("Generated data (seed 0):\n")
     print(generator_stats(episodes))

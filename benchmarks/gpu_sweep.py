@@ -10,7 +10,10 @@ runs, 9.6 M env steps and gradient steps, ONE compiled program. It runs
 sweep checkpoints at the next chunk boundary and stops (``--resume`` goes on from there).
 At the end it prints a short table: device, compile and run time, env steps/s and, when
 complete, the final improvement over the prior per variant (mean +- std over seeds).
-Without a GPU it refuses unless ``--allow-cpu`` (on 2 CPU cores it would take days).
+Without a GPU it refuses unless ``--allow-cpu`` (on 2 CPU cores it would take days). The
+table is also written to ``OUT/gpu_sweep.md``. ``--dry-run`` runs the same code on the CPU
+with the tests' tiny config (2 seeds x lambda in {0, 4} + adaptive, 1-episode chunks):
+seconds, to check the script, not the GPU.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = "configs/cartpole_ddpg.yaml"
 SEEDS, LAMS = 8, "0,1,2,4,8,16,32"  # + adaptive = 8 variants
 CHUNK = 25  # episodes per compiled call (the config's)
+# --dry-run: (config, seeds, lams, chunk) of the tests' tiny sweep
+DRY_RUN = ("tests/configs/tiny.yaml", 2, "0,4", 1)
 
 
 def has_gpu() -> bool:
@@ -35,10 +40,12 @@ def has_gpu() -> bool:
     return r.stdout.strip().endswith("True")
 
 
-def table(out: Path, elapsed: float, episodes: int, complete: bool) -> str:
+def table(out: Path, elapsed: float, episodes: int, complete: bool,
+          grid: tuple = (CONFIG, SEEDS, LAMS, CHUNK)) -> str:
     from corerl_jax import checkpoint, results, stats
 
-    runs = SEEDS * (len(LAMS.split(",")) + 1)
+    _, seeds, lams, chunk = grid
+    runs = seeds * (len(lams.split(",")) + 1)
     lines = ["| quantity | value |", "|---|---:|"]
     meta_path = out / "meta.json"
     if complete and meta_path.exists():
@@ -55,7 +62,7 @@ def table(out: Path, elapsed: float, episodes: int, complete: bool) -> str:
         summary = stats.summarize(results.read_csv(out / "results.csv"))
         text = "\n".join(lines) + "\n\n" + stats.summary_markdown(summary)
     else:
-        done = (checkpoint.latest_step(out) or 0) * CHUNK
+        done = (checkpoint.latest_step(out) or 0) * chunk
         lines += [f"| runs | {runs} |", f"| episodes done (checkpointed) | {done} of {episodes} |",
                   f"| wall s (incl. compile) | {elapsed:.0f} |",
                   f"| env steps/s (incl. compile) |"
@@ -71,13 +78,19 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=1500)
     p.add_argument("--resume", action="store_true", help="continue a stopped sweep in --out")
     p.add_argument("--allow-cpu", action="store_true", help="run even without a GPU")
+    p.add_argument("--dry-run", action="store_true", help="the tests' tiny sweep on the CPU"
+                   " (seconds; checks the script)")
     args = p.parse_args(argv)
-    if not args.allow_cpu and not has_gpu():
+    grid = DRY_RUN if args.dry_run else (CONFIG, SEEDS, LAMS, CHUNK)
+    config, seeds, lams, chunk = grid
+    if args.dry_run:
+        args.episodes = min(args.episodes, 4)
+    elif not args.allow_cpu and not has_gpu():
         print("error: no GPU visible to jax (pip install -e '.[cuda]'); this sweep is meant for"
               " a GPU (--allow-cpu to run it anyway)", file=sys.stderr)
         return 2
-    cmd = [sys.executable, "-m", "corerl_jax.sweep", CONFIG, "--seeds", str(SEEDS), "--lams",
-           LAMS, "--adaptive", "--episodes", str(args.episodes), "--chunk-episodes", str(CHUNK),
+    cmd = [sys.executable, "-m", "corerl_jax.sweep", config, "--seeds", str(seeds), "--lams",
+           lams, "--adaptive", "--episodes", str(args.episodes), "--chunk-episodes", str(chunk),
            "--out", str(args.out), "--no-progress", "--resume" if args.resume else "--overwrite"]
     print(" ".join(cmd[1:]), flush=True)
     t0 = time.monotonic()
@@ -93,7 +106,9 @@ def main(argv=None) -> int:
     if proc.returncode not in (0, 130):
         print(f"error: the sweep failed (exit code {proc.returncode})", file=sys.stderr)
         return proc.returncode
-    print("\n" + table(args.out, elapsed, args.episodes, complete))
+    text = table(args.out, elapsed, args.episodes, complete, grid)
+    (args.out / "gpu_sweep.md").write_text(text + "\n")
+    print("\n" + text)
     return 0 if complete else 130
 
 

@@ -9,7 +9,9 @@ about what its kernels cost to launch, not what they compute, so the kernels in 
 loop body times the loop's trip count say where the time goes, and they do not drift
 with the machine's load as timings do. Prints, per ``while`` loop: its trip count, its
 body's kernels (fusions, dots, custom calls) and the body's first op name; with
-``--top N``, the N op names with the most kernels in the longest-running body.
+``--top N``, the N op names with the most kernels in the longest-running body. A peer that
+is not installed (rejax, gymnax: the ``[bench]`` extra) is skipped with the reason, ours
+still counted; ``--out DIR`` also writes what is printed to ``DIR/loop_kernels_<what>.md``.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ configure_host_devices([])  # one XLA device per core, as the sweep (before jax)
 import argparse  # noqa: E402
 import re  # noqa: E402
 from collections import Counter  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import benchlib  # noqa: E402
 import numpy as np  # noqa: E402
@@ -71,7 +74,7 @@ def kernels_by_name(hlo_text: str, body: str, top: int) -> list[tuple[str, int]]
     return c.most_common(top)
 
 
-def _ppo_programs() -> dict[str, str]:
+def _ppo_programs() -> dict[str, str | benchlib.Skipped]:
     import jax
     import peers
     import sweep_throughput as st
@@ -84,7 +87,10 @@ def _ppo_programs() -> dict[str, str]:
     data = sweep_lib.to_devices(g.prog.env_data, g.prog.replicated)
     ours = g.prog.chunk.lower(g.init_state(), g.hp, g.prior, np.arange(C, dtype=np.int32),
                               np.int32(10_000), data).compile().as_text()
-    rejax = benchlib.need("rejax")
+    try:
+        rejax = benchlib.need("rejax")
+    except benchlib.Skipped as e:
+        return {"ours": ours, "rejax": e}
     env = peers.gymnax_cartpole()
     algo = rejax.PPO.create(env=env, env_params=env.default_params, total_timesteps=960,
                             eval_freq=960, skip_initial_evaluation=True, num_envs=10,
@@ -98,32 +104,44 @@ def _ppo_programs() -> dict[str, str]:
     return {"ours": ours, "rejax": theirs.compile().as_text()}
 
 
-def _env_programs() -> dict[str, str]:
+def _env_programs() -> dict[str, str | benchlib.Skipped]:
     import env_throughput as et
 
-    return {"ours": et.ours(1, 1000)[1]["compiled"].as_text(),
-            "gymnax": et.gymnax(1, 1000)[1]["compiled"].as_text()}
+    ours = et.ours(1, 1000)[1]["compiled"].as_text()
+    try:
+        return {"ours": ours, "gymnax": et.gymnax(1, 1000)[1]["compiled"].as_text()}
+    except benchlib.Skipped as e:
+        return {"ours": ours, "gymnax": e}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("what", choices=("ppo", "env"))
     p.add_argument("--top", type=int, default=12, metavar="N")
+    p.add_argument("--out", type=Path, help="also write what is printed here")
     args = p.parse_args(argv)
-    programs = _ppo_programs() if args.what == "ppo" else _env_programs()
+    with benchlib.tee(args.out, f"loop_kernels_{args.what}.md"):
+        show(_ppo_programs() if args.what == "ppo" else _env_programs(), args.top)
+    return 0
+
+
+def show(programs: dict, top: int) -> None:
+    """Per side: the program's kernels, each loop's, and the top op names of the biggest."""
     for side, text in programs.items():
+        if isinstance(text, benchlib.Skipped):
+            print(f"{side}: skipped ({text})")
+            continue
         ls = loops(text)
         print(f"{side}: {kernels(text)} kernels in the program")
         for loop in ls:
             trips = "?" if loop["trips"] is None else loop["trips"]
             print(f"  loop x{trips:>5}  {loop['kernels']:4d} kernels  {loop['name'][:90]}")
         known = [x for x in ls if x["trips"]]
-        if known and args.top > 0:
+        if known and top > 0:
             big = max(known, key=lambda x: x["kernels"] * x["trips"])
             print(f"  in the loop of {big['kernels']} kernels x {big['trips']}:")
-            for name, n in kernels_by_name(text, big["body"], args.top):
+            for name, n in kernels_by_name(text, big["body"], top):
                 print(f"    {n:4d}  {name}")
-    return 0
 
 
 if __name__ == "__main__":

@@ -12,7 +12,9 @@ each task, at the upright equilibrium, from crude models with several model erro
 prints whether each stabilizes the TRUE simulator from the task's own initial
 distribution; then the same for the pendulum's energy swing-up + LQR prior
 (``priors.swingup``). ``sweep`` prints a sweep's section as ``benchmarks/brax_tasks.py`` does and
-copies its figures to ``benchmarks/reports/playground_tasks_<env>_*.png``.
+copies its figures to ``benchmarks/reports/playground_tasks_<env>_*.png``. ``--out DIR``
+writes ``DIR/playground_tasks.md`` (what is printed) and puts the figures there; ``--quick``
+checks one design per table on a few states (seconds per task, the numbers mean little).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+import benchlib  # noqa: E402
 from brax_tasks import section  # noqa: E402
 
 import envs_jax  # noqa: E402
@@ -44,13 +47,13 @@ DESIGNS = [
 ]
 
 
-def prior_table(check_states: int = 64) -> str:
+def prior_table(check_states: int = 64, designs=DESIGNS) -> str:
     """Markdown: one row per (task, kind, model error), the check on the true simulator."""
     rows = ["| task | prior | model error | open-loop radius | crude closed loop |"
-            " true closed loop | converge / terminate (of 64, 5 episodes) | prior return /"
-            f" {EPISODE_STEPS} steps | seconds |",
+            f" true closed loop | converge / terminate (of {check_states}, 5 episodes) |"
+            f" prior return / {EPISODE_STEPS} steps | seconds |",
             "|:---|:---|---:|---:|---:|---:|:---|---:|---:|"]
-    for name, kind, errors in DESIGNS:
+    for name, kind, errors in designs:
         env = envs_jax.make(name, episode_steps=EPISODE_STEPS)
         upright = {"state": np.zeros(env.physical_state_size)}
         eq = None if name.endswith("balance") else upright
@@ -72,12 +75,15 @@ def prior_table(check_states: int = 64) -> str:
     return "\n".join(rows)
 
 
-def swingup_table(check_states: int = 64) -> str:
+SWINGUP_ERRORS = (0.0, 0.1, 0.2, 0.3, 0.6)
+
+
+def swingup_table(check_states: int = 64, errors=SWINGUP_ERRORS) -> str:
     """Markdown: the pendulum's energy swing-up + LQR prior per model error."""
-    rows = ["| model error | upright and at rest after 5 episodes (of 64) | prior return /"
-            f" {EPISODE_STEPS} steps | seconds |", "|---:|:---|---:|---:|"]
+    rows = [f"| model error | upright and at rest after 5 episodes (of {check_states}) |"
+            f" prior return / {EPISODE_STEPS} steps | seconds |", "|---:|:---|---:|---:|"]
     env = envs_jax.make("playground_pendulum_swingup", episode_steps=EPISODE_STEPS)
-    for me in (0.0, 0.1, 0.2, 0.3, 0.6):
+    for me in errors:
         t = time.perf_counter()
         _, r = swingup.design(env, model_error=me, check_states=check_states)
         rows.append(f"| {me} | {r.n_upright} ({'swings up' if r.ok else 'does not'}) |"
@@ -91,15 +97,20 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("what", choices=["priors", "sweep"])
     ap.add_argument("run_dirs", nargs="*", type=Path)
+    ap.add_argument("--out", type=Path, help="playground_tasks.md and the figures go here")
+    ap.add_argument("--quick", action="store_true", help="priors: one design per table,"
+                    " checked on 8 states")
     args = ap.parse_args(argv)
-    if args.what == "priors":
-        print(prior_table())
-        print()
-        print(swingup_table())
-    else:
-        for d in args.run_dirs:
-            print(section(d, prefix="playground_tasks"))
+    with benchlib.tee(args.out, "playground_tasks.md"):
+        if args.what == "priors":
+            states = 8 if args.quick else 64
+            print(prior_table(states, DESIGNS[:1] if args.quick else DESIGNS))
             print()
+            print(swingup_table(states, (0.0,) if args.quick else SWINGUP_ERRORS))
+        else:
+            for d in args.run_dirs:
+                print(section(d, prefix="playground_tasks", out=args.out or HERE / "reports"))
+                print()
     return 0
 
 

@@ -1,6 +1,7 @@
 """Measure the cartpole control priors and print the markdown tables of docs/priors.md.
 
     python benchmarks/prior_table.py            # about 3 minutes on 2 CPU cores
+    python benchmarks/prior_table.py --step 1 --lo 0 --hi 1 --out DIR  # DIR/prior_table.md
 
 Per prior (defaults of ``corerl_jax.priors.cartpole``): gain, gamma, episode return of the prior
 alone on the TRUE cartpole over 1000 initial states of the standard distribution
@@ -13,7 +14,9 @@ every theta0 in [-0.5, 0.5] (grid of ``check_stabilizes``), scanning the common 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
+import benchlib
 import jax
 import numpy as np
 
@@ -52,12 +55,18 @@ def _returns(prior: lin.LinearPrior, x0s) -> str:
     return f"{r.mean():.0f} ± {r.std():.0f}"
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--step", type=float, default=0.05, help="grid step of the scans")
     ap.add_argument("--lo", type=float, default=-0.9)
     ap.add_argument("--hi", type=float, default=3.0)
-    args = ap.parse_args()
+    ap.add_argument("--out", type=Path, help="also write what is printed to OUT/prior_table.md")
+    args = ap.parse_args(argv)
+    with benchlib.tee(args.out, "prior_table.md"):
+        tables(args)
+
+
+def tables(args) -> None:
     grid = np.round(np.arange(args.lo, args.hi + 1e-9, args.step), 4)
     x0s = jax.vmap(cp.sample_initial_state)(jax.random.split(jax.random.key(0), 1000))
     e0 = pr.DEFAULT_MODEL_ERROR

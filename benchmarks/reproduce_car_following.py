@@ -20,7 +20,8 @@ read instead of run again (only the figures and the report are rewritten).
 
 Every statement in the report's answers is computed from the results, not written in.
 Text below the ``DISCUSSION_MARKER`` line of an existing report (the hand-written
-comparison with the paper) is kept when the report is regenerated.
+comparison with the paper) is kept when the report is regenerated. ``--smoke``: the
+tests' tiny sizes (``benchlib.smoke_sized``), seconds.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import json
 import os
 from pathlib import Path
 
+import benchlib
 import numpy as np
 from reproduce_cartpole_ddpg import answers, paper_grid, write_report
 
@@ -421,10 +423,13 @@ def main(argv: list[str] | None = None) -> int:
                    help="use a finished sweep already in --out/<data> when its config.json"
                    " is this sweep's (only the report is rewritten)")
     p.add_argument("--host-devices", type=int, default=None)
+    p.add_argument("--smoke", action="store_true", help="the tests' tiny sizes (networks,"
+                   " buffer, episodes): seconds, to check the script, not the study")
     args = p.parse_args(argv)
     argv_list = list(argv if argv is not None else sys.argv[1:])
     command = "python benchmarks/reproduce_car_following.py " + " ".join(argv_list)
     base = config_lib.load(args.config)
+    base = benchlib.smoke_sized(base) if args.smoke else base
     openacc = args.openacc if args.openacc is not None else DEFAULT_OPENACC
 
     tags = [t.strip() for t in args.data.split(",") if t.strip()]

@@ -7,7 +7,8 @@ For each learner: the sweep of ``configs/cartpole_<algo>_cpu.yaml`` with at leas
 and lambda in {0, 1, 2, 4, 8, 16} plus adaptive; full results to ``--out/<algo>``, and
 ``cartpole_ppo_trpo.md`` with the figures to ``--report``. Every statement in the
 answers is computed from the results (the same questions as for DDPG). Text below the
-discussion marker of an existing report is kept when it is regenerated.
+discussion marker of an existing report is kept when it is regenerated. ``--smoke``: the
+tests' tiny sizes (``benchlib.smoke_sized``), seconds.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import argparse
 import shutil
 from pathlib import Path
 
+import benchlib
 from reproduce_cartpole_ddpg import answers, paper_grid, write_report
 
 from corerl_jax import config as config_lib
@@ -85,6 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("runs/reproduce_cartpole"))
     p.add_argument("--report", type=Path, default=Path("benchmarks/reports"))
     p.add_argument("--host-devices", type=int, default=None)
+    p.add_argument("--smoke", action="store_true", help="the tests' tiny sizes (networks,"
+                   " buffer, episodes): seconds, to check the script, not the study")
     args = p.parse_args(argv)
     command = "python benchmarks/reproduce_cartpole_ppo_trpo.py " + " ".join(
         argv if argv is not None else sys.argv[1:])
@@ -99,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     ]
     args.report.mkdir(parents=True, exist_ok=True)
     for algo in args.algos.split(","):
-        cfg = paper_grid(config_lib.load(f"configs/cartpole_{algo}_cpu.yaml"),
+        cfg = config_lib.load(f"configs/cartpole_{algo}_cpu.yaml")
+        cfg = paper_grid(benchlib.smoke_sized(cfg) if args.smoke else cfg,
                          seeds=args.seeds, episodes=args.episodes)
         out = sweep_lib.run(cfg)
         out_dir = args.out / algo

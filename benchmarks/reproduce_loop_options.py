@@ -15,7 +15,8 @@ original's options switched on over the default loop, to tell which one matters:
 ``time_limit: terminal``, ``noise_reset: never``, and the two boundaries together
 (``train_start: more_than_batch``, ``warmup_episodes: 51``). Writes
 ``ddpg_loop_options.md`` (every number computed from the results) and ``lambda.png`` per
-sweep as ``ddpg_loop_options_<name>_lambda.png``.
+sweep as ``ddpg_loop_options_<name>_lambda.png``. ``--smoke``: every sweep at the tests'
+tiny sizes (``benchlib.smoke_sized``), seconds.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+import benchlib
 import numpy as np
 from reproduce_car_following import same_sweep
 from reproduce_cartpole_ddpg import write_report
@@ -122,12 +124,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reuse", action="store_true")
     p.add_argument("--no-ablations", action="store_true")
     p.add_argument("--host-devices", type=int, default=None)
+    p.add_argument("--smoke", action="store_true", help="the tests' tiny sizes (networks,"
+                   " buffer, episodes): seconds, to check the script, not the study")
     args = p.parse_args(argv)
+    load = benchlib.smoke_sized if args.smoke else (lambda cfg: cfg)
     args.report.mkdir(parents=True, exist_ok=True)
     command = "python benchmarks/reproduce_loop_options.py " + " ".join(argv or sys.argv[1:])
     rows, figures = {}, []
     for name, path in CONFIGS.items():
-        cols = run_or_reuse(config_lib.load(path), args.out / name, args.reuse)
+        cols = run_or_reuse(load(config_lib.load(path)), args.out / name, args.reuse)
         rows[name] = per_variant(cols)
         fig = f"ddpg_loop_options_{name}_lambda.png"
         plot.plot_lambda(cols, args.report / fig)
@@ -135,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     adaptive = {n: r["adaptive"] for n, r in rows.items()}
     ranks = {n: f"{rank_of(r, 'adaptive')} of {len(r)}" for n, r in rows.items()}
     if not args.no_ablations:
-        base = config_lib.load(CONFIGS["paper_budget"])
+        base = load(config_lib.load(CONFIGS["paper_budget"]))
         for name, change in ABLATIONS.items():
             mixing = {k: v for k, v in change.items() if k in MOVED_TO_MIXING}
             own = {k: v for k, v in change.items() if k not in mixing}

@@ -9,7 +9,8 @@ length are off by that fraction) × λ ∈ {0, 1, 2, 4, 8, 16} + adaptive × 6 s
 ``--reuse`` a finished sweep in ``--out`` whose ``config.json`` is this one is read
 instead of run. Writes ``prior_quality.md`` with every cell's bootstrap intervals, the
 answers to the three questions computed from the results, and the heatmap and axis
-figures (``prior_quality_heatmap.png``, ``prior_quality_axis.png``).
+figures (``prior_quality_heatmap.png``, ``prior_quality_axis.png``). ``--smoke``: the
+tests' tiny sizes (``benchlib.smoke_sized``), seconds.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+import benchlib
 import numpy as np
 from reproduce_car_following import same_sweep, shrink_png
 
@@ -40,8 +42,9 @@ ERRORS = (0.0, 0.3, 0.6, 1.0, 1.5, 2.5)
 FINAL = 0.1
 
 
-def build_config(errors, episodes: int | None):
+def build_config(errors, episodes: int | None, smoke: bool = False):
     cfg = config_lib.load(CONFIG)
+    cfg = benchlib.smoke_sized(cfg) if smoke else cfg
     sweep = dataclasses.replace(cfg.sweep, axes={KEY: list(errors)},
                                 episodes=episodes or cfg.sweep.episodes)
     return config_lib.validate(dataclasses.replace(cfg, sweep=sweep))
@@ -162,9 +165,11 @@ def main(argv=None) -> int:
     p.add_argument("--report", type=Path, default=Path("benchmarks/reports"))
     p.add_argument("--load", default="not recorded",
                    help="the machine's load average while the sweep ran, for the report")
+    p.add_argument("--smoke", action="store_true", help="the tests' tiny sizes (networks,"
+                   " buffer, episodes): seconds, to check the script, not the study")
     args = p.parse_args(argv)
     errors = tuple(float(x) for x in args.errors.split(","))
-    cfg = build_config(errors, args.episodes)
+    cfg = build_config(errors, args.episodes, args.smoke)
     if not (args.reuse and same_sweep(args.out, cfg)):
         print(f"== running {args.out}", flush=True)
         sweep_lib.write_outputs(sweep_lib.run(cfg), args.out, None)

@@ -13,7 +13,8 @@ prior (``prior_lap_time - lap_time``, > 0: faster than the prior); an episode wi
 completed lap has no lap time, so the fraction of episodes with a lap is reported beside
 it. Every statement in the report's answers is computed from the results. Text below
 the ``DISCUSSION_MARKER`` line of an existing report (the hand-written comparison with
-the paper) is kept when the report is regenerated.
+the paper) is kept when the report is regenerated. ``--smoke``: the tests' tiny sizes
+(``benchlib.smoke_sized``), seconds.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ import math
 import shutil
 from pathlib import Path
 
+import benchlib
 import numpy as np
 from reproduce_cartpole_ddpg import write_report
 
@@ -348,6 +350,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="report on this sweep output directory instead of running the sweep")
     p.add_argument("--report", type=Path, default=Path("benchmarks/reports"))
     p.add_argument("--host-devices", type=int, default=None)
+    p.add_argument("--smoke", action="store_true", help="the tests' tiny sizes (networks,"
+                   " buffer, episodes): seconds, to check the script, not the study")
     args = p.parse_args(argv)
 
     if args.results is not None:
@@ -356,6 +360,7 @@ def main(argv: list[str] | None = None) -> int:
             json.loads((res_dir / "config.json").read_text())))
     else:
         cfg = config_lib.load(args.config)
+        cfg = benchlib.smoke_sized(cfg) if args.smoke else cfg
         sweep = dataclasses.replace(cfg.sweep, seeds=args.seeds or cfg.sweep.seeds,
                                     episodes=args.episodes or cfg.sweep.episodes)
         cfg = config_lib.validate(dataclasses.replace(cfg, sweep=sweep))

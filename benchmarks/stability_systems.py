@@ -3,12 +3,15 @@ writes benchmarks/reports/stability_systems.md (and one JSON per system in
 benchmarks/results/stability_systems/).
 
     python benchmarks/stability_systems.py [--only NAME ...] [--warm] [--report-only]
+    python benchmarks/stability_systems.py --only extending_pendulum --lams 4 --out DIR
 
 Each system is one run of ``python -m corerl_jax.stability --config CONFIG --method robust
 --lams 2,4,16 --json`` in its own process with an empty compile cache (a user's first
 run), timed (wall clock and CPU seconds of the process) with the machine's load average
 before and after, since the machine may be shared. ``--warm`` times a second run with
 the programs cached. ``--report-only`` rewrites the report from the stored JSON files.
+``--out DIR`` keeps the JSON files in ``DIR/stability_systems/`` and the report in
+``DIR/stability_systems.md`` instead; ``--lams`` certifies other λ values.
 """
 
 from __future__ import annotations
@@ -55,11 +58,11 @@ def _load() -> str:
         return "?"
 
 
-def run_one(name: str, config: str, cache: str) -> dict:
+def run_one(name: str, config: str, cache: str, lams: str = LAMS) -> dict:
     """One CLI run with XLA's compile cache in ``cache`` (a fresh folder: a first run's
     time); its JSON plus the timing, the load and the exit line on a refusal."""
     cmd = [sys.executable, "-m", "corerl_jax.stability", "--config", config, "--method",
-           "robust", "--lams", LAMS, "--json"]
+           "robust", "--lams", lams, "--json"]
     load0, t0 = _load(), time.perf_counter()
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
@@ -161,16 +164,21 @@ def main(argv=None) -> None:
     ap.add_argument("--report-only", action="store_true")
     ap.add_argument("--warm", action="store_true", help="time a second run of each system"
                     " with its programs in the compile cache")
+    ap.add_argument("--lams", default=LAMS, help=f"the λ values to certify (default {LAMS})")
+    ap.add_argument("--out", type=Path, help="the folder of the JSON files and the report"
+                    " (default: benchmarks/results/stability_systems and benchmarks/reports)")
     args = ap.parse_args(argv)
-    OUT.mkdir(parents=True, exist_ok=True)
+    out, report_path = ((args.out / "stability_systems", args.out / "stability_systems.md")
+                        if args.out else (OUT, REPORT))
+    out.mkdir(parents=True, exist_ok=True)
     runs, missing = [], []
     for name, config, what in SYSTEMS:
-        path = OUT / f"{name}.json"
+        path = out / f"{name}.json"
         if not args.report_only and (args.only is None or name in args.only):
             with tempfile.TemporaryDirectory() as cache:
-                r = run_one(name, config, cache)
+                r = run_one(name, config, cache, args.lams)
                 if args.warm and r["returncode"] == 0:  # again, every program cached
-                    r["warm_wall_s"] = run_one(name, config, cache)["wall_s"]
+                    r["warm_wall_s"] = run_one(name, config, cache, args.lams)["wall_s"]
             path.write_text(json.dumps(r, indent=1) + "\n")
             print(f"{name}: rc {r['returncode']}, {r['wall_s']:.0f} s", flush=True)
         if path.exists():
@@ -183,8 +191,8 @@ def main(argv=None) -> None:
     for name, _config, what in missing:
         text += (f"\n## {name}: {what}\n\nNot measured: no stored run (`python"
                  f" benchmarks/stability_systems.py --only {name}` measures it).\n")
-    REPORT.write_text(text)
-    print(REPORT)
+    report_path.write_text(text)
+    print(report_path)
 
 
 if __name__ == "__main__":

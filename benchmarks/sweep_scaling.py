@@ -7,7 +7,8 @@ with ``--host-devices 1`` and ``--host-devices N`` (N = cores), alternating, and
 ``meta.json``: the ratio justifies the default. (b) times one compiled chunk of the same
 grid at three buffer capacities in one process: if a buffer write copied the buffer,
 throughput would fall ~100x from 1e4 to 1e6. Compile time is reported apart. Writes
-``sweep_scaling.json`` and ``sweep_scaling.md``.
+``sweep_scaling.json`` and ``sweep_scaling.md``. ``--smoke``: the tests' tiny config, two
+small capacities and two episodes (seconds, to check the script; the numbers mean nothing).
 """
 
 from __future__ import annotations
@@ -25,16 +26,17 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "cartpole_ddpg_cpu.yaml"
+SMOKE_CONFIG = ROOT / "tests" / "configs" / "tiny.yaml"
 
 
-def host_device_runs(episodes: int, repeats: int) -> list[dict]:
+def host_device_runs(episodes: int, repeats: int, config: Path = CONFIG) -> list[dict]:
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     rows = []
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     for rep in range(repeats):
         for n in sorted({1, cores}):
             with tempfile.TemporaryDirectory() as out:
-                cmd = [sys.executable, "-m", "corerl_jax.sweep", str(CONFIG), "--episodes",
+                cmd = [sys.executable, "-m", "corerl_jax.sweep", str(config), "--episodes",
                        str(episodes), "--host-devices", str(n), "--out", out, "--no-figures",
                        "--no-progress"]
                 subprocess.run(cmd, cwd=ROOT, env=env, check=True, capture_output=True)
@@ -47,7 +49,8 @@ def host_device_runs(episodes: int, repeats: int) -> list[dict]:
     return rows
 
 
-def capacity_runs(capacities: list[int], n_runs: int, episodes: int) -> list[dict]:
+def capacity_runs(capacities: list[int], n_runs: int, episodes: int,
+                  config: Path = CONFIG) -> list[dict]:
     import jax
     import numpy as np
 
@@ -55,7 +58,7 @@ def capacity_runs(capacities: list[int], n_runs: int, episodes: int) -> list[dic
     from corerl_jax import grid as grid_lib
     from corerl_jax import sweep as sweep_lib
 
-    base = config_lib.load(CONFIG)
+    base = config_lib.load(config)
     rows = []
     for cap in capacities:
         cfg = dataclasses.replace(base, ddpg=dataclasses.replace(base.ddpg, buffer_size=cap))
@@ -117,19 +120,26 @@ def markdown(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main() -> int:
+def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=40)
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     p.add_argument("--skip-host-devices", action="store_true")
-    args = p.parse_args()
+    p.add_argument("--smoke", action="store_true", help="tiny sizes: checks the script")
+    args = p.parse_args(argv)
+    config, capacities, n_runs, episodes = (
+        (SMOKE_CONFIG, [1_000, 2_000], 2, 2) if args.smoke
+        else (CONFIG, [10_000, 100_000, 1_000_000], 7, 5))
+    if args.smoke:
+        args.episodes, args.repeats = min(args.episodes, 2), 1
     res = {
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "config": str(config.relative_to(ROOT)),
         "episodes": args.episodes,
-        "host_devices": [] if args.skip_host_devices else host_device_runs(args.episodes,
-                                                                           args.repeats),
-        "capacity": capacity_runs([10_000, 100_000, 1_000_000], n_runs=7, episodes=5),
+        "host_devices": [] if args.skip_host_devices else host_device_runs(
+            args.episodes, args.repeats, config),
+        "capacity": capacity_runs(capacities, n_runs=n_runs, episodes=episodes, config=config),
     }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "sweep_scaling.json").write_text(json.dumps(res, indent=2))

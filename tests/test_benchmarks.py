@@ -1,10 +1,6 @@
-"""The benchmarks' own pieces (fast), and ``benchmarks/run.py --smoke`` (marked ``bench``).
-
-The smoke run compiles a few tiny programs (a minute or two on a quiet 2-core machine;
-12 minutes with the machine's load average at 16, hence the generous timeout) and
-checks that every section runs and writes ``bench.json`` / ``bench.md`` with the
-issue's keys; its numbers mean nothing. Peers that are not installed are reported as
-skipped, never dropped. Run it with ``python -m pytest -q -m bench tests/test_benchmarks.py``.
+"""The benchmarks' own pieces (fast). Every script's smoke run, ``benchmarks/run.py
+--smoke`` and ``benchmarks/gpu_check.py --dry-run`` among them, is in
+tests/test_benchmark_scripts.py (marked ``bench``).
 """
 
 import importlib.util
@@ -229,68 +225,6 @@ def test_repeatability_judges_ratios_not_rates(tmp_path):
 def test_a_missing_peer_is_skipped_with_the_reason():
     with pytest.raises(benchlib.Skipped, match=r"pip install -e '\.\[bench\]'"):
         benchlib.need("no_such_package_here")
-
-
-@pytest.mark.bench
-def test_run_smoke_writes_bench_files(tmp_path):
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    r = subprocess.run([sys.executable, "benchmarks/run.py", "--smoke", "--out", str(tmp_path)],
-                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800,
-                       check=False)
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    bench = json.loads((tmp_path / "bench.json").read_text())
-    for key in ("speedup_vs_sequential", "speedup_vs_python_loop", "speedup_vs_sb3",
-                "speedup_vs_rejax_td3", "speedup_vs_rejax_ppo", "env_speedup_vs_gymnax_b1024",
-                "env_speedup_vs_numpy", "flop_utilization"):
-        assert key in bench
-    assert bench["speedup_vs_python_loop"] > 0 and bench["flop_utilization"] > 0
-    # the schema the README's table is made from: median, per-round values, [min, max]
-    # gymnax is a peer of the [bench] extra: without it its ratio is absent, with the reason
-    has_gymnax = importlib.util.find_spec("gymnax") is not None
-    if not has_gymnax:
-        assert bench["env_speedup_vs_gymnax_b1024"] is None
-        assert "gymnax skipped" in bench["sections"]["env"]["table"]
-    keys = ("speedup_vs_sequential", "speedup_vs_python_loop", "fraction_of_limit",
-            "env_speedup_vs_numpy", "flop_utilization")
-    for key in keys + (("env_speedup_vs_gymnax_b1024",) if has_gymnax else ()):
-        rounds, spread = bench[f"{key}_rounds"], bench[f"{key}_spread"]
-        assert len(rounds) >= 3 and spread == [min(rounds), max(rounds)]
-        assert bench[key] == pytest.approx(float(np.median(rounds)))
-    assert bench["speedup_vs_rejax_td3"] is None and bench["speedup_vs_rejax_td3_rounds"] is None
-    assert bench["command"] == "python benchmarks/run.py --smoke"
-    assert isinstance(bench["machine"], str) and "cores" in bench["machine"]
-    assert bench["machine_info"]["cores"] >= 1 and bench["machine_info"]["versions"]["jax"]
-    text = (tmp_path / "bench.md").read_text()
-    assert "## Summary" in text and "Memory per run" in text
-    assert bench["warm_speedup"] > 0
-    # the machine's compile speed beside every config's cold seconds
-    compile_cfg = next(iter(bench["sections"]["compile"]["configs"].values()))
-    assert compile_cfg["reference_runs"][0] > 0 and compile_cfg["cold_over_reference"] > 0
-    # the grid against its own ceiling, both measured in the run
-    assert bench["bare_update_limit_steps_per_s"] > 0 and bench["fraction_of_limit"] > 0
-    for name in ("env_throughput", "sweep_throughput", "flops", "memory", "compile_times",
-                 "step_profile"):
-        assert (tmp_path / f"{name}.json").exists() and (tmp_path / f"{name}.md").exists()
-
-
-@pytest.mark.bench
-def test_gpu_check_dry_run_writes_its_report(tmp_path):
-    # the GPU check's code path on the CPU (tiny configs): every section and verdict
-    env = {**os.environ, "CORERL_JAX_CACHE_DIR": str(tmp_path / "cache")}
-    env.pop("XLA_FLAGS", None)
-    r = subprocess.run([sys.executable, "benchmarks/gpu_check.py", "--dry-run", "--out",
-                        str(tmp_path)], cwd=ROOT, env=env, capture_output=True, text=True,
-                       timeout=900, check=False)
-    assert r.returncode == 0, r.stderr[-2000:]
-    text = (tmp_path / "gpu.md").read_text()
-    for heading in ("## 1. Agreement", "## 2. Throughput", "## 3. ETA", "## 4. Peak device"):
-        assert heading in text
-    assert "**Dry run**" in text and "Agree: **yes**" in text
-    got = json.loads((tmp_path / "gpu.json").read_text())
-    # CPU against CPU, same seeds: identical to the bit
-    assert all(v == 0.0 for v in got["compare"]["max_rel_diff"].values())
-    assert got["compare"]["starts_match_the_sweep"] and got["eta_seconds"] > 0
-    assert got["device"]["paper"]["estimate_bytes"] > 0
 
 
 def test_gpu_check_agreement_verdicts_can_fail():
