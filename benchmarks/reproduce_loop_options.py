@@ -15,8 +15,8 @@ original's options switched on over the default loop, to tell which one matters:
 ``time_limit: terminal``, ``noise_reset: never``, and the two boundaries together
 (``train_start: more_than_batch``, ``warmup_episodes: 51``). Writes
 ``ddpg_loop_options.md`` (every number computed from the results) and ``lambda.png`` per
-sweep as ``ddpg_loop_options_<name>_lambda.png``. ``--smoke``: every sweep at the tests'
-tiny sizes (``benchlib.smoke_sized``), seconds.
+sweep as ``ddpg_loop_options_<name>_lambda.png``. ``--smoke``: the sweeps at the tests'
+tiny sizes (``benchlib.smoke_sized``), one ablation, seconds.
 """
 
 from __future__ import annotations
@@ -141,7 +141,9 @@ def main(argv: list[str] | None = None) -> int:
     ranks = {n: f"{rank_of(r, 'adaptive')} of {len(r)}" for n, r in rows.items()}
     if not args.no_ablations:
         base = load(config_lib.load(CONFIGS["paper_budget"]))
-        for name, change in ABLATIONS.items():
+        # --smoke: the one ablation that sets both the learner's and the mixing section's
+        for name, change in ({"boundaries": ABLATIONS["boundaries"]} if args.smoke
+                             else ABLATIONS).items():
             mixing = {k: v for k, v in change.items() if k in MOVED_TO_MIXING}
             own = {k: v for k, v in change.items() if k not in mixing}
             cfg = config_lib.validate(dataclasses.replace(

@@ -7,8 +7,8 @@ with ``--host-devices 1`` and ``--host-devices N`` (N = cores), alternating, and
 ``meta.json``: the ratio justifies the default. (b) times one compiled chunk of the same
 grid at three buffer capacities in one process: if a buffer write copied the buffer,
 throughput would fall ~100x from 1e4 to 1e6. Compile time is reported apart. Writes
-``sweep_scaling.json`` and ``sweep_scaling.md``. ``--smoke``: the tests' tiny config, two
-small capacities and two episodes (seconds, to check the script; the numbers mean nothing).
+``sweep_scaling.json`` and ``sweep_scaling.md``. ``--smoke``: the tests' tiny config, one
+small capacity and two episodes (seconds, to check the script; the numbers mean nothing).
 """
 
 from __future__ import annotations
@@ -129,7 +129,7 @@ def main(argv=None) -> int:
     p.add_argument("--smoke", action="store_true", help="tiny sizes: checks the script")
     args = p.parse_args(argv)
     config, capacities, n_runs, episodes = (
-        (SMOKE_CONFIG, [1_000, 2_000], 2, 2) if args.smoke
+        (SMOKE_CONFIG, [1_000], 2, 2) if args.smoke
         else (CONFIG, [10_000, 100_000, 1_000_000], 7, 5))
     if args.smoke:
         args.episodes, args.repeats = min(args.episodes, 2), 1
