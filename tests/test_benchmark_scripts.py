@@ -230,7 +230,8 @@ SMOKES: dict[str, Smoke] = {
     "benchmarks/sweep_scaling.py": Smoke(_smoke(), ("sweep_scaling.json", "sweep_scaling.md")),
     "benchmarks/sweep_throughput.py": Smoke(
         _smoke(), ("sweep_throughput.json", "sweep_throughput.md"),
-        check=_says_skipped("rejax", "sweep_throughput.md")),
+        # --smoke runs no peer: their rows stay, with the reason
+        check=_check_contains("sweep_throughput.md", "rejax TD3", "not run in smoke mode")),
 }
 
 
