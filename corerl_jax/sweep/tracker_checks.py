@@ -9,6 +9,7 @@ MLflow sqlite file or a TensorBoard folder that cannot be written. W&B is not pr
 
 from __future__ import annotations
 
+import contextlib
 import http.client
 import os
 import urllib.error
@@ -59,8 +60,10 @@ def preflight(cfg, out_dir: Path | None) -> None:
 
 
 def check_writable(folder: Path, backend: str) -> None:
-    """``folder`` (made if missing) takes a file, and so does each folder already in it."""
+    """``folder`` takes a file, and so does each folder already in it. Folders made for
+    the probe are removed again: a refused sweep (a bad resume, say) leaves nothing."""
     probe = folder / f".write-probe-{os.getpid()}"
+    made = [p for p in (folder, *folder.parents) if not p.exists()]
     try:
         folder.mkdir(parents=True, exist_ok=True)
         probe.write_text("")
@@ -68,7 +71,11 @@ def check_writable(folder: Path, backend: str) -> None:
     except OSError as e:
         raise ConfigError(f"sweep.log: {backend} cannot write to {folder}"
                           f" ({e.strerror or e})") from None
-    for sub in folder.iterdir():
+    finally:
+        for p in made:  # deepest first
+            with contextlib.suppress(OSError):
+                p.rmdir()
+    for sub in folder.iterdir() if folder.is_dir() else ():
         if sub.is_dir() and not os.access(sub, os.W_OK | os.X_OK):
             raise ConfigError(f"sweep.log: {backend} cannot write to {sub} (permission"
                               " denied)")
