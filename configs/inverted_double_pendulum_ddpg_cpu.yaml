@@ -1,6 +1,6 @@
-# brax's inverted_double_pendulum through envs_jax.brax_adapter with an LQR prior synthesized
-# from the simulator (crude model 60% too large), CPU-sized like cartpole_ddpg_cpu.yaml:
-# 200-step episodes, 100 episodes, OU noise 0.03 on brax's [-1, 1] action.
+# brax's inverted_double_pendulum with an LQR prior from the simulator, CPU-sized: through
+# envs_jax.brax_adapter, the prior synthesized on a crude model 60% too large, sized like
+# cartpole_ddpg_cpu.yaml, 200-step episodes, 100 episodes, OU noise 0.03 on brax's [-1, 1] action.
 # benchmarks/reports/brax_tasks.md; why these choices: docs/configs.md.
 algo: ddpg
 env:

@@ -1,6 +1,6 @@
-# MuJoCo Playground's cartpole balance task (MJX; pip install -e ".[playground]") with an LQR
-# prior synthesized from the simulator (crude model 60% too large), CPU-sized like
-# cartpole_ddpg_cpu.yaml: 200-step episodes, 200 episodes, OU noise 0.03.
+# MuJoCo Playground's cartpole balance task (MJX) with an LQR prior from the simulator,
+# CPU-sized: needs pip install "corerl-jax[playground]", the prior synthesized on a crude
+# model 60% too large, sized like cartpole_ddpg_cpu.yaml, 200-step episodes, 200 episodes, OU noise 0.03.
 # benchmarks/reports/playground_tasks.md.
 algo: ddpg
 env:

@@ -1,7 +1,7 @@
-# racecar_ddpg.yaml on CG Speedway 1 itself (track g-track-1, read from TORCS' data: needs
-# the torcs-data package or TORCS_DATA_DIR) with TORCS' SCR car (envs_jax.racecar.SCR_CAR,
-# calibrated against a real SCR server, docs/torcs.md); 7143 steps of 21 ms per 150 s.
-# Sized for a GPU.
+# racecar_ddpg.yaml on TORCS' own CG Speedway 1, sized for a GPU: track g-track-1, read
+# from TORCS' data (needs the torcs-data package or TORCS_DATA_DIR), with TORCS' SCR car
+# (envs_jax.racecar.SCR_CAR, calibrated against a real SCR server, docs/torcs.md); 7143
+# steps of 21 ms per 150 s.
 algo: ddpg
 env:
   name: racecar

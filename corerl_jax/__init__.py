@@ -5,16 +5,38 @@
     res.results, res.summary  # pandas DataFrames of results.csv and summary.csv
 
 ``corerl_jax.load(out_dir)`` reads a finished or running sweep (:mod:`corerl_jax.api`).
+``config`` may name a packaged config (``corerl-sweep --list-configs``) instead of a path.
 Importing this package imports nothing else (no jax): names load on first use.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
+import re
+from pathlib import Path
 
 _API = ("run", "load", "Results")
 
-__all__ = list(_API)
+__all__ = [*_API, "__version__"]
+
+
+def _version() -> str:
+    """This code's version: a checkout's pyproject.toml (what the files are, even when an
+    older install's metadata is on the path), else the installed distribution's."""
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    if pyproject.is_file():
+        text = pyproject.read_text()
+        found = re.search(r'^version\s*=\s*"([^"]+)"', text, re.M)
+        if found and re.search(r'^name\s*=\s*"corerl-jax"', text, re.M):
+            return found.group(1)
+    try:
+        return importlib.metadata.version("corerl-jax")
+    except importlib.metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+__version__ = _version()
 
 
 def __getattr__(name: str):

@@ -62,7 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m corerl_jax.sweep",
         description="Run a seeds x lambda CORE-RL sweep as one compiled program.",
     )
-    p.add_argument("config", help="YAML config (see configs/)")
+    p.add_argument("config", nargs="?",
+                   help="a YAML config's path, or a packaged config's name (--list-configs)")
+    info = p.add_argument_group("the packaged configs and the version (then exit)")
+    info.add_argument("--list-configs", action="store_true",
+                      help="list the packaged configs' names, each with its purpose")
+    info.add_argument("--show-config", metavar="NAME",
+                      help="print a config to copy and edit (--show-config NAME > my.yaml);"
+                      " what it needs from outside the package goes to stderr")
+    info.add_argument("--version", action="version", version=f"corerl-jax {_version()}")
     p.add_argument("--seeds", type=int, help="seeds per variant (sweep.seeds)")
     p.add_argument("--lams", type=_parse_lams, help="fixed lambdas, e.g. 0,1,2,4,8 (sweep.lams)")
     ad = p.add_mutually_exclusive_group()
@@ -116,6 +124,33 @@ def build_parser() -> argparse.ArgumentParser:
     dist.add_argument("--num-processes", type=int, help="number of processes")
     dist.add_argument("--process-id", type=int, help="this process's index, 0..N-1")
     return p
+
+
+def _version() -> str:
+    import corerl_jax
+
+    return corerl_jax.__version__
+
+
+def config_info(args: argparse.Namespace) -> int | None:
+    """``--list-configs`` / ``--show-config``: print and return the exit status (None: run
+    the sweep). Neither imports jax."""
+    from corerl_jax import configs
+
+    if args.list_configs:
+        print(configs.listing(), end="")
+        return 0
+    if args.show_config:
+        try:
+            text, needs = configs.show(args.show_config)
+        except ConfigError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        print(text, end="")
+        for need in needs:
+            print(f"note: {args.show_config} needs {need}", file=sys.stderr)
+        return 0
+    return None
 
 
 def start_distributed(args: argparse.Namespace) -> None:
@@ -244,7 +279,12 @@ def main(argv: list[str] | None = None) -> int:
     """
     argv = sys.argv[1:] if argv is None else argv
     prepare_process(argv)
-    args = build_parser().parse_args(argv)  # --help and usage errors exit here
+    parser = build_parser()
+    args = parser.parse_args(argv)  # --help, --version and usage errors exit here
+    if (status := config_info(args)) is not None:
+        return status
+    if args.config is None:
+        parser.error("the config (a path or a packaged config's name) is required")
     import jax
 
     from corerl_jax import checkpoint, stats, sweep

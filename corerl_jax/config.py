@@ -355,10 +355,11 @@ def from_dict(data: dict) -> Config:
 
 
 def load(path: str | Path) -> Config:
-    """Read a YAML config file; errors name the file and the field."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
+    """Read a YAML config file, or the packaged config of that name (``cartpole_ddpg_cpu``,
+    :mod:`corerl_jax.configs`; an existing path wins); errors name the file and the field."""
+    from corerl_jax import configs
+
+    path = configs.find(path)
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:

@@ -272,8 +272,9 @@ class CarFollowingEnv(PureEnv):
     """brax ``Env`` of the car-following task.
 
     ``CarFollowingEnv(data="generated", follower="replay", random_push=True, data_seed=0,
-    driving="both", **param_overrides)`` loads the episodes (see
-    :func:`envs_jax.car_data.load_episodes`; ``driving`` picks human, ACC or both OpenACC files)
+    driving="both", data_path=None, **param_overrides)`` loads the episodes (see
+    :func:`envs_jax.car_data.load_episodes`; ``driving`` picks human, ACC or both OpenACC
+    files; ``data_path`` is the folder of ``data: openacc`` or ``mat`` without a PATH)
     and keeps what the source reported as ``data_report``; ``CarFollowingEnv(params=p)``
     wraps given params (``data_report`` is then ``None``).
     """
@@ -288,7 +289,7 @@ class CarFollowingEnv(PureEnv):
 
     def __init__(self, params: Params | None = None, *, data: str = "generated",
                  follower: str = "replay", random_push: bool = True, data_seed: int = 0,
-                 driving: str = "both", **overrides: float):
+                 driving: str = "both", data_path: str | None = None, **overrides: float):
         self.data_report = None
         if params is None:
             if isinstance(data_seed, bool) or not isinstance(data_seed, int) or data_seed < 0:
@@ -299,7 +300,7 @@ class CarFollowingEnv(PureEnv):
                                  f" {list(FOLLOWERS)}, got {follower!r}")
             try:
                 episodes, self.data_report = car_data.load_episodes(
-                    data, seed=data_seed, driving=driving)
+                    data, seed=data_seed, driving=driving, data_path=data_path)
             except ValueError as e:
                 raise ValueError(f"car_following: {e}") from None
             params = make_params(episodes, follower=follower, random_push=random_push,

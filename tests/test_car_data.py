@@ -389,7 +389,7 @@ def test_mat_round_trip_and_errors(tmp_path, small_generated):
 
 
 def test_data_string_errors():
-    for bad in ("generate", "openacc", "mat:", "csv:x.csv", 3):
+    for bad in ("generate", "openacc:", "mat:", "csv:x.csv", 3):
         with pytest.raises(ValueError, match=r"data: expected one of \['generated', "):
             cd.load_episodes(bad)
     with pytest.raises(ValueError, match=r"driving: 'human' selects OpenACC files"):
@@ -459,3 +459,20 @@ def test_a_sweep_prints_the_data_report_first_and_keeps_it_in_meta(tmp_path):
     (file_report,) = meta["data_report"]["file_reports"]
     assert file_report["truncated"].startswith("line 686: ") and file_report["kept"] == 8
     assert meta["data_report"]["dropped"]["time_gap"] == 2
+
+
+def test_data_path_or_the_environment_names_the_files_of_a_config(tmp_path, monkeypatch):
+    monkeypatch.delenv(cd.OPENACC_ENV, raising=False)
+    assert cd.data_source("openacc", str(tmp_path)) == f"openacc:{tmp_path}"
+    assert cd.data_source("mat", "x.mat") == "mat:x.mat"
+    assert cd.data_source("generated") == "generated"
+    with pytest.raises(ValueError, match=f"data_path or {cd.OPENACC_ENV}"):
+        cd.data_source("openacc")
+    with pytest.raises(ValueError, match="only for data: openacc or data: mat"):
+        cd.data_source("openacc:elsewhere", str(tmp_path))
+    monkeypatch.setenv(cd.OPENACC_ENV, str(tmp_path))
+    assert cd.data_source("openacc") == f"openacc:{tmp_path}"
+    assert cd.data_source("openacc", "given") == "openacc:given"  # the config's path wins
+    cd.write_openacc_fixture(tmp_path / "fixture.csv")
+    env = envs_jax.make("car_following", data="openacc")
+    assert env.n_data_episodes > 0 and env.data_report.source == f"openacc:{tmp_path}"

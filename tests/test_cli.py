@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+import corerl_jax
+
 ROOT = Path(__file__).resolve().parents[1]
 TINY = "tests/configs/tiny.yaml"
 
@@ -57,7 +59,9 @@ def test_console_script_and_module_give_the_same_devices_and_results(tmp_path):
         assert res.returncode == 0, res.stderr[-2000:]
         assert "Assume version compatibility" not in res.stderr  # XLA's C++ log is off
         outs[name] = out
-    devices = [json.loads((o / "meta.json").read_text())["device"] for o in outs.values()]
+    metas = [json.loads((o / "meta.json").read_text()) for o in outs.values()]
+    devices = [m["device"] for m in metas]
+    assert [m["corerl_jax_version"] for m in metas] == [corerl_jax.__version__] * 2
     assert devices[0] == devices[1] and devices[0]["used"] == min(2, os.cpu_count())
     assert ((outs["module"] / "results.csv").read_bytes()
             == (outs["script"] / "results.csv").read_bytes())
