@@ -14,11 +14,15 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import re
+import typing
 from pathlib import Path
+
+if typing.TYPE_CHECKING:  # for type checkers and the API reference; loaded lazily below
+    from corerl_jax.api import Results, load, run
 
 _API = ("run", "load", "Results")
 
-__all__ = [*_API, "__version__"]
+__all__ = ["Results", "__version__", "load", "run"]  # _API and the version
 
 
 def _version() -> str:

@@ -126,10 +126,16 @@ def run(config, *, out: str | os.PathLike | None = None, resume: bool = False,
     """Run a sweep and write its outputs, as ``python -m corerl_jax.sweep`` does.
 
     Args:
-      config: a YAML path, a dict (the YAML's mapping) or a :class:`~corerl_jax.config.Config`.
+      config: a YAML path, a packaged config's name (``"cartpole_ddpg_cpu"``; a path
+        wins), a dict (the YAML's mapping) or a :class:`~corerl_jax.config.Config`.
       out: the output folder (default: a new temporary folder, kept).
-      resume, overwrite, figures, progress, compile_cache: as the CLI's flags.
-      overrides: the CLI's names: ``seeds``, ``lams`` (a sequence), ``adaptive``,
+      resume: continue the sweep in ``out`` from its newest checkpoint (``--resume``).
+      overwrite: replace the results already in ``out`` (``--overwrite``).
+      figures: draw the PNG figures (``--no-figures``: False).
+      progress: show a progress bar (``--no-progress``: False).
+      compile_cache: use the persistent XLA cache (``--no-compile-cache``: False).
+      log: where the sweep's messages go (a function of one string).
+      **overrides: the CLI's names: ``seeds``, ``lams`` (a sequence), ``adaptive``,
         ``episodes``, ``seed``, ``chunk_episodes``, ``grid`` (``{key: values}``) and ``log``
         (``"tensorboard,mlflow"`` or a sequence).
 

@@ -304,6 +304,13 @@ def replace_block(text: str, name: str, body: str) -> str:
     return pattern.sub(lambda m: m.group(1) + body.rstrip("\n") + "\n" + m.group(3), text)
 
 
+def read_block(text: str, name: str) -> str | None:
+    """The lines between ``<!-- name ... -->`` and ``<!-- /name -->`` (the docs site's hook
+    includes the README's tables with it), or None."""
+    m = re.search(rf"<!-- {name}\b[^>]*-->\n(.*?)<!-- /{name} -->", text, re.S)
+    return m.group(1) if m else None
+
+
 def render(text: str, blocks: dict[str, str]) -> str:
     for name, body in blocks.items():
         text = replace_block(text, name, body)
