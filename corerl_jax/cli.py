@@ -127,9 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _version() -> str:
-    import corerl_jax
+    from corerl_jax.version import __version__
 
-    return corerl_jax.__version__
+    return __version__
 
 
 def config_info(args: argparse.Namespace) -> int | None:

@@ -56,8 +56,8 @@ from pathlib import Path
 
 import jax
 
-import corerl_jax
 from corerl_jax import compile_cache
+from corerl_jax import version as version_lib
 from corerl_jax.fingerprint import (
     PACKAGES,
     UncacheableError,
@@ -116,7 +116,7 @@ def program_key(name: str, args, *, context) -> str:
              for x in leaves]
     h = hashlib.sha256()
     h.update(json.dumps({"format": FORMAT, "name": name, "source": source_digest(),
-                         "version": corerl_jax.__version__,
+                         "version": version_lib.__version__,
                          "libraries": library_versions(), "jax": jax_settings(),
                          "treedef": str(treedef), "avals": avals,
                          "devices": device_models(),

@@ -26,53 +26,23 @@
 # %% [markdown]
 # ## Set-up
 #
-# **In Colab** (or any fresh runtime): the package is installed from a checkout of this
-# repository. Put one in the runtime's working directory first, e.g. in a new cell
-#
-#     !git clone <URL of your copy of the corerl-jax repository> corerl-jax
-#
-# (or upload a zip of the repository and `!unzip` it), then run the cell below. It finds
-# the checkout (the working directory, a folder above it, or a folder just below it) and
-# runs `pip install -e` on it; on a GPU runtime it installs the CUDA build of jax
-# (`pip install -e ".[cuda]"`). For a GPU pick *Runtime → Change runtime type* first.
-#
-# **Locally**, after the README's `pip install -e ".[dev]"`, the cell does nothing except
-# find the repository (the configs are read from its `configs/` folder).
+# **In Colab** (or any fresh runtime) the cell below installs the package by name from
+# PyPI, `pip install corerl-jax`, with every config inside it: the notebook needs
+# nothing else from the repository. Where `corerl_jax` is importable already (after the
+# README's set-up) it installs nothing. On a GPU runtime (*Runtime → Change runtime
+# type*) install `"corerl-jax[cuda]"` instead, before the first run.
 
 # %%
-# Install corerl-jax from a checkout when it is not importable (Colab); locally a no-op.
+# Install corerl-jax by name where it is not importable (Colab); elsewhere a no-op.
 import importlib.util
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-
-def find_repo_root():
-    """The corerl-jax checkout: the working directory, a folder above it, or one below."""
-    here = Path.cwd().resolve()
-    below = sorted(p for p in here.iterdir() if p.is_dir() and not p.name.startswith("."))
-    for d in [here, *here.parents, *below]:
-        if (d / "pyproject.toml").is_file() and (d / "corerl_jax").is_dir():
-            return d
-    return None
-
-
-ROOT = find_repo_root()
-IN_COLAB = "google.colab" in sys.modules
 if importlib.util.find_spec("corerl_jax") is None:
-    if ROOT is None:
-        raise RuntimeError("corerl_jax is not installed and no checkout of the repository"
-                           " was found here: clone it first (see the note above)")
-    extra = "[cuda]" if shutil.which("nvidia-smi") else ""
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "-e", f"{ROOT}{extra}"],
-                   check=True)
-    sys.path.insert(0, str(ROOT))  # this kernel started before the install
-if ROOT is None:
-    raise RuntimeError("the notebooks read configs/ from a checkout of the repository;"
-                       " none was found above or below the working directory")
-print(f"repository: {ROOT.name}/ (Colab: {IN_COLAB})")
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "corerl-jax"], check=True)
+IN_COLAB = "google.colab" in sys.modules
 
 # %%
 FAST = True  # True: tiny grids, a few minutes on a 2-core CPU. False: paper scale (GPU).
@@ -81,12 +51,12 @@ FAST = True  # True: tiny grids, a few minutes on a 2-core CPU. False: paper sca
 # `FAST = True` shrinks every run (fewer seeds, λ values and episodes, as each cell says)
 # so that the whole notebook runs top to bottom on a 2-core CPU in a few minutes; the
 # curves are then short and noisy, and the markdown says what to expect at paper scale.
-# `FAST = False` uses the paper-settings configs of `configs/` unchanged: hours on a CPU,
+# `FAST = False` uses the paper-settings configs unchanged (`corerl-sweep --list-configs`): hours on a CPU,
 # minutes to an hour on one GPU.
 
 # %%
 # One XLA device per CPU core (must run before jax is imported; no effect on a GPU),
-# then the imports. Outputs go to runs/notebooks/02_lambda_tradeoff/ in the repository
+# then the imports. Outputs go to runs/notebooks/02_lambda_tradeoff/ in the working directory
 # (or to $CORERL_NOTEBOOK_OUT/02_lambda_tradeoff/ when that is set, as the tests do).
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -102,7 +72,7 @@ from IPython.display import Image, Markdown, display
 import corerl_jax
 from corerl_jax import config, results, stats
 
-OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "02_lambda_tradeoff"
+OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or "runs/notebooks") / "02_lambda_tradeoff"
 OUT.mkdir(parents=True, exist_ok=True)
 # %matplotlib inline
 print(jax.devices())
@@ -155,12 +125,12 @@ def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, withou
 
 # %%
 if FAST:
-    ddpg_cfg = config.load(ROOT / "configs" / "cartpole_ddpg_cpu.yaml")
+    ddpg_cfg = config.load("cartpole_ddpg_cpu")
     ddpg_cfg = dataclasses.replace(
         ddpg_cfg, sweep=dataclasses.replace(ddpg_cfg.sweep, seeds=3, lams=(0.0, 2.0, 8.0),
                                             episodes=150, chunk_episodes=25))
 else:
-    ddpg_cfg = config.load(ROOT / "configs" / "cartpole_ddpg.yaml")
+    ddpg_cfg = config.load("cartpole_ddpg")
 ddpg = run_sweep(ddpg_cfg, OUT / "ddpg")
 
 # %% [markdown]
@@ -222,12 +192,12 @@ plt.show()
 onpolicy = {}
 for algo in ("ppo", "trpo"):
     if FAST:
-        c = config.load(ROOT / "configs" / f"cartpole_{algo}_cpu.yaml")
+        c = config.load(f"cartpole_{algo}_cpu")
         c = dataclasses.replace(
             c, sweep=dataclasses.replace(c.sweep, seeds=2, lams=(0.0, 2.0, 8.0),
                                          episodes=600, chunk_episodes=200))
     else:
-        c = config.load(ROOT / "configs" / f"cartpole_{algo}.yaml")
+        c = config.load(f"cartpole_{algo}")
     onpolicy[algo] = run_sweep(c, OUT / algo)
 
 # %% [markdown]

@@ -104,5 +104,5 @@ def test_the_version_is_in_the_program_key(monkeypatch, tmp_path):
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))  # its own installation secret
     args, ctx = (np.zeros(3, np.float32),), {"v": 1}
     key = program_cache.program_key("chunk", args, context=ctx)
-    monkeypatch.setattr(corerl_jax, "__version__", "99.0")
+    monkeypatch.setattr(corerl_jax.version, "__version__", "99.0")
     assert program_cache.program_key("chunk", args, context=ctx) != key

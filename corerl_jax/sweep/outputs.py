@@ -11,8 +11,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-import corerl_jax
 from corerl_jax import config as config_lib
+from corerl_jax import version as version_lib
 from corerl_jax.sweep.rows import result_columns
 from corerl_jax.sweep.runner import SweepOutput
 
@@ -64,7 +64,7 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
         "host": {"machine": platform.machine(), "processor": platform.processor(),
                  "cores": os.cpu_count()},
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        "corerl_jax_version": corerl_jax.__version__,  # also with no git checkout
+        "corerl_jax_version": version_lib.__version__,  # also with no git checkout
         "git_commit": _git_commit(),
         "config": config_lib.to_dict(out.cfg),
         "argv": argv,
