@@ -218,17 +218,22 @@ def run(config, *, out: str | os.PathLike | None = None, resume: bool = False,
     """Run a sweep and write its outputs, as ``python -m corerl_jax.sweep`` does.
 
     Args:
-      config: a YAML path, a dict (the YAML's mapping) or a :class:`~corerl_jax.config.Config`.
+      config: a YAML path, a packaged config's name (``"cartpole_ddpg_cpu"``; a path
+        wins), a dict (the YAML's mapping) or a :class:`~corerl_jax.config.Config`.
       out: the output folder; default ``runs/<name>`` under the current folder (``<name>``:
-        the YAML file's stem, else ``<env>_<algo>``), the same folder on every call, so
-        a second call there needs ``resume`` or ``overwrite``, as the CLI.
-      resume, overwrite, figures, progress, compile_cache: as the CLI's flags.
+        the config's name or YAML stem, else ``<env>_<algo>``), the same folder on every
+        call, so a second call there needs ``resume`` or ``overwrite``, as the CLI.
+      resume: continue the sweep in ``out`` from its newest checkpoint.
+      overwrite: replace the study already in ``out``.
+      figures: draw the PNG figures.
+      progress: show a progress bar.
+      compile_cache: use the persistent XLA cache and the program cache.
       print_fn: called with each message line (default ``print``).
-      overrides: every override flag of the CLI (``cli.OVERRIDES``): ``seeds``, ``lams`` (a
-        sequence), ``adaptive``, ``grid`` (``{key: values}``), ``log`` (trackers,
-        ``"tensorboard,mlflow"`` or a sequence), ``episodes``, ``seed``, ``chunk_episodes``,
-        ``checkpoint_every``, ``checkpoint_minutes`` and ``host_devices`` (CPU: set once
-        per process, before jax is first imported).
+      **overrides: every override flag of the CLI (``cli.OVERRIDES``): ``seeds``, ``lams``
+        (a sequence), ``adaptive``, ``grid`` (``{key: values}``), ``log`` (trackers,
+        ``"tensorboard,mlflow"`` or a sequence), ``episodes``, ``seed``,
+        ``chunk_episodes``, ``checkpoint_every``, ``checkpoint_minutes`` and
+        ``host_devices`` (CPU: set once per process, before jax is first imported).
 
     Raises:
       ConfigError: a bad config or override, or an output folder that holds a sweep

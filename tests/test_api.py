@@ -28,7 +28,7 @@ RUN_OPTIONS = {"out": "out", "resume": "resume", "overwrite": "overwrite",
 # what only a command line does: importing a module (a script imports it itself) and
 # starting several processes (jax.distributed, docs/scale.md)
 CLI_ONLY = {"config", "help", "imports", "distributed", "coordinator", "num_processes",
-            "process_id"}
+            "process_id", "list_configs", "show_config", "version"}
 # one value per override and the sweep field it must set
 VALUES = {"seeds": (3, 3), "lams": ([0, 8], (0.0, 8.0)), "adaptive": (False, False),
           "grid": ({"ddpg.actor_lr": [1e-4, 1e-3]}, None), "log": ("tensorboard", ("tensorboard",)),
