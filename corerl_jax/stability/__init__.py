@@ -20,83 +20,62 @@ holds for the true plant, on the cartpole and on any env with a linear prior.
 * :mod:`~corerl_jax.stability.cli`: ``python -m corerl_jax.stability``.
 
 See ``docs/stability.md``. The names below are the package's public API (the former
-``corerl_jax/stability.py`` module's names, unchanged, plus the robust ones).
+``corerl_jax/stability.py`` module's names, unchanged, plus the robust ones). Importing the
+package imports no jax: each name loads its module on first use, so that ``python -m
+corerl_jax.stability`` can set XLA's log level before jax starts (``__main__``).
 """
 
-from corerl_jax.stability.cli import main
-from corerl_jax.stability.common import DEFAULT_BOX, DEFAULT_LAMS, STATE_NAMES
-from corerl_jax.stability.figures import (
-    certificate_on_data,
-    plot_certified_sets,
-    plot_stability,
-    plot_sweep,
-    replay_rows,
-    stability_summary,
-    visited_states,
-)
-from corerl_jax.stability.model_error import (
-    ModelErrorEstimate,
-    cartpole_model_error,
-    estimate_sup_norm,
-    model_error_fn,
-    prior_trajectory_model_error,
-)
-from corerl_jax.stability.paper import (
-    StabilityConstants,
-    StabilityResult,
-    c_pi_from_action_bounds,
-    cartpole_design,
-    cartpole_stability,
-    continuous_level,
-    continuous_radius,
-    coordinate_bounds,
-    deviation_bound,
-    discrete_radius,
-    hinf_q_tilde,
-    invariant_level,
-    lyapunov_difference,
-    stability_constants,
-    stability_region,
-)
-from corerl_jax.stability.robust import RobustCertificate, RobustResult, cartpole_robust
-from corerl_jax.stability.zonotope import CellSet, ZonotopeCertificate, certify_cells
+from __future__ import annotations
 
-__all__ = [
-    "DEFAULT_BOX",
-    "DEFAULT_LAMS",
-    "STATE_NAMES",
-    "CellSet",
-    "ModelErrorEstimate",
-    "RobustCertificate",
-    "RobustResult",
-    "StabilityConstants",
-    "StabilityResult",
-    "ZonotopeCertificate",
-    "c_pi_from_action_bounds",
-    "cartpole_design",
-    "cartpole_model_error",
-    "cartpole_robust",
-    "cartpole_stability",
-    "certificate_on_data",
-    "certify_cells",
-    "continuous_level",
-    "continuous_radius",
-    "coordinate_bounds",
-    "deviation_bound",
-    "discrete_radius",
-    "estimate_sup_norm",
-    "hinf_q_tilde",
-    "invariant_level",
-    "lyapunov_difference",
-    "main",
-    "model_error_fn",
-    "plot_certified_sets",
-    "plot_stability",
-    "plot_sweep",
-    "prior_trajectory_model_error",
-    "replay_rows",
-    "stability_constants",
-    "stability_region",
-    "stability_summary",
-    "visited_states",
-]
+import importlib
+
+# public name -> the submodule that defines it
+_MODULES = {
+    "main": "cli",
+    "DEFAULT_BOX": "common",
+    "DEFAULT_LAMS": "common",
+    "STATE_NAMES": "common",
+    "certificate_on_data": "figures",
+    "plot_certified_sets": "figures",
+    "plot_stability": "figures",
+    "plot_sweep": "figures",
+    "replay_rows": "figures",
+    "stability_summary": "figures",
+    "visited_states": "figures",
+    "ModelErrorEstimate": "model_error",
+    "cartpole_model_error": "model_error",
+    "estimate_sup_norm": "model_error",
+    "model_error_fn": "model_error",
+    "prior_trajectory_model_error": "model_error",
+    "StabilityConstants": "paper",
+    "StabilityResult": "paper",
+    "c_pi_from_action_bounds": "paper",
+    "cartpole_design": "paper",
+    "cartpole_stability": "paper",
+    "continuous_level": "paper",
+    "continuous_radius": "paper",
+    "coordinate_bounds": "paper",
+    "deviation_bound": "paper",
+    "discrete_radius": "paper",
+    "hinf_q_tilde": "paper",
+    "invariant_level": "paper",
+    "lyapunov_difference": "paper",
+    "stability_constants": "paper",
+    "stability_region": "paper",
+    "RobustCertificate": "robust",
+    "RobustResult": "robust",
+    "cartpole_robust": "robust",
+    "CellSet": "zonotope",
+    "ZonotopeCertificate": "zonotope",
+    "certify_cells": "zonotope",
+}
+
+__all__ = sorted(_MODULES)
+
+
+def __getattr__(name: str):
+    if name in _MODULES:
+        value = getattr(importlib.import_module(f"{__name__}.{_MODULES[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -3,17 +3,20 @@
 The construction of ``stability.zonotope`` without the cartpole's closed-form LPV model:
 the plant family ``t in [0, 1]`` (true simulator to the prior's design model) is cut into
 ``n_cells`` intervals, and each cell j gets a zonotope ``S_j`` such that for every plant of
-the cell, every learner action within the action bounds and the prior's saturation, a
-state in ``x* + S_j`` stays there under the mixed, clipped action on the simulator.
+the cell and every learner action within the env's action bounds (the learner's authority,
+``SimSystem.learner_low/high``; the prior saturates at its own bounds), a state in
+``x* + S_j`` stays there under the mixed action, clipped to the env's bounds, on the
+simulator.
 
 Per cell, about the middle plant ``m`` linearized at ``(x*, u0)``:
 
 * nominal loop ``A0 = A_m + kappa B_m K``, ``kappa = lam / (1 + lam)``;
 * disturbance ``W`` = ``B_m`` times the learner's share ``w = (u_rl - u0)/(1 + lam)``,
-  ``kappa`` times the prior's dead zone and observation remainder and the simulator's
-  remainder along ``B_m``, plus a box with the rest of that remainder per coordinate
-  (``SimSystem.remainder_max``, sampled over the set's bounding box, the actions the mix
-  can take and the cell's plants);
+  ``kappa`` times the prior's dead zone and observation remainder, the dead zone of the
+  mix's clip to the env's bounds (zero unless the prior saturates beyond them) and the
+  simulator's remainder along ``B_m``, plus a box with the rest of that remainder per
+  coordinate (``SimSystem.remainder_max``, sampled over the set's bounding box, the actions
+  the mix can take and the cell's plants);
 * ``S = (1 - alpha)^-1 sum_{i<s} A0^i W`` (Rakovic et al. 2005), invariant when
   ``A0^s W`` lies in ``alpha W``, at the fixed point of the amplitudes (the set is linear
   in them, the remainder grows with the set), inflated and re-checked on twice the samples
@@ -31,7 +34,8 @@ import numpy as np
 from corerl_jax.stability.system import SimSystem, unit_samples
 from corerl_jax.stability.zonotope import CellsCertificate, CellSet
 
-__all__ = ["DEFAULT_CELLS", "SystemCertificate", "certify_system"]
+__all__ = ["DEFAULT_CELLS", "SystemCertificate", "certify_system", "learner_share",
+           "overpowered"]
 
 DEFAULT_CELLS = 8
 PLANTS = (3, 5)  # plants per cell in the fixed point and in the re-check
@@ -61,6 +65,27 @@ class SystemCertificate(CellsCertificate):
         return None if not self.certified else self.bounds.tolist()
 
 
+def overpowered(sys_: SimSystem, lam: float) -> str:
+    """Why the learner outweighs the saturated prior at ``lam``, or ``""``: pushing at an
+    end of its bounds, its share ``(u_rl - u0)/(1 + lam)`` is larger than the prior's
+    largest counter-action ``lam/(1 + lam) (u - u0)`` within the prior's own bounds. A
+    constant push then moves the mix off ``u0`` for good, and a plant whose equilibrium
+    needs ``u0`` (an integrator: a cart, a joint) drifts out of any bounded set."""
+    kappa = lam / (1.0 + lam)
+    fb, u0 = sys_.feedback, sys_.u_eq
+    for i in range(sys_.m):
+        for push, counter in ((sys_.learner_high[i] - u0[i], u0[i] - fb.low[i]),
+                              (u0[i] - sys_.learner_low[i], fb.high[i] - u0[i])):
+            if push / (1.0 + lam) > kappa * counter:
+                return (f"the learner can overpower the prior at lambda = {lam:g}: its share"
+                        f" (u_rl - u0)/(1 + lam) reaches {push / (1.0 + lam):.4g} within the"
+                        f" env's action bounds [{sys_.learner_low[i]:g},"
+                        f" {sys_.learner_high[i]:g}], the saturated prior's"
+                        f" lam/(1 + lam) (u - u0) at most {kappa * counter:.4g} (its bounds"
+                        f" [{fb.low[i]:g}, {fb.high[i]:g}]), so the disturbance bounds diverge")
+    return ""
+
+
 def _orbit_sums(A0, G, dirs):
     """``steps`` until ``A0^s`` is negligible, ``H[k, d] = sum_i |dirs_d A0^i G_k| /
     (1 - alpha)`` and ``A0^steps``."""
@@ -75,11 +100,24 @@ def _orbit_sums(A0, G, dirs):
     return steps, H / (1.0 - ALPHA), M
 
 
+def learner_share(sys_: SimSystem, lam: float) -> np.ndarray:
+    """The largest ``|w| = |u_rl - u0| / (1 + lam)`` ``[m]``, ``u_rl`` within the learner's
+    authority (the env's action bounds)."""
+    return np.maximum(sys_.learner_high - sys_.u_eq, sys_.u_eq - sys_.learner_low) / (1.0 + lam)
+
+
+def _mix_bound(sys_: SimSystem, kappa, w_max, Y, r):
+    """``F >= |mix - u0|`` before the clip ``[C, m]`` (the prior's part up to its wider
+    side), and the clip's limits: ``lo``, ``hi`` (``[m]``, about ``u0``)."""
+    fb = sys_.feedback
+    p_max = np.maximum(fb.high - sys_.u_eq, sys_.u_eq - fb.low)
+    F = kappa * np.minimum(p_max, Y + r) + w_max
+    return F, sys_.learner_low - sys_.u_eq, sys_.learner_high - sys_.u_eq
+
+
 def _action_range(sys_: SimSystem, kappa, w_max, Y, r):
-    """The deviations ``a - u0`` the mix can take: ``[C, m]`` low and high."""
-    lo, hi = sys_.feedback.low - sys_.u_eq, sys_.feedback.high - sys_.u_eq
-    u_lim = np.minimum(hi, -lo)
-    F = kappa * np.minimum(u_lim, Y + r) + w_max
+    """The deviations ``a - u0`` the clipped mix can take: ``[C, m]`` low and high."""
+    F, lo, hi = _mix_bound(sys_, kappa, w_max, Y, r)
     return np.maximum(lo, -F), np.minimum(hi, F)
 
 
@@ -97,8 +135,10 @@ def _needed(sys_, cells, a, kappa, w_max, dens, seed):
     dU = lo[:, None] + (uu[None] + 1.0) / 2.0 * (hi - lo)[:, None]
     c, e, finite = sys_.remainder_max(cells["params"][dens], cells["A"], cells["B"], dX, dU)
     u_lim = np.minimum(sys_.feedback.high - sys_.u_eq, sys_.u_eq - sys_.feedback.low)
-    q = np.maximum(0.0, Y + r - u_lim) + r
-    need = np.hstack([w_max + kappa * q + c, np.maximum(e, DELTA)])
+    q = np.maximum(0.0, Y + r - u_lim) + r  # the prior's dead zone and observation remainder
+    F, clo, chi = _mix_bound(sys_, kappa, w_max, Y, r)
+    clip = np.maximum(0.0, F - np.minimum(chi, -clo))  # the dead zone of the mix's clip
+    need = np.hstack([w_max + kappa * q + clip + c, np.maximum(e, DELTA)])
     return b, need, finite
 
 
@@ -141,8 +181,7 @@ def certify_system(sys_: SimSystem, lam: float, *, n_cells: int = DEFAULT_CELLS,
     if cells is None:
         return fail(why)
     kappa = lam / (1.0 + lam)
-    lo, hi = sys_.feedback.low - sys_.u_eq, sys_.feedback.high - sys_.u_eq
-    w_max = np.maximum(hi, -lo) / (1.0 + lam)
+    w_max = learner_share(sys_, lam)
     C, n, m = len(cells["ta"]), sys_.n, sys_.m
     a = np.hstack([np.tile(w_max, (C, 1)), np.full((C, n), DELTA)])
     b0 = None
@@ -150,13 +189,15 @@ def certify_system(sys_: SimSystem, lam: float, *, n_cells: int = DEFAULT_CELLS,
         b, new, finite = _needed(sys_, cells, a, kappa, w_max, 0, seed)
         b0 = b if b0 is None else b0
         if not (finite.all() and np.isfinite(b).all()) or (b > GROWTH * b0 + 1e-12).any():
-            return fail("the disturbance bounds diverge: the learner's share is too large"
-                        " for the prior (or the simulator leaves its valid range)")
+            return fail(overpowered(sys_, lam) or "the disturbance bounds diverge: the"
+                        " learner's share is too large for the prior (or the simulator leaves"
+                        " its valid range)")
         if (new <= a * (1.0 + RTOL)).all():  # what the set needs, it has: a fixed point
             break
         a = np.maximum(new, a)  # monotone: the bounds only grow (float32 noise would cycle)
     else:
-        return fail(f"the disturbance bounds did not converge in {ITERS} iterations")
+        return fail(overpowered(sys_, lam)
+                    or f"the disturbance bounds did not converge in {ITERS} iterations")
     # margins: the learner's share is exact; what was sampled gets INFLATE[1]
     a = np.hstack([w_max * INFLATE[0] + (a[:, :m] - w_max) * INFLATE[1], a[:, m:] * INFLATE[1]])
     b, need, finite = _needed(sys_, cells, a, kappa, w_max, 1, seed + 7)

@@ -36,15 +36,18 @@ def _build_parser() -> argparse.ArgumentParser:
                     "the paper's Theorem-2 region S_st (--method paper, with a discrete-time "
                     "counterpart) or a robust LMI invariant set for the plants between the "
                     "crude model and the true cartpole, attacked by an adversary "
-                    "(--method robust).")
-    ap.add_argument("--method", default="paper", help="'paper' (default) or 'robust'")
+                    "(--method robust); with --config, the robust certificate of a sweep "
+                    "config's own env and linear prior.")
+    ap.add_argument("--method", default=None, help="'paper' (default) or 'robust'; with"
+                    " --config only 'robust' (the default there)")
     ap.add_argument("--plants", default="segment", help="robust: 'segment' (true to crude "
                     "model, default) or 'true' (the true cartpole only)")
     ap.add_argument("--no-adversary", action="store_true",
                     help="robust: skip the adversary (theta_adversarial is null)")
-    ap.add_argument("--config", default=None, help="robust: a sweep config (YAML); its env and"
-                    " prior (registered names or import paths) are certified instead of the"
-                    " cartpole's, for any linear state-feedback prior (corerl_jax/priors/"
+    ap.add_argument("--config", default=None, help="a sweep config (YAML); its env and prior"
+                    " (registered names or import paths) are certified by the robust method"
+                    " instead of the cartpole's, for any linear state-feedback prior, against"
+                    " a learner within the env's action bounds (corerl_jax/priors/"
                     "feedback.py; docs/stability.md)")
     ap.add_argument("--cells", type=int, default=None, help="--config: cells of the plant"
                     " family (default 8)")
@@ -166,15 +169,22 @@ def run_robust(lams, plants: str = "segment", adversary: bool = True):
                                ellipsoid_adversary=tuple(ell_reports))
 
 
+def _refuse(msg: str):
+    """One line on stderr and exit status 2 (argparse's status, without its usage lines)."""
+    import sys
+
+    print(f"python -m corerl_jax.stability: error: {msg}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def _main_config(ap, args):
     """``--config``: the certificate of the config's env and prior; a refusal is one line
     on stderr and exit status 2."""
-    import sys
-
     from corerl_jax.stability import from_config
 
-    if args.method != "robust":
-        ap.error("--config: only with --method robust")
+    if args.method not in (None, "robust"):
+        _refuse(f"--config certifies with the robust method only, not --method {args.method}"
+                " (drop --method)")
     if args.env != "cartpole" or args.prior != "hinf" or args.c_pi is not None:
         ap.error("--config: the env and prior come from the config (drop --env, --prior and"
                  " --c-pi)")
@@ -192,9 +202,7 @@ def _main_config(ap, args):
             args.config, lams, adversary=not args.no_adversary, seed=args.seed,
             n_cells=args.cells or from_config.DEFAULT_CELLS)
     except ValueError as e:  # ConfigError and the certificate's refusals: one line each
-        print(f"python -m corerl_jax.stability: error: {str(e).splitlines()[0]}",
-              file=sys.stderr)
-        raise SystemExit(2) from None
+        _refuse(str(e).splitlines()[0])
     if args.json:
         print(json.dumps(res, allow_nan=False))
     else:
@@ -217,10 +225,11 @@ def main(argv: Sequence[str] | None = None):
 
 
 def _run(ap, args):
-    if args.method not in METHODS:
+    if args.method is not None and args.method not in METHODS:
         ap.error(f"--method {args.method!r}: expected one of {list(METHODS)}")
     if args.config is not None:
         return _main_config(ap, args)
+    args.method = args.method or "paper"
     if args.cells is not None:
         ap.error("--cells: only with --config")
     if args.plants not in ("segment", "true"):

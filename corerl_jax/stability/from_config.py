@@ -1,11 +1,14 @@
 """The robust certificate of a sweep config's own env and prior (``--config``).
 
-``python -m corerl_jax.stability --config CONFIG --method robust --lams 2,4,16 --json``
+``python -m corerl_jax.stability --config CONFIG --lams 2,4,16 --json`` (robust: the only
+method for a config)
 builds the env and prior exactly as the sweep does (``sweep.make_env`` /
 ``sweep.make_prior``: registered names or import paths), reads the prior as a linear
 state-feedback law (``priors.feedback``), takes the plant family from the model error it
 was designed with (``prior.options``' ``model_error`` / ``mass_error`` / ``length_error``,
-with the factory's default, or the prior's own ``LinearFeedback.model_error``), and runs
+with the factory's default, or the prior's own ``LinearFeedback.model_error``), gives the
+learner the authority the sweep gives it (the env's action bounds, whatever the prior's
+saturation), and runs
 ``stability.cells`` per lambda, then ``stability.sim_adversary`` on all of them at once
 (one horizon: the longest any lambda needs).
 """
@@ -120,8 +123,9 @@ def run_system(config, lams, *, adversary: bool = True, n_cells: int = DEFAULT_C
         "state_names": list(sys_.names),
         "equilibrium": {"state": sys_.x_eq.tolist(), "action": sys_.u_eq.tolist(),
                         "residual": sys_.residual},
-        "K_state": sys_.K.tolist(), "action_low": fb.low.tolist(),
-        "action_high": fb.high.tolist(), "mass_error": sys_.mass_error,
+        "K_state": sys_.K.tolist(), "learner_low": sys_.learner_low.tolist(),
+        "learner_high": sys_.learner_high.tolist(), "prior_low": fb.low.tolist(),
+        "prior_high": fb.high.tolist(), "mass_error": sys_.mass_error,
         "length_error": sys_.length_error, "n_cells": int(n_cells) if sys_.segment else 1,
         "lams": [float(v) for v in lams], "seconds_build": t_build,
         "seconds_adversary": t_adv,
@@ -139,6 +143,11 @@ def print_table(res: dict[str, Any]) -> None:
     print(f"{res['env']}, prior {res['prior']}: x* = {np.round(res['equilibrium']['state'], 6)}"
           f", plants true .. design model (mass x {1 + res['mass_error']:g}, length x"
           f" {1 + res['length_error']:g}), {res['n_cells']} cells, {res['seconds']:.1f} s")
+    def box(lo, hi):
+        return " x ".join(f"[{a:g}, {b:g}]" for a, b in zip(lo, hi, strict=True))
+
+    print(f"learner within the env's action bounds {box(res['learner_low'], res['learner_high'])},"
+          f" prior saturating at {box(res['prior_low'], res['prior_high'])}")
     names = res["state_names"]
     print(f"{'lam':>6s} {'certified':>9s}  " + "  ".join(f"|{n}|<= (reach)".rjust(22)
                                                     for n in names))

@@ -1,8 +1,10 @@
 """An adversarial learner for ANY env against a ``stability.cells`` certificate (JAX).
 
 The executed action is CORE-RL's, ``clip((u_rl + lam prior(obs)) / (1 + lam), low, high)``,
-with the prior pytree the sweep runs and the env's own ``next_state``; the learner has full
-authority, ``u_rl`` anywhere in ``[low, high]``. Two questions, two searches each:
+with the prior pytree the sweep runs (saturating at its own bounds) and the env's own
+``next_state``; the learner has full authority, ``u_rl`` anywhere in the env's action
+bounds ``[low, high]`` (``SimSystem.learner_low/high``), which also clip the mix, as in the
+sweep. Two questions, two searches each:
 
 * **does it break the set?** (:func:`attack`) From states ON the boundary of the sets of
   the true plant's cell, the design model's cell and the cell with the largest bound, on
@@ -128,9 +130,11 @@ def _greedy(env, stack, prior, lam, M, x_eq, s0s, corners, low, horizon):
 
 
 def _bounds(sys_: SimSystem):
-    fb = sys_.feedback
-    low, high = jnp.asarray(fb.low, jnp.float32), jnp.asarray(fb.high, jnp.float32)
-    corners = np.array(list(itertools.product(*zip(fb.low, fb.high, strict=True))))
+    """The learner's authority (the env's action bounds, also the mix's clip) and its
+    corners; the prior pytree saturates at its own bounds."""
+    lo, hi = sys_.learner_low, sys_.learner_high
+    low, high = jnp.asarray(lo, jnp.float32), jnp.asarray(hi, jnp.float32)
+    corners = np.array(list(itertools.product(*zip(lo, hi, strict=True))))
     return low, high, jnp.asarray(corners, jnp.float32)
 
 

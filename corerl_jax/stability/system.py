@@ -10,6 +10,8 @@ knows of the dynamics comes from the simulator itself:
   (Gauss-Newton from the task's mean initial state), which must be a fixed point of the
   design model under the prior's ``u0``;
 * the linearization ``A(t), B(t)`` by ``jax.jacfwd`` of the env's step at ``(x*, u0)``;
+* the learner's authority: the env's action bounds (the sweep's learners act within them
+  and clip the mix to them), not the prior's saturation;
 * the nonlinear remainder ``f_t(x* + dx, u0 + du) - x* - A dx - B du`` and the
   observation's ``K_obs (observe(x* + dx) - obs0) - K dx``, bounded by their largest
   values on samples of a box (uniform points and every vertex) and of plants. That a
@@ -55,6 +57,11 @@ class SimSystem:
     ``K [m, n]``: the prior's gain in state coordinates (``K_obs C``); ``mass_error``,
     ``length_error``: the design model's (0, 0: the true simulator only); ``names``: the
     state coordinates' names; ``residual``: ``|f(x*, u0) - x*|`` on the design model.
+
+    ``learner_low``, ``learner_high [m]``: the learner's authority, the env's action
+    bounds. The sweep's learners act within them (the actor's tanh range) and clip the
+    mixed action to them (``learners/ddpg.py``, ``onpolicy.py``), whatever the prior's own
+    saturation ``feedback.low/high``, which stays part of the prior's law.
     """
 
     env: object
@@ -67,6 +74,8 @@ class SimSystem:
     length_error: float
     names: tuple[str, ...]
     residual: float
+    learner_low: np.ndarray
+    learner_high: np.ndarray
 
     @property
     def n(self) -> int:
@@ -203,13 +212,25 @@ def sim_system(env, feedback: LinearFeedback, *, mass_error: float = 0.0,
     if feedback.K.shape != (m, o):
         raise ValueError(f"prior: K has shape {feedback.K.shape}, expected ({m}, {o}) for"
                          f" {env.name}'s {m} actions and {o} observations")
+    learner_low = np.asarray(env.action_low, np.float64).reshape(-1)
+    learner_high = np.asarray(env.action_high, np.float64).reshape(-1)
+    if learner_low.shape != (m,) or learner_high.shape != (m,) or not np.all(
+            np.isfinite(learner_low) & np.isfinite(learner_high) & (learner_low < learner_high)):
+        raise ValueError(f"{env.name}: action_low/action_high must be {m} finite numbers each,"
+                         f" low < high, got {learner_low} and {learner_high}: the learner's"
+                         " authority is bounded by them")
+    if not np.all((learner_low <= feedback.u0) & (feedback.u0 <= learner_high)):
+        raise NoEquilibriumError(f"{env.name}: the prior's u0 = {feedback.u0} lies outside the"
+                                 f" env's action bounds [{learner_low}, {learner_high}]: the"
+                                 " equilibrium's action cannot be executed")
     x_eq = _state_of_obs(env, feedback.obs0)
     x_eq = np.where(np.abs(x_eq) < 1e-6, 0.0, x_eq)  # exact zeros where the guess had them
     obs_at = np.asarray(jax.jit(env.observe)(_f32(x_eq)), np.float64)
     names = tuple(getattr(env, "state_names", None) or [f"x{i}" for i in range(n)])
     sys_ = SimSystem(env=env, feedback=feedback, x_eq=x_eq, u_eq=feedback.u0.copy(),
                      C=np.zeros((o, n)), K=np.zeros((m, n)), mass_error=float(mass_error),
-                     length_error=float(length_error), names=names, residual=0.0)
+                     length_error=float(length_error), names=names, residual=0.0,
+                     learner_low=learner_low, learner_high=learner_high)
     _, _, off = sys_.linearize([1.0])
     res = float(np.abs(off).max())
     if not np.allclose(obs_at, feedback.obs0, atol=1e-5) or not res <= EQUILIBRIUM_TOL:
