@@ -49,6 +49,12 @@ NOTES = {
                 " and 16, exact quasi-LPV structure and 32 cells; its JSON is unchanged), and"
                 " |x| bounds beyond the task's 2.4 m termination: the set is invariant for"
                 " the simulator's dynamics, the episode would end first.",
+    "playground_cartpole_balance": "Not re-run with this version (MuJoCo Playground is an"
+                " optional package, not installed where it ran): the stored run of the"
+                " previous version. Its lqr_from_sim prior saturates at the env's action"
+                " bounds, so the learner's authority, and the certificate, are the same in"
+                " both versions, as the re-runs of the other lqr_from_sim and hinf systems here"
+                " show.",
     "cartpole_narrow_prior": "The learner acts within the env's ±5 N, as the sweep's"
                 " learners do, and the prior saturates at its own ±2 N. At λ = 2 the"
                 " learner's share 5/3 N outweighs the prior's largest 2/3 · 2 N: a constant"
@@ -97,6 +103,16 @@ def _box(res: dict, who: str) -> str:
     """``[low, high]`` per action of ``who`` (``learner`` or ``prior``)."""
     return " x ".join(f"[{a:g}, {b:g}]" for a, b in zip(res[f"{who}_low"], res[f"{who}_high"],
                                                        strict=True))
+
+
+def _authority(res: dict) -> str:
+    """The learner's and the prior's bounds; a run stored before they were named apart
+    recorded the prior's only (``action_low/high``)."""
+    if "learner_low" not in res:
+        return (f" The prior saturates at {_box(res, 'action')} (a stored run of a version that"
+                " recorded no learner bounds).")
+    return (f" The learner acts within the env's action bounds {_box(res, 'learner')}, the"
+            f" prior saturates at {_box(res, 'prior')}.")
 
 
 def _parts(r: dict) -> str:
@@ -149,9 +165,8 @@ def report(runs: list[dict]) -> str:
         lines += ["", f"Equilibrium x* = {[round(v, 6) for v in res['equilibrium']['state']]},"
                   f" u* = {res['equilibrium']['action']}; plants from the true simulator to"
                   f" the design model (masses x {1 + res['mass_error']:g}, lengths x"
-                  f" {1 + res['length_error']:g}) in {res['n_cells']} cells. The learner"
-                  f" acts within the env's action bounds {_box(res, 'learner')}, the prior"
-                  f" saturates at {_box(res, 'prior')}.", "",
+                  f" {1 + res['length_error']:g}) in {res['n_cells']} cells." + _authority(res),
+                  "",
                   "| λ | certified | state_bound (" + ", ".join(names) + ") | reach |"
                   " bound / reach | attack: support ratio, gauge | broken | certificate s |",
                   "|---|---|---|---|---|---|---|---|"]
