@@ -1,17 +1,18 @@
-"""The robust certificate of four systems from their sweep configs, against the adversary:
+"""The robust certificate of five systems from their sweep configs, against the adversary:
 writes benchmarks/reports/stability_systems.md (and one JSON per system in
 benchmarks/results/stability_systems/).
 
     python benchmarks/stability_systems.py [--only NAME ...] [--warm] [--report-only]
     python benchmarks/stability_systems.py --only extending_pendulum --lams 4 --out DIR
 
-Each system is one run of ``python -m corerl_jax.stability --config CONFIG --method robust
---lams 2,4,16 --json`` in its own process with an empty compile cache (a user's first
-run), timed (wall clock and CPU seconds of the process) with the machine's load average
-before and after, since the machine may be shared. ``--warm`` times a second run with
-the programs cached. ``--report-only`` rewrites the report from the stored JSON files.
-``--out DIR`` keeps the JSON files in ``DIR/stability_systems/`` and the report in
-``DIR/stability_systems.md`` instead; ``--lams`` certifies other λ values.
+Each system is one run of ``python -m corerl_jax.stability --config CONFIG --lams 2,4,16
+--json`` (the robust method, the only one for a config) in its own process with an empty
+compile cache (a user's first run), timed (wall clock and CPU seconds of the process)
+with the machine's load average before and after, since the machine may be shared.
+``--warm`` times a second run with the programs cached. ``--report-only`` rewrites the
+report from the stored JSON files. ``--out DIR`` keeps the JSON files in
+``DIR/stability_systems/`` and the report in ``DIR/stability_systems.md`` instead;
+``--lams`` certifies other λ values.
 """
 
 from __future__ import annotations
@@ -39,6 +40,9 @@ SYSTEMS = (  # name, config, what
      "MuJoCo Playground cartpole balance, lqr_from_sim (model error 0.6)"),
     ("extending_pendulum", "tests/configs/byo_pendulum_lqr.yaml",
      "docs/extending.md's pendulum, lqr_from_sim (model error 0.3)"),
+    ("cartpole_narrow_prior", "tests/configs/cartpole_narrow_prior.yaml",
+     "a prior that saturates below the motor: the H-infinity gain clipped at ±2 N on a"
+     " ±5 N cartpole (model error 0.6)"),
 )
 
 
@@ -48,6 +52,18 @@ NOTES = {
                 " and 16, exact quasi-LPV structure and 32 cells; its JSON is unchanged), and"
                 " |x| bounds beyond the task's 2.4 m termination: the set is invariant for"
                 " the simulator's dynamics, the episode would end first.",
+    "playground_cartpole_balance": "Not re-run with this version (MuJoCo Playground is an"
+                " optional package, not installed where it ran): the stored run of the"
+                " previous version. Its lqr_from_sim prior saturates at the env's action"
+                " bounds, so the learner's authority, and the certificate, are the same in"
+                " both versions, as the re-runs of the other lqr_from_sim and hinf systems here"
+                " show.",
+    "cartpole_narrow_prior": "The learner acts within the env's ±5 N, as the sweep's"
+                " learners do, and the prior saturates at its own ±2 N. At λ = 2 the"
+                " learner's share 5/3 N outweighs the prior's largest 2/3 · 2 N: a constant"
+                " push drops the pole, and λ = 2 is refused in one line. A certificate that"
+                " gave the learner the prior's ±2 N would be smaller, and learners at ±5 N"
+                " leave it (tests/test_stability_narrow.py).",
 }
 
 
@@ -61,8 +77,8 @@ def _load() -> str:
 def run_one(name: str, config: str, cache: str, lams: str = LAMS) -> dict:
     """One CLI run with XLA's compile cache in ``cache`` (a fresh folder: a first run's
     time); its JSON plus the timing, the load and the exit line on a refusal."""
-    cmd = [sys.executable, "-m", "corerl_jax.stability", "--config", config, "--method",
-           "robust", "--lams", lams, "--json"]
+    cmd = [sys.executable, "-m", "corerl_jax.stability", "--config", config, "--lams", lams,
+           "--json"]
     load0, t0 = _load(), time.perf_counter()
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
@@ -86,6 +102,22 @@ def _fmt(v) -> str:
     return "–" if v is None else f"{v:.3g}"
 
 
+def _box(res: dict, who: str) -> str:
+    """``[low, high]`` per action of ``who`` (``learner`` or ``prior``)."""
+    return " x ".join(f"[{a:g}, {b:g}]" for a, b in zip(res[f"{who}_low"], res[f"{who}_high"],
+                                                       strict=True))
+
+
+def _authority(res: dict) -> str:
+    """The learner's and the prior's bounds; a run stored before they were named apart
+    recorded the prior's only (``action_low/high``)."""
+    if "learner_low" not in res:
+        return (f" The prior saturates at {_box(res, 'action')} (a stored run of a version that"
+                " recorded no learner bounds).")
+    return (f" The learner acts within the env's action bounds {_box(res, 'learner')}, the"
+            f" prior saturates at {_box(res, 'prior')}.")
+
+
 def _parts(r: dict) -> str:
     """Where a run's time went, and the warm rerun's time, as far as recorded."""
     res, out = r.get("result") or {}, ""
@@ -102,7 +134,7 @@ def _parts(r: dict) -> str:
 
 def report(runs: list[dict]) -> str:
     """The markdown report from the stored runs."""
-    lines = ["# The robust certificate of your own system: four systems",
+    lines = ["# The robust certificate of your own system: five systems",
              "", "Generated by `python benchmarks/stability_systems.py` (each row's command"
              " below). Per λ: the certified set's extent |x_i − x*_i| along every state"
              " coordinate (`state_bound`) against the largest deviation an adversarial"
@@ -136,7 +168,8 @@ def report(runs: list[dict]) -> str:
         lines += ["", f"Equilibrium x* = {[round(v, 6) for v in res['equilibrium']['state']]},"
                   f" u* = {res['equilibrium']['action']}; plants from the true simulator to"
                   f" the design model (masses x {1 + res['mass_error']:g}, lengths x"
-                  f" {1 + res['length_error']:g}) in {res['n_cells']} cells.", "",
+                  f" {1 + res['length_error']:g}) in {res['n_cells']} cells." + _authority(res),
+                  "",
                   "| λ | certified | state_bound (" + ", ".join(names) + ") | reach |"
                   " bound / reach | attack: support ratio, gauge | broken | certificate s |",
                   "|---|---|---|---|---|---|---|---|"]
