@@ -1,10 +1,8 @@
 """The Python API: ``corerl_jax.run(config, **overrides) -> Results``, ``corerl_jax.load(out)``.
 
-The CLI's sweep as a call that returns data: the same outputs in the same folder, read
-back as pandas DataFrames. It may be called many times in one process (a notebook): the
-compile-cache settings are scoped to the call (:func:`corerl_jax.compile_cache.scoped`),
-and the only process-wide step, splitting the CPU into one XLA device per core as the CLI
-does, happens once, and only if jax was not imported yet.
+The CLI's sweep as a call, its outputs read back as pandas DataFrames. It may run many
+times in one process: compile-cache settings are scoped to the call, and the one
+process-wide step (one XLA:CPU device per core) happens only if jax is not imported yet.
 """
 
 from __future__ import annotations
@@ -39,11 +37,7 @@ RUNS_DIR = Path("runs")  # run()'s default output folders: runs/<config name>/
 
 @dataclasses.dataclass(frozen=True)
 class Results:
-    """A sweep's output folder, finished or running; each attribute reads the files anew.
-
-    ``results`` and ``summary`` hold the values of results.csv and summary.csv (None
-    before summary.csv is written, at the end); ``finished``: meta.json is there.
-    """
+    """A sweep's output folder, finished or running; each attribute reads the files anew."""
 
     out_dir: Path
 
@@ -58,7 +52,7 @@ class Results:
 
     @property
     def summary(self):
-        """summary.csv as a DataFrame (bootstrap intervals per cell), or None before it."""
+        """summary.csv as a DataFrame (bootstrap intervals per cell), or None before the end."""
         import pandas as pd
 
         from corerl_jax import stats
@@ -116,8 +110,7 @@ def _config(config):
 
 
 def respell(text: str, spelling: dict[str, str] = SPELLING) -> str:
-    """``text`` (an error message that names CLI flags) with each flag as ``spelling``
-    has it: ``--resume`` -> ``resume=True``, ``--out`` -> ``out=`` (``out`` before ':')."""
+    """``text`` with each CLI flag respelled as a keyword: ``--resume`` -> ``resume=True``."""
 
     def word(m: re.Match) -> str:
         name = spelling.get(m.group(0))
@@ -129,7 +122,6 @@ def respell(text: str, spelling: dict[str, str] = SPELLING) -> str:
 
 
 def _respelled(e: BaseException) -> None:
-    """Respell ``e``'s message for the API, in place (same type, same attributes)."""
     if isinstance(e, OSError):
         if isinstance(e.strerror, str) and len(e.args) == 2:
             e.strerror = respell(e.strerror)
@@ -139,7 +131,6 @@ def _respelled(e: BaseException) -> None:
 
 
 def _namespace(overrides: dict[str, Any]) -> argparse.Namespace:
-    """``overrides`` as the CLI's parsed flags (``cli.apply_overrides`` reads them)."""
     from corerl_jax.config import ConfigError
 
     unknown = sorted(set(overrides) - set(OVERRIDES))
@@ -159,8 +150,7 @@ def _namespace(overrides: dict[str, Any]) -> argparse.Namespace:
 
 
 def _print_fn(print_fn, overrides: dict) -> Any:
-    """The message callback; a callable ``log=`` (its old name) still works, with a
-    DeprecationWarning: ``log=`` is the trackers' override, as ``--log``."""
+    """The message callback; a callable ``log=`` is a deprecated alias (``log=`` is trackers)."""
     log = overrides.get("log")
     if callable(log):
         warnings.warn("run(log=<callable>) is deprecated: pass print_fn= for the messages;"
@@ -172,8 +162,7 @@ def _print_fn(print_fn, overrides: dict) -> Any:
 
 
 def default_out(config, cfg) -> Path:
-    """run()'s output folder without ``out=``: ``runs/<name>`` under the current folder,
-    ``<name>`` the YAML file's stem, else ``<env>_<algo>``; the same folder every call."""
+    """run()'s folder without ``out=``: ``runs/<yaml stem>`` (or ``<env>_<algo>``), every call."""
     if isinstance(config, str | os.PathLike):
         name = Path(config).stem
     else:
@@ -182,7 +171,6 @@ def default_out(config, cfg) -> Path:
 
 
 def _host_devices(n) -> None:
-    """One XLA:CPU device per core (or ``n``), as the CLI, if jax is not imported yet."""
     if "jax" not in sys.modules:
         cli.prepare_process(["--host-devices", str(n)] if isinstance(n, int) else [])
 
@@ -204,7 +192,6 @@ def _check_host_devices(n: int | None) -> None:
 
 
 def _missing_parents(path: Path) -> list[Path]:
-    """``path`` and those of its parents that do not exist yet, deepest first."""
     out = []
     while not path.exists() and path != path.parent:
         out.append(path)
@@ -217,24 +204,13 @@ def run(config, *, out: str | os.PathLike | None = None, resume: bool = False,
         compile_cache: bool = True, print_fn=print, **overrides) -> Results:
     """Run a sweep and write its outputs, as ``python -m corerl_jax.sweep`` does.
 
-    Args:
-      config: a YAML path, a dict (the YAML's mapping) or a :class:`~corerl_jax.config.Config`.
-      out: the output folder; default ``runs/<name>`` under the current folder (``<name>``:
-        the YAML file's stem, else ``<env>_<algo>``), the same folder on every call, so
-        a second call there needs ``resume`` or ``overwrite``, as the CLI.
-      resume, overwrite, figures, progress, compile_cache: as the CLI's flags.
-      print_fn: called with each message line (default ``print``).
-      overrides: every override flag of the CLI (``cli.OVERRIDES``): ``seeds``, ``lams`` (a
-        sequence), ``adaptive``, ``grid`` (``{key: values}``), ``log`` (trackers,
-        ``"tensorboard,mlflow"`` or a sequence), ``episodes``, ``seed``, ``chunk_episodes``,
-        ``checkpoint_every``, ``checkpoint_minutes`` and ``host_devices`` (CPU: set once
-        per process, before jax is first imported).
+    ``config``: a YAML path, a mapping or a ``Config``. ``out`` defaults to
+    :func:`default_out`, so a second call needs ``resume`` or ``overwrite``. ``print_fn``
+    gets each message line. ``overrides`` are the CLI's override flags (``cli.OVERRIDES``:
+    ``seeds``, ``lams``, ``grid``, ``log``, ``host_devices``, ...).
 
-    Raises:
-      ConfigError: a bad config or override, or an output folder that holds a sweep
-        (pass ``resume=True`` or ``overwrite=True``), before anything compiles; errors
-        name the keyword (``resume=True``), not the CLI's flag. A folder this call
-        created is removed again if a bad input leaves it empty.
+    Raises ``ConfigError`` for a bad config or override, or a folder holding a sweep, before
+    anything compiles, naming the keyword; a folder this call created is removed again.
     """
     print_fn = _print_fn(print_fn, overrides)
     try:
@@ -282,7 +258,6 @@ def _run(config, out, *, resume, overwrite, figures, progress, compile_cache, pr
 
 
 def _signature():
-    """run()'s signature with every override as a keyword, for help() and IDEs."""
     sig = inspect.signature(run)
     params = [p for p in sig.parameters.values() if p.kind is not p.VAR_KEYWORD]
     params += [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None)

@@ -1,9 +1,7 @@
 """The one launcher of a sweep: ``python -m corerl_jax.sweep`` and ``corerl-sweep``.
 
-Both entry points call :func:`main`, which sets the host devices (one XLA:CPU device per
-core, :mod:`corerl_jax.hostdevices`) and XLA's log level before anything imports jax, so
-both give the same devices, the same output and compatible checkpoints. This module
-imports no jax at import time.
+:func:`main` sets the host devices and XLA's log level before anything imports jax, so
+both entry points give the same devices, output and checkpoints. Imports no jax.
 """
 
 from __future__ import annotations
@@ -21,11 +19,10 @@ from corerl_jax.hostdevices import configure_host_devices
 
 
 def prepare_process(argv: list[str]) -> None:
-    """Host devices and XLA's C++ log level, set before jax is imported (else no-op).
+    """Host devices and XLA's C++ log level, set before jax is imported (else a no-op).
 
-    Loading cached programs logs two harmless lines per program ("Assume version
-    compatibility", "+prefer-no-gather ... SIGILL"), some 300 lines on a warm start; errors
-    still reach Python as exceptions. To see the log, set TF_CPP_MIN_LOG_LEVEL=0.
+    Loading cached programs logs harmless lines, hundreds on a warm start; errors still
+    reach Python. Set TF_CPP_MIN_LOG_LEVEL=0 to see the log.
     """
     if "jax" in sys.modules:
         return
@@ -160,10 +157,7 @@ def apply_overrides(cfg, args: argparse.Namespace):
 
 
 def check_out_dir(out: Path, *, resume: bool, overwrite: bool, created: bool = False) -> None:
-    """Refuse an unusable output directory before anything long starts.
-
-    ``created``: the directory was made writable already (:func:`make_out_dir`).
-    """
+    """Refuse an unusable output directory before anything long starts."""
     from corerl_jax.sweep import outdir
 
     if not created:
@@ -194,11 +188,7 @@ DISK_ERROR = 4  # exit status after a write failed (no space, quota, read-only)
 
 
 def stop_handlers(stop: dict):
-    """Install handlers that ask the sweep to stop after the current chunk; returns a restorer.
-
-    The first SIGINT, SIGTERM or SIGUSR1 sets ``stop["signal"]``; a second one aborts
-    at once (KeyboardInterrupt).
-    """
+    """Handlers asking the sweep to stop after the chunk (a second signal aborts); a restorer."""
     def on_signal(signum, frame):
         if stop.get("signal"):  # a second signal: stop now
             raise KeyboardInterrupt
@@ -218,8 +208,7 @@ def stop_handlers(stop: dict):
 
 
 def import_modules(names: list[str]) -> None:
-    """Import each ``--import`` module (its ``envs_jax.register`` calls run); a module that
-    fails to import is a one-line ConfigError."""
+    """Import each ``--import`` module; one that fails is a one-line ConfigError."""
     import importlib
 
     for name in names:
@@ -232,8 +221,7 @@ def import_modules(names: list[str]) -> None:
 
 
 def resume_command(argv: list[str]) -> str:
-    """The command line that resumes the sweep of ``argv``: the same flags, ``--resume``
-    instead of ``--overwrite``, quoted for a POSIX shell."""
+    """The command resuming ``argv``'s sweep (``--resume`` for ``--overwrite``), shell-quoted."""
     import shlex
 
     args = [a for a in argv if a not in ("--overwrite", "--resume")]
@@ -241,17 +229,12 @@ def resume_command(argv: list[str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """CLI entry point (``python -m corerl_jax.sweep``, ``corerl-sweep``); returns the exit status.
+    """CLI entry point; returns the exit status.
 
-    0: done (diverged runs, if some, are named in warnings and left out of the summary);
-    2: bad config, memory, disk space, checkpoint or a busy --out (one line, before
-    anything compiles); 3: done, but every run diverged (the files are written, the
-    figures are not); 4: a write failed (no space, quota, read-only; one line naming the
-    path; nothing already written is removed, and the sweep stopped at a chunk boundary
-    with a checkpoint: ``--resume`` continues it); 128 + the signal's number after a stop
-    at a chunk boundary (130 SIGINT, 143 SIGTERM, 138 SIGUSR1; under several processes the
-    signal of the process that asked for the stop), checkpointed: ``--resume`` continues
-    it.
+    0 done (diverged runs warned and left out); 2 bad config, memory, disk, checkpoint or busy
+    ``--out``, before compiling; 3 every run diverged (no figures); 4 a write failed (the
+    sweep stopped at a chunk boundary, checkpointed); 128 + signal after a stop (130 SIGINT,
+    143 SIGTERM, 138 SIGUSR1), checkpointed. ``--resume`` continues after 4 and 128 + n.
     """
     argv = sys.argv[1:] if argv is None else argv
     prepare_process(argv)

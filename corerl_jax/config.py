@@ -1,14 +1,11 @@
 """Sweep configuration: YAML -> frozen dataclasses and structs, validated before anything runs.
 
-The ``env:``, ``prior:`` and ``sweep:`` sections are frozen dataclasses; the ``mixing:``
-section (how λ is chosen, shared by every learner) is :class:`corerl_jax.mixing.Mixing`;
-each learner's section is its struct (``DDPGConfig``, ``PPOConfig``, ``TRPOConfig`` in
-:mod:`corerl_jax.learners`), built and validated by its ``create``. Unknown keys, wrong
-types and out-of-range values raise :class:`ConfigError` naming the field
-(``ddpg.batch_size``) and what was expected; a key that moved names its new place.
-Nothing here is mutated after loading: CLI overrides build a new config with
-``dataclasses.replace``. Importing this module imports no jax (the launcher reads configs
-before it sets the host devices): the structs are imported where they are used.
+``env:``, ``prior:`` and ``sweep:`` are frozen dataclasses, ``mixing:`` is
+:class:`corerl_jax.mixing.Mixing`, each learner's section its struct (built by its
+``create``). Unknown keys, wrong types and bad values raise :class:`ConfigError` naming
+the field; a moved key names its new place. Nothing is mutated after loading (overrides
+use ``dataclasses.replace``). Imports no jax: the launcher reads configs before it sets
+the host devices.
 """
 
 from __future__ import annotations
@@ -35,13 +32,7 @@ __all__ = ["ALGOS", "ON_POLICY", "Config", "ConfigError", "EnvConfig", "PriorCon
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
-    """The ``env:`` YAML section: which env to build and its keyword arguments.
-
-    ``envs_jax.make(name, **params)`` receives ``params``: overrides of the TRUE system's
-    physical constants and the env's options (car_following: ``data``, ``follower``,
-    ``random_push``, ``data_seed``; racecar: ``max_seconds``, ``track``); see the env
-    modules, docs/car_following.md and docs/torcs.md.
-    """
+    """The ``env:`` section: ``envs_jax.make(name, **params)``'s arguments (see docs/configs.md)."""
 
     name: str = "cartpole"
     # Keyword arguments of envs_jax.make: the TRUE system's physical constants
@@ -52,13 +43,7 @@ class EnvConfig:
 
 @dataclasses.dataclass(frozen=True)
 class PriorConfig:
-    """The ``prior:`` YAML section: the control prior's kind and its options.
-
-    ``kind`` is one the env's registry entry accepts (``envs_jax.prior_kinds``) or an import
-    path ``module:factory`` of a factory ``(env, options) -> prior``; ``options`` is the
-    factory's ``options`` mapping (``corerl_jax.priors``, ``corerl_jax.priors.from_sim``;
-    docs/priors.md, docs/extending.md).
-    """
+    """The ``prior:`` section: a kind the env accepts or ``module:factory``, and its options."""
 
     # cartpole: hinf | lqr; car_following: bang_bang | pd; racecar: pid; any env:
     # lqr_from_sim | hinf_from_sim (corerl_jax.priors.from_sim) or a factory "module:function"
@@ -69,11 +54,7 @@ class PriorConfig:
 
 @dataclasses.dataclass(frozen=True)
 class SweepConfig:
-    """The ``sweep:`` YAML section: the grid (seeds x lambdas, adaptive) and how it runs.
-
-    Fields are explained by the comments below and README.md's "The sweep"; the CLI flags
-    (``--seeds``, ``--lams``, ...) replace them (``sweep.apply_overrides``).
-    """
+    """The ``sweep:`` section: the grid (seeds x lambdas, adaptive) and how it runs."""
 
     seeds: int = 6  # runs per variant; run i of every variant shares its random keys
     seed: int = 0  # base seed of the whole sweep
@@ -102,12 +83,7 @@ class SweepConfig:
 
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """The whole YAML file: ``algo`` (ddpg | ppo | trpo) and one object per section.
-
-    Built and validated by :func:`load` / :func:`from_dict`; a run uses the ``algo``'s own
-    learner struct with the shared ``mixing`` section in it (:attr:`learner`). Each
-    section's class says where its fields are explained.
-    """
+    """The whole YAML file: ``algo`` (ddpg | ppo | trpo) and one object per section."""
 
     algo: str = "ddpg"
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
@@ -131,8 +107,7 @@ TRACKERS = ("tensorboard", "mlflow", "wandb")
 
 
 def config_class(algo: str):
-    """The struct of ``algo``'s section (``corerl_jax.learners.config_class``, imported here
-    on first use: it imports jax)."""
+    """The struct of ``algo``'s section, imported on first use (it imports jax)."""
     from corerl_jax.learners import config_class as cls_of
 
     return cls_of(algo)
@@ -156,13 +131,13 @@ SECTIONS: dict[str, type] = {"env": EnvConfig, "prior": PriorConfig, "sweep": Sw
 
 
 def section_dict(section) -> dict:
-    """A learner struct's (or the mixing section's) own fields as a mapping, no ``mixing``."""
+    """A learner struct's (or mixing's) own fields as a mapping, without ``mixing``."""
     return {f.name: getattr(section, f.name) for f in dataclasses.fields(section)
             if f.name != "mixing"}
 
 
 def _mixing(data: Any) -> Mixing:
-    """The ``mixing:`` section of a sweep config (``lam``/``adaptive`` are the variants')."""
+    """The ``mixing:`` section (``lam``/``adaptive`` are the variants')."""
     from corerl_jax.mixing import SET_BY_VARIANT, Mixing
 
     for name in SET_BY_VARIANT:
@@ -175,7 +150,6 @@ def _mixing(data: Any) -> Mixing:
 
 
 def _learner(algo: str, data: Any, mixing: Mixing):
-    """The ``{algo}:`` section as the learner's struct, built by its ``create``."""
     if data is not None and not isinstance(data, dict):
         raise ConfigError(f"{algo}: expected a mapping, got {data!r}")
     data = dict(data or {})
@@ -212,11 +186,7 @@ def _build(data: Any) -> Config:
 
 
 def _check_prior_kind(env_name: str, kind: str) -> None:
-    """The env's registry entry names the prior kinds it accepts (``envs_jax.prior_kinds``).
-
-    Names only: an unknown env or an import path (``module:Class``, ``module:factory``) is
-    checked when it is built (``corerl_jax.extend``), before compiling.
-    """
+    """The env's registry must accept ``kind``; import paths are checked when built."""
     import envs_jax
 
     if envs_jax.is_import_path(env_name) or env_name not in envs_jax.names():
@@ -230,9 +200,8 @@ def _check_prior_kind(env_name: str, kind: str) -> None:
 def validate(cfg: Config) -> Config:
     """Check ranges and choices of a built config; returns it, normalised.
 
-    A learner section is checked by its struct's ``create`` (the one place its choices
-    are validated), again here so that a config built with ``dataclasses.replace`` is
-    checked too; the active one is given the shared ``mixing`` section.
+    Learner sections are checked again by their ``create``, so a config built with
+    ``dataclasses.replace`` is checked too.
     """
     from corerl_jax.mixing import Mixing
 
@@ -278,9 +247,8 @@ def validate(cfg: Config) -> Config:
 def axis_keys(algo: str) -> tuple[str, ...]:
     """The keys a ``sweep.axes`` entry may name for ``algo`` (besides ``prior.OPTION``).
 
-    ``{algo}.FIELD`` for the traced fields of the learner's struct and ``mixing.FIELD``
-    for those of the mixing section (``lam`` and ``adaptive`` come from the variants):
-    changing them needs no new compilation.
+    ``{algo}.FIELD`` and ``mixing.FIELD`` for traced fields: changing them needs no new
+    compilation.
     """
     from corerl_jax.mixing import SET_BY_VARIANT, Mixing
 
@@ -307,7 +275,6 @@ def _axis_target(cfg: Config, key: str) -> tuple[str, str]:
 
 
 def _with_value(cfg: Config, section: str, name: str, value) -> Config:
-    """``cfg`` with one axis value in place (and no axes)."""
     target = cfg.mixing if section == "mixing" else getattr(cfg, section)
     return dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, axes={}),
                                **{section: target.replace(**{name: value})})
@@ -316,11 +283,8 @@ def _with_value(cfg: Config, section: str, name: str, value) -> Config:
 def _validate_axes(cfg: Config) -> dict[str, tuple]:
     """``sweep.axes`` checked and normalised: ``{KEY: (value, ...)}`` in the given order.
 
-    Each KEY must be one of :func:`axis_keys` or ``prior.OPTION``, each value list
-    non-empty and distinct, and the config with each value in place must validate: a bad
-    value fails here, naming the key and the value, before anything is built. A
-    ``prior.OPTION`` key takes numbers; its priors are built (and a value that cannot be
-    built is refused) by ``sweep.make_priors``, still before compiling.
+    Values must be non-empty, distinct, and validate in place, so a bad one fails here
+    naming key and value. ``prior.OPTION`` values are numbers, built by ``make_priors``.
     """
     from corerl_jax.mixing import Mixing
 
@@ -370,8 +334,7 @@ def load(path: str | Path) -> Config:
 
 
 def to_dict(cfg: Config) -> dict:
-    """Plain, JSON-ready mapping of a config (tuples as lists), as its YAML file has it:
-    the mixing section once, without the variants' ``lam`` and ``adaptive``."""
+    """JSON-ready mapping of a config as its YAML has it (mixing once, no variants' λ)."""
     from corerl_jax.mixing import SET_BY_VARIANT, Mixing
 
     def convert(x: Any) -> Any:

@@ -1,11 +1,9 @@
 """A config's env and prior, built through the registry and checked before anything compiles.
 
-``env.name`` is a registered name or an import path ``mypkg.mod:MyEnv``; ``prior.kind`` is
-a kind the env's registry entry accepts or an import path ``mypkg.mod:make_prior`` of a
-factory ``(env, options) -> prior``. Everything that can be wrong with a user's own env or
-prior (a bad path, a class that is not a ``PureEnv``, a prior that is not a pytree
-callable, wrong shapes) is a one-line :class:`ConfigError` here, from abstract evaluation
-(``jax.eval_shape``): nothing runs or compiles. ``corerl_jax.sweep`` calls these.
+``env.name`` and ``prior.kind`` are registered names or import paths
+(``mypkg.mod:MyEnv``, ``mypkg.mod:make_prior``). Whatever can be wrong with a user's env
+or prior is a one-line :class:`ConfigError` here, found by ``jax.eval_shape``: nothing
+runs or compiles.
 """
 
 from __future__ import annotations
@@ -23,10 +21,7 @@ from corerl_jax.config import ConfigError
 
 
 def make_env(name: str, params: dict) -> envs_jax.PureEnv:
-    """``envs_jax.make(name, **params)``, checked: its sizes and ``reset``'s output shapes.
-
-    Bad names, paths, classes and parameters are ``ConfigError`` ("env: ...").
-    """
+    """``envs_jax.make(name, **params)``, checked; bad names and parameters are ``ConfigError``."""
     try:
         env = envs_jax.make(name, **params)
     except (TypeError, ValueError) as e:
@@ -63,14 +58,9 @@ def check_env(env: envs_jax.PureEnv, name: str) -> None:
 def check_hooks(env: envs_jax.PureEnv, name: str) -> None:
     """``ConfigError`` unless every hook traces on the declared shapes and returns them.
 
-    Each hook (``sample_initial_state``, ``next_state``, ``observe``, ``reward``,
-    ``terminated``, ``deviation_metrics``, ``step_stats``, then ``step`` as a whole) is
-    evaluated abstractly (``jax.eval_shape``: nothing runs or compiles). A wrong shape, or
-    an error while tracing (a Python ``if`` on a traced value, an index out of range), is
-    one line naming the hook, its file and line, and what was expected: otherwise it
-    would surface as a long traceback from deep inside the compiled learner. Only the
-    hooks written outside ``envs_jax`` are traced (the built-in envs' are tested; tracing
-    a brax pipeline's several times would add seconds to every start).
+    A wrong shape or a tracing error is one line naming the hook, its file and line, instead
+    of a long traceback from inside the compiled learner. Only hooks written outside
+    ``envs_jax`` are traced (the built-in ones are tested, and brax's are slow to trace).
     """
     if not any(_users(env, hook) for hook in HOOKS):
         return
@@ -123,7 +113,6 @@ HOOKS = ("sample_initial_state", "next_state", "observe", "reward", "terminated"
 
 
 def _users(env, hook: str) -> bool:
-    """Whether ``env``'s ``hook`` is defined outside the ``envs_jax`` package."""
     fn = getattr(type(env), hook, None)
     module = getattr(getattr(fn, "fget", fn), "__module__", None) or ""
     return module != "envs_jax" and not module.startswith("envs_jax.")
@@ -147,8 +136,7 @@ def _trace_hook(env, name: str, hook: str, args: tuple, what: str):
 
 
 def _where(env, name: str, hook: str, error: Exception | None = None) -> str:
-    """``env 'name': next_state (file:line)``: where the error arose in the hook's source
-    file, else where the hook is defined."""
+    """``env 'name': next_state (file:line)``: where the error arose, else the hook's definition."""
     fn = getattr(type(env), hook, None)
     fn = getattr(fn, "fget", fn)
     try:
@@ -163,17 +151,12 @@ def _where(env, name: str, hook: str, error: Exception | None = None) -> str:
 
 
 def _short(path: str) -> str:
-    """``path`` relative to the working directory when it lies below it."""
     rel = os.path.relpath(path)
     return path if rel.startswith("..") else rel
 
 
 def make_prior(name: str, env: envs_jax.PureEnv, kind: str, options: dict):
-    """The prior ``kind`` for env ``name`` from its factory ``(env, options)``, checked.
-
-    Bad kinds, paths and options are ``ConfigError``; so is a result that is not a pytree
-    of arrays with ``__call__(obs [obs_size]) -> [act_size]`` (:func:`check_prior`).
-    """
+    """The prior ``kind`` for env ``name`` from its factory ``(env, options)``, checked."""
     try:
         factory = envs_jax.prior_factory(name, kind)
     except ValueError as e:
@@ -190,12 +173,9 @@ def make_prior(name: str, env: envs_jax.PureEnv, kind: str, options: dict):
 
 
 def check_prior(prior, env: envs_jax.PureEnv, kind: str) -> None:
-    """``ConfigError`` unless ``prior`` is a callable pytree of array leaves mapping an
-    observation ``[obs_size]`` to an action ``[act_size]`` (``corerl_jax.priors.Prior``).
+    """``ConfigError`` unless ``prior`` is a callable pytree of arrays ``[obs_size] -> [act_size]``.
 
-    The prior is an argument of the compiled sweep (data, vmapped and sharded), so a
-    plain function or a closure over Python objects is refused: write a
-    ``flax.struct.dataclass`` with array fields and a ``__call__``.
+    The prior is data to the compiled sweep, so a plain function or closure is refused.
     """
     where = f"prior.kind {kind!r}"
     if not callable(prior):

@@ -1,10 +1,7 @@
 """Typed config fields: YAML values checked against a struct's annotations, one-line errors.
 
-The learner structs (``DDPGConfig``, ``PPOConfig``, ``TRPOConfig``), the shared
-:class:`corerl_jax.mixing.Mixing` and the sweep's own sections are built from YAML
-mappings by :func:`build`; every error is a :class:`ConfigError` that names the field
-(``ddpg.batch_size``) and what was expected. This module imports no other part of the
-project, so the learners and :mod:`corerl_jax.config` can both use it.
+Every error is a :class:`ConfigError` naming the field (``ddpg.batch_size``) and what was
+expected. Imports no other part of the project, so learners and config can both use it.
 """
 
 from __future__ import annotations
@@ -27,7 +24,7 @@ def static(default: Any) -> Any:
 
 
 def traced_names(cls) -> tuple[str, ...]:
-    """The pytree-leaf fields of a struct (its traced hyperparameters), declaration order."""
+    """The pytree-leaf fields of a struct (its traced hyperparameters), in order."""
     return tuple(f.name for f in dataclasses.fields(cls) if f.metadata.get("pytree_node", True))
 
 
@@ -74,9 +71,8 @@ def build_kwargs(cls, data: Any, prefix: str, *, skip: tuple[str, ...] = (),
                  moved: dict[str, str] | None = None) -> dict:
     """``data`` checked against the fields of dataclass ``cls``: typed keyword arguments.
 
-    Unknown keys raise; a key of ``moved`` raises a one-line message naming its new key
-    (``ddpg.lam_max: moved; write mixing.lam_max``). ``skip`` names fields that ``data``
-    may not set (filled in by the caller). Nested dataclass fields are left to the caller.
+    Unknown keys raise; a key of ``moved`` names its new key. ``skip``: fields ``data`` may
+    not set. Nested dataclass fields are left to the caller.
     """
     if data is None:
         data = {}
@@ -125,8 +121,7 @@ def layer_sizes(value: tuple, field: str) -> None:
 
 
 def as_arrays(tree):
-    """``tree`` (a learner struct) with its traced leaves as NumPy scalars or arrays: float32,
-    bool for flags. What a compiled program receives; the static fields are unchanged."""
+    """``tree``'s traced leaves as float32 NumPy values (bool for flags), as a program gets them."""
     import jax
     import numpy as np
 

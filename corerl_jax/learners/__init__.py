@@ -1,11 +1,9 @@
 """The learners: DDPG (off-policy), PPO and TRPO (on-policy, sharing ``onpolicy``).
 
-Each learner module has one struct, ``DDPGConfig``/``PPOConfig``/``TRPOConfig``: its
-config section, its static sizes and its traced hyperparameters at once, built by
-``create(**section)``. Every learner has the same interface, which the sweep relies on:
+Each has one struct (``DDPGConfig``, ...: its config section, static sizes and traced
+hyperparameters, built by ``create(**section)``) and the interface the sweep relies on:
 ``Learner(env, config, eval_every=...)``, ``init(key, hp)``,
-``run_chunk(state, hp, prior, episodes, n_episodes)`` returning per-episode metrics
-(``hp`` the struct, its leaves ``[G]`` under the sweep's vmap), ``metric_names``,
+``run_chunk(state, hp, prior, episodes, n_episodes)``, ``metric_names``,
 ``metric_shape(name)``, ``probe_states``, ``buffer_bytes()``.
 """
 
@@ -29,8 +27,7 @@ def config_class(algo: str):
 
 
 def hparam_names(cls) -> tuple[str, ...]:
-    """The traced fields of a learner struct named flat, as :func:`hparams` takes them: its
-    own (``actor_lr``, ...), then its mixing section's (``lam``, ``adaptive``, ...)."""
+    """The traced fields of a learner struct, flat: its own, then its mixing section's."""
     from corerl_jax.fields import traced_names
     from corerl_jax.mixing import Mixing
 
@@ -38,12 +35,10 @@ def hparam_names(cls) -> tuple[str, ...]:
 
 
 def hparams(config, **values):
-    """A single run's ``hp``: the struct ``config`` with some traced values replaced.
+    """A single run's ``hp``: ``config`` with some traced values replaced, named flat.
 
-    ``values`` are named flat: the struct's own traced fields (``actor_lr``) or its mixing
-    section's (``lam``, ``adaptive``, ``lam_max``). Every traced leaf comes back a NumPy
-    scalar, float32 (bool for ``adaptive``), as a compiled sweep passes them; an unknown
-    name raises ``ValueError`` naming it.
+    Leaves come back NumPy scalars, float32 (bool for ``adaptive``), as a compiled sweep
+    passes them; an unknown name raises ``ValueError``.
     """
     from corerl_jax.fields import as_arrays
     from corerl_jax.mixing import Mixing

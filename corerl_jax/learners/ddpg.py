@@ -1,30 +1,18 @@
 """CORE-RL with DDPG (Lillicrap et al. 2015), as pure functions of (state, hparams).
 
-One run is ``init(key, hp)`` then ``run_chunk`` over episodes, ``hp`` a
-:class:`DDPGConfig`. Everything that may vary within a sweep (lambda, adaptive or not,
-lam_max, C, learning rates, noise, gamma, tau) is one of its leaves, a traced argument,
-so fixed-lambda variants, lambda = 0 (plain DDPG) and the adaptive variant all run in ONE
-compiled program under ``vmap``. Sizes (widths, buffer capacity, batch) are its static
-fields.
+Every value a sweep may vary (λ, adaptive, lam_max, C, learning rates, noise, gamma, tau)
+is a traced leaf of :class:`DDPGConfig`, so fixed-λ, λ = 0 (plain DDPG) and adaptive
+variants run in ONE compiled program under ``vmap``; sizes are static fields. Per step:
 
-Per step (the reference implementation's choices, ``../reference-notes.md``):
+* ``u_rl = mu(s) + OU noise`` (action units), and ``lam_t`` fixed or from
+  :func:`corerl_jax.mixing.step_lambda` on the previous step's TD error from the TARGET
+  networks (the original's choice);
+* the env executes ``clip(mix(u_rl, u_prior(s), lam_t))``; the critic trains on ``u_rl``
+  (the prior is part of the env) unless ``train_on == "executed"``;
+* one gradient step per env step once the buffer holds a batch; soft target updates.
 
-* ``u_rl = mu(s) + OU noise`` (noise in action units; its state is reset each episode,
-  or with ``noise_reset: never`` carried on across episodes as in the original);
-* ``lam_t`` is fixed, or adaptive (:func:`corerl_jax.mixing.step_lambda`, the one
-  schedule every learner uses): ``lam_max (1 - exp(-C |delta_{t-1}|))`` with the TD
-  error of the previous step from the TARGET networks,
-  ``delta = r_{t-1} + gamma Q'(s_t, mu'(s_t)) - Q'(s_{t-1}, mu'(s_{t-1}))``, per step or
-  (``mixing.lam_schedule: episode_mean``) as the previous episode's mean;
-* the executed action is ``clip(mix(u_rl, u_prior(s), lam_t))``; the buffer stores
-  ``u_rl``, ``u_prior``, the executed action and ``lam_t``; the critic trains on ``u_rl``
-  (the prior is part of the environment) unless ``train_on == "executed"``, where the
-  critic, its target and the actor all see the executed (mixed, clipped) action;
-* one gradient step per env step once the buffer holds a batch (or, ``train_start:
-  more_than_batch``, more than a batch); soft target updates.
-
-A time-limit end is a truncation: the critic target bootstraps through it, unless
-``time_limit: terminal`` (the original, which stores the last step as terminal).
+A time-limit end bootstraps unless ``time_limit: terminal``. docs/learners.md lists the
+options and the original's choices.
 """
 
 from __future__ import annotations
@@ -56,13 +44,10 @@ TRAIN_STARTS = ("batch", "more_than_batch")
 
 @struct.dataclass
 class DDPGConfig:
-    """DDPG's settings: the ``ddpg:`` config section, its static sizes and its traced
-    hyperparameters in one struct (as rejax's algorithms).
+    """DDPG's settings: the ``ddpg:`` section, its static sizes and traced hyperparameters.
 
-    Static fields (``pytree_node=False``) fix the compiled program; every other field is
-    a pytree leaf (a scalar, ``[G]`` across a sweep, vmappable), and so is the shared
-    :class:`~corerl_jax.mixing.Mixing` in ``mixing``. Build it with :meth:`create`;
-    docs/learners.md explains the fields.
+    Static fields fix the compiled program; the others (and ``mixing``) are pytree leaves,
+    ``[G]`` across a sweep. Build it with :meth:`create`; docs/learners.md explains the fields.
     """
 
     # Static sizes and choices (part of the compiled program).
@@ -88,8 +73,7 @@ class DDPGConfig:
 
     @classmethod
     def create(cls, prefix: str = "ddpg", **section) -> DDPGConfig:
-        """The section checked and typed (errors name ``{prefix}.FIELD``); ``mixing`` may
-        be a :class:`~corerl_jax.mixing.Mixing` or its mapping."""
+        """The section checked and typed (errors name ``{prefix}.FIELD``)."""
         mixing = section.pop("mixing", None)
         c = cls(**fields.build_kwargs(cls, section, prefix, skip=("mixing",),
                                       moved=MOVED_TO_MIXING),
@@ -112,11 +96,7 @@ class DDPGConfig:
 
 @struct.dataclass
 class DDPGState:
-    """One DDPG run's training state (a pytree; ``[G, ...]`` leaves across a sweep).
-
-    Actor, critic and their target copies, their Adam states, the replay buffer, the run's
-    PRNG key and ``env_steps`` (int32 ``[]``, live training steps taken).
-    """
+    """One DDPG run's training state (a pytree; ``[G, ...]`` leaves across a sweep)."""
 
     actor: dict
     critic: dict
@@ -133,9 +113,7 @@ class DDPGState:
 
 @struct.dataclass
 class StepActions:
-    """What one step computes before the env moves (:meth:`DDPG.act`): the prior's and
-    the learner's actions, the OU state, the previous step's TD error, the λ mixed with
-    and the adaptive rule's value, and the executed ``clip(mix(u_rl, u_prior, lam))``."""
+    """One step's actions before the env moves (:meth:`DDPG.act`)."""
 
     u_prior: jax.Array
     u_rl: jax.Array
@@ -157,9 +135,7 @@ class DDPG:
 
     def __init__(self, env: PureEnv, config: DDPGConfig, *, eval_every: int = 10,
                  n_probe_states: int = 16):
-        """``config`` (:meth:`DDPGConfig.create`) gives the static sizes; the methods take
-        the same struct as ``hp``, its traced leaves batched (``[G]``) under a sweep's vmap.
-        ``eval_every`` (0: never) and ``n_probe_states`` are how the sweep runs it."""
+        """``config`` gives the static sizes; ``eval_every`` 0 never evaluates."""
         self.env = env
         self.config = config
         self.eval_every = eval_every
@@ -184,10 +160,7 @@ class DDPG:
         return replay.nbytes(self.example_transition(), self.config.buffer_size)
 
     def example_transition(self) -> replay.Transition:
-        """A zero :class:`~corerl_jax.replay.Transition` of one step that shapes the buffer.
-
-        ``obs``/``next_obs [O]``, ``u_rl``/``u_prior``/``action [A]``, ``reward``/``terminated []``.
-        """
+        """A zero one-step :class:`~corerl_jax.replay.Transition` that shapes the buffer."""
         obs = jnp.zeros(self.env.observation_size, jnp.float32)
         act = jnp.zeros(self.env.action_size, jnp.float32)
         zero = jnp.zeros((), jnp.float32)
@@ -224,8 +197,7 @@ class DDPG:
         return self.critic.apply(ts.target_critic, obs, self.policy(ts.target_actor, obs))
 
     def td_error(self, ts, hp, obs, prev_obs, prev_reward):
-        """The previous step's TD error from the TARGET networks (the original's choice):
-        ``r_{t-1} + gamma Q'(s_t, mu'(s_t)) - Q'(s_{t-1}, mu'(s_{t-1}))``, scalar."""
+        """The previous step's TD error from the target networks, scalar."""
         v = self.target_value(ts, jnp.stack([prev_obs, obs]))
         return prev_reward + hp.gamma * v[1] - v[0]
 
@@ -236,14 +208,11 @@ class DDPG:
 
     def critic_loss(self, critic_params, ts: DDPGState, batch: replay.Transition, hp: DDPGConfig,
                     prior: Prior | None = None):
-        """Mean squared TD error of the critic on a batch ``[B]``: ``(loss [], Q [B])``.
+        """Mean squared TD error on a batch ``[B]``: ``(loss [], Q [B])``.
 
-        Target ``y = r + gamma (1 - terminated) Q'(s', a')`` from the target networks (no
-        gradient through it). ``train_on == "u_rl"``: Q is taken at ``u_rl`` and
-        ``a' = mu'(s')``. ``"executed"``: Q is taken at the executed action and ``a'`` is
-        the action that would be executed at ``s'``, ``clip(mix(mu'(s'), prior(s'), lam))``
-        with the transition's stored ``lam``, so the critic is trained on the same kind of
-        action it is evaluated at (``prior`` is then required).
+        ``y = r + gamma (1 - terminated) Q'(s', a')``, no gradient through it. With
+        ``train_on == "executed"`` Q and ``a'`` are the executed (mixed, clipped) actions, with
+        the stored ``lam``, so the critic learns the action it is evaluated at (``prior`` required).
         """
         if self.config.train_on == "executed" and prior is None:
             raise ValueError("critic_loss: train_on 'executed' needs the prior")
@@ -257,9 +226,7 @@ class DDPG:
         return jnp.mean((q - jax.lax.stop_gradient(y)) ** 2), q
 
     def actor_loss(self, actor_params, critic_params, batch: replay.Transition):
-        """The actor's loss ``-mean Q(s, a(s))`` on a batch ``[B]`` (scalar): ``a = mu(s)``,
-        or with ``train_on == "executed"`` the executed ``clip(mix(mu(s), u_prior, lam))``
-        (stored prior action and lambda; the gradient flows through ``mu``)."""
+        """``-mean Q(s, a(s))`` on a batch ``[B]`` (``a`` executed under ``"executed"``)."""
         action = self.policy(actor_params, batch.obs)
         if self.config.train_on == "executed":
             action = self.executed_action(action, batch.u_prior, batch.lam)
@@ -288,8 +255,7 @@ class DDPG:
 
     # --- one training step: the scan below and host loops (corerl_jax.torcs) share it --
     def episode_noise(self, ts: DDPGState):
-        """The OU state a training episode starts from: zero, or with ``noise_reset:
-        never`` the one carried on (the original creates its OU process once)."""
+        """The OU state a training episode starts from (carried on with ``noise_reset: never``)."""
         return ts.ou if self.config.noise_reset == "never" else jnp.zeros_like(ts.ou)
 
     def act(self, ts, hp, prior, obs, prev_obs, prev_r, ou, t, episode, k_noise,
@@ -307,16 +273,13 @@ class DDPG:
         return StepActions(u_prior, u_rl, ou, td, lam, rule, mixed)
 
     def transition(self, obs, a: StepActions, action, reward, next_obs, done, truncation):
-        """The stored transition (with its ``lam``) of a step that executed ``action``;
-        ``done``/``truncation`` 0./1.: a time-limit end bootstraps unless
-        ``time_limit: terminal`` (the original: ``y = r`` there too)."""
+        """The stored transition of a step that executed ``action`` (``done`` etc. 0./1.)."""
         terminated = done if self.config.time_limit == "terminal" else done * (1.0 - truncation)
         return replay.Transition(obs, a.u_rl, a.u_prior, action, reward, next_obs, terminated,
                                  a.lam)
 
     def store_and_learn(self, ts, hp, prior, tr: replay.Transition, alive, key):
-        """Add ``tr`` (where ``alive``) and take one gradient step once the buffer holds
-        enough (``train_start``): ``(state, critic_loss, q_mean, updated)``."""
+        """Add ``tr`` where ``alive``, then learn: ``(state, critic_loss, q_mean, updated)``."""
         st = self.config
         min_size = st.batch_size + (1 if st.train_start == "more_than_batch" else 0)
         ts = ts.replace(buffer=replay.add(ts.buffer, tr, alive),
@@ -326,8 +289,7 @@ class DDPG:
         return ts, closs, q, can
 
     def end_episode(self, ts, hp, ou, rule_mean, episode):
-        """After training ``episode``: the OU state kept (``noise_reset: never``) and the
-        next episode's λ (``lam_schedule: episode_mean``) from the rule's mean over it."""
+        """The OU state kept and the next episode's λ (``lam_schedule: episode_mean``)."""
         return ts.replace(ou=ou if self.config.noise_reset == "never" else ts.ou,
                           lam_episode=next_episode_lambda(hp.mixing, rule_mean, episode + 1))
 
@@ -335,14 +297,9 @@ class DDPG:
     def _rollout(self, ts, hp, prior, x0, keys, episode, kind):
         """One episode from ``x0``: ``(state, accumulators)``.
 
-        ``kind`` is :data:`~corerl_jax.learners.rollout.TRAIN` (a Python int: the learning
-        episode, with ``mu(s)`` plus OU noise mixed with the prior, each transition stored
-        and learned from), or a traced, unbatched ``PRIOR`` or ``EVAL``: the prior alone
-        (the paper's baseline, from the same start) or the deterministic mixed action,
-        learning nothing. The two non-learning kinds share one traced body (one env step
-        in the program for both; the racecar's step is about 70 XLA kernels), and the
-        state comes back unchanged from them. Training keeps a body of its own: with
-        learning behind a branch on the kind, the cartpole grid ran 1.3× slower.
+        ``kind`` TRAIN (a Python int) learns; a traced ``PRIOR`` or ``EVAL`` learns nothing and
+        shares one traced body, so the program holds one env step for both. Training keeps its
+        own body: learning behind a branch on the kind is slower.
         """
         env = self.env
         learn = isinstance(kind, int) and kind == TRAIN  # static
@@ -392,18 +349,16 @@ class DDPG:
         return ts, acc
 
     def _acc_init(self, x0):
-        """The accumulators of one episode from ``x0`` (all float32 scalars)."""
+        """The accumulators of one episode from ``x0``."""
         zero = jnp.zeros((), jnp.float32)
         return {"ep": episode_lib.init(self.env, x0), "closs": zero, "q": zero,
                 "n_upd": zero, "rule": zero}
 
     def run_episode(self, ts: DDPGState, hp: DDPGConfig, prior: Prior, episode):
-        """Train for one episode; returns the new state and that episode's metrics.
+        """Train for one episode: ``(state, metrics)``.
 
-        TRAIN, then through one shared rollout (:meth:`_rollout`) PRIOR from the same
-        start and EVAL of the trained policy when ``(episode + 1) % eval_every == 0``.
-        ``episode`` is the same for every run of a sweep (unbatched), so the number of
-        kinds is a plain loop bound under vmap.
+        Then PRIOR from the same start, and EVAL when ``(episode + 1) % eval_every == 0``.
+        ``episode`` is unbatched, so the number of kinds is a plain loop bound under vmap.
         """
         key, k_reset, k_steps = jax.random.split(ts.key, 3)
         ts = ts.replace(key=key)
@@ -438,10 +393,9 @@ class DDPG:
         return ts, metrics
 
     def run_chunk(self, ts: DDPGState, hp: DDPGConfig, prior: Prior, episodes, n_episodes):
-        """Train over the episode indices ``episodes [C]``, skipping those >= n_episodes.
+        """Train over ``episodes [C]``, skipping those >= ``n_episodes`` (NaN metrics).
 
-        ``episodes`` and ``n_episodes`` are shared by all runs (not vmapped), so the
-        skip is a real branch; skipped episodes report NaN metrics.
+        Both are unbatched, so the skip is a real branch.
         """
 
         def body(ts, episode):

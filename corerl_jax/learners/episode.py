@@ -1,12 +1,8 @@
 """What every learner records about an episode: one accumulator, one set of metric names.
 
-DDPG and the on-policy learners step episodes differently (one run at a time against
-``n_envs`` in parallel), but what they report per episode is the same: the return and the
-prior's from the same start, the λ mixed with and what the adaptive rule saw, how far the
-RL action is from the prior's, saturation, the env's deviation maxima and step statistics,
-the divergence flag and the mixed action at the probe states. Each step calls
-:func:`update` on scalars (vmap it for parallel envs); :func:`finalize` turns the sums into
-the metrics the sweep writes to ``results.csv``.
+DDPG and the on-policy learners step episodes differently but report the same metrics;
+each step calls :func:`update` on scalars (vmap it for parallel envs) and
+:func:`finalize` turns the sums into the metrics written to ``results.csv``.
 """
 
 from __future__ import annotations
@@ -30,8 +26,7 @@ def deviation_names(env) -> tuple[str, ...]:
 
 
 def tail_metric_names(env) -> tuple[str, ...]:
-    """The metrics every learner reports after its own: RL-vs-prior action gap, saturation,
-    divergence, deviation maxima, step statistics (the learner's and the prior's), probes."""
+    """The metrics every learner reports after its own (action gap, saturation, deviations, ...)."""
     return ("mean_abs_u_diff", "saturation_frac", "diverged",
             *(f"max_{m}" for m in deviation_names(env)), *episode_stats.names(env),
             *(f"prior_{m}" for m in episode_stats.names(env)), "probe_u_mix")
@@ -47,11 +42,10 @@ def init(env, x0) -> dict:
 
 def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, adaptive, u_rl, u_prior, low,
            high, state, action, next_state) -> dict:
-    """``acc`` after one step (every argument a single run's, unbatched).
+    """``acc`` after one step, every argument a single run's.
 
-    ``alive`` masks steps after the episode ended; ``td`` is the TD error the adaptive rule
-    saw at step ``t`` (meaningless at ``t == 0``, which has no previous step, and skipped);
-    ``adaptive`` (bool) whether ``lam`` comes from the adaptive rule.
+    ``alive`` masks steps after the end; ``td`` at ``t == 0`` has no previous step and is
+    skipped; ``adaptive`` (bool) says whether ``lam`` comes from the rule.
     """
     m = alive.astype(jnp.float32)
     m_td = m * (t > 0)
@@ -77,8 +71,8 @@ def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, adaptive, u_rl
 def diverged(params, episode_return) -> jax.Array:
     """True once any network parameter or the return is non-finite (bool ``[]``).
 
-    One check over all parameters joined, not one per leaf, which would add kernels to
-    every episode program."""
+    One check over all parameters joined: one per leaf would add kernels to every episode.
+    """
     flat = jnp.concatenate([jnp.ravel(x).astype(jnp.float32) for x in jax.tree.leaves(params)])
     finite = jnp.all(jnp.isfinite(flat))
     return ~(finite & jnp.all(jnp.isfinite(episode_return)))
@@ -89,16 +83,10 @@ _PROBES: dict[tuple[str, int], tuple[jax.Array, jax.Array]] = {}  # by env conte
 
 
 def probe_points(env, n: int) -> tuple[jax.Array, jax.Array]:
-    """The fixed probe states ``[n, state]`` and their observations ``[n, obs]``: the
-    spread across seeds of the mixed action there is what Theorem 1 scales by
-    (1/(1+lam))^2.
+    """The fixed probe states ``[n, state]`` and observations ``[n, obs]`` (Theorem 1's spread).
 
-    Drawn by one jitted program: run op by op under vmap, the racecar's initial states and
-    range finders compiled some 140 tiny programs at every start, outside the sweep's
-    compile seconds. Kept
-    per env content for the process (:func:`corerl_jax.program_cache.fingerprint`), so
-    that another learner on an equal env neither traces nor compiles it again (an env it
-    cannot fingerprint: drawn each time).
+    Drawn by one jitted program, since op by op under vmap some envs compile many tiny
+    programs; kept per env fingerprint for the process, so an equal env draws them once.
     """
     try:
         key = (program_cache.fingerprint(env).hexdigest(), n)
@@ -118,10 +106,7 @@ def probe_points(env, n: int) -> tuple[jax.Array, jax.Array]:
 
 
 def probe_actions(u_rl, prior, probe_obs, lam, low, high) -> jax.Array:
-    """The deterministic mixed action at the probe states, ``[P, A]`` (Theorem 1's spread).
-
-    ``u_rl [P, A]`` is the policy's deterministic action there; ``lam`` a scalar.
-    """
+    """The deterministic mixed action at the probe states, ``u_rl [P, A] -> [P, A]``."""
     u = jax.vmap(mix, in_axes=(0, 0, None))(u_rl, jax.vmap(prior)(probe_obs), lam)
     return jnp.clip(u, low[None], high[None]).astype(jnp.float32)
 

@@ -1,28 +1,18 @@
 """What PPO and TRPO share: Gaussian policy, batched episodic rollouts, GAE, normalisers.
 
-One *iteration* of an on-policy learner runs ``n_envs`` environments in parallel for one
-whole episode each (``env.episode_steps`` steps; steps after an env's termination are
-padding, masked out), then updates the policy and value function on that batch. So
-iteration ``i`` produces episodes ``i * n_envs ... (i + 1) * n_envs - 1`` of the run, in
-env order: results rows map to training as ``episode = iteration * n_envs + env``. With
-the cartpole's 100-step episodes and ``n_envs = 40`` this is the reference PPO's
-4000-step batch.
-
-Per step, for each env (the reference implementation's choices, ``reference-notes.md``):
+One *iteration* runs ``n_envs`` envs in parallel for one whole episode each (steps after
+a termination are masked padding), then updates on that batch, so results rows map to
+training as ``episode = iteration * n_envs + env``. Per step and env:
 
 * ``u_rl ~ N(mu(s), sigma^2)`` with a state-independent log sigma; the log-probability is
-  always taken of this RAW sample, never of the mixed or clipped executed action (a
-  regression test pins this down);
-* ``lam_t`` fixed, or adaptive (:func:`corerl_jax.mixing.step_lambda`, per step)
-  ``lam_max (1 - exp(-C |delta|))`` with the value
-  function's TD error of the previous step ``delta = r_{t-1} + gamma V(s_t) - V(s_{t-1})``
-  in reward units (V is trained on scaled rewards; it is multiplied back by the reward
-  scale), and ``lam_warmup`` at the first step of each episode and during warm-up;
-* executed action ``clip(mix(u_rl, u_prior(s), lam_t))``; the prior sees the raw
-  observation (the networks may see a normalised one).
+  of this RAW sample, never of the mixed or clipped executed action;
+* ``lam_t`` fixed, or from :func:`corerl_jax.mixing.step_lambda` on the value function's
+  previous TD error ``r_{t-1} + gamma V(s_t) - V(s_{t-1})`` in reward units;
+* the env executes ``clip(mix(u_rl, u_prior(s), lam_t))``; the prior sees the raw
+  observation, the networks may see a normalised one.
 
-Rewards are divided by a running standard deviation and clipped to +-10 (optional);
-advantages are GAE, normalised per batch. A time-limit end bootstraps through ``V``.
+Rewards may be scaled by a running std and clipped to +-10; advantages are GAE,
+normalised per batch; a time-limit end bootstraps through ``V``.
 """
 
 from __future__ import annotations
@@ -47,7 +37,6 @@ REWARD_CLIP = 10.0
 
 
 def _lead(x: jax.Array, ndim: int) -> jax.Array:
-    """``x`` with leading unit axes up to ``ndim`` (explicit broadcasting)."""
     return x.reshape((1,) * (ndim - x.ndim) + x.shape)
 
 
@@ -62,7 +51,7 @@ class RunningMoments:
 
 
 def moments_init(shape: tuple[int, ...]) -> RunningMoments:
-    """Empty :class:`RunningMoments` for values of ``shape`` (count 0, mean 0, var 1)."""
+    """Empty :class:`RunningMoments` for values of ``shape``."""
     return RunningMoments(jnp.zeros((), jnp.float32), jnp.zeros(shape, jnp.float32),
                           jnp.ones(shape, jnp.float32))
 
@@ -112,17 +101,11 @@ def gaussian_entropy(log_std: jax.Array) -> jax.Array:
 
 # --- GAE ---------------------------------------------------------------------------------
 def gae(rewards, values, next_values, terminated, episode_end, gamma, lam):
-    """Generalised advantage estimates (Schulman et al. 2016) along the time axis 0.
+    """Generalised advantage estimates (Schulman et al. 2016) along time axis 0.
 
-    Args:
-      rewards, values, next_values, terminated, episode_end: ``[T, ...]``;
-        ``next_values[t] = V(s_{t+1})`` of the state the step reached (before any reset),
-        ``terminated`` (1: a true end, no bootstrap), ``episode_end`` (1: the trajectory
-        stops here, by termination or truncation, so the advantage does not propagate).
-      gamma, lam: discount and GAE lambda (scalars, may be traced).
-
-    Returns:
-      ``(advantages, returns)``, each ``[T, ...]``; ``returns = advantages + values``.
+    All arrays ``[T, ...]``: ``next_values[t] = V(s_{t+1})`` before any reset,
+    ``terminated`` 1 at a true end (no bootstrap), ``episode_end`` 1 where the trajectory
+    stops (termination or truncation). Returns ``(advantages, returns = advantages + values)``.
     """
     deltas = rewards + gamma * (1.0 - terminated) * next_values - values
 
@@ -140,10 +123,7 @@ ACTIVATIONS = ("tanh", "relu")
 
 
 def validate(c, prefix: str) -> None:
-    """The checks PPO's and TRPO's structs share (``c`` a ``PPOConfig`` or ``TRPOConfig``).
-
-    Raises :class:`~corerl_jax.fields.ConfigError` naming ``{prefix}.FIELD``.
-    """
+    """The checks PPO's and TRPO's structs share; raises ``ConfigError`` on ``{prefix}.FIELD``."""
     for name in ("hidden", "value_hidden"):
         fields.layer_sizes(getattr(c, name), f"{prefix}.{name}")
     fields.choice(c.activation, ACTIVATIONS, f"{prefix}.activation")
@@ -158,8 +138,7 @@ def validate(c, prefix: str) -> None:
 
 
 def create(cls, prefix: str, section: dict):
-    """``cls`` (``PPOConfig``/``TRPOConfig``) from a config section: typed, shared checks
-    done; ``section["mixing"]`` may be a :class:`~corerl_jax.mixing.Mixing` or a mapping."""
+    """``cls`` (``PPOConfig``/``TRPOConfig``) from a config section, typed and checked."""
     section = dict(section)
     mixing = section.pop("mixing", None)
     c = cls(**fields.build_kwargs(cls, section, prefix, skip=("mixing",), moved=MOVED_TO_MIXING),
@@ -170,12 +149,7 @@ def create(cls, prefix: str, section: dict):
 
 @struct.dataclass
 class OnPolicyState:
-    """One PPO/TRPO run's training state (a pytree; ``[G, ...]`` leaves across a sweep).
-
-    Policy mean parameters and ``log_std [A]``, value parameters, the optimiser state, the
-    running moments of observations (``[O]``) and rewards (``[]``), the run's PRNG key and
-    ``env_steps`` (int32 ``[]``, live steps trained on).
-    """
+    """One PPO/TRPO run's training state (a pytree; ``[G, ...]`` leaves across a sweep)."""
 
     policy: dict  # mean network parameters
     log_std: jax.Array  # [A]
@@ -211,9 +185,7 @@ class OnPolicyLearner:
     buffer_in_state = False  # the rollout batch lives inside the chunk only
 
     def __init__(self, env: PureEnv, config, *, eval_every: int = 10, n_probe_states: int = 16):
-        """``config`` (the learner's struct, from its ``create``) gives the static sizes; the
-        methods take the same struct as ``hp``, its traced leaves batched under a sweep's
-        vmap. ``eval_every`` (0: never) and ``n_probe_states`` are how the sweep runs it."""
+        """``config`` gives the static sizes; ``eval_every`` 0 never evaluates."""
         self.env = env
         self.config = config
         self.eval_every = eval_every
@@ -232,12 +204,12 @@ class OnPolicyLearner:
     # --- sizes -------------------------------------------------------------------------
     @property
     def batch_steps(self) -> int:
-        """Steps in one iteration's batch, ``T * N = episode_steps * n_envs`` (padding included)."""
+        """Steps in one iteration's batch, ``episode_steps * n_envs`` (padding included)."""
         return self.config.n_envs * self.env.episode_steps
 
     @property
     def n_minibatches(self) -> int:
-        """Minibatches per epoch, ``batch_steps // minibatch_size`` (at least 1)."""
+        """Minibatches per epoch (at least 1)."""
         return max(self.batch_steps // self.config.minibatch_size, 1)
 
     def metric_shape(self, name: str) -> tuple[int, ...]:
@@ -253,7 +225,7 @@ class OnPolicyLearner:
 
     # --- set-up ------------------------------------------------------------------------
     def init_networks(self, key, hp):
-        """Fresh ``(policy, log_std [A], value)``; ``log_std`` starts at ``hp.init_log_std``."""
+        """Fresh ``(policy, log_std [A], value)``."""
         k_pi, k_v = jax.random.split(key)
         obs = jnp.zeros(self.env.observation_size, jnp.float32)
         policy = self.policy_net.init(k_pi, obs, self.low, self.high)
@@ -262,7 +234,7 @@ class OnPolicyLearner:
         return policy, log_std, value
 
     def init(self, key, hp) -> OnPolicyState:
-        """Fresh networks, optimiser state and empty normalisers for one run from ``key``."""
+        """Fresh networks, optimiser state and empty normalisers for one run."""
         k_net, k_run = jax.random.split(key)
         policy, log_std, value = self.init_networks(k_net, hp)
         return OnPolicyState(
@@ -295,18 +267,16 @@ class OnPolicyLearner:
         return self.policy_net.apply(policy_params, self.net_obs(ts, obs), self.low, self.high)
 
     def value(self, value_params, ts, obs):
-        """``V(s)`` in the units of the (scaled) rewards it is fitted to; ``[..., O] -> [...]``."""
+        """``V(s)`` in scaled-reward units; ``[..., O] -> [...]``."""
         return self.value_net.apply(value_params, self.net_obs(ts, obs))
 
     # --- rollout -----------------------------------------------------------------------
     def rollout(self, ts: OnPolicyState, hp, prior, x0s, keys, episodes, kind=TRAIN):
-        """One episode in each of the ``N`` envs from ``x0s [N, S]``; ``keys [T, N]``.
+        """One episode in each of ``N`` envs from ``x0s [N, S]``, ``keys [T, N]``: ``(Batch, acc)``.
 
-        ``kind`` (:data:`~corerl_jax.learners.rollout.TRAIN`, ``PRIOR`` or ``EVAL``; an
-        unbatched int) picks the actor: the policy sample mixed with the prior, the prior
-        alone, or the policy mean mixed with the prior. A Python int is a static choice
-        (training); a traced one selects per step (the shared prior/evaluation body).
-        Returns the :class:`Batch` and per-env accumulators (return, lambda, ...).
+        ``kind`` picks the actor: TRAIN the sample mixed with the prior, PRIOR the prior alone,
+        EVAL the mean mixed. A Python int is static (training); a traced one selects per step,
+        so the prior and evaluation runs share one body.
         """
         env = self.env
         reward_std = moments_std(ts.reward_moments)
@@ -351,8 +321,7 @@ class OnPolicyLearner:
         return batch, acc
 
     def _unset_acc(self, x0s):
-        """Per-env accumulators like :meth:`rollout`'s for ``x0s [N, S]``, NaN-filled: the
-        slot of a kind that does not run (evaluation when none is due)."""
+        """NaN accumulators like :meth:`rollout`'s, for a kind that does not run."""
         acc = jax.vmap(lambda x0: episode_lib.init(self.env, x0))(x0s)
         return jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), acc)
 
@@ -375,10 +344,7 @@ class OnPolicyLearner:
 
     @staticmethod
     def normalize_advantages(adv, weight):
-        """Advantages standardised by their ``weight``-weighted mean and std; ``[K], [K] -> [K]``.
-
-        Padding (weight 0) stays 0.
-        """
+        """Advantages standardised by ``weight``-weighted moments (padding stays 0), ``[K]``."""
         n = jnp.maximum(jnp.sum(weight), 1.0)
         mean = jnp.sum(adv * weight) / n
         std = jnp.sqrt(jnp.sum(weight * (adv - mean) ** 2) / n)
@@ -455,10 +421,9 @@ class OnPolicyLearner:
         return ts, {k: metrics[k] for k in self.metric_names}
 
     def run_chunk(self, ts: OnPolicyState, hp, prior, episodes, n_episodes):
-        """Train over episode indices ``episodes [C]`` (``C`` a multiple of ``n_envs``).
+        """Train over ``episodes [C]`` (``C`` a multiple of ``n_envs``); metrics ``[C]`` per name.
 
-        Runs ``C / n_envs`` iterations; an iteration whose first episode is
-        ``>= n_episodes`` is skipped (NaN metrics). Metrics come back ``[C]`` per name.
+        An iteration whose first episode is ``>= n_episodes`` is skipped (NaN metrics).
         """
         N = self.config.n_envs
         if episodes.shape[0] % N:

@@ -1,10 +1,8 @@
 """CORE-RL with PPO (Schulman et al. 2017): clipped surrogate on the raw policy sample.
 
-The rollout, GAE, normalisers and metrics are :mod:`corerl_jax.learners.onpolicy`'s;
-this module adds the loss and the minibatch epochs. One Adam optimiser trains the
-policy mean, its log std and the value function jointly on
-``-surrogate + vf_coef * value_loss - ent_coef * entropy`` (the reference PPO's loss; its
-value loss is clipped around the behaviour values, an option here).
+Adds the loss and the minibatch epochs to :mod:`corerl_jax.learners.onpolicy`. One Adam
+trains mean, log std and value jointly on
+``-surrogate + vf_coef * value_loss - ent_coef * entropy``.
 """
 
 from __future__ import annotations
@@ -25,12 +23,9 @@ from corerl_jax.mixing import Mixing
 
 @struct.dataclass
 class PPOConfig:
-    """PPO's settings: the ``ppo:`` config section, its static sizes and its traced
-    hyperparameters in one struct (defaults: the reference cartpole PPO script's).
+    """PPO's settings: the ``ppo:`` section, its static sizes and traced hyperparameters.
 
-    Static fields (``pytree_node=False``) fix the compiled program; every other field is
-    a pytree leaf (``[G]`` across a sweep), the shared ``mixing`` included. Build it with
-    :meth:`create`; docs/learners.md explains the fields.
+    Defaults are the reference cartpole PPO script's; docs/learners.md explains the fields.
     """
 
     # Static sizes and choices (part of the compiled program).
@@ -75,9 +70,9 @@ def ppo_loss(log_prob_new, log_prob_old, adv, value_new, value_old, returns, wei
              clip_eps, vf_coef, ent_coef, clip_value: bool):
     """PPO's loss on a minibatch ``[M]`` and its parts.
 
-    ``ratio = exp(log_prob_new - log_prob_old)``, both log-probabilities of the RAW
-    sampled ``u_rl``; ``-min(ratio A, clip(ratio, 1 +- eps) A)`` plus the (clipped) value
-    loss ``0.5 (V - R)^2`` minus the entropy bonus, weighted means over ``weight``.
+    ``-min(ratio A, clip(ratio, 1 +- eps) A)`` with the ratio of RAW-sample
+    log-probabilities, plus the (optionally clipped) value loss, minus the entropy bonus;
+    means weighted by ``weight``.
     """
     n = jnp.maximum(jnp.sum(weight), 1.0)
     wmean = lambda x: jnp.sum(x * weight) / n  # noqa: E731
@@ -98,27 +93,26 @@ def ppo_loss(log_prob_new, log_prob_old, adv, value_new, value_old, returns, wei
 
 
 class PPO(OnPolicyLearner):
-    """PPO for one env with static sizes; pure, vmappable methods (see ``onpolicy``)."""
+    """PPO for one env with static sizes; pure, vmappable methods."""
 
     algo = "ppo"
     update_metric_names = ("policy_loss", "approx_kl", "clip_frac")
 
     def __init__(self, env, config: PPOConfig, **kw):
-        """As :class:`OnPolicyLearner`; gradient clipping is compiled in only where
-        ``config.max_grad_norm > 0``: at 0 it clips nothing but still costs a global norm
-        per minibatch step, about 7 % of a CPU PPO grid's time. The sweep builds the
-        learner on the grid's largest ``max_grad_norm`` (``sweep.make_agent``)."""
+        """Clipping is compiled in only where ``config.max_grad_norm > 0``.
+
+        At 0 it would clip nothing yet cost a global norm per minibatch step, so the sweep builds
+        the learner on the grid's largest ``max_grad_norm``.
+        """
         super().__init__(env, config, **kw)
         self.clips_gradients = config.max_grad_norm > 0
 
     def optimizer(self, hp: PPOConfig):
         """Adam at ``hp.lr`` after global-norm clipping at ``hp.max_grad_norm`` (0: none).
 
-        One optimiser for ``(policy, log_std, value)``, built from the traced ``hp`` where
-        used. Without clipping compiled in, its place holds ``optax.identity()``, whose
-        state is the same empty one, so the optimiser state has one structure either way,
-        and a run whose ``hp`` asks for clipping all the same gets a NaN step size: its
-        parameters turn NaN and the run is reported diverged, never silently unclipped.
+        Without clipping compiled in, ``optax.identity()`` takes its place (same state
+        structure); a run whose ``hp`` asks for clipping then gets a NaN step and is reported
+        diverged, never silently unclipped.
         """
         if self.clips_gradients:
             clip = optax.clip_by_global_norm(jnp.where(hp.max_grad_norm > 0, hp.max_grad_norm,
@@ -129,14 +123,11 @@ class PPO(OnPolicyLearner):
         return optax.chain(clip, optax.adam(lr))
 
     def init_optimizer(self, policy, log_std, value, hp):
-        """The joint optimiser's state for ``(policy, log_std, value)``."""
+        """The joint optimiser's state."""
         return self.optimizer(hp).init((policy, log_std, value))
 
     def minibatch_loss(self, params, ts, hp, mb):
-        """:func:`ppo_loss` ``(total [], parts)`` on a minibatch ``mb`` of ``[M, ...]`` samples.
-
-        ``params = (policy, log_std, value)``; ``mb`` holds rows of :meth:`flat_samples`.
-        """
+        """:func:`ppo_loss` ``(total [], parts)`` on a minibatch of :meth:`flat_samples` rows."""
         policy, log_std, value = params
         mean = self.policy_mean(policy, ts, mb["obs"])
         log_prob = gaussian_log_prob(mb["u_rl"], mean, log_std)
@@ -146,10 +137,7 @@ class PPO(OnPolicyLearner):
                         self.config.clip_value)
 
     def update(self, ts, hp, batch, adv, returns, key):
-        """``epochs`` passes of Adam minibatch steps over the batch's ``T * N`` samples.
-
-        Returns the new state and scalar metrics (the last epoch's means, and ``value_mean``).
-        """
+        """``epochs`` passes of Adam minibatch steps: ``(state, scalar metrics)``."""
         data = self.flat_samples(batch, adv, returns)
         data["adv"] = self.normalize_advantages(data["adv"], data["weight"])
         tx = self.optimizer(hp)

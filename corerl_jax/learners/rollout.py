@@ -24,13 +24,11 @@ TRAIN, PRIOR, EVAL = 0, 1, 2
 
 
 def run_kinds(rollout, unset, order: tuple[int, ...], last=None):
-    """``acc = rollout(kind)`` for the kinds ``order[:last]``, in ONE loop.
+    """``{kind: rollout(kind)}`` for the kinds ``order[:last]``, in ONE loop.
 
-    ``last`` may be a traced (unbatched) int: a kind not due this time (evaluation) sits
-    at the end of ``order`` and is left out of the loop's range, so it costs nothing.
-    Returns ``{kind: acc}`` for every kind in ``order``, ``unset`` (a pytree like ``acc``,
-    NaN) for a kind that did not run. Each kind's accumulators are recorded as one flat
-    row (``ravel_pytree``), one in-place write, not a select per leaf and kind.
+    ``last`` may be traced: a kind not due (evaluation) sits at the end of ``order`` and
+    costs nothing; it gets ``unset`` (NaN, shaped like an acc). Each kind's accumulators are
+    one flat row, one in-place write rather than a select per leaf.
     """
     flat_unset, unravel = ravel_pytree(unset)
     kinds = jnp.asarray(order, jnp.int32)
@@ -44,32 +42,25 @@ def run_kinds(rollout, unset, order: tuple[int, ...], last=None):
 
 
 def by_kind(kind, which: int, if_which, otherwise):
-    """``if_which`` where the episode kind is ``which``, else ``otherwise``: chosen in
-    Python for a static (Python int) kind, a select for a traced one."""
+    """``if_which`` where the kind is ``which``, else ``otherwise`` (static or a select)."""
     if isinstance(kind, int):
         return if_which if kind == which else otherwise
     return jnp.where(kind == which, if_which, otherwise)
 
 
 def batched_like(carry, ref):
-    """``carry`` with every value unchanged, each made to depend on ``ref`` (a value that
-    differs between runs, such as the start state ``x0 [S]``): for tracing time only.
+    """``carry`` unchanged, each leaf made to depend on ``ref`` (e.g. ``x0``), for tracing only.
 
-    Under the sweep's ``vmap``, a scan whose initial carry holds constants (zero sums,
-    ``alive = True``) that its step makes per-run is batched once per such discovery, each
-    time re-tracing the whole step (three passes for DDPG's training episode, a quarter
-    of a second each on the racecar). With every leaf batched from the start, one pass
-    settles it. ``where(p, x, x)`` is ``x`` exactly (NaN included), and XLA folds it away.
+    Under ``vmap`` a scan whose initial carry holds constants that become per-run is
+    re-traced once per such discovery; batching every leaf from the start needs one pass.
+    ``where(p, x, x)`` is ``x`` exactly, and XLA folds it away.
     """
     same = jnp.all(ref == ref)
     return jax.tree.map(lambda x: jnp.where(same, x, x), carry)
 
 
 def prior_rollout(env: PureEnv, prior: Prior, x0, low, high):
-    """The prior alone for one episode from ``x0``: ``(return, episode stats)``.
-
-    Shared by every learner: the paper's baseline is this return from the SAME start.
-    """
+    """The prior alone for one episode from ``x0``: ``(return, episode stats)``, the baseline."""
 
     def step(carry, _):
         es, ret, stats, alive = carry

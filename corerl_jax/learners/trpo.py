@@ -1,12 +1,9 @@
 """CORE-RL with TRPO (Schulman et al. 2015): a natural-gradient step under a KL bound.
 
-Shares PPO's rollout, GAE, normalisers and metrics (:mod:`corerl_jax.learners.onpolicy`).
-The policy step: ``g = grad L(theta_old)`` of the surrogate ``L = mean(ratio * A)``;
-``x ~ F^-1 g`` by conjugate gradient on Fisher-vector products (Hessian-vector products of
-the mean KL at ``theta_old``, plus damping); the full step ``sqrt(2 max_kl / x'Fx) x``; a
-backtracking line search over ``backtrack_coef^k`` keeps the first step whose surrogate
-improves and whose mean KL is within ``max_kl`` (none: the policy is left unchanged).
-The value function is then fitted to the GAE returns by Adam minibatch epochs.
+The policy step solves ``F x = grad L`` by conjugate gradient on Fisher-vector products
+(Hessian-vector products of the mean KL, damped), scales it to ``sqrt(2 max_kl / x'Fx)``
+and backtracks to the first step that improves the surrogate within ``max_kl`` (none:
+the policy stays). ``V`` is then fitted by Adam minibatch epochs.
 """
 
 from __future__ import annotations
@@ -27,12 +24,9 @@ from corerl_jax.mixing import Mixing
 
 @struct.dataclass
 class TRPOConfig:
-    """TRPO's settings: the ``trpo:`` config section, its static sizes and its traced
-    hyperparameters in one struct (defaults: the reference cartpole TRPO script's).
+    """TRPO's settings: the ``trpo:`` section, its static sizes and traced hyperparameters.
 
-    Static fields (``pytree_node=False``) fix the compiled program; every other field is
-    a pytree leaf (``[G]`` across a sweep), the shared ``mixing`` included. Build it with
-    :meth:`create`; docs/learners.md explains the fields.
+    Defaults are the reference cartpole TRPO script's; docs/learners.md explains the fields.
     """
 
     # Static sizes and choices (part of the compiled program).
@@ -69,13 +63,11 @@ class TRPOConfig:
 
 
 def conjugate_gradient(matvec, b, iters: int, curvature: bool = False):
-    """Approximately solve ``A x = b`` for SPD ``A`` given as ``matvec``; ``iters`` steps.
+    """Solve ``A x = b`` for SPD ``A`` (a ``matvec``) by ``iters`` steps of CG from 0.
 
-    Plain CG from ``x = 0`` (Hestenes-Stiefel), a fixed number of iterations so it
-    compiles to a loop; a zero residual stops the updates (no division by zero). With
-    ``curvature`` it returns ``(x, x^T A x)``: the product ``A x`` is taken by one more
-    pass of the same loop, so ``matvec`` (TRPO's Fisher-vector product, a double
-    backward pass over the batch) is traced and compiled once, not twice.
+    A fixed count compiles to a loop; a zero residual stops the updates. With ``curvature``
+    it returns ``(x, x^T A x)``, ``A x`` taken by one more pass of the same loop so
+    ``matvec`` (a double backward pass) is compiled once.
     """
 
     def body(i, c):
@@ -101,10 +93,8 @@ def conjugate_gradient(matvec, b, iters: int, curvature: bool = False):
 def line_search(surrogate, kl, theta_old, full_step, max_kl, coef, iters: int):
     """First of ``theta_old + coef^k full_step`` (k < iters) that improves and keeps KL.
 
-    ``surrogate(theta)`` is maximised; ``kl(theta)`` must stay ``<= max_kl``. All
-    candidates are evaluated at once (vmap). Returns ``(theta, accepted fraction, gain,
-    kl)``: the step taken, and the surrogate's gain and the KL there, both 0 when no
-    candidate is accepted (the parameters stay).
+    Candidates are evaluated at once (vmap). Returns ``(theta, accepted fraction, gain,
+    kl)``; gain and kl are 0 when none is accepted (the parameters stay).
     """
     fracs = coef ** jnp.arange(iters, dtype=jnp.float32)
     cands = theta_old[None] + fracs[:, None] * full_step[None]
@@ -119,13 +109,13 @@ def line_search(surrogate, kl, theta_old, full_step, max_kl, coef, iters: int):
 
 
 class TRPO(OnPolicyLearner):
-    """TRPO for one env with static sizes; pure, vmappable methods (see ``onpolicy``)."""
+    """TRPO for one env with static sizes; pure, vmappable methods."""
 
     algo = "trpo"
     update_metric_names = ("surrogate_gain", "approx_kl", "step_frac")
 
     def init_optimizer(self, policy, log_std, value, hp):
-        """Adam state of the value function only (the policy moves by :meth:`policy_step`)."""
+        """Adam state of the value function only."""
         return optax.adam(hp.vf_lr).init(value)
 
     def policy_step(self, ts, hp, data):
@@ -162,10 +152,7 @@ class TRPO(OnPolicyLearner):
         return policy, log_std, {"surrogate_gain": gain, "approx_kl": kl_new, "step_frac": frac}
 
     def update(self, ts, hp, batch, adv, returns, key):
-        """A natural-gradient policy step, then ``epochs`` Adam passes fitting ``V`` to the returns.
-
-        Both on the batch's ``T * N`` samples; returns the new state and scalar metrics.
-        """
+        """A natural-gradient policy step, then ``epochs`` Adam passes fitting ``V``."""
         data = self.flat_samples(batch, adv, returns)
         data["adv"] = self.normalize_advantages(data["adv"], data["weight"])
         policy, log_std, info = self.policy_step(ts, hp, data)

@@ -1,21 +1,12 @@
 """Control priors of the car-following task (CORE-RL appendix E), as jittable pytrees.
 
-Both act on the 6-number observation ``[s2 - s3, v3, s3 - s4, v4, s4 - s5, v5]`` of
-:mod:`envs_jax.car_following` through the signal
+Both act on the observation ``[s2 - s3, v3, s3 - s4, v4, s4 - s5, v5]`` through
 
     g = Kp * ds + Kd * dv,   ds = (s3 - s4) - (s4 - s5),   dv = (v3 - v4) - (v4 - v5),
 
-which is positive when car 4 is closer to car 5 than to car 3 (or closing on car 5): it
-should speed up; negative: slow down.
-
-- :class:`BangBangPrior`, the paper's: ``+2.5`` if ``g > 0``, ``-5`` if ``g < 0``, ``0``
-  if ``g == 0`` (Kp 0.4, Kd 0.5). It jumps between full throttle and hard braking, which
-  costs fuel: the "inefficient" prior the paper improves on.
-- :class:`PDPrior`, a smooth alternative: the same signal times ``gain``, saturated to
-  ``[-5, 2.5]`` (the bang-bang's two levels), so small imbalances get small actions.
-
-Each is a ``flax.struct`` dataclass of float leaves with ``__call__(obs [6]) -> [1]``:
-it can be passed to a jitted learner as an argument and vmapped over gains.
+positive when car 4 should speed up. :class:`BangBangPrior` (the paper's) jumps between
+``+2.5`` and ``-5`` by the sign of g, the fuel-costly prior the paper improves on;
+:class:`PDPrior` saturates ``gain * g`` to the same levels.
 """
 
 from __future__ import annotations
@@ -101,8 +92,8 @@ def _number(name: str, value) -> float:
 def make_car_prior(kind: str, **options) -> BangBangPrior | PDPrior:
     """The car-following prior ``kind`` ("bang_bang" or "pd") with ``options`` overridden.
 
-    Options: ``kp``, ``kd`` (>= 0), ``accel_high`` (> 0), ``accel_low`` (< 0) and, for
-    "pd", ``gain`` (> 0). Errors name ``prior.kind`` / ``prior.options.<name>``.
+    Options ``kp``, ``kd`` (>= 0), ``accel_high`` (> 0), ``accel_low`` (< 0), and ``gain``
+    (> 0, "pd"); errors name ``prior.kind`` / ``prior.options.<name>``.
     """
     if kind not in _OPTIONS:
         raise ValueError(f"prior.kind: expected one of {list(KINDS)} for car_following,"
@@ -125,11 +116,7 @@ def make_car_prior(kind: str, **options) -> BangBangPrior | PDPrior:
 
 
 def evaluate_prior(env, prior, keys: jax.Array) -> dict[str, jax.Array]:
-    """The prior alone on episodes drawn by ``keys [E, 2]``: per-episode metrics ``[E]``.
-
-    Returns ``return`` and the env's episode statistics (collisions, headway minima,
-    fuel), computed with the same rollout the learners use for their baseline.
-    """
+    """The prior alone on episodes drawn by ``keys [E, 2]``: per-episode metrics ``[E]``."""
     from corerl_jax import episode_stats
     from corerl_jax.learners.rollout import prior_rollout  # the learners' baseline rollout
 

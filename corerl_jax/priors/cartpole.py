@@ -1,10 +1,7 @@
 """The paper's cartpole priors (section 6.1): LQR and H-infinity on a crude model.
 
-The crude model is the linearized cartpole with wrong masses and pole length
-(:func:`cartpole_crude_params`); the gains come from :mod:`corerl_jax.priors.linear`
-(sign convention ``u = +K s``) and the prior is a :class:`~corerl_jax.priors.linear.LinearPrior`
-clipped to the force limit. :func:`check_stabilizes` and :func:`evaluate_prior` run the
-prior alone on the true (nonlinear) cartpole.
+Gains come from :mod:`corerl_jax.priors.linear` on the linearized cartpole with wrong
+masses and pole length; :func:`check_stabilizes` runs the prior on the true cartpole.
 """
 
 from __future__ import annotations
@@ -67,16 +64,11 @@ def cartpole_crude_params(
     length_error: float | None = None,
     true_params: cartpole.Params | None = None,
 ) -> cartpole.Params:
-    """The crude cartpole model a prior is designed on.
+    """The crude cartpole model a prior is designed on (``cartpole.Params``, Python floats).
 
-    ``masscart`` and ``masspole`` are scaled by ``1 + mass_error`` and the half-length
-    ``length`` by ``1 + length_error``; both default to ``model_error``. So 0 is the true
-    model, -0.5 the authors' MATLAB model (mass 1.1 -> 0.55, half-length 0.5 -> 0.25),
-    +0.6 a model 60% too heavy and too long. Gravity, force limit and time step are
-    kept.
-
-    Returns:
-      ``cartpole.Params`` with Python-float fields.
+    Masses scale by ``1 + mass_error``, the half-length by ``1 + length_error`` (both
+    default to ``model_error``): 0 is the true model, -0.5 the authors' MATLAB model, +0.6
+    a model 60 % too heavy and too long.
     """
     me = _relative_error("model_error", model_error)
     mass = me if mass_error is None else _relative_error("mass_error", mass_error)
@@ -93,7 +85,7 @@ def cartpole_crude_params(
 
 
 def cartpole_linear_model(params: cartpole.Params) -> tuple[np.ndarray, np.ndarray]:
-    """``envs_jax.cartpole.linearize`` in float64: ``A [4, 4]``, ``B [4, 1]`` (numpy)."""
+    """``envs_jax.cartpole.linearize`` in float64: ``A [4, 4]``, ``B [4, 1]``."""
     with jax.enable_x64(True):
         p64 = jax.tree.map(lambda v: jnp.asarray(v, jnp.float64), params)
         A, B = cartpole.linearize(p64)
@@ -112,12 +104,10 @@ def _weights(state_weight: Sequence[float], control_weight: float) -> tuple[np.n
 
 @dataclasses.dataclass(frozen=True)
 class CartpoleHinfDesign:
-    """Everything the H-infinity cartpole prior was built from (numpy float64).
+    """What the H-infinity cartpole prior was built from (numpy float64).
 
-    ``A [4, 4]``, ``B1 [4, m1]``, ``B2 [4, 1]``: crude discrete-time model;
-    ``C1 [5, 4] = [diag(sqrt(q)); 0]``, ``D12 [5, 1] = [0; sqrt(r)]``; ``K [1, 4]``
-    (``u = +K s``), ``P [4, 4]``, ``gamma``, ``gamma_min`` from :class:`HinfResult`;
-    ``params``: the crude model.
+    ``A [4, 4]``, ``B1 [4, m1]``, ``B2 [4, 1]``, ``C1 [5, 4]``, ``D12 [5, 1]``: the crude
+    model; ``K [1, 4]`` (``u = +K s``), ``P``, ``gamma``, ``gamma_min`` as in ``HinfResult``.
     """
 
     params: cartpole.Params
@@ -146,14 +136,9 @@ def cartpole_hinf_design(
 ) -> CartpoleHinfDesign:
     """H-infinity design data of the cartpole prior (the stability analysis needs P, gamma).
 
-    Args:
-      model_error, mass_error, length_error: the crude model, see
-        :func:`cartpole_crude_params`.
-      state_weight: ``q [4]``, ``C1'C1 = diag(q)``.
-      control_weight: ``r``, ``D12'D12 = r``.
-      disturbance: ``"input"`` (``B1 = B2``), ``"matlab"`` (``0.001 * ones((4, 1))``),
-        or an explicit ``B1 [4, m1]``.
-      gamma_margin, gamma_tol: see :func:`hinf_state_feedback`.
+    ``state_weight`` is ``q [4]`` (``C1'C1 = diag(q)``), ``control_weight`` ``r``;
+    ``disturbance`` ``"input"`` (``B1 = B2``), ``"matlab"`` (``0.001 * ones((4, 1))``) or
+    an explicit ``B1 [4, m1]``.
     """
     params = cartpole_crude_params(model_error, mass_error=mass_error, length_error=length_error)
     q, r = _weights(state_weight, control_weight)
@@ -200,12 +185,7 @@ def cartpole_prior(
     gamma_margin: float = DEFAULT_GAMMA_MARGIN,
     gamma_tol: float = DEFAULT_GAMMA_TOL,
 ) -> LinearPrior:
-    """The cartpole control prior: ``kind`` ``"hinf"`` or ``"lqr"`` on the crude model.
-
-    Both use ``Q = diag(state_weight)``, ``R = control_weight``; ``"lqr"`` ignores
-    ``disturbance``, ``gamma_margin`` and ``gamma_tol``. The action is clipped to the
-    crude model's ``force_mag`` (the true 10 N). Returns a :class:`LinearPrior`.
-    """
+    """The cartpole prior ``"hinf"`` or ``"lqr"`` on the crude model, clipped to ``force_mag``."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     if kind == "hinf":
@@ -234,15 +214,7 @@ def cartpole_prior(
 def cartpole_trajectory(
     prior: LinearPrior, params: cartpole.Params, x0: jax.Array, steps: int = cartpole.EPISODE_STEPS
 ) -> tuple[jax.Array, jax.Array]:
-    """Run the prior alone on the cartpole ``params`` (force clipped to ``force_mag``).
-
-    Args:
-      x0: initial state ``[4]``.
-
-    Returns:
-      ``(states [steps, 4], rewards [steps])``: next states ``s_1..s_T`` and the
-      reward ``-100|theta| - 2x^2`` of each of them (``envs_jax.cartpole.reward``).
-    """
+    """The prior alone on ``params`` from ``x0 [4]``: ``(states [steps, 4], rewards [steps])``."""
 
     def step(x, _):
         x_next = cartpole.dynamics(params, x, prior_action(prior, x))
@@ -264,8 +236,7 @@ def evaluate_prior(
 
 
 def stabilization_initial_states(n_theta: int = 21, perturb: float = 0.01) -> np.ndarray:
-    """Test grid ``[9 * n_theta, 4]``: each ``theta0`` in ``linspace(-0.5, 0.5, n_theta)``
-    with ``x, x_dot, theta_dot`` at 0 and at the 8 corners ``+-perturb``."""
+    """Test grid ``[9 * n_theta, 4]``: ``theta0`` in ``[-0.5, 0.5]``, others 0 or ``+-perturb``."""
     thetas = np.linspace(-0.5, 0.5, n_theta)
     corners = [np.zeros(3)] + [
         np.array([a, b, c]) * perturb for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)
@@ -309,20 +280,11 @@ def check_stabilizes(
     *,
     horizon: int = STABILITY_HORIZON,
 ) -> StabilizationReport:
-    """Does the prior stabilize the (true, nonlinear) cartpole from every ``x0``?
+    """Does the prior stabilize the true, nonlinear cartpole from every ``x0 [N, 4]``?
 
-    "Stabilizes" means all of: the linearized closed loop ``A + B K`` of ``params`` is
-    Schur stable (local exponential stability); and from every ``x0``, over ``horizon``
-    steps of the nonlinear dynamics with the force clipped, the state stays finite,
-    ``|theta_t| < THETA_TOL`` for every ``t >= 100`` (upright by the end of the
-    episode and staying there), ``|x_t| < X_BOUND`` throughout, and
-    ``|s_horizon| <= CONVERGENCE_RATIO * |s_100|`` (or ``< CONVERGED_NORM``): still
-    converging, not stuck in a saturated limit cycle.
-
-    Args:
-      prior: a single (unbatched) prior with ``K [1, 4]``.
-      params: the simulated system (default: the true cartpole).
-      x0s: initial states ``[N, 4]`` (default :func:`stabilization_initial_states`).
+    Yes when ``A + B K`` is Schur stable and every nonlinear rollout with the force clipped
+    stays finite, upright (``|theta_t| < THETA_TOL`` from step 100), on the rail
+    (``|x_t| < X_BOUND``) and still converging at ``horizon`` (no saturated limit cycle).
     """
     params = cartpole.Params() if params is None else params
     x0s = stabilization_initial_states() if x0s is None else np.asarray(x0s, np.float32)

@@ -1,21 +1,14 @@
 """The linear state-feedback protocol: what a robust certificate needs to know of a prior.
 
-A prior that is a saturated linear law about an equilibrium,
-
-    u = clip(u0 + K (obs - obs0), low, high),
-
-says so by a method ``linear_feedback() -> LinearFeedback``. ``LinearPrior`` and
-``from_sim.AffinePrior`` have it; a user's prior adds the same few lines::
+A prior that is ``u = clip(u0 + K (obs - obs0), low, high)`` says so by a method
+``linear_feedback() -> LinearFeedback`` (``LinearPrior`` and ``AffinePrior`` have it)::
 
     def linear_feedback(self):
         return LinearFeedback(K=self.K, obs0=self.obs0, u0=self.u0, low=-self.u_max,
                               high=self.u_max, model_error=(0.3, 0.3))
 
-``model_error`` (optional) is the crude model's ``(mass_error, length_error)`` the gain was
-designed on: the certificate's plant family runs from that model to the true simulator.
-A prior without the method (bang-bang, PID, a network) is refused by
-:func:`linear_feedback` with one line. The feedback is read on the host in float64; the
-certificate's claim is about the law above with these numbers, evaluated exactly.
+``model_error`` (optional) is the design model's ``(mass_error, length_error)``. A prior
+without the method is refused by :func:`linear_feedback`. Read in float64 on the host.
 """
 
 from __future__ import annotations
@@ -33,9 +26,7 @@ class NotLinearFeedbackError(ValueError):
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class LinearFeedback:
-    """``u = clip(u0 + K (obs - obs0), low, high)`` as float64 arrays: ``K [m, o]``,
-    ``obs0 [o]``, ``u0``, ``low``, ``high [m]``; ``model_error``: the design model's
-    ``(mass_error, length_error)`` or None (unknown)."""
+    """``u = clip(u0 + K (obs - obs0), low, high)`` in float64: ``K [m, o]``, ``obs0 [o]``."""
 
     K: np.ndarray
     obs0: np.ndarray
@@ -78,7 +69,7 @@ class LinearFeedback:
 
 
 def linear_feedback(prior) -> LinearFeedback:
-    """``prior.linear_feedback()``, or :class:`NotLinearFeedbackError` (one line) if it has none."""
+    """``prior.linear_feedback()``, else :class:`NotLinearFeedbackError`."""
     fn = getattr(prior, "linear_feedback", None)
     if not callable(fn):
         raise NotLinearFeedbackError(

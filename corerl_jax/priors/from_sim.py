@@ -1,25 +1,11 @@
 """LQR / H-infinity priors synthesized from any registered env's own simulator.
 
-The paper's recipe (section 6.1) for a system nobody here wrote, in one call,
-:func:`synthesize`:
-
-1. a CRUDE model: the env with its physical parameters perturbed (masses and lengths by
-   ``1 + model_error``, as ``cartpole.cartpole_crude_params``; :func:`crude_env`);
-2. an equilibrium ``(x*, u*)`` of the crude model, given, or found by a short Gauss-Newton
-   root-find of ``f(x, u*) = x`` from the mean initial state (:func:`find_equilibrium`);
-3. its linearization ``A = df/dx``, ``B = df/du`` at ``(x*, u*)`` by ``jax.jacfwd`` of the
-   env's step (:func:`linearize`);
-4. the gain from the project's own synthesis (``linear.lqr_gain``,
-   ``linear.hinf_state_feedback``), in the state coordinates, then mapped to the
-   observation through the pseudo-inverse of ``d observe/dx`` at ``x*``: the prior is
-   ``u = clip(u* + K_obs (obs - obs*), low, high)`` (:class:`AffinePrior`);
-5. a check on the TRUE simulator (:func:`check_stabilizes`): from initial states of the
-   task's own distribution, the prior alone never terminates and converges to ``x*``, and
-   the true linearized closed loop is Schur stable.
-
-Config kinds ``prior.kind: lqr_from_sim`` / ``hinf_from_sim`` (any env), options
-:data:`OPTIONS`; a prior that does not stabilize the true system is a config error unless
-``require_stable: false``.
+The paper's recipe (section 6.1) in one call, :func:`synthesize`: a crude model
+(:func:`crude_env`), its equilibrium (:func:`find_equilibrium`), its linearization by
+``jax.jacfwd`` (:func:`linearize`), the gain from :mod:`.linear` mapped to the
+observation (:class:`AffinePrior`), and a check on the TRUE simulator
+(:func:`check_stabilizes`). Config kinds ``lqr_from_sim`` / ``hinf_from_sim``; a prior
+that does not stabilize the true system is a config error unless ``require_stable: false``.
 """
 
 from __future__ import annotations
@@ -54,11 +40,7 @@ OPTIONS = ("model_error", "mass_error", "length_error", "state_weight", "control
 # =====================================================================================
 @struct.dataclass
 class AffinePrior:
-    """``u = clip(u0 + K (obs - obs0), low, high)``: a linear law about an equilibrium.
-
-    Attributes (float32): ``K [A, O]``, ``obs0 [O]`` (the equilibrium's observation),
-    ``u0 [A]`` (its action), ``low``/``high [A]`` (the env's action bounds).
-    """
+    """``u = clip(u0 + K (obs - obs0), low, high)``; float32 ``K [A, O]``, ``obs0 [O]``, ``u0``."""
 
     K: jax.Array
     obs0: jax.Array
@@ -71,7 +53,7 @@ class AffinePrior:
         return jnp.clip(self.u0 + du, self.low, self.high)
 
     def linear_feedback(self):
-        """This law as ``priors.feedback.LinearFeedback`` (for the robust certificate)."""
+        """This law as a ``LinearFeedback``."""
         from corerl_jax.priors.feedback import LinearFeedback
 
         return LinearFeedback(*(np.asarray(v, np.float64) for v in
@@ -82,7 +64,6 @@ class AffinePrior:
 # Crude model, equilibrium, linearization
 # =====================================================================================
 def _scaled_fields(params, mass: float, length: float):
-    """Dataclass ``params`` with fields named ``*mass*`` x mass and ``*length*`` x length."""
     if not dataclasses.is_dataclass(params):
         raise ValueError("sim prior: the env's params are not a dataclass with mass/length"
                          " fields; give the env a crude_params(mass_error, length_error) method"
@@ -100,13 +81,10 @@ def _scaled_fields(params, mass: float, length: float):
 
 
 def crude_env(env, mass_error: float, length_error: float):
-    """The env simulating a crude model: masses x ``1 + mass_error``, lengths x
-    ``1 + length_error``.
+    """The env on a crude model: masses x ``1 + mass_error``, lengths x ``1 + length_error``.
 
-    Uses the env's ``crude_params(mass_error, length_error)`` method if it has one, else
-    brax systems are scaled by ``brax_adapter.scale_physics`` and dataclass params by field
-    name (``masscart``, ``masspole``, ``length``: exactly ``cartpole.cartpole_crude_params``).
-    The returned env is a shallow copy with ``params`` replaced (:func:`with_params`).
+    The env's own ``crude_params`` if it has one, else brax systems by
+    ``brax_adapter.scale_physics`` and dataclass params by field name.
     """
     for name, v in (("mass_error", mass_error), ("length_error", length_error)):
         if not (isinstance(v, int | float) and math.isfinite(v) and v > -1):
@@ -126,12 +104,7 @@ def crude_env(env, mass_error: float, length_error: float):
 
 
 def with_params(env, params):
-    """``env`` simulating ``params`` instead: a shallow copy with the attribute replaced.
-
-    Hooks read ``self.params`` (the ``PureEnv`` convention), so the copy is the same task
-    on another physical system; inside a traced function ``params`` may be tracers, which
-    lets one compiled program serve the crude and the true model.
-    """
+    """``env`` simulating ``params``: a shallow copy; ``params`` may be tracers."""
     out = copy.copy(env)
     out.params = params
     return out
@@ -158,8 +131,7 @@ def equilibrium_guess(env, n: int = 64, seed: int = 0) -> tuple[np.ndarray, np.n
 def _linear_model(env, params, x, u):
     """``(f(x, u) - x, df/dx, df/du, d observe/dx, observe(x))``: ONE compiled program.
 
-    One ``jacfwd`` over ``z = [x, u]`` serves the root-find and the linearization
-    (compiling the Jacobian of a brax step is what takes time here).
+    One ``jacfwd`` over ``[x, u]`` serves root-find and linearization (the slow compile).
     """
     e = with_params(env, params)
     n = x.shape[0]
@@ -171,11 +143,9 @@ def _linear_model(env, params, x, u):
 
 def find_equilibrium(env, x_guess, u, iters: int = ROOT_ITERS, tol: float = ROOT_TOL
                      ) -> tuple[np.ndarray, float]:
-    """A state ``x*`` with ``f(x*, u) = x*`` near ``x_guess`` (Gauss-Newton, min-norm steps).
+    """``(x* [n], residual)`` with ``f(x*, u) = x*`` near ``x_guess``; ``ValueError`` above ``tol``.
 
-    The min-norm least-squares step leaves directions the dynamics do not pin (a cart's
-    position) where the guess has them. Returns ``(x* [n], residual)``; ``ValueError`` if
-    the residual stays above ``tol``.
+    Min-norm Gauss-Newton steps leave directions the dynamics do not pin where the guess has them.
     """
     u = jnp.asarray(u, jnp.float32)
     x = np.asarray(x_guess, np.float64)
@@ -196,8 +166,7 @@ def find_equilibrium(env, x_guess, u, iters: int = ROOT_ITERS, tol: float = ROOT
 
 
 def _require_finite(env, r, A, x, u) -> None:
-    """``ValueError`` when the env's step (or its derivative) is NaN or inf at ``(x, u)``:
-    a fault of the env's ``next_state``, which no prior option can fix."""
+    """``ValueError`` when the env's step or its derivative is not finite at ``(x, u)``."""
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(A))):
         raise ValueError(f"prior: the env {env.name!r} gives a non-finite step (NaN or inf in"
                          f" next_state or its derivative) at the finite state"
@@ -207,11 +176,7 @@ def _require_finite(env, r, A, x, u) -> None:
 
 
 def linearize(env, x_eq, u_eq) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``jax.jacfwd`` of the env's step and observation at ``(x*, u*)``, as float64 NumPy.
-
-    Returns ``A [n, n]``, ``B [n, m]`` (``x_next - x* ~ A (x - x*) + B (u - u*)``),
-    ``C [o, n]`` (``obs - obs* ~ C (x - x*)``) and ``obs* [o]``.
-    """
+    """``A [n, n]``, ``B [n, m]``, ``C [o, n]`` and ``obs* [o]`` at ``(x*, u*)``, float64."""
     out = _linear_model(_template(env), env.params, jnp.asarray(x_eq, jnp.float32),
                         jnp.asarray(u_eq, jnp.float32))
     return tuple(np.asarray(a, np.float64) for a in out[1:])
@@ -224,11 +189,8 @@ def linearize(env, x_eq, u_eq) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
 class StabilizationReport:
     """Outcome of :func:`check_stabilizes` on the true simulator (Python scalars).
 
-    ``ok``: all of: the true linearized closed loop ``A + B K`` is Schur stable, every
-    rollout stays finite, none terminates, and every one is still converging after the
-    episode (``|x_H - x*| <= CONVERGENCE_RATIO * |x_E - x*|`` with ``E = episode_steps``,
-    or ``|x_H - x*| <= CONVERGED_NORM``), as ``cartpole.check_stabilizes`` asks of the
-    cartpole: no saturated limit cycle.
+    ``ok``: ``A + B K`` is Schur stable and every rollout stays finite, never terminates and
+    is still converging after the episode (no saturated limit cycle).
     """
 
     ok: bool
@@ -255,10 +217,8 @@ class StabilizationReport:
 class SimPriorDesign:
     """What :func:`synthesize` built (NumPy float64 unless said otherwise).
 
-    ``A, B``: the crude model's linearization at ``x_eq, u_eq``; ``A_true, B_true``: the
-    true simulator's; ``C, obs_eq``: the observation's; ``K [m, n]`` (``u - u* = K (x - x*)``)
-    and ``prior`` (an :class:`AffinePrior`, float32); for ``hinf`` also ``B1, C1, D12, P,
-    gamma`` (inputs of ``corerl_jax.stability``); ``report`` on the true simulator.
+    The crude (``A, B``) and true (``A_true, B_true``) linearizations, ``K [m, n]``, the
+    float32 ``prior``; for ``hinf`` also ``B1, C1, D12, P, gamma``; the true-system ``report``.
     """
 
     kind: str
@@ -307,11 +267,7 @@ def _rollouts(env, params, prior, x0s, horizon):
 
 def check_stabilizes(env, design_prior, x_eq, K, *, n_states: int = CHECK_STATES,
                      horizon: int | None = None, seed: int = 0) -> StabilizationReport:
-    """Run the prior alone on the TRUE env from ``n_states`` of its initial states.
-
-    ``horizon`` defaults to five episodes (at least 500 steps; the cartpole check's). See
-    :class:`StabilizationReport` for what "stabilizes" means.
-    """
+    """The prior alone on the TRUE env from ``n_states`` initial states (horizon: 5 episodes)."""
     horizon = max(5 * env.episode_steps, 500) if horizon is None else int(horizon)
     x_eq = np.asarray(x_eq, np.float64)
     A_t, B_t, _, _ = linearize(env, x_eq, design_prior.u0)
@@ -357,20 +313,12 @@ def synthesize(env, kind: str = "lqr", *, model_error: float = DEFAULT_MODEL_ERR
                gamma_margin: float = linear.DEFAULT_GAMMA_MARGIN,
                check_states: int = CHECK_STATES, horizon: int | None = None,
                seed: int = 0) -> SimPriorDesign:
-    """An LQR (``kind="lqr"``) or H-infinity (``"hinf"``) prior of ``env`` from its simulator.
+    """An LQR (``"lqr"``) or H-infinity (``"hinf"``) prior of the TRUE ``env`` from its simulator.
 
-    Args:
-      env: the TRUE system (a ``PureEnv``); the design sees only its crude model.
-      model_error, mass_error, length_error: the crude model (:func:`crude_env`); the
-        last two default to ``model_error``.
-      state_weight: ``Q = diag(q)`` on the state deviation (``[n]`` or a number; default
-        ones); control_weight: ``R = r I``.
-      equilibrium: ``{"state": [n], "action": [m]}`` (either may be left out: the state is
-        then found by :func:`find_equilibrium` from the mean initial state, the action is
-        the middle of the action range).
-      gamma_margin: H-infinity design level above the smallest (``linear``); the
-        disturbance enters like the input (``B1 = B``), as the cartpole's ``"input"``.
-      check_states, horizon, seed: the check on the true simulator (:func:`check_stabilizes`).
+    The design sees only the crude model (:func:`crude_env`); ``Q = diag(state_weight)``,
+    ``R = control_weight I``; ``equilibrium`` ``{"state": [n], "action": [m]}`` may leave
+    either out (found, or the action range's middle); ``hinf``'s disturbance enters like the
+    input. Raises ``ValueError`` when the synthesis fails.
     """
     if kind not in ("lqr", "hinf"):
         raise ValueError(f"sim prior: kind must be 'lqr' or 'hinf', got {kind!r}")
@@ -434,8 +382,7 @@ def _vector(value, size: int, field: str) -> np.ndarray:
 # Config factories: prior.kind lqr_from_sim | hinf_from_sim
 # =====================================================================================
 def checked_options(options: dict, allowed, kind: str) -> tuple[dict, bool]:
-    """``(options without require_stable, require_stable)``; an unknown option or a
-    non-bool ``require_stable`` is a one-line error naming ``kind``."""
+    """``(options without require_stable, require_stable)``; unknown options raise."""
     options = dict(options)
     unknown = sorted(set(options) - set(allowed))
     if unknown:
@@ -466,10 +413,10 @@ def _from_options(env, kind: str, options: dict) -> AffinePrior:
 
 
 def lqr_from_sim(env, options: dict) -> AffinePrior:
-    """Factory of ``prior.kind: lqr_from_sim``: :func:`synthesize` with ``kind="lqr"``."""
+    """Factory of ``prior.kind: lqr_from_sim``."""
     return _from_options(env, "lqr", options)
 
 
 def hinf_from_sim(env, options: dict) -> AffinePrior:
-    """Factory of ``prior.kind: hinf_from_sim``: :func:`synthesize` with ``kind="hinf"``."""
+    """Factory of ``prior.kind: hinf_from_sim``."""
     return _from_options(env, "hinf", options)

@@ -1,36 +1,24 @@
 """Linear state-feedback priors and their synthesis (LQR and H-infinity), for any plant.
 
-A prior is a saturated linear law ``u = clip(K @ s, -u_max, u_max)`` (:class:`LinearPrior`).
+A prior is ``u = clip(K @ s, -u_max, u_max)`` (:class:`LinearPrior`). **Sign convention:**
+``u = +K s`` everywhere (python-control writes ``u = -K s``), so the closed loop is
+``A + B K``. Gains are synthesized once on the host in float64.
 
-**Sign convention (used everywhere in this project):** ``u = +K s``. Textbooks and
-python-control write ``u = -K s``; every gain this module returns is already negated,
-so the closed loop is ``A + B K`` and a prior needs no extra minus sign.
-
-Gains are synthesized once at setup on the host in float64 NumPy/SciPy, from a model
-(the task modules give it: :mod:`corerl_jax.priors.cartpole` the paper's crude cartpole,
-:mod:`corerl_jax.priors.from_sim` any simulator's linearization). The result is a small
-pytree that jits and vmaps (over observations, and over a stack of priors).
-
-H-infinity synthesis (paper section 5 and appendix F) is done here, in discrete time,
-for the full-information plant
+H-infinity (paper section 5, appendix F), discrete time, full information:
 
     x+ = A x + B1 w + B2 u,     z = C1 x + D12 u,     D12' C1 = 0,  D12' D12 > 0.
 
-For a level ``gamma`` the game Riccati equation, with ``B = [B1 B2]`` and
-``Rt = blockdiag(-gamma^2 I, D12' D12)``, is
+At a level ``gamma``, with ``B = [B1 B2]`` and ``Rt = blockdiag(-gamma^2 I, D12' D12)``,
 
     P = C1'C1 + A'PA - A'PB (Rt + B'PB)^{-1} B'PA,
 
-and ``gamma`` is *admissible* when its stabilizing solution exists with ``P >= 0``,
-``gamma^2 I - B1'P B1 > 0`` and a Schur-stable closed loop ``A + B2 K``, where
+and ``gamma`` is admissible when the stabilizing ``P >= 0`` exists with
+``gamma^2 I - B1'P B1 > 0`` and ``A + B2 K`` Schur stable, where
 
-    M = P + P B1 (gamma^2 I - B1'P B1)^{-1} B1'P,   K = -(D12'D12 + B2'M B2)^{-1} B2'M A
+    M = P + P B1 (gamma^2 I - B1'P B1)^{-1} B1'P,   K = -(D12'D12 + B2'M B2)^{-1} B2'M A.
 
-(the state-feedback law: the disturbance moves after ``u``, and ``K`` equals the
-``u`` rows of the joint saddle point). Then ``||T_wz||_inf <= gamma`` for the closed
-loop. The smallest admissible level ``gamma_min`` is found by bisection and the design
-uses ``gamma = gamma_min * (1 + gamma_margin)``: at ``gamma_min`` itself ``P`` blows up
-and the gain is as aggressive as it can be.
+Then ``||T_wz||_inf <= gamma``. The design uses ``gamma_min * (1 + gamma_margin)``: at
+``gamma_min`` ``P`` blows up and the gain is as aggressive as it can be.
 """
 
 from __future__ import annotations
@@ -57,12 +45,7 @@ _PSD_TOL = 1e-9  # relative, on the smallest eigenvalue of P
 # =====================================================================================
 @struct.dataclass
 class LinearPrior:
-    """Saturated linear state feedback ``u = clip(K @ s, -u_max, u_max)``.
-
-    Attributes:
-      K: gain, shape ``[A, n]``, float32, sign convention ``u = +K s``.
-      u_max: saturation, shape ``[A]``, float32, > 0.
-    """
+    """``u = clip(K @ s, -u_max, u_max)``: float32 ``K [A, n]`` (``u = +K s``), ``u_max [A]``."""
 
     K: jax.Array
     u_max: jax.Array
@@ -71,7 +54,7 @@ class LinearPrior:
         return prior_action(self, obs)
 
     def linear_feedback(self):
-        """The law about the origin (``priors.feedback``, for the robust certificate)."""
+        """The law about the origin, as a ``LinearFeedback``."""
         from corerl_jax.priors.feedback import LinearFeedback
 
         K = np.asarray(self.K, np.float64)
@@ -81,7 +64,7 @@ class LinearPrior:
 
 
 def prior_action(prior: LinearPrior, obs: jax.Array) -> jax.Array:
-    """The prior's action for one observation: ``obs [n] -> u [A]``; vmap for batches."""
+    """``obs [n] -> u [A]``; vmap for batches."""
     obs = jnp.asarray(obs)
     if obs.ndim != 1 or obs.shape[0] != prior.K.shape[-1]:
         raise ValueError(
@@ -149,15 +132,9 @@ def spectral_radius(M: np.ndarray) -> float:
 # LQR
 # =====================================================================================
 def lqr_gain(A, B, Q, R) -> np.ndarray:
-    """Discrete-time LQR gain (python-control ``dlqr``), sign convention ``u = +K x``.
+    """Discrete-time LQR gain ``K [m, n]`` (``u = +K x``), minimising ``sum x'Qx + u'Ru``.
 
-    Minimises ``sum x'Qx + u'Ru`` for ``x+ = A x + B u``.
-
-    Args:
-      A: ``[n, n]``; B: ``[n, m]``; Q: ``[n, n]`` symmetric PSD; R: ``[m, m]`` PD.
-
-    Returns:
-      ``K [m, n]`` float64, ``K = -(R + B'PB)^{-1} B'PA`` with ``P`` from the DARE.
+    ``A [n, n]``, ``B [n, m]``, ``Q`` symmetric PSD, ``R`` PD; ``K = -(R + B'PB)^{-1} B'PA``.
     """
     A = as_matrix("A", A)
     n = A.shape[0]
@@ -184,11 +161,7 @@ def lqr_gain(A, B, Q, R) -> np.ndarray:
 # =====================================================================================
 @dataclasses.dataclass(frozen=True)
 class HinfRiccati:
-    """The game Riccati equation solved at one level ``gamma`` (all numpy float64).
-
-    ``admissible`` says whether ``gamma`` is achievable; ``reason`` says why not.
-    ``P [n, n]`` and ``K [m2, n]`` are ``None`` when the solver failed.
-    """
+    """The game Riccati equation at one ``gamma`` (float64); ``P``, ``K`` None if it failed."""
 
     gamma: float
     admissible: bool
@@ -204,15 +177,9 @@ class HinfRiccati:
 class HinfResult:
     """Result of :func:`hinf_state_feedback` (numpy float64).
 
-    Attributes:
-      K: gain ``[m2, n]``, ``u = +K x``.
-      P: Riccati solution ``[n, n]`` at ``gamma`` (``V(x) = x'Px``, paper appendix F).
-      gamma: the design level, ``gamma_min * (1 + gamma_margin)``; ``||T_wz||_inf <= gamma``.
-      gamma_min: smallest admissible level found (admissible, within ``gamma_tol``).
-      gamma_lower: largest level found inadmissible (``gamma_min - gamma_lower`` is the
-        bisection's final bracket).
-      closed_loop_radius: spectral radius of ``A + B2 K`` on the design model.
-      riccati_residual: relative residual of ``P``.
+    ``K [m2, n]`` (``u = +K x``), ``P [n, n]`` at ``gamma`` (``V(x) = x'Px``, appendix F),
+    ``gamma = gamma_min * (1 + gamma_margin)``, ``gamma_lower`` the largest inadmissible
+    level found, ``closed_loop_radius`` of ``A + B2 K``, ``riccati_residual`` (relative).
     """
 
     K: np.ndarray
@@ -259,7 +226,6 @@ def _riccati_residual(A, B, Q, Rt, P) -> float:
 
 
 def _solve_game_riccati(A, B1, B2, C1, D12, gamma) -> HinfRiccati:
-    """Unvalidated core of :func:`solve_hinf_riccati`."""
     m1 = B1.shape[1]
     B = np.hstack([B1, B2])
     Q = C1.T @ C1
@@ -322,15 +288,10 @@ def _solve_game_riccati(A, B1, B2, C1, D12, gamma) -> HinfRiccati:
 
 
 def solve_hinf_riccati(A, B1, B2, C1, D12, gamma: float) -> HinfRiccati:
-    """Solve the discrete game Riccati equation at one ``gamma`` and test admissibility.
+    """The game Riccati equation at one ``gamma > 0`` and its admissibility.
 
-    Args:
-      A: ``[n, n]``; B1: ``[n, m1]`` disturbance input; B2: ``[n, m2]`` control input;
-      C1: ``[p, n]``; D12: ``[p, m2]`` with ``D12'C1 = 0`` and ``D12'D12 > 0``.
-      gamma: attenuation level > 0.
-
-    Returns:
-      :class:`HinfRiccati`; never raises for an inadmissible ``gamma``.
+    ``B1 [n, m1]`` disturbance, ``B2 [n, m2]`` control, ``C1 [p, n]``, ``D12 [p, m2]``.
+    Never raises for an inadmissible ``gamma`` (see :class:`HinfRiccati`).
     """
     A, B1, B2, C1, D12 = check_hinf_plant(A, B1, B2, C1, D12)
     gamma = checked_number("gamma", gamma, lambda v: v > 0, "> 0")
@@ -348,22 +309,11 @@ def hinf_state_feedback(
     gamma_margin: float = DEFAULT_GAMMA_MARGIN,
     gamma_max: float = 1e8,
 ) -> HinfResult:
-    """Discrete-time H-infinity state-feedback synthesis by bisection on ``gamma``.
+    """H-infinity state feedback by bisection on ``gamma`` to relative width ``gamma_tol``.
 
-    Brackets the smallest admissible level by halving/doubling from 1, bisects it to
-    relative width ``gamma_tol``, then designs at ``gamma_min * (1 + gamma_margin)``.
-    A margin > 0 keeps ``P`` finite and well conditioned and the gain moderate (the
-    gain grows without bound as ``gamma -> gamma_min``); ``gamma_margin -> inf`` tends
-    to the LQR design with ``Q = C1'C1``, ``R = D12'D12``.
-
-    Args:
-      A, B1, B2, C1, D12: the plant, shapes as in :func:`solve_hinf_riccati`.
-      gamma_tol: relative bisection tolerance, in ``(0, 0.1]``.
-      gamma_margin: relative margin above ``gamma_min``, >= 0.
-      gamma_max: give up (``ValueError``) if no level up to this is admissible.
-
-    Returns:
-      :class:`HinfResult` (``K`` with the ``u = +K x`` convention).
+    A ``gamma_margin`` > 0 keeps ``P`` finite and the gain moderate (it grows without bound
+    at ``gamma_min``); a large one tends to LQR with ``Q = C1'C1``, ``R = D12'D12``. Raises
+    ``ValueError`` if no level up to ``gamma_max`` is admissible.
     """
     A, B1, B2, C1, D12 = check_hinf_plant(A, B1, B2, C1, D12)
     gamma_tol = checked_number("gamma_tol", gamma_tol, lambda v: 0 < v <= 0.1, "in (0, 0.1]")

@@ -1,18 +1,10 @@
 """The PID-like control prior of the TORCS experiment (CORE-RL appendix E).
 
 Per action, ``Kp (target - o_{t-1}) + Ki sum_{j=t-5}^{t-1} (target - o_j)
-+ Kd (o_{t-2} - o_{t-1})`` of one sensor ``o``, clipped to the action's range:
-
-- steer (sensor trackPos, target 0): Kp 0.97, Ki 0.05, Kd 49.98, clipped to [-1, 1];
-- accel (sensor rpm/1e4, target 0.46): Kp 3.97, Ki 0.01, Kd 48.79, clipped to [0, 1];
-- brake: 0.
-
-These are the reference implementation's gains (``torcs/ddpg/add_ddpg.py``), whose
-window holds the 5 observations BEFORE the current one (padded with the first one at
-the start), which is what the racecar env's observation carries in its last 10 entries
-(:data:`envs_jax.racecar.OBS_TP_HIST`, :data:`envs_jax.racecar.OBS_RPM_HIST`). So the
-prior is a function of the observation alone, as the learners call it (``prior(obs)``),
-with the original's gains and its one-step lag, instead of a history-free retuned PD.
++ Kd (o_{t-2} - o_{t-1})`` of one sensor, clipped: steer on trackPos (target 0), accel on
+rpm/1e4 (target 0.46), brake 0, with the reference implementation's gains. The window is
+the 5 observations BEFORE the current one, which the racecar observation carries in its
+last 10 entries, so the prior is a function of the observation alone.
 """
 
 from __future__ import annotations
@@ -34,12 +26,7 @@ DEFAULT_OPTIONS = {
 
 @struct.dataclass
 class PIDPrior:
-    """Two windowed PID laws on the observation's history entries (float32 scalars).
-
-    Attributes:
-      steer_gains, accel_gains: ``[3]`` = (Kp, Ki, Kd) of each law.
-      steer_target, accel_target: set points (trackPos; rpm/1e4).
-    """
+    """Two windowed PID laws: ``steer_gains``, ``accel_gains`` ``[3]`` (Kp, Ki, Kd) and targets."""
 
     steer_gains: jax.Array
     accel_gains: jax.Array
@@ -51,7 +38,6 @@ class PIDPrior:
 
 
 def _pid(gains, target, window):
-    """Windowed PID on ``window [5]`` (newest first): P on the newest, I over all, D."""
     err = target - window
     return gains[0] * err[0] + gains[1] * jnp.sum(err) + gains[2] * (window[1] - window[0])
 
@@ -69,7 +55,7 @@ def pid_action(prior: PIDPrior, obs: jax.Array) -> jax.Array:
 
 
 def make_racecar_prior(kind: str = "pid", **options: float) -> PIDPrior:
-    """The racecar prior ``kind`` (only "pid"), gains overridable by name (see DEFAULT_OPTIONS)."""
+    """The racecar prior ``kind`` (only "pid"), gains overridable by name."""
     if kind not in KINDS:
         raise ValueError(f"racecar prior: unknown kind {kind!r}; expected one of {list(KINDS)}")
     unknown = sorted(set(options) - set(DEFAULT_OPTIONS))
@@ -97,14 +83,10 @@ def make_racecar_prior(kind: str = "pid", **options: float) -> PIDPrior:
 
 def prior_laps(env: racecar.RacecarEnv, prior: PIDPrior | None = None, laps: int = 2,
                seconds: float = 300.0, offset_m: float = 0.0) -> dict:
-    """Drive ``prior`` (default: the PID prior) from rest on ``env``'s start
-    (``params.start_s``, ``offset_m`` left of the centreline) for up to ``seconds``.
+    """Drive ``prior`` from rest on ``env``'s start for up to ``seconds``.
 
-    Returns ``{"laps": [s, ...], "top_speed_kmh", "mean_speed_kmh", "terminated",
-    "steps"}``: ``laps`` are the times between crossings of the line (the first from
-    the start, which is behind the line on TORCS' grid), at most ``laps`` of them; the
-    speeds are over those laps. The calibration against TORCS compares lap 2 (a flying
-    lap) with the real server's.
+    Returns ``{"laps": [s, ...], "top_speed_kmh", "mean_speed_kmh", "terminated", "steps"}``;
+    lap times are between line crossings (the first from the grid, behind the line).
     """
     import numpy as np
 

@@ -1,27 +1,12 @@
-"""Energy swing-up + LQR switching prior for a torque-limited pendulum (Playground's
-``playground_pendulum_swingup``).
+"""Energy swing-up + LQR switching prior for a torque-limited pendulum (Playground's).
 
-A linear prior stabilizes the upright only near it: the pendulum's torque (1 N m) is a
-fifth of ``m g l`` (4.9 N m), so from most of the task's initial states (angle uniform in
-[0, pi]) only a swing-up reaches the top. :class:`EnergyLQRPrior` pumps the energy
-``E = I w^2 / 2 + m g l cos(angle)`` towards the upright's ``m g l`` (``u = sat(k (m g l - E)
-w)``: ``dE/dt = u w`` minus damping) and, within ``switch_angle`` of the top, applies the
-LQR law that :func:`~corerl_jax.priors.from_sim.synthesize` designs at the top. Everything
-(``m g l``, ``I``, the LQR gain) comes from the same crude model (masses and lengths x
-``1 + model_error``).
-
-It is far less robust to the model than the LQR law: the energy it aims at depends on
-``m g l / I``, which scales as ``1 / (1 + model_error)``. On Playground's pendulum it swings
-up from every initial state checked with ``model_error`` 0 and 0.1, and from 4 of 32 with
-0.3 or 0.6 (benchmarks/reports/playground_tasks.md); the default is therefore 0.1, not
-the cartpole's 0.6.
-
-In a config: ``prior.kind: pendulum_energy_lqr`` (registered for the pendulum) or by
-import path, ``corerl_jax.priors.swingup:pendulum_energy_lqr``. The cart-pole and acrobot
-swing-ups are not provided: the cart-pole's energy law acts through the cart's
-acceleration and must also keep the cart inside the rail (|x| < 1.8 m), and the acrobot,
-actuated at the elbow only, needs Spong's partial feedback linearization; both are
-designs of their own, not a parameter of this one.
+The torque (1 N m) is a fifth of ``m g l``, so from most initial states only a swing-up
+reaches the top. :class:`EnergyLQRPrior` pumps ``E = I w^2 / 2 + m g l cos(angle)``
+towards ``m g l`` and near the top applies the LQR law of
+:func:`~corerl_jax.priors.from_sim.synthesize`, all from the same crude model. The
+target energy scales as ``1 / (1 + model_error)``, so the default model error is 0.1
+(benchmarks/reports/playground_tasks.md). Not a cart-pole or acrobot swing-up: those
+are designs of their own.
 """
 
 from __future__ import annotations
@@ -45,13 +30,10 @@ UPRIGHT_RATE = 0.1  # ... and |rate| below this (rad/s)
 
 @struct.dataclass
 class EnergyLQRPrior:
-    """Energy pumping far from the top, the upright LQR law near it (observation
-    ``[sin, cos, rate]``, Playground's pendulum).
+    """Energy pumping far from the top, the LQR law near it (observation ``[sin, cos, rate]``).
 
-    Attributes (float32): ``K [1, 3]``, ``obs0 [3]``, ``u0 [1]`` (the LQR law about the
-    top, as :class:`~corerl_jax.priors.from_sim.AffinePrior`), ``low``/``high [1]``,
-    ``inertia`` and ``mgl`` (``[]``, the crude model's), ``energy_gain`` (``[]``),
-    ``switch_cos`` (``[]``, the LQR acts where ``cos(angle) > switch_cos``).
+    Float32 ``K [1, 3]``, ``obs0 [3]``, ``u0 [1]``, ``low``/``high [1]``; ``inertia``,
+    ``mgl``, ``energy_gain`` and ``switch_cos`` (LQR where ``cos(angle) > switch_cos``) ``[]``.
     """
 
     K: jax.Array
@@ -97,7 +79,7 @@ class SwingUpReport:
 
 
 def _pendulum_constants(model) -> tuple[float, float]:
-    """``(I about the hinge, m g l)`` of an MJX pendulum model (one body on one hinge)."""
+    """``(I about the hinge, m g l)`` of an MJX pendulum model."""
     body = 1
     m = float(model.body_mass[body])
     d = float(np.linalg.norm(np.asarray(model.body_ipos[body])))
@@ -113,11 +95,7 @@ def design(env, *, model_error: float = DEFAULT_MODEL_ERROR, energy_gain: float 
            switch_angle: float = 0.5, state_weight=None, control_weight: float = 1.0,
            check_states: int = from_sim.CHECK_STATES, horizon: int | None = None,
            seed: int = 0) -> tuple[EnergyLQRPrior, SwingUpReport]:
-    """The switching prior from a crude model of ``env``, and its check on ``env`` itself.
-
-    ``switch_angle`` (rad) is where the LQR takes over; ``horizon`` defaults to five
-    episodes, as :func:`~corerl_jax.priors.from_sim.check_stabilizes`.
-    """
+    """The switching prior from a crude model of ``env``, and its check on ``env`` itself."""
     if getattr(env, "task", None) != "PendulumSwingup":
         raise ValueError(f"prior pendulum_energy_lqr: only for playground_pendulum_swingup,"
                          f" got env {getattr(env, 'name', env)!r}")
@@ -142,11 +120,7 @@ def design(env, *, model_error: float = DEFAULT_MODEL_ERROR, energy_gain: float 
 
 def check(env, prior, *, n_states: int = from_sim.CHECK_STATES, horizon: int | None = None,
           seed: int = 0) -> SwingUpReport:
-    """Run ``prior`` alone on ``env`` from ``n_states`` of the task's initial states.
-
-    Upright is judged by ``cos(angle)`` and the rate, not by the distance to ``x* = 0``:
-    a swing-up may arrive at the top at angle ``2 pi``.
-    """
+    """Run ``prior`` alone on ``env``; upright by ``cos(angle)`` and rate (the top may be 2 pi)."""
     horizon = max(5 * env.episode_steps, 500) if horizon is None else int(horizon)
     tmpl = from_sim._template(env)
     x0s = from_sim._initial_states(tmpl, env.params, jax.random.PRNGKey(seed), n_states)

@@ -2,38 +2,16 @@
 
     python -m corerl_jax.sweep configs/cartpole_ddpg_cpu.yaml --out runs/cartpole
 
-The grid (fixed-lambda variants, the adaptive variant, seeds) is flattened to one axis,
-vmapped, and split over all local devices with ``jax.sharding``; on a CPU the host is
-split into one XLA device per core (one XLA:CPU program uses about one core however
-wide the vmap). Training runs in chunks of episodes; between chunks the host shows
-progress. Outputs in ``--out``: ``results.csv``, ``summary.csv`` (bootstrap intervals per
-cell, also printed as a table with a lambda recommendation), ``config.json``,
-``meta.json``, ``probes.npz``, ``improvement.png``, ``lambda_tradeoff.png`` and
-``lambda.png``.
+The grid is flattened to one axis, vmapped and split over the local devices (on a CPU,
+one XLA device per core, since one XLA:CPU program uses about one core); it trains in
+chunks of episodes. With ``--distributed`` several processes share the mesh, each writes
+its own rows and process 0 merges them (docs/scale.md). The modules, in the order a
+sweep runs: :mod:`.build`, :mod:`.plan`, :mod:`.program`, :mod:`.runner`, :mod:`.saving`,
+:mod:`.stops`, :mod:`.outdir`, :mod:`.outputs`, :mod:`.live`, :mod:`.trackers` (with
+:mod:`.tracker_checks` and :mod:`.delivery`); docs/sweep.md draws them.
 
-With ``--distributed`` several processes (on one or many machines) run the same grid
-through JAX's multi-process runtime (``jax.distributed.initialize``): the mesh spans the
-devices of every process, each process computes and writes its own rows
-(``--out/shards/``), and process 0 merges them into the outputs above (docs/scale.md).
-
-The package reads top to bottom in the order a sweep runs:
-
-- :mod:`.build`: the env, the prior(s) and the learner of a config;
-- :mod:`.plan`: what will run (grid, devices, padding) and its memory, before compiling;
-- :mod:`.program`: the two jitted programs (init and chunk) and the program cache;
-- :mod:`.runner`: :func:`run`, the chunk loop with progress and checkpoints;
-- :mod:`.saving`: when the loop checkpoints, and resuming (every process its own rows);
-- :mod:`.stops`: how a sweep ends early (a stop signal, a write error), checkpointed;
-- :mod:`.outdir`: what a study owns in its folder, the folder's lock, the free-disk check;
-- :mod:`.outputs`: results.csv, summary.csv, meta.json, probes.npz and the figures.
-- :mod:`.live`: results.csv and progress.json kept current while it runs;
-- :mod:`.trackers`: TensorBoard, MLflow and W&B runs (``--log``), one per variant and seed;
-  :mod:`.tracker_checks` checks them before compiling, :mod:`.delivery` makes a network
-  tracker's calls on a worker thread.
-
-The command line is :mod:`corerl_jax.cli`. Importing this package imports no jax: the
-names below are loaded from their modules on first use, so that ``python -m
-corerl_jax.sweep`` can configure the host devices before jax starts.
+Importing this package imports no jax (names load on first use), so that the CLI can
+configure the host devices before jax starts.
 """
 
 from __future__ import annotations

@@ -11,21 +11,14 @@ from corerl_jax.config import Config, ConfigError
 
 
 def make_env(cfg: Config) -> envs_jax.PureEnv:
-    """The env of ``cfg.env`` (a registered name or ``module:Class``), checked.
-
-    A bad name, path, class or parameter is a ConfigError (``corerl_jax.extend``).
-    """
+    """The env of ``cfg.env`` (a registered name or ``module:Class``); ConfigError if bad."""
     from corerl_jax import extend
 
     return extend.make_env(cfg.env.name, cfg.env.params)
 
 
 def make_prior(cfg: Config, env: envs_jax.PureEnv):
-    """The control prior of ``cfg.prior``: the factory the env's registry entry names.
-
-    ``prior.kind`` is one of ``envs_jax.prior_kinds(env name)`` or ``module:factory``;
-    errors are ConfigErrors before compiling (``corerl_jax.extend.make_prior``).
-    """
+    """The control prior of ``cfg.prior`` by the env's registry or ``module:factory``, checked."""
     from corerl_jax import extend
 
     return extend.make_prior(cfg.env.name, env, cfg.prior.kind, cfg.prior.options)
@@ -34,9 +27,8 @@ def make_prior(cfg: Config, env: envs_jax.PureEnv):
 def make_priors(cfg: Config, env: envs_jax.PureEnv, points: list) -> list | None:
     """One prior per axis point when ``sweep.axes`` has ``prior.*`` keys, else None.
 
-    Each is ``make_prior`` with the point's values in ``prior.options`` (one synthesis per
-    distinct value set). A value that cannot be built, or priors whose pytrees differ in
-    structure or shapes, is a ConfigError naming the key and value, before compiling.
+    One synthesis per distinct value set; a value that cannot be built, or priors whose
+    pytrees differ in structure or shapes, is a ConfigError naming the key and value.
     """
     keys = grid_lib.prior_keys(cfg)
     if not keys:
@@ -65,11 +57,10 @@ def make_priors(cfg: Config, env: envs_jax.PureEnv, points: list) -> list | None
 
 
 def make_agent(cfg: Config, env: envs_jax.PureEnv):
-    """The learner of ``cfg.algo``, built on its struct (``cfg.learner``).
+    """The learner of ``cfg.algo`` on its struct.
 
-    A field the learner compiles out at 0 (the struct's ``ZERO_COMPILES_OUT``: PPO's
-    ``max_grad_norm``) holds its largest value over the grid's axis, so that it stays
-    compiled in when any run uses it.
+    A field the learner compiles out at 0 (``ZERO_COMPILES_OUT``) holds its largest value
+    over the grid, so it stays compiled in when any run uses it.
     """
     from corerl_jax.learners import LEARNERS
 

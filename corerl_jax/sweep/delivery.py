@@ -1,16 +1,11 @@
 """One tracker backend's calls, made where they cannot stall or stop the sweep.
 
-A network tracker (an MLflow server, W&B online) may stop answering at any time. Its
-calls are therefore made on a worker thread, fed through a queue bounded by the number
-of points it holds (``MAX_QUEUED_POINTS``): the chunk loop only queues, and never waits
-on the network. A failing call costs its points, never the sweep: the first failure is
-one warning line, later calls are skipped for ``RETRY_SECONDS`` (so a dead server is
-not asked again for every run of every chunk), and the sweep says at the end how many
-points were not delivered. Closing waits while the worker makes progress, and gives up
-once no call has finished for ``STALL_SECONDS``.
-
-A local tracker (TensorBoard's files) runs in the caller's thread instead: a local write
-error (``OSError``) is the sweep's own disk error, raised to the caller.
+A network tracker may stop answering at any time, so its calls run on a worker thread
+behind a queue bounded by ``MAX_QUEUED_POINTS``; the chunk loop never waits on the
+network. A failure costs its points, never the sweep: one warning, then calls are
+skipped for ``RETRY_SECONDS``, and the end says how many points were lost. Closing gives
+up after ``STALL_SECONDS`` without progress. A local tracker (TensorBoard) runs in the
+caller's thread: its ``OSError`` is the sweep's own disk error.
 """
 
 from __future__ import annotations
@@ -32,9 +27,8 @@ def _first_line(e: BaseException) -> str:
 class Channel:
     """Calls to one backend, in order; ``logged`` is the episodes handed over for good.
 
-    ``logged`` (written by the worker) counts the episodes whose points were delivered or
-    given up for; a resume continues from it, so points queued when the process was killed
-    are sent again, and points already counted as lost are not.
+    A resume continues from ``logged``, so points queued when the process was killed are
+    sent again and points counted as lost are not.
     """
 
     def __init__(self, name: str, *, background: bool, logged: int = 0, log=print):
@@ -59,8 +53,7 @@ class Channel:
         self._put(("open", fn, args, 0))
 
     def call(self, fn, *args, points: int = 0, always: bool = False) -> None:
-        """Make ``fn(*args)`` (``points`` values); dropped if the queue is full, skipped
-        while the backend is down unless ``always`` (a run's summary and its end)."""
+        """Queue ``fn(*args)``; dropped if full, skipped while down unless ``always``."""
         self.points += points
         if self.background and points and self.queued + points > MAX_QUEUED_POINTS:
             self._lost(points, "the queue was full", worker=False)
@@ -117,8 +110,7 @@ class Channel:
                      " point) and says at the end how many points this tracker missed")
 
     def close(self, wait: bool = True) -> int:
-        """Wait for the queued calls while they progress (not at all without ``wait``);
-        returns the points not delivered."""
+        """Wait for the queued calls while they progress; returns the points not delivered."""
         if self.thread is not None:
             self.jobs.put(None)
             self.last_progress = time.monotonic()

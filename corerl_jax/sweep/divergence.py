@@ -1,20 +1,10 @@
 """Diverged runs: which ones, from which episode, and which part went non-finite first.
 
-A run is flagged ``diverged`` by its learner once a network parameter or the episode's
-return is non-finite (``learners.episode.diverged``); it is left out of the summaries and
-figures. What the flag cannot tell is the cause, so the host looks at what else the
-first diverged episode recorded and at a cheap check, after the sweep (nothing in the
-compiled programs changes):
-
-- the prior's own episode from the same start (``prior_return``) is non-finite too: the
-  env's step or the prior. The prior's action and one env step are then evaluated at the
-  learner's probe states (finite states of the task's own distribution) with the prior's
-  action and with the action bounds: a non-finite action blames the prior, a non-finite
-  step the env;
-- ``prior_return`` is finite, the learner's return is not: the learner's actions led the
-  env to a non-finite state (the same check says whether the env's step is non-finite
-  for some finite state and in-bounds action), or the networks went non-finite;
-- both returns finite: the networks (their parameters) went non-finite.
+The learner's flag cannot tell the cause, so after the sweep the host reads the first
+diverged episode and a cheap check at the probe states: a non-finite prior return with a
+non-finite prior action blames the prior, with a non-finite env step the env; a finite
+prior return with a non-finite learner return blames the env's step (if the check finds
+one) or the networks; both finite: the networks. Nothing compiled changes.
 """
 
 from __future__ import annotations
@@ -31,8 +21,7 @@ def _finite(tree) -> bool:
 def probe_check(env, prior, states) -> dict[str, bool]:
     """Whether the prior's action and one env step are finite at ``states [P, n]``.
 
-    ``{"prior": ..., "step_with_prior": ..., "step_at_bounds": ...}``: the step with the
-    prior's action, and with the lower, zero and upper action (clipped to the bounds).
+    Keys ``prior``, ``step_with_prior`` and ``step_at_bounds`` (lower, zero, upper action).
     """
     states = jnp.asarray(states, jnp.float32)
     low, high = jnp.asarray(env.action_low), jnp.asarray(env.action_high)
@@ -73,11 +62,7 @@ def cause(prior_return: float, episode_return: float, check: dict[str, bool]) ->
 
 
 def report(metrics: dict, labels: list[str], check: dict[str, bool] | None) -> list[str]:
-    """Warning lines for the diverged runs of ``metrics`` (``[C, S, E]``; ``diverged``
-    already carried forward), grouped by cause; ``labels[c]`` names cell ``c``.
-
-    ``check`` is :func:`probe_check` (None: not evaluated). Empty when no run diverged.
-    """
+    """Warning lines for the diverged runs of ``metrics [C, S, E]``, grouped by cause."""
     flags = metrics["diverged"][..., -1] > 0  # [C, S]
     if not np.any(flags):
         return []

@@ -1,17 +1,10 @@
 """A running sweep's outputs, updated after every chunk: results.csv, progress.json, trackers.
 
-``results.csv`` holds the rows of every finished episode (the columns of
-:func:`corerl_jax.sweep.rows.result_columns`), rewritten atomically, so a reader (``python
--m corerl_jax.plot OUT``, :func:`corerl_jax.load`) never sees a partial file. The host cost
-stays small: each chunk formats only its new rows, appended to an in-memory table of lines
-per run, and the file is rewritten only when the last rewrite took at most
-``1 / REWRITE_BUDGET`` of the time since it (always after the last chunk). The final
-``results.csv`` (:func:`corerl_jax.sweep.outputs.write_outputs`) replaces it with the same
-rows; ``meta.json``, written last, marks a finished sweep.
-
-A write that fails (a full disk, a read-only file) raises
-:class:`corerl_jax.checkpoint.DiskError` naming the file: the run loop then stops at the
-next chunk boundary with a checkpoint (:func:`corerl_jax.sweep.runner.run_chunks`).
+``results.csv`` is rewritten atomically, so a reader never sees a partial file. Each
+chunk formats only its new rows, and the file is rewritten only while rewrites take at
+most ``1 / REWRITE_BUDGET`` of the time (always after the last chunk); ``meta.json``,
+written last, marks a finished sweep. A failed write raises ``DiskError`` naming the
+file, and the run loop stops at the next chunk boundary with a checkpoint.
 """
 
 from __future__ import annotations
@@ -33,8 +26,7 @@ REWRITE_BUDGET = 20  # rewrite results.csv at most once per 20 rewrite-durations
 
 @contextlib.contextmanager
 def writing(path: Path, what: str):
-    """An OSError in the block as a one-line DiskError naming ``path``, or the file the
-    error names when it is another one than ``path``'s temporary file."""
+    """An OSError in the block as a one-line DiskError naming the file."""
     try:
         yield
     except OSError as e:
@@ -47,7 +39,7 @@ def writing(path: Path, what: str):
 
 
 def new_metrics(sw, gathered: dict, e0: int, e1: int) -> dict:
-    """Episodes ``e0..e1`` of ``gathered`` as ``[K * V, S, e1 - e0]``, as ``stack_metrics``."""
+    """Episodes ``e0..e1`` of ``gathered`` as ``[K * V, S, e1 - e0]``."""
     plan, seeds = sw.plan, sw.cfg.sweep.seeds
     n_cells = len(plan.points) * len(plan.variants)
     out = {k: v[: plan.n_runs, e0:e1].reshape(n_cells, seeds, e1 - e0, *v.shape[2:])
@@ -59,11 +51,7 @@ def new_metrics(sw, gathered: dict, e0: int, e1: int) -> dict:
 
 
 def running_note(results_dir: str | Path) -> str | None:
-    """``"sweep running: ..."`` for a sweep without its meta.json yet (None when finished).
-
-    A running sweep rewrites results.csv after its chunks (:mod:`corerl_jax.sweep.live`):
-    its figures show the episodes finished so far.
-    """
+    """``"sweep running: ..."`` for a sweep without its meta.json yet, else None."""
     results_dir = Path(results_dir)
     if (results_dir / "meta.json").is_file() or not (results_dir / "progress.json").is_file():
         return None
@@ -78,10 +66,8 @@ def running_note(results_dir: str | Path) -> str | None:
 class Relay:
     """Under ``--distributed``: each chunk's rows of every process, gathered to process 0.
 
-    One ``process_allgather`` per chunk (every process calls it at the same chunk
-    boundary); process 0 copies the other processes' rows into its ``gathered``, so that
-    its live outputs and trackers have every run. Nothing a process computes changes,
-    and each process still checkpoints and writes only its own rows.
+    One ``process_allgather`` per chunk boundary; each process still checkpoints and writes
+    only its own rows.
     """
 
     def __init__(self, rows: np.ndarray):
@@ -136,10 +122,8 @@ class Follower:
 class LiveOutputs:
     """results.csv, progress.json and the trackers of a sweep in ``out_dir``, kept current.
 
-    ``start`` is the first chunk this process runs (after a resume, the episodes before it
-    come from the checkpoint and are written too, and a tracker added on this resume gets
-    them first). Under ``--distributed`` (process 0), ``relay`` brings each chunk's rows
-    of the other processes.
+    ``start`` is the first chunk this process runs; after a resume the earlier episodes come
+    from the checkpoint.
     """
 
     def __init__(self, sw, out_dir: Path, gathered: dict, start: int, trackers=None,
@@ -158,8 +142,7 @@ class LiveOutputs:
         self._add(gathered, min(start * sw.chunk, self.n_ep))
 
     def _add(self, gathered: dict, e1: int) -> None:
-        """Format episodes ``self.done..e1`` and hand them to the trackers (each backend
-        takes the episodes it has not had: after a resume, maybe none of these)."""
+        """Format episodes ``self.done..e1`` and hand each backend those it has not had."""
         e0 = self.done
         if e1 <= e0:
             return
@@ -220,9 +203,7 @@ class LiveOutputs:
             return results.atomic_write(self.out_dir / PROGRESS_FILE, lambda f: f.write(text))
 
     def close(self, status: str = "KILLED", wait: bool = True) -> None:
-        """The sweep stopped early: results.csv with every row so far; the trackers' runs
-        ended as ``status`` (``KILLED``, ``FAILED``; without ``wait``, no wait for a
-        network tracker's queue: an abort)."""
+        """The sweep stopped early: results.csv so far, the trackers' runs ended as ``status``."""
         try:
             if self.header is not None:
                 self.write_results()
@@ -232,7 +213,7 @@ class LiveOutputs:
                     self.trackers.close(status, wait=wait)
 
     def finish(self, records: list[dict]) -> None:
-        """The sweep's summary (:func:`corerl_jax.stats.cell_summary`) to the trackers."""
+        """The sweep's summary to the trackers."""
         if self.trackers is not None:
             with writing(self.out_dir / "trackers.json", "the trackers"):
                 self.trackers.finish(records)

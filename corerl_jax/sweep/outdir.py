@@ -1,15 +1,10 @@
 """The output folder: what a study owns in it, one sweep at a time (a lock), free disk.
 
-:data:`STUDY_FILES` is the one list of what a sweep writes into its folder: a folder
-holding any of it is refused without ``--resume`` or ``--overwrite``, and ``--overwrite``
-removes all of it (:func:`clear_study`) before the new sweep writes anything, so that no
-file of the old study is left beside the new one's, however the new one ends.
-
-The lock is ``--out/.lock`` (``.lock-<i>`` for process ``i > 0`` of a ``--distributed``
-sweep), held with ``flock`` while the sweep runs and holding its pid and host. The
-operating system drops a ``flock`` when its process dies, however it dies, so a lock
-left by a killed sweep is stale by construction and the next sweep takes it over; the
-pid and host in the file only name the holder in the refusal.
+:data:`STUDY_FILES` lists what a sweep writes: a folder holding any of it is refused
+without ``--resume`` or ``--overwrite``, and ``--overwrite`` removes all of it first, so
+no file of the old study is left beside the new one's. The lock ``--out/.lock``
+(``.lock-<i>`` per process) is a ``flock``, which the OS drops when its process dies, so
+a killed sweep's lock is stale by construction; its pid and host only name the holder.
 """
 
 from __future__ import annotations
@@ -50,10 +45,7 @@ def study_entries(out_dir: Path) -> list[Path]:
 
 
 def clear_study(out_dir: Path) -> list[Path]:
-    """Remove every file and folder of the study in ``out_dir``; returns what was removed.
-
-    Only the holder of the folder's lock calls this; the lock file itself stays.
-    """
+    """Remove the study in ``out_dir`` (not the lock file); returns what was removed."""
     removed = study_entries(out_dir)
     for path in removed:
         if path.is_dir() and not path.is_symlink():
@@ -107,8 +99,7 @@ def _take(path: Path) -> int:
 def locked(out_dir: Path, process: int = 0, command: str = "a sweep"):
     """Hold the output folder's lock for the ``with`` block, or raise :class:`BusyError`.
 
-    The lock file is removed when the block ends (while still held, so that no other
-    sweep can hold a lock on the removed file).
+    The file is removed while still held, so no other sweep locks a removed file.
     """
     path = lock_path(out_dir, process)
     fd = _take(path)
@@ -132,7 +123,7 @@ def free_bytes(out_dir: Path) -> int | None:
 
 
 def check_disk(out_dir: Path, need: int, what: str) -> None:
-    """:class:`ConfigError` when ``need`` bytes (``what`` explains them) exceed the free space."""
+    """:class:`ConfigError` when ``need`` bytes exceed the free space."""
     free = free_bytes(out_dir)
     if free is not None and need > free:
         raise ConfigError(f"--out: the sweep needs about {need / 1e9:.2f} GB of disk ({what})"

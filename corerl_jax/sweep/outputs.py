@@ -85,11 +85,8 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
                   figures: bool = True) -> list[Path]:
     """Write results.csv, summary.csv, config.json, meta.json, probes.npz and the figures.
 
-    ``summary.csv`` holds the bootstrap intervals per grid cell (:mod:`corerl_jax.stats`).
-    Diverged runs are left out of it and of the figures; when every run diverged the
-    figures are skipped (the other files are written).
-
-    Returns the paths written.
+    Diverged runs are left out of the summary and figures; with every run diverged, the
+    figures are skipped. Returns the paths written.
     """
     from corerl_jax import results
 

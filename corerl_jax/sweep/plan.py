@@ -64,11 +64,7 @@ def available_memory_bytes(device) -> int | None:
 
 
 def make_plan(cfg: Config, agent) -> Plan:
-    """The :class:`Plan` of ``cfg``, sized before anything is compiled or run.
-
-    Runs padded to a multiple of the devices used, per-run state bytes from
-    ``jax.eval_shape(agent.init)``, buffer bytes and the free memory of a local device.
-    """
+    """The :class:`Plan` of ``cfg``: runs padded to the devices, state and buffer bytes, memory."""
     vs = grid_lib.variants(cfg)
     n_runs = grid_lib.n_cells(cfg, vs) * cfg.sweep.seeds
     # several processes: every device takes part (padded runs fill the spare ones)
@@ -109,10 +105,7 @@ def describe(plan: Plan, cfg: Config) -> str:
 
 
 def check_memory(plan: Plan) -> None:
-    """Raise ``MemoryError`` (saying what to lower) above 90% of the available memory.
-
-    Passes when the available memory is unknown.
-    """
+    """``MemoryError`` (saying what to lower) above 90 % of the available memory, if known."""
     if plan.available_bytes is not None and plan.estimate_bytes > 0.9 * plan.available_bytes:
         raise MemoryError(
             f"the sweep needs about {_gb(plan.estimate_bytes)} but only"
@@ -131,11 +124,8 @@ def disk_estimate(plan: Plan, cfg: Config, metric_floats: int, process: int = 0,
                   checkpoints: bool = True) -> tuple[int, str]:
     """Bytes of disk this process needs in ``--out`` (an upper bound) and what they are.
 
-    A checkpoint holds this process's runs' states (replay buffers full) and metrics; up
-    to ``keep_checkpoints + 1`` exist while the newest is written. Process 0 also writes
-    the outputs (results.csv: about 16 bytes per value; figures; a margin of 16 MB);
-    several processes each write a shard of their rows. ``metric_floats``: float32
-    values per run and episode.
+    Up to ``keep_checkpoints + 1`` checkpoints of this process's runs exist at once;
+    process 0 also writes the outputs. ``metric_floats``: float32 values per run and episode.
     """
     episodes = math.ceil(cfg.sweep.episodes / cfg.sweep.chunk_episodes) * cfg.sweep.chunk_episodes
     metrics = plan.n_local_runs * episodes * metric_floats * 4

@@ -19,13 +19,11 @@ from envs_jax import xla_cpu
 
 @dataclasses.dataclass
 class Compiled:
-    """The sweep's two jitted programs, with the grid axis ``G`` split over devices.
+    """The sweep's two jitted programs, the grid axis ``G`` split over devices.
 
     ``init(base_seed [], seed_idx [G], hp [G]) -> state [G, ...]`` and
     ``chunk(state, hp, prior, episodes [C], n_episodes [], env_data) -> (state, metrics
-    [G, C, ...])`` (the state is donated); ``env_data`` is the env's data fields
-    (``PureEnv.data()``, host arrays to pass replicated, usually empty). ``sharding``
-    splits ``G``, ``replicated`` copies to every device.
+    [G, C, ...])``, the state donated; ``env_data`` is ``PureEnv.data()``, replicated.
     """
 
     init: object  # jitted vmapped init
@@ -47,8 +45,7 @@ def with_env_data(agent, data: dict):
 def compile_sweep(agent, n_devices: int, prior_per_run: bool = False) -> Compiled:
     """Jitted ``vmap(init)`` and ``vmap(run_chunk)`` with the grid axis over devices.
 
-    With ``prior_per_run`` (a ``prior.*`` axis) the prior is a stacked ``[G, ...]`` pytree,
-    vmapped and split like the hyperparameters; otherwise one prior shared by all runs.
+    With ``prior_per_run`` the prior is a stacked ``[G, ...]`` pytree split like ``hp``.
     """
     # A plain (auto-sharded) mesh: the runs are independent, XLA needs no collectives.
     mesh = Mesh(np.asarray(jax.devices()[:n_devices]), ("grid",))
@@ -74,14 +71,10 @@ def compile_programs(prog: Compiled, init_args: tuple, chunk_args, *, context, f
                      log=print):
     """The initial state (init compiled and run) and the chunk program (program cache).
 
-    ``chunk_args(state)`` is the chunk's arguments for a state. The init program is compiled
-    as usual (a second or two): loaded from the program cache, the on-policy learners' init
-    crashed XLA:CPU (jax 0.9.2), their chunk did not. It compiles and runs on a second thread
-    while this one traces and lowers the chunk against the state's shapes and shardings
-    (Python, one core), so the two overlap; the programs are the ones a sequential start
-    builds, so results are identical. (Compiling init while the chunk compiles gains
-    nothing on 2 cores: XLA's compile of the chunk already keeps about 1.6 of them busy.)
-    Both are lowered with :func:`envs_jax.xla_cpu.unrolled_threefry`.
+    Init is compiled, not loaded from the program cache (loading the on-policy learners'
+    init crashes XLA:CPU). It runs on a second thread while this one traces the chunk, so
+    the two overlap with the programs a sequential start builds. Both are lowered with
+    :func:`envs_jax.xla_cpu.unrolled_threefry`.
     """
     t0 = time.perf_counter()
     log("compile 1/2: tracing the init program; compiling and running it on a second thread")
@@ -108,9 +101,10 @@ SWEEP_DATA = ("lams", "seed", "episodes", "checkpoint_every", "checkpoint_minute
 
 
 def traced_abstract(struct):
-    """A learner struct (or its ``mixing`` section) with each traced value replaced by its
-    kind: those values are the program's ``hp`` argument, not its constants. A field the
-    learner compiles out at 0 (``ZERO_COMPILES_OUT``) keeps whether it is 0."""
+    """A learner struct with each traced value replaced by its kind (it is ``hp``, not a constant).
+
+    A ``ZERO_COMPILES_OUT`` field keeps whether it is 0.
+    """
     from corerl_jax.fields import traced_names
 
     zero_matters = getattr(type(struct), "ZERO_COMPILES_OUT", ())
@@ -126,12 +120,12 @@ def traced_abstract(struct):
 
 
 def program_context(cfg, agent):
-    """What the chunk program's key holds besides its inputs' shapes: the learner (its
-    static fields; its traced values are the ``hp`` argument), the env and prior
-    sections, and the sweep fields that shape the program. The λ values, every traced
-    hyperparameter, the base seed, the episode count (an argument), the checkpoint
-    settings and the trackers are data: changing them loads the same program
-    (tests/test_program_key.py traces both and compares the programs)."""
+    """What the chunk program's key holds besides its inputs' shapes.
+
+    The learner's static fields, the env and prior sections and the sweep fields that shape
+    the program. λ values, traced hyperparameters, seed, episode count, checkpoints and
+    trackers are data: changing them loads the same program (tests/test_program_key.py).
+    """
     sweep = {f.name: getattr(cfg.sweep, f.name) for f in dataclasses.fields(cfg.sweep)
              if f.name not in SWEEP_DATA}
     sweep["axes"] = {k: len(v) for k, v in cfg.sweep.axes.items()}
@@ -142,11 +136,7 @@ def program_context(cfg, agent):
 
 
 def to_devices(tree, sharding: NamedSharding):
-    """Host (NumPy) leaves as global arrays; each process places only its own part.
-
-    The same on one process as ``jax.device_put``; with several processes every one
-    holds the whole host value (it is built from the config) and contributes its shards.
-    """
+    """Host leaves as global arrays; each process places only its own shards."""
     def put(x):
         x = np.asarray(x)
         return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])

@@ -48,11 +48,10 @@ def merge_shards(out_dir: Path, gathered: dict, n_processes: int) -> None:
 
 @dataclasses.dataclass
 class SweepOutput:
-    """What :func:`run` returns: the per-episode metrics of the whole grid and its costs.
+    """What :func:`run` returns: the whole grid's per-episode metrics and its costs.
 
     ``metrics`` are ``[K * V, S, E]`` (``probe_u_mix [K * V, S, E, P, A]``), cell ``k * V + v``
-    being variant ``v`` at axis point ``points[k]``; ``[V, S, E]`` without axes (``K = 1``).
-    ``env_steps`` counts ``episode_steps`` per episode run.
+    being variant ``v`` at axis point ``points[k]``.
     """
 
     cfg: Config
@@ -100,12 +99,7 @@ SHARD_DIR = "shards"  # per-process results of a --distributed sweep
 
 
 def checkpoint_record(cfg: Config, plan: Plan, built: tuple | None = None) -> dict:
-    """What must match for a checkpoint to be resumed (the device split fixes shapes).
-
-    When and how many checkpoints are kept may change between runs: they change no result.
-    ``built`` (the env, the learner, the prior(s)) adds the code they run
-    (:func:`corerl_jax.checkpoint.code_record`): a resume with other code is refused.
-    """
+    """What must match for a checkpoint to be resumed; ``built`` adds the code run."""
     c = config_lib.to_dict(cfg)
     for key in ("host_devices", "checkpoint_every", "checkpoint_minutes", "keep_checkpoints"):
         c["sweep"].pop(key)  # host_devices: compared through n_devices below
@@ -120,12 +114,7 @@ def checkpoint_record(cfg: Config, plan: Plan, built: tuple | None = None) -> di
 
 @dataclasses.dataclass
 class Prepared:
-    """A sweep built on the host and placed on its devices, before anything compiles.
-
-    ``hp``, ``seed_idx`` and ``prior`` are device arrays split over the grid axis (one
-    prior shared by every run unless a ``prior.*`` axis stacks one per run); ``shared``
-    places a host value on every device.
-    """
+    """A sweep built on the host and placed on its devices, before anything compiles."""
 
     cfg: Config
     env: object
@@ -155,9 +144,9 @@ class Prepared:
 
 
 def prepare(cfg: Config, *, log=print) -> Prepared:
-    """Env, prior(s), learner and plan of ``cfg``, checked; the grid's values on devices.
+    """Env, prior(s), learner and plan of ``cfg``, checked, and the grid's values on devices.
 
-    Every bad config value, data file or memory need is an error here, before compiling.
+    Every bad config value, data file or memory need raises here, before compiling.
     """
     t_setup = time.perf_counter()
     cfg = config_lib.validate(cfg)  # a config built with dataclasses.replace is checked too
@@ -195,8 +184,7 @@ def prepare(cfg: Config, *, log=print) -> Prepared:
 
 
 def compile_prepared(sw: Prepared, cache_dir: Path | None, *, log=print):
-    """``(state, compiled, seconds)``: the init program run and the chunk program compiled
-    (loaded from the program cache in ``cache_dir`` when it holds it)."""
+    """``(state, compiled, seconds)``: init run, chunk compiled or loaded from ``cache_dir``."""
     from corerl_jax.sweep.program import program_context
 
     t0 = time.perf_counter()
@@ -213,9 +201,7 @@ def compile_prepared(sw: Prepared, cache_dir: Path | None, *, log=print):
 
 @dataclasses.dataclass
 class CompileCost:
-    """What :func:`compile_only` measured: the seconds :func:`run` reports as
-    ``setup_seconds`` and ``compile_seconds``, and whether the chunk program was
-    ``"loaded"`` from the program cache or ``"traced"``."""
+    """What :func:`compile_only` measured; the chunk was ``"loaded"`` or ``"traced"``."""
 
     setup_seconds: float
     compile_seconds: float
@@ -225,10 +211,8 @@ class CompileCost:
 def compile_only(cfg: Config, *, compile_cache: bool = True, log=print) -> CompileCost:
     """Set up and compile the sweep of ``cfg`` as :func:`run` does, and run nothing.
 
-    With ``compile_cache`` this fills the persistent caches, so that the next
-    :func:`run` of the same config starts warm (on the same devices: call
-    :func:`corerl_jax.cli.prepare_process` first, as the CLI does); it is also how
-    ``benchmarks/compile_times.py`` times a cold and a warm start without training.
+    With ``compile_cache`` it fills the persistent caches so the next :func:`run` starts
+    warm (on the same devices: call :func:`corerl_jax.cli.prepare_process` first).
     """
     cache_dir = compile_cache_lib.enable() if compile_cache else None
     sw = prepare(cfg, log=log)
@@ -241,30 +225,14 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         compile_cache: bool = True, overwrite: bool = False) -> SweepOutput | None:
     """Run the sweep of ``cfg``; returns per-episode metrics shaped ``[V, S, E]``.
 
-    With ``overwrite`` every file of the study already in ``out_dir`` is removed
-    (:data:`corerl_jax.sweep.outdir.STUDY_FILES`: its results, summary, figures, trackers'
-    files, checkpoints), but only once the env (its data), the prior and the plan have been
-    built: a bad config or data file loses nothing already written.
-
-    With ``compile_cache`` (default) XLA's persistent compilation cache is on
-    (:mod:`corerl_jax.compile_cache`), and so is the program cache beside it
-    (:mod:`corerl_jax.program_cache`): a second run of the same config loads its traced
-    and compiled programs instead of tracing and compiling them, with identical results.
-
-    With ``out_dir`` a checkpoint is saved there every ``sweep.checkpoint_minutes`` (or
-    ``sweep.checkpoint_every`` chunks), at the end, and when ``stop_requested()`` turns
-    true, after which :class:`SweepInterruptedError` is raised; ``resume`` continues from
-    the newest intact checkpoint (a corrupt newest one is reported and an older one is
-    used), with identical results. A disk error while writing one, or while writing the
-    live outputs (results.csv, progress.json, the trackers' files), raises
-    :class:`corerl_jax.checkpoint.DiskError` in one line naming the path; after an
-    output's error the sweep stops at the next chunk boundary with a checkpoint first, so
-    ``resume`` loses nothing.
-
-    Under ``jax.distributed`` (several processes) each process writes its rows to
-    ``out_dir/shards/process-<i>.npz``; process 0 merges them and returns the output,
-    the others return None. Each process checkpoints its own rows
-    (``checkpoints/process-<i>/``), and all save the same steps (:mod:`.saving`).
+    ``overwrite`` removes the study in ``out_dir`` only once env, prior and plan are built,
+    so a bad config loses nothing. ``compile_cache`` turns on XLA's persistent cache and the
+    program cache: a second run loads its programs, with identical results. With ``out_dir``
+    it checkpoints every ``sweep.checkpoint_minutes`` (or ``checkpoint_every`` chunks), at the
+    end and on ``stop_requested()`` (then :class:`SweepInterruptedError`); ``resume`` goes on
+    from the newest intact checkpoint with identical results. A write error raises a one-line
+    ``DiskError`` after a checkpoint. Under ``jax.distributed`` processes other than 0 return
+    None.
     """
     n_processes = jax.process_count()
     if n_processes > 1 and out_dir is None:
@@ -320,11 +288,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
 
 def start_live(sw: Prepared, out_dir: Path | None, gathered: dict, start: int, *,
                resume: bool, log=print):
-    """The live outputs in ``out_dir``, written by process 0.
-
-    Under ``--distributed`` every process relays its rows of each chunk to process 0
-    (:class:`~corerl_jax.sweep.live.Relay`), the episodes restored by a resume first.
-    """
+    """The live outputs in ``out_dir``, written by process 0 (the others relay their rows)."""
     if out_dir is None:
         return None
     from corerl_jax.sweep import live, trackers
@@ -340,8 +304,7 @@ def start_live(sw: Prepared, out_dir: Path | None, gathered: dict, start: int, *
 
 
 def data_report(env) -> dict | None:
-    """The env's data report as a plain dict (``env.data_report``, e.g. car following's
-    ``DataReport``), or None when the env reads no data."""
+    """The env's data report as a plain dict, or None when the env reads no data."""
     report = getattr(env, "data_report", None)
     return None if report is None else report.as_dict()
 
@@ -350,14 +313,9 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
                saver: saving.Saver, progress: bool, stop_requested, watch=None) -> None:
     """Run chunks ``start..`` into ``gathered``, checkpointing when ``saver`` says so.
 
-    ``watch.chunk_done(c, gathered)`` (live outputs, :mod:`corerl_jax.sweep.live`) is
-    called once chunk ``c``'s rows are in ``gathered``.
-
-    ``stop_requested()`` is read once chunk ``c`` is done and before chunk ``c + 1`` is
-    queued: a stop asked while chunk ``c`` runs ends the sweep after it (checkpointed
-    first when checkpoints are on), raising :class:`SweepInterruptedError`. An OSError
-    of ``watch`` (a full disk, a read-only file) stops the sweep the same way, after the
-    chunk already queued, and is raised as :class:`~corerl_jax.checkpoint.DiskError`.
+    ``stop_requested()`` is read after chunk ``c`` and before ``c + 1`` is queued, so a stop
+    ends the sweep after the running chunk (checkpointed) with :class:`SweepInterruptedError`;
+    an OSError of ``watch.chunk_done`` does the same and is raised as ``DiskError``.
     """
     from tqdm import tqdm
 
@@ -415,13 +373,10 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
 
 def start_checkpoints(sw: Prepared, out_dir: Path | None, *, resume: bool, overwrite: bool,
                       log=print) -> list[int]:
-    """Before compiling: the steps to resume from (checked), old files removed, disk checked.
+    """Before compiling: the steps to resume from, old files removed, disk checked.
 
-    With ``resume``: the matching checkpoints, newest first (:class:`ResumeError` if none).
-    With ``overwrite``: every file of the study already in ``out_dir`` removed
-    (:func:`.outdir.clear_study`), after the config was built and checked. Leftover
-    temporary folders of an interrupted write are removed. Then this process's disk need
-    (checkpoints included) is checked against the free space (``ConfigError``).
+    ``resume`` without a matching checkpoint raises ``ResumeError``; too little disk
+    ``ConfigError``.
     """
     from corerl_jax import checkpoint
     from corerl_jax.sweep import outdir
@@ -459,10 +414,7 @@ def start_checkpoints(sw: Prepared, out_dir: Path | None, *, resume: bool, overw
 
 
 def gather_processes(sw: Prepared, gathered: dict, out_dir: Path) -> bool:
-    """Several processes: write this one's rows, then process 0 merges every shard.
-
-    Returns whether this process goes on to the outputs (process 0 only).
-    """
+    """Write this process's rows; process 0 merges every shard and returns True."""
     from jax.experimental import multihost_utils
 
     from corerl_jax import results
@@ -509,8 +461,7 @@ def _cell_labels(plan: Plan) -> list[str]:
 
 
 def _probe_check(sw: Prepared) -> dict | None:
-    """:func:`divergence.probe_check` with the sweep's prior (the first run's when a
-    ``prior.*`` axis gives one per run); None if the check itself fails."""
+    """:func:`divergence.probe_check` with the sweep's (first) prior; None if it fails."""
     prior = jax.device_get(sw.prior)
     if grid_lib.prior_keys(sw.cfg):
         prior = jax.tree.map(lambda x: x[0], prior)

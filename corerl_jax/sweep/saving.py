@@ -1,14 +1,9 @@
 """The run loop's checkpoints: when to save, saving in the background, resuming.
 
-Every process saves and restores its own rows of the grid (:mod:`corerl_jax.checkpoint`).
-Under several processes the decisions that must be the same everywhere (save after this
-chunk, stop after it, which checkpoint to resume) are taken together: each process's
-vote is gathered (``multihost_utils.process_allgather``) and any save or stop vote wins,
-so every process saves the same steps and stops at the same chunk. A stop vote is the
-signal's number (or :data:`WRITE_FAILED`), so that a process that got no signal stops as
-the one that did. The same vote carries the newest step each process has written: a
-process prunes only steps older than the oldest of those, so that every process always
-holds a step in common to resume from.
+Every process saves and restores its own rows. Decisions that must agree (save, stop,
+which step to resume) are votes gathered from every process, any save or stop winning; a
+stop vote carries the signal's number so every process stops alike. Each prunes only
+steps older than the oldest newest-written step, so all hold a common step to resume.
 """
 
 from __future__ import annotations
@@ -51,8 +46,7 @@ def check_same_config(record: dict) -> None:
 
 
 class Saver:
-    """When to checkpoint (``checkpoint_every`` chunks, ``checkpoint_minutes``, stop, end)
-    and the background writer of this process's rows."""
+    """When to checkpoint, and the background writer of this process's rows."""
 
     def __init__(self, sw, out_dir: Path | None, start: int, rows: np.ndarray,
                  clock=time.monotonic):
@@ -67,11 +61,7 @@ class Saver:
                        if self.enabled else None)
 
     def decide(self, done: int, n_chunks: int, stop: int) -> tuple[bool, int]:
-        """(save, stop) after ``done`` chunks: the same on every process.
-
-        ``stop``: 0 to go on, else a signal's number (True: a stop without one) or
-        :data:`WRITE_FAILED`; the stop returned is the largest vote of every process.
-        """
+        """``(save, stop)`` after ``done`` chunks, the same on every process (largest stop vote)."""
         stop = int(stop)
         due = self.enabled and (
             bool(stop) or done == n_chunks
@@ -89,9 +79,7 @@ class Saver:
         return self.writer.written if self.writer is not None else -1
 
     def settle(self, written: bool = True) -> bool:
-        """After the last write: whether every process's write went well (``written``:
-        this one's). Under several processes one more vote, after which each prunes to
-        ``keep`` what all have written (one process pruned after each write)."""
+        """After the last write: whether every process's write went well; then prune to ``keep``."""
         if jax.process_count() == 1:
             return written
         votes = agree([self.written(), written])
@@ -135,9 +123,7 @@ def restore(out_dir: Path, candidates: list[int], state, gathered: dict, rows: n
             log=print) -> tuple[int, object]:
     """Restore the newest checkpoint intact on every process: ``(its step, the state)``.
 
-    ``state`` (the initial state) gives the shapes and shardings; ``gathered`` is filled
-    in place.
-    A corrupt or incomplete checkpoint is reported in one line and an older one is tried.
+    ``gathered`` is filled in place; a corrupt checkpoint is reported and an older one tried.
     """
     folder = checkpoint.root(out_dir, jax.process_index(), jax.process_count())
     mine = np.full(MAX_STEPS, -1, np.int32)

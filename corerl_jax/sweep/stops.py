@@ -1,10 +1,8 @@
 """How a sweep ends early: a stop signal, or a write error, after a chunk boundary.
 
-A stop asked while chunk ``c`` runs, or an output that could not be written (a full
-disk, a read-only file), ends the sweep at the next chunk boundary, after a checkpoint,
-so that ``--resume`` loses nothing (:func:`corerl_jax.sweep.runner.run_chunks`). The
-command line turns :class:`SweepInterruptedError` into exit status 128 + the signal and
-:class:`corerl_jax.checkpoint.DiskError` into 4, each in one line.
+Either ends the sweep at the next chunk boundary after a checkpoint, so ``--resume``
+loses nothing. The CLI maps :class:`SweepInterruptedError` to exit 128 + the signal and
+``DiskError`` to 4.
 """
 
 from __future__ import annotations
@@ -16,12 +14,7 @@ from corerl_jax.sweep import saving
 
 
 class SweepInterruptedError(RuntimeError):
-    """The sweep stopped at a chunk boundary when asked (checkpointed if enabled).
-
-    ``signal``: the number of the signal that asked for the stop (on this process or,
-    under several processes, on the one that voted for it), None if unknown; ``saved``:
-    whether the stop's checkpoint was written.
-    """
+    """The sweep stopped at a chunk boundary when asked; ``signal`` (or None) and ``saved``."""
 
     def __init__(self, message: str, *, signal: int | None = None, saved: bool = False):
         super().__init__(message)
@@ -29,18 +22,18 @@ class SweepInterruptedError(RuntimeError):
 
 
 def as_disk_error(e: OSError, what: str = "an output", where: Path | None = None):
-    """``e`` as a one-line :class:`~corerl_jax.checkpoint.DiskError` naming its path
-    (``where`` when ``e`` names none)."""
+    """``e`` as a one-line ``DiskError`` naming its path (``where`` when ``e`` names none)."""
     if isinstance(e, checkpoint.DiskError):
         return e
     return checkpoint.disk_error(e, Path(e.filename or where or "the output folder"), what)
 
 
 def stopped(saver: saving.Saver, stop: int, failure, done: int, n_chunks: int) -> None:
-    """After the chunk loop: wait for the last checkpoint, then raise why the sweep stopped
-    early, if it did: a write error (of an output, then of a checkpoint; this process's
-    before another's), else a stop signal. Every process takes part in the last vote
-    (:meth:`.saving.Saver.settle`), so that none waits for one that failed."""
+    """After the chunk loop: wait for the last checkpoint, then raise why the sweep stopped.
+
+    A write error (output before checkpoint, this process before another) wins over a signal.
+    Every process joins the last vote, so none waits for one that failed.
+    """
     try:
         saver.finish()
         own = None
@@ -73,9 +66,7 @@ def stopped(saver: saving.Saver, stop: int, failure, done: int, n_chunks: int) -
 
 
 def close_live(live, error: BaseException) -> None:
-    """After ``error`` stopped the chunk loop: results.csv with the rows so far, trackers
-    closed. A write error here is raised as a DiskError unless ``error`` is one already
-    (the first is the one to report; the checkpoint is written by then)."""
+    """After ``error``: results.csv so far, trackers closed; a write error here is a DiskError."""
     interrupted = isinstance(error, SweepInterruptedError | KeyboardInterrupt)
     try:  # a tracker's run of a stopped sweep is KILLED (resumable), of a failed one FAILED
         live.close("KILLED" if interrupted else "FAILED",

@@ -1,10 +1,8 @@
 """Before anything compiles: can each tracker of ``sweep.log`` take the sweep's points?
 
-A tracker that cannot is a one-line ``ConfigError`` (exit 2) here, instead of a failure
-after the compile: an MLflow server that does not answer within ``PROBE_SECONDS``, an
-MLflow file store (MLflow 3 refuses one unless ``MLFLOW_ALLOW_FILE_STORE`` is set), an
-MLflow sqlite file or a TensorBoard folder that cannot be written. W&B is not probed
-(offline by default; online, its own service retries and times out in the background).
+A tracker that cannot is a one-line ``ConfigError`` here rather than a failure after the
+compile: a silent MLflow server, an MLflow file store (MLflow 3 refuses one), an
+unwritable sqlite file or TensorBoard folder. W&B is not probed.
 """
 
 from __future__ import annotations
@@ -23,8 +21,7 @@ PROBE_SECONDS = 10.0
 
 
 def check_trackers(cfg, out_dir: Path | None) -> None:
-    """:func:`preflight` on process 0; under ``--distributed`` every process gets its
-    verdict (one small broadcast), so that none goes on to compile alone."""
+    """:func:`preflight` on process 0, its verdict broadcast so that none compiles alone."""
     if not cfg.sweep.log:
         return
     import jax
@@ -95,8 +92,7 @@ def check_mlflow(uri: str) -> None:
 
 
 def probe_server(url: str, where: str, timeout: float | None = None) -> None:
-    """Any HTTP answer from ``url`` within ``timeout`` s will do (even an error status:
-    the server is there); no answer is a ``ConfigError``."""
+    """Any HTTP answer from ``url`` within ``timeout`` s will do; none is a ``ConfigError``."""
     timeout = PROBE_SECONDS if timeout is None else timeout
     try:
         with urllib.request.urlopen(url, timeout=timeout):

@@ -1,27 +1,13 @@
 """Experiment trackers: TensorBoard, MLflow and W&B behind one small writer interface.
 
-``sweep.log: [tensorboard, mlflow]`` (CLI ``--log tensorboard,mlflow``) gives one tracker
-run per (axis point, variant, seed). Its params are the variant (λ or adaptive), the
-seed, the axis values and the whole config (``config.<section>.<field>``; TensorBoard's
-hparams). After each chunk every per-episode metric of results.csv is logged with
-``step = episode``; at the end the sweep's summary (:func:`corerl_jax.stats.cell_summary`:
-final improvement with its 95 % interval, P(improvement), and the recommended λ of the
-run's axis point) as ``summary/<name>`` at the last episode's step. ``trackers.json`` in
-the output folder records, per backend, how many episodes were handed over and its run
-ids, so a resumed sweep appends to the same runs from where they stopped: no point twice,
-none missing. A backend added on a resume gets the episodes before the checkpoint first.
-
-MLflow and W&B are called on a worker thread (:mod:`corerl_jax.sweep.delivery`): a server
-that stops answering costs points, never the sweep. Before anything compiles,
-:func:`preflight` refuses (``ConfigError``, one line) an MLflow server that does not answer,
-an MLflow file store (MLflow 3 refuses it) and a TensorBoard folder that cannot be written.
-
-Where: TensorBoard ``OUT/tensorboard/<run>/`` (tensorboardX's writer; ``tensorboard
---logdir OUT/tensorboard``); MLflow the tracking URI ``$MLFLOW_TRACKING_URI``, else the
-sqlite database ``OUT/mlflow.db`` (experiment ``$MLFLOW_EXPERIMENT_NAME`` or
-``corerl_jax``); W&B offline unless ``$WANDB_MODE`` says otherwise, files in ``OUT/wandb/``
-(``wandb sync OUT/wandb/offline-run-*`` uploads them). Each backend is imported only when
-named; a missing one is a one-line error naming the extra ``.[trackers]``.
+``sweep.log`` gives one tracker run per (axis point, variant, seed): params are the
+variant, seed, axis values and config; each per-episode metric of results.csv is logged
+at ``step = episode`` and the summary as ``summary/<name>`` at the end. ``trackers.json``
+records each backend's episodes handed over and run ids, so a resume appends to the same
+runs, no point twice. Network backends run on a worker thread (:mod:`.delivery`).
+Where: TensorBoard ``OUT/tensorboard/``; MLflow ``$MLFLOW_TRACKING_URI`` or
+``OUT/mlflow.db``; W&B offline unless ``$WANDB_MODE``, in ``OUT/wandb/``. A backend is
+imported only when named (extra ``.[trackers]``).
 """
 
 from __future__ import annotations
@@ -247,11 +233,7 @@ SUMMARY_NAMES = [f"{s}{t}" for s in ("final_mean", "final_iqm", "poi_vs_lam0", "
 
 
 class Trackers:
-    """Every backend of ``sweep.log``, fed the per-episode metrics after each chunk.
-
-    Each backend is a :class:`~corerl_jax.sweep.delivery.Channel`: TensorBoard's calls
-    are made at once, MLflow's and W&B's on their own worker thread.
-    """
+    """Every backend of ``sweep.log`` (one :class:`~.delivery.Channel` each), fed each chunk."""
 
     def __init__(self, cfg, plan, out_dir: Path, *, resume: bool, log=print):
         self.out_dir, self.seeds, self.log = Path(out_dir), cfg.sweep.seeds, log
@@ -290,8 +272,7 @@ class Trackers:
         results.atomic_write(self.out_dir / STATE_FILE, lambda f: f.write(text))
 
     def log_episodes(self, metrics: dict[str, np.ndarray], first_episode: int) -> None:
-        """Log episodes ``first_episode..`` of ``metrics`` (``[K * V, S, n]``) that each
-        backend has not had yet."""
+        """Log the episodes of ``metrics [K * V, S, n]`` that each backend has not had."""
         scalars = {k: v for k, v in metrics.items() if v.ndim == 3}
         n = next(iter(scalars.values())).shape[-1]
         for name, ch in self.channels.items():
@@ -328,9 +309,7 @@ class Trackers:
         self.close("FINISHED")
 
     def close(self, status: str = "KILLED", wait: bool = True) -> None:
-        """End every backend's runs as ``status`` (``KILLED``: stopped, its points so far
-        are kept; ``FAILED``); says how many points a backend did not get. Without
-        ``wait`` (an abort) a network backend's queue is left as it is."""
+        """End every backend's runs as ``status`` and say how many points each did not get."""
         for name, ch in self.channels.items():
             ch.call(self.writers[name].close, status, always=True)
         for ch in self.channels.values():
@@ -347,7 +326,7 @@ def _summaries(writer, summaries: list[dict], step: int) -> None:
 
 
 def saved_progress(saved: dict | None) -> tuple[dict, dict]:
-    """``(states, logged)`` per backend of a trackers.json (older files: one ``logged``)."""
+    """``(states, logged)`` per backend of a trackers.json."""
     if not saved:
         return {}, {}
     states, logged = saved.get("backends", {}), saved.get("logged", 0)
@@ -361,8 +340,7 @@ HTTP_DEFAULTS = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "2", "MLFLOW_HTTP_REQUEST_TI
 
 
 def quick_http_failures() -> None:
-    """MLflow's HTTP retries bounded (about 30 s a call at most, not its minutes), unless
-    set in the environment: a lost server costs its points sooner, never the sweep."""
+    """MLflow's HTTP retries bounded (about 30 s a call) unless set in the environment."""
     for k, v in HTTP_DEFAULTS.items():
         os.environ.setdefault(k, v)
 
@@ -371,8 +349,7 @@ MODULES = {"tensorboard": "tensorboardX", "mlflow": "mlflow", "wandb": "wandb"}
 
 
 def check_installed(names) -> None:
-    """The one-line error of :func:`_need` for a named backend that is not installed,
-    found without importing it (``find_spec``), so that it comes before compiling."""
+    """The one-line error for a named backend that is not installed, without importing it."""
     import importlib.util
 
     for name in names:

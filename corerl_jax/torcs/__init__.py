@@ -1,16 +1,8 @@
-"""Drive a real TORCS (with the SCR server patch) from the host: protocol, client, env.
+"""Drive a real TORCS (with the SCR server patch) from the host; see docs/torcs.md.
 
-- :mod:`~corerl_jax.torcs.protocol`: the SCR text messages (init string, sensor
-  parsing, action formatting) and the racecar env's observation/reward in NumPy;
-- :mod:`~corerl_jax.torcs.client`: :class:`ScrClient`, the UDP client (identification,
-  timeouts with retries, shutdown/restart events);
-- :mod:`~corerl_jax.torcs.launcher`: :class:`ServerLauncher`, (re)starts a server from a
-  user-given command and stops only the process it started;
-- :mod:`~corerl_jax.torcs.env`: :class:`TorcsEnv` (gymnasium-like ``reset``/``step``
-  with the JAX racecar's observation and reward) and host loops to evaluate a policy
-  and to train DDPG against the server.
-
-See docs/torcs.md for what a user needs to run it.
+:mod:`.protocol` (the SCR messages, the racecar's observation and reward in NumPy),
+:mod:`.client` (the UDP client), :mod:`.launcher` (starts and stops only its own server)
+and :mod:`.env` (a gymnasium-like env and host loops to evaluate and train DDPG).
 """
 
 from corerl_jax.torcs.client import ScrClient, ServerEvent

@@ -1,17 +1,11 @@
 """UDP client of the SCR server: identification, sensors, actions, timeouts.
 
-The server (TORCS' ``scr_server`` robot) listens on port 3001 for its first car (3002
-for the second, ...). A client sends its init string until the server answers
-``***identified***``; from then on every game tick brings one sensor message, which
-the client answers with one action. Every wait has a timeout and a number of retries;
-when they are used up the client raises :class:`TimeoutError` saying where it waited.
-
-The server waits only a short time for each answer (10 ms unless TORCS was started with
-``-t <microseconds>``); after that it reuses the previous action, runs the next tick
-and queues one more sensor message. A client that read those queued messages one by
-one would act on stale sensors for the rest of the episode (a 0.6 s stall leaves it
-about 30 ticks behind for good), so :meth:`ScrClient.receive` drains the socket and
-returns the NEWEST message, counting the skipped ones in :attr:`ScrClient.stale`.
+The client sends its init string until ``***identified***``; then each tick brings one
+sensor message, answered with one action. Every wait has a timeout and retries, then
+:class:`TimeoutError`. The server waits only ~10 ms per answer (unless started with
+``-t``), then reuses the last action and queues another message; reading the queue one
+by one would act on stale sensors for good, so :meth:`ScrClient.receive` returns the
+NEWEST message and counts the skipped ones in :attr:`ScrClient.stale`.
 """
 
 from __future__ import annotations
@@ -38,15 +32,10 @@ class ServerEvent(enum.Enum):
 
 
 class ScrClient:
-    """One car's connection to an SCR server.
+    """One car's connection to an SCR server (default ``localhost:3001``, the first car).
 
-    Args:
-      host, port: the server (default ``localhost:3001``, the first SCR car).
-      sid: the client id of the init string (``SCR`` unless the server was changed).
-      angles: the 19 range-finder angles requested at identification (degrees).
-      timeout_s: how long one wait for a datagram lasts.
-      retries: how many waits (identification: sends of the init string) before
-        :class:`TimeoutError`.
+    ``angles``: the 19 range-finder angles (degrees); ``timeout_s`` one wait's length;
+    ``retries`` waits (or init sends) before :class:`TimeoutError`.
     """
 
     def __init__(self, host: str = "localhost", port: int = 3001, sid: str = protocol.DEFAULT_ID,
@@ -90,8 +79,7 @@ class ScrClient:
         self._socket().sendto(text.encode("ascii"), self.address)
 
     def _recv(self) -> str | None:
-        """One datagram as text, or None on timeout (or a refused port, reported by
-        some systems as an error on the next receive)."""
+        """One datagram as text, or None on timeout or a refused port."""
         try:
             data, _ = self._socket().recvfrom(_BUFSIZE)
         except (TimeoutError, ConnectionRefusedError):
@@ -99,7 +87,6 @@ class ScrClient:
         return _text(data)
 
     def _drain(self) -> list[str]:
-        """Every datagram already queued on the socket, oldest first (no waiting)."""
         sock, out = self._socket(), []
         sock.setblocking(False)
         try:
@@ -128,12 +115,9 @@ class ScrClient:
             " with the scr_server robot on this port? see docs/torcs.md)")
 
     def receive(self) -> dict | ServerEvent:
-        """The newest sensor message (parsed) or a :class:`ServerEvent`.
+        """The newest sensor message (parsed) or a :class:`ServerEvent`; may raise ``TimeoutError``.
 
-        Waits for a datagram (``retries`` waits of ``timeout_s``, then
-        :class:`TimeoutError`), then drains what else is queued: a shutdown or restart
-        among them wins, otherwise the newest sensor message is returned and the older
-        ones are counted in :attr:`stale` (the server ran ticks without us).
+        A shutdown or restart among the queued messages wins; older sensors count in ``stale``.
         """
         if not self.identified:
             raise RuntimeError("ScrClient.receive: identify() first")
@@ -162,11 +146,7 @@ class ScrClient:
         self._send(protocol.format_action(action))
 
     def request_restart(self) -> ServerEvent | None:
-        """Send ``meta 1`` and wait for ``***restart***``; None if the server went quiet.
-
-        Sensor messages that arrive meanwhile are dropped. After a restart the client
-        must :meth:`identify` again.
-        """
+        """Send ``meta 1`` and wait for ``***restart***`` (None if quiet); then :meth:`identify`."""
         self.send_action({"meta": 1})
         for _ in range(self.retries):
             msg = self._recv()
@@ -178,8 +158,7 @@ class ScrClient:
         return None
 
     def _server_event(self, msg: str) -> ServerEvent | None:
-        """The shutdown or restart ``msg`` announces (then the client must identify again),
-        or None for any other message."""
+        """The shutdown or restart ``msg`` announces, or None."""
         for marker, event in ((protocol.SHUTDOWN, ServerEvent.SHUTDOWN),
                               (protocol.RESTART, ServerEvent.RESTART)):
             if marker in msg:

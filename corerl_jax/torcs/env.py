@@ -1,20 +1,11 @@
 """A host-side, gymnasium-like TORCS env with the JAX racecar's observation and reward.
 
-``TorcsEnv.reset() -> (obs [39], info)`` and ``step(u [3]) -> (obs, reward, terminated,
-truncated, info)``. The observation is :mod:`envs_jax.racecar`'s (the original's 29
-values, then the PID prior's window), so a policy or prior built for the JAX racecar
-runs here unchanged. Gears are chosen by speed (50/80/110/140/170 km/h) as in the
-original's client; the clutch is left to TORCS' automatic clutch.
-
-A server that stops answering raises :class:`TimeoutError`, unless a relaunch hook is
-given (e.g. a :class:`~corerl_jax.torcs.launcher.ServerLauncher`): then ``reset``
-relaunches and retries, and ``step`` relaunches and ends the episode as truncated with
-``info["relaunched"] = True``.
-
-:func:`evaluate` runs a policy (any callable ``obs -> action``, e.g.
-:func:`mixed_policy`) for some episodes; :func:`train_ddpg` trains the project's DDPG
-step by step against the server: the JAX learner's loop is a ``lax.scan`` and cannot wait
-for a UDP server, so the host loop calls the same per-step functions the scan does.
+``reset() -> (obs [39], info)``, ``step(u [3]) -> (obs, reward, terminated, truncated,
+info)``; the observation is :mod:`envs_jax.racecar`'s, so a policy built for the JAX
+racecar runs here unchanged. Gears follow speed; TORCS' automatic clutch is used. A
+silent server raises :class:`TimeoutError` unless a relaunch hook is given.
+:func:`train_ddpg` is a host loop over the learner's per-step functions, because the
+JAX loop is a ``lax.scan`` and cannot wait for a UDP server.
 """
 
 from __future__ import annotations
@@ -35,20 +26,10 @@ from envs_jax import racecar
 class TorcsEnv:
     """One car on an SCR server, as a gymnasium-like env.
 
-    Args:
-      client: the connection (default ``ScrClient()``: localhost:3001).
-      max_seconds: race time (the server's clock, from the start signal) after which an
-        episode is truncated; 150 s, the paper's time-out. The server's control ticks
-        alternate 20 and 22 ms, so this is about 7100 steps, not 7500.
-      max_steps: if given, also truncate after that many steps.
-      judge_start_steps: the original's grace period of the off-track/progress rules.
-      relaunch: called (no arguments) when the server stops answering; None: raise.
-        With a relaunch hook, :meth:`reset` also starts each later episode by
-        relaunching instead of sending ``meta 1`` (which crashes a console-mode server).
-      relaunch_tries: relaunches ``reset`` tries before giving up.
-      skip_start_hold: let the server's start hold (the ticks before the start signal,
-        ``curLapTime < 0``, about 1 s) pass with a neutral action inside :meth:`reset`,
-        so that step 0 is the start, as in the JAX racecar.
+    ``max_seconds``: race time before truncation (150 s, the paper's; about 7100 steps, as
+    ticks alternate 20 and 22 ms). ``relaunch``: called when the server stops answering
+    (None: raise); with it, :meth:`reset` relaunches instead of sending ``meta 1``, which
+    crashes a console-mode server. ``skip_start_hold``: step 0 is the start signal.
     """
 
     def __init__(self, client: ScrClient | None = None, max_seconds: float = 150.0,
@@ -102,7 +83,7 @@ class TorcsEnv:
         return sensors
 
     def reset(self):
-        """Start an episode: ``(obs [39], info)``; ``info["hold_steps"]``: start-hold ticks."""
+        """Start an episode: ``(obs [39], info)``."""
         for attempt in range(self.relaunch_tries + 1):
             try:
                 sensors = self._start_episode()
@@ -135,10 +116,8 @@ class TorcsEnv:
     def step(self, u):
         """Apply ``u = [steer, accel, brake]`` for one tick.
 
-        ``info``: ``reason`` (which rule ended the episode, or ""), ``lap_time`` (TORCS'
-        first lap, which starts on the grid behind the line), ``laps`` (every completed
-        lap, s), ``best_lap``, ``race_time`` (s since the start signal), ``stale`` (sensor
-        messages skipped so far: the server ran ticks without an answer).
+        ``info``: ``reason`` (the rule that ended the episode, or ""), ``lap_time``, ``laps``,
+        ``best_lap``, ``race_time`` (s), ``stale`` (sensor messages skipped so far).
         """
         if self._obs29 is None:
             raise RuntimeError("TorcsEnv.step: reset() first")
@@ -177,14 +156,10 @@ class TorcsEnv:
 
 def evaluate(env: TorcsEnv, policy: Callable, episodes: int = 1,
              warmup: bool = True) -> list[dict]:
-    """Run ``policy(obs) -> action`` for ``episodes``.
+    """Run ``policy(obs) -> action`` for ``episodes``: per-episode ``return``, ``laps``, ...
 
-    Per episode: ``return``, ``steps``, ``reason``, ``lap_time`` (the first lap, from
-    the grid), ``laps`` (every completed lap), ``best_lap`` and ``stale`` (sensor
-    messages the client skipped in that episode; 0 in lock-step). ``warmup`` calls the
-    policy once on a zero observation before the server is contacted, so that its first
-    call (JAX compiling or dispatching for the first time: up to seconds) does not stall
-    the race; leave it off for a policy that keeps state between calls.
+    ``warmup`` calls the policy once before the server is contacted, so its first (compiling)
+    call does not stall the race; leave it off for a policy with state.
     """
     if warmup:
         np.asarray(policy(np.zeros(racecar.OBS_SIZE, np.float32)))
@@ -221,15 +196,10 @@ def mixed_policy(agent, actor_params, prior, lam: float) -> Callable:
 
 
 def make_learn_step(agent, hp, prior) -> Callable:
-    """The jitted ``(ts, obs, step, reward, next_obs, done, truncation) -> (ts,
-    critic_loss)`` of :func:`train_ddpg`: the learner's own
-    :meth:`~corerl_jax.learners.ddpg.DDPG.transition` and
-    :meth:`~corerl_jax.learners.ddpg.DDPG.store_and_learn`, so the stored transition holds
-    the executed action and its λ (``train_on: executed`` learns from them).
+    """The jitted ``(ts, obs, step, reward, next_obs, done, truncation) -> (ts, critic_loss)``.
 
-    The state is DONATED (``donate_argnums=0``): without that XLA copies the whole replay
-    buffer on every call, several times the cost of the step itself, and a host step must
-    fit in the server's 10 ms. The ``ts`` passed in is invalid afterwards.
+    The state is DONATED: otherwise XLA copies the replay buffer every call, and a host
+    step must fit in the server's tick. The ``ts`` passed in is invalid afterwards.
     """
 
     def learn(ts, obs, step, reward, next_obs, done, truncation):
@@ -243,12 +213,9 @@ def make_learn_step(agent, hp, prior) -> Callable:
 
 
 def make_act_step(agent, hp, prior) -> Callable:
-    """The jitted ``(ts, obs, prev_obs, prev_r, ou, t, episode) -> (key, step)`` of
-    :func:`train_ddpg`: the learner's own :meth:`~corerl_jax.learners.ddpg.DDPG.act`
-    (``step.mixed`` is the action to execute, ``step.lam`` its λ).
+    """The jitted ``(ts, obs, prev_obs, prev_r, ou, t, episode) -> (key, step)``.
 
-    It returns the new PRNG key, not a new state: a state among the outputs would be a
-    copy of the replay buffer (the state is read here, not donated).
+    It returns the new key, not a state, which would copy the replay buffer.
     """
 
     def act(ts, obs, prev_obs, prev_r, ou, t, episode):
@@ -259,9 +226,7 @@ def make_act_step(agent, hp, prior) -> Callable:
 
 
 def _compile_steps(ts, act, learn, agent) -> None:
-    """Run both jitted steps once on zeros (``learn`` on a throwaway copy of the state),
-    so that they are compiled before the server is contacted: compiling takes seconds,
-    during which a server not in lock-step drives the car on its last action."""
+    """Compile both steps on zeros before the server is contacted (it would not wait)."""
     obs = jnp.zeros(agent.env.obs_size, jnp.float32)
     zero = jnp.float32(0.0)
     _, step = act(ts, obs, obs, zero, agent.episode_noise(ts), 0, 0)
@@ -270,18 +235,11 @@ def _compile_steps(ts, act, learn, agent) -> None:
 
 
 def train_ddpg(env: TorcsEnv, agent, hp, prior, key, episodes: int):
-    """Train ``agent`` (a :class:`corerl_jax.learners.ddpg.DDPG` built on the JAX racecar,
-    which has the same sizes) against the server, two jitted calls per step.
+    """Train ``agent`` (a DDPG on the JAX racecar) against the server: ``(state, [dicts])``.
 
-    Each step is the JAX learner's own (:meth:`~corerl_jax.learners.ddpg.DDPG.act`,
-    ``transition``, ``store_and_learn``; ``end_episode`` after each episode), so every
-    option of the ``ddpg:`` and ``mixing:`` sections means the same here: OU noise, λ
-    fixed or adaptive (per step, or ``lam_schedule: episode_mean``), ``train_on``,
-    ``time_limit``, ``noise_reset``, ``train_start``. Both jitted functions are compiled
-    before the first episode. A step still takes milliseconds to tens of milliseconds on
-    a CPU, more than the server's default 10 ms: run the server in lock-step (``-t``, see
-    docs/torcs.md). Returns ``(state, [per-episode dicts])``; ``lam_mean`` is the mean λ
-    an episode mixed with.
+    Each step is the JAX learner's own, so every ``ddpg:`` and ``mixing:`` option means
+    the same here. A CPU step exceeds the server's 10 ms: run it in lock-step (``-t``,
+    docs/torcs.md).
     """
     # own buffers for every leaf: the initial state shares some (target nets = nets),
     # and a donated argument may not hold the same buffer twice

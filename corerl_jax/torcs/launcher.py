@@ -1,19 +1,10 @@
 """Start (and restart) a TORCS server from a user-given command, and stop only that.
 
-TORCS leaks memory over many restarts and can hang; the reference scripts relaunched
-it every few episodes with ``pkill torcs``, which kills every TORCS on the machine.
-:class:`ServerLauncher` instead starts its command in a process group of its own
-(``setsid``) and stops exactly that group (SIGTERM, then SIGKILL after
-``stop_timeout_s``): the command and whatever it started, and nothing else. A group,
-not just the child, because a wrapper script that runs TORCS without ``exec`` (Debian's
-``torcs`` command is one) would otherwise die alone and leave the server holding its
-UDP port, and the next launch fails with "cannot bind socket".
-
-A server that exits within its start-up wait (a port already bound, no ``~/.torcs``, a
-wrong path) is :class:`ServerStartError` at once, one line with the exit code and the
-tail of the server's stderr, instead of a later "did not identify" timeout;
-:meth:`ServerLauncher.status` gives the same line for a server that runs but does not
-answer.
+TORCS leaks memory over restarts and can hang, so it is relaunched; ``pkill torcs``
+would kill every TORCS on the machine. :class:`ServerLauncher` starts its command in a
+process group of its own and stops exactly that group, since a wrapper that runs TORCS
+without ``exec`` would otherwise die alone and leave the UDP port bound. A server that
+exits during its start-up wait is :class:`ServerStartError` at once, with its stderr.
 """
 
 from __future__ import annotations
@@ -30,7 +21,7 @@ from collections.abc import Sequence
 
 
 def _group_alive(pgid: int) -> bool:
-    """True while a process of group ``pgid`` runs (zombies, already dead, do not count)."""
+    """True while a non-zombie process of group ``pgid`` runs."""
     try:
         os.killpg(pgid, 0)
     except ProcessLookupError:
@@ -57,7 +48,7 @@ class ServerStartError(RuntimeError):
 
 
 def _tail(f, n_bytes: int = 400) -> str:
-    """The last line(s) of the file ``f`` (at most ``n_bytes``) as one line of text."""
+    """The last line(s) of ``f`` (at most ``n_bytes``) as one line."""
     if f is None:
         return ""
     try:
@@ -78,18 +69,9 @@ def _signal_group(pgid: int, sig: int) -> None:
 class ServerLauncher:
     """``ServerLauncher("torcs -r ~/practice.xml")``: a restartable server process.
 
-    Args:
-      command: the command line (a string, split like a shell would, or a list).
-      startup_wait_s: seconds to wait after starting before a client may identify.
-      stop_timeout_s: seconds between SIGTERM and SIGKILL when stopping.
-      lockstep_us: appended as TORCS' ``-t <microseconds>`` (how long the SCR server
-        waits for each action; 10 ms without it) unless the command has a ``-t``
-        already; the default, 1 s, is lock-step for any step a host loop takes. None:
-        the command is run as given.
-      cwd, env: passed to :class:`subprocess.Popen`.
-
-    The server's stderr goes to a temporary file, whose tail :meth:`status` and
-    :class:`ServerStartError` quote; its stdout is the caller's.
+    ``command``: a shell-split string or a list. ``lockstep_us`` is appended as ``-t``
+    unless the command has one (default 1 s: lock-step for any host step; None: as given).
+    The server's stderr goes to a temporary file that :meth:`status` quotes.
     """
 
     def __init__(self, command: str | Sequence[str], startup_wait_s: float = 3.0,
@@ -121,11 +103,9 @@ class ServerLauncher:
         return self.process is not None and self.process.poll() is None
 
     def start(self) -> None:
-        """Start the server unless the one we started still runs, and wait for it.
+        """Start the server unless ours still runs, and wait ``startup_wait_s``.
 
-        Raises :class:`ServerStartError` when the command (and every process it started)
-        has exited before ``startup_wait_s`` is over. The server is also stopped when the
-        Python process exits (``atexit``; not when it is killed by a signal).
+        Raises :class:`ServerStartError` when it exits during the wait; stopped at exit.
         """
         if self.running:
             return
@@ -152,7 +132,6 @@ class ServerLauncher:
             time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
 
     def _alive(self) -> bool:
-        """Whether the command, or a process it started in its group, still runs."""
         proc = self.process
         return proc is not None and (proc.poll() is None or _group_alive(proc.pid))
 
@@ -172,11 +151,7 @@ class ServerLauncher:
                 else f"TORCS server {cmd!r} {state}; its stderr is empty")
 
     def stop(self) -> None:
-        """Stop the process group this launcher started (and nothing else).
-
-        Also when the command itself already exited: a server it left behind in its
-        group is stopped too.
-        """
+        """Stop the process group this launcher started, even after the command itself exited."""
         proc, self.process = self.process, None
         if proc is None:
             return
@@ -194,7 +169,7 @@ class ServerLauncher:
             proc.wait(timeout=self.stop_timeout_s)
 
     def restart(self) -> None:
-        """Stop our server (if it runs) and start a fresh one; also the relaunch hook."""
+        """Stop our server (if it runs) and start a fresh one; the relaunch hook."""
         self.stop()
         self.start()
 

@@ -1,17 +1,10 @@
 """The SCR ("Simulated Car Racing") text protocol and the racecar's NumPy twins.
 
-Messages are ASCII over UDP. The client identifies itself with
-``SCR(init -45 -19 ... 45)`` (its id, then the 19 range-finder angles in degrees) and
-the server answers ``***identified***``. Each game tick the server sends the sensors as
-``(name v1 v2 ...)`` groups, e.g. ``(angle 0.01)(curLapTime 1.2)(track 7.5 ...)``, and
-the client answers ``(accel 1)(brake 0)(gear 1)(steer 0)(clutch 0)(focus 0)(meta 0)``;
-``meta 1`` asks the server to restart the race. The server may instead send
-``***shutdown***`` (the race is over) or ``***restart***`` (it restarted the race; the
-client identifies again).
-
-The observation, reward and termination here are those of :mod:`envs_jax.racecar`
-(same layout and scalings), in NumPy, so that a policy trained on the JAX racecar can
-be evaluated on TORCS unchanged.
+ASCII over UDP: ``SCR(init -45 -19 ... 45)`` then ``***identified***``; each tick
+sensors as ``(name v1 v2 ...)`` groups, answered by
+``(accel 1)(brake 0)(gear 1)(steer 0)(clutch 0)(focus 0)(meta 0)``; ``meta 1`` asks for
+a restart; the server may send ``***shutdown***`` or ``***restart***``. Observation,
+reward and termination are :mod:`envs_jax.racecar`'s, in NumPy.
 """
 
 from __future__ import annotations
@@ -52,8 +45,7 @@ def init_message(angles: Sequence[float] = racecar.RANGE_FINDER_DEG, sid: str = 
 def parse_sensors(message: str) -> dict[str, float | list[float]]:
     """``"(angle 0.1)(track 1 2 3)"`` -> ``{"angle": 0.1, "track": [1.0, 2.0, 3.0]}``.
 
-    One value gives a float, several a list. Raises ``ValueError`` for a message with
-    no group or a value that is not a number.
+    Raises ``ValueError`` for a message with no group or a non-number value.
     """
     out: dict[str, float | list[float]] = {}
     for name, rest in _GROUP.findall(message):
@@ -68,10 +60,7 @@ def parse_sensors(message: str) -> dict[str, float | list[float]]:
 
 
 def format_action(action: Mapping[str, float]) -> str:
-    """``{"accel": 1, ...}`` -> ``(accel 1)(brake 0)(gear 1)(steer 0)(clutch 0)(focus 0)(meta 0)``.
-
-    Missing keys default to 0 (gear to 1); unknown keys are an error.
-    """
+    """An action dict as an SCR message; missing keys are 0 (gear 1), unknown keys raise."""
     unknown = sorted(set(action) - set(ACTION_KEYS))
     if unknown:
         raise ValueError(f"SCR action: unknown key(s) {unknown}; expected {list(ACTION_KEYS)}")
@@ -120,23 +109,19 @@ def original_observation(sensors: Mapping) -> np.ndarray:
 
 
 class Window:
-    """The PID prior's window: trackPos and rpm/1e4 of the previous 5 steps, newest first.
-
-    Reset with the first observation (the window is padded with it, as in the JAX
-    env); :meth:`push` after each step with the observation the policy just acted on.
-    """
+    """The PID prior's window: trackPos and rpm/1e4 of the previous 5 steps, newest first."""
 
     def __init__(self):
         self.tp = np.zeros(racecar.WINDOW, np.float32)
         self.rpm = np.zeros(racecar.WINDOW, np.float32)
 
     def reset(self, obs29: np.ndarray) -> None:
-        """Fill the window with ``obs29 [29]``'s trackPos and rpm/1e4 (episode start)."""
+        """Fill the window with ``obs29 [29]``'s trackPos and rpm/1e4."""
         self.tp[:] = obs29[racecar.OBS_TRACK_POS]
         self.rpm[:] = obs29[racecar.OBS_RPM]
 
     def push(self, obs29: np.ndarray) -> None:
-        """Shift in ``obs29 [29]``'s trackPos and rpm/1e4 as the newest entries."""
+        """Shift in ``obs29 [29]``'s values as the newest."""
         self.tp = np.concatenate([[obs29[racecar.OBS_TRACK_POS]], self.tp[:-1]]).astype(np.float32)
         self.rpm = np.concatenate([[obs29[racecar.OBS_RPM]], self.rpm[:-1]]).astype(np.float32)
 
@@ -146,18 +131,15 @@ class Window:
 
 
 def in_start_hold(sensors: Mapping) -> bool:
-    """True before the start signal: the server holds the car while ``curLapTime < 0``
-    (it counts up from about -0.96 s, about 48 ticks)."""
+    """True before the start signal, while ``curLapTime < 0`` (about 48 ticks)."""
     return float(sensors.get("curLapTime", 0.0)) < 0.0
 
 
 class LapClock:
-    """Completed laps and race time from the sensors' ``curLapTime``/``lastLapTime``.
+    """Completed laps and race time from ``curLapTime``/``lastLapTime``.
 
-    TORCS restarts ``curLapTime`` at each crossing of the line and then reports the
-    lap just completed as ``lastLapTime``. Its first lap starts on the grid, behind the
-    line (about 100 m on CG Speedway 1), from a standing start, so the best lap (a
-    flying lap) is the one to compare with another simulator's lap.
+    The first lap starts on the grid behind the line, from rest, so the best (flying) lap is
+    the one to compare with another simulator's.
     """
 
     def __init__(self):
@@ -174,7 +156,7 @@ class LapClock:
 
     @property
     def first(self) -> float:
-        """The first completed lap (s; it includes the run from the grid), NaN if none."""
+        """The first completed lap (s, from the grid), NaN if none."""
         return self.laps[0] if self.laps else math.nan
 
     @property
@@ -198,11 +180,9 @@ def reward_and_termination(sensors: Mapping, prev_damage: float, steps_before: i
                            judge_start_steps: int = 100) -> tuple[float, bool, str]:
     """The original's reward and end rules: ``(reward, terminated, reason)``.
 
-    ``steps_before`` counts the steps before this one (the original's ``time_step``).
-    Damage growth gives -1 (TORCS only); judged after ``judge_start_steps``: off the
-    track -200 and end, negative progress end; facing backwards ends at any step. A
-    car at rest (``|speedX| < REST_KMH``; TORCS reports about -0.007 km/h) makes no
-    negative progress, as in the JAX racecar, whose speed is never negative.
+    Damage growth -1; after ``judge_start_steps`` off-track is -200 and ends, negative
+    progress ends; facing backwards ends at any step. A car at rest (``|speedX| < REST_KMH``)
+    makes no negative progress, as in the JAX racecar.
     """
     r = progress_reward(sensors)
     if float(sensors.get("damage", 0.0)) - prev_damage > 0:
