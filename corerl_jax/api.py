@@ -204,13 +204,10 @@ def run(config, *, out: str | os.PathLike | None = None, resume: bool = False,
         compile_cache: bool = True, print_fn=print, **overrides) -> Results:
     """Run a sweep and write its outputs, as ``python -m corerl_jax.sweep`` does.
 
-    ``config``: a YAML path, a mapping or a ``Config``. ``out`` defaults to
-    :func:`default_out`, so a second call needs ``resume`` or ``overwrite``. ``print_fn``
-    gets each message line. ``overrides`` are the CLI's override flags (``cli.OVERRIDES``:
-    ``seeds``, ``lams``, ``grid``, ``log``, ``host_devices``, ...).
-
-    Raises ``ConfigError`` for a bad config or override, or a folder holding a sweep, before
-    anything compiles, naming the keyword; a folder this call created is removed again.
+    ``config``: a YAML path, a mapping or a ``Config``; ``out`` defaults to
+    :func:`default_out`; ``overrides`` are the CLI's (``cli.OVERRIDES``). Raises
+    ``ConfigError`` naming the keyword for a bad input or a folder holding a sweep (without
+    ``resume`` or ``overwrite``), before anything compiles.
     """
     print_fn = _print_fn(print_fn, overrides)
     try:

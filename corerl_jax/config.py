@@ -1,11 +1,8 @@
 """Sweep configuration: YAML -> frozen dataclasses and structs, validated before anything runs.
 
-``env:``, ``prior:`` and ``sweep:`` are frozen dataclasses, ``mixing:`` is
-:class:`corerl_jax.mixing.Mixing`, each learner's section its struct (built by its
-``create``). Unknown keys, wrong types and bad values raise :class:`ConfigError` naming
-the field; a moved key names its new place. Nothing is mutated after loading (overrides
-use ``dataclasses.replace``). Imports no jax: the launcher reads configs before it sets
-the host devices.
+Unknown keys, wrong types and bad values raise :class:`ConfigError` naming the field.
+Nothing is mutated after loading. Imports no jax: the launcher reads configs before it
+sets the host devices.
 """
 
 from __future__ import annotations
@@ -198,11 +195,7 @@ def _check_prior_kind(env_name: str, kind: str) -> None:
 
 
 def validate(cfg: Config) -> Config:
-    """Check ranges and choices of a built config; returns it, normalised.
-
-    Learner sections are checked again by their ``create``, so a config built with
-    ``dataclasses.replace`` is checked too.
-    """
+    """Check a built config (learner sections by their ``create`` again); returns it normalised."""
     from corerl_jax.mixing import Mixing
 
     if cfg.algo not in ALGOS:
@@ -245,11 +238,7 @@ def validate(cfg: Config) -> Config:
 
 
 def axis_keys(algo: str) -> tuple[str, ...]:
-    """The keys a ``sweep.axes`` entry may name for ``algo`` (besides ``prior.OPTION``).
-
-    ``{algo}.FIELD`` and ``mixing.FIELD`` for traced fields: changing them needs no new
-    compilation.
-    """
+    """The traced ``{algo}.FIELD`` and ``mixing.FIELD`` keys a ``sweep.axes`` entry may name."""
     from corerl_jax.mixing import SET_BY_VARIANT, Mixing
 
     own = [f"{algo}.{n}" for n in fields.traced_names(config_class(algo)) if n != "mixing"]
@@ -281,11 +270,7 @@ def _with_value(cfg: Config, section: str, name: str, value) -> Config:
 
 
 def _validate_axes(cfg: Config) -> dict[str, tuple]:
-    """``sweep.axes`` checked and normalised: ``{KEY: (value, ...)}`` in the given order.
-
-    Values must be non-empty, distinct, and validate in place, so a bad one fails here
-    naming key and value. ``prior.OPTION`` values are numbers, built by ``make_priors``.
-    """
+    """``sweep.axes`` as ``{KEY: (value, ...)}``; each value validated in place, naming it."""
     from corerl_jax.mixing import Mixing
 
     if not isinstance(cfg.sweep.axes, dict):

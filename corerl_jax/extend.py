@@ -1,9 +1,7 @@
 """A config's env and prior, built through the registry and checked before anything compiles.
 
-``env.name`` and ``prior.kind`` are registered names or import paths
-(``mypkg.mod:MyEnv``, ``mypkg.mod:make_prior``). Whatever can be wrong with a user's env
-or prior is a one-line :class:`ConfigError` here, found by ``jax.eval_shape``: nothing
-runs or compiles.
+A user's env or prior that is wrong is a one-line :class:`ConfigError` here, found by
+``jax.eval_shape``: nothing runs or compiles.
 """
 
 from __future__ import annotations
@@ -173,10 +171,7 @@ def make_prior(name: str, env: envs_jax.PureEnv, kind: str, options: dict):
 
 
 def check_prior(prior, env: envs_jax.PureEnv, kind: str) -> None:
-    """``ConfigError`` unless ``prior`` is a callable pytree of arrays ``[obs_size] -> [act_size]``.
-
-    The prior is data to the compiled sweep, so a plain function or closure is refused.
-    """
+    """``ConfigError`` unless ``prior`` is a pytree of arrays, ``[obs_size] -> [act_size]``."""
     where = f"prior.kind {kind!r}"
     if not callable(prior):
         raise ConfigError(f"{where}: the factory returned {type(prior).__name__}, not a"

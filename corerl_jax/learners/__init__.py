@@ -1,10 +1,9 @@
 """The learners: DDPG (off-policy), PPO and TRPO (on-policy, sharing ``onpolicy``).
 
-Each has one struct (``DDPGConfig``, ...: its config section, static sizes and traced
-hyperparameters, built by ``create(**section)``) and the interface the sweep relies on:
-``Learner(env, config, eval_every=...)``, ``init(key, hp)``,
-``run_chunk(state, hp, prior, episodes, n_episodes)``, ``metric_names``,
-``metric_shape(name)``, ``probe_states``, ``buffer_bytes()``.
+Each has one struct (its config section, static sizes and traced hyperparameters, from
+``create(**section)``) and the interface the sweep relies on: ``Learner(env, config,
+eval_every=...)``, ``init``, ``run_chunk``, ``metric_names``, ``metric_shape``,
+``probe_states``, ``buffer_bytes``.
 """
 
 from __future__ import annotations
@@ -35,11 +34,7 @@ def hparam_names(cls) -> tuple[str, ...]:
 
 
 def hparams(config, **values):
-    """A single run's ``hp``: ``config`` with some traced values replaced, named flat.
-
-    Leaves come back NumPy scalars, float32 (bool for ``adaptive``), as a compiled sweep
-    passes them; an unknown name raises ``ValueError``.
-    """
+    """A single run's ``hp``: ``config`` with traced values replaced by flat name (ValueError)."""
     from corerl_jax.fields import as_arrays
     from corerl_jax.mixing import Mixing
 

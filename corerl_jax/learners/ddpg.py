@@ -1,18 +1,12 @@
 """CORE-RL with DDPG (Lillicrap et al. 2015), as pure functions of (state, hparams).
 
-Every value a sweep may vary (λ, adaptive, lam_max, C, learning rates, noise, gamma, tau)
-is a traced leaf of :class:`DDPGConfig`, so fixed-λ, λ = 0 (plain DDPG) and adaptive
-variants run in ONE compiled program under ``vmap``; sizes are static fields. Per step:
-
-* ``u_rl = mu(s) + OU noise`` (action units), and ``lam_t`` fixed or from
-  :func:`corerl_jax.mixing.step_lambda` on the previous step's TD error from the TARGET
-  networks (the original's choice);
-* the env executes ``clip(mix(u_rl, u_prior(s), lam_t))``; the critic trains on ``u_rl``
-  (the prior is part of the env) unless ``train_on == "executed"``;
-* one gradient step per env step once the buffer holds a batch; soft target updates.
-
-A time-limit end bootstraps unless ``time_limit: terminal``. docs/learners.md lists the
-options and the original's choices.
+Every value a sweep may vary is a traced leaf of :class:`DDPGConfig`, so fixed-λ, λ = 0
+and adaptive variants run in ONE compiled program under ``vmap``. Per step: ``u_rl = mu(s)
++ OU noise``; ``lam_t`` fixed or :func:`corerl_jax.mixing.step_lambda` of the previous TD
+error from the TARGET networks; the env executes ``clip(mix(u_rl, u_prior(s), lam_t))``;
+the critic trains on ``u_rl`` (the prior is part of the env) unless ``train_on:
+executed``; one gradient step per env step, soft target updates. docs/learners.md lists
+the options and the original's choices.
 """
 
 from __future__ import annotations
@@ -44,11 +38,7 @@ TRAIN_STARTS = ("batch", "more_than_batch")
 
 @struct.dataclass
 class DDPGConfig:
-    """DDPG's settings: the ``ddpg:`` section, its static sizes and traced hyperparameters.
-
-    Static fields fix the compiled program; the others (and ``mixing``) are pytree leaves,
-    ``[G]`` across a sweep. Build it with :meth:`create`; docs/learners.md explains the fields.
-    """
+    """DDPG's settings: the ``ddpg:`` section, static sizes and traced leaves (docs/learners.md)."""
 
     # Static sizes and choices (part of the compiled program).
     hidden: tuple = fields.static((400, 300))
@@ -297,9 +287,8 @@ class DDPG:
     def _rollout(self, ts, hp, prior, x0, keys, episode, kind):
         """One episode from ``x0``: ``(state, accumulators)``.
 
-        ``kind`` TRAIN (a Python int) learns; a traced ``PRIOR`` or ``EVAL`` learns nothing and
-        shares one traced body, so the program holds one env step for both. Training keeps its
-        own body: learning behind a branch on the kind is slower.
+        TRAIN (a Python int) learns; a traced PRIOR or EVAL shares one body without learning,
+        so the program holds one env step for both (learning behind a branch would be slower).
         """
         env = self.env
         learn = isinstance(kind, int) and kind == TRAIN  # static
@@ -349,17 +338,12 @@ class DDPG:
         return ts, acc
 
     def _acc_init(self, x0):
-        """The accumulators of one episode from ``x0``."""
         zero = jnp.zeros((), jnp.float32)
         return {"ep": episode_lib.init(self.env, x0), "closs": zero, "q": zero,
                 "n_upd": zero, "rule": zero}
 
     def run_episode(self, ts: DDPGState, hp: DDPGConfig, prior: Prior, episode):
-        """Train for one episode: ``(state, metrics)``.
-
-        Then PRIOR from the same start, and EVAL when ``(episode + 1) % eval_every == 0``.
-        ``episode`` is unbatched, so the number of kinds is a plain loop bound under vmap.
-        """
+        """Train one episode, then PRIOR from its start and EVAL when due: ``(state, metrics)``."""
         key, k_reset, k_steps = jax.random.split(ts.key, 3)
         ts = ts.replace(key=key)
         x0 = self.env.sample_initial_state(k_reset)
@@ -393,10 +377,7 @@ class DDPG:
         return ts, metrics
 
     def run_chunk(self, ts: DDPGState, hp: DDPGConfig, prior: Prior, episodes, n_episodes):
-        """Train over ``episodes [C]``, skipping those >= ``n_episodes`` (NaN metrics).
-
-        Both are unbatched, so the skip is a real branch.
-        """
+        """Train over unbatched ``episodes [C]``; those >= ``n_episodes`` skipped (NaN metrics)."""
 
         def body(ts, episode):
             def skip(ts):

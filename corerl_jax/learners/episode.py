@@ -69,10 +69,7 @@ def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, adaptive, u_rl
 
 
 def diverged(params, episode_return) -> jax.Array:
-    """True once any network parameter or the return is non-finite (bool ``[]``).
-
-    One check over all parameters joined: one per leaf would add kernels to every episode.
-    """
+    """True once any parameter or the return is non-finite (bool ``[]``), in one joined check."""
     flat = jnp.concatenate([jnp.ravel(x).astype(jnp.float32) for x in jax.tree.leaves(params)])
     finite = jnp.all(jnp.isfinite(flat))
     return ~(finite & jnp.all(jnp.isfinite(episode_return)))

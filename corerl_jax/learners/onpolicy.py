@@ -1,18 +1,11 @@
 """What PPO and TRPO share: Gaussian policy, batched episodic rollouts, GAE, normalisers.
 
-One *iteration* runs ``n_envs`` envs in parallel for one whole episode each (steps after
-a termination are masked padding), then updates on that batch, so results rows map to
-training as ``episode = iteration * n_envs + env``. Per step and env:
-
-* ``u_rl ~ N(mu(s), sigma^2)`` with a state-independent log sigma; the log-probability is
-  of this RAW sample, never of the mixed or clipped executed action;
-* ``lam_t`` fixed, or from :func:`corerl_jax.mixing.step_lambda` on the value function's
-  previous TD error ``r_{t-1} + gamma V(s_t) - V(s_{t-1})`` in reward units;
-* the env executes ``clip(mix(u_rl, u_prior(s), lam_t))``; the prior sees the raw
-  observation, the networks may see a normalised one.
-
-Rewards may be scaled by a running std and clipped to +-10; advantages are GAE,
-normalised per batch; a time-limit end bootstraps through ``V``.
+One iteration runs ``n_envs`` envs for one whole episode each (steps after a termination
+are masked padding) and updates on that batch: ``episode = iteration * n_envs + env``.
+``u_rl ~ N(mu(s), sigma^2)`` (state-independent sigma), its log-probability always of
+this RAW sample, never of the executed ``clip(mix(u_rl, u_prior(s), lam_t))``; an adaptive
+``lam_t`` uses V's previous TD error in reward units. The prior sees the raw observation,
+the networks may see a normalised one. A time-limit end bootstraps through ``V``.
 """
 
 from __future__ import annotations
@@ -321,7 +314,6 @@ class OnPolicyLearner:
         return batch, acc
 
     def _unset_acc(self, x0s):
-        """NaN accumulators like :meth:`rollout`'s, for a kind that does not run."""
         acc = jax.vmap(lambda x0: episode_lib.init(self.env, x0))(x0s)
         return jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), acc)
 
@@ -382,8 +374,8 @@ class OnPolicyLearner:
         keys = jax.random.split(k_roll, T * N).reshape(T, N, -1)
         # TRAIN in its own body (static kind), then PRIOR and EVAL (when due) through one
         # shared traced rollout; `episodes` is unbatched, so where the loop ends is a
-        # plain bound under vmap. (TRAIN in the shared loop as well, its batch carried
-        # through it, ran PPO about 4 % and TRPO 3-7 % slower, for 25 fewer kernels.)
+        # plain bound under vmap. (TRAIN in the shared loop, its batch carried through it,
+        # is slower: docs/performance.md.)
         every = self.eval_every
         eval_mask = ((episodes + 1) % every == 0) if every > 0 else jnp.zeros(N, bool)
         batch, acc = self.rollout(ts, hp, prior, x0s, keys, episodes, TRAIN)
@@ -421,10 +413,7 @@ class OnPolicyLearner:
         return ts, {k: metrics[k] for k in self.metric_names}
 
     def run_chunk(self, ts: OnPolicyState, hp, prior, episodes, n_episodes):
-        """Train over ``episodes [C]`` (``C`` a multiple of ``n_envs``); metrics ``[C]`` per name.
-
-        An iteration whose first episode is ``>= n_episodes`` is skipped (NaN metrics).
-        """
+        """Train over ``episodes [C]`` (a multiple of ``n_envs``); from ``n_episodes`` on, NaN."""
         N = self.config.n_envs
         if episodes.shape[0] % N:
             raise ValueError(f"{self.algo}: a chunk of {episodes.shape[0]} episodes is not a"

@@ -23,10 +23,7 @@ from corerl_jax.mixing import Mixing
 
 @struct.dataclass
 class PPOConfig:
-    """PPO's settings: the ``ppo:`` section, its static sizes and traced hyperparameters.
-
-    Defaults are the reference cartpole PPO script's; docs/learners.md explains the fields.
-    """
+    """PPO's settings: the ``ppo:`` section (defaults: the reference cartpole PPO script's)."""
 
     # Static sizes and choices (part of the compiled program).
     hidden: tuple = fields.static((64, 64))  # policy mean network
@@ -99,20 +96,15 @@ class PPO(OnPolicyLearner):
     update_metric_names = ("policy_loss", "approx_kl", "clip_frac")
 
     def __init__(self, env, config: PPOConfig, **kw):
-        """Clipping is compiled in only where ``config.max_grad_norm > 0``.
-
-        At 0 it would clip nothing yet cost a global norm per minibatch step, so the sweep builds
-        the learner on the grid's largest ``max_grad_norm``.
-        """
+        """Clipping is compiled in only where ``max_grad_norm > 0`` (at 0 it would only cost)."""
         super().__init__(env, config, **kw)
         self.clips_gradients = config.max_grad_norm > 0
 
     def optimizer(self, hp: PPOConfig):
         """Adam at ``hp.lr`` after global-norm clipping at ``hp.max_grad_norm`` (0: none).
 
-        Without clipping compiled in, ``optax.identity()`` takes its place (same state
-        structure); a run whose ``hp`` asks for clipping then gets a NaN step and is reported
-        diverged, never silently unclipped.
+        Without clipping compiled in, a run whose ``hp`` asks for it gets a NaN step and is
+        reported diverged, never silently unclipped.
         """
         if self.clips_gradients:
             clip = optax.clip_by_global_norm(jnp.where(hp.max_grad_norm > 0, hp.max_grad_norm,

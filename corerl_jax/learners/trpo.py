@@ -1,9 +1,8 @@
 """CORE-RL with TRPO (Schulman et al. 2015): a natural-gradient step under a KL bound.
 
-The policy step solves ``F x = grad L`` by conjugate gradient on Fisher-vector products
-(Hessian-vector products of the mean KL, damped), scales it to ``sqrt(2 max_kl / x'Fx)``
-and backtracks to the first step that improves the surrogate within ``max_kl`` (none:
-the policy stays). ``V`` is then fitted by Adam minibatch epochs.
+``F x = grad L`` by conjugate gradient on damped Fisher-vector products, scaled to
+``sqrt(2 max_kl / x'Fx)``, then a backtracking line search within ``max_kl``; ``V`` is
+fitted by Adam minibatch epochs.
 """
 
 from __future__ import annotations
@@ -24,10 +23,7 @@ from corerl_jax.mixing import Mixing
 
 @struct.dataclass
 class TRPOConfig:
-    """TRPO's settings: the ``trpo:`` section, its static sizes and traced hyperparameters.
-
-    Defaults are the reference cartpole TRPO script's; docs/learners.md explains the fields.
-    """
+    """TRPO's settings: the ``trpo:`` section (defaults: the reference cartpole TRPO script's)."""
 
     # Static sizes and choices (part of the compiled program).
     hidden: tuple = fields.static((32, 32))

@@ -1,15 +1,10 @@
 """Control priors: one module per task, one protocol, built from the config by registry.
 
 A prior is a pytree of parameters with a pure ``__call__(obs [obs_size]) -> [act_size]``
-(:class:`Prior`): data to the compiled sweep, vmapped over observations and stacked over
-runs when a ``prior.*`` axis varies it. Modules: :mod:`.linear` (the saturated linear law,
-LQR and H-infinity synthesis), :mod:`.cartpole`, :mod:`.car_following`, :mod:`.racecar`,
-:mod:`.swingup`, and :mod:`.from_sim` (priors synthesized from any env's simulator).
-
-An env's ``envs_jax`` registry entry names the kinds it accepts as ``kind ->
-"module:factory"`` import paths, so ``envs_jax`` imports nothing of ``corerl_jax``; a
-factory is ``(env, options: dict) -> prior``. A user's own is named in a config as
-``prior.kind: mypkg.mod:make_prior`` (checked by ``corerl_jax.extend.make_prior``).
+(:class:`Prior`), data to the compiled sweep. An env's ``envs_jax`` registry entry names
+its kinds as ``kind -> "module:factory"`` import paths (so ``envs_jax`` imports nothing of
+``corerl_jax``); a factory is ``(env, options: dict) -> prior``, and a user's own is named
+as ``prior.kind: mypkg.mod:make_prior``.
 """
 
 from __future__ import annotations
@@ -21,10 +16,7 @@ import jax
 
 @runtime_checkable
 class Prior(Protocol):
-    """What the learners call: a pytree of parameters with a pure ``__call__``.
-
-    Write one as a ``flax.struct.dataclass`` with array fields, so it can be a jit argument.
-    """
+    """What the learners call: a pytree (a ``flax.struct.dataclass``) with a pure ``__call__``."""
 
     def __call__(self, obs: jax.Array) -> jax.Array:
         """The prior's action ``[act_size]`` for one observation ``[obs_size]``."""
@@ -67,7 +59,7 @@ def racecar_pid(env, options: dict):
 
 
 def __getattr__(name: str):
-    # The flat module this package replaced exported the cartpole's names; say where they are.
+    # A name of the task modules asked of the package: say which module holds it.
     raise AttributeError(f"module 'corerl_jax.priors' has no attribute {name!r}; the"
                          " cartpole priors are in corerl_jax.priors.cartpole, the LQR /"
                          " H-infinity synthesis and LinearPrior in corerl_jax.priors.linear")

@@ -1,12 +1,8 @@
 """Control priors of the car-following task (CORE-RL appendix E), as jittable pytrees.
 
-Both act on the observation ``[s2 - s3, v3, s3 - s4, v4, s4 - s5, v5]`` through
-
-    g = Kp * ds + Kd * dv,   ds = (s3 - s4) - (s4 - s5),   dv = (v3 - v4) - (v4 - v5),
-
-positive when car 4 should speed up. :class:`BangBangPrior` (the paper's) jumps between
-``+2.5`` and ``-5`` by the sign of g, the fuel-costly prior the paper improves on;
-:class:`PDPrior` saturates ``gain * g`` to the same levels.
+Both use ``g = Kp ds + Kd dv`` with ``ds = (s3 - s4) - (s4 - s5)``, ``dv = (v3 - v4) -
+(v4 - v5)``, positive when car 4 should speed up. :class:`BangBangPrior` (the paper's,
+fuel-costly) jumps between ``+2.5`` and ``-5``; :class:`PDPrior` saturates ``gain * g``.
 """
 
 from __future__ import annotations

@@ -66,9 +66,8 @@ def cartpole_crude_params(
 ) -> cartpole.Params:
     """The crude cartpole model a prior is designed on (``cartpole.Params``, Python floats).
 
-    Masses scale by ``1 + mass_error``, the half-length by ``1 + length_error`` (both
-    default to ``model_error``): 0 is the true model, -0.5 the authors' MATLAB model, +0.6
-    a model 60 % too heavy and too long.
+    Masses x ``1 + mass_error``, half-length x ``1 + length_error`` (both default to
+    ``model_error``): 0 is the true model, -0.5 the authors' MATLAB model.
     """
     me = _relative_error("model_error", model_error)
     mass = me if mass_error is None else _relative_error("mass_error", mass_error)

@@ -1,14 +1,8 @@
 """The linear state-feedback protocol: what a robust certificate needs to know of a prior.
 
 A prior that is ``u = clip(u0 + K (obs - obs0), low, high)`` says so by a method
-``linear_feedback() -> LinearFeedback`` (``LinearPrior`` and ``AffinePrior`` have it)::
-
-    def linear_feedback(self):
-        return LinearFeedback(K=self.K, obs0=self.obs0, u0=self.u0, low=-self.u_max,
-                              high=self.u_max, model_error=(0.3, 0.3))
-
-``model_error`` (optional) is the design model's ``(mass_error, length_error)``. A prior
-without the method is refused by :func:`linear_feedback`. Read in float64 on the host.
+``linear_feedback() -> LinearFeedback`` (docs/stability.md shows one); ``model_error``
+is the design model's ``(mass_error, length_error)``. A prior without it is refused.
 """
 
 from __future__ import annotations

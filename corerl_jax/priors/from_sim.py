@@ -1,11 +1,9 @@
 """LQR / H-infinity priors synthesized from any registered env's own simulator.
 
-The paper's recipe (section 6.1) in one call, :func:`synthesize`: a crude model
-(:func:`crude_env`), its equilibrium (:func:`find_equilibrium`), its linearization by
-``jax.jacfwd`` (:func:`linearize`), the gain from :mod:`.linear` mapped to the
-observation (:class:`AffinePrior`), and a check on the TRUE simulator
-(:func:`check_stabilizes`). Config kinds ``lqr_from_sim`` / ``hinf_from_sim``; a prior
-that does not stabilize the true system is a config error unless ``require_stable: false``.
+:func:`synthesize` follows the paper (sec. 6.1): a crude model, its equilibrium, its
+``jax.jacfwd`` linearization, the gain mapped to the observation (:class:`AffinePrior`),
+and a check on the TRUE simulator, whose failure is a config error unless
+``require_stable: false``.
 """
 
 from __future__ import annotations
@@ -129,10 +127,7 @@ def equilibrium_guess(env, n: int = 64, seed: int = 0) -> tuple[np.ndarray, np.n
 
 @functools.partial(jax.jit, static_argnums=0)
 def _linear_model(env, params, x, u):
-    """``(f(x, u) - x, df/dx, df/du, d observe/dx, observe(x))``: ONE compiled program.
-
-    One ``jacfwd`` over ``[x, u]`` serves root-find and linearization (the slow compile).
-    """
+    """``(f(x, u) - x, df/dx, df/du, d observe/dx, observe(x))`` by ONE ``jacfwd`` program."""
     e = with_params(env, params)
     n = x.shape[0]
     f = lambda z: e.next_state(z[:n], z[n:])  # noqa: E731

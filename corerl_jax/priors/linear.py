@@ -1,24 +1,17 @@
 """Linear state-feedback priors and their synthesis (LQR and H-infinity), for any plant.
 
-A prior is ``u = clip(K @ s, -u_max, u_max)`` (:class:`LinearPrior`). **Sign convention:**
-``u = +K s`` everywhere (python-control writes ``u = -K s``), so the closed loop is
-``A + B K``. Gains are synthesized once on the host in float64.
-
-H-infinity (paper section 5, appendix F), discrete time, full information:
-
-    x+ = A x + B1 w + B2 u,     z = C1 x + D12 u,     D12' C1 = 0,  D12' D12 > 0.
-
-At a level ``gamma``, with ``B = [B1 B2]`` and ``Rt = blockdiag(-gamma^2 I, D12' D12)``,
+:class:`LinearPrior` is ``u = clip(K @ s, -u_max, u_max)``, with ``u = +K s`` everywhere
+(python-control writes ``-K``), so the closed loop is ``A + B K``. H-infinity (paper sec.
+5, appendix F), discrete time, full information: ``x+ = A x + B1 w + B2 u``,
+``z = C1 x + D12 u``, ``D12' C1 = 0``, ``D12' D12 > 0``. With ``B = [B1 B2]`` and
+``Rt = blockdiag(-gamma^2 I, D12' D12)``,
 
     P = C1'C1 + A'PA - A'PB (Rt + B'PB)^{-1} B'PA,
+    M = P + P B1 (gamma^2 I - B1'P B1)^{-1} B1'P,   K = -(D12'D12 + B2'M B2)^{-1} B2'M A;
 
-and ``gamma`` is admissible when the stabilizing ``P >= 0`` exists with
-``gamma^2 I - B1'P B1 > 0`` and ``A + B2 K`` Schur stable, where
-
-    M = P + P B1 (gamma^2 I - B1'P B1)^{-1} B1'P,   K = -(D12'D12 + B2'M B2)^{-1} B2'M A.
-
-Then ``||T_wz||_inf <= gamma``. The design uses ``gamma_min * (1 + gamma_margin)``: at
-``gamma_min`` ``P`` blows up and the gain is as aggressive as it can be.
+``gamma`` is admissible (``||T_wz||_inf <= gamma``) when ``P >= 0`` exists with
+``gamma^2 I - B1'P B1 > 0`` and ``A + B2 K`` Schur stable. The design is at
+``gamma_min * (1 + gamma_margin)``: at ``gamma_min`` ``P`` blows up.
 """
 
 from __future__ import annotations
@@ -175,11 +168,10 @@ class HinfRiccati:
 
 @dataclasses.dataclass(frozen=True)
 class HinfResult:
-    """Result of :func:`hinf_state_feedback` (numpy float64).
+    """Result of :func:`hinf_state_feedback` (float64): ``K [m2, n]`` (``u = +K x``), ``P [n, n]``.
 
-    ``K [m2, n]`` (``u = +K x``), ``P [n, n]`` at ``gamma`` (``V(x) = x'Px``, appendix F),
-    ``gamma = gamma_min * (1 + gamma_margin)``, ``gamma_lower`` the largest inadmissible
-    level found, ``closed_loop_radius`` of ``A + B2 K``, ``riccati_residual`` (relative).
+    ``gamma = gamma_min * (1 + gamma_margin)``; ``gamma_lower`` the largest inadmissible
+    level found; ``closed_loop_radius`` of ``A + B2 K``; ``riccati_residual`` (relative).
     """
 
     K: np.ndarray

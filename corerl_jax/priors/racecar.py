@@ -1,10 +1,8 @@
 """The PID-like control prior of the TORCS experiment (CORE-RL appendix E).
 
-Per action, ``Kp (target - o_{t-1}) + Ki sum_{j=t-5}^{t-1} (target - o_j)
-+ Kd (o_{t-2} - o_{t-1})`` of one sensor, clipped: steer on trackPos (target 0), accel on
-rpm/1e4 (target 0.46), brake 0, with the reference implementation's gains. The window is
-the 5 observations BEFORE the current one, which the racecar observation carries in its
-last 10 entries, so the prior is a function of the observation alone.
+``Kp (target - o_{t-1}) + Ki sum_{j=t-5}^{t-1} (target - o_j) + Kd (o_{t-2} - o_{t-1})``
+per action (steer on trackPos, accel on rpm/1e4; brake 0) with the reference gains; the
+racecar observation carries the window, so the prior is a function of the observation.
 """
 
 from __future__ import annotations

@@ -1,12 +1,9 @@
 """Energy swing-up + LQR switching prior for a torque-limited pendulum (Playground's).
 
-The torque (1 N m) is a fifth of ``m g l``, so from most initial states only a swing-up
-reaches the top. :class:`EnergyLQRPrior` pumps ``E = I w^2 / 2 + m g l cos(angle)``
-towards ``m g l`` and near the top applies the LQR law of
-:func:`~corerl_jax.priors.from_sim.synthesize`, all from the same crude model. The
-target energy scales as ``1 / (1 + model_error)``, so the default model error is 0.1
-(benchmarks/reports/playground_tasks.md). Not a cart-pole or acrobot swing-up: those
-are designs of their own.
+The torque is a fifth of ``m g l``, so only a swing-up reaches the top: pump
+``E = I w^2 / 2 + m g l cos(angle)`` towards ``m g l``, then near the top the LQR law of
+:func:`~corerl_jax.priors.from_sim.synthesize`. The target energy scales as
+``1 / (1 + model_error)``, hence the default 0.1 (benchmarks/reports/playground_tasks.md).
 """
 
 from __future__ import annotations

@@ -1,17 +1,9 @@
 """Run a whole seeds x lambda study as ONE compiled program: ``python -m corerl_jax.sweep``.
 
-    python -m corerl_jax.sweep configs/cartpole_ddpg_cpu.yaml --out runs/cartpole
-
-The grid is flattened to one axis, vmapped and split over the local devices (on a CPU,
-one XLA device per core, since one XLA:CPU program uses about one core); it trains in
-chunks of episodes. With ``--distributed`` several processes share the mesh, each writes
-its own rows and process 0 merges them (docs/scale.md). The modules, in the order a
-sweep runs: :mod:`.build`, :mod:`.plan`, :mod:`.program`, :mod:`.runner`, :mod:`.saving`,
-:mod:`.stops`, :mod:`.outdir`, :mod:`.outputs`, :mod:`.live`, :mod:`.trackers` (with
-:mod:`.tracker_checks` and :mod:`.delivery`); docs/sweep.md draws them.
-
-Importing this package imports no jax (names load on first use), so that the CLI can
-configure the host devices before jax starts.
+The grid is one vmapped axis split over the local devices (on a CPU one XLA device per
+core), trained in chunks of episodes; docs/sweep.md draws the modules and docs/scale.md
+``--distributed``. Importing this package imports no jax, so the CLI can set the host
+devices first.
 """
 
 from __future__ import annotations

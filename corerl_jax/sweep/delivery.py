@@ -1,11 +1,8 @@
 """One tracker backend's calls, made where they cannot stall or stop the sweep.
 
-A network tracker may stop answering at any time, so its calls run on a worker thread
-behind a queue bounded by ``MAX_QUEUED_POINTS``; the chunk loop never waits on the
-network. A failure costs its points, never the sweep: one warning, then calls are
-skipped for ``RETRY_SECONDS``, and the end says how many points were lost. Closing gives
-up after ``STALL_SECONDS`` without progress. A local tracker (TensorBoard) runs in the
-caller's thread: its ``OSError`` is the sweep's own disk error.
+A network tracker's calls run on a worker thread behind a bounded queue, so the chunk
+loop never waits on the network; a failure costs its points, never the sweep. A local
+tracker runs in the caller's thread: its ``OSError`` is the sweep's own disk error.
 """
 
 from __future__ import annotations

@@ -1,10 +1,8 @@
 """Diverged runs: which ones, from which episode, and which part went non-finite first.
 
-The learner's flag cannot tell the cause, so after the sweep the host reads the first
-diverged episode and a cheap check at the probe states: a non-finite prior return with a
-non-finite prior action blames the prior, with a non-finite env step the env; a finite
-prior return with a non-finite learner return blames the env's step (if the check finds
-one) or the networks; both finite: the networks. Nothing compiled changes.
+After the sweep the host compares the first diverged episode's prior and learner returns
+and checks the prior and one env step at the probe states: that blames the prior, the env
+or the networks (:func:`cause`). Nothing compiled changes.
 """
 
 from __future__ import annotations
@@ -19,10 +17,7 @@ def _finite(tree) -> bool:
 
 
 def probe_check(env, prior, states) -> dict[str, bool]:
-    """Whether the prior's action and one env step are finite at ``states [P, n]``.
-
-    Keys ``prior``, ``step_with_prior`` and ``step_at_bounds`` (lower, zero, upper action).
-    """
+    """``prior``, ``step_with_prior``, ``step_at_bounds``: finite at ``states [P, n]``?"""
     states = jnp.asarray(states, jnp.float32)
     low, high = jnp.asarray(env.action_low), jnp.asarray(env.action_high)
 
@@ -40,7 +35,7 @@ def probe_check(env, prior, states) -> dict[str, bool]:
 
 
 def cause(prior_return: float, episode_return: float, check: dict[str, bool]) -> str:
-    """What went non-finite first in a run's first diverged episode (see the module)."""
+    """What went non-finite first in a run's first diverged episode."""
     env_bad = not (check["step_with_prior"] and check["step_at_bounds"])
     if not np.isfinite(prior_return):
         if not check["prior"]:

@@ -1,10 +1,8 @@
 """A running sweep's outputs, updated after every chunk: results.csv, progress.json, trackers.
 
-``results.csv`` is rewritten atomically, so a reader never sees a partial file. Each
-chunk formats only its new rows, and the file is rewritten only while rewrites take at
-most ``1 / REWRITE_BUDGET`` of the time (always after the last chunk); ``meta.json``,
-written last, marks a finished sweep. A failed write raises ``DiskError`` naming the
-file, and the run loop stops at the next chunk boundary with a checkpoint.
+results.csv is rewritten atomically, only while rewrites take at most
+``1 / REWRITE_BUDGET`` of the time; ``meta.json``, written last, marks a finished sweep.
+A failed write is a ``DiskError``, and the loop stops at the next chunk with a checkpoint.
 """
 
 from __future__ import annotations
@@ -64,11 +62,7 @@ def running_note(results_dir: str | Path) -> str | None:
 
 
 class Relay:
-    """Under ``--distributed``: each chunk's rows of every process, gathered to process 0.
-
-    One ``process_allgather`` per chunk boundary; each process still checkpoints and writes
-    only its own rows.
-    """
+    """Under ``--distributed``: each chunk's rows of every process, allgathered to process 0."""
 
     def __init__(self, rows: np.ndarray):
         import jax
@@ -120,11 +114,7 @@ class Follower:
 
 
 class LiveOutputs:
-    """results.csv, progress.json and the trackers of a sweep in ``out_dir``, kept current.
-
-    ``start`` is the first chunk this process runs; after a resume the earlier episodes come
-    from the checkpoint.
-    """
+    """results.csv, progress.json and the trackers in ``out_dir``, from chunk ``start`` on."""
 
     def __init__(self, sw, out_dir: Path, gathered: dict, start: int, trackers=None,
                  relay: Relay | None = None):

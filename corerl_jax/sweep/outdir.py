@@ -1,10 +1,8 @@
 """The output folder: what a study owns in it, one sweep at a time (a lock), free disk.
 
-:data:`STUDY_FILES` lists what a sweep writes: a folder holding any of it is refused
-without ``--resume`` or ``--overwrite``, and ``--overwrite`` removes all of it first, so
-no file of the old study is left beside the new one's. The lock ``--out/.lock``
-(``.lock-<i>`` per process) is a ``flock``, which the OS drops when its process dies, so
-a killed sweep's lock is stale by construction; its pid and host only name the holder.
+``--overwrite`` removes all of :data:`STUDY_FILES` first, so no file of the old study
+stays beside the new one's. The lock is a ``flock``, which the OS drops when its process
+dies, so a killed sweep's lock is stale by construction.
 """
 
 from __future__ import annotations
@@ -21,9 +19,8 @@ from pathlib import Path
 from corerl_jax.config import ConfigError
 
 # Markers of a finished study first (meta.json, summary.csv), so that a clean start cut
-# short leaves no folder that reads as the old study finished. The names are those of
-# outputs.py, live.py, trackers.py, checkpoint.py, runner.py and plot.py
-# (tests/test_checkpoint.py checks that they match).
+# short leaves no folder that reads as the old study finished. The names are those the
+# sweep's writers use (tests/test_cli.py checks that they match).
 STUDY_FILES = ("meta.json", "summary.csv", "results.csv", "config.json", "probes.npz",
                "progress.json", "trackers.json", "mlflow.db", "tensorboard", "wandb",
                "checkpoints", "shards")
@@ -97,10 +94,7 @@ def _take(path: Path) -> int:
 
 @contextlib.contextmanager
 def locked(out_dir: Path, process: int = 0, command: str = "a sweep"):
-    """Hold the output folder's lock for the ``with`` block, or raise :class:`BusyError`.
-
-    The file is removed while still held, so no other sweep locks a removed file.
-    """
+    """Hold the folder's lock for the block (:class:`BusyError`); the file is removed while held."""
     path = lock_path(out_dir, process)
     fd = _take(path)
     try:

@@ -19,11 +19,10 @@ from envs_jax import xla_cpu
 
 @dataclasses.dataclass
 class Compiled:
-    """The sweep's two jitted programs, the grid axis ``G`` split over devices.
+    """The sweep's jitted ``init`` and ``chunk`` (state donated), the grid axis ``G`` on devices.
 
-    ``init(base_seed [], seed_idx [G], hp [G]) -> state [G, ...]`` and
-    ``chunk(state, hp, prior, episodes [C], n_episodes [], env_data) -> (state, metrics
-    [G, C, ...])``, the state donated; ``env_data`` is ``PureEnv.data()``, replicated.
+    ``init(base_seed [], seed_idx [G], hp [G]) -> state [G, ...]``; ``chunk(state, hp, prior,
+    episodes [C], n_episodes [], env_data) -> (state, metrics [G, C, ...])``.
     """
 
     init: object  # jitted vmapped init
@@ -43,10 +42,7 @@ def with_env_data(agent, data: dict):
 
 
 def compile_sweep(agent, n_devices: int, prior_per_run: bool = False) -> Compiled:
-    """Jitted ``vmap(init)`` and ``vmap(run_chunk)`` with the grid axis over devices.
-
-    With ``prior_per_run`` the prior is a stacked ``[G, ...]`` pytree split like ``hp``.
-    """
+    """Jitted ``vmap(init)`` and ``vmap(run_chunk)``; ``prior_per_run``: stacked ``[G, ...]``."""
     # A plain (auto-sharded) mesh: the runs are independent, XLA needs no collectives.
     mesh = Mesh(np.asarray(jax.devices()[:n_devices]), ("grid",))
     sharding = NamedSharding(mesh, P("grid"))
@@ -101,10 +97,7 @@ SWEEP_DATA = ("lams", "seed", "episodes", "checkpoint_every", "checkpoint_minute
 
 
 def traced_abstract(struct):
-    """A learner struct with each traced value replaced by its kind (it is ``hp``, not a constant).
-
-    A ``ZERO_COMPILES_OUT`` field keeps whether it is 0.
-    """
+    """A learner struct with each traced value replaced by its kind (``hp`` is not a constant)."""
     from corerl_jax.fields import traced_names
 
     zero_matters = getattr(type(struct), "ZERO_COMPILES_OUT", ())
@@ -122,9 +115,8 @@ def traced_abstract(struct):
 def program_context(cfg, agent):
     """What the chunk program's key holds besides its inputs' shapes.
 
-    The learner's static fields, the env and prior sections and the sweep fields that shape
-    the program. λ values, traced hyperparameters, seed, episode count, checkpoints and
-    trackers are data: changing them loads the same program (tests/test_program_key.py).
+    Static learner fields, env and prior sections and the sweep fields that shape it; traced
+    values, seed, episodes, checkpoints and trackers are data (tests/test_program_key.py).
     """
     sweep = {f.name: getattr(cfg.sweep, f.name) for f in dataclasses.fields(cfg.sweep)
              if f.name not in SWEEP_DATA}

@@ -144,10 +144,7 @@ class Prepared:
 
 
 def prepare(cfg: Config, *, log=print) -> Prepared:
-    """Env, prior(s), learner and plan of ``cfg``, checked, and the grid's values on devices.
-
-    Every bad config value, data file or memory need raises here, before compiling.
-    """
+    """Env, prior(s), learner and plan of ``cfg``, checked before compiling; the grid on devices."""
     t_setup = time.perf_counter()
     cfg = config_lib.validate(cfg)  # a config built with dataclasses.replace is checked too
     if cfg.sweep.log:  # a missing tracker library: an error before anything is built
@@ -225,14 +222,11 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
         compile_cache: bool = True, overwrite: bool = False) -> SweepOutput | None:
     """Run the sweep of ``cfg``; returns per-episode metrics shaped ``[V, S, E]``.
 
-    ``overwrite`` removes the study in ``out_dir`` only once env, prior and plan are built,
-    so a bad config loses nothing. ``compile_cache`` turns on XLA's persistent cache and the
-    program cache: a second run loads its programs, with identical results. With ``out_dir``
-    it checkpoints every ``sweep.checkpoint_minutes`` (or ``checkpoint_every`` chunks), at the
-    end and on ``stop_requested()`` (then :class:`SweepInterruptedError`); ``resume`` goes on
-    from the newest intact checkpoint with identical results. A write error raises a one-line
-    ``DiskError`` after a checkpoint. Under ``jax.distributed`` processes other than 0 return
-    None.
+    ``overwrite`` clears ``out_dir`` only once everything is built, so a bad config loses
+    nothing. With ``out_dir`` it checkpoints (by time, chunks, at the end, on
+    ``stop_requested()``, then :class:`SweepInterruptedError`); ``resume`` continues with
+    identical results; a write error is a one-line ``DiskError``. Under ``jax.distributed``
+    processes other than 0 return None.
     """
     n_processes = jax.process_count()
     if n_processes > 1 and out_dir is None:
@@ -373,11 +367,7 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
 
 def start_checkpoints(sw: Prepared, out_dir: Path | None, *, resume: bool, overwrite: bool,
                       log=print) -> list[int]:
-    """Before compiling: the steps to resume from, old files removed, disk checked.
-
-    ``resume`` without a matching checkpoint raises ``ResumeError``; too little disk
-    ``ConfigError``.
-    """
+    """Before compiling: the steps to resume from (``ResumeError``), old files removed, disk."""
     from corerl_jax import checkpoint
     from corerl_jax.sweep import outdir
 

@@ -1,9 +1,8 @@
 """The run loop's checkpoints: when to save, saving in the background, resuming.
 
-Every process saves and restores its own rows. Decisions that must agree (save, stop,
-which step to resume) are votes gathered from every process, any save or stop winning; a
-stop vote carries the signal's number so every process stops alike. Each prunes only
-steps older than the oldest newest-written step, so all hold a common step to resume.
+Every process saves its own rows. Save and stop are votes of every process (any wins, a
+stop carrying its signal); each prunes only steps older than every process's newest, so
+all hold a common step to resume from.
 """
 
 from __future__ import annotations
@@ -121,10 +120,7 @@ def _global(local: np.ndarray, like, rows: np.ndarray):
 
 def restore(out_dir: Path, candidates: list[int], state, gathered: dict, rows: np.ndarray,
             log=print) -> tuple[int, object]:
-    """Restore the newest checkpoint intact on every process: ``(its step, the state)``.
-
-    ``gathered`` is filled in place; a corrupt checkpoint is reported and an older one tried.
-    """
+    """Restore the newest intact checkpoint (an older one if corrupt): ``(step, state)``."""
     folder = checkpoint.root(out_dir, jax.process_index(), jax.process_count())
     mine = np.full(MAX_STEPS, -1, np.int32)
     mine[: min(MAX_STEPS, len(candidates))] = candidates[:MAX_STEPS]

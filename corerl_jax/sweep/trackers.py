@@ -1,13 +1,8 @@
 """Experiment trackers: TensorBoard, MLflow and W&B behind one small writer interface.
 
-``sweep.log`` gives one tracker run per (axis point, variant, seed): params are the
-variant, seed, axis values and config; each per-episode metric of results.csv is logged
-at ``step = episode`` and the summary as ``summary/<name>`` at the end. ``trackers.json``
-records each backend's episodes handed over and run ids, so a resume appends to the same
-runs, no point twice. Network backends run on a worker thread (:mod:`.delivery`).
-Where: TensorBoard ``OUT/tensorboard/``; MLflow ``$MLFLOW_TRACKING_URI`` or
-``OUT/mlflow.db``; W&B offline unless ``$WANDB_MODE``, in ``OUT/wandb/``. A backend is
-imported only when named (extra ``.[trackers]``).
+One tracker run per (axis point, variant, seed), metrics at ``step = episode`` and the
+summary as ``summary/<name>``. ``trackers.json`` records what each backend got, so a
+resume appends to the same runs, no point twice. A backend is imported only when named.
 """
 
 from __future__ import annotations

@@ -1,11 +1,8 @@
 """UDP client of the SCR server: identification, sensors, actions, timeouts.
 
-The client sends its init string until ``***identified***``; then each tick brings one
-sensor message, answered with one action. Every wait has a timeout and retries, then
-:class:`TimeoutError`. The server waits only ~10 ms per answer (unless started with
-``-t``), then reuses the last action and queues another message; reading the queue one
-by one would act on stale sensors for good, so :meth:`ScrClient.receive` returns the
-NEWEST message and counts the skipped ones in :attr:`ScrClient.stale`.
+The server waits ~10 ms per answer, then reuses the last action and queues another
+message; reading the queue in order would act on stale sensors for good, so
+:meth:`ScrClient.receive` returns the NEWEST message and counts the rest in ``stale``.
 """
 
 from __future__ import annotations
@@ -115,10 +112,7 @@ class ScrClient:
             " with the scr_server robot on this port? see docs/torcs.md)")
 
     def receive(self) -> dict | ServerEvent:
-        """The newest sensor message (parsed) or a :class:`ServerEvent`; may raise ``TimeoutError``.
-
-        A shutdown or restart among the queued messages wins; older sensors count in ``stale``.
-        """
+        """The newest sensor message or a queued :class:`ServerEvent`; may raise TimeoutError."""
         if not self.identified:
             raise RuntimeError("ScrClient.receive: identify() first")
         for _ in range(self.retries):

@@ -1,11 +1,8 @@
 """A host-side, gymnasium-like TORCS env with the JAX racecar's observation and reward.
 
-``reset() -> (obs [39], info)``, ``step(u [3]) -> (obs, reward, terminated, truncated,
-info)``; the observation is :mod:`envs_jax.racecar`'s, so a policy built for the JAX
-racecar runs here unchanged. Gears follow speed; TORCS' automatic clutch is used. A
-silent server raises :class:`TimeoutError` unless a relaunch hook is given.
-:func:`train_ddpg` is a host loop over the learner's per-step functions, because the
-JAX loop is a ``lax.scan`` and cannot wait for a UDP server.
+A policy built for the JAX racecar runs here unchanged. :func:`train_ddpg` is a host loop
+over the learner's own per-step functions: the JAX loop is a ``lax.scan`` and cannot wait
+for a UDP server.
 """
 
 from __future__ import annotations
@@ -26,10 +23,9 @@ from envs_jax import racecar
 class TorcsEnv:
     """One car on an SCR server, as a gymnasium-like env.
 
-    ``max_seconds``: race time before truncation (150 s, the paper's; about 7100 steps, as
-    ticks alternate 20 and 22 ms). ``relaunch``: called when the server stops answering
-    (None: raise); with it, :meth:`reset` relaunches instead of sending ``meta 1``, which
-    crashes a console-mode server. ``skip_start_hold``: step 0 is the start signal.
+    ``max_seconds``: race time before truncation (150 s, the paper's). ``relaunch``: called
+    when the server stops answering (None: raise); then :meth:`reset` relaunches instead of
+    sending ``meta 1``, which crashes a console-mode server.
     """
 
     def __init__(self, client: ScrClient | None = None, max_seconds: float = 150.0,
@@ -213,10 +209,7 @@ def make_learn_step(agent, hp, prior) -> Callable:
 
 
 def make_act_step(agent, hp, prior) -> Callable:
-    """The jitted ``(ts, obs, prev_obs, prev_r, ou, t, episode) -> (key, step)``.
-
-    It returns the new key, not a state, which would copy the replay buffer.
-    """
+    """The jitted ``(ts, obs, prev_obs, prev_r, ou, t, episode) -> (key, step)`` (no state copy)."""
 
     def act(ts, obs, prev_obs, prev_r, ou, t, episode):
         key, k_noise = jax.random.split(ts.key)
@@ -237,9 +230,8 @@ def _compile_steps(ts, act, learn, agent) -> None:
 def train_ddpg(env: TorcsEnv, agent, hp, prior, key, episodes: int):
     """Train ``agent`` (a DDPG on the JAX racecar) against the server: ``(state, [dicts])``.
 
-    Each step is the JAX learner's own, so every ``ddpg:`` and ``mixing:`` option means
-    the same here. A CPU step exceeds the server's 10 ms: run it in lock-step (``-t``,
-    docs/torcs.md).
+    Each step is the JAX learner's own, so every option means the same here. A CPU step
+    exceeds the server's 10 ms: run it in lock-step (``-t``, docs/torcs.md).
     """
     # own buffers for every leaf: the initial state shares some (target nets = nets),
     # and a donated argument may not hold the same buffer twice

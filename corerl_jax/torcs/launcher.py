@@ -1,10 +1,8 @@
 """Start (and restart) a TORCS server from a user-given command, and stop only that.
 
-TORCS leaks memory over restarts and can hang, so it is relaunched; ``pkill torcs``
-would kill every TORCS on the machine. :class:`ServerLauncher` starts its command in a
-process group of its own and stops exactly that group, since a wrapper that runs TORCS
-without ``exec`` would otherwise die alone and leave the UDP port bound. A server that
-exits during its start-up wait is :class:`ServerStartError` at once, with its stderr.
+The command runs in a process group of its own, and only that group is stopped: a
+wrapper that runs TORCS without ``exec`` would otherwise leave the UDP port bound, and
+``pkill torcs`` would kill every TORCS. A start-up exit is :class:`ServerStartError`.
 """
 
 from __future__ import annotations
@@ -103,10 +101,7 @@ class ServerLauncher:
         return self.process is not None and self.process.poll() is None
 
     def start(self) -> None:
-        """Start the server unless ours still runs, and wait ``startup_wait_s``.
-
-        Raises :class:`ServerStartError` when it exits during the wait; stopped at exit.
-        """
+        """Start the server unless ours runs, wait ``startup_wait_s``; :class:`ServerStartError`."""
         if self.running:
             return
         if self._stderr is not None:

@@ -1,10 +1,8 @@
 """The SCR ("Simulated Car Racing") text protocol and the racecar's NumPy twins.
 
-ASCII over UDP: ``SCR(init -45 -19 ... 45)`` then ``***identified***``; each tick
-sensors as ``(name v1 v2 ...)`` groups, answered by
-``(accel 1)(brake 0)(gear 1)(steer 0)(clutch 0)(focus 0)(meta 0)``; ``meta 1`` asks for
-a restart; the server may send ``***shutdown***`` or ``***restart***``. Observation,
-reward and termination are :mod:`envs_jax.racecar`'s, in NumPy.
+ASCII over UDP: ``SCR(init ...)``, then per tick ``(name v1 v2 ...)`` sensor groups
+answered by an action message (``meta 1`` asks for a restart). Observation, reward and
+termination are :mod:`envs_jax.racecar`'s, in NumPy.
 """
 
 from __future__ import annotations
@@ -43,10 +41,7 @@ def init_message(angles: Sequence[float] = racecar.RANGE_FINDER_DEG, sid: str = 
 
 
 def parse_sensors(message: str) -> dict[str, float | list[float]]:
-    """``"(angle 0.1)(track 1 2 3)"`` -> ``{"angle": 0.1, "track": [1.0, 2.0, 3.0]}``.
-
-    Raises ``ValueError`` for a message with no group or a non-number value.
-    """
+    """``"(angle 0.1)(track 1 2)"`` -> ``{"angle": 0.1, "track": [1.0, 2.0]}``; else ValueError."""
     out: dict[str, float | list[float]] = {}
     for name, rest in _GROUP.findall(message):
         try:
@@ -136,11 +131,7 @@ def in_start_hold(sensors: Mapping) -> bool:
 
 
 class LapClock:
-    """Completed laps and race time from ``curLapTime``/``lastLapTime``.
-
-    The first lap starts on the grid behind the line, from rest, so the best (flying) lap is
-    the one to compare with another simulator's.
-    """
+    """Completed laps and race time; the first lap starts behind the line, from rest."""
 
     def __init__(self):
         self.laps: list[float] = []
