@@ -231,9 +231,9 @@ def resume_command(argv: list[str]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status.
 
-    0 done; 2 a bad config, memory, disk, checkpoint or busy ``--out`` (before compiling);
-    3 every run diverged; 4 a write failed; 128 + signal after a stop (130 SIGINT, 143
-    SIGTERM, 138 SIGUSR1). After 4 and 128 + n, ``--resume`` continues.
+    0: done; 2: a bad config, memory, disk, checkpoint or busy ``--out`` (before compiling);
+    3: every run diverged; 4: a write failed; 128 + the signal's number after a stop (130
+    SIGINT, 143 SIGTERM, 138 SIGUSR1). After 4 and a stop, ``--resume`` continues.
     """
     argv = sys.argv[1:] if argv is None else argv
     prepare_process(argv)

@@ -1,12 +1,12 @@
 """CORE-RL with DDPG (Lillicrap et al. 2015), as pure functions of (state, hparams).
 
 Every value a sweep may vary is a traced leaf of :class:`DDPGConfig`, so fixed-λ, λ = 0
-and adaptive variants run in ONE compiled program under ``vmap``. Per step: ``u_rl = mu(s)
-+ OU noise``; ``lam_t`` fixed or :func:`corerl_jax.mixing.step_lambda` of the previous TD
-error from the TARGET networks; the env executes ``clip(mix(u_rl, u_prior(s), lam_t))``;
-the critic trains on ``u_rl`` (the prior is part of the env) unless ``train_on:
-executed``; one gradient step per env step, soft target updates. docs/learners.md lists
-the options and the original's choices.
+and adaptive variants run in ONE compiled program under ``vmap``. Per step:
+``u_rl = mu(s) + OU noise``; ``lam_t`` fixed or :func:`corerl_jax.mixing.step_lambda` of
+the previous TD error from the TARGET networks; the env executes
+``clip(mix(u_rl, u_prior(s), lam_t))``; the critic trains on ``u_rl`` (the prior is part
+of the env) unless ``train_on: executed``; one gradient step per env step, soft target
+updates. docs/learners.md lists the options and the original's choices.
 """
 
 from __future__ import annotations

@@ -59,7 +59,7 @@ def racecar_pid(env, options: dict):
 
 
 def __getattr__(name: str):
-    # A name of the task modules asked of the package: say which module holds it.
+    # A cartpole or synthesis name asked of the package: say which module holds it.
     raise AttributeError(f"module 'corerl_jax.priors' has no attribute {name!r}; the"
                          " cartpole priors are in corerl_jax.priors.cartpole, the LQR /"
                          " H-infinity synthesis and LinearPrior in corerl_jax.priors.linear")
