@@ -1,12 +1,9 @@
 """The learners: DDPG (off-policy), PPO and TRPO (on-policy, sharing ``onpolicy``).
 
-Each learner module has one struct, ``DDPGConfig``/``PPOConfig``/``TRPOConfig``: its
-config section, its static sizes and its traced hyperparameters at once, built by
-``create(**section)``. Every learner has the same interface, which the sweep relies on:
-``Learner(env, config, eval_every=...)``, ``init(key, hp)``,
-``run_chunk(state, hp, prior, episodes, n_episodes)`` returning per-episode metrics
-(``hp`` the struct, its leaves ``[G]`` under the sweep's vmap), ``metric_names``,
-``metric_shape(name)``, ``probe_states``, ``buffer_bytes()``.
+Each has one struct (its config section, static sizes and traced hyperparameters, from
+``create(**section)``) and the interface the sweep relies on: ``Learner(env, config,
+eval_every=...)``, ``init``, ``run_chunk``, ``metric_names``, ``metric_shape``,
+``probe_states``, ``buffer_bytes``.
 """
 
 from __future__ import annotations
@@ -29,8 +26,7 @@ def config_class(algo: str):
 
 
 def hparam_names(cls) -> tuple[str, ...]:
-    """The traced fields of a learner struct named flat, as :func:`hparams` takes them: its
-    own (``actor_lr``, ...), then its mixing section's (``lam``, ``adaptive``, ...)."""
+    """The traced fields of a learner struct, flat: its own, then its mixing section's."""
     from corerl_jax.fields import traced_names
     from corerl_jax.mixing import Mixing
 
@@ -38,13 +34,7 @@ def hparam_names(cls) -> tuple[str, ...]:
 
 
 def hparams(config, **values):
-    """A single run's ``hp``: the struct ``config`` with some traced values replaced.
-
-    ``values`` are named flat: the struct's own traced fields (``actor_lr``) or its mixing
-    section's (``lam``, ``adaptive``, ``lam_max``). Every traced leaf comes back a NumPy
-    scalar, float32 (bool for ``adaptive``), as a compiled sweep passes them; an unknown
-    name raises ``ValueError`` naming it.
-    """
+    """A single run's ``hp``: ``config`` with traced values replaced by flat name (ValueError)."""
     from corerl_jax.fields import as_arrays
     from corerl_jax.mixing import Mixing
 
