@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import sys
 
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 configure_host_devices([])  # one XLA device per core, as the CLI, before jax is imported
 
@@ -94,10 +94,13 @@ def build(package: str, config_path: Path, name: str) -> Side:
     sweep = importlib.import_module(f"{package}.sweep")
     config = importlib.import_module(f"{package}.config")
     grid = importlib.import_module(f"{package}.grid")
-    try:
-        lowering = importlib.import_module(f"{package}.cpu_lowering").unrolled_threefry
-    except (ImportError, AttributeError):  # a revision before it: jax's own lowering
-        lowering = contextlib.nullcontext
+    lowering = contextlib.nullcontext  # a revision before it: jax's own lowering
+    for where in ("runtime.cpu_lowering", "cpu_lowering"):  # its path now, then before
+        try:
+            lowering = importlib.import_module(f"{package}.{where}").unrolled_threefry
+            break
+        except (ImportError, AttributeError):
+            pass
     cfg = config.validate(config.load(config_path))
     env = sweep.make_env(cfg)
     make_priors = getattr(sweep, "make_priors", None)  # absent before prior.* axes

@@ -28,7 +28,7 @@ sys.path.insert(0, str(HERE))
 import benchlib  # noqa: E402
 from reproduce_cartpole_ddpg import answers  # noqa: E402
 
-from corerl_jax import results, stats  # noqa: E402
+from corerl_jax.outputs import results, stats  # noqa: E402
 
 
 def section(run_dir: Path, prefix: str = "brax_tasks", out: Path = HERE / "reports") -> str:

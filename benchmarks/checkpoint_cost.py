@@ -40,15 +40,17 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from corerl_jax.hostdevices import configure_host_devices  # noqa: E402  (before jax)
+from corerl_jax.runtime.hostdevices import configure_host_devices  # noqa: E402  (before jax)
 
 configure_host_devices([])
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from corerl_jax import checkpoint, replay, sweep  # noqa: E402
 from corerl_jax import config as config_lib  # noqa: E402
+from corerl_jax import sweep  # noqa: E402
+from corerl_jax.learners import replay  # noqa: E402
+from corerl_jax.runtime import checkpoint  # noqa: E402
 
 CONFIG = ROOT / "configs" / "cartpole_ddpg.yaml"
 

@@ -305,7 +305,7 @@ def main(argv=None) -> int:
     p.add_argument("--worker", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker:
-        from corerl_jax.hostdevices import configure_host_devices
+        from corerl_jax.runtime.hostdevices import configure_host_devices
 
         configure_host_devices([])  # as the CLI: one XLA device per core (CPU only)
         print(json.dumps(worker(args.worker.split(","), args.dry_run)))

@@ -42,7 +42,8 @@ def has_gpu() -> bool:
 
 def table(out: Path, elapsed: float, episodes: int, complete: bool,
           grid: tuple = (CONFIG, SEEDS, LAMS, CHUNK)) -> str:
-    from corerl_jax import checkpoint, results, stats
+    from corerl_jax.outputs import results, stats
+    from corerl_jax.runtime import checkpoint
 
     _, seeds, lams, chunk = grid
     runs = seeds * (len(lams.split(",")) + 1)

@@ -233,7 +233,7 @@ def python_loop_ddpg(hidden, steps: int):
     import jax.numpy as jnp
     import optax
 
-    from corerl_jax.networks import Actor, Critic
+    from corerl_jax.learners.networks import Actor, Critic
 
     K, u_max = benchlib.prior_gain()
     env = benchlib.NumpyCartPole(seed=0)

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import sys
 
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 if __name__ == "__main__":
     configure_host_devices(sys.argv[1:])
@@ -45,8 +45,8 @@ import numpy as np
 from reproduce_cartpole_ddpg import answers, paper_grid, write_report
 
 from corerl_jax import config as config_lib
-from corerl_jax import plot, plot_style, results, stats
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.outputs import plot, plot_style, results, stats
 
 PAPER_LAMS = (0.0, 1.0, 2.0, 5.0, 10.0, 15.0)
 PAPER_BEST_LAM = 5.0
@@ -283,7 +283,7 @@ def draw_report_figures(cols: dict, report_dir: Path, stem: str) -> list[str]:
     """The sweep's two figures redrawn at :data:`REPORT_DPI` as
     ``<stem>_{improvement,lambda_tradeoff}.png``; returns the file names."""
     names = [f"{stem}_{plot.IMPROVEMENT_PNG}", f"{stem}_{plot.TRADEOFF_PNG}"]
-    saved = plot_style.DPI  # every figure of corerl_jax.plot saves at plot_style.DPI
+    saved = plot_style.DPI  # every figure of corerl_jax.outputs.plot saves at plot_style.DPI
     plot_style.DPI = REPORT_DPI
     try:
         plot.plot_improvement(cols, report_dir / names[0])

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import sys
 
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 if __name__ == "__main__":
     configure_host_devices(sys.argv[1:])
@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from corerl_jax import config as config_lib
-from corerl_jax import results, stats
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.outputs import results, stats
 
 PAPER_LAMS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0)
 DISCUSSION_MARKER = "<!-- hand-written discussion below: kept when this report is regenerated -->"

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import sys
 
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 if __name__ == "__main__":
     configure_host_devices(sys.argv[1:])
@@ -28,8 +28,8 @@ import benchlib
 from reproduce_cartpole_ddpg import answers, paper_grid, write_report
 
 from corerl_jax import config as config_lib
-from corerl_jax import results, stats
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.outputs import results, stats
 
 
 def section(cfg, out: sweep_lib.SweepOutput, cols: dict, algo: str) -> list[str]:

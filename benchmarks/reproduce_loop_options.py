@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import sys
 
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 if __name__ == "__main__":
     configure_host_devices(sys.argv[1:])
@@ -38,9 +38,9 @@ from reproduce_car_following import same_sweep
 from reproduce_cartpole_ddpg import write_report
 
 from corerl_jax import config as config_lib
-from corerl_jax import plot, results
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.mixing import MOVED_TO_MIXING
+from corerl_jax.outputs import plot, results
 
 CONFIGS = {"paper_budget": "configs/cartpole_ddpg_paper_budget_cpu.yaml",
            "reference": "configs/cartpole_ddpg_reference_cpu.yaml"}

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sys
 
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 if __name__ == "__main__":
     configure_host_devices(sys.argv[1:])
@@ -32,9 +32,9 @@ import numpy as np
 from reproduce_car_following import same_sweep, shrink_png
 
 from corerl_jax import config as config_lib
-from corerl_jax import plot_axes, results, stats
 from corerl_jax import sweep as sweep_lib
-from corerl_jax.results import format_number as fmt
+from corerl_jax.outputs import plot_axes, results, stats
+from corerl_jax.outputs.results import format_number as fmt
 
 CONFIG = "configs/cartpole_ddpg_cpu.yaml"
 KEY = "prior.model_error"
@@ -209,7 +209,7 @@ def main(argv=None) -> int:
         " linearization; 0.6: the config's default). Final = the last 10 % of episodes;"
         " improvement = the run's return minus the prior's, from the same initial states."
         " Intervals: 95 % stratified bootstrap over seeds (`summary.csv`,"
-        " corerl_jax/stats.py).",
+        " corerl_jax/outputs/stats.py).",
         "",
         f"![heatmap]({figs['heatmap']})",
         "",

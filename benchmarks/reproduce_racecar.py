@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import sys
 
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 if __name__ == "__main__":
     configure_host_devices(sys.argv[1:])
@@ -40,7 +40,7 @@ import numpy as np
 from reproduce_cartpole_ddpg import write_report
 
 from corerl_jax import config as config_lib
-from corerl_jax import results, stats
+from corerl_jax.outputs import results, stats
 
 FINAL_FRACTION = 0.2  # the final window: the last 20% of each run's episodes
 PREFIX = "racecar_"
@@ -243,7 +243,7 @@ def plot_laps(cols: dict, path: Path) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from corerl_jax.plot import moving_average
+    from corerl_jax.outputs.plot import moving_average
 
     c = results.exclude_diverged(results.columns_as_arrays(cols))
     gain = c["prior_lap_time"] - c["lap_time"]

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import sys
 
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 if __name__ == "__main__":
     configure_host_devices(sys.argv[1:])
@@ -29,8 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from corerl_jax import config as config_lib
-from corerl_jax import results, stability, variance
+from corerl_jax import stability
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.outputs import results, variance
 
 EXTRA_LAMS = (10.0, 12.0)  # certified by the robust method but not in the paper's grid
 
@@ -203,7 +204,7 @@ def report(cols: dict, res, summary: list[dict], table: dict, command: str,
         "",
         "The deterministic mixed action at 16 fixed probe states, after the listed"
         " episodes; variance across seeds, averaged over the probe states, relative to"
-        " λ = 0 (`corerl_jax/variance.py`).",
+        " λ = 0 (`corerl_jax/outputs/variance.py`).",
         "",
         "![variance scaling](variance_scaling.png)",
         "",

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import sys
 
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 configure_host_devices([])  # one XLA device per core, as the sweep does (before jax)
 
@@ -46,7 +46,7 @@ def parts(agent, prior):
     import jax
     import jax.numpy as jnp
 
-    from corerl_jax import replay
+    from corerl_jax.learners import replay
     from corerl_jax.mixing import mix, step_lambda
 
     env = agent.env

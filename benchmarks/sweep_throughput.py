@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import sys
 
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 configure_host_devices([])  # one XLA device per core, as the sweep does (before jax)
 

@@ -2,7 +2,7 @@
 
 The CLI's sweep as a call that returns data: the same outputs in the same folder, read
 back as pandas DataFrames. It may be called many times in one process (a notebook): the
-compile-cache settings are scoped to the call (:func:`corerl_jax.compile_cache.scoped`),
+compile-cache settings are scoped to the call (:func:`corerl_jax.runtime.compile_cache.scoped`),
 and the only process-wide step, splitting the CPU into one XLA device per core as the CLI
 does, happens once, and only if jax was not imported yet.
 """
@@ -52,7 +52,7 @@ class Results:
         """results.csv as a DataFrame: one row per (axis point, variant, seed, episode)."""
         import pandas as pd
 
-        from corerl_jax import results
+        from corerl_jax.outputs import results
 
         return pd.DataFrame(results.read_csv(self.out_dir / results.RESULTS_FILENAME))
 
@@ -61,7 +61,7 @@ class Results:
         """summary.csv as a DataFrame (bootstrap intervals per cell), or None before it."""
         import pandas as pd
 
-        from corerl_jax import stats
+        from corerl_jax.outputs import stats
 
         path = self.out_dir / stats.SUMMARY_FILENAME
         return pd.read_csv(path, keep_default_na=False, na_values=[""]) if path.exists() else None
@@ -87,14 +87,14 @@ class Results:
 
     def plot(self, smooth: int | None = None) -> list[Path]:
         """Draw the figures into ``out_dir`` (also while the sweep runs); their paths."""
-        from corerl_jax import plot
+        from corerl_jax.outputs import plot
 
         return plot.plot_dir(self.out_dir, smooth=smooth)
 
 
 def load(out_dir: str | os.PathLike) -> Results:
     """The :class:`Results` of the sweep in ``out_dir`` (finished or running)."""
-    from corerl_jax import results
+    from corerl_jax.outputs import results
 
     out = Path(out_dir)
     if not (out / results.RESULTS_FILENAME).exists():
@@ -242,8 +242,8 @@ def run(config, *, out: str | os.PathLike | None = None, resume: bool = False,
                     progress=progress, compile_cache=compile_cache, print_fn=print_fn,
                     overrides=overrides)
     except Exception as e:
-        from corerl_jax import checkpoint
         from corerl_jax.config import ConfigError
+        from corerl_jax.runtime import checkpoint
 
         if isinstance(e, ConfigError | checkpoint.ResumeError | checkpoint.DiskError):
             _respelled(e)  # in place: the same exception, type and traceback
@@ -252,7 +252,7 @@ def run(config, *, out: str | os.PathLike | None = None, resume: bool = False,
 
 def _run(config, out, *, resume, overwrite, figures, progress, compile_cache, print_fn,
          overrides) -> Results:
-    from corerl_jax import compile_cache as compile_cache_lib
+    from corerl_jax.runtime import compile_cache as compile_cache_lib
 
     _host_devices(overrides.get("host_devices"))  # before anything imports jax
     cfg = cli.apply_overrides(_config(config), _namespace(overrides))

@@ -1,7 +1,7 @@
 """The one launcher of a sweep: ``python -m corerl_jax.sweep`` and ``corerl-sweep``.
 
 Both entry points call :func:`main`, which sets the host devices (one XLA:CPU device per
-core, :mod:`corerl_jax.hostdevices`) and XLA's log level before anything imports jax, so
+core, :mod:`corerl_jax.runtime.hostdevices`) and XLA's log level before anything imports jax, so
 both give the same devices, the same output and compatible checkpoints. This module
 imports no jax at import time.
 """
@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from corerl_jax.config import ConfigError
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 
 def prepare_process(argv: list[str]) -> None:
@@ -56,7 +56,7 @@ def _parse_axis(text: str) -> tuple[str, list[str]]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The sweep's argument parser; its flags replace fields of the config's ``sweep:``."""
-    from corerl_jax import compile_cache as compile_cache_lib
+    from corerl_jax.runtime import compile_cache as compile_cache_lib
 
     p = argparse.ArgumentParser(
         prog="python -m corerl_jax.sweep",
@@ -258,8 +258,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)  # --help and usage errors exit here
     import jax
 
-    from corerl_jax import checkpoint, stats, sweep
     from corerl_jax import config as config_lib
+    from corerl_jax import sweep
+    from corerl_jax.outputs import stats
+    from corerl_jax.runtime import checkpoint
     from corerl_jax.sweep import outdir
     from corerl_jax.sweep.outputs import summary_records, write_outputs
     from corerl_jax.sweep.runner import SHARD_DIR, SweepInterruptedError, as_disk_error

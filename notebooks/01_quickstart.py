@@ -92,7 +92,7 @@ FAST = True  # True: tiny grids, a few minutes on a 2-core CPU. False: paper sca
 # One XLA device per CPU core (must run before jax is imported; no effect on a GPU),
 # then the imports. Outputs go to runs/notebooks/01_quickstart/ in the repository
 # (or to $CORERL_NOTEBOOK_OUT/01_quickstart/ when that is set, as the tests do).
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 configure_host_devices([])
 
@@ -102,7 +102,7 @@ import numpy as np
 from IPython.display import Image, display
 
 import corerl_jax
-from corerl_jax import results
+from corerl_jax.outputs import results
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "01_quickstart"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -177,7 +177,7 @@ print(f"prior alone, 500 random initial states: return {float(returns.mean()):.0
 # returns a `Results`: `res.results` and `res.summary` are results.csv and summary.csv
 # as pandas DataFrames, and the figures are in `res.out_dir`. While it runs,
 # results.csv already holds the finished chunks' rows (`corerl_jax.load(OUT)` reads
-# them from another notebook, `python -m corerl_jax.plot OUT` draws them).
+# them from another notebook, `python -m corerl_jax.outputs.plot OUT` draws them).
 #
 # In fast mode: DDPG with 64-64 networks, 2 seeds × λ ∈ {0, 4, 16} + adaptive λ,
 # 150 episodes (the CPU config `configs/cartpole_ddpg_cpu.yaml` has 6 seeds,
@@ -207,7 +207,7 @@ def seed_episode(cols, mask, column):
 def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, without λ = 0"):
     """The improvement curves (mean over seeds, smoothed as in improvement.png) of every
     variant but those in skip: plain DDPG's thousands below the prior squash the rest."""
-    from corerl_jax import plot
+    from corerl_jax.outputs import plot
 
     cols = results.exclude_diverged(cols)
     window = plot.auto_smooth_window(len(np.unique(cols["episode"])))

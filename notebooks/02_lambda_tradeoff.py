@@ -88,7 +88,7 @@ FAST = True  # True: tiny grids, a few minutes on a 2-core CPU. False: paper sca
 # One XLA device per CPU core (must run before jax is imported; no effect on a GPU),
 # then the imports. Outputs go to runs/notebooks/02_lambda_tradeoff/ in the repository
 # (or to $CORERL_NOTEBOOK_OUT/02_lambda_tradeoff/ when that is set, as the tests do).
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 configure_host_devices([])
 
@@ -100,7 +100,8 @@ import numpy as np
 from IPython.display import Image, Markdown, display
 
 import corerl_jax
-from corerl_jax import config, results, stats
+from corerl_jax import config
+from corerl_jax.outputs import results, stats
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "02_lambda_tradeoff"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -130,7 +131,7 @@ def seed_episode(cols, mask, column):
 def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, without λ = 0"):
     """The improvement curves (mean over seeds, smoothed as in improvement.png) of every
     variant but those in skip: plain DDPG's thousands below the prior squash the rest."""
-    from corerl_jax import plot
+    from corerl_jax.outputs import plot
 
     cols = results.exclude_diverged(cols)
     window = plot.auto_smooth_window(len(np.unique(cols["episode"])))

@@ -29,7 +29,7 @@
 #   policy is (1/(1+λ))² times the variance of the RL policy.
 #
 # `corerl_jax/stability/` computes both sets (docs/stability.md has the derivations,
-# every assumption and what is and is not proven); `corerl_jax/variance.py`
+# every assumption and what is and is not proven); `corerl_jax/outputs/variance.py`
 # measures the variance of the mixed action across seeds at fixed probe states.
 
 # %% [markdown]
@@ -97,7 +97,7 @@ FAST = True  # True: tiny grids, a few minutes on a 2-core CPU. False: paper sca
 # One XLA device per CPU core (must run before jax is imported; no effect on a GPU),
 # then the imports. Outputs go to runs/notebooks/03_stability/ in the repository
 # (or to $CORERL_NOTEBOOK_OUT/03_stability/ when that is set, as the tests do).
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 configure_host_devices([])
 
@@ -109,7 +109,8 @@ import numpy as np
 from IPython.display import Image, Markdown, display
 
 import corerl_jax
-from corerl_jax import config, results
+from corerl_jax import config
+from corerl_jax.outputs import results
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "03_stability"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -130,7 +131,7 @@ def seed_episode(cols, mask, column):
 def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, without λ = 0"):
     """The improvement curves (mean over seeds, smoothed as in improvement.png) of every
     variant but those in skip: plain DDPG's thousands below the prior squash the rest."""
-    from corerl_jax import plot
+    from corerl_jax.outputs import plot
 
     cols = results.exclude_diverged(cols)
     window = plot.auto_smooth_window(len(np.unique(cols["episode"])))
@@ -326,7 +327,7 @@ plt.show()
 # (fast mode) each variance is a rough estimate.
 
 # %%
-from corerl_jax import variance
+from corerl_jax.outputs import variance
 
 table = variance.scaling_table(variance.load_probes(OUT))
 points = " | ".join(f"after ep. {e + 1}" for e in table["episodes"])
@@ -339,6 +340,6 @@ display(Image(filename=str(OUT / "variance_scaling.png")))
 # %% [markdown]
 # From a shell: `python -m corerl_jax.stability --method robust --lams 0,1,2,4,8,16`
 # prints the certificates (`--json`: one JSON object), `--method paper` the table of
-# Theorem 2's radii and bounds; `python -m corerl_jax.plot DIR` redraws every figure
+# Theorem 2's radii and bounds; `python -m corerl_jax.outputs.plot DIR` redraws every figure
 # of a sweep directory, `stability.png` (Fig. 4 redrawn) and `variance_scaling.png`
 # included.

@@ -89,7 +89,7 @@ FAST = True  # True: tiny grids, a few minutes on a 2-core CPU. False: paper sca
 # One XLA device per CPU core (must run before jax is imported; no effect on a GPU),
 # then the imports. Outputs go to runs/notebooks/05_prior_quality/ in the repository
 # (or to $CORERL_NOTEBOOK_OUT/05_prior_quality/ when that is set, as the tests do).
-from corerl_jax.hostdevices import configure_host_devices
+from corerl_jax.runtime.hostdevices import configure_host_devices
 
 configure_host_devices([])
 
@@ -101,7 +101,8 @@ import numpy as np
 from IPython.display import Image, Markdown, display
 
 import corerl_jax
-from corerl_jax import config, results, sweep
+from corerl_jax import config, sweep
+from corerl_jax.outputs import results
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "05_prior_quality"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -131,7 +132,7 @@ def seed_episode(cols, mask, column):
 def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, without λ = 0"):
     """The improvement curves (mean over seeds, smoothed as in improvement.png) of every
     variant but those in skip: plain DDPG's thousands below the prior squash the rest."""
-    from corerl_jax import plot
+    from corerl_jax.outputs import plot
 
     cols = results.exclude_diverged(cols)
     window = plot.auto_smooth_window(len(np.unique(cols["episode"])))
@@ -159,7 +160,7 @@ def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, withou
 # error; stability is lost somewhere between 0.6 and 1.5.
 
 # %%
-from corerl_jax import stats
+from corerl_jax.outputs import stats
 from corerl_jax.priors import cartpole as cartpole_priors
 from envs_jax import cartpole
 
@@ -215,7 +216,7 @@ print(f"results.csv: {len(cols['episode'])} rows (model errors x variants x seed
 # `summary.csv` sits beside `results.csv`, one row per grid cell (axis values ×
 # variant). Every number comes with a 95 % percentile-bootstrap interval over seeds
 # (2000 resamples, stratified within the cell, fixed seed: the intervals are
-# reproducible; `corerl_jax/stats.py`):
+# reproducible; `corerl_jax/outputs/stats.py`):
 #
 # - `final_mean`: the improvement over the prior of the **same** model error, averaged
 #   over each seed's last 10 % of episodes, then over seeds; `final_iqm`: the

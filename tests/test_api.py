@@ -15,9 +15,10 @@ import jax
 import pytest
 
 import corerl_jax
-from corerl_jax import api, checkpoint, cli
+from corerl_jax import api, cli
 from corerl_jax import config as config_lib
 from corerl_jax.config import ConfigError
+from corerl_jax.runtime import checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "tests/configs/tiny.yaml"

@@ -11,10 +11,10 @@ import pytest
 
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
-from corerl_jax import stats
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.config import ConfigError
 from corerl_jax.learners.ddpg import DDPG
+from corerl_jax.outputs import stats
 from tests.caches import counted_compiles
 
 TINY = "tests/configs/tiny.yaml"
@@ -143,7 +143,7 @@ def test_an_axis_runs_in_one_program_with_paired_keys(axis_sweep, tmp_path):
     paths = sweep_lib.write_outputs(out, tmp_path, figures=False)
     assert tmp_path / "summary.csv" in paths
     assert "mixing.lam_max" in (tmp_path / "summary.csv").read_text().splitlines()[0]
-    from corerl_jax import plot
+    from corerl_jax.outputs import plot
 
     figures = {p.name for p in plot.plot_dir(tmp_path)}
     assert figures == {"axis_mixing.lam_max.png", "heatmap_mixing.lam_max.png",
@@ -194,7 +194,7 @@ def test_a_prior_axis_is_data_of_one_program_and_matches_a_sweep_without_it():
 
 
 def test_resume_with_axes_is_identical_and_other_axes_are_refused(axis_sweep, tmp_path):
-    from corerl_jax import checkpoint
+    from corerl_jax.runtime import checkpoint
 
     _, _, ref = axis_sweep
     with pytest.raises(sweep_lib.SweepInterruptedError):

@@ -18,8 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from corerl_jax import checkpoint, replay
 from corerl_jax.config import ConfigError
+from corerl_jax.learners import replay
+from corerl_jax.runtime import checkpoint
 from corerl_jax.sweep import outdir
 
 G, CAP = 3, 50

@@ -128,7 +128,7 @@ def tiny_reference(tmp_path_factory):
 def _full_disk(monkeypatch, name: str, after: int) -> dict:
     """Writes of ``name`` fail (ENOSPC, naming no file, as a write(2) does) from the
     ``after``-th on, while ``state["full"]``."""
-    from corerl_jax import results
+    from corerl_jax.outputs import results
 
     original, state = results.atomic_write, {"calls": 0, "full": True}
 
@@ -150,7 +150,8 @@ def _full_disk(monkeypatch, name: str, after: int) -> dict:
 ])
 def test_a_write_error_of_a_live_output_is_exit_4_in_one_line_and_resume_loses_nothing(
         tmp_path, capsys, monkeypatch, tiny_reference, name, after, saved, extra):
-    from corerl_jax import checkpoint, cli
+    from corerl_jax import cli
+    from corerl_jax.runtime import checkpoint
 
     if extra:
         pytest.importorskip("tensorboardX")
@@ -174,7 +175,8 @@ def test_an_interrupted_overwrite_leaves_no_file_of_the_old_study(tmp_path, caps
     import signal
 
     import corerl_jax
-    from corerl_jax import cli, results
+    from corerl_jax import cli
+    from corerl_jax.outputs import results
     from corerl_jax.sweep import live, outdir
 
     pytest.importorskip("tensorboardX")

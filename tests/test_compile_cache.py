@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from corerl_jax import compile_cache
+from corerl_jax.runtime import compile_cache
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -8,8 +8,7 @@ import pytest
 
 import envs_jax
 from corerl_jax import config as config_lib
-from corerl_jax import replay
-from corerl_jax.learners import hparams
+from corerl_jax.learners import hparams, replay
 from corerl_jax.learners.ddpg import DDPG, DDPGConfig
 from corerl_jax.mixing import adaptive_lambda, next_episode_lambda, step_lambda
 from corerl_jax.priors.cartpole import cartpole_prior

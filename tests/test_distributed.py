@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from corerl_jax import checkpoint, results
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.outputs import results
+from corerl_jax.runtime import checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = "tests/configs/tiny.yaml"

@@ -12,7 +12,7 @@ import uuid
 import jax.numpy as jnp
 import pytest
 
-from corerl_jax import fingerprint, program_cache
+from corerl_jax.runtime import fingerprint, program_cache
 
 PRIOR = """
 import jax.numpy as jnp

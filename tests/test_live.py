@@ -15,7 +15,7 @@ import pytest
 
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
-from corerl_jax import results
+from corerl_jax.outputs import results
 from corerl_jax.sweep import live, trackers
 from corerl_jax.sweep.rows import result_columns
 
@@ -89,7 +89,7 @@ def test_results_csv_after_each_chunk_holds_the_finished_episodes_rows(tmp_path,
         assert (progress["chunks_done"], progress["episodes_done"]) == (c + 1, done)
         assert progress["episodes"] == 7 and progress["chunks"] == 4
         if c == 0:  # the figures of a running sweep: its first two episodes
-            from corerl_jax import plot
+            from corerl_jax.outputs import plot
 
             assert live.running_note(tmp_path).startswith("sweep running: 2 of 7")
             assert all(p.stat().st_size > 0 for p in plot.plot_dir(tmp_path, smooth=1))

@@ -67,7 +67,7 @@ def test_results_grow_during_a_sweep_and_trackers_get_one_point_per_episode(tmp_
     from mlflow.tracking import MlflowClient
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from corerl_jax import results
+    from corerl_jax.outputs import results
 
     out = tmp_path / "sweep"
     proc = _cli(TINY, "--out", str(out), "--no-progress", "--no-figures", "--seeds", "2",

@@ -300,7 +300,7 @@ def test_adaptive_lambda_is_warmup_then_td_rule_in_reward_units(cartpole):
 
 
 def test_ppo_sweep_interrupted_then_resumed_equals_uninterrupted(tmp_path, tiny_sweep):
-    from corerl_jax import checkpoint
+    from corerl_jax.runtime import checkpoint
 
     cfg, *_, whole = tiny_sweep("ppo")
     calls = []

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import envs_jax
-from corerl_jax import program_cache
+from corerl_jax.runtime import program_cache
 
 
 def _digest(obj):
@@ -259,7 +259,7 @@ def test_a_sweep_with_a_users_prior_replays_no_stale_program(tmp_path, monkeypat
 def test_a_structure_is_hashed_whole_however_its_parts_are_made():
     """Node data is made afresh by each call (a dict's key list): a freed one's id, reused
     by the next, must not pass for an object already hashed (it once did, at random)."""
-    from corerl_jax.fingerprint import fingerprint_types
+    from corerl_jax.runtime.fingerprint import fingerprint_types
 
     def digest(tree):
         h = hashlib.sha256()

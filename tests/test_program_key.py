@@ -13,9 +13,9 @@ import yaml
 
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
-from corerl_jax import program_cache
 from corerl_jax.fields import traced_names
 from corerl_jax.mixing import SET_BY_VARIANT
+from corerl_jax.runtime import program_cache
 from corerl_jax.sweep.build import make_agent, make_env, make_prior
 from corerl_jax.sweep.plan import make_plan
 from corerl_jax.sweep.program import compile_sweep, program_context, to_devices

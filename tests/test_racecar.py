@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import envs_jax
-from corerl_jax import episode_stats
+from corerl_jax.learners import episode_stats
 from corerl_jax.learners.rollout import prior_rollout
 from corerl_jax.priors.racecar import PIDPrior, make_racecar_prior, pid_action
 from envs_jax import racecar as rc

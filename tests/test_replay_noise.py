@@ -3,8 +3,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from corerl_jax import replay
-from corerl_jax.noise import ou_stationary_variance, ou_step
+from corerl_jax.learners import replay
+from corerl_jax.learners.noise import ou_stationary_variance, ou_step
 
 
 def _transition(i):

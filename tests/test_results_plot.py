@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from corerl_jax import plot, results
-from corerl_jax.results import REQUIRED_COLUMNS, read_csv, write_csv
-from corerl_jax.stats import summarize, summary_markdown
+from corerl_jax.outputs import plot, results
+from corerl_jax.outputs.results import REQUIRED_COLUMNS, read_csv, write_csv
+from corerl_jax.outputs.stats import summarize, summary_markdown
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -350,8 +350,8 @@ def test_plot_dir_missing_csv(tmp_path):
 
 def _plot_cli(*args):
     env = dict(os.environ, MPLBACKEND="Agg")
-    return subprocess.run([sys.executable, "-m", "corerl_jax.plot", *args], capture_output=True,
-                          text=True, cwd=REPO, env=env, timeout=120)
+    return subprocess.run([sys.executable, "-m", "corerl_jax.outputs.plot", *args],
+                          capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
 
 
 def test_cli(tmp_path):
@@ -384,7 +384,7 @@ def test_cli_draws_the_stability_figure_of_a_cartpole_sweep(tmp_path):
 
 
 def test_bulk_leaves_out_one_far_outlier_among_four_variants():
-    from corerl_jax.plot import _bulk
+    from corerl_jax.outputs.plot import _bulk
 
     # the interpolated IQR of these four is ~6500 and kept lam=0 "in the bulk"
     finals = {"lam=0": -26138.0, "lam=4": -11.4, "lam=16": -0.6, "adaptive": 22.6}

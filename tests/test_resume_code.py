@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import yaml
 
-from corerl_jax import checkpoint
 from corerl_jax import config as config_lib
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.runtime import checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 SOURCE = (ROOT / "tests" / "byo_system.py").read_text()

@@ -12,8 +12,8 @@ import pytest
 
 from corerl_jax import stability as st
 from corerl_jax.mixing import mix
+from corerl_jax.outputs.results import REQUIRED_COLUMNS, read_csv, write_csv
 from corerl_jax.priors.linear import hinf_state_feedback
-from corerl_jax.results import REQUIRED_COLUMNS, read_csv, write_csv
 
 LAMS = np.array([0.0, 1.0, 2.0, 4.0, 8.0, 16.0])
 JSON_KEYS = ("lams", "radius", "radius_continuous", "theta_bound", "x_bound", "C_D",

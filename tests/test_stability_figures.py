@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from corerl_jax import checkpoint
 from corerl_jax import stability as st
+from corerl_jax.runtime import checkpoint
 from corerl_jax.stability.robust import RobustCertificate, RobustResult
 
 CAP, STEPS = 12, 2  # buffer slots per run, steps per episode

@@ -1,4 +1,4 @@
-"""corerl_jax.stats: the bootstrap estimators against SciPy, analytic results and the
+"""corerl_jax.outputs.stats: the bootstrap estimators against SciPy, analytic results and the
 per-cell summary against the per-variant one (they share the per-seed reduction; the
 all-episode std is pooled from moments in one and computed directly in the other)."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from corerl_jax import results, stats
+from corerl_jax.outputs import results, stats
 
 
 def test_iqm_is_scipy_trim_mean():

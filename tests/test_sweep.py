@@ -17,12 +17,12 @@ import jax
 import numpy as np
 import pytest
 
-from corerl_jax import checkpoint as sweep_checkpoint
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
-from corerl_jax import results, stats
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.learners.ddpg import DDPG
+from corerl_jax.outputs import results, stats
+from corerl_jax.runtime import checkpoint as sweep_checkpoint
 from tests.caches import counted_compiles
 
 TINY = "tests/configs/tiny.yaml"
@@ -144,7 +144,7 @@ def test_cli_outputs_and_sharding_over_two_host_devices(reference, tmp_path):
 
 def test_default_splits_the_cpu_into_one_device_per_core():
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    code = ("import sys; from corerl_jax.hostdevices import configure_host_devices as c;"
+    code = ("import sys; from corerl_jax.runtime.hostdevices import configure_host_devices as c;"
             "c(sys.argv[1:]); import jax; print(len(jax.devices()))")
     for argv, expected in [([], len(os.sched_getaffinity(0))), (["--host-devices", "3"], 3)]:
         res = subprocess.run([sys.executable, "-c", code, *argv], env=env, capture_output=True,

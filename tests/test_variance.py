@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from corerl_jax import variance
+from corerl_jax.outputs import variance
 
 
 def _probes(lams, seeds=8, episodes=20, n_probe=5, seed=0):

@@ -7,6 +7,11 @@ config section, its static sizes and its traced hyperparameters at once, built b
 ``run_chunk(state, hp, prior, episodes, n_episodes)`` returning per-episode metrics
 (``hp`` the struct, its leaves ``[G]`` under the sweep's vmap), ``metric_names``,
 ``metric_shape(name)``, ``probe_states``, ``buffer_bytes()``.
+
+Their parts live here too: :mod:`.networks`, :mod:`.replay` (the buffer pytree),
+:mod:`.noise` (OU exploration), :mod:`.episode` and :mod:`.episode_stats` (the per-episode
+accumulators), :mod:`.rollout` (learner-neutral rollouts). All of it is traced code: it
+writes no file and knows neither the sweep nor its outputs.
 """
 
 from __future__ import annotations

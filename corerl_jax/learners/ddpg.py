@@ -37,12 +37,13 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from corerl_jax import fields, replay
+from corerl_jax import fields
 from corerl_jax.learners import episode as episode_lib
+from corerl_jax.learners import replay
+from corerl_jax.learners.networks import Actor, Critic
+from corerl_jax.learners.noise import ou_step
 from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
 from corerl_jax.mixing import MOVED_TO_MIXING, Mixing, mix, next_episode_lambda, step_lambda
-from corerl_jax.networks import Actor, Critic
-from corerl_jax.noise import ou_step
 from envs_jax.base import PureEnv
 
 Prior = Callable[[jax.Array], jax.Array]
@@ -184,7 +185,7 @@ class DDPG:
         return replay.nbytes(self.example_transition(), self.config.buffer_size)
 
     def example_transition(self) -> replay.Transition:
-        """A zero :class:`~corerl_jax.replay.Transition` of one step that shapes the buffer.
+        """A zero :class:`~corerl_jax.learners.replay.Transition` of one step: the buffer's shape.
 
         ``obs``/``next_obs [O]``, ``u_rl``/``u_prior``/``action [A]``, ``reward``/``terminated []``.
         """

@@ -14,8 +14,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from corerl_jax import episode_stats, program_cache
+from corerl_jax.learners import episode_stats
 from corerl_jax.mixing import mix
+from corerl_jax.runtime import program_cache
 
 # Per-episode metrics every learner reports first, in this order ...
 HEAD_METRICS = ("episode_return", "prior_return", "improvement", "lam_mean", "td_abs_mean",
@@ -96,7 +97,7 @@ def probe_points(env, n: int) -> tuple[jax.Array, jax.Array]:
     Drawn by one jitted program: run op by op under vmap, the racecar's initial states and
     range finders compiled some 140 tiny programs at every start, outside the sweep's
     compile seconds. Kept
-    per env content for the process (:func:`corerl_jax.program_cache.fingerprint`), so
+    per env content for the process (:func:`corerl_jax.runtime.program_cache.fingerprint`), so
     that another learner on an equal env neither traces nor compiles it again (an env it
     cannot fingerprint: drawn each time).
     """

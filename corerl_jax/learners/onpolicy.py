@@ -36,9 +36,9 @@ from flax import struct
 
 from corerl_jax import fields
 from corerl_jax.learners import episode as episode_lib
+from corerl_jax.learners.networks import GaussianPolicy, ValueNet
 from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
 from corerl_jax.mixing import MOVED_TO_MIXING, Mixing, mix, step_lambda
-from corerl_jax.networks import GaussianPolicy, ValueNet
 from envs_jax.base import PureEnv, normal_once
 
 Prior = Callable[[jax.Array], jax.Array]

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from corerl_jax import episode_stats
+from corerl_jax.learners import episode_stats
 from envs_jax.base import PureEnv
 
 Prior = Callable[[jax.Array], jax.Array]

@@ -8,7 +8,7 @@
   std of the improvement over all episodes of all runs, against the fixed λ, with the
   adaptive variant as dashed horizontal lines.
 
-``python -m corerl_jax.plot DIR`` redraws ``DIR/improvement.png`` and
+``python -m corerl_jax.outputs.plot DIR`` redraws ``DIR/improvement.png`` and
 ``DIR/lambda_tradeoff.png`` from ``DIR/results.csv``. Figures are drawn on matplotlib's
 Agg canvas directly (no pyplot, no display, no global backend switch).
 """
@@ -26,8 +26,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-from corerl_jax import plot_style
-from corerl_jax.plot_style import (
+from corerl_jax.outputs import plot_style
+from corerl_jax.outputs.plot_style import (
     _FINAL_FRACTION,
     IMPROVEMENT_PNG,
     LAMBDA_PNG,
@@ -46,7 +46,7 @@ from corerl_jax.plot_style import (
     moving_average,
     variant_label,
 )
-from corerl_jax.results import (
+from corerl_jax.outputs.results import (
     RESULTS_FILENAME,
     axis_columns,
     columns_as_arrays,
@@ -197,14 +197,14 @@ def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
     Left: final mean improvement over the prior (mean over seeds of each seed's mean over
     the last ``final_fraction`` of episodes), error bars = std across seeds. Right: std of
     the improvement over all episodes of all seeds (log scale when it spans > 30x). Both
-    with a shaded 95 % bootstrap interval over seeds (:mod:`corerl_jax.stats`). The
+    with a shaded 95 % bootstrap interval over seeds (:mod:`corerl_jax.outputs.stats`). The
     fixed λ are categorical positions labelled with their values (λ = 0 included); each
     adaptive variant is a dashed horizontal line on both panels. Returns ``path``.
     """
     c = exclude_diverged(columns_as_arrays(cols))
     if len(c["variant"]) == 0:
         raise ValueError("plot_lambda_tradeoff: no rows to plot")
-    from corerl_jax import stats
+    from corerl_jax.outputs import stats
 
     summary = stats.summarize(c, final_fraction=final_fraction)
     fixed = [r for r in summary if r["lam_mode"] == "fixed"]
@@ -229,7 +229,7 @@ def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
                          color=line_color, marker="o", markersize=6, capsize=4,
                          linewidth=1.5, label=r"fixed $\lambda$ (± std across seeds)",
                          zorder=3)
-        from corerl_jax import stats
+        from corerl_jax.outputs import stats
 
         ci = {r["variant"]: r for r in stats.cell_summary(c, final_fraction)}
         for ax, name in ((ax_perf, "final_mean"), (ax_var, "all_episode_std")):
@@ -356,7 +356,7 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None,
                                 f"{csv_path}); run the sweep first")
     cols = read_csv(csv_path)
     if axis_columns(cols):  # sweep.axes: the axis figures, and Fig. 3 per axis point
-        from corerl_jax import plot_axes
+        from corerl_jax.outputs import plot_axes
 
         def draw(rows, suffix):
             return [plot_improvement(rows, results_dir / f"improvement_{suffix}.png",
@@ -368,7 +368,7 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None,
              plot_lambda_tradeoff(cols, results_dir / TRADEOFF_PNG),
              plot_lambda(cols, results_dir / LAMBDA_PNG, smooth=smooth)]
     if (results_dir / "probes.npz").is_file():
-        from corerl_jax import variance
+        from corerl_jax.outputs import variance
 
         probes = variance.load_probes(results_dir)
         if np.any(probes["lam"] == 0):
@@ -385,9 +385,9 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None,
 
 
 def main(argv: Sequence[str] | None = None) -> list[Path]:
-    """CLI ``python -m corerl_jax.plot DIR``: redraw a sweep's figures; returns the paths."""
+    """CLI ``python -m corerl_jax.outputs.plot DIR``: redraw a sweep's figures; returns paths."""
     parser = argparse.ArgumentParser(
-        prog="python -m corerl_jax.plot",
+        prog="python -m corerl_jax.outputs.plot",
         description="Redraw the CORE-RL Fig. 3 plots from a sweep directory: reads "
                     f"DIR/{RESULTS_FILENAME} and writes DIR/{IMPROVEMENT_PNG} (improvement "
                     f"over the prior per episode) and DIR/{TRADEOFF_PNG} (performance and "

@@ -2,7 +2,7 @@
 
 ``axis_<KEY>.png``: one line per variant (and per value of the other axes), the final mean
 improvement over the prior against the axis value with its 95 % bootstrap band over seeds
-(:mod:`corerl_jax.stats`), and the all-episode spread with its band beside it. The
+(:mod:`corerl_jax.outputs.stats`), and the all-episode spread with its band beside it. The
 per-point Fig. 3 figures are drawn from the rows of one axis point each
 (:func:`split_by_point`), named with the point (``improvement_ddpg.actor_lr=0.001.png``).
 With one axis, ``heatmap_<KEY>.png`` shows the final improvement and the spread over
@@ -19,8 +19,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from corerl_jax import stats
-from corerl_jax.results import axis_columns, columns_as_arrays, format_number
+from corerl_jax.outputs import stats
+from corerl_jax.outputs.results import axis_columns, columns_as_arrays, format_number
 
 DPI = 100
 
@@ -53,7 +53,7 @@ def plot_axis(cols: Mapping[str, Sequence], key: str, path: str | Path,
               records: Sequence[Mapping] | None = None) -> Path:
     """``axis_<key>.png``: final improvement and all-episode std against ``key``, with bands.
 
-    ``records`` are :func:`corerl_jax.stats.cell_summary`'s (computed if not given). The
+    ``records`` are :func:`corerl_jax.outputs.stats.cell_summary`'s (computed if not given). The
     x axis is logarithmic when every value is positive and they span more than 10x.
     """
     recs = stats.cell_summary(cols) if records is None else records
@@ -90,7 +90,8 @@ def plot_axis(cols: Mapping[str, Sequence], key: str, path: str | Path,
 
 def plot_heatmaps(records: Sequence[Mapping], key: str, path: str | Path) -> Path:
     """``heatmap_<key>.png``: final improvement and spread over (fixed λ × ``key``), and the
-    recommended λ (best lower 95 % bound, :func:`corerl_jax.stats.recommend`) against ``key``.
+    recommended λ (best lower 95 % bound, :func:`corerl_jax.outputs.stats.recommend`) against
+    ``key``.
 
     For a sweep with one axis; each heatmap cell is annotated with its value.
     """
@@ -141,7 +142,7 @@ def plot_axes_dir(cols: Mapping[str, Sequence], out_dir: str | Path, draw_point)
     """Every axis figure of a sweep with axes, plus ``draw_point(rows, suffix)`` per point.
 
     ``draw_point`` draws the usual figures of one point's rows and returns their paths
-    (:func:`corerl_jax.plot.plot_dir` passes its Fig. 3 drawing).
+    (:func:`corerl_jax.outputs.plot.plot_dir` passes its Fig. 3 drawing).
     """
     out_dir = Path(out_dir)
     recs = stats.cell_summary(cols)

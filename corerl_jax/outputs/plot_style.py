@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from corerl_jax.results import final_window
+from corerl_jax.outputs.results import final_window
 
 DPI = 100
 IMPROVEMENT_PNG = "improvement.png"

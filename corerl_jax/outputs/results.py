@@ -13,7 +13,7 @@ One row per ``(variant, seed, episode)``. The first columns are fixed
 * Floats are written with ``repr`` (shortest round-trip form), so ``read_csv`` gives back
   bit-identical float64 values.
 
-Summaries of the table are in :mod:`corerl_jax.stats`.
+Summaries of the table are in :mod:`corerl_jax.outputs.stats`.
 """
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from corerl_jax.results import (
+from corerl_jax.outputs.results import (
     axis_columns,
     columns_as_arrays,
     exclude_diverged,
@@ -151,7 +151,7 @@ def _runs(c: Mapping[str, np.ndarray], mask: np.ndarray, final_fraction: float,
     """Per-seed values of the runs in ``mask``: final-window means and all-episode moments.
 
     Each seed's episodes sorted by ``episode``; its final window is the last
-    :func:`corerl_jax.results.final_window` of them. Keyed by seed index. A repeated
+    :func:`corerl_jax.outputs.results.final_window` of them. Keyed by seed index. A repeated
     episode is a ``ValueError`` (``where`` starts its message).
     """
     out: dict[str, dict[int, Any]] = {"final_imp": {}, "final_ret": {}, "final_prior": {},
@@ -249,7 +249,7 @@ def cells(c: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
     """The grid cells of a results table: one dict per (axis values, variant), in order.
 
     Axis points in order of first appearance (the sweep writes them in grid order), and
-    within each the variants as :func:`corerl_jax.results.variant_order` sorts them.
+    within each the variants as :func:`corerl_jax.outputs.results.variant_order` sorts them.
     Keys: every axis column (``ddpg.actor_lr``, ...), ``variant``, ``lam_mode``, ``lam``,
     ``lam_max``.
     """
@@ -283,7 +283,7 @@ def cell_summary(cols: Mapping[str, Sequence], final_fraction: float = 0.1, *,
     ``final_mean``, ``final_iqm``, ``all_episode_std``, ``poi_vs_lam0`` and
     ``poi_vs_prior``, each with ``_low`` and ``_high`` (the 95 % interval). ``poi_vs_lam0``
     is NaN where the axis point has no λ = 0 variant. Diverged runs are left out
-    (:func:`corerl_jax.results.exclude_diverged`); a cell whose every run diverged keeps
+    (:func:`corerl_jax.outputs.results.exclude_diverged`); a cell whose every run diverged keeps
     its row, with ``n_seeds`` 0 and NaN statistics.
     """
     every = columns_as_arrays(cols)
@@ -421,7 +421,7 @@ def write_summary(path, records: Sequence[Mapping[str, Any]]):
     """
     import csv
 
-    from corerl_jax.results import atomic_write
+    from corerl_jax.outputs.results import atomic_write
 
     names = summary_columns(records)
 

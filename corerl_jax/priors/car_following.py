@@ -130,7 +130,7 @@ def evaluate_prior(env, prior, keys: jax.Array) -> dict[str, jax.Array]:
     Returns ``return`` and the env's episode statistics (collisions, headway minima,
     fuel), computed with the same rollout the learners use for their baseline.
     """
-    from corerl_jax import episode_stats
+    from corerl_jax.learners import episode_stats
     from corerl_jax.learners.rollout import prior_rollout  # the learners' baseline rollout
 
     low = jnp.asarray(env.action_low, jnp.float32)

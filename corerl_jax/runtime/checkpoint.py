@@ -37,7 +37,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from corerl_jax.results import fsync_dir
+from corerl_jax.outputs.results import fsync_dir
 
 DIRNAME = "checkpoints"
 FORMAT = 2
@@ -117,7 +117,7 @@ def local_rows(x) -> np.ndarray:
 
 
 def _is_buffer(x) -> bool:
-    from corerl_jax import replay
+    from corerl_jax.learners import replay
 
     return isinstance(x, replay.ReplayBuffer)
 
@@ -377,7 +377,7 @@ def check_same(saved: dict, current: dict, where: Path) -> None:
 def code_record(cfg, *built) -> dict[str, str]:
     """``{module: sha256}``: the code of what a sweep ``built`` (its env, learner and
     prior(s)) and of the modules its config names by import path, as
-    :func:`corerl_jax.fingerprint.code_digests` reads it: every module of the user's own
+    :func:`corerl_jax.runtime.fingerprint.code_digests` reads it: every module of the user's own
     code they reach, each installed package besides the traced libraries, and
     ``corerl_jax`` and ``envs_jax`` themselves. A resume compares it: a parameter default
     edited in the env's module, or the learner's update changed by an upgrade of
@@ -387,7 +387,7 @@ def code_record(cfg, *built) -> dict[str, str]:
     import sys
 
     import envs_jax
-    from corerl_jax import fingerprint
+    from corerl_jax.runtime import fingerprint
 
     named = [sys.modules.get(path.partition(":")[0]) for path in (cfg.env.name, cfg.prior.kind)
              if envs_jax.is_import_path(path)]

@@ -7,7 +7,7 @@ turn it on (``python -m corerl_jax.sweep``, :func:`corerl_jax.sweep.run`), never
 import, and a cache directory the user already configured for jax is left alone.
 
 The traced programs themselves are kept beside XLA's entries, in ``programs/``
-(:mod:`corerl_jax.program_cache`), so that a second run also skips Python tracing.
+(:mod:`corerl_jax.runtime.program_cache`), so that a second run also skips Python tracing.
 
 Where: ``$CORERL_JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/corerl_jax/xla/<host>``, else
 ``~/.cache/corerl_jax/xla/<host>``, where ``<host>`` names the processor (architecture
@@ -92,7 +92,7 @@ def enable(path: str | Path | None = None) -> Path | None:
 
 
 def programs_dir(folder: Path | None) -> Path | None:
-    """Where :mod:`corerl_jax.program_cache` keeps traced programs: beside XLA's entries."""
+    """Where :mod:`corerl_jax.runtime.program_cache` keeps traced programs: beside XLA's entries."""
     return None if folder is None else Path(folder) / "programs"
 
 

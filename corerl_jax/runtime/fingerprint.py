@@ -48,7 +48,7 @@ import numpy as np
 
 PACKAGES = ("corerl_jax", "envs_jax")
 # top-level modules keyed by name==version: big, never edited in place, their versions in
-# every program key (corerl_jax.program_cache.TRACED_LIBRARIES)
+# every program key (corerl_jax.runtime.program_cache.TRACED_LIBRARIES)
 VERSIONED = frozenset({"jax", "jaxlib", "flax", "optax", "chex", "numpy", "brax", "mujoco",
                        "mujoco_playground"})
 _PLAIN = (type(None), bool, int, float, complex, str, bytes, np.dtype, type(Ellipsis))

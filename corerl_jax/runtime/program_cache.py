@@ -1,6 +1,6 @@
 """Compiled programs kept on disk, so that a second run skips tracing and compiling.
 
-XLA's persistent cache (:mod:`corerl_jax.compile_cache`) skips the backend compile, but a
+XLA's persistent cache (:mod:`corerl_jax.runtime.compile_cache`) skips the backend compile, but a
 warm start would still trace the learner in Python and lower it to StableHLO, which is
 most of what is left (1-3 s of a 2-6 s warm start on 2 cores). Here the sweep's chunk
 program, the one that takes seconds to trace and compile, is kept as a serialized XLA
@@ -24,7 +24,7 @@ car-following env's recorded episodes, the racecar's track, probe states, hashed
 content; its traced values, which are the program's arguments, left out:
 :func:`corerl_jax.sweep.program.program_context`). The user's own
 code (an env or prior given by import path, a pytree class of theirs among the inputs)
-enters by its code as loaded (:mod:`corerl_jax.fingerprint`): edit a prior's
+enters by its code as loaded (:mod:`corerl_jax.runtime.fingerprint`): edit a prior's
 ``__call__`` and the key changes. Any object the fingerprint cannot read disables the
 cache for that program, with one log line, rather than risk a stale hit. Several
 processes (``--distributed``) compile as usual too.
@@ -56,8 +56,8 @@ from pathlib import Path
 
 import jax
 
-from corerl_jax import compile_cache
-from corerl_jax.fingerprint import (
+from corerl_jax.runtime import compile_cache
+from corerl_jax.runtime.fingerprint import (
     PACKAGES,
     UncacheableError,
     fingerprint,

@@ -208,7 +208,7 @@ def main(argv: Sequence[str] | None = None):
 
     XLA's persistent compile cache is on for the call, as for a sweep (a simulator's
     Jacobians and adversaries take most of a first run's minutes to compile)."""
-    from corerl_jax import compile_cache
+    from corerl_jax.runtime import compile_cache
 
     ap = _build_parser()
     args = ap.parse_args(argv)

@@ -214,7 +214,7 @@ def replay_rows(results_dir, last_episodes: int = 50, fields: Sequence[str] = ("
     (PPO/TRPO). Run rows are variant-major (``grid.seed_indices``); the variants' lambdas
     come from ``DIR/probes.npz``; adaptive variants are left out.
     """
-    from corerl_jax import checkpoint
+    from corerl_jax.runtime import checkpoint
     from envs_jax import cartpole
 
     results_dir = Path(results_dir)
@@ -394,7 +394,7 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
 
 def plot_sweep(cols: Mapping[str, Any], results_dir, path=None, adversary: bool = True,
                last_episodes: int = 50) -> Path:
-    """Fig. 4 for a cartpole sweep directory (``python -m corerl_jax.plot DIR``): the robust
+    """Fig. 4 for a cartpole sweep directory (``python -m corerl_jax.outputs.plot DIR``): the robust
     certificates at the sweep's fixed lambdas (with the adversary's report when
     ``adversary``) and the states of the last ``last_episodes`` episodes
     (:func:`visited_states`), drawn by :func:`plot_certified_sets` to ``path`` (default

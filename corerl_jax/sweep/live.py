@@ -2,7 +2,7 @@
 
 ``results.csv`` holds the rows of every finished episode (the columns of
 :func:`corerl_jax.sweep.rows.result_columns`), rewritten atomically, so a reader (``python
--m corerl_jax.plot OUT``, :func:`corerl_jax.load`) never sees a partial file. The host cost
+-m corerl_jax.outputs.plot OUT``, :func:`corerl_jax.load`) never sees a partial file. The host cost
 stays small: each chunk formats only its new rows, appended to an in-memory table of lines
 per run, and the file is rewritten only when the last rewrite took at most
 ``1 / REWRITE_BUDGET`` of the time since it (always after the last chunk). The final
@@ -10,7 +10,7 @@ per run, and the file is rewritten only when the last rewrite took at most
 rows; ``meta.json``, written last, marks a finished sweep.
 
 A write that fails (a full disk, a read-only file) raises
-:class:`corerl_jax.checkpoint.DiskError` naming the file: the run loop then stops at the
+:class:`corerl_jax.runtime.checkpoint.DiskError` naming the file: the run loop then stops at the
 next chunk boundary with a checkpoint (:func:`corerl_jax.sweep.runner.run_chunks`).
 """
 
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from corerl_jax import results
+from corerl_jax.outputs import results
 from corerl_jax.sweep.rows import result_columns
 
 PROGRESS_FILE = "progress.json"
@@ -38,7 +38,7 @@ def writing(path: Path, what: str):
     try:
         yield
     except OSError as e:
-        from corerl_jax import checkpoint
+        from corerl_jax.runtime import checkpoint
 
         if isinstance(e, checkpoint.DiskError):
             raise
@@ -232,7 +232,7 @@ class LiveOutputs:
                     self.trackers.close(status, wait=wait)
 
     def finish(self, records: list[dict]) -> None:
-        """The sweep's summary (:func:`corerl_jax.stats.cell_summary`) to the trackers."""
+        """The sweep's summary (:func:`corerl_jax.outputs.stats.cell_summary`) to the trackers."""
         if self.trackers is not None:
             with writing(self.out_dir / "trackers.json", "the trackers"):
                 self.trackers.finish(records)

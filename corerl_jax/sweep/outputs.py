@@ -20,9 +20,9 @@ OUTPUT_FILES = outdir.STUDY_FILES  # what a study owns in its folder: one list
 
 
 def summary_records(out: SweepOutput) -> list[dict]:
-    """:func:`corerl_jax.stats.cell_summary` of ``out``, computed once (bootstraps)."""
+    """:func:`corerl_jax.outputs.stats.cell_summary` of ``out``, computed once (bootstraps)."""
     if getattr(out, "_summary", None) is None:
-        from corerl_jax import stats
+        from corerl_jax.outputs import stats
 
         out._summary = stats.cell_summary(result_columns(out))
     return out._summary
@@ -85,13 +85,13 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
                   figures: bool = True) -> list[Path]:
     """Write results.csv, summary.csv, config.json, meta.json, probes.npz and the figures.
 
-    ``summary.csv`` holds the bootstrap intervals per grid cell (:mod:`corerl_jax.stats`).
+    ``summary.csv`` holds the bootstrap intervals per grid cell (:mod:`corerl_jax.outputs.stats`).
     Diverged runs are left out of it and of the figures; when every run diverged the
     figures are skipped (the other files are written).
 
     Returns the paths written.
     """
-    from corerl_jax import results
+    from corerl_jax.outputs import results
 
     out_dir.mkdir(parents=True, exist_ok=True)
     results.write_csv(out_dir / "results.csv", result_columns(out))
@@ -105,7 +105,7 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
         **{k: np.array([p[k] for p in out.points for _ in out.variants])
            for k in out.points[0]}), binary=True)
     paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json", probes]
-    from corerl_jax import stats
+    from corerl_jax.outputs import stats
 
     records = summary_records(out)
     paths.append(stats.write_summary(out_dir / stats.SUMMARY_FILENAME, records))
@@ -114,7 +114,7 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     from corerl_jax.sweep import divergence
 
     if figures and not divergence.all_diverged(out.metrics):  # else nothing to draw
-        from corerl_jax import plot
+        from corerl_jax.outputs import plot
 
         paths += plot.plot_dir(out_dir)
     # last: a meta.json marks a finished sweep (corerl_jax.load; the live files before it)

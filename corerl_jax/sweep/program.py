@@ -13,7 +13,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from corerl_jax import grid as grid_lib
-from corerl_jax import program_cache
+from corerl_jax.runtime import program_cache
 from envs_jax import xla_cpu
 
 

@@ -12,10 +12,10 @@ import jax
 import numpy as np
 from jax.sharding import NamedSharding
 
-from corerl_jax import compile_cache as compile_cache_lib
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax.config import Config, ConfigError
+from corerl_jax.runtime import compile_cache as compile_cache_lib
 from corerl_jax.sweep import divergence, saving
 from corerl_jax.sweep.build import make_agent, make_env, make_prior, make_priors
 from corerl_jax.sweep.plan import Plan, check_memory, describe, disk_estimate, make_plan
@@ -104,7 +104,7 @@ def checkpoint_record(cfg: Config, plan: Plan, built: tuple | None = None) -> di
 
     When and how many checkpoints are kept may change between runs: they change no result.
     ``built`` (the env, the learner, the prior(s)) adds the code they run
-    (:func:`corerl_jax.checkpoint.code_record`): a resume with other code is refused.
+    (:func:`corerl_jax.runtime.checkpoint.code_record`): a resume with other code is refused.
     """
     c = config_lib.to_dict(cfg)
     for key in ("host_devices", "checkpoint_every", "checkpoint_minutes", "keep_checkpoints"):
@@ -112,7 +112,7 @@ def checkpoint_record(cfg: Config, plan: Plan, built: tuple | None = None) -> di
     c["sweep"].pop("log", None)  # trackers change no result: a resume may add or drop one
     record = {"config": c, "n_devices": plan.n_devices, "n_padded": plan.n_padded}
     if built is not None:
-        from corerl_jax import checkpoint
+        from corerl_jax.runtime import checkpoint
 
         record["code"] = checkpoint.code_record(cfg, *built)
     return record
@@ -247,8 +247,8 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     built: a bad config or data file loses nothing already written.
 
     With ``compile_cache`` (default) XLA's persistent compilation cache is on
-    (:mod:`corerl_jax.compile_cache`), and so is the program cache beside it
-    (:mod:`corerl_jax.program_cache`): a second run of the same config loads its traced
+    (:mod:`corerl_jax.runtime.compile_cache`), and so is the program cache beside it
+    (:mod:`corerl_jax.runtime.program_cache`): a second run of the same config loads its traced
     and compiled programs instead of tracing and compiling them, with identical results.
 
     With ``out_dir`` a checkpoint is saved there every ``sweep.checkpoint_minutes`` (or
@@ -257,7 +257,7 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     the newest intact checkpoint (a corrupt newest one is reported and an older one is
     used), with identical results. A disk error while writing one, or while writing the
     live outputs (results.csv, progress.json, the trackers' files), raises
-    :class:`corerl_jax.checkpoint.DiskError` in one line naming the path; after an
+    :class:`corerl_jax.runtime.checkpoint.DiskError` in one line naming the path; after an
     output's error the sweep stops at the next chunk boundary with a checkpoint first, so
     ``resume`` loses nothing.
 
@@ -357,7 +357,7 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
     queued: a stop asked while chunk ``c`` runs ends the sweep after it (checkpointed
     first when checkpoints are on), raising :class:`SweepInterruptedError`. An OSError
     of ``watch`` (a full disk, a read-only file) stops the sweep the same way, after the
-    chunk already queued, and is raised as :class:`~corerl_jax.checkpoint.DiskError`.
+    chunk already queued, and is raised as :class:`~corerl_jax.runtime.checkpoint.DiskError`.
     """
     from tqdm import tqdm
 
@@ -423,7 +423,7 @@ def start_checkpoints(sw: Prepared, out_dir: Path | None, *, resume: bool, overw
     temporary folders of an interrupted write are removed. Then this process's disk need
     (checkpoints included) is checked against the free space (``ConfigError``).
     """
-    from corerl_jax import checkpoint
+    from corerl_jax.runtime import checkpoint
     from corerl_jax.sweep import outdir
 
     if out_dir is None:
@@ -465,7 +465,7 @@ def gather_processes(sw: Prepared, gathered: dict, out_dir: Path) -> bool:
     """
     from jax.experimental import multihost_utils
 
-    from corerl_jax import results
+    from corerl_jax.outputs import results
 
     rows = local_rows(sw.prog.sharding, sw.plan.n_padded)
     shard_path = out_dir / SHARD_DIR / f"process-{jax.process_index()}.npz"

@@ -1,6 +1,6 @@
 """The run loop's checkpoints: when to save, saving in the background, resuming.
 
-Every process saves and restores its own rows of the grid (:mod:`corerl_jax.checkpoint`).
+Every process saves and restores its own rows of the grid (:mod:`corerl_jax.runtime.checkpoint`).
 Under several processes the decisions that must be the same everywhere (save after this
 chunk, stop after it, which checkpoint to resume) are taken together: each process's
 vote is gathered (``multihost_utils.process_allgather``) and any save or stop vote wins,
@@ -22,7 +22,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from corerl_jax import checkpoint
+from corerl_jax.runtime import checkpoint
 from corerl_jax.sweep.plan import checkpoints_enabled
 
 MAX_STEPS = 8  # newest steps compared across processes when resuming
@@ -40,7 +40,7 @@ def agree(values) -> np.ndarray:
 
 
 def check_same_config(record: dict) -> None:
-    """:class:`~corerl_jax.checkpoint.ResumeError` unless every process has ``record``."""
+    """:class:`~corerl_jax.runtime.checkpoint.ResumeError` unless every process has ``record``."""
     if jax.process_count() == 1:
         return
     h = hashlib.sha256(json.dumps(record, sort_keys=True).encode()).digest()

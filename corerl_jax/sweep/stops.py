@@ -4,14 +4,14 @@ A stop asked while chunk ``c`` runs, or an output that could not be written (a f
 disk, a read-only file), ends the sweep at the next chunk boundary, after a checkpoint,
 so that ``--resume`` loses nothing (:func:`corerl_jax.sweep.runner.run_chunks`). The
 command line turns :class:`SweepInterruptedError` into exit status 128 + the signal and
-:class:`corerl_jax.checkpoint.DiskError` into 4, each in one line.
+:class:`corerl_jax.runtime.checkpoint.DiskError` into 4, each in one line.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from corerl_jax import checkpoint
+from corerl_jax.runtime import checkpoint
 from corerl_jax.sweep import saving
 
 
@@ -29,7 +29,7 @@ class SweepInterruptedError(RuntimeError):
 
 
 def as_disk_error(e: OSError, what: str = "an output", where: Path | None = None):
-    """``e`` as a one-line :class:`~corerl_jax.checkpoint.DiskError` naming its path
+    """``e`` as a one-line :class:`~corerl_jax.runtime.checkpoint.DiskError` naming its path
     (``where`` when ``e`` names none)."""
     if isinstance(e, checkpoint.DiskError):
         return e

@@ -4,7 +4,7 @@
 run per (axis point, variant, seed). Its params are the variant (λ or adaptive), the
 seed, the axis values and the whole config (``config.<section>.<field>``; TensorBoard's
 hparams). After each chunk every per-episode metric of results.csv is logged with
-``step = episode``; at the end the sweep's summary (:func:`corerl_jax.stats.cell_summary`:
+``step = episode``; at the end the sweep's summary (:func:`corerl_jax.outputs.stats.cell_summary`:
 final improvement with its 95 % interval, P(improvement), and the recommended λ of the
 run's axis point) as ``summary/<name>`` at the last episode's step. ``trackers.json`` in
 the output folder records, per backend, how many episodes were handed over and its run
@@ -279,7 +279,7 @@ class Trackers:
         self._save()
 
     def _save(self) -> None:
-        from corerl_jax import results
+        from corerl_jax.outputs import results
 
         states = {n: s for n, (s, _) in self.kept.items()}
         logged = {n: k for n, (_, k) in self.kept.items()}
@@ -309,7 +309,7 @@ class Trackers:
 
     def finish(self, records: list[dict]) -> None:
         """Log each run's cell summary and its point's recommended λ; close every run."""
-        from corerl_jax import stats
+        from corerl_jax.outputs import stats
 
         best = stats.recommend(records)
         summaries = []
