@@ -128,9 +128,9 @@ def tiny_reference(tmp_path_factory):
 def _full_disk(monkeypatch, name: str, after: int) -> dict:
     """Writes of ``name`` fail (ENOSPC, naming no file, as a write(2) does) from the
     ``after``-th on, while ``state["full"]``."""
-    from corerl_jax.outputs import results
+    from corerl_jax.runtime import atomic
 
-    original, state = results.atomic_write, {"calls": 0, "full": True}
+    original, state = atomic.atomic_write, {"calls": 0, "full": True}
 
     def atomic_write(path, write, **kw):
         if Path(path).name == name:
@@ -139,7 +139,7 @@ def _full_disk(monkeypatch, name: str, after: int) -> dict:
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return original(path, write, **kw)
 
-    monkeypatch.setattr(results, "atomic_write", atomic_write)
+    monkeypatch.setattr(atomic, "atomic_write", atomic_write)
     return state
 
 

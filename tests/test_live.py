@@ -91,7 +91,7 @@ def test_results_csv_after_each_chunk_holds_the_finished_episodes_rows(tmp_path,
         if c == 0:  # the figures of a running sweep: its first two episodes
             from corerl_jax.outputs import plot
 
-            assert live.running_note(tmp_path).startswith("sweep running: 2 of 7")
+            assert plot.running_note(tmp_path).startswith("sweep running: 2 of 7")
             assert all(p.stat().st_size > 0 for p in plot.plot_dir(tmp_path, smooth=1))
     assert (tmp_path / "results.csv").read_text() == "".join(final)  # episode 7 cut off
     assert progress["eta_seconds"] == 0
@@ -137,7 +137,9 @@ def test_progress_json_counts_only_the_episodes_results_csv_holds(tmp_path, monk
         progress = json.loads((tmp_path / "progress.json").read_text())
         assert progress["chunks_done"] == c + 1
         assert progress["episodes_done"] * sw.plan.n_runs == rows == 2 * sw.plan.n_runs, c
-    assert live.running_note(tmp_path).startswith("sweep running: 2 of 7")
+    from corerl_jax.outputs import plot
+
+    assert plot.running_note(tmp_path).startswith("sweep running: 2 of 7")
 
 
 def _tb_scalars(path, tag):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
@@ -44,6 +45,12 @@ class ReplayBuffer:
     def capacity(self) -> int:
         """Number of slots, the leading axis of ``data`` (a static int)."""
         return self.data.reward.shape[0]
+
+    def filled_part(self) -> ReplayBuffer:
+        """A sweep's host copy (leaves ``[G, capacity, ...]``) cut to the slots any run has
+        filled: what a checkpoint saves, as the rest are zeros (it pads them back)."""
+        n = int(np.max(self.size)) if np.size(self.size) else 0
+        return self.replace(data=jax.tree.map(lambda a: a[:, :n], self.data))
 
 
 def init(example: Transition, capacity: int) -> ReplayBuffer:

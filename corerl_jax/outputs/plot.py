@@ -16,6 +16,7 @@ Agg canvas directly (no pyplot, no display, no global backend switch).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -384,6 +385,23 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None,
     return paths
 
 
+def running_note(results_dir: str | Path) -> str | None:
+    """``"sweep running: ..."`` for a sweep without its meta.json yet (None when finished).
+
+    A running sweep rewrites results.csv after its chunks (:mod:`corerl_jax.sweep.live`):
+    its figures show the episodes finished so far.
+    """
+    results_dir = Path(results_dir)
+    if (results_dir / "meta.json").is_file() or not (results_dir / "progress.json").is_file():
+        return None
+    try:
+        p = json.loads((results_dir / "progress.json").read_text())
+        return (f"sweep running: {p['episodes_done']} of {p['episodes']} episodes in"
+                f" results.csv; the figures show those")
+    except (OSError, ValueError, KeyError):
+        return "sweep running: the figures show the episodes in results.csv so far"
+
+
 def main(argv: Sequence[str] | None = None) -> list[Path]:
     """CLI ``python -m corerl_jax.outputs.plot DIR``: redraw a sweep's figures; returns paths."""
     parser = argparse.ArgumentParser(
@@ -402,8 +420,6 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     parser.add_argument("--no-stability", action="store_true",
                         help="skip stability.png (paper Fig. 4, cartpole only)")
     args = parser.parse_args(argv)
-    from corerl_jax.sweep.live import running_note
-
     note = running_note(args.results_dir)
     if note:
         print(note)

@@ -18,17 +18,17 @@ Summaries of the table are in :mod:`corerl_jax.outputs.stats`.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from corerl_jax.runtime import atomic
 
 REQUIRED_COLUMNS: tuple[str, ...] = (
     "algo",
@@ -56,13 +56,11 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "RESULTS_FILENAME",
     "STRING_COLUMNS",
-    "atomic_write",
     "axis_columns",
     "columns_as_arrays",
     "exclude_diverged",
     "final_window",
     "format_number",
-    "fsync_dir",
     "read_csv",
     "variant_order",
     "write_csv",
@@ -150,7 +148,7 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Sequence]) -> Path:
     """
     path = Path(path)
     lines = csv_lines(columns, where=f"write_csv({path})")
-    return atomic_write(path, lambda f: f.writelines(lines))
+    return atomic.atomic_write(path, lambda f: f.writelines(lines))
 
 
 def csv_lines(columns: Mapping[str, Sequence], where: str = "csv_lines") -> list[str]:
@@ -189,49 +187,6 @@ def csv_lines(columns: Mapping[str, Sequence], where: str = "csv_lines") -> list
     for row in range(n_rows):
         writer.writerow([cell(name, row) for name in names])
     return [line + "\n" for line in buf.getvalue().split("\n")[:-1]]
-
-
-def atomic_write(path: str | os.PathLike, write, *, binary: bool = False) -> Path:
-    """Call ``write(f)`` on a temporary file beside ``path``, fsync it, rename it over.
-
-    A reader never sees a partial file; if ``write`` fails, the previous ``path`` (if
-    any) is untouched and the temporary file is removed. ``binary`` opens it as bytes.
-    """
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    directory.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        mode_flags = {"mode": "wb"} if binary else {"mode": "w", "newline": "",
-                                                    "encoding": "utf-8"}
-        with os.fdopen(fd, **mode_flags) as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        # mkstemp creates the file 0600; give it the mode an ordinary open() would.
-        try:
-            mode = path.stat().st_mode & 0o777
-        except FileNotFoundError:
-            mode = 0o644
-        os.chmod(tmp_name, mode)
-        os.replace(tmp_name, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp_name)
-        raise
-    fsync_dir(directory)  # make the rename itself durable
-    return path
-
-
-def fsync_dir(path: str | os.PathLike) -> None:
-    """fsync a directory, so that a rename into it survives a crash (best effort: not
-    every platform can open a directory)."""
-    with contextlib.suppress(OSError):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
 
 
 # --------------------------------------------------------------------------- reading
@@ -411,3 +366,16 @@ def format_number(x: Any) -> str:
     if a >= 1:
         return f"{x:.2f}"
     return f"{x:.3f}"
+
+
+def __getattr__(name: str):
+    """``atomic_write`` and ``fsync_dir`` moved to :mod:`corerl_jax.runtime.atomic`: the
+    names still resolve here for one release, with a DeprecationWarning."""
+    if name in atomic.__all__:
+        import warnings
+
+        warnings.warn(f"corerl_jax.outputs.results.{name} moved to corerl_jax.runtime.atomic"
+                      f".{name}; import it from there (the old name goes in the next release)",
+                      DeprecationWarning, stacklevel=2)
+        return getattr(atomic, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -421,7 +421,7 @@ def write_summary(path, records: Sequence[Mapping[str, Any]]):
     """
     import csv
 
-    from corerl_jax.outputs.results import atomic_write
+    from corerl_jax.runtime import atomic
 
     names = summary_columns(records)
 
@@ -437,7 +437,7 @@ def write_summary(path, records: Sequence[Mapping[str, Any]]):
         for r in records:
             w.writerow([cell(r[n]) for n in names])
 
-    return atomic_write(path, write)
+    return atomic.atomic_write(path, write)
 
 
 def summary_markdown(summary: Sequence[Mapping[str, Any]]) -> str:

@@ -4,6 +4,7 @@
   by the content of everything tracing read (the user's own code included);
 * :mod:`.compile_cache`: XLA's persistent compilation cache, scoped to a call;
 * :mod:`.checkpoint`: the learner state and the results so far, digested on disk;
+* :mod:`.atomic`: file writes a reader never sees half done;
 * :mod:`.hostdevices`: one XLA CPU device per core, set before jax starts;
 * :mod:`.cpu_lowering`: the stable name of the XLA:CPU lowering the benchmarks compare.
 

@@ -37,7 +37,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from corerl_jax.outputs.results import fsync_dir
+from corerl_jax.runtime.atomic import fsync_dir
 
 DIRNAME = "checkpoints"
 FORMAT = 2
@@ -117,20 +117,15 @@ def local_rows(x) -> np.ndarray:
 
 
 def _is_buffer(x) -> bool:
-    from corerl_jax.learners import replay
-
-    return isinstance(x, replay.ReplayBuffer)
+    """A node that saves only a part of itself: it has ``filled_part()`` (a replay buffer)."""
+    return callable(getattr(type(x), "filled_part", None))
 
 
 def _filled(tree):
-    """``tree`` with each replay buffer cut to its filled slots (the rest are zeros)."""
-    def cut(x):
-        if not _is_buffer(x):
-            return x
-        n = int(np.max(x.size)) if np.size(x.size) else 0
-        return x.replace(data=jax.tree.map(lambda a: a[:, :n], x.data))
-
-    return jax.tree.map(cut, tree, is_leaf=_is_buffer)
+    """``tree`` with each such node as its ``filled_part()``: a leading part of each leaf
+    along its axis 1, the rest zeros by construction (:func:`load_step` pads them back)."""
+    return jax.tree.map(lambda x: x.filled_part() if _is_buffer(x) else x, tree,
+                        is_leaf=_is_buffer)
 
 
 def named_arrays(host_state, metrics: dict) -> list[tuple[str, np.ndarray, tuple]]:

@@ -1,8 +1,8 @@
 """The robust certificate of a sweep config's own env and prior (``--config``).
 
 ``python -m corerl_jax.stability --config CONFIG --method robust --lams 2,4,16 --json``
-builds the env and prior exactly as the sweep does (``sweep.make_env`` /
-``sweep.make_prior``: registered names or import paths), reads the prior as a linear
+builds the env and prior exactly as the sweep does (``extend.make_env`` /
+``extend.make_prior``: registered names or import paths), reads the prior as a linear
 state-feedback law (``priors.feedback``), takes the plant family from the model error it
 was designed with (``prior.options``' ``model_error`` / ``mass_error`` / ``length_error``,
 with the factory's default, or the prior's own ``LinearFeedback.model_error``), and runs
@@ -48,11 +48,11 @@ def load_system(config) -> tuple[Any, Any, SimSystem]:
     """``(cfg, prior, SimSystem)`` of a config (a path or a ``config.Config``); refusals
     are ``ValueError`` subclasses with one line (``ConfigError`` for the config itself)."""
     from corerl_jax import config as config_lib
-    from corerl_jax import sweep
+    from corerl_jax import extend
 
     cfg = config_lib.load(config) if not isinstance(config, config_lib.Config) else config
-    env = sweep.make_env(cfg)
-    prior = sweep.make_prior(cfg, env)
+    env = extend.make_env(cfg.env.name, cfg.env.params)
+    prior = extend.make_prior(cfg.env.name, env, cfg.prior.kind, cfg.prior.options)
     fb = feedback_lib.linear_feedback(prior)
     mass, length = design_model_error(cfg.prior.kind, cfg.prior.options, fb)
     return cfg, prior, sim_system(env, fb, mass_error=mass, length_error=length)

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from corerl_jax.outputs import results
+from corerl_jax.runtime import atomic
 from corerl_jax.sweep.rows import result_columns
 
 PROGRESS_FILE = "progress.json"
@@ -56,23 +57,6 @@ def new_metrics(sw, gathered: dict, e0: int, e1: int) -> dict:
     div = np.maximum.accumulate(np.nan_to_num(gathered["diverged"][: plan.n_runs, :e1]), axis=1)
     out["diverged"] = div[:, e0:e1].reshape(n_cells, seeds, e1 - e0)
     return out
-
-
-def running_note(results_dir: str | Path) -> str | None:
-    """``"sweep running: ..."`` for a sweep without its meta.json yet (None when finished).
-
-    A running sweep rewrites results.csv after its chunks (:mod:`corerl_jax.sweep.live`):
-    its figures show the episodes finished so far.
-    """
-    results_dir = Path(results_dir)
-    if (results_dir / "meta.json").is_file() or not (results_dir / "progress.json").is_file():
-        return None
-    try:
-        p = json.loads((results_dir / "progress.json").read_text())
-        return (f"sweep running: {p['episodes_done']} of {p['episodes']} episodes in"
-                f" results.csv; the figures show those")
-    except (OSError, ValueError, KeyError):
-        return "sweep running: the figures show the episodes in results.csv so far"
 
 
 class Relay:
@@ -194,7 +178,7 @@ class LiveOutputs:
         lines = [self.header or "", *(ln for run in self.lines for ln in run)]
         path = self.out_dir / results.RESULTS_FILENAME
         with writing(path, "the live results"):
-            results.atomic_write(path, lambda f: f.writelines(lines))
+            atomic.atomic_write(path, lambda f: f.writelines(lines))
         self.write_seconds = time.perf_counter() - t
         self.written = self.done
         return path
@@ -217,7 +201,7 @@ class LiveOutputs:
         }
         text = json.dumps(record, indent=1)
         with writing(self.out_dir / PROGRESS_FILE, "the progress"):
-            return results.atomic_write(self.out_dir / PROGRESS_FILE, lambda f: f.write(text))
+            return atomic.atomic_write(self.out_dir / PROGRESS_FILE, lambda f: f.write(text))
 
     def close(self, status: str = "KILLED", wait: bool = True) -> None:
         """The sweep stopped early: results.csv with every row so far; the trackers' runs

@@ -36,7 +36,7 @@ STUDY_PATTERNS = ("mlflow.db-*",  # SQLite's journal beside mlflow.db
                   # the figures (plot.plot_dir, plot_axes)
                   "improvement*.png", "lambda_tradeoff*.png", "lambda.png",
                   "variance_scaling.png", "stability.png", "axis_*.png", "heatmap_*.png",
-                  # an atomic write cut short (results.atomic_write's temporary file)
+                  # an atomic write cut short (atomic.atomic_write's temporary file)
                   *(f".{name}.*.tmp" for name in STUDY_FILES))
 
 

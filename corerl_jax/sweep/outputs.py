@@ -92,13 +92,14 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     Returns the paths written.
     """
     from corerl_jax.outputs import results
+    from corerl_jax.runtime import atomic
 
     out_dir.mkdir(parents=True, exist_ok=True)
     results.write_csv(out_dir / "results.csv", result_columns(out))
     config_text = json.dumps(config_lib.to_dict(out.cfg), indent=2)
     meta_text = json.dumps(meta(out, argv), indent=2, default=_plain)
-    results.atomic_write(out_dir / "config.json", lambda f: f.write(config_text))
-    probes = results.atomic_write(out_dir / "probes.npz", lambda f: np.savez_compressed(
+    atomic.atomic_write(out_dir / "config.json", lambda f: f.write(config_text))
+    probes = atomic.atomic_write(out_dir / "probes.npz", lambda f: np.savez_compressed(
         f, probe_u_mix=out.metrics["probe_u_mix"], probe_states=out.probe_states,
         variants=np.array([v.label for _ in out.points for v in out.variants]),
         lam=np.array([v.lam for _ in out.points for v in out.variants]),
@@ -118,5 +119,5 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
 
         paths += plot.plot_dir(out_dir)
     # last: a meta.json marks a finished sweep (corerl_jax.load; the live files before it)
-    results.atomic_write(out_dir / "meta.json", lambda f: f.write(meta_text))
+    atomic.atomic_write(out_dir / "meta.json", lambda f: f.write(meta_text))
     return paths

@@ -465,13 +465,13 @@ def gather_processes(sw: Prepared, gathered: dict, out_dir: Path) -> bool:
     """
     from jax.experimental import multihost_utils
 
-    from corerl_jax.outputs import results
+    from corerl_jax.runtime import atomic
 
     rows = local_rows(sw.prog.sharding, sw.plan.n_padded)
     shard_path = out_dir / SHARD_DIR / f"process-{jax.process_index()}.npz"
     try:  # the final checkpoint is written: --resume redoes this
         shard_path.parent.mkdir(parents=True, exist_ok=True)
-        results.atomic_write(shard_path, lambda f: np.savez(
+        atomic.atomic_write(shard_path, lambda f: np.savez(
             f, rows=rows, **{k: v[rows] for k, v in gathered.items()}), binary=True)
     except OSError as e:
         raise as_disk_error(e, "this process's rows", shard_path) from None

@@ -279,7 +279,7 @@ class Trackers:
         self._save()
 
     def _save(self) -> None:
-        from corerl_jax.outputs import results
+        from corerl_jax.runtime import atomic
 
         states = {n: s for n, (s, _) in self.kept.items()}
         logged = {n: k for n, (_, k) in self.kept.items()}
@@ -287,7 +287,7 @@ class Trackers:
             if ch.state is not None:  # not opened (yet): a resume opens it anew
                 states[name], logged[name] = ch.state, ch.logged
         text = json.dumps({"logged": logged, "backends": states})
-        results.atomic_write(self.out_dir / STATE_FILE, lambda f: f.write(text))
+        atomic.atomic_write(self.out_dir / STATE_FILE, lambda f: f.write(text))
 
     def log_episodes(self, metrics: dict[str, np.ndarray], first_episode: int) -> None:
         """Log episodes ``first_episode..`` of ``metrics`` (``[K * V, S, n]``) that each
