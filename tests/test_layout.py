@@ -226,3 +226,14 @@ def test_envs_jax_imports_nothing_of_corerl_jax():
     upward = {m: sorted(d for d in deps if d.startswith("corerl_jax"))
               for m, deps in graph.items() if m.startswith("envs_jax")}
     assert {m: d for m, d in upward.items() if d} == {}
+
+
+def test_docs_layout_table_names_every_room_of_corerl_jax_and_the_lambda_schedule():
+    table = (ROOT / "docs/sweep.md").read_text().split("## Layout of the code", 1)[1]
+    table = table.split("\n## ", 1)[0]
+    top = ROOT / "corerl_jax"
+    rooms = [f"corerl_jax/{p.name}/" for p in sorted(top.iterdir())
+             if (p / "__init__.py").is_file()]
+    rooms += [f"{p.name}`" for p in sorted(top.glob("*.py"))]
+    assert [r for r in rooms if r not in table] == []
+    assert "`step_lambda`" in table  # the one entry point of the λ schedule
