@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 import corerl_jax
-from corerl_jax import cli, configs, program_cache
+from corerl_jax import cli, configs
 from corerl_jax import config as config_lib
 from corerl_jax.config import ConfigError
+from corerl_jax.runtime import program_cache
 
 ROOT = Path(__file__).resolve().parents[1]
 YAML_NAMES = sorted(p.stem for p in (ROOT / "configs").glob("*.yaml"))

@@ -19,12 +19,13 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from corerl_jax import fields, replay
+from corerl_jax import fields
 from corerl_jax.learners import episode as episode_lib
+from corerl_jax.learners import replay
+from corerl_jax.learners.networks import Actor, Critic
+from corerl_jax.learners.noise import ou_step
 from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
 from corerl_jax.mixing import MOVED_TO_MIXING, Mixing, mix, next_episode_lambda, step_lambda
-from corerl_jax.networks import Actor, Critic
-from corerl_jax.noise import ou_step
 from envs_jax.base import PureEnv
 
 Prior = Callable[[jax.Array], jax.Array]
@@ -150,7 +151,7 @@ class DDPG:
         return replay.nbytes(self.example_transition(), self.config.buffer_size)
 
     def example_transition(self) -> replay.Transition:
-        """A zero one-step :class:`~corerl_jax.replay.Transition` that shapes the buffer."""
+        """A zero one-step :class:`~.replay.Transition` that shapes the buffer."""
         obs = jnp.zeros(self.env.observation_size, jnp.float32)
         act = jnp.zeros(self.env.action_size, jnp.float32)
         zero = jnp.zeros((), jnp.float32)

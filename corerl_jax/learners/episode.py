@@ -10,8 +10,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from corerl_jax import episode_stats, program_cache
+from corerl_jax.learners import episode_stats
 from corerl_jax.mixing import mix
+from corerl_jax.runtime import program_cache
 
 # Per-episode metrics every learner reports first, in this order ...
 HEAD_METRICS = ("episode_return", "prior_return", "improvement", "lam_mean", "td_abs_mean",

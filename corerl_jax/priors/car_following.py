@@ -113,7 +113,7 @@ def make_car_prior(kind: str, **options) -> BangBangPrior | PDPrior:
 
 def evaluate_prior(env, prior, keys: jax.Array) -> dict[str, jax.Array]:
     """The prior alone on episodes drawn by ``keys [E, 2]``: per-episode metrics ``[E]``."""
-    from corerl_jax import episode_stats
+    from corerl_jax.learners import episode_stats
     from corerl_jax.learners.rollout import prior_rollout  # the learners' baseline rollout
 
     low = jnp.asarray(env.action_low, jnp.float32)

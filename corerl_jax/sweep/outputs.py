@@ -21,9 +21,9 @@ OUTPUT_FILES = outdir.STUDY_FILES  # what a study owns in its folder: one list
 
 
 def summary_records(out: SweepOutput) -> list[dict]:
-    """:func:`corerl_jax.stats.cell_summary` of ``out``, computed once (bootstraps)."""
+    """:func:`corerl_jax.outputs.stats.cell_summary` of ``out``, computed once (bootstraps)."""
     if getattr(out, "_summary", None) is None:
-        from corerl_jax import stats
+        from corerl_jax.outputs import stats
 
         out._summary = stats.cell_summary(result_columns(out))
     return out._summary
@@ -90,21 +90,22 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     Diverged runs are left out of the summary and figures; with every run diverged, the
     figures are skipped. Returns the paths written.
     """
-    from corerl_jax import results
+    from corerl_jax.outputs import results
+    from corerl_jax.runtime import atomic
 
     out_dir.mkdir(parents=True, exist_ok=True)
     results.write_csv(out_dir / "results.csv", result_columns(out))
     config_text = json.dumps(config_lib.to_dict(out.cfg), indent=2)
     meta_text = json.dumps(meta(out, argv), indent=2, default=_plain)
-    results.atomic_write(out_dir / "config.json", lambda f: f.write(config_text))
-    probes = results.atomic_write(out_dir / "probes.npz", lambda f: np.savez_compressed(
+    atomic.atomic_write(out_dir / "config.json", lambda f: f.write(config_text))
+    probes = atomic.atomic_write(out_dir / "probes.npz", lambda f: np.savez_compressed(
         f, probe_u_mix=out.metrics["probe_u_mix"], probe_states=out.probe_states,
         variants=np.array([v.label for _ in out.points for v in out.variants]),
         lam=np.array([v.lam for _ in out.points for v in out.variants]),
         **{k: np.array([p[k] for p in out.points for _ in out.variants])
            for k in out.points[0]}), binary=True)
     paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json", probes]
-    from corerl_jax import stats
+    from corerl_jax.outputs import stats
 
     records = summary_records(out)
     paths.append(stats.write_summary(out_dir / stats.SUMMARY_FILENAME, records))
@@ -113,9 +114,9 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     from corerl_jax.sweep import divergence
 
     if figures and not divergence.all_diverged(out.metrics):  # else nothing to draw
-        from corerl_jax import plot
+        from corerl_jax.outputs import plot
 
         paths += plot.plot_dir(out_dir)
     # last: a meta.json marks a finished sweep (corerl_jax.load; the live files before it)
-    results.atomic_write(out_dir / "meta.json", lambda f: f.write(meta_text))
+    atomic.atomic_write(out_dir / "meta.json", lambda f: f.write(meta_text))
     return paths

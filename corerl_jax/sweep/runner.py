@@ -12,10 +12,10 @@ import jax
 import numpy as np
 from jax.sharding import NamedSharding
 
-from corerl_jax import compile_cache as compile_cache_lib
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
 from corerl_jax.config import Config, ConfigError
+from corerl_jax.runtime import compile_cache as compile_cache_lib
 from corerl_jax.sweep import divergence, saving
 from corerl_jax.sweep.build import make_agent, make_env, make_prior, make_priors
 from corerl_jax.sweep.plan import Plan, check_memory, describe, disk_estimate, make_plan
@@ -106,7 +106,7 @@ def checkpoint_record(cfg: Config, plan: Plan, built: tuple | None = None) -> di
     c["sweep"].pop("log", None)  # trackers change no result: a resume may add or drop one
     record = {"config": c, "n_devices": plan.n_devices, "n_padded": plan.n_padded}
     if built is not None:
-        from corerl_jax import checkpoint
+        from corerl_jax.runtime import checkpoint
 
         record["code"] = checkpoint.code_record(cfg, *built)
     return record
@@ -368,7 +368,7 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
 def start_checkpoints(sw: Prepared, out_dir: Path | None, *, resume: bool, overwrite: bool,
                       log=print) -> list[int]:
     """Before compiling: the steps to resume from (``ResumeError``), old files removed, disk."""
-    from corerl_jax import checkpoint
+    from corerl_jax.runtime import checkpoint
     from corerl_jax.sweep import outdir
 
     if out_dir is None:
@@ -407,13 +407,13 @@ def gather_processes(sw: Prepared, gathered: dict, out_dir: Path) -> bool:
     """Write this process's rows; process 0 merges every shard and returns True."""
     from jax.experimental import multihost_utils
 
-    from corerl_jax import results
+    from corerl_jax.runtime import atomic
 
     rows = local_rows(sw.prog.sharding, sw.plan.n_padded)
     shard_path = out_dir / SHARD_DIR / f"process-{jax.process_index()}.npz"
     try:  # the final checkpoint is written: --resume redoes this
         shard_path.parent.mkdir(parents=True, exist_ok=True)
-        results.atomic_write(shard_path, lambda f: np.savez(
+        atomic.atomic_write(shard_path, lambda f: np.savez(
             f, rows=rows, **{k: v[rows] for k, v in gathered.items()}), binary=True)
     except OSError as e:
         raise as_disk_error(e, "this process's rows", shard_path) from None

@@ -16,7 +16,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from corerl_jax import checkpoint
+from corerl_jax.runtime import checkpoint
 from corerl_jax.sweep.plan import checkpoints_enabled
 
 MAX_STEPS = 8  # newest steps compared across processes when resuming
@@ -34,7 +34,7 @@ def agree(values) -> np.ndarray:
 
 
 def check_same_config(record: dict) -> None:
-    """:class:`~corerl_jax.checkpoint.ResumeError` unless every process has ``record``."""
+    """:class:`~corerl_jax.runtime.checkpoint.ResumeError` unless every process has ``record``."""
     if jax.process_count() == 1:
         return
     h = hashlib.sha256(json.dumps(record, sort_keys=True).encode()).digest()

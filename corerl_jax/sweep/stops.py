@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from corerl_jax import checkpoint
+from corerl_jax.runtime import checkpoint
 from corerl_jax.sweep import saving
 
 

@@ -256,7 +256,7 @@ class Trackers:
         self._save()
 
     def _save(self) -> None:
-        from corerl_jax import results
+        from corerl_jax.runtime import atomic
 
         states = {n: s for n, (s, _) in self.kept.items()}
         logged = {n: k for n, (_, k) in self.kept.items()}
@@ -264,7 +264,7 @@ class Trackers:
             if ch.state is not None:  # not opened (yet): a resume opens it anew
                 states[name], logged[name] = ch.state, ch.logged
         text = json.dumps({"logged": logged, "backends": states})
-        results.atomic_write(self.out_dir / STATE_FILE, lambda f: f.write(text))
+        atomic.atomic_write(self.out_dir / STATE_FILE, lambda f: f.write(text))
 
     def log_episodes(self, metrics: dict[str, np.ndarray], first_episode: int) -> None:
         """Log the episodes of ``metrics [K * V, S, n]`` that each backend has not had."""
@@ -285,7 +285,7 @@ class Trackers:
 
     def finish(self, records: list[dict]) -> None:
         """Log each run's cell summary and its point's recommended λ; close every run."""
-        from corerl_jax import stats
+        from corerl_jax.outputs import stats
 
         best = stats.recommend(records)
         summaries = []

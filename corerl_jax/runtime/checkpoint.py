@@ -37,7 +37,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from corerl_jax.results import fsync_dir
+from corerl_jax.runtime.atomic import fsync_dir
 
 DIRNAME = "checkpoints"
 FORMAT = 2
@@ -117,20 +117,15 @@ def local_rows(x) -> np.ndarray:
 
 
 def _is_buffer(x) -> bool:
-    from corerl_jax import replay
-
-    return isinstance(x, replay.ReplayBuffer)
+    """A node that saves only a part of itself: it has ``filled_part()`` (a replay buffer)."""
+    return callable(getattr(type(x), "filled_part", None))
 
 
 def _filled(tree):
-    """``tree`` with each replay buffer cut to its filled slots (the rest are zeros)."""
-    def cut(x):
-        if not _is_buffer(x):
-            return x
-        n = int(np.max(x.size)) if np.size(x.size) else 0
-        return x.replace(data=jax.tree.map(lambda a: a[:, :n], x.data))
-
-    return jax.tree.map(cut, tree, is_leaf=_is_buffer)
+    """``tree`` with each such node as its ``filled_part()``: a leading part of each leaf
+    along its axis 1, the rest zeros by construction (:func:`load_step` pads them back)."""
+    return jax.tree.map(lambda x: x.filled_part() if _is_buffer(x) else x, tree,
+                        is_leaf=_is_buffer)
 
 
 def named_arrays(host_state, metrics: dict) -> list[tuple[str, np.ndarray, tuple]]:
@@ -377,7 +372,7 @@ def check_same(saved: dict, current: dict, where: Path) -> None:
 def code_record(cfg, *built) -> dict[str, str]:
     """``{module: sha256}``: the code of what a sweep ``built`` (its env, learner and
     prior(s)) and of the modules its config names by import path, as
-    :func:`corerl_jax.fingerprint.code_digests` reads it: every module of the user's own
+    :func:`corerl_jax.runtime.fingerprint.code_digests` reads it: every module of the user's own
     code they reach, each installed package besides the traced libraries, and
     ``corerl_jax`` and ``envs_jax`` themselves. A resume compares it: a parameter default
     edited in the env's module, or the learner's update changed by an upgrade of
@@ -387,7 +382,7 @@ def code_record(cfg, *built) -> dict[str, str]:
     import sys
 
     import envs_jax
-    from corerl_jax import fingerprint
+    from corerl_jax.runtime import fingerprint
 
     named = [sys.modules.get(path.partition(":")[0]) for path in (cfg.env.name, cfg.prior.kind)
              if envs_jax.is_import_path(path)]
