@@ -83,8 +83,12 @@ def test_python_m_corerl_jax_plot_still_draws_the_figures(tmp_path):
 
 
 def _repository_texts():
-    for path in sorted(ROOT.rglob("*")):
-        parts = path.relative_to(ROOT).parts
+    """The repository's own text files: what git tracks or would track (not an install's
+    ``*.egg-info``, a built ``site/`` or other ignored output)."""
+    listed = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+                            cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    for rel in sorted(set(listed.splitlines())):
+        path, parts = ROOT / rel, Path(rel).parts
         if (path.suffix in {".py", ".md", ".ipynb", ".yaml", ".toml", ".txt", ".sh"}
                 and path.is_file() and path not in THE_HOOK
                 and not any(p.startswith(".") or p in SKIP_DIRS for p in parts[:-1])):
