@@ -132,7 +132,7 @@ def run_study(cfg, compile_cache: bool = False) -> dict:
     return {
         "device": f"{jax.devices()[0].platform} ({jax.devices()[0].device_kind})",
         "runs": plan.n_runs, "episodes": cfg.sweep.episodes, "chunk_episodes": chunk,
-        "variants": [v.label for v in out.variants],
+        "variants": [v.name for v in out.variants],
         "setup_s": out.setup_seconds, "compile_s": out.compile_seconds,
         "run_s": out.run_seconds, "wall_s": wall, "env_steps": out.env_steps,
         "steps_per_s": out.env_steps / max(out.run_seconds, 1e-9),

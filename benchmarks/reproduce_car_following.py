@@ -47,6 +47,7 @@ from reproduce_cartpole_ddpg import answers, paper_grid, write_report
 from corerl_jax import config as config_lib
 from corerl_jax import plot, plot_style, results, stats
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.variants import Variant, split
 
 PAPER_LAMS = (0.0, 1.0, 2.0, 5.0, 10.0, 15.0)
 PAPER_BEST_LAM = 5.0
@@ -141,7 +142,7 @@ def zero_action_baseline(cfg, lams, n_episodes: int = 500) -> dict[float, float]
 
 
 def _label(r: dict) -> str:
-    return f"λ={r['lam']:g}" if r["lam_mode"] == "fixed" else "adaptive"
+    return f"λ={r['lam']:g}" if Variant.from_record(r).is_fixed else str(r["variant"])
 
 
 def car_table(car: list[dict]) -> str:
@@ -171,8 +172,7 @@ def car_table(car: list[dict]) -> str:
 def car_answers(summary: list[dict], car: list[dict],
                 zero: dict[float, float] | None = None) -> list[str]:
     """The car-specific questions (the paper's λ ≈ 5, safety, fuel), from the results."""
-    fixed = [r for r in summary if r["lam_mode"] == "fixed"]
-    adaptive = [r for r in summary if r["lam_mode"] == "adaptive"]
+    fixed, adaptive = split(summary)
     finals = np.array([r["final_mean_improvement"] for r in fixed])
     lams = [r["lam"] for r in fixed]
     order = np.argsort(-finals, kind="stable")
@@ -188,8 +188,7 @@ def car_answers(summary: list[dict], car: list[dict],
             f" ({_fmt(finals[i])} ± {_fmt(fixed[i]['final_std_across_seeds'])});"
             f" the best fixed λ is {lams[best]:g} ({_fmt(finals[best])}). Fixed λ by final"
             " improvement: " + " > ".join(f"{lams[j]:g}" for j in order) + ".")
-    if adaptive:
-        a = adaptive[0]
+    for a in adaptive:
         worse = [f"{lams[j]:g}" for j in range(len(fixed))
                  if finals[j] < a["final_mean_improvement"]]
         lines.append(
@@ -209,7 +208,7 @@ def car_answers(summary: list[dict], car: list[dict],
         + ". Variants whose final improvement is below their first episodes': "
         + (", ".join(_label(r) for r, g in gains if g < 0) or "none") + ".")
     if zero:
-        fixed_car = [r for r in car if r["lam_mode"] == "fixed" and r["lam"] in zero]
+        fixed_car = [r for r in split(car)[0] if r["lam"] in zero]
         above = [_label(r) for r in fixed_car if r["final_improvement"] > zero[r["lam"]]]
         lines.append(
             "**Against an actor that outputs 0.** With u_rl = 0 the executed action is"
@@ -335,8 +334,7 @@ def section(cfg, meta: dict, cols: dict, tag: str, data_text: str,
     """The report's part for one sweep; ``meta`` is the sweep's ``meta.json``."""
     summary = stats.summarize(cols)
     car = car_summary(cols)
-    zero = zero_action_baseline(cfg, [r["lam"] for r in summary if r["lam_mode"] == "fixed"
-                                      and r["lam"] > 0])
+    zero = zero_action_baseline(cfg, [r["lam"] for r in split(summary)[0] if r["lam"] > 0])
     d, s, m = getattr(cfg, cfg.algo), cfg.sweep, cfg.mixing
     n_runs = len(summary) * s.seeds
     if cfg.algo == "ddpg":

@@ -31,6 +31,7 @@ import numpy as np
 from corerl_jax import config as config_lib
 from corerl_jax import results, stats
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.variants import split
 
 PAPER_LAMS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0)
 DISCUSSION_MARKER = "<!-- hand-written discussion below: kept when this report is regenerated -->"
@@ -56,10 +57,15 @@ def _fmt(x: float) -> str:
     return results.format_number(x)
 
 
+def _name(a: dict) -> str:
+    """A variant's name at the start of a sentence (``Adaptive``)."""
+    name = str(a["variant"])
+    return name[:1].upper() + name[1:]
+
+
 def answers(summary: list[dict]) -> list[str]:
     """The report's questions, answered from the summary rows."""
-    fixed = [r for r in summary if r["lam_mode"] == "fixed"]
-    adaptive = [r for r in summary if r["lam_mode"] == "adaptive"]
+    fixed, adaptive = split(summary)
     lines = []
     stds = [r["all_episode_std"] for r in fixed]
     lams = [r["lam"] for r in fixed]
@@ -89,11 +95,10 @@ def answers(summary: list[dict]) -> list[str]:
         + ", ".join(f"{_fmt(f)} (λ={lam:g})" for lam, f in zip(lams, finals, strict=True))
         + "."
     )
-    if adaptive:
-        a = adaptive[0]
+    for a in adaptive:
         rank = 1 + int(np.sum(finals > a["final_mean_improvement"]))
         lines.append(
-            f"**Is adaptive λ among the best?** Adaptive (λ_max = {a['lam_max']:g}) reaches"
+            f"**Is adaptive λ among the best?** {_name(a)} (λ_max = {a['lam_max']:g}) reaches"
             f" {_fmt(a['final_mean_improvement'])} ± {_fmt(a['final_std_across_seeds'])}"
             f" (mean λ used {_fmt(a['lam_mean'])}), rank {rank} of {len(fixed) + 1} variants;"
             f" its all-episode std is {_fmt(a['all_episode_std'])}."
@@ -102,7 +107,7 @@ def answers(summary: list[dict]) -> list[str]:
     lines.append(
         "**Which variants end above the prior?** "
         + (", ".join(beats) if beats else "none of the fixed λ")
-        + (" and adaptive" if adaptive and adaptive[0]["final_mean_improvement"] > 0 else "")
+        + "".join(f" and {a['variant']}" for a in adaptive if a["final_mean_improvement"] > 0)
         + "."
     )
     if "mean_max_abs_theta" in fixed[0]:

@@ -35,6 +35,7 @@ from corerl_jax import config as config_lib
 from corerl_jax import plot_axes, results, stats
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.results import format_number as fmt
+from corerl_jax.variants import adaptive_rows, split
 
 CONFIG = "configs/cartpole_ddpg_cpu.yaml"
 KEY = "prior.model_error"
@@ -70,7 +71,7 @@ def adaptive_lambda(cols: dict, errors) -> dict[float, float]:
     late = c["episode"] >= n_ep - results.final_window(n_ep, FINAL)
     out = {}
     for e in errors:
-        m = late & (c["lam_mode"] == "adaptive") & np.isclose(c[KEY].astype(float), e)
+        m = late & adaptive_rows(c) & np.isclose(c[KEY].astype(float), e)
         out[e] = float(np.nanmean(c["lam_mean"][m])) if m.any() else float("nan")
     return out
 
@@ -92,7 +93,7 @@ def answers(records, alone, lam_ad) -> list[str]:
         if best is None:
             continue
         b = cell[best["variant"]]
-        ad = cell.get("adaptive")
+        ad = next(iter(split(by[e])[1]), None)  # the study's one adaptive variant
         beats = b["final_mean_low"] > 0
         helps.append((e, beats, b))
         best_lams.append((e, best["lam"]))
@@ -140,7 +141,7 @@ def answers(records, alone, lam_ad) -> list[str]:
     out.append("")
     worst, best_e = max(lam_ad), min(lam_ad)
     behind = [e for e, _, b in helps
-              if (ad := next((r for r in by[e] if r["variant"] == "adaptive"), None))
+              if (ad := next(iter(split(by[e])[1]), None))
               and ad["final_mean_high"] < b["final_mean_low"]]
     out.append("**3. What does adaptive λ do when the prior is bad?** Its late mean λ by model"
                " error: " + ", ".join(f"{fmt(e)} → {fmt(lam_ad[e])}" for e in sorted(lam_ad))

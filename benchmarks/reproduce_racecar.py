@@ -41,6 +41,7 @@ from reproduce_cartpole_ddpg import write_report
 
 from corerl_jax import config as config_lib
 from corerl_jax import results, stats
+from corerl_jax.variants import Variant, split
 
 FINAL_FRACTION = 0.2  # the final window: the last 20% of each run's episodes
 PREFIX = "racecar_"
@@ -69,7 +70,7 @@ def _nanstd(x) -> float:
 
 
 def _label(info: dict) -> str:
-    return f"λ={info['lam']:g}" if info["lam_mode"] == "fixed" else "adaptive"
+    return f"λ={info['lam']:g}" if Variant.from_record(info).is_fixed else str(info["variant"])
 
 
 def lap_summary(cols: dict, final_fraction: float = FINAL_FRACTION) -> list[dict]:
@@ -190,11 +191,9 @@ def answers(laps: list[dict], summary: list[dict], cols: dict,
             + (f"; faster than the prior: {', '.join(faster)}." if faster
                else "; no variant's final laps are faster than the prior's on average.")
         )
-        ad = [r for r in with_lap if r["lam_mode"] == "adaptive"]
-        if ad:
-            a = ad[0]
+        for a in split(with_lap)[1]:
             rank = 1 + sum(r["final_lap_gain"] > a["final_lap_gain"] for r in with_lap)
-            in_a = (c["lam_mode"] == "adaptive") & (c["episode"] >= warmup_episodes)
+            in_a = (c["variant"] == a["variant"]) & (c["episode"] >= warmup_episodes)
             lines.append(
                 f"**Is adaptive λ best (the paper's finding)?** Adaptive ranks {rank} of"
                 f" {len(with_lap)} variants with laps by final lap gain"
@@ -214,7 +213,7 @@ def answers(laps: list[dict], summary: list[dict], cols: dict,
     else:
         lines.append("**Lap-time improvement over the prior:** no variant completes a lap in"
                      " its final episodes, so none is measurable.")
-    fixed = [r for r in summary if r["lam_mode"] == "fixed"]
+    fixed = split(summary)[0]
     stds = [r["all_episode_std"] for r in fixed]
     n_drops = sum(b <= a for a, b in itertools.pairwise(stds))
     lines.append(
@@ -257,7 +256,7 @@ def plot_laps(cols: dict, path: Path) -> Path:
         done = np.array([np.mean(np.isfinite(c["lap_time"][in_v & (c["episode"] == e)]))
                          for e in eps])
         g = np.array([_nanmean(gain[in_v & (c["episode"] == e)]) for e in eps])
-        style = ({"color": "#d62728", "linestyle": "--"} if info["lam_mode"] == "adaptive"
+        style = ({"color": "#d62728", "linestyle": "--"} if Variant.from_record(info).is_adaptive
                  else {"color": colors[i % len(colors)]})
         window = max(1, min(5, len(eps) // 10))
         ax_done.plot(eps, moving_average(done, window), label=_label(info), **style)

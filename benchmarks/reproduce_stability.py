@@ -31,6 +31,7 @@ import numpy as np
 from corerl_jax import config as config_lib
 from corerl_jax import results, stability, variance
 from corerl_jax import sweep as sweep_lib
+from corerl_jax.variants import fixed_rows
 
 EXTRA_LAMS = (10.0, 12.0)  # certified by the robust method but not in the paper's grid
 
@@ -247,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
     if set(cols["env"]) != {"cartpole"}:
         print(f"error: {run_dir} is not a cartpole sweep", file=sys.stderr)
         return 2
-    lams = sorted({float(x) for x in cols["lam"][cols["lam_mode"] == "fixed"]})
+    lams = sorted({float(x) for x in cols["lam"][fixed_rows(cols)]})
     res = stability.cartpole_stability(lams)
     args.report.mkdir(parents=True, exist_ok=True)
     stability.plot_stability(cols, res, args.report / "stability_paper.png")

@@ -31,6 +31,12 @@ def traced_names(cls) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(cls) if f.metadata.get("pytree_node", True))
 
 
+def flag_names(cls) -> tuple[str, ...]:
+    """The traced fields annotated ``bool`` (flags: bool leaves, never range-checked)."""
+    hints = typing.get_type_hints(cls)
+    return tuple(n for n in traced_names(cls) if hints[n] in (bool, "bool"))
+
+
 def coerce(value: Any, annotation: Any, field: str) -> Any:
     """Convert a YAML value to the field's type, or raise naming the field."""
     if annotation in (int, "int"):

@@ -1,4 +1,4 @@
-"""The sweep grid: axis points x variants (fixed lambdas, adaptive) x seeds, one flat axis.
+"""The sweep grid: axis points x variants (:mod:`corerl_jax.variants`) x seeds, one flat axis.
 
 An axis point is one combination of the ``sweep.axes`` values (their product, the last
 key varying fastest; one empty point without axes). Run ``g = (k * V + v) * S + s`` is
@@ -10,7 +10,6 @@ lambdas or hyperparameter values are paired, not confounded with seed luck.
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 
 import jax
@@ -20,19 +19,7 @@ import numpy as np
 from corerl_jax.config import Config
 from corerl_jax.fields import traced_names
 from corerl_jax.mixing import Mixing
-
-
-@dataclasses.dataclass(frozen=True)
-class Variant:
-    """One variant of the grid (a fixed lambda, or adaptive); each runs ``S`` seeds.
-
-    ``label`` names it in results.csv and the figures (``"lam=4"``, ``"adaptive"``).
-    """
-
-    label: str  # "lam=4" or "adaptive"
-    lam_mode: str  # fixed | adaptive
-    lam: float  # fixed weight (NaN for adaptive)
-    lam_max: float  # NaN for fixed
+from corerl_jax.variants import Variant
 
 
 def _fmt(x: float) -> str:
@@ -41,9 +28,9 @@ def _fmt(x: float) -> str:
 
 def variants(cfg: Config) -> list[Variant]:
     """Fixed-lambda variants in config order, then the adaptive one if enabled."""
-    out = [Variant(f"lam={_fmt(lam)}", "fixed", lam, float("nan")) for lam in cfg.sweep.lams]
+    out = [Variant.fixed(lam) for lam in cfg.sweep.lams]
     if cfg.sweep.adaptive:
-        out.append(Variant("adaptive", "adaptive", float("nan"), cfg.mixing.lam_max))
+        out.append(Variant.adaptive(cfg.mixing.lam_max))
     return out
 
 
@@ -77,8 +64,8 @@ def hparams(cfg: Config, vs: list[Variant], points: list[dict[str, float]] | Non
     Built on the host (no jax op), so nothing but the sweep's programs compiles. Values
     come from the learner's section and the shared ``mixing`` section, an axis point's
     values (``{"ddpg.actor_lr": 1e-3}``, ``{"mixing.lam_max": 9.0}``) replacing theirs;
-    each variant sets ``mixing.lam`` and ``mixing.adaptive``. ``points`` defaults to
-    :func:`axis_points`; static fields are the config's.
+    each variant sets its :meth:`~corerl_jax.variants.Variant.traced_flags`. ``points``
+    defaults to :func:`axis_points`; static fields are the config's.
     """
     base = cfg.learner
     own = [n for n in traced_names(type(base)) if n != "mixing"]
@@ -89,8 +76,7 @@ def hparams(cfg: Config, vs: list[Variant], points: list[dict[str, float]] | Non
         row = {**{f"{cfg.algo}.{n}": getattr(base, n) for n in own},
                **{f"mixing.{n}": getattr(base.mixing, n) for n in mixed}, **point}
         for v in vs:
-            row["mixing.adaptive"] = v.lam_mode == "adaptive"
-            row["mixing.lam"] = 0.0 if v.lam_mode == "adaptive" else v.lam
+            row.update(v.traced_flags())
             for key, column in columns.items():
                 column.extend([row[key]] * cfg.sweep.seeds)
     stacked = {k: _column(v) for k, v in columns.items()}

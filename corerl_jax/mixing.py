@@ -15,9 +15,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from corerl_jax import fields
+from corerl_jax.variants import SET_BY_VARIANT  # noqa: F401  (a sweep sets these per variant)
 
 LAM_SCHEDULES = ("per_step", "episode_mean")
-SET_BY_VARIANT = ("lam", "adaptive")  # a sweep sets these per variant (sweep.lams, .adaptive)
 # Keys a learner's section held before the shared mixing section: each now lives there.
 MOVED_TO_MIXING = {name: f"mixing.{name}" for name in (
     "lam_max", "lam_c", "lam_warmup", "warmup_episodes", "lam_floor", "lam_floor_episodes",
@@ -51,8 +51,9 @@ class Mixing:
     def create(cls, prefix: str = "mixing", **section) -> Mixing:
         """The section checked and typed; errors name ``{prefix}.FIELD``."""
         m = cls(**fields.build_kwargs(cls, section, prefix))
+        flags = fields.flag_names(cls)
         for name in cls.traced_names():
-            if name != "adaptive":
+            if name not in flags:
                 fields.positive(getattr(m, name), f"{prefix}.{name}", allow_zero=True)
         fields.choice(m.lam_schedule, LAM_SCHEDULES, f"{prefix}.lam_schedule")
         return m

@@ -5,8 +5,8 @@
   band across seeds), and, when one badly-performing variant (typically λ = 0, plain
   DDPG) squashes the others, a second zoomed-in panel without bands, as in the paper.
 * :func:`plot_lambda_tradeoff` (Fig. 3b): final improvement (± std across seeds) and the
-  std of the improvement over all episodes of all runs, against the fixed λ, with the
-  adaptive variant as dashed horizontal lines.
+  std of the improvement over all episodes of all runs, against the fixed λ, with each
+  adaptive variant as a dashed horizontal line.
 
 ``python -m corerl_jax.plot DIR`` redraws ``DIR/improvement.png`` and
 ``DIR/lambda_tradeoff.png`` from ``DIR/results.csv``. Figures are drawn on matplotlib's
@@ -56,6 +56,7 @@ from corerl_jax.results import (
     read_csv,
     variant_order,
 )
+from corerl_jax.variants import Variant, fixed_rows, split
 
 __all__ = [
     "auto_smooth_window",
@@ -113,7 +114,7 @@ def plot_improvement(cols: Mapping[str, Sequence], path: str | Path,
         for info, episodes, mean, std, _ in series:
             st = styles[info["variant"]]
             ax.plot(episodes, mean, color=st["color"], linestyle=st["linestyle"],
-                    linewidth=1.8 if info["lam_mode"] == "adaptive" else 1.5,
+                    linewidth=1.8 if Variant.from_record(info).is_adaptive else 1.5,
                     label=variant_label(info) if k == 0 else None, zorder=3)
             if banded and std is not None:
                 ax.fill_between(episodes, mean - std, mean + std, color=st["color"],
@@ -207,8 +208,7 @@ def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
     from corerl_jax import stats
 
     summary = stats.summarize(c, final_fraction=final_fraction)
-    fixed = [r for r in summary if r["lam_mode"] == "fixed"]
-    adaptive = [r for r in summary if r["lam_mode"] != "fixed"]
+    fixed, adaptive = split(summary)
     styles = _styles(summary)
 
     fig = Figure(figsize=(11.0, 4.2), layout="constrained")
@@ -265,7 +265,7 @@ def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
         vals = [0.0]
         for r in summary:
             m = float(r["final_mean_improvement"])
-            e = float(r["final_std_across_seeds"]) if r["lam_mode"] == "fixed" else 0.0
+            e = float(r["final_std_across_seeds"]) if Variant.from_record(r).is_fixed else 0.0
             e = e if math.isfinite(e) else 0.0
             vals += [m - e, m + e]
         vals = _finite(np.array(vals))
@@ -309,7 +309,7 @@ def plot_lambda(cols: Mapping[str, Sequence], path: str | Path,
     styles = _styles(order)
     window = (auto_smooth_window(len(np.unique(c["episode"]))) if smooth is None
               else max(1, int(smooth)))
-    adaptive = [i for i in order if i["lam_mode"] == "adaptive"]
+    adaptive = split(order)[1]
     has_td = "td_abs_mean" in c and bool(adaptive)
     fig = Figure(figsize=(12.0, 4.4) if has_td else (7.6, 4.4), layout="constrained")
     FigureCanvasAgg(fig)
@@ -375,8 +375,7 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None,
             table = variance.scaling_table(probes)
             paths.append(variance.plot_variance_scaling(table,
                                                         results_dir / "variance_scaling.png"))
-    fixed = cols["lam_mode"] == "fixed"
-    if stability and set(cols["env"]) == {"cartpole"} and np.any(fixed):
+    if stability and set(cols["env"]) == {"cartpole"} and np.any(fixed_rows(cols)):
         from corerl_jax import stability as stability_lib
 
         # Fig. 4: the robust certified sets with the late episodes' states (docs/stability.md)

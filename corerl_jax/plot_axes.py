@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 
 from corerl_jax import stats
 from corerl_jax.results import axis_columns, columns_as_arrays, format_number
+from corerl_jax.variants import split
 
 DPI = 100
 
@@ -94,7 +95,7 @@ def plot_heatmaps(records: Sequence[Mapping], key: str, path: str | Path) -> Pat
 
     For a sweep with one axis; each heatmap cell is annotated with its value.
     """
-    fixed = [r for r in records if r["lam_mode"] == "fixed"]
+    fixed = split(records)[0]
     lams = sorted({float(r["lam"]) for r in fixed})
     values = sorted({float(r[key]) for r in fixed})
     fig = Figure(figsize=(15.0, 4.4), layout="constrained")
@@ -147,7 +148,7 @@ def plot_axes_dir(cols: Mapping[str, Sequence], out_dir: str | Path, draw_point)
     recs = stats.cell_summary(cols)
     keys = axis_columns(cols)
     paths = [plot_axis(cols, key, out_dir / f"axis_{key}.png", recs) for key in keys]
-    if len(keys) == 1 and any(r["lam_mode"] == "fixed" for r in recs):
+    if len(keys) == 1 and split(recs)[0]:
         paths.append(plot_heatmaps(recs, keys[0], out_dir / f"heatmap_{keys[0]}.png"))
     for suffix, rows in split_by_point(cols):
         paths += draw_point(rows, suffix)

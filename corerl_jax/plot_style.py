@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from corerl_jax.results import final_window
+from corerl_jax.variants import Variant
 
 DPI = 100
 IMPROVEMENT_PNG = "improvement.png"
@@ -28,20 +29,22 @@ def _fmt_num(x: float) -> str:
 
 
 def variant_label(info: Mapping[str, Any]) -> str:
-    """Legend label: ``λ = 4`` for a fixed variant, ``adaptive (λ_max = 15)`` otherwise."""
-    if info["lam_mode"] == "fixed":
-        return rf"$\lambda = {_fmt_num(float(info['lam']))}$"
-    lam_max = float(info.get("lam_max", math.nan))
-    if math.isnan(lam_max):
-        return "adaptive"
-    return rf"adaptive ($\lambda_{{\max}} = {_fmt_num(lam_max)}$)"
+    """Legend label: ``λ = 4`` for a fixed variant, its name and cap for an adaptive one
+    (``adaptive (λ_max = 15)``, ``adaptive_scaled (λ_max = 9)``), so that two adaptive
+    variants stay apart."""
+    v = Variant.from_record(info)
+    if v.is_fixed:
+        return rf"$\lambda = {_fmt_num(v.lam)}$"
+    if math.isnan(v.lam_max):
+        return v.name
+    return rf"{v.name} ($\lambda_{{\max}} = {_fmt_num(v.lam_max)}$)"
 
 
 def _styles(order: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
     styles: dict[str, dict[str, Any]] = {}
     n_fixed = n_adaptive = 0
     for info in order:
-        if info["lam_mode"] == "fixed":
+        if Variant.from_record(info).is_fixed:
             color = _FIXED_COLORS[n_fixed % len(_FIXED_COLORS)]
             n_fixed += 1
             styles[info["variant"]] = {"color": color, "linestyle": "-"}

@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from corerl_jax.variants import LAM_MODES, Variant
+
 REQUIRED_COLUMNS: tuple[str, ...] = (
     "algo",
     "env",
@@ -47,7 +49,6 @@ REQUIRED_COLUMNS: tuple[str, ...] = (
 )
 STRING_COLUMNS: tuple[str, ...] = ("algo", "env", "variant", "lam_mode")
 INT_COLUMNS: tuple[str, ...] = ("seed", "episode")
-LAM_MODES: tuple[str, ...] = ("fixed", "adaptive")
 RESULTS_FILENAME = "results.csv"
 
 __all__ = [
@@ -110,17 +111,21 @@ def _fmt_int(name: str, row: int, value: Any) -> str:
 
 
 def _check_lam_columns(columns: Mapping[str, Sequence]) -> None:
-    modes, lam, lam_max = columns["lam_mode"], columns["lam"], columns["lam_max"]
+    names, modes = columns["variant"], columns["lam_mode"]
+    lam, lam_max = columns["lam"], columns["lam_max"]
+    seen: set[tuple] = set()  # a table has few variants: check each distinct row once
     for i, mode in enumerate(modes):
-        mode = str(mode)
-        if mode not in LAM_MODES:
-            raise ValueError(f"column 'lam_mode', row {i}: expected one of {LAM_MODES}, "
-                             f"got {mode!r}")
         x, xm = _to_float(lam[i]), _to_float(lam_max[i])
-        if mode == "fixed" and not (x >= 0 and math.isfinite(x) and math.isnan(xm)):
+        key = (str(names[i]), str(mode), None if math.isnan(x) else x,
+               None if math.isnan(xm) else xm)
+        if key in seen:
+            continue
+        seen.add(key)
+        v = Variant.from_row(names[i], mode, x, xm, row=i)
+        if v.is_fixed and not (x >= 0 and math.isfinite(x) and math.isnan(xm)):
             raise ValueError(f"row {i}: a fixed row needs a finite lam >= 0 and an empty "
                              f"lam_max, got lam={lam[i]!r}, lam_max={lam_max[i]!r}")
-        if mode == "adaptive" and not (math.isnan(x) and xm >= 0 and math.isfinite(xm)):
+        if v.is_adaptive and not (math.isnan(x) and xm >= 0 and math.isfinite(xm)):
             raise ValueError(f"row {i}: an adaptive row needs an empty lam and a finite "
                              f"lam_max >= 0, got lam={lam[i]!r}, lam_max={lam_max[i]!r}")
 
@@ -383,7 +388,7 @@ def variant_order(cols: Mapping[str, Sequence]) -> list[dict[str, Any]]:
 
     def sort_key(item: tuple[str, tuple[str, float, float]]) -> tuple:
         label, (mode, lam, lam_max) = item
-        if mode == "fixed":
+        if Variant.from_row(label, mode, lam, lam_max).is_fixed:
             return (0, lam, label)
         return (1, lam_max if not math.isnan(lam_max) else math.inf, label)
 

@@ -40,6 +40,7 @@ from corerl_jax.results import (
     format_number,
     variant_order,
 )
+from corerl_jax.variants import Variant
 
 N_BOOT = 2000  # bootstrap resamples: the interval's Monte Carlo error is ~1 % of its width
 CONFIDENCE = 0.95
@@ -301,7 +302,7 @@ def cell_summary(cols: Mapping[str, Sequence], final_fraction: float = 0.1, *,
     records = []
     for cell, point, runs in out:
         lam0 = next((runs_at[(*point, o["variant"])] for o, p, _ in out
-                     if p == point and o["lam_mode"] == "fixed" and o["lam"] == 0), None)
+                     if p == point and _is_lam0(o)), None)
         imp = np.array(list(runs["final_imp"].values()))
         moments = np.array(list(runs["moments"].values())).reshape(-1, 3)
         rec = dict(cell, n_seeds=len(imp))
@@ -322,6 +323,11 @@ def cell_summary(cols: Mapping[str, Sequence], final_fraction: float = 0.1, *,
     # every cell, diverged runs included (cells() itself leaves them out)
     flags = {"diverged": np.zeros(len(every["variant"]))} if "diverged" in every else {}
     return _with_diverged_cells(records, cells({**every, **flags}))
+
+
+def _is_lam0(record: Mapping[str, Any]) -> bool:
+    v = Variant.from_record(record)
+    return v.is_fixed and v.lam == 0
 
 
 def _with_diverged_cells(records: list[dict], all_cells: list[dict]) -> list[dict]:
@@ -351,20 +357,21 @@ def recommend(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """Per axis point, the fixed λ with the best lower 95 % bound of the final improvement.
 
     Returns one dict per axis point: its axis values, ``variant``, ``lam``, the bound
-    ``final_mean_low`` and the adaptive variant's bound ``adaptive_low`` (NaN without one)
-    to compare with. Records with a NaN bound are skipped (no entry if none is left).
+    ``final_mean_low`` and, to compare with, ``adaptive``: ``{variant name: its bound}``
+    for every adaptive variant of the point (in record order; empty without one). Records
+    with a NaN bound are skipped (no entry if no fixed one is left).
     """
     best: dict[tuple, Mapping[str, Any]] = {}
+    adaptive: dict[tuple, dict[str, float]] = {}
     for r in records:
-        if r["lam_mode"] != "fixed" or not np.isfinite(r["final_mean_low"]):
-            continue
         point = tuple((k, r[k]) for k in r if "." in k)
-        if point not in best or r["final_mean_low"] > best[point]["final_mean_low"]:
+        if Variant.from_record(r).is_adaptive:
+            adaptive.setdefault(point, {})[str(r["variant"])] = r["final_mean_low"]
+        elif np.isfinite(r["final_mean_low"]) and (
+                point not in best or r["final_mean_low"] > best[point]["final_mean_low"]):
             best[point] = r
-    adaptive = {tuple((k, r[k]) for k in r if "." in k): r["final_mean_low"] for r in records
-                if r["lam_mode"] == "adaptive"}
     return [{**dict(p), "variant": r["variant"], "lam": r["lam"],
-             "final_mean_low": r["final_mean_low"], "adaptive_low": adaptive.get(p, math.nan)}
+             "final_mean_low": r["final_mean_low"], "adaptive": adaptive.get(p, {})}
             for p, r in best.items()]
 
 
@@ -393,8 +400,9 @@ def format_table(records: Sequence[Mapping[str, Any]]) -> str:
         lines.append(f"recommended λ{' at ' + where if where else ''}: {format_number(rec['lam'])}"
                      f" (best lower 95% bound of the final improvement,"
                      f" {format_number(rec['final_mean_low'])}"
-                     + (f"; adaptive: {format_number(rec['adaptive_low'])}"
-                        if np.isfinite(rec["adaptive_low"]) else "") + ")")
+                     + "".join(f"; {name}: {format_number(low)}"
+                               for name, low in rec["adaptive"].items() if np.isfinite(low))
+                     + ")")
     return "\n".join(lines) + "\n"
 
 

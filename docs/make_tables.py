@@ -207,12 +207,16 @@ def study_row(study: Study, reports: Path) -> list[str]:
     best_text = ("λ = " + ", ".join(fmt(fixed_lam(v)) for v in tied) + ": "
                  + " ".join(filter(None, (fmt(best, sign=True), final[tied[0]][1])))
                  + study.unit) if tied else "–"
-    adaptive = "–"
-    if "adaptive" in final and final["adaptive"][0] is not None:
-        a, spread = final["adaptive"]
+    # every adaptive variant with a score (named when there are several)
+    adaptive_names = [v for v in final if fixed_lam(v) is None and final[v][0] is not None]
+    parts = []
+    for name in adaptive_names:
+        a, spread = final[name]
         rank = 1 + sum(final[v][0] > a for v in scored)  # a variant without a score: below
-        adaptive = (" ".join(filter(None, (fmt(a, sign=True), spread))) + study.unit
-                    + f" ({rank} of {len(final)})")
+        parts.append(("" if len(adaptive_names) == 1 else f"{name}: ")
+                     + " ".join(filter(None, (fmt(a, sign=True), spread))) + study.unit
+                     + f" ({rank} of {len(final)})")
+    adaptive = "; ".join(parts) or "–"
     std_text = "–"
     if study.std:
         stds = [cell(next(r for r in rows if r["variant"] == v)[study.std])[0] for _, v in fixed]

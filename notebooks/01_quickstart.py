@@ -103,6 +103,7 @@ from IPython.display import Image, display
 
 import corerl_jax
 from corerl_jax import results
+from corerl_jax.variants import Variant
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "01_quickstart"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -216,7 +217,7 @@ def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, withou
         if info["variant"] not in skip:
             eps, m = seed_episode(cols, cols["variant"] == info["variant"], "improvement")
             ax.plot(eps, np.nanmean(plot.moving_average(m, window), axis=0),
-                    ls="--" if info["lam_mode"] == "adaptive" else "-",
+                    ls="--" if Variant.from_record(info).is_adaptive else "-",
                     label=plot.variant_label(info))
     ax.axhline(0, color="k", ls=(0, (4, 3)), lw=1, label="prior")
     ax.set_xlabel("episode"); ax.set_ylabel("improvement over prior"); ax.grid(alpha=0.3)

@@ -101,6 +101,7 @@ from IPython.display import Image, Markdown, display
 
 import corerl_jax
 from corerl_jax import config, results, stats
+from corerl_jax.variants import Variant, adaptive_rows
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "02_lambda_tradeoff"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -139,7 +140,7 @@ def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, withou
         if info["variant"] not in skip:
             eps, m = seed_episode(cols, cols["variant"] == info["variant"], "improvement")
             ax.plot(eps, np.nanmean(plot.moving_average(m, window), axis=0),
-                    ls="--" if info["lam_mode"] == "adaptive" else "-",
+                    ls="--" if Variant.from_record(info).is_adaptive else "-",
                     label=plot.variant_label(info))
     ax.axhline(0, color="k", ls=(0, (4, 3)), lw=1, label="prior")
     ax.set_xlabel("episode"); ax.set_ylabel("improvement over prior"); ax.grid(alpha=0.3)
@@ -194,7 +195,7 @@ display(Markdown(stats.summary_markdown(stats.summarize(ddpg))))
 # become accurate.
 
 # %%
-eps, lam_seeds = seed_episode(ddpg, ddpg["lam_mode"] == "adaptive", "lam_mean")
+eps, lam_seeds = seed_episode(ddpg, adaptive_rows(ddpg), "lam_mean")
 fig, ax = plt.subplots(figsize=(7, 3.6))
 ax.plot(eps, lam_seeds.T, color="tab:red", alpha=0.35, lw=1)
 ax.plot(eps, lam_seeds.mean(0), color="tab:red", lw=2, label="adaptive λ, mean over seeds")

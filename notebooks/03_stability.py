@@ -110,6 +110,7 @@ from IPython.display import Image, Markdown, display
 
 import corerl_jax
 from corerl_jax import config, results
+from corerl_jax.variants import Variant, fixed_rows
 
 OUT = Path(os.environ.get("CORERL_NOTEBOOK_OUT") or ROOT / "runs" / "notebooks") / "03_stability"
 OUT.mkdir(parents=True, exist_ok=True)
@@ -139,7 +140,7 @@ def plot_means(cols, skip=("lam=0",), title="zoomed in: means over seeds, withou
         if info["variant"] not in skip:
             eps, m = seed_episode(cols, cols["variant"] == info["variant"], "improvement")
             ax.plot(eps, np.nanmean(plot.moving_average(m, window), axis=0),
-                    ls="--" if info["lam_mode"] == "adaptive" else "-",
+                    ls="--" if Variant.from_record(info).is_adaptive else "-",
                     label=plot.variant_label(info))
     ax.axhline(0, color="k", ls=(0, (4, 3)), lw=1, label="prior")
     ax.set_xlabel("episode"); ax.set_ylabel("improvement over prior"); ax.grid(alpha=0.3)
@@ -167,7 +168,7 @@ else:
 res = corerl_jax.run(cfg, out=OUT, overwrite=True)
 print(f"ran in {res.meta['run_seconds']:.0f} s -> {OUT.name}/")
 cols = results.read_csv(OUT)
-lams = sorted({float(v) for v in cols["lam"][cols["lam_mode"] == "fixed"]})
+lams = sorted({float(v) for v in cols["lam"][fixed_rows(cols)]})
 
 # %% [markdown]
 # ## A robust certificate
@@ -303,7 +304,7 @@ display(Image(filename=str(path)))
 # %%
 fig, ax = plt.subplots(figsize=(7, 3.8))
 for lam in lams:
-    m = (cols["lam_mode"] == "fixed") & (cols["lam"] == lam)
+    m = fixed_rows(cols) & (cols["lam"] == lam)
     eps, th = seed_episode(cols, m, "max_abs_theta")
     ax.plot(eps, np.nanmax(th, axis=0), label=f"λ = {lam:g}", lw=1.2)
 ax.axhline(0.5, color="0.5", ls="--", lw=1)

@@ -58,7 +58,7 @@ def test_grid_element_equals_single_unvmapped_run(setup, single_train):
             _, m = single(keys[g], hp_g, prior, n_ep)
             for name in ("episode_return", "prior_return", "lam_mean", "max_abs_theta"):
                 np.testing.assert_allclose(grid_metrics[name][g], m[name], rtol=2e-3, atol=1e-3,
-                                           err_msg=f"{vs[v].label} seed {s} {name}")
+                                           err_msg=f"{vs[v].name} seed {s} {name}")
     # paired design: same seed index => same initial states => same prior returns
     pr = np.asarray(grid_metrics["prior_return"]).reshape(len(vs), S, n_ep)
     np.testing.assert_allclose(pr[0], pr[1], rtol=1e-6)

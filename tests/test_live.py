@@ -149,7 +149,7 @@ def _tb_scalars(path, tag):
 
 
 def _summary_records(sw):
-    return [{"variant": v.label, "lam_mode": v.lam_mode, "lam": v.lam, "final_mean": 10.0 * i,
+    return [{"variant": v.name, "lam_mode": v.lam_mode, "lam": v.lam, "final_mean": 10.0 * i,
              "final_mean_low": 10.0 * i - 1, "final_mean_high": 10.0 * i + 1}
             for i, v in enumerate(sw.plan.variants)]
 

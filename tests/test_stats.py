@@ -119,7 +119,7 @@ def test_cell_summary_agrees_with_the_variant_summary():
     assert lam4["final_mean_low"] > 0 and lam0["final_mean_low"] < 0 < lam0["final_mean_high"]
     rec = stats.recommend(recs)
     assert [(r["variant"], r["lam"]) for r in rec] == [("lam=4", 4.0)]
-    assert rec[0]["adaptive_low"] == ad["final_mean_low"]
+    assert rec[0]["adaptive"] == {"adaptive": ad["final_mean_low"]}
     text = stats.format_table(recs)
     assert "recommended λ: 4.00" in text and "adaptive" in text
 

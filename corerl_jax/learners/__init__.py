@@ -42,9 +42,10 @@ def hparams(config, **values):
 
     ``values`` are named flat: the struct's own traced fields (``actor_lr``) or its mixing
     section's (``lam``, ``adaptive``, ``lam_max``). Every traced leaf comes back a NumPy
-    scalar, float32 (bool for ``adaptive``), as a compiled sweep passes them; an unknown
+    scalar, float32 (bool for a flag), as a compiled sweep passes them; an unknown
     name raises ``ValueError`` naming it.
     """
+    from corerl_jax import fields
     from corerl_jax.fields import as_arrays
     from corerl_jax.mixing import Mixing
 
@@ -60,7 +61,8 @@ def hparams(config, **values):
                              f" (its {name} 0) has what {name} switches on compiled out, so"
                              f" {name}={values[name]} cannot take effect; build the learner"
                              f" and these hparams on a config with {name}={values[name]}")
-    mixing = config.mixing.replace(**{k: bool(v) if k == "adaptive" else v
+    flags = fields.flag_names(Mixing)
+    mixing = config.mixing.replace(**{k: bool(v) if k in flags else v
                                       for k, v in values.items() if k in mixed})
     return as_arrays(config.replace(mixing=mixing,
                                     **{k: v for k, v in values.items() if k in own}))

@@ -11,6 +11,7 @@ import numpy as np
 
 from corerl_jax.stability.common import DPI, THETA_INDEX, X_INDEX
 from corerl_jax.stability.paper import StabilityConstants, StabilityResult, stability_region
+from corerl_jax.variants import fixed_rows
 
 
 # =====================================================================================
@@ -33,14 +34,13 @@ def _run_maxima(cols: Mapping[str, Any]) -> list[dict[str, Any]]:
         if k not in cols:
             raise ValueError(f"results: missing column {k!r}")
     variant = np.asarray(cols["variant"]).astype(str)
-    mode = np.asarray(cols["lam_mode"]).astype(str)
     lam = np.asarray(cols["lam"], np.float64)
     seed = np.asarray(cols["seed"]).astype(np.int64)
     th = np.asarray(cols["max_abs_theta"], np.float64)
     xx = np.asarray(cols["max_abs_x"], np.float64)
     n = len(variant)
     div = np.asarray(cols["diverged"], np.float64) if "diverged" in cols else np.zeros(n)
-    fixed = mode == "fixed"
+    fixed = fixed_rows(cols)
     out = []
     for lv in np.unique(lam[fixed & np.isfinite(lam)]):
         m = fixed & (lam == lv)

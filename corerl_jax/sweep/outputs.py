@@ -100,7 +100,7 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
     results.atomic_write(out_dir / "config.json", lambda f: f.write(config_text))
     probes = results.atomic_write(out_dir / "probes.npz", lambda f: np.savez_compressed(
         f, probe_u_mix=out.metrics["probe_u_mix"], probe_states=out.probe_states,
-        variants=np.array([v.label for _ in out.points for v in out.variants]),
+        variants=np.array([v.name for _ in out.points for v in out.variants]),
         lam=np.array([v.lam for _ in out.points for v in out.variants]),
         **{k: np.array([p[k] for p in out.points for _ in out.variants])
            for k in out.points[0]}), binary=True)

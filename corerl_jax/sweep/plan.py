@@ -99,7 +99,7 @@ def describe(plan: Plan, cfg: Config) -> str:
     return (
         f"grid: {axes}{len(plan.variants)} variants x {cfg.sweep.seeds} seeds ="
         f" {plan.n_runs} runs"
-        f" ({', '.join(v.label for v in plan.variants)}), {cfg.sweep.episodes} episodes each,"
+        f" ({', '.join(v.name for v in plan.variants)}), {cfg.sweep.episodes} episodes each,"
         f" on {plan.n_devices} {dev.platform} device(s)"
         + (f" of {jax.process_count()} processes" if jax.process_count() > 1 else "")
         + (f" (padded to {plan.n_padded})" if plan.n_padded != plan.n_runs else "")

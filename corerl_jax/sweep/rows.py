@@ -26,10 +26,10 @@ def result_columns(out: Any, first_episode: int = 0) -> dict[str, list | np.ndar
     cols: dict[str, list | np.ndarray] = {
         "algo": [out.cfg.algo] * n,
         "env": [out.cfg.env.name] * n,
-        "variant": [v.label for v in vs],
+        "variant": [v.name for v in vs],
         "lam_mode": [v.lam_mode for v in vs],
         "lam": np.array([v.lam for v in vs], np.float64),
-        "lam_max": np.array([p.get(lam_max_key, v.lam_max) if v.lam_mode == "adaptive"
+        "lam_max": np.array([p.get(lam_max_key, v.lam_max) if v.is_adaptive
                              else v.lam_max for v, p in zip(vs, points, strict=True)],
                             np.float64),
         "seed": np.tile(np.repeat(np.arange(S), E), C),

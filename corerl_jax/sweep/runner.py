@@ -88,7 +88,7 @@ def _progress_postfix(metrics: dict, variants: list, seeds: int,
                 warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN: every seed diverged
                 per_seed = np.nanmean(imp[cell * seeds : (cell + 1) * seeds], axis=1)
                 per_seed = per_seed[np.isfinite(per_seed)]
-            name = "ad" if v.lam_mode == "adaptive" else f"λ{v.lam:g}"
+            name = v.short_label
             parts.append(f"{name} {np.mean(per_seed):+.0f}±{np.std(per_seed):.0f}"
                          if per_seed.size else f"{name} diverged")
         head = ", ".join(f"{key.partition('.')[2]}={x:g}" for key, x in point.items())
@@ -504,7 +504,7 @@ def _cell_labels(plan: Plan) -> list[str]:
     out = []
     for point in plan.points:
         where = grid_lib.point_label(point)
-        out += [f"{v.label}{' at ' + where if where else ''}" for v in plan.variants]
+        out += [f"{v.name}{' at ' + where if where else ''}" for v in plan.variants]
     return out
 
 

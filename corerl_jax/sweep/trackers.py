@@ -232,12 +232,12 @@ def run_specs(cfg, plan) -> list[dict]:
         for v in plan.variants:
             for s in range(cfg.sweep.seeds):
                 where = grid_lib.point_label(point)
-                params = {"variant": v.label, "lam_mode": v.lam_mode,
-                          "lam": "adaptive" if v.lam_mode == "adaptive" else v.lam,
+                params = {"variant": v.name, "lam_mode": v.lam_mode,
+                          "lam": v.lam if v.is_fixed else "adaptive",
                           "lam_max": v.lam_max, "seed": s, **point, **config}
-                specs.append({"name": "_".join(x for x in (where, v.label, f"seed{s}") if x)
+                specs.append({"name": "_".join(x for x in (where, v.name, f"seed{s}") if x)
                               .replace("/", "-").replace(" ", ""),
-                              "params": params, "point": point, "variant": v.label,
+                              "params": params, "point": point, "variant": v.name,
                               "summary": SUMMARY_NAMES})
     return specs
 
