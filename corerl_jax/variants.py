@@ -47,9 +47,9 @@ class Variant:
             raise ValueError(f"variant {self.name!r}: lam_mode must be one of {LAM_MODES}, "
                              f"got {self.lam_mode!r}")
         if (self.rule is None) != (self.lam_mode == FIXED):
-            raise ValueError(f"variant {self.name!r}: a {self.lam_mode} variant "
-                             f"{'has no' if self.lam_mode == FIXED else 'needs a'} rule, "
-                             f"got rule={self.rule!r}")
+            what = ("a fixed variant has no" if self.lam_mode == FIXED
+                    else "an adaptive variant needs a")
+            raise ValueError(f"variant {self.name!r}: {what} rule, got rule={self.rule!r}")
 
     @classmethod
     def fixed(cls, lam: float) -> Variant:
@@ -64,10 +64,12 @@ class Variant:
 
     @property
     def is_fixed(self) -> bool:
+        """A fixed λ (``lam``): no rule, no cap."""
         return self.lam_mode == FIXED
 
     @property
     def is_adaptive(self) -> bool:
+        """λ from the adaptive ``rule``, capped by ``lam_max``."""
         return self.lam_mode == ADAPTIVE
 
     def traced_flags(self) -> dict[str, Any]:
