@@ -81,7 +81,10 @@ class Variant:
     @property
     def short_label(self) -> str:
         """The progress bar's name: ``λ4`` for a fixed λ, ``ad`` (``ad_<rule>``) adaptive."""
-        return f"λ{self.lam:g}" if self.is_fixed else "ad" + self.name[len(ADAPTIVE):]
+        if self.is_fixed:
+            return f"λ{self.lam:g}"
+        return "ad" + self.name.removeprefix(ADAPTIVE) if self.name.startswith(ADAPTIVE) \
+            else self.name
 
     @classmethod
     def from_row(cls, variant: str, lam_mode: str, lam: Any = math.nan,

@@ -81,6 +81,7 @@ def test_the_type_answers_what_the_strings_did():
     assert (ad.name, ad.is_adaptive, ad.rule, ad.short_label) == ("adaptive", True,
                                                                   "paper", "ad")
     assert (B.short_label, Variant.adaptive(9.0, rule="b").name) == ("ad_b", "adaptive_b")
+    assert Variant("mine", "adaptive", "paper", math.nan, 1.0).short_label == "mine"
     assert fixed.traced_flags() == {"mixing.adaptive": False, "mixing.lam": 4.0}
     assert ad.traced_flags() == {"mixing.adaptive": True, "mixing.lam": 0.0}
     assert plot_style.variant_label(ad) == r"adaptive ($\lambda_{\max} = 15$)"
