@@ -35,6 +35,7 @@ def hparam_names(cls) -> tuple[str, ...]:
 
 def hparams(config, **values):
     """A single run's ``hp``: ``config`` with traced values replaced by flat name (ValueError)."""
+    from corerl_jax import fields
     from corerl_jax.fields import as_arrays
     from corerl_jax.mixing import Mixing
 
@@ -50,7 +51,8 @@ def hparams(config, **values):
                              f" (its {name} 0) has what {name} switches on compiled out, so"
                              f" {name}={values[name]} cannot take effect; build the learner"
                              f" and these hparams on a config with {name}={values[name]}")
-    mixing = config.mixing.replace(**{k: bool(v) if k == "adaptive" else v
+    flags = fields.flag_names(Mixing)
+    mixing = config.mixing.replace(**{k: bool(v) if k in flags else v
                                       for k, v in values.items() if k in mixed})
     return as_arrays(config.replace(mixing=mixing,
                                     **{k: v for k, v in values.items() if k in own}))
