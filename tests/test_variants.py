@@ -19,9 +19,9 @@ from matplotlib.figure import Figure
 
 from corerl_jax import config as config_lib
 from corerl_jax import grid as grid_lib
-from corerl_jax import plot, plot_style, results, stats
 from corerl_jax import sweep as sweep_lib
 from corerl_jax.mixing import Mixing
+from corerl_jax.outputs import plot, plot_style, results, stats
 from corerl_jax.stability import figures as stability_figures
 from corerl_jax.sweep.rows import result_columns
 from corerl_jax.sweep.runner import _progress_postfix
