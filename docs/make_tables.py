@@ -73,7 +73,7 @@ STUDIES = (
           after="## OpenACC ZalaZone data (real human drivers)"),
     Study("racecar (short track), DDPG, 3 seeds, 50 episodes: lap time gained on the prior",
           "racecar.md", after="## Lap times", final="final lap gain (s, mean ± std over seeds)",
-          std=None, command="python benchmarks/reproduce_racecar.py", unit=" s"),
+          std=None, command="python benchmarks/studies/reproduce_racecar.py", unit=" s"),
     Study("brax inverted_pendulum, DDPG, `lqr_from_sim` prior, 150 episodes", "brax_tasks.md",
           after="### inverted_pendulum",
           command="python -m corerl_jax.sweep configs/inverted_pendulum_ddpg_cpu.yaml"),
@@ -263,7 +263,7 @@ def bench_command(bench: dict) -> str:
     if bench.get("command"):
         return bench["command"]
     mode = bench.get("mode", "full")
-    return "python benchmarks/run.py" + ("" if mode == "full" else f" --{mode}")
+    return "python benchmarks/speed/run.py" + ("" if mode == "full" else f" --{mode}")
 
 
 def bench_machine(bench: dict, when: bool) -> str:

@@ -81,7 +81,7 @@ def _check_run(out: Path, stdout: str) -> None:
     if _missing("rejax"):
         assert bench["speedup_vs_rejax_td3"] is None
         assert bench["speedup_vs_rejax_td3_rounds"] is None
-    assert bench["command"] == "python benchmarks/run.py --smoke"
+    assert bench["command"] == "python benchmarks/speed/run.py --smoke"
     assert isinstance(bench["machine"], str) and "cores" in bench["machine"]
     assert bench["machine_info"]["cores"] >= 1 and bench["machine_info"]["versions"]["jax"]
     text = (out / "bench.md").read_text()
@@ -143,95 +143,97 @@ def _smoke(*extra: str) -> tuple[str, ...]:
 
 # THE list: every script of benchmarks/ with a __main__, and how it runs in seconds.
 SMOKES: dict[str, Smoke] = {
-    "benchmarks/ab_chunk.py": Smoke(
+    "benchmarks/speed/ab_chunk.py": Smoke(
         (TINY, "--against", "HEAD", "--repeats", "1", "--out", "{out}"), ("ab_chunk.md",),
         check=_check_contains("ab_chunk.md", "checkout")),
-    "benchmarks/brax_tasks.py": Smoke(
-        ("{sweep}", "--out", "{out}"),
-        ("brax_tasks.md", "brax_tasks_cartpole_improvement.png"),
-        check=_check_contains("brax_tasks.md", "### cartpole", "Prior alone")),
-    "benchmarks/car_prior_table.py": Smoke(
-        ("--episodes", "4", "--out", "{out}"), ("car_prior_table.md",),
-        check=_check_contains("car_prior_table.md", "| bang_bang | generated |")),
-    "benchmarks/checkpoint_cost.py": Smoke(
+    "benchmarks/speed/checkpoint_cost.py": Smoke(
         ("--config", TINY, "--runs", "1", "--json", "--out", "{out}"),
         ("checkpoint_cost.json",), check=_check_checkpoint_cost),
-    "benchmarks/compile_times.py": Smoke(_smoke(), ("compile_times.json", "compile_times.md")),
-    "benchmarks/env_throughput.py": Smoke(
+    "benchmarks/speed/compile_times.py": Smoke(
+        _smoke(), ("compile_times.json", "compile_times.md")),
+    "benchmarks/speed/env_throughput.py": Smoke(
         _smoke(), ("env_throughput.json", "env_throughput.md"),
         check=_says_skipped("gymnax", "env_throughput.md")),
-    "benchmarks/flops.py": Smoke(_smoke(), ("flops.json", "flops.md")),
-    "benchmarks/gpu_check.py": Smoke(
+    "benchmarks/speed/flops.py": Smoke(_smoke(), ("flops.json", "flops.md")),
+    "benchmarks/speed/gpu_check.py": Smoke(
         ("--dry-run", "--out", "{out}"), ("gpu.md", "gpu.json"), check=_check_gpu_check,
         env=(("CORERL_JAX_CACHE_DIR", "{out}/cache"),)),
-    "benchmarks/gpu_sweep.py": Smoke(
+    "benchmarks/speed/gpu_sweep.py": Smoke(
         ("--dry-run", "--out", "{out}"), ("gpu_sweep.md", "results.csv", "meta.json"),
         check=_check_contains("gpu_sweep.md", "| runs x episodes | 6 x 4 |")),
-    "benchmarks/loop_kernels.py::env": Smoke(
+    "benchmarks/speed/loop_kernels.py::env": Smoke(
         ("env", "--out", "{out}"), ("loop_kernels_env.md",),
         check=_says_skipped("gymnax", "loop_kernels_env.md")),
-    "benchmarks/loop_kernels.py::ppo": Smoke(
+    "benchmarks/speed/loop_kernels.py::ppo": Smoke(
         ("ppo", "--top", "3", "--out", "{out}"), ("loop_kernels_ppo.md",),
         check=_says_skipped("rejax", "loop_kernels_ppo.md")),
-    "benchmarks/memory.py": Smoke(_smoke(), ("memory.json", "memory.md")),
-    "benchmarks/peers.py::numpy": Smoke(("numpy", "100"), stdin="go\n",
+    "benchmarks/speed/memory.py": Smoke(_smoke(), ("memory.json", "memory.md")),
+    "benchmarks/speed/peers.py::numpy": Smoke(("numpy", "100"), stdin="go\n",
                                         check=_check_peer_worker),
-    "benchmarks/peers.py::python_loop": Smoke(("python_loop", "16,16", "20"), stdin="go\n",
+    "benchmarks/speed/peers.py::python_loop": Smoke(("python_loop", "16,16", "20"), stdin="go\n",
                                               check=_check_peer_worker),
-    "benchmarks/peers.py::sb3": Smoke(("sb3", "20"), stdin="go\n", check=_check_peer_worker,
+    "benchmarks/speed/peers.py::sb3": Smoke(("sb3", "20"), stdin="go\n", check=_check_peer_worker,
                                       peers=("stable_baselines3", "torch", "gymnasium")),
-    "benchmarks/playground_tasks.py::sweep": Smoke(
-        ("sweep", "{sweep}", "--out", "{out}"),
-        ("playground_tasks.md", "playground_tasks_cartpole_improvement.png")),
-    "benchmarks/playground_tasks.py::priors": Smoke(
-        ("priors", "--quick", "--out", "{out}"), ("playground_tasks.md",),
-        peers=("mujoco_playground",)),
-    "benchmarks/ppo_vs_brax.py": Smoke(
-        ("--steps", "2000", "--seeds", "1", "--lams", "0", "--evals", "2",
-         "--ours-init-log-std", "0", "--out", "{out}"),
-        ("results/ppo_vs_brax.json", "reports/ppo_vs_brax.md", "reports/ppo_vs_brax.png")),
-    "benchmarks/prior_table.py": Smoke(
-        ("--step", "1", "--lo", "0", "--hi", "1", "--out", "{out}"), ("prior_table.md",),
-        check=_check_contains("prior_table.md", "| hinf |", "| lqr |")),
-    "benchmarks/repeatability.py": Smoke(
+    "benchmarks/speed/repeatability.py": Smoke(
         ("{benches}/a", "{benches}/b", "--out", "{out}/repeatability.md"),
         ("repeatability.md",),
         check=_check_contains("repeatability.md", "Every ratio within the tolerance")),
-    "benchmarks/reproduce_car_following.py": Smoke(
-        ("--smoke", "--data", "generated", "--out", "{out}/runs", "--report", "{out}"),
-        ("car_following.md", "car_following_generated_safety.png", "runs/generated/results.csv")),
-    "benchmarks/reproduce_cartpole_ddpg.py": Smoke(
-        ("--config", TINY, "--episodes", "4", "--out", "{out}/run", "--report", "{out}"),
-        ("cartpole_ddpg.md", "cartpole_ddpg_improvement.png", "run/results.csv")),
-    "benchmarks/reproduce_cartpole_ppo_trpo.py": Smoke(
-        ("--smoke", "--out", "{out}/runs", "--report", "{out}"),
-        ("cartpole_ppo_trpo.md", "cartpole_ppo_improvement.png",
-         "cartpole_trpo_improvement.png")),
-    "benchmarks/reproduce_loop_options.py": Smoke(
-        ("--smoke", "--out", "{out}/runs", "--report", "{out}"),
-        ("ddpg_loop_options.md", "ddpg_loop_options_reference_lambda.png")),
-    "benchmarks/reproduce_prior_quality.py": Smoke(
-        ("--smoke", "--errors", "0.3,0.6", "--out", "{out}/run", "--report", "{out}"),
-        ("prior_quality.md", "prior_quality_heatmap.png", "run/results.csv")),
-    "benchmarks/reproduce_racecar.py": Smoke(
-        ("--smoke", "--out", "{out}/run", "--report", "{out}"),
-        ("racecar.md", "run/results.csv")),
-    "benchmarks/reproduce_stability.py": Smoke(
-        ("--results", "{sweep}", "--out", "{out}/run", "--report", "{out}"),
-        ("stability.md", "stability.png", "variance_scaling.png")),
-    "benchmarks/run.py": Smoke(_smoke(), ("bench.json", "bench.md"), check=_check_run),
-    "benchmarks/stability_systems.py": Smoke(
-        ("--only", "extending_pendulum", "--lams", "4", "--out", "{out}"),
-        ("stability_systems.md",), check=_check_stability_systems),
-    "benchmarks/startup.py": Smoke(("--rounds", "1", "--out", "{out}"), ("startup.json",)),
-    "benchmarks/startup.py::live": Smoke(("--live", TINY, "--chunks", "2", "--out", "{out}"),
+    "benchmarks/speed/run.py": Smoke(_smoke(), ("bench.json", "bench.md"), check=_check_run),
+    "benchmarks/speed/startup.py": Smoke(("--rounds", "1", "--out", "{out}"), ("startup.json",)),
+    "benchmarks/speed/startup.py::live": Smoke(("--live", TINY, "--chunks", "2", "--out", "{out}"),
                                          ("live_outputs.json",)),
-    "benchmarks/step_profile.py": Smoke(_smoke(), ("step_profile.json", "step_profile.md")),
-    "benchmarks/sweep_scaling.py": Smoke(_smoke(), ("sweep_scaling.json", "sweep_scaling.md")),
-    "benchmarks/sweep_throughput.py": Smoke(
+    "benchmarks/speed/step_profile.py": Smoke(_smoke(), ("step_profile.json", "step_profile.md")),
+    "benchmarks/speed/sweep_scaling.py": Smoke(
+        _smoke(), ("sweep_scaling.json", "sweep_scaling.md")),
+    "benchmarks/speed/sweep_throughput.py": Smoke(
         _smoke(), ("sweep_throughput.json", "sweep_throughput.md"),
         # --smoke runs no peer: their rows stay, with the reason
         check=_check_contains("sweep_throughput.md", "rejax TD3", "not run in smoke mode")),
+    "benchmarks/studies/brax_tasks.py": Smoke(
+        ("{sweep}", "--out", "{out}"),
+        ("brax_tasks.md", "brax_tasks_cartpole_improvement.png"),
+        check=_check_contains("brax_tasks.md", "### cartpole", "Prior alone")),
+    "benchmarks/studies/car_prior_table.py": Smoke(
+        ("--episodes", "4", "--out", "{out}"), ("car_prior_table.md",),
+        check=_check_contains("car_prior_table.md", "| bang_bang | generated |")),
+    "benchmarks/studies/playground_tasks.py::priors": Smoke(
+        ("priors", "--quick", "--out", "{out}"), ("playground_tasks.md",),
+        peers=("mujoco_playground",)),
+    "benchmarks/studies/playground_tasks.py::sweep": Smoke(
+        ("sweep", "{sweep}", "--out", "{out}"),
+        ("playground_tasks.md", "playground_tasks_cartpole_improvement.png")),
+    "benchmarks/studies/ppo_vs_brax.py": Smoke(
+        ("--steps", "2000", "--seeds", "1", "--lams", "0", "--evals", "2",
+         "--ours-init-log-std", "0", "--out", "{out}"),
+        ("results/ppo_vs_brax.json", "reports/ppo_vs_brax.md", "reports/ppo_vs_brax.png")),
+    "benchmarks/studies/prior_table.py": Smoke(
+        ("--step", "1", "--lo", "0", "--hi", "1", "--out", "{out}"), ("prior_table.md",),
+        check=_check_contains("prior_table.md", "| hinf |", "| lqr |")),
+    "benchmarks/studies/reproduce_car_following.py": Smoke(
+        ("--smoke", "--data", "generated", "--out", "{out}/runs", "--report", "{out}"),
+        ("car_following.md", "car_following_generated_safety.png", "runs/generated/results.csv")),
+    "benchmarks/studies/reproduce_cartpole_ddpg.py": Smoke(
+        ("--config", TINY, "--episodes", "4", "--out", "{out}/run", "--report", "{out}"),
+        ("cartpole_ddpg.md", "cartpole_ddpg_improvement.png", "run/results.csv")),
+    "benchmarks/studies/reproduce_cartpole_ppo_trpo.py": Smoke(
+        ("--smoke", "--out", "{out}/runs", "--report", "{out}"),
+        ("cartpole_ppo_trpo.md", "cartpole_ppo_improvement.png",
+         "cartpole_trpo_improvement.png")),
+    "benchmarks/studies/reproduce_loop_options.py": Smoke(
+        ("--smoke", "--out", "{out}/runs", "--report", "{out}"),
+        ("ddpg_loop_options.md", "ddpg_loop_options_reference_lambda.png")),
+    "benchmarks/studies/reproduce_prior_quality.py": Smoke(
+        ("--smoke", "--errors", "0.3,0.6", "--out", "{out}/run", "--report", "{out}"),
+        ("prior_quality.md", "prior_quality_heatmap.png", "run/results.csv")),
+    "benchmarks/studies/reproduce_racecar.py": Smoke(
+        ("--smoke", "--out", "{out}/run", "--report", "{out}"),
+        ("racecar.md", "run/results.csv")),
+    "benchmarks/studies/reproduce_stability.py": Smoke(
+        ("--results", "{sweep}", "--out", "{out}/run", "--report", "{out}"),
+        ("stability.md", "stability.png", "variance_scaling.png")),
+    "benchmarks/studies/stability_systems.py": Smoke(
+        ("--only", "extending_pendulum", "--lams", "4", "--out", "{out}"),
+        ("stability_systems.md",), check=_check_stability_systems),
 }
 
 
@@ -286,11 +288,11 @@ def tiny_sweep(tmp_path_factory) -> Path:
 @pytest.fixture
 def two_benches(tmp_path) -> Path:
     """Two runs' ``bench.json`` with every headline key, their ratios 5 % apart."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    import benchlib
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.speed import benchlib
 
     for name, scale in (("a", 1.0), ("b", 1.05)):
-        bench = {"command": "python benchmarks/run.py --smoke", "machine": "m",
+        bench = {"command": "python benchmarks/speed/run.py --smoke", "machine": "m",
                  "load_average_start": [1.0], "load_average_end": [1.0],
                  "seconds": {"total": 60.0}}
         for key, *_ in benchlib.HEADLINE_KEYS:
@@ -324,7 +326,7 @@ def test_benchmark_script_smoke_run(key, tmp_path, request):
         subs["sweep"] = str(request.getfixturevalue("tiny_sweep"))
     if any("{benches}" in a for a in smoke.args):
         subs["benches"] = str(request.getfixturevalue("two_benches"))
-    if script == "benchmarks/ab_chunk.py" and subprocess.run(
+    if script == "benchmarks/speed/ab_chunk.py" and subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, check=False).returncode:
         pytest.skip("not a git checkout: ab_chunk.py compares against a git revision")
     before = _committed_outputs()

@@ -1,8 +1,9 @@
-"""The benchmarks' own pieces (fast). Every script's smoke run, ``benchmarks/run.py
---smoke`` and ``benchmarks/gpu_check.py --dry-run`` among them, is in
+"""The benchmarks' own pieces (fast). Every script's smoke run, ``benchmarks/speed/run.py
+--smoke`` and ``benchmarks/speed/gpu_check.py --dry-run`` among them, is in
 tests/test_benchmark_scripts.py (marked ``bench``).
 """
 
+import ast
 import importlib.util
 import json
 import os
@@ -17,13 +18,10 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
-
-import benchlib  # noqa: E402
-import flops  # noqa: E402
-import memory  # noqa: E402
+sys.path.insert(0, str(ROOT))  # the benchmarks package, as its scripts find it
 
 import envs_jax  # noqa: E402
+from benchmarks.speed import benchlib, flops, memory  # noqa: E402
 
 
 def test_numpy_cartpole_is_our_cartpole():
@@ -65,13 +63,13 @@ def test_memory_per_run_adds_up():
 
 
 def test_ab_chunk_loads_a_revision_under_its_own_package_names(tmp_path):
-    """``benchmarks/ab_chunk.py`` runs a git revision beside this checkout in one process:
+    """``benchmarks/speed/ab_chunk.py`` runs a git revision beside this checkout in one process:
     the revision's packages are renamed, and so is every import between them, so that
     neither version's code reaches into the other's."""
     if subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
                       check=False).returncode:
         pytest.skip("not a git checkout")
-    import ab_chunk
+    from benchmarks.speed import ab_chunk
 
     ab_chunk.export_revision("HEAD", tmp_path)
     sweep_src = (tmp_path / "corerl_jax_base" / "sweep" / "runner.py").read_text()
@@ -92,7 +90,7 @@ def test_ab_chunk_loads_a_revision_under_its_own_package_names(tmp_path):
 
 
 def test_ab_chunk_counts_kernels_and_instructions_of_a_compiled_program():
-    import ab_chunk
+    from benchmarks.speed import ab_chunk
 
     text = """HloModule m
 %fused_computation (param_0: f32[3]) -> f32[3] {
@@ -198,10 +196,10 @@ def test_a_worker_group_runs_one_pinned_process_per_core_all_at_once():
 
 
 def test_repeatability_judges_ratios_not_rates(tmp_path):
-    import repeatability
+    from benchmarks.speed import repeatability
 
     def bench(rejax, rate):
-        return {"command": "python benchmarks/run.py --quick", "machine": "m",
+        return {"command": "python benchmarks/speed/run.py --quick", "machine": "m",
                 "load_average_start": [1.0], "load_average_end": [1.0],
                 "seconds": {"total": 60.0}, "speedup_vs_rejax_td3": rejax,
                 "speedup_vs_rejax_td3_rounds": [rejax] * 3,
@@ -228,7 +226,7 @@ def test_a_missing_peer_is_skipped_with_the_reason():
 
 
 def test_gpu_check_agreement_verdicts_can_fail():
-    import gpu_check
+    from benchmarks.speed import gpu_check
 
     grid = {"variants": ["lam=0"], "episode_return": [[[1.0, 2.0], [3.0, 4.0], [2.0, 2.5]]],
             "prior_return": [[[5.0, 6.0], [7.0, 8.0], [6.0, 6.5]]]}
@@ -247,7 +245,7 @@ def test_gpu_check_agreement_verdicts_can_fail():
 
 
 def test_loop_kernels_counts_each_loop_body_and_its_trips():
-    import loop_kernels
+    from benchmarks.speed import loop_kernels
 
     def f(x, w):
         def body(c, _):
@@ -276,3 +274,48 @@ def test_the_readme_table_shows_every_headline_ratio_the_suite_writes():
                if not key.endswith("_per_s")}  # absolute rates are not the table's
     shown = {key: section for key, section, *_ in make_tables.HEADLINE}
     assert shown == written
+
+
+def benchmark_imports(root: Path = ROOT) -> dict[str, set[str]]:
+    """Each module of ``benchmarks/`` -> the ``benchmarks`` modules it imports, wherever in
+    the file (a deferred import hides a circle from Python, not from a reader)."""
+    mods = {".".join(p.relative_to(root).with_suffix("").parts).removesuffix(".__init__"): p
+            for p in sorted((root / "benchmarks").rglob("*.py"))}
+    graph = {}
+    for mod, path in mods.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                deps.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                # ``from benchmarks.speed import peers`` names a module, ``from m import f`` not
+                deps.update(f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in mods
+                            else node.module for a in node.names)
+        graph[mod] = {d for d in deps if d in mods and d != mod}
+    return graph
+
+
+def test_benchmarks_import_no_circle_and_common_sits_below_both_folders():
+    from test_layout import circles
+
+    graph = benchmark_imports()
+    assert {"benchmarks.common", "benchmarks.speed.run", "benchmarks.studies.brax_tasks"} <= set(
+        graph)
+    assert circles(graph) == []
+    # the shared helpers import neither folder; a study never imports a speed script, nor
+    # the other way round: what both need lives in common.py
+    assert graph["benchmarks.common"] == set()
+    crossing = {m: sorted(d for d in deps if d.split(".")[1] not in (m.split(".")[1], "common"))
+                for m, deps in graph.items() if m.count(".") == 2}
+    assert {m: d for m, d in crossing.items() if d} == {}
+
+
+def test_the_benchmark_import_check_sees_a_deferred_circle(tmp_path):
+    (tmp_path / "benchmarks" / "speed").mkdir(parents=True)
+    (tmp_path / "benchmarks" / "common.py").write_text("")
+    (tmp_path / "benchmarks" / "speed" / "a.py").write_text("from benchmarks.speed import b\n")
+    (tmp_path / "benchmarks" / "speed" / "b.py").write_text(
+        "def f():\n    import benchmarks.speed.a\n")
+    graph = benchmark_imports(tmp_path)
+    assert graph["benchmarks.speed.a"] == {"benchmarks.speed.b"}
+    assert graph["benchmarks.speed.b"] == {"benchmarks.speed.a"}

@@ -87,7 +87,7 @@ def test_on_policy_learners_load_their_cached_program(tmp_path, learner):
 
 @pytest.mark.cli
 def test_compile_only_fills_the_cache_the_next_sweep_loads(tmp_path):
-    # what benchmarks/compile_times.py times: the set-up and compile of run(), nothing run
+    # what benchmarks/speed/compile_times.py times: the set-up and compile of run(), nothing run
     cache = tmp_path / "cache"
     code = ("import dataclasses, json; from corerl_jax import config, sweep;"
             " sweep.prepare_process([]);"  # the host devices of the CLI (one per core)

@@ -48,7 +48,7 @@ def test_cartpole_row_matches_the_reports_own_answers():
     assert best_text.startswith(f"λ = {best.group(1)}: +{round(float(best.group(2)))} ±")
     assert adaptive.endswith(f"({rank.group(1)} of {rank.group(2)})")
     assert std.endswith(", monotone")
-    assert "`python benchmarks/reproduce_cartpole_ddpg.py`" in command
+    assert "`python benchmarks/studies/reproduce_cartpole_ddpg.py`" in command
 
 
 def test_every_study_has_a_command_found_in_its_report():
@@ -58,20 +58,21 @@ def test_every_study_has_a_command_found_in_its_report():
 
 
 def test_bench_new_schema_spread_and_command():
-    bench = {"command": "python benchmarks/run.py --quick --repeat 3",
+    bench = {"command": "python benchmarks/speed/run.py --quick --repeat 3",
              "speedup_vs_sb3": 50.0, "speedup_vs_sb3_spread": [45.0, 55.5],
              "fraction_of_limit": 0.8, "machine": {"cores": 2, "cpu": "Test CPU"}}
     rows = make_tables.bench_rows(bench)
     assert [r[1:3] for r in rows] == [["50.0×", "45.0× – 55.5×"], ["80.0 %", "–"]]
     text = make_tables.perf_table(bench)
-    assert "`python benchmarks/run.py --quick --repeat 3`" in text and "2-core Test CPU" in text
+    assert "`python benchmarks/speed/run.py --quick --repeat 3`" in text
+    assert "2-core Test CPU" in text
 
 
 def test_bench_old_schema_falls_back_and_missing_keys_are_left_out():
     bench = {"mode": "quick", "sections": {"env": {"env_speedup_vs_numpy": 54.4}}}
     rows = make_tables.bench_rows(bench)
     assert [r[-1] for r in rows] == ["`env_speedup_vs_numpy`"]
-    assert make_tables.bench_command(bench) == "python benchmarks/run.py --quick"
+    assert make_tables.bench_command(bench) == "python benchmarks/speed/run.py --quick"
     assert make_tables.bench_rows({}) == []
 
 

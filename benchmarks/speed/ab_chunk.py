@@ -1,6 +1,6 @@
 """One config's chunk program, this checkout against a git revision, alternating in ONE process.
 
-    python benchmarks/ab_chunk.py configs/cartpole_ppo_cpu.yaml --against HEAD~3 [--repeats 6]
+    python benchmarks/speed/ab_chunk.py configs/cartpole_ppo_cpu.yaml --against HEAD~3 [--repeats 6]
 
 On a shared 2-core machine the speed drifts by more than 5 % between two processes, and
 by up to 2.7x within half an hour, so two separate runs cannot show a 5 % change. This
@@ -26,6 +26,10 @@ kernels (a random draw recomputed in each kernel that reads it showed as a group
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -46,11 +50,11 @@ import subprocess  # noqa: E402
 import tarfile  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
-import benchlib  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
+
+from benchmarks import common  # noqa: E402
 
 PACKAGES = ("corerl_jax", "envs_jax")
 SUFFIX = "_base"
@@ -60,7 +64,7 @@ _INERT = itertools.count()
 def export_revision(rev: str, dest: Path) -> None:
     """``corerl_jax/`` and ``envs_jax/`` at ``rev`` as ``<name>_base/`` under ``dest``,
     every mention of the two package names in their Python files renamed alike."""
-    res = subprocess.run(["git", "archive", rev, *PACKAGES], cwd=benchlib.ROOT,
+    res = subprocess.run(["git", "archive", rev, *PACKAGES], cwd=common.ROOT,
                          capture_output=True, check=False)
     if res.returncode != 0:
         raise SystemExit(f"--against {rev}: git archive failed: {res.stderr.decode()[-500:]}")
@@ -225,7 +229,7 @@ def main(argv=None) -> int:
     if not args.config.is_file():
         p.error(f"config: no file {args.config}")
     with (tempfile.TemporaryDirectory(prefix="corerl-ab-") as tmp,
-          benchlib.tee(args.out, "ab_chunk.md")):
+          common.tee(args.out, "ab_chunk.md")):
         export_revision(args.against, Path(tmp))
         sys.path.insert(0, tmp)
         base, new = f"{args.against}", "checkout"

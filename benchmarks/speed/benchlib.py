@@ -1,9 +1,9 @@
-"""Shared pieces of the benchmarks: machine info, timing, outputs, NumPy cartpole, peers.
+"""What the speed measurements share: machine info, timing, outputs, NumPy cartpole, peers.
 
 Every benchmark module here has ``run(mode) -> dict`` (its measurements, with a markdown
 table under ``"table"``), ``mode`` one of ``smoke`` (seconds: CI checks that it runs),
 ``quick`` and ``full``, and writes ``<name>.json`` / ``<name>.md`` when run on its own;
-``benchmarks/run.py`` runs them all into ``bench.json`` / ``bench.md``.
+``benchmarks/speed/run.py`` runs them all into ``bench.json`` / ``bench.md``.
 Peer packages (gymnax, rejax, stable-baselines3, gymnasium, torch) come from the
 ``bench`` extra; a benchmark whose package is missing reports ``skipped`` with the reason.
 """
@@ -26,10 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
-if str(ROOT) not in sys.path:  # run as `python benchmarks/x.py` from anywhere
-    sys.path.insert(0, str(ROOT))
+from benchmarks.common import RESULTS, ROOT
 
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "numpy", "gymnax", "rejax", "stable-baselines3",
             "gymnasium", "torch", "corerl-jax")
@@ -368,51 +365,6 @@ def write(out_dir: Path, name: str, result: dict, title: str) -> None:
     (out_dir / f"{name}.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
     text = f"# {title}\n\nMachine: {machine_line(result['machine'])}\n\n{result['table']}\n"
     (out_dir / f"{name}.md").write_text(text)
-
-
-class tee:  # noqa: N801  (used as `with tee(...)`, like a function)
-    """Print as usual and, given a folder, also keep what was printed in ``out / name``:
-    the scripts that print their report can write it where the caller asks."""
-
-    def __init__(self, out: Path | None, name: str):
-        self.path = None if out is None else Path(out) / name
-        self.parts: list[str] = []
-
-    def write(self, text: str) -> int:
-        self.parts.append(text)
-        return self.stdout.write(text)
-
-    def flush(self) -> None:
-        self.stdout.flush()
-
-    def __enter__(self):
-        self.stdout, sys.stdout = sys.stdout, self
-        return self
-
-    def __exit__(self, *exc) -> None:
-        sys.stdout = self.stdout
-        if self.path is not None and exc[0] is None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self.path.write_text("".join(self.parts))
-
-
-def smoke_sized(cfg):
-    """``cfg`` cut to the sizes of the tests' tiny config of its learner
-    (``tests/configs/tiny*.yaml``: networks, buffer, batch, episodes, chunks, warm-up),
-    its env, prior, grid and options kept: what a script's ``--smoke`` runs, seconds, to
-    check the script's code, not its numbers."""
-    import yaml
-
-    from corerl_jax import config as config_lib
-
-    name = "tiny.yaml" if cfg.algo == "ddpg" else f"tiny_{cfg.algo}.yaml"
-    tiny = yaml.safe_load((ROOT / "tests" / "configs" / name).read_text())
-    d = config_lib.to_dict(cfg)
-    d[cfg.algo].update(tiny[cfg.algo])
-    d["mixing"]["warmup_episodes"] = tiny["mixing"]["warmup_episodes"]
-    d["sweep"].update({k: tiny["sweep"][k] for k in ("episodes", "chunk_episodes",
-                                                     "eval_every")})
-    return config_lib.validate(config_lib.from_dict(d))
 
 
 MODES = ("smoke", "quick", "full")

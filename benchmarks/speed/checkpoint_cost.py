@@ -1,7 +1,7 @@
 """What a late checkpoint of the paper's cartpole DDPG study costs: bytes and waiting.
 
-    python benchmarks/checkpoint_cost.py --json [--runs N] [--dir DIR] [--out DIR]
-    python benchmarks/checkpoint_cost.py --config tests/configs/tiny.yaml --runs 1  # seconds
+    python benchmarks/speed/checkpoint_cost.py --json [--runs N] [--dir DIR] [--out DIR]
+    python benchmarks/speed/checkpoint_cost.py --config tests/configs/tiny.yaml --runs 1  # seconds
 
 The state of ``configs/cartpole_ddpg.yaml`` (400-300 networks, Adam states, target
 networks, a 1e6-transition replay buffer per run) for N runs (default: scaled to this
@@ -36,11 +36,11 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from corerl_jax.hostdevices import configure_host_devices  # noqa: E402  (before jax)
+from benchmarks.common import ROOT
+from corerl_jax.hostdevices import configure_host_devices
 
 configure_host_devices([])
 

@@ -1,6 +1,6 @@
 """Compile seconds of the chunk program per CPU config, cold and warm (persistent cache).
 
-    python benchmarks/compile_times.py [--quick | --smoke] [--out benchmarks/results]
+    python benchmarks/speed/compile_times.py [--quick | --smoke] [--out benchmarks/results]
 
 For each CPU config, fresh processes set the sweep up and compile it, and run nothing
 (:func:`corerl_jax.sweep.runner.compile_only`, the code and the seconds of a sweep's own
@@ -40,7 +40,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-import benchlib
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from benchmarks import common
+from benchmarks.speed import benchlib
 
 CONFIGS = ("cartpole_ddpg_cpu", "car_following_ddpg_cpu", "racecar_ddpg_cpu",
            "cartpole_ppo_cpu", "cartpole_trpo_cpu")
@@ -65,7 +69,7 @@ def _one_run(config: Path, cache: Path) -> dict:
            if k not in ("JAX_COMPILATION_CACHE_DIR", "CORERL_JAX_NO_COMPILE_CACHE")}
     env["CORERL_JAX_CACHE_DIR"] = str(cache)
     res = subprocess.run([sys.executable, "-c", _COMPILE_ONLY, str(config)],
-                         cwd=benchlib.ROOT, env=env, capture_output=True, text=True,
+                         cwd=common.ROOT, env=env, capture_output=True, text=True,
                          timeout=1800, check=False)
     if res.returncode != 0:
         raise RuntimeError(f"{config.name}: set-up and compile failed:\n{res.stderr[-2000:]}")
@@ -140,9 +144,9 @@ def run(mode: str) -> dict:
     """Cold and warm compile seconds per config (median of ``REPEATS[mode]`` rounds);
     ``smoke``: the tiny test config only."""
     if mode == "smoke":
-        configs = {"tiny (tests)": benchlib.ROOT / "tests" / "configs" / "tiny.yaml"}
+        configs = {"tiny (tests)": common.ROOT / "tests" / "configs" / "tiny.yaml"}
     else:
-        configs = {name: benchlib.ROOT / "configs" / f"{name}.yaml" for name in CONFIGS}
+        configs = {name: common.ROOT / "configs" / f"{name}.yaml" for name in CONFIGS}
     runs = {name: [] for name in configs}
     for r in range(REPEATS[mode]):
         for name, path in configs.items():

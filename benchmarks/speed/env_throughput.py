@@ -1,6 +1,6 @@
 """(1) Environment throughput: our cartpole under jit + vmap vs gymnax and a NumPy loop.
 
-    python benchmarks/env_throughput.py [--quick | --smoke] [--out benchmarks/results]
+    python benchmarks/speed/env_throughput.py [--quick | --smoke] [--out benchmarks/results]
 
 Both JAX envs run ``lax.scan`` over T steps of a vmapped step with auto-reset (gymnax's
 ``step`` resets finished episodes itself; ours resets on ``done`` from a fresh random
@@ -16,6 +16,10 @@ and each ratio is the median of its per-round ratios.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -23,8 +27,7 @@ configure_host_devices([])  # one XLA device per core (before jax), for the NumP
 
 import time  # noqa: E402
 
-import benchlib  # noqa: E402
-import numpy as np  # noqa: E402
+from benchmarks.speed import benchlib  # noqa: E402
 
 BATCHES = (1, 64, 1024, 16384)
 
@@ -129,20 +132,6 @@ def gymnax(batch: int, steps: int):
                                                                  "compiled": f}
 
 
-def numpy_loop(steps: int):
-    """``(side, info)``: one NumPy cartpole stepped in a Python loop."""
-    env = benchlib.NumpyCartPole()
-
-    def go():
-        x = env.reset()
-        for _ in range(steps):
-            x, _, trunc = env.step(10.0 * np.tanh(5.0 * x[2]))
-            if trunc:
-                x = env.reset()
-
-    return benchlib.rate(go, steps), {"steps": steps}
-
-
 ROUNDS = {"smoke": 3, "quick": 9, "full": 11}  # after one warm-up round
 BEST_OF = 3  # each side the best of 3 calls, the pair's sides taking turns (a b a b a b):
             # one preempted call would otherwise decide a round
@@ -150,8 +139,9 @@ NUMPY_BEST_OF = 5  # the NumPy pair's calls take 20-80 ms: more turns for the sa
 
 
 def run(mode: str) -> dict:
-    import ab_chunk
     import jax
+
+    from benchmarks.speed import ab_chunk
 
     scale = {"smoke": 0.01, "quick": 0.5, "full": 1.0}[mode]
     sides, res = {}, {"batches": {}, "rounds": ROUNDS[mode]}
@@ -168,7 +158,7 @@ def run(mode: str) -> dict:
             if "compiled" in info:
                 info["program"] = ab_chunk.hlo_size(info.pop("compiled").as_text())
         res["batches"][str(b)] = {"ours": o, "gymnax": g, "scan_steps": steps}
-    import peers
+    from benchmarks.speed import peers
 
     np_steps = {"smoke": 200, "quick": 4000, "full": 20000}[mode]
     jax_steps = res["batches"]["1024"]["scan_steps"]  # the batch-1024 pair's steps per call

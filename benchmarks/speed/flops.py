@@ -1,6 +1,6 @@
 """(3) How close to the limit: DDPG update FLOPs x updates/s vs the measured matmul peak.
 
-    python benchmarks/flops.py [--quick | --smoke] [--out benchmarks/results]
+    python benchmarks/speed/flops.py [--quick | --smoke] [--out benchmarks/results]
 
 FLOPs of ONE DDPG gradient step (batch 64), counted from the layer sizes: a dense
 layer ``n_in -> n_out`` on B rows costs ``2 B n_in n_out`` forward; its backward costs the
@@ -19,12 +19,16 @@ machine moves both.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
 configure_host_devices([])
 
-import benchlib  # noqa: E402
+from benchmarks.speed import benchlib  # noqa: E402
 
 OBS, ACT, BATCH = 4, 1, 64
 
@@ -56,7 +60,7 @@ def update_flops(hidden: tuple[int, int], batch: int = BATCH) -> dict:
 def _rounds(cfg, n_runs: int, mode: str) -> tuple[dict, dict]:
     """``(rates, ratios)`` of a grid's chunks (one episode each) and the matmul peak,
     alternated in rounds (:func:`benchlib.alternate_pairs`)."""
-    import sweep_throughput as st
+    from benchmarks.speed import sweep_throughput as st
 
     sides, _ = st.grid_sides(cfg, n_runs, "smoke")
     peak, _ = benchlib.matmul_peak_side(PEAK_N[mode])
@@ -73,7 +77,7 @@ PEAK_N = {"smoke": 256, "quick": 1024, "full": 2048}
 def run(mode: str, sweep: dict | None = None) -> dict:
     """``sweep``: a ``sweep_throughput`` result whose DDPG rounds (the CPU default's grid
     and the matmul peak, alternated) give the CPU default's utilisation."""
-    import sweep_throughput as st
+    from benchmarks.speed import sweep_throughput as st
 
     res: dict = {"peak_n": PEAK_N[mode], "configs": {}}
     rows = []

@@ -1,7 +1,7 @@
 """A GPU check, ready for the first GPU: does a GPU sweep agree with a CPU one, and how fast?
 
-    python benchmarks/gpu_check.py              # on a machine with a GPU: about 5 minutes
-    python benchmarks/gpu_check.py --dry-run    # anywhere: tiny sizes, CPU only (the test)
+    python benchmarks/speed/gpu_check.py              # on a machine with a GPU: about 5 minutes
+    python benchmarks/speed/gpu_check.py --dry-run    # anywhere: tiny sizes, CPU only (the test)
 
 Writes ``benchmarks/results/gpu.md`` (and ``gpu.json``) with:
 
@@ -35,10 +35,10 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from benchmarks.common import RESULTS, ROOT
 
 GRID_CONFIG = "configs/cartpole_ddpg_cpu.yaml"
 PAPER_CONFIG = "configs/cartpole_ddpg.yaml"
@@ -245,7 +245,7 @@ def report(dev: dict, cpu: dict, cmp: dict, *, dry_run: bool, command: str,
            machine: str, wall_s: float) -> str:
     """``gpu.md``."""
     g, c, p = dev["grid"], cpu["grid"], dev["paper"]
-    lines = ["# GPU check (`benchmarks/gpu_check.py`)", "",
+    lines = ["# GPU check (`benchmarks/speed/gpu_check.py`)", "",
              f"Command: `{command}`", f"Machine: {machine}",
              f"Total wall time: {wall_s:.0f} s.", ""]
     if dry_run:
@@ -325,12 +325,11 @@ def main(argv=None) -> int:
         return 1
     wall = time.perf_counter() - t0
     cmp = compare(dev, cpu)
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from benchlib import cpu_model
+    from benchmarks.speed.benchlib import cpu_model
 
     machine = (f"{cpu_model()}, {os.cpu_count()} cores, device {dev['grid']['device']};"
                f" load average {load:.1f} at start")
-    command = "python benchmarks/gpu_check.py" + (" --dry-run" if args.dry_run else "")
+    command = "python benchmarks/speed/gpu_check.py" + (" --dry-run" if args.dry_run else "")
     text = report(dev, cpu, cmp, dry_run=args.dry_run, command=command, machine=machine,
                   wall_s=wall)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """(5) The paper-scale cartpole DDPG sweep on a GPU, as one command with a time limit.
 
     pip install -e ".[cuda]"
-    python benchmarks/gpu_sweep.py [--time-limit 3600] [--out runs/gpu_sweep] [--resume]
+    python benchmarks/speed/gpu_sweep.py [--time-limit 3600] [--out runs/gpu_sweep] [--resume]
 
 ``configs/cartpole_ddpg.yaml`` (400-300 networks, buffer 1e6, batch 64, 1500 episodes of
 100 steps) with 8 seeds x 8 variants (lambda in {0, 1, 2, 4, 8, 16, 32} + adaptive): 64
@@ -26,7 +26,11 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from benchmarks.common import ROOT
+
 CONFIG = "configs/cartpole_ddpg.yaml"
 SEEDS, LAMS = 8, "0,1,2,4,8,16,32"  # + adaptive = 8 variants
 CHUNK = 25  # episodes per compiled call (the config's)

@@ -1,8 +1,8 @@
 """Kernels per loop iteration: our PPO grid's chunk against rejax PPO's train, or our
 cartpole against gymnax's at batch 1, counted in the compiled programs.
 
-    python benchmarks/loop_kernels.py ppo      # our 36-run PPO chunk vs rejax PPO (36 seeds)
-    python benchmarks/loop_kernels.py env      # the env loops of env_throughput.py, batch 1
+    python benchmarks/speed/loop_kernels.py ppo      # our 36-run PPO chunk vs rejax PPO (36 seeds)
+    python benchmarks/speed/loop_kernels.py env      # the env loops of env_throughput.py, batch 1
 
 At these sizes (64-64 networks, minibatches of 32, 18 runs per device) a step costs
 about what its kernels cost to launch, not what they compute, so the kernels in each
@@ -17,6 +17,10 @@ still counted; ``--out DIR`` also writes what is printed to ``DIR/loop_kernels_<
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -25,10 +29,11 @@ configure_host_devices([])  # one XLA device per core, as the sweep (before jax)
 import argparse  # noqa: E402
 import re  # noqa: E402
 from collections import Counter  # noqa: E402
-from pathlib import Path  # noqa: E402
 
-import benchlib  # noqa: E402
 import numpy as np  # noqa: E402
+
+from benchmarks import common  # noqa: E402
+from benchmarks.speed import benchlib  # noqa: E402
 
 _KERNEL = re.compile(r" (fusion|dot|custom-call)\(")
 
@@ -76,9 +81,9 @@ def kernels_by_name(hlo_text: str, body: str, top: int) -> list[tuple[str, int]]
 
 def _ppo_programs() -> dict[str, str | benchlib.Skipped]:
     import jax
-    import peers
-    import sweep_throughput as st
 
+    from benchmarks.speed import peers
+    from benchmarks.speed import sweep_throughput as st
     from corerl_jax import sweep as sweep_lib
 
     cfg = st.load_config("ppo")
@@ -105,7 +110,7 @@ def _ppo_programs() -> dict[str, str | benchlib.Skipped]:
 
 
 def _env_programs() -> dict[str, str | benchlib.Skipped]:
-    import env_throughput as et
+    from benchmarks.speed import env_throughput as et
 
     ours = et.ours(1, 1000)[1]["compiled"].as_text()
     try:
@@ -120,7 +125,7 @@ def main(argv=None) -> int:
     p.add_argument("--top", type=int, default=12, metavar="N")
     p.add_argument("--out", type=Path, help="also write what is printed here")
     args = p.parse_args(argv)
-    with benchlib.tee(args.out, f"loop_kernels_{args.what}.md"):
+    with common.tee(args.out, f"loop_kernels_{args.what}.md"):
         show(_ppo_programs() if args.what == "ppo" else _env_programs(), args.top)
     return 0
 

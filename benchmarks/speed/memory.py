@@ -1,6 +1,6 @@
 """(4) Memory: bytes per run and the largest grid that fits in 24 GiB.
 
-    python benchmarks/memory.py [--out benchmarks/results]
+    python benchmarks/speed/memory.py [--out benchmarks/results]
 
 Shapes only (``jax.eval_shape`` of ``agent.init``: nothing is allocated or compiled),
 plus an on-policy learner's rollout batch (a temporary of the chunk), split into
@@ -12,8 +12,13 @@ the state, for the donated chunk's temporaries and outputs).
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
-import benchlib
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from benchmarks import common
+from benchmarks.speed import benchlib
 
 BUDGET = 24 * 2**30
 SETTINGS = {"cpu_default": {"ddpg": "configs/cartpole_ddpg_cpu.yaml",
@@ -35,7 +40,7 @@ def per_run(config_path: str) -> dict:
     from corerl_jax import grid as grid_lib
     from corerl_jax import sweep as sweep_lib
 
-    cfg = config_lib.load(benchlib.ROOT / config_path)
+    cfg = config_lib.load(common.ROOT / config_path)
     env = sweep_lib.make_env(cfg)
     agent = sweep_lib.make_agent(cfg, env)
     hp1 = jax.tree.map(lambda x: x[0], grid_lib.hparams(cfg, grid_lib.variants(cfg)[:1]))

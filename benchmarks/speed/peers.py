@@ -2,16 +2,17 @@
 ``env_throughput.py``, as sides for :func:`benchlib.alternate_pairs`: each is set up and
 warmed up once, then every call times one more measurement, so that ours and theirs
 alternate in rounds. A peer that runs one run per process runs as a
-:class:`benchlib.WorkerGroup`, one process per core (``python benchmarks/peers.py NAME
+:class:`benchlib.WorkerGroup`, one process per core (``python benchmarks/speed/peers.py NAME
 ARGS``), so that it has the cores our grid has.
 
 * The per-step Python-loop DDPG (:func:`python_loop_ddpg`), in the original's style.
-* One NumPy cartpole in a Python loop (``env_throughput.numpy_loop``).
+* One NumPy cartpole in a Python loop (:func:`numpy_loop`).
 * Stable-Baselines3 DDPG (PyTorch, CPU, one thread), one worker process per core
-  (:func:`sb3_group`, ``python benchmarks/peers.py sb3 STEPS``): the cartpole as a gymnasium env
-  (NumPy port of ``envs_jax.cartpole``), the H-infinity prior mixed in a wrapper with a
-  fixed lambda; 64-64 ReLU networks, batch 64, buffer 1e5, one gradient step per env
-  step, OU noise (SB3's critic takes the action at its first layer, ours at the second).
+  (:func:`sb3_group`, ``python benchmarks/speed/peers.py sb3 STEPS``): the cartpole as a
+  gymnasium env (NumPy port of ``envs_jax.cartpole``), the H-infinity prior mixed in a
+  wrapper with a fixed lambda; 64-64 ReLU networks, batch 64, buffer 1e5, one gradient
+  step per env step, OU noise (SB3's critic takes the action at its first layer, ours at
+  the second).
 * rejax TD3 and PPO: the cartpole as a gymnax env (``envs_jax.cartpole.dynamics`` with
   the prior mixed in ``step_env``), wrapped to return ``done = terminated | truncated``
   (rejax 0.1.3 expects gymnax's old 5-tuple), vmapped over seeds; evaluation replaced by
@@ -26,10 +27,16 @@ Each raises :class:`benchlib.Skipped` when its package is missing.
 
 from __future__ import annotations
 
+import sys
 import time
+from pathlib import Path
 
-import benchlib
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
 import numpy as np
+
+from benchmarks.speed import benchlib
 
 LAM = 4.0  # a fixed mixing weight (the throughput does not depend on it)
 
@@ -331,6 +338,21 @@ def python_loop_group(hidden, steps: int):
                           " jitted actor and update, NumPy env and buffer"}
 
 
+def numpy_loop(steps: int):
+    """``(side, info)``: one NumPy cartpole stepped in a Python loop (a worker's side of
+    :func:`numpy_group`)."""
+    env = benchlib.NumpyCartPole()
+
+    def go():
+        x = env.reset()
+        for _ in range(steps):
+            x, _, trunc = env.step(10.0 * np.tanh(5.0 * x[2]))
+            if trunc:
+                x = env.reset()
+
+    return benchlib.rate(go, steps), {"steps": steps}
+
+
 def numpy_group(steps: int):
     """``(side, info)``: one NumPy cartpole stepped in a Python loop, one process per
     core, each timing ``steps`` steps per call."""
@@ -342,7 +364,7 @@ WORKERS = {  # peers.py NAME ARGS...: the worker side of the groups above
     "sb3": lambda steps: sb3_ddpg(int(steps)),
     "python_loop": lambda hidden, steps: python_loop_ddpg(
         tuple(int(h) for h in hidden.split(",")), int(steps)),
-    "numpy": lambda steps: __import__("env_throughput").numpy_loop(int(steps))[0],
+    "numpy": lambda steps: numpy_loop(int(steps))[0],
 }
 
 

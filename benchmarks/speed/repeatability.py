@@ -1,8 +1,8 @@
 """Do repeated runs of the suite agree? Each headline key's median across several runs.
 
-    python benchmarks/repeatability.py RUN_DIR RUN_DIR [RUN_DIR ...] [--out FILE] [--tol 0.15]
+    python benchmarks/speed/repeatability.py RUN_DIR RUN_DIR [RUN_DIR ...] [--out FILE] [--tol 0.15]
 
-Each ``RUN_DIR`` holds a ``bench.json`` of ``python benchmarks/run.py`` (the same mode, on
+Each ``RUN_DIR`` holds a ``bench.json`` of ``python benchmarks/speed/run.py`` (the same mode, on
 one machine). Per headline key: every run's median and min–max of its rounds, and the
 largest median over the smallest. Ratios (ours / theirs) should agree within ``--tol``;
 absolute rates (``*_per_s``) follow the machine's speed and are shown, not judged. Writes
@@ -16,7 +16,10 @@ import json
 import sys
 from pathlib import Path
 
-import benchlib
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from benchmarks.speed import benchlib
 
 
 def is_ratio(key: str) -> bool:
@@ -57,7 +60,7 @@ def main(argv=None) -> int:
     for d in args.runs:
         f = d / "bench.json"
         if not f.is_file():
-            p.error(f"{f}: no bench.json (expected the --out folder of benchmarks/run.py)")
+            p.error(f"{f}: no bench.json (expected the --out folder of benchmarks/speed/run.py)")
         benches.append(json.loads(f.read_text()))
     commands = {b.get("command") for b in benches}
     if len(commands) != 1:

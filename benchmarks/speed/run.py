@@ -1,6 +1,6 @@
 """All benchmarks in one process: ``DIR/bench.json`` and ``DIR/bench.md``.
 
-    python benchmarks/run.py [--quick | --smoke] [--out benchmarks/results]
+    python benchmarks/speed/run.py [--quick | --smoke] [--out benchmarks/results]
 
 Runs (1) env throughput, (2) sweep throughput vs peers, (3) FLOP utilisation, (4) memory,
 (5) compile seconds per config, cold and warm, (6) where a DDPG step's time goes (see each
@@ -19,6 +19,10 @@ under 15; --smoke: a minute (what CI runs: it checks the code, not the speed).
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -28,15 +32,17 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
-import benchlib  # noqa: E402
-import compile_times  # noqa: E402
-import env_throughput  # noqa: E402
-import flops  # noqa: E402
-import memory  # noqa: E402
-import step_profile  # noqa: E402
-import sweep_throughput  # noqa: E402
+from benchmarks import common  # noqa: E402
+from benchmarks.speed import (  # noqa: E402
+    benchlib,
+    compile_times,
+    env_throughput,
+    flops,
+    memory,
+    step_profile,
+    sweep_throughput,
+)
 
 TITLES = {"env": ("env_throughput", "Environment throughput"),
           "sweep": ("sweep_throughput", "Sweep throughput"),
@@ -93,11 +99,11 @@ def write_summary(bench: dict, out: Path, elapsed: float) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     benchlib.add_mode_flags(p)
-    p.add_argument("--out", type=Path, default=benchlib.RESULTS)
+    p.add_argument("--out", type=Path, default=common.RESULTS)
     args = p.parse_args(argv)
     machine = benchlib.machine_info()
     flag = "" if args.mode == "full" else f" --{args.mode}"
-    bench: dict = {"command": f"python benchmarks/run.py{flag}",
+    bench: dict = {"command": f"python benchmarks/speed/run.py{flag}",
                    "machine": benchlib.machine_line(machine), "machine_info": machine,
                    "mode": args.mode, "load_average_start": list(os.getloadavg()),
                    "seconds": {}, "sections": {}}

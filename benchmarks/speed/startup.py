@@ -1,6 +1,6 @@
 """Start-up: ``python -m corerl_jax.sweep --help`` against ``python -c "import jax"``.
 
-    python benchmarks/startup.py [--rounds 7] [--out benchmarks/results]
+    python benchmarks/speed/startup.py [--rounds 7] [--out benchmarks/results]
 
 Each round runs both commands once in fresh processes, the order flipped every round (a
 shared machine drifts; side by side, rounds alternated), and the median of the per-round
@@ -24,7 +24,11 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from benchmarks.common import ROOT
+
 COMMANDS = {
     "import_jax": [sys.executable, "-c", "import jax"],
     "sweep_help": [sys.executable, "-m", "corerl_jax.sweep", "--help"],

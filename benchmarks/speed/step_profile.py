@@ -1,6 +1,6 @@
 """Where a DDPG training step's time goes: env, prior, actor, mixing, buffer, update.
 
-    python benchmarks/step_profile.py [--quick | --smoke] [--out benchmarks/results]
+    python benchmarks/speed/step_profile.py [--quick | --smoke] [--out benchmarks/results]
 
 Each part of one training step (``corerl_jax.learners.ddpg.DDPG._rollout``) is timed by
 itself: the same code, vmapped over the 36-run grid of ``configs/cartpole_ddpg_cpu.yaml``,
@@ -15,6 +15,10 @@ so the sum is an upper bound of their cost there, and the gap is what the step a
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -22,8 +26,7 @@ configure_host_devices([])  # one XLA device per core, as the sweep does (before
 
 import time  # noqa: E402
 
-import benchlib  # noqa: E402
-import sweep_throughput  # noqa: E402
+from benchmarks.speed import benchlib, sweep_throughput  # noqa: E402
 
 
 def _time(fn, args, repeats: int) -> tuple[float, float]:

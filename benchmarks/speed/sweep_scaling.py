@@ -1,6 +1,6 @@
 """Sweep throughput: (a) host devices 1 vs one per core, (b) replay capacity 1e4..1e6.
 
-    python benchmarks/sweep_scaling.py [--episodes 40] [--out benchmarks/results]
+    python benchmarks/speed/sweep_scaling.py [--episodes 40] [--out benchmarks/results]
 
 (a) runs ``python -m corerl_jax.sweep configs/cartpole_ddpg_cpu.yaml`` in subprocesses
 with ``--host-devices 1`` and ``--host-devices N`` (N = cores), alternating, and reads
@@ -24,7 +24,11 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from benchmarks.common import RESULTS, ROOT
+
 CONFIG = ROOT / "configs" / "cartpole_ddpg_cpu.yaml"
 SMOKE_CONFIG = ROOT / "tests" / "configs" / "tiny.yaml"
 
@@ -124,7 +128,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=40)
     p.add_argument("--repeats", type=int, default=2)
-    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    p.add_argument("--out", type=Path, default=RESULTS)
     p.add_argument("--skip-host-devices", action="store_true")
     p.add_argument("--smoke", action="store_true", help="tiny sizes: checks the script")
     args = p.parse_args(argv)

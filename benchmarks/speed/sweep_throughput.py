@@ -1,6 +1,6 @@
 """(2) Sweep throughput (env steps/s including learning) vs grid size, and vs peers.
 
-    python benchmarks/sweep_throughput.py [--quick | --smoke] [--out benchmarks/results]
+    python benchmarks/speed/sweep_throughput.py [--quick | --smoke] [--out benchmarks/results]
 
 Ours: the sweep's own program (``corerl_jax.sweep.compile_sweep``: jit of vmap over the
 grid, sharded over the host devices, one per core) for DDPG and PPO on the CPU configs,
@@ -17,7 +17,7 @@ core at once. Against, in the same process unless said:
     quick mode, their steps/s against the grid's);
 (b) ``python_loop``: a per-step Python loop in the style of the original TF1 code (host
     dispatch every step: jitted actor and update, NumPy env and replay buffer), one
-    process per core (``benchmarks/peers.py``);
+    process per core (``benchmarks/speed/peers.py``);
 (c) Stable-Baselines3 DDPG (PyTorch CPU, one thread) on our cartpole as a gymnasium env,
     the prior mixed in a wrapper, one process per core; (d) rejax TD3 and PPO on our
     cartpole as a gymnax env, vmapped over the same 36 runs and split over the same
@@ -35,6 +35,10 @@ no third-party peer: it checks that the code runs, its numbers mean nothing.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -44,8 +48,10 @@ import dataclasses  # noqa: E402
 import math  # noqa: E402
 import time  # noqa: E402
 
-import benchlib  # noqa: E402
 import numpy as np  # noqa: E402
+
+from benchmarks import common  # noqa: E402
+from benchmarks.speed import benchlib  # noqa: E402
 
 CONFIGS = {"ddpg": "configs/cartpole_ddpg_cpu.yaml", "ppo": "configs/cartpole_ppo_cpu.yaml",
            "smoke": "tests/configs/tiny.yaml"}
@@ -68,7 +74,7 @@ def load_config(algo: str, **ddpg_changes):
     """
     from corerl_jax import config as config_lib
 
-    cfg = config_lib.load(benchlib.ROOT / CONFIGS[algo])
+    cfg = config_lib.load(common.ROOT / CONFIGS[algo])
     cfg = dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, eval_every=0))
     if ddpg_changes:
         cfg = dataclasses.replace(cfg, ddpg=dataclasses.replace(cfg.ddpg, **ddpg_changes))
@@ -324,7 +330,7 @@ def measure_rounds(sides: dict, pairs: list[tuple[str, str]], infos: dict, mode:
 
 def _ddpg_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
     """The DDPG grid at ``ref`` runs and its peers, each pair back to back in the same rounds."""
-    import peers
+    from benchmarks.speed import peers
 
     sides, infos = {}, {}
     grids, info = grid_sides(cfg, ref, mode, full_buffer_too=True)
@@ -364,7 +370,7 @@ def _ddpg_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
 
 def _ppo_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
     """The PPO grid at ``ref`` runs, one run at a time and rejax PPO, in the same rounds."""
-    import peers
+    from benchmarks.speed import peers
 
     sides, infos = {}, {}
     grids, info = grid_sides(cfg, ref, mode)

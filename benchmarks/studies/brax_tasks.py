@@ -4,7 +4,8 @@ r"""Tables of benchmarks/reports/brax_tasks.md from the two brax sweeps.
         --out runs/brax_inverted_pendulum
     python -m corerl_jax.sweep configs/inverted_double_pendulum_ddpg_cpu.yaml \
         --out runs/brax_inverted_double_pendulum
-    python benchmarks/brax_tasks.py runs/brax_inverted_pendulum runs/brax_inverted_double_pendulum
+    python benchmarks/studies/brax_tasks.py runs/brax_inverted_pendulum \
+        runs/brax_inverted_double_pendulum
 
 prints, per run directory, the summary table (``stats.summarize``), the answers to the
 paper's questions (``reproduce_cartpole_ddpg.answers``) and the timings of ``meta.json``,
@@ -20,18 +21,17 @@ import shutil
 import sys
 from pathlib import Path
 
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-import benchlib  # noqa: E402
-from reproduce_cartpole_ddpg import answers  # noqa: E402
-
-from corerl_jax import results, stats  # noqa: E402
+from benchmarks import common
+from benchmarks.studies.reproduce_cartpole_ddpg import answers
+from corerl_jax import results, stats
 
 
-def section(run_dir: Path, prefix: str = "brax_tasks", out: Path = HERE / "reports") -> str:
+def section(run_dir: Path, prefix: str = "brax_tasks", out: Path = common.REPORTS) -> str:
     """Markdown of one sweep: table, answers, prior-relative numbers, timings; its figures
     are copied to ``out/<prefix>_<env>_*.png`` (default: ``benchmarks/reports``)."""
     cols = results.read_csv(run_dir / "results.csv")
@@ -64,9 +64,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("run_dirs", nargs="+", type=Path)
     p.add_argument("--out", type=Path, help="the figures and brax_tasks.md go here")
     args = p.parse_args(argv)
-    with benchlib.tee(args.out, "brax_tasks.md"):
+    with common.tee(args.out, "brax_tasks.md"):
         for d in args.run_dirs:
-            print(section(d, out=args.out or HERE / "reports"))
+            print(section(d, out=args.out or common.REPORTS))
             print()
     return 0
 

@@ -1,8 +1,8 @@
 """Measure the car-following priors and print the markdown table of docs/car_following.md.
 
-    python benchmarks/car_prior_table.py                 # about a minute on 2 CPU cores
-    python benchmarks/car_prior_table.py --openacc ../shared/data/openacc-zalazone-human
-    python benchmarks/car_prior_table.py --episodes 4 --out DIR  # seconds: DIR/car_prior_table.md
+    python benchmarks/studies/car_prior_table.py         # about a minute on 2 CPU cores
+    python benchmarks/studies/car_prior_table.py --openacc ../shared/data/openacc-zalazone-human
+    python benchmarks/studies/car_prior_table.py --episodes 4 --out DIR  # seconds
 
 Per prior ("bang_bang", "pd" with its defaults), data source and follower mode: the
 return of the prior alone over ``--episodes`` episodes drawn with
@@ -15,13 +15,17 @@ The generator's statistics (speeds, accelerations, headways) are printed first.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-import benchlib
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
 import jax
 import numpy as np
 
 import envs_jax
+from benchmarks import common
 from corerl_jax.priors import car_following as car_priors
 from envs_jax import car_data as cd
 
@@ -67,7 +71,7 @@ def main(argv=None) -> None:
     ap.add_argument("--out", type=Path, help="also write what is printed to"
                     " OUT/car_prior_table.md")
     args = ap.parse_args(argv)
-    with benchlib.tee(args.out, "car_prior_table.md"):
+    with common.tee(args.out, "car_prior_table.md"):
         tables(args)
 
 

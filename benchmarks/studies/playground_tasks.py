@@ -2,19 +2,20 @@ r"""Tables of benchmarks/reports/playground_tasks.md (MuJoCo Playground's dm_con
 
 Needs the optional extra (``pip install -e ".[playground]"``).
 
-    python benchmarks/playground_tasks.py priors
+    python benchmarks/studies/playground_tasks.py priors
     python -m corerl_jax.sweep configs/playground_cartpole_balance_ddpg_cpu.yaml \
         --out runs/playground_cartpole_balance
-    python benchmarks/playground_tasks.py sweep runs/playground_cartpole_balance
+    python benchmarks/studies/playground_tasks.py sweep runs/playground_cartpole_balance
 
 ``priors`` synthesizes LQR (and H-infinity) priors with ``priors.from_sim.synthesize`` on
 each task, at the upright equilibrium, from crude models with several model errors, and
 prints whether each stabilizes the TRUE simulator from the task's own initial
 distribution; then the same for the pendulum's energy swing-up + LQR prior
-(``priors.swingup``). ``sweep`` prints a sweep's section as ``benchmarks/brax_tasks.py`` does and
-copies its figures to ``benchmarks/reports/playground_tasks_<env>_*.png``. ``--out DIR``
-writes ``DIR/playground_tasks.md`` (what is printed) and puts the figures there; ``--quick``
-checks one design per table on a few states (seconds per task, the numbers mean little).
+(``priors.swingup``). ``sweep`` prints a sweep's section as
+``benchmarks/studies/brax_tasks.py`` does and copies its figures to
+``benchmarks/reports/playground_tasks_<env>_*.png``. ``--out DIR`` writes
+``DIR/playground_tasks.md`` (what is printed) and puts the figures there; ``--quick`` checks
+one design per table on a few states (seconds per task, the numbers mean little).
 """
 
 from __future__ import annotations
@@ -24,16 +25,15 @@ import sys
 import time
 from pathlib import Path
 
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-import benchlib  # noqa: E402
-from brax_tasks import section  # noqa: E402
-
-import envs_jax  # noqa: E402
-from corerl_jax.priors import from_sim, swingup  # noqa: E402
+import envs_jax
+from benchmarks import common
+from benchmarks.studies.brax_tasks import section
+from corerl_jax.priors import from_sim, swingup
 
 EPISODE_STEPS = 200  # as the CPU config: 2 s (cartpole, acrobot) or 4 s (pendulum)
 # (task, kind, model errors): the balance task at the paper's error and below; the
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="priors: one design per table,"
                     " checked on 8 states")
     args = ap.parse_args(argv)
-    with benchlib.tee(args.out, "playground_tasks.md"):
+    with common.tee(args.out, "playground_tasks.md"):
         if args.what == "priors":
             states = 8 if args.quick else 64
             print(prior_table(states, DESIGNS[:1] if args.quick else DESIGNS))
@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
             print(swingup_table(states, (0.0,) if args.quick else SWINGUP_ERRORS))
         else:
             for d in args.run_dirs:
-                print(section(d, prefix="playground_tasks", out=args.out or HERE / "reports"))
+                print(section(d, prefix="playground_tasks", out=args.out or common.REPORTS))
                 print()
     return 0
 

@@ -1,7 +1,7 @@
 """Measure the cartpole control priors and print the markdown tables of docs/priors.md.
 
-    python benchmarks/prior_table.py            # about 3 minutes on 2 CPU cores
-    python benchmarks/prior_table.py --step 1 --lo 0 --hi 1 --out DIR  # DIR/prior_table.md
+    python benchmarks/studies/prior_table.py            # about 3 minutes on 2 CPU cores
+    python benchmarks/studies/prior_table.py --step 1 --lo 0 --hi 1 --out DIR  # DIR/prior_table.md
 
 Per prior (defaults of ``corerl_jax.priors.cartpole``): gain, gamma, episode return of the prior
 alone on the TRUE cartpole over 1000 initial states of the standard distribution
@@ -14,12 +14,16 @@ every theta0 in [-0.5, 0.5] (grid of ``check_stabilizes``), scanning the common 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-import benchlib
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
 import jax
 import numpy as np
 
+from benchmarks import common
 from corerl_jax.priors import cartpole as pr
 from corerl_jax.priors import linear as lin
 from envs_jax import cartpole as cp
@@ -62,7 +66,7 @@ def main(argv=None) -> None:
     ap.add_argument("--hi", type=float, default=3.0)
     ap.add_argument("--out", type=Path, help="also write what is printed to OUT/prior_table.md")
     args = ap.parse_args(argv)
-    with benchlib.tee(args.out, "prior_table.md"):
+    with common.tee(args.out, "prior_table.md"):
         tables(args)
 
 

@@ -1,7 +1,8 @@
 """Reproduce the paper's car-following DDPG study (section 6.2, Fig. 3 a-b) on the CPU config.
 
-    python benchmarks/reproduce_car_following.py [--config configs/car_following_ddpg_cpu.yaml]
-        [--data generated,openacc] [--openacc DIR] [--seeds 6] [--episodes N]
+    python benchmarks/studies/reproduce_car_following.py
+        [--config configs/car_following_ddpg_cpu.yaml] [--data generated,openacc]
+        [--openacc DIR] [--seeds 6] [--episodes N]
         [--prior-compare] [--reuse] [--out runs/reproduce_car_following]
         [--report benchmarks/reports]
 
@@ -21,12 +22,16 @@ read instead of run again (only the figures and the report are rewritten).
 Every statement in the report's answers is computed from the results, not written in.
 Text below the ``DISCUSSION_MARKER`` line of an existing report (the hand-written
 comparison with the paper) is kept when the report is regenerated. ``--smoke``: the
-tests' tiny sizes (``benchlib.smoke_sized``), seconds.
+tests' tiny sizes (``common.smoke_sized``), seconds.
 """
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -38,20 +43,18 @@ import argparse
 import dataclasses
 import json
 import os
-from pathlib import Path
 
-import benchlib
 import numpy as np
-from reproduce_cartpole_ddpg import answers, paper_grid, write_report
 
+from benchmarks import common
+from benchmarks.studies.reproduce_cartpole_ddpg import answers, paper_grid, write_report
 from corerl_jax import config as config_lib
 from corerl_jax import plot, plot_style, results, stats
 from corerl_jax import sweep as sweep_lib
 
 PAPER_LAMS = (0.0, 1.0, 2.0, 5.0, 10.0, 15.0)
 PAPER_BEST_LAM = 5.0
-REPO_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_OPENACC = REPO_ROOT.parent / "shared" / "data" / "openacc-zalazone-human"
+DEFAULT_OPENACC = common.ROOT.parent / "shared" / "data" / "openacc-zalazone-human"
 REPORT_DPI = 100  # the report's copies of the sweep figures are redrawn at this dpi
 DATA_TITLES = {
     "generated": "Generated data (simulated human platoon)",
@@ -427,9 +430,9 @@ def main(argv: list[str] | None = None) -> int:
                    " buffer, episodes): seconds, to check the script, not the study")
     args = p.parse_args(argv)
     argv_list = list(argv if argv is not None else sys.argv[1:])
-    command = "python benchmarks/reproduce_car_following.py " + " ".join(argv_list)
+    command = "python benchmarks/studies/reproduce_car_following.py " + " ".join(argv_list)
     base = config_lib.load(args.config)
-    base = benchlib.smoke_sized(base) if args.smoke else base
+    base = common.smoke_sized(base) if args.smoke else base
     openacc = args.openacc if args.openacc is not None else DEFAULT_OPENACC
 
     tags = [t.strip() for t in args.data.split(",") if t.strip()]

@@ -1,6 +1,6 @@
 """Reproduce the paper's cartpole DDPG study (Fig. 3) on the CPU default config.
 
-    python benchmarks/reproduce_cartpole_ddpg.py [--config configs/cartpole_ddpg_cpu.yaml]
+    python benchmarks/studies/reproduce_cartpole_ddpg.py [--config configs/cartpole_ddpg_cpu.yaml]
         [--seeds 6] [--out runs/reproduce_cartpole_ddpg] [--report benchmarks/reports]
 
 Runs the sweep (at least 6 seeds, lambda in {0, 1, 2, 4, 8, 16} plus adaptive), writes the
@@ -13,6 +13,10 @@ comparison with the paper) is kept when the report is regenerated.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -24,7 +28,6 @@ import argparse
 import dataclasses
 import itertools
 import shutil
-from pathlib import Path
 
 import numpy as np
 
@@ -177,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("improvement.png", "lambda_tradeoff.png"):
         shutil.copyfile(args.out / name, args.report / f"cartpole_ddpg_{name}")
     cols = results.read_csv(args.out / "results.csv")
-    command = "python benchmarks/reproduce_cartpole_ddpg.py " + " ".join(argv or sys.argv[1:])
+    command = ("python benchmarks/studies/reproduce_cartpole_ddpg.py "
+               + " ".join(argv or sys.argv[1:]))
     text = report(cfg, out, cols, args.report, command.strip())
     write_report(args.report / "cartpole_ddpg.md", text)
     print(f"wrote {args.report / 'cartpole_ddpg.md'}")

@@ -1,6 +1,6 @@
 """Reproduce the paper's appendix G cartpole study (PPO and TRPO) on the CPU configs.
 
-    python benchmarks/reproduce_cartpole_ppo_trpo.py [--algos ppo,trpo] [--seeds 6]
+    python benchmarks/studies/reproduce_cartpole_ppo_trpo.py [--algos ppo,trpo] [--seeds 6]
         [--episodes N] [--out runs/reproduce_cartpole] [--report benchmarks/reports]
 
 For each learner: the sweep of ``configs/cartpole_<algo>_cpu.yaml`` with at least 6 seeds
@@ -8,12 +8,16 @@ and lambda in {0, 1, 2, 4, 8, 16} plus adaptive; full results to ``--out/<algo>`
 ``cartpole_ppo_trpo.md`` with the figures to ``--report``. Every statement in the
 answers is computed from the results (the same questions as for DDPG). Text below the
 discussion marker of an existing report is kept when it is regenerated. ``--smoke``: the
-tests' tiny sizes (``benchlib.smoke_sized``), seconds.
+tests' tiny sizes (``common.smoke_sized``), seconds.
 """
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -22,11 +26,9 @@ if __name__ == "__main__":
 
 import argparse
 import shutil
-from pathlib import Path
 
-import benchlib
-from reproduce_cartpole_ddpg import answers, paper_grid, write_report
-
+from benchmarks import common
+from benchmarks.studies.reproduce_cartpole_ddpg import answers, paper_grid, write_report
 from corerl_jax import config as config_lib
 from corerl_jax import results, stats
 from corerl_jax import sweep as sweep_lib
@@ -90,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--smoke", action="store_true", help="the tests' tiny sizes (networks,"
                    " buffer, episodes): seconds, to check the script, not the study")
     args = p.parse_args(argv)
-    command = "python benchmarks/reproduce_cartpole_ppo_trpo.py " + " ".join(
+    command = "python benchmarks/studies/reproduce_cartpole_ppo_trpo.py " + " ".join(
         argv if argv is not None else sys.argv[1:])
     lines = [
         "# CORE-RL PPO and TRPO on the cartpole: the paper's appendix G (CPU configs)",
@@ -104,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     args.report.mkdir(parents=True, exist_ok=True)
     for algo in args.algos.split(","):
         cfg = config_lib.load(f"configs/cartpole_{algo}_cpu.yaml")
-        cfg = paper_grid(benchlib.smoke_sized(cfg) if args.smoke else cfg,
+        cfg = paper_grid(common.smoke_sized(cfg) if args.smoke else cfg,
                          seeds=args.seeds, episodes=args.episodes)
         out = sweep_lib.run(cfg)
         out_dir = args.out / algo

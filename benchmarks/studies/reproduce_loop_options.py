@@ -1,6 +1,6 @@
 """Which difference from the original DDPG loop moves adaptive λ? Cartpole, paper's budget.
 
-    python benchmarks/reproduce_loop_options.py [--out runs/loop_study] [--reuse]
+    python benchmarks/studies/reproduce_loop_options.py [--out runs/loop_study] [--reuse]
         [--no-ablations] [--report benchmarks/reports]
 
 Runs (or, with ``--reuse``, reads finished sweeps whose ``config.json`` is the one this
@@ -16,12 +16,16 @@ original's options switched on over the default loop, to tell which one matters:
 (``train_start: more_than_batch``, ``warmup_episodes: 51``). Writes
 ``ddpg_loop_options.md`` (every number computed from the results) and ``lambda.png`` per
 sweep as ``ddpg_loop_options_<name>_lambda.png``. ``--smoke``: the sweeps at the tests'
-tiny sizes (``benchlib.smoke_sized``), one ablation, seconds.
+tiny sizes (``common.smoke_sized``), one ablation, seconds.
 """
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -30,13 +34,12 @@ if __name__ == "__main__":
 
 import argparse
 import dataclasses
-from pathlib import Path
 
-import benchlib
 import numpy as np
-from reproduce_car_following import same_sweep
-from reproduce_cartpole_ddpg import write_report
 
+from benchmarks import common
+from benchmarks.studies.reproduce_car_following import same_sweep
+from benchmarks.studies.reproduce_cartpole_ddpg import write_report
 from corerl_jax import config as config_lib
 from corerl_jax import plot, results
 from corerl_jax import sweep as sweep_lib
@@ -127,9 +130,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--smoke", action="store_true", help="the tests' tiny sizes (networks,"
                    " buffer, episodes): seconds, to check the script, not the study")
     args = p.parse_args(argv)
-    load = benchlib.smoke_sized if args.smoke else (lambda cfg: cfg)
+    load = common.smoke_sized if args.smoke else (lambda cfg: cfg)
     args.report.mkdir(parents=True, exist_ok=True)
-    command = "python benchmarks/reproduce_loop_options.py " + " ".join(argv or sys.argv[1:])
+    command = ("python benchmarks/studies/reproduce_loop_options.py "
+               + " ".join(argv or sys.argv[1:]))
     rows, figures = {}, []
     for name, path in CONFIGS.items():
         cols = run_or_reuse(load(config_lib.load(path)), args.out / name, args.reuse)

@@ -1,6 +1,6 @@
 """How bad can a control prior be? The cartpole DDPG grid over the prior's model error.
 
-    python benchmarks/reproduce_prior_quality.py [--errors 0,0.3,0.6,1,1.5,2.5]
+    python benchmarks/studies/reproduce_prior_quality.py [--errors 0,0.3,0.6,1,1.5,2.5]
         [--episodes N] [--out runs/prior_quality_full] [--reuse] [--report benchmarks/reports]
 
 ONE sweep (one compiled program) of ``configs/cartpole_ddpg_cpu.yaml`` with the axis
@@ -10,12 +10,16 @@ length are off by that fraction) × λ ∈ {0, 1, 2, 4, 8, 16} + adaptive × 6 s
 instead of run. Writes ``prior_quality.md`` with every cell's bootstrap intervals, the
 answers to the three questions computed from the results, and the heatmap and axis
 figures (``prior_quality_heatmap.png``, ``prior_quality_axis.png``). ``--smoke``: the
-tests' tiny sizes (``benchlib.smoke_sized``), seconds.
+tests' tiny sizes (``common.smoke_sized``), seconds.
 """
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -25,12 +29,11 @@ if __name__ == "__main__":
 import argparse
 import dataclasses
 import json
-from pathlib import Path
 
-import benchlib
 import numpy as np
-from reproduce_car_following import same_sweep, shrink_png
 
+from benchmarks import common
+from benchmarks.studies.reproduce_car_following import same_sweep, shrink_png
 from corerl_jax import config as config_lib
 from corerl_jax import plot_axes, results, stats
 from corerl_jax import sweep as sweep_lib
@@ -44,7 +47,7 @@ FINAL = 0.1
 
 def build_config(errors, episodes: int | None, smoke: bool = False):
     cfg = config_lib.load(CONFIG)
-    cfg = benchlib.smoke_sized(cfg) if smoke else cfg
+    cfg = common.smoke_sized(cfg) if smoke else cfg
     sweep = dataclasses.replace(cfg.sweep, axes={KEY: list(errors)},
                                 episodes=episodes or cfg.sweep.episodes)
     return config_lib.validate(dataclasses.replace(cfg, sweep=sweep))
@@ -197,7 +200,7 @@ def main(argv=None) -> int:
     head = [
         "# How bad can a control prior be? Cartpole DDPG over the prior's model error",
         "",
-        f"Produced by `python benchmarks/reproduce_prior_quality.py --errors {args.errors}"
+        f"Produced by `python benchmarks/studies/reproduce_prior_quality.py --errors {args.errors}"
         + (f" --episodes {args.episodes}" if args.episodes else "") + "`: ONE compiled"
         f" program, {len(errors)} model errors × 7 variants × {cfg.sweep.seeds} seeds ="
         f" {n_runs} runs × {cfg.sweep.episodes} episodes, compile"

@@ -1,6 +1,6 @@
 """Reproduce the paper's TORCS DDPG study (sec. 6.3, Fig. 3 bottom) on the JAX racecar.
 
-    python benchmarks/reproduce_racecar.py [--config configs/racecar_ddpg_cpu.yaml]
+    python benchmarks/studies/reproduce_racecar.py [--config configs/racecar_ddpg_cpu.yaml]
         [--seeds N] [--episodes N] [--out runs/reproduce_racecar]
         [--results DIR] [--report benchmarks/reports]
 
@@ -14,12 +14,16 @@ completed lap has no lap time, so the fraction of episodes with a lap is reporte
 it. Every statement in the report's answers is computed from the results. Text below
 the ``DISCUSSION_MARKER`` line of an existing report (the hand-written comparison with
 the paper) is kept when the report is regenerated. ``--smoke``: the tests' tiny sizes
-(``benchlib.smoke_sized``), seconds.
+(``common.smoke_sized``), seconds.
 """
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -33,12 +37,11 @@ import itertools
 import json
 import math
 import shutil
-from pathlib import Path
 
-import benchlib
 import numpy as np
-from reproduce_cartpole_ddpg import write_report
 
+from benchmarks import common
+from benchmarks.studies.reproduce_cartpole_ddpg import write_report
 from corerl_jax import config as config_lib
 from corerl_jax import results, stats
 
@@ -360,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
             json.loads((res_dir / "config.json").read_text())))
     else:
         cfg = config_lib.load(args.config)
-        cfg = benchlib.smoke_sized(cfg) if args.smoke else cfg
+        cfg = common.smoke_sized(cfg) if args.smoke else cfg
         sweep = dataclasses.replace(cfg.sweep, seeds=args.seeds or cfg.sweep.seeds,
                                     episodes=args.episodes or cfg.sweep.episodes)
         cfg = config_lib.validate(dataclasses.replace(cfg, sweep=sweep))
@@ -378,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
             figures.append(f"{PREFIX}{name}")
     plot_laps(cols, args.report / f"{PREFIX}{LAP_PNG}")
     figures.insert(0, f"{PREFIX}{LAP_PNG}")
-    command = "python benchmarks/reproduce_racecar.py " + " ".join(argv or sys.argv[1:])
+    command = "python benchmarks/studies/reproduce_racecar.py " + " ".join(argv or sys.argv[1:])
     text = report(cfg, meta, cols, command.strip(), figures)
     path = args.report / "racecar.md"
     write_report(path, text)

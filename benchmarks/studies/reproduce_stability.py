@@ -2,7 +2,7 @@
 sweep; writes stability.md, stability.png (the robust sets with the late episodes' states),
 stability_paper.png (Theorem 2 as the paper states it) and variance_scaling.png.
 
-    python benchmarks/reproduce_stability.py [--results DIR] [--report benchmarks/reports]
+    python benchmarks/studies/reproduce_stability.py [--results DIR] [--report benchmarks/reports]
 
 With ``--results`` it reads an existing cartpole sweep (``results.csv`` and
 ``probes.npz`` from ``python -m corerl_jax.sweep``); without, it runs the CPU default
@@ -13,6 +13,10 @@ With ``--results`` it reads an existing cartpole sweep (``results.csv`` and
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from corerl_jax.hostdevices import configure_host_devices
 
@@ -24,7 +28,6 @@ import argparse
 import math
 import os
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -271,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     table = variance.scaling_table(variance.load_probes(run_dir))
     variance.plot_variance_scaling(table, args.report / "variance_scaling.png")
     summary = stability.stability_summary(cols, res)
-    command = "python benchmarks/reproduce_stability.py " + " ".join(argv or sys.argv[1:])
+    command = "python benchmarks/studies/reproduce_stability.py " + " ".join(argv or sys.argv[1:])
     text = report(cols, res, summary, table, command.strip(), robust_lines)
     (args.report / "stability.md").write_text(text)
     print(f"wrote {args.report / 'stability.md'}")

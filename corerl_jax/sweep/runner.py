@@ -228,7 +228,7 @@ def compile_only(cfg: Config, *, compile_cache: bool = True, log=print) -> Compi
     With ``compile_cache`` this fills the persistent caches, so that the next
     :func:`run` of the same config starts warm (on the same devices: call
     :func:`corerl_jax.cli.prepare_process` first, as the CLI does); it is also how
-    ``benchmarks/compile_times.py`` times a cold and a warm start without training.
+    ``benchmarks/speed/compile_times.py`` times a cold and a warm start without training.
     """
     cache_dir = compile_cache_lib.enable() if compile_cache else None
     sw = prepare(cfg, log=log)
