@@ -1,0 +1,124 @@
+"""Reproduce the paper's appendix G cartpole study (PPO and TRPO) on the CPU configs.
+
+    python benchmarks/studies/reproduce_cartpole_ppo_trpo.py [--algos ppo,trpo] [--seeds 6]
+        [--episodes N] [--out runs/reproduce_cartpole] [--report benchmarks/reports]
+
+For each learner: the sweep of ``configs/cartpole_<algo>_cpu.yaml`` with at least 6 seeds
+and lambda in {0, 1, 2, 4, 8, 16} plus adaptive; full results to ``--out/<algo>``, and
+``cartpole_ppo_trpo.md`` with the figures to ``--report``. Every statement in the
+answers is computed from the results (the same questions as for DDPG). Text below the
+discussion marker of an existing report is kept when it is regenerated. ``--smoke``: the
+tests' tiny sizes (``common.smoke_sized``), seconds.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from corerl_jax.runtime.hostdevices import configure_host_devices
+
+if __name__ == "__main__":
+    configure_host_devices(sys.argv[1:])
+
+import argparse
+import shutil
+
+from benchmarks import common
+from benchmarks.studies.reproduce_cartpole_ddpg import answers, paper_grid, write_report
+from corerl_jax import config as config_lib
+from corerl_jax import sweep as sweep_lib
+from corerl_jax.outputs import results, stats
+
+
+def section(cfg, out: sweep_lib.SweepOutput, cols: dict, algo: str) -> list[str]:
+    summary = stats.summarize(cols)
+    meta = sweep_lib.meta(out)
+    c, s, m = cfg.learner, cfg.sweep, cfg.mixing
+    n_runs = out.metrics["improvement"].shape[0] * out.metrics["improvement"].shape[1]
+    steps = c.n_envs * 100
+    if algo == "ppo":
+        algo_text = (f"lr {c.lr:g}, clip {c.clip_eps:g}, {c.epochs} epochs of minibatch"
+                     f" {c.minibatch_size}, γ {c.gamma:g}, GAE {c.gae_lambda:g}, initial log σ"
+                     f" {c.init_log_std:g}")
+    else:
+        algo_text = (f"KL bound {c.max_kl:g}, CG {c.cg_iters} iterations, {c.backtrack_iters}"
+                     f" backtracking steps, γ {c.gamma:g}, GAE {c.gae_lambda:g}, value lr"
+                     f" {c.vf_lr:g}, initial log σ {c.init_log_std:g}")
+    return [
+        f"## {algo.upper()}",
+        "",
+        f"- Config: `{s.seeds}` seeds × λ ∈ {{{', '.join(f'{x:g}' for x in s.lams)}}}"
+        + (f" + adaptive (λ_max {m.lam_max:g}, C {m.lam_c:g}, λ = {m.lam_warmup:g} for the"
+           f" first {m.warmup_episodes} episodes)" if s.adaptive else "")
+        + f", {s.episodes} episodes of 100 steps ({s.episodes // c.n_envs} updates of {steps}"
+        f" steps = {c.n_envs} episodes each), policy {c.hidden[0]}-{c.hidden[1]}, value"
+        f" {c.value_hidden[0]}-{c.value_hidden[1]} ({c.activation}), {algo_text}; prior"
+        f" `{cfg.prior.kind}`.",
+        f"- Machine: {meta['device']['used']} × {meta['device']['platform']} device(s),"
+        f" {meta['host']['cores']} cores; jax {meta['versions']['jax']}.",
+        f"- Time: compile {out.compile_seconds:.1f} s, run {out.run_seconds:.1f} s,"
+        f" {meta['env_steps_per_second']:,.0f} env steps/s for all {n_runs} runs together.",
+        "",
+        f"![improvement](cartpole_{algo}_improvement.png)",
+        "",
+        f"![lambda tradeoff](cartpole_{algo}_lambda_tradeoff.png)",
+        "",
+        "Final = the last 10% of episodes. ± is the std across seeds of each seed's final"
+        " mean; 'all-episode std' is the std of the improvement over all episodes of all"
+        " seeds (the paper's variance). Improvement is of the stochastic training episode"
+        " (exploration noise included) over the prior from the same initial state.",
+        "",
+        stats.summary_markdown(summary),
+        "",
+        "### Answers",
+        "",
+        *[f"- {line}" for line in answers(summary)],
+        "",
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--algos", default="ppo,trpo")
+    p.add_argument("--seeds", type=int, default=None, help="at least 6 (default: the config's)")
+    p.add_argument("--episodes", type=int, default=None)
+    p.add_argument("--out", type=Path, default=Path("runs/reproduce_cartpole"))
+    p.add_argument("--report", type=Path, default=Path("benchmarks/reports"))
+    p.add_argument("--host-devices", type=int, default=None)
+    p.add_argument("--smoke", action="store_true", help="the tests' tiny sizes (networks,"
+                   " buffer, episodes): seconds, to check the script, not the study")
+    args = p.parse_args(argv)
+    command = "python benchmarks/studies/reproduce_cartpole_ppo_trpo.py " + " ".join(
+        argv if argv is not None else sys.argv[1:])
+    lines = [
+        "# CORE-RL PPO and TRPO on the cartpole: the paper's appendix G (CPU configs)",
+        "",
+        f"Produced by `{command.strip()}` (this file is regenerated by it).",
+        "",
+        "Rows map to training as `episode = update * n_envs + env`: each update trains on"
+        " `n_envs` whole episodes run in parallel (docs/learners.md).",
+        "",
+    ]
+    args.report.mkdir(parents=True, exist_ok=True)
+    for algo in args.algos.split(","):
+        cfg = config_lib.load(f"configs/cartpole_{algo}_cpu.yaml")
+        cfg = paper_grid(common.smoke_sized(cfg) if args.smoke else cfg,
+                         seeds=args.seeds, episodes=args.episodes)
+        out = sweep_lib.run(cfg)
+        out_dir = args.out / algo
+        sweep_lib.write_outputs(out, out_dir, argv)
+        for name in ("improvement.png", "lambda_tradeoff.png"):
+            shutil.copyfile(out_dir / name, args.report / f"cartpole_{algo}_{name}")
+        lines += section(cfg, out, results.read_csv(out_dir / "results.csv"), algo)
+    path = args.report / "cartpole_ppo_trpo.md"
+    write_report(path, "\n".join(lines))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
