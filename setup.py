@@ -1,7 +1,7 @@
 """Build step: the wheel carries the configs of ``configs/`` as ``corerl_jax/config_files``.
 
 ``configs/`` stays at the repository's root (a checkout and an editable install read it
-there, :mod:`corerl_jax.configs`); building a wheel copies its YAML files into the package
+there, :func:`corerl_jax.config.find_file`); building a wheel copies its YAML files into the package
 so that an installed ``corerl-sweep NAME`` finds them. Everything else is in pyproject.toml.
 """
 
@@ -12,7 +12,7 @@ from setuptools import setup
 from setuptools.command.build_py import build_py
 
 CONFIGS = Path(__file__).resolve().parent / "configs"
-PACKAGED = ("corerl_jax", "config_files")  # corerl_jax.configs.PACKAGED_DIR
+PACKAGED = ("corerl_jax", "config_files")  # corerl_jax.config.PACKAGED_DIR
 
 
 class BuildPyWithConfigs(build_py):

@@ -26,10 +26,11 @@ import sys
 import typing
 import warnings
 
-from corerl_jax.version import __version__
+from corerl_jax.runtime.version import __version__  # --version, meta.json, the program key
 
 if typing.TYPE_CHECKING:  # for type checkers and the API reference; loaded lazily below
     from corerl_jax.api import Results, load, run
+
 
 _API = ("run", "load", "Results")
 

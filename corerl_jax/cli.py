@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _version() -> str:
-    from corerl_jax.version import __version__
+    from corerl_jax.runtime.version import __version__
 
     return __version__
 
@@ -132,14 +132,14 @@ def _version() -> str:
 def config_info(args: argparse.Namespace) -> int | None:
     """``--list-configs`` / ``--show-config``: print and return the exit status (None: run
     the sweep). Neither imports jax."""
-    from corerl_jax import configs
+    from corerl_jax import config as config_lib
 
     if args.list_configs:
-        print(configs.listing(), end="")
+        print(config_lib.packaged_listing(), end="")
         return 0
     if args.show_config:
         try:
-            text, needs = configs.show(args.show_config)
+            text, needs = config_lib.show_packaged(args.show_config)
         except ConfigError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2

@@ -161,7 +161,8 @@ def test_no_package_of_corerl_jax_imports_one_that_imports_it():
 
 
 def test_at_most_8_modules_loose_at_corerl_jax_top_and_no_file_at_an_old_path():
-    loose = sorted(p.name for p in (ROOT / "corerl_jax").glob("*.py"))
+    # __init__.py is the package's face (its API names, the version, the old paths), not a room
+    loose = sorted(p.name for p in (ROOT / "corerl_jax").glob("*.py") if p.name != "__init__.py")
     assert len(loose) <= MAX_LOOSE, (
         f"{len(loose)} modules loose at corerl_jax/'s top: {loose}; a module that is not"
         " one of the few a user opens first belongs in the package of its job")

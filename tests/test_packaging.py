@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 
 import corerl_jax
-from corerl_jax import cli, configs
+from corerl_jax import cli
 from corerl_jax import config as config_lib
+from corerl_jax import config as configs
 from corerl_jax.config import ConfigError
 from corerl_jax.runtime import program_cache
+from corerl_jax.runtime import version as version_lib
 
 ROOT = Path(__file__).resolve().parents[1]
 YAML_NAMES = sorted(p.stem for p in (ROOT / "configs").glob("*.yaml"))
@@ -22,7 +24,7 @@ YAML_NAMES = sorted(p.stem for p in (ROOT / "configs").glob("*.yaml"))
 
 def test_a_name_finds_the_packaged_config_from_any_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert configs.names() == YAML_NAMES
+    assert configs.packaged_names() == YAML_NAMES
     by_name = config_lib.load("cartpole_ddpg_cpu")
     assert by_name == config_lib.load(ROOT / "configs" / "cartpole_ddpg_cpu.yaml")
     assert config_lib.load("cartpole_ddpg_cpu.yaml") == by_name
@@ -75,7 +77,7 @@ def test_data_needs_know_the_built_in_tracks():
     from envs_jax import track
 
     assert set(configs.BUILT_IN_TRACKS) == set(track.TRACK_NAMES) - set(track.TORCS_TRACKS)
-    needs = {n: configs.show(n)[1] for n in configs.names()}
+    needs = {n: configs.show_packaged(n)[1] for n in configs.packaged_names()}
     assert sorted(n for n, v in needs.items() if v) == ["car_following_ddpg_openacc_cpu",
                                                        "racecar_ddpg_torcs"]
 
@@ -105,5 +107,5 @@ def test_the_version_is_in_the_program_key(monkeypatch, tmp_path):
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))  # its own installation secret
     args, ctx = (np.zeros(3, np.float32),), {"v": 1}
     key = program_cache.program_key("chunk", args, context=ctx)
-    monkeypatch.setattr(corerl_jax.version, "__version__", "99.0")
+    monkeypatch.setattr(version_lib, "__version__", "99.0")
     assert program_cache.program_key("chunk", args, context=ctx) != key

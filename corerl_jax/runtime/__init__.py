@@ -6,6 +6,7 @@
 * :mod:`.checkpoint`: the learner state and the results so far, digested on disk;
 * :mod:`.atomic`: file writes a reader never sees half done;
 * :mod:`.hostdevices`: one XLA CPU device per core, set before jax starts;
+* :mod:`.version`: the package's version (the program key, meta.json, ``--version``);
 * :mod:`.cpu_lowering`: the stable name of the XLA:CPU lowering the benchmarks compare.
 
 Machinery on pytrees, arrays, files and code objects: it knows no learner, env, prior or

@@ -56,8 +56,8 @@ from pathlib import Path
 
 import jax
 
-from corerl_jax import version as version_lib
 from corerl_jax.runtime import compile_cache
+from corerl_jax.runtime import version as version_lib
 from corerl_jax.runtime.fingerprint import (
     PACKAGES,
     UncacheableError,

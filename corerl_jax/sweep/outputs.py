@@ -12,7 +12,7 @@ import jax
 import numpy as np
 
 from corerl_jax import config as config_lib
-from corerl_jax import version as version_lib
+from corerl_jax.runtime import version as version_lib
 from corerl_jax.sweep import outdir
 from corerl_jax.sweep.rows import result_columns
 from corerl_jax.sweep.runner import SweepOutput

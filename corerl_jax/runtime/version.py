@@ -1,4 +1,7 @@
-"""``corerl_jax.__version__``: what ``--version``, meta.json and the program cache's key say."""
+"""The package's version: what ``--version``, meta.json and the program cache's key say.
+
+It imports nothing of the project, so any module may ask it without an import circle.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +13,7 @@ from pathlib import Path
 def _version() -> str:
     """This code's version: a checkout's pyproject.toml (what the files are, even when an
     older install's metadata is on the path), else the installed distribution's."""
-    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    pyproject = Path(__file__).resolve().parents[2] / "pyproject.toml"
     if pyproject.is_file():
         text = pyproject.read_text()
         found = re.search(r'^version\s*=\s*"([^"]+)"', text, re.M)
