@@ -11,7 +11,9 @@ from your code, or name the class by import path, ``envs_jax.make("mypkg.mod:MyE
 (in a config: ``env.name: mypkg.mod:MyEnv``). brax's own tasks are wrapped by
 :mod:`envs_jax.brax_adapter` (``inverted_pendulum``, ``inverted_double_pendulum``), MuJoCo
 Playground's dm_control-suite tasks by :mod:`envs_jax.playground_adapter`
-(``playground_cartpole_balance``, ...; the optional extra ``.[playground]``).
+(``playground_cartpole_balance``, ...; the optional extra ``.[playground]``), and any
+continuous-action gymnax env by :mod:`envs_jax.gymnax_adapter`, named ``gymnax:<name>``
+(``gymnax:Pendulum-v1``; the optional extra ``.[gymnax]``).
 
 Each registry entry names the priors its env accepts, ``kind -> "module:factory"`` (a
 factory is ``(env, options) -> prior pytree``, resolved only when used); every env also
@@ -19,9 +21,9 @@ accepts the simulator-synthesized kinds :data:`GENERIC_PRIORS` and a factory giv
 import path (``prior.kind: mypkg.mod:make_prior``). ``corerl_jax.sweep.make_prior`` is the
 one place that turns an entry into a prior.
 
-Importing this package imports nothing else: an entry's module (and brax, MuJoCo or
-Playground behind an adapter) is imported when that env is first built or looked up, so
-a cartpole run never waits for brax and MuJoCo.
+Importing this package imports nothing else: an entry's module (and brax, MuJoCo,
+Playground or gymnax behind an adapter) is imported when that env is first built or looked
+up, so a cartpole run never waits for brax and MuJoCo.
 """
 
 from __future__ import annotations
@@ -74,6 +76,9 @@ _BUILTIN: dict[str, tuple[str, dict[str, str] | None]] = {
     "racecar": ("envs_jax.racecar:RacecarEnv", {"pid": f"{_FACTORIES}:racecar_pid"}),
 }
 _REGISTRY: dict[str, Entry] = {}  # resolved built-ins and every register()ed env
+# Name schemes "<scheme>:<name>" (not import paths): scheme -> the module whose
+# env_class(name) and priors(name) give the entry (imported when such a name is used).
+SCHEMES: dict[str, str] = {"gymnax": "envs_jax.gymnax_adapter"}
 
 
 def names() -> list[str]:
@@ -82,8 +87,14 @@ def names() -> list[str]:
 
 
 def is_import_path(name: str) -> bool:
-    """Whether ``name`` is an import path ``module:attribute`` rather than a registry name."""
-    return ":" in name
+    """Whether ``name`` is an import path ``module:attribute`` rather than a registry name
+    (or a scheme name such as ``gymnax:Pendulum-v1``, :data:`SCHEMES`)."""
+    return ":" in name and not is_scheme_name(name)
+
+
+def is_scheme_name(name: str) -> bool:
+    """Whether ``name`` is ``<scheme>:<name>`` of a :data:`SCHEMES` adapter."""
+    return name.partition(":")[0] in SCHEMES
 
 
 def load_object(path: str, what: str):
@@ -131,7 +142,7 @@ def register(name: str, cls: type[PureEnv], priors: Mapping[str, str | Callable]
         attribute if it has one, else none.
       overwrite: replace an existing entry of that name (else it is an error).
     """
-    if not isinstance(name, str) or not name or is_import_path(name):
+    if not isinstance(name, str) or not name or ":" in name:
         raise ValueError(f"register: name must be a non-empty string without ':', got {name!r}")
     _check_env_class(cls, f"register({name!r}): cls")
     if name in names() and not overwrite:
@@ -153,8 +164,15 @@ def entry(name: str) -> Entry:
     """The registry entry of ``name``, or of the class at import path ``name``.
 
     An import-path class accepts the priors of its ``priors`` class attribute (if any).
+    A scheme name ``gymnax:<name>`` is built by its adapter (:data:`SCHEMES`).
     ``ValueError`` (one line) for an unknown name, a bad path or a non-``PureEnv``.
     """
+    if is_scheme_name(name):
+        if name not in _REGISTRY:
+            scheme, _, sub = name.partition(":")
+            adapter = importlib.import_module(SCHEMES[scheme])
+            _REGISTRY[name] = Entry(adapter.env_class(sub), adapter.priors(sub))
+        return _REGISTRY[name]
     if is_import_path(name):
         cls = _check_env_class(load_object(name, "env"), f"env {name!r}")
         return Entry(cls, dict(getattr(cls, "priors", {})))
@@ -226,7 +244,8 @@ def register_with_brax(which: list[str] | None = None) -> None:
         brax_envs.register_environment(f"corerl_{name}", entry(name).cls)
 
 
-_MODULES = ("base", "brax_adapter", "car_following", "cartpole", "playground_adapter", "racecar")
+_MODULES = ("base", "brax_adapter", "car_following", "cartpole", "gymnax_adapter",
+            "playground_adapter", "racecar")
 
 
 def __getattr__(name: str):
@@ -239,6 +258,7 @@ def __getattr__(name: str):
 
 
 __all__ = ["GENERIC_PRIORS", "Entry", "PureEnv", "brax_adapter", "car_following", "cartpole",
-           "check_prior_kind", "entry", "is_import_path", "load_object", "make", "names",
+           "check_prior_kind", "entry", "gymnax_adapter", "is_import_path", "is_scheme_name",
+           "load_object", "make", "names",
            "playground_adapter", "prior_factory", "prior_kinds", "racecar", "register",
            "register_with_brax"]

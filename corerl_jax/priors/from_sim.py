@@ -371,9 +371,15 @@ def synthesize(env, kind: str = "lqr", *, model_error: float = DEFAULT_MODEL_ERR
       gamma_margin: H-infinity design level above the smallest (``linear``); the
         disturbance enters like the input (``B1 = B``), as the cartpole's ``"input"``.
       check_states, horizon, seed: the check on the true simulator (:func:`check_stabilizes`).
+
+    An env whose ``no_linear_prior`` attribute is a non-empty string (e.g. gymnax's
+    MountainCarContinuous-v0) is refused with that reason: ``ValueError``, one line.
     """
     if kind not in ("lqr", "hinf"):
         raise ValueError(f"sim prior: kind must be 'lqr' or 'hinf', got {kind!r}")
+    why = getattr(env, "no_linear_prior", "")  # an env may say why no linear law applies
+    if why:
+        raise ValueError(f"prior {kind}_from_sim: {why}")
     me = float(model_error)
     crude = crude_env(env, me if mass_error is None else float(mass_error),
                       me if length_error is None else float(length_error))
@@ -463,6 +469,20 @@ def _from_options(env, kind: str, options: dict) -> AffinePrior:
                          " control_weight) or set require_stable: false")
     print(line, file=sys.stderr)
     return d.prior
+
+
+def zero_prior(env, options: dict) -> AffinePrior:
+    """Factory of ``prior.kind: zero``: the middle of the action range whatever the
+    observation (``K = 0``); no options. A neutral prior where no law is known (at
+    ``lam = 0`` the prior is not used at all)."""
+    if options:
+        raise ValueError(f"prior.options: the zero prior takes no options, got"
+                         f" {sorted(options)}")
+    low = jnp.asarray(env.action_low, jnp.float32)
+    high = jnp.asarray(env.action_high, jnp.float32)
+    return AffinePrior(K=jnp.zeros((env.act_size, env.obs_size), jnp.float32),
+                       obs0=jnp.zeros((env.obs_size,), jnp.float32), u0=0.5 * (low + high),
+                       low=low, high=high)
 
 
 def lqr_from_sim(env, options: dict) -> AffinePrior:
