@@ -103,6 +103,18 @@ def _start_pair(tmp_path, dist, port, *extra, tag=""):
     return procs
 
 
+def _wait_pair(procs, tmp_path, tag="", timeout=600):
+    """``(exit codes, log texts)`` of a pair from :func:`_start_pair`; a process still
+    running at ``timeout`` (or after an error) is killed."""
+    try:
+        codes = [p.wait(timeout=timeout) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    return codes, [(tmp_path / f"p{i}{tag}.log").read_text() for i in range(2)]
+
+
 @pytest.mark.slow
 @pytest.mark.cli
 def test_two_processes_killed_after_a_checkpoint_resume_to_the_single_process_results(
@@ -125,13 +137,7 @@ def test_two_processes_killed_after_a_checkpoint_resume_to_the_single_process_re
     assert sweep_lib.main([TINY, "--out", str(dist), "--resume", "--no-progress"]) == 2
     assert "made by 2 process(es), this run has 1" in capsys.readouterr().err
     procs = _start_pair(tmp_path, dist, _free_port(), "--resume", tag="-resumed")
-    try:
-        codes = [p.wait(timeout=600) for p in procs]
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-    logs = [(tmp_path / f"p{i}-resumed.log").read_text() for i in range(2)]
+    codes, logs = _wait_pair(procs, tmp_path, tag="-resumed")
     assert codes == [0, 0], "\n".join(logs)
     assert all("resumed from the checkpoint after chunk" in log for log in logs)
     single = tmp_path / "single"
@@ -158,13 +164,7 @@ def test_two_processes_give_process_0_trackers_and_live_files_for_every_run(tmp_
 
     dist = tmp_path / "dist"
     procs = _start_pair(tmp_path, dist, _free_port(), "--log", "tensorboard,mlflow")
-    try:
-        codes = [p.wait(timeout=600) for p in procs]
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-    logs = [(tmp_path / f"p{i}.log").read_text() for i in range(2)]
+    codes, logs = _wait_pair(procs, tmp_path)
     assert codes == [0, 0], "\n".join(logs)
     final = results.read_csv(dist / "results.csv")
     names = sorted(p.name for p in (dist / "tensorboard").iterdir())
@@ -222,12 +222,6 @@ def test_sigterm_to_one_process_stops_both_with_its_code_and_both_say_how_to_res
     assert steps[0] & steps[1] and max(steps[0]) == max(steps[1]) < 40  # the same stop
     procs = _start_pair(tmp_path, dist, _free_port(), "--episodes", "40", "--resume",
                         tag="-resumed")
-    try:
-        codes = [p.wait(timeout=600) for p in procs]
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-    assert codes == [0, 0], "\n".join((tmp_path / f"p{i}-resumed.log").read_text()
-                                      for i in range(2))
+    codes, logs = _wait_pair(procs, tmp_path, tag="-resumed")
+    assert codes == [0, 0], "\n".join(logs)
     assert len(results.read_csv(dist / "results.csv")["episode"]) == 3 * 2 * 40
