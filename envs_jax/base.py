@@ -207,22 +207,31 @@ class PureEnv(Env):
 
     def step(self, state: State, action: jax.Array) -> State:
         """Advance one step; the action is saturated to the bounds by the dynamics."""
+        action = self.checked_action(action)
+        x = state.pipeline_state
+        x_next = self.next_state(x, action)
+        return self.advanced(state, x_next, self.observe(x_next),
+                             self.reward(x, action, x_next).astype(jnp.float32),
+                             self.terminated(x_next))
+
+    def checked_action(self, action) -> jax.Array:
+        """``action`` as an array of shape ``[act_size]`` (``ValueError`` otherwise)."""
         action = jnp.asarray(action)
         if action.shape != (self.act_size,):
             raise ValueError(
                 f"{self.name}: action must have shape ({self.act_size},), got {action.shape}"
             )
-        x = state.pipeline_state
-        x_next = self.next_state(x, action)
+        return action
+
+    def advanced(self, state: State, x_next, obs, reward, terminated) -> State:
+        """``state`` one step on: the time limit is a truncation at ``episode_steps`` (no
+        bootstrap is cut), ``done`` either, and the step count restarts after it. Every
+        env's ``step`` ends here, its own dynamics, reward and termination given."""
         steps = state.info["episode_step"] + 1
         truncation = (steps >= self.episode_steps).astype(jnp.float32)
-        terminated = self.terminated(x_next)
         done = jnp.maximum(terminated, truncation)
         return state.replace(
-            pipeline_state=x_next,
-            obs=self.observe(x_next),
-            reward=self.reward(x, action, x_next).astype(jnp.float32),
-            done=done,
+            pipeline_state=x_next, obs=obs, reward=reward, done=done,
             # keep any keys wrappers added (brax's wrappers rely on it)
             info={**state.info, "episode_step": jnp.where(done > 0, 0, steps),
                   "truncation": truncation * (1.0 - terminated)},

@@ -224,19 +224,9 @@ class BraxEnv(PureEnv):
     # --- brax Env interface ------------------------------------------------------------
     def step(self, state, action):
         """One brax step; reward and done are brax's, truncation at ``episode_steps``."""
-        action = jnp.asarray(action)
-        if action.shape != (self.act_size,):
-            raise ValueError(f"{self.name}: action must have shape ({self.act_size},), got"
-                             f" {action.shape}")
+        action = self.checked_action(action)
         x_next, obs, reward, terminated = self.transition(state.pipeline_state, action)
-        steps = state.info["episode_step"] + 1
-        truncation = (steps >= self.episode_steps).astype(jnp.float32)
-        done = jnp.maximum(terminated, truncation)
-        return state.replace(
-            pipeline_state=x_next, obs=obs, reward=reward, done=done,
-            info={**state.info, "episode_step": jnp.where(done > 0, 0, steps),
-                  "truncation": truncation * (1.0 - terminated)},
-        )
+        return self.advanced(state, x_next, obs, reward, terminated)
 
 
 class InvertedPendulum(BraxEnv):

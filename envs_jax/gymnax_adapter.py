@@ -294,20 +294,10 @@ class GymnaxEnv(PureEnv):
     def step(self, state, action):
         """One gymnax step; reward and termination are gymnax's, truncation at
         ``episode_steps`` (gymnax's ``truncated``)."""
-        action = jnp.asarray(action)
-        if action.shape != (self.act_size,):
-            raise ValueError(f"{self.name}: action must have shape ({self.act_size},), got"
-                             f" {action.shape}")
+        action = self.checked_action(action)
         t = state.info["episode_step"]
         x_next, obs, reward, terminated = self.transition(state.pipeline_state, action, t)
-        steps = t + 1
-        truncation = (steps >= self.episode_steps).astype(jnp.float32)
-        done = jnp.maximum(terminated, truncation)
-        return state.replace(
-            pipeline_state=x_next, obs=obs, reward=reward, done=done,
-            info={**state.info, "episode_step": jnp.where(done > 0, 0, steps),
-                  "truncation": truncation * (1.0 - terminated)},
-        )
+        return self.advanced(state, x_next, obs, reward, terminated)
 
 
 @dataclasses.dataclass(frozen=True)
