@@ -1,16 +1,9 @@
-"""The paper's Fig. 3 from a sweep's ``results.csv``.
+"""The paper's Fig. 3 from a sweep's ``results.csv``: :func:`plot_improvement` (3a, the
+improvement over the prior per episode) and :func:`plot_lambda_tradeoff` (3b, performance
+and variance against λ).
 
-* :func:`plot_improvement` (Fig. 3a): reward improvement over the control prior per
-  episode, one line per variant (mean over seeds of the smoothed improvement, a ±1 std
-  band across seeds), and, when one badly-performing variant (typically λ = 0, plain
-  DDPG) squashes the others, a second zoomed-in panel without bands, as in the paper.
-* :func:`plot_lambda_tradeoff` (Fig. 3b): final improvement (± std across seeds) and the
-  std of the improvement over all episodes of all runs, against the fixed λ, with each
-  adaptive variant as a dashed horizontal line.
-
-``python -m corerl_jax.outputs.plot DIR`` redraws ``DIR/improvement.png`` and
-``DIR/lambda_tradeoff.png`` from ``DIR/results.csv``. Figures are drawn on matplotlib's
-Agg canvas directly (no pyplot, no display, no global backend switch).
+``python -m corerl_jax.outputs.plot DIR`` redraws a folder's figures from its files. They
+are drawn on matplotlib's Agg canvas directly: no pyplot, no display, no global backend.
 """
 
 from __future__ import annotations
@@ -71,14 +64,13 @@ __all__ = [
 
 def plot_improvement(cols: Mapping[str, Sequence], path: str | Path,
                      smooth: int | None = None) -> Path:
-    """Fig. 3a: improvement over the prior vs episode, one line per variant.
+    """Fig. 3a: improvement over the prior vs episode, one line per variant; writes and
+    returns the PNG ``path``.
 
-    Each seed's improvement is smoothed with a centred moving average of ``smooth``
-    episodes (default :func:`auto_smooth_window`); the line is the mean over seeds and the
-    band ±1 std across seeds (no band with one seed). Adaptive variants are dashed; the
-    black dashed line at 0 is the prior. When the full y-range is more than 2.5x the range
-    of the well-behaved variants (see :func:`_zoom_limits`), a right panel repeats the
-    means, zoomed in and without bands. Writes a PNG to ``path`` and returns it.
+    Each seed is smoothed over ``smooth`` episodes (default :func:`auto_smooth_window`);
+    the line is the mean over seeds, the band ±1 std. When one variant (typically λ = 0)
+    squashes the others (the range > 2.5x theirs, :func:`_zoom_limits`), a right panel
+    repeats the means zoomed in without bands, as in the paper.
     """
     c = exclude_diverged(columns_as_arrays(cols))
     if len(c["variant"]) == 0:
@@ -194,14 +186,9 @@ def _mark_off_scale(ax, xi: float, value: float, std: float, ylim: tuple[float, 
 
 def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
                          final_fraction: float = _FINAL_FRACTION) -> Path:
-    """Fig. 3b: performance and variance against λ.
-
-    Left: final mean improvement over the prior (mean over seeds of each seed's mean over
-    the last ``final_fraction`` of episodes), error bars = std across seeds. Right: std of
-    the improvement over all episodes of all seeds (log scale when it spans > 30x). Both
-    with a shaded 95 % bootstrap interval over seeds (:mod:`corerl_jax.outputs.stats`). The
-    fixed λ are categorical positions labelled with their values (λ = 0 included); each
-    adaptive variant is a dashed horizontal line on both panels. Returns ``path``.
+    """Fig. 3b against the fixed λ (categorical positions): the final mean improvement ± std
+    across seeds, and the all-episode std (log scale when it spans > 30x), both with their
+    95 % bootstrap band; each adaptive variant a dashed horizontal line. Returns ``path``.
     """
     c = exclude_diverged(columns_as_arrays(cols))
     if len(c["variant"]) == 0:
@@ -299,10 +286,8 @@ def plot_lambda_tradeoff(cols: Mapping[str, Sequence], path: str | Path,
 
 def plot_lambda(cols: Mapping[str, Sequence], path: str | Path,
                 smooth: int | None = None) -> Path:
-    """What adaptive λ did: the mean λ mixed with per episode, one line per variant (mean
-    over seeds, ±1 std band); and, when ``td_abs_mean`` is in the results, the mean |δ|
-    the adaptive rule saw, per adaptive variant. Writes a PNG to ``path`` and returns it.
-    """
+    """The mean λ per episode, one line per variant (±1 std band over seeds), and the
+    mean |δ| the adaptive rules saw when ``td_abs_mean`` is recorded. Returns ``path``."""
     c = exclude_diverged(columns_as_arrays(cols))
     if len(c["variant"]) == 0:
         raise ValueError("plot_lambda: no rows to plot")
@@ -342,13 +327,11 @@ def plot_lambda(cols: Mapping[str, Sequence], path: str | Path,
 
 def plot_dir(results_dir: str | Path, smooth: int | None = None,
              stability: bool = False) -> list[Path]:
-    """Read ``results_dir/results.csv``; write ``improvement.png``, ``lambda_tradeoff.png``
-    and ``lambda.png`` (:func:`plot_lambda`) next to it and return their paths.
-
-    Also ``variance_scaling.png`` (Theorem 1) when ``probes.npz`` is there with a
-    lambda = 0 variant, and with ``stability`` on a cartpole sweep ``stability.png``
-    (paper Fig. 4 redrawn: the robust certificate and its adversary, about a minute).
-    Raises ``FileNotFoundError`` if ``results.csv`` is missing.
+    """Write a sweep folder's figures next to its ``results.csv`` and return their paths:
+    ``improvement.png``, ``lambda_tradeoff.png``, ``lambda.png``, ``variance_scaling.png``
+    (Theorem 1, with ``probes.npz`` and a λ = 0 variant) and, with ``stability`` on a
+    cartpole sweep, ``stability.png`` (Fig. 4: the robust certificate and its adversary).
+    Raises ``FileNotFoundError`` without ``results.csv``.
     """
     results_dir = Path(results_dir)
     csv_path = results_dir / RESULTS_FILENAME
@@ -385,11 +368,8 @@ def plot_dir(results_dir: str | Path, smooth: int | None = None,
 
 
 def running_note(results_dir: str | Path) -> str | None:
-    """``"sweep running: ..."`` for a sweep without its meta.json yet (None when finished).
-
-    A running sweep rewrites results.csv after its chunks (:mod:`corerl_jax.sweep.live`):
-    its figures show the episodes finished so far.
-    """
+    """``"sweep running: ..."`` while meta.json is missing (the figures show the episodes
+    finished so far, :mod:`corerl_jax.sweep.live`); None when finished."""
     results_dir = Path(results_dir)
     if (results_dir / "meta.json").is_file() or not (results_dir / "progress.json").is_file():
         return None

@@ -1,13 +1,7 @@
-"""Figures of a sweep with grid axes (``sweep.axes``): the final improvement against each axis.
-
-``axis_<KEY>.png``: one line per variant (and per value of the other axes), the final mean
-improvement over the prior against the axis value with its 95 % bootstrap band over seeds
-(:mod:`corerl_jax.outputs.stats`), and the all-episode spread with its band beside it. The
-per-point Fig. 3 figures are drawn from the rows of one axis point each
-(:func:`split_by_point`), named with the point (``improvement_ddpg.actor_lr=0.001.png``).
-With one axis, ``heatmap_<KEY>.png`` shows the final improvement and the spread over
-(fixed λ × KEY) and the recommended λ against KEY (the prior-quality figures of issue 17
-when KEY is ``prior.model_error``).
+"""Figures of a sweep with grid axes (``sweep.axes``): ``axis_<KEY>.png`` (final improvement
+and all-episode spread against each axis, with 95 % bootstrap bands), ``heatmap_<KEY>.png``
+with one axis (over fixed λ × KEY, and the recommended λ), and the Fig. 3 figures per axis
+point, named with it (``improvement_ddpg.actor_lr=0.001.png``).
 """
 
 from __future__ import annotations
@@ -52,11 +46,8 @@ def _series(records: Sequence[Mapping], key: str) -> dict[str, list[Mapping]]:
 
 def plot_axis(cols: Mapping[str, Sequence], key: str, path: str | Path,
               records: Sequence[Mapping] | None = None) -> Path:
-    """``axis_<key>.png``: final improvement and all-episode std against ``key``, with bands.
-
-    ``records`` are :func:`corerl_jax.outputs.stats.cell_summary`'s (computed if not given). The
-    x axis is logarithmic when every value is positive and they span more than 10x.
-    """
+    """``axis_<key>.png`` from :func:`corerl_jax.outputs.stats.cell_summary` ``records``
+    (computed if not given); log x when every value is positive and they span > 10x."""
     recs = stats.cell_summary(cols) if records is None else records
     fig = Figure(figsize=(11.0, 4.2), layout="constrained")
     FigureCanvasAgg(fig)
@@ -90,12 +81,8 @@ def plot_axis(cols: Mapping[str, Sequence], key: str, path: str | Path,
 
 
 def plot_heatmaps(records: Sequence[Mapping], key: str, path: str | Path) -> Path:
-    """``heatmap_<key>.png``: final improvement and spread over (fixed λ × ``key``), and the
-    recommended λ (best lower 95 % bound, :func:`corerl_jax.outputs.stats.recommend`) against
-    ``key``.
-
-    For a sweep with one axis; each heatmap cell is annotated with its value.
-    """
+    """``heatmap_<key>.png`` of a one-axis sweep: final improvement and spread over (fixed
+    λ × ``key``), and :func:`corerl_jax.outputs.stats.recommend`'s λ against ``key``."""
     fixed = split(records)[0]
     lams = sorted({float(r["lam"]) for r in fixed})
     values = sorted({float(r[key]) for r in fixed})
@@ -140,11 +127,8 @@ def plot_heatmaps(records: Sequence[Mapping], key: str, path: str | Path) -> Pat
 
 
 def plot_axes_dir(cols: Mapping[str, Sequence], out_dir: str | Path, draw_point) -> list[Path]:
-    """Every axis figure of a sweep with axes, plus ``draw_point(rows, suffix)`` per point.
-
-    ``draw_point`` draws the usual figures of one point's rows and returns their paths
-    (:func:`corerl_jax.outputs.plot.plot_dir` passes its Fig. 3 drawing).
-    """
+    """Every axis figure, plus the paths ``draw_point(rows, suffix)`` draws per axis point
+    (:func:`corerl_jax.outputs.plot.plot_dir` passes its Fig. 3 drawing)."""
     out_dir = Path(out_dir)
     recs = stats.cell_summary(cols)
     keys = axis_columns(cols)

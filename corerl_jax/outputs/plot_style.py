@@ -29,9 +29,8 @@ def _fmt_num(x: float) -> str:
 
 
 def variant_label(info: Mapping[str, Any]) -> str:
-    """Legend label: ``λ = 4`` for a fixed variant, its name and cap for an adaptive one
-    (``adaptive (λ_max = 15)``, ``adaptive_scaled (λ_max = 9)``), so that two adaptive
-    variants stay apart."""
+    """``λ = 4`` for a fixed variant; name and cap for an adaptive one (``adaptive (λ_max =
+    15)``), so that two adaptive variants stay apart."""
     v = Variant.from_record(info)
     if v.is_fixed:
         return rf"$\lambda = {_fmt_num(v.lam)}$"
@@ -61,11 +60,8 @@ def auto_smooth_window(n_episodes: int) -> int:
 
 
 def moving_average(x: np.ndarray, window: int) -> np.ndarray:
-    """Centred moving average along the last axis, same length as ``x``.
-
-    The window shrinks at the ends (no padding bias); NaN entries are ignored, and a
-    point whose whole window is NaN stays NaN.
-    """
+    """Centred moving average along the last axis, same length as ``x``: the window shrinks
+    at the ends (no padding bias), NaN entries are ignored (an all-NaN window stays NaN)."""
     x = np.asarray(x, dtype=np.float64)
     window = int(window)
     if window <= 1 or x.shape[-1] == 0:
@@ -135,14 +131,10 @@ def _bulk(values: Mapping[str, float]) -> list[str]:
 
 
 def _zoom_limits(curves: dict[str, np.ndarray]) -> tuple[float, float] | None:
-    """y-limits that show the variants whose final mean is in the bulk, and 0.
-
-    A variant is kept when its final mean (last 10% of its mean curve) lies within
-    4 robust scales of the median final mean, the scale being the IQR of the final means
-    (at least a quarter of the median's magnitude). Limits are the 5th..100th percentile
-    of the second half of the kept curves (the early transient of a slowly learning
-    variant would otherwise set the scale), widened to include 0, padded by 8%.
-    ``None`` if nothing is finite.
+    """y-limits that show 0 and the variants whose final mean (last 10 % of the curve) is
+    in the :func:`_bulk`: the 5th..100th percentile of the kept curves' second half (a slow
+    learner's early transient would set the scale), padded by 8 %; ``None`` if none is
+    finite.
     """
     finals = {}
     for v, y in curves.items():

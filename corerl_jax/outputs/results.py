@@ -1,19 +1,11 @@
-"""The sweep's ``results.csv``: schema, an exact atomic writer, a reader and a summary.
+"""The sweep's ``results.csv``: its schema, an exact atomic writer and a reader.
 
-One row per ``(variant, seed, episode)``. The first columns are fixed
-(:data:`REQUIRED_COLUMNS`, in that order); any number of extra *numeric* columns follow
-(``max_abs_theta``, ``critic_loss``, ... depending on the env and learner).
-
-* ``algo, env, variant, lam_mode`` are strings (``lam_mode`` is ``"fixed"`` or
-  ``"adaptive"``); ``seed, episode`` are integers (seed index and 0-based episode);
-  everything else is a float.
-* ``lam`` is the fixed weight and is empty on adaptive rows; ``lam_max`` is the adaptive
-  cap and is empty on fixed rows; ``eval_return`` is empty on episodes without an
-  evaluation. An empty cell is written for NaN and read back as NaN.
-* Floats are written with ``repr`` (shortest round-trip form), so ``read_csv`` gives back
-  bit-identical float64 values.
-
-Summaries of the table are in :mod:`corerl_jax.outputs.stats`.
+One row per ``(variant, seed, episode)``: :data:`REQUIRED_COLUMNS` first, in order, then
+any extra numeric columns. ``algo, env, variant, lam_mode`` are strings, ``seed, episode``
+integers, the rest floats, written with ``repr`` so that :func:`read_csv` gives back the
+same float64 bits. ``lam`` is empty on adaptive rows, ``lam_max`` on fixed ones,
+``eval_return`` where no evaluation ran; an empty cell is NaN. Summaries of the table are
+in :mod:`corerl_jax.outputs.stats`.
 """
 
 from __future__ import annotations
@@ -128,18 +120,11 @@ def _check_lam_columns(columns: Mapping[str, Sequence]) -> None:
 
 
 def write_csv(path: str | os.PathLike, columns: Mapping[str, Sequence]) -> Path:
-    """Write ``columns`` (name -> equal-length sequence) to ``path`` atomically.
+    """Write ``columns`` (name -> equal-length sequence) to ``path`` atomically
+    (:func:`corerl_jax.runtime.atomic.atomic_write`: a reader never sees a partial file).
 
-    The lines written are :func:`csv_lines`'s.
-
-    The required columns come first, in :data:`REQUIRED_COLUMNS` order, then the extra
-    columns in the order given. Extra columns must be numeric. Floats are written with
-    ``repr`` (exact round trip), NaN/``None`` as an empty cell, strings as they are.
-
-    The file is written to a temporary file in the same directory, fsynced and moved over
-    ``path`` with ``os.replace``: a reader never sees a partial file, and if anything
-    fails midway the previous ``path`` (if any) is left untouched and the temporary file
-    is removed.
+    The required columns first, in :data:`REQUIRED_COLUMNS` order, then the numeric extras
+    in the order given; NaN/``None`` as an empty cell (the lines are :func:`csv_lines`').
 
     Raises:
       ValueError: unequal column lengths (naming the first offending column), missing
@@ -156,11 +141,8 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Sequence]) -> Path:
 
 
 def csv_lines(columns: Mapping[str, Sequence], where: str = "csv_lines") -> list[str]:
-    """The lines of :func:`write_csv`'s file, header first, each ending in ``\\n``.
-
-    Columns are checked as :func:`write_csv` documents (errors name ``where``). A live
-    sweep formats only its new rows and joins them with those it formatted before.
-    """
+    """The lines of :func:`write_csv`'s file, header first, each ending in ``\\n``, checked
+    as it documents (errors name ``where``); a live sweep formats only its new rows."""
     cols = {str(k): _as_column(str(k), v) for k, v in columns.items()}
     missing = [c for c in REQUIRED_COLUMNS if c not in cols]
     if missing:
@@ -260,8 +242,8 @@ def read_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 
 def final_window(n_episodes: int, final_fraction: float) -> int:
-    """Number of trailing episodes in "the last ``final_fraction``": ``ceil(f * n)``, at
-    least 1 (a tolerance keeps e.g. ``0.1 * 30`` at 3, not 4)."""
+    """Trailing episodes in "the last ``final_fraction``": ``ceil(f * n)``, at least 1 (a
+    tolerance keeps ``0.1 * 30`` at 3); ``ValueError`` unless ``0 < f <= 1``."""
     if not 0 < final_fraction <= 1:
         raise ValueError(f"final_fraction must be in (0, 1], got {final_fraction}")
     if n_episodes <= 0:
@@ -293,11 +275,8 @@ def columns_as_arrays(cols: Mapping[str, Sequence]) -> dict[str, np.ndarray]:
 
 
 def axis_columns(cols: Mapping[str, Any]) -> list[str]:
-    """The grid-axis columns of a results table, in file order.
-
-    An axis column is named exactly as its ``sweep.axes`` key, ``section.field``
-    (``ddpg.actor_lr``, ``prior.model_error``); no other column has a dot in its name.
-    """
+    """The grid-axis columns, in file order: named as their ``sweep.axes`` key,
+    ``section.field``; no other column has a dot in its name."""
     return [name for name in cols if "." in name]
 
 
@@ -308,11 +287,8 @@ def _run_ids(c: Mapping[str, np.ndarray]) -> list[tuple]:
 
 
 def exclude_diverged(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Drop every row of each run (axis values, variant, seed) with ``diverged == 1`` anywhere.
-
-    A diverged run's numbers (NaN, or huge before they became NaN) would spoil means,
-    stds and figures of its variant; the sweep reports it by name instead.
-    """
+    """Drop every row of each run (axis values, variant, seed) with ``diverged == 1``
+    anywhere: its NaN or huge numbers would spoil its variant's means, stds and figures."""
     if "diverged" not in c or not np.any(c["diverged"] > 0):
         return c
     ids = _run_ids(c)
@@ -373,8 +349,7 @@ def format_number(x: Any) -> str:
 
 
 def __getattr__(name: str):
-    """``atomic_write`` and ``fsync_dir`` moved to :mod:`corerl_jax.runtime.atomic`: the
-    names still resolve here for one release, with a DeprecationWarning."""
+    """``atomic_write``, ``fsync_dir``: :mod:`corerl_jax.runtime.atomic`'s, deprecated here."""
     if name in atomic.__all__:
         import warnings
 

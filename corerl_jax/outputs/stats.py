@@ -1,27 +1,16 @@
 """Statistics a reviewer accepts: bootstrap confidence intervals over seeds, per grid cell.
 
-A sweep has few seeds (6 in the paper), so a mean ± std says little. For every grid cell
-(axis values × variant) :func:`cell_summary` gives, each with a 95 % percentile-bootstrap
-interval over seeds (Agarwal et al., NeurIPS 2021, "Deep RL at the edge of the
-statistical precipice", the estimators of the ``rliable`` package):
-
-* the final performance (each seed's mean improvement over its final window) as a mean
-  and as an interquartile mean (IQM: the mean of the middle 50 % of seeds, robust to one
-  lucky or unlucky seed);
-* the all-episode spread: the std of the improvement over all episodes of all seeds (the
-  paper's variance measure); resampling seeds resamples whole runs;
-* the probability of improvement ``P(X > Y)`` (ties count ½) of the cell's final return
-  over the λ = 0 variant of the same axis values, and over the prior's own return.
-
-The bootstrap is *stratified*: each stratum (here one cell's runs; the estimators accept
-several, as rliable's do for several tasks) is resampled with replacement within itself.
-Runs of the same seed index share their random keys across variants and axis values, so a
-comparison between two cells resamples the seed indices jointly (the pairs stay pairs).
-Everything is NumPy with a fixed generator seed: the same table gives the same intervals.
-
-Why not ``rliable`` itself: it installs ``arch``, ``statsmodels``, ``pandas``, ``seaborn``
-and five more packages for about 60 lines of estimators; these are written out here and
-checked against SciPy and exact enumeration in tests/test_stats.py.
+With few seeds a mean ± std says little. Per cell (axis values × variant)
+:func:`cell_summary` gives 95 % percentile-bootstrap intervals (Agarwal et al., NeurIPS
+2021, the estimators of ``rliable``) of: the final improvement (each seed's mean over its
+final window) as a mean and an interquartile mean (robust to one odd seed); the std of the
+improvement over all episodes of all seeds (the paper's variance measure); and the
+probability of improvement ``P(X > Y)`` (ties ½) of the final return over the same point's
+λ = 0 variant and over the prior. The bootstrap is stratified (each stratum resampled
+within itself); runs of one seed index share random keys across cells, so a comparison
+resamples seed indices jointly. A fixed generator seed makes the intervals deterministic.
+``rliable`` itself is not used: it pulls in nine packages for about 60 lines of estimators
+(checked against SciPy and exact enumeration in tests/test_stats.py).
 """
 
 from __future__ import annotations
@@ -52,11 +41,8 @@ SUMMARY_FILENAME = "summary.csv"
 
 
 def iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Interquartile mean along ``axis``: mean after cutting ``floor(n/4)`` values at each end.
-
-    The same as ``scipy.stats.trim_mean(x, 0.25)`` (rliable's IQM), vectorized so that it
-    runs on all bootstrap resamples at once.
-    """
+    """Interquartile mean along ``axis`` (``scipy.stats.trim_mean(x, 0.25)``), vectorized
+    so that it runs on all bootstrap resamples at once."""
     x = np.sort(np.moveaxis(np.asarray(x, np.float64), axis, -1), axis=-1)
     n = x.shape[-1]
     cut = int(0.25 * n)
@@ -69,12 +55,8 @@ def mean(x: np.ndarray, axis: int = -1) -> np.ndarray:
 
 
 def pooled_std(moments: np.ndarray, axis: int = -2) -> np.ndarray:
-    """Std (ddof=0) over all episodes of several runs, from per-run ``[count, mean, mean²]``.
-
-    ``moments[..., i, :]`` holds run ``i``'s episode count, mean and mean of squares;
-    pooling them gives exactly ``np.std`` of the concatenated episodes, so resampling runs
-    costs nothing per episode.
-    """
+    """Std (ddof=0) over all episodes of the runs ``moments[..., i, :] = [count, mean,
+    mean²]``: exactly ``np.std`` of the concatenated episodes, at no cost per episode."""
     m = np.moveaxis(np.asarray(moments, np.float64), axis, -2)
     n, mu, sq = m[..., 0], m[..., 1], m[..., 2]
     total = np.sum(n, axis=-1)
@@ -90,11 +72,8 @@ def run_moments(x: np.ndarray) -> np.ndarray:
 
 
 def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``P(X > Y) + ½ P(X = Y)`` over all pairs of ``x[..., i]`` and ``y[..., j]``.
-
-    The Mann–Whitney U statistic divided by ``n·m`` (rliable's probability of
-    improvement for one task); vectorized over leading (resample) axes.
-    """
+    """``P(X > Y) + ½ P(X = Y)`` over all pairs of ``x[..., i]``, ``y[..., j]`` (Mann–Whitney
+    U over ``n·m``), vectorized over leading (resample) axes."""
     x = np.asarray(x, np.float64)[..., :, None]
     y = np.asarray(y, np.float64)[..., None, :]
     return np.mean((x > y) + 0.5 * (x == y), axis=(-2, -1))
@@ -111,12 +90,9 @@ def paired_poi(pairs: np.ndarray) -> np.ndarray:
 
 def stratified_bootstrap(strata: Sequence[np.ndarray], statistic: Callable,
                          n_boot: int = N_BOOT, seed: int = SEED) -> np.ndarray:
-    """``statistic`` on ``n_boot`` resamples, each stratum resampled within itself.
-
-    ``strata[k]`` is ``[n_k, ...]`` (one row per run). Row indices are drawn with
-    replacement per stratum from ``np.random.default_rng(seed)``; ``statistic`` receives
-    the list of resampled strata, each ``[n_boot, n_k, ...]``, and returns ``[n_boot]``.
-    """
+    """``statistic`` on ``n_boot`` resamples, each stratum ``[n_k, ...]`` (one row per run)
+    resampled with replacement within itself; ``statistic`` maps the list of resampled
+    strata ``[n_boot, n_k, ...]`` to ``[n_boot]``."""
     rng = np.random.default_rng(seed)
     resampled = []
     for s in strata:
@@ -128,12 +104,8 @@ def stratified_bootstrap(strata: Sequence[np.ndarray], statistic: Callable,
 
 def interval(strata: Sequence[np.ndarray], statistic: Callable, *, n_boot: int = N_BOOT,
              confidence: float = CONFIDENCE, seed: int = SEED) -> tuple[float, float, float]:
-    """``(point, low, high)``: ``statistic`` on the data and its percentile bootstrap interval.
-
-    ``statistic`` maps a list of strata with a leading resample axis to one value per
-    resample (as in :func:`stratified_bootstrap`); the point estimate is it on the data
-    itself (a resample axis of length 1). NaN throughout when a stratum is empty.
-    """
+    """``(point, low, high)``: ``statistic`` (as in :func:`stratified_bootstrap`) on the data
+    and its percentile bootstrap interval; NaN throughout when a stratum is empty."""
     strata = [np.asarray(s, np.float64) for s in strata]
     if not strata or any(s.shape[0] == 0 for s in strata):
         return math.nan, math.nan, math.nan
@@ -149,12 +121,8 @@ def interval(strata: Sequence[np.ndarray], statistic: Callable, *, n_boot: int =
 
 def _runs(c: Mapping[str, np.ndarray], mask: np.ndarray, final_fraction: float,
           where: str = "") -> dict:
-    """Per-seed values of the runs in ``mask``: final-window means and all-episode moments.
-
-    Each seed's episodes sorted by ``episode``; its final window is the last
-    :func:`corerl_jax.outputs.results.final_window` of them. Keyed by seed index. A repeated
-    episode is a ``ValueError`` (``where`` starts its message).
-    """
+    """Per seed index in ``mask``: final-window means (episodes in order) and all-episode
+    moments. A repeated episode is a ``ValueError`` (``where`` starts its message)."""
     out: dict[str, dict[int, Any]] = {"final_imp": {}, "final_ret": {}, "final_prior": {},
                                       "final_eval": {}, "moments": {}}
     for seed in np.unique(c["seed"][mask]):
@@ -189,29 +157,21 @@ def _nan_stat(fn, x: np.ndarray) -> float:
 
 
 def summarize(cols: Mapping[str, Sequence], final_fraction: float = 0.1) -> list[dict]:
-    """One record per variant (fixed by increasing λ, then adaptive).
+    """One record per variant (fixed by increasing λ, then adaptive); a seed's final window
+    is its last :func:`final_window` episodes. Keys:
 
-    For each seed the episodes are sorted by ``episode`` and the last
-    :func:`final_window` ``(n, final_fraction)`` of them form its final window. Keys:
-
-    * ``variant, lam_mode, lam, lam_max`` (``lam``/``lam_max`` NaN where not applicable),
-      ``n_seeds``, ``n_episodes`` (distinct episode indices), ``n_rows``;
-    * ``final_mean_improvement``: mean over seeds of each seed's mean improvement over its
-      final window; ``final_std_across_seeds``: std (ddof=0) of those per-seed means;
-    * ``all_episode_std``: std (ddof=0) of the improvement over all episodes of all seeds
-      (the paper's "variance is measured for all episodes across all runs");
-      ``mean_improvement_all``: mean over all episodes and seeds;
-    * ``final_mean_return``, ``final_mean_prior_return``: as ``final_mean_improvement``
-      for ``episode_return`` and ``prior_return``;
-    * ``lam_mean``: mean of the ``lam_mean`` column over all rows;
-    * for every column ``max_*``: ``mean_max_*`` and ``max_max_*``, its mean and max over
-      all rows (NaN cells ignored);
-    * ``final_mean_eval_return``: nanmean of ``eval_return`` over the final windows of all
-      seeds (NaN if no evaluation falls in them).
+    * ``variant, lam_mode, lam, lam_max`` (NaN where not applicable), ``n_seeds``,
+      ``n_episodes`` (distinct indices), ``n_rows``;
+    * ``final_mean_improvement`` and ``final_std_across_seeds`` (ddof=0): mean and std of
+      the per-seed final-window means; ``final_mean_return``, ``final_mean_prior_return``
+      the same for ``episode_return`` and ``prior_return``;
+    * ``all_episode_std`` (ddof=0, the paper's "all episodes across all runs") and
+      ``mean_improvement_all`` of the improvement over all episodes and seeds;
+    * ``lam_mean`` over all rows; ``mean_max_*``, ``max_max_*`` per ``max_*`` column (NaN
+      ignored); ``final_mean_eval_return`` over the final windows (NaN without one).
 
     Raises ``ValueError`` on missing columns, a duplicated ``(variant, seed, episode)`` or
-    a bad ``final_fraction``. (:func:`cell_summary` is the same per-seed reduction per grid
-    cell, with bootstrap intervals.)
+    a bad ``final_fraction``.
     """
     c = exclude_diverged(columns_as_arrays(cols))
     final_window(1, final_fraction)  # validates the fraction
@@ -247,13 +207,9 @@ def summarize(cols: Mapping[str, Sequence], final_fraction: float = 0.1) -> list
 
 
 def cells(c: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
-    """The grid cells of a results table: one dict per (axis values, variant), in order.
-
-    Axis points in order of first appearance (the sweep writes them in grid order), and
-    within each the variants as :func:`corerl_jax.outputs.results.variant_order` sorts them.
-    Keys: every axis column (``ddpg.actor_lr``, ...), ``variant``, ``lam_mode``, ``lam``,
-    ``lam_max``.
-    """
+    """One dict per (axis values, variant): points in order of first appearance (grid
+    order), variants as :func:`corerl_jax.outputs.results.variant_order` sorts them. Keys:
+    every axis column, ``variant``, ``lam_mode``, ``lam``, ``lam_max``."""
     axes = axis_columns(c)
     n = len(c["variant"])
     points: list[tuple] = []
@@ -278,14 +234,10 @@ def _point_mask(c: Mapping[str, np.ndarray], axes: Sequence[str], point: Sequenc
 
 def cell_summary(cols: Mapping[str, Sequence], final_fraction: float = 0.1, *,
                  n_boot: int = N_BOOT, seed: int = SEED) -> list[dict[str, Any]]:
-    """One record per grid cell with the bootstrap intervals listed in the module docstring.
-
-    Keys: the cell's axis values and variant fields (:func:`cells`), ``n_seeds``, then
-    ``final_mean``, ``final_iqm``, ``all_episode_std``, ``poi_vs_lam0`` and
-    ``poi_vs_prior``, each with ``_low`` and ``_high`` (the 95 % interval). ``poi_vs_lam0``
-    is NaN where the axis point has no λ = 0 variant. Diverged runs are left out
-    (:func:`corerl_jax.outputs.results.exclude_diverged`); a cell whose every run diverged keeps
-    its row, with ``n_seeds`` 0 and NaN statistics.
+    """One record per grid cell: :func:`cells`' keys, ``n_seeds``, and each of
+    :data:`STAT_NAMES` with ``_low`` and ``_high`` (the 95 % interval); ``poi_vs_lam0`` is
+    NaN without a λ = 0 variant at the point. Diverged runs are left out; a cell with no
+    other keeps its row, with ``n_seeds`` 0 and NaN statistics.
     """
     every = columns_as_arrays(cols)
     c = exclude_diverged(every)
@@ -331,8 +283,7 @@ def _is_lam0(record: Mapping[str, Any]) -> bool:
 
 
 def _with_diverged_cells(records: list[dict], all_cells: list[dict]) -> list[dict]:
-    """``records`` plus a NaN row (``n_seeds`` 0) for every cell of ``all_cells`` that has
-    none (all its runs diverged), in ``all_cells``' order."""
+    """``records`` plus a NaN row for every cell of ``all_cells`` without one, in order."""
     if len(records) == len(all_cells):
         return records
     keys = [*(k for k in all_cells[0] if "." in k), "variant"]  # axis values, variant
@@ -354,13 +305,9 @@ def summary_columns(records: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def recommend(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Per axis point, the fixed λ with the best lower 95 % bound of the final improvement.
-
-    Returns one dict per axis point: its axis values, ``variant``, ``lam``, the bound
-    ``final_mean_low`` and, to compare with, ``adaptive``: ``{variant name: its bound}``
-    for every adaptive variant of the point (in record order; empty without one). Records
-    with a NaN bound are skipped (no entry if no fixed one is left).
-    """
+    """Per axis point, the fixed λ with the best lower 95 % bound of the final improvement:
+    its axis values, ``variant``, ``lam``, ``final_mean_low`` and ``adaptive`` (``{name:
+    bound}`` of the point's adaptive variants, to compare). NaN bounds are skipped."""
     best: dict[tuple, Mapping[str, Any]] = {}
     adaptive: dict[tuple, dict[str, float]] = {}
     for r in records:
@@ -423,10 +370,7 @@ def markdown_table(records: Sequence[Mapping[str, Any]]) -> str:
 
 
 def write_summary(path, records: Sequence[Mapping[str, Any]]):
-    """Write ``summary.csv`` (one row per cell, :func:`summary_columns`) atomically.
-
-    Floats in their shortest round-trip form, NaN as an empty cell, as in results.csv.
-    """
+    """Write ``summary.csv`` atomically, floats and NaN spelled as in results.csv."""
     import csv
 
     from corerl_jax.runtime import atomic

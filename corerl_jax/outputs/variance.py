@@ -1,12 +1,10 @@
 """Empirical check of Theorem 1: the mixed policy's variance scales by (1/(1+lam))^2.
 
-The sweep records, after every episode, the deterministic mixed action
-``clip(mu(s)/(1+lam) + lam/(1+lam) u_prior(s))`` at fixed probe states
-(``probes.npz``: ``probe_u_mix [V, S, E, P, A]``). Across seeds the prior term is the
-same, so the variance across seeds is ``Var(mu(s)) / (1+lam)^2`` if the RL policies
-spread equally for every lambda; the measured ratio to lambda = 0 tests that, at several
-points of training. (Clipping to the action bounds and the fact that policies trained
-under different lambdas do not spread equally are why measured ratios can differ.)
+``probes.npz`` holds the deterministic mixed action ``clip(mu(s)/(1+lam) + lam/(1+lam)
+u_prior(s))`` at fixed probe states after every episode. The prior term is the same across
+seeds, so the variance across seeds is ``Var(mu(s)) / (1+lam)^2`` if the RL policies
+spread equally for every lambda; clipping, and policies that spread differently under
+different lambdas, make the measured ratio to lambda = 0 differ.
 """
 
 from __future__ import annotations
@@ -33,15 +31,8 @@ def load_probes(results_dir: str | Path) -> dict[str, np.ndarray]:
 
 
 def variance_across_seeds(probe_u_mix: np.ndarray, episodes: list[int]) -> np.ndarray:
-    """Mean over probe states (and action dims) of the variance across seeds.
-
-    Args:
-      probe_u_mix: ``[V, S, E, P, A]``.
-      episodes: training points (episode indices) to evaluate at.
-
-    Returns:
-      ``[V, len(episodes)]``.
-    """
+    """``[V, len(episodes)]``: the variance across seeds of ``probe_u_mix [V, S, E, P, A]``
+    at the episode indices ``episodes``, averaged over probe states and action dims."""
     x = probe_u_mix[:, :, episodes]  # [V, S, T, P, A]
     with warnings.catch_warnings():  # NaN for a variant whose every run diverged (named)
         warnings.simplefilter("ignore", RuntimeWarning)
