@@ -1,9 +1,8 @@
 """Atomic file writes: a reader never sees a partial file, and a crash keeps the old one.
 
-Every file a sweep writes into its folder while it runs or at its end (results.csv,
-summary.csv, progress.json, a shard, a tracker's state) goes through
-:func:`atomic_write`; a checkpoint folder is renamed into place and made durable with
-:func:`fsync_dir`. Knows nothing of what is written: ``write(f)`` fills the file.
+Every file a sweep writes into its folder goes through :func:`atomic_write`; a checkpoint
+folder is renamed into place and made durable with :func:`fsync_dir`. It knows nothing of
+what is written: ``write(f)`` fills the file.
 """
 
 from __future__ import annotations
@@ -17,11 +16,8 @@ __all__ = ["atomic_write", "fsync_dir"]
 
 
 def atomic_write(path: str | os.PathLike, write, *, binary: bool = False) -> Path:
-    """Call ``write(f)`` on a temporary file beside ``path``, fsync it, rename it over.
-
-    A reader never sees a partial file; if ``write`` fails, the previous ``path`` (if
-    any) is untouched and the temporary file is removed. ``binary`` opens it as bytes.
-    """
+    """Call ``write(f)`` on a temporary file beside ``path``, fsync it, rename it over (a
+    failed ``write`` leaves ``path`` untouched); ``binary``: a bytes file. Returns ``path``."""
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
     directory.mkdir(parents=True, exist_ok=True)

@@ -1,26 +1,20 @@
 """Sweep checkpoints: the learner state and the results so far, written in the background.
 
-A checkpoint is taken after a chunk of episodes and holds everything a run needs to go
-on bit for bit: parameters, optimiser states, target networks, replay buffers, RNG keys
-(the exploration noise too: with ``noise_reset: never`` it carries over episodes) and
-counters (the learner's state pytree as it is), plus the per-episode metrics gathered so
-far and a JSON record (chunks done, the resolved config, the device split).
+A checkpoint, taken after a chunk of episodes, holds what a run needs to go on bit for
+bit: the learner's state pytree as it is (parameters, optimiser states, replay buffers,
+RNG keys, the exploration noise, counters), the per-episode metrics so far and a JSON
+record (chunks done, the resolved config, the device split).
 
-Format: a folder ``checkpoints/<chunks done>/`` of one ``.npy`` file per array and
-``record.json``, which lists every file with its shape, dtype and SHA-256 digest and is
-written last. Why not orbax: each process of a ``--distributed`` sweep writes its own
-rows here without any cross-process step (``checkpoints/process-<i>/<step>/``), a replay
-buffer is saved up to its filled slots only (the rest are zeros by construction, so a
-late checkpoint is the size of the state and an early one is small), and every array is
-verified against its digest on resume.
+Format: ``checkpoints/<chunks done>/``, one ``.npy`` per array and ``record.json`` (each
+file's shape, dtype and SHA-256, written last). Not orbax, because each process of a
+``--distributed`` sweep writes its own rows with no cross-process step
+(``checkpoints/process-<i>/<step>/``), a replay buffer is saved up to its filled slots,
+and every array is verified against its digest on resume.
 
-:class:`Checkpointer` copies the state to the host (the only part the run waits for) and
-writes it on a background thread while the next chunk runs: into a temporary folder,
-fsynced, then renamed, so a kill during a write leaves the previous checkpoints intact.
-The newest ``keep`` are kept. Under several processes a process may finish a step before
-another does, so pruning right after its own write could leave no step that every process
-holds; there :func:`prune` removes only steps older than one every process has written
-(:mod:`corerl_jax.sweep.saving` learns it in the vote after each chunk).
+:class:`Checkpointer` copies the state to the host (all the run waits for) and writes it
+on a thread while the next chunk runs: a temporary folder, fsynced, renamed, so a kill
+leaves the older checkpoints intact. Under several processes one may finish a step before
+another, so :func:`prune` removes only steps older than one every process has written.
 """
 
 from __future__ import annotations
@@ -86,10 +80,8 @@ def latest_step(out_dir: Path) -> int | None:
 
 
 def clean_temporary(folder: Path) -> list[Path]:
-    """Remove unfinished writes in ``folder`` (``.<step>.tmp``, ``*.orbax-checkpoint-tmp*``).
-
-    Only the holder of the output folder's lock calls this: no write is in progress.
-    """
+    """Remove unfinished writes in ``folder`` (``.<step>.tmp``, ``*.orbax-checkpoint-tmp*``);
+    only the output folder lock's holder calls it, so no write is in progress."""
     removed = []
     for p in folder.iterdir() if folder.is_dir() else ():
         if p.name.endswith(TMP_SUFFIX) or ".orbax-checkpoint-tmp" in p.name:
@@ -162,12 +154,8 @@ def prune(folder: Path, keep: int, below: int | None = None) -> list[int]:
 
 def write_step(folder: Path, step: int, items: list, record: dict,
                keep: int | None) -> Path:
-    """Write one checkpoint atomically (temporary folder, fsync, rename); prune to ``keep``
-    (None: no pruning, the caller prunes).
-
-    Raises :class:`DiskError` on an OSError, after removing its own temporary folder
-    (never an older checkpoint).
-    """
+    """Write one checkpoint atomically and prune to ``keep`` (None: the caller prunes).
+    Raises :class:`DiskError` on an OSError, after removing its own temporary folder."""
     tmp = folder / f".{step}{TMP_SUFFIX}"
     final = folder / str(step)
     current = tmp
@@ -208,13 +196,12 @@ def write_step(folder: Path, step: int, items: list, record: dict,
 
 
 class Checkpointer:
-    """Writes checkpoints of one process on a background thread, one at a time.
+    """Writes one process's checkpoints on a background thread, one at a time.
 
-    ``host_copy`` (blocking: waits for the chunk, copies this process's rows) then
-    ``submit`` (returns at once). A write error is raised as :class:`DiskError` by the next
-    ``submit``, ``check`` or ``wait``. ``written`` is the newest step this writer finished
-    (``start``, the resumed step, before any). One process prunes after each write;
-    several leave it to :meth:`prune` with a step all of them hold.
+    ``host_copy`` (blocks for the chunk) then ``submit`` (returns at once); a write error
+    is raised as :class:`DiskError` by the next ``submit``, ``check`` or ``wait``.
+    ``written``: the newest step finished (``start`` before any). One process prunes after
+    each write; several leave it to :meth:`prune`.
     """
 
     def __init__(self, out_dir: Path, keep: int, process: int = 0, n_processes: int = 1,
@@ -287,10 +274,8 @@ def read_record(folder: Path, step: int) -> dict:
 
 
 def load_step(folder: Path, step: int) -> tuple[dict[str, np.ndarray], dict]:
-    """Every array of one step, each verified against its digest, padded to full shape.
-
-    Raises :class:`ResumeError` naming the first missing, truncated or altered file.
-    """
+    """Every array of one step, verified against its digest, padded to full shape;
+    :class:`ResumeError` names the first missing, truncated or altered file."""
     rec = read_record(folder, step)
     if rec.get("format") != FORMAT:
         raise ResumeError(f"checkpoint {folder / str(step)} has format {rec.get('format')!r},"
@@ -370,15 +355,11 @@ def check_same(saved: dict, current: dict, where: Path) -> None:
 
 
 def code_record(cfg, *built) -> dict[str, str]:
-    """``{module: sha256}``: the code of what a sweep ``built`` (its env, learner and
-    prior(s)) and of the modules its config names by import path, as
-    :func:`corerl_jax.runtime.fingerprint.code_digests` reads it: every module of the user's own
-    code they reach, each installed package besides the traced libraries, and
-    ``corerl_jax`` and ``envs_jax`` themselves. A resume compares it: a parameter default
-    edited in the env's module, or the learner's update changed by an upgrade of
-    corerl_jax, would make the results after the stop those of another system or
-    another algorithm. What the walk cannot read is recorded as such (then the code is
-    not compared; the config still is)."""
+    """``{module: sha256}`` (:func:`corerl_jax.runtime.fingerprint.code_digests`) of what a
+    sweep ``built`` (env, learner, priors) and of the modules its config names. A resume
+    compares it: an edited env default or an upgraded learner would make the results after
+    the stop another system's. What the walk cannot read is recorded as such (then only
+    the config is compared)."""
     import sys
 
     import envs_jax
@@ -428,11 +409,8 @@ def damaged_warning(step: int, reason: str) -> str:
 
 def check_resumable(out_dir: Path | None, record: dict, process: int = 0,
                     n_processes: int = 1, log=print) -> list[int]:
-    """Steps whose record matches ``record``, newest first, else :class:`ResumeError`.
-
-    The arrays are verified later (:func:`load_step`); a step whose record cannot be read
-    is skipped here, with the warning line of :func:`damaged_warning`.
-    """
+    """Steps whose record matches ``record``, newest first, else :class:`ResumeError`; an
+    unreadable record is skipped with :func:`damaged_warning` (arrays: :func:`load_step`)."""
     if out_dir is None:
         raise ResumeError("--resume: needs an output directory")
     check_layout(out_dir, n_processes)

@@ -1,24 +1,15 @@
-"""A persistent XLA compilation cache, on by default, so a second run skips compiling.
+"""XLA's persistent compilation cache, on by default, so that a second run skips compiling.
 
-It is XLA's own cache (``jax_compilation_cache_dir``): entries are keyed by the compiled
-program's HLO, the compile options, the jax/jaxlib versions and the device, so a cached
-program is the same program and cannot change a result. Only the sweep's entry points
-turn it on (``python -m corerl_jax.sweep``, :func:`corerl_jax.sweep.run`), never an
-import, and a cache directory the user already configured for jax is left alone.
+XLA keys an entry by the program's HLO, the compile options, the jax/jaxlib versions and
+the device, so a cached program cannot change a result. Only the sweep's entry points turn
+it on, never an import, and a folder the user configured for jax is left alone. The traced
+programs lie beside it in ``programs/`` (:mod:`corerl_jax.runtime.program_cache`).
 
-The traced programs themselves are kept beside XLA's entries, in ``programs/``
-(:mod:`corerl_jax.runtime.program_cache`), so that a second run also skips Python tracing.
-
-Where: ``$CORERL_JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/corerl_jax/xla/<host>``, else
-``~/.cache/corerl_jax/xla/<host>``, where ``<host>`` names the processor (architecture
-and a hash of its model and instruction-set flags). XLA:CPU programs are compiled for the
-host's instruction set and XLA's key does not name it, so a home folder shared by
-machines with different CPUs must not share compiled programs. Off:
-``--no-compile-cache`` on the CLI, or ``CORERL_JAX_NO_COMPILE_CACHE=1``.
-
-When XLA:CPU loads a cached program it may log "Target machine feature
-+prefer-no-gather is not supported on the host machine": those two features are tuning
-hints, not instructions, and the program was compiled on this very processor type.
+Where: ``$CORERL_JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME`` or ``~/.cache``, then
+``corerl_jax/xla/<host>``: XLA:CPU compiles for the host's instruction set and its key
+does not name it, so machines with different CPUs sharing a home must not share programs.
+Off: ``--no-compile-cache`` or ``CORERL_JAX_NO_COMPILE_CACHE=1``. A loaded program's log
+line "+prefer-no-gather is not supported" is harmless: those features are tuning hints.
 """
 
 from __future__ import annotations
@@ -64,12 +55,10 @@ def disabled_by_env() -> bool:
 def enable(path: str | Path | None = None) -> Path | None:
     """Turn the persistent cache on (idempotent); returns its folder, or None when off.
 
-    None when disabled by the environment, or when the folder cannot be created (a
-    read-only home must not stop a sweep: it then compiles as without a cache). A folder
-    already set in jax's config (``JAX_COMPILATION_CACHE_DIR``, the user's choice) wins;
-    under ``jax.distributed`` the default folder has one sub-folder per process count.
-    Every program is cached, however quick its compile: the sweep's programs are few
-    and the ones that matter take seconds.
+    None when disabled by the environment or when the folder cannot be created (a
+    read-only home must not stop a sweep). A folder set in jax's config wins; under
+    ``jax.distributed`` the default has one sub-folder per process count. Every program is
+    cached, however quick its compile: the sweep's are few.
     """
     if disabled_by_env():
         return None
@@ -102,12 +91,8 @@ _SETTINGS = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time
 
 @contextlib.contextmanager
 def scoped(enabled: bool = True, path: str | Path | None = None):
-    """:func:`enable` for the ``with`` block only; yields the folder (None when off).
-
-    jax's three cache settings are restored afterwards, and jax's cache object reset
-    whenever the folder changed, so a library call (:func:`corerl_jax.run`) leaves the
-    process's compile-cache settings as it found them.
-    """
+    """:func:`enable` for the ``with`` block only, yielding the folder (None when off): jax's
+    cache settings are restored after, so :func:`corerl_jax.run` leaves them as found."""
     from jax.experimental.compilation_cache import compilation_cache as jax_cache
 
     before = {name: getattr(jax.config, name) for name in _SETTINGS}

@@ -1,33 +1,23 @@
 """A content hash of an object graph, code included: what the program cache keys on.
 
-Arrays count by their bytes and plain values by repr; dicts, sequences, dataclasses,
-pytrees and objects with a ``__dict__`` by their content. Code counts by where it comes
-from:
+Arrays count by their bytes, plain values by repr, containers, dataclasses, pytrees and
+objects with a ``__dict__`` by their content. Code counts by where it comes from:
 
 * ``corerl_jax`` and ``envs_jax``: by name (the program cache hashes their source files);
-* the standard library and the libraries every program is traced through
-  (:data:`VERSIONED`: jax, flax, optax, numpy, ...): by name, their versions being in the
-  key (Python's, and each library's distribution version);
-* any other installed package (site-packages, not editable): by the content of its
-  source files (every ``.py`` file of its top-level package), its version only naming
-  it, so that a package edited and reinstalled at the same version gets a new key. Files
-  that change on disk while the process has them loaded make the key unreadable (the
-  process may run the old code: it must not store it under the new code's key);
-* anything else, i.e. the user's own code (a module on ``sys.path``, an editable install,
-  ``__main__``, a notebook): by the code as loaded. A user module counts whole: the
-  bytecode and constants of every function and class it defines, its plain globals
-  (numbers, strings, arrays), and, the same way, every other user module it refers to.
-  Editing a prior's ``__call__`` thus changes the hash, and an edit to a file that was
-  not re-imported does not (the process still runs the old code).
+* the standard library and the traced libraries (:data:`VERSIONED`): by name, their
+  versions being in the key;
+* any other installed package: by its ``.py`` files' content, so that one edited and
+  reinstalled at the same version gets a new key (files changed on disk since they were
+  loaded make the key unreadable: the process may run the old code);
+* the user's own code (``sys.path``, an editable install, ``__main__``, a notebook): as
+  loaded, a module whole (its functions' and classes' bytecode and constants, its plain
+  globals, the user modules it refers to), so that editing a prior's ``__call__`` changes
+  the hash and an edit not re-imported does not.
 
-:func:`code_digests` gives the same walk's code one digest per module: what a checkpoint
-records, so that a resume runs the code the checkpoint was made with.
-
-What it cannot read raises :class:`UncacheableError` (no key is better than a wrong one):
-a compiled extension outside site-packages, an object that is neither plain, a pytree nor
-has a ``__dict__``. Not seen: code reached only at run time by name
-(``importlib.import_module`` inside a function), and module globals it cannot hash
-(locks, loggers, handles), which count by their type only.
+:func:`code_digests` gives the same walk one digest per module, for a checkpoint's record.
+What it cannot read raises :class:`UncacheableError` (no key beats a wrong one). Not seen:
+code imported by name at run time, and globals it cannot hash (locks, loggers), which
+count by their type only.
 """
 
 from __future__ import annotations
@@ -91,9 +81,8 @@ _ORIGINS: dict[str, str] = {}  # the answers that cannot change in a process
 
 
 def origin(module_name: str) -> str:
-    """Where a module's code comes from: ``ours``, ``stdlib``, ``lib:<dist>==<version>``
-    (:data:`VERSIONED`), ``pkg:<dist>==<version>:<digest of its files>`` (another
-    installed package), or ``user`` (its code is hashed as loaded)."""
+    """Where a module's code comes from: ``ours``, ``stdlib``, ``lib:<dist>==<version>``,
+    ``pkg:<dist>==<version>:<digest of its files>`` or ``user`` (hashed as loaded)."""
     if module_name in _ORIGINS:
         return _ORIGINS[module_name]
     where, fixed = _origin(module_name)
@@ -132,9 +121,8 @@ def _library_version(top: str) -> str | None:
 
 
 def source_files(top: str, file: str) -> tuple[Path, list[Path]]:
-    """``(base, files)``: the source of an installed top-level module, every ``.py`` file
-    of its package (a namespace package's folders too), or its one file (a plain module,
-    a compiled extension); ``base`` is the folder the names are relative to."""
+    """``(base, files)``: every ``.py`` file of an installed top-level package (or its one
+    file), relative to the folder ``base``."""
     module = sys.modules.get(top)
     folders = [Path(d) for d in getattr(module, "__path__", None) or ()]
     if not folders:
@@ -156,11 +144,8 @@ _INSTALLED: dict[str, tuple[tuple, str]] = {}  # top -> (files' stat signature, 
 
 
 def installed_digest(top: str, file: str) -> str:
-    """The content digest of an installed package, read once per process.
-
-    Raises :class:`UncacheableError` when its files changed on disk since: the process
-    may still run the code it imported first, which must not be keyed by the new files.
-    """
+    """The content digest of an installed package, read once per process;
+    :class:`UncacheableError` once its files changed on disk (the old code may still run)."""
     base, files = source_files(top, file)
     try:
         signature = tuple((str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in files)
@@ -190,13 +175,9 @@ def package_digest(pkg: str) -> str:
 
 
 def code_digests(obj) -> dict[str, str]:
-    """``{module: sha256}``: the code of every module of the user's own that ``obj``
-    reaches, each hashed alone (as loaded; the other modules it refers to by name), of
-    every other installed package whose code it reaches (its files), and of this
-    project's packages. What a checkpoint records: a resume must run the same code.
-
-    Raises :class:`UncacheableError` where the walk cannot read an object.
-    """
+    """``{module: sha256}`` of the user modules (each alone, as loaded), installed packages
+    (their files) and this project's packages that ``obj`` reaches: a resume must run the
+    same code. :class:`UncacheableError` where the walk cannot read an object."""
     walker = _Walker(hashlib.sha256())
     walker.value(obj)
     out = {pkg: package_digest(pkg) for pkg in PACKAGES}

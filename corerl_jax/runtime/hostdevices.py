@@ -1,8 +1,7 @@
-"""Split a CPU into one XLA device per core, before jax is imported.
+"""Split a CPU into one XLA device per core, before jax is imported (so this imports no jax).
 
-Measured on 2-core machines: one XLA:CPU program uses about one core however many
-runs are vmapped, so the sweep shards its grid over ``n`` host devices, each running
-its share on its own thread. This module imports nothing from jax on purpose.
+One XLA:CPU program uses about one core however many runs are vmapped, so the sweep
+shards its grid over host devices, each running its share on its own thread.
 """
 
 from __future__ import annotations
@@ -37,11 +36,8 @@ def cores() -> int:
 
 
 def configure_host_devices(argv: list[str]) -> bool:
-    """Set XLA_FLAGS for ``--host-devices N`` (default: one per core); True if set.
-
-    Does nothing when jax is already imported (too late) or XLA_FLAGS already names
-    a host device count (the user's choice wins). Affects only the CPU platform.
-    """
+    """Set XLA_FLAGS for ``--host-devices N`` (default: one per core) on the CPU platform;
+    True if set. Not once jax is imported (too late), nor over a count XLA_FLAGS names."""
     if "jax" in sys.modules:
         return False
     flags = os.environ.get("XLA_FLAGS", "")

@@ -1,41 +1,28 @@
 """Compiled programs kept on disk, so that a second run skips tracing and compiling.
 
-XLA's persistent cache (:mod:`corerl_jax.runtime.compile_cache`) skips the backend compile, but a
-warm start would still trace the learner in Python and lower it to StableHLO, which is
-most of what is left (1-3 s of a 2-6 s warm start on 2 cores). Here the sweep's chunk
-program, the one that takes seconds to trace and compile, is kept as a serialized XLA
-executable (``jax.experimental.serialize_executable``), under a key of everything that
-went into it. A miss compiles exactly as without the cache (``fn.lower(*args).compile()``)
-and stores the result; a hit loads that executable, so the second run runs the same
-machine code as the first and its results are identical. The sweep's init program is
-compiled as usual (a second or two), because a loaded init program of the
-on-policy learners crashed XLA:CPU (jax 0.9.2); tests/test_compile_cache.py runs every
-learner warm to catch such a crash.
+XLA's cache (:mod:`corerl_jax.runtime.compile_cache`) skips only the backend compile; Python
+tracing and lowering are most of a warm start. So the sweep's chunk program is kept as a
+serialized XLA executable under a key of everything that went into it: a miss compiles
+exactly as without the cache (``fn.lower(*args).compile()``) and stores it, a hit runs the
+same machine code, so the results are identical. The init program is compiled as usual: a
+loaded on-policy init program crashed XLA:CPU (tests/test_compile_cache.py runs every
+learner warm).
 
-A loaded program must be the one compiling would produce, so the key holds everything
-that tracing and compiling read: the source of ``corerl_jax`` and ``envs_jax``; the
-versions of Python, jax, jaxlib and of every library traced through (flax, optax, brax,
-MuJoCo, ...); jax's configuration, ``XLA_FLAGS`` and ``CORERL_JAX_NO_CPU_WORKAROUNDS``;
-the processor (model and instruction-set flags); the structure, shapes, dtypes and
-shardings of the inputs, with the code of every pytree type among them; the devices and
-their models (``device_kind``, a GPU's compute capability); and a fingerprint of the
-caller's ``context`` (the sweep's: the learner object with every array it holds, the
-car-following env's recorded episodes, the racecar's track, probe states, hashed by
-content; its traced values, which are the program's arguments, left out:
-:func:`corerl_jax.sweep.program.program_context`). The user's own
-code (an env or prior given by import path, a pytree class of theirs among the inputs)
-enters by its code as loaded (:mod:`corerl_jax.runtime.fingerprint`): edit a prior's
-``__call__`` and the key changes. Any object the fingerprint cannot read disables the
-cache for that program, with one log line, rather than risk a stale hit. Several
-processes (``--distributed``) compile as usual too.
+The key holds all that tracing and compiling read: the source of ``corerl_jax`` and
+``envs_jax``; the versions of Python and every traced library; jax's configuration,
+``XLA_FLAGS`` and ``CORERL_JAX_NO_CPU_WORKAROUNDS``; the processor; the inputs' structure,
+shapes, dtypes, shardings and pytree types' code; the devices' models; and a fingerprint
+of the caller's ``context`` (:func:`corerl_jax.sweep.program.program_context`: the learner
+with its arrays, an env's data, the user's own code as loaded,
+:mod:`corerl_jax.runtime.fingerprint`). An object the fingerprint cannot read disables the
+cache for that program (one log line) rather than risk a stale hit; several processes
+compile as usual.
 
-Loading an entry unpickles it and runs its machine code, so only entries this user's
-installation wrote are loaded: each file carries an HMAC-SHA256 of its key and content
-under a secret of 32 random bytes kept in ``$XDG_CONFIG_HOME/corerl_jax/program-cache.key``
-(else ``~/.config/...``), created with mode 0600 and outside the cache folder, which
-may be shared. A file without a valid tag (another user's, tampered, truncated) is
-never unpickled: it is compiled again and overwritten. A key file that others can read
-or that another user owns turns the cache off for the process, with one log line.
+A hit unpickles the entry and runs its code, so only entries this installation wrote are
+loaded: each carries an HMAC-SHA256 of key and content under a 32-byte secret in
+``$XDG_CONFIG_HOME/corerl_jax/program-cache.key`` (mode 0600, outside the cache folder,
+which may be shared). An untagged file is compiled again and overwritten, never unpickled;
+a key file others can read or own turns the cache off (one log line).
 """
 
 from __future__ import annotations
@@ -81,8 +68,8 @@ def source_digest() -> str:
 
 
 def device_models() -> list[dict]:
-    """Each device's platform, model (``device_kind``: "cpu", "NVIDIA H100 80GB HBM3")
-    and compute capability where the backend has one: what the machine code is for."""
+    """Each device's platform, ``device_kind`` and compute capability (where the backend
+    has one): what the machine code is for."""
     return [{"device": str(d), "platform": d.platform, "kind": d.device_kind,
              "compute_capability": str(getattr(d, "compute_capability", ""))}
             for d in jax.devices()]
@@ -105,11 +92,8 @@ def jax_settings() -> str:
 
 
 def program_key(name: str, args, *, context) -> str:
-    """The cache key of program ``name`` called on ``args``, built in the learner ``context``.
-
-    Raises :class:`UncacheableError` where the context or the inputs hold something the
-    fingerprint cannot read, or where this installation has no usable secret key.
-    """
+    """The cache key of program ``name`` on ``args`` in the learner ``context``; raises
+    :class:`UncacheableError` where the fingerprint cannot read them or no secret is usable."""
     leaves, treedef = jax.tree.flatten(args)
     secret_key()  # no readable secret: nothing can be loaded, so nothing is cached
     avals = [(tuple(x.shape), str(x.dtype), str(getattr(x, "sharding", None)))
@@ -146,13 +130,12 @@ class Program:
 
 def compile_program(fn: Callable, args: tuple, *, name: str, context, folder: Path | None,
                     devices, log: Callable = lambda *_: None) -> Program:
-    """``fn`` (jitted) compiled for ``args``, through the program cache in ``folder``.
+    """``fn`` (jitted) compiled for ``args`` through the program cache in ``folder``.
 
-    ``context`` is every object the tracing reads besides ``args`` (the learner, the
-    config), fingerprinted into the key; ``devices`` are the program's devices in mesh
-    order (a loaded executable is bound to them). Without ``folder``, with several
-    processes, or with an :class:`UncacheableError` context, it is plain
-    ``fn.lower(*args).compile()``; a miss compiles the same way and stores the result.
+    ``context``: what tracing reads besides ``args`` (fingerprinted into the key);
+    ``devices``: the program's devices in mesh order (a loaded executable is bound to
+    them). Without ``folder``, with several processes or an :class:`UncacheableError`
+    context, plain ``fn.lower(*args).compile()``.
     """
     key = None
     if folder is not None and jax.process_count() == 1:
@@ -174,10 +157,9 @@ def compile_program(fn: Callable, args: tuple, *, name: str, context, folder: Pa
 
 @contextlib.contextmanager
 def _no_xla_cache_write():
-    """In this thread, XLA's persistent cache stores no program (its minimum compile time
-    is set out of reach; other threads, e.g. the init compile, are not affected). Writing
-    the chunk's executable there cost about 0.5 s of a cold racecar start and the disk
-    space of a second copy. Without jax's (private) thread-local setting, it does nothing."""
+    """In this thread (not the init compile's), XLA's cache stores no program: the chunk's
+    executable is kept here, and a second copy costs time and disk. Without jax's
+    (private) thread-local setting, it does nothing."""
     try:
         from jax._src import config as jax_config
 
@@ -196,12 +178,9 @@ def key_file() -> Path:
 
 
 def secret_key() -> bytes:
-    """The 32-byte secret that tags this installation's entries, created on first use.
-
-    Raises :class:`UncacheableError` when it cannot be created or read, or when others
-    could read it (group/other permission bits, another owner): its tags would prove
-    nothing then.
-    """
+    """The 32-byte secret that tags this installation's entries, created on first use;
+    :class:`UncacheableError` when unreadable or readable by others (its tags would prove
+    nothing)."""
     path = key_file()
     try:
         if not path.exists():
@@ -256,8 +235,8 @@ def _load(path: Path, key: str, devices):
 
 
 def _store(path: Path, key: str, compiled) -> None:
-    """Write atomically (a crash leaves no half file); an unwritable folder or an
-    executable XLA cannot serialize is no error: the next run compiles again."""
+    """Write atomically; an unwritable folder or an unserializable executable is no error
+    (the next run compiles again)."""
     from jax.experimental import serialize_executable
 
     try:

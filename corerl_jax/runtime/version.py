@@ -1,7 +1,5 @@
-"""The package's version: what ``--version``, meta.json and the program cache's key say.
-
-It imports nothing of the project, so any module may ask it without an import circle.
-"""
+"""The package's version (``--version``, meta.json, the program key); it imports nothing of
+the project, so that any module may ask it without an import circle."""
 
 from __future__ import annotations
 
