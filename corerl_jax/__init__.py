@@ -4,18 +4,11 @@
     res = corerl_jax.run("cartpole_ddpg_cpu", seeds=2, lams=[0, 4], episodes=30)
     res.results, res.summary  # pandas DataFrames of results.csv and summary.csv
 
-``corerl_jax.load(out_dir)`` reads a finished or running sweep (:mod:`corerl_jax.api`).
-``config`` may name a packaged config (``corerl-sweep --list-configs``) instead of a path.
-Importing this package imports nothing else (no jax): names load on first use.
-
-The package by role: the files a user opens first lie at the top (``api``, ``cli``,
-``config``, ``fields``, ``grid``, ``extend``, ``mixing``); :mod:`.learners`, :mod:`.priors`,
-:mod:`.sweep`, :mod:`.outputs`, :mod:`.runtime`, :mod:`.stability` and :mod:`.torcs` hold
-the rest (docs/sweep.md, "Layout of the code"). The old paths of the modules that moved
-into them (``DEPRECATED_PATHS``) still import, for one release, with a DeprecationWarning:
-``corerl_jax.results`` IS ``corerl_jax.outputs.results`` (the same module object, private
-names and monkeypatching included), and ``python -m corerl_jax.plot DIR`` runs the new
-module as before.
+``corerl_jax.load(out_dir)`` reads a finished or running sweep; ``config`` may name a
+packaged config (``corerl-sweep --list-configs``). Importing the package imports no jax.
+The modules a user opens first lie at the top; the packages hold the rest (docs/sweep.md).
+A moved module's old path (``DEPRECATED_PATHS``) imports, for one release, with a
+DeprecationWarning, as the very module object of the new path.
 """
 
 from __future__ import annotations
@@ -80,7 +73,7 @@ class _MovedModules:
 
     @staticmethod
     def get_code(fullname):
-        """``python -m OLD``: warn (shown by default, from ``__main__``), run the new one."""
+        """``python -m OLD``: warn, then run the new module."""
         return compile(f"import runpy, warnings\n"
                        f"warnings.warn({deprecation_message(fullname)!r}, DeprecationWarning)\n"
                        f"runpy.run_module({DEPRECATED_PATHS[fullname]!r}, run_name='__main__',"

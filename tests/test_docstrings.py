@@ -13,8 +13,6 @@ import ast
 import re
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("corerl_jax", "envs_jax")
 MAX_DOC_SHARE = 0.15  # of corerl_jax's lines
@@ -92,8 +90,6 @@ def missing_citations(path: Path, root: Path = ROOT) -> list[str]:
     return missing
 
 
-@pytest.mark.xfail(strict=False, reason="reached once every package's docstrings are trimmed "
-                   "(issue 43, item 4); remove this mark then")
 def test_docstrings_are_at_most_15_percent_of_the_library():
     paths = sorted((ROOT / "corerl_jax").rglob("*.py"))
     doc, total = doc_share(paths)
@@ -112,9 +108,6 @@ def test_the_share_counts_docstring_lines_only(tmp_path):
     assert doc_share([src]) == (5, 11)
 
 
-@pytest.mark.xfail(strict=True, reason="corerl_jax/stability/__init__.py cites"
-                   " corerl_jax/stability.py, which is a package now; remove this mark once"
-                   " that docstring is fixed")
 def test_every_path_a_docstring_cites_exists():
     missing = [m for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))
                for m in missing_citations(p)]

@@ -120,20 +120,14 @@ def _check_lam_columns(columns: Mapping[str, Sequence]) -> None:
 
 
 def write_csv(path: str | os.PathLike, columns: Mapping[str, Sequence]) -> Path:
-    """Write ``columns`` (name -> equal-length sequence) to ``path`` atomically
-    (:func:`corerl_jax.runtime.atomic.atomic_write`: a reader never sees a partial file).
-
-    The required columns first, in :data:`REQUIRED_COLUMNS` order, then the numeric extras
-    in the order given; NaN/``None`` as an empty cell (the lines are :func:`csv_lines`').
+    """Write ``columns`` (name -> equal-length sequence) to ``path`` atomically (a reader
+    never sees a partial file) and return it as a ``Path``: :data:`REQUIRED_COLUMNS` first,
+    then the numeric extras in order; NaN/``None`` as an empty cell.
 
     Raises:
-      ValueError: unequal column lengths (naming the first offending column), missing
-        required columns (naming them), a ``lam_mode`` other than ``fixed``/``adaptive``,
-        a fixed row with an empty ``lam`` or a set ``lam_max`` (and vice versa for
-        adaptive rows), or a non-integer ``seed``/``episode``.
-
-    Returns:
-      ``path`` as a :class:`~pathlib.Path`.
+      ValueError: unequal lengths or missing required columns (naming them), an unknown
+        ``lam_mode``, ``lam``/``lam_max`` not set as the row's mode needs, or a
+        non-integer ``seed``/``episode``.
     """
     path = Path(path)
     lines = csv_lines(columns, where=f"write_csv({path})")
@@ -179,17 +173,10 @@ def csv_lines(columns: Mapping[str, Sequence], where: str = "csv_lines") -> list
 
 
 def read_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read a results file written by :func:`write_csv`.
-
-    ``path`` may be the CSV itself or a directory holding ``results.csv``. Returns the
-    columns in file order: ``algo, env, variant, lam_mode`` as ``str`` arrays, ``seed,
-    episode`` as ``int64``, every other column as ``float64`` (empty cell -> NaN).
-
-    Raises:
-      FileNotFoundError: no such file.
-      ValueError: a required column is missing (naming the file and the column), or a
-        malformed row (naming the file and the line number).
-    """
+    """The columns of a :func:`write_csv` file (or of a folder's ``results.csv``) in file
+    order: :data:`STRING_COLUMNS` as ``str``, :data:`INT_COLUMNS` as ``int64``, the rest
+    ``float64`` (empty -> NaN). ``FileNotFoundError`` without the file; ``ValueError``
+    naming the file and line of a missing column or a malformed row."""
     path = Path(path)
     if path.is_dir():
         path = path / RESULTS_FILENAME
@@ -298,11 +285,8 @@ def exclude_diverged(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 
 def variant_order(cols: Mapping[str, Sequence]) -> list[dict[str, Any]]:
-    """The variants of ``cols`` as ``{"variant", "lam_mode", "lam", "lam_max"}`` dicts:
-    fixed ones by increasing ``lam``, then adaptive ones by ``lam_max`` (ties by label).
-
-    Raises ``ValueError`` if one label has rows with different modes or weights.
-    """
+    """``{"variant", "lam_mode", "lam", "lam_max"}`` per variant, fixed by ``lam``, then
+    adaptive by ``lam_max``; ``ValueError`` if a label's rows disagree on them."""
     c = exclude_diverged(columns_as_arrays(cols))
     found: dict[str, tuple[str, float, float]] = {}
     for v, mode, lam, lam_max in zip(c["variant"], c["lam_mode"], c["lam"], c["lam_max"],

@@ -157,21 +157,14 @@ def _nan_stat(fn, x: np.ndarray) -> float:
 
 
 def summarize(cols: Mapping[str, Sequence], final_fraction: float = 0.1) -> list[dict]:
-    """One record per variant (fixed by increasing λ, then adaptive); a seed's final window
-    is its last :func:`final_window` episodes. Keys:
-
-    * ``variant, lam_mode, lam, lam_max`` (NaN where not applicable), ``n_seeds``,
-      ``n_episodes`` (distinct indices), ``n_rows``;
-    * ``final_mean_improvement`` and ``final_std_across_seeds`` (ddof=0): mean and std of
-      the per-seed final-window means; ``final_mean_return``, ``final_mean_prior_return``
-      the same for ``episode_return`` and ``prior_return``;
-    * ``all_episode_std`` (ddof=0, the paper's "all episodes across all runs") and
-      ``mean_improvement_all`` of the improvement over all episodes and seeds;
-    * ``lam_mean`` over all rows; ``mean_max_*``, ``max_max_*`` per ``max_*`` column (NaN
-      ignored); ``final_mean_eval_return`` over the final windows (NaN without one).
-
-    Raises ``ValueError`` on missing columns, a duplicated ``(variant, seed, episode)`` or
-    a bad ``final_fraction``.
+    """One record per variant (fixed by λ, then adaptive), a seed's final window its last
+    :func:`final_window` episodes: ``variant, lam_mode, lam, lam_max``, ``n_seeds``,
+    ``n_episodes``, ``n_rows``; mean and std (ddof=0) over seeds of the final-window mean
+    improvement (``final_mean_improvement``, ``final_std_across_seeds``), return and prior
+    return; ``all_episode_std`` and ``mean_improvement_all`` over all episodes and seeds
+    (the paper's variance); ``lam_mean``; ``mean_max_*``, ``max_max_*`` per ``max_*``
+    column; ``final_mean_eval_return``. ``ValueError`` on missing columns, a duplicated
+    ``(variant, seed, episode)`` or a bad ``final_fraction``.
     """
     c = exclude_diverged(columns_as_arrays(cols))
     final_window(1, final_fraction)  # validates the fraction
@@ -236,8 +229,8 @@ def cell_summary(cols: Mapping[str, Sequence], final_fraction: float = 0.1, *,
                  n_boot: int = N_BOOT, seed: int = SEED) -> list[dict[str, Any]]:
     """One record per grid cell: :func:`cells`' keys, ``n_seeds``, and each of
     :data:`STAT_NAMES` with ``_low`` and ``_high`` (the 95 % interval); ``poi_vs_lam0`` is
-    NaN without a λ = 0 variant at the point. Diverged runs are left out; a cell with no
-    other keeps its row, with ``n_seeds`` 0 and NaN statistics.
+    NaN without a λ = 0 variant at the point. Diverged runs are left out; a cell with none
+    left keeps its row (``n_seeds`` 0, NaN statistics).
     """
     every = columns_as_arrays(cols)
     c = exclude_diverged(every)

@@ -1,20 +1,17 @@
 """Sweep checkpoints: the learner state and the results so far, written in the background.
 
-A checkpoint, taken after a chunk of episodes, holds what a run needs to go on bit for
-bit: the learner's state pytree as it is (parameters, optimiser states, replay buffers,
-RNG keys, the exploration noise, counters), the per-episode metrics so far and a JSON
-record (chunks done, the resolved config, the device split).
+A checkpoint, taken after a chunk, holds what a run needs to go on bit for bit: the
+learner's state pytree as it is (replay buffers, RNG keys and exploration noise included),
+the metrics so far and a JSON record (chunks done, resolved config, device split).
 
 Format: ``checkpoints/<chunks done>/``, one ``.npy`` per array and ``record.json`` (each
-file's shape, dtype and SHA-256, written last). Not orbax, because each process of a
-``--distributed`` sweep writes its own rows with no cross-process step
-(``checkpoints/process-<i>/<step>/``), a replay buffer is saved up to its filled slots,
-and every array is verified against its digest on resume.
+file's shape, dtype and SHA-256, written last). Not orbax: each process of a
+``--distributed`` sweep writes its own rows with no cross-process step, a replay buffer
+is saved up to its filled slots, and every array is verified on resume.
 
-:class:`Checkpointer` copies the state to the host (all the run waits for) and writes it
-on a thread while the next chunk runs: a temporary folder, fsynced, renamed, so a kill
-leaves the older checkpoints intact. Under several processes one may finish a step before
-another, so :func:`prune` removes only steps older than one every process has written.
+:class:`Checkpointer` writes on a thread while the next chunk runs (a temporary folder,
+fsynced, renamed: a kill leaves the older ones intact). Processes may finish a step at
+different times, so :func:`prune` removes only steps older than one all of them hold.
 """
 
 from __future__ import annotations
@@ -196,13 +193,9 @@ def write_step(folder: Path, step: int, items: list, record: dict,
 
 
 class Checkpointer:
-    """Writes one process's checkpoints on a background thread, one at a time.
-
-    ``host_copy`` (blocks for the chunk) then ``submit`` (returns at once); a write error
-    is raised as :class:`DiskError` by the next ``submit``, ``check`` or ``wait``.
-    ``written``: the newest step finished (``start`` before any). One process prunes after
-    each write; several leave it to :meth:`prune`.
-    """
+    """Writes one process's checkpoints on a thread, one at a time: ``host_copy`` (blocks)
+    then ``submit`` (returns at once); the next ``submit``, ``check`` or ``wait`` raises a
+    write's :class:`DiskError`. ``written``: the newest step done (``start`` before any)."""
 
     def __init__(self, out_dir: Path, keep: int, process: int = 0, n_processes: int = 1,
                  start: int = 0):
@@ -356,10 +349,9 @@ def check_same(saved: dict, current: dict, where: Path) -> None:
 
 def code_record(cfg, *built) -> dict[str, str]:
     """``{module: sha256}`` (:func:`corerl_jax.runtime.fingerprint.code_digests`) of what a
-    sweep ``built`` (env, learner, priors) and of the modules its config names. A resume
-    compares it: an edited env default or an upgraded learner would make the results after
-    the stop another system's. What the walk cannot read is recorded as such (then only
-    the config is compared)."""
+    sweep ``built`` and of the modules its config names, which a resume compares: edited
+    code would make the results after the stop another system's. What the walk cannot read
+    is recorded as such (then only the config is compared)."""
     import sys
 
     import envs_jax

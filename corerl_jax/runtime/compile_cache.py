@@ -5,8 +5,8 @@ the device, so a cached program cannot change a result. Only the sweep's entry p
 it on, never an import, and a folder the user configured for jax is left alone. The traced
 programs lie beside it in ``programs/`` (:mod:`corerl_jax.runtime.program_cache`).
 
-Where: ``$CORERL_JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME`` or ``~/.cache``, then
-``corerl_jax/xla/<host>``: XLA:CPU compiles for the host's instruction set and its key
+Where: ``$CORERL_JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/corerl_jax/xla/<host>`` (default
+``~/.cache/...``): XLA:CPU compiles for the host's instruction set and its key
 does not name it, so machines with different CPUs sharing a home must not share programs.
 Off: ``--no-compile-cache`` or ``CORERL_JAX_NO_COMPILE_CACHE=1``. A loaded program's log
 line "+prefer-no-gather is not supported" is harmless: those features are tuning hints.
@@ -53,13 +53,9 @@ def disabled_by_env() -> bool:
 
 
 def enable(path: str | Path | None = None) -> Path | None:
-    """Turn the persistent cache on (idempotent); returns its folder, or None when off.
-
-    None when disabled by the environment or when the folder cannot be created (a
-    read-only home must not stop a sweep). A folder set in jax's config wins; under
-    ``jax.distributed`` the default has one sub-folder per process count. Every program is
-    cached, however quick its compile: the sweep's are few.
-    """
+    """Turn the cache on (idempotent) and return its folder; None when the environment says
+    off or the folder cannot be made (a read-only home must not stop a sweep). A folder in
+    jax's config wins; under ``jax.distributed`` each process count has a sub-folder."""
     if disabled_by_env():
         return None
     current = jax.config.jax_compilation_cache_dir

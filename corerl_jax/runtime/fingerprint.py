@@ -3,21 +3,17 @@
 Arrays count by their bytes, plain values by repr, containers, dataclasses, pytrees and
 objects with a ``__dict__`` by their content. Code counts by where it comes from:
 
-* ``corerl_jax`` and ``envs_jax``: by name (the program cache hashes their source files);
-* the standard library and the traced libraries (:data:`VERSIONED`): by name, their
-  versions being in the key;
-* any other installed package: by its ``.py`` files' content, so that one edited and
-  reinstalled at the same version gets a new key (files changed on disk since they were
-  loaded make the key unreadable: the process may run the old code);
-* the user's own code (``sys.path``, an editable install, ``__main__``, a notebook): as
-  loaded, a module whole (its functions' and classes' bytecode and constants, its plain
-  globals, the user modules it refers to), so that editing a prior's ``__call__`` changes
-  the hash and an edit not re-imported does not.
+* ``corerl_jax``, ``envs_jax``, the standard library and the traced libraries
+  (:data:`VERSIONED`): by name (their sources or versions are in the key);
+* another installed package: by its ``.py`` files, so that one reinstalled at the same
+  version gets a new key (files changed since loading make the key unreadable);
+* the user's own code (``sys.path``, editable installs, ``__main__``, notebooks): as
+  loaded, a module whole (bytecode, constants, plain globals, the user modules it refers
+  to), so that an edited prior changes the hash and an edit not re-imported does not.
 
-:func:`code_digests` gives the same walk one digest per module, for a checkpoint's record.
-What it cannot read raises :class:`UncacheableError` (no key beats a wrong one). Not seen:
-code imported by name at run time, and globals it cannot hash (locks, loggers), which
-count by their type only.
+:func:`code_digests` gives one digest per module, for a checkpoint's record. What it cannot
+read raises :class:`UncacheableError` (no key beats a wrong one). Not seen: code imported
+by name at run time; globals it cannot hash (locks, loggers) count by their type.
 """
 
 from __future__ import annotations

@@ -1,22 +1,18 @@
 """Compiled programs kept on disk, so that a second run skips tracing and compiling.
 
-XLA's cache (:mod:`corerl_jax.runtime.compile_cache`) skips only the backend compile; Python
-tracing and lowering are most of a warm start. So the sweep's chunk program is kept as a
-serialized XLA executable under a key of everything that went into it: a miss compiles
-exactly as without the cache (``fn.lower(*args).compile()``) and stores it, a hit runs the
-same machine code, so the results are identical. The init program is compiled as usual: a
-loaded on-policy init program crashed XLA:CPU (tests/test_compile_cache.py runs every
-learner warm).
+XLA's cache (:mod:`corerl_jax.runtime.compile_cache`) skips only the backend compile, and
+tracing is most of a warm start. So the sweep's chunk program is kept as a serialized XLA
+executable: a miss compiles as without the cache and stores it, a hit runs the same
+machine code. The init program is compiled as usual: a loaded on-policy init program
+crashed XLA:CPU (tests/test_compile_cache.py runs every learner warm).
 
-The key holds all that tracing and compiling read: the source of ``corerl_jax`` and
-``envs_jax``; the versions of Python and every traced library; jax's configuration,
-``XLA_FLAGS`` and ``CORERL_JAX_NO_CPU_WORKAROUNDS``; the processor; the inputs' structure,
-shapes, dtypes, shardings and pytree types' code; the devices' models; and a fingerprint
-of the caller's ``context`` (:func:`corerl_jax.sweep.program.program_context`: the learner
-with its arrays, an env's data, the user's own code as loaded,
-:mod:`corerl_jax.runtime.fingerprint`). An object the fingerprint cannot read disables the
-cache for that program (one log line) rather than risk a stale hit; several processes
-compile as usual.
+The key holds all that tracing and compiling read: the project's source, the versions of
+Python and the traced libraries, jax's configuration, ``XLA_FLAGS`` and
+``CORERL_JAX_NO_CPU_WORKAROUNDS``, the processor, the inputs' structure, shapes, dtypes,
+shardings and pytree types, the devices' models, and a fingerprint of the caller's
+``context`` (:mod:`corerl_jax.runtime.fingerprint`, the user's own code as loaded). What
+the fingerprint cannot read disables the cache for that program (one log line) rather
+than risk a stale hit.
 
 A hit unpickles the entry and runs its code, so only entries this installation wrote are
 loaded: each carries an HMAC-SHA256 of key and content under a 32-byte secret in
@@ -130,13 +126,10 @@ class Program:
 
 def compile_program(fn: Callable, args: tuple, *, name: str, context, folder: Path | None,
                     devices, log: Callable = lambda *_: None) -> Program:
-    """``fn`` (jitted) compiled for ``args`` through the program cache in ``folder``.
-
-    ``context``: what tracing reads besides ``args`` (fingerprinted into the key);
-    ``devices``: the program's devices in mesh order (a loaded executable is bound to
-    them). Without ``folder``, with several processes or an :class:`UncacheableError`
-    context, plain ``fn.lower(*args).compile()``.
-    """
+    """``fn`` (jitted) compiled for ``args`` through the cache in ``folder``; ``context``:
+    what tracing reads besides ``args``; ``devices``: in mesh order (an executable is bound
+    to them). Plain ``fn.lower(*args).compile()`` without ``folder``, with several
+    processes or an unreadable context."""
     key = None
     if folder is not None and jax.process_count() == 1:
         try:

@@ -1,28 +1,13 @@
 """Stability of the CORE-RL mixed policy: the paper's Theorem 2 and a robust certificate that
 holds for the true plant, on the cartpole and on any env with a linear prior.
 
-* :mod:`~corerl_jax.stability.paper`: Theorem 2 as the paper states it (continuous-time
-  formula) and its discrete-time counterpart, kept for comparison (vacuous for this prior);
-* :mod:`~corerl_jax.stability.model_error`: the model-error bound C_D those need;
-* :mod:`~corerl_jax.stability.lpv`: the cartpole's plant family in exact quasi-LPV form
-  (imported by both certificates below);
-* :mod:`~corerl_jax.stability.zonotope`: per-cell peak-to-peak invariant sets for the
-  plants between the crude model and the true cartpole (the headline certificate);
-* :mod:`~corerl_jax.stability.robust`: ``cartpole_robust`` (both certificates) and one LMI
-  invariant ellipsoid for the whole family, with saturation and a bounded learner;
-* :mod:`~corerl_jax.stability.adversary`: a JAX adversary on the nonlinear simulator;
-* your own system (``--config``): :mod:`~corerl_jax.stability.system` (the plant family,
-  linearization and sampled remainders from any env's simulator),
-  :mod:`~corerl_jax.stability.cells` (its per-cell sets),
-  :mod:`~corerl_jax.stability.sim_adversary` (the adversary for any env) and
-  :mod:`~corerl_jax.stability.from_config` (a sweep config's env and prior);
-* :mod:`~corerl_jax.stability.figures`: Fig. 4 and sweep summaries;
-* :mod:`~corerl_jax.stability.cli`: ``python -m corerl_jax.stability``.
-
-See ``docs/stability.md``. The names below are the package's public API (the former
-``corerl_jax/stability.py`` module's names, unchanged, plus the robust ones). Importing the
-package imports no jax: each name loads its module on first use, so that ``python -m
-corerl_jax.stability`` can set XLA's log level before jax starts (``__main__``).
+``paper`` holds Theorem 2 and its discrete counterpart (vacuous for this prior) with
+``model_error``'s bound C_D; ``zonotope`` (per-cell sets, the headline) and ``robust`` (one
+LMI ellipsoid, ``cartpole_robust``) certify the cartpole's plant family (``lpv``), which
+``adversary`` attacks; ``system``, ``cells``, ``sim_adversary`` and ``from_config`` do the
+same for a config's own env (``--config``); ``figures`` draws Fig. 4; ``cli`` is ``python -m
+corerl_jax.stability``. Guide: docs/stability.md. The public names (``__all__``) load
+their module on first use, so that ``__main__`` sets XLA's log level before jax starts.
 """
 
 from __future__ import annotations

@@ -1,9 +1,6 @@
-"""``python -m corerl_jax.stability`` (see :mod:`corerl_jax.stability.cli`).
-
-XLA's C++ log level is set before jax is imported (the package imports none), as the
-sweep's launcher does (``corerl_jax.cli.prepare_process``): loading a cached program logs
-two harmless lines ("Assume version compatibility", "+prefer-no-gather ... SIGILL"), some
-hundred on a warm run. To see the log, set TF_CPP_MIN_LOG_LEVEL=0.
+"""``python -m corerl_jax.stability`` (:mod:`corerl_jax.stability.cli`), with XLA's C++ log
+level set before jax starts, as ``corerl_jax.cli.prepare_process`` does: each cached program
+it loads logs harmless lines (TF_CPP_MIN_LOG_LEVEL=0 shows them).
 """
 
 import os

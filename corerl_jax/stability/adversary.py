@@ -1,35 +1,18 @@
 """An adversarial learner against a certified set, on the true NONLINEAR cartpole (JAX).
 
-A certificate (``stability.robust``) claims that from any state of ``E = {s' P s <= c}`` no
-learner action sequence within the action bounds leaves ``E`` under the mixed, clipped
-action. Two independent searches try to break that claim, and measure how tight it is:
+A certificate claims that no learner sequence within the action bounds leaves its set
+under CORE-RL's action ``clip((u_rl + lam clip(K s)) / (1 + lam))``. From the set's
+boundary two independent searches try to break it (:func:`attack`): gradient ascent over
+whole sequences ``u_rl = u_max tanh(z)`` on the set's measure and on ``max_t theta_t^2``,
+and a greedy bang-bang learner (each step the extreme action that maximizes the next
+measure), per plant and with the plant switching every step (the claim covers that too).
 
-* **gradient ascent** over whole action sequences ``u_rl[0:T] = u_max tanh(z)``: normalized
-  gradient steps on ``max_t V(s_t) / c`` (the certificate's own measure) and on
-  ``max_t theta_t^2``, through ``envs_jax.cartpole.dynamics`` (float64), vmapped over many
-  start states ON the set's boundary (the coordinate extremes and random points) and over
-  the plants given (the true cartpole and the prior's crude model by default);
-* **greedy bang-bang**: at every step the action in ``{-u_max, +u_max}`` that maximizes
-  ``V`` of the next state (no gradients, a different search), per plant and with the plant
-  switching among the ones given at every step (``greedy_switch``: the certificate claims
-  one-step invariance for every plant, so switching may not break it either).
-
-The executed action is the one CORE-RL executes: ``clip((u_rl + lam clip(K s)) / (1 +
-lam))``.
-
-From the origin, :func:`reach` measures how much of the set a learner can actually use
-(the certificate's tightness), with ``DEFAULT_REACH_HORIZON`` steps (the slow cart mode
-needs hundreds of steps to build up):
-
-* **one plant of the family at a time** (``DEFAULT_REACH_PLANTS`` points of the segment
-  from the true cartpole to the crude model): gradient ascent on ``theta_T^2`` started from
-  the peak-to-peak optimal bang-bang sequence of that plant's linearisation
-  (``u_rl = u_max sign(impulse response)``, :func:`l1_sequence`) and from random ones;
-* **the plant switching within the family at every step**: the same ascent over the
-  actions AND a plant ``t_k in [0, 1]`` per step. The certificate claims invariance for
-  every plant, one step at a time, so a state any such sequence reaches from the origin
-  is in every set that certifies the claim and contains the origin: the switching reach
-  is a lower bound on the smallest possible certified set, not only on the set found.
+From the origin, :func:`reach` measures how much of the set a learner can use, over
+``DEFAULT_REACH_HORIZON`` steps (the slow cart mode builds up over hundreds): per plant of
+the family, ascent from the peak-to-peak optimal bang-bang sequence of its linearisation
+(:func:`l1_sequence`) and from random ones; and with the plant switching per step. A state
+any switching sequence reaches is in every set that certifies the claim and holds the
+origin: the switching reach bounds the smallest certified set from below.
 """
 
 from __future__ import annotations
@@ -79,8 +62,8 @@ def rollout(params, K, u_max, lam, s0, u_seq):
 
 
 def boundary_states(P, level: float, n: int, seed: int = 0) -> np.ndarray:
-    """``n`` states on ``{s' P s = level}``: the +- extremes of every coordinate first
-    (``+- sqrt(level) W e_i / sqrt(W_ii)``, ``W = P^-1``), then uniformly random directions."""
+    """``n`` states ``[n, 4]`` on ``{s' P s = level}``: each coordinate's +- extremes first,
+    then random directions."""
     P = np.asarray(P, np.float64)
     W = np.linalg.inv(P)
     ext = [sg * math.sqrt(level) * W[:, i] / math.sqrt(W[i, i]) for i in range(4)
@@ -93,9 +76,8 @@ def boundary_states(P, level: float, n: int, seed: int = 0) -> np.ndarray:
 
 
 def _measure(kind: str, M, s):
-    """The set's measure of states ``s [..., 4]``: ``s' M s`` ("ellipsoid", ``M = P /
-    level``) or ``max_d |d's| / h(d)`` over the rows of ``M = D / h`` ("support": a lower
-    bound on the gauge, exact at the directions; > 1 proves that ``s`` is outside)."""
+    """The set's measure of ``s [..., 4]``: ``s' M s`` ("ellipsoid", ``M = P / level``) or
+    ``max_d |d's| / h(d)`` ("support", ``M = D / h``: a lower bound on the gauge)."""
     if kind == "ellipsoid":
         return jnp.einsum("...i,ij,...j->...", s, M, s)
     return jnp.max(jnp.abs(s @ M.T), axis=-1)
@@ -170,9 +152,9 @@ def family_params(ts, model_error: float) -> list[cartpole.Params]:
 
 def l1_sequence(params: cartpole.Params, K, lam: float, horizon: int, index: int = THETA_INDEX
                 ) -> np.ndarray:
-    """The learner sequence ``+-1`` (times ``u_max``) that maximizes state ``index`` at step
-    ``horizon`` on the plant's linearisation under the unsaturated mix: the sign of the
-    reversed impulse response of ``A + lam/(1+lam) B K`` (the peak-to-peak optimum)."""
+    """The ``+-1`` sequence ``[horizon]`` (times ``u_max``) that maximizes state ``index`` at
+    the last step on the linearised unsaturated mix: the sign of the reversed impulse
+    response of ``A + lam/(1+lam) B K``."""
     A, B = (np.asarray(v, np.float64) for v in cartpole.linearize(params))
     B = np.ravel(B)
     Acl = A + lam / (1.0 + lam) * np.outer(B, np.ravel(K))
@@ -184,9 +166,8 @@ def l1_sequence(params: cartpole.Params, K, lam: float, horizon: int, index: int
 
 @functools.partial(jax.jit, static_argnames=("iters", "iters_switch"))
 def _reach_jax(stack, K, u_max, lam, z_fixed, z_sw, y_sw, base, me, *, iters, iters_switch):
-    """Ascent on max_t theta_t^2 from the origin: per plant (``stack``, vmapped; starts
-    ``z_fixed [plants, n, T]``) and with the plant switching per step (``t_k =
-    sigmoid(y_k)`` on the segment through ``base`` with ``model_error`` ``me``)."""
+    """Ascent on ``max_t theta_t^2`` from the origin, per plant of ``stack`` (starts
+    ``z_fixed [plants, n, T]``) and switching (``t_k = sigmoid(y_k)`` along the family)."""
 
     def ascend(obj, x0, n):
         g = jax.grad(obj)
@@ -231,13 +212,10 @@ def reach(K, u_max: float, lam: float, model_error: float, *,
           iters: int = DEFAULT_ITERS, iters_switch: int = DEFAULT_SWITCH_ITERS,
           n_random: int = 2, n_switch: int = DEFAULT_SWITCH_STARTS, seed: int = 0
           ) -> dict[str, Any]:
-    """The largest ``|theta|`` and ``|x|`` an adversarial learner reaches from the origin
-    on the nonlinear cartpole (float64, jitted once per shape): ``theta_reachable`` over the
-    plants ``ts`` of the family (one plant per trajectory, the physical case; per plant in
-    ``per_plant``; ``iters`` ascent steps from each plant's l1 sequence and ``n_random``
-    random ones) and ``theta_reachable_switching`` with the plant switching per step
-    (``iters_switch`` steps from the two ends' l1 sequences and ``n_switch`` random ones:
-    this search starts far from its optimum and needs more steps)."""
+    """The largest ``|theta|`` and ``|x|`` a learner reaches from the origin (float64):
+    ``theta_reachable`` on one plant ``ts`` at a time (each in ``per_plant``) and
+    ``theta_reachable_switching`` with the plant switching per step (``iters_switch``
+    steps: that search starts far from its optimum)."""
     plants = family_params(ts, model_error)
     rng = np.random.default_rng(seed)
     zs = []
@@ -273,15 +251,10 @@ def attack(P, level: float, K, u_max: float, lam: float,
            horizon: int = DEFAULT_HORIZON, iters: int = DEFAULT_ITERS, seed: int = 0,
            model_error: float | None = None, reach_horizon: int = DEFAULT_REACH_HORIZON,
            with_reach: bool = True) -> dict[str, Any]:
-    """Try to drive a state of ``{s' P s <= level}`` out of it (float64, jitted once).
-
-    ``plants``: ``cartpole.Params`` to attack on (default: the true cartpole, the family's
-    midpoint and the prior's crude model). Returns ``level_ratio_max`` (max
-    ``V(s_t)/level`` over all searches; > 1 means the certificate is broken),
-    ``theta_max``, ``x_max`` (largest ``|theta|``, ``|x|`` reached from the boundary,
-    including the start), per-search ratios, the worst start state and :func:`reach`'s
-    report from the origin (``model_error`` of the family: default the prior's; skipped
-    without ``with_reach``).
+    """Try to drive a state of ``{s' P s <= level}`` out of it on ``plants`` (default: the
+    family's ends and midpoint). Returns ``level_ratio_max`` (max ``V(s_t)/level``; > 1
+    breaks the certificate), per-search ``ratios``, ``theta_max``, ``x_max`` (from the
+    boundary, starts included), the worst start and, ``with_reach``, :func:`reach`'s keys.
     """
     from corerl_jax.priors import cartpole as cartpole_priors
 
@@ -316,8 +289,7 @@ def attack(P, level: float, K, u_max: float, lam: float,
 
 
 def _cell_directions(cell, K, n_random: int, seed: int) -> np.ndarray:
-    """Directions whose support values the cell attack measures: the axes, ``K`` and
-    random ones (the support ratio over them is a lower bound on the gauge)."""
+    """Unit directions the cell attack measures support ratios along: axes, ``K``, random."""
     d = np.vstack([np.eye(4), np.ravel(np.asarray(K, np.float64))[None],
                    np.random.default_rng(seed).normal(size=(n_random, 4))])
     return d / np.linalg.norm(d, axis=1, keepdims=True)
@@ -329,17 +301,13 @@ def attack_cells(cert, K, u_max: float, lam: float, model_error: float, *,
                  n_directions: int = 48, n_exact: int = 8, seed: int = 0,
                  reach_horizon: int = DEFAULT_REACH_HORIZON,
                  iters_switch: int = DEFAULT_SWITCH_ITERS) -> dict[str, Any]:
-    """Try to drive a state out of the sets of a ``stability.zonotope`` certificate.
+    """Try to drive a state out of a ``stability.zonotope`` certificate's sets.
 
-    Per attacked cell (default: the true plant's, the crude model's and the one with the
-    largest |theta| bound): starts ON the set's boundary (the support points of the axes
-    and random directions), the cell's two end plants and its middle, and the searches of
-    :func:`attack` on the support ratio ``max_d d's_t / h(d)``. That ratio is a lower bound
-    on the set's gauge, so a value above 1 is a proven exit; the ``n_exact`` states with
-    the largest ratio per cell after the first step also get their exact gauge
-    (``CellSet.gauge_bounds``): ``gauge_max`` (an upper bound) <= 1 proves those states
-    inside, ``gauge_lower_max`` > 1 would prove the certificate broken. ``theta_max``
-    includes the starts. Adds :func:`reach` from the origin."""
+    Per cell of ``cells`` (default: both ends' and the largest |theta| bound's), from its
+    boundary on its end and middle plants, :func:`attack`'s searches on the support ratio
+    ``max_d d's_t / h(d)``, a lower bound on the gauge (> 1: a proven exit). The ``n_exact``
+    states of largest ratio get their exact gauge: ``gauge_max`` <= 1 proves them inside,
+    ``gauge_lower_max`` > 1 would break the certificate. Adds :func:`reach`'s keys."""
     if cells is None:
         worst = int(np.argmax([c.bounds[THETA_INDEX] for c in cert.cells]))
         cells = sorted({0, len(cert.cells) - 1, worst})

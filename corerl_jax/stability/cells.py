@@ -1,26 +1,13 @@
 """Per-cell invariant sets for ANY env and linear prior (``stability.system``).
 
-The construction of ``stability.zonotope`` without the cartpole's closed-form LPV model:
-the plant family ``t in [0, 1]`` (true simulator to the prior's design model) is cut into
-``n_cells`` intervals, and each cell j gets a zonotope ``S_j`` such that for every plant of
-the cell and every learner action within the env's action bounds (the learner's authority,
-``SimSystem.learner_low/high``; the prior saturates at its own bounds), a state in
-``x* + S_j`` stays there under the mixed action, clipped to the env's bounds, on the
-simulator.
-
-Per cell, about the middle plant ``m`` linearized at ``(x*, u0)``:
-
-* nominal loop ``A0 = A_m + kappa B_m K``, ``kappa = lam / (1 + lam)``;
-* disturbance ``W`` = ``B_m`` times the learner's share ``w = (u_rl - u0)/(1 + lam)``,
-  ``kappa`` times the prior's dead zone and observation remainder, the dead zone of the
-  mix's clip to the env's bounds (zero unless the prior saturates beyond them) and the
-  simulator's remainder along ``B_m``, plus a box with the rest of that remainder per
-  coordinate (``SimSystem.remainder_max``, sampled over the set's bounding box, the actions
-  the mix can take and the cell's plants);
-* ``S = (1 - alpha)^-1 sum_{i<s} A0^i W`` (Rakovic et al. 2005), invariant when
-  ``A0^s W`` lies in ``alpha W``, at the fixed point of the amplitudes (the set is linear
-  in them, the remainder grows with the set), inflated and re-checked on twice the samples
-  and plants with another seed.
+``stability.zonotope``'s construction without a closed-form model: each cell of the
+family gets a zonotope ``S_j`` such that for every plant of the cell and every learner
+action within the env's bounds, a state in ``x* + S_j`` stays there under the clipped mix
+on the simulator. About the middle plant linearized at ``(x*, u0)``: the nominal loop
+``A0 = A_m + kappa B_m K``; a disturbance ``W`` from the learner's share ``(u_rl -
+u0)/(1 + lam)``, the prior's dead zone and observation remainder, the clip's dead zone and
+the simulator's remainder (``SimSystem.remainder_max``, sampled); ``S = (1 - alpha)^-1
+sum_{i<s} A0^i W`` at the amplitudes' fixed point, re-checked on twice the samples.
 """
 
 from __future__ import annotations
@@ -51,9 +38,8 @@ INFLATE = (1.001, 1.05)  # the learner's share, the sampled parts (prior, remain
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class SystemCertificate(CellsCertificate):
-    """The per-cell certificate of a :class:`SimSystem` at one ``lam``: ``cells``
-    (``zonotope.CellSet`` about ``x_eq``), ``state_bound`` (the largest ``|x_i - x*_i|``
-    over all cells, a list), ``reason`` when not certified, ``seconds``."""
+    """The per-cell certificate of a :class:`SimSystem` at one ``lam``: ``cells`` about
+    ``x_eq``, ``state_bound`` (the largest ``|x_i - x*_i|``), ``reason``, ``seconds``."""
 
     MEANING: ClassVar[str] = (
         "for plant t in cells[j].plants: x - x* in S_j = (1 - alpha)^-1 *"
@@ -66,11 +52,10 @@ class SystemCertificate(CellsCertificate):
 
 
 def overpowered(sys_: SimSystem, lam: float) -> str:
-    """Why the learner outweighs the saturated prior at ``lam``, or ``""``: pushing at an
-    end of its bounds, its share ``(u_rl - u0)/(1 + lam)`` is larger than the prior's
-    largest counter-action ``lam/(1 + lam) (u - u0)`` within the prior's own bounds. A
-    constant push then moves the mix off ``u0`` for good, and a plant whose equilibrium
-    needs ``u0`` (an integrator: a cart, a joint) drifts out of any bounded set."""
+    """Why the learner outweighs the saturated prior at ``lam``, or ``""``: its share
+    ``(u_rl - u0)/(1 + lam)`` at an end of its bounds beats the prior's largest
+    counter-action ``lam/(1 + lam) (u - u0)``, so a constant push drives an integrator
+    plant (a cart, a joint) out of any bounded set."""
     kappa = lam / (1.0 + lam)
     fb, u0 = sys_.feedback, sys_.u_eq
     for i in range(sys_.m):
@@ -101,8 +86,7 @@ def _orbit_sums(A0, G, dirs):
 
 
 def learner_share(sys_: SimSystem, lam: float) -> np.ndarray:
-    """The largest ``|w| = |u_rl - u0| / (1 + lam)`` ``[m]``, ``u_rl`` within the learner's
-    authority (the env's action bounds)."""
+    """The largest ``|w| = |u_rl - u0| / (1 + lam)`` ``[m]`` within the env's action bounds."""
     return np.maximum(sys_.learner_high - sys_.u_eq, sys_.u_eq - sys_.learner_low) / (1.0 + lam)
 
 

@@ -130,11 +130,9 @@ def _print_robust(res) -> None:
 
 
 def run_robust(lams, plants: str = "segment", adversary: bool = True):
-    """The robust certificates at ``lams`` and the adversaries' reports: per lam with a
-    per-cell certificate ``adversary.attack_cells``, else with a common ellipsoid
-    ``adversary.attack`` (both with the reach from the origin); where both exist the
-    ellipsoid is attacked too (``ellipsoid_adversary``). A lam > 0 without a certificate
-    gets the reach from the origin only (a lower bound on any certified set)."""
+    """The robust certificates at ``lams`` with the adversaries' reports: ``attack_cells``
+    on a per-cell certificate, ``attack`` on an ellipsoid (also as
+    ``ellipsoid_adversary`` where both exist), and the reach alone where none exists."""
     import dataclasses
 
     from corerl_jax.stability import adversary as adv_lib
@@ -212,10 +210,8 @@ def _main_config(ap, args):
 
 def main(argv: Sequence[str] | None = None):
     """``python -m corerl_jax.stability``; bad arguments exit with status 2. Returns the
-    ``StabilityResult`` (``--method paper``) or ``RobustResult`` (``--method robust``).
-
-    XLA's persistent compile cache is on for the call, as for a sweep (a simulator's
-    Jacobians and adversaries take most of a first run's minutes to compile)."""
+    ``StabilityResult`` (``--method paper``) or ``RobustResult`` (``--method robust``),
+    with XLA's compile cache on, as for a sweep (compiling is most of a first run)."""
     from corerl_jax.runtime import compile_cache
 
     ap = _build_parser()

@@ -57,15 +57,10 @@ def _run_maxima(cols: Mapping[str, Any]) -> list[dict[str, Any]]:
 
 
 def stability_summary(cols: Mapping[str, Any], result) -> list[dict[str, Any]]:
-    """Per fixed lam of the sweep: the measured maxima (over all runs and all training
-    episodes; ``inf`` if a run diverged) against the discrete-time coordinate bounds.
-
-    ``result``: a :class:`StabilityResult` (re-evaluated at the sweep's lams) or
-    :class:`StabilityConstants`. Keys: ``lam, max_abs_theta, max_abs_x, theta_bound,
-    x_bound, inside`` (both maxima <= their bounds), plus ``theta_bound_continuous,
-    x_bound_continuous, n_runs, n_diverged`` and ``inside_box`` (within the state box of C,
-    ``None`` if unknown). Adaptive variants are left out (their lam varies).
-    """
+    """Per fixed lam, the measured maxima over all runs (``inf`` if one diverged) against
+    ``result``'s bounds (:class:`StabilityResult` or :class:`StabilityConstants`): ``lam,
+    max_abs_theta, max_abs_x, theta_bound, x_bound, inside``, the continuous bounds,
+    ``n_runs, n_diverged`` and ``inside_box`` (within C's box, ``None`` if unknown)."""
     groups = _run_maxima(cols)
     if not groups:
         return []
@@ -106,15 +101,10 @@ def _quarter_ellipse(c: StabilityConstants, level: float, n: int = 400) -> np.nd
 
 
 def plot_stability(cols: Mapping[str, Any], constants_or_result, path) -> Path:
-    """The paper's Fig. 4 for a sweep, written as a PNG to ``path`` (returned).
-
-    Left: per fixed lam, the discrete-time forward-invariant set ``{s'Ps <= c(lam)}``
-    projected on the (theta, x) plane (its first-quadrant boundary, log-log axes) and each
-    run's maximum excursion (max over all training episodes of ``max_abs_theta`` and of
-    ``max_abs_x``; compare it with the set's bounding box, the coordinate bounds). Right:
-    those maxima against lam (categorical), with the coordinate bounds of the discrete
-    (solid) and continuous-formula (dotted) sets and the state box of C (grey), log y.
-    """
+    """The paper's Fig. 4 for a sweep as a PNG at ``path`` (returned): per fixed lam the set
+    ``{s'Ps <= c(lam)}`` projected on (theta, x) with each run's largest excursion, and
+    those against lam with the discrete (solid) and continuous-formula (dotted) bounds and
+    C's box (grey)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -205,15 +195,10 @@ def plot_stability(cols: Mapping[str, Any], constants_or_result, path) -> Path:
 # =====================================================================================
 def replay_rows(results_dir, last_episodes: int = 50, fields: Sequence[str] = ("obs",),
                 episode_steps: int | None = None) -> dict[float, dict[str, np.ndarray]]:
-    """The last ``last_episodes`` episodes' transitions of every fixed-lambda run of a DDPG
-    sweep, ``{lam: {field: [N, ...]}}`` (fields of ``replay.Transition``: ``obs`` is the
-    cartpole state, ``next_obs``, ``u_rl``, ...), read from the replay buffers in the sweep's
-    newest checkpoint (``DIR/checkpoints``).
-
-    Returns ``{}`` when there is no checkpoint, no ``probes.npz`` or no replay buffer
-    (PPO/TRPO). Run rows are variant-major (``grid.seed_indices``); the variants' lambdas
-    come from ``DIR/probes.npz``; adaptive variants are left out.
-    """
+    """``{lam: {field: [N, ...]}}``: the last ``last_episodes`` episodes' transitions
+    (``corerl_jax.learners.replay.Transition`` fields) of every fixed-lambda run, from the
+    replay buffers of the sweep's newest checkpoint; ``{}`` without a checkpoint,
+    ``probes.npz`` (the lambdas) or a replay buffer (PPO/TRPO)."""
     from corerl_jax.runtime import checkpoint
     from envs_jax import cartpole
 
@@ -255,9 +240,8 @@ def visited_states(results_dir, last_episodes: int = 50,
 
 
 def in_certified_set(cert, states, strict: bool = False) -> np.ndarray:
-    """Membership of ``states [N, 4]`` in a certificate's set: the ellipsoid, or for a
-    per-cell certificate the set of the TRUE plant's cell (the plant a sweep trains on).
-    ``strict``: with the 1e-9 tolerance of a state that left."""
+    """Membership ``[N]`` of ``states [N, 4]`` in the ellipsoid, or in the TRUE plant's
+    cell's set (the plant a sweep trains on); ``strict``: with a 1e-9 tolerance."""
     if hasattr(cert, "cells"):
         return cert.cell_of(0.0).contains_many(states)
     v = np.einsum("ni,ij,nj->n", states, cert.P, states)
@@ -273,11 +257,9 @@ def outline(cert, idx: Sequence[int]) -> np.ndarray:
 
 
 def certificate_on_data(cert, rows: Mapping[str, np.ndarray], u_max: float) -> dict[str, Any]:
-    """The certificate against real learning transitions (``replay_rows`` with ``obs``,
-    ``next_obs``, ``u_rl``): how many start inside ``E``, how many of those leave it, and how
-    many of the leavers had a learner action outside ``+-u_max`` (exploration noise, which
-    the certificate does not cover). A per-cell certificate is checked with the true plant's
-    cell."""
+    """The certificate against real transitions (:func:`replay_rows`): how many start
+    inside, how many of those leave, and how many leavers had a learner action outside
+    ``+-u_max`` (exploration noise, which the certificate does not cover)."""
     s, s1 = rows["obs"], rows["next_obs"]
     u = np.abs(np.reshape(rows["u_rl"], (len(s), -1))).max(axis=1)
     inside = in_certified_set(cert, s)
@@ -299,19 +281,9 @@ def _ellipse_2d(P, level: float, idx: Sequence[int], n: int = 200) -> np.ndarray
 def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None = None,
                         adversary: Sequence[Mapping[str, Any] | None] | None = None,
                         paper_theta_bound: Mapping[float, float] | None = None) -> Path:
-    """Fig. 4 redrawn: the certified sets per lambda and what learning did, as a PNG.
-
-    Left and middle: the projections of each certified set (:func:`outline`: the true
-    plant's cell for a per-cell certificate, else the ellipsoid ``{s' P s <= level}``) on the
-    (theta, theta_dot) and (x, x_dot) planes, with ``visited[lam]`` (states of the sweep's
-    late episodes, :func:`visited_states`) on top in the same colour (certified lambdas
-    only; the others are listed in the title). Right: per lambda the
-    certified |theta| bound, the adversary's largest |theta| from the origin and from the
-    set's boundary, the visited states' max |theta| and (if given) the paper's Theorem-2
-    bound; lambdas without a certificate are marked "not certified".
-    ``robust``: a ``stability.robust.RobustResult`` (its :meth:`primaries`; the common
-    ellipsoids' bounds are drawn too where they exist).
-    """
+    """Fig. 4 redrawn as a PNG: each certified set of ``robust`` (a ``RobustResult``) on
+    (theta, theta_dot) and (x, x_dot) with the ``visited`` states, and per lambda the
+    certified |theta| bound against the adversary's, the visited and the Theorem-2 ones."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -394,11 +366,9 @@ def plot_certified_sets(robust, path, visited: Mapping[float, np.ndarray] | None
 
 def plot_sweep(cols: Mapping[str, Any], results_dir, path=None, adversary: bool = True,
                last_episodes: int = 50) -> Path:
-    """Fig. 4 for a cartpole sweep directory (``python -m corerl_jax.outputs.plot DIR``): the robust
-    certificates at the sweep's fixed lambdas (with the adversary's report when
-    ``adversary``) and the states of the last ``last_episodes`` episodes
-    (:func:`visited_states`), drawn by :func:`plot_certified_sets` to ``path`` (default
-    ``DIR/stability.png``). Raises ``ValueError`` without a fixed-lambda variant."""
+    """Fig. 4 for a cartpole sweep folder by :func:`plot_certified_sets` (default
+    ``DIR/stability.png``): the robust certificates at its fixed lambdas (with the
+    ``adversary``'s report) and its late states; ``ValueError`` without a fixed lambda."""
     from corerl_jax.stability.cli import run_robust
 
     groups = _run_maxima(cols)

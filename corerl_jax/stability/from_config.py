@@ -1,16 +1,10 @@
 """The robust certificate of a sweep config's own env and prior (``--config``).
 
-``python -m corerl_jax.stability --config CONFIG --lams 2,4,16 --json`` (robust: the only
-method for a config)
-builds the env and prior exactly as the sweep does (``extend.make_env`` /
-``extend.make_prior``: registered names or import paths), reads the prior as a linear
-state-feedback law (``priors.feedback``), takes the plant family from the model error it
-was designed with (``prior.options``' ``model_error`` / ``mass_error`` / ``length_error``,
-with the factory's default, or the prior's own ``LinearFeedback.model_error``), gives the
-learner the authority the sweep gives it (the env's action bounds, whatever the prior's
-saturation), and runs
-``stability.cells`` per lambda, then ``stability.sim_adversary`` on all of them at once
-(one horizon: the longest any lambda needs).
+``python -m corerl_jax.stability --config CONFIG --lams 2,4,16 --json`` builds the env and
+prior as the sweep does (``extend.make_env``, ``extend.make_prior``), reads the prior as a
+linear state feedback (``priors.feedback``), takes the plant family from the model error it
+was designed with (``prior.options`` or ``LinearFeedback.model_error``), and runs
+``stability.cells`` per lambda, then ``stability.sim_adversary`` on all at once.
 """
 
 from __future__ import annotations
@@ -90,8 +84,8 @@ def _lam_json(sys_, cert, rep, att, seconds) -> dict[str, Any]:
 
 def run_system(config, lams, *, adversary: bool = True, n_cells: int = DEFAULT_CELLS,
                seed: int = 0) -> dict[str, Any]:
-    """The CLI's JSON object for a config: the system, then per lambda (in order) the
-    certificate, the adversary's reach from ``x*`` and its attack on the sets."""
+    """The CLI's JSON object for a config: the system, then per lambda the certificate and
+    the adversary's reach and attack."""
     t0 = time.perf_counter()
     cfg, prior, sys_ = load_system(config)
     t_build = time.perf_counter() - t0

@@ -1,9 +1,5 @@
-"""The cartpole plant family in exact quasi-LPV form, shared by the robust certificates.
-
-``stability.robust`` (the LMI ellipsoid) and ``stability.zonotope`` (the per-cell sets)
-both import it; neither imports the other's internals. The family is the segment from the
-true cartpole (``t = 0``) to the prior's crude model (``t = 1``): masses and half-length
-``(1 + t model_error)`` times the true ones.
+"""The cartpole plant family in exact quasi-LPV form, which ``stability.robust`` and
+``stability.zonotope`` share so that neither imports the other's internals.
 """
 
 from __future__ import annotations
@@ -21,9 +17,8 @@ GRID = (7, 5)  # plants x angles of the LMI's vertex grid (verification: 2x dens
 
 
 def plant_params(t, model_error: float, true_params: cartpole.Params | None = None):
-    """Plant ``t`` in [0, 1] of the family: masses and half-length ``(1 + t model_error)``
-    times the true ones (``t = 0`` the true cartpole, ``t = 1`` the prior's crude model).
-    Returns ``(masscart, masspole, length)`` as float64 arrays of ``t``'s shape."""
+    """Plant ``t`` in [0, 1] (true cartpole to crude model): ``(masscart, masspole,
+    length)``, ``(1 + t model_error)`` times the true ones, float64 of ``t``'s shape."""
     p = cartpole.Params() if true_params is None else true_params
     s = 1.0 + np.asarray(t, np.float64) * float(model_error)
     return float(p.masscart) * s, float(p.masspole) * s, float(p.length) * s

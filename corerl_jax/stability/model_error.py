@@ -32,11 +32,9 @@ from envs_jax import cartpole
 # =====================================================================================
 @dataclasses.dataclass(frozen=True, eq=False)
 class ModelErrorEstimate:
-    """``sup ||W_k d(z)||`` over a box of ``z = (s, a)``, for each weight ``W_k``.
-
-    ``sampled[k]``, ``ascent[k]``: the two estimates; ``bound[k] = max`` of both;
-    ``argmax[k]``: the maximizing ``z``; ``lo``, ``hi``: the box; counts and seed.
-    """
+    """``sup ||W_k d(z)||`` over a box ``[lo, hi]`` of ``z = (s, a)`` per weight ``W_k``: the
+    estimates ``sampled[k]``, ``ascent[k]``, their max ``bound[k]``, the maximizer
+    ``argmax[k]``, the counts and seed."""
 
     names: tuple[str, ...]
     sampled: tuple[float, ...]
@@ -59,16 +57,12 @@ def estimate_sup_norm(fn: Callable[[jax.Array], jax.Array], lo, hi,
                       n_samples: int = DEFAULT_SAMPLES, n_starts: int = DEFAULT_STARTS,
                       steps: int = DEFAULT_ASCENT_STEPS, seed: int = DEFAULT_SEED
                       ) -> ModelErrorEstimate:
-    """Estimate ``sup_{lo <= z <= hi} ||W fn(z)||`` for each weight matrix ``W``.
-
-    Two independent estimates: the maximum over ``n_samples`` uniform points (NumPy
-    generator ``seed``), and projected gradient ascent of ``||W fn(z)||^2`` (``jax.grad``,
-    vmapped over ``n_starts`` uniform starts from generator ``seed + 1``; ``steps``
-    normalized-gradient steps in box-scaled coordinates, geometric step decay, projection
-    by clipping onto the box, best iterate kept). Both are lower bounds of the true sup;
-    the reported bound is their maximum. ``fn`` must be JAX-traceable, ``[D] -> [k]``.
+    """Estimate ``sup_{lo <= z <= hi} ||W fn(z)||`` per weight ``W``: the max of two
+    independent lower bounds, the largest of ``n_samples`` uniform points and projected
+    gradient ascent of ``||W fn(z)||^2`` from ``n_starts`` starts (best iterate kept).
 
     Args:
+      fn: JAX-traceable, ``[D] -> [k]``.
       weights: name -> ``[k', k]`` matrix (default ``{"C_D": identity}``).
     """
     lo = np.asarray(lo, np.float64)
@@ -157,13 +151,9 @@ def cartpole_model_error(design, *, box: Sequence[float] = DEFAULT_BOX, u_max: f
                          n_samples: int = DEFAULT_SAMPLES, n_starts: int = DEFAULT_STARTS,
                          steps: int = DEFAULT_ASCENT_STEPS, seed: int = DEFAULT_SEED
                          ) -> ModelErrorEstimate:
-    """``C_D``, ``C_D_P``, ``C_D_lin`` for the cartpole: sup of ``||d||``, ``||P^{1/2} d||``,
-    ``||A_cl' P d||`` over ``|s_i| <= box_i``, ``|a| <= u_max``, with ``d = f_true(s, a) -
-    (A s + B2 a)``, ``f_true`` one Euler step of the TRUE cartpole, ``A, B2`` the crude model.
-
-    ``design``: a ``priors.cartpole.CartpoleHinfDesign``. The box ignores the prior's saturation
-    (a superset of C, so the bounds are conservative there).
-    """
+    """``C_D``, ``C_D_P``, ``C_D_lin`` of a ``priors.cartpole.CartpoleHinfDesign``: the sup of
+    ``||d||``, ``||P^{1/2} d||``, ``||A_cl' P d||`` over ``|s_i| <= box_i``, ``|a| <= u_max``
+    (a superset of C: the prior's saturation is ignored, so the bounds are conservative)."""
     lo, hi = _box_bounds(box, u_max)
     P = np.asarray(design.P, np.float64)
     Acl = design.A + design.B2 @ design.K

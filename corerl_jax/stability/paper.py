@@ -1,12 +1,9 @@
-"""The paper's stability region of the mixed policy (paper section 5, Theorem 2).
+"""The paper's stability region of the mixed policy (section 5, Theorem 2).
 
-Pure numerics: NumPy float64 on the host, JAX (float64) for the model-error search.
-Everything that depends on the regularization weight is vectorized over an array of
-``lam`` values. See ``docs/stability.md`` for the derivation and the measured numbers.
-
-The plant is the H-infinity prior's DISCRETE-time crude model
-(``priors.cartpole.cartpole_hinf_design``, sign convention ``u = +K s``, closed loop
-``A_cl = A + B2 K``, ``P`` the discrete game-Riccati solution). The executed action of CORE-RL is
+NumPy float64 on the host (JAX float64 for the model-error search), vectorized over
+``lam``; derivation in ``docs/stability.md``. The plant is the H-infinity prior's
+DISCRETE-time crude model (``priors.cartpole.cartpole_hinf_design``: ``u = +K s``,
+``A_cl = A + B2 K``, ``P`` the discrete game-Riccati solution). CORE-RL executes
 
     a = clip(u_prior + u_e / (1 + lam)),   u_e = u_rl - u_prior,   u_prior = clip(K s),
 
@@ -17,38 +14,34 @@ so, wherever the prior is not saturated (``|K s| <= u_max``), the true step is
 
 (the clip is 1-Lipschitz and ``|a|, |K s| <= u_max``).
 
-**Two radii.** (a) The paper's continuous-time formula, evaluated with the discrete ``P``
-and the discrete ``d`` (only indicative: it is the formula of a different system):
+**Two radii.** (a) The paper's continuous-time formula with the discrete ``P`` and ``d``
+(only indicative: it is another system's formula):
 
     r_c(lam) = (2 ||P|| C_D + 2/(1+lam) ||P B2|| C_pi) / sigma_m,
     sigma_m = sigma_min(C1'C1 + P B1 B1' P / gamma^2).
 
-(b) Its discrete-time counterpart, derived here. With ``V(s) = s'Ps``,
+(b) Its discrete-time counterpart. With ``V(s) = s'Ps``,
 
     Delta V = V(s+) - V(s) = -s' Qt s + 2 s' A_cl' P w + w' P w,
     Qt = P - A_cl' P A_cl = C1'C1 + K'D12'D12 K + A_cl' P B1 (gamma^2 I - B1'P B1)^{-1} B1'P A_cl
 
-(the second form is the game Riccati identity, so ``Qt >= C1'C1 > 0``). Bounding the
-terms over the set C,
+(the game Riccati identity, so ``Qt >= C1'C1 > 0``). Bounding the terms over the set C,
 
     Delta V <= -q ||s||^2 + beta ||s|| + g,   q = lambda_min(Qt),
     beta = 2 (C_D,lin + ||A_cl' P B2|| V_lam),   g = (C_D,P + ||P^{1/2} B2|| V_lam)^2,
 
-with ``C_D,lin = sup ||A_cl' P d||`` and ``C_D,P = sup ||P^{1/2} d||`` (both estimated
-like ``C_D``; at most ``||P A_cl|| C_D`` and ``||P||^{1/2} C_D``), so ``Delta V < 0``
-whenever ``||s|| > r(lam) = (beta + sqrt(beta^2 + 4 q g)) / (2 q)``.
+with ``C_D,lin = sup ||A_cl' P d||``, ``C_D,P = sup ||P^{1/2} d||`` (at most ``||P A_cl||
+C_D`` and ``||P||^{1/2} C_D``), so ``Delta V < 0`` whenever ``||s|| > r(lam) = (beta +
+sqrt(beta^2 + 4 q g)) / (2 q)``.
 
-**The forward-invariant set** is a sublevel set ``{V <= c}``, not the ball. Two valid
-levels are computed and the smaller is used: ``c_ball = max(lambda_max(P) r^2,
-(||P^{1/2} A_cl|| r + W_P)^2)`` (the smallest sublevel set containing the ball, enlarged by
-the worst one-step jump from inside the ball) and ``c_contract = (W_P / (1 - rho_P))^2``
-with ``W_P = C_D,P + ||P^{1/2} B2|| V_lam`` and ``rho_P = ||P^{1/2} A_cl P^{-1/2}|| < 1``
-(from ``||s+||_P <= rho_P ||s||_P + W_P``). Its bound on coordinate ``i`` is
-``sqrt(c (P^{-1})_ii)`` (for theta and x: the paper's Fig. 4b).
+**The forward-invariant set** is ``{V <= c}`` with the smaller of two valid levels:
+``c_ball = max(lambda_max(P) r^2, (||P^{1/2} A_cl|| r + W_P)^2)`` (the ball's sublevel set
+enlarged by the worst one-step jump from it) and ``c_contract = (W_P / (1 - rho_P))^2``,
+``W_P = C_D,P + ||P^{1/2} B2|| V_lam``, ``rho_P = ||P^{1/2} A_cl P^{-1/2}|| < 1``. Its bound
+on coordinate ``i`` is ``sqrt(c (P^{-1})_ii)`` (theta and x: the paper's Fig. 4b).
 
-All of this holds only on the set C: states in the box where ``C_D`` was estimated, and the
-prior unsaturated. With the default cartpole design the region is orders of magnitude
-larger than that box, so the guarantee is vacuous there (``docs/stability.md``).
+All this holds only on C (the box where ``C_D`` was estimated, the prior unsaturated); for
+the default cartpole design the region is far larger than that box, so it is vacuous.
 """
 
 from __future__ import annotations
@@ -88,19 +81,10 @@ from corerl_jax.stability.model_error import (
 # =====================================================================================
 @dataclasses.dataclass(frozen=True, eq=False)
 class StabilityConstants:
-    """Every number the radii need (float64). Arrays are numpy; scalars Python floats.
-
-    Design-derived: ``sigma_m``, ``P_norm`` (= lambda_max(P)), ``PB2_norm``, ``PAcl_norm``
-    (``||P A_cl||``), ``AclTPB2_norm`` (``||A_cl' P B2||``), ``B2_norm``, ``P_sqrt_B2_norm``
-    (``sqrt(B2'P B2)`` for one input), ``P_sqrt_Acl_norm``, ``rho_P``, ``q_min``
-    (``lambda_min(P - A_cl' P A_cl)``), ``P_inv_diag``, ``gamma``, and ``P``, ``Acl``,
-    ``Q_tilde`` (the Riccati form of ``P - A_cl' P A_cl``) with ``identity_residual``, the
-    relative residual of that identity (NaN if ``gamma^2 I - B1'P B1`` is singular).
-
-    Model-error and policy bounds: ``C_D = sup ||d||``, ``C_D_P = sup ||P^{1/2} d||``,
-    ``C_D_lin = sup ||A_cl' P d||`` over the set C; ``C_pi`` bounds ``||u_rl - u_prior||``;
-    ``u_max`` the action bound (``inf``: no clipping argument).
-    """
+    """Every number the radii need (float64), named as in the module docstring (``P_norm =
+    lambda_max(P)``, ``PAcl_norm = ||P A_cl||``, ``q_min = lambda_min(P - A_cl' P A_cl)``,
+    ...), ``Q_tilde`` (:func:`hinf_q_tilde`) with its ``identity_residual`` (NaN if
+    singular), and ``u_max`` (``inf``: no clipping argument)."""
 
     sigma_m: float
     P_norm: float
@@ -127,12 +111,9 @@ class StabilityConstants:
 
 
 def hinf_q_tilde(A, B1, B2, C1, D12, K, P, gamma) -> np.ndarray:
-    """``C1'C1 + K'D12'D12 K + A_cl' P B1 (gamma^2 I - B1'P B1)^{-1} B1'P A_cl``.
-
-    For the discrete game Riccati solution ``P`` and its gain ``K`` (``u = +K s``) this equals
-    ``P - A_cl' P A_cl`` exactly (``docs/stability.md``); raises ``LinAlgError`` if
-    ``gamma^2 I - B1'P B1`` is singular.
-    """
+    """``C1'C1 + K'D12'D12 K + A_cl' P B1 (gamma^2 I - B1'P B1)^{-1} B1'P A_cl``: equal to
+    ``P - A_cl' P A_cl`` for the discrete game Riccati solution; ``LinAlgError`` if
+    ``gamma^2 I - B1'P B1`` is singular."""
     A, B1, B2, C1, D12, K, P = (np.asarray(M, np.float64) for M in (A, B1, B2, C1, D12, K, P))
     Acl = A + B2 @ K
     W = gamma**2 * np.eye(B1.shape[1]) - B1.T @ P @ B1
@@ -208,9 +189,8 @@ def stability_constants(A, B1, B2, C1, D12, K, P, gamma, *, C_D, C_pi, C_D_P=Non
 
 
 def c_pi_from_action_bounds(u_max: float = 10.0, action_size: int = 1) -> float:
-    """``sup ||u_rl - u_prior||`` when both lie in ``[-u_max, u_max]^m``: ``2 u_max sqrt(m)``
-    (20 for the cartpole's +-10 N). It bounds the actor's tanh output minus the prior; the
-    exploration noise is unbounded (``docs/stability.md``)."""
+    """``sup ||u_rl - u_prior||`` over ``[-u_max, u_max]^m``: ``2 u_max sqrt(m)`` (the
+    actor's tanh output; the exploration noise is unbounded)."""
     u_max = _nonneg("u_max", u_max)
     return 2.0 * u_max * math.sqrt(int(action_size))
 
@@ -225,10 +205,8 @@ def deviation_bound(c: StabilityConstants, lams) -> np.ndarray:
 
 
 def continuous_radius(c: StabilityConstants, lams) -> np.ndarray:
-    """The paper's Theorem 2: ``(2 ||P|| C_D + 2/(1+lam) ||P B2|| C_pi) / sigma_m``.
-
-    Evaluated with the discrete design's ``P`` and discrete ``C_D``: only indicative (a
-    continuous-time formula applied to a discrete-time system)."""
+    """The paper's Theorem 2, ``(2 ||P|| C_D + 2/(1+lam) ||P B2|| C_pi) / sigma_m``, with the
+    discrete ``P`` and ``C_D`` (only indicative)."""
     lam = _lams(lams)
     return (2.0 * c.P_norm * c.C_D + 2.0 / (1.0 + lam) * c.PB2_norm * c.C_pi) / c.sigma_m
 
@@ -248,12 +226,9 @@ def _discrete_terms(c: StabilityConstants, lams, form: str):
 
 
 def discrete_radius(c: StabilityConstants, lams, form: str = "tight") -> np.ndarray:
-    """Ball radius beyond which ``Delta V < 0`` for every admissible ``w`` (discrete time).
-
-    ``r = (beta + sqrt(beta^2 + 4 q g)) / (2 q)``, the positive root of ``q r^2 - beta r - g``
-    (module docstring). ``form="simple"`` uses the cruder ``||w|| <= C_D + ||B2|| V_lam`` with
-    ``2 ||P A_cl|| ||s|| ||w|| + ||P|| ||w||^2``; ``inf`` if ``q_min <= 0``.
-    """
+    """The radius ``r(lam)`` beyond which ``Delta V < 0`` for every admissible ``w``
+    (``inf`` if ``q_min <= 0``); ``form="simple"`` bounds ``||w|| <= C_D + ||B2|| V_lam``
+    and uses Cauchy-Schwarz throughout."""
     beta, g = _discrete_terms(c, lams, form)
     if c.q_min <= 0:
         return np.full(np.shape(beta), np.inf)
@@ -261,8 +236,8 @@ def discrete_radius(c: StabilityConstants, lams, form: str = "tight") -> np.ndar
 
 
 def invariant_level(c: StabilityConstants, lams) -> np.ndarray:
-    """Level ``c(lam)`` of a forward-invariant sublevel set ``{s'Ps <= c}`` (discrete time):
-    the smaller of ``c_ball`` and ``c_contract`` (module docstring)."""
+    """Level ``c(lam)`` of the forward-invariant set ``{s'Ps <= c}``: ``min(c_ball,
+    c_contract)``."""
     r = discrete_radius(c, lams)
     w_p = c.C_D_P + c.P_sqrt_B2_norm * deviation_bound(c, lams)
     c_ball = np.maximum(c.P_norm * r**2, (c.P_sqrt_Acl_norm * r + w_p) ** 2)
@@ -271,8 +246,7 @@ def invariant_level(c: StabilityConstants, lams) -> np.ndarray:
 
 
 def continuous_level(c: StabilityConstants, lams) -> np.ndarray:
-    """``lambda_max(P) r_c^2``: the smallest sublevel set of V containing the paper's ball
-    (forward invariant in continuous time, where V cannot jump)."""
+    """``lambda_max(P) r_c^2``: the smallest sublevel set of V holding the paper's ball."""
     return c.P_norm * continuous_radius(c, lams) ** 2
 
 
@@ -296,9 +270,9 @@ def lyapunov_difference(c: StabilityConstants, s, w) -> np.ndarray:
 # =====================================================================================
 @dataclasses.dataclass(frozen=True, eq=False)
 class StabilityResult:
-    """Radii, invariant levels and coordinate bounds per ``lam`` (numpy float64 arrays of
-    the shape of ``lams``), with the constants and (optionally) the model-error estimate,
-    the state box of C and the along-trajectory ``||d||`` statistics."""
+    """Radii, levels and coordinate bounds per ``lam`` (float64 arrays of ``lams``' shape),
+    the constants, and optionally the model-error estimate, the box of C and the
+    along-trajectory ``||d||`` statistics."""
 
     lams: np.ndarray
     radius: np.ndarray
@@ -370,8 +344,7 @@ def stability_region(c: StabilityConstants, lams, *, model_error: ModelErrorEsti
 
 
 def cartpole_design(model_error: float | None = None):
-    """``priors.cartpole.cartpole_hinf_design(model_error)`` (default model error), cached
-    per process."""
+    """``priors.cartpole.cartpole_hinf_design(model_error)``, cached per process."""
     from corerl_jax.priors.cartpole import DEFAULT_MODEL_ERROR  # heavy (control, scipy)
 
     return _design(DEFAULT_MODEL_ERROR if model_error is None else float(model_error))
@@ -401,8 +374,8 @@ def cartpole_stability(lams=DEFAULT_LAMS, c_pi: float | None = None, *,
                        steps: int = DEFAULT_ASCENT_STEPS, seed: int = DEFAULT_SEED
                        ) -> StabilityResult:
     """The full analysis for the cartpole H-infinity prior (design, C_D, radii), cached per
-    process. ``c_pi`` defaults to :func:`c_pi_from_action_bounds` (20 N); ``model_error`` to
-    the prior's default (``priors.cartpole.DEFAULT_MODEL_ERROR``)."""
+    process; ``c_pi`` defaults to :func:`c_pi_from_action_bounds`, ``model_error`` to the
+    prior's."""
     if model_error is None:
         from corerl_jax.priors import cartpole as cartpole_priors
 

@@ -1,37 +1,27 @@
 """A robust invariant set of the mixed policy for the UNKNOWN cartpole (an LMI certificate).
 
-The paper's Theorem 2 (``stability.paper``) treats the model error as a non-vanishing
-disturbance and ignores the prior's saturation; for the project's prior it is vacuous. This
-module certifies instead, per ``lam``:
+Theorem 2 (``stability.paper``) ignores the prior's saturation and is vacuous for this
+prior. This module certifies, per ``lam``, that for every plant between the true cartpole
+and the crude model and every learner sequence within the action bounds, a state in ``E =
+{s : s' P s <= 1}`` stays in ``E`` under the mixed, clipped action (``docs/stability.md``):
 
-    for every plant of the family between the true cartpole and the crude model, and every
-    learner action sequence ``u_rl`` within the action bounds, a state in
-    ``E = {s : s' P s <= 1}`` stays in ``E`` under the mixed, clipped action.
-
-Ingredients (derivation in ``docs/stability.md``):
-
-* **Exact quasi-LPV form.** One Euler step of the cartpole is ``s+ = s + tau (F(rho) s +
-  b(rho) a)`` with six coefficients ``rho = c(params, theta, nu)``, ``nu = theta_dot sin theta``
-  (no remainder: ``sin theta = sinc(theta) theta`` and ``theta_dot^2 sin theta = nu
-  theta_dot``). On the region ``|theta| <= theta_max``, ``|theta_dot| <= omega_max`` the
-  coefficients of every plant lie in a polytope, sampled on a grid of plants and angles
-  (the sector bound of sin/cos, with the plant family).
-* **Mixed action.** With ``u_prior = sat(K s)`` and ``|u_rl| <= u_max`` the mix
-  ``(u_rl + lam u_prior)/(1+lam)`` is a convex combination of two admissible forces, so the
-  outer clip is inactive and ``a = kappa (K s - psi(K s)) + w``, ``kappa = lam/(1+lam)``,
-  ``w = u_rl/(1+lam)``, ``|w| <= u_max/(1+lam)``, ``psi`` the dead zone ``Ks - sat(Ks)``.
-  (Equivalently ``a = u_prior + v`` with the learner's share ``v = (u_rl - u_prior)/(1+lam)``.)
+* **Exact quasi-LPV form.** An Euler step is ``s+ = s + tau (F(rho) s + b(rho) a)`` with six
+  coefficients ``rho = c(params, theta, nu)``, ``nu = theta_dot sin theta`` (no remainder);
+  on ``|theta| <= theta_max``, ``|theta_dot| <= omega_max`` they lie in a polytope, sampled
+  on a grid of plants and angles.
+* **Mixed action.** With ``u_prior = sat(K s)``, ``|u_rl| <= u_max`` the mix is a convex
+  combination of admissible forces (the outer clip is inactive): ``a = kappa (K s - psi(K
+  s)) + w``, ``kappa = lam/(1+lam)``, ``|w| <= u_max/(1+lam)``, ``psi`` the dead zone.
 * **Saturation** by the generalized sector condition: where ``|(K - G) s| <= u_max``,
-  ``psi (psi - G s) <= 0``; ``G`` is a decision variable.
+  ``psi (psi - G s) <= 0``, ``G`` a decision variable.
 * **Invariance** by the S-procedure: ``V(s+) <= (1 - alpha) V(s) + mu w^2`` and
-  ``mu u_max^2/(1+lam)^2 <= alpha`` give ``V(s+) <= 1`` on ``E``. In ``W = P^-1``
-  coordinates with ``Z = G W``, ``S = 1/T`` this is linear; it is written in delta form
-  (``A = I + tau F``, the O(1) parts cancelled by hand) because ``tau = 0.02`` makes the plain
-  discrete LMI numerically ill-posed. ``alpha = tau * rate`` is line-searched.
+  ``mu u_max^2/(1+lam)^2 <= alpha`` give ``V(s+) <= 1`` on ``E``; linear in ``W = P^-1``,
+  ``Z = G W``, ``S = 1/T``, written in delta form (``A = I + tau F``, the O(1) parts
+  cancelled) because ``tau = 0.02`` makes the plain discrete LMI ill-posed; ``alpha = tau
+  rate`` is line-searched.
 
-The solution is re-checked in NumPy, independently of the solver, on a 2x denser grid of
-plants and angles than the one the LMI used (``verify``); a certificate whose check fails is
-reported as not certified.
+:func:`verify` re-checks a solution in NumPy on a 2x denser grid; one that fails it is not
+certified.
 """
 
 from __future__ import annotations
@@ -131,12 +121,9 @@ def _problem(vertices_key: bytes, n_vert: int, K_key: bytes, u_max: float, tau: 
 def solve_lmi(vertices: np.ndarray, K, u_max: float, tau: float, lam: float,
               region: Sequence[float], rate: float, solver: str = "CLARABEL"
               ) -> dict[str, Any] | None:
-    """Solve the certificate's SDP at one ``lam`` and decay ``rate`` (1/s).
-
-    Returns ``{"W", "P", "G", "T", "mu", "alpha"}`` in the env's state coordinates (``E =
-    {s' P s <= 1}``, ``P = W^-1``; sector gain ``G``, its multiplier ``T = 1/S``) or ``None``
-    when the solver does not report "optimal" (infeasible, or numerically so).
-    """
+    """Solve the certificate's SDP at one ``lam`` and decay ``rate`` (1/s): ``{"W", "P",
+    "G", "T", "mu", "alpha"}`` in state coordinates (``P = W^-1``, sector gain ``G``, its
+    multiplier ``T = 1/S``), or ``None`` unless the solver reports "optimal"."""
     import cvxpy as cp
 
     V = np.ascontiguousarray(vertices, np.float64)
@@ -167,12 +154,11 @@ def solve_lmi(vertices: np.ndarray, K, u_max: float, tau: float, lam: float,
 
 def verify(sol: dict[str, Any], coefs: np.ndarray, K, u_max: float, tau: float, lam: float,
            region: Sequence[float]) -> dict[str, float]:
-    """Re-check a solution in NumPy, independently of the SDP's form and solver.
-
-    For every coefficient vector: the largest eigenvalue of ``M'PM - Q`` with ``M = [A_cl,
-    -kappa B, B]`` and ``Q = [[(1-alpha) P, -T G', 0], [-T G, 2T, 0], [0, 0, mu]]``, scaled
-    by ``diag(P, T, mu)^-1/2`` (must be <= 0); ``mu w_max^2 - alpha`` (<= 0); and the
-    sector and region margins (>= 0). Returns them as ``lmi, s_procedure, sector, region``.
+    """Re-check a solution in NumPy, independently of the SDP's form and solver: ``lmi``, the
+    largest eigenvalue over the coefficients of ``M'PM - Q`` (``M = [A_cl, -kappa B, B]``,
+    ``Q = [[(1-alpha) P, -T G', 0], [-T G, 2T, 0], [0, 0, mu]]``, scaled by ``diag(P, T,
+    mu)^-1/2``; <= 0), ``s_procedure`` ``mu w_max^2 - alpha`` (<= 0), ``sector`` and
+    ``region`` margins (>= 0).
     """
     P, G, T, mu, alpha = sol["P"], sol["G"], sol["T"], sol["mu"], sol["alpha"]
     K = np.ravel(np.asarray(K, np.float64))
@@ -208,10 +194,9 @@ def passes(check: dict[str, float]) -> bool:
 # =====================================================================================
 @dataclasses.dataclass(frozen=True, eq=False)
 class RobustCertificate:
-    """The certificate at one ``lam``. ``certified`` False: ``reason`` says why and the set
-    fields are None. ``P`` [4, 4] with ``level`` (``E = {s' P s <= level}``), per-coordinate
-    bounds ``bounds`` (``sqrt(level (P^-1)_ii)``, env state order), the region and rate used,
-    the sector gain ``G`` and the NumPy re-check ``check`` (``verify``)."""
+    """The certificate at one ``lam``: ``P [4, 4]`` and ``level`` (``E = {s' P s <=
+    level}``), ``bounds`` (``sqrt(level (P^-1)_ii)``), region, rate, ``G`` and the
+    :func:`verify` report ``check``; not ``certified``: ``reason``, the set fields None."""
 
     lam: float
     certified: bool
@@ -310,12 +295,10 @@ def _ellipsoid_json(c: RobustCertificate, adv: dict[str, Any] | None) -> dict[st
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class RobustResult:
-    """:func:`cartpole_robust`'s result per ``lam`` (in order): the common ellipsoids
-    ``certificates`` (:class:`RobustCertificate`) and the per-cell sets ``cells``
-    (``stability.zonotope.ZonotopeCertificate``, None if not computed), the prior's ``K``,
-    ``u_max``, ``tau``, the plant family, the solve times and the adversaries' reports
-    (``adversary`` for the primary certificate, ``ellipsoid_adversary`` for the ellipsoid
-    where both exist). :meth:`primary` is the certificate the headline numbers use."""
+    """:func:`cartpole_robust`'s result per ``lam``: the common ellipsoids ``certificates``,
+    the per-cell sets ``cells`` (None if not computed), the prior's ``K``, ``u_max``,
+    ``tau``, the family, solve times and the adversaries' reports (``adversary`` of the
+    :meth:`primary` certificate, ``ellipsoid_adversary`` where both exist)."""
 
     lams: np.ndarray
     certificates: tuple[RobustCertificate, ...]
@@ -331,8 +314,7 @@ class RobustResult:
     ellipsoid_adversary: tuple[dict[str, Any] | None, ...] | None = None
 
     def primary(self, i: int):
-        """The per-cell certificate where it exists (the tighter one at every lam tried),
-        else the common ellipsoid (certified or not)."""
+        """The per-cell certificate where it exists (the tighter one), else the ellipsoid."""
         if self.cells is not None and self.cells[i].certified:
             return self.cells[i]
         return self.certificates[i]
@@ -343,9 +325,8 @@ class RobustResult:
         return tuple(self.primary(i) for i in range(len(self.certificates)))
 
     def to_json(self) -> dict[str, Any]:
-        """The CLI's JSON object: per lam, in order, ``certified, theta_bound, x_bound, sets,
-        theta_adversarial`` of the primary certificate, the common ellipsoid's under
-        ``common_set``, and the adversary's reach from the origin."""
+        """The CLI's JSON object: per lam the primary certificate's ``certified,
+        theta_bound, x_bound, sets, theta_adversarial``, the ellipsoid's ``common_set``."""
         per = []
         for i, e in enumerate(self.certificates):
             c = self.primary(i)
@@ -398,11 +379,10 @@ def cartpole_robust(lams=(0.0, 1.0, 2.0, 4.0, 8.0, 16.0), *, model_error: float 
                     plants: str = "segment", regions=DEFAULT_REGIONS, rates=DEFAULT_RATES,
                     solver: str = "CLARABEL", cells: bool = True,
                     n_cells: int | None = None) -> RobustResult:
-    """Certificates for the cartpole H-infinity prior at every ``lam`` (no adversary; see
-    ``stability.adversary``): the common ellipsoid and, with ``cells``, the per-cell sets
-    of ``stability.zonotope`` (``n_cells``: default ``zonotope.DEFAULT_CELLS``).
-    ``model_error``: the crude model's (default the prior's,
-    ``priors.cartpole.DEFAULT_MODEL_ERROR``). Cached per process."""
+    """Certificates for the cartpole H-infinity prior at every ``lam``, cached per process:
+    the common ellipsoid and, with ``cells``, ``n_cells`` per-cell sets of
+    ``stability.zonotope``; ``model_error`` the crude model's (default the prior's). No
+    adversary reports (``stability.adversary`` adds them)."""
     lam = _lams(lams)
     return _cartpole_robust(tuple(float(v) for v in lam.ravel()), model_error, plants,
                             tuple(tuple(float(x) for x in r) for r in regions),

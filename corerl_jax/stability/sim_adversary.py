@@ -1,23 +1,13 @@
 """An adversarial learner for ANY env against a ``stability.cells`` certificate (JAX).
 
 The executed action is CORE-RL's, ``clip((u_rl + lam prior(obs)) / (1 + lam), low, high)``,
-with the prior pytree the sweep runs (saturating at its own bounds) and the env's own
-``next_state``; the learner has full authority, ``u_rl`` anywhere in the env's action
-bounds ``[low, high]`` (``SimSystem.learner_low/high``), which also clip the mix, as in the
-sweep. Two questions, two searches each:
+with the sweep's prior pytree and the env's own ``next_state``; ``u_rl`` ranges over the
+env's action bounds, as in the sweep.
 
-* **does it break the set?** (:func:`attack`) From states ON the boundary of the sets of
-  the true plant's cell, the design model's cell and the cell with the largest bound, on
-  each cell's two end plants and its middle: gradient ascent over whole action sequences
-  ``u_rl = mid + half tanh(z)`` and a greedy bang-bang learner (the action-box corner that
-  maximizes the next state's measure), both on the support ratio ``max_d d'dx / h(d)``, a
-  lower bound on the set's gauge (> 1: a proven exit). The states with the largest ratio
-  also get their exact gauge (``CellSet.gauge_bounds``).
-* **how much of the set can a learner use?** (:func:`reach`) From the equilibrium, on the
-  true simulator and the design model: bang-bang sequences that are peak-to-peak optimal
-  for the linearization (the sign of each coordinate's impulse response), refined by
-  gradient ascent on ``max_t max_i |dx_i| / bound_i``, and the greedy bang-bang learner.
-  The reach bounds from below every set that certifies the claim and holds ``x*``.
+:func:`attack` runs ``stability.adversary``'s two searches (``u_rl = mid + half tanh(z)``)
+from the boundary of the true plant's, the design model's and the largest bound's cells, on
+the support ratio (> 1: a proven exit). :func:`reach` measures from ``x*`` how much of the
+set a learner can use, which bounds from below every set that certifies the claim.
 """
 
 from __future__ import annotations
@@ -68,9 +58,8 @@ def _measure(M, x_eq, xs):
 
 @functools.partial(jax.jit, static_argnums=(0, 10))
 def _ascent(env, stack, prior, lam, M, x_eq, s0s, z0, low, high, iters):
-    """Gradient ascent on ``max_t measure``, per plant ``p`` with its own ``lam[p]``,
-    measure ``M[p]``, starts ``s0s[p]`` and sequences ``z0[p]``: the best iterate's trajectories
-    ``[P, S, T + 1, n]`` (one program: the forward pass of each gradient scores it)."""
+    """Gradient ascent on ``max_t measure``, per plant ``p`` with its ``lam[p]``, ``M[p]``,
+    ``s0s[p]``, ``z0[p]``: the best iterate's trajectories ``[P, S, T + 1, n]``."""
     mid, half = (low + high) / 2, (high - low) / 2
 
     def per_plant(p, lam, M, s0s, z0):
@@ -130,8 +119,7 @@ def _greedy(env, stack, prior, lam, M, x_eq, s0s, corners, low, horizon):
 
 
 def _bounds(sys_: SimSystem):
-    """The learner's authority (the env's action bounds, also the mix's clip) and its
-    corners; the prior pytree saturates at its own bounds."""
+    """The learner's authority (the env's action bounds, also the mix's clip), its corners."""
     lo, hi = sys_.learner_low, sys_.learner_high
     low, high = jnp.asarray(lo, jnp.float32), jnp.asarray(hi, jnp.float32)
     corners = np.array(list(itertools.product(*zip(lo, hi, strict=True))))
@@ -139,12 +127,10 @@ def _bounds(sys_: SimSystem):
 
 
 def _run(sys_, prior, lams, ts, M, s0s, z0, iters, horizon, greedy_starts=None):
-    """Both searches on plants ``ts [P]``, each with its ``lams [P]``, measure ``M [P, D, n]``,
-    starts ``s0s [P, S, n]`` and sequences ``z0 [P, S, T, m]``, in ONE call of each program
-    (a step of a small system costs its kernels' launches more than its batch): the
-    ascent's and the greedy learner's trajectories ``[P, S, T + 1, n]`` (float64). The
-    greedy learner is deterministic: ``greedy_starts = k`` runs it from the first k starts
-    only (the reach's starts are all ``x*``)."""
+    """Both searches' trajectories ``[P, S, T + 1, n]`` (float64) on plants ``ts [P]`` with
+    ``lams [P]``, ``M [P, D, n]``, ``s0s [P, S, n]``, ``z0 [P, S, T, m]``, in ONE call of each
+    program (a small system's step costs its launches, not its batch). The deterministic
+    greedy learner runs from the first ``greedy_starts`` starts only."""
     low, high, corners = _bounds(sys_)
     stack = sys_.params(ts)
     f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
@@ -163,8 +149,7 @@ def reach_horizon(cert) -> int:
 
 
 def _l1_starts(sys_, lam, ts, horizon):
-    """Per plant: the +- sign sequences of every coordinate's reversed impulse response of
-    the linearized loop (``[P, 2 n, T, m]``, as ``z = 3 sign``)."""
+    """``z = 3 sign`` ``[P, 2 n, T, m]`` of each coordinate's reversed impulse response."""
     A, B, _ = sys_.linearize(ts)
     kappa = lam / (1.0 + lam)
     out = []
@@ -212,9 +197,8 @@ def reach_many(sys_: SimSystem, prior, lams, bounds=None, *, horizon: int = 300,
 
 def reach(sys_: SimSystem, prior, lam: float, bounds=None, *, horizon: int = 300,
           iters: int = REACH_ITERS, seed: int = 0) -> dict[str, Any]:
-    """The largest ``|x_i - x*_i|`` a learner reaches from ``x*`` (see the module), on the
-    true simulator (t = 0) and the design model (t = 1, when the family is a segment).
-    ``bounds``: the certified ones (the ascent's scale; default ones)."""
+    """The largest ``|x_i - x*_i|`` a learner reaches from ``x*`` on the true simulator and
+    the design model; ``bounds``: the certified ones (the ascent's scale)."""
     return reach_many(sys_, prior, [lam], [bounds], horizon=horizon, iters=iters, seed=seed)[0]
 
 

@@ -1,22 +1,14 @@
 """Any env and linear prior as a plant family for the robust certificate (``stability.cells``).
 
-The family is the segment of physical systems from the TRUE simulator (``t = 0``) to the
-crude model the prior was designed on (``t = 1``): masses x ``1 + t mass_error``, lengths x
-``1 + t length_error``, built by ``priors.from_sim.crude_env`` (a dataclass's fields by
-name, a brax ``System``, or the env's own ``crude_params``). Everything the certificate
-knows of the dynamics comes from the simulator itself:
-
-* the equilibrium ``x*``: the physical state whose observation is the prior's ``obs0``
-  (Gauss-Newton from the task's mean initial state), which must be a fixed point of the
-  design model under the prior's ``u0``;
-* the linearization ``A(t), B(t)`` by ``jax.jacfwd`` of the env's step at ``(x*, u0)``;
-* the learner's authority: the env's action bounds (the sweep's learners act within them
-  and clip the mix to them), not the prior's saturation;
-* the nonlinear remainder ``f_t(x* + dx, u0 + du) - x* - A dx - B du`` and the
-  observation's ``K_obs (observe(x* + dx) - obs0) - K dx``, bounded by their largest
-  values on samples of a box (uniform points and every vertex) and of plants. That a
-  sampled maximum is the maximum is an ASSUMPTION (the cartpole certificate makes the same
-  one, docs/stability.md); the certificate re-checks it on a denser, independent sample.
+The family runs from the TRUE simulator (``t = 0``) to the prior's design model (``t =
+1``): masses x ``1 + t mass_error``, lengths x ``1 + t length_error``
+(``priors.from_sim.crude_env``). All the certificate knows of the dynamics comes from the
+simulator: the equilibrium ``x*`` (the state observed as the prior's ``obs0``, a fixed
+point of the design model under ``u0``); ``A(t), B(t)`` by ``jax.jacfwd`` of the step; the
+learner's authority, the env's action bounds; and the remainders of the step and of the
+observation, bounded by their largest values on sampled states, vertices and plants. That
+a sampled maximum is the maximum is an ASSUMPTION, as for the cartpole (docs/stability.md);
+the certificate re-checks it on a denser, independent sample.
 """
 
 from __future__ import annotations
@@ -51,18 +43,10 @@ class StateTooLargeError(ValueError):
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class SimSystem:
-    """An env, its prior's :class:`LinearFeedback` and the plant family (see the module).
-
-    ``x_eq [n]``, ``u_eq [m]``: the equilibrium; ``C [o, n]``: d observe / dx there;
-    ``K [m, n]``: the prior's gain in state coordinates (``K_obs C``); ``mass_error``,
-    ``length_error``: the design model's (0, 0: the true simulator only); ``names``: the
-    state coordinates' names; ``residual``: ``|f(x*, u0) - x*|`` on the design model.
-
-    ``learner_low``, ``learner_high [m]``: the learner's authority, the env's action
-    bounds. The sweep's learners act within them (the actor's tanh range) and clip the
-    mixed action to them (``learners/ddpg.py``, ``onpolicy.py``), whatever the prior's own
-    saturation ``feedback.low/high``, which stays part of the prior's law.
-    """
+    """An env, its prior's :class:`LinearFeedback` and the plant family: the equilibrium
+    ``x_eq [n]``, ``u_eq [m]``; ``C [o, n]`` = d observe / dx there; ``K [m, n] = K_obs C``;
+    the design model's ``mass_error``, ``length_error``; ``residual = |f(x*, u0) - x*|``;
+    ``learner_low/high [m]``, the env's action bounds (the prior saturates at its own)."""
 
     env: object
     feedback: LinearFeedback
@@ -112,11 +96,10 @@ class SimSystem:
         return tuple(np.asarray(v, np.float64)[: len(ts)] for v in out)
 
     def remainder_max(self, params, A, B, dX, dU) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per cell, the remainder about the cell's ``A [C, n, n]``, ``B [C, n, m]`` over
-        the plants ``params [C, P]`` and samples ``dX [C, S, n]``, ``dU [C, S, m]``, split
-        as ``r = B c + r_perp`` (``c = pinv(B) r``: the part that enters like the action,
-        e.g. a plant's error in ``B``): the largest ``|c|`` ``[C, m]``, the largest
-        ``|r_perp|`` per state coordinate ``[C, n]``, and whether all were finite ``[C]``."""
+        """The remainder about each cell's ``A [C, n, n]``, ``B [C, n, m]`` over plants
+        ``params [C, P]`` and samples ``dX [C, S, n]``, ``dU [C, S, m]``, split ``r = B c +
+        r_perp`` (``c = pinv(B) r`` enters like the action): the largest ``|c|`` ``[C, m]``,
+        ``|r_perp|`` ``[C, n]``, and whether all were finite ``[C]``."""
         Bp = np.linalg.pinv(B)
         c, e, fin = _remainder(_template(self.env), params, _f32(self.x_eq), _f32(self.u_eq),
                                _f32(A), _f32(B), _f32(Bp), _f32(dX), _f32(dU))

@@ -1,44 +1,25 @@
 """Peak-to-peak invariant sets of the mixed policy, one per cell of the plant family.
 
-The ellipsoid of ``stability.robust`` needs ONE quadratic for the whole family and every
-plant switching at every step; at lam <= 8 none exists. A physical plant does not switch:
-it is one unknown member of the family. This module certifies, per ``lam``:
+``stability.robust``'s ellipsoid needs ONE quadratic for every plant switching at every
+step (none exists at lam <= 8), yet a physical plant is one unknown member of the family.
+So the family ``t in [0, 1]`` is cut into ``n_cells`` intervals, each with a convex
+``S_j``: for every plant of the cell and every learner sequence within the action bounds,
+a state in ``S_j`` stays there under the mixed, clipped action on the NONLINEAR cartpole;
+``theta_bound = max_j theta(S_j)``. One cell (derivation in ``docs/stability.md``):
 
-    the family ``t in [0, 1]`` (``t = 0`` the true cartpole, ``t = 1`` the prior's crude
-    model) is cut into ``n_cells`` intervals; for every cell j there is a convex set
-    ``S_j`` such that for every plant of the cell (also switching within it) and every
-    learner action sequence within the action bounds, a state in ``S_j`` stays in ``S_j``
-    under the mixed, clipped action on the NONLINEAR cartpole.
+* **nominal loop** ``A0 = A_m + kappa B_m K`` at the middle plant, ``kappa = lam/(1+lam)``;
+* **bounded disturbances** through the velocity rows: the learner ``|w| <= u_max/(1+lam)``,
+  the prior's dead zone ``<= kappa max(0, Ybar - u_max)``, the force's plant error ``eta
+  B_m F + zeta B_perp F`` and the rest of the exact LPV coefficients, sampled on ``|theta|
+  <= thbar``, ``|theta_dot| <= ombar`` and re-checked on a 2x denser grid;
+* **the set** ``S = (1 - alpha)^-1 (W + A0 W + ... + A0^(s-1) W)`` (Rakovic et al. 2005),
+  invariant when ``A0^s W`` lies in ``alpha W``;
+* **a fixed point**: the amplitudes depend on the set's support values (``thbar``,
+  ``ombar``, ``Ybar = max |Ks|``), the set is linear in them; iterate, inflate, and check
+  that the amplitudes needed are below those used.
 
-Whatever the true plant, its cell's set is invariant, so from a state in every ``S_j`` (the
-origin, for one) ``|theta|`` never exceeds ``max_j theta(S_j)``: that is ``theta_bound``.
-
-Construction of one cell (derivation in ``docs/stability.md``):
-
-* **Nominal loop.** ``A0 = A_m + kappa B_m K`` at the cell's middle plant ``m``, linearised
-  at the upright state, ``kappa = lam/(1+lam)``.
-* **Everything else is a bounded disturbance** entering through the velocity rows (Euler:
-  ``x+ = x + tau x_dot`` and ``theta+ = theta + tau theta_dot`` are exact):
-  the learner ``w = u_rl/(1+lam)``, ``|w| <= u_max/(1+lam)``; the prior's dead zone
-  ``kappa (Ks - sat(Ks))``, ``<= kappa max(0, Ybar - u_max)``; the plant error of the force,
-  ``(B(t) - B_m) F = eta B_m F + zeta B_perp F``; and the rest of the exact quasi-LPV
-  coefficients (``lpv.lpv_coefficients``: sin/cos, ``theta_dot^2 sin theta``, the plant
-  error of the angle terms), bounded on the box ``|theta| <= thbar``, ``|theta_dot| <=
-  ombar`` by sampling (re-checked on a 2x denser grid with margins).
-* **The set** is Rakovic et al.'s (2005) outer approximation of the minimal robust invariant
-  set, ``S = (1 - alpha)^-1 (W + A0 W + ... + A0^(s-1) W)``, a zonotope, which is invariant
-  when ``A0^s W`` lies in ``alpha W``; ``W`` is the disturbance zonotope (generators ``B_m``,
-  ``B_perp``, ``e_xdot``, ``e_thetadot`` with the amplitudes above, and two negligible ones
-  along ``x`` and ``theta`` that make it full-dimensional).
-* **Fixed point.** The amplitudes depend on the set (``thbar``, ``ombar`` and ``Ybar =
-  max |Ks|`` are its exact support values) and the set is linear in them; iterate from the
-  learner alone, inflate the limit slightly and check that the amplitudes it needs are
-  below the ones it was built with. No saturation is assumed: the dead zone is one of the
-  disturbances.
-
-The peak-to-peak (l1) bound of a linear loop is exact for its worst input sequence, which is
-why these sets are within 1.3x of what an adversary reaches on a fixed plant (the
-ellipsoid's are 5x).
+The l1 bound of a linear loop is exact for its worst input: these sets are tight against
+the adversary on a fixed plant, the ellipsoid is not.
 """
 
 from __future__ import annotations
@@ -68,7 +49,7 @@ _SAMPLES = (25, 9)  # angle/rate points per half-axis, plants per cell (check: 2
 def _coefficients(th: float, om: float, ta: float, tb: float, model_error: float,
                   dens: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact coefficients ``[N, 6]`` on a grid of the cell's plants x ``|theta| <= th`` x
-    ``|theta_dot| <= om``, with the grid's theta and theta_dot values."""
+    ``|theta_dot| <= om``, and the grid's theta, theta_dot."""
     n, nt = _SAMPLES[0] * dens, _SAMPLES[1] * dens
     T, TH, OM = np.meshgrid(np.linspace(ta, tb, nt), np.linspace(-th, th, 2 * n - 1),
                             np.linspace(-om, om, 2 * n - 1), indexing="ij")
@@ -89,9 +70,8 @@ def _orbit(A: np.ndarray, G: np.ndarray, steps: int) -> tuple[np.ndarray, np.nda
 
 
 def _by_rows(d, f, tail: tuple[int, ...], rows: int = 64) -> np.ndarray:
-    """``f`` of the directions ``d [..., n]`` taken ``rows`` at a time: ``f`` makes a
-    ``[rows, n_generators]`` temporary (tens of thousands of generators), which for
-    thousands of directions at once is gigabytes and about twice as slow."""
+    """``f`` of the directions ``d [..., n]``, ``rows`` at a time: ``f``'s ``[rows,
+    n_generators]`` temporary for all directions at once would be gigabytes."""
     d = np.asarray(d, np.float64)
     D = d.reshape(-1, d.shape[-1])
     out = np.empty((len(D), *tail))
@@ -103,11 +83,10 @@ def _by_rows(d, f, tail: tuple[int, ...], rows: int = 64) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class CellSet:
-    """The invariant set of one cell: ``S = (1 - alpha)^-1 sum_{i<steps} A^i W`` with
-    ``W = {W_gens z : |z|_inf <= 1}``. ``plants``: the cell ``[t_a, t_b]``; ``bounds``:
-    the largest |x|, |x_dot|, |theta|, |theta_dot| in S (env state order; any state size n
-    for ``stability.cells``, with its ``names``); ``k_bound``: the largest |K s| (N);
-    ``margins``: needed / used amplitude per disturbance (< 1)."""
+    """One cell's invariant set ``S = (1 - alpha)^-1 sum_{i<steps} A^i W``, ``W = {W_gens z :
+    |z|_inf <= 1}``: ``plants`` ``[t_a, t_b]``; ``bounds`` the largest ``|s_i|`` in S (state
+    order, named by ``names``); ``k_bound`` the largest |K s| (N); ``margins`` needed / used
+    amplitude per disturbance (< 1)."""
 
     plants: tuple[float, float]
     nominal: float
@@ -137,12 +116,10 @@ class CellSet:
 
     def gauge_bounds(self, s, tol: float = 1e-6, max_iter: int = 200
                      ) -> tuple[float, float]:
-        """Bounds ``(lo, hi)`` on the smallest ``r`` with ``s`` in ``r S``, exact to ``tol``
-        (``hi <= 1``: ``s`` is in S; ``lo > 1``: it is not).
-
-        Kelley's cutting planes on the dual ``max d's s.t. h(d) <= 1`` in n variables:
-        the LP over known vertices of S gives ``hi`` (``s`` in ``hi conv(vertices)``), each
-        LP solution ``d`` gives ``lo = d's / h(d)`` and a new vertex (its support point)."""
+        """Bounds ``(lo, hi)`` on the smallest ``r`` with ``s`` in ``r S`` to ``tol`` (``hi <=
+        1``: in S; ``lo > 1``: not), by Kelley's cutting planes on the dual ``max d's s.t.
+        h(d) <= 1``: the LP over known vertices gives ``hi``, its solution ``d`` gives ``lo
+        = d's / h(d)`` and a new vertex."""
         from scipy.optimize import linprog
 
         s = np.asarray(s, np.float64)
@@ -168,10 +145,9 @@ class CellSet:
         return lo, hi
 
     def contains_many(self, states, n_vertices: int = 1500, seed: int = 0) -> np.ndarray:
-        """Exact membership of many states ``[N, n]`` (bool ``[N]``): inside the hull of
-        ``n_vertices`` support points is inside, beyond a support value at one of that
-        hull's facet normals is outside, and the few states in between get
-        :meth:`gauge_bounds`."""
+        """Exact membership of states ``[N, n]`` (bool ``[N]``): the hull of ``n_vertices``
+        support points and its facets' support values decide most; :meth:`gauge_bounds`
+        the few between."""
         from scipy.spatial import ConvexHull
 
         X = np.atleast_2d(np.asarray(states, np.float64))
@@ -206,8 +182,7 @@ class CellSet:
         return np.vstack([pts[::step], pts[:1]]).T
 
     def to_json(self) -> dict[str, Any]:
-        """The cell's set as JSON: ``plants``, ``A``, ``W``, ``steps``, ``alpha`` (enough to
-        rebuild S) and its ``bounds``, ``k_bound``, ``margins``."""
+        """The cell's set as JSON (enough to rebuild S) with its bounds and margins."""
         return {"plants": list(self.plants), "nominal_plant": self.nominal,
                 "A": self.A.tolist(), "W": self.W_gens.tolist(), "steps": self.steps,
                 "alpha": self.alpha,
@@ -281,11 +256,8 @@ def cell_set(lam: float, K, ta: float, tb: float, *, u_max: float, tau: float,
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class CellsCertificate:
-    """A per-cell certificate at one ``lam``: one invariant set per cell of plants.
-
-    ``bounds``: the largest coordinates over all cells' sets. Subclasses name what a set
-    means in the JSON (``MEANING``) and add their own bounds.
-    """
+    """A per-cell certificate at one ``lam``: one invariant set per cell of plants;
+    subclasses say what a set means in the JSON (``MEANING``) and add their bounds."""
 
     MEANING: ClassVar[str] = ""
 
@@ -317,9 +289,8 @@ class CellsCertificate:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class ZonotopeCertificate(CellsCertificate):
-    """The cartpole's per-cell certificate (same fields as ``RobustCertificate`` where
-    they mean the same: ``certified``, ``reason``, ``bounds``, ``theta_bound``,
-    ``x_bound``); ``bounds`` are |x|, |x_dot|, |theta|, |theta_dot| ``[4]``."""
+    """The cartpole's per-cell certificate, with ``RobustCertificate``'s fields where they
+    mean the same (``certified``, ``reason``, ``bounds [4]``, ``theta_bound``, ``x_bound``)."""
 
     MEANING: ClassVar[str] = (
         "for plant t in cells[j].plants: S_j = (1 - alpha)^-1 * sum_{i < steps}"
@@ -339,9 +310,8 @@ class ZonotopeCertificate(CellsCertificate):
 def certify_cells(lam: float, K, *, u_max: float, tau: float, model_error: float,
                   n_cells: int = DEFAULT_CELLS, plants: str = "segment"
                   ) -> ZonotopeCertificate:
-    """The per-cell certificate at ``lam``; not certified (with the first reason) if any
-    cell has no set. ``plants``: "segment" (true to crude, ``n_cells`` cells) or "true"
-    (the true plant only, one degenerate cell)."""
+    """The per-cell certificate at ``lam`` (not certified, with the first reason, if a cell
+    has no set); ``plants``: "segment" (``n_cells`` cells) or "true" (one degenerate cell)."""
     if plants not in ("segment", "true"):
         raise ValueError(f"plants must be 'segment' or 'true', got {plants!r}")
     if n_cells < 1:
