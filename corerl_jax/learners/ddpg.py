@@ -30,7 +30,6 @@ A time-limit end is a truncation: the critic target bootstraps through it, unles
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -38,20 +37,24 @@ import optax
 from flax import struct
 
 from corerl_jax import fields, replay
-from corerl_jax.learners import episode as episode_lib
-from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
-from corerl_jax.mixing import MOVED_TO_MIXING, Mixing, mix, next_episode_lambda, step_lambda
+from corerl_jax.learners.offpolicy import (
+    TIME_LIMITS,
+    TRAIN_ON,
+    TRAIN_STARTS,
+    OffPolicy,
+    Prior,
+    StepActions,
+    where_tree,
+)
+from corerl_jax.mixing import MOVED_TO_MIXING, Mixing, next_episode_lambda
 from corerl_jax.networks import Actor, Critic
 from corerl_jax.noise import ou_step
 from envs_jax.base import PureEnv
 
-Prior = Callable[[jax.Array], jax.Array]
+__all__ = ["DDPG", "NOISE_RESETS", "TIME_LIMITS", "TRAIN_ON", "TRAIN_STARTS", "DDPGConfig",
+           "DDPGState", "StepActions"]
 
-
-TRAIN_ON = ("u_rl", "executed")
-TIME_LIMITS = ("bootstrap", "terminal")
 NOISE_RESETS = ("episode", "never")
-TRAIN_STARTS = ("batch", "more_than_batch")
 
 
 @struct.dataclass
@@ -131,68 +134,19 @@ class DDPGState:
     lam_episode: jax.Array  # [], this episode's lambda under lam_schedule episode_mean
 
 
-@struct.dataclass
-class StepActions:
-    """What one step computes before the env moves (:meth:`DDPG.act`): the prior's and
-    the learner's actions, the OU state, the previous step's TD error, the λ mixed with
-    and the adaptive rule's value, and the executed ``clip(mix(u_rl, u_prior, lam))``."""
-
-    u_prior: jax.Array
-    u_rl: jax.Array
-    ou: jax.Array
-    td: jax.Array
-    lam: jax.Array
-    rule: jax.Array
-    mixed: jax.Array
-
-
-def _where_tree(pred, new, old):
-    return jax.tree.map(lambda n, o: jnp.where(pred, n, o), new, old)
-
-
-class DDPG:
+class DDPG(OffPolicy):
     """DDPG for one env with static sizes; its methods are pure and vmappable."""
-
-    buffer_in_state = True  # the replay buffer is part of DDPGState
 
     def __init__(self, env: PureEnv, config: DDPGConfig, *, eval_every: int = 10,
                  n_probe_states: int = 16):
         """``config`` (:meth:`DDPGConfig.create`) gives the static sizes; the methods take
         the same struct as ``hp``, its traced leaves batched (``[G]``) under a sweep's vmap.
         ``eval_every`` (0: never) and ``n_probe_states`` are how the sweep runs it."""
-        self.env = env
-        self.config = config
-        self.eval_every = eval_every
-        self.n_probe_states = n_probe_states  # fixed states where the mixed policy is recorded
         self.actor = Actor(hidden=tuple(config.hidden), action_size=env.action_size)
         self.critic = Critic(hidden=tuple(config.hidden))
-        self.low = jnp.asarray(env.action_low, jnp.float32)
-        self.high = jnp.asarray(env.action_high, jnp.float32)
-        self.metric_names = (*episode_lib.HEAD_METRICS, "critic_loss", "q_mean",
-                             *episode_lib.tail_metric_names(env))
-        self.probe_states, self.probe_obs = episode_lib.probe_points(env, n_probe_states)
-
-    def metric_shape(self, name: str) -> tuple[int, ...]:
-        """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""
-        if name == "probe_u_mix":
-            return (self.n_probe_states, self.env.action_size)
-        return ()
+        super().__init__(env, config, eval_every=eval_every, n_probe_states=n_probe_states)
 
     # --- set-up --------------------------------------------------------------------
-    def buffer_bytes(self) -> int:
-        """Bytes of one run's replay buffer."""
-        return replay.nbytes(self.example_transition(), self.config.buffer_size)
-
-    def example_transition(self) -> replay.Transition:
-        """A zero :class:`~corerl_jax.replay.Transition` of one step that shapes the buffer.
-
-        ``obs``/``next_obs [O]``, ``u_rl``/``u_prior``/``action [A]``, ``reward``/``terminated []``.
-        """
-        obs = jnp.zeros(self.env.observation_size, jnp.float32)
-        act = jnp.zeros(self.env.action_size, jnp.float32)
-        zero = jnp.zeros((), jnp.float32)
-        return replay.Transition(obs, act, act, act, zero, obs, zero, zero)
-
     def init(self, key: jax.Array, hp: DDPGConfig) -> DDPGState:
         """Fresh networks, optimiser states and an empty buffer for one run."""
         k_actor, k_critic, k_run = jax.random.split(key, 3)
@@ -207,7 +161,7 @@ class DDPG:
             target_critic=critic,
             actor_opt=optax.adam(hp.actor_lr).init(actor),
             critic_opt=optax.adam(hp.critic_lr).init(critic),
-            buffer=replay.init(self.example_transition(), self.config.buffer_size),
+            buffer=self.empty_buffer(),
             key=k_run,
             env_steps=jnp.zeros((), jnp.int32),
             ou=jnp.zeros(self.env.action_size, jnp.float32),
@@ -222,17 +176,6 @@ class DDPG:
     def target_value(self, ts: DDPGState, obs):
         """``Q'(s, mu'(s))`` with the target networks; ``[..., O] -> [...]``."""
         return self.critic.apply(ts.target_critic, obs, self.policy(ts.target_actor, obs))
-
-    def td_error(self, ts, hp, obs, prev_obs, prev_reward):
-        """The previous step's TD error from the TARGET networks (the original's choice):
-        ``r_{t-1} + gamma Q'(s_t, mu'(s_t)) - Q'(s_{t-1}, mu'(s_{t-1}))``, scalar."""
-        v = self.target_value(ts, jnp.stack([prev_obs, obs]))
-        return prev_reward + hp.gamma * v[1] - v[0]
-
-    def executed_action(self, u_rl, u_prior, lam):
-        """``clip(mix(u_rl, u_prior, lam))`` over a batch: ``[B, A], [B, A], [B] -> [B, A]``."""
-        return jax.vmap(lambda u, p, l: jnp.clip(mix(u, p, l), self.low, self.high))(
-            u_rl, u_prior, lam)
 
     def critic_loss(self, critic_params, ts: DDPGState, batch: replay.Transition, hp: DDPGConfig,
                     prior: Prior | None = None):
@@ -281,7 +224,7 @@ class DDPG:
         new = (actor, critic, soft(actor, ts.target_actor), soft(critic, ts.target_critic),
                actor_opt, critic_opt)
         old = (ts.actor, ts.critic, ts.target_actor, ts.target_critic, ts.actor_opt, ts.critic_opt)
-        actor, critic, t_actor, t_critic, actor_opt, critic_opt = _where_tree(do_update, new, old)
+        actor, critic, t_actor, t_critic, actor_opt, critic_opt = where_tree(do_update, new, old)
         ts = ts.replace(actor=actor, critic=critic, target_actor=t_actor, target_critic=t_critic,
                         actor_opt=actor_opt, critic_opt=critic_opt)
         return ts, c_loss, jnp.mean(q)
@@ -292,173 +235,21 @@ class DDPG:
         never`` the one carried on (the original creates its OU process once)."""
         return ts.ou if self.config.noise_reset == "never" else jnp.zeros_like(ts.ou)
 
-    def act(self, ts, hp, prior, obs, prev_obs, prev_r, ou, t, episode, k_noise,
-            explore: bool = True) -> StepActions:
-        """One step's actions before the env moves (``explore``, static: OU noise added)."""
-        u_prior = prior(obs)
+    def idle_noise(self, ts: DDPGState):
+        """The OU state of a PRIOR or EVAL rollout: zero (it explores nothing)."""
+        return jnp.zeros_like(ts.ou)
+
+    def explore_action(self, ts, hp, obs, ou, k_noise, explore: bool):
+        """``(u_rl, ou)``: ``mu(s)`` plus the OU state stepped once (``explore``, static),
+        or ``mu(s)`` and ``ou`` unchanged."""
         mu = self.policy(ts.actor, obs)
         if explore:
             ou = ou_step(ou, k_noise, hp.noise_sigma, hp.noise_theta, hp.noise_dt)
         u_rl = mu + ou if explore else mu
-        td = self.td_error(ts, hp, obs, prev_obs, prev_r)
-        lam, rule = step_lambda(hp.mixing, td, t, episode, ts.lam_episode,
-                                self.config.mixing.lam_schedule)
-        mixed = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
-        return StepActions(u_prior, u_rl, ou, td, lam, rule, mixed)
-
-    def transition(self, obs, a: StepActions, action, reward, next_obs, done, truncation):
-        """The stored transition (with its ``lam``) of a step that executed ``action``;
-        ``done``/``truncation`` 0./1.: a time-limit end bootstraps unless
-        ``time_limit: terminal`` (the original: ``y = r`` there too)."""
-        terminated = done if self.config.time_limit == "terminal" else done * (1.0 - truncation)
-        return replay.Transition(obs, a.u_rl, a.u_prior, action, reward, next_obs, terminated,
-                                 a.lam)
-
-    def store_and_learn(self, ts, hp, prior, tr: replay.Transition, alive, key):
-        """Add ``tr`` (where ``alive``) and take one gradient step once the buffer holds
-        enough (``train_start``): ``(state, critic_loss, q_mean, updated)``."""
-        st = self.config
-        min_size = st.batch_size + (1 if st.train_start == "more_than_batch" else 0)
-        ts = ts.replace(buffer=replay.add(ts.buffer, tr, alive),
-                        env_steps=ts.env_steps + jnp.asarray(alive).astype(jnp.int32))
-        can = alive & (ts.buffer.size >= min_size)
-        ts, closs, q = self.learn(ts, hp, key, can, prior)
-        return ts, closs, q, can
+        return u_rl, ou
 
     def end_episode(self, ts, hp, ou, rule_mean, episode):
         """After training ``episode``: the OU state kept (``noise_reset: never``) and the
         next episode's λ (``lam_schedule: episode_mean``) from the rule's mean over it."""
         return ts.replace(ou=ou if self.config.noise_reset == "never" else ts.ou,
                           lam_episode=next_episode_lambda(hp.mixing, rule_mean, episode + 1))
-
-    # --- episodes --------------------------------------------------------------------
-    def _rollout(self, ts, hp, prior, x0, keys, episode, kind):
-        """One episode from ``x0``: ``(state, accumulators)``.
-
-        ``kind`` is :data:`~corerl_jax.learners.rollout.TRAIN` (a Python int: the learning
-        episode, with ``mu(s)`` plus OU noise mixed with the prior, each transition stored
-        and learned from), or a traced, unbatched ``PRIOR`` or ``EVAL``: the prior alone
-        (the paper's baseline, from the same start) or the deterministic mixed action,
-        learning nothing. The two non-learning kinds share one traced body (one env step
-        in the program for both; the racecar's step is about 70 XLA kernels), and the
-        state comes back unchanged from them. Training keeps a body of its own: with
-        learning behind a branch on the kind, the cartpole grid ran 1.3× slower.
-        """
-        env = self.env
-        learn = isinstance(kind, int) and kind == TRAIN  # static
-        es0 = env.reset_to(x0)
-        zero = jnp.zeros((), jnp.float32)
-        acc0 = self._acc_init(x0)
-        ou0 = self.episode_noise(ts) if learn else jnp.zeros_like(ts.ou)
-        carry0 = batched_like((ts, es0, ou0, es0.obs, zero, jnp.array(True), acc0), x0)
-
-        def step(carry, inputs):
-            ts, es, ou, prev_obs, prev_r, alive, acc = carry
-            t, key = inputs
-            k_noise, k_sample = jax.random.split(key)
-            obs = es.obs
-            a = self.act(ts, hp, prior, obs, prev_obs, prev_r, ou, t, episode, k_noise,
-                         explore=learn)
-            u_prior, u_rl, ou, td, lam, rule = a.u_prior, a.u_rl, a.ou, a.td, a.lam, a.rule
-            action = by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high), a.mixed)
-            es_next = env.step(es, action)
-            closs = q = zero
-            do = zero
-            if learn:
-                tr = self.transition(obs, a, action, es_next.reward, es_next.obs, es_next.done,
-                                     es_next.info["truncation"])
-                ts, closs, q, can = self.store_and_learn(ts, hp, prior, tr, alive, k_sample)
-                do = can.astype(jnp.float32)
-            acc = {
-                "ep": episode_lib.update(
-                    acc["ep"], env, alive=alive, t=t, reward=es_next.reward, lam=lam, td=td,
-                    lam_max=hp.mixing.lam_max, adaptive=hp.mixing.adaptive, u_rl=u_rl,
-                    u_prior=u_prior, low=self.low,
-                    high=self.high, state=es.pipeline_state, action=action,
-                    next_state=es_next.pipeline_state),
-                "closs": acc["closs"] + do * closs,
-                "q": acc["q"] + do * q,
-                "n_upd": acc["n_upd"] + do,
-                "rule": acc["rule"] + alive * (t > 0) * rule,
-            }
-            alive = alive & (es_next.done == 0)
-            return (ts, es_next, ou, obs, es_next.reward, alive, acc), None
-
-        steps = jnp.arange(env.episode_steps)
-        (ts, _, ou, *_, acc), _ = jax.lax.scan(step, carry0, (steps, keys))
-        if learn:
-            rule_mean = acc["rule"] / jnp.maximum(acc["ep"]["n_td"], 1.0)
-            ts = self.end_episode(ts, hp, ou, rule_mean, episode)
-        return ts, acc
-
-    def _acc_init(self, x0):
-        """The accumulators of one episode from ``x0`` (all float32 scalars)."""
-        zero = jnp.zeros((), jnp.float32)
-        return {"ep": episode_lib.init(self.env, x0), "closs": zero, "q": zero,
-                "n_upd": zero, "rule": zero}
-
-    def run_episode(self, ts: DDPGState, hp: DDPGConfig, prior: Prior, episode):
-        """Train for one episode; returns the new state and that episode's metrics.
-
-        TRAIN, then through one shared rollout (:meth:`_rollout`) PRIOR from the same
-        start and EVAL of the trained policy when ``(episode + 1) % eval_every == 0``.
-        ``episode`` is the same for every run of a sweep (unbatched), so the number of
-        kinds is a plain loop bound under vmap.
-        """
-        key, k_reset, k_steps = jax.random.split(ts.key, 3)
-        ts = ts.replace(key=key)
-        x0 = self.env.sample_initial_state(k_reset)
-        keys = jax.random.split(k_steps, self.env.episode_steps)
-        ts, acc = self._rollout(ts, hp, prior, x0, keys, episode, TRAIN)
-        every = self.eval_every
-        due = (episode + 1) % every == 0 if every > 0 else False
-        unset = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), self._acc_init(x0))
-        accs = run_kinds(lambda kind: self._rollout(ts, hp, prior, x0, keys, episode, kind)[1],
-                         batched_like(unset, x0), (PRIOR, EVAL), last=jnp.where(due, 2, 1))
-        acc_prior, acc_eval = accs[PRIOR], accs[EVAL]
-        prior_ret, prior_stats = acc_prior["ep"]["ret"], acc_prior["ep"]["stats"]
-        eval_ret = acc_eval["ep"]["ret"]  # NaN unless evaluated this episode
-        n_upd = jnp.maximum(acc["n_upd"], 1.0)
-        no_upd = acc["n_upd"] == 0
-        ep = acc["ep"]
-        mx = hp.mixing
-        lam_probe = jnp.where(mx.adaptive, ep["lam"] / jnp.maximum(ep["n"], 1.0), mx.lam)
-        metrics = {
-            **episode_lib.finalize(
-                ep, prior_return=prior_ret, prior_stats=prior_stats, eval_return=eval_ret,
-                is_diverged=episode_lib.diverged((ts.actor, ts.critic), ep["ret"]),
-                # deterministic mixed action at the probe states after this episode, [P, A]
-                # (adaptive: at the episode's mean lambda)
-                probe_u_mix=episode_lib.probe_actions(self.policy(ts.actor, self.probe_obs), prior,
-                                                  self.probe_obs, lam_probe, self.low,
-                                                  self.high)),
-            "critic_loss": jnp.where(no_upd, jnp.nan, acc["closs"] / n_upd),
-            "q_mean": jnp.where(no_upd, jnp.nan, acc["q"] / n_upd),
-        }
-        return ts, metrics
-
-    def run_chunk(self, ts: DDPGState, hp: DDPGConfig, prior: Prior, episodes, n_episodes):
-        """Train over the episode indices ``episodes [C]``, skipping those >= n_episodes.
-
-        ``episodes`` and ``n_episodes`` are shared by all runs (not vmapped), so the
-        skip is a real branch; skipped episodes report NaN metrics.
-        """
-
-        def body(ts, episode):
-            def skip(ts):
-                return ts, {k: jnp.full(self.metric_shape(k), jnp.nan, jnp.float32)
-                            for k in self.metric_names}
-
-            return jax.lax.cond(
-                episode < n_episodes,
-                lambda ts: self.run_episode(ts, hp, prior, episode),
-                skip,
-                ts,
-            )
-
-        return jax.lax.scan(body, ts, episodes)
-
-    def train(self, key, hp: DDPGConfig, prior: Prior, n_episodes: int):
-        """A whole run in one call (tests, small experiments): ``(state, metrics [E])``."""
-        ts = self.init(key, hp)
-        return self.run_chunk(ts, hp, prior, jnp.arange(n_episodes), n_episodes)
