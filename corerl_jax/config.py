@@ -2,7 +2,8 @@
 
 The ``env:``, ``prior:`` and ``sweep:`` sections are frozen dataclasses; the ``mixing:``
 section (how λ is chosen, shared by every learner) is :class:`corerl_jax.mixing.Mixing`;
-each learner's section is its struct (``DDPGConfig``, ``PPOConfig``, ``TRPOConfig`` in
+each learner's section is its struct (``DDPGConfig``, ``TD3Config``, ``SACConfig``,
+``PPOConfig``, ``TRPOConfig`` in
 :mod:`corerl_jax.learners`), built and validated by its ``create``. Unknown keys, wrong
 types and out-of-range values raise :class:`ConfigError` naming the field
 (``ddpg.batch_size``) and what was expected; a key that moved names its new place.
@@ -26,6 +27,8 @@ from corerl_jax.fields import ConfigError, coerce
 if typing.TYPE_CHECKING:  # imported on first use below: they import jax
     from corerl_jax.learners.ddpg import DDPGConfig
     from corerl_jax.learners.ppo import PPOConfig
+    from corerl_jax.learners.sac import SACConfig
+    from corerl_jax.learners.td3 import TD3Config
     from corerl_jax.learners.trpo import TRPOConfig
     from corerl_jax.mixing import Mixing
 
@@ -102,7 +105,7 @@ class SweepConfig:
 
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """The whole YAML file: ``algo`` (ddpg | ppo | trpo) and one object per section.
+    """The whole YAML file: ``algo`` (ddpg | td3 | sac | ppo | trpo) and one object per section.
 
     Built and validated by :func:`load` / :func:`from_dict`; a run uses the ``algo``'s own
     learner struct with the shared ``mixing`` section in it (:attr:`learner`). Each
@@ -115,6 +118,8 @@ class Config:
     sweep: SweepConfig = dataclasses.field(default_factory=SweepConfig)
     mixing: Mixing = dataclasses.field(default_factory=lambda: _mixing_cls()())
     ddpg: DDPGConfig = dataclasses.field(default_factory=lambda: config_class("ddpg")())
+    td3: TD3Config = dataclasses.field(default_factory=lambda: config_class("td3")())
+    sac: SACConfig = dataclasses.field(default_factory=lambda: config_class("sac")())
     ppo: PPOConfig = dataclasses.field(default_factory=lambda: config_class("ppo")())
     trpo: TRPOConfig = dataclasses.field(default_factory=lambda: config_class("trpo")())
 
@@ -124,9 +129,10 @@ class Config:
         return getattr(self, self.algo).replace(mixing=self.mixing)
 
 
-ALGOS = ("ddpg", "ppo", "trpo")
+ALGOS = ("ddpg", "td3", "sac", "ppo", "trpo")
 ON_POLICY = ("ppo", "trpo")
-_STRUCTS = {"DDPGConfig": "ddpg", "PPOConfig": "ppo", "TRPOConfig": "trpo"}
+_STRUCTS = {"DDPGConfig": "ddpg", "TD3Config": "td3", "SACConfig": "sac", "PPOConfig": "ppo",
+            "TRPOConfig": "trpo"}
 TRACKERS = ("tensorboard", "mlflow", "wandb")
 
 

@@ -1,6 +1,8 @@
-"""The learners: DDPG (off-policy), PPO and TRPO (on-policy, sharing ``onpolicy``).
+"""The learners: DDPG, TD3 and SAC (off-policy, sharing ``offpolicy``), PPO and TRPO
+(on-policy, sharing ``onpolicy``).
 
-Each learner module has one struct, ``DDPGConfig``/``PPOConfig``/``TRPOConfig``: its
+Each learner module has one struct, ``DDPGConfig``/``TD3Config``/``SACConfig``/``PPOConfig``/
+``TRPOConfig``: its
 config section, its static sizes and its traced hyperparameters at once, built by
 ``create(**section)``. Every learner has the same interface, which the sweep relies on:
 ``Learner(env, config, eval_every=...)``, ``init(key, hp)``,
@@ -11,18 +13,20 @@ config section, its static sizes and its traced hyperparameters at once, built b
 
 from __future__ import annotations
 
-from corerl_jax.learners import ddpg, ppo, trpo
+from corerl_jax.learners import ddpg, ppo, sac, td3, trpo
 
 __all__ = ["CONFIGS", "LEARNERS", "config_class", "hparam_names", "hparams"]
 
 # The struct (config section + static sizes + traced hyperparameters) of each algo ...
-CONFIGS = {"ddpg": ddpg.DDPGConfig, "ppo": ppo.PPOConfig, "trpo": trpo.TRPOConfig}
+CONFIGS = {"ddpg": ddpg.DDPGConfig, "td3": td3.TD3Config, "sac": sac.SACConfig,
+           "ppo": ppo.PPOConfig, "trpo": trpo.TRPOConfig}
 # ... and the learner that consumes it.
-LEARNERS = {"ddpg": ddpg.DDPG, "ppo": ppo.PPO, "trpo": trpo.TRPO}
+LEARNERS = {"ddpg": ddpg.DDPG, "td3": td3.TD3, "sac": sac.SAC, "ppo": ppo.PPO,
+            "trpo": trpo.TRPO}
 
 
 def config_class(algo: str):
-    """The struct of ``algo`` (``ddpg``, ``ppo`` or ``trpo``)."""
+    """The struct of ``algo`` (``ddpg``, ``td3``, ``sac``, ``ppo`` or ``trpo``)."""
     if algo not in CONFIGS:
         raise ValueError(f"unknown algo {algo!r}; expected one of {sorted(CONFIGS)}")
     return CONFIGS[algo]

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from corerl_jax import replay
+from corerl_jax import fields, replay
 from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
 from corerl_jax.mixing import mix, next_episode_lambda, step_lambda
@@ -54,6 +54,27 @@ class StepActions:
     lam: jax.Array
     rule: jax.Array
     mixed: jax.Array
+
+
+def check_section(c, prefix: str, *, positive: tuple[str, ...],
+                  non_negative: tuple[str, ...] = ()) -> None:
+    """The checks every off-policy section shares (TD3's, SAC's), each a one-line
+    :class:`~corerl_jax.fields.ConfigError` naming ``{prefix}.FIELD``: two hidden widths,
+    ``positive`` / ``non_negative`` fields, the choices ``train_on``, ``time_limit`` and
+    ``train_start``, ``gamma`` in [0, 1], ``tau`` in (0, 1], a batch within the buffer."""
+    fields.layer_sizes(c.hidden, f"{prefix}.hidden")
+    for name in ("buffer_size", "batch_size", *positive):
+        fields.positive(getattr(c, name), f"{prefix}.{name}")
+    for name in non_negative:
+        fields.positive(getattr(c, name), f"{prefix}.{name}", allow_zero=True)
+    for name, choices in (("train_on", TRAIN_ON), ("time_limit", TIME_LIMITS),
+                          ("train_start", TRAIN_STARTS)):
+        fields.choice(getattr(c, name), choices, f"{prefix}.{name}")
+    fields.in_unit(c.gamma, f"{prefix}.gamma")
+    fields.in_unit(c.tau, f"{prefix}.tau", open_low=True)
+    if c.batch_size > c.buffer_size:
+        raise fields.ConfigError(f"{prefix}.batch_size ({c.batch_size}) must not exceed"
+                                 f" {prefix}.buffer_size ({c.buffer_size})")
 
 
 def where_tree(pred, new, old):

@@ -1,0 +1,81 @@
+"""SAC's tanh-squashed Gaussian policy and its log-probability.
+
+``u ~ N(mean(s), std(s)^2)`` per action dimension, ``y = tanh(u)`` in ``(-1, 1)``, and
+the action ``low + (y + 1)(high - low)/2``. The log-density is that of ``y``, the policy
+in the normalised action space ``(-1, 1)^A``, as SB3, SBX and rejax define it (their envs
+are rescaled to ``[-1, 1]``): then a target entropy of ``-A`` means the same for every
+env, whatever its units. By the change of variables
+``log pi(y) = log N(u) - sum log(1 - tanh(u)^2)``, and the correction is computed as
+``2 (log 2 - u - softplus(-2u))``, which is exact and finite where ``tanh(u)`` rounds
+to ±1. The density of the action in env units differs by the constant
+``sum log((high - low)/2)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0  # the log std's range (CleanRL's, SBX's bounds)
+
+
+def _small_uniform(scale: float = 3e-3):
+    def init(key, shape, dtype=jnp.float32):
+        return jax.random.uniform(key, shape, dtype, -scale, scale)
+
+    return init
+
+
+class SquashedGaussianActor(nn.Module):
+    """``obs [..., O] -> (mean [..., A], log_std [..., A])`` of the Gaussian before tanh.
+
+    ReLU MLP; both heads start small (uniform ±3e-3, as the DDPG actor's output), so an
+    initial policy's mean action is near the middle of the bounds and its log std near
+    the middle of ``[LOG_STD_MIN, LOG_STD_MAX]`` (std ≈ 0.22 before tanh). The log std
+    is squashed into that range by a tanh (CleanRL's rule), so it has a gradient everywhere.
+    """
+
+    hidden: Sequence[int]
+    action_size: int
+
+    @nn.compact
+    def __call__(self, obs):
+        h = obs
+        for width in self.hidden:
+            h = nn.relu(nn.Dense(width)(h))
+        mean = nn.Dense(self.action_size, kernel_init=_small_uniform())(h)
+        raw = jnp.tanh(nn.Dense(self.action_size, kernel_init=_small_uniform())(h))
+        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (raw + 1.0)
+        return mean, log_std
+
+
+def log_one_minus_tanh_sq(u: jax.Array) -> jax.Array:
+    """``log(1 - tanh(u)^2)``, elementwise, as ``2 (log 2 - u - softplus(-2u))`` (stable)."""
+    return 2.0 * (math.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+
+
+def gaussian_log_prob(u: jax.Array, mean: jax.Array, log_std: jax.Array) -> jax.Array:
+    """``sum log N(u; mean, exp(log_std)^2)`` over the last axis: ``[..., A] -> [...]``."""
+    z = (u - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z**2 - log_std - 0.5 * math.log(2.0 * math.pi), axis=-1)
+
+
+def log_prob(u: jax.Array, mean: jax.Array, log_std: jax.Array) -> jax.Array:
+    """``log pi(tanh(u))`` of the squashed policy in ``(-1, 1)^A``, from the pre-tanh
+    sample ``u``: ``[..., A] -> [...]``."""
+    return gaussian_log_prob(u, mean, log_std) - jnp.sum(log_one_minus_tanh_sq(u), axis=-1)
+
+
+def sample(key: jax.Array, mean: jax.Array, log_std: jax.Array):
+    """A reparameterised draw: ``(y = tanh(u) [..., A], log pi(y) [...])``, ``u`` Gaussian."""
+    u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape, mean.dtype)
+    return jnp.tanh(u), log_prob(u, mean, log_std)
+
+
+def to_bounds(y: jax.Array, low: jax.Array, high: jax.Array) -> jax.Array:
+    """``y`` in ``[-1, 1]`` mapped affinely onto ``[low, high]`` (elementwise)."""
+    return low + 0.5 * (y + 1.0) * (high - low)
