@@ -77,5 +77,6 @@ def sample(key: jax.Array, mean: jax.Array, log_std: jax.Array):
 
 
 def to_bounds(y: jax.Array, low: jax.Array, high: jax.Array) -> jax.Array:
-    """``y`` in ``[-1, 1]`` mapped affinely onto ``[low, high]`` (elementwise)."""
+    """``y [..., A]`` in ``[-1, 1]`` mapped affinely onto ``[low, high]`` (``[A]`` each)."""
+    low, high = jnp.broadcast_to(low, y.shape), jnp.broadcast_to(high, y.shape)
     return low + 0.5 * (y + 1.0) * (high - low)

@@ -145,7 +145,12 @@ class TD3(OffPolicy):
         if not explore:
             return mu, noise
         eps = jax.random.normal(key, mu.shape, mu.dtype)
-        return jnp.clip(mu + hp.exploration_noise * self.half * eps, self.low, self.high), noise
+        return self.clip(mu + hp.exploration_noise * self.half * eps), noise
+
+    def clip(self, a):
+        """``a [..., A]`` clipped to the action bounds."""
+        low, high = jnp.broadcast_to(self.low, a.shape), jnp.broadcast_to(self.high, a.shape)
+        return jnp.clip(a, low, high)
 
     def target(self, ts: TD3State, hp: TD3Config, batch: replay.Transition, key,
                prior: Prior | None = None):
@@ -154,9 +159,10 @@ class TD3(OffPolicy):
         executed`` ``a'`` is mixed with ``prior(s')`` at the stored λ and clipped."""
         a_next = self.policy(ts.target_actor, batch.next_obs)
         eps = jax.random.normal(key, a_next.shape, a_next.dtype)
-        clip = hp.noise_clip * self.half
-        noise = jnp.clip(hp.policy_noise * self.half * eps, -clip, clip)
-        a_next = jnp.clip(a_next + noise, self.low, self.high)
+        half = jnp.broadcast_to(self.half, a_next.shape)
+        noise = jnp.clip(hp.policy_noise * half * eps, -hp.noise_clip * half,
+                         hp.noise_clip * half)
+        a_next = self.clip(a_next + noise)
         if self.config.train_on == "executed":
             a_next = self.executed_action(a_next, jax.vmap(prior)(batch.next_obs), batch.lam)
         q_next = min_q(self.critic.apply(ts.target_critic, batch.next_obs, a_next))

@@ -31,8 +31,14 @@ class TwinCritic(nn.Module):
 
 
 def min_q(q: jax.Array) -> jax.Array:
-    """The pessimistic value ``min`` over the twin axis: ``[2, ...] -> [...]``."""
-    return jnp.min(q, axis=0)
+    """The pessimistic value ``min`` over the twin axis: ``[2, ...] -> [...]``.
+
+    A select on ``q[0] <= q[1]``, not ``jnp.min``: the gradient of a min reduction divides
+    by the number of entries equal to the result, recomputed in the backward pass, and
+    where XLA compiles the two passes differently (fused or not) that count can be 0
+    (NaN; seen in SAC's actor gradient at XLA:CPU's optimisation level 0). The select's
+    gradient goes to the chosen critic, whatever the last bits."""
+    return jnp.where(q[0] <= q[1], q[0], q[1])
 
 
 def twin_mse(q: jax.Array, y: jax.Array) -> jax.Array:

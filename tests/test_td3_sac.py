@@ -1,0 +1,300 @@
+"""TD3 and SAC: the target by hand, the delayed update, the squashed log-probability, the
+temperature's gradient, the executed action, the config errors, and one tiny sweep each
+(one compiled program, a grid element equal to a single run, a resume bit for bit)."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.stats import norm
+
+import envs_jax
+from corerl_jax import config as config_lib
+from corerl_jax import grid as grid_lib
+from corerl_jax import replay
+from corerl_jax import sweep as sweep_lib
+from corerl_jax.fields import ConfigError
+from corerl_jax.learners import hparams, squashed
+from corerl_jax.learners.sac import SAC, SACConfig
+from corerl_jax.learners.td3 import TD3, TD3Config
+from corerl_jax.mixing import mix
+from corerl_jax.networks import Critic
+from corerl_jax.priors.cartpole import cartpole_prior
+from tests.caches import counted_compiles
+
+B = 6  # batch of the hand-checked steps
+
+
+@pytest.fixture(scope="module")
+def cartpole():
+    return envs_jax.make("cartpole"), cartpole_prior("hinf")
+
+
+def _batch(env, key, n=B) -> replay.Transition:
+    """``n`` random transitions in the cartpole's ranges, half of them terminal."""
+    ks = jax.random.split(key, 5)
+    obs = jax.random.normal(ks[0], (n, env.observation_size))
+    u = jax.random.uniform(ks[1], (n, env.action_size), minval=-10.0, maxval=10.0)
+    return replay.Transition(obs=obs, u_rl=u, u_prior=-u, action=0.5 * u,
+                             reward=jax.random.normal(ks[2], (n,)),
+                             next_obs=jax.random.normal(ks[3], (n, env.observation_size)),
+                             terminated=(jnp.arange(n) % 2).astype(jnp.float32),
+                             lam=jnp.full((n,), 2.0))
+
+
+def _filled(agent, ts, key):
+    """``ts`` with its buffer holding one batch of random transitions."""
+    data = _batch(agent.env, key, agent.config.batch_size)
+    buf = ts.buffer
+    for i in range(agent.config.batch_size):
+        buf = replay.add(buf, jax.tree.map(lambda x, i=i: x[i], data))
+    return ts.replace(buffer=buf)
+
+
+def _critic_by_hand(params, k, obs, act):
+    """The k-th of the twin critics, as a plain DDPG critic on its slice of the params."""
+    one = {"params": jax.tree.map(lambda x: x[k], params["params"]["VmapCritic_0"])}
+    return np.asarray(Critic(hidden=(16, 16)).apply(one, obs, act))
+
+
+# --- TD3 ---------------------------------------------------------------------------------
+def test_td3_target_is_the_min_over_twin_targets_at_the_clipped_smoothed_action(cartpole):
+    env, _ = cartpole
+    cfg = TD3Config.create(hidden=[16, 16], batch_size=B, buffer_size=B)
+    agent = TD3(env, cfg, eval_every=0)
+    # large smoothing noise, so that the clip at noise_clip bites on some samples
+    hp = hparams(cfg, policy_noise=1.0, noise_clip=0.5, gamma=0.9)
+    ts = agent.init(jax.random.PRNGKey(0), hp)
+    # targets unlike the online nets: the twins differ and the target is not the online one
+    ts = ts.replace(target_critic=agent.init(jax.random.PRNGKey(1), hp).critic)
+    batch, key = _batch(env, jax.random.PRNGKey(2)), jax.random.PRNGKey(3)
+    y = np.asarray(agent.target(ts, hp, batch, key))
+
+    half = 10.0  # the cartpole's force bound, (high - low) / 2
+    mu = np.asarray(agent.policy(ts.target_actor, batch.next_obs))
+    eps = np.asarray(jax.random.normal(key, mu.shape))
+    assert np.any(np.abs(eps) > 0.5)  # the clip matters for this draw
+    a_next = np.clip(mu + np.clip(1.0 * half * eps, -0.5 * half, 0.5 * half), -half, half)
+    q1, q2 = (_critic_by_hand(ts.target_critic, k, batch.next_obs, a_next) for k in (0, 1))
+    assert np.max(np.abs(q1 - q2)) > 1e-4  # two critics, not one
+    want = np.asarray(batch.reward) + 0.9 * (1.0 - np.asarray(batch.terminated)) * np.minimum(
+        q1, q2)
+    np.testing.assert_allclose(y, want, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(y[1::2], np.asarray(batch.reward)[1::2])  # terminal: y = r
+
+
+@pytest.mark.parametrize("delay", [2, 3])
+def test_td3_actor_and_targets_move_only_every_policy_delay_critic_updates(cartpole, delay):
+    env, _ = cartpole
+    cfg = TD3Config.create(hidden=[16, 16], batch_size=8, buffer_size=8)
+    agent = TD3(env, cfg, eval_every=0)
+    hp = hparams(cfg, policy_delay=delay)
+    ts = _filled(agent, agent.init(jax.random.PRNGKey(0), hp), jax.random.PRNGKey(1))
+    learn = jax.jit(agent.learn)
+    same = lambda a, b: all(jax.tree.leaves(jax.tree.map(np.array_equal, a, b)))  # noqa: E731
+    # no update where do_update is false: nothing moves, the counter neither
+    held, *_ = learn(ts, hp, jax.random.PRNGKey(9), jnp.array(False))
+    assert same(held, ts)
+    for k in range(2 * delay + 1):
+        new, *_ = learn(ts, hp, jax.random.PRNGKey(10 + k), jnp.array(True))
+        assert int(new.n_updates) == k + 1
+        assert not same(new.critic, ts.critic)  # the critics learn at every update
+        moved = k % delay == 0
+        for name in ("actor", "actor_opt", "target_actor", "target_critic"):
+            assert same(getattr(new, name), getattr(ts, name)) is not moved, (k, name)
+        ts = new
+
+
+def test_td3_exploration_is_clipped_gaussian_and_evaluation_the_deterministic_mix(cartpole):
+    env, prior = cartpole
+    cfg = TD3Config.create(hidden=[16, 16], batch_size=8, buffer_size=8)
+    agent = TD3(env, cfg, eval_every=0)
+    hp = hparams(cfg, lam=3.0, exploration_noise=5.0)
+    ts = agent.init(jax.random.PRNGKey(0), hp)
+    obs, key = jnp.array([0.1, -0.2, 0.3, 0.05]), jax.random.PRNGKey(4)
+    zero = jnp.zeros(())
+    a = agent.act(ts, hp, prior, obs, obs, zero, zero, 1, 0, key, explore=True)
+    mu = agent.policy(ts.actor, obs)
+    eps = jax.random.normal(key, mu.shape)
+    np.testing.assert_allclose(a.u_rl, np.clip(mu + 5.0 * 10.0 * eps, -10, 10), rtol=1e-6)
+    e = agent.act(ts, hp, prior, obs, obs, zero, zero, 1, 0, key, explore=False)
+    np.testing.assert_allclose(e.mixed, np.clip(mix(mu, prior(obs), 3.0), -10, 10), rtol=1e-6)
+
+
+# --- SAC's squashing -----------------------------------------------------------------------
+def test_the_stable_tanh_correction_equals_the_naive_one_and_stays_finite():
+    u = jnp.linspace(-4.0, 4.0, 81)
+    np.testing.assert_allclose(squashed.log_one_minus_tanh_sq(u),
+                               np.log1p(-np.tanh(np.asarray(u, np.float64)) ** 2), atol=1e-5)
+    far = squashed.log_one_minus_tanh_sq(jnp.array([-30.0, 30.0]))
+    naive = jnp.log(1.0 - jnp.tanh(jnp.array([-30.0, 30.0])) ** 2)
+    assert np.all(np.isinf(naive)) and np.all(np.isfinite(far))
+    np.testing.assert_allclose(far, 2 * (math.log(2) - 30.0), rtol=1e-6)  # -> 2 log 2 - 2|u|
+
+
+@pytest.mark.parametrize(("mean", "log_std"), [(0.0, 0.0), (0.7, -1.0), (-1.2, 0.5)])
+def test_the_squashed_log_prob_is_the_derivative_of_the_squashed_cdf(mean, log_std):
+    """Change of variables checked independently: ``y = tanh(u)`` has the CDF
+    ``Phi((atanh(y) - mean) / std)``; its finite-difference derivative is the density."""
+    std = math.exp(log_std)
+    y = np.linspace(-0.98, 0.98, 41)
+    h = 1e-5
+    cdf = lambda v: norm.cdf((np.arctanh(v) - mean) / std)  # noqa: E731
+    density = (cdf(y + h) - cdf(y - h)) / (2 * h)
+    u = jnp.asarray(np.arctanh(y), jnp.float32)[:, None]
+    got = np.exp(np.asarray(squashed.log_prob(u, jnp.full_like(u, mean),
+                                              jnp.full_like(u, log_std)), np.float64))
+    np.testing.assert_allclose(got, density, rtol=2e-3)
+    # two dimensions: the log-densities add
+    u2 = jnp.stack([u[:, 0], u[::-1, 0]], axis=-1)
+    lp2 = squashed.log_prob(u2, jnp.full_like(u2, mean), jnp.full_like(u2, log_std))
+    lp1 = squashed.log_prob(u, jnp.full_like(u, mean), jnp.full_like(u, log_std))
+    np.testing.assert_allclose(lp2, lp1 + lp1[::-1], rtol=1e-5, atol=1e-5)
+
+
+def test_a_sample_carries_the_log_prob_of_its_own_value():
+    key = jax.random.PRNGKey(0)
+    mean, log_std = jnp.full((1000, 1), 0.3), jnp.full((1000, 1), -0.5)
+    y, logp = squashed.sample(key, mean, log_std)
+    assert float(jnp.max(jnp.abs(y))) < 1.0
+    np.testing.assert_allclose(logp, squashed.log_prob(jnp.arctanh(y), mean, log_std),
+                               rtol=1e-3, atol=1e-3)
+
+
+# --- SAC's temperature ---------------------------------------------------------------------
+def test_the_temperature_gradient_by_hand():
+    logp = jnp.array([-0.5, 0.3])  # entropy estimate 0.1, above a target of -1
+    target = -1.0
+    log_alpha = jnp.log(2.0)
+    loss, grad = jax.value_and_grad(SAC.alpha_loss)(log_alpha, logp, target)
+    # d/dlog_alpha of -log_alpha (mean logp + target) = -(-0.1 - 1) = 1.1 > 0
+    np.testing.assert_allclose(grad, 1.1, rtol=1e-6)
+    np.testing.assert_allclose(loss, 1.1 * math.log(2.0), rtol=1e-6)
+    # entropy below the target: the gradient is negative, descent raises alpha
+    assert float(jax.grad(SAC.alpha_loss)(log_alpha, jnp.array([2.0, 3.0]), target)) < 0
+
+
+@pytest.mark.parametrize("learn_alpha", [True, False])
+def test_one_sac_step_moves_log_alpha_against_the_entropy_gap(cartpole, learn_alpha):
+    env, _ = cartpole
+    cfg = SACConfig.create(hidden=[16, 16], batch_size=8, buffer_size=8, learn_alpha=learn_alpha)
+    agent = SAC(env, cfg, eval_every=0)
+    hp = hparams(cfg, alpha=0.5, alpha_lr=1e-2, target_entropy_per_dim=-1.0)
+    ts = _filled(agent, agent.init(jax.random.PRNGKey(0), hp), jax.random.PRNGKey(1))
+    np.testing.assert_allclose(ts.log_alpha, math.log(0.5), rtol=1e-6)
+    new, _, _, alpha, entropy = jax.jit(agent.learn)(ts, hp, jax.random.PRNGKey(2),
+                                                     jnp.array(True))
+    np.testing.assert_allclose(alpha, 0.5, rtol=1e-6)  # the step used alpha before its update
+    step = float(new.log_alpha - ts.log_alpha)
+    if not learn_alpha:
+        assert step == 0.0
+        return
+    # grad = entropy - target; Adam's first step is lr * sign(grad)
+    gap = float(entropy) - (-1.0)
+    np.testing.assert_allclose(step, -1e-2 * np.sign(gap), rtol=1e-3)
+
+
+def test_sac_explores_by_sampling_and_evaluates_the_mixed_mean_action(cartpole):
+    env, prior = cartpole
+    cfg = SACConfig.create(hidden=[16, 16], batch_size=8, buffer_size=8)
+    agent = SAC(env, cfg, eval_every=0)
+    hp = hparams(cfg, lam=2.0)
+    ts = agent.init(jax.random.PRNGKey(0), hp)
+    obs, key, zero = jnp.array([0.1, -0.2, 0.3, 0.05]), jax.random.PRNGKey(4), jnp.zeros(())
+    a = agent.act(ts, hp, prior, obs, obs, zero, zero, 1, 0, key, explore=True)
+    want, _ = agent.sample_action(ts.actor, obs, key)
+    np.testing.assert_allclose(a.u_rl, want, rtol=1e-6)
+    np.testing.assert_allclose(a.mixed, np.clip(mix(a.u_rl, prior(obs), 2.0), -10, 10),
+                               rtol=1e-6)
+    e = agent.act(ts, hp, prior, obs, obs, zero, zero, 1, 0, key, explore=False)
+    mean, _ = agent.actor.apply(ts.actor, obs)
+    np.testing.assert_allclose(e.u_rl, 10.0 * np.tanh(mean), rtol=1e-5, atol=1e-6)
+
+
+# --- config ------------------------------------------------------------------------------
+@pytest.mark.parametrize(("algo", "section", "match"), [
+    ("td3", {"policy_delay": 0}, r"td3\.policy_delay: expected a value > 0"),
+    ("td3", {"noise_clip": -1.0}, r"td3\.noise_clip: expected a value >= 0"),
+    ("td3", {"policy_delay": 1.5}, r"td3\.policy_delay: expected an integer"),
+    ("sac", {"alpha": 0.0}, r"sac\.alpha: expected a value > 0"),
+    ("sac", {"train_on": "mixed"}, r"sac\.train_on: expected one of \['u_rl', 'executed'\]"),
+    ("sac", {"learn_alpha": "yes"}, r"sac\.learn_alpha: expected true or false"),
+    ("sac", {"batch_size": 10, "buffer_size": 5}, r"sac\.batch_size \(10\) must not exceed"),
+    ("td3", {"lam_max": 3.0}, r"td3\.lam_max: moved; write mixing\.lam_max"),
+])
+def test_bad_td3_and_sac_sections_are_one_line_errors(algo, section, match):
+    with pytest.raises(ConfigError, match=match) as e:
+        config_lib.from_dict({"algo": algo, algo: section})
+    assert "\n" not in str(e.value)
+
+
+def test_td3_and_sac_axes_are_their_traced_fields():
+    assert "td3.policy_delay" in config_lib.axis_keys("td3")
+    assert "sac.alpha" in config_lib.axis_keys("sac")
+    assert "sac.learn_alpha" not in config_lib.axis_keys("sac")  # static
+    cfg = config_lib.from_dict({"algo": "sac", "sweep": {"axes": {"sac.alpha_lr": [1e-4, 1e-3]}}})
+    assert cfg.sweep.axes == {"sac.alpha_lr": (1e-4, 1e-3)}
+
+
+# --- one tiny sweep each -------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def tiny_sweep():
+    """``tiny_sweep(algo)``: tests/configs/tiny_{algo}.yaml swept once per module."""
+    done = {}
+
+    def get(algo):
+        if algo not in done:
+            cfg = config_lib.load(f"tests/configs/tiny_{algo}.yaml")
+            env = sweep_lib.make_env(cfg)
+            sweep_lib.make_plan(cfg, sweep_lib.make_agent(cfg, env))
+            prior = sweep_lib.make_prior(cfg, env)
+            with counted_compiles() as count:
+                out = sweep_lib.run(cfg, progress=False, log=lambda *_: None,
+                                    compile_cache=False)
+            done[algo] = cfg, env, prior, count, out
+        return done[algo]
+
+    return get
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_tiny_sweep_is_one_program_and_a_grid_element_equals_a_single_run(algo, tiny_sweep):
+    cfg, env, prior, count, out = tiny_sweep(algo)
+    assert len(count) == 2, count  # init and the chunk program, reused by every chunk
+    V, S, E = len(out.variants), cfg.sweep.seeds, cfg.sweep.episodes
+    assert out.metrics["improvement"].shape == (V, S, E)
+    assert np.all(np.isfinite(out.metrics["episode_return"]))
+    assert np.all(out.metrics["diverged"] == 0)
+    np.testing.assert_allclose(out.metrics["prior_return"][0], out.metrics["prior_return"][1])
+    np.testing.assert_allclose(out.metrics["lam_mean"][1], 4.0, rtol=1e-6)
+    if algo == "sac":
+        assert np.all(out.metrics["alpha"][np.isfinite(out.metrics["alpha"])] > 0)
+    agent = sweep_lib.make_agent(cfg, env)
+    hp = jax.tree.map(lambda x: x[1 * S + 1], grid_lib.hparams(cfg, out.variants))
+    _, m = jax.jit(agent.train, static_argnums=3)(grid_lib.run_key(cfg.sweep.seed, 1), hp,
+                                                   prior, E)
+    for name in ("episode_return", "prior_return", "critic_loss", "max_abs_theta"):
+        np.testing.assert_allclose(out.metrics[name][1, 1], m[name], rtol=2e-3, atol=1e-3,
+                                   err_msg=name)
+
+
+def test_a_sac_sweep_interrupted_then_resumed_equals_uninterrupted(tmp_path, tiny_sweep):
+    from corerl_jax import checkpoint
+
+    cfg, *_, whole = tiny_sweep("sac")
+    calls = []
+
+    def stop_after_first_chunk():
+        calls.append(1)
+        return len(calls) == 1
+
+    with pytest.raises(sweep_lib.SweepInterruptedError):
+        sweep_lib.run(cfg, progress=False, log=lambda *_: None, out_dir=tmp_path,
+                      stop_requested=stop_after_first_chunk)
+    assert checkpoint.latest_step(tmp_path) == 1
+    resumed = sweep_lib.run(cfg, progress=False, log=lambda *_: None, out_dir=tmp_path,
+                            resume=True)
+    for name in ("episode_return", "critic_loss", "alpha", "entropy", "eval_return"):
+        np.testing.assert_array_equal(resumed.metrics[name], whole.metrics[name], err_msg=name)
