@@ -1,8 +1,8 @@
-# SAC under the H-infinity prior on the cartpole, CPU-sized (minutes on 2 cores): the
-# budget of cartpole_ddpg_cpu.yaml (64-64 networks, 400 episodes, a 100k buffer that never
-# wraps, batch 64, the same lambdas, adaptive rule and warm-up) with SAC's own defaults
-# (SB3's / CleanRL's: lr 3e-4, tau 0.005, the temperature learned from 1 against a target
-# entropy of -1 per action dimension), untuned (docs/learners.md).
+# SAC under the H-infinity prior on the cartpole, CPU-sized (minutes on 2 cores). Every
+# value SAC shares with DDPG is cartpole_ddpg_cpu.yaml's (64-64 networks, 400 episodes, a
+# 100k buffer, batch 64, lr 1e-4 / 1e-3, gamma 0.99, tau 0.001, the lambdas and the adaptive
+# rule); its own are SB3's / CleanRL's defaults (the temperature learned from 1 at lr 3e-4
+# against a target entropy of -1 per action dimension). Why: docs/configs.md.
 algo: sac
 env:
   name: cartpole
@@ -27,10 +27,10 @@ sac:
   batch_size: 64
   train_on: u_rl
   learn_alpha: true
-  actor_lr: 3.0e-4
-  critic_lr: 3.0e-4
+  actor_lr: 1.0e-4
+  critic_lr: 1.0e-3
   alpha_lr: 3.0e-4
   gamma: 0.99
-  tau: 0.005
+  tau: 0.001
   alpha: 1.0
   target_entropy_per_dim: -1.0

@@ -1,8 +1,8 @@
-# TD3 under the H-infinity prior on the cartpole, CPU-sized (minutes on 2 cores): the
-# budget of cartpole_ddpg_cpu.yaml (64-64 networks, 400 episodes, a 100k buffer that never
-# wraps, batch 64, the same lambdas, adaptive rule and warm-up) with TD3's own defaults
-# (the TD3 paper's / CleanRL's: lr 3e-4, tau 0.005, noise 0.1 / 0.2 clipped at 0.5 of the
-# half-range, actor and targets every 2nd update), untuned (docs/learners.md).
+# TD3 under the H-infinity prior on the cartpole, CPU-sized (minutes on 2 cores). Every
+# value TD3 shares with DDPG is cartpole_ddpg_cpu.yaml's (64-64 networks, 400 episodes, a
+# 100k buffer, batch 64, lr 1e-4 / 1e-3, gamma 0.99, tau 0.001, the lambdas and the adaptive
+# rule); its own are the TD3 paper's / CleanRL's defaults (noise 0.1 and 0.2 clipped at 0.5
+# of the half-range, actor and targets every 2nd update). Why: docs/configs.md.
 algo: td3
 env:
   name: cartpole
@@ -26,10 +26,10 @@ td3:
   buffer_size: 100000
   batch_size: 64
   train_on: u_rl
-  actor_lr: 3.0e-4
-  critic_lr: 3.0e-4
+  actor_lr: 1.0e-4
+  critic_lr: 1.0e-3
   gamma: 0.99
-  tau: 0.005
+  tau: 0.001
   exploration_noise: 0.1
   policy_noise: 0.2
   noise_clip: 0.5

@@ -48,7 +48,7 @@ def test_shipped_configs_load_and_paper_settings_hold():
         ({"ddpg": {"train_on": "mixed"}}, r"ddpg.train_on: expected one of"),
         ({"prior": {"kind": "mpc"}},
          r"prior.kind: expected one of \['hinf', 'lqr'\] for env 'cartpole'"),
-        ({"algo": "sac"}, r"algo: expected one of \['ddpg', 'ppo', 'trpo'\]"),
+        ({"algo": "a2c"}, r"algo: expected one of \['ddpg', 'td3', 'sac', 'ppo', 'trpo'\]"),
         ({"sweep": {"lams": [], "adaptive": False}}, r"no variant to run"),
     ],
 )
