@@ -1,4 +1,5 @@
-"""The learners: DDPG (off-policy), PPO and TRPO (on-policy, sharing ``onpolicy``).
+"""The learners: DDPG, TD3 and SAC (off-policy, sharing ``offpolicy``), PPO and TRPO
+(on-policy, sharing ``onpolicy``).
 
 Each has one struct (its config section, static sizes and traced hyperparameters, from
 ``create(**section)``) and the interface the sweep relies on: ``Learner(env, config,
@@ -8,18 +9,20 @@ eval_every=...)``, ``init``, ``run_chunk``, ``metric_names``, ``metric_shape``,
 
 from __future__ import annotations
 
-from corerl_jax.learners import ddpg, ppo, trpo
+from corerl_jax.learners import ddpg, ppo, sac, td3, trpo
 
 __all__ = ["CONFIGS", "LEARNERS", "config_class", "hparam_names", "hparams"]
 
 # The struct (config section + static sizes + traced hyperparameters) of each algo ...
-CONFIGS = {"ddpg": ddpg.DDPGConfig, "ppo": ppo.PPOConfig, "trpo": trpo.TRPOConfig}
+CONFIGS = {"ddpg": ddpg.DDPGConfig, "td3": td3.TD3Config, "sac": sac.SACConfig,
+           "ppo": ppo.PPOConfig, "trpo": trpo.TRPOConfig}
 # ... and the learner that consumes it.
-LEARNERS = {"ddpg": ddpg.DDPG, "ppo": ppo.PPO, "trpo": trpo.TRPO}
+LEARNERS = {"ddpg": ddpg.DDPG, "td3": td3.TD3, "sac": sac.SAC, "ppo": ppo.PPO,
+            "trpo": trpo.TRPO}
 
 
 def config_class(algo: str):
-    """The struct of ``algo`` (``ddpg``, ``ppo`` or ``trpo``)."""
+    """The struct of ``algo`` (``ddpg``, ``td3``, ``sac``, ``ppo`` or ``trpo``)."""
     if algo not in CONFIGS:
         raise ValueError(f"unknown algo {algo!r}; expected one of {sorted(CONFIGS)}")
     return CONFIGS[algo]
