@@ -329,8 +329,10 @@ def to_dict(cfg: Config) -> dict:
     from corerl_jax.mixing import SET_BY_VARIANT, Mixing
 
     def convert(x: Any) -> Any:
-        if isinstance(x, Mixing):
-            return {k: convert(v) for k, v in section_dict(x).items() if k not in SET_BY_VARIANT}
+        if isinstance(x, Mixing):  # a rule's constants as its own mapping (mixing.scaled)
+            return {**{k: convert(v) for k, v in section_dict(x).items()
+                       if k not in (*SET_BY_VARIANT, "sections", "rules")},
+                    **x.rule_sections()}
         if dataclasses.is_dataclass(x):
             return {f.name: convert(getattr(x, f.name)) for f in dataclasses.fields(x)
                     if not (f.name == "mixing" and x is not cfg)}

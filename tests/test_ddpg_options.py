@@ -10,7 +10,7 @@ import envs_jax
 from corerl_jax import config as config_lib
 from corerl_jax.learners import hparams, replay
 from corerl_jax.learners.ddpg import DDPG, DDPGConfig
-from corerl_jax.mixing import adaptive_lambda, next_episode_lambda, step_lambda
+from corerl_jax.mixing import LambdaState, adaptive_lambda, episode_lambda, step_lambda
 from corerl_jax.priors.cartpole import cartpole_prior
 
 HP = {"lam": 4.0, "adaptive": 1.0, "lam_max": 15.0, "lam_c": 0.3, "lam_warmup": 10.0,
@@ -102,11 +102,12 @@ def test_episode_mean_lambda_is_the_previous_episodes_mean_rule(env_prior):
     # the functions themselves, on numbers
     hp = hparams(DDPGConfig(), **{**HP, "warmup_episodes": 3.0, "lam_floor": 2.0,
                                   "lam_floor_episodes": 5.0}).mixing
-    assert float(next_episode_lambda(hp, jnp.float32(0.5), 2)) == 10.0
-    assert float(next_episode_lambda(hp, jnp.float32(0.5), 4)) == 2.0
-    assert float(next_episode_lambda(hp, jnp.float32(0.5), 5)) == 0.5
+    assert float(episode_lambda(hp, jnp.float32(0.5), 2)) == 10.0
+    assert float(episode_lambda(hp, jnp.float32(0.5), 4)) == 2.0
+    assert float(episode_lambda(hp, jnp.float32(0.5), 5)) == 0.5
     fixed = hparams(DDPGConfig(), **{**HP, "adaptive": 0.0}).mixing
-    assert float(step_lambda(fixed, jnp.float32(3.0), 4, 9, 6.0, "episode_mean")[0]) == 4.0
+    state = LambdaState(jnp.float32(6.0))
+    assert float(step_lambda(fixed, state, jnp.float32(3.0), 4, 9, True, "episode_mean")[0]) == 4.0
 
 
 def test_time_limit_terminal_stores_the_last_step_as_terminal(env_prior, default_run):

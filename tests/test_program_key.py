@@ -60,7 +60,7 @@ def _data_only_change(data: dict, algo: str) -> dict:
                                   for n in traced_names(type(learner))
                                   if n != "mixing" and not (n in zero and not getattr(learner, n))}}
     out["mixing"] = {**data["mixing"], **{n: _changed(getattr(cfg.mixing, n))
-                                          for n in traced_names(type(cfg.mixing))
+                                          for n in type(cfg.mixing).traced_names()
                                           if n not in SET_BY_VARIANT}}
     return out
 

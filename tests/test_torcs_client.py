@@ -481,7 +481,7 @@ def test_the_host_loop_updates_the_per_episode_lambda_of_the_adaptive_variant(se
     assert lams[0] == pytest.approx(10.0)
     assert all(0.0 < lam < 15.0 and lam != pytest.approx(10.0) for lam in lams[1:]), lams
     assert lams[1] != pytest.approx(lams[2])  # a new mean each episode
-    assert 0.0 < float(ts.lam_episode) < 15.0 and float(ts.lam_episode) != lams[2]
+    assert 0.0 < float(ts.lam.lam_episode) < 15.0 and float(ts.lam.lam_episode) != lams[2]
 
 
 # --- the real server's behaviours (issue 19) ---------------------------------------------

@@ -67,8 +67,8 @@ def parts(agent, prior):
 
     def td_and_mixing(ts, hp, key, obs):
         td = agent.td_error(ts, hp, obs, obs * 0.9, jnp.float32(1.0))
-        lam, _ = step_lambda(hp.mixing, td, 1, 0, ts.lam_episode,
-                             agent.config.mixing.lam_schedule)
+        lam, _, _ = step_lambda(hp.mixing, ts.lam, td, 1, 0, True,
+                                agent.config.mixing.lam_schedule)
         return jnp.clip(mix(act + 0.1, act, lam), agent.low, agent.high)
 
     def buffer_add(ts, hp, key, obs):

@@ -49,7 +49,13 @@ from corerl_jax.learners.offpolicy import (
     StepActions,
     where_tree,
 )
-from corerl_jax.mixing import MOVED_TO_MIXING, Mixing, next_episode_lambda
+from corerl_jax.mixing import (
+    MOVED_TO_MIXING,
+    LambdaState,
+    Mixing,
+    init_lambda_state,
+    next_episode_lambda,
+)
 from envs_jax.base import PureEnv
 
 __all__ = ["DDPG", "NOISE_RESETS", "TIME_LIMITS", "TRAIN_ON", "TRAIN_STARTS", "DDPGConfig",
@@ -132,7 +138,7 @@ class DDPGState:
     key: jax.Array
     env_steps: jax.Array  # int32, environment steps taken in training
     ou: jax.Array  # [A], the OU noise state (carried across episodes with noise_reset never)
-    lam_episode: jax.Array  # [], this episode's lambda under lam_schedule episode_mean
+    lam: LambdaState  # the run's λ state: the episode's λ, the rules' states
 
 
 class DDPG(OffPolicy):
@@ -166,7 +172,7 @@ class DDPG(OffPolicy):
             key=k_run,
             env_steps=jnp.zeros((), jnp.int32),
             ou=jnp.zeros(self.env.action_size, jnp.float32),
-            lam_episode=next_episode_lambda(hp.mixing, jnp.zeros((), jnp.float32), 0),
+            lam=init_lambda_state(hp.mixing),
         )
 
     # --- pieces ----------------------------------------------------------------------
@@ -253,4 +259,4 @@ class DDPG(OffPolicy):
         """After training ``episode``: the OU state kept (``noise_reset: never``) and the
         next episode's λ (``lam_schedule: episode_mean``) from the rule's mean over it."""
         return ts.replace(ou=ou if self.config.noise_reset == "never" else ts.ou,
-                          lam_episode=next_episode_lambda(hp.mixing, rule_mean, episode + 1))
+                          lam=next_episode_lambda(hp.mixing, ts.lam, rule_mean, episode + 1))

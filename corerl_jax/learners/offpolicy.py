@@ -7,7 +7,8 @@ enough. What differs between the learners is small and is what a subclass of
 :class:`OffPolicy` defines:
 
 * ``init(key, hp)``: the run's state, a struct with at least ``actor``, ``critic``,
-  ``buffer``, ``key``, ``env_steps`` and ``lam_episode``;
+  ``buffer``, ``key``, ``env_steps`` and ``lam`` (the run's
+  :class:`~corerl_jax.mixing.LambdaState`, :func:`~corerl_jax.mixing.init_lambda_state`);
 * ``policy(actor_params, obs)``: the deterministic action (evaluation and probes);
 * ``target_value(ts, obs)``: the value the adaptive λ's TD error is taken from;
 * ``explore_action(ts, hp, obs, noise, key, explore)``: ``u_rl`` and the noise state;
@@ -31,7 +32,7 @@ from corerl_jax import fields
 from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners import replay
 from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
-from corerl_jax.mixing import mix, next_episode_lambda, step_lambda
+from corerl_jax.mixing import LambdaState, mix, next_episode_lambda, step_lambda
 from envs_jax.base import PureEnv
 
 Prior = Callable[[jax.Array], jax.Array]
@@ -46,7 +47,8 @@ class StepActions:
     """What one step computes before the env moves (:meth:`OffPolicy.act`): the prior's and
     the learner's actions, the noise state (DDPG's OU; a placeholder for the others), the
     previous step's TD error, the λ mixed with and the adaptive rule's value, and the
-    executed ``clip(mix(u_rl, u_prior, lam))``."""
+    executed ``clip(mix(u_rl, u_prior, lam))``, and the run's λ state after the step (the
+    caller puts it back in the run's state as ``lam``)."""
 
     u_prior: jax.Array
     u_rl: jax.Array
@@ -55,6 +57,7 @@ class StepActions:
     lam: jax.Array
     rule: jax.Array
     mixed: jax.Array
+    lam_state: LambdaState
 
 
 def check_section(c, prefix: str, *, positive: tuple[str, ...],
@@ -157,15 +160,16 @@ class OffPolicy:
         return jnp.zeros_like(self.episode_noise(ts))
 
     def act(self, ts, hp, prior, obs, prev_obs, prev_r, ou, t, episode, k_noise,
-            explore: bool = True) -> StepActions:
-        """One step's actions before the env moves (``explore``, static: with exploration)."""
+            explore: bool = True, alive=True) -> StepActions:
+        """One step's actions before the env moves (``explore``, static: with exploration;
+        ``alive``: the episode still runs, so the λ rules' states may move)."""
         u_prior = prior(obs)
         u_rl, ou = self.explore_action(ts, hp, obs, ou, k_noise, explore)
         td = self.td_error(ts, hp, obs, prev_obs, prev_r)
-        lam, rule = step_lambda(hp.mixing, td, t, episode, ts.lam_episode,
-                                self.config.mixing.lam_schedule)
+        lam, rule, lam_state = step_lambda(hp.mixing, ts.lam, td, t, episode, alive,
+                                           self.config.mixing.lam_schedule)
         mixed = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
-        return StepActions(u_prior, u_rl, ou, td, lam, rule, mixed)
+        return StepActions(u_prior, u_rl, ou, td, lam, rule, mixed, lam_state)
 
     def transition(self, obs, a: StepActions, action, reward, next_obs, done, truncation):
         """The stored transition (with its ``lam``) of a step that executed ``action``;
@@ -190,7 +194,7 @@ class OffPolicy:
     def end_episode(self, ts, hp, ou, rule_mean, episode):
         """After training ``episode``: the next episode's λ (``lam_schedule:
         episode_mean``) from the rule's mean over it."""
-        return ts.replace(lam_episode=next_episode_lambda(hp.mixing, rule_mean, episode + 1))
+        return ts.replace(lam=next_episode_lambda(hp.mixing, ts.lam, rule_mean, episode + 1))
 
     # --- episodes --------------------------------------------------------------------
     def _rollout(self, ts, hp, prior, x0, keys, episode, kind):
@@ -219,7 +223,8 @@ class OffPolicy:
             k_noise, k_sample = jax.random.split(key)
             obs = es.obs
             a = self.act(ts, hp, prior, obs, prev_obs, prev_r, ou, t, episode, k_noise,
-                         explore=learn)
+                         explore=learn, alive=alive)
+            ts = ts.replace(lam=a.lam_state)
             u_prior, u_rl, ou, td, lam, rule = a.u_prior, a.u_rl, a.ou, a.td, a.lam, a.rule
             action = by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high), a.mixed)
             es_next = env.step(es, action)

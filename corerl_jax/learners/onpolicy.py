@@ -21,7 +21,14 @@ from corerl_jax import fields
 from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners.networks import GaussianPolicy, ValueNet
 from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
-from corerl_jax.mixing import MOVED_TO_MIXING, Mixing, mix, step_lambda
+from corerl_jax.mixing import (
+    MOVED_TO_MIXING,
+    LambdaState,
+    Mixing,
+    init_lambda_state,
+    mix,
+    step_lambda,
+)
 from envs_jax.base import PureEnv, normal_once
 
 Prior = Callable[[jax.Array], jax.Array]
@@ -152,6 +159,7 @@ class OnPolicyState:
     reward_moments: RunningMoments
     key: jax.Array
     env_steps: jax.Array  # int32
+    lam: LambdaState  # the λ rules' states, one per env ([N] leaves; none for the paper's)
 
 
 @struct.dataclass
@@ -236,6 +244,8 @@ class OnPolicyLearner:
             obs_moments=moments_init((self.env.observation_size,)),
             reward_moments=moments_init(()),
             key=k_run, env_steps=jnp.zeros((), jnp.int32),
+            lam=jax.tree.map(lambda x: jnp.broadcast_to(x, (self.config.n_envs, *x.shape)),
+                             init_lambda_state(hp.mixing, episode_mean=False)),
         )
 
     def init_optimizer(self, policy, log_std, value, hp):
@@ -265,7 +275,12 @@ class OnPolicyLearner:
 
     # --- rollout -----------------------------------------------------------------------
     def rollout(self, ts: OnPolicyState, hp, prior, x0s, keys, episodes, kind=TRAIN):
-        """One episode in each of ``N`` envs from ``x0s [N, S]``, ``keys [T, N]``: ``(Batch, acc)``.
+        """One episode in each of ``N`` envs from ``x0s [N, S]``, ``keys [T, N]``: ``(Batch, acc)``
+        (:meth:`rollout_lam` also gives the λ state after it)."""
+        return self.rollout_lam(ts, hp, prior, x0s, keys, episodes, kind)[:2]
+
+    def rollout_lam(self, ts: OnPolicyState, hp, prior, x0s, keys, episodes, kind=TRAIN):
+        """:meth:`rollout` and the envs' λ state after it: ``(Batch, acc, LambdaState)``.
 
         ``kind`` picks the actor: TRAIN the sample mixed with the prior, PRIOR the prior alone,
         EVAL the mean mixed. A Python int is static (training); a traced one selects per step,
@@ -277,9 +292,9 @@ class OnPolicyLearner:
         zero = jnp.zeros(x0s.shape[:1], jnp.float32)
         acc0 = jax.vmap(lambda x0: episode_lib.init(env, x0))(x0s)
         v0 = self.value(ts.value, ts, es0.obs)
-        carry0 = (es0, v0, zero, jnp.ones(x0s.shape[:1], bool), acc0)
+        carry0 = (es0, v0, zero, jnp.ones(x0s.shape[:1], bool), acc0, ts.lam)
 
-        def env_step(es, prev_v, prev_r, alive, acc, key, t, episode):
+        def env_step(es, prev_v, prev_r, alive, acc, lam_state, key, t, episode):
             obs = es.obs
             u_prior = prior(obs)
             mean = self.policy_mean(ts.policy, ts, obs)
@@ -288,7 +303,8 @@ class OnPolicyLearner:
             log_prob = gaussian_log_prob(u_rl, mean, ts.log_std)
             v = self.value(ts.value, ts, obs)
             delta = prev_r + hp.gamma * reward_std * v - reward_std * prev_v
-            lam, _ = step_lambda(hp.mixing, delta, t, episode, hp.mixing.lam_warmup, "per_step")
+            lam, _, lam_state = step_lambda(hp.mixing, lam_state, delta, t, episode, alive,
+                                            "per_step")
             action = by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high),
                              jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high))
             es_next = env.step(es, action)
@@ -300,18 +316,18 @@ class OnPolicyLearner:
                 state=es.pipeline_state, action=action, next_state=es_next.pipeline_state)
             terminated = es_next.done * (1.0 - es_next.info["truncation"])
             out = (obs, u_rl, log_prob, mean, v, es_next.reward, terminated, es_next.done, m)
-            return (es_next, v, es_next.reward, alive & (es_next.done == 0), acc), out
+            return (es_next, v, es_next.reward, alive & (es_next.done == 0), acc, lam_state), out
 
         def step(carry, inp):
-            es, prev_v, prev_r, alive, acc = carry
+            es, prev_v, prev_r, alive, acc, lam_state = carry
             t, key_t = inp
-            return jax.vmap(env_step, in_axes=(0, 0, 0, 0, 0, 0, None, 0))(
-                es, prev_v, prev_r, alive, acc, key_t, t, episodes)
+            return jax.vmap(env_step, in_axes=(0, 0, 0, 0, 0, 0, 0, None, 0))(
+                es, prev_v, prev_r, alive, acc, lam_state, key_t, t, episodes)
 
         steps = jnp.arange(env.episode_steps)
-        (es_last, *_, acc), out = jax.lax.scan(step, carry0, (steps, keys))
+        (es_last, *_, acc, lam_state), out = jax.lax.scan(step, carry0, (steps, keys))
         batch = Batch(*out, final_obs=es_last.obs)
-        return batch, acc
+        return batch, acc, lam_state
 
     def _unset_acc(self, x0s):
         acc = jax.vmap(lambda x0: episode_lib.init(self.env, x0))(x0s)
@@ -378,7 +394,8 @@ class OnPolicyLearner:
         # is slower: docs/performance.md.)
         every = self.eval_every
         eval_mask = ((episodes + 1) % every == 0) if every > 0 else jnp.zeros(N, bool)
-        batch, acc = self.rollout(ts, hp, prior, x0s, keys, episodes, TRAIN)
+        batch, acc, lam_state = self.rollout_lam(ts, hp, prior, x0s, keys, episodes, TRAIN)
+        ts = ts.replace(lam=lam_state)  # PRIOR and EVAL below start from it too (unchanged)
         unset = batched_like(self._unset_acc(x0s), x0s)
         accs = run_kinds(lambda kind: self.rollout(ts, hp, prior, x0s, keys, episodes, kind)[1],
                          unset, (PRIOR, EVAL), last=jnp.where(jnp.any(eval_mask), 2, 1))

@@ -32,7 +32,7 @@ from corerl_jax import fields
 from corerl_jax.learners import replay, squashed
 from corerl_jax.learners.offpolicy import OffPolicy, Prior, check_section, where_tree
 from corerl_jax.learners.twin import TwinCritic, min_q, twin_mse
-from corerl_jax.mixing import MOVED_TO_MIXING, Mixing, next_episode_lambda
+from corerl_jax.mixing import MOVED_TO_MIXING, LambdaState, Mixing, init_lambda_state
 from envs_jax.base import PureEnv
 
 
@@ -95,7 +95,7 @@ class SACState:
     buffer: replay.ReplayBuffer
     key: jax.Array
     env_steps: jax.Array
-    lam_episode: jax.Array
+    lam: LambdaState  # the run's λ state: the episode's λ, the rules' states
 
 
 class SAC(OffPolicy):
@@ -126,7 +126,7 @@ class SAC(OffPolicy):
             critic_opt=optax.adam(hp.critic_lr).init(critic),
             log_alpha=log_alpha, alpha_opt=optax.adam(hp.alpha_lr).init(log_alpha),
             buffer=self.empty_buffer(), key=k_run, env_steps=jnp.zeros((), jnp.int32),
-            lam_episode=next_episode_lambda(hp.mixing, jnp.zeros((), jnp.float32), 0))
+            lam=init_lambda_state(hp.mixing))
 
     # --- pieces ----------------------------------------------------------------------
     def policy(self, actor_params, obs):

@@ -33,7 +33,7 @@ from corerl_jax.learners import replay
 from corerl_jax.learners.networks import Actor
 from corerl_jax.learners.offpolicy import OffPolicy, Prior, check_section, where_tree
 from corerl_jax.learners.twin import TwinCritic, min_q, twin_mse
-from corerl_jax.mixing import MOVED_TO_MIXING, Mixing, next_episode_lambda
+from corerl_jax.mixing import MOVED_TO_MIXING, LambdaState, Mixing, init_lambda_state
 from envs_jax.base import PureEnv
 
 
@@ -100,7 +100,7 @@ class TD3State:
     key: jax.Array
     env_steps: jax.Array
     n_updates: jax.Array
-    lam_episode: jax.Array
+    lam: LambdaState  # the run's λ state: the episode's λ, the rules' states
 
 
 class TD3(OffPolicy):
@@ -128,7 +128,7 @@ class TD3(OffPolicy):
             actor_opt=optax.adam(hp.actor_lr).init(actor),
             critic_opt=optax.adam(hp.critic_lr).init(critic),
             buffer=self.empty_buffer(), key=k_run, env_steps=zero, n_updates=zero,
-            lam_episode=next_episode_lambda(hp.mixing, jnp.zeros((), jnp.float32), 0))
+            lam=init_lambda_state(hp.mixing))
 
     # --- pieces ----------------------------------------------------------------------
     def policy(self, actor_params, obs):

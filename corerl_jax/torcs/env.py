@@ -249,7 +249,7 @@ def train_ddpg(env: TorcsEnv, agent, hp, prior, key, episodes: int):
         ret, lam_sum, rule_sum, t, info = 0.0, 0.0, 0.0, 0, {}
         while True:
             k, step = act(ts, obs, prev_obs, prev_r, ou, t, episode)
-            ts, ou = ts.replace(key=k), step.ou
+            ts, ou = ts.replace(key=k, lam=step.lam_state), step.ou
             nxt, r, terminated, truncated, info = env.step(np.asarray(step.mixed))
             nxt = jnp.asarray(nxt)
             ts, _ = learn(ts, obs, step, jnp.float32(r), nxt,
