@@ -141,7 +141,9 @@ def _namespace(overrides: dict[str, Any]) -> argparse.Namespace:
     args.update(overrides)
     if isinstance(args["log"], str):  # "tensorboard,mlflow", as --log
         args["log"] = cli._parse_log(args["log"])
-    for name in ("lams", "log"):
+    if isinstance(args["rules"], str):  # "paper,scaled", as --rules
+        args["rules"] = cli._parse_rules(args["rules"])
+    for name in ("lams", "log", "rules"):
         if args[name] is not None and not isinstance(args[name], str):
             args[name] = tuple(args[name])
     if isinstance(args["grid"], dict):  # {key: values}, as sweep.axes
@@ -217,7 +219,8 @@ def run(config, *, out: str | os.PathLike | None = None, resume: bool = False,
       compile_cache: use the persistent XLA cache and the program cache.
       print_fn: called with each message line (default ``print``).
       **overrides: every override flag of the CLI (``cli.OVERRIDES``): ``seeds``, ``lams``
-        (a sequence), ``adaptive``, ``grid`` (``{key: values}``), ``log`` (trackers,
+        (a sequence), ``adaptive``, ``rules`` (``"paper,scaled"`` or a sequence), ``grid``
+        (``{key: values}``), ``log`` (trackers,
         ``"tensorboard,mlflow"`` or a sequence), ``episodes``, ``seed``,
         ``chunk_episodes``, ``checkpoint_every``, ``checkpoint_minutes`` and
         ``host_devices`` (CPU: set once per process, before jax is first imported).

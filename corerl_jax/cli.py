@@ -30,6 +30,14 @@ def prepare_process(argv: list[str]) -> None:
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 
+def _parse_rules(text: str) -> tuple[str, ...]:
+    """``paper,scaled`` -> ``("paper", "scaled")`` (names are checked by config.validate)."""
+    out = tuple(x.strip() for x in text.split(",") if x.strip())
+    if not out:
+        raise argparse.ArgumentTypeError(f"--rules: expected names like paper,scaled, got {text!r}")
+    return out
+
+
 def _parse_lams(text: str) -> tuple[float, ...]:
     try:
         return tuple(float(x) for x in text.split(",") if x.strip())
@@ -75,6 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also run the adaptive-lambda variant")
     ad.add_argument("--no-adaptive", dest="adaptive", action="store_false",
                     help="do not run the adaptive-lambda variant")
+    p.add_argument("--rules", type=_parse_rules, metavar="RULE,RULE",
+                   help="adaptive λ rules, one variant each (sweep.rules), e.g. paper,scaled;"
+                   " a user's rule as module:attribute")
     p.add_argument("--grid", action="append", type=_parse_axis, metavar="KEY=V1,V2",
                    help="one more grid axis (repeatable), replacing sweep.axes[KEY]: KEY a traced"
                    " hyperparameter of the learner (e.g. ddpg.actor_lr=1e-4,1e-3) or an"
@@ -167,7 +178,8 @@ def start_distributed(args: argparse.Namespace) -> None:
 # ``corerl_jax.run()`` takes the same names as keyword arguments (corerl_jax/api.py reads
 # this table), so the CLI and the API cannot drift; tests/test_api.py checks the parser.
 OVERRIDES = {
-    "seeds": "seeds", "lams": "lams", "adaptive": "adaptive", "grid": "axes", "log": "log",
+    "seeds": "seeds", "lams": "lams", "adaptive": "adaptive", "rules": "rules", "grid": "axes",
+    "log": "log",
     "episodes": "episodes", "seed": "seed", "chunk_episodes": "chunk_episodes",
     "checkpoint_every": "checkpoint_every", "checkpoint_minutes": "checkpoint_minutes",
     "host_devices": "host_devices",

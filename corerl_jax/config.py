@@ -60,7 +60,10 @@ class SweepConfig:
     seeds: int = 6  # runs per variant; run i of every variant shares its random keys
     seed: int = 0  # base seed of the whole sweep
     lams: tuple = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0)  # fixed-lambda variants
-    adaptive: bool = True  # also run the adaptive-lambda variant
+    adaptive: bool = True  # also run the adaptive-lambda variant (the paper's rule)
+    # Adaptive rules, one variant each (paper, scaled, certified, or "module:attribute");
+    # when given, they replace `adaptive` (adaptive: true means rules: [paper])
+    rules: tuple = ()
     episodes: int = 1500
     chunk_episodes: int = 25  # episodes per compiled call (progress/checkpoint granularity)
     eval_every: int = 10  # deterministic evaluation every k episodes (0: never)
@@ -225,7 +228,8 @@ def validate(cfg: Config) -> Config:
     if bad or len(set(s.log)) != len(s.log):
         raise ConfigError(f"sweep.log: expected distinct names out of {list(TRACKERS)}, got"
                           f" {list(s.log)}")
-    if not lams and not s.adaptive:
+    rules = _validate_rules(s.rules)
+    if not lams and not s.adaptive and not rules:
         raise ConfigError("sweep: no variant to run (sweep.lams is empty and sweep.adaptive false)")
     mixing = Mixing.create(**section_dict(cfg.mixing))
     sections = {algo: _learner(algo, section_dict(getattr(cfg, algo)),
@@ -241,16 +245,47 @@ def validate(cfg: Config) -> Config:
                     f" {getattr(s, name)}")
     cfg = dataclasses.replace(cfg, mixing=mixing, **sections)
     axes = _validate_axes(cfg) if s.axes else {}
-    return dataclasses.replace(cfg, sweep=dataclasses.replace(s, lams=tuple(lams), axes=axes))
+    return dataclasses.replace(cfg, sweep=dataclasses.replace(s, lams=tuple(lams), axes=axes,
+                                                              rules=rules))
+
+
+def _validate_rules(specs) -> tuple[str, ...]:
+    """``sweep.rules`` as a tuple of distinct rule names (each one importable)."""
+    from corerl_jax.mixing import rules as rules_lib
+
+    if isinstance(specs, str):
+        specs = [specs]
+    if not isinstance(specs, list | tuple):
+        raise ConfigError(f"sweep.rules: expected a list of rule names, got {specs!r}")
+    out = tuple(str(x) for x in specs)
+    names = [rules_lib.get(x).name for x in out]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"sweep.rules: rules must be distinct, got {list(out)}")
+    return out
+
+
+def _rule_fields() -> dict[str, tuple[str, ...]]:
+    """The traced float constants of each registered rule, ``{rule: (field, ...)}``."""
+    from corerl_jax.mixing import rules as rules_lib
+
+    out = {}
+    for name in rules_lib.names():
+        c = rules_lib.build_constants(name, {})[1]
+        out[name] = tuple(n for n in fields.traced_names(type(c))
+                          if isinstance(getattr(c, n), float | int))
+    return out
 
 
 def axis_keys(algo: str) -> tuple[str, ...]:
-    """The traced ``{algo}.FIELD`` and ``mixing.FIELD`` keys a ``sweep.axes`` entry may name."""
+    """The traced ``{algo}.FIELD``, ``mixing.FIELD`` and ``mixing.RULE.FIELD`` keys a
+    ``sweep.axes`` entry may name (a rule's constants: ``mixing.scaled.C``)."""
     from corerl_jax.mixing import SET_BY_VARIANT, Mixing
 
     own = [f"{algo}.{n}" for n in fields.traced_names(config_class(algo)) if n != "mixing"]
     mix = [f"mixing.{n}" for n in Mixing.traced_names() if n not in SET_BY_VARIANT]
-    return (*own, *mix)
+    rule = [f"mixing.{r}.{n}" for r, names in _rule_fields().items() for n in names
+            if not (r == "certified" and n == "floor")]
+    return (*own, *mix, *rule)
 
 
 def _axis_target(cfg: Config, key: str) -> tuple[str, str]:
@@ -271,6 +306,15 @@ def _axis_target(cfg: Config, key: str) -> tuple[str, str]:
 
 
 def _with_value(cfg: Config, section: str, name: str, value) -> Config:
+    if section == "mixing" and "." in name:  # a rule's constant: mixing.scaled.C
+        from corerl_jax.mixing import freeze
+
+        rule, _, field = name.partition(".")
+        sections = cfg.mixing.rule_sections()
+        sections[rule] = {**sections.get(rule, {}), field: value}
+        mixing = cfg.mixing.replace(sections=freeze(sections))
+        return dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, axes={}),
+                                   mixing=mixing)
     target = cfg.mixing if section == "mixing" else getattr(cfg, section)
     return dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, axes={}),
                                **{section: target.replace(**{name: value})})
@@ -291,7 +335,7 @@ def _validate_axes(cfg: Config) -> dict[str, tuple]:
         # a CLI value is text: read it as YAML does ("5" -> 5; "1e-3" stays text, a float)
         values = [yaml.safe_load(v) if isinstance(v, str) else v for v in values]
         cls = {"prior": None, "mixing": Mixing}.get(section) or config_class(cfg.algo)
-        hint = float if section == "prior" else typing.get_type_hints(cls)[name]
+        hint = float if section == "prior" or "." in name else typing.get_type_hints(cls)[name]
         coerced = tuple(coerce(v, hint, f"{field}[{i}]") for i, v in enumerate(values))
         if len(set(coerced)) != len(coerced):
             raise ConfigError(f"{field}: values must be distinct, got {list(coerced)}")
