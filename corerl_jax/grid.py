@@ -55,13 +55,22 @@ def rule_axes(point: dict) -> dict[str, dict]:
     return out
 
 
+def default_context(cfg: Config):
+    """What a rule's ``prepare`` gets in a sweep: the config and the robust certifier
+    (:func:`corerl_jax.stability.floor.certified_floor`)."""
+    from corerl_jax.stability.floor import certified_floor
+
+    return rules_lib.PrepareContext(
+        cfg, certify=lambda ladder, safe: certified_floor(cfg, ladder, safe))
+
+
 _PREPARED: dict = {}  # (rule, sections, config) -> constants: prepare runs once per sweep
 
 
 def rule_constants(cfg: Config, spec: str, point: dict, context=None):
     """``(rule, constants)`` of ``spec`` at an axis point: the ``mixing.<rule>:`` section
     with the point's ``mixing.<rule>.*`` values, then the rule's ``prepare`` (once per
-    distinct input; ``context`` defaults to one without a certifier)."""
+    distinct input; ``context`` defaults to :func:`default_context`)."""
     sections = cfg.mixing.rule_sections()
     for rule, values in rule_axes(point).items():
         sections[rule] = {**sections.get(rule, {}), **values}
@@ -71,7 +80,7 @@ def rule_constants(cfg: Config, spec: str, point: dict, context=None):
         return rule, c
     key = (spec, freeze(sections), repr(cfg.env), repr(cfg.prior))
     if key not in _PREPARED:
-        ctx = context if context is not None else rules_lib.PrepareContext(cfg)
+        ctx = context if context is not None else default_context(cfg)
         _PREPARED[key] = prepare(c, ctx)
     return rule, _PREPARED[key]
 

@@ -137,3 +137,32 @@ def test_two_rules_run_as_two_variants_of_one_program(config, tmp_path):
     assert rows["adaptive_scaled"]["lam_mode"] == "adaptive"
     assert sum("compile 2/2: the chunk program" in x for x in lines) == 1  # one program
     assert LambdaState  # the one pytree the learners carry
+
+
+@pytest.mark.slow
+def test_the_scaled_rules_mean_lambda_ignores_the_rewards_scale_end_to_end(tmp_path):
+    """The issue's check: cartpole DDPG, 2 seeds, episodes 5-29, the same constants at a
+    reward x1 and x10: the scaled rule's mean λ within 10 %, the paper's further apart
+    (measured: paper 9.21 -> 13.79, scaled 7.12 -> 7.27)."""
+    import yaml
+
+    import corerl_jax
+    import tests.reward_scaled as scaled_envs
+
+    means = {}
+    for k in (1.0, 10.0):
+        data = yaml.safe_load(open("configs/cartpole_ddpg_cpu.yaml"))
+        data["env"]["name"] = scaled_envs.name(k)
+        data["mixing"]["warmup_episodes"] = 5
+        path = tmp_path / f"x{k:g}.yaml"
+        path.write_text(yaml.safe_dump(data))
+        out = tmp_path / f"out{k:g}"
+        corerl_jax.run(path, out=out, seeds=2, lams=[0.0], rules="paper,scaled", episodes=30,
+                       chunk_episodes=30, figures=False, progress=False, print_fn=lambda s: None)
+        with open(out / "results.csv") as f:
+            rows = [r for r in csv.DictReader(f) if 5 <= int(r["episode"]) <= 29]
+        for v in ("adaptive", "adaptive_scaled"):
+            means[v, k] = np.mean([float(r["lam_mean"]) for r in rows if r["variant"] == v])
+    rel = {v: abs(means[v, 10.0] - means[v, 1.0]) / means[v, 1.0]
+           for v in ("adaptive", "adaptive_scaled")}
+    assert rel["adaptive_scaled"] <= 0.10 < rel["adaptive"], (means, rel)
