@@ -4,6 +4,7 @@ reward's scale, the certified rule's floor, and rules as variants of one program
 from __future__ import annotations
 
 import csv
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -151,7 +152,7 @@ def test_the_scaled_rules_mean_lambda_ignores_the_rewards_scale_end_to_end(tmp_p
 
     means = {}
     for k in (1.0, 10.0):
-        data = yaml.safe_load(open("configs/cartpole_ddpg_cpu.yaml"))
+        data = yaml.safe_load(Path("configs/cartpole_ddpg_cpu.yaml").read_text())
         data["env"]["name"] = scaled_envs.name(k)
         data["mixing"]["warmup_episodes"] = 5
         path = tmp_path / f"x{k:g}.yaml"
