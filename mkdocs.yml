@@ -56,6 +56,7 @@ nav:
       - results.md
       - configs.md
       - learners.md
+      - lambda_rules.md
       - priors.md
       - stability.md
       - extending.md

@@ -32,6 +32,7 @@ CLI_ONLY = {"config", "help", "imports", "distributed", "coordinator", "num_proc
             "process_id", "list_configs", "show_config", "version"}
 # one value per override and the sweep field it must set
 VALUES = {"seeds": (3, 3), "lams": ([0, 8], (0.0, 8.0)), "adaptive": (False, False),
+          "rules": ("paper,scaled", ("paper", "scaled")),
           "grid": ({"ddpg.actor_lr": [1e-4, 1e-3]}, None), "log": ("tensorboard", ("tensorboard",)),
           "episodes": (5, 5), "seed": (7, 7), "chunk_episodes": (3, 3),
           "checkpoint_every": (2, 2), "checkpoint_minutes": (1.5, 1.5), "host_devices": (2, 2)}

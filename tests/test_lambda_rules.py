@@ -53,7 +53,7 @@ def test_the_scaled_rules_scale_starts_at_the_first_td_error_and_is_floored():
     assert float(scaled.scale(s0, c)) == pytest.approx(c.sigma_floor)  # defined before any δ
     lam, s1 = scaled.update(s0, jnp.float32(-3.0), c, Mixing())
     assert float(scaled.scale(s1, c)) == pytest.approx(3.0)  # bias-corrected: |δ_first|
-    assert float(lam) == pytest.approx(15.0 * (1 - np.exp(-1.0)), rel=1e-6)
+    assert float(lam) == pytest.approx(15.0 * (1 - np.exp(-c.C)), rel=1e-6)
     lam0, _ = scaled.update(s0, jnp.float32(0.0), c, Mixing())
     assert float(lam0) == 0.0  # all |δ| = 0 so far: the floor keeps it defined
 
@@ -144,7 +144,7 @@ def test_two_rules_run_as_two_variants_of_one_program(config, tmp_path):
 def test_the_scaled_rules_mean_lambda_ignores_the_rewards_scale_end_to_end(tmp_path):
     """The issue's check: cartpole DDPG, 2 seeds, episodes 5-29, the same constants at a
     reward x1 and x10: the scaled rule's mean λ within 10 %, the paper's further apart
-    (measured: paper 9.21 -> 13.79, scaled 7.12 -> 7.27)."""
+    (measured: paper 9.21 -> 13.79, scaled 3.29 -> 3.38)."""
     import yaml
 
     import corerl_jax

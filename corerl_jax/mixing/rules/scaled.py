@@ -11,7 +11,7 @@ retuned for a reward's units. ``σ`` is floored at ``sigma_floor`` (1e-8) so the
 defined before the first TD error (``σ_0 = 0``) and while every ``|δ|`` so far is 0; the
 floor touches only such steps, where λ is then ``λ_max (1 − exp(0)) = 0`` or close.
 
-Constants (``mixing.scaled:``): ``C`` (default 1.0: chosen once on the cartpole DDPG
+Constants (``mixing.scaled:``): ``C`` (default 0.3: chosen once on the cartpole DDPG
 task, docs/lambda_rules.md), ``decay`` in [0, 1), ``sigma_floor`` > 0; all traced, so
 each can be a grid axis (``--grid mixing.scaled.C=0.5,1,2``). ``λ_max`` is the shared
 ``mixing.lam_max``.
@@ -30,7 +30,7 @@ from corerl_jax.mixing.rules.base import Rule, section_dict
 class ScaledConstants:
     """The scaled rule's traced constants (``mixing.scaled:``)."""
 
-    C: float = 1.0
+    C: float = 0.3
     decay: float = 0.99
     sigma_floor: float = 1e-8
 
