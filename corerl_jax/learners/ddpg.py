@@ -1,30 +1,13 @@
 """CORE-RL with DDPG (Lillicrap et al. 2015), as pure functions of (state, hparams).
 
-One run is ``init(key, hp)`` then ``run_chunk`` over episodes, ``hp`` a
-:class:`DDPGConfig`. Everything that may vary within a sweep (lambda, adaptive or not,
-lam_max, C, learning rates, noise, gamma, tau) is one of its leaves, a traced argument,
-so fixed-lambda variants, lambda = 0 (plain DDPG) and the adaptive variant all run in ONE
-compiled program under ``vmap``. Sizes (widths, buffer capacity, batch) are its static
-fields.
-
-Per step (the reference implementation's choices, ``../reference-notes.md``):
-
-* ``u_rl = mu(s) + OU noise`` (noise in action units; its state is reset each episode,
-  or with ``noise_reset: never`` carried on across episodes as in the original);
-* ``lam_t`` is fixed, or adaptive (:func:`corerl_jax.mixing.step_lambda`, the one
-  schedule every learner uses): ``lam_max (1 - exp(-C |delta_{t-1}|))`` with the TD
-  error of the previous step from the TARGET networks,
-  ``delta = r_{t-1} + gamma Q'(s_t, mu'(s_t)) - Q'(s_{t-1}, mu'(s_{t-1}))``, per step or
-  (``mixing.lam_schedule: episode_mean``) as the previous episode's mean;
-* the executed action is ``clip(mix(u_rl, u_prior(s), lam_t))``; the buffer stores
-  ``u_rl``, ``u_prior``, the executed action and ``lam_t``; the critic trains on ``u_rl``
-  (the prior is part of the environment) unless ``train_on == "executed"``, where the
-  critic, its target and the actor all see the executed (mixed, clipped) action;
-* one gradient step per env step once the buffer holds a batch (or, ``train_start:
-  more_than_batch``, more than a batch); soft target updates.
-
-A time-limit end is a truncation: the critic target bootstraps through it, unless
-``time_limit: terminal`` (the original, which stores the last step as terminal).
+Every value a sweep may vary is a traced leaf of :class:`DDPGConfig`, so fixed-λ, λ = 0
+and adaptive variants run in ONE compiled program under ``vmap``. Per step:
+``u_rl = mu(s) + OU noise``; ``lam_t`` fixed or :func:`corerl_jax.mixing.step_lambda` of
+the previous TD error from the TARGET networks; the env executes
+``clip(mix(u_rl, u_prior(s), lam_t))``; the critic trains on ``u_rl`` (the prior is part
+of the env) unless ``train_on: executed``; one gradient step per env step, soft target
+updates. The loop is :mod:`.offpolicy`'s; docs/learners.md lists the options and the
+original's choices.
 """
 
 from __future__ import annotations
