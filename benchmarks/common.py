@@ -58,3 +58,62 @@ def smoke_sized(cfg):
     d["sweep"].update({k: tiny["sweep"][k] for k in ("episodes", "chunk_episodes",
                                                      "eval_every")})
     return config_lib.validate(config_lib.from_dict(d))
+
+
+def gymnax_cartpole(lam: float):
+    """Our cartpole as a gymnax env, the H-infinity prior mixed in at ``lam`` inside
+    ``step_env`` (``clip((a + lam u_prior) / (1 + lam))``, ±10 N), 100-step episodes,
+    ``step`` returning rejax 0.1.3's 5-tuple (``done = terminated | truncated``): how the
+    peers (rejax) run on OUR env. Raises ImportError without gymnax."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from flax import struct
+    from gymnax.environments import environment, spaces
+
+    from corerl_jax.priors.cartpole import cartpole_prior
+    from envs_jax import cartpole
+
+    p = cartpole_prior("hinf")
+    K = jnp.asarray(p.K, jnp.float32).reshape(1, -1)
+    u_max = float(np.asarray(p.u_max).reshape(-1)[0])
+    lam_default = lam  # a class body does not see an enclosing name it assigns itself
+
+    @struct.dataclass
+    class EnvState(environment.EnvState):
+        x: jax.Array
+
+    @struct.dataclass
+    class EnvParams(environment.EnvParams):
+        max_steps_in_episode: int = cartpole.EPISODE_STEPS
+        lam: float = lam_default
+
+    class CartPole(environment.Environment):
+        @property
+        def default_params(self):
+            return EnvParams()
+
+        def step_env(self, key, state, action, params):
+            u_prior = jnp.clip(K @ state.x, -u_max, u_max)
+            u = jnp.clip((jnp.reshape(action, (1,)) + params.lam * u_prior) / (1 + params.lam),
+                         -10.0, 10.0)
+            x = cartpole.dynamics(cartpole.Params(), state.x, u)
+            state = EnvState(time=state.time + 1, x=x)
+            done = jnp.array(False)
+            return x, state, cartpole.reward(x), done, {}
+
+        def reset_env(self, key, params):
+            x = cartpole.sample_initial_state(key)
+            return x, EnvState(time=0, x=x)
+
+        def step(self, key, state, action, params=None):
+            obs, state, r, term, trunc, info = super().step(key, state, action, params)
+            return obs, state, r, jnp.logical_or(term, trunc), info
+
+        def action_space(self, params=None):
+            return spaces.Box(-10.0, 10.0, (1,), jnp.float32)
+
+        def observation_space(self, params=None):
+            return spaces.Box(-jnp.inf, jnp.inf, (4,), jnp.float32)
+
+    return CartPole()

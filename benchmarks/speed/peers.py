@@ -36,6 +36,7 @@ if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo r
 
 import numpy as np
 
+from benchmarks import common
 from benchmarks.speed import benchlib
 
 LAM = 4.0  # a fixed mixing weight (the throughput does not depend on it)
@@ -104,56 +105,10 @@ def sb3_ddpg(steps: int):
 
 
 def gymnax_cartpole():
-    """Our cartpole (prior mixed in) as a gymnax env with rejax's 5-tuple ``step``."""
+    """Our cartpole (prior mixed in at :data:`LAM`) as a gymnax env with rejax's 5-tuple
+    ``step`` (:func:`benchmarks.common.gymnax_cartpole`)."""
     benchlib.need("gymnax")
-    import jax
-    import jax.numpy as jnp
-    from flax import struct
-    from gymnax.environments import environment, spaces
-
-    from envs_jax import cartpole
-
-    K, u_max = benchlib.prior_gain()
-    K = jnp.asarray(K, jnp.float32)
-
-    @struct.dataclass
-    class EnvState(environment.EnvState):
-        x: jax.Array
-
-    @struct.dataclass
-    class EnvParams(environment.EnvParams):
-        max_steps_in_episode: int = cartpole.EPISODE_STEPS
-        lam: float = LAM
-
-    class CartPole(environment.Environment):
-        @property
-        def default_params(self):
-            return EnvParams()
-
-        def step_env(self, key, state, action, params):
-            u_prior = jnp.clip(K @ state.x, -u_max, u_max)
-            u = jnp.clip((jnp.reshape(action, (1,)) + params.lam * u_prior) / (1 + params.lam),
-                         -10.0, 10.0)
-            x = cartpole.dynamics(cartpole.Params(), state.x, u)
-            state = EnvState(time=state.time + 1, x=x)
-            done = jnp.array(False)
-            return x, state, cartpole.reward(x), done, {}
-
-        def reset_env(self, key, params):
-            x = cartpole.sample_initial_state(key)
-            return x, EnvState(time=0, x=x)
-
-        def step(self, key, state, action, params=None):
-            obs, state, r, term, trunc, info = super().step(key, state, action, params)
-            return obs, state, r, jnp.logical_or(term, trunc), info
-
-        def action_space(self, params=None):
-            return spaces.Box(-10.0, 10.0, (1,), jnp.float32)
-
-        def observation_space(self, params=None):
-            return spaces.Box(-jnp.inf, jnp.inf, (4,), jnp.float32)
-
-    return CartPole()
+    return common.gymnax_cartpole(LAM)
 
 
 def _rejax_side(algo, n_seeds: int, steps_per_seed: int):
