@@ -231,6 +231,10 @@ SMOKES: dict[str, Smoke] = {
     "benchmarks/studies/reproduce_stability.py": Smoke(
         ("--results", "{sweep}", "--out", "{out}/run", "--report", "{out}"),
         ("stability.md", "stability.png", "variance_scaling.png")),
+    "benchmarks/studies/td3_sac_vs_rejax.py": Smoke(
+        ("--quick", "--out", "{out}"),
+        ("results/td3_sac_vs_rejax.json", "reports/td3_sac_vs_rejax.md"),
+        check=_says_skipped("rejax", "reports/td3_sac_vs_rejax.md")),
     "benchmarks/studies/stability_systems.py": Smoke(
         ("--only", "extending_pendulum", "--lams", "4", "--out", "{out}"),
         ("stability_systems.md",), check=_check_stability_systems),
