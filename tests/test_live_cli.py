@@ -54,10 +54,13 @@ print('racecar', heavy())
                      "racecar ['envs_jax.racecar']"], res.stdout + res.stderr
 
 
-def _cli(*args):
+def _cli(log_path, *args):
+    """The CLI in the background, its output into ``log_path`` (a pipe nobody reads while
+    the test polls would fill and block the sweep)."""
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    return subprocess.Popen([sys.executable, "-m", "corerl_jax.sweep", *args], cwd=ROOT,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    with open(log_path, "w") as log:
+        return subprocess.Popen([sys.executable, "-m", "corerl_jax.sweep", *args], cwd=ROOT,
+                                env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
 
 
 @pytest.mark.cli
@@ -70,15 +73,15 @@ def test_results_grow_during_a_sweep_and_trackers_get_one_point_per_episode(tmp_
     from corerl_jax.outputs import results
 
     out = tmp_path / "sweep"
-    proc = _cli(TINY, "--out", str(out), "--no-progress", "--no-figures", "--seeds", "2",
-                "--lams", "0,4", "--no-adaptive", "--episodes", "30", "--chunk-episodes", "3",
-                "--log", "tensorboard,mlflow")
+    proc = _cli(tmp_path / "sweep.log", TINY, "--out", str(out), "--no-progress",
+                "--no-figures", "--seeds", "2", "--lams", "0,4", "--no-adaptive", "--episodes",
+                "30", "--chunk-episodes", "3", "--log", "tensorboard,mlflow")
     seen = []  # episodes in results.csv while the sweep ran
     while proc.poll() is None:
         if (out / "results.csv").exists() and not (out / "meta.json").exists():
             seen.append(int(results.read_csv(out)["episode"].max()) + 1)
         time.sleep(0.2)
-    log = proc.stdout.read()
+    log = (tmp_path / "sweep.log").read_text()
     assert proc.returncode == 0, log
     assert "compile 2/2: the chunk program" in log
     assert any(0 < n < 30 for n in seen), seen  # finished chunks' rows before the end
