@@ -19,6 +19,9 @@ HEAD_METRICS = ("episode_return", "prior_return", "improvement", "lam_mean", "td
                 "lam_sat_frac", "eval_return")
 # ... and last (see :func:`tail_metric_names` for the env-dependent ones).
 LAM_SATURATED = 0.9  # a step counts in lam_sat_frac when lam >= 0.9 lam_max
+# With a certified rule in the grid (``region``, :class:`corerl_jax.stability.floor.Region`):
+# the shares of steps whose state lay inside lambda_floor's certified set and the safe set.
+REGION_METRICS = ("cert_set_frac", "safe_set_frac")
 
 
 def deviation_names(env) -> tuple[str, ...]:
@@ -33,25 +36,41 @@ def tail_metric_names(env) -> tuple[str, ...]:
             *(f"prior_{m}" for m in episode_stats.names(env)), "probe_u_mix")
 
 
-def init(env, x0) -> dict:
+def metric_names(region) -> tuple[str, ...]:
+    """:data:`REGION_METRICS` when the learner has a ``region``, else none (static)."""
+    return REGION_METRICS if region is not None else ()
+
+
+def init(env, x0, region=None) -> dict:
     """The accumulator of one episode starting from the physical state ``x0``."""
     zero = jnp.zeros((), jnp.float32)
-    return {"ret": zero, "lam": zero, "udiff": zero, "sat": zero, "n": zero, "td_abs": zero,
-            "n_td": zero, "lam_sat": zero, "dev": env.deviation_metrics(x0),
-            "stats": episode_stats.init(env)}
+    acc = {"ret": zero, "lam": zero, "udiff": zero, "sat": zero, "n": zero, "td_abs": zero,
+           "n_td": zero, "lam_sat": zero, "dev": env.deviation_metrics(x0),
+           "stats": episode_stats.init(env)}
+    if region is not None:
+        acc.update(in_cert=zero, in_safe=zero)
+    return acc
 
 
 def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, adaptive, u_rl, u_prior, low,
-           high, state, action, next_state) -> dict:
+           high, state, action, next_state, region=None) -> dict:
     """``acc`` after one step, every argument a single run's.
 
     ``alive`` masks steps after the end; ``td`` at ``t == 0`` has no previous step and is
-    skipped; ``adaptive`` (bool) says whether ``lam`` comes from the rule.
+    skipped; ``adaptive`` (bool) says whether ``lam`` comes from the rule. With a
+    ``region``, the step's ``state`` (where its action was taken) is tested for both sets.
     """
     m = alive.astype(jnp.float32)
     m_td = m * (t > 0)
     raw = mix(u_rl, u_prior, lam)
-    return {
+    if region is not None:
+        from corerl_jax.stability.floor import inside
+
+        in_cert, in_safe = inside(region, state)
+        acc = {**acc, "in_cert": acc["in_cert"] + m * in_cert,
+               "in_safe": acc["in_safe"] + m * in_safe}
+    out = {} if region is None else {"in_cert": acc["in_cert"], "in_safe": acc["in_safe"]}
+    return {**out,
         "ret": acc["ret"] + jnp.where(alive, reward, 0.0),  # a dead step adds nothing, NaN too
         "lam": acc["lam"] + m * lam,
         "udiff": acc["udiff"] + m * jnp.mean(jnp.abs(u_rl - u_prior)),
@@ -113,6 +132,8 @@ def finalize(acc: dict, *, prior_return, prior_stats, eval_return, is_diverged,
              probe_u_mix) -> dict:
     """The shared per-episode metrics from ``acc`` and the episode's other results."""
     n = jnp.maximum(acc["n"], 1.0)
+    region = {k: acc[s] / n for k, s in zip(REGION_METRICS, ("in_cert", "in_safe"), strict=True)
+              if s in acc}
     return {
         "episode_return": acc["ret"],
         "prior_return": prior_return,
@@ -132,4 +153,5 @@ def finalize(acc: dict, *, prior_return, prior_stats, eval_return, is_diverged,
         **episode_stats.finalize(acc["stats"]),
         **{f"prior_{k}": v for k, v in episode_stats.finalize(prior_stats).items()},
         "probe_u_mix": probe_u_mix,
+        **region,
     }

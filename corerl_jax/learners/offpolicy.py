@@ -91,6 +91,7 @@ class OffPolicy:
     vmappable. Subclasses set the networks and the pieces the module docstring names."""
 
     buffer_in_state = True  # the replay buffer is part of the state
+    region = None  # a certified rule's sets (:meth:`with_region`): static, off by default
     update_metrics: tuple[str, ...] = ("critic_loss", "q_mean")  # what ``learn`` returns
 
     def __init__(self, env: PureEnv, config, *, eval_every: int = 10, n_probe_states: int = 16):
@@ -106,6 +107,12 @@ class OffPolicy:
         self.metric_names = (*episode_lib.HEAD_METRICS, *self.update_metrics,
                              *episode_lib.tail_metric_names(env))
         self.probe_states, self.probe_obs = episode_lib.probe_points(env, n_probe_states)
+
+    def with_region(self, region) -> None:
+        """Record, per episode, the shares of steps inside ``region``'s certified and safe
+        sets (:data:`~corerl_jax.learners.episode.REGION_METRICS`, compiled in only here)."""
+        self.region = region
+        self.metric_names = (*self.metric_names, *episode_lib.metric_names(region))
 
     def metric_shape(self, name: str) -> tuple[int, ...]:
         """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""
@@ -241,7 +248,8 @@ class OffPolicy:
                     lam_max=hp.mixing.lam_max, adaptive=hp.mixing.adaptive, u_rl=u_rl,
                     u_prior=u_prior, low=self.low,
                     high=self.high, state=es.pipeline_state, action=action,
-                    next_state=es_next.pipeline_state),
+                    next_state=es_next.pipeline_state,
+                    region=self.region),
                 "upd": {name: acc["upd"][name] + do * v
                         for name, v in zip(self.update_metrics, stats, strict=True)},
                 "n_upd": acc["n_upd"] + do,
@@ -260,7 +268,7 @@ class OffPolicy:
     def _acc_init(self, x0):
         """The accumulators of one episode from ``x0`` (all float32 scalars)."""
         zero = jnp.zeros((), jnp.float32)
-        return {"ep": episode_lib.init(self.env, x0),
+        return {"ep": episode_lib.init(self.env, x0, self.region),
                 "upd": dict.fromkeys(self.update_metrics, zero),
                 "n_upd": zero, "rule": zero}
 

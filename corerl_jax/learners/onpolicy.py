@@ -183,6 +183,7 @@ class OnPolicyLearner:
 
     algo = ""
     update_metric_names: tuple[str, ...] = ()
+    region = None  # a certified rule's sets (:meth:`with_region`): static, off by default
     buffer_in_state = False  # the rollout batch lives inside the chunk only
 
     def __init__(self, env: PureEnv, config, *, eval_every: int = 10, n_probe_states: int = 16):
@@ -212,6 +213,12 @@ class OnPolicyLearner:
     def n_minibatches(self) -> int:
         """Minibatches per epoch (at least 1)."""
         return max(self.batch_steps // self.config.minibatch_size, 1)
+
+    def with_region(self, region) -> None:
+        """Record, per episode, the shares of steps inside ``region``'s certified and safe
+        sets (:data:`~corerl_jax.learners.episode.REGION_METRICS`, compiled in only here)."""
+        self.region = region
+        self.metric_names = (*self.metric_names, *episode_lib.metric_names(region))
 
     def metric_shape(self, name: str) -> tuple[int, ...]:
         """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""
@@ -290,7 +297,7 @@ class OnPolicyLearner:
         reward_std = moments_std(ts.reward_moments)
         es0 = jax.vmap(env.reset_to)(x0s)
         zero = jnp.zeros(x0s.shape[:1], jnp.float32)
-        acc0 = jax.vmap(lambda x0: episode_lib.init(env, x0))(x0s)
+        acc0 = jax.vmap(lambda x0: episode_lib.init(env, x0, self.region))(x0s)
         v0 = self.value(ts.value, ts, es0.obs)
         carry0 = (es0, v0, zero, jnp.ones(x0s.shape[:1], bool), acc0, ts.lam)
 
@@ -313,7 +320,8 @@ class OnPolicyLearner:
                 acc, env, alive=alive, t=t, reward=es_next.reward, lam=lam, td=delta,
                 lam_max=hp.mixing.lam_max, adaptive=hp.mixing.adaptive, u_rl=u_rl,
                 u_prior=u_prior, low=self.low, high=self.high,
-                state=es.pipeline_state, action=action, next_state=es_next.pipeline_state)
+                state=es.pipeline_state, action=action, next_state=es_next.pipeline_state,
+                    region=self.region)
             terminated = es_next.done * (1.0 - es_next.info["truncation"])
             out = (obs, u_rl, log_prob, mean, v, es_next.reward, terminated, es_next.done, m)
             return (es_next, v, es_next.reward, alive & (es_next.done == 0), acc, lam_state), out
@@ -330,7 +338,7 @@ class OnPolicyLearner:
         return batch, acc, lam_state
 
     def _unset_acc(self, x0s):
-        acc = jax.vmap(lambda x0: episode_lib.init(self.env, x0))(x0s)
+        acc = jax.vmap(lambda x0: episode_lib.init(self.env, x0, self.region))(x0s)
         return jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), acc)
 
     def advantages(self, ts: OnPolicyState, hp, batch: Batch):

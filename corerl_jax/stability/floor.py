@@ -8,12 +8,22 @@ The safe set is the env's non-terminal region (an env's ``safe_region``, ``{coor
 (low, high)}``, where it has one; the paper's cartpole never terminates, so all of its
 state space), narrowed by ``safe`` (``((coordinate, low, high), ...)``).
 
+``certified_region(cfg, lam, safe)`` is the certified set of ``lam`` for the true plant
+(the cell holding plant 0 of the family) and the safe box as data, and :func:`inside` its
+membership test, a pure jnp function the learners evaluate at every step (the share of
+steps inside each set). The certified set there is a polytope inside the cell's zonotope
+(:meth:`~corerl_jax.stability.zonotope.CellSet.facets`): a state it holds is certified, and
+the few states between it and the zonotope's boundary count as outside (a lower bound).
+
 Raises :class:`~corerl_jax.config.ConfigError` in one line where the env and prior have no
 certificate (a prior that is no linear state feedback: bang-bang, PID).
 """
 
 from __future__ import annotations
 
+import dataclasses
+
+import jax.numpy as jnp
 import numpy as np
 
 from corerl_jax.config import ConfigError
@@ -33,10 +43,37 @@ def safe_box(env, n: int, safe=()) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
-def certified_floor(cfg, ladder, safe=()) -> float | None:
-    """The smallest λ of ``ladder`` certified with its set inside the safe set, or None."""
+REGION_VERTICES = 300  # support points of the polytope: ~2k facets on the cartpole
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Region:
+    """The certified set of ``lam`` and the safe set as data: ``x_eq [n]``, ``normals [F,
+    n]`` and ``offsets [F]`` (``normals @ (x - x_eq) <= offsets``), ``low``/``high [n]``
+    of the safe box (``±inf`` where unbounded)."""
+
+    lam: float
+    x_eq: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+
+def inside(region: Region, x) -> tuple:
+    """``(in the certified set, in the safe set)`` of a physical state ``x [n]`` (bool
+    scalars; pure jnp, vmappable)."""
+    x = jnp.asarray(x, jnp.float32)
+    d = x - jnp.asarray(region.x_eq, jnp.float32)
+    proj = jnp.matmul(jnp.asarray(region.normals, jnp.float32), d, precision="highest")
+    in_cert = jnp.all(proj <= jnp.asarray(region.offsets, jnp.float32))
+    in_safe = jnp.all((x >= jnp.asarray(region.low, jnp.float32))
+                      & (x <= jnp.asarray(region.high, jnp.float32)))
+    return in_cert, in_safe
+
+
+def _system(cfg):
     from corerl_jax import extend
-    from corerl_jax.stability.cells import certify_system
     from corerl_jax.stability.from_config import load_system
 
     try:
@@ -44,10 +81,40 @@ def certified_floor(cfg, ladder, safe=()) -> float | None:
     except ValueError as e:
         raise ConfigError(f"mixing.certified: no robust certificate for env {cfg.env.name!r}"
                           f" with prior {cfg.prior.kind!r}: {str(e).splitlines()[0]}") from None
-    env = extend.make_env(cfg.env.name, cfg.env.params)
+    return sys_, extend.make_env(cfg.env.name, cfg.env.params)
+
+
+_CERTS: dict = {}  # (env, prior, lam) -> certificate: the floor and its region certify once
+
+
+def _certificate(cfg, sys_, lam: float):
+    from corerl_jax.stability.cells import certify_system
+
+    key = (repr(cfg.env), repr(cfg.prior), float(lam))
+    if key not in _CERTS:
+        _CERTS[key] = certify_system(sys_, float(lam))
+    return _CERTS[key]
+
+
+def certified_region(cfg, lam: float, safe=()) -> Region:
+    """The :class:`Region` of ``lam`` (the certified floor) for the config's env and prior;
+    a one-line ``ConfigError`` where ``lam`` is not certified."""
+    sys_, env = _system(cfg)
+    cert = _certificate(cfg, sys_, lam)
+    if not cert.certified:
+        raise ConfigError(f"mixing.certified: lambda = {lam:g} is not certified for env"
+                          f" {cfg.env.name!r} with prior {cfg.prior.kind!r}: {cert.reason}")
+    normals, offsets = cert.cell_of(0.0).facets(REGION_VERTICES)
+    low, high = safe_box(env, sys_.n, safe)
+    return Region(float(lam), np.asarray(sys_.x_eq, np.float64), normals, offsets, low, high)
+
+
+def certified_floor(cfg, ladder, safe=()) -> float | None:
+    """The smallest λ of ``ladder`` certified with its set inside the safe set, or None."""
+    sys_, env = _system(cfg)
     low, high = safe_box(env, sys_.n, safe)
     for lam in sorted(float(x) for x in ladder):
-        cert = certify_system(sys_, lam)
+        cert = _certificate(cfg, sys_, lam)
         if not cert.certified:
             continue
         b = np.asarray(cert.bounds, float)

@@ -144,19 +144,24 @@ class CellSet:
             verts.append(self.boundary_point(d))
         return lo, hi
 
-    def contains_many(self, states, n_vertices: int = 1500, seed: int = 0) -> np.ndarray:
-        """Exact membership of states ``[N, n]`` (bool ``[N]``): the hull of ``n_vertices``
-        support points and its facets' support values decide most; :meth:`gauge_bounds`
-        the few between."""
+    def facets(self, n_vertices: int = 1500, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """``(normals [F, n], offsets [F])`` of the hull of ``n_vertices`` random support
+        points (and the axes'), in the state's own units: ``normals @ s <= offsets`` is a
+        polytope inside S (its vertices are points of S), so a state inside it is in S."""
         from scipy.spatial import ConvexHull
 
-        X = np.atleast_2d(np.asarray(states, np.float64))
         scale = self.bounds  # qhull wants the set's axes of similar size
         n = self.A.shape[0]
         d = np.random.default_rng(seed).normal(size=(n_vertices, n)) / scale
         hull = ConvexHull(self.boundary_point(np.vstack([d, np.eye(n), -np.eye(n)])) / scale)
-        normals = hull.equations[:, :n] / scale  # in the state's own units
-        offsets = -hull.equations[:, n]
+        return hull.equations[:, :n] / scale, -hull.equations[:, n]
+
+    def contains_many(self, states, n_vertices: int = 1500, seed: int = 0) -> np.ndarray:
+        """Exact membership of states ``[N, n]`` (bool ``[N]``): the hull of ``n_vertices``
+        support points and its facets' support values decide most; :meth:`gauge_bounds`
+        the few between."""
+        X = np.atleast_2d(np.asarray(states, np.float64))
+        normals, offsets = self.facets(n_vertices, seed)
         proj = X @ normals.T
         inner = (proj <= offsets * (1 - 1e-9)).all(axis=1)
         outer = (proj > self.support(normals) * (1 + 1e-9)).any(axis=1)

@@ -68,4 +68,23 @@ def make_agent(cfg: Config, env: envs_jax.PureEnv):
     for name in getattr(type(learner), "ZERO_COMPILES_OUT", ()):
         values = cfg.sweep.axes.get(f"{cfg.algo}.{name}", (getattr(learner, name),))
         learner = learner.replace(**{name: max(values)})
-    return LEARNERS[cfg.algo](env, learner, eval_every=cfg.sweep.eval_every)
+    agent = LEARNERS[cfg.algo](env, learner, eval_every=cfg.sweep.eval_every)
+    region = certified_region(cfg)
+    if region is not None:
+        agent.with_region(region)
+    return agent
+
+
+def certified_region(cfg: Config):
+    """The certified set of λ_floor and the safe set (:class:`~corerl_jax.stability.floor.
+    Region`) when the grid has a certified variant, else None: only then does results.csv
+    get ``cert_set_frac`` and ``safe_set_frac``, so every other sweep keeps its columns."""
+    from corerl_jax.mixing import rules as rules_lib
+
+    specs = [s for s in grid_lib.rule_specs(cfg) if rules_lib.get(s).name == "certified"]
+    if not specs:
+        return None
+    from corerl_jax.stability.floor import certified_region as region_of
+
+    _, c = grid_lib.rule_constants(cfg, specs[0], {})
+    return region_of(cfg, c.floor, c.safe)
