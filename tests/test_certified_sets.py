@@ -57,11 +57,32 @@ def test_the_set_shares_are_columns_only_with_a_certified_variant(config, tmp_pa
     with open(tmp_path / "cert" / "results.csv") as f:
         rows = list(csv.DictReader(f))
     for name in REGION_METRICS:
-        shares = np.array([float(r[name]) for r in rows])
-        assert np.all((shares >= 0) & (shares <= 1)), name
+        shares = np.array([float(r[name]) for r in rows if r[name]])  # empty: never entered
+        assert len(shares) and np.all((shares >= 0) & (shares <= 1)), name
     cert = np.array([float(r["cert_set_frac"]) for r in rows])
     assert cert.max() > 0.5  # the cartpole starts near the equilibrium
     corerl_jax.run(config, out=tmp_path / "plain", rules="paper", figures=False,
                    progress=False, print_fn=lambda *a: None)
     with open(tmp_path / "plain" / "results.csv") as f:
         assert not set(REGION_METRICS) & set(csv.DictReader(f).fieldnames)
+
+
+@pytest.mark.slow
+def test_the_certified_rule_keeps_the_state_in_its_set_on_the_cartpole(tmp_path):
+    """The issue's check (about 40 s on 2 cores): cartpole DDPG with the H∞ prior, the
+    fixed λs and the certified rule, 3 seeds x 150 episodes. From the first step inside
+    λ_floor's certified set, >= 99 % of the certified variant's steps stay inside (measured:
+    all of them); episodes start outside it (θ0 up to 0.5 rad), so the share over all
+    steps is lower and is reported, not asserted."""
+    import corerl_jax
+
+    corerl_jax.run("configs/cartpole_ddpg_cpu.yaml", out=tmp_path / "out", rules="certified",
+                   seeds=3, episodes=150, figures=False, progress=False,
+                   print_fn=lambda *a: None)
+    with open(tmp_path / "out" / "results.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r["variant"] == "adaptive_certified"]
+    kept = np.array([float(r["cert_kept_frac"]) for r in rows if r["cert_kept_frac"]])
+    steps_in = np.array([float(r["cert_set_frac"]) for r in rows])
+    assert len(kept) > 0.8 * len(rows)  # most episodes enter the set
+    assert kept.mean() >= 0.99 and kept.min() >= 0.99, (kept.mean(), kept.min())
+    assert steps_in.mean() > 0.4

@@ -20,8 +20,11 @@ HEAD_METRICS = ("episode_return", "prior_return", "improvement", "lam_mean", "td
 # ... and last (see :func:`tail_metric_names` for the env-dependent ones).
 LAM_SATURATED = 0.9  # a step counts in lam_sat_frac when lam >= 0.9 lam_max
 # With a certified rule in the grid (``region``, :class:`corerl_jax.stability.floor.Region`):
-# the shares of steps whose state lay inside lambda_floor's certified set and the safe set.
-REGION_METRICS = ("cert_set_frac", "safe_set_frac")
+# the shares of steps whose state lay inside lambda_floor's certified set and the safe set,
+# and inside the certified set among the steps from the first one inside it (the set is
+# invariant, not attractive: an episode may start outside it).
+REGION_METRICS = ("cert_set_frac", "safe_set_frac", "cert_kept_frac")
+_REGION_ACC = ("in_cert", "in_safe", "entered", "n_after", "in_after")
 
 
 def deviation_names(env) -> tuple[str, ...]:
@@ -48,7 +51,7 @@ def init(env, x0, region=None) -> dict:
            "n_td": zero, "lam_sat": zero, "dev": env.deviation_metrics(x0),
            "stats": episode_stats.init(env)}
     if region is not None:
-        acc.update(in_cert=zero, in_safe=zero)
+        acc.update(dict.fromkeys(_REGION_ACC, zero))
     return acc
 
 
@@ -67,9 +70,12 @@ def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, adaptive, u_rl
         from corerl_jax.stability.floor import inside
 
         in_cert, in_safe = inside(region, state)
+        entered = jnp.maximum(acc["entered"], m * in_cert)
         acc = {**acc, "in_cert": acc["in_cert"] + m * in_cert,
-               "in_safe": acc["in_safe"] + m * in_safe}
-    out = {} if region is None else {"in_cert": acc["in_cert"], "in_safe": acc["in_safe"]}
+               "in_safe": acc["in_safe"] + m * in_safe, "entered": entered,
+               "n_after": acc["n_after"] + m * entered,
+               "in_after": acc["in_after"] + m * entered * in_cert}
+    out = {} if region is None else {k: acc[k] for k in _REGION_ACC}
     return {**out,
         "ret": acc["ret"] + jnp.where(alive, reward, 0.0),  # a dead step adds nothing, NaN too
         "lam": acc["lam"] + m * lam,
@@ -132,8 +138,11 @@ def finalize(acc: dict, *, prior_return, prior_stats, eval_return, is_diverged,
              probe_u_mix) -> dict:
     """The shared per-episode metrics from ``acc`` and the episode's other results."""
     n = jnp.maximum(acc["n"], 1.0)
-    region = {k: acc[s] / n for k, s in zip(REGION_METRICS, ("in_cert", "in_safe"), strict=True)
-              if s in acc}
+    region = {} if "in_cert" not in acc else {
+        "cert_set_frac": acc["in_cert"] / n, "safe_set_frac": acc["in_safe"] / n,
+        # NaN for an episode that never entered the set
+        "cert_kept_frac": jnp.where(acc["n_after"] > 0,
+                                    acc["in_after"] / jnp.maximum(acc["n_after"], 1.0), jnp.nan)}
     return {
         "episode_return": acc["ret"],
         "prior_return": prior_return,
