@@ -9,9 +9,9 @@ seeds (``sweep.seed``, 2027 by default: a seed no other study uses), then writes
 ``lambda_rules.md``: per variant its final improvement with the 95 % interval of
 ``summary.csv``, its rank among all variants, its λ saturation share (``lam_sat_frac``
 over the final 10 % of episodes) and, with a certified variant in the grid, the share of
-steps inside λ_floor's certified set and the safe set (``cert_set_frac``,
-``safe_set_frac``, over all episodes). The report also lists the issue's studies this run
-does not cover, each with its command. ``--quick``: the tests' tiny sizes
+steps inside λ_floor's certified set, inside it from the first step there, and in the safe
+set (``cert_set_frac``, ``cert_kept_frac``, ``safe_set_frac``, over all episodes). The
+report also lists the issue's studies this run does not cover, each with its command. ``--quick``: the tests' tiny sizes
 (``common.smoke_sized``), seconds, to check the script, not the study.
 """
 
@@ -84,7 +84,8 @@ def rows(out_dir: Path) -> list[dict]:
             "high": float(r["final_mean_high"]), "rank": order.index(r) + 1,
             "sat": mean("lam_sat_frac", final) if r["lam_mode"] == "adaptive" else float("nan"),
             "cert": mean("cert_set_frac", np.ones_like(m)),
-            "safe": mean("safe_set_frac", np.ones_like(m))})
+            "safe": mean("safe_set_frac", np.ones_like(m)),
+            "kept": mean("cert_kept_frac", np.ones_like(m))})
     return out
 
 
@@ -95,12 +96,13 @@ def _pct(x: float) -> str:
 def table(rs: list[dict]) -> list[str]:
     f = results.format_number
     lines = ["| variant | final improvement [95 % interval] | rank | λ saturation (final) |"
-             " steps in λ_floor's certified set | steps in the safe set |",
-             "|---|---:|---:|---:|---:|---:|"]
+             " steps in λ_floor's certified set | of those from the first inside |"
+             " steps in the safe set |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
     for r in rs:
         lines.append(f"| {r['variant']} | {f(r['final'])} [{f(r['low'])}, {f(r['high'])}] |"
                      f" {r['rank']} of {len(rs)} | {_pct(r['sat'])} | {_pct(r['cert'])} |"
-                     f" {_pct(r['safe'])} |")
+                     f" {_pct(r['kept'])} | {_pct(r['safe'])} |")
     return lines
 
 
@@ -136,7 +138,9 @@ def main(argv: list[str] | None = None) -> int:
         " (summary.csv); rank among all variants by it. λ saturation: the share of steps at"
         " λ ≥ 0.9 λ_max over the final window (adaptive variants). The set shares: over all"
         " episodes, with the certified set as a polytope inside λ_floor's zonotope (a lower"
-        " bound; docs/results.md).",
+        " bound); \"from the first inside\" counts only the steps from an episode's first"
+        " step inside the set, which is what the certificate (invariance) promises; episodes"
+        " start outside it (docs/results.md, docs/lambda_rules.md).",
         "",
         *table(rs),
         "",
