@@ -11,8 +11,9 @@ seeds (``sweep.seed``, 2027 by default: a seed no other study uses), then writes
 over the final 10 % of episodes) and, with a certified variant in the grid, the share of
 steps inside λ_floor's certified set, inside it from the first step there, and in the safe
 set (``cert_set_frac``, ``cert_kept_frac``, ``safe_set_frac``, over all episodes). The
-report also lists the issue's studies this run does not cover, each with its command. ``--quick``: the tests' tiny sizes
-(``common.smoke_sized``), seconds, to check the script, not the study.
+report also lists the issue's studies this run does not cover, each with its command.
+``--quick``: the tests' tiny sizes (``common.smoke_sized``), seconds, to check the script,
+not the study.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ OTHER_STUDIES = (
     ("cartpole PPO", "configs/cartpole_ppo_cpu.yaml", RULES),
     ("cartpole TRPO", "configs/cartpole_trpo_cpu.yaml", RULES),
     ("car-following, generated traffic", "configs/car_following_ddpg_cpu.yaml", "paper,scaled"),
-    ("car-following, real traffic", "configs/car_following_real_ddpg_cpu.yaml",
+    ("car-following, real traffic (OpenACC)", "configs/car_following_ddpg_openacc_cpu.yaml",
      "paper,scaled"),
     ("the racecar", "configs/racecar_ddpg_cpu.yaml", "paper,scaled"),
 )
@@ -146,8 +147,9 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "## Studies not yet run",
         "",
-        "Each with its command (same seeds and rules; the certified rule only where the prior"
-        " has a certificate):",
+        "Each with its command (same seed and rules). The certified rule is left out where its"
+        " certificate has not been checked (car-following, racecar: where there is none, the"
+        " rule is refused in one line before anything compiles):",
         "",
         *[f"- {what}: `{SCRIPT} --config {path} --rules {r} --out runs/lambda_rules_"
           f"{Path(path).stem}`" for what, path, r in OTHER_STUDIES],
