@@ -19,7 +19,7 @@ HEAD_METRICS = ("episode_return", "prior_return", "improvement", "lam_mean", "td
                 "lam_sat_frac", "eval_return")
 # ... and last (see :func:`tail_metric_names` for the env-dependent ones).
 LAM_SATURATED = 0.9  # a step counts in lam_sat_frac when lam >= 0.9 lam_max
-# With a certified rule in the grid (``region``, :class:`corerl_jax.stability.floor.Region`):
+# With a certified rule in the grid (``region``, :class:`corerl_jax.learners.region.Region`):
 # the shares of steps whose state lay inside lambda_floor's certified set and the safe set,
 # and inside the certified set among the steps from the first one inside it (the set is
 # invariant, not attractive: an episode may start outside it).
@@ -67,7 +67,7 @@ def update(acc: dict, env, *, alive, t, reward, lam, td, lam_max, adaptive, u_rl
     m_td = m * (t > 0)
     raw = mix(u_rl, u_prior, lam)
     if region is not None:
-        from corerl_jax.stability.floor import inside
+        from corerl_jax.learners.region import inside
 
         in_cert, in_safe = inside(region, state)
         entered = jnp.maximum(acc["entered"], m * in_cert)

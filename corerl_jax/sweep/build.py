@@ -76,7 +76,7 @@ def make_agent(cfg: Config, env: envs_jax.PureEnv):
 
 
 def certified_region(cfg: Config):
-    """The certified set of λ_floor and the safe set (:class:`~corerl_jax.stability.floor.
+    """The certified set of λ_floor and the safe set (:class:`~corerl_jax.learners.region.
     Region`) when the grid has a certified variant, else None: only then does results.csv
     get ``cert_set_frac`` and ``safe_set_frac``, so every other sweep keeps its columns."""
     from corerl_jax.mixing import rules as rules_lib
