@@ -33,10 +33,10 @@ from corerl_jax.learners.offpolicy import (
     where_tree,
 )
 from corerl_jax.mixing import (
-    MOVED_TO_MIXING,
     LambdaState,
     Mixing,
     init_lambda_state,
+    learner_struct,
     next_episode_lambda,
 )
 from envs_jax.base import PureEnv
@@ -83,10 +83,7 @@ class DDPGConfig:
     def create(cls, prefix: str = "ddpg", **section) -> DDPGConfig:
         """The section checked and typed (errors name ``{prefix}.FIELD``); ``mixing`` may
         be a :class:`~corerl_jax.mixing.Mixing` or its mapping."""
-        mixing = section.pop("mixing", None)
-        c = cls(**fields.build_kwargs(cls, section, prefix, skip=("mixing",),
-                                      moved=MOVED_TO_MIXING),
-                mixing=mixing if isinstance(mixing, Mixing) else Mixing.create(**mixing or {}))
+        c = learner_struct(cls, section, prefix)
         fields.layer_sizes(c.hidden, f"{prefix}.hidden")
         for name in ("buffer_size", "batch_size", "actor_lr", "critic_lr", "tau", "noise_dt"):
             fields.positive(getattr(c, name), f"{prefix}.{name}")

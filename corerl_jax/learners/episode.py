@@ -164,3 +164,22 @@ def finalize(acc: dict, *, prior_return, prior_stats, eval_return, is_diverged,
         "probe_u_mix": probe_u_mix,
         **region,
     }
+
+
+class EpisodeMetrics:
+    """What the sweep asks of every learner's per-episode metrics (``metric_names``,
+    ``metric_shape``); the learner sets ``env``, ``n_probe_states`` and ``metric_names``."""
+
+    region = None  # a certified rule's sets (:meth:`with_region`): static, off by default
+
+    def with_region(self, region) -> None:
+        """Record, per episode, the shares of steps inside ``region``'s certified and safe
+        sets (:data:`REGION_METRICS`, compiled in only here)."""
+        self.region = region
+        self.metric_names = (*self.metric_names, *metric_names(region))
+
+    def metric_shape(self, name: str) -> tuple[int, ...]:
+        """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""
+        if name == "probe_u_mix":
+            return (self.n_probe_states, self.env.action_size)
+        return ()

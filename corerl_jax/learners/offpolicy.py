@@ -86,12 +86,11 @@ def where_tree(pred, new, old):
     return jax.tree.map(lambda n, o: jnp.where(pred, n, o), new, old)
 
 
-class OffPolicy:
+class OffPolicy(episode_lib.EpisodeMetrics):
     """The off-policy loop for one env with static sizes; its methods are pure and
     vmappable. Subclasses set the networks and the pieces the module docstring names."""
 
     buffer_in_state = True  # the replay buffer is part of the state
-    region = None  # a certified rule's sets (:meth:`with_region`): static, off by default
     update_metrics: tuple[str, ...] = ("critic_loss", "q_mean")  # what ``learn`` returns
 
     def __init__(self, env: PureEnv, config, *, eval_every: int = 10, n_probe_states: int = 16):
@@ -107,18 +106,6 @@ class OffPolicy:
         self.metric_names = (*episode_lib.HEAD_METRICS, *self.update_metrics,
                              *episode_lib.tail_metric_names(env))
         self.probe_states, self.probe_obs = episode_lib.probe_points(env, n_probe_states)
-
-    def with_region(self, region) -> None:
-        """Record, per episode, the shares of steps inside ``region``'s certified and safe
-        sets (:data:`~corerl_jax.learners.episode.REGION_METRICS`, compiled in only here)."""
-        self.region = region
-        self.metric_names = (*self.metric_names, *episode_lib.metric_names(region))
-
-    def metric_shape(self, name: str) -> tuple[int, ...]:
-        """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""
-        if name == "probe_u_mix":
-            return (self.n_probe_states, self.env.action_size)
-        return ()
 
     # --- set-up --------------------------------------------------------------------
     def buffer_bytes(self) -> int:

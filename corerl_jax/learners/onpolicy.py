@@ -22,10 +22,9 @@ from corerl_jax.learners import episode as episode_lib
 from corerl_jax.learners.networks import GaussianPolicy, ValueNet
 from corerl_jax.learners.rollout import EVAL, PRIOR, TRAIN, batched_like, by_kind, run_kinds
 from corerl_jax.mixing import (
-    MOVED_TO_MIXING,
     LambdaState,
-    Mixing,
     init_lambda_state,
+    learner_struct,
     mix,
     step_lambda,
 )
@@ -139,10 +138,7 @@ def validate(c, prefix: str) -> None:
 
 def create(cls, prefix: str, section: dict):
     """``cls`` (``PPOConfig``/``TRPOConfig``) from a config section, typed and checked."""
-    section = dict(section)
-    mixing = section.pop("mixing", None)
-    c = cls(**fields.build_kwargs(cls, section, prefix, skip=("mixing",), moved=MOVED_TO_MIXING),
-            mixing=mixing if isinstance(mixing, Mixing) else Mixing.create(**mixing or {}))
+    c = learner_struct(cls, section, prefix)
     validate(c, prefix)
     return c
 
@@ -178,12 +174,11 @@ class Batch:
     final_obs: jax.Array  # observation after the last step [N, O]
 
 
-class OnPolicyLearner:
+class OnPolicyLearner(episode_lib.EpisodeMetrics):
     """Rollouts, GAE, metrics and the chunk loop; subclasses implement ``update``."""
 
     algo = ""
     update_metric_names: tuple[str, ...] = ()
-    region = None  # a certified rule's sets (:meth:`with_region`): static, off by default
     buffer_in_state = False  # the rollout batch lives inside the chunk only
 
     def __init__(self, env: PureEnv, config, *, eval_every: int = 10, n_probe_states: int = 16):
@@ -213,18 +208,6 @@ class OnPolicyLearner:
     def n_minibatches(self) -> int:
         """Minibatches per epoch (at least 1)."""
         return max(self.batch_steps // self.config.minibatch_size, 1)
-
-    def with_region(self, region) -> None:
-        """Record, per episode, the shares of steps inside ``region``'s certified and safe
-        sets (:data:`~corerl_jax.learners.episode.REGION_METRICS`, compiled in only here)."""
-        self.region = region
-        self.metric_names = (*self.metric_names, *episode_lib.metric_names(region))
-
-    def metric_shape(self, name: str) -> tuple[int, ...]:
-        """Per-episode shape of a metric: ``()`` except ``probe_u_mix [P, A]``."""
-        if name == "probe_u_mix":
-            return (self.n_probe_states, self.env.action_size)
-        return ()
 
     def buffer_bytes(self) -> int:
         """Bytes of one iteration's rollout (the learner's largest per-run array)."""

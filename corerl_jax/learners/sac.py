@@ -32,7 +32,12 @@ from corerl_jax import fields
 from corerl_jax.learners import replay, squashed
 from corerl_jax.learners.offpolicy import OffPolicy, Prior, check_section, where_tree
 from corerl_jax.learners.twin import TwinCritic, min_q, twin_mse
-from corerl_jax.mixing import MOVED_TO_MIXING, LambdaState, Mixing, init_lambda_state
+from corerl_jax.mixing import (
+    LambdaState,
+    Mixing,
+    init_lambda_state,
+    learner_struct,
+)
 from envs_jax.base import PureEnv
 
 
@@ -68,10 +73,7 @@ class SACConfig:
     def create(cls, prefix: str = "sac", **section) -> SACConfig:
         """The section checked and typed (errors name ``{prefix}.FIELD``); ``mixing`` may
         be a :class:`~corerl_jax.mixing.Mixing` or its mapping."""
-        mixing = section.pop("mixing", None)
-        c = cls(**fields.build_kwargs(cls, section, prefix, skip=("mixing",),
-                                      moved=MOVED_TO_MIXING),
-                mixing=mixing if isinstance(mixing, Mixing) else Mixing.create(**mixing or {}))
+        c = learner_struct(cls, section, prefix)
         check_section(c, prefix, positive=("actor_lr", "critic_lr", "alpha_lr", "alpha"))
         return c
 

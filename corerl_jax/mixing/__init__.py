@@ -144,6 +144,17 @@ def thaw(x):
     return x
 
 
+def learner_struct(cls, section: dict, prefix: str):
+    """A learner's struct ``cls`` from its config section, its ``mixing`` entry (a
+    :class:`Mixing` or its mapping) built as the shared section; errors name
+    ``{prefix}.FIELD``, and a key that moved to ``mixing:`` says so."""
+    section = dict(section)
+    mixing = section.pop("mixing", None)
+    return cls(**fields.build_kwargs(cls, section, prefix, skip=("mixing",),
+                                     moved=MOVED_TO_MIXING),
+               mixing=mixing if isinstance(mixing, Mixing) else Mixing.create(**mixing or {}))
+
+
 def mix_weights(lam: jax.Array) -> tuple[jax.Array, jax.Array]:
     """``(1/(1+lam), lam/(1+lam))``, the weights of the RL action and of the prior."""
     w_rl = 1.0 / (1.0 + lam)
