@@ -172,9 +172,9 @@ def default_out(config, cfg) -> Path:
     return RUNS_DIR / (re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "sweep")
 
 
-def _host_devices(n) -> None:
+def _host_devices(n, config) -> None:
     if "jax" not in sys.modules:
-        cli.prepare_process(["--host-devices", str(n)] if isinstance(n, int) else [])
+        cli.prepare_process(["--host-devices", str(n)] if isinstance(n, int) else [], config)
 
 
 def _check_host_devices(n: int | None) -> None:
@@ -249,7 +249,7 @@ def _run(config, out, *, resume, overwrite, figures, progress, compile_cache, pr
          overrides) -> Results:
     from corerl_jax.runtime import compile_cache as compile_cache_lib
 
-    _host_devices(overrides.get("host_devices"))  # before anything imports jax
+    _host_devices(overrides.get("host_devices"), config)  # before anything imports jax
     cfg = cli.apply_overrides(_config(config), _namespace(overrides))
     _check_host_devices(cfg.sweep.host_devices)
     from corerl_jax import sweep

@@ -13,21 +13,35 @@ import os
 import signal
 import sys
 from pathlib import Path
+from typing import Any
 
+from corerl_jax import config as config_lib
 from corerl_jax.config import ConfigError
 from corerl_jax.runtime.hostdevices import configure_host_devices
 
 
-def prepare_process(argv: list[str]) -> None:
+def prepare_process(argv: list[str], config: Any = None) -> None:
     """Host devices and XLA's C++ log level, set before jax is imported (else a no-op).
 
-    Loading cached programs logs harmless lines, hundreds on a warm start; errors still
-    reach Python. Set TF_CPP_MIN_LOG_LEVEL=0 to see the log.
+    The count is ``--host-devices``, else the config's ``sweep.host_devices`` (``config``,
+    else the first argument that names a config file), else one per core. Loading cached
+    programs logs harmless lines, hundreds on a warm start; errors still reach Python. Set
+    TF_CPP_MIN_LOG_LEVEL=0 to see the log.
     """
     if "jax" in sys.modules:
         return
-    configure_host_devices(argv)
+    if config is None:
+        config = next((a for a in argv if not a.startswith("-") and _is_config(a)), None)
+    declared = None if config is None else config_lib.declared_host_devices(config)
+    configure_host_devices(argv, declared)
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
+
+def _is_config(arg: str) -> bool:
+    try:
+        return config_lib.find_file(arg).suffix in (".yaml", ".yml")
+    except ConfigError:
+        return False
 
 
 def _parse_rules(text: str) -> tuple[str, ...]:
@@ -143,7 +157,6 @@ def _version() -> str:
 def config_info(args: argparse.Namespace) -> int | None:
     """``--list-configs`` / ``--show-config``: print and return the exit status (None: run
     the sweep). Neither imports jax."""
-    from corerl_jax import config as config_lib
 
     if args.list_configs:
         print(config_lib.packaged_listing(), end="")
@@ -188,7 +201,6 @@ OVERRIDES = {
 
 def apply_overrides(cfg, args: argparse.Namespace):
     """``cfg`` with the ``sweep:`` fields given on the command line replaced, re-validated."""
-    from corerl_jax import config as config_lib
 
     s = cfg.sweep
     changes = {}
@@ -292,7 +304,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("the config (a path or a packaged config's name) is required")
     import jax
 
-    from corerl_jax import config as config_lib
     from corerl_jax import sweep
     from corerl_jax.outputs import stats
     from corerl_jax.runtime import checkpoint

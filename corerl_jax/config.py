@@ -428,6 +428,23 @@ def find_file(config: str | os.PathLike) -> Path:
                       f" {len(known)} packaged configs: corerl-sweep --list-configs){hint}")
 
 
+def declared_host_devices(config: Any) -> int | None:
+    """``sweep.host_devices`` as the config declares it (a path, a packaged name, a mapping
+    or a Config), read without importing jax, so it can be applied before jax starts.
+    None where it declares none or the config cannot be read (validation reports that)."""
+    if isinstance(config, Config):
+        n = config.sweep.host_devices
+    else:
+        if isinstance(config, str | os.PathLike):
+            try:
+                config = yaml.safe_load(find_file(config).read_text())
+            except (ConfigError, OSError, yaml.YAMLError):
+                return None
+        sweep = config.get("sweep") if isinstance(config, dict) else None
+        n = sweep.get("host_devices") if isinstance(sweep, dict) else None
+    return n if isinstance(n, int) and not isinstance(n, bool) and n > 0 else None
+
+
 def purpose(text: str) -> str:
     """The one-line purpose of a config: the first sentence of its opening comment.
 

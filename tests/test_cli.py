@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 import corerl_jax
 
@@ -235,3 +236,27 @@ def test_a_stop_voted_by_another_process_exits_with_its_signal_and_the_hint(
     assert ("Resume with:" in err) == saved
     if saved:
         assert cli.resume_command(argv) in err
+
+
+@pytest.mark.parametrize("argv, expected", [([], "1"), (["--host-devices", "3"], "3")])
+def test_a_configs_own_host_devices_is_applied_unless_the_flag_says_otherwise(
+        tmp_path, argv, expected):
+    # the YAML's sweep.host_devices was once validated and then never applied
+    cfg = yaml.safe_load((ROOT / TINY).read_text())
+    cfg["sweep"]["host_devices"] = 1
+    path = tmp_path / "one_device.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    code = ("import sys; from corerl_jax.cli import prepare_process;"
+            " prepare_process(sys.argv[1:]); import jax; print(len(jax.devices()))")
+    res = subprocess.run([sys.executable, "-c", code, str(path), "--out", str(tmp_path), *argv],
+                         cwd=ROOT, env=_clean_env(), capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert res.stdout.split()[-1] == expected
+
+
+def test_the_api_applies_a_configs_own_host_devices(tmp_path):
+    code = ("import sys; from corerl_jax import api; api._host_devices(None,"
+            " {'sweep': {'host_devices': 3}}); import jax; print(len(jax.devices()))")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=_clean_env(),
+                         capture_output=True, text=True, timeout=120, check=True)
+    assert res.stdout.split()[-1] == "3"

@@ -35,9 +35,10 @@ def cores() -> int:
     return os.cpu_count() or 1
 
 
-def configure_host_devices(argv: list[str]) -> bool:
-    """Set XLA_FLAGS for ``--host-devices N`` (default: one per core) on the CPU platform;
-    True if set. Not once jax is imported (too late), nor over a count XLA_FLAGS names."""
+def configure_host_devices(argv: list[str], declared: int | None = None) -> bool:
+    """Set XLA_FLAGS for ``--host-devices N``, else the config's ``declared`` count, else
+    one per core, on the CPU platform; True if set. Not once jax is imported (too late),
+    nor over a count XLA_FLAGS names."""
     if "jax" in sys.modules:
         return False
     flags = os.environ.get("XLA_FLAGS", "")
@@ -45,6 +46,6 @@ def configure_host_devices(argv: list[str]) -> bool:
         return False
     n = requested_host_devices(argv)
     if n is None or n <= 0:
-        n = cores()
+        n = declared if declared else cores()
     os.environ["XLA_FLAGS"] = f"{flags} {FLAG}={n}".strip()
     return True
