@@ -93,9 +93,16 @@ HEADLINE = (  # (key, section, what, what differs between the two sides)
      " one per core", "one process per core"),
     ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run per"
      " core", "one process per core; SB3's critic takes the action at layer 1"),
-    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, as many seeds vmapped on the"
-     " same devices",
-     "rejax keeps TD3's 2 critics and target noise; buffer 1e4 (ours 1e5)"),
+    ("speedup_vs_rejax_td3", "same", "TD3 grid vs rejax TD3, as many seeds vmapped on the"
+     " same devices", "the same TD3 (2 critics, target smoothing, policy delay 2); buffer 1e4"
+     " (ours 1e5)"),
+    ("speedup_vs_rejax_sac", "same", "SAC grid vs rejax SAC, as many seeds vmapped on the"
+     " same devices", "the same SAC (2 critics, learned temperature); buffer 1e4 (ours 1e5)"),
+    ("speedup_vs_sbx_td3", "same", "TD3 grid vs SBX TD3 (JAX), one run per core",
+     "one process per core; SBX's critic takes the action at layer 1"),
+    ("speedup_ddpg_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, as many seeds vmapped on"
+     " the same devices", "not the same algorithm: ours 1 critic, no target smoothing; rejax 2"
+     " critics, policy delay 1; buffer 1e4 (ours 1e5)"),
     ("fraction_of_limit", "sweep", "DDPG grid vs its ceiling, the bare vmapped update",
      "full buffers on both sides"),
     ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time per"
@@ -289,7 +296,7 @@ def perf_table(bench: dict, when: bool = False) -> str:
     rows = bench_rows(bench)
     table = md_table(["comparison (ours / theirs)", "median", "min – max", "rounds",
                       "what differs", "key"], rows, ["---", "---:", "---:", "---:", "---", "---"])
-    paired = isinstance(bench.get("speedup_vs_rejax_td3_rounds"), list)
+    paired = isinstance(bench.get("speedup_vs_sequential_rounds"), list)
     how = ("each ratio the median of its rounds, with their range: in every round, after a"
            " warm-up round, ours and the peer are timed back to back, each the best of two to"
            " five calls, the order flipped every other round; a peer that runs one run per"

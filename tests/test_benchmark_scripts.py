@@ -62,8 +62,9 @@ def _says_skipped(peer: str, *files: str) -> Callable[[Path, str], None]:
 def _check_run(out: Path, stdout: str) -> None:
     bench = json.loads((out / "bench.json").read_text())
     for key in ("speedup_vs_sequential", "speedup_vs_python_loop", "speedup_vs_sb3",
-                "speedup_vs_rejax_td3", "speedup_vs_rejax_ppo", "env_speedup_vs_gymnax_b1024",
-                "env_speedup_vs_numpy", "flop_utilization"):
+                "speedup_vs_rejax_td3", "speedup_vs_rejax_sac", "speedup_vs_sbx_td3",
+                "speedup_ddpg_vs_rejax_td3", "speedup_vs_rejax_ppo",
+                "env_speedup_vs_gymnax_b1024", "env_speedup_vs_numpy", "flop_utilization"):
         assert key in bench
     assert bench["speedup_vs_python_loop"] > 0 and bench["flop_utilization"] > 0
     # gymnax is a peer of the [bench] extra: without it its ratio is absent, with the reason
@@ -92,8 +93,11 @@ def _check_run(out: Path, stdout: str) -> None:
     assert compile_cfg["reference_runs"][0] > 0 and compile_cfg["cold_over_reference"] > 0
     # the grid against its own ceiling, both measured in the run
     assert bench["bare_update_limit_steps_per_s"] > 0 and bench["fraction_of_limit"] > 0
-    for name in ("env_throughput", "sweep_throughput", "flops", "memory", "compile_times",
-                 "step_profile"):
+    # the TD3 and SAC grids timed in the rounds even with no peer (smoke mode)
+    same = bench["sections"]["same"]["ours"]
+    assert same["td3_grid"]["steps_per_second"] > 0 and same["sac_grid"]["steps_per_second"] > 0
+    for name in ("env_throughput", "sweep_throughput", "same_algorithm", "flops", "memory",
+                 "compile_times", "step_profile"):
         assert (out / f"{name}.json").exists() and (out / f"{name}.md").exists()
 
 
@@ -174,11 +178,20 @@ SMOKES: dict[str, Smoke] = {
                                               check=_check_peer_worker),
     "benchmarks/speed/peers.py::sb3": Smoke(("sb3", "20"), stdin="go\n", check=_check_peer_worker,
                                       peers=("stable_baselines3", "torch", "gymnasium")),
+    # the prior's gain comes from the parent (its interpreter may lack corerl_jax's packages)
+    "benchmarks/speed/peers.py::sbx": Smoke(("sbx", "20", "1,2,30,4,10"), stdin="go\n",
+                                      check=_check_peer_worker,
+                                      peers=("sbx", "stable_baselines3", "torch", "gymnasium")),
     "benchmarks/speed/repeatability.py": Smoke(
         ("{benches}/a", "{benches}/b", "--out", "{out}/repeatability.md"),
         ("repeatability.md",),
         check=_check_contains("repeatability.md", "Every ratio within the tolerance")),
     "benchmarks/speed/run.py": Smoke(_smoke(), ("bench.json", "bench.md"), check=_check_run),
+    "benchmarks/speed/same_algorithm.py": Smoke(
+        _smoke(), ("same_algorithm.json", "same_algorithm.md"),
+        # --smoke runs no peer: their rows stay, with the reason, and ours is timed alone
+        check=_check_contains("same_algorithm.md", "rejax TD3", "SBX TD3", "rejax SAC",
+                              "not run in smoke mode")),
     "benchmarks/speed/startup.py": Smoke(("--rounds", "1", "--out", "{out}"), ("startup.json",)),
     "benchmarks/speed/startup.py::live": Smoke(("--live", TINY, "--chunks", "2", "--out", "{out}"),
                                          ("live_outputs.json",)),

@@ -195,6 +195,81 @@ def test_a_worker_group_runs_one_pinned_process_per_core_all_at_once():
     assert rate > 0.75 * len(cores) / 0.5, rate  # one after the other: 1 / 0.5
 
 
+def test_a_peer_runs_the_interpreter_it_is_named_and_is_skipped_where_it_lacks_a_package(
+        tmp_path, monkeypatch):
+    # SBX lives in a venv of its own: --peer-python names its interpreter, which the
+    # workers then run, and a package missing THERE skips the peer with how to get it
+    from benchmarks.speed import peers
+
+    ran = tmp_path / "ran"
+    python = tmp_path / "python"
+    python.write_text(f'#!/bin/sh\necho x >> "{ran}"\nexec "{sys.executable}" "$@"\n')
+    python.chmod(0o755)
+    w = benchlib.Worker(["-c", _WORKER, "0"], python=str(python))
+    try:
+        assert w() >= -1 and ran.read_text().count("x") == 1
+    finally:
+        w.close()
+    assert benchlib.has_module(str(python), "json")
+    assert not benchlib.has_module(str(python), "no_such_module_here")
+    assert not benchlib.has_module(str(tmp_path / "no_python"), "json")
+    with pytest.raises(benchlib.Skipped, match=rf"no-such is not installed for {python}.*"
+                       r"--peer-python or \$CORERL_JAX_PEER_PYTHON"):
+        peers._group(["numpy", "10"], 10, (("no_such_module_here", "no-such"),), str(python),
+                     peers.SBX_HINT)
+    monkeypatch.delenv(benchlib.PEER_PYTHON, raising=False)
+    assert benchlib.peer_python() == sys.executable
+    import argparse
+
+    p = argparse.ArgumentParser()
+    benchlib.add_mode_flags(p)
+    benchlib.use_flags(p.parse_args(["--quick", "--peer-python", str(python)]))
+    assert benchlib.peer_python() == str(python)
+
+
+def test_the_same_algorithm_peers_run_our_td3_and_sac_configs():
+    # speedup_vs_rejax_td3 / _sac compare the same algorithm: rejax's side must keep the
+    # networks, batch, update ratio and TD3's delay and noises of the configs our grid runs
+    pytest.importorskip("rejax")
+    from benchmarks.speed import peers, same_algorithm, sweep_throughput
+
+    td3 = sweep_throughput.load_config(same_algorithm.CONFIGS["td3"])
+    sac = sweep_throughput.load_config(same_algorithm.CONFIGS["sac"])
+    assert (td3.algo, sac.algo) == ("td3", "sac")
+    half = 10.0  # the cartpole's action half-range: rejax's noises are in action units
+    r = peers.rejax_td3_algo(200, td3.td3.policy_delay)
+    assert r.policy_delay == td3.td3.policy_delay == 2 and r.batch_size == td3.td3.batch_size
+    assert r.actor.hidden_layer_sizes == r.critic.hidden_layer_sizes == td3.td3.hidden
+    assert r.exploration_noise == pytest.approx(td3.td3.exploration_noise * half)
+    assert r.target_noise == pytest.approx(td3.td3.policy_noise * half)
+    assert r.target_noise_clip == pytest.approx(td3.td3.noise_clip * half)
+    assert 1 - r.polyak == pytest.approx(td3.td3.tau) and r.gamma == td3.td3.gamma
+    s = peers.rejax_sac_algo(200)
+    assert s.batch_size == sac.sac.batch_size and s.num_critics == 2 and s.num_epochs == 1
+    assert s.actor.hidden_layer_sizes == s.critic.hidden_layer_sizes == sac.sac.hidden
+    assert s.target_entropy == sac.sac.target_entropy_per_dim and sac.sac.learn_alpha
+    assert 1 - s.polyak == pytest.approx(sac.sac.tau) and s.gamma == sac.sac.gamma
+    for algo in (r, s):  # one env, one update per env step, as ours
+        assert algo.num_envs == 1 and algo.total_timesteps == algo.eval_freq == 200
+    # the DDPG row stays, against TD3 at delay 1 (as close to DDPG as rejax goes)
+    assert peers.rejax_td3_algo(200, 1).policy_delay == 1
+    assert sweep_throughput.RATIOS["speedup_ddpg_vs_rejax_td3"] == ("ddpg", "grid",
+                                                                    "rejax_td3")
+    assert same_algorithm.RATIOS["speedup_vs_rejax_td3"] == ("td3_grid", "rejax_td3")
+
+
+def test_ours_is_timed_alone_where_none_of_its_peers_is_set_up():
+    # a missing peer (not installed, or smoke mode) must not leave our grid untimed
+    from benchmarks.speed import sweep_throughput
+
+    sides = {"ours": lambda: 2.0, "peer": None, "other": lambda: 1.0, "mine": lambda: 3.0}
+    infos = {k: {} for k in sides}
+    rates, ratios = sweep_throughput.measure_rounds(
+        sides, [("ours", "peer"), ("mine", "other"), ("mine", "peer")], infos, "smoke")
+    assert set(ratios) == {"mine/other"} and set(rates) == {"ours", "mine", "other"}
+    assert infos["ours"]["steps_per_second"] == 2.0 and "steps_per_second" not in infos["peer"]
+
+
 def test_repeatability_judges_ratios_not_rates(tmp_path):
     from benchmarks.speed import repeatability
 

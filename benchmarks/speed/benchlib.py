@@ -13,6 +13,7 @@ from __future__ import annotations
 import datetime
 import importlib
 import importlib.metadata as md
+import importlib.util
 import json
 import os
 import platform
@@ -36,13 +37,15 @@ class Skipped(Exception):  # noqa: N818  (reads as `except Skipped`)
     """A peer benchmark cannot run here (its package is missing or fails); says why."""
 
 
-def need(module: str, package: str | None = None):
-    """Import ``module`` or raise :class:`Skipped` naming the ``bench`` extra."""
+BENCH_EXTRA = "install the bench extra: pip install -e '.[bench]'"
+
+
+def need(module: str, package: str | None = None, hint: str = BENCH_EXTRA):
+    """Import ``module`` or raise :class:`Skipped` saying how to install it (``hint``)."""
     try:
         return importlib.import_module(module)
     except ImportError as e:
-        raise Skipped(f"{package or module} is not installed ({e}); install the bench extra:"
-                      " pip install -e '.[bench]'") from None
+        raise Skipped(f"{package or module} is not installed ({e}); {hint}") from None
 
 
 def cpu_model() -> str:
@@ -114,8 +117,11 @@ HEADLINE_KEYS = (  # (key, section, what: ours / theirs), in bench.json and benc
      " one per core"),
     ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run per"
      " core"),
-    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3 (policy delay 1), the same runs"
-     " vmapped"),
+    ("speedup_vs_rejax_td3", "same", "TD3 grid vs rejax TD3, the same runs vmapped"),
+    ("speedup_vs_rejax_sac", "same", "SAC grid vs rejax SAC, the same runs vmapped"),
+    ("speedup_vs_sbx_td3", "same", "TD3 grid vs SBX TD3 (JAX), one run per core"),
+    ("speedup_ddpg_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3 (policy delay 1; not the"
+     " same algorithm), the same runs vmapped"),
     ("fraction_of_limit", "sweep", "DDPG grid env steps/s over its bare vmapped update, both"
      " sampling from full buffers"),
     ("bare_update_limit_steps_per_s", "sweep", "the bare vmapped DDPG update, agent-updates/s"),
@@ -204,15 +210,15 @@ class Worker:
     """A peer in a process of its own (torch next to XLA's threads would skew both), a side
     for :func:`alternate_pairs`: each call asks it to time one measurement and returns the rate.
 
-    ``args`` start ``python`` on a script that sets the peer up (its warm-up included),
-    prints ``@@ready``, then answers every ``go`` line on stdin with ``@@<rate>`` and exits
-    on ``quit``; between requests it waits on stdin and takes no CPU. With ``cpu`` the
-    process (every thread it starts) runs on that core only.
+    ``args`` start ``python`` (default: this interpreter) on a script that sets the peer
+    up (its warm-up included), prints ``@@ready``, then answers every ``go`` line on stdin
+    with ``@@<rate>`` and exits on ``quit``; between requests it waits on stdin and takes
+    no CPU. With ``cpu`` the process (every thread it starts) runs on that core only.
     """
 
-    def __init__(self, args: list[str], cpu: int | None = None):
+    def __init__(self, args: list[str], cpu: int | None = None, python: str | None = None):
         self.err = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 (closed in close())
-        self.proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, text=True,
+        self.proc = subprocess.Popen([python or sys.executable, *args], cwd=ROOT, text=True,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=self.err)
         if cpu is not None:
@@ -245,6 +251,39 @@ class Worker:
         self.err.close()
 
 
+PEER_PYTHON = "CORERL_JAX_PEER_PYTHON"  # the interpreter of a peer that needs its own venv
+
+
+def peer_python() -> str:
+    """The interpreter that runs a one-run peer with packages of its own (SBX: torch and
+    stable-baselines3 beside jax): ``$CORERL_JAX_PEER_PYTHON`` (``--peer-python``), else
+    this one."""
+    return os.environ.get(PEER_PYTHON) or sys.executable
+
+
+def has_module(python: str, module: str) -> bool:
+    """Whether ``python`` can import ``module`` (found, not imported: no side effects)."""
+    if python == sys.executable:
+        return importlib.util.find_spec(module) is not None
+    code = f"import importlib.util, sys; sys.exit(importlib.util.find_spec({module!r}) is None)"
+    try:
+        return subprocess.run([python, "-c", code], capture_output=True, timeout=120,
+                              check=False).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+def versions_in(python: str, packages: tuple[str, ...]) -> dict:
+    """``{package: version or None}`` as ``python`` has them installed."""
+    code = ("import importlib.metadata as m, json, sys\n"
+            "def v(p):\n    try: return m.version(p)\n"
+            "    except m.PackageNotFoundError: return None\n"
+            "print(json.dumps({p: v(p) for p in sys.argv[1:]}))")
+    r = subprocess.run([python, "-c", code, *packages], capture_output=True, text=True,
+                       timeout=120, check=False)
+    return json.loads(r.stdout) if r.returncode == 0 else dict.fromkeys(packages)
+
+
 def cores() -> list[int]:
     """The cores this process may run on."""
     return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [None]
@@ -261,12 +300,12 @@ class WorkerGroup:
     against our all-core grid moved by 21-34 % between three runs of the same code).
     """
 
-    def __init__(self, args: list[str], work: float):
+    def __init__(self, args: list[str], work: float, python: str | None = None):
         self.work = work
         self.workers: list[Worker] = []
         try:
             for cpu in cores():
-                self.workers.append(Worker(args, cpu))
+                self.workers.append(Worker(args, cpu, python))
         except BaseException:
             self.close()
             raise
@@ -377,6 +416,16 @@ def add_mode_flags(p) -> None:
     g.add_argument("--smoke", dest="mode", action="store_const", const="smoke",
                    help="tiny sizes, seconds: checks that everything runs (CI)")
     p.set_defaults(mode="full")
+    p.add_argument("--peer-python", metavar="PATH",
+                   help="the interpreter of the peers that need packages of their own (SBX:"
+                   f" sbx-rl, torch, stable-baselines3); default ${PEER_PYTHON}, else this one")
+
+
+def use_flags(args) -> None:
+    """What :func:`add_mode_flags` set beside the mode: ``--peer-python`` into the
+    environment, where :func:`peer_python` (and every process started after) reads it."""
+    if getattr(args, "peer_python", None):
+        os.environ[PEER_PYTHON] = args.peer_python
 
 
 def main_for(name: str, title: str, run: Callable[[str], dict], argv=None) -> int:
@@ -387,6 +436,7 @@ def main_for(name: str, title: str, run: Callable[[str], dict], argv=None) -> in
     add_mode_flags(p)
     p.add_argument("--out", type=Path, default=RESULTS)
     args = p.parse_args(argv)
+    use_flags(args)
     result = {"machine": machine_info(), "mode": args.mode, **run(args.mode)}
     write(args.out, name, result, title)
     print(result["table"])

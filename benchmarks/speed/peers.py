@@ -40,16 +40,14 @@ from benchmarks import common
 from benchmarks.speed import benchlib
 
 LAM = 4.0  # a fixed mixing weight (the throughput does not depend on it)
+SBX_HINT = (f"pip install sbx-rl (with torch and stable-baselines3), or name an interpreter"
+            f" that has it with --peer-python or ${benchlib.PEER_PYTHON}")
 
 
-def sb3_ddpg(steps: int):
-    """SB3 DDPG set up and warmed up: a callable timing ``steps`` more env steps (steps/s)."""
+def gym_cartpole(K: np.ndarray, u_max: float):
+    """Our cartpole (NumPy port) as a gymnasium env, the prior ``clip(K s, ±u_max)`` mixed
+    in at :data:`LAM` by a wrapper (the agent sees u_rl); for SB3 and SBX."""
     gym = benchlib.need("gymnasium")
-    sb3 = benchlib.need("stable_baselines3", "stable-baselines3")
-    torch = benchlib.need("torch")
-    from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
-
-    K, u_max = benchlib.prior_gain()
 
     class CartPole(gym.Env):
         """Our cartpole (NumPy port), 100-step episodes ended by truncation."""
@@ -85,23 +83,60 @@ def sb3_ddpg(steps: int):
             self.obs = obs
             return obs, r, term, trunc, info
 
-    # One torch thread: measured on the 2-core machine, 2 threads (torch's default) ran
-    # these tiny networks 20x slower (2.6 vs 57 steps/s) with other work running.
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
-    noise = OrnsteinUhlenbeckActionNoise(np.zeros(1), 0.3 * np.ones(1), theta=0.15, dt=1e-2)
-    model = sb3.DDPG("MlpPolicy", MixWithPrior(CartPole()), learning_rate=1e-3,
-                     buffer_size=100_000, learning_starts=64, batch_size=64, tau=1e-3,
-                     gamma=0.99, train_freq=1, gradient_steps=1, action_noise=noise,
-                     policy_kwargs={"net_arch": [64, 64]}, device="cpu", seed=0, verbose=0)
-    model.learn(200)  # warm-up: set-up, buffer fill, first updates
+    return MixWithPrior(CartPole())
 
+
+def _learn_side(model, steps: int):
+    """A side timing ``steps`` more env steps of an SB3-style ``model`` (steps/s)."""
     def measure() -> float:
         t0 = time.perf_counter()
         model.learn(steps, reset_num_timesteps=False)
         return steps / (time.perf_counter() - t0)
 
     return measure
+
+
+def sb3_ddpg(steps: int):
+    """SB3 DDPG set up and warmed up: a callable timing ``steps`` more env steps (steps/s)."""
+    sb3 = benchlib.need("stable_baselines3", "stable-baselines3")
+    torch = benchlib.need("torch")
+    from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
+
+    # One torch thread: measured on the 2-core machine, 2 threads (torch's default) ran
+    # these tiny networks 20x slower (2.6 vs 57 steps/s) with other work running.
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    noise = OrnsteinUhlenbeckActionNoise(np.zeros(1), 0.3 * np.ones(1), theta=0.15, dt=1e-2)
+    model = sb3.DDPG("MlpPolicy", gym_cartpole(*benchlib.prior_gain()), learning_rate=1e-3,
+                     buffer_size=100_000, learning_starts=64, batch_size=64, tau=1e-3,
+                     gamma=0.99, train_freq=1, gradient_steps=1, action_noise=noise,
+                     policy_kwargs={"net_arch": [64, 64]}, device="cpu", seed=0, verbose=0)
+    model.learn(200)  # warm-up: set-up, buffer fill, first updates
+    return _learn_side(model, steps)
+
+
+def sbx_td3(steps: int, gain: str):
+    """SBX TD3 (JAX) set up and warmed up: a callable timing ``steps`` more env steps.
+
+    ``configs/cartpole_td3_cpu.yaml``'s TD3: 64-64 ReLU, batch 64, buffer 1e5, lr 1e-4
+    (actor) / 1e-3 (critics), tau 1e-3, Gaussian exploration 0.1 and target smoothing 0.2
+    clipped at 0.5 (SB3's actions are scaled to [-1, 1], so these are fractions of the
+    half-range, as ours), actor and targets every 2nd update, one update per env step.
+    ``gain`` is the prior's ``K0,K1,K2,K3,u_max`` (from the parent: this process may run
+    an interpreter without corerl_jax's packages).
+    """
+    sbx = benchlib.need("sbx", "sbx-rl", SBX_HINT)
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    *k, u_max = (float(v) for v in gain.split(","))
+    model = sbx.TD3("MlpPolicy", gym_cartpole(np.array([k]), u_max), learning_rate=1e-4,
+                    qf_learning_rate=1e-3, buffer_size=100_000, learning_starts=64,
+                    batch_size=64, tau=1e-3, gamma=0.99, train_freq=1, gradient_steps=1,
+                    policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5,
+                    action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)),
+                    policy_kwargs={"net_arch": [64, 64]}, device="cpu", seed=0, verbose=0)
+    model.learn(200)  # warm-up: set-up, jit compiles, buffer fill, first updates
+    return _learn_side(model, steps)
 
 
 def gymnax_cartpole():
@@ -149,24 +184,63 @@ def _no_eval(algo, ts, rng):
     return jnp.zeros(())
 
 
-def rejax_td3(n_seeds: int, steps: int):
-    """``(side, info)``: rejax TD3 as close to DDPG's update as it goes (the actor and the
-    targets every step; two critics, which its loss needs), batch 64, 64-64 ReLU,
-    ``steps`` env steps per seed per call."""
-    rejax = benchlib.need("rejax")
+def _rejax_offpolicy(steps: int) -> dict:
+    """What rejax's TD3 and SAC share here: our cartpole, one env, ``steps`` env steps per
+    call, no evaluation, batch 64, buffer 1e4 (ours 1e5: its batch sampling without
+    replacement costs O(buffer), so the smaller buffer favours it), gamma 0.99, tau 1e-3."""
     env = gymnax_cartpole()
-    algo = rejax.TD3.create(env=env, env_params=env.default_params, total_timesteps=steps,
-                            eval_freq=steps, skip_initial_evaluation=True, num_envs=1,
-                            policy_delay=1,
-                            buffer_size=10_000, fill_buffer=64, batch_size=64, learning_rate=1e-3,
-                            gamma=0.99, polyak=0.999, actor_kwargs={"activation": "relu"},
+    return {"env": env, "env_params": env.default_params, "total_timesteps": steps,
+            "eval_freq": steps, "skip_initial_evaluation": True, "num_envs": 1,
+            "buffer_size": 10_000, "fill_buffer": 64, "batch_size": 64, "learning_rate": 1e-3,
+            "gamma": 0.99, "polyak": 0.999}
+
+
+def rejax_td3_algo(steps: int, policy_delay: int):
+    """rejax's TD3 of :func:`rejax_td3` (``steps`` env steps per ``train`` call, no eval)."""
+    rejax = benchlib.need("rejax")
+    noise = {} if policy_delay == 1 else {"exploration_noise": 1.0, "target_noise": 2.0,
+                                          "target_noise_clip": 5.0}
+    algo = rejax.TD3.create(**_rejax_offpolicy(steps), policy_delay=policy_delay, **noise,
+                            actor_kwargs={"activation": "relu"},
                             critic_kwargs={"activation": "relu"})
-    algo = algo.replace(eval_callback=_no_eval)
-    side, info = _rejax_side(algo, n_seeds, steps)
-    return side, {**info, "note": "TD3 with policy delay 1 (the actor every step, as DDPG);"
-                  " its 2 critics and target-policy noise kept (its loss unpacks two);"
-                  " buffer 1e4 (ours 1e5): its batch sampling without replacement costs"
-                  " O(buffer)"}
+    return algo.replace(eval_callback=_no_eval)
+
+
+def rejax_sac_algo(steps: int):
+    """rejax's SAC of :func:`rejax_sac` (``steps`` env steps per ``train`` call, no eval)."""
+    rejax = benchlib.need("rejax")
+    algo = rejax.SAC.create(**_rejax_offpolicy(steps), agent_kwargs={"activation": "relu"},
+                            hidden_layer_sizes=(64, 64))
+    return algo.replace(eval_callback=_no_eval)
+
+
+def rejax_td3(n_seeds: int, steps: int, policy_delay: int = 1):
+    """``(side, info)``: rejax TD3, batch 64, 64-64 ReLU, ``steps`` env steps per seed per
+    call. ``policy_delay=1`` is as close to DDPG's update as it goes (the actor and the
+    targets every step; two critics, which its loss needs); ``policy_delay=2`` is
+    ``configs/cartpole_td3_cpu.yaml``'s TD3 (its noises in action units: 0.1, 0.2 and 0.5
+    of the 10 N half-range)."""
+    side, info = _rejax_side(rejax_td3_algo(steps, policy_delay), n_seeds, steps)
+    if policy_delay == 1:
+        note = ("TD3 with policy delay 1 (the actor every step, as DDPG); its 2 critics and"
+                " target-policy noise kept (its loss unpacks two); buffer 1e4 (ours 1e5): its"
+                " batch sampling without replacement costs O(buffer)")
+    else:
+        note = ("the same TD3 (2 critics, target smoothing, actor and targets every"
+                f" {policy_delay} updates); buffer 1e4 (ours 1e5, which costs ours more);"
+                " its critic takes the action at its input layer (ours at the second)")
+    return side, {**info, "policy_delay": policy_delay, "note": note}
+
+
+def rejax_sac(n_seeds: int, steps: int):
+    """``(side, info)``: rejax SAC as ``configs/cartpole_sac_cpu.yaml``'s: 64-64 ReLU, twin
+    critics, the temperature learned towards an entropy of -1, actor, critics and
+    temperature one step each per env step, ``steps`` env steps per seed per call."""
+    side, info = _rejax_side(rejax_sac_algo(steps), n_seeds, steps)
+    return side, {**info, "note": "the same SAC (2 critics, learned temperature, one update"
+                  " per env step); buffer 1e4 (ours 1e5, which costs ours more); its critic"
+                  " takes the action at its input layer (ours at the second); its log std"
+                  " clipped to [-10, 2]"}
 
 
 def rejax_ppo(n_seeds: int, updates: int):
@@ -263,15 +337,18 @@ def python_loop_ddpg(hidden, steps: int):
     return benchlib.rate(call, steps)
 
 
-def _group(args: list[str], work: float, modules: tuple = ()) -> benchlib.WorkerGroup:
-    """A :class:`benchlib.WorkerGroup` of ``peers.py ARGS`` workers, one per core; raises
-    :class:`benchlib.Skipped` first when one of ``modules`` (module, package) is missing."""
-    import importlib.util
-
+def _group(args: list[str], work: float, modules: tuple = (), python: str | None = None,
+           hint: str | None = None) -> benchlib.WorkerGroup:
+    """A :class:`benchlib.WorkerGroup` of ``peers.py ARGS`` workers, one per core, run by
+    ``python`` (default: this interpreter); raises :class:`benchlib.Skipped` first when one
+    of ``modules`` (module, package) is missing there, saying ``hint``."""
+    python = python or sys.executable
     for module, package in modules:
-        if importlib.util.find_spec(module) is None:
-            benchlib.need(module, package)  # raises Skipped with the reason
-    return benchlib.WorkerGroup([__file__, *map(str, args)], work)
+        if not benchlib.has_module(python, module):
+            where = "" if python == sys.executable else f" for {python}"
+            raise benchlib.Skipped(f"{package or module} is not installed{where}; "
+                                   + (hint or benchlib.BENCH_EXTRA))
+    return benchlib.WorkerGroup([__file__, *map(str, args)], work, python=python)
 
 
 def sb3_group(steps: int):
@@ -282,6 +359,24 @@ def sb3_group(steps: int):
     return side, {"steps": steps, "copies": len(side.workers), "torch_threads": 1,
                   "note": f"one run per core ({len(side.workers)} at once), torch CPU, 1"
                           " thread, a process each"}
+
+
+def sbx_group(steps: int):
+    """``(side, info)``: SBX TD3 (:func:`sbx_td3`), one process per core, each timing
+    ``steps`` more env steps of its own run per call, run by :func:`benchlib.peer_python`
+    (SBX needs torch and stable-baselines3, which may live in a venv of their own)."""
+    python = benchlib.peer_python()
+    K, u_max = benchlib.prior_gain()
+    gain = ",".join(repr(float(v)) for v in [*K.reshape(-1), u_max])
+    t0 = time.perf_counter()
+    side = _group(["sbx", steps, gain], steps, (("sbx", "sbx-rl"), ("torch", None),
+                                               ("gymnasium", None)), python, SBX_HINT)
+    return side, {"steps": steps, "copies": len(side.workers), "python": python,
+                  "setup_seconds": time.perf_counter() - t0,
+                  "versions": benchlib.versions_in(python, ("sbx-rl", "jax", "torch")),
+                  "note": f"one run per core ({len(side.workers)} at once), a process each;"
+                          " jitted update dispatched from Python every env step; its critic"
+                          " takes the action at its input layer (ours at the second)"}
 
 
 def python_loop_group(hidden, steps: int):
@@ -317,6 +412,7 @@ def numpy_group(steps: int):
 
 WORKERS = {  # peers.py NAME ARGS...: the worker side of the groups above
     "sb3": lambda steps: sb3_ddpg(int(steps)),
+    "sbx": lambda steps, gain: sbx_td3(int(steps), gain),
     "python_loop": lambda hidden, steps: python_loop_ddpg(
         tuple(int(h) for h in hidden.split(",")), int(steps)),
     "numpy": lambda steps: numpy_loop(int(steps))[0],
@@ -324,8 +420,6 @@ WORKERS = {  # peers.py NAME ARGS...: the worker side of the groups above
 
 
 if __name__ == "__main__":
-    import sys
-
     if len(sys.argv) < 2 or sys.argv[1] not in WORKERS:
         raise SystemExit(f"usage: peers.py {{{'|'.join(WORKERS)}}} ARGS... (started by a"
                          " WorkerGroup)")

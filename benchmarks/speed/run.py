@@ -1,10 +1,11 @@
 """All benchmarks in one process: ``DIR/bench.json`` and ``DIR/bench.md``.
 
-    python benchmarks/speed/run.py [--quick | --smoke] [--out benchmarks/results]
+    python benchmarks/speed/run.py [--quick | --smoke] [--peer-python PATH] [--out DIR]
 
-Runs (1) env throughput, (2) sweep throughput vs peers, (3) FLOP utilisation, (4) memory,
-(5) compile seconds per config, cold and warm, (6) where a DDPG step's time goes (see each
-module's docstring), writes each
+Runs (1) env throughput, (2) sweep throughput vs peers, (2e) TD3 and SAC against the same
+algorithms in rejax and SBX, (3) FLOP utilisation, (4) memory, (5) compile seconds per
+config, cold and warm, (6) where a DDPG step's time goes (see each module's docstring),
+writes each
 section's ``<name>.json`` / ``<name>.md`` and
 the summary ``bench.json`` and ``bench.md`` (tables). ``bench.json`` holds ``command``
 and ``machine`` (strings), ``machine_info``, the load averages at the start and the end,
@@ -40,12 +41,14 @@ from benchmarks.speed import (  # noqa: E402
     env_throughput,
     flops,
     memory,
+    same_algorithm,
     step_profile,
     sweep_throughput,
 )
 
 TITLES = {"env": ("env_throughput", "Environment throughput"),
           "sweep": ("sweep_throughput", "Sweep throughput"),
+          "same": ("same_algorithm", "TD3 and SAC against rejax and SBX, the same algorithm"),
           "flops": ("flops", "How close to the matmul peak"),
           "memory": ("memory", "Memory per run"),
           "compile": ("compile_times", "Compile seconds per CPU config, cold and warm"),
@@ -101,6 +104,7 @@ def main(argv=None) -> int:
     benchlib.add_mode_flags(p)
     p.add_argument("--out", type=Path, default=common.RESULTS)
     args = p.parse_args(argv)
+    benchlib.use_flags(args)
     machine = benchlib.machine_info()
     flag = "" if args.mode == "full" else f" --{args.mode}"
     bench: dict = {"command": f"python benchmarks/speed/run.py{flag}",
@@ -110,6 +114,7 @@ def main(argv=None) -> int:
     t_all = time.perf_counter()
     steps = [("env", lambda: env_throughput.run(args.mode)),
              ("sweep", lambda: sweep_throughput.run(args.mode)),
+             ("same", lambda: same_algorithm.run(args.mode)),
              ("flops", lambda: flops.run(args.mode, bench["sections"].get("sweep"))),
              ("memory", lambda: memory.run(args.mode)),
              ("compile", lambda: compile_times.run(args.mode)),

@@ -21,9 +21,10 @@ core at once. Against, in the same process unless said:
 (c) Stable-Baselines3 DDPG (PyTorch CPU, one thread) on our cartpole as a gymnasium env,
     the prior mixed in a wrapper, one process per core; (d) rejax TD3 and PPO on our
     cartpole as a gymnax env, vmapped over the same 36 runs and split over the same
-    devices, the same env steps per call as one chunk of ours.
-
-The ``speedup_vs_*`` keys are ours (36-run grid) over theirs, from the rounds.
+    devices, the same env steps per call as one chunk of ours (TD3 at policy delay 1
+    against our DDPG: ``speedup_ddpg_vs_rejax_td3``; TD3 and SAC against our own TD3
+    and SAC: ``same_algorithm.py``). The ``speedup_*`` keys are ours (36-run grid)
+    over theirs, from the rounds.
 ``bare_update_limit_steps_per_s`` is the ceiling of the DDPG grid (:func:`bare_side`,
 the vmapped update alone, from a full buffer) and ``fraction_of_limit`` the full-buffer
 grid's env steps/s over it, the two timed back to back. The DDPG rounds also pair the
@@ -64,7 +65,8 @@ def reference_grid(mode: str) -> int:
 
 
 def load_config(algo: str, **ddpg_changes):
-    """The CPU config of ``algo`` (``"smoke"``: the tiny DDPG test config), evaluation off.
+    """The CPU config of ``algo`` (``"smoke"``: the tiny DDPG test config; or a path),
+    evaluation off.
 
     The peers are timed without evaluation (rejax's eval callback is a no-op), so ours is
     too (``sweep.eval_every: 0``): with 10 envs per PPO update and ``eval_every: 10``,
@@ -74,7 +76,7 @@ def load_config(algo: str, **ddpg_changes):
     """
     from corerl_jax import config as config_lib
 
-    cfg = config_lib.load(common.ROOT / CONFIGS[algo])
+    cfg = config_lib.load(common.ROOT / CONFIGS.get(algo, algo))  # a key, or a config's path
     cfg = dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, eval_every=0))
     if ddpg_changes:
         cfg = dataclasses.replace(cfg, ddpg=dataclasses.replace(cfg.ddpg, **ddpg_changes))
@@ -316,9 +318,11 @@ BEST_OF_PAIR = {"grid/sequential_ddpg": 4, "grid/sequential_ppo": 4}
 def measure_rounds(sides: dict, pairs: list[tuple[str, str]], infos: dict, mode: str):
     """Time the ``pairs`` (ours, theirs) whose sides are set up back to back in rounds
     (:func:`benchlib.alternate_pairs`); ``infos[name]`` gains each side's median rate,
-    ``[min, max]`` and per-round rates. Returns ``(rates, ratios)``."""
+    ``[min, max]`` and per-round rates; ours is timed alone where none of its peers is
+    set up. Returns ``(rates, ratios)``."""
     live = [(a, b) for a, b in pairs if sides.get(a) is not None and sides.get(b) is not None]
-    print(f"  {ROUNDS[mode]} rounds of {', '.join(f'{a}/{b}' for a, b in live)}", flush=True)
+    live += [(a,) for a in dict.fromkeys(p[0] for p in pairs) if all(a not in q for q in live)]
+    print(f"  {ROUNDS[mode]} rounds of {', '.join('/'.join(p) for p in live)}", flush=True)
     rates, ratios = benchlib.alternate_pairs(sides, live, ROUNDS[mode], best_of=BEST_OF,
                                              best_of_pair=BEST_OF_PAIR)
     for name, values in rates.items():
@@ -391,7 +395,7 @@ def _ppo_rounds(cfg, ref: int, mode: str, res: dict) -> dict:
 RATIOS = {"speedup_vs_sequential": ("ddpg", "grid", "sequential_ddpg"),
           "speedup_vs_python_loop": ("ddpg", "grid", "python_loop_ddpg"),
           "speedup_vs_sb3": ("ddpg", "grid", "sb3_ddpg"),
-          "speedup_vs_rejax_td3": ("ddpg", "grid", "rejax_td3"),
+          "speedup_ddpg_vs_rejax_td3": ("ddpg", "grid", "rejax_td3"),
           "fraction_of_limit": ("ddpg", "grid_full", "bare_update"),
           "speedup_vs_rejax_ppo": ("ppo", "grid", "rejax_ppo"),
           "speedup_vs_sequential_ppo": ("ppo", "grid", "sequential_ppo")}
@@ -445,8 +449,9 @@ PEER_ROWS = {  # peer -> (label, learner, ratio key)
     "python_loop_ddpg": ("(b) per-step Python loop (original's style)", "ddpg",
                          "speedup_vs_python_loop"),
     "sb3_ddpg": ("(c) Stable-Baselines3 DDPG, torch CPU, one run", "ddpg", "speedup_vs_sb3"),
-    "rejax_td3": ("(d) rejax TD3 as DDPG, vmapped over the same runs and devices", "ddpg",
-                  "speedup_vs_rejax_td3"),
+    "rejax_td3": ("(d) rejax TD3 as close to DDPG as it goes (a different algorithm),"
+                  " vmapped over the same runs and devices", "ddpg",
+                  "speedup_ddpg_vs_rejax_td3"),
     "rejax_ppo": ("(d) rejax PPO, vmapped over the same runs and devices", "ppo",
                   "speedup_vs_rejax_ppo")}
 
