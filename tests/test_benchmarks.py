@@ -270,6 +270,37 @@ def test_ours_is_timed_alone_where_none_of_its_peers_is_set_up():
     assert infos["ours"]["steps_per_second"] == 2.0 and "steps_per_second" not in infos["peer"]
 
 
+def test_run_only_measures_the_named_sections_and_keeps_the_others(tmp_path):
+    # one section measured again into a whole run's bench.json: the others stay as they
+    # were measured, the re-run says its command and load, and a kept sweep section's
+    # renamed ratio (DDPG against rejax TD3) is taken again from its stored rounds
+    from benchmarks.speed import run
+
+    old = {"command": "python benchmarks/speed/run.py --smoke", "machine": "m", "mode": "smoke",
+           "load_average_start": [1.0], "load_average_end": [1.5], "seconds": {"total": 9.0},
+           "sections": {"sweep": {"speedup_vs_rejax_td3": 2.0, "table": "sweep table",
+                                  "rounds_ratios": {"ddpg": {"grid/rejax_td3": [3.0, 1.0, 2.5]}}},
+                        "memory": {"table": "old memory"}}}
+    (tmp_path / "bench.json").write_text(json.dumps(old))
+    assert run.main(["--smoke", "--only", "memory", "--out", str(tmp_path)]) == 0
+    bench = json.loads((tmp_path / "bench.json").read_text())
+    assert bench["sections"]["sweep"]["table"] == "sweep table"
+    assert bench["sections"]["memory"]["table"] != "old memory"
+    assert bench["speedup_ddpg_vs_rejax_td3"] == 2.5
+    assert bench["speedup_ddpg_vs_rejax_td3_rounds"] == [3.0, 1.0, 2.5]
+    assert bench["load_average_end"] == [1.5] and bench["seconds"]["total"] == 9.0
+    again = bench["section_runs"]["memory"]
+    assert again["command"] == "python benchmarks/speed/run.py --smoke --only memory"
+    assert len(again["load_average_start"]) == len(again["load_average_end"]) == 3
+    assert "Section `memory` re-measured by" in (tmp_path / "bench.md").read_text()
+    with pytest.raises(SystemExit, match="measured in mode 'smoke'"):
+        run.main(["--quick", "--only", "memory", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match=r"no section \['nope'\]"):
+        run.main(["--smoke", "--only", "nope", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match=r"no .*bench\.json"):
+        run.main(["--smoke", "--only", "memory", "--out", str(tmp_path / "empty")])
+
+
 def test_repeatability_judges_ratios_not_rates(tmp_path):
     from benchmarks.speed import repeatability
 

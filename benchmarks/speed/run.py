@@ -73,8 +73,9 @@ def write_summary(bench: dict, out: Path, elapsed: float) -> str:
     """``out/bench.json`` and ``out/bench.md`` from the sections measured so far (written
     after every section, so that a run cut short keeps what it measured: ``complete``
     says whether every section ran); returns the markdown."""
-    bench["seconds"]["total"] = elapsed
-    bench["load_average_end"] = list(os.getloadavg())
+    if not bench.get("section_runs"):  # (else the whole run's, and each re-run's own)
+        bench["seconds"]["total"] = elapsed
+        bench["load_average_end"] = list(os.getloadavg())
     bench["complete"] = all(name in bench["sections"] for name in TITLES)
     for key, section, _ in benchlib.HEADLINE_KEYS:  # K, K_rounds and K_spread of each
         for k in (key, f"{key}_rounds", f"{key}_spread"):
@@ -92,6 +93,10 @@ def write_summary(bench: dict, out: Path, elapsed: float) -> str:
              "Each ratio: ours and the peer alternated in rounds after a warm-up round, the"
              " median of the per-round ratios and their min – max (see each section).",
              summary_table(bench)]
+    for name, r in bench.get("section_runs", {}).items():
+        parts.insert(2, f"Section `{name}` re-measured by `{r['command']}`: {r['machine']};"
+                     f" load average (1 min) {r['load_average_start'][0]:.1f} at its start,"
+                     f" {r['load_average_end'][0]:.1f} at its end.")
     for name, (_, title) in TITLES.items():
         parts += [f"## {title}", bench["sections"].get(name, {}).get("table", "not run")]
     text = "\n\n".join(parts) + "\n"
@@ -99,18 +104,49 @@ def write_summary(bench: dict, out: Path, elapsed: float) -> str:
     return text
 
 
+def keep_others(old_path: Path, bench: dict, only: list[str]) -> dict:
+    """``--only``: the whole run in ``old_path`` with ``only``'s sections to be measured
+    again; each re-measured section's command, machine and load go to ``section_runs``.
+    A kept sweep section's ratio keys are taken again from its stored rounds (a key
+    renamed since it ran keeps its row)."""
+    if not old_path.is_file():
+        raise SystemExit(f"--only: no {old_path} to keep the other sections from; run the"
+                         " whole suite first")
+    old = json.loads(old_path.read_text())
+    if old.get("mode") != bench["mode"]:
+        raise SystemExit(f"--only: {old_path} was measured in mode {old.get('mode')!r}, this"
+                         f" run is {bench['mode']!r}; use the same mode")
+    for name in only:
+        old["sections"].pop(name, None)
+        old["seconds"].pop(name, None)
+        old.setdefault("section_runs", {})[name] = {
+            "command": bench["command"] + f" --only {','.join(only)}",
+            "machine": bench["machine"], "load_average_start": bench["load_average_start"]}
+    if "sweep" in old["sections"]:
+        sweep_throughput.put_ratios(old["sections"]["sweep"])
+    return old
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     benchlib.add_mode_flags(p)
     p.add_argument("--out", type=Path, default=common.RESULTS)
+    p.add_argument("--only", metavar="NAME[,NAME]", help="measure only these sections"
+                   f" ({', '.join(TITLES)}) and keep the others from OUT/bench.json")
     args = p.parse_args(argv)
     benchlib.use_flags(args)
+    only = args.only.split(",") if args.only else list(TITLES)
+    if set(only) - set(TITLES):
+        raise SystemExit(f"--only: no section {sorted(set(only) - set(TITLES))}; the sections"
+                         f" are {', '.join(TITLES)}")
     machine = benchlib.machine_info()
     flag = "" if args.mode == "full" else f" --{args.mode}"
     bench: dict = {"command": f"python benchmarks/speed/run.py{flag}",
                    "machine": benchlib.machine_line(machine), "machine_info": machine,
                    "mode": args.mode, "load_average_start": list(os.getloadavg()),
                    "seconds": {}, "sections": {}}
+    if args.only:
+        bench = keep_others(args.out / "bench.json", bench, only)
     t_all = time.perf_counter()
     steps = [("env", lambda: env_throughput.run(args.mode)),
              ("sweep", lambda: sweep_throughput.run(args.mode)),
@@ -119,11 +155,13 @@ def main(argv=None) -> int:
              ("memory", lambda: memory.run(args.mode)),
              ("compile", lambda: compile_times.run(args.mode)),
              ("profile", lambda: step_profile.run(args.mode))]
-    for name, fn in steps:
+    for name, fn in (step for step in steps if step[0] in only):
         t0 = time.perf_counter()
         print(f"== {name}", flush=True)
         bench["sections"][name] = fn()
         bench["seconds"][name] = time.perf_counter() - t0
+        if name in bench.get("section_runs", {}):
+            bench["section_runs"][name]["load_average_end"] = list(os.getloadavg())
         file, title = TITLES[name]
         benchlib.write(args.out, file, {"machine": machine, "mode": args.mode,
                                         **bench["sections"][name]}, title)

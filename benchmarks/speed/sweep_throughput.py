@@ -21,10 +21,8 @@ core at once. Against, in the same process unless said:
 (c) Stable-Baselines3 DDPG (PyTorch CPU, one thread) on our cartpole as a gymnasium env,
     the prior mixed in a wrapper, one process per core; (d) rejax TD3 and PPO on our
     cartpole as a gymnax env, vmapped over the same 36 runs and split over the same
-    devices, the same env steps per call as one chunk of ours (TD3 at policy delay 1
-    against our DDPG: ``speedup_ddpg_vs_rejax_td3``; TD3 and SAC against our own TD3
-    and SAC: ``same_algorithm.py``). The ``speedup_*`` keys are ours (36-run grid)
-    over theirs, from the rounds.
+    devices, the same env steps per call as one chunk of ours (rejax TD3 against our DDPG;
+    TD3 and SAC against ours: ``same_algorithm.py``). Ratios: ours (36 runs) over theirs.
 ``bare_update_limit_steps_per_s`` is the ceiling of the DDPG grid (:func:`bare_side`,
 the vmapped update alone, from a full buffer) and ``fraction_of_limit`` the full-buffer
 grid's env steps/s over it, the two timed back to back. The DDPG rounds also pair the
@@ -65,8 +63,7 @@ def reference_grid(mode: str) -> int:
 
 
 def load_config(algo: str, **ddpg_changes):
-    """The CPU config of ``algo`` (``"smoke"``: the tiny DDPG test config; or a path),
-    evaluation off.
+    """The CPU config of ``algo`` (``"smoke"``: tiny DDPG; or a path), evaluation off.
 
     The peers are timed without evaluation (rejax's eval callback is a no-op), so ours is
     too (``sweep.eval_every: 0``): with 10 envs per PPO update and ``eval_every: 10``,
@@ -401,6 +398,12 @@ RATIOS = {"speedup_vs_sequential": ("ddpg", "grid", "sequential_ddpg"),
           "speedup_vs_sequential_ppo": ("ppo", "grid", "sequential_ppo")}
 
 
+def put_ratios(res: dict) -> None:
+    """Each :data:`RATIOS` key (median, rounds, spread) from ``res``'s per-round ratios."""
+    for key, (algo, a, b) in RATIOS.items():
+        benchlib.put_rounds(res, key, res["rounds_ratios"].get(algo, {}).get(f"{a}/{b}"))
+
+
 def run(mode: str) -> dict:
     ref = reference_grid(mode)
     algos = {"ddpg": "smoke"} if mode == "smoke" else {"ddpg": "ddpg", "ppo": "ppo"}
@@ -427,8 +430,7 @@ def run(mode: str) -> dict:
             res["peers"][k] = {"skipped": "not run in smoke mode"}
     res["rounds_rates"] = {algo: rates for algo, (rates, _) in rounds.items()}
     res["rounds_ratios"] = {algo: ratios for algo, (_, ratios) in rounds.items()}
-    for key, (algo, a, b) in RATIOS.items():
-        benchlib.put_rounds(res, key, res["rounds_ratios"].get(algo, {}).get(f"{a}/{b}"))
+    put_ratios(res)
     benchlib.put_rounds(res, "bare_update_limit_steps_per_s",
                         res["rounds_rates"]["ddpg"]["bare_update"])
     res["grid_full_buffer_steps_per_s"] = res["reference"]["ddpg"]["grid_full"][
