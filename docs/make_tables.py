@@ -6,7 +6,8 @@
 The results table reads each study's per-variant table in ``benchmarks/reports/*.md``
 (``STUDIES`` names the report, the section and the columns); the performance table reads
 ``benchmarks/results/bench.json``: for each key of ``HEADLINE`` its median ``K``, its
-range ``K_spread`` ([min, max]) and the top-level ``command``, falling back to the older
+range ``K_spread`` ([min, max]) and the top-level ``command`` (and ``section_runs``: the
+sections measured again by ``run.py --only``), falling back to the older
 file's ``sections.<section>.K`` and ``mode`` where those are missing, and leaving out a
 key that is absent. Each table sits between ``<!-- NAME -->`` and ``<!-- /NAME -->``;
 everything outside the markers is left alone. Only the standard library is used.
@@ -302,8 +303,21 @@ def perf_table(bench: dict, when: bool = False) -> str:
            " five calls, the order flipped every other round; a peer that runs one run per"
            " process runs one per core at once" if paired
            else "ratios measured side by side in one run")
+    again = "".join(section_run_text(name, r, when)
+                    for name, r in bench.get("section_runs", {}).items())
     return (f"Measured by `{bench_command(bench)}` on a {bench_machine(bench, when)}"
-            f" (`benchmarks/results/bench.json`; {how}).\n\n" + table)
+            f" (`benchmarks/results/bench.json`; {how}).{again}\n\n" + table)
+
+
+def section_run_text(name: str, run: dict, when: bool) -> str:
+    """' The rows of keys ... were measured again by `...` (with ``when``: its date, load).'"""
+    keys = ", ".join(f"`{k}`" for k, section, *_ in HEADLINE if section == name)
+    load = ""
+    if when and run.get("load_average_start") and run.get("load_average_end"):
+        load = (f", {str(run.get('machine', '')).split(';')[0]}, 1-minute load"
+                f" {run['load_average_start'][0]:.1f} at its start and"
+                f" {run['load_average_end'][0]:.1f} at its end")
+    return f" The rows of {keys} were measured again by `{run['command']}`{load}."
 
 
 # ------------------------------------------------------------------------------ writing

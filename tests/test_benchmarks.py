@@ -288,6 +288,7 @@ def test_run_only_measures_the_named_sections_and_keeps_the_others(tmp_path):
     assert bench["sections"]["memory"]["table"] != "old memory"
     assert bench["speedup_ddpg_vs_rejax_td3"] == 2.5
     assert bench["speedup_ddpg_vs_rejax_td3_rounds"] == [3.0, 1.0, 2.5]
+    assert "speedup_vs_rejax_td3" not in bench["sections"]["sweep"]  # now the TD3 section's
     assert bench["load_average_end"] == [1.5] and bench["seconds"]["total"] == 9.0
     again = bench["section_runs"]["memory"]
     assert again["command"] == "python benchmarks/speed/run.py --smoke --only memory"

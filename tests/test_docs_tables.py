@@ -68,6 +68,22 @@ def test_bench_new_schema_spread_and_command():
     assert "2-core Test CPU" in text
 
 
+def test_a_section_measured_again_says_so_with_its_command_and_load():
+    bench = {"command": "python benchmarks/speed/run.py --quick", "speedup_vs_rejax_td3": 2.5,
+             "machine": {"cores": 2, "cpu": "Test CPU"},
+             "section_runs": {"same": {"command": "python benchmarks/speed/run.py --quick"
+                                                  " --only same",
+                                       "machine": "2027-01-02 10:00 UTC; Test CPU",
+                                       "load_average_start": [9.5, 1, 1],
+                                       "load_average_end": [12.25, 1, 1]}}}
+    text = make_tables.perf_table(bench, when=True)
+    assert ("The rows of `speedup_vs_rejax_td3`, `speedup_vs_rejax_sac`, `speedup_vs_sbx_td3`"
+            " were measured again by `python benchmarks/speed/run.py --quick --only same`,"
+            " 2027-01-02 10:00 UTC, 1-minute load 9.5 at its start and 12.2 at its end.") in text
+    assert "measured again by `python benchmarks/speed/run.py --quick --only same`." in (
+        make_tables.perf_table(bench))  # the README's: no date, no load
+
+
 def test_bench_old_schema_falls_back_and_missing_keys_are_left_out():
     bench = {"mode": "quick", "sections": {"env": {"env_speedup_vs_numpy": 54.4}}}
     rows = make_tables.bench_rows(bench)

@@ -124,6 +124,10 @@ def keep_others(old_path: Path, bench: dict, only: list[str]) -> dict:
             "machine": bench["machine"], "load_average_start": bench["load_average_start"]}
     if "sweep" in old["sections"]:
         sweep_throughput.put_ratios(old["sections"]["sweep"])
+    for key, section, _ in benchlib.HEADLINE_KEYS:  # a key that moved to another section
+        for name, res in old["sections"].items():
+            for k in (key, f"{key}_rounds", f"{key}_spread") if name != section else ():
+                res.pop(k, None)
     return old
 
 
