@@ -305,8 +305,10 @@ def perf_table(bench: dict, when: bool = False) -> str:
            else "ratios measured side by side in one run")
     again = "".join(section_run_text(name, r, when)
                     for name, r in bench.get("section_runs", {}).items())
+    more = "" if when else (" All numbers, and how far runs agree:"
+                            " [docs/performance.md](docs/performance.md).")
     return (f"Measured by `{bench_command(bench)}` on a {bench_machine(bench, when)}"
-            f" (`benchmarks/results/bench.json`; {how}).{again}\n\n" + table)
+            f" (`benchmarks/results/bench.json`; {how}).{again}{more}\n\n" + table)
 
 
 def section_run_text(name: str, run: dict, when: bool) -> str:
