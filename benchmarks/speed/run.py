@@ -86,7 +86,7 @@ def write_summary(bench: dict, out: Path, elapsed: float) -> str:
     load_end = " / ".join(f"{x:.1f}" for x in bench["load_average_end"])
     parts = [f"# Benchmarks (`{bench['command']}`)",
              f"Machine: {bench['machine']}. Load average (1 / 5 / 15 min) {load} at the start,"
-             f" {load_end} at the end. Total {elapsed / 60:.1f} min"
+             f" {load_end} at the end. Total {bench['seconds']['total'] / 60:.1f} min"
              + ("." if bench["complete"] else "; INCOMPLETE: the sections below that say"
                 " 'not run' did not finish."),
              "## Summary",
