@@ -6,7 +6,8 @@
 The results table reads each study's per-variant table in ``benchmarks/reports/*.md``
 (``STUDIES`` names the report, the section and the columns); the performance table reads
 ``benchmarks/results/bench.json``: for each key of ``HEADLINE`` its median ``K``, its
-range ``K_spread`` ([min, max]) and the top-level ``command``, falling back to the older
+range ``K_spread`` ([min, max]) and the top-level ``command`` (and ``section_runs``: the
+sections measured again by ``run.py --only``), falling back to the older
 file's ``sections.<section>.K`` and ``mode`` where those are missing, and leaving out a
 key that is absent. Each table sits between ``<!-- NAME -->`` and ``<!-- /NAME -->``;
 everything outside the markers is left alone. Only the standard library is used.
@@ -93,9 +94,16 @@ HEADLINE = (  # (key, section, what, what differs between the two sides)
      " one per core", "one process per core"),
     ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run per"
      " core", "one process per core; SB3's critic takes the action at layer 1"),
-    ("speedup_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, as many seeds vmapped on the"
-     " same devices",
-     "rejax keeps TD3's 2 critics and target noise; buffer 1e4 (ours 1e5)"),
+    ("speedup_vs_rejax_td3", "same", "TD3 grid vs rejax TD3, as many seeds vmapped on the"
+     " same devices", "the same TD3 (2 critics, target smoothing, policy delay 2); buffer 1e4"
+     " (ours 1e5)"),
+    ("speedup_vs_rejax_sac", "same", "SAC grid vs rejax SAC, as many seeds vmapped on the"
+     " same devices", "the same SAC (2 critics, learned temperature); buffer 1e4 (ours 1e5)"),
+    ("speedup_vs_sbx_td3", "same", "TD3 grid vs SBX TD3 (JAX), one run per core",
+     "one process per core; SBX's critic takes the action at layer 1"),
+    ("speedup_ddpg_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, as many seeds vmapped on"
+     " the same devices", "not the same algorithm: ours 1 critic, no target smoothing; rejax 2"
+     " critics, policy delay 1; buffer 1e4 (ours 1e5)"),
     ("fraction_of_limit", "sweep", "DDPG grid vs its ceiling, the bare vmapped update",
      "full buffers on both sides"),
     ("speedup_vs_sequential_ppo", "sweep", "PPO grid vs the same learner one run at a time per"
@@ -289,14 +297,29 @@ def perf_table(bench: dict, when: bool = False) -> str:
     rows = bench_rows(bench)
     table = md_table(["comparison (ours / theirs)", "median", "min – max", "rounds",
                       "what differs", "key"], rows, ["---", "---:", "---:", "---:", "---", "---"])
-    paired = isinstance(bench.get("speedup_vs_rejax_td3_rounds"), list)
+    paired = isinstance(bench.get("speedup_vs_sequential_rounds"), list)
     how = ("each ratio the median of its rounds, with their range: in every round, after a"
            " warm-up round, ours and the peer are timed back to back, each the best of two to"
            " five calls, the order flipped every other round; a peer that runs one run per"
            " process runs one per core at once" if paired
            else "ratios measured side by side in one run")
+    again = "".join(section_run_text(name, r, when)
+                    for name, r in bench.get("section_runs", {}).items())
+    more = "" if when else (" All numbers, and how far runs agree:"
+                            " [docs/performance.md](docs/performance.md).")
     return (f"Measured by `{bench_command(bench)}` on a {bench_machine(bench, when)}"
-            f" (`benchmarks/results/bench.json`; {how}).\n\n" + table)
+            f" (`benchmarks/results/bench.json`; {how}).{again}{more}\n\n" + table)
+
+
+def section_run_text(name: str, run: dict, when: bool) -> str:
+    """' The rows of keys ... were measured again by `...`, its load' (with ``when``: its
+    date too); the load always, as it can be far from the whole run's."""
+    keys = ", ".join(f"`{k}`" for k, section, *_ in HEADLINE if section == name)
+    load = f", {str(run.get('machine', '')).split(';')[0]}" if when else ""
+    if run.get("load_average_start") and run.get("load_average_end"):
+        load += (f", 1-minute load {run['load_average_start'][0]:.1f} at its start and"
+                 f" {run['load_average_end'][0]:.1f} at its end")
+    return f" The rows of {keys} were measured again by `{run['command']}`{load}."
 
 
 # ------------------------------------------------------------------------------ writing
