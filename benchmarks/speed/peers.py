@@ -27,6 +27,7 @@ Each raises :class:`benchlib.Skipped` when its package is missing.
 
 from __future__ import annotations
 
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -371,7 +372,10 @@ def sbx_group(steps: int):
     t0 = time.perf_counter()
     side = _group(["sbx", steps, gain], steps, (("sbx", "sbx-rl"), ("torch", None),
                                                ("gymnasium", None)), python, SBX_HINT)
-    return side, {"steps": steps, "copies": len(side.workers), "python": python,
+    version = subprocess.run([python, "-c", "import platform; print(platform.python_version())"],
+                             capture_output=True, text=True, check=True).stdout.strip()
+    return side, {"steps": steps, "copies": len(side.workers), "python": version,
+                  "own_interpreter": python != sys.executable,
                   "setup_seconds": time.perf_counter() - t0,
                   "versions": benchlib.versions_in(python, ("sbx-rl", "jax", "torch")),
                   "note": f"one run per core ({len(side.workers)} at once), a process each;"
