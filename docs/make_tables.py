@@ -312,10 +312,13 @@ def perf_table(bench: dict, when: bool = False) -> str:
 
 
 def section_run_text(name: str, run: dict, when: bool) -> str:
-    """' The rows of keys ... were measured again by `...`, its load' (with ``when``: its
-    date too); the load always, as it can be far from the whole run's."""
+    """' The rows of keys ... were measured again by `...`' (with ``when``: its date and
+    load, which can be far from the whole run's; the README points to them)."""
     keys = ", ".join(f"`{k}`" for k, section, *_ in HEADLINE if section == name)
-    load = f", {str(run.get('machine', '')).split(';')[0]}" if when else ""
+    if not when:
+        return (f" The rows of {keys} were measured again by `{run['command']}` (its machine"
+                " and load: docs/performance.md).")
+    load = f", {str(run.get('machine', '')).split(';')[0]}"
     if run.get("load_average_start") and run.get("load_average_end"):
         load += (f", 1-minute load {run['load_average_start'][0]:.1f} at its start and"
                  f" {run['load_average_end'][0]:.1f} at its end")

@@ -80,9 +80,10 @@ def test_a_section_measured_again_says_so_with_its_command_and_load():
     assert ("The rows of `speedup_vs_rejax_td3`, `speedup_vs_rejax_sac`, `speedup_vs_sbx_td3`"
             " were measured again by `python benchmarks/speed/run.py --quick --only same`,"
             " 2027-01-02 10:00 UTC, 1-minute load 9.5 at its start and 12.2 at its end.") in text
-    assert ("measured again by `python benchmarks/speed/run.py --quick --only same`, 1-minute"
-            " load 9.5 at its start and 12.2 at its end.") in (
-        make_tables.perf_table(bench))  # the README's: no date
+    readme = make_tables.perf_table(bench)  # the README's: no date, no load
+    assert ("measured again by `python benchmarks/speed/run.py --quick --only same` (its"
+            " machine and load: docs/performance.md).") in readme
+    assert "load 9.5" not in readme and "2027" not in readme
 
 
 def test_bench_old_schema_falls_back_and_missing_keys_are_left_out():
