@@ -40,6 +40,7 @@ class Results:
     """A sweep's output folder, finished or running; each attribute reads the files anew."""
 
     out_dir: Path
+    _export: Any = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
     def results(self):
@@ -78,6 +79,25 @@ class Results:
     def progress(self) -> dict | None:
         """progress.json: chunks and episodes done, env steps/s, ETA."""
         return self._json("progress.json")
+
+    def policy(self, variant: str, seed: int, point: int | None = None):
+        """Run ``(variant, seed)``'s final deterministic CORE-RL policy, a jitted
+        ``obs -> action`` (:class:`corerl_jax.policies.Policy`); ``point``: the axis
+        point's index in a sweep with axes. ValueError names the variants and seeds there
+        are; FileNotFoundError an output without exported policies."""
+        from corerl_jax.policies import Export
+
+        if self._export is None or self._export.out_dir != self.out_dir:
+            object.__setattr__(self, "_export", Export(self.out_dir))
+        return self._export.policy(variant, seed, point)
+
+    @property
+    def policies(self) -> list[dict] | None:
+        """The exported runs (variant, seed, axis point, λ, diverged), None without any."""
+        from corerl_jax.policies import POLICIES_META
+
+        data = self._json(POLICIES_META)
+        return None if data is None else data["runs"]
 
     def plot(self, smooth: int | None = None) -> list[Path]:
         """Draw the figures into ``out_dir`` (also while the sweep runs); their paths."""

@@ -119,6 +119,16 @@ from envs_jax.racecar_params import (  # noqa: F401  (the env's constants, re-ex
     make_params,
 )
 
+# The observation entry by entry: (SCR sensor, values, divisor), as :func:`observe` builds
+# it; corerl_jax.torcs maps a real server's sensors by the same table.
+OBSERVATION_LAYOUT = (
+    ("speedX", 1, 300.0), ("angle", 1, math.pi), ("trackPos", 1, 1.0), ("speedY", 1, 300.0),
+    ("speedZ", 1, 300.0), ("rpm", 1, 1e4), ("wheelSpinVel", 4, 100.0),
+    ("track", N_RANGE, RANGE_M),
+    ("trackPos of the previous steps", WINDOW, 1.0),
+    ("rpm of the previous steps", WINDOW, 1e4),
+)
+
 
 # --- powertrain ------------------------------------------------------------------------
 def gear_index(p: Params, vx: jax.Array) -> jax.Array:

@@ -22,6 +22,7 @@ from corerl_jax.config import ConfigError
 # short leaves no folder that reads as the old study finished. The names are those the
 # sweep's writers use (tests/test_cli.py checks that they match).
 STUDY_FILES = ("meta.json", "summary.csv", "results.csv", "config.json", "probes.npz",
+               "policies.msgpack", "policies.json",
                "progress.json", "trackers.json", "mlflow.db", "tensorboard", "wandb",
                "checkpoints", "shards")
 STUDY_PATTERNS = ("mlflow.db-*",  # SQLite's journal beside mlflow.db

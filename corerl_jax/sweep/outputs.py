@@ -1,4 +1,5 @@
-"""A sweep's files: results.csv, summary.csv, config.json, meta.json, probes.npz, figures."""
+"""A sweep's files: results.csv, summary.csv, config.json, meta.json, probes.npz, the
+exported policies (policies.msgpack, policies.json), figures."""
 
 from __future__ import annotations
 
@@ -85,7 +86,8 @@ def meta(out: SweepOutput, argv: list[str] | None = None) -> dict:
 
 def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None,
                   figures: bool = True) -> list[Path]:
-    """Write results.csv, summary.csv, config.json, meta.json, probes.npz and the figures.
+    """Write results.csv, summary.csv, config.json, meta.json, probes.npz, the policies
+    (:mod:`corerl_jax.sweep.export`) and the figures.
 
     Diverged runs are left out of the summary and figures; with every run diverged, the
     figures are skipped. Returns the paths written.
@@ -105,6 +107,11 @@ def write_outputs(out: SweepOutput, out_dir: Path, argv: list[str] | None = None
         **{k: np.array([p[k] for p in out.points for _ in out.variants])
            for k in out.points[0]}), binary=True)
     paths = [out_dir / "results.csv", out_dir / "config.json", out_dir / "meta.json", probes]
+    if out.policies is not None:  # each run's final policy, to act without the sweep
+        from corerl_jax.sweep import export
+
+        paths += export.write(out_dir, out.policies, out.cfg, out.variants, out.points,
+                              out.metrics, out.env)
     from corerl_jax.outputs import stats
 
     records = summary_records(out)

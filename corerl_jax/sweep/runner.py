@@ -69,6 +69,9 @@ class SweepOutput:
     # the env's data report (per file: windows kept and dropped, why), None without data
     data_report: dict | None = None
     live: object = None  # the live outputs (corerl_jax.sweep.live), finished by write_outputs
+    # the final policies on the host (corerl_jax.sweep.export.Exported), None if not held
+    policies: object = None
+    env: object = None  # the sweep's env (its sizes and bounds go with the policies)
 
 
 def _progress_postfix(metrics: dict, variants: list, seeds: int,
@@ -263,8 +266,8 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     t1 = time.perf_counter()
     saver = saving.Saver(sw, out_dir, start, rows)
     try:
-        run_chunks(sw, compiled, state, gathered, start, saver=saver, progress=progress,
-                   stop_requested=stop_requested, watch=live)
+        state = run_chunks(sw, compiled, state, gathered, start, saver=saver,
+                           progress=progress, stop_requested=stop_requested, watch=live)
     except BaseException as e:
         if live is not None:  # trackers flushed and closed; results.csv holds the rows so far
             close_live(live, e)
@@ -272,12 +275,15 @@ def run(cfg: Config, *, progress: bool = True, log=print, out_dir: Path | None =
     run_seconds = time.perf_counter() - t1
     if n_processes > 1 and not gather_processes(sw, gathered, out_dir):
         return None
+    from corerl_jax.sweep import export as export_lib
+
+    policies = export_lib.from_sweep(sw, state)
     n_ep = cfg.sweep.episodes
     env_steps = plan.n_runs * (n_ep - min(start * sw.chunk, n_ep)) * sw.env.episode_steps
     return SweepOutput(cfg, plan.variants, stack_metrics(sw, gathered, log), compile_seconds,
                        run_seconds, env_steps, plan.n_devices, np.asarray(sw.agent.probe_states),
                        plan.points, "loaded" if compiled.loaded else "traced",
-                       sw.setup_seconds, data_report(sw.env), live)
+                       sw.setup_seconds, data_report(sw.env), live, policies, sw.env)
 
 
 def start_live(sw: Prepared, out_dir: Path | None, gathered: dict, start: int, *,
@@ -304,8 +310,9 @@ def data_report(env) -> dict | None:
 
 
 def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
-               saver: saving.Saver, progress: bool, stop_requested, watch=None) -> None:
-    """Run chunks ``start..`` into ``gathered``, checkpointing when ``saver`` says so.
+               saver: saving.Saver, progress: bool, stop_requested, watch=None):
+    """Run chunks ``start..`` into ``gathered``, checkpointing when ``saver`` says so;
+    returns the final state.
 
     ``stop_requested()`` is read after chunk ``c`` and before ``c + 1`` is queued, so a stop
     ends the sweep after the running chunk (checkpointed) with :class:`SweepInterruptedError`;
@@ -363,6 +370,7 @@ def run_chunks(sw: Prepared, compiled, state, gathered: dict, start: int, *,
     finally:
         bar.close()
         saver.close()
+    return state
 
 
 def start_checkpoints(sw: Prepared, out_dir: Path | None, *, resume: bool, overwrite: bool,

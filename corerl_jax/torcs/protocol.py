@@ -28,6 +28,7 @@ CONTROL_PERIOD_S = 0.021
 # below this speed it is at rest, not moving backwards (the no-progress rule).
 REST_KMH = 0.1
 NEUTRAL_ACTION = (0.0, 0.0, 0.0)  # steer, accel, brake during the start hold
+OBSERVATION_LAYOUT = racecar.OBSERVATION_LAYOUT  # the SCR sensors' scalings
 _GROUP = re.compile(r"\(([^()\s]+)((?:\s+[^()\s]+)*)\s*\)")
 
 
@@ -93,14 +94,9 @@ def _vector(sensors: Mapping, name: str, n: int) -> np.ndarray:
 
 def original_observation(sensors: Mapping) -> np.ndarray:
     """The original's 29 scaled values (``[29]`` float32) from parsed SCR sensors."""
-    s = {k: float(_vector(sensors, k, 1)[0])
-         for k in ("speedX", "angle", "trackPos", "speedY", "speedZ", "rpm")}
-    head = [s["speedX"] / 300.0, s["angle"] / math.pi, s["trackPos"], s["speedY"] / 300.0,
-            s["speedZ"] / 300.0, s["rpm"] / 1e4]
-    return np.concatenate([
-        head, _vector(sensors, "wheelSpinVel", 4) / 100.0,
-        _vector(sensors, "track", racecar.N_RANGE) / racecar.RANGE_M,
-    ]).astype(np.float32)
+    parts = [_vector(sensors, name, n) / scale
+             for name, n, scale in OBSERVATION_LAYOUT[:8]]  # the window is the env's
+    return np.concatenate(parts).astype(np.float32)
 
 
 class Window:

@@ -1,0 +1,161 @@
+"""Reload an exported run as a jitted deterministic CORE-RL policy (:class:`Policy`).
+
+The structures (learner state, hyper-parameters, prior) are rebuilt from the exported
+config by the sweep's own builders; the numbers are the file's. The action is the
+learner's step of :mod:`corerl_jax.policies.step`, the one the sweep's evaluation takes.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import partial
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+from corerl_jax.policies import step as step_lib
+from corerl_jax.sweep.export import POLICIES_FILE, POLICIES_META, strip
+
+
+def read_meta(out_dir: str | Path) -> dict:
+    """``policies.json`` of ``out_dir``; FileNotFoundError saying what writes it."""
+    out = Path(out_dir)
+    path = out / POLICIES_META
+    if not path.exists():
+        why = ("the sweep has not finished" if not (out / "meta.json").exists() else
+               "it was written by a version that did not export policies")
+        raise FileNotFoundError(
+            f"{out}: no exported policies ({POLICIES_META}; {why}). A finished sweep writes"
+            f" them beside results.csv: run it again with --out {out} --overwrite")
+    return json.loads(path.read_text())
+
+
+def find_run(meta: dict, variant: str, seed: int, point: int | None = None,
+             where: str = "") -> dict:
+    """The run record of ``(variant, seed)`` (``point``: the axis point's index when the
+    sweep has axes); ValueError naming the variants and seeds there are."""
+    runs = meta["runs"]
+    variants = list(dict.fromkeys(r["variant"] for r in runs))
+    seeds = sorted({r["seed"] for r in runs})
+    points = list(dict.fromkeys(json.dumps(r["point"], sort_keys=True) for r in runs))
+    if variant not in variants:
+        raise ValueError(f"{where}variant {variant!r} is not in the export; its variants:"
+                         f" {', '.join(variants)} (seeds {seeds[0]}..{seeds[-1]})")
+    if not isinstance(seed, int | np.integer) or seed not in seeds:
+        raise ValueError(f"{where}seed {seed!r} is not in the export; its seeds:"
+                         f" {seeds[0]}..{seeds[-1]} (variants {', '.join(variants)})")
+    if point is None:
+        if len(points) > 1:
+            raise ValueError(f"{where}the sweep has {len(points)} axis points: pass point="
+                             f"0..{len(points) - 1} ({'; '.join(points)})")
+        point = 0
+    if not 0 <= point < len(points):
+        raise ValueError(f"{where}point {point} is not in 0..{len(points) - 1}")
+    for r in runs:
+        if (r["variant"], r["seed"], json.dumps(r["point"], sort_keys=True)) == (
+                variant, seed, points[point]):
+            return r
+    raise ValueError(f"{where}no run {variant!r} seed {seed} at point {point}")
+
+
+class Policy:
+    """One run's deterministic CORE-RL policy: ``policy(obs) -> action`` (jitted).
+
+    ``clip(mix(u_rl(obs), prior(obs), lam_t))`` with the learner's deterministic action
+    (DDPG, TD3: the actor; SAC: tanh of the mean; PPO, TRPO: the mean). A fixed λ (or an
+    adaptive one held for the episode, ``lam_schedule: episode_mean``) makes it a pure
+    function of ``obs`` (:attr:`stateless`, :meth:`act`). A per-step adaptive λ follows
+    the previous step's TD error, as in the sweep's evaluation: call :meth:`reset` at an
+    episode's start and pass each step the previous step's ``reward``.
+    """
+
+    def __init__(self, agent, ts, hp, prior, episode: int, record: dict, lam_schedule: str):
+        self.agent, self.record = agent, record
+        self.variant, self.seed = record["variant"], record["seed"]
+        self.lam = record["lam"]  # None: adaptive
+        self.stateless = record["lam_mode"] != "adaptive" or lam_schedule == "episode_mean"
+        self._args = (ts, hp, prior, jnp.int32(episode))
+        self._step = jax.jit(partial(step_lib.step_fn(agent), agent))
+        self._carry0 = step_lib.initial_carry(agent, ts)
+        self.carry = self._carry0
+
+    def step(self, carry, obs, reward=0.0):
+        """The pure step ``(carry, obs, reward) -> (carry, action)`` (jitted)."""
+        return self._step(*self._args, carry, jnp.asarray(obs, jnp.float32),
+                          jnp.float32(reward))
+
+    def act(self, obs):
+        """The action at ``obs`` from an episode's start (all of a stateless policy)."""
+        return self.step(self._carry0, obs)[1]
+
+    def reset(self) -> None:
+        """Start an episode (the adaptive λ's carry back to its initial value)."""
+        self.carry = self._carry0
+
+    def __call__(self, obs, reward=0.0):
+        if self.stateless:
+            return self.act(obs)
+        self.carry, u = self.step(self.carry, obs, reward)
+        return u
+
+    def __repr__(self):
+        lam = "adaptive" if self.lam is None else f"lam={self.lam:g}"
+        return f"Policy({self.agent.__class__.__name__}, {self.variant!r}, seed {self.seed}, {lam})"
+
+
+def _row(tree, i: int):
+    return jax.tree.map(lambda x: np.asarray(x)[i], tree)
+
+
+def _fill(template, stored):
+    """``template``'s structure with ``stored``'s arrays, dtypes checked."""
+    out = serialization.from_state_dict(template, stored)
+    return jax.tree.map(lambda t, x: jnp.asarray(x, t.dtype), template, out)
+
+
+class Export:
+    """The exported runs of an output folder; :meth:`policy` builds one."""
+
+    def __init__(self, out_dir: str | Path):
+        from corerl_jax import config as config_lib
+
+        self.out_dir = Path(out_dir)
+        self.meta = read_meta(self.out_dir)
+        self.cfg = config_lib.from_dict(self.meta["config"])
+        self._built = None
+        self._arrays = None
+
+    def _build(self):
+        from corerl_jax import grid as grid_lib
+        from corerl_jax.sweep.build import make_agent, make_env, make_prior, make_priors
+
+        if self._built is None:
+            cfg = self.cfg
+            env = make_env(cfg)
+            points = grid_lib.axis_points(cfg)
+            priors = make_priors(cfg, env, points)
+            prior = priors[0] if priors is not None else make_prior(cfg, env)
+            agent = make_agent(cfg, env)
+            hp = grid_lib.hparams(cfg, grid_lib.variants(cfg))
+            self._built = (agent, hp, prior)
+        if self._arrays is None:
+            self._arrays = serialization.msgpack_restore(
+                (self.out_dir / POLICIES_FILE).read_bytes())
+        return self._built
+
+    def policy(self, variant: str, seed: int, point: int | None = None) -> Policy:
+        """The :class:`Policy` of run ``(variant, seed)``; ValueError naming what exists."""
+        rec = find_run(self.meta, variant, seed, point, where=f"{self.out_dir}: ")
+        agent, hp_all, prior_t = self._build()
+        i = rec["index"]
+        hp_t = _row(hp_all, i)
+        ts_t = strip(jax.eval_shape(agent.init, jax.random.PRNGKey(0), hp_t))
+        arrays = self._arrays
+        ts = _fill(ts_t, _row(arrays["state"], i))
+        hp = _fill(hp_t, _row(arrays["hp"], i))
+        prior = _fill(prior_t, _row(arrays["prior"], i))
+        return Policy(agent, ts, hp, prior, self.meta["episode"], rec,
+                      self.meta["lam_schedule"])
