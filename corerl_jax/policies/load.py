@@ -7,7 +7,6 @@ learner's step of :mod:`corerl_jax.policies.step`, the one the sweep's evaluatio
 
 from __future__ import annotations
 
-import json
 from functools import partial
 from pathlib import Path
 
@@ -17,48 +16,7 @@ import numpy as np
 from flax import serialization
 
 from corerl_jax.policies import step as step_lib
-from corerl_jax.sweep.export import POLICIES_FILE, POLICIES_META, strip
-
-
-def read_meta(out_dir: str | Path) -> dict:
-    """``policies.json`` of ``out_dir``; FileNotFoundError saying what writes it."""
-    out = Path(out_dir)
-    path = out / POLICIES_META
-    if not path.exists():
-        why = ("the sweep has not finished" if not (out / "meta.json").exists() else
-               "it was written by a version that did not export policies")
-        raise FileNotFoundError(
-            f"{out}: no exported policies ({POLICIES_META}; {why}). A finished sweep writes"
-            f" them beside results.csv: run it again with --out {out} --overwrite")
-    return json.loads(path.read_text())
-
-
-def find_run(meta: dict, variant: str, seed: int, point: int | None = None,
-             where: str = "") -> dict:
-    """The run record of ``(variant, seed)`` (``point``: the axis point's index when the
-    sweep has axes); ValueError naming the variants and seeds there are."""
-    runs = meta["runs"]
-    variants = list(dict.fromkeys(r["variant"] for r in runs))
-    seeds = sorted({r["seed"] for r in runs})
-    points = list(dict.fromkeys(json.dumps(r["point"], sort_keys=True) for r in runs))
-    if variant not in variants:
-        raise ValueError(f"{where}variant {variant!r} is not in the export; its variants:"
-                         f" {', '.join(variants)} (seeds {seeds[0]}..{seeds[-1]})")
-    if not isinstance(seed, int | np.integer) or seed not in seeds:
-        raise ValueError(f"{where}seed {seed!r} is not in the export; its seeds:"
-                         f" {seeds[0]}..{seeds[-1]} (variants {', '.join(variants)})")
-    if point is None:
-        if len(points) > 1:
-            raise ValueError(f"{where}the sweep has {len(points)} axis points: pass point="
-                             f"0..{len(points) - 1} ({'; '.join(points)})")
-        point = 0
-    if not 0 <= point < len(points):
-        raise ValueError(f"{where}point {point} is not in 0..{len(points) - 1}")
-    for r in runs:
-        if (r["variant"], r["seed"], json.dumps(r["point"], sort_keys=True)) == (
-                variant, seed, points[point]):
-            return r
-    raise ValueError(f"{where}no run {variant!r} seed {seed} at point {point}")
+from corerl_jax.sweep.export import POLICIES_FILE, find_run, read_meta, strip
 
 
 class Policy:

@@ -15,14 +15,8 @@ import dataclasses
 import json
 from pathlib import Path
 
-import jax
-import numpy as np
-from flax import serialization
+from corerl_jax.sweep.outdir import POLICIES_FILE, POLICIES_META
 
-from corerl_jax import config as config_lib
-
-POLICIES_FILE = "policies.msgpack"
-POLICIES_META = "policies.json"
 FORMAT = 1
 DROPPED = ("buffer",)  # the replay buffer: what a policy never reads, and most of the bytes
 
@@ -47,6 +41,9 @@ class Exported:
 def from_sweep(sw, state) -> Exported | None:
     """The first ``n_runs`` rows of ``state``, ``sw.hp`` and the prior(s), on the host;
     None when this process does not hold every row (``--distributed``)."""
+    import jax
+    import numpy as np
+
     if jax.process_count() > 1:
         return None
     n = sw.plan.n_runs
@@ -77,6 +74,8 @@ def final_episode(agent, episodes: int) -> int:
 
 def run_records(cfg, variants, points, metrics) -> list[dict]:
     """One record per run, in run order: variant, seed, axis point, λ, diverged."""
+    import numpy as np
+
     seeds = cfg.sweep.seeds
     diverged = np.asarray(metrics["diverged"])[..., -1] > 0  # [cells, seeds]
     out = []
@@ -102,6 +101,11 @@ def observation_layout(env_name: str) -> list | None:
 
 def write(out_dir: Path, exported: Exported, cfg, variants, points, metrics, env) -> list[Path]:
     """Write ``policies.msgpack`` and ``policies.json`` into ``out_dir``; their paths."""
+    import jax
+    import numpy as np
+    from flax import serialization
+
+    from corerl_jax import config as config_lib
     from corerl_jax.runtime import atomic
 
     blob = serialization.msgpack_serialize({
@@ -130,3 +134,50 @@ def write(out_dir: Path, exported: Exported, cfg, variants, points, metrics, env
     text = json.dumps(meta, indent=1, default=str)
     atomic.atomic_write(paths[1], lambda f: f.write(text))
     return paths
+
+
+def read_meta(out_dir: str | Path) -> dict:
+    """``policies.json`` of ``out_dir``; FileNotFoundError saying what writes it."""
+    out = Path(out_dir)
+    path = out / POLICIES_META
+    if not path.exists():
+        why = ("the sweep has not finished" if not (out / "meta.json").exists() else
+               "it was written by a version that did not export policies")
+        raise FileNotFoundError(
+            f"{out}: no exported policies ({POLICIES_META}; {why}). A finished sweep writes"
+            f" them beside results.csv: run it again with --out {out} --overwrite")
+    return json.loads(path.read_text())
+
+
+def points_of(meta: dict) -> list[dict]:
+    """The export's axis points in run order (``[{}]`` without axes)."""
+    seen = {json.dumps(r["point"], sort_keys=True): r["point"] for r in meta["runs"]}
+    return list(seen.values())
+
+
+def find_run(meta: dict, variant: str, seed: int, point: int | None = None,
+             where: str = "") -> dict:
+    """The run record of ``(variant, seed)`` (``point``: the axis point's index when the
+    sweep has axes); ValueError naming the variants and seeds there are."""
+    runs = meta["runs"]
+    variants = list(dict.fromkeys(r["variant"] for r in runs))
+    seeds = sorted({r["seed"] for r in runs})
+    points = [json.dumps(p, sort_keys=True) for p in points_of(meta)]
+    if variant not in variants:
+        raise ValueError(f"{where}variant {variant!r} is not in the export; its variants:"
+                         f" {', '.join(variants)} (seeds {seeds[0]}..{seeds[-1]})")
+    if not hasattr(seed, "__index__") or int(seed) not in seeds:
+        raise ValueError(f"{where}seed {seed!r} is not in the export; its seeds:"
+                         f" {seeds[0]}..{seeds[-1]} (variants {', '.join(variants)})")
+    if point is None:
+        if len(points) > 1:
+            raise ValueError(f"{where}the sweep has {len(points)} axis points: pass point="
+                             f"0..{len(points) - 1} ({'; '.join(points)})")
+        point = 0
+    if not 0 <= point < len(points):
+        raise ValueError(f"{where}point {point} is not in 0..{len(points) - 1}")
+    for r in runs:
+        if (r["variant"], r["seed"], json.dumps(r["point"], sort_keys=True)) == (
+                variant, int(seed), points[point]):
+            return r
+    raise ValueError(f"{where}no run {variant!r} seed {seed} at point {point}")

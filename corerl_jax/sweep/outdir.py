@@ -21,8 +21,9 @@ from corerl_jax.config import ConfigError
 # Markers of a finished study first (meta.json, summary.csv), so that a clean start cut
 # short leaves no folder that reads as the old study finished. The names are those the
 # sweep's writers use (tests/test_cli.py checks that they match).
+POLICIES_FILE, POLICIES_META = "policies.msgpack", "policies.json"  # sweep/export.py
 STUDY_FILES = ("meta.json", "summary.csv", "results.csv", "config.json", "probes.npz",
-               "policies.msgpack", "policies.json",
+               POLICIES_FILE, POLICIES_META,
                "progress.json", "trackers.json", "mlflow.db", "tensorboard", "wandb",
                "checkpoints", "shards")
 STUDY_PATTERNS = ("mlflow.db-*",  # SQLite's journal beside mlflow.db
