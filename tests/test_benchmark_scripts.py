@@ -216,6 +216,13 @@ SMOKES: dict[str, Smoke] = {
     "benchmarks/studies/reproduce_car_following.py": Smoke(
         ("--smoke", "--data", "generated", "--out", "{out}/runs", "--report", "{out}"),
         ("car_following.md", "car_following_generated_safety.png", "runs/generated/results.csv")),
+    "benchmarks/studies/racecar_torcs_transfer.py": Smoke(
+        ("--smoke", "--port", "3011", "--startup-wait", "1", "--out", "{out}/run",
+         "--report", "{out}"),
+        ("racecar_torcs_transfer.md", "run/race.csv", "run/jax_laps.csv"),
+        check=_check_contains("racecar_torcs_transfer.md", "| prior | 1 |", "| lam=5 | 2 |"),
+        env=(("CORERL_TORCS_COMMAND", f"{sys.executable} -m tests.scr_stub --port 3011"
+              " --lap-ticks 40 --grid-ticks 10"),)),
     "benchmarks/studies/reproduce_cartpole_ddpg.py": Smoke(
         ("--config", TINY, "--episodes", "4", "--out", "{out}/run", "--report", "{out}"),
         ("cartpole_ddpg.md", "cartpole_ddpg_improvement.png", "run/results.csv")),
