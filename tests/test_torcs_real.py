@@ -81,3 +81,21 @@ def test_three_ddpg_episodes_against_the_server(torcs_env):
     assert all(h["steps"] > 100 and math.isfinite(h["return"]) for h in hist)
     out = evaluate(torcs_env, lambda o: np.asarray(make_racecar_prior("pid")(o)))
     assert out[0]["steps"] > 100  # the server still answers after training
+
+
+def test_race_drives_an_exported_policy_on_the_server(tmp_path):
+    import corerl_jax
+    from corerl_jax.torcs import race, race_table
+
+    res = corerl_jax.run("tests/configs/tiny_racecar.yaml", out=tmp_path / "sweep",
+                         figures=False, progress=False, print_fn=lambda *a: None)
+    with serial("torcs-real-server"):  # one server on port 3001 at a time
+        rc = race.main([str(res.out_dir), "--variant", "lam=5", "--seed", "0", "--laps", "1",
+                        "--max-seconds", "20"])
+    assert rc == 0
+    (row,) = race_table.read_csv(res.out_dir / race_table.RACE_FILE)
+    print(json.dumps(row))
+    assert row["variant"] == "lam=5" and int(row["steps"]) > 100 and row["stale"] == "0"
+    assert row["end"] in ("finished", "time_limit", "backwards")
+    # the server's clock ran the whole budget unless the run ended first
+    assert row["end"] != "time_limit" or float(row["race_time_s"]) >= 20.0

@@ -46,6 +46,7 @@ CONFIG = ROOT / "configs" / "racecar_ddpg_cpu.yaml"
 SMOKE_CONFIG = ROOT / "tests" / "configs" / "tiny_racecar.yaml"
 REPORT = "racecar_torcs_transfer.md"
 JAX_FILE = "jax_laps.csv"
+DEFAULT_OUT = "runs/racecar_torcs_transfer"
 PRIOR = "prior"  # the PID prior alone, raced beside the policies
 LOCK = "torcs-real-server"  # tests/serial.py's lock of the real-server tests (UDP 3001)
 JAX_COLUMNS = ("variant", "seed", "jax_lap_s", "jax_laps", "jax_off_track_steps",
@@ -293,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--laps", type=int, default=2)
     p.add_argument("--port", type=int, default=3001)
     p.add_argument("--startup-wait", type=float, default=3.0)
-    p.add_argument("--out", type=Path, default=Path("runs/racecar_torcs_transfer"))
+    p.add_argument("--out", type=Path, default=Path(DEFAULT_OUT))
     p.add_argument("--report", type=Path, default=ROOT / "benchmarks" / "reports")
     p.add_argument("--results", type=Path, help="an earlier sweep of the study: no training")
     p.add_argument("--summary-only", action="store_true",
@@ -334,10 +335,11 @@ def main(argv: list[str] | None = None) -> int:
         'export CORERL_TORCS_COMMAND="torcs-scr -r /path/to/practice_cg1.xml -nofuel'
         ' -nodamage"',
         f"python benchmarks/studies/racecar_torcs_transfer.py --seed {a.seed}"
-        + (f" --episodes {a.episodes}" if a.episodes else "") + f" --laps {a.laps}"
-        + f" --out {a.out}",
-        "# which trains, exports and races as:",
-        f"#   python -m corerl_jax.torcs.race {a.out} --all --laps {a.laps}",
+        + (f" --episodes {a.episodes}" if a.episodes else "") + f" --laps {a.laps}",
+        "# which trains into runs/racecar_torcs_transfer, times the JAX laps and races as",
+        f"#   python -m corerl_jax.torcs.race {DEFAULT_OUT} --all --laps {a.laps}",
+        "# the report again from the stored jax_laps.csv and race.csv:",
+        "python benchmarks/studies/racecar_torcs_transfer.py --summary-only",
     ]
     train_line = info_path.read_text().strip() if info_path.exists() else ""
     text = report_text(rows, {"train": train_line}, commands, a.laps)
