@@ -83,6 +83,31 @@ def test_race_all_drives_every_exported_policy_on_the_fake_server(sweep, monkeyp
     assert "| lam=5 | 2 | 100 % | 0.9 |" in out
 
 
+def test_a_stop_mid_race_stops_the_server_and_keeps_the_finished_runs(sweep, monkeypatch,
+                                                                      capsys):
+    port = _free_udp_port()
+    monkeypatch.setenv(race.ENV_COMMAND, f"{sys.executable} -m tests.scr_stub --port {port}"
+                                         " --lap-ticks 40 --grid-ticks 10")
+    drive, calls, launchers = race.drive, [], []
+
+    def stopped_on_the_second_run(env, *args):
+        calls.append(1)
+        launchers.append(env.relaunch.process)  # the server running now
+        if len(calls) == 2:
+            raise KeyboardInterrupt(15)  # what the SIGTERM handler raises
+        return drive(env, *args)
+
+    monkeypatch.setattr(race, "drive", stopped_on_the_second_run)
+    (sweep.out_dir / race_table.RACE_FILE).unlink(missing_ok=True)
+    rc = race.main([str(sweep.out_dir), "--all", "--laps", "1", "--port", str(port),
+                    "--startup-wait", "1", "--timeout", "1"])
+    assert rc == 143
+    assert "stopped after 1 of 6 run(s)" in capsys.readouterr().err
+    rows = race_table.read_csv(sweep.out_dir / race_table.RACE_FILE)
+    assert len(rows) == 1 and rows[0]["end"] == "finished"
+    assert launchers[-1] is not None and launchers[-1].poll() is not None  # it was stopped
+
+
 def _row(variant, laps, off=0, damage=0, tp=0.2, target=2):
     rec = race_table.RaceRecord()
     for _ in range(off):

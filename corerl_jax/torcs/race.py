@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -108,8 +109,10 @@ def _line(i: int, n: int, run: dict, row: dict) -> str:
             f" damage {row['damage_events']}, end {row['end']} ({row['wall_s']} s)")
 
 
-def race(out: Path, runs: list[dict], args, command: str, log=print) -> list[dict]:
-    """Race ``runs`` one after another on one launcher (a fresh server per run)."""
+def race(out: Path, runs: list[dict], args, command: str, log=print,
+         rows: list[dict] | None = None) -> list[dict]:
+    """Race ``runs`` one after another on one launcher (a fresh server per run), appending
+    each run's row to ``rows`` as it ends (a stop keeps the finished ones)."""
     from corerl_jax.policies import Export
     from corerl_jax.torcs.client import ScrClient
     from corerl_jax.torcs.env import TorcsEnv
@@ -120,7 +123,7 @@ def race(out: Path, runs: list[dict], args, command: str, log=print) -> list[dic
     launcher = ServerLauncher(command, startup_wait_s=args.startup_wait)
     env = TorcsEnv(ScrClient(host=args.host, port=args.port, timeout_s=args.timeout,
                              retries=10), max_seconds=max_s, relaunch=launcher)
-    rows = []
+    rows = [] if rows is None else rows
     try:
         launcher.start()
         for i, run in enumerate(runs, 1):
@@ -152,7 +155,8 @@ def _index(meta: dict, run: dict) -> int | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """0: raced (race.csv written); 2: no server command, a bad folder, variant or seed."""
+    """0: raced (race.csv written); 2: no server command, a bad folder, variant or seed;
+    130 / 143 after Ctrl-C / SIGTERM: the server stopped, the finished runs written."""
     args = build_parser().parse_args(argv)
     command = os.environ.get(ENV_COMMAND, "").strip()
     if not command:
@@ -169,13 +173,30 @@ def main(argv: list[str] | None = None) -> int:
         print(f"race: {e}", file=sys.stderr)
         return 2
     print(f"race: {len(runs)} run(s) of {args.out}, {args.laps} lap(s) each, on {command!r}")
-    rows = race(args.out, runs, args, command)
+    rows: list[dict] = []
+    status = 0
+    previous = signal.signal(signal.SIGTERM, _stop)  # SIGTERM as Ctrl-C: the server stops
+    try:
+        race(args.out, runs, args, command, rows=rows)
+    except KeyboardInterrupt as e:
+        status = 128 + (e.args[0] if e.args else signal.SIGINT)
+        print(f"race: stopped after {len(rows)} of {len(runs)} run(s); the server was"
+              " stopped", file=sys.stderr)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if not rows:
+        return status
     csv_path = race_table.write_csv(args.out / race_table.RACE_FILE, rows)
     summary = race_table.summarize(rows)
     race_table.write_summary(args.out / race_table.SUMMARY_FILE, summary)
     print(race_table.summary_table(summary))
-    print(f"race: wrote {csv_path} and {args.out / race_table.SUMMARY_FILE}")
-    return 0
+    print(f"race: wrote {csv_path} and {args.out / race_table.SUMMARY_FILE}"
+          + (f" ({len(rows)} of {len(runs)} runs)" if status else ""))
+    return status
+
+
+def _stop(signum, frame):
+    raise KeyboardInterrupt(signum)
 
 
 if __name__ == "__main__":
