@@ -57,6 +57,11 @@ STUDIES = (
             where=("prior.model_error", err))
       for err, note in (("0", ""), ("1.50", " (prior alone unstable)"),
                         ("2.50", " (prior alone unstable)"))),
+    *(Study(f"cartpole, {algo.upper()}, 400 episodes", "td3_sac_cartpole.md",
+            after=f"{algo.upper()}:", final="final improvement (mean ± seed std)",
+            command=f"python -m corerl_jax.sweep configs/cartpole_{algo}_cpu.yaml"
+                    f" --out runs/{algo}")
+      for algo in ("td3", "sac")),
     Study("cartpole, PPO, 3000 episodes", "cartpole_ppo_trpo.md", after="## PPO"),
     Study("cartpole, TRPO, 3000 episodes", "cartpole_ppo_trpo.md", after="## TRPO"),
     Study("car-following, DDPG, generated traffic", "car_following.md",
@@ -129,7 +134,8 @@ def num(text: str) -> float | None:
 
 
 def cell(text: str) -> tuple[float | None, str]:
-    """("a ± s" or "a [l, h]") -> (a, the spread as printed after a)."""
+    """("a ± s" or "a [l, h]", bold or not) -> (a, the spread as printed after a)."""
+    text = text.replace("**", "")  # a hand-written report marks its best variant in bold
     m = re.match(r"\s*([^\s±\[]+)\s*(±\s*\S+|\[[^\]]*\])?", text)
     if not m:
         return None, ""

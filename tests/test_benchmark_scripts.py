@@ -216,6 +216,12 @@ SMOKES: dict[str, Smoke] = {
     "benchmarks/studies/reproduce_car_following.py": Smoke(
         ("--smoke", "--data", "generated", "--out", "{out}/runs", "--report", "{out}"),
         ("car_following.md", "car_following_generated_safety.png", "runs/generated/results.csv")),
+    "benchmarks/studies/reproduce_car_following.py::td3": Smoke(
+        ("--smoke", "--config", "configs/car_following_td3_cpu.yaml", "--data", "generated",
+         "--seed", "7", "--out", "{out}/runs", "--report", "{out}"),
+        ("car_following_td3.md", "runs/td3_generated/results.csv"),
+        check=_check_contains("car_following_td3.md", "(from seed 7)", "TD3, lr 0.0001/0.001",
+                              "policy delay 2")),
     "benchmarks/studies/reproduce_cartpole_ddpg.py": Smoke(
         ("--config", TINY, "--episodes", "4", "--out", "{out}/run", "--report", "{out}"),
         ("cartpole_ddpg.md", "cartpole_ddpg_improvement.png", "run/results.csv")),

@@ -79,6 +79,7 @@ def test_bench_old_schema_falls_back_and_missing_keys_are_left_out():
 @pytest.mark.parametrize(("text", "want"), [("83.88 ± 19.82", (83.88, "± 20")),
                                             ("-1.10e+05 ± 7938.2", (-1.1e5, "± 7 938")),
                                             ("39.40 [26.80, 52.00]", (39.4, "[27, 52]")),
-                                            ("– ± – (0 seeds)", (None, ""))])
+                                            ("– ± – (0 seeds)", (None, "")),
+                                            ("**78.6 ± 58.7**", (78.6, "± 59"))])
 def test_cell_parsing(text, want):
     assert make_tables.cell(text) == want

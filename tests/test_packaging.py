@@ -78,8 +78,9 @@ def test_data_needs_know_the_built_in_tracks():
 
     assert set(configs.BUILT_IN_TRACKS) == set(track.TRACK_NAMES) - set(track.TORCS_TRACKS)
     needs = {n: configs.show_packaged(n)[1] for n in configs.packaged_names()}
-    assert sorted(n for n, v in needs.items() if v) == ["car_following_ddpg_openacc_cpu",
-                                                       "racecar_ddpg_torcs"]
+    assert sorted(n for n, v in needs.items() if v) == [
+        "car_following_ddpg_openacc_cpu", "car_following_sac_openacc_cpu",
+        "car_following_td3_openacc_cpu", "racecar_ddpg_torcs"]
 
 
 def test_a_missing_data_folder_is_refused_in_one_line(tmp_path, monkeypatch, capsys):

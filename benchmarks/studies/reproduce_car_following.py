@@ -2,7 +2,7 @@
 
     python benchmarks/studies/reproduce_car_following.py
         [--config configs/car_following_ddpg_cpu.yaml] [--data generated,openacc]
-        [--openacc DIR] [--seeds 6] [--episodes N]
+        [--openacc DIR] [--seeds 6] [--seed S] [--episodes N]
         [--prior-compare] [--reuse] [--out runs/reproduce_car_following]
         [--report benchmarks/reports]
 
@@ -12,8 +12,8 @@ the real OpenACC ZalaZone recordings, read from ``--openacc``, by default
 when that folder is absent) the sweep runs with at least 6 seeds and lambda in
 {0, 1, 2, 5, 10, 15} plus adaptive. Full results go to ``--out/<data>``;
 ``car_following.md`` and its figures (``car_following_<data>_*.png``) go to ``--report``
-(``car_following_<algo>.md`` and ``car_following_<algo>_<data>_*.png`` for a PPO or TRPO
-config, whose sweeps go to ``--out/<algo>_<data>``).
+(``car_following_<algo>.md`` and ``car_following_<algo>_<data>_*.png`` for a TD3, SAC,
+PPO or TRPO config, whose sweeps go to ``--out/<algo>_<data>``).
 ``--prior-compare`` adds a sweep on the generated data with the smooth PD prior in place
 of the paper's bang-bang prior (``--out/generated_pd``). With ``--reuse`` a finished sweep
 already in ``--out/<data>`` whose ``config.json`` is the one this script would run is
@@ -57,6 +57,16 @@ PAPER_LAMS = (0.0, 1.0, 2.0, 5.0, 10.0, 15.0)
 PAPER_BEST_LAM = 5.0
 DEFAULT_OPENACC = common.ROOT.parent / "shared" / "data" / "openacc-zalazone-human"
 REPORT_DPI = 100  # the report's copies of the sweep figures are redrawn at this dpi
+# The off-policy learners' own settings, as the report's config line states them.
+OFF_POLICY_OWN = {
+    "ddpg": lambda d: f"OU σ {d.noise_sigma:g} m/s²",
+    "td3": lambda d: (f"exploration σ {d.exploration_noise:g}, smoothing σ {d.policy_noise:g}"
+                      f" clipped at {d.noise_clip:g} (× half-range), policy delay"
+                      f" {d.policy_delay}"),
+    "sac": lambda d: ((f"α learned from {d.alpha:g} at lr {d.alpha_lr:g}" if d.learn_alpha
+                       else f"α fixed at {d.alpha:g}")
+                      + f", target entropy {d.target_entropy_per_dim:g} per action dim"),
+}
 DATA_TITLES = {
     "generated": "Generated data (simulated human platoon)",
     "openacc": "OpenACC ZalaZone data (real human drivers)",
@@ -340,9 +350,9 @@ def section(cfg, meta: dict, cols: dict, tag: str, data_text: str,
     zero = zero_action_baseline(cfg, [r["lam"] for r in split(summary)[0] if r["lam"] > 0])
     d, s, m = getattr(cfg, cfg.algo), cfg.sweep, cfg.mixing
     n_runs = len(summary) * s.seeds
-    if cfg.algo == "ddpg":
-        learner = (f" lr {d.actor_lr:g}/{d.critic_lr:g}, γ {d.gamma:g}, τ {d.tau:g}, batch"
-                   f" {d.batch_size}, OU σ {d.noise_sigma:g} m/s²,")
+    if cfg.algo in OFF_POLICY_OWN:
+        learner = (f" {cfg.algo.upper()}, lr {d.actor_lr:g}/{d.critic_lr:g}, γ {d.gamma:g},"
+                   f" τ {d.tau:g}, batch {d.batch_size}, {OFF_POLICY_OWN[cfg.algo](d)},")
     else:
         learner = (f" {cfg.algo.upper()}, {d.n_envs} episodes per update, γ {d.gamma:g},"
                    f" GAE λ {d.gae_lambda:g},")
@@ -350,7 +360,8 @@ def section(cfg, meta: dict, cols: dict, tag: str, data_text: str,
         f"## {DATA_TITLES.get(tag, tag)}",
         "",
         f"- Data: {data_text}",
-        f"- Config: `{s.seeds}` seeds × λ ∈ {{{', '.join(f'{x:g}' for x in s.lams)}}}"
+        f"- Config: `{s.seeds}` seeds (from seed {s.seed})"
+        f" × λ ∈ {{{', '.join(f'{x:g}' for x in s.lams)}}}"
         + (f" + adaptive (λ_max {m.lam_max:g}, C {m.lam_c:g}, λ = {m.lam_warmup:g} at episode"
            f" starts and for the first {m.warmup_episodes} episodes)" if s.adaptive else "")
         + f", {s.episodes} episodes of 99 steps, networks {d.hidden[0]}-{d.hidden[1]},"
@@ -367,8 +378,8 @@ def section(cfg, meta: dict, cols: dict, tag: str, data_text: str,
         "",
         "Final = the last 10% of episodes. ± is the std across seeds of each seed's final"
         " mean; 'all-episode std' is the std of the improvement over all episodes of all"
-        " seeds (the paper's variance). Improvement is of the training episode (OU noise"
-        " included) over the prior alone from the same initial state with the same pushes.",
+        " seeds (the paper's variance). Improvement is of the training episode (exploration"
+        " noise included) over the prior alone from the same initial state with the same pushes.",
         "",
         stats.summary_markdown(summary),
         "### Collisions, headways, fuel",
@@ -396,12 +407,15 @@ def same_sweep(out_dir: Path, cfg) -> bool:
     return config_lib.to_dict(saved) == config_lib.to_dict(cfg)
 
 
-def build_config(base, tag: str, data: str, seeds: int | None, episodes: int | None):
+def build_config(base, tag: str, data: str, seeds: int | None, episodes: int | None,
+                 seed: int | None = None):
     params = {**base.env.params, "data": data}
     prior = base.prior
     if tag == "generated_pd":
         prior = dataclasses.replace(prior, kind="pd", options={})
     cfg = paper_grid(base, PAPER_LAMS, seeds, episodes)
+    if seed is not None:  # fresh seeds for a study that must not reuse another's
+        cfg = dataclasses.replace(cfg, sweep=dataclasses.replace(cfg.sweep, seed=seed))
     return config_lib.validate(dataclasses.replace(
         cfg, env=dataclasses.replace(cfg.env, params=params), prior=prior))
 
@@ -418,6 +432,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="also run the generated data with the PD prior")
     p.add_argument("--seeds", type=int, default=None, help="at least 6 (default: the config's)")
     p.add_argument("--episodes", type=int, default=None)
+    p.add_argument("--seed", type=int, default=None, help="base seed (default: the config's)")
     p.add_argument("--out", type=Path, default=Path("runs/reproduce_car_following"))
     p.add_argument("--report", type=Path, default=Path("benchmarks/reports"))
     p.add_argument("--reuse", action="store_true",
@@ -461,7 +476,7 @@ def main(argv: list[str] | None = None) -> int:
             data = f"openacc:{_rel(openacc)}"
         else:
             data = "generated"
-        cfg = build_config(base, tag, data, args.seeds, args.episodes)
+        cfg = build_config(base, tag, data, args.seeds, args.episodes, args.seed)
         rep = sweep_lib.make_env(cfg).data_report
         if tag == "openacc":
             drops = ", ".join(f"{k} {v}" for k, v in rep.dropped.items() if v)
