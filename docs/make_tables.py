@@ -44,6 +44,7 @@ class Study:
     unit: str = ""
 
 
+CAR_FOLLOWING_OFF_POLICY = ("sac",)  # the TD3/SAC car-following reports made so far
 STUDIES = (
     Study("cartpole, DDPG, 400 episodes", "cartpole_ddpg.md"),
     Study("cartpole, DDPG, 1500 episodes (the paper's budget), default loop",
@@ -76,6 +77,11 @@ STUDIES = (
           after="## Generated data (simulated human platoon)"),
     Study("car-following, TRPO, real OpenACC traffic, 1000 episodes", "car_following_trpo.md",
           after="## OpenACC ZalaZone data (real human drivers)"),
+    *(Study(f"car-following, {algo.upper()}, {where}", f"car_following_{algo}.md", after=after)
+      for algo in CAR_FOLLOWING_OFF_POLICY
+      for where, after in (("generated traffic", "## Generated data (simulated human platoon)"),
+                           ("real OpenACC traffic",
+                            "## OpenACC ZalaZone data (real human drivers)"))),
     Study("racecar (short track), DDPG, 3 seeds, 50 episodes: lap time gained on the prior",
           "racecar.md", after="## Lap times", final="final lap gain (s, mean ± std over seeds)",
           std=None, command="python benchmarks/studies/reproduce_racecar.py", unit=" s"),
