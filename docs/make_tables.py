@@ -44,7 +44,7 @@ class Study:
     unit: str = ""
 
 
-CAR_FOLLOWING_OFF_POLICY = ("sac",)  # the TD3/SAC car-following reports made so far
+CAR_FOLLOWING_OFF_POLICY = ("td3", "sac")  # their reports: car_following_<algo>.md
 STUDIES = (
     Study("cartpole, DDPG, 400 episodes", "cartpole_ddpg.md"),
     Study("cartpole, DDPG, 1500 episodes (the paper's budget), default loop",
