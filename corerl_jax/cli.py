@@ -15,6 +15,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from corerl_jax import config as config_lib
 from corerl_jax.config import ConfigError
 from corerl_jax.runtime.hostdevices import configure_host_devices
@@ -32,9 +34,26 @@ def prepare_process(argv: list[str], config: Any = None) -> None:
         return
     if config is None:
         config = next((a for a in argv if not a.startswith("-") and _is_config(a)), None)
-    declared = None if config is None else config_lib.declared_host_devices(config)
+    declared = None if config is None else declared_host_devices(config)
     configure_host_devices(argv, declared)
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
+
+def declared_host_devices(config: Any) -> int | None:
+    """``sweep.host_devices`` as the config declares it (a path, a packaged name, a mapping
+    or a Config), read without importing jax, so it can be applied before jax starts.
+    None where it declares none or the config cannot be read (validation reports that)."""
+    if isinstance(config, config_lib.Config):
+        n = config.sweep.host_devices
+    else:
+        if isinstance(config, str | os.PathLike):
+            try:
+                config = yaml.safe_load(config_lib.find_file(config).read_text())
+            except (ConfigError, OSError, yaml.YAMLError):
+                return None
+        sweep = config.get("sweep") if isinstance(config, dict) else None
+        n = sweep.get("host_devices") if isinstance(sweep, dict) else None
+    return n if isinstance(n, int) and not isinstance(n, bool) and n > 0 else None
 
 
 def _is_config(arg: str) -> bool:

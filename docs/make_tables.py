@@ -45,6 +45,7 @@ class Study:
     unit: str = ""
 
 
+CAR_FOLLOWING_OFF_POLICY = ("td3", "sac")  # their reports: car_following_<algo>.md
 STUDIES = (
     Study("cartpole, DDPG, 400 episodes", "cartpole_ddpg.md"),
     Study("cartpole, DDPG, 1500 episodes (the paper's budget), default loop",
@@ -58,6 +59,11 @@ STUDIES = (
             where=("prior.model_error", err))
       for err, note in (("0", ""), ("1.50", " (prior alone unstable)"),
                         ("2.50", " (prior alone unstable)"))),
+    *(Study(f"cartpole, {algo.upper()}, 400 episodes", "td3_sac_cartpole.md",
+            after=f"{algo.upper()}:", final="final improvement (mean ± seed std)",
+            command=f"python -m corerl_jax.sweep configs/cartpole_{algo}_cpu.yaml"
+                    f" --out runs/{algo}")
+      for algo in ("td3", "sac")),
     Study("cartpole, PPO, 3000 episodes", "cartpole_ppo_trpo.md", after="## PPO"),
     Study("cartpole, TRPO, 3000 episodes", "cartpole_ppo_trpo.md", after="## TRPO"),
     Study("car-following, DDPG, generated traffic", "car_following.md",
@@ -72,6 +78,11 @@ STUDIES = (
           after="## Generated data (simulated human platoon)"),
     Study("car-following, TRPO, real OpenACC traffic, 1000 episodes", "car_following_trpo.md",
           after="## OpenACC ZalaZone data (real human drivers)"),
+    *(Study(f"car-following, {algo.upper()}, {where}", f"car_following_{algo}.md", after=after)
+      for algo in CAR_FOLLOWING_OFF_POLICY
+      for where, after in (("generated traffic", "## Generated data (simulated human platoon)"),
+                           ("real OpenACC traffic",
+                            "## OpenACC ZalaZone data (real human drivers)"))),
     Study("racecar (short track), DDPG, 3 seeds, 50 episodes: lap time gained on the prior",
           "racecar.md", after="## Lap times", final="final lap gain (s, mean ± std over seeds)",
           std=None, command="python benchmarks/studies/reproduce_racecar.py", unit=" s"),
@@ -137,7 +148,8 @@ def num(text: str) -> float | None:
 
 
 def cell(text: str) -> tuple[float | None, str]:
-    """("a ± s" or "a [l, h]") -> (a, the spread as printed after a)."""
+    """("a ± s" or "a [l, h]", bold or not) -> (a, the spread as printed after a)."""
+    text = text.replace("**", "")  # a hand-written report marks its best variant in bold
     m = re.match(r"\s*([^\s±\[]+)\s*(±\s*\S+|\[[^\]]*\])?", text)
     if not m:
         return None, ""
