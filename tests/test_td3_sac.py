@@ -212,6 +212,33 @@ def test_sac_explores_by_sampling_and_evaluates_the_mixed_mean_action(cartpole):
     np.testing.assert_allclose(e.u_rl, 10.0 * np.tanh(mean), rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_critic_action_layer_1_feeds_the_action_at_the_critics_input(cartpole, algo):
+    """``critic_action_layer: 1`` (the TD3 and SAC papers' critic, rejax's): each twin is
+    ``W2 relu(W1 relu(W0 [s, a]))``, checked by hand; the default keeps DDPG's shape."""
+    env, _ = cartpole
+    make = (TD3, TD3Config) if algo == "td3" else (SAC, SACConfig)
+    o, a = env.observation_size, env.action_size
+    default = make[0](env, make[1].create(hidden=(16, 8), buffer_size=8, batch_size=4))
+    p2 = default.init(jax.random.PRNGKey(0), default.config).critic["params"]["VmapCritic_0"]
+    assert p2["Dense_0"]["kernel"].shape == (2, o, 16)  # the action enters at the 2nd layer
+    assert p2["Dense_1"]["kernel"].shape == (2, 16 + a, 8)
+    cfg = make[1].create(hidden=(16, 8), buffer_size=8, batch_size=4, critic_action_layer=1)
+    agent = make[0](env, cfg)
+    params = agent.init(jax.random.PRNGKey(0), cfg).critic
+    p1 = params["params"]["VmapCritic_0"]
+    assert p1["Dense_0"]["kernel"].shape == (2, o + a, 16)
+    assert p1["Dense_1"]["kernel"].shape == (2, 16, 8)
+    batch = _batch(env, jax.random.PRNGKey(1))
+    q = np.asarray(agent.critic.apply(params, batch.obs, batch.u_rl))
+    for k in range(2):
+        def dense(h, name, k=k):
+            return h @ np.asarray(p1[name]["kernel"][k]) + np.asarray(p1[name]["bias"][k])
+        h = np.maximum(dense(np.concatenate([batch.obs, batch.u_rl], -1), "Dense_0"), 0)
+        by_hand = dense(np.maximum(dense(h, "Dense_1"), 0), "Dense_2")[:, 0]
+        np.testing.assert_allclose(q[k], by_hand, rtol=1e-5, atol=1e-6)
+
+
 # --- config ------------------------------------------------------------------------------
 @pytest.mark.parametrize(("algo", "section", "match"), [
     ("td3", {"policy_delay": 0}, r"td3\.policy_delay: expected a value > 0"),
@@ -222,6 +249,8 @@ def test_sac_explores_by_sampling_and_evaluates_the_mixed_mean_action(cartpole):
     ("sac", {"learn_alpha": "yes"}, r"sac\.learn_alpha: expected true or false"),
     ("sac", {"batch_size": 10, "buffer_size": 5}, r"sac\.batch_size \(10\) must not exceed"),
     ("td3", {"lam_max": 3.0}, r"td3\.lam_max: moved; write mixing\.lam_max"),
+    ("td3", {"critic_action_layer": 3}, r"td3\.critic_action_layer: expected one of \[2, 1\]"),
+    ("sac", {"critic_action_layer": True}, r"sac\.critic_action_layer: expected an integer"),
 ])
 def test_bad_td3_and_sac_sections_are_one_line_errors(algo, section, match):
     with pytest.raises(ConfigError, match=match) as e:

@@ -1,8 +1,9 @@
 """DDPG actor and critic (flax linen), shaped as in the paper's reference code.
 
 Actor: ReLU MLP, tanh output affinely scaled to ``[low, high]``. Critic: ``Q(s, a)``
-with the action entering at the SECOND layer. Final layers start small
-(uniform +-3e-3) so initial actions and Q values are near zero.
+with the action entering at the SECOND layer (TD3 and SAC may set ``action_layer: 1``,
+their papers' critic). Final layers start small (uniform +-3e-3) so initial actions and
+Q values are near zero.
 """
 
 from __future__ import annotations
@@ -38,14 +39,20 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """``Q(s, a)``; ``obs [O], action [A] -> []``. Two hidden layers; action at the 2nd."""
+    """``Q(s, a)``; ``obs [O], action [A] -> []``. Two hidden layers; the action enters
+    at layer ``action_layer``: 2 (the DDPG paper's, the default) or 1, concatenated with
+    the observation at the input (the TD3 and SAC papers', rejax's, SB3's)."""
 
     hidden: Sequence[int]
+    action_layer: int = 2
 
     @nn.compact
     def __call__(self, obs, action):
+        if self.action_layer == 1:
+            obs = jnp.concatenate([obs, action], axis=-1)
         h = nn.relu(nn.Dense(self.hidden[0])(obs))
-        h = jnp.concatenate([h, action], axis=-1)
+        if self.action_layer == 2:
+            h = jnp.concatenate([h, action], axis=-1)
         h = nn.relu(nn.Dense(self.hidden[1])(h))
         return nn.Dense(1, kernel_init=_small_uniform())(h)[..., 0]
 

@@ -40,6 +40,7 @@ Prior = Callable[[jax.Array], jax.Array]
 TRAIN_ON = ("u_rl", "executed")
 TIME_LIMITS = ("bootstrap", "terminal")
 TRAIN_STARTS = ("batch", "more_than_batch")
+CRITIC_ACTION_LAYERS = (2, 1)  # the critic's layer the action enters at (networks.Critic)
 
 
 @struct.dataclass
@@ -65,7 +66,8 @@ def check_section(c, prefix: str, *, positive: tuple[str, ...],
     """The checks every off-policy section shares (TD3's, SAC's), each a one-line
     :class:`~corerl_jax.fields.ConfigError` naming ``{prefix}.FIELD``: two hidden widths,
     ``positive`` / ``non_negative`` fields, the choices ``train_on``, ``time_limit`` and
-    ``train_start``, ``gamma`` in [0, 1], ``tau`` in (0, 1], a batch within the buffer."""
+    ``train_start``, ``critic_action_layer`` 1 or 2, ``gamma`` in [0, 1], ``tau`` in
+    (0, 1], a batch within the buffer."""
     fields.layer_sizes(c.hidden, f"{prefix}.hidden")
     for name in ("buffer_size", "batch_size", *positive):
         fields.positive(getattr(c, name), f"{prefix}.{name}")
@@ -74,6 +76,9 @@ def check_section(c, prefix: str, *, positive: tuple[str, ...],
     for name, choices in (("train_on", TRAIN_ON), ("time_limit", TIME_LIMITS),
                           ("train_start", TRAIN_STARTS)):
         fields.choice(getattr(c, name), choices, f"{prefix}.{name}")
+    if c.critic_action_layer not in CRITIC_ACTION_LAYERS:
+        raise fields.ConfigError(f"{prefix}.critic_action_layer: expected one of"
+                                 f" {list(CRITIC_ACTION_LAYERS)}, got {c.critic_action_layer!r}")
     fields.in_unit(c.gamma, f"{prefix}.gamma")
     fields.in_unit(c.tau, f"{prefix}.tau", open_low=True)
     if c.batch_size > c.buffer_size:

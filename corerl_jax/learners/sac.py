@@ -58,6 +58,9 @@ class SACConfig:
     train_on: str = fields.static("u_rl")  # u_rl | executed (as DDPG's)
     time_limit: str = fields.static("bootstrap")  # bootstrap | terminal
     train_start: str = fields.static("batch")  # batch | more_than_batch
+    # The critics' layer the action enters at: 2 (DDPG's critic) | 1 (the input, as the
+    # TD3 and SAC papers, rejax and SB3): docs/learners.md, "Twin critics".
+    critic_action_layer: int = fields.static(2)
     learn_alpha: bool = fields.static(True)  # learn log alpha, else alpha stays fixed
     # Traced hyperparameters (SB3's, CleanRL's defaults).
     actor_lr: float = 3e-4
@@ -111,7 +114,8 @@ class SAC(OffPolicy):
         struct, its traced leaves ``[G]`` under a sweep's vmap."""
         self.actor = squashed.SquashedGaussianActor(hidden=tuple(config.hidden),
                                                     action_size=env.action_size)
-        self.critic = TwinCritic(hidden=tuple(config.hidden))
+        self.critic = TwinCritic(hidden=tuple(config.hidden),
+                                 action_layer=config.critic_action_layer)
         super().__init__(env, config, eval_every=eval_every, n_probe_states=n_probe_states)
 
     def init(self, key: jax.Array, hp: SACConfig) -> SACState:

@@ -61,6 +61,9 @@ class TD3Config:
     train_on: str = fields.static("u_rl")  # u_rl | executed (as DDPG's)
     time_limit: str = fields.static("bootstrap")  # bootstrap | terminal
     train_start: str = fields.static("batch")  # batch | more_than_batch
+    # The critics' layer the action enters at: 2 (DDPG's critic) | 1 (the input, as the
+    # TD3 and SAC papers, rejax and SB3): docs/learners.md, "Twin critics".
+    critic_action_layer: int = fields.static(2)
     # Traced hyperparameters (the TD3 paper's, CleanRL's defaults).
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
@@ -113,7 +116,8 @@ class TD3(OffPolicy):
         """``config`` (:meth:`TD3Config.create`) gives the static sizes; ``hp`` is the same
         struct, its traced leaves ``[G]`` under a sweep's vmap."""
         self.actor = Actor(hidden=tuple(config.hidden), action_size=env.action_size)
-        self.critic = TwinCritic(hidden=tuple(config.hidden))
+        self.critic = TwinCritic(hidden=tuple(config.hidden),
+                                 action_layer=config.critic_action_layer)
         super().__init__(env, config, eval_every=eval_every, n_probe_states=n_probe_states)
         self.half = 0.5 * (self.high - self.low)
 

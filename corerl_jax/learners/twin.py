@@ -22,12 +22,13 @@ class TwinCritic(nn.Module):
     """``obs [..., O], action [..., A] -> Q [2, ...]``: two critics, parameters ``[2, ...]``."""
 
     hidden: Sequence[int]
+    action_layer: int = 2  # where the action enters each critic (Critic's field)
 
     @nn.compact
     def __call__(self, obs, action):
         twin = nn.vmap(Critic, variable_axes={"params": 0}, split_rngs={"params": True},
                        in_axes=None, out_axes=0, axis_size=N_CRITICS)
-        return twin(hidden=tuple(self.hidden))(obs, action)
+        return twin(hidden=tuple(self.hidden), action_layer=self.action_layer)(obs, action)
 
 
 def min_q(q: jax.Array) -> jax.Array:
