@@ -117,3 +117,20 @@ def gymnax_cartpole(lam: float):
             return spaces.Box(-jnp.inf, jnp.inf, (4,), jnp.float32)
 
     return CartPole()
+
+
+def gymnax_five_tuple(name: str):
+    """gymnax's own env ``name`` (``"Pendulum-v1"``) with ``step`` returning rejax 0.1.3's
+    5-tuple (``done = terminated | truncated``), as :func:`gymnax_cartpole` does for ours:
+    ``(env, params)``. Raises ImportError without gymnax."""
+    import gymnax
+    import jax.numpy as jnp
+
+    env, params = gymnax.make(name)
+
+    class FiveTuple(type(env)):
+        def step(self, key, state, action, params=None):
+            obs, state, r, term, trunc, info = super().step(key, state, action, params)
+            return obs, state, r, jnp.logical_or(term, trunc), info
+
+    return FiveTuple(), params

@@ -50,6 +50,14 @@ def _missing(*modules: str) -> list[str]:
     return [m for m in modules if importlib.util.find_spec(m) is None]
 
 
+def _all_of(*checks: Callable[[Path, str], None]) -> Callable[[Path, str], None]:
+    """Each of ``checks`` on the same run."""
+    def check(out: Path, stdout: str) -> None:
+        for c in checks:
+            c(out, stdout)
+    return check
+
+
 def _says_skipped(peer: str, *files: str) -> Callable[[Path, str], None]:
     """Without ``peer`` installed, the output (stdout and ``files``) says it was skipped."""
     def check(out: Path, stdout: str) -> None:
@@ -238,7 +246,8 @@ SMOKES: dict[str, Smoke] = {
     "benchmarks/studies/td3_sac_vs_rejax.py": Smoke(
         ("--quick", "--out", "{out}"),
         ("results/td3_sac_vs_rejax.json", "reports/td3_sac_vs_rejax.md"),
-        check=_says_skipped("rejax", "reports/td3_sac_vs_rejax.md")),
+        check=_all_of(_says_skipped("rejax", "reports/td3_sac_vs_rejax.md"),
+                      _says_skipped("gymnax", "reports/td3_sac_vs_rejax.md"))),
     "benchmarks/studies/stability_systems.py": Smoke(
         ("--only", "extending_pendulum", "--lams", "4", "--out", "{out}"),
         ("stability_systems.md",), check=_check_stability_systems),
