@@ -106,10 +106,11 @@ HEADLINE = (  # (key, section, what, what differs between the two sides)
     ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run per"
      " core", "one process per core; SB3's critic takes the action at layer 1"),
     ("speedup_vs_rejax_td3", "same", "TD3 grid vs rejax TD3, as many seeds vmapped on the"
-     " same devices", "the same TD3 (2 critics, target smoothing, policy delay 2); buffer 1e4"
-     " (ours 1e5)"),
+     " same devices", "the same TD3 (2 critics, target smoothing, policy delay 2); its critics"
+     " take the action at layer 1 (ours at 2); buffer 1e4 (ours 1e5)"),
     ("speedup_vs_rejax_sac", "same", "SAC grid vs rejax SAC, as many seeds vmapped on the"
-     " same devices", "the same SAC (2 critics, learned temperature); buffer 1e4 (ours 1e5)"),
+     " same devices", "the same SAC (2 critics, learned temperature); its critics take the"
+     " action at layer 1 (ours at 2); buffer 1e4 (ours 1e5)"),
     ("speedup_vs_sbx_td3", "same", "TD3 grid vs SBX TD3 (JAX), one run per core",
      "one process per core; SBX's critic takes the action at layer 1"),
     ("speedup_ddpg_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, as many seeds vmapped on"
