@@ -42,27 +42,34 @@ class Study:
     where: tuple[str, str] | None = None  # (column, value): keep only these rows
     command: str | None = None    # default: the report's "Produced by `...`" command
     unit: str = ""
+    rules: str = ""               # the study's section title in lambda_rules.md ("" = none)
 
 
 STUDIES = (
-    Study("cartpole, DDPG, 400 episodes", "cartpole_ddpg.md"),
+    Study("cartpole, DDPG, 400 episodes", "cartpole_ddpg.md",
+          rules="cartpole DDPG, 400 episodes"),
     Study("cartpole, DDPG, 1500 episodes (the paper's budget), default loop",
           "ddpg_loop_options.md", final="paper_budget: final (± std over seeds)",
-          std="paper_budget: all-episode std"),
+          std="paper_budget: all-episode std", rules="cartpole DDPG, 1500 episodes"),
     Study("cartpole, DDPG, 1500 episodes, the original's loop", "ddpg_loop_options.md",
           final="reference: final (± std over seeds)", std="reference: all-episode std"),
     *(Study(f"cartpole, DDPG, 400 episodes, prior's model error {float(err):g}{note}",
             "prior_quality.md", after="## Every cell",
             final="final improvement, mean [95% CI]", std="all-episode std [95% CI]",
-            where=("prior.model_error", err))
-      for err, note in (("0", ""), ("1.50", " (prior alone unstable)"),
-                        ("2.50", " (prior alone unstable)"))),
-    Study("cartpole, PPO, 3000 episodes", "cartpole_ppo_trpo.md", after="## PPO"),
-    Study("cartpole, TRPO, 3000 episodes", "cartpole_ppo_trpo.md", after="## TRPO"),
+            where=("prior.model_error", err),
+            rules=f"cartpole DDPG, 400 episodes, prior's model error {float(err):g}" * tried)
+      for err, note, tried in (("0", "", True), ("1.50", " (prior alone unstable)", False),
+                               ("2.50", " (prior alone unstable)", True))),
+    Study("cartpole, PPO, 3000 episodes", "cartpole_ppo_trpo.md", after="## PPO",
+          rules="cartpole PPO"),
+    Study("cartpole, TRPO, 3000 episodes", "cartpole_ppo_trpo.md", after="## TRPO",
+          rules="cartpole TRPO"),
     Study("car-following, DDPG, generated traffic", "car_following.md",
-          after="## Generated data (simulated human platoon)"),
+          after="## Generated data (simulated human platoon)",
+          rules="car-following DDPG, generated traffic"),
     Study("car-following, DDPG, real OpenACC traffic", "car_following.md",
-          after="## OpenACC ZalaZone data (real human drivers)"),
+          after="## OpenACC ZalaZone data (real human drivers)",
+          rules="car-following DDPG, real traffic (OpenACC)"),
     Study("car-following, PPO, generated traffic, 1000 episodes", "car_following_ppo.md",
           after="## Generated data (simulated human platoon)"),
     Study("car-following, PPO, real OpenACC traffic, 1000 episodes", "car_following_ppo.md",
@@ -73,7 +80,8 @@ STUDIES = (
           after="## OpenACC ZalaZone data (real human drivers)"),
     Study("racecar (short track), DDPG, 3 seeds, 50 episodes: lap time gained on the prior",
           "racecar.md", after="## Lap times", final="final lap gain (s, mean ± std over seeds)",
-          std=None, command="python benchmarks/studies/reproduce_racecar.py", unit=" s"),
+          std=None, command="python benchmarks/studies/reproduce_racecar.py", unit=" s",
+          rules="the racecar (DDPG)"),
     Study("brax inverted_pendulum, DDPG, `lqr_from_sim` prior, 150 episodes", "brax_tasks.md",
           after="### inverted_pendulum",
           command="python -m corerl_jax.sweep configs/inverted_pendulum_ddpg_cpu.yaml"),
@@ -230,6 +238,42 @@ def study_row(study: Study, reports: Path) -> list[str]:
     return [study.label, best_text, adaptive, std_text, f"`{command}` ({link})"]
 
 
+RULES_REPORT = "lambda_rules.md"
+RULES_FINAL = "final improvement [95 % interval]"
+NOT_RUN = "## Studies not yet run"
+
+
+def rule_name(variant: str) -> str | None:
+    """``adaptive`` -> ``paper``, ``adaptive_scaled`` -> ``scaled``; None for a fixed λ."""
+    if variant == "adaptive":
+        return "paper"
+    return variant.removeprefix("adaptive_") if variant.startswith("adaptive_") else None
+
+
+def rules_cell(study: Study, reports: Path) -> str:
+    """Each λ rule's rank in the study's section of lambda_rules.md, the best fixed λ's in
+    brackets: "scaled 1, paper 4 of 9 (λ = 4: 2)"; "not run yet" where the report lists
+    the study as not run, "–" for a row without a rules study."""
+    if not study.rules:
+        return "–"
+    text = (reports / RULES_REPORT).read_text()
+    head = f"## {study.rules}"
+    if head not in text.splitlines():
+        not_run = text.split(NOT_RUN, 1)[1] if NOT_RUN in text else ""
+        if f"- {study.rules}: " in not_run:
+            return "not run yet"
+        raise ValueError(f"{RULES_REPORT}: no section {head!r} and not listed as not run")
+    rows = find_table(text, head, RULES_FINAL)
+    rank = {r["variant"]: int(r["rank"].split()[0]) for r in rows}
+    rules = sorted((rank[v], name) for v in rank if (name := rule_name(v)))
+    fixed = [(rank[v], fixed_lam(v)) for v in rank if fixed_lam(v) is not None]
+    best = min(fixed) if fixed else None
+    text = ", ".join(f"{name} {k}" for k, name in rules) + f" of {len(rows)}"
+    if best:
+        text += f" (λ = {fmt(best[1])}: {best[0]})"
+    return f"{text} ([{RULES_REPORT}](benchmarks/reports/{RULES_REPORT}))"
+
+
 def md_table(header: list[str], rows: list[list[str]], align: str) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join(align) + "|"]
     return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
@@ -237,9 +281,11 @@ def md_table(header: list[str], rows: list[list[str]], align: str) -> str:
 
 def results_table(reports: Path = REPORTS) -> str:
     rows = [study_row(s, reports) for s in STUDIES]
+    rows = [[*r[:3], rules_cell(s, reports), *r[3:]] for s, r in zip(STUDIES, rows, strict=True)]
     header = ["study", "best fixed λ: final", "adaptive λ: final (rank)",
+              "λ rules, fresh seeds: rank (best fixed λ)",
               "all-episode std, λ = 0 → largest λ", "command (report)"]
-    return md_table(header, rows, ["---", "---", "---", "---", "---"])
+    return md_table(header, rows, ["---", "---", "---", "---", "---", "---"])
 
 
 def ratio_text(key: str, x: float) -> str:

@@ -198,7 +198,7 @@ SMOKES: dict[str, Smoke] = {
         check=_check_contains("car_prior_table.md", "| bang_bang | generated |")),
     "benchmarks/studies/lambda_rules.py": Smoke(
         ("--quick", "--out", "{out}/run", "--report", "{out}"),
-        ("lambda_rules.md", "run/results.csv", "run/summary.csv"),
+        ("lambda_rules.md", "lambda_rules.json", "run/results.csv", "run/summary.csv"),
         check=_check_contains("lambda_rules.md", "adaptive_certified", "Studies not yet run")),
     "benchmarks/studies/playground_tasks.py::priors": Smoke(
         ("priors", "--quick", "--out", "{out}"), ("playground_tasks.md",),

@@ -319,3 +319,52 @@ def test_the_benchmark_import_check_sees_a_deferred_circle(tmp_path):
     graph = benchmark_imports(tmp_path)
     assert graph["benchmarks.speed.a"] == {"benchmarks.speed.b"}
     assert graph["benchmarks.speed.b"] == {"benchmarks.speed.a"}
+
+
+def _lambda_rules_entry(title: str, command: str, final: float) -> dict:
+    row = {"variant": "adaptive_scaled", "mode": "adaptive", "final": final, "low": final - 1,
+           "high": final + 1, "rank": 1, "sat": 0.0, "cert": None, "safe": None,
+           "kept": None, "kept_steps": None, "entered": None}
+    return {"title": title, "command": command, "config": "c.yaml", "prior_options": [],
+            "seed": 2027, "rules": ["scaled"], "lams": [0.0],
+            "sizes": {"seeds": 2, "episodes": 5, "config_seeds": 6, "config_episodes": 5},
+            "meta": {"setup_seconds": 1.0, "compile_seconds": 2.0, "run_seconds": 3.0},
+            "run": None, "rows": [row]}
+
+
+def test_the_lambda_rules_report_keeps_every_stored_study(tmp_path):
+    """--render rebuilds one section per stored study (the list's order, others after),
+    says where a study was cut, and lists only the studies not stored as not yet run."""
+    from benchmarks.studies import lambda_rules as lr
+
+    first, listed = lr.STUDIES[0], lr.STUDIES[-1]
+    store = {"studies": {
+        "mine": _lambda_rules_entry("my own study", "python my.py", 7.0),
+        listed.key: _lambda_rules_entry(listed.title, listed.command(), 3.0),
+        first.key: _lambda_rules_entry(first.title, first.command(), 5.0)}}
+    (tmp_path / lr.STORE).write_text(json.dumps(store))
+    assert lr.main(["--render", "--report", str(tmp_path)]) == 0
+    text = (tmp_path / "lambda_rules.md").read_text()
+    heads = [line for line in text.splitlines() if line.startswith("## ")]
+    assert heads[:3] == [f"## {first.title}", f"## {listed.title}", "## my own study"]
+    assert heads[3] == "## Studies not yet run"
+    assert "**Reduced**: seeds 2 of the config's 6." in text
+    not_run = text.split("## Studies not yet run", 1)[1]
+    assert f"`{first.command()}`" not in not_run and f"`{listed.command()}`" not in not_run
+    assert f"`{lr.STUDIES[1].command()}`" in not_run
+    f = lr.results.format_number
+    assert f"| adaptive_scaled | {f(5.0)} [{f(4.0)}, {f(6.0)}] | 1 of 1 |" in text
+
+
+def test_the_lambda_rules_kept_share_pools_steps_not_episodes():
+    """From each episode's first step inside: steps inside over steps from the first inside,
+    summed over the episodes that entered (one that never did counts in neither)."""
+    from benchmarks.studies import lambda_rules as lr
+
+    # 100-step episodes: 50 inside of 50 from the first; 10 of 40; never inside
+    c = {"cert_set_frac": np.array([0.5, 0.1, 0.0]),
+         "cert_kept_frac": np.array([1.0, 0.25, np.nan])}
+    got = lr.kept_pooled(c, np.ones(3, bool))
+    assert got["kept_steps"] == pytest.approx(60 / 90)
+    assert got["entered"] == pytest.approx(2 / 3)
+    assert lr.kept_pooled({}, np.ones(3, bool)) == {"kept_steps": None, "entered": None}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import re
 import sys
@@ -82,3 +83,23 @@ def test_bench_old_schema_falls_back_and_missing_keys_are_left_out():
                                             ("– ± – (0 seeds)", (None, ""))])
 def test_cell_parsing(text, want):
     assert make_tables.cell(text) == want
+
+
+def test_the_rules_column_ranks_each_rule_and_says_what_is_not_run(tmp_path):
+    """Each rule's rank from its study's section of lambda_rules.md, the best fixed λ's in
+    brackets, the report linked; a study the report lists as not run says so; one that is
+    neither there nor listed is an error, not a silent dash."""
+    head = "| variant | final improvement [95 % interval] | rank |\n|---|---:|---:|\n"
+    (tmp_path / "lambda_rules.md").write_text(
+        "# x\n\n## task A\n\n" + head + "| lam=0 | -5 [-6, -4] | 4 of 4 |\n"
+        "| lam=2 | 3 [2, 4] | 2 of 4 |\n| adaptive | 1 [0, 2] | 3 of 4 |\n"
+        "| adaptive_scaled | 7 [6, 8] | 1 of 4 |\n\n## Studies not yet run\n\n- task B: `c`\n")
+    study = make_tables.STUDIES[0]
+    cell = make_tables.rules_cell(dataclasses.replace(study, rules="task A"), tmp_path)
+    assert cell == ("scaled 1, paper 3 of 4 (λ = 2: 2)"
+                    " ([lambda_rules.md](benchmarks/reports/lambda_rules.md))")
+    assert make_tables.rules_cell(dataclasses.replace(study, rules="task B"),
+                                  tmp_path) == "not run yet"
+    assert make_tables.rules_cell(dataclasses.replace(study, rules=""), tmp_path) == "–"
+    with pytest.raises(ValueError, match="task C"):
+        make_tables.rules_cell(dataclasses.replace(study, rules="task C"), tmp_path)
