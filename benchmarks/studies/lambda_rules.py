@@ -345,7 +345,6 @@ def main(argv: list[str] | None = None) -> int:
                    " check the script, not the study")
     args = p.parse_args(argv)
     store_path = args.report / STORE
-    store = load_store(store_path)
     if not args.render:
         key = study_key(args.config, args.prior_option) + ("_quick" if args.quick else "")
         args.out = args.out or Path(f"runs/lambda_rules_{key}")
@@ -364,12 +363,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.quick:
             config_cfg = cfg
         run_info = run_or_reuse(cfg, args.out, args.reuse)
+        store = load_store(store_path)  # read after the run: another study may have landed
         store["studies"][key] = entry_for(args, cfg, config_cfg, rules, run_info,
                                           store["studies"].get(key))
         args.report.mkdir(parents=True, exist_ok=True)
         store_path.write_text(json.dumps(store, indent=1, sort_keys=True) + "\n")
     path = args.report / "lambda_rules.md"
-    write_report(path, render(store))
+    write_report(path, render(load_store(store_path)))
     print(f"wrote {path}")
     return 0
 
