@@ -8,8 +8,8 @@
 Runs one study: the config's fixed λs plus one adaptive variant per rule (``sweep.rules``)
 on fresh seeds (``sweep.seed``, 2027 by default: a seed no other study uses). Its table
 (per variant: the final improvement with the 95 % interval of ``summary.csv``, the rank
-among all variants, the λ saturation share over the final 10 % of episodes and, with a
-certified variant, the shares of steps inside λ_floor's certified set, inside it from an
+among all variants, the mean λ and the λ saturation share over the final 10 % of episodes
+and, with a certified variant, the shares of steps inside λ_floor's certified set, inside it from an
 episode's first step there, and in the safe set) is stored under the study's name in
 ``lambda_rules.json`` beside the report, with the command, sizes, times and the load; then
 ``lambda_rules.md`` is rendered from every stored study, one section each, with the
@@ -171,6 +171,8 @@ def rows(out_dir: Path) -> list[dict]:
             "high": float(r["final_mean_high"]), "rank": order.index(r) + 1,
             "sat": _nan(mean("lam_sat_frac", final) if r["lam_mode"] == "adaptive"
                         else float("nan")),
+            "lam_mean": _nan(mean("lam_mean", final) if r["lam_mode"] == "adaptive"
+                             else float("nan")),
             "cert": _nan(mean("cert_set_frac", np.ones_like(m))),
             "safe": _nan(mean("safe_set_frac", np.ones_like(m))),
             "kept": _nan(mean("cert_kept_frac", np.ones_like(m))),
@@ -199,13 +201,15 @@ def _pct(x: float | None) -> str:
 
 def table(rs: list[dict]) -> list[str]:
     f = results.format_number
-    lines = ["| variant | final improvement [95 % interval] | rank | λ saturation (final) |"
-             " steps in λ_floor's certified set | of those from the first inside |"
-             " steps in the safe set |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| variant | final improvement [95 % interval] | rank | mean λ (final) |"
+             " λ saturation (final) | steps in λ_floor's certified set |"
+             " of those from the first inside | steps in the safe set |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rs:
+        lam = r.get("lam_mean")
         lines.append(f"| {r['variant']} | {f(r['final'])} [{f(r['low'])}, {f(r['high'])}] |"
-                     f" {r['rank']} of {len(rs)} | {_pct(r['sat'])} | {_pct(r['cert'])} |"
+                     f" {r['rank']} of {len(rs)} | {'–' if lam is None else f'{lam:.2f}'} |"
+                     f" {_pct(r['sat'])} | {_pct(r['cert'])} |"
                      f" {_pct(r['kept'])} | {_pct(r['safe'])} |")
     return lines
 
@@ -277,8 +281,9 @@ def render(store: dict) -> str:
         f" program as the fixed λs, on paired fresh seeds (`sweep.seed: {SEED}`, used by no"
         " other study), each rule with its default constants. Final = the mean over seeds of"
         " each seed's mean improvement over the last 10 % of episodes, with its 95 % bootstrap"
-        " interval (summary.csv); rank among all variants by it. λ saturation: the share of"
-        " steps at λ ≥ 0.9 λ_max over the final window (adaptive variants). The set shares"
+        " interval (summary.csv); rank among all variants by it. Mean λ and λ saturation"
+        " (the share of steps at λ ≥ 0.9 λ_max): over the final window (adaptive variants)."
+        " The set shares"
         " (only where the certified rule runs: the cartpole with its H∞ prior): over all"
         " episodes, with the certified set as a polytope inside λ_floor's zonotope (a lower"
         " bound); \"from the first inside\" averages, over the episodes that entered the set,"
