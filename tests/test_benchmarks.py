@@ -346,13 +346,15 @@ def test_the_lambda_rules_report_keeps_every_stored_study(tmp_path):
     assert lr.main(["--render", "--report", str(tmp_path)]) == 0
     text = (tmp_path / "lambda_rules.md").read_text()
     heads = [line for line in text.splitlines() if line.startswith("## ")]
-    assert heads[:3] == [f"## {first.title}", f"## {listed.title}", "## my own study"]
-    assert heads[3] == "## Studies not yet run"
+    assert heads == ["## Across the studies", f"## {first.title}", f"## {listed.title}",
+                     "## my own study", "## Studies not yet run"]
+    across = text.split("## Across the studies", 1)[1].split("\n## ", 1)[0]
+    f = lr.results.format_number
+    assert f"| my own study | – | 1 of 1: {f(7.0)} [{f(6.0)}, {f(8.0)}] | – | – |" in across
     assert "**Reduced**: seeds 2 of the config's 6." in text
     not_run = text.split("## Studies not yet run", 1)[1]
     assert f"`{first.command()}`" not in not_run and f"`{listed.command()}`" not in not_run
     assert f"`{lr.STUDIES[1].command()}`" in not_run
-    f = lr.results.format_number
     assert f"| adaptive_scaled | {f(5.0)} [{f(4.0)}, {f(6.0)}] | 1 of 1 |" in text
 
 

@@ -267,6 +267,30 @@ def section(entry: dict) -> list[str]:
     ]
 
 
+def _ranked(r: dict | None, n: int) -> str:
+    if r is None:
+        return "–"
+    f = results.format_number
+    return f"{r['rank']} of {n}: {f(r['final'])} [{f(r['low'])}, {f(r['high'])}]"
+
+
+def overview(entries: list[dict]) -> list[str]:
+    """One line per study: each rule's rank and final, and the best fixed λ's."""
+    names = ("adaptive", "adaptive_scaled", "adaptive_certified")
+    lines = ["| study | paper | scaled | certified | best fixed λ |",
+             "|---|---|---|---|---|"]
+    for e in entries:
+        by = {r["variant"]: r for r in e["rows"]}
+        fixed = min((r for r in e["rows"] if r["mode"] != "adaptive"),
+                    key=lambda r: r["rank"], default=None)
+        best = (f"{fixed['variant'].replace('lam=', 'λ = ')}, {_ranked(fixed, len(by))}"
+                if fixed else "–")
+        lines.append(f"| {e['title']} | "
+                     + " | ".join(_ranked(by.get(v), len(by)) for v in names)
+                     + f" | {best} |")
+    return lines
+
+
 def render(store: dict) -> str:
     studies = store["studies"]
     known = [s.key for s in STUDIES]
@@ -294,6 +318,9 @@ def render(store: dict) -> str:
         " rule is refused in one line before anything compiles.",
         "",
     ]
+    lines += ["## Across the studies", "", "Rank of n variants: final improvement [95 %"
+              " interval], per rule and for the best fixed λ (the sections below have the"
+              " rest).", "", *overview([studies[k] for k in order]), ""]
     for key in order:
         lines += section(studies[key])
     lines += ["## Studies not yet run", ""]
