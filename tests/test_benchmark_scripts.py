@@ -149,6 +149,15 @@ def _check_contains(file: str, *texts: str) -> Callable[[Path, str], None]:
     return check
 
 
+def _check_measured(file: str, *keys: str) -> Callable[[Path, str], None]:
+    """Each ``key``'s row of the ratio table holds a number (not '–')."""
+    def check(out: Path, stdout: str) -> None:
+        got = (out / file).read_text()
+        for k in keys:
+            assert re.search(rf"\| `{k}` \| [0-9]", got), f"{file}: no ratio for {k}\n{got}"
+    return check
+
+
 def _smoke(*extra: str) -> tuple[str, ...]:
     return ("--smoke", *extra, "--out", "{out}")
 
@@ -206,6 +215,13 @@ SMOKES: dict[str, Smoke] = {
     "benchmarks/speed/step_profile.py": Smoke(_smoke(), ("step_profile.json", "step_profile.md")),
     "benchmarks/speed/sweep_scaling.py": Smoke(
         _smoke(), ("sweep_scaling.json", "sweep_scaling.md")),
+    "benchmarks/speed/update_profile.py": Smoke(
+        _smoke(), ("update_profile.json", "update_profile.md"),
+        # --smoke runs no rejax: its rows stay, with the reason, and ours are timed alone
+        check=_all_of(_check_contains("update_profile.md", "our bare vmapped update",
+                                      "rejax's bare vmapped update", "not run in smoke mode"),
+                      _check_measured("update_profile.md", "fraction_of_limit_td3",
+                                      "fraction_of_limit_sac"))),
     "benchmarks/speed/sweep_throughput.py": Smoke(
         _smoke(), ("sweep_throughput.json", "sweep_throughput.md"),
         # --smoke runs no peer: their rows stay, with the reason

@@ -208,15 +208,12 @@ def ours(cfg, n_runs: int, mode: str, repeats: int) -> dict:
 
 
 def bare_side(cfg, n_runs: int, mode: str):
-    """``(side, info)``: the ceiling of a DDPG grid, the vmapped update alone, sharded
-    like the sweep.
+    """``(side, info)``: the ceiling of an off-policy grid, the vmapped update alone.
 
-    One DDPG gradient step per agent (critic and actor step, soft targets) on a batch
-    sampled from a FULL buffer of the config's size, ``n_runs`` agents, no env, no prior,
-    no mixing: what every env step of a training episode costs at least, since DDPG makes
-    one update per step. The side returns agent updates/s; a grid that reached it would
-    spend nothing on the env, acting, the prior or bookkeeping.
-    """
+    One ``agent.learn`` per agent (DDPG, TD3, SAC: its sample, gradient steps, targets) on
+    a batch from a FULL buffer of the config's size, ``n_runs`` agents sharded like the
+    sweep, no env, prior or mixing: what every env step of a training episode costs at
+    least (one update per step). The side returns agent updates/s."""
     import jax
     import jax.numpy as jnp
 
@@ -226,7 +223,7 @@ def bare_side(cfg, n_runs: int, mode: str):
 
     def updates(ts, hp):
         def one(ts, key):
-            ts, c_loss, _ = agent.learn(ts, hp, key, jnp.array(True))
+            ts, c_loss, *_ = agent.learn(ts, hp, key, jnp.array(True))
             return ts, c_loss
         keys = jax.random.split(ts.key, K)
         return jax.lax.scan(one, ts, keys)
@@ -312,15 +309,17 @@ BEST_OF = 2  # calls per side and pair in a round, the best one counted
 BEST_OF_PAIR = {"grid/sequential_ddpg": 4, "grid/sequential_ppo": 4}
 
 
-def measure_rounds(sides: dict, pairs: list[tuple[str, str]], infos: dict, mode: str):
-    """Time the ``pairs`` (ours, theirs) whose sides are set up back to back in rounds
-    (:func:`benchlib.alternate_pairs`); ``infos[name]`` gains each side's median rate,
-    ``[min, max]`` and per-round rates; ours is timed alone where none of its peers is
-    set up. Returns ``(rates, ratios)``."""
+def measure_rounds(sides: dict, pairs: list, infos: dict, mode: str, rounds: int = 0):
+    """Time the ``pairs`` (ours, theirs) whose sides are set up back to back in ``rounds``
+    (else ``ROUNDS[mode]``; :func:`benchlib.alternate_pairs`); ``infos[name]`` gains each
+    side's median rate, ``[min, max]`` and per-round rates; a pair's first side is timed
+    alone where it is set up and none of its peers is. Returns ``(rates, ratios)``."""
     live = [(a, b) for a, b in pairs if sides.get(a) is not None and sides.get(b) is not None]
-    live += [(a,) for a in dict.fromkeys(p[0] for p in pairs) if all(a not in q for q in live)]
-    print(f"  {ROUNDS[mode]} rounds of {', '.join('/'.join(p) for p in live)}", flush=True)
-    rates, ratios = benchlib.alternate_pairs(sides, live, ROUNDS[mode], best_of=BEST_OF,
+    live += [(a,) for a in dict.fromkeys(p[0] for p in pairs if sides.get(p[0]) is not None)
+             if all(a not in q for q in live)]
+    rounds = rounds or ROUNDS[mode]
+    print(f"  {rounds} rounds of {', '.join('/'.join(p) for p in live)}", flush=True)
+    rates, ratios = benchlib.alternate_pairs(sides, live, rounds, best_of=BEST_OF,
                                              best_of_pair=BEST_OF_PAIR)
     for name, values in rates.items():
         st = benchlib.rounds_stats(values)
