@@ -239,6 +239,29 @@ def test_critic_action_layer_1_feeds_the_action_at_the_critics_input(cartpole, a
         np.testing.assert_allclose(q[k], by_hand, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_last_layer_init_default_starts_the_output_layers_at_flax_default(cartpole, algo):
+    """``last_layer_init: default`` (rejax's networks): the actor's and the twin critics'
+    output kernels are flax's LeCun-normal (std sqrt(1/fan_in)), not uniform ±3e-3; the
+    default keeps them small and leaves the hidden layers as they were."""
+    env, _ = cartpole
+    make = (TD3, TD3Config) if algo == "td3" else (SAC, SACConfig)
+    key = jax.random.PRNGKey(0)
+    kw = {"hidden": (64, 32), "buffer_size": 8, "batch_size": 4}
+    small = make[0](env, make[1].create(**kw)).init(key, make[1].create(**kw))
+    cfg = make[1].create(**kw, last_layer_init="default")
+    wide = make[0](env, cfg).init(key, cfg)
+    crit_s, crit_w = (t.critic["params"]["VmapCritic_0"] for t in (small, wide))
+    assert np.max(np.abs(crit_s["Dense_2"]["kernel"])) <= 3e-3
+    std = np.std(np.asarray(crit_w["Dense_2"]["kernel"]))
+    assert 0.5 / math.sqrt(32) < std < 1.5 / math.sqrt(32)
+    np.testing.assert_array_equal(crit_s["Dense_0"]["kernel"], crit_w["Dense_0"]["kernel"])
+    heads = ["Dense_2"] if algo == "td3" else ["Dense_2", "Dense_3"]
+    for head in heads:
+        assert np.max(np.abs(small.actor["params"][head]["kernel"])) <= 3e-3
+        assert np.max(np.abs(wide.actor["params"][head]["kernel"])) > 3e-2
+
+
 # --- config ------------------------------------------------------------------------------
 @pytest.mark.parametrize(("algo", "section", "match"), [
     ("td3", {"policy_delay": 0}, r"td3\.policy_delay: expected a value > 0"),
@@ -251,6 +274,8 @@ def test_critic_action_layer_1_feeds_the_action_at_the_critics_input(cartpole, a
     ("td3", {"lam_max": 3.0}, r"td3\.lam_max: moved; write mixing\.lam_max"),
     ("td3", {"critic_action_layer": 3}, r"td3\.critic_action_layer: expected one of \[2, 1\]"),
     ("sac", {"critic_action_layer": True}, r"sac\.critic_action_layer: expected an integer"),
+    ("td3", {"last_layer_init": "zero"},
+     r"td3\.last_layer_init: expected one of \['small', 'default'\]"),
 ])
 def test_bad_td3_and_sac_sections_are_one_line_errors(algo, section, match):
     with pytest.raises(ConfigError, match=match) as e:

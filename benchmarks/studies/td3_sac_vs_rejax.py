@@ -11,7 +11,9 @@ episodes) and rejax directly (:func:`benchmarks.common.gymnax_five_tuple`); at �
 prior is never mixed in (a zero one stands in). Matched on both sides: 64-64 ReLU
 networks, the critics taking the action at their INPUT layer (``critic_action_layer: 1``,
 rejax's and the TD3 and SAC papers' critic; ours defaults to DDPG's, the action at the
-second layer), batch 64, a buffer as large as the run (nothing overwritten), one env and
+second layer), the actor's and critics' output layers at flax's default init
+(``last_layer_init: default``, rejax's; ours defaults to DDPG's uniform ±3e-3), batch 64,
+a buffer as large as the run (nothing overwritten), one env and
 one gradient step per env step, one learning rate for every optimiser (rejax has one),
 gamma 0.99, tau 0.005 (rejax's ``polyak`` 0.995), no gradient clipping, and the time
 limit treated as a terminal state (rejax's gymnax 5-tuple has one ``done``; ours is set
@@ -20,13 +22,13 @@ to ``time_limit: terminal``). TD3: exploration noise 0.1, smoothing noise 0.2 cl
 SAC: temperature learned from 1 towards a target entropy of −1 (rejax's
 ``-action_dim``), actor, critic and temperature each one step per env step.
 
-What differs, left to each: the critics' and actor's last layers start small on our
-side (uniform ±3e-3), at flax's default in rejax's; rejax's TD3 acts uniformly at random
+What differs, left to each: rejax's TD3 acts uniformly at random
 until its buffer holds a batch (ours acts with its noisy policy from the start), and
 its actor maximises the mean of its two critics (ours the first, as the TD3 paper);
 rejax's SAC clips log std to [−10, 2] and updates its actor before its critic, on the
 same minibatch. The report's discussion has the experiments that showed which of these
-matter (the critic's action layer did; the others did not).
+matter (the critic's action layer did on the cartpole, the critic's output-layer init
+on Pendulum-v1; the others did not).
 
 Both are scored the same way: the return of the final DETERMINISTIC policy (TD3's
 actor, SAC's ``tanh`` of its mean) on our env at λ = 0 from 128 fixed random initial
@@ -65,7 +67,7 @@ ENVS = {"cartpole": "cartpole", "pendulum": "gymnax:Pendulum-v1"}  # study name 
 TITLES = {"cartpole": "the CORE-RL cartpole", "pendulum": "gymnax Pendulum-v1"}
 N_EVAL = 128
 SHARED = {"hidden": (64, 64), "batch": 64, "lr": 1e-3, "gamma": 0.99, "tau": 0.005,
-          "critic_action_layer": 1}
+          "critic_action_layer": 1, "last_layer_init": "default"}
 T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
         9: 2.262, 10: 2.228, 15: 2.131, 20: 2.086, 30: 2.042}  # Student t, 97.5 %, by dof
 
@@ -106,7 +108,8 @@ def run_ours(algo: str, env_name: str, steps: int, seeds: int):
                   "batch_size": SHARED["batch"], "time_limit": "terminal",
                   "actor_lr": SHARED["lr"], "critic_lr": SHARED["lr"],
                   "gamma": SHARED["gamma"], "tau": SHARED["tau"],
-                  "critic_action_layer": SHARED["critic_action_layer"]}
+                  "critic_action_layer": SHARED["critic_action_layer"],
+                  "last_layer_init": SHARED["last_layer_init"]}
     if algo == "td3":
         cfg = our_td3.TD3Config.create(**common_cfg, exploration_noise=0.1, policy_noise=0.2,
                                        noise_clip=0.5, policy_delay=2)
@@ -177,6 +180,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=20_000, help="env steps per run")
     p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--pendulum-seeds", type=int, default=None, help="seeds on Pendulum-v1"
+                   " (default --seeds): its returns are bimodal, so 5 seeds give a"
+                   " meaningless interval")
     p.add_argument("--algos", default=",".join(ALGOS))
     p.add_argument("--envs", default=",".join(ENVS), help=f"some of {list(ENVS)}")
     p.add_argument("--quick", action="store_true", help="seconds: 2 seeds x 300 steps,"
@@ -184,7 +190,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=common.ROOT / "benchmarks")
     args = p.parse_args(argv)
     if args.quick:
-        args.steps, args.seeds = 300, 2
+        args.steps, args.seeds, args.pendulum_seeds = 300, 2, None
     envs = args.envs.split(",")
     unknown = sorted(set(envs) - set(ENVS))
     if unknown:
@@ -196,17 +202,22 @@ def main(argv=None) -> int:
     has_rejax = importlib.util.find_spec("rejax") is not None
     if not has_rejax:
         print("rejax: not installed (pip install rejax); its side is skipped", flush=True)
-    record = {"steps": args.steps, "seeds": args.seeds, "shared": SHARED, "envs": {}}
+    seeds_of = dict.fromkeys(envs, args.seeds)
+    if args.pendulum_seeds is not None and "pendulum" in envs:
+        seeds_of["pendulum"] = args.pendulum_seeds
+    record = {"steps": args.steps, "seeds": args.seeds, "seeds_per_env": seeds_of,
+              "shared": SHARED, "envs": {}}
     for env_name in envs:
         rows = record["envs"][env_name] = {}
+        n_seeds = seeds_of[env_name]
         for algo in args.algos.split(","):
             la = os.getloadavg()[0]
-            ours, t_ours = run_ours(algo, env_name, args.steps, args.seeds)
+            ours, t_ours = run_ours(algo, env_name, args.steps, n_seeds)
             r = {"ours": ours.tolist(), "ours_seconds": t_ours, "load_before": la}
             print(f"{env_name} {algo} ours: {np.mean(ours):.1f} ± {np.std(ours):.1f}"
                   f" ({t_ours:.0f} s, load {la:.1f})", flush=True)
             if has_rejax:
-                theirs, t_theirs = run_rejax(algo, env_name, args.steps, args.seeds)
+                theirs, t_theirs = run_rejax(algo, env_name, args.steps, n_seeds)
                 lo, hi = interval(theirs)
                 r |= {"rejax": theirs.tolist(), "rejax_seconds": t_theirs,
                       "rejax_ci95": [lo, hi], "passes": bool(np.mean(ours) >= lo)}
@@ -247,14 +258,18 @@ def write_report(args, record, has_rejax: bool) -> None:
     cmd = " --quick" if args.quick else f" --steps {args.steps} --seeds {args.seeds}"
     if set(record["envs"]) != set(ENVS):
         cmd += f" --envs {','.join(record['envs'])}"
+    if args.pendulum_seeds is not None and "pendulum" in record["envs"]:
+        cmd += f" --pendulum-seeds {args.pendulum_seeds}"
+    per_env = ", ".join(f"{n} on {TITLES[e]}" for e, n in record["seeds_per_env"].items())
     lines = ["# Our TD3 and SAC against rejax's at λ = 0: cartpole and Pendulum-v1", "",
              f"Generated by `python benchmarks/studies/td3_sac_vs_rejax.py{cmd}` on"
              f" {platform.processor() or platform.machine()}, {jax.devices()[0].platform},"
              f" jax {jax.__version__}.", "",
              f"Score: the final deterministic policy's mean return over {N_EVAL} fixed random"
              f" starts after {args.steps:,} env steps per run; mean ± std across"
-             f" {args.seeds} seeds. Both sides' critics take the action at their input"
-             " layer. Settings, and what differs: see the script's docstring. A shared"
+             f" seeds ({per_env}). Both sides' networks are the same (the critics take"
+             " the action at their input layer, every output layer at flax's default"
+             " init). Settings, and what differs: see the script's docstring. A shared"
              " machine; benchmarks/speed/ has the controlled speed measurements.", ""]
     if not has_rejax:
         lines += ["rejax: not installed; only our side ran.", ""]

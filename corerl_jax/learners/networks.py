@@ -3,7 +3,8 @@
 Actor: ReLU MLP, tanh output affinely scaled to ``[low, high]``. Critic: ``Q(s, a)``
 with the action entering at the SECOND layer (TD3 and SAC may set ``action_layer: 1``,
 their papers' critic). Final layers start small (uniform +-3e-3) so initial actions and
-Q values are near zero.
+Q values are near zero; TD3 and SAC may set ``last_layer_init: default`` (flax's
+LeCun-normal, rejax's), which matters on Pendulum-v1 (docs/learners.md).
 """
 
 from __future__ import annotations
@@ -22,18 +23,25 @@ def _small_uniform(scale: float = 3e-3):
     return init
 
 
+def last_kernel_init(small: bool):
+    """The final layer's kernel init: uniform ±3e-3 (``small``) or flax's default."""
+    return _small_uniform() if small else nn.linear.default_kernel_init
+
+
 class Actor(nn.Module):
     """``mu(s)`` in ``[low, high]``; ``obs [O] -> action [A]``."""
 
     hidden: Sequence[int]
     action_size: int
+    small_init: bool = True  # the output layer uniform ±3e-3, else flax's default
 
     @nn.compact
     def __call__(self, obs, low, high):
         h = obs
         for width in self.hidden:
             h = nn.relu(nn.Dense(width)(h))
-        t = jnp.tanh(nn.Dense(self.action_size, kernel_init=_small_uniform())(h))
+        t = jnp.tanh(nn.Dense(self.action_size,
+                              kernel_init=last_kernel_init(self.small_init))(h))
         low, high = jnp.broadcast_to(low, t.shape), jnp.broadcast_to(high, t.shape)
         return low + 0.5 * (t + 1.0) * (high - low)
 
@@ -45,6 +53,7 @@ class Critic(nn.Module):
 
     hidden: Sequence[int]
     action_layer: int = 2
+    small_init: bool = True  # the output layer uniform ±3e-3, else flax's default
 
     @nn.compact
     def __call__(self, obs, action):
@@ -54,7 +63,7 @@ class Critic(nn.Module):
         if self.action_layer == 2:
             h = jnp.concatenate([h, action], axis=-1)
         h = nn.relu(nn.Dense(self.hidden[1])(h))
-        return nn.Dense(1, kernel_init=_small_uniform())(h)[..., 0]
+        return nn.Dense(1, kernel_init=last_kernel_init(self.small_init))(h)[..., 0]
 
 
 _ACTIVATIONS = {"tanh": jnp.tanh, "relu": nn.relu}

@@ -41,6 +41,7 @@ TRAIN_ON = ("u_rl", "executed")
 TIME_LIMITS = ("bootstrap", "terminal")
 TRAIN_STARTS = ("batch", "more_than_batch")
 CRITIC_ACTION_LAYERS = (2, 1)  # the critic's layer the action enters at (networks.Critic)
+LAST_LAYER_INITS = ("small", "default")  # the output layers' init (networks.last_kernel_init)
 
 
 @struct.dataclass
@@ -65,16 +66,16 @@ def check_section(c, prefix: str, *, positive: tuple[str, ...],
                   non_negative: tuple[str, ...] = ()) -> None:
     """The checks every off-policy section shares (TD3's, SAC's), each a one-line
     :class:`~corerl_jax.fields.ConfigError` naming ``{prefix}.FIELD``: two hidden widths,
-    ``positive`` / ``non_negative`` fields, the choices ``train_on``, ``time_limit`` and
-    ``train_start``, ``critic_action_layer`` 1 or 2, ``gamma`` in [0, 1], ``tau`` in
-    (0, 1], a batch within the buffer."""
+    ``positive`` / ``non_negative`` fields, the choices ``train_on``, ``time_limit``,
+    ``train_start`` and ``last_layer_init``, ``critic_action_layer`` 1 or 2, ``gamma`` in
+    [0, 1], ``tau`` in (0, 1], a batch within the buffer."""
     fields.layer_sizes(c.hidden, f"{prefix}.hidden")
     for name in ("buffer_size", "batch_size", *positive):
         fields.positive(getattr(c, name), f"{prefix}.{name}")
     for name in non_negative:
         fields.positive(getattr(c, name), f"{prefix}.{name}", allow_zero=True)
     for name, choices in (("train_on", TRAIN_ON), ("time_limit", TIME_LIMITS),
-                          ("train_start", TRAIN_STARTS)):
+                          ("train_start", TRAIN_STARTS), ("last_layer_init", LAST_LAYER_INITS)):
         fields.choice(getattr(c, name), choices, f"{prefix}.{name}")
     if c.critic_action_layer not in CRITIC_ACTION_LAYERS:
         raise fields.ConfigError(f"{prefix}.critic_action_layer: expected one of"

@@ -61,6 +61,9 @@ class SACConfig:
     # The critics' layer the action enters at: 2 (DDPG's critic) | 1 (the input, as the
     # TD3 and SAC papers, rejax and SB3): docs/learners.md, "Twin critics".
     critic_action_layer: int = fields.static(2)
+    # The actor's and critics' output layers: small (uniform ±3e-3, DDPG's) | default
+    # (flax's, rejax's): docs/learners.md, "Twin critics".
+    last_layer_init: str = fields.static("small")
     learn_alpha: bool = fields.static(True)  # learn log alpha, else alpha stays fixed
     # Traced hyperparameters (SB3's, CleanRL's defaults).
     actor_lr: float = 3e-4
@@ -112,10 +115,12 @@ class SAC(OffPolicy):
                  n_probe_states: int = 16):
         """``config`` (:meth:`SACConfig.create`) gives the static sizes; ``hp`` is the same
         struct, its traced leaves ``[G]`` under a sweep's vmap."""
+        small = config.last_layer_init == "small"
         self.actor = squashed.SquashedGaussianActor(hidden=tuple(config.hidden),
-                                                    action_size=env.action_size)
+                                                    action_size=env.action_size,
+                                                    small_init=small)
         self.critic = TwinCritic(hidden=tuple(config.hidden),
-                                 action_layer=config.critic_action_layer)
+                                 action_layer=config.critic_action_layer, small_init=small)
         super().__init__(env, config, eval_every=eval_every, n_probe_states=n_probe_states)
 
     def init(self, key: jax.Array, hp: SACConfig) -> SACState:

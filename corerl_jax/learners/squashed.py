@@ -41,14 +41,16 @@ class SquashedGaussianActor(nn.Module):
 
     hidden: Sequence[int]
     action_size: int
+    small_init: bool = True  # both heads uniform ±3e-3, else flax's default
 
     @nn.compact
     def __call__(self, obs):
         h = obs
         for width in self.hidden:
             h = nn.relu(nn.Dense(width)(h))
-        mean = nn.Dense(self.action_size, kernel_init=_small_uniform())(h)
-        raw = jnp.tanh(nn.Dense(self.action_size, kernel_init=_small_uniform())(h))
+        init = _small_uniform() if self.small_init else nn.linear.default_kernel_init
+        mean = nn.Dense(self.action_size, kernel_init=init)(h)
+        raw = jnp.tanh(nn.Dense(self.action_size, kernel_init=init)(h))
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (raw + 1.0)
         return mean, log_std
 

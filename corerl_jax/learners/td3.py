@@ -64,6 +64,9 @@ class TD3Config:
     # The critics' layer the action enters at: 2 (DDPG's critic) | 1 (the input, as the
     # TD3 and SAC papers, rejax and SB3): docs/learners.md, "Twin critics".
     critic_action_layer: int = fields.static(2)
+    # The actor's and critics' output layers: small (uniform ±3e-3, DDPG's) | default
+    # (flax's, rejax's): docs/learners.md, "Twin critics".
+    last_layer_init: str = fields.static("small")
     # Traced hyperparameters (the TD3 paper's, CleanRL's defaults).
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
@@ -115,9 +118,11 @@ class TD3(OffPolicy):
                  n_probe_states: int = 16):
         """``config`` (:meth:`TD3Config.create`) gives the static sizes; ``hp`` is the same
         struct, its traced leaves ``[G]`` under a sweep's vmap."""
-        self.actor = Actor(hidden=tuple(config.hidden), action_size=env.action_size)
+        small = config.last_layer_init == "small"
+        self.actor = Actor(hidden=tuple(config.hidden), action_size=env.action_size,
+                           small_init=small)
         self.critic = TwinCritic(hidden=tuple(config.hidden),
-                                 action_layer=config.critic_action_layer)
+                                 action_layer=config.critic_action_layer, small_init=small)
         super().__init__(env, config, eval_every=eval_every, n_probe_states=n_probe_states)
         self.half = 0.5 * (self.high - self.low)
 

@@ -23,12 +23,14 @@ class TwinCritic(nn.Module):
 
     hidden: Sequence[int]
     action_layer: int = 2  # where the action enters each critic (Critic's field)
+    small_init: bool = True  # each critic's output layer uniform ±3e-3 (Critic's field)
 
     @nn.compact
     def __call__(self, obs, action):
         twin = nn.vmap(Critic, variable_axes={"params": 0}, split_rngs={"params": True},
                        in_axes=None, out_axes=0, axis_size=N_CRITICS)
-        return twin(hidden=tuple(self.hidden), action_layer=self.action_layer)(obs, action)
+        return twin(hidden=tuple(self.hidden), action_layer=self.action_layer,
+                    small_init=self.small_init)(obs, action)
 
 
 def min_q(q: jax.Array) -> jax.Array:
