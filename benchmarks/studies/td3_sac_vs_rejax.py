@@ -27,8 +27,8 @@ until its buffer holds a batch (ours acts with its noisy policy from the start),
 its actor maximises the mean of its two critics (ours the first, as the TD3 paper);
 rejax's SAC clips log std to [−10, 2] and updates its actor before its critic, on the
 same minibatch. The report's discussion has the experiments that showed which of these
-matter (the critic's action layer did on the cartpole, the critic's output-layer init
-on Pendulum-v1; the others did not).
+matter: the critic's action layer on the cartpole, the critics' output-layer init and,
+less, TD3's uniform warm-up on Pendulum-v1.
 
 Both are scored the same way: the return of the final DETERMINISTIC policy (TD3's
 actor, SAC's ``tanh`` of its mean) on our env at λ = 0 from 128 fixed random initial
