@@ -40,6 +40,7 @@ import numpy as np
 
 import envs_jax
 from benchmarks.common import ROOT
+from benchmarks.studies.reproduce_cartpole_ddpg import write_report as write_kept
 from corerl_jax.learners import hparams
 from corerl_jax.learners import ppo as ours
 from corerl_jax.learners.rollout import EVAL, prior_rollout
@@ -51,6 +52,7 @@ with contextlib.redirect_stdout(io.StringIO()):  # mujoco prints about optional 
     from brax.training.agents.ppo import train as brax_ppo
 
 N_ENVS, EPISODE = 10, 100
+DISCUSSION = "<!-- discussion: kept when the script rewrites this file -->"
 STEPS_PER_UPDATE = N_ENVS * EPISODE
 N_EVAL = 128
 
@@ -271,11 +273,7 @@ def write_report(out: Path, record, ours, brax_curves, baseline, lams, args):
               " Timings come from a shared 2-core machine; see benchmarks/speed/ for controlled"
               " speed measurements.", "", "![learning curves](ppo_vs_brax.png)", ""]
     path = out / "reports" / "ppo_vs_brax.md"
-    marker = "<!-- discussion: kept when the script rewrites this file -->"
-    keep = "\n"
-    if path.exists() and marker in path.read_text():
-        keep = path.read_text().split(marker, 1)[1]
-    path.write_text("\n".join(lines) + "\n" + marker + keep)
+    write_kept(path, "\n".join(lines), DISCUSSION)
     print(f"wrote {path}")
 
 

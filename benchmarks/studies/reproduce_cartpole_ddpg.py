@@ -49,11 +49,11 @@ def paper_grid(cfg, lams=PAPER_LAMS, seeds=None, episodes=None):
     return config_lib.validate(dataclasses.replace(cfg, sweep=sweep))
 
 
-def write_report(path: Path, text: str) -> None:
-    """Write a generated report, keeping the hand-written text below ``DISCUSSION_MARKER``."""
+def write_report(path: Path, text: str, marker: str = DISCUSSION_MARKER) -> None:
+    """Write a generated report, keeping the hand-written text below ``marker``."""
     old = path.read_text() if path.exists() else ""
-    discussion = old.split(DISCUSSION_MARKER, 1)[1] if DISCUSSION_MARKER in old else "\n"
-    path.write_text(text + "\n" + DISCUSSION_MARKER + discussion)
+    discussion = old.split(marker, 1)[1] if marker in old else "\n"
+    path.write_text(text + "\n" + marker + discussion)
 
 
 def _fmt(x: float) -> str:

@@ -57,12 +57,14 @@ import numpy as np
 
 import envs_jax
 from benchmarks import common
+from benchmarks.studies.reproduce_cartpole_ddpg import write_report as write_kept
 from corerl_jax.learners import hparams
 from corerl_jax.learners import sac as our_sac
 from corerl_jax.learners import td3 as our_td3
 from corerl_jax.priors.cartpole import cartpole_prior
 
 ALGOS = ("td3", "sac")
+DISCUSSION = "<!-- discussion: kept when the script rewrites this file -->"
 ENVS = {"cartpole": "cartpole", "pendulum": "gymnax:Pendulum-v1"}  # study name -> our env
 TITLES = {"cartpole": "the CORE-RL cartpole", "pendulum": "gymnax Pendulum-v1"}
 N_EVAL = 128
@@ -278,11 +280,7 @@ def write_report(args, record, has_rejax: bool) -> None:
     for env_name, rows in record["envs"].items():
         lines += [f"## {TITLES[env_name]}", "", *_table(rows)]
     path = args.out / "reports" / "td3_sac_vs_rejax.md"
-    marker = "<!-- discussion: kept when the script rewrites this file -->"
-    keep = "\n"
-    if path.exists() and marker in path.read_text():
-        keep = path.read_text().split(marker, 1)[1]
-    path.write_text("\n".join(lines) + "\n" + marker + keep)
+    write_kept(path, "\n".join(lines), DISCUSSION)
     print(f"wrote {path}")
 
 
