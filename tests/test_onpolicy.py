@@ -16,6 +16,7 @@ from corerl_jax.learners import hparams, onpolicy, ppo, trpo
 from corerl_jax.priors.cartpole import cartpole_prior
 from corerl_jax.priors.linear import LinearPrior
 from tests.caches import counted_compiles
+from tests.resume import resumed_after_first_chunk
 
 COMMON = {"lam": 4.0, "adaptive": 0.0, "lam_max": 10.0, "lam_c": 0.2, "lam_warmup": 10.0,
           "warmup_episodes": 0.0}
@@ -300,21 +301,8 @@ def test_adaptive_lambda_is_warmup_then_td_rule_in_reward_units(cartpole):
 
 
 def test_ppo_sweep_interrupted_then_resumed_equals_uninterrupted(tmp_path, tiny_sweep):
-    from corerl_jax.runtime import checkpoint
-
     cfg, *_, whole = tiny_sweep("ppo")
-    calls = []
-
-    def stop_after_first_chunk():
-        calls.append(1)
-        return len(calls) == 1
-
-    with pytest.raises(sweep_lib.SweepInterruptedError):
-        sweep_lib.run(cfg, progress=False, log=lambda *_: None, out_dir=tmp_path,
-                      stop_requested=stop_after_first_chunk)
-    assert checkpoint.latest_step(tmp_path) == 1
-    resumed = sweep_lib.run(cfg, progress=False, log=lambda *_: None, out_dir=tmp_path,
-                            resume=True)
+    resumed = resumed_after_first_chunk(cfg, tmp_path)
     for name in ("episode_return", "value_loss", "policy_std", "eval_return"):
         np.testing.assert_array_equal(resumed.metrics[name], whole.metrics[name], err_msg=name)
 

@@ -22,6 +22,7 @@ from corerl_jax.learners.td3 import TD3, TD3Config
 from corerl_jax.mixing import mix
 from corerl_jax.priors.cartpole import cartpole_prior
 from tests.caches import counted_compiles
+from tests.resume import resumed_after_first_chunk
 
 B = 6  # batch of the hand-checked steps
 
@@ -334,20 +335,7 @@ def test_tiny_sweep_is_one_program_and_a_grid_element_equals_a_single_run(algo, 
 
 
 def test_a_sac_sweep_interrupted_then_resumed_equals_uninterrupted(tmp_path, tiny_sweep):
-    from corerl_jax.runtime import checkpoint
-
     cfg, *_, whole = tiny_sweep("sac")
-    calls = []
-
-    def stop_after_first_chunk():
-        calls.append(1)
-        return len(calls) == 1
-
-    with pytest.raises(sweep_lib.SweepInterruptedError):
-        sweep_lib.run(cfg, progress=False, log=lambda *_: None, out_dir=tmp_path,
-                      stop_requested=stop_after_first_chunk)
-    assert checkpoint.latest_step(tmp_path) == 1
-    resumed = sweep_lib.run(cfg, progress=False, log=lambda *_: None, out_dir=tmp_path,
-                            resume=True)
+    resumed = resumed_after_first_chunk(cfg, tmp_path)
     for name in ("episode_return", "critic_loss", "alpha", "entropy", "eval_return"):
         np.testing.assert_array_equal(resumed.metrics[name], whole.metrics[name], err_msg=name)
