@@ -123,6 +123,39 @@ def test_td3_exploration_is_clipped_gaussian_and_evaluation_the_deterministic_mi
     np.testing.assert_allclose(e.mixed, np.clip(mix(mu, prior(obs), 3.0), -10, 10), rtol=1e-6)
 
 
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+def test_random_steps_act_uniformly_over_the_bounds_then_the_policy_takes_over(cartpole, algo):
+    """``random_steps: R``: the first R env steps of a RUN (counted across episodes, not
+    within one) store a learner action spread over the whole force range; from step R on
+    it is the policy's own (TD3 and DDPG without noise: exactly ``mu(s)``; SAC's samples
+    from its narrow initial policy). No update runs (the batch exceeds the steps), so the
+    policy is the initial one throughout; the executed action is still the mix at λ."""
+    env, prior = cartpole
+    R, episodes = 150, 2  # R spans the first episode and half of the second (100 steps each)
+    from corerl_jax.learners.ddpg import DDPG, DDPGConfig
+    make = {"ddpg": (DDPG, DDPGConfig, {"noise_sigma": 0.0}),
+            "td3": (TD3, TD3Config, {"exploration_noise": 0.0}), "sac": (SAC, SACConfig, {})}
+    learner, config, quiet = make[algo]
+    cfg = config.create(hidden=[16, 16], batch_size=256, buffer_size=256, random_steps=R)
+    agent = learner(env, cfg, eval_every=0)
+    hp = hparams(cfg, lam=2.0, **quiet)
+    ts, _ = agent.train(jax.random.PRNGKey(5), hp, prior, episodes)
+    n = int(ts.buffer.size)
+    assert n > R + 20  # the second episode ran past the random phase
+    data = jax.tree.map(lambda x: np.asarray(x[:n]), ts.buffer.data)
+    u, mu = data.u_rl[:, 0], np.asarray(agent.policy(ts.actor, data.obs))[:, 0]
+    first, rest = u[:R], u[R:]
+    assert first.min() < -8.0 and first.max() > 8.0  # uniform over [-10, 10]
+    assert np.mean(np.abs(first) > 6.0) > 0.25  # (0.4 for a uniform draw)
+    assert np.all(np.abs(first - mu[:R]) > 0) and np.all(np.abs(first) <= 10.0)
+    if algo == "sac":
+        assert np.mean(np.abs(rest) > 6.0) < 0.05  # the initial policy's samples stay near 0
+    else:
+        np.testing.assert_allclose(rest, mu[R:], rtol=1e-5, atol=1e-6)
+    want = np.clip(np.asarray(jax.vmap(mix)(data.u_rl, data.u_prior, data.lam)), -10, 10)
+    np.testing.assert_allclose(data.action, want, rtol=1e-5, atol=1e-5)
+
+
 # --- SAC's squashing -----------------------------------------------------------------------
 def test_the_stable_tanh_correction_equals_the_naive_one_and_stays_finite():
     u = jnp.linspace(-4.0, 4.0, 81)
@@ -275,6 +308,9 @@ def test_last_layer_init_default_starts_the_output_layers_at_flax_default(cartpo
     ("td3", {"lam_max": 3.0}, r"td3\.lam_max: moved; write mixing\.lam_max"),
     ("td3", {"critic_action_layer": 3}, r"td3\.critic_action_layer: expected one of \[2, 1\]"),
     ("sac", {"critic_action_layer": True}, r"sac\.critic_action_layer: expected an integer"),
+    ("td3", {"random_steps": -1}, r"td3\.random_steps: expected a value >= 0"),
+    ("sac", {"random_steps": 2.5}, r"sac\.random_steps: expected an integer"),
+    ("ddpg", {"random_steps": -3}, r"ddpg\.random_steps: expected a value >= 0"),
     ("td3", {"last_layer_init": "zero"},
      r"td3\.last_layer_init: expected one of \['small', 'default'\]"),
 ])

@@ -22,9 +22,11 @@ to ``time_limit: terminal``). TD3: exploration noise 0.1, smoothing noise 0.2 cl
 SAC: temperature learned from 1 towards a target entropy of −1 (rejax's
 ``-action_dim``), actor, critic and temperature each one step per env step.
 
-What differs, left to each: rejax's TD3 acts uniformly at random
-until its buffer holds a batch (ours acts with its noisy policy from the start), and
-its actor maximises the mean of its two critics (ours the first, as the TD3 paper);
+TD3 on both sides acts uniformly at random for its first 65 env steps (rejax's, while its
+global step is at most its ``fill_buffer`` of one batch; ours ``random_steps: 65``).
+
+What differs, left to each: rejax's TD3 actor maximises the mean of its two critics (ours
+the first, as the TD3 paper);
 rejax's SAC clips log std to [−10, 2] and updates its actor before its critic, on the
 same minibatch. The report's discussion has the experiments that showed which of these
 matter: the critic's action layer on the cartpole, the critics' output-layer init and,
@@ -70,6 +72,8 @@ TITLES = {"cartpole": "the CORE-RL cartpole", "pendulum": "gymnax Pendulum-v1"}
 N_EVAL = 128
 SHARED = {"hidden": (64, 64), "batch": 64, "lr": 1e-3, "gamma": 0.99, "tau": 0.005,
           "critic_action_layer": 1, "last_layer_init": "default"}
+# rejax's TD3 acts uniformly while its global step is <= fill_buffer (the batch): 65 steps
+REJAX_TD3_UNIFORM_STEPS = SHARED["batch"] + 1
 T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
         9: 2.262, 10: 2.228, 15: 2.131, 20: 2.086, 30: 2.042}  # Student t, 97.5 %, by dof
 
@@ -114,7 +118,8 @@ def run_ours(algo: str, env_name: str, steps: int, seeds: int):
                   "last_layer_init": SHARED["last_layer_init"]}
     if algo == "td3":
         cfg = our_td3.TD3Config.create(**common_cfg, exploration_noise=0.1, policy_noise=0.2,
-                                       noise_clip=0.5, policy_delay=2)
+                                       noise_clip=0.5, policy_delay=2,
+                                       random_steps=REJAX_TD3_UNIFORM_STEPS)
         agent = our_td3.TD3(env, cfg, eval_every=0)
     else:
         cfg = our_sac.SACConfig.create(**common_cfg, alpha_lr=SHARED["lr"], alpha=1.0,

@@ -69,6 +69,7 @@ class DDPGConfig:
     time_limit: str = fields.static("bootstrap")  # bootstrap | terminal (original: y = r)
     noise_reset: str = fields.static("episode")  # episode | never (the original's OU)
     train_start: str = fields.static("batch")  # batch (buffer >= batch) | more_than_batch
+    random_steps: int = fields.static(0)  # first env steps acting uniformly (0: none)
     # Traced hyperparameters (may vary inside one compiled sweep).
     actor_lr: float = 1e-4
     critic_lr: float = 1e-3
@@ -87,7 +88,7 @@ class DDPGConfig:
         fields.layer_sizes(c.hidden, f"{prefix}.hidden")
         for name in ("buffer_size", "batch_size", "actor_lr", "critic_lr", "tau", "noise_dt"):
             fields.positive(getattr(c, name), f"{prefix}.{name}")
-        for name in ("noise_sigma", "noise_theta"):
+        for name in ("noise_sigma", "noise_theta", "random_steps"):
             fields.positive(getattr(c, name), f"{prefix}.{name}", allow_zero=True)
         for name, choices in (("train_on", TRAIN_ON), ("time_limit", TIME_LIMITS),
                               ("noise_reset", NOISE_RESETS), ("train_start", TRAIN_STARTS)):

@@ -66,13 +66,14 @@ def check_section(c, prefix: str, *, positive: tuple[str, ...],
                   non_negative: tuple[str, ...] = ()) -> None:
     """The checks every off-policy section shares (TD3's, SAC's), each a one-line
     :class:`~corerl_jax.fields.ConfigError` naming ``{prefix}.FIELD``: two hidden widths,
-    ``positive`` / ``non_negative`` fields, the choices ``train_on``, ``time_limit``,
-    ``train_start`` and ``last_layer_init``, ``critic_action_layer`` 1 or 2, ``gamma`` in
-    [0, 1], ``tau`` in (0, 1], a batch within the buffer."""
+    ``positive`` / ``non_negative`` fields (``random_steps`` always the latter), the
+    choices ``train_on``, ``time_limit``, ``train_start`` and ``last_layer_init``,
+    ``critic_action_layer`` 1 or 2, ``gamma`` in [0, 1], ``tau`` in (0, 1], a batch
+    within the buffer."""
     fields.layer_sizes(c.hidden, f"{prefix}.hidden")
     for name in ("buffer_size", "batch_size", *positive):
         fields.positive(getattr(c, name), f"{prefix}.{name}")
-    for name in non_negative:
+    for name in ("random_steps", *non_negative):
         fields.positive(getattr(c, name), f"{prefix}.{name}", allow_zero=True)
     for name, choices in (("train_on", TRAIN_ON), ("time_limit", TIME_LIMITS),
                           ("train_start", TRAIN_STARTS), ("last_layer_init", LAST_LAYER_INITS)):
@@ -165,11 +166,26 @@ class OffPolicy(episode_lib.EpisodeMetrics):
         ``alive``: the episode still runs, so the λ rules' states may move)."""
         u_prior = prior(obs)
         u_rl, ou = self.explore_action(ts, hp, obs, ou, k_noise, explore)
+        if explore and self.config.random_steps > 0:
+            u_rl = self.random_phase_action(ts, u_rl, k_noise)
         td = self.td_error(ts, hp, obs, prev_obs, prev_r)
         lam, rule, lam_state = step_lambda(hp.mixing, ts.lam, td, t, episode, alive,
                                            self.config.mixing.lam_schedule)
         mixed = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
         return StepActions(u_prior, u_rl, ou, td, lam, rule, mixed, lam_state)
+
+    def random_phase_action(self, ts, u_rl, key):
+        """``u_rl``, or during a run's first ``random_steps`` env steps an action uniform
+        in the bounds instead, as the TD3 paper's start steps, SB3's
+        ``learning_starts`` and rejax's ``fill_buffer``: the buffer's first transitions
+        spread over the whole action range, whatever the initial policy does. It is the
+        learner's action that is random; the executed one is still its mix with the prior.
+        The uniform draw's key is folded from the step's noise key, so the noise stream
+        (and every run without a random phase) is unchanged."""
+        uniform = jax.random.uniform(jax.random.fold_in(key, 1), u_rl.shape, u_rl.dtype,
+                                     jnp.broadcast_to(self.low, u_rl.shape),
+                                     jnp.broadcast_to(self.high, u_rl.shape))
+        return jnp.where(ts.env_steps < self.config.random_steps, uniform, u_rl)
 
     def transition(self, obs, a: StepActions, action, reward, next_obs, done, truncation):
         """The stored transition (with its ``lam``) of a step that executed ``action``;

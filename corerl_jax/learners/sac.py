@@ -64,6 +64,9 @@ class SACConfig:
     # The actor's and critics' output layers: small (uniform ±3e-3, DDPG's) | default
     # (flax's, rejax's): docs/learners.md, "Twin critics".
     last_layer_init: str = fields.static("small")
+    # Env steps at the start of a run whose learner action is uniform in the bounds
+    # (0: none; the TD3 paper's start steps): docs/learners.md, "The random phase".
+    random_steps: int = fields.static(0)
     learn_alpha: bool = fields.static(True)  # learn log alpha, else alpha stays fixed
     # Traced hyperparameters (SB3's, CleanRL's defaults).
     actor_lr: float = 3e-4
