@@ -245,6 +245,11 @@ def validate(cfg: Config) -> Config:
                     f" {getattr(s, name)}")
     cfg = dataclasses.replace(cfg, mixing=mixing, **sections)
     axes = _validate_axes(cfg) if s.axes else {}
+    if (cfg.algo == "td3" and cfg.td3.delay_clock == "steps"
+            and "td3.policy_delay" in axes):
+        raise ConfigError("sweep.axes: td3.policy_delay cannot be an axis with"
+                          " td3.delay_clock: steps (one delay for the whole grid); use"
+                          " delay_clock: updates to sweep it")
     return dataclasses.replace(cfg, sweep=dataclasses.replace(s, lams=tuple(lams), axes=axes,
                                                               rules=rules))
 

@@ -114,13 +114,17 @@ HEADLINE = (  # (key, section, what, what differs between the two sides)
     ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run per"
      " core", "one process per core; SB3's critic takes the action at layer 1"),
     ("speedup_vs_rejax_td3", "same", "TD3 grid vs rejax TD3, as many seeds vmapped on the"
-     " same devices", "the same TD3 (2 critics, target smoothing, policy delay 2); its critics"
-     " take the action at layer 1 (ours at 2); buffer 1e4 (ours 1e5)"),
+     " same devices", "the same TD3 (2 critics taking the action at the input, target"
+     " smoothing, the actor every 2nd env step: ours `critic_action_layer: 1`, `delay_clock:"
+     " steps`); buffer 1e4 (ours 1e5)"),
+    ("speedup_vs_rejax_td3_config", "same", "TD3 grid, its config as written, vs rejax TD3",
+     "ours: the actor every 2nd update of each run (`delay_clock: updates`, computed at every"
+     " update under vmap), the action at the critics' layer 2"),
     ("speedup_vs_rejax_sac", "same", "SAC grid vs rejax SAC, as many seeds vmapped on the"
-     " same devices", "the same SAC (2 critics, learned temperature); its critics take the"
-     " action at layer 1 (ours at 2); buffer 1e4 (ours 1e5)"),
+     " same devices", "the same SAC (2 critics taking the action at the input, learned"
+     " temperature; ours `critic_action_layer: 1`); buffer 1e4 (ours 1e5)"),
     ("speedup_vs_sbx_td3", "same", "TD3 grid vs SBX TD3 (JAX), one run per core",
-     "one process per core; SBX's critic takes the action at layer 1"),
+     "one process per core; ours as in the rejax row"),
     ("speedup_ddpg_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3, as many seeds vmapped on"
      " the same devices", "not the same algorithm: ours 1 critic, no target smoothing; rejax 2"
      " critics, policy delay 1; buffer 1e4 (ours 1e5)"),

@@ -2,6 +2,7 @@
 temperature's gradient, the executed action, the config errors, and one tiny sweep each
 (one compiled program, a grid element equal to a single run, a resume bit for bit)."""
 
+import dataclasses
 import math
 
 import jax
@@ -19,6 +20,7 @@ from corerl_jax.learners import hparams, replay, squashed
 from corerl_jax.learners.networks import Critic
 from corerl_jax.learners.sac import SAC, SACConfig
 from corerl_jax.learners.td3 import TD3, TD3Config
+from corerl_jax.learners.twin import first_critic
 from corerl_jax.mixing import mix
 from corerl_jax.priors.cartpole import cartpole_prior
 from tests.caches import counted_compiles
@@ -105,6 +107,73 @@ def test_td3_actor_and_targets_move_only_every_policy_delay_critic_updates(cartp
         for name in ("actor", "actor_opt", "target_actor", "target_critic"):
             assert same(getattr(new, name), getattr(ts, name)) is not moved, (k, name)
         ts = new
+
+
+@pytest.mark.parametrize("delay", [2, 3])
+def test_td3_delay_clock_steps_moves_the_actor_on_the_loops_clock_not_the_runs_counter(
+        cartpole, delay):
+    """``delay_clock: steps``: the actor and targets move on every ``delay``-th env step of
+    the loop (``clock + 1``), whatever the run's own update counter says (here it starts
+    at 1, out of phase); with no clock (a host loop of one run) the run's ``env_steps``."""
+    env, _ = cartpole
+    cfg = TD3Config.create(hidden=[16, 16], batch_size=8, buffer_size=8, policy_delay=delay,
+                           delay_clock="steps")
+    agent = TD3(env, cfg, eval_every=0)
+    hp = hparams(cfg)
+    ts = _filled(agent, agent.init(jax.random.PRNGKey(0), hp), jax.random.PRNGKey(1))
+    ts = ts.replace(n_updates=jnp.ones((), jnp.int32))
+    learn = jax.jit(agent.learn)
+    same = lambda a, b: all(jax.tree.leaves(jax.tree.map(np.array_equal, a, b)))  # noqa: E731
+    for clock in range(2 * delay + 1):
+        new, *_ = learn(ts, hp, jax.random.PRNGKey(10 + clock), jnp.array(True),
+                        clock=jnp.asarray(clock))
+        assert not same(new.critic, ts.critic)
+        moved = (clock + 1) % delay == 0
+        for name in ("actor", "actor_opt", "target_actor", "target_critic"):
+            assert same(getattr(new, name), getattr(ts, name)) is not moved, (clock, name)
+        ts = new
+    for steps in (delay, delay + 1):
+        new, *_ = learn(ts.replace(env_steps=jnp.asarray(steps, jnp.int32)), hp,
+                        jax.random.PRNGKey(3), jnp.array(True))
+        assert same(new.actor, ts.actor) is (steps % delay != 0)
+
+
+@pytest.mark.parametrize(("clock", "real_branch"), [("steps", True), ("updates", False)])
+def test_under_vmap_only_the_loops_clock_keeps_the_delayed_step_a_real_branch(
+        cartpole, clock, real_branch):
+    """Why ``delay_clock: steps`` is faster in a sweep: vmapped over runs with the clock
+    unbatched, the delayed actor step stays a ``cond`` (taken once per ``policy_delay``
+    steps for the whole grid); on the runs' own counters vmap turns it into a select that
+    computes both branches at every update."""
+    env, _ = cartpole
+    cfg = TD3Config.create(hidden=[16, 16], batch_size=8, buffer_size=8, delay_clock=clock)
+    agent = TD3(env, cfg, eval_every=0)
+    hp = hparams(cfg)
+    ts = jax.vmap(lambda k: agent.init(k, hp))(jax.random.split(jax.random.PRNGKey(0), 3))
+    hps = jax.tree.map(lambda x: jnp.stack([x] * 3), hp)
+    keys = jax.random.split(jax.random.PRNGKey(1), 3)
+    f = jax.vmap(lambda t, h, k, c: agent.learn(t, h, k, jnp.array(True), clock=c),
+                 in_axes=(0, 0, 0, None))
+    jaxpr = str(jax.make_jaxpr(f)(ts, hps, keys, jnp.asarray(5)))
+    assert ("cond[" in jaxpr) is real_branch
+
+
+def test_the_first_critic_alone_is_the_twins_first(cartpole):
+    """TD3's actor loss evaluates ``Q_1`` alone; it is the twin's first up to the order of
+    XLA's sums (bit for bit on the TD3 configs' sweeps, not in every shape)."""
+    env, _ = cartpole
+    for layer in (1, 2):
+        cfg = TD3Config.create(hidden=[16, 8], batch_size=8, buffer_size=8,
+                               critic_action_layer=layer, last_layer_init="default")
+        agent = TD3(env, cfg, eval_every=0)
+        params = agent.init(jax.random.PRNGKey(layer), hparams(cfg)).critic
+        obs = jax.random.normal(jax.random.PRNGKey(2), (B, 4))
+        act = jax.random.normal(jax.random.PRNGKey(3), (B, 1))
+        np.testing.assert_allclose(first_critic(agent.critic, params, obs, act),
+                                   agent.critic.apply(params, obs, act)[0], rtol=1e-6,
+                                   atol=1e-7)
+        other = agent.critic.apply(params, obs, act)[1]
+        assert np.max(np.abs(first_critic(agent.critic, params, obs, act) - other)) > 1e-3
 
 
 def test_td3_exploration_is_clipped_gaussian_and_evaluation_the_deterministic_mix(cartpole):
@@ -311,6 +380,8 @@ def test_last_layer_init_default_starts_the_output_layers_at_flax_default(cartpo
     ("td3", {"random_steps": -1}, r"td3\.random_steps: expected a value >= 0"),
     ("sac", {"random_steps": 2.5}, r"sac\.random_steps: expected an integer"),
     ("ddpg", {"random_steps": -3}, r"ddpg\.random_steps: expected a value >= 0"),
+    ("td3", {"delay_clock": "episodes"},
+     r"td3\.delay_clock: expected one of \['updates', 'steps'\]"),
     ("td3", {"last_layer_init": "zero"},
      r"td3\.last_layer_init: expected one of \['small', 'default'\]"),
 ])
@@ -326,17 +397,26 @@ def test_td3_and_sac_axes_are_their_traced_fields():
     assert "sac.learn_alpha" not in config_lib.axis_keys("sac")  # static
     cfg = config_lib.from_dict({"algo": "sac", "sweep": {"axes": {"sac.alpha_lr": [1e-4, 1e-3]}}})
     assert cfg.sweep.axes == {"sac.alpha_lr": (1e-4, 1e-3)}
+    td3 = {"algo": "td3", "sweep": {"axes": {"td3.policy_delay": [1, 2]}}}
+    assert config_lib.from_dict(td3).sweep.axes == {"td3.policy_delay": (1, 2)}
+    with pytest.raises(ConfigError, match=r"td3\.policy_delay cannot be an axis with"
+                       r" td3\.delay_clock: steps"):
+        config_lib.from_dict({**td3, "td3": {"delay_clock": "steps"}})
 
 
 # --- one tiny sweep each -------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def tiny_sweep():
-    """``tiny_sweep(algo)``: tests/configs/tiny_{algo}.yaml swept once per module."""
+    """``tiny_sweep(algo)``: tests/configs/tiny_{algo}.yaml swept once per module
+    (``td3_steps``: tiny_td3.yaml with ``delay_clock: steps``)."""
     done = {}
 
     def get(algo):
         if algo not in done:
-            cfg = config_lib.load(f"tests/configs/tiny_{algo}.yaml")
+            cfg = config_lib.load(f"tests/configs/tiny_{algo.split('_')[0]}.yaml")
+            if algo == "td3_steps":  # the delayed step on the loop's clock
+                cfg = dataclasses.replace(cfg, td3=dataclasses.replace(cfg.td3,
+                                                                       delay_clock="steps"))
             env = sweep_lib.make_env(cfg)
             sweep_lib.make_plan(cfg, sweep_lib.make_agent(cfg, env))
             prior = sweep_lib.make_prior(cfg, env)
@@ -349,7 +429,7 @@ def tiny_sweep():
     return get
 
 
-@pytest.mark.parametrize("algo", ["td3", "sac"])
+@pytest.mark.parametrize("algo", ["td3", "td3_steps", "sac"])
 def test_tiny_sweep_is_one_program_and_a_grid_element_equals_a_single_run(algo, tiny_sweep):
     cfg, env, prior, count, out = tiny_sweep(algo)
     assert len(count) == 2, count  # init and the chunk program, reused by every chunk

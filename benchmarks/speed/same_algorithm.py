@@ -6,7 +6,12 @@
 Ours: the sweep's own program (``sweep_throughput.grid_sides``: jit of vmap over the
 grid, sharded over one XLA device per core) on the first 36 runs of
 ``configs/cartpole_td3_cpu.yaml`` and ``configs/cartpole_sac_cpu.yaml`` (6 λ variants
-and the adaptive rule, evaluation off), compiled once, compile seconds apart. Against:
+and the adaptive rule, evaluation off), compiled once, compile seconds apart, with
+:data:`LIKE_PEERS`: the critics take the action at their input, and TD3's delayed actor
+step follows the loop's env steps (``delay_clock: steps``, rejax's schedule). TD3's
+config as written (the delay on each run's own update counter, which under vmap computes
+the actor step at every update; the action at the critics' second layer) is timed too,
+``speedup_vs_rejax_td3_config``. Against:
 
 * rejax TD3 and SAC (``peers.rejax_td3`` at policy delay 2, ``peers.rejax_sac``) on our
   cartpole as a gymnax env, the same 36 runs vmapped and split over the same devices,
@@ -19,7 +24,7 @@ and the adaptive rule, evaluation off), compiled once, compile seconds apart. Ag
 
 Each pair is timed back to back in rounds (``sweep_throughput.measure_rounds``: one
 warm-up round, then 3 / 7 / 9 rounds, each side the best of 2 turns, the order reversed
-every other round); ``speedup_vs_rejax_td3``, ``speedup_vs_rejax_sac`` and
+every other round); ``speedup_vs_rejax_td3`` (``_config``), ``speedup_vs_rejax_sac`` and
 ``speedup_vs_sbx_td3`` are the medians of the per-round ratios (ours over theirs), with
 their rounds and ``[min, max]``. The 1-minute load average is recorded before and after.
 ``--smoke`` runs the tiny TD3 and SAC test configs at 4 runs and no peer: it checks the
@@ -45,14 +50,38 @@ from benchmarks.speed import sweep_throughput as st  # noqa: E402
 
 CONFIGS = {"td3": "configs/cartpole_td3_cpu.yaml", "sac": "configs/cartpole_sac_cpu.yaml"}
 SMOKE_CONFIGS = {"td3": "tests/configs/tiny_td3.yaml", "sac": "tests/configs/tiny_sac.yaml"}
-PAIRS = [("td3_grid", "rejax_td3"), ("td3_grid", "sbx_td3"), ("sac_grid", "rejax_sac")]
+# What our side changes in the configs to be the peers' algorithm: the critics take the
+# action at their input (rejax's, SBX's), and TD3's actor moves every 2nd env step of the
+# loop (rejax's schedule, one clock for the grid) rather than every 2nd update of each run.
+LIKE_PEERS = {"td3": {"critic_action_layer": 1, "delay_clock": "steps"},
+              "sac": {"critic_action_layer": 1}}
+PAIRS = [("td3_grid", "rejax_td3"), ("td3_grid_config", "rejax_td3"), ("td3_grid", "sbx_td3"),
+         ("sac_grid", "rejax_sac")]
 # headline key -> (ours, theirs), and the table's label of the peer
 RATIOS = {"speedup_vs_rejax_td3": ("td3_grid", "rejax_td3"),
+          "speedup_vs_rejax_td3_config": ("td3_grid_config", "rejax_td3"),
           "speedup_vs_sbx_td3": ("td3_grid", "sbx_td3"),
           "speedup_vs_rejax_sac": ("sac_grid", "rejax_sac")}
+OURS = {"td3_grid": "TD3, like the peers", "td3_grid_config": "TD3, the config as written",
+        "sac_grid": "SAC, like the peers"}
 LABELS = {"rejax_td3": "rejax TD3, vmapped over the same runs and devices",
           "sbx_td3": "SBX TD3 (JAX), one run per core",
           "rejax_sac": "rejax SAC, vmapped over the same runs and devices"}
+
+
+def our_configs(mode: str) -> dict:
+    """``{side: (algo, config)}``: TD3 and SAC with :data:`LIKE_PEERS`, and TD3's config
+    as written (its delay on each run's own updates, the action at the critics' layer 2)."""
+    import dataclasses
+
+    out = {}
+    for algo in ("td3", "sac"):
+        cfg = st.load_config((SMOKE_CONFIGS if mode == "smoke" else CONFIGS)[algo])
+        like = dataclasses.replace(getattr(cfg, algo), **LIKE_PEERS[algo])
+        out[f"{algo}_grid"] = algo, dataclasses.replace(cfg, **{algo: like})
+        if algo == "td3":
+            out["td3_grid_config"] = algo, cfg
+    return out
 
 
 def peer_sides(mode: str, ref: int, per_run: int, steps: int) -> tuple[dict, dict]:
@@ -73,12 +102,14 @@ def run(mode: str) -> dict:
     ref = st.reference_grid(mode)
     load_start = os.getloadavg()[0]
     sides, infos = {}, {}
-    for algo in ("td3", "sac"):
-        cfg = st.load_config((SMOKE_CONFIGS if mode == "smoke" else CONFIGS)[algo])
+    for name, (algo, cfg) in our_configs(mode).items():
         grids, info = st.grid_sides(cfg, ref, mode)
-        sides[f"{algo}_grid"], infos[f"{algo}_grid"] = grids["grid"], {**info, "algo": algo}
+        sides[name], infos[name] = grids["grid"], {**info, "algo": algo,
+                                                   "changes": LIKE_PEERS[algo]
+                                                   if name != "td3_grid_config" else {}}
         per_run = grids["grid"].C * grids["grid"].g.env.episode_steps
-        print(f"ours {algo} {ref} runs: compiled in {info['compile_seconds']:.1f} s", flush=True)
+        print(f"ours {OURS[name]}, {ref} runs: compiled in {info['compile_seconds']:.1f} s",
+              flush=True)
     steps = {"smoke": 50, "quick": 300, "full": 1500}[mode]
     peer, peer_infos = peer_sides(mode, ref, per_run, steps)
     sides.update(peer)
@@ -90,7 +121,7 @@ def run(mode: str) -> dict:
             sides["sbx_td3"].close()
     res = {"reference_runs": ref, "rounds": st.ROUNDS[mode], "steps_per_run_per_call": per_run,
            "load_1min_before": load_start, "load_1min_after": os.getloadavg()[0],
-           "ours": {k: infos[k] for k in ("td3_grid", "sac_grid")},
+           "ours": {k: infos[k] for k in OURS},
            "peers": {k: infos[k] for k in LABELS}, "rounds_rates": rates,
            "rounds_ratios": ratios}
     for key, (a, b) in RATIOS.items():
@@ -106,7 +137,7 @@ def table(res: dict) -> str:
         ours, p = res["ours"][a], res["peers"][b]
         theirs = p.get("steps_per_second", p.get("skipped", "–"))
         compile_s = p.get("compile_seconds", p.get("setup_seconds"))
-        rows.append([LABELS[b], ours["algo"].upper(), theirs, ours.get("steps_per_second"),
+        rows.append([LABELS[b], OURS[a], theirs, ours.get("steps_per_second"),
                      benchlib.fmt_rounds(res, key),
                      f"{ours['compile_seconds']:.1f} / " + benchlib.fmt(compile_s, 1),
                      p.get("note", "")])

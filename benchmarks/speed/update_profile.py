@@ -2,9 +2,10 @@
 
     python benchmarks/speed/update_profile.py [--quick | --smoke] [--out benchmarks/results]
 
-For each of TD3 and SAC, on the same 36 runs, 64-64 ReLU networks and batch 64 as
-``same_algorithm.py``, five sides, timed back to back in pairs in rounds
-(``sweep_throughput.measure_rounds``, each ratio the median of its per-round ratios):
+For each of TD3 and SAC, on the same 36 runs, 64-64 ReLU networks, batch 64 and
+settings as ``same_algorithm.py``'s headline (``LIKE_PEERS``), five sides, timed back
+to back in pairs in rounds (``sweep_throughput.measure_rounds``, each ratio the median
+of its per-round ratios):
 
 * ``<algo>_grid`` / ``<algo>_grid_full``: our sweep program's env steps/s, from fresh
   states (early training, as ``same_algorithm.py``) and from full buffers;
@@ -219,7 +220,7 @@ def run(mode: str) -> dict:
     load_start = os.getloadavg()[0]
     sides, infos, pairs = {}, {}, []
     for a in ("td3", "sac"):
-        cfg = st.load_config((sa.SMOKE_CONFIGS if mode == "smoke" else sa.CONFIGS)[a])
+        cfg = sa.our_configs(mode)[f"{a}_grid"][1]  # the configs with sa.LIKE_PEERS
         grids, info = st.grid_sides(cfg, ref, mode, full_buffer_too=True)
         for k, side in grids.items():
             sides[f"{a}_{k}"], infos[f"{a}_{k}"] = side, {**info, "algo": a}

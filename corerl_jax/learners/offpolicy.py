@@ -12,8 +12,9 @@ enough. What differs between the learners is small and is what a subclass of
 * ``policy(actor_params, obs)``: the deterministic action (evaluation and probes);
 * ``target_value(ts, obs)``: the value the adaptive λ's TD error is taken from;
 * ``explore_action(ts, hp, obs, noise, key, explore)``: ``u_rl`` and the noise state;
-* ``learn(ts, hp, key, do_update, prior)``: one gradient step, gated by ``do_update``,
-  returning ``(state, *stats)`` in the order of ``update_metrics``.
+* ``learn(ts, hp, key, do_update, prior, clock=None)``: one gradient step, gated by
+  ``do_update``, returning ``(state, *stats)`` in the order of ``update_metrics``
+  (``clock``: :meth:`OffPolicy.store_and_learn`'s).
 
 The episode (:meth:`OffPolicy._rollout`), its metrics, the PRIOR and EVAL rollouts from
 the same start, the buffer, ``run_chunk`` and ``train`` are here once, so every option
@@ -195,16 +196,19 @@ class OffPolicy(episode_lib.EpisodeMetrics):
         return replay.Transition(obs, a.u_rl, a.u_prior, action, reward, next_obs, terminated,
                                  a.lam)
 
-    def store_and_learn(self, ts, hp, prior, tr: replay.Transition, alive, key):
+    def store_and_learn(self, ts, hp, prior, tr: replay.Transition, alive, key, clock=None):
         """Add ``tr`` (where ``alive``) and take one gradient step once the buffer holds
         enough (``train_start``): ``(state, *stats, updated)``, ``stats`` in the order of
-        ``update_metrics`` (DDPG: ``critic_loss, q_mean``)."""
+        ``update_metrics`` (DDPG: ``critic_loss, q_mean``). ``clock``: the loop's env
+        steps before this one, the same for every run of a sweep (unbatched; None in a
+        host loop of one run), for a learner whose schedule follows the loop (TD3's
+        ``delay_clock: steps``)."""
         st = self.config
         min_size = st.batch_size + (1 if st.train_start == "more_than_batch" else 0)
         ts = ts.replace(buffer=replay.add(ts.buffer, tr, alive),
                         env_steps=ts.env_steps + jnp.asarray(alive).astype(jnp.int32))
         can = alive & (ts.buffer.size >= min_size)
-        ts, *stats = self.learn(ts, hp, key, can, prior)
+        ts, *stats = self.learn(ts, hp, key, can, prior, clock=clock)
         return (ts, *stats, can)
 
     def end_episode(self, ts, hp, ou, rule_mean, episode):
@@ -249,7 +253,9 @@ class OffPolicy(episode_lib.EpisodeMetrics):
             if learn:
                 tr = self.transition(obs, a, action, es_next.reward, es_next.obs, es_next.done,
                                      es_next.info["truncation"])
-                ts, *stats, can = self.store_and_learn(ts, hp, prior, tr, alive, k_sample)
+                clock = episode * env.episode_steps + t  # unbatched: shared by the grid
+                ts, *stats, can = self.store_and_learn(ts, hp, prior, tr, alive, k_sample,
+                                                       clock)
                 do = can.astype(jnp.float32)
             acc = {
                 "ep": episode_lib.update(

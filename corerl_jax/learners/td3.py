@@ -9,7 +9,8 @@ scan, the metrics); TD3 changes what DDPG learns:
   ``a' = clip(mu'(s') + clip(policy_noise * half * eps, ±noise_clip * half))``, ``half``
   the action half-range ``(high - low)/2`` and ``eps ~ N(0, I)``;
 * the actor (trained on the first critic) and the target networks updated every
-  ``policy_delay`` critic updates only, a ``lax.cond`` on the update counter;
+  ``policy_delay`` critic updates only (or every ``policy_delay`` env steps of the loop,
+  ``delay_clock: steps``: :meth:`TD3.delay_due`), a ``lax.cond``;
 * exploration ``u_rl = clip(mu(s) + exploration_noise * half * eps)``, Gaussian, fresh
   each step (no OU state).
 
@@ -32,7 +33,7 @@ from corerl_jax import fields
 from corerl_jax.learners import replay
 from corerl_jax.learners.networks import Actor
 from corerl_jax.learners.offpolicy import OffPolicy, Prior, check_section, where_tree
-from corerl_jax.learners.twin import TwinCritic, min_q, twin_mse
+from corerl_jax.learners.twin import TwinCritic, first_critic, min_q, twin_mse
 from corerl_jax.mixing import (
     LambdaState,
     Mixing,
@@ -41,17 +42,20 @@ from corerl_jax.mixing import (
 )
 from envs_jax.base import PureEnv
 
+DELAY_CLOCKS = ("updates", "steps")
+
 
 @struct.dataclass
 class TD3Config:
     """TD3's settings: the ``td3:`` config section, its static sizes and its traced
     hyperparameters in one struct (as :class:`~corerl_jax.learners.ddpg.DDPGConfig`).
 
-    ``policy_delay`` is traced, not static: under the sweep's vmap each run's update
-    counter is its own, so the ``lax.cond`` on it runs both branches as a select whether
-    the delay is static or not, and a traced delay can be a grid axis at no cost (a
-    single run outside vmap skips the actor's update on the other steps). Build it with
-    :meth:`create`; docs/learners.md explains the fields.
+    ``policy_delay`` is traced, so it can be a grid axis under ``delay_clock: updates``
+    (each run's own counter, which under the sweep's vmap makes the delayed step a
+    select, computed at every update, whatever the delay); ``delay_clock: steps`` takes
+    the config's one delay for the whole grid and skips the step for real
+    (:meth:`TD3.delay_due`). Build it with :meth:`create`; docs/learners.md explains the
+    fields.
     """
 
     # Static sizes and choices (part of the compiled program).
@@ -70,6 +74,10 @@ class TD3Config:
     # Env steps at the start of a run whose learner action is uniform in the bounds
     # (0: none; the TD3 paper's start steps): docs/learners.md, "The random phase".
     random_steps: int = fields.static(0)
+    # What counts the policy delay: updates (the run's own critic updates) | steps (the
+    # loop's env steps, one clock for a whole grid, so the delayed step is skipped for
+    # every run at once): docs/learners.md, "TD3".
+    delay_clock: str = fields.static("updates")
     # Traced hyperparameters (the TD3 paper's, CleanRL's defaults).
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
@@ -88,6 +96,7 @@ class TD3Config:
         c = learner_struct(cls, section, prefix)
         check_section(c, prefix, positive=("actor_lr", "critic_lr", "policy_delay"),
                       non_negative=("exploration_noise", "policy_noise", "noise_clip"))
+        fields.choice(c.delay_clock, DELAY_CLOCKS, f"{prefix}.delay_clock")
         return c
 
 
@@ -200,12 +209,29 @@ class TD3(OffPolicy):
         action = self.policy(actor_params, batch.obs)
         if self.config.train_on == "executed":
             action = self.executed_action(action, batch.u_prior, batch.lam)
-        return -jnp.mean(self.critic.apply(critic_params, batch.obs, action)[0])
+        return -jnp.mean(first_critic(self.critic, critic_params, batch.obs, action))
 
-    def learn(self, ts: TD3State, hp: TD3Config, key, do_update, prior: Prior | None = None):
+    def delay_due(self, ts: TD3State, hp: TD3Config, clock=None):
+        """Whether this step takes the delayed actor step and target updates (bool ``[]``).
+
+        ``delay_clock: updates``: when the run's critic-update counter is a multiple of
+        ``hp.policy_delay`` (the first update included). Under a sweep's vmap each run's
+        counter is its own, so the ``lax.cond`` on it is a select that computes the
+        delayed step at every update. ``steps``: on every ``policy_delay``-th env step of
+        the loop (``clock + 1``, the TD3 paper's ``t mod d``; the run's ``env_steps`` where
+        no clock is given), the delay the static config's: the clock and the delay are
+        the same for every run of a grid, so the cond is a real branch, taken once per
+        ``policy_delay`` steps for the whole grid."""
+        if self.config.delay_clock == "steps":
+            step = ts.env_steps if clock is None else clock + 1
+            return step % self.config.policy_delay == 0
+        delay = jnp.maximum(jnp.round(hp.policy_delay).astype(jnp.int32), 1)
+        return ts.n_updates % delay == 0
+
+    def learn(self, ts: TD3State, hp: TD3Config, key, do_update, prior: Prior | None = None,
+              clock=None):
         """One TD3 step where ``do_update``: the critics always, the actor and the soft
-        target updates when the update counter is a multiple of ``policy_delay``.
-        Returns ``(state, critic_loss, q_mean)``."""
+        target updates when :meth:`delay_due`. Returns ``(state, critic_loss, q_mean)``."""
         k_batch, k_smooth = jax.random.split(key)
         batch = replay.sample(ts.buffer, k_batch, self.config.batch_size)
         (c_loss, q), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
@@ -223,8 +249,7 @@ class TD3(OffPolicy):
         def hold(_):
             return ts.actor, ts.actor_opt, ts.target_actor, ts.target_critic
 
-        delay = jnp.maximum(jnp.round(hp.policy_delay).astype(jnp.int32), 1)
-        actor, actor_opt, t_actor, t_critic = jax.lax.cond(ts.n_updates % delay == 0,
+        actor, actor_opt, t_actor, t_critic = jax.lax.cond(self.delay_due(ts, hp, clock),
                                                            delayed, hold, None)
         new = (actor, critic, t_actor, t_critic, actor_opt, critic_opt, ts.n_updates + 1)
         old = (ts.actor, ts.critic, ts.target_actor, ts.target_critic, ts.actor_opt,

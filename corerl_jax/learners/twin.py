@@ -33,6 +33,15 @@ class TwinCritic(nn.Module):
                     small_init=self.small_init)(obs, action)
 
 
+def first_critic(twin: TwinCritic, params, obs, action) -> jax.Array:
+    """``Q_1(s, a)`` alone (``[...]``): the first twin's slice of ``params`` through one
+    :class:`Critic`, for TD3's actor: ``twin.apply(params, obs, action)[0]`` up to the
+    order of XLA's sums, at half its cost (XLA computes the whole pair before a slice)."""
+    one = {"params": jax.tree.map(lambda x: x[0], params["params"]["VmapCritic_0"])}
+    return Critic(hidden=tuple(twin.hidden), action_layer=twin.action_layer,
+                  small_init=twin.small_init).apply(one, obs, action)
+
+
 def min_q(q: jax.Array) -> jax.Array:
     """The pessimistic value ``min`` over the twin axis: ``[2, ...] -> [...]``.
 
