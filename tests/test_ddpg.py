@@ -193,7 +193,8 @@ def test_an_episode_traces_the_env_step_twice_for_training_the_prior_and_evaluat
     """PRIOR and EVAL run through one rollout body, TRAIN through its own: the env step
     (about 70 XLA kernels on the racecar) is traced twice per episode program, not three
     times. The PRIOR kind is the standalone prior rollout (to float32 rounding: the shared
-    body is fused differently), and neither it nor EVAL changes the learner's state."""
+    body is fused differently), computes nothing of the learner's, and neither it nor EVAL
+    changes the learner's state."""
     from corerl_jax.learners.rollout import EVAL, PRIOR, prior_rollout
 
     env, agent, prior = setup
@@ -217,5 +218,9 @@ def test_an_episode_traces_the_env_step_twice_for_training_the_prior_and_evaluat
             np.testing.assert_allclose(acc["ep"]["ret"], ret, rtol=1e-6)
             for name in stats:
                 np.testing.assert_allclose(acc["ep"]["stats"][name], stats[name], rtol=1e-6)
+            # a PRIOR step skips the learner's action and its TD error (a real branch on
+            # the kind): zeros in their place, which only this rollout's unused sums see
+            assert float(acc["ep"]["td_abs"]) == 0.0 and float(acc["ep"]["udiff"]) == 0.0
         else:  # the deterministic mixed policy: not the prior's return
+            assert float(acc["ep"]["td_abs"]) > 0.0
             assert float(acc["ep"]["ret"]) != float(ret)

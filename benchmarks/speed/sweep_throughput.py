@@ -222,11 +222,12 @@ def bare_side(cfg, n_runs: int, mode: str):
     K = {"smoke": 20, "quick": 200, "full": 500}[mode]  # updates per call
 
     def updates(ts, hp):
-        def one(ts, key):
-            ts, c_loss, *_ = agent.learn(ts, hp, key, jnp.array(True))
+        def one(ts, xs):
+            key, clock = xs  # the loop's clock, unbatched as in the sweep (TD3's delay_clock)
+            ts, c_loss, *_ = agent.learn(ts, hp, key, jnp.array(True), clock=clock)
             return ts, c_loss
         keys = jax.random.split(ts.key, K)
-        return jax.lax.scan(one, ts, keys)
+        return jax.lax.scan(one, ts, (keys, jnp.arange(K)))
 
     fn = jax.jit(jax.vmap(updates), donate_argnums=0, out_shardings=prog.sharding)
     box = [g.init_state(full_buffer=True)]

@@ -56,6 +56,7 @@ if __name__ == "__main__":  # run as a file: import `benchmarks` from the repo r
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy import stats
 
 import envs_jax
 from benchmarks import common
@@ -74,8 +75,6 @@ SHARED = {"hidden": (64, 64), "batch": 64, "lr": 1e-3, "gamma": 0.99, "tau": 0.0
           "critic_action_layer": 1, "last_layer_init": "default"}
 # rejax's TD3 acts uniformly while its global step is <= fill_buffer (the batch): 65 steps
 REJAX_TD3_UNIFORM_STEPS = SHARED["batch"] + 1
-T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
-        9: 2.262, 10: 2.228, 15: 2.131, 20: 2.086, 30: 2.042}  # Student t, 97.5 %, by dof
 
 
 def evaluate(env, policy, params) -> np.ndarray:
@@ -178,7 +177,7 @@ def run_rejax(algo: str, env_name: str, steps: int, seeds: int):
 def interval(v: np.ndarray) -> tuple[float, float]:
     """The 95 % Student-t interval of the mean of ``v`` (n >= 2)."""
     n = len(v)
-    t = T975[max(k for k in T975 if k <= n - 1)]
+    t = stats.t.ppf(0.975, n - 1)
     half = t * np.std(v, ddof=1) / np.sqrt(n)
     return float(np.mean(v) - half), float(np.mean(v) + half)
 
@@ -236,18 +235,30 @@ def main(argv=None) -> int:
     return 0
 
 
+def welch_interval(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """The 95 % interval of ``mean(a) - mean(b)`` (Welch: unequal variances, the
+    Welch-Satterthwaite degrees of freedom)."""
+    va, vb = np.var(a, ddof=1) / len(a), np.var(b, ddof=1) / len(b)
+    dof = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
+    t = stats.t.ppf(0.975, dof)
+    half = t * np.sqrt(va + vb)
+    d = float(np.mean(a) - np.mean(b))
+    return d - half, d + half
+
+
 def _table(rows: dict) -> list[str]:
     """The markdown table of one env's learners."""
     lines = ["| learner | corerl-jax | rejax | rejax 95 % CI of the mean | ours within or"
-             " above |", "|---|---|---|---|---|"]
+             " above | ours − rejax, 95 % CI (Welch) |", "|---|---|---|---|---|---|"]
     for algo, r in rows.items():
         ours = np.asarray(r["ours"])
         if "rejax" in r:
             th, (lo, hi) = np.asarray(r["rejax"]), r["rejax_ci95"]
+            dlo, dhi = welch_interval(ours, th)
             cells = (f"{th.mean():.1f} ± {th.std():.1f}", f"[{lo:.1f}, {hi:.1f}]",
-                     "yes" if r["passes"] else "**no**")
+                     "yes" if r["passes"] else "**no**", f"[{dlo:.1f}, {dhi:.1f}]")
         else:
-            cells = ("not run", "", "")
+            cells = ("not run", "", "", "")
         lines.append(f"| {algo.upper()} | {ours.mean():.1f} ± {ours.std():.1f} | "
                      + " | ".join(cells) + " |")
     secs = "; ".join(f"{a.upper()} ours {r['ours_seconds']:.0f} s"

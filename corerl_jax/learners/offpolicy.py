@@ -23,6 +23,7 @@ of the loop and every λ rule means the same for each learner.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import jax
@@ -162,9 +163,19 @@ class OffPolicy(episode_lib.EpisodeMetrics):
         return jnp.zeros_like(self.episode_noise(ts))
 
     def act(self, ts, hp, prior, obs, prev_obs, prev_r, ou, t, episode, k_noise,
-            explore: bool = True, alive=True) -> StepActions:
+            explore: bool = True, alive=True, kind=None) -> StepActions:
         """One step's actions before the env moves (``explore``, static: with exploration;
-        ``alive``: the episode still runs, so the λ rules' states may move)."""
+        ``alive``: the episode still runs, so the λ rules' states may move).
+
+        ``kind`` (traced, unbatched; the shared PRIOR / EVAL body): in a PRIOR rollout only
+        the prior's action is used (its return and statistics), so a real branch skips
+        the learner's action, its TD error and the λ rule there, with zeros in their place.
+        """
+        if kind is not None and not isinstance(kind, int):
+            full = functools.partial(self.act, ts, hp, prior, obs, prev_obs, prev_r, ou, t,
+                                     episode, k_noise, explore, alive)
+            return jax.lax.cond(kind == PRIOR, lambda: self.prior_actions(ts, prior, obs, ou,
+                                                                          full), full)
         u_prior = prior(obs)
         u_rl, ou = self.explore_action(ts, hp, obs, ou, k_noise, explore)
         if explore and self.config.random_steps > 0:
@@ -174,6 +185,14 @@ class OffPolicy(episode_lib.EpisodeMetrics):
                                            self.config.mixing.lam_schedule)
         mixed = jnp.clip(mix(u_rl, u_prior, lam), self.low, self.high)
         return StepActions(u_prior, u_rl, ou, td, lam, rule, mixed, lam_state)
+
+    def prior_actions(self, ts, prior, obs, ou, full) -> StepActions:
+        """A PRIOR step's :class:`StepActions`: the prior's action executed (clipped), every
+        other field zero, or as it came in (``ou``, the λ state), shaped as ``full()``'s."""
+        u_prior = prior(obs)
+        zeros = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(full))
+        return zeros.replace(u_prior=u_prior, u_rl=u_prior, ou=ou, lam_state=ts.lam,
+                             mixed=jnp.clip(u_prior, self.low, self.high))
 
     def random_phase_action(self, ts, u_rl, key):
         """``u_rl``, or during a run's first ``random_steps`` env steps an action uniform
@@ -243,7 +262,7 @@ class OffPolicy(episode_lib.EpisodeMetrics):
             k_noise, k_sample = jax.random.split(key)
             obs = es.obs
             a = self.act(ts, hp, prior, obs, prev_obs, prev_r, ou, t, episode, k_noise,
-                         explore=learn, alive=alive)
+                         explore=learn, alive=alive, kind=kind)
             ts = ts.replace(lam=a.lam_state)
             u_prior, u_rl, ou, td, lam, rule = a.u_prior, a.u_rl, a.ou, a.td, a.lam, a.rule
             action = by_kind(kind, PRIOR, jnp.clip(u_prior, self.low, self.high), a.mixed)
