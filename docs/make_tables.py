@@ -117,9 +117,9 @@ HEADLINE = (  # (key, section, what, what differs between the two sides)
      " same devices", "the same TD3 (2 critics taking the action at the input, target"
      " smoothing, the actor every 2nd env step: ours `critic_action_layer: 1`, `delay_clock:"
      " steps`); buffer 1e4 (ours 1e5)"),
-    ("speedup_vs_rejax_td3_config", "same", "TD3 grid, its config as written, vs rejax TD3",
-     "ours: the actor every 2nd update of each run (`delay_clock: updates`, computed at every"
-     " update under vmap), the action at the critics' layer 2"),
+    ("speedup_vs_rejax_td3_updates", "same", "TD3 grid, the delay on each run's updates, vs"
+     " rejax TD3", "as the row above, but ours `delay_clock: updates` (the default): the"
+     " actor every 2nd update of each run, computed at every update under vmap"),
     ("speedup_vs_rejax_sac", "same", "SAC grid vs rejax SAC, as many seeds vmapped on the"
      " same devices", "the same SAC (2 critics taking the action at the input, learned"
      " temperature; ours `critic_action_layer: 1`); buffer 1e4 (ours 1e5)"),

@@ -4,6 +4,7 @@ tests/test_benchmark_scripts.py (marked ``bench``).
 """
 
 import ast
+import dataclasses
 import importlib.util
 import json
 import os
@@ -256,6 +257,15 @@ def test_the_same_algorithm_peers_run_our_td3_and_sac_configs():
     assert sweep_throughput.RATIOS["speedup_ddpg_vs_rejax_td3"] == ("ddpg", "grid",
                                                                     "rejax_td3")
     assert same_algorithm.RATIOS["speedup_vs_rejax_td3"] == ("td3_grid", "rejax_td3")
+    # our headline sides are the peers' algorithm: the critics take the action at their
+    # input (rejax's QNetwork concatenates it), TD3's actor every 2nd env step of the loop
+    ours = same_algorithm.our_configs("quick")
+    like, updates, sac_like = (ours[k][1] for k in ("td3_grid", "td3_grid_updates", "sac_grid"))
+    assert like.td3.critic_action_layer == sac_like.sac.critic_action_layer == 1
+    assert (like.td3.delay_clock, updates.td3.delay_clock) == ("steps", "updates")
+    assert dataclasses.replace(updates.td3, delay_clock="steps") == like.td3
+    assert same_algorithm.RATIOS["speedup_vs_rejax_td3_updates"] == ("td3_grid_updates",
+                                                                     "rejax_td3")
 
 
 def test_ours_is_timed_alone_where_none_of_its_peers_is_set_up():

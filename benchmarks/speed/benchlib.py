@@ -118,8 +118,8 @@ HEADLINE_KEYS = (  # (key, section, what: ours / theirs), in bench.json and benc
     ("speedup_vs_sb3", "sweep", "DDPG grid vs Stable-Baselines3 DDPG (torch CPU), one run per"
      " core"),
     ("speedup_vs_rejax_td3", "same", "TD3 grid vs rejax TD3, the same runs vmapped"),
-    ("speedup_vs_rejax_td3_config", "same", "TD3 grid as its config is written (the delay"
-     " on each run's updates) vs rejax TD3, the same runs vmapped"),
+    ("speedup_vs_rejax_td3_updates", "same", "TD3 grid with the delay on each run's updates"
+     " (`delay_clock: updates`) vs rejax TD3, the same runs vmapped"),
     ("speedup_vs_rejax_sac", "same", "SAC grid vs rejax SAC, the same runs vmapped"),
     ("speedup_vs_sbx_td3", "same", "TD3 grid vs SBX TD3 (JAX), one run per core"),
     ("speedup_ddpg_vs_rejax_td3", "sweep", "DDPG grid vs rejax TD3 (policy delay 1; not the"

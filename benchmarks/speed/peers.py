@@ -227,9 +227,9 @@ def rejax_td3(n_seeds: int, steps: int, policy_delay: int = 1):
                 " target-policy noise kept (its loss unpacks two); buffer 1e4 (ours 1e5): its"
                 " batch sampling without replacement costs O(buffer)")
     else:
-        note = ("the same TD3 (2 critics, target smoothing, actor and targets every"
-                f" {policy_delay} updates); buffer 1e4 (ours 1e5, which costs ours more);"
-                " its critic takes the action at its input layer (ours at the second)")
+        note = ("the same TD3 (2 critics taking the action at their input, target"
+                f" smoothing, actor and targets every {policy_delay} env steps); buffer"
+                " 1e4 (ours 1e5, which costs ours more)")
     return side, {**info, "policy_delay": policy_delay, "note": note}
 
 
@@ -238,10 +238,10 @@ def rejax_sac(n_seeds: int, steps: int):
     critics, the temperature learned towards an entropy of -1, actor, critics and
     temperature one step each per env step, ``steps`` env steps per seed per call."""
     side, info = _rejax_side(rejax_sac_algo(steps), n_seeds, steps)
-    return side, {**info, "note": "the same SAC (2 critics, learned temperature, one update"
-                  " per env step); buffer 1e4 (ours 1e5, which costs ours more); its critic"
-                  " takes the action at its input layer (ours at the second); its log std"
-                  " clipped to [-10, 2]"}
+    return side, {**info, "note": "the same SAC (2 critics taking the action at their input,"
+                  " learned temperature, one update per env step); buffer 1e4 (ours 1e5,"
+                  " which costs ours more); its log std clipped to [-10, 2] (ours squashed"
+                  " into [-5, 2])"}
 
 
 def rejax_ppo(n_seeds: int, updates: int):
@@ -380,7 +380,7 @@ def sbx_group(steps: int):
                   "versions": benchlib.versions_in(python, ("sbx-rl", "jax", "torch")),
                   "note": f"one run per core ({len(side.workers)} at once), a process each;"
                           " jitted update dispatched from Python every env step; its critic"
-                          " takes the action at its input layer (ours at the second)"}
+                          " takes the action at its input layer"}
 
 
 def python_loop_group(hidden, steps: int):

@@ -8,10 +8,10 @@ grid, sharded over one XLA device per core) on the first 36 runs of
 ``configs/cartpole_td3_cpu.yaml`` and ``configs/cartpole_sac_cpu.yaml`` (6 λ variants
 and the adaptive rule, evaluation off), compiled once, compile seconds apart, with
 :data:`LIKE_PEERS`: the critics take the action at their input, and TD3's delayed actor
-step follows the loop's env steps (``delay_clock: steps``, rejax's schedule). TD3's
-config as written (the delay on each run's own update counter, which under vmap computes
-the actor step at every update; the action at the critics' second layer) is timed too,
-``speedup_vs_rejax_td3_config``. Against:
+step follows the loop's env steps (``delay_clock: steps``, rejax's schedule). TD3 with
+the default ``delay_clock: updates`` (each run's own update counter, which under vmap
+computes the actor step at every update) is timed too, ``speedup_vs_rejax_td3_updates``:
+the two TD3 rows' ratio is what the loop's clock buys. Against:
 
 * rejax TD3 and SAC (``peers.rejax_td3`` at policy delay 2, ``peers.rejax_sac``) on our
   cartpole as a gymnax env, the same 36 runs vmapped and split over the same devices,
@@ -55,14 +55,17 @@ SMOKE_CONFIGS = {"td3": "tests/configs/tiny_td3.yaml", "sac": "tests/configs/tin
 # loop (rejax's schedule, one clock for the grid) rather than every 2nd update of each run.
 LIKE_PEERS = {"td3": {"critic_action_layer": 1, "delay_clock": "steps"},
               "sac": {"critic_action_layer": 1}}
-PAIRS = [("td3_grid", "rejax_td3"), ("td3_grid_config", "rejax_td3"), ("td3_grid", "sbx_td3"),
+PAIRS = [("td3_grid", "rejax_td3"), ("td3_grid_updates", "rejax_td3"), ("td3_grid", "sbx_td3"),
          ("sac_grid", "rejax_sac")]
 # headline key -> (ours, theirs), and the table's label of the peer
 RATIOS = {"speedup_vs_rejax_td3": ("td3_grid", "rejax_td3"),
-          "speedup_vs_rejax_td3_config": ("td3_grid_config", "rejax_td3"),
+          "speedup_vs_rejax_td3_updates": ("td3_grid_updates", "rejax_td3"),
           "speedup_vs_sbx_td3": ("td3_grid", "sbx_td3"),
           "speedup_vs_rejax_sac": ("sac_grid", "rejax_sac")}
-OURS = {"td3_grid": "TD3, like the peers", "td3_grid_config": "TD3, the config as written",
+OURS_NOTE = {"td3_grid_updates": "; ours as in the row above but `delay_clock: updates` (the"
+             " default): the actor every 2nd update of each run, computed at every update"
+             " under vmap"}
+OURS = {"td3_grid": "TD3, like the peers", "td3_grid_updates": "TD3, delay on each run's updates",
         "sac_grid": "SAC, like the peers"}
 LABELS = {"rejax_td3": "rejax TD3, vmapped over the same runs and devices",
           "sbx_td3": "SBX TD3 (JAX), one run per core",
@@ -70,8 +73,8 @@ LABELS = {"rejax_td3": "rejax TD3, vmapped over the same runs and devices",
 
 
 def our_configs(mode: str) -> dict:
-    """``{side: (algo, config)}``: TD3 and SAC with :data:`LIKE_PEERS`, and TD3's config
-    as written (its delay on each run's own updates, the action at the critics' layer 2)."""
+    """``{side: (algo, config)}``: TD3 and SAC with :data:`LIKE_PEERS`, and TD3 so but with
+    its default ``delay_clock: updates`` (what the loop's clock buys, apart)."""
     import dataclasses
 
     out = {}
@@ -80,7 +83,8 @@ def our_configs(mode: str) -> dict:
         like = dataclasses.replace(getattr(cfg, algo), **LIKE_PEERS[algo])
         out[f"{algo}_grid"] = algo, dataclasses.replace(cfg, **{algo: like})
         if algo == "td3":
-            out["td3_grid_config"] = algo, cfg
+            updates = dataclasses.replace(like, delay_clock="updates")
+            out["td3_grid_updates"] = algo, dataclasses.replace(cfg, td3=updates)
     return out
 
 
@@ -104,9 +108,8 @@ def run(mode: str) -> dict:
     sides, infos = {}, {}
     for name, (algo, cfg) in our_configs(mode).items():
         grids, info = st.grid_sides(cfg, ref, mode)
-        sides[name], infos[name] = grids["grid"], {**info, "algo": algo,
-                                                   "changes": LIKE_PEERS[algo]
-                                                   if name != "td3_grid_config" else {}}
+        changes = {k: getattr(getattr(cfg, algo), k) for k in LIKE_PEERS[algo]}
+        sides[name], infos[name] = grids["grid"], {**info, "algo": algo, "changes": changes}
         per_run = grids["grid"].C * grids["grid"].g.env.episode_steps
         print(f"ours {OURS[name]}, {ref} runs: compiled in {info['compile_seconds']:.1f} s",
               flush=True)
@@ -140,7 +143,7 @@ def table(res: dict) -> str:
         rows.append([LABELS[b], OURS[a], theirs, ours.get("steps_per_second"),
                      benchlib.fmt_rounds(res, key),
                      f"{ours['compile_seconds']:.1f} / " + benchlib.fmt(compile_s, 1),
-                     p.get("note", "")])
+                     p.get("note", "") + OURS_NOTE.get(a, "")])
     t = benchlib.md_table(["peer", "learner", "their env steps/s",
                            f"ours ({res['reference_runs']} runs)",
                            "ours / theirs: median (min–max)", "compile s, ours / theirs",
