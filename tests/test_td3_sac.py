@@ -158,6 +158,25 @@ def test_under_vmap_only_the_loops_clock_keeps_the_delayed_step_a_real_branch(
     assert ("cond[" in jaxpr) is real_branch
 
 
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_a_learn_written_without_the_clock_still_runs_in_the_loop(cartpole, algo):
+    """A user's subclass whose ``learn`` has the old signature (no ``clock``) is called
+    as before; TD3's own ``learn`` takes the loop's clock."""
+    env, prior = cartpole
+    base, config = (TD3, TD3Config) if algo == "td3" else (SAC, SACConfig)
+
+    class Mine(base):
+        def learn(self, ts, hp, key, do_update, prior=None):
+            return super().learn(ts, hp, key, do_update, prior)
+
+    cfg = config.create(hidden=[8, 8], batch_size=8, buffer_size=64)
+    assert base(env, cfg).learn_takes_clock is (algo == "td3")
+    agent = Mine(env, cfg, eval_every=0)
+    assert not agent.learn_takes_clock
+    ts, m = agent.train(jax.random.PRNGKey(0), hparams(cfg), prior, 1)
+    assert np.isfinite(float(m["critic_loss"][0])) and int(ts.env_steps) > 8
+
+
 def test_the_first_critic_alone_is_the_twins_first(cartpole):
     """TD3's actor loss evaluates ``Q_1`` alone; it is the twin's first up to the order of
     XLA's sums (bit for bit on the TD3 configs' sweeps, not in every shape)."""

@@ -224,7 +224,8 @@ def bare_side(cfg, n_runs: int, mode: str):
     def updates(ts, hp):
         def one(ts, xs):
             key, clock = xs  # the loop's clock, unbatched as in the sweep (TD3's delay_clock)
-            ts, c_loss, *_ = agent.learn(ts, hp, key, jnp.array(True), clock=clock)
+            extra = {"clock": clock} if agent.learn_takes_clock else {}
+            ts, c_loss, *_ = agent.learn(ts, hp, key, jnp.array(True), **extra)
             return ts, c_loss
         keys = jax.random.split(ts.key, K)
         return jax.lax.scan(one, ts, (keys, jnp.arange(K)))

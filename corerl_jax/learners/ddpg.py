@@ -196,10 +196,8 @@ class DDPG(OffPolicy):
             action = self.executed_action(action, batch.u_prior, batch.lam)
         return -jnp.mean(self.critic.apply(critic_params, batch.obs, action))
 
-    def learn(self, ts: DDPGState, hp: DDPGConfig, key, do_update, prior: Prior | None = None,
-              clock=None):
-        """One DDPG gradient step on a sampled batch, applied only where ``do_update``
-        (``clock`` unused: DDPG's schedule is the same at every step)."""
+    def learn(self, ts: DDPGState, hp: DDPGConfig, key, do_update, prior: Prior | None = None):
+        """One DDPG gradient step on a sampled batch, applied only where ``do_update``."""
         batch = replay.sample(ts.buffer, key, self.config.batch_size)
         (c_loss, q), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
             ts.critic, ts, batch, hp, prior

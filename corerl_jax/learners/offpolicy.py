@@ -12,9 +12,10 @@ enough. What differs between the learners is small and is what a subclass of
 * ``policy(actor_params, obs)``: the deterministic action (evaluation and probes);
 * ``target_value(ts, obs)``: the value the adaptive λ's TD error is taken from;
 * ``explore_action(ts, hp, obs, noise, key, explore)``: ``u_rl`` and the noise state;
-* ``learn(ts, hp, key, do_update, prior, clock=None)``: one gradient step, gated by
-  ``do_update``, returning ``(state, *stats)`` in the order of ``update_metrics``
-  (``clock``: :meth:`OffPolicy.store_and_learn`'s).
+* ``learn(ts, hp, key, do_update, prior)``: one gradient step, gated by ``do_update``,
+  returning ``(state, *stats)`` in the order of ``update_metrics``; a ``learn`` with a
+  ``clock`` parameter (TD3's ``delay_clock``) gets the loop's clock too
+  (:meth:`OffPolicy.store_and_learn`).
 
 The episode (:meth:`OffPolicy._rollout`), its metrics, the PRIOR and EVAL rollouts from
 the same start, the buffer, ``run_chunk`` and ``train`` are here once, so every option
@@ -24,6 +25,7 @@ of the loop and every λ rule means the same for each learner.
 from __future__ import annotations
 
 import functools
+import inspect
 from collections.abc import Callable
 
 import jax
@@ -108,6 +110,9 @@ class OffPolicy(episode_lib.EpisodeMetrics):
         ``eval_every`` (0: never) and ``n_probe_states`` are how the sweep runs it."""
         self.env = env
         self.config = config
+        # a ``learn`` with a ``clock`` parameter gets the loop's clock (TD3's); one written
+        # without it (a user's subclass) is called as before
+        self.learn_takes_clock = "clock" in inspect.signature(self.learn).parameters
         self.eval_every = eval_every
         self.n_probe_states = n_probe_states  # fixed states where the mixed policy is recorded
         self.low = jnp.asarray(env.action_low, jnp.float32)
@@ -220,14 +225,15 @@ class OffPolicy(episode_lib.EpisodeMetrics):
         enough (``train_start``): ``(state, *stats, updated)``, ``stats`` in the order of
         ``update_metrics`` (DDPG: ``critic_loss, q_mean``). ``clock``: the loop's env
         steps before this one, the same for every run of a sweep (unbatched; None in a
-        host loop of one run), for a learner whose schedule follows the loop (TD3's
-        ``delay_clock: steps``)."""
+        host loop of one run), handed to a ``learn`` that has a ``clock`` parameter
+        (TD3's ``delay_clock: steps``; a learner written without one needs no change)."""
         st = self.config
         min_size = st.batch_size + (1 if st.train_start == "more_than_batch" else 0)
         ts = ts.replace(buffer=replay.add(ts.buffer, tr, alive),
                         env_steps=ts.env_steps + jnp.asarray(alive).astype(jnp.int32))
         can = alive & (ts.buffer.size >= min_size)
-        ts, *stats = self.learn(ts, hp, key, can, prior, clock=clock)
+        extra = {"clock": clock} if self.learn_takes_clock else {}
+        ts, *stats = self.learn(ts, hp, key, can, prior, **extra)
         return (ts, *stats, can)
 
     def end_episode(self, ts, hp, ou, rule_mean, episode):

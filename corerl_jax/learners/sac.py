@@ -219,11 +219,9 @@ class SAC(OffPolicy):
         target and shrinks above it."""
         return -log_alpha * (jnp.mean(jax.lax.stop_gradient(logp)) + target_entropy)
 
-    def learn(self, ts: SACState, hp: SACConfig, key, do_update, prior: Prior | None = None,
-              clock=None):
+    def learn(self, ts: SACState, hp: SACConfig, key, do_update, prior: Prior | None = None):
         """One SAC step where ``do_update``: the critics, the actor (on the updated
-        critics), the temperature (on the actor's samples), the soft target update
-        (``clock`` unused: every step takes all of them).
+        critics), the temperature (on the actor's samples), the soft target update.
         Returns ``(state, critic_loss, q_mean, alpha, entropy)``."""
         k_batch, k_next, k_actor = jax.random.split(key, 3)
         batch = replay.sample(ts.buffer, k_batch, self.config.batch_size)
