@@ -8,6 +8,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 from scipy.stats import norm
 
@@ -285,16 +286,54 @@ def test_a_sample_carries_the_log_prob_of_its_own_value():
 
 
 # --- SAC's temperature ---------------------------------------------------------------------
-def test_the_temperature_gradient_by_hand():
+@pytest.mark.parametrize("form", ["log_alpha", "alpha"])
+def test_the_temperature_gradient_by_hand(cartpole, form):
+    agent = SAC(cartpole[0], SACConfig.create(hidden=[8, 8], batch_size=4, buffer_size=4,
+                                              alpha_loss=form))
     logp = jnp.array([-0.5, 0.3])  # entropy estimate 0.1, above a target of -1
     target = -1.0
     log_alpha = jnp.log(2.0)
-    loss, grad = jax.value_and_grad(SAC.alpha_loss)(log_alpha, logp, target)
-    # d/dlog_alpha of -log_alpha (mean logp + target) = -(-0.1 - 1) = 1.1 > 0
-    np.testing.assert_allclose(grad, 1.1, rtol=1e-6)
-    np.testing.assert_allclose(loss, 1.1 * math.log(2.0), rtol=1e-6)
+    loss, grad = jax.value_and_grad(agent.alpha_loss)(log_alpha, logp, target)
+    if form == "log_alpha":  # d/dlog_alpha of -log_alpha (mean logp + target) = 1.1
+        np.testing.assert_allclose(grad, 1.1, rtol=1e-6)
+        np.testing.assert_allclose(loss, 1.1 * math.log(2.0), rtol=1e-6)
+    else:  # d/dlog_alpha of -alpha (mean logp + target) = alpha * 1.1, alpha = 2
+        np.testing.assert_allclose(grad, 2.0 * 1.1, rtol=1e-6)
+        np.testing.assert_allclose(loss, 2.0 * 1.1, rtol=1e-6)
     # entropy below the target: the gradient is negative, descent raises alpha
-    assert float(jax.grad(SAC.alpha_loss)(log_alpha, jnp.array([2.0, 3.0]), target)) < 0
+    assert float(jax.grad(agent.alpha_loss)(log_alpha, jnp.array([2.0, 3.0]), target)) < 0
+
+
+def test_sac_actor_first_steps_the_actor_on_the_old_critics_and_targets_the_new_actor(
+        cartpole):
+    """``update_order: actor_first`` (rejax's): the actor's step is the one
+    ``critic_first`` would take on the critics BEFORE their step, and the critics' step is
+    the one taken with the updated actor in their target; the default order is unchanged."""
+    env, _ = cartpole
+    kw = {"hidden": [16, 16], "batch_size": 8, "buffer_size": 8}
+    first, default = (SAC(env, SACConfig.create(**kw, update_order=o), eval_every=0)
+                      for o in ("actor_first", "critic_first"))
+    hp = hparams(first.config)
+    ts = _filled(first, first.init(jax.random.PRNGKey(0), hp), jax.random.PRNGKey(1))
+    key = jax.random.PRNGKey(2)
+    a_new, *_ = first.learn(ts, hp, key, jnp.array(True))
+    d_new, *_ = default.learn(ts, hp, key, jnp.array(True))
+    assert not np.allclose(a_new.actor["params"]["Dense_0"]["kernel"],
+                           d_new.actor["params"]["Dense_0"]["kernel"], atol=0, rtol=0)
+    # the actor-first step, rebuilt: the actor's step on the critics before theirs ...
+    k_batch, k_next, k_actor = jax.random.split(key, 3)
+    batch = replay.sample(ts.buffer, k_batch, 8)
+    g = jax.grad(lambda p: first.actor_loss(p, ts.critic, batch, 1.0, k_actor)[0])(ts.actor)
+    upd, _ = optax.adam(hp.actor_lr).update(g, ts.actor_opt, ts.actor)
+    actor = optax.apply_updates(ts.actor, upd)
+    # ... then the critics' step, their target sampled from that new actor
+    g = jax.grad(lambda c: first.critic_loss(c, ts.replace(actor=actor), batch, hp,
+                                             k_next)[0])(ts.critic)
+    upd, _ = optax.adam(hp.critic_lr).update(g, ts.critic_opt, ts.critic)
+    critic = optax.apply_updates(ts.critic, upd)
+    for got, want in ((a_new.actor, actor), (a_new.critic, critic)):
+        for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-7)
 
 
 @pytest.mark.parametrize("learn_alpha", [True, False])
@@ -401,6 +440,10 @@ def test_last_layer_init_default_starts_the_output_layers_at_flax_default(cartpo
     ("ddpg", {"random_steps": -3}, r"ddpg\.random_steps: expected a value >= 0"),
     ("td3", {"delay_clock": "episodes"},
      r"td3\.delay_clock: expected one of \['updates', 'steps'\]"),
+    ("sac", {"alpha_loss": "entropy"},
+     r"sac\.alpha_loss: expected one of \['log_alpha', 'alpha'\]"),
+    ("sac", {"update_order": "both"},
+     r"sac\.update_order: expected one of \['critic_first', 'actor_first'\]"),
     ("td3", {"last_layer_init": "zero"},
      r"td3\.last_layer_init: expected one of \['small', 'default'\]"),
 ])

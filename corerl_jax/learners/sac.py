@@ -40,6 +40,9 @@ from corerl_jax.mixing import (
 )
 from envs_jax.base import PureEnv
 
+ALPHA_LOSSES = ("log_alpha", "alpha")
+UPDATE_ORDERS = ("critic_first", "actor_first")
+
 
 @struct.dataclass
 class SACConfig:
@@ -68,6 +71,13 @@ class SACConfig:
     # (0: none; the TD3 paper's start steps): docs/learners.md, "The random phase".
     random_steps: int = fields.static(0)
     learn_alpha: bool = fields.static(True)  # learn log alpha, else alpha stays fixed
+    # The temperature's loss: log_alpha, -log a (log pi + H) (SB3's, CleanRL's) | alpha,
+    # -a (log pi + H) (the SAC paper's eq. 18, rejax's): docs/learners.md, "SAC".
+    alpha_loss: str = fields.static("log_alpha")
+    # critic_first (the critics' step, then the actor's on the updated critics; SB3's,
+    # CleanRL's) | actor_first (the actor's step on the critics before theirs, whose
+    # target then samples the updated actor; rejax's): docs/learners.md, "SAC".
+    update_order: str = fields.static("critic_first")
     # Traced hyperparameters (SB3's, CleanRL's defaults).
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
@@ -84,6 +94,8 @@ class SACConfig:
         be a :class:`~corerl_jax.mixing.Mixing` or its mapping."""
         c = learner_struct(cls, section, prefix)
         check_section(c, prefix, positive=("actor_lr", "critic_lr", "alpha_lr", "alpha"))
+        fields.choice(c.alpha_loss, ALPHA_LOSSES, f"{prefix}.alpha_loss")
+        fields.choice(c.update_order, UPDATE_ORDERS, f"{prefix}.update_order")
         return c
 
 
@@ -212,28 +224,43 @@ class SAC(OffPolicy):
         q = min_q(self.critic.apply(critic_params, batch.obs, action))
         return jnp.mean(alpha * logp - q), logp
 
-    @staticmethod
-    def alpha_loss(log_alpha, logp, target_entropy):
-        """The temperature's loss ``-log_alpha (mean log pi + target_entropy)`` (``logp``
-        carries no gradient): alpha grows while the entropy ``-mean log pi`` is below the
-        target and shrinks above it."""
-        return -log_alpha * (jnp.mean(jax.lax.stop_gradient(logp)) + target_entropy)
+    def alpha_loss(self, log_alpha, logp, target_entropy):
+        """The temperature's loss ``-log_alpha (mean log pi + target_entropy)``, or with
+        ``alpha_loss: alpha`` ``-exp(log_alpha) (...)`` (``logp`` carries no gradient):
+        either way alpha grows while the entropy ``-mean log pi`` is below the target and
+        shrinks above it; the second's step in ``log_alpha`` scales with alpha."""
+        gap = jnp.mean(jax.lax.stop_gradient(logp)) + target_entropy
+        scale = jnp.exp(log_alpha) if self.config.alpha_loss == "alpha" else log_alpha
+        return -scale * gap
 
     def learn(self, ts: SACState, hp: SACConfig, key, do_update, prior: Prior | None = None):
         """One SAC step where ``do_update``: the critics, the actor (on the updated
-        critics), the temperature (on the actor's samples), the soft target update.
+        critics; ``update_order: actor_first``: the actor on the critics before their
+        step, and the critics' target from the updated actor), the temperature (on the
+        actor's samples, at the step's starting alpha), the soft target update.
         Returns ``(state, critic_loss, q_mean, alpha, entropy)``."""
         k_batch, k_next, k_actor = jax.random.split(key, 3)
         batch = replay.sample(ts.buffer, k_batch, self.config.batch_size)
         alpha = self.alpha(ts, hp)
-        (c_loss, q), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
-            ts.critic, ts, batch, hp, k_next, prior)
-        c_upd, critic_opt = optax.adam(hp.critic_lr).update(c_grad, ts.critic_opt, ts.critic)
-        critic = optax.apply_updates(ts.critic, c_upd)
-        (_, logp), a_grad = jax.value_and_grad(self.actor_loss, has_aux=True)(
-            ts.actor, critic, batch, alpha, k_actor)
-        a_upd, actor_opt = optax.adam(hp.actor_lr).update(a_grad, ts.actor_opt, ts.actor)
-        actor = optax.apply_updates(ts.actor, a_upd)
+
+        def critic_step(actor):
+            (c_loss, q), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
+                ts.critic, ts.replace(actor=actor), batch, hp, k_next, prior)
+            c_upd, opt = optax.adam(hp.critic_lr).update(c_grad, ts.critic_opt, ts.critic)
+            return optax.apply_updates(ts.critic, c_upd), opt, c_loss, q
+
+        def actor_step(critic):
+            (_, logp), a_grad = jax.value_and_grad(self.actor_loss, has_aux=True)(
+                ts.actor, critic, batch, alpha, k_actor)
+            a_upd, opt = optax.adam(hp.actor_lr).update(a_grad, ts.actor_opt, ts.actor)
+            return optax.apply_updates(ts.actor, a_upd), opt, logp
+
+        if self.config.update_order == "critic_first":
+            critic, critic_opt, c_loss, q = critic_step(ts.actor)
+            actor, actor_opt, logp = actor_step(critic)
+        else:
+            actor, actor_opt, logp = actor_step(ts.critic)
+            critic, critic_opt, c_loss, q = critic_step(actor)
         log_alpha, alpha_opt = ts.log_alpha, ts.alpha_opt
         if self.config.learn_alpha:
             al_grad = jax.grad(self.alpha_loss)(ts.log_alpha, logp, self.target_entropy(hp))
