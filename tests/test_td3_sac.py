@@ -276,6 +276,24 @@ def test_the_squashed_log_prob_is_the_derivative_of_the_squashed_cdf(mean, log_s
     np.testing.assert_allclose(lp2, lp1 + lp1[::-1], rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("rule", ["tanh", "clip"])
+def test_the_log_std_head_is_kept_in_its_range_by_its_rule(rule):
+    """``log_std: tanh`` squashes the head into ``[log_std_min, 2]``, ``clip`` clips it
+    there (its value unchanged inside): the head's raw output by hand, both rules."""
+    actor = squashed.SquashedGaussianActor(hidden=(8,), action_size=3, small_init=False,
+                                           log_std=rule, log_std_min=-10.0)
+    obs = 30.0 * jax.random.normal(jax.random.PRNGKey(0), (64, 4))  # wide raw outputs
+    params = actor.init(jax.random.PRNGKey(1), obs)
+    _, log_std = actor.apply(params, obs)
+    p = jax.tree.map(np.asarray, params["params"])
+    h = np.maximum(np.asarray(obs) @ p["Dense_0"]["kernel"] + p["Dense_0"]["bias"][None], 0)
+    raw = h @ p["Dense_2"]["kernel"] + p["Dense_2"]["bias"][None]
+    assert raw.min() < -10.0 and raw.max() > 2.0  # both bounds matter for this draw
+    squash = -10.0 + 0.5 * 12.0 * (np.tanh(raw) + 1.0)
+    want = np.clip(raw, -10.0, 2.0) if rule == "clip" else squash
+    np.testing.assert_allclose(log_std, want, rtol=1e-5, atol=1e-5)
+
+
 def test_a_sample_carries_the_log_prob_of_its_own_value():
     key = jax.random.PRNGKey(0)
     mean, log_std = jnp.full((1000, 1), 0.3), jnp.full((1000, 1), -0.5)
@@ -444,6 +462,8 @@ def test_last_layer_init_default_starts_the_output_layers_at_flax_default(cartpo
      r"sac\.alpha_loss: expected one of \['log_alpha', 'alpha'\]"),
     ("sac", {"update_order": "both"},
      r"sac\.update_order: expected one of \['critic_first', 'actor_first'\]"),
+    ("sac", {"log_std": "softplus"}, r"sac\.log_std: expected one of \['tanh', 'clip'\]"),
+    ("sac", {"log_std_min": 3.0}, r"sac\.log_std_min: expected a value below 2\.0"),
     ("td3", {"last_layer_init": "zero"},
      r"td3\.last_layer_init: expected one of \['small', 'default'\]"),
 ])

@@ -23,14 +23,17 @@ SAC: temperature learned from 1 towards a target entropy of −1 (rejax's
 ``-action_dim``), actor, critic and temperature each one step per env step.
 
 TD3 on both sides acts uniformly at random for its first 65 env steps (rejax's, while its
-global step is at most its ``fill_buffer`` of one batch; ours ``random_steps: 65``).
+global step is at most its ``fill_buffer`` of one batch; ours ``random_steps: 65``). SAC
+on both sides takes the actor's step before the critics', the temperature's loss on
+alpha and the log std clipped to [−10, 2] (rejax's; ours ``update_order: actor_first``,
+``alpha_loss: alpha``, ``log_std: clip``, ``log_std_min: -10``).
 
 What differs, left to each: rejax's TD3 actor maximises the mean of its two critics (ours
-the first, as the TD3 paper);
-rejax's SAC clips log std to [−10, 2] and updates its actor before its critic, on the
-same minibatch. The report's discussion has the experiments that showed which of these
-matter: the critic's action layer on the cartpole, the critics' output-layer init and,
-less, TD3's uniform warm-up on Pendulum-v1.
+the first, as the TD3 paper); rejax samples its minibatches without replacement (ours
+with).
+The report's discussion has the experiments that showed which differences matter: the
+critic's action layer on the cartpole; on Pendulum-v1 the critics' output-layer init, TD3's
+uniform start, and SAC's update order, temperature loss and log-std clip together.
 
 Both are scored the same way: the return of the final DETERMINISTIC policy (TD3's
 actor, SAC's ``tanh`` of its mean) on our env at λ = 0 from 128 fixed random initial
@@ -75,6 +78,10 @@ SHARED = {"hidden": (64, 64), "batch": 64, "lr": 1e-3, "gamma": 0.99, "tau": 0.0
           "critic_action_layer": 1, "last_layer_init": "default"}
 # rejax's TD3 acts uniformly while its global step is <= fill_buffer (the batch): 65 steps
 REJAX_TD3_UNIFORM_STEPS = SHARED["batch"] + 1
+# rejax's SAC: the actor's step before the critics', the temperature's loss on alpha, and
+# its log std clipped to [-10, 2]
+REJAX_SAC = {"update_order": "actor_first", "alpha_loss": "alpha", "log_std": "clip",
+             "log_std_min": -10.0}
 
 
 def evaluate(env, policy, params) -> np.ndarray:
@@ -122,7 +129,7 @@ def run_ours(algo: str, env_name: str, steps: int, seeds: int):
         agent = our_td3.TD3(env, cfg, eval_every=0)
     else:
         cfg = our_sac.SACConfig.create(**common_cfg, alpha_lr=SHARED["lr"], alpha=1.0,
-                                       target_entropy_per_dim=-1.0)
+                                       target_entropy_per_dim=-1.0, **REJAX_SAC)
         agent = our_sac.SAC(env, cfg, eval_every=0)
     hp = hparams(cfg, lam=0.0, adaptive=0.0, lam_warmup=0.0, warmup_episodes=0)
     episodes = max(steps // env.episode_steps, 1)

@@ -42,6 +42,7 @@ from envs_jax.base import PureEnv
 
 ALPHA_LOSSES = ("log_alpha", "alpha")
 UPDATE_ORDERS = ("critic_first", "actor_first")
+LOG_STDS = ("tanh", "clip")
 
 
 @struct.dataclass
@@ -78,6 +79,10 @@ class SACConfig:
     # CleanRL's) | actor_first (the actor's step on the critics before theirs, whose
     # target then samples the updated actor; rejax's): docs/learners.md, "SAC".
     update_order: str = fields.static("critic_first")
+    # The log std's head kept in [log_std_min, 2]: tanh (squashed, CleanRL's) | clip
+    # (SB3's, rejax's): docs/learners.md, "SAC".
+    log_std: str = fields.static("tanh")
+    log_std_min: float = fields.static(squashed.LOG_STD_MIN)
     # Traced hyperparameters (SB3's, CleanRL's defaults).
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
@@ -96,6 +101,10 @@ class SACConfig:
         check_section(c, prefix, positive=("actor_lr", "critic_lr", "alpha_lr", "alpha"))
         fields.choice(c.alpha_loss, ALPHA_LOSSES, f"{prefix}.alpha_loss")
         fields.choice(c.update_order, UPDATE_ORDERS, f"{prefix}.update_order")
+        fields.choice(c.log_std, LOG_STDS, f"{prefix}.log_std")
+        if not c.log_std_min < squashed.LOG_STD_MAX:
+            raise fields.ConfigError(f"{prefix}.log_std_min: expected a value below"
+                                     f" {squashed.LOG_STD_MAX}, got {c.log_std_min}")
         return c
 
 
@@ -131,9 +140,9 @@ class SAC(OffPolicy):
         """``config`` (:meth:`SACConfig.create`) gives the static sizes; ``hp`` is the same
         struct, its traced leaves ``[G]`` under a sweep's vmap."""
         small = config.last_layer_init == "small"
-        self.actor = squashed.SquashedGaussianActor(hidden=tuple(config.hidden),
-                                                    action_size=env.action_size,
-                                                    small_init=small)
+        self.actor = squashed.SquashedGaussianActor(
+            hidden=tuple(config.hidden), action_size=env.action_size, small_init=small,
+            log_std=config.log_std, log_std_min=config.log_std_min)
         self.critic = TwinCritic(hidden=tuple(config.hidden),
                                  action_layer=config.critic_action_layer, small_init=small)
         super().__init__(env, config, eval_every=eval_every, n_probe_states=n_probe_states)

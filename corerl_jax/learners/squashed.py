@@ -20,7 +20,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0  # the log std's range (CleanRL's, SBX's bounds)
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0  # the log std's default range (CleanRL's bounds)
 
 
 def _small_uniform(scale: float = 3e-3):
@@ -35,13 +35,17 @@ class SquashedGaussianActor(nn.Module):
 
     ReLU MLP; both heads start small (uniform ±3e-3, as the DDPG actor's output), so an
     initial policy's mean action is near the middle of the bounds and its log std near
-    the middle of ``[LOG_STD_MIN, LOG_STD_MAX]`` (std ≈ 0.22 before tanh). The log std
-    is squashed into that range by a tanh (CleanRL's rule), so it has a gradient everywhere.
+    the middle of ``[log_std_min, LOG_STD_MAX]`` (std ≈ 0.22 before tanh). ``log_std:
+    tanh`` squashes the head into that range (CleanRL's rule), so it has a gradient
+    everywhere; ``clip`` clips it there (SB3's, rejax's rule: an initial std near 1 with
+    flax's default init, no gradient beyond the bounds).
     """
 
     hidden: Sequence[int]
     action_size: int
     small_init: bool = True  # both heads uniform ±3e-3, else flax's default
+    log_std: str = "tanh"  # tanh | clip
+    log_std_min: float = LOG_STD_MIN
 
     @nn.compact
     def __call__(self, obs):
@@ -50,9 +54,11 @@ class SquashedGaussianActor(nn.Module):
             h = nn.relu(nn.Dense(width)(h))
         init = _small_uniform() if self.small_init else nn.linear.default_kernel_init
         mean = nn.Dense(self.action_size, kernel_init=init)(h)
-        raw = jnp.tanh(nn.Dense(self.action_size, kernel_init=init)(h))
-        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (raw + 1.0)
-        return mean, log_std
+        raw = nn.Dense(self.action_size, kernel_init=init)(h)
+        if self.log_std == "clip":
+            return mean, jnp.clip(raw, self.log_std_min, LOG_STD_MAX)
+        lo = self.log_std_min
+        return mean, lo + 0.5 * (LOG_STD_MAX - lo) * (jnp.tanh(raw) + 1.0)
 
 
 def log_one_minus_tanh_sq(u: jax.Array) -> jax.Array:
