@@ -78,7 +78,8 @@ def test_a_section_measured_again_says_so_with_its_command_and_load():
                                        "load_average_start": [9.5, 1, 1],
                                        "load_average_end": [12.25, 1, 1]}}}
     text = make_tables.perf_table(bench, when=True)
-    assert ("The rows of `speedup_vs_rejax_td3`, `speedup_vs_rejax_sac`, `speedup_vs_sbx_td3`"
+    assert ("The rows of `speedup_vs_rejax_td3`, `speedup_vs_rejax_td3_updates`,"
+            " `speedup_vs_rejax_sac`, `speedup_vs_sbx_td3`"
             " were measured again by `python benchmarks/speed/run.py --quick --only same`,"
             " 2027-01-02 10:00 UTC, 1-minute load 9.5 at its start and 12.2 at its end.") in text
     readme = make_tables.perf_table(bench)  # the README's: no date, no load
@@ -122,3 +123,20 @@ def test_the_rules_column_ranks_each_rule_and_says_what_is_not_run(tmp_path):
     assert make_tables.rules_cell(dataclasses.replace(study, rules=""), tmp_path) == "–"
     with pytest.raises(ValueError, match="task C"):
         make_tables.rules_cell(dataclasses.replace(study, rules="task C"), tmp_path)
+
+
+def test_the_readmes_rejax_claim_holds_in_the_committed_cross_check():
+    """README: our TD3 and SAC are not worse than rejax's on the cartpole and Pendulum-v1;
+    the committed cross-check must say so for every learner on both envs."""
+    import json
+
+    readme = (ROOT / "README.md").read_text()
+    assert "nor our TD3 and SAC than rejax's on the cartpole and Pendulum-v1" in readme
+    record = json.loads((ROOT / "benchmarks/results/td3_sac_vs_rejax.json").read_text())
+    assert set(record["envs"]) == {"cartpole", "pendulum"}
+    for env, rows in record["envs"].items():
+        assert set(rows) == {"td3", "sac"}, env
+        for algo, row in rows.items():
+            mean = sum(row["ours"]) / len(row["ours"])
+            assert row["passes"] and mean >= row["rejax_ci95"][0], (env, algo)
+    assert record["seeds_per_env"]["pendulum"] >= 60  # a two-valued outcome: many seeds
